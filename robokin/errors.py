@@ -1,0 +1,78 @@
+"""Exceptions raised by robokin, rooted at one base class.
+
+Every exception carries where the problem is (``file``, ``line``) and, where there is one,
+the offending ``value``, so that the command line can print one line of the form
+``FILE:LINE: what is wrong`` and a library user can inspect the attributes.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+class RobokinError(Exception):
+    """Base class of every error robokin raises on bad input."""
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        file: str | None = None,
+        line: int | None = None,
+        value: Any = None,
+    ) -> None:
+        super().__init__(message)
+        self.message = message
+        self.file = file
+        self.line = line
+        self.value = value
+
+    def located(self, file: str | None = None, line: int | None = None) -> RobokinError:
+        """Fill in the location where it is not known yet; returns ``self``."""
+        if self.file is None:
+            self.file = file
+        if self.line is None:
+            self.line = line
+        return self
+
+    def __str__(self) -> str:
+        where = ""
+        if self.file is not None:
+            where = f"{self.file}:{self.line}: " if self.line is not None else f"{self.file}: "
+        return f"{where}{self.message}"
+
+
+class TableError(RobokinError):
+    """A DH table file or table value is malformed."""
+
+
+class ExpressionError(TableError):
+    """An expression in a table cannot be parsed or evaluated."""
+
+
+class MeasurementError(RobokinError):
+    """A measurements CSV file is malformed or does not fit the arm."""
+
+
+class CalibrationError(RobokinError):
+    """A calibration cannot be carried out as asked."""
+
+
+class IdentifiabilityError(CalibrationError):
+    """The poses cannot tell some parameters apart.
+
+    ``combinations`` lists the unidentifiable groups as dictionaries (see
+    :func:`robokin.identifiability.analyse`).
+    """
+
+    def __init__(self, message: str, combinations: list[dict[str, Any]], **kwargs: Any) -> None:
+        super().__init__(message, **kwargs)
+        self.combinations = combinations
+
+
+class UsageError(RobokinError):
+    """A command-line option or argument is invalid."""
+
+
+class ViewError(RobokinError):
+    """The viewer cannot be started or written as asked."""

@@ -1,0 +1,343 @@
+"""Arithmetic expressions over named parameters, parsed by hand and never ``eval``-ed.
+
+The grammar is Python's for the small subset a DH table needs::
+
+    expr    := term (("+" | "-") term)*
+    term    := unary (("*" | "/") unary)*
+    unary   := ("-" | "+") unary | power
+    power   := atom ("**" unary)?            # right-associative, -2**2 == -4
+    atom    := NUMBER | "pi" | NAME | FUNC "(" expr ("," expr)* ")" | "(" expr ")"
+
+with ``FUNC`` one of ``sqrt sin cos tan asin acos atan atan2``.  Arithmetic is done in
+floating point, so ``10 ** 10 ** 10`` overflows at once and is reported, rather than
+computing a ten-billion-digit integer.  Expressions also give exact first derivatives with
+respect to the parameters (forward mode), which the calibration uses.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from robokin.errors import ExpressionError
+
+MAX_LENGTH = 500
+MAX_DEPTH = 40
+
+FUNCTIONS: dict[str, int] = {
+    "sqrt": 1,
+    "sin": 1,
+    "cos": 1,
+    "tan": 1,
+    "asin": 1,
+    "acos": 1,
+    "atan": 1,
+    "atan2": 2,
+}
+CONSTANTS: dict[str, float] = {"pi": math.pi}
+RESERVED = frozenset(FUNCTIONS) | frozenset(CONSTANTS)
+
+_TOKEN = re.compile(
+    r"\s*(?:(?P<num>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)"
+    r"|(?P<name>[A-Za-z_][A-Za-z0-9_]*)"
+    r"|(?P<op>\*\*|[-+*/(),]))"
+)
+
+# A parsed expression is a tree of tuples:
+#   ("num", value) | ("name", name) | ("neg", node) | (op, left, right) | ("call", func, args)
+Node = tuple[Any, ...]
+
+
+def _tokenize(text: str) -> list[tuple[str, str, int]]:
+    tokens: list[tuple[str, str, int]] = []
+    pos = 0
+    while pos < len(text):
+        if text[pos:].strip() == "":
+            break
+        match = _TOKEN.match(text, pos)
+        if match is None or match.end() == pos:
+            bad_at = pos + len(text[pos:]) - len(text[pos:].lstrip())
+            char = text[bad_at]
+            if char == ".":
+                raise ExpressionError(
+                    f"attribute access is not allowed in expression {text!r}", value=text
+                )
+            raise ExpressionError(
+                f"unexpected character {char!r} in expression {text!r}"
+                " (allowed: numbers, parameter names, pi, + - * / **, parentheses, "
+                + ", ".join(FUNCTIONS)
+                + ")",
+                value=text,
+            )
+        kind = match.lastgroup
+        assert kind is not None  # one group always matches
+        tokens.append((kind, match.group(kind), match.start(kind)))
+        pos = match.end()
+    tokens.append(("end", "", len(text)))
+    return tokens
+
+
+class _Parser:
+    def __init__(self, text: str) -> None:
+        self.text = text
+        self.tokens = _tokenize(text)
+        self.pos = 0
+        self.depth = 0
+
+    def peek(self) -> tuple[str, str, int]:
+        return self.tokens[self.pos]
+
+    def take(self) -> tuple[str, str, int]:
+        token = self.tokens[self.pos]
+        self.pos += 1
+        return token
+
+    def fail(self, what: str) -> ExpressionError:
+        return ExpressionError(f"{what} in expression {self.text!r}", value=self.text)
+
+    def expect(self, op: str) -> None:
+        kind, value, _ = self.take()
+        if kind != "op" or value != op:
+            shown = "end of expression" if kind == "end" else repr(value)
+            raise self.fail(f"expected {op!r} but found {shown}")
+
+    def parse(self) -> Node:
+        node = self.expr()
+        kind, value, _ = self.peek()
+        if kind != "end":
+            raise self.fail(f"unexpected {value!r}")
+        return node
+
+    def nest(self) -> None:
+        self.depth += 1
+        if self.depth > MAX_DEPTH:
+            raise self.fail(f"nesting deeper than {MAX_DEPTH} levels")
+
+    def expr(self) -> Node:
+        node = self.term()
+        while self.peek()[0] == "op" and self.peek()[1] in "+-":
+            op = self.take()[1]
+            node = (op, node, self.term())
+        return node
+
+    def term(self) -> Node:
+        node = self.unary()
+        while self.peek()[0] == "op" and self.peek()[1] in ("*", "/"):
+            op = self.take()[1]
+            node = (op, node, self.unary())
+        return node
+
+    def unary(self) -> Node:
+        kind, value, _ = self.peek()
+        if kind == "op" and value in "+-":
+            self.take()
+            self.nest()
+            operand = self.unary()
+            self.depth -= 1
+            return ("neg", operand) if value == "-" else operand
+        return self.power()
+
+    def power(self) -> Node:
+        base = self.atom()
+        if self.peek() == ("op", "**", self.peek()[2]):
+            self.take()
+            self.nest()
+            exponent = self.unary()
+            self.depth -= 1
+            return ("**", base, exponent)
+        return base
+
+    def atom(self) -> Node:
+        kind, value, _ = self.take()
+        if kind == "num":
+            return ("num", float(value))
+        if kind == "name":
+            if self.peek()[:2] == ("op", "("):
+                if value not in FUNCTIONS:
+                    raise self.fail(
+                        f"unknown function {value!r} (allowed: {', '.join(FUNCTIONS)})"
+                    )
+                self.take()
+                self.nest()
+                args = [self.expr()]
+                while self.peek()[:2] == ("op", ","):
+                    self.take()
+                    args.append(self.expr())
+                self.expect(")")
+                self.depth -= 1
+                if len(args) != FUNCTIONS[value]:
+                    raise self.fail(
+                        f"{value}() takes {FUNCTIONS[value]} argument(s), got {len(args)}"
+                    )
+                return ("call", value, tuple(args))
+            if value in FUNCTIONS:
+                raise self.fail(f"function {value!r} must be called with parentheses")
+            if value in CONSTANTS:
+                return ("num", CONSTANTS[value])
+            return ("name", value)
+        if kind == "op" and value == "(":
+            self.nest()
+            node = self.expr()
+            self.expect(")")
+            self.depth -= 1
+            return node
+        if kind == "end":
+            raise self.fail("unexpected end")
+        raise self.fail(f"unexpected {value!r}")
+
+
+def _names(node: Node) -> set[str]:
+    tag = node[0]
+    if tag == "name":
+        return {node[1]}
+    if tag == "num":
+        return set()
+    if tag == "neg":
+        return _names(node[1])
+    if tag == "call":
+        return set().union(*(_names(arg) for arg in node[2]))
+    return _names(node[1]) | _names(node[2])
+
+
+# Value and gradient (a dict parameter -> derivative) of each node, in forward mode.
+Dual = tuple[float, dict[str, float]]
+
+
+def _scale(grad: dict[str, float], factor: float) -> dict[str, float]:
+    return {name: factor * g for name, g in grad.items()}
+
+
+def _combine(a: dict[str, float], fa: float, b: dict[str, float], fb: float) -> dict[str, float]:
+    out = {name: fa * g for name, g in a.items()}
+    for name, g in b.items():
+        out[name] = out.get(name, 0.0) + fb * g
+    return out
+
+
+def _call(func: str, args: list[Dual]) -> Dual:
+    u, du = args[0]
+    if func == "sqrt":
+        value = math.sqrt(u)
+        return value, (_scale(du, 0.5 / value) if du else {})
+    if func == "sin":
+        return math.sin(u), _scale(du, math.cos(u))
+    if func == "cos":
+        return math.cos(u), _scale(du, -math.sin(u))
+    if func == "tan":
+        return math.tan(u), _scale(du, 1.0 / math.cos(u) ** 2)
+    if func == "asin":
+        value = math.asin(u)
+        return value, (_scale(du, 1.0 / math.sqrt(1.0 - u * u)) if du else {})
+    if func == "acos":
+        value = math.acos(u)
+        return value, (_scale(du, -1.0 / math.sqrt(1.0 - u * u)) if du else {})
+    if func == "atan":
+        return math.atan(u), _scale(du, 1.0 / (1.0 + u * u))
+    # atan2(y, x)
+    x, dx = args[1]
+    r2 = u * u + x * x
+    grad = _combine(du, x / r2, dx, -u / r2) if (du or dx) else {}
+    return math.atan2(u, x), grad
+
+
+def _eval(node: Node, params: Mapping[str, float]) -> Dual:
+    tag = node[0]
+    if tag == "num":
+        return node[1], {}
+    if tag == "name":
+        return float(params[node[1]]), {node[1]: 1.0}
+    if tag == "neg":
+        value, grad = _eval(node[1], params)
+        return -value, _scale(grad, -1.0)
+    if tag == "call":
+        return _call(node[1], [_eval(arg, params) for arg in node[2]])
+    (a, da), (b, db) = _eval(node[1], params), _eval(node[2], params)
+    if tag == "+":
+        return a + b, _combine(da, 1.0, db, 1.0)
+    if tag == "-":
+        return a - b, _combine(da, 1.0, db, -1.0)
+    if tag == "*":
+        return a * b, _combine(da, b, db, a)
+    if tag == "/":
+        return a / b, _combine(da, 1.0 / b, db, -a / (b * b))
+    # "**"
+    value = a**b
+    if isinstance(value, complex):
+        raise ValueError("negative number raised to a fractional power")
+    if not db:
+        grad = _scale(da, b * a ** (b - 1.0)) if da else {}
+    else:
+        grad = _combine(da, b * a ** (b - 1.0), db, value * math.log(a))
+    return value, grad
+
+
+@dataclass(frozen=True)
+class Expression:
+    """A parsed expression; ``source`` is the text it came from (or the number's ``repr``)."""
+
+    source: str
+    tree: Node = field(repr=False, compare=False)
+
+    @classmethod
+    def parse(cls, text: str | float | int) -> Expression:
+        """Parse a number or an expression string; raises :class:`ExpressionError`."""
+        if isinstance(text, bool):
+            raise ExpressionError(f"expected a number or an expression, got {text!r}")
+        if isinstance(text, int | float):
+            value = float(text)
+            if not math.isfinite(value):
+                raise ExpressionError(f"value must be finite, got {value!r}", value=text)
+            return cls(repr(value), ("num", value))
+        if not isinstance(text, str):
+            raise ExpressionError(f"expected a number or an expression string, got {text!r}")
+        if len(text) > MAX_LENGTH:
+            raise ExpressionError(f"expression longer than {MAX_LENGTH} characters")
+        if text.strip() == "":
+            raise ExpressionError("empty expression", value=text)
+        return cls(text, _Parser(text).parse())
+
+    @classmethod
+    def constant(cls, value: float) -> Expression:
+        return cls.parse(float(value))
+
+    @property
+    def is_constant(self) -> bool:
+        return not self.names
+
+    @property
+    def names(self) -> frozenset[str]:
+        """The parameter names the expression uses."""
+        return frozenset(_names(self.tree))
+
+    def to_toml(self) -> str | float:
+        """A number where the expression is a plain number, else its text."""
+        if self.tree[0] == "num" and self.source == repr(self.tree[1]):
+            return self.tree[1]
+        return self.source
+
+    def evaluate(self, params: Mapping[str, float] | None = None) -> float:
+        return self.evaluate_with_gradient(params or {})[0]
+
+    def evaluate_with_gradient(self, params: Mapping[str, float]) -> Dual:
+        """Value and exact derivatives with respect to each parameter it uses."""
+        missing = sorted(self.names - set(params))
+        if missing:
+            raise ExpressionError(
+                f"unknown name {missing[0]!r} in expression {self.source!r}"
+                f" (parameters: {', '.join(sorted(params)) or 'none'})",
+                value=self.source,
+            )
+        try:
+            value, grad = _eval(self.tree, params)
+        except ZeroDivisionError:
+            raise ExpressionError(f"division by zero in {self.source!r}") from None
+        except OverflowError:
+            raise ExpressionError(f"value too large in {self.source!r}") from None
+        except ValueError as exc:
+            raise ExpressionError(f"math domain error in {self.source!r}: {exc}") from None
+        if not math.isfinite(value) or not all(math.isfinite(g) for g in grad.values()):
+            raise ExpressionError(f"{self.source!r} is not finite ({value!r})")
+        return value, grad

@@ -1,0 +1,284 @@
+"""Reading and writing DH table files (TOML), with errors that name the file and line."""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from robokin.dh import CONVENTIONS, DH_FIELDS, JOINT_TYPES, Joint, Offset, Table
+from robokin.errors import ExpressionError, RobokinError, TableError
+from robokin.expr import RESERVED, Expression
+from robokin.io import atomic_write
+
+BUILTIN_ARMS = ("anthropomorphic", "prp", "rrrr")
+
+_TOP_KEYS = ("name", "convention", "parameters", "joints", "base", "tool")
+_JOINT_REQUIRED = ("type", *DH_FIELDS, "limits")
+_JOINT_OPTIONAL = ("effort", "velocity", "radius")
+_OFFSET_KEYS = ("xyz", "rpy")
+_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+
+
+class _Lines:
+    """Finds the line of a section or key in TOML text, for error messages."""
+
+    _HEADER = re.compile(r"\s*(\[\[?)\s*([A-Za-z0-9_.\"' -]+?)\s*\]\]?\s*(#.*)?$")
+    _KEY = re.compile(r"\s*\"?([A-Za-z0-9_-]+)\"?\s*=")
+
+    def __init__(self, text: str) -> None:
+        self.sections: dict[tuple[str, int], int] = {}
+        self.keys: dict[tuple[str, int, str], int] = {}
+        counts: dict[str, int] = {}
+        section, index = "", 0
+        for number, line in enumerate(text.splitlines(), start=1):
+            header = self._HEADER.match(line)
+            if header:
+                section = header.group(2).strip().strip("\"'")
+                index = counts.get(section, -1) + 1 if header.group(1) == "[[" else 0
+                counts[section] = index
+                self.sections.setdefault((section, index), number)
+                continue
+            key = self._KEY.match(line)
+            if key:
+                self.keys.setdefault((section, index, key.group(1)), number)
+
+    def of(self, section: str, index: int = 0, key: str | None = None) -> int | None:
+        if key is not None and (section, index, key) in self.keys:
+            return self.keys[(section, index, key)]
+        if section == "" and key is not None:
+            return self.sections.get((key, 0))
+        return self.sections.get((section, index))
+
+
+def resolve(arm_or_path: str | Path) -> Path:
+    """The table file for a built-in arm name or a path; raises :class:`TableError`."""
+    path = Path(arm_or_path)
+    if path.is_file():
+        return path
+    if str(arm_or_path) in BUILTIN_ARMS:
+        return Path(str(resources.files("robokin") / "arms" / f"{arm_or_path}.toml"))
+    if path.exists():
+        raise TableError("not a file", file=str(path))
+    if path.suffix or "/" in str(arm_or_path) or "\\" in str(arm_or_path):
+        raise TableError("no such file", file=str(path))
+    raise TableError(
+        f"unknown arm {str(arm_or_path)!r} (built-in arms: {', '.join(BUILTIN_ARMS)};"
+        " or give the path of a table file)",
+        value=str(arm_or_path),
+    )
+
+
+def load_table(arm_or_path: str | Path) -> Table:
+    """Load a built-in arm by name (``"prp"``) or a table file by path."""
+    path = resolve(arm_or_path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise TableError(f"cannot read: {exc.strerror}", file=str(path)) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise TableError("not a UTF-8 text file", file=str(path)) from None
+    table = parse_table(text, source=str(path), default_name=path.stem)
+    return table
+
+
+def parse_table(text: str, source: str | None = None, default_name: str = "arm") -> Table:
+    """Parse and validate the TOML text of a table."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        message = str(exc)
+        match = re.search(r"\(at line (\d+), column \d+\)", message)
+        line = int(match.group(1)) if match else None
+        message = re.sub(r"\s*\(at line \d+, column \d+\)", "", message)
+        message = re.sub(r"\s*\(at end of document\)", " (at end of file)", message)
+        raise TableError(f"malformed TOML: {message}", file=source, line=line) from None
+    lines = _Lines(text)
+    try:
+        return _build(data, lines, default_name, source)
+    except RobokinError as exc:
+        raise exc.located(file=source) from None
+
+
+def _fail(message: str, line: int | None, value: Any = None) -> TableError:
+    return TableError(message, line=line, value=value)
+
+
+def _check_keys(
+    data: dict[str, Any], allowed: tuple[str, ...], where: str, line_of: Any
+) -> None:
+    for key in data:
+        if key not in allowed:
+            raise _fail(
+                f"unknown key {key!r} in {where} (allowed: {', '.join(allowed)})",
+                line_of(key),
+                key,
+            )
+
+
+def _expression(value: Any, what: str, line: int | None, params: dict[str, float]) -> Expression:
+    if isinstance(value, float) and not math.isfinite(value):
+        raise _fail(f"{what} must be finite, got {value!r}", line, value)
+    try:
+        expression = Expression.parse(value)
+        expression.evaluate(params)
+    except ExpressionError as exc:
+        raise _fail(f"{what}: {exc.message}", line, value) from None
+    return expression
+
+
+def _build(data: dict[str, Any], lines: _Lines, default_name: str, source: str | None) -> Table:
+    _check_keys(data, _TOP_KEYS, "the table", lambda k: lines.of("", 0, k))
+
+    name = data.get("name", default_name)
+    if not isinstance(name, str) or not name.strip():
+        raise _fail("name must be a non-empty string", lines.of("", 0, "name"), name)
+
+    if "convention" not in data:
+        raise _fail('missing key "convention" ("standard" or "modified")', 1)
+    convention = data["convention"]
+    if convention not in CONVENTIONS:
+        raise _fail(
+            f'convention must be "standard" or "modified", got {convention!r}',
+            lines.of("", 0, "convention"),
+            convention,
+        )
+
+    raw_params = data.get("parameters", {})
+    if not isinstance(raw_params, dict):
+        raise _fail("[parameters] must be a table", lines.of("", 0, "parameters"))
+    params: dict[str, float] = {}
+    for key, value in raw_params.items():
+        line = lines.of("parameters", 0, key)
+        if not _IDENTIFIER.match(key) or key in RESERVED:
+            raise _fail(f"parameter name {key!r} is not allowed", line, key)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise _fail(f"parameter {key} must be a number, got {value!r}", line, value)
+        if not math.isfinite(value):
+            raise _fail(f"parameter {key} must be finite, got {value!r}", line, value)
+        params[key] = float(value)
+
+    raw_joints = data.get("joints")
+    if raw_joints is None:
+        raise _fail("no joints: add one [[joints]] table per joint, base to tip", None)
+    if not isinstance(raw_joints, list) or not all(isinstance(j, dict) for j in raw_joints):
+        raise _fail("joints must be an array of tables ([[joints]])", lines.of("", 0, "joints"))
+    if not raw_joints:
+        raise _fail("no joints: add one [[joints]] table per joint, base to tip", None)
+    joints = tuple(_joint(j, i, lines, params) for i, j in enumerate(raw_joints))
+
+    base = _offset(data, "base", lines, params)
+    tool = _offset(data, "tool", lines, params)
+    return Table(
+        name=name,
+        convention=convention,
+        parameters=tuple(params.items()),
+        joints=joints,
+        base=base,
+        tool=tool,
+        source=source,
+    )
+
+
+def _joint(raw: dict[str, Any], index: int, lines: _Lines, params: dict[str, float]) -> Joint:
+    where = f"joint {index + 1}"
+
+    def line_of(key: str | None = None) -> int | None:
+        return lines.of("joints", index, key)
+
+    _check_keys(raw, _JOINT_REQUIRED + _JOINT_OPTIONAL, where, line_of)
+    for key in _JOINT_REQUIRED:
+        if key not in raw:
+            raise _fail(f'{where}: missing key "{key}"', line_of())
+    kind = raw["type"]
+    if kind not in JOINT_TYPES:
+        raise _fail(
+            f'{where}: type must be "revolute" or "prismatic", got {kind!r}', line_of("type"), kind
+        )
+    fields = {
+        key: _expression(raw[key], f"{where} {key}", line_of(key), params) for key in DH_FIELDS
+    }
+    limits = raw["limits"]
+    if not isinstance(limits, list) or len(limits) != 2:
+        raise _fail(f"{where}: limits must be [lower, upper]", line_of("limits"), limits)
+    lower, upper = (
+        _expression(v, f"{where} limits", line_of("limits"), params) for v in limits
+    )
+    if not lower.evaluate(params) < upper.evaluate(params):
+        raise _fail(
+            f"{where}: limits are inverted or empty: lower {lower.evaluate(params)!r}"
+            f" must be below upper {upper.evaluate(params)!r}",
+            line_of("limits"),
+            limits,
+        )
+    optional: dict[str, Expression] = {}
+    for key in _JOINT_OPTIONAL:
+        if key in raw:
+            optional[key] = _expression(raw[key], f"{where} {key}", line_of(key), params)
+            if not optional[key].evaluate(params) > 0.0:
+                raise _fail(f"{where}: {key} must be positive", line_of(key), raw[key])
+    return Joint(type=kind, limits=(lower, upper), **fields, **optional)
+
+
+def _offset(data: dict[str, Any], which: str, lines: _Lines, params: dict[str, float]) -> Offset | None:
+    if which not in data:
+        return None
+    raw = data[which]
+    if not isinstance(raw, dict):
+        raise _fail(f"[{which}] must be a table with xyz and rpy", lines.of("", 0, which))
+    _check_keys(raw, _OFFSET_KEYS, f"[{which}]", lambda k: lines.of(which, 0, k))
+    parts = []
+    for key in _OFFSET_KEYS:
+        value = raw.get(key, [0.0, 0.0, 0.0])
+        line = lines.of(which, 0, key)
+        if not isinstance(value, list) or len(value) != 3:
+            raise _fail(f"[{which}] {key} must be a list of three values", line, value)
+        parts.append(tuple(_expression(v, f"[{which}] {key}", line, params) for v in value))
+    return Offset(xyz=parts[0], rpy=parts[1])
+
+
+def table_to_dict(table: Table) -> dict[str, Any]:
+    """The TOML document of a table, as plain data."""
+    doc: dict[str, Any] = {"name": table.name, "convention": table.convention}
+    if table.parameters:
+        doc["parameters"] = dict(table.parameters)
+    for which in ("base", "tool"):
+        offset = getattr(table, which)
+        if offset is not None:
+            doc[which] = {
+                "xyz": [e.to_toml() for e in offset.xyz],
+                "rpy": [e.to_toml() for e in offset.rpy],
+            }
+    joints = []
+    for joint in table.joints:
+        entry: dict[str, Any] = {"type": joint.type}
+        for key in DH_FIELDS:
+            entry[key] = getattr(joint, key).to_toml()
+        entry["limits"] = [e.to_toml() for e in joint.limits]
+        for key in _JOINT_OPTIONAL:
+            value = getattr(joint, key)
+            if value is not None:
+                entry[key] = value.to_toml()
+        joints.append(entry)
+    doc["joints"] = joints
+    return doc
+
+
+def dump_table(table: Table, comment: str | None = None) -> str:
+    """The TOML text of a table; ``comment`` lines go first, each prefixed with ``#``."""
+    header = ""
+    if comment:
+        header = "".join(f"# {line}".rstrip() + "\n" for line in comment.splitlines()) + "\n"
+    return header + tomli_w.dumps(table_to_dict(table))
+
+
+def save_table(table: Table, path: str | Path, comment: str | None = None) -> None:
+    """Write a table file atomically."""
+    atomic_write(path, dump_table(table, comment))

@@ -1,0 +1,221 @@
+"""URDF generation from a DH table (the naming contract of SPEC §4).
+
+The chain is ``base_link [→ frame0] → link1 → … → linkN``, joint i between link i-1 and
+link i.  With ``A_i = P_i · M_i(q_i) · S_i`` (see :mod:`robokin.dh`), link i's frame is
+``T_{i-1} · P_i · M_i(q_i)``, so joint i's origin in link i-1 is ``S_{i-1} · P_i`` and the
+fixed link ``frame{i}`` sits at ``S_i`` in link i.  ``tool0`` is fixed to ``frameN``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from xml.sax.saxutils import escape, quoteattr
+
+import numpy as np
+
+from robokin.dh import DHRow, Table, default_radius, split
+from robokin.io import atomic_write
+from robokin.spatial import Array, matrix_to_rpy, rot_x, rot_z, transform
+
+DENSITY = 1000.0  # [kg/m³] of the uniform solid that gives each link its inertia
+MATERIALS = {  # name -> rgba; the viewer tests look for the link colour on screen
+    "robokin_link": (0.93, 0.46, 0.12, 1.0),
+    "robokin_joint": (0.22, 0.24, 0.30, 1.0),
+    "robokin_base": (0.55, 0.57, 0.62, 1.0),
+}
+MUJOCO_BLOCK = '<mujoco><compiler fusestatic="false" discardvisual="false"/></mujoco>'
+
+
+def _num(x: float) -> str:
+    return repr(float(x) + 0.0)  # + 0.0 turns -0.0 into 0.0
+
+
+def _vec(v: Sequence[float]) -> str:
+    return " ".join(_num(x) for x in v)
+
+
+def _origin(T: Array) -> str:
+    return f'<origin xyz="{_vec(T[:3, 3])}" rpy="{_vec(matrix_to_rpy(T[:3, :3]))}"/>'
+
+
+@dataclass(frozen=True)
+class _Solid:
+    """A cylinder (``size = (radius, length)``) or box (``size = (x, y, z)``) in a link."""
+
+    kind: str
+    size: tuple[float, ...]
+    pose: Array  # T_link_solid; the solid's axis is its local z
+    material: str
+
+    def mass_and_inertia(self) -> tuple[float, Array]:
+        """Mass [kg] and inertia about the centre in the link's axes [kg·m²]."""
+        if self.kind == "cylinder":
+            r, h = self.size
+            m = DENSITY * math.pi * r * r * h
+            local = np.diag([m * (3 * r * r + h * h) / 12] * 2 + [m * r * r / 2])
+        else:
+            x, y, z = self.size
+            m = DENSITY * x * y * z
+            local = np.diag([m * (y * y + z * z), m * (x * x + z * z), m * (x * x + y * y)]) / 12
+        R = self.pose[:3, :3]
+        return m, R @ local @ R.T
+
+    def xml(self) -> str:
+        if self.kind == "cylinder":
+            geometry = f'<cylinder radius="{_num(self.size[0])}" length="{_num(self.size[1])}"/>'
+        else:
+            geometry = f'<box size="{_vec(self.size)}"/>'
+        rgba = MATERIALS[self.material]
+        return (
+            f"    <visual>\n      {_origin(self.pose)}\n"
+            f"      <geometry>{geometry}</geometry>\n"
+            f'      <material name="{self.material}"><color rgba="{_vec(rgba)}"/></material>\n'
+            f"    </visual>\n"
+        )
+
+
+def _segment(p0: Array, p1: Array, radius: float) -> _Solid:
+    """A cylinder from ``p0`` to ``p1`` [m]."""
+    axis = p1 - p0
+    length = float(np.linalg.norm(axis))
+    z = axis / length
+    # The rotation that takes z to the segment's direction about their common normal.
+    if z[2] < -1.0 + 1e-12:
+        R = rot_x(math.pi)
+    else:
+        k = np.cross([0.0, 0.0, 1.0], z)
+        K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        R = np.eye(3) + K + K @ K / (1.0 + z[2])
+    return _Solid("cylinder", (radius, length), transform(R, (p0 + p1) / 2), "robokin_link")
+
+
+def _path_points(ops: Sequence[tuple[str, float]]) -> list[Array]:
+    """The origins visited along elementary transforms ``("tx"|"tz"|"rx"|"rz", value)``."""
+    T = np.eye(4)
+    points = [T[:3, 3].copy()]
+    for kind, value in ops:
+        if kind == "rx":
+            T = T @ transform(rot_x(value))
+        elif kind == "rz":
+            T = T @ transform(rot_z(value))
+        else:
+            offset = (value, 0.0, 0.0) if kind == "tx" else (0.0, 0.0, value)
+            T = T @ transform(translation=offset)
+            points.append(T[:3, 3].copy())
+    return points
+
+
+def _link_solids(table: Table, rows: Sequence[DHRow], i: int, radius: float) -> list[_Solid]:
+    """The visual solids of link i (0-based): its joint's axis, then the DH segments."""
+    row = rows[i]
+    r = row.radius if row.radius is not None else radius
+    if row.revolute:
+        solids = [_Solid("cylinder", (1.3 * r, 4.0 * r), np.eye(4), "robokin_joint")]
+    else:
+        solids = [_Solid("box", (2.6 * r, 2.6 * r, 4.0 * r), np.eye(4), "robokin_joint")]
+    ops: list[tuple[str, float]] = []
+    if table.convention == "standard":
+        ops += [("rz", row.theta), ("tz", row.d), ("tx", row.a), ("rx", row.alpha)]
+    elif i + 1 < len(rows):
+        nxt = rows[i + 1]
+        ops += [("rx", nxt.alpha), ("tx", nxt.a), ("rz", nxt.theta), ("tz", nxt.d)]
+    if i + 1 == len(rows) and table.tool is not None:
+        tool = table.tool_matrix()[:3, 3]
+        T_link_frame = split(row, table.convention)[1]
+        ops_points = _path_points(ops)
+        start = ops_points[-1]
+        end = (T_link_frame @ np.append(tool, 1.0))[:3]
+        points = [*ops_points, end] if np.linalg.norm(end - start) > 1e-9 else ops_points
+    else:
+        points = _path_points(ops)
+    for p0, p1 in zip(points, points[1:], strict=False):
+        if np.linalg.norm(p1 - p0) > 1e-9:
+            solids.append(_segment(p0, p1, r))
+    return solids
+
+
+def _inertial(solids: Sequence[_Solid]) -> str:
+    masses, inertias, centres = [], [], []
+    for solid in solids:
+        m, inertia = solid.mass_and_inertia()
+        masses.append(m)
+        inertias.append(inertia)
+        centres.append(solid.pose[:3, 3])
+    total = sum(masses)
+    com = sum(m * c for m, c in zip(masses, centres, strict=True)) / total
+    inertia = np.zeros((3, 3))
+    for m, inertia_k, c in zip(masses, inertias, centres, strict=True):
+        d = c - com
+        inertia += inertia_k + m * (d @ d * np.eye(3) - np.outer(d, d))
+    ixx, ixy, ixz, iyy, iyz, izz = (inertia[0, 0], inertia[0, 1], inertia[0, 2],
+                                    inertia[1, 1], inertia[1, 2], inertia[2, 2])  # fmt: skip
+    return (
+        "    <inertial>\n"
+        f'      <origin xyz="{_vec(com)}" rpy="0.0 0.0 0.0"/>\n'
+        f'      <mass value="{_num(total)}"/>\n'
+        f'      <inertia ixx="{_num(ixx)}" ixy="{_num(ixy)}" ixz="{_num(ixz)}"'
+        f' iyy="{_num(iyy)}" iyz="{_num(iyz)}" izz="{_num(izz)}"/>\n'
+        "    </inertial>\n"
+    )
+
+
+def _fixed(name: str, parent: str, child: str, T: Array) -> str:
+    return (
+        f'  <joint name="{name}" type="fixed">\n'
+        f'    <parent link="{parent}"/>\n    <child link="{child}"/>\n'
+        f"    {_origin(T)}\n  </joint>\n"
+        f'  <link name="{child}"/>\n'
+    )
+
+
+def to_urdf(table: Table) -> str:
+    """The URDF text of a table: deterministic, every number at full precision."""
+    rows = table.rows()
+    radius = default_radius(rows)
+    out = [
+        '<?xml version="1.0"?>\n',
+        f"<robot name={quoteattr(table.name)}>\n",
+        f"  <!-- generated by robokin from the {escape(table.convention)} DH table"
+        f" {escape(table.name).replace('--', '- -')}; regenerate rather than edit -->\n",
+        f"  {MUJOCO_BLOCK}\n",
+        '  <link name="base_link">\n',
+        _Solid(
+            "cylinder", (2.0 * radius, radius), transform(translation=(0, 0, -radius / 2)),
+            "robokin_base",
+        ).xml(),
+        "  </link>\n",
+    ]  # fmt: skip
+    parent = "base_link"
+    if table.base is not None:
+        out.append(_fixed("frame0_fixed", "base_link", "frame0", table.base_matrix()))
+        parent = "frame0"
+    previous_S = np.eye(4)
+    for i, row in enumerate(rows, start=1):
+        P, S = split(row, table.convention)
+        solids = _link_solids(table, rows, i - 1, radius)
+        out.append(
+            f'  <joint name="joint{i}" type="{row.type}">\n'
+            f'    <parent link="{parent}"/>\n    <child link="link{i}"/>\n'
+            f"    {_origin(previous_S @ P)}\n"
+            '    <axis xyz="0.0 0.0 1.0"/>\n'
+            f'    <limit lower="{_num(row.lower)}" upper="{_num(row.upper)}"'
+            f' effort="{_num(row.effort)}" velocity="{_num(row.velocity)}"/>\n'
+            "  </joint>\n"
+            f'  <link name="link{i}">\n'
+            + _inertial(solids)
+            + "".join(s.xml() for s in solids)
+            + "  </link>\n"
+        )
+        out.append(_fixed(f"frame{i}_fixed", f"link{i}", f"frame{i}", S))
+        parent, previous_S = f"link{i}", S
+    out.append(_fixed("tool0_fixed", f"frame{table.n}", "tool0", table.tool_matrix()))
+    out.append("</robot>\n")
+    return "".join(out)
+
+
+def write_urdf(table: Table, path: str | Path) -> None:
+    """Write a table's URDF atomically."""
+    atomic_write(path, to_urdf(table))
