@@ -1,0 +1,94 @@
+"""The ``robokin`` command line.  ``main(argv)`` returns the exit status, so tests call it.
+
+Each subcommand imports what it needs when it runs, so ``robokin fk`` starts without
+matplotlib or meshcat.  Bad input of any kind ends with status 2 and one line on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+from robokin.errors import RobokinError, UsageError
+
+log = logging.getLogger("robokin")
+
+# Modules that add subcommands: each has ``add_parser(subparsers)``; the parser's ``run``
+# default is a function ``run(args) -> int``.
+_SUBCOMMAND_MODULES = (
+    "robokin.cli_core",
+    # "robokin.cli_calibrate",
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{self.prog}: {message}")
+
+
+class _WarningFormatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        return f"robokin: {record.levelname.lower()}: {record.getMessage()}"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="robokin",
+        description="DH tables to URDF, kinematics, calibration and views of serial arms.",
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    subparsers.required = True
+    for name in _SUBCOMMAND_MODULES:
+        importlib.import_module(name).add_parser(subparsers)
+    return parser
+
+
+def parse_values(text: str, what: str) -> float:
+    """A number or constant expression from the command line (``pi/2`` is fine)."""
+    from robokin.expr import Expression
+
+    try:
+        return Expression.parse(text).evaluate({})
+    except RobokinError as exc:
+        raise UsageError(f"{what}: {exc.message}", value=text) from None
+
+
+def dump_json(data: Any) -> str:
+    return json.dumps(data, indent=2, allow_nan=False) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_WarningFormatter())
+    log.handlers[:] = [handler]
+    log.setLevel(logging.INFO)
+    log.propagate = False
+    try:
+        args = build_parser().parse_args(argv)
+        return int(args.run(args) or 0)
+    except RobokinError as exc:
+        print(f"robokin: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("robokin: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+def output_path(text: str) -> Path:
+    """An output path that is not an existing folder."""
+    path = Path(text)
+    if path.is_dir():
+        raise UsageError("is a folder; give a file name", file=text)
+    return path
+
+
+if __name__ == "__main__":
+    sys.exit(main())

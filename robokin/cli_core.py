@@ -1,0 +1,103 @@
+"""``robokin urdf`` and ``robokin fk``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from robokin.errors import UsageError
+
+_ARM_HELP = "a built-in arm (anthropomorphic, rrrr, prp) or the path of a table file"
+
+
+def add_parser(subparsers: Any) -> None:
+    urdf = subparsers.add_parser("urdf", help="write the URDF of an arm")
+    urdf.add_argument("arm", nargs="?", help=_ARM_HELP)
+    urdf.add_argument("--all", action="store_true", help="every built-in arm, into -o DIR")
+    urdf.add_argument("-o", "--output", help="output file (folder with --all); default stdout")
+    urdf.set_defaults(run=run_urdf)
+
+    fk = subparsers.add_parser("fk", help="print forward kinematics from Pinocchio")
+    fk.add_argument("arm", help=_ARM_HELP)
+    fk.add_argument("q", nargs="*", help="joint values [rad or m]; expressions like pi/2 work")
+    fk.add_argument("--frames", action="store_true", help="print every T_i^0, not only T_N^0")
+    fk.add_argument("--json", action="store_true", help="machine-readable output")
+    fk.set_defaults(run=run_fk)
+
+
+def run_urdf(args: argparse.Namespace) -> int:
+    from robokin.tables import BUILTIN_ARMS, load_table
+    from robokin.urdf import to_urdf, write_urdf
+
+    if args.all:
+        if args.arm is not None:
+            raise UsageError("robokin urdf: give either ARM or --all, not both")
+        if args.output is None:
+            raise UsageError("robokin urdf: --all needs -o DIR")
+        folder = Path(args.output)
+        if folder.exists() and not folder.is_dir():
+            raise UsageError("not a folder", file=args.output)
+        tables = [load_table(name) for name in BUILTIN_ARMS]  # all validated before writing
+        for table in tables:
+            write_urdf(table, folder / f"{table.name}.urdf")
+            print(folder / f"{table.name}.urdf")
+        return 0
+    if args.arm is None:
+        raise UsageError("robokin urdf: give ARM (or --all -o DIR)")
+    table = load_table(args.arm)
+    if args.output is None:
+        sys.stdout.write(to_urdf(table))
+        return 0
+    from robokin.cli import output_path
+
+    write_urdf(table, output_path(args.output))
+    print(args.output)
+    return 0
+
+
+def _format_matrix(T: Any, indent: str = "  ") -> str:
+    rows = []
+    for row in T:
+        rows.append(indent + "[" + " ".join(f"{v + 0.0:12.8f}" for v in row) + " ]")
+    return "\n".join(rows)
+
+
+def run_fk(args: argparse.Namespace) -> int:
+    from robokin.cli import dump_json, log, parse_values
+    from robokin.kinematics import dh_frames, limit_violations
+    from robokin.tables import load_table
+
+    table = load_table(args.arm)
+    q = [parse_values(text, f"joint value {i}") for i, text in enumerate(args.q, start=1)]
+    if len(q) != table.n:
+        raise UsageError(
+            f"robokin fk: {table.name} has {table.n} joints: give {table.n} joint values"
+            f" (got {len(q)})"
+        )
+    for warning in limit_violations(table, q):
+        log.warning("%s; computed anyway", warning)
+    frames = dh_frames(table, q)
+    if not args.frames:
+        frames = frames[-1:]
+    if args.json:
+        data = {
+            "arm": table.name,
+            "convention": table.convention,
+            "q": q,
+            "frames": {name: T.tolist() for name, T in frames},
+        }
+        sys.stdout.write(dump_json(data))
+        return 0
+    n = table.n
+    shown = ", ".join(f"{v:g}" for v in q)
+    print(f"{table.name} ({table.convention} DH) at q = [{shown}], poses in base_link:")
+    for name, T in frames:
+        if name.startswith("frame"):
+            label = f"T_{name[5:]}^0 ({name})"
+        else:
+            label = f"T_{n}^0 · tool = {name}" if table.tool is not None else f"T_{n}^0 ({name})"
+        print(label)
+        print(_format_matrix(T))
+    return 0

@@ -1,0 +1,23 @@
+# Sourced by scripts/demo and scripts/test: ensure_venv EXTRAS makes .venv from
+# pyproject.toml with those extras (comma-separated, may be empty) unless it is up to date.
+ensure_venv() {
+    local extras="$1" python="${PYTHON:-python3}"
+    local stamp=".venv/.robokin-installed"
+    local want
+    want="$(sha256sum pyproject.toml | cut -c1-16) [${extras}]"
+    if [ -x .venv/bin/python ] && [ -f "$stamp" ] && grep -qxF "$want" "$stamp"; then
+        return 0
+    fi
+    # an up-to-date venv with more extras also serves (test includes what demo needs)
+    if [ -x .venv/bin/python ] && [ -f "$stamp" ] && [ -z "$extras" ] \
+        && grep -q "^$(sha256sum pyproject.toml | cut -c1-16) " "$stamp"; then
+        return 0
+    fi
+    echo "robokin: setting up .venv (first use, or pyproject.toml changed) ..." >&2
+    [ -x .venv/bin/python ] || "$python" -m venv .venv
+    .venv/bin/python -m pip install --quiet --upgrade pip >&2
+    local spec="."
+    [ -n "$extras" ] && spec=".[${extras}]"
+    .venv/bin/python -m pip install --quiet -e "$spec" >&2
+    echo "$want" > "$stamp"
+}
