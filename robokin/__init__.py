@@ -13,7 +13,7 @@ when used.
 """
 
 from robokin.batch import fk_batch
-# from robokin.calibration import CalibrationResult, calibrate
+from robokin.calibration import CalibrationResult, calibrate
 from robokin.dh import DHRow, Joint, Offset, Table
 from robokin.errors import (
     CalibrationError,
@@ -24,7 +24,7 @@ from robokin.errors import (
     TableError,
 )
 from robokin.kinematics import build_model, fk, frame_placements, jacobian
-# from robokin.measurements import Measurements, read_measurements
+from robokin.measurements import Measurements, read_measurements
 from robokin.tables import BUILTIN_ARMS, dump_table, load_table, parse_table, save_table
 from robokin.urdf import to_urdf, write_urdf
 

@@ -116,21 +116,28 @@ def _cross(a: Array, b: Array) -> Array:
 
 
 def positions_and_jacobian(
-    table: Table, Q: ArrayLike, rows: tuple[DHRow, ...] | None = None
+    table: Table,
+    Q: ArrayLike,
+    rows: tuple[DHRow, ...] | None = None,
+    contract: Array | None = None,
 ) -> tuple[Array, Array, Array]:
     """Tool positions and their exact derivatives with respect to every DH entry.
 
     Returns ``p`` ``(N, 3)`` [m]; ``J_dh`` ``(N, 3, n, 4)``, the derivative of p with respect
     to joint i's ``(a, alpha, d, theta)``; and ``J_tool`` ``(N, 3, 3)``, with respect to the
     tool's ``xyz`` (the base's ``xyz`` enters with the identity).  ``rows`` overrides the
-    table's evaluated rows (the calibration passes its current estimate).
+    table's evaluated rows (the calibration passes its current estimate).  With ``contract``
+    ``(n, 4, p)`` — the derivatives of the DH entries with respect to p parameters — the
+    second result is ``J_dh`` contracted with it, ``(N, 3, p)``, computed chunk by chunk so
+    that the full ``(N, 3, n, 4)`` array is never held.
     """
     Q = _check(table, Q)
     rows = table.rows() if rows is None else rows
     base, tool = table.base_matrix(), table.tool_matrix()
     N, n = Q.shape
     p = np.empty((N, 3))
-    J_dh = np.empty((N, 3, n, 4))
+    J_dh = np.empty((N, 3, n, 4) if contract is None else (N, 3, contract.shape[2]))
+    J_part = np.empty((min(N, CHUNK), 3, n, 4))
     J_tool = np.empty((N, 3, 3))
     for start in range(0, N, CHUNK):
         f = _forward(rows, table.convention, base, tool, Q[start : start + CHUNK])
@@ -150,8 +157,16 @@ def positions_and_jacobian(
                 d_a = f.x[i]
                 d_theta = _cross(f.z[i + 1], f.tool - f.o[i + 1])
                 d_d = f.z[i + 1]
-            J_dh[sl, :, i, 0] = d_a.T
-            J_dh[sl, :, i, 1] = d_alpha.T
-            J_dh[sl, :, i, 2] = d_d.T
-            J_dh[sl, :, i, 3] = d_theta.T
+            m = d_a.shape[1]
+            J_part[:m, :, i, 0] = d_a.T
+            J_part[:m, :, i, 1] = d_alpha.T
+            J_part[:m, :, i, 2] = d_d.T
+            J_part[:m, :, i, 3] = d_theta.T
+        m = f.tool.shape[1]
+        if contract is None:
+            J_dh[sl] = J_part[:m]
+        else:
+            J_dh[sl] = (J_part[:m].reshape(m * 3, n * 4) @ contract.reshape(n * 4, -1)).reshape(
+                m, 3, -1
+            )
     return p, J_dh, J_tool

@@ -23,7 +23,7 @@ log = logging.getLogger("robokin")
 # default is a function ``run(args) -> int``.
 _SUBCOMMAND_MODULES = (
     "robokin.cli_core",
-    # "robokin.cli_calibrate",
+    "robokin.cli_calibrate",
 )
 
 
