@@ -12,47 +12,52 @@ Conventions used throughout:
 when used.
 """
 
-from robokin.batch import fk_batch
-from robokin.calibration import CalibrationResult, calibrate
-from robokin.dh import DHRow, Joint, Offset, Table
-from robokin.errors import (
-    CalibrationError,
-    ExpressionError,
-    IdentifiabilityError,
-    MeasurementError,
-    RobokinError,
-    TableError,
-)
-from robokin.kinematics import build_model, fk, frame_placements, jacobian
-from robokin.measurements import Measurements, read_measurements
-from robokin.tables import BUILTIN_ARMS, dump_table, load_table, parse_table, save_table
-from robokin.urdf import to_urdf, write_urdf
+from __future__ import annotations
 
-__all__ = [
-    "BUILTIN_ARMS",
-    "CalibrationError",
-    "CalibrationResult",
-    "DHRow",
-    "ExpressionError",
-    "IdentifiabilityError",
-    "Joint",
-    "MeasurementError",
-    "Measurements",
-    "Offset",
-    "RobokinError",
-    "Table",
-    "TableError",
-    "build_model",
-    "calibrate",
-    "dump_table",
-    "fk",
-    "fk_batch",
-    "frame_placements",
-    "jacobian",
-    "load_table",
-    "parse_table",
-    "read_measurements",
-    "save_table",
-    "to_urdf",
-    "write_urdf",
-]
+import importlib
+from typing import Any
+
+# Public name -> module.  Loaded on first use (PEP 562), so that ``import robokin`` and
+# ``robokin fk`` do not pay for scipy, and never for meshcat or matplotlib.
+_EXPORTS = {
+    "BUILTIN_ARMS": "robokin.tables",
+    "CalibrationError": "robokin.errors",
+    "CalibrationResult": "robokin.calibration",
+    "DHRow": "robokin.dh",
+    "ExpressionError": "robokin.errors",
+    "IdentifiabilityError": "robokin.errors",
+    "Joint": "robokin.dh",
+    "MeasurementError": "robokin.errors",
+    "Measurements": "robokin.measurements",
+    "Offset": "robokin.dh",
+    "RobokinError": "robokin.errors",
+    "Table": "robokin.dh",
+    "TableError": "robokin.errors",
+    "build_model": "robokin.kinematics",
+    "calibrate": "robokin.calibration",
+    "dump_table": "robokin.tables",
+    "fk": "robokin.kinematics",
+    "fk_batch": "robokin.batch",
+    "frame_placements": "robokin.kinematics",
+    "jacobian": "robokin.kinematics",
+    "load_table": "robokin.tables",
+    "parse_table": "robokin.tables",
+    "read_measurements": "robokin.measurements",
+    "save_table": "robokin.tables",
+    "to_urdf": "robokin.urdf",
+    "write_urdf": "robokin.urdf",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'robokin' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -34,13 +34,13 @@ class Frames:
 def _check(table: Table, Q: ArrayLike) -> Array:
     Q = np.asarray(Q, dtype=float)
     if Q.ndim != 2 or Q.shape[1] != table.n:
-        raise RobokinError(
-            f"expected an (N, {table.n}) array of joint values, got shape {Q.shape}"
-        )
+        raise RobokinError(f"expected an (N, {table.n}) array of joint values, got shape {Q.shape}")
     return Q
 
 
-def _forward(rows: tuple[DHRow, ...], convention: str, base: Array, tool: Array, Q: Array) -> Frames:
+def _forward(
+    rows: tuple[DHRow, ...], convention: str, base: Array, tool: Array, Q: Array
+) -> Frames:
     N = Q.shape[0]
     ones = np.ones(N)
     x = [base[:3, 0, None] * ones]

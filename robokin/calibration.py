@@ -78,9 +78,7 @@ class _Model:
         for which in ("base", "tool"):
             offset = getattr(table, which)
             if offset is not None and any(e.names & fitted for e in offset.rpy):
-                raise CalibrationError(
-                    f"[{which}] rpy depends on a fitted parameter; only xyz may"
-                )
+                raise CalibrationError(f"[{which}] rpy depends on a fitted parameter; only xyz may")
 
     @staticmethod
     def valid_names(table: Table) -> list[str]:
@@ -98,7 +96,9 @@ class _Model:
                 values.append(getattr(rows[kind[1]], DH_FIELDS[kind[2]]))
             else:
                 offset = getattr(self.table, kind[0])
-                values.append(0.0 if offset is None else offset.xyz[kind[1]].evaluate(self.table.params))
+                values.append(
+                    0.0 if offset is None else offset.xyz[kind[1]].evaluate(self.table.params)
+                )
         return np.array(values)
 
     def table_at(self, v: Array) -> Table:
@@ -382,7 +382,7 @@ def _split(n: int, holdout: float | None, seed: int) -> tuple[Array, Array]:
     if not 0 < holdout < 1:
         raise CalibrationError(f"--holdout must be a fraction between 0 and 1, got {holdout!r}")
     order = np.random.default_rng(seed).permutation(n)
-    n_hold = int(round(holdout * n))
+    n_hold = round(holdout * n)
     if n_hold == 0 or n_hold == n:
         raise CalibrationError(f"--holdout {holdout} leaves no samples on one side of {n}")
     return np.sort(order[n_hold:]), np.sort(order[:n_hold])

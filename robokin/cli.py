@@ -70,7 +70,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     log.setLevel(logging.INFO)
     log.propagate = False
     try:
+        argv = list(sys.argv[1:] if argv is None else argv)
         args = build_parser().parse_args(argv)
+        args.argv = argv
         return int(args.run(args) or 0)
     except RobokinError as exc:
         print(f"robokin: error: {exc}", file=sys.stderr)

@@ -103,7 +103,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
         seed=args.seed,
         f_scale=args.f_scale,
     )
-    command = "robokin " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    command = "robokin " + " ".join(shlex.quote(a) for a in args.argv)
     paths = write_outputs(result, args.out_dir, args.csv, command)
     if args.json:
         sys.stdout.write(dump_json(result.to_dict()))
@@ -131,13 +131,16 @@ def summary(result: Any) -> str:
         f"  (σ̂ = {result.sigma * 1e3:.2f} mm per axis, max error {result.max_error * 1e3:.1f} mm)"
     )
     if result.rmse_holdout is not None:
-        lines.append(f"  held-out RMSE {result.rmse_holdout * 1e3:.2f} mm ({result.n_holdout} samples)")
+        lines.append(
+            f"  held-out RMSE {result.rmse_holdout * 1e3:.2f} mm ({result.n_holdout} samples)"
+        )
     if result.loss != "linear":
         lines.append(f"  outliers flagged: {len(result.outliers)}")
     ident = result.identifiability
     cond = ident["condition_number"]
     lines.append(
-        f"  identifiability: rank {ident['rank']}/{ident['n_params']}, condition number"
-        f" {cond:.3g}" if cond is not None else "  identifiability: rank deficient"
+        f"  identifiability: rank {ident['rank']}/{ident['n_params']}, condition number {cond:.3g}"
+        if cond is not None
+        else "  identifiability: rank deficient"
     )
     return "\n".join(lines)

@@ -60,7 +60,7 @@ def run_urdf(args: argparse.Namespace) -> int:
 def _format_matrix(T: Any, indent: str = "  ") -> str:
     rows = []
     for row in T:
-        rows.append(indent + "[" + " ".join(f"{v + 0.0:12.8f}" for v in row) + " ]")
+        rows.append(indent + "[" + " ".join(f"{round(v, 8) + 0.0:12.8f}" for v in row) + " ]")
     return "\n".join(rows)
 
 

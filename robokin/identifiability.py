@@ -73,7 +73,9 @@ def analyse(J: Array, names: Sequence[str]) -> dict[str, Any]:
         directions = null[live] / norms[live, None]
         live_names = [n for n, ok in zip(names, live, strict=True) if ok]
         for d in _group(directions):
-            involved = [k for k in range(len(live_names)) if abs(d[k]) > _INVOLVED * np.abs(d).max()]
+            involved = [
+                k for k in range(len(live_names)) if abs(d[k]) > _INVOLVED * np.abs(d).max()
+            ]
             group = [live_names[k] for k in involved]
             change = {live_names[k]: float(d[k] / np.abs(d).max()) for k in involved}
             identifiable = []

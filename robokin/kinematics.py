@@ -60,7 +60,11 @@ def limit_violations(table: Table, q: ArrayLike) -> list[str]:
     out = []
     for i, (value, lo, hi) in enumerate(zip(check_q(table, q), lower, upper, strict=True), 1):
         if not lo <= value <= hi:
-            out.append(f"q{i} = {value!r} is outside joint{i}'s limits [{lo!r}, {hi!r}]")
+            # float(): numpy 2 would print np.float64(...) in the user's warning
+            out.append(
+                f"q{i} = {float(value)!r} is outside joint{i}'s limits"
+                f" [{float(lo)!r}, {float(hi)!r}]"
+            )
     return out
 
 

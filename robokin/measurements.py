@@ -45,7 +45,6 @@ class Measurements:
         return Measurements(self.index[rows], self.q[rows], self.x[rows], self.source, lines)
 
 
-
 def _cell(text: str, column: str, file: str, line: int) -> float:
     try:
         value = float(text)
@@ -203,7 +202,7 @@ def simulate(
     lower, upper = table.limits()
     q = rng.uniform(lower, upper, size=(n, table.n))
     x = fk_batch(truth, q)[:, :3, 3] + rng.normal(0.0, noise, size=(n, 3))
-    n_out = int(round(outliers * n))
+    n_out = round(outliers * n)
     if n_out:
         rows = rng.choice(n, size=n_out, replace=False)
         direction = rng.normal(size=(n_out, 3))

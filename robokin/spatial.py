@@ -58,13 +58,16 @@ def matrix_to_rpy(R: ArrayLike) -> tuple[float, float, float]:
     """Roll-pitch-yaw [rad] of a rotation matrix, exact at gimbal lock.
 
     Pitch comes from the third row; yaw from the first column (0 where the first column is
-    vertical, i.e. at pitch = ±π/2, where only roll - yaw or roll + yaw is defined); roll is
-    then read off what is left after undoing yaw and pitch, so that the three angles
-    reproduce ``R`` to rounding whatever yaw was chosen.
+    exactly vertical, i.e. at pitch = ±π/2, where only roll - yaw or roll + yaw is defined);
+    roll is then read off what is left after undoing yaw and pitch, so that the three angles
+    reproduce ``R`` to rounding whatever yaw was chosen.  Yaw is taken from the first column
+    however short its horizontal part: forcing yaw = 0 below a threshold ε would leave an
+    error of about ε in the reconstruction near gimbal lock.
     """
     R = np.asarray(R, dtype=float)
-    pitch = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
-    yaw = 0.0 if math.hypot(R[0, 0], R[1, 0]) < 1e-9 else math.atan2(R[1, 0], R[0, 0])
+    horizontal = math.hypot(R[0, 0], R[1, 0])
+    pitch = math.atan2(-R[2, 0], horizontal)
+    yaw = math.atan2(R[1, 0], R[0, 0]) if horizontal > 0.0 else 0.0
     rest = rot_y(pitch).T @ rot_z(yaw).T @ R  # == Rx(roll)
     roll = math.atan2(rest[2, 1], rest[1, 1])
     return roll, pitch, yaw

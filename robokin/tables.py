@@ -23,6 +23,8 @@ _JOINT_REQUIRED = ("type", *DH_FIELDS, "limits")
 _JOINT_OPTIONAL = ("effort", "velocity", "radius")
 _OFFSET_KEYS = ("xyz", "rpy")
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+# Characters XML 1.0 cannot hold even escaped; the name goes into the URDF.
+_NOT_XML = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ufffe\uffff]")
 
 
 class _Lines:
@@ -53,7 +55,10 @@ class _Lines:
             return self.keys[(section, index, key)]
         if section == "" and key is not None:
             return self.sections.get((key, 0))
-        return self.sections.get((section, index))
+        if (section, index) in self.sections:
+            return self.sections[(section, index)]
+        # an inline table (``tool = {...}``, ``joints = [{...}]``): the line of its key
+        return self.keys.get(("", 0, section))
 
 
 def resolve(arm_or_path: str | Path) -> Path:
@@ -140,6 +145,8 @@ def _build(data: dict[str, Any], lines: _Lines, default_name: str, source: str |
     name = data.get("name", default_name)
     if not isinstance(name, str) or not name.strip():
         raise _fail("name must be a non-empty string", lines.of("", 0, "name"), name)
+    if _NOT_XML.search(name):
+        raise _fail("name must not contain control characters", lines.of("", 0, "name"), name)
 
     if "convention" not in data:
         raise _fail('missing key "convention" ("standard" or "modified")', 1)
@@ -166,12 +173,15 @@ def _build(data: dict[str, Any], lines: _Lines, default_name: str, source: str |
         params[key] = float(value)
 
     raw_joints = data.get("joints")
-    if raw_joints is None:
-        raise _fail("no joints: add one [[joints]] table per joint, base to tip", None)
+    if raw_joints is None:  # the table as a whole is wrong, as with a missing convention
+        raise _fail("no joints: add one [[joints]] table per joint, base to tip", 1)
     if not isinstance(raw_joints, list) or not all(isinstance(j, dict) for j in raw_joints):
         raise _fail("joints must be an array of tables ([[joints]])", lines.of("", 0, "joints"))
     if not raw_joints:
-        raise _fail("no joints: add one [[joints]] table per joint, base to tip", None)
+        raise _fail(
+            "no joints: add one [[joints]] table per joint, base to tip",
+            lines.of("", 0, "joints"),
+        )
     joints = tuple(_joint(j, i, lines, params) for i, j in enumerate(raw_joints))
 
     base = _offset(data, "base", lines, params)

@@ -1,0 +1,127 @@
+"""``robokin simulate`` and ``robokin calibrate`` end to end, and their bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import robokin
+from robokin.cli import main
+from robokin.measurements import Measurements, write_measurements
+from robokin.urdf import to_urdf
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    status = main(list(argv))
+    captured = capsys.readouterr()
+    return status, captured.out, captured.err
+
+
+def test_simulate_then_calibrate_writes_the_four_outputs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    csv = tmp_path / "m.csv"
+    status, out, _ = _run(capsys, "simulate", "prp", "-n", "300", "--noise", "0.001",
+                          "--set", "l1=0.31,l2=0.39", "--seed", "3", "-o", str(csv))  # fmt: skip
+    assert status == 0 and "300 samples" in out
+    nominal_urdf = (ROOT / "urdf" / "prp.urdf").read_bytes()
+    nominal_toml = (ROOT / "robokin" / "arms" / "prp.toml").read_bytes()
+    out_dir = tmp_path / "out"
+    status, out, err = _run(capsys, "calibrate", "prp", str(csv), "--out-dir", str(out_dir))
+    assert status == 0, err
+    assert "l1 = 0.31" in out and "l2 = 0.39" in out
+    names = sorted(p.name for p in out_dir.iterdir())
+    assert names == ["calibration.json", "calibration.png", "prp_calibrated.toml",
+                     "prp_calibrated.urdf"]  # fmt: skip
+    data = json.loads((out_dir / "calibration.json").read_text())
+    assert data["arm"] == "prp" and data["n_samples"] == 300
+    assert data["params"]["l1"]["estimate"] == pytest.approx(0.31, abs=5e-4)
+    assert data["params"]["l3"]["ci95"][0] < 0.2 < data["params"]["l3"]["ci95"][1]
+    assert (out_dir / "calibration.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    calibrated = robokin.load_table(out_dir / "prp_calibrated.toml")
+    assert calibrated.params["l1"] == data["params"]["l1"]["estimate"]
+    assert "robokin calibrate" in (out_dir / "prp_calibrated.toml").read_text().splitlines()[1]
+    # the URDF is generated from the calibrated table, not patched
+    assert (out_dir / "prp_calibrated.urdf").read_text() == to_urdf(calibrated)
+    # the nominal model is untouched
+    assert (ROOT / "urdf" / "prp.urdf").read_bytes() == nominal_urdf
+    assert (ROOT / "robokin" / "arms" / "prp.toml").read_bytes() == nominal_toml
+    assert not [p for p in out_dir.iterdir() if p.name.startswith(".")]
+
+
+def test_calibrate_json_option_prints_the_report(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = str(ROOT / "data/measurements.csv")
+    status, out, _ = _run(capsys, "calibrate", "anthropomorphic", data,
+                          "--out-dir", str(tmp_path), "--json", "--holdout", "0.2")  # fmt: skip
+    assert status == 0
+    printed = json.loads(out)
+    assert printed == json.loads((tmp_path / "calibration.json").read_text())
+    assert printed["n_holdout"] == 100 and printed["rmse_holdout"] > 0
+
+
+def _planar_csv(path: Path) -> None:
+    table = robokin.load_table("anthropomorphic")
+    rng = np.random.default_rng(0)
+    Q = rng.uniform(-3, 3, size=(100, 3))
+    Q[:, 2] = 0.0
+    X = robokin.fk_batch(table, Q)[:, :3, 3] + rng.normal(0, 0.001, (100, 3))
+    write_measurements(Measurements(np.arange(100), Q, X), path)
+
+
+def test_unidentifiable_parameters_stop_with_status_2_and_the_reason(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    csv = tmp_path / "planar.csv"
+    _planar_csv(csv)
+    out_dir = tmp_path / "out"
+    status, out, err = _run(
+        capsys, "calibrate", "anthropomorphic", str(csv), "--out-dir", str(out_dir)
+    )
+    assert status == 2
+    assert err.count("\n") == 1
+    assert "l2 and l3 cannot be told apart" in err and "only l2 + l3 is identifiable" in err
+    assert not out_dir.exists() and out == ""
+    status, out, err = _run(capsys, "calibrate", "anthropomorphic", str(csv), "--fix", "l3",
+                            "--out-dir", str(out_dir))  # fmt: skip
+    assert status == 0, err
+    assert set(json.loads((out_dir / "calibration.json").read_text())["params"]) == {"l1", "l2"}
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["simulate", "anthropomorphic", "-n", "10", "--noise", "0.1", "--set", "l7=1", "-o", "X"],
+         "no parameter 'l7'"),
+        (["simulate", "anthropomorphic", "-n", "10", "--noise", "0.1", "--set", "l1", "-o", "X"],
+         "NAME=VALUE"),
+        (["simulate", "anthropomorphic", "-n", "0", "--noise", "0.1", "-o", "X"], "-n"),
+        (["simulate", "anthropomorphic", "-n", "10", "--noise", "-1", "-o", "X"], "--noise"),
+        (["simulate", "anthropomorphic", "-n", "ten", "--noise", "0.1", "-o", "X"], "invalid int"),
+        (["calibrate", "anthropomorphic", "DATA", "--params", "l1,l9", "--out-dir", "X"],
+         "unknown parameter 'l9'"),
+        (["calibrate", "anthropomorphic", "DATA", "--loss", "cauchy", "--out-dir", "X"],
+         "invalid choice"),
+        (["calibrate", "anthropomorphic", "DATA", "--holdout", "2", "--out-dir", "X"],
+         "--holdout"),
+        (["calibrate", "anthropomorphic", "DATA", "--fix", "l9", "--out-dir", "X"], "--fix l9"),
+        (["calibrate", "rrrr", "DATA", "--out-dir", "X"], "4 joints"),
+    ],
+)  # fmt: skip
+def test_bad_options_give_status_2_one_line_and_write_nothing(
+    argv: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    target = tmp_path / "target"
+    argv = [str(target) if a == "X" else str(ROOT / "data/measurements.csv") if a == "DATA" else a
+            for a in argv]  # fmt: skip
+    status, _, err = _run(capsys, *argv)
+    assert status == 2
+    assert err.startswith("robokin: error: ") and err.count("\n") == 1, err
+    assert message in err
+    assert not target.exists()

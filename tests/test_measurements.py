@@ -1,0 +1,112 @@
+"""Measurement files: reading, writing, and every kind of bad file (through the CLI)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import robokin
+from robokin.cli import main
+from robokin.errors import MeasurementError
+from robokin.measurements import read_measurements, simulate, write_measurements
+
+GOOD_HEADER = "index,q1,q2,q3,x,y,z\n"
+GOOD_ROW = "0,0.1,0.2,0.3,1.0,2.0,3.0\n"
+
+
+def test_written_measurements_read_back_exactly(tmp_path: Path) -> None:
+    table = robokin.load_table("prp")
+    m = simulate(table, 50, 0.01, seed=4)
+    write_measurements(m, tmp_path / "m.csv")
+    back = read_measurements(tmp_path / "m.csv", table)
+    assert np.array_equal(back.q, m.q)
+    assert np.array_equal(back.x, m.x)
+    assert back.index.tolist() == list(range(50))
+
+
+def test_simulated_joint_values_are_within_limits_and_seeded() -> None:
+    table = robokin.load_table("prp")
+    a = simulate(table, 2000, 0.0, seed=1)
+    lower, upper = table.limits()
+    assert np.all(a.q >= lower) and np.all(a.q <= upper)
+    # noise-free positions are the model's
+    assert np.abs(a.x - robokin.fk_batch(table, a.q)[:, :3, 3]).max() < 1e-15
+    assert np.array_equal(simulate(table, 10, 0.1, seed=7).x, simulate(table, 10, 0.1, seed=7).x)
+    assert not np.array_equal(
+        simulate(table, 10, 0.1, seed=7).x, simulate(table, 10, 0.1, seed=8).x
+    )
+
+
+def test_columns_are_found_by_name_in_any_order(tmp_path: Path) -> None:
+    path = tmp_path / "m.csv"
+    path.write_text("index,x,y,z,q3,q2,q1\n5,1.0,2.0,3.0,0.3,0.2,0.1\n")
+    m = read_measurements(path, robokin.load_table("anthropomorphic"))
+    assert m.q.tolist() == [[0.1, 0.2, 0.3]]
+    assert m.x.tolist() == [[1.0, 2.0, 3.0]]
+    assert m.index.tolist() == [5]
+
+
+def test_pandas_style_empty_index_name_is_accepted(tmp_path: Path) -> None:
+    path = tmp_path / "m.csv"
+    path.write_text(",q1,q2,q3,x,y,z\n" + GOOD_ROW)
+    assert read_measurements(path, robokin.load_table("anthropomorphic")).n_samples == 1
+
+
+BAD_FILES = {
+    "non-numeric cell": (GOOD_HEADER + GOOD_ROW + "1,0.1,abc,0.3,1,2,3\n", 3,
+                         "'abc' is not a number"),
+    "nan": (GOOD_HEADER + GOOD_ROW + "1,0.1,0.2,0.3,nan,2,3\n", 3, "not a finite number"),
+    "infinity": (GOOD_HEADER + "0,0.1,0.2,inf,1,2,3\n", 2, "not a finite number"),
+    "empty cell": (GOOD_HEADER + "0,0.1,,0.3,1,2,3\n", 2, "empty cell"),
+    "ragged row": (GOOD_HEADER + GOOD_ROW + GOOD_ROW.replace("0,", "1,", 1) + "2,0.1,0.2\n", 4,
+                   "ragged row"),
+    "missing column": ("index,q1,q2,q3,x,y\n0,0.1,0.2,0.3,1,2\n", 1, "missing column 'z'"),
+    "unexpected column": ("index,q1,q2,q3,x,y,z,w\n0,0.1,0.2,0.3,1,2,3,4\n", 1,
+                          "unexpected column 'w'"),
+    "empty file": ("", 1, "empty file"),
+    "header only": (GOOD_HEADER, 1, "no samples"),
+    "wrong joint count": ("index,q1,q2,q3,q4,x,y,z\n0,0.1,0.2,0.3,0.4,1,2,3\n", 1,
+                          "4 joint columns"),
+    "repeated index": (GOOD_HEADER + GOOD_ROW + GOOD_ROW, 3, "repeats the sample on line 2"),
+    "fractional index": (GOOD_HEADER + GOOD_ROW.replace("0,", "0.5,", 1), 2, "not a whole number"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("kind", sorted(BAD_FILES))
+def test_bad_file_is_refused_with_its_line_and_nothing_written(
+    kind: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text, line, message = BAD_FILES[kind]
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    out_dir = tmp_path / "out"
+    status = main(["calibrate", "anthropomorphic", str(path), "--out-dir", str(out_dir)])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert err.count("\n") == 1, err
+    assert err.startswith(f"robokin: error: {path}:{line}: "), err
+    assert message in err
+    assert "Traceback" not in err
+    assert not out_dir.exists()
+    # the library raises the same error with the same location
+    with pytest.raises(MeasurementError) as info:
+        read_measurements(path, robokin.load_table("anthropomorphic"))
+    assert (info.value.file, info.value.line) == (str(path), line)
+
+
+def test_binary_file_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "m.csv"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR")
+    status = main(["calibrate", "anthropomorphic", str(path), "--out-dir", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert status == 2 and "not a text file" in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_missing_file_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "absent.csv"
+    status = main(["calibrate", "anthropomorphic", str(path), "--out-dir", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert status == 2 and err == f"robokin: error: {path}: no such file\n"
