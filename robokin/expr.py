@@ -262,7 +262,7 @@ def _eval(node: Node, params: Mapping[str, float]) -> Dual:
     if tag == "*":
         return a * b, _combine(da, b, db, a)
     if tag == "/":
-        return a / b, _combine(da, 1.0 / b, db, -a / (b * b))
+        return a / b, _combine(da, 1.0 / b, db, -a / b)
     # "**"
     value = a**b
     if isinstance(value, complex):
