@@ -34,6 +34,7 @@ from robokin.spatial import Array
 log = logging.getLogger(__name__)
 
 LOSSES = ("linear", "huber", "soft_l1")
+ILL_CONDITIONED = 1e4  # condition number of the scaled Jacobian worth a warning
 OUTLIER_CHI2 = float(stats.chi2.ppf(0.999, 3))  # squared-norm threshold in units of σ²
 _ENTRY = re.compile(r"joint(\d+)\.(a|alpha|d|theta)\Z")
 _OFFSET = re.compile(r"(base|tool)\.([xyz])\Z")
@@ -274,6 +275,14 @@ def calibrate(
         raise IdentifiabilityError(
             f"{sentences} (fix parameters at their nominal values with --fix)",
             identifiability["unidentifiable"],
+        )
+
+    condition = identifiability["condition_number"]
+    if condition is not None and condition > ILL_CONDITIONED:
+        log.warning(
+            "the poses barely tell %s apart (condition number %.3g): expect large error bars",
+            ", ".join(names),
+            condition,
         )
 
     history: list[float] = []

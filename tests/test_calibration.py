@@ -247,3 +247,20 @@ def test_to_dict_is_json_and_holds_what_the_spec_lists() -> None:
         "rank", "condition_number", "singular_values", "unidentifiable"
     }  # fmt: skip
     assert data["n_samples"] == 100
+
+
+def test_nearly_unidentifiable_poses_fit_with_a_warning_and_wide_intervals(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    table = robokin.load_table("anthropomorphic")
+    rng = np.random.default_rng(3)
+    Q = rng.uniform(-np.pi, np.pi, size=(200, 3))
+    Q[:, 2] = rng.uniform(-1e-5, 1e-5, size=200)  # q3 barely moves: l2 ~ l3
+    X = robokin.fk_batch(table.with_parameters(STUDY_TRUTH), Q)[:, :3, 3]
+    m = Measurements(np.arange(200), Q, X + rng.normal(0, 0.001, size=X.shape))
+    with caplog.at_level("WARNING", logger="robokin"):
+        result = calibrate(table, m)
+    assert "barely tell" in caplog.text
+    se = {p.name: p.std_error for p in result.params}
+    assert se["l2"] > 100 * se["l1"]
+    assert result.identifiability["condition_number"] > 1e4
