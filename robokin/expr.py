@@ -157,9 +157,7 @@ class _Parser:
         if kind == "name":
             if self.peek()[:2] == ("op", "("):
                 if value not in FUNCTIONS:
-                    raise self.fail(
-                        f"unknown function {value!r} (allowed: {', '.join(FUNCTIONS)})"
-                    )
+                    raise self.fail(f"unknown function {value!r} (allowed: {', '.join(FUNCTIONS)})")
                 self.take()
                 self.nest()
                 args = [self.expr()]
@@ -243,18 +241,20 @@ def _call(func: str, args: list[Dual]) -> Dual:
     return math.atan2(u, x), grad
 
 
-def _eval(node: Node, params: Mapping[str, float]) -> Dual:
+def _eval(node: Node, params: Mapping[str, float], gradient: bool = True) -> Dual:
+    # Without ``gradient`` every gradient is empty, so no derivative is ever computed: a value
+    # such as sqrt(0) or asin(1) is fine even where its derivative is not.
     tag = node[0]
     if tag == "num":
         return node[1], {}
     if tag == "name":
-        return float(params[node[1]]), {node[1]: 1.0}
+        return float(params[node[1]]), ({node[1]: 1.0} if gradient else {})
     if tag == "neg":
-        value, grad = _eval(node[1], params)
+        value, grad = _eval(node[1], params, gradient)
         return -value, _scale(grad, -1.0)
     if tag == "call":
-        return _call(node[1], [_eval(arg, params) for arg in node[2]])
-    (a, da), (b, db) = _eval(node[1], params), _eval(node[2], params)
+        return _call(node[1], [_eval(arg, params, gradient) for arg in node[2]])
+    (a, da), (b, db) = _eval(node[1], params, gradient), _eval(node[2], params, gradient)
     if tag == "+":
         return a + b, _combine(da, 1.0, db, 1.0)
     if tag == "-":
@@ -262,7 +262,7 @@ def _eval(node: Node, params: Mapping[str, float]) -> Dual:
     if tag == "*":
         return a * b, _combine(da, b, db, a)
     if tag == "/":
-        return a / b, _combine(da, 1.0 / b, db, -a / b)
+        return a / b, _combine(da, 1.0 / b, db, -a / (b * b))
     # "**"
     value = a**b
     if isinstance(value, complex):
@@ -319,10 +319,30 @@ class Expression:
         return self.source
 
     def evaluate(self, params: Mapping[str, float] | None = None) -> float:
-        return self.evaluate_with_gradient(params or {})[0]
+        """The value; raises :class:`ExpressionError`."""
+        return self._evaluate(params or {}, gradient=False)[0]
 
     def evaluate_with_gradient(self, params: Mapping[str, float]) -> Dual:
-        """Value and exact derivatives with respect to each parameter it uses."""
+        """Value and exact derivatives with respect to each parameter it uses.
+
+        Where the value is defined but a derivative is not (``sqrt(l1)`` at ``l1 = 0``), the
+        error says so.
+        """
+        try:
+            value, grad = self._evaluate(params, gradient=True)
+        except ExpressionError:
+            self._evaluate(params, gradient=False)  # the value's own error, if it has one
+            raise ExpressionError(
+                f"{self.source!r} has no derivative at these parameter values", value=self.source
+            ) from None
+        if not all(math.isfinite(g) for g in grad.values()):
+            raise ExpressionError(
+                f"{self.source!r} has no finite derivative at these parameter values",
+                value=self.source,
+            )
+        return value, grad
+
+    def _evaluate(self, params: Mapping[str, float], gradient: bool) -> Dual:
         missing = sorted(self.names - set(params))
         if missing:
             raise ExpressionError(
@@ -331,14 +351,14 @@ class Expression:
                 value=self.source,
             )
         try:
-            value, grad = _eval(self.tree, params)
+            value, grad = _eval(self.tree, params, gradient)
         except ZeroDivisionError:
             raise ExpressionError(f"division by zero in {self.source!r}") from None
         except OverflowError:
             raise ExpressionError(f"value too large in {self.source!r}") from None
         except ValueError as exc:
             raise ExpressionError(f"math domain error in {self.source!r}: {exc}") from None
-        if not math.isfinite(value) or not all(math.isfinite(g) for g in grad.values()):
+        if not math.isfinite(value):
             raise ExpressionError(f"{self.source!r} is not finite ({value!r})")
         return value, grad
 

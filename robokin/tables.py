@@ -116,9 +116,7 @@ def _fail(message: str, line: int | None, value: Any = None) -> TableError:
     return TableError(message, line=line, value=value)
 
 
-def _check_keys(
-    data: dict[str, Any], allowed: tuple[str, ...], where: str, line_of: Any
-) -> None:
+def _check_keys(data: dict[str, Any], allowed: tuple[str, ...], where: str, line_of: Any) -> None:
     for key in data:
         if key not in allowed:
             raise _fail(
@@ -218,9 +216,7 @@ def _joint(raw: dict[str, Any], index: int, lines: _Lines, params: dict[str, flo
     limits = raw["limits"]
     if not isinstance(limits, list) or len(limits) != 2:
         raise _fail(f"{where}: limits must be [lower, upper]", line_of("limits"), limits)
-    lower, upper = (
-        _expression(v, f"{where} limits", line_of("limits"), params) for v in limits
-    )
+    lower, upper = (_expression(v, f"{where} limits", line_of("limits"), params) for v in limits)
     if not lower.evaluate(params) < upper.evaluate(params):
         raise _fail(
             f"{where}: limits are inverted or empty: lower {lower.evaluate(params)!r}"
@@ -237,7 +233,9 @@ def _joint(raw: dict[str, Any], index: int, lines: _Lines, params: dict[str, flo
     return Joint(type=kind, limits=(lower, upper), **fields, **optional)
 
 
-def _offset(data: dict[str, Any], which: str, lines: _Lines, params: dict[str, float]) -> Offset | None:
+def _offset(
+    data: dict[str, Any], which: str, lines: _Lines, params: dict[str, float]
+) -> Offset | None:
     if which not in data:
         return None
     raw = data[which]

@@ -8,6 +8,7 @@ fixed link ``frame{i}`` sits at ``S_i`` in link i.  ``tool0`` is fixed to ``fram
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 from collections.abc import Sequence
@@ -88,13 +89,16 @@ def _segment(p0: Array, p1: Array, radius: float) -> _Solid:
     axis = p1 - p0
     length = float(np.linalg.norm(axis))
     z = axis / length
-    # The rotation that takes z to the segment's direction about their common normal.
-    if z[2] < -1.0 + 1e-12:
-        R = rot_x(math.pi)
-    else:
-        k = np.cross([0.0, 0.0, 1.0], z)
-        K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-        R = np.eye(3) + K + K @ K / (1.0 + z[2])
+    # The rotation that takes z to the segment's direction about their common normal
+    # (Rodrigues), well conditioned for z[2] >= 0; a downward segment is an upward one
+    # turned over about x.
+    flip = z[2] < 0.0
+    u = -z if flip else z
+    k = np.cross([0.0, 0.0, 1.0], u)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    R = np.eye(3) + K + K @ K / (1.0 + u[2])
+    if flip:
+        R = R @ rot_x(math.pi)
     return _Solid("cylinder", (radius, length), transform(R, (p0 + p1) / 2), "robokin_link")
 
 
@@ -137,9 +141,27 @@ def _link_solids(table: Table, rows: Sequence[DHRow], i: int, radius: float) -> 
         points = [*ops_points, end] if np.linalg.norm(end - start) > 1e-9 else ops_points
     else:
         points = _path_points(ops)
-    for p0, p1 in zip(points, points[1:], strict=False):
+    for p0, p1 in itertools.pairwise(points):
         if np.linalg.norm(p1 - p0) > 1e-9:
             solids.append(_segment(p0, p1, r))
+    return solids
+
+
+def _base_solids(table: Table, rows: Sequence[DHRow], radius: float) -> list[_Solid]:
+    """A disk under the base, and (modified DH) the segments from frame 0 to joint 1."""
+    solids = [
+        _Solid("cylinder", (2.0 * radius, radius), transform(translation=(0, 0, -radius / 2)),
+               "robokin_base")
+    ]  # fmt: skip
+    if table.convention == "modified":
+        first = rows[0]
+        r = first.radius if first.radius is not None else radius
+        ops = [("rx", first.alpha), ("tx", first.a), ("rz", first.theta), ("tz", first.d)]
+        B = table.base_matrix()
+        points = [(B @ np.append(p, 1.0))[:3] for p in _path_points(ops)]
+        for p0, p1 in itertools.pairwise(points):
+            if np.linalg.norm(p1 - p0) > 1e-9:
+                solids.append(_segment(p0, p1, r))
     return solids
 
 
@@ -188,12 +210,9 @@ def to_urdf(table: Table) -> str:
         f" {_comment_safe(table.name)}; regenerate rather than edit -->\n",
         f"  {MUJOCO_BLOCK}\n",
         '  <link name="base_link">\n',
-        _Solid(
-            "cylinder", (2.0 * radius, radius), transform(translation=(0, 0, -radius / 2)),
-            "robokin_base",
-        ).xml(),
+        *(solid.xml() for solid in _base_solids(table, rows, radius)),
         "  </link>\n",
-    ]  # fmt: skip
+    ]
     parent = "base_link"
     if table.base is not None:
         out.append(_fixed("frame0_fixed", "base_link", "frame0", table.base_matrix()))

@@ -8,7 +8,7 @@ a table and compare what it computes with what the SPEC's formulas give.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from hypothesis import HealthCheck, settings
@@ -86,7 +86,6 @@ class Arm:
     rows: tuple[Row, ...]
     base: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
     tool: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
-    extra: dict[str, str] = field(default_factory=dict, compare=False)
 
     @property
     def n(self) -> int:
@@ -183,7 +182,6 @@ def arm_toml(arm: Arm) -> str:
             f"d = {row.d!r}",
             f"theta = {row.theta!r}",
             f"limits = [{row.lower!r}, {row.upper!r}]",
-            *(f"{k} = {v}" for k, v in arm.extra.items()),
             "",
         ]
     return "\n".join(lines)
@@ -203,8 +201,8 @@ def random_arm(
     rng: np.random.Generator,
     n: int,
     convention: str,
-    base_pitch: float | None | bool = False,
-    tool_pitch: float | None | bool = False,
+    base_pitch: float | bool | None = False,
+    tool_pitch: float | bool | None = False,
     name: str = "random",
 ) -> Arm:
     """A random arm; ``*_pitch`` False for no offset, None for a random pitch, else the pitch."""
