@@ -24,6 +24,15 @@ def add_parser(subparsers: Any) -> None:
     fk.add_argument("q", nargs="*", help="joint values [rad or m]; expressions like pi/2 work")
     fk.add_argument("--frames", action="store_true", help="print every T_i^0, not only T_N^0")
     fk.add_argument("--json", action="store_true", help="machine-readable output")
+    fk.add_argument(
+        "--symbolic", action="store_true", help="each A_i and T_N^0 as symbolic matrices (sympy)"
+    )
+    fk.add_argument("--latex", action="store_true", help="symbolic output as LaTeX bmatrix")
+    fk.add_argument(
+        "--check",
+        metavar="FILE",
+        help="compare your T_N^0 (one row per line) with the derived one; exit 1 if it differs",
+    )
     fk.set_defaults(run=run_fk)
 
 
@@ -65,6 +74,10 @@ def _format_matrix(T: Any, indent: str = "  ") -> str:
 
 
 def run_fk(args: argparse.Namespace) -> int:
+    if args.symbolic or args.latex or args.check is not None:
+        from robokin.cli_symbolic import run_fk_symbolic  # imports sympy, so only here
+
+        return run_fk_symbolic(args)
     from robokin.cli import dump_json, log, parse_values
     from robokin.kinematics import dh_frames, limit_violations
     from robokin.tables import load_table

@@ -1,0 +1,86 @@
+"""``robokin dh`` (a DH table from a URDF) and ``robokin convert`` (standard ↔ modified)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+
+def add_parser(subparsers: Any) -> None:
+    dh = subparsers.add_parser("dh", help="recover a DH table from a serial chain in a URDF")
+    dh.add_argument("urdf", metavar="FILE.urdf", help="any URDF (meshes are not loaded)")
+    dh.add_argument("--base", metavar="LINK", help="first link of the chain (default: the root)")
+    dh.add_argument(
+        "--tip", metavar="LINK", help="last link (default: the leaf with the most joints)"
+    )
+    dh.add_argument(
+        "--convention", choices=("standard", "modified"), default="standard",
+        help="DH convention of the table (default: standard)",
+    )  # fmt: skip
+    dh.add_argument("--name", help="the table's name (default: the URDF robot's)")
+    dh.add_argument("-o", "--output", metavar="TABLE.toml", help="output file; default stdout")
+    dh.set_defaults(run=run_dh)
+
+    convert = subparsers.add_parser("convert", help="convert a table to the other DH convention")
+    convert.add_argument("arm", metavar="TABLE", help="a built-in arm or a table file")
+    convert.add_argument("--to", required=True, choices=("standard", "modified"))
+    convert.add_argument("-o", "--output", metavar="OUT.toml", help="output file; default stdout")
+    convert.set_defaults(run=run_convert)
+
+
+def _write(table: Any, output: str | None, comment: str) -> None:
+    from robokin.tables import dump_table, save_table
+
+    if output is None:
+        sys.stdout.write(dump_table(table, comment))
+        return
+    from robokin.cli import output_path
+
+    save_table(table, output_path(output), comment)
+
+
+def run_dh(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from robokin.cli import log
+    from robokin.urdf_to_dh import urdf_to_table
+
+    result = urdf_to_table(args.urdf, args.base, args.tip, args.convention, args.name)
+    for note in result.notes:
+        log.warning("%s", note)
+    chain, table = result.chain, result.table
+    names = ", ".join(f"joint{i} = {j.name}" for i, j in enumerate(chain.joints, start=1))
+    comment = (
+        f"Recovered by robokin dh from {Path(args.urdf).name}: {table.convention} DH,"
+        f" base link {chain.base}, tip link {chain.tip}.\n{names}\n"
+        f"tool0 matches the URDF's {chain.tip} to {result.max_error:.1e} m at random q."
+    )
+    if result.max_error > 1e-9:
+        log.warning(
+            "tool0 is %.1e m from the URDF's %s at some configuration", result.max_error, chain.tip
+        )
+    _write(table, args.output, comment)
+    if args.output is not None:
+        print(
+            f"{args.output}: {table.n} joints ({chain.joints[0].name} … {chain.joints[-1].name}),"
+            f" {table.convention} DH from {chain.base} to {chain.tip};"
+            f" tool0 = URDF {chain.tip} to {result.max_error:.1e} m"
+        )
+    return 0
+
+
+def run_convert(args: argparse.Namespace) -> int:
+    from robokin.cli import log
+    from robokin.convert import convert
+    from robokin.tables import load_table
+
+    table = load_table(args.arm)
+    converted, notes = convert(table, args.to)
+    for note in notes:
+        log.warning("%s", note)
+    comment = f"{table.name}: converted from {table.convention} to {args.to} DH by robokin convert"
+    _write(converted, args.output, comment)
+    if args.output is not None:
+        print(f"{args.output}: {table.name} in {args.to} DH")
+    return 0

@@ -1,0 +1,300 @@
+"""Symbolic forward kinematics with sympy, in the short notation of robotics textbooks.
+
+``derive(table)`` gives each ``A_i`` and ``T_i^0`` (DH frame i in DH frame 0, without the
+``[base]`` and ``[tool]`` transforms, which are kept apart) as simplified sympy matrices.
+Joint variables are the real symbols ``q1 … qN``; named parameters stay symbols (``l1``,
+``l2`` …) and take the sign of their nominal value (a parameter of 2.0 is assumed positive),
+which is what lets ``sqrt(l1**2)`` simplify.  Numbers that are exact (in floating point)
+multiples of ``pi/12`` become multiples of ``sympy.pi``, whole numbers become integers.
+
+In the short notation ``c1 = cos(q1)``, ``s23 = sin(q2 + q3)``, ``c234 = cos(q2 + q3 + q4)``
+(with 10 joints or more: ``c_10_11``).  :mod:`robokin.symbolic_check` compares a user's
+matrix with ``T_N^0``.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import sympy as sp
+from sympy.simplify.fu import TR10i
+
+from robokin.dh import Offset, Table
+from robokin.errors import TableError
+from robokin.expr import Node
+
+_FUNCTIONS: dict[str, Callable[..., sp.Expr]] = {
+    "sqrt": sp.sqrt,
+    "sin": sp.sin,
+    "cos": sp.cos,
+    "tan": sp.tan,
+    "asin": sp.asin,
+    "acos": sp.acos,
+    "atan": sp.atan,
+    "atan2": sp.atan2,
+}
+_SHORT = re.compile(r"([cs])(?:_(\d+(?:_\d+)*)|(\d+))\Z")
+_JOINT = re.compile(r"q(\d+)\Z")
+
+
+def number(value: float) -> sp.Expr:
+    """A float as sympy: exact multiples of pi/12 (as floats) and integers stay exact."""
+    if value.is_integer():
+        return sp.Integer(int(value))
+    for den in (1, 2, 3, 4, 6, 12):
+        num = round(value * den / math.pi)
+        if num != 0 and value in (num * math.pi / den, math.pi * num / den, math.pi / den * num):
+            return sp.Rational(num, den) * sp.pi
+    return sp.Float(value)
+
+
+def tree_to_sympy(node: Node, symbols: Mapping[str, Any] | None = None) -> sp.Expr:
+    """A :mod:`robokin.expr` tree as a sympy expression; unknown names become real symbols."""
+    symbols = symbols or {}
+    tag = node[0]
+    if tag == "num":
+        return number(node[1])
+    if tag == "name":
+        found = symbols.get(node[1])
+        return sp.Symbol(node[1], real=True) if found is None else found
+    if tag == "neg":
+        return -tree_to_sympy(node[1], symbols)
+    if tag == "call":
+        return _FUNCTIONS[node[1]](*(tree_to_sympy(arg, symbols) for arg in node[2]))
+    a, b = tree_to_sympy(node[1], symbols), tree_to_sympy(node[2], symbols)
+    if tag == "+":
+        return a + b
+    if tag == "-":
+        return a - b
+    if tag == "*":
+        return a * b
+    if tag == "/":
+        return a / b
+    return a**b
+
+
+def _suffix(indices: Sequence[int]) -> str:
+    if all(i < 10 for i in indices):
+        return "".join(str(i) for i in indices)
+    return "_" + "_".join(str(i) for i in indices)
+
+
+def _rot_z(t: sp.Expr) -> sp.Matrix:
+    c, s = sp.cos(t), sp.sin(t)
+    return sp.Matrix([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+
+
+def _rot_y(t: sp.Expr) -> sp.Matrix:
+    c, s = sp.cos(t), sp.sin(t)
+    return sp.Matrix([[c, 0, s, 0], [0, 1, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1]])
+
+
+def _rot_x(t: sp.Expr) -> sp.Matrix:
+    c, s = sp.cos(t), sp.sin(t)
+    return sp.Matrix([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1]])
+
+
+def _translate(x: sp.Expr, y: sp.Expr, z: sp.Expr) -> sp.Matrix:
+    return sp.Matrix([[1, 0, 0, x], [0, 1, 0, y], [0, 0, 1, z], [0, 0, 0, 1]])
+
+
+def simplify(expr: sp.Expr) -> sp.Expr:
+    """Fold products of sines and cosines into sines and cosines of sums.
+
+    Fu's TR10i does just that (``c2 c3 - s2 s3 -> c23``) and, unlike ``trigsimp``, stays fast
+    on the long sums of a 7-joint chain with arbitrary twists.
+    """
+    folded = sp.factor_terms(TR10i(sp.expand(expr)))
+    rationalised = sp.factor_terms(sp.radsimp(folded))  # cos(atan(l1/l2)) -> l2/sqrt(…)
+    return min((folded, rationalised), key=sp.count_ops)
+
+
+@dataclass(frozen=True)
+class Symbols:
+    """The symbols of a table: joint variables ``q1 … qN`` and its named parameters."""
+
+    table: Table
+    q: tuple[sp.Symbol, ...]
+    parameters: dict[str, sp.Symbol]
+
+    def short(self, expr: sp.Expr) -> sp.Expr:
+        """``expr`` with cos/sin of sums of joint variables written c1, s23, …"""
+        index = {symbol: i for i, symbol in enumerate(self.q, start=1)}
+
+        def joints(arg: sp.Expr) -> list[int] | None:
+            terms = arg.args if arg.is_Add else (arg,)
+            found = [index.get(term) for term in terms]
+            if None in found or len(set(found)) != len(found):
+                return None
+            return sorted(found)  # type: ignore[type-var]
+
+        def rename(e: sp.Expr) -> sp.Expr:
+            found = joints(e.args[0])
+            if found is None:
+                return e
+            letter = "c" if isinstance(e, sp.cos) else "s"
+            return sp.Symbol(letter + _suffix(found), real=True)
+
+        return sp.factor_terms(expr.replace(lambda e: isinstance(e, sp.cos | sp.sin), rename))
+
+    def names(self) -> dict[str, sp.Expr]:
+        """What a name in a user's matrix means: parameters and joint variables."""
+        return {**self.parameters, **{str(s): s for s in self.q}}
+
+    def resolve(self, name: str) -> sp.Expr | None:
+        """A parameter, joint variable or short name (``s23``) as sympy; None if unknown."""
+        known = self.names()
+        if name in known:
+            return known[name]
+        match = _SHORT.match(name)
+        if match is None:
+            return None
+        digits = match.group(2).split("_") if match.group(2) else list(match.group(3))
+        indices = [int(d) for d in digits]
+        if len(set(indices)) != len(indices) or not all(1 <= i <= len(self.q) for i in indices):
+            return None
+        angle = sum((self.q[i - 1] for i in indices), sp.Integer(0))
+        return sp.cos(angle) if match.group(1) == "c" else sp.sin(angle)
+
+
+@dataclass(frozen=True)
+class SymbolicFK(Symbols):
+    """The symbolic kinematics of a table; matrices are 4×4 ``sympy.Matrix`` [m, rad]."""
+
+    A: tuple[sp.Matrix, ...]  # A_1 … A_N
+    T: tuple[sp.Matrix, ...]  # T_1^0 … T_N^0
+    base: sp.Matrix | None  # T_base_frame0, from [base]
+    tool: sp.Matrix | None  # T_frameN_tool0, from [tool]
+
+
+def _offset_matrix(offset: Offset, symbols: Mapping[str, sp.Expr]) -> sp.Matrix:
+    x, y, z = (e.to_sympy(symbols) for e in offset.xyz)
+    roll, pitch, yaw = (e.to_sympy(symbols) for e in offset.rpy)
+    M = _translate(x, y, z) * _rot_z(yaw) * _rot_y(pitch) * _rot_x(roll)
+    return M.applyfunc(simplify)
+
+
+def _parameter_symbols(table: Table) -> dict[str, sp.Symbol]:
+    out = {}
+    for name, value in table.parameters:
+        if _SHORT.match(name) or _JOINT.match(name):
+            raise TableError(
+                f"parameter name {name!r} clashes with the symbolic notation"
+                " (q1 … qN, c1, s23 …); rename it for --symbolic",
+                file=table.source,
+                value=name,
+            )
+        sign = {"positive": True} if value > 0 else {"negative": True} if value < 0 else {}
+        out[name] = sp.Symbol(name, real=True, **sign)
+    return out
+
+
+def symbols(table: Table) -> Symbols:
+    """The joint variables and parameter symbols of a table (see the module docstring)."""
+    q = tuple(sp.Symbol(f"q{i}", real=True) for i in range(1, table.n + 1))
+    return Symbols(table=table, q=q, parameters=_parameter_symbols(table))
+
+
+def derive(table: Table) -> SymbolicFK:
+    """Each ``A_i`` and ``T_i^0`` of a table, simplified, parameters as symbols."""
+    names = symbols(table)
+    params, q = names.parameters, names.q
+    A, T = [], []
+    previous = sp.eye(4)
+    for joint, qi in zip(table.joints, q, strict=True):
+        a, alpha, d, theta = (
+            getattr(joint, k).to_sympy(params) for k in ("a", "alpha", "d", "theta")
+        )
+        if joint.type == "revolute":
+            theta = qi + theta
+        else:
+            d = qi + d
+        screw_z = _rot_z(theta) * _translate(0, 0, d)
+        screw_x = _translate(a, 0, 0) * _rot_x(alpha)
+        Ai = screw_z * screw_x if table.convention == "standard" else screw_x * screw_z
+        A.append(Ai.applyfunc(simplify))
+        previous = (previous * A[-1]).applyfunc(simplify)
+        T.append(previous)
+    return SymbolicFK(
+        table=table,
+        q=q,
+        parameters=params,
+        A=tuple(A),
+        T=tuple(T),
+        base=None if table.base is None else _offset_matrix(table.base, params),
+        tool=None if table.tool is None else _offset_matrix(table.tool, params),
+    )
+
+
+def evaluate(matrix: sp.Matrix, fk: SymbolicFK, q: Sequence[float],
+             params: Mapping[str, float] | None = None) -> np.ndarray:  # fmt: skip
+    """A symbolic matrix at joint values ``q`` and parameter values (default: the table's)."""
+    values = {**fk.table.params, **(params or {})}
+    subs: dict[sp.Symbol, float] = {s: float(v) for s, v in zip(fk.q, q, strict=True)}
+    subs.update({fk.parameters[name]: float(v) for name, v in values.items()})
+    return np.array(matrix.xreplace(subs).evalf(), dtype=float)
+
+
+# ---------------------------------------------------------------------------- formatting
+
+
+def text(expr: sp.Expr) -> str:
+    """An expression as plain text, floats at no more digits than they need."""
+    return sp.sstr(expr, full_prec=False)
+
+
+def _entries(matrix: sp.Matrix, fk: SymbolicFK, latex: bool) -> list[list[str]]:
+    out = []
+    for r in range(matrix.rows):
+        row = []
+        for c in range(matrix.cols):
+            expr = fk.short(matrix[r, c])
+            row.append(sp.latex(expr) if latex else text(expr))
+        out.append(row)
+    return out
+
+
+def format_matrix(label: str, matrix: sp.Matrix, fk: SymbolicFK, latex: bool = False) -> str:
+    """``label = matrix`` as aligned text or as a LaTeX ``bmatrix``."""
+    rows = _entries(matrix, fk, latex)
+    if latex:
+        body = " \\\\\n  ".join(" & ".join(row) for row in rows)
+        return f"{label} = \\begin{{bmatrix}}\n  {body}\n\\end{{bmatrix}}"
+    widths = [max(len(row[c]) for row in rows) for c in range(len(rows[0]))]
+    lines = ["  [ " + "  ".join(e.ljust(w) for e, w in zip(row, widths, strict=True)) + " ]"
+             for row in rows]  # fmt: skip
+    return f"{label} =\n" + "\n".join(lines)
+
+
+def report(fk: SymbolicFK, frames: bool = False, latex: bool = False) -> str:
+    """The text of ``robokin fk --symbolic``: every A_i and T_N^0 (or every T_i^0)."""
+    table, n = fk.table, fk.table.n
+
+    def label(text: str) -> str:  # "A_1" or "T_3^0"; LaTeX braces its indices
+        if not latex:
+            return text
+        return re.sub(r"_(\w+)\^(\w+)", r"_{\1}^{\2}", re.sub(r"_(\d+)$", r"_{\1}", text))
+
+    comment = "%" if latex else "#"
+    note = (
+        f"{comment} {table.name} ({table.convention} DH): c1 = cos(q1), s23 = sin(q2 + q3), …;"
+        " parameters are symbols"
+    )
+    parts = [note]
+    if frames:
+        parts += [format_matrix(label(f"T_{i}^0"), T, fk, latex) for i, T in enumerate(fk.T, 1)]
+    else:
+        parts += [format_matrix(label(f"A_{i}"), A, fk, latex) for i, A in enumerate(fk.A, 1)]
+        parts.append(format_matrix(label(f"T_{n}^0"), fk.T[-1], fk, latex))
+    if fk.base is not None:
+        parts.append(f"{comment} [base]: frame 0 in base_link")
+        parts.append(format_matrix("T_base_frame0", fk.base, fk, latex))
+    if fk.tool is not None:
+        parts.append(f"{comment} [tool]: tool0 in frame {n}")
+        parts.append(format_matrix(f"T_frame{n}_tool0", fk.tool, fk, latex))
+    return "\n".join(parts) + "\n"

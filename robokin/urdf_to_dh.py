@@ -1,0 +1,447 @@
+"""Recovering a DH table from a serial chain in any URDF.
+
+The chain from ``base`` to ``tip`` is read with yourdfpy (kinematics only: meshes are not
+loaded); fixed joints are folded into the placements around them, revolute, continuous and
+prismatic joints become DH rows.  At ``q = 0`` every moving joint is a line in the base frame
+(a prismatic joint's line passes through its URDF joint origin) and the DH frames are laid
+along those lines, each attached to its link, so the table reproduces the URDF at every ``q``;
+``[base]`` holds DH frame 0 in the base link and ``[tool]`` the tip in DH frame N.
+
+Where the DH form is not unique this module chooses as follows, and its notes (printed as
+warnings by ``robokin dh``) say which case it met:
+
+- frame 0: ``z0`` along joint 1's axis, origin at the point of that axis nearest the base
+  origin, ``x0`` along the base's x axis projected onto the plane normal to ``z0`` (its y axis
+  if x is nearly along ``z0``); the rest is ``[base]``;
+- the sign of every ``x_i``: of the two directions along the common normal, the one nearer
+  ``x_{i-1}``, so that ``|theta_i| <= pi/2`` (``a_i`` may then be negative, as in many data
+  sheets);
+- parallel axes (``z_{i-1} ∥ z_i``): the common normal through ``o_{i-1}``, so ``d_i = 0``;
+- collinear axes (the next axis runs through the previous origin, along ``z_{i-1}``):
+  ``x_i = x_{i-1}`` and ``o_i = o_{i-1}`` (offsets 0, ``alpha`` 0 or π);
+- intersecting axes: ``x_i = ±z_{i-1} × z_i`` (sign as above), ``a_i = 0``, origin at the
+  intersection;
+- the last frame: ``x_N`` along the perpendicular from joint N's axis to the tip origin, on
+  the side of the tip's x axis (the tip's projected x or y axis when the tip origin is on the
+  axis).  Standard DH then reaches the tip origin with ``a_N`` and tilts ``z_N`` about ``x_N``
+  towards the tip's z axis; modified DH stops on the axis.  The rest is ``[tool]``.
+
+Nearly parallel axes (sine of the angle below 1e-5) have an ill-conditioned common normal:
+that is noted, and the tool0 error against the URDF at random configurations, which is always
+computed, says how well the table does.  Axes within 1e-9 (sine) or 1e-9 m count as parallel
+or intersecting; lengths below 1e-10 m are written as 0, angles within 1e-10 rad of a
+multiple of π/4 as such ("pi / 2"), other numbers rounded to 15 significant digits.  With the
+modified (Craig) convention the same lines give frame i on joint i's axis at its common normal
+with joint i+1, and ``a_0 = alpha_0 = 0``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from robokin.dh import Joint, Offset, Table, chain
+from robokin.errors import TableError, UsageError
+from robokin.expr import Expression
+from robokin.spatial import Array, invert, matrix_to_rpy, rot_x, rot_z, skew, transform
+
+PARALLEL = 1e-9  # [sin of the angle] below which two axes are parallel
+NEARLY_PARALLEL = 1e-5  # [sin] below which the common normal is ill-conditioned
+LENGTH = 1e-9  # [m] below which a distance is zero
+SNAP = 1e-10  # [rad] angles this close to a multiple of π/4 are written as one
+ZERO = 1e-10  # [m] lengths below this are written as 0
+CONTINUOUS_LIMITS = ("-pi", "pi")
+_CASES = {  # what the notes say about each degenerate pair of axes
+    "parallel": "parallel axes, so their common normal is not unique;"
+    " took the one through the previous DH origin",
+    "collinear": "collinear axes, so their common normal is free;"
+    " kept the previous DH frame's x axis and origin",
+    "intersecting": "intersecting axes, so the sign of their common normal is free;"
+    " took the one nearer the previous x axis (|theta| <= pi/2)",
+    "nearly": "nearly parallel axes: their common normal is ill-conditioned",
+}
+
+
+@dataclass(frozen=True)
+class ChainJoint:
+    """A moving joint of the chain: its line at q = 0 in the base frame and its limits."""
+
+    name: str
+    type: str  # "revolute" or "prismatic"
+    point: Array  # a point of the axis [m]
+    direction: Array  # the unit axis
+    fixed: Array  # T_previous_joint: from the previous joint's frame (or the base) [m]
+    axis: Array  # the unit axis in the joint's own frame
+    lower: float | None
+    upper: float | None
+    effort: float | None
+    velocity: float | None
+    continuous: bool = False
+    line: int | None = None  # where it is in the URDF file
+
+
+@dataclass(frozen=True)
+class Chain:
+    """A serial chain from ``base`` to ``tip`` (link names) of a URDF."""
+
+    name: str
+    base: str
+    tip: str
+    joints: tuple[ChainJoint, ...]
+    T_last_tip: Array  # the tip in the last moving joint's frame [m]
+    source: str | None = None
+
+    def tip_pose(self, q: Sequence[float]) -> Array:
+        """``T_base_tip`` at ``q`` [m, rad], straight from the URDF's origins and axes."""
+        T = np.eye(4)
+        for joint, value in zip(self.joints, q, strict=True):
+            T = T @ joint.fixed @ _motion(joint.type, joint.axis, float(value))
+        return T @ self.T_last_tip
+
+
+@dataclass(frozen=True)
+class Recovered:
+    """A recovered table, the chain it came from, the choices made and the check."""
+
+    table: Table
+    chain: Chain
+    notes: tuple[str, ...] = field(default=())
+    max_error: float = 0.0  # [m] largest tool0 error against the URDF at random q
+
+
+def _motion(kind: str, axis: Array, q: float) -> Array:
+    if kind == "prismatic":
+        return transform(translation=q * axis)
+    K = skew(axis)
+    return transform(np.eye(3) + math.sin(q) * K + (1.0 - math.cos(q)) * K @ K)
+
+
+def _parse(path: Path) -> tuple[object, dict[str, int]]:
+    """The yourdfpy robot and the line of each joint element; errors name the file/line."""
+    import yourdfpy
+    from lxml import etree
+
+    try:
+        tree = etree.parse(str(path), etree.XMLParser(remove_blank_text=True))
+    except OSError as exc:
+        raise TableError(f"cannot read: {exc}", file=str(path)) from None
+    except etree.XMLSyntaxError as exc:
+        raise TableError(f"malformed XML: {exc.msg}", file=str(path), line=exc.lineno) from None
+    root = tree.getroot()
+    if root.tag != "robot":
+        raise TableError(f"not a URDF: the root element is <{root.tag}>", file=str(path), line=1)
+    lines = {j.get("name"): j.sourceline for j in root.findall("joint")}
+    try:
+        urdf = yourdfpy.URDF.load(
+            str(path), build_scene_graph=False, build_collision_scene_graph=False,
+            load_meshes=False, load_collision_meshes=False,
+        )  # fmt: skip
+    except Exception as exc:  # yourdfpy raises what its parsing meets; report it as ours
+        raise TableError(f"cannot parse the URDF: {exc}", file=str(path)) from None
+    return urdf.robot, lines
+
+
+def read_chain(path: str | Path, base: str | None = None, tip: str | None = None) -> Chain:
+    """The serial chain from ``base`` (default: the root link) to ``tip`` (default: the one
+    leaf with the most moving joints, ``tool0`` among equals)."""
+    path = Path(path)
+    robot, lines = _parse(path)
+    source = str(path)
+    links = [link.name for link in robot.links]
+    parent_joint = {j.child: j for j in robot.joints}
+    children: dict[str, list[str]] = {}
+    for j in robot.joints:
+        children.setdefault(j.parent, []).append(j.child)
+    roots = [name for name in links if name not in parent_joint]
+    if len(roots) != 1:
+        raise TableError(f"a URDF has one root link, found {len(roots)}", file=source)
+    for which, name in (("--base", base), ("--tip", tip)):
+        if name is not None and name not in links:
+            raise UsageError(f"{which}: no link {name!r} (links: {', '.join(links)})", file=source)
+    base = base or roots[0]
+
+    def path_to(link: str) -> list[object] | None:
+        """The joints from ``base`` down to ``link``, or None if it is not below ``base``."""
+        joints: list[object] = []
+        while link != base:
+            if link not in parent_joint or len(joints) > len(links):  # the root, or a cycle
+                return None
+            joints.append(parent_joint[link])
+            link = parent_joint[link].parent
+        return joints[::-1]
+
+    if tip is None:
+        leaves = [n for n in links if not children.get(n) and path_to(n) is not None]
+        moving = {n: sum(j.type != "fixed" for j in path_to(n) or []) for n in leaves}
+        most = max(moving.values(), default=0)
+        candidates = [n for n in leaves if moving[n] == most]
+        if len(candidates) > 1 and "tool0" in candidates:
+            candidates = ["tool0"]
+        if most == 0:
+            raise UsageError(f"no moving joint below {base!r}", file=source)
+        if len(candidates) != 1:
+            raise UsageError(
+                f"cannot tell which link is the tip (candidates: {', '.join(candidates)});"
+                " give --tip LINK",
+                file=source,
+            )
+        tip = candidates[0]
+    found = path_to(tip)
+    if found is None:
+        raise UsageError(f"--tip {tip!r} is not below --base {base!r}", file=source)
+
+    joints: list[ChainJoint] = []
+    T_world = np.eye(4)  # the current link in the base frame at q = 0
+    pending = np.eye(4)  # fixed placements since the last moving joint
+    for j in found:
+        origin = np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=float)
+        line = lines.get(j.name)
+        if j.type == "fixed":
+            pending = pending @ origin
+            T_world = T_world @ origin
+            continue
+        if j.type not in ("revolute", "continuous", "prismatic"):
+            raise TableError(
+                f"joint {j.name!r} is {j.type}: a DH table holds revolute, continuous and"
+                " prismatic joints only",
+                file=source,
+                line=line,
+            )
+        if j.mimic is not None:
+            raise TableError(
+                f"joint {j.name!r} mimics {j.mimic.joint!r}: a DH table has one independent"
+                " variable per joint; choose a --tip before it",
+                file=source,
+                line=line,
+            )
+        axis = np.asarray(j.axis if j.axis is not None else (1.0, 0.0, 0.0), dtype=float)
+        norm = float(np.linalg.norm(axis))
+        if not math.isfinite(norm) or norm < 1e-12:
+            raise TableError(f"joint {j.name!r} has a zero axis", file=source, line=line)
+        axis = axis / norm
+        pending = pending @ origin
+        T_world = T_world @ origin
+        limit = j.limit
+        joints.append(
+            ChainJoint(
+                name=j.name,
+                type="prismatic" if j.type == "prismatic" else "revolute",
+                point=T_world[:3, 3].copy(),
+                direction=T_world[:3, :3] @ axis,
+                fixed=pending,
+                axis=axis,
+                lower=None if limit is None else limit.lower,
+                upper=None if limit is None else limit.upper,
+                effort=None if limit is None else limit.effort,
+                velocity=None if limit is None else limit.velocity,
+                continuous=j.type == "continuous",
+                line=line,
+            )
+        )
+        pending = np.eye(4)
+    if not joints:
+        raise UsageError(f"no moving joint between {base!r} and {tip!r}", file=source)
+    return Chain(robot.name or path.stem, base, tip, tuple(joints), pending, source)
+
+
+# ---------------------------------------------------------------------------- the frames
+
+
+def _unit(v: Array) -> Array:
+    return v / np.linalg.norm(v)
+
+
+def _towards_x(x: Array) -> Array:
+    """``±x``, whichever is nearer the current x axis (so that ``|theta| <= pi/2``)."""
+    if x[0] < -1e-12 or (abs(x[0]) <= 1e-12 and x[1] < 0.0):
+        return -x
+    return x
+
+
+def _step(F: Array, point: Array, direction: Array) -> tuple[tuple[float, ...], str | None]:
+    """``(theta, d, a, alpha)`` taking frame F (z on one axis) to the next axis, and the
+    degenerate case met (None, "parallel", "collinear", "intersecting" or "nearly")."""
+    R, o = F[:3, :3], F[:3, 3]
+    p = R.T @ (point - o)  # the next axis in F's coordinates
+    u = R.T @ direction
+    sin_angle = math.hypot(u[0], u[1])
+    case = None
+    if sin_angle < PARALLEL:
+        w = np.array([p[0], p[1], 0.0])
+        d = 0.0
+        if np.linalg.norm(w) > LENGTH:
+            x, case = _towards_x(_unit(w)), "parallel"
+        else:
+            x, case = np.array([1.0, 0.0, 0.0]), "collinear"
+    else:
+        x = _towards_x(np.array([-u[1], u[0], 0.0]) / sin_angle)  # ±z × u: the common normal
+        # The common normal meets z at height d, where (d·z - p) is normal to u; written
+        # with sin² = ux² + uy² rather than 1 - uz², which cancels for nearly parallel axes.
+        d = float(p[2] - u[2] * (p[0] * u[0] + p[1] * u[1]) / sin_angle**2)
+        if abs(p @ x) < LENGTH:
+            case = "intersecting"
+        elif sin_angle < NEARLY_PARALLEL:
+            case = "nearly"
+    a = 0.0 if case in ("collinear", "intersecting") else float(p @ x)
+    theta = math.atan2(x[1], x[0])
+    y = np.cross([0.0, 0.0, 1.0], x)
+    alpha = math.atan2(-(u @ y), u[2]) + 0.0
+    return (theta, d, a, alpha), case
+
+
+def _last_step(F: Array, tip: Array) -> tuple[float, ...]:
+    """``(theta, d, a, alpha)`` from frame F (z on the last axis) towards the tip pose."""
+    T = invert(F) @ tip
+    p = T[:3, 3]
+    w = np.array([p[0], p[1], 0.0])
+    if np.linalg.norm(w) > LENGTH:
+        x = _unit(w)
+        if x @ T[:3, 0] < -1e-12:  # keep x_N on the side of the tip's x axis
+            x = -x
+    else:
+        projections = [np.array([T[0, k], T[1, k], 0.0]) for k in (0, 1)]
+        x = _unit(max(projections, key=np.linalg.norm))
+    a = float(w @ x)
+    y = np.cross([0.0, 0.0, 1.0], x)
+    t = T[:3, 2]
+    return math.atan2(x[1], x[0]), float(p[2]), a, math.atan2(-(t @ y), t[2]) + 0.0
+
+
+def _frame0(joint: ChainJoint) -> Array:
+    z = joint.direction
+    origin = joint.point - (joint.point @ z) * z  # the axis point nearest the base origin
+    candidates = [np.eye(3)[:, k] - (np.eye(3)[:, k] @ z) * z for k in (0, 1)]
+    x = _unit(max(candidates, key=np.linalg.norm))
+    return transform(np.column_stack([x, np.cross(z, x), z]), origin)
+
+
+def _screw_z(theta: float, d: float) -> Array:
+    return transform(rot_z(theta), (0.0, 0.0, d))
+
+
+def _screw_x(a: float, alpha: float) -> Array:
+    return transform(rot_x(alpha), (a, 0.0, 0.0))
+
+
+# ---------------------------------------------------------------------------- numbers
+
+
+def _length(x: float) -> Expression:
+    value = 0.0 if abs(x) < ZERO else float(f"{x:.15g}")
+    return Expression.constant(value)
+
+
+def _angle(x: float) -> Expression:
+    quarters = round(x / (math.pi / 4))
+    if abs(x - quarters * math.pi / 4) < SNAP:
+        if quarters == 0:
+            return Expression.constant(0.0)
+        k = math.gcd(quarters, 4)
+        num, den = quarters // k, 4 // k
+        text = "pi" if num == 1 else "-pi" if num == -1 else f"{num} * pi"
+        return Expression.parse(text if den == 1 else f"{text} / {den}")
+    return Expression.constant(float(f"{x:.15g}"))
+
+
+def _offset(T: Array) -> Offset | None:
+    """``T`` as xyz / rpy; None where that rounds to the identity."""
+    xyz = tuple(_length(v) for v in T[:3, 3])
+    rpy = tuple(_angle(v) for v in matrix_to_rpy(T[:3, :3]))
+    if all(e.is_constant and e.evaluate() == 0.0 for e in xyz + rpy):
+        return None
+    return Offset(xyz=xyz, rpy=rpy)  # type: ignore[arg-type]
+
+
+def _limits(joint: ChainJoint, notes: list[str]) -> tuple[Expression, Expression]:
+    if joint.continuous:
+        notes.append(f"{joint.name} is continuous: wrote the limits [-pi, pi]")
+        return tuple(Expression.parse(v) for v in CONTINUOUS_LIMITS)  # type: ignore[return-value]
+    lo, hi = joint.lower, joint.upper
+    if lo is None or hi is None or not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        if joint.type == "revolute":
+            notes.append(f"{joint.name} has no usable limits: wrote [-pi, pi]")
+            return Expression.parse("-pi"), Expression.parse("pi")
+        notes.append(f"{joint.name} has no usable limits: wrote [-1.0, 1.0] m")
+        return Expression.constant(-1.0), Expression.constant(1.0)
+    return Expression.constant(lo), Expression.constant(hi)
+
+
+def _positive(value: float | None) -> Expression | None:
+    """A URDF effort or velocity, kept when it is a usable (positive, finite) value."""
+    usable = value is not None and math.isfinite(value) and value > 0.0
+    return Expression.constant(value) if usable else None
+
+
+def chain_to_table(chain_: Chain, convention: str = "standard", name: str | None = None,
+                   samples: int = 20) -> Recovered:  # fmt: skip
+    """A DH table of ``convention`` for the chain, with the notes on the choices it made and
+    the largest tool0 error [m] against the URDF at ``samples`` random configurations."""
+    if convention not in ("standard", "modified"):
+        raise UsageError(f'convention must be "standard" or "modified", got {convention!r}')
+    notes: list[str] = []
+    joints = chain_.joints
+    F = _frame0(joints[0])
+    frame0 = F
+    steps_z: list[tuple[float, float]] = []
+    steps_x: list[tuple[float, float]] = []
+    for i in range(len(joints) - 1):
+        (theta, d, a, alpha), case = _step(F, joints[i + 1].point, joints[i + 1].direction)
+        pair = f"joints {i + 1} and {i + 2} ({joints[i].name}, {joints[i + 1].name})"
+        if case is not None:
+            notes.append(
+                f"{pair}: {_CASES[case]}" + (f" (d = {d:.6g} m)" if case == "nearly" else "")
+            )
+        steps_z.append((theta, d))
+        steps_x.append((a, alpha))
+        F = F @ _screw_z(theta, d) @ _screw_x(a, alpha)
+    theta, d, a, alpha = _last_step(F, chain_.tip_pose([0.0] * len(joints)))
+    steps_z.append((theta, d))
+    steps_x.append((a, alpha))
+
+    rows = []
+    for i, joint in enumerate(joints):
+        theta, d = steps_z[i]
+        a, alpha = (
+            steps_x[i] if convention == "standard" else ((0.0, 0.0) if i == 0 else steps_x[i - 1])
+        )
+        rows.append(
+            Joint(
+                type=joint.type,  # type: ignore[arg-type]
+                a=_length(a),
+                alpha=_angle(alpha),
+                d=_length(d),
+                theta=_angle(theta),
+                limits=_limits(joint, notes),
+                effort=_positive(joint.effort),
+                velocity=_positive(joint.velocity),
+            )
+        )
+    table = Table(
+        name=name or chain_.name,
+        convention=convention,  # type: ignore[arg-type]
+        parameters=(),
+        joints=tuple(rows),
+        base=_offset(frame0),
+        source=chain_.source,
+    )
+    # The tool is whatever the (rounded) table leaves between its frame N and the tip.
+    frameN = chain(table, np.zeros(table.n))[-2]
+    table = replace(table, tool=_offset(invert(frameN) @ chain_.tip_pose([0.0] * len(joints))))
+    rng = np.random.default_rng(0)
+    error = 0.0
+    lower, upper = table.limits()
+    for _ in range(samples):
+        q = rng.uniform(np.maximum(lower, -math.pi), np.minimum(upper, math.pi))
+        diff = chain(table, q)[-1] - chain_.tip_pose(q)
+        error = max(error, float(np.abs(diff).max()))
+    return Recovered(table=table, chain=chain_, notes=tuple(notes), max_error=error)
+
+
+def urdf_to_table(path: str | Path, base: str | None = None, tip: str | None = None,
+                  convention: str = "standard", name: str | None = None) -> Recovered:  # fmt: skip
+    """Read a URDF's chain and recover its DH table (see the module docstring)."""
+    return chain_to_table(read_chain(path, base, tip), convention, name)
