@@ -10,6 +10,7 @@ import argparse
 import importlib
 import json
 import logging
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -23,8 +24,13 @@ log = logging.getLogger("robokin")
 # default is a function ``run(args) -> int``.
 _SUBCOMMAND_MODULES = (
     "robokin.cli_core",
+    "robokin.cli_dh",
     "robokin.cli_calibrate",
+    "robokin.cli_view",
 )
+
+
+_NEGATIVE_EXPRESSION = re.compile(r"-(?:[\d.(]|pi\b|(?:sqrt|sin|cos|tan|asin|acos|atan|atan2)\()")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -71,7 +77,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     log.propagate = False
     try:
         argv = list(sys.argv[1:] if argv is None else argv)
-        args = build_parser().parse_args(argv)
+        # argparse takes "-pi/2" or "-1,0,0" (a --q value) for an option; a leading space
+        # keeps it a value, and the number and expression parsers ignore the space.
+        parsed = [f" {a}" if _NEGATIVE_EXPRESSION.match(a) else a for a in argv]
+        args = build_parser().parse_args(parsed)
         args.argv = argv
         return int(args.run(args) or 0)
     except RobokinError as exc:

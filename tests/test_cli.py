@@ -300,3 +300,11 @@ def test_the_installed_entry_point_reports_without_a_traceback(tmp_path: Path) -
         f"robokin: error: {table}:{line}: malformed TOML: Invalid value"
     ], result.stderr
     assert not target.exists()
+
+
+def test_view_takes_a_negative_first_value_in_q(capsys, tmp_path: Path) -> None:
+    page = tmp_path / "v.html"
+    status, _, err = run(capsys, "view", "rrrr", "--q", "-1,0,0,0", "--q", "-pi/2,0,0,0",
+                         "--html", str(page))  # fmt: skip
+    assert (status, err) == (0, "")
+    assert page.stat().st_size > 100_000  # the viewer's JavaScript is inlined

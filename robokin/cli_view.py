@@ -1,0 +1,151 @@
+"""``robokin view``: the arm in meshcat, as a self-contained page (``--html``) or served live."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+_ARM_HELP = "a built-in arm (anthropomorphic, rrrr, prp) or the path of a table file"
+
+
+def add_parser(subparsers: Any) -> None:
+    view = subparsers.add_parser(
+        "view",
+        help="show the arm in the browser (meshcat)",
+        description="Show the arm in meshcat: each --q (or each row of --csv) is one step of an"
+        " animation. Write one self-contained page with --html; serve it live on 127.0.0.1"
+        " with --serve (the default when no --html is given).",
+    )
+    view.add_argument("arm", help=_ARM_HELP)
+    view.add_argument(
+        "--q", action="append", default=[], metavar="Q1,...,QN",
+        help="joint values [rad or m], comma-separated; repeat for more steps; expressions like"
+        " pi/2 work; write --q=-1,0,0 when the first value is negative",
+    )  # fmt: skip
+    view.add_argument(
+        "--csv", metavar="FILE.csv", help="a measurements CSV: each row is a step, x,y,z a sphere"
+    )
+    view.add_argument(
+        "--calibrated", metavar="FILE.toml",
+        help="a calibrated table of ARM: drawn solid, with ARM as a translucent ghost",
+    )  # fmt: skip
+    view.add_argument("--html", metavar="OUT.html", help="write one self-contained page")
+    view.add_argument("--serve", action="store_true", help="serve live on 127.0.0.1")
+    view.add_argument(
+        "--port", type=int, default=7000, help="port for --serve (default 7000; 0: any free)"
+    )
+    view.add_argument(
+        "--fps", type=float, default=None,
+        help="steps per second: of the page's animation (default 1), and of --serve"
+        " (without it, --serve steps on Enter)",
+    )  # fmt: skip
+    view.add_argument("--frames", action="store_true", help="draw the DH frames as axis triads")
+    view.set_defaults(run=run_view)
+
+
+def _configuration(text: str, table: Any) -> list[float]:
+    from robokin.cli import parse_values
+    from robokin.errors import UsageError
+
+    parts = text.split(",")
+    if len(parts) != table.n:
+        raise UsageError(
+            f"robokin view: --q {text}: {table.name} has {table.n} joints: give {table.n}"
+            f" comma-separated values (got {len(parts)})",
+            value=text,
+        )
+    return [parse_values(part.strip(), f"--q {text}: value {i}") for i, part in enumerate(parts, 1)]
+
+
+def run_view(args: argparse.Namespace) -> int:
+    from robokin.cli import log, output_path
+    from robokin.errors import UsageError, ViewError
+    from robokin.kinematics import limit_violations
+    from robokin.tables import load_table
+
+    if args.q and args.csv:
+        raise UsageError("robokin view: give either --q or --csv, not both")
+    if args.fps is not None and not (0 < args.fps <= 1000):
+        raise UsageError(f"robokin view: --fps must be in (0, 1000], got {args.fps:g}")
+    serve = args.serve or args.html is None
+    if serve and not 0 <= args.port <= 65535:
+        raise UsageError(f"robokin view: --port must be in 0..65535, got {args.port}")
+    html_path = output_path(args.html) if args.html else None
+
+    table = load_table(args.arm)
+    configurations = [_configuration(text, table) for text in args.q] or None
+    for q in configurations or []:
+        for warning in limit_violations(table, q):
+            log.warning("%s; shown anyway", warning)
+    shown, nominal = table, None
+    if args.calibrated:
+        shown, nominal = load_table(args.calibrated), table
+        if [j.type for j in shown.joints] != [j.type for j in table.joints]:
+            raise ViewError(
+                f"{shown.name} ({shown.n} joints) is not a calibrated {table.name}"
+                f" ({table.n} joints): the joint types differ",
+                file=args.calibrated,
+            )
+    points = labels = None
+    if args.csv:
+        from robokin.batch import fk_batch
+        from robokin.measurements import read_measurements
+
+        samples = read_measurements(args.csv, table)
+        configurations, points = samples.q, samples.x
+        errors = ((fk_batch(shown, samples.q)[:, :3, 3] - samples.x) ** 2).sum(axis=1) ** 0.5
+        labels = [f"sample {i}, residual {1000 * e:.1f} mm" for i, e in
+                  zip(samples.index, errors, strict=True)]  # fmt: skip
+
+    from robokin import viz
+
+    scene = viz.make_scene(
+        shown, configurations, nominal=nominal, points=points, labels=labels,
+        frames=args.frames, fps=args.fps or 1.0,
+    )  # fmt: skip
+    server = viz.Server(args.port) if serve else None  # a taken port fails before any writing
+    try:
+        if html_path is not None:
+            viz.write_html(html_path, scene)
+            print(html_path, flush=True)
+        if server is not None:
+            _serve(server, scene, args.fps)
+    finally:
+        if server is not None:
+            server.close()
+    return 0
+
+
+def _serve(server: Any, scene: Any, fps: float | None) -> None:
+    """Show the scene live, stepping at ``fps`` or on each Enter, until Ctrl-C (or SIGTERM)."""
+    import signal
+    import sys
+    import time
+
+    from robokin import viz
+
+    def stop(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        view = viz.draw(server.visualizer(), scene, animate=False)
+        n = scene.n_steps
+        how = "" if n == 1 else (f"{fps:g} steps/s, " if fps else "Enter: next step, ")
+        print(f"serving {scene.table.name} at {server.url} ({how}Ctrl-C: stop)", flush=True)
+        k = 0
+        print(f"step 1/{n}: {scene.labels[0]}", flush=True)
+        while n > 1:
+            if fps:
+                time.sleep(1.0 / fps)
+            elif not sys.stdin or not sys.stdin.readline():
+                break  # no more input: hold this step
+            k = (k + 1) % n
+            view.step(k)
+            print(f"step {k + 1}/{n}: {scene.labels[k]}", flush=True)
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        print("robokin: stopped", file=sys.stderr, flush=True)
+    finally:
+        signal.signal(signal.SIGTERM, previous)

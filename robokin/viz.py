@@ -1,0 +1,484 @@
+"""The arm in the browser with meshcat (SPEC §7), drawn by Pinocchio's ``MeshcatVisualizer``.
+
+A :class:`Scene` is what to show: an arm at K configurations (one animation step each), and
+optionally a second, nominal arm drawn as a translucent ghost at the same joint values, the
+measured tool0 positions as spheres with a segment from each predicted tool0 position to its
+measured point, and the DH frames as axis triads.  :func:`write_html` turns a scene into one
+self-contained page; :class:`Server` is a live meshcat server on 127.0.0.1 in this process, and
+:func:`show` draws a scene into it (or into any ``meshcat.Visualizer``) for notebooks.
+
+The scene is shifted so that the centre of everything it holds sits at the viewer's origin,
+which is where meshcat's orbit camera looks; the grid and axes move with it, so they still
+mark base_link.  meshcat is imported only inside the functions that need it.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from robokin.dh import Table, default_radius
+from robokin.errors import RobokinError, ViewError
+from robokin.io import atomic_write
+from robokin.kinematics import build_model, check_q, frame_names, frame_placements
+from robokin.spatial import Array
+from robokin.urdf import to_urdf
+from robokin.viz_server import DEFAULT_PORT, Server, import_meshcat
+
+FOV = 75.0  # [deg] vertical field of view of meshcat's default camera
+VIEW_DIRECTION = (1.0, 0.75, 0.55)  # from the scene's centre towards the camera (base_link axes)
+GHOST_RGBA = (0.05, 0.70, 0.80, 0.22)
+# The ghost is drawn 35 % thicker (and 4 % longer) than the arm so that the two never share a
+# surface (coincident faces flicker) and the solid arm shows through the translucent sleeve.
+GHOST_SCALE = (1.35, 1.35, 1.04)
+POINT_RGB = (0.10, 0.25, 0.75)
+RESIDUAL_RGB = (0.85, 0.10, 0.10)
+MARKER_RGBA = (0.10, 0.75, 0.30, 0.45)
+GRID_RGB = 0x9A9FA8
+BACKGROUND = ([0.965, 0.97, 0.98], [0.77, 0.80, 0.84])  # top, bottom RGB [0-1]
+_DISCRETE = 2300  # THREE.InterpolateDiscrete: an animation step holds its pose until the next
+
+
+def _hex(rgb: tuple[float, ...]) -> int:
+    return int(rgb[0] * 255) << 16 | int(rgb[1] * 255) << 8 | int(rgb[2] * 255)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """What a view shows; build it with :func:`make_scene`, which validates it."""
+
+    table: Table  # the arm drawn solid (with a ghost: the calibrated arm)
+    configurations: Array  # (K, n) joint values [rad, m]; one animation step each
+    nominal: Table | None = None  # drawn as a translucent ghost at the same joint values
+    points: Array | None = None  # (K, 3) measured tool0 positions in base_link [m]
+    labels: tuple[str, ...] = ()  # one caption per step
+    frames: bool = False  # draw frame1 … frameN and tool0 as axis triads
+    fps: float = 1.0  # animation steps per second
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.configurations.shape[0])
+
+    def predicted(self) -> Array:
+        """``(K, 3)`` tool0 positions of the solid arm [m]."""
+        from robokin.batch import fk_batch
+
+        return fk_batch(self.table, self.configurations)[:, :3, 3]
+
+
+def zero_configuration(table: Table) -> Array:
+    """``q = 0`` clipped into the joint limits."""
+    lower, upper = table.limits()
+    return np.clip(np.zeros(table.n), lower, upper)
+
+
+def make_scene(
+    arm: Table | str | Path,
+    configurations: ArrayLike | None = None,
+    *,
+    nominal: Table | str | Path | None = None,
+    points: ArrayLike | None = None,
+    labels: tuple[str, ...] | list[str] | None = None,
+    frames: bool = False,
+    fps: float = 1.0,
+) -> Scene:
+    """A validated :class:`Scene`; ``configurations`` is ``(K, n)`` or one ``(n,)`` vector
+    (default: the zero configuration), ``points`` ``(K, 3)`` [m]."""
+    from robokin.tables import load_table
+
+    table = arm if isinstance(arm, Table) else load_table(arm)
+    ghost = nominal if isinstance(nominal, Table) or nominal is None else load_table(nominal)
+    if configurations is None:
+        Q = zero_configuration(table)[None, :]
+    else:
+        try:
+            Q = np.atleast_2d(np.asarray(configurations, dtype=float))
+        except (TypeError, ValueError):
+            raise ViewError("configurations must be numbers") from None
+        if Q.ndim != 2 or Q.shape[0] == 0:
+            raise ViewError(f"configurations must be a (K, {table.n}) array, got {Q.shape}")
+        Q = np.array([check_q(table, q) for q in Q])
+    if ghost is not None:
+        kinds = [j.type for j in table.joints]
+        if [j.type for j in ghost.joints] != kinds:
+            raise ViewError(
+                f"{ghost.name} ({ghost.n} joints) and {table.name} ({table.n} joints) are not"
+                " the same arm: their joint types differ"
+            )
+    X = None
+    if points is not None:
+        X = np.asarray(points, dtype=float)
+        if X.shape != (Q.shape[0], 3) or not np.all(np.isfinite(X)):
+            raise ViewError(f"points must be a finite ({Q.shape[0]}, 3) array, got {X.shape}")
+    if labels is not None and len(labels) != Q.shape[0]:
+        raise ViewError(f"{len(labels)} labels for {Q.shape[0]} configurations")
+    if not (math.isfinite(fps) and fps > 0):
+        raise ViewError(f"fps must be a positive number, got {fps!r}", value=fps)
+    if labels is None:
+        labels = ["q = [" + ", ".join(f"{v:.4g}" for v in q) + "]" for q in Q]
+    return Scene(table, Q, ghost, X, tuple(labels), frames, float(fps))
+
+
+@dataclass(frozen=True)
+class Framing:
+    """Where the camera goes: ``centre`` [m, base_link] is put at the viewer's origin and the
+    camera at ``camera`` [m] from it (base_link axes), far enough to hold a sphere of ``radius``
+    [m] in the vertical field of view ``FOV``; ``half_size`` sizes the grid."""
+
+    centre: Array
+    camera: Array
+    radius: float
+    half_size: Array  # [m] half the size of the scene's bounding box along x, y, z
+
+
+def framing(scene: Scene) -> Framing:
+    """The framing that holds every pose of every arm in the scene, and every point."""
+    points = []
+    for table in (scene.table, scene.nominal):
+        if table is not None:
+            for q in scene.configurations:
+                points.extend(T[:3, 3] for T in frame_placements(table, q).values())
+    if scene.points is not None:
+        points.extend(scene.points)
+    P = np.array(points)
+    centre = (P.min(axis=0) + P.max(axis=0)) / 2
+    pad = 3.0 * default_radius(scene.table.rows())  # base disc and joint cylinders stick out
+    radius = float(np.linalg.norm(P - centre, axis=1).max()) + pad
+    direction = np.array(VIEW_DIRECTION) / np.linalg.norm(VIEW_DIRECTION)
+    distance = 1.05 * radius / math.sin(math.radians(FOV) / 2)
+    return Framing(centre, distance * direction, radius, (P.max(axis=0) - P.min(axis=0)) / 2)
+
+
+@dataclass
+class View:
+    """A scene drawn into a meshcat viewer; :meth:`step` shows one configuration."""
+
+    viewer: Any  # meshcat.Visualizer
+    arm: Any  # pinocchio.visualize.MeshcatVisualizer of the solid arm
+    ghost: Any | None
+    scene: Scene
+    server: Server | None = field(default=None, repr=False)
+
+    @property
+    def url(self) -> str:
+        return self.viewer.url()
+
+    def step(self, k: int) -> None:
+        """Show configuration ``k`` (0-based) of the scene."""
+        q = self.scene.configurations[k]
+        for viz in (self.arm, self.ghost):
+            if viz is not None:
+                viz.display(q)
+        if self.scene.points is not None:
+            self.viewer["robokin/current"].set_transform(_translation(self.scene.points[k]))
+
+    def close(self) -> None:
+        """Stop the server that :func:`show` started, if any."""
+        if self.server is not None:
+            self.server.close()
+
+
+def _translation(p: ArrayLike) -> Array:
+    T = np.eye(4)
+    T[:3, 3] = p
+    return T
+
+
+def _load_arm(viewer: Any, table: Table, root: str, ghost: bool) -> Any:
+    import pinocchio as pin
+    from pinocchio.visualize import MeshcatVisualizer
+
+    model = build_model(table)
+    visual = pin.buildGeomFromUrdfString(model, to_urdf(table), pin.GeometryType.VISUAL)
+    if ghost:
+        for geometry in visual.geometryObjects:
+            geometry.meshScale = np.array(GHOST_SCALE)
+    viz = MeshcatVisualizer(model, None, visual)
+    viz.initViewer(viewer=viewer)
+    viz.loadViewerModel(rootNodeName=root, visual_color=GHOST_RGBA if ghost else None)
+    return viz
+
+
+def _draw_points(viewer: Any, scene: Scene) -> None:
+    import meshcat.geometry as mg
+
+    assert scene.points is not None  # callers check
+    size = 0.35 * default_radius(scene.table.rows())  # [m] a third of a link's radius
+    for k, x in enumerate(scene.points):
+        node = viewer[f"robokin/points/{k}"]
+        node.set_object(mg.Sphere(size), mg.MeshLambertMaterial(color=_hex(POINT_RGB)))
+        node.set_transform(_translation(x))
+    ends = np.empty((3, 2 * scene.n_steps), dtype=np.float32)
+    ends[:, 0::2] = scene.predicted().T
+    ends[:, 1::2] = scene.points.T
+    viewer["robokin/residuals"].set_object(
+        mg.LineSegments(mg.PointsGeometry(ends), mg.LineBasicMaterial(color=_hex(RESIDUAL_RGB)))
+    )
+    marker = mg.MeshLambertMaterial(
+        color=_hex(MARKER_RGBA), transparent=True, opacity=MARKER_RGBA[3]
+    )
+    viewer["robokin/current"].set_object(mg.Sphere(2.2 * size), marker)
+
+
+def _grid_lines(frame: Framing) -> tuple[Array, float]:
+    """Lines of a grid on the base plane (z = 0) under the scene [m], with its spacing [m].
+
+    Lines through the base origin at a 1-2-5 spacing, about ten cells across the scene's
+    footprint.  It stays in front of the camera: lines that cross the camera plane vanish in
+    some renderers (SwiftShader), as meshcat's fixed 20 m grid does around small arms.
+    """
+    half = float(max(frame.half_size[:2].max(), 0.6 * frame.radius))
+    rough = 2 * half / 10
+    decade = 10 ** math.floor(math.log10(rough))
+    spacing = next(m * decade for m in (1, 2, 5, 10) if m * decade >= rough)
+    lo = np.floor((frame.centre[:2] - half) / spacing) * spacing
+    hi = np.ceil((frame.centre[:2] + half) / spacing) * spacing
+    ends = []
+    for x in np.arange(lo[0], hi[0] + spacing / 2, spacing):
+        ends += [(x, lo[1], 0.0), (x, hi[1], 0.0)]
+    for y in np.arange(lo[1], hi[1] + spacing / 2, spacing):
+        ends += [(lo[0], y, 0.0), (hi[0], y, 0.0)]
+    return np.array(ends, dtype=np.float32).T, spacing
+
+
+def _frame_camera(viewer: Any, scene: Scene, frame: Framing) -> None:
+    import meshcat.geometry as mg
+
+    shift = _translation(-frame.centre)
+    viewer["/meshcat"].set_transform(shift)
+    axes = shift @ np.diag([*[10.0 * default_radius(scene.table.rows())] * 3, 1.0])
+    viewer["/Axes"].set_transform(axes)  # meshcat's 0.5 m axes, to the size of the frames
+    viewer["/Grid"].set_property("visible", False)
+    lines, _ = _grid_lines(frame)
+    grid = mg.LineSegments(mg.PointsGeometry(lines), mg.LineBasicMaterial(color=GRID_RGB))
+    viewer["robokin/grid"].set_object(grid)
+    camera = viewer["/Cameras/default/rotated/<object>"]
+    x, y, z = (float(v) for v in frame.camera)
+    camera.set_property("position", [x, z, -y])  # the camera's parent node is y-up
+    camera.set_property("far", max(100.0, 20.0 * float(np.linalg.norm(frame.camera))))
+    viewer["/Background"].set_property("top_color", BACKGROUND[0])
+    viewer["/Background"].set_property("bottom_color", BACKGROUND[1])
+
+
+class _SteppedAnimation:
+    """meshcat's ``set_animation`` command with every track made discrete."""
+
+    def __init__(self, animation: Any, play: bool) -> None:
+        from meshcat.commands import SetAnimation
+
+        self._command = SetAnimation(animation, play=play, repetitions=1)
+
+    def lower(self) -> dict[str, Any]:
+        data = self._command.lower()
+        for entry in data["animations"]:
+            for track in entry["clip"]["tracks"]:
+                track["interpolation"] = _DISCRETE
+        return data
+
+
+def _animate(view: View, play: bool) -> None:
+    from meshcat.animation import Animation
+
+    scene, arms = view.scene, [v for v in (view.arm, view.ghost) if v is not None]
+    animation = Animation(default_framerate=scene.fps)
+    try:
+        # Key K repeats step K-1 so that the last step is held as long as the others.
+        for k in range(scene.n_steps + 1):
+            step = min(k, scene.n_steps - 1)
+            frame = animation.at_frame(view.viewer, k)
+            for viz in arms:
+                viz.viewer = frame  # Pinocchio draws into the frame: its placements become keys
+                viz.display(scene.configurations[step])
+            if scene.points is not None:
+                frame["robokin/current"].set_transform(_translation(scene.points[step]))
+    finally:
+        for viz in arms:
+            viz.viewer = view.viewer
+    view.viewer.window.send(_SteppedAnimation(animation, play))
+
+
+def draw(viewer: Any, scene: Scene, *, animate: bool = True, play: bool = False) -> View:
+    """Draw ``scene`` into a ``meshcat.Visualizer``; with ``animate`` (and more than one
+    configuration) its steps become a meshcat animation, played at once with ``play``."""
+    import_meshcat()
+    arm = _load_arm(viewer, scene.table, "robokin/arm", ghost=False)
+    ghost = (
+        None if scene.nominal is None else _load_arm(viewer, scene.nominal, "robokin/nominal", True)
+    )
+    if scene.frames:
+        ids = [arm.model.getFrameId(name) for name in frame_names(scene.table)]
+        axis = 5.0 * default_radius(scene.table.rows())
+        arm.displayFrames(True, frame_ids=ids, axis_length=axis, axis_width=2)
+    if scene.points is not None:
+        _draw_points(viewer, scene)
+    _frame_camera(viewer, scene, framing(scene))
+    view = View(viewer, arm, ghost, scene)
+    if animate and scene.n_steps > 1:
+        _animate(view, play)
+    view.step(0)
+    return view
+
+
+class _Recorder:
+    """A meshcat "window" that keeps the final scene in memory instead of sending it to a
+    server, with the server's rules: the last transform and each property's last value win."""
+
+    web_url = "about:blank"
+
+    def __init__(self) -> None:
+        self.nodes: dict[str, dict[str, Any]] = {}
+        self.animation: bytes | None = None
+
+    def send(self, command: Any) -> None:
+        import umsgpack
+
+        data = command.lower()
+        kind, path = data["type"], data.get("path", "")
+        packed = umsgpack.packb(data)
+        if kind == "set_animation":
+            self.animation = packed
+        elif kind == "delete":
+            for key in [k for k in self.nodes if k == path or k.startswith(path + "/")]:
+                del self.nodes[key]
+        else:
+            node = self.nodes.setdefault(
+                path, {"object": None, "properties": {}, "transform": None}
+            )
+            if kind == "set_object":
+                node["object"], node["properties"] = packed, {}
+            elif kind == "set_property":
+                node["properties"][data["property"]] = packed
+            elif kind == "set_transform":
+                node["transform"] = packed
+
+    def commands(self) -> list[bytes]:
+        out: list[bytes] = []
+        for node in self.nodes.values():
+            out += [
+                c for c in (node["object"], *node["properties"].values(), node["transform"]) if c
+            ]
+        return out + ([self.animation] if self.animation else [])
+
+
+_PAGE = """<!DOCTYPE html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<title>robokin view: {title}</title>
+<style>
+html, body {{ margin: 0; height: 100%; overflow: hidden; }}
+#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+#robokin-caption {{ position: absolute; left: 8px; top: 8px; max-width: 55vw; padding: 4px 8px;
+  font: 13px/1.4 sans-serif; color: #222; background: rgba(255, 255, 255, 0.8);
+  border-radius: 4px; white-space: pre-line; pointer-events: none; }}
+</style>
+</head>
+<body>
+<div id="meshcat-pane"></div>
+<div id="robokin-caption"></div>
+<script>
+{meshcat_js}
+</script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+var robokin = {info};
+(function () {{
+  for (const text of robokin.commands) {{
+    const raw = atob(text);
+    const bytes = new Uint8Array(raw.length);
+    for (let i = 0; i < raw.length; i++) bytes[i] = raw.charCodeAt(i);
+    viewer.handle_command_bytearray(bytes);
+  }}
+  delete robokin.commands;
+  const caption = document.getElementById("robokin-caption");
+  if (robokin.labels.length > 1) {{
+    // Loaded playing, so that the time scrubber moves the arm at once; start paused at step 1.
+    viewer.animator.pause();
+    viewer.animator.seek(0);
+  }}
+  function update() {{
+    const n = robokin.labels.length;
+    const k = Math.min(n - 1, Math.floor(viewer.animator.time * robokin.fps + 1e-6));
+    caption.textContent = robokin.title + "\\nstep " + (k + 1) + "/" + n + ": " +
+      robokin.labels[k] + (n > 1 ? "\\n" + robokin.hint : "");
+  }}
+  update();
+  setInterval(update, 200);
+}})();
+</script>
+</body>
+</html>
+"""
+
+
+def _title(scene: Scene) -> str:
+    parts = [f"{scene.table.name} (orange)"]
+    if scene.nominal is not None:
+        parts.append(f"nominal {scene.nominal.name} (cyan ghost)")
+    if scene.points is not None:
+        parts.append(f"{scene.n_steps} measured points (blue), residuals (red)")
+    parts.append(f"grid {_grid_lines(framing(scene))[1]:g} m")
+    return " · ".join(parts)
+
+
+def html(scene: Scene) -> str:
+    """The self-contained page of a scene: meshcat's viewer and the scene inlined, no network."""
+    recorder = _Recorder()
+    draw(import_meshcat().Visualizer(window=recorder), scene, animate=True, play=True)
+    js = (resources.files("meshcat") / "viewer" / "dist" / "main.min.js").read_text("utf-8")
+    info = {
+        "title": _title(scene),
+        "labels": list(scene.labels),
+        "fps": scene.fps,
+        "hint": "Open Controls → Animations → default: play, or drag time to step",
+        "commands": [base64.b64encode(c).decode("ascii") for c in recorder.commands()],
+    }
+    data = json.dumps(info, ensure_ascii=True).replace("</", "<\\/")
+    return _PAGE.format(title=_escape(scene.table.name), meshcat_js=js, info=data)
+
+
+def _escape(text: str) -> str:
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def write_html(path: str | Path, scene: Scene) -> None:
+    """Write the page of :func:`html` atomically."""
+    atomic_write(path, html(scene))
+
+
+def show(
+    arm: Table | str | Path | Scene,
+    configurations: ArrayLike | None = None,
+    *,
+    viewer: Any = None,
+    port: int = DEFAULT_PORT,
+    play: bool = True,
+    **options: Any,
+) -> View:
+    """Show an arm (or a :class:`Scene`) in meshcat, e.g. from a notebook.
+
+    Without ``viewer`` a :class:`Server` is started on 127.0.0.1 (``view.url``; stop it with
+    ``view.close()``); ``options`` are those of :func:`make_scene`.  The configurations become
+    an animation in the viewer's controls; ``view.step(k)`` shows configuration k.
+    """
+    scene = arm if isinstance(arm, Scene) else make_scene(arm, configurations, **options)
+    server = None
+    if viewer is None:
+        server = Server(port)
+        viewer = server.visualizer()
+    try:
+        view = draw(viewer, scene, animate=True, play=play)
+    except (RobokinError, OSError):
+        if server is not None:
+            server.close()
+        raise
+    view.server = server
+    return view
