@@ -1,14 +1,35 @@
-"""Batched DH kinematics in numpy: many configurations at once, and exact derivatives.
+"""Batched DH kinematics: many configurations at once, and exact derivatives.
 
-Each DH step updates the three rotation columns and the origin of the running frame
-directly (a DH transform is one rotation about z and one about x, so a 3×3 product is not
-needed).  Arrays are kept as ``(3, N)`` so that per-sample scalars broadcast without
-reshaping.  Pinocchio stays the reference; the tests hold this kernel to it at 1e-12.
+Two backends compute the same thing behind one API (Pinocchio stays the reference; the tests
+hold both to it at 1e-12):
+
+- ``"numba"`` — compiled kernels (:mod:`robokin._batch_numba`), one pass per configuration,
+  nothing of size N allocated besides the outputs.  numba is imported on first use only, so
+  ``import robokin`` and ``robokin fk`` never load it; without numba this backend falls back
+  to numpy (logged at debug level).
+- ``"numpy"`` — vectorised over chunks of :data:`CHUNK` configurations.  Each DH step updates
+  the three rotation columns and the origin of the running frame directly (a DH transform is
+  one rotation about z and one about x, so no 3×3 product is needed); arrays are ``(3, m)``
+  so that per-configuration scalars broadcast along contiguous rows, and results are
+  assembled in that layout and transposed into the output once.
+
+Neither backend needs more memory than its outputs and a chunk's temporaries, so N = 10⁶
+and more run in a few hundred megabytes (docs/benchmarks.md).
+
+``backend=`` (or the environment variable ``ROBOKIN_BACKEND``) is ``"auto"`` (the default),
+``"numba"`` or ``"numpy"``.  ``"auto"`` runs numba for batches of at least
+:data:`NUMBA_MIN` configurations: below that, numpy takes a millisecond or two, and importing
+numba and loading its cached code (about 0.3 s once per process) would not pay for itself in
+a one-shot command such as ``robokin calibrate`` on a few hundred samples.
 """
 
 from __future__ import annotations
 
+import importlib
+import logging
+import os
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -17,102 +38,293 @@ from robokin.dh import DHRow, Table
 from robokin.errors import RobokinError
 from robokin.spatial import Array
 
-CHUNK = 65536  # samples per pass: bounds the memory of the frames kept for derivatives
+log = logging.getLogger(__name__)
+
+CHUNK = 8192  # configurations per numpy pass: keeps its (3, m) temporaries in cache
+NUMBA_MIN = 4096  # "auto" runs numba from this many configurations up
+BACKENDS = ("auto", "numba", "numpy")
+BACKEND_ENV = "ROBOKIN_BACKEND"
+
+_kernels: ModuleType | None = None
+_kernels_failed = False
+
+
+def _numba_kernels() -> ModuleType | None:
+    """The compiled kernels, or None when numba cannot be imported (said once, at debug)."""
+    global _kernels, _kernels_failed
+    if _kernels is None and not _kernels_failed:
+        try:
+            _kernels = importlib.import_module("robokin._batch_numba")
+        except ImportError as exc:
+            log.debug("numba is not available (%s): batched kinematics use numpy", exc)
+            _kernels_failed = True
+    return _kernels
+
+
+def numba_available() -> bool:
+    """Whether the compiled backend can run (imports numba on the first call)."""
+    return _numba_kernels() is not None
+
+
+def resolve_backend(backend: str | None = None, n: int | None = None) -> str:
+    """The backend that runs a batch of ``n`` configurations: ``"numba"`` or ``"numpy"``.
+
+    ``backend`` None reads ``ROBOKIN_BACKEND`` (default ``"auto"``).  Raises
+    :class:`RobokinError` for a name not in :data:`BACKENDS`.
+    """
+    source = "backend"
+    if backend is None:
+        backend, source = os.environ.get(BACKEND_ENV, "") or "auto", BACKEND_ENV
+    if backend not in BACKENDS:
+        raise RobokinError(
+            f"{source} must be one of {', '.join(BACKENDS)}, got {backend!r}", value=backend
+        )
+    if backend == "numpy" or (backend == "auto" and n is not None and n < NUMBA_MIN):
+        return "numpy"
+    return "numba" if _numba_kernels() is not None else "numpy"
 
 
 @dataclass(frozen=True)
-class Frames:
-    """Frames ``0 … N`` (and the tool point) of a batch, each column ``(3, N)`` in base_link."""
+class _Chain:
+    """A table's evaluated rows as the arrays the kernels take."""
 
-    x: list[Array]
-    y: list[Array]
-    z: list[Array]
-    o: list[Array]
-    tool: Array  # (3, N) tool0 origin
+    # (n, 8): revolute (1.0, else 0.0), a, cos alpha, sin alpha, d, theta, cos theta, sin theta
+    dh: Array
+    standard: bool
+    base: Array  # T_base_frame0 (4, 4)
+    tool: Array  # T_frameN_tool0 (4, 4)
+
+    @classmethod
+    def of(cls, table: Table, rows: tuple[DHRow, ...] | None = None) -> _Chain:
+        rows = table.rows() if rows is None else rows
+        dh = np.array(
+            [(float(r.revolute), r.a, np.cos(r.alpha), np.sin(r.alpha), r.d, r.theta,
+              np.cos(r.theta), np.sin(r.theta)) for r in rows],
+            dtype=float,
+        ).reshape(len(rows), 8)  # fmt: skip
+        return cls(
+            dh=dh,
+            standard=table.convention == "standard",
+            base=np.ascontiguousarray(table.base_matrix(), dtype=float),
+            tool=np.ascontiguousarray(table.tool_matrix(), dtype=float),
+        )
+
+    def args(self) -> tuple[object, ...]:
+        return self.dh, self.standard, self.base, self.tool
 
 
 def _check(table: Table, Q: ArrayLike) -> Array:
     Q = np.asarray(Q, dtype=float)
     if Q.ndim != 2 or Q.shape[1] != table.n:
-        raise RobokinError(f"expected an (N, {table.n}) array of joint values, got shape {Q.shape}")
-    return Q
+        raise RobokinError(
+            f"expected an (N, {table.n}) array of joint values, got shape {Q.shape}",
+            value=Q.shape,
+        )
+    return np.ascontiguousarray(Q)
 
 
-def _forward(
-    rows: tuple[DHRow, ...], convention: str, base: Array, tool: Array, Q: Array
-) -> Frames:
-    N = Q.shape[0]
-    ones = np.ones(N)
-    x = [base[:3, 0, None] * ones]
-    y = [base[:3, 1, None] * ones]
-    z = [base[:3, 2, None] * ones]
-    o = [base[:3, 3, None] * ones]
-    for i, row in enumerate(rows):
-        q = Q[:, i]
-        theta = q + row.theta if row.revolute else np.full(N, row.theta)
-        d = np.full(N, row.d) if row.revolute else q + row.d
-        ct, st = np.cos(theta), np.sin(theta)
-        ca, sa = np.cos(row.alpha), np.sin(row.alpha)
+# --- numpy backend ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Frames:
+    """Frames 0 … n of a chunk as ``(3, m)`` columns in base_link, and the tool0 origin."""
+
+    x: list[Array]
+    y: list[Array]
+    z: list[Array]
+    o: list[Array]
+    tool: Array  # (3, m)
+
+
+def _forward(chain: _Chain, Q: Array, trig: Array | None = None) -> _Frames:
+    m = Q.shape[0]
+    base = chain.base
+    x = [np.repeat(base[:3, 0, None], m, axis=1)]
+    y = [np.repeat(base[:3, 1, None], m, axis=1)]
+    z = [np.repeat(base[:3, 2, None], m, axis=1)]
+    o = [np.repeat(base[:3, 3, None], m, axis=1)]
+    for i in range(Q.shape[1]):
+        revolute, a, ca, sa, d, theta, ct0, st0 = chain.dh[i]
+        if revolute:
+            if trig is None:
+                angle = Q[:, i] + theta
+                ct, st = np.cos(angle), np.sin(angle)
+            elif theta == 0.0:
+                ct, st = trig[:, i, 0], trig[:, i, 1]
+            else:  # cos(q + theta) from cos q and sin q
+                ct = trig[:, i, 0] * ct0 - trig[:, i, 1] * st0
+                st = trig[:, i, 1] * ct0 + trig[:, i, 0] * st0
+            dz = d * z[-1] if d != 0.0 else None
+        else:
+            ct, st = ct0, st0
+            dz = (Q[:, i] + d) * z[-1]
         c0, c1, c2, p = x[-1], y[-1], z[-1], o[-1]
-        if convention == "standard":
+        # Terms whose factor is exactly 0 or 1 (a = 0, alpha = 0) are skipped: for finite
+        # values that changes nothing (but the sign of a zero) and saves a third of the work.
+        if chain.standard:
             u = ct * c0 + st * c1
             v = ct * c1 - st * c0
             x.append(u)
-            y.append(ca * v + sa * c2)
-            z.append(ca * c2 - sa * v)
-            o.append(p + d * c2 + row.a * u)
+            if sa == 0.0 and ca == 1.0:
+                y.append(v)
+                z.append(c2)
+            else:
+                y.append(ca * v + sa * c2)
+                z.append(ca * c2 - sa * v)
+            if dz is not None:
+                p = p + dz
+            o.append(p + a * u if a != 0.0 else p)
         else:
-            y1 = ca * c1 + sa * c2
-            z1 = ca * c2 - sa * c1
+            if sa == 0.0 and ca == 1.0:
+                y1, z1 = c1, c2
+            else:
+                y1 = ca * c1 + sa * c2
+                z1 = ca * c2 - sa * c1
             x.append(ct * c0 + st * y1)
             y.append(ct * y1 - st * c0)
             z.append(z1)
-            o.append(p + row.a * c0 + d * z1)
-    t = tool[:3, 3]
+            if a != 0.0:
+                p = p + a * c0
+            if revolute:
+                o.append(p + d * z1 if d != 0.0 else p)
+            else:
+                o.append(p + (Q[:, i] + d) * z1)
+    t = chain.tool[:3, 3]
     tool_point = o[-1] + t[0] * x[-1] + t[1] * y[-1] + t[2] * z[-1]
-    return Frames(x, y, z, o, tool_point)
+    return _Frames(x, y, z, o, tool_point)
 
 
-def _poses(frames: Frames, tool: Array, index: int | None) -> Array:
-    """``(N, 4, 4)`` poses of frame ``index``, or of tool0 when ``index`` is None."""
-    i = -1 if index is None else index
-    R = np.stack([frames.x[i], frames.y[i], frames.z[i]], axis=1)  # (3, 3, N): columns
-    out = np.zeros((R.shape[2], 4, 4))
-    out[:, :3, :3] = np.moveaxis(R, 2, 0)
-    if index is None:
-        out[:, :3, :3] = out[:, :3, :3] @ tool[:3, :3]
-        out[:, :3, 3] = frames.tool.T
-    else:
-        out[:, :3, 3] = frames.o[i].T
-    out[:, 3, 3] = 1.0
-    return out
+def _pose_block(frames: _Frames, index: int, out: Array) -> None:
+    """Frame ``index`` into ``out`` ``(4, 4, m)``."""
+    for c, column in enumerate((frames.x, frames.y, frames.z, frames.o)):
+        out[:3, c] = column[index]
+    out[3, :3] = 0.0
+    out[3, 3] = 1.0
 
 
-def fk_batch(table: Table, Q: ArrayLike, frames: bool = False) -> Array:
-    """Poses of ``tool0`` in ``base_link`` for each row of ``Q``: ``(N, 4, 4)``.
+def _tool_block(frames: _Frames, tool: Array, out: Array) -> None:
+    """tool0 into ``out`` ``(4, 4, m)``."""
+    x, y, z = frames.x[-1], frames.y[-1], frames.z[-1]
+    for c in range(3):
+        out[:3, c] = x * tool[0, c] + y * tool[1, c] + z * tool[2, c]
+    out[:3, 3] = frames.tool
+    out[3, :3] = 0.0
+    out[3, 3] = 1.0
+
+
+def _fk_numpy(chain: _Chain, Q: Array, out: Array, frames: bool) -> None:
+    n = Q.shape[1]
+    for start in range(0, Q.shape[0], CHUNK):
+        part = _forward(chain, Q[start : start + CHUNK])
+        m = part.tool.shape[1]
+        if frames:
+            block = np.empty((n + 2, 4, 4, m))
+            for k in range(n + 1):
+                _pose_block(part, k, block[k])
+            _tool_block(part, chain.tool, block[n + 1])
+            out[start : start + m] = block.transpose(3, 0, 1, 2)
+        else:
+            block = np.empty((4, 4, m))
+            _tool_block(part, chain.tool, block)
+            out[start : start + m] = block.transpose(2, 0, 1)
+
+
+def _cross_into(a: Array, b: Array, out: Array) -> None:
+    np.multiply(a[1], b[2], out=out[0])
+    out[0] -= a[2] * b[1]
+    np.multiply(a[2], b[0], out=out[1])
+    out[1] -= a[0] * b[2]
+    np.multiply(a[0], b[1], out=out[2])
+    out[2] -= a[1] * b[0]
+
+
+def _derivatives_numpy(chain: _Chain, f: _Frames, G: Array) -> None:
+    """``G[i, e]`` ``(3, m)``: d tool / d (a, alpha, d, theta)[e] of joint i."""
+    for i in range(len(f.x) - 1):
+        if chain.standard:
+            # A_i = Rz(theta) Tz(d) Tx(a) Rx(alpha) about frame i-1, then frame i.
+            rot, twist = i, i + 1
+        else:
+            # A_i = Rx(alpha) Tx(a) Rz(theta) Tz(d): x_{i-1}, then z_i.
+            rot, twist = i + 1, i
+        G[i, 0] = f.x[twist]
+        _cross_into(f.x[twist], f.tool - f.o[twist], G[i, 1])
+        G[i, 2] = f.z[rot]
+        _cross_into(f.z[rot], f.tool - f.o[rot], G[i, 3])
+
+
+def _pj_numpy(
+    chain: _Chain,
+    Q: Array,
+    trig: Array | None,
+    contract: Array | None,
+    p: Array,
+    J: Array,
+    J_tool: Array,
+) -> None:
+    n = Q.shape[1]
+    for start in range(0, Q.shape[0], CHUNK):
+        part = None if trig is None else trig[start : start + CHUNK]
+        f = _forward(chain, Q[start : start + CHUNK], part)
+        m = f.tool.shape[1]
+        sl = slice(start, start + m)
+        p[sl] = f.tool.T
+        J_tool[sl] = np.stack([f.x[-1], f.y[-1], f.z[-1]], axis=1).transpose(2, 0, 1)
+        G = np.empty((n, 4, 3, m))  # contiguous writes; one transpose into J below
+        _derivatives_numpy(chain, f, G)
+        if contract is None:
+            J[sl] = G.transpose(3, 2, 0, 1)
+            continue
+        # The contraction is sparse (a parameter enters a few DH entries): one scaled add
+        # per nonzero beats a (p, 4n) @ (4n, 3m) product, whose small inner size BLAS
+        # handles poorly.
+        part = np.zeros((contract.shape[2], 3, m))
+        for i, e, c in zip(*np.nonzero(contract), strict=True):
+            part[c] += contract[i, e, c] * G[i, e]
+        J[sl] = part.transpose(2, 1, 0)
+
+
+# --- public API ---------------------------------------------------------------------------
+
+
+def fk_batch(table: Table, Q: ArrayLike, frames: bool = False, backend: str | None = None) -> Array:
+    """Poses of ``tool0`` in ``base_link`` for each row of ``Q`` [rad, m]: ``(N, 4, 4)``.
 
     With ``frames=True``: ``(N, K, 4, 4)`` for DH frames 0…N and then tool0 (K = n + 2), frame
-    0 being ``base_link`` itself or, with a ``[base]``, ``frame0``.
+    0 being ``base_link`` itself or, with a ``[base]``, ``frame0``.  ``backend``: see the
+    module docstring.  Raises :class:`RobokinError` when ``Q`` is not ``(N, n)``.
     """
     Q = _check(table, Q)
-    rows, base, tool = table.rows(), table.base_matrix(), table.tool_matrix()
-    count = table.n + 2 if frames else None
-    out = np.empty((Q.shape[0], count, 4, 4) if count else (Q.shape[0], 4, 4))
-    for start in range(0, Q.shape[0], CHUNK):
-        part = _forward(rows, table.convention, base, tool, Q[start : start + CHUNK])
-        if count:
-            for k in range(table.n + 1):
-                out[start : start + CHUNK, k] = _poses(part, tool, k)
-            out[start : start + CHUNK, -1] = _poses(part, tool, None)
-        else:
-            out[start : start + CHUNK] = _poses(part, tool, None)
+    chain = _Chain.of(table)
+    N, n = Q.shape
+    out = np.empty((N, n + 2, 4, 4) if frames else (N, 4, 4))
+    if N == 0:
+        return out
+    if resolve_backend(backend, N) == "numba":
+        kernels = _numba_kernels()
+        kernel = kernels.fk_frames if frames else kernels.fk_tool
+        kernel(Q, *chain.args(), out)
+    else:
+        _fk_numpy(chain, Q, out, frames)
     return out
 
 
-def _cross(a: Array, b: Array) -> Array:
-    return np.stack(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
+def joint_trig(table: Table, Q: ArrayLike, backend: str | None = None) -> Array:
+    """``(N, n, 2)``: cos and sin of each revolute joint's value (zeros for prismatic ones).
+
+    For :func:`positions_and_jacobian`'s ``trig``: a caller that evaluates the same
+    configurations many times (the calibration) computes them once.
+    """
+    Q = _check(table, Q)
+    out = np.empty((*Q.shape, 2))
+    revolute = np.array([row.revolute for row in table.rows()], dtype=bool)
+    if len(Q) and resolve_backend(backend, len(Q)) == "numba":
+        _numba_kernels().joint_trig(Q, _Chain.of(table).dh, out)
+    else:
+        out[..., 0] = np.where(revolute, np.cos(Q), 0.0)
+        out[..., 1] = np.where(revolute, np.sin(Q), 0.0)
+    return out
 
 
 def positions_and_jacobian(
@@ -120,6 +332,8 @@ def positions_and_jacobian(
     Q: ArrayLike,
     rows: tuple[DHRow, ...] | None = None,
     contract: Array | None = None,
+    backend: str | None = None,
+    trig: Array | None = None,
 ) -> tuple[Array, Array, Array]:
     """Tool positions and their exact derivatives with respect to every DH entry.
 
@@ -128,45 +342,43 @@ def positions_and_jacobian(
     tool's ``xyz`` (the base's ``xyz`` enters with the identity).  ``rows`` overrides the
     table's evaluated rows (the calibration passes its current estimate).  With ``contract``
     ``(n, 4, p)`` — the derivatives of the DH entries with respect to p parameters — the
-    second result is ``J_dh`` contracted with it, ``(N, 3, p)``, computed chunk by chunk so
-    that the full ``(N, 3, n, 4)`` array is never held.
+    second result is ``J_dh`` contracted with it, ``(N, 3, p)``, computed configuration by
+    configuration (numba) or chunk by chunk (numpy), so that the full ``(N, 3, n, 4)`` array
+    is never held.  ``trig``: :func:`joint_trig` of ``Q``, to skip computing the joints'
+    cos and sin (``cos(q + theta)`` is then taken as ``cos q cos theta − sin q sin theta``,
+    which may differ in the last bit).  ``backend``: see the module docstring.
     """
     Q = _check(table, Q)
-    rows = table.rows() if rows is None else rows
-    base, tool = table.base_matrix(), table.tool_matrix()
+    chain = _Chain.of(table, rows)
     N, n = Q.shape
-    p = np.empty((N, 3))
-    J_dh = np.empty((N, 3, n, 4) if contract is None else (N, 3, contract.shape[2]))
-    J_part = np.empty((min(N, CHUNK), 3, n, 4))
-    J_tool = np.empty((N, 3, 3))
-    for start in range(0, N, CHUNK):
-        f = _forward(rows, table.convention, base, tool, Q[start : start + CHUNK])
-        sl = slice(start, start + CHUNK)
-        p[sl] = f.tool.T
-        J_tool[sl] = np.stack([f.x[-1], f.y[-1], f.z[-1]], axis=1).transpose(2, 0, 1)
-        for i in range(n):
-            if table.convention == "standard":
-                # A_i = Rz(theta) Tz(d) Tx(a) Rx(alpha) about frame i-1, then frame i.
-                d_theta = _cross(f.z[i], f.tool - f.o[i])
-                d_d = f.z[i]
-                d_a = f.x[i + 1]
-                d_alpha = _cross(f.x[i + 1], f.tool - f.o[i + 1])
-            else:
-                # A_i = Rx(alpha) Tx(a) Rz(theta) Tz(d): x_{i-1}, then z_i.
-                d_alpha = _cross(f.x[i], f.tool - f.o[i])
-                d_a = f.x[i]
-                d_theta = _cross(f.z[i + 1], f.tool - f.o[i + 1])
-                d_d = f.z[i + 1]
-            m = d_a.shape[1]
-            J_part[:m, :, i, 0] = d_a.T
-            J_part[:m, :, i, 1] = d_alpha.T
-            J_part[:m, :, i, 2] = d_d.T
-            J_part[:m, :, i, 3] = d_theta.T
-        m = f.tool.shape[1]
-        if contract is None:
-            J_dh[sl] = J_part[:m]
-        else:
-            J_dh[sl] = (J_part[:m].reshape(m * 3, n * 4) @ contract.reshape(n * 4, -1)).reshape(
-                m, 3, -1
+    if contract is not None:
+        contract = np.asarray(contract, dtype=float)
+        if contract.ndim != 3 or contract.shape[:2] != (n, 4):
+            raise RobokinError(
+                f"contract must be ({n}, 4, p), got shape {contract.shape}", value=contract.shape
             )
-    return p, J_dh, J_tool
+    if trig is not None:
+        trig = np.ascontiguousarray(trig, dtype=float)
+        if trig.shape != (N, n, 2):
+            raise RobokinError(
+                f"trig must be ({N}, {n}, 2), got shape {trig.shape}", value=trig.shape
+            )
+    p = np.empty((N, 3))
+    J = np.empty((N, 3, n, 4) if contract is None else (N, 3, contract.shape[2]))
+    J_tool = np.empty((N, 3, 3))
+    if N == 0:
+        return p, J, J_tool
+    if resolve_backend(backend, N) == "numba":
+        kernels = _numba_kernels()
+        cs = np.empty((0, n, 2)) if trig is None else trig
+        if contract is None:
+            kernels.positions_jacobian(Q, cs, *chain.args(), p, J, J_tool)
+        else:
+            entries = np.argwhere(contract != 0.0).astype(np.int64)  # (i, f, c) rows
+            weights = np.ascontiguousarray(contract[tuple(entries.T)])
+            kernels.positions_jacobian_contracted(
+                Q, cs, *chain.args(), entries, weights, p, J, J_tool
+            )
+    else:
+        _pj_numpy(chain, Q, trig, contract, p, J, J_tool)
+    return p, J, J_tool

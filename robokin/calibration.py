@@ -15,16 +15,17 @@ the samples not flagged as outliers.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import re
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from scipy import optimize, stats
 
-from robokin.batch import positions_and_jacobian
+from robokin.batch import joint_trig, positions_and_jacobian
 from robokin.dh import DH_FIELDS, Table
 from robokin.errors import CalibrationError, IdentifiabilityError
 from robokin.identifiability import analyse
@@ -35,6 +36,7 @@ log = logging.getLogger(__name__)
 
 LOSSES = ("linear", "huber", "soft_l1")
 ILL_CONDITIONED = 1e4  # condition number of the scaled Jacobian worth a warning
+_QR_ROWS = 16384  # rows per block of _r_factor
 OUTLIER_CHI2 = float(stats.chi2.ppf(0.999, 3))  # squared-norm threshold in units of σ²
 _ENTRY = re.compile(r"joint(\d+)\.(a|alpha|d|theta)\Z")
 _OFFSET = re.compile(r"(base|tool)\.([xyz])\Z")
@@ -113,8 +115,11 @@ class _Model:
                 t = t.with_offset_xyz(kind[0], kind[1], float(x))
         return t
 
-    def evaluate(self, v: Array, Q: Array) -> tuple[Array, Array]:
-        """Tool positions ``(N, 3)`` and their Jacobian ``(N, 3, p)`` at ``v``."""
+    def evaluate(self, v: Array, Q: Array, trig: Array | None = None) -> tuple[Array, Array]:
+        """Tool positions ``(N, 3)`` and their Jacobian ``(N, 3, p)`` at ``v``.
+
+        ``trig``: :func:`robokin.batch.joint_trig` of ``Q``, when it is evaluated repeatedly.
+        """
         t = self.table_at(v)
         params = t.params
         index = {k[1]: c for c, k in enumerate(self.kinds) if k[0] == "param"}
@@ -129,7 +134,7 @@ class _Model:
         for c, kind in enumerate(self.kinds):
             if kind[0] == "entry":
                 D[kind[1], kind[2], c] = 1.0
-        p, J, J_tool = positions_and_jacobian(t, Q, contract=D)
+        p, J, J_tool = positions_and_jacobian(t, Q, contract=D, trig=trig)
         for which in ("base", "tool"):
             offset = getattr(t, which)
             if offset is None:
@@ -216,7 +221,48 @@ class CalibrationResult:
 
 def _mse(residuals: Array) -> float:
     """Mean over samples of the squared position error [m²]."""
-    return float(np.mean(np.sum(residuals**2, axis=1)))
+    # one contiguous sum (a reduction over rows of 3 is slow in numpy; a BLAS dot product
+    # would start threads, which stall on a busy machine)
+    return float(np.sum(residuals * residuals)) / residuals.shape[0]
+
+
+_blas: Any = None  # threadpoolctl's controller, made on first use
+
+
+@contextlib.contextmanager
+def _one_blas_thread() -> Iterator[None]:
+    """BLAS and LAPACK on one thread while a calibration runs.
+
+    Every BLAS call of a fit is on a (3N, p) array of a few columns: memory-bound, so more
+    threads do not make it faster, and on a busy machine (CI, a shared workstation) a call
+    that waits for a descheduled helper thread makes MINPACK's Levenberg–Marquardt about
+    twice as slow (docs/benchmarks.md).  Without threadpoolctl nothing is limited.
+    """
+    global _blas
+    if _blas is None:
+        try:
+            from threadpoolctl import ThreadpoolController
+        except ImportError:
+            _blas = False
+        else:
+            _blas = ThreadpoolController()
+    if not _blas:
+        yield
+        return
+    with _blas.limit(limits=1, user_api="blas"):
+        yield
+
+
+def _r_factor(A: Array) -> Array:
+    """The p × p triangular factor R of a tall ``A = QR`` (up to the signs of its rows).
+
+    By blocks of rows, then once more on their stacked factors: each block's work stays in
+    cache, which makes it about three times faster than one QR of a (3N, p) array.
+    """
+    if A.shape[0] <= 2 * _QR_ROWS:
+        return np.linalg.qr(A, mode="r")
+    blocks = [np.linalg.qr(A[k : k + _QR_ROWS], mode="r") for k in range(0, len(A), _QR_ROWS)]
+    return np.linalg.qr(np.vstack(blocks), mode="r")
 
 
 def _robust_sigma(residuals: Array) -> float:
@@ -242,6 +288,23 @@ def calibrate(
     report ``rmse_holdout``.  Raises :class:`IdentifiabilityError` when the poses cannot tell
     the parameters apart, :class:`CalibrationError` for other impossible requests.
     """
+    with _one_blas_thread():
+        return _calibrate(
+            table, measurements, params, loss, fix=fix, holdout=holdout, seed=seed, f_scale=f_scale
+        )
+
+
+def _calibrate(
+    table: Table,
+    measurements: Measurements,
+    params: Sequence[str] | None,
+    loss: str,
+    *,
+    fix: Sequence[str],
+    holdout: float | None,
+    seed: int,
+    f_scale: float | None,
+) -> CalibrationResult:
     if loss not in LOSSES:
         raise CalibrationError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
     if measurements.q.shape[1] != table.n:
@@ -268,8 +331,11 @@ def calibrate(
         raise CalibrationError(f"{len(fit)} samples are too few to fit {P} parameters")
 
     v0 = model.nominal()
-    p0, J0 = model.evaluate(v0, Q)
-    identifiability = analyse(J0.reshape(-1, P), names)
+    trig = joint_trig(table, Q)  # the joints' cos and sin, computed once for every evaluation
+    p0, J0 = model.evaluate(v0, Q, trig)
+    # The analysis sees J0's P × P triangular factor: the same column norms, singular values
+    # and right singular vectors as the 3N × P Jacobian, for one pass over its rows.
+    identifiability = analyse(_r_factor(J0.reshape(-1, P)), names)
     if identifiability["rank"] < P:
         sentences = "; ".join(g["sentence"] for g in identifiability["unidentifiable"])
         raise IdentifiabilityError(
@@ -292,7 +358,7 @@ def calibrate(
         key = v.tobytes()
         if key not in cache:
             cache.clear()
-            cache[key] = model.evaluate(v, Q)
+            cache[key] = model.evaluate(v, Q, trig)
         return cache[key]
 
     def residuals(v: Array) -> Array:
@@ -332,14 +398,20 @@ def calibrate(
         inliers = np.sum(r**2, axis=1) <= OUTLIER_CHI2 * sigma_robust**2
     v = solution.x
     p, J = at(v)
-    if not history or history[-1] != _mse(p - X):
-        history.append(_mse(p - X))
+    after = p - X
+    mse_after = _mse(after)
+    if not history or history[-1] != mse_after:
+        history.append(mse_after)
 
-    r = (p - X)[inliers]
-    J_in = J[inliers].reshape(-1, P)
+    # Without outliers, no copy of the (3N, P) Jacobian; and its SVD is that of its P × P
+    # triangular factor (same singular values and right vectors, without forming the 3N × P
+    # left vectors, which cost most of a full SVD).
+    all_in = bool(inliers.all())
+    r = after if all_in else after[inliers]
+    J_in = (J if all_in else J[inliers]).reshape(-1, P)
     dof = 3 * int(inliers.sum()) - P
     sigma2 = float(np.sum(r**2) / dof)
-    _, s, Vt = np.linalg.svd(J_in, full_matrices=False)
+    _, s, Vt = np.linalg.svd(_r_factor(J_in))
     cov = sigma2 * (Vt.T / s**2) @ Vt
     se = np.sqrt(np.diag(cov))
     t = float(stats.t.ppf(0.975, dof))
@@ -355,7 +427,7 @@ def calibrate(
     if len(hold):
         p_hold = model.evaluate(v, measurements.q[hold])[0]
         rmse_holdout = float(np.sqrt(_mse(p_hold - measurements.x[hold])))
-    after = p - X
+    before = p0 - X
     outliers = sorted(int(i) for i in measurements.index[fit][~inliers])
     return CalibrationResult(
         arm=table.name,
@@ -364,8 +436,8 @@ def calibrate(
         n_fit=len(fit),
         n_holdout=len(hold),
         params=estimates,
-        mse_before=_mse(p0 - X),
-        mse_after=_mse(after),
+        mse_before=_mse(before),
+        mse_after=mse_after,
         rmse_holdout=rmse_holdout,
         history=history,
         identifiability=identifiability,
@@ -374,12 +446,12 @@ def calibrate(
         dof=dof,
         correlation=correlation,
         per_axis_rms=np.sqrt(np.mean(after**2, axis=0)),
-        max_error=float(np.max(np.linalg.norm(after, axis=1))),
+        max_error=float(np.sqrt(np.max(np.einsum("ij,ij->i", after, after)))),
         f_scale=scale,
         message=str(solution.message),
         table=calibrated,
         nominal_table=table,
-        residuals_before=p0 - X,
+        residuals_before=before,
         residuals_after=after,
     )
 

@@ -26,9 +26,16 @@ def _model(urdf: str) -> tuple[pin.Model, pin.Data]:
     return model, model.createData()
 
 
+@functools.lru_cache(maxsize=64)
+def _model_of(table: Table) -> tuple[pin.Model, pin.Data]:
+    # Tables are frozen and compare by content, so equal tables share one model; a table's
+    # URDF is generated once, not per call.
+    return _model(to_urdf(table))
+
+
 def build_model(table: Table) -> pin.Model:
     """A ``pinocchio.Model`` of the table whose frames follow the URDF contract of SPEC §4."""
-    return pin.Model(_model(to_urdf(table))[0])
+    return pin.Model(_model_of(table)[0])
 
 
 def frame_names(table: Table) -> list[str]:
@@ -77,7 +84,7 @@ def _configuration(table: Table, model: pin.Model, q: Array) -> Array:
 
 def frame_placements(table: Table, q: ArrayLike) -> dict[str, Array]:
     """Every link's pose in ``base_link`` at ``q``: ``{name: T_base_name}``."""
-    model, data = _model(to_urdf(table))
+    model, data = _model_of(table)
     pin.framesForwardKinematics(model, data, _configuration(table, model, check_q(table, q)))
     return {
         frame.name: data.oMf[i].homogeneous.copy()
@@ -88,7 +95,7 @@ def frame_placements(table: Table, q: ArrayLike) -> dict[str, Array]:
 
 def fk(table: Table, q: ArrayLike) -> Array:
     """``T_base_tool0``: the 4×4 pose of ``tool0`` in ``base_link`` at ``q`` [m, rad]."""
-    model, data = _model(to_urdf(table))
+    model, data = _model_of(table)
     pin.framesForwardKinematics(model, data, check_q(table, q))
     return data.oMf[model.getFrameId("tool0")].homogeneous.copy()
 
@@ -101,7 +108,7 @@ def dh_frames(table: Table, q: ArrayLike) -> list[tuple[str, Array]]:
 
 def jacobian(table: Table, q: ArrayLike) -> Array:
     """The 6×n Jacobian of ``tool0``: rows (linear [m], angular [rad]) in ``base_link`` axes."""
-    model, data = _model(to_urdf(table))
+    model, data = _model_of(table)
     q = check_q(table, q)
     pin.computeJointJacobians(model, data, q)
     pin.updateFramePlacements(model, data)
@@ -112,7 +119,7 @@ def jacobian(table: Table, q: ArrayLike) -> Array:
 
 def fk_loop(table: Table, Q: Sequence[ArrayLike]) -> Array:
     """``(N, 4, 4)`` tool poses by calling Pinocchio once per configuration (the reference)."""
-    model, data = _model(to_urdf(table))
+    model, data = _model_of(table)
     tool = model.getFrameId("tool0")
     out = np.empty((len(Q), 4, 4))
     for k, q in enumerate(Q):

@@ -1,0 +1,243 @@
+"""Compiled batched DH kernels (numba), imported lazily by :mod:`robokin.batch` only.
+
+One pass per configuration.  The running frame of a configuration is a tuple of twelve
+floats, ``(x, y, z, o)`` — the three rotation columns and the origin in base_link — which
+the compiler keeps in registers; nothing of size N is allocated besides the outputs, and
+each output is written contiguously, configuration by configuration.  The arithmetic is the
+numpy path's, step by step and in the same order, so the two backends agree to rounding;
+the tests hold both to Pinocchio at 1e-12.
+
+The helpers are inlined (``inline="always"``) and index the tuple with constants only: a
+call between compiled functions, or a tuple indexed by a variable, would put the frame in
+memory and cost about half the speed.
+
+``cache=True`` stores the machine code beside this file (or under ``NUMBA_CACHE_DIR``), so
+only the first process that uses a kernel pays for compiling it.  :mod:`robokin.batch`
+calls every kernel with float64 C-contiguous arrays (the rows as one ``(n, 8)`` array, see
+``batch._Chain``) and a bool convention flag, so each kernel compiles to exactly one
+specialisation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _start(base):
+    """Frame 0 (``T_base_frame0``) as the 12-tuple ``(x, y, z, o)``."""
+    return (base[0, 0], base[1, 0], base[2, 0], base[0, 1], base[1, 1], base[2, 1],
+            base[0, 2], base[1, 2], base[2, 2], base[0, 3], base[1, 3], base[2, 3])  # fmt: skip
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _step(f, qi, i, dh, standard):
+    """Frame i + 1 from frame i ``f`` and joint i's value ``qi``."""
+    if dh[i, 0] != 0.0:  # revolute
+        th = qi + dh[i, 5]
+        return _advance(f, math.cos(th), math.sin(th), dh[i, 4], i, dh, standard)
+    return _advance(f, dh[i, 6], dh[i, 7], qi + dh[i, 4], i, dh, standard)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _step_trig(f, qi, cq, sq, i, dh, standard):
+    """As :func:`_step`, given ``cq, sq`` = cos, sin of a revolute joint's value: then
+    cos(q + theta) = cos q cos theta - sin q sin theta (exactly cos q when theta = 0)."""
+    if dh[i, 0] != 0.0:
+        ct = cq * dh[i, 6] - sq * dh[i, 7]
+        st = sq * dh[i, 6] + cq * dh[i, 7]
+        return _advance(f, ct, st, dh[i, 4], i, dh, standard)
+    return _advance(f, dh[i, 6], dh[i, 7], qi + dh[i, 4], i, dh, standard)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _advance(f, ct, st, di, i, dh, standard):
+    """Frame i + 1 from frame i ``f``, given cos, sin of theta_i and d_i."""
+    ai, c, s = dh[i, 1], dh[i, 2], dh[i, 3]
+    x0, x1, x2, y0, y1, y2, z0, z1, z2, o0, o1, o2 = f
+    if standard:  # Rz(theta) Tz(d) Tx(a) Rx(alpha)
+        u0, u1, u2 = ct * x0 + st * y0, ct * x1 + st * y1, ct * x2 + st * y2
+        v0, v1, v2 = ct * y0 - st * x0, ct * y1 - st * x1, ct * y2 - st * x2
+        return (u0, u1, u2,
+                c * v0 + s * z0, c * v1 + s * z1, c * v2 + s * z2,
+                c * z0 - s * v0, c * z1 - s * v1, c * z2 - s * v2,
+                o0 + di * z0 + ai * u0, o1 + di * z1 + ai * u1, o2 + di * z2 + ai * u2)  # fmt: skip
+    # modified: Rx(alpha) Tx(a) Rz(theta) Tz(d)
+    w0, w1, w2 = c * y0 + s * z0, c * y1 + s * z1, c * y2 + s * z2  # y after Rx(alpha)
+    r0, r1, r2 = c * z0 - s * y0, c * z1 - s * y1, c * z2 - s * y2  # z after Rx(alpha)
+    return (ct * x0 + st * w0, ct * x1 + st * w1, ct * x2 + st * w2,
+            ct * w0 - st * x0, ct * w1 - st * x1, ct * w2 - st * x2,
+            r0, r1, r2,
+            o0 + ai * x0 + di * r0, o1 + ai * x1 + di * r1, o2 + ai * x2 + di * r2)  # fmt: skip
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _write_frame(f, T):
+    """The 12-tuple ``f`` as the 4×4 pose ``T`` (constant tuple indices keep f in registers)."""
+    x0, x1, x2, y0, y1, y2, z0, z1, z2, o0, o1, o2 = f
+    T[0, 0], T[0, 1], T[0, 2], T[0, 3] = x0, y0, z0, o0
+    T[1, 0], T[1, 1], T[1, 2], T[1, 3] = x1, y1, z1, o1
+    T[2, 0], T[2, 1], T[2, 2], T[2, 3] = x2, y2, z2, o2
+    T[3, 0], T[3, 1], T[3, 2], T[3, 3] = 0.0, 0.0, 0.0, 1.0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _tool(f, tool):
+    """``T_base_tool0`` as a 12-tuple, from frame n ``f``."""
+    x0, x1, x2, y0, y1, y2, z0, z1, z2, o0, o1, o2 = f
+    t = tool
+    return (x0 * t[0, 0] + y0 * t[1, 0] + z0 * t[2, 0],
+            x1 * t[0, 0] + y1 * t[1, 0] + z1 * t[2, 0],
+            x2 * t[0, 0] + y2 * t[1, 0] + z2 * t[2, 0],
+            x0 * t[0, 1] + y0 * t[1, 1] + z0 * t[2, 1],
+            x1 * t[0, 1] + y1 * t[1, 1] + z1 * t[2, 1],
+            x2 * t[0, 1] + y2 * t[1, 1] + z2 * t[2, 1],
+            x0 * t[0, 2] + y0 * t[1, 2] + z0 * t[2, 2],
+            x1 * t[0, 2] + y1 * t[1, 2] + z1 * t[2, 2],
+            x2 * t[0, 2] + y2 * t[1, 2] + z2 * t[2, 2],
+            o0 + t[0, 3] * x0 + t[1, 3] * y0 + t[2, 3] * z0,
+            o1 + t[0, 3] * x1 + t[1, 3] * y1 + t[2, 3] * z1,
+            o2 + t[0, 3] * x2 + t[1, 3] * y2 + t[2, 3] * z2)  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def fk_tool(Q, dh, standard, base, tool, out):
+    """``out[k]`` = ``T_base_tool0`` at ``Q[k]``; ``out`` is ``(N, 4, 4)``."""
+    for k in range(Q.shape[0]):
+        f = _start(base)
+        for i in range(Q.shape[1]):
+            f = _step(f, Q[k, i], i, dh, standard)
+        _write_frame(_tool(f, tool), out[k])
+
+
+@njit(cache=True, nogil=True)
+def fk_frames(Q, dh, standard, base, tool, out):
+    """``out[k]`` = frames 0…n, then tool0, at ``Q[k]``; ``out`` is ``(N, n + 2, 4, 4)``."""
+    n = Q.shape[1]
+    for k in range(Q.shape[0]):
+        f = _start(base)
+        _write_frame(f, out[k, 0])
+        for i in range(n):
+            f = _step(f, Q[k, i], i, dh, standard)
+            _write_frame(f, out[k, i + 1])
+        _write_frame(_tool(f, tool), out[k, n + 1])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _store(f, F, i):
+    F[i, 0], F[i, 1], F[i, 2], F[i, 3], F[i, 4], F[i, 5] = f[0], f[1], f[2], f[3], f[4], f[5]
+    F[i, 6], F[i, 7], F[i, 8], F[i, 9], F[i, 10], F[i, 11] = f[6], f[7], f[8], f[9], f[10], f[11]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _frames_and_tool(Q, trig, k, dh, standard, base, tool, F, t):
+    """Frames 0…n of configuration k into ``F`` ``(n + 1, 12)``, tool0's origin into ``t``.
+
+    ``trig`` ``(N, n, 2)`` holds cos, sin of the joint values, or is empty: then they are
+    computed here.
+    """
+    f = _start(base)
+    _store(f, F, 0)
+    use_trig = trig.shape[0] > 0
+    for i in range(Q.shape[1]):
+        if use_trig:
+            f = _step_trig(f, Q[k, i], trig[k, i, 0], trig[k, i, 1], i, dh, standard)
+        else:
+            f = _step(f, Q[k, i], i, dh, standard)
+        _store(f, F, i + 1)
+    g = _tool(f, tool)
+    t[0], t[1], t[2] = g[9], g[10], g[11]
+
+
+@njit(cache=True, nogil=True)
+def joint_trig(Q, dh, out):
+    """``out[k, i]`` = cos, sin of ``Q[k, i]`` for revolute joints (0, 0 for prismatic)."""
+    for k in range(Q.shape[0]):
+        for i in range(Q.shape[1]):
+            if dh[i, 0] != 0.0:
+                out[k, i, 0] = math.cos(Q[k, i])
+                out[k, i, 1] = math.sin(Q[k, i])
+            else:
+                out[k, i, 0] = 0.0
+                out[k, i, 1] = 0.0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _derivative(F, t, standard, i, e):
+    """d t / d (a, alpha, d, theta)[e] of joint i, from the frames ``F``, as a 3-tuple.
+
+    Standard DH: theta and d act about / along z_{i-1} (row i of F), a and alpha along /
+    about x_i (row i + 1).  Modified: alpha and a about / along x_{i-1} (row i), theta and
+    d about / along z_i (row i + 1).  A translation moves t along the axis; a rotation
+    moves it by axis × (t − origin).
+    """
+    if e < 2:
+        j = i + 1 if standard else i
+        ux, uy, uz = F[j, 0], F[j, 1], F[j, 2]
+    else:
+        j = i if standard else i + 1
+        ux, uy, uz = F[j, 6], F[j, 7], F[j, 8]
+    if e == 0 or e == 2:
+        return ux, uy, uz
+    bx, by, bz = t[0] - F[j, 9], t[1] - F[j, 10], t[2] - F[j, 11]
+    return uy * bz - uz * by, uz * bx - ux * bz, ux * by - uy * bx
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _derivatives(F, t, standard, G):
+    """``G[r, i, e]``: d t_r / d (a, alpha, d, theta)[e] of joint i."""
+    for i in range(F.shape[0] - 1):
+        for e in range(4):
+            gx, gy, gz = _derivative(F, t, standard, i, e)
+            G[0, i, e] = gx
+            G[1, i, e] = gy
+            G[2, i, e] = gz
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _write_rotation(F, n, R):
+    """Frame n's rotation (d tool0 / d tool xyz) into ``R`` ``(3, 3)``."""
+    for r in range(3):
+        R[r, 0] = F[n, r]
+        R[r, 1] = F[n, 3 + r]
+        R[r, 2] = F[n, 6 + r]
+
+
+@njit(cache=True, nogil=True)
+def positions_jacobian(Q, trig, dh, standard, base, tool, p, J, J_tool):
+    """Tool positions ``p`` ``(N, 3)``, ``J`` ``(N, 3, n, 4)`` wrt DH entries, ``J_tool``."""
+    n = Q.shape[1]
+    F = np.empty((n + 1, 12))
+    for k in range(Q.shape[0]):
+        _frames_and_tool(Q, trig, k, dh, standard, base, tool, F, p[k])
+        _derivatives(F, p[k], standard, J[k])
+        _write_rotation(F, n, J_tool[k])
+
+
+@njit(cache=True, nogil=True)
+def positions_jacobian_contracted(
+    Q, trig, dh, standard, base, tool, entries, weights, p, J, J_tool
+):
+    """As :func:`positions_jacobian`, with ``J`` ``(N, 3, P)`` = J_dh · contract.
+
+    The contraction comes as its nonzero entries: ``entries[m] = (i, e, c)`` and
+    ``weights[m]`` = d (DH entry e of joint i) / d (parameter c).
+    """
+    n = Q.shape[1]
+    F = np.empty((n + 1, 12))
+    for k in range(Q.shape[0]):
+        _frames_and_tool(Q, trig, k, dh, standard, base, tool, F, p[k])
+        Jk = J[k]
+        Jk[:, :] = 0.0
+        # only the derivatives that the contraction uses are computed
+        for m in range(entries.shape[0]):
+            i, e, c = entries[m, 0], entries[m, 1], entries[m, 2]
+            w = weights[m]
+            gx, gy, gz = _derivative(F, p[k], standard, i, e)
+            Jk[0, c] += gx * w
+            Jk[1, c] += gy * w
+            Jk[2, c] += gz * w
+        _write_rotation(F, n, J_tool[k])

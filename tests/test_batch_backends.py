@@ -1,0 +1,295 @@
+"""The two backends of the batched kinematics: numba and numpy, against each other and Pinocchio.
+
+Every check runs on both backends, forced with ``backend=``; numba-only checks are skipped when
+numba cannot be imported (the numpy fallback is then what runs everywhere).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from dh_reference import BUILTINS, Arm, arm_toml, arms, random_arm, random_q
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import robokin.batch as batch
+from robokin.batch import fk_batch, positions_and_jacobian, resolve_backend
+from robokin.errors import RobokinError
+from robokin.kinematics import frame_names, frame_placements
+from robokin.tables import BUILTIN_ARMS, load_table, parse_table
+
+ROOT = Path(__file__).resolve().parents[1]
+PUMA = ROOT / "data" / "puma560.toml"
+BACKENDS = ("numba", "numpy")
+needs_numba = pytest.mark.skipif(not batch.numba_available(), reason="numba is not importable")
+FEW = settings(
+    derandomize=True, deadline=None, max_examples=25, suppress_health_check=[HealthCheck.too_slow]
+)
+
+
+def pinocchio_frames(table, q) -> np.ndarray:
+    """``(n + 2, 4, 4)``: DH frame 0, frames 1…n and tool0, as Pinocchio places them."""
+    placements = frame_placements(table, q)
+    first = "frame0" if table.base is not None else "base_link"
+    return np.stack(
+        [placements[first]] + [placements[n] for n in frame_names(table)[-table.n - 1 :]]
+    )
+
+
+def _positions(table, Q) -> np.ndarray:
+    return fk_batch(table, Q, backend="numpy")[:, :3, 3]
+
+
+@needs_numba
+@FEW
+@given(arms(), st.integers(0, 2**32 - 1))
+def test_backends_agree_with_each_other_and_with_pinocchio(arm: Arm, seed: int) -> None:
+    table = parse_table(arm_toml(arm))
+    Q = random_q(arm, np.random.default_rng(seed), 5)
+    frames = {b: fk_batch(table, Q, frames=True, backend=b) for b in BACKENDS}
+    for k, q in enumerate(Q):
+        reference = pinocchio_frames(table, q)
+        for b in BACKENDS:
+            np.testing.assert_allclose(frames[b][k], reference, rtol=0, atol=1e-12, err_msg=b)
+    np.testing.assert_allclose(frames["numba"], frames["numpy"], rtol=0, atol=1e-12)
+    for b in BACKENDS:
+        np.testing.assert_array_equal(fk_batch(table, Q, backend=b), frames[b][:, -1])
+    # the derivatives too, with and without a contraction
+    contract = np.random.default_rng(seed).normal(size=(table.n, 4, 2))
+    for c in (None, contract):
+        numba_out = positions_and_jacobian(table, Q, contract=c, backend="numba")
+        numpy_out = positions_and_jacobian(table, Q, contract=c, backend="numpy")
+        for x, y in zip(numba_out, numpy_out, strict=True):
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(numba_out[0], frames["numpy"][:, -1, :3, 3], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("name", [*BUILTIN_ARMS, "puma560"])
+def test_builtin_arms_and_the_puma_agree_with_pinocchio(name: str, backend: str) -> None:
+    if backend == "numba" and not batch.numba_available():
+        pytest.skip("numba is not importable")
+    table = load_table(PUMA if name == "puma560" else name)
+    lower, upper = table.limits()
+    Q = np.random.default_rng(3).uniform(lower, upper, size=(30, table.n))
+    frames = fk_batch(table, Q, frames=True, backend=backend)
+    for k, q in enumerate(Q):
+        np.testing.assert_allclose(frames[k], pinocchio_frames(table, q), rtol=0, atol=1e-12)
+
+
+def test_the_puma_table_has_the_standard_dh_of_the_puma_560() -> None:
+    table = load_table(PUMA)
+    rows = table.rows()
+    assert (table.n, table.convention) == (6, "standard")
+    assert [r.a for r in rows] == [0.0, 0.4318, 0.0203, 0.0, 0.0, 0.0]
+    assert [r.d for r in rows] == [0.67183, 0.0, 0.15005, 0.4318, 0.0, 0.0]
+    halves = [r.alpha / (math.pi / 2) for r in rows]
+    np.testing.assert_allclose(halves, [1, 0, -1, 1, -1, 0], atol=1e-15)
+    # at q = 0 the upper arm and the elbow offset reach along x0, the shoulder offset is
+    # along -y0, the forearm points up from the shoulder, and the tool is aligned with base
+    T = fk_batch(table, np.zeros((1, 6)))[0]
+    np.testing.assert_allclose(T[:3, 3], [0.4318 + 0.0203, -0.15005, 0.67183 + 0.4318],
+                               rtol=0, atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(T[:3, :3], np.eye(3), rtol=0, atol=1e-12)
+
+
+def _check_derivatives(table, Q, backend: str) -> None:
+    p, J_dh, J_tool = positions_and_jacobian(table, Q, backend=backend)
+    np.testing.assert_allclose(p, _positions(table, Q), rtol=0, atol=1e-12)
+    h = 1e-6
+    for i, row in enumerate(table.rows()):
+        for k, entry in enumerate(("a", "alpha", "d", "theta")):
+            value = getattr(row, entry)
+            plus = _positions(table.with_joint_field(i, entry, value + h), Q)
+            minus = _positions(table.with_joint_field(i, entry, value - h), Q)
+            numeric = (plus - minus) / (2 * h)
+            where = f"{backend}: joint {i + 1} {entry}"
+            np.testing.assert_allclose(J_dh[:, :, i, k], numeric, atol=1e-8, err_msg=where)
+    tool = table.tool_matrix()[:3, 3]
+    for axis in range(3):
+        plus = _positions(table.with_offset_xyz("tool", axis, tool[axis] + h), Q)
+        minus = _positions(table.with_offset_xyz("tool", axis, tool[axis] - h), Q)
+        np.testing.assert_allclose(J_tool[:, :, axis], (plus - minus) / (2 * h), atol=1e-8)
+    # the contraction is J_dh times the matrix, for a dense one and a sparse one
+    rng = np.random.default_rng(1)
+    dense = rng.normal(size=(table.n, 4, 3))
+    sparse = np.zeros((table.n, 4, 2))
+    sparse[0, 3, 0], sparse[-1, 0, 1], sparse[0, 2, 1] = 1.0, -2.5, 0.5
+    for contract in (dense, sparse):
+        _, J_p, J_tool_c = positions_and_jacobian(table, Q, contract=contract, backend=backend)
+        expected = np.einsum("nxie,iep->nxp", J_dh, contract)
+        np.testing.assert_allclose(J_p, expected, rtol=0, atol=1e-13)
+        np.testing.assert_array_equal(J_tool_c, J_tool)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("convention", ["standard", "modified"])
+def test_jacobian_matches_finite_differences(backend: str, convention: str) -> None:
+    if backend == "numba" and not batch.numba_available():
+        pytest.skip("numba is not importable")
+    rng = np.random.default_rng(21 if convention == "standard" else 23)
+    arm = random_arm(rng, 6, convention, base_pitch=None, tool_pitch=-math.pi / 2)
+    assert {r.type for r in arm.rows} == {"revolute", "prismatic"}  # both joint types
+    _check_derivatives(parse_table(arm_toml(arm)), random_q(arm, rng, 7), backend)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_prp_jacobian_matches_finite_differences(backend: str) -> None:
+    if backend == "numba" and not batch.numba_available():
+        pytest.skip("numba is not importable")
+    _check_derivatives(load_table("prp"), random_q(BUILTINS["prp"], np.random.default_rng(4), 7),
+                       backend)  # fmt: skip
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("convention", ["standard", "modified"])
+def test_precomputed_joint_trig_gives_the_same_derivatives(backend: str, convention: str) -> None:
+    if backend == "numba" and not batch.numba_available():
+        pytest.skip("numba is not importable")
+    rng = np.random.default_rng(31)
+    arm = random_arm(rng, 5, convention, base_pitch=None, tool_pitch=None)
+    table = parse_table(arm_toml(arm))
+    assert any(r.theta != 0.0 for r in arm.rows)  # cos(q + theta) by the addition formula
+    Q = random_q(arm, rng, 40)
+    trig = batch.joint_trig(table, Q, backend=backend)
+    revolute = np.array([r.type == "revolute" for r in arm.rows])
+    np.testing.assert_allclose(trig[:, revolute, 0], np.cos(Q[:, revolute]), atol=1e-15)
+    np.testing.assert_allclose(trig[:, revolute, 1], np.sin(Q[:, revolute]), atol=1e-15)
+    contract = rng.normal(size=(table.n, 4, 3))
+    for c in (None, contract):
+        plain = positions_and_jacobian(table, Q, contract=c, backend=backend)
+        given = positions_and_jacobian(table, Q, contract=c, backend=backend, trig=trig)
+        for x, y in zip(plain, given, strict=True):
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-13)
+    with pytest.raises(RobokinError, match=r"trig must be \(40, 5, 2\)"):
+        positions_and_jacobian(table, Q, backend=backend, trig=trig[:-1])
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("offset", [-1, 0, 1])
+def test_chunk_boundaries_change_nothing(backend: str, offset: int) -> None:
+    if backend == "numba" and not batch.numba_available():
+        pytest.skip("numba is not importable")
+    table = load_table("rrrr").with_offset_xyz("tool", 0, 0.1)
+    N = batch.CHUNK + offset
+    Q = random_q(BUILTINS["rrrr"], np.random.default_rng(offset + 2), N)
+    T = fk_batch(table, Q, backend=backend)
+    F = fk_batch(table, Q, frames=True, backend=backend)
+    p, J, J_tool = positions_and_jacobian(table, Q, backend=backend)
+    contract = np.zeros((4, 4, 2))
+    contract[1, 0, 0] = contract[3, 0, 1] = 1.0
+    _, J_c, _ = positions_and_jacobian(table, Q, contract=contract, backend=backend)
+    assert T.shape == (N, 4, 4) and F.shape == (N, 6, 4, 4) and J_c.shape == (N, 3, 2)
+    # the rows either side of the chunk boundary, and the last one, are each right
+    for k in sorted({0, batch.CHUNK - 2, batch.CHUNK - 1, batch.CHUNK, N - 1} & set(range(N))):
+        one = Q[k : k + 1]
+        np.testing.assert_allclose(F[k], pinocchio_frames(table, Q[k]), rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(T[k], F[k, -1])
+        single = positions_and_jacobian(table, one, backend=backend)
+        for whole, alone in zip((p, J, J_tool), single, strict=True):
+            np.testing.assert_array_equal(whole[k], alone[0])
+        np.testing.assert_array_equal(
+            J_c[k], positions_and_jacobian(table, one, contract=contract, backend=backend)[1][0]
+        )
+    np.testing.assert_array_equal(p, T[:, :3, 3])
+    np.testing.assert_allclose(J_c, np.einsum("nxie,iep->nxp", J, contract), atol=1e-15)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_empty_and_single_batches(backend: str) -> None:
+    table = load_table("prp")
+    n = table.n
+    assert fk_batch(table, np.zeros((0, n)), backend=backend).shape == (0, 4, 4)
+    assert fk_batch(table, np.zeros((0, n)), frames=True, backend=backend).shape == (0, n + 2, 4, 4)
+    p, J, J_tool = positions_and_jacobian(table, np.zeros((0, n)), backend=backend)
+    assert (p.shape, J.shape, J_tool.shape) == ((0, 3), (0, 3, n, 4), (0, 3, 3))
+    _, J_c, _ = positions_and_jacobian(table, np.zeros((0, n)), contract=np.zeros((n, 4, 5)),
+                                       backend=backend)  # fmt: skip
+    assert J_c.shape == (0, 3, 5)
+    q = np.array([[0.5, 1.0, 0.25]])
+    np.testing.assert_allclose(fk_batch(table, q, backend=backend)[0],
+                               pinocchio_frames(table, q[0])[-1], rtol=0, atol=1e-12)  # fmt: skip
+    # a Fortran-ordered or integer array is the same configurations
+    Q = np.asfortranarray(random_q(BUILTINS["prp"], np.random.default_rng(0), 9))
+    C_order = np.ascontiguousarray(Q)
+    np.testing.assert_array_equal(fk_batch(table, Q, backend=backend),
+                                  fk_batch(table, C_order, backend=backend))  # fmt: skip
+    np.testing.assert_array_equal(fk_batch(table, [[0, 1, 0]], backend=backend),
+                                  fk_batch(table, [[0.0, 1.0, 0.0]], backend=backend))  # fmt: skip
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_wrong_shapes_are_robokin_errors(backend: str) -> None:
+    table = load_table("rrrr")
+    for Q in (np.zeros((5, 3)), np.zeros((5, 5)), np.zeros(4), np.zeros((2, 4, 1))):
+        with pytest.raises(RobokinError, match=r"\(N, 4\)") as info:
+            fk_batch(table, Q, backend=backend)
+        assert info.value.value == Q.shape
+        with pytest.raises(RobokinError, match=r"\(N, 4\)"):
+            fk_batch(table, Q, frames=True, backend=backend)
+        with pytest.raises(RobokinError, match=r"\(N, 4\)"):
+            positions_and_jacobian(table, Q, backend=backend)
+    with pytest.raises(RobokinError, match=r"contract must be \(4, 4, p\)"):
+        positions_and_jacobian(table, np.zeros((2, 4)), contract=np.zeros((3, 4, 2)),
+                               backend=backend)  # fmt: skip
+
+
+def test_backend_choice_argument_environment_and_auto(monkeypatch: pytest.MonkeyPatch) -> None:
+    table = load_table("rrrr")
+    monkeypatch.delenv(batch.BACKEND_ENV, raising=False)
+    assert resolve_backend("numpy") == "numpy"
+    compiled = "numba" if batch.numba_available() else "numpy"
+    assert resolve_backend("numba") == compiled
+    # auto: numpy for small batches, numba from NUMBA_MIN configurations
+    assert resolve_backend(None, batch.NUMBA_MIN - 1) == "numpy"
+    assert resolve_backend(None, batch.NUMBA_MIN) == compiled
+    monkeypatch.setenv(batch.BACKEND_ENV, "numpy")
+    assert resolve_backend(None, 10**6) == "numpy"
+    assert resolve_backend("numba", 10**6) == compiled  # the argument wins
+    monkeypatch.setenv(batch.BACKEND_ENV, "fortran")
+    with pytest.raises(RobokinError, match="ROBOKIN_BACKEND must be one of auto, numba, numpy"):
+        fk_batch(table, np.zeros((1, 4)))
+    with pytest.raises(RobokinError, match="backend must be one of") as info:
+        fk_batch(table, np.zeros((1, 4)), backend="gpu")
+    assert info.value.value == "gpu"
+
+
+def test_without_numba_everything_falls_back_to_numpy(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    table = load_table("anthropomorphic")
+    Q = random_q(BUILTINS["anthropomorphic"], np.random.default_rng(6), 50)
+    expected = fk_batch(table, Q, backend="numpy")
+    monkeypatch.setattr(batch, "_kernels", None)
+    monkeypatch.setattr(batch, "_kernels_failed", False)
+    monkeypatch.setitem(sys.modules, "robokin._batch_numba", None)  # the import now fails
+    with caplog.at_level(logging.DEBUG, logger="robokin.batch"):
+        assert resolve_backend("numba") == "numpy"
+        np.testing.assert_array_equal(fk_batch(table, Q, backend="numba"), expected)
+        positions_and_jacobian(table, Q, backend="numba")
+    assert not batch.numba_available()
+    said = [r for r in caplog.records if r.name == "robokin.batch"]
+    assert len(said) == 1 and said[0].levelno == logging.DEBUG
+    assert "numba is not available" in said[0].getMessage()
+
+
+def test_import_robokin_and_robokin_fk_do_not_import_numba() -> None:
+    code = (
+        "import sys, robokin\n"
+        "from robokin.cli import main\n"
+        "assert main(['fk', 'rrrr', '0', '0.5', '0', '0']) == 0\n"
+        "assert 'numba' not in sys.modules, 'numba was imported'\n"
+        "import numpy as np\n"
+        "robokin.fk_batch(robokin.load_table('rrrr'), np.zeros((10, 4)))\n"
+        "assert 'numba' not in sys.modules, 'a small batch imported numba'\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "T_4^0" in done.stdout
