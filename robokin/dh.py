@@ -201,4 +201,3 @@ def default_radius(rows: Sequence[DHRow]) -> float:
     lengths = [abs(v) for r in rows for v in (r.a, r.d) if abs(v) > 1e-9]
     mean = sum(lengths) / len(lengths) if lengths else 0.4
     return max(0.02, 0.05 * mean)
-
