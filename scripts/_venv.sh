@@ -15,9 +15,14 @@ ensure_venv() {
     fi
     echo "robokin: setting up .venv (first use, or pyproject.toml changed) ..." >&2
     [ -x .venv/bin/python ] || "$python" -m venv .venv
-    .venv/bin/python -m pip install --quiet --upgrade pip >&2
-    local spec="."
+    local spec="." log=".venv/install.log"
     [ -n "$extras" ] && spec=".[${extras}]"
-    .venv/bin/python -m pip install --quiet -e "$spec" >&2
+    # pip's and setuptools' chatter goes to the log; it is shown only when the install fails
+    if ! { .venv/bin/python -m pip install --upgrade pip \
+        && .venv/bin/python -m pip install -e "$spec"; } >"$log" 2>&1; then
+        tail -n 40 "$log" >&2
+        echo "robokin: installing into .venv failed (whole log: $log)" >&2
+        return 1
+    fi
     echo "$want" > "$stamp"
 }
