@@ -20,7 +20,7 @@ def add_parser(subparsers: Any) -> None:
     view.add_argument(
         "--q", action="append", default=[], metavar="Q1,...,QN",
         help="joint values [rad or m], comma-separated; repeat for more steps; expressions like"
-        " pi/2 work; write --q=-1,0,0 when the first value is negative",
+        " pi/2 work",
     )  # fmt: skip
     view.add_argument(
         "--csv", metavar="FILE.csv", help="a measurements CSV: each row is a step, x,y,z a sphere"
