@@ -78,6 +78,28 @@ class _Model:
         if len(set(self.names)) != len(self.names):
             raise CalibrationError(f"a parameter is listed twice: {', '.join(self.names)}")
         fitted = {k[1] for k in self.kinds if k[0] == "param"}
+        for param in fitted:
+            # a fitted DH entry or offset replaces its expression, so a parameter that
+            # appears only in fitted ones would silently drop out of the model
+            places = [
+                (f"joint{i + 1}.{f}", ("entry", i, k))
+                for i, joint in enumerate(table.joints)
+                for k, f in enumerate(DH_FIELDS)
+                if param in getattr(joint, f).names
+            ]
+            for which in ("base", "tool"):
+                offset = getattr(table, which)
+                if offset is not None:
+                    places += [(f"{which}.{a}", (which, k)) for k, a in enumerate("xyz")
+                               if param in offset.xyz[k].names]  # fmt: skip
+            if places and all(kind in self.kinds for _, kind in places):
+                names = [name for name, _ in places]
+                where = names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+                which = "which is fitted on its own" if len(names) == 1 else "fitted on their own"
+                raise CalibrationError(
+                    f"{param} appears only in {where}, {which}: fit {param} or {where}, not both",
+                    value=param,
+                )
         for which in ("base", "tool"):
             offset = getattr(table, which)
             if offset is not None and any(e.names & fitted for e in offset.rpy):
@@ -307,6 +329,12 @@ def _calibrate(
 ) -> CalibrationResult:
     if loss not in LOSSES:
         raise CalibrationError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
+    if f_scale is not None and not 0.0 < f_scale < np.inf:
+        raise CalibrationError(f"--f-scale must be positive and finite, got {f_scale!r}")
+    if f_scale is not None and loss == "linear":
+        raise CalibrationError("--f-scale needs a robust loss (--loss huber or soft_l1)")
+    if holdout and seed < 0:
+        raise CalibrationError(f"--seed must be zero or positive, got {seed!r}")
     if measurements.q.shape[1] != table.n:
         raise CalibrationError(
             f"the measurements have {measurements.q.shape[1]} joint values, {table.name} has"
@@ -412,10 +440,13 @@ def _calibrate(
     dof = 3 * int(inliers.sum()) - P
     sigma2 = float(np.sum(r**2) / dof)
     _, s, Vt = np.linalg.svd(_r_factor(J_in))
-    cov = sigma2 * (Vt.T / s**2) @ Vt
+    unscaled = (Vt.T / s**2) @ Vt  # (JᵀJ)⁻¹
+    cov = sigma2 * unscaled
     se = np.sqrt(np.diag(cov))
     t = float(stats.t.ppf(0.975, dof))
-    correlation = cov / np.outer(se, se)
+    # from (JᵀJ)⁻¹, which σ̂² only scales: defined even for an exact fit (σ̂ = 0)
+    root = np.sqrt(np.diag(unscaled))
+    correlation = unscaled / np.outer(root, root)
     estimates = [
         ParameterEstimate(n, float(v0[k]), float(v[k]), float(se[k]),
                           (float(v[k] - t * se[k]), float(v[k] + t * se[k])))

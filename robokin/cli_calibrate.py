@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import shlex
 import sys
 from typing import Any
@@ -66,10 +67,14 @@ def run_simulate(args: argparse.Namespace) -> int:
     table = load_table(args.arm)
     if args.n < 1:
         raise UsageError("robokin simulate: -n must be at least 1")
-    if not args.noise >= 0:
-        raise UsageError("robokin simulate: --noise must be zero or positive")
+    if not 0 <= args.noise < math.inf:
+        raise UsageError("robokin simulate: --noise must be zero or positive (and finite)")
     if not 0.0 <= args.outliers < 1.0:
         raise UsageError("robokin simulate: --outliers must be a fraction in [0, 1)")
+    if not 0 <= args.outlier_size < math.inf:
+        raise UsageError("robokin simulate: --outlier-size must be zero or positive (and finite)")
+    if args.seed < 0:
+        raise UsageError(f"robokin simulate: --seed must be zero or positive, got {args.seed}")
     values = _assignments(args.set)
     unknown = sorted(set(values) - set(table.params))
     if unknown:
@@ -78,7 +83,10 @@ def run_simulate(args: argparse.Namespace) -> int:
             f" (parameters: {', '.join(table.params) or 'none'})"
         )
     path = output_path(args.output)
-    m = simulate(table, args.n, args.noise, values, args.seed, args.outliers, args.outlier_size)
+    try:
+        m = simulate(table, args.n, args.noise, values, args.seed, args.outliers, args.outlier_size)
+    except MemoryError:
+        raise UsageError(f"robokin simulate: -n {args.n}: not enough memory") from None
     write_measurements(m, path)
     print(f"wrote {m.n_samples} samples of {table.name} to {path}")
     return 0

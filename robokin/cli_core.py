@@ -37,6 +37,7 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run_urdf(args: argparse.Namespace) -> int:
+    from robokin.io import atomic_write_all
     from robokin.tables import BUILTIN_ARMS, load_table
     from robokin.urdf import to_urdf, write_urdf
 
@@ -49,9 +50,10 @@ def run_urdf(args: argparse.Namespace) -> int:
         if folder.exists() and not folder.is_dir():
             raise UsageError("not a folder", file=args.output)
         tables = [load_table(name) for name in BUILTIN_ARMS]  # all validated before writing
-        for table in tables:
-            write_urdf(table, folder / f"{table.name}.urdf")
-            print(folder / f"{table.name}.urdf")
+        files = [(folder / f"{table.name}.urdf", to_urdf(table)) for table in tables]
+        atomic_write_all(files)  # every file, or none
+        for path, _ in files:
+            print(path)
         return 0
     if args.arm is None:
         raise UsageError("robokin urdf: give ARM (or --all -o DIR)")

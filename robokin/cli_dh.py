@@ -43,7 +43,16 @@ def _write(table: Any, output: str | None, comment: str) -> None:
 def run_dh(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from robokin.cli import log
+    from robokin.cli import log, output_path
+    from robokin.errors import UsageError
+    from robokin.tables import _NOT_XML
+
+    if args.name is not None and (not args.name.strip() or _NOT_XML.search(args.name)):
+        raise UsageError(
+            f"robokin dh: --name {args.name!r}: give a non-empty name without control characters"
+        )
+    if args.output is not None:
+        output_path(args.output)  # a bad output is reported before any warning
     from robokin.urdf_to_dh import urdf_to_table
 
     result = urdf_to_table(args.urdf, args.base, args.tip, args.convention, args.name)
@@ -71,10 +80,12 @@ def run_dh(args: argparse.Namespace) -> int:
 
 
 def run_convert(args: argparse.Namespace) -> int:
-    from robokin.cli import log
+    from robokin.cli import log, output_path
     from robokin.convert import convert
     from robokin.tables import load_table
 
+    if args.output is not None:
+        output_path(args.output)  # a bad output is reported before any warning
     table = load_table(args.arm)
     converted, notes = convert(table, args.to)
     for note in notes:

@@ -74,9 +74,8 @@ def run_view(args: argparse.Namespace) -> int:
 
     table = load_table(args.arm)
     configurations = [_configuration(text, table) for text in args.q] or None
-    for q in configurations or []:
-        for warning in limit_violations(table, q):
-            log.warning("%s; shown anyway", warning)
+    # warned about only once every input has been checked, so an error stays one line
+    warnings = [w for q in configurations or [] for w in limit_violations(table, q)]
     shown, nominal = table, None
     if args.calibrated:
         shown, nominal = load_table(args.calibrated), table
@@ -104,6 +103,8 @@ def run_view(args: argparse.Namespace) -> int:
         frames=args.frames, fps=args.fps or 1.0,
     )  # fmt: skip
     server = viz.Server(args.port) if serve else None  # a taken port fails before any writing
+    for warning in warnings:
+        log.warning("%s; shown anyway", warning)
     try:
         if html_path is not None:
             viz.write_html(html_path, scene)

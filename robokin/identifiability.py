@@ -79,18 +79,25 @@ def analyse(J: Array, names: Sequence[str]) -> dict[str, Any]:
             group = [live_names[k] for k in involved]
             change = {live_names[k]: float(d[k] / np.abs(d).max()) for k in involved}
             identifiable = []
+            combination = np.zeros(len(live_names))
             if len(group) == 2:
                 a, b = d[involved[0]], d[involved[1]]
+                combination[involved] = [b, -a]
+            # b·x − a·y is identifiable only if no invisible change moves it: with another
+            # group sharing x or y (say h1 ~ base.z and h2 ~ base.z), it is not.
+            seen = np.abs(combination @ directions)
+            bound = 1e-6 * np.linalg.norm(combination) * np.linalg.norm(directions, axis=0)
+            if len(group) == 2 and np.all(seen <= bound):
                 identifiable = [_combination([b, -a], group)]
                 sentence = (
                     f"{_and(group)} cannot be told apart from these poses: only"
                     f" {identifiable[0]} is identifiable"
                 )
             else:
+                ratios = " : ".join(f"{c:.4g}" for c in change.values())
                 sentence = (
-                    f"{_and(group)} cannot be told apart from these poses: changing them by "
-                    + _combination(list(change.values()), group).replace("·", "×")
-                    + " (in proportion) leaves every position unchanged"
+                    f"{_and(group)} cannot be told apart from these poses: changing them"
+                    f" together in the proportion {ratios} leaves every position unchanged"
                 )
             groups.append(
                 {

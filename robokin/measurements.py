@@ -18,7 +18,7 @@ import numpy as np
 
 from robokin.batch import fk_batch
 from robokin.dh import Table
-from robokin.errors import MeasurementError
+from robokin.errors import MeasurementError, TableError
 from robokin.io import atomic_write
 from robokin.spatial import Array
 
@@ -200,6 +200,9 @@ def simulate(
     truth = table.with_parameters(true_values or {})
     rng = np.random.default_rng(seed)
     lower, upper = table.limits()
+    for k, (lo, hi) in enumerate(zip(lower, upper, strict=True), start=1):
+        if not math.isfinite(float(hi) - float(lo)):
+            raise TableError(f"joint {k}: limits too far apart to sample", file=table.source)
     q = rng.uniform(lower, upper, size=(n, table.n))
     x = fk_batch(truth, q)[:, :3, 3] + rng.normal(0.0, noise, size=(n, 3))
     n_out = round(outliers * n)

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from robokin.calibration import CalibrationResult
-from robokin.io import atomic_write
+from robokin.errors import CalibrationError
+from robokin.io import atomic_write_all
 from robokin.tables import dump_table
 from robokin.urdf import to_urdf
 
@@ -84,6 +85,11 @@ def write_outputs(
         (out / "calibration.json", json_text),
         (out / "calibration.png", png),
     ]
-    for path, data in files:
-        atomic_write(path, data)
+    source = result.nominal_table.source
+    for path, _ in files:
+        if source is not None and path.resolve() == Path(source).resolve():
+            raise CalibrationError(
+                "would overwrite the nominal table: choose another --out-dir", file=str(path)
+            )
+    atomic_write_all(files)  # all four, or none
     return [path for path, _ in files]

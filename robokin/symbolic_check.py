@@ -20,11 +20,12 @@ import numpy as np
 import sympy as sp
 
 from robokin.errors import ExpressionError, UsageError
-from robokin.expr import Expression
+from robokin.expr import Expression, Node
 from robokin.symbolic import SymbolicFK, Symbols, simplify, text
 
 _POINTS = 6  # random points at which a checked entry is compared
 _RTOL = 1e-9
+_MAX_EXPONENT = 8  # of a power of a symbol in a checked entry (sympy expands sums)
 Matrix = tuple[list[list[sp.Expr]], list[int]]  # entries by row, and each row's line
 
 
@@ -131,12 +132,31 @@ def read_matrix(path: str | Path, fk: Symbols) -> Matrix:
     return rows, lines
 
 
+def _check_sizes(node: Node, source: str) -> None:
+    """Refuse what sympy cannot hold or would take forever over: a constant part that is not
+    a finite number (``1e999``, ``1/0``, ``10**10**10``) and a large power of a symbol."""
+    part = Expression(source, node)
+    if not part.names:
+        part.evaluate()  # raises ExpressionError
+        return
+    if node[0] == "**" and not Expression(source, node[2]).names:
+        exponent = Expression(source, node[2]).evaluate()
+        if abs(exponent) > _MAX_EXPONENT:
+            raise ExpressionError(
+                f"exponent {exponent:g} too large in {source!r} (at most {_MAX_EXPONENT})"
+            )
+    children = node[2] if node[0] == "call" else node[1:] if node[0] not in ("num", "name") else ()
+    for child in children:
+        _check_sizes(child, source)
+
+
 def _parse_entry(text: str, fk: Symbols, path: str, line: int, row: int, col: int) -> sp.Expr:
     where = f"row {row}, column {col}"
     if "^" in text:
         raise UsageError(f"{where}: use ** for powers, not ^", file=path, line=line, value=text)
     try:
         expression = Expression.parse(text)
+        _check_sizes(expression.tree, text)
     except ExpressionError as exc:
         raise UsageError(f"{where}: {exc.message}", file=path, line=line, value=text) from None
     symbols = {}

@@ -19,6 +19,7 @@ from xml.sax.saxutils import escape, quoteattr
 import numpy as np
 
 from robokin.dh import DHRow, Table, default_radius, split
+from robokin.errors import TableError
 from robokin.io import atomic_write
 from robokin.spatial import Array, matrix_to_rpy, rot_x, rot_z, transform
 
@@ -32,6 +33,11 @@ MUJOCO_BLOCK = '<mujoco><compiler fusestatic="false" discardvisual="false"/></mu
 
 
 def _num(x: float) -> str:
+    if not math.isfinite(x):
+        raise TableError(
+            f"a URDF value comes out as {float(x)!r}: the table's lengths are too large or too"
+            " small"
+        )
     return repr(float(x) + 0.0)  # + 0.0 turns -0.0 into 0.0
 
 
@@ -173,6 +179,8 @@ def _inertial(solids: Sequence[_Solid]) -> str:
         inertias.append(inertia)
         centres.append(solid.pose[:3, 3])
     total = sum(masses)
+    if not total > 0.0:
+        raise TableError(f"a link's mass comes out as {total!r}: its radius is too small")
     com = sum(m * c for m, c in zip(masses, centres, strict=True)) / total
     inertia = np.zeros((3, 3))
     for m, inertia_k, c in zip(masses, inertias, centres, strict=True):
@@ -200,7 +208,18 @@ def _fixed(name: str, parent: str, child: str, T: Array) -> str:
 
 
 def to_urdf(table: Table) -> str:
-    """The URDF text of a table: deterministic, every number at full precision."""
+    """The URDF text of a table: deterministic, every number at full precision.
+
+    Raises :class:`TableError` when a value (an inertia, say) is not a finite number.
+    """
+    with np.errstate(all="ignore"):  # a value that overflows is reported by _num
+        try:
+            return _urdf_text(table)
+        except TableError as exc:
+            raise exc.located(file=table.source) from None
+
+
+def _urdf_text(table: Table) -> str:
     rows = table.rows()
     radius = default_radius(rows)
     out = [

@@ -264,3 +264,106 @@ def test_nearly_unidentifiable_poses_fit_with_a_warning_and_wide_intervals(
     se = {p.name: p.std_error for p in result.params}
     assert se["l2"] > 100 * se["l1"]
     assert result.identifiability["condition_number"] > 1e4
+
+
+_STACKED = """\
+name = "stacked"
+convention = "standard"
+[parameters]
+h1 = 0.5
+h2 = 0.3
+l2 = 1.0
+l3 = 0.8
+[base]
+xyz = [0.0, 0.0, 0.1]
+[tool]
+xyz = ["t", "0.5 * t", 0.0]
+[[joints]]
+type = "revolute"
+a = 0.0
+alpha = "pi / 2"
+d = "h1 + 2 * h2"
+theta = 0.0
+limits = ["-pi", "pi"]
+[[joints]]
+type = "revolute"
+a = "l2"
+alpha = 0.0
+d = 0.0
+theta = 0.0
+limits = ["-pi", "pi"]
+[[joints]]
+type = "revolute"
+a = "l3"
+alpha = 0.0
+d = 0.0
+theta = 0.0
+limits = ["-pi", "pi"]
+"""
+
+
+def _stacked(t: float = 0.1) -> robokin.Table:
+    return robokin.parse_table(_STACKED.replace("[parameters]", f"[parameters]\nt = {t}"))
+
+
+def test_overlapping_degeneracies_claim_no_false_identifiable_combination() -> None:
+    # the poses see h1 + 2·h2 + base.z only: neither h1 + base.z nor h2 + 0.5·base.z is
+    # identifiable, though each pair alone can be changed without any effect
+    table = _stacked()
+    m = simulate(table, 100, 0.001, seed=4)
+    with pytest.raises(IdentifiabilityError) as info:
+        calibrate(table, m, params=["h1", "h2", "base.z"])
+    message = str(info.value)
+    assert "only" not in message and "is identifiable" not in message, message
+    assert "in the proportion 1 : -1" in message and "in the proportion 0.5 : -1" in message
+    for group in info.value.combinations:
+        assert group["identifiable"] == []
+        # the change it names really is invisible
+        change = dict.fromkeys(["h1", "h2", "base.z"], 0.0) | group["invisible_change"]
+        shifted = table.with_parameters(
+            {"h1": 0.5 + 0.01 * change["h1"], "h2": 0.3 + 0.01 * change["h2"]}
+        ).with_offset_xyz("base", 2, 0.1 + 0.01 * change["base.z"])
+        moved = robokin.fk_batch(shifted, m.q) - robokin.fk_batch(table, m.q)
+        assert np.abs(moved).max() < 1e-12
+    # one pair on its own still gets its identifiable combination
+    with pytest.raises(IdentifiabilityError, match=r"only h1 \+ 2·h2 is identifiable"):
+        calibrate(table, m, params=["h1", "h2"])
+
+
+def test_a_parameter_only_in_fitted_entries_is_refused_as_such() -> None:
+    table = _stacked()
+    m = simulate(table, 100, 0.001, seed=4)
+    with pytest.raises(CalibrationError, match=r"h1 appears only in joint1\.d, which is fitted"):
+        calibrate(table, m, params=["h1", "joint1.d"])
+    with pytest.raises(CalibrationError, match=r"t appears only in tool\.x and tool\.y"):
+        calibrate(table, m, params=["l2", "t", "tool.x", "tool.y"])
+    # where the parameter also acts elsewhere, the fit goes ahead
+    truth = {"t": 0.13}
+    m = simulate(table, 200, 0.0005, truth, seed=5)
+    result = calibrate(table, m, params=["t", "tool.x"])
+    fitted = {p.name: p for p in result.params}
+    assert abs(fitted["t"].estimate - 0.13) < 4 * fitted["t"].std_error
+    assert abs(fitted["tool.x"].estimate - 0.13) < 4 * fitted["tool.x"].std_error
+
+
+def test_noise_free_measurements_give_a_finite_report() -> None:
+    table = robokin.load_table("anthropomorphic")
+    m = simulate(table, 30, 0.0, STUDY_TRUTH, seed=1)
+    result = calibrate(table, m)
+    for p in result.params:
+        assert p.estimate == pytest.approx(STUDY_TRUTH[p.name], abs=1e-9)
+    C = result.correlation
+    assert np.all(np.isfinite(C)) and np.allclose(np.diag(C), 1.0)
+    json.dumps(result.to_dict(), allow_nan=False)  # calibration.json can hold it
+
+
+def test_bad_robust_scale_and_seed_are_refused() -> None:
+    table = robokin.load_table("anthropomorphic")
+    m = simulate(table, 40, 0.001, seed=2)
+    for scale in (float("nan"), -1.0, 0.0, float("inf")):
+        with pytest.raises(CalibrationError, match="--f-scale must be positive"):
+            calibrate(table, m, loss="huber", f_scale=scale)
+    with pytest.raises(CalibrationError, match="robust loss"):
+        calibrate(table, m, f_scale=0.01)  # silently unused with the linear loss
+    with pytest.raises(CalibrationError, match="--seed"):
+        calibrate(table, m, holdout=0.2, seed=-1)

@@ -20,6 +20,7 @@ from robokin.tables import BUILTIN_ARMS, load_table
 from robokin.urdf import to_urdf
 
 ROBOKIN = Path(sys.executable).parent / "robokin"
+ROOT = Path(__file__).resolve().parents[1]
 
 TABLE = """\
 name = "cli_arm"
@@ -308,3 +309,46 @@ def test_view_takes_a_negative_first_value_in_q(capsys, tmp_path: Path) -> None:
                          "--html", str(page))  # fmt: skip
     assert (status, err) == (0, "")
     assert page.stat().st_size > 100_000  # the viewer's JavaScript is inlined
+
+
+def test_urdf_all_into_a_partly_blocked_folder_writes_none(capsys, tmp_path: Path) -> None:
+    (tmp_path / "prp.urdf").mkdir()  # the second of the three files
+    status, out, err = run(capsys, "urdf", "--all", "-o", tmp_path)
+    assert (status, out) == (2, "")
+    assert (
+        err == f"robokin: error: {tmp_path / 'prp.urdf'}: is a folder; cannot write a file there\n"
+    )
+    assert [p.name for p in tmp_path.iterdir()] == ["prp.urdf"]
+
+
+@pytest.mark.parametrize("name", ["", "  ", "a\x01b"])
+def test_dh_refuses_a_name_no_table_can_hold(capsys, tmp_path: Path, name: str) -> None:
+    target = tmp_path / "t.toml"
+    status, out, err = run(capsys, "dh", ROOT / "urdf/prp.urdf", "--name", name, "-o", target)
+    assert (status, out) == (2, "")
+    assert err.startswith("robokin: error: robokin dh: --name") and err.count("\n") == 1, err
+    assert not target.exists()
+
+
+@pytest.mark.parametrize(
+    "args",
+    [["dh", ROOT / "urdf/prp.urdf"], ["convert", "prp", "--to", "standard"]],
+)
+def test_dh_and_convert_report_a_folder_output_in_one_line(capsys, tmp_path: Path, args) -> None:
+    # both would warn (prp's axes are parallel / it is standard already) before writing
+    status, out, err = run(capsys, *args, "-o", tmp_path)
+    assert (status, out) == (2, "")
+    assert err == f"robokin: error: {tmp_path}: is a folder; give a file name\n"
+
+
+def test_view_error_after_a_limit_warning_is_still_one_line(capsys, tmp_path: Path) -> None:
+    bad = tmp_path / "cal.toml"
+    bad.write_text('name = "x"\nconvention = "sideways"\n')
+    page = tmp_path / "v.html"
+    status, _, err = run(capsys, "view", "rrrr", "--q", "9,0,0,0", "--calibrated", str(bad),
+                         "--html", str(page))  # fmt: skip
+    assert status == 2
+    assert err.count("\n") == 1 and err.startswith(f"robokin: error: {bad}:2: "), err
+    assert not page.exists()
+    status, _, err = run(capsys, "view", "rrrr", "--q", "9,0,0,0", "--html", str(page))
+    assert status == 0 and "outside joint1's limits" in err

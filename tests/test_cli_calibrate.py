@@ -112,6 +112,19 @@ def test_unidentifiable_parameters_stop_with_status_2_and_the_reason(
          "--holdout"),
         (["calibrate", "anthropomorphic", "DATA", "--fix", "l9", "--out-dir", "X"], "--fix l9"),
         (["calibrate", "rrrr", "DATA", "--out-dir", "X"], "4 joints"),
+        (["simulate", "anthropomorphic", "-n", "10", "--noise", "inf", "-o", "X"], "--noise"),
+        (["simulate", "anthropomorphic", "-n", "10", "--noise", "0", "--outliers", "0.5",
+          "--outlier-size", "nan", "-o", "X"], "--outlier-size"),
+        (["simulate", "anthropomorphic", "-n", "10", "--noise", "0", "--seed", "-1", "-o", "X"],
+         "--seed"),
+        (["simulate", "anthropomorphic", "-n", str(10**12), "--noise", "0", "-o", "X"],
+         "not enough memory"),
+        (["calibrate", "anthropomorphic", "DATA", "--loss", "huber", "--f-scale", "nan",
+          "--out-dir", "X"], "--f-scale"),
+        (["calibrate", "anthropomorphic", "DATA", "--loss", "huber", "--f-scale", "-1",
+          "--out-dir", "X"], "--f-scale"),
+        (["calibrate", "anthropomorphic", "DATA", "--holdout", "0.2", "--seed", "-3",
+          "--out-dir", "X"], "--seed"),
     ],
 )  # fmt: skip
 def test_bad_options_give_status_2_one_line_and_write_nothing(
@@ -125,3 +138,47 @@ def test_bad_options_give_status_2_one_line_and_write_nothing(
     assert err.startswith("robokin: error: ") and err.count("\n") == 1, err
     assert message in err
     assert not target.exists()
+
+
+def test_a_blocked_output_leaves_the_out_dir_as_it_was(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    (out / "calibration.png").mkdir(parents=True)  # the last of the four outputs
+    status, _, err = _run(capsys, "calibrate", "anthropomorphic",
+                          str(ROOT / "data/measurements.csv"), "--out-dir", str(out))  # fmt: skip
+    assert status == 2
+    assert (
+        err
+        == f"robokin: error: {out / 'calibration.png'}: is a folder; cannot write a file there\n"
+    )
+    assert sorted(p.name for p in out.iterdir()) == ["calibration.png"]
+
+
+def test_noise_free_measurements_calibrate(tmp_path: Path, capsys: pytest.CaptureFixture[str]):
+    data, out = tmp_path / "exact.csv", tmp_path / "out"
+    assert _run(capsys, "simulate", "anthropomorphic", "-n", "30", "--noise", "0", "-o",
+                str(data))[0] == 0  # fmt: skip
+    status, _, err = _run(capsys, "calibrate", "anthropomorphic", str(data), "--out-dir", str(out))
+    assert (status, err) == (0, "")
+    report = json.loads((out / "calibration.json").read_text())
+    assert report["correlation"]["matrix"][0][0] == pytest.approx(1.0)
+
+
+def test_calibrating_never_overwrites_the_nominal_table(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a table named "arm" kept as arm_calibrated.toml, calibrated into its own folder
+    table = tmp_path / "arm_calibrated.toml"
+    text = (ROOT / "robokin/arms/anthropomorphic.toml").read_text()
+    table.write_text(text.replace('name = "anthropomorphic"', 'name = "arm"'))
+    before = table.read_text()
+    status, _, err = _run(capsys, "calibrate", str(table), str(ROOT / "data/measurements.csv"),
+                          "--out-dir", str(tmp_path))  # fmt: skip
+    assert status == 2
+    assert (
+        err
+        == f"robokin: error: {table}: would overwrite the nominal table: choose another --out-dir\n"
+    )
+    assert table.read_text() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["arm_calibrated.toml"]

@@ -9,7 +9,7 @@ import pytest
 
 import robokin.io
 from robokin.errors import RobokinError
-from robokin.io import atomic_write
+from robokin.io import atomic_write, atomic_write_all
 
 
 def test_writes_text_and_bytes_and_makes_folders(tmp_path: Path) -> None:
@@ -64,3 +64,30 @@ def test_unwritable_targets_are_robokin_errors(tmp_path: Path) -> None:
     assert sorted(os.listdir(tmp_path)) == ["file", "folder"]
     assert os.listdir(tmp_path / "folder") == []
     assert (tmp_path / "file").read_text() == "keep"
+
+
+def test_a_set_of_files_is_written_whole_or_not_at_all(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "out"
+    atomic_write_all([(out / "a.txt", "a"), (out / "b.bin", b"b")])
+    assert sorted(os.listdir(out)) == ["a.txt", "b.bin"]
+    blocked = tmp_path / "blocked"
+    (blocked / "c.txt").mkdir(parents=True)  # a folder where the last file goes
+    with pytest.raises(RobokinError, match="is a folder"):
+        atomic_write_all([(blocked / "a.txt", "new"), (blocked / "c.txt", "c")])
+    assert os.listdir(blocked) == ["c.txt"]  # no a.txt, no temporary
+    # a write that fails half-way leaves nothing, not even the folder made for the files
+    calls = []
+
+    def chmod_fails_the_second_time(path: str, mode: int) -> None:
+        calls.append(path)
+        if len(calls) == 2:
+            raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(robokin.io.os, "chmod", chmod_fails_the_second_time)
+    fresh = tmp_path / "fresh"
+    with pytest.raises(RobokinError, match="No space left"):
+        atomic_write_all([(fresh / "a.txt", "a"), (fresh / "b.txt", "b")])
+    assert not fresh.exists()
+    assert sorted(os.listdir(out)) == ["a.txt", "b.bin"]

@@ -110,3 +110,18 @@ def test_missing_file_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[s
     status = main(["calibrate", "anthropomorphic", str(path), "--out-dir", str(tmp_path / "o")])
     err = capsys.readouterr().err
     assert status == 2 and err == f"robokin: error: {path}: no such file\n"
+
+
+def test_limits_too_far_apart_to_sample_are_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    table = tmp_path / "wide.toml"
+    table.write_text(
+        'name = "wide"\nconvention = "standard"\n[[joints]]\ntype = "revolute"\na = 1.0\n'
+        "alpha = 0.0\nd = 0.0\ntheta = 0.0\nlimits = [-1e308, 1e308]\n"
+    )
+    out = tmp_path / "m.csv"
+    assert main(["simulate", str(table), "-n", "5", "--noise", "0", "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"robokin: error: {table}: joint 1: limits too far apart to sample\n"
+    assert not out.exists()

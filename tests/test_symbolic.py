@@ -183,6 +183,11 @@ def test_check_command_exit_status(tmp_path: Path, capsys: pytest.CaptureFixture
         ("c1,s1,0,c15\n", 1, "unknown name 'c15'"),
         ("c1,s1,0,0\n0,0,0,1\n", 2, "expected 4 rows"),
         ("1,0,0,0\n0,1,0,0\n0,0,1,0\n0,0,0,1\n0,0,0,1\n", 5, "more than 4 rows"),
+        # sympy would overflow, divide by zero, or compute 10**(10**10) for ever
+        ("c1,s1,0,0\n0,0,0,1e999\n", 2, "row 2, column 4: '1e999' is not finite"),
+        ("c1,s1,0,1/0\n", 1, "division by zero"),
+        ("c1,s1,0,10**10**10\n", 1, "value too large"),
+        ("c1,s1,0,(c1+s1+c2+s2)**2000\n", 1, "exponent 2000 too large"),
     ],
 )
 def test_malformed_check_files_end_with_one_line(

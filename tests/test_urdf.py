@@ -408,3 +408,36 @@ def test_pybullet_loads_and_agrees(generated) -> None:
                 )
     finally:
         pybullet.disconnect(physicsClientId=client)
+
+
+@pytest.mark.parametrize(
+    ("field", "message"),
+    [
+        ('a = "1e300"', "a URDF value comes out as nan"),  # the inertia overflows
+        ("radius = 1e-300", "a link's mass comes out as 0.0"),  # the mass underflows
+    ],
+)
+def test_a_table_whose_urdf_would_hold_nan_or_zero_mass_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], field: str, message: str
+) -> None:
+    from robokin.cli import main
+
+    text = """\
+name = "extreme"
+convention = "standard"
+[[joints]]
+type = "revolute"
+a = 1.0
+alpha = 0.0
+d = 0.0
+theta = 0.0
+limits = [-1.0, 1.0]
+"""
+    path = tmp_path / "extreme.toml"
+    path.write_text(text.replace("a = 1.0", field) if field.startswith("a ") else text + field)
+    out = tmp_path / "extreme.urdf"
+    assert main(["urdf", str(path), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == [f"robokin: error: {path}: {err[0].split(': ', 3)[-1]}"], err
+    assert message in err[0]
+    assert not out.exists()
