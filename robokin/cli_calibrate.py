@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import shlex
 import sys
 from typing import Any
@@ -83,6 +84,14 @@ def run_simulate(args: argparse.Namespace) -> int:
             f" (parameters: {', '.join(table.params) or 'none'})"
         )
     path = output_path(args.output)
+    # rough bytes per sample: the poses, q and x with their temporaries, and the CSV text
+    need = args.n * (128 + 32 * (table.n + 3) + 60 * (table.n + 4))
+    have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if need > 0.7 * have:
+        raise UsageError(
+            f"robokin simulate: -n {args.n} needs about {need / 2**30:.0f} GiB; this machine has"
+            f" {have / 2**30:.0f} GiB"
+        )
     try:
         m = simulate(table, args.n, args.noise, values, args.seed, args.outliers, args.outlier_size)
     except MemoryError:

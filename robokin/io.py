@@ -16,7 +16,13 @@ def _make_folder(folder: Path) -> None:
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise RobokinError(f"cannot create folder: {exc.strerror}", file=str(folder)) from None
+        blocker = next((p for p in [folder, *folder.parents] if p.exists()), None)
+        reason = (
+            f"{blocker} is a file, not a folder"
+            if blocker is not None and not blocker.is_dir()
+            else exc.strerror
+        )
+        raise RobokinError(f"cannot create folder: {reason}", file=str(folder)) from None
 
 
 def atomic_write(path: str | Path, data: str | bytes) -> None:

@@ -38,9 +38,11 @@ with joint i+1, and ``a_0 = alpha_0 = 0``.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -141,7 +143,9 @@ def _parse(path: Path) -> tuple[object, dict[str, int]]:
             load_meshes=False, load_collision_meshes=False,
         )  # fmt: skip
     except Exception as exc:  # yourdfpy raises what its parsing meets; report it as ours
-        raise TableError(f"cannot parse the URDF: {exc}", file=str(path)) from None
+        raise TableError(
+            f"cannot parse the URDF: {exc}", file=str(path), line=_line_of_value(root, str(exc))
+        ) from None
     return urdf.robot, lines
 
 
@@ -445,3 +449,14 @@ def urdf_to_table(path: str | Path, base: str | None = None, tip: str | None = N
                   convention: str = "standard", name: str | None = None) -> Recovered:  # fmt: skip
     """Read a URDF's chain and recover its DH table (see the module docstring)."""
     return chain_to_table(read_chain(path, base, tip), convention, name)
+
+
+def _line_of_value(root: Any, message: str) -> int | None:
+    """The line of the first attribute holding the value a parse error quotes, if any."""
+    match = re.search(r"'([^']+)'", message)
+    if match is None:
+        return None
+    for element in root.iter():
+        if any(match.group(1) in value.split() for value in element.attrib.values()):
+            return element.sourceline
+    return None

@@ -61,6 +61,7 @@ def test_unwritable_targets_are_robokin_errors(tmp_path: Path) -> None:
     with pytest.raises(RobokinError, match="cannot create folder") as info:
         atomic_write(tmp_path / "file" / "sub" / "out.txt", "x")
     assert info.value.file == str(tmp_path / "file" / "sub")
+    assert f"{tmp_path / 'file'} is a file, not a folder" in info.value.message
     assert sorted(os.listdir(tmp_path)) == ["file", "folder"]
     assert os.listdir(tmp_path / "folder") == []
     assert (tmp_path / "file").read_text() == "keep"

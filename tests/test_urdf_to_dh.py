@@ -263,6 +263,9 @@ _BAD_JOINT = """<?xml version="1.0"?>
     [
         (_BAD_JOINT, [], ":5: joint 'free' is floating"),
         ("<robot name='x'><link name='a'>\n</robot>", [], ":2: malformed XML"),
+        (_BAD_JOINT.replace("floating", "revolute").replace("<child", "<origin xyz='0 one 0'/>"
+                                                            "\n    <child"),
+         [], ":7: cannot parse the URDF: could not convert string to float: 'one'"),
         (_BAD_JOINT.replace("floating", "revolute"), ["--tip", "nope"], "--tip: no link 'nope'"),
         (_BAD_JOINT.replace("floating", "fixed"), [], "no moving joint below 'a'"),
         (_BAD_JOINT.replace("floating", "revolute"), ["--base", "b", "--tip", "a"],
