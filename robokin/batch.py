@@ -318,10 +318,11 @@ def joint_trig(table: Table, Q: ArrayLike, backend: str | None = None) -> Array:
     """
     Q = _check(table, Q)
     out = np.empty((*Q.shape, 2))
-    revolute = np.array([row.revolute for row in table.rows()], dtype=bool)
+    rows = table.rows()
     if len(Q) and resolve_backend(backend, len(Q)) == "numba":
-        _numba_kernels().joint_trig(Q, _Chain.of(table).dh, out)
+        _numba_kernels().joint_trig(Q, _Chain.of(table, rows).dh, out)
     else:
+        revolute = np.array([row.revolute for row in rows], dtype=bool)
         out[..., 0] = np.where(revolute, np.cos(Q), 0.0)
         out[..., 1] = np.where(revolute, np.sin(Q), 0.0)
     return out

@@ -25,10 +25,10 @@ from typing import Any
 import numpy as np
 from scipy import optimize, stats
 
-from robokin.batch import joint_trig, positions_and_jacobian
+from robokin.batch import fk_batch, joint_trig, positions_and_jacobian
 from robokin.dh import DH_FIELDS, Table
 from robokin.errors import CalibrationError, IdentifiabilityError
-from robokin.identifiability import analyse
+from robokin.identifiability import analyse, join_and
 from robokin.measurements import Measurements
 from robokin.spatial import Array
 
@@ -93,9 +93,8 @@ class _Model:
                     places += [(f"{which}.{a}", (which, k)) for k, a in enumerate("xyz")
                                if param in offset.xyz[k].names]  # fmt: skip
             if places and all(kind in self.kinds for _, kind in places):
-                names = [name for name, _ in places]
-                where = names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
-                which = "which is fitted on its own" if len(names) == 1 else "fitted on their own"
+                where = join_and([name for name, _ in places])
+                which = "which is fitted on its own" if len(places) == 1 else "fitted on their own"
                 raise CalibrationError(
                     f"{param} appears only in {where}, {which}: fit {param} or {where}, not both",
                     value=param,
@@ -456,7 +455,7 @@ def _calibrate(
     calibrated = replace(model.table_at(v), name=f"{table.name}_calibrated", source=None)
     rmse_holdout = None
     if len(hold):
-        p_hold = model.evaluate(v, measurements.q[hold])[0]
+        p_hold = fk_batch(calibrated, measurements.q[hold])[:, :3, 3]  # no Jacobian needed
         rmse_holdout = float(np.sqrt(_mse(p_hold - measurements.x[hold])))
     before = p0 - X
     outliers = sorted(int(i) for i in measurements.index[fit][~inliers])

@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import logging
 import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import NoReturn
 
 from robokin.errors import RobokinError, UsageError
 
@@ -63,10 +62,6 @@ def parse_values(text: str, what: str) -> float:
         return Expression.parse(text).evaluate({})
     except RobokinError as exc:
         raise UsageError(f"{what}: {exc.message}", value=text) from None
-
-
-def dump_json(data: Any) -> str:
-    return json.dumps(data, indent=2, allow_nan=False) + "\n"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -103,7 +103,7 @@ def run_simulate(args: argparse.Namespace) -> int:
 
 def run_calibrate(args: argparse.Namespace) -> int:
     from robokin.calibration import calibrate
-    from robokin.cli import dump_json
+    from robokin.io import json_text
     from robokin.measurements import read_measurements
     from robokin.report import write_outputs
     from robokin.tables import load_table
@@ -123,7 +123,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
     command = "robokin " + " ".join(shlex.quote(a) for a in args.argv)
     paths = write_outputs(result, args.out_dir, args.csv, command)
     if args.json:
-        sys.stdout.write(dump_json(result.to_dict()))
+        sys.stdout.write(json_text(result.to_dict()))
         return 0
     print(summary(result))
     print("wrote " + ", ".join(str(p) for p in paths))

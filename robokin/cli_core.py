@@ -80,7 +80,8 @@ def run_fk(args: argparse.Namespace) -> int:
         from robokin.cli_symbolic import run_fk_symbolic  # imports sympy, so only here
 
         return run_fk_symbolic(args)
-    from robokin.cli import dump_json, log, parse_values
+    from robokin.cli import log, parse_values
+    from robokin.io import json_text
     from robokin.kinematics import dh_frames, limit_violations
     from robokin.tables import load_table
 
@@ -103,7 +104,7 @@ def run_fk(args: argparse.Namespace) -> int:
             "q": q,
             "frames": {name: T.tolist() for name, T in frames},
         }
-        sys.stdout.write(dump_json(data))
+        sys.stdout.write(json_text(data))
         return 0
     n = table.n
     shown = ", ".join(f"{v:g}" for v in q)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Any
 
 
@@ -29,30 +30,26 @@ def add_parser(subparsers: Any) -> None:
     convert.set_defaults(run=run_convert)
 
 
-def _write(table: Any, output: str | None, comment: str) -> None:
+def _write(table: Any, output: Path | None, comment: str) -> None:
     from robokin.tables import dump_table, save_table
 
     if output is None:
         sys.stdout.write(dump_table(table, comment))
         return
-    from robokin.cli import output_path
-
-    save_table(table, output_path(output), comment)
+    save_table(table, output, comment)
 
 
 def run_dh(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from robokin.cli import log, output_path
     from robokin.errors import UsageError
-    from robokin.tables import _NOT_XML
+    from robokin.tables import name_problem
 
-    if args.name is not None and (not args.name.strip() or _NOT_XML.search(args.name)):
-        raise UsageError(
-            f"robokin dh: --name {args.name!r}: give a non-empty name without control characters"
-        )
-    if args.output is not None:
-        output_path(args.output)  # a bad output is reported before any warning
+    # the rule a table file's name follows, checked before the URDF is read
+    problem = None if args.name is None else name_problem(args.name)
+    if problem is not None:
+        raise UsageError(f"robokin dh: --name {args.name!r}: {problem}")
+    # a bad output is reported before any warning
+    output = None if args.output is None else output_path(args.output)
     from robokin.urdf_to_dh import urdf_to_table
 
     result = urdf_to_table(args.urdf, args.base, args.tip, args.convention, args.name)
@@ -69,7 +66,7 @@ def run_dh(args: argparse.Namespace) -> int:
         log.warning(
             "tool0 is %.1e m from the URDF's %s at some configuration", result.max_error, chain.tip
         )
-    _write(table, args.output, comment)
+    _write(table, output, comment)
     if args.output is not None:
         print(
             f"{args.output}: {table.n} joints ({chain.joints[0].name} … {chain.joints[-1].name}),"
@@ -84,14 +81,14 @@ def run_convert(args: argparse.Namespace) -> int:
     from robokin.convert import convert
     from robokin.tables import load_table
 
-    if args.output is not None:
-        output_path(args.output)  # a bad output is reported before any warning
+    # a bad output is reported before any warning
+    output = None if args.output is None else output_path(args.output)
     table = load_table(args.arm)
     converted, notes = convert(table, args.to)
     for note in notes:
         log.warning("%s", note)
     comment = f"{table.name}: converted from {table.convention} to {args.to} DH by robokin convert"
-    _write(converted, args.output, comment)
+    _write(converted, output, comment)
     if args.output is not None:
         print(f"{args.output}: {table.name} in {args.to} DH")
     return 0

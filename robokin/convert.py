@@ -18,7 +18,7 @@ from __future__ import annotations
 import re
 from dataclasses import replace
 
-from robokin.dh import Joint, Offset, Table
+from robokin.dh import CONVENTIONS, Joint, Offset, Table
 from robokin.expr import Expression
 from robokin.spatial import matrix_to_rpy, rot_x, rpy_to_matrix
 
@@ -154,7 +154,7 @@ def _append_x(base: Offset | None, a: Expression, alpha: Expression) -> Offset |
 def convert(table: Table, to: str) -> tuple[Table, list[str]]:
     """The table in convention ``to`` with the same tool0 pose and joint axes, and notes."""
     notes: list[str] = []
-    if to not in ("standard", "modified"):
+    if to not in CONVENTIONS:
         raise ValueError(f'convention must be "standard" or "modified", got {to!r}')
     if table.convention == to:
         notes.append(f"{table.name} is already {to} DH: written unchanged")

@@ -37,7 +37,8 @@ def _combination(coefficients: Sequence[float], names: Sequence[str]) -> str:
     return "".join(_term(c, n, k == 0) for k, (c, n) in enumerate(terms))
 
 
-def _and(names: Sequence[str]) -> str:
+def join_and(names: Sequence[str]) -> str:
+    """``a``, ``a and b``, ``a, b and c``."""
     return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
 
 
@@ -90,13 +91,13 @@ def analyse(J: Array, names: Sequence[str]) -> dict[str, Any]:
             if len(group) == 2 and np.all(seen <= bound):
                 identifiable = [_combination([b, -a], group)]
                 sentence = (
-                    f"{_and(group)} cannot be told apart from these poses: only"
+                    f"{join_and(group)} cannot be told apart from these poses: only"
                     f" {identifiable[0]} is identifiable"
                 )
             else:
                 ratios = " : ".join(f"{c:.4g}" for c in change.values())
                 sentence = (
-                    f"{_and(group)} cannot be told apart from these poses: changing them"
+                    f"{join_and(group)} cannot be told apart from these poses: changing them"
                     f" together in the proportion {ratios} leaves every position unchanged"
                 )
             groups.append(

@@ -3,12 +3,19 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from robokin.errors import RobokinError
+
+
+def json_text(data: Any) -> str:
+    """Indented JSON of plain data; NaN and infinity are refused, not written."""
+    return json.dumps(data, indent=2, allow_nan=False) + "\n"
 
 
 def _make_folder(folder: Path) -> None:

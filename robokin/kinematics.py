@@ -7,7 +7,6 @@ robokin computes is what any URDF tool computes.  Poses are 4×4 arrays in ``bas
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -20,17 +19,12 @@ from robokin.spatial import Array
 from robokin.urdf import to_urdf
 
 
-@functools.lru_cache(maxsize=32)
-def _model(urdf: str) -> tuple[pin.Model, pin.Data]:
-    model = pin.buildModelFromXML(urdf)
-    return model, model.createData()
-
-
 @functools.lru_cache(maxsize=64)
 def _model_of(table: Table) -> tuple[pin.Model, pin.Data]:
     # Tables are frozen and compare by content, so equal tables share one model; a table's
     # URDF is generated once, not per call.
-    return _model(to_urdf(table))
+    model = pin.buildModelFromXML(to_urdf(table))
+    return model, model.createData()
 
 
 def build_model(table: Table) -> pin.Model:
@@ -75,17 +69,10 @@ def limit_violations(table: Table, q: ArrayLike) -> list[str]:
     return out
 
 
-def _configuration(table: Table, model: pin.Model, q: Array) -> Array:
-    """Pinocchio's configuration vector (continuous joints would use cos/sin pairs)."""
-    if model.nq == table.n:
-        return q
-    return np.concatenate([[math.cos(v), math.sin(v)] for v in q])  # pragma: no cover
-
-
 def frame_placements(table: Table, q: ArrayLike) -> dict[str, Array]:
     """Every link's pose in ``base_link`` at ``q``: ``{name: T_base_name}``."""
     model, data = _model_of(table)
-    pin.framesForwardKinematics(model, data, _configuration(table, model, check_q(table, q)))
+    pin.framesForwardKinematics(model, data, check_q(table, q))
     return {
         frame.name: data.oMf[i].homogeneous.copy()
         for i, frame in enumerate(model.frames)

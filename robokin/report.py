@@ -7,7 +7,6 @@ failure leaves no partial output; the nominal table and URDF are never touched.
 from __future__ import annotations
 
 import io
-import json
 import re
 from pathlib import Path
 
@@ -15,7 +14,7 @@ import numpy as np
 
 from robokin.calibration import CalibrationResult
 from robokin.errors import CalibrationError
-from robokin.io import atomic_write_all
+from robokin.io import atomic_write_all, json_text
 from robokin.tables import dump_table
 from robokin.urdf import to_urdf
 
@@ -77,12 +76,12 @@ def write_outputs(
     )
     toml_text = dump_table(result.table, comment)
     urdf_text = to_urdf(result.table)
-    json_text = json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n"
+    json_data = json_text(result.to_dict())
     png = plot_png(result)
     files = [
         (out / f"{stem}_calibrated.toml", toml_text),
         (out / f"{stem}_calibrated.urdf", urdf_text),
-        (out / "calibration.json", json_text),
+        (out / "calibration.json", json_data),
         (out / "calibration.png", png),
     ]
     source = result.nominal_table.source

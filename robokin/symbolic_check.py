@@ -57,15 +57,13 @@ class CheckResult:
 
 def _split_entries(text: str, path: str, line: int) -> list[str]:
     """Entries of one row: split at top-level commas if there are any, else at blanks."""
-    depth, parts, current = 0, [], ""
-    use_commas = False
+    depth, use_commas = 0, False
     for char in text:
         depth += {"(": 1, ")": -1}.get(char, 0)
         if depth < 0:
             raise UsageError("unbalanced ')'", file=path, line=line)
         if depth == 0 and char == ",":
             use_commas = True
-        current += char
     if depth:
         raise UsageError("unbalanced '('", file=path, line=line)
     depth, parts, current = 0, [], ""
@@ -139,8 +137,8 @@ def _check_sizes(node: Node, source: str) -> None:
     if not part.names:
         part.evaluate()  # raises ExpressionError
         return
-    if node[0] == "**" and not Expression(source, node[2]).names:
-        exponent = Expression(source, node[2]).evaluate()
+    if node[0] == "**" and not (power := Expression(source, node[2])).names:
+        exponent = power.evaluate()
         if abs(exponent) > _MAX_EXPONENT:
             raise ExpressionError(
                 f"exponent {exponent:g} too large in {source!r} (at most {_MAX_EXPONENT})"

@@ -61,6 +61,15 @@ class _Lines:
         return self.keys.get(("", 0, section))
 
 
+def name_problem(name: Any) -> str | None:
+    """What makes ``name`` unfit to name a table (it goes into the URDF), or None."""
+    if not isinstance(name, str) or not name.strip():
+        return "name must be a non-empty string"
+    if _NOT_XML.search(name):
+        return "name must not contain control characters"
+    return None
+
+
 def resolve(arm_or_path: str | Path) -> Path:
     """The table file for a built-in arm name or a path; raises :class:`TableError`."""
     path = Path(arm_or_path)
@@ -141,10 +150,9 @@ def _build(data: dict[str, Any], lines: _Lines, default_name: str, source: str |
     _check_keys(data, _TOP_KEYS, "the table", lambda k: lines.of("", 0, k))
 
     name = data.get("name", default_name)
-    if not isinstance(name, str) or not name.strip():
-        raise _fail("name must be a non-empty string", lines.of("", 0, "name"), name)
-    if _NOT_XML.search(name):
-        raise _fail("name must not contain control characters", lines.of("", 0, "name"), name)
+    problem = name_problem(name)
+    if problem is not None:
+        raise _fail(problem, lines.of("", 0, "name"), name)
 
     if "convention" not in data:
         raise _fail('missing key "convention" ("standard" or "modified")', 1)

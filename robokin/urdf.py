@@ -21,7 +21,7 @@ import numpy as np
 from robokin.dh import DHRow, Table, default_radius, split
 from robokin.errors import TableError
 from robokin.io import atomic_write
-from robokin.spatial import Array, matrix_to_rpy, rot_x, rot_z, transform
+from robokin.spatial import Array, matrix_to_rpy, rot_x, rot_z, skew, transform
 
 DENSITY = 1000.0  # [kg/m³] of the uniform solid that gives each link its inertia
 MATERIALS = {  # name -> rgba; the viewer tests look for the link colour on screen
@@ -100,8 +100,7 @@ def _segment(p0: Array, p1: Array, radius: float) -> _Solid:
     # turned over about x.
     flip = z[2] < 0.0
     u = -z if flip else z
-    k = np.cross([0.0, 0.0, 1.0], u)
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    K = skew(np.cross([0.0, 0.0, 1.0], u))
     R = np.eye(3) + K + K @ K / (1.0 + u[2])
     if flip:
         R = R @ rot_x(math.pi)
@@ -138,19 +137,20 @@ def _link_solids(table: Table, rows: Sequence[DHRow], i: int, radius: float) -> 
     elif i + 1 < len(rows):
         nxt = rows[i + 1]
         ops += [("rx", nxt.alpha), ("tx", nxt.a), ("rz", nxt.theta), ("tz", nxt.d)]
+    points = _path_points(ops)
     if i + 1 == len(rows) and table.tool is not None:
-        tool = table.tool_matrix()[:3, 3]
         T_link_frame = split(row, table.convention)[1]
-        ops_points = _path_points(ops)
-        start = ops_points[-1]
-        end = (T_link_frame @ np.append(tool, 1.0))[:3]
-        points = [*ops_points, end] if np.linalg.norm(end - start) > 1e-9 else ops_points
-    else:
-        points = _path_points(ops)
-    for p0, p1 in itertools.pairwise(points):
-        if np.linalg.norm(p1 - p0) > 1e-9:
-            solids.append(_segment(p0, p1, r))
-    return solids
+        points.append((T_link_frame @ np.append(table.tool_matrix()[:3, 3], 1.0))[:3])
+    return solids + _segments(points, r)
+
+
+def _segments(points: Sequence[Array], radius: float) -> list[_Solid]:
+    """Cylinders between successive points [m], leaving out the ones of no length."""
+    return [
+        _segment(p0, p1, radius)
+        for p0, p1 in itertools.pairwise(points)
+        if np.linalg.norm(p1 - p0) > 1e-9
+    ]
 
 
 def _base_solids(table: Table, rows: Sequence[DHRow], radius: float) -> list[_Solid]:
@@ -164,10 +164,7 @@ def _base_solids(table: Table, rows: Sequence[DHRow], radius: float) -> list[_So
         r = first.radius if first.radius is not None else radius
         ops = [("rx", first.alpha), ("tx", first.a), ("rz", first.theta), ("tz", first.d)]
         B = table.base_matrix()
-        points = [(B @ np.append(p, 1.0))[:3] for p in _path_points(ops)]
-        for p0, p1 in itertools.pairwise(points):
-            if np.linalg.norm(p1 - p0) > 1e-9:
-                solids.append(_segment(p0, p1, r))
+        solids += _segments([(B @ np.append(p, 1.0))[:3] for p in _path_points(ops)], r)
     return solids
 
 

@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from robokin.dh import Joint, Offset, Table, chain
+from robokin.dh import CONVENTIONS, Joint, Offset, Table, chain
 from robokin.errors import TableError, UsageError
 from robokin.expr import Expression
 from robokin.spatial import Array, invert, matrix_to_rpy, rot_x, rot_z, skew, transform
@@ -179,10 +179,14 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
         return joints[::-1]
 
     if tip is None:
-        leaves = [n for n in links if not children.get(n) and path_to(n) is not None]
-        moving = {n: sum(j.type != "fixed" for j in path_to(n) or []) for n in leaves}
+        routes = {n: path_to(n) for n in links if not children.get(n)}
+        moving = {  # the leaves below base, and their numbers of moving joints
+            n: sum(j.type != "fixed" for j in route)
+            for n, route in routes.items()
+            if route is not None
+        }
         most = max(moving.values(), default=0)
-        candidates = [n for n in leaves if moving[n] == most]
+        candidates = [n for n in moving if moving[n] == most]
         if len(candidates) > 1 and "tool0" in candidates:
             candidates = ["tool0"]
         if most == 0:
@@ -204,9 +208,9 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
     for j in found:
         origin = np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=float)
         line = lines.get(j.name)
+        pending = pending @ origin
+        T_world = T_world @ origin
         if j.type == "fixed":
-            pending = pending @ origin
-            T_world = T_world @ origin
             continue
         if j.type not in ("revolute", "continuous", "prismatic"):
             raise TableError(
@@ -227,8 +231,6 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
         if not math.isfinite(norm) or norm < 1e-12:
             raise TableError(f"joint {j.name!r} has a zero axis", file=source, line=line)
         axis = axis / norm
-        pending = pending @ origin
-        T_world = T_world @ origin
         limit = j.limit
         joints.append(
             ChainJoint(
@@ -291,9 +293,7 @@ def _step(F: Array, point: Array, direction: Array) -> tuple[tuple[float, ...], 
         elif sin_angle < NEARLY_PARALLEL:
             case = "nearly"
     a = 0.0 if case in ("collinear", "intersecting") else float(p @ x)
-    theta = math.atan2(x[1], x[0])
-    y = np.cross([0.0, 0.0, 1.0], x)
-    alpha = math.atan2(-(u @ y), u[2]) + 0.0
+    theta, alpha = _theta_alpha(x, u)
     return (theta, d, a, alpha), case
 
 
@@ -309,10 +309,15 @@ def _last_step(F: Array, tip: Array) -> tuple[float, ...]:
     else:
         projections = [np.array([T[0, k], T[1, k], 0.0]) for k in (0, 1)]
         x = _unit(max(projections, key=np.linalg.norm))
-    a = float(w @ x)
+    theta, alpha = _theta_alpha(x, T[:3, 2])
+    return theta, float(p[2]), float(w @ x), alpha
+
+
+def _theta_alpha(x: Array, u: Array) -> tuple[float, float]:
+    """``theta`` turning F's x axis onto ``x`` about z, ``alpha`` then turning z onto ``u``
+    about ``x`` (both unit vectors in F's coordinates, ``x`` normal to z)."""
     y = np.cross([0.0, 0.0, 1.0], x)
-    t = T[:3, 2]
-    return math.atan2(x[1], x[0]), float(p[2]), a, math.atan2(-(t @ y), t[2]) + 0.0
+    return math.atan2(x[1], x[0]), math.atan2(-(u @ y), u[2]) + 0.0
 
 
 def _frame0(joint: ChainJoint) -> Array:
@@ -384,7 +389,7 @@ def chain_to_table(chain_: Chain, convention: str = "standard", name: str | None
                    samples: int = 20) -> Recovered:  # fmt: skip
     """A DH table of ``convention`` for the chain, with the notes on the choices it made and
     the largest tool0 error [m] against the URDF at ``samples`` random configurations."""
-    if convention not in ("standard", "modified"):
+    if convention not in CONVENTIONS:
         raise UsageError(f'convention must be "standard" or "modified", got {convention!r}')
     notes: list[str] = []
     joints = chain_.joints
@@ -402,7 +407,8 @@ def chain_to_table(chain_: Chain, convention: str = "standard", name: str | None
         steps_z.append((theta, d))
         steps_x.append((a, alpha))
         F = F @ _screw_z(theta, d) @ _screw_x(a, alpha)
-    theta, d, a, alpha = _last_step(F, chain_.tip_pose([0.0] * len(joints)))
+    T_base_tip = chain_.tip_pose([0.0] * len(joints))  # at q = 0
+    theta, d, a, alpha = _last_step(F, T_base_tip)
     steps_z.append((theta, d))
     steps_x.append((a, alpha))
 
@@ -434,7 +440,7 @@ def chain_to_table(chain_: Chain, convention: str = "standard", name: str | None
     )
     # The tool is whatever the (rounded) table leaves between its frame N and the tip.
     frameN = chain(table, np.zeros(table.n))[-2]
-    table = replace(table, tool=_offset(invert(frameN) @ chain_.tip_pose([0.0] * len(joints))))
+    table = replace(table, tool=_offset(invert(frameN) @ T_base_tip))
     rng = np.random.default_rng(0)
     error = 0.0
     lower, upper = table.limits()

@@ -29,7 +29,7 @@ from robokin.dh import Table, default_radius
 from robokin.errors import RobokinError, ViewError
 from robokin.io import atomic_write
 from robokin.kinematics import build_model, check_q, frame_names, frame_placements
-from robokin.spatial import Array
+from robokin.spatial import Array, transform
 from robokin.urdf import to_urdf
 from robokin.viz_server import DEFAULT_PORT, Server, import_meshcat
 
@@ -178,18 +178,14 @@ class View:
             if viz is not None:
                 viz.display(q)
         if self.scene.points is not None:
-            self.viewer["robokin/current"].set_transform(_translation(self.scene.points[k]))
+            self.viewer["robokin/current"].set_transform(
+                transform(translation=self.scene.points[k])
+            )
 
     def close(self) -> None:
         """Stop the server that :func:`show` started, if any."""
         if self.server is not None:
             self.server.close()
-
-
-def _translation(p: ArrayLike) -> Array:
-    T = np.eye(4)
-    T[:3, 3] = p
-    return T
 
 
 def _load_arm(viewer: Any, table: Table, root: str, ghost: bool) -> Any:
@@ -215,7 +211,7 @@ def _draw_points(viewer: Any, scene: Scene) -> None:
     for k, x in enumerate(scene.points):
         node = viewer[f"robokin/points/{k}"]
         node.set_object(mg.Sphere(size), mg.MeshLambertMaterial(color=_hex(POINT_RGB)))
-        node.set_transform(_translation(x))
+        node.set_transform(transform(translation=x))
     ends = np.empty((3, 2 * scene.n_steps), dtype=np.float32)
     ends[:, 0::2] = scene.predicted().T
     ends[:, 1::2] = scene.points.T
@@ -252,7 +248,7 @@ def _grid_lines(frame: Framing) -> tuple[Array, float]:
 def _frame_camera(viewer: Any, scene: Scene, frame: Framing) -> None:
     import meshcat.geometry as mg
 
-    shift = _translation(-frame.centre)
+    shift = transform(translation=-frame.centre)
     viewer["/meshcat"].set_transform(shift)
     axes = shift @ np.diag([*[10.0 * default_radius(scene.table.rows())] * 3, 1.0])
     viewer["/Axes"].set_transform(axes)  # meshcat's 0.5 m axes, to the size of the frames
@@ -298,7 +294,7 @@ def _animate(view: View, play: bool) -> None:
                 viz.viewer = frame  # Pinocchio draws into the frame: its placements become keys
                 viz.display(scene.configurations[step])
             if scene.points is not None:
-                frame["robokin/current"].set_transform(_translation(scene.points[step]))
+                frame["robokin/current"].set_transform(transform(translation=scene.points[step]))
     finally:
         for viz in arms:
             viz.viewer = view.viewer
