@@ -111,6 +111,12 @@ def test_unidentifiable_parameters_stop_with_status_2_and_the_reason(
         (["calibrate", "anthropomorphic", "DATA", "--holdout", "2", "--out-dir", "X"],
          "--holdout"),
         (["calibrate", "anthropomorphic", "DATA", "--fix", "l9", "--out-dir", "X"], "--fix l9"),
+        (["calibrate", "anthropomorphic", "DATA", "--params", "l1,l2,l1", "--out-dir", "X"],
+         "listed twice"),
+        (["calibrate", "anthropomorphic", "DATA", "--fix", "l1,l2,l3", "--out-dir", "X"],
+         "nothing to fit"),
+        (["calibrate", "anthropomorphic", "DATA", "--params", "joint4.a", "--out-dir", "X"],
+         "joints 1 to 3"),
         (["calibrate", "rrrr", "DATA", "--out-dir", "X"], "4 joints"),
         (["simulate", "anthropomorphic", "-n", "10", "--noise", "inf", "-o", "X"], "--noise"),
         (["simulate", "anthropomorphic", "-n", "10", "--noise", "0", "--outliers", "0.5",
@@ -184,3 +190,23 @@ def test_calibrating_never_overwrites_the_nominal_table(
     )
     assert table.read_text() == before
     assert [p.name for p in tmp_path.iterdir()] == ["arm_calibrated.toml"]
+
+
+def test_too_few_samples_and_a_fitted_parameter_in_a_tool_rotation_are_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    csv = tmp_path / "one.csv"
+    csv.write_text("index,q1,q2,q3,x,y,z\n0,0.1,0.2,0.3,1.0,2.0,3.0\n")
+    out_dir = tmp_path / "out"
+    status, _, err = _run(capsys, "calibrate", "anthropomorphic", str(csv), "--params",
+                          "l1,l2,l3,tool.x", "--out-dir", str(out_dir))  # fmt: skip
+    assert status == 2 and err.count("\n") == 1 and "too few to fit 4 parameters" in err, err
+    text = (ROOT / "robokin/arms/anthropomorphic.toml").read_text()
+    table = tmp_path / "tilted.toml"
+    table.write_text(
+        text.replace("[[joints]]", '[tool]\nrpy = [0.0, "l3 / 10", 0.0]\n\n[[joints]]', 1)
+    )
+    status, _, err = _run(capsys, "calibrate", str(table), str(ROOT / "data/measurements.csv"),
+                          "--out-dir", str(out_dir))  # fmt: skip
+    assert status == 2 and err.count("\n") == 1 and "[tool] rpy depends on a fitted" in err, err
+    assert not out_dir.exists()
