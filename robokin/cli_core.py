@@ -9,7 +9,7 @@ from typing import Any
 
 from robokin.errors import UsageError
 
-_ARM_HELP = "a built-in arm (anthropomorphic, rrrr, prp) or the path of a table file"
+_ARM_HELP = "a built-in arm (anthropomorphic, rrrr, prp, ur5) or the path of a table file"
 
 
 def add_parser(subparsers: Any) -> None:

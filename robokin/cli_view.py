@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-_ARM_HELP = "a built-in arm (anthropomorphic, rrrr, prp) or the path of a table file"
+_ARM_HELP = "a built-in arm (anthropomorphic, rrrr, prp, ur5) or the path of a table file"
 
 
 def add_parser(subparsers: Any) -> None:

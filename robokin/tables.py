@@ -16,7 +16,7 @@ from robokin.errors import ExpressionError, RobokinError, TableError
 from robokin.expr import RESERVED, Expression
 from robokin.io import atomic_write
 
-BUILTIN_ARMS = ("anthropomorphic", "prp", "rrrr")
+BUILTIN_ARMS = ("anthropomorphic", "prp", "rrrr", "ur5")
 
 _TOP_KEYS = ("name", "convention", "parameters", "joints", "base", "tool")
 _JOINT_REQUIRED = ("type", *DH_FIELDS, "limits")

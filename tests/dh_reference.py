@@ -153,7 +153,23 @@ PRP = Arm(
         Row("prismatic", 0.0, 0.0, 0.0, 0.0, 0.0, 0.5),
     ),
 )
-BUILTINS = {arm.name: arm for arm in (ANTHROPOMORPHIC, RRRR, PRP)}
+TWO_PI = 2 * PI
+UR5 = Arm(
+    "ur5",
+    "standard",
+    tuple(
+        Row("revolute", a, alpha, d, 0.0, -TWO_PI, TWO_PI)
+        for a, alpha, d in (
+            (0.0, PI / 2, 0.089159),
+            (-0.425, 0.0, 0.0),
+            (-0.39225, 0.0, 0.0),
+            (0.0, PI / 2, 0.10915),
+            (0.0, -PI / 2, 0.09465),
+            (0.0, 0.0, 0.0823),
+        )
+    ),
+)
+BUILTINS = {arm.name: arm for arm in (ANTHROPOMORPHIC, RRRR, PRP, UR5)}
 
 
 # --- table files ----------------------------------------------------------------------------

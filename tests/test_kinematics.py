@@ -105,6 +105,13 @@ def test_closed_form_holds_at_the_limits_and_zero() -> None:
     np.testing.assert_allclose(fk(table, [0, 0, 0])[:3, 3], [4.0, 0.0, 2.0], atol=1e-15)
 
 
+def test_ur5_tool0_at_zero_is_the_published_one() -> None:
+    # the UR5's published position of tool0 at q = 0 (README "Calibrating a real arm")
+    T = fk(load_table("ur5"), np.zeros(6))
+    np.testing.assert_allclose(T[:3, 3], [-0.81725, -0.19145, -0.005491], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(T[:3, :3], [[1, 0, 0], [0, 0, -1], [0, 1, 0]], atol=1e-12)
+
+
 @PROPERTY
 @given(arms(), st.integers(0, 2**32 - 1))
 def test_random_tables_round_trip_through_the_urdf(arm: Arm, seed: int) -> None:
