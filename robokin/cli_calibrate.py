@@ -12,80 +12,166 @@ from typing import Any
 from robokin.errors import UsageError
 
 _ARM_HELP = "a built-in arm (anthropomorphic, rrrr, prp, ur5) or the path of a table file"
+_UNITS = ("m", "mm")
+_ANGLES = ("rad", "deg")
 
 
 def add_parser(subparsers: Any) -> None:
     sim = subparsers.add_parser("simulate", help="write synthetic measurements")
     sim.add_argument("arm", help=_ARM_HELP)
     sim.add_argument("-n", type=int, required=True, help="number of samples")
-    sim.add_argument("--noise", type=float, required=True, help="σ per axis [m]")
-    sim.add_argument("--set", default="", help="true parameter values, e.g. l1=1.99,l2=2.01")
+    sim.add_argument("--noise", type=float, required=True, help="σ per axis [--units]")
+    sim.add_argument("--set", action="append", default=[],
+                     help="true values of any fitted name, e.g. l1=1.99,joint2.a=-0.4251"
+                     " (repeatable)")  # fmt: skip
     sim.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    sim.add_argument("--outliers", type=float, default=0.0, help="fraction of gross outliers")
-    sim.add_argument("--outlier-size", type=float, default=0.2, help="their size [m]")
+    sim.add_argument("--outliers", type=float, default=0.0,
+                     help="fraction of gross outliers (default 0)")  # fmt: skip
+    sim.add_argument("--outlier-size", type=float, default=0.2,
+                     help="their size [m] (default 0.2)")  # fmt: skip
+    sim.add_argument("--world", help="base_link in the instrument frame: X,Y,Z,ROLL,PITCH,YAW"
+                     " [--units, --angles] (default: the identity)")  # fmt: skip
+    sim.add_argument("--marker", action="append", default=[],
+                     help="a measured point in tool0: X,Y,Z [--units]; repeat for several"
+                     " markers (default: tool0's origin)")  # fmt: skip
+    sim.add_argument("--perturb", help="perturb every DH entry of the true arm: dh=LEN,ANG"
+                     " (σ of a, d [--units] and of alpha, theta [--angles])")  # fmt: skip
+    sim.add_argument("--orientation", action="store_true",
+                     help="also write the marker frame's roll, pitch, yaw")  # fmt: skip
+    sim.add_argument("--noise-rot", type=float, default=0.0,
+                     help="σ of the orientation noise [--angles] (default 0)")  # fmt: skip
+    sim.add_argument("--units", choices=_UNITS, default="m",
+                     help="unit of positions and lengths (default m)")  # fmt: skip
+    sim.add_argument("--angles", choices=_ANGLES, default="rad",
+                     help="unit of joint angles and orientations (default rad)")  # fmt: skip
+    sim.add_argument("--truth", help="also write the true arm's table (TOML) here")
     sim.add_argument("-o", "--output", required=True, help="output CSV file")
     sim.set_defaults(run=run_simulate)
 
     cal = subparsers.add_parser("calibrate", help="fit the arm's parameters to measurements")
     cal.add_argument("arm", help=_ARM_HELP)
-    cal.add_argument("csv", help="measurements CSV (index, q1 … qN, x, y, z)")
-    cal.add_argument("--params", help="what to fit, e.g. l1,l2,l3 or joint2.a,tool.z"
-                     " (default: every named parameter)")  # fmt: skip
-    cal.add_argument("--fix", default="", help="parameters held at their nominal values")
-    cal.add_argument("--loss", default="linear", choices=("linear", "huber", "soft_l1"))
+    cal.add_argument("csv", help="measurements CSV (q1 … qN, x, y, z or x1 … zK,"
+                     " optional roll, pitch, yaw)")  # fmt: skip
+    cal.add_argument("--params", action="append",
+                     help="what to fit: names (l1, joint2.a, tool.z, world.yaw, marker.x) and"
+                     " groups (dh, offsets, world, marker, parameters); repeatable (default:"
+                     " every named parameter)")  # fmt: skip
+    cal.add_argument("--fix", action="append", default=[],
+                     help="parameters held at their nominal values (repeatable)")  # fmt: skip
+    cal.add_argument(
+        "--reduce",
+        action="store_true",
+        help="drop single names the poses cannot identify instead of stopping",
+    )
+    cal.add_argument("--loss", default="linear", choices=("linear", "huber", "soft_l1"),
+                     help="residual loss (default linear)")  # fmt: skip
     cal.add_argument("--f-scale", type=float, help="robust loss scale [m] (default: from MAD)")
+    cal.add_argument("--sigma", help="residual weights pos=σ [--units],rot=σ [--angles]"
+                     " (default: estimated from the data)")  # fmt: skip
+    cal.add_argument(
+        "--units",
+        choices=_UNITS,
+        default="m",
+        help="unit of positions (and prismatic joints) in the files (default m)",
+    )
+    cal.add_argument(
+        "--angles",
+        choices=_ANGLES,
+        default="rad",
+        help="unit of revolute joints and orientations in the files (default rad)",
+    )
+    cal.add_argument("--validate", help="a second measurements file, never fitted, to report")
     cal.add_argument("--holdout", type=float, help="fraction of samples held out (0–1)")
-    cal.add_argument("--seed", type=int, default=0, help="seed of the holdout split")
+    cal.add_argument("--seed", type=int, default=0, help="seed of the holdout split (default 0)")
     cal.add_argument("--out-dir", default="out", help="where the outputs go (default out/)")
     cal.add_argument("--json", action="store_true", help="print calibration.json's content")
     cal.set_defaults(run=run_calibrate)
 
 
-def _names(text: str | None) -> list[str] | None:
-    if text is None:
+def _names(texts: list[str] | None) -> list[str] | None:
+    if texts is None:
         return None
-    names = [part.strip() for part in text.split(",") if part.strip()]
-    return names
+    return [part.strip() for text in texts for part in text.split(",") if part.strip()]
 
 
-def _assignments(text: str) -> dict[str, float]:
+def _numbers(text: str, what: str, count: int) -> list[float]:
+    from robokin.cli import parse_values
+
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != count:
+        raise UsageError(f"{what}: expected {count} comma-separated values, got {text!r}")
+    return [parse_values(p, what) for p in parts]
+
+
+def _assignments(texts: list[str], what: str = "--set") -> dict[str, float]:
     from robokin.cli import parse_values
 
     values: dict[str, float] = {}
-    for part in filter(None, (p.strip() for p in text.split(","))):
-        name, sep, value = part.partition("=")
-        if not sep or not name.strip():
-            raise UsageError(f"--set: expected NAME=VALUE, got {part!r}")
-        values[name.strip()] = parse_values(value, f"--set {name.strip()}")
+    for text in texts:
+        for part in filter(None, (p.strip() for p in text.split(","))):
+            name, sep, value = part.partition("=")
+            name = name.strip()
+            if not sep or not name:
+                raise UsageError(f"{what}: expected NAME=VALUE, got {part!r}")
+            if name in values:
+                raise UsageError(f"{what}: {name} is given twice")
+            values[name] = parse_values(value, f"{what} {name}")
     return values
 
 
+def _world(text: str | None, units: str, angles: str) -> Any:
+    from robokin.measurements import ANGLES, UNITS
+    from robokin.spatial import rpy_to_matrix, transform
+
+    if text is None:
+        return None
+    x, y, z, roll, pitch, yaw = _numbers(text, "--world", 6)
+    xyz = [c * UNITS[units] for c in (x, y, z)]
+    return transform(rpy_to_matrix([a * ANGLES[angles] for a in (roll, pitch, yaw)]), xyz)
+
+
 def run_simulate(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from robokin.cli import output_path
-    from robokin.measurements import simulate, write_measurements
-    from robokin.tables import load_table
+    from robokin.errors import RobokinError
+    from robokin.measurements import ANGLES, UNITS
+    from robokin.simulation import perturb, simulate, truth_table
+    from robokin.tables import dump_table, load_table
 
     table = load_table(args.arm)
     if args.n < 1:
         raise UsageError("robokin simulate: -n must be at least 1")
-    if not 0 <= args.noise < math.inf:
-        raise UsageError("robokin simulate: --noise must be zero or positive (and finite)")
+    for name in ("noise", "outlier_size", "noise_rot"):
+        value = getattr(args, name)
+        if not 0 <= value < 1e100:
+            flag = "--" + name.replace("_", "-")
+            raise UsageError(f"robokin simulate: {flag} must be zero or positive (and finite)")
     if not 0.0 <= args.outliers < 1.0:
         raise UsageError("robokin simulate: --outliers must be a fraction in [0, 1)")
-    if not 0 <= args.outlier_size < math.inf:
-        raise UsageError("robokin simulate: --outlier-size must be zero or positive (and finite)")
     if args.seed < 0:
         raise UsageError(f"robokin simulate: --seed must be zero or positive, got {args.seed}")
+    if args.noise_rot and not args.orientation:
+        raise UsageError("robokin simulate: --noise-rot needs --orientation")
+    length, angle = UNITS[args.units], ANGLES[args.angles]
     values = _assignments(args.set)
-    unknown = sorted(set(values) - set(table.params))
-    if unknown:
-        raise UsageError(
-            f"--set: {table.name} has no parameter {unknown[0]!r}"
-            f" (parameters: {', '.join(table.params) or 'none'})"
-        )
+    markers = [[c * length for c in _numbers(m, "--marker", 3)] for m in args.marker]
+    if args.orientation and len(markers) > 1:
+        raise UsageError("robokin simulate: --orientation goes with one --marker")
+    world = _world(args.world, args.units, args.angles)
+    if args.perturb is not None:
+        kind, sep, rest = args.perturb.partition("=")
+        if kind.strip() != "dh" or not sep:
+            raise UsageError(f"--perturb: expected dh=LEN,ANG, got {args.perturb!r}")
+        sigma_len, sigma_ang = _numbers(rest, "--perturb dh", 2)
+        if not (0 <= sigma_len < 1e100 and 0 <= sigma_ang < 1e100):
+            raise UsageError("--perturb: σ must be zero or positive")
+        table = perturb(table, sigma_len * length, sigma_ang * angle, [args.seed, 1])
     path = output_path(args.output)
+    truth_path = output_path(args.truth) if args.truth else None
     # rough bytes per sample: the poses, q and x with their temporaries, and the CSV text
-    need = args.n * (128 + 32 * (table.n + 3) + 60 * (table.n + 4))
+    width = table.n + 3 * max(len(markers), 1) + 3 * args.orientation
+    need = args.n * (200 + 32 * width + 60 * (width + 1))
     have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     if need > 0.7 * have:
         raise UsageError(
@@ -93,23 +179,60 @@ def run_simulate(args: argparse.Namespace) -> int:
             f" {have / 2**30:.0f} GiB"
         )
     try:
-        m = simulate(table, args.n, args.noise, values, args.seed, args.outliers, args.outlier_size)
+        m = simulate(
+            table, args.n, args.noise * length, values, args.seed, args.outliers,
+            args.outlier_size, world=world, markers=np.array(markers) if markers else None,
+            orientation=args.orientation, noise_rot=args.noise_rot * angle,
+        )  # fmt: skip
     except MemoryError:
         raise UsageError(f"robokin simulate: -n {args.n}: not enough memory") from None
-    write_measurements(m, path)
+    except RobokinError as exc:
+        if exc.value in values:
+            raise UsageError(f"--set: {exc.message}", value=exc.value) from None
+        raise
+    if not np.isfinite(m.x).all():
+        raise UsageError("robokin simulate: the noise is too large to write finite numbers")
+    files = []
+    if truth_path is not None:
+        truth = truth_table(table, values)
+        files.append((truth_path, dump_table(truth, "The true arm of a robokin simulate run.")))
+    from robokin.io import atomic_write_all
+    from robokin.measurements import measurements_csv
+
+    files.append((path, measurements_csv(m, table, units=args.units, angles=args.angles)))
+    atomic_write_all(files)
     print(f"wrote {m.n_samples} samples of {table.name} to {path}")
     return 0
+
+
+def _sigma(text: str | None, units: str, angles: str) -> dict[str, float] | None:
+    from robokin.measurements import ANGLES, UNITS
+
+    if text is None:
+        return None
+    values = _assignments([text], "--sigma")
+    unknown = sorted(set(values) - {"pos", "rot"})
+    if unknown:
+        raise UsageError(f"--sigma: expected pos=…,rot=…, got {unknown[0]!r}")
+    out = {}
+    if "pos" in values:
+        out["pos"] = values["pos"] * UNITS[units]
+    if "rot" in values:
+        out["rot"] = values["rot"] * ANGLES[angles]
+    return out
 
 
 def run_calibrate(args: argparse.Namespace) -> int:
     from robokin.calibration import calibrate
     from robokin.io import json_text
-    from robokin.measurements import read_measurements
+    from robokin.measurements import outside_limits, read_measurements
     from robokin.report import write_outputs
     from robokin.tables import load_table
 
     table = load_table(args.arm)
-    measurements = read_measurements(args.csv, table)
+    units = {"units": args.units, "angles": args.angles}
+    measurements = read_measurements(args.csv, table, **units)
+    validate = read_measurements(args.validate, table, **units) if args.validate else None
     result = calibrate(
         table,
         measurements,
@@ -119,7 +242,16 @@ def run_calibrate(args: argparse.Namespace) -> int:
         holdout=args.holdout,
         seed=args.seed,
         f_scale=args.f_scale,
+        reduce=args.reduce,
+        sigma=_sigma(args.sigma, args.units, args.angles),
+        validate=validate,
+        units=args.units,
+        angles=args.angles,
     )
+    for m in (measurements, validate):
+        warning = None if m is None else outside_limits(m, table)
+        if warning:
+            print(f"robokin: warning: {m.source}: {warning}", file=sys.stderr)
     command = "robokin " + " ".join(shlex.quote(a) for a in args.argv)
     paths = write_outputs(result, args.out_dir, args.csv, command)
     if args.json:
@@ -130,33 +262,82 @@ def run_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _length(value: float) -> str:
+    """A length [m] in the unit that suits its size."""
+    size = abs(value)
+    if size >= 0.1 or size == 0.0:
+        return f"{value:.4g} m" if size >= 10 else f"{value * 1e3:.4g} mm"
+    if size >= 1e-4:
+        return f"{value * 1e3:.3g} mm"
+    return f"{value * 1e6:.3g} µm"
+
+
+def _is_angle(name: str) -> bool:
+    return name.rsplit(".", 1)[-1] in ("alpha", "theta", "roll", "pitch", "yaw")
+
+
+def _is_length(name: str) -> bool:
+    return "." in name and not _is_angle(name)
+
+
 def summary(result: Any) -> str:
-    """A short human summary of a calibration."""
+    """A short human summary of a calibration; ± is the 95 % half-width."""
     lines = [
-        f"{result.arm}: fitted {', '.join(p.name for p in result.params)} to"
-        f" {result.n_fit} samples ({result.loss} loss)"
+        f"{result.arm}: fitted {len(result.params)} parameters to {result.n_fit} samples"
+        f" ({result.loss} loss); ± is the 95 % half-width"
+        if len(result.params) > 6
+        else f"{result.arm}: fitted {', '.join(p.name for p in result.params)} to"
+        f" {result.n_fit} samples ({result.loss} loss); ± is the 95 % half-width"
     ]
     width = max(len(p.name) for p in result.params)
     for p in result.params:
         lo, hi = p.ci95
-        lines.append(
-            f"  {p.name:<{width}} = {p.estimate:.5f} ± {(hi - lo) / 2:.5f}"
-            f"  (95 % CI [{lo:.5f}, {hi:.5f}], nominal {p.nominal:g})"
-        )
+        half = (hi - lo) / 2
+        if _is_angle(p.name):
+            lines.append(f"  {p.name:<{width}} = {p.estimate:.6f} rad ± {half * 1e3:.3g} mrad"
+                         f"  (nominal {p.nominal:.6g})")  # fmt: skip
+        elif _is_length(p.name):
+            lines.append(f"  {p.name:<{width}} = {p.estimate:.6f} m ± {_length(half)}"
+                         f"  (nominal {p.nominal:.6g})")  # fmt: skip
+        else:
+            lines.append(
+                f"  {p.name:<{width}} = {p.estimate:.5f} ± {half:.5f}"
+                f"  (95 % CI [{lo:.5f}, {hi:.5f}], nominal {p.nominal:g})"
+            )
+    for d in result.dropped:
+        lines.append(f"  not fitted: {d.sentence()}")
+    rms_before, rms_after = math.sqrt(result.mse_before), math.sqrt(result.mse_after)
     lines.append(
-        f"  MSE {result.mse_before:.6f} → {result.mse_after:.6f} m²"
-        f"  (σ̂ = {result.sigma * 1e3:.2f} mm per axis, max error {result.max_error * 1e3:.1f} mm)"
+        f"  RMS 3-D position error {_length(rms_before)} → {_length(rms_after)}"
+        f"  (MSE {result.mse_before:.6g} → {result.mse_after:.6g} m²; σ̂ ="
+        f" {_length(result.sigma_pos)} per axis; max error {_length(result.max_error)})"
     )
+    if result.rms_rot is not None:
+        before, after = result.rms_rot
+        lines.append(
+            f"  RMS orientation error {before * 1e3:.3g} → {after * 1e3:.3g} mrad"
+            f"  (σ̂ = {result.sigma_rot * 1e3:.3g} mrad per axis)"
+        )
     if result.rmse_holdout is not None:
         lines.append(
-            f"  held-out RMSE {result.rmse_holdout * 1e3:.2f} mm ({result.n_holdout} samples)"
+            f"  held-out RMS 3-D error {_length(result.rmse_holdout)} ({result.n_holdout} samples)"
+        )
+    if result.rmse_validate is not None:
+        before, after = result.rmse_validate
+        lines.append(f"  validation RMS 3-D error {_length(before)} → {_length(after)}")
+    world = result.frames.get("world")
+    if world is not None and any(p.name.startswith("world.") for p in result.params):
+        lines.append(
+            "  world (base_link in the instrument frame): xyz ["
+            + ", ".join(f"{c:.6f}" for c in world[:3, 3])
+            + "] m"
         )
     if result.loss != "linear":
         lines.append(f"  outliers flagged: {len(result.outliers)}")
     ident = result.identifiability
-    cond = ident["condition_number"]
+    cond = ident.condition_number
     lines.append(
-        f"  identifiability: rank {ident['rank']}/{ident['n_params']}, condition number {cond:.3g}"
+        f"  identifiability: rank {ident.rank}/{ident.n_params}, condition number {cond:.3g}"
         if cond is not None
         else "  identifiability: rank deficient"
     )

@@ -4,11 +4,17 @@ The columns of the Jacobian (one per fitted parameter) are scaled to unit length
 metres and radians compare; its singular values then give the numerical rank and the
 condition number, and the right singular vectors of the (near-)zero singular values are the
 parameter changes that no pose can see.  Each such group is described in words.
+
+:func:`select` chooses an identifiable base set from a longer list (a parameter group):
+taking the columns in a given order, it keeps each one whose component outside the span of
+those already kept is more than :data:`SELECT_TOLERANCE` of its own length, and names for
+every dropped one the kept parameters that absorb it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -16,7 +22,101 @@ import numpy as np
 from robokin.spatial import Array
 
 RANK_TOLERANCE = 1e-8  # singular values below this × the largest count as zero
+SELECT_TOLERANCE = 1e-7  # a column this close (relatively) to the kept ones adds nothing
+DEAD_COLUMN = 1e-10  # a column shorter than this × the longest has no numerical effect
 _INVOLVED = 1e-6  # null-vector entries smaller than this × the largest are not involved
+_ABSORBER = 1e-3  # kept columns with a smaller share of a dropped one are not named
+
+
+@dataclass(frozen=True)
+class Dropped:
+    """A group member the poses cannot identify, and the kept parameters that absorb it."""
+
+    name: str
+    absorbed_by: tuple[str, ...]
+
+    def sentence(self) -> str:
+        if not self.absorbed_by:
+            return f"{self.name}: no effect on any measurement"
+        return f"{self.name}: absorbed by {join_and(list(self.absorbed_by))}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "absorbed_by": list(self.absorbed_by)}
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Which columns :func:`select` kept (indices, in the given order) and which it dropped."""
+
+    kept: tuple[int, ...]
+    dropped: tuple[tuple[int, Dropped], ...]
+
+
+def dead_columns(J: Array) -> list[int]:
+    """Indices of the columns of ``J`` with no numerical effect (see :data:`DEAD_COLUMN`)."""
+    norms = np.linalg.norm(J, axis=0)
+    top = float(norms.max()) if norms.size else 0.0
+    return [k for k in range(J.shape[1]) if norms[k] <= DEAD_COLUMN * top]
+
+
+def select(J: Array, names: Sequence[str], order: Sequence[int]) -> Selection:
+    """Greedy rank-revealing choice of the columns of ``J`` ``(m, p)``, visited in ``order``.
+
+    Columns are compared at unit length (metres and radians alike); a dead column (see
+    :func:`dead_columns`) is always dropped.
+    """
+    R = np.linalg.qr(J, mode="r") if J.shape[0] > J.shape[1] else J  # same Gram matrix
+    norms = np.linalg.norm(R, axis=0)
+    dead = set(dead_columns(R))
+    basis = np.zeros((R.shape[0], 0))
+    kept: list[int] = []
+    dropped: list[int] = []
+    for k in order:
+        if k in dead:
+            dropped.append(k)
+            continue
+        c = R[:, k] / norms[k]
+        for _ in range(2):  # twice is enough (Gram–Schmidt re-orthogonalised)
+            c = c - basis @ (basis.T @ c)
+        size = float(np.linalg.norm(c))
+        if size > SELECT_TOLERANCE:
+            basis = np.column_stack([basis, c / size])
+            kept.append(k)
+        else:
+            dropped.append(k)
+    out = []
+    for k in dropped:
+        absorbers: tuple[str, ...] = ()
+        if k not in dead and kept:
+            scaled = R[:, kept] / norms[kept]
+            coef, *_ = np.linalg.lstsq(scaled, R[:, k] / norms[k], rcond=None)
+            share = np.abs(coef)
+            big = [j for j in np.argsort(-share) if share[j] > _ABSORBER * share.max()]
+            absorbers = tuple(names[kept[j]] for j in big)
+        out.append((k, Dropped(names[k], absorbers)))
+    return Selection(tuple(kept), tuple(out))
+
+
+@dataclass(frozen=True)
+class Identifiability:
+    """Rank, condition number and singular values of the column-scaled Jacobian, and the
+    groups of parameters the poses cannot tell apart (dictionaries: ``params``,
+    ``invisible_change``, ``identifiable``, ``sentence``)."""
+
+    rank: int
+    n_params: int
+    condition_number: float | None
+    singular_values: tuple[float, ...]
+    unidentifiable: tuple[dict[str, Any], ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "rank": self.rank,
+            "n_params": self.n_params,
+            "condition_number": self.condition_number,
+            "singular_values": list(self.singular_values),
+            "unidentifiable": list(self.unidentifiable),
+        }
 
 
 def _term(coefficient: float, name: str, first: bool) -> str:
@@ -42,13 +142,19 @@ def join_and(names: Sequence[str]) -> str:
     return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
 
 
-def analyse(J: Array, names: Sequence[str]) -> dict[str, Any]:
+def analyse(J: Array, names: Sequence[str]) -> Identifiability:
     """Rank, condition number, singular values and the unidentifiable groups of ``J``.
 
-    ``J`` is ``(m, p)``: m residuals, p parameters named by ``names``.
+    ``J`` is ``(m, p)``: m residuals, p parameters named by ``names``.  A column with no
+    numerical effect (see :func:`dead_columns`) counts as zero: scaling it to unit length
+    would only magnify rounding.
     """
     norms = np.linalg.norm(J, axis=0)
-    dead = [names[k] for k in range(len(names)) if norms[k] == 0.0]
+    dead_index = dead_columns(J)
+    J = J.copy()
+    J[:, dead_index] = 0.0
+    norms[dead_index] = 0.0
+    dead = [names[k] for k in dead_index]
     scaled = J / np.where(norms > 0.0, norms, 1.0)
     R = np.linalg.qr(scaled, mode="r") if scaled.shape[0] > scaled.shape[1] else scaled
     _, s, Vt = np.linalg.svd(R)
@@ -108,13 +214,13 @@ def analyse(J: Array, names: Sequence[str]) -> dict[str, Any]:
                     "sentence": sentence,
                 }
             )
-    return {
-        "rank": rank,
-        "n_params": len(names),
-        "condition_number": condition,
-        "singular_values": [float(v) for v in s],
-        "unidentifiable": groups,
-    }
+    return Identifiability(
+        rank=rank,
+        n_params=len(names),
+        condition_number=condition,
+        singular_values=tuple(float(v) for v in s),
+        unidentifiable=tuple(groups),
+    )
 
 
 def _group(directions: Array) -> list[Array]:

@@ -1,48 +1,161 @@
-"""Measurement files (CSV in and out) and synthetic measurements.
+"""Measurement files: CSV in and out, as instruments write them.
 
-A file has a header naming its columns: an index column (``index``, or an empty name as
-pandas writes it), ``q1 … qN`` and ``x, y, z`` — the measured tool0 position in base_link [m].
-Every problem is reported with the line it is on.
+A file has a header naming its columns, found by name in any order:
+
+- ``q1 … qN`` — the joint values (revolute in ``angles``, prismatic in ``units``);
+- ``x, y, z`` — the measured point, or ``x1, y1, z1, …, xK, yK, zK`` for K markers;
+- optionally ``roll, pitch, yaw`` (with one marker) — the measured frame's orientation,
+  ``R = Rz(yaw) Ry(pitch) Rx(roll)``;
+- optionally ``index`` (or an empty first name, as pandas writes it).
+
+Other columns are ignored (and named once in a note); lines starting with ``#`` are
+comments.  Values are converted to metres and radians on reading.  The happy path is parsed
+by numpy's C reader; any problem sends the file through the validating reader, which names
+the line it is on.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import logging
 import math
-from collections.abc import Mapping
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from robokin.batch import fk_batch
 from robokin.dh import Table
-from robokin.errors import MeasurementError, TableError
+from robokin.errors import MeasurementError
 from robokin.io import atomic_write
-from robokin.spatial import Array
+from robokin.spatial import Array, matrices_to_rpy, rpy_to_matrices
 
+log = logging.getLogger(__name__)
+
+UNITS = {"m": 1.0, "mm": 1e-3}  # position units: metres per unit
+ANGLES = {"rad": 1.0, "deg": math.pi / 180.0}  # angle units: radians per unit
 _INDEX_NAMES = ("index", "")
-NDArrayInt = np.ndarray
+_JOINT = re.compile(r"q(\d+)\Z")
+_MARKER = re.compile(r"([xyz])(\d+)\Z")
+_RPY = ("roll", "pitch", "yaw")
 
 
 @dataclass(frozen=True)
 class Measurements:
-    """Samples of joint values ``q`` ``(N, n)`` [rad, m] and measured positions ``x`` ``(N, 3)``."""
+    """Samples: joint values ``q`` ``(N, n)`` [rad, m], measured points ``x`` ``(N, 3K)`` [m]
+    (``x1, y1, z1, x2, …`` for K markers) and, optionally, measured orientations
+    ``rotations`` ``(N, 3, 3)`` of the (single) marker's frame."""
 
-    index: NDArrayInt = field(repr=False)
+    index: Array = field(repr=False)
     q: Array = field(repr=False)
     x: Array = field(repr=False)
     source: str | None = None
-    lines: NDArrayInt | None = field(default=None, repr=False, compare=False)
+    rotations: Array | None = field(default=None, repr=False)
 
     @property
     def n_samples(self) -> int:
         return int(self.q.shape[0])
 
-    def subset(self, rows: Array) -> Measurements:
-        lines = None if self.lines is None else self.lines[rows]
-        return Measurements(self.index[rows], self.q[rows], self.x[rows], self.source, lines)
+    @property
+    def n_markers(self) -> int:
+        return int(self.x.shape[1]) // 3
+
+    @property
+    def points(self) -> Array:
+        """``(N, K, 3)`` measured points [m]."""
+        return self.x.reshape(self.n_samples, self.n_markers, 3)
+
+    def take(self, rows: Array) -> Measurements:
+        """The samples ``rows`` (indices) only."""
+        rotations = None if self.rotations is None else self.rotations[rows]
+        return Measurements(self.index[rows], self.q[rows], self.x[rows], self.source, rotations)
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Column positions of a header."""
+
+    width: int
+    index: int | None
+    q: list[int]
+    x: list[int]  # 3K positions, marker by marker
+    rpy: list[int] | None
+    names: list[str]
+
+
+def _read_text(path: str | Path) -> str:
+    file = str(path)
+    try:
+        raw = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise MeasurementError("no such file", file=file) from None
+    except IsADirectoryError:
+        raise MeasurementError("is a folder, not a CSV file", file=file) from None
+    except OSError as exc:
+        raise MeasurementError(f"cannot read: {exc.strerror}", file=file) from None
+    if b"\0" in raw:
+        raise MeasurementError("not a text file (it holds binary data)", file=file)
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise MeasurementError("not a UTF-8 text file", file=file) from None
+    return text.replace("\r\n", "\n")
+
+
+def read_measurements(
+    path: str | Path, table: Table, *, units: str = "m", angles: str = "rad"
+) -> Measurements:
+    """Read and validate a measurements CSV for ``table``; raises :class:`MeasurementError`.
+
+    ``units`` (``"m"`` or ``"mm"``) is the unit of positions and prismatic joint values,
+    ``angles`` (``"rad"`` or ``"deg"``) that of revolute joint values and orientations.
+    """
+    file = str(path)
+    if units not in UNITS:
+        raise MeasurementError(f"units must be one of {', '.join(UNITS)}, got {units!r}")
+    if angles not in ANGLES:
+        raise MeasurementError(f"angles must be one of {', '.join(ANGLES)}, got {angles!r}")
+    text = _read_text(path)
+    lines = text.split("\n")
+    header_line = next(
+        (k for k, line in enumerate(lines, 1) if line.strip() and not line.startswith("#")), None
+    )
+    if header_line is None:
+        raise MeasurementError("empty file: expected a header and samples", file=file, line=1)
+    header = [h.strip() for h in next(csv.reader([lines[header_line - 1]]))]
+    layout = _columns(header, table, file, header_line)
+    body = "\n".join(lines[header_line:])
+    values = _fast_values(body, layout.width)
+    if values is None or not _valid(values, layout):
+        values = _checked_values(lines, header_line, layout, file)
+    if values.shape[0] == 0:
+        raise MeasurementError(
+            "no samples: the file has a header but no rows", file=file, line=header_line
+        )
+    return _assemble(values, layout, table, file, units, angles)
+
+
+def _fast_values(body: str, width: int) -> Array | None:
+    """numpy's C parser over the rows, or None when they are not plain numbers."""
+    if '"' in body or re.search(r"[^\n]#", body):
+        return None  # quoted cells, or a "#" that does not start a line: the csv module's rules
+    try:
+        values = np.loadtxt(io.StringIO(body), delimiter=",", comments="#", ndmin=2)
+    except ValueError:
+        return None
+    if values.size == 0:
+        return np.empty((0, width))
+    return values if values.shape[1] == width else None
+
+
+def _valid(values: Array, layout: _Layout) -> bool:
+    if not np.isfinite(values).all():
+        return False
+    if layout.index is None:
+        return True
+    index = values[:, layout.index]
+    return bool(np.all(index == np.round(index)) and len(np.unique(index)) == len(index))
 
 
 def _cell(text: str, column: str, file: str, line: int) -> float:
@@ -62,153 +175,173 @@ def _cell(text: str, column: str, file: str, line: int) -> float:
     return value
 
 
-def read_measurements(path: str | Path, table: Table) -> Measurements:
-    """Read and validate a measurements CSV for ``table``; raises :class:`MeasurementError`."""
-    file = str(path)
-    try:
-        raw = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise MeasurementError("no such file", file=file) from None
-    except IsADirectoryError:
-        raise MeasurementError("is a folder, not a CSV file", file=file) from None
-    except OSError as exc:
-        raise MeasurementError(f"cannot read: {exc.strerror}", file=file) from None
-    if b"\0" in raw:
-        raise MeasurementError("not a text file (it holds binary data)", file=file)
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise MeasurementError("not a UTF-8 text file", file=file) from None
-    if not text.strip():
-        raise MeasurementError("empty file: expected a header and samples", file=file, line=1)
-
-    reader = csv.reader(io.StringIO(text))
-    header_line, header = 0, None
-    for header in reader:
-        header_line = reader.line_num
-        if header:
-            break
-    assert header is not None  # text has a non-blank line
-    header = [h.strip() for h in header]
-    columns = _columns(header, table, file, header_line)
-
-    index, q, x, lines = [], [], [], []
-    seen: dict[int, int] = {}
-    for cells in reader:
-        line = reader.line_num
-        if not cells or all(not c.strip() for c in cells):
+def _checked_values(lines: list[str], header_line: int, layout: _Layout, file: str) -> Array:
+    """The validating reader: every cell checked, every problem named with its line."""
+    rows: list[list[float]] = []
+    seen: dict[float, int] = {}
+    for number, line in enumerate(lines[header_line:], start=header_line + 1):
+        if not line.strip() or line.startswith("#"):
             continue
-        if len(cells) != len(header):
+        cells = next(csv.reader([line]))
+        if len(cells) != layout.width:
             raise MeasurementError(
-                f"ragged row: {len(cells)} cells where the header has {len(header)}",
-                file=file, line=line,
+                f"ragged row: {len(cells)} cells where the header has {layout.width}",
+                file=file, line=number,
             )  # fmt: skip
-        values = [_cell(c, header[k], file, line) for k, c in enumerate(cells)]
-        if columns["index"] is not None:
-            value = values[columns["index"]]
-            if value != int(value):
+        row = [_cell(c, layout.names[k], file, number) for k, c in enumerate(cells)]
+        if layout.index is not None:
+            key = row[layout.index]
+            if key != int(key):
                 raise MeasurementError(
-                    f"index {cells[columns['index']]!r} is not a whole number",
-                    file=file, line=line,
+                    f"index {cells[layout.index]!r} is not a whole number", file=file, line=number
+                )
+            if key in seen:
+                raise MeasurementError(
+                    f"index {int(key)} repeats the sample on line {seen[key]}",
+                    file=file, line=number,
                 )  # fmt: skip
-            key = int(value)
-        else:
-            key = len(index)
-        if key in seen:
-            raise MeasurementError(
-                f"index {key} repeats the sample on line {seen[key]}", file=file, line=line
-            )
-        seen[key] = line
-        index.append(key)
-        q.append([values[k] for k in columns["q"]])
-        x.append([values[k] for k in columns["x"]])
-        lines.append(line)
-    if not index:
-        raise MeasurementError("no samples: the file has a header but no rows", file=file,
-                               line=header_line)  # fmt: skip
-    return Measurements(
-        np.array(index), np.array(q, dtype=float), np.array(x, dtype=float), file, np.array(lines)
-    )
+            seen[key] = number
+        rows.append(row)
+    return np.array(rows, dtype=float).reshape(len(rows), layout.width)
 
 
-def _columns(header: list[str], table: Table, file: str, line: int) -> dict:
-    joints = [f"q{i}" for i in range(1, table.n + 1)]
-    expected = ["index", *joints, "x", "y", "z"]
-    positions = {name: k for k, name in enumerate(header)}
-    if len(positions) != len(header):
-        repeated = next(h for h in header if header.count(h) > 1)
-        raise MeasurementError(f"column {repeated!r} appears twice", file=file, line=line)
-    file_joints = sorted(
-        (h for h in header if h.startswith("q") and h[1:].isdigit()), key=lambda h: int(h[1:])
-    )
-    if file_joints and len(file_joints) != table.n:
+def _assemble(
+    values: Array, layout: _Layout, table: Table, file: str, units: str, angles: str
+) -> Measurements:
+    N = values.shape[0]
+    index = values[:, layout.index].astype(int) if layout.index is not None else np.arange(N)
+    q = values[:, layout.q].copy()
+    revolute = np.array([j.type == "revolute" for j in table.joints])
+    q *= np.where(revolute, ANGLES[angles], UNITS[units])
+    x = values[:, layout.x] * UNITS[units]
+    rotations = None
+    if layout.rpy is not None:
+        rotations = rpy_to_matrices(values[:, layout.rpy] * ANGLES[angles])
+    return Measurements(index, q, np.ascontiguousarray(x), file, rotations)
+
+
+def _columns(header: list[str], table: Table, file: str, line: int) -> _Layout:
+    if len(header) == 1 and ";" in header[0]:
         raise MeasurementError(
-            f"the file has {len(file_joints)} joint columns ({', '.join(file_joints)}) but"
-            f" {table.name} has {table.n} joints",
+            "the header is one column with ';' in it: robokin reads comma-separated files",
             file=file, line=line,
         )  # fmt: skip
-    index_column = None
+    positions: dict[str, int] = {}
     for k, name in enumerate(header):
-        if k == 0 and name in _INDEX_NAMES:
-            index_column = 0
-        elif name not in expected or name == "index":
+        if name in positions and not (name == "" and k > 0):
+            raise MeasurementError(f"column {name!r} appears twice", file=file, line=line)
+        positions.setdefault(name, k)
+    joints = [f"q{i}" for i in range(1, table.n + 1)]
+    file_joints = sorted((h for h in header if _JOINT.match(h)), key=lambda h: int(h[1:]))
+    extra = [h for h in file_joints if h not in joints]
+    if extra:
+        raise MeasurementError(
+            f"the file has joint columns {', '.join(file_joints)} but {table.name} has"
+            f" {table.n} joints (q1 … q{table.n}): is the file for another arm?",
+            file=file, line=line,
+        )  # fmt: skip
+    missing = [j for j in joints if j not in positions]
+    if missing:
+        raise MeasurementError(
+            f"missing column {missing[0]!r}: {table.name} has {table.n} joints (q1 … q{table.n})",
+            file=file, line=line,
+        )  # fmt: skip
+    markers = sorted({int(m.group(2)) for h in header if (m := _MARKER.match(h))})
+    single = all(c in positions for c in "xyz")
+    if single and markers:
+        raise MeasurementError(
+            "the file has both x, y, z and numbered marker columns: use one or the other",
+            file=file, line=line,
+        )  # fmt: skip
+    if single:
+        x = [positions[c] for c in "xyz"]
+    elif markers:
+        if markers != list(range(1, len(markers) + 1)):
             raise MeasurementError(
-                f"unexpected column {name!r} (expected: {', '.join(expected)})",
+                f"marker columns must be numbered 1 … K, got {', '.join(map(str, markers))}",
                 file=file, line=line,
             )  # fmt: skip
-    for name in [*joints, "x", "y", "z"]:
-        if name not in positions:
+        x = []
+        for k in markers:
+            for c in "xyz":
+                if f"{c}{k}" not in positions:
+                    raise MeasurementError(f"missing column '{c}{k}'", file=file, line=line)
+                x.append(positions[f"{c}{k}"])
+    else:
+        gone = next(c for c in "xyz" if c not in positions)
+        raise MeasurementError(
+            f"missing column {gone!r} (positions: x, y, z, or x1, y1, z1, … for several"
+            " markers)",
+            file=file, line=line,
+        )  # fmt: skip
+    rpy = None
+    given = [c for c in _RPY if c in positions]
+    if given:
+        if len(given) < 3:
+            gone = next(c for c in _RPY if c not in positions)
             raise MeasurementError(
-                f"missing column {name!r} (expected: {', '.join(expected)})", file=file, line=line
-            )
-    return {
-        "index": index_column,
-        "q": [positions[j] for j in joints],
-        "x": [positions[c] for c in ("x", "y", "z")],
-    }
+                f"missing column {gone!r} (orientations need roll, pitch and yaw)",
+                file=file, line=line,
+            )  # fmt: skip
+        if len(x) > 3:
+            raise MeasurementError(
+                "roll, pitch, yaw go with one marker (x, y, z), not several",
+                file=file, line=line,
+            )  # fmt: skip
+        rpy = [positions[c] for c in _RPY]
+    index = positions.get("index")
+    if index is None and header[0] == "":
+        index = 0
+    used = {index, *[positions[j] for j in joints], *x, *(rpy or [])}
+    ignored = [h or "(unnamed)" for k, h in enumerate(header) if k not in used]
+    if ignored:
+        log.info("%s: ignoring column%s %s", file, "s" * (len(ignored) > 1), ", ".join(ignored))
+    return _Layout(len(header), index, [positions[j] for j in joints], x, rpy, header)
 
 
-def measurements_csv(m: Measurements) -> str:
-    """The CSV text of measurements, every number at full precision."""
-    n = m.q.shape[1]
+def outside_limits(m: Measurements, table: Table) -> str | None:
+    """A sentence about samples whose joint values are outside ``table``'s limits, or None."""
+    lower, upper = table.limits()
+    bad = np.flatnonzero(np.any((m.q < lower - 1e-12) | (m.q > upper + 1e-12), axis=1))
+    if not len(bad):
+        return None
+    first = int(bad[0])
+    joint = int(np.flatnonzero((m.q[first] < lower - 1e-12) | (m.q[first] > upper + 1e-12))[0])
+    hint = " (in degrees? see --angles)" if table.joints[joint].type == "revolute" else ""
+    return (
+        f"{len(bad)} of {m.n_samples} samples have joint values outside the limits (first:"
+        f" sample {int(m.index[first])}, q{joint + 1} = {m.q[first, joint]:.6g}){hint}"
+    )
+
+
+def measurements_csv(
+    m: Measurements, table: Table | None = None, *, units: str = "m", angles: str = "rad"
+) -> str:
+    """The CSV text of measurements, every number at full precision, in ``units`` and
+    ``angles`` (joint values convert only when ``table`` says which joints are revolute)."""
+    n, K = m.q.shape[1], m.n_markers
+    q = m.q.copy()
+    if table is not None:
+        revolute = np.array([j.type == "revolute" for j in table.joints])
+        q /= np.where(revolute, ANGLES[angles], UNITS[units])
+    x = m.x / UNITS[units]
+    header = ["index", *[f"q{i}" for i in range(1, n + 1)]]
+    header += ["x", "y", "z"] if K == 1 else [f"{c}{k}" for k in range(1, K + 1) for c in "xyz"]
+    columns = [q, x]
+    if m.rotations is not None:
+        header += list(_RPY)
+        columns.append(matrices_to_rpy(m.rotations) / ANGLES[angles])
+    data = np.hstack(columns) if columns else np.empty((m.n_samples, 0))
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(["index", *[f"q{i}" for i in range(1, n + 1)], "x", "y", "z"])
+    writer.writerow(header)
     for k in range(m.n_samples):
-        writer.writerow([int(m.index[k]), *map(repr, m.q[k].tolist()), *map(repr, m.x[k].tolist())])
+        writer.writerow([int(m.index[k]), *map(repr, data[k].tolist())])
     return out.getvalue()
 
 
-def write_measurements(m: Measurements, path: str | Path) -> None:
-    atomic_write(path, measurements_csv(m))
-
-
-def simulate(
-    table: Table,
-    n: int,
-    noise: float,
-    true_values: Mapping[str, float] | None = None,
-    seed: int | None = 0,
-    outliers: float = 0.0,
-    outlier_size: float = 0.2,
-) -> Measurements:
-    """Synthetic measurements: q uniform within limits, positions from the table with
-    ``true_values`` for its named parameters, isotropic Gaussian noise ``noise`` [m] per axis,
-    and a fraction ``outliers`` of samples displaced by a gross error of about
-    ``outlier_size`` [m] (uniform 0.5–1.5 × that, in a random direction).
-    """
-    truth = table.with_parameters(true_values or {})
-    rng = np.random.default_rng(seed)
-    lower, upper = table.limits()
-    for k, (lo, hi) in enumerate(zip(lower, upper, strict=True), start=1):
-        if not math.isfinite(float(hi) - float(lo)):
-            raise TableError(f"joint {k}: limits too far apart to sample", file=table.source)
-    q = rng.uniform(lower, upper, size=(n, table.n))
-    x = fk_batch(truth, q)[:, :3, 3] + rng.normal(0.0, noise, size=(n, 3))
-    n_out = round(outliers * n)
-    if n_out:
-        rows = rng.choice(n, size=n_out, replace=False)
-        direction = rng.normal(size=(n_out, 3))
-        direction /= np.linalg.norm(direction, axis=1, keepdims=True)
-        x[rows] += direction * outlier_size * rng.uniform(0.5, 1.5, size=(n_out, 1))
-    return Measurements(np.arange(n), q, x)
+def write_measurements(
+    m: Measurements, path: str | Path, table: Table | None = None, **units: str
+) -> None:
+    """Write measurements atomically (see :func:`measurements_csv`)."""
+    atomic_write(path, measurements_csv(m, table, **units))

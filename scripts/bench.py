@@ -54,7 +54,7 @@ import robokin
 from robokin import batch
 from robokin.io import atomic_write
 from robokin.kinematics import fk_loop
-from robokin.measurements import simulate
+from robokin.simulation import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 ARMS = ("anthropomorphic", "rrrr", "prp", "puma560")

@@ -13,7 +13,8 @@ from scipy import optimize
 import robokin
 from robokin.calibration import calibrate
 from robokin.errors import CalibrationError, IdentifiabilityError
-from robokin.measurements import Measurements, simulate
+from robokin.measurements import Measurements
+from robokin.simulation import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDY_TRUTH = {"l1": 1.9956, "l2": 1.9949, "l3": 2.0034}
@@ -133,7 +134,7 @@ def test_poses_with_q3_zero_are_refused_naming_l2_and_l3() -> None:
     (_, l2) = result.params
     assert l2.name == "l2"
     assert l2.estimate + 2.0 == pytest.approx(STUDY_TRUTH["l2"] + STUDY_TRUTH["l3"], abs=1e-3)
-    assert result.identifiability["rank"] == 2
+    assert result.identifiability.rank == 2
 
 
 def test_identifiability_names_a_parameter_with_no_effect() -> None:
@@ -263,7 +264,7 @@ def test_nearly_unidentifiable_poses_fit_with_a_warning_and_wide_intervals(
     assert "barely tell" in caplog.text
     se = {p.name: p.std_error for p in result.params}
     assert se["l2"] > 100 * se["l1"]
-    assert result.identifiability["condition_number"] > 1e4
+    assert result.identifiability.condition_number > 1e4
 
 
 _STACKED = """\

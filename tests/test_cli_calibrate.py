@@ -98,7 +98,7 @@ def test_unidentifiable_parameters_stop_with_status_2_and_the_reason(
     "argv, message",
     [
         (["simulate", "anthropomorphic", "-n", "10", "--noise", "0.1", "--set", "l7=1", "-o", "X"],
-         "no parameter 'l7'"),
+         "unknown parameter 'l7'"),
         (["simulate", "anthropomorphic", "-n", "10", "--noise", "0.1", "--set", "l1", "-o", "X"],
          "NAME=VALUE"),
         (["simulate", "anthropomorphic", "-n", "0", "--noise", "0.1", "-o", "X"], "-n"),
@@ -206,7 +206,11 @@ def test_too_few_samples_and_a_fitted_parameter_in_a_tool_rotation_are_refused(
     table.write_text(
         text.replace("[[joints]]", '[tool]\nrpy = [0.0, "l3 / 10", 0.0]\n\n[[joints]]', 1)
     )
-    status, _, err = _run(capsys, "calibrate", str(table), str(ROOT / "data/measurements.csv"),
-                          "--out-dir", str(out_dir))  # fmt: skip
-    assert status == 2 and err.count("\n") == 1 and "[tool] rpy depends on a fitted" in err, err
     assert not out_dir.exists()
+    # a tool rotation that depends on a fitted parameter is fitted with it
+    status, _, err = _run(capsys, "calibrate", str(table), str(ROOT / "data/measurements.csv"),
+                          "--out-dir", str(out_dir), "--json")  # fmt: skip
+    assert status == 0, err
+    fitted = json.loads((out_dir / "calibration.json").read_text())["params"]
+    calibrated = robokin.load_table(out_dir / "anthropomorphic_calibrated.toml")
+    assert calibrated.tool.rpy[1].evaluate(calibrated.params) == fitted["l3"]["estimate"] / 10

@@ -10,7 +10,8 @@ import pytest
 import robokin
 from robokin.cli import main
 from robokin.errors import MeasurementError
-from robokin.measurements import read_measurements, simulate, write_measurements
+from robokin.measurements import read_measurements, write_measurements
+from robokin.simulation import simulate
 
 GOOD_HEADER = "index,q1,q2,q3,x,y,z\n"
 GOOD_ROW = "0,0.1,0.2,0.3,1.0,2.0,3.0\n"
@@ -63,12 +64,10 @@ BAD_FILES = {
     "ragged row": (GOOD_HEADER + GOOD_ROW + GOOD_ROW.replace("0,", "1,", 1) + "2,0.1,0.2\n", 4,
                    "ragged row"),
     "missing column": ("index,q1,q2,q3,x,y\n0,0.1,0.2,0.3,1,2\n", 1, "missing column 'z'"),
-    "unexpected column": ("index,q1,q2,q3,x,y,z,w\n0,0.1,0.2,0.3,1,2,3,4\n", 1,
-                          "unexpected column 'w'"),
     "empty file": ("", 1, "empty file"),
     "header only": (GOOD_HEADER, 1, "no samples"),
     "wrong joint count": ("index,q1,q2,q3,q4,x,y,z\n0,0.1,0.2,0.3,0.4,1,2,3\n", 1,
-                          "4 joint columns"),
+                          "anthropomorphic has 3 joints"),
     "repeated index": (GOOD_HEADER + GOOD_ROW + GOOD_ROW, 3, "repeats the sample on line 2"),
     "fractional index": (GOOD_HEADER + GOOD_ROW.replace("0,", "0.5,", 1), 2, "not a whole number"),
 }  # fmt: skip

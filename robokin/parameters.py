@@ -1,0 +1,415 @@
+"""What a calibration can fit: parameter names, their kinds and groups, and the model.
+
+Names (the README's "Calibrating a real arm" lists them with examples):
+
+- the arm — named parameters (``l2``), DH entries ``jointK.{a,alpha,d,theta}``, the table's
+  ``base.*`` and ``tool.*`` (``x y z roll pitch yaw``); written into the calibrated table;
+- the set-up — ``world.*`` (the pose of ``base_link`` in the instrument frame) and
+  ``marker.*`` (with K markers ``marker1.* …``: the measured point in ``tool0``); reported
+  in ``calibration.json`` ``frames``, never written into the model.
+
+Groups expand to members: ``dh``, ``offsets``, ``world``, ``marker``, ``parameters``.
+
+:class:`ParameterModel` maps fitted values ``v`` to the value of every elementary step of the
+:mod:`robokin.serial` chain and to the derivative of those values with respect to ``v``
+(named parameters enter through each expression's exact gradient), and back to a table.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from robokin.dh import DH_FIELDS, Offset, Table
+from robokin.errors import CalibrationError
+from robokin.expr import Expression
+from robokin.serial import ROT, TRANS, Chain, Step
+from robokin.spatial import Array, matrix_to_rpy, rpy_to_matrix, transform
+
+AXES = ("x", "y", "z", "roll", "pitch", "yaw")
+GROUPS = ("dh", "offsets", "world", "marker", "parameters")
+_ENTRY = re.compile(r"joint(\d+)\.(a|alpha|d|theta)\Z")
+_FRAME = re.compile(r"(world|base|tool|marker\d*)\.(x|y|z|roll|pitch|yaw)\Z")
+
+
+@dataclass(frozen=True)
+class Named:
+    """A named parameter of the table (``l2``)."""
+
+    name: str
+
+    @property
+    def label(self) -> str:
+        return self.name
+
+
+@dataclass(frozen=True)
+class DHEntry:
+    """One DH entry of one joint (``joint2.a``; ``joint`` counts from 1)."""
+
+    joint: int
+    field: str
+
+    @property
+    def label(self) -> str:
+        return f"joint{self.joint}.{self.field}"
+
+
+@dataclass(frozen=True)
+class FrameAxis:
+    """One component of a frame: ``world``, ``base``, ``tool`` or ``marker{k}`` (k from 1)."""
+
+    frame: str
+    axis: str
+
+    @property
+    def label(self) -> str:
+        return f"{self.frame}.{self.axis}"
+
+    @property
+    def setup(self) -> bool:
+        """Part of the measuring set-up (world, marker), not of the arm."""
+        return self.frame == "world" or self.frame.startswith("marker")
+
+
+Kind = Named | DHEntry | FrameAxis
+
+
+def _marker_frame(k: int, n_markers: int) -> str:
+    return "marker" if n_markers == 1 else f"marker{k + 1}"
+
+
+def _frame_slots(frame: str) -> list[tuple[str, str]]:
+    return [(frame, a) for a in AXES]
+
+
+def valid_names(table: Table, n_markers: int = 1, orientation: bool = False) -> list[str]:
+    """Every single name that can be fitted for ``table``."""
+    names = list(table.params)
+    names += [f"joint{i}.{f}" for i in range(1, table.n + 1) for f in DH_FIELDS]
+    names += [f"{w}.{a}" for w in ("base", "tool", "world") for a in AXES]
+    for k in range(n_markers):
+        frame = _marker_frame(k, n_markers)
+        names += [f"{frame}.{a}" for a in (AXES if orientation else AXES[:3])]
+    return names
+
+
+def parse_name(name: str, table: Table, n_markers: int = 1, orientation: bool = False) -> Kind:
+    """The kind of a single parameter name; raises :class:`CalibrationError`."""
+    if name in table.params:
+        return Named(name)
+    if m := _ENTRY.match(name):
+        joint = int(m.group(1))
+        if not 1 <= joint <= table.n:
+            raise CalibrationError(f"{name}: {table.name} has joints 1 to {table.n}", value=name)
+        return DHEntry(joint, m.group(2))
+    if m := _FRAME.match(name):
+        frame, axis = m.group(1), m.group(2)
+        if frame.startswith("marker"):
+            if frame != _marker_frame(0, n_markers) and not (
+                n_markers > 1 and frame[6:].isdigit() and 1 <= int(frame[6:]) <= n_markers
+            ):
+                which = "marker" if n_markers == 1 else f"marker1 … marker{n_markers}"
+                raise CalibrationError(
+                    f"{name}: the measurements have {n_markers} marker(s), named {which}",
+                    value=name,
+                )
+            if axis in AXES[3:] and not orientation:
+                raise CalibrationError(
+                    f"{name}: the marker's orientation needs measured orientations"
+                    " (roll, pitch, yaw columns)",
+                    value=name,
+                )
+        return FrameAxis(frame, axis)
+    shown = ", ".join(valid_names(table, n_markers, orientation)[:8])
+    raise CalibrationError(
+        f"unknown parameter {name!r} (choose from: {shown}, … or the groups {', '.join(GROUPS)})",
+        value=name,
+    )
+
+
+def expand(
+    names: Sequence[str], table: Table, n_markers: int = 1, orientation: bool = False
+) -> tuple[list[Kind], set[Kind]]:
+    """Parameter kinds for ``names`` (groups expanded), and which of them came from a group.
+
+    Groups keep the chain order; a name that is given both alone and through a group counts
+    as given alone (a promise).  Raises :class:`CalibrationError` for unknown names and for a
+    name listed twice.
+    """
+    kinds: list[Kind] = []
+    grouped: set[Kind] = set()
+    single: set[Kind] = set()
+    seen: set[str] = set()
+    for name in names:
+        if name in seen:
+            raise CalibrationError(f"{name} is listed twice", value=name)
+        seen.add(name)
+        if name in GROUPS and name not in table.params:
+            members = group_members(name, table, n_markers, orientation)
+            for kind in members:
+                if kind not in kinds:
+                    kinds.append(kind)
+                if kind not in single:
+                    grouped.add(kind)
+        else:
+            kind = parse_name(name, table, n_markers, orientation)
+            if kind in single:
+                raise CalibrationError(f"{name} is listed twice", value=name)
+            single.add(kind)
+            grouped.discard(kind)
+            if kind not in kinds:
+                kinds.append(kind)
+    return kinds, grouped
+
+
+def group_members(group: str, table: Table, n_markers: int, orientation: bool) -> list[Kind]:
+    """The members of a group, base to tip."""
+    if group == "dh":
+        return [DHEntry(i, f) for i in range(1, table.n + 1) for f in DH_FIELDS]
+    if group == "offsets":
+        return [DHEntry(i, "theta" if j.type == "revolute" else "d")
+                for i, j in enumerate(table.joints, start=1)]  # fmt: skip
+    if group == "world":
+        return [FrameAxis("world", a) for a in AXES]
+    if group == "marker":
+        axes = AXES if orientation else AXES[:3]
+        return [FrameAxis(_marker_frame(k, n_markers), a) for k in range(n_markers) for a in axes]
+    if group == "parameters":
+        return [Named(n) for n in table.params]
+    raise CalibrationError(f"unknown group {group!r}", value=group)
+
+
+def chain_order(kinds: Sequence[Kind], table: Table) -> list[Kind]:
+    """``kinds`` sorted as the base-parameter selection takes them: world and markers
+    first, then the arm from base to tip (a named parameter where it first acts)."""
+
+    def rank(kind: Kind) -> tuple[int, int, int]:
+        if isinstance(kind, FrameAxis):
+            if kind.frame == "world":
+                return (0, 0, AXES.index(kind.axis))
+            if kind.setup:
+                number = int(kind.frame[6:] or 1)
+                return (1, number, AXES.index(kind.axis))
+            if kind.frame == "base":
+                return (2, 0, AXES.index(kind.axis))
+            return (2, 4 * table.n + 2, AXES.index(kind.axis))  # tool
+        if isinstance(kind, DHEntry):
+            return (2, 4 * kind.joint - 3 + DH_FIELDS.index(kind.field), 0)
+        places = [4 * i + 1 + k for i, joint in enumerate(table.joints)
+                  for k, f in enumerate(DH_FIELDS) if kind.name in getattr(joint, f).names]  # fmt: skip
+        return (2, min(places, default=4 * table.n + 1), 0)
+
+    return sorted(kinds, key=rank)
+
+
+# --- the model ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Slot:
+    """Where a step's value comes from: a table expression, or a frame component."""
+
+    key: tuple[str, ...]  # ("dh", joint, field) or ("frame", frame, axis)
+    expression: Expression | None  # the table's expression (None: a set-up value)
+
+
+class ParameterModel:
+    """Fitted values ``v`` ↔ the chain's step values; the table and set-up frames at ``v``."""
+
+    def __init__(
+        self,
+        table: Table,
+        kinds: Sequence[Kind],
+        n_markers: int = 1,
+        orientation: bool = False,
+    ) -> None:
+        self.table = table
+        self.kinds = list(kinds)
+        self.names = [k.label for k in self.kinds]
+        self.n_markers = n_markers
+        self.orientation = orientation
+        self.chain, self._slots = _build_chain(table, n_markers, orientation)
+        self._index = {slot.key: s for s, slot in enumerate(self._slots)}
+        self.setup = np.zeros(len(self._slots))  # set-up values (world, markers) not fitted
+        _check_named_coverage(table, self.kinds)
+
+    # -- slots --------------------------------------------------------------------------
+
+    def slot_of(self, kind: DHEntry | FrameAxis) -> int:
+        if isinstance(kind, DHEntry):
+            return self._index[("dh", str(kind.joint), kind.field)]
+        return self._index[("frame", kind.frame, kind.axis)]
+
+    def set_frame(self, frame: str, T: Array) -> None:
+        """Set a set-up frame (``world``, ``marker``…) from a 4×4 pose."""
+        rpy = matrix_to_rpy(T[:3, :3])
+        for axis, value in zip(AXES, [*T[:3, 3], *rpy], strict=True):
+            key = ("frame", frame, axis)
+            if key in self._index:
+                self.setup[self._index[key]] = value
+
+    def start(self) -> Array:
+        """The fitted values at the nominal table and the current set-up."""
+        values, _ = self.values(None)
+        out = []
+        for kind in self.kinds:
+            out.append(self.table.params[kind.name] if isinstance(kind, Named)
+                       else values[self.slot_of(kind)])  # fmt: skip
+        return np.array(out, dtype=float)
+
+    def values(self, v: Array | None) -> tuple[Array, dict[int, list[tuple[int, float]]]]:
+        """Every step value at ``v`` (None: the start), and the nonzero derivatives
+        ``{slot: [(column of v, d value / d v)]}``."""
+        params = self.table.params
+        if v is not None:
+            params.update({k.name: float(x) for k, x in zip(self.kinds, v, strict=True)
+                           if isinstance(k, Named)})  # fmt: skip
+        column = {k.name: c for c, k in enumerate(self.kinds) if isinstance(k, Named)}
+        direct = {}
+        if v is not None:
+            direct = {self.slot_of(k): c for c, k in enumerate(self.kinds)
+                      if not isinstance(k, Named)}  # fmt: skip
+        out = self.setup.copy()
+        derivative: dict[int, list[tuple[int, float]]] = {}
+        for s, slot in enumerate(self._slots):
+            if s in direct:
+                out[s] = float(v[direct[s]])  # type: ignore[index]
+                derivative[s] = [(direct[s], 1.0)]
+                continue
+            if slot.expression is None:
+                continue
+            if column and slot.expression.names & column.keys():
+                value, grad = slot.expression.evaluate_with_gradient(params)
+                terms = [(column[p], g) for p, g in grad.items() if p in column and g != 0.0]
+                if terms:
+                    derivative[s] = terms
+            else:
+                value = slot.expression.evaluate(params)
+            out[s] = value
+        return out, derivative
+
+    def jacobian_slots(self, v: Array) -> tuple[Array, list[int], Array]:
+        """Step values, the slots that depend on ``v`` and ``D`` = d values[slots] / d v."""
+        values, derivative = self.values(v)
+        slots = sorted(derivative)
+        D = np.zeros((len(slots), len(self.kinds)))
+        for r, s in enumerate(slots):
+            for c, g in derivative[s]:
+                D[r, c] += g
+        return values, slots, D
+
+    # -- results ------------------------------------------------------------------------
+
+    def table_at(self, v: Array) -> Table:
+        """The table with the arm's fitted values (named parameters, DH entries, base, tool)."""
+        t = self.table.with_parameters(
+            {k.name: float(x) for k, x in zip(self.kinds, v, strict=True) if isinstance(k, Named)}
+        )
+        for kind, x in zip(self.kinds, v, strict=True):
+            if isinstance(kind, DHEntry):
+                t = t.with_joint_field(kind.joint - 1, kind.field, float(x))
+            elif isinstance(kind, FrameAxis) and not kind.setup:
+                t = _with_offset_component(t, kind.frame, kind.axis, float(x))
+        return t
+
+    def frame_at(self, v: Array | None, frame: str) -> Array:
+        """A set-up frame's 4×4 pose at ``v``."""
+        values, _ = self.values(v)
+        xyz = [values[self._index[("frame", frame, a)]] for a in AXES[:3]]
+        rpy = [values[self._index[("frame", frame, a)]] if ("frame", frame, a) in self._index
+               else 0.0 for a in AXES[3:]]  # fmt: skip
+        return transform(rpy_to_matrix(rpy), xyz)
+
+    @property
+    def marker_frames(self) -> list[str]:
+        return [_marker_frame(k, self.n_markers) for k in range(self.n_markers)]
+
+
+def _with_offset_component(table: Table, which: str, axis: str, value: float) -> Table:
+    offset = getattr(table, which) or Offset.identity()
+    xyz, rpy = list(offset.xyz), list(offset.rpy)
+    k = AXES.index(axis)
+    if k < 3:
+        xyz[k] = Expression.constant(value)
+    else:
+        rpy[k - 3] = Expression.constant(value)
+    return replace(table, **{which: Offset(tuple(xyz), tuple(rpy))})  # type: ignore[arg-type]
+
+
+def _frame_steps(frame: str, expressions: Offset | None, slots: list[_Slot]) -> list[Step]:
+    """``Tx Ty Tz Rz(yaw) Ry(pitch) Rx(roll)`` of a frame, its slots appended to ``slots``."""
+    steps = []
+    for axis in ("x", "y", "z", "yaw", "pitch", "roll"):
+        k = AXES.index(axis)
+        expression = None
+        if expressions is not None:
+            expression = expressions.xyz[k] if k < 3 else expressions.rpy[k - 3]
+        elif frame in ("base", "tool"):
+            expression = Expression.constant(0.0)
+        slots.append(_Slot(("frame", frame, axis), expression))
+        steps.append(Step(TRANS if k < 3 else ROT, k % 3, slot=len(slots) - 1))
+    return steps
+
+
+def _build_chain(table: Table, n_markers: int, orientation: bool) -> tuple[Chain, list[_Slot]]:
+    slots: list[_Slot] = []
+    steps = _frame_steps("world", None, slots) + _frame_steps("base", table.base, slots)
+
+    def entry(i: int, field: str, kind: str, axis: int) -> Step:
+        slots.append(_Slot(("dh", str(i + 1), field), getattr(table.joints[i], field)))
+        return Step(kind, axis, slot=len(slots) - 1)
+
+    for i, joint in enumerate(table.joints):
+        motion = Step(ROT if joint.type == "revolute" else TRANS, 2, joint=i)
+        if table.convention == "standard":  # Rz(q + theta) Tz(d) Tx(a) Rx(alpha)
+            steps += [motion, entry(i, "theta", ROT, 2), entry(i, "d", TRANS, 2),
+                      entry(i, "a", TRANS, 0), entry(i, "alpha", ROT, 0)]  # fmt: skip
+        else:  # Rx(alpha) Tx(a) Rz(q + theta) Tz(d)
+            steps += [entry(i, "alpha", ROT, 0), entry(i, "a", TRANS, 0), motion,
+                      entry(i, "theta", ROT, 2), entry(i, "d", TRANS, 2)]  # fmt: skip
+    steps += _frame_steps("tool", table.tool, slots)
+    markers = []
+    marker_rotation = None
+    for k in range(n_markers):
+        frame = _marker_frame(k, n_markers)
+        base = len(slots)
+        slots += [_Slot(("frame", frame, a), None) for a in AXES[:3]]
+        markers.append((base, base + 1, base + 2))
+        if orientation and k == 0:
+            base = len(slots)
+            slots += [_Slot(("frame", frame, a), None) for a in ("yaw", "pitch", "roll")]
+            marker_rotation = (base, base + 1, base + 2)
+    return Chain(tuple(steps), len(slots), tuple(markers), marker_rotation), slots
+
+
+def _check_named_coverage(table: Table, kinds: Sequence[Kind]) -> None:
+    """A named parameter used only in entries that are fitted on their own would silently
+    drop out of the model: refuse that."""
+    fitted = set(kinds)
+    for kind in kinds:
+        if not isinstance(kind, Named):
+            continue
+        places: list[Kind] = [
+            DHEntry(i + 1, f)
+            for i, joint in enumerate(table.joints)
+            for f in DH_FIELDS
+            if kind.name in getattr(joint, f).names
+        ]
+        for which in ("base", "tool"):
+            offset = getattr(table, which)
+            if offset is not None:
+                places += [FrameAxis(which, a) for a, e in zip(AXES, (*offset.xyz, *offset.rpy),
+                           strict=True) if kind.name in e.names]  # fmt: skip
+        if places and all(p in fitted for p in places):
+            labels = [p.label for p in places]
+            where = labels[0] if len(labels) == 1 else ", ".join(labels[:-1]) + " and " + labels[-1]
+            which = "which is fitted on its own" if len(places) == 1 else "fitted on their own"
+            raise CalibrationError(
+                f"{kind.name} appears only in {where}, {which}: fit {kind.name} or {where},"
+                " not both",
+                value=kind.name,
+            )

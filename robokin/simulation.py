@@ -1,0 +1,123 @@
+"""Synthetic measurements: what an instrument would record of a (perturbed) arm.
+
+The true arm is the table with some values changed (``true_values``: any parameter name a
+calibration accepts, e.g. ``l2``, ``joint3.d``, ``world.yaw``) and optionally every DH entry
+perturbed at random (:func:`perturb`); the instrument sees the markers through its own frame
+(``world``), with Gaussian noise on positions and orientations.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from robokin.dh import DH_FIELDS, Table
+from robokin.errors import CalibrationError, TableError
+from robokin.measurements import Measurements
+from robokin.parameters import DHEntry, Named, ParameterModel, expand
+from robokin.serial import evaluate
+from robokin.spatial import Array
+
+_LENGTHS = ("a", "d")
+
+
+def perturb(table: Table, sigma_length: float, sigma_angle: float, seed: int | None) -> Table:
+    """``table`` with every DH entry moved by Gaussian noise: ``a``, ``d`` by
+    ``sigma_length`` [m], ``alpha``, ``theta`` by ``sigma_angle`` [rad] (entries become
+    numbers)."""
+    rng = np.random.default_rng(seed)
+    rows = table.rows()
+    out = table
+    for i, row in enumerate(rows):
+        for f in DH_FIELDS:
+            sigma = sigma_length if f in _LENGTHS else sigma_angle
+            out = out.with_joint_field(i, f, getattr(row, f) + sigma * float(rng.normal()))
+    return out
+
+
+def simulate(
+    table: Table,
+    n: int,
+    noise: float,
+    true_values: Mapping[str, float] | None = None,
+    seed: int | None = 0,
+    outliers: float = 0.0,
+    outlier_size: float = 0.2,
+    *,
+    world: Array | None = None,
+    markers: Array | None = None,
+    orientation: bool = False,
+    noise_rot: float = 0.0,
+    poses: Array | None = None,
+) -> Measurements:
+    """``n`` synthetic samples of ``table`` (or the given ``poses`` ``(N, n_joints)``).
+
+    ``q`` uniform within the limits; positions with isotropic Gaussian noise ``noise`` [m]
+    per axis; a fraction ``outliers`` of samples displaced by a gross error of about
+    ``outlier_size`` [m] (0.5–1.5 × that, in a random direction).  ``world`` (4×4) is
+    base_link in the instrument frame, ``markers`` ``(K, 3)`` the measured points in tool0
+    [m]; with ``orientation`` the marker frame's orientation is measured too, with noise
+    ``noise_rot`` [rad] (a rotation vector per sample).
+    """
+    markers = np.zeros((1, 3)) if markers is None else np.asarray(markers, dtype=float)
+    K = markers.shape[0]
+    if orientation and K != 1:
+        raise CalibrationError("orientations go with one marker")
+    values = dict(true_values or {})
+    kinds, _ = expand(list(values), table, K, orientation)
+    model = ParameterModel(table, kinds, K, orientation)
+    if world is not None:
+        model.set_frame("world", np.asarray(world, dtype=float))
+    for k, frame in enumerate(model.marker_frames):
+        T = np.eye(4)
+        T[:3, 3] = markers[k]
+        model.set_frame(frame, T)
+    v = np.array([values[kind.label] for kind in kinds], dtype=float)
+    steps, _ = model.values(v)
+
+    rng = np.random.default_rng(seed)
+    if poses is None:
+        lower, upper = table.limits()
+        for k, (lo, hi) in enumerate(zip(lower, upper, strict=True), start=1):
+            if not math.isfinite(float(hi) - float(lo)):
+                raise TableError(f"joint {k}: limits too far apart to sample", file=table.source)
+        q = rng.uniform(lower, upper, size=(n, table.n))
+    else:
+        q = np.asarray(poses, dtype=float)
+        n = len(q)
+    e = evaluate(model.chain, steps, q)
+    x = e.points.reshape(n, 3 * K) + rng.normal(0.0, noise, size=(n, 3 * K))
+    n_out = round(outliers * n)
+    if n_out:
+        rows = rng.choice(n, size=n_out, replace=False)
+        direction = rng.normal(size=(n_out, 3))
+        direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+        x[rows, :3] += direction * outlier_size * rng.uniform(0.5, 1.5, size=(n_out, 1))
+    rotations = None
+    if orientation:
+        assert e.rotation is not None
+        turn = rng.normal(0.0, noise_rot, size=(n, 3))
+        rotations = e.rotation @ _exp(turn)
+    return Measurements(np.arange(n), q, x, None, rotations)
+
+
+def _exp(phi: Array) -> Array:
+    """Rotations ``(N, 3, 3)`` of rotation vectors ``(N, 3)`` (Rodrigues)."""
+    theta = np.linalg.norm(phi, axis=1)
+    safe = np.where(theta > 0.0, theta, 1.0)
+    u = phi / safe[:, None]
+    S = np.zeros((len(phi), 3, 3))
+    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -u[:, 2], u[:, 1], -u[:, 0]
+    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = u[:, 2], -u[:, 1], u[:, 0]
+    s, c = np.sin(theta)[:, None, None], (1.0 - np.cos(theta))[:, None, None]
+    return np.eye(3) + s * S + c * (S @ S)
+
+
+def truth_table(table: Table, true_values: Mapping[str, float]) -> Table:
+    """The arm part of ``true_values`` applied to ``table`` (set-up names are ignored)."""
+    kinds, _ = expand(list(true_values), table)
+    arm = [k for k in kinds if isinstance(k, Named | DHEntry) or not getattr(k, "setup", True)]
+    model = ParameterModel(table, arm)
+    return model.table_at(np.array([true_values[k.label] for k in arm], dtype=float))
