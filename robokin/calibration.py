@@ -39,7 +39,6 @@ from robokin.parameters import (
     DHEntry,
     FrameAxis,
     Kind,
-    Named,
     ParameterModel,
     chain_order,
     expand,
@@ -157,6 +156,14 @@ def _start(model: ParameterModel, data: _Data, units: str) -> float:
         )
     fit_world = "world" in fitted
     fit_markers = any(f.startswith("marker") for f in fitted)
+    if not fit_world:
+        rms = float(np.sqrt(np.mean(np.sum((tool[:, None, :3, 3] - data.points) ** 2, axis=2))))
+        if rms > _REGISTRATION_LIMIT * reach * 5:
+            raise CalibrationError(
+                f"the measured points are {rms:.4g} m (RMS, 3-D) from the nominal model's, more"
+                f" than half the arm's reach ({reach:.3g} m): if they are in an instrument's"
+                " frame, fit it (--params …,world); else check --units and --angles"
+            )
     if not (fit_world or fit_markers):
         return reach
     result = register(
@@ -281,8 +288,6 @@ def _identify(
             list(report.unidentifiable),
         )
     dropped = [d for _, d in selection.dropped]
-    for d in dropped:
-        log.info("not fitted: %s", d.sentence())
     kinds = [model.kinds[k] for k in range(len(model.kinds)) if k not in dropped_kinds]
     if not kinds:
         raise CalibrationError("nothing to fit: none of the parameters is identifiable")
@@ -471,7 +476,7 @@ class CalibrationResult:
                     "ci95": list(p.ci95),
                 }
                 for p in self.params
-            },  # fmt: skip
+            },
             "dropped": [d.to_dict() for d in self.dropped],
             "frames": {
                 name: {
@@ -480,7 +485,7 @@ class CalibrationResult:
                     "matrix": T.tolist(),
                 }
                 for name, T in self.frames.items()
-            },  # fmt: skip
+            },
             "mse_before": self.mse_before,
             "mse_after": self.mse_after,
         }

@@ -223,7 +223,7 @@ def _sigma(text: str | None, units: str, angles: str) -> dict[str, float] | None
 
 
 def run_calibrate(args: argparse.Namespace) -> int:
-    from robokin.calibration import calibrate
+    from robokin.errors import RobokinError
     from robokin.io import json_text
     from robokin.measurements import outside_limits, read_measurements
     from robokin.report import write_outputs
@@ -233,7 +233,30 @@ def run_calibrate(args: argparse.Namespace) -> int:
     units = {"units": args.units, "angles": args.angles}
     measurements = read_measurements(args.csv, table, **units)
     validate = read_measurements(args.validate, table, **units) if args.validate else None
-    result = calibrate(
+    warnings = [f"{m.source}: {w}" for m in (measurements, validate)
+                if m is not None and (w := outside_limits(m, table))]  # fmt: skip
+    try:
+        result = _calibrate(args, table, measurements, validate)
+    except RobokinError as exc:
+        if warnings:  # the likely cause, on the same line
+            exc.message += f" (note: {warnings[0]})"
+        raise
+    for warning in warnings:
+        print(f"robokin: warning: {warning}", file=sys.stderr)
+    command = "robokin " + " ".join(shlex.quote(a) for a in args.argv)
+    paths = write_outputs(result, args.out_dir, args.csv, command)
+    if args.json:
+        sys.stdout.write(json_text(result.to_dict()))
+        return 0
+    print(summary(result))
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def _calibrate(args: argparse.Namespace, table: Any, measurements: Any, validate: Any) -> Any:
+    from robokin.calibration import calibrate
+
+    return calibrate(
         table,
         measurements,
         params=_names(args.params),
@@ -248,18 +271,6 @@ def run_calibrate(args: argparse.Namespace) -> int:
         units=args.units,
         angles=args.angles,
     )
-    for m in (measurements, validate):
-        warning = None if m is None else outside_limits(m, table)
-        if warning:
-            print(f"robokin: warning: {m.source}: {warning}", file=sys.stderr)
-    command = "robokin " + " ".join(shlex.quote(a) for a in args.argv)
-    paths = write_outputs(result, args.out_dir, args.csv, command)
-    if args.json:
-        sys.stdout.write(json_text(result.to_dict()))
-        return 0
-    print(summary(result))
-    print("wrote " + ", ".join(str(p) for p in paths))
-    return 0
 
 
 def _length(value: float) -> str:

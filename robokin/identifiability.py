@@ -232,6 +232,8 @@ def _group(directions: Array) -> list[Array]:
     """
     A = directions.T.copy()  # (k, p)
     k, p = A.shape
+    if A.size == 0 or not np.abs(A).max() > 0.0:
+        return []
     tiny = 1e-9 * float(np.abs(A).max())
     row = 0
     for col in range(p):

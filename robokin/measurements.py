@@ -83,6 +83,12 @@ class _Layout:
     rpy: list[int] | None
     names: list[str]
 
+    @property
+    def used(self) -> list[int]:
+        """The columns read (others are ignored), in file order."""
+        index = [] if self.index is None else [self.index]
+        return sorted({*index, *self.q, *self.x, *(self.rpy or [])})
+
 
 def _read_text(path: str | Path) -> str:
     file = str(path)
@@ -126,7 +132,7 @@ def read_measurements(
     header = [h.strip() for h in next(csv.reader([lines[header_line - 1]]))]
     layout = _columns(header, table, file, header_line)
     body = "\n".join(lines[header_line:])
-    values = _fast_values(body, layout.width)
+    values = _fast_values(body, layout)
     if values is None or not _valid(values, layout):
         values = _checked_values(lines, header_line, layout, file)
     if values.shape[0] == 0:
@@ -136,21 +142,31 @@ def read_measurements(
     return _assemble(values, layout, table, file, units, angles)
 
 
-def _fast_values(body: str, width: int) -> Array | None:
-    """numpy's C parser over the rows, or None when they are not plain numbers."""
+def _fast_values(body: str, layout: _Layout) -> Array | None:
+    """numpy's C parser over the used columns, or None when the rows are not plain numbers
+    (the validating reader then names the problem)."""
     if '"' in body or re.search(r"[^\n]#", body):
         return None  # quoted cells, or a "#" that does not start a line: the csv module's rules
+    commas = layout.width - 1
+    if any(line.count(",") != commas for line in body.split("\n") if line.strip()):
+        return None  # ragged (loadtxt with usecols would not notice)
+    used = layout.used
+    if not body.strip():
+        return np.empty((0, layout.width))
     try:
-        values = np.loadtxt(io.StringIO(body), delimiter=",", comments="#", ndmin=2)
+        values = np.loadtxt(io.StringIO(body), delimiter=",", comments="#", ndmin=2,
+                            usecols=used)  # fmt: skip
     except ValueError:
         return None
     if values.size == 0:
-        return np.empty((0, width))
-    return values if values.shape[1] == width else None
+        return np.empty((0, layout.width))
+    full = np.zeros((values.shape[0], layout.width))
+    full[:, used] = values
+    return full
 
 
 def _valid(values: Array, layout: _Layout) -> bool:
-    if not np.isfinite(values).all():
+    if not np.isfinite(values[:, layout.used]).all():
         return False
     if layout.index is None:
         return True
@@ -188,7 +204,9 @@ def _checked_values(lines: list[str], header_line: int, layout: _Layout, file: s
                 f"ragged row: {len(cells)} cells where the header has {layout.width}",
                 file=file, line=number,
             )  # fmt: skip
-        row = [_cell(c, layout.names[k], file, number) for k, c in enumerate(cells)]
+        used = set(layout.used)
+        row = [_cell(c, layout.names[k], file, number) if k in used else 0.0
+               for k, c in enumerate(cells)]  # fmt: skip
         if layout.index is not None:
             key = row[layout.index]
             if key != int(key):

@@ -199,8 +199,12 @@ def chain_order(kinds: Sequence[Kind], table: Table) -> list[Kind]:
             return (2, 4 * table.n + 2, AXES.index(kind.axis))  # tool
         if isinstance(kind, DHEntry):
             return (2, 4 * kind.joint - 3 + DH_FIELDS.index(kind.field), 0)
-        places = [4 * i + 1 + k for i, joint in enumerate(table.joints)
-                  for k, f in enumerate(DH_FIELDS) if kind.name in getattr(joint, f).names]  # fmt: skip
+        places = [
+            4 * i + 1 + k
+            for i, joint in enumerate(table.joints)
+            for k, f in enumerate(DH_FIELDS)
+            if kind.name in getattr(joint, f).names
+        ]
         return (2, min(places, default=4 * table.n + 1), 0)
 
     return sorted(kinds, key=rank)
