@@ -304,12 +304,14 @@ def summary(result: Any) -> str:
     for p in result.params:
         lo, hi = p.ci95
         half = (hi - lo) / 2
+        # the set-up has no nominal value: it starts from the registration
+        start = "start" if p.name.startswith(("world.", "marker")) else "nominal"
         if _is_angle(p.name):
             lines.append(f"  {p.name:<{width}} = {p.estimate:.6f} rad ± {half * 1e3:.3g} mrad"
-                         f"  (nominal {p.nominal:.6g})")  # fmt: skip
+                         f"  ({start} {p.nominal:.6g})")  # fmt: skip
         elif _is_length(p.name):
             lines.append(f"  {p.name:<{width}} = {p.estimate:.6f} m ± {_length(half)}"
-                         f"  (nominal {p.nominal:.6g})")  # fmt: skip
+                         f"  ({start} {p.nominal:.6g})")  # fmt: skip
         else:
             lines.append(
                 f"  {p.name:<{width}} = {p.estimate:.5f} ± {half:.5f}"
