@@ -40,11 +40,13 @@ from robokin.parameters import (
     FrameAxis,
     Kind,
     ParameterModel,
+    Placement,
     chain_order,
     expand,
     valid_names,
 )
 from robokin.registration import register
+from robokin.urdf_arm import UrdfArm
 from robokin.serial import evaluate
 from robokin.spatial import Array, log_jacobian_inverse, matrix_to_rpy, rotation_log
 
@@ -109,12 +111,19 @@ def _data(m: Measurements) -> _Data:
     return _Data(m.q, m.points, m.rotations)
 
 
-def _model(table: Table, m: Measurements, options: Options) -> tuple[ParameterModel, set[Kind]]:
+def _model(
+    table: Table | UrdfArm, m: Measurements, options: Options
+) -> tuple[ParameterModel, set[Kind]]:
     K, oriented = m.n_markers, m.rotations is not None
     if options.params is not None:
         names = list(options.params)
     elif table.params:
         names = list(table.params)  # each a promise, as if named one by one
+    elif isinstance(table, UrdfArm):
+        raise CalibrationError(
+            f"nothing to fit: choose with --params (for example placement,world,marker; names"
+            f" such as {table.joint_names[0]}.y or world.yaw)"
+        )
     else:
         raise CalibrationError(
             f"nothing to fit: {table.name} has no named parameters; choose with --params"
@@ -134,6 +143,11 @@ def _model(table: Table, m: Measurements, options: Options) -> tuple[ParameterMo
     kinds = [k for k in kinds if k not in fixed]
     if not kinds:
         raise CalibrationError("nothing to fit: every parameter is fixed")
+    if isinstance(table, Table) and any(isinstance(k, Placement) for k in kinds):
+        raise CalibrationError(
+            "placement corrections cannot be written into a DH table yet: calibrate the arm's"
+            " URDF (robokin urdf ARM) with --params placement instead"
+        )
     return ParameterModel(table, kinds, K, oriented), grouped
 
 
@@ -448,8 +462,8 @@ class CalibrationResult:
     message: str
     frames: dict[str, Array]
     units: dict[str, str]
-    table: Table = field(repr=False)
-    nominal_table: Table = field(repr=False)
+    table: Table | UrdfArm = field(repr=False)
+    nominal_table: Table | UrdfArm = field(repr=False)
     residuals_before: Array = field(repr=False)
     residuals_after: Array = field(repr=False)
 
@@ -547,7 +561,7 @@ def _statistics(
 
 
 def calibrate(
-    table: Table,
+    table: Table | UrdfArm,
     measurements: Measurements,
     params: Sequence[str] | None = None,
     loss: str = "linear",
@@ -592,7 +606,7 @@ def calibrate(
 
 
 def _calibrate(
-    table: Table,
+    table: Table | UrdfArm,
     measurements: Measurements,
     options: Options,
     validate: Measurements | None,
@@ -647,7 +661,9 @@ def _calibrate(
     # σ̂ of the weighted residuals scales the weights' σ (exactly σ̂ [m] for positions only)
     scale = float(np.sqrt(sigma2))
     sigma_pos_hat = sigma_pos * scale if sigma_rot is None else sigma_pos
-    calibrated = replace(model.table_at(v), name=f"{table.name}_calibrated", source=None)
+    calibrated = model.table_at(v)
+    if isinstance(calibrated, Table):
+        calibrated = replace(calibrated, name=f"{table.name}_calibrated", source=None)
     frames = _frames(model, v)
     rmse_holdout = None
     if len(hold):

@@ -11,7 +11,9 @@ from typing import Any
 
 from robokin.errors import UsageError
 
-_ARM_HELP = "a built-in arm (anthropomorphic, rrrr, prp, ur5) or the path of a table file"
+_ARM_HELP = (
+    "a built-in arm (anthropomorphic, rrrr, prp, ur5), the path of a table file, or a URDF file"
+)
 _UNITS = ("m", "mm")
 _ANGLES = ("rad", "deg")
 
@@ -44,7 +46,9 @@ def add_parser(subparsers: Any) -> None:
                      help="unit of positions and lengths (default m)")  # fmt: skip
     sim.add_argument("--angles", choices=_ANGLES, default="rad",
                      help="unit of joint angles and orientations (default rad)")  # fmt: skip
-    sim.add_argument("--truth", help="also write the true arm's table (TOML) here")
+    sim.add_argument("--truth", help="also write the true arm here (a table, or for a URDF"
+                     " model the URDF with the true origins)")  # fmt: skip
+    _chain_options(sim)
     sim.add_argument("-o", "--output", required=True, help="output CSV file")
     sim.set_defaults(run=run_simulate)
 
@@ -85,7 +89,27 @@ def add_parser(subparsers: Any) -> None:
     cal.add_argument("--seed", type=int, default=0, help="seed of the holdout split (default 0)")
     cal.add_argument("--out-dir", default="out", help="where the outputs go (default out/)")
     cal.add_argument("--json", action="store_true", help="print calibration.json's content")
+    _chain_options(cal)
     cal.set_defaults(run=run_calibrate)
+
+
+def _chain_options(parser: Any) -> None:
+    parser.add_argument("--base", help="URDF models: the chain's first link (default: the root)")
+    parser.add_argument("--tip", help="URDF models: the chain's last link (default: the leaf"
+                        " with the most moving joints, tool0 among equals)")  # fmt: skip
+
+
+def load_model(args: argparse.Namespace) -> Any:
+    """The MODEL argument: a URDF chain (``.urdf``), else a built-in arm or table file."""
+    from robokin.tables import load_table
+    from robokin.urdf_arm import is_urdf, load_urdf_arm
+
+    if is_urdf(args.arm):
+        return load_urdf_arm(args.arm, args.base, args.tip)
+    for flag, value in (("--base", args.base), ("--tip", args.tip)):
+        if value is not None:
+            raise UsageError(f"{flag} is for URDF models; {args.arm} is a DH table")
+    return load_table(args.arm)
 
 
 def _names(texts: list[str] | None) -> list[str] | None:
@@ -136,10 +160,11 @@ def run_simulate(args: argparse.Namespace) -> int:
     from robokin.cli import output_path
     from robokin.errors import RobokinError
     from robokin.measurements import ANGLES, UNITS
-    from robokin.simulation import perturb, simulate, truth_table
-    from robokin.tables import dump_table, load_table
+    from robokin.simulation import perturb, perturb_placement, simulate, truth_table
+    from robokin.tables import dump_table
+    from robokin.urdf_arm import UrdfArm, corrected_urdf
 
-    table = load_table(args.arm)
+    table = load_model(args)
     if args.n < 1:
         raise UsageError("robokin simulate: -n must be at least 1")
     for name in ("noise", "outlier_size", "noise_rot"):
@@ -161,12 +186,16 @@ def run_simulate(args: argparse.Namespace) -> int:
     world = _world(args.world, args.units, args.angles)
     if args.perturb is not None:
         kind, sep, rest = args.perturb.partition("=")
-        if kind.strip() != "dh" or not sep:
-            raise UsageError(f"--perturb: expected dh=LEN,ANG, got {args.perturb!r}")
-        sigma_len, sigma_ang = _numbers(rest, "--perturb dh", 2)
+        kind = kind.strip()
+        urdf = isinstance(table, UrdfArm)
+        if kind not in ("dh", "placement") or not sep or (kind == "dh") == urdf:
+            wanted = "placement=LEN,ANG (a URDF)" if urdf else "dh=LEN,ANG (a DH table)"
+            raise UsageError(f"--perturb: expected {wanted}, got {args.perturb!r}")
+        sigma_len, sigma_ang = _numbers(rest, f"--perturb {kind}", 2)
         if not (0 <= sigma_len < 1e100 and 0 <= sigma_ang < 1e100):
             raise UsageError("--perturb: σ must be zero or positive")
-        table = perturb(table, sigma_len * length, sigma_ang * angle, [args.seed, 1])
+        change = perturb_placement if urdf else perturb
+        table = change(table, sigma_len * length, sigma_ang * angle, [args.seed, 1])
     path = output_path(args.output)
     truth_path = output_path(args.truth) if args.truth else None
     # rough bytes per sample: the poses, q and x with their temporaries, and the CSV text
@@ -195,7 +224,9 @@ def run_simulate(args: argparse.Namespace) -> int:
     files = []
     if truth_path is not None:
         truth = truth_table(table, values)
-        files.append((truth_path, dump_table(truth, "The true arm of a robokin simulate run.")))
+        text = (corrected_urdf(truth) if isinstance(truth, UrdfArm)
+                else dump_table(truth, "The true arm of a robokin simulate run."))  # fmt: skip
+        files.append((truth_path, text))
     from robokin.io import atomic_write_all
     from robokin.measurements import measurements_csv
 
@@ -227,9 +258,8 @@ def run_calibrate(args: argparse.Namespace) -> int:
     from robokin.io import json_text
     from robokin.measurements import outside_limits, read_measurements
     from robokin.report import write_outputs
-    from robokin.tables import load_table
 
-    table = load_table(args.arm)
+    table = load_model(args)
     units = {"units": args.units, "angles": args.angles}
     measurements = read_measurements(args.csv, table, **units)
     validate = read_measurements(args.validate, table, **units) if args.validate else None

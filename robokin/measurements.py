@@ -250,8 +250,16 @@ def _columns(header: list[str], table: Table, file: str, line: int) -> _Layout:
             raise MeasurementError(f"column {name!r} appears twice", file=file, line=line)
         positions.setdefault(name, k)
     joints = [f"q{i}" for i in range(1, table.n + 1)]
+    names = list(getattr(table, "joint_names", []))  # a URDF's joints may go by their names
+    for k, name in enumerate(names):
+        if name in positions and joints[k] in positions:
+            raise MeasurementError(
+                f"joint {k + 1} has two columns, {joints[k]} and {name}", file=file, line=line
+            )
+        if name in positions:
+            joints[k] = name
     file_joints = sorted((h for h in header if _JOINT.match(h)), key=lambda h: int(h[1:]))
-    extra = [h for h in file_joints if h not in joints]
+    extra = [h for h in file_joints if h not in joints and h not in names]
     if extra:
         raise MeasurementError(
             f"the file has joint columns {', '.join(file_joints)} but {table.name} has"
@@ -260,8 +268,10 @@ def _columns(header: list[str], table: Table, file: str, line: int) -> _Layout:
         )  # fmt: skip
     missing = [j for j in joints if j not in positions]
     if missing:
+        also = f" or {names[joints.index(missing[0])]!r}" if names else ""
         raise MeasurementError(
-            f"missing column {missing[0]!r}: {table.name} has {table.n} joints (q1 … q{table.n})",
+            f"missing column {missing[0]!r}{also}: {table.name} has {table.n} joints"
+            f" (q1 … q{table.n})",
             file=file, line=line,
         )  # fmt: skip
     markers = sorted({int(m.group(2)) for h in header if (m := _MARKER.match(h))})
@@ -320,6 +330,8 @@ def _columns(header: list[str], table: Table, file: str, line: int) -> _Layout:
 def outside_limits(m: Measurements, table: Table) -> str | None:
     """A sentence about samples whose joint values are outside ``table``'s limits, or None."""
     lower, upper = table.limits()
+    free = np.array([getattr(j, "continuous", False) for j in table.joints])
+    lower, upper = np.where(free, -np.inf, lower), np.where(free, np.inf, upper)
     bad = np.flatnonzero(np.any((m.q < lower - 1e-12) | (m.q > upper + 1e-12), axis=1))
     if not len(bad):
         return None

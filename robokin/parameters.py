@@ -17,6 +17,7 @@ Groups expand to members: ``dh``, ``offsets``, ``world``, ``marker``, ``paramete
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -27,11 +28,15 @@ from robokin.dh import DH_FIELDS, Offset, Table
 from robokin.errors import CalibrationError
 from robokin.expr import Expression
 from robokin.serial import ROT, TRANS, Chain, Step
-from robokin.spatial import Array, matrix_to_rpy, rpy_to_matrix, transform
+from robokin.spatial import Array, matrix_to_rpy, rpy_to_matrix, skew, transform
+from robokin.urdf_arm import UrdfArm
+from robokin.urdf_to_dh import ChainJoint
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
-GROUPS = ("dh", "offsets", "world", "marker", "parameters")
+GROUPS = ("dh", "offsets", "placement", "world", "marker", "parameters")
+URDF_GROUPS = ("offsets", "placement", "world", "marker")
 _ENTRY = re.compile(r"joint(\d+)\.(a|alpha|d|theta)\Z")
+_PLACEMENT = re.compile(r"joint(\d+)\.(x|y|z|roll|pitch|yaw)\Z")
 _FRAME = re.compile(r"(world|base|tool|marker\d*)\.(x|y|z|roll|pitch|yaw)\Z")
 
 
@@ -75,7 +80,20 @@ class FrameAxis:
         return self.frame == "world" or self.frame.startswith("marker")
 
 
-Kind = Named | DHEntry | FrameAxis
+@dataclass(frozen=True)
+class Placement:
+    """One component of a moving joint's placement correction ``origin' = origin · C``
+    (``elbow_joint.y``), or its zero offset about / along its axis (``axis == "offset"``)."""
+
+    joint: str
+    axis: str
+
+    @property
+    def label(self) -> str:
+        return f"{self.joint}.{self.axis}"
+
+
+Kind = Named | DHEntry | FrameAxis | Placement
 
 
 def _marker_frame(k: int, n_markers: int) -> str:
@@ -86,8 +104,19 @@ def _frame_slots(frame: str) -> list[tuple[str, str]]:
     return [(frame, a) for a in AXES]
 
 
-def valid_names(table: Table, n_markers: int = 1, orientation: bool = False) -> list[str]:
+def _setup_names(n_markers: int, orientation: bool) -> list[str]:
+    names = [f"world.{a}" for a in AXES]
+    for k in range(n_markers):
+        frame = _marker_frame(k, n_markers)
+        names += [f"{frame}.{a}" for a in (AXES if orientation else AXES[:3])]
+    return names
+
+
+def valid_names(table: Table | UrdfArm, n_markers: int = 1, orientation: bool = False) -> list[str]:
     """Every single name that can be fitted for ``table``."""
+    if isinstance(table, UrdfArm):
+        names = [f"{j}.{a}" for j in table.joint_names for a in (*AXES, "offset")]
+        return names + _setup_names(n_markers, orientation)
     names = list(table.params)
     names += [f"joint{i}.{f}" for i in range(1, table.n + 1) for f in DH_FIELDS]
     names += [f"{w}.{a}" for w in ("base", "tool", "world") for a in AXES]
@@ -97,10 +126,28 @@ def valid_names(table: Table, n_markers: int = 1, orientation: bool = False) -> 
     return names
 
 
-def parse_name(name: str, table: Table, n_markers: int = 1, orientation: bool = False) -> Kind:
+def parse_name(
+    name: str, table: Table | UrdfArm, n_markers: int = 1, orientation: bool = False
+) -> Kind:
     """The kind of a single parameter name; raises :class:`CalibrationError`."""
+    if isinstance(table, UrdfArm):
+        joint, _, axis = name.rpartition(".")
+        if joint in table.joint_names and axis in (*AXES, "offset"):
+            return Placement(joint, axis)
+        if joint in table.joint_names or not _FRAME.match(name) or joint in ("base", "tool"):
+            raise CalibrationError(
+                f"unknown parameter {name!r}: the chain's moving joints are"
+                f" {', '.join(table.joint_names)} (names such as {table.joint_names[0]}.x …"
+                f" .yaw, .offset; groups {', '.join(URDF_GROUPS)})",
+                value=name,
+            )
     if name in table.params:
         return Named(name)
+    if (m := _PLACEMENT.match(name)) and isinstance(table, Table):
+        joint = int(m.group(1))
+        if not 1 <= joint <= table.n:
+            raise CalibrationError(f"{name}: {table.name} has joints 1 to {table.n}", value=name)
+        return Placement(f"joint{joint}", m.group(2))
     if m := _ENTRY.match(name):
         joint = int(m.group(1))
         if not 1 <= joint <= table.n:
@@ -132,7 +179,7 @@ def parse_name(name: str, table: Table, n_markers: int = 1, orientation: bool = 
 
 
 def expand(
-    names: Sequence[str], table: Table, n_markers: int = 1, orientation: bool = False
+    names: Sequence[str], table: Table | UrdfArm, n_markers: int = 1, orientation: bool = False
 ) -> tuple[list[Kind], set[Kind]]:
     """Parameter kinds for ``names`` (groups expanded), and which of them came from a group.
 
@@ -149,6 +196,12 @@ def expand(
             raise CalibrationError(f"{name} is listed twice", value=name)
         seen.add(name)
         if name in GROUPS and name not in table.params:
+            if isinstance(table, UrdfArm) and name not in URDF_GROUPS:
+                raise CalibrationError(
+                    f"{name}: a URDF has no {'DH entries' if name == 'dh' else 'named parameters'};"
+                    f" fit placement corrections (groups {', '.join(URDF_GROUPS)})",
+                    value=name,
+                )
             members = group_members(name, table, n_markers, orientation)
             for kind in members:
                 if kind not in kinds:
@@ -166,8 +219,15 @@ def expand(
     return kinds, grouped
 
 
-def group_members(group: str, table: Table, n_markers: int, orientation: bool) -> list[Kind]:
+def group_members(
+    group: str, table: Table | UrdfArm, n_markers: int, orientation: bool
+) -> list[Kind]:
     """The members of a group, base to tip."""
+    if isinstance(table, UrdfArm) and group in ("offsets", "placement"):
+        axes = ("offset",) if group == "offsets" else AXES
+        return [Placement(j, a) for j in table.joint_names for a in axes]
+    if group == "placement":
+        return [Placement(f"joint{i}", a) for i in range(1, table.n + 1) for a in AXES]
     if group == "dh":
         return [DHEntry(i, f) for i in range(1, table.n + 1) for f in DH_FIELDS]
     if group == "offsets":
@@ -183,7 +243,7 @@ def group_members(group: str, table: Table, n_markers: int, orientation: bool) -
     raise CalibrationError(f"unknown group {group!r}", value=group)
 
 
-def chain_order(kinds: Sequence[Kind], table: Table) -> list[Kind]:
+def chain_order(kinds: Sequence[Kind], table: Table | UrdfArm) -> list[Kind]:
     """``kinds`` sorted as the base-parameter selection takes them: world and markers
     first, then the arm from base to tip (a named parameter where it first acts)."""
 
@@ -197,6 +257,13 @@ def chain_order(kinds: Sequence[Kind], table: Table) -> list[Kind]:
             if kind.frame == "base":
                 return (2, 0, AXES.index(kind.axis))
             return (2, 4 * table.n + 2, AXES.index(kind.axis))  # tool
+        if isinstance(kind, Placement):
+            if isinstance(table, UrdfArm):
+                index = table.joint_names.index(kind.joint)
+            else:
+                index = int(kind.joint[5:]) - 1
+            axis = 6 if kind.axis == "offset" else AXES.index(kind.axis)
+            return (2, 4 * index, axis)  # before the joint's own DH entries
         if isinstance(kind, DHEntry):
             return (2, 4 * kind.joint - 3 + DH_FIELDS.index(kind.field), 0)
         places = [
@@ -226,7 +293,7 @@ class ParameterModel:
 
     def __init__(
         self,
-        table: Table,
+        table: Table | UrdfArm,
         kinds: Sequence[Kind],
         n_markers: int = 1,
         orientation: bool = False,
@@ -243,9 +310,11 @@ class ParameterModel:
 
     # -- slots --------------------------------------------------------------------------
 
-    def slot_of(self, kind: DHEntry | FrameAxis) -> int:
+    def slot_of(self, kind: DHEntry | FrameAxis | Placement) -> int:
         if isinstance(kind, DHEntry):
             return self._index[("dh", str(kind.joint), kind.field)]
+        if isinstance(kind, Placement):
+            return self._index[("place", kind.joint, kind.axis)]
         return self._index[("frame", kind.frame, kind.axis)]
 
     def set_frame(self, frame: str, T: Array) -> None:
@@ -308,8 +377,16 @@ class ParameterModel:
 
     # -- results ------------------------------------------------------------------------
 
-    def table_at(self, v: Array) -> Table:
-        """The table with the arm's fitted values (named parameters, DH entries, base, tool)."""
+    def table_at(self, v: Array) -> Table | UrdfArm:
+        """The arm with its fitted values (named parameters, DH entries, base, tool,
+        placement corrections)."""
+        if isinstance(self.table, UrdfArm):
+            return self._urdf_at(v)
+        if any(isinstance(k, Placement) for k in self.kinds):
+            raise CalibrationError(
+                "placement corrections of a DH table cannot be written into a table yet:"
+                " calibrate the arm's URDF with them instead"
+            )
         t = self.table.with_parameters(
             {k.name: float(x) for k, x in zip(self.kinds, v, strict=True) if isinstance(k, Named)}
         )
@@ -331,6 +408,43 @@ class ParameterModel:
     @property
     def marker_frames(self) -> list[str]:
         return [_marker_frame(k, self.n_markers) for k in range(self.n_markers)]
+
+    def corrections(self, v: Array | None) -> dict[str, Array]:
+        """Each corrected joint's ``C`` (4×4) at ``v``: its placement correction, then its
+        offset about or along the axis (see :mod:`robokin.urdf_arm`)."""
+        values, _ = self.values(v)
+        out = {}
+        joints = {k.joint for k in self.kinds if isinstance(k, Placement)}
+        axes = _joint_axes(self.table)
+        for joint in sorted(joints, key=lambda j: list(axes).index(j)):
+            part = [values[self._index[("place", joint, a)]] for a in AXES]
+            C = transform(rpy_to_matrix(part[3:]), part[:3])
+            offset = values[self._index[("place", joint, "offset")]]
+            axis, revolute = axes[joint]
+            if revolute:
+                K = skew(axis)
+                turn = np.eye(3) + np.sin(offset) * K + (1.0 - np.cos(offset)) * K @ K
+                C = C @ transform(turn)
+            else:
+                C = C @ transform(None, offset * np.asarray(axis))
+            out[joint] = C
+        return out
+
+    def _urdf_at(self, v: Array) -> UrdfArm:
+        assert isinstance(self.table, UrdfArm)
+        corrections = dict(self.table.corrections)
+        for joint, C in self.corrections(v).items():
+            before = corrections.get(joint)
+            corrections[joint] = C if before is None else before @ C
+        return replace(self.table, corrections=corrections)
+
+
+def _joint_axes(table: Table | UrdfArm) -> dict[str, tuple[Array, bool]]:
+    """Each moving joint's axis in its own frame, and whether it is revolute."""
+    if isinstance(table, UrdfArm):
+        return {j.name: (j.axis, j.type == "revolute") for j in table.joints}
+    return {f"joint{i}": (np.array([0.0, 0.0, 1.0]), j.type == "revolute")
+            for i, j in enumerate(table.joints, start=1)}  # fmt: skip
 
 
 def _with_offset_component(table: Table, which: str, axis: str, value: float) -> Table:
@@ -359,8 +473,60 @@ def _frame_steps(frame: str, expressions: Offset | None, slots: list[_Slot]) -> 
     return steps
 
 
-def _build_chain(table: Table, n_markers: int, orientation: bool) -> tuple[Chain, list[_Slot]]:
+def _placement_steps(joint: str, slots: list[_Slot]) -> list[Step]:
+    """The correction ``T(x, y, z) Rz(yaw) Ry(pitch) Rx(roll)`` of a joint's origin."""
+    steps = []
+    for axis in ("x", "y", "z", "yaw", "pitch", "roll"):
+        k = AXES.index(axis)
+        slots.append(_Slot(("place", joint, axis), Expression.constant(0.0)))
+        steps.append(Step(TRANS if k < 3 else ROT, k % 3, slot=len(slots) - 1))
+    return steps
+
+
+def _constant_steps(T: Array, key: str, slots: list[_Slot]) -> list[Step]:
+    """A fixed transform as ``Tx Ty Tz Rz Ry Rx`` steps with constant values."""
+    rpy = matrix_to_rpy(T[:3, :3])
+    steps = []
+    for k, value in enumerate((*T[:3, 3], rpy[2], rpy[1], rpy[0])):
+        slots.append(_Slot(("const", key, str(k)), Expression.constant(float(value))))
+        steps.append(Step(TRANS if k < 3 else ROT, k if k < 3 else 5 - k, slot=len(slots) - 1))
+    return steps
+
+
+def _urdf_joint_steps(i: int, joint: ChainJoint, slots: list[_Slot]) -> list[Step]:
+    """A URDF joint: its fixed placement, the correction, the motion and its offset."""
+    steps = _constant_steps(joint.fixed, f"{joint.name}.origin", slots)
+    steps += _placement_steps(joint.name, slots)
+    kind = ROT if joint.type == "revolute" else TRANS
+    slots.append(_Slot(("place", joint.name, "offset"), Expression.constant(0.0)))
+    offset = len(slots) - 1
+    along = [k for k in range(3) if abs(abs(joint.axis[k]) - 1.0) < 1e-15]
+    if along:  # an axis along ±x, ±y or ±z: the motion about that axis
+        k = along[0]
+        sign = float(np.sign(joint.axis[k]))
+        return [*steps, Step(kind, k, joint=i, scale=sign), Step(kind, k, slot=offset)]
+    # any other axis: turn z onto it, move about z, turn back
+    z = np.array([0.0, 0.0, 1.0])
+    w = np.cross(z, joint.axis)
+    angle = math.atan2(float(np.linalg.norm(w)), float(joint.axis[2]))
+    u = w / np.linalg.norm(w)
+    K = skew(u)
+    A = np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * K @ K
+    steps += _constant_steps(transform(A), f"{joint.name}.axis", slots)
+    steps += [Step(kind, 2, joint=i), Step(kind, 2, slot=offset)]
+    return steps + _constant_steps(transform(A.T), f"{joint.name}.back", slots)
+
+
+def _build_chain(
+    table: Table | UrdfArm, n_markers: int, orientation: bool
+) -> tuple[Chain, list[_Slot]]:
     slots: list[_Slot] = []
+    if isinstance(table, UrdfArm):
+        steps = _frame_steps("world", None, slots)
+        for i, joint in enumerate(table.joints):
+            steps += _urdf_joint_steps(i, joint, slots)
+        steps += _constant_steps(table.chain.T_last_tip, "tip", slots)
+        return _with_markers(steps, slots, n_markers, orientation)
     steps = _frame_steps("world", None, slots) + _frame_steps("base", table.base, slots)
 
     def entry(i: int, field: str, kind: str, axis: int) -> Step:
@@ -369,13 +535,21 @@ def _build_chain(table: Table, n_markers: int, orientation: bool) -> tuple[Chain
 
     for i, joint in enumerate(table.joints):
         motion = Step(ROT if joint.type == "revolute" else TRANS, 2, joint=i)
-        if table.convention == "standard":  # Rz(q + theta) Tz(d) Tx(a) Rx(alpha)
+        if table.convention == "standard":  # C Rz(q + theta) Tz(d) Tx(a) Rx(alpha)
+            steps += _placement_steps(f"joint{i + 1}", slots)
             steps += [motion, entry(i, "theta", ROT, 2), entry(i, "d", TRANS, 2),
                       entry(i, "a", TRANS, 0), entry(i, "alpha", ROT, 0)]  # fmt: skip
-        else:  # Rx(alpha) Tx(a) Rz(q + theta) Tz(d)
-            steps += [entry(i, "alpha", ROT, 0), entry(i, "a", TRANS, 0), motion,
-                      entry(i, "theta", ROT, 2), entry(i, "d", TRANS, 2)]  # fmt: skip
+        else:  # Rx(alpha) Tx(a) C Rz(q + theta) Tz(d)
+            steps += [entry(i, "alpha", ROT, 0), entry(i, "a", TRANS, 0)]
+            steps += _placement_steps(f"joint{i + 1}", slots)
+            steps += [motion, entry(i, "theta", ROT, 2), entry(i, "d", TRANS, 2)]
     steps += _frame_steps("tool", table.tool, slots)
+    return _with_markers(steps, slots, n_markers, orientation)
+
+
+def _with_markers(
+    steps: list[Step], slots: list[_Slot], n_markers: int, orientation: bool
+) -> tuple[Chain, list[_Slot]]:
     markers = []
     marker_rotation = None
     for k in range(n_markers):
@@ -390,9 +564,11 @@ def _build_chain(table: Table, n_markers: int, orientation: bool) -> tuple[Chain
     return Chain(tuple(steps), len(slots), tuple(markers), marker_rotation), slots
 
 
-def _check_named_coverage(table: Table, kinds: Sequence[Kind]) -> None:
+def _check_named_coverage(table: Table | UrdfArm, kinds: Sequence[Kind]) -> None:
     """A named parameter used only in entries that are fitted on their own would silently
     drop out of the model: refuse that."""
+    if isinstance(table, UrdfArm):
+        return
     fitted = set(kinds)
     for kind in kinds:
         if not isinstance(kind, Named):

@@ -15,6 +15,7 @@ import numpy as np
 from robokin.calibration import CalibrationResult
 from robokin.errors import CalibrationError
 from robokin.io import atomic_write_all, json_text
+from robokin.dh import Table
 from robokin.tables import dump_table
 from robokin.urdf import to_urdf
 
@@ -64,8 +65,37 @@ def plot_png(result: CalibrationResult) -> bytes:
 def write_outputs(
     result: CalibrationResult, out_dir: str | Path, data_path: str, command: str
 ) -> list[Path]:
-    """Write the four calibration outputs into ``out_dir``; returns their paths."""
+    """Write the calibration outputs into ``out_dir``; returns their paths.
+
+    For a table: the calibrated table and its URDF; for a URDF: the input file with the
+    corrected origins (``<stem>_calibrated.urdf``); then ``calibration.json`` and the plot.
+    """
+    from robokin.urdf_arm import UrdfArm, corrected_urdf
+
     out = Path(out_dir)
+    json_data = json_text(result.to_dict())
+    png = plot_png(result)
+    if isinstance(result.table, UrdfArm):
+        files = [(out / f"{file_stem(result.table.stem)}_calibrated.urdf",
+                  corrected_urdf(result.table))]  # fmt: skip
+    else:
+        files = _table_files(result, out, data_path, command)
+    files += [(out / "calibration.json", json_data), (out / "calibration.png", png)]
+    inputs = [p for p in (result.nominal_table.source, data_path) if p is not None]
+    for path, _ in files:
+        for source in inputs:
+            if path.resolve() == Path(source).resolve():
+                raise CalibrationError(
+                    "would overwrite an input of this run: choose another --out-dir",
+                    file=str(path),
+                )
+    atomic_write_all(files)  # all, or none
+    return [path for path, _ in files]
+
+
+def _table_files(
+    result: CalibrationResult, out: Path, data_path: str, command: str
+) -> list[tuple[Path, str | bytes]]:
     stem = file_stem(result.arm)
     fitted = ", ".join(f"{p.name} = {p.estimate!r}" for p in result.params)
     comment = (
@@ -74,21 +104,8 @@ def write_outputs(
         f"Fitted: {fitted}\n"
         f"MSE {result.mse_before:.6g} -> {result.mse_after:.6g} m^2; see calibration.json."
     )
-    toml_text = dump_table(result.table, comment)
-    urdf_text = to_urdf(result.table)
-    json_data = json_text(result.to_dict())
-    png = plot_png(result)
-    files = [
-        (out / f"{stem}_calibrated.toml", toml_text),
-        (out / f"{stem}_calibrated.urdf", urdf_text),
-        (out / "calibration.json", json_data),
-        (out / "calibration.png", png),
+    assert isinstance(result.table, Table)
+    return [
+        (out / f"{stem}_calibrated.toml", dump_table(result.table, comment)),
+        (out / f"{stem}_calibrated.urdf", to_urdf(result.table)),
     ]
-    source = result.nominal_table.source
-    for path, _ in files:
-        if source is not None and path.resolve() == Path(source).resolve():
-            raise CalibrationError(
-                "would overwrite the nominal table: choose another --out-dir", file=str(path)
-            )
-    atomic_write_all(files)  # all four, or none
-    return [path for path, _ in files]

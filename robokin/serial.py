@@ -43,6 +43,7 @@ class Step:
     axis: int  # 0, 1, 2 for x, y, z
     slot: int = -1
     joint: int = -1
+    scale: float = 1.0  # the joint's motion is scale · q (-1 for an axis along −x, −y, −z)
 
 
 @dataclass(frozen=True)
@@ -137,7 +138,9 @@ def _evaluate_chunk(
     sites: list[tuple[int, str, Array, Array | None]] = []
     for step in chain.steps:
         if step.joint >= 0:
-            value: Array | float = Q[:, step.joint]
+            value: Array | float = (
+                Q[:, step.joint] if step.scale == 1.0 else step.scale * Q[:, step.joint]
+            )
         else:
             value = float(values[step.slot])
             if value == 0.0 and step.slot not in column:

@@ -10,15 +10,17 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import replace
 
 import numpy as np
 
 from robokin.dh import DH_FIELDS, Table
 from robokin.errors import CalibrationError, TableError
 from robokin.measurements import Measurements
-from robokin.parameters import DHEntry, Named, ParameterModel, expand
+from robokin.parameters import AXES, ParameterModel, expand
 from robokin.serial import evaluate
-from robokin.spatial import Array
+from robokin.spatial import Array, matrix_to_rpy, rpy_to_matrix, transform
+from robokin.urdf_arm import UrdfArm
 
 _LENGTHS = ("a", "d")
 
@@ -37,8 +39,22 @@ def perturb(table: Table, sigma_length: float, sigma_angle: float, seed: int | N
     return out
 
 
+def perturb_placement(
+    arm: UrdfArm, sigma_length: float, sigma_angle: float, seed: int | None
+) -> UrdfArm:
+    """``arm`` with every moving joint's origin corrected by a random ``C``: translations of
+    ``sigma_length`` [m] and rotations of ``sigma_angle`` [rad] (per component)."""
+    rng = np.random.default_rng(seed)
+    corrections = {}
+    for name in arm.joint_names:
+        xyz = rng.normal(0.0, sigma_length, 3)
+        rpy = rng.normal(0.0, sigma_angle, 3)
+        corrections[name] = transform(rpy_to_matrix(rpy), xyz)
+    return replace(arm, corrections=corrections)
+
+
 def simulate(
-    table: Table,
+    table: Table | UrdfArm,
     n: int,
     noise: float,
     true_values: Mapping[str, float] | None = None,
@@ -63,6 +79,9 @@ def simulate(
     """
     markers = np.zeros((1, 3)) if markers is None else np.asarray(markers, dtype=float)
     K = markers.shape[0]
+    if isinstance(table, UrdfArm) and table.corrections:
+        true_values = {**_correction_values(table), **(true_values or {})}
+        table = replace(table, corrections={})
     if orientation and K != 1:
         raise CalibrationError("orientations go with one marker")
     values = dict(true_values or {})
@@ -103,6 +122,15 @@ def simulate(
     return Measurements(np.arange(n), q, x, None, rotations)
 
 
+def _correction_values(arm: UrdfArm) -> dict[str, float]:
+    """An arm's corrections as placement parameter values (``joint.x`` … ``joint.yaw``)."""
+    values = {}
+    for name, C in arm.corrections.items():
+        for axis, value in zip(AXES, (*C[:3, 3], *matrix_to_rpy(C[:3, :3])), strict=True):
+            values[f"{name}.{axis}"] = float(value)
+    return values
+
+
 def _exp(phi: Array) -> Array:
     """Rotations ``(N, 3, 3)`` of rotation vectors ``(N, 3)`` (Rodrigues)."""
     theta = np.linalg.norm(phi, axis=1)
@@ -115,9 +143,9 @@ def _exp(phi: Array) -> Array:
     return np.eye(3) + s * S + c * (S @ S)
 
 
-def truth_table(table: Table, true_values: Mapping[str, float]) -> Table:
+def truth_table(table: Table | UrdfArm, true_values: Mapping[str, float]) -> Table | UrdfArm:
     """The arm part of ``true_values`` applied to ``table`` (set-up names are ignored)."""
     kinds, _ = expand(list(true_values), table)
-    arm = [k for k in kinds if isinstance(k, Named | DHEntry) or not getattr(k, "setup", True)]
+    arm = [k for k in kinds if not getattr(k, "setup", False)]
     model = ParameterModel(table, arm)
     return model.table_at(np.array([true_values[k.label] for k in arm], dtype=float))

@@ -186,7 +186,7 @@ def test_calibrating_never_overwrites_the_nominal_table(
     assert status == 2
     assert (
         err
-        == f"robokin: error: {table}: would overwrite the nominal table: choose another --out-dir\n"
+        == f"robokin: error: {table}: would overwrite an input of this run: choose another --out-dir\n"
     )
     assert table.read_text() == before
     assert [p.name for p in tmp_path.iterdir()] == ["arm_calibrated.toml"]
