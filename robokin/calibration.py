@@ -46,9 +46,9 @@ from robokin.parameters import (
     valid_names,
 )
 from robokin.registration import register
-from robokin.urdf_arm import UrdfArm
 from robokin.serial import evaluate
 from robokin.spatial import Array, log_jacobian_inverse, matrix_to_rpy, rotation_log
+from robokin.urdf_arm import UrdfArm
 
 log = logging.getLogger(__name__)
 

@@ -504,7 +504,8 @@ def _urdf_joint_steps(i: int, joint: ChainJoint, slots: list[_Slot]) -> list[Ste
     if along:  # an axis along ±x, ±y or ±z: the motion about that axis
         k = along[0]
         sign = float(np.sign(joint.axis[k]))
-        return [*steps, Step(kind, k, joint=i, scale=sign), Step(kind, k, slot=offset)]
+        motion = Step(kind, k, joint=i, scale=sign)
+        return [*steps, motion, Step(kind, k, slot=offset, scale=sign)]
     # any other axis: turn z onto it, move about z, turn back
     z = np.array([0.0, 0.0, 1.0])
     w = np.cross(z, joint.axis)

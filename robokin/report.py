@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from robokin.calibration import CalibrationResult
+from robokin.dh import Table
 from robokin.errors import CalibrationError
 from robokin.io import atomic_write_all, json_text
-from robokin.dh import Table
 from robokin.tables import dump_table
 from robokin.urdf import to_urdf
 

@@ -43,7 +43,7 @@ class Step:
     axis: int  # 0, 1, 2 for x, y, z
     slot: int = -1
     joint: int = -1
-    scale: float = 1.0  # the joint's motion is scale · q (-1 for an axis along −x, −y, −z)
+    scale: float = 1.0  # the motion is scale · value (-1 for an axis along −x, −y, −z)
 
 
 @dataclass(frozen=True)
@@ -142,7 +142,7 @@ def _evaluate_chunk(
                 Q[:, step.joint] if step.scale == 1.0 else step.scale * Q[:, step.joint]
             )
         else:
-            value = float(values[step.slot])
+            value = step.scale * float(values[step.slot])
             if value == 0.0 and step.slot not in column:
                 continue  # the identity
         if step.kind == ROT:
@@ -151,7 +151,7 @@ def _evaluate_chunk(
             F[3] = F[3] + value * F[step.axis]
         if step.slot in column:
             origin = F[3].copy() if step.kind == ROT else None
-            sites.append((column[step.slot], step.kind, F[step.axis].copy(), origin))
+            sites.append((column[step.slot], step.kind, step.scale * F[step.axis], origin))
 
     for k, slots in enumerate(chain.markers):
         offset = [float(values[s]) for s in slots]

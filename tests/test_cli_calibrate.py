@@ -184,11 +184,17 @@ def test_calibrating_never_overwrites_the_nominal_table(
     status, _, err = _run(capsys, "calibrate", str(table), str(ROOT / "data/measurements.csv"),
                           "--out-dir", str(tmp_path))  # fmt: skip
     assert status == 2
-    assert (
-        err
-        == f"robokin: error: {table}: would overwrite an input of this run: choose another --out-dir\n"
-    )
+    message = "would overwrite an input of this run: choose another --out-dir"
+    assert err == f"robokin: error: {table}: {message}\n"
     assert table.read_text() == before
+    # nor the measurements file: calibration.json in the folder the outputs go to
+    data = tmp_path / "calibration.json"
+    data.write_text((ROOT / "data/measurements.csv").read_text())
+    status, _, err = _run(capsys, "calibrate", "anthropomorphic", str(data),
+                          "--out-dir", str(tmp_path))  # fmt: skip
+    assert status == 2 and message in err and err.count("\n") == 1, err
+    assert data.read_text() == (ROOT / "data/measurements.csv").read_text()
+    data.unlink()
     assert [p.name for p in tmp_path.iterdir()] == ["arm_calibrated.toml"]
 
 
