@@ -168,9 +168,9 @@ def _masked(tree: etree._ElementTree, joints: set[str]) -> list[tuple]:
     for node in tree.iter():
         attrib = dict(node.attrib) if isinstance(node.tag, str) else {}
         parent = node.getparent()
-        if node.tag == "origin" and parent is not None and parent.tag == "joint":
-            if parent.get("name") in joints and parent.getparent().tag == "robot":
-                attrib = {k: "masked" if k in ("xyz", "rpy") else v for k, v in attrib.items()}
+        corrected = parent is not None and parent.tag == "joint" and parent.get("name") in joints
+        if node.tag == "origin" and corrected and parent.getparent().tag == "robot":
+            attrib = {k: "masked" if k in ("xyz", "rpy") else v for k, v in attrib.items()}
         out.append((str(node.tag), attrib, node.text, node.tail))
     return out
 
@@ -278,7 +278,7 @@ def test_offsets_of_a_urdf_are_rotations_about_the_axes(tmp_path: Path) -> None:
     # along its own axis): the corrected arm at q is the nominal one at q + offsets
     Q = _fresh(arm, 20, 12)
     np.testing.assert_allclose(result.table.tip_poses(Q),
-                               arm.tip_poses(Q + [0.002, -0.003, 0.001, 0.004]),
+                               arm.tip_poses(Q + np.array([0.002, -0.003, 0.001, 0.004])),
                                atol=1e-9)  # fmt: skip
 
 
