@@ -327,7 +327,9 @@ def _warn_parallel_axes(model: ParameterModel) -> None:
         which = join_and([f"{a}–{b}" for a, b in pairs])
         log.warning(
             "joints %s have parallel axes: DH entries are ill-conditioned there (a small tilt"
-            " between parallel axes becomes a huge d), so the fit may stop short",
+            " between parallel axes becomes a huge d), so the fit may stop short; placement"
+            " corrections stay well-conditioned (calibrate the arm's URDF with --params"
+            " placement, see the README)",
             which,
         )
 
