@@ -26,6 +26,7 @@ _SUBCOMMAND_MODULES = (
     "robokin.cli_dh",
     "robokin.cli_calibrate",
     "robokin.cli_view",
+    "robokin.cli_ik",
 )
 
 

@@ -76,3 +76,7 @@ class UsageError(RobokinError):
 
 class ViewError(RobokinError):
     """The viewer cannot be started or written as asked."""
+
+
+class TargetError(RobokinError):
+    """A targets file, a calibration's frames or an inverse kinematics input is malformed."""

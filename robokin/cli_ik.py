@@ -1,0 +1,167 @@
+"""``robokin ik``: joint values for targets, from a table or a URDF, optionally through a
+calibration's set-up frames (see the README, "Inverse kinematics (robokin ik)")."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from robokin.errors import UsageError
+
+
+def add_parser(subparsers: Any) -> None:
+    from robokin.units import ANGLE_UNITS, LENGTH_UNITS  # light: no numpy at start-up
+
+    ik = subparsers.add_parser("ik", help="inverse kinematics: joint values for targets")
+    ik.add_argument(
+        "model",
+        metavar="MODEL",
+        help="a built-in arm (anthropomorphic, rrrr, prp, ur5), a table file or a .urdf file",
+    )
+    ik.add_argument(
+        "--targets",
+        required=True,
+        metavar="FILE.csv",
+        help="x, y, z [, roll, pitch, yaw] [, q1 … qN starts] per row",
+    )
+    ik.add_argument(
+        "--frames",
+        metavar="calibration.json",
+        help="targets in its world (instrument) frame; its marker is driven",
+    )
+    ik.add_argument("--base", metavar="LINK", help="URDF only: first link of the chain")
+    ik.add_argument("--tip", metavar="LINK", help="URDF only: last link (default as robokin dh)")
+    ik.add_argument(
+        "--units", choices=tuple(LENGTH_UNITS), default="m", help="target positions (default m)"
+    )
+    ik.add_argument(
+        "--angles",
+        choices=tuple(ANGLE_UNITS),
+        default="rad",
+        help="roll/pitch/yaw, start and output revolute joint values (default rad)",
+    )
+    ik.add_argument(
+        "--all-solutions",
+        action="store_true",
+        help="the four closed-form solutions of the anthropomorphic arm's shape",
+    )
+    ik.add_argument("-o", "--output", required=True, metavar="JOINTS.csv", help="output file")
+    ik.set_defaults(run=run_ik)
+
+
+def _load(args: argparse.Namespace) -> Any:
+    from robokin.ik_arm import arm_from_table, arm_from_urdf
+    from robokin.tables import load_table
+
+    if args.model.lower().endswith(".urdf"):
+        return arm_from_urdf(args.model, args.base, args.tip)
+    for flag, value in (("--base", args.base), ("--tip", args.tip)):
+        if value is not None:
+            raise UsageError(f"robokin ik: {flag} is for URDF models; a table's tip is tool0")
+    return arm_from_table(load_table(args.model))
+
+
+def run_ik(args: argparse.Namespace) -> int:
+    from robokin.cli import log, output_path
+    from robokin.ik_files import read_frames, read_targets
+
+    output = output_path(args.output)
+    arm = _load(args)
+    frames = None if args.frames is None else read_frames(args.frames)
+    targets = read_targets(args.targets, arm.revolute, args.units, args.angles)
+    if targets.ignored:
+        log.warning("%s: ignored columns: %s", targets.source, ", ".join(targets.ignored))
+    if targets.start is not None:
+        outside = ((targets.start < arm.lower) | (targets.start > arm.upper)).any(axis=1)
+        if outside.any():
+            first = int(targets.lines[outside.argmax()])
+            log.warning(
+                "%s:%d: %d start(s) outside the joint limits (this line first); clipped into them",
+                targets.source,
+                first,
+                int(outside.sum()),
+            )
+    if args.all_solutions:
+        return _run_closed_form(args, arm, targets, frames, output)
+    from robokin.ik import ik
+    from robokin.ik_files import joints_csv
+    from robokin.io import atomic_write
+
+    result = ik(arm, targets.array(), targets.start, frames)
+    atomic_write(output, joints_csv(result, targets.index, arm.revolute, args.angles))
+    return _summary(args.output, targets, result)
+
+
+def _summary(output: str, targets: Any, result: Any) -> int:
+    ok = result.converged
+    task = "full pose" if result.full_pose else "3-D"
+    worst = f"largest error {result.error_pos[ok].max():.1e} m" if ok.any() else "none reached"
+    if ok.any() and result.error_rot is not None:
+        worst += f", {result.error_rot[ok].max():.1e} rad"
+    print(
+        f"{output}: {len(ok)} targets ({task}), {int(ok.sum())} converged ({worst})"
+        + ("" if ok.all() else f", {int((~ok).sum())} not converged")
+    )
+    sys.stdout.flush()
+    for k in (~ok).nonzero()[0]:
+        miss = f"{result.error_pos[k]:.3g} m"
+        if result.error_rot is not None:
+            miss += f", {result.error_rot[k]:.3g} rad"
+        print(
+            f"robokin: {targets.source}:{targets.lines[k]}: index {targets.index[k]}"
+            f" not converged: {miss} from the target",
+            file=sys.stderr,
+        )
+    return 0 if ok.all() else 1
+
+
+def _run_closed_form(
+    args: argparse.Namespace, arm: Any, targets: Any, frames: Any, output: Any
+) -> int:
+    import numpy as np
+
+    from robokin.ik_closed_form import solutions
+    from robokin.ik_files import solutions_csv
+    from robokin.io import atomic_write
+    from robokin.spatial import invert
+
+    if arm.table is None:
+        raise UsageError(
+            "robokin ik: --all-solutions needs a DH table of the anthropomorphic"
+            " arm's shape, not a URDF"
+        )
+    if targets.rpy is not None:
+        raise UsageError(
+            "robokin ik: --all-solutions solves 3-D tasks (x, y, z); the targets"
+            " have roll, pitch, yaw",
+            file=targets.source,
+        )
+    table = arm.table
+    world = np.eye(4) if frames is None else frames.world
+    marker = np.eye(4) if frames is None else frames.marker
+    T_base_inst = invert(world)
+    P = targets.positions @ T_base_inst[:3, :3].T + T_base_inst[:3, 3]
+    point = (table.tool_matrix() @ marker)[:3, 3]
+    Q = solutions(table, P, point)
+    # the cross-check: every solution's error from Pinocchio's forward kinematics
+    errors = np.full(Q.shape[:2], np.nan)
+    for k, s in zip(*np.nonzero(~np.isnan(Q[..., 0])), strict=True):
+        reached = arm.tip_pose(Q[k, s]) @ marker
+        errors[k, s] = np.linalg.norm(reached[:3, 3] - P[k])
+    inside = np.all((arm.lower <= Q) & (arm.upper >= Q), axis=2)
+    ok = inside & (errors <= 1e-9)
+    atomic_write(output, solutions_csv(targets.index, Q, errors, ok, arm.revolute, args.angles))
+    reached = ok.any(axis=1)
+    print(
+        f"{args.output}: {len(P)} targets, {int(ok.sum())} solutions within the limits"
+        f" ({int(reached.sum())} targets reached)"
+    )
+    sys.stdout.flush()
+    for k in (~reached).nonzero()[0]:
+        print(
+            f"robokin: {targets.source}:{targets.lines[k]}: index {targets.index[k]}"
+            " has no solution within reach and the limits",
+            file=sys.stderr,
+        )
+    return 0 if reached.all() else 1

@@ -1,0 +1,218 @@
+"""The serial chain that inverse kinematics drives, from a DH table or a URDF.
+
+Both come to the solver as a Pinocchio model of the chain alone and the name of its tip frame:
+a table's model is :func:`robokin.kinematics.build_model` with ``tool0``; a URDF is read by
+Pinocchio, every joint off the chain from ``base`` to ``tip`` (chosen as ``robokin dh``
+chooses them, see :func:`robokin.urdf_to_dh.read_chain`) is locked at zero, and continuous
+joints become revolute joints limited to [-π, π] so that each joint has one value.
+
+For speed the solver evaluates the chain itself, batched over targets with numpy: each joint's
+fixed placement in its parent and its axis are read from the Pinocchio model (the axis from
+the joint's motion subspace), so the batched poses and Jacobians are Pinocchio's; the tests
+compare them with ``pinocchio.computeFrameJacobian`` at random configurations.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from robokin.dh import Table
+from robokin.errors import RobokinError, TableError
+from robokin.spatial import Array, invert
+
+
+@dataclass(frozen=True, eq=False)
+class Arm:
+    """A serial chain as the solver sees it.
+
+    ``T_root_base`` is the chain's base link in the model's root frame (the identity for a
+    table); ``placements[i]`` is joint i+1 in joint i (or the root) at zero, ``axes[i]`` its
+    unit axis in its own frame; ``T_last_tip`` the tip in the last joint's frame [m].
+    """
+
+    name: str
+    model: pin.Model = field(repr=False)
+    tip: str
+    joint_names: tuple[str, ...]
+    revolute: Array = field(repr=False)
+    lower: Array = field(repr=False)
+    upper: Array = field(repr=False)
+    T_root_base: Array = field(repr=False)
+    placements: Array = field(repr=False)
+    axes: Array = field(repr=False)
+    T_last_tip: Array = field(repr=False)
+    table: Table | None = field(default=None, repr=False)
+
+    @property
+    def n(self) -> int:
+        return len(self.joint_names)
+
+    def middle(self) -> Array:
+        """The middle of the limits (0 for a joint without finite limits) [rad, m]."""
+        lo, hi = self.lower, self.upper
+        finite = np.isfinite(lo) & np.isfinite(hi)
+        return np.where(finite, 0.5 * (np.where(finite, lo, 0.0) + np.where(finite, hi, 0.0)), 0.0)
+
+    def tip_pose(self, q: Array) -> Array:
+        """``T_root_tip`` at one configuration, from Pinocchio [m]."""
+        data = self.model.createData()
+        pin.framesForwardKinematics(self.model, data, np.asarray(q, dtype=float))
+        return data.oMf[self.model.getFrameId(self.tip)].homogeneous.copy()
+
+
+def _chain_of(
+    name: str, model: pin.Model, tip: str, T_root_base: Array, table: Table | None = None
+) -> Arm:
+    """Read placements and axes off a model whose joints form one chain ending at ``tip``."""
+    data = model.createData()
+    q0 = pin.neutral(model)
+    n = model.njoints - 1
+    placements, axes, revolute = np.empty((n, 4, 4)), np.empty((n, 3)), np.empty(n, dtype=bool)
+    for j in range(1, model.njoints):
+        joint = model.joints[j]
+        if joint.nq != 1 or joint.nv != 1 or model.parents[j] != j - 1:
+            raise RobokinError(
+                f"{name}: joint {model.names[j]!r} ({joint.shortname()}) is not a one-valued"
+                " joint of a serial chain; ik drives revolute and prismatic chains"
+            )
+        S = pin.computeJointJacobian(model, data, q0, j)[:, joint.idx_v]  # in the joint frame
+        linear, angular = S[:3], S[3:]
+        if np.linalg.norm(linear) < 1e-12 and abs(np.linalg.norm(angular) - 1.0) < 1e-12:
+            axes[j - 1], revolute[j - 1] = angular, True
+        elif np.linalg.norm(angular) < 1e-12 and abs(np.linalg.norm(linear) - 1.0) < 1e-12:
+            axes[j - 1], revolute[j - 1] = linear, False
+        else:
+            raise RobokinError(
+                f"{name}: joint {model.names[j]!r} is neither revolute nor prismatic"
+            )
+        placements[j - 1] = model.jointPlacements[j].homogeneous
+    if not model.existFrame(tip):
+        raise RobokinError(f"{name}: no frame {tip!r}")
+    frame = model.frames[model.getFrameId(tip)]
+    if frame.parentJoint != n:
+        raise RobokinError(f"{name}: {tip!r} does not follow the chain's last joint")
+    return Arm(
+        name=name,
+        model=model,
+        tip=tip,
+        joint_names=tuple(model.names[1:]),
+        revolute=revolute,
+        lower=np.array(model.lowerPositionLimit, dtype=float),
+        upper=np.array(model.upperPositionLimit, dtype=float),
+        T_root_base=np.asarray(T_root_base, dtype=float),
+        placements=placements,
+        axes=axes,
+        T_last_tip=frame.placement.homogeneous.copy(),
+        table=table,
+    )
+
+
+def arm_from_table(table: Table) -> Arm:
+    """The chain of a DH table: Pinocchio's model of its URDF, tip ``tool0``."""
+    from robokin.kinematics import build_model
+
+    return _chain_of(table.name, build_model(table), "tool0", np.eye(4), table)
+
+
+def _revolute_xml(path: Path, continuous: list[str]) -> str:
+    """The URDF's text with the named continuous joints made revolute on [-π, π]."""
+    from lxml import etree
+
+    root = etree.parse(str(path)).getroot()
+    for joint in root.findall("joint"):
+        if joint.get("name") in continuous:
+            joint.set("type", "revolute")
+            limit = joint.find("limit")
+            if limit is None:
+                limit = etree.SubElement(joint, "limit", effort="0", velocity="0")
+            limit.set("lower", repr(-math.pi))
+            limit.set("upper", repr(math.pi))
+    return etree.tostring(root, encoding="unicode")
+
+
+def arm_from_urdf(path: str | Path, base: str | None = None, tip: str | None = None) -> Arm:
+    """The chain from ``base`` (default the root) to ``tip`` (default as ``robokin dh``)."""
+    from robokin.urdf_to_dh import read_chain
+
+    path = Path(path)
+    chain = read_chain(path, base, tip)
+    names = [j.name for j in chain.joints]
+    continuous = [j.name for j in chain.joints if j.continuous]
+    try:
+        text = _revolute_xml(path, continuous) if continuous else path.read_text()
+        full = pin.buildModelFromXML(text)
+    except (OSError, ValueError, RuntimeError) as exc:
+        raise TableError(f"Pinocchio cannot read the URDF: {exc}", file=str(path)) from None
+    locked = [j for j in range(1, full.njoints) if full.names[j] not in names]
+    model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, pin.neutral(model))
+    T_root_base = data.oMf[model.getFrameId(chain.base)].homogeneous.copy()
+    arm = _chain_of(chain.name, model, chain.tip, T_root_base)
+    if list(arm.joint_names) != names:
+        raise RobokinError(f"{path}: the chain's joints {names} came out as {arm.joint_names}")
+    return arm
+
+
+def load_arm(
+    model: Table | Arm | str | Path, base: str | None = None, tip: str | None = None
+) -> Arm:
+    """An :class:`Arm` from a table, a built-in arm name, a table file or a ``.urdf`` file."""
+    if isinstance(model, Arm):
+        return model
+    if isinstance(model, Table):
+        return arm_from_table(model)
+    if str(model).lower().endswith(".urdf"):
+        return arm_from_urdf(model, base, tip)
+    from robokin.tables import load_table
+
+    return arm_from_table(load_table(model))
+
+
+# ---------------------------------------------------------------------------- batched kinematics
+
+
+def _rotations(axes: Array, angles: Array) -> Array:
+    """``(N, 3, 3)`` rotations by ``angles`` [rad] about the unit ``axis`` (Rodrigues)."""
+    K = np.array([[0.0, -axes[2], axes[1]], [axes[2], 0.0, -axes[0]], [-axes[1], axes[0], 0.0]])
+    s, c = np.sin(angles)[:, None, None], np.cos(angles)[:, None, None]
+    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
+
+
+def chain_kinematics(arm: Arm, Q: Array, T_last_tip: Array | None = None) -> tuple[Array, Array]:
+    """``T_root_tip`` ``(N, 4, 4)`` and the tip Jacobian ``(N, 6, n)`` (linear [m], angular;
+    in root axes at the tip point, as Pinocchio's LOCAL_WORLD_ALIGNED) at ``Q`` ``(N, n)``."""
+    N, n = Q.shape
+    T = np.broadcast_to(np.eye(4), (N, 4, 4)).copy()
+    axes_world, origins = np.empty((N, n, 3)), np.empty((N, n, 3))
+    for i in range(n):
+        T = T @ arm.placements[i]
+        axes_world[:, i] = T[:, :3, :3] @ arm.axes[i]
+        origins[:, i] = T[:, :3, 3]
+        if arm.revolute[i]:
+            T[:, :3, :3] = T[:, :3, :3] @ _rotations(arm.axes[i], Q[:, i])
+        else:
+            T[:, :3, 3] += axes_world[:, i] * Q[:, i, None]
+    T = T @ (arm.T_last_tip if T_last_tip is None else T_last_tip)
+    J = np.zeros((N, 6, n))
+    tip = T[:, None, :3, 3]
+    rev = arm.revolute
+    J[:, :3, rev] = np.cross(axes_world[:, rev], tip - origins[:, rev]).transpose(0, 2, 1)
+    J[:, 3:, rev] = axes_world[:, rev].transpose(0, 2, 1)
+    J[:, :3, ~rev] = axes_world[:, ~rev].transpose(0, 2, 1)
+    return T, J
+
+
+def base_to_root(arm: Arm, T_base_x: Array) -> Array:
+    """Poses given in the chain's base link, in the model's root frame."""
+    return arm.T_root_base @ T_base_x
+
+
+def root_to_base(arm: Arm, T_root_x: Array) -> Array:
+    """Poses given in the model's root frame, in the chain's base link."""
+    return invert(arm.T_root_base) @ T_root_x
