@@ -84,8 +84,8 @@ def run_ik(args: argparse.Namespace) -> int:
             )
     if args.all_solutions:
         return _run_closed_form(args, arm, targets, frames, output)
-    from robokin.ik import ik
     from robokin.ik_files import joints_csv
+    from robokin.ik_solve import ik
     from robokin.io import atomic_write
 
     result = ik(arm, targets.array(), targets.start, frames)

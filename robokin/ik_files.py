@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from robokin.errors import TargetError
-from robokin.ik import Frames, IKResult
+from robokin.ik_solve import Frames, IKResult
 from robokin.spatial import Array, rpy_to_matrix
 from robokin.units import ANGLE_UNITS, LENGTH_UNITS
 
