@@ -13,8 +13,9 @@ marker, the target then given in the instrument frame.  The solver, batched over
    whose step points outwards is left out of that step (its column of J set to zero).
 3. **Restarts**: a target not reached after ``iterations`` steps, or whose progress stalls
    (λ above 1e12, or five accepted steps each gaining less than 1e-6 of the cost), starts
-   again from a random configuration within the limits (seeded), up to ``restarts`` times;
-   the best attempt is kept.  A restarted target may end on another branch than its start.
+   again from a random configuration within the limits (seeded), up to ``restarts`` times
+   (four at a time, batched); the best attempt is kept.  A restarted target may end on
+   another branch than its start's.
 4. **Redundancy** (more joints than task dimensions): from the reached configuration, steps
    ``J⁺e + (I - J⁺J)(q_start - q)`` move along the solutions towards the start until the
    difference is normal to them (the nearest solution, locally), followed by LM to polish;
@@ -48,6 +49,7 @@ log = logging.getLogger(__name__)
 TOLERANCE = 1e-9  # [m] and [rad]
 ITERATIONS = 100  # LM steps per attempt
 RESTARTS = 20  # further attempts from random configurations
+RESTART_WIDTH = 4  # of them tried at once for each target
 _NEAREST_STEPS = 30
 MAX_STEP = 0.5
 
@@ -249,17 +251,22 @@ def _solve(problem: _Problem, Q0: Array, iterations: int, restarts: int, seed: i
     rows = np.arange(N)
     q, cost = _lm(problem, Q0, rows, iterations)
     rng = np.random.default_rng(seed)
-    for _ in range(restarts):
+    left = restarts
+    while left > 0:
         e, _J = problem.residuals(q, rows)
         failed = np.flatnonzero(~problem.reached(e, margin=1.0))
         if not failed.size:
             break
-        log.debug("ik: restarting %d targets", failed.size)
-        q_new, cost_new = _lm(
-            problem, _random_starts(problem.arm, failed.size, rng), failed, iterations
-        )
-        better = cost_new < cost[failed]
-        q[failed[better]], cost[failed[better]] = q_new[better], cost_new[better]
+        # a few random starts per target at once: fewer rounds of small batches
+        width = min(left, RESTART_WIDTH)
+        left -= width
+        log.debug("ik: restarting %d targets %d times", failed.size, width)
+        copies = np.repeat(failed, width)
+        starts = _random_starts(problem.arm, copies.size, rng)
+        q_new, cost_new = _lm(problem, starts, copies, iterations)
+        best = cost_new.reshape(-1, width).argmin(axis=1) + width * np.arange(failed.size)
+        better = cost_new[best] < cost[failed]
+        q[failed[better]], cost[failed[better]] = q_new[best[better]], cost_new[best[better]]
     return q
 
 
