@@ -2,8 +2,8 @@
 """Inverse kinematics side by side: ``robokin.ik`` against the Robotics Toolbox's ``ikine_LM``
 and ikpy, on the same full-pose targets of the UR5 (the built-in ``ur5`` table).
 
-The toolbox's tolerance bounds its E = ½ eᵀe, so it runs twice: with its default 1e-6 and
-with 1e-19 (|e| ≈ 4e-10, to compare at robokin's 1e-9).
+The toolbox's tolerance bounds its E = ½ eᵀe, so it runs with 1e-19 (|e| ≈ 4e-10, to
+compare at robokin's 1e-9), and its compiled ``ets.ik_LM`` also with its default 1e-6.
 
     .venv/bin/python scripts/bench_ik.py             # 10⁴ targets; a subset for the others
     .venv/bin/python scripts/bench_ik.py --quick     # 10³ targets
@@ -52,7 +52,8 @@ def _errors(arm: Any, Q: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndar
     return pos, rot
 
 
-def _rtb_solver(table: robokin.Table, tol: float) -> tuple[Callable | None, str]:
+def _rtb_solver(table: robokin.Table, tol: float,
+                method: str = "ikine_LM") -> tuple[Callable | None, str]:  # fmt: skip
     sys.path.insert(0, str(ROOT / "scripts"))
     from bench import rtb_ets, rtb_import
 
@@ -60,12 +61,14 @@ def _rtb_solver(table: robokin.Table, tol: float) -> tuple[Callable | None, str]
     if rtb is None:
         return None, version
     ets = rtb_ets(rtb, table)
+    call = getattr(ets, method)
 
     def solve(T: np.ndarray, start: np.ndarray | None) -> np.ndarray:
         out = np.empty((len(T), table.n))
         for k in range(len(T)):
             q0 = None if start is None else start[k]
-            out[k] = ets.ikine_LM(T[k], q0=q0, tol=tol, seed=k).q
+            seeded = {"seed": k} if method == "ikine_LM" else {}
+            out[k] = call(T[k], q0=q0, tol=tol, **seeded).q
         return out
 
     return solve, version
@@ -145,8 +148,9 @@ def bench_ik(n: int = 10_000, others: int = 200, seed: int = 0) -> list[str]:
         sub = None if start is None else start[:others]
         rows.append(_row(f"robokin.ik (batched), {label}", ours, T[:others], sub, arm))
         contenders = (
-            ("RTB ikine_LM (its tol 1e-6)", _rtb_solver(table, 1e-6)),
             ("RTB ikine_LM (tol 1e-19)", _rtb_solver(table, 1e-19)),
+            ("RTB ik_LM, C++ (its tol 1e-6)", _rtb_solver(table, 1e-6, "ik_LM")),
+            ("RTB ik_LM, C++ (tol 1e-19)", _rtb_solver(table, 1e-19, "ik_LM")),
             ("ikpy", _ikpy_solver(table)),
         )
         for who, (solve, version) in contenders:

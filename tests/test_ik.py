@@ -486,3 +486,19 @@ def test_import_robokin_cli_stays_light() -> None:
             " print('numpy' in sys.modules or 'pinocchio' in sys.modules)")  # fmt: skip
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_readme_example_file(tmp_path: Path, capsys) -> None:
+    """data/ur5_targets.csv (the README's example): three poses met, the fourth beyond reach."""
+    targets = Path(__file__).resolve().parents[1] / "data" / "ur5_targets.csv"
+    out = tmp_path / "joints.csv"
+    code = main(["ik", "ur5", "--targets", str(targets), "--angles", "deg", "-o", str(out)])
+    assert code == 1
+    rows = _read(out)
+    assert [r["converged"] for r in rows] == ["true", "true", "true", "false"]
+    # no point of the UR5 is farther from its base origin than all its a and d together
+    reach = sum(abs(r.a) + abs(r.d) for r in robokin.load_table("ur5").rows())
+    assert math.hypot(1.2, 0.0, 0.2) > reach
+    assert float(rows[3]["error_pos"]) >= math.hypot(1.2, 0.0, 0.2) - reach
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith(f"robokin: {targets}:6: index 4 not converged: ")
