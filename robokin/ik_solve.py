@@ -8,8 +8,10 @@ marker, the target then given in the instrument frame.  The solver, batched over
    ``(JᵀJ + λ s I)⁻¹ Jᵀ e`` on the tip Jacobian, ``e`` the position error [m] and for full
    poses the rotation vector of ``R_target R(q)ᵀ`` [rad]; ``s`` is the mean of ``diag(JᵀJ)``;
    λ shrinks 3× after a step that lowers ``|e|²`` and grows 4× after one that does not (the
-   step is then not taken).
-2. **Limits** by projection: every step is clipped into the limits, and a joint at a limit
+   step is then not taken).  A step moving any joint more than 0.5 [rad or m] is scaled down
+   to that, which keeps the first steps from a singular start (the UR5 at q = 0) sane.
+2. **Limits** by projection: every step is clipped into the limits (a revolute joint whose
+   range spans a full turn is turned back by 2π instead, the same pose), and a joint at a limit
    whose step points outwards is left out of that step (its column of J set to zero).
 3. **Restarts**: a target not reached after ``iterations`` steps, or whose progress stalls
    (λ above 1e12, or five accepted steps each gaining less than 1e-6 of the cost), starts
@@ -51,7 +53,7 @@ ITERATIONS = 100  # LM steps per attempt
 RESTARTS = 20  # further attempts from random configurations
 RESTART_WIDTH = 4  # of them tried at once for each target
 _NEAREST_STEPS = 30
-MAX_STEP = 0.5
+MAX_STEP = 0.5  # [rad or m] per joint and step
 
 
 @dataclass(frozen=True)
@@ -188,12 +190,11 @@ def _step(J: Array, e: Array, lam: Array, q: Array, lower: Array, upper: Array) 
         return np.linalg.solve(A, (J.transpose(0, 2, 1) @ e[:, :, None]))[:, :, 0]
 
     dq = solve(J, e, lam)
-    dq *= np.minimum(1.0, MAX_STEP / np.maximum(np.abs(dq).max(axis=1), 1e-300))[:, None]
     blocked = ((q <= lower) & (dq < 0.0)) | ((q >= upper) & (dq > 0.0))
     rows = np.flatnonzero(blocked.any(axis=1))
     if rows.size:
         dq[rows] = solve(J[rows] * ~blocked[rows, None, :], e[rows], lam[rows])
-    return dq
+    return dq * np.minimum(1.0, MAX_STEP / np.maximum(np.abs(dq).max(axis=1), 1e-300))[:, None]
 
 
 def _project(arm: Arm, q: Array) -> Array:

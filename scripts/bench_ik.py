@@ -7,6 +7,7 @@ compare at robokin's 1e-9), and its compiled ``ets.ik_LM`` also with its default
 
     .venv/bin/python scripts/bench_ik.py             # 10⁴ targets; a subset for the others
     .venv/bin/python scripts/bench_ik.py --quick     # 10³ targets
+    .venv/bin/python scripts/bench_ik.py --output docs/benchmarks_ik.md   # with the machine
 
 The targets are the tool0 poses of configurations drawn uniformly within ±π.  Each solver
 runs twice: cold (robokin: the middle of the limits, q = 0; the toolbox: its own random
@@ -178,10 +179,29 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="10³ targets and 50 for the others")
     parser.add_argument("--others", type=int, help="targets given to RTB and ikpy")
+    parser.add_argument("--output", metavar="FILE.md", help="also write the section there")
     args = parser.parse_args(argv)
     n = 1000 if args.quick else 10_000
     others = args.others or (50 if args.quick else 200)
-    print("\n".join(bench_ik(n, others)))
+    lines = bench_ik(n, others)
+    print("\n".join(lines))
+    if args.output:
+        import datetime as dt
+
+        from bench import load_average, machine  # scripts/ is on the path (see _rtb_solver)
+
+        from robokin.io import atomic_write
+
+        about = machine()
+        head = [
+            "# Inverse kinematics: robokin.ik, the Robotics Toolbox and ikpy",
+            "",
+            f"Made by `scripts/bench_ik.py` on {dt.date.today().isoformat()}: {about['cpu']},"
+            f" {about['cores']} cores, Python {about['python']}, load {load_average()}"
+            " (a shared machine: times are indicative).",
+            "",
+        ]
+        atomic_write(args.output, "\n".join(head + lines) + "\n")
     return 0
 
 
