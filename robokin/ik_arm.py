@@ -184,9 +184,23 @@ def _rotations(axes: Array, angles: Array) -> Array:
     return np.eye(3) + s * K + (1.0 - c) * (K @ K)
 
 
-def chain_kinematics(arm: Arm, Q: Array, T_last_tip: Array | None = None) -> tuple[Array, Array]:
+def chain_kinematics(
+    arm: Arm, Q: Array, T_last_tip: Array | None = None, backend: str | None = None
+) -> tuple[Array, Array]:
     """``T_root_tip`` ``(N, 4, 4)`` and the tip Jacobian ``(N, 6, n)`` (linear [m], angular;
-    in root axes at the tip point, as Pinocchio's LOCAL_WORLD_ALIGNED) at ``Q`` ``(N, n)``."""
+    in root axes at the tip point, as Pinocchio's LOCAL_WORLD_ALIGNED) at ``Q`` ``(N, n)``.
+
+    ``backend`` as :func:`robokin.batch.resolve_backend` (numba from 4096 rows by default)."""
+    from robokin.batch import resolve_backend
+
+    last = arm.T_last_tip if T_last_tip is None else T_last_tip
+    if resolve_backend(backend, len(Q)) == "numba":
+        from robokin._ik_numba import chain
+
+        T, J = np.empty((len(Q), 4, 4)), np.empty((len(Q), 6, arm.n))
+        chain(np.ascontiguousarray(Q, dtype=float), arm.placements, arm.axes, arm.revolute,
+              np.ascontiguousarray(last), T, J)  # fmt: skip
+        return T, J
     N, n = Q.shape
     T = np.broadcast_to(np.eye(4), (N, 4, 4)).copy()
     axes_world, origins = np.empty((N, n, 3)), np.empty((N, n, 3))
@@ -198,7 +212,7 @@ def chain_kinematics(arm: Arm, Q: Array, T_last_tip: Array | None = None) -> tup
             T[:, :3, :3] = T[:, :3, :3] @ _rotations(arm.axes[i], Q[:, i])
         else:
             T[:, :3, 3] += axes_world[:, i] * Q[:, i, None]
-    T = T @ (arm.T_last_tip if T_last_tip is None else T_last_tip)
+    T = T @ last
     J = np.zeros((N, 6, n))
     tip = T[:, None, :3, 3]
     rev = arm.revolute

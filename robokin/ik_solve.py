@@ -50,7 +50,7 @@ log = logging.getLogger(__name__)
 
 TOLERANCE = 1e-9  # [m] and [rad]
 ITERATIONS = 100  # LM steps per attempt
-RESTARTS = 20  # further attempts from random configurations
+RESTARTS = 40  # further attempts from random configurations
 RESTART_WIDTH = 4  # of them tried at once for each target
 _NEAREST_STEPS = 30
 MAX_STEP = 0.5  # [rad or m] per joint and step
@@ -146,6 +146,30 @@ def _starts(arm: Arm, start: ArrayLike | None, N: int) -> Array:
 # ---------------------------------------------------------------------------- the solver
 
 
+def rotation_vectors(R: Array) -> Array:
+    """The rotation vectors ``(N, 3)`` [rad] (axis × angle in [0, π]) of rotations ``(N, 3, 3)``.
+
+    From the skew part ``sin θ · axis`` and ``cos θ`` off the trace; past θ ≈ 2.7 rad, where
+    the skew part fades, the axis is read off the symmetric part ``(1 - cos θ) axis axisᵀ``
+    instead, its sign from the skew part.
+    """
+    w = 0.5 * np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0],
+                        R[:, 1, 0] - R[:, 0, 1]], axis=1)  # fmt: skip
+    c = np.clip(0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0), -1.0, 1.0)
+    s = np.linalg.norm(w, axis=1)
+    theta = np.arctan2(s, c)
+    out = w * np.where(s > 0.0, theta / np.where(s > 0.0, s, 1.0), 1.0)[:, None]
+    far = np.flatnonzero(c < -0.9)
+    if far.size:
+        S = 0.5 * (R[far] + R[far].transpose(0, 2, 1)) - c[far, None, None] * np.eye(3)
+        j = np.argmax(np.diagonal(S, axis1=1, axis2=2), axis=1)
+        rows = np.arange(far.size)
+        axis = S[rows, :, j] / np.sqrt((1.0 - c[far]) * S[rows, j, j])[:, None]
+        sign = np.where(np.einsum("ij,ij->i", axis, w[far]) < 0.0, -1.0, 1.0)
+        out[far] = axis * (sign * theta[far])[:, None]
+    return out
+
+
 @dataclass
 class _Problem:
     """Targets in the model's root frame and the driven frame in the last joint's frame."""
@@ -155,6 +179,7 @@ class _Problem:
     R: Array | None  # (N, 3, 3)
     T_last_tip: Array
     tol: float
+    backend: str = "numpy"  # of the batched chain, chosen once for the whole problem
 
     @property
     def m(self) -> int:
@@ -162,13 +187,11 @@ class _Problem:
 
     def residuals(self, Q: Array, rows: Array) -> tuple[Array, Array]:
         """Errors ``e`` ``(K, m)`` and Jacobians ``(K, m, n)`` for targets ``rows`` at ``Q``."""
-        from scipy.spatial.transform import Rotation
-
-        T, J = chain_kinematics(self.arm, Q, self.T_last_tip)
+        T, J = chain_kinematics(self.arm, Q, self.T_last_tip, self.backend)
         e = self.P[rows] - T[:, :3, 3]
         if self.R is not None:
             left = self.R[rows] @ T[:, :3, :3].transpose(0, 2, 1)
-            e = np.hstack([e, Rotation.from_matrix(left).as_rotvec()])
+            e = np.hstack([e, rotation_vectors(left)])
         return e, J[:, : self.m]
 
     def reached(self, e: Array, margin: float = 1e-3) -> Array:
@@ -349,7 +372,10 @@ def ik(
     R_root = None if R is None else T_root_inst[:3, :3] @ R
     if not (tol > 0.0 and np.all(np.isfinite(P))):
         raise RobokinError("targets must be finite and tol positive")
-    problem = _Problem(arm, P_root, R_root, arm.T_last_tip @ marker, tol)
+    from robokin.batch import resolve_backend
+
+    backend = resolve_backend(None, len(P))
+    problem = _Problem(arm, P_root, R_root, arm.T_last_tip @ marker, tol, backend)
     Q0 = _starts(arm, start, len(P))
     q = _solve(problem, Q0, iterations, restarts, seed)
     q = _nearest(problem, q, Q0, iterations)

@@ -61,11 +61,12 @@ ARMS = ["anthropomorphic", "rrrr", "prp", "ur5", "panda-urdf", "panda-dh"]
 # ---------------------------------------------------------------------------- the chain
 
 
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
 @pytest.mark.parametrize("name", ARMS)
-def test_batched_chain_is_pinocchios_frame_jacobian(name: str) -> None:
+def test_batched_chain_is_pinocchios_frame_jacobian(name: str, backend: str) -> None:
     arm = _arm(name)
     Q = _configurations(arm, 8, seed=1, margin=0.0)
-    T, J = chain_kinematics(arm, Q)
+    T, J = chain_kinematics(arm, Q, backend=backend)
     model, data = arm.model, arm.model.createData()
     frame = model.getFrameId(arm.tip)
     for k, q in enumerate(Q):
@@ -502,3 +503,24 @@ def test_readme_example_file(tmp_path: Path, capsys) -> None:
     assert float(rows[3]["error_pos"]) >= math.hypot(1.2, 0.0, 0.2) - reach
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith(f"robokin: {targets}:6: index 4 not converged: ")
+
+
+def test_rotation_vectors_match_scipy_near_zero_and_pi() -> None:
+    from scipy.spatial.transform import Rotation
+
+    from robokin.ik_solve import rotation_vectors
+
+    rng = np.random.default_rng(19)
+    axes = rng.normal(size=(3002, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    near_pi = math.pi - 10.0 ** rng.uniform(-12, -1, 1000)
+    near_zero = 10.0 ** rng.uniform(-12, -1, 1000)
+    angles = np.concatenate([rng.uniform(0.0, math.pi, 1000), near_pi, near_zero, [0.0, math.pi]])
+    expected = axes * angles[:, None]
+    got = rotation_vectors(Rotation.from_rotvec(expected).as_matrix())
+    np.testing.assert_allclose(np.linalg.norm(got, axis=1), angles, atol=1e-12)
+    # the same rotation (at π, v and -v are)
+    np.testing.assert_allclose(Rotation.from_rotvec(got).as_matrix(),
+                               Rotation.from_rotvec(expected).as_matrix(), atol=1e-12)  # fmt: skip
+    below = angles < 3.0
+    np.testing.assert_allclose(got[below], expected[below], atol=1e-12)
