@@ -200,9 +200,15 @@ def read_targets(
 
 def _rigid(value: Any, what: str, file: str | None, line: int | None) -> Array:
     """A 4×4 rigid transform, or :class:`TargetError` saying what is wrong with ``value``."""
+    pose = None
     if isinstance(value, Mapping):
+        if "xyz" in value and "rpy" in value:
+            pose = _xyz_rpy(value, what, file, line)
         if "matrix" not in value:
-            raise TargetError(f"{what}: no 'matrix' (a 4×4 pose)", file=file, line=line)
+            if pose is None:
+                raise TargetError(f"{what}: no 'matrix' (a 4×4 pose) nor 'xyz' and 'rpy'",
+                                  file=file, line=line)  # fmt: skip
+            return pose
         value = value["matrix"]
     try:
         T = np.array(value, dtype=float)
@@ -223,6 +229,22 @@ def _rigid(value: Any, what: str, file: str | None, line: int | None) -> Array:
         )
     if np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-12:
         raise TargetError(f"{what}: the last row must be [0, 0, 0, 1]", file=file, line=line)
+    if pose is not None and np.abs(pose - T).max() > 1e-6:
+        raise TargetError(f"{what}: its xyz and rpy disagree with its matrix (by"
+                          f" {np.abs(pose - T).max():.1e})", file=file, line=line)  # fmt: skip
+    return T
+
+
+def _xyz_rpy(value: Mapping[str, Any], what: str, file: str | None, line: int | None) -> Array:
+    try:
+        xyz, rpy = (np.array(value[k], dtype=float) for k in ("xyz", "rpy"))
+    except (TypeError, ValueError):
+        raise TargetError(f"{what}: xyz and rpy must be numbers", file=file, line=line) from None
+    if xyz.shape != (3,) or rpy.shape != (3,) or not np.all(np.isfinite([*xyz, *rpy])):
+        raise TargetError(f"{what}: xyz and rpy must be three finite numbers each", file=file,
+                          line=line)  # fmt: skip
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = rpy_to_matrix(rpy), xyz
     return T
 
 

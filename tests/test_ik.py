@@ -226,7 +226,13 @@ def test_frames_true_model_reaches_instrument_targets_and_nominal_misses(task: s
 def test_frames_from_a_calibration_file_match_the_mapping(tmp_path: Path) -> None:
     frames = _setup()
     path = tmp_path / "calibration.json"
-    path.write_text(json.dumps({"rmse": 1.0, "frames": frames}))
+    # as robokin calibrate writes them: xyz, rpy and the matrix
+    written = {
+        name: {"xyz": np.array(f["matrix"])[:3, 3].tolist(),
+               "rpy": list(matrix_to_rpy(np.array(f["matrix"])[:3, :3])), "matrix": f["matrix"]}
+        for name, f in frames.items()
+    }  # fmt: skip
+    path.write_text(json.dumps({"rmse": 1.0, "frames": written}))
     table = robokin.load_table("ur5")
     T = _instrument_targets(table, np.array([[0.2, -1.0, 1.2, -0.3, 1.1, 0.4]]), frames)
     a = ik(table, T, start=[0.25, -1.0, 1.2, -0.3, 1.1, 0.4], frames=frames)
@@ -446,6 +452,9 @@ _BAD_FRAMES = {
     "mirror": ('{"frames": {"world": {"matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]},'
                '\n"marker": {"matrix": [[1,0,0,0],[0,1,0,0],[0,0,-1,0],[0,0,0,1]]}}}',
                "c.json:2: frames.marker: not a rigid transform"),
+    "xyz off": ('{"frames": {"world": {"xyz": [0, 0, 1], "rpy": [0, 0, 0], "matrix": '
+                '[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}, "marker": {"xyz": [0, 0, 0], '
+                '"rpy": [0, 0, 0]}}}', "frames.world: its xyz and rpy disagree with its matrix"),
 }  # fmt: skip
 
 
@@ -524,3 +533,52 @@ def test_rotation_vectors_match_scipy_near_zero_and_pi() -> None:
                                Rotation.from_rotvec(expected).as_matrix(), atol=1e-12)  # fmt: skip
     below = angles < 3.0
     np.testing.assert_allclose(got[below], expected[below], atol=1e-12)
+
+
+def test_urdf_chain_from_a_base_below_the_root() -> None:
+    """--base panda_link1: joint 1 is off the chain (held at 0); targets in panda_link1."""
+    path = _robot(PANDA)
+    arm = arm_from_urdf(path, base="panda_link1", tip=PANDA_TIP)
+    assert arm.joint_names == tuple(f"panda_joint{i}" for i in range(2, 8))
+    full = pin.buildModelFromUrdf(str(path))
+    data = full.createData()
+    Q = _configurations(arm, 10, seed=20)
+    T = []
+    for q in Q:
+        x = pin.neutral(full)
+        for name, value in zip(arm.joint_names, q, strict=True):
+            x[full.joints[full.getJointId(name)].idx_q] = value
+        pin.framesForwardKinematics(full, data, x)
+        base, tip = (data.oMf[full.getFrameId(f)] for f in ("panda_link1", PANDA_TIP))
+        T.append((base.inverse() * tip).homogeneous)
+    result = ik(arm, np.array(T), start=Q + 0.05)
+    _check_reaches(arm, result, np.array(T))
+
+
+_CONTINUOUS = """<robot name="rcp">
+  <link name="base"/><link name="a"/><link name="b"/><link name="tip"/>
+  <joint name="spin" type="continuous"><parent link="base"/><child link="a"/>
+    <origin xyz="0 0 0.3"/><axis xyz="0 0 1"/></joint>
+  <joint name="tilt" type="revolute"><parent link="a"/><child link="b"/>
+    <origin xyz="0.1 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-1.5" upper="1.5" effort="1" velocity="1"/></joint>
+  <joint name="reach" type="prismatic"><parent link="b"/><child link="tip"/>
+    <origin xyz="0.2 0 0"/><axis xyz="1 0 0"/>
+    <limit lower="0" upper="0.4" effort="1" velocity="1"/></joint>
+</robot>
+"""
+
+
+def test_urdf_with_a_continuous_and_a_prismatic_joint(tmp_path: Path) -> None:
+    path = tmp_path / "rcp.urdf"
+    path.write_text(_CONTINUOUS)
+    arm = arm_from_urdf(path)
+    assert arm.tip == "tip" and arm.revolute.tolist() == [True, True, False]
+    np.testing.assert_allclose(arm.lower, [-math.pi, -1.5, 0.0])
+    Q = _configurations(arm, 20, seed=21)
+    P = _poses(arm, Q)[:, :3, 3]
+    # spin about z at 0.3 m, tilt about y 0.1 m out, slide 0.2 + q3 along the tilted x
+    c1, s1, c2, s2 = np.cos(Q[:, 0]), np.sin(Q[:, 0]), np.cos(Q[:, 1]), np.sin(Q[:, 1])
+    r = 0.1 + (0.2 + Q[:, 2]) * c2
+    np.testing.assert_allclose(P, np.c_[r * c1, r * s1, 0.3 - (0.2 + Q[:, 2]) * s2], atol=1e-12)
+    _check_reaches(arm, ik(arm, P, start=Q + 0.05), P)
