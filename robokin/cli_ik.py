@@ -69,7 +69,8 @@ def run_ik(args: argparse.Namespace) -> int:
     output = output_path(args.output)
     arm = _load(args)
     frames = None if args.frames is None else read_frames(args.frames)
-    targets = read_targets(args.targets, arm.revolute, args.units, args.angles)
+    names = arm.joint_names if arm.table is None else ()
+    targets = read_targets(args.targets, arm.revolute, args.units, args.angles, names)
     if targets.ignored:
         log.warning("%s: ignored columns: %s", targets.source, ", ".join(targets.ignored))
     if targets.start is not None:

@@ -3,7 +3,8 @@ values (CSV out).  Every problem is reported with the file and, where there is o
 
 A targets file has a header naming its columns, in any order: ``x, y, z`` (required),
 ``roll, pitch, yaw`` (all three or none: a full-pose task), ``index`` (optional; an empty first
-name, as pandas writes it, works too) and ``q1 … qN`` (all or none: the start of each row).
+name, as pandas writes it, works too) and ``q1 … qN`` (all or none: the start of each row; for
+a URDF the joints' names work too).
 Other columns are ignored (named once in :attr:`Targets.ignored`); blank lines and lines
 starting with ``#`` are skipped.
 """
@@ -15,7 +16,7 @@ import io
 import json
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -87,8 +88,10 @@ def _number(text: str, column: str, file: str, line: int) -> float:
     return value
 
 
-def _columns(header: list[str], n: int, file: str, line: int) -> dict[str, Any]:
-    """Where each known column is; raises :class:`TargetError` for a header that does not fit."""
+def _columns(header: list[str], n: int, file: str, line: int,
+             names: Sequence[str] = ()) -> dict[str, Any]:  # fmt: skip
+    """Where each known column is; raises :class:`TargetError` for a header that does not fit.
+    ``names`` are the joints' own names (a URDF's), which may head the start columns."""
     for k, name in enumerate(header):
         if header.count(name) > 1 and (name or k > 0):
             raise TargetError(f"column {name!r} appears twice", file=file, line=line)
@@ -111,13 +114,24 @@ def _columns(header: list[str], n: int, file: str, line: int) -> dict[str, Any]:
         raise TargetError(
             f"column q{wrong[0]}: the arm has {n} joints (q1 … q{n})", file=file, line=line
         )
+    named = {list(names).index(h) + 1: k for k, h in enumerate(header) if h in names}
+    if joints and named:
+        raise TargetError(
+            "start columns both as q1 … qN and as joint names: give one form",
+            file=file,
+            line=line,
+        )
+    label = [f"q{i}" for i in range(1, n + 1)] if not named else list(names)
+    joints = joints or named
     if joints and len(joints) != n:
         absent = next(i for i in range(1, n + 1) if i not in joints)
         raise TargetError(
-            f"start columns without q{absent}: give q1 … q{n} or none", file=file, line=line
+            f"start columns without {label[absent - 1]}: give {label[0]} … {label[-1]} or none",
+            file=file,
+            line=line,
         )
     index = where.get("index", 0 if header[0] == "" else None)
-    known = {*POSITION, *ORIENTATION, "index", *(f"q{i}" for i in joints)}
+    known = {*POSITION, *ORIENTATION, "index", *(header[k] for k in joints.values())}
     ignored = tuple(h for k, h in enumerate(header) if h not in known and k != index)
     return {
         "x": [where[c] for c in POSITION],
@@ -129,11 +143,16 @@ def _columns(header: list[str], n: int, file: str, line: int) -> dict[str, Any]:
 
 
 def read_targets(
-    path: str | Path, revolute: Array, units: str = "m", angles: str = "rad"
+    path: str | Path,
+    revolute: Array,
+    units: str = "m",
+    angles: str = "rad",
+    joint_names: Sequence[str] = (),
 ) -> Targets:
     """Read a targets CSV for an arm whose joints are ``revolute`` (bool per joint); positions
     in ``units`` (``m``, ``mm``), orientations and revolute starts in ``angles`` (``rad``,
-    ``deg``).  Raises :class:`TargetError`."""
+    ``deg``); start columns headed ``q1 … qN`` or by ``joint_names`` (a URDF's).  Raises
+    :class:`TargetError`."""
     file = str(path)
     rows = [
         (number, line)
@@ -142,9 +161,9 @@ def read_targets(
     ]
     if not rows:
         raise TargetError("empty file: expected a header and targets", file=file, line=1)
-    parsed = list(csv.reader(io.StringIO("\n".join(text for _, text in rows))))
+    parsed = [next(csv.reader([text]), []) for _, text in rows]  # line by line: lines stay
     header_line, header = rows[0][0], [h.strip() for h in parsed[0]]
-    columns = _columns(header, len(revolute), file, header_line)
+    columns = _columns(header, len(revolute), file, header_line, joint_names)
     index, values, lines, seen = [], [], [], {}
     for (line, _), cells in zip(rows[1:], parsed[1:], strict=True):
         if len(cells) != len(header):

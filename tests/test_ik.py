@@ -395,7 +395,7 @@ def test_cli_frames_and_a_urdf(tmp_path: Path, capsys) -> None:
     Q = _configurations(arm, 3, seed=18)
     world, marker = (np.array(frames[k]["matrix"]) for k in ("world", "marker"))
     P = np.array([(world @ T @ marker)[:3, 3] for T in _poses(arm, Q)])
-    header = ["x", "y", "z", *(f"q{i}" for i in range(1, 8))]
+    header = ["x", "y", "z", *arm.joint_names]  # a URDF's joint names head the starts
     targets = _write_targets(
         tmp_path / "t.csv", header, [[*p, *q] for p, q in zip(P, Q, strict=True)]
     )
@@ -422,6 +422,7 @@ _BAD_TARGETS = {
     "repeated index": ("index,x,y,z\n1,1,2,3\n1,1,2,3\n", "t.csv:3: index 1 repeats"),
     "no rows": ("# a comment\nx,y,z\n", "t.csv:2: no targets"),
     "empty": ("", "t.csv:1: empty file"),
+    "quoted newline": ('x,y,z\n1,2,"3\n"\n', "t.csv:3: ragged row"),
 }
 
 
@@ -582,3 +583,34 @@ def test_urdf_with_a_continuous_and_a_prismatic_joint(tmp_path: Path) -> None:
     r = 0.1 + (0.2 + Q[:, 2]) * c2
     np.testing.assert_allclose(P, np.c_[r * c1, r * s1, 0.3 - (0.2 + Q[:, 2]) * s2], atol=1e-12)
     _check_reaches(arm, ik(arm, P, start=Q + 0.05), P)
+
+
+def test_cli_degrees_apply_to_revolute_joints_only(tmp_path: Path, capsys) -> None:
+    """prp: q1 and q3 slide [m], q2 turns [deg in and out]."""
+    table = robokin.load_table("prp")
+    Q = _configurations(arm_from_table(table), 3, seed=22)
+    P = np.array([robokin.fk(table, q)[:3, 3] for q in Q])
+    shown = Q * [1.0, 180.0 / math.pi, 1.0]
+    starts = shown + np.array([0.01, 2.0, 0.01])  # near, in the units of each column
+    rows = [[*p, *q] for p, q in zip(P, starts, strict=True)]
+    targets = _write_targets(tmp_path / "t.csv", ["x", "y", "z", "q1", "q2", "q3"], rows)
+    out = tmp_path / "j.csv"
+    code = main(["ik", "prp", "--targets", str(targets), "--angles", "deg", "-o", str(out)])
+    assert code == 0, capsys.readouterr().err
+    got = np.array([[float(r[f"q{i}"]) for i in (1, 2, 3)] for r in _read(out)])
+    np.testing.assert_allclose(got, shown, atol=1e-7)
+
+
+def test_urdf_start_columns_in_one_form_only(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "rcp.urdf"
+    path.write_text(_CONTINUOUS)
+    targets = tmp_path / "t.csv"
+    targets.write_text("x,y,z,q1,tilt,reach\n0.3,0,0.3,0,0,0\n")
+    out = tmp_path / "j.csv"
+    assert main(["ik", str(path), "--targets", str(targets), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "t.csv:1: start columns both as q1 … qN and as joint names" in err
+    targets.write_text("x,y,z,spin,reach\n0.3,0,0.3,0,0\n")
+    assert main(["ik", str(path), "--targets", str(targets), "-o", str(out)]) == 2
+    assert "start columns without tilt: give spin … reach or none" in capsys.readouterr().err
+    assert not out.exists()
