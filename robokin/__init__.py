@@ -22,7 +22,7 @@ from typing import Any
 _EXPORTS = {
     "BUILTIN_ARMS": "robokin.tables",
     "CalibrationError": "robokin.errors",
-    "CalibrationResult": "robokin.calibration",
+    "CalibrationResult": "robokin.result",
     "DHRow": "robokin.dh",
     "ExpressionError": "robokin.errors",
     "IKResult": "robokin.ik_solve",

@@ -24,7 +24,7 @@ from __future__ import annotations
 import contextlib
 import logging
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -46,15 +46,16 @@ from robokin.parameters import (
     valid_names,
 )
 from robokin.registration import register
+from robokin.residuals import FitData, Residuals, fit_data, mse, r_factor
+from robokin.result import CalibrationResult, ParameterEstimate
 from robokin.serial import evaluate
-from robokin.spatial import Array, log_jacobian_inverse, matrix_to_rpy, rotation_log
+from robokin.spatial import Array
 from robokin.urdf_arm import UrdfArm
 
 log = logging.getLogger(__name__)
 
 LOSSES = ("linear", "huber", "soft_l1")
 ILL_CONDITIONED = 1e4  # condition number of the scaled Jacobian worth a warning
-_QR_ROWS = 16384  # rows per block of _r_factor
 _SPAN_LIMIT = 10.0  # points spanning more than this × the reach are in other units
 _REGISTRATION_LIMIT = 0.1  # a registration this far off (× the reach) means bad units
 
@@ -96,19 +97,6 @@ class Options:
 
 
 # --- 2. model -----------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class _Data:
-    """The fitted samples as the residual function sees them."""
-
-    q: Array
-    points: Array  # (N, K, 3) [m]
-    rotations: Array | None  # (N, 3, 3)
-
-
-def _data(m: Measurements) -> _Data:
-    return _Data(m.q, m.points, m.rotations)
 
 
 def _model(
@@ -154,7 +142,7 @@ def _model(
 # --- 3. start -----------------------------------------------------------------------------
 
 
-def _start(model: ParameterModel, data: _Data, units: str) -> float:
+def _start(model: ParameterModel, data: FitData, units: str) -> float:
     """Registers the set-up into ``model.setup``; returns the arm's reach [m]."""
     fitted = {k.frame for k in model.kinds if isinstance(k, FrameAxis) and k.setup}
     plain = ParameterModel(model.table, [], model.n_markers, False)
@@ -213,79 +201,16 @@ def _tool_frames(model: ParameterModel, values: Array, Q: Array) -> Array:
     return tool
 
 
-# --- residuals ----------------------------------------------------------------------------
-
-
-@dataclass
-class _Residuals:
-    """The weighted residual function of a model and data, with its exact Jacobian."""
-
-    model: ParameterModel
-    data: _Data
-    w_pos: float
-    w_rot: float
-    history: list[float] = field(default_factory=list)
-    _cache: dict[bytes, tuple[Array, Array]] = field(default_factory=dict)
-
-    def raw(self, v: Array) -> tuple[Array, Array | None]:
-        """Position errors ``(N, K, 3)`` [m] and rotation vectors ``(N, 3)`` [rad] (or None)."""
-        values, _ = self.model.values(v)
-        e = evaluate(self.model.chain, values, self.data.q)
-        rot = None
-        if e.rotation is not None and self.data.rotations is not None:
-            rot = rotation_log(np.einsum("nki,nkj->nij", self.data.rotations, e.rotation))
-        return e.points - self.data.points, rot
-
-    def _both(self, v: Array) -> tuple[Array, Array]:
-        key = v.tobytes()
-        if key in self._cache:
-            return self._cache[key]
-        values, slots, D = self.model.jacobian_slots(v)
-        e = evaluate(self.model.chain, values, self.data.q, slots)
-        N = len(self.data.q)
-        assert e.d_points is not None
-        dp = e.d_points.reshape(N, -1, len(slots)) @ D  # (N, 3K, P)
-        r = [(e.points - self.data.points).reshape(N, -1) * self.w_pos]
-        J = [dp * self.w_pos]
-        if e.rotation is not None and self.data.rotations is not None:
-            assert e.d_rotation is not None
-            Rm = self.data.rotations
-            phi = rotation_log(np.einsum("nki,nkj->nij", Rm, e.rotation))
-            A = log_jacobian_inverse(phi) @ Rm.transpose(0, 2, 1)
-            r.append(phi * self.w_rot)
-            J.append(A @ (e.d_rotation @ D) * self.w_rot)
-        out = (np.concatenate(r, axis=1).ravel(), np.concatenate(J, axis=1).reshape(-1, D.shape[1]))
-        self._cache.clear()
-        self._cache[key] = out
-        return out
-
-    def residuals(self, v: Array) -> Array:
-        return self._both(v)[0]
-
-    def jacobian(self, v: Array) -> Array:
-        r, J = self._both(v)
-        N = len(self.data.q)
-        positions = r.reshape(N, -1)[:, : 3 * self.data.points.shape[1]] / self.w_pos
-        self.history.append(_mse(positions))  # the Jacobian is evaluated once per iterate
-        return J
-
-
-def _mse(errors: Array) -> float:
-    """Mean over samples (and markers) of the squared 3-D position error [m²]."""
-    flat = errors.reshape(-1, 3)
-    return float(np.sum(flat * flat)) / flat.shape[0]
-
-
 # --- 4. identifiability -------------------------------------------------------------------
 
 
 def _identify(
-    model: ParameterModel, data: _Data, grouped: set[Kind], reduce: bool
+    model: ParameterModel, data: FitData, grouped: set[Kind], reduce: bool
 ) -> tuple[ParameterModel, list[Dropped]]:
     """Drops what the poses cannot identify (group members; promises with ``reduce``)."""
     v0 = model.start()
-    J = _Residuals(model, data, 1.0, 1.0).jacobian(v0)
-    R = _r_factor(J)
+    J = Residuals(model, data, 1.0, 1.0).jacobian(v0)
+    R = r_factor(J)
     order = [model.kinds.index(k) for k in chain_order(model.kinds, model.table)]
     selection = select(R, model.names, order)
     dropped_kinds = {k for k, _ in selection.dropped}
@@ -338,7 +263,7 @@ def _warn_parallel_axes(model: ParameterModel) -> None:
 
 
 def _solve(
-    res: _Residuals, v0: Array, loss: str, f_scale: float | None
+    res: Residuals, v0: Array, loss: str, f_scale: float | None
 ) -> tuple[Any, Array, float | None]:
     """The solution, the inlier mask of the fitted samples and the robust loss's scale."""
 
@@ -386,7 +311,7 @@ def _robust_sigma(residuals: Array) -> float:
 class _Fit:
     """The solve stage's outcome: residual function, solution, inliers, σ of the weights."""
 
-    residuals: _Residuals
+    residuals: Residuals
     solution: Any
     inliers: Array
     f_scale: float | None
@@ -394,7 +319,7 @@ class _Fit:
     sigma_rot: float | None  # [rad]
 
 
-def _fit(model: ParameterModel, data: _Data, options: Options) -> _Fit:
+def _fit(model: ParameterModel, data: FitData, options: Options) -> _Fit:
     """Fit, estimate σ_pos and σ_rot from the residuals, refit."""
     oriented = data.rotations is not None
     sigma_pos = options.sigma_pos or (1.0 if not oriented else 1e-3)
@@ -403,7 +328,7 @@ def _fit(model: ParameterModel, data: _Data, options: Options) -> _Fit:
     v = model.start()
     history: list[float] = []
     for _ in range(rounds):
-        res = _Residuals(model, data, 1.0 / sigma_pos, 1.0 / sigma_rot, history)
+        res = Residuals(model, data, 1.0 / sigma_pos, 1.0 / sigma_rot, history)
         solution, inliers, scale = _solve(res, v, options.loss, options.f_scale)
         v = solution.x
         if rounds > 1:
@@ -421,131 +346,22 @@ def _fit(model: ParameterModel, data: _Data, options: Options) -> _Fit:
 
 
 @dataclass(frozen=True)
-class ParameterEstimate:
-    """One fitted value [m or rad] with its standard error (1σ) and 95 % confidence interval."""
+class Statistics:
+    """Standard errors (1σ), correlation, degrees of freedom, σ̂² of the weighted residuals,
+    Student-t 95 % quantile and the identifiability at the solution."""
 
-    name: str
-    nominal: float
-    estimate: float
-    std_error: float
-    ci95: tuple[float, float]
-
-
-@dataclass(frozen=True)
-class CalibrationResult:
-    """Everything a calibration found; ``to_dict()`` is what ``calibration.json`` holds.
-
-    Lengths in metres, angles in radians; ``mse_*`` is the mean squared 3-D position error
-    [m²], ``rmse_*`` the root of such a mean [m].
-    """
-
-    arm: str
-    loss: str
-    n_samples: int
-    n_fit: int
-    n_holdout: int
-    params: list[ParameterEstimate]
-    mse_before: float
-    mse_after: float
-    rmse_holdout: float | None
-    rmse_validate: tuple[float, float] | None
-    rms_rot: tuple[float, float] | None  # [rad] before, after
-    history: list[float]
-    identifiability: Identifiability
-    dropped: list[Dropped]
-    outliers: list[int]
-    sigma_pos: float
-    sigma_rot: float | None
-    dof: int
+    std_errors: Array
     correlation: Array
-    per_axis_rms: Array
-    max_error: float
-    f_scale: float | None
-    message: str
-    frames: dict[str, Array]
-    units: dict[str, str]
-    table: Table | UrdfArm = field(repr=False)
-    nominal_table: Table | UrdfArm = field(repr=False)
-    residuals_before: Array = field(repr=False)
-    residuals_after: Array = field(repr=False)
-
-    @property
-    def sigma(self) -> float:
-        """σ̂ of the position residuals per axis [m]."""
-        return self.sigma_pos
-
-    def to_dict(self) -> dict[str, Any]:
-        """The content of ``calibration.json`` (the README describes every key)."""
-        names = [p.name for p in self.params]
-        data: dict[str, Any] = {
-            "arm": self.arm,
-            "loss": self.loss,
-            "units": dict(self.units),
-            "n_samples": self.n_samples,
-            "n_fit": self.n_fit,
-            "n_holdout": self.n_holdout,
-            "params": {
-                p.name: {
-                    "nominal": p.nominal,
-                    "estimate": p.estimate,
-                    "std_error": p.std_error,
-                    "ci95": list(p.ci95),
-                }
-                for p in self.params
-            },
-            "dropped": [d.to_dict() for d in self.dropped],
-            "frames": {
-                name: {
-                    "xyz": T[:3, 3].tolist(),
-                    "rpy": list(matrix_to_rpy(T[:3, :3])),
-                    "matrix": T.tolist(),
-                }
-                for name, T in self.frames.items()
-            },
-            "mse_before": self.mse_before,
-            "mse_after": self.mse_after,
-        }
-        if self.n_holdout:
-            data["rmse_holdout"] = self.rmse_holdout
-        if self.rmse_validate is not None:
-            data["rmse_validate"] = dict(zip(("before", "after"), self.rmse_validate, strict=True))
-        if self.rms_rot is not None:
-            data["rms_rot"] = dict(zip(("before", "after"), self.rms_rot, strict=True))
-        data.update(
-            {
-                "history": self.history,
-                "identifiability": self.identifiability.to_dict(),
-                "outliers": self.outliers,
-                "sigma": {"pos": self.sigma_pos, "rot": self.sigma_rot},
-                "dof": self.dof,
-                "correlation": {"params": names, "matrix": self.correlation.tolist()},
-                "per_axis_rms": dict(zip("xyz", self.per_axis_rms.tolist(), strict=True)),
-                "max_error": self.max_error,
-                "f_scale": self.f_scale,
-                "message": self.message,
-            }
-        )
-        return data
+    dof: int
+    sigma2: float
+    t95: float
+    identifiability: Identifiability
 
 
-def _r_factor(A: Array) -> Array:
-    """The p × p triangular factor R of a tall ``A = QR`` (up to the signs of its rows).
-
-    By blocks of rows, then once more on their stacked factors: each block's work stays in
-    cache, which makes it about three times faster than one QR of a (3N, p) array.
-    """
-    if A.shape[0] <= 2 * _QR_ROWS:
-        return np.linalg.qr(A, mode="r") if A.shape[0] >= A.shape[1] else A
-    blocks = [np.linalg.qr(A[k : k + _QR_ROWS], mode="r") for k in range(0, len(A), _QR_ROWS)]
-    return np.linalg.qr(np.vstack(blocks), mode="r")
-
-
-def _statistics(
-    res: _Residuals, v: Array, inliers: Array
-) -> tuple[list[float], Array, Array, int, float, Identifiability]:
-    """Standard errors, covariance-derived correlation, t quantile, dof, σ̂² and the
-    identifiability at the solution."""
-    r, J = res._both(v)
+def _statistics(fitted: _Fit) -> Statistics:
+    """Nonlinear least-squares statistics at the solution, on the inliers."""
+    res, v, inliers = fitted.residuals, fitted.solution.x, fitted.inliers
+    r, J = res.both(v)
     N, P = len(res.data.q), len(v)
     width = len(r) // N
     if not inliers.all():
@@ -553,13 +369,31 @@ def _statistics(
         J = J.reshape(N, width, P)[inliers].reshape(-1, P)
     dof = len(r) - P
     sigma2 = float(np.sum(r**2) / dof)
-    R = _r_factor(J)
+    R = r_factor(J)
     _, s, Vt = np.linalg.svd(R)
     unscaled = (Vt.T / s**2) @ Vt  # (JᵀJ)⁻¹
-    se = np.sqrt(np.diag(sigma2 * unscaled))
+    # from (JᵀJ)⁻¹, which σ̂² only scales: defined even for an exact fit (σ̂ = 0)
     root = np.sqrt(np.diag(unscaled))
-    correlation = unscaled / np.outer(root, root)
-    return list(se), correlation, R, dof, sigma2, analyse(R, res.model.names)
+    ident = analyse(R, res.model.names)
+    if ident.rank < P:
+        sentences = "; ".join(g["sentence"] for g in ident.unidentifiable)
+        raise IdentifiabilityError(
+            f"at the solution, {sentences} (fix parameters with --fix)", list(ident.unidentifiable)
+        )
+    if ident.condition_number is not None and ident.condition_number > ILL_CONDITIONED:
+        log.warning(
+            "the poses barely tell %s apart (condition number %.3g): expect large error bars",
+            ", ".join(res.model.names),
+            ident.condition_number,
+        )
+    return Statistics(
+        std_errors=np.sqrt(np.diag(sigma2 * unscaled)),
+        correlation=unscaled / np.outer(root, root),
+        dof=dof,
+        sigma2=sigma2,
+        t95=float(special.stdtrit(dof, 0.975)),
+        identifiability=ident,
+    )
 
 
 def calibrate(
@@ -607,6 +441,34 @@ def calibrate(
         )
 
 
+@dataclass(frozen=True)
+class _Problem:
+    """The prepared calibration: the identifiable model (registered set-up) and its data."""
+
+    model: ParameterModel
+    dropped: list[Dropped]
+    data: FitData
+    fit: Array  # indices of the fitted samples
+    hold: Array  # and of the held-out ones
+
+
+def _prepare(table: Table | UrdfArm, m: Measurements, options: Options, units: str) -> _Problem:
+    """Stages 2–4: the model, the split, the registered start and the identifiable set."""
+    model, grouped = _model(table, m, options)
+    fit, hold = _split(m.n_samples, options.holdout, options.seed)
+    data = fit_data(m.take(fit))
+    width = 3 * m.n_markers + (3 if m.rotations is not None else 0)
+    if width * len(fit) <= len(model.kinds):
+        raise CalibrationError(
+            f"{len(fit)} samples are too few to fit {len(model.kinds)} parameters", file=m.source
+        )
+    _start(model, data, units)
+    model, dropped = _identify(model, data, grouped, options.reduce)
+    if any(isinstance(k, DHEntry) for k in model.kinds):
+        _warn_parallel_axes(model)
+    return _Problem(model, dropped, data, fit, hold)
+
+
 def _calibrate(
     table: Table | UrdfArm,
     measurements: Measurements,
@@ -614,99 +476,80 @@ def _calibrate(
     validate: Measurements | None,
     units: dict[str, str],
 ) -> CalibrationResult:
-    model, grouped = _model(table, measurements, options)
-    fit, hold = _split(measurements.n_samples, options.holdout, options.seed)
-    data = _data(measurements.take(fit))
-    P_asked = len(model.kinds)
-    width = 3 * measurements.n_markers + (3 if measurements.rotations is not None else 0)
-    if width * len(fit) <= P_asked:
-        raise CalibrationError(
-            f"{len(fit)} samples are too few to fit {P_asked} parameters",
-            file=measurements.source,
-        )
-    _start(model, data, units["positions"])
-    model, dropped = _identify(model, data, grouped, options.reduce)
-    if any(isinstance(k, DHEntry) for k in model.kinds):
-        _warn_parallel_axes(model)
+    problem = _prepare(table, measurements, options, units["positions"])
+    fitted = _fit(problem.model, problem.data, options)
+    stats = _statistics(fitted)
+    return _result(table, measurements, options, problem, fitted, stats, validate, units)
+
+
+def _rms_rot(rot: Array | None) -> float | None:
+    return None if rot is None else float(np.sqrt(np.mean(np.sum(rot**2, axis=1))))
+
+
+def _result(
+    table: Table | UrdfArm,
+    m: Measurements,
+    options: Options,
+    problem: _Problem,
+    fitted: _Fit,
+    stats: Statistics,
+    validate: Measurements | None,
+    units: dict[str, str],
+) -> CalibrationResult:
+    """Stage 6: the result, with the errors before (the registered start) and after."""
+    model, v = problem.model, fitted.solution.x
     v0 = model.start()
-    start = _Residuals(model, data, 1.0, 1.0)
-    before_pos, before_rot = start.raw(v0)
-
-    fitted = _fit(model, data, options)
-    res, solution, inliers = fitted.residuals, fitted.solution, fitted.inliers
-    sigma_pos, sigma_rot = fitted.sigma_pos, fitted.sigma_rot
-    v = solution.x
-    after_pos, after_rot = res.raw(v)
-    mse_after = _mse(after_pos)
-    history = res.history
-    if not history or history[-1] != mse_after:
-        history.append(mse_after)
-
-    se, correlation, _, dof, sigma2, ident = _statistics(res, v, inliers)
-    if ident.rank < len(v):
-        sentences = "; ".join(g["sentence"] for g in ident.unidentifiable)
-        raise IdentifiabilityError(
-            f"at the solution, {sentences} (fix parameters with --fix)", list(ident.unidentifiable)
-        )
-    if ident.condition_number is not None and ident.condition_number > ILL_CONDITIONED:
-        log.warning(
-            "the poses barely tell %s apart (condition number %.3g): expect large error bars",
-            ", ".join(model.names),
-            ident.condition_number,
-        )
-    t = float(special.stdtrit(dof, 0.975))
+    before_pos, before_rot = Residuals(model, problem.data, 1.0, 1.0).raw(v0)
+    after_pos, after_rot = fitted.residuals.raw(v)
+    history = fitted.residuals.history
+    if not history or history[-1] != mse(after_pos):
+        history.append(mse(after_pos))
+    se, t = stats.std_errors, stats.t95
     estimates = [
         ParameterEstimate(n, float(v0[k]), float(v[k]), float(se[k]),
                           (float(v[k] - t * se[k]), float(v[k] + t * se[k])))
         for k, n in enumerate(model.names)
     ]  # fmt: skip
-    # σ̂ of the weighted residuals scales the weights' σ (exactly σ̂ [m] for positions only)
-    scale = float(np.sqrt(sigma2))
-    sigma_pos_hat = sigma_pos * scale if sigma_rot is None else sigma_pos
     calibrated = model.table_at(v)
     if isinstance(calibrated, Table):
         calibrated = replace(calibrated, name=f"{table.name}_calibrated", source=None)
-    frames = _frames(model, v)
-    rmse_holdout = None
-    if len(hold):
-        held, _ = _Residuals(model, _data(measurements.take(hold)), 1.0, 1.0).raw(v)
-        rmse_holdout = float(np.sqrt(_mse(held)))
-    rmse_validate = None
-    if validate is not None:
-        check = _Residuals(model, _data(validate), 1.0, 1.0)
-        rmse_validate = (float(np.sqrt(_mse(check.raw(v0)[0]))),
-                         float(np.sqrt(_mse(check.raw(v)[0]))))  # fmt: skip
+
+    def rmse(samples: Measurements, at: Array) -> float:
+        return float(np.sqrt(mse(Residuals(model, fit_data(samples), 1.0, 1.0).raw(at)[0])))
+
+    rmse_holdout = rmse(m.take(problem.hold), v) if len(problem.hold) else None
+    rmse_validate = None if validate is None else (rmse(validate, v0), rmse(validate, v))
     rms_rot = None
     if before_rot is not None and after_rot is not None:
-        rms_rot = (float(np.sqrt(np.mean(np.sum(before_rot**2, axis=1)))),
-                   float(np.sqrt(np.mean(np.sum(after_rot**2, axis=1)))))  # fmt: skip
+        rms_rot = (_rms_rot(before_rot), _rms_rot(after_rot))
     flat_after = after_pos.reshape(-1, 3)
-    outliers = sorted(int(i) for i in measurements.index[fit][~inliers])
+    # σ̂ of the weighted residuals scales the weights' σ (exactly σ̂ [m] for positions only)
+    sigma_pos = fitted.sigma_pos * (np.sqrt(stats.sigma2) if fitted.sigma_rot is None else 1.0)
     return CalibrationResult(
         arm=table.name,
         loss=options.loss,
-        n_samples=measurements.n_samples,
-        n_fit=len(fit),
-        n_holdout=len(hold),
+        n_samples=m.n_samples,
+        n_fit=len(problem.fit),
+        n_holdout=len(problem.hold),
         params=estimates,
-        mse_before=_mse(before_pos),
-        mse_after=mse_after,
+        mse_before=mse(before_pos),
+        mse_after=mse(after_pos),
         rmse_holdout=rmse_holdout,
         rmse_validate=rmse_validate,
         rms_rot=rms_rot,
         history=history,
-        identifiability=ident,
-        dropped=dropped,
-        outliers=outliers,
-        sigma_pos=sigma_pos_hat,
-        sigma_rot=sigma_rot,
-        dof=dof,
-        correlation=correlation,
+        identifiability=stats.identifiability,
+        dropped=problem.dropped,
+        outliers=sorted(int(i) for i in m.index[problem.fit][~fitted.inliers]),
+        sigma_pos=float(sigma_pos),
+        sigma_rot=fitted.sigma_rot,
+        dof=stats.dof,
+        correlation=stats.correlation,
         per_axis_rms=np.sqrt(np.mean(flat_after**2, axis=0)),
         max_error=float(np.sqrt(np.max(np.einsum("ij,ij->i", flat_after, flat_after)))),
         f_scale=fitted.f_scale,
-        message=str(solution.message),
-        frames=frames,
+        message=str(fitted.solution.message),
+        frames=_frames(model, v),
         units=units,
         table=calibrated,
         nominal_table=table,

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robokin.calibration import CalibrationResult
+from robokin.result import CalibrationResult
 from robokin.dh import Table
 from robokin.errors import CalibrationError
 from robokin.io import atomic_write_all, json_text

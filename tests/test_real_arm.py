@@ -362,3 +362,31 @@ def test_simulate_and_calibrate_options_from_the_command_line(
     assert "world.yaw" in report["params"] and "marker.x" in report["params"]
     with pytest.raises(CalibrationError, match="orientation"):
         calibrate(UR5, m, ["marker.roll"])
+
+
+def test_registration_recovers_the_instrument_frame_and_the_marker() -> None:
+    from robokin.registration import register
+
+    W = _world((1.5, -0.3, 0.2), (20.0, -40.0, 135.0))
+    Q = _fresh(15, 40)
+    tool = robokin.fk_batch(UR5, Q)
+    measured = (W @ tool @ _marker_matrix(MARKER[0]))[:, None, :3, 3]
+    found = register(tool, measured, np.zeros((1, 3)), fit_world=True, fit_markers=True)
+    np.testing.assert_allclose(found.world, W, atol=1e-9)
+    np.testing.assert_allclose(found.markers, MARKER, atol=1e-9)
+    assert found.rms < 1e-9
+
+
+def test_select_keeps_a_base_set_and_names_the_absorbers() -> None:
+    from robokin.identifiability import select
+
+    rng = np.random.default_rng(16)
+    a, b, c = rng.normal(size=(3, 50))
+    J = np.column_stack([a, b, 2 * a - 3 * b, 1e-14 * c, c])
+    chosen = select(J, ["a", "b", "a_b", "dead", "c"], [0, 1, 2, 3, 4])
+    assert chosen.kept == (0, 1, 4)
+    dropped = {d.name: d.absorbed_by for _, d in chosen.dropped}
+    assert dropped == {"a_b": ("b", "a"), "dead": ()}
+    # visited in another order, the dependent column is kept and another dropped
+    chosen = select(J, ["a", "b", "a_b", "dead", "c"], [2, 1, 0, 3, 4])
+    assert chosen.kept == (2, 1, 4) and [k for k, _ in chosen.dropped] == [0, 3]

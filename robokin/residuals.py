@@ -1,0 +1,106 @@
+"""The weighted residuals of a calibration and their exact Jacobian.
+
+Positions [m] are divided by σ_pos; orientation residuals, the rotation vectors of
+``R_measᵀ R_pred`` [rad], by σ_rot.  The Jacobian chains the elementary-step derivatives of
+:mod:`robokin.serial` through the parameter model's ``D`` (:mod:`robokin.parameters`) and,
+for orientations, through the inverse left Jacobian of SO(3)'s logarithm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robokin.measurements import Measurements
+from robokin.parameters import ParameterModel
+from robokin.serial import evaluate
+from robokin.spatial import Array, log_jacobian_inverse, rotation_log
+
+_QR_ROWS = 16384  # rows per block of r_factor
+
+
+@dataclass(frozen=True)
+class FitData:
+    """The samples as the residual function sees them."""
+
+    q: Array
+    points: Array  # (N, K, 3) [m]
+    rotations: Array | None  # (N, 3, 3)
+
+
+def fit_data(m: Measurements) -> FitData:
+    """The samples of ``m`` in the form :class:`Residuals` takes."""
+    return FitData(m.q, m.points, m.rotations)
+
+
+@dataclass
+class Residuals:
+    """The weighted residual function of a model and data, with its exact Jacobian."""
+
+    model: ParameterModel
+    data: FitData
+    w_pos: float
+    w_rot: float
+    history: list[float] = field(default_factory=list)
+    _cache: dict[bytes, tuple[Array, Array]] = field(default_factory=dict)
+
+    def raw(self, v: Array) -> tuple[Array, Array | None]:
+        """Position errors ``(N, K, 3)`` [m] and rotation vectors ``(N, 3)`` [rad] (or None)."""
+        values, _ = self.model.values(v)
+        e = evaluate(self.model.chain, values, self.data.q)
+        rot = None
+        if e.rotation is not None and self.data.rotations is not None:
+            rot = rotation_log(np.einsum("nki,nkj->nij", self.data.rotations, e.rotation))
+        return e.points - self.data.points, rot
+
+    def both(self, v: Array) -> tuple[Array, Array]:
+        key = v.tobytes()
+        if key in self._cache:
+            return self._cache[key]
+        values, slots, D = self.model.jacobian_slots(v)
+        e = evaluate(self.model.chain, values, self.data.q, slots)
+        N = len(self.data.q)
+        assert e.d_points is not None
+        dp = e.d_points.reshape(N, -1, len(slots)) @ D  # (N, 3K, P)
+        r = [(e.points - self.data.points).reshape(N, -1) * self.w_pos]
+        J = [dp * self.w_pos]
+        if e.rotation is not None and self.data.rotations is not None:
+            assert e.d_rotation is not None
+            Rm = self.data.rotations
+            phi = rotation_log(np.einsum("nki,nkj->nij", Rm, e.rotation))
+            A = log_jacobian_inverse(phi) @ Rm.transpose(0, 2, 1)
+            r.append(phi * self.w_rot)
+            J.append(A @ (e.d_rotation @ D) * self.w_rot)
+        out = (np.concatenate(r, axis=1).ravel(), np.concatenate(J, axis=1).reshape(-1, D.shape[1]))
+        self._cache.clear()
+        self._cache[key] = out
+        return out
+
+    def residuals(self, v: Array) -> Array:
+        return self.both(v)[0]
+
+    def jacobian(self, v: Array) -> Array:
+        r, J = self.both(v)
+        N = len(self.data.q)
+        positions = r.reshape(N, -1)[:, : 3 * self.data.points.shape[1]] / self.w_pos
+        self.history.append(mse(positions))  # the Jacobian is evaluated once per iterate
+        return J
+
+
+def mse(errors: Array) -> float:
+    """Mean over samples (and markers) of the squared 3-D position error [m²]."""
+    flat = errors.reshape(-1, 3)
+    return float(np.sum(flat * flat)) / flat.shape[0]
+
+
+def r_factor(A: Array) -> Array:
+    """The p × p triangular factor R of a tall ``A = QR`` (up to the signs of its rows).
+
+    By blocks of rows, then once more on their stacked factors: each block's work stays in
+    cache, which makes it about three times faster than one QR of a (3N, p) array.
+    """
+    if A.shape[0] <= 2 * _QR_ROWS:
+        return np.linalg.qr(A, mode="r") if A.shape[0] >= A.shape[1] else A
+    blocks = [np.linalg.qr(A[k : k + _QR_ROWS], mode="r") for k in range(0, len(A), _QR_ROWS)]
+    return np.linalg.qr(np.vstack(blocks), mode="r")

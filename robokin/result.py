@@ -1,0 +1,122 @@
+"""What a calibration found, as a typed value; ``to_dict()`` is ``calibration.json``.
+
+The JSON schema lives here and nowhere else (the README describes every key).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from robokin.dh import Table
+from robokin.identifiability import Dropped, Identifiability
+from robokin.spatial import Array, matrix_to_rpy
+from robokin.urdf_arm import UrdfArm
+
+
+@dataclass(frozen=True)
+class ParameterEstimate:
+    """One fitted value [m or rad] with its standard error (1σ) and 95 % confidence interval."""
+
+    name: str
+    nominal: float
+    estimate: float
+    std_error: float
+    ci95: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """Everything a calibration found; ``to_dict()`` is what ``calibration.json`` holds.
+
+    Lengths in metres, angles in radians; ``mse_*`` is the mean squared 3-D position error
+    [m²], ``rmse_*`` the root of such a mean [m].
+    """
+
+    arm: str
+    loss: str
+    n_samples: int
+    n_fit: int
+    n_holdout: int
+    params: list[ParameterEstimate]
+    mse_before: float
+    mse_after: float
+    rmse_holdout: float | None
+    rmse_validate: tuple[float, float] | None
+    rms_rot: tuple[float, float] | None  # [rad] before, after
+    history: list[float]
+    identifiability: Identifiability
+    dropped: list[Dropped]
+    outliers: list[int]
+    sigma_pos: float
+    sigma_rot: float | None
+    dof: int
+    correlation: Array
+    per_axis_rms: Array
+    max_error: float
+    f_scale: float | None
+    message: str
+    frames: dict[str, Array]
+    units: dict[str, str]
+    table: Table | UrdfArm = field(repr=False)
+    nominal_table: Table | UrdfArm = field(repr=False)
+    residuals_before: Array = field(repr=False)
+    residuals_after: Array = field(repr=False)
+
+    @property
+    def sigma(self) -> float:
+        """σ̂ of the position residuals per axis [m]."""
+        return self.sigma_pos
+
+    def to_dict(self) -> dict[str, Any]:
+        """The content of ``calibration.json`` (the README describes every key)."""
+        names = [p.name for p in self.params]
+        data: dict[str, Any] = {
+            "arm": self.arm,
+            "loss": self.loss,
+            "units": dict(self.units),
+            "n_samples": self.n_samples,
+            "n_fit": self.n_fit,
+            "n_holdout": self.n_holdout,
+            "params": {
+                p.name: {
+                    "nominal": p.nominal,
+                    "estimate": p.estimate,
+                    "std_error": p.std_error,
+                    "ci95": list(p.ci95),
+                }
+                for p in self.params
+            },
+            "dropped": [d.to_dict() for d in self.dropped],
+            "frames": {
+                name: {
+                    "xyz": T[:3, 3].tolist(),
+                    "rpy": list(matrix_to_rpy(T[:3, :3])),
+                    "matrix": T.tolist(),
+                }
+                for name, T in self.frames.items()
+            },
+            "mse_before": self.mse_before,
+            "mse_after": self.mse_after,
+        }
+        if self.n_holdout:
+            data["rmse_holdout"] = self.rmse_holdout
+        if self.rmse_validate is not None:
+            data["rmse_validate"] = dict(zip(("before", "after"), self.rmse_validate, strict=True))
+        if self.rms_rot is not None:
+            data["rms_rot"] = dict(zip(("before", "after"), self.rms_rot, strict=True))
+        data.update(
+            {
+                "history": self.history,
+                "identifiability": self.identifiability.to_dict(),
+                "outliers": self.outliers,
+                "sigma": {"pos": self.sigma_pos, "rot": self.sigma_rot},
+                "dof": self.dof,
+                "correlation": {"params": names, "matrix": self.correlation.tolist()},
+                "per_axis_rms": dict(zip("xyz", self.per_axis_rms.tolist(), strict=True)),
+                "max_error": self.max_error,
+                "f_scale": self.f_scale,
+                "message": self.message,
+            }
+        )
+        return data
