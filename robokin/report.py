@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from robokin.result import CalibrationResult
 from robokin.dh import Table
 from robokin.errors import CalibrationError
 from robokin.io import atomic_write_all, json_text
+from robokin.result import CalibrationResult
 from robokin.tables import dump_table
 from robokin.urdf import to_urdf
 
