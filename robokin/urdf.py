@@ -1,9 +1,12 @@
 """URDF generation from a DH table (the naming contract of SPEC §4).
 
-The chain is ``base_link [→ frame0] → link1 → … → linkN``, joint i between link i-1 and
-link i.  With ``A_i = P_i · M_i(q_i) · S_i`` (see :mod:`robokin.dh`), link i's frame is
-``T_{i-1} · P_i · M_i(q_i)``, so joint i's origin in link i-1 is ``S_{i-1} · P_i`` and the
-fixed link ``frame{i}`` sits at ``S_i`` in link i.  ``tool0`` is fixed to ``frameN``.
+The URDF is one unbranched chain, ``base_link [→ frame0] → link1 → frame1 → link2 → … →
+frameN → tool0``: joint i hangs from ``frame{i-1}`` (``base_link`` or ``frame0`` for joint 1).
+With ``A_i = P_i · M_i(q_i) · S_i`` (see :mod:`robokin.dh`), link i's frame is
+``T_{i-1} · P_i · M_i(q_i)``, so joint i's origin in ``frame{i-1}`` is ``P_i`` (the identity in
+standard DH) and the fixed link ``frame{i}`` sits at ``S_i`` in link i (the identity in
+modified DH).  ``tool0`` is fixed to ``frameN``.  With no side branches, tools that take the
+only leaf as the end effector (ikpy, the Robotics Toolbox) reach ``tool0`` by default.
 """
 
 from __future__ import annotations
@@ -233,14 +236,13 @@ def _urdf_text(table: Table) -> str:
     if table.base is not None:
         out.append(_fixed("frame0_fixed", "base_link", "frame0", table.base_matrix()))
         parent = "frame0"
-    previous_S = np.eye(4)
     for i, row in enumerate(rows, start=1):
         P, S = split(row, table.convention)
         solids = _link_solids(table, rows, i - 1, radius)
         out.append(
             f'  <joint name="joint{i}" type="{row.type}">\n'
             f'    <parent link="{parent}"/>\n    <child link="link{i}"/>\n'
-            f"    {_origin(previous_S @ P)}\n"
+            f"    {_origin(P)}\n"
             '    <axis xyz="0.0 0.0 1.0"/>\n'
             f'    <limit lower="{_num(row.lower)}" upper="{_num(row.upper)}"'
             f' effort="{_num(row.effort)}" velocity="{_num(row.velocity)}"/>\n'
@@ -251,7 +253,7 @@ def _urdf_text(table: Table) -> str:
             + "  </link>\n"
         )
         out.append(_fixed(f"frame{i}_fixed", f"link{i}", f"frame{i}", S))
-        parent, previous_S = f"link{i}", S
+        parent = f"frame{i}"
     out.append(_fixed("tool0_fixed", f"frame{table.n}", "tool0", table.tool_matrix()))
     out.append("</robot>\n")
     return "".join(out)

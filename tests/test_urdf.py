@@ -104,9 +104,13 @@ def test_names_and_chain_follow_the_contract(generated) -> None:
     if case.arm.base is not None:
         assert parents["frame0"] == "base_link"
     for i in range(1, case.arm.n + 1):
-        assert parents[f"link{i}"] == (first if i == 1 else f"link{i - 1}")
+        assert parents[f"link{i}"] == (first if i == 1 else f"frame{i - 1}")
         assert parents[f"frame{i}"] == f"link{i}"
     assert parents["tool0"] == f"frame{case.arm.n}"
+    # one unbranched chain: every link has at most one child, and tool0 is the only leaf
+    children = [j.find("parent").get("link") for j in joints]
+    assert len(children) == len(set(children)) == len(links) - 1
+    assert [name for name in links if name not in children] == ["tool0"]
     for joint in moving:
         assert [float(v) for v in joint.find("axis").get("xyz").split()] == [0.0, 0.0, 1.0]
     block = root.find("mujoco/compiler")
@@ -212,14 +216,13 @@ def test_numbers_are_written_at_full_precision() -> None:
     table = parse_table(arm_toml(Arm("precise", "standard", rows)))
     root = ET.fromstring(to_urdf(table))
     for i, row in enumerate(rows[:-1], start=1):
-        x, y, z = (
-            float(v) for v in root.find(f"joint[@name='joint{i + 1}']/origin").get("xyz").split()
-        )
-        assert (x, y, z) == (row.a, 0.0, row.d)
-        fx, _, fz = (
+        # standard DH: joint i+1 sits on frame i itself, which is (a_i, 0, d_i) from link i
+        origin = root.find(f"joint[@name='joint{i + 1}']/origin")
+        assert origin.get("xyz") == origin.get("rpy") == "0.0 0.0 0.0"
+        xyz = tuple(
             float(v) for v in root.find(f"joint[@name='frame{i}_fixed']/origin").get("xyz").split()
         )
-        assert (fx, fz) == (row.a, row.d)
+        assert xyz == (row.a, 0.0, row.d)
         roll = float(root.find(f"joint[@name='frame{i}_fixed']/origin").get("rpy").split()[0])
         assert roll == pytest.approx(row.alpha, abs=2e-16)
     for i, row in enumerate(rows, start=1):

@@ -40,9 +40,9 @@
   </joint>
   <link name="frame1"/>
   <joint name="joint2" type="revolute">
-    <parent link="link1"/>
+    <parent link="frame1"/>
     <child link="link2"/>
-    <origin xyz="0.0 0.0 2.0" rpy="1.5707963267948966 0.0 0.0"/>
+    <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
     <axis xyz="0.0 0.0 1.0"/>
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="100.0" velocity="2.0"/>
   </joint>
@@ -70,9 +70,9 @@
   </joint>
   <link name="frame2"/>
   <joint name="joint3" type="revolute">
-    <parent link="link2"/>
+    <parent link="frame2"/>
     <child link="link3"/>
-    <origin xyz="2.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
+    <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
     <axis xyz="0.0 0.0 1.0"/>
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="100.0" velocity="2.0"/>
   </joint>

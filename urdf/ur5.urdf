@@ -40,9 +40,9 @@
   </joint>
   <link name="frame1"/>
   <joint name="joint2" type="revolute">
-    <parent link="link1"/>
+    <parent link="frame1"/>
     <child link="link2"/>
-    <origin xyz="0.0 0.0 0.089159" rpy="1.5707963267948966 0.0 0.0"/>
+    <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
     <axis xyz="0.0 0.0 1.0"/>
     <limit lower="-6.283185307179586" upper="6.283185307179586" effort="150.0" velocity="3.15"/>
   </joint>
@@ -70,9 +70,9 @@
   </joint>
   <link name="frame2"/>
   <joint name="joint3" type="revolute">
-    <parent link="link2"/>
+    <parent link="frame2"/>
     <child link="link3"/>
-    <origin xyz="-0.425 0.0 0.0" rpy="0.0 0.0 0.0"/>
+    <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
     <axis xyz="0.0 0.0 1.0"/>
     <limit lower="-6.283185307179586" upper="6.283185307179586" effort="150.0" velocity="3.15"/>
   </joint>
@@ -100,9 +100,9 @@
   </joint>
   <link name="frame3"/>
   <joint name="joint4" type="revolute">
-    <parent link="link3"/>
+    <parent link="frame3"/>
     <child link="link4"/>
-    <origin xyz="-0.39225 0.0 0.0" rpy="0.0 0.0 0.0"/>
+    <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
     <axis xyz="0.0 0.0 1.0"/>
     <limit lower="-6.283185307179586" upper="6.283185307179586" effort="28.0" velocity="3.2"/>
   </joint>
@@ -130,9 +130,9 @@
   </joint>
   <link name="frame4"/>
   <joint name="joint5" type="revolute">
-    <parent link="link4"/>
+    <parent link="frame4"/>
     <child link="link5"/>
-    <origin xyz="0.0 0.0 0.10915" rpy="1.5707963267948966 0.0 0.0"/>
+    <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
     <axis xyz="0.0 0.0 1.0"/>
     <limit lower="-6.283185307179586" upper="6.283185307179586" effort="28.0" velocity="3.2"/>
   </joint>
@@ -160,9 +160,9 @@
   </joint>
   <link name="frame5"/>
   <joint name="joint6" type="revolute">
-    <parent link="link5"/>
+    <parent link="frame5"/>
     <child link="link6"/>
-    <origin xyz="0.0 0.0 0.09465" rpy="-1.5707963267948966 0.0 0.0"/>
+    <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
     <axis xyz="0.0 0.0 1.0"/>
     <limit lower="-6.283185307179586" upper="6.283185307179586" effort="28.0" velocity="3.2"/>
   </joint>
