@@ -50,7 +50,7 @@ def run_dh(args: argparse.Namespace) -> int:
         raise UsageError(f"robokin dh: --name {args.name!r}: {problem}")
     # a bad output is reported before any warning
     output = None if args.output is None else output_path(args.output)
-    from robokin.urdf_to_dh import urdf_to_table
+    from robokin.urdf_to_dh import ACCEPT, urdf_to_table
 
     result = urdf_to_table(args.urdf, args.base, args.tip, args.convention, args.name)
     for note in result.notes:
@@ -62,7 +62,7 @@ def run_dh(args: argparse.Namespace) -> int:
         f" base link {chain.base}, tip link {chain.tip}.\n{names}\n"
         f"tool0 matches the URDF's {chain.tip} to {result.max_error:.1e} m at random q."
     )
-    if result.max_error > 1e-9:
+    if result.max_error > ACCEPT:
         log.warning(
             "tool0 is %.1e m from the URDF's %s at some configuration", result.max_error, chain.tip
         )

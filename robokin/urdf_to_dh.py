@@ -19,8 +19,8 @@ warnings by ``robokin dh``) say which case it met:
 - parallel axes (``z_{i-1} ∥ z_i``): the common normal through ``o_{i-1}``, so ``d_i = 0``;
 - collinear axes (the next axis runs through the previous origin, along ``z_{i-1}``):
   ``x_i = x_{i-1}`` and ``o_i = o_{i-1}`` (offsets 0, ``alpha`` 0 or π);
-- intersecting axes: ``x_i = ±z_{i-1} × z_i`` (sign as above), ``a_i = 0``, origin at the
-  intersection;
+- intersecting axes: ``x_i = ±z_{i-1} × z_i`` (sign as above), origin at the intersection
+  (``a_i`` is the axes' distance, 0 to within the tolerance below, and kept as it is);
 - the last frame: ``x_N`` along the perpendicular from joint N's axis to the tip origin, on
   the side of the tip's x axis (the tip's projected x or y axis when the tip origin is on the
   axis).  Standard DH then reaches the tip origin with ``a_N`` and tilts ``z_N`` about ``x_N``
@@ -28,9 +28,12 @@ warnings by ``robokin dh``) say which case it met:
 
 Nearly parallel axes (sine of the angle below 1e-5) have an ill-conditioned common normal:
 that is noted, and the tool0 error against the URDF at random configurations, which is always
-computed, says how well the table does.  Axes within 1e-9 (sine) or 1e-9 m count as parallel
-or intersecting; lengths below 1e-10 m are written as 0, angles within 1e-10 rad of a
-multiple of π/4 as such ("pi / 2"), other numbers rounded to 15 significant digits.  With the
+computed, says how well the table does (the command warns above 1e-9 m).  The geometric
+tolerances stay far below that threshold, so that no choice moves the tip by more than about
+1e-11 m per joint: axes within 1e-12 (sine) or 1e-12 m count as parallel, collinear or
+intersecting; lengths below 1e-12 m are written as 0, angles within 1e-11 rad of a multiple of
+π/4 as such ("pi / 2": a URDF that writes π/2 as 1.57079632679 is 4.9e-12 rad off), other
+numbers rounded to 15 significant digits.  With the
 modified (Craig) convention the same lines give frame i on joint i's axis at its common normal
 with joint i+1, and ``a_0 = alpha_0 = 0``.
 """
@@ -51,11 +54,13 @@ from robokin.errors import TableError, UsageError
 from robokin.expr import Expression
 from robokin.spatial import Array, invert, matrix_to_rpy, rot_x, rot_z, skew, transform
 
-PARALLEL = 1e-9  # [sin of the angle] below which two axes are parallel
+# Far below the 1e-9 m the result is checked against (see the module docstring).
+PARALLEL = 1e-12  # [sin of the angle] below which two axes are parallel
 NEARLY_PARALLEL = 1e-5  # [sin] below which the common normal is ill-conditioned
-LENGTH = 1e-9  # [m] below which a distance is zero
-SNAP = 1e-10  # [rad] angles this close to a multiple of π/4 are written as one
-ZERO = 1e-10  # [m] lengths below this are written as 0
+LENGTH = 1e-12  # [m] below which a distance is zero
+SNAP = 1e-11  # [rad] angles this close to a multiple of π/4 are written as one
+ZERO = 1e-12  # [m] lengths below this are written as 0
+ACCEPT = 1e-9  # [m] tool0 error against the URDF above which robokin dh warns
 CONTINUOUS_LIMITS = ("-pi", "pi")
 _CASES = {  # what the notes say about each degenerate pair of axes
     "parallel": "parallel axes, so their common normal is not unique;"
@@ -122,10 +127,13 @@ def _motion(kind: str, axis: Array, q: float) -> Array:
     return transform(np.eye(3) + math.sin(q) * K + (1.0 - math.cos(q)) * K @ K)
 
 
-def _parse(path: Path) -> tuple[object, dict[str, int]]:
-    """The yourdfpy robot and the line of each joint element; errors name the file/line."""
+def _parse(path: Path, name_given: bool = False) -> tuple[object, dict[str, int]]:
+    """The yourdfpy robot and the line of each joint element; errors name the file/line
+    (:func:`robokin.urdf_check.check_tree` first holds the file to what urdfdom accepts)."""
     import yourdfpy
     from lxml import etree
+
+    from robokin.urdf_check import check_tree
 
     try:
         tree = etree.parse(str(path), etree.XMLParser(remove_blank_text=True))
@@ -134,8 +142,7 @@ def _parse(path: Path) -> tuple[object, dict[str, int]]:
     except etree.XMLSyntaxError as exc:
         raise TableError(f"malformed XML: {exc.msg}", file=str(path), line=exc.lineno) from None
     root = tree.getroot()
-    if root.tag != "robot":
-        raise TableError(f"not a URDF: the root element is <{root.tag}>", file=str(path), line=1)
+    check_tree(root, str(path), name_given)
     lines = {j.get("name"): j.sourceline for j in root.findall("joint")}
     try:
         urdf = yourdfpy.URDF.load(
@@ -149,11 +156,13 @@ def _parse(path: Path) -> tuple[object, dict[str, int]]:
     return urdf.robot, lines
 
 
-def read_chain(path: str | Path, base: str | None = None, tip: str | None = None) -> Chain:
+def read_chain(path: str | Path, base: str | None = None, tip: str | None = None,
+               name_given: bool = False) -> Chain:  # fmt: skip
     """The serial chain from ``base`` (default: the root link) to ``tip`` (default: the one
-    leaf with the most moving joints, ``tool0`` among equals)."""
+    leaf with the most moving joints, ``tool0`` among equals); ``name_given`` accepts a
+    robot without a name (the caller names the table)."""
     path = Path(path)
-    robot, lines = _parse(path)
+    robot, lines = _parse(path, name_given)
     source = str(path)
     links = [link.name for link in robot.links]
     parent_joint = {j.child: j for j in robot.joints}
@@ -292,7 +301,7 @@ def _step(F: Array, point: Array, direction: Array) -> tuple[tuple[float, ...], 
             case = "intersecting"
         elif sin_angle < NEARLY_PARALLEL:
             case = "nearly"
-    a = 0.0 if case in ("collinear", "intersecting") else float(p @ x)
+    a = 0.0 if case == "collinear" else float(p @ x)  # tiny a of nearly meeting axes kept
     theta, alpha = _theta_alpha(x, u)
     return (theta, d, a, alpha), case
 
@@ -454,7 +463,11 @@ def chain_to_table(chain_: Chain, convention: str = "standard", name: str | None
 def urdf_to_table(path: str | Path, base: str | None = None, tip: str | None = None,
                   convention: str = "standard", name: str | None = None) -> Recovered:  # fmt: skip
     """Read a URDF's chain and recover its DH table (see the module docstring)."""
-    return chain_to_table(read_chain(path, base, tip), convention, name)
+    chain_ = read_chain(path, base, tip, name_given=name is not None)
+    try:
+        return chain_to_table(chain_, convention, name)
+    except TableError as exc:  # a value that comes out not finite, say
+        raise exc.located(file=str(path)) from None
 
 
 def _line_of_value(root: Any, message: str) -> int | None:

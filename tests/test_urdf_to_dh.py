@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import tempfile
+import warnings
 from importlib import metadata
 from pathlib import Path
 
@@ -265,7 +266,10 @@ _BAD_JOINT = """<?xml version="1.0"?>
         ("<robot name='x'><link name='a'>\n</robot>", [], ":2: malformed XML"),
         (_BAD_JOINT.replace("floating", "revolute").replace("<child", "<origin xyz='0 one 0'/>"
                                                             "\n    <child"),
-         [], ":7: cannot parse the URDF: could not convert string to float: 'one'"),
+         [], ":7: joint 'free': <origin> xyz='0 one 0' is not three numbers"),
+        (_BAD_JOINT.replace("floating", "revolute").replace('<child link="b"/>',
+                                                            "<child link='b'/><limit lower='x'/>"),
+         [], ":7: cannot parse the URDF: could not convert string to float: 'x'"),
         (_BAD_JOINT.replace("floating", "revolute"), ["--tip", "nope"], "--tip: no link 'nope'"),
         (_BAD_JOINT.replace("floating", "fixed"), [], "no moving joint below 'a'"),
         (_BAD_JOINT.replace("floating", "revolute"), ["--base", "b", "--tip", "a"],
@@ -281,3 +285,129 @@ def test_bad_urdfs_end_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixtu
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("robokin: error: ") and message in err[0], err
     assert not out.exists()
+
+
+# ---------------------------------------------------------------------------- malformed
+
+
+_TWO_JOINTS = """<?xml version="1.0"?>
+<robot name="two">
+  <link name="a"/>
+  <link name="b"/>
+  <link name="c"/>
+  <joint name="j1" type="revolute">
+    <parent link="a"/>
+    <child link="b"/>
+    <origin xyz="0 0 0.1" rpy="0 0 0"/>
+    <axis xyz="0 0 1"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/>
+  </joint>
+  <joint name="j2" type="revolute">
+    <parent link="b"/>
+    <child link="c"/>
+    <origin xyz="0.2 0 0.1" rpy="0 0 0"/>
+    <axis xyz="0 1 0"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/>
+  </joint>
+</robot>
+"""
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ('rpy="0 0 0"/>\n    <axis xyz="0 1 0"', 'rpy="0 0 0 1"/>\n    <axis xyz="0 1 0"',
+         ":16: joint 'j2': <origin> rpy='0 0 0 1' has 4 numbers; a URDF vector has 3"),
+        ('xyz="0.2 0 0.1"', 'xyz="0.2 0"',
+         ":16: joint 'j2': <origin> xyz='0.2 0' has 2 numbers"),
+        ('axis xyz="0 1 0"', 'axis xyz="0 1"', ":17: joint 'j2': <axis> xyz='0 1' has 2 numbers"),
+        ('axis xyz="0 1 0"', 'axis xyz="0 1 0 0"', ":17: joint 'j2': <axis> xyz='0 1 0 0' has 4"),
+        ('axis xyz="0 1 0"', 'axis xyz="0 0 0"', ":17: joint 'j2': <axis> xyz='0 0 0' is zero"),
+        ('rpy="0 0 0"/>\n    <axis xyz="0 1 0"', 'rpy="1e999 0 0"/>\n    <axis xyz="0 1 0"',
+         ":16: joint 'j2': <origin> rpy='1e999 0 0' is not finite"),
+        ('xyz="0.2 0 0.1"', 'xyz="nan 0 0.1"', ":16: joint 'j2': <origin> xyz='nan 0 0.1' is not"),
+        ('<link name="c"/>', '<link name="c"><visual><origin xyz="0 0 inf"/></visual></link>',
+         ":5: link 'c': <origin> xyz='0 0 inf' is not finite"),
+        ('<parent link="b"/>', '<parent link="bb"/>',
+         ":14: joint 'j2': its parent link 'bb' is not a <link> of the file"),
+        ('<child link="c"/>', '<child link="cc"/>',
+         ":15: joint 'j2': its child link 'cc' is not a <link> of the file"),
+        ('    <parent link="b"/>\n', "", ":13: joint 'j2' has no <parent link=...>"),
+        ('<child link="c"/>', '<child link="b"/>',
+         ":13: joint 'j2': link 'b' already hangs from joint 'j1'"),
+        ('<link name="c"/>', '<link name="c"/>\n  <link name="orphan"/>',
+         ":6: link 'orphan' is not connected to the tree of 'a'"),
+        ('<link name="c"/>', '<link name="c"/>\n  <link name="o1"/><link name="o2"/>\n'
+         '  <joint name="jo" type="fixed"><parent link="o1"/><child link="o2"/></joint>',
+         ":6: link 'o1' is not connected to the tree of 'a'"),
+        ('<parent link="a"/>', '<parent link="c"/>', "form a cycle"),
+        ('name="two"', 'name=""', ":2: the <robot> has no name; give the table one with --name"),
+        ('name="two"', 'name="  "', ":2: the <robot> has no name"),
+        (' name="two"', "", ":2: the <robot> has no name"),
+        ('name="j2"', 'name="j1"', ":13: joint 'j1' is defined twice (first on line 6)"),
+        ('<link name="c"/>', '<link name="c"/><link name="c"/>', ":5: link 'c' is defined twice"),
+        ('<link name="c"/>', '<link name=" "/><link name="c"/>', ":5: a <link> has no name"),
+        ('type="revolute">\n    <parent link="b"', 'type="hinge">\n    <parent link="b"',
+         ":13: joint 'j2' has type 'hinge'"),
+    ],
+)  # fmt: skip
+def test_malformed_urdfs_are_refused_with_file_line_and_element(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], old: str, new: str, message: str
+) -> None:
+    assert old in _TWO_JOINTS
+    path = tmp_path / "bad.urdf"
+    path.write_text(_TWO_JOINTS.replace(old, new, 1))
+    out = tmp_path / "out.toml"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # nothing from numpy or trimesh on the way
+        assert main(["dh", str(path), "-o", str(out)]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"robokin: error: {path}:"), err
+    assert message in err[0], err
+    assert not out.exists() and captured.out == ""
+
+
+def test_the_unchanged_file_of_those_is_read(tmp_path: Path) -> None:
+    path = tmp_path / "two.urdf"
+    path.write_text(_TWO_JOINTS)
+    recovered = urdf_to_table(path)
+    assert recovered.table.name == "two" and recovered.table.n == 2
+
+
+def test_a_nameless_robot_is_read_when_the_table_is_named(tmp_path: Path) -> None:
+    path = tmp_path / "nameless.urdf"
+    path.write_text(_TWO_JOINTS.replace('name="two"', 'name=""'))
+    out = tmp_path / "t.toml"
+    assert main(["dh", str(path), "--name", "given", "-o", str(out)]) == 0
+    assert load_table(out).name == "given"
+
+
+def test_nearly_intersecting_axes_keep_their_tiny_distance(tmp_path: Path) -> None:
+    """Axes 6.4e-10 m apart (a real robot's, romeo's) are not snapped to intersecting: the
+    table keeps a = 6.4e-10 m, so the tip a metre away is right to far below 1e-9 m."""
+    # axis z, then axis y 6.4e-10 m away along their common normal x
+    text = _TWO_JOINTS.replace('xyz="0.2 0 0.1"', 'xyz="6.4e-10 0 0.3"')
+    text = text.replace(
+        "</robot>",
+        """  <link name="tip"/>
+  <joint name="flange" type="fixed">
+    <parent link="c"/><child link="tip"/><origin xyz="0.9 0.4 0.2" rpy="0.3 0.2 0.1"/>
+  </joint>
+</robot>""",
+    )
+    path = tmp_path / "near.urdf"
+    path.write_text(text)
+    for convention in ("standard", "modified"):
+        recovered = urdf_to_table(path, convention=convention)
+        assert recovered.max_error < 1e-12, recovered.max_error
+        rows = recovered.table.rows()
+        a_1 = rows[0].a if convention == "standard" else rows[1].a
+        assert abs(a_1) == pytest.approx(6.4e-10, rel=1e-6), rows
+        assert not any("intersecting" in note for note in recovered.notes)
+        model = pin.buildModelFromUrdf(str(path))
+        data = model.createData()
+        for q in np.random.default_rng(5).uniform(-1, 1, size=(10, 2)):
+            pin.framesForwardKinematics(model, data, q)
+            expected = data.oMf[model.getFrameId("tip")].homogeneous
+            np.testing.assert_allclose(fk(recovered.table, q), expected, rtol=0, atol=1e-12)
