@@ -8,8 +8,8 @@ problem (a :class:`~robokin.errors.TableError`):
 
 - the root element is ``<robot>`` with a name (unless the caller names the robot itself);
 - every link and joint has a name of its own;
-- every ``xyz``, ``rpy`` (origins) and axis ``xyz`` has three finite numbers, and an axis is
-  not zero;
+- every ``xyz``, ``rpy`` (origins) and axis ``xyz`` has three finite numbers, and a moving
+  joint's axis is not zero;
 - every joint has a known type and a ``<parent>`` and ``<child>`` naming links of the file,
   no link has two parent joints, and the links form one tree (no disconnected part, no cycle).
 """
@@ -51,7 +51,8 @@ def _vector(element: Any, attribute: str, source: str) -> None:
     if not all(math.isfinite(v) for v in values):
         raise TableError(f"{what} is not finite", file=source, line=element.sourceline,
                          value=text)  # fmt: skip
-    if element.tag == "axis" and not any(values):
+    moving = element.getparent().get("type") in ("revolute", "continuous", "prismatic")
+    if element.tag == "axis" and moving and not any(values):  # fixed joints' axes are unused
         raise TableError(f"{what} is zero", file=source, line=element.sourceline, value=text)
 
 

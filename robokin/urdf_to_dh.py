@@ -40,6 +40,7 @@ with joint i+1, and ``a_0 = alpha_0 = 0``.
 
 from __future__ import annotations
 
+import io
 import math
 import re
 from collections.abc import Sequence
@@ -127,6 +128,23 @@ def _motion(kind: str, axis: Array, q: float) -> Array:
     return transform(np.eye(3) + math.sin(q) * K + (1.0 - math.cos(q)) * K @ K)
 
 
+# An XML declaration after blank lines, or of a version other than 1.x, which libxml2
+# refuses and urdfdom, PyBullet and MuJoCo read (several of pybullet_data's files have one).
+_ODD_DECLARATION = re.compile(
+    rb"\A(?:\s+<\?xml\b[^>]*\?>"  # after blank lines
+    rb"|<\?xml\s+version\s*=\s*[\"'](?!1\.)[^>]*\?>)"  # not version 1.x
+)
+
+
+def _lenient_declaration(data: bytes) -> bytes:
+    """``data`` with such a declaration blanked out (lines and columns kept)."""
+    match = _ODD_DECLARATION.match(data)
+    if match is None:
+        return data
+    blank = re.sub(rb"[^\n]", b" ", match.group(0))
+    return blank + data[match.end() :]
+
+
 def _parse(path: Path, name_given: bool = False) -> tuple[object, dict[str, int]]:
     """The yourdfpy robot and the line of each joint element; errors name the file/line
     (:func:`robokin.urdf_check.check_tree` first holds the file to what urdfdom accepts)."""
@@ -136,18 +154,23 @@ def _parse(path: Path, name_given: bool = False) -> tuple[object, dict[str, int]
     from robokin.urdf_check import check_tree
 
     try:
-        tree = etree.parse(str(path), etree.XMLParser(remove_blank_text=True))
+        data = _lenient_declaration(path.read_bytes())
+        tree = etree.parse(io.BytesIO(data), etree.XMLParser(remove_blank_text=True))
     except OSError as exc:
-        raise TableError(f"cannot read: {exc}", file=str(path)) from None
+        raise TableError(f"cannot read: {exc.strerror or exc}", file=str(path)) from None
     except etree.XMLSyntaxError as exc:
         raise TableError(f"malformed XML: {exc.msg}", file=str(path), line=exc.lineno) from None
     root = tree.getroot()
     check_tree(root, str(path), name_given)
     lines = {j.get("name"): j.sourceline for j in root.findall("joint")}
+    # Only kinematics are read: visuals and collisions go (yourdfpy refuses the geometries
+    # that PyBullet adds, such as <plane> and <cdf>, which urdfdom skips).
+    for element in root.xpath("link/visual | link/collision"):
+        element.getparent().remove(element)
     try:
         urdf = yourdfpy.URDF.load(
-            str(path), build_scene_graph=False, build_collision_scene_graph=False,
-            load_meshes=False, load_collision_meshes=False,
+            io.BytesIO(etree.tostring(root)), build_scene_graph=False,
+            build_collision_scene_graph=False, load_meshes=False, load_collision_meshes=False,
         )  # fmt: skip
     except Exception as exc:  # yourdfpy raises what its parsing meets; report it as ours
         raise TableError(
