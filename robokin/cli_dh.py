@@ -10,7 +10,14 @@ from typing import Any
 
 def add_parser(subparsers: Any) -> None:
     dh = subparsers.add_parser("dh", help="recover a DH table from a serial chain in a URDF")
-    dh.add_argument("urdf", metavar="FILE.urdf", help="any URDF (meshes are not loaded)")
+    from robokin.example_robots import EXAMPLE_ROBOTS
+
+    dh.add_argument("urdf", metavar="FILE.urdf", nargs="?", help="any URDF (meshes are not loaded)")
+    dh.add_argument(
+        "--example", choices=tuple(EXAMPLE_ROBOTS), metavar="ROBOT",
+        help="instead of a file, a real robot shipped with example-robot-data:"
+        f" {', '.join(EXAMPLE_ROBOTS)}",
+    )  # fmt: skip
     dh.add_argument("--base", metavar="LINK", help="first link of the chain (default: the root)")
     dh.add_argument(
         "--tip", metavar="LINK", help="last link (default: the leaf with the most joints)"
@@ -48,17 +55,25 @@ def run_dh(args: argparse.Namespace) -> int:
     problem = None if args.name is None else name_problem(args.name)
     if problem is not None:
         raise UsageError(f"robokin dh: --name {args.name!r}: {problem}")
+    if (args.urdf is None) == (args.example is None):
+        raise UsageError("robokin dh: give either FILE.urdf or --example ROBOT")
     # a bad output is reported before any warning
     output = None if args.output is None else output_path(args.output)
     from robokin.urdf_to_dh import ACCEPT, urdf_to_table
 
-    result = urdf_to_table(args.urdf, args.base, args.tip, args.convention, args.name)
+    urdf, tip = args.urdf, args.tip
+    if args.example is not None:
+        from robokin.example_robots import example_path
+
+        path, default_tip = example_path(args.example)
+        urdf, tip = str(path), tip or default_tip
+    result = urdf_to_table(urdf, args.base, tip, args.convention, args.name)
     for note in result.notes:
         log.warning("%s", note)
     chain, table = result.chain, result.table
     names = ", ".join(f"joint{i} = {j.name}" for i, j in enumerate(chain.joints, start=1))
     comment = (
-        f"Recovered by robokin dh from {Path(args.urdf).name}: {table.convention} DH,"
+        f"Recovered by robokin dh from {Path(urdf).name}: {table.convention} DH,"
         f" base link {chain.base}, tip link {chain.tip}.\n{names}\n"
         f"tool0 matches the URDF's {chain.tip} to {result.max_error:.1e} m at random q."
     )

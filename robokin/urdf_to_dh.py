@@ -145,7 +145,7 @@ def _lenient_declaration(data: bytes) -> bytes:
     return blank + data[match.end() :]
 
 
-def _parse(path: Path, name_given: bool = False) -> tuple[object, dict[str, int]]:
+def parse_urdf(path: Path, name_given: bool = False) -> tuple[object, dict[str, int]]:
     """The yourdfpy robot and the line of each joint element; errors name the file/line
     (:func:`robokin.urdf_check.check_tree` first holds the file to what urdfdom accepts)."""
     import yourdfpy
@@ -185,7 +185,7 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
     leaf with the most moving joints, ``tool0`` among equals); ``name_given`` accepts a
     robot without a name (the caller names the table)."""
     path = Path(path)
-    robot, lines = _parse(path, name_given)
+    robot, lines = parse_urdf(path, name_given)
     source = str(path)
     links = [link.name for link in robot.links]
     parent_joint = {j.child: j for j in robot.joints}

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import math
+import re
 import tempfile
 import warnings
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +16,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from robokin.cli import main
+from robokin.example_robots import EXAMPLE_ROBOTS, robots_folder
 from robokin.kinematics import fk, frame_placements
 from robokin.tables import BUILTIN_ARMS, load_table, parse_table
 from robokin.urdf import to_urdf
@@ -109,11 +110,7 @@ def test_degenerate_axes_are_reported(tmp_path: Path) -> None:
 
 
 def _robot(relative: str) -> Path:
-    try:
-        dist = metadata.distribution("example-robot-data")
-    except metadata.PackageNotFoundError:
-        pytest.skip("example-robot-data is not installed (pip install -e '.[test]')")
-    return Path(str(dist.locate_file(f"cmeel.prefix/share/example-robot-data/robots/{relative}")))
+    return robots_folder() / relative  # example-robot-data is one of robokin's dependencies
 
 
 ROBOTS = {
@@ -411,3 +408,47 @@ def test_nearly_intersecting_axes_keep_their_tiny_distance(tmp_path: Path) -> No
             pin.framesForwardKinematics(model, data, q)
             expected = data.oMf[model.getFrameId("tip")].homogeneous
             np.testing.assert_allclose(fk(recovered.table, q), expected, rtol=0, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------- --example
+
+
+@pytest.mark.parametrize("name", sorted(EXAMPLE_ROBOTS))
+def test_every_example_robot_converts_to_1e_9(
+    tmp_path: Path, name: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / f"{name}.toml"
+    assert main(["dh", "--example", name, "-o", str(out)]) == 0
+    summary = capsys.readouterr().out
+    relative, tip = EXAMPLE_ROBOTS[name]
+    assert (robots_folder() / relative).is_file()
+    error = float(re.search(r"to ([0-9.e+-]+) m$", summary.strip()).group(1))
+    assert error < 1e-9, summary
+    if tip is not None:
+        assert f"to {tip};" in summary
+    table = load_table(out)
+    assert table.n >= 6
+
+
+def test_example_is_the_shipped_file(tmp_path: Path) -> None:
+    by_name, by_file = tmp_path / "a.toml", tmp_path / "b.toml"
+    assert main(["dh", "--example", "panda", "--convention", "modified", "-o", str(by_name)]) == 0
+    file = str(_robot(ROBOTS["panda"][0]))
+    assert main(["dh", file, "--tip", "panda_link8", "--convention", "modified",
+                 "-o", str(by_file)]) == 0  # fmt: skip
+    assert by_name.read_text() == by_file.read_text()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ([], "give either FILE.urdf or --example ROBOT"),
+        (["x.urdf", "--example", "ur5"], "give either FILE.urdf or --example ROBOT"),
+        (["--example", "nope"], "argument --example: invalid choice: 'nope'"),
+    ],
+)
+def test_example_usage_errors(capsys: pytest.CaptureFixture[str], args: list[str],
+                              message: str) -> None:  # fmt: skip
+    assert main(["dh", *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
