@@ -38,12 +38,21 @@ def add_parser(subparsers: Any) -> None:
 
 
 def _write(table: Any, output: Path | None, comment: str) -> None:
-    from robokin.tables import dump_table, save_table
+    from robokin.errors import TableError
+    from robokin.io import atomic_write
+    from robokin.tables import dump_table, parse_table
 
+    text = dump_table(table, comment)
+    try:  # never write a table that robokin itself would refuse
+        parse_table(text)
+    except TableError as exc:
+        raise TableError(
+            f"the table comes out unreadable ({exc.message})", file=table.source
+        ) from None
     if output is None:
-        sys.stdout.write(dump_table(table, comment))
+        sys.stdout.write(text)
         return
-    save_table(table, output, comment)
+    atomic_write(output, text)
 
 
 def run_dh(args: argparse.Namespace) -> int:
