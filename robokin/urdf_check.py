@@ -21,7 +21,7 @@ from typing import Any
 
 from robokin.errors import TableError
 
-JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
+URDF_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 
 
 def _where(element: Any) -> str:
@@ -106,9 +106,9 @@ def check_tree(root: Any, source: str, name_given: bool = False) -> None:
     parent_of: dict[str, str] = {}
     for name, joint in joints.items():
         kind = joint.get("type")
-        if kind not in JOINT_TYPES:
+        if kind not in URDF_JOINT_TYPES:
             raise TableError(f"joint {name!r} has type {kind!r} (URDF joint types:"
-                             f" {', '.join(JOINT_TYPES)})", file=source,
+                             f" {', '.join(URDF_JOINT_TYPES)})", file=source,
                              line=joint.sourceline, value=kind)  # fmt: skip
         parent = _link_of(joint, "parent", links, source)
         child = _link_of(joint, "child", links, source)
