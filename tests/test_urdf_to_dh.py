@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+import re
 import tempfile
-from importlib import metadata
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from robokin.cli import main
+from robokin.example_robots import EXAMPLE_ROBOTS, robots_folder
 from robokin.kinematics import fk, frame_placements
 from robokin.tables import BUILTIN_ARMS, load_table, parse_table
 from robokin.urdf import to_urdf
@@ -108,11 +110,7 @@ def test_degenerate_axes_are_reported(tmp_path: Path) -> None:
 
 
 def _robot(relative: str) -> Path:
-    try:
-        dist = metadata.distribution("example-robot-data")
-    except metadata.PackageNotFoundError:
-        pytest.skip("example-robot-data is not installed (pip install -e '.[test]')")
-    return Path(str(dist.locate_file(f"cmeel.prefix/share/example-robot-data/robots/{relative}")))
+    return robots_folder() / relative  # example-robot-data is one of robokin's dependencies
 
 
 ROBOTS = {
@@ -265,7 +263,10 @@ _BAD_JOINT = """<?xml version="1.0"?>
         ("<robot name='x'><link name='a'>\n</robot>", [], ":2: malformed XML"),
         (_BAD_JOINT.replace("floating", "revolute").replace("<child", "<origin xyz='0 one 0'/>"
                                                             "\n    <child"),
-         [], ":7: cannot parse the URDF: could not convert string to float: 'one'"),
+         [], ":7: joint 'free': <origin> xyz='0 one 0' is not three numbers"),
+        (_BAD_JOINT.replace("floating", "revolute").replace('<child link="b"/>',
+                                                            "<child link='b'/><limit lower='x'/>"),
+         [], ":7: cannot parse the URDF: could not convert string to float: 'x'"),
         (_BAD_JOINT.replace("floating", "revolute"), ["--tip", "nope"], "--tip: no link 'nope'"),
         (_BAD_JOINT.replace("floating", "fixed"), [], "no moving joint below 'a'"),
         (_BAD_JOINT.replace("floating", "revolute"), ["--base", "b", "--tip", "a"],
@@ -281,3 +282,173 @@ def test_bad_urdfs_end_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixtu
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("robokin: error: ") and message in err[0], err
     assert not out.exists()
+
+
+# ---------------------------------------------------------------------------- malformed
+
+
+_TWO_JOINTS = """<?xml version="1.0"?>
+<robot name="two">
+  <link name="a"/>
+  <link name="b"/>
+  <link name="c"/>
+  <joint name="j1" type="revolute">
+    <parent link="a"/>
+    <child link="b"/>
+    <origin xyz="0 0 0.1" rpy="0 0 0"/>
+    <axis xyz="0 0 1"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/>
+  </joint>
+  <joint name="j2" type="revolute">
+    <parent link="b"/>
+    <child link="c"/>
+    <origin xyz="0.2 0 0.1" rpy="0 0 0"/>
+    <axis xyz="0 1 0"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/>
+  </joint>
+</robot>
+"""
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ('rpy="0 0 0"/>\n    <axis xyz="0 1 0"', 'rpy="0 0 0 1"/>\n    <axis xyz="0 1 0"',
+         ":16: joint 'j2': <origin> rpy='0 0 0 1' has 4 numbers; a URDF vector has 3"),
+        ('xyz="0.2 0 0.1"', 'xyz="0.2 0"',
+         ":16: joint 'j2': <origin> xyz='0.2 0' has 2 numbers"),
+        ('axis xyz="0 1 0"', 'axis xyz="0 1"', ":17: joint 'j2': <axis> xyz='0 1' has 2 numbers"),
+        ('axis xyz="0 1 0"', 'axis xyz="0 1 0 0"', ":17: joint 'j2': <axis> xyz='0 1 0 0' has 4"),
+        ('axis xyz="0 1 0"', 'axis xyz="0 0 0"', ":17: joint 'j2': <axis> xyz='0 0 0' is zero"),
+        ('rpy="0 0 0"/>\n    <axis xyz="0 1 0"', 'rpy="1e999 0 0"/>\n    <axis xyz="0 1 0"',
+         ":16: joint 'j2': <origin> rpy='1e999 0 0' is not finite"),
+        ('xyz="0.2 0 0.1"', 'xyz="nan 0 0.1"', ":16: joint 'j2': <origin> xyz='nan 0 0.1' is not"),
+        ('<link name="c"/>', '<link name="c"><visual><origin xyz="0 0 inf"/></visual></link>',
+         ":5: link 'c': <origin> xyz='0 0 inf' is not finite"),
+        ('<parent link="b"/>', '<parent link="bb"/>',
+         ":14: joint 'j2': its parent link 'bb' is not a <link> of the file"),
+        ('<child link="c"/>', '<child link="cc"/>',
+         ":15: joint 'j2': its child link 'cc' is not a <link> of the file"),
+        ('    <parent link="b"/>\n', "", ":13: joint 'j2' has no <parent link=...>"),
+        ('<child link="c"/>', '<child link="b"/>',
+         ":13: joint 'j2': link 'b' already hangs from joint 'j1'"),
+        ('<link name="c"/>', '<link name="c"/>\n  <link name="orphan"/>',
+         ":6: link 'orphan' is not connected to the tree of 'a'"),
+        ('<link name="c"/>', '<link name="c"/>\n  <link name="o1"/><link name="o2"/>\n'
+         '  <joint name="jo" type="fixed"><parent link="o1"/><child link="o2"/></joint>',
+         ":6: link 'o1' is not connected to the tree of 'a'"),
+        ('<parent link="a"/>', '<parent link="c"/>', "form a cycle"),
+        ('name="two"', 'name=""', ":2: the <robot> has no name; give the table one with --name"),
+        ('name="two"', 'name="  "', ":2: the <robot> has no name"),
+        (' name="two"', "", ":2: the <robot> has no name"),
+        ('name="j2"', 'name="j1"', ":13: joint 'j1' is defined twice (first on line 6)"),
+        ('<link name="c"/>', '<link name="c"/><link name="c"/>', ":5: link 'c' is defined twice"),
+        ('<link name="c"/>', '<link name=" "/><link name="c"/>', ":5: a <link> has no name"),
+        ('type="revolute">\n    <parent link="b"', 'type="hinge">\n    <parent link="b"',
+         ":13: joint 'j2' has type 'hinge'"),
+    ],
+)  # fmt: skip
+def test_malformed_urdfs_are_refused_with_file_line_and_element(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], old: str, new: str, message: str
+) -> None:
+    assert old in _TWO_JOINTS
+    path = tmp_path / "bad.urdf"
+    path.write_text(_TWO_JOINTS.replace(old, new, 1))
+    out = tmp_path / "out.toml"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # nothing from numpy or trimesh on the way
+        assert main(["dh", str(path), "-o", str(out)]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"robokin: error: {path}:"), err
+    assert message in err[0], err
+    assert not out.exists() and captured.out == ""
+
+
+def test_the_unchanged_file_of_those_is_read(tmp_path: Path) -> None:
+    path = tmp_path / "two.urdf"
+    path.write_text(_TWO_JOINTS)
+    recovered = urdf_to_table(path)
+    assert recovered.table.name == "two" and recovered.table.n == 2
+
+
+def test_a_nameless_robot_is_read_when_the_table_is_named(tmp_path: Path) -> None:
+    path = tmp_path / "nameless.urdf"
+    path.write_text(_TWO_JOINTS.replace('name="two"', 'name=""'))
+    out = tmp_path / "t.toml"
+    assert main(["dh", str(path), "--name", "given", "-o", str(out)]) == 0
+    assert load_table(out).name == "given"
+
+
+def test_nearly_intersecting_axes_keep_their_tiny_distance(tmp_path: Path) -> None:
+    """Axes 6.4e-10 m apart (a real robot's, romeo's) are not snapped to intersecting: the
+    table keeps a = 6.4e-10 m, so the tip a metre away is right to far below 1e-9 m."""
+    # axis z, then axis y 6.4e-10 m away along their common normal x
+    text = _TWO_JOINTS.replace('xyz="0.2 0 0.1"', 'xyz="6.4e-10 0 0.3"')
+    text = text.replace(
+        "</robot>",
+        """  <link name="tip"/>
+  <joint name="flange" type="fixed">
+    <parent link="c"/><child link="tip"/><origin xyz="0.9 0.4 0.2" rpy="0.3 0.2 0.1"/>
+  </joint>
+</robot>""",
+    )
+    path = tmp_path / "near.urdf"
+    path.write_text(text)
+    for convention in ("standard", "modified"):
+        recovered = urdf_to_table(path, convention=convention)
+        assert recovered.max_error < 1e-12, recovered.max_error
+        rows = recovered.table.rows()
+        a_1 = rows[0].a if convention == "standard" else rows[1].a
+        assert abs(a_1) == pytest.approx(6.4e-10, rel=1e-6), rows
+        assert not any("intersecting" in note for note in recovered.notes)
+        model = pin.buildModelFromUrdf(str(path))
+        data = model.createData()
+        for q in np.random.default_rng(5).uniform(-1, 1, size=(10, 2)):
+            pin.framesForwardKinematics(model, data, q)
+            expected = data.oMf[model.getFrameId("tip")].homogeneous
+            np.testing.assert_allclose(fk(recovered.table, q), expected, rtol=0, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------- --example
+
+
+@pytest.mark.parametrize("name", sorted(EXAMPLE_ROBOTS))
+def test_every_example_robot_converts_to_1e_9(
+    tmp_path: Path, name: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / f"{name}.toml"
+    assert main(["dh", "--example", name, "-o", str(out)]) == 0
+    summary = capsys.readouterr().out
+    relative, tip = EXAMPLE_ROBOTS[name]
+    assert (robots_folder() / relative).is_file()
+    error = float(re.search(r"to ([0-9.e+-]+) m$", summary.strip()).group(1))
+    assert error < 1e-9, summary
+    if tip is not None:
+        assert f"to {tip};" in summary
+    table = load_table(out)
+    assert table.n >= 6
+
+
+def test_example_is_the_shipped_file(tmp_path: Path) -> None:
+    by_name, by_file = tmp_path / "a.toml", tmp_path / "b.toml"
+    assert main(["dh", "--example", "panda", "--convention", "modified", "-o", str(by_name)]) == 0
+    file = str(_robot(ROBOTS["panda"][0]))
+    assert main(["dh", file, "--tip", "panda_link8", "--convention", "modified",
+                 "-o", str(by_file)]) == 0  # fmt: skip
+    assert by_name.read_text() == by_file.read_text()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ([], "give either FILE.urdf or --example ROBOT"),
+        (["x.urdf", "--example", "ur5"], "give either FILE.urdf or --example ROBOT"),
+        (["--example", "nope"], "argument --example: invalid choice: 'nope'"),
+    ],
+)
+def test_example_usage_errors(capsys: pytest.CaptureFixture[str], args: list[str],
+                              message: str) -> None:  # fmt: skip
+    assert main(["dh", *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
