@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from robokin.dh import DHRow, Table
+from robokin.dh import chain as dh_chain
 from robokin.errors import RobokinError
 from robokin.spatial import Array
 
@@ -296,6 +297,8 @@ def fk_batch(table: Table, Q: ArrayLike, frames: bool = False, backend: str | No
     module docstring.  Raises :class:`RobokinError` when ``Q`` is not ``(N, n)``.
     """
     Q = _check(table, Q)
+    if table.has_placement:
+        return _fk_corrected(table, Q, frames)
     chain = _Chain.of(table)
     N, n = Q.shape
     out = np.empty((N, n + 2, 4, 4) if frames else (N, 4, 4))
@@ -308,6 +311,23 @@ def fk_batch(table: Table, Q: ArrayLike, frames: bool = False, backend: str | No
     else:
         _fk_numpy(chain, Q, out, frames)
     return out
+
+
+def _fk_corrected(table: Table, Q: Array, frames: bool) -> Array:
+    """:func:`fk_batch` of a table with placement corrections, which the DH kernels do not
+    hold: tool0 through the calibration's step chain (:mod:`robokin.serial`), every frame
+    through the direct DH product."""
+    if frames:
+        return np.array([np.stack(dh_chain(table, q)) for q in Q]).reshape(
+            len(Q), table.n + 2, 4, 4
+        )
+    from robokin.parameters import ParameterModel
+    from robokin.serial import evaluate
+
+    model = ParameterModel(table, [])
+    tool = evaluate(model.chain, model.values(None)[0], Q, tool=True).tool
+    assert tool is not None
+    return tool
 
 
 def joint_trig(table: Table, Q: ArrayLike, backend: str | None = None) -> Array:
@@ -350,6 +370,8 @@ def positions_and_jacobian(
     which may differ in the last bit).  ``backend``: see the module docstring.
     """
     Q = _check(table, Q)
+    if table.has_placement:
+        raise RobokinError("the batched DH Jacobian does not hold placement corrections")
     chain = _Chain.of(table, rows)
     N, n = Q.shape
     if contract is not None:

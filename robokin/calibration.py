@@ -40,7 +40,6 @@ from robokin.parameters import (
     FrameAxis,
     Kind,
     ParameterModel,
-    Placement,
     chain_order,
     expand,
     valid_names,
@@ -131,11 +130,6 @@ def _model(
     kinds = [k for k in kinds if k not in fixed]
     if not kinds:
         raise CalibrationError("nothing to fit: every parameter is fixed")
-    if isinstance(table, Table) and any(isinstance(k, Placement) for k in kinds):
-        raise CalibrationError(
-            "placement corrections cannot be written into a DH table yet: calibrate the arm's"
-            " URDF (robokin urdf ARM) with --params placement instead"
-        )
     return ParameterModel(table, kinds, K, oriented), grouped
 
 
@@ -253,8 +247,7 @@ def _warn_parallel_axes(model: ParameterModel) -> None:
         log.warning(
             "joints %s have parallel axes: DH entries are ill-conditioned there (a small tilt"
             " between parallel axes becomes a huge d), so the fit may stop short; placement"
-            " corrections stay well-conditioned (calibrate the arm's URDF with --params"
-            " placement, see the README)",
+            " corrections stay well-conditioned (--params placement)",
             which,
         )
 

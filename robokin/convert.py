@@ -19,6 +19,7 @@ import re
 from dataclasses import replace
 
 from robokin.dh import CONVENTIONS, Joint, Offset, Table
+from robokin.errors import TableError
 from robokin.expr import Expression
 from robokin.spatial import matrix_to_rpy, rot_x, rpy_to_matrix
 
@@ -154,6 +155,12 @@ def _append_x(base: Offset | None, a: Expression, alpha: Expression) -> Offset |
 def convert(table: Table, to: str) -> tuple[Table, list[str]]:
     """The table in convention ``to`` with the same tool0 pose and joint axes, and notes."""
     notes: list[str] = []
+    if table.has_placement:
+        raise TableError(
+            "a table with placement corrections cannot be converted: the corrections sit"
+            " between one convention's entries",
+            file=table.source,
+        )
     if to not in CONVENTIONS:
         raise ValueError(f'convention must be "standard" or "modified", got {to!r}')
     if table.convention == to:

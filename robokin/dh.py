@@ -9,6 +9,11 @@ For a revolute row ``theta_i = q_i + theta``; for a prismatic row ``d_i = q_i + 
 way ``A_i = P_i · M_i(q_i) · S_i`` with ``M_i`` the joint's own motion along z and ``P_i``,
 ``S_i`` constant: standard DH has ``P_i = I``, modified DH has ``S_i = I``.  The URDF
 generator and the batched kinematics are both built on that split.
+
+A row may carry a *placement correction* ``C_i = T(x, y, z) · R(roll, pitch, yaw)`` (what a
+calibration with ``--params placement`` fits; README "Calibrating a vendor URDF"): it is
+applied right before the joint's motion, ``A_i = P_i · C_i · M_i(q_i) · S_i``, so that a small
+tilt between parallel axes stays a small number.
 """
 
 from __future__ import annotations
@@ -47,10 +52,17 @@ class DHRow:
     effort: float
     velocity: float
     radius: float | None
+    placement: tuple[float, float, float, float, float, float] | None = None  # x y z r p y
 
     @property
     def revolute(self) -> bool:
         return self.type == "revolute"
+
+    def correction(self) -> Array:
+        """``C_i``: the placement correction (identity without one)."""
+        if self.placement is None:
+            return np.eye(4)
+        return transform(rpy_to_matrix(self.placement[3:]), self.placement[:3])
 
 
 @dataclass(frozen=True)
@@ -66,6 +78,7 @@ class Joint:
     effort: Expression | None = None
     velocity: Expression | None = None
     radius: Expression | None = None
+    placement: Offset | None = None
 
     def evaluate(self, params: Mapping[str, float]) -> DHRow:
         def value(e: Expression | None, default: float | None) -> float | None:
@@ -82,7 +95,11 @@ class Joint:
             effort=value(self.effort, DEFAULT_EFFORT),
             velocity=value(self.velocity, DEFAULT_VELOCITY),
             radius=value(self.radius, None),
-        )
+            placement=None if self.placement is None else (
+                *(e.evaluate(params) for e in self.placement.xyz),
+                *(e.evaluate(params) for e in self.placement.rpy),
+            ),
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -148,6 +165,19 @@ class Table:
         merged = tuple((name, float(values.get(name, v))) for name, v in self.parameters)
         return replace(self, parameters=merged)
 
+    @property
+    def has_placement(self) -> bool:
+        """Whether any joint carries a placement correction."""
+        return any(joint.placement is not None for joint in self.joints)
+
+    def with_joint_placement(self, index: int, values: Sequence[float]) -> Table:
+        """The same table with joint ``index`` (0-based) corrected by ``(x, y, z, roll,
+        pitch, yaw)`` [m, rad]."""
+        parts = [Expression.constant(float(v)) for v in values]
+        joints = list(self.joints)
+        joints[index] = replace(joints[index], placement=Offset(tuple(parts[:3]), tuple(parts[3:])))
+        return replace(self, joints=tuple(joints))
+
     def with_joint_field(self, index: int, name: str, value: float) -> Table:
         """The same table with joint ``index`` (0-based) field ``name`` set to a number."""
         joints = list(self.joints)
@@ -168,11 +198,11 @@ def motion(row: DHRow, q: float) -> Array:
 
 
 def split(row: DHRow, convention: Convention) -> tuple[Array, Array]:
-    """``(P_i, S_i)`` with ``A_i(q) = P_i · M_i(q) · S_i``."""
+    """``(P_i, S_i)`` with ``A_i(q) = P_i · M_i(q) · S_i`` (``P_i`` ends with ``C_i``)."""
     fixed = transform(rot_z(row.theta), (0.0, 0.0, row.d))
     if convention == "standard":
-        return np.eye(4), fixed @ transform(rot_x(row.alpha), (row.a, 0.0, 0.0))
-    return transform(rot_x(row.alpha), (row.a, 0.0, 0.0)) @ fixed, np.eye(4)
+        return row.correction(), fixed @ transform(rot_x(row.alpha), (row.a, 0.0, 0.0))
+    return transform(rot_x(row.alpha), (row.a, 0.0, 0.0)) @ row.correction() @ fixed, np.eye(4)
 
 
 def dh_matrix(row: DHRow, q: float, convention: Convention) -> Array:
@@ -181,9 +211,10 @@ def dh_matrix(row: DHRow, q: float, convention: Convention) -> Array:
     d = row.d + (0.0 if row.revolute else q)
     Rz_Tz = transform(rot_z(theta), (0.0, 0.0, d))  # Rz(theta) Tz(d): they commute
     Tx_Rx = transform(rot_x(row.alpha), (row.a, 0.0, 0.0))  # Tx(a) Rx(alpha): they commute
+    C = row.correction()
     if convention == "standard":
-        return Rz_Tz @ Tx_Rx
-    return Tx_Rx @ Rz_Tz
+        return C @ Rz_Tz @ Tx_Rx
+    return Tx_Rx @ C @ Rz_Tz
 
 
 def chain(table: Table, q: ArrayLike) -> list[Array]:

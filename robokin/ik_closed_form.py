@@ -31,6 +31,8 @@ def shape_problem(table: Table, point: Array) -> str | None:
     rows = table.rows()
     if table.convention != "standard" or len(rows) != 3 or not all(r.revolute for r in rows):
         return "it needs three revolute joints in standard DH"
+    if table.has_placement:
+        return "it does not hold placement corrections"
     r1, r2, r3 = rows
     if abs(abs(math.sin(r1.alpha)) - 1.0) > _ZERO:
         return "it needs alpha_1 = ±pi/2"

@@ -382,11 +382,6 @@ class ParameterModel:
         placement corrections)."""
         if isinstance(self.table, UrdfArm):
             return self._urdf_at(v)
-        if any(isinstance(k, Placement) for k in self.kinds):
-            raise CalibrationError(
-                "placement corrections of a DH table cannot be written into a table yet:"
-                " calibrate the arm's URDF with them instead"
-            )
         t = self.table.with_parameters(
             {k.name: float(x) for k, x in zip(self.kinds, v, strict=True) if isinstance(k, Named)}
         )
@@ -395,6 +390,10 @@ class ParameterModel:
                 t = t.with_joint_field(kind.joint - 1, kind.field, float(x))
             elif isinstance(kind, FrameAxis) and not kind.setup:
                 t = _with_offset_component(t, kind.frame, kind.axis, float(x))
+        values, _ = self.values(v)
+        for joint in sorted({k.joint for k in self.kinds if isinstance(k, Placement)}):
+            part = [float(values[self._index[("place", joint, a)]]) for a in AXES]
+            t = t.with_joint_placement(int(joint[5:]) - 1, part)
         return t
 
     def frame_at(self, v: Array | None, frame: str) -> Array:
@@ -473,12 +472,16 @@ def _frame_steps(frame: str, expressions: Offset | None, slots: list[_Slot]) -> 
     return steps
 
 
-def _placement_steps(joint: str, slots: list[_Slot]) -> list[Step]:
-    """The correction ``T(x, y, z) Rz(yaw) Ry(pitch) Rx(roll)`` of a joint's origin."""
+def _placement_steps(joint: str, slots: list[_Slot], given: Offset | None = None) -> list[Step]:
+    """The correction ``T(x, y, z) Rz(yaw) Ry(pitch) Rx(roll)`` of a joint's origin
+    (``given``: a table's own correction of that joint)."""
     steps = []
     for axis in ("x", "y", "z", "yaw", "pitch", "roll"):
         k = AXES.index(axis)
-        slots.append(_Slot(("place", joint, axis), Expression.constant(0.0)))
+        value = Expression.constant(0.0)
+        if given is not None:
+            value = given.xyz[k] if k < 3 else given.rpy[k - 3]
+        slots.append(_Slot(("place", joint, axis), value))
         steps.append(Step(TRANS if k < 3 else ROT, k % 3, slot=len(slots) - 1))
     return steps
 
@@ -537,12 +540,12 @@ def _build_chain(
     for i, joint in enumerate(table.joints):
         motion = Step(ROT if joint.type == "revolute" else TRANS, 2, joint=i)
         if table.convention == "standard":  # C Rz(q + theta) Tz(d) Tx(a) Rx(alpha)
-            steps += _placement_steps(f"joint{i + 1}", slots)
+            steps += _placement_steps(f"joint{i + 1}", slots, joint.placement)
             steps += [motion, entry(i, "theta", ROT, 2), entry(i, "d", TRANS, 2),
                       entry(i, "a", TRANS, 0), entry(i, "alpha", ROT, 0)]  # fmt: skip
         else:  # Rx(alpha) Tx(a) C Rz(q + theta) Tz(d)
             steps += [entry(i, "alpha", ROT, 0), entry(i, "a", TRANS, 0)]
-            steps += _placement_steps(f"joint{i + 1}", slots)
+            steps += _placement_steps(f"joint{i + 1}", slots, joint.placement)
             steps += [motion, entry(i, "theta", ROT, 2), entry(i, "d", TRANS, 2)]
     steps += _frame_steps("tool", table.tool, slots)
     return _with_markers(steps, slots, n_markers, orientation)

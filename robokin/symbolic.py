@@ -202,6 +202,12 @@ def symbols(table: Table) -> Symbols:
 
 def derive(table: Table) -> SymbolicFK:
     """Each ``A_i`` and ``T_i^0`` of a table, simplified, parameters as symbols."""
+    if table.has_placement:
+        raise TableError(
+            "symbolic forward kinematics of placement corrections is not supported: they are"
+            " calibration results, not DH entries",
+            file=table.source,
+        )
     names = symbols(table)
     params, q = names.parameters, names.q
     A, T = [], []

@@ -209,7 +209,7 @@ def _joint(raw: dict[str, Any], index: int, lines: _Lines, params: dict[str, flo
     def line_of(key: str | None = None) -> int | None:
         return lines.of("joints", index, key)
 
-    _check_keys(raw, _JOINT_REQUIRED + _JOINT_OPTIONAL, where, line_of)
+    _check_keys(raw, (*_JOINT_REQUIRED, *_JOINT_OPTIONAL, "placement"), where, line_of)
     for key in _JOINT_REQUIRED:
         if key not in raw:
             raise _fail(f'{where}: missing key "{key}"', line_of())
@@ -238,7 +238,24 @@ def _joint(raw: dict[str, Any], index: int, lines: _Lines, params: dict[str, flo
             optional[key] = _expression(raw[key], f"{where} {key}", line_of(key), params)
             if not optional[key].evaluate(params) > 0.0:
                 raise _fail(f"{where}: {key} must be positive", line_of(key), raw[key])
-    return Joint(type=kind, limits=(lower, upper), **fields, **optional)
+    placement = None
+    if "placement" in raw:
+        placement = _xyz_rpy(raw["placement"], f"{where} placement", line_of("placement"), params)
+    return Joint(type=kind, limits=(lower, upper), **fields, **optional, placement=placement)
+
+
+def _xyz_rpy(raw: Any, where: str, line: int | None, params: dict[str, float]) -> Offset:
+    """A joint's ``placement = {xyz = [x, y, z], rpy = [r, p, y]}``."""
+    if not isinstance(raw, dict):
+        raise _fail(f"{where} must be a table: {{xyz = [x, y, z], rpy = [r, p, y]}}", line, raw)
+    _check_keys(raw, _OFFSET_KEYS, where, lambda _: line)
+    parts = []
+    for key in _OFFSET_KEYS:
+        value = raw.get(key, [0.0, 0.0, 0.0])
+        if not isinstance(value, list) or len(value) != 3:
+            raise _fail(f"{where} {key} must be a list of three values", line, value)
+        parts.append(tuple(_expression(v, f"{where} {key}", line, params) for v in value))
+    return Offset(xyz=parts[0], rpy=parts[1])
 
 
 def _offset(
@@ -282,6 +299,11 @@ def table_to_dict(table: Table) -> dict[str, Any]:
             value = getattr(joint, key)
             if value is not None:
                 entry[key] = value.to_toml()
+        if joint.placement is not None:
+            entry["placement"] = {
+                "xyz": [e.to_toml() for e in joint.placement.xyz],
+                "rpy": [e.to_toml() for e in joint.placement.rpy],
+            }
         joints.append(entry)
     doc["joints"] = joints
     return doc
