@@ -25,6 +25,7 @@ _SUBCOMMAND_MODULES = (
     "robokin.cli_core",
     "robokin.cli_dh",
     "robokin.cli_calibrate",
+    "robokin.cli_poses",
     "robokin.cli_view",
 )
 

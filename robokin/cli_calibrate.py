@@ -19,7 +19,10 @@ _ANGLES = ("rad", "deg")
 def add_parser(subparsers: Any) -> None:
     sim = subparsers.add_parser("simulate", help="write synthetic measurements")
     sim.add_argument("arm", help=_ARM_HELP)
-    sim.add_argument("-n", type=int, required=True, help="number of samples")
+    sim.add_argument("-n", type=int, help="number of samples (poses uniform within the limits)")
+    sim.add_argument("--poses", metavar="POSES.csv",
+                     help="measure these poses instead (index, q1 … qN in --angles, --units;"
+                     " as robokin poses writes them)")  # fmt: skip
     sim.add_argument("--noise", type=float, required=True, help="σ per axis [--units]")
     sim.add_argument("--set", action="append", default=[],
                      help="true values of any fitted name, e.g. l1=1.99,joint2.a=-0.4251"
@@ -130,7 +133,25 @@ def _world(text: str | None, units: str, angles: str) -> Any:
     return transform(rpy_to_matrix([a * ANGLES[angles] for a in (roll, pitch, yaw)]), xyz)
 
 
+def _poses(args: argparse.Namespace, table: Any) -> Any:
+    """The --poses file's poses (None without it); -n and --poses exclude each other."""
+    from robokin.measurements import Measurements, outside_limits
+    from robokin.pose_files import read_poses
+
+    if (args.n is None) == (args.poses is None):
+        raise UsageError("robokin simulate: give -n N or --poses POSES.csv (one of them)")
+    if args.poses is None:
+        return None
+    poses = read_poses(args.poses, table, units=args.units, angles=args.angles)
+    sample = Measurements(poses.index, poses.q, poses.q[:, :0], poses.source)
+    if warning := outside_limits(sample, table):
+        print(f"robokin: warning: {args.poses}: {warning}", file=sys.stderr)
+    return poses
+
+
 def run_simulate(args: argparse.Namespace) -> int:
+    import dataclasses
+
     import numpy as np
 
     from robokin.cli import output_path
@@ -140,6 +161,9 @@ def run_simulate(args: argparse.Namespace) -> int:
     from robokin.tables import dump_table, load_table
 
     table = load_table(args.arm)
+    poses = _poses(args, table)
+    if poses is not None:
+        args.n = len(poses.q)
     if args.n < 1:
         raise UsageError("robokin simulate: -n must be at least 1")
     for name in ("noise", "outlier_size", "noise_rot"):
@@ -183,6 +207,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             table, args.n, args.noise * length, values, args.seed, args.outliers,
             args.outlier_size, world=world, markers=np.array(markers) if markers else None,
             orientation=args.orientation, noise_rot=args.noise_rot * angle,
+            poses=None if poses is None else poses.q,
         )  # fmt: skip
     except MemoryError:
         raise UsageError(f"robokin simulate: -n {args.n}: not enough memory") from None
@@ -192,6 +217,8 @@ def run_simulate(args: argparse.Namespace) -> int:
         raise
     if not np.isfinite(m.x).all():
         raise UsageError("robokin simulate: the noise is too large to write finite numbers")
+    if poses is not None:
+        m = dataclasses.replace(m, index=poses.index)
     files = []
     if truth_path is not None:
         truth = truth_table(table, values)

@@ -1,0 +1,233 @@
+"""``robokin poses``: plan the measurement campaign."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from robokin.errors import UsageError
+
+_ARM_HELP = "a built-in arm (anthropomorphic, rrrr, prp, ur5) or the path of a table file"
+_UNITS = ("m", "mm")
+_ANGLES = ("rad", "deg")
+
+
+def add_parser(subparsers: Any) -> None:
+    p = subparsers.add_parser("poses", help="choose the poses that identify the parameters best")
+    p.add_argument("arm", help=_ARM_HELP)
+    p.add_argument("-n", type=int, required=True, help="number of poses to plan")
+    p.add_argument("--params", action="append",
+                   help="what the calibration will fit, as for calibrate: names and groups"
+                   " (dh, offsets, world, marker, parameters); repeatable (default: every"
+                   " named parameter)")  # fmt: skip
+    p.add_argument("--fix", action="append", default=[],
+                   help="parameters the calibration will hold (repeatable)")  # fmt: skip
+    p.add_argument("--reduce", action="store_true",
+                   help="drop single names no pose can identify instead of stopping")  # fmt: skip
+    p.add_argument("--candidates", type=int, default=5000,
+                   help="random candidate poses to choose from (default 5000)")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--sigma", type=float,
+                   help="measurement noise per coordinate [--units] for the predicted standard"
+                   " errors (default 0.05 mm)")  # fmt: skip
+    p.add_argument("--units", choices=_UNITS, default="m",
+                   help="unit of prismatic joints, lengths and --sigma (default m)")  # fmt: skip
+    p.add_argument("--angles", choices=_ANGLES, default="rad",
+                   help="unit of revolute joints and limits (default rad)")  # fmt: skip
+    p.add_argument("--marker", action="append", default=[],
+                   help="a measured point in tool0: X,Y,Z [--units]; repeat for several"
+                   " markers (default: tool0's origin)")  # fmt: skip
+    p.add_argument(
+        "--keep-above",
+        type=float,
+        metavar="Z",
+        help="keep every marker above the base plane by more than Z [--units]",
+    )
+    p.add_argument("--limits", action="append", default=[], metavar="jointK=LO,HI",
+                   help="narrow a joint's range for the campaign [--angles or --units];"
+                   " repeatable")  # fmt: skip
+    p.add_argument(
+        "--within", metavar="LIMITS.toml", help="a file of campaign ranges: lines jointK = [LO, HI]"
+    )
+    p.add_argument("--json", action="store_true", help="print the plan as JSON")
+    p.add_argument("-o", "--output", required=True, help="the poses file to write (CSV)")
+    p.set_defaults(run=run_poses)
+
+
+def _range(texts: list[Any], what: str) -> tuple[float, float]:
+    from robokin.cli import parse_values
+
+    if len(texts) != 2:
+        raise UsageError(f"{what}: expected two values LO, HI, got {len(texts)}")
+    values = []
+    for text in texts:
+        if isinstance(text, bool) or not isinstance(text, int | float | str):
+            raise UsageError(f"{what}: {text!r} is not a number or an expression")
+        values.append(parse_values(text, what) if isinstance(text, str) else float(text))
+    return values[0], values[1]
+
+
+def _joint_number(name: str, what: str) -> int:
+    if not (name.startswith("joint") and name[5:].isdigit()):
+        raise UsageError(f"{what}: expected jointK (joint1, joint2, …), got {name!r}")
+    return int(name[5:])
+
+
+def within_file(path: str) -> dict[int, tuple[float, float]]:
+    """``{joint: (lo, hi)}`` of a campaign limits file (``jointK = [LO, HI]`` lines, numbers
+    or expressions, in the units of --angles / --units)."""
+    from robokin.tables import _Lines
+
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise UsageError("no such file", file=path) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(
+            f"cannot read: {getattr(exc, 'strerror', None) or exc}", file=path
+        ) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise UsageError(f"not valid TOML: {exc}", file=path) from None
+    lines = _Lines(text)
+    out: dict[int, tuple[float, float]] = {}
+    for name, value in data.items():
+        line = lines.of("", 0, name)
+        try:
+            joint = _joint_number(name, "limits")
+            if not isinstance(value, list):
+                raise UsageError(f"{name}: expected [LO, HI], got {value!r}")
+            out[joint] = _range(value, name)
+        except UsageError as exc:
+            raise exc.located(path, line) from None
+    return out
+
+
+def _limits(args: argparse.Namespace, table: Any) -> dict[int, tuple[float, float]]:
+    """The campaign's ranges [rad, m]: --within, then --limits over it."""
+    import numpy as np
+
+    from robokin.measurements import ANGLES, UNITS
+
+    ranges = within_file(args.within) if args.within else {}
+    given: set[int] = set()
+    for text in args.limits:
+        name, sep, rest = text.partition("=")
+        if not sep:
+            raise UsageError(f"--limits: expected jointK=LO,HI, got {text!r}")
+        joint = _joint_number(name.strip(), "--limits")
+        if joint in given:
+            raise UsageError(f"--limits: {name.strip()} is given twice")
+        given.add(joint)
+        ranges[joint] = _range(rest.split(","), f"--limits {name.strip()}")
+    out = {}
+    for joint, (lo, hi) in ranges.items():
+        if not 1 <= joint <= table.n:
+            raise UsageError(f"--limits joint{joint}: {table.name} has joints 1 to {table.n}")
+        unit = (
+            ANGLES[args.angles] if table.joints[joint - 1].type == "revolute" else UNITS[args.units]
+        )
+        out[joint] = (float(np.float64(lo) * unit), float(np.float64(hi) * unit))
+    return out
+
+
+def run_poses(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from robokin.cli import output_path, parse_values
+    from robokin.cli_calibrate import _names
+    from robokin.io import atomic_write, json_text
+    from robokin.measurements import UNITS
+    from robokin.pose_files import poses_csv
+    from robokin.poses import SIGMA, plan_poses
+    from robokin.tables import load_table
+
+    table = load_table(args.arm)
+    length = UNITS[args.units]
+    if args.n < 1:
+        raise UsageError(f"robokin poses: -n must be at least 1, got {args.n}")
+    if args.candidates < 1:
+        raise UsageError(f"robokin poses: --candidates must be at least 1, got {args.candidates}")
+    if args.sigma is not None and not 0.0 < args.sigma < 1e100:
+        raise UsageError(f"robokin poses: --sigma must be positive, got {args.sigma!r}")
+    if args.keep_above is not None and not math.isfinite(args.keep_above):
+        raise UsageError(f"robokin poses: --keep-above must be finite, got {args.keep_above!r}")
+    markers = []
+    for text in args.marker:
+        parts = [p.strip() for p in text.split(",")]
+        if len(parts) != 3:
+            raise UsageError(f"--marker: expected X,Y,Z, got {text!r}")
+        markers.append([parse_values(p, "--marker") * length for p in parts])
+    path = output_path(args.output)
+    plan = plan_poses(
+        table,
+        args.n,
+        _names(args.params),
+        candidates=args.candidates,
+        seed=args.seed,
+        sigma=SIGMA if args.sigma is None else args.sigma * length,
+        markers=np.array(markers) if markers else None,
+        keep_above=None if args.keep_above is None else args.keep_above * length,
+        limits=_limits(args, table),
+        fix=_names(args.fix) or (),
+        reduce=args.reduce,
+    )
+    atomic_write(path, poses_csv(plan.q, table, units=args.units, angles=args.angles))
+    if args.json:
+        sys.stdout.write(json_text(plan.to_dict()))
+        return 0
+    print(summary(plan, args.units))
+    print(f"wrote {len(plan.q)} poses to {path}")
+    return 0
+
+
+def _angle(value: float) -> str:
+    size = abs(value)
+    return f"{value * 1e3:.3g} mrad" if size >= 1e-3 else f"{value * 1e6:.3g} µrad"
+
+
+def _error(name: str, value: float) -> str:
+    from robokin.cli_calibrate import _is_angle, _is_length, _length
+
+    if not math.isfinite(value):
+        return "not identifiable"
+    if _is_angle(name):
+        return _angle(value)
+    return _length(value) if _is_length(name) else f"{value:.4g}"
+
+
+def _number(value: float) -> str:
+    return f"{value:.4g}" if math.isfinite(value) else "singular"
+
+
+def summary(plan: Any, units: str = "m") -> str:
+    """The plan next to the median random set, as ``robokin poses`` prints it."""
+    from robokin.cli_calibrate import _length
+
+    sigma = _length(plan.sigma)
+    lines = [
+        f"{plan.arm}: {len(plan.q)} poses from {plan.n_candidates} candidates for"
+        f" {len(plan.params)} identifiable parameters (σ = {sigma} per coordinate)"
+    ]
+    lines += [f"  not fitted: {d.sentence()}" for d in plan.dropped]
+    width = max(24, *(len(n) + 4 for n in plan.params))
+    lines.append(f"  {'':<{width}}{'planned':>18}{'random':>18}  (median of {plan.n_random} sets)")
+    rows = [
+        ("log det", plan.chosen.log_det, plan.random.log_det),
+        ("condition number", plan.chosen.condition_number, plan.random.condition_number),
+        ("smallest singular value", plan.chosen.min_singular_value,
+         plan.random.min_singular_value),
+        ("O1 index", plan.chosen.o1, plan.random.o1),
+    ]  # fmt: skip
+    for label, a, b in rows:
+        lines.append(f"  {label:<{width}}{_number(a):>18}{_number(b):>18}")
+    lines.append("  predicted standard error (1σ):")
+    for name, a, b in zip(plan.params, plan.chosen.std_errors, plan.random.std_errors,
+                          strict=True):  # fmt: skip
+        lines.append(f"    {name:<{width - 2}}{_error(name, a):>18}{_error(name, b):>18}")
+    return "\n".join(lines)

@@ -1,0 +1,148 @@
+"""Pose files: the joint values of a measurement campaign, ``index, q1 … qN``, out and in.
+
+``robokin poses`` writes one; ``robokin simulate --poses`` (and a robot's controller) reads
+it.  Revolute joints are in ``angles``, prismatic joints in ``units``; a header names the
+columns (found by name in any order, other columns ignored, so a measurements file serves
+too); lines starting with ``#`` are comments.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from robokin.dh import Table
+from robokin.errors import MeasurementError
+from robokin.measurements import ANGLES, UNITS, _read_text
+from robokin.spatial import Array
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Poses:
+    """Joint values ``q`` ``(N, n)`` [rad, m] with their sample numbers ``index``."""
+
+    index: Array
+    q: Array
+    source: str | None = None
+
+
+def _per_unit(table: Table, units: str, angles: str) -> Array:
+    """Radians or metres per file unit, joint by joint."""
+    if units not in UNITS:
+        raise MeasurementError(f"units must be one of {', '.join(UNITS)}, got {units!r}")
+    if angles not in ANGLES:
+        raise MeasurementError(f"angles must be one of {', '.join(ANGLES)}, got {angles!r}")
+    return np.array([ANGLES[angles] if j.type == "revolute" else UNITS[units]
+                     for j in table.joints])  # fmt: skip
+
+
+def poses_csv(q: Array, table: Table, *, units: str = "m", angles: str = "rad") -> str:
+    """The CSV text of poses ``(N, n)`` [rad, m], numbered from 0, at full precision."""
+    values = np.asarray(q, dtype=float) / _per_unit(table, units, angles)
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(["index", *[f"q{i}" for i in range(1, table.n + 1)]])
+    for k, row in enumerate(values.tolist()):
+        writer.writerow([k, *map(repr, row)])
+    return out.getvalue()
+
+
+def read_poses(path: str | Path, table: Table, *, units: str = "m", angles: str = "rad") -> Poses:
+    """Read a pose file for ``table``; raises :class:`MeasurementError` naming the line."""
+    file = str(path)
+    per_unit = _per_unit(table, units, angles)
+    lines = _read_text(path).split("\n")
+    rows = [(k, line) for k, line in enumerate(lines, 1) if line.strip() and line[0] != "#"]
+    if not rows:
+        raise MeasurementError("empty file: expected a header and poses", file=file, line=1)
+    header_line, header_text = rows[0]
+    header = [h.strip() for h in next(csv.reader([header_text]))]
+    columns = _columns(header, table, file, header_line)
+    index_column = columns.pop("index", None)
+    index: list[int] = []
+    q: list[list[float]] = []
+    seen: dict[int, int] = {}
+    for number, line in rows[1:]:
+        cells = next(csv.reader([line]))
+        if len(cells) != len(header):
+            raise MeasurementError(
+                f"ragged row: {len(cells)} cells where the header has {len(header)}",
+                file=file, line=number,
+            )  # fmt: skip
+        q.append([_number(cells[columns[f"q{i}"]], f"q{i}", file, number)
+                  for i in range(1, table.n + 1)])  # fmt: skip
+        key = len(index)
+        if index_column is not None:
+            value = _number(cells[index_column], "index", file, number)
+            if value != int(value):
+                raise MeasurementError(
+                    f"index {cells[index_column].strip()!r} is not a whole number",
+                    file=file, line=number,
+                )  # fmt: skip
+            key = int(value)
+            if key in seen:
+                raise MeasurementError(
+                    f"index {key} repeats the pose on line {seen[key]}", file=file, line=number
+                )
+        seen[key] = number
+        index.append(key)
+    if not q:
+        raise MeasurementError(
+            "no poses: the file has a header but no rows", file=file, line=header_line
+        )
+    values = np.array(q, dtype=float) * per_unit
+    return Poses(np.array(index, dtype=int), values, file)
+
+
+def _columns(header: list[str], table: Table, file: str, line: int) -> dict[str, int]:
+    positions: dict[str, int] = {}
+    for k, name in enumerate(header):
+        if name in positions and name != "":
+            raise MeasurementError(f"column {name!r} appears twice", file=file, line=line)
+        positions.setdefault(name, k)
+    joints = [f"q{i}" for i in range(1, table.n + 1)]
+    extra = [h for h in header if h.startswith("q") and h[1:].isdigit() and h not in joints]
+    if extra:
+        raise MeasurementError(
+            f"the file has a column {extra[0]} but {table.name} has {table.n} joints"
+            f" (q1 … q{table.n}): is the file for another arm?",
+            file=file, line=line,
+        )  # fmt: skip
+    missing = [j for j in joints if j not in positions]
+    if missing:
+        raise MeasurementError(
+            f"missing column {missing[0]!r}: {table.name} has {table.n} joints (q1 … q{table.n})",
+            file=file, line=line,
+        )  # fmt: skip
+    out = {j: positions[j] for j in joints}
+    if "index" in positions:
+        out["index"] = positions["index"]
+    elif header[0] == "":
+        out["index"] = 0
+    ignored = [h or "(unnamed)" for k, h in enumerate(header) if k not in out.values()]
+    if ignored:
+        log.info("%s: ignoring column%s %s", file, "s" * (len(ignored) > 1), ", ".join(ignored))
+    return out
+
+
+def _number(text: str, column: str, file: str, line: int) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        what = f"{text.strip()!r} is not a number" if text.strip() else "an empty cell"
+        raise MeasurementError(f"column {column}: {what}", file=file, line=line,
+                               value=text) from None  # fmt: skip
+    if not math.isfinite(value):
+        raise MeasurementError(
+            f"column {column}: {text.strip()!r} is not a finite number",
+            file=file, line=line, value=text,
+        )  # fmt: skip
+    return value
