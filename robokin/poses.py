@@ -111,14 +111,16 @@ def _indices_dict(x: design.Indices, names: Sequence[str]) -> dict[str, Any]:
 def campaign_model(
     table: Table,
     params: Sequence[str] | None,
-    markers: Array,
+    markers: Array | None = None,
     fix: Sequence[str] = (),
 ) -> tuple[ParameterModel, set[Kind]]:
     """The nominal model of the parameters to fit, and which of them came from a group.
 
     Names and groups as for :func:`robokin.calibration.calibrate` (default: every named
-    parameter); the markers ``(K, 3)`` [m] sit in tool0, the instrument at base_link.
+    parameter); the markers ``(K, 3)`` [m] sit in tool0 (default: one at its origin), the
+    instrument at base_link.
     """
+    markers = np.zeros((1, 3)) if markers is None else np.asarray(markers, dtype=float)
     K = len(markers)
     if params is not None:
         names = list(params)
