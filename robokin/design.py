@@ -67,7 +67,7 @@ def greedy(blocks: Array, k: int) -> list[int]:
     for _ in range(k):
         B = (flat @ _inverse(M)).reshape(n, r, P)  # A_c M⁻¹ of every candidate
         G = B @ At  # A_c M⁻¹ A_cᵀ
-        _, gain = np.linalg.slogdet(eye + G)  # log det(M + A_cᵀA_c) − log det M
+        gain = _log_dets(eye + G)  # log det(M + A_cᵀA_c) − log det M
         gain[taken] = -np.inf
         c = int(np.argmax(gain))
         chosen.append(c)
@@ -98,7 +98,6 @@ def exchange(blocks: Array, start: Sequence[int], max_passes: int = MAX_PASSES) 
     chosen = list(start)
     ridge = 0.0 if np.isfinite(log_det(blocks, chosen)) else _ridge(blocks)
     swaps = passes = 0
-    eye = np.eye(r)
     At = blocks.transpose(0, 2, 1)
     B = Gc = None
     while passes < max_passes:
@@ -111,13 +110,7 @@ def exchange(blocks: Array, start: Sequence[int], max_passes: int = MAX_PASSES) 
                 Gc = B @ At
             i = chosen[pos]
             C = B @ blocks[i].T  # A_c M⁻¹ A_iᵀ
-            # det(M + A_cᵀA_c − A_iᵀA_i) / det M = det [[I + Gc, C], [−Cᵀ, I − Gi]]
-            top = np.concatenate([eye + Gc, C], axis=2)
-            bottom = np.concatenate(
-                [-C.transpose(0, 2, 1), np.broadcast_to(eye - Gc[i], (n, r, r))], axis=2
-            )
-            sign, gain = np.linalg.slogdet(np.concatenate([top, bottom], axis=1))
-            gain[sign <= 0] = -np.inf  # the swap would lose rank
+            gain = _swap_gains(Gc, C, Gc[i])
             gain[chosen] = -np.inf
             c = int(np.argmax(gain))
             if gain[c] > GAIN_TOLERANCE:
@@ -130,6 +123,41 @@ def exchange(blocks: Array, start: Sequence[int], max_passes: int = MAX_PASSES) 
         if not swapped:
             break
     return Exchange(tuple(chosen), swaps, passes)
+
+
+def _log_dets(H: Array) -> Array:
+    """``log det`` of a stack of matrices ``(n, r, r)``; −inf where the determinant is not
+    positive.  3 × 3 (one marker) in closed form, which is many times faster than LAPACK
+    on thousands of small matrices."""
+    if H.shape[1] == 3:
+        d = (H[:, 0, 0] * (H[:, 1, 1] * H[:, 2, 2] - H[:, 1, 2] * H[:, 2, 1])
+             - H[:, 0, 1] * (H[:, 1, 0] * H[:, 2, 2] - H[:, 1, 2] * H[:, 2, 0])
+             + H[:, 0, 2] * (H[:, 1, 0] * H[:, 2, 1] - H[:, 1, 1] * H[:, 2, 0]))  # fmt: skip
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(d > 0.0, np.log(np.where(d > 0.0, d, 1.0)), -np.inf)
+    sign, value = np.linalg.slogdet(H)
+    return np.where(sign > 0, value, -np.inf)
+
+
+def _swap_gains(Gc: Array, C: Array, Gi: Array) -> Array:
+    """``log det(M + A_cᵀA_c − A_iᵀA_i) − log det M`` for every candidate c, from
+    ``Gc = A_c M⁻¹ A_cᵀ`` ``(n, r, r)``, ``C = A_c M⁻¹ A_iᵀ`` and ``Gi = A_i M⁻¹ A_iᵀ``.
+
+    The ratio is ``det [[I + Gc, C], [−Cᵀ, I − Gi]]``; while removing pose i keeps M
+    invertible (``det(I − Gi) > 0``), its Schur complement gives it as
+    ``det(I − Gi) · det(I + Gc + C (I − Gi)⁻¹ Cᵀ)``.
+    """
+    n, r, _ = Gc.shape
+    eye = np.eye(r)
+    S = eye - Gi
+    sign, log_S = np.linalg.slogdet(S)
+    if sign > 0 and log_S > np.log(1e-12):
+        CW = (C.reshape(n * r, r) @ np.linalg.inv(S)).reshape(n, r, r)
+        H = eye + Gc + np.einsum("mik,mjk->mij", CW, C, optimize=True)
+        return log_S + _log_dets(H)
+    top = np.concatenate([eye + Gc, C], axis=2)
+    bottom = np.concatenate([-C.transpose(0, 2, 1), np.broadcast_to(S, (n, r, r))], axis=2)
+    return _log_dets(np.concatenate([top, bottom], axis=1))
 
 
 @dataclass(frozen=True)

@@ -135,17 +135,24 @@ def test_greedy_scores_by_the_determinant_lemma_as_a_recomputation_would() -> No
     assert len(set(chosen)) == 6
 
 
-@pytest.mark.parametrize("seed", [1, 2, 3])
-def test_exchange_never_lowers_log_det_and_stops_at_a_local_optimum(seed: int) -> None:
-    blocks = _random_blocks(seed, n=30)
-    start = list(np.random.default_rng(seed).choice(30, size=4, replace=False))
+@pytest.mark.parametrize(
+    ("seed", "r", "P", "k"),
+    [(1, 3, 5, 4), (2, 3, 5, 4), (3, 6, 8, 3), (4, 3, 6, 2)],
+    ids=["one-marker", "again", "two-markers", "every-pose-essential"],
+)
+def test_exchange_never_lowers_log_det_and_stops_at_a_local_optimum(
+    seed: int, r: int, P: int, k: int
+) -> None:
+    blocks = _random_blocks(seed, n=30, r=r, P=P)
+    start = list(np.random.default_rng(seed).choice(30, size=k, replace=False))
     before = design.log_det(blocks, start)
+    assert np.isfinite(before)
     result = design.exchange(blocks, start)
     after = design.log_det(blocks, result.chosen)
     assert after >= before
     assert result.swaps > 0 and result.passes >= 2
     # no single swap improves it any more
-    for pos, c in itertools.product(range(4), range(30)):
+    for pos, c in itertools.product(range(k), range(30)):
         if c in result.chosen:
             continue
         trial = list(result.chosen)
