@@ -33,7 +33,7 @@ import numpy as np
 from robokin import design
 from robokin.dh import Table
 from robokin.errors import CalibrationError, IdentifiabilityError
-from robokin.identifiability import Dropped, analyse, select
+from robokin.identifiability import Dropped, select
 from robokin.parameters import Kind, ParameterModel, chain_order, expand, valid_names
 from robokin.serial import evaluate
 from robokin.spatial import Array
@@ -238,15 +238,11 @@ def _identifiable(
     dropped = {k for k, _ in selection.dropped}
     broken = [k for k in dropped if model.kinds[k] not in grouped]
     if broken and not reduce:
-        keep = [k for k in range(len(model.kinds)) if k not in dropped or k in broken]
-        report = analyse(R[:, keep], [model.names[k] for k in keep])
-        sentences = [g["sentence"] for g in report.unidentifiable]
-        if not sentences:
-            sentences = [d.sentence() for k, d in selection.dropped if k in broken]
+        sentences = [d.sentence() for k, d in selection.dropped if k in broken]
         raise IdentifiabilityError(
             f"{'; '.join(sentences)} — whatever the poses (fix parameters with --fix, or let"
             " --reduce drop them)",
-            list(report.unidentifiable),
+            [d.to_dict() for k, d in selection.dropped if k in broken],
         )
     kept = [k for k in range(len(model.kinds)) if k not in dropped]
     if not kept:
