@@ -282,6 +282,32 @@ def plan_poses(
     _check(k, candidates, seed, sigma, n_random)
     model, grouped = campaign_model(table, params, markers, fix)
     lower, upper = campaign_limits(table, limits)
+    return plan_for_model(model, grouped, lower, upper, k, candidates, seed, sigma,
+                          keep_above=keep_above, reduce=reduce, n_random=n_random)  # fmt: skip
+
+
+def plan_for_model(
+    model: ParameterModel,
+    grouped: set[Kind],
+    lower: Array,
+    upper: Array,
+    k: int,
+    candidates: int = CANDIDATES,
+    seed: int = 0,
+    sigma: float = SIGMA,
+    *,
+    keep_above: float | None = None,
+    reduce: bool = False,
+    n_random: int = RANDOM_SETS,
+) -> PosePlan:
+    """:func:`plan_poses` for a ready model (its markers set) and joint limits [rad, m].
+
+    Any model with :class:`ParameterModel`'s ``kinds``, ``names``, ``start``, ``values``,
+    ``jacobian_slots``, ``chain``, ``marker_frames`` and ``table`` (the name, and the order
+    of the base-parameter selection) serves; ``grouped`` are the kinds that came from a group.
+    """
+    _check(k, candidates, seed, sigma, n_random)
+    markers = np.array([model.frame_at(None, f)[:3, 3] for f in model.marker_frames])
     rng = np.random.default_rng(seed)
     Q = draw_candidates(model, lower, upper, candidates, rng, keep_above)
     if keep_above is not None and len(Q) < k:
@@ -320,7 +346,7 @@ def plan_poses(
     sets = [other.choice(len(Q), size=k, replace=False) for _ in range(n_random)]
     random = design.median_indices([design.indices(scaled, s, scale, sigma) for s in sets])
     return PosePlan(
-        arm=table.name,
+        arm=model.table.name,
         q=Q[chosen],
         params=names,
         dropped=tuple(dropped),
