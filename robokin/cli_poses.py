@@ -11,7 +11,9 @@ from typing import Any
 
 from robokin.errors import UsageError
 
-_ARM_HELP = "a built-in arm (anthropomorphic, rrrr, prp, ur5) or the path of a table file"
+_ARM_HELP = (
+    "a built-in arm (anthropomorphic, rrrr, prp, ur5), the path of a table file, or a URDF file"
+)
 _UNITS = ("m", "mm")
 _ANGLES = ("rad", "deg")
 
@@ -55,6 +57,9 @@ def add_parser(subparsers: Any) -> None:
     )
     p.add_argument("--json", action="store_true", help="print the plan as JSON")
     p.add_argument("-o", "--output", required=True, help="the poses file to write (CSV)")
+    from robokin.cli_calibrate import _chain_options
+
+    _chain_options(p)
     p.set_defaults(run=run_poses)
 
 
@@ -144,10 +149,10 @@ def run_poses(args: argparse.Namespace) -> int:
     from robokin.io import atomic_write, json_text
     from robokin.measurements import UNITS
     from robokin.pose_files import poses_csv
+    from robokin.cli_calibrate import load_model
     from robokin.poses import SIGMA, plan_poses
-    from robokin.tables import load_table
 
-    table = load_table(args.arm)
+    table = load_model(args)
     length = UNITS[args.units]
     if args.n < 1:
         raise UsageError(f"robokin poses: -n must be at least 1, got {args.n}")

@@ -334,3 +334,29 @@ def test_urdf_joint_names_as_columns(tmp_path: Path) -> None:
     csv.write_text("j1,q1,j2,j3,j4,x,y,z\n0,0,0,0,0,1,2,3\n")
     with pytest.raises(Exception, match="two columns, q1 and j1"):
         read_measurements(csv, arm)
+
+
+def test_poses_are_planned_for_a_urdf_and_calibrate_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    poses = tmp_path / "planned.csv"
+    status = main(["poses", str(UR5_URDF), "-n", "30", "--params", "placement,world,marker",
+                   "--marker", "0.03,-0.02,0.08", "--candidates", "1500", "--json",
+                   "-o", str(poses)])  # fmt: skip
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
+    plan = json.loads(captured.out)
+    assert plan["planned"]["log_det"] > plan["random"]["log_det"]
+    # measure the planned poses on a perturbed robot and calibrate from them
+    arm = load_urdf_arm(UR5_URDF)
+    truth = tmp_path / "truth.urdf"
+    truth.write_text(corrected_urdf(perturb_placement(arm, 0.001, 0.001, seed=13)))
+    measured = tmp_path / "measured.csv"
+    status = main(["simulate", str(truth), "--poses", str(poses), "--noise", "0.00005",
+                   "--world", "1,0.2,0.3,0,0,0.5", "--marker", "0.03,-0.02,0.08",
+                   "-o", str(measured)])  # fmt: skip
+    assert status == 0, capsys.readouterr().err
+    m = read_measurements(measured, arm)
+    assert m.n_samples == 30
+    result = calibrate(arm, m, ["placement", "world", "marker"])
+    assert sorted(p.name for p in result.params) == sorted(plan["params"])
