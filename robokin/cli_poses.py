@@ -145,11 +145,10 @@ def run_poses(args: argparse.Namespace) -> int:
     import numpy as np
 
     from robokin.cli import output_path, parse_values
-    from robokin.cli_calibrate import _names
+    from robokin.cli_calibrate import _names, load_model
     from robokin.io import atomic_write, json_text
     from robokin.measurements import UNITS
     from robokin.pose_files import poses_csv
-    from robokin.cli_calibrate import load_model
     from robokin.poses import SIGMA, plan_poses
 
     table = load_model(args)
