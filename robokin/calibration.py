@@ -240,7 +240,7 @@ def _warn_parallel_axes(model: ParameterModel) -> None:
         if abs(np.sin(rows[i - 1 if model.table.convention == "standard" else i].alpha)) < 1e-9
         and rows[i - 1].revolute
         and rows[i].revolute
-        and any((j, f) in fitted for j in (i, i + 1) for f in ("a", "d", "alpha"))
+        and any((j, "d") in fitted for j in (i, i + 1))
     ]
     if pairs:
         which = join_and([f"{a}–{b}" for a, b in pairs])
@@ -457,7 +457,7 @@ def _prepare(table: Table | UrdfArm, m: Measurements, options: Options, units: s
         )
     _start(model, data, units)
     model, dropped = _identify(model, data, grouped, options.reduce)
-    if any(isinstance(k, DHEntry) for k in model.kinds):
+    if any(isinstance(k, DHEntry) for k in grouped):  # the dh group was asked for
         _warn_parallel_axes(model)
     return _Problem(model, dropped, data, fit, hold)
 
