@@ -41,8 +41,7 @@ from robokin.parameters import (
     Kind,
     ParameterModel,
     chain_order,
-    expand,
-    valid_names,
+    fitted_kinds,
 )
 from robokin.registration import register
 from robokin.residuals import FitData, Residuals, fit_data, mse, r_factor
@@ -102,34 +101,7 @@ def _model(
     table: Table | UrdfArm, m: Measurements, options: Options
 ) -> tuple[ParameterModel, set[Kind]]:
     K, oriented = m.n_markers, m.rotations is not None
-    if options.params is not None:
-        names = list(options.params)
-    elif table.params:
-        names = list(table.params)  # each a promise, as if named one by one
-    elif isinstance(table, UrdfArm):
-        raise CalibrationError(
-            f"nothing to fit: choose with --params (for example placement,world,marker; names"
-            f" such as {table.joint_names[0]}.y or world.yaw)"
-        )
-    else:
-        raise CalibrationError(
-            f"nothing to fit: {table.name} has no named parameters; choose with --params"
-            f" (groups dh, offsets, world, marker, parameters, or names such as"
-            f" {', '.join(valid_names(table)[:3])})"
-        )
-    kinds, grouped = expand(names, table, K, oriented)
-    fixed: list[Kind] = []
-    for name in options.fix:
-        try:
-            members, _ = expand([name], table, K, oriented)
-        except CalibrationError:
-            members = []
-        if not members or any(kind not in kinds for kind in members):
-            raise CalibrationError(f"--fix {name}: not among the fitted parameters", value=name)
-        fixed += members
-    kinds = [k for k in kinds if k not in fixed]
-    if not kinds:
-        raise CalibrationError("nothing to fit: every parameter is fixed")
+    kinds, grouped = fitted_kinds(table, options.params, options.fix, K, oriented)
     return ParameterModel(table, kinds, K, oriented), grouped
 
 

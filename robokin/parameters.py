@@ -219,6 +219,42 @@ def expand(
     return kinds, grouped
 
 
+def fitted_kinds(
+    table: Table | UrdfArm,
+    names: Sequence[str] | None,
+    fix: Sequence[str] = (),
+    n_markers: int = 1,
+    orientation: bool = False,
+) -> tuple[list[Kind], set[Kind]]:
+    """What to fit: the kinds of ``names`` (groups expanded; default: every named parameter,
+    each a promise) less those of ``fix``, and which of them came from a group."""
+    if names is None:
+        if not table.params:
+            example = (f"placement,world,marker; names such as {table.joint_names[0]}.y"
+                       if isinstance(table, UrdfArm)
+                       else f"groups {', '.join(GROUPS[:-1])}; names such as"
+                       f" {', '.join(valid_names(table)[:3])}")  # fmt: skip
+            raise CalibrationError(
+                f"nothing to fit: {table.name} has no named parameters; choose with --params"
+                f" ({example})"
+            )
+        names = list(table.params)
+    kinds, grouped = expand(names, table, n_markers, orientation)
+    fixed: list[Kind] = []
+    for name in fix:
+        try:
+            members, _ = expand([name], table, n_markers, orientation)
+        except CalibrationError:
+            members = []
+        if not members or any(kind not in kinds for kind in members):
+            raise CalibrationError(f"--fix {name}: not among the fitted parameters", value=name)
+        fixed += members
+    kinds = [k for k in kinds if k not in fixed]
+    if not kinds:
+        raise CalibrationError("nothing to fit: every parameter is fixed")
+    return kinds, grouped
+
+
 def group_members(
     group: str, table: Table | UrdfArm, n_markers: int, orientation: bool
 ) -> list[Kind]:

@@ -34,7 +34,7 @@ from robokin import design
 from robokin.dh import Table
 from robokin.errors import CalibrationError, IdentifiabilityError
 from robokin.identifiability import Dropped, select
-from robokin.parameters import Kind, ParameterModel, chain_order, expand, valid_names
+from robokin.parameters import Kind, ParameterModel, chain_order, fitted_kinds
 from robokin.serial import evaluate
 from robokin.spatial import Array
 
@@ -122,29 +122,7 @@ def campaign_model(
     """
     markers = np.zeros((1, 3)) if markers is None else np.asarray(markers, dtype=float)
     K = len(markers)
-    if params is not None:
-        names = list(params)
-    elif table.params:
-        names = list(table.params)
-    else:
-        raise CalibrationError(
-            f"nothing to fit: {table.name} has no named parameters; choose with --params"
-            f" (groups dh, offsets, world, marker, parameters, or names such as"
-            f" {', '.join(valid_names(table)[:3])})"
-        )
-    kinds, grouped = expand(names, table, K, False)
-    fixed: list[Kind] = []
-    for name in fix:
-        try:
-            members, _ = expand([name], table, K, False)
-        except CalibrationError:
-            members = []
-        if not members or any(kind not in kinds for kind in members):
-            raise CalibrationError(f"--fix {name}: not among the fitted parameters", value=name)
-        fixed += members
-    kinds = [k for k in kinds if k not in fixed]
-    if not kinds:
-        raise CalibrationError("nothing to fit: every parameter is fixed")
+    kinds, grouped = fitted_kinds(table, None if params is None else list(params), fix, K)
     model = ParameterModel(table, kinds, K, False)
     for k, frame in enumerate(model.marker_frames):
         T = np.eye(4)
