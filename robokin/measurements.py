@@ -238,17 +238,21 @@ def _assemble(
     return Measurements(index, q, np.ascontiguousarray(x), file, rotations)
 
 
-def _columns(header: list[str], table: Table, file: str, line: int) -> _Layout:
-    if len(header) == 1 and ";" in header[0]:
-        raise MeasurementError(
-            "the header is one column with ';' in it: robokin reads comma-separated files",
-            file=file, line=line,
-        )  # fmt: skip
+def header_positions(header: list[str], file: str, line: int) -> dict[str, int]:
+    """Each column name's position; a name given twice is refused (unnamed columns after
+    the first are allowed)."""
     positions: dict[str, int] = {}
     for k, name in enumerate(header):
         if name in positions and not (name == "" and k > 0):
             raise MeasurementError(f"column {name!r} appears twice", file=file, line=line)
         positions.setdefault(name, k)
+    return positions
+
+
+def joint_columns(
+    header: list[str], positions: dict[str, int], table: Table, file: str, line: int
+) -> list[str]:
+    """The column name of each joint: ``q1 … qN``, or for a URDF chain its joint names."""
     joints = [f"q{i}" for i in range(1, table.n + 1)]
     names = list(getattr(table, "joint_names", []))  # a URDF's joints may go by their names
     for k, name in enumerate(names):
@@ -274,6 +278,17 @@ def _columns(header: list[str], table: Table, file: str, line: int) -> _Layout:
             f" (q1 … q{table.n})",
             file=file, line=line,
         )  # fmt: skip
+    return joints
+
+
+def _columns(header: list[str], table: Table, file: str, line: int) -> _Layout:
+    if len(header) == 1 and ";" in header[0]:
+        raise MeasurementError(
+            "the header is one column with ';' in it: robokin reads comma-separated files",
+            file=file, line=line,
+        )  # fmt: skip
+    positions = header_positions(header, file, line)
+    joints = joint_columns(header, positions, table, file, line)
     markers = sorted({int(m.group(2)) for h in header if (m := _MARKER.match(h))})
     single = all(c in positions for c in "xyz")
     if single and markers:

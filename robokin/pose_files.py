@@ -19,7 +19,7 @@ import numpy as np
 
 from robokin.dh import Table
 from robokin.errors import MeasurementError
-from robokin.measurements import ANGLES, UNITS, _read_text
+from robokin.measurements import ANGLES, UNITS, _read_text, header_positions, joint_columns
 from robokin.spatial import Array
 
 log = logging.getLogger(__name__)
@@ -103,26 +103,9 @@ def read_poses(path: str | Path, table: Table, *, units: str = "m", angles: str 
 
 
 def _columns(header: list[str], table: Table, file: str, line: int) -> dict[str, int]:
-    positions: dict[str, int] = {}
-    for k, name in enumerate(header):
-        if name in positions and name != "":
-            raise MeasurementError(f"column {name!r} appears twice", file=file, line=line)
-        positions.setdefault(name, k)
-    joints = [f"q{i}" for i in range(1, table.n + 1)]
-    extra = [h for h in header if h.startswith("q") and h[1:].isdigit() and h not in joints]
-    if extra:
-        raise MeasurementError(
-            f"the file has a column {extra[0]} but {table.name} has {table.n} joints"
-            f" (q1 … q{table.n}): is the file for another arm?",
-            file=file, line=line,
-        )  # fmt: skip
-    missing = [j for j in joints if j not in positions]
-    if missing:
-        raise MeasurementError(
-            f"missing column {missing[0]!r}: {table.name} has {table.n} joints (q1 … q{table.n})",
-            file=file, line=line,
-        )  # fmt: skip
-    out = {j: positions[j] for j in joints}
+    positions = header_positions(header, file, line)
+    joints = joint_columns(header, positions, table, file, line)
+    out = {f"q{i}": positions[j] for i, j in enumerate(joints, start=1)}
     if "index" in positions:
         out["index"] = positions["index"]
     elif header[0] == "":

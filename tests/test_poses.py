@@ -330,7 +330,7 @@ def test_pose_file_round_trip_in_every_unit(tmp_path: Path) -> None:
         ("index,q1,q2,q3\n0,1,2,3\n1,1,x,3\n", 3, "column q2: 'x' is not a number"),
         ("index,q1,q2,q3\n0,1,2,3\n0,1,2,3\n", 3, "index 0 repeats the pose on line 2"),
         ("index,q1,q2\n0,1,2\n", 1, "missing column 'q3'"),
-        ("q1,q2,q3,q4\n0,1,2,3\n", 1, "has a column q4 but anthropomorphic has 3 joints"),
+        ("q1,q2,q3,q4\n0,1,2,3\n", 1, "q4 but anthropomorphic has 3 joints"),
         ("# made by hand\nq1,q2,q3\n0,1\n", 3, "ragged row"),
         ("q1,q2,q3\n0,1,inf\n", 2, "'inf' is not a finite number"),
         ("index,q1,q2,q3\n0.5,1,2,3\n", 2, "index '0.5' is not a whole number"),
