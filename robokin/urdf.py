@@ -1,4 +1,4 @@
-"""URDF generation from a DH table (the naming contract of SPEC §4).
+"""URDF generation from a DH table (the naming contract: README, "The URDF contract").
 
 The URDF is one unbranched chain, ``base_link [→ frame0] → link1 → frame1 → link2 → … →
 frameN → tool0``: joint i hangs from ``frame{i-1}`` (``base_link`` or ``frame0`` for joint 1).

@@ -1,4 +1,6 @@
-"""The arm in the browser with meshcat (SPEC §7), drawn by Pinocchio's ``MeshcatVisualizer``.
+"""The arm in the browser with meshcat, drawn by Pinocchio's ``MeshcatVisualizer``.
+
+The README's "Seeing the arm" says what the command shows.
 
 A :class:`Scene` is what to show: an arm at K configurations (one animation step each), and
 optionally a second, nominal arm drawn as a translucent ghost at the same joint values, the

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 import pinocchio as pin
@@ -232,3 +233,44 @@ def test_limit_violations_are_plain_sentences() -> None:
     (sentence,) = limit_violations(table, [1.5, 0.0, 0.25])
     assert sentence == "q1 = 1.5 is outside joint1's limits [0.0, 1.0]"
     assert len(limit_violations(table, [-0.1, 4.0, 0.6])) == 3
+
+
+def test_fk_takes_names_and_paths_and_warns_about_limits(tmp_path) -> None:
+    table = load_table("anthropomorphic")
+    q = [0.3, 0.5, -0.4]
+    path = tmp_path / "arm.toml"
+    with open(table.source) as source:  # the built-in arm's own file
+        path.write_text(source.read())
+    expected = fk(table, q)
+    np.testing.assert_array_equal(fk("anthropomorphic", q), expected)
+    np.testing.assert_array_equal(fk(path, q), expected)
+    np.testing.assert_array_equal(fk(str(path), q), expected)
+    with pytest.warns(UserWarning, match=r"q2 = 4\.0 is outside joint2's limits"):
+        fk(table, [0.0, 4.0, 0.0])
+
+
+def test_fk_from_several_threads_agrees_with_one() -> None:
+    import concurrent.futures
+
+    table = load_table("ur5")
+    Q = random_q(BUILTINS["ur5"], np.random.default_rng(21), 400)
+    expected = np.array([fk(table, q) for q in Q])
+
+    def run(rows: np.ndarray) -> np.ndarray:
+        return np.array([fk(table, q) for q in rows])
+
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # switch threads often, so that shared state would show
+    try:
+        with concurrent.futures.ThreadPoolExecutor(4) as pool:
+            parts = list(pool.map(run, np.array_split(Q, 8)))
+    finally:
+        sys.setswitchinterval(interval)
+    np.testing.assert_array_equal(np.concatenate(parts), expected)
+
+
+def test_dir_of_the_package_shows_the_api_only() -> None:
+    names = dir(robokin)
+    assert names == sorted(robokin.__all__)
+    assert {"fk", "calibrate", "load_table", "ik"} <= set(names)
+    assert not {"annotations", "importlib", "Any"} & set(names)
