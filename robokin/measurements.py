@@ -36,6 +36,7 @@ log = logging.getLogger(__name__)
 UNITS = {"m": 1.0, "mm": 1e-3}  # position units: metres per unit
 ANGLES = {"rad": 1.0, "deg": math.pi / 180.0}  # angle units: radians per unit
 _INDEX_NAMES = ("index", "")
+LARGEST = 1e15  # a value beyond this (in any unit) is not a measurement: its square overflows
 _JOINT = re.compile(r"q(\d+)\Z")
 _MARKER = re.compile(r"([xyz])(\d+)\Z")
 _RPY = ("roll", "pitch", "yaw")
@@ -106,7 +107,8 @@ def _read_text(path: str | Path) -> str:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
         raise MeasurementError("not a UTF-8 text file", file=file) from None
-    return text.replace("\r\n", "\n")
+    # universal newlines: CR LF and a lone CR (old Mac files) both end a line
+    return text.replace("\r\n", "\n").replace("\r", "\n")
 
 
 def read_measurements(
@@ -129,7 +131,7 @@ def read_measurements(
     )
     if header_line is None:
         raise MeasurementError("empty file: expected a header and samples", file=file, line=1)
-    header = [h.strip() for h in next(csv.reader([lines[header_line - 1]]))]
+    header = [h.strip() for h in _cells(lines[header_line - 1], file, header_line)]
     layout = _columns(header, table, file, header_line)
     body = "\n".join(lines[header_line:])
     values = _fast_values(body, layout)
@@ -166,12 +168,22 @@ def _fast_values(body: str, layout: _Layout) -> Array | None:
 
 
 def _valid(values: Array, layout: _Layout) -> bool:
-    if not np.isfinite(values[:, layout.used]).all():
+    used = values[:, layout.used]
+    if not np.isfinite(used).all() or np.abs(used).max(initial=0.0) > LARGEST:
         return False
     if layout.index is None:
         return True
     index = values[:, layout.index]
     return bool(np.all(index == np.round(index)) and len(np.unique(index)) == len(index))
+
+
+def _cells(line: str, file: str, number: int) -> list[str]:
+    """The cells of one CSV line; a malformed line (a cell beyond the csv module's field
+    limit, a stray quote) is a located error."""
+    try:
+        return next(csv.reader([line]))
+    except csv.Error as exc:
+        raise MeasurementError(f"malformed CSV line: {exc}", file=file, line=number) from None
 
 
 def _cell(text: str, column: str, file: str, line: int) -> float:
@@ -188,6 +200,11 @@ def _cell(text: str, column: str, file: str, line: int) -> float:
         raise MeasurementError(
             f"column {column}: {text!r} is not a finite number", file=file, line=line, value=text
         )
+    if abs(value) > LARGEST:
+        raise MeasurementError(
+            f"column {column}: {text!r} is too large (more than {LARGEST:g} in any unit)",
+            file=file, line=line, value=text,
+        )  # fmt: skip
     return value
 
 
@@ -198,7 +215,7 @@ def _checked_values(lines: list[str], header_line: int, layout: _Layout, file: s
     for number, line in enumerate(lines[header_line:], start=header_line + 1):
         if not line.strip() or line.startswith("#"):
             continue
-        cells = next(csv.reader([line]))
+        cells = _cells(line, file, number)
         if len(cells) != layout.width:
             raise MeasurementError(
                 f"ragged row: {len(cells)} cells where the header has {layout.width}",

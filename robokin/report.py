@@ -73,7 +73,13 @@ def write_outputs(
     from robokin.urdf_arm import UrdfArm, corrected_urdf
 
     out = Path(out_dir)
-    json_data = json_text(result.to_dict())
+    try:
+        json_data = json_text(result.to_dict())
+    except ValueError:  # json refuses NaN and infinity: the fit did not stay finite
+        raise CalibrationError(
+            "the fit produced numbers that are not finite; check the data's units and size",
+            file=data_path,
+        ) from None
     png = plot_png(result)
     if isinstance(result.table, UrdfArm):
         files = [(out / f"{file_stem(result.table.stem)}_calibrated.urdf",

@@ -13,6 +13,7 @@ from robokin.errors import MeasurementError
 from robokin.measurements import read_measurements, write_measurements
 from robokin.simulation import simulate
 
+ROOT = Path(__file__).resolve().parents[1]
 GOOD_HEADER = "index,q1,q2,q3,x,y,z\n"
 GOOD_ROW = "0,0.1,0.2,0.3,1.0,2.0,3.0\n"
 
@@ -124,3 +125,42 @@ def test_limits_too_far_apart_to_sample_are_one_line(
     err = capsys.readouterr().err
     assert err == f"robokin: error: {table}: joint 1: limits too far apart to sample\n"
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("edit", "line", "message"),
+    [
+        (lambda t: t.replace("\n1,", "\n1," + "9" * 140_000 + ",", 1), 3, "field limit"),
+        (lambda t: t.replace("\n2,", "\n2\r,", 1), 4, "ragged row"),
+    ],
+)
+def test_hostile_cells_are_located_errors(
+    edit, line: int, message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "m.csv"
+    path.write_text(edit((ROOT / "data/measurements.csv").read_text()), newline="")
+    status = main(["calibrate", "anthropomorphic", str(path), "--out-dir", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert status == 2 and err.count("\n") == 1, err
+    assert err.startswith(f"robokin: error: {path}:{line}: ") and message in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_huge_values_are_refused_before_they_overflow(tmp_path: Path) -> None:
+    table = robokin.load_table("anthropomorphic")
+    path = tmp_path / "m.csv"
+    path.write_text(GOOD_HEADER + GOOD_ROW + "1,0.1,0.2,0.3,1e155,2,3\n")
+    with pytest.raises(MeasurementError, match="too large") as info:
+        read_measurements(path, table)
+    assert info.value.line == 3
+
+
+def test_cr_line_endings_read_as_lines(tmp_path: Path) -> None:
+    table = robokin.load_table("anthropomorphic")
+    text = (ROOT / "data/measurements.csv").read_text()
+    path = tmp_path / "mac.csv"
+    path.write_text(text.replace("\n", "\r"), newline="")
+    plain = read_measurements(ROOT / "data/measurements.csv", table)
+    mac = read_measurements(path, table)
+    np.testing.assert_array_equal(mac.q, plain.q)
+    np.testing.assert_array_equal(mac.x, plain.x)
