@@ -404,11 +404,9 @@ def summary(result: Any) -> str:
         )
     if result.loss != "linear":
         lines.append(f"  outliers flagged: {len(result.outliers)}")
-    ident = result.identifiability
-    cond = ident.condition_number
+    ident = result.identifiability  # full rank: a deficient one stops the calibration
     lines.append(
-        f"  identifiability: rank {ident.rank}/{ident.n_params}, condition number {cond:.3g}"
-        if cond is not None
-        else "  identifiability: rank deficient"
+        f"  identifiability: rank {ident.rank}/{ident.n_params}, condition number"
+        f" {ident.condition_number:.3g}"
     )
     return "\n".join(lines)

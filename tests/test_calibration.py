@@ -44,7 +44,12 @@ def test_known_parameters_are_recovered_within_four_standard_errors(arm: str) ->
     for p in result.params:
         assert p.std_error > 0
         assert abs(p.estimate - truth[p.name]) < 4 * p.std_error, p
-        assert p.ci95[0] < p.estimate < p.ci95[1]
+        # the interval is the estimate ± the t quantile times the standard error
+        half = (p.ci95[1] - p.ci95[0]) / 2
+        # t(0.975, 1197) from its Cornish–Fisher series: z + (z³ + z) / (4ν)
+        assert half / p.std_error == pytest.approx(
+            1.95996 + (1.95996**3 + 1.95996) / 4788, abs=2e-5
+        )
     assert result.mse_after < result.mse_before
     assert result.dof == 3 * 400 - len(truth)
     # σ̂ estimates the simulated noise
