@@ -321,7 +321,7 @@ def _fk_corrected(table: Table, Q: Array, frames: bool) -> Array:
         return np.array([np.stack(dh_chain(table, q)) for q in Q]).reshape(
             len(Q), table.n + 2, 4, 4
         )
-    from robokin.parameters import ParameterModel
+    from robokin.chain_model import ParameterModel
     from robokin.serial import evaluate
 
     model = ParameterModel(table, [])

@@ -3,8 +3,8 @@
 A calibration is a pipeline of stages, each a function with a typed result:
 
 1. **options** (:class:`Options`) — what was asked, checked;
-2. **model** — the parameter names (groups expanded) as a :class:`ParameterModel`
-   (:mod:`robokin.parameters`) over the elementary-step chain of :mod:`robokin.serial`;
+2. **model** — the parameter names (groups expanded, :mod:`robokin.parameters`) as a
+   :class:`~robokin.chain_model.ParameterModel` over the step chain of :mod:`robokin.serial`;
 3. **start** — the instrument frame and markers from a closed-form registration
    (:mod:`robokin.registration`), and the check that the data can be in the stated units;
 4. **identifiability** — at the start point: dead columns refused, group members the poses
@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from scipy import optimize, special
 
+from robokin.chain_model import ParameterModel
 from robokin.dh import Table
 from robokin.errors import CalibrationError, IdentifiabilityError
 from robokin.identifiability import Dropped, Identifiability, analyse, join_and, select
@@ -39,7 +40,6 @@ from robokin.parameters import (
     DHEntry,
     FrameAxis,
     Kind,
-    ParameterModel,
     chain_order,
     fitted_kinds,
 )

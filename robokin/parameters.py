@@ -10,27 +10,18 @@ Names (the README's "Calibrating a real arm" lists them with examples):
 
 Groups expand to members: ``dh``, ``offsets``, ``world``, ``marker``, ``parameters``.
 
-:class:`ParameterModel` maps fitted values ``v`` to the value of every elementary step of the
-:mod:`robokin.serial` chain and to the derivative of those values with respect to ``v``
-(named parameters enter through each expression's exact gradient), and back to a table.
+:mod:`robokin.chain_model` turns the fitted kinds into the calibration's kinematic model.
 """
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
-import numpy as np
-
-from robokin.dh import DH_FIELDS, Offset, Table
+from robokin.dh import DH_FIELDS, Table
 from robokin.errors import CalibrationError
-from robokin.expr import Expression
-from robokin.serial import ROT, TRANS, Chain, Step
-from robokin.spatial import Array, matrix_to_rpy, rpy_to_matrix, skew, transform
 from robokin.urdf_arm import UrdfArm
-from robokin.urdf_to_dh import ChainJoint
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 GROUPS = ("dh", "offsets", "placement", "world", "marker", "parameters")
@@ -96,7 +87,7 @@ class Placement:
 Kind = Named | DHEntry | FrameAxis | Placement
 
 
-def _marker_frame(k: int, n_markers: int) -> str:
+def marker_frame(k: int, n_markers: int) -> str:
     return "marker" if n_markers == 1 else f"marker{k + 1}"
 
 
@@ -107,7 +98,7 @@ def _frame_slots(frame: str) -> list[tuple[str, str]]:
 def _setup_names(n_markers: int, orientation: bool) -> list[str]:
     names = [f"world.{a}" for a in AXES]
     for k in range(n_markers):
-        frame = _marker_frame(k, n_markers)
+        frame = marker_frame(k, n_markers)
         names += [f"{frame}.{a}" for a in (AXES if orientation else AXES[:3])]
     return names
 
@@ -121,7 +112,7 @@ def valid_names(table: Table | UrdfArm, n_markers: int = 1, orientation: bool = 
     names += [f"joint{i}.{f}" for i in range(1, table.n + 1) for f in DH_FIELDS]
     names += [f"{w}.{a}" for w in ("base", "tool", "world") for a in AXES]
     for k in range(n_markers):
-        frame = _marker_frame(k, n_markers)
+        frame = marker_frame(k, n_markers)
         names += [f"{frame}.{a}" for a in (AXES if orientation else AXES[:3])]
     return names
 
@@ -156,7 +147,7 @@ def parse_name(
     if m := _FRAME.match(name):
         frame, axis = m.group(1), m.group(2)
         if frame.startswith("marker"):
-            if frame != _marker_frame(0, n_markers) and not (
+            if frame != marker_frame(0, n_markers) and not (
                 n_markers > 1 and frame[6:].isdigit() and 1 <= int(frame[6:]) <= n_markers
             ):
                 which = "marker" if n_markers == 1 else f"marker1 … marker{n_markers}"
@@ -273,7 +264,7 @@ def group_members(
         return [FrameAxis("world", a) for a in AXES]
     if group == "marker":
         axes = AXES if orientation else AXES[:3]
-        return [FrameAxis(_marker_frame(k, n_markers), a) for k in range(n_markers) for a in axes]
+        return [FrameAxis(marker_frame(k, n_markers), a) for k in range(n_markers) for a in axes]
     if group == "parameters":
         return [Named(n) for n in table.params]
     raise CalibrationError(f"unknown group {group!r}", value=group)
@@ -311,325 +302,3 @@ def chain_order(kinds: Sequence[Kind], table: Table | UrdfArm) -> list[Kind]:
         return (2, min(places, default=4 * table.n + 1), 0)
 
     return sorted(kinds, key=rank)
-
-
-# --- the model ------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class _Slot:
-    """Where a step's value comes from: a table expression, or a frame component."""
-
-    key: tuple[str, ...]  # ("dh", joint, field) or ("frame", frame, axis)
-    expression: Expression | None  # the table's expression (None: a set-up value)
-
-
-class ParameterModel:
-    """Fitted values ``v`` ↔ the chain's step values; the table and set-up frames at ``v``."""
-
-    def __init__(
-        self,
-        table: Table | UrdfArm,
-        kinds: Sequence[Kind],
-        n_markers: int = 1,
-        orientation: bool = False,
-    ) -> None:
-        self.table = table
-        self.kinds = list(kinds)
-        self.names = [k.label for k in self.kinds]
-        self.n_markers = n_markers
-        self.orientation = orientation
-        self.chain, self._slots = _build_chain(table, n_markers, orientation)
-        self._index = {slot.key: s for s, slot in enumerate(self._slots)}
-        self.setup = np.zeros(len(self._slots))  # set-up values (world, markers) not fitted
-        _check_named_coverage(table, self.kinds)
-
-    # -- slots --------------------------------------------------------------------------
-
-    def slot_of(self, kind: DHEntry | FrameAxis | Placement) -> int:
-        if isinstance(kind, DHEntry):
-            return self._index[("dh", str(kind.joint), kind.field)]
-        if isinstance(kind, Placement):
-            return self._index[("place", kind.joint, kind.axis)]
-        return self._index[("frame", kind.frame, kind.axis)]
-
-    def set_frame(self, frame: str, T: Array) -> None:
-        """Set a set-up frame (``world``, ``marker``…) from a 4×4 pose."""
-        rpy = matrix_to_rpy(T[:3, :3])
-        for axis, value in zip(AXES, [*T[:3, 3], *rpy], strict=True):
-            key = ("frame", frame, axis)
-            if key in self._index:
-                self.setup[self._index[key]] = value
-
-    def start(self) -> Array:
-        """The fitted values at the nominal table and the current set-up."""
-        values, _ = self.values(None)
-        out = []
-        for kind in self.kinds:
-            out.append(self.table.params[kind.name] if isinstance(kind, Named)
-                       else values[self.slot_of(kind)])  # fmt: skip
-        return np.array(out, dtype=float)
-
-    def values(self, v: Array | None) -> tuple[Array, dict[int, list[tuple[int, float]]]]:
-        """Every step value at ``v`` (None: the start), and the nonzero derivatives
-        ``{slot: [(column of v, d value / d v)]}``."""
-        params = self.table.params
-        if v is not None:
-            params.update({k.name: float(x) for k, x in zip(self.kinds, v, strict=True)
-                           if isinstance(k, Named)})  # fmt: skip
-        column = {k.name: c for c, k in enumerate(self.kinds) if isinstance(k, Named)}
-        direct = {}
-        if v is not None:
-            direct = {self.slot_of(k): c for c, k in enumerate(self.kinds)
-                      if not isinstance(k, Named)}  # fmt: skip
-        out = self.setup.copy()
-        derivative: dict[int, list[tuple[int, float]]] = {}
-        for s, slot in enumerate(self._slots):
-            if s in direct:
-                out[s] = float(v[direct[s]])  # type: ignore[index]
-                derivative[s] = [(direct[s], 1.0)]
-                continue
-            if slot.expression is None:
-                continue
-            if column and slot.expression.names & column.keys():
-                value, grad = slot.expression.evaluate_with_gradient(params)
-                terms = [(column[p], g) for p, g in grad.items() if p in column and g != 0.0]
-                if terms:
-                    derivative[s] = terms
-            else:
-                value = slot.expression.evaluate(params)
-            out[s] = value
-        return out, derivative
-
-    def jacobian_slots(self, v: Array) -> tuple[Array, list[int], Array]:
-        """Step values, the slots that depend on ``v`` and ``D`` = d values[slots] / d v."""
-        values, derivative = self.values(v)
-        slots = sorted(derivative)
-        D = np.zeros((len(slots), len(self.kinds)))
-        for r, s in enumerate(slots):
-            for c, g in derivative[s]:
-                D[r, c] += g
-        return values, slots, D
-
-    # -- results ------------------------------------------------------------------------
-
-    def table_at(self, v: Array) -> Table | UrdfArm:
-        """The arm with its fitted values (named parameters, DH entries, base, tool,
-        placement corrections)."""
-        if isinstance(self.table, UrdfArm):
-            return self._urdf_at(v)
-        t = self.table.with_parameters(
-            {k.name: float(x) for k, x in zip(self.kinds, v, strict=True) if isinstance(k, Named)}
-        )
-        for kind, x in zip(self.kinds, v, strict=True):
-            if isinstance(kind, DHEntry):
-                t = t.with_joint_field(kind.joint - 1, kind.field, float(x))
-            elif isinstance(kind, FrameAxis) and not kind.setup:
-                t = _with_offset_component(t, kind.frame, kind.axis, float(x))
-        values, _ = self.values(v)
-        for joint in sorted({k.joint for k in self.kinds if isinstance(k, Placement)}):
-            part = [float(values[self._index[("place", joint, a)]]) for a in AXES]
-            t = t.with_joint_placement(int(joint[5:]) - 1, part)
-        return t
-
-    def frame_at(self, v: Array | None, frame: str) -> Array:
-        """A set-up frame's 4×4 pose at ``v``."""
-        values, _ = self.values(v)
-        xyz = [values[self._index[("frame", frame, a)]] for a in AXES[:3]]
-        rpy = [values[self._index[("frame", frame, a)]] if ("frame", frame, a) in self._index
-               else 0.0 for a in AXES[3:]]  # fmt: skip
-        return transform(rpy_to_matrix(rpy), xyz)
-
-    @property
-    def marker_frames(self) -> list[str]:
-        return [_marker_frame(k, self.n_markers) for k in range(self.n_markers)]
-
-    def corrections(self, v: Array | None) -> dict[str, Array]:
-        """Each corrected joint's ``C`` (4×4) at ``v``: its placement correction, then its
-        offset about or along the axis (see :mod:`robokin.urdf_arm`)."""
-        values, _ = self.values(v)
-        out = {}
-        joints = {k.joint for k in self.kinds if isinstance(k, Placement)}
-        axes = _joint_axes(self.table)
-        for joint in sorted(joints, key=lambda j: list(axes).index(j)):
-            part = [values[self._index[("place", joint, a)]] for a in AXES]
-            C = transform(rpy_to_matrix(part[3:]), part[:3])
-            offset = values[self._index[("place", joint, "offset")]]
-            axis, revolute = axes[joint]
-            if revolute:
-                K = skew(axis)
-                turn = np.eye(3) + np.sin(offset) * K + (1.0 - np.cos(offset)) * K @ K
-                C = C @ transform(turn)
-            else:
-                C = C @ transform(None, offset * np.asarray(axis))
-            out[joint] = C
-        return out
-
-    def _urdf_at(self, v: Array) -> UrdfArm:
-        assert isinstance(self.table, UrdfArm)
-        corrections = dict(self.table.corrections)
-        for joint, C in self.corrections(v).items():
-            before = corrections.get(joint)
-            corrections[joint] = C if before is None else before @ C
-        return replace(self.table, corrections=corrections)
-
-
-def _joint_axes(table: Table | UrdfArm) -> dict[str, tuple[Array, bool]]:
-    """Each moving joint's axis in its own frame, and whether it is revolute."""
-    if isinstance(table, UrdfArm):
-        return {j.name: (j.axis, j.type == "revolute") for j in table.joints}
-    return {f"joint{i}": (np.array([0.0, 0.0, 1.0]), j.type == "revolute")
-            for i, j in enumerate(table.joints, start=1)}  # fmt: skip
-
-
-def _with_offset_component(table: Table, which: str, axis: str, value: float) -> Table:
-    offset = getattr(table, which) or Offset.identity()
-    xyz, rpy = list(offset.xyz), list(offset.rpy)
-    k = AXES.index(axis)
-    if k < 3:
-        xyz[k] = Expression.constant(value)
-    else:
-        rpy[k - 3] = Expression.constant(value)
-    return replace(table, **{which: Offset(tuple(xyz), tuple(rpy))})  # type: ignore[arg-type]
-
-
-def _frame_steps(frame: str, expressions: Offset | None, slots: list[_Slot]) -> list[Step]:
-    """``Tx Ty Tz Rz(yaw) Ry(pitch) Rx(roll)`` of a frame, its slots appended to ``slots``."""
-    steps = []
-    for axis in ("x", "y", "z", "yaw", "pitch", "roll"):
-        k = AXES.index(axis)
-        expression = None
-        if expressions is not None:
-            expression = expressions.xyz[k] if k < 3 else expressions.rpy[k - 3]
-        elif frame in ("base", "tool"):
-            expression = Expression.constant(0.0)
-        slots.append(_Slot(("frame", frame, axis), expression))
-        steps.append(Step(TRANS if k < 3 else ROT, k % 3, slot=len(slots) - 1))
-    return steps
-
-
-def _placement_steps(joint: str, slots: list[_Slot], given: Offset | None = None) -> list[Step]:
-    """The correction ``T(x, y, z) Rz(yaw) Ry(pitch) Rx(roll)`` of a joint's origin
-    (``given``: a table's own correction of that joint)."""
-    steps = []
-    for axis in ("x", "y", "z", "yaw", "pitch", "roll"):
-        k = AXES.index(axis)
-        value = Expression.constant(0.0)
-        if given is not None:
-            value = given.xyz[k] if k < 3 else given.rpy[k - 3]
-        slots.append(_Slot(("place", joint, axis), value))
-        steps.append(Step(TRANS if k < 3 else ROT, k % 3, slot=len(slots) - 1))
-    return steps
-
-
-def _constant_steps(T: Array, key: str, slots: list[_Slot]) -> list[Step]:
-    """A fixed transform as ``Tx Ty Tz Rz Ry Rx`` steps with constant values."""
-    rpy = matrix_to_rpy(T[:3, :3])
-    steps = []
-    for k, value in enumerate((*T[:3, 3], rpy[2], rpy[1], rpy[0])):
-        slots.append(_Slot(("const", key, str(k)), Expression.constant(float(value))))
-        steps.append(Step(TRANS if k < 3 else ROT, k if k < 3 else 5 - k, slot=len(slots) - 1))
-    return steps
-
-
-def _urdf_joint_steps(i: int, joint: ChainJoint, slots: list[_Slot]) -> list[Step]:
-    """A URDF joint: its fixed placement, the correction, the motion and its offset."""
-    steps = _constant_steps(joint.fixed, f"{joint.name}.origin", slots)
-    steps += _placement_steps(joint.name, slots)
-    kind = ROT if joint.type == "revolute" else TRANS
-    slots.append(_Slot(("place", joint.name, "offset"), Expression.constant(0.0)))
-    offset = len(slots) - 1
-    along = [k for k in range(3) if abs(abs(joint.axis[k]) - 1.0) < 1e-15]
-    if along:  # an axis along ±x, ±y or ±z: the motion about that axis
-        k = along[0]
-        sign = float(np.sign(joint.axis[k]))
-        motion = Step(kind, k, joint=i, scale=sign)
-        return [*steps, motion, Step(kind, k, slot=offset, scale=sign)]
-    # any other axis: turn z onto it, move about z, turn back
-    z = np.array([0.0, 0.0, 1.0])
-    w = np.cross(z, joint.axis)
-    angle = math.atan2(float(np.linalg.norm(w)), float(joint.axis[2]))
-    u = w / np.linalg.norm(w)
-    K = skew(u)
-    A = np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * K @ K
-    steps += _constant_steps(transform(A), f"{joint.name}.axis", slots)
-    steps += [Step(kind, 2, joint=i), Step(kind, 2, slot=offset)]
-    return steps + _constant_steps(transform(A.T), f"{joint.name}.back", slots)
-
-
-def _build_chain(
-    table: Table | UrdfArm, n_markers: int, orientation: bool
-) -> tuple[Chain, list[_Slot]]:
-    slots: list[_Slot] = []
-    if isinstance(table, UrdfArm):
-        steps = _frame_steps("world", None, slots)
-        for i, joint in enumerate(table.joints):
-            steps += _urdf_joint_steps(i, joint, slots)
-        steps += _constant_steps(table.chain.T_last_tip, "tip", slots)
-        return _with_markers(steps, slots, n_markers, orientation)
-    steps = _frame_steps("world", None, slots) + _frame_steps("base", table.base, slots)
-
-    def entry(i: int, field: str, kind: str, axis: int) -> Step:
-        slots.append(_Slot(("dh", str(i + 1), field), getattr(table.joints[i], field)))
-        return Step(kind, axis, slot=len(slots) - 1)
-
-    for i, joint in enumerate(table.joints):
-        motion = Step(ROT if joint.type == "revolute" else TRANS, 2, joint=i)
-        if table.convention == "standard":  # C Rz(q + theta) Tz(d) Tx(a) Rx(alpha)
-            steps += _placement_steps(f"joint{i + 1}", slots, joint.placement)
-            steps += [motion, entry(i, "theta", ROT, 2), entry(i, "d", TRANS, 2),
-                      entry(i, "a", TRANS, 0), entry(i, "alpha", ROT, 0)]  # fmt: skip
-        else:  # Rx(alpha) Tx(a) C Rz(q + theta) Tz(d)
-            steps += [entry(i, "alpha", ROT, 0), entry(i, "a", TRANS, 0)]
-            steps += _placement_steps(f"joint{i + 1}", slots, joint.placement)
-            steps += [motion, entry(i, "theta", ROT, 2), entry(i, "d", TRANS, 2)]
-    steps += _frame_steps("tool", table.tool, slots)
-    return _with_markers(steps, slots, n_markers, orientation)
-
-
-def _with_markers(
-    steps: list[Step], slots: list[_Slot], n_markers: int, orientation: bool
-) -> tuple[Chain, list[_Slot]]:
-    markers = []
-    marker_rotation = None
-    for k in range(n_markers):
-        frame = _marker_frame(k, n_markers)
-        base = len(slots)
-        slots += [_Slot(("frame", frame, a), None) for a in AXES[:3]]
-        markers.append((base, base + 1, base + 2))
-        if orientation and k == 0:
-            base = len(slots)
-            slots += [_Slot(("frame", frame, a), None) for a in ("yaw", "pitch", "roll")]
-            marker_rotation = (base, base + 1, base + 2)
-    return Chain(tuple(steps), len(slots), tuple(markers), marker_rotation), slots
-
-
-def _check_named_coverage(table: Table | UrdfArm, kinds: Sequence[Kind]) -> None:
-    """A named parameter used only in entries that are fitted on their own would silently
-    drop out of the model: refuse that."""
-    if isinstance(table, UrdfArm):
-        return
-    fitted = set(kinds)
-    for kind in kinds:
-        if not isinstance(kind, Named):
-            continue
-        places: list[Kind] = [
-            DHEntry(i + 1, f)
-            for i, joint in enumerate(table.joints)
-            for f in DH_FIELDS
-            if kind.name in getattr(joint, f).names
-        ]
-        for which in ("base", "tool"):
-            offset = getattr(table, which)
-            if offset is not None:
-                places += [FrameAxis(which, a) for a, e in zip(AXES, (*offset.xyz, *offset.rpy),
-                           strict=True) if kind.name in e.names]  # fmt: skip
-        if places and all(p in fitted for p in places):
-            labels = [p.label for p in places]
-            where = labels[0] if len(labels) == 1 else ", ".join(labels[:-1]) + " and " + labels[-1]
-            which = "which is fitted on its own" if len(places) == 1 else "fitted on their own"
-            raise CalibrationError(
-                f"{kind.name} appears only in {where}, {which}: fit {kind.name} or {where},"
-                " not both",
-                value=kind.name,
-            )

@@ -31,10 +31,11 @@ from typing import Any
 import numpy as np
 
 from robokin import design
+from robokin.chain_model import ParameterModel
 from robokin.dh import Table
 from robokin.errors import CalibrationError, IdentifiabilityError
 from robokin.identifiability import Dropped, select
-from robokin.parameters import Kind, ParameterModel, chain_order, fitted_kinds
+from robokin.parameters import Kind, chain_order, fitted_kinds
 from robokin.serial import evaluate
 from robokin.spatial import Array
 

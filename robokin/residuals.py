@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robokin.chain_model import ParameterModel
 from robokin.measurements import Measurements
-from robokin.parameters import ParameterModel
 from robokin.serial import evaluate
 from robokin.spatial import Array, log_jacobian_inverse, rotation_log
 

@@ -14,10 +14,11 @@ from dataclasses import replace
 
 import numpy as np
 
+from robokin.chain_model import ParameterModel
 from robokin.dh import DH_FIELDS, Table
 from robokin.errors import CalibrationError, TableError
 from robokin.measurements import Measurements
-from robokin.parameters import AXES, ParameterModel, expand
+from robokin.parameters import AXES, expand
 from robokin.serial import evaluate
 from robokin.spatial import Array, matrix_to_rpy, rpy_to_matrix, transform
 from robokin.urdf_arm import UrdfArm

@@ -16,9 +16,9 @@ from dh_reference import reference_frames
 
 import robokin
 from robokin.calibration import calibrate
+from robokin.chain_model import ParameterModel
 from robokin.cli import main
 from robokin.kinematics import frame_placements
-from robokin.parameters import ParameterModel
 from robokin.serial import evaluate
 from robokin.simulation import perturb, simulate
 from robokin.spatial import rpy_to_matrix, transform

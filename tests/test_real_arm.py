@@ -15,10 +15,10 @@ import pytest
 
 import robokin
 from robokin.calibration import calibrate
+from robokin.chain_model import ParameterModel
 from robokin.cli import main
 from robokin.errors import CalibrationError, IdentifiabilityError
 from robokin.measurements import Measurements, measurements_csv, read_measurements
-from robokin.parameters import ParameterModel
 from robokin.registration import kabsch
 from robokin.serial import evaluate
 from robokin.simulation import perturb, simulate

@@ -21,9 +21,10 @@ import yourdfpy
 from lxml import etree
 
 from robokin.calibration import calibrate
+from robokin.chain_model import ParameterModel
 from robokin.cli import main
 from robokin.measurements import measurements_csv, read_measurements
-from robokin.parameters import ParameterModel, expand
+from robokin.parameters import expand
 from robokin.serial import evaluate
 from robokin.simulation import perturb_placement, simulate
 from robokin.spatial import rpy_to_matrix, transform
