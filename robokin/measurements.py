@@ -133,8 +133,7 @@ def read_measurements(
         raise MeasurementError("empty file: expected a header and samples", file=file, line=1)
     header = [h.strip() for h in _cells(lines[header_line - 1], file, header_line)]
     layout = _columns(header, table, file, header_line)
-    body = "\n".join(lines[header_line:])
-    values = _fast_values(body, layout)
+    values = _fast_values(lines[header_line:], layout)
     if values is None or not _valid(values, layout):
         values = _checked_values(lines, header_line, layout, file)
     if values.shape[0] == 0:
@@ -144,14 +143,15 @@ def read_measurements(
     return _assemble(values, layout, table, file, units, angles)
 
 
-def _fast_values(body: str, layout: _Layout) -> Array | None:
+def _fast_values(rows: list[str], layout: _Layout) -> Array | None:
     """numpy's C parser over the used columns, or None when the rows are not plain numbers
     (the validating reader then names the problem)."""
-    if '"' in body or re.search(r"[^\n]#", body):
+    body = "\n".join(rows)
+    if '"' in body or ("#" in body and re.search(r"[^\n]#", body)):
         return None  # quoted cells, or a "#" that does not start a line: the csv module's rules
     commas = layout.width - 1
-    if any(line.count(",") != commas for line in body.split("\n") if line.strip()):
-        return None  # ragged (loadtxt with usecols would not notice)
+    if any(line.count(",") != commas for line in rows if line and not line.startswith("#")):
+        return None  # ragged (loadtxt with usecols would not notice); blank lines pass
     used = layout.used
     if not body.strip():
         return np.empty((0, layout.width))
