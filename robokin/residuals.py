@@ -55,30 +55,47 @@ class Residuals:
         return e.points - self.data.points, rot
 
     def both(self, v: Array) -> tuple[Array, Array]:
+        """The weighted residuals ``(m,)`` and their Jacobian ``(m, p)`` at ``v``."""
         key = v.tobytes()
         if key in self._cache:
             return self._cache[key]
         values, slots, D = self.model.jacobian_slots(v)
-        e = evaluate(self.model.chain, values, self.data.q, slots)
-        N = len(self.data.q)
+        e = evaluate(self.model.chain, values, self.data.q, slots, contract=D)
+        N, P = len(self.data.q), D.shape[1]
         assert e.d_points is not None
-        dp = e.d_points.reshape(N, -1, len(slots)) @ D  # (N, 3K, P)
-        r = [(e.points - self.data.points).reshape(N, -1) * self.w_pos]
-        J = [dp * self.w_pos]
+        dp = e.d_points.reshape(N, -1, P)  # (N, 3K, P)
+        r = [(e.points - self.data.points).reshape(N, -1)]
+        J = [dp]
+        if self.w_pos != 1.0:
+            r[0] *= self.w_pos
+            J[0] *= self.w_pos
         if e.rotation is not None and self.data.rotations is not None:
             assert e.d_rotation is not None
             Rm = self.data.rotations
             phi = rotation_log(np.einsum("nki,nkj->nij", Rm, e.rotation))
             A = log_jacobian_inverse(phi) @ Rm.transpose(0, 2, 1)
+            dr = e.d_rotation  # (N, 3, P)
             r.append(phi * self.w_rot)
-            J.append(A @ (e.d_rotation @ D) * self.w_rot)
-        out = (np.concatenate(r, axis=1).ravel(), np.concatenate(J, axis=1).reshape(-1, D.shape[1]))
+            J.append(np.einsum("nij,njp->nip", A, dr) * self.w_rot)
+        if len(r) == 1:
+            out = (r[0].ravel(), J[0].reshape(-1, P))
+        else:
+            out = (np.concatenate(r, axis=1).ravel(), np.concatenate(J, axis=1).reshape(-1, P))
         self._cache.clear()
         self._cache[key] = out
         return out
 
     def residuals(self, v: Array) -> Array:
-        return self.both(v)[0]
+        """The weighted residuals at ``v`` (no derivatives unless they are at hand)."""
+        key = v.tobytes()
+        if key in self._cache:
+            return self._cache[key][0]
+        pos, rot = self.raw(v)
+        N = len(self.data.q)
+        r = pos.reshape(N, -1) * self.w_pos
+        if rot is not None:
+            r = np.concatenate([r, rot * self.w_rot], axis=1)
+        return r.ravel()
 
     def jacobian(self, v: Array) -> Array:
         r, J = self.both(v)

@@ -89,29 +89,46 @@ def _rotate(F: Array, axis: int, c: Array | float, s: Array | float) -> None:
 
 
 def evaluate(
-    chain: Chain, values: Array, Q: Array, wanted: list[int] | None = None, tool: bool = False
+    chain: Chain,
+    values: Array,
+    Q: Array,
+    wanted: list[int] | None = None,
+    tool: bool = False,
+    contract: Array | None = None,
 ) -> Evaluation:
     """The chain at ``values`` (one per slot) for each row of ``Q`` ``(N, n)``.
 
     ``wanted``: the slots to differentiate with respect to (None: no derivatives);
-    ``tool``: also return the tool0 frames.
+    ``tool``: also return the tool0 frames; ``contract`` ``(S, P)``: return the derivatives
+    multiplied by it (with respect to P parameters instead of the S slots), chunk by chunk,
+    so that the ``(N, K, 3, S)`` array is never held.
     """
     Q = np.asarray(Q, dtype=float)
     N, K = Q.shape[0], chain.n_markers
     S = len(wanted) if wanted is not None else 0
+    P = S if contract is None else contract.shape[1]
     column = {slot: c for c, slot in enumerate(wanted or [])}
     oriented = chain.marker_rotation is not None
+    derivatives = wanted is not None
     points = np.empty((N, K, 3))
     rotation = np.empty((N, 3, 3)) if oriented else None
-    d_points = np.zeros((N, K, 3, S)) if wanted is not None else None
-    d_rotation = np.zeros((N, 3, S)) if wanted is not None and oriented else None
+    d_points = np.zeros((N, K, 3, P)) if derivatives else None
+    d_rotation = np.zeros((N, 3, P)) if derivatives and oriented else None
     tools = np.zeros((N, 4, 4)) if tool else None
     for start in range(0, N, CHUNK):
         sl = slice(start, min(start + CHUNK, N))
-        F = _evaluate_chunk(chain, values, Q[sl], column, wanted is not None, points[sl],
-                            None if rotation is None else rotation[sl],
-                            None if d_points is None else d_points[sl],
-                            None if d_rotation is None else d_rotation[sl])  # fmt: skip
+        m = sl.stop - sl.start
+        dp = dr = None
+        if derivatives:
+            dp = d_points[sl] if contract is None else np.zeros((m, K, 3, S))  # type: ignore[index]
+            if oriented:
+                dr = d_rotation[sl] if contract is None else np.zeros((m, 3, S))  # type: ignore[index]
+        F = _evaluate_chunk(chain, values, Q[sl], column, derivatives, points[sl],
+                            None if rotation is None else rotation[sl], dp, dr)  # fmt: skip
+        if contract is not None and dp is not None:
+            d_points[sl] = (dp.reshape(-1, S) @ contract).reshape(m, K, 3, P)  # type: ignore[index]
+            if dr is not None:
+                d_rotation[sl] = (dr.reshape(-1, S) @ contract).reshape(m, 3, P)  # type: ignore[index]
         if tools is not None:
             tools[sl, :3, :] = F.transpose(2, 1, 0)
             tools[sl, 3, 3] = 1.0
