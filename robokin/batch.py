@@ -17,17 +17,31 @@ Neither backend needs more memory than its outputs and a chunk's temporaries, so
 and more run in a few hundred megabytes (docs/benchmarks.md).
 
 ``backend=`` (or the environment variable ``ROBOKIN_BACKEND``) is ``"auto"`` (the default),
-``"numba"`` or ``"numpy"``.  ``"auto"`` runs numba for batches of at least
-:data:`NUMBA_MIN` configurations: below that, numpy takes a millisecond or two, and importing
-numba and loading its cached code (about 0.3 s once per process) would not pay for itself in
-a one-shot command such as ``robokin calibrate`` on a few hundred samples.
+``"numba"`` or ``"numpy"``.  Importing numba and loading its cached machine code costs about
+0.35 s once per process (0.2 s of it numba's own start-up, whatever the kernel), more than
+numpy takes for a whole one-shot command such as ``robokin calibrate`` on 10⁵ samples
+(docs/benchmarks.md).  So ``"auto"`` rents before it buys: it runs numpy until this process
+has put :data:`LOAD_AFTER` joint-configurations (configurations × joints, about as much numpy
+time as the load costs) through numpy, then loads numba and uses it from then on -- never
+more than about twice the better of the two choices, and deterministic: the same calls in
+the same order switch at the same call.  A process that has loaded the kernels already (a
+call with ``backend="numba"``) runs numba for every batch.
+
+Large batches (from :data:`PARALLEL_MIN` configurations) are split into contiguous slices
+run on :func:`threads` threads: the numba kernels release the GIL (``nogil=True``), so the
+slices run on separate cores; numpy runs one thread (its Python between the array operations
+holds the GIL, and on this machine two threads were no faster).  ``ROBOKIN_THREADS`` sets
+the number of threads (default: the cores this process may use).
 """
 
 from __future__ import annotations
 
 import importlib
+import itertools
 import logging
 import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from types import ModuleType
 
@@ -41,12 +55,16 @@ from robokin.spatial import Array
 log = logging.getLogger(__name__)
 
 CHUNK = 8192  # configurations per numpy pass: keeps its (3, m) temporaries in cache
-NUMBA_MIN = 4096  # "auto" runs numba from this many configurations up
+LOAD_AFTER = 6_000_000  # joint-configurations through numpy after which "auto" loads numba
+PARALLEL_MIN = 32768  # configurations from which a numba batch is split across threads
 BACKENDS = ("auto", "numba", "numpy")
 BACKEND_ENV = "ROBOKIN_BACKEND"
+THREADS_ENV = "ROBOKIN_THREADS"
 
 _kernels: ModuleType | None = None
 _kernels_failed = False
+_numpy_work = 0  # joint-configurations this process has run through numpy under "auto"
+_pool: tuple[ThreadPoolExecutor, int] | None = None  # the pool and its number of threads
 
 
 def _numba_kernels() -> ModuleType | None:
@@ -66,12 +84,19 @@ def numba_available() -> bool:
     return _numba_kernels() is not None
 
 
-def resolve_backend(backend: str | None = None, n: int | None = None) -> str:
+def numba_loaded() -> bool:
+    """Whether this process has loaded the compiled kernels (without loading them)."""
+    return _kernels is not None
+
+
+def resolve_backend(backend: str | None = None, n: int | None = None, joints: int = 1) -> str:
     """The backend that runs a batch of ``n`` configurations: ``"numba"`` or ``"numpy"``.
 
-    ``backend`` None reads ``ROBOKIN_BACKEND`` (default ``"auto"``).  Raises
-    :class:`RobokinError` for a name not in :data:`BACKENDS`.
+    ``backend`` None reads ``ROBOKIN_BACKEND`` (default ``"auto"``).  Under ``"auto"``, a
+    batch that goes to numpy counts ``n × joints`` towards :data:`LOAD_AFTER` (module
+    docstring).  Raises :class:`RobokinError` for a name not in :data:`BACKENDS`.
     """
+    global _numpy_work
     source = "backend"
     if backend is None:
         backend, source = os.environ.get(BACKEND_ENV, "") or "auto", BACKEND_ENV
@@ -79,9 +104,46 @@ def resolve_backend(backend: str | None = None, n: int | None = None) -> str:
         raise RobokinError(
             f"{source} must be one of {', '.join(BACKENDS)}, got {backend!r}", value=backend
         )
-    if backend == "numpy" or (backend == "auto" and n is not None and n < NUMBA_MIN):
+    if backend == "numpy":
+        return "numpy"
+    if backend == "auto" and _kernels is None and _numpy_work < LOAD_AFTER:
+        _numpy_work += (n or 0) * joints
         return "numpy"
     return "numba" if _numba_kernels() is not None else "numpy"
+
+
+def threads() -> int:
+    """Threads for a large numba batch: ``ROBOKIN_THREADS``, else the cores this process
+    may use.  Raises :class:`RobokinError` when the variable is not a positive integer."""
+    text = os.environ.get(THREADS_ENV, "")
+    if text:
+        try:
+            count = int(text)
+        except ValueError:
+            count = 0
+        if count < 1:
+            raise RobokinError(f"{THREADS_ENV} must be a positive integer, got {text!r}",
+                               value=text)  # fmt: skip
+        return count
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _in_slices(N: int, run: Callable[[int, int], object]) -> None:
+    """``run(start, stop)`` over ``range(N)``: one call, or contiguous slices on threads."""
+    count = min(threads(), N // (PARALLEL_MIN // 2)) if N >= PARALLEL_MIN else 1
+    if count <= 1:
+        run(0, N)
+        return
+    global _pool
+    if _pool is None or _pool[1] < count:
+        _pool = ThreadPoolExecutor(count, thread_name_prefix="robokin-batch"), count
+    bounds = [N * k // count for k in range(count + 1)]
+    futures = [_pool[0].submit(run, a, b) for a, b in itertools.pairwise(bounds)]
+    for future in futures:
+        future.result()  # re-raises a slice's exception here
 
 
 @dataclass(frozen=True)
@@ -301,10 +363,10 @@ def fk_batch(table: Table, Q: ArrayLike, frames: bool = False, backend: str | No
     out = np.empty((N, n + 2, 4, 4) if frames else (N, 4, 4))
     if N == 0:
         return out
-    if resolve_backend(backend, N) == "numba":
+    if resolve_backend(backend, N, n) == "numba":
         kernels = _numba_kernels()
         kernel = kernels.fk_frames if frames else kernels.fk_tool
-        kernel(Q, *chain.args(), out)
+        _in_slices(N, lambda a, b: kernel(Q[a:b], *chain.args(), out[a:b]))
     else:
         _fk_numpy(chain, Q, out, frames)
     return out
@@ -319,8 +381,9 @@ def joint_trig(table: Table, Q: ArrayLike, backend: str | None = None) -> Array:
     Q = _check(table, Q)
     out = np.empty((*Q.shape, 2))
     rows = table.rows()
-    if len(Q) and resolve_backend(backend, len(Q)) == "numba":
-        _numba_kernels().joint_trig(Q, _Chain.of(table, rows).dh, out)
+    if len(Q) and resolve_backend(backend, *Q.shape) == "numba":
+        kernel, dh = _numba_kernels().joint_trig, _Chain.of(table, rows).dh
+        _in_slices(len(Q), lambda a, b: kernel(Q[a:b], dh, out[a:b]))
     else:
         revolute = np.array([row.revolute for row in rows], dtype=bool)
         out[..., 0] = np.where(revolute, np.cos(Q), 0.0)
@@ -369,17 +432,23 @@ def positions_and_jacobian(
     J_tool = np.empty((N, 3, 3))
     if N == 0:
         return p, J, J_tool
-    if resolve_backend(backend, N) == "numba":
+    if resolve_backend(backend, N, n) == "numba":
         kernels = _numba_kernels()
-        cs = np.empty((0, n, 2)) if trig is None else trig
+        no_trig = np.empty((0, n, 2))
+
+        def cs(a: int, b: int) -> Array:
+            return no_trig if trig is None else trig[a:b]
+
         if contract is None:
-            kernels.positions_jacobian(Q, cs, *chain.args(), p, J, J_tool)
+            kernel = kernels.positions_jacobian
+            _in_slices(N, lambda a, b: kernel(
+                Q[a:b], cs(a, b), *chain.args(), p[a:b], J[a:b], J_tool[a:b]))  # fmt: skip
         else:
             entries = np.argwhere(contract != 0.0).astype(np.int64)  # (i, f, c) rows
             weights = np.ascontiguousarray(contract[tuple(entries.T)])
-            kernels.positions_jacobian_contracted(
-                Q, cs, *chain.args(), entries, weights, p, J, J_tool
-            )
+            kernel = kernels.positions_jacobian_contracted
+            _in_slices(N, lambda a, b: kernel(Q[a:b], cs(a, b), *chain.args(), entries,
+                                              weights, p[a:b], J[a:b], J_tool[a:b]))  # fmt: skip
     else:
         _pj_numpy(chain, Q, trig, contract, p, J, J_tool)
     return p, J, J_tool

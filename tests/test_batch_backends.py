@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -246,9 +247,6 @@ def test_backend_choice_argument_environment_and_auto(monkeypatch: pytest.Monkey
     assert resolve_backend("numpy") == "numpy"
     compiled = "numba" if batch.numba_available() else "numpy"
     assert resolve_backend("numba") == compiled
-    # auto: numpy for small batches, numba from NUMBA_MIN configurations
-    assert resolve_backend(None, batch.NUMBA_MIN - 1) == "numpy"
-    assert resolve_backend(None, batch.NUMBA_MIN) == compiled
     monkeypatch.setenv(batch.BACKEND_ENV, "numpy")
     assert resolve_backend(None, 10**6) == "numpy"
     assert resolve_backend("numba", 10**6) == compiled  # the argument wins
@@ -258,6 +256,75 @@ def test_backend_choice_argument_environment_and_auto(monkeypatch: pytest.Monkey
     with pytest.raises(RobokinError, match="backend must be one of") as info:
         fk_batch(table, np.zeros((1, 4)), backend="gpu")
     assert info.value.value == "gpu"
+
+
+@needs_numba
+def test_auto_runs_numpy_until_its_work_would_have_paid_for_loading_numba(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.delenv(batch.BACKEND_ENV, raising=False)
+    kernels = batch._numba_kernels()
+    monkeypatch.setattr(batch, "_kernels", None)  # as in a fresh process
+    monkeypatch.setattr(batch, "_numpy_work", 0)
+    monkeypatch.setattr(batch, "LOAD_AFTER", 1000)
+    # 3 batches of 100 configurations of 4 joints: 400, 800, 1200 joint-configurations
+    assert [resolve_backend(None, 100, 4) for _ in range(3)] == ["numpy"] * 3
+    assert batch._numpy_work == 1200 and not batch.numba_loaded()
+    # past LOAD_AFTER the kernels are loaded, and from then on every batch runs them
+    assert resolve_backend(None, 100, 4) == "numba" and batch._kernels is kernels
+    assert resolve_backend(None, 1, 1) == "numba" and batch._numpy_work == 1200
+    # an "auto" call through the API counts its configurations times its joints
+    monkeypatch.setattr(batch, "_kernels", None)
+    monkeypatch.setattr(batch, "_numpy_work", 0)
+    fk_batch(load_table("rrrr"), np.zeros((7, 4)))
+    batch.joint_trig(load_table("prp"), np.zeros((5, 3)))
+    positions_and_jacobian(load_table("anthropomorphic"), np.zeros((2, 3)))
+    assert batch._numpy_work == 7 * 4 + 5 * 3 + 2 * 3
+
+
+def test_threads_come_from_the_environment_or_the_cores(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(batch.THREADS_ENV, "3")
+    assert batch.threads() == 3
+    monkeypatch.delenv(batch.THREADS_ENV)
+    assert 1 <= batch.threads() <= (os.cpu_count() or 1)
+    for bad in ("0", "-2", "two", "1.5"):
+        monkeypatch.setenv(batch.THREADS_ENV, bad)
+        with pytest.raises(RobokinError, match="ROBOKIN_THREADS must be a positive integer"):
+            batch.threads()
+
+
+@needs_numba
+@pytest.mark.parametrize("count", [2, 3])
+def test_threaded_slices_give_the_single_thread_result(
+    monkeypatch: pytest.MonkeyPatch, count: int
+) -> None:
+    table = load_table("rrrr").with_offset_xyz("tool", 2, 0.05)
+    N = 1001  # not a multiple of the thread count: the slices differ in length
+    Q = random_q(BUILTINS["rrrr"], np.random.default_rng(count), N)
+    contract = np.random.default_rng(5).normal(size=(4, 4, 2))
+
+    def everything() -> list[np.ndarray]:
+        trig = batch.joint_trig(table, Q, backend="numba")
+        return [
+            fk_batch(table, Q, backend="numba"),
+            fk_batch(table, Q, frames=True, backend="numba"),
+            trig,
+            *positions_and_jacobian(table, Q, backend="numba"),
+            *positions_and_jacobian(table, Q, contract=contract, backend="numba", trig=trig),
+        ]
+
+    monkeypatch.setenv(batch.THREADS_ENV, "1")
+    alone = everything()
+    monkeypatch.setenv(batch.THREADS_ENV, str(count))
+    monkeypatch.setattr(batch, "PARALLEL_MIN", 100)
+    monkeypatch.setattr(batch, "_pool", None)
+    split = everything()
+    assert batch._pool is not None and batch._pool[1] == count  # the threads did run
+    for whole, parts in zip(alone, split, strict=True):
+        np.testing.assert_array_equal(parts, whole)
+    # and either side of each slice boundary is Pinocchio's pose
+    for k in sorted({0, N - 1} | {N * j // count + d for j in range(1, count) for d in (-1, 0)}):
+        np.testing.assert_allclose(split[1][k], pinocchio_frames(table, Q[k]), rtol=0, atol=1e-12)
 
 
 def test_without_numba_everything_falls_back_to_numpy(
@@ -288,6 +355,8 @@ def test_import_robokin_and_robokin_fk_do_not_import_numba() -> None:
         "import numpy as np\n"
         "robokin.fk_batch(robokin.load_table('rrrr'), np.zeros((10, 4)))\n"
         "assert 'numba' not in sys.modules, 'a small batch imported numba'\n"
+        "robokin.fk_batch(robokin.load_table('rrrr'), np.zeros((10**5, 4)))\n"
+        "assert 'numba' not in sys.modules, 'one batch of 10^5 imported numba'\n"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=120)  # fmt: skip
