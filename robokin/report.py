@@ -25,14 +25,19 @@ def file_stem(name: str) -> str:
 
 
 def plot_png(result: CalibrationResult) -> bytes:
-    """Objective per iteration, and the position errors before and after [mm]."""
-    import matplotlib
-    import matplotlib.ticker
+    """Objective per iteration, and the position errors before and after [mm].
 
-    matplotlib.use("Agg")
+    Kept cheap (it is most of a small calibration's run time): the Agg canvas is used
+    directly, the layout is fixed instead of solved, and each histogram is one filled step
+    outline instead of a bar per bin.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
-    fig = Figure(figsize=(11, 4.2), dpi=110, layout="constrained")
+    fig = Figure(figsize=(11, 4.2), dpi=110)
+    FigureCanvasAgg(fig)
+    fig.subplots_adjust(left=0.07, right=0.985, bottom=0.12, top=0.89, wspace=0.2)
     ax_hist, ax_err = fig.subplots(1, 2)
     steps = np.arange(len(result.history))
     ax_hist.plot(steps, result.history, "o-", color="#d9531e")
@@ -40,24 +45,26 @@ def plot_png(result: CalibrationResult) -> bytes:
     ax_hist.set_ylabel("MSE [m²]")
     ax_hist.set_title(f"{result.arm}: objective per iteration ({result.loss} loss)")
     ax_hist.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
-    ax_hist.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
+    ax_hist.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax_hist.grid(alpha=0.3)
 
     before = np.linalg.norm(result.residuals_before, axis=1) * 1e3
     after = np.linalg.norm(result.residuals_after, axis=1) * 1e3
     top = float(np.percentile(np.concatenate([before, after]), 99.5))
     bins = np.linspace(0.0, max(top, 1e-6), 50)
-    ax_err.hist(before, bins=bins, alpha=0.55, color="#7f7f7f",
-                label=f"nominal: MSE {result.mse_before:.4g} m²")  # fmt: skip
-    ax_err.hist(after, bins=bins, alpha=0.65, color="#d9531e",
-                label=f"calibrated: MSE {result.mse_after:.4g} m²")  # fmt: skip
+    for errors, alpha, color, label in (
+        (before, 0.55, "#7f7f7f", f"nominal: MSE {result.mse_before:.4g} m²"),
+        (after, 0.65, "#d9531e", f"calibrated: MSE {result.mse_after:.4g} m²"),
+    ):
+        counts = np.histogram(errors, bins=bins)[0]
+        ax_err.stairs(counts, bins, fill=True, alpha=alpha, color=color, label=label)
     ax_err.set_xlabel("position error ‖p(q) − x‖ [mm]")
     ax_err.set_ylabel("samples")
     ax_err.set_title(f"residuals before and after ({result.n_fit} samples)")
-    ax_err.legend()
+    ax_err.legend(loc="upper right")
     ax_err.grid(alpha=0.3)
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png")
+    fig.canvas.print_png(buffer, pil_kwargs={"compress_level": 1})  # 4× faster, ~1.5× bigger
     return buffer.getvalue()
 
 
