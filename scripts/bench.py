@@ -1,19 +1,27 @@
 #!/usr/bin/env python3
-"""Side-by-side benchmark of robokin's kinematics and calibration; writes docs/benchmarks.md.
+"""Side-by-side benchmark of robokin's commands, kinematics and calibration; writes
+docs/benchmarks.md.
 
-    .venv/bin/python scripts/bench.py            # the full run (about 3-5 minutes)
-    .venv/bin/python scripts/bench.py --quick    # N ≤ 10⁴, fewer repeats; prints, writes nothing
-                                                 # unless --output is given
+    .venv/bin/python scripts/bench.py              # the full run (about 5 minutes)
+    .venv/bin/python scripts/bench.py --quick      # smaller sizes, fewer repeats; prints only
+    .venv/bin/python scripts/bench.py --only whole-process,fk-command   # some sections; prints
 
-In one run, for the built-in arms and the Puma 560 (data/puma560.toml):
+``--output FILE`` writes the markdown anywhere.  The sections (``SECTIONS``), in one run:
 
-- single-configuration latency: ``robokin.fk`` against raw ``pin.framesForwardKinematics``;
-- batched tool poses at N = 10³ … 10⁶: ``robokin.fk_batch`` (numba and numpy backends)
-  against a Pinocchio loop and, when installed, the Robotics Toolbox's ``ets().eval(Q)``;
-- calibration of the anthropomorphic arm's l1, l2, l3 at the same N: ``robokin.calibrate``
-  against the reference study's ``scipy.optimize.fmin`` and the closed-form linear
-  least-squares solve (the arm is linear in its lengths: the floor of any method);
-- ``robokin fk`` cold start, and numba's first-call compilation and cache load.
+- whole-process: ``robokin calibrate anthropomorphic FILE.csv`` (fit + TOML + URDF + JSON +
+  PNG) against the reference study's script (scripts/reference_study.py) at 500, 10⁵ and 10⁶
+  samples, as fresh processes, with their peak memory, and robokin's time stage by stage;
+- read: ``robokin.read_measurements`` of a 10⁵-row file, in this process;
+- first-call: fresh processes, ``import robokin`` and a first ``fk_batch`` of 10⁵, against
+  one Pinocchio loop over the batch;
+- fk-command: ``robokin fk`` as a whole process, and ``python -X importtime`` profiles;
+- numba-load: numba's compile and cache-load cost;
+- latency, batched, jacobian, calibration, memory: warm, in this process --
+  ``robokin.fk`` against raw Pinocchio, ``fk_batch`` (numba on its threads and on one,
+  numpy) against a Pinocchio loop and the Robotics Toolbox's ``ets().eval(Q)`` for the
+  built-in arms and the Puma 560, the DH-entry Jacobian, and ``robokin.calibrate`` against
+  the closed-form floor and the reference study's ``fmin``;
+- real-arms: the UR5 real-arm calibration and ``robokin poses`` (a marked place, still empty).
 
 Contenders are timed in interleaved rounds (every contender once per round, in rotating
 order) and reported as medians; ratios are medians of the per-round ratios, which is what
@@ -27,12 +35,12 @@ import argparse
 import cProfile
 import datetime as dt
 import gc
+import importlib.util
 import io
 import json
 import os
 import platform
 import pstats
-import resource
 import shutil
 import statistics
 import subprocess
@@ -57,6 +65,11 @@ from robokin.kinematics import fk_loop
 from robokin.measurements import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location(
+    "reference_study", ROOT / "scripts" / "reference_study.py"
+)
+REFERENCE = importlib.util.module_from_spec(_spec)  # the reference study's script, as a module
+_spec.loader.exec_module(REFERENCE)
 ARMS = ("anthropomorphic", "rrrr", "prp", "puma560")
 STUDY_TRUTH = {"l1": 1.9956, "l2": 1.9949, "l3": 2.0034}  # SPEC §6, README's data set
 STUDY_NOISE = 0.0267  # [m] per axis, as data/measurements.csv was simulated
@@ -241,15 +254,6 @@ def rtb_ets(rtb: Any, table: robokin.Table) -> Any:
 # --- sections -----------------------------------------------------------------------------
 
 
-def subprocess_times(argv: list[str], runs: int, env: dict[str, str] | None = None) -> list[float]:
-    out = []
-    for _ in range(runs):
-        start = time.perf_counter()
-        subprocess.run(argv, check=True, capture_output=True, env=env, timeout=120)
-        out.append(time.perf_counter() - start)
-    return out
-
-
 NUMBA_PROBE = r"""
 import json, time
 start = time.perf_counter()
@@ -278,14 +282,8 @@ print(json.dumps({"available": available, "import robokin": t_import - start,
 
 
 def startup(quick: bool) -> dict[str, Any]:
-    """``robokin fk`` cold start, ``import robokin``, and numba's compile / cache-load cost."""
-    exe = Path(sys.executable).parent / "robokin"
-    argv = [str(exe)] if exe.exists() else [sys.executable, "-m", "robokin.cli"]
-    runs = 3 if quick else 7
-    result: dict[str, Any] = {
-        "fk": subprocess_times([*argv, "fk", "anthropomorphic", "0.3", "0.5", "-0.4"], runs),
-        "import": subprocess_times([sys.executable, "-c", "import robokin"], runs),
-    }
+    """numba's compile and cache-load cost, in two fresh processes."""
+    result: dict[str, Any] = {}
     cache = tempfile.mkdtemp(prefix="robokin-numba-cache-")
     try:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
@@ -341,6 +339,9 @@ def batched(table: robokin.Table, sizes: list[int], rtb: Any, quick: bool) -> di
         Q = random_configurations(table, n, seed=n)
         contenders: dict[str, Callable[[], object]] = {
             "numba": lambda Q=Q: batch.fk_batch(table, Q, backend="numba"),
+            "numba 1 thread": with_env(
+                batch.THREADS_ENV, "1", lambda Q=Q: batch.fk_batch(table, Q, backend="numba")
+            ),
             "numpy": lambda Q=Q: batch.fk_batch(table, Q, backend="numpy"),
             "pinocchio loop": lambda Q=Q: fk_loop(table, Q),
         }
@@ -409,19 +410,25 @@ def study_fmin(table: robokin.Table, Q: np.ndarray, X: np.ndarray, tight: bool) 
     return optimize.fmin(sse, [2.0, 2.0, 2.0], disp=False)  # scipy's defaults, as in the study
 
 
-def with_backend(name: str, run: Callable[[], object]) -> Callable[[], object]:
+def with_env(variable: str, value: str, run: Callable[[], object]) -> Callable[[], object]:
+    """``run`` with the environment variable set to ``value`` for its duration."""
+
     def wrapped() -> object:
-        old = os.environ.get(batch.BACKEND_ENV)
-        os.environ[batch.BACKEND_ENV] = name
+        old = os.environ.get(variable)
+        os.environ[variable] = value
         try:
             return run()
         finally:
             if old is None:
-                del os.environ[batch.BACKEND_ENV]
+                del os.environ[variable]
             else:
-                os.environ[batch.BACKEND_ENV] = old
+                os.environ[variable] = old
 
     return wrapped
+
+
+def with_backend(name: str, run: Callable[[], object]) -> Callable[[], object]:
+    return with_env(batch.BACKEND_ENV, name, run)
 
 
 def calibration(sizes: list[int], fmin_max: int, quick: bool) -> dict[int, Any]:
@@ -452,6 +459,11 @@ def calibration(sizes: list[int], fmin_max: int, quick: bool) -> dict[int, Any]:
             "lstsq": keep("lstsq", lambda m=m: linear_floor(m.q, m.x)),
         }
         if n <= fmin_max:
+            basis = REFERENCE.make_basis(*m.q.astype(np.float32).T)
+            measured = m.x.astype(np.float32)
+            contenders["fmin basis"] = keep(
+                "fmin basis", lambda b=basis, x=measured: REFERENCE.fit(b, x)[0]
+            )
             contenders["fmin"] = keep("fmin", lambda m=m: study_fmin(table, m.q, m.x, False))
             contenders["fmin tight"] = keep(
                 "fmin tight", lambda m=m: study_fmin(table, m.q, m.x, True)
@@ -493,23 +505,6 @@ def memory_at(n: int) -> dict[str, float]:
     return out
 
 
-def import_times(top: int = 8) -> list[str]:
-    """The slowest imports of ``robokin fk``, from ``python -X importtime``."""
-    done = subprocess.run(
-        [sys.executable, "-X", "importtime", "-m", "robokin.cli", "fk", "anthropomorphic", "0",
-         "0", "0"], capture_output=True, text=True, timeout=120, check=False
-    )  # fmt: skip
-    rows = []
-    for line in done.stderr.splitlines():
-        parts = line.split("|")
-        if len(parts) == 3 and parts[1].strip().isdigit():
-            rows.append((int(parts[1]), parts[2].rstrip()))
-    rows.sort(reverse=True)
-    return ["| module | cumulative |", "|---|---|"] + [
-        f"| `{name.strip()}` | {us / 1e3:.0f} ms |" for us, name in rows[:top]
-    ]
-
-
 def profile(run: Callable[[], object], top: int = 8) -> list[str]:
     """The functions that take most of ``run``'s own time, as markdown lines."""
     profiler = cProfile.Profile()
@@ -532,131 +527,550 @@ def profile(run: Callable[[], object], top: int = 8) -> list[str]:
 # --- the report ---------------------------------------------------------------------------
 
 
-def report(args: argparse.Namespace) -> str:
-    started = time.perf_counter()
-    load_before = load_average()
-    quick = args.quick
-    sizes = [10**3, 10**4] if quick else [10**3, 10**4, 10**5, 10**6]
-    fmin_max = 10**3 if quick else 10**5
-    key_n = sizes[-1] if quick else 10**5  # where the targets are judged
-    rtb, rtb_status = rtb_import()
-    log = print if args.verbose else (lambda *a, **k: None)
+# --- whole processes ------------------------------------------------------------------------
 
-    log("start-up …")
-    start_up = startup(quick)
-    log("single-configuration latency …")
-    tables = {name: load_arm(name) for name in ARMS}
-    latencies = {name: latency(t, 3 if quick else 7) for name, t in tables.items()}
-    log("batched forward kinematics …")
-    fk = {}
-    for name, t in tables.items():
-        log(f"  {name}")
-        fk[name] = batched(t, sizes, rtb, quick)
-    log("positions and Jacobian …")
-    jac = {name: jacobian_throughput(t, key_n, 3 if quick else 7) for name, t in tables.items()}
-    log("calibration …")
-    cal = calibration(sizes, fmin_max, quick)
-    log("memory …")
-    memory = memory_at(sizes[-1])
 
-    # --- targets -----------------------------------------------------------------------
-    targets = []
+def child_env(**extra: str) -> dict[str, str]:
+    """The environment of a timed child: this one, with bytecode caching on as a user has it
+    (``PYTHONDONTWRITEBYTECODE`` would make every child recompile robokin's modules)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    return {**env, **extra}
 
-    def target(what: str, value: float | None, ok: bool | None, detail: str) -> None:
-        status = "—" if ok is None else "PASS" if ok else "MISS"
-        targets.append((what, fmt_ratio(value) if value is not None else detail, status, detail))
 
-    for name in ARMS:
-        r = fk[name]["sizes"][key_n]["race"]
-        v = r.ratio("pinocchio loop", "numba")
-        target(
-            f"batched FK ≥ 10× the Pinocchio loop at N = {fmt_n(key_n)} ({name})",
-            v,
-            v is not None and v >= 10,
-            "fk_batch (numba) vs fk_loop",
-        )
-        v = r.ratio("rtb", "numba")
-        if v is None:
-            target(
-                f"batched FK ≥ 3× the Robotics Toolbox at N = {fmt_n(key_n)} ({name})",
-                None,
-                None,
-                f"not measured: {fk[name]['rtb_reason'] if rtb else rtb_status}",
+def run_child(argv: list[str], env: dict[str, str] | None = None) -> tuple[float, int, str]:
+    """Wall time [s], peak resident memory [bytes] (``wait4``'s rusage) and stdout of one
+    child process; raises when it fails."""
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        start = time.perf_counter()
+        child = subprocess.Popen(argv, stdout=out, stderr=err, env=env or child_env())
+        _, status, usage = os.wait4(child.pid, 0)
+        wall = time.perf_counter() - start
+        child.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        text, problem = out.read().decode(), err.read().decode()
+    if child.returncode != 0:
+        raise RuntimeError(f"{' '.join(argv)}: exit {child.returncode}: {problem[-800:]}")
+    return wall, usage.ru_maxrss * 1024, text
+
+
+@dataclass
+class Children:
+    """What the timed children of a race printed and how much memory they took."""
+
+    peak: dict[str, int] = field(default_factory=dict)  # [bytes], the largest over runs
+    stdout: dict[str, str] = field(default_factory=dict)  # of the last run
+
+    def contender(self, name: str, argv: list[str], env: dict[str, str] | None = None):
+        def run() -> None:
+            _, peak, text = run_child(argv, env)
+            self.peak[name] = max(self.peak.get(name, 0), peak)
+            self.stdout[name] = text
+
+        return run
+
+
+def robokin_argv() -> list[str]:
+    exe = Path(sys.executable).parent / "robokin"
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "robokin.cli"]
+
+
+class Files:
+    """Measurement files made by ``robokin simulate`` for this run, in a temporary folder."""
+
+    def __init__(self) -> None:
+        self.folder = Path(tempfile.mkdtemp(prefix="robokin-bench-"))
+        self.made: dict[int, tuple[Path, float]] = {}
+
+    def csv(self, n: int) -> Path:
+        if n not in self.made:
+            path = self.folder / f"measurements-{n}.csv"
+            values = ",".join(f"{k}={v}" for k, v in STUDY_TRUTH.items())
+            wall, _, _ = run_child(
+                [
+                    *robokin_argv(),
+                    "simulate",
+                    "anthropomorphic",
+                    "-n",
+                    str(n),
+                    "--noise",
+                    str(STUDY_NOISE),
+                    "--set",
+                    values,
+                    "--seed",
+                    "7",
+                    "-o",
+                    str(path),
+                ]
             )
-        else:
-            target(
-                f"batched FK ≥ 3× the Robotics Toolbox at N = {fmt_n(key_n)} ({name})",
-                v,
-                v >= 3,
-                "fk_batch (numba) vs ets().eval(Q)",
-            )
-    c = cal[min(key_n, fmin_max)]["race"]
-    v = c.ratio("fmin", "calibrate")
-    target(
-        f"calibration ≥ 10× faster than fmin at N = {fmt_n(min(key_n, fmin_max))}",
-        v,
-        v is not None and v >= 10,
-        "fmin with scipy's default tolerances",
-    )
-    c = cal[key_n]["race"]
-    v = c.ratio("calibrate", "lstsq")
-    target(
-        f"calibration ≤ 5× the closed-form floor at N = {fmt_n(key_n)}",
-        v,
-        v is not None and v <= 5,
-        "robokin.calibrate vs numpy lstsq",
-    )
-    fk_cold = statistics.median(start_up["fk"])
-    targets.append(
-        (
-            "`robokin fk` cold start < 1 s",
-            fmt_time(fk_cold),
-            "PASS" if fk_cold < 1.0 else "MISS",
-            "subprocess wall time",
+            self.made[n] = (path, wall)
+        return self.made[n][0]
+
+    def remove(self) -> None:
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
+WARM_KERNELS = r"""
+import numpy as np
+import robokin
+from robokin import batch
+table = robokin.load_table("anthropomorphic")
+Q = np.zeros((10, 3))
+batch.fk_batch(table, Q, backend="numba")
+batch.fk_batch(table, Q, frames=True, backend="numba")
+trig = batch.joint_trig(table, Q, backend="numba")
+batch.positions_and_jacobian(table, Q, backend="numba")
+batch.positions_and_jacobian(table, Q, contract=np.ones((3, 4, 1)), trig=trig, backend="numba")
+"""
+
+STAGES = r"""
+import json, sys, time
+marks = [("start", time.perf_counter())]
+from robokin.measurements import read_measurements
+from robokin.tables import load_table
+marks.append(("import numpy and robokin", time.perf_counter()))
+from robokin import calibration, report
+marks.append(("import the calibration (scipy)", time.perf_counter()))
+table = load_table("anthropomorphic")
+m = read_measurements(sys.argv[1], table)
+marks.append(("read the CSV", time.perf_counter()))
+result = calibration.calibrate(table, m)
+marks.append(("fit, identifiability, statistics", time.perf_counter()))
+import matplotlib.figure, matplotlib.backends.backend_agg
+marks.append(("import matplotlib", time.perf_counter()))
+report.plot_png(result)
+marks.append(("draw the PNG", time.perf_counter()))
+from robokin.io import json_text
+from robokin.urdf import to_urdf
+report.dump_table(result.table, "comment"); to_urdf(result.table); json_text(result.to_dict())
+marks.append(("TOML, URDF, JSON", time.perf_counter()))
+print(json.dumps([(name, t - marks[i][1]) for i, (name, t) in enumerate(marks[1:])]))
+"""
+
+
+def whole_process(files: Files, sizes: list[int], quick: bool) -> dict[int, Any]:
+    """``robokin calibrate`` (fit + TOML + URDF + JSON + PNG) against the reference study's
+    script, as whole processes, at each size; and where robokin's time goes."""
+    run_child([sys.executable, "-c", WARM_KERNELS])  # numba's cache filled, if it is not
+    out: dict[int, Any] = {}
+    for n in sizes:
+        path = files.csv(n)
+        out_dir = files.folder / f"out-{n}"
+        children = Children()
+        contenders = {
+            "robokin calibrate": children.contender(
+                "robokin calibrate",
+                [
+                    *robokin_argv(),
+                    "calibrate",
+                    "anthropomorphic",
+                    str(path),
+                    "--out-dir",
+                    str(out_dir),
+                ],
+            ),
+            "reference script": children.contender(
+                "reference script",
+                [sys.executable, str(ROOT / "scripts" / "reference_study.py"), str(path)],
+            ),
+        }
+        rounds = {500: 7, 10**5: 5}.get(n, 3)
+        r = race(
+            contenders,
+            3 if quick else rounds,
+            budget=30.0,
+            warm=n < 10**6,  # page cache, bytecode; at 10⁶ the file was just written
+            min_rounds=1,
         )
+        ours = json.loads((out_dir / "calibration.json").read_text())["params"]
+        estimate = np.array([ours[k]["estimate"] for k in ("l1", "l2", "l3")])
+        line = children.stdout["reference script"].splitlines()[0]
+        theirs = np.array([float(v) for v in line.split("=", 1)[1].split(",")])
+        stages = None
+        if r.median("robokin calibrate") < 15.0:  # a slow reader would double this size's cost
+            stages = json.loads(run_child([sys.executable, "-c", STAGES, str(path)])[2])
+        out[n] = {
+            "race": r,
+            "children": children,
+            "delta": float(np.abs(estimate - theirs).max()),
+            "stages": stages,
+            "simulate": files.made[n][1],
+        }
+    return out
+
+
+FIRST_CALL = r"""
+import json, sys, time
+start = time.perf_counter()
+import numpy as np
+import robokin
+imported = time.perf_counter()
+table = robokin.load_table("anthropomorphic")
+Q = np.random.default_rng(0).uniform(-np.pi, np.pi, size=(100000, 3))
+how = sys.argv[1]
+if how == "pinocchio loop":
+    from robokin.kinematics import fk_loop  # imports Pinocchio: not timed
+    begin = time.perf_counter()
+    fk_loop(table, Q)
+else:
+    begin = time.perf_counter()
+    robokin.fk_batch(table, Q, backend=None if how == "fk_batch" else "numba")
+end = time.perf_counter()
+print(json.dumps({"import": imported - start, "call": end - begin}))
+"""
+
+
+def first_call(quick: bool) -> dict[str, Any]:
+    """Fresh processes: ``import robokin`` and the first ``fk_batch`` of 10⁵ configurations
+    (default backend, and numba forced), against one Pinocchio loop over the same batch."""
+    children = Children()
+    names = ("fk_batch", "fk_batch numba", "pinocchio loop")
+    marks: dict[str, list[dict[str, float]]] = {name: [] for name in names}
+
+    def contender(name: str) -> Callable[[], None]:
+        run = children.contender(name, [sys.executable, "-c", FIRST_CALL, name])
+
+        def wrapped() -> None:
+            run()
+            marks[name].append(json.loads(children.stdout[name]))
+
+        return wrapped
+
+    r = race({name: contender(name) for name in names}, 3 if quick else 7, budget=20.0)
+    for name in names:
+        marks[name] = marks[name][1:]  # the warm-up run
+    return {"race": r, "marks": marks}
+
+
+def fk_command(quick: bool) -> Race:
+    """``robokin fk`` as a whole process, next to bare Python and ``import robokin``."""
+    children = Children()
+    contenders = {
+        "robokin fk": children.contender(
+            "robokin fk", [*robokin_argv(), "fk", "anthropomorphic", "0.3", "0.5", "-0.4"]
+        ),
+        "python -c 'import robokin'": children.contender(
+            "import robokin", [sys.executable, "-c", "import robokin"]
+        ),
+        "python -c pass": children.contender("pass", [sys.executable, "-c", "pass"]),
+    }
+    return race(contenders, 3 if quick else 9, budget=10.0)
+
+
+def import_profile(argv: list[str], top: int = 12) -> list[str]:
+    """The largest imports of a command (``python -X importtime``), as a markdown table:
+    packages imported by robokin's own modules or at the top level, by cumulative time."""
+    done = subprocess.run(
+        [sys.executable, "-X", "importtime", *argv],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+        env=child_env(),
+    )
+    rows = []
+    for line in done.stderr.splitlines():
+        parts = line.split("|")
+        if len(parts) == 3 and parts[1].strip().isdigit():
+            name = parts[2].rstrip()
+            depth = (len(name) - len(name.lstrip())) // 2
+            if depth <= 1:
+                rows.append((int(parts[1]), int(parts[0].split(":")[1]), depth, name.strip()))
+    total = sum(us for us, _, depth, _ in rows if depth == 0)
+    rows.sort(reverse=True)
+    lines = ["| module | cumulative | self |", "|---|---|---|"]
+    lines += [
+        f"| `{'· ' * depth}{name}` | {us / 1e3:.0f} ms | {own / 1e3:.0f} ms |"
+        for us, own, depth, name in rows[:top]
+    ]
+    return [*lines, f"| (all imports) | {total / 1e3:.0f} ms | |"]
+
+
+def reading(files: Files, quick: bool) -> Race:
+    """``robokin.read_measurements`` of a 10⁵-row file in this process, next to the reference
+    script's ``csv.reader`` loop."""
+    table = robokin.load_table("anthropomorphic")
+    path = files.csv(10**4 if quick else 10**5)
+    return race(
+        {
+            "read_measurements": lambda: robokin.read_measurements(path, table),
+            "csv.reader (reference)": lambda: REFERENCE.read_csv(path),
+        },
+        3 if quick else 5,
+        budget=15.0,
     )
 
-    # --- markdown -------------------------------------------------------------------------
-    info, ver = machine(), versions()
-    elapsed = time.perf_counter() - started
-    md: list[str] = []
-    md += [
-        "# Benchmarks",
+
+# --- real arms ---------------------------------------------------------------------------
+#
+# LEAD: the UR5 real-arm calibration (`robokin calibrate ur5 FILE.csv` with world and marker
+# frames, §9) and `robokin poses` (§11) are measured here once they exist: whole processes
+# through `run_child` / `Children` as in `whole_process`, their goals added with
+# `Report.goal`, and their markdown returned by `section_real_arms` below.
+
+
+def real_arms(files: Files, quick: bool) -> dict[str, Any]:
+    """Not measured yet (see the comment above)."""
+    return {}
+
+
+# --- the report ---------------------------------------------------------------------------
+
+ENVIRONMENT = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "ROBOKIN_BACKEND", "ROBOKIN_THREADS")
+SECTIONS = (
+    "whole-process",
+    "read",
+    "first-call",
+    "fk-command",
+    "numba-load",
+    "latency",
+    "batched",
+    "jacobian",
+    "calibration",
+    "memory",
+    "real-arms",
+)
+
+
+class Report:
+    """The goals met or missed, and the markdown of each section, as the sections run."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.quick = args.quick
+        self.only = set(args.only) if args.only else set(SECTIONS)
+        self.goals: list[tuple[str, str, str, str]] = []
+        self.md: list[str] = []
+        self.log = print if args.verbose else (lambda *a, **k: None)
+        self.files = Files()
+
+    def wants(self, section: str) -> bool:
+        if section in self.only:
+            self.log(f"{section} …")
+            return True
+        return False
+
+    def goal(self, what: str, measured: str, ok: bool | None, how: str) -> None:
+        status = "—" if ok is None else "MET" if ok else "NOT MET"
+        self.goals.append((what, measured, status, how))
+
+
+def mib(n_bytes: float | None) -> str:
+    return "—" if n_bytes is None else f"{n_bytes / 2**20:,.0f} MiB"
+
+
+def section_whole_process(rep: Report) -> None:
+    sizes = [500, 10**4] if rep.quick else [500, 10**5, 10**6]
+    result = whole_process(rep.files, sizes, rep.quick)
+    md = [
+        "## Whole processes: `robokin calibrate` against the reference study's script",
         "",
-        f"Written by `scripts/bench.py{' --quick' if quick else ''}` on"
-        f" {dt.datetime.now().astimezone():%Y-%m-%d %H:%M %Z}, in one run of"
-        f" {elapsed:.0f} s.  Every time is the median of interleaved repeats (each"
-        " contender once per round, in rotating order); every ratio is the median of the"
-        " per-round ratios.  The machine is shared with other work, so absolute times move"
-        " by tens of per cent between runs: read the ratios.",
-        "",
-        "## Machine and versions",
-        "",
-        f"- CPU: {info['cpu']}, {info['cores']} cores; memory {info['memory']}",
-        f"- OS: {info['os']}; Python {info['python']}",
-        "- " + ", ".join(f"{k} {v}" for k, v in ver.items()),
-        f"- `OPENBLAS_CORETYPE`: {os.environ.get('OPENBLAS_CORETYPE', 'not set')}"
-        " (left as the environment had it); BLAS threads: `OPENBLAS_NUM_THREADS` ="
-        f" {os.environ.get('OPENBLAS_NUM_THREADS', 'not set')}, `OMP_NUM_THREADS` ="
-        f" {os.environ.get('OMP_NUM_THREADS', 'not set')} (OpenBLAS then uses every core)",
-        f"- load average (1 / 5 / 15 min) before: {load_before}; after: {load_average()}",
-        f"- Robotics Toolbox: {rtb_status}",
-        f"- numba backend available: {batch.numba_available()}; `ROBOKIN_BACKEND` ="
-        f" {os.environ.get(batch.BACKEND_ENV, 'not set')}",
-        "",
-        "## Targets",
+        "*robokin calibrate* is `robokin calibrate anthropomorphic FILE.csv --out-dir DIR` (read,"
+        " fit with identifiability and statistics, then the calibrated TOML and URDF,"
+        " `calibration.json` and `calibration.png`); *reference script* is"
+        " [`scripts/reference_study.py`](../scripts/reference_study.py), the reference study's"
+        " method as its script did it: the CSV read row by row with `csv.reader`, a float32"
+        " basis linear in l1, l2, l3, `scipy.optimize.fmin(ftol=1e-9)`, no files and no plot."
+        "  Each is a fresh process (wall time from `Popen` to `wait4`; peak resident memory from"
+        " `wait4`'s rusage), both read the same file made by `robokin simulate anthropomorphic"
+        f" -n N --noise {STUDY_NOISE} --set l1=…,l2=…,l3=… --seed 7` (the study's lengths), with"
+        " bytecode caching on, as on a user's machine.",
         "",
     ]
-    md += table_md(["target", "measured", "status", "how"], [list(t) for t in targets])
-    md += [""]
+    rows = []
+    for n, entry in result.items():
+        r, children = entry["race"], entry["children"]
+        rows.append(
+            [
+                f"{n:,}",
+                fmt_time(r.median("robokin calibrate")),
+                fmt_time(r.median("reference script")),
+                fmt_ratio(r.ratio("reference script", "robokin calibrate")),
+                mib(children.peak.get("robokin calibrate")),
+                mib(children.peak.get("reference script")),
+                f"{entry['delta']:.0e}",
+                str(len(r.times["robokin calibrate"])),
+            ]
+        )
+    md += table_md(
+        [
+            "samples",
+            "robokin calibrate",
+            "reference script",
+            "reference / robokin",
+            "robokin peak memory",
+            "reference peak memory",
+            "max |Δl| [m]",
+            "runs",
+        ],
+        rows,
+    )
+    md += [
+        "",
+        "max |Δl|: the largest difference between robokin's estimate and the reference"
+        " script's (Nelder–Mead stops at its tolerance, in float32; robokin solves to"
+        " convergence in float64).",
+        "",
+        "### Where `robokin calibrate`'s time goes",
+        "",
+        "One child process doing what the command does, stage by stage (`robokin.cli` itself"
+        " adds argument parsing and the atomic writes).",
+        "",
+    ]
+    staged = {n: e["stages"] for n, e in result.items() if e["stages"]}
+    if staged:
+        names = [name for name, _ in next(iter(staged.values()))]
+        rows = [[name] + [fmt_time(dict(staged[n])[name]) for n in staged] for name in names]
+        rows.append(["(sum)"] + [fmt_time(sum(t for _, t in staged[n])) for n in staged])
+        md += table_md(["stage"] + [f"{n:,} samples" for n in staged], rows)
+    skipped = [n for n, e in result.items() if not e["stages"]]
+    if skipped:
+        md += [
+            "",
+            f"(Not staged at {', '.join(f'{n:,}' for n in skipped)} samples: a whole"
+            " run took more than 15 s.)",
+        ]
+    simulate_times = ", ".join(f"{n:,}: {fmt_time(e['simulate'])}" for n, e in result.items())
+    md += ["", f"Making the files with `robokin simulate` took {simulate_times}.", ""]
+    rep.md += md
+    for n, entry in result.items():
+        r, children = entry["race"], entry["children"]
+        slower = r.ratio("robokin calibrate", "reference script")
+        faster = r.ratio("reference script", "robokin calibrate")
+        how = "whole processes, medians of interleaved runs"
+        if n == 500:
+            rep.goal(
+                "`robokin calibrate`, 500 samples: ≤ 1.5× the reference script's time",
+                f"{fmt_ratio(slower)} its time",
+                slower is not None and slower <= 1.5,
+                how,
+            )
+        elif n == 10**5:
+            rep.goal(
+                "`robokin calibrate`, 10⁵ samples: ≥ 3× faster than the reference script",
+                f"{fmt_ratio(faster)} faster",
+                faster is not None and faster >= 3,
+                how,
+            )
+        elif n == 10**6:
+            peak = children.peak.get("robokin calibrate", 0)
+            rep.goal(
+                "`robokin calibrate`, 10⁶ samples: ≥ 5× faster than the reference script",
+                f"{fmt_ratio(faster)} faster",
+                faster is not None and faster >= 5,
+                how,
+            )
+            rep.goal(
+                "`robokin calibrate`, 10⁶ samples: peak memory ≤ 1 GiB",
+                mib(peak),
+                peak <= 2**30,
+                "`wait4` rusage of the child",
+            )
 
-    # start-up
-    probes = start_up["numba"]
-    md += ["## Start-up", "", f"Subprocess wall times, median of {len(start_up['fk'])}.", ""]
+
+def section_read(rep: Report) -> None:
+    r = reading(rep.files, rep.quick)
+    n = 10**4 if rep.quick else 10**5
+    ours = r.median("read_measurements")
+    rep.md += [
+        f"## Reading a {n:,}-row measurements file",
+        "",
+        "In this process: `robokin.read_measurements(path, table)` (validated, line-numbered"
+        " errors) against the reference script's `csv.reader` loop into a float32 array.",
+        "",
+        *table_md(["reader", "time"], [[k, fmt_time(r.median(k))] for k in r.times]),
+        "",
+    ]
+    if n == 10**5:
+        rep.goal(
+            "reading a 10⁵-row measurements file ≤ 0.15 s",
+            fmt_time(ours),
+            ours is not None and ours <= 0.15,
+            "robokin.read_measurements, in-process",
+        )
+
+
+def section_first_call(rep: Report) -> None:
+    result = first_call(rep.quick)
+    marks = result["marks"]
+
+    def med(name: str, key: str) -> float:
+        return statistics.median(m[key] for m in marks[name])
+
+    per_round = [
+        (a["import"] + a["call"]) / p["call"]
+        for a, p in zip(marks["fk_batch"], marks["pinocchio loop"], strict=False)
+    ]
+    value = statistics.median(per_round)
+    r = result["race"]
     rows = [
-        ["`robokin fk anthropomorphic 0.3 0.5 -0.4`", fmt_time(fk_cold)],
-        ["`python -c 'import robokin'`", fmt_time(statistics.median(start_up["import"]))],
-        ["`import numba` (on first use of the numba backend)", fmt_time(probes[1]["import numba"])],
+        [name, fmt_time(med(name, "import")), fmt_time(med(name, "call")), fmt_time(r.median(name))]
+        for name in marks
+    ]
+    rep.md += [
+        "## A fresh process's first batch",
+        "",
+        "Fresh processes, each `import robokin` and then one call on 10⁵ random configurations"
+        " of the anthropomorphic arm: `fk_batch` with the default backend, `fk_batch` with"
+        ' `backend="numba"` (numba imported and its cached machine code loaded by that first'
+        " call), and `robokin.kinematics.fk_loop` (one Pinocchio `framesForwardKinematics` per"
+        " configuration, its model built from the URDF inside the call; `import pinocchio` not"
+        f" timed).  Medians of {len(marks['fk_batch'])} interleaved runs.",
+        "",
+        *table_md(["call", "import robokin", "first call", "whole process"], rows),
+        "",
+        "The default backend runs numpy until the process has done a load's worth of numpy work"
+        " (`robokin/batch.py`), so one-off work never pays numba's start-up.",
+        "",
+    ]
+    rep.goal(
+        "fresh process: `import robokin` + first `fk_batch` of 10⁵ ≤ 1.5× one Pinocchio"
+        " loop over the batch",
+        f"{fmt_ratio(value)} the loop",
+        value <= 1.5,
+        "in-process clocks of fresh processes, median of per-round ratios",
+    )
+
+
+def section_fk_command(rep: Report) -> None:
+    r = fk_command(rep.quick)
+    fk_time = r.median("robokin fk")
+    rep.md += [
+        "## `robokin fk` and imports",
+        "",
+        f"Whole processes, medians of {len(r.times['robokin fk'])} interleaved runs.",
+        "",
+        *table_md(
+            ["command", "wall time"],
+            [[f"`{k}`" if k == "robokin fk" else k, fmt_time(r.median(k))] for k in r.times],
+        ),
+        "",
+        "`python -X importtime` of `robokin fk anthropomorphic 0 0 0` (top-level imports and"
+        " their direct imports, by cumulative time; `·` marks a direct import):",
+        "",
+        *import_profile(["-m", "robokin.cli", "fk", "anthropomorphic", "0", "0", "0"]),
+        "",
+        "and of `robokin calibrate anthropomorphic` on 500 samples:",
+        "",
+        *import_profile(
+            [
+                "-m",
+                "robokin.cli",
+                "calibrate",
+                "anthropomorphic",
+                str(rep.files.csv(500)),
+                "--out-dir",
+                str(rep.files.folder / "imp"),
+            ]
+        ),
+        "",
+    ]
+    rep.goal("`robokin fk` ≤ 0.3 s", fmt_time(fk_time), fk_time <= 0.3, "whole process, median")
+
+
+def section_numba_load(rep: Report) -> None:
+    probes = startup(rep.quick)["numba"]
+    rows = [
+        ["`import numba` (on first use of the numba backend)", fmt_time(probes[1]["import numba"])]
     ]
     for name in probes[0]["kernels"]:
         compile_first = probes[0]["kernels"][name][0]
@@ -664,32 +1078,29 @@ def report(args: argparse.Namespace) -> str:
         steady = probes[1]["kernels"][name][1]
         rows.append(
             [
-                f"first `{name}` call (N = 10⁴): empty cache (compiles) / warm cache"
-                f" (loads) / next call",
+                f"first `{name}` (N = 10⁴): empty cache (compiles) / warm cache (loads) / next",
                 f"{fmt_time(compile_first)} / {fmt_time(cached_first)} / {fmt_time(steady)}",
             ]
         )
-    md += table_md(["what", "wall time"], rows)
-    md += [
+    rep.md += [
+        "## numba: compiling and loading",
         "",
-        "The numba kernels are compiled once with `cache=True` and the machine code is reused"
-        " by every later process (here the cache was a fresh `NUMBA_CACHE_DIR` for the"
-        " measurement).  `import robokin` and `robokin fk` never import numba; the `auto`"
-        f" backend uses numba from {batch.NUMBA_MIN} configurations up, so small one-shot"
-        " commands do not pay for the import.",
+        "Two fresh processes with a fresh `NUMBA_CACHE_DIR`: the first compiles every kernel"
+        " into it, the second loads them (`cache=True`).",
+        "",
+        *table_md(["what", "wall time"], rows),
+        "",
+        "The first kernel a process loads pays numba's own start-up (its type system and code"
+        " generator), whatever the kernel; the others then load in a few milliseconds.",
         "",
     ]
 
-    # latency
-    md += [
-        "## Single-configuration latency",
-        "",
-        "Per call, over 200 random configurations; Pinocchio's model and data prepared once.",
-        "",
-    ]
+
+def section_latency(rep: Report) -> None:
+    tables = {name: load_arm(name) for name in ARMS}
     rows = []
-    for name in ARMS:
-        r = latencies[name]
+    for name, t in tables.items():
+        r = latency(t, 3 if rep.quick else 7)
         rows.append(
             [
                 name,
@@ -698,32 +1109,44 @@ def report(args: argparse.Namespace) -> str:
                 fmt_ratio(r.ratio("robokin.fk", "pinocchio")),
             ]
         )
-    md += table_md(["arm", "robokin.fk", "pin.framesForwardKinematics", "robokin.fk / raw"], rows)
-    md += [
+    rep.md += [
+        "## Single-configuration latency",
         "",
-        "`robokin.fk` is Pinocchio's call plus what robokin adds per call: finding the"
-        " table's model, validating q and copying the pose out.  For many configurations"
-        " use `fk_batch`.",
+        "Per call, over 200 random configurations; Pinocchio's model and data prepared once.",
+        "",
+        *table_md(["arm", "robokin.fk", "pin.framesForwardKinematics", "robokin.fk / raw"], rows),
+        "",
+        "`robokin.fk` is Pinocchio's call plus what robokin adds per call: finding the table's"
+        " model, validating q and copying the pose out.  For many configurations use"
+        " `fk_batch`.",
         "",
     ]
 
-    # batched
-    md += [
-        "## Batched forward kinematics (tool0 poses)",
+
+def section_batched(rep: Report) -> None:
+    sizes = [10**3, 10**4] if rep.quick else [10**3, 10**4, 10**5, 10**6]
+    key_n = sizes[-1] if rep.quick else 10**5
+    rtb, rtb_status = rtb_import()
+    rep.md += [
+        "## Batched forward kinematics (tool0 poses), warm",
         "",
-        "Nanoseconds per configuration (total time in brackets).  *numba* and *numpy* are"
-        " `robokin.fk_batch(table, Q, backend=…)`; *Pinocchio loop* is"
-        " `robokin.kinematics.fk_loop` (one `framesForwardKinematics` per row);"
-        " *RTB* is the Robotics Toolbox's `DHRobot(...).ets().eval(Q)` built from the same"
-        " table.  Max |ΔT| is each path's largest entry difference from the Pinocchio loop"
-        " over the first 1000 configurations.",
+        "Nanoseconds per configuration (total time in brackets).  *numba* is"
+        ' `robokin.fk_batch(table, Q, backend="numba")` on its default threads'
+        f" ({batch.threads()} here; a batch from {batch.PARALLEL_MIN:,} configurations is split"
+        " across them), *numba 1 thread* the same with `ROBOKIN_THREADS=1`, *numpy* with"
+        ' `backend="numpy"`; *Pinocchio loop* is `robokin.kinematics.fk_loop` (one'
+        " `framesForwardKinematics` per row); *RTB* is the Robotics Toolbox's"
+        f" `DHRobot(...).ets().eval(Q)` built from the same table ({rtb_status}).  Max |ΔT| is"
+        " each path's largest entry difference from the Pinocchio loop over the first 1000"
+        " configurations.",
         "",
     ]
     for name in ARMS:
-        t = tables[name]
-        md += [f"### {name} ({t.n} joints)", ""]
+        rep.log(f"  {name}")
+        t = load_arm(name)
+        result = batched(t, sizes, rtb, rep.quick)
         rows = []
-        for n, entry in fk[name]["sizes"].items():
+        for n, entry in result["sizes"].items():
             r = entry["race"]
 
             def cell(key: str, r: Race = r, n: int = n) -> str:
@@ -734,172 +1157,268 @@ def report(args: argparse.Namespace) -> str:
                 [
                     fmt_n(n),
                     cell("numba"),
+                    cell("numba 1 thread"),
                     cell("numpy"),
                     cell("pinocchio loop"),
                     cell("rtb"),
                     fmt_ratio(r.ratio("pinocchio loop", "numba")),
+                    fmt_ratio(r.ratio("numba 1 thread", "numba")),
                     fmt_ratio(r.ratio("rtb", "numba")),
-                    fmt_ratio(r.ratio("numpy", "numba")),
                 ]
             )
-        md += table_md(
-            [
-                "N",
-                "numba",
-                "numpy",
-                "Pinocchio loop",
-                "RTB",
-                "loop / numba",
-                "RTB / numba",
-                "numpy / numba",
-            ],
-            rows,
-        )
-        errs = fk[name]["sizes"][sizes[0]]["errors"]
-        md += [
+        errs = result["sizes"][sizes[0]]["errors"]
+        rep.md += [
+            f"### {name} ({t.n} joints)",
+            "",
+            *table_md(
+                [
+                    "N",
+                    "numba",
+                    "numba 1 thread",
+                    "numpy",
+                    "Pinocchio loop",
+                    "RTB",
+                    "loop / numba",
+                    "1 thread / numba",
+                    "RTB / numba",
+                ],
+                rows,
+            ),
             "",
             "Max |ΔT| vs the Pinocchio loop: "
             + ", ".join(f"{k} {v:.1e}" for k, v in errs.items())
-            + ("" if "rtb" in errs else f"; RTB: {fk[name]['rtb_reason']}"),
+            + ("" if "rtb" in errs else f"; RTB: {result['rtb_reason']}"),
             "",
         ]
+        r = result["sizes"][key_n]["race"]
+        v = r.ratio("pinocchio loop", "numba")
+        if name == "anthropomorphic":
+            rep.goal(
+                f"warm `fk_batch`, {fmt_n(key_n)} configurations: ≥ 20× a Pinocchio loop",
+                fmt_ratio(v),
+                v is not None and v >= 20,
+                "numba on its default threads vs fk_loop, anthropomorphic",
+            )
+        rep.goal(
+            f"batched FK ≥ 10× the Pinocchio loop at N = {fmt_n(key_n)} ({name})",
+            fmt_ratio(v),
+            v is not None and v >= 10,
+            "fk_batch (numba) vs fk_loop",
+        )
+        v = r.ratio("rtb", "numba")
+        rep.goal(
+            f"batched FK ≥ 3× the Robotics Toolbox at N = {fmt_n(key_n)} ({name})",
+            fmt_ratio(v),
+            None if v is None else v >= 3,
+            "fk_batch (numba) vs ets().eval(Q)",
+        )
 
-    md += [
-        f"### Positions and DH-entry Jacobian at N = {fmt_n(key_n)}",
-        "",
-        "`batch.positions_and_jacobian(table, Q)`: tool positions and d p / d (a, α, d, θ)"
-        " of every joint, what the calibration evaluates.",
-        "",
-    ]
+
+def section_jacobian(rep: Report) -> None:
+    n = 10**4 if rep.quick else 10**5
     rows = []
     for name in ARMS:
-        r = jac[name]
+        r = jacobian_throughput(load_arm(name), n, 3 if rep.quick else 7)
         rows.append(
             [
                 name,
-                f"{r.median('numba') / key_n * 1e9:,.0f} ns",
-                f"{r.median('numpy') / key_n * 1e9:,.0f} ns",
+                f"{r.median('numba') / n * 1e9:,.0f} ns",
+                f"{r.median('numpy') / n * 1e9:,.0f} ns",
                 fmt_ratio(r.ratio("numpy", "numba")),
             ]
         )
-    md += table_md(
-        ["arm", "numba per configuration", "numpy per configuration", "numpy / numba"], rows
-    )
-    md += [""]
-
-    # calibration
-    md += [
-        "## Calibration (anthropomorphic, l1 l2 l3)",
+    rep.md += [
+        f"## Positions and DH-entry Jacobian at N = {fmt_n(n)}",
         "",
-        f"Synthetic measurements as `data/measurements.csv` (σ = {STUDY_NOISE} m per axis,"
-        " true lengths of the reference study), N samples.  *calibrate* is"
-        " `robokin.calibrate(table, measurements)` (Levenberg–Marquardt with the exact"
-        " Jacobian, identifiability analysis and statistics included) on the default"
-        " backend; *calibrate numpy* the same with `ROBOKIN_BACKEND=numpy`; *lstsq* the"
-        " closed-form linear least squares (`numpy.linalg.lstsq` on p = l1·e_z + l2·u2(q)"
-        " + l3·u3(q)), the floor; *fmin* the reference study's Nelder–Mead on the summed"
-        " squared error (scipy's default tolerances; *fmin tight*: xtol 1e-10, ftol 1e-14,"
-        " the tolerances at which it reaches the same optimum), both calling robokin's"
-        " fastest `fk_batch` so that the comparison is of the method."
-        f"  fmin is run up to N = {fmt_n(fmin_max)} only: it takes a few hundred full"
-        " passes over the data, so at 10⁶ it would take most of this benchmark's budget"
-        " (about ten times its 10⁵ time).",
+        "`batch.positions_and_jacobian(table, Q)`: tool positions and d p / d (a, α, d, θ) of"
+        " every joint, what the calibration evaluates.",
+        "",
+        *table_md(
+            ["arm", "numba per configuration", "numpy per configuration", "numpy / numba"], rows
+        ),
         "",
     ]
+
+
+def section_calibration(rep: Report) -> None:
+    sizes = [10**3, 10**4] if rep.quick else [10**3, 10**4, 10**5, 10**6]
+    fmin_max = 10**3 if rep.quick else 10**5
+    key_n = sizes[-1] if rep.quick else 10**5
+    cal = calibration(sizes, fmin_max, rep.quick)
     rows = []
     for n, entry in cal.items():
         r = entry["race"]
-        agree = entry["agreement"]
         rows.append(
-            [
-                fmt_n(n),
-                fmt_time(r.median("calibrate")),
-                fmt_time(r.median("calibrate numpy")),
-                fmt_time(r.median("lstsq")),
-                fmt_time(r.median("fmin")),
-                fmt_time(r.median("fmin tight")),
+            [fmt_n(n)]
+            + [
+                fmt_time(r.median(k))
+                for k in (
+                    "calibrate",
+                    "calibrate numpy",
+                    "lstsq",
+                    "fmin basis",
+                    "fmin",
+                    "fmin tight",
+                )
+            ]
+            + [
                 fmt_ratio(r.ratio("calibrate", "lstsq")),
+                fmt_ratio(r.ratio("fmin basis", "calibrate")),
                 fmt_ratio(r.ratio("fmin", "calibrate")),
-                fmt_ratio(r.ratio("fmin tight", "calibrate")),
-                ", ".join(f"{k} {v:.0e}" for k, v in agree.items()),
+                ", ".join(f"{k} {v:.0e}" for k, v in entry["agreement"].items()),
             ]
         )
-    md += table_md(
-        [
-            "N",
-            "calibrate",
-            "calibrate numpy",
-            "lstsq (floor)",
-            "fmin",
-            "fmin tight",
-            "calibrate / floor",
-            "fmin / calibrate",
-            "fmin tight / calibrate",
-            "max |Δl| vs calibrate [m]",
-        ],
-        rows,
+    rep.md += [
+        "## Calibration in one process (anthropomorphic, l1 l2 l3)",
+        "",
+        f"Synthetic measurements as `data/measurements.csv` (σ = {STUDY_NOISE} m per axis, the"
+        " study's lengths), N samples, already in memory.  *calibrate* is"
+        " `robokin.calibrate(table, measurements)` (Levenberg–Marquardt with the exact"
+        " Jacobian, identifiability analysis and statistics included) on the default backend"
+        " (numba already loaded in this process); *calibrate numpy* with"
+        " `ROBOKIN_BACKEND=numpy`; *lstsq* the closed-form linear least squares (`numpy.linalg."
+        "lstsq` on p = l1·e_z + l2·u2(q) + l3·u3(q)), the floor; *fmin basis* the reference"
+        " script's fit (`scipy.optimize.fmin(ftol=1e-9)` on its precomputed float32 basis);"
+        " *fmin* Nelder–Mead with scipy's default tolerances calling robokin's fastest"
+        " `fk_batch`, *fmin tight* the same at xtol 1e-10, ftol 1e-14 (the tolerances at which"
+        f" it reaches robokin's optimum).  The fmin variants run up to N = {fmt_n(fmin_max)}.",
+        "",
+        *table_md(
+            [
+                "N",
+                "calibrate",
+                "calibrate numpy",
+                "lstsq (floor)",
+                "fmin basis",
+                "fmin",
+                "fmin tight",
+                "calibrate / floor",
+                "fmin basis / calibrate",
+                "fmin / calibrate",
+                "max |Δl| vs calibrate [m]",
+            ],
+            rows,
+        ),
+        "",
+    ]
+    r = cal[min(key_n, fmin_max)]["race"]
+    v = r.ratio("fmin basis", "calibrate")
+    rep.goal(
+        f"in-process `robokin.calibrate`, {fmt_n(key_n)} samples: ≥ 10× faster than fmin"
+        " on the precomputed basis",
+        fmt_ratio(v),
+        v is not None and v >= 10,
+        "the reference script's fit, in-process",
     )
-    md += [""]
+    v = cal[key_n]["race"].ratio("calibrate", "lstsq")
+    rep.goal(
+        f"in-process `robokin.calibrate`, {fmt_n(key_n)} samples: ≤ 3× the closed-form floor",
+        fmt_ratio(v),
+        v is not None and v <= 3,
+        "numpy lstsq",
+    )
+    m = simulate(robokin.load_table("anthropomorphic"), key_n, STUDY_NOISE, STUDY_TRUTH, seed=7)
+    rep.md += [
+        f"### Where the time goes: robokin.calibrate at N = {fmt_n(key_n)}",
+        "",
+        "cProfile, own time per function.",
+        "",
+        *profile(lambda: robokin.calibrate(robokin.load_table("anthropomorphic"), m)),
+        "",
+    ]
 
-    # memory
-    md += [
-        f"## Memory at N = {fmt_n(sizes[-1])}",
+
+def section_memory(rep: Report) -> None:
+    n = 10**4 if rep.quick else 10**6
+    memory = memory_at(n)
+    rows = [[k, f"{v:,.0f} MiB"] for k, v in memory.items()]
+    rows.append(["(result of fk_batch: N × 4 × 4 doubles)", f"{n * 128 / 2**20:,.0f} MiB"])
+    rep.md += [
+        f"## Memory in one process at N = {fmt_n(n)}",
         "",
         "Peak memory allocated through numpy while the call runs (tracemalloc), against the"
-        " size of the result.  The numpy backend works in chunks of"
-        f" {batch.CHUNK} configurations, the numba one configuration by configuration.",
+        f" size of the result.  The numpy backend works in chunks of {batch.CHUNK}"
+        " configurations, the numba one configuration by configuration.",
+        "",
+        *table_md(["call", "peak"], rows),
         "",
     ]
-    n_last = sizes[-1]
-    rows = [[k, f"{v:,.0f} MiB"] for k, v in memory.items()]
-    rows.append(["(result of fk_batch: N × 4 × 4 doubles)", f"{n_last * 128 / 2**20:,.0f} MiB"])
-    peak_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**10
-    rows.append(["(peak resident size of the whole benchmark process)", f"{peak_rss:,.0f} MiB"])
-    md += table_md(["call", "peak"], rows)
-    md += [""]
 
-    # profiles
-    anthropomorphic = robokin.load_table("anthropomorphic")
-    m = simulate(anthropomorphic, key_n, STUDY_NOISE, STUDY_TRUTH, seed=7)
-    md += [
-        f"## Where the time goes: robokin.calibrate at N = {fmt_n(key_n)}",
+
+def section_real_arms(rep: Report) -> None:
+    result = real_arms(rep.files, rep.quick)
+    if not result:
+        rep.md += [
+            "## Real arms: the UR5 calibration and `robokin poses`",
+            "",
+            "Not measured yet: these commands are being built.",
+            "",
+        ]
+
+
+RUNNERS = {
+    "whole-process": section_whole_process,
+    "read": section_read,
+    "first-call": section_first_call,
+    "fk-command": section_fk_command,
+    "numba-load": section_numba_load,
+    "latency": section_latency,
+    "batched": section_batched,
+    "jacobian": section_jacobian,
+    "calibration": section_calibration,
+    "memory": section_memory,
+    "real-arms": section_real_arms,
+}
+
+
+def report(args: argparse.Namespace) -> str:
+    started = time.perf_counter()
+    load_before = load_average()
+    rep = Report(args)
+    try:
+        for name in SECTIONS:
+            if rep.wants(name):
+                RUNNERS[name](rep)
+    finally:
+        rep.files.remove()
+    info, ver = machine(), versions()
+    elapsed = time.perf_counter() - started
+    command = "scripts/bench.py" + (" --quick" if rep.quick else "")
+    if args.only:
+        command += " --only " + ",".join(args.only)
+    md = [
+        "# Benchmarks",
         "",
-        "cProfile, own time per function (the kernels are one call each; scipy's"
-        " `_lmder` is MINPACK's Levenberg–Marquardt on the 3N × 3 Jacobian).",
+        f"Written by `{command}` on {dt.datetime.now().astimezone():%Y-%m-%d %H:%M %Z}, in one"
+        f" run of {elapsed:.0f} s.  Every time is the median of interleaved repeats (each"
+        " contender once per round, in rotating order); every ratio is the median of the"
+        " per-round ratios.  The machine is shared with other work, so absolute times move"
+        " by tens of per cent between runs: read the ratios.",
         "",
-    ]
-    md += profile(lambda: robokin.calibrate(anthropomorphic, m))
-    missed = [t for t in targets if t[2] == "MISS"]
-    if missed:
-        md += ["", "### Missed targets", ""]
-        for what, value, _, how in missed:
-            md += [f"- {what}: measured {value} ({how})."]
-        for name in ARMS:  # a batched-FK target missed: where that arm's time goes
-            if any("batched FK" in t[0] and f"({name})" in t[0] for t in missed):
-                Q = random_configurations(tables[name], key_n)
-                md += ["", f"fk_batch (numba) on {name} at N = {fmt_n(key_n)}:", ""]
-                md += profile(lambda t=tables[name], Q=Q: batch.fk_batch(t, Q, backend="numba"))
-        if any("calibration" in t[0] for t in missed):
-            md += ["", "For the calibration, see the profile above: MINPACK's Levenberg–Marquardt"
-                   " (`_lmder`) and scipy's copies of the 3N × 3 Jacobian are a fixed cost of"
-                   " `least_squares`, next to the kernel's two evaluations."]  # fmt: skip
-        if any("cold start" in t[0] for t in missed):
-            md += ["", "`python -X importtime` of `robokin fk`, largest cumulative imports:", ""]
-            md += import_times()
-    md += [
+        "## Machine and versions",
         "",
+        f"- CPU: {info['cpu']}, {info['cores']} cores; memory {info['memory']}",
+        f"- OS: {info['os']}; Python {info['python']}",
+        "- " + ", ".join(f"{k} {v}" for k, v in ver.items()),
+        "- environment: "
+        + ", ".join(f"`{k}` = {os.environ.get(k, 'not set')}" for k in ENVIRONMENT),
+        f"- load average (1 / 5 / 15 min) before: {load_before}; after: {load_average()}",
+        "",
+        "## Goals",
+        "",
+        *table_md(["goal", "measured", "status", "how"], [list(g) for g in rep.goals]),
+        "",
+        *rep.md,
         "## Notes",
         "",
         "- `robokin.calibrate` runs BLAS on one thread (threadpoolctl): its BLAS work is on"
         " 3N × p arrays of a few columns, memory-bound, and OpenBLAS's helper threads stall"
         " MINPACK on a busy machine; the lstsq floor runs with the default threads.",
-        "- The numba kernels run on one thread (`nogil=True`, so callers may thread them);"
-        " their time is bounded by `cos` and `sin` of each revolute joint (about half of it"
-        " for the 3-joint arms), the rest is the DH update itself and writing the result.",
-        "- The numpy backend is kept as the fallback (no numba, or `ROBOKIN_BACKEND=numpy`) and"
-        " is tested against numba and Pinocchio to 1e-12.",
-        "- Regenerate with `.venv/bin/python scripts/bench.py` (writes this file);"
-        " `--quick` for a short run.",
+        "- The numpy backend is the default for one-off work and the fallback without numba;"
+        " both backends are tested against Pinocchio to 1e-12.",
+        "- Regenerate with `.venv/bin/python scripts/bench.py` (writes this file); `--quick`"
+        " for a short run; `--only SECTION[,SECTION…]` for some sections"
+        f" ({', '.join(SECTIONS)}).",
         "",
     ]
     return "\n".join(md)
@@ -907,15 +1426,24 @@ def report(args: argparse.Namespace) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="N ≤ 10⁴, fewer repeats")
+    parser.add_argument("--quick", action="store_true", help="smaller sizes, fewer repeats")
+    parser.add_argument(
+        "--only",
+        type=lambda text: [s.strip() for s in text.split(",") if s.strip()],
+        help=f"comma-separated sections to run: {', '.join(SECTIONS)}",
+    )
     parser.add_argument(
         "--output",
-        help="markdown file (default: docs/benchmarks.md for a full run, stdout only for --quick)",
+        help="markdown file (default: docs/benchmarks.md for a full run, else stdout only)",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="say what runs")
     args = parser.parse_args(argv)
+    unknown = [s for s in args.only or [] if s not in SECTIONS]
+    if unknown:
+        parser.error(f"unknown section {', '.join(unknown)}: choose from {', '.join(SECTIONS)}")
     text = report(args)
-    output = args.output or (None if args.quick else str(ROOT / "docs" / "benchmarks.md"))
+    full = not args.quick and not args.only
+    output = args.output or (str(ROOT / "docs" / "benchmarks.md") if full else None)
     if output:
         atomic_write(output, text)
         print(f"wrote {output}", file=sys.stderr)
