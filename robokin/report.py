@@ -6,7 +6,6 @@ failure leaves no partial output; the nominal table and URDF are never touched.
 
 from __future__ import annotations
 
-import io
 import re
 from pathlib import Path
 
@@ -27,45 +26,37 @@ def file_stem(name: str) -> str:
 def plot_png(result: CalibrationResult) -> bytes:
     """Objective per iteration, and the position errors before and after [mm].
 
-    Kept cheap (it is most of a small calibration's run time): the Agg canvas is used
-    directly, the layout is fixed instead of solved, and each histogram is one filled step
-    outline instead of a bar per bin.
+    Drawn with :mod:`robokin.chart` (Pillow), not matplotlib, whose import alone would be
+    most of a small calibration's run time (docs/benchmarks.md).
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from matplotlib.ticker import MaxNLocator
+    from robokin.chart import Chart, hex_colour
 
-    fig = Figure(figsize=(11, 4.2), dpi=110)
-    FigureCanvasAgg(fig)
-    fig.subplots_adjust(left=0.07, right=0.985, bottom=0.12, top=0.89, wspace=0.2)
-    ax_hist, ax_err = fig.subplots(1, 2)
+    orange, grey = hex_colour("#d9531e"), hex_colour("#7f7f7f")
+    chart = Chart(1210, 462)
     steps = np.arange(len(result.history))
-    ax_hist.plot(steps, result.history, "o-", color="#d9531e")
-    ax_hist.set_xlabel("iteration")
-    ax_hist.set_ylabel("MSE [m²]")
-    ax_hist.set_title(f"{result.arm}: objective per iteration ({result.loss} loss)")
-    ax_hist.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
-    ax_hist.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax_hist.grid(alpha=0.3)
+    history = np.asarray(result.history, dtype=float)
+    axes = chart.axes((80, 40, 590, 400), steps, history, integer_x=True)
+    chart.line(axes, steps, history, orange)
+    chart.finish_axes(axes, f"{result.arm}: objective per iteration ({result.loss} loss)",
+                      "iteration", "MSE [m²]")  # fmt: skip
 
     before = np.linalg.norm(result.residuals_before, axis=1) * 1e3
     after = np.linalg.norm(result.residuals_after, axis=1) * 1e3
     top = float(np.percentile(np.concatenate([before, after]), 99.5))
     bins = np.linspace(0.0, max(top, 1e-6), 50)
-    for errors, alpha, color, label in (
-        (before, 0.55, "#7f7f7f", f"nominal: MSE {result.mse_before:.4g} m²"),
-        (after, 0.65, "#d9531e", f"calibrated: MSE {result.mse_after:.4g} m²"),
-    ):
-        counts = np.histogram(errors, bins=bins)[0]
-        ax_err.stairs(counts, bins, fill=True, alpha=alpha, color=color, label=label)
-    ax_err.set_xlabel("position error ‖p(q) − x‖ [mm]")
-    ax_err.set_ylabel("samples")
-    ax_err.set_title(f"residuals before and after ({result.n_fit} samples)")
-    ax_err.legend(loc="upper right")
-    ax_err.grid(alpha=0.3)
-    buffer = io.BytesIO()
-    fig.canvas.print_png(buffer, pil_kwargs={"compress_level": 1})  # 4× faster, ~1.5× bigger
-    return buffer.getvalue()
+    counts = [np.histogram(errors, bins=bins)[0] for errors in (before, after)]
+    axes = chart.axes((690, 40, 1195, 400), bins, [0, max(c.max() for c in counts)])
+    axes.ylim = (0.0, axes.ylim[1])  # counts start at zero
+    entries = [
+        (f"nominal: MSE {result.mse_before:.4g} m²", grey, 0.55),
+        (f"calibrated: MSE {result.mse_after:.4g} m²", orange, 0.65),
+    ]
+    for count, (_, colour, alpha) in zip(counts, entries, strict=True):
+        chart.steps(axes, bins, count, colour, alpha)
+    chart.finish_axes(axes, f"residuals before and after ({result.n_fit} samples)",
+                      "position error ‖p(q) − x‖ [mm]", "samples")  # fmt: skip
+    chart.legend(axes, entries)
+    return chart.png()
 
 
 def write_outputs(

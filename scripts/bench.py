@@ -636,10 +636,8 @@ m = read_measurements(sys.argv[1], table)
 marks.append(("read the CSV", time.perf_counter()))
 result = calibration.calibrate(table, m)
 marks.append(("fit, identifiability, statistics", time.perf_counter()))
-import matplotlib.figure, matplotlib.backends.backend_agg
-marks.append(("import matplotlib", time.perf_counter()))
 report.plot_png(result)
-marks.append(("draw the PNG", time.perf_counter()))
+marks.append(("draw the PNG (with its imports)", time.perf_counter()))
 from robokin.io import json_text
 from robokin.urdf import to_urdf
 report.dump_table(result.table, "comment"); to_urdf(result.table); json_text(result.to_dict())

@@ -1,0 +1,210 @@
+"""Small raster charts drawn with Pillow: line plots and filled histograms on labelled axes.
+
+The calibration plot is most of a small ``robokin calibrate``'s run time when drawn with
+matplotlib (importing it alone takes about 0.3 s; docs/benchmarks.md), so it is drawn here
+instead: Pillow loads in a few milliseconds and the chart takes about as long again.  The
+chart is drawn at twice its size and scaled down, which smooths its lines.  The font is the
+DejaVu Sans that matplotlib ships (found without importing matplotlib), else Pillow's own.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import io
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+SCALE = 2  # drawn at twice the size, then scaled down
+Colour = tuple[int, int, int]
+
+
+def hex_colour(text: str) -> Colour:
+    """``"#d9531e"`` as an RGB triple."""
+    return tuple(int(text[i : i + 2], 16) for i in (1, 3, 5))  # type: ignore[return-value]
+
+
+@lru_cache(maxsize=8)
+def _font(size: int) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
+    spec = importlib.util.find_spec("matplotlib")
+    for folder in (spec.submodule_search_locations or []) if spec else []:
+        path = Path(folder) / "mpl-data" / "fonts" / "ttf" / "DejaVuSans.ttf"
+        if path.is_file():
+            return ImageFont.truetype(str(path), size)
+    return ImageFont.load_default(size)
+
+
+def nice_ticks(lo: float, hi: float, count: int = 6) -> list[float]:
+    """Round tick values covering [lo, hi], about ``count`` of them (steps of 1, 2, 2.5, 5)."""
+    if not hi > lo:
+        hi = lo + (abs(lo) or 1.0)
+    raw = (hi - lo) / count
+    power = 10.0 ** math.floor(math.log10(raw))
+    step = next(m * power for m in (1, 2, 2.5, 5, 10) if m * power >= raw)
+    first = math.ceil(lo / step - 1e-9)
+    last = math.floor(hi / step + 1e-9)
+    return [k * step for k in range(first, last + 1)]
+
+
+def _labels(ticks: Sequence[float]) -> tuple[list[str], str]:
+    """Tick labels, and an ``×1e-3``-style multiplier when the values are very small or large."""
+    top = max((abs(t) for t in ticks), default=0.0)
+    exponent = math.floor(math.log10(top)) if top > 0 else 0
+    small, large = exponent <= -3, exponent >= 5  # counts up to 99999 read better in full
+    scale, note = (10.0**exponent, f"×1e{exponent}") if small or large else (1.0, "")
+    step = abs(ticks[1] - ticks[0]) / scale if len(ticks) > 1 else 1.0
+    digits = max(0, -math.floor(math.log10(step) + 1e-9)) if step > 0 else 0
+    if abs(step * 10**digits - round(step * 10**digits)) > 1e-6:  # 2.5-steps: one more digit
+        digits += 1
+    return [f"{t / scale:.{digits}f}" for t in ticks], note
+
+
+@dataclass
+class Axes:
+    """One plot area: its box on the image [px, final size] and its data limits."""
+
+    box: tuple[int, int, int, int]  # left, top, right, bottom
+    xlim: tuple[float, float]
+    ylim: tuple[float, float]
+    xticks: list[float] = field(default_factory=list)
+    yticks: list[float] = field(default_factory=list)
+
+    def point(self, x: float, y: float) -> tuple[float, float]:
+        """Data coordinates to pixels of the drawing (SCALE × the final size)."""
+        left, top, right, bottom = self.box
+        fx = (x - self.xlim[0]) / (self.xlim[1] - self.xlim[0])
+        fy = (y - self.ylim[0]) / (self.ylim[1] - self.ylim[0])
+        return SCALE * (left + fx * (right - left)), SCALE * (bottom - fy * (bottom - top))
+
+
+class Chart:
+    """A white image of ``width × height`` pixels on which axes are drawn."""
+
+    def __init__(self, width: int, height: int) -> None:
+        self.size = (width, height)
+        self.image = Image.new("RGBA", (SCALE * width, SCALE * height), (255, 255, 255, 255))
+        self.draw = ImageDraw.Draw(self.image)
+
+    def text(self, xy: tuple[float, float], text: str, size: int = 13, anchor: str = "mm",
+             colour: Colour = (0, 0, 0), rotate: bool = False) -> None:  # fmt: skip
+        """``text`` at ``xy`` [px, final size]; ``anchor`` as Pillow's (``"mm"``: centred)."""
+        font = _font(SCALE * size)
+        x, y = SCALE * xy[0], SCALE * xy[1]
+        if not rotate:
+            self.draw.text((x, y), text, fill=colour, font=font, anchor=anchor)
+            return
+        _, _, right, bottom = self.draw.textbbox((0, 0), text, font=font, anchor="lt")
+        label = Image.new("RGBA", (right + 2, bottom + 2), (255, 255, 255, 0))
+        ImageDraw.Draw(label).text((0, 0), text, fill=colour, font=font, anchor="lt")
+        label = label.rotate(90, expand=True)
+        self.image.alpha_composite(label, (int(x - label.width / 2), int(y - label.height / 2)))
+
+    def axes(self, box: tuple[int, int, int, int], x: Sequence[float], y: Sequence[float],
+             integer_x: bool = False) -> Axes:  # fmt: skip
+        """Axes in ``box`` [px] whose limits cover the data ``x``, ``y`` with a margin."""
+        xs, ys = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        xs, ys = xs[np.isfinite(xs)], ys[np.isfinite(ys)]  # a point at infinity is not drawn
+        x0, x1 = (float(xs.min()), float(xs.max())) if xs.size else (0.0, 1.0)
+        y0, y1 = (float(ys.min()), float(ys.max())) if ys.size else (0.0, 1.0)
+        if x1 <= x0:
+            x0, x1 = x0 - 0.5, x1 + 0.5
+        if y1 <= y0:
+            pad = abs(y0) * 0.05 or 1.0
+            y0, y1 = y0 - pad, y1 + pad
+        dx, dy = 0.05 * (x1 - x0), 0.05 * (y1 - y0)
+        axes = Axes(box, (x0 - dx, x1 + dx), (y0 - dy, y1 + dy))
+        axes.xticks = nice_ticks(*axes.xlim)
+        if integer_x:
+            axes.xticks = [t for t in axes.xticks if float(t).is_integer()]
+            if len(axes.xticks) > 8:
+                axes.xticks = nice_ticks(*axes.xlim, count=6)
+                axes.xticks = [t for t in axes.xticks if float(t).is_integer()] or axes.xticks
+        axes.yticks = nice_ticks(*axes.ylim)
+        self._frame(axes)
+        return axes
+
+    def _frame(self, axes: Axes) -> None:
+        left, top, right, bottom = (SCALE * v for v in axes.box)
+        grid = (225, 225, 225)
+        for value in axes.xticks:
+            px, _ = axes.point(value, axes.ylim[0])
+            if left <= px <= right:
+                self.draw.line([(px, top), (px, bottom)], fill=grid, width=SCALE)
+        for value in axes.yticks:
+            _, py = axes.point(axes.xlim[0], value)
+            if top <= py <= bottom:
+                self.draw.line([(left, py), (right, py)], fill=grid, width=SCALE)
+
+    def finish_axes(self, axes: Axes, title: str, xlabel: str, ylabel: str) -> None:
+        """The box, ticks and their labels, the axis labels and the title (over the data)."""
+        left, top, right, bottom = axes.box
+        self.draw.rectangle([SCALE * left, SCALE * top, SCALE * right, SCALE * bottom],
+                            outline=(0, 0, 0), width=SCALE)  # fmt: skip
+        labels, note = _labels(axes.xticks)
+        for value, label in zip(axes.xticks, labels, strict=True):
+            px, _ = axes.point(value, axes.ylim[0])
+            if SCALE * left - 1 <= px <= SCALE * right + 1:
+                self.draw.line([(px, SCALE * bottom), (px, SCALE * (bottom + 4))],
+                               fill=(0, 0, 0), width=SCALE)  # fmt: skip
+                self.text((px / SCALE, bottom + 6), label, 11, "mt")
+        labels, note = _labels(axes.yticks)
+        for value, label in zip(axes.yticks, labels, strict=True):
+            _, py = axes.point(axes.xlim[0], value)
+            if SCALE * top - 1 <= py <= SCALE * bottom + 1:
+                self.draw.line([(SCALE * (left - 4), py), (SCALE * left, py)],
+                               fill=(0, 0, 0), width=SCALE)  # fmt: skip
+                self.text((left - 6, py / SCALE), label, 11, "rm")
+        if note:
+            self.text((left, top - 3), note, 11, "lb")
+        self.text(((left + right) / 2, bottom + 24), xlabel, 12, "mt")
+        self.text((left - 56, (top + bottom) / 2), ylabel, 12, rotate=True)
+        self.text(((left + right) / 2, top - 16), title, 13, "mb")
+
+    def line(self, axes: Axes, x: Sequence[float], y: Sequence[float], colour: Colour,
+             markers: bool = True) -> None:  # fmt: skip
+        points = [axes.point(a, b) for a, b in zip(x, y, strict=True) if np.isfinite(b)]
+        if len(points) > 1:
+            self.draw.line(points, fill=colour, width=2 * SCALE, joint="curve")
+        if markers:
+            r = 3.5 * SCALE
+            for px, py in points:
+                self.draw.ellipse([px - r, py - r, px + r, py + r], fill=colour)
+
+    def steps(self, axes: Axes, edges: Sequence[float], counts: Sequence[float], colour: Colour,
+              alpha: float) -> None:  # fmt: skip
+        """A histogram as one filled outline of translucent ``colour``."""
+        outline = [axes.point(edges[0], 0.0)]
+        for k, count in enumerate(counts):
+            outline += [axes.point(edges[k], count), axes.point(edges[k + 1], count)]
+        outline.append(axes.point(edges[-1], 0.0))
+        layer = Image.new("RGBA", self.image.size, (255, 255, 255, 0))
+        ImageDraw.Draw(layer).polygon(outline, fill=(*colour, round(255 * alpha)))
+        self.image.alpha_composite(layer)
+
+    def legend(self, axes: Axes, entries: Sequence[tuple[str, Colour, float]]) -> None:
+        """Patches and labels in the top right corner of ``axes``."""
+        font = _font(SCALE * 11)
+        width = max(self.draw.textlength(label, font=font) for label, _, _ in entries) / SCALE
+        right, top = axes.box[2] - 6, axes.box[1] + 6
+        left = right - width - 40
+        height = 8 + 18 * len(entries)
+        self.draw.rectangle([SCALE * left, SCALE * top, SCALE * right, SCALE * (top + height)],
+                            fill=(255, 255, 255), outline=(200, 200, 200), width=SCALE)  # fmt: skip
+        for k, (label, colour, alpha) in enumerate(entries):
+            y = top + 13 + 18 * k
+            shade = tuple(round(c * alpha + 255 * (1 - alpha)) for c in colour)
+            self.draw.rectangle([SCALE * (left + 8), SCALE * (y - 5), SCALE * (left + 28),
+                                 SCALE * (y + 5)], fill=shade)  # fmt: skip
+            self.text((left + 34, y), label, 11, "lm")
+
+    def png(self) -> bytes:
+        """The chart at its final size, as PNG bytes."""
+        final = self.image.convert("RGB").reduce(SCALE)  # a box filter: SCALE² pixels each
+        buffer = io.BytesIO()
+        final.save(buffer, format="PNG", compress_level=1)
+        return buffer.getvalue()
