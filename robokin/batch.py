@@ -29,9 +29,10 @@ call with ``backend="numba"``) runs numba for every batch.
 
 Large batches (from :data:`PARALLEL_MIN` configurations) are split into contiguous slices
 run on :func:`threads` threads: the numba kernels release the GIL (``nogil=True``), so the
-slices run on separate cores; numpy runs one thread (its Python between the array operations
-holds the GIL, and on this machine two threads were no faster).  ``ROBOKIN_THREADS`` sets
-the number of threads (default: the cores this process may use).
+slices run on separate cores, and the results are the same to the bit as on one thread.
+numpy runs on one thread (its Python between the array operations holds the GIL, and two
+threads were no faster here).  ``ROBOKIN_THREADS`` sets the number of threads (default: the
+cores this process may use).
 """
 
 from __future__ import annotations
@@ -132,15 +133,21 @@ def threads() -> int:
 
 
 def _in_slices(N: int, run: Callable[[int, int], object]) -> None:
-    """``run(start, stop)`` over ``range(N)``: one call, or contiguous slices on threads."""
-    count = min(threads(), N // (PARALLEL_MIN // 2)) if N >= PARALLEL_MIN else 1
+    """``run(start, stop)`` over ``range(N)``: one call, or contiguous slices on threads.
+
+    A large batch is cut into about eight slices per thread, which the threads take in turn:
+    on a shared machine one thread may be descheduled, and the others then take its share
+    instead of waiting for it.
+    """
+    count = threads() if N >= PARALLEL_MIN else 1
     if count <= 1:
         run(0, N)
         return
     global _pool
     if _pool is None or _pool[1] < count:
         _pool = ThreadPoolExecutor(count, thread_name_prefix="robokin-batch"), count
-    bounds = [N * k // count for k in range(count + 1)]
+    step = max(PARALLEL_MIN // 8, -(-N // (8 * count)))
+    bounds = [*range(0, N, step), N]
     futures = [_pool[0].submit(run, a, b) for a, b in itertools.pairwise(bounds)]
     for future in futures:
         future.result()  # re-raises a slice's exception here

@@ -322,8 +322,8 @@ def test_threaded_slices_give_the_single_thread_result(
     assert batch._pool is not None and batch._pool[1] == count  # the threads did run
     for whole, parts in zip(alone, split, strict=True):
         np.testing.assert_array_equal(parts, whole)
-    # and either side of each slice boundary is Pinocchio's pose
-    for k in sorted({0, N - 1} | {N * j // count + d for j in range(1, count) for d in (-1, 0)}):
+    # and the poses are Pinocchio's, every 50th row and the last (slices are 42 rows or fewer)
+    for k in [*range(0, N, 50), N - 1]:
         np.testing.assert_allclose(split[1][k], pinocchio_frames(table, Q[k]), rtol=0, atol=1e-12)
 
 
