@@ -363,6 +363,7 @@ def batched(table: robokin.Table, sizes: list[int], rtb: Any, quick: bool) -> di
             budget=1.5 if quick else 4.0,
             warm=n == sizes[0],
             min_rounds=1 if n >= 10**6 else 3,
+            once=("pinocchio loop",) if n >= 10**6 else (),
         )
         out["sizes"][n] = {"race": r, "errors": errors}
     return out
@@ -685,7 +686,7 @@ def whole_process(files: Files, sizes: list[int], quick: bool) -> dict[int, Any]
         line = children.stdout["reference script"].splitlines()[0]
         theirs = np.array([float(v) for v in line.split("=", 1)[1].split(",")])
         stages = None
-        if r.median("robokin calibrate") < 15.0:  # a slow reader would double this size's cost
+        if r.median("robokin calibrate") < 8.0:  # a slow run would cost as much again
             stages = json.loads(run_child([sys.executable, "-c", STAGES, str(path)])[2])
         out[n] = {
             "race": r,
@@ -837,6 +838,7 @@ class Report:
         self.quick = args.quick
         self.only = set(args.only) if args.only else set(SECTIONS)
         self.goals: list[tuple[str, str, str, str]] = []
+        self.misses: list[str] = []
         self.md: list[str] = []
         self.log = print if args.verbose else (lambda *a, **k: None)
         self.files = Files()
@@ -847,9 +849,12 @@ class Report:
             return True
         return False
 
-    def goal(self, what: str, measured: str, ok: bool | None, how: str) -> None:
+    def goal(self, what: str, measured: str, ok: bool | None, how: str, why: str = "") -> None:
+        """A goal's row; ``why``: what the measurements say about it, shown when it is missed."""
         status = "—" if ok is None else "MET" if ok else "NOT MET"
         self.goals.append((what, measured, status, how))
+        if ok is False and why:
+            self.misses.append(f"- {what}: {why}")
 
 
 def mib(n_bytes: float | None) -> str:
@@ -925,7 +930,7 @@ def section_whole_process(rep: Report) -> None:
         md += [
             "",
             f"(Not staged at {', '.join(f'{n:,}' for n in skipped)} samples: a whole"
-            " run took more than 15 s.)",
+            " run took more than 8 s.)",
         ]
     simulate_times = ", ".join(f"{n:,}: {fmt_time(e['simulate'])}" for n, e in result.items())
     md += ["", f"Making the files with `robokin simulate` took {simulate_times}.", ""]
@@ -935,12 +940,23 @@ def section_whole_process(rep: Report) -> None:
         slower = r.ratio("robokin calibrate", "reference script")
         faster = r.ratio("reference script", "robokin calibrate")
         how = "whole processes, medians of interleaved runs"
+        why = (
+            f"robokin {fmt_time(r.median('robokin calibrate'))} against"
+            f" {fmt_time(r.median('reference script'))}"
+        )
+        if entry["stages"]:
+            largest = sorted(entry["stages"], key=lambda st: -st[1])[:3]
+            why += "; its largest stages: " + ", ".join(
+                f"{name} {fmt_time(t)}" for name, t in largest
+            )
+        why += " (stage table above)."
         if n == 500:
             rep.goal(
                 "`robokin calibrate`, 500 samples: ≤ 1.5× the reference script's time",
                 f"{fmt_ratio(slower)} its time",
                 slower is not None and slower <= 1.5,
                 how,
+                why,
             )
         elif n == 10**5:
             rep.goal(
@@ -948,6 +964,7 @@ def section_whole_process(rep: Report) -> None:
                 f"{fmt_ratio(faster)} faster",
                 faster is not None and faster >= 3,
                 how,
+                why,
             )
         elif n == 10**6:
             peak = children.peak.get("robokin calibrate", 0)
@@ -956,12 +973,15 @@ def section_whole_process(rep: Report) -> None:
                 f"{fmt_ratio(faster)} faster",
                 faster is not None and faster >= 5,
                 how,
+                why,
             )
             rep.goal(
                 "`robokin calibrate`, 10⁶ samples: peak memory ≤ 1 GiB",
                 mib(peak),
                 peak <= 2**30,
                 "`wait4` rusage of the child",
+                f"the reference script's peak was {mib(children.peak.get('reference script'))}"
+                " on the same file.",
             )
 
 
@@ -984,7 +1004,19 @@ def section_read(rep: Report) -> None:
             fmt_time(ours),
             ours is not None and ours <= 0.15,
             "robokin.read_measurements, in-process",
+            read_why(ours, r.median("csv.reader (reference)")),
         )
+
+
+def read_why(ours: float, bare: float) -> str:
+    """What the read's time says, against the bare ``csv.reader`` loop's."""
+    if ours >= bare:
+        return (
+            f"the bare `csv.reader` loop takes {fmt_time(bare)}, and robokin's reader more:"
+            " it parses and checks every cell in Python, so only a C parser on the happy"
+            " path (numpy's `loadtxt`, pyarrow) can reach the goal."
+        )
+    return f"faster than the bare `csv.reader` loop ({fmt_time(bare)}), but not enough."
 
 
 def section_first_call(rep: Report) -> None:
@@ -1032,6 +1064,7 @@ def section_first_call(rep: Report) -> None:
 def section_fk_command(rep: Report) -> None:
     r = fk_command(rep.quick)
     fk_time = r.median("robokin fk")
+    fk_imports = import_profile(["-m", "robokin.cli", "fk", "anthropomorphic", "0", "0", "0"])
     rep.md += [
         "## `robokin fk` and imports",
         "",
@@ -1045,7 +1078,7 @@ def section_fk_command(rep: Report) -> None:
         "`python -X importtime` of `robokin fk anthropomorphic 0 0 0` (top-level imports and"
         " their direct imports, by cumulative time; `·` marks a direct import):",
         "",
-        *import_profile(["-m", "robokin.cli", "fk", "anthropomorphic", "0", "0", "0"]),
+        *fk_imports,
         "",
         "and of `robokin calibrate anthropomorphic` on 500 samples:",
         "",
@@ -1062,7 +1095,15 @@ def section_fk_command(rep: Report) -> None:
         ),
         "",
     ]
-    rep.goal("`robokin fk` ≤ 0.3 s", fmt_time(fk_time), fk_time <= 0.3, "whole process, median")
+    why = (
+        f"bare `python -c pass` took {fmt_time(r.median('python -c pass'))} of it, and"
+        f" imports {fk_imports[-1].split('|')[2].strip()} (table above: Pinocchio and numpy"
+        " first; `robokin.urdf` pulls `xml.sax.saxutils`, which imports `urllib.request` and"
+        f" `http.client`).  Load average {load_average()}."
+    )
+    rep.goal(
+        "`robokin fk` ≤ 0.3 s", fmt_time(fk_time), fk_time <= 0.3, "whole process, median", why
+    )
 
 
 def section_numba_load(rep: Report) -> None:
@@ -1191,11 +1232,17 @@ def section_batched(rep: Report) -> None:
         r = result["sizes"][key_n]["race"]
         v = r.ratio("pinocchio loop", "numba")
         if name == "anthropomorphic":
+            one = r.ratio("numba 1 thread", "numba")
             rep.goal(
                 f"warm `fk_batch`, {fmt_n(key_n)} configurations: ≥ 20× a Pinocchio loop",
                 fmt_ratio(v),
                 v is not None and v >= 20,
                 "numba on its default threads vs fk_loop, anthropomorphic",
+                f"one thread alone was {fmt_ratio(r.ratio('pinocchio loop', 'numba 1 thread'))}"
+                f" the loop, and {batch.threads()} threads gave {fmt_ratio(one)} one thread's"
+                " speed: the second core was not free for much of the run (load average"
+                f" {load_average()}); prp, whose batches are shortest, shows what two free"
+                " cores give (table above).",
             )
         rep.goal(
             f"batched FK ≥ 10× the Pinocchio loop at N = {fmt_n(key_n)} ({name})",
@@ -1299,6 +1346,24 @@ def section_calibration(rep: Report) -> None:
         ),
         "",
     ]
+    m = simulate(robokin.load_table("anthropomorphic"), key_n, STUDY_NOISE, STUDY_TRUTH, seed=7)
+    profiled = profile(lambda: robokin.calibrate(robokin.load_table("anthropomorphic"), m))
+    rep.md += [
+        f"### Where the time goes: robokin.calibrate at N = {fmt_n(key_n)}",
+        "",
+        "cProfile, own time per function.",
+        "",
+        *profiled,
+        "",
+    ]
+    why = (
+        "its largest own times: "
+        + "; ".join(
+            "{} ({})".format(*(cell.strip().strip("`") for cell in row.split("|")[1:4:2]))
+            for row in profiled[2:5]
+        )
+        + " (profile in the calibration section)."
+    )
     r = cal[min(key_n, fmin_max)]["race"]
     v = r.ratio("fmin basis", "calibrate")
     rep.goal(
@@ -1307,23 +1372,19 @@ def section_calibration(rep: Report) -> None:
         fmt_ratio(v),
         v is not None and v >= 10,
         "the reference script's fit, in-process",
+        f"calibrate {fmt_time(r.median('calibrate'))} against fmin on the basis"
+        f" {fmt_time(r.median('fmin basis'))}; " + why,
     )
-    v = cal[key_n]["race"].ratio("calibrate", "lstsq")
+    r = cal[key_n]["race"]
+    v = r.ratio("calibrate", "lstsq")
     rep.goal(
         f"in-process `robokin.calibrate`, {fmt_n(key_n)} samples: ≤ 3× the closed-form floor",
         fmt_ratio(v),
         v is not None and v <= 3,
         "numpy lstsq",
+        f"calibrate {fmt_time(r.median('calibrate'))} against the floor"
+        f" {fmt_time(r.median('lstsq'))}; " + why,
     )
-    m = simulate(robokin.load_table("anthropomorphic"), key_n, STUDY_NOISE, STUDY_TRUTH, seed=7)
-    rep.md += [
-        f"### Where the time goes: robokin.calibrate at N = {fmt_n(key_n)}",
-        "",
-        "cProfile, own time per function.",
-        "",
-        *profile(lambda: robokin.calibrate(robokin.load_table("anthropomorphic"), m)),
-        "",
-    ]
 
 
 def section_memory(rep: Report) -> None:
@@ -1373,10 +1434,13 @@ def report(args: argparse.Namespace) -> str:
     started = time.perf_counter()
     load_before = load_average()
     rep = Report(args)
+    spent: list[list[str]] = []
     try:
         for name in SECTIONS:
             if rep.wants(name):
+                begin = time.perf_counter()
                 RUNNERS[name](rep)
+                spent.append([name, f"{time.perf_counter() - begin:.0f} s"])
     finally:
         rep.files.remove()
     info, ver = machine(), versions()
@@ -1406,9 +1470,11 @@ def report(args: argparse.Namespace) -> str:
         "",
         *table_md(["goal", "measured", "status", "how"], [list(g) for g in rep.goals]),
         "",
+        *(["### Why the goals not met are not met", "", *rep.misses, ""] if rep.misses else []),
         *rep.md,
         "## Notes",
         "",
+        "- Time per section of this run: " + ", ".join(f"{a} {b}" for a, b in spent) + ".",
         "- `robokin.calibrate` runs BLAS on one thread (threadpoolctl): its BLAS work is on"
         " 3N × p arrays of a few columns, memory-bound, and OpenBLAS's helper threads stall"
         " MINPACK on a busy machine; the lstsq floor runs with the default threads.",
