@@ -1351,7 +1351,8 @@ def section_calibration(rep: Report) -> None:
     rep.md += [
         f"### Where the time goes: robokin.calibrate at N = {fmt_n(key_n)}",
         "",
-        "cProfile, own time per function.",
+        "cProfile, own time per function (a lock's `acquire` is this thread waiting while"
+        " the kernels run on their threads).",
         "",
         *profiled,
         "",
@@ -1432,6 +1433,8 @@ RUNNERS = {
 
 def report(args: argparse.Namespace) -> str:
     started = time.perf_counter()
+    gc.collect()
+    gc.freeze()  # the imported modules' objects: each timing's gc.collect() then skips them
     load_before = load_average()
     rep = Report(args)
     spent: list[list[str]] = []
