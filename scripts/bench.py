@@ -687,7 +687,14 @@ def whole_process(files: Files, sizes: list[int], quick: bool) -> dict[int, Any]
         theirs = np.array([float(v) for v in line.split("=", 1)[1].split(",")])
         stages = None
         if r.median("robokin calibrate") < 8.0:  # a slow run would cost as much again
-            stages = json.loads(run_child([sys.executable, "-c", STAGES, str(path)])[2])
+            runs = [
+                json.loads(run_child([sys.executable, "-c", STAGES, str(path)])[2])
+                for _ in range(1 if quick or n >= 10**6 else 3)
+            ]
+            stages = [
+                (name, statistics.median(run[k][1] for run in runs))
+                for k, (name, _) in enumerate(runs[0])
+            ]
         out[n] = {
             "race": r,
             "children": children,
@@ -857,6 +864,13 @@ class Report:
             self.misses.append(f"- {what}: {why}")
 
 
+def faster_text(ratio: float | None) -> str:
+    """``2.1× faster`` or ``1.3× slower`` for a ratio of their time to ours."""
+    if ratio is None:
+        return "—"
+    return f"{fmt_ratio(ratio)} faster" if ratio >= 1 else f"{fmt_ratio(1 / ratio)} slower"
+
+
 def mib(n_bytes: float | None) -> str:
     return "—" if n_bytes is None else f"{n_bytes / 2**20:,.0f} MiB"
 
@@ -915,8 +929,9 @@ def section_whole_process(rep: Report) -> None:
         "",
         "### Where `robokin calibrate`'s time goes",
         "",
-        "One child process doing what the command does, stage by stage (`robokin.cli` itself"
-        " adds argument parsing and the atomic writes).",
+        "A child process doing what the command does, stage by stage (`robokin.cli` itself"
+        " adds argument parsing and the atomic writes); medians of three runs below 10⁶"
+        " samples, one at 10⁶.",
         "",
     ]
     staged = {n: e["stages"] for n, e in result.items() if e["stages"]}
@@ -961,7 +976,7 @@ def section_whole_process(rep: Report) -> None:
         elif n == 10**5:
             rep.goal(
                 "`robokin calibrate`, 10⁵ samples: ≥ 3× faster than the reference script",
-                f"{fmt_ratio(faster)} faster",
+                faster_text(faster),
                 faster is not None and faster >= 3,
                 how,
                 why,
@@ -970,7 +985,7 @@ def section_whole_process(rep: Report) -> None:
             peak = children.peak.get("robokin calibrate", 0)
             rep.goal(
                 "`robokin calibrate`, 10⁶ samples: ≥ 5× faster than the reference script",
-                f"{fmt_ratio(faster)} faster",
+                faster_text(faster),
                 faster is not None and faster >= 5,
                 how,
                 why,
@@ -1130,7 +1145,10 @@ def section_numba_load(rep: Report) -> None:
         *table_md(["what", "wall time"], rows),
         "",
         "The first kernel a process loads pays numba's own start-up (its type system and code"
-        " generator), whatever the kernel; the others then load in a few milliseconds.",
+        " generator), whatever the kernel; the others then load in a few milliseconds.  About"
+        " 0.2 s of that start-up is numba importing `scipy.linalg` to see whether BLAS is there"
+        " (`numba.np.linalg.ensure_blas`, cProfile of a first call); a process that has"
+        " imported scipy already, such as a calibration, pays less.",
         "",
     ]
 
