@@ -11,6 +11,9 @@ The helpers are inlined (``inline="always"``) and index the tuple with constants
 call between compiled functions, or a tuple indexed by a variable, would put the frame in
 memory and cost about half the speed.
 
+Every kernel is ``nogil=True``: :mod:`robokin.batch` runs contiguous slices of a large batch
+on several threads at once, each writing its own rows of the outputs.
+
 ``cache=True`` stores the machine code beside this file (or under ``NUMBA_CACHE_DIR``), so
 only the first process that uses a kernel pays for compiling it.  :mod:`robokin.batch`
 calls every kernel with float64 C-contiguous arrays (the rows as one ``(n, 8)`` array, see

@@ -562,7 +562,9 @@ class Children:
     peak: dict[str, int] = field(default_factory=dict)  # [bytes], the largest over runs
     stdout: dict[str, str] = field(default_factory=dict)  # of the last run
 
-    def contender(self, name: str, argv: list[str], env: dict[str, str] | None = None):
+    def contender(
+        self, name: str, argv: list[str], env: dict[str, str] | None = None
+    ) -> Callable[[], None]:
         def run() -> None:
             _, peak, text = run_child(argv, env)
             self.peak[name] = max(self.peak.get(name, 0), peak)
