@@ -25,7 +25,9 @@ has put :data:`LOAD_AFTER` joint-configurations (configurations × joints, about
 time as the load costs) through numpy, then loads numba and uses it from then on -- never
 more than about twice the better of the two choices, and deterministic: the same calls in
 the same order switch at the same call.  A process that has loaded the kernels already (a
-call with ``backend="numba"``) runs numba for every batch.
+call with ``backend="numba"``) runs numba for every batch.  The first process on a machine
+to use a kernel compiles it instead (1–2 s per kernel, once: ``cache=True`` keeps the machine
+code beside the module, or under ``NUMBA_CACHE_DIR`` when that is set).
 
 Large batches (from :data:`PARALLEL_MIN` configurations) are split into contiguous slices
 run on :func:`threads` threads: the numba kernels release the GIL (``nogil=True``), so the
