@@ -9,7 +9,8 @@ import numpy as np
 
 from robokin.batch import fk_batch
 from robokin.calibration import calibrate
-from robokin.measurements import read_measurements, simulate, write_measurements
+from robokin.measurements import read_measurements, write_measurements
+from robokin.simulation import simulate
 from robokin.tables import load_table
 
 ROOT = Path(__file__).resolve().parents[1]

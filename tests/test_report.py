@@ -8,8 +8,8 @@ import numpy as np
 from PIL import Image
 
 from robokin.calibration import calibrate
-from robokin.measurements import simulate
 from robokin.report import plot_png
+from robokin.simulation import simulate
 from robokin.tables import load_table
 
 
