@@ -37,9 +37,53 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message}")
 
 
+# What would break a message over several lines (str.splitlines breaks at all of these),
+# and the other control characters, which a terminal may act on.
+_UNPRINTABLE = re.compile("[\x00-\x1f\x7f-\x9f\u2028\u2029]")
+_ESCAPES = {"\n": "\\n", "\r": "\\r", "\t": "\\t"}
+
+
+def one_line(text: str) -> str:
+    """``text`` with line breaks, tabs and other control characters written as escapes."""
+    return _UNPRINTABLE.sub(lambda m: _ESCAPES.get(m[0]) or repr(m[0])[1:-1], text)
+
+
 class _WarningFormatter(logging.Formatter):
     def format(self, record: logging.LogRecord) -> str:
-        return f"robokin: {record.levelname.lower()}: {record.getMessage()}"
+        return one_line(f"robokin: {record.levelname.lower()}: {record.getMessage()}")
+
+
+class _DeferredHandler(logging.StreamHandler):  # type: ignore[type-arg]
+    """Holds the warnings of a command until it goes on (:func:`flush_warnings`), so that an
+    error that stops the command is the only line it prints."""
+
+    def __init__(self) -> None:
+        super().__init__(sys.stderr)
+        self.setFormatter(_WarningFormatter())
+        self.held: list[logging.LogRecord] | None = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if self.held is None:
+            super().emit(record)
+        else:
+            self.held.append(record)
+
+    def finish(self, show: bool) -> None:
+        held, self.held = self.held or [], None
+        for record in held if show else ():
+            super().emit(record)
+
+
+def flush_warnings() -> None:
+    """Print the warnings held so far, and any later one as it comes.
+
+    A command calls this once it is past every check that could stop it (before a long
+    computation or before serving); otherwise its warnings are printed when it ends, and
+    dropped when it ends with an error.
+    """
+    for handler in log.handlers:
+        if isinstance(handler, _DeferredHandler):
+            handler.finish(show=True)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -65,8 +109,7 @@ def parse_values(text: str, what: str) -> float:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(_WarningFormatter())
+    handler = _DeferredHandler()
     log.handlers[:] = [handler]
     log.setLevel(logging.INFO)
     log.propagate = False
@@ -77,11 +120,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         parsed = [f" {a}" if _NEGATIVE_EXPRESSION.match(a) else a for a in argv]
         args = build_parser().parse_args(parsed)
         args.argv = argv
-        return int(args.run(args) or 0)
+        status = int(args.run(args) or 0)
+        handler.finish(show=True)
+        return status
     except RobokinError as exc:
-        print(f"robokin: error: {exc}", file=sys.stderr)
+        handler.finish(show=False)  # the error is the one line; what led to it is moot
+        print(one_line(f"robokin: error: {exc}"), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        handler.finish(show=True)
         print("robokin: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:

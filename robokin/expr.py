@@ -287,7 +287,12 @@ class Expression:
         if isinstance(text, bool):
             raise ExpressionError(f"expected a number or an expression, got {text!r}")
         if isinstance(text, int | float):
-            value = float(text)
+            try:
+                value = float(text)
+            except OverflowError:  # a TOML integer of hundreds of digits
+                raise ExpressionError(
+                    f"value too large: an integer of {len(str(abs(text)))} digits", value=text
+                ) from None
             if not math.isfinite(value):
                 raise ExpressionError(f"value must be finite, got {value!r}", value=text)
             return cls(repr(value), ("num", value))

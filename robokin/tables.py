@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import re
+import sys
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -14,35 +15,42 @@ import tomli_w
 from robokin.dh import CONVENTIONS, DH_FIELDS, JOINT_TYPES, Joint, Offset, Table
 from robokin.errors import ExpressionError, RobokinError, TableError
 from robokin.expr import RESERVED, Expression
-from robokin.io import atomic_write
+from robokin.io import MiB, atomic_write, read_input
 
 BUILTIN_ARMS = ("anthropomorphic", "prp", "rrrr", "ur5")
+_LARGEST_INT = int(sys.float_info.max)  # a larger TOML integer has no float
 
 _TOP_KEYS = ("name", "convention", "parameters", "joints", "base", "tool")
 _JOINT_REQUIRED = ("type", *DH_FIELDS, "limits")
 _JOINT_OPTIONAL = ("effort", "velocity", "radius")
 _OFFSET_KEYS = ("xyz", "rpy")
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
-# Characters XML 1.0 cannot hold even escaped; the name goes into the URDF.
-_NOT_XML = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ufffe\uffff]")
+# Characters a name must not hold: those XML 1.0 cannot hold even escaped (the name goes
+# into the URDF), and tabs and line breaks, which would break the one-line messages that
+# quote it.
+_NOT_A_NAME = re.compile("[\x00-\x1f\x7f-\x9f\u2028\u2029\ufffe\uffff]")
+TABLE_LIMIT = 4 * MiB  # [bytes] the largest table file read; a 20-joint table is 5 KiB
 
 
 class _Lines:
     """Finds the line of a section or key in TOML text, for error messages."""
 
-    _HEADER = re.compile(r"\s*(\[\[?)\s*([A-Za-z0-9_.\"' -]+?)\s*\]\]?\s*(#.*)?$")
-    _KEY = re.compile(r"\s*\"?([A-Za-z0-9_-]+)\"?\s*=")
+    # Each pattern matches in time linear in the line: no two parts of one can take the
+    # same characters (a 150 000-character line once took 25 s to backtrack through).
+    _HEADER = re.compile(r"\[(\[?)([A-Za-z0-9_.\"' -]*)\]\]?[ \t]*(#.*)?")
+    _KEY = re.compile(r"\"?([A-Za-z0-9_-]+)\"?[ \t]*=")
 
     def __init__(self, text: str) -> None:
         self.sections: dict[tuple[str, int], int] = {}
         self.keys: dict[tuple[str, int, str], int] = {}
         counts: dict[str, int] = {}
         section, index = "", 0
-        for number, line in enumerate(text.splitlines(), start=1):
-            header = self._HEADER.match(line)
-            if header:
+        for number, raw in enumerate(text.splitlines(), start=1):
+            line = raw.strip()
+            header = self._HEADER.fullmatch(line)
+            if header and header.group(2).strip():
                 section = header.group(2).strip().strip("\"'")
-                index = counts.get(section, -1) + 1 if header.group(1) == "[[" else 0
+                index = counts.get(section, -1) + 1 if header.group(1) == "[" else 0
                 counts[section] = index
                 self.sections.setdefault((section, index), number)
                 continue
@@ -65,8 +73,8 @@ def name_problem(name: Any) -> str | None:
     """What makes ``name`` unfit to name a table (it goes into the URDF), or None."""
     if not isinstance(name, str) or not name.strip():
         return "name must be a non-empty string"
-    if _NOT_XML.search(name):
-        return "name must not contain control characters"
+    if _NOT_A_NAME.search(name):
+        return "name must not contain control characters (tabs, line breaks)"
     return None
 
 
@@ -91,10 +99,7 @@ def resolve(arm_or_path: str | Path) -> Path:
 def load_table(arm_or_path: str | Path) -> Table:
     """Load a built-in arm by name (``"prp"``) or a table file by path."""
     path = resolve(arm_or_path)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise TableError(f"cannot read: {exc.strerror}", file=str(path)) from None
+    raw = read_input(path, limit=TABLE_LIMIT, error_class=TableError)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
@@ -114,6 +119,10 @@ def parse_table(text: str, source: str | None = None, default_name: str = "arm")
         message = re.sub(r"\s*\(at line \d+, column \d+\)", "", message)
         message = re.sub(r"\s*\(at end of document\)", " (at end of file)", message)
         raise TableError(f"malformed TOML: {message}", file=source, line=line) from None
+    except RecursionError:  # tomllib recurses into nested arrays and inline tables
+        raise TableError(
+            "malformed TOML: arrays or tables nested too deeply", file=source
+        ) from None
     lines = _Lines(text)
     try:
         return _build(data, lines, default_name, source)
@@ -128,8 +137,9 @@ def _fail(message: str, line: int | None, value: Any = None) -> TableError:
 def _check_keys(data: dict[str, Any], allowed: tuple[str, ...], where: str, line_of: Any) -> None:
     for key in data:
         if key not in allowed:
+            shown = repr(key) if len(key) <= 60 else f"{key[:40]!r}… ({len(key)} characters)"
             raise _fail(
-                f"unknown key {key!r} in {where} (allowed: {', '.join(allowed)})",
+                f"unknown key {shown} in {where} (allowed: {', '.join(allowed)})",
                 line_of(key),
                 key,
             )
@@ -174,6 +184,8 @@ def _build(data: dict[str, Any], lines: _Lines, default_name: str, source: str |
             raise _fail(f"parameter name {key!r} is not allowed", line, key)
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise _fail(f"parameter {key} must be a number, got {value!r}", line, value)
+        if isinstance(value, int) and abs(value) > _LARGEST_INT:
+            raise _fail(f"parameter {key} is too large ({len(str(value))} digits)", line, value)
         if not math.isfinite(value):
             raise _fail(f"parameter {key} must be finite, got {value!r}", line, value)
         params[key] = float(value)
