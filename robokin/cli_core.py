@@ -62,7 +62,9 @@ def run_urdf(args: argparse.Namespace) -> int:
         sys.stdout.write(to_urdf(table))
         return 0
     from robokin.cli import output_path
+    from robokin.io import refuse_overwriting_inputs
 
+    refuse_overwriting_inputs([table.source], [args.output], UsageError)
     write_urdf(table, output_path(args.output))
     print(args.output)
     return 0

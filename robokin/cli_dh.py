@@ -50,8 +50,10 @@ def run_dh(args: argparse.Namespace) -> int:
         raise UsageError(f"robokin dh: --name {args.name!r}: {problem}")
     # a bad output is reported before any warning
     output = None if args.output is None else output_path(args.output)
+    from robokin.io import refuse_overwriting_inputs
     from robokin.urdf_to_dh import urdf_to_table
 
+    refuse_overwriting_inputs([args.urdf], [output], UsageError)
     result = urdf_to_table(args.urdf, args.base, args.tip, args.convention, args.name)
     for note in result.notes:
         log.warning("%s", note)
@@ -79,11 +81,14 @@ def run_dh(args: argparse.Namespace) -> int:
 def run_convert(args: argparse.Namespace) -> int:
     from robokin.cli import log, output_path
     from robokin.convert import convert
+    from robokin.errors import UsageError
+    from robokin.io import refuse_overwriting_inputs
     from robokin.tables import load_table
 
     # a bad output is reported before any warning
     output = None if args.output is None else output_path(args.output)
     table = load_table(args.arm)
+    refuse_overwriting_inputs([table.source], [output], UsageError)
     converted, notes = convert(table, args.to)
     for note in notes:
         log.warning("%s", note)

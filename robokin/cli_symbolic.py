@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 from robokin.errors import UsageError
 
@@ -21,10 +22,49 @@ def run_fk_symbolic(args: argparse.Namespace) -> int:
     table = load_table(args.arm)
     # A malformed file is reported before the (slower) derivation.
     matrix = None if args.check is None else read_matrix(args.check, symbols(table))
-    fk = derive(table)
+    fk = derive(table, _Progress(table.n))
     if args.check is not None:
         result = check(fk, args.check, matrix)
         sys.stdout.write(format_check(result, fk))
         return 0 if result.ok else 1
     sys.stdout.write(report(fk, frames=args.frames, latex=args.latex))
     return 0
+
+
+class _Progress:
+    """Reports on stderr, once the derivation has taken a few seconds, how far it is and how
+    long the rest should take: each joint has so far taken about ``growth`` times the one
+    before, and the estimate assumes it goes on so."""
+
+    QUIET = 2.0  # [s] nothing is reported before this
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.start = self.last = time.monotonic()
+        self.steps: list[float] = []  # [s] time each T_i^0 took
+
+    def __call__(self, i: int, n: int) -> None:
+        now = time.monotonic()
+        self.steps.append(now - self.last)
+        self.last = now
+        if now - self.start < self.QUIET or i == n:
+            return
+        print(
+            f"robokin: fk --symbolic: T_{i}^0 of {n} done after {now - self.start:.0f} s;"
+            f" the rest should take {_duration(self.remaining(n - i))} (Ctrl-C stops)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    def remaining(self, left: int) -> float:
+        """[s] the time the ``left`` joints still to do should take."""
+        last = max(self.steps[-1], 1e-3)
+        growth = 1.0 if len(self.steps) < 2 else max(1.0, last / max(self.steps[-2], 1e-3))
+        return sum(last * growth**k for k in range(1, left + 1))
+
+
+def _duration(seconds: float) -> str:
+    for unit, size in (("days", 86400.0), ("hours", 3600.0), ("minutes", 60.0)):
+        if seconds >= 2 * size:
+            return f"about {seconds / size:.0f} {unit}" if seconds < 1e6 * size else "forever"
+    return f"about {seconds:.0f} s"

@@ -58,7 +58,7 @@ def _configuration(text: str, table: Any) -> list[float]:
 
 
 def run_view(args: argparse.Namespace) -> int:
-    from robokin.cli import log, output_path
+    from robokin.cli import flush_warnings, log, output_path
     from robokin.errors import UsageError, ViewError
     from robokin.kinematics import limit_violations
     from robokin.tables import load_table
@@ -87,21 +87,32 @@ def run_view(args: argparse.Namespace) -> int:
             )
     points = labels = None
     if args.csv:
+        import numpy as np
+
         from robokin.batch import fk_batch
         from robokin.measurements import read_measurements
 
         samples = read_measurements(args.csv, table)
         configurations, points = samples.q, samples.x
-        errors = ((fk_batch(shown, samples.q)[:, :3, 3] - samples.x) ** 2).sum(axis=1) ** 0.5
+        errors = np.hypot.reduce(fk_batch(shown, samples.q)[:, :3, 3] - samples.x, axis=1)
         labels = [f"sample {i}, residual {1000 * e:.1f} mm" for i, e in
                   zip(samples.index, errors, strict=True)]  # fmt: skip
 
     from robokin import viz
+    from robokin.io import refuse_overwriting_inputs
 
-    scene = viz.make_scene(
-        shown, configurations, nominal=nominal, points=points, labels=labels,
-        frames=args.frames, fps=args.fps or 1.0,
-    )  # fmt: skip
+    inputs = [table.source, shown.source, args.csv]
+    refuse_overwriting_inputs(inputs, [html_path], UsageError)
+
+    try:
+        scene = viz.make_scene(
+            shown, configurations, nominal=nominal, points=points, labels=labels,
+            frames=args.frames, fps=args.fps or 1.0,
+        )  # fmt: skip
+    except ViewError as exc:  # a step too far out: name the CSV line it came from
+        if args.csv and isinstance(exc.value, int) and samples.lines is not None:
+            exc.located(file=args.csv, line=int(samples.lines[exc.value]))
+        raise
     server = viz.Server(args.port) if serve else None  # a taken port fails before any writing
     for warning in warnings:
         log.warning("%s; shown anyway", warning)
@@ -110,6 +121,7 @@ def run_view(args: argparse.Namespace) -> int:
             viz.write_html(html_path, scene)
             print(html_path, flush=True)
         if server is not None:
+            flush_warnings()  # serving goes on until stopped
             _serve(server, scene, args.fps)
     finally:
         if server is not None:

@@ -200,8 +200,13 @@ def symbols(table: Table) -> Symbols:
     return Symbols(table=table, q=q, parameters=_parameter_symbols(table))
 
 
-def derive(table: Table) -> SymbolicFK:
-    """Each ``A_i`` and ``T_i^0`` of a table, simplified, parameters as symbols."""
+def derive(table: Table, progress: Callable[[int, int], None] | None = None) -> SymbolicFK:
+    """Each ``A_i`` and ``T_i^0`` of a table, simplified, parameters as symbols.
+
+    ``progress(i, n)`` is called once ``T_i^0`` is done.  Each matrix is simplified as it is
+    made, but with twisted axes the entries still grow about fivefold per joint, so a long
+    chain takes minutes (``robokin fk --symbolic`` reports how long it expects).
+    """
     names = symbols(table)
     params, q = names.parameters, names.q
     A, T = [], []
@@ -220,6 +225,8 @@ def derive(table: Table) -> SymbolicFK:
         A.append(Ai.applyfunc(simplify))
         previous = (previous * A[-1]).applyfunc(simplify)
         T.append(previous)
+        if progress is not None:
+            progress(len(T), table.n)
     return SymbolicFK(
         table=table,
         q=q,

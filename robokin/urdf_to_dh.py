@@ -37,6 +37,7 @@ with joint i+1, and ``a_0 = alpha_0 = 0``.
 
 from __future__ import annotations
 
+import io
 import math
 import re
 from collections.abc import Sequence
@@ -127,8 +128,12 @@ def _parse(path: Path) -> tuple[object, dict[str, int]]:
     import yourdfpy
     from lxml import etree
 
+    from robokin.io import read_input
+
+    data = read_input(path, error_class=TableError)  # a FIFO or /dev/zero is refused, not read
     try:
-        tree = etree.parse(str(path), etree.XMLParser(remove_blank_text=True))
+        parser = etree.XMLParser(remove_blank_text=True)
+        tree = etree.parse(io.BytesIO(data), parser, base_url=str(path))
     except OSError as exc:
         raise TableError(f"cannot read: {exc}", file=str(path)) from None
     except etree.XMLSyntaxError as exc:

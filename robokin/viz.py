@@ -44,6 +44,7 @@ RESIDUAL_RGB = (0.85, 0.10, 0.10)
 MARKER_RGBA = (0.10, 0.75, 0.30, 0.45)
 GRID_RGB = 0x9A9FA8
 BACKGROUND = ([0.965, 0.97, 0.98], [0.77, 0.80, 0.84])  # top, bottom RGB [0-1]
+MAX_EXTENT = 1e6  # [m] the farthest a frame or point of a scene may be from base_link
 _DISCRETE = 2300  # THREE.InterpolateDiscrete: an animation step holds its pose until the next
 
 
@@ -122,9 +123,29 @@ def make_scene(
         raise ViewError(f"{len(labels)} labels for {Q.shape[0]} configurations")
     if not (math.isfinite(fps) and fps > 0):
         raise ViewError(f"fps must be a positive number, got {fps!r}", value=fps)
+    _check_extent(table, ghost, Q, X)
     if labels is None:
         labels = ["q = [" + ", ".join(f"{v:.4g}" for v in q) + "]" for q in Q]
     return Scene(table, Q, ghost, X, tuple(labels), frames, float(fps))
+
+
+def _check_extent(table: Table, ghost: Table | None, Q: Array, X: Array | None) -> None:
+    """Refuse a scene that reaches beyond :data:`MAX_EXTENT` from base_link (a point or a
+    frame at 1e300 m cannot be framed, and meshcat draws in single precision); the error's
+    ``value`` is the step (0-based) where it does."""
+    for k, q in enumerate(Q):
+        where = [T[:3, 3] for arm in (table, ghost) if arm is not None
+                 for T in frame_placements(arm, q).values()]  # fmt: skip
+        what = "the arm"
+        if X is not None and not np.abs(X[k]).max() <= MAX_EXTENT:
+            where, what = [X[k]], "the measured point"
+        far = max(float(np.abs(p).max()) for p in where)
+        if not far <= MAX_EXTENT:
+            raise ViewError(
+                f"step {k + 1}: {what} is {far:.3g} m from base_link, beyond the"
+                f" {MAX_EXTENT:.0e} m a view can show",
+                value=k,
+            )
 
 
 @dataclass(frozen=True)
