@@ -11,6 +11,7 @@ import importlib
 import logging
 import re
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
@@ -74,6 +75,14 @@ class _DeferredHandler(logging.StreamHandler):  # type: ignore[type-arg]
             super().emit(record)
 
 
+def _python_warning(
+    message: Warning | str, category: type[Warning], *args: object, **kw: object
+) -> None:
+    """A Python warning (numpy's overflow, a library's deprecation) as one of ours: one line,
+    held like the others."""
+    log.warning("%s: %s", category.__name__, message)
+
+
 def flush_warnings() -> None:
     """Print the warnings held so far, and any later one as it comes.
 
@@ -113,6 +122,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     log.handlers[:] = [handler]
     log.setLevel(logging.INFO)
     log.propagate = False
+    with warnings.catch_warnings():
+        warnings.showwarning = _python_warning
+        return _run(handler, argv)
+
+
+def _run(handler: _DeferredHandler, argv: Sequence[str] | None) -> int:
     try:
         argv = list(sys.argv[1:] if argv is None else argv)
         # argparse takes "-pi/2" or "-1,0,0" (a --q value) for an option; a leading space

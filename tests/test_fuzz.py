@@ -1,0 +1,418 @@
+"""Fuzzing every command with mutated inputs: the contract for bad input holds, whatever the bytes.
+
+Each case mutates a real input (a built-in table, a generated URDF, a correct ``--check``
+matrix, the measurements file), runs the real command line in this process
+(``robokin.cli.main``) in a fresh folder, and checks what the README promises for bad input:
+exit status 0, 1 or 2; no traceback; on status 2 exactly one stderr line
+``robokin: error: …``; and on failure no file created or changed.  A case that runs longer than
+:data:`HANG` seconds fails as a hang.  ``ROBOKIN_FUZZ_EXAMPLES`` raises the number of examples
+for a longer local run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import os
+import re
+import signal
+import sys
+import tempfile
+import traceback
+import warnings
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from robokin.cli import main
+from robokin.tables import BUILTIN_ARMS, load_table
+from robokin.urdf import to_urdf
+
+ROOT = Path(__file__).resolve().parents[1]
+HANG = 60.0  # [s] a case taking longer is a hang (the slowest honest case takes ~3 s)
+EXAMPLES = int(os.environ.get("ROBOKIN_FUZZ_EXAMPLES", "0"))
+
+
+def fuzz_settings(examples: int) -> settings:
+    """Deterministic, bounded runs; ``ROBOKIN_FUZZ_EXAMPLES`` overrides the count."""
+    return settings(
+        derandomize=True,
+        deadline=None,
+        max_examples=EXAMPLES or examples,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+        database=None,
+    )
+
+
+# --- running a case -------------------------------------------------------------------------
+
+
+class Hang(Exception):
+    """A case ran longer than HANG seconds."""
+
+
+@contextlib.contextmanager
+def time_limit(seconds: float) -> Iterator[None]:
+    def expire(signum: int, frame: object) -> None:
+        raise Hang(f"still running after {seconds:g} s")
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def snapshot(folder: Path) -> dict[str, str]:
+    """Every file under ``folder`` with a digest of its bytes (folders too)."""
+    out = {}
+    for path in sorted(folder.rglob("*")):
+        key = str(path.relative_to(folder))
+        out[key] = "folder" if path.is_dir() else hashlib.sha256(path.read_bytes()).hexdigest()
+    return out
+
+
+@dataclass(frozen=True)
+class Outcome:
+    status: int
+    out: str
+    err: str
+
+
+def _show_on_stderr(message: Warning | str, category: type[Warning], filename: str,
+                    lineno: int, file: object = None, line: str | None = None) -> None:  # fmt: skip
+    sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
+
+
+def invoke(argv: list[str]) -> Outcome:
+    """``robokin ARGV`` in this process; an escaping exception is the traceback a user sees."""
+    out, err = io.StringIO(), io.StringIO()
+    with (
+        contextlib.redirect_stdout(out),
+        contextlib.redirect_stderr(err),
+        warnings.catch_warnings(),
+    ):
+        warnings.simplefilter("always")  # a Python warning printed on stderr counts as a line
+        warnings.showwarning = _show_on_stderr  # as outside pytest, which records them
+        try:
+            with time_limit(HANG):
+                status = main(argv)
+        except Hang as exc:
+            pytest.fail(f"robokin {argv}: hangs ({exc})")
+        except SystemExit as exc:  # argparse's --help; not expected here
+            status = exc.code if isinstance(exc.code, int) else 2
+        except BaseException:
+            err.write("Traceback (most recent call last):\n" + traceback.format_exc())
+            status = -1
+    return Outcome(status, out.getvalue(), err.getvalue())
+
+
+def check_contract(argv: list[str], folder: Path, shown_input: bytes) -> Outcome:
+    """Run ``argv`` in ``folder`` and assert the bad-input contract; returns the outcome."""
+    before = snapshot(folder)
+    result = invoke(argv)
+    context = f"robokin {' '.join(argv)}\ninput: {shown_input[:3000]!r}\nstderr: {result.err}"
+    assert "Traceback" not in result.err, context
+    assert result.status in (0, 1, 2), context
+    if result.status == 2:
+        lines = result.err.splitlines()
+        assert len(lines) == 1, context
+        assert lines[0].startswith("robokin: error: "), context
+    if result.status != 0:
+        assert snapshot(folder) == before, context
+    return result
+
+
+# --- mutations of text ----------------------------------------------------------------------
+
+HOSTILE_VALUES = (
+    "1e309",
+    "-1e309",
+    "1" + "0" * 309,
+    "-1" + "0" * 400,
+    "nan",
+    "inf",
+    "-inf",
+    "1e-320",
+    "1e300",
+    "-1e155",
+    "1e160",
+    "-0.0",
+    "0",
+    "0x7fffffff",
+    "1_000",
+    "true",
+    "1979-05-27T07:32:00Z",
+    "[]",
+    "[1, 2, 3]",
+    "[[[[[[[[[[1]]]]]]]]]]",
+    "[" * 500 + "]" * 500,
+    "{a = " * 330 + "1" + "}" * 330,
+    "{}",
+    '""',
+    '" "',
+    '"a\\nb"',
+    '"\\t"',
+    '"\\r"',
+    '"\\u2028"',
+    '"\\u0000"',
+    '"' + "x" * 600 + '"',
+    '"' + "(" * 45 + "l1" + ")" * 45 + '"',
+    '"10**10**10"',
+    '"l1**l1**l1**l1"',
+    '"((l1+l2+l3)**8)**8"',
+    '"sqrt(-1)"',
+    '"asin(2)"',
+    '"1/0"',
+    '"l1/(l1-l1)"',
+    "\"__import__('os')\"",
+    '"l1.real"',
+    '"l9"',
+    '"q1"',
+    '"pi"',
+    '"-pi/2"',
+    '"atan2(0, 0)"',
+    '"tan(pi/2)"',
+    '"1e308*10"',
+)
+HOSTILE_LINES = (
+    "[[joints]]",
+    "[tool]",
+    "[base]",
+    "[parameters]",
+    "[[parameters]]",
+    "xyz = [1e300, 0, 0]",
+    "rpy = [1e300, 0, 0]",
+    "extra = 1",
+    'name = "x\\ty"',
+    'name = ""',
+    'convention = "modified"',
+    'convention = "craig"',
+    'type = "prismatic"',
+    'type = "fixed"',
+    "limits = [1e300, 1e301]",
+    "limits = [-1e-300, 1e-300]",
+    "radius = -1",
+    "effort = 1e400",
+    "l1 = " + "1" + "0" * 400,
+    "joints = []",
+    "joints = 3",
+    "#" + "x" * 1000,
+    '["' + " " * 5000 + '"]',
+    "[" + "a" * 5000 + "]",
+    "a" * 5000 + " = 1",
+)
+_ASSIGNMENT = re.compile(rb"^(\s*[A-Za-z0-9_\"-]+\s*=\s*)(.*)$")
+
+
+@st.composite
+def mutated_text(draw: st.DrawFn, original: bytes) -> bytes:
+    """``original`` with one to three random edits: values, lines, characters or bytes."""
+    lines = original.split(b"\n")
+    for _ in range(draw(st.integers(1, 3))):
+        kind = draw(st.sampled_from(("value", "value", "line", "delete", "dup", "chars", "bytes")))
+        i = draw(st.integers(0, max(len(lines) - 1, 0)))
+        if kind == "value":
+            match = _ASSIGNMENT.match(lines[i]) if lines else None
+            if match:
+                value = draw(st.sampled_from(HOSTILE_VALUES)).encode()
+                lines[i] = match.group(1) + value
+        elif kind == "line":
+            lines.insert(i, draw(st.sampled_from(HOSTILE_LINES)).encode())
+        elif kind == "delete" and lines:
+            del lines[i]
+        elif kind == "dup" and lines:
+            lines.insert(i, lines[i])
+        elif kind == "chars" and lines:
+            text = draw(st.text(st.characters(codec="utf-8"), max_size=8)).encode()
+            line = lines[i]
+            j = draw(st.integers(0, len(line)))
+            k = draw(st.integers(j, min(len(line), j + 6)))
+            lines[i] = line[:j] + text + line[k:]
+        elif kind == "bytes" and lines:
+            raw = draw(st.binary(min_size=1, max_size=4))
+            j = draw(st.integers(0, len(lines[i])))
+            lines[i] = lines[i][:j] + raw + lines[i][j:]
+    return b"\n".join(lines)
+
+
+def _table_bytes(arm: str) -> bytes:
+    return (resources.files("robokin") / "arms" / f"{arm}.toml").read_bytes()
+
+
+def _joint_count(text: bytes) -> int:
+    return max(1, text.count(b"[[joints]]"))
+
+
+# Commands run on a mutated table: each gets the table path, the output folder and the text.
+TABLE_COMMANDS: dict[str, Callable[[Path, Path, bytes], list[str]]] = {
+    "urdf": lambda t, o, _: ["urdf", str(t), "-o", str(o / "arm.urdf")],
+    "fk": lambda t, o, text: ["fk", str(t), *["0.1"] * _joint_count(text), "--frames"],
+    "convert": lambda t, o, _: ["convert", str(t), "--to", "modified", "-o", str(o / "c.toml")],
+    "symbolic": lambda t, o, _: ["fk", str(t), "--symbolic"],
+    "view": lambda t, o, _: ["view", str(t), "--html", str(o / "v.html")],
+}
+
+
+# --- the fuzz tests -------------------------------------------------------------------------
+
+
+@fuzz_settings(60)
+@given(
+    data=st.data(),
+    arm=st.sampled_from(BUILTIN_ARMS),
+    command=st.sampled_from(sorted(TABLE_COMMANDS)),
+)
+def test_fuzz_tables(data: st.DataObject, arm: str, command: str) -> None:
+    text = data.draw(mutated_text(_table_bytes(arm)), label="table")
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        table = folder / f"{arm}.toml"
+        table.write_bytes(text)
+        check_contract(TABLE_COMMANDS[command](table, folder / "out", text), folder, text)
+
+
+def _urdf_bytes(arm: str) -> bytes:
+    return to_urdf(load_table(arm)).encode()
+
+
+HOSTILE_ATTRIBUTES = (
+    "1e999 0 0",
+    "0 0",
+    "0 0 1 0",
+    "nan 0 0",
+    "1e300 1e300 1e300",
+    "0 0 0",
+    "",
+    "a b c",
+    "x\ny",
+    "link\t1",
+    "missing_link",
+    "base_link",
+    "-1e-320",
+    "1" + "0" * 400,
+)
+_ATTRIBUTE = re.compile(rb'(\w+)="([^"]*)"')
+
+
+@st.composite
+def mutated_urdf(draw: st.DrawFn, original: bytes) -> bytes:
+    """A URDF with attribute values replaced, elements' lines dropped, or text edits."""
+    text = original
+    spans = [m.span(2) for m in _ATTRIBUTE.finditer(text)]
+    for _ in range(draw(st.integers(1, 3))):
+        if draw(st.booleans()) and spans:
+            start, end = draw(st.sampled_from(spans))
+            value = draw(st.sampled_from(HOSTILE_ATTRIBUTES)).encode()
+            text = text[:start] + value + text[end:]
+            spans = [m.span(2) for m in _ATTRIBUTE.finditer(text)]
+        else:
+            text = draw(mutated_text(text))
+            spans = [m.span(2) for m in _ATTRIBUTE.finditer(text)]
+    return text
+
+
+@fuzz_settings(40)
+@given(data=st.data(), arm=st.sampled_from(BUILTIN_ARMS))
+def test_fuzz_urdf_to_dh(data: st.DataObject, arm: str) -> None:
+    text = data.draw(mutated_urdf(_urdf_bytes(arm)), label="urdf")
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        urdf = folder / f"{arm}.urdf"
+        urdf.write_bytes(text)
+        check_contract(["dh", str(urdf), "-o", str(folder / "out" / "t.toml")], folder, text)
+
+
+# T_3^0 of anthropomorphic, as a student writes it.
+CHECK_MATRIX = b"""\
+# T_3^0 of the anthropomorphic arm
+c1*c23, -c1*s23,  s1, c1*(l3*c23 + l2*c2)
+s1*c23, -s1*s23, -c1, s1*(l3*c23 + l2*c2)
+s23,     c23,     0,  l3*s23 + l2*s2 + l1
+0,       0,       0,  1
+"""
+CHECK_ENTRIES = (
+    "q1",
+    "l1",
+    "1",
+    "c1",
+    "s23",
+    "c9",
+    "x1",
+    "((c1+s1+c2+s2)**8)**8",
+    "(c1+s1+c2+s2+c3+s3)**8",
+    "c1**9",
+    "c1^2",
+    "1e999",
+    "10**10**10",
+    "sqrt(-1)",
+    "1/0",
+    "(" * 50 + "c1" + ")" * 50,
+    "c1 c2",
+    "c1,",
+    ")(",
+    "l1**q1",
+    "atan2(q1, q2)",
+)
+
+
+@st.composite
+def mutated_matrix(draw: st.DrawFn) -> bytes:
+    """The correct matrix with entries replaced by hostile ones, or text edits."""
+    rows = [line.split(b", ") for line in CHECK_MATRIX.splitlines()]
+    for _ in range(draw(st.integers(1, 3))):
+        if draw(st.booleans()):
+            r = draw(st.integers(1, len(rows) - 1))
+            c = draw(st.integers(0, len(rows[r]) - 1))
+            rows[r][c] = draw(st.sampled_from(CHECK_ENTRIES)).encode()
+        else:
+            text = b"\n".join(b", ".join(row) for row in rows) + b"\n"
+            return draw(mutated_text(text))
+    return b"\n".join(b", ".join(row) for row in rows) + b"\n"
+
+
+@fuzz_settings(30)
+@given(text=mutated_matrix())
+def test_fuzz_fk_check(text: bytes) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        matrix = folder / "T.txt"
+        matrix.write_bytes(text)
+        check_contract(["fk", "anthropomorphic", "--check", str(matrix)], folder, text)
+
+
+@st.composite
+def mutated_csv(draw: st.DrawFn, original: bytes) -> bytes:
+    """A CSV with cells replaced by hostile values, or text edits."""
+    lines = original.split(b"\n")
+    if draw(st.booleans()):
+        return draw(mutated_text(original))
+    for _ in range(draw(st.integers(1, 3))):
+        i = draw(st.integers(0, len(lines) - 1))
+        cells = lines[i].split(b",")
+        j = draw(st.integers(0, len(cells) - 1))
+        cells[j] = draw(st.sampled_from(HOSTILE_VALUES)).encode()
+        lines[i] = b",".join(cells)
+    return b"\n".join(lines)
+
+
+@fuzz_settings(25)
+@given(data=st.data())
+def test_fuzz_calibrate_measurements(data: st.DataObject) -> None:
+    """The measurements file, for ``robokin calibrate`` (the CSV reader is apart: see its
+    module); kept in its own test so that its findings show on their own."""
+    text = data.draw(mutated_csv((ROOT / "data" / "measurements.csv").read_bytes()), label="csv")
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        csv = folder / "m.csv"
+        csv.write_bytes(text)
+        argv = ["calibrate", "anthropomorphic", str(csv), "--out-dir", str(folder / "out")]
+        check_contract(argv, folder, text)
