@@ -19,6 +19,7 @@ import re
 from dataclasses import replace
 
 from robokin.dh import CONVENTIONS, Joint, Offset, Table
+from robokin.errors import ExpressionError, TableError
 from robokin.expr import Expression
 from robokin.spatial import matrix_to_rpy, rot_x, rpy_to_matrix
 
@@ -159,6 +160,13 @@ def convert(table: Table, to: str) -> tuple[Table, list[str]]:
     if table.convention == to:
         notes.append(f"{table.name} is already {to} DH: written unchanged")
         return table, notes
-    if to == "modified":
-        return _standard_to_modified(table, notes), notes
-    return _modified_to_standard(table), notes
+    try:
+        if to == "modified":
+            return _standard_to_modified(table, notes), notes
+        return _modified_to_standard(table), notes
+    except ExpressionError as exc:  # two expressions combined: too long, for one
+        raise TableError(
+            f"cannot convert to {to} DH: an expression combined from two of the table's is"
+            f" refused ({exc.message})",
+            file=table.source,
+        ) from None

@@ -198,6 +198,22 @@ def test_fk_check_with_entries_that_are_a_single_symbol(capsys, tmp_path: Path) 
     assert f"row 1, column 1 ({wrong}:1)" in out and f"row 3, column 3 ({wrong}:3)" in out
 
 
+def test_convert_of_expressions_that_combine_into_one_too_long(capsys, tmp_path: Path) -> None:
+    """Converting adds joint 3's a to the tool's x: two 473-character expressions."""
+    long = " + ".join(["l1"] * 95)
+    text = (resources.files("robokin") / "arms" / "anthropomorphic.toml").read_text()
+    table = tmp_path / "long.toml"
+    table.write_text(
+        text.replace('a = "l3"', f'a = "{long}"')
+        + f'\n[tool]\nxyz = ["{long}", 0.1, 0.2]\nrpy = [0.1, 0.0, 0.0]\n'
+    )
+    status, _, err = run(capsys, "convert", table, "--to", "modified", "-o", tmp_path / "m.toml")
+    assert status == 2
+    one_error(err, f"{table}: cannot convert to modified DH: ")
+    assert "longer than 500 characters" in err
+    assert sorted(os.listdir(tmp_path)) == ["long.toml"]
+
+
 def test_view_of_a_measured_point_at_1e300(capsys, tmp_path: Path) -> None:
     csv = tmp_path / "far.csv"
     csv.write_text("q1,q2,q3,x,y,z\n0,0,0,2,0,4\n0.1,0.2,0.3,1e300,0,0\n")

@@ -19,6 +19,7 @@ import re
 import signal
 import sys
 import tempfile
+import tomllib
 import traceback
 import warnings
 from collections.abc import Callable, Iterator
@@ -27,6 +28,7 @@ from importlib import resources
 from pathlib import Path
 
 import pytest
+import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -244,6 +246,65 @@ def mutated_text(draw: st.DrawFn, original: bytes) -> bytes:
     return b"\n".join(lines)
 
 
+HOSTILE_DATA = (
+    10**309,
+    -(10**400),
+    float("nan"),
+    float("inf"),
+    1e300,
+    -1e-320,
+    0,
+    True,
+    "",
+    "a\nb",
+    "\t",
+    "x" * 600,
+    "l1 ** 1e3",
+    " + ".join(["l1"] * 95),  # 473 characters: two of them combined are too long
+    1.7e308,
+    "sqrt(l1 - 10)",
+    "1e308 * 10",
+    [],
+    [1e300, 1e300, 1e300],
+    [[1.0]],
+    {},
+    {"xyz": [0, 0, 0]},
+)
+
+
+def _paths(data: object, prefix: tuple[object, ...] = ()) -> list[tuple[object, ...]]:
+    """Every place in parsed TOML: keys of tables, indices of arrays."""
+    out = [prefix]
+    if isinstance(data, dict):
+        for key, value in data.items():
+            out += _paths(value, (*prefix, key))
+    elif isinstance(data, list):
+        for i, value in enumerate(data):
+            out += _paths(value, (*prefix, i))
+    return out
+
+
+@st.composite
+def mutated_table(draw: st.DrawFn, original: bytes) -> bytes:
+    """A valid TOML document whose values (any field, at any depth) are replaced by hostile
+    ones, or keys added; half the time a text edit instead."""
+    if draw(st.booleans()):
+        return draw(mutated_text(original))
+    data = tomllib.loads(original.decode())
+    for _ in range(draw(st.integers(1, 3))):
+        path = draw(st.sampled_from(_paths(data)[1:]))
+        parent = data
+        for step in path[:-1]:
+            parent = parent[step]  # type: ignore[index]
+        if draw(st.integers(0, 4)) == 0 and isinstance(parent, dict):
+            parent[draw(st.sampled_from(("extra", "tool", "base", "radius", "xyz")))] = draw(
+                st.sampled_from(HOSTILE_DATA)
+            )
+        else:
+            parent[path[-1]] = draw(st.sampled_from(HOSTILE_DATA))  # type: ignore[index]
+    return tomli_w.dumps(data).encode()
+
+
 def _table_bytes(arm: str) -> bytes:
     return (resources.files("robokin") / "arms" / f"{arm}.toml").read_bytes()
 
@@ -272,7 +333,7 @@ TABLE_COMMANDS: dict[str, Callable[[Path, Path, bytes], list[str]]] = {
     command=st.sampled_from(sorted(TABLE_COMMANDS)),
 )
 def test_fuzz_tables(data: st.DataObject, arm: str, command: str) -> None:
-    text = data.draw(mutated_text(_table_bytes(arm)), label="table")
+    text = data.draw(mutated_table(_table_bytes(arm)), label="table")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         table = folder / f"{arm}.toml"
