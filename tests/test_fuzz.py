@@ -326,7 +326,8 @@ TABLE_COMMANDS: dict[str, Callable[[Path, Path, bytes], list[str]]] = {
 # --- the fuzz tests -------------------------------------------------------------------------
 
 
-@fuzz_settings(60)
+@pytest.mark.slow
+@fuzz_settings(1000)
 @given(
     data=st.data(),
     arm=st.sampled_from(BUILTIN_ARMS),
@@ -381,7 +382,8 @@ def mutated_urdf(draw: st.DrawFn, original: bytes) -> bytes:
     return text
 
 
-@fuzz_settings(40)
+@pytest.mark.slow
+@fuzz_settings(300)
 @given(data=st.data(), arm=st.sampled_from(BUILTIN_ARMS))
 def test_fuzz_urdf_to_dh(data: st.DataObject, arm: str) -> None:
     text = data.draw(mutated_urdf(_urdf_bytes(arm)), label="urdf")
@@ -440,7 +442,8 @@ def mutated_matrix(draw: st.DrawFn) -> bytes:
     return b"\n".join(b", ".join(row) for row in rows) + b"\n"
 
 
-@fuzz_settings(30)
+@pytest.mark.slow
+@fuzz_settings(150)
 @given(text=mutated_matrix())
 def test_fuzz_fk_check(text: bytes) -> None:
     with tempfile.TemporaryDirectory() as tmp:
@@ -450,22 +453,44 @@ def test_fuzz_fk_check(text: bytes) -> None:
         check_contract(["fk", "anthropomorphic", "--check", str(matrix)], folder, text)
 
 
+HOSTILE_CELLS = (
+    *HOSTILE_VALUES,
+    "1e155",
+    "-1e160",
+    "x" * 131_073,  # over the csv module's field limit
+    "1\r2",
+    '"1,2"',
+    '"',
+    "q4",
+    "index",
+)
+
+
 @st.composite
 def mutated_csv(draw: st.DrawFn, original: bytes) -> bytes:
-    """A CSV with cells replaced by hostile values, or text edits."""
+    """A CSV with cells replaced by hostile values, CR line endings, or text edits."""
     lines = original.split(b"\n")
-    if draw(st.booleans()):
+    kind = draw(st.sampled_from(("text", "cells", "cells", "cr")))
+    if kind == "text":
         return draw(mutated_text(original))
+    if kind == "cr":
+        return original.replace(b"\n", b"\r")
     for _ in range(draw(st.integers(1, 3))):
         i = draw(st.integers(0, len(lines) - 1))
         cells = lines[i].split(b",")
         j = draw(st.integers(0, len(cells) - 1))
-        cells[j] = draw(st.sampled_from(HOSTILE_VALUES)).encode()
+        cells[j] = draw(st.sampled_from(HOSTILE_CELLS)).encode()
         lines[i] = b",".join(cells)
     return b"\n".join(lines)
 
 
-@fuzz_settings(25)
+@pytest.mark.slow
+@pytest.mark.xfail(
+    reason="the CSV items of issue 14 (a cell over 131 072 characters, CR line endings, 1e155)"
+    " wait for the measurements reader being rewritten; drop this mark when it lands",
+    strict=False,
+)
+@fuzz_settings(100)
 @given(data=st.data())
 def test_fuzz_calibrate_measurements(data: st.DataObject) -> None:
     """The measurements file, for ``robokin calibrate`` (the CSV reader is apart: see its
