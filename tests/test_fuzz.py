@@ -117,8 +117,14 @@ def invoke(argv: list[str]) -> Outcome:
     return Outcome(status, out.getvalue(), err.getvalue())
 
 
-def check_contract(argv: list[str], folder: Path, shown_input: bytes) -> Outcome:
-    """Run ``argv`` in ``folder`` and assert the bad-input contract; returns the outcome."""
+def check_contract(
+    argv: list[str], folder: Path, shown_input: bytes, located: Path | None = None
+) -> Outcome:
+    """Run ``argv`` in ``folder`` and assert the bad-input contract; returns the outcome.
+
+    With ``located``, an error must name that file (``FILE:LINE:`` or ``FILE:``), unless it
+    is about the command's options (``robokin: error: robokin fk: …``).
+    """
     before = snapshot(folder)
     result = invoke(argv)
     context = f"robokin {' '.join(argv)}\ninput: {shown_input[:3000]!r}\nstderr: {result.err}"
@@ -128,6 +134,9 @@ def check_contract(argv: list[str], folder: Path, shown_input: bytes) -> Outcome
         lines = result.err.splitlines()
         assert len(lines) == 1, context
         assert lines[0].startswith("robokin: error: "), context
+        if located is not None:
+            about = lines[0].removeprefix("robokin: error: ")
+            assert about.startswith((f"{located}:", "robokin ")), context
     if result.status != 0:
         assert snapshot(folder) == before, context
     return result
@@ -339,7 +348,8 @@ def test_fuzz_tables(data: st.DataObject, arm: str, command: str) -> None:
         folder = Path(tmp)
         table = folder / f"{arm}.toml"
         table.write_bytes(text)
-        check_contract(TABLE_COMMANDS[command](table, folder / "out", text), folder, text)
+        argv = TABLE_COMMANDS[command](table, folder / "out", text)
+        check_contract(argv, folder, text, located=table)
 
 
 def _urdf_bytes(arm: str) -> bytes:
@@ -450,7 +460,8 @@ def test_fuzz_fk_check(text: bytes) -> None:
         folder = Path(tmp)
         matrix = folder / "T.txt"
         matrix.write_bytes(text)
-        check_contract(["fk", "anthropomorphic", "--check", str(matrix)], folder, text)
+        argv = ["fk", "anthropomorphic", "--check", str(matrix)]
+        check_contract(argv, folder, text, located=matrix)
 
 
 HOSTILE_CELLS = (
