@@ -76,6 +76,8 @@ def read_input(
         raise fail("no such file") from None
     except OSError as exc:
         raise fail(f"cannot read: {exc.strerror}") from None
+    except ValueError:  # a NUL in the path
+        raise fail("cannot read: the path holds a NUL character") from None
     try:
         info = os.fstat(fd)  # the file opened, should it have changed since the stat
         check(info.st_mode, info.st_size)

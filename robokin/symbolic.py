@@ -25,8 +25,8 @@ import sympy as sp
 from sympy.simplify.fu import TR10i
 
 from robokin.dh import Offset, Table
-from robokin.errors import TableError
-from robokin.expr import Node
+from robokin.errors import ExpressionError, TableError
+from robokin.expr import Expression, Node
 
 _FUNCTIONS: dict[str, Callable[..., sp.Expr]] = {
     "sqrt": sp.sqrt,
@@ -38,6 +38,8 @@ _FUNCTIONS: dict[str, Callable[..., sp.Expr]] = {
     "atan": sp.atan,
     "atan2": sp.atan2,
 }
+MAX_EXPONENT = 8  # of a power of a symbol (sympy expands sums)
+MAX_TERMS = 300  # of an expression once expanded: simplifying takes ~(terms)² work
 _SHORT = re.compile(r"([cs])(?:_(\d+(?:_\d+)*)|(\d+))\Z")
 _JOINT = re.compile(r"q(\d+)\Z")
 
@@ -76,6 +78,74 @@ def tree_to_sympy(node: Node, symbols: Mapping[str, Any] | None = None) -> sp.Ex
     if tag == "/":
         return a / b
     return a**b
+
+
+def _check_sizes(node: Node, source: str, scale: float = 1.0) -> None:
+    """Refuse what sympy cannot hold or would take forever over: a constant part that is not
+    a finite number (``1e999``, ``1/0``, ``10**10**10``) and a large power of a symbol,
+    nested powers counting as one (``(x**8)**8`` is ``x**64``); ``scale`` is the power the
+    powers around ``node`` raise it to."""
+    part = Expression(source, node)
+    if not part.names:
+        part.evaluate()  # raises ExpressionError
+        return
+    if node[0] == "**" and not (power := Expression(source, node[2])).names:
+        exponent = scale * abs(power.evaluate())
+        if exponent > MAX_EXPONENT:
+            raise ExpressionError(
+                f"exponent {exponent:g} too large in {source!r} (at most {MAX_EXPONENT},"
+                " powers of powers multiplied)"
+            )
+        _check_sizes(node[1], source, max(exponent, 1.0))
+        return
+    children = node[2] if node[0] == "call" else node[1:] if node[0] not in ("num", "name") else ()
+    for child in children:
+        _check_sizes(child, source, scale)
+
+
+def _terms(node: Node, source: str) -> float:
+    """An upper bound on the number of terms of ``node`` once sympy expands it (a product
+    multiplies them, a power of a sum gives the multinomial count); raises
+    :class:`ExpressionError` past :data:`MAX_TERMS`, at the part that is too large."""
+    tag = node[0]
+    if tag in ("num", "name"):
+        count = 1.0
+    elif tag == "neg":
+        count = _terms(node[1], source)
+    elif tag == "call":
+        for arg in node[2]:
+            _terms(arg, source)  # sympy expands inside a function too
+        count = 1.0
+    elif tag in "+-":
+        count = _terms(node[1], source) + _terms(node[2], source)
+    elif tag in "*/":
+        count = _terms(node[1], source) * _terms(node[2], source)
+    else:  # "**"
+        base, power = _terms(node[1], source), Expression(source, node[2])
+        _terms(node[2], source)
+        exponent = None if power.names else power.evaluate()
+        if exponent is None or not exponent.is_integer():
+            count = 1.0  # sympy leaves (a + b)**q or (a + b)**0.5 as one factor
+        else:
+            k = int(abs(exponent))
+            expanded = float(math.comb(int(base) + k - 1, k)) if base <= MAX_TERMS else math.inf
+            count = expanded if exponent > 0 else 1.0
+            if expanded > MAX_TERMS:
+                count = expanded
+    if count > MAX_TERMS:
+        raise ExpressionError(
+            f"{source!r} expands to more than {MAX_TERMS} terms, too many to compare"
+            " (write it factored, e.g. c1*(l2*c2 + l3*c23))"
+        )
+    return count
+
+
+def check_expandable(expression: Expression) -> None:
+    """Raise :class:`ExpressionError` for what sympy would take forever to expand and
+    simplify: a power above :data:`MAX_EXPONENT` of a symbol, more than :data:`MAX_TERMS`
+    terms once expanded; and for a constant part that is not a finite number."""
+    _check_sizes(expression.tree, expression.source)
+    _terms(expression.tree, expression.source)
 
 
 def _suffix(indices: Sequence[int]) -> str:
@@ -200,6 +270,27 @@ def symbols(table: Table) -> Symbols:
     return Symbols(table=table, q=q, parameters=_parameter_symbols(table))
 
 
+def _check_table(table: Table) -> None:
+    """Refuse, naming the table file, an entry that sympy would take forever over."""
+    entries = [(f"joint {i} {key}", getattr(joint, key))
+               for i, joint in enumerate(table.joints, start=1)
+               for key in ("a", "alpha", "d", "theta")]  # fmt: skip
+    for which in ("base", "tool"):
+        offset = getattr(table, which)
+        if offset is not None:
+            entries += [(f"[{which}] xyz", e) for e in offset.xyz]
+            entries += [(f"[{which}] rpy", e) for e in offset.rpy]
+    for where, expression in entries:
+        try:
+            check_expandable(expression)
+        except ExpressionError as exc:
+            raise TableError(
+                f"{where}: {exc.message}: too large for the symbolic kinematics",
+                file=table.source,
+                value=expression.source,
+            ) from None
+
+
 def derive(table: Table, progress: Callable[[int, int], None] | None = None) -> SymbolicFK:
     """Each ``A_i`` and ``T_i^0`` of a table, simplified, parameters as symbols.
 
@@ -207,6 +298,7 @@ def derive(table: Table, progress: Callable[[int, int], None] | None = None) -> 
     made, but with twisted axes the entries still grow about fivefold per joint, so a long
     chain takes minutes (``robokin fk --symbolic`` reports how long it expects).
     """
+    _check_table(table)
     names = symbols(table)
     params, q = names.parameters, names.q
     A, T = [], []

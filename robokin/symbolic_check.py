@@ -20,14 +20,12 @@ import numpy as np
 import sympy as sp
 
 from robokin.errors import ExpressionError, UsageError
-from robokin.expr import Expression, Node
+from robokin.expr import Expression
 from robokin.io import MiB, read_input
-from robokin.symbolic import SymbolicFK, Symbols, simplify, text
+from robokin.symbolic import SymbolicFK, Symbols, check_expandable, simplify, text
 
 _POINTS = 6  # random points at which a checked entry is compared
 _RTOL = 1e-9
-_MAX_EXPONENT = 8  # of a power of a symbol in a checked entry (sympy expands sums)
-_MAX_TERMS = 300  # of a checked entry once expanded: simplifying takes ~(terms)² work
 CHECK_FILE_LIMIT = MiB  # [bytes] the largest --check file read; a 4×4 matrix is a few KiB
 Matrix = tuple[list[list[sp.Expr]], list[int]]  # entries by row, and each row's line
 
@@ -132,74 +130,13 @@ def read_matrix(path: str | Path, fk: Symbols) -> Matrix:
     return rows, lines
 
 
-def _check_sizes(node: Node, source: str, scale: float = 1.0) -> None:
-    """Refuse what sympy cannot hold or would take forever over: a constant part that is not
-    a finite number (``1e999``, ``1/0``, ``10**10**10``) and a large power of a symbol,
-    nested powers counting as one (``(x**8)**8`` is ``x**64``); ``scale`` is the power the
-    powers around ``node`` raise it to."""
-    part = Expression(source, node)
-    if not part.names:
-        part.evaluate()  # raises ExpressionError
-        return
-    if node[0] == "**" and not (power := Expression(source, node[2])).names:
-        exponent = scale * abs(power.evaluate())
-        if exponent > _MAX_EXPONENT:
-            raise ExpressionError(
-                f"exponent {exponent:g} too large in {source!r} (at most {_MAX_EXPONENT},"
-                " powers of powers multiplied)"
-            )
-        _check_sizes(node[1], source, max(exponent, 1.0))
-        return
-    children = node[2] if node[0] == "call" else node[1:] if node[0] not in ("num", "name") else ()
-    for child in children:
-        _check_sizes(child, source, scale)
-
-
-def _terms(node: Node, source: str) -> float:
-    """An upper bound on the number of terms of ``node`` once sympy expands it (a product
-    multiplies them, a power of a sum gives the multinomial count); raises
-    :class:`ExpressionError` past :data:`_MAX_TERMS`, at the part that is too large."""
-    tag = node[0]
-    if tag in ("num", "name"):
-        count = 1.0
-    elif tag == "neg":
-        count = _terms(node[1], source)
-    elif tag == "call":
-        for arg in node[2]:
-            _terms(arg, source)  # sympy expands inside a function too
-        count = 1.0
-    elif tag in "+-":
-        count = _terms(node[1], source) + _terms(node[2], source)
-    elif tag in "*/":
-        count = _terms(node[1], source) * _terms(node[2], source)
-    else:  # "**"
-        base, power = _terms(node[1], source), Expression(source, node[2])
-        _terms(node[2], source)
-        exponent = None if power.names else power.evaluate()
-        if exponent is None or not exponent.is_integer():
-            count = 1.0  # sympy leaves (a + b)**q or (a + b)**0.5 as one factor
-        else:
-            k = int(abs(exponent))
-            expanded = float(math.comb(int(base) + k - 1, k)) if base <= _MAX_TERMS else math.inf
-            count = expanded if exponent > 0 else 1.0
-            if expanded > _MAX_TERMS:
-                count = expanded
-    if count > _MAX_TERMS:
-        raise ExpressionError(
-            f"{source!r} expands to more than {_MAX_TERMS} terms, too many to compare"
-            " (write it factored, e.g. c1*(l2*c2 + l3*c23))"
-        )
-    return count
-
-
 def _parse_entry(text: str, fk: Symbols, path: str, line: int, row: int, col: int) -> sp.Expr:
     where = f"row {row}, column {col}"
     if "^" in text:
         raise UsageError(f"{where}: use ** for powers, not ^", file=path, line=line, value=text)
     try:
         expression = Expression.parse(text)
-        _check_sizes(expression.tree, text)
-        _terms(expression.tree, text)
+        check_expandable(expression)
     except ExpressionError as exc:
         raise UsageError(f"{where}: {exc.message}", file=path, line=line, value=text) from None
     symbols = {}

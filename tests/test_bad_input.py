@@ -344,6 +344,17 @@ def test_fk_check_entries_too_large_to_expand(capsys, tmp_path, entry, message) 
     assert message in one_error(err, f"{matrix}:1: row 1, column 1: ")
 
 
+def test_fk_symbolic_of_a_table_entry_too_large_to_expand(capsys, tmp_path: Path) -> None:
+    text = (resources.files("robokin") / "arms" / "anthropomorphic.toml").read_text()
+    table = tmp_path / "power.toml"
+    table.write_text(text.replace('a = "l2"', 'a = "((l1+l2+l3)**8)**8"'))
+    status, _, err = run(capsys, "fk", table, "--symbolic")
+    assert status == 2
+    line = one_error(err, f"{table}: joint 2 a: exponent 64 too large")
+    assert line.endswith("too large for the symbolic kinematics")
+    assert run(capsys, "urdf", table)[0] == 0  # only the symbolic kinematics refuse it
+
+
 def test_a_long_header_line_does_not_stall_the_table_reader(tmp_path: Path) -> None:
     """A quoted key of 300 000 blanks took the old line finder minutes (quadratic)."""
     text = '["' + " " * 300_000 + '"]\nx = 1\n' + PRP

@@ -12,6 +12,7 @@ for a longer local run.
 from __future__ import annotations
 
 import contextlib
+import copy
 import hashlib
 import io
 import os
@@ -305,12 +306,11 @@ def mutated_table(draw: st.DrawFn, original: bytes) -> bytes:
         parent = data
         for step in path[:-1]:
             parent = parent[step]  # type: ignore[index]
+        value = copy.deepcopy(draw(st.sampled_from(HOSTILE_DATA)))  # later edits go into it
         if draw(st.integers(0, 4)) == 0 and isinstance(parent, dict):
-            parent[draw(st.sampled_from(("extra", "tool", "base", "radius", "xyz")))] = draw(
-                st.sampled_from(HOSTILE_DATA)
-            )
+            parent[draw(st.sampled_from(("extra", "tool", "base", "radius", "xyz")))] = value
         else:
-            parent[path[-1]] = draw(st.sampled_from(HOSTILE_DATA))  # type: ignore[index]
+            parent[path[-1]] = value  # type: ignore[index]
     return tomli_w.dumps(data).encode()
 
 
