@@ -109,9 +109,13 @@ def run_view(args: argparse.Namespace) -> int:
             shown, configurations, nominal=nominal, points=points, labels=labels,
             frames=args.frames, fps=args.fps or 1.0,
         )  # fmt: skip
-    except ViewError as exc:  # a step too far out: name the CSV line it came from
-        if args.csv and isinstance(exc.value, int) and samples.lines is not None:
+    except ViewError as exc:  # a step too far out: name the CSV line or --q it came from
+        if isinstance(exc.value, int) and args.csv and samples.lines is not None:
             exc.located(file=args.csv, line=int(samples.lines[exc.value]))
+        elif isinstance(exc.value, int) and args.q:
+            exc.message = f"robokin view: --q {args.q[exc.value]}: {exc.message}"
+        elif isinstance(exc.value, int):  # at q = 0: the table's lengths
+            exc.located(file=args.calibrated or table.source)
         raise
     server = viz.Server(args.port) if serve else None  # a taken port fails before any writing
     for warning in warnings:

@@ -224,6 +224,18 @@ def test_view_of_a_measured_point_at_1e300(capsys, tmp_path: Path) -> None:
     assert sorted(os.listdir(tmp_path)) == ["far.csv"]
 
 
+def test_view_of_an_arm_beyond_1e6_m_names_the_table_or_the_option(capsys, tmp_path) -> None:
+    table = tmp_path / "far.toml"
+    table.write_text(PRP.replace("l3 = 0.2", "l3 = 1e20"))
+    status, _, err = run(capsys, "view", table, "--html", tmp_path / "v.html")
+    assert status == 2
+    one_error(err, f"{table}: step 1: the arm is 1e+20 m from base_link")
+    status, _, err = run(capsys, "view", "prp", "--q", "1e300,0,0", "--html", tmp_path / "v.html")
+    assert status == 2
+    one_error(err, "robokin view: --q 1e300,0,0: step 1: the arm is 1e+300 m")
+    assert sorted(os.listdir(tmp_path)) == ["far.toml"]
+
+
 # --- 3. one line, always --------------------------------------------------------------------
 
 
