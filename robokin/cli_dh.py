@@ -68,6 +68,7 @@ def run_dh(args: argparse.Namespace) -> int:
         raise UsageError("robokin dh: give either FILE.urdf or --example ROBOT")
     # a bad output is reported before any warning
     output = None if args.output is None else output_path(args.output)
+    from robokin.io import refuse_overwriting_inputs
     from robokin.urdf_to_dh import ACCEPT, urdf_to_table
 
     urdf, tip = args.urdf, args.tip
@@ -76,6 +77,7 @@ def run_dh(args: argparse.Namespace) -> int:
 
         path, default_tip = example_path(args.example)
         urdf, tip = str(path), tip or default_tip
+    refuse_overwriting_inputs([urdf], [output], UsageError)
     result = urdf_to_table(urdf, args.base, tip, args.convention, args.name)
     for note in result.notes:
         log.warning("%s", note)
@@ -103,11 +105,14 @@ def run_dh(args: argparse.Namespace) -> int:
 def run_convert(args: argparse.Namespace) -> int:
     from robokin.cli import log, output_path
     from robokin.convert import convert
+    from robokin.errors import UsageError
+    from robokin.io import refuse_overwriting_inputs
     from robokin.tables import load_table
 
     # a bad output is reported before any warning
     output = None if args.output is None else output_path(args.output)
     table = load_table(args.arm)
+    refuse_overwriting_inputs([table.source], [output], UsageError)
     converted, notes = convert(table, args.to)
     for note in notes:
         log.warning("%s", note)

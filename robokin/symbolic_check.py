@@ -20,12 +20,13 @@ import numpy as np
 import sympy as sp
 
 from robokin.errors import ExpressionError, UsageError
-from robokin.expr import Expression, Node
-from robokin.symbolic import SymbolicFK, Symbols, simplify, text
+from robokin.expr import Expression
+from robokin.io import MiB, read_input
+from robokin.symbolic import SymbolicFK, Symbols, check_expandable, simplify, text
 
 _POINTS = 6  # random points at which a checked entry is compared
 _RTOL = 1e-9
-_MAX_EXPONENT = 8  # of a power of a symbol in a checked entry (sympy expands sums)
+CHECK_FILE_LIMIT = MiB  # [bytes] the largest --check file read; a 4×4 matrix is a few KiB
 Matrix = tuple[list[list[sp.Expr]], list[int]]  # entries by row, and each row's line
 
 
@@ -89,10 +90,9 @@ def read_matrix(path: str | Path, fk: Symbols) -> Matrix:
     blank); ``#`` starts a comment; brackets around a row are allowed.
     """
     path = str(path)
+    raw = read_input(path, limit=CHECK_FILE_LIMIT, error_class=UsageError)
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise UsageError(f"cannot read: {exc.strerror}", file=path) from None
+        text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise UsageError("not a UTF-8 text file", file=path) from None
     rows: list[list[sp.Expr]] = []
@@ -130,31 +130,13 @@ def read_matrix(path: str | Path, fk: Symbols) -> Matrix:
     return rows, lines
 
 
-def _check_sizes(node: Node, source: str) -> None:
-    """Refuse what sympy cannot hold or would take forever over: a constant part that is not
-    a finite number (``1e999``, ``1/0``, ``10**10**10``) and a large power of a symbol."""
-    part = Expression(source, node)
-    if not part.names:
-        part.evaluate()  # raises ExpressionError
-        return
-    if node[0] == "**" and not (power := Expression(source, node[2])).names:
-        exponent = power.evaluate()
-        if abs(exponent) > _MAX_EXPONENT:
-            raise ExpressionError(
-                f"exponent {exponent:g} too large in {source!r} (at most {_MAX_EXPONENT})"
-            )
-    children = node[2] if node[0] == "call" else node[1:] if node[0] not in ("num", "name") else ()
-    for child in children:
-        _check_sizes(child, source)
-
-
 def _parse_entry(text: str, fk: Symbols, path: str, line: int, row: int, col: int) -> sp.Expr:
     where = f"row {row}, column {col}"
     if "^" in text:
         raise UsageError(f"{where}: use ** for powers, not ^", file=path, line=line, value=text)
     try:
         expression = Expression.parse(text)
-        _check_sizes(expression.tree, text)
+        check_expandable(expression)
     except ExpressionError as exc:
         raise UsageError(f"{where}: {exc.message}", file=path, line=line, value=text) from None
     symbols = {}
@@ -186,7 +168,7 @@ def _values(fk: Symbols, rng: np.random.Generator, nominal: bool) -> dict[sp.Sym
 
 def _numeric(expr: sp.Expr, subs: Mapping[sp.Symbol, float]) -> complex | None:
     try:
-        value = complex(expr.xreplace(subs).evalf())
+        value = complex(sp.sympify(expr.xreplace(subs)).evalf())  # q1 alone becomes a float
     except (TypeError, ValueError, ZeroDivisionError):
         return None
     return value if math.isfinite(value.real) and math.isfinite(value.imag) else None

@@ -151,11 +151,14 @@ def parse_urdf(path: Path, name_given: bool = False) -> tuple[object, dict[str, 
     import yourdfpy
     from lxml import etree
 
+    from robokin.io import read_input
     from robokin.urdf_check import check_tree
 
+    data = read_input(path, error_class=TableError)  # a FIFO or /dev/zero is refused, not read
     try:
-        data = _lenient_declaration(path.read_bytes())
-        tree = etree.parse(io.BytesIO(data), etree.XMLParser(remove_blank_text=True))
+        data = _lenient_declaration(data)
+        tree = etree.parse(io.BytesIO(data), etree.XMLParser(remove_blank_text=True),
+                           base_url=str(path))  # fmt: skip
     except OSError as exc:
         raise TableError(f"cannot read: {exc.strerror or exc}", file=str(path)) from None
     except etree.XMLSyntaxError as exc:
