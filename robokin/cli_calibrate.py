@@ -254,10 +254,11 @@ def run_simulate(args: argparse.Namespace) -> int:
         text = (corrected_urdf(truth) if isinstance(truth, UrdfArm)
                 else dump_table(truth, "The true arm of a robokin simulate run."))  # fmt: skip
         files.append((truth_path, text))
-    from robokin.io import atomic_write_all
+    from robokin.io import atomic_write_all, refuse_overwriting_inputs
     from robokin.measurements import measurements_csv
 
     files.append((path, measurements_csv(m, table, units=args.units, angles=args.angles)))
+    refuse_overwriting_inputs([table.source, args.poses], [p for p, _ in files], UsageError)
     atomic_write_all(files)
     print(f"wrote {m.n_samples} samples of {table.name} to {path}")
     return 0
@@ -301,7 +302,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
     for warning in warnings:
         print(f"robokin: warning: {warning}", file=sys.stderr)
     command = "robokin " + " ".join(shlex.quote(a) for a in args.argv)
-    paths = write_outputs(result, args.out_dir, args.csv, command)
+    paths = write_outputs(result, args.out_dir, args.csv, command, [args.validate])
     if args.json:
         sys.stdout.write(json_text(result.to_dict()))
         return 0

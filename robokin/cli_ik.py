@@ -65,8 +65,11 @@ def _load(args: argparse.Namespace) -> Any:
 def run_ik(args: argparse.Namespace) -> int:
     from robokin.cli import log, output_path
     from robokin.ik_files import read_frames, read_targets
+    from robokin.io import refuse_overwriting_inputs
 
     output = output_path(args.output)
+    model = None if not str(args.arm).endswith((".toml", ".urdf")) else args.arm
+    refuse_overwriting_inputs([args.targets, args.frames, model], [output], UsageError)
     arm = _load(args)
     frames = None if args.frames is None else read_frames(args.frames)
     names = arm.joint_names if arm.table is None else ()

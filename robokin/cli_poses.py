@@ -146,7 +146,7 @@ def run_poses(args: argparse.Namespace) -> int:
 
     from robokin.cli import output_path, parse_values
     from robokin.cli_calibrate import _names, load_model
-    from robokin.io import atomic_write, json_text
+    from robokin.io import atomic_write, json_text, refuse_overwriting_inputs
     from robokin.measurements import UNITS
     from robokin.pose_files import poses_csv
     from robokin.poses import SIGMA, plan_poses
@@ -181,6 +181,7 @@ def run_poses(args: argparse.Namespace) -> int:
         fix=_names(args.fix) or (),
         reduce=args.reduce,
     )
+    refuse_overwriting_inputs([table.source, args.within], [path], UsageError)
     atomic_write(path, poses_csv(plan.q, table, units=args.units, angles=args.angles))
     if args.json:
         sys.stdout.write(json_text(plan.to_dict()))

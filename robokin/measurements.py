@@ -21,14 +21,14 @@ import io
 import logging
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from robokin.dh import Table
 from robokin.errors import MeasurementError
-from robokin.io import atomic_write
+from robokin.io import MiB, atomic_write, read_input
 from robokin.spatial import Array, matrices_to_rpy, rpy_to_matrices
 
 log = logging.getLogger(__name__)
@@ -36,6 +36,7 @@ log = logging.getLogger(__name__)
 UNITS = {"m": 1.0, "mm": 1e-3}  # position units: metres per unit
 ANGLES = {"rad": 1.0, "deg": math.pi / 180.0}  # angle units: radians per unit
 _INDEX_NAMES = ("index", "")
+CSV_LIMIT = 1024 * MiB  # [bytes] a larger CSV is refused before it is read (10⁶ samples ≈ 120 MiB)
 LARGEST = 1e15  # a value beyond this (in any unit) is not a measurement: its square overflows
 _JOINT = re.compile(r"q(\d+)\Z")
 _MARKER = re.compile(r"([xyz])(\d+)\Z")
@@ -53,6 +54,7 @@ class Measurements:
     x: Array = field(repr=False)
     source: str | None = None
     rotations: Array | None = field(default=None, repr=False)
+    lines: Array | None = field(default=None, repr=False, compare=False)  # each sample's line
 
     @property
     def n_samples(self) -> int:
@@ -70,7 +72,10 @@ class Measurements:
     def take(self, rows: Array) -> Measurements:
         """The samples ``rows`` (indices) only."""
         rotations = None if self.rotations is None else self.rotations[rows]
-        return Measurements(self.index[rows], self.q[rows], self.x[rows], self.source, rotations)
+        lines = None if self.lines is None else self.lines[rows]
+        return Measurements(
+            self.index[rows], self.q[rows], self.x[rows], self.source, rotations, lines
+        )
 
 
 @dataclass(frozen=True)
@@ -92,15 +97,9 @@ class _Layout:
 
 
 def _read_text(path: str | Path) -> str:
+    """The text of a CSV file (a regular file of at most :data:`CSV_LIMIT` bytes, UTF-8)."""
     file = str(path)
-    try:
-        raw = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise MeasurementError("no such file", file=file) from None
-    except IsADirectoryError:
-        raise MeasurementError("is a folder, not a CSV file", file=file) from None
-    except OSError as exc:
-        raise MeasurementError(f"cannot read: {exc.strerror}", file=file) from None
+    raw = read_input(path, limit=CSV_LIMIT, error_class=MeasurementError)
     if b"\0" in raw:
         raise MeasurementError("not a text file (it holds binary data)", file=file)
     try:
@@ -140,7 +139,10 @@ def read_measurements(
         raise MeasurementError(
             "no samples: the file has a header but no rows", file=file, line=header_line
         )
-    return _assemble(values, layout, table, file, units, angles)
+    measurements = _assemble(values, layout, table, file, units, angles)
+    numbers = [k for k, line in enumerate(lines[header_line:], start=header_line + 1)
+               if line.strip() and not line.startswith("#")]  # fmt: skip
+    return replace(measurements, lines=np.array(numbers))
 
 
 def _fast_values(rows: list[str], layout: _Layout) -> Array | None:

@@ -7,13 +7,14 @@ failure leaves no partial output; the nominal table and URDF are never touched.
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from robokin.dh import Table
 from robokin.errors import CalibrationError
-from robokin.io import atomic_write_all, json_text
+from robokin.io import atomic_write_all, json_text, refuse_overwriting_inputs
 from robokin.result import CalibrationResult
 from robokin.tables import dump_table
 from robokin.urdf import to_urdf
@@ -61,7 +62,11 @@ def plot_png(result: CalibrationResult) -> bytes:
 
 
 def write_outputs(
-    result: CalibrationResult, out_dir: str | Path, data_path: str, command: str
+    result: CalibrationResult,
+    out_dir: str | Path,
+    data_path: str,
+    command: str,
+    inputs: Sequence[str | Path | None] = (),
 ) -> list[Path]:
     """Write the calibration outputs into ``out_dir``; returns their paths.
 
@@ -85,14 +90,9 @@ def write_outputs(
     else:
         files = _table_files(result, out, data_path, command)
     files += [(out / "calibration.json", json_data), (out / "calibration.png", png)]
-    inputs = [p for p in (result.nominal_table.source, data_path) if p is not None]
-    for path, _ in files:
-        for source in inputs:
-            if path.resolve() == Path(source).resolve():
-                raise CalibrationError(
-                    "would overwrite an input of this run: choose another --out-dir",
-                    file=str(path),
-                )
+    # no output may replace an input of the run (whatever link or path leads to it)
+    sources = [result.nominal_table.source, data_path, *inputs]
+    refuse_overwriting_inputs(sources, [path for path, _ in files], CalibrationError)
     atomic_write_all(files)  # all, or none
     return [path for path, _ in files]
 

@@ -216,11 +216,18 @@ def test_convert_of_expressions_that_combine_into_one_too_long(capsys, tmp_path:
 
 def test_view_of_a_measured_point_at_1e300(capsys, tmp_path: Path) -> None:
     csv = tmp_path / "far.csv"
+    # 1e300 is refused by the measurements reader, at its line
     csv.write_text("q1,q2,q3,x,y,z\n0,0,0,2,0,4\n0.1,0.2,0.3,1e300,0,0\n")
     status, _, err = run(capsys, "view", "anthropomorphic", "--csv", csv, "--html",
                          tmp_path / "v.html")  # fmt: skip
     assert status == 2
-    one_error(err, f"{csv}:3: step 2: the measured point is 1e+300 m from base_link")
+    one_error(err, f"{csv}:3: column x: '1e300' is too large")
+    # a point the reader takes but no scene can frame is refused by the viewer
+    csv.write_text("q1,q2,q3,x,y,z\n0,0,0,2,0,4\n0.1,0.2,0.3,1e10,0,0\n")
+    status, _, err = run(capsys, "view", "anthropomorphic", "--csv", csv, "--html",
+                         tmp_path / "v.html")  # fmt: skip
+    assert status == 2
+    one_error(err, f"{csv}:3: step 2: the measured point is 1e+10 m from base_link")
     assert sorted(os.listdir(tmp_path)) == ["far.csv"]
 
 

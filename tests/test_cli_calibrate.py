@@ -184,7 +184,7 @@ def test_calibrating_never_overwrites_the_nominal_table(
     status, _, err = _run(capsys, "calibrate", str(table), str(ROOT / "data/measurements.csv"),
                           "--out-dir", str(tmp_path))  # fmt: skip
     assert status == 2
-    message = "would overwrite an input of this run: choose another --out-dir"
+    message = "is also an input: writing it would destroy that input; choose another output"
     assert err == f"robokin: error: {table}: {message}\n"
     assert table.read_text() == before
     # nor the measurements file: calibration.json in the folder the outputs go to

@@ -496,11 +496,6 @@ def mutated_csv(draw: st.DrawFn, original: bytes) -> bytes:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="the CSV items of issue 14 (a cell over 131 072 characters, CR line endings, 1e155)"
-    " wait for the measurements reader being rewritten; drop this mark when it lands",
-    strict=False,
-)
 @fuzz_settings(100)
 @given(data=st.data())
 def test_fuzz_calibrate_measurements(data: st.DataObject) -> None:
