@@ -68,7 +68,7 @@ def run_ik(args: argparse.Namespace) -> int:
     from robokin.io import refuse_overwriting_inputs
 
     output = output_path(args.output)
-    model = None if not str(args.arm).endswith((".toml", ".urdf")) else args.arm
+    model = None if not str(args.model).endswith((".toml", ".urdf")) else args.model
     refuse_overwriting_inputs([args.targets, args.frames, model], [output], UsageError)
     arm = _load(args)
     frames = None if args.frames is None else read_frames(args.frames)
