@@ -58,21 +58,10 @@ class Targets:
 
 
 def _text(path: str | Path, what: str) -> str:
-    file = str(path)
-    try:
-        raw = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise TargetError("no such file", file=file) from None
-    except IsADirectoryError:
-        raise TargetError(f"is a folder, not {what}", file=file) from None
-    except OSError as exc:
-        raise TargetError(f"cannot read: {exc.strerror}", file=file) from None
-    if b"\0" in raw:
-        raise TargetError("not a text file (it holds binary data)", file=file)
-    try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise TargetError("not a UTF-8 text file", file=file) from None
+    """A CSV file's text, as the measurements reader takes it (errors name the file)."""
+    from robokin.measurements import read_csv_text
+
+    return read_csv_text(path, TargetError)
 
 
 def _number(text: str, column: str, file: str, line: int) -> float:

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from robokin.dh import Table
-from robokin.errors import MeasurementError
+from robokin.errors import MeasurementError, RobokinError
 from robokin.io import MiB, atomic_write, read_input
 from robokin.spatial import Array, matrices_to_rpy, rpy_to_matrices
 
@@ -96,16 +96,17 @@ class _Layout:
         return sorted({*index, *self.q, *self.x, *(self.rpy or [])})
 
 
-def _read_text(path: str | Path) -> str:
-    """The text of a CSV file (a regular file of at most :data:`CSV_LIMIT` bytes, UTF-8)."""
+def read_csv_text(path: str | Path, error_class: type[RobokinError] = MeasurementError) -> str:
+    """The text of a CSV file: a regular file of at most :data:`CSV_LIMIT` bytes, UTF-8 (a
+    byte-order mark is dropped), lines ended by LF, CR LF or CR; raises ``error_class``."""
     file = str(path)
-    raw = read_input(path, limit=CSV_LIMIT, error_class=MeasurementError)
+    raw = read_input(path, limit=CSV_LIMIT, error_class=error_class)
     if b"\0" in raw:
-        raise MeasurementError("not a text file (it holds binary data)", file=file)
+        raise error_class("not a text file (it holds binary data)", file=file)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
-        raise MeasurementError("not a UTF-8 text file", file=file) from None
+        raise error_class("not a UTF-8 text file", file=file) from None
     # universal newlines: CR LF and a lone CR (old Mac files) both end a line
     return text.replace("\r\n", "\n").replace("\r", "\n")
 
@@ -123,7 +124,7 @@ def read_measurements(
         raise MeasurementError(f"units must be one of {', '.join(UNITS)}, got {units!r}")
     if angles not in ANGLES:
         raise MeasurementError(f"angles must be one of {', '.join(ANGLES)}, got {angles!r}")
-    text = _read_text(path)
+    text = read_csv_text(path)
     lines = text.split("\n")
     header_line = next(
         (k for k, line in enumerate(lines, 1) if line.strip() and not line.startswith("#")), None

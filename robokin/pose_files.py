@@ -19,7 +19,7 @@ import numpy as np
 
 from robokin.dh import Table
 from robokin.errors import MeasurementError
-from robokin.measurements import ANGLES, UNITS, _read_text, header_positions, joint_columns
+from robokin.measurements import ANGLES, UNITS, header_positions, joint_columns, read_csv_text
 from robokin.spatial import Array
 
 log = logging.getLogger(__name__)
@@ -59,7 +59,7 @@ def read_poses(path: str | Path, table: Table, *, units: str = "m", angles: str 
     """Read a pose file for ``table``; raises :class:`MeasurementError` naming the line."""
     file = str(path)
     per_unit = _per_unit(table, units, angles)
-    lines = _read_text(path).split("\n")
+    lines = read_csv_text(path).split("\n")
     rows = [(k, line) for k, line in enumerate(lines, 1) if line.strip() and line[0] != "#"]
     if not rows:
         raise MeasurementError("empty file: expected a header and poses", file=file, line=1)
