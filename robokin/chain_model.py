@@ -129,6 +129,29 @@ class ParameterModel:
                 D[r, c] += g
         return values, slots, D
 
+    def dh_form(self, slots: Sequence[int], D: Array) -> tuple[Array, Array, Array] | None:
+        """The derivatives ``D`` of ``slots`` as :func:`robokin.batch.positions_and_jacobian`
+        takes them — ``(n, 4, P)`` over the DH entries, and ``(3, P)`` over the base's and the
+        tool's translations — when the model is a plain DH table seen at tool0 (one marker at
+        its origin, no orientations, no instrument frame, no placement corrections, nothing
+        else fitted); else None."""
+        table = self.table
+        if not isinstance(table, Table) or table.has_placement or self.orientation:
+            return None
+        if self.n_markers != 1 or np.any(self.setup != 0.0):
+            return None
+        P = D.shape[1]
+        dh, base, tool = np.zeros((table.n, 4, P)), np.zeros((3, P)), np.zeros((3, P))
+        for row, s in enumerate(slots):
+            key = self._slots[s].key
+            if key[0] == "dh":
+                dh[int(key[1]) - 1, DH_FIELDS.index(key[2])] += D[row]
+            elif key[0] == "frame" and key[1] in ("base", "tool") and key[2] in ("x", "y", "z"):
+                (base if key[1] == "base" else tool)["xyz".index(key[2])] += D[row]
+            else:
+                return None
+        return dh, base, tool
+
     # -- results ------------------------------------------------------------------------
 
     def table_at(self, v: Array) -> Table | UrdfArm:

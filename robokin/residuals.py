@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from robokin.chain_model import ParameterModel
+from robokin.dh import Table
 from robokin.measurements import Measurements
 from robokin.serial import evaluate
 from robokin.spatial import Array, log_jacobian_inverse, rotation_log
@@ -36,7 +37,12 @@ def fit_data(m: Measurements) -> FitData:
 
 @dataclass
 class Residuals:
-    """The weighted residual function of a model and data, with its exact Jacobian."""
+    """The weighted residual function of a model and data, with its exact Jacobian.
+
+    A plain DH table seen at tool0 (the classic calibration of link lengths) goes through the
+    compiled DH kernels of :mod:`robokin.batch`, which are several times faster than the
+    general step chain; the tests hold the two to the same residuals and Jacobian.
+    """
 
     model: ParameterModel
     data: FitData
@@ -44,9 +50,37 @@ class Residuals:
     w_rot: float
     history: list[float] = field(default_factory=list)
     _cache: dict[bytes, tuple[Array, Array]] = field(default_factory=dict)
+    general: bool = False  # the step chain even where the DH kernels would do
+    _trig: Array | None = field(default=None, repr=False)
+
+    def _dh(self, v: Array, jacobian: bool = True) -> tuple[Array, Array | None] | None:
+        """Tool positions (and the Jacobian) by the DH kernels, or None where they do not
+        apply."""
+        if self.general:
+            return None
+        _, slots, D = self.model.jacobian_slots(v)
+        form = self.model.dh_form(slots, D)
+        if form is None:
+            return None
+        from robokin.batch import fk_batch, joint_trig, positions_and_jacobian
+
+        dh, base, tool = form
+        table = self.model.table_at(v)
+        if not jacobian:
+            return fk_batch(table, self.data.q)[:, :3, 3], None
+        assert isinstance(table, Table)
+        if self._trig is None:  # the joints' cos and sin, the same at every evaluation
+            self._trig = joint_trig(table, self.data.q)
+        p, J, J_tool = positions_and_jacobian(table, self.data.q, contract=dh, trig=self._trig)
+        J += base[None]  # a base translation moves every point alike (base_link axes)
+        J += J_tool @ tool  # a tool translation moves along frame N's axes
+        return p, J
 
     def raw(self, v: Array) -> tuple[Array, Array | None]:
         """Position errors ``(N, K, 3)`` [m] and rotation vectors ``(N, 3)`` [rad] (or None)."""
+        fast = self._dh(v, jacobian=False)
+        if fast is not None:
+            return (fast[0] - self.data.points[:, 0])[:, None, :], None
         values, _ = self.model.values(v)
         e = evaluate(self.model.chain, values, self.data.q)
         rot = None
@@ -59,6 +93,15 @@ class Residuals:
         key = v.tobytes()
         if key in self._cache:
             return self._cache[key]
+        fast = self._dh(v)
+        if fast is not None:
+            p, J = fast
+            assert J is not None
+            r = (p - self.data.points[:, 0]) * self.w_pos
+            out = (r.ravel(), (J * self.w_pos).reshape(-1, J.shape[2]))
+            self._cache.clear()
+            self._cache[key] = out
+            return out
         values, slots, D = self.model.jacobian_slots(v)
         e = evaluate(self.model.chain, values, self.data.q, slots, contract=D)
         N, P = len(self.data.q), D.shape[1]

@@ -390,3 +390,36 @@ def test_select_keeps_a_base_set_and_names_the_absorbers() -> None:
     # visited in another order, the dependent column is kept and another dropped
     chosen = select(J, ["a", "b", "a_b", "dead", "c"], [2, 1, 0, 3, 4])
     assert chosen.kept == (2, 1, 4) and [k for k, _ in chosen.dropped] == [0, 3]
+
+
+@pytest.mark.parametrize(
+    ("arm", "names"),
+    [
+        ("anthropomorphic", ["l1", "l2", "l3", "base.z", "tool.x"]),
+        ("prp", ["parameters", "joint2.alpha", "tool.y"]),
+        ("ur5", ["dh"]),
+    ],
+)
+def test_dh_kernels_and_the_step_chain_give_the_same_residuals(arm: str, names: list) -> None:
+    from robokin.parameters import expand
+    from robokin.residuals import Residuals, fit_data
+
+    table = robokin.load_table(arm)
+    if arm == "anthropomorphic":  # a base and a tool with rotations, the tool translated
+        text = robokin.tables.dump_table(table) + (
+            "\n[base]\nxyz = [0.1, 0.2, 0.3]\nrpy = [0.1, 0.2, 0.3]\n"
+            "[tool]\nxyz = [0.05, 0.0, 0.1]\nrpy = [0.0, 0.4, 0.0]\n"
+        )
+        table = robokin.parse_table(text)
+    m = simulate(table, 30, 0.001, seed=2)
+    kinds, _ = expand(names, table)
+    model = ParameterModel(table, kinds)
+    data = fit_data(m)
+    v = model.start() + np.random.default_rng(3).normal(0.0, 0.01, len(kinds))
+    fast, general = Residuals(model, data, 1.0, 1.0), Residuals(model, data, 1.0, 1.0, general=True)
+    assert fast._dh(v) is not None  # the kernels do take this case
+    r1, J1 = fast.both(v)
+    r2, J2 = general.both(v)
+    np.testing.assert_allclose(r1, r2, atol=1e-12)
+    np.testing.assert_allclose(J1, J2, atol=1e-11)
+    np.testing.assert_allclose(fast.raw(v)[0], general.raw(v)[0], atol=1e-12)
