@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from scipy import optimize, special
 
+from robokin.batch import fk_batch
 from robokin.chain_model import ParameterModel
 from robokin.dh import Table
 from robokin.errors import CalibrationError, IdentifiabilityError
@@ -160,6 +161,8 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
 
 def _tool_frames(model: ParameterModel, values: Array, Q: Array) -> Array:
     """``(N, 4, 4)`` tool0 in base_link at the step ``values`` (the world frame left out)."""
+    if isinstance(model.table, Table):  # the nominal table: the compiled DH kernels
+        return fk_batch(model.table, Q)
     v = values.copy()
     v[[model.slot_of(FrameAxis("world", a)) for a in AXES]] = 0.0
     tool = evaluate(model.chain, v, Q, tool=True).tool
