@@ -13,7 +13,7 @@ import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from robokin.errors import RobokinError, UsageError
 
@@ -34,9 +34,43 @@ _SUBCOMMAND_MODULES = (
 _NEGATIVE_EXPRESSION = re.compile(r"-(?:[\d.(]|pi\b|(?:sqrt|sin|cos|tan|asin|acos|atan|atan2)\()")
 
 
+class _Once(argparse._StoreAction):
+    """A single-valued option: given twice on one command line, it is refused (a list option
+    uses ``action="append"`` and accumulates instead)."""
+
+    def __call__(self, parser: Any, namespace: Any, values: Any, option: Any = None) -> None:
+        given = namespace.__dict__.setdefault("_given", {})
+        if self.dest in given:
+            raise UsageError(
+                f"{parser.prog}: {option} given twice ({given[self.dest]}, then {values});"
+                " it takes one value"
+            )
+        given[self.dest] = values
+        super().__call__(parser, namespace, values, option)
+
+
+class _OnceTrue(argparse._StoreTrueAction):
+    """A flag given twice is refused too: the second one is most likely a pasting slip."""
+
+    def __call__(self, parser: Any, namespace: Any, values: Any, option: Any = None) -> None:
+        given = namespace.__dict__.setdefault("_given", {})
+        if self.dest in given:
+            raise UsageError(f"{parser.prog}: {option} given twice")
+        given[self.dest] = True
+        super().__call__(parser, namespace, values, option)
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         raise UsageError(f"{self.prog}: {message}")
+
+    def add_argument(self, *args: Any, **kwargs: Any) -> argparse.Action:
+        optional = bool(args) and args[0].startswith("-")
+        if optional and kwargs.get("action", "store") == "store":
+            kwargs["action"] = _Once
+        elif optional and kwargs.get("action") == "store_true":
+            kwargs["action"] = _OnceTrue
+        return super().add_argument(*args, **kwargs)
 
 
 class _WarningFormatter(logging.Formatter):
@@ -48,12 +82,28 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="robokin",
         description="DH tables to URDF, kinematics, calibration and views of serial arms.",
+        formatter_class=lambda prog: argparse.HelpFormatter(prog, max_help_position=24),
     )
-    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    subparsers.required = True
+    parser.add_argument(
+        "--version", action="version", version=f"robokin {_version()}",
+        help="print robokin's version and exit",
+    )  # fmt: skip
+    subparsers = parser.add_subparsers(
+        dest="command", metavar="COMMAND", parser_class=_Parser,
+        help="one of the commands below; robokin COMMAND --help for its options",
+    )  # fmt: skip
     for name in _SUBCOMMAND_MODULES:
         importlib.import_module(name).add_parser(subparsers)
     return parser
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("robokin")
+    except PackageNotFoundError:  # run from a source tree that is not installed
+        return "unknown (not installed)"
 
 
 def parse_values(text: str, what: str) -> float:
@@ -77,7 +127,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         # argparse takes "-pi/2" or "-1,0,0" (a --q value) for an option; a leading space
         # keeps it a value, and the number and expression parsers ignore the space.
         parsed = [f" {a}" if _NEGATIVE_EXPRESSION.match(a) else a for a in argv]
-        args = build_parser().parse_args(parsed)
+        parser = build_parser()
+        try:
+            args = parser.parse_args(parsed)
+        except SystemExit as exc:  # --help and --version print, then exit 0
+            return int(exc.code or 0)
+        if args.command is None:  # no command: what there is to run, as argparse prints it
+            sys.stderr.write(parser.format_help())
+            print("robokin: error: give a COMMAND", file=sys.stderr)
+            return 2
         args.argv = argv
         return int(args.run(args) or 0)
     except RobokinError as exc:
@@ -91,11 +149,31 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def output_path(text: str) -> Path:
-    """An output path that is not an existing folder."""
+    """An output file (``-o``): not an existing folder, in a folder that exists (a typo in the
+    folder's name is refused rather than created)."""
     path = Path(text)
     if path.is_dir():
         raise UsageError("is a folder; give a file name", file=text)
+    folder = path.parent
+    if not folder.is_dir():
+        what = "is a file, not a folder" if folder.exists() else "does not exist (create it first)"
+        raise UsageError(f"the folder {folder} {what}", file=text)
     return path
+
+
+def output_folder(text: str) -> Path:
+    """An output folder (``--out-dir``, ``urdf --all -o``): an existing folder, or one new
+    folder inside an existing one (so the default ``out/`` is made on a fresh clone, but
+    ``--out-dir ou/ur5`` with a typo is refused)."""
+    folder = Path(text)
+    if folder.exists() and not folder.is_dir():
+        raise UsageError("is a file, not a folder", file=text)
+    if not folder.exists() and not folder.parent.is_dir():
+        raise UsageError(
+            f"neither this folder nor {folder.parent} exists (only the last folder is created)",
+            file=text,
+        )
+    return folder
 
 
 if __name__ == "__main__":

@@ -32,8 +32,9 @@ def add_parser(subparsers: Any) -> None:
     sim.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     sim.add_argument("--outliers", type=float, default=0.0,
                      help="fraction of gross outliers (default 0)")  # fmt: skip
-    sim.add_argument("--outlier-size", type=float, default=0.2,
-                     help="their size [m] (default 0.2)")  # fmt: skip
+    sim.add_argument("--outlier-size", type=float,
+                     help="the outliers' gross error, 0.5–1.5 × this in a random direction"
+                     " [--units] (default 0.2 m)")  # fmt: skip
     sim.add_argument("--world", help="base_link in the instrument frame: X,Y,Z,ROLL,PITCH,YAW"
                      " [--units, --angles] (default: the identity)")  # fmt: skip
     sim.add_argument("--marker", action="append", default=[],
@@ -90,7 +91,11 @@ def add_parser(subparsers: Any) -> None:
     cal.add_argument("--validate", help="a second measurements file, never fitted, to report")
     cal.add_argument("--holdout", type=float, help="fraction of samples held out (0–1)")
     cal.add_argument("--seed", type=int, default=0, help="seed of the holdout split (default 0)")
-    cal.add_argument("--out-dir", default="out", help="where the outputs go (default out/)")
+    cal.add_argument(
+        "--out-dir",
+        default="out",
+        help="where the outputs go; only this last folder is created when missing (default out)",
+    )
     cal.add_argument("--json", action="store_true", help="print calibration.json's content")
     _chain_options(cal)
     cal.set_defaults(run=run_calibrate)
@@ -193,7 +198,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         raise UsageError("robokin simulate: -n must be at least 1")
     for name in ("noise", "outlier_size", "noise_rot"):
         value = getattr(args, name)
-        if not 0 <= value < 1e100:
+        if value is not None and not 0 <= value < 1e100:
             flag = "--" + name.replace("_", "-")
             raise UsageError(f"robokin simulate: {flag} must be zero or positive (and finite)")
     if not 0.0 <= args.outliers < 1.0:
@@ -203,6 +208,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     if args.noise_rot and not args.orientation:
         raise UsageError("robokin simulate: --noise-rot needs --orientation")
     length, angle = UNITS[args.units], ANGLES[args.angles]
+    outlier_size = 0.2 if args.outlier_size is None else args.outlier_size * length
     values = _assignments(args.set)
     markers = [[c * length for c in _numbers(m, "--marker", 3)] for m in args.marker]
     if args.orientation and len(markers) > 1:
@@ -234,7 +240,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     try:
         m = simulate(
             table, args.n, args.noise * length, values, args.seed, args.outliers,
-            args.outlier_size, world=world, markers=np.array(markers) if markers else None,
+            outlier_size, world=world, markers=np.array(markers) if markers else None,
             orientation=args.orientation, noise_rot=args.noise_rot * angle,
             poses=None if poses is None else poses.q,
         )  # fmt: skip
@@ -281,11 +287,13 @@ def _sigma(text: str | None, units: str, angles: str) -> dict[str, float] | None
 
 
 def run_calibrate(args: argparse.Namespace) -> int:
+    from robokin.cli import output_folder
     from robokin.errors import RobokinError
     from robokin.io import json_text
     from robokin.measurements import outside_limits, read_measurements
     from robokin.report import write_outputs
 
+    output_folder(args.out_dir)  # a mistyped folder is refused before the (long) fit
     table = load_model(args)
     units = {"units": args.units, "angles": args.angles}
     measurements = read_measurements(args.csv, table, **units)

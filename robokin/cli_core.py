@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 from typing import Any
 
 from robokin.errors import UsageError
@@ -46,9 +45,9 @@ def run_urdf(args: argparse.Namespace) -> int:
             raise UsageError("robokin urdf: give either ARM or --all, not both")
         if args.output is None:
             raise UsageError("robokin urdf: --all needs -o DIR")
-        folder = Path(args.output)
-        if folder.exists() and not folder.is_dir():
-            raise UsageError("not a folder", file=args.output)
+        from robokin.cli import output_folder
+
+        folder = output_folder(args.output)
         tables = [load_table(name) for name in BUILTIN_ARMS]  # all validated before writing
         files = [(folder / f"{table.name}.urdf", to_urdf(table)) for table in tables]
         atomic_write_all(files)  # every file, or none

@@ -32,7 +32,10 @@ def add_parser(subparsers: Any) -> None:
 
     convert = subparsers.add_parser("convert", help="convert a table to the other DH convention")
     convert.add_argument("arm", metavar="TABLE", help="a built-in arm or a table file")
-    convert.add_argument("--to", required=True, choices=("standard", "modified"))
+    convert.add_argument(
+        "--to", required=True, choices=("standard", "modified"),
+        help="the DH convention to write (required; a table already in it is written unchanged)",
+    )  # fmt: skip
     convert.add_argument("-o", "--output", metavar="OUT.toml", help="output file; default stdout")
     convert.set_defaults(run=run_convert)
 
@@ -111,8 +114,13 @@ def run_convert(args: argparse.Namespace) -> int:
     converted, notes = convert(table, args.to)
     for note in notes:
         log.warning("%s", note)
-    comment = f"{table.name}: converted from {table.convention} to {args.to} DH by robokin convert"
+    comment = (
+        f"{table.name}: already in {args.to} DH; written unchanged by robokin convert"
+        if table.convention == args.to
+        else f"{table.name}: converted from {table.convention} to {args.to} DH by robokin convert"
+    )
     _write(converted, output, comment)
     if args.output is not None:
-        print(f"{args.output}: {table.name} in {args.to} DH")
+        same = " (already; unchanged)" if table.convention == args.to else ""
+        print(f"{args.output}: {table.name} in {args.to} DH{same}")
     return 0

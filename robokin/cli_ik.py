@@ -30,7 +30,9 @@ def add_parser(subparsers: Any) -> None:
         metavar="calibration.json",
         help="targets in its world (instrument) frame; its marker is driven",
     )
-    ik.add_argument("--base", metavar="LINK", help="URDF only: first link of the chain")
+    ik.add_argument(
+        "--base", metavar="LINK", help="URDF only: first link of the chain (default: the root)"
+    )
     ik.add_argument("--tip", metavar="LINK", help="URDF only: last link (default as robokin dh)")
     ik.add_argument(
         "--units", choices=tuple(LENGTH_UNITS), default="m", help="target positions (default m)"

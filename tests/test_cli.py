@@ -79,7 +79,7 @@ def test_urdf_of_a_table_file_replaces_an_old_output(capsys, tmp_path: Path) -> 
 
 
 def test_urdf_all_writes_every_builtin(capsys, tmp_path: Path) -> None:
-    folder = tmp_path / "new" / "folder"
+    folder = tmp_path / "new"  # one missing final folder is created
     status, out, err = run(capsys, "urdf", "--all", "-o", folder)
     assert (status, err) == (0, "")
     assert sorted(p.name for p in folder.iterdir()) == sorted(f"{n}.urdf" for n in BUILTIN_ARMS)

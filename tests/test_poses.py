@@ -222,8 +222,12 @@ def test_plan_refuses_impossible_requests() -> None:
 
 def _poses(tmp_path: Path, *extra: str, name: str = "poses.csv") -> tuple[int, Path]:
     out = tmp_path / name
-    argv = ["poses", "ur5", "-n", "15", "--params", "dh,world,marker", "--marker", "30,-20,80",
-            "--units", "mm", "--candidates", "500", *extra, "-o", str(out)]  # fmt: skip
+    defaults = {"-n": "15", "--params": "dh,world,marker", "--marker": "30,-20,80",
+                "--units": "mm", "--candidates": "500"}  # fmt: skip
+    # a single-valued option is given once (twice is refused): extra replaces the default
+    kept = [part for flag, value in defaults.items() if flag not in extra
+            for part in (flag, value)]  # fmt: skip
+    argv = ["poses", "ur5", *kept, *extra, "-o", str(out)]
     return main(argv), out
 
 

@@ -1,0 +1,216 @@
+"""What a command-line user expects of any tool, through the real entry point
+(``robokin.cli.main``, and ``python -m robokin``): usage without a command, ``--version``,
+options given twice, flags that need one another, output folders, and help on every option."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.metadata
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from robokin.cli import build_parser, main
+from robokin.tables import load_table
+
+ROOT = Path(__file__).resolve().parents[1]
+COMMANDS = ("urdf", "fk", "dh", "convert", "simulate", "calibrate", "poses", "view", "ik")
+
+
+def run(capsys: pytest.CaptureFixture[str], *args: object) -> tuple[int, str, str]:
+    status = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+def one_error(err: str) -> str:
+    """The single stderr line of a refused command."""
+    assert err.count("\n") == 1, err
+    assert err.startswith("robokin: error: ")
+    return err
+
+
+def test_no_command_prints_the_usage_and_every_command_with_status_2(capsys) -> None:
+    status, out, err = run(capsys)
+    assert (status, out) == (2, "")  # as argparse does for a missing argument
+    assert err.startswith("usage: robokin ")
+    listed = re.findall(r"^ {4}(\w+)", err, flags=re.MULTILINE)
+    assert listed == list(COMMANDS)
+    assert err.rstrip("\n").splitlines()[-1] == "robokin: error: give a COMMAND"
+
+
+def test_version_comes_from_the_package_metadata(capsys) -> None:
+    status, out, err = run(capsys, "--version")
+    assert (status, err) == (0, "")
+    assert out == f"robokin {importlib.metadata.version('robokin')}\n"
+
+
+def test_help_exits_0_and_lists_the_options(capsys) -> None:
+    status, out, err = run(capsys, "calibrate", "--help")
+    assert (status, err) == (0, "")
+    assert "--out-dir" in out and "--loss" in out
+
+
+def test_python_dash_m_robokin_is_the_same_command_line(capsys) -> None:
+    argv = ["fk", "prp", "0.5", "pi/4", "0.25"]
+    status = main(argv)
+    expected = capsys.readouterr().out
+    done = subprocess.run(
+        [sys.executable, "-m", "robokin", *argv], capture_output=True, text=True, cwd=ROOT
+    )
+    assert (done.returncode, done.stdout, done.stderr) == (status, expected, "")
+    bad = subprocess.run(
+        [sys.executable, "-m", "robokin", "fk", "prp", "0"], capture_output=True, text=True
+    )
+    assert bad.returncode == 2
+    assert bad.stderr.startswith("robokin: error: ") and bad.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [
+        (["calibrate", "anthropomorphic", "CSV", "--loss", "huber", "--loss", "linear",
+          "--out-dir", "DIR"], "--loss"),
+        (["simulate", "prp", "-n", "3", "-n", "4", "--noise", "0", "-o", "OUT"], "-n"),
+        (["simulate", "prp", "-n", "3", "--noise", "0", "--noise", "1", "-o", "OUT"], "--noise"),
+        (["fk", "prp", "0", "0", "0", "--json", "--json"], "--json"),
+        (["view", "prp", "--port", "7001", "--port", "7002", "--html", "OUT"], "--port"),
+        (["urdf", "prp", "-o", "OUT", "--output", "OUT"], "--output"),
+    ],
+)  # fmt: skip
+def test_a_single_valued_option_given_twice_is_refused(
+    capsys, tmp_path: Path, argv: list[str], flag: str
+) -> None:
+    files = {
+        "CSV": ROOT / "data" / "measurements.csv",
+        "OUT": tmp_path / "out",
+        "DIR": tmp_path / "cal",
+    }
+    status, out, err = run(capsys, *(files.get(a, a) for a in argv))
+    assert (status, out) == (2, "")
+    assert f"{flag} given twice" in one_error(err)
+    assert sorted(tmp_path.iterdir()) == []  # nothing written, no folder made
+
+
+def test_list_options_accumulate(capsys, tmp_path: Path) -> None:
+    truth, out = tmp_path / "truth.toml", tmp_path / "m.csv"
+    status, _, err = run(
+        capsys, "simulate", "anthropomorphic", "-n", "3", "--noise", "0", "--set", "l1=3",
+        "--set", "l2=2.5,l3=1.5", "--truth", truth, "-o", out,
+    )  # fmt: skip
+    assert (status, err) == (0, "")
+    assert dict(load_table(truth).parameters) == {"l1": 3.0, "l2": 2.5, "l3": 1.5}
+
+
+def test_latex_needs_symbolic(capsys) -> None:
+    for argv in (["fk", "prp", "0", "0", "0", "--latex"], ["fk", "prp", "--latex"]):
+        status, out, err = run(capsys, *argv)
+        assert (status, out) == (2, "")
+        assert "--latex needs --symbolic" in one_error(err)
+    status, out, err = run(capsys, "fk", "prp", "--symbolic", "--latex")
+    assert (status, err) == (0, "")
+    assert "\\begin{bmatrix}" in out
+
+
+@pytest.mark.parametrize("flag", ["--frames", "--latex"])
+def test_check_refuses_what_it_would_ignore(capsys, tmp_path: Path, flag: str) -> None:
+    mine = tmp_path / "mine.txt"
+    mine.write_text("c1*c23, -c1*s23, s1, 0\ns1*c23, -s1*s23, -c1, 0\ns23, c23, 0, 0\n")
+    status, out, err = run(capsys, "fk", "anthropomorphic", "--check", mine, flag)
+    assert (status, out) == (2, "")
+    line = one_error(err)
+    assert "--check compares T_N^0 only" in line and f"does not combine with {flag}" in line
+    status, out, err = run(capsys, "fk", "anthropomorphic", "--check", mine)
+    assert status == 1 and "DIFFERS" in out  # without the flag the check runs
+
+
+def _writers(missing: Path, data: Path) -> list[list[str]]:
+    """Every command line that writes a file given by an option, into ``missing``."""
+    target = str(missing / "out.file")
+    measurements = str(ROOT / "data" / "measurements.csv")
+    targets = data / "t.csv"
+    targets.write_text("x,y,z\n2.5,1.0,3.0\n")
+    return [
+        ["urdf", "prp", "-o", target],
+        ["dh", str(ROOT / "urdf" / "prp.urdf"), "-o", target],
+        ["convert", "prp", "--to", "modified", "-o", target],
+        ["simulate", "prp", "-n", "3", "--noise", "0", "-o", target],
+        ["simulate", "prp", "-n", "3", "--noise", "0", "--truth", target, "-o",
+         str(data / "m.csv")],
+        ["poses", "prp", "-n", "8", "--candidates", "50", "-o", target],
+        ["ik", "anthropomorphic", "--targets", str(targets), "-o", target],
+        ["view", "prp", "--html", target],
+        ["calibrate", "anthropomorphic", measurements, "--out-dir", str(missing / "deeper")],
+        ["urdf", "--all", "-o", str(missing / "deeper")],
+    ]  # fmt: skip
+
+
+def test_an_output_into_a_missing_folder_is_refused_and_nothing_is_made(
+    capsys, tmp_path: Path
+) -> None:
+    data = tmp_path / "data"
+    data.mkdir()
+    missing = tmp_path / "no_such_folder"
+    for argv in _writers(missing, data):
+        status, out, err = run(capsys, *argv)
+        assert (status, out) == (2, ""), argv
+        line = one_error(err)
+        assert "does not exist" in line or "exists" in line, line
+        assert str(missing) in line
+        assert not missing.exists(), argv
+        assert sorted(p.name for p in data.iterdir()) == ["t.csv"], argv
+
+
+def test_out_dir_creates_one_missing_final_folder(capsys, tmp_path: Path) -> None:
+    folder = tmp_path / "fresh"  # like out/ on a fresh clone
+    measurements = ROOT / "data" / "measurements.csv"
+    status, out, err = run(
+        capsys, "calibrate", "anthropomorphic", measurements, "--params", "l1", "--out-dir", folder
+    )
+    assert (status, err) == (0, "")
+    assert (folder / "calibration.json").is_file()
+    (tmp_path / "file").write_text("x")
+    status, out, err = run(
+        capsys, "calibrate", "anthropomorphic", measurements, "--out-dir", tmp_path / "file"
+    )
+    assert (status, out) == (2, "")
+    assert "is a file, not a folder" in one_error(err)
+
+
+def _subcommand_options() -> list[tuple[str, argparse.Action]]:
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    assert tuple(sub.choices) == COMMANDS
+    return [
+        (name, action)
+        for name, command in sub.choices.items()
+        for action in command._actions
+        if not isinstance(action, argparse._HelpAction)
+    ]
+
+
+@pytest.mark.parametrize(
+    ("command", "action"),
+    _subcommand_options(),
+    ids=lambda x: x if isinstance(x, str) else "/".join(x.option_strings) or x.dest,
+)
+def test_every_option_has_help_and_states_its_default(command: str, action) -> None:
+    assert action.help and len(action.help) > 10, f"robokin {command} {action.dest}: no help"
+    if action.default not in (None, False, [], argparse.SUPPRESS):
+        shown = f"{action.default:g}" if isinstance(action.default, float) else action.default
+        assert re.search(rf"default:? {re.escape(str(shown))}\b", action.help), (
+            f"robokin {command} {'/'.join(action.option_strings)}: the help does not say"
+            f" its default {action.default!r}: {action.help!r}"
+        )
+    if action.required and action.option_strings and action.default is None:
+        assert "default" not in action.help  # a required option has none
+
+
+def test_help_of_every_command_prints(capsys) -> None:
+    for command in COMMANDS:
+        status, out, err = run(capsys, command, "--help")
+        assert (status, err) == (0, ""), command
+        assert out.startswith(f"usage: robokin {command}")
