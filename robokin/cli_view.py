@@ -39,7 +39,24 @@ def add_parser(subparsers: Any) -> None:
         help="steps per second: of the page's animation (default 1), and of --serve"
         " (without it, --serve steps on Enter)",
     )  # fmt: skip
-    view.add_argument("--frames", action="store_true", help="draw the DH frames as axis triads")
+    view.add_argument(
+        "--frames", nargs="?", const=True, default=False, metavar="calibration.json",
+        help="draw the DH frames as axis triads; given a calibration.json, the --csv points are"
+        " in its world (instrument) frame and its marker is the measured point in tool0",
+    )  # fmt: skip
+    view.add_argument(
+        "--units", choices=("m", "mm"), default="m",
+        help="unit of the --csv positions and prismatic joints (default m)",
+    )  # fmt: skip
+    view.add_argument(
+        "--angles", choices=("rad", "deg"), default="rad",
+        help="unit of the --csv revolute joints (default rad)",
+    )  # fmt: skip
+    view.add_argument(
+        "--exaggerate", type=float, default=1.0, metavar="K",
+        help="draw the --calibrated arm K times as far from its ghost, and the residuals K"
+        " times as long (default 1)",
+    )  # fmt: skip
     view.set_defaults(run=run_view)
 
 
@@ -70,7 +87,18 @@ def run_view(args: argparse.Namespace) -> int:
     serve = args.serve or args.html is None
     if serve and not 0 <= args.port <= 65535:
         raise UsageError(f"robokin view: --port must be in 0..65535, got {args.port}")
+    if not 0 < args.exaggerate <= 1e6:
+        raise UsageError(f"robokin view: --exaggerate must be in (0, 1e6], got {args.exaggerate:g}")
     html_path = output_path(args.html) if args.html else None
+    setup = None
+    if isinstance(args.frames, str):
+        if not args.csv:
+            raise UsageError(
+                "robokin view: --frames calibration.json places --csv points: give --csv"
+            )
+        from robokin.ik_files import read_frames
+
+        setup = read_frames(args.frames)
 
     table = load_table(args.arm)
     configurations = [_configuration(text, table) for text in args.q] or None
@@ -85,22 +113,34 @@ def run_view(args: argparse.Namespace) -> int:
                 f" ({table.n} joints): the joint types differ",
                 file=args.calibrated,
             )
-    points = labels = None
+    points = labels = marker = None
     if args.csv:
         from robokin.batch import fk_batch
         from robokin.measurements import read_measurements
 
-        samples = read_measurements(args.csv, table)
+        samples = read_measurements(args.csv, table, units=args.units, angles=args.angles)
+        if samples.n_markers != 1:
+            raise UsageError(
+                f"robokin view: {samples.n_markers} markers per sample; the view shows one",
+                file=args.csv,
+            )
         configurations, points = samples.q, samples.x
-        errors = ((fk_batch(shown, samples.q)[:, :3, 3] - samples.x) ** 2).sum(axis=1) ** 0.5
-        labels = [f"sample {i}, residual {1000 * e:.1f} mm" for i, e in
+        predicted = fk_batch(shown, samples.q)
+        if setup is not None:  # the instrument's points in base_link: world⁻¹ · x
+            from robokin.spatial import invert
+
+            world_inv, marker = invert(setup.world), setup.marker
+            points = points @ world_inv[:3, :3].T + world_inv[:3, 3]
+            predicted = predicted @ marker
+        errors = ((predicted[:, :3, 3] - points) ** 2).sum(axis=1) ** 0.5
+        labels = [f"sample {i}, residual {_length(e)}" for i, e in
                   zip(samples.index, errors, strict=True)]  # fmt: skip
 
     from robokin import viz
 
     scene = viz.make_scene(
         shown, configurations, nominal=nominal, points=points, labels=labels,
-        frames=args.frames, fps=args.fps or 1.0,
+        frames=bool(args.frames), fps=args.fps or 1.0, marker=marker, exaggerate=args.exaggerate,
     )  # fmt: skip
     server = viz.Server(args.port) if serve else None  # a taken port fails before any writing
     for warning in warnings:
@@ -115,6 +155,11 @@ def run_view(args: argparse.Namespace) -> int:
         if server is not None:
             server.close()
     return 0
+
+
+def _length(value: float) -> str:
+    """A residual [m] in mm, or µm below 0.1 mm."""
+    return f"{value * 1e3:.1f} mm" if value >= 1e-4 else f"{value * 1e6:.1f} µm"
 
 
 def _serve(server: Any, scene: Any, fps: float | None) -> None:

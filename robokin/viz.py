@@ -10,8 +10,12 @@ self-contained page; :class:`Server` is a live meshcat server on 127.0.0.1 in th
 :func:`show` draws a scene into it (or into any ``meshcat.Visualizer``) for notebooks.
 
 The scene is shifted so that the centre of everything it holds sits at the viewer's origin,
-which is where meshcat's orbit camera looks; the grid and axes move with it, so they still
-mark base_link.  meshcat is imported only inside the functions that need it.
+which is where meshcat's orbit camera looks, and the camera is put where that everything just
+fits the view; the grid and axes move with it, so they still mark base_link.  A scene can
+exaggerate: with ``exaggerate = K`` the solid arm is drawn K times as far from its nominal
+ghost (every DH entry, placement and base/tool value nominal + K · difference) and every
+measured point K times as far from its prediction, so a 2 mm correction on a 6 m arm is seen.
+meshcat is imported only inside the functions that need it.
 """
 
 from __future__ import annotations
@@ -43,7 +47,8 @@ GHOST_RGBA = (0.05, 0.70, 0.80, 0.22)
 GHOST_SCALE = (1.35, 1.35, 1.04)
 POINT_RGB = (0.10, 0.25, 0.75)
 RESIDUAL_RGB = (0.85, 0.10, 0.10)
-MARKER_RGBA = (0.10, 0.75, 0.30, 0.45)
+MARKER_RGB = (0.10, 0.80, 0.25)  # the current sample: an opaque sphere in a ring
+ASPECT = 4 / 3  # [width / height] the narrowest page the camera framing is made for
 GRID_RGB = 0x9A9FA8
 BACKGROUND = ([0.965, 0.97, 0.98], [0.77, 0.80, 0.84])  # top, bottom RGB [0-1]
 _DISCRETE = 2300  # THREE.InterpolateDiscrete: an animation step holds its pose until the next
@@ -64,16 +69,93 @@ class Scene:
     labels: tuple[str, ...] = ()  # one caption per step
     frames: bool = False  # draw frame1 … frameN and tool0 as axis triads
     fps: float = 1.0  # animation steps per second
+    marker: Array | None = None  # 4×4 measured point in tool0 (default: tool0's origin)
+    exaggerate: float = 1.0  # differences from the ghost and residuals drawn × this
 
     @property
     def n_steps(self) -> int:
         return int(self.configurations.shape[0])
 
     def predicted(self) -> Array:
-        """``(K, 3)`` tool0 positions of the solid arm [m]."""
+        """``(K, 3)`` predicted measured points (tool0, or ``marker``) of the solid arm
+        [m, base_link]."""
+        return self._tip(self.table)
+
+    def drawn_table(self) -> Table:
+        """The solid arm as drawn: ``table`` itself, or exaggerated away from ``nominal``."""
+        if self.exaggerate == 1.0 or self.nominal is None:
+            return self.table
+        return exaggerated(self.nominal, self.table, self.exaggerate)
+
+    def drawn_predicted(self) -> Array:
+        """``(K, 3)`` where the drawn arm puts the measured point [m]."""
+        return self._tip(self.drawn_table())
+
+    def drawn_points(self) -> Array | None:
+        """``(K, 3)`` the measured points as drawn: the drawn prediction plus ``exaggerate``
+        times the residual [m] (the points themselves when not exaggerated)."""
+        if self.points is None or self.exaggerate == 1.0:
+            return self.points
+        return self.drawn_predicted() + self.exaggerate * (self.points - self.predicted())
+
+    def _tip(self, table: Table) -> Array:
         from robokin.batch import fk_batch
 
-        return fk_batch(self.table, self.configurations)[:, :3, 3]
+        T = fk_batch(table, self.configurations)
+        if self.marker is not None:
+            T = T @ self.marker
+        return T[:, :3, 3]
+
+
+def _angle_difference(a: float, b: float) -> float:
+    return math.atan2(math.sin(a - b), math.cos(a - b))
+
+
+def exaggerated(nominal: Table, table: Table, factor: float) -> Table:
+    """``table`` moved ``factor`` times as far from ``nominal``: every DH entry, placement
+    correction and base / tool component is nominal + factor · (table − nominal) [m, rad;
+    angles by their wrapped difference].  Limits and the rest are ``table``'s."""
+    from dataclasses import replace
+
+    from robokin.dh import Offset
+    from robokin.expr import Expression
+
+    def scaled(n: float, t: float, angle: bool) -> Expression:
+        change = _angle_difference(t, n) if angle else t - n
+        return Expression.constant(n + factor * change)
+
+    def offset(n: Array, t: Array) -> tuple[tuple[Expression, ...], tuple[Expression, ...]]:
+        return (
+            tuple(scaled(a, b, False) for a, b in zip(n[:3], t[:3], strict=True)),
+            tuple(scaled(a, b, True) for a, b in zip(n[3:], t[3:], strict=True)),
+        )
+
+    joints = []
+    for joint, n, t in zip(table.joints, nominal.rows(), table.rows(), strict=True):
+        fields = {
+            name: scaled(getattr(n, name), getattr(t, name), name in ("alpha", "theta"))
+            for name in ("a", "alpha", "d", "theta")
+        }
+        if n.placement is not None or t.placement is not None:
+            xyz, rpy = offset(
+                np.array(n.placement or [0.0] * 6), np.array(t.placement or [0.0] * 6)
+            )
+            fields["placement"] = Offset(xyz, rpy)  # type: ignore[arg-type]
+        joints.append(replace(joint, **fields))
+    ends = {}
+    for which in ("base", "tool"):
+        n, t = getattr(nominal, which), getattr(table, which)
+        if n is not None or t is not None:
+            values = [_offset_values(o, tab) for o, tab in ((n, nominal), (t, table))]
+            ends[which] = Offset(*offset(*values))  # type: ignore[arg-type]
+    return replace(table, joints=tuple(joints), **ends)
+
+
+def _offset_values(offset: Any, table: Table) -> Array:
+    if offset is None:
+        return np.zeros(6)
+    params = table.params
+    return np.array([e.evaluate(params) for e in (*offset.xyz, *offset.rpy)])
 
 
 def zero_configuration(table: Table) -> Array:
@@ -91,9 +173,18 @@ def make_scene(
     labels: tuple[str, ...] | list[str] | None = None,
     frames: bool = False,
     fps: float = 1.0,
+    marker: ArrayLike | None = None,
+    exaggerate: float = 1.0,
 ) -> Scene:
-    """A validated :class:`Scene`; ``configurations`` is ``(K, n)`` or one ``(n,)`` vector
-    (default: the zero configuration), ``points`` ``(K, 3)`` [m]."""
+    """A validated :class:`Scene`; raises :class:`ViewError` (or a :class:`TableError` from
+    loading an arm).
+
+    ``arm`` and ``nominal`` are tables, built-in arm names or table paths; ``configurations``
+    is ``(K, n)`` or one ``(n,)`` vector [rad, m] (default: the zero configuration);
+    ``points`` ``(K, 3)`` measured points in base_link [m]; ``labels`` one caption per step;
+    ``frames`` draws the DH frames; ``fps`` [steps/s]; ``marker`` the 4×4 pose of the measured
+    point in tool0 [m] (default: tool0's origin); ``exaggerate`` (> 0) scales the arm's
+    difference from ``nominal`` and the residuals as drawn (the caption says so)."""
     from robokin.tables import load_table
 
     table = arm if isinstance(arm, Table) else load_table(arm)
@@ -124,9 +215,16 @@ def make_scene(
         raise ViewError(f"{len(labels)} labels for {Q.shape[0]} configurations")
     if not (math.isfinite(fps) and fps > 0):
         raise ViewError(f"fps must be a positive number, got {fps!r}", value=fps)
+    if not (math.isfinite(exaggerate) and 0 < exaggerate <= 1e6):
+        raise ViewError(f"exaggerate must be in (0, 1e6], got {exaggerate!r}", value=exaggerate)
+    M = None
+    if marker is not None:
+        M = np.asarray(marker, dtype=float)
+        if M.shape != (4, 4) or not np.all(np.isfinite(M)):
+            raise ViewError(f"marker must be a finite 4×4 pose, got shape {M.shape}")
     if labels is None:
         labels = ["q = [" + ", ".join(f"{v:.4g}" for v in q) + "]" for q in Q]
-    return Scene(table, Q, ghost, X, tuple(labels), frames, float(fps))
+    return Scene(table, Q, ghost, X, tuple(labels), frames, float(fps), M, float(exaggerate))
 
 
 @dataclass(frozen=True)
@@ -141,21 +239,45 @@ class Framing:
     half_size: Array  # [m] half the size of the scene's bounding box along x, y, z
 
 
+def camera_axes() -> tuple[Array, Array, Array]:
+    """The default camera's ``(direction, right, up)`` unit vectors in base_link: from the
+    scene's centre towards the camera, and the screen's right and up."""
+    direction = np.array(VIEW_DIRECTION) / np.linalg.norm(VIEW_DIRECTION)
+    right = np.cross(-direction, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    return direction, right, np.cross(right, -direction)
+
+
 def framing(scene: Scene) -> Framing:
-    """The framing that holds every pose of every arm in the scene, and every point."""
+    """The framing that holds every pose of every arm in the scene, and every point, as
+    tightly as the view allows.
+
+    The centre is the middle of everything's extent across and up the screen; the camera
+    goes back along ``VIEW_DIRECTION`` until every frame origin and point (padded by the
+    links' thickness) is inside both the vertical field of view ``FOV`` and the horizontal
+    one of a page of aspect ``ASPECT``, perspective included."""
     points = []
-    for table in (scene.table, scene.nominal):
+    for table in (scene.drawn_table(), scene.nominal):
         if table is not None:
             for q in scene.configurations:
                 points.extend(T[:3, 3] for T in frame_placements(table, q).values())
-    if scene.points is not None:
-        points.extend(scene.points)
+    drawn = scene.drawn_points()
+    if drawn is not None:
+        points.extend(drawn)
+        points.extend(scene.drawn_predicted())
     P = np.array(points)
-    centre = (P.min(axis=0) + P.max(axis=0)) / 2
-    pad = 3.0 * default_radius(scene.table.rows())  # base disc and joint cylinders stick out
+    pad = 2.0 * default_radius(scene.table.rows())  # the base disc and joint cylinders
+    direction, right, up = camera_axes()
+    basis = np.stack([right, up, direction])
+    C = P @ basis.T  # across, up, towards the camera
+    centre = ((C.min(axis=0) + C.max(axis=0)) / 2) @ basis
+    rel = (P - centre) @ basis.T
+    tan_v = math.tan(math.radians(FOV) / 2)
+    tan_h = tan_v * ASPECT
+    needed = rel[:, 2] + np.maximum((np.abs(rel[:, 1]) + pad) / tan_v,
+                                    (np.abs(rel[:, 0]) + pad) / tan_h)  # fmt: skip
+    distance = 1.03 * float(needed.max()) + pad
     radius = float(np.linalg.norm(P - centre, axis=1).max()) + pad
-    direction = np.array(VIEW_DIRECTION) / np.linalg.norm(VIEW_DIRECTION)
-    distance = 1.05 * radius / math.sin(math.radians(FOV) / 2)
     return Framing(centre, distance * direction, radius, (P.max(axis=0) - P.min(axis=0)) / 2)
 
 
@@ -168,6 +290,10 @@ class View:
     ghost: Any | None
     scene: Scene
     server: Server | None = field(default=None, repr=False)
+    _drawn_points: Any = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        self._drawn_points = self.scene.drawn_points()
 
     @property
     def url(self) -> str:
@@ -181,7 +307,7 @@ class View:
                 viz.display(q)
         if self.scene.points is not None:
             self.viewer["robokin/current"].set_transform(
-                transform(translation=self.scene.points[k])
+                transform(translation=self._drawn_points[k])
             )
 
     def close(self) -> None:
@@ -208,22 +334,59 @@ def _load_arm(viewer: Any, table: Table, root: str, ghost: bool) -> Any:
 def _draw_points(viewer: Any, scene: Scene) -> None:
     import meshcat.geometry as mg
 
-    assert scene.points is not None  # callers check
-    size = 0.35 * default_radius(scene.table.rows())  # [m] a third of a link's radius
-    for k, x in enumerate(scene.points):
+    points = scene.drawn_points()
+    assert points is not None  # callers check
+    size = point_size(scene)
+    for k, x in enumerate(points):
         node = viewer[f"robokin/points/{k}"]
         node.set_object(mg.Sphere(size), mg.MeshLambertMaterial(color=_hex(POINT_RGB)))
         node.set_transform(transform(translation=x))
     ends = np.empty((3, 2 * scene.n_steps), dtype=np.float32)
-    ends[:, 0::2] = scene.predicted().T
-    ends[:, 1::2] = scene.points.T
+    ends[:, 0::2] = scene.drawn_predicted().T
+    ends[:, 1::2] = points.T
     viewer["robokin/residuals"].set_object(
         mg.LineSegments(mg.PointsGeometry(ends), mg.LineBasicMaterial(color=_hex(RESIDUAL_RGB)))
     )
-    marker = mg.MeshLambertMaterial(
-        color=_hex(MARKER_RGBA), transparent=True, opacity=MARKER_RGBA[3]
-    )
-    viewer["robokin/current"].set_object(mg.Sphere(2.2 * size), marker)
+    # the current sample: an opaque green sphere 2.5 × a point's size in a flat ring facing
+    # the camera, unlit so that its colour is the same from every side
+    current = mg.MeshBasicMaterial(color=_hex(MARKER_RGB))
+    viewer["robokin/current"].set_object(mg.Sphere(2.5 * size), current)
+    vertices, faces = _ring(RING_RADII[0] * size, RING_RADII[1] * size)
+    ring = _on_top()(color=_hex(MARKER_RGB), transparent=True, opacity=1.0)
+    viewer["robokin/current/ring"].set_object(mg.TriangularMeshGeometry(vertices, faces), ring)
+
+
+def _on_top() -> type:
+    """A meshcat material drawn over everything (three.js ``depthTest`` off; transparent,
+    so it is drawn after the opaque arm), so the current sample's ring is never hidden."""
+    import meshcat.geometry as mg
+
+    class OnTop(mg.MeshBasicMaterial):
+        def lower(self, object_data: Any) -> dict[str, Any]:
+            return {**super().lower(object_data), "depthTest": False}
+
+    return OnTop
+
+
+RING_RADII = (4.0, 5.5)  # [point sizes] inner and outer radius of the current sample's ring
+
+
+def point_size(scene: Scene) -> float:
+    """The radius of a measured point's sphere [m]: a third of a link's radius."""
+    return 0.35 * default_radius(scene.table.rows())
+
+
+def _ring(inner: float, outer: float, segments: int = 64) -> tuple[Array, Array]:
+    """A flat annulus [m] around the origin in the plane facing the default camera."""
+    _, right, up = camera_axes()
+    angles = np.linspace(0.0, 2 * math.pi, segments, endpoint=False)
+    circle = np.outer(np.cos(angles), right) + np.outer(np.sin(angles), up)
+    vertices = np.vstack([inner * circle, outer * circle])
+    k = np.arange(segments)
+    nxt = (k + 1) % segments
+    faces = np.vstack([np.stack([k, nxt, segments + k], axis=1),
+                       np.stack([nxt, segments + nxt, segments + k], axis=1)])  # fmt: skip
+    return vertices, faces
 
 
 def _grid_lines(frame: Framing) -> tuple[Array, float]:
@@ -296,7 +459,9 @@ def _animate(view: View, play: bool) -> None:
                 viz.viewer = frame  # Pinocchio draws into the frame: its placements become keys
                 viz.display(scene.configurations[step])
             if scene.points is not None:
-                frame["robokin/current"].set_transform(transform(translation=scene.points[step]))
+                frame["robokin/current"].set_transform(
+                    transform(translation=view._drawn_points[step])
+                )
     finally:
         for viz in arms:
             viz.viewer = view.viewer
@@ -307,7 +472,7 @@ def draw(viewer: Any, scene: Scene, *, animate: bool = True, play: bool = False)
     """Draw ``scene`` into a ``meshcat.Visualizer``; with ``animate`` (and more than one
     configuration) its steps become a meshcat animation, played at once with ``play``."""
     import_meshcat()
-    arm = _load_arm(viewer, scene.table, "robokin/arm", ghost=False)
+    arm = _load_arm(viewer, scene.drawn_table(), "robokin/arm", ghost=False)
     ghost = (
         None if scene.nominal is None else _load_arm(viewer, scene.nominal, "robokin/nominal", True)
     )
@@ -422,7 +587,12 @@ def _title(scene: Scene) -> str:
     if scene.nominal is not None:
         parts.append(f"nominal {scene.nominal.name} (cyan ghost)")
     if scene.points is not None:
-        parts.append(f"{scene.n_steps} measured points (blue), residuals (red)")
+        parts.append(
+            f"{scene.n_steps} measured points (blue), residuals (red), this sample (green ring)"
+        )
+    if scene.exaggerate != 1.0:
+        what = "differences from the ghost and residuals" if scene.nominal else "residuals"
+        parts.append(f"{what} × {scene.exaggerate:g}")
     parts.append(f"grid {_grid_lines(framing(scene))[1]:g} m")
     return " · ".join(parts)
 
