@@ -292,9 +292,12 @@ def _pj_numpy(
 def fk_batch(table: Table, Q: ArrayLike, frames: bool = False, backend: str | None = None) -> Array:
     """Poses of ``tool0`` in ``base_link`` for each row of ``Q`` [rad, m]: ``(N, 4, 4)``.
 
-    With ``frames=True``: ``(N, K, 4, 4)`` for DH frames 0…N and then tool0 (K = n + 2), frame
-    0 being ``base_link`` itself or, with a ``[base]``, ``frame0``.  ``backend``: see the
-    module docstring.  Raises :class:`RobokinError` when ``Q`` is not ``(N, n)``.
+    ``table``: a :class:`Table`; ``Q``: ``(N, n)`` joint values [rad for revolute, m for
+    prismatic joints]; ``frames``: every DH frame too (default False).  Returns new arrays
+    [m].  With ``frames=True``: ``(N, K, 4, 4)`` for DH frames 0…N and then
+    tool0 (K = n + 2), frame 0 being ``base_link`` itself or, with a ``[base]``, ``frame0``.
+    ``backend``: ``"numba"``, ``"numpy"`` or None (the faster for N; see the module
+    docstring).  Raises :class:`RobokinError` when ``Q`` is not ``(N, n)``.
     """
     Q = _check(table, Q)
     if table.has_placement:

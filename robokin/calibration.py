@@ -377,18 +377,58 @@ def calibrate(
     units: str = "m",
     angles: str = "rad",
 ) -> CalibrationResult:
-    """Fit ``params`` (names and groups; default: every named parameter) to the measurements.
+    """Fit the arm's geometry (and the measuring set-up) to measured positions/orientations.
 
-    Parameter names, groups and the set-up frames are described in the README ("Calibrating a
-    real arm"); ``loss`` is one of :data:`LOSSES`.  ``holdout`` is the fraction of samples
-    kept out of the fit (a seeded random split) to report ``rmse_holdout``; ``validate`` a
-    second set never fitted, reported as ``rmse_validate``.  ``reduce`` drops single names
-    that cannot be identified instead of refusing them.  ``sigma`` ``{"pos": [m], "rot":
-    [rad]}`` fixes the residual weights (default: estimated).  ``units`` / ``angles`` only
-    label the report (the measurements are already in metres and radians).
+    Arguments:
 
-    Raises :class:`IdentifiabilityError` when the poses cannot tell promised parameters
-    apart, :class:`CalibrationError` for other impossible requests.
+    - ``table``: the nominal arm, a :class:`Table` (see :func:`robokin.load_table`) or a URDF
+      chain (``robokin.urdf_arm.load_urdf_arm``); it is not changed.
+    - ``measurements``: samples from :func:`robokin.read_measurements` (joint values [rad, m],
+      points [m] in the instrument's frame, optional orientations).
+    - ``params``: what to fit (default ``None``: every named parameter of the table), a list
+      of names and groups:
+
+      - ``"l2"``: a named parameter of the table;
+      - ``"joint2.a"``, ``"joint3.theta"``: one DH entry (``a``, ``alpha``, ``d``, ``theta``)
+        of a joint counted from 1;
+      - ``"base.x"`` … ``"base.yaw"``, ``"tool.z"``, ``"tool.roll"``: the table's base and
+        tool transforms (``x y z roll pitch yaw``);
+      - ``"world.x"`` … ``"world.yaw"``: base_link in the instrument's frame;
+      - ``"marker.x"``, ``"marker.y"``, ``"marker.z"`` (``"marker.roll"`` … with
+        orientations; ``"marker1.x"`` … with several markers): the measured point in tool0;
+      - for a URDF chain, ``"<joint>.x"`` … ``"<joint>.yaw"`` (placement corrections) and
+        ``"<joint>.offset"``;
+      - groups ``"dh"`` (every DH entry), ``"offsets"`` (every joint's zero), ``"world"``,
+        ``"marker"``, ``"parameters"`` (every named parameter), ``"placement"`` (URDF).
+
+      Members of a group that the poses cannot identify are dropped (``result.dropped``
+      says what absorbs each); a name given singly that cannot be identified raises, unless
+      ``reduce``.
+    - ``loss``: ``"linear"`` (least squares), ``"huber"`` or ``"soft_l1"`` (robust; samples
+      beyond the χ² 99.9 % bound become ``result.outliers`` and the statistics leave them out).
+    - ``fix``: names held at their nominal values.
+    - ``holdout``: a fraction in (0, 1) of the samples kept out of the fit (split by
+      ``seed``), reported as ``result.rmse_holdout`` [m].
+    - ``seed``: the seed of that split.
+    - ``f_scale``: the robust loss's scale [m] (default: from the median absolute deviation).
+    - ``reduce``: drop single names the poses cannot identify instead of raising.
+    - ``sigma``: ``{"pos": σ [m], "rot": σ [rad]}`` fixes the residual weights (default:
+      estimated from the data).
+    - ``validate``: a second :class:`Measurements`, never fitted, reported as
+      ``result.rmse_validate`` [m].
+    - ``units``, ``angles``: the units the files were written in (``"m"``/``"mm"``,
+      ``"rad"``/``"deg"``); they label the report only, the measurements being in SI units.
+
+    Returns a :class:`CalibrationResult`: ``result.params`` (each ``name``, ``nominal``,
+    ``estimate``, ``std_error``, ``ci95``), ``result.table`` (the calibrated arm),
+    ``result.frames`` (``{"world": 4×4, "marker": 4×4}``), errors before and after, the
+    identifiability analysis; ``result.to_dict()`` is ``calibration.json``.  See the
+    README, "robokin calibrate", for the method.
+
+    Raises :class:`IdentifiabilityError` when the poses cannot tell parameters given by name
+    apart (``.combinations`` says which), :class:`CalibrationError` for an unknown name or
+    loss, a joint count that does not match, data that cannot be in the stated units, or a
+    fit that does not give finite numbers.
     """
     options = Options(
         tuple(params) if params is not None else None, loss, tuple(fix), holdout, seed,

@@ -40,7 +40,14 @@ DEFAULT_VELOCITY = 2.0  # [rad/s] or [m/s]
 
 @dataclass(frozen=True)
 class DHRow:
-    """One joint's DH entries evaluated to numbers [m, rad]."""
+    """One joint's DH entries evaluated to numbers [m, rad].
+
+    ``type``: ``"revolute"`` or ``"prismatic"``; ``a``, ``d`` [m], ``alpha``, ``theta``
+    [rad] (the joint's offset is in ``theta`` or ``d``); ``lower``, ``upper``: the limits
+    [rad or m]; ``effort``, ``velocity``: the URDF limits; ``radius`` [m] of the visual
+    (None: the default); ``placement``: the correction ``(x, y, z, roll, pitch, yaw)``
+    [m, rad] before the joint's motion, or None.
+    """
 
     type: JointType
     a: float
@@ -67,7 +74,13 @@ class DHRow:
 
 @dataclass(frozen=True)
 class Joint:
-    """One row of a DH table; every numeric field is an :class:`Expression`."""
+    """One row of a DH table; every numeric field is an :class:`Expression`.
+
+    ``type``: ``"revolute"`` or ``"prismatic"``; ``a``, ``alpha``, ``d``, ``theta`` as in
+    the table file [m, rad]; ``limits`` ``(lower, upper)``; ``effort``, ``velocity``,
+    ``radius``: optional (None: the defaults); ``placement``: an optional :class:`Offset`
+    correction.  :meth:`evaluate` gives the :class:`DHRow` at parameter values.
+    """
 
     type: JointType
     a: Expression
@@ -122,7 +135,14 @@ class Offset:
 
 @dataclass(frozen=True)
 class Table:
-    """A serial arm's DH table with its named parameters and optional base / tool offsets."""
+    """A serial arm's DH table with its named parameters and optional base / tool offsets.
+
+    ``name``; ``convention``: ``"standard"`` or ``"modified"``; ``parameters``: the named
+    values ``((name, value), …)`` [m or rad] the expressions use (``table.params`` as a
+    dict); ``joints``: one :class:`Joint` per joint, base to tip; ``base``, ``tool``:
+    optional :class:`Offset` transforms before joint 1 and after the last frame;
+    ``source``: the file it was read from, or None.  Load one with :func:`robokin.load_table`.
+    """
 
     name: str
     convention: Convention

@@ -11,7 +11,12 @@ from typing import Any
 
 
 class RobokinError(Exception):
-    """Base class of every error robokin raises on bad input."""
+    """Base class of every error robokin raises on bad input.
+
+    ``message``: what is wrong; ``file``, ``line``: where (None when not known or not a
+    file); ``value``: the offending value, where there is one.  ``str(error)`` is
+    ``FILE:LINE: message``, the line the command line prints after ``robokin: error:``.
+    """
 
     def __init__(
         self,

@@ -71,7 +71,8 @@ class IKResult:
 
     ``error_pos`` ``(N,)`` is the distance [m] of the driven point from its target,
     ``error_rot`` ``(N,)`` the rotation angle [rad] left for full poses (None for 3-D tasks);
-    ``converged`` ``(N,)`` is True where both are within the tolerance.
+    ``converged`` ``(N,)`` is True where both are within the tolerance; ``joint_names`` the
+    chain's joints (a URDF's names, or ``joint1`` … for a table).
     """
 
     q: Array = field(repr=False)
@@ -360,7 +361,18 @@ def ik(
     ``base`` to ``tip``).  ``targets``: see :func:`as_targets`; in the chain's base link, or
     with ``frames`` in the instrument frame (the marker is then driven to them).  ``start``:
     joint values ``(n,)`` or ``(N, n)`` [rad, m], clipped into the limits; default the middle
-    of the limits.
+    of the limits.  ``frames``: the set-up, ``{"world": 4×4, "marker": 4×4}`` [m] or a
+    calibration.json path (default: targets in the base link, tool0 driven).  ``base``,
+    ``tip``: the URDF chain's links (default: the root, and the leaf ``robokin dh`` takes).
+    ``tol`` [m, rad]: when a target counts as reached; ``iterations``: Levenberg–Marquardt
+    steps per attempt; ``restarts``: seeded random restarts for targets that stall;
+    ``seed``: their seed.
+
+    Returns an :class:`IKResult` (``q`` ``(N, n)``, ``error_pos`` [m], ``error_rot`` [rad]
+    or None, ``converged``); targets not reached keep the nearest configuration found.
+    Raises :class:`RobokinError` for targets, starts or a tolerance of the wrong shape or
+    not finite, :class:`TargetError` for frames that are not rigid transforms (or a
+    calibration.json without them), :class:`TableError` for a model that cannot be loaded.
     """
     arm = load_arm(model, base, tip)
     P, R = as_targets(targets)

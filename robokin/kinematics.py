@@ -54,7 +54,13 @@ def as_table(table: TableLike) -> Table:
 
 
 def build_model(table: TableLike) -> pin.Model:
-    """A ``pinocchio.Model`` of the table whose frames follow the README's URDF contract."""
+    """A ``pinocchio.Model`` of the table whose frames follow the README's URDF contract.
+
+    ``table``: a :class:`Table`, a built-in arm's name (``"ur5"``) or a table file's path.
+    Returns a new model (yours to change): joints ``joint1`` … ``jointN``, frames
+    ``frame1`` … ``frameN`` and ``tool0``; make its data with ``model.createData()``.
+    Raises :class:`TableError` for a table that cannot be loaded or has no finite URDF.
+    """
     table = as_table(table)
     return pin.Model(_model_of(table)[0])
 
@@ -100,7 +106,13 @@ def limit_violations(table: TableLike, q: ArrayLike) -> list[str]:
 
 
 def frame_placements(table: TableLike, q: ArrayLike) -> dict[str, Array]:
-    """Every link's pose in ``base_link`` at ``q``: ``{name: T_base_name}``."""
+    """Every link's pose in ``base_link`` at ``q``: ``{name: T_base_name}``.
+
+    ``table``: a :class:`Table`, a built-in arm's name or a table file's path; ``q``: ``(n,)``
+    joint values [rad for revolute, m for prismatic joints].  Returns 4×4 poses [m] by link
+    name (``base_link``, ``link1`` …, ``frame1`` … ``frameN``, ``tool0``).  Raises
+    :class:`RobokinError` when ``q`` has the wrong length or is not finite.
+    """
     table = as_table(table)
     model, data = _model_of(table)
     pin.framesForwardKinematics(model, data, check_q(table, q))
@@ -114,9 +126,11 @@ def frame_placements(table: TableLike, q: ArrayLike) -> dict[str, Array]:
 def fk(table: TableLike, q: ArrayLike) -> Array:
     """``T_base_tool0``: the 4×4 pose of ``tool0`` in ``base_link`` at ``q`` [m, rad].
 
-    ``table``: a table, a built-in arm's name (``"ur5"``) or a table file's path.  Joint
-    values outside the limits are computed all the same, with a ``UserWarning`` naming them.
-    Raises :class:`RobokinError` when ``q`` has the wrong length or is not finite.
+    ``table``: a table, a built-in arm's name (``"ur5"``) or a table file's path; ``q``:
+    ``(n,)`` joint values [rad for revolute, m for prismatic joints].  Joint values outside
+    the limits are computed all the same, with a ``UserWarning`` naming them.  Returns a new
+    4×4 array.  Raises :class:`RobokinError` when ``q`` has the wrong length or is not finite
+    (:class:`TableError` when the table cannot be loaded).
     """
     table = as_table(table)
     model, data = _model_of(table)
@@ -134,7 +148,13 @@ def dh_frames(table: TableLike, q: ArrayLike) -> list[tuple[str, Array]]:
 
 
 def jacobian(table: TableLike, q: ArrayLike) -> Array:
-    """The 6×n Jacobian of ``tool0``: rows (linear [m], angular [rad]) in ``base_link`` axes."""
+    """The 6×n Jacobian of ``tool0``: rows (linear [m], angular [rad]) in ``base_link`` axes.
+
+    ``table``: a :class:`Table`, a built-in arm's name or a table file's path; ``q``: ``(n,)``
+    joint values [rad, m].  Returns the ``(6, n)`` array ``[v; ω] = J q̇`` at tool0's origin
+    (Pinocchio's ``LOCAL_WORLD_ALIGNED``).  Raises :class:`RobokinError` when ``q`` has the
+    wrong length or is not finite.
+    """
     table = as_table(table)
     model, data = _model_of(table)
     q = check_q(table, q)

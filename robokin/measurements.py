@@ -46,7 +46,8 @@ _RPY = ("roll", "pitch", "yaw")
 class Measurements:
     """Samples: joint values ``q`` ``(N, n)`` [rad, m], measured points ``x`` ``(N, 3K)`` [m]
     (``x1, y1, z1, x2, …`` for K markers) and, optionally, measured orientations
-    ``rotations`` ``(N, 3, 3)`` of the (single) marker's frame."""
+    ``rotations`` ``(N, 3, 3)`` of the (single) marker's frame; ``index`` ``(N,)`` the
+    samples' indices (the file's ``index`` column, else 0 … N−1); ``source`` the file."""
 
     index: Array = field(repr=False)
     q: Array = field(repr=False)
@@ -116,8 +117,13 @@ def read_measurements(
 ) -> Measurements:
     """Read and validate a measurements CSV for ``table``; raises :class:`MeasurementError`.
 
-    ``units`` (``"m"`` or ``"mm"``) is the unit of positions and prismatic joint values,
-    ``angles`` (``"rad"`` or ``"deg"``) that of revolute joint values and orientations.
+    ``path``: the CSV (columns by header name: ``q1 … qN``, ``x, y, z`` or ``x1 … zK``,
+    optionally ``roll, pitch, yaw`` and ``index``; see the README); ``table``: the arm the
+    joint columns belong to (a :class:`Table` or a URDF chain).  ``units`` (``"m"`` or
+    ``"mm"``) is the unit of positions and prismatic joint values, ``angles`` (``"rad"`` or
+    ``"deg"``) that of revolute joint values and orientations.  Returns
+    :class:`Measurements` in metres and radians.  Raises :class:`MeasurementError` with the
+    file and line of the first problem.
     """
     file = str(path)
     if units not in UNITS:

@@ -50,7 +50,17 @@ _DRAW_ROUNDS = 20  # with a height limit, up to this × the candidates are drawn
 @dataclass(frozen=True)
 class PosePlan:
     """A planned campaign: the poses ``q`` ``(K, n)`` [rad, m], what they identify, and
-    their indices next to the median of random sets of as many poses."""
+    their indices next to the median of random sets of as many poses.
+
+    ``arm``: the arm's name; ``params``: the identifiable parameters planned for;
+    ``dropped``: those no candidate identifies, with what absorbs them; ``chosen``,
+    ``random``: the indices (``log_det``, ``condition_number``, ``min_singular_value``,
+    ``o1``, ``std_errors``) of the plan and the median of ``n_random`` random sets;
+    ``greedy_log_det``: log det before the exchange passes (``swaps`` over ``passes``);
+    ``n_candidates``, ``seed``; ``sigma`` [m] the noise assumed; ``markers`` ``(K, 3)`` [m]
+    in tool0; ``lower``, ``upper`` the campaign's limits [rad, m]; ``keep_above`` [m] or
+    None.  ``to_dict()`` is the ``--json`` output.
+    """
 
     arm: str
     q: Array
@@ -252,10 +262,18 @@ def plan_poses(
     ``candidates`` random poses within the limits (``limits`` narrows them:
     ``{joint (from 1): (lo, hi)}`` [rad, m]).
 
-    ``markers`` ``(K, 3)`` [m] are the measured points in tool0 (default: its origin);
-    ``keep_above`` [m] keeps every marker above the base plane; ``sigma`` [m] is the noise
-    per measured coordinate for the predicted standard errors.  Seeded: the same arguments
-    give the same plan.  Raises :class:`CalibrationError` for impossible requests.
+    ``table``: a :class:`Table` or a URDF chain; ``k``: the number of poses; ``params``,
+    ``fix``, ``reduce``: as for :func:`robokin.calibrate`; ``candidates``: how many random
+    poses to choose from; ``seed``: their seed; ``markers`` ``(K, 3)`` [m] are the measured
+    points in tool0 (default: its origin); ``keep_above`` [m] keeps every marker above the
+    base plane; ``sigma`` [m] is the noise per measured coordinate for the predicted
+    standard errors; ``n_random``: how many random sets of ``k`` poses the plan is compared
+    with.  Seeded: the same arguments give the same plan.
+
+    Returns a :class:`PosePlan` (``plan.q`` ``(k, n)`` [rad, m], ``plan.params``,
+    ``plan.dropped``, ``plan.chosen`` and ``plan.random`` indices; ``plan.to_dict()``).
+    Raises :class:`CalibrationError` for impossible requests (too few poses for the
+    parameters, limits that exclude every pose, a name no pose can identify).
     """
     markers = np.zeros((1, 3)) if markers is None else np.asarray(markers, dtype=float)
     _check(k, candidates, seed, sigma, n_random)

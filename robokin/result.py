@@ -30,7 +30,36 @@ class CalibrationResult:
     """Everything a calibration found; ``to_dict()`` is what ``calibration.json`` holds.
 
     Lengths in metres, angles in radians; ``mse_*`` is the mean squared 3-D position error
-    [m²], ``rmse_*`` the root of such a mean [m].
+    [m²], ``rmse_*`` the root of such a mean [m].  The fields:
+
+    - ``arm``, ``loss``: the arm's name and the loss used; ``units``: the units of the input
+      files (``{"positions": "m"|"mm", "angles": "rad"|"deg"}``).
+    - ``n_samples``, ``n_fit``, ``n_holdout``: samples read, fitted and held out.
+    - ``params``: one :class:`ParameterEstimate` per fitted name (``name``, ``nominal``,
+      ``estimate``, ``std_error`` (1σ), ``ci95`` (Student-t 95 % interval)) [m or rad];
+      for ``world`` and ``marker`` the nominal is the registered start.
+    - ``dropped``: group members not fitted, each with ``absorbed_by``.
+    - ``table``: the calibrated arm (a :class:`Table`, or the URDF chain); ``nominal_table``
+      the arm it started from.
+    - ``frames``: the set-up, ``{"world": 4×4 base_link in the instrument frame, "marker":
+      4×4 the measured point in tool0}`` (``marker1`` … with several markers); a measured
+      point is predicted as ``world · T_base_tool0(q) · marker · [0 0 0 1]ᵀ``.
+    - ``mse_before``, ``mse_after`` [m²]: at the start (nominal arm, registered set-up) and
+      at the end; ``max_error`` [m] the largest 3-D error after; ``per_axis_rms`` ``(3,)``
+      [m] the RMS error along x, y, z after.
+    - ``rmse_holdout`` [m] (with ``holdout``, else None); ``rmse_validate`` ``(before,
+      after)`` [m] (with ``validate``, else None); ``rms_rot`` ``(before, after)`` [rad]
+      (with orientations, else None).
+    - ``sigma_pos`` [m] (also ``sigma``) and ``sigma_rot`` [rad]: σ̂ of the residuals per
+      axis; ``dof``: degrees of freedom m − p; ``correlation``: the p×p correlation matrix
+      of the estimates, in ``params`` order.
+    - ``identifiability``: ``rank``, ``n_params``, ``condition_number``,
+      ``singular_values`` and ``unidentifiable`` of the column-scaled Jacobian.
+    - ``outliers``: sample indices flagged by a robust loss; ``f_scale`` [m] its scale.
+    - ``history``: the MSE [m²] along the fit, ending at ``mse_after``; ``message``: the
+      solver's own message.
+    - ``residuals_before``, ``residuals_after``: ``(n_fit · K, 3)`` predicted − measured
+      positions [m] (K markers per sample).
     """
 
     arm: str

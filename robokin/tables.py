@@ -89,7 +89,12 @@ def resolve(arm_or_path: str | Path) -> Path:
 
 
 def load_table(arm_or_path: str | Path) -> Table:
-    """Load a built-in arm by name (``"prp"``) or a table file by path."""
+    """Load a built-in arm by name (``"prp"``) or a table file by path.
+
+    ``arm_or_path``: one of :data:`BUILTIN_ARMS` or the path of a TOML table (the README's
+    "The table format").  Returns the validated :class:`Table`.  Raises :class:`TableError`
+    (with ``file`` and ``line``) for a file that cannot be read or a table that is not valid.
+    """
     path = resolve(arm_or_path)
     try:
         raw = path.read_bytes()
@@ -104,7 +109,13 @@ def load_table(arm_or_path: str | Path) -> Table:
 
 
 def parse_table(text: str, source: str | None = None, default_name: str = "arm") -> Table:
-    """Parse and validate the TOML text of a table."""
+    """Parse and validate the TOML text of a table.
+
+    ``text``: the TOML; ``source``: the file name errors carry (default none);
+    ``default_name``: the table's name when the text has no ``name``.  Returns the
+    :class:`Table`.  Raises :class:`TableError` (:class:`ExpressionError` for a bad
+    expression) with the line of the problem.
+    """
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -310,7 +321,12 @@ def table_to_dict(table: Table) -> dict[str, Any]:
 
 
 def dump_table(table: Table, comment: str | None = None) -> str:
-    """The TOML text of a table; ``comment`` lines go first, each prefixed with ``#``."""
+    """The TOML text of a table; ``comment`` lines go first, each prefixed with ``#``.
+
+    ``table``: a :class:`Table`; ``comment``: text put first as ``#`` lines (default none).
+    Returns the text, which :func:`parse_table` reads back to an equal table (expressions
+    stay expressions).  Raises :class:`TableError` for a value TOML cannot hold.
+    """
     header = ""
     if comment:
         header = "".join(f"# {line}".rstrip() + "\n" for line in comment.splitlines()) + "\n"
@@ -318,5 +334,10 @@ def dump_table(table: Table, comment: str | None = None) -> str:
 
 
 def save_table(table: Table, path: str | Path, comment: str | None = None) -> None:
-    """Write a table file atomically."""
+    """Write a table file atomically (a temporary file, then a rename).
+
+    ``table``: a :class:`Table`; ``path``: the file (its folder is made when missing);
+    ``comment``: as for :func:`dump_table`.  Returns None.  Raises :class:`RobokinError`
+    when the file cannot be written (nothing is left behind).
+    """
     atomic_write(path, dump_table(table, comment))

@@ -210,7 +210,9 @@ def _fixed(name: str, parent: str, child: str, T: Array) -> str:
 def to_urdf(table: Table) -> str:
     """The URDF text of a table: deterministic, every number at full precision.
 
-    Raises :class:`TableError` when a value (an inertia, say) is not a finite number.
+    ``table``: a :class:`Table` (the README's "The URDF contract" says what the URDF holds).
+    Returns the XML text.  Raises :class:`TableError` when a value (an inertia, say) is not
+    a finite number.
     """
     with np.errstate(all="ignore"):  # a value that overflows is reported by _num
         try:
@@ -260,5 +262,10 @@ def _urdf_text(table: Table) -> str:
 
 
 def write_urdf(table: Table, path: str | Path) -> None:
-    """Write a table's URDF atomically."""
+    """Write a table's URDF atomically (a temporary file, then a rename).
+
+    ``table``: a :class:`Table`; ``path``: the ``.urdf`` file (its folder is made when
+    missing).  Returns None.  Raises :class:`TableError` as :func:`to_urdf` does and
+    :class:`RobokinError` when the file cannot be written (nothing is left behind).
+    """
     atomic_write(path, to_urdf(table))
