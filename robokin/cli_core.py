@@ -108,11 +108,17 @@ def run_fk(args: argparse.Namespace) -> int:
     n = table.n
     shown = ", ".join(f"{v:g}" for v in q)
     print(f"{table.name} ({table.convention} DH) at q = [{shown}], poses in base_link:")
+    # what is printed is the pose in base_link: with a [base], that is base · T_i^0
+    base = "base · " if table.base is not None else ""
     for name, T in frames:
-        if name.startswith("frame"):
-            label = f"T_{name[5:]}^0 ({name})"
+        if name == "frame0":
+            label = "base (frame0: DH frame 0 in base_link)"
+        elif name.startswith("frame"):
+            label = f"{base}T_{name[5:]}^0 ({name})"
+        elif table.tool is not None:
+            label = f"{base}T_{n}^0 · tool = {name}"
         else:
-            label = f"T_{n}^0 · tool = {name}" if table.tool is not None else f"T_{n}^0 ({name})"
+            label = f"{base}T_{n}^0 ({name})"
         print(label)
         print(_format_matrix(T))
     return 0

@@ -214,3 +214,67 @@ def test_help_of_every_command_prints(capsys) -> None:
         status, out, err = run(capsys, command, "--help")
         assert (status, err) == (0, ""), command
         assert out.startswith(f"usage: robokin {command}")
+
+
+BASED = """\
+name = "based"
+convention = "standard"
+
+[[joints]]
+type = "revolute"
+a = 1.0
+alpha = 0.0
+d = 0.0
+theta = 0.0
+limits = [-3.0, 3.0]
+
+[base]
+xyz = [0.0, 0.0, 0.5]
+rpy = [0.0, 0.0, 0.3]
+
+[tool]
+xyz = [0.1, 0.0, 0.0]
+rpy = [0.0, 0.0, 0.0]
+"""
+
+
+def test_fk_frames_labels_say_the_base_is_included(capsys, tmp_path: Path) -> None:
+    import numpy as np
+
+    from robokin.kinematics import frame_placements
+
+    path = tmp_path / "based.toml"
+    path.write_text(BASED)
+    status, out, err = run(capsys, "fk", path, "0.2", "--frames")
+    assert (status, err) == (0, "")
+    lines = out.splitlines()
+    labels = [line for line in lines[1:] if not line.startswith("  [")]
+    assert labels == [
+        "base (frame0: DH frame 0 in base_link)",
+        "base · T_1^0 (frame1)",
+        "base · T_1^0 · tool = tool0",
+    ]
+
+    def matrix(label: str) -> np.ndarray:  # the four rows printed under the label
+        j = lines.index(label)
+        return np.array(
+            [[float(v) for v in row.strip(" []").split()] for row in lines[j + 1 : j + 5]]
+        )
+
+    expected = frame_placements(load_table(path), [0.2])
+    for label, name in zip(labels, ("frame0", "frame1", "tool0"), strict=True):
+        np.testing.assert_allclose(matrix(label), expected[name], atol=1e-8)
+    assert not np.allclose(expected["frame0"], np.eye(4))  # the base is not an identity
+
+
+def test_convert_to_the_convention_a_table_is_in_says_so(capsys, tmp_path: Path) -> None:
+    out = tmp_path / "same.toml"
+    status, stdout, err = run(capsys, "convert", "anthropomorphic", "--to", "standard", "-o", out)
+    assert status == 0
+    assert stdout == f"{out}: anthropomorphic in standard DH (already; unchanged)\n"
+    assert "already standard DH: written unchanged" in err
+    text = out.read_text()
+    assert text.splitlines()[0] == (
+        "# anthropomorphic: already in standard DH; written unchanged by robokin convert"
+    )
+    assert load_table(out).joints == load_table("anthropomorphic").joints
