@@ -351,7 +351,7 @@ def _draw_points(viewer: Any, scene: Scene) -> None:
     # the camera, unlit so that its colour is the same from every side
     current = mg.MeshBasicMaterial(color=_hex(MARKER_RGB))
     viewer["robokin/current"].set_object(mg.Sphere(2.5 * size), current)
-    vertices, faces = _ring(RING_RADII[0] * size, RING_RADII[1] * size)
+    vertices, faces = _ring(*ring_radii(scene))
     ring = _on_top()(color=_hex(MARKER_RGB), transparent=True, opacity=1.0)
     viewer["robokin/current/ring"].set_object(mg.TriangularMeshGeometry(vertices, faces), ring)
 
@@ -369,6 +369,17 @@ def _on_top() -> type:
 
 
 RING_RADII = (4.0, 5.5)  # [point sizes] inner and outer radius of the current sample's ring
+RING_VIEW = 0.06  # [× the view's half-height at the scene's centre] the ring's least size
+
+
+def ring_radii(scene: Scene) -> tuple[float, float]:
+    """Inner and outer radius [m] of the current sample's ring: ``RING_RADII`` point sizes,
+    and at least ``RING_VIEW`` of the view's half-height at the scene's centre, so that it
+    is seen in a dense cloud of points."""
+    frame = framing(scene)
+    half_height = float(np.linalg.norm(frame.camera)) * math.tan(math.radians(FOV) / 2)
+    outer = max(RING_RADII[1] * point_size(scene), RING_VIEW * half_height)
+    return outer * RING_RADII[0] / RING_RADII[1], outer
 
 
 def point_size(scene: Scene) -> float:

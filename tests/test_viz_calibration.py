@@ -137,7 +137,6 @@ def test_current_sample_stands_out_from_the_measured_points(tmp_path, page):  # 
     scene = viz.make_scene(NOMINAL, Q, points=X)
     frame = viz.framing(scene)
     pixels = project(X, frame)
-    size = viz.point_size(scene)
     f = SIZE[1] / 2 / np.tan(np.radians(viz.FOV) / 2)
     steps = (0, 5)
     green, blue, rings = {}, {}, {}
@@ -151,7 +150,7 @@ def test_current_sample_stands_out_from_the_measured_points(tmp_path, page):  # 
         blue[step] = colour_mask(image, viz.POINT_RGB)
         # the ring's outer radius on screen [px]: its radius [m] at the point's depth
         depth = np.linalg.norm(frame.camera - (X[step] - frame.centre))
-        rings[step] = round(viz.RING_RADII[1] * size * f / depth) + 2
+        rings[step] = round(viz.ring_radii(scene)[1] * f / depth) + 2
     for step in steps:
         other = steps[1 - steps.index(step)]
         here = near(green[step], pixels[step], radius=rings[step])
