@@ -51,6 +51,7 @@ MARKER_RGB = (0.10, 0.80, 0.25)  # the current sample: an opaque sphere in a rin
 ASPECT = 4 / 3  # [width / height] the narrowest page the camera framing is made for
 GRID_RGB = 0x9A9FA8
 BACKGROUND = ([0.965, 0.97, 0.98], [0.77, 0.80, 0.84])  # top, bottom RGB [0-1]
+MAX_EXTENT = 1e6  # [m] the farthest a frame or point of a scene may be from base_link
 _DISCRETE = 2300  # THREE.InterpolateDiscrete: an animation step holds its pose until the next
 
 
@@ -222,9 +223,29 @@ def make_scene(
         M = np.asarray(marker, dtype=float)
         if M.shape != (4, 4) or not np.all(np.isfinite(M)):
             raise ViewError(f"marker must be a finite 4×4 pose, got shape {M.shape}")
+    _check_extent(table, ghost, Q, X)
     if labels is None:
         labels = ["q = [" + ", ".join(f"{v:.4g}" for v in q) + "]" for q in Q]
     return Scene(table, Q, ghost, X, tuple(labels), frames, float(fps), M, float(exaggerate))
+
+
+def _check_extent(table: Table, ghost: Table | None, Q: Array, X: Array | None) -> None:
+    """Refuse a scene that reaches beyond :data:`MAX_EXTENT` from base_link (a point or a
+    frame at 1e300 m cannot be framed, and meshcat draws in single precision); the error's
+    ``value`` is the step (0-based) where it does."""
+    for k, q in enumerate(Q):
+        where = [T[:3, 3] for arm in (table, ghost) if arm is not None
+                 for T in frame_placements(arm, q).values()]  # fmt: skip
+        what = "the arm"
+        if X is not None and not np.abs(X[k]).max() <= MAX_EXTENT:
+            where, what = [X[k]], "the measured point"
+        far = max(float(np.abs(p).max()) for p in where)
+        if not far <= MAX_EXTENT:
+            raise ViewError(
+                f"step {k + 1}: {what} is {far:.3g} m from base_link, beyond the"
+                f" {MAX_EXTENT:.0e} m a view can show",
+                value=k,
+            )
 
 
 @dataclass(frozen=True)
