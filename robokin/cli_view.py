@@ -9,6 +9,8 @@ _ARM_HELP = "a built-in arm (anthropomorphic, rrrr, prp, ur5) or the path of a t
 
 
 def add_parser(subparsers: Any) -> None:
+    from robokin.units import ANGLE_UNITS, LENGTH_UNITS  # light: no numpy at start-up
+
     view = subparsers.add_parser(
         "view",
         help="show the arm in the browser (meshcat)",
@@ -45,11 +47,11 @@ def add_parser(subparsers: Any) -> None:
         " in its world (instrument) frame and its marker is the measured point in tool0",
     )  # fmt: skip
     view.add_argument(
-        "--units", choices=("m", "mm"), default="m",
+        "--units", choices=tuple(LENGTH_UNITS), default="m",
         help="unit of the --csv positions and prismatic joints (default m)",
     )  # fmt: skip
     view.add_argument(
-        "--angles", choices=("rad", "deg"), default="rad",
+        "--angles", choices=tuple(ANGLE_UNITS), default="rad",
         help="unit of the --csv revolute joints (default rad)",
     )  # fmt: skip
     view.add_argument(
@@ -113,30 +115,10 @@ def run_view(args: argparse.Namespace) -> int:
                 f" ({table.n} joints): the joint types differ",
                 file=args.calibrated,
             )
-    points = labels = marker = None
+    samples = points = labels = marker = None
     if args.csv:
-        import numpy as np
-
-        from robokin.batch import fk_batch
-        from robokin.measurements import read_measurements
-
-        samples = read_measurements(args.csv, table, units=args.units, angles=args.angles)
-        if samples.n_markers != 1:
-            raise UsageError(
-                f"robokin view: {samples.n_markers} markers per sample; the view shows one",
-                file=args.csv,
-            )
-        configurations, points = samples.q, samples.x
-        predicted = fk_batch(shown, samples.q)
-        if setup is not None:  # the instrument's points in base_link: world⁻¹ · x
-            from robokin.spatial import invert
-
-            world_inv, marker = invert(setup.world), setup.marker
-            points = points @ world_inv[:3, :3].T + world_inv[:3, 3]
-            predicted = predicted @ marker
-        errors = np.hypot.reduce(predicted[:, :3, 3] - points, axis=1)
-        labels = [f"sample {i}, residual {_length(e)}" for i, e in
-                  zip(samples.index, errors, strict=True)]  # fmt: skip
+        samples, points, labels, marker = _measured(args, table, shown, setup)
+        configurations = samples.q
 
     from robokin import viz
     from robokin.io import refuse_overwriting_inputs
@@ -153,7 +135,7 @@ def run_view(args: argparse.Namespace) -> int:
             exaggerate=args.exaggerate,
         )  # fmt: skip
     except ViewError as exc:  # a step too far out: name the CSV line or --q it came from
-        if isinstance(exc.value, int) and args.csv and samples.lines is not None:
+        if isinstance(exc.value, int) and samples is not None and samples.lines is not None:
             exc.located(file=args.csv, line=int(samples.lines[exc.value]))
         elif isinstance(exc.value, int) and args.q:
             exc.message = f"robokin view: --q {args.q[exc.value]}: {exc.message}"
@@ -174,6 +156,36 @@ def run_view(args: argparse.Namespace) -> int:
         if server is not None:
             server.close()
     return 0
+
+
+def _measured(args: argparse.Namespace, table: Any, shown: Any, setup: Any) -> tuple:
+    """The --csv samples, their points in base_link [m], one label per step and the marker
+    (4×4 in tool0, or None): with --frames calibration.json the instrument's points are
+    placed by its world frame (world⁻¹ · x) and the prediction is its marker."""
+    import numpy as np
+
+    from robokin.batch import fk_batch
+    from robokin.errors import UsageError
+    from robokin.measurements import read_measurements
+
+    samples = read_measurements(args.csv, table, units=args.units, angles=args.angles)
+    if samples.n_markers != 1:
+        raise UsageError(
+            f"robokin view: {samples.n_markers} markers per sample; the view shows one",
+            file=args.csv,
+        )
+    points, marker = samples.x, None
+    predicted = fk_batch(shown, samples.q)
+    if setup is not None:
+        from robokin.spatial import invert
+
+        world_inv, marker = invert(setup.world), setup.marker
+        points = points @ world_inv[:3, :3].T + world_inv[:3, 3]
+        predicted = predicted @ marker
+    errors = np.hypot.reduce(predicted[:, :3, 3] - points, axis=1)
+    labels = [f"sample {i}, residual {_length(e)}" for i, e in
+              zip(samples.index, errors, strict=True)]  # fmt: skip
+    return samples, points, labels, marker
 
 
 def _length(value: float) -> str:
