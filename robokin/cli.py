@@ -131,11 +131,22 @@ def flush_warnings() -> None:
             handler.finish(show=True)
 
 
+class _CommandsFormatter(argparse.HelpFormatter):
+    """argparse's help with the command names' indentation counted, so that a long name
+    (``calibrate``) keeps its help on its own line."""
+
+    def add_argument(self, action: argparse.Action) -> None:
+        super().add_argument(action)
+        if isinstance(action, argparse._SubParsersAction):
+            longest = max(len(name) for name in action.choices) + self._current_indent + 2
+            self._action_max_length = max(self._action_max_length, longest + 2)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="robokin",
         description="DH tables to URDF, kinematics, calibration and views of serial arms.",
-        formatter_class=lambda prog: argparse.HelpFormatter(prog, max_help_position=24),
+        formatter_class=_CommandsFormatter,
     )
     parser.add_argument(
         "--version", action="version", version=f"robokin {_version()}",

@@ -39,6 +39,7 @@ def test_no_command_prints_the_usage_and_every_command_with_status_2(capsys) -> 
     assert err.startswith("usage: robokin ")
     listed = re.findall(r"^ {4}(\w+)", err, flags=re.MULTILINE)
     assert listed == list(COMMANDS)
+    assert re.search(r"^ {4}calibrate +fit the arm", err, flags=re.MULTILINE)  # one line each
     assert err.rstrip("\n").splitlines()[-1] == "robokin: error: give a COMMAND"
 
 
