@@ -9,6 +9,8 @@ _ARM_HELP = "a built-in arm (anthropomorphic, rrrr, prp, ur5) or the path of a t
 
 
 def add_parser(subparsers: Any) -> None:
+    from robokin.units import ANGLE_UNITS, LENGTH_UNITS  # light: no numpy at start-up
+
     view = subparsers.add_parser(
         "view",
         help="show the arm in the browser (meshcat)",
@@ -39,7 +41,24 @@ def add_parser(subparsers: Any) -> None:
         help="steps per second: of the page's animation (default 1), and of --serve"
         " (without it, --serve steps on Enter)",
     )  # fmt: skip
-    view.add_argument("--frames", action="store_true", help="draw the DH frames as axis triads")
+    view.add_argument(
+        "--frames", nargs="?", const=True, default=False, metavar="calibration.json",
+        help="draw the DH frames as axis triads; given a calibration.json, the --csv points are"
+        " in its world (instrument) frame and its marker is the measured point in tool0",
+    )  # fmt: skip
+    view.add_argument(
+        "--units", choices=tuple(LENGTH_UNITS), default="m",
+        help="unit of the --csv positions and prismatic joints (default m)",
+    )  # fmt: skip
+    view.add_argument(
+        "--angles", choices=tuple(ANGLE_UNITS), default="rad",
+        help="unit of the --csv revolute joints (default rad)",
+    )  # fmt: skip
+    view.add_argument(
+        "--exaggerate", type=float, default=1.0, metavar="K",
+        help="draw the --calibrated arm K times as far from its ghost, and the residuals K"
+        " times as long (default 1)",
+    )  # fmt: skip
     view.set_defaults(run=run_view)
 
 
@@ -70,7 +89,18 @@ def run_view(args: argparse.Namespace) -> int:
     serve = args.serve or args.html is None
     if serve and not 0 <= args.port <= 65535:
         raise UsageError(f"robokin view: --port must be in 0..65535, got {args.port}")
+    if not 0 < args.exaggerate <= 1e6:
+        raise UsageError(f"robokin view: --exaggerate must be in (0, 1e6], got {args.exaggerate:g}")
     html_path = output_path(args.html) if args.html else None
+    setup = None
+    if isinstance(args.frames, str):
+        if not args.csv:
+            raise UsageError(
+                "robokin view: --frames calibration.json places --csv points: give --csv"
+            )
+        from robokin.ik_files import read_frames
+
+        setup = read_frames(args.frames)
 
     table = load_table(args.arm)
     configurations = [_configuration(text, table) for text in args.q] or None
@@ -85,32 +115,27 @@ def run_view(args: argparse.Namespace) -> int:
                 f" ({table.n} joints): the joint types differ",
                 file=args.calibrated,
             )
-    points = labels = None
+    samples = points = labels = marker = None
     if args.csv:
-        import numpy as np
-
-        from robokin.batch import fk_batch
-        from robokin.measurements import read_measurements
-
-        samples = read_measurements(args.csv, table)
-        configurations, points = samples.q, samples.x
-        errors = np.hypot.reduce(fk_batch(shown, samples.q)[:, :3, 3] - samples.x, axis=1)
-        labels = [f"sample {i}, residual {1000 * e:.1f} mm" for i, e in
-                  zip(samples.index, errors, strict=True)]  # fmt: skip
+        samples, points, labels, marker = _measured(args, table, shown, setup)
+        configurations = samples.q
 
     from robokin import viz
     from robokin.io import refuse_overwriting_inputs
 
     inputs = [table.source, shown.source, args.csv]
+    if isinstance(args.frames, str):
+        inputs.append(args.frames)
     refuse_overwriting_inputs(inputs, [html_path], UsageError)
 
     try:
         scene = viz.make_scene(
             shown, configurations, nominal=nominal, points=points, labels=labels,
-            frames=args.frames, fps=args.fps or 1.0,
+            frames=bool(args.frames), fps=args.fps or 1.0, marker=marker,
+            exaggerate=args.exaggerate,
         )  # fmt: skip
     except ViewError as exc:  # a step too far out: name the CSV line or --q it came from
-        if isinstance(exc.value, int) and args.csv and samples.lines is not None:
+        if isinstance(exc.value, int) and samples is not None and samples.lines is not None:
             exc.located(file=args.csv, line=int(samples.lines[exc.value]))
         elif isinstance(exc.value, int) and args.q:
             exc.message = f"robokin view: --q {args.q[exc.value]}: {exc.message}"
@@ -131,6 +156,41 @@ def run_view(args: argparse.Namespace) -> int:
         if server is not None:
             server.close()
     return 0
+
+
+def _measured(args: argparse.Namespace, table: Any, shown: Any, setup: Any) -> tuple:
+    """The --csv samples, their points in base_link [m], one label per step and the marker
+    (4×4 in tool0, or None): with --frames calibration.json the instrument's points are
+    placed by its world frame (world⁻¹ · x) and the prediction is its marker."""
+    import numpy as np
+
+    from robokin.batch import fk_batch
+    from robokin.errors import UsageError
+    from robokin.measurements import read_measurements
+
+    samples = read_measurements(args.csv, table, units=args.units, angles=args.angles)
+    if samples.n_markers != 1:
+        raise UsageError(
+            f"robokin view: {samples.n_markers} markers per sample; the view shows one",
+            file=args.csv,
+        )
+    points, marker = samples.x, None
+    predicted = fk_batch(shown, samples.q)
+    if setup is not None:
+        from robokin.spatial import invert
+
+        world_inv, marker = invert(setup.world), setup.marker
+        points = points @ world_inv[:3, :3].T + world_inv[:3, 3]
+        predicted = predicted @ marker
+    errors = np.hypot.reduce(predicted[:, :3, 3] - points, axis=1)
+    labels = [f"sample {i}, residual {_length(e)}" for i, e in
+              zip(samples.index, errors, strict=True)]  # fmt: skip
+    return samples, points, labels, marker
+
+
+def _length(value: float) -> str:
+    """A residual [m] in mm, or µm below 0.1 mm."""
+    return f"{value * 1e3:.1f} mm" if value >= 1e-4 else f"{value * 1e6:.1f} µm"
 
 
 def _serve(server: Any, scene: Any, fps: float | None) -> None:

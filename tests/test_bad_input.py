@@ -269,7 +269,7 @@ def test_no_warning_before_an_error_in_convert(capsys, tmp_path: Path) -> None:
     out = tmp_path / "file" / "prp.toml"  # its folder cannot be made
     status, _, err = run(capsys, "convert", "prp", "--to", "standard", "-o", out)
     assert status == 2
-    one_error(err, f"{tmp_path / 'file'}: cannot create folder")
+    one_error(err, f"{out}: the folder {tmp_path / 'file'} is a file, not a folder")
     # the same command with a good output goes on, and then warns
     status, _, err = run(capsys, "convert", "prp", "--to", "standard", "-o", tmp_path / "p.toml")
     assert (status, err) == (0, "robokin: warning: prp is already standard DH: written unchanged\n")
@@ -281,7 +281,7 @@ def test_no_warning_before_an_error_in_dh(capsys, tmp_path: Path) -> None:
     (tmp_path / "file").write_text("in the way")
     status, _, err = run(capsys, "dh", urdf, "-o", tmp_path / "file" / "t.toml")
     assert status == 2
-    one_error(err, f"{tmp_path / 'file'}: cannot create folder")
+    one_error(err, f"{tmp_path / 'file' / 't.toml'}: the folder {tmp_path / 'file'} is a file")
     status, _, err = run(capsys, "dh", urdf, "-o", tmp_path / "t.toml")
     assert status == 0 and err.count("robokin: warning: ") == len(err.splitlines()) >= 1
 
@@ -291,7 +291,7 @@ def test_no_warning_before_an_error_in_view(capsys, tmp_path: Path) -> None:
     html = tmp_path / "file" / "v.html"
     status, _, err = run(capsys, "view", "prp", "--q", "2,0,0", "--html", html)  # q1 over limit
     assert status == 2
-    one_error(err, f"{tmp_path / 'file'}: cannot create folder")
+    one_error(err, f"{html}: the folder {tmp_path / 'file'} is a file, not a folder")
 
 
 def test_python_warnings_before_an_error_are_not_printed(capsys, tmp_path: Path) -> None:

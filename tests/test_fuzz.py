@@ -348,6 +348,7 @@ def test_fuzz_tables(data: st.DataObject, arm: str, command: str) -> None:
         folder = Path(tmp)
         table = folder / f"{arm}.toml"
         table.write_bytes(text)
+        (folder / "out").mkdir()  # -o goes into a folder that exists
         argv = TABLE_COMMANDS[command](table, folder / "out", text)
         check_contract(argv, folder, text, located=table)
 
@@ -401,6 +402,7 @@ def test_fuzz_urdf_to_dh(data: st.DataObject, arm: str) -> None:
         folder = Path(tmp)
         urdf = folder / f"{arm}.urdf"
         urdf.write_bytes(text)
+        (folder / "out").mkdir()  # -o goes into a folder that exists
         check_contract(["dh", str(urdf), "-o", str(folder / "out" / "t.toml")], folder, text)
 
 
