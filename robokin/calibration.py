@@ -295,8 +295,9 @@ def _fit(model: ParameterModel, data: FitData, options: Options) -> _Fit:
     rounds = 1 if not oriented or (options.sigma_pos and options.sigma_rot) else 3
     v = model.start()
     history: list[float] = []
+    evaluations: list[float] = []
     for _ in range(rounds):
-        res = Residuals(model, data, 1.0 / sigma_pos, 1.0 / sigma_rot, history)
+        res = Residuals(model, data, 1.0 / sigma_pos, 1.0 / sigma_rot, history, evaluations)
         solution, inliers, scale = _solve(res, v, options.loss, options.f_scale)
         v = solution.x
         if rounds > 1:
@@ -546,6 +547,7 @@ def _result(
         rmse_validate=rmse_validate,
         rms_rot=rms_rot,
         history=history,
+        evaluations=list(fitted.residuals.evaluations),
         identifiability=stats.identifiability,
         dropped=problem.dropped,
         outliers=sorted(int(i) for i in m.index[problem.fit][~fitted.inliers]),

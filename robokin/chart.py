@@ -64,19 +64,28 @@ def _labels(ticks: Sequence[float]) -> tuple[list[str], str]:
     return [f"{t / scale:.{digits}f}" for t in ticks], note
 
 
+def _power(value: float) -> str:
+    """``1e-3``-style label of a power of ten (``1``, ``10``, ``100`` written out)."""
+    k = round(math.log10(value))
+    return f"{10**k:g}" if 0 <= k <= 3 else f"1e{k}"
+
+
 @dataclass
 class Axes:
     """One plot area: its box on the image [px, final size] and its data limits."""
 
     box: tuple[int, int, int, int]  # left, top, right, bottom
     xlim: tuple[float, float]
-    ylim: tuple[float, float]
+    ylim: tuple[float, float]  # with log_y: of log10(y)
     xticks: list[float] = field(default_factory=list)
-    yticks: list[float] = field(default_factory=list)
+    yticks: list[float] = field(default_factory=list)  # data values, also with log_y
+    log_y: bool = False
 
     def point(self, x: float, y: float) -> tuple[float, float]:
         """Data coordinates to pixels of the drawing (SCALE × the final size)."""
         left, top, right, bottom = self.box
+        if self.log_y:
+            y = math.log10(y) if y > 0 else self.ylim[0]
         fx = (x - self.xlim[0]) / (self.xlim[1] - self.xlim[0])
         fy = (y - self.ylim[0]) / (self.ylim[1] - self.ylim[0])
         return SCALE * (left + fx * (right - left)), SCALE * (bottom - fy * (bottom - top))
@@ -105,10 +114,13 @@ class Chart:
         self.image.alpha_composite(label, (int(x - label.width / 2), int(y - label.height / 2)))
 
     def axes(self, box: tuple[int, int, int, int], x: Sequence[float], y: Sequence[float],
-             integer_x: bool = False) -> Axes:  # fmt: skip
-        """Axes in ``box`` [px] whose limits cover the data ``x``, ``y`` with a margin."""
+             integer_x: bool = False, log_y: bool = False) -> Axes:  # fmt: skip
+        """Axes in ``box`` [px] whose limits cover the data ``x``, ``y`` with a margin
+        (``log_y``: a logarithmic y axis, ticks at powers of ten)."""
         xs, ys = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
         xs, ys = xs[np.isfinite(xs)], ys[np.isfinite(ys)]  # a point at infinity is not drawn
+        if log_y:
+            ys = np.log10(ys[ys > 0])
         x0, x1 = (float(xs.min()), float(xs.max())) if xs.size else (0.0, 1.0)
         y0, y1 = (float(ys.min()), float(ys.max())) if ys.size else (0.0, 1.0)
         if x1 <= x0:
@@ -117,14 +129,19 @@ class Chart:
             pad = abs(y0) * 0.05 or 1.0
             y0, y1 = y0 - pad, y1 + pad
         dx, dy = 0.05 * (x1 - x0), 0.05 * (y1 - y0)
-        axes = Axes(box, (x0 - dx, x1 + dx), (y0 - dy, y1 + dy))
+        axes = Axes(box, (x0 - dx, x1 + dx), (y0 - dy, y1 + dy), log_y=log_y)
         axes.xticks = nice_ticks(*axes.xlim)
         if integer_x:
             axes.xticks = [t for t in axes.xticks if float(t).is_integer()]
             if len(axes.xticks) > 8:
                 axes.xticks = nice_ticks(*axes.xlim, count=6)
                 axes.xticks = [t for t in axes.xticks if float(t).is_integer()] or axes.xticks
-        axes.yticks = nice_ticks(*axes.ylim)
+        if log_y:
+            low, high = math.floor(axes.ylim[0]), math.ceil(axes.ylim[1])
+            axes.ylim = (float(low), float(max(high, low + 1)))
+            axes.yticks = [10.0**k for k in range(low, int(axes.ylim[1]) + 1)]
+        else:
+            axes.yticks = nice_ticks(*axes.ylim)
         self._frame(axes)
         return axes
 
@@ -153,6 +170,8 @@ class Chart:
                                fill=(0, 0, 0), width=SCALE)  # fmt: skip
                 self.text((px / SCALE, bottom + 6), label, 11, "mt")
         labels, note = _labels(axes.yticks)
+        if axes.log_y:
+            labels, note = [_power(t) for t in axes.yticks], ""
         for value, label in zip(axes.yticks, labels, strict=True):
             _, py = axes.point(axes.xlim[0], value)
             if SCALE * top - 1 <= py <= SCALE * bottom + 1:

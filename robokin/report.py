@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -25,38 +26,70 @@ def file_stem(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._") or "arm"
 
 
+def display_unit(size: float) -> tuple[str, float]:
+    """The unit a length of about ``size`` [m] reads best in, and metres → that unit."""
+    if size >= 1.0:
+        return "m", 1.0
+    return ("mm", 1e3) if size >= 1e-4 else ("µm", 1e6)
+
+
+def plot_data(result: CalibrationResult) -> dict[str, Any]:
+    """What :func:`plot_png` draws, in the unit of the data's size: the RMS 3-D error per
+    function evaluation, and the histogram of the 3-D errors before and after (its range
+    covers the largest error unless a few outliers would squeeze the rest; then it is
+    clipped and says how many it leaves out)."""
+    before = np.linalg.norm(result.residuals_before, axis=1)
+    after = np.linalg.norm(result.residuals_after, axis=1)
+    unit, scale = display_unit(float(np.sqrt(max(result.mse_before, result.mse_after))))
+    objective = np.sqrt(np.asarray(result.evaluations or result.history, dtype=float)) * scale
+    both = np.concatenate([before, after]) * scale
+    top, typical = float(both.max()), float(np.percentile(both, 99.5))
+    clipped = top > 3.0 * typical and typical > 0
+    edge = 1.2 * typical if clipped else top
+    return {
+        "unit": unit,
+        "objective": objective,
+        "before": before * scale,
+        "after": after * scale,
+        "bins": np.linspace(0.0, max(edge, 1e-12), 50),
+        "beyond": int(np.sum(both > edge)) if clipped else 0,
+    }
+
+
 def plot_png(result: CalibrationResult) -> bytes:
-    """Objective per iteration, and the position errors before and after [mm].
+    """RMS 3-D error per function evaluation (log scale), and the 3-D errors before and
+    after, in the unit of the data's size (see :func:`plot_data`).
 
     Drawn with :mod:`robokin.chart` (Pillow), not matplotlib, whose import alone would be
     most of a small calibration's run time (docs/benchmarks.md).
     """
     from robokin.chart import Chart, hex_colour
 
+    data = plot_data(result)
+    unit = data["unit"]
     orange, grey = hex_colour("#d9531e"), hex_colour("#7f7f7f")
     chart = Chart(1210, 462)
-    steps = np.arange(len(result.history))
-    history = np.asarray(result.history, dtype=float)
-    axes = chart.axes((80, 40, 590, 400), steps, history, integer_x=True)
-    chart.line(axes, steps, history, orange)
-    chart.finish_axes(axes, f"{result.arm}: objective per iteration ({result.loss} loss)",
-                      "iteration", "MSE [m²]")  # fmt: skip
+    steps = np.arange(1, len(data["objective"]) + 1)
+    axes = chart.axes((80, 40, 590, 400), steps, data["objective"], integer_x=True, log_y=True)
+    chart.line(axes, steps, data["objective"], orange)
+    title = f"{result.arm}: objective per function evaluation ({result.loss} loss)"
+    chart.finish_axes(axes, title, "function evaluation", f"RMS 3-D error [{unit}], log scale")
 
-    before = np.linalg.norm(result.residuals_before, axis=1) * 1e3
-    after = np.linalg.norm(result.residuals_after, axis=1) * 1e3
-    top = float(np.percentile(np.concatenate([before, after]), 99.5))
-    bins = np.linspace(0.0, max(top, 1e-6), 50)
-    counts = [np.histogram(errors, bins=bins)[0] for errors in (before, after)]
+    bins = data["bins"]
+    counts = [np.histogram(e, bins=bins)[0] for e in (data["before"], data["after"])]
     axes = chart.axes((690, 40, 1195, 400), bins, [0, max(c.max() for c in counts)])
     axes.ylim = (0.0, axes.ylim[1])  # counts start at zero
+    rms = [np.sqrt(np.mean(e**2)) for e in (data["before"], data["after"])]
     entries = [
-        (f"nominal: MSE {result.mse_before:.4g} m²", grey, 0.55),
-        (f"calibrated: MSE {result.mse_after:.4g} m²", orange, 0.65),
+        (f"nominal: RMS {rms[0]:.4g} {unit}", grey, 0.55),
+        (f"calibrated: RMS {rms[1]:.4g} {unit}", orange, 0.65),
     ]
     for count, (_, colour, alpha) in zip(counts, entries, strict=True):
         chart.steps(axes, bins, count, colour, alpha)
-    chart.finish_axes(axes, f"residuals before and after ({result.n_fit} samples)",
-                      "position error ‖p(q) − x‖ [mm]", "samples")  # fmt: skip
+    title = f"3-D errors before and after ({result.n_fit} samples)"
+    if data["beyond"]:
+        title += f"; {data['beyond']} beyond {bins[-1]:.3g} {unit} not shown"
+    chart.finish_axes(axes, title, f"position error ‖p(q) − x‖ [{unit}]", "samples")
     chart.legend(axes, entries)
     return chart.png()
 

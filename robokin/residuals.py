@@ -48,7 +48,8 @@ class Residuals:
     data: FitData
     w_pos: float
     w_rot: float
-    history: list[float] = field(default_factory=list)
+    history: list[float] = field(default_factory=list)  # MSE [m²] per iterate
+    evaluations: list[float] = field(default_factory=list)  # MSE [m²] per residual evaluation
     _cache: dict[bytes, tuple[Array, Array]] = field(default_factory=dict)
     general: bool = False  # the step chain even where the DH kernels would do
     _trig: Array | None = field(default=None, repr=False)
@@ -72,8 +73,11 @@ class Residuals:
         if self._trig is None:  # the joints' cos and sin, the same at every evaluation
             self._trig = joint_trig(table, self.data.q)
         p, J, J_tool = positions_and_jacobian(table, self.data.q, contract=dh, trig=self._trig)
-        J += base[None]  # a base translation moves every point alike (base_link axes)
-        J += J_tool @ tool  # a tool translation moves along frame N's axes
+        if base.any():  # a base translation moves every point alike (base_link axes)
+            J += base[None]
+        if tool.any():  # a tool translation moves along frame N's axes (one BLAS product)
+            N, P = J.shape[0], J.shape[2]
+            J += (J_tool.reshape(-1, 3) @ tool).reshape(N, 3, P)
         return p, J
 
     def raw(self, v: Array) -> tuple[Array, Array | None]:
@@ -97,8 +101,10 @@ class Residuals:
         if fast is not None:
             p, J = fast
             assert J is not None
-            r = (p - self.data.points[:, 0]) * self.w_pos
-            out = (r.ravel(), (J * self.w_pos).reshape(-1, J.shape[2]))
+            r = p - self.data.points[:, 0]
+            if self.w_pos != 1.0:
+                r, J = r * self.w_pos, J * self.w_pos
+            out = (r.ravel(), J.reshape(-1, J.shape[2]))
             self._cache.clear()
             self._cache[key] = out
             return out
@@ -129,11 +135,16 @@ class Residuals:
         return out
 
     def residuals(self, v: Array) -> Array:
-        """The weighted residuals at ``v`` (no derivatives unless they are at hand)."""
+        """The weighted residuals at ``v`` (no derivatives unless they are at hand); each call
+        records the MSE in :attr:`evaluations`."""
         key = v.tobytes()
         if key in self._cache:
-            return self._cache[key][0]
+            r = self._cache[key][0]
+            positions = r.reshape(len(self.data.q), -1)[:, : 3 * self.data.points.shape[1]]
+            self.evaluations.append(mse(positions / self.w_pos))
+            return r
         pos, rot = self.raw(v)
+        self.evaluations.append(mse(pos))
         N = len(self.data.q)
         r = pos.reshape(N, -1) * self.w_pos
         if rot is not None:

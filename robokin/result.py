@@ -56,7 +56,8 @@ class CalibrationResult:
     - ``identifiability``: ``rank``, ``n_params``, ``condition_number``,
       ``singular_values`` and ``unidentifiable`` of the column-scaled Jacobian.
     - ``outliers``: sample indices flagged by a robust loss; ``f_scale`` [m] its scale.
-    - ``history``: the MSE [m²] along the fit, ending at ``mse_after``; ``message``: the
+    - ``history``: the MSE [m²] along the fit, ending at ``mse_after`` (``evaluations``: at
+      every residual evaluation, as the plot shows it); ``message``: the
       solver's own message.
     - ``residuals_before``, ``residuals_after``: ``(n_fit · K, 3)`` predicted − measured
       positions [m] (K markers per sample).
@@ -74,6 +75,7 @@ class CalibrationResult:
     rmse_validate: tuple[float, float] | None
     rms_rot: tuple[float, float] | None  # [rad] before, after
     history: list[float]
+    evaluations: list[float]  # MSE [m²] at each residual evaluation of the fit
     identifiability: Identifiability
     dropped: list[Dropped]
     outliers: list[int]
@@ -137,6 +139,7 @@ class CalibrationResult:
         data.update(
             {
                 "history": self.history,
+                "evaluations": self.evaluations,
                 "identifiability": self.identifiability.to_dict(),
                 "outliers": self.outliers,
                 "sigma": {"pos": self.sigma_pos, "rot": self.sigma_rot},

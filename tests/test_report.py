@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 
 import numpy as np
+import pytest
 from PIL import Image
 
 from robokin.calibration import calibrate
@@ -41,3 +42,30 @@ def test_the_plot_shows_the_objective_and_both_histograms() -> None:
     # showing where the nominal errors are larger): far more of both than text and grid give
     assert _warm(right).sum() > 30_000
     assert _mid_grey(right).sum() > 4 * _mid_grey(left).sum()
+
+
+def test_the_plot_data_is_in_the_data_units_and_says_what_it_clips() -> None:
+    from robokin.report import plot_data
+
+    table = load_table("anthropomorphic")
+    # sub-millimetre noise: the errors are shown in µm; one gross outlier is clipped and told
+    m = simulate(table, 1000, 0.00002, {"l2": 2.00005}, seed=3, outliers=0.002,
+                 outlier_size=0.0005)  # fmt: skip
+    result = calibrate(table, m, loss="huber")
+    data = plot_data(result)
+    assert data["unit"] == "µm"
+    errors = np.linalg.norm(result.residuals_after, axis=1) * 1e6
+    np.testing.assert_allclose(data["after"], errors)
+    assert data["beyond"] == int(np.sum(np.concatenate([data["before"], data["after"]])
+                                        > data["bins"][-1]))  # fmt: skip
+    assert data["beyond"] >= 2 and data["bins"][-1] < errors.max()  # the outliers, told
+    # the objective per function evaluation: at least one per iterate, starting at the start
+    assert len(data["objective"]) >= len(result.history)
+    assert data["objective"][0] == pytest.approx(np.sqrt(result.mse_before) * 1e6, rel=1e-9)
+    # without outliers the range covers the largest error
+    clean = calibrate(table, simulate(table, 300, 0.002, seed=4))
+    plain = plot_data(clean)
+    assert plain["unit"] == "mm" and plain["beyond"] == 0
+    assert plain["bins"][-1] == pytest.approx(
+        max(plain["before"].max(), plain["after"].max()), rel=1e-12
+    )
