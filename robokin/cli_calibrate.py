@@ -10,12 +10,13 @@ import sys
 from typing import Any
 
 from robokin.errors import UsageError
+from robokin.units import ANGLE_UNITS, LENGTH_UNITS
 
 _ARM_HELP = (
     "a built-in arm (anthropomorphic, rrrr, prp, ur5), the path of a table file, or a URDF file"
 )
-_UNITS = ("m", "mm")
-_ANGLES = ("rad", "deg")
+_UNITS = tuple(LENGTH_UNITS)  # the choices of --units and --angles, defined once
+_ANGLES = tuple(ANGLE_UNITS)
 
 
 def add_parser(subparsers: Any) -> None:

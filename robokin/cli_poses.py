@@ -9,13 +9,8 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from robokin.cli_calibrate import _ANGLES, _ARM_HELP, _UNITS  # one vocabulary
 from robokin.errors import UsageError
-
-_ARM_HELP = (
-    "a built-in arm (anthropomorphic, rrrr, prp, ur5), the path of a table file, or a URDF file"
-)
-_UNITS = ("m", "mm")
-_ANGLES = ("rad", "deg")
 
 
 def add_parser(subparsers: Any) -> None:

@@ -30,11 +30,12 @@ from robokin.dh import Table
 from robokin.errors import MeasurementError, RobokinError
 from robokin.io import MiB, atomic_write, read_input
 from robokin.spatial import Array, matrices_to_rpy, rpy_to_matrices
+from robokin.units import ANGLE_UNITS, LENGTH_UNITS
 
 log = logging.getLogger(__name__)
 
-UNITS = {"m": 1.0, "mm": 1e-3}  # position units: metres per unit
-ANGLES = {"rad": 1.0, "deg": math.pi / 180.0}  # angle units: radians per unit
+UNITS = LENGTH_UNITS  # position units: metres per unit (robokin.units, one place)
+ANGLES = ANGLE_UNITS  # angle units: radians per unit
 _INDEX_NAMES = ("index", "")
 CSV_LIMIT = 1024 * MiB  # [bytes] a larger CSV is refused before it is read (10⁶ samples ≈ 120 MiB)
 LARGEST = 1e15  # a value beyond this (in any unit) is not a measurement: its square overflows
