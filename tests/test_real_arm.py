@@ -423,3 +423,31 @@ def test_dh_kernels_and_the_step_chain_give_the_same_residuals(arm: str, names: 
     np.testing.assert_allclose(r1, r2, atol=1e-12)
     np.testing.assert_allclose(J1, J2, atol=1e-11)
     np.testing.assert_allclose(fast.raw(v)[0], general.raw(v)[0], atol=1e-12)
+
+
+def test_given_sigmas_fix_the_weights_and_are_reported(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    W = _world((0.8, -0.6, 0.1), (0.0, 10.0, -45.0))
+    m = simulate(_truth(9), 80, 0.00005, seed=14, world=W, markers=MARKER, orientation=True,
+                 noise_rot=0.0001)  # fmt: skip
+    path = tmp_path / "pose.csv"
+    path.write_text(measurements_csv(m, UR5, units="mm", angles="deg"))
+    out = tmp_path / "out"
+    status = main(["calibrate", "ur5", str(path), "--params", "dh,world,marker", "--units", "mm",
+                   "--angles", "deg", "--sigma", "pos=0.05,rot=0.0057", "--json",
+                   "--out-dir", str(out)])  # fmt: skip
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
+    report = json.loads(captured.out)
+    # the weights are the given σ (0.05 mm, 0.0057° = 0.1 mrad), in metres and radians
+    assert report["sigma"]["pos"] == pytest.approx(5e-5)
+    assert report["sigma"]["rot"] == pytest.approx(np.radians(0.0057))
+    assert report["rms_rot"]["after"] < report["rms_rot"]["before"]
+    for bad in ("pos=-1", "rot=0", "size=1"):
+        argv = ["calibrate", "ur5", str(path), "--params", "dh,world,marker", "--units", "mm",
+                "--angles", "deg", "--sigma", bad, "--out-dir", str(tmp_path / "x")]  # fmt: skip
+        status = main(argv)
+        err = capsys.readouterr().err
+        assert status == 2 and err.count("\n") == 1 and "--sigma" in err, err
+    assert not (tmp_path / "x").exists()
