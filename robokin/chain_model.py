@@ -29,9 +29,9 @@ from robokin.parameters import (
     marker_frame,
 )
 from robokin.serial import ROT, TRANS, Chain, Step
-from robokin.spatial import Array, matrix_to_rpy, rpy_to_matrix, skew, transform
+from robokin.spatial import Array, axis_angle, matrix_to_rpy, rpy_to_matrix, transform
 from robokin.urdf_arm import UrdfArm
-from robokin.urdf_to_dh import ChainJoint
+from robokin.urdf_to_dh import ChainJoint, joint_motion
 
 
 @dataclass(frozen=True)
@@ -185,42 +185,22 @@ class ParameterModel:
     def marker_frames(self) -> list[str]:
         return [marker_frame(k, self.n_markers) for k in range(self.n_markers)]
 
-    def corrections(self, v: Array | None) -> dict[str, Array]:
-        """Each corrected joint's ``C`` (4×4) at ``v``: its placement correction, then its
-        offset about or along the axis (see :mod:`robokin.urdf_arm`)."""
-        values, _ = self.values(v)
-        out = {}
-        joints = {k.joint for k in self.kinds if isinstance(k, Placement)}
-        axes = _joint_axes(self.table)
-        for joint in sorted(joints, key=lambda j: list(axes).index(j)):
-            part = [values[self._index[("place", joint, a)]] for a in AXES]
-            C = transform(rpy_to_matrix(part[3:]), part[:3])
-            offset = values[self._index[("place", joint, "offset")]]
-            axis, revolute = axes[joint]
-            if revolute:
-                K = skew(axis)
-                turn = np.eye(3) + np.sin(offset) * K + (1.0 - np.cos(offset)) * K @ K
-                C = C @ transform(turn)
-            else:
-                C = C @ transform(None, offset * np.asarray(axis))
-            out[joint] = C
-        return out
-
     def _urdf_at(self, v: Array) -> UrdfArm:
+        """The URDF chain with each corrected joint's ``C`` at ``v``: its placement
+        correction, then its offset, a motion of the joint itself (see
+        :mod:`robokin.urdf_arm`), composed after the corrections it already had."""
         assert isinstance(self.table, UrdfArm)
+        values, _ = self.values(v)
+        fitted = {k.joint for k in self.kinds if isinstance(k, Placement)}
         corrections = dict(self.table.corrections)
-        for joint, C in self.corrections(v).items():
-            before = corrections.get(joint)
-            corrections[joint] = C if before is None else before @ C
+        for joint in (j for j in self.table.joints if j.name in fitted):
+            part = [values[self._index[("place", joint.name, a)]] for a in AXES]
+            offset = values[self._index[("place", joint.name, "offset")]]
+            C = transform(rpy_to_matrix(part[3:]), part[:3])
+            C = C @ joint_motion(joint.type, joint.axis, offset)
+            before = corrections.get(joint.name)
+            corrections[joint.name] = C if before is None else before @ C
         return replace(self.table, corrections=corrections)
-
-
-def _joint_axes(table: Table | UrdfArm) -> dict[str, tuple[Array, bool]]:
-    """Each moving joint's axis in its own frame, and whether it is revolute."""
-    if isinstance(table, UrdfArm):
-        return {j.name: (j.axis, j.type == "revolute") for j in table.joints}
-    return {f"joint{i}": (np.array([0.0, 0.0, 1.0]), j.type == "revolute")
-            for i, j in enumerate(table.joints, start=1)}  # fmt: skip
 
 
 def _with_offset_component(table: Table, which: str, axis: str, value: float) -> Table:
@@ -290,9 +270,7 @@ def _urdf_joint_steps(i: int, joint: ChainJoint, slots: list[_Slot]) -> list[Ste
     z = np.array([0.0, 0.0, 1.0])
     w = np.cross(z, joint.axis)
     angle = math.atan2(float(np.linalg.norm(w)), float(joint.axis[2]))
-    u = w / np.linalg.norm(w)
-    K = skew(u)
-    A = np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * K @ K
+    A = axis_angle(w / np.linalg.norm(w), angle)
     steps += _constant_steps(transform(A), f"{joint.name}.axis", slots)
     steps += [Step(kind, 2, joint=i), Step(kind, 2, slot=offset)]
     return steps + _constant_steps(transform(A.T), f"{joint.name}.back", slots)

@@ -91,10 +91,6 @@ def marker_frame(k: int, n_markers: int) -> str:
     return "marker" if n_markers == 1 else f"marker{k + 1}"
 
 
-def _frame_slots(frame: str) -> list[tuple[str, str]]:
-    return [(frame, a) for a in AXES]
-
-
 def _setup_names(n_markers: int, orientation: bool) -> list[str]:
     names = [f"world.{a}" for a in AXES]
     for k in range(n_markers):
@@ -110,11 +106,8 @@ def valid_names(table: Table | UrdfArm, n_markers: int = 1, orientation: bool = 
         return names + _setup_names(n_markers, orientation)
     names = list(table.params)
     names += [f"joint{i}.{f}" for i in range(1, table.n + 1) for f in DH_FIELDS]
-    names += [f"{w}.{a}" for w in ("base", "tool", "world") for a in AXES]
-    for k in range(n_markers):
-        frame = marker_frame(k, n_markers)
-        names += [f"{frame}.{a}" for a in (AXES if orientation else AXES[:3])]
-    return names
+    names += [f"{w}.{a}" for w in ("base", "tool") for a in AXES]
+    return names + _setup_names(n_markers, orientation)
 
 
 def parse_name(

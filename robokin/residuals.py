@@ -140,8 +140,7 @@ class Residuals:
         key = v.tobytes()
         if key in self._cache:
             r = self._cache[key][0]
-            positions = r.reshape(len(self.data.q), -1)[:, : 3 * self.data.points.shape[1]]
-            self.evaluations.append(mse(positions / self.w_pos))
+            self.evaluations.append(self._mse_of(r))
             return r
         pos, rot = self.raw(v)
         self.evaluations.append(mse(pos))
@@ -153,10 +152,13 @@ class Residuals:
 
     def jacobian(self, v: Array) -> Array:
         r, J = self.both(v)
-        N = len(self.data.q)
-        positions = r.reshape(N, -1)[:, : 3 * self.data.points.shape[1]] / self.w_pos
-        self.history.append(mse(positions))  # the Jacobian is evaluated once per iterate
+        self.history.append(self._mse_of(r))  # the Jacobian is evaluated once per iterate
         return J
+
+    def _mse_of(self, r: Array) -> float:
+        """The position MSE [m²] behind weighted residuals ``r`` (their first 3K per sample)."""
+        positions = r.reshape(len(self.data.q), -1)[:, : 3 * self.data.points.shape[1]]
+        return mse(positions / self.w_pos)
 
 
 def mse(errors: Array) -> float:

@@ -48,6 +48,12 @@ def skew(v: ArrayLike) -> Array:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
+def axis_angle(axis: ArrayLike, angle: float) -> Array:
+    """The rotation by ``angle`` [rad] about the unit ``axis`` (Rodrigues)."""
+    K = skew(axis)
+    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * K @ K
+
+
 def rpy_to_matrix(rpy: ArrayLike) -> Array:
     """URDF roll-pitch-yaw [rad] to a rotation matrix: ``Rz(y) Ry(p) Rx(r)``."""
     roll, pitch, yaw = np.asarray(rpy, dtype=float)

@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from robokin.errors import CalibrationError, TableError
-from robokin.spatial import Array, matrix_to_rpy, rpy_to_matrix, skew, transform
-from robokin.urdf_to_dh import Chain, ChainJoint, read_chain
+from robokin.spatial import Array, matrix_to_rpy, rpy_to_matrix, transform
+from robokin.urdf_to_dh import Chain, ChainJoint, joint_motion, read_chain
 
 CONTINUOUS_LIMIT = math.pi  # [rad] the range continuous joints are sampled in
 
@@ -82,16 +82,9 @@ class UrdfArm:
             for joint, value in zip(self.chain.joints, q, strict=True):
                 C = self.corrections.get(joint.name)
                 T = T @ joint.fixed if C is None else T @ joint.fixed @ C
-                T = T @ _motion(joint, float(value))
+                T = T @ joint_motion(joint.type, joint.axis, float(value))
             out[k] = T @ self.chain.T_last_tip
         return out
-
-
-def _motion(joint: ChainJoint, q: float) -> Array:
-    if joint.type == "prismatic":
-        return transform(translation=q * joint.axis)
-    K = skew(joint.axis)
-    return transform(np.eye(3) + math.sin(q) * K + (1.0 - math.cos(q)) * K @ K)
 
 
 def load_urdf_arm(path: str | Path, base: str | None = None, tip: str | None = None) -> UrdfArm:

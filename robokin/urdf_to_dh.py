@@ -53,7 +53,7 @@ import numpy as np
 from robokin.dh import CONVENTIONS, Joint, Offset, Table, chain
 from robokin.errors import TableError, UsageError
 from robokin.expr import Expression
-from robokin.spatial import Array, invert, matrix_to_rpy, rot_x, rot_z, skew, transform
+from robokin.spatial import Array, axis_angle, invert, matrix_to_rpy, rot_x, rot_z, transform
 
 # Far below the 1e-9 m the result is checked against (see the module docstring).
 PARALLEL = 1e-12  # [sin of the angle] below which two axes are parallel
@@ -107,7 +107,7 @@ class Chain:
         """``T_base_tip`` at ``q`` [m, rad], straight from the URDF's origins and axes."""
         T = np.eye(4)
         for joint, value in zip(self.joints, q, strict=True):
-            T = T @ joint.fixed @ _motion(joint.type, joint.axis, float(value))
+            T = T @ joint.fixed @ joint_motion(joint.type, joint.axis, float(value))
         return T @ self.T_last_tip
 
 
@@ -121,11 +121,11 @@ class Recovered:
     max_error: float = 0.0  # [m] largest tool0 error against the URDF at random q
 
 
-def _motion(kind: str, axis: Array, q: float) -> Array:
+def joint_motion(kind: str, axis: Array, q: float) -> Array:
+    """A URDF joint's motion by ``q`` [rad, m] about or along its unit ``axis``."""
     if kind == "prismatic":
         return transform(translation=q * axis)
-    K = skew(axis)
-    return transform(np.eye(3) + math.sin(q) * K + (1.0 - math.cos(q)) * K @ K)
+    return transform(axis_angle(axis, q))
 
 
 # An XML declaration after blank lines, or of a version other than 1.x, which libxml2
