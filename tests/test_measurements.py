@@ -146,13 +146,23 @@ def test_hostile_cells_are_located_errors(
     assert not (tmp_path / "o").exists()
 
 
-def test_huge_values_are_refused_before_they_overflow(tmp_path: Path) -> None:
+def test_huge_values_are_refused_before_they_overflow(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     table = robokin.load_table("anthropomorphic")
     path = tmp_path / "m.csv"
     path.write_text(GOOD_HEADER + GOOD_ROW + "1,0.1,0.2,0.3,1e155,2,3\n")
     with pytest.raises(MeasurementError, match="too large") as info:
         read_measurements(path, table)
     assert info.value.line == 3
+    for loss in ("linear", "huber"):
+        out = tmp_path / "out"
+        status = main(["calibrate", "anthropomorphic", str(path), "--loss", loss,
+                       "--out-dir", str(out)])  # fmt: skip
+        err = capsys.readouterr().err
+        assert status == 2 and err.count("\n") == 1, err
+        assert err.startswith(f"robokin: error: {path}:3: ") and "too large" in err, err
+        assert not out.exists()
 
 
 def test_cr_line_endings_read_as_lines(tmp_path: Path) -> None:

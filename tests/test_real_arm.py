@@ -313,13 +313,19 @@ def test_measurement_columns_as_instruments_write_them(
     ],
 )
 def test_bad_layouts_are_refused_on_the_header_line(
-    text: str, message: str, tmp_path: Path
+    text: str, message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     path = tmp_path / "bad.csv"
     path.write_text("# comment\n" + text)
     with pytest.raises(robokin.MeasurementError, match=message) as info:
         read_measurements(path, robokin.load_table("anthropomorphic"))
     assert info.value.line == 2
+    out = tmp_path / "out"
+    status = main(["calibrate", "anthropomorphic", str(path), "--out-dir", str(out)])
+    err = capsys.readouterr().err
+    assert status == 2 and err.count("\n") == 1, err
+    assert err.startswith(f"robokin: error: {path}:2: ") and message in err, err
+    assert not out.exists()
 
 
 def test_joint_values_outside_the_limits_are_warned_about(
