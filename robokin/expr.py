@@ -366,13 +366,3 @@ class Expression:
         if not math.isfinite(value):
             raise ExpressionError(f"{self.source!r} is not finite ({value!r})")
         return value, grad
-
-    def to_sympy(self, symbols: Mapping[str, Any] | None = None) -> Any:
-        """The expression as a sympy expression (imports sympy; ``pi`` stays exact).
-
-        ``symbols`` maps parameter names to sympy expressions; names it lacks become real
-        sympy symbols.
-        """
-        from robokin.symbolic import tree_to_sympy
-
-        return tree_to_sympy(self.tree, symbols)

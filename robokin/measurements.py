@@ -28,7 +28,7 @@ import numpy as np
 
 from robokin.dh import Table
 from robokin.errors import MeasurementError, RobokinError
-from robokin.io import MiB, atomic_write, read_input
+from robokin.files import MiB, atomic_write, read_input
 from robokin.spatial import Array, matrices_to_rpy, rpy_to_matrices
 from robokin.units import ANGLE_UNITS, LENGTH_UNITS
 

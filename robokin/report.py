@@ -15,7 +15,7 @@ import numpy as np
 
 from robokin.dh import Table
 from robokin.errors import CalibrationError
-from robokin.io import atomic_write_all, json_text, refuse_overwriting_inputs
+from robokin.files import atomic_write_all, json_text, refuse_overwriting_inputs
 from robokin.result import CalibrationResult
 from robokin.tables import dump_table
 from robokin.urdf import to_urdf

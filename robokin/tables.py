@@ -15,7 +15,7 @@ import tomli_w
 from robokin.dh import CONVENTIONS, DH_FIELDS, JOINT_TYPES, Joint, Offset, Table
 from robokin.errors import ExpressionError, RobokinError, TableError
 from robokin.expr import RESERVED, Expression
-from robokin.io import MiB, atomic_write, read_input
+from robokin.files import MiB, atomic_write, read_input
 
 BUILTIN_ARMS = ("anthropomorphic", "prp", "rrrr", "ur5")
 _LARGEST_INT = int(sys.float_info.max)  # a larger TOML integer has no float

@@ -23,7 +23,7 @@ import numpy as np
 
 from robokin.dh import DHRow, Table, default_radius, split
 from robokin.errors import TableError
-from robokin.io import atomic_write
+from robokin.files import atomic_write
 from robokin.spatial import Array, matrix_to_rpy, rot_x, rot_z, skew, transform
 
 DENSITY = 1000.0  # [kg/m³] of the uniform solid that gives each link its inertia

@@ -151,7 +151,7 @@ def parse_urdf(path: Path, name_given: bool = False) -> tuple[object, dict[str, 
     import yourdfpy
     from lxml import etree
 
-    from robokin.io import read_input
+    from robokin.files import read_input
     from robokin.urdf_check import check_tree
 
     data = read_input(path, error_class=TableError)  # a FIFO or /dev/zero is refused, not read

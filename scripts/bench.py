@@ -60,7 +60,7 @@ from scipy import optimize
 
 import robokin
 from robokin import batch
-from robokin.io import atomic_write
+from robokin.files import atomic_write
 from robokin.kinematics import fk_loop
 from robokin.simulation import simulate
 
@@ -641,7 +641,7 @@ result = calibration.calibrate(table, m)
 marks.append(("fit, identifiability, statistics", time.perf_counter()))
 report.plot_png(result)
 marks.append(("draw the PNG (with its imports)", time.perf_counter()))
-from robokin.io import json_text
+from robokin.files import json_text
 from robokin.urdf import to_urdf
 report.dump_table(result.table, "comment"); to_urdf(result.table); json_text(result.to_dict())
 marks.append(("TOML, URDF, JSON", time.perf_counter()))

@@ -190,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
 
         from bench import load_average, machine  # scripts/ is on the path (see _rtb_solver)
 
-        from robokin.io import atomic_write
+        from robokin.files import atomic_write
 
         about = machine()
         head = [

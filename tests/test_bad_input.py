@@ -17,10 +17,11 @@ from pathlib import Path
 import pytest
 from test_fuzz import time_limit
 
-from robokin.cli import main, one_line
-from robokin.cli_symbolic import _Progress
+from robokin.cli import main
+from robokin.cli.common import one_line
+from robokin.cli.symbolic import _Progress
 from robokin.errors import MeasurementError, RobokinError, TableError
-from robokin.io import read_input, refuse_overwriting_inputs
+from robokin.files import read_input, refuse_overwriting_inputs
 from robokin.symbolic import derive
 from robokin.tables import load_table, parse_table
 

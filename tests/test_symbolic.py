@@ -16,8 +16,8 @@ from robokin.cli import main
 from robokin.convert import convert
 from robokin.expr import Expression
 from robokin.kinematics import dh_frames, fk
-from robokin.symbolic import derive, evaluate, number, report
-from robokin.symbolic_check import check
+from robokin.symbolic import derive, evaluate, number, report, to_sympy
+from robokin.symbolic.check import check
 from robokin.tables import BUILTIN_ARMS, load_table, parse_table
 
 ANTHRO_T3 = """# T_3^0 of the anthropomorphic arm, by hand
@@ -135,8 +135,8 @@ def test_numbers_become_exact_where_they_are() -> None:
     assert number(math.pi / 2) == sp.pi / 2 and number(-math.pi) == -sp.pi
     assert number(3.0) == 3 and isinstance(number(0.3), sp.Float)
     l1 = sp.Symbol("l1", positive=True)
-    assert Expression.parse("sqrt(l1**2) * cos(pi / 2)").to_sympy({"l1": l1}) == 0
-    assert Expression.parse("atan2(l1, 2) - l1").to_sympy({"l1": l1}) == sp.atan2(l1, 2) - l1
+    assert to_sympy(Expression.parse("sqrt(l1**2) * cos(pi / 2)"), {"l1": l1}) == 0
+    assert to_sympy(Expression.parse("atan2(l1, 2) - l1"), {"l1": l1}) == sp.atan2(l1, 2) - l1
 
 
 # ---------------------------------------------------------------------------- --check

@@ -410,7 +410,7 @@ def test_taken_port_is_one_line_and_writes_nothing(tmp_path):
 
 # -- the API ---------------------------------------------------------------------------------
 def test_import_robokin_loads_no_meshcat():
-    code = "import sys, robokin, robokin.viz, robokin.cli_view; print('meshcat' in sys.modules)"
+    code = "import sys, robokin, robokin.viz, robokin.cli.view; print('meshcat' in sys.modules)"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                             timeout=60, check=True)  # fmt: skip
     assert result.stdout.strip() == "False"

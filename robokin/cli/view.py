@@ -63,7 +63,7 @@ def add_parser(subparsers: Any) -> None:
 
 
 def _configuration(text: str, table: Any) -> list[float]:
-    from robokin.cli import parse_values
+    from robokin.cli.common import parse_values
     from robokin.errors import UsageError
 
     parts = text.split(",")
@@ -77,7 +77,7 @@ def _configuration(text: str, table: Any) -> list[float]:
 
 
 def run_view(args: argparse.Namespace) -> int:
-    from robokin.cli import flush_warnings, log, output_path
+    from robokin.cli.common import flush_warnings, log, output_path
     from robokin.errors import UsageError, ViewError
     from robokin.kinematics import limit_violations
     from robokin.tables import load_table
@@ -121,7 +121,7 @@ def run_view(args: argparse.Namespace) -> int:
         configurations = samples.q
 
     from robokin import viz
-    from robokin.io import refuse_overwriting_inputs
+    from robokin.files import refuse_overwriting_inputs
 
     inputs = [table.source, shown.source, args.csv]
     if isinstance(args.frames, str):

@@ -42,7 +42,7 @@ def add_parser(subparsers: Any) -> None:
 
 def _write(table: Any, output: Path | None, comment: str) -> None:
     from robokin.errors import TableError
-    from robokin.io import atomic_write
+    from robokin.files import atomic_write
     from robokin.tables import dump_table, parse_table
 
     text = dump_table(table, comment)
@@ -59,7 +59,7 @@ def _write(table: Any, output: Path | None, comment: str) -> None:
 
 
 def run_dh(args: argparse.Namespace) -> int:
-    from robokin.cli import log, output_path
+    from robokin.cli.common import log, output_path
     from robokin.errors import UsageError
     from robokin.tables import name_problem
 
@@ -71,7 +71,7 @@ def run_dh(args: argparse.Namespace) -> int:
         raise UsageError("robokin dh: give either FILE.urdf or --example ROBOT")
     # a bad output is reported before any warning
     output = None if args.output is None else output_path(args.output)
-    from robokin.io import refuse_overwriting_inputs
+    from robokin.files import refuse_overwriting_inputs
     from robokin.urdf_to_dh import ACCEPT, urdf_to_table
 
     urdf, tip = args.urdf, args.tip
@@ -106,10 +106,10 @@ def run_dh(args: argparse.Namespace) -> int:
 
 
 def run_convert(args: argparse.Namespace) -> int:
-    from robokin.cli import log, output_path
+    from robokin.cli.common import log, output_path
     from robokin.convert import convert
     from robokin.errors import UsageError
-    from robokin.io import refuse_overwriting_inputs
+    from robokin.files import refuse_overwriting_inputs
     from robokin.tables import load_table
 
     # a bad output is reported before any warning

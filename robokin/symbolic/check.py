@@ -21,8 +21,15 @@ import sympy as sp
 
 from robokin.errors import ExpressionError, UsageError
 from robokin.expr import Expression
-from robokin.io import MiB, read_input
-from robokin.symbolic import SymbolicFK, Symbols, check_expandable, simplify, text
+from robokin.files import MiB, read_input
+from robokin.symbolic.derivation import (
+    SymbolicFK,
+    Symbols,
+    check_expandable,
+    simplify,
+    text,
+    to_sympy,
+)
 
 _POINTS = 6  # random points at which a checked entry is compared
 _RTOL = 1e-9
@@ -148,7 +155,7 @@ def _parse_entry(text: str, fk: Symbols, path: str, line: int, row: int, col: in
                 f"{where}: unknown name {name!r} (known: {known})", file=path, line=line, value=name
             )
         symbols[name] = found
-    return expression.to_sympy(symbols)
+    return to_sympy(expression, symbols)
 
 
 def _values(fk: Symbols, rng: np.random.Generator, nominal: bool) -> dict[sp.Symbol, float]:

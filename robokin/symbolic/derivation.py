@@ -8,7 +8,7 @@ which is what lets ``sqrt(l1**2)`` simplify.  Numbers that are exact (in floatin
 multiples of ``pi/12`` become multiples of ``sympy.pi``, whole numbers become integers.
 
 In the short notation ``c1 = cos(q1)``, ``s23 = sin(q2 + q3)``, ``c234 = cos(q2 + q3 + q4)``
-(with 10 joints or more: ``c_10_11``).  :mod:`robokin.symbolic_check` compares a user's
+(with 10 joints or more: ``c_10_11``).  :mod:`robokin.symbolic.check` compares a user's
 matrix with ``T_N^0``.
 """
 
@@ -53,6 +53,15 @@ def number(value: float) -> sp.Expr:
         if num != 0 and value in (num * math.pi / den, math.pi * num / den, math.pi / den * num):
             return sp.Rational(num, den) * sp.pi
     return sp.Float(value)
+
+
+def to_sympy(expression: Expression, symbols: Mapping[str, Any] | None = None) -> sp.Expr:
+    """``expression`` as a sympy expression (``pi`` stays exact).
+
+    ``symbols`` maps parameter names to sympy expressions; names it lacks become real sympy
+    symbols.
+    """
+    return tree_to_sympy(expression.tree, symbols)
 
 
 def tree_to_sympy(node: Node, symbols: Mapping[str, Any] | None = None) -> sp.Expr:
@@ -243,8 +252,8 @@ class SymbolicFK(Symbols):
 
 
 def _offset_matrix(offset: Offset, symbols: Mapping[str, sp.Expr]) -> sp.Matrix:
-    x, y, z = (e.to_sympy(symbols) for e in offset.xyz)
-    roll, pitch, yaw = (e.to_sympy(symbols) for e in offset.rpy)
+    x, y, z = (to_sympy(e, symbols) for e in offset.xyz)
+    roll, pitch, yaw = (to_sympy(e, symbols) for e in offset.rpy)
     M = _translate(x, y, z) * _rot_z(yaw) * _rot_y(pitch) * _rot_x(roll)
     return M.applyfunc(simplify)
 
@@ -311,7 +320,7 @@ def derive(table: Table, progress: Callable[[int, int], None] | None = None) -> 
     previous = sp.eye(4)
     for joint, qi in zip(table.joints, q, strict=True):
         a, alpha, d, theta = (
-            getattr(joint, k).to_sympy(params) for k in ("a", "alpha", "d", "theta")
+            to_sympy(getattr(joint, k), params) for k in ("a", "alpha", "d", "theta")
         )
         if joint.type == "revolute":
             theta = qi + theta

@@ -9,7 +9,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from robokin.cli_calibrate import _ANGLES, _ARM_HELP, _UNITS  # one vocabulary
+from robokin.cli.calibrate import _ANGLES, _ARM_HELP, _UNITS  # one vocabulary
 from robokin.errors import UsageError
 
 
@@ -52,14 +52,14 @@ def add_parser(subparsers: Any) -> None:
     )
     p.add_argument("--json", action="store_true", help="print the plan as JSON")
     p.add_argument("-o", "--output", required=True, help="the poses file to write (CSV)")
-    from robokin.cli_calibrate import _chain_options
+    from robokin.cli.calibrate import _chain_options
 
     _chain_options(p)
     p.set_defaults(run=run_poses)
 
 
 def _range(texts: list[Any], what: str) -> tuple[float, float]:
-    from robokin.cli import parse_values
+    from robokin.cli.common import parse_values
 
     if len(texts) != 2:
         raise UsageError(f"{what}: expected two values LO, HI, got {len(texts)}")
@@ -139,9 +139,9 @@ def _limits(args: argparse.Namespace, table: Any) -> dict[int, tuple[float, floa
 def run_poses(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from robokin.cli import output_path, parse_values
-    from robokin.cli_calibrate import _names, load_model
-    from robokin.io import atomic_write, json_text, refuse_overwriting_inputs
+    from robokin.cli.calibrate import _names, load_model
+    from robokin.cli.common import output_path, parse_values
+    from robokin.files import atomic_write, json_text, refuse_overwriting_inputs
     from robokin.measurements import UNITS
     from robokin.pose_files import poses_csv
     from robokin.poses import SIGMA, plan_poses
@@ -192,7 +192,7 @@ def _angle(value: float) -> str:
 
 
 def _error(name: str, value: float) -> str:
-    from robokin.cli_calibrate import _is_angle, _is_length, _length
+    from robokin.cli.calibrate import _is_angle, _is_length, _length
 
     if not math.isfinite(value):
         return "not identifiable"
@@ -207,7 +207,7 @@ def _number(value: float) -> str:
 
 def summary(plan: Any, units: str = "m") -> str:
     """The plan next to the median random set, as ``robokin poses`` prints it."""
-    from robokin.cli_calibrate import _length
+    from robokin.cli.calibrate import _length
 
     sigma = _length(plan.sigma)
     lines = [

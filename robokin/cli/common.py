@@ -1,18 +1,16 @@
-"""The ``robokin`` command line.  ``main(argv)`` returns the exit status, so tests call it.
+"""What every subcommand of the command line shares: the argument parser that refuses an option
+given twice, the held one-line warnings, and the checks of numbers and output paths.
 
-Each subcommand imports what it needs when it runs, so ``robokin fk`` starts without
-matplotlib or meshcat.  Bad input of any kind ends with status 2 and one line on stderr.
+The subcommand modules import from here, never from :mod:`robokin.cli` itself, which only
+assembles them into ``main``.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import logging
 import re
 import sys
-import warnings
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -20,19 +18,7 @@ from robokin.errors import RobokinError, UsageError
 
 log = logging.getLogger("robokin")
 
-# Modules that add subcommands: each has ``add_parser(subparsers)``; the parser's ``run``
-# default is a function ``run(args) -> int``.
-_SUBCOMMAND_MODULES = (
-    "robokin.cli_core",
-    "robokin.cli_dh",
-    "robokin.cli_calibrate",
-    "robokin.cli_poses",
-    "robokin.cli_view",
-    "robokin.cli_ik",
-)
-
-
-_NEGATIVE_EXPRESSION = re.compile(r"-(?:[\d.(]|pi\b|(?:sqrt|sin|cos|tan|asin|acos|atan|atan2)\()")
+NEGATIVE_EXPRESSION = re.compile(r"-(?:[\d.(]|pi\b|(?:sqrt|sin|cos|tan|asin|acos|atan|atan2)\()")
 
 
 class _Once(argparse._StoreAction):
@@ -61,7 +47,7 @@ class _OnceTrue(argparse._StoreTrueAction):
         super().__call__(parser, namespace, values, option)
 
 
-class _Parser(argparse.ArgumentParser):
+class Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         raise UsageError(f"{self.prog}: {message}")
 
@@ -90,7 +76,7 @@ class _WarningFormatter(logging.Formatter):
         return one_line(f"robokin: {record.levelname.lower()}: {record.getMessage()}")
 
 
-class _DeferredHandler(logging.StreamHandler):  # type: ignore[type-arg]
+class DeferredHandler(logging.StreamHandler):  # type: ignore[type-arg]
     """Holds the warnings of a command until it goes on (:func:`flush_warnings`), so that an
     error that stops the command is the only line it prints."""
 
@@ -111,7 +97,7 @@ class _DeferredHandler(logging.StreamHandler):  # type: ignore[type-arg]
             super().emit(record)
 
 
-def _python_warning(
+def python_warning(
     message: Warning | str, category: type[Warning], *args: object, **kw: object
 ) -> None:
     """A Python warning (numpy's overflow, a library's deprecation) as one of ours: one line,
@@ -127,47 +113,8 @@ def flush_warnings() -> None:
     dropped when it ends with an error.
     """
     for handler in log.handlers:
-        if isinstance(handler, _DeferredHandler):
+        if isinstance(handler, DeferredHandler):
             handler.finish(show=True)
-
-
-class _CommandsFormatter(argparse.HelpFormatter):
-    """argparse's help with the command names' indentation counted, so that a long name
-    (``calibrate``) keeps its help on its own line."""
-
-    def add_argument(self, action: argparse.Action) -> None:
-        super().add_argument(action)
-        if isinstance(action, argparse._SubParsersAction):
-            longest = max(len(name) for name in action.choices) + self._current_indent + 2
-            self._action_max_length = max(self._action_max_length, longest + 2)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
-        prog="robokin",
-        description="DH tables to URDF, kinematics, calibration and views of serial arms.",
-        formatter_class=_CommandsFormatter,
-    )
-    parser.add_argument(
-        "--version", action="version", version=f"robokin {_version()}",
-        help="print robokin's version and exit",
-    )  # fmt: skip
-    subparsers = parser.add_subparsers(
-        dest="command", metavar="COMMAND", parser_class=_Parser,
-        help="one of the commands below; robokin COMMAND --help for its options",
-    )  # fmt: skip
-    for name in _SUBCOMMAND_MODULES:
-        importlib.import_module(name).add_parser(subparsers)
-    return parser
-
-
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("robokin")
-    except PackageNotFoundError:  # run from a source tree that is not installed
-        return "unknown (not installed)"
 
 
 def parse_values(text: str, what: str) -> float:
@@ -178,47 +125,6 @@ def parse_values(text: str, what: str) -> float:
         return Expression.parse(text).evaluate({})
     except RobokinError as exc:
         raise UsageError(f"{what}: {exc.message}", value=text) from None
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    handler = _DeferredHandler()
-    log.handlers[:] = [handler]
-    log.setLevel(logging.INFO)
-    log.propagate = False
-    with warnings.catch_warnings():
-        warnings.showwarning = _python_warning
-        return _run(handler, argv)
-
-
-def _run(handler: _DeferredHandler, argv: Sequence[str] | None) -> int:
-    try:
-        argv = list(sys.argv[1:] if argv is None else argv)
-        # argparse takes "-pi/2" or "-1,0,0" (a --q value) for an option; a leading space
-        # keeps it a value, and the number and expression parsers ignore the space.
-        parsed = [f" {a}" if _NEGATIVE_EXPRESSION.match(a) else a for a in argv]
-        parser = build_parser()
-        try:
-            args = parser.parse_args(parsed)
-        except SystemExit as exc:  # --help and --version print, then exit 0
-            return int(exc.code or 0)
-        if args.command is None:  # no command: what there is to run, as argparse prints it
-            sys.stderr.write(parser.format_help())
-            print("robokin: error: give a COMMAND", file=sys.stderr)
-            return 2
-        args.argv = argv
-        status = int(args.run(args) or 0)
-        handler.finish(show=True)
-        return status
-    except RobokinError as exc:
-        handler.finish(show=False)  # the error is the one line; what led to it is moot
-        print(one_line(f"robokin: error: {exc}"), file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        handler.finish(show=True)
-        print("robokin: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:
-        return 0
 
 
 def output_path(text: str) -> Path:
@@ -247,7 +153,3 @@ def output_folder(text: str) -> Path:
             file=text,
         )
     return folder
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -65,9 +65,9 @@ def _load(args: argparse.Namespace) -> Any:
 
 
 def run_ik(args: argparse.Namespace) -> int:
-    from robokin.cli import log, output_path
+    from robokin.cli.common import log, output_path
+    from robokin.files import refuse_overwriting_inputs
     from robokin.ik_files import read_frames, read_targets
-    from robokin.io import refuse_overwriting_inputs
 
     output = output_path(args.output)
     model = None if not str(args.model).endswith((".toml", ".urdf")) else args.model
@@ -90,9 +90,9 @@ def run_ik(args: argparse.Namespace) -> int:
             )
     if args.all_solutions:
         return _run_closed_form(args, arm, targets, frames, output)
+    from robokin.files import atomic_write
     from robokin.ik_files import joints_csv
     from robokin.ik_solve import ik
-    from robokin.io import atomic_write
 
     result = ik(arm, targets.array(), targets.start, frames)
     atomic_write(output, joints_csv(result, targets.index, arm.revolute, args.angles))
@@ -127,9 +127,9 @@ def _run_closed_form(
 ) -> int:
     import numpy as np
 
+    from robokin.files import atomic_write
     from robokin.ik_closed_form import solutions
     from robokin.ik_files import solutions_csv
-    from robokin.io import atomic_write
     from robokin.spatial import invert
 
     if arm.table is None:

@@ -36,7 +36,7 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run_urdf(args: argparse.Namespace) -> int:
-    from robokin.io import atomic_write_all
+    from robokin.files import atomic_write_all
     from robokin.tables import BUILTIN_ARMS, load_table
     from robokin.urdf import to_urdf, write_urdf
 
@@ -45,7 +45,7 @@ def run_urdf(args: argparse.Namespace) -> int:
             raise UsageError("robokin urdf: give either ARM or --all, not both")
         if args.output is None:
             raise UsageError("robokin urdf: --all needs -o DIR")
-        from robokin.cli import output_folder
+        from robokin.cli.common import output_folder
 
         folder = output_folder(args.output)
         tables = [load_table(name) for name in BUILTIN_ARMS]  # all validated before writing
@@ -60,8 +60,8 @@ def run_urdf(args: argparse.Namespace) -> int:
     if args.output is None:
         sys.stdout.write(to_urdf(table))
         return 0
-    from robokin.cli import output_path
-    from robokin.io import refuse_overwriting_inputs
+    from robokin.cli.common import output_path
+    from robokin.files import refuse_overwriting_inputs
 
     refuse_overwriting_inputs([table.source], [args.output], UsageError)
     write_urdf(table, output_path(args.output))
@@ -78,11 +78,11 @@ def _format_matrix(T: Any, indent: str = "  ") -> str:
 
 def run_fk(args: argparse.Namespace) -> int:
     if args.symbolic or args.latex or args.check is not None:
-        from robokin.cli_symbolic import run_fk_symbolic  # imports sympy, so only here
+        from robokin.cli.symbolic import run_fk_symbolic  # imports sympy, so only here
 
         return run_fk_symbolic(args)
-    from robokin.cli import log, parse_values
-    from robokin.io import json_text
+    from robokin.cli.common import log, parse_values
+    from robokin.files import json_text
     from robokin.kinematics import dh_frames, limit_violations
     from robokin.tables import load_table
 

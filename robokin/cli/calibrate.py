@@ -128,7 +128,7 @@ def _names(texts: list[str] | None) -> list[str] | None:
 
 
 def _numbers(text: str, what: str, count: int) -> list[float]:
-    from robokin.cli import parse_values
+    from robokin.cli.common import parse_values
 
     parts = [p.strip() for p in text.split(",")]
     if len(parts) != count:
@@ -137,7 +137,7 @@ def _numbers(text: str, what: str, count: int) -> list[float]:
 
 
 def _assignments(texts: list[str], what: str = "--set") -> dict[str, float]:
-    from robokin.cli import parse_values
+    from robokin.cli.common import parse_values
 
     values: dict[str, float] = {}
     for text in texts:
@@ -184,7 +184,7 @@ def run_simulate(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from robokin.cli import output_path
+    from robokin.cli.common import output_path
     from robokin.errors import RobokinError
     from robokin.measurements import ANGLES, UNITS
     from robokin.simulation import perturb, perturb_placement, simulate, truth_table
@@ -261,7 +261,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         text = (corrected_urdf(truth) if isinstance(truth, UrdfArm)
                 else dump_table(truth, "The true arm of a robokin simulate run."))  # fmt: skip
         files.append((truth_path, text))
-    from robokin.io import atomic_write_all, refuse_overwriting_inputs
+    from robokin.files import atomic_write_all, refuse_overwriting_inputs
     from robokin.measurements import measurements_csv
 
     files.append((path, measurements_csv(m, table, units=args.units, angles=args.angles)))
@@ -289,9 +289,9 @@ def _sigma(text: str | None, units: str, angles: str) -> dict[str, float] | None
 
 
 def run_calibrate(args: argparse.Namespace) -> int:
-    from robokin.cli import output_folder
+    from robokin.cli.common import output_folder
     from robokin.errors import RobokinError
-    from robokin.io import json_text
+    from robokin.files import json_text
     from robokin.measurements import outside_limits, read_measurements
     from robokin.report import write_outputs
 

@@ -1,0 +1,42 @@
+"""Symbolic forward kinematics with sympy (``robokin fk --symbolic`` and ``--check``; see the
+README, "Symbolic forward kinematics").
+
+:mod:`robokin.symbolic.derivation` derives and simplifies the matrices; it is also the only
+place that turns :mod:`robokin.expr`'s expressions into sympy.  :mod:`robokin.symbolic.check`
+compares a user's matrix with the derived one.  Importing this package imports sympy.
+"""
+
+from __future__ import annotations
+
+from robokin.symbolic.check import CheckResult, check, format_check, read_matrix
+from robokin.symbolic.derivation import (
+    SymbolicFK,
+    Symbols,
+    derive,
+    evaluate,
+    format_matrix,
+    number,
+    report,
+    simplify,
+    symbols,
+    text,
+    to_sympy,
+)
+
+__all__ = [
+    "CheckResult",
+    "SymbolicFK",
+    "Symbols",
+    "check",
+    "derive",
+    "evaluate",
+    "format_check",
+    "format_matrix",
+    "number",
+    "read_matrix",
+    "report",
+    "simplify",
+    "symbols",
+    "text",
+    "to_sympy",
+]
