@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -103,8 +104,8 @@ class ParameterModel:
         out = self.setup.copy()
         derivative: dict[int, list[tuple[int, float]]] = {}
         for s, slot in enumerate(self._slots):
-            if s in direct:
-                out[s] = float(v[direct[s]])  # type: ignore[index]
+            if v is not None and s in direct:  # direct is empty without v
+                out[s] = float(v[direct[s]])
                 derivative[s] = [(direct[s], 1.0)]
                 continue
             if slot.expression is None:
@@ -211,7 +212,8 @@ def _with_offset_component(table: Table, which: str, axis: str, value: float) ->
         xyz[k] = Expression.constant(value)
     else:
         rpy[k - 3] = Expression.constant(value)
-    return replace(table, **{which: Offset(tuple(xyz), tuple(rpy))})  # type: ignore[arg-type]
+    changed: dict[str, Any] = {which: Offset.of(xyz, rpy)}  # base or tool, by name
+    return replace(table, **changed)
 
 
 def _frame_steps(frame: str, expressions: Offset | None, slots: list[_Slot]) -> list[Step]:
@@ -282,8 +284,8 @@ def _build_chain(
     slots: list[_Slot] = []
     if isinstance(table, UrdfArm):
         steps = _frame_steps("world", None, slots)
-        for i, joint in enumerate(table.joints):
-            steps += _urdf_joint_steps(i, joint, slots)
+        for i, urdf_joint in enumerate(table.joints):
+            steps += _urdf_joint_steps(i, urdf_joint, slots)
         steps += _constant_steps(table.chain.T_last_tip, "tip", slots)
         return _with_markers(steps, slots, n_markers, orientation)
     steps = _frame_steps("world", None, slots) + _frame_steps("base", table.base, slots)

@@ -18,15 +18,18 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 from PIL import Image, ImageDraw, ImageFont
 
 SCALE = 2  # drawn at twice the size, then scaled down
 Colour = tuple[int, int, int]
+Values = Sequence[float] | NDArray[np.number]  # a series of data values
 
 
 def hex_colour(text: str) -> Colour:
     """``"#d9531e"`` as an RGB triple."""
-    return tuple(int(text[i : i + 2], 16) for i in (1, 3, 5))  # type: ignore[return-value]
+    red, green, blue = (int(text[i : i + 2], 16) for i in (1, 3, 5))
+    return red, green, blue
 
 
 @lru_cache(maxsize=8)
@@ -108,12 +111,12 @@ class Chart:
             self.draw.text((x, y), text, fill=colour, font=font, anchor=anchor)
             return
         _, _, right, bottom = self.draw.textbbox((0, 0), text, font=font, anchor="lt")
-        label = Image.new("RGBA", (right + 2, bottom + 2), (255, 255, 255, 0))
+        label = Image.new("RGBA", (int(right) + 2, int(bottom) + 2), (255, 255, 255, 0))
         ImageDraw.Draw(label).text((0, 0), text, fill=colour, font=font, anchor="lt")
         label = label.rotate(90, expand=True)
         self.image.alpha_composite(label, (int(x - label.width / 2), int(y - label.height / 2)))
 
-    def axes(self, box: tuple[int, int, int, int], x: Sequence[float], y: Sequence[float],
+    def axes(self, box: tuple[int, int, int, int], x: Values, y: Values,
              integer_x: bool = False, log_y: bool = False) -> Axes:  # fmt: skip
         """Axes in ``box`` [px] whose limits cover the data ``x``, ``y`` with a margin
         (``log_y``: a logarithmic y axis, ticks at powers of ten)."""
@@ -184,7 +187,7 @@ class Chart:
         self.text((left - 56, (top + bottom) / 2), ylabel, 12, rotate=True)
         self.text(((left + right) / 2, top - 16), title, 13, "mb")
 
-    def line(self, axes: Axes, x: Sequence[float], y: Sequence[float], colour: Colour,
+    def line(self, axes: Axes, x: Values, y: Values, colour: Colour,
              markers: bool = True) -> None:  # fmt: skip
         points = [axes.point(a, b) for a, b in zip(x, y, strict=True) if np.isfinite(b)]
         if len(points) > 1:
@@ -194,7 +197,7 @@ class Chart:
             for px, py in points:
                 self.draw.ellipse([px - r, py - r, px + r, py + r], fill=colour)
 
-    def steps(self, axes: Axes, edges: Sequence[float], counts: Sequence[float], colour: Colour,
+    def steps(self, axes: Axes, edges: Values, counts: Values, colour: Colour,
               alpha: float) -> None:  # fmt: skip
         """A histogram as one filled outline of translucent ``colour``."""
         outline = [axes.point(edges[0], 0.0)]

@@ -118,7 +118,8 @@ def _prepend_x(a: Expression, alpha: Expression, tool: Offset | None, table: Tab
     )
     roll, pitch, yaw = tool.rpy
     if _is(pitch, 0.0) and _is(yaw, 0.0):
-        rpy = (add(alpha, roll), pitch, yaw)  # Rx(alpha) Rx(roll) = Rx(alpha + roll)
+        # Rx(alpha) Rx(roll) = Rx(alpha + roll)
+        rpy: tuple[Expression, ...] = (add(alpha, roll), pitch, yaw)
     else:
         params = table.params
         R = rot_x(alpha.evaluate(params)) @ rpy_to_matrix([e.evaluate(params) for e in tool.rpy])
@@ -127,8 +128,8 @@ def _prepend_x(a: Expression, alpha: Expression, tool: Offset | None, table: Tab
                 "the [tool] rotation combines alpha_N with a pitch or yaw: its rpy is written"
                 " as numbers at the table's parameter values"
             )
-        rpy = tuple(Expression.constant(v) for v in matrix_to_rpy(R))  # type: ignore[assignment]
-    return Offset(xyz=xyz, rpy=rpy)  # type: ignore[arg-type]
+        rpy = tuple(Expression.constant(v) for v in matrix_to_rpy(R))
+    return Offset.of(xyz=xyz, rpy=rpy)
 
 
 def _neg(e: Expression) -> Expression:
@@ -149,7 +150,7 @@ def _append_x(base: Offset | None, a: Expression, alpha: Expression) -> Offset |
     column = (mul(call("cos", yaw), cp), mul(call("sin", yaw), cp), _neg(call("sin", pitch)))
     xyz = tuple(add(t, mul(a, k)) for t, k in zip(base.xyz, column, strict=True))
     # Rz(yaw) Ry(pitch) Rx(roll) Rx(alpha) = Rz(yaw) Ry(pitch) Rx(roll + alpha): exact.
-    return Offset(xyz=xyz, rpy=(add(roll, alpha), pitch, yaw))  # type: ignore[arg-type]
+    return Offset.of(xyz=xyz, rpy=(add(roll, alpha), pitch, yaw))
 
 
 def convert(table: Table, to: str) -> tuple[Table, list[str]]:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from robokin.identifiability import RANK_TOLERANCE
-from robokin.spatial import Array
+from robokin.spatial import Array, IntArray
 
 RIDGE = 1e-6  # × the mean per-pose trace: makes M invertible before it has full rank
 GAIN_TOLERANCE = 1e-9  # a swap must raise log det by more than this
@@ -177,7 +177,7 @@ class Indices:
     std_errors: tuple[float, ...]
 
 
-def indices(blocks: Array, chosen: Sequence[int], scale: Array, sigma: float) -> Indices:
+def indices(blocks: Array, chosen: Sequence[int] | IntArray, scale: Array, sigma: float) -> Indices:
     """The :class:`Indices` of the chosen poses; ``scale`` ``(P,)`` is what the columns of
     ``blocks`` were divided by, ``sigma`` the measurement noise per coordinate [m]."""
     P = blocks.shape[2]

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -94,7 +94,7 @@ class Joint:
     placement: Offset | None = None
 
     def evaluate(self, params: Mapping[str, float]) -> DHRow:
-        def value(e: Expression | None, default: float | None) -> float | None:
+        def value(e: Expression | None, default: float) -> float:
             return default if e is None else e.evaluate(params)
 
         return DHRow(
@@ -107,12 +107,9 @@ class Joint:
             upper=self.limits[1].evaluate(params),
             effort=value(self.effort, DEFAULT_EFFORT),
             velocity=value(self.velocity, DEFAULT_VELOCITY),
-            radius=value(self.radius, None),
-            placement=None if self.placement is None else (
-                *(e.evaluate(params) for e in self.placement.xyz),
-                *(e.evaluate(params) for e in self.placement.rpy),
-            ),
-        )  # fmt: skip
+            radius=None if self.radius is None else self.radius.evaluate(params),
+            placement=None if self.placement is None else self.placement.values(params),
+        )
 
 
 @dataclass(frozen=True)
@@ -127,10 +124,24 @@ class Offset:
         zero = Expression.constant(0.0)
         return cls((zero, zero, zero), (zero, zero, zero))
 
+    @classmethod
+    def of(cls, xyz: Sequence[Expression], rpy: Sequence[Expression]) -> Offset:
+        """An offset from two sequences of three expressions each."""
+        x, y, z = xyz
+        roll, pitch, yaw = rpy
+        return cls((x, y, z), (roll, pitch, yaw))
+
+    def values(
+        self, params: Mapping[str, float]
+    ) -> tuple[float, float, float, float, float, float]:
+        """``(x, y, z, roll, pitch, yaw)`` [m, rad] at parameter values."""
+        x, y, z = (e.evaluate(params) for e in self.xyz)
+        roll, pitch, yaw = (e.evaluate(params) for e in self.rpy)
+        return x, y, z, roll, pitch, yaw
+
     def matrix(self, params: Mapping[str, float]) -> Array:
-        xyz = [e.evaluate(params) for e in self.xyz]
-        rpy = [e.evaluate(params) for e in self.rpy]
-        return transform(rpy_to_matrix(rpy), xyz)
+        v = self.values(params)
+        return transform(rpy_to_matrix(v[3:]), v[:3])
 
 
 @dataclass(frozen=True)
@@ -195,13 +206,14 @@ class Table:
         pitch, yaw)`` [m, rad]."""
         parts = [Expression.constant(float(v)) for v in values]
         joints = list(self.joints)
-        joints[index] = replace(joints[index], placement=Offset(tuple(parts[:3]), tuple(parts[3:])))
+        joints[index] = replace(joints[index], placement=Offset.of(parts[:3], parts[3:]))
         return replace(self, joints=tuple(joints))
 
     def with_joint_field(self, index: int, name: str, value: float) -> Table:
         """The same table with joint ``index`` (0-based) field ``name`` set to a number."""
         joints = list(self.joints)
-        joints[index] = replace(joints[index], **{name: Expression.constant(value)})
+        changed: dict[str, Any] = {name: Expression.constant(value)}  # a field named at run time
+        joints[index] = replace(joints[index], **changed)
         return replace(self, joints=tuple(joints))
 
     def with_offset_xyz(self, which: str, axis: int, value: float) -> Table:
@@ -209,7 +221,8 @@ class Table:
         offset = getattr(self, which) or Offset.identity()
         xyz = list(offset.xyz)
         xyz[axis] = Expression.constant(value)
-        return replace(self, **{which: replace(offset, xyz=tuple(xyz))})
+        changed: dict[str, Any] = {which: Offset.of(xyz, offset.rpy)}  # base or tool, by name
+        return replace(self, **changed)
 
 
 def motion(row: DHRow, q: float) -> Array:

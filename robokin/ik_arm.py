@@ -23,7 +23,7 @@ import pinocchio as pin
 
 from robokin.dh import Table
 from robokin.errors import RobokinError, TableError
-from robokin.spatial import Array, invert
+from robokin.spatial import Array, BoolArray, invert
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,7 +39,7 @@ class Arm:
     model: pin.Model = field(repr=False)
     tip: str
     joint_names: tuple[str, ...]
-    revolute: Array = field(repr=False)
+    revolute: BoolArray = field(repr=False)
     lower: Array = field(repr=False)
     upper: Array = field(repr=False)
     T_root_base: Array = field(repr=False)

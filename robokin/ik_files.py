@@ -25,7 +25,7 @@ import numpy as np
 
 from robokin.errors import TargetError
 from robokin.ik_solve import Frames, IKResult
-from robokin.spatial import Array, rpy_to_matrix
+from robokin.spatial import Array, BoolArray, IntArray, rpy_to_matrix
 from robokin.units import ANGLE_UNITS, LENGTH_UNITS
 
 POSITION = ("x", "y", "z")
@@ -39,11 +39,11 @@ class Targets:
     """Targets read from a file: positions ``(N, 3)`` [m], rpy ``(N, 3)`` [rad] or None,
     starts ``(N, n)`` [rad, m] or None, and each row's index and line."""
 
-    index: Array = field(repr=False)
+    index: IntArray = field(repr=False)
     positions: Array = field(repr=False)
     rpy: Array | None = field(repr=False)
     start: Array | None = field(repr=False)
-    lines: Array = field(repr=False)
+    lines: IntArray = field(repr=False)
     source: str
     ignored: tuple[str, ...] = ()
 
@@ -133,7 +133,7 @@ def _columns(header: list[str], n: int, file: str, line: int,
 
 def read_targets(
     path: str | Path,
-    revolute: Array,
+    revolute: BoolArray,
     units: str = "m",
     angles: str = "rad",
     joint_names: Sequence[str] = (),
@@ -153,7 +153,10 @@ def read_targets(
     parsed = [next(csv.reader([text]), []) for _, text in rows]  # line by line: lines stay
     header_line, header = rows[0][0], [h.strip() for h in parsed[0]]
     columns = _columns(header, len(revolute), file, header_line, joint_names)
-    index, values, lines, seen = [], [], [], {}
+    index: list[int] = []
+    lines: list[int] = []
+    values: list[dict[int, float]] = []
+    seen: dict[int, int] = {}  # index -> line
     for (line, _), cells in zip(rows[1:], parsed[1:], strict=True):
         if len(cells) != len(header):
             raise TargetError(
@@ -184,19 +187,16 @@ def read_targets(
             "no targets: the file has a header but no rows", file=file, line=header_line
         )
 
-    def block(keys: list[int] | None) -> Array | None:
-        return None if keys is None else np.array([[r[k] for k in keys] for r in values])
+    def block(keys: list[int]) -> Array:
+        return np.array([[r[k] for k in keys] for r in values])
 
     scale = ANGLE_UNITS[angles]
-    start = block(columns["q"])
-    if start is not None:
-        start = start * np.where(revolute, scale, 1.0)
-    rpy = block(columns["rpy"])
+    q, rpy = columns["q"], columns["rpy"]
     return Targets(
         index=np.array(index),
-        positions=block(columns["x"]) * LENGTH_UNITS[units],  # type: ignore[operator]
-        rpy=None if rpy is None else rpy * scale,
-        start=start,
+        positions=block(columns["x"]) * LENGTH_UNITS[units],
+        rpy=None if rpy is None else block(rpy) * scale,
+        start=None if q is None else block(q) * np.where(revolute, scale, 1.0),
         lines=np.array(lines),
         source=file,
         ignored=columns["ignored"],
@@ -296,7 +296,7 @@ def read_frames(path: str | Path) -> Frames:
 # ---------------------------------------------------------------------------- joint values out
 
 
-def joints_csv(result: IKResult, index: Array, revolute: Array, angles: str = "rad") -> str:
+def joints_csv(result: IKResult, index: IntArray, revolute: BoolArray, angles: str = "rad") -> str:
     """``index, q1 … qN, error_pos[, error_rot], converged`` with q in ``angles`` for revolute
     joints (metres for prismatic ones), errors in metres and radians."""
     n = result.q.shape[1]

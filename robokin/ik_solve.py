@@ -44,7 +44,7 @@ from numpy.typing import ArrayLike
 from robokin.dh import Table
 from robokin.errors import RobokinError
 from robokin.ik_arm import Arm, chain_kinematics, load_arm
-from robokin.spatial import Array, invert, rpy_to_matrix
+from robokin.spatial import Array, BoolArray, IntArray, invert, rpy_to_matrix
 
 log = logging.getLogger(__name__)
 
@@ -78,7 +78,7 @@ class IKResult:
     q: Array = field(repr=False)
     error_pos: Array = field(repr=False)
     error_rot: Array | None = field(repr=False)
-    converged: Array = field(repr=False)
+    converged: BoolArray = field(repr=False)
     joint_names: tuple[str, ...] = ()
 
     @property
@@ -186,7 +186,7 @@ class _Problem:
     def m(self) -> int:
         return 3 if self.R is None else 6
 
-    def residuals(self, Q: Array, rows: Array) -> tuple[Array, Array]:
+    def residuals(self, Q: Array, rows: IntArray) -> tuple[Array, Array]:
         """Errors ``e`` ``(K, m)`` and Jacobians ``(K, m, n)`` for targets ``rows`` at ``Q``."""
         T, J = chain_kinematics(self.arm, Q, self.T_last_tip, self.backend)
         e = self.P[rows] - T[:, :3, 3]
@@ -195,7 +195,7 @@ class _Problem:
             e = np.hstack([e, rotation_vectors(left)])
         return e, J[:, : self.m]
 
-    def reached(self, e: Array, margin: float = 1e-3) -> Array:
+    def reached(self, e: Array, margin: float = 1e-3) -> BoolArray:
         """Errors within ``margin`` × the tolerance: LM stops there, well inside it (one
         more step costs little where convergence is quadratic); restarts use margin 1."""
         ok = np.linalg.norm(e[:, :3], axis=1) <= margin * self.tol
@@ -232,7 +232,7 @@ def _project(arm: Arm, q: Array) -> Array:
     return np.clip(q, arm.lower, arm.upper)
 
 
-def _lm(problem: _Problem, Q: Array, rows: Array, iterations: int) -> tuple[Array, Array]:
+def _lm(problem: _Problem, Q: Array, rows: IntArray, iterations: int) -> tuple[Array, Array]:
     """LM from ``Q`` for targets ``rows``: the final joint values and squared errors."""
     arm = problem.arm
     q = np.clip(Q, arm.lower, arm.upper)
@@ -332,13 +332,14 @@ def _errors(problem: _Problem, q: Array) -> tuple[Array, Array | None]:
     tip = model.getFrameId(arm.tip)
     marker = pin.SE3(invert(arm.T_last_tip) @ problem.T_last_tip)
     pos = np.empty(len(q))
-    rot = None if problem.R is None else np.empty(len(q))
+    R = problem.R
+    rot = None if R is None else np.empty(len(q))
     for k, qk in enumerate(q):
         pin.forwardKinematics(model, data, qk)
         oMt = pin.updateFramePlacement(model, data, tip) * marker
         pos[k] = np.linalg.norm(problem.P[k] - oMt.translation)
-        if rot is not None:
-            rot[k] = np.linalg.norm(pin.log3(problem.R[k].T @ oMt.rotation))
+        if R is not None and rot is not None:
+            rot[k] = np.linalg.norm(pin.log3(R[k].T @ oMt.rotation))
     return pos, rot
 
 

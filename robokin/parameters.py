@@ -128,15 +128,15 @@ def parse_name(
     if name in table.params:
         return Named(name)
     if (m := _PLACEMENT.match(name)) and isinstance(table, Table):
-        joint = int(m.group(1))
-        if not 1 <= joint <= table.n:
+        number = int(m.group(1))
+        if not 1 <= number <= table.n:
             raise CalibrationError(f"{name}: {table.name} has joints 1 to {table.n}", value=name)
-        return Placement(f"joint{joint}", m.group(2))
+        return Placement(f"joint{number}", m.group(2))
     if m := _ENTRY.match(name):
-        joint = int(m.group(1))
-        if not 1 <= joint <= table.n:
+        number = int(m.group(1))
+        if not 1 <= number <= table.n:
             raise CalibrationError(f"{name}: {table.name} has joints 1 to {table.n}", value=name)
-        return DHEntry(joint, m.group(2))
+        return DHEntry(number, m.group(2))
     if m := _FRAME.match(name):
         frame, axis = m.group(1), m.group(2)
         if frame.startswith("marker"):
@@ -244,13 +244,13 @@ def group_members(
 ) -> list[Kind]:
     """The members of a group, base to tip."""
     if isinstance(table, UrdfArm) and group in ("offsets", "placement"):
-        axes = ("offset",) if group == "offsets" else AXES
+        axes: tuple[str, ...] = ("offset",) if group == "offsets" else AXES
         return [Placement(j, a) for j in table.joint_names for a in axes]
     if group == "placement":
         return [Placement(f"joint{i}", a) for i in range(1, table.n + 1) for a in AXES]
     if group == "dh":
         return [DHEntry(i, f) for i in range(1, table.n + 1) for f in DH_FIELDS]
-    if group == "offsets":
+    if group == "offsets" and isinstance(table, Table):  # a URDF arm's returned above
         return [DHEntry(i, "theta" if j.type == "revolute" else "d")
                 for i, j in enumerate(table.joints, start=1)]  # fmt: skip
     if group == "world":

@@ -26,7 +26,7 @@ import logging
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -221,7 +221,8 @@ def _identifiable(
 ) -> tuple[list[int], list[Dropped]]:
     """The columns the candidates identify, as the calibration would choose them."""
     J = blocks.reshape(-1, blocks.shape[2])
-    R = np.linalg.qr(J, mode="r") if J.shape[0] > J.shape[1] else J
+    # numpy's stubs type every mode of qr as QRResult; mode="r" returns the array R
+    R = cast(Array, np.linalg.qr(J, mode="r")) if J.shape[0] > J.shape[1] else J
     order = [model.kinds.index(k) for k in chain_order(model.kinds, model.table)]
     selection = select(R, model.names, order)
     dropped = {k for k, _ in selection.dropped}

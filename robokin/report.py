@@ -117,6 +117,7 @@ def write_outputs(
             file=data_path,
         ) from None
     png = plot_png(result)
+    files: list[tuple[Path, str | bytes]]
     if isinstance(result.table, UrdfArm):
         files = [(out / f"{file_stem(result.table.stem)}_calibrated.urdf",
                   corrected_urdf(result.table))]  # fmt: skip

@@ -118,17 +118,18 @@ def evaluate(
     for start in range(0, N, CHUNK):
         sl = slice(start, min(start + CHUNK, N))
         m = sl.stop - sl.start
-        dp = dr = None
-        if derivatives:
-            dp = d_points[sl] if contract is None else np.zeros((m, K, 3, S))  # type: ignore[index]
-            if oriented:
-                dr = d_rotation[sl] if contract is None else np.zeros((m, 3, S))  # type: ignore[index]
+        dp: Array | None = None
+        dr: Array | None = None
+        if d_points is not None:  # derivatives wanted
+            dp = d_points[sl] if contract is None else np.zeros((m, K, 3, S))
+            if d_rotation is not None:  # and oriented
+                dr = d_rotation[sl] if contract is None else np.zeros((m, 3, S))
         F = _evaluate_chunk(chain, values, Q[sl], column, derivatives, points[sl],
                             None if rotation is None else rotation[sl], dp, dr)  # fmt: skip
-        if contract is not None and dp is not None:
-            d_points[sl] = (dp.reshape(-1, S) @ contract).reshape(m, K, 3, P)  # type: ignore[index]
-            if dr is not None:
-                d_rotation[sl] = (dr.reshape(-1, S) @ contract).reshape(m, 3, P)  # type: ignore[index]
+        if contract is not None and d_points is not None and dp is not None:
+            d_points[sl] = (dp.reshape(-1, S) @ contract).reshape(m, K, 3, P)
+            if d_rotation is not None and dr is not None:
+                d_rotation[sl] = (dr.reshape(-1, S) @ contract).reshape(m, 3, P)
         if tools is not None:
             tools[sl, :3, :] = F.transpose(2, 1, 0)
             tools[sl, 3, 3] = 1.0

@@ -12,6 +12,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]  # masks
+IntArray = NDArray[np.integer]  # indices
 
 
 def rot_x(angle: float) -> Array:

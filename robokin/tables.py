@@ -278,7 +278,7 @@ def _xyz_rpy(raw: Any, where: str, line: int | None, params: dict[str, float]) -
         if not isinstance(value, list) or len(value) != 3:
             raise _fail(f"{where} {key} must be a list of three values", line, value)
         parts.append(tuple(_expression(v, f"{where} {key}", line, params) for v in value))
-    return Offset(xyz=parts[0], rpy=parts[1])
+    return Offset.of(xyz=parts[0], rpy=parts[1])
 
 
 def _offset(
@@ -297,7 +297,7 @@ def _offset(
         if not isinstance(value, list) or len(value) != 3:
             raise _fail(f"[{which}] {key} must be a list of three values", line, value)
         parts.append(tuple(_expression(v, f"[{which}] {key}", line, params) for v in value))
-    return Offset(xyz=parts[0], rpy=parts[1])
+    return Offset.of(xyz=parts[0], rpy=parts[1])
 
 
 def table_to_dict(table: Table) -> dict[str, Any]:

@@ -44,7 +44,7 @@ def _num(x: float) -> str:
     return repr(float(x) + 0.0)  # + 0.0 turns -0.0 into 0.0
 
 
-def _vec(v: Sequence[float]) -> str:
+def _vec(v: Sequence[float] | Array) -> str:
     return " ".join(_num(x) for x in v)
 
 
@@ -172,7 +172,9 @@ def _base_solids(table: Table, rows: Sequence[DHRow], radius: float) -> list[_So
 
 
 def _inertial(solids: Sequence[_Solid]) -> str:
-    masses, inertias, centres = [], [], []
+    masses: list[float] = []
+    inertias: list[Array] = []
+    centres: list[Array] = []
     for solid in solids:
         m, inertia = solid.mass_and_inertia()
         masses.append(m)
@@ -181,7 +183,7 @@ def _inertial(solids: Sequence[_Solid]) -> str:
     total = sum(masses)
     if not total > 0.0:
         raise TableError(f"a link's mass comes out as {total!r}: its radius is too small")
-    com = sum(m * c for m, c in zip(masses, centres, strict=True)) / total
+    com = sum((m * c for m, c in zip(masses, centres, strict=True)), np.zeros(3)) / total
     inertia = np.zeros((3, 3))
     for m, inertia_k, c in zip(masses, inertias, centres, strict=True):
         d = c - com

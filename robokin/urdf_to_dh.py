@@ -46,11 +46,11 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-from robokin.dh import CONVENTIONS, Joint, Offset, Table, chain
+from robokin.dh import CONVENTIONS, Convention, Joint, JointType, Offset, Table, chain
 from robokin.errors import TableError, UsageError
 from robokin.expr import Expression
 from robokin.spatial import Array, axis_angle, invert, matrix_to_rpy, rot_x, rot_z, transform
@@ -79,7 +79,7 @@ class ChainJoint:
     """A moving joint of the chain: its line at q = 0 in the base frame and its limits."""
 
     name: str
-    type: str  # "revolute" or "prismatic"
+    type: JointType
     point: Array  # a point of the axis [m]
     direction: Array  # the unit axis
     fixed: Array  # T_previous_joint: from the previous joint's frame (or the base) [m]
@@ -103,7 +103,7 @@ class Chain:
     T_last_tip: Array  # the tip in the last moving joint's frame [m]
     source: str | None = None
 
-    def tip_pose(self, q: Sequence[float]) -> Array:
+    def tip_pose(self, q: Sequence[float] | Array) -> Array:
         """``T_base_tip`` at ``q`` [m, rad], straight from the URDF's origins and axes."""
         T = np.eye(4)
         for joint, value in zip(self.joints, q, strict=True):
@@ -145,7 +145,7 @@ def _lenient_declaration(data: bytes) -> bytes:
     return blank + data[match.end() :]
 
 
-def parse_urdf(path: Path, name_given: bool = False) -> tuple[object, dict[str, int]]:
+def parse_urdf(path: Path, name_given: bool = False) -> tuple[Any, dict[str, int]]:
     """The yourdfpy robot and the line of each joint element; errors name the file/line
     (:func:`robokin.urdf_check.check_tree` first holds the file to what urdfdom accepts)."""
     import yourdfpy
@@ -203,9 +203,9 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
             raise UsageError(f"{which}: no link {name!r} (links: {', '.join(links)})", file=source)
     base = base or roots[0]
 
-    def path_to(link: str) -> list[object] | None:
+    def path_to(link: str) -> list[Any] | None:  # yourdfpy's joints: untyped
         """The joints from ``base`` down to ``link``, or None if it is not below ``base``."""
-        joints: list[object] = []
+        joints: list[Any] = []
         while link != base:
             if link not in parent_joint or len(joints) > len(links):  # the root, or a cycle
                 return None
@@ -397,13 +397,14 @@ def _offset(T: Array) -> Offset | None:
     rpy = tuple(_angle(v) for v in matrix_to_rpy(T[:3, :3]))
     if all(e.is_constant and e.evaluate() == 0.0 for e in xyz + rpy):
         return None
-    return Offset(xyz=xyz, rpy=rpy)  # type: ignore[arg-type]
+    return Offset.of(xyz=xyz, rpy=rpy)
 
 
 def _limits(joint: ChainJoint, notes: list[str]) -> tuple[Expression, Expression]:
     if joint.continuous:
         notes.append(f"{joint.name} is continuous: wrote the limits [-pi, pi]")
-        return tuple(Expression.parse(v) for v in CONTINUOUS_LIMITS)  # type: ignore[return-value]
+        lower, upper = (Expression.parse(v) for v in CONTINUOUS_LIMITS)
+        return lower, upper
     lo, hi = joint.lower, joint.upper
     if lo is None or hi is None or not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
         if joint.type == "revolute":
@@ -416,8 +417,9 @@ def _limits(joint: ChainJoint, notes: list[str]) -> tuple[Expression, Expression
 
 def _positive(value: float | None) -> Expression | None:
     """A URDF effort or velocity, kept when it is a usable (positive, finite) value."""
-    usable = value is not None and math.isfinite(value) and value > 0.0
-    return Expression.constant(value) if usable else None
+    if value is None or not (math.isfinite(value) and value > 0.0):
+        return None
+    return Expression.constant(value)
 
 
 def chain_to_table(chain_: Chain, convention: str = "standard", name: str | None = None,
@@ -455,7 +457,7 @@ def chain_to_table(chain_: Chain, convention: str = "standard", name: str | None
         )
         rows.append(
             Joint(
-                type=joint.type,  # type: ignore[arg-type]
+                type=joint.type,
                 a=_length(a),
                 alpha=_angle(alpha),
                 d=_length(d),
@@ -467,7 +469,7 @@ def chain_to_table(chain_: Chain, convention: str = "standard", name: str | None
         )
     table = Table(
         name=name or chain_.name,
-        convention=convention,  # type: ignore[arg-type]
+        convention=cast(Convention, convention),  # one of CONVENTIONS: checked above
         parameters=(),
         joints=tuple(rows),
         base=_offset(frame0),

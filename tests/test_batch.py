@@ -1,11 +1,13 @@
-"""Batched numpy kinematics against Pinocchio, and its DH-entry derivatives."""
+"""Batched kinematics (both backends) against Pinocchio, and its DH-entry derivatives."""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
+from batch_checks import BACKENDS, check_derivatives, pinocchio_frames, positions
 from dh_reference import BUILTINS, PROPERTY, Arm, arm_toml, arms, random_arm, random_q
 from hypothesis import given
 from hypothesis import strategies as st
@@ -13,21 +15,9 @@ from hypothesis import strategies as st
 import robokin.batch as batch
 from robokin.batch import fk_batch, positions_and_jacobian
 from robokin.errors import RobokinError
-from robokin.kinematics import frame_names, frame_placements
 from robokin.tables import BUILTIN_ARMS, load_table, parse_table
 
-DH_ENTRIES = ("a", "alpha", "d", "theta")
-# Both backends are held to Pinocchio (without numba, "numba" runs numpy: the same checks).
-BACKENDS = ("numpy", "numba")
-
-
-def pinocchio_frames(table, q) -> np.ndarray:
-    """``(K, 4, 4)``: frame 0 (base_link or frame0), frames 1…N, tool0, from Pinocchio."""
-    placements = frame_placements(table, q)
-    first = "frame0" if table.base is not None else "base_link"
-    return np.stack(
-        [placements[first]] + [placements[n] for n in frame_names(table)[-table.n - 1 :]]
-    )
+PUMA = Path(__file__).resolve().parents[1] / "data" / "puma560.toml"
 
 
 def _table_and_q(arm: Arm, seed: int, count: int):
@@ -35,12 +25,14 @@ def _table_and_q(arm: Arm, seed: int, count: int):
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
-@pytest.mark.parametrize("name", BUILTIN_ARMS)
-def test_builtin_batches_agree_with_pinocchio(name: str, backend: str) -> None:
-    table, Q = load_table(name), random_q(BUILTINS[name], np.random.default_rng(5), 200)
+@pytest.mark.parametrize("name", [*BUILTIN_ARMS, "puma560"])
+def test_builtin_arms_and_the_puma_agree_with_pinocchio(name: str, backend: str) -> None:
+    table = load_table(PUMA if name == "puma560" else name)
+    lower, upper = table.limits()
+    Q = np.random.default_rng(3).uniform(lower, upper, size=(100, table.n))
     frames = fk_batch(table, Q, frames=True, backend=backend)
     tools = fk_batch(table, Q, backend=backend)
-    assert frames.shape == (200, table.n + 2, 4, 4) and tools.shape == (200, 4, 4)
+    assert frames.shape == (100, table.n + 2, 4, 4) and tools.shape == (100, 4, 4)
     for k, q in enumerate(Q):
         np.testing.assert_allclose(frames[k], pinocchio_frames(table, q), rtol=0, atol=1e-12)
     np.testing.assert_array_equal(tools, frames[:, -1])
@@ -84,10 +76,6 @@ def test_bad_shapes_are_refused() -> None:
         fk_batch(table, np.zeros((1, 4)), backend="fortran")
 
 
-def _positions(table, Q) -> np.ndarray:
-    return fk_batch(table, Q, backend="numpy")[:, :3, 3]  # held to Pinocchio above
-
-
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("case", ["anthropomorphic", "prp", "standard", "modified"])
 def test_dh_entry_derivatives_match_finite_differences(case: str, backend: str) -> None:
@@ -98,29 +86,7 @@ def test_dh_entry_derivatives_match_finite_differences(case: str, backend: str) 
     else:
         spec = random_arm(rng, 5, case, base_pitch=math.pi / 2, tool_pitch=-math.pi / 2)
         table = parse_table(arm_toml(spec))
-    Q = random_q(spec, rng, 8)
-    p, J_dh, J_tool = positions_and_jacobian(table, Q, backend=backend)
-    np.testing.assert_allclose(p, _positions(table, Q), rtol=0, atol=1e-12)
-    assert J_dh.shape == (8, 3, table.n, 4) and J_tool.shape == (8, 3, 3)
-    h = 1e-6
-    rows = table.rows()
-    for i, row in enumerate(rows):
-        for k, entry in enumerate(DH_ENTRIES):
-            value = getattr(row, entry)
-            plus = _positions(table.with_joint_field(i, entry, value + h), Q)
-            minus = _positions(table.with_joint_field(i, entry, value - h), Q)
-            np.testing.assert_allclose(
-                J_dh[:, :, i, k],
-                (plus - minus) / (2 * h),
-                rtol=0,
-                atol=1e-8,
-                err_msg=f"joint {i + 1} {entry}",
-            )
-    tool = table.tool_matrix()[:3, 3]
-    for axis in range(3):
-        plus = _positions(table.with_offset_xyz("tool", axis, tool[axis] + h), Q)
-        minus = _positions(table.with_offset_xyz("tool", axis, tool[axis] - h), Q)
-        np.testing.assert_allclose(J_tool[:, :, axis], (plus - minus) / (2 * h), atol=1e-8)
+    check_derivatives(table, random_q(spec, rng, 8), backend)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -129,7 +95,7 @@ def test_rows_override_and_contraction(backend: str) -> None:
     Q = random_q(BUILTINS["rrrr"], np.random.default_rng(17), 6)
     longer = table.with_parameters({"l3": 1.1})
     p, J_dh, _ = positions_and_jacobian(table, Q, rows=longer.rows(), backend=backend)
-    np.testing.assert_allclose(p, _positions(longer, Q), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(p, positions(longer, Q), rtol=0, atol=1e-12)
     np.testing.assert_array_equal(J_dh, positions_and_jacobian(longer, Q, backend=backend)[1])
     # contracting with dDH/dparam gives the parameter Jacobian: here d p / d (l2, l3)
     contract = np.zeros((4, 4, 2))
@@ -145,6 +111,6 @@ def test_rows_override_and_contraction(backend: str) -> None:
     h = 1e-6
     for j, name in enumerate(("l2", "l3")):
         value = table.params[name]
-        plus = _positions(table.with_parameters({name: value + h}), Q)
-        minus = _positions(table.with_parameters({name: value - h}), Q)
+        plus = positions(table.with_parameters({name: value + h}), Q)
+        minus = positions(table.with_parameters({name: value - h}), Q)
         np.testing.assert_allclose(J_params[:, :, j], (plus - minus) / (2 * h), atol=1e-8)

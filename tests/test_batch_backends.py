@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from batch_checks import BACKENDS, check_derivatives, pinocchio_frames
 from dh_reference import BUILTINS, Arm, arm_toml, arms, random_arm, random_q
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -22,29 +23,13 @@ from hypothesis import strategies as st
 import robokin.batch as batch
 from robokin.batch import fk_batch, positions_and_jacobian, resolve_backend
 from robokin.errors import RobokinError
-from robokin.kinematics import frame_names, frame_placements
-from robokin.tables import BUILTIN_ARMS, load_table, parse_table
+from robokin.tables import load_table, parse_table
 
-ROOT = Path(__file__).resolve().parents[1]
-PUMA = ROOT / "data" / "puma560.toml"
-BACKENDS = ("numba", "numpy")
+PUMA = Path(__file__).resolve().parents[1] / "data" / "puma560.toml"
 needs_numba = pytest.mark.skipif(not batch.numba_available(), reason="numba is not importable")
 FEW = settings(
     derandomize=True, deadline=None, max_examples=25, suppress_health_check=[HealthCheck.too_slow]
 )
-
-
-def pinocchio_frames(table, q) -> np.ndarray:
-    """``(n + 2, 4, 4)``: DH frame 0, frames 1…n and tool0, as Pinocchio places them."""
-    placements = frame_placements(table, q)
-    first = "frame0" if table.base is not None else "base_link"
-    return np.stack(
-        [placements[first]] + [placements[n] for n in frame_names(table)[-table.n - 1 :]]
-    )
-
-
-def _positions(table, Q) -> np.ndarray:
-    return fk_batch(table, Q, backend="numpy")[:, :3, 3]
 
 
 @needs_numba
@@ -71,19 +56,6 @@ def test_backends_agree_with_each_other_and_with_pinocchio(arm: Arm, seed: int) 
     np.testing.assert_allclose(numba_out[0], frames["numpy"][:, -1, :3, 3], rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
-@pytest.mark.parametrize("name", [*BUILTIN_ARMS, "puma560"])
-def test_builtin_arms_and_the_puma_agree_with_pinocchio(name: str, backend: str) -> None:
-    if backend == "numba" and not batch.numba_available():
-        pytest.skip("numba is not importable")
-    table = load_table(PUMA if name == "puma560" else name)
-    lower, upper = table.limits()
-    Q = np.random.default_rng(3).uniform(lower, upper, size=(30, table.n))
-    frames = fk_batch(table, Q, frames=True, backend=backend)
-    for k, q in enumerate(Q):
-        np.testing.assert_allclose(frames[k], pinocchio_frames(table, q), rtol=0, atol=1e-12)
-
-
 def test_the_puma_table_has_the_standard_dh_of_the_puma_560() -> None:
     table = load_table(PUMA)
     rows = table.rows()
@@ -100,35 +72,6 @@ def test_the_puma_table_has_the_standard_dh_of_the_puma_560() -> None:
     np.testing.assert_allclose(T[:3, :3], np.eye(3), rtol=0, atol=1e-12)
 
 
-def _check_derivatives(table, Q, backend: str) -> None:
-    p, J_dh, J_tool = positions_and_jacobian(table, Q, backend=backend)
-    np.testing.assert_allclose(p, _positions(table, Q), rtol=0, atol=1e-12)
-    h = 1e-6
-    for i, row in enumerate(table.rows()):
-        for k, entry in enumerate(("a", "alpha", "d", "theta")):
-            value = getattr(row, entry)
-            plus = _positions(table.with_joint_field(i, entry, value + h), Q)
-            minus = _positions(table.with_joint_field(i, entry, value - h), Q)
-            numeric = (plus - minus) / (2 * h)
-            where = f"{backend}: joint {i + 1} {entry}"
-            np.testing.assert_allclose(J_dh[:, :, i, k], numeric, atol=1e-8, err_msg=where)
-    tool = table.tool_matrix()[:3, 3]
-    for axis in range(3):
-        plus = _positions(table.with_offset_xyz("tool", axis, tool[axis] + h), Q)
-        minus = _positions(table.with_offset_xyz("tool", axis, tool[axis] - h), Q)
-        np.testing.assert_allclose(J_tool[:, :, axis], (plus - minus) / (2 * h), atol=1e-8)
-    # the contraction is J_dh times the matrix, for a dense one and a sparse one
-    rng = np.random.default_rng(1)
-    dense = rng.normal(size=(table.n, 4, 3))
-    sparse = np.zeros((table.n, 4, 2))
-    sparse[0, 3, 0], sparse[-1, 0, 1], sparse[0, 2, 1] = 1.0, -2.5, 0.5
-    for contract in (dense, sparse):
-        _, J_p, J_tool_c = positions_and_jacobian(table, Q, contract=contract, backend=backend)
-        expected = np.einsum("nxie,iep->nxp", J_dh, contract)
-        np.testing.assert_allclose(J_p, expected, rtol=0, atol=1e-13)
-        np.testing.assert_array_equal(J_tool_c, J_tool)
-
-
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("convention", ["standard", "modified"])
 def test_jacobian_matches_finite_differences(backend: str, convention: str) -> None:
@@ -137,15 +80,7 @@ def test_jacobian_matches_finite_differences(backend: str, convention: str) -> N
     rng = np.random.default_rng(21 if convention == "standard" else 23)
     arm = random_arm(rng, 6, convention, base_pitch=None, tool_pitch=-math.pi / 2)
     assert {r.type for r in arm.rows} == {"revolute", "prismatic"}  # both joint types
-    _check_derivatives(parse_table(arm_toml(arm)), random_q(arm, rng, 7), backend)
-
-
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_prp_jacobian_matches_finite_differences(backend: str) -> None:
-    if backend == "numba" and not batch.numba_available():
-        pytest.skip("numba is not importable")
-    _check_derivatives(load_table("prp"), random_q(BUILTINS["prp"], np.random.default_rng(4), 7),
-                       backend)  # fmt: skip
+    check_derivatives(parse_table(arm_toml(arm)), random_q(arm, rng, 7), backend)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

@@ -26,12 +26,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
-from robokin.dh import Table, default_radius
+from robokin.dh import Offset, Table, default_radius
 from robokin.errors import ViewError
 from robokin.kinematics import build_model, check_q, frame_names, frame_placements
-from robokin.spatial import Array, transform
+from robokin.spatial import Array, IntArray, transform
 from robokin.urdf import to_urdf
 from robokin.viz.server import Server, import_meshcat
 
@@ -114,45 +114,42 @@ def exaggerated(nominal: Table, table: Table, factor: float) -> Table:
     angles by their wrapped difference].  Limits and the rest are ``table``'s."""
     from dataclasses import replace
 
-    from robokin.dh import Offset
     from robokin.expr import Expression
 
     def scaled(n: float, t: float, angle: bool) -> Expression:
         change = _angle_difference(t, n) if angle else t - n
         return Expression.constant(n + factor * change)
 
-    def offset(n: Array, t: Array) -> tuple[tuple[Expression, ...], tuple[Expression, ...]]:
-        return (
-            tuple(scaled(a, b, False) for a, b in zip(n[:3], t[:3], strict=True)),
-            tuple(scaled(a, b, True) for a, b in zip(n[3:], t[3:], strict=True)),
+    def offset(n: Array, t: Array) -> Offset:
+        return Offset.of(
+            [scaled(a, b, False) for a, b in zip(n[:3], t[:3], strict=True)],
+            [scaled(a, b, True) for a, b in zip(n[3:], t[3:], strict=True)],
         )
 
     joints = []
     for joint, n, t in zip(table.joints, nominal.rows(), table.rows(), strict=True):
-        fields = {
+        fields: dict[str, Any] = {  # Joint fields by name
             name: scaled(getattr(n, name), getattr(t, name), name in ("alpha", "theta"))
             for name in ("a", "alpha", "d", "theta")
         }
         if n.placement is not None or t.placement is not None:
-            xyz, rpy = offset(
+            fields["placement"] = offset(
                 np.array(n.placement or [0.0] * 6), np.array(t.placement or [0.0] * 6)
             )
-            fields["placement"] = Offset(xyz, rpy)  # type: ignore[arg-type]
         joints.append(replace(joint, **fields))
-    ends = {}
+    ends: dict[str, Any] = {}  # base and tool, by name
     for which in ("base", "tool"):
         n, t = getattr(nominal, which), getattr(table, which)
         if n is not None or t is not None:
             values = [_offset_values(o, tab) for o, tab in ((n, nominal), (t, table))]
-            ends[which] = Offset(*offset(*values))  # type: ignore[arg-type]
+            ends[which] = offset(*values)
     return replace(table, joints=tuple(joints), **ends)
 
 
-def _offset_values(offset: Any, table: Table) -> Array:
+def _offset_values(offset: Offset | None, table: Table) -> Array:
     if offset is None:
         return np.zeros(6)
-    params = table.params
-    return np.array([e.evaluate(params) for e in (*offset.xyz, *offset.rpy)])
+    return np.array(offset.values(table.params))
 
 
 def zero_configuration(table: Table) -> Array:
@@ -273,7 +270,7 @@ def framing(scene: Scene) -> Framing:
     goes back along ``VIEW_DIRECTION`` until every frame origin and point (padded by the
     links' thickness) is inside both the vertical field of view ``FOV`` and the horizontal
     one of a page of aspect ``ASPECT``, perspective included."""
-    points = []
+    points: list[Array] = []
     for table in (scene.drawn_table(), scene.nominal):
         if table is not None:
             for q in scene.configurations:
@@ -404,7 +401,7 @@ def point_size(scene: Scene) -> float:
     return 0.35 * default_radius(scene.table.rows())
 
 
-def _ring(inner: float, outer: float, segments: int = 64) -> tuple[Array, Array]:
+def _ring(inner: float, outer: float, segments: int = 64) -> tuple[Array, IntArray]:
     """A flat annulus [m] around the origin in the plane facing the default camera."""
     _, right, up = camera_axes()
     angles = np.linspace(0.0, 2 * math.pi, segments, endpoint=False)
@@ -417,7 +414,7 @@ def _ring(inner: float, outer: float, segments: int = 64) -> tuple[Array, Array]
     return vertices, faces
 
 
-def grid_lines(frame: Framing) -> tuple[Array, float]:
+def grid_lines(frame: Framing) -> tuple[NDArray[np.float32], float]:
     """Lines of a grid on the base plane (z = 0) under the scene [m], with its spacing [m].
 
     Lines through the base origin at a 1-2-5 spacing, about ten cells across the scene's

@@ -38,7 +38,7 @@ class _ZmqWindow:
         import zmq
 
         self.zmq_url, self.web_url = zmq_url, web_url
-        self._socket = zmq.Context.instance().socket(zmq.REQ)
+        self._socket: zmq.Socket[bytes] = zmq.Context.instance().socket(zmq.REQ)
         for option, value in ((zmq.LINGER, 0), (zmq.RCVTIMEO, int(timeout * 1000)),
                               (zmq.SNDTIMEO, int(timeout * 1000))):  # fmt: skip
             self._socket.setsockopt(option, value)
@@ -82,7 +82,9 @@ def _bridge_class(sockets: list[Any]) -> type:
             self.bridge.websocket_pool.discard(self)
 
     class LoopbackApp(tornado.web.Application):
-        def listen(self, port: int, **kwargs: Any) -> Any:  # called by the bridge
+        def listen(  # called by the bridge; the sockets are bound already
+            self, port: int, address: str | None = None, **kwargs: Any
+        ) -> tornado.httpserver.HTTPServer:
             self.http = tornado.httpserver.HTTPServer(self, **kwargs)
             self.http.add_sockets(sockets)
             return self.http
