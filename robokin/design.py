@@ -15,8 +15,10 @@ Blocks are expected with their columns scaled so that metres and radians compare
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -175,6 +177,23 @@ class Indices:
     min_singular_value: float
     o1: float
     std_errors: tuple[float, ...]
+
+    def to_dict(self, names: Sequence[str]) -> dict[str, Any]:
+        """JSON-ready, the standard errors by parameter ``names``; null for an infinite index."""
+        return {
+            "log_det": finite_or_none(self.log_det),
+            "condition_number": finite_or_none(self.condition_number),
+            "min_singular_value": self.min_singular_value,
+            "o1": self.o1,
+            "std_errors": {
+                n: finite_or_none(e) for n, e in zip(names, self.std_errors, strict=True)
+            },
+        }
+
+
+def finite_or_none(x: float) -> float | None:
+    """``x`` as a float, or None (JSON's null) when it is infinite or NaN."""
+    return float(x) if math.isfinite(x) else None
 
 
 def indices(blocks: Array, chosen: Sequence[int] | IntArray, scale: Array, sigma: float) -> Indices:

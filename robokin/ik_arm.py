@@ -23,7 +23,7 @@ import pinocchio as pin
 
 from robokin.dh import Table
 from robokin.errors import RobokinError, TableError
-from robokin.spatial import Array, BoolArray, invert
+from robokin.spatial import Array, BoolArray
 
 
 @dataclass(frozen=True, eq=False)
@@ -220,13 +220,3 @@ def chain_kinematics(
     J[:, 3:, rev] = axes_world[:, rev].transpose(0, 2, 1)
     J[:, :3, ~rev] = axes_world[:, ~rev].transpose(0, 2, 1)
     return T, J
-
-
-def base_to_root(arm: Arm, T_base_x: Array) -> Array:
-    """Poses given in the chain's base link, in the model's root frame."""
-    return arm.T_root_base @ T_base_x
-
-
-def root_to_base(arm: Arm, T_root_x: Array) -> Array:
-    """Poses given in the model's root frame, in the chain's base link."""
-    return invert(arm.T_root_base) @ T_root_x

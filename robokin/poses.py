@@ -94,26 +94,12 @@ class PosePlan:
             "keep_above": self.keep_above,
             "params": list(self.params),
             "dropped": [d.to_dict() for d in self.dropped],
-            "planned": _indices_dict(self.chosen, self.params),
-            "random": {"n_sets": self.n_random, **_indices_dict(self.random, self.params)},
-            "greedy_log_det": _finite(self.greedy_log_det),
+            "planned": self.chosen.to_dict(self.params),
+            "random": {"n_sets": self.n_random, **self.random.to_dict(self.params)},
+            "greedy_log_det": design.finite_or_none(self.greedy_log_det),
             "exchange": {"swaps": self.swaps, "passes": self.passes},
             "poses": self.q.tolist(),
         }
-
-
-def _finite(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
-
-
-def _indices_dict(x: design.Indices, names: Sequence[str]) -> dict[str, Any]:
-    return {
-        "log_det": _finite(x.log_det),
-        "condition_number": _finite(x.condition_number),
-        "min_singular_value": x.min_singular_value,
-        "o1": x.o1,
-        "std_errors": {n: _finite(e) for n, e in zip(names, x.std_errors, strict=True)},
-    }
 
 
 # --- 1. model -----------------------------------------------------------------------------

@@ -56,6 +56,7 @@ def test_known_parameters_are_recovered_within_four_standard_errors(arm: str) ->
     assert result.sigma == pytest.approx(0.002, rel=0.1)
 
 
+@pytest.mark.slow  # 240 calibrations
 def test_confidence_intervals_cover_the_truth_about_95_percent_of_the_time() -> None:
     table = robokin.load_table("anthropomorphic")
     truth = STUDY_TRUTH

@@ -78,8 +78,8 @@ def page(browser):
     tab.close()
 
 
-def link_mask(image: np.ndarray) -> np.ndarray:
-    """Pixels of the link colour: its hue, saturated and not dark (shading varies the rest)."""
+def hsv(image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hue [deg], saturation and value of every pixel."""
     rgb = image.astype(float) / 255
     top, spread = rgb.max(axis=2), np.ptp(rgb, axis=2)
     r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
@@ -87,8 +87,13 @@ def link_mask(image: np.ndarray) -> np.ndarray:
     hue = np.select(
         [top == r, top == g], [((g - b) / d) % 6, (b - r) / d + 2], (r - g) / d + 4
     ) * 60.0  # fmt: skip
-    saturation = spread / np.maximum(top, 1e-9)
-    return (np.abs(hue - LINK_HUE) < 12) & (saturation > 0.5) & (top > 0.3)
+    return hue, spread / np.maximum(top, 1e-9), top
+
+
+def link_mask(image: np.ndarray) -> np.ndarray:
+    """Pixels of the link colour: its hue, saturated and not dark (shading varies the rest)."""
+    hue, saturation, value = hsv(image)
+    return (np.abs(hue - LINK_HUE) < 12) & (saturation > 0.5) & (value > 0.3)
 
 
 def project(points: np.ndarray, frame: viz.Framing, size=SIZE) -> np.ndarray:
@@ -134,7 +139,7 @@ def check_picture(image: np.ndarray, table, q, frame: viz.Framing) -> np.ndarray
     return mask
 
 
-def check_steps_differ(mask_a, mask_b, table, q_a, q_b, frame) -> None:
+def check_steps_differ(mask_a, mask_b, table, q_b, frame) -> None:
     """Where config B puts a link midpoint far from A's arm, B shows link colour and A none."""
     a_pixels = np.argwhere(mask_a)[:, ::-1]
     checked = 0
@@ -194,7 +199,7 @@ def test_page_shows_the_arm_and_steps_through_configurations(tmp_path, page, cap
     page.evaluate("viewer.animator.time_scrubber.setValue(1.5) && 0")  # step 2 holds from t = 1 s
     page.settle()
     second = check_picture(page.screenshot(), table, Q_B, frame)
-    check_steps_differ(first, second, table, Q_A, Q_B, frame)
+    check_steps_differ(first, second, table, Q_B, frame)
     page.wait_for("document.getElementById('robokin-caption').textContent.includes('step 2/2')")
     # everything came from the file itself: no request left the page
     assert all(url.startswith(("file:", "data:")) for url in page.requests()), page.requests()
@@ -328,7 +333,7 @@ def test_live_server_shows_and_steps_and_stops_cleanly(page):
         )
         page.settle()
         second = check_picture(page.screenshot(), table, Q_B, frame)
-        check_steps_differ(first, second, table, Q_A, Q_B, frame)
+        check_steps_differ(first, second, table, Q_B, frame)
         assert all(u.startswith(("http://127.0.0.1", "ws://127.0.0.1", "data:"))
                    for u in page.requests())  # fmt: skip
     finally:

@@ -12,6 +12,7 @@ import pytest
 from test_viz import (  # the browser fixtures and the picture helpers of the viewer tests
     SIZE,
     browser,  # noqa: F401
+    hsv,
     link_mask,
     near,
     objects,
@@ -32,21 +33,9 @@ NOMINAL = robokin.load_table(ARM)
 CALIBRATED = NOMINAL.with_parameters({"l1": 2.002, "l2": 1.997, "l3": 2.003})
 
 
-def _hsv(image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Hue [deg], saturation and value of every pixel."""
-    rgb = image.astype(float) / 255
-    top, spread = rgb.max(axis=2), np.ptp(rgb, axis=2)
-    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
-    d = np.maximum(spread, 1e-9)
-    hue = np.select(
-        [top == r, top == g], [((g - b) / d) % 6, (b - r) / d + 2], (r - g) / d + 4
-    ) * 60.0  # fmt: skip
-    return hue, spread / np.maximum(top, 1e-9), top
-
-
 def colour_mask(image: np.ndarray, rgb: tuple[float, float, float], tol: float = 14) -> np.ndarray:
     """Pixels of the hue of ``rgb``, saturated and not dark."""
-    hue, sat, val = _hsv(image)
+    hue, sat, val = hsv(image)
     want = 360 * colorsys.rgb_to_hsv(*rgb)[0]
     return (np.abs((hue - want + 180) % 360 - 180) < tol) & (sat > 0.5) & (val > 0.3)
 
