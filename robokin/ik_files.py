@@ -77,8 +77,19 @@ def _number(text: str, column: str, file: str, line: int) -> float:
     return value
 
 
+@dataclass(frozen=True)
+class _Columns:
+    """Where the known columns of a targets file are (0-based); None where absent."""
+
+    x: list[int]  # x, y, z
+    rpy: list[int] | None  # roll, pitch, yaw
+    q: list[int] | None  # the start: q1 … qN
+    index: int | None
+    ignored: tuple[str, ...]  # the headers of unknown columns
+
+
 def _columns(header: list[str], n: int, file: str, line: int,
-             names: Sequence[str] = ()) -> dict[str, Any]:  # fmt: skip
+             names: Sequence[str] = ()) -> _Columns:  # fmt: skip
     """Where each known column is; raises :class:`TargetError` for a header that does not fit.
     ``names`` are the joints' own names (a URDF's), which may head the start columns."""
     for k, name in enumerate(header):
@@ -122,13 +133,13 @@ def _columns(header: list[str], n: int, file: str, line: int,
     index = where.get("index", 0 if header[0] == "" else None)
     known = {*POSITION, *ORIENTATION, "index", *(header[k] for k in joints.values())}
     ignored = tuple(h for k, h in enumerate(header) if h not in known and k != index)
-    return {
-        "x": [where[c] for c in POSITION],
-        "rpy": [where[c] for c in ORIENTATION] if rpy else None,
-        "q": [joints[i] for i in range(1, n + 1)] if joints else None,
-        "index": index,
-        "ignored": ignored,
-    }
+    return _Columns(
+        x=[where[c] for c in POSITION],
+        rpy=[where[c] for c in ORIENTATION] if rpy else None,
+        q=[joints[i] for i in range(1, n + 1)] if joints else None,
+        index=index,
+        ignored=ignored,
+    )
 
 
 def read_targets(
@@ -164,14 +175,14 @@ def read_targets(
                 file=file,
                 line=line,
             )
-        used = columns["x"] + (columns["rpy"] or []) + (columns["q"] or [])
+        used = columns.x + (columns.rpy or []) + (columns.q or [])
         row = {k: _number(cells[k], header[k], file, line) for k in used}
         key = len(index)
-        if columns["index"] is not None:
-            value = _number(cells[columns["index"]], "index", file, line)
+        if columns.index is not None:
+            value = _number(cells[columns.index], "index", file, line)
             if value != int(value):
                 raise TargetError(
-                    f"index {cells[columns['index']]!r} is not a whole number", file=file, line=line
+                    f"index {cells[columns.index]!r} is not a whole number", file=file, line=line
                 )
             key = int(value)
         if key in seen:
@@ -191,15 +202,15 @@ def read_targets(
         return np.array([[r[k] for k in keys] for r in values])
 
     scale = ANGLE_UNITS[angles]
-    q, rpy = columns["q"], columns["rpy"]
+    q, rpy = columns.q, columns.rpy
     return Targets(
         index=np.array(index),
-        positions=block(columns["x"]) * LENGTH_UNITS[units],
+        positions=block(columns.x) * LENGTH_UNITS[units],
         rpy=None if rpy is None else block(rpy) * scale,
         start=None if q is None else block(q) * np.where(revolute, scale, 1.0),
         lines=np.array(lines),
         source=file,
-        ignored=columns["ignored"],
+        ignored=columns.ignored,
     )
 
 

@@ -6,6 +6,7 @@ import math
 import re
 import sys
 import tomllib
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -145,7 +146,8 @@ def _fail(message: str, line: int | None, value: Any = None) -> TableError:
     return TableError(message, line=line, value=value)
 
 
-def _check_keys(data: dict[str, Any], allowed: tuple[str, ...], where: str, line_of: Any) -> None:
+def _check_keys(data: dict[str, Any], allowed: tuple[str, ...], where: str,
+                line_of: Callable[[str], int | None]) -> None:  # fmt: skip
     for key in data:
         if key not in allowed:
             shown = repr(key) if len(key) <= 60 else f"{key[:40]!r}… ({len(key)} characters)"

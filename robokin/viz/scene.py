@@ -304,7 +304,7 @@ class View:
     ghost: Any | None
     scene: Scene
     server: Server | None = field(default=None, repr=False)
-    _drawn_points: Any = field(default=None, repr=False)
+    _drawn_points: Array | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         self._drawn_points = self.scene.drawn_points()
@@ -319,7 +319,7 @@ class View:
         for viz in (self.arm, self.ghost):
             if viz is not None:
                 viz.display(q)
-        if self.scene.points is not None:
+        if self._drawn_points is not None:  # the scene has measured points
             self.viewer["robokin/current"].set_transform(
                 transform(translation=self._drawn_points[k])
             )
@@ -483,7 +483,7 @@ def _animate(view: View, play: bool) -> None:
             for viz in arms:
                 viz.viewer = frame  # Pinocchio draws into the frame: its placements become keys
                 viz.display(scene.configurations[step])
-            if scene.points is not None:
+            if view._drawn_points is not None:  # the scene has measured points
                 frame["robokin/current"].set_transform(
                     transform(translation=view._drawn_points[step])
                 )

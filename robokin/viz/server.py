@@ -11,11 +11,18 @@ from __future__ import annotations
 import asyncio
 import errno
 import queue
+import socket
 import threading
 import webbrowser
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from robokin.errors import ViewError
+
+if TYPE_CHECKING:
+    from tornado.ioloop import IOLoop
+
+    # what the server thread reports once: its port, ZeroMQ address and loop, or the failure
+    _Started = queue.Queue[BaseException | tuple[int, str, IOLoop]]
 
 HOST = "127.0.0.1"
 DEFAULT_PORT = 7000  # meshcat's own default
@@ -64,7 +71,7 @@ class _ZmqWindow:
         self._socket.close()
 
 
-def _bridge_class(sockets: list[Any]) -> type:
+def _bridge_class(sockets: list[socket.socket]) -> type:
     """meshcat's server, listening on the already bound loopback ``sockets`` only (meshcat's
     own listens on every interface) and without printing each browser connection."""
     import tornado.httpserver
@@ -110,7 +117,7 @@ class Server:
 
         logging.getLogger("tornado.access").setLevel(logging.ERROR)  # no line per request
         self.timeout = timeout
-        started: queue.Queue[Any] = queue.Queue()
+        started: _Started = queue.Queue()
         self._thread = threading.Thread(
             target=self._run, args=(port, started), name="robokin-meshcat", daemon=True
         )
@@ -135,7 +142,7 @@ class Server:
         self.port, self.zmq_url, self._loop = result
         self.url = f"http://{HOST}:{self.port}/static/"
 
-    def _run(self, port: int, started: queue.Queue[Any]) -> None:
+    def _run(self, port: int, started: _Started) -> None:
         import tornado.ioloop
         import tornado.netutil
         import zmq
