@@ -9,7 +9,7 @@ perturbed at random (:func:`perturb`); the instrument sees the markers through i
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -24,9 +24,10 @@ from robokin.spatial import Array, matrix_to_rpy, rpy_to_matrix, transform
 from robokin.urdf_arm import UrdfArm
 
 _LENGTHS = ("a", "d")
+Seed = int | Sequence[int] | None  # what numpy.random.default_rng takes
 
 
-def perturb(table: Table, sigma_length: float, sigma_angle: float, seed: int | None) -> Table:
+def perturb(table: Table, sigma_length: float, sigma_angle: float, seed: Seed) -> Table:
     """``table`` with every DH entry moved by Gaussian noise: ``a``, ``d`` by
     ``sigma_length`` [m], ``alpha``, ``theta`` by ``sigma_angle`` [rad] (entries become
     numbers)."""
@@ -41,7 +42,7 @@ def perturb(table: Table, sigma_length: float, sigma_angle: float, seed: int | N
 
 
 def perturb_placement(
-    arm: UrdfArm, sigma_length: float, sigma_angle: float, seed: int | None
+    arm: UrdfArm, sigma_length: float, sigma_angle: float, seed: Seed
 ) -> UrdfArm:
     """``arm`` with every moving joint's origin corrected by a random ``C``: translations of
     ``sigma_length`` [m] and rotations of ``sigma_angle`` [rad] (per component)."""
