@@ -41,9 +41,7 @@ def perturb(table: Table, sigma_length: float, sigma_angle: float, seed: Seed) -
     return out
 
 
-def perturb_placement(
-    arm: UrdfArm, sigma_length: float, sigma_angle: float, seed: Seed
-) -> UrdfArm:
+def perturb_placement(arm: UrdfArm, sigma_length: float, sigma_angle: float, seed: Seed) -> UrdfArm:
     """``arm`` with every moving joint's origin corrected by a random ``C``: translations of
     ``sigma_length`` [m] and rotations of ``sigma_angle`` [rad] (per component)."""
     rng = np.random.default_rng(seed)
