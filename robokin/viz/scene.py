@@ -5,9 +5,9 @@ The README's "Seeing the arm" says what the command shows.
 A :class:`Scene` is what to show: an arm at K configurations (one animation step each), and
 optionally a second, nominal arm drawn as a translucent ghost at the same joint values, the
 measured tool0 positions as spheres with a segment from each predicted tool0 position to its
-measured point, and the DH frames as axis triads.  :func:`write_html` turns a scene into one
-self-contained page; :class:`Server` is a live meshcat server on 127.0.0.1 in this process, and
-:func:`show` draws a scene into it (or into any ``meshcat.Visualizer``) for notebooks.
+measured point, and the DH frames as axis triads.  :func:`draw` draws a scene into any
+``meshcat.Visualizer``; :mod:`robokin.viz.page` turns it into one self-contained page or shows
+it in a live server (:mod:`robokin.viz.server`).
 
 The scene is shifted so that the centre of everything it holds sits at the viewer's origin,
 which is where meshcat's orbit camera looks, and the camera is put where that everything just
