@@ -8,34 +8,59 @@ The grammar is Python's for the small subset a DH table needs::
     power   := atom ("**" unary)?            # right-associative, -2**2 == -4
     atom    := NUMBER | "pi" | NAME | FUNC "(" expr ("," expr)* ")" | "(" expr ")"
 
-with ``FUNC`` one of ``sqrt sin cos tan asin acos atan atan2``.  Arithmetic is done in
-floating point, so ``10 ** 10 ** 10`` overflows at once and is reported, rather than
-computing a ten-billion-digit integer.  Expressions also give exact first derivatives with
-respect to the parameters (forward mode), which the calibration uses.
+with ``FUNC`` one of :data:`FUNCTIONS` (``sqrt sin cos tan asin acos atan atan2``).
+Arithmetic is done in floating point, so ``10 ** 10 ** 10`` overflows at once and is
+reported, rather than computing a ten-billion-digit integer.  Expressions also give exact
+first derivatives with respect to the parameters (forward mode), which the calibration uses.
+
+:data:`FUNCTIONS` is the one list of functions: the parser, the evaluator and its gradients,
+the symbolic kinematics (:mod:`robokin.symbolic`, by name) and the command line's rule for
+values that start with a minus sign all follow it.  Other modules walk an expression with
+:meth:`Expression.part` or :meth:`Expression.fold`, never through its private tree.
 """
 
 from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 from robokin.errors import ExpressionError
 
 MAX_LENGTH = 500
 MAX_DEPTH = 40
 
-FUNCTIONS: dict[str, int] = {
-    "sqrt": 1,
-    "sin": 1,
-    "cos": 1,
-    "tan": 1,
-    "asin": 1,
-    "acos": 1,
-    "atan": 1,
-    "atan2": 2,
+
+@dataclass(frozen=True)
+class Function:
+    """A function expressions may call: ``value(*args)`` and ``partials(*args)``, the
+    derivative with respect to each argument (only called where a gradient is wanted, so a
+    value such as ``sqrt(0)`` is fine where its derivative is not)."""
+
+    arity: int
+    value: Callable[..., float]
+    partials: Callable[..., tuple[float, ...]]
+
+
+def _atan2_partials(y: float, x: float) -> tuple[float, float]:
+    r2 = y * y + x * x
+    return x / r2, -y / r2
+
+
+# The one table of functions; a new entry is parsed, evaluated with its gradient, converted to
+# sympy (the function of the same name) and recognised by the command line (tests/test_expr.py
+# checks each of these for every entry).
+FUNCTIONS: dict[str, Function] = {
+    "sqrt": Function(1, math.sqrt, lambda u: (0.5 / math.sqrt(u),)),
+    "sin": Function(1, math.sin, lambda u: (math.cos(u),)),
+    "cos": Function(1, math.cos, lambda u: (-math.sin(u),)),
+    "tan": Function(1, math.tan, lambda u: (1.0 / math.cos(u) ** 2,)),
+    "asin": Function(1, math.asin, lambda u: (1.0 / math.sqrt(1.0 - u * u),)),
+    "acos": Function(1, math.acos, lambda u: (-1.0 / math.sqrt(1.0 - u * u),)),
+    "atan": Function(1, math.atan, lambda u: (1.0 / (1.0 + u * u),)),
+    "atan2": Function(2, math.atan2, _atan2_partials),
 }
 CONSTANTS: dict[str, float] = {"pi": math.pi}
 RESERVED = frozenset(FUNCTIONS) | frozenset(CONSTANTS)
@@ -46,9 +71,11 @@ _TOKEN = re.compile(
     r"|(?P<op>\*\*|[-+*/(),]))"
 )
 
-# A parsed expression is a tree of tuples:
+# A parsed expression is a tree of tuples, private to this module (see Expression.part):
 #   ("num", value) | ("name", name) | ("neg", node) | (op, left, right) | ("call", func, args)
-Node = tuple[Any, ...]
+_Node = tuple[Any, ...]
+OPERATORS = ("+", "-", "*", "/", "**")
+T = TypeVar("T")
 
 
 def _tokenize(text: str) -> list[tuple[str, str, int]]:
@@ -104,7 +131,7 @@ class _Parser:
             shown = "end of expression" if kind == "end" else repr(value)
             raise self.fail(f"expected {op!r} but found {shown}")
 
-    def parse(self) -> Node:
+    def parse(self) -> _Node:
         node = self.expr()
         kind, value, _ = self.peek()
         if kind != "end":
@@ -116,21 +143,21 @@ class _Parser:
         if self.depth > MAX_DEPTH:
             raise self.fail(f"nesting deeper than {MAX_DEPTH} levels")
 
-    def expr(self) -> Node:
+    def expr(self) -> _Node:
         node = self.term()
         while self.peek()[0] == "op" and self.peek()[1] in "+-":
             op = self.take()[1]
             node = (op, node, self.term())
         return node
 
-    def term(self) -> Node:
+    def term(self) -> _Node:
         node = self.unary()
         while self.peek()[0] == "op" and self.peek()[1] in ("*", "/"):
             op = self.take()[1]
             node = (op, node, self.unary())
         return node
 
-    def unary(self) -> Node:
+    def unary(self) -> _Node:
         kind, value, _ = self.peek()
         if kind == "op" and value in "+-":
             self.take()
@@ -140,7 +167,7 @@ class _Parser:
             return ("neg", operand) if value == "-" else operand
         return self.power()
 
-    def power(self) -> Node:
+    def power(self) -> _Node:
         base = self.atom()
         if self.peek() == ("op", "**", self.peek()[2]):
             self.take()
@@ -150,7 +177,7 @@ class _Parser:
             return ("**", base, exponent)
         return base
 
-    def atom(self) -> Node:
+    def atom(self) -> _Node:
         kind, value, _ = self.take()
         if kind == "num":
             return ("num", float(value))
@@ -166,10 +193,9 @@ class _Parser:
                     args.append(self.expr())
                 self.expect(")")
                 self.depth -= 1
-                if len(args) != FUNCTIONS[value]:
-                    raise self.fail(
-                        f"{value}() takes {FUNCTIONS[value]} argument(s), got {len(args)}"
-                    )
+                arity = FUNCTIONS[value].arity
+                if len(args) != arity:
+                    raise self.fail(f"{value}() takes {arity} argument(s), got {len(args)}")
                 return ("call", value, tuple(args))
             if value in FUNCTIONS:
                 raise self.fail(f"function {value!r} must be called with parentheses")
@@ -187,7 +213,7 @@ class _Parser:
         raise self.fail(f"unexpected {value!r}")
 
 
-def _names(node: Node) -> set[str]:
+def _names(node: _Node) -> set[str]:
     tag = node[0]
     if tag == "name":
         return {node[1]}
@@ -216,32 +242,17 @@ def _combine(a: dict[str, float], fa: float, b: dict[str, float], fb: float) -> 
 
 
 def _call(func: str, args: list[Dual]) -> Dual:
-    u, du = args[0]
-    if func == "sqrt":
-        value = math.sqrt(u)
-        return value, (_scale(du, 0.5 / value) if du else {})
-    if func == "sin":
-        return math.sin(u), _scale(du, math.cos(u))
-    if func == "cos":
-        return math.cos(u), _scale(du, -math.sin(u))
-    if func == "tan":
-        return math.tan(u), _scale(du, 1.0 / math.cos(u) ** 2)
-    if func == "asin":
-        value = math.asin(u)
-        return value, (_scale(du, 1.0 / math.sqrt(1.0 - u * u)) if du else {})
-    if func == "acos":
-        value = math.acos(u)
-        return value, (_scale(du, -1.0 / math.sqrt(1.0 - u * u)) if du else {})
-    if func == "atan":
-        return math.atan(u), _scale(du, 1.0 / (1.0 + u * u))
-    # atan2(y, x)
-    x, dx = args[1]
-    r2 = u * u + x * x
-    grad = _combine(du, x / r2, dx, -u / r2) if (du or dx) else {}
-    return math.atan2(u, x), grad
+    function = FUNCTIONS[func]
+    value = function.value(*(u for u, _ in args))
+    if not any(du for _, du in args):
+        return value, {}
+    grad: dict[str, float] = {}
+    for (_, du), partial in zip(args, function.partials(*(u for u, _ in args)), strict=True):
+        grad = _combine(grad, 1.0, du, partial)
+    return value, grad
 
 
-def _eval(node: Node, params: Mapping[str, float], gradient: bool = True) -> Dual:
+def _eval(node: _Node, params: Mapping[str, float], gradient: bool = True) -> Dual:
     # Without ``gradient`` every gradient is empty, so no derivative is ever computed: a value
     # such as sqrt(0) or asin(1) is fine even where its derivative is not.
     tag = node[0]
@@ -275,11 +286,27 @@ def _eval(node: Node, params: Mapping[str, float], gradient: bool = True) -> Dua
 
 
 @dataclass(frozen=True)
+class Part:
+    """The top of an expression, as :meth:`Expression.part` gives it.
+
+    ``kind`` is ``"number"`` (``value``), ``"name"`` (``name``), ``"neg"`` (one operand), one
+    of :data:`OPERATORS` (two operands) or ``"call"`` (``name`` is the function, one operand
+    per argument).  The operands are expressions that keep the whole expression's ``source``,
+    so that an error in one quotes the text it is part of.
+    """
+
+    kind: str
+    operands: tuple[Expression, ...] = ()
+    value: float = math.nan
+    name: str = ""
+
+
+@dataclass(frozen=True)
 class Expression:
     """A parsed expression; ``source`` is the text it came from (or the number's ``repr``)."""
 
     source: str
-    tree: Node = field(repr=False, compare=False)
+    _tree: _Node = field(repr=False, compare=False)
 
     @classmethod
     def parse(cls, text: str | float | int) -> Expression:
@@ -315,12 +342,30 @@ class Expression:
     @property
     def names(self) -> frozenset[str]:
         """The parameter names the expression uses."""
-        return frozenset(_names(self.tree))
+        return frozenset(_names(self._tree))
+
+    def part(self) -> Part:
+        """The expression's top operation and its operands (see :class:`Part`)."""
+        node = self._tree
+        tag = node[0]
+        if tag == "num":
+            return Part("number", value=node[1])
+        if tag == "name":
+            return Part("name", name=node[1])
+        if tag == "call":
+            return Part("call", tuple(Expression(self.source, a) for a in node[2]), name=node[1])
+        return Part(tag, tuple(Expression(self.source, child) for child in node[1:]))
+
+    def fold(self, visit: Callable[[Part, list[T]], T]) -> T:
+        """``visit(part, folded operands)`` over the whole expression, operands first: e.g.
+        the conversion to sympy (:func:`robokin.symbolic.to_sympy`)."""
+        part = self.part()
+        return visit(part, [operand.fold(visit) for operand in part.operands])
 
     def to_toml(self) -> str | float:
         """A number where the expression is a plain number, else its text."""
-        if self.tree[0] == "num" and self.source == repr(self.tree[1]):
-            return self.tree[1]
+        if self._tree[0] == "num" and self.source == repr(self._tree[1]):
+            return self._tree[1]
         return self.source
 
     def evaluate(self, params: Mapping[str, float] | None = None) -> float:
@@ -356,7 +401,7 @@ class Expression:
                 value=self.source,
             )
         try:
-            value, grad = _eval(self.tree, params, gradient)
+            value, grad = _eval(self._tree, params, gradient)
         except ZeroDivisionError:
             raise ExpressionError(f"division by zero in {self.source!r}") from None
         except OverflowError:

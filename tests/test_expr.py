@@ -13,7 +13,7 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from robokin.errors import ExpressionError, TableError
-from robokin.expr import Expression
+from robokin.expr import FUNCTIONS, Expression, Function, Part
 
 PRP = {"l1": 0.3, "l2": 0.4, "l3": 0.2}
 
@@ -259,3 +259,117 @@ def test_gradients_are_exact(term: Term, x: float, y: float) -> None:
         ) / h
         assume(abs(fd - fd_half) < 1e-6 * (1 + abs(fd)))  # the reference itself is smooth here
         assert grad.get(name, 0.0) == pytest.approx(fd, rel=1e-6, abs=1e-6), text
+
+
+# --- the one table of functions -------------------------------------------------------------
+
+# points inside every function's domain (asin and acos need |u| < 1, sqrt u > 0)
+_POINTS = (0.3, 0.7, 0.45)
+
+
+def _args(name: str) -> list[tuple[float, ...]]:
+    arity = FUNCTIONS[name].arity
+    return [tuple(_POINTS[(k + j) % len(_POINTS)] for j in range(arity)) for k in range(3)]
+
+
+@pytest.mark.parametrize("name", sorted(FUNCTIONS))
+def test_every_function_is_parsed_evaluated_and_differentiated(name: str) -> None:
+    function = FUNCTIONS[name]
+    names = [f"u{j}" for j in range(function.arity)]
+    expression = Expression.parse(f"{name}({', '.join(names)})")
+    assert expression.names == set(names)
+    for args in _args(name):
+        params = dict(zip(names, args, strict=True))
+        got, grad = expression.evaluate_with_gradient(params)
+        reference = getattr(math, name, function.value)  # math's function of that name
+        assert got == reference(*args)
+        for j, parameter in enumerate(names):  # each partial against central differences
+            h = 1e-6
+            up = [*args[:j], args[j] + h, *args[j + 1 :]]
+            down = [*args[:j], args[j] - h, *args[j + 1 :]]
+            fd = (function.value(*up) - function.value(*down)) / (2 * h)
+            assert grad[parameter] == pytest.approx(fd, rel=1e-7, abs=1e-9)
+    with pytest.raises(ExpressionError, match=f"takes {function.arity} argument"):
+        Expression.parse(f"{name}({', '.join(['1'] * (function.arity + 1))})")
+    with pytest.raises(ExpressionError, match="must be called with parentheses"):
+        Expression.parse(f"2 * {name}")
+
+
+@pytest.mark.parametrize("name", sorted(FUNCTIONS))
+def test_every_function_has_its_sympy_counterpart_and_passes_the_command_line(name: str) -> None:
+    import sympy as sp
+
+    from robokin.cli.common import NEGATIVE_EXPRESSION
+    from robokin.symbolic import to_sympy
+
+    for args in _args(name):
+        text = f"{name}({', '.join(map(repr, args))})"
+        exact = to_sympy(Expression.parse(text))
+        assert float(sp.N(exact, 30)) == pytest.approx(FUNCTIONS[name].value(*args), rel=1e-14)
+        assert NEGATIVE_EXPRESSION.match(f"-{text}")  # a value, not an option
+    assert not NEGATIVE_EXPRESSION.match(f"-{name}x(1)")
+
+
+def test_a_function_added_to_the_table_is_known_everywhere(monkeypatch) -> None:
+    """One entry is enough for the parser, the gradients, sympy and the command line."""
+    import sympy as sp
+
+    from robokin.cli.common import negative_expression
+    from robokin.symbolic import to_sympy
+
+    with pytest.raises(ExpressionError, match="unknown function 'exp'"):
+        Expression.parse("exp(l1)")
+    assert not negative_expression().match("-exp(1)")
+    monkeypatch.setitem(FUNCTIONS, "exp", Function(1, math.exp, lambda u: (math.exp(u),)))
+    value_, grad = Expression.parse("l2 * exp(l1)").evaluate_with_gradient({"l1": 0.5, "l2": 2})
+    assert (value_, grad) == (2 * math.exp(0.5), {"l1": 2 * math.exp(0.5), "l2": math.exp(0.5)})
+    assert negative_expression().match("-exp(1)")
+    l1 = sp.Symbol("l1", real=True)
+    assert to_sympy(Expression.parse("exp(l1)")) == sp.exp(l1)
+
+
+def test_parts_and_folds_walk_the_expression() -> None:
+    expression = Expression.parse("-l1 * atan2(2, l2) ** 2")
+    top = expression.part()
+    assert top.kind == "*" and [p.part().kind for p in top.operands] == ["neg", "**"]
+    call = top.operands[1].part().operands[0].part()
+    assert (call.kind, call.name, [p.part().kind for p in call.operands]) == (
+        "call", "atan2", ["number", "name"],
+    )  # fmt: skip
+    assert call.operands[0].part().value == 2.0
+    assert all(p.source == expression.source for p in call.operands)  # errors quote the whole
+
+    def show(part: Part, operands: list[str]) -> str:  # back to fully bracketed text
+        if part.kind == "number":
+            return repr(part.value)
+        if part.kind == "name":
+            return part.name
+        if part.kind == "call":
+            return f"{part.name}({', '.join(operands)})"
+        if part.kind == "neg":
+            return f"(-{operands[0]})"
+        return f"({operands[0]} {part.kind} {operands[1]})"
+
+    text = expression.fold(show)
+    assert text == "((-l1) * (atan2(2.0, l2) ** 2.0))"
+    params = {"l1": 0.7, "l2": -1.3}
+    assert Expression.parse(text).evaluate(params) == expression.evaluate(params)
+
+
+def test_nothing_outside_expr_touches_the_tree() -> None:
+    """The tuple tree is private: other modules walk expressions with part() and fold()."""
+    import ast
+    from pathlib import Path
+
+    package = Path(__file__).resolve().parent.parent / "robokin"
+    offenders = []
+    for path in sorted(package.rglob("*.py")):
+        if path.name == "expr.py" and path.parent == package:
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Attribute) and node.attr in ("tree", "_tree"):
+                offenders.append(f"{path.name}:{node.lineno} .{node.attr}")
+            if isinstance(node, ast.ImportFrom) and node.module == "robokin.expr":
+                offenders += [f"{path.name}:{node.lineno} {a.name}" for a in node.names
+                              if a.name in ("Node", "_Node") or a.name.startswith("_")]  # fmt: skip
+    assert not offenders

@@ -18,7 +18,19 @@ from robokin.errors import RobokinError, UsageError
 
 log = logging.getLogger("robokin")
 
-NEGATIVE_EXPRESSION = re.compile(r"-(?:[\d.(]|pi\b|(?:sqrt|sin|cos|tan|asin|acos|atan|atan2)\()")
+
+def negative_expression() -> re.Pattern[str]:
+    """What a value that starts with a minus sign looks like (``-1``, ``-.5``, ``-(…)``,
+    ``-pi/2``, ``-sqrt(2)``): argparse would take it for an option.  Made from the
+    expression parser's own functions and constants (:mod:`robokin.expr`)."""
+    from robokin.expr import CONSTANTS, FUNCTIONS
+
+    constants = "|".join(map(re.escape, CONSTANTS))
+    functions = "|".join(map(re.escape, FUNCTIONS))
+    return re.compile(rf"-(?:[\d.(]|(?:{constants})\b|(?:{functions})\()")
+
+
+NEGATIVE_EXPRESSION = negative_expression()
 
 
 class _Once(argparse._StoreAction):

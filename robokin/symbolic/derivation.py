@@ -26,18 +26,8 @@ from sympy.simplify.fu import TR10i
 
 from robokin.dh import Offset, Table
 from robokin.errors import ExpressionError, TableError
-from robokin.expr import Expression, Node
+from robokin.expr import FUNCTIONS, Expression, Part
 
-_FUNCTIONS: dict[str, Callable[..., sp.Expr]] = {
-    "sqrt": sp.sqrt,
-    "sin": sp.sin,
-    "cos": sp.cos,
-    "tan": sp.tan,
-    "asin": sp.asin,
-    "acos": sp.acos,
-    "atan": sp.atan,
-    "atan2": sp.atan2,
-}
 MAX_EXPONENT = 8  # of a power of a symbol (sympy expands sums)
 MAX_TERMS = 300  # of an expression once expanded: simplifying takes ~(terms)² work
 _SHORT = re.compile(r"([cs])(?:_(\d+(?:_\d+)*)|(\d+))\Z")
@@ -55,83 +45,82 @@ def number(value: float) -> sp.Expr:
     return sp.Float(value)
 
 
+def sympy_function(name: str) -> Callable[..., sp.Expr]:
+    """The sympy function of an expression function (:data:`robokin.expr.FUNCTIONS`): the
+    one of the same name."""
+    if name not in FUNCTIONS or not callable(function := getattr(sp, name, None)):
+        raise ExpressionError(f"no sympy function for {name!r}", value=name)
+    return function  # type: ignore[no-any-return]
+
+
+_OPERATIONS: dict[str, Callable[..., sp.Expr]] = {
+    "neg": lambda a: -a,
+    "+": lambda a, b: a + b,
+    "-": lambda a, b: a - b,
+    "*": lambda a, b: a * b,
+    "/": lambda a, b: a / b,
+    "**": lambda a, b: a**b,
+}
+
+
 def to_sympy(expression: Expression, symbols: Mapping[str, Any] | None = None) -> sp.Expr:
     """``expression`` as a sympy expression (``pi`` stays exact).
 
     ``symbols`` maps parameter names to sympy expressions; names it lacks become real sympy
     symbols.
     """
-    return tree_to_sympy(expression.tree, symbols)
+    known = symbols or {}
+
+    def visit(part: Part, operands: list[sp.Expr]) -> sp.Expr:
+        if part.kind == "number":
+            return number(part.value)
+        if part.kind == "name":
+            found = known.get(part.name)
+            return sp.Symbol(part.name, real=True) if found is None else found
+        if part.kind == "call":
+            return sympy_function(part.name)(*operands)
+        return _OPERATIONS[part.kind](*operands)
+
+    return expression.fold(visit)
 
 
-def tree_to_sympy(node: Node, symbols: Mapping[str, Any] | None = None) -> sp.Expr:
-    """A :mod:`robokin.expr` tree as a sympy expression; unknown names become real symbols."""
-    symbols = symbols or {}
-    tag = node[0]
-    if tag == "num":
-        return number(node[1])
-    if tag == "name":
-        found = symbols.get(node[1])
-        return sp.Symbol(node[1], real=True) if found is None else found
-    if tag == "neg":
-        return -tree_to_sympy(node[1], symbols)
-    if tag == "call":
-        return _FUNCTIONS[node[1]](*(tree_to_sympy(arg, symbols) for arg in node[2]))
-    a, b = tree_to_sympy(node[1], symbols), tree_to_sympy(node[2], symbols)
-    if tag == "+":
-        return a + b
-    if tag == "-":
-        return a - b
-    if tag == "*":
-        return a * b
-    if tag == "/":
-        return a / b
-    return a**b
-
-
-def _check_sizes(node: Node, source: str, scale: float = 1.0) -> None:
+def _check_sizes(expression: Expression, scale: float = 1.0) -> None:
     """Refuse what sympy cannot hold or would take forever over: a constant part that is not
     a finite number (``1e999``, ``1/0``, ``10**10**10``) and a large power of a symbol,
     nested powers counting as one (``(x**8)**8`` is ``x**64``); ``scale`` is the power the
-    powers around ``node`` raise it to."""
-    part = Expression(source, node)
-    if not part.names:
-        part.evaluate()  # raises ExpressionError
+    powers around ``expression`` raise it to."""
+    if not expression.names:
+        expression.evaluate()  # raises ExpressionError
         return
-    if node[0] == "**" and not (power := Expression(source, node[2])).names:
+    part = expression.part()
+    if part.kind == "**" and not (power := part.operands[1]).names:
         exponent = scale * abs(power.evaluate())
         if exponent > MAX_EXPONENT:
             raise ExpressionError(
-                f"exponent {exponent:g} too large in {source!r} (at most {MAX_EXPONENT},"
-                " powers of powers multiplied)"
+                f"exponent {exponent:g} too large in {expression.source!r} (at most"
+                f" {MAX_EXPONENT}, powers of powers multiplied)"
             )
-        _check_sizes(node[1], source, max(exponent, 1.0))
+        _check_sizes(part.operands[0], max(exponent, 1.0))
         return
-    children = node[2] if node[0] == "call" else node[1:] if node[0] not in ("num", "name") else ()
-    for child in children:
-        _check_sizes(child, source, scale)
+    for operand in part.operands:
+        _check_sizes(operand, scale)
 
 
-def _terms(node: Node, source: str) -> float:
-    """An upper bound on the number of terms of ``node`` once sympy expands it (a product
-    multiplies them, a power of a sum gives the multinomial count); raises
-    :class:`ExpressionError` past :data:`MAX_TERMS`, at the part that is too large."""
-    tag = node[0]
-    if tag in ("num", "name"):
+def _terms(part: Part, counts: list[float]) -> float:
+    """An upper bound on the number of terms of ``part`` (whose operands have ``counts``)
+    once sympy expands it (a product multiplies them, a power of a sum gives the multinomial
+    count); raises :class:`ExpressionError` past :data:`MAX_TERMS`.  Folded over an
+    expression, it stops at the smallest part that is too large."""
+    if part.kind in ("number", "name", "call"):  # sympy expands inside a function too
         count = 1.0
-    elif tag == "neg":
-        count = _terms(node[1], source)
-    elif tag == "call":
-        for arg in node[2]:
-            _terms(arg, source)  # sympy expands inside a function too
-        count = 1.0
-    elif tag in "+-":
-        count = _terms(node[1], source) + _terms(node[2], source)
-    elif tag in "*/":
-        count = _terms(node[1], source) * _terms(node[2], source)
+    elif part.kind == "neg":
+        count = counts[0]
+    elif part.kind in ("+", "-"):
+        count = counts[0] + counts[1]
+    elif part.kind in ("*", "/"):
+        count = counts[0] * counts[1]
     else:  # "**"
-        base, power = _terms(node[1], source), Expression(source, node[2])
-        _terms(node[2], source)
+        base, power = counts[0], part.operands[1]
         exponent = None if power.names else power.evaluate()
         if exponent is None or not exponent.is_integer():
             count = 1.0  # sympy leaves (a + b)**q or (a + b)**0.5 as one factor
@@ -142,9 +131,9 @@ def _terms(node: Node, source: str) -> float:
             if expanded > MAX_TERMS:
                 count = expanded
     if count > MAX_TERMS:
-        raise ExpressionError(
-            f"{source!r} expands to more than {MAX_TERMS} terms, too many to compare"
-            " (write it factored, e.g. c1*(l2*c2 + l3*c23))"
+        raise ExpressionError(  # a part with operands: it has grown from them
+            f"{part.operands[0].source!r} expands to more than {MAX_TERMS} terms, too many to"
+            " compare (write it factored, e.g. c1*(l2*c2 + l3*c23))"
         )
     return count
 
@@ -153,8 +142,8 @@ def check_expandable(expression: Expression) -> None:
     """Raise :class:`ExpressionError` for what sympy would take forever to expand and
     simplify: a power above :data:`MAX_EXPONENT` of a symbol, more than :data:`MAX_TERMS`
     terms once expanded; and for a constant part that is not a finite number."""
-    _check_sizes(expression.tree, expression.source)
-    _terms(expression.tree, expression.source)
+    _check_sizes(expression)
+    expression.fold(_terms)
 
 
 def _suffix(indices: Sequence[int]) -> str:
