@@ -83,16 +83,21 @@ class Options:
 
     def check(self) -> None:
         if self.loss not in LOSSES:
-            raise CalibrationError(f"loss must be one of {', '.join(LOSSES)}, got {self.loss!r}")
+            raise CalibrationError(f"loss must be one of {', '.join(LOSSES)}, got {self.loss!r}",
+                                   value=self.loss, arguments=("loss",))  # fmt: skip
         if self.f_scale is not None and not 0.0 < self.f_scale < 1e100:
-            raise CalibrationError(f"--f-scale must be positive and finite, got {self.f_scale!r}")
+            raise CalibrationError(f"f_scale must be positive and finite, got {self.f_scale!r}",
+                                   value=self.f_scale, arguments=("f_scale",))  # fmt: skip
         if self.f_scale is not None and self.loss == "linear":
-            raise CalibrationError("--f-scale needs a robust loss (--loss huber or soft_l1)")
+            raise CalibrationError("f_scale needs a robust loss (loss='huber' or loss='soft_l1')",
+                                   arguments=("f_scale", "loss"))  # fmt: skip
         if self.holdout and self.seed < 0:
-            raise CalibrationError(f"--seed must be zero or positive, got {self.seed!r}")
+            raise CalibrationError(f"seed must be zero or positive, got {self.seed!r}",
+                                   value=self.seed, arguments=("seed",))  # fmt: skip
         for what, value in (("pos", self.sigma_pos), ("rot", self.sigma_rot)):
             if value is not None and not 0.0 < value < 1e100:
-                raise CalibrationError(f"--sigma {what} must be positive, got {value!r}")
+                raise CalibrationError(f"sigma {what} must be positive, got {value!r}",
+                                       value=value, arguments=("sigma",))  # fmt: skip
 
 
 # --- 2. model -----------------------------------------------------------------------------
@@ -118,10 +123,11 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
     reach = max(float(np.linalg.norm(tool[:, :3, 3], axis=1).max()), 1e-3)
     span = float(np.linalg.norm(np.ptp(data.points.reshape(-1, 3), axis=0)))
     if span > _SPAN_LIMIT * reach:
-        hint = "are they in millimetres? (--units mm)" if units == "m" else "check --units"
+        hint = "are they in millimetres? (units='mm')" if units == "m" else "check units=…"
         raise CalibrationError(
             f"the measured points span {span:.4g} m, more than {_SPAN_LIMIT:g} × the arm's"
-            f" reach ({reach:.3g} m): {hint}"
+            f" reach ({reach:.3g} m): {hint}",
+            arguments=("units",),
         )
     fit_world = "world" in fitted
     fit_markers = any(f.startswith("marker") for f in fitted)
@@ -131,7 +137,8 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
             raise CalibrationError(
                 f"the measured points are {rms:.4g} m (RMS, 3-D) from the nominal model's, more"
                 f" than half the arm's reach ({reach:.3g} m): if they are in an instrument's"
-                " frame, fit it (--params …,world); else check --units and --angles"
+                " frame, fit it (add world to params=…); else check units=… and angles=…",
+                arguments=("params", "units", "angles"),
             )
     if not (fit_world or fit_markers):
         return reach
@@ -147,7 +154,8 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
         raise CalibrationError(
             f"registered onto the model, the measured points are still {result.rms:.4g} m off"
             f" (RMS, 3-D), more than {_REGISTRATION_LIMIT:.0%} of the arm's reach"
-            f" ({reach:.3g} m): check --units (mm?) and --angles (deg?)"
+            f" ({reach:.3g} m): check units=… (mm?) and angles=… (deg?)",
+            arguments=("units", "angles"),
         )
     model.set_frame("world", result.world)
     for k, frame in enumerate(model.marker_frames):
@@ -191,9 +199,10 @@ def _identify(
         if not sentences:
             sentences = [d.sentence() for k, d in selection.dropped if k in broken]
         raise IdentifiabilityError(
-            f"{'; '.join(sentences)} (fix parameters at their nominal values with --fix, or"
-            " let --reduce drop them)",
+            f"{'; '.join(sentences)} (fix parameters at their nominal values with fix=…, or"
+            " let reduce=True drop them)",
             list(report.unidentifiable),
+            arguments=("fix", "reduce"),
         )
     dropped = [d for _, d in selection.dropped]
     kinds = [model.kinds[k] for k in range(len(model.kinds)) if k not in dropped_kinds]
@@ -347,7 +356,9 @@ def _statistics(fitted: _Fit) -> Statistics:
     if ident.rank < P:
         sentences = "; ".join(g["sentence"] for g in ident.unidentifiable)
         raise IdentifiabilityError(
-            f"at the solution, {sentences} (fix parameters with --fix)", list(ident.unidentifiable)
+            f"at the solution, {sentences} (fix parameters with fix=…)",
+            list(ident.unidentifiable),
+            arguments=("fix",),
         )
     if ident.condition_number is not None and ident.condition_number > ILL_CONDITIONED:
         log.warning(
@@ -581,11 +592,13 @@ def _split(n: int, holdout: float | None, seed: int) -> tuple[Array, Array]:
     if holdout is None or holdout == 0:
         return np.arange(n), np.arange(0)
     if not 0 < holdout < 1:
-        raise CalibrationError(f"--holdout must be a fraction between 0 and 1, got {holdout!r}")
+        raise CalibrationError(f"holdout must be a fraction between 0 and 1, got {holdout!r}",
+                               value=holdout, arguments=("holdout",))  # fmt: skip
     order = np.random.default_rng(seed).permutation(n)
     n_hold = round(holdout * n)
     if n_hold == 0 or n_hold == n:
-        raise CalibrationError(f"--holdout {holdout} leaves no samples on one side of {n}")
+        raise CalibrationError(f"holdout={holdout} leaves no samples on one side of {n}",
+                               value=holdout, arguments=("holdout",))  # fmt: skip
     return np.sort(order[n_hold:]), np.sort(order[:n_hold])
 
 

@@ -162,7 +162,8 @@ def convert(table: Table, to: str) -> tuple[Table, list[str]]:
             file=table.source,
         )
     if to not in CONVENTIONS:
-        raise ValueError(f'convention must be "standard" or "modified", got {to!r}')
+        raise TableError(f'to must be "standard" or "modified" (a convention), got {to!r}',
+                         value=to, arguments=("to",))  # fmt: skip
     if table.convention == to:
         notes.append(f"{table.name} is already {to} DH: written unchanged")
         return table, notes

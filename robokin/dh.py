@@ -25,6 +25,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
+from robokin.errors import TableError
 from robokin.expr import Expression
 from robokin.spatial import Array, rot_x, rot_z, rpy_to_matrix, transform
 
@@ -178,10 +179,15 @@ class Table:
         return np.array([r.lower for r in rows]), np.array([r.upper for r in rows])
 
     def with_parameters(self, values: Mapping[str, float]) -> Table:
-        """The same table with some named parameters set to new values."""
+        """The same table with some named parameters set to new values; raises
+        :class:`TableError` for a name the table does not have."""
         unknown = sorted(set(values) - set(self.params))
         if unknown:
-            raise KeyError(unknown[0])
+            raise TableError(
+                f"{self.name} has no parameter {unknown[0]!r} (parameters:"
+                f" {', '.join(self.params) or 'none'})",
+                value=unknown[0],
+            )
         merged = tuple((name, float(values.get(name, v))) for name, v in self.parameters)
         return replace(self, parameters=merged)
 

@@ -3,6 +3,10 @@
 Every exception carries where the problem is (``file``, ``line``) and, where there is one,
 the offending ``value``, so that the command line can print one line of the form
 ``FILE:LINE: what is wrong`` and a library user can inspect the attributes.
+
+Messages speak of the library's own arguments (``f_scale must be positive``, ``with
+fix=…``); ``arguments`` lists the ones a message names, and the command line writes each as
+its option (``--f-scale must be positive``, ``with --fix``; see :mod:`robokin.cli.common`).
 """
 
 from __future__ import annotations
@@ -14,8 +18,10 @@ class RobokinError(Exception):
     """Base class of every error robokin raises on bad input.
 
     ``message``: what is wrong; ``file``, ``line``: where (None when not known or not a
-    file); ``value``: the offending value, where there is one.  ``str(error)`` is
-    ``FILE:LINE: message``, the line the command line prints after ``robokin: error:``.
+    file); ``value``: the offending value, where there is one; ``arguments``: the names of
+    the function arguments the message speaks of, as the message writes them: at its start
+    (``f_scale must be positive``) or as keywords (``fix=…``, ``reduce=True``,
+    ``units='mm'``).  ``str(error)`` is ``FILE:LINE: message``.
     """
 
     def __init__(
@@ -25,12 +31,14 @@ class RobokinError(Exception):
         file: str | None = None,
         line: int | None = None,
         value: Any = None,
+        arguments: tuple[str, ...] = (),
     ) -> None:
         super().__init__(message)
         self.message = message
         self.file = file
         self.line = line
         self.value = value
+        self.arguments = arguments
 
     def located(self, file: str | None = None, line: int | None = None) -> RobokinError:
         """Fill in the location where it is not known yet; returns ``self``."""
@@ -75,12 +83,12 @@ class IdentifiabilityError(CalibrationError):
         self.combinations = combinations
 
 
-class UsageError(RobokinError):
-    """A command-line option or argument is invalid."""
-
-
 class ViewError(RobokinError):
     """The viewer cannot be started or written as asked."""
+
+
+class MatrixError(RobokinError):
+    """A matrix file to check (``robokin fk --check``) is malformed."""
 
 
 class TargetError(RobokinError):

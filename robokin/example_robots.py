@@ -6,7 +6,7 @@ from __future__ import annotations
 from importlib import metadata
 from pathlib import Path
 
-from robokin.errors import UsageError
+from robokin.errors import TableError
 
 # name -> (path below example-robot-data's robots folder, default tip link or None for
 # robokin dh's own choice): the serial arms of the package
@@ -24,24 +24,24 @@ EXAMPLE_ROBOTS: dict[str, tuple[str, str | None]] = {
 
 
 def robots_folder() -> Path:
-    """example-robot-data's ``robots`` folder; raises :class:`UsageError` when it is missing."""
+    """example-robot-data's ``robots`` folder; raises :class:`TableError` when it is missing."""
     try:
         dist = metadata.distribution("example-robot-data")
     except metadata.PackageNotFoundError:
-        raise UsageError(
+        raise TableError(
             "the example robots come with the example-robot-data package, which is not"
             " installed (pip install example-robot-data)"
         ) from None
     folder = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
     if not folder.is_dir():
-        raise UsageError(f"example-robot-data is installed but has no robots folder ({folder})")
+        raise TableError(f"example-robot-data is installed but has no robots folder ({folder})")
     return folder
 
 
 def example_path(name: str) -> tuple[Path, str | None]:
     """The URDF of an example robot by its short name, and its default tip link."""
     if name not in EXAMPLE_ROBOTS:
-        raise UsageError(
+        raise TableError(
             f"no example robot {name!r} (examples: {', '.join(EXAMPLE_ROBOTS)})", value=name
         )
     relative, tip = EXAMPLE_ROBOTS[name]

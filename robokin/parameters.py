@@ -219,8 +219,9 @@ def fitted_kinds(
                        else f"groups {', '.join(GROUPS[:-1])}; names such as"
                        f" {', '.join(valid_names(table)[:3])}")  # fmt: skip
             raise CalibrationError(
-                f"nothing to fit: {table.name} has no named parameters; choose with --params"
-                f" ({example})"
+                f"nothing to fit: {table.name} has no named parameters; choose with params=…"
+                f" ({example})",
+                arguments=("params",),
             )
         names = list(table.params)
     kinds, grouped = expand(names, table, n_markers, orientation)
@@ -231,7 +232,8 @@ def fitted_kinds(
         except CalibrationError:
             members = []
         if not members or any(kind not in kinds for kind in members):
-            raise CalibrationError(f"--fix {name}: not among the fitted parameters", value=name)
+            raise CalibrationError(f"fix={name!r}: not among the fitted parameters", value=name,
+                                   arguments=("fix",))  # fmt: skip
         fixed += members
     kinds = [k for k in kinds if k not in fixed]
     if not kinds:

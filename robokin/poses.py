@@ -229,9 +229,10 @@ def _identifiable(
     if broken and not reduce:
         sentences = [d.sentence() for k, d in selection.dropped if k in broken]
         raise IdentifiabilityError(
-            f"{'; '.join(sentences)} — whatever the poses (fix parameters with --fix, or let"
-            " --reduce drop them)",
+            f"{'; '.join(sentences)} — whatever the poses (fix parameters with fix=…, or let"
+            " reduce=True drop them)",
             [d.to_dict() for k, d in selection.dropped if k in broken],
+            arguments=("fix", "reduce"),
         )
     kept = [k for k in range(len(model.kinds)) if k not in dropped]
     if not kept:

@@ -93,8 +93,8 @@ def check_tree(root: Any, source: str, name_given: bool = False) -> None:
                          line=root.sourceline)  # fmt: skip
     robot_name = root.get("name")
     if not name_given and (robot_name is None or not robot_name.strip()):
-        raise TableError("the <robot> has no name; give the table one with --name NAME",
-                         file=source, line=root.sourceline)  # fmt: skip
+        raise TableError("the <robot> has no name; give the table one with name='NAME'",
+                         file=source, line=root.sourceline, arguments=("name",))  # fmt: skip
     links = _names(root, "link", source)
     joints = _names(root, "joint", source)
     if not links:

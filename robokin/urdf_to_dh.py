@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 
 from robokin.dh import CONVENTIONS, Joint, Offset, Table, chain
-from robokin.errors import TableError, UsageError
+from robokin.errors import TableError
 from robokin.expr import Expression
 from robokin.spatial import Array, axis_angle, invert, matrix_to_rpy, rot_x, rot_z, transform
 
@@ -198,9 +198,10 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
     roots = [name for name in links if name not in parent_joint]
     if len(roots) != 1:
         raise TableError(f"a URDF has one root link, found {len(roots)}", file=source)
-    for which, name in (("--base", base), ("--tip", tip)):
+    for which, name in (("base", base), ("tip", tip)):
         if name is not None and name not in links:
-            raise UsageError(f"{which}: no link {name!r} (links: {', '.join(links)})", file=source)
+            raise TableError(f"{which}: no link {name!r} (links: {', '.join(links)})",
+                             file=source, value=name, arguments=(which,))  # fmt: skip
     base = base or roots[0]
 
     def path_to(link: str) -> list[object] | None:
@@ -225,17 +226,19 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
         if len(candidates) > 1 and "tool0" in candidates:
             candidates = ["tool0"]
         if most == 0:
-            raise UsageError(f"no moving joint below {base!r}", file=source)
+            raise TableError(f"no moving joint below {base!r}", file=source)
         if len(candidates) != 1:
-            raise UsageError(
+            raise TableError(
                 f"cannot tell which link is the tip (candidates: {', '.join(candidates)});"
-                " give --tip LINK",
+                " give tip='LINK'",
                 file=source,
+                arguments=("tip",),
             )
         tip = candidates[0]
     found = path_to(tip)
     if found is None:
-        raise UsageError(f"--tip {tip!r} is not below --base {base!r}", file=source)
+        raise TableError(f"tip={tip!r} is not below base={base!r}", file=source,
+                         value=tip, arguments=("tip", "base"))  # fmt: skip
 
     joints: list[ChainJoint] = []
     T_world = np.eye(4)  # the current link in the base frame at q = 0
@@ -257,9 +260,10 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
         if j.mimic is not None:
             raise TableError(
                 f"joint {j.name!r} mimics {j.mimic.joint!r}: a DH table has one independent"
-                " variable per joint; choose a --tip before it",
+                " variable per joint; choose a tip=… before it",
                 file=source,
                 line=line,
+                arguments=("tip",),
             )
         axis = np.asarray(j.axis if j.axis is not None else (1.0, 0.0, 0.0), dtype=float)
         norm = float(np.linalg.norm(axis))
@@ -285,7 +289,7 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
         )
         pending = np.eye(4)
     if not joints:
-        raise UsageError(f"no moving joint between {base!r} and {tip!r}", file=source)
+        raise TableError(f"no moving joint between {base!r} and {tip!r}", file=source)
     return Chain(robot.name or path.stem, base, tip, tuple(joints), pending, source)
 
 
@@ -425,7 +429,11 @@ def chain_to_table(chain_: Chain, convention: str = "standard", name: str | None
     """A DH table of ``convention`` for the chain, with the notes on the choices it made and
     the largest tool0 error [m] against the URDF at ``samples`` random configurations."""
     if convention not in CONVENTIONS:
-        raise UsageError(f'convention must be "standard" or "modified", got {convention!r}')
+        raise TableError(
+            f'convention must be "standard" or "modified", got {convention!r}',
+            value=convention,
+            arguments=("convention",),
+        )
     notes: list[str] = []
     joints = chain_.joints
     F = _frame0(joints[0])

@@ -366,10 +366,12 @@ def test_noise_free_measurements_give_a_finite_report() -> None:
 def test_bad_robust_scale_and_seed_are_refused() -> None:
     table = robokin.load_table("anthropomorphic")
     m = simulate(table, 40, 0.001, seed=2)
+    # the library names its own arguments (the command line names its options instead)
     for scale in (float("nan"), -1.0, 0.0, float("inf")):
-        with pytest.raises(CalibrationError, match="--f-scale must be positive"):
+        with pytest.raises(CalibrationError, match=r"^f_scale must be positive") as info:
             calibrate(table, m, loss="huber", f_scale=scale)
-    with pytest.raises(CalibrationError, match="robust loss"):
+        assert info.value.arguments == ("f_scale",)
+    with pytest.raises(CalibrationError, match=r"robust loss \(loss='huber'"):
         calibrate(table, m, f_scale=0.01)  # silently unused with the linear loss
-    with pytest.raises(CalibrationError, match="--seed"):
+    with pytest.raises(CalibrationError, match=r"^seed must be zero or positive"):
         calibrate(table, m, holdout=0.2, seed=-1)

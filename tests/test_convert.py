@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from robokin.cli import main
 from robokin.convert import convert
 from robokin.dh import Table
+from robokin.errors import TableError
 from robokin.kinematics import fk, frame_placements
 from robokin.spatial import rot_x, transform
 from robokin.tables import BUILTIN_ARMS, dump_table, load_table, parse_table
@@ -134,3 +135,9 @@ def test_cli_convert(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"robokin: error: {bad}:1:")
     assert not (tmp_path / "x.toml").exists()
+
+
+def test_an_unknown_convention_is_a_table_error_naming_the_argument() -> None:
+    with pytest.raises(TableError, match=r'^to must be "standard" or "modified"') as info:
+        convert(load_table("prp"), "craig")
+    assert (info.value.value, info.value.arguments) == ("craig", ("to",))

@@ -210,8 +210,11 @@ def test_builtin_parameters_are_named_as_in_the_spec() -> None:
     moved = load_table("prp").with_parameters({"l2": 0.3})
     assert moved.rows()[0].a == pytest.approx(math.sqrt(0.18), abs=1e-15)
     assert moved.rows()[0].theta == pytest.approx(math.pi / 4, abs=1e-15)
-    with pytest.raises(KeyError):
+    with pytest.raises(
+        TableError, match=r"prp has no parameter 'l9' \(parameters: l1, l2, l3\)"
+    ) as info:
         load_table("prp").with_parameters({"l9": 1.0})
+    assert info.value.value == "l9"
 
 
 @pytest.mark.parametrize("name", BUILTIN_ARMS)

@@ -17,6 +17,7 @@ from robokin.cli.common import (
     NEGATIVE_EXPRESSION,
     DeferredHandler,
     Parser,
+    in_options,
     log,
     one_line,
     python_warning,
@@ -105,7 +106,7 @@ def _run(handler: DeferredHandler, argv: Sequence[str] | None) -> int:
         return status
     except RobokinError as exc:
         handler.finish(show=False)  # the error is the one line; what led to it is moot
-        print(one_line(f"robokin: error: {exc}"), file=sys.stderr)
+        print(one_line(f"robokin: error: {in_options(exc)}"), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         handler.finish(show=True)

@@ -9,7 +9,7 @@ import shlex
 import sys
 from typing import Any
 
-from robokin.errors import UsageError
+from robokin.cli.common import UsageError
 from robokin.units import ANGLE_UNITS, LENGTH_UNITS
 
 _ARM_HELP = (

@@ -1,5 +1,6 @@
 """What every subcommand of the command line shares: the argument parser that refuses an option
-given twice, the held one-line warnings, and the checks of numbers and output paths.
+given twice, the held one-line warnings, the checks of numbers and output paths, and the one
+place where the library's argument names become options (:func:`in_options`).
 
 The subcommand modules import from here, never from :mod:`robokin.cli` itself, which only
 assembles them into ``main``.
@@ -14,9 +15,49 @@ import sys
 from pathlib import Path
 from typing import Any, NoReturn
 
-from robokin.errors import RobokinError, UsageError
+from robokin.errors import RobokinError
 
 log = logging.getLogger("robokin")
+
+
+class UsageError(RobokinError):
+    """A command-line option or argument is invalid (the library raises its own errors)."""
+
+
+# Options that are not "--" and the argument's name with "-" for "_" (-n for n).
+_OPTIONS = {"markers": "--marker", "n": "-n"}
+_PLAIN = re.compile(r"[\w.,+/:@%-]+\Z")  # a value a shell takes as it is
+
+
+def option(argument: str) -> str:
+    """The command-line option of a library argument (``f_scale`` -> ``--f-scale``)."""
+    return _OPTIONS.get(argument, "--" + argument.replace("_", "-"))
+
+
+def in_options(error: RobokinError) -> str:
+    """``str(error)`` with the library arguments it names written as options, as a user of
+    the command line gives them: ``f_scale must …`` at the start becomes ``--f-scale must
+    …``, ``fix=…`` and ``reduce=True`` become ``--fix`` and ``--reduce``, ``units='mm'`` and
+    ``holdout=0.5`` become ``--units mm`` and ``--holdout 0.5``."""
+
+    def value(flag: str) -> Any:
+        def replace(match: re.Match[str]) -> str:
+            text = match.group("quoted") if match.group("quoted") is not None else match["plain"]
+            return f"{flag} {text if _PLAIN.match(text) else repr(text)}"
+
+        return replace
+
+    message = error.message
+    for name in error.arguments:
+        flag, word = option(name), rf"(?<![\w.-]){re.escape(name)}"
+        message = re.sub(rf"{word}=(?:True|…)(?![\w'\"])", lambda _, f=flag: f, message)
+        message = re.sub(
+            rf"{word}=(?:(?P<q>['\"])(?P<quoted>[^'\"]*)(?P=q)|(?P<plain>[\w.+-]+))",
+            value(flag),
+            message,
+        )
+        message = re.sub(rf"\A{re.escape(name)}(?![\w=-])", lambda _, f=flag: f, message)
+    return str(error).removesuffix(error.message) + message
 
 
 def negative_expression() -> re.Pattern[str]:

@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from robokin.errors import UsageError
+from robokin.cli.common import UsageError
 
 _ARM_HELP = "a built-in arm (anthropomorphic, rrrr, prp, ur5) or the path of a table file"
 

@@ -59,8 +59,7 @@ def _write(table: Any, output: Path | None, comment: str) -> None:
 
 
 def run_dh(args: argparse.Namespace) -> int:
-    from robokin.cli.common import log, output_path
-    from robokin.errors import UsageError
+    from robokin.cli.common import UsageError, log, output_path
     from robokin.tables import name_problem
 
     # the rule a table file's name follows, checked before the URDF is read
@@ -106,9 +105,8 @@ def run_dh(args: argparse.Namespace) -> int:
 
 
 def run_convert(args: argparse.Namespace) -> int:
-    from robokin.cli.common import log, output_path
+    from robokin.cli.common import UsageError, log, output_path
     from robokin.convert import convert
-    from robokin.errors import UsageError
     from robokin.files import refuse_overwriting_inputs
     from robokin.tables import load_table
 

@@ -7,7 +7,7 @@ import argparse
 import sys
 from typing import Any
 
-from robokin.errors import UsageError
+from robokin.cli.common import UsageError
 
 
 def add_parser(subparsers: Any) -> None:

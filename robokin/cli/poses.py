@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from robokin.cli.calibrate import _ANGLES, _ARM_HELP, _UNITS  # one vocabulary
-from robokin.errors import UsageError
+from robokin.cli.common import UsageError
 
 
 def add_parser(subparsers: Any) -> None:

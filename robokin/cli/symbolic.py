@@ -6,7 +6,7 @@ import argparse
 import sys
 import time
 
-from robokin.errors import UsageError
+from robokin.cli.common import UsageError
 
 
 def run_fk_symbolic(args: argparse.Namespace) -> int:

@@ -63,8 +63,7 @@ def add_parser(subparsers: Any) -> None:
 
 
 def _configuration(text: str, table: Any) -> list[float]:
-    from robokin.cli.common import parse_values
-    from robokin.errors import UsageError
+    from robokin.cli.common import UsageError, parse_values
 
     parts = text.split(",")
     if len(parts) != table.n:
@@ -77,8 +76,8 @@ def _configuration(text: str, table: Any) -> list[float]:
 
 
 def run_view(args: argparse.Namespace) -> int:
-    from robokin.cli.common import flush_warnings, log, output_path
-    from robokin.errors import UsageError, ViewError
+    from robokin.cli.common import UsageError, flush_warnings, log, output_path
+    from robokin.errors import ViewError
     from robokin.kinematics import limit_violations
     from robokin.tables import load_table
 
@@ -165,7 +164,7 @@ def _measured(args: argparse.Namespace, table: Any, shown: Any, setup: Any) -> t
     import numpy as np
 
     from robokin.batch import fk_batch
-    from robokin.errors import UsageError
+    from robokin.cli.common import UsageError
     from robokin.measurements import read_measurements
 
     samples = read_measurements(args.csv, table, units=args.units, angles=args.angles)

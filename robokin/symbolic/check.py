@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
-from robokin.errors import ExpressionError, UsageError
+from robokin.errors import ExpressionError, MatrixError
 from robokin.expr import Expression
 from robokin.files import MiB, read_input
 from robokin.symbolic.derivation import (
@@ -69,11 +69,11 @@ def _split_entries(text: str, path: str, line: int) -> list[str]:
     for char in text:
         depth += {"(": 1, ")": -1}.get(char, 0)
         if depth < 0:
-            raise UsageError("unbalanced ')'", file=path, line=line)
+            raise MatrixError("unbalanced ')'", file=path, line=line)
         if depth == 0 and char == ",":
             use_commas = True
     if depth:
-        raise UsageError("unbalanced '('", file=path, line=line)
+        raise MatrixError("unbalanced '('", file=path, line=line)
     depth, parts, current = 0, [], ""
     for char in text:
         depth += {"(": 1, ")": -1}.get(char, 0)
@@ -86,7 +86,7 @@ def _split_entries(text: str, path: str, line: int) -> list[str]:
     parts.append(current)
     parts = [p.strip() for p in parts]
     if use_commas and any(p == "" for p in parts):
-        raise UsageError("empty entry between commas", file=path, line=line)
+        raise MatrixError("empty entry between commas", file=path, line=line)
     return [p for p in parts if p]
 
 
@@ -97,11 +97,11 @@ def read_matrix(path: str | Path, fk: Symbols) -> Matrix:
     blank); ``#`` starts a comment; brackets around a row are allowed.
     """
     path = str(path)
-    raw = read_input(path, limit=CHECK_FILE_LIMIT, error_class=UsageError)
+    raw = read_input(path, limit=CHECK_FILE_LIMIT, error_class=MatrixError)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
-        raise UsageError("not a UTF-8 text file", file=path) from None
+        raise MatrixError("not a UTF-8 text file", file=path) from None
     rows: list[list[sp.Expr]] = []
     lines: list[int] = []
     last = 0
@@ -113,10 +113,10 @@ def read_matrix(path: str | Path, fk: Symbols) -> Matrix:
             continue
         last = number_
         if len(rows) == 4:
-            raise UsageError("more than 4 rows (one matrix row per line)", file=path, line=number_)
+            raise MatrixError("more than 4 rows (one matrix row per line)", file=path, line=number_)
         entries = _split_entries(content, path, number_)
         if len(entries) != 4:
-            raise UsageError(
+            raise MatrixError(
                 f"row {len(rows) + 1} has {len(entries)} entries, expected 4"
                 " (separate entries by commas, or by blanks with no blank inside an entry)",
                 file=path,
@@ -129,7 +129,7 @@ def read_matrix(path: str | Path, fk: Symbols) -> Matrix:
         rows.append([sp.Integer(0), sp.Integer(0), sp.Integer(0), sp.Integer(1)])
         lines.append(last)
     elif len(rows) != 4:
-        raise UsageError(
+        raise MatrixError(
             f"expected 4 rows of 4 entries (or 3, with 0 0 0 1 implied), found {len(rows)}",
             file=path,
             line=last or None,
@@ -140,18 +140,18 @@ def read_matrix(path: str | Path, fk: Symbols) -> Matrix:
 def _parse_entry(text: str, fk: Symbols, path: str, line: int, row: int, col: int) -> sp.Expr:
     where = f"row {row}, column {col}"
     if "^" in text:
-        raise UsageError(f"{where}: use ** for powers, not ^", file=path, line=line, value=text)
+        raise MatrixError(f"{where}: use ** for powers, not ^", file=path, line=line, value=text)
     try:
         expression = Expression.parse(text)
         check_expandable(expression)
     except ExpressionError as exc:
-        raise UsageError(f"{where}: {exc.message}", file=path, line=line, value=text) from None
+        raise MatrixError(f"{where}: {exc.message}", file=path, line=line, value=text) from None
     symbols = {}
     for name in sorted(expression.names):
         found = fk.resolve(name)
         if found is None:
             known = ", ".join([*fk.names(), "c1", "s23", "…"])
-            raise UsageError(
+            raise MatrixError(
                 f"{where}: unknown name {name!r} (known: {known})", file=path, line=line, value=name
             )
         symbols[name] = found

@@ -253,7 +253,7 @@ def _parameter_symbols(table: Table) -> dict[str, sp.Symbol]:
         if _SHORT.match(name) or _JOINT.match(name):
             raise TableError(
                 f"parameter name {name!r} clashes with the symbolic notation"
-                " (q1 … qN, c1, s23 …); rename it for --symbolic",
+                " (q1 … qN, c1, s23 …); rename it for the symbolic kinematics",
                 file=table.source,
                 value=name,
             )
