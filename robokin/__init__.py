@@ -20,7 +20,7 @@ from typing import Any
 # Public name -> module.  Loaded on first use (PEP 562), so that ``import robokin`` and
 # ``robokin fk`` do not pay for scipy, and never for meshcat or matplotlib.
 _EXPORTS = {
-    "BUILTIN_ARMS": "robokin.tables",
+    "BUILTIN_ARMS": "robokin.vocabulary",
     "CalibrationError": "robokin.errors",
     "CalibrationResult": "robokin.result",
     "DHRow": "robokin.dh",

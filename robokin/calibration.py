@@ -50,10 +50,10 @@ from robokin.result import CalibrationResult, ParameterEstimate
 from robokin.serial import evaluate
 from robokin.spatial import Array
 from robokin.urdf_arm import UrdfArm
+from robokin.vocabulary import LOSSES
 
 log = logging.getLogger(__name__)
 
-LOSSES = ("linear", "huber", "soft_l1")
 ILL_CONDITIONED = 1e4  # condition number of the scaled Jacobian worth a warning
 _SPAN_LIMIT = 10.0  # points spanning more than this × the reach are in other units
 _REGISTRATION_LIMIT = 0.1  # a registration this far off (× the reach) means bad units

@@ -18,10 +18,11 @@ from __future__ import annotations
 import re
 from dataclasses import replace
 
-from robokin.dh import CONVENTIONS, Joint, Offset, Table
+from robokin.dh import Joint, Offset, Table
 from robokin.errors import ExpressionError, TableError
 from robokin.expr import Expression
 from robokin.spatial import matrix_to_rpy, rot_x, rpy_to_matrix
+from robokin.vocabulary import CONVENTIONS
 
 _SIMPLE = re.compile(r"-?[A-Za-z_][A-Za-z0-9_]*\Z|-?[0-9.]+(?:e[-+]?\d+)?\Z")
 _ZERO = Expression.constant(0.0)

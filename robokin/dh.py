@@ -32,7 +32,6 @@ from robokin.spatial import Array, rot_x, rot_z, rpy_to_matrix, transform
 Convention = Literal["standard", "modified"]
 JointType = Literal["revolute", "prismatic"]
 DH_FIELDS = ("a", "alpha", "d", "theta")
-CONVENTIONS = ("standard", "modified")
 JOINT_TYPES = ("revolute", "prismatic")
 
 DEFAULT_EFFORT = 100.0  # [N·m] or [N]

@@ -12,12 +12,12 @@ from typing import Any
 
 import tomli_w
 
-from robokin.dh import CONVENTIONS, DH_FIELDS, JOINT_TYPES, Joint, Offset, Table
+from robokin.dh import DH_FIELDS, JOINT_TYPES, Joint, Offset, Table
 from robokin.errors import ExpressionError, RobokinError, TableError
 from robokin.expr import RESERVED, Expression
 from robokin.files import MiB, atomic_write, read_input
+from robokin.vocabulary import BUILTIN_ARMS, CONVENTIONS
 
-BUILTIN_ARMS = ("anthropomorphic", "prp", "rrrr", "ur5")
 _LARGEST_INT = int(sys.float_info.max)  # a larger TOML integer has no float
 
 _TOP_KEYS = ("name", "convention", "parameters", "joints", "base", "tool")

@@ -50,10 +50,11 @@ from typing import Any
 
 import numpy as np
 
-from robokin.dh import CONVENTIONS, Joint, Offset, Table, chain
+from robokin.dh import Joint, Offset, Table, chain
 from robokin.errors import TableError
 from robokin.expr import Expression
 from robokin.spatial import Array, axis_angle, invert, matrix_to_rpy, rot_x, rot_z, transform
+from robokin.vocabulary import CONVENTIONS
 
 # Far below the 1e-9 m the result is checked against (see the module docstring).
 PARALLEL = 1e-12  # [sin of the angle] below which two axes are parallel

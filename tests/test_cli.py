@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import re
@@ -352,3 +353,51 @@ def test_view_error_after_a_limit_warning_is_still_one_line(capsys, tmp_path: Pa
     assert not page.exists()
     status, _, err = run(capsys, "view", "rrrr", "--q", "9,0,0,0", "--html", str(page))
     assert status == 0 and "outside joint1's limits" in err
+
+
+def _options(command: str) -> dict[str, argparse.Action]:
+    from robokin.cli import build_parser
+
+    subparsers = next(
+        a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)
+    )
+    parser = subparsers.choices[command]
+    return {a.option_strings[-1] if a.option_strings else a.dest: a for a in parser._actions}
+
+
+def test_choices_and_defaults_come_from_the_library() -> None:
+    """argparse's choices are the library's own lists, so a new loss, convention, unit or
+    built-in arm reaches the command line without an edit there."""
+    from robokin.calibration import LOSSES
+    from robokin.units import ANGLE_UNITS, LENGTH_UNITS
+    from robokin.viz.server import DEFAULT_PORT
+    from robokin.vocabulary import CONVENTIONS
+
+    assert _options("calibrate")["--loss"].choices == LOSSES
+    assert _options("dh")["--convention"].choices == CONVENTIONS
+    assert _options("convert")["--to"].choices == _options("dh")["--convention"].choices
+    for command in ("simulate", "calibrate", "poses", "view", "ik"):
+        options = _options(command)
+        assert list(options["--units"].choices) == list(LENGTH_UNITS), command
+        assert list(options["--angles"].choices) == list(ANGLE_UNITS), command
+        arm = options["model" if command == "ik" else "arm"]
+        assert all(name in arm.help for name in BUILTIN_ARMS), command
+    for command in ("urdf", "fk", "view", "convert"):
+        assert all(name in _options(command)["arm"].help for name in BUILTIN_ARMS), command
+    assert _options("view")["--port"].default == DEFAULT_PORT
+    assert str(DEFAULT_PORT) in _options("view")["--port"].help
+
+
+def test_subcommands_share_only_public_names() -> None:
+    """What subcommands share lives under public names (robokin.cli.common): no module of the
+    command line imports another's private name."""
+    import ast
+
+    folder = Path(__file__).resolve().parents[1] / "robokin" / "cli"
+    shared = []
+    for path in sorted(folder.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("robokin.cli"):
+                shared += [f"{path.name}: {node.module}.{a.name}" for a in node.names
+                           if a.name.startswith("_")]  # fmt: skip
+    assert shared == []

@@ -18,6 +18,8 @@ LEAVES = {
     "robokin.errors": set(),
     "robokin.spatial": {"robokin.errors"},
     "robokin.expr": {"robokin.errors"},
+    "robokin.vocabulary": set(),  # the command line reads its choices from it at start-up
+    "robokin.units": set(),
 }
 # Third-party packages that only one sub-package of robokin may import.
 OWNERS = {"sympy": "robokin.symbolic", "meshcat": "robokin.viz", "umsgpack": "robokin.viz"}

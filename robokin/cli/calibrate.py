@@ -9,19 +9,24 @@ import shlex
 import sys
 from typing import Any
 
-from robokin.cli.common import UsageError
-from robokin.units import ANGLE_UNITS, LENGTH_UNITS
-
-_ARM_HELP = (
-    "a built-in arm (anthropomorphic, rrrr, prp, ur5), the path of a table file, or a URDF file"
+from robokin.cli.common import (
+    ANGLES,
+    MODEL_HELP,
+    UNITS,
+    UsageError,
+    add_chain_options,
+    format_length,
+    is_angle,
+    is_length,
+    load_model,
+    split_names,
 )
-_UNITS = tuple(LENGTH_UNITS)  # the choices of --units and --angles, defined once
-_ANGLES = tuple(ANGLE_UNITS)
+from robokin.vocabulary import LOSSES
 
 
 def add_parser(subparsers: Any) -> None:
     sim = subparsers.add_parser("simulate", help="write synthetic measurements")
-    sim.add_argument("arm", help=_ARM_HELP)
+    sim.add_argument("arm", help=MODEL_HELP)
     sim.add_argument("-n", type=int, help="number of samples (poses uniform within the limits)")
     sim.add_argument("--poses", metavar="POSES.csv",
                      help="measure these poses instead (index, q1 … qN in --angles, --units;"
@@ -47,18 +52,18 @@ def add_parser(subparsers: Any) -> None:
                      help="also write the marker frame's roll, pitch, yaw")  # fmt: skip
     sim.add_argument("--noise-rot", type=float, default=0.0,
                      help="σ of the orientation noise [--angles] (default 0)")  # fmt: skip
-    sim.add_argument("--units", choices=_UNITS, default="m",
+    sim.add_argument("--units", choices=UNITS, default="m",
                      help="unit of positions and lengths (default m)")  # fmt: skip
-    sim.add_argument("--angles", choices=_ANGLES, default="rad",
+    sim.add_argument("--angles", choices=ANGLES, default="rad",
                      help="unit of joint angles and orientations (default rad)")  # fmt: skip
     sim.add_argument("--truth", help="also write the true arm here (a table, or for a URDF"
                      " model the URDF with the true origins)")  # fmt: skip
-    _chain_options(sim)
+    add_chain_options(sim)
     sim.add_argument("-o", "--output", required=True, help="output CSV file")
     sim.set_defaults(run=run_simulate)
 
     cal = subparsers.add_parser("calibrate", help="fit the arm's parameters to measurements")
-    cal.add_argument("arm", help=_ARM_HELP)
+    cal.add_argument("arm", help=MODEL_HELP)
     cal.add_argument("csv", help="measurements CSV (q1 … qN, x, y, z or x1 … zK,"
                      " optional roll, pitch, yaw)")  # fmt: skip
     cal.add_argument("--params", action="append",
@@ -72,20 +77,20 @@ def add_parser(subparsers: Any) -> None:
         action="store_true",
         help="drop single names the poses cannot identify instead of stopping",
     )
-    cal.add_argument("--loss", default="linear", choices=("linear", "huber", "soft_l1"),
+    cal.add_argument("--loss", default="linear", choices=LOSSES,
                      help="residual loss (default linear)")  # fmt: skip
     cal.add_argument("--f-scale", type=float, help="robust loss scale [m] (default: from MAD)")
     cal.add_argument("--sigma", help="residual weights pos=σ [--units],rot=σ [--angles]"
                      " (default: estimated from the data)")  # fmt: skip
     cal.add_argument(
         "--units",
-        choices=_UNITS,
+        choices=UNITS,
         default="m",
         help="unit of positions (and prismatic joints) in the files (default m)",
     )
     cal.add_argument(
         "--angles",
-        choices=_ANGLES,
+        choices=ANGLES,
         default="rad",
         help="unit of revolute joints and orientations in the files (default rad)",
     )
@@ -98,33 +103,8 @@ def add_parser(subparsers: Any) -> None:
         help="where the outputs go; only this last folder is created when missing (default out)",
     )
     cal.add_argument("--json", action="store_true", help="print calibration.json's content")
-    _chain_options(cal)
+    add_chain_options(cal)
     cal.set_defaults(run=run_calibrate)
-
-
-def _chain_options(parser: Any) -> None:
-    parser.add_argument("--base", help="URDF models: the chain's first link (default: the root)")
-    parser.add_argument("--tip", help="URDF models: the chain's last link (default: the leaf"
-                        " with the most moving joints, tool0 among equals)")  # fmt: skip
-
-
-def load_model(args: argparse.Namespace) -> Any:
-    """The MODEL argument: a URDF chain (``.urdf``), else a built-in arm or table file."""
-    from robokin.tables import load_table
-    from robokin.urdf_arm import is_urdf, load_urdf_arm
-
-    if is_urdf(args.arm):
-        return load_urdf_arm(args.arm, args.base, args.tip)
-    for flag, value in (("--base", args.base), ("--tip", args.tip)):
-        if value is not None:
-            raise UsageError(f"{flag} is for URDF models; {args.arm} is a DH table")
-    return load_table(args.arm)
-
-
-def _names(texts: list[str] | None) -> list[str] | None:
-    if texts is None:
-        return None
-    return [part.strip() for text in texts for part in text.split(",") if part.strip()]
 
 
 def _numbers(text: str, what: str, count: int) -> list[float]:
@@ -326,9 +306,9 @@ def _calibrate(args: argparse.Namespace, table: Any, measurements: Any, validate
     return calibrate(
         table,
         measurements,
-        params=_names(args.params),
+        params=split_names(args.params),
         loss=args.loss,
-        fix=_names(args.fix) or (),
+        fix=split_names(args.fix) or (),
         holdout=args.holdout,
         seed=args.seed,
         f_scale=args.f_scale,
@@ -338,24 +318,6 @@ def _calibrate(args: argparse.Namespace, table: Any, measurements: Any, validate
         units=args.units,
         angles=args.angles,
     )
-
-
-def _length(value: float) -> str:
-    """A length [m] in the unit that suits its size."""
-    size = abs(value)
-    if size >= 0.1 or size == 0.0:
-        return f"{value:.4g} m" if size >= 10 else f"{value * 1e3:.4g} mm"
-    if size >= 1e-4:
-        return f"{value * 1e3:.3g} mm"
-    return f"{value * 1e6:.3g} µm"
-
-
-def _is_angle(name: str) -> bool:
-    return name.rsplit(".", 1)[-1] in ("alpha", "theta", "roll", "pitch", "yaw")
-
-
-def _is_length(name: str) -> bool:
-    return "." in name and not _is_angle(name)
 
 
 def summary(result: Any) -> str:
@@ -373,11 +335,11 @@ def summary(result: Any) -> str:
         half = (hi - lo) / 2
         # the set-up has no nominal value: it starts from the registration
         start = "start" if p.name.startswith(("world.", "marker")) else "nominal"
-        if _is_angle(p.name):
+        if is_angle(p.name):
             lines.append(f"  {p.name:<{width}} = {p.estimate:.6f} rad ± {half * 1e3:.3g} mrad"
                          f"  ({start} {p.nominal:.6g})")  # fmt: skip
-        elif _is_length(p.name):
-            lines.append(f"  {p.name:<{width}} = {p.estimate:.6f} m ± {_length(half)}"
+        elif is_length(p.name):
+            lines.append(f"  {p.name:<{width}} = {p.estimate:.6f} m ± {format_length(half)}"
                          f"  ({start} {p.nominal:.6g})")  # fmt: skip
         else:
             lines.append(
@@ -388,9 +350,9 @@ def summary(result: Any) -> str:
         lines.append(f"  not fitted: {d.sentence()}")
     rms_before, rms_after = math.sqrt(result.mse_before), math.sqrt(result.mse_after)
     lines.append(
-        f"  RMS 3-D position error {_length(rms_before)} → {_length(rms_after)}"
+        f"  RMS 3-D position error {format_length(rms_before)} → {format_length(rms_after)}"
         f"  (MSE {result.mse_before:.6g} → {result.mse_after:.6g} m²; σ̂ ="
-        f" {_length(result.sigma_pos)} per axis; max error {_length(result.max_error)})"
+        f" {format_length(result.sigma_pos)} per axis; max error {format_length(result.max_error)})"
     )
     if result.rms_rot is not None:
         before, after = result.rms_rot
@@ -399,12 +361,11 @@ def summary(result: Any) -> str:
             f"  (σ̂ = {result.sigma_rot * 1e3:.3g} mrad per axis)"
         )
     if result.rmse_holdout is not None:
-        lines.append(
-            f"  held-out RMS 3-D error {_length(result.rmse_holdout)} ({result.n_holdout} samples)"
-        )
+        held_out = format_length(result.rmse_holdout)
+        lines.append(f"  held-out RMS 3-D error {held_out} ({result.n_holdout} samples)")
     if result.rmse_validate is not None:
         before, after = result.rmse_validate
-        lines.append(f"  validation RMS 3-D error {_length(before)} → {_length(after)}")
+        lines.append(f"  validation RMS 3-D error {format_length(before)} → {format_length(after)}")
     world = result.frames.get("world")
     if world is not None and any(p.name.startswith("world.") for p in result.params):
         lines.append(

@@ -16,8 +16,16 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from robokin.errors import RobokinError
+from robokin.units import ANGLE_UNITS, LENGTH_UNITS
+from robokin.vocabulary import BUILTIN_ARMS
 
 log = logging.getLogger("robokin")
+
+# The vocabulary of the options, from the library's own lists (robokin.vocabulary, robokin.units)
+UNITS = tuple(LENGTH_UNITS)  # the choices of --units
+ANGLES = tuple(ANGLE_UNITS)  # the choices of --angles
+ARM_HELP = f"a built-in arm ({', '.join(BUILTIN_ARMS)}) or the path of a table file"
+MODEL_HELP = f"a built-in arm ({', '.join(BUILTIN_ARMS)}), the path of a table file, or a URDF file"
 
 
 class UsageError(RobokinError):
@@ -206,3 +214,53 @@ def output_folder(text: str) -> Path:
             file=text,
         )
     return folder
+
+
+# ---------------------------------------------------------------------------- shared options
+
+
+def add_chain_options(parser: Any) -> None:
+    """``--base`` and ``--tip``, the chain of a URDF model (see :func:`load_model`)."""
+    parser.add_argument("--base", help="URDF models: the chain's first link (default: the root)")
+    parser.add_argument("--tip", help="URDF models: the chain's last link (default: the leaf"
+                        " with the most moving joints, tool0 among equals)")  # fmt: skip
+
+
+def load_model(args: argparse.Namespace) -> Any:
+    """The ARM argument: a URDF chain (``.urdf``), else a built-in arm or table file."""
+    from robokin.tables import load_table
+    from robokin.urdf_arm import is_urdf, load_urdf_arm
+
+    if is_urdf(args.arm):
+        return load_urdf_arm(args.arm, args.base, args.tip)
+    for flag, value in (("--base", args.base), ("--tip", args.tip)):
+        if value is not None:
+            raise UsageError(f"{flag} is for URDF models; {args.arm} is a DH table")
+    return load_table(args.arm)
+
+
+def split_names(texts: list[str] | None) -> list[str] | None:
+    """The names of a repeatable, comma-separated option (``--params``, ``--fix``)."""
+    if texts is None:
+        return None
+    return [part.strip() for text in texts for part in text.split(",") if part.strip()]
+
+
+def format_length(value: float) -> str:
+    """A length [m] in the unit that suits its size."""
+    size = abs(value)
+    if size >= 0.1 or size == 0.0:
+        return f"{value:.4g} m" if size >= 10 else f"{value * 1e3:.4g} mm"
+    if size >= 1e-4:
+        return f"{value * 1e3:.3g} mm"
+    return f"{value * 1e6:.3g} µm"
+
+
+def is_angle(name: str) -> bool:
+    """Whether a fitted name is an angle (``joint2.alpha``, ``world.yaw`` …)."""
+    return name.rsplit(".", 1)[-1] in ("alpha", "theta", "roll", "pitch", "yaw")
+
+
+def is_length(name: str) -> bool:
+    """Whether a fitted name is a length (``joint2.a``, ``marker.x`` …; not ``l1``)."""
+    return "." in name and not is_angle(name)

@@ -6,20 +6,18 @@ import argparse
 import sys
 from typing import Any
 
-from robokin.cli.common import UsageError
-
-_ARM_HELP = "a built-in arm (anthropomorphic, rrrr, prp, ur5) or the path of a table file"
+from robokin.cli.common import ARM_HELP, UsageError
 
 
 def add_parser(subparsers: Any) -> None:
     urdf = subparsers.add_parser("urdf", help="write the URDF of an arm")
-    urdf.add_argument("arm", nargs="?", help=_ARM_HELP)
+    urdf.add_argument("arm", nargs="?", help=ARM_HELP)
     urdf.add_argument("--all", action="store_true", help="every built-in arm, into -o DIR")
     urdf.add_argument("-o", "--output", help="output file (folder with --all); default stdout")
     urdf.set_defaults(run=run_urdf)
 
     fk = subparsers.add_parser("fk", help="print forward kinematics from Pinocchio")
-    fk.add_argument("arm", help=_ARM_HELP)
+    fk.add_argument("arm", help=ARM_HELP)
     fk.add_argument("q", nargs="*", help="joint values [rad or m]; expressions like pi/2 work")
     fk.add_argument("--frames", action="store_true", help="print every T_i^0, not only T_N^0")
     fk.add_argument("--json", action="store_true", help="machine-readable output")
@@ -37,8 +35,9 @@ def add_parser(subparsers: Any) -> None:
 
 def run_urdf(args: argparse.Namespace) -> int:
     from robokin.files import atomic_write_all
-    from robokin.tables import BUILTIN_ARMS, load_table
+    from robokin.tables import load_table
     from robokin.urdf import to_urdf, write_urdf
+    from robokin.vocabulary import BUILTIN_ARMS
 
     if args.all:
         if args.arm is not None:

@@ -7,6 +7,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from robokin.cli.common import ARM_HELP
+from robokin.vocabulary import CONVENTIONS
+
 
 def add_parser(subparsers: Any) -> None:
     dh = subparsers.add_parser("dh", help="recover a DH table from a serial chain in a URDF")
@@ -23,7 +26,7 @@ def add_parser(subparsers: Any) -> None:
         "--tip", metavar="LINK", help="last link (default: the leaf with the most joints)"
     )
     dh.add_argument(
-        "--convention", choices=("standard", "modified"), default="standard",
+        "--convention", choices=CONVENTIONS, default="standard",
         help="DH convention of the table (default: standard)",
     )  # fmt: skip
     dh.add_argument("--name", help="the table's name (default: the URDF robot's)")
@@ -31,9 +34,9 @@ def add_parser(subparsers: Any) -> None:
     dh.set_defaults(run=run_dh)
 
     convert = subparsers.add_parser("convert", help="convert a table to the other DH convention")
-    convert.add_argument("arm", metavar="TABLE", help="a built-in arm or a table file")
+    convert.add_argument("arm", metavar="TABLE", help=ARM_HELP)
     convert.add_argument(
-        "--to", required=True, choices=("standard", "modified"),
+        "--to", required=True, choices=CONVENTIONS,
         help="the DH convention to write (required; a table already in it is written unchanged)",
     )  # fmt: skip
     convert.add_argument("-o", "--output", metavar="OUT.toml", help="output file; default stdout")

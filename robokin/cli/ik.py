@@ -7,17 +7,15 @@ import argparse
 import sys
 from typing import Any
 
-from robokin.cli.common import UsageError
+from robokin.cli.common import ANGLES, MODEL_HELP, UNITS, UsageError
 
 
 def add_parser(subparsers: Any) -> None:
-    from robokin.units import ANGLE_UNITS, LENGTH_UNITS  # light: no numpy at start-up
-
     ik = subparsers.add_parser("ik", help="inverse kinematics: joint values for targets")
     ik.add_argument(
         "model",
         metavar="MODEL",
-        help="a built-in arm (anthropomorphic, rrrr, prp, ur5), a table file or a .urdf file",
+        help=MODEL_HELP,
     )
     ik.add_argument(
         "--targets",
@@ -34,12 +32,10 @@ def add_parser(subparsers: Any) -> None:
         "--base", metavar="LINK", help="URDF only: first link of the chain (default: the root)"
     )
     ik.add_argument("--tip", metavar="LINK", help="URDF only: last link (default as robokin dh)")
-    ik.add_argument(
-        "--units", choices=tuple(LENGTH_UNITS), default="m", help="target positions (default m)"
-    )
+    ik.add_argument("--units", choices=UNITS, default="m", help="target positions (default m)")
     ik.add_argument(
         "--angles",
-        choices=tuple(ANGLE_UNITS),
+        choices=ANGLES,
         default="rad",
         help="roll/pitch/yaw, start and output revolute joint values (default rad)",
     )

@@ -9,13 +9,23 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from robokin.cli.calibrate import _ANGLES, _ARM_HELP, _UNITS  # one vocabulary
-from robokin.cli.common import UsageError
+from robokin.cli.common import (
+    ANGLES,
+    MODEL_HELP,
+    UNITS,
+    UsageError,
+    add_chain_options,
+    format_length,
+    is_angle,
+    is_length,
+    load_model,
+    split_names,
+)
 
 
 def add_parser(subparsers: Any) -> None:
     p = subparsers.add_parser("poses", help="choose the poses that identify the parameters best")
-    p.add_argument("arm", help=_ARM_HELP)
+    p.add_argument("arm", help=MODEL_HELP)
     p.add_argument("-n", type=int, required=True, help="number of poses to plan")
     p.add_argument("--params", action="append",
                    help="what the calibration will fit, as for calibrate: names and groups"
@@ -31,9 +41,9 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--sigma", type=float,
                    help="measurement noise per coordinate [--units] for the predicted standard"
                    " errors (default 0.05 mm)")  # fmt: skip
-    p.add_argument("--units", choices=_UNITS, default="m",
+    p.add_argument("--units", choices=UNITS, default="m",
                    help="unit of prismatic joints, lengths and --sigma (default m)")  # fmt: skip
-    p.add_argument("--angles", choices=_ANGLES, default="rad",
+    p.add_argument("--angles", choices=ANGLES, default="rad",
                    help="unit of revolute joints and limits (default rad)")  # fmt: skip
     p.add_argument("--marker", action="append", default=[],
                    help="a measured point in tool0: X,Y,Z [--units]; repeat for several"
@@ -52,9 +62,7 @@ def add_parser(subparsers: Any) -> None:
     )
     p.add_argument("--json", action="store_true", help="print the plan as JSON")
     p.add_argument("-o", "--output", required=True, help="the poses file to write (CSV)")
-    from robokin.cli.calibrate import _chain_options
-
-    _chain_options(p)
+    add_chain_options(p)
     p.set_defaults(run=run_poses)
 
 
@@ -139,7 +147,6 @@ def _limits(args: argparse.Namespace, table: Any) -> dict[int, tuple[float, floa
 def run_poses(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from robokin.cli.calibrate import _names, load_model
     from robokin.cli.common import output_path, parse_values
     from robokin.files import atomic_write, json_text, refuse_overwriting_inputs
     from robokin.measurements import UNITS
@@ -166,14 +173,14 @@ def run_poses(args: argparse.Namespace) -> int:
     plan = plan_poses(
         table,
         args.n,
-        _names(args.params),
+        split_names(args.params),
         candidates=args.candidates,
         seed=args.seed,
         sigma=SIGMA if args.sigma is None else args.sigma * length,
         markers=np.array(markers) if markers else None,
         keep_above=None if args.keep_above is None else args.keep_above * length,
         limits=_limits(args, table),
-        fix=_names(args.fix) or (),
+        fix=split_names(args.fix) or (),
         reduce=args.reduce,
     )
     refuse_overwriting_inputs([table.source, args.within], [path], UsageError)
@@ -192,13 +199,11 @@ def _angle(value: float) -> str:
 
 
 def _error(name: str, value: float) -> str:
-    from robokin.cli.calibrate import _is_angle, _is_length, _length
-
     if not math.isfinite(value):
         return "not identifiable"
-    if _is_angle(name):
+    if is_angle(name):
         return _angle(value)
-    return _length(value) if _is_length(name) else f"{value:.4g}"
+    return format_length(value) if is_length(name) else f"{value:.4g}"
 
 
 def _number(value: float) -> str:
@@ -207,9 +212,7 @@ def _number(value: float) -> str:
 
 def summary(plan: Any, units: str = "m") -> str:
     """The plan next to the median random set, as ``robokin poses`` prints it."""
-    from robokin.cli.calibrate import _length
-
-    sigma = _length(plan.sigma)
+    sigma = format_length(plan.sigma)
     lines = [
         f"{plan.arm}: {len(plan.q)} poses from {plan.n_candidates} candidates for"
         f" {len(plan.params)} identifiable parameters (σ = {sigma} per coordinate)"

@@ -5,12 +5,11 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-_ARM_HELP = "a built-in arm (anthropomorphic, rrrr, prp, ur5) or the path of a table file"
+from robokin.cli.common import ANGLES, ARM_HELP, UNITS
+from robokin.vocabulary import DEFAULT_PORT
 
 
 def add_parser(subparsers: Any) -> None:
-    from robokin.units import ANGLE_UNITS, LENGTH_UNITS  # light: no numpy at start-up
-
     view = subparsers.add_parser(
         "view",
         help="show the arm in the browser (meshcat)",
@@ -18,7 +17,7 @@ def add_parser(subparsers: Any) -> None:
         " animation. Write one self-contained page with --html; serve it live on 127.0.0.1"
         " with --serve (the default when no --html is given).",
     )
-    view.add_argument("arm", help=_ARM_HELP)
+    view.add_argument("arm", help=ARM_HELP)
     view.add_argument(
         "--q", action="append", default=[], metavar="Q1,...,QN",
         help="joint values [rad or m], comma-separated; repeat for more steps; expressions like"
@@ -34,7 +33,10 @@ def add_parser(subparsers: Any) -> None:
     view.add_argument("--html", metavar="OUT.html", help="write one self-contained page")
     view.add_argument("--serve", action="store_true", help="serve live on 127.0.0.1")
     view.add_argument(
-        "--port", type=int, default=7000, help="port for --serve (default 7000; 0: any free)"
+        "--port",
+        type=int,
+        default=DEFAULT_PORT,
+        help=f"port for --serve (default {DEFAULT_PORT}; 0: any free)",
     )
     view.add_argument(
         "--fps", type=float, default=None,
@@ -47,11 +49,11 @@ def add_parser(subparsers: Any) -> None:
         " in its world (instrument) frame and its marker is the measured point in tool0",
     )  # fmt: skip
     view.add_argument(
-        "--units", choices=tuple(LENGTH_UNITS), default="m",
+        "--units", choices=UNITS, default="m",
         help="unit of the --csv positions and prismatic joints (default m)",
     )  # fmt: skip
     view.add_argument(
-        "--angles", choices=tuple(ANGLE_UNITS), default="rad",
+        "--angles", choices=ANGLES, default="rad",
         help="unit of the --csv revolute joints (default rad)",
     )  # fmt: skip
     view.add_argument(

@@ -16,9 +16,9 @@ import webbrowser
 from typing import Any
 
 from robokin.errors import ViewError
+from robokin.vocabulary import DEFAULT_PORT
 
 HOST = "127.0.0.1"
-DEFAULT_PORT = 7000  # meshcat's own default
 
 
 def import_meshcat() -> Any:

@@ -1,0 +1,12 @@
+"""The lists of choices and the defaults that the library and the command line share, each
+defined once here.  Light on purpose (no numpy): the command line builds its ``choices`` and
+help from these at start-up.  The units a file may be in are :mod:`robokin.units`, the
+functions an expression may call :data:`robokin.expr.FUNCTIONS`.
+"""
+
+from __future__ import annotations
+
+CONVENTIONS = ("standard", "modified")  # of a DH table (robokin.dh)
+BUILTIN_ARMS = ("anthropomorphic", "prp", "rrrr", "ur5")  # robokin/arms/NAME.toml
+LOSSES = ("linear", "huber", "soft_l1")  # of a calibration's residuals
+DEFAULT_PORT = 7000  # of the live viewer (meshcat's own default)
