@@ -157,7 +157,7 @@ def _in_slices(N: int, run: Callable[[int, int], object]) -> None:
 
 
 @dataclass(frozen=True)
-class _Chain:
+class _DHArrays:
     """A table's evaluated rows as the arrays the kernels take."""
 
     # (n, 8): revolute (1.0, else 0.0), a, cos alpha, sin alpha, d, theta, cos theta, sin theta
@@ -167,7 +167,7 @@ class _Chain:
     tool: Array  # T_frameN_tool0 (4, 4)
 
     @classmethod
-    def of(cls, table: Table, rows: tuple[DHRow, ...] | None = None) -> _Chain:
+    def of(cls, table: Table, rows: tuple[DHRow, ...] | None = None) -> _DHArrays:
         rows = table.rows() if rows is None else rows
         dh = np.array(
             [(float(r.revolute), r.a, np.cos(r.alpha), np.sin(r.alpha), r.d, r.theta,
@@ -209,7 +209,7 @@ class _Frames:
     tool: Array  # (3, m)
 
 
-def _forward(chain: _Chain, Q: Array, trig: Array | None = None) -> _Frames:
+def _forward(chain: _DHArrays, Q: Array, trig: Array | None = None) -> _Frames:
     m = Q.shape[0]
     base = chain.base
     x = [np.repeat(base[:3, 0, None], m, axis=1)]
@@ -285,7 +285,7 @@ def _tool_block(frames: _Frames, tool: Array, out: Array) -> None:
     out[3, 3] = 1.0
 
 
-def _fk_numpy(chain: _Chain, Q: Array, out: Array, frames: bool) -> None:
+def _fk_numpy(chain: _DHArrays, Q: Array, out: Array, frames: bool) -> None:
     n = Q.shape[1]
     for start in range(0, Q.shape[0], CHUNK):
         part = _forward(chain, Q[start : start + CHUNK])
@@ -311,7 +311,7 @@ def _cross_into(a: Array, b: Array, out: Array) -> None:
     out[2] -= a[1] * b[0]
 
 
-def _derivatives_numpy(chain: _Chain, f: _Frames, G: Array) -> None:
+def _derivatives_numpy(chain: _DHArrays, f: _Frames, G: Array) -> None:
     """``G[i, e]`` ``(3, m)``: d tool / d (a, alpha, d, theta)[e] of joint i."""
     for i in range(len(f.x) - 1):
         if chain.standard:
@@ -327,7 +327,7 @@ def _derivatives_numpy(chain: _Chain, f: _Frames, G: Array) -> None:
 
 
 def _pj_numpy(
-    chain: _Chain,
+    chain: _DHArrays,
     Q: Array,
     trig: Array | None,
     contract: Array | None,
@@ -373,7 +373,7 @@ def fk_batch(table: Table, Q: ArrayLike, frames: bool = False, backend: str | No
     Q = _check(table, Q)
     if table.has_placement:
         return _fk_corrected(table, Q, frames)
-    chain = _Chain.of(table)
+    chain = _DHArrays.of(table)
     N, n = Q.shape
     out = np.empty((N, n + 2, 4, 4) if frames else (N, 4, 4))
     if N == 0:
@@ -414,7 +414,7 @@ def joint_trig(table: Table, Q: ArrayLike, backend: str | None = None) -> Array:
     out = np.empty((*Q.shape, 2))
     rows = table.rows()
     if len(Q) and resolve_backend(backend, *Q.shape) == "numba":
-        kernel, dh = _numba_kernels().joint_trig, _Chain.of(table, rows).dh
+        kernel, dh = _numba_kernels().joint_trig, _DHArrays.of(table, rows).dh
         _in_slices(len(Q), lambda a, b: kernel(Q[a:b], dh, out[a:b]))
     else:
         revolute = np.array([row.revolute for row in rows], dtype=bool)
@@ -447,7 +447,7 @@ def positions_and_jacobian(
     Q = _check(table, Q)
     if table.has_placement:
         raise RobokinError("the batched DH Jacobian does not hold placement corrections")
-    chain = _Chain.of(table, rows)
+    chain = _DHArrays.of(table, rows)
     N, n = Q.shape
     if contract is not None:
         contract = np.asarray(contract, dtype=float)

@@ -28,10 +28,10 @@ from robokin.parameters import (
     Placement,
     marker_frame,
 )
-from robokin.serial import ROT, TRANS, Chain, Step
+from robokin.serial import ROT, TRANS, Step, StepChain
 from robokin.spatial import Array, axis_angle, matrix_to_rpy, rpy_to_matrix, transform
 from robokin.urdf_arm import UrdfArm
-from robokin.urdf_to_dh import ChainJoint, joint_motion
+from robokin.urdf_to_dh import UrdfJoint, joint_motion
 
 
 @dataclass(frozen=True)
@@ -253,7 +253,7 @@ def _constant_steps(T: Array, key: str, slots: list[_Slot]) -> list[Step]:
     return steps
 
 
-def _urdf_joint_steps(i: int, joint: ChainJoint, slots: list[_Slot]) -> list[Step]:
+def _urdf_joint_steps(i: int, joint: UrdfJoint, slots: list[_Slot]) -> list[Step]:
     """A URDF joint: its fixed placement, the correction, the motion and its offset."""
     steps = _constant_steps(joint.fixed, f"{joint.name}.origin", slots)
     steps += _placement_steps(joint.name, slots)
@@ -278,7 +278,7 @@ def _urdf_joint_steps(i: int, joint: ChainJoint, slots: list[_Slot]) -> list[Ste
 
 def _build_chain(
     table: Table | UrdfArm, n_markers: int, orientation: bool
-) -> tuple[Chain, list[_Slot]]:
+) -> tuple[StepChain, list[_Slot]]:
     slots: list[_Slot] = []
     if isinstance(table, UrdfArm):
         steps = _frame_steps("world", None, slots)
@@ -308,7 +308,7 @@ def _build_chain(
 
 def _with_markers(
     steps: list[Step], slots: list[_Slot], n_markers: int, orientation: bool
-) -> tuple[Chain, list[_Slot]]:
+) -> tuple[StepChain, list[_Slot]]:
     markers = []
     marker_rotation = None
     for k in range(n_markers):
@@ -320,7 +320,7 @@ def _with_markers(
             base = len(slots)
             slots += [_Slot(("frame", frame, a), None) for a in ("yaw", "pitch", "roll")]
             marker_rotation = (base, base + 1, base + 2)
-    return Chain(tuple(steps), len(slots), tuple(markers), marker_rotation), slots
+    return StepChain(tuple(steps), len(slots), tuple(markers), marker_rotation), slots
 
 
 def _check_named_coverage(table: Table | UrdfArm, kinds: Sequence[Kind]) -> None:

@@ -47,7 +47,7 @@ class Step:
 
 
 @dataclass(frozen=True)
-class Chain:
+class StepChain:
     """Steps from the root frame to ``tool0``, then a point (and frame) per marker.
 
     ``markers[k]`` holds the value slots of marker k's ``(x, y, z)`` in tool0;
@@ -89,7 +89,7 @@ def _rotate(F: Array, axis: int, c: Array | float, s: Array | float) -> None:
 
 
 def evaluate(
-    chain: Chain,
+    chain: StepChain,
     values: Array,
     Q: Array,
     wanted: list[int] | None = None,
@@ -136,7 +136,7 @@ def evaluate(
 
 
 def _evaluate_chunk(
-    chain: Chain,
+    chain: StepChain,
     values: Array,
     Q: Array,
     column: dict[int, int],

@@ -22,7 +22,7 @@ import numpy as np
 
 from robokin.errors import CalibrationError, TableError
 from robokin.spatial import Array, matrix_to_rpy, rpy_to_matrix, transform
-from robokin.urdf_to_dh import Chain, ChainJoint, joint_motion, read_chain
+from robokin.urdf_to_dh import UrdfChain, UrdfJoint, joint_motion, read_chain
 
 CONTINUOUS_LIMIT = math.pi  # [rad] the range continuous joints are sampled in
 
@@ -36,7 +36,7 @@ class UrdfArm:
     """
 
     name: str
-    chain: Chain
+    chain: UrdfChain
     text: str = field(repr=False)
     source: str | None = None
     corrections: Mapping[str, Array] = field(default_factory=dict, repr=False)
@@ -47,7 +47,7 @@ class UrdfArm:
         return len(self.chain.joints)
 
     @property
-    def joints(self) -> tuple[ChainJoint, ...]:
+    def joints(self) -> tuple[UrdfJoint, ...]:
         return self.chain.joints
 
     @property

@@ -76,7 +76,7 @@ _CASES = {  # what the notes say about each degenerate pair of axes
 
 
 @dataclass(frozen=True)
-class ChainJoint:
+class UrdfJoint:
     """A moving joint of the chain: its line at q = 0 in the base frame and its limits."""
 
     name: str
@@ -94,13 +94,13 @@ class ChainJoint:
 
 
 @dataclass(frozen=True)
-class Chain:
+class UrdfChain:
     """A serial chain from ``base`` to ``tip`` (link names) of a URDF."""
 
     name: str
     base: str
     tip: str
-    joints: tuple[ChainJoint, ...]
+    joints: tuple[UrdfJoint, ...]
     T_last_tip: Array  # the tip in the last moving joint's frame [m]
     source: str | None = None
 
@@ -117,7 +117,7 @@ class Recovered:
     """A recovered table, the chain it came from, the choices made and the check."""
 
     table: Table
-    chain: Chain
+    chain: UrdfChain
     notes: tuple[str, ...] = field(default=())
     max_error: float = 0.0  # [m] largest tool0 error against the URDF at random q
 
@@ -184,7 +184,7 @@ def parse_urdf(path: Path, name_given: bool = False) -> tuple[object, dict[str, 
 
 
 def read_chain(path: str | Path, base: str | None = None, tip: str | None = None,
-               name_given: bool = False) -> Chain:  # fmt: skip
+               name_given: bool = False) -> UrdfChain:  # fmt: skip
     """The serial chain from ``base`` (default: the root link) to ``tip`` (default: the one
     leaf with the most moving joints, ``tool0`` among equals); ``name_given`` accepts a
     robot without a name (the caller names the table)."""
@@ -241,7 +241,7 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
         raise TableError(f"tip={tip!r} is not below base={base!r}", file=source,
                          value=tip, arguments=("tip", "base"))  # fmt: skip
 
-    joints: list[ChainJoint] = []
+    joints: list[UrdfJoint] = []
     T_world = np.eye(4)  # the current link in the base frame at q = 0
     pending = np.eye(4)  # fixed placements since the last moving joint
     for j in found:
@@ -273,7 +273,7 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
         axis = axis / norm
         limit = j.limit
         joints.append(
-            ChainJoint(
+            UrdfJoint(
                 name=j.name,
                 type="prismatic" if j.type == "prismatic" else "revolute",
                 point=T_world[:3, 3].copy(),
@@ -291,7 +291,7 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
         pending = np.eye(4)
     if not joints:
         raise TableError(f"no moving joint between {base!r} and {tip!r}", file=source)
-    return Chain(robot.name or path.stem, base, tip, tuple(joints), pending, source)
+    return UrdfChain(robot.name or path.stem, base, tip, tuple(joints), pending, source)
 
 
 # ---------------------------------------------------------------------------- the frames
@@ -360,7 +360,7 @@ def _theta_alpha(x: Array, u: Array) -> tuple[float, float]:
     return math.atan2(x[1], x[0]), math.atan2(-(u @ y), u[2]) + 0.0
 
 
-def _frame0(joint: ChainJoint) -> Array:
+def _frame0(joint: UrdfJoint) -> Array:
     z = joint.direction
     origin = joint.point - (joint.point @ z) * z  # the axis point nearest the base origin
     candidates = [np.eye(3)[:, k] - (np.eye(3)[:, k] @ z) * z for k in (0, 1)]
@@ -405,7 +405,7 @@ def _offset(T: Array) -> Offset | None:
     return Offset(xyz=xyz, rpy=rpy)  # type: ignore[arg-type]
 
 
-def _limits(joint: ChainJoint, notes: list[str]) -> tuple[Expression, Expression]:
+def _limits(joint: UrdfJoint, notes: list[str]) -> tuple[Expression, Expression]:
     if joint.continuous:
         notes.append(f"{joint.name} is continuous: wrote the limits [-pi, pi]")
         return tuple(Expression.parse(v) for v in CONTINUOUS_LIMITS)  # type: ignore[return-value]
@@ -425,7 +425,7 @@ def _positive(value: float | None) -> Expression | None:
     return Expression.constant(value) if usable else None
 
 
-def chain_to_table(chain_: Chain, convention: str = "standard", name: str | None = None,
+def chain_to_table(chain_: UrdfChain, convention: str = "standard", name: str | None = None,
                    samples: int = 20) -> Recovered:  # fmt: skip
     """A DH table of ``convention`` for the chain, with the notes on the choices it made and
     the largest tool0 error [m] against the URDF at ``samples`` random configurations."""
