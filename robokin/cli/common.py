@@ -48,23 +48,19 @@ def in_options(error: RobokinError) -> str:
     …``, ``fix=…`` and ``reduce=True`` become ``--fix`` and ``--reduce``, ``units='mm'`` and
     ``holdout=0.5`` become ``--units mm`` and ``--holdout 0.5``."""
 
-    def value(flag: str) -> Any:
-        def replace(match: re.Match[str]) -> str:
-            text = match.group("quoted") if match.group("quoted") is not None else match["plain"]
-            return f"{flag} {text if _PLAIN.match(text) else repr(text)}"
-
-        return replace
+    def given(flag: str, match: re.Match[str]) -> str:
+        if match["bare"]:
+            return flag
+        text = match["plain"] if match["quoted"] is None else match["quoted"]
+        return f"{flag} {text if _PLAIN.match(text) else repr(text)}"
 
     message = error.message
     for name in error.arguments:
-        flag, word = option(name), rf"(?<![\w.-]){re.escape(name)}"
-        message = re.sub(rf"{word}=(?:True|…)(?![\w'\"])", lambda _, f=flag: f, message)
-        message = re.sub(
-            rf"{word}=(?:(?P<q>['\"])(?P<quoted>[^'\"]*)(?P=q)|(?P<plain>[\w.+-]+))",
-            value(flag),
-            message,
-        )
-        message = re.sub(rf"\A{re.escape(name)}(?![\w=-])", lambda _, f=flag: f, message)
+        flag, word = option(name), re.escape(name)
+        keyword = (rf"(?<![\w.-]){word}=(?:(?P<bare>True|…)(?![\w'\"])"
+                   rf"|(?P<q>['\"])(?P<quoted>[^'\"]*)(?P=q)|(?P<plain>[\w.+-]+))")  # fmt: skip
+        message = re.sub(keyword, lambda match, f=flag: given(f, match), message)
+        message = re.sub(rf"\A{word}(?![\w=-])", lambda _, f=flag: f, message)
     return str(error).removesuffix(error.message) + message
 
 
