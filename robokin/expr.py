@@ -74,8 +74,7 @@ _TOKEN = re.compile(
 # A parsed expression is a tree of tuples, private to this module (see Expression.part):
 #   ("num", value) | ("name", name) | ("neg", node) | (op, left, right) | ("call", func, args)
 _Node = tuple[Any, ...]
-OPERATORS = ("+", "-", "*", "/", "**")
-T = TypeVar("T")
+_T = TypeVar("_T")
 
 
 def _tokenize(text: str) -> list[tuple[str, str, int]]:
@@ -243,11 +242,15 @@ def _combine(a: dict[str, float], fa: float, b: dict[str, float], fb: float) -> 
 
 def _call(func: str, args: list[Dual]) -> Dual:
     function = FUNCTIONS[func]
-    value = function.value(*(u for u, _ in args))
-    if not any(du for _, du in args):
+    values = [u for u, _ in args]
+    value = function.value(*values)
+    if not any(du for _, du in args):  # no gradient wanted, or constant arguments
         return value, {}
+    partials = function.partials(*values)
+    if len(args) == 1:
+        return value, _scale(args[0][1], partials[0])
     grad: dict[str, float] = {}
-    for (_, du), partial in zip(args, function.partials(*(u for u, _ in args)), strict=True):
+    for (_, du), partial in zip(args, partials, strict=True):
         grad = _combine(grad, 1.0, du, partial)
     return value, grad
 
@@ -290,7 +293,7 @@ class Part:
     """The top of an expression, as :meth:`Expression.part` gives it.
 
     ``kind`` is ``"number"`` (``value``), ``"name"`` (``name``), ``"neg"`` (one operand), one
-    of :data:`OPERATORS` (two operands) or ``"call"`` (``name`` is the function, one operand
+    of ``+ - * / **`` (two operands) or ``"call"`` (``name`` is the function, one operand
     per argument).  The operands are expressions that keep the whole expression's ``source``,
     so that an error in one quotes the text it is part of.
     """
@@ -356,7 +359,7 @@ class Expression:
             return Part("call", tuple(Expression(self.source, a) for a in node[2]), name=node[1])
         return Part(tag, tuple(Expression(self.source, child) for child in node[1:]))
 
-    def fold(self, visit: Callable[[Part, list[T]], T]) -> T:
+    def fold(self, visit: Callable[[Part, list[_T]], _T]) -> _T:
         """``visit(part, folded operands)`` over the whole expression, operands first: e.g.
         the conversion to sympy (:func:`robokin.symbolic.to_sympy`)."""
         part = self.part()

@@ -18,7 +18,7 @@ import math
 import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import sympy as sp
@@ -50,7 +50,7 @@ def sympy_function(name: str) -> Callable[..., sp.Expr]:
     one of the same name."""
     if name not in FUNCTIONS or not callable(function := getattr(sp, name, None)):
         raise ExpressionError(f"no sympy function for {name!r}", value=name)
-    return function  # type: ignore[no-any-return]
+    return cast(Callable[..., sp.Expr], function)
 
 
 _OPERATIONS: dict[str, Callable[..., sp.Expr]] = {
