@@ -37,7 +37,7 @@ _OPTIONS = {"markers": "--marker", "n": "-n"}
 _PLAIN = re.compile(r"[\w.,+/:@%-]+\Z")  # a value a shell takes as it is
 
 
-def option(argument: str) -> str:
+def option_of(argument: str) -> str:
     """The command-line option of a library argument (``f_scale`` -> ``--f-scale``)."""
     return _OPTIONS.get(argument, "--" + argument.replace("_", "-"))
 
@@ -56,7 +56,7 @@ def in_options(error: RobokinError) -> str:
 
     message = error.message
     for name in error.arguments:
-        flag, word = option(name), re.escape(name)
+        flag, word = option_of(name), re.escape(name)
         keyword = (rf"(?<![\w.-]){word}=(?:(?P<bare>True|…)(?![\w'\"])"
                    rf"|(?P<q>['\"])(?P<quoted>[^'\"]*)(?P=q)|(?P<plain>[\w.+-]+))")  # fmt: skip
         message = re.sub(keyword, lambda match, f=flag: given(f, match), message)
