@@ -368,12 +368,15 @@ def _check(k: int, n_candidates: int, seed: int, sigma: float, n_random: int) ->
     if k < 1:
         raise CalibrationError(f"the number of poses must be at least 1, got {k}")
     if n_candidates < 1:
-        raise CalibrationError(f"the number of candidates must be at least 1, got {n_candidates}")
+        raise CalibrationError(f"candidates must be at least 1, got {n_candidates}",
+                               value=n_candidates, arguments=("candidates",))  # fmt: skip
     if n_candidates < k:
         raise CalibrationError(f"{n_candidates} candidates cannot give {k} distinct poses")
     if seed < 0:
-        raise CalibrationError(f"the seed must be zero or positive, got {seed}")
+        raise CalibrationError(f"seed must be zero or positive, got {seed}", value=seed,
+                               arguments=("seed",))  # fmt: skip
     if not 0.0 < sigma < 1e100:
-        raise CalibrationError(f"sigma must be positive and finite, got {sigma!r}")
+        raise CalibrationError(f"sigma must be positive and finite, got {sigma!r}", value=sigma,
+                               arguments=("sigma",))  # fmt: skip
     if n_random < 1:
         raise CalibrationError(f"the number of random sets must be at least 1, got {n_random}")

@@ -210,8 +210,11 @@ def test_plan_refuses_impossible_requests() -> None:
         plan_poses(UR5, 15, UR5_PARAMS, candidates=300, markers=MARKER, limits={1: (7.0, 8.0)})
     with pytest.raises(CalibrationError, match="no pose within the limits keeps the marker"):
         plan_poses(UR5, 15, UR5_PARAMS, candidates=50, markers=MARKER, keep_above=2.0)
-    with pytest.raises(CalibrationError, match="candidates"):
+    # the library names its arguments (the command line its options, --candidates, --sigma)
+    with pytest.raises(CalibrationError, match=r"^candidates must be at least 1, got 0"):
         plan_poses(UR5, 15, UR5_PARAMS, candidates=0, markers=MARKER)
+    with pytest.raises(CalibrationError, match=r"^sigma must be positive and finite, got -1"):
+        plan_poses(UR5, 15, UR5_PARAMS, candidates=300, sigma=-1.0, markers=MARKER)
     # a promised name no pose can identify (the marker sits on joint 6's axis)
     with pytest.raises(CalibrationError, match=r"joint6\.theta"):
         plan_poses(UR5, 15, ["joint6.theta", "joint2.a"], candidates=300)
