@@ -1,5 +1,6 @@
 """What every subcommand of the command line shares: the argument parser that refuses an option
-given twice, the held one-line warnings, and the checks of numbers and output paths.
+given twice, the held one-line warnings, the checks of numbers and output paths, and the one
+place where the library's argument names become options (:func:`in_options`).
 
 The subcommand modules import from here, never from :mod:`robokin.cli` itself, which only
 assembles them into ``main``.
@@ -14,11 +15,67 @@ import sys
 from pathlib import Path
 from typing import Any, NoReturn
 
-from robokin.errors import RobokinError, UsageError
+from robokin.errors import RobokinError
+from robokin.units import ANGLE_UNITS, LENGTH_UNITS
+from robokin.vocabulary import BUILTIN_ARMS
 
 log = logging.getLogger("robokin")
 
-NEGATIVE_EXPRESSION = re.compile(r"-(?:[\d.(]|pi\b|(?:sqrt|sin|cos|tan|asin|acos|atan|atan2)\()")
+# The vocabulary of the options, from the library's own lists (robokin.vocabulary, robokin.units)
+UNITS = tuple(LENGTH_UNITS)  # the choices of --units
+ANGLES = tuple(ANGLE_UNITS)  # the choices of --angles
+ARM_HELP = f"a built-in arm ({', '.join(BUILTIN_ARMS)}) or the path of a table file"
+MODEL_HELP = f"a built-in arm ({', '.join(BUILTIN_ARMS)}), the path of a table file, or a URDF file"
+
+
+class UsageError(RobokinError):
+    """A command-line option or argument is invalid (the library raises its own errors)."""
+
+
+# Options that are not "--" and the argument's name with "-" for "_" (-n for n).
+_OPTIONS = {"markers": "--marker", "n": "-n"}
+_PLAIN = re.compile(r"[\w.,+/:@%-]+\Z")  # a value a shell takes as it is
+
+
+def option_of(argument: str) -> str:
+    """The command-line option of a library argument (``f_scale`` -> ``--f-scale``)."""
+    return _OPTIONS.get(argument, "--" + argument.replace("_", "-"))
+
+
+def in_options(error: RobokinError) -> str:
+    """``str(error)`` with the library arguments it names written as options, as a user of
+    the command line gives them: ``f_scale must …`` at the start becomes ``--f-scale must
+    …``, ``fix=…`` and ``reduce=True`` become ``--fix`` and ``--reduce``, ``units='mm'`` and
+    ``holdout=0.5`` become ``--units mm`` and ``--holdout 0.5``."""
+
+    def given(flag: str, match: re.Match[str]) -> str:
+        if match["bare"]:
+            return flag
+        text = match["plain"] if match["quoted"] is None else match["quoted"]
+        return f"{flag} {text if _PLAIN.match(text) else repr(text)}"
+
+    message = error.message
+    for name in error.arguments:
+        flag, word = option_of(name), re.escape(name)
+        keyword = (rf"(?<![\w.-]){word}=(?:(?P<bare>True|…)(?![\w'\"])"
+                   rf"|(?P<q>['\"])(?P<quoted>[^'\"]*)(?P=q)|(?P<plain>[\w.+-]+))")  # fmt: skip
+        message = re.sub(keyword, lambda match, f=flag: given(f, match), message)
+        message = re.sub(rf"\A{word}(?![\w=-])", lambda _, f=flag: f, message)
+    return str(error).removesuffix(error.message) + message
+
+
+def negative_expression() -> re.Pattern[str]:
+    """What a value that starts with a minus sign looks like (``-1``, ``-.5``, ``-(…)``,
+    ``-pi/2``, ``-sqrt(2)``): argparse would take it for an option.  Made from the
+    expression parser's own functions and constants (:mod:`robokin.expr`)."""
+    from robokin.expr import CONSTANTS, FUNCTIONS
+
+    constants = "|".join(map(re.escape, CONSTANTS))
+    functions = "|".join(map(re.escape, FUNCTIONS))
+    return re.compile(rf"-(?:[\d.(]|(?:{constants})\b|(?:{functions})\()")
+
+
+NEGATIVE_EXPRESSION = negative_expression()
 
 
 class _Once(argparse._StoreAction):
@@ -153,3 +210,53 @@ def output_folder(text: str) -> Path:
             file=text,
         )
     return folder
+
+
+# ---------------------------------------------------------------------------- shared options
+
+
+def add_chain_options(parser: Any) -> None:
+    """``--base`` and ``--tip``, the chain of a URDF model (see :func:`load_model`)."""
+    parser.add_argument("--base", help="URDF models: the chain's first link (default: the root)")
+    parser.add_argument("--tip", help="URDF models: the chain's last link (default: the leaf"
+                        " with the most moving joints, tool0 among equals)")  # fmt: skip
+
+
+def load_model(args: argparse.Namespace) -> Any:
+    """The ARM argument: a URDF chain (``.urdf``), else a built-in arm or table file."""
+    from robokin.tables import load_table
+    from robokin.urdf_arm import is_urdf, load_urdf_arm
+
+    if is_urdf(args.arm):
+        return load_urdf_arm(args.arm, args.base, args.tip)
+    for flag, value in (("--base", args.base), ("--tip", args.tip)):
+        if value is not None:
+            raise UsageError(f"{flag} is for URDF models; {args.arm} is a DH table")
+    return load_table(args.arm)
+
+
+def split_names(texts: list[str] | None) -> list[str] | None:
+    """The names of a repeatable, comma-separated option (``--params``, ``--fix``)."""
+    if texts is None:
+        return None
+    return [part.strip() for text in texts for part in text.split(",") if part.strip()]
+
+
+def format_length(value: float) -> str:
+    """A length [m] in the unit that suits its size."""
+    size = abs(value)
+    if size >= 0.1 or size == 0.0:
+        return f"{value:.4g} m" if size >= 10 else f"{value * 1e3:.4g} mm"
+    if size >= 1e-4:
+        return f"{value * 1e3:.3g} mm"
+    return f"{value * 1e6:.3g} µm"
+
+
+def is_angle(name: str) -> bool:
+    """Whether a fitted name is an angle (``joint2.alpha``, ``world.yaw`` …)."""
+    return name.rsplit(".", 1)[-1] in ("alpha", "theta", "roll", "pitch", "yaw")
+
+
+def is_length(name: str) -> bool:
+    """Whether a fitted name is a length (``joint2.a``, ``marker.x`` …; not ``l1``)."""
+    return "." in name and not is_angle(name)
