@@ -50,10 +50,10 @@ from robokin.result import CalibrationResult, ParameterEstimate
 from robokin.serial import evaluate
 from robokin.spatial import Array
 from robokin.urdf_arm import UrdfArm
+from robokin.vocabulary import LOSSES
 
 log = logging.getLogger(__name__)
 
-LOSSES = ("linear", "huber", "soft_l1")
 ILL_CONDITIONED = 1e4  # condition number of the scaled Jacobian worth a warning
 _SPAN_LIMIT = 10.0  # points spanning more than this × the reach are in other units
 _REGISTRATION_LIMIT = 0.1  # a registration this far off (× the reach) means bad units
@@ -83,16 +83,21 @@ class Options:
 
     def check(self) -> None:
         if self.loss not in LOSSES:
-            raise CalibrationError(f"loss must be one of {', '.join(LOSSES)}, got {self.loss!r}")
+            raise CalibrationError(f"loss must be one of {', '.join(LOSSES)}, got {self.loss!r}",
+                                   value=self.loss, arguments=("loss",))  # fmt: skip
         if self.f_scale is not None and not 0.0 < self.f_scale < 1e100:
-            raise CalibrationError(f"--f-scale must be positive and finite, got {self.f_scale!r}")
+            raise CalibrationError(f"f_scale must be positive and finite, got {self.f_scale!r}",
+                                   value=self.f_scale, arguments=("f_scale",))  # fmt: skip
         if self.f_scale is not None and self.loss == "linear":
-            raise CalibrationError("--f-scale needs a robust loss (--loss huber or soft_l1)")
+            raise CalibrationError("f_scale needs a robust loss (loss='huber' or loss='soft_l1')",
+                                   arguments=("f_scale", "loss"))  # fmt: skip
         if self.holdout and self.seed < 0:
-            raise CalibrationError(f"--seed must be zero or positive, got {self.seed!r}")
+            raise CalibrationError(f"seed must be zero or positive, got {self.seed!r}",
+                                   value=self.seed, arguments=("seed",))  # fmt: skip
         for what, value in (("pos", self.sigma_pos), ("rot", self.sigma_rot)):
             if value is not None and not 0.0 < value < 1e100:
-                raise CalibrationError(f"--sigma {what} must be positive, got {value!r}")
+                raise CalibrationError(f"sigma {what} must be positive, got {value!r}",
+                                       value=value, arguments=("sigma",))  # fmt: skip
 
 
 # --- 2. model -----------------------------------------------------------------------------
@@ -581,11 +586,13 @@ def _split(n: int, holdout: float | None, seed: int) -> tuple[Array, Array]:
     if holdout is None or holdout == 0:
         return np.arange(n), np.arange(0)
     if not 0 < holdout < 1:
-        raise CalibrationError(f"--holdout must be a fraction between 0 and 1, got {holdout!r}")
+        raise CalibrationError(f"holdout must be a fraction between 0 and 1, got {holdout!r}",
+                               value=holdout, arguments=("holdout",))  # fmt: skip
     order = np.random.default_rng(seed).permutation(n)
     n_hold = round(holdout * n)
     if n_hold == 0 or n_hold == n:
-        raise CalibrationError(f"--holdout {holdout} leaves no samples on one side of {n}")
+        raise CalibrationError(f"holdout={holdout} leaves no samples on one side of {n}",
+                               value=holdout, arguments=("holdout",))  # fmt: skip
     return np.sort(order[n_hold:]), np.sort(order[:n_hold])
 
 

@@ -50,10 +50,11 @@ from typing import Any, cast
 
 import numpy as np
 
-from robokin.dh import CONVENTIONS, Convention, Joint, JointType, Offset, Table, chain
-from robokin.errors import TableError, UsageError
+from robokin.dh import Convention, Joint, JointType, Offset, Table, chain
+from robokin.errors import TableError
 from robokin.expr import Expression
 from robokin.spatial import Array, axis_angle, invert, matrix_to_rpy, rot_x, rot_z, transform
+from robokin.vocabulary import CONVENTIONS
 
 # Far below the 1e-9 m the result is checked against (see the module docstring).
 PARALLEL = 1e-12  # [sin of the angle] below which two axes are parallel
@@ -75,7 +76,7 @@ _CASES = {  # what the notes say about each degenerate pair of axes
 
 
 @dataclass(frozen=True)
-class ChainJoint:
+class UrdfJoint:
     """A moving joint of the chain: its line at q = 0 in the base frame and its limits."""
 
     name: str
@@ -93,13 +94,13 @@ class ChainJoint:
 
 
 @dataclass(frozen=True)
-class Chain:
+class UrdfChain:
     """A serial chain from ``base`` to ``tip`` (link names) of a URDF."""
 
     name: str
     base: str
     tip: str
-    joints: tuple[ChainJoint, ...]
+    joints: tuple[UrdfJoint, ...]
     T_last_tip: Array  # the tip in the last moving joint's frame [m]
     source: str | None = None
 
@@ -116,7 +117,7 @@ class Recovered:
     """A recovered table, the chain it came from, the choices made and the check."""
 
     table: Table
-    chain: Chain
+    chain: UrdfChain
     notes: tuple[str, ...] = field(default=())
     max_error: float = 0.0  # [m] largest tool0 error against the URDF at random q
 
@@ -183,7 +184,7 @@ def parse_urdf(path: Path, name_given: bool = False) -> tuple[Any, dict[str, int
 
 
 def read_chain(path: str | Path, base: str | None = None, tip: str | None = None,
-               name_given: bool = False) -> Chain:  # fmt: skip
+               name_given: bool = False) -> UrdfChain:  # fmt: skip
     """The serial chain from ``base`` (default: the root link) to ``tip`` (default: the one
     leaf with the most moving joints, ``tool0`` among equals); ``name_given`` accepts a
     robot without a name (the caller names the table)."""
@@ -198,9 +199,10 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
     roots = [name for name in links if name not in parent_joint]
     if len(roots) != 1:
         raise TableError(f"a URDF has one root link, found {len(roots)}", file=source)
-    for which, name in (("--base", base), ("--tip", tip)):
+    for which, name in (("base", base), ("tip", tip)):
         if name is not None and name not in links:
-            raise UsageError(f"{which}: no link {name!r} (links: {', '.join(links)})", file=source)
+            raise TableError(f"{which}: no link {name!r} (links: {', '.join(links)})",
+                             file=source, value=name, arguments=(which,))  # fmt: skip
     base = base or roots[0]
 
     def path_to(link: str) -> list[Any] | None:  # yourdfpy's joints: untyped
@@ -225,19 +227,21 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
         if len(candidates) > 1 and "tool0" in candidates:
             candidates = ["tool0"]
         if most == 0:
-            raise UsageError(f"no moving joint below {base!r}", file=source)
+            raise TableError(f"no moving joint below {base!r}", file=source)
         if len(candidates) != 1:
-            raise UsageError(
+            raise TableError(
                 f"cannot tell which link is the tip (candidates: {', '.join(candidates)});"
-                " give --tip LINK",
+                " give tip='LINK'",
                 file=source,
+                arguments=("tip",),
             )
         tip = candidates[0]
     found = path_to(tip)
     if found is None:
-        raise UsageError(f"--tip {tip!r} is not below --base {base!r}", file=source)
+        raise TableError(f"tip={tip!r} is not below base={base!r}", file=source,
+                         value=tip, arguments=("tip", "base"))  # fmt: skip
 
-    joints: list[ChainJoint] = []
+    joints: list[UrdfJoint] = []
     T_world = np.eye(4)  # the current link in the base frame at q = 0
     pending = np.eye(4)  # fixed placements since the last moving joint
     for j in found:
@@ -257,9 +261,10 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
         if j.mimic is not None:
             raise TableError(
                 f"joint {j.name!r} mimics {j.mimic.joint!r}: a DH table has one independent"
-                " variable per joint; choose a --tip before it",
+                " variable per joint; choose a tip=… before it",
                 file=source,
                 line=line,
+                arguments=("tip",),
             )
         axis = np.asarray(j.axis if j.axis is not None else (1.0, 0.0, 0.0), dtype=float)
         norm = float(np.linalg.norm(axis))
@@ -268,7 +273,7 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
         axis = axis / norm
         limit = j.limit
         joints.append(
-            ChainJoint(
+            UrdfJoint(
                 name=j.name,
                 type="prismatic" if j.type == "prismatic" else "revolute",
                 point=T_world[:3, 3].copy(),
@@ -285,8 +290,8 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
         )
         pending = np.eye(4)
     if not joints:
-        raise UsageError(f"no moving joint between {base!r} and {tip!r}", file=source)
-    return Chain(robot.name or path.stem, base, tip, tuple(joints), pending, source)
+        raise TableError(f"no moving joint between {base!r} and {tip!r}", file=source)
+    return UrdfChain(robot.name or path.stem, base, tip, tuple(joints), pending, source)
 
 
 # ---------------------------------------------------------------------------- the frames
@@ -355,7 +360,7 @@ def _theta_alpha(x: Array, u: Array) -> tuple[float, float]:
     return math.atan2(x[1], x[0]), math.atan2(-(u @ y), u[2]) + 0.0
 
 
-def _frame0(joint: ChainJoint) -> Array:
+def _frame0(joint: UrdfJoint) -> Array:
     z = joint.direction
     origin = joint.point - (joint.point @ z) * z  # the axis point nearest the base origin
     candidates = [np.eye(3)[:, k] - (np.eye(3)[:, k] @ z) * z for k in (0, 1)]
@@ -400,7 +405,7 @@ def _offset(T: Array) -> Offset | None:
     return Offset.of(xyz=xyz, rpy=rpy)
 
 
-def _limits(joint: ChainJoint, notes: list[str]) -> tuple[Expression, Expression]:
+def _limits(joint: UrdfJoint, notes: list[str]) -> tuple[Expression, Expression]:
     if joint.continuous:
         notes.append(f"{joint.name} is continuous: wrote the limits [-pi, pi]")
         lower, upper = (Expression.parse(v) for v in CONTINUOUS_LIMITS)
@@ -422,12 +427,16 @@ def _positive(value: float | None) -> Expression | None:
     return Expression.constant(value)
 
 
-def chain_to_table(chain_: Chain, convention: str = "standard", name: str | None = None,
+def chain_to_table(chain_: UrdfChain, convention: str = "standard", name: str | None = None,
                    samples: int = 20) -> Recovered:  # fmt: skip
     """A DH table of ``convention`` for the chain, with the notes on the choices it made and
     the largest tool0 error [m] against the URDF at ``samples`` random configurations."""
     if convention not in CONVENTIONS:
-        raise UsageError(f'convention must be "standard" or "modified", got {convention!r}')
+        raise TableError(
+            f'convention must be "standard" or "modified", got {convention!r}',
+            value=convention,
+            arguments=("convention",),
+        )
     notes: list[str] = []
     joints = chain_.joints
     F = _frame0(joints[0])

@@ -17,6 +17,7 @@ import webbrowser
 from typing import TYPE_CHECKING, Any
 
 from robokin.errors import ViewError
+from robokin.vocabulary import DEFAULT_PORT
 
 if TYPE_CHECKING:
     from tornado.ioloop import IOLoop
@@ -25,7 +26,6 @@ if TYPE_CHECKING:
     _Started = queue.Queue[BaseException | tuple[int, str, IOLoop]]
 
 HOST = "127.0.0.1"
-DEFAULT_PORT = 7000  # meshcat's own default
 
 
 def import_meshcat() -> Any:
