@@ -9,6 +9,7 @@ assembles them into ``main``.
 from __future__ import annotations
 
 import argparse
+import functools
 import logging
 import re
 import sys
@@ -54,13 +55,16 @@ def in_options(error: RobokinError) -> str:
         text = match["plain"] if match["quoted"] is None else match["quoted"]
         return f"{flag} {text if _PLAIN.match(text) else repr(text)}"
 
+    def literal(flag: str, match: re.Match[str]) -> str:  # no backslash escapes, as re.sub's
+        return flag
+
     message = error.message
     for name in error.arguments:
         flag, word = option_of(name), re.escape(name)
         keyword = (rf"(?<![\w.-]){word}=(?:(?P<bare>True|…)(?![\w'\"])"
                    rf"|(?P<q>['\"])(?P<quoted>[^'\"]*)(?P=q)|(?P<plain>[\w.+-]+))")  # fmt: skip
-        message = re.sub(keyword, lambda match, f=flag: given(f, match), message)
-        message = re.sub(rf"\A{word}(?![\w=-])", lambda _, f=flag: f, message)
+        message = re.sub(keyword, functools.partial(given, flag), message)
+        message = re.sub(rf"\A{word}(?![\w=-])", functools.partial(literal, flag), message)
     return str(error).removesuffix(error.message) + message
 
 
@@ -133,7 +137,7 @@ class _WarningFormatter(logging.Formatter):
         return one_line(f"robokin: {record.levelname.lower()}: {record.getMessage()}")
 
 
-class DeferredHandler(logging.StreamHandler):  # type: ignore[type-arg]
+class DeferredHandler(logging.StreamHandler):
     """Holds the warnings of a command until it goes on (:func:`flush_warnings`), so that an
     error that stops the command is the only line it prints."""
 

@@ -106,8 +106,8 @@ def read_matrix(path: str | Path, fk: Symbols) -> Matrix:
     rows: list[list[sp.Expr]] = []
     lines: list[int] = []
     last = 0
-    for number_, raw in enumerate(text.splitlines(), start=1):
-        content = raw.split("#", 1)[0].strip().rstrip(",").strip()
+    for number_, line_text in enumerate(text.splitlines(), start=1):
+        content = line_text.split("#", 1)[0].strip().rstrip(",").strip()
         if content.startswith("[") and content.endswith("]"):
             content = content[1:-1].strip()
         if not content:

@@ -196,10 +196,10 @@ class Symbols:
 
         def joints(arg: sp.Expr) -> list[int] | None:
             terms = arg.args if arg.is_Add else (arg,)
-            found = [index.get(term) for term in terms]
-            if None in found or len(set(found)) != len(found):
+            found = [index[term] for term in terms if term in index]
+            if len(found) != len(terms) or len(set(found)) != len(found):
                 return None
-            return sorted(found)  # type: ignore[type-var]
+            return sorted(found)
 
         def rename(e: sp.Expr) -> sp.Expr:
             found = joints(e.args[0])
