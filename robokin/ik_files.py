@@ -325,7 +325,12 @@ def joints_csv(result: IKResult, index: IntArray, revolute: BoolArray, angles: s
 
 
 def solutions_csv(
-    index: Array, Q: Array, errors: Array, ok: Array, revolute: Array, angles: str = "rad"
+    index: IntArray,
+    Q: Array,
+    errors: Array,
+    ok: BoolArray,
+    revolute: BoolArray,
+    angles: str = "rad",
 ) -> str:
     """``index, solution, q1 … qN, error_pos, converged`` for ``(N, S, n)`` closed-form
     solutions (NaN where a solution does not exist)."""

@@ -23,14 +23,18 @@ import math
 import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from robokin.dh import Table
 from robokin.errors import MeasurementError, RobokinError
 from robokin.files import MiB, atomic_write, read_input
-from robokin.spatial import Array, matrices_to_rpy, rpy_to_matrices
+from robokin.spatial import Array, IntArray, matrices_to_rpy, rpy_to_matrices
 from robokin.units import ANGLE_UNITS, LENGTH_UNITS
+
+if TYPE_CHECKING:
+    from robokin.urdf_arm import UrdfArm
 
 log = logging.getLogger(__name__)
 
@@ -52,12 +56,12 @@ class Measurements:
     samples' indices (the file's ``index`` column, else 0 … N−1); ``source`` the file;
     ``lines`` ``(N,)`` each sample's line in it (None when not read from a file)."""
 
-    index: Array = field(repr=False)
+    index: IntArray = field(repr=False)
     q: Array = field(repr=False)
     x: Array = field(repr=False)
     source: str | None = None
     rotations: Array | None = field(default=None, repr=False)
-    lines: Array | None = field(default=None, repr=False, compare=False)  # each sample's line
+    lines: IntArray | None = field(default=None, repr=False, compare=False)  # each sample's line
 
     @property
     def n_samples(self) -> int:
@@ -115,7 +119,7 @@ def read_csv_text(path: str | Path, error_class: type[RobokinError] = Measuremen
 
 
 def read_measurements(
-    path: str | Path, table: Table, *, units: str = "m", angles: str = "rad"
+    path: str | Path, table: Table | UrdfArm, *, units: str = "m", angles: str = "rad"
 ) -> Measurements:
     """Read and validate a measurements CSV for ``table``; raises :class:`MeasurementError`.
 
@@ -278,7 +282,7 @@ def header_positions(header: list[str], file: str, line: int) -> dict[str, int]:
 
 
 def joint_columns(
-    header: list[str], positions: dict[str, int], table: Table, file: str, line: int
+    header: list[str], positions: dict[str, int], table: Table | UrdfArm, file: str, line: int
 ) -> list[str]:
     """The column name of each joint: ``q1 … qN``, or for a URDF chain its joint names."""
     joints = [f"q{i}" for i in range(1, table.n + 1)]
@@ -370,7 +374,7 @@ def _columns(header: list[str], table: Table, file: str, line: int) -> _Layout:
     return _Layout(len(header), index, [positions[j] for j in joints], x, rpy, header)
 
 
-def outside_limits(m: Measurements, table: Table) -> str | None:
+def outside_limits(m: Measurements, table: Table | UrdfArm) -> str | None:
     """A sentence about samples whose joint values are outside ``table``'s limits, or None."""
     lower, upper = table.limits()
     free = np.array([getattr(j, "continuous", False) for j in table.joints])
@@ -388,7 +392,7 @@ def outside_limits(m: Measurements, table: Table) -> str | None:
 
 
 def measurements_csv(
-    m: Measurements, table: Table | None = None, *, units: str = "m", angles: str = "rad"
+    m: Measurements, table: Table | UrdfArm | None = None, *, units: str = "m", angles: str = "rad"
 ) -> str:
     """The CSV text of measurements, every number at full precision, in ``units`` and
     ``angles`` (joint values convert only when ``table`` says which joints are revolute)."""

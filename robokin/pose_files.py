@@ -14,13 +14,17 @@ import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from robokin.dh import Table
 from robokin.errors import MeasurementError
 from robokin.measurements import ANGLES, UNITS, header_positions, joint_columns, read_csv_text
-from robokin.spatial import Array
+from robokin.spatial import Array, IntArray
+
+if TYPE_CHECKING:
+    from robokin.urdf_arm import UrdfArm
 
 log = logging.getLogger(__name__)
 
@@ -29,12 +33,12 @@ log = logging.getLogger(__name__)
 class Poses:
     """Joint values ``q`` ``(N, n)`` [rad, m] with their sample numbers ``index``."""
 
-    index: Array
+    index: IntArray
     q: Array
     source: str | None = None
 
 
-def _per_unit(table: Table, units: str, angles: str) -> Array:
+def _per_unit(table: Table | UrdfArm, units: str, angles: str) -> Array:
     """Radians or metres per file unit, joint by joint."""
     if units not in UNITS:
         raise MeasurementError(f"units must be one of {', '.join(UNITS)}, got {units!r}")
@@ -44,7 +48,7 @@ def _per_unit(table: Table, units: str, angles: str) -> Array:
                      for j in table.joints])  # fmt: skip
 
 
-def poses_csv(q: Array, table: Table, *, units: str = "m", angles: str = "rad") -> str:
+def poses_csv(q: Array, table: Table | UrdfArm, *, units: str = "m", angles: str = "rad") -> str:
     """The CSV text of poses ``(N, n)`` [rad, m], numbered from 0, at full precision."""
     values = np.asarray(q, dtype=float) / _per_unit(table, units, angles)
     out = io.StringIO()
@@ -55,7 +59,9 @@ def poses_csv(q: Array, table: Table, *, units: str = "m", angles: str = "rad") 
     return out.getvalue()
 
 
-def read_poses(path: str | Path, table: Table, *, units: str = "m", angles: str = "rad") -> Poses:
+def read_poses(
+    path: str | Path, table: Table | UrdfArm, *, units: str = "m", angles: str = "rad"
+) -> Poses:
     """Read a pose file for ``table``; raises :class:`MeasurementError` naming the line."""
     file = str(path)
     per_unit = _per_unit(table, units, angles)
@@ -102,7 +108,7 @@ def read_poses(path: str | Path, table: Table, *, units: str = "m", angles: str 
     return Poses(np.array(index, dtype=int), values, file)
 
 
-def _columns(header: list[str], table: Table, file: str, line: int) -> dict[str, int]:
+def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) -> dict[str, int]:
     positions = header_positions(header, file, line)
     joints = joint_columns(header, positions, table, file, line)
     out = {f"q{i}": positions[j] for i, j in enumerate(joints, start=1)}

@@ -38,6 +38,7 @@ from robokin.identifiability import Dropped, select
 from robokin.parameters import Kind, chain_order, fitted_kinds
 from robokin.serial import evaluate
 from robokin.spatial import Array
+from robokin.urdf_arm import UrdfArm
 
 log = logging.getLogger(__name__)
 
@@ -106,7 +107,7 @@ class PosePlan:
 
 
 def campaign_model(
-    table: Table,
+    table: Table | UrdfArm,
     params: Sequence[str] | None,
     markers: Array | None = None,
     fix: Sequence[str] = (),
@@ -146,7 +147,7 @@ def jacobian_blocks(model: ParameterModel, Q: Array) -> tuple[Array, Array]:
 
 
 def campaign_limits(
-    table: Table, limits: Mapping[int, tuple[float, float]] | None
+    table: Table | UrdfArm, limits: Mapping[int, tuple[float, float]] | None
 ) -> tuple[Array, Array]:
     """The model's joint limits narrowed by the campaign's ``{joint (from 1): (lo, hi)}``
     [rad, m]; raises :class:`CalibrationError` when a range is empty."""
@@ -231,7 +232,7 @@ def _identifiable(
 
 
 def plan_poses(
-    table: Table,
+    table: Table | UrdfArm,
     k: int,
     params: Sequence[str] | None = None,
     candidates: int = CANDIDATES,

@@ -7,7 +7,7 @@ import math
 import os
 import shlex
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from robokin.cli.common import (
     ANGLES,
@@ -22,6 +22,14 @@ from robokin.cli.common import (
     split_names,
 )
 from robokin.vocabulary import LOSSES
+
+if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
+    from robokin.dh import Table
+    from robokin.measurements import Measurements
+    from robokin.pose_files import Poses
+    from robokin.result import CalibrationResult
+    from robokin.spatial import Array
+    from robokin.urdf_arm import UrdfArm
 
 
 def add_parser(subparsers: Any) -> None:
@@ -132,7 +140,7 @@ def _assignments(texts: list[str], what: str = "--set") -> dict[str, float]:
     return values
 
 
-def _world(text: str | None, units: str, angles: str) -> Any:
+def _world(text: str | None, units: str, angles: str) -> Array | None:
     from robokin.measurements import ANGLES, UNITS
     from robokin.spatial import rpy_to_matrix, transform
 
@@ -143,7 +151,7 @@ def _world(text: str | None, units: str, angles: str) -> Any:
     return transform(rpy_to_matrix([a * ANGLES[angles] for a in (roll, pitch, yaw)]), xyz)
 
 
-def _poses(args: argparse.Namespace, table: Any) -> Any:
+def _poses(args: argparse.Namespace, table: Table | UrdfArm) -> Poses | None:
     """The --poses file's poses (None without it); -n and --poses exclude each other."""
     from robokin.measurements import Measurements, outside_limits
     from robokin.pose_files import read_poses
@@ -205,8 +213,11 @@ def run_simulate(args: argparse.Namespace) -> int:
         sigma_len, sigma_ang = _numbers(rest, f"--perturb {kind}", 2)
         if not (0 <= sigma_len < 1e100 and 0 <= sigma_ang < 1e100):
             raise UsageError("--perturb: σ must be zero or positive")
-        change = perturb_placement if urdf else perturb
-        table = change(table, sigma_len * length, sigma_ang * angle, [args.seed, 1])
+        sigmas, seed = (sigma_len * length, sigma_ang * angle), [args.seed, 1]
+        if isinstance(table, UrdfArm):
+            table = perturb_placement(table, *sigmas, seed)
+        else:
+            table = perturb(table, *sigmas, seed)
     path = output_path(args.output)
     truth_path = output_path(args.truth) if args.truth else None
     # rough bytes per sample: the poses, q and x with their temporaries, and the CSV text
@@ -300,7 +311,12 @@ def run_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _calibrate(args: argparse.Namespace, table: Any, measurements: Any, validate: Any) -> Any:
+def _calibrate(
+    args: argparse.Namespace,
+    table: Table | UrdfArm,
+    measurements: Measurements,
+    validate: Measurements | None,
+) -> CalibrationResult:
     from robokin.calibration import calibrate
 
     return calibrate(
@@ -320,7 +336,7 @@ def _calibrate(args: argparse.Namespace, table: Any, measurements: Any, validate
     )
 
 
-def summary(result: Any) -> str:
+def summary(result: CalibrationResult) -> str:
     """A short human summary of a calibration; ± is the 95 % half-width."""
     lines = [
         f"{result.arm}: fitted {len(result.params)} parameters to {result.n_fit} samples"
@@ -354,7 +370,7 @@ def summary(result: Any) -> str:
         f"  (MSE {result.mse_before:.6g} → {result.mse_after:.6g} m²; σ̂ ="
         f" {format_length(result.sigma_pos)} per axis; max error {format_length(result.max_error)})"
     )
-    if result.rms_rot is not None:
+    if result.rms_rot is not None and result.sigma_rot is not None:  # with orientations
         before, after = result.rms_rot
         lines.append(
             f"  RMS orientation error {before * 1e3:.3g} → {after * 1e3:.3g} mrad"

@@ -14,11 +14,15 @@ import logging
 import re
 import sys
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from robokin.errors import RobokinError
 from robokin.units import ANGLE_UNITS, LENGTH_UNITS
 from robokin.vocabulary import BUILTIN_ARMS
+
+if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
+    from robokin.dh import Table
+    from robokin.urdf_arm import UrdfArm
 
 log = logging.getLogger("robokin")
 
@@ -226,7 +230,7 @@ def add_chain_options(parser: Any) -> None:
                         " with the most moving joints, tool0 among equals)")  # fmt: skip
 
 
-def load_model(args: argparse.Namespace) -> Any:
+def load_model(args: argparse.Namespace) -> Table | UrdfArm:
     """The ARM argument: a URDF chain (``.urdf``), else a built-in arm or table file."""
     from robokin.tables import load_table
     from robokin.urdf_arm import is_urdf, load_urdf_arm

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from robokin.cli.common import ARM_HELP, UsageError
+
+if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
+    from robokin.spatial import Array
 
 
 def add_parser(subparsers: Any) -> None:
@@ -68,7 +71,7 @@ def run_urdf(args: argparse.Namespace) -> int:
     return 0
 
 
-def _format_matrix(T: Any, indent: str = "  ") -> str:
+def _format_matrix(T: Array, indent: str = "  ") -> str:
     rows = []
     for row in T:
         rows.append(indent + "[" + " ".join(f"{round(v, 8) + 0.0:12.8f}" for v in row) + " ]")

@@ -5,10 +5,13 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from robokin.cli.common import ARM_HELP
 from robokin.vocabulary import CONVENTIONS
+
+if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
+    from robokin.dh import Table
 
 
 def add_parser(subparsers: Any) -> None:
@@ -43,7 +46,7 @@ def add_parser(subparsers: Any) -> None:
     convert.set_defaults(run=run_convert)
 
 
-def _write(table: Any, output: Path | None, comment: str) -> None:
+def _write(table: Table, output: Path | None, comment: str) -> None:
     from robokin.errors import TableError
     from robokin.files import atomic_write
     from robokin.tables import dump_table, parse_table

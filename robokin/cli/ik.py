@@ -5,9 +5,16 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from robokin.cli.common import ANGLES, MODEL_HELP, UNITS, UsageError
+
+if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
+    from pathlib import Path
+
+    from robokin.ik_arm import Arm
+    from robokin.ik_files import Targets
+    from robokin.ik_solve import Frames, IKResult
 
 
 def add_parser(subparsers: Any) -> None:
@@ -48,7 +55,7 @@ def add_parser(subparsers: Any) -> None:
     ik.set_defaults(run=run_ik)
 
 
-def _load(args: argparse.Namespace) -> Any:
+def _load(args: argparse.Namespace) -> Arm:
     from robokin.ik_arm import arm_from_table, arm_from_urdf
     from robokin.tables import load_table
 
@@ -95,7 +102,7 @@ def run_ik(args: argparse.Namespace) -> int:
     return _summary(args.output, targets, result)
 
 
-def _summary(output: str, targets: Any, result: Any) -> int:
+def _summary(output: str, targets: Targets, result: IKResult) -> int:
     ok = result.converged
     task = "full pose" if result.full_pose else "3-D"
     worst = f"largest error {result.error_pos[ok].max():.1e} m" if ok.any() else "none reached"
@@ -119,7 +126,7 @@ def _summary(output: str, targets: Any, result: Any) -> int:
 
 
 def _run_closed_form(
-    args: argparse.Namespace, arm: Any, targets: Any, frames: Any, output: Any
+    args: argparse.Namespace, arm: Arm, targets: Targets, frames: Frames | None, output: Path
 ) -> int:
     import numpy as np
 

@@ -7,7 +7,7 @@ import math
 import sys
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from robokin.cli.common import (
     ANGLES,
@@ -21,6 +21,11 @@ from robokin.cli.common import (
     load_model,
     split_names,
 )
+
+if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
+    from robokin.dh import Table
+    from robokin.poses import PosePlan
+    from robokin.urdf_arm import UrdfArm
 
 
 def add_parser(subparsers: Any) -> None:
@@ -116,7 +121,7 @@ def within_file(path: str) -> dict[int, tuple[float, float]]:
     return out
 
 
-def _limits(args: argparse.Namespace, table: Any) -> dict[int, tuple[float, float]]:
+def _limits(args: argparse.Namespace, table: Table | UrdfArm) -> dict[int, tuple[float, float]]:
     """The campaign's ranges [rad, m]: --within, then --limits over it."""
     import numpy as np
 
@@ -210,7 +215,7 @@ def _number(value: float) -> str:
     return f"{value:.4g}" if math.isfinite(value) else "singular"
 
 
-def summary(plan: Any, units: str = "m") -> str:
+def summary(plan: PosePlan, units: str = "m") -> str:
     """The plan next to the median random set, as ``robokin poses`` prints it."""
     sigma = format_length(plan.sigma)
     lines = [

@@ -3,10 +3,18 @@
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from types import FrameType
+from typing import TYPE_CHECKING, Any
 
 from robokin.cli.common import ANGLES, ARM_HELP, UNITS
 from robokin.vocabulary import DEFAULT_PORT
+
+if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
+    from robokin.dh import Table
+    from robokin.ik_solve import Frames
+    from robokin.measurements import Measurements
+    from robokin.spatial import Array
+    from robokin.viz import Scene, Server
 
 
 def add_parser(subparsers: Any) -> None:
@@ -64,7 +72,7 @@ def add_parser(subparsers: Any) -> None:
     view.set_defaults(run=run_view)
 
 
-def _configuration(text: str, table: Any) -> list[float]:
+def _configuration(text: str, table: Table) -> list[float]:
     from robokin.cli.common import UsageError, parse_values
 
     parts = text.split(",")
@@ -104,6 +112,7 @@ def run_view(args: argparse.Namespace) -> int:
         setup = read_frames(args.frames)
 
     table = load_table(args.arm)
+    configurations: list[list[float]] | Array | None
     configurations = [_configuration(text, table) for text in args.q] or None
     # warned about only once every input has been checked, so an error stays one line
     warnings = [w for q in configurations or [] for w in limit_violations(table, q)]
@@ -159,7 +168,9 @@ def run_view(args: argparse.Namespace) -> int:
     return 0
 
 
-def _measured(args: argparse.Namespace, table: Any, shown: Any, setup: Any) -> tuple:
+def _measured(
+    args: argparse.Namespace, table: Table, shown: Table, setup: Frames | None
+) -> tuple[Measurements, Array, list[str], Array | None]:
     """The --csv samples, their points in base_link [m], one label per step and the marker
     (4×4 in tool0, or None): with --frames calibration.json the instrument's points are
     placed by its world frame (world⁻¹ · x) and the prediction is its marker."""
@@ -194,7 +205,7 @@ def _length(value: float) -> str:
     return f"{value * 1e3:.1f} mm" if value >= 1e-4 else f"{value * 1e6:.1f} µm"
 
 
-def _serve(server: Any, scene: Any, fps: float | None) -> None:
+def _serve(server: Server, scene: Scene, fps: float | None) -> None:
     """Show the scene live, stepping at ``fps`` or on each Enter, until Ctrl-C (or SIGTERM)."""
     import signal
     import sys
@@ -202,7 +213,7 @@ def _serve(server: Any, scene: Any, fps: float | None) -> None:
 
     from robokin import viz
 
-    def stop(signum: int, frame: Any) -> None:
+    def stop(signum: int, frame: FrameType | None) -> None:
         raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGTERM, stop)
