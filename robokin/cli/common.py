@@ -14,7 +14,7 @@ import logging
 import re
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 
 from robokin.errors import RobokinError
 from robokin.units import ANGLE_UNITS, LENGTH_UNITS
@@ -141,7 +141,7 @@ class _WarningFormatter(logging.Formatter):
         return one_line(f"robokin: {record.levelname.lower()}: {record.getMessage()}")
 
 
-class DeferredHandler(logging.StreamHandler):
+class DeferredHandler(logging.StreamHandler[TextIO]):
     """Holds the warnings of a command until it goes on (:func:`flush_warnings`), so that an
     error that stops the command is the only line it prints."""
 
