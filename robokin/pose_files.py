@@ -21,9 +21,10 @@ import numpy as np
 from robokin.dh import Table
 from robokin.errors import MeasurementError
 from robokin.measurements import ANGLES, UNITS, header_positions, joint_columns, read_csv_text
-from robokin.spatial import Array, IntArray
+from robokin.spatial import Array
 
 if TYPE_CHECKING:
+    from robokin.spatial import IntArray
     from robokin.urdf_arm import UrdfArm
 
 log = logging.getLogger(__name__)
