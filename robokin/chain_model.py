@@ -322,7 +322,7 @@ def _with_markers(
             base = len(slots)
             slots += [_Slot(("frame", frame, a), None) for a in ("yaw", "pitch", "roll")]
             marker_rotation = (base, base + 1, base + 2)
-    return StepChain(tuple(steps), len(slots), tuple(markers), marker_rotation), slots
+    return StepChain(tuple(steps), tuple(markers), marker_rotation), slots
 
 
 def _check_named_coverage(table: Table | UrdfArm, kinds: Sequence[Kind]) -> None:

@@ -56,7 +56,6 @@ class StepChain:
     """
 
     steps: tuple[Step, ...]
-    n_slots: int
     markers: tuple[tuple[int, int, int], ...]
     marker_rotation: tuple[int, int, int] | None = None
 
