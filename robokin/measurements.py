@@ -256,7 +256,7 @@ def _checked_values(lines: list[str], header_line: int, layout: _Layout, file: s
 
 
 def _assemble(
-    values: Array, layout: _Layout, table: Table, file: str, units: str, angles: str
+    values: Array, layout: _Layout, table: Table | UrdfArm, file: str, units: str, angles: str
 ) -> Measurements:
     N = values.shape[0]
     index = values[:, layout.index].astype(int) if layout.index is not None else np.arange(N)
@@ -313,7 +313,7 @@ def joint_columns(
     return joints
 
 
-def _columns(header: list[str], table: Table, file: str, line: int) -> _Layout:
+def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) -> _Layout:
     if len(header) == 1 and ";" in header[0]:
         raise MeasurementError(
             "the header is one column with ';' in it: robokin reads comma-separated files",
