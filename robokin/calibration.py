@@ -192,13 +192,13 @@ def _identify(
     if broken and not reduce:
         keep = [k for k in range(len(model.kinds)) if k not in dropped_kinds or k in broken]
         report = analyse(R[:, keep], [model.names[k] for k in keep])
-        sentences = [g["sentence"] for g in report.unidentifiable]
+        sentences = [g.sentence for g in report.unidentifiable]
         if not sentences:
             sentences = [d.sentence() for k, d in selection.dropped if k in broken]
         raise IdentifiabilityError(
             f"{'; '.join(sentences)} (fix parameters at their nominal values with --fix, or"
             " let --reduce drop them)",
-            list(report.unidentifiable),
+            [g.to_dict() for g in report.unidentifiable],
         )
     dropped = [d for _, d in selection.dropped]
     kinds = [model.kinds[k] for k in range(len(model.kinds)) if k not in dropped_kinds]
@@ -350,9 +350,10 @@ def _statistics(fitted: _Fit) -> Statistics:
     root = np.sqrt(np.diag(unscaled))
     ident = analyse(R, res.model.names)
     if ident.rank < P:
-        sentences = "; ".join(g["sentence"] for g in ident.unidentifiable)
+        sentences = "; ".join(g.sentence for g in ident.unidentifiable)
         raise IdentifiabilityError(
-            f"at the solution, {sentences} (fix parameters with --fix)", list(ident.unidentifiable)
+            f"at the solution, {sentences} (fix parameters with --fix)",
+            [g.to_dict() for g in ident.unidentifiable],
         )
     if ident.condition_number is not None and ident.condition_number > ILL_CONDITIONED:
         log.warning(

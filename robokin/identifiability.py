@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -52,6 +52,15 @@ class Selection:
     dropped: tuple[tuple[int, Dropped], ...]
 
 
+def triangular(J: Array) -> Array:
+    """``R`` of ``J = QR`` when ``J`` is taller than wide, else ``J``: the same Gram matrix
+    ``JᵀJ`` (so the same singular values and column geometry) in at most p rows."""
+    if J.shape[0] > J.shape[1]:
+        # numpy's stubs type every mode of qr as QRResult; mode="r" returns the array R
+        return cast(Array, np.linalg.qr(J, mode="r"))
+    return J
+
+
 def dead_columns(J: Array) -> list[int]:
     """Indices of the columns of ``J`` with no numerical effect (see :data:`DEAD_COLUMN`)."""
     norms = np.linalg.norm(J, axis=0)
@@ -65,7 +74,7 @@ def select(J: Array, names: Sequence[str], order: Sequence[int]) -> Selection:
     Columns are compared at unit length (metres and radians alike); a dead column (see
     :func:`dead_columns`) is always dropped.
     """
-    R = np.linalg.qr(J, mode="r") if J.shape[0] > J.shape[1] else J  # same Gram matrix
+    R = triangular(J)
     norms = np.linalg.norm(R, axis=0)
     dead = set(dead_columns(R))
     basis = np.zeros((R.shape[0], 0))
@@ -98,16 +107,36 @@ def select(J: Array, names: Sequence[str], order: Sequence[int]) -> Selection:
 
 
 @dataclass(frozen=True)
+class Unidentifiable:
+    """Parameters the poses cannot tell apart: ``params``; ``invisible_change`` ``{name:
+    share}``, changing them together in these proportions (the largest ±1) leaves every
+    measured position unchanged; ``identifiable``: combinations of them the poses still
+    identify (such as ``l2 + l3``); ``sentence``: all that in words."""
+
+    params: tuple[str, ...]
+    invisible_change: dict[str, float]
+    identifiable: tuple[str, ...]
+    sentence: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "params": list(self.params),
+            "invisible_change": dict(self.invisible_change),
+            "identifiable": list(self.identifiable),
+            "sentence": self.sentence,
+        }
+
+
+@dataclass(frozen=True)
 class Identifiability:
     """Rank, condition number and singular values of the column-scaled Jacobian, and the
-    groups of parameters the poses cannot tell apart (dictionaries: ``params``,
-    ``invisible_change``, ``identifiable``, ``sentence``)."""
+    groups of parameters the poses cannot tell apart (:class:`Unidentifiable`)."""
 
     rank: int
     n_params: int
     condition_number: float | None
     singular_values: tuple[float, ...]
-    unidentifiable: tuple[dict[str, Any], ...]
+    unidentifiable: tuple[Unidentifiable, ...]
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -115,7 +144,7 @@ class Identifiability:
             "n_params": self.n_params,
             "condition_number": self.condition_number,
             "singular_values": list(self.singular_values),
-            "unidentifiable": list(self.unidentifiable),
+            "unidentifiable": [g.to_dict() for g in self.unidentifiable],
         }
 
 
@@ -156,23 +185,23 @@ def analyse(J: Array, names: Sequence[str]) -> Identifiability:
     norms[dead_index] = 0.0
     dead = [names[k] for k in dead_index]
     scaled = J / np.where(norms > 0.0, norms, 1.0)
-    R = np.linalg.qr(scaled, mode="r") if scaled.shape[0] > scaled.shape[1] else scaled
+    R = triangular(scaled)
     _, s, Vt = np.linalg.svd(R)
     s_max = float(s[0]) if s.size else 0.0
     rank = int(np.sum(s > RANK_TOLERANCE * s_max)) if s_max > 0 else 0
     condition = float(s[0] / s[-1]) if s.size and s[-1] > 0 else None
 
-    groups: list[dict[str, Any]] = []
+    groups: list[Unidentifiable] = []
     null = Vt[rank:].T  # (p, p - rank), scaled coordinates
     for name in dead:
         groups.append(
-            {
-                "params": [name],
-                "invisible_change": {name: 1.0},
-                "identifiable": [],
-                "sentence": f"{name} has no effect on any measured position: it cannot be"
+            Unidentifiable(
+                params=(name,),
+                invisible_change={name: 1.0},
+                identifiable=(),
+                sentence=f"{name} has no effect on any measured position: it cannot be"
                 " identified from these poses",
-            }
+            )
         )
     if null.size:
         # Unscaled directions: a change of n_k / norm_k in parameter k is invisible.
@@ -185,7 +214,7 @@ def analyse(J: Array, names: Sequence[str]) -> Identifiability:
             ]
             group = [live_names[k] for k in involved]
             change = {live_names[k]: float(d[k] / np.abs(d).max()) for k in involved}
-            identifiable = []
+            identifiable: list[str] = []
             combination = np.zeros(len(live_names))
             if len(group) == 2:
                 a, b = d[involved[0]], d[involved[1]]
@@ -206,14 +235,7 @@ def analyse(J: Array, names: Sequence[str]) -> Identifiability:
                     f"{join_and(group)} cannot be told apart from these poses: changing them"
                     f" together in the proportion {ratios} leaves every position unchanged"
                 )
-            groups.append(
-                {
-                    "params": group,
-                    "invisible_change": change,
-                    "identifiable": identifiable,
-                    "sentence": sentence,
-                }
-            )
+            groups.append(Unidentifiable(tuple(group), change, tuple(identifiable), sentence))
     return Identifiability(
         rank=rank,
         n_params=len(names),

@@ -26,7 +26,7 @@ import logging
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
@@ -34,7 +34,7 @@ from robokin import design
 from robokin.chain_model import ParameterModel
 from robokin.dh import Table
 from robokin.errors import CalibrationError, IdentifiabilityError
-from robokin.identifiability import Dropped, select
+from robokin.identifiability import Dropped, select, triangular
 from robokin.parameters import Kind, chain_order, fitted_kinds
 from robokin.serial import evaluate
 from robokin.spatial import Array
@@ -208,8 +208,7 @@ def _identifiable(
 ) -> tuple[list[int], list[Dropped]]:
     """The columns the candidates identify, as the calibration would choose them."""
     J = blocks.reshape(-1, blocks.shape[2])
-    # numpy's stubs type every mode of qr as QRResult; mode="r" returns the array R
-    R = cast(Array, np.linalg.qr(J, mode="r")) if J.shape[0] > J.shape[1] else J
+    R = triangular(J)
     order = [model.kinds.index(k) for k in chain_order(model.kinds, model.table)]
     selection = select(R, model.names, order)
     dropped = {k for k, _ in selection.dropped}
