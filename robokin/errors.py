@@ -74,8 +74,8 @@ class CalibrationError(RobokinError):
 class IdentifiabilityError(CalibrationError):
     """The poses cannot tell some parameters apart.
 
-    ``combinations`` lists the unidentifiable groups as dictionaries (see
-    :func:`robokin.identifiability.analyse`).
+    ``combinations`` lists the unidentifiable groups as dictionaries (the ``to_dict()`` of
+    :class:`robokin.identifiability.Unidentifiable`).
     """
 
     def __init__(self, message: str, combinations: list[dict[str, Any]], **kwargs: Any) -> None:
