@@ -24,6 +24,15 @@ class ParameterEstimate:
     std_error: float
     ci95: tuple[float, float]
 
+    def to_dict(self) -> dict[str, Any]:
+        """``calibration.json``'s entry for it (keyed there by ``name``)."""
+        return {
+            "nominal": self.nominal,
+            "estimate": self.estimate,
+            "std_error": self.std_error,
+            "ci95": list(self.ci95),
+        }
+
 
 @dataclass(frozen=True)
 class CalibrationResult:
@@ -109,15 +118,7 @@ class CalibrationResult:
             "n_samples": self.n_samples,
             "n_fit": self.n_fit,
             "n_holdout": self.n_holdout,
-            "params": {
-                p.name: {
-                    "nominal": p.nominal,
-                    "estimate": p.estimate,
-                    "std_error": p.std_error,
-                    "ci95": list(p.ci95),
-                }
-                for p in self.params
-            },
+            "params": {p.name: p.to_dict() for p in self.params},
             "dropped": [d.to_dict() for d in self.dropped],
             "frames": {
                 name: {
