@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -17,6 +17,7 @@ from robokin.dh import Table
 from robokin.errors import CalibrationError
 from robokin.files import atomic_write_all, json_text, refuse_overwriting_inputs
 from robokin.result import CalibrationResult
+from robokin.spatial import Array
 from robokin.tables import dump_table
 from robokin.urdf import to_urdf
 
@@ -33,7 +34,21 @@ def display_unit(size: float) -> tuple[str, float]:
     return ("mm", 1e3) if size >= 1e-4 else ("µm", 1e6)
 
 
-def plot_data(result: CalibrationResult) -> dict[str, Any]:
+@dataclass(frozen=True)
+class PlotData:
+    """What the plot shows, in ``unit`` (``m``, ``mm`` or ``µm``): ``objective``, the RMS
+    3-D error per function evaluation; ``before``, ``after``, the 3-D error of each sample;
+    ``bins``, the histogram's edges; ``beyond``, how many errors lie past its last edge."""
+
+    unit: str
+    objective: Array
+    before: Array
+    after: Array
+    bins: Array
+    beyond: int
+
+
+def plot_data(result: CalibrationResult) -> PlotData:
     """What :func:`plot_png` draws, in the unit of the data's size: the RMS 3-D error per
     function evaluation, and the histogram of the 3-D errors before and after (its range
     covers the largest error unless a few outliers would squeeze the rest; then it is
@@ -46,14 +61,14 @@ def plot_data(result: CalibrationResult) -> dict[str, Any]:
     top, typical = float(both.max()), float(np.percentile(both, 99.5))
     clipped = top > 3.0 * typical and typical > 0
     edge = 1.2 * typical if clipped else top
-    return {
-        "unit": unit,
-        "objective": objective,
-        "before": before * scale,
-        "after": after * scale,
-        "bins": np.linspace(0.0, max(edge, 1e-12), 50),
-        "beyond": int(np.sum(both > edge)) if clipped else 0,
-    }
+    return PlotData(
+        unit=unit,
+        objective=objective,
+        before=before * scale,
+        after=after * scale,
+        bins=np.linspace(0.0, max(edge, 1e-12), 50),
+        beyond=int(np.sum(both > edge)) if clipped else 0,
+    )
 
 
 def plot_png(result: CalibrationResult) -> bytes:
@@ -66,20 +81,20 @@ def plot_png(result: CalibrationResult) -> bytes:
     from robokin.chart import Chart, hex_colour
 
     data = plot_data(result)
-    unit = data["unit"]
+    unit = data.unit
     orange, grey = hex_colour("#d9531e"), hex_colour("#7f7f7f")
     chart = Chart(1210, 462)
-    steps = np.arange(1, len(data["objective"]) + 1)
-    axes = chart.axes((80, 40, 590, 400), steps, data["objective"], integer_x=True, log_y=True)
-    chart.line(axes, steps, data["objective"], orange)
+    steps = np.arange(1, len(data.objective) + 1)
+    axes = chart.axes((80, 40, 590, 400), steps, data.objective, integer_x=True, log_y=True)
+    chart.line(axes, steps, data.objective, orange)
     title = f"{result.arm}: objective per function evaluation ({result.loss} loss)"
     chart.finish_axes(axes, title, "function evaluation", f"RMS 3-D error [{unit}], log scale")
 
-    bins = data["bins"]
-    counts = [np.histogram(e, bins=bins)[0] for e in (data["before"], data["after"])]
+    bins = data.bins
+    counts = [np.histogram(e, bins=bins)[0] for e in (data.before, data.after)]
     axes = chart.axes((690, 40, 1195, 400), bins, [0, max(c.max() for c in counts)])
     axes.ylim = (0.0, axes.ylim[1])  # counts start at zero
-    rms = [np.sqrt(np.mean(e**2)) for e in (data["before"], data["after"])]
+    rms = [np.sqrt(np.mean(e**2)) for e in (data.before, data.after)]
     entries = [
         (f"nominal: RMS {rms[0]:.4g} {unit}", grey, 0.55),
         (f"calibrated: RMS {rms[1]:.4g} {unit}", orange, 0.65),
@@ -87,8 +102,8 @@ def plot_png(result: CalibrationResult) -> bytes:
     for count, (_, colour, alpha) in zip(counts, entries, strict=True):
         chart.steps(axes, bins, count, colour, alpha)
     title = f"3-D errors before and after ({result.n_fit} samples)"
-    if data["beyond"]:
-        title += f"; {data['beyond']} beyond {bins[-1]:.3g} {unit} not shown"
+    if data.beyond:
+        title += f"; {data.beyond} beyond {bins[-1]:.3g} {unit} not shown"
     chart.finish_axes(axes, title, f"position error ‖p(q) − x‖ [{unit}]", "samples")
     chart.legend(axes, entries)
     return chart.png()

@@ -53,19 +53,16 @@ def test_the_plot_data_is_in_the_data_units_and_says_what_it_clips() -> None:
                  outlier_size=0.0005)  # fmt: skip
     result = calibrate(table, m, loss="huber")
     data = plot_data(result)
-    assert data["unit"] == "µm"
+    assert data.unit == "µm"
     errors = np.linalg.norm(result.residuals_after, axis=1) * 1e6
-    np.testing.assert_allclose(data["after"], errors)
-    assert data["beyond"] == int(np.sum(np.concatenate([data["before"], data["after"]])
-                                        > data["bins"][-1]))  # fmt: skip
-    assert data["beyond"] >= 2 and data["bins"][-1] < errors.max()  # the outliers, told
+    np.testing.assert_allclose(data.after, errors)
+    assert data.beyond == int(np.sum(np.concatenate([data.before, data.after]) > data.bins[-1]))
+    assert data.beyond >= 2 and data.bins[-1] < errors.max()  # the outliers, told
     # the objective per function evaluation: at least one per iterate, starting at the start
-    assert len(data["objective"]) >= len(result.history)
-    assert data["objective"][0] == pytest.approx(np.sqrt(result.mse_before) * 1e6, rel=1e-9)
+    assert len(data.objective) >= len(result.history)
+    assert data.objective[0] == pytest.approx(np.sqrt(result.mse_before) * 1e6, rel=1e-9)
     # without outliers the range covers the largest error
     clean = calibrate(table, simulate(table, 300, 0.002, seed=4))
     plain = plot_data(clean)
-    assert plain["unit"] == "mm" and plain["beyond"] == 0
-    assert plain["bins"][-1] == pytest.approx(
-        max(plain["before"].max(), plain["after"].max()), rel=1e-12
-    )
+    assert plain.unit == "mm" and plain.beyond == 0
+    assert plain.bins[-1] == pytest.approx(max(plain.before.max(), plain.after.max()), rel=1e-12)
