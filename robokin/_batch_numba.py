@@ -78,16 +78,6 @@ def _advance(f, ct, st, di, i, dh, standard):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _write_frame(f, T):
-    """The 12-tuple ``f`` as the 4×4 pose ``T`` (constant tuple indices keep f in registers)."""
-    x0, x1, x2, y0, y1, y2, z0, z1, z2, o0, o1, o2 = f
-    T[0, 0], T[0, 1], T[0, 2], T[0, 3] = x0, y0, z0, o0
-    T[1, 0], T[1, 1], T[1, 2], T[1, 3] = x1, y1, z1, o1
-    T[2, 0], T[2, 1], T[2, 2], T[2, 3] = x2, y2, z2, o2
-    T[3, 0], T[3, 1], T[3, 2], T[3, 3] = 0.0, 0.0, 0.0, 1.0
-
-
-@njit(cache=True, nogil=True, inline="always")
 def _tool(f, tool):
     """``T_base_tool0`` as a 12-tuple, from frame n ``f``."""
     x0, x1, x2, y0, y1, y2, z0, z1, z2, o0, o1, o2 = f
@@ -106,27 +96,168 @@ def _tool(f, tool):
             o2 + t[0, 3] * x2 + t[1, 3] * y2 + t[2, 3] * z2)  # fmt: skip
 
 
-@njit(cache=True, nogil=True)
-def fk_tool(Q, dh, standard, base, tool, out):
-    """``out[k]`` = ``T_base_tool0`` at ``Q[k]``; ``out`` is ``(N, 4, 4)``."""
-    for k in range(Q.shape[0]):
-        f = _start(base)
-        for i in range(Q.shape[1]):
-            f = _step(f, Q[k, i], i, dh, standard)
-        _write_frame(_tool(f, tool), out[k])
+# --- fk_batch: blocks of configurations, every loop over the block vectorised ---------------
+#
+# The joints' cos and sin are most of a pose's work, and a libm call per value (about 10 ns
+# each) cannot be vectorised.  So the kernels work on BLOCK configurations at a time, in
+# structure-of-arrays layout: the angles of a block in one row per joint, their cos and sin
+# by one polynomial loop over the rows, then the twelve entries of the running frame
+# (``F[e, k]``) joint by joint, each joint one loop over the block.  Every such loop is
+# straight-line arithmetic, which LLVM turns into SIMD code (four doubles at a time).
+
+BLOCK = 256  # configurations per block: its arrays, about 40 kB at 6 joints, stay in cache
+
+# cos and sin: x = k pi/2 + r, |r| <= pi/4, with pi/2 split into three parts whose first two
+# have 33 significant bits, so that k * part is exact for |k| < 2**20 (Cody and Waite's
+# reduction); then Taylor polynomials in r, whose truncation (r^17 / 17!, r^18 / 18!) is below
+# 5e-17 for |r| <= pi/4.  Values at or beyond TRIG_LIMIT (and inf, nan) go to libm.
+_TWO_OVER_PI = 0.6366197723675814
+_PIO2_1 = 1.5707963267341256
+_PIO2_2 = 6.077100506303966e-11
+_PIO2_3 = 2.0222662487959506e-21
+TRIG_LIMIT = 1e5  # [rad]
+_S3, _S5, _S7, _S9, _S11, _S13, _S15 = [
+    (-1.0) ** j / math.factorial(2 * j + 1) for j in range(1, 8)
+]
+_C2, _C4, _C6, _C8, _C10, _C12, _C14, _C16 = [
+    (-1.0) ** j / math.factorial(2 * j) for j in range(1, 9)
+]
 
 
-@njit(cache=True, nogil=True)
-def fk_frames(Q, dh, standard, base, tool, out):
-    """``out[k]`` = frames 0…n, then tool0, at ``Q[k]``; ``out`` is ``(N, n + 2, 4, 4)``."""
+@njit(cache=True, nogil=True, inline="always")
+def _cos_sin_into(x, c, s, m):
+    """``c[j], s[j]`` = cos, sin of ``x[j]`` for ``j < m``, to about an ulp."""
+    for j in range(m):
+        v = x[j] if abs(x[j]) < TRIG_LIMIT else 0.0  # the others are done below
+        k = math.floor(v * _TWO_OVER_PI + 0.5)
+        r = ((v - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3
+        r2 = r * r
+        sr = r + r * r2 * (_S3 + r2 * (_S5 + r2 * (_S7 + r2 * (_S9 + r2 * (_S11 + r2 * (
+            _S13 + r2 * _S15))))))  # fmt: skip
+        cr = 1.0 + r2 * (_C2 + r2 * (_C4 + r2 * (_C6 + r2 * (_C8 + r2 * (_C10 + r2 * (
+            _C12 + r2 * (_C14 + r2 * _C16)))))))  # fmt: skip
+        q = np.int64(k) & 3  # the quadrant: sin x = sin r, cos r, -sin r, -cos r
+        a = cr if q & 1 else sr
+        b = sr if q & 1 else cr
+        s[j] = -a if q & 2 else a
+        c[j] = -b if (q + 1) & 2 else b
+    for j in range(m):
+        if not abs(x[j]) < TRIG_LIMIT:
+            c[j] = math.cos(x[j])
+            s[j] = math.sin(x[j])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _joint_values(Q, k0, m, dh, x, c, s, d):
+    """Row i of ``c, s, d`` (``(n, BLOCK)``): cos, sin of theta_i and d_i of configurations
+    ``k0 … k0 + m - 1``; ``x`` is scratch."""
     n = Q.shape[1]
-    for k in range(Q.shape[0]):
-        f = _start(base)
-        _write_frame(f, out[k, 0])
+    for i in range(n):
+        revolute = dh[i, 0] != 0.0
+        for kk in range(m):
+            if revolute:
+                x[i, kk] = Q[k0 + kk, i] + dh[i, 5]
+                d[i, kk] = dh[i, 4]
+            else:
+                x[i, kk] = 0.0
+                d[i, kk] = Q[k0 + kk, i] + dh[i, 4]
+    _cos_sin_into(x.reshape(x.size), c.reshape(c.size), s.reshape(s.size), x.size)
+    for i in range(n):
+        if dh[i, 0] == 0.0:  # prismatic: theta is constant
+            for kk in range(m):
+                c[i, kk] = dh[i, 6]
+                s[i, kk] = dh[i, 7]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _base_block(base, F, m):
+    """Frame 0 (``T_base_frame0``) into every column of ``F`` ``(12, BLOCK)``."""
+    for e in range(12):
+        value = base[e % 3, e // 3]
+        for kk in range(m):
+            F[e, kk] = value
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _joint_block(F, c, s, d, i, m, dh, standard):
+    """Frame i + 1 from frame i in every column of ``F``: the arithmetic of :func:`_advance`."""
+    ai, ca, sa = dh[i, 1], dh[i, 2], dh[i, 3]
+    ci, si, di = c[i], s[i], d[i]
+    if standard:  # Rz(theta) Tz(d) Tx(a) Rx(alpha)
+        for kk in range(m):
+            ct, st, dk = ci[kk], si[kk], di[kk]
+            x0, x1, x2, y0, y1, y2 = F[0, kk], F[1, kk], F[2, kk], F[3, kk], F[4, kk], F[5, kk]
+            z0, z1, z2 = F[6, kk], F[7, kk], F[8, kk]
+            u0, u1, u2 = ct * x0 + st * y0, ct * x1 + st * y1, ct * x2 + st * y2
+            v0, v1, v2 = ct * y0 - st * x0, ct * y1 - st * x1, ct * y2 - st * x2
+            F[0, kk], F[1, kk], F[2, kk] = u0, u1, u2
+            F[3, kk], F[4, kk], F[5, kk] = ca * v0 + sa * z0, ca * v1 + sa * z1, ca * v2 + sa * z2
+            F[6, kk], F[7, kk], F[8, kk] = ca * z0 - sa * v0, ca * z1 - sa * v1, ca * z2 - sa * v2
+            F[9, kk] = F[9, kk] + dk * z0 + ai * u0
+            F[10, kk] = F[10, kk] + dk * z1 + ai * u1
+            F[11, kk] = F[11, kk] + dk * z2 + ai * u2
+    else:  # modified: Rx(alpha) Tx(a) Rz(theta) Tz(d)
+        for kk in range(m):
+            ct, st, dk = ci[kk], si[kk], di[kk]
+            x0, x1, x2, y0, y1, y2 = F[0, kk], F[1, kk], F[2, kk], F[3, kk], F[4, kk], F[5, kk]
+            z0, z1, z2 = F[6, kk], F[7, kk], F[8, kk]
+            w0, w1, w2 = ca * y0 + sa * z0, ca * y1 + sa * z1, ca * y2 + sa * z2
+            r0, r1, r2 = ca * z0 - sa * y0, ca * z1 - sa * y1, ca * z2 - sa * y2
+            F[0, kk], F[1, kk], F[2, kk] = ct * x0 + st * w0, ct * x1 + st * w1, ct * x2 + st * w2
+            F[3, kk], F[4, kk], F[5, kk] = ct * w0 - st * x0, ct * w1 - st * x1, ct * w2 - st * x2
+            F[6, kk], F[7, kk], F[8, kk] = r0, r1, r2
+            F[9, kk] = F[9, kk] + ai * x0 + dk * r0
+            F[10, kk] = F[10, kk] + ai * x1 + dk * r1
+            F[11, kk] = F[11, kk] + ai * x2 + dk * r2
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _tool_block(F, t, m):
+    """``T_base_tool0`` = frame n · ``t`` in every column of ``F``, in place."""
+    for kk in range(m):
+        x0, x1, x2, y0, y1, y2 = F[0, kk], F[1, kk], F[2, kk], F[3, kk], F[4, kk], F[5, kk]
+        z0, z1, z2 = F[6, kk], F[7, kk], F[8, kk]
+        for col in range(3):
+            F[3 * col, kk] = x0 * t[0, col] + y0 * t[1, col] + z0 * t[2, col]
+            F[3 * col + 1, kk] = x1 * t[0, col] + y1 * t[1, col] + z1 * t[2, col]
+            F[3 * col + 2, kk] = x2 * t[0, col] + y2 * t[1, col] + z2 * t[2, col]
+        F[9, kk] = F[9, kk] + t[0, 3] * x0 + t[1, 3] * y0 + t[2, 3] * z0
+        F[10, kk] = F[10, kk] + t[0, 3] * x1 + t[1, 3] * y1 + t[2, 3] * z1
+        F[11, kk] = F[11, kk] + t[0, 3] * x2 + t[1, 3] * y2 + t[2, 3] * z2
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _write_block(F, m, out, k0, f):
+    """Column kk of ``F`` as the 4×4 pose ``out[k0 + kk, f]`` (``out`` ``(N, K, 4, 4)``)."""
+    for kk in range(m):
+        T = out[k0 + kk, f]
+        T[0, 0], T[0, 1], T[0, 2], T[0, 3] = F[0, kk], F[3, kk], F[6, kk], F[9, kk]
+        T[1, 0], T[1, 1], T[1, 2], T[1, 3] = F[1, kk], F[4, kk], F[7, kk], F[10, kk]
+        T[2, 0], T[2, 1], T[2, 2], T[2, 3] = F[2, kk], F[5, kk], F[8, kk], F[11, kk]
+        T[3, 0], T[3, 1], T[3, 2], T[3, 3] = 0.0, 0.0, 0.0, 1.0
+
+
+@njit(cache=True, nogil=True)
+def fk(Q, dh, standard, base, tool, out):
+    """``out[k]`` = ``T_base_tool0`` at ``Q[k]`` (``out`` ``(N, 1, 4, 4)``), or, when ``out``
+    is ``(N, n + 2, 4, 4)``, frames 0…n and then tool0."""
+    N, n = Q.shape
+    frames = out.shape[1] > 1
+    x = np.zeros((n, BLOCK))  # the angles: the unused tail of the last block stays 0
+    c, s, d = np.empty((n, BLOCK)), np.empty((n, BLOCK)), np.empty((n, BLOCK))
+    F = np.empty((12, BLOCK))
+    for k0 in range(0, N, BLOCK):
+        m = min(BLOCK, N - k0)
+        _joint_values(Q, k0, m, dh, x, c, s, d)
+        _base_block(base, F, m)
+        if frames:
+            _write_block(F, m, out, k0, 0)
         for i in range(n):
-            f = _step(f, Q[k, i], i, dh, standard)
-            _write_frame(f, out[k, i + 1])
-        _write_frame(_tool(f, tool), out[k, n + 1])
+            _joint_block(F, c, s, d, i, m, dh, standard)
+            if frames:
+                _write_block(F, m, out, k0, i + 1)
+        _tool_block(F, tool, m)
+        _write_block(F, m, out, k0, out.shape[1] - 1)
 
 
 @njit(cache=True, nogil=True, inline="always")

@@ -379,9 +379,9 @@ def fk_batch(table: Table, Q: ArrayLike, frames: bool = False, backend: str | No
     if N == 0:
         return out
     if resolve_backend(backend, N, n) == "numba":
-        kernels = _numba_kernels()
-        kernel = kernels.fk_frames if frames else kernels.fk_tool
-        _in_slices(N, lambda a, b: kernel(Q[a:b], *chain.args(), out[a:b]))
+        kernel = _numba_kernels().fk
+        poses = out if frames else out.reshape(N, 1, 4, 4)  # one kernel, one signature
+        _in_slices(N, lambda a, b: kernel(Q[a:b], *chain.args(), poses[a:b]))
     else:
         _fk_numpy(chain, Q, out, frames)
     return out

@@ -198,7 +198,9 @@ def test_chunk_boundaries_change_nothing(backend: str, offset: int) -> None:
         np.testing.assert_array_equal(
             J_c[k], positions_and_jacobian(table, one, contract=contract, backend=backend)[1][0]
         )
-    np.testing.assert_array_equal(p, T[:, :3, 3])
+    # fk_batch's numba kernel takes cos and sin from its own vectorised polynomial, the
+    # Jacobian's from libm: the two may differ in the last bit
+    np.testing.assert_allclose(p, T[:, :3, 3], rtol=0, atol=1e-14)
     np.testing.assert_allclose(J_c, np.einsum("nxie,iep->nxp", J, contract), atol=1e-15)
 
 
