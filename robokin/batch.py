@@ -3,10 +3,11 @@
 Two backends compute the same thing behind one API (Pinocchio stays the reference; the tests
 hold both to it at 1e-12):
 
-- ``"numba"`` — compiled kernels (:mod:`robokin._batch_numba`), one pass per configuration,
+- ``"numba"`` — compiled kernels (:mod:`robokin._batch_numba`): ``fk_batch``'s in blocks of
+  configurations with every loop vectorised, the derivatives' one pass per configuration;
   nothing of size N allocated besides the outputs.  numba is imported on first use only, so
-  ``import robokin`` and ``robokin fk`` never load it; without numba this backend falls back
-  to numpy (logged at debug level).
+  ``import robokin`` and ``robokin fk`` never load it.  Without numba, ``"auto"`` runs numpy
+  (logged at debug level) and ``"numba"`` is refused with a :class:`RobokinError`.
 - ``"numpy"`` — vectorised over chunks of :data:`CHUNK` configurations.  Each DH step updates
   the three rotation columns and the origin of the running frame directly (a DH transform is
   one rotation about z and one about x, so no 3×3 product is needed); arrays are ``(3, m)``
@@ -43,6 +44,7 @@ import importlib
 import itertools
 import logging
 import os
+import weakref
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -66,20 +68,20 @@ BACKEND_ENV = "ROBOKIN_BACKEND"
 THREADS_ENV = "ROBOKIN_THREADS"
 
 _kernels: ModuleType | None = None
-_kernels_failed = False
+_kernels_error: str | None = None  # why numba could not be imported, once it was tried
 _numpy_work = 0  # joint-configurations this process has run through numpy under "auto"
-_pool: tuple[ThreadPoolExecutor, int] | None = None  # the pool and its number of threads
+_pool: tuple[ThreadPoolExecutor, int] | None = None  # the helper threads, how many
 
 
 def _numba_kernels() -> ModuleType | None:
     """The compiled kernels, or None when numba cannot be imported (said once, at debug)."""
-    global _kernels, _kernels_failed
-    if _kernels is None and not _kernels_failed:
+    global _kernels, _kernels_error
+    if _kernels is None and _kernels_error is None:
         try:
             _kernels = importlib.import_module("robokin._batch_numba")
         except ImportError as exc:
             log.debug("numba is not available (%s): batched kinematics use numpy", exc)
-            _kernels_failed = True
+            _kernels_error = str(exc) or type(exc).__name__
     return _kernels
 
 
@@ -98,7 +100,9 @@ def resolve_backend(backend: str | None = None, n: int | None = None, joints: in
 
     ``backend`` None reads ``ROBOKIN_BACKEND`` (default ``"auto"``).  Under ``"auto"``, a
     batch that goes to numpy counts ``n × joints`` towards :data:`LOAD_AFTER` (module
-    docstring).  Raises :class:`RobokinError` for a name not in :data:`BACKENDS`.
+    docstring), and ``"auto"`` runs numpy when numba cannot be imported.  Raises
+    :class:`RobokinError` for a name not in :data:`BACKENDS`, and for ``"numba"`` when numba
+    cannot be imported.
     """
     global _numpy_work
     source = "backend"
@@ -113,7 +117,15 @@ def resolve_backend(backend: str | None = None, n: int | None = None, joints: in
     if backend == "auto" and _kernels is None and _numpy_work < LOAD_AFTER:
         _numpy_work += (n or 0) * joints
         return "numpy"
-    return "numba" if _numba_kernels() is not None else "numpy"
+    if _numba_kernels() is not None:
+        return "numba"
+    if backend == "numba":
+        raise RobokinError(
+            f"{source} is 'numba' but numba cannot be imported ({_kernels_error}); install"
+            " numba, or choose auto or numpy",
+            value=backend,
+        )
+    return "numpy"
 
 
 def threads() -> int:
@@ -138,22 +150,31 @@ def threads() -> int:
 def _in_slices(N: int, run: Callable[[int, int], object]) -> None:
     """``run(start, stop)`` over ``range(N)``: one call, or contiguous slices on threads.
 
-    A large batch is cut into about eight slices per thread, which the threads take in turn:
-    on a shared machine one thread may be descheduled, and the others then take its share
-    instead of waiting for it.
+    A large batch is cut into about eight slices per thread, which the calling thread and
+    ``threads() - 1`` pool threads take in turn from one queue: on a shared machine one
+    thread may be descheduled, and the others then take its share instead of waiting for it.
     """
     count = threads() if N >= PARALLEL_MIN else 1
     if count <= 1:
         run(0, N)
         return
     global _pool
-    if _pool is None or _pool[1] < count:
-        _pool = ThreadPoolExecutor(count, thread_name_prefix="robokin-batch"), count
+    if _pool is None or _pool[1] < count - 1:
+        _pool = ThreadPoolExecutor(count - 1, thread_name_prefix="robokin-batch"), count - 1
     step = max(PARALLEL_MIN // 8, -(-N // (8 * count)))
-    bounds = [*range(0, N, step), N]
-    futures = [_pool[0].submit(run, a, b) for a, b in itertools.pairwise(bounds)]
-    for future in futures:
-        future.result()  # re-raises a slice's exception here
+    # a C iterator: each next() is atomic under the GIL, so the threads share it safely
+    queue = itertools.pairwise([*range(0, N, step), N])
+
+    def take_turns() -> None:
+        for a, b in queue:
+            run(a, b)
+
+    helpers = [_pool[0].submit(take_turns) for _ in range(count - 1)]
+    try:
+        take_turns()
+    finally:
+        for helper in helpers:
+            helper.result()  # waits, and re-raises a slice's exception here
 
 
 @dataclass(frozen=True)
@@ -185,14 +206,33 @@ class _Chain:
         return self.dh, self.standard, self.base, self.tool
 
 
+_chains: dict[int, tuple[weakref.ref[Table], _Chain]] = {}  # by id(table), while it lives
+
+
+def _chain_of(table: Table) -> _Chain:
+    """``_Chain.of(table)``, kept for the table (a frozen value) while it lives: evaluating
+    the rows' expressions takes longer than a small batch's kernel."""
+    hit = _chains.get(id(table))
+    if hit is not None and hit[0]() is table:
+        return hit[1]
+    chain = _Chain.of(table)
+    if len(_chains) >= 64:
+        _chains.clear()
+    _chains[id(table)] = (weakref.ref(table), chain)
+    return chain
+
+
 def _check(table: Table, Q: ArrayLike) -> Array:
+    """``Q`` as a C-contiguous, writeable float64 ``(N, n)`` array: the one array type the
+    numba kernels are compiled for (a read-only array would be another type, and compile
+    its own specialisation, seconds, on first use)."""
     Q = np.asarray(Q, dtype=float)
     if Q.ndim != 2 or Q.shape[1] != table.n:
         raise RobokinError(
             f"expected an (N, {table.n}) array of joint values, got shape {Q.shape}",
             value=Q.shape,
         )
-    return np.ascontiguousarray(Q)
+    return np.require(Q, requirements=("C", "W"))
 
 
 # --- numpy backend ------------------------------------------------------------------------
@@ -373,7 +413,7 @@ def fk_batch(table: Table, Q: ArrayLike, frames: bool = False, backend: str | No
     Q = _check(table, Q)
     if table.has_placement:
         return _fk_corrected(table, Q, frames)
-    chain = _Chain.of(table)
+    chain = _chain_of(table)
     N, n = Q.shape
     out = np.empty((N, n + 2, 4, 4) if frames else (N, 4, 4))
     if N == 0:

@@ -6,7 +6,7 @@ numba cannot be imported (the numpy fallback is then what runs everywhere).
 
 from __future__ import annotations
 
-import logging
+import json
 import math
 import os
 import subprocess
@@ -247,11 +247,11 @@ def test_backend_choice_argument_environment_and_auto(monkeypatch: pytest.Monkey
     table = load_table("rrrr")
     monkeypatch.delenv(batch.BACKEND_ENV, raising=False)
     assert resolve_backend("numpy") == "numpy"
-    compiled = "numba" if batch.numba_available() else "numpy"
-    assert resolve_backend("numba") == compiled
     monkeypatch.setenv(batch.BACKEND_ENV, "numpy")
     assert resolve_backend(None, 10**6) == "numpy"
-    assert resolve_backend("numba", 10**6) == compiled  # the argument wins
+    if batch.numba_available():  # without numba, the test above runs in a child process
+        assert resolve_backend("numba") == "numba"
+        assert resolve_backend("numba", 10**6) == "numba"  # the argument wins
     monkeypatch.setenv(batch.BACKEND_ENV, "fortran")
     with pytest.raises(RobokinError, match="ROBOKIN_BACKEND must be one of auto, numba, numpy"):
         fk_batch(table, np.zeros((1, 4)))
@@ -321,7 +321,7 @@ def test_threaded_slices_give_the_single_thread_result(
     monkeypatch.setattr(batch, "PARALLEL_MIN", 100)
     monkeypatch.setattr(batch, "_pool", None)
     split = everything()
-    assert batch._pool is not None and batch._pool[1] == count  # the threads did run
+    assert batch._pool is not None and batch._pool[1] == count - 1  # the helpers did run
     for whole, parts in zip(alone, split, strict=True):
         np.testing.assert_array_equal(parts, whole)
     # and the poses are Pinocchio's, every 50th row and the last (slices are 42 rows or fewer)
@@ -329,23 +329,64 @@ def test_threaded_slices_give_the_single_thread_result(
         np.testing.assert_allclose(split[1][k], pinocchio_frames(table, Q[k]), rtol=0, atol=1e-12)
 
 
-def test_without_numba_everything_falls_back_to_numpy(
-    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
-) -> None:
-    table = load_table("anthropomorphic")
-    Q = random_q(BUILTINS["anthropomorphic"], np.random.default_rng(6), 50)
-    expected = fk_batch(table, Q, backend="numpy")
-    monkeypatch.setattr(batch, "_kernels", None)
-    monkeypatch.setattr(batch, "_kernels_failed", False)
-    monkeypatch.setitem(sys.modules, "robokin._batch_numba", None)  # the import now fails
-    with caplog.at_level(logging.DEBUG, logger="robokin.batch"):
-        assert resolve_backend("numba") == "numpy"
-        np.testing.assert_array_equal(fk_batch(table, Q, backend="numba"), expected)
-        positions_and_jacobian(table, Q, backend="numba")
-    assert not batch.numba_available()
-    said = [r for r in caplog.records if r.name == "robokin.batch"]
-    assert len(said) == 1 and said[0].levelno == logging.DEBUG
-    assert "numba is not available" in said[0].getMessage()
+# A child process in which numba cannot be imported: a finder ahead of all others refuses it.
+NO_NUMBA = r"""
+import json, logging, os, sys
+
+class NoNumba:
+    def find_spec(self, name, path=None, target=None):
+        if name == "numba" or name.startswith("numba."):
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        return None
+
+sys.meta_path.insert(0, NoNumba())
+import numpy as np
+import robokin.batch as batch
+from robokin.errors import RobokinError
+from robokin.tables import load_table
+
+said = []
+handler = logging.Handler(logging.DEBUG)
+handler.emit = lambda record: said.append([record.levelname, record.getMessage()])
+logging.getLogger("robokin.batch").addHandler(handler)
+logging.getLogger("robokin.batch").setLevel(logging.DEBUG)
+table = load_table("anthropomorphic")
+Q = np.random.default_rng(6).uniform(-3.0, 3.0, size=(50, 3))
+expected = batch.fk_batch(table, Q, backend="numpy")
+batch.LOAD_AFTER = 0  # "auto" would load numba now
+out = {"auto": bool(np.array_equal(batch.fk_batch(table, Q), expected))}
+out["auto jacobian"] = batch.positions_and_jacobian(table, Q)[0].shape == (50, 3)
+for how in ("argument", "environment"):
+    try:
+        if how == "argument":
+            batch.fk_batch(table, Q, backend="numba")
+        else:
+            os.environ[batch.BACKEND_ENV] = "numba"
+            batch.positions_and_jacobian(table, Q)
+    except RobokinError as exc:
+        out[how] = [str(exc), exc.value]
+out["available"] = batch.numba_available()
+out["said"] = said
+out["numba imported"] = "numba" in sys.modules
+print(json.dumps(out))
+"""
+
+
+def test_without_numba_auto_runs_numpy_and_numba_is_refused() -> None:
+    done = subprocess.run([sys.executable, "-c", NO_NUMBA], capture_output=True, text=True,
+                          timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    # "auto" runs numpy, with the same result as asking for it, and says why once, at debug
+    assert out["auto"] and out["auto jacobian"]
+    assert len(out["said"]) == 1 and out["said"][0][0] == "DEBUG"
+    assert "numba is not available (No module named 'numba')" in out["said"][0][1]
+    # asking for numba, by argument or environment, is an error naming the source and why
+    message, value = out["argument"]
+    assert message.startswith("backend is 'numba' but numba cannot be imported")
+    assert "No module named 'numba'" in message and value == "numba"
+    assert out["environment"][0].startswith("ROBOKIN_BACKEND is 'numba' but numba cannot")
+    assert out["available"] is False and out["numba imported"] is False
 
 
 def test_import_robokin_and_robokin_fk_do_not_import_numba() -> None:
@@ -364,3 +405,17 @@ def test_import_robokin_and_robokin_fk_do_not_import_numba() -> None:
                           timeout=120)  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert "T_4^0" in done.stdout
+
+
+@needs_numba
+def test_every_input_array_runs_the_one_compiled_specialisation() -> None:
+    table = load_table("rrrr")
+    Q = random_q(BUILTINS["rrrr"], np.random.default_rng(8), 40)
+    expected = fk_batch(table, Q, backend="numba")
+    frozen = Q.copy()
+    frozen.flags.writeable = False
+    for variant in (frozen, np.asfortranarray(Q), Q.tolist(), np.repeat(Q, 2, axis=0)[::2]):
+        np.testing.assert_array_equal(fk_batch(table, variant, backend="numba"), expected)
+        fk_batch(table, variant, frames=True, backend="numba")
+    # a read-only or strided array would otherwise compile a specialisation of its own
+    assert len(batch._numba_kernels().fk.signatures) == 1
