@@ -263,6 +263,9 @@ from robokin import batch
 t_import = time.perf_counter()
 available = batch.numba_available()
 t_numba = time.perf_counter()
+import numba_floor  # a one-line cached kernel: its first call is numba's own start-up
+numba_floor.one(1.0)
+t_floor = time.perf_counter()
 table = robokin.load_table("rrrr")
 Q = np.random.default_rng(0).uniform(-3, 3, size=(10000, 4))
 C = np.zeros((4, 4, 3)); C[0, 2, 0] = C[1, 0, 1] = C[2, 0, 2] = 1.0
@@ -277,16 +280,36 @@ for name, run in (
     t0 = time.perf_counter(); run(); t1 = time.perf_counter(); run(); t2 = time.perf_counter()
     marks[name] = [t1 - t0, t2 - t1]
 print(json.dumps({"available": available, "import robokin": t_import - start,
-                  "import numba": t_numba - t_import, "kernels": marks}))
+                  "import numba": t_numba - t_import, "floor": t_floor - t_numba,
+                  "kernels": marks}))
 """
 
 
+NUMBA_FLOOR = """
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def one(x):
+    return x + 1.0
+"""
+
+
+def floor_module(folder: str) -> dict[str, str]:
+    """Writes ``numba_floor.py`` (:data:`NUMBA_FLOOR`) into ``folder``; the environment of a
+    child that imports it."""
+    Path(folder, "numba_floor.py").write_text(NUMBA_FLOOR)
+    path = os.pathsep.join(p for p in (folder, os.environ.get("PYTHONPATH", "")) if p)
+    return child_env(PYTHONPATH=path)
+
+
 def startup(quick: bool) -> dict[str, Any]:
-    """numba's compile and cache-load cost, in two fresh processes."""
+    """numba's compile and cache-load cost, in two fresh processes: its own start-up (the
+    first call of a one-line kernel), then each of robokin's kernels."""
     result: dict[str, Any] = {}
     cache = tempfile.mkdtemp(prefix="robokin-numba-cache-")
     try:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        env = {**floor_module(cache), "NUMBA_CACHE_DIR": cache}
         probes = []
         for _ in range(2):  # the first compiles into the empty cache, the second loads it
             done = subprocess.run(
@@ -716,7 +739,11 @@ imported = time.perf_counter()
 table = robokin.load_table("anthropomorphic")
 Q = np.random.default_rng(0).uniform(-np.pi, np.pi, size=(100000, 3))
 how = sys.argv[1]
-if how == "pinocchio loop":
+if how == "numba floor":
+    begin = time.perf_counter()
+    import numba_floor  # a one-line cached kernel: numba's import and start-up alone
+    numba_floor.one(1.0)
+elif how == "pinocchio loop":
     from robokin.kinematics import fk_loop  # imports Pinocchio: not timed
     begin = time.perf_counter()
     fk_loop(table, Q)
@@ -730,13 +757,16 @@ print(json.dumps({"import": imported - start, "call": end - begin}))
 
 def first_call(quick: bool) -> dict[str, Any]:
     """Fresh processes: ``import robokin`` and the first ``fk_batch`` of 10⁵ configurations
-    (default backend, and numba forced), against one Pinocchio loop over the same batch."""
+    (default backend, and numba forced), against one Pinocchio loop over the same batch and
+    numba's own start-up (the first call of a one-line cached kernel)."""
     children = Children()
-    names = ("fk_batch", "fk_batch numba", "pinocchio loop")
+    names = ("fk_batch", "fk_batch numba", "numba floor", "pinocchio loop")
     marks: dict[str, list[dict[str, float]]] = {name: [] for name in names}
+    folder = tempfile.mkdtemp(prefix="robokin-numba-floor-")
+    env = floor_module(folder)  # the warm-up run below compiles the kernel into its cache
 
     def contender(name: str) -> Callable[[], None]:
-        run = children.contender(name, [sys.executable, "-c", FIRST_CALL, name])
+        run = children.contender(name, [sys.executable, "-c", FIRST_CALL, name], env)
 
         def wrapped() -> None:
             run()
@@ -744,7 +774,10 @@ def first_call(quick: bool) -> dict[str, Any]:
 
         return wrapped
 
-    r = race({name: contender(name) for name in names}, 3 if quick else 7, budget=20.0)
+    try:
+        r = race({name: contender(name) for name in names}, 3 if quick else 7, budget=20.0)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
     for name in names:
         marks[name] = marks[name][1:]  # the warm-up run
     return {"race": r, "marks": marks}
@@ -1101,9 +1134,15 @@ def section_first_call(rep: Report) -> None:
         ' `backend="numba"` (numba imported and its cached machine code loaded by that first'
         " call), and `robokin.kinematics.fk_loop` (one Pinocchio `framesForwardKinematics` per"
         " configuration, its model built from the URDF inside the call; `import pinocchio` not"
-        f" timed).  Medians of {len(marks['fk_batch'])} interleaved runs.",
+        " timed); *numba floor* is `import numba` and the first call of a one-line cached"
+        " kernel, what any numba code pays once per process."
+        f"  Medians of {len(marks['fk_batch'])} interleaved runs.",
         "",
         *table_md(["call", "import robokin", "first call", "whole process"], rows),
+        "",
+        f"Of the forced numba call, {fmt_time(med('numba floor', 'call'))} is numba's floor"
+        f" and {fmt_time(med('fk_batch numba', 'call') - med('numba floor', 'call'))} loading"
+        " robokin's kernel and running it.",
         "",
         "The default backend runs numpy until the process has done a load's worth of numpy work"
         " (`robokin/batch.py`), so one-off work never pays numba's start-up.",
@@ -1166,7 +1205,11 @@ def section_fk_command(rep: Report) -> None:
 def section_numba_load(rep: Report) -> None:
     probes = startup(rep.quick)["numba"]
     rows = [
-        ["`import numba` (on first use of the numba backend)", fmt_time(probes[1]["import numba"])]
+        ["`import numba` (on first use of the numba backend)", fmt_time(probes[1]["import numba"])],
+        [
+            "numba's start-up: first call of a one-line kernel, empty cache / warm cache",
+            f"{fmt_time(probes[0]['floor'])} / {fmt_time(probes[1]['floor'])}",
+        ],
     ]
     for name in probes[0]["kernels"]:
         compile_first = probes[0]["kernels"][name][0]
@@ -1186,9 +1229,10 @@ def section_numba_load(rep: Report) -> None:
         "",
         *table_md(["what", "wall time"], rows),
         "",
-        "The first kernel a process loads pays numba's own start-up (its type system and code"
-        " generator), whatever the kernel; the others then load in a few milliseconds.  About"
-        " 0.2 s of that start-up is numba importing `scipy.linalg` to see whether BLAS is there"
+        "The first kernel a process calls pays numba's own start-up (its type system and code"
+        " generator), whatever the kernel: here a one-line kernel pays it, and robokin's"
+        " kernels then load in a few milliseconds each.  Much of that start-up is numba"
+        " importing `scipy.linalg` to see whether BLAS is there"
         " (`numba.np.linalg.ensure_blas`, cProfile of a first call); a process that has"
         " imported scipy already, such as a calibration, pays less.",
         "",
