@@ -1,11 +1,13 @@
 """Compiled batched DH kernels (numba), imported lazily by :mod:`robokin.batch` only.
 
-One pass per configuration.  The running frame of a configuration is a tuple of twelve
-floats, ``(x, y, z, o)`` — the three rotation columns and the origin in base_link — which
-the compiler keeps in registers; nothing of size N is allocated besides the outputs, and
-each output is written contiguously, configuration by configuration.  The arithmetic is the
-numpy path's, step by step and in the same order, so the two backends agree to rounding;
-the tests hold both to Pinocchio at 1e-12.
+``fk`` (:func:`robokin.batch.fk_batch`) works on blocks of configurations with every loop
+vectorised, and takes cos and sin from its own polynomial (see its section below).  The
+other kernels make one pass per configuration.  The running frame of a configuration is a
+tuple of twelve floats, ``(x, y, z, o)`` — the three rotation columns and the origin in
+base_link — which the compiler keeps in registers; nothing of size N is allocated besides
+the outputs, and each output is written contiguously, configuration by configuration.  The
+arithmetic is the numpy path's, step by step and in the same order, so the two backends
+agree to rounding; the tests hold both to Pinocchio at 1e-12.
 
 The helpers are inlined (``inline="always"``) and index the tuple with constants only: a
 call between compiled functions, or a tuple indexed by a variable, would put the frame in
@@ -16,9 +18,9 @@ on several threads at once, each writing its own rows of the outputs.
 
 ``cache=True`` stores the machine code beside this file (or under ``NUMBA_CACHE_DIR``), so
 only the first process that uses a kernel pays for compiling it.  :mod:`robokin.batch`
-calls every kernel with float64 C-contiguous arrays (the rows as one ``(n, 8)`` array, see
-``batch._Chain``) and a bool convention flag, so each kernel compiles to exactly one
-specialisation.
+calls every kernel with float64 C-contiguous writeable arrays (the rows as one ``(n, 8)``
+array, see ``batch._Chain``) and a bool convention flag, so each kernel compiles to exactly
+one specialisation.
 """
 
 from __future__ import annotations

@@ -419,3 +419,39 @@ def test_every_input_array_runs_the_one_compiled_specialisation() -> None:
         fk_batch(table, variant, frames=True, backend="numba")
     # a read-only or strided array would otherwise compile a specialisation of its own
     assert len(batch._numba_kernels().fk.signatures) == 1
+
+
+@needs_numba
+def test_the_kernels_cos_and_sin_are_libms_to_an_ulp() -> None:
+    from robokin import _batch_numba as kernels
+
+    rng = np.random.default_rng(9)
+    quarter = np.arange(-400, 401) * (np.pi / 4)  # the quadrants' edges, where r is ±pi/4
+    x = np.concatenate([
+        rng.uniform(-50.0, 50.0, 20000),
+        quarter, np.nextafter(quarter, np.inf), np.nextafter(quarter, -np.inf),
+        rng.uniform(-kernels.TRIG_LIMIT, kernels.TRIG_LIMIT, 2000),  # the largest reduced
+        [0.0, -0.0, 1e-300, 5e-324, np.nextafter(kernels.TRIG_LIMIT, 0.0)],
+    ])  # fmt: skip
+    c, s = np.empty_like(x), np.empty_like(x)
+    kernels._cos_sin_into(x, c, s, len(x))
+    np.testing.assert_allclose(c, np.cos(x), rtol=0, atol=2.3e-16)
+    np.testing.assert_allclose(s, np.sin(x), rtol=0, atol=2.3e-16)
+    # beyond the reduction's range, and for inf and nan, libm's own values
+    big = np.array([kernels.TRIG_LIMIT, -3e5, 1e22, np.inf, -np.inf, np.nan])
+    c, s = np.empty_like(big), np.empty_like(big)
+    kernels._cos_sin_into(big, c, s, len(big))
+    with np.errstate(invalid="ignore"):
+        expected_c = np.array([math.cos(v) if math.isfinite(v) else math.nan for v in big])
+        expected_s = np.array([math.sin(v) if math.isfinite(v) else math.nan for v in big])
+    np.testing.assert_array_equal(c, expected_c)
+    np.testing.assert_array_equal(s, expected_s)
+
+
+@needs_numba
+def test_huge_joint_angles_agree_with_pinocchio() -> None:
+    table = load_table("anthropomorphic")
+    Q = np.array([[3e5, -1e5, 2.5], [1e5 - 1e-3, 12345.678, -7e6], [0.1, 1e9, -99999.0]])
+    frames = fk_batch(table, Q, frames=True, backend="numba")
+    for k, q in enumerate(Q):
+        np.testing.assert_allclose(frames[k], pinocchio_frames(table, q), rtol=0, atol=1e-12)
