@@ -44,6 +44,7 @@ import importlib
 import itertools
 import logging
 import os
+import time
 import weakref
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -174,7 +175,14 @@ def _in_slices(N: int, run: Callable[[int, int], object]) -> None:
         take_turns()
     finally:
         for helper in helpers:
-            helper.result()  # waits, and re-raises a slice's exception here
+            # a helper not started yet (on a busy machine a thread can take milliseconds to
+            # wake) has nothing left to do: only the ones running a slice are waited for,
+            # yielding the core rather than sleeping (waking would take as long again)
+            if not helper.cancel():
+                deadline = time.perf_counter() + 0.002
+                while not helper.done() and time.perf_counter() < deadline:
+                    os.sched_yield()
+                helper.result()  # re-raises a slice's exception here
 
 
 @dataclass(frozen=True)

@@ -455,3 +455,30 @@ def test_huge_joint_angles_agree_with_pinocchio() -> None:
     frames = fk_batch(table, Q, frames=True, backend="numba")
     for k, q in enumerate(Q):
         np.testing.assert_allclose(frames[k], pinocchio_frames(table, q), rtol=0, atol=1e-12)
+
+
+def test_slices_cover_the_batch_once_and_a_slices_error_reaches_the_caller(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import threading
+
+    monkeypatch.setenv(batch.THREADS_ENV, "3")
+    monkeypatch.setattr(batch, "PARALLEL_MIN", 80)
+    monkeypatch.setattr(batch, "_pool", None)
+    N = 1001
+    seen = np.zeros(N, dtype=int)
+    lock = threading.Lock()
+
+    def mark(a: int, b: int) -> None:
+        with lock:
+            seen[a:b] += 1
+
+    batch._in_slices(N, mark)
+    assert (seen == 1).all()  # every configuration exactly once, whichever thread ran it
+
+    def fail_at_500(a: int, b: int) -> None:
+        if a <= 500 < b:
+            raise RobokinError("slice failed")
+
+    with pytest.raises(RobokinError, match="slice failed"):
+        batch._in_slices(N, fail_at_500)
