@@ -1121,6 +1121,10 @@ def section_first_call(rep: Report) -> None:
         for a, p in zip(marks["fk_batch"], marks["pinocchio loop"], strict=False)
     ]
     value = statistics.median(per_round)
+    own = statistics.median(
+        a["call"] / f["call"]
+        for a, f in zip(marks["fk_batch numba"], marks["numba floor"], strict=False)
+    )
     r = result["race"]
     rows = [
         [name, fmt_time(med(name, "import")), fmt_time(med(name, "call")), fmt_time(r.median(name))]
@@ -1140,9 +1144,8 @@ def section_first_call(rep: Report) -> None:
         "",
         *table_md(["call", "import robokin", "first call", "whole process"], rows),
         "",
-        f"Of the forced numba call, {fmt_time(med('numba floor', 'call'))} is numba's floor"
-        f" and {fmt_time(med('fk_batch numba', 'call') - med('numba floor', 'call'))} loading"
-        " robokin's kernel and running it.",
+        f"The forced numba call took {fmt_ratio(own)} numba's floor (median of per-round"
+        " ratios): the rest of it is loading robokin's kernel and running it.",
         "",
         "The default backend runs numpy until the process has done a load's worth of numpy work"
         " (`robokin/batch.py`), so one-off work never pays numba's start-up.",
