@@ -30,20 +30,25 @@ call with ``backend="numba"``) runs numba for every batch.  The first process on
 to use a kernel compiles it instead (1–2 s per kernel, once: ``cache=True`` keeps the machine
 code beside the module, or under ``NUMBA_CACHE_DIR`` when that is set).
 
-Large batches (from :data:`PARALLEL_MIN` configurations) are split into contiguous slices
-run on :func:`threads` threads: the numba kernels release the GIL (``nogil=True``), so the
-slices run on separate cores, and the results are the same to the bit as on one thread.
-numpy runs on one thread (its Python between the array operations holds the GIL, and two
-threads were no faster here).  ``ROBOKIN_THREADS`` sets the number of threads (default: the
-cores this process may use).
+Large batches (from :data:`PARALLEL_MIN` configurations) may be split into contiguous
+slices run on :func:`threads` threads: the numba kernels release the GIL (``nogil=True``),
+so the slices run on separate cores, and the results are the same to the bit as on one
+thread.  Whether that pays depends on the machine: where the other cores are busy, waking a
+thread can take milliseconds, as long as a 10⁵ batch of ``fk_batch`` takes alone.  So unless
+``ROBOKIN_THREADS`` sets the number of threads, a process times its large batches on all
+the cores it may use and on one, by kind of batch and size, and runs the faster way, trying
+the other again every eighth batch.  numpy runs on one thread (its Python between the array
+operations holds the GIL, and two threads were no faster here).
 """
 
 from __future__ import annotations
 
+import collections
 import importlib
 import itertools
 import logging
 import os
+import statistics
 import time
 import weakref
 from collections.abc import Callable
@@ -72,6 +77,9 @@ _kernels: ModuleType | None = None
 _kernels_error: str | None = None  # why numba could not be imported, once it was tried
 _numpy_work = 0  # joint-configurations this process has run through numpy under "auto"
 _pool: tuple[ThreadPoolExecutor, int] | None = None  # the helper threads, how many
+# [s] per configuration of the last large batches, by (kind, size class, threads)
+_paces: dict[tuple[object, int, int], collections.deque[float]] = {}
+_large_batches = 0  # large batches whose threads were chosen by measurement
 
 
 def _numba_kernels() -> ModuleType | None:
@@ -148,14 +156,44 @@ def threads() -> int:
         return os.cpu_count() or 1
 
 
-def _in_slices(N: int, run: Callable[[int, int], object]) -> None:
+def _thread_count(N: int, key: object) -> int:
+    """Threads for a batch of ``N`` configurations of kind ``key``: one below
+    :data:`PARALLEL_MIN`; ``ROBOKIN_THREADS`` when it is set; else all the cores or one,
+    whichever this process has measured the faster for batches of that kind and size (each
+    tried first, the slower one again every eighth batch)."""
+    if N < PARALLEL_MIN:
+        return 1
+    count = threads()
+    if count <= 1 or os.environ.get(THREADS_ENV):
+        return count
+    global _large_batches
+    _large_batches += 1
+    times = [_paces.get((key, N.bit_length(), c)) for c in (count, 1)]
+    if times[0] is None or times[1] is None:
+        return count if times[0] is None else 1
+    faster, slower = (
+        (count, 1) if statistics.median(times[0]) <= statistics.median(times[1]) else (1, count)
+    )
+    return slower if _large_batches % 8 == 0 else faster
+
+
+def _in_slices(N: int, run: Callable[[int, int], object], key: object = None) -> None:
     """``run(start, stop)`` over ``range(N)``: one call, or contiguous slices on threads.
 
     A large batch is cut into about eight slices per thread, which the calling thread and
     ``threads() - 1`` pool threads take in turn from one queue: on a shared machine one
     thread may be descheduled, and the others then take its share instead of waiting for it.
+    ``key`` names the kind of work, for :func:`_thread_count`'s measurements.
     """
-    count = threads() if N >= PARALLEL_MIN else 1
+    count = _thread_count(N, key)
+    start = time.perf_counter()
+    _run_slices(N, run, count)
+    if N >= PARALLEL_MIN:
+        paces = _paces.setdefault((key, N.bit_length(), count), collections.deque(maxlen=5))
+        paces.append((time.perf_counter() - start) / N)
+
+
+def _run_slices(N: int, run: Callable[[int, int], object], count: int) -> None:
     if count <= 1:
         run(0, N)
         return
@@ -429,7 +467,7 @@ def fk_batch(table: Table, Q: ArrayLike, frames: bool = False, backend: str | No
     if resolve_backend(backend, N, n) == "numba":
         kernel = _numba_kernels().fk
         poses = out if frames else out.reshape(N, 1, 4, 4)  # one kernel, one signature
-        _in_slices(N, lambda a, b: kernel(Q[a:b], *chain.args(), poses[a:b]))
+        _in_slices(N, lambda a, b: kernel(Q[a:b], *chain.args(), poses[a:b]), ("fk", n, frames))
     else:
         _fk_numpy(chain, Q, out, frames)
     return out

@@ -1277,9 +1277,10 @@ def section_batched(rep: Report) -> None:
         "## Batched forward kinematics (tool0 poses), warm",
         "",
         "Nanoseconds per configuration (total time in brackets).  *numba* is"
-        ' `robokin.fk_batch(table, Q, backend="numba")` on its default threads'
-        f" ({batch.threads()} here; a batch from {batch.PARALLEL_MIN:,} configurations is split"
-        " across them), *numba 1 thread* the same with `ROBOKIN_THREADS=1`, *numpy* with"
+        ' `robokin.fk_batch(table, Q, backend="numba")` with its default threads (a batch from'
+        f" {batch.PARALLEL_MIN:,} configurations runs on all {batch.threads()} cores or on one,"
+        " whichever the process has measured faster), *numba 1 thread* the same with"
+        " `ROBOKIN_THREADS=1`, *numpy* with"
         ' `backend="numpy"`; *Pinocchio loop* is `robokin.kinematics.fk_loop` (one'
         " `framesForwardKinematics` per row); *RTB* is the Robotics Toolbox's"
         f" `DHRobot(...).ets().eval(Q)` built from the same table ({rtb_status}).  Max |ΔT| is"
@@ -1346,10 +1347,9 @@ def section_batched(rep: Report) -> None:
                 v is not None and v >= 20,
                 "numba on its default threads vs fk_loop, anthropomorphic",
                 f"one thread alone was {fmt_ratio(r.ratio('pinocchio loop', 'numba 1 thread'))}"
-                f" the loop, and {batch.threads()} threads gave {fmt_ratio(one)} one thread's"
-                " speed: the second core was not free for much of the run (load average"
-                f" {load_average()}); prp, whose batches are shortest, shows what two free"
-                " cores give (table above).",
+                f" the loop, and the default threads gave {fmt_ratio(one)} one thread's speed"
+                f" (load average {load_average()}: where the other core is busy, a second thread"
+                " does not pay, and the default then runs on one).",
             )
         rep.goal(
             f"batched FK ≥ 10× the Pinocchio loop at N = {fmt_n(key_n)} ({name})",

@@ -482,3 +482,32 @@ def test_slices_cover_the_batch_once_and_a_slices_error_reaches_the_caller(
 
     with pytest.raises(RobokinError, match="slice failed"):
         batch._in_slices(N, fail_at_500)
+
+
+def test_threads_unless_set_are_whichever_this_process_measured_faster(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from collections import deque
+
+    monkeypatch.delenv(batch.THREADS_ENV, raising=False)
+    cores = batch.threads()
+    if cores < 2:
+        pytest.skip("one core: there is no choice to make")
+    monkeypatch.setattr(batch, "_paces", {})
+    monkeypatch.setattr(batch, "_large_batches", 0)
+    N = batch.PARALLEL_MIN
+    size = N.bit_length()
+    assert batch._thread_count(N - 1, "k") == 1  # a small batch: no threads
+    assert batch._thread_count(N, "k") == cores  # nothing measured: all the cores first ...
+    batch._paces["k", size, cores] = deque([2e-9])
+    assert batch._thread_count(N, "k") == 1  # ... then one
+    batch._paces["k", size, 1] = deque([1e-9, 5e-9, 1e-9])  # one thread was faster (median)
+    choices = [batch._thread_count(N, "k") for _ in range(16)]
+    assert choices.count(cores) == 2 and choices.count(1) == 14  # the slower every 8th batch
+    assert batch._thread_count(N, "other kind") == cores  # measured apart
+    monkeypatch.setenv(batch.THREADS_ENV, "3")
+    assert batch._thread_count(N, "k") == 3  # the environment decides when it is set
+    # a real batch records its time per configuration under the count it ran on
+    monkeypatch.delenv(batch.THREADS_ENV)
+    batch._in_slices(N, lambda a, b: None, "fresh")
+    assert len(batch._paces["fresh", size, cores]) == 1
