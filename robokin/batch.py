@@ -19,7 +19,8 @@ and more run in a few hundred megabytes (docs/benchmarks.md).
 
 ``backend=`` (or the environment variable ``ROBOKIN_BACKEND``) is ``"auto"`` (the default),
 ``"numba"`` or ``"numpy"``.  Importing numba and loading its cached machine code costs about
-0.35 s once per process (0.2 s of it numba's own start-up, whatever the kernel), more than
+0.4 s once per process, nearly all of it numba's own import and start-up, whatever the
+kernel (a cached kernel then loads in a few milliseconds; docs/benchmarks.md), more than
 numpy takes for a whole one-shot command such as ``robokin calibrate`` on 10⁵ samples
 (docs/benchmarks.md).  So ``"auto"`` rents before it buys: it runs numpy until this process
 has put :data:`LOAD_AFTER` joint-configurations (configurations × joints, about as much numpy
