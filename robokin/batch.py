@@ -28,8 +28,9 @@ time as the load costs) through numpy, then loads numba and uses it from then on
 more than about twice the better of the two choices, and deterministic: the same calls in
 the same order switch at the same call.  A process that has loaded the kernels already (a
 call with ``backend="numba"``) runs numba for every batch.  The first process on a machine
-to use a kernel compiles it instead (1–2 s per kernel, once: ``cache=True`` keeps the machine
-code beside the module, or under ``NUMBA_CACHE_DIR`` when that is set).
+to use a kernel compiles it instead (1–3 s per kernel, once, and again after the kernels'
+file changes, which numba's cache checks: ``cache=True`` keeps the machine code beside the
+module, or under ``NUMBA_CACHE_DIR`` when that is set).
 
 Large batches (from :data:`PARALLEL_MIN` configurations) may be split into contiguous
 slices run on :func:`threads` threads: the numba kernels release the GIL (``nogil=True``),
