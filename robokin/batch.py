@@ -3,10 +3,11 @@
 Two backends compute the same thing behind one API (Pinocchio stays the reference; the tests
 hold both to it at 1e-12):
 
-- ``"numba"`` — compiled kernels (:mod:`robokin._batch_numba`), one pass per configuration,
+- ``"numba"`` — compiled kernels (:mod:`robokin._batch_numba`): ``fk_batch``'s in blocks of
+  configurations with every loop vectorised, the derivatives' one pass per configuration;
   nothing of size N allocated besides the outputs.  numba is imported on first use only, so
-  ``import robokin`` and ``robokin fk`` never load it; without numba this backend falls back
-  to numpy (logged at debug level).
+  ``import robokin`` and ``robokin fk`` never load it.  Without numba, ``"auto"`` runs numpy
+  (logged at debug level) and ``"numba"`` is refused with a :class:`RobokinError`.
 - ``"numpy"`` — vectorised over chunks of :data:`CHUNK` configurations.  Each DH step updates
   the three rotation columns and the origin of the running frame directly (a DH transform is
   one rotation about z and one about x, so no 3×3 product is needed); arrays are ``(3, m)``
@@ -18,7 +19,8 @@ and more run in a few hundred megabytes (docs/benchmarks.md).
 
 ``backend=`` (or the environment variable ``ROBOKIN_BACKEND``) is ``"auto"`` (the default),
 ``"numba"`` or ``"numpy"``.  Importing numba and loading its cached machine code costs about
-0.35 s once per process (0.2 s of it numba's own start-up, whatever the kernel), more than
+0.4 s once per process, nearly all of it numba's own import and start-up, whatever the
+kernel (a cached kernel then loads in a few milliseconds; docs/benchmarks.md), more than
 numpy takes for a whole one-shot command such as ``robokin calibrate`` on 10⁵ samples
 (docs/benchmarks.md).  So ``"auto"`` rents before it buys: it runs numpy until this process
 has put :data:`LOAD_AFTER` joint-configurations (configurations × joints, about as much numpy
@@ -26,23 +28,31 @@ time as the load costs) through numpy, then loads numba and uses it from then on
 more than about twice the better of the two choices, and deterministic: the same calls in
 the same order switch at the same call.  A process that has loaded the kernels already (a
 call with ``backend="numba"``) runs numba for every batch.  The first process on a machine
-to use a kernel compiles it instead (1–2 s per kernel, once: ``cache=True`` keeps the machine
-code beside the module, or under ``NUMBA_CACHE_DIR`` when that is set).
+to use a kernel compiles it instead (1–3 s per kernel, once, and again after the kernels'
+file changes, which numba's cache checks: ``cache=True`` keeps the machine code beside the
+module, or under ``NUMBA_CACHE_DIR`` when that is set).
 
-Large batches (from :data:`PARALLEL_MIN` configurations) are split into contiguous slices
-run on :func:`threads` threads: the numba kernels release the GIL (``nogil=True``), so the
-slices run on separate cores, and the results are the same to the bit as on one thread.
-numpy runs on one thread (its Python between the array operations holds the GIL, and two
-threads were no faster here).  ``ROBOKIN_THREADS`` sets the number of threads (default: the
-cores this process may use).
+Large batches (from :data:`PARALLEL_MIN` configurations) may be split into contiguous
+slices run on :func:`threads` threads: the numba kernels release the GIL (``nogil=True``),
+so the slices run on separate cores, and the results are the same to the bit as on one
+thread.  Whether that pays depends on the machine: where the other cores are busy, waking a
+thread can take milliseconds, as long as a 10⁵ batch of ``fk_batch`` takes alone.  So unless
+``ROBOKIN_THREADS`` sets the number of threads, a process times its large batches on all
+the cores it may use and on one, by kind of batch and size, and runs the faster way, trying
+the other again every eighth batch.  numpy runs on one thread (its Python between the array
+operations holds the GIL, and two threads were no faster here).
 """
 
 from __future__ import annotations
 
+import collections
 import importlib
 import itertools
 import logging
 import os
+import statistics
+import time
+import weakref
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -66,20 +76,23 @@ BACKEND_ENV = "ROBOKIN_BACKEND"
 THREADS_ENV = "ROBOKIN_THREADS"
 
 _kernels: ModuleType | None = None
-_kernels_failed = False
+_kernels_error: str | None = None  # why numba could not be imported, once it was tried
 _numpy_work = 0  # joint-configurations this process has run through numpy under "auto"
-_pool: tuple[ThreadPoolExecutor, int] | None = None  # the pool and its number of threads
+_pool: tuple[ThreadPoolExecutor, int] | None = None  # the helper threads, how many
+# [s] per configuration of the last large batches, by (kind, size class, threads)
+_paces: dict[tuple[object, int, int], collections.deque[float]] = {}
+_large_batches = 0  # large batches whose threads were chosen by measurement
 
 
 def _numba_kernels() -> ModuleType | None:
     """The compiled kernels, or None when numba cannot be imported (said once, at debug)."""
-    global _kernels, _kernels_failed
-    if _kernels is None and not _kernels_failed:
+    global _kernels, _kernels_error
+    if _kernels is None and _kernels_error is None:
         try:
             _kernels = importlib.import_module("robokin._batch_numba")
         except ImportError as exc:
             log.debug("numba is not available (%s): batched kinematics use numpy", exc)
-            _kernels_failed = True
+            _kernels_error = str(exc) or type(exc).__name__
     return _kernels
 
 
@@ -98,7 +111,9 @@ def resolve_backend(backend: str | None = None, n: int | None = None, joints: in
 
     ``backend`` None reads ``ROBOKIN_BACKEND`` (default ``"auto"``).  Under ``"auto"``, a
     batch that goes to numpy counts ``n × joints`` towards :data:`LOAD_AFTER` (module
-    docstring).  Raises :class:`RobokinError` for a name not in :data:`BACKENDS`.
+    docstring), and ``"auto"`` runs numpy when numba cannot be imported.  Raises
+    :class:`RobokinError` for a name not in :data:`BACKENDS`, and for ``"numba"`` when numba
+    cannot be imported.
     """
     global _numpy_work
     source = "backend"
@@ -113,7 +128,15 @@ def resolve_backend(backend: str | None = None, n: int | None = None, joints: in
     if backend == "auto" and _kernels is None and _numpy_work < LOAD_AFTER:
         _numpy_work += (n or 0) * joints
         return "numpy"
-    return "numba" if _numba_kernels() is not None else "numpy"
+    if _numba_kernels() is not None:
+        return "numba"
+    if backend == "numba":
+        raise RobokinError(
+            f"{source} is 'numba' but numba cannot be imported ({_kernels_error}); install"
+            " numba, or choose auto or numpy",
+            value=backend,
+        )
+    return "numpy"
 
 
 def threads() -> int:
@@ -135,25 +158,71 @@ def threads() -> int:
         return os.cpu_count() or 1
 
 
-def _in_slices(N: int, run: Callable[[int, int], object]) -> None:
+def _thread_count(N: int, key: object) -> int:
+    """Threads for a batch of ``N`` configurations of kind ``key``: one below
+    :data:`PARALLEL_MIN`; ``ROBOKIN_THREADS`` when it is set; else all the cores or one,
+    whichever this process has measured the faster for batches of that kind and size (each
+    tried first, the slower one again every eighth batch)."""
+    if N < PARALLEL_MIN:
+        return 1
+    count = threads()
+    if count <= 1 or os.environ.get(THREADS_ENV):
+        return count
+    global _large_batches
+    _large_batches += 1
+    times = [_paces.get((key, N.bit_length(), c)) for c in (count, 1)]
+    if times[0] is None or times[1] is None:
+        return count if times[0] is None else 1
+    faster, slower = (
+        (count, 1) if statistics.median(times[0]) <= statistics.median(times[1]) else (1, count)
+    )
+    return slower if _large_batches % 8 == 0 else faster
+
+
+def _in_slices(N: int, run: Callable[[int, int], object], key: object = None) -> None:
     """``run(start, stop)`` over ``range(N)``: one call, or contiguous slices on threads.
 
-    A large batch is cut into about eight slices per thread, which the threads take in turn:
-    on a shared machine one thread may be descheduled, and the others then take its share
-    instead of waiting for it.
+    A large batch is cut into about eight slices per thread, which the calling thread and
+    ``threads() - 1`` pool threads take in turn from one queue: on a shared machine one
+    thread may be descheduled, and the others then take its share instead of waiting for it.
+    ``key`` names the kind of work, for :func:`_thread_count`'s measurements.
     """
-    count = threads() if N >= PARALLEL_MIN else 1
+    count = _thread_count(N, key)
+    start = time.perf_counter()
+    _run_slices(N, run, count)
+    if N >= PARALLEL_MIN:
+        paces = _paces.setdefault((key, N.bit_length(), count), collections.deque(maxlen=5))
+        paces.append((time.perf_counter() - start) / N)
+
+
+def _run_slices(N: int, run: Callable[[int, int], object], count: int) -> None:
     if count <= 1:
         run(0, N)
         return
     global _pool
-    if _pool is None or _pool[1] < count:
-        _pool = ThreadPoolExecutor(count, thread_name_prefix="robokin-batch"), count
+    if _pool is None or _pool[1] < count - 1:
+        _pool = ThreadPoolExecutor(count - 1, thread_name_prefix="robokin-batch"), count - 1
     step = max(PARALLEL_MIN // 8, -(-N // (8 * count)))
-    bounds = [*range(0, N, step), N]
-    futures = [_pool[0].submit(run, a, b) for a, b in itertools.pairwise(bounds)]
-    for future in futures:
-        future.result()  # re-raises a slice's exception here
+    # a C iterator: each next() is atomic under the GIL, so the threads share it safely
+    queue = itertools.pairwise([*range(0, N, step), N])
+
+    def take_turns() -> None:
+        for a, b in queue:
+            run(a, b)
+
+    helpers = [_pool[0].submit(take_turns) for _ in range(count - 1)]
+    try:
+        take_turns()
+    finally:
+        for helper in helpers:
+            # a helper not started yet (on a busy machine a thread can take milliseconds to
+            # wake) has nothing left to do: only the ones running a slice are waited for,
+            # yielding the core rather than sleeping (waking would take as long again)
+            if not helper.cancel():
+                deadline = time.perf_counter() + 0.002
+                while not helper.done() and time.perf_counter() < deadline:
+                    os.sched_yield()
+                helper.result()  # re-raises a slice's exception here
 
 
 @dataclass(frozen=True)
@@ -185,14 +254,33 @@ class _DHArrays:
         return self.dh, self.standard, self.base, self.tool
 
 
+_chains: dict[int, tuple[weakref.ref[Table], _DHArrays]] = {}  # by id(table), while it lives
+
+
+def _chain_of(table: Table) -> _DHArrays:
+    """``_DHArrays.of(table)``, kept for the table (a frozen value) while it lives: evaluating
+    the rows' expressions takes longer than a small batch's kernel."""
+    hit = _chains.get(id(table))
+    if hit is not None and hit[0]() is table:
+        return hit[1]
+    chain = _DHArrays.of(table)
+    if len(_chains) >= 64:
+        _chains.clear()
+    _chains[id(table)] = (weakref.ref(table), chain)
+    return chain
+
+
 def _check(table: Table, Q: ArrayLike) -> Array:
+    """``Q`` as a C-contiguous, writeable float64 ``(N, n)`` array: the one array type the
+    numba kernels are compiled for (a read-only array would be another type, and compile
+    its own specialisation, seconds, on first use)."""
     Q = np.asarray(Q, dtype=float)
     if Q.ndim != 2 or Q.shape[1] != table.n:
         raise RobokinError(
             f"expected an (N, {table.n}) array of joint values, got shape {Q.shape}",
             value=Q.shape,
         )
-    return np.ascontiguousarray(Q)
+    return np.require(Q, requirements=("C", "W"))
 
 
 # --- numpy backend ------------------------------------------------------------------------
@@ -373,15 +461,15 @@ def fk_batch(table: Table, Q: ArrayLike, frames: bool = False, backend: str | No
     Q = _check(table, Q)
     if table.has_placement:
         return _fk_corrected(table, Q, frames)
-    chain = _DHArrays.of(table)
+    chain = _chain_of(table)
     N, n = Q.shape
     out = np.empty((N, n + 2, 4, 4) if frames else (N, 4, 4))
     if N == 0:
         return out
     if resolve_backend(backend, N, n) == "numba":
-        kernels = _numba_kernels()
-        kernel = kernels.fk_frames if frames else kernels.fk_tool
-        _in_slices(N, lambda a, b: kernel(Q[a:b], *chain.args(), out[a:b]))
+        kernel = _numba_kernels().fk
+        poses = out if frames else out.reshape(N, 1, 4, 4)  # one kernel, one signature
+        _in_slices(N, lambda a, b: kernel(Q[a:b], *chain.args(), poses[a:b]), ("fk", n, frames))
     else:
         _fk_numpy(chain, Q, out, frames)
     return out

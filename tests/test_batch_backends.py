@@ -6,7 +6,7 @@ numba cannot be imported (the numpy fallback is then what runs everywhere).
 
 from __future__ import annotations
 
-import logging
+import json
 import math
 import os
 import subprocess
@@ -198,7 +198,9 @@ def test_chunk_boundaries_change_nothing(backend: str, offset: int) -> None:
         np.testing.assert_array_equal(
             J_c[k], positions_and_jacobian(table, one, contract=contract, backend=backend)[1][0]
         )
-    np.testing.assert_array_equal(p, T[:, :3, 3])
+    # fk_batch's numba kernel takes cos and sin from its own vectorised polynomial, the
+    # Jacobian's from libm: the two may differ in the last bit
+    np.testing.assert_allclose(p, T[:, :3, 3], rtol=0, atol=1e-14)
     np.testing.assert_allclose(J_c, np.einsum("nxie,iep->nxp", J, contract), atol=1e-15)
 
 
@@ -245,11 +247,11 @@ def test_backend_choice_argument_environment_and_auto(monkeypatch: pytest.Monkey
     table = load_table("rrrr")
     monkeypatch.delenv(batch.BACKEND_ENV, raising=False)
     assert resolve_backend("numpy") == "numpy"
-    compiled = "numba" if batch.numba_available() else "numpy"
-    assert resolve_backend("numba") == compiled
     monkeypatch.setenv(batch.BACKEND_ENV, "numpy")
     assert resolve_backend(None, 10**6) == "numpy"
-    assert resolve_backend("numba", 10**6) == compiled  # the argument wins
+    if batch.numba_available():  # without numba, the test above runs in a child process
+        assert resolve_backend("numba") == "numba"
+        assert resolve_backend("numba", 10**6) == "numba"  # the argument wins
     monkeypatch.setenv(batch.BACKEND_ENV, "fortran")
     with pytest.raises(RobokinError, match="ROBOKIN_BACKEND must be one of auto, numba, numpy"):
         fk_batch(table, np.zeros((1, 4)))
@@ -319,7 +321,7 @@ def test_threaded_slices_give_the_single_thread_result(
     monkeypatch.setattr(batch, "PARALLEL_MIN", 100)
     monkeypatch.setattr(batch, "_pool", None)
     split = everything()
-    assert batch._pool is not None and batch._pool[1] == count  # the threads did run
+    assert batch._pool is not None and batch._pool[1] == count - 1  # the helpers did run
     for whole, parts in zip(alone, split, strict=True):
         np.testing.assert_array_equal(parts, whole)
     # and the poses are Pinocchio's, every 50th row and the last (slices are 42 rows or fewer)
@@ -327,23 +329,64 @@ def test_threaded_slices_give_the_single_thread_result(
         np.testing.assert_allclose(split[1][k], pinocchio_frames(table, Q[k]), rtol=0, atol=1e-12)
 
 
-def test_without_numba_everything_falls_back_to_numpy(
-    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
-) -> None:
-    table = load_table("anthropomorphic")
-    Q = random_q(BUILTINS["anthropomorphic"], np.random.default_rng(6), 50)
-    expected = fk_batch(table, Q, backend="numpy")
-    monkeypatch.setattr(batch, "_kernels", None)
-    monkeypatch.setattr(batch, "_kernels_failed", False)
-    monkeypatch.setitem(sys.modules, "robokin._batch_numba", None)  # the import now fails
-    with caplog.at_level(logging.DEBUG, logger="robokin.batch"):
-        assert resolve_backend("numba") == "numpy"
-        np.testing.assert_array_equal(fk_batch(table, Q, backend="numba"), expected)
-        positions_and_jacobian(table, Q, backend="numba")
-    assert not batch.numba_available()
-    said = [r for r in caplog.records if r.name == "robokin.batch"]
-    assert len(said) == 1 and said[0].levelno == logging.DEBUG
-    assert "numba is not available" in said[0].getMessage()
+# A child process in which numba cannot be imported: a finder ahead of all others refuses it.
+NO_NUMBA = r"""
+import json, logging, os, sys
+
+class NoNumba:
+    def find_spec(self, name, path=None, target=None):
+        if name == "numba" or name.startswith("numba."):
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        return None
+
+sys.meta_path.insert(0, NoNumba())
+import numpy as np
+import robokin.batch as batch
+from robokin.errors import RobokinError
+from robokin.tables import load_table
+
+said = []
+handler = logging.Handler(logging.DEBUG)
+handler.emit = lambda record: said.append([record.levelname, record.getMessage()])
+logging.getLogger("robokin.batch").addHandler(handler)
+logging.getLogger("robokin.batch").setLevel(logging.DEBUG)
+table = load_table("anthropomorphic")
+Q = np.random.default_rng(6).uniform(-3.0, 3.0, size=(50, 3))
+expected = batch.fk_batch(table, Q, backend="numpy")
+batch.LOAD_AFTER = 0  # "auto" would load numba now
+out = {"auto": bool(np.array_equal(batch.fk_batch(table, Q), expected))}
+out["auto jacobian"] = batch.positions_and_jacobian(table, Q)[0].shape == (50, 3)
+for how in ("argument", "environment"):
+    try:
+        if how == "argument":
+            batch.fk_batch(table, Q, backend="numba")
+        else:
+            os.environ[batch.BACKEND_ENV] = "numba"
+            batch.positions_and_jacobian(table, Q)
+    except RobokinError as exc:
+        out[how] = [str(exc), exc.value]
+out["available"] = batch.numba_available()
+out["said"] = said
+out["numba imported"] = "numba" in sys.modules
+print(json.dumps(out))
+"""
+
+
+def test_without_numba_auto_runs_numpy_and_numba_is_refused() -> None:
+    done = subprocess.run([sys.executable, "-c", NO_NUMBA], capture_output=True, text=True,
+                          timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    # "auto" runs numpy, with the same result as asking for it, and says why once, at debug
+    assert out["auto"] and out["auto jacobian"]
+    assert len(out["said"]) == 1 and out["said"][0][0] == "DEBUG"
+    assert "numba is not available (No module named 'numba')" in out["said"][0][1]
+    # asking for numba, by argument or environment, is an error naming the source and why
+    message, value = out["argument"]
+    assert message.startswith("backend is 'numba' but numba cannot be imported")
+    assert "No module named 'numba'" in message and value == "numba"
+    assert out["environment"][0].startswith("ROBOKIN_BACKEND is 'numba' but numba cannot")
+    assert out["available"] is False and out["numba imported"] is False
 
 
 def test_import_robokin_and_robokin_fk_do_not_import_numba() -> None:
@@ -362,3 +405,109 @@ def test_import_robokin_and_robokin_fk_do_not_import_numba() -> None:
                           timeout=120)  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert "T_4^0" in done.stdout
+
+
+@needs_numba
+def test_every_input_array_runs_the_one_compiled_specialisation() -> None:
+    table = load_table("rrrr")
+    Q = random_q(BUILTINS["rrrr"], np.random.default_rng(8), 40)
+    expected = fk_batch(table, Q, backend="numba")
+    frozen = Q.copy()
+    frozen.flags.writeable = False
+    for variant in (frozen, np.asfortranarray(Q), Q.tolist(), np.repeat(Q, 2, axis=0)[::2]):
+        np.testing.assert_array_equal(fk_batch(table, variant, backend="numba"), expected)
+        fk_batch(table, variant, frames=True, backend="numba")
+    # a read-only or strided array would otherwise compile a specialisation of its own
+    assert len(batch._numba_kernels().fk.signatures) == 1
+
+
+@needs_numba
+def test_the_kernels_cos_and_sin_are_libms_to_an_ulp() -> None:
+    from robokin import _batch_numba as kernels
+
+    rng = np.random.default_rng(9)
+    quarter = np.arange(-400, 401) * (np.pi / 4)  # the quadrants' edges, where r is ±pi/4
+    x = np.concatenate([
+        rng.uniform(-50.0, 50.0, 20000),
+        quarter, np.nextafter(quarter, np.inf), np.nextafter(quarter, -np.inf),
+        rng.uniform(-kernels.TRIG_LIMIT, kernels.TRIG_LIMIT, 2000),  # the largest reduced
+        [0.0, -0.0, 1e-300, 5e-324, np.nextafter(kernels.TRIG_LIMIT, 0.0)],
+    ])  # fmt: skip
+    c, s = np.empty_like(x), np.empty_like(x)
+    kernels._cos_sin_into(x, c, s, len(x))
+    np.testing.assert_allclose(c, np.cos(x), rtol=0, atol=2.3e-16)
+    np.testing.assert_allclose(s, np.sin(x), rtol=0, atol=2.3e-16)
+    # beyond the reduction's range, and for inf and nan, libm's own values
+    big = np.array([kernels.TRIG_LIMIT, -3e5, 1e22, np.inf, -np.inf, np.nan])
+    c, s = np.empty_like(big), np.empty_like(big)
+    kernels._cos_sin_into(big, c, s, len(big))
+    with np.errstate(invalid="ignore"):
+        expected_c = np.array([math.cos(v) if math.isfinite(v) else math.nan for v in big])
+        expected_s = np.array([math.sin(v) if math.isfinite(v) else math.nan for v in big])
+    np.testing.assert_array_equal(c, expected_c)
+    np.testing.assert_array_equal(s, expected_s)
+
+
+@needs_numba
+def test_huge_joint_angles_agree_with_pinocchio() -> None:
+    table = load_table("anthropomorphic")
+    Q = np.array([[3e5, -1e5, 2.5], [1e5 - 1e-3, 12345.678, -7e6], [0.1, 1e9, -99999.0]])
+    frames = fk_batch(table, Q, frames=True, backend="numba")
+    for k, q in enumerate(Q):
+        np.testing.assert_allclose(frames[k], pinocchio_frames(table, q), rtol=0, atol=1e-12)
+
+
+def test_slices_cover_the_batch_once_and_a_slices_error_reaches_the_caller(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import threading
+
+    monkeypatch.setenv(batch.THREADS_ENV, "3")
+    monkeypatch.setattr(batch, "PARALLEL_MIN", 80)
+    monkeypatch.setattr(batch, "_pool", None)
+    N = 1001
+    seen = np.zeros(N, dtype=int)
+    lock = threading.Lock()
+
+    def mark(a: int, b: int) -> None:
+        with lock:
+            seen[a:b] += 1
+
+    batch._in_slices(N, mark)
+    assert (seen == 1).all()  # every configuration exactly once, whichever thread ran it
+
+    def fail_at_500(a: int, b: int) -> None:
+        if a <= 500 < b:
+            raise RobokinError("slice failed")
+
+    with pytest.raises(RobokinError, match="slice failed"):
+        batch._in_slices(N, fail_at_500)
+
+
+def test_threads_unless_set_are_whichever_this_process_measured_faster(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from collections import deque
+
+    monkeypatch.delenv(batch.THREADS_ENV, raising=False)
+    cores = batch.threads()
+    if cores < 2:
+        pytest.skip("one core: there is no choice to make")
+    monkeypatch.setattr(batch, "_paces", {})
+    monkeypatch.setattr(batch, "_large_batches", 0)
+    N = batch.PARALLEL_MIN
+    size = N.bit_length()
+    assert batch._thread_count(N - 1, "k") == 1  # a small batch: no threads
+    assert batch._thread_count(N, "k") == cores  # nothing measured: all the cores first ...
+    batch._paces["k", size, cores] = deque([2e-9])
+    assert batch._thread_count(N, "k") == 1  # ... then one
+    batch._paces["k", size, 1] = deque([1e-9, 5e-9, 1e-9])  # one thread was faster (median)
+    choices = [batch._thread_count(N, "k") for _ in range(16)]
+    assert choices.count(cores) == 2 and choices.count(1) == 14  # the slower every 8th batch
+    assert batch._thread_count(N, "other kind") == cores  # measured apart
+    monkeypatch.setenv(batch.THREADS_ENV, "3")
+    assert batch._thread_count(N, "k") == 3  # the environment decides when it is set
+    # a real batch records its time per configuration under the count it ran on
+    monkeypatch.delenv(batch.THREADS_ENV)
+    batch._in_slices(N, lambda a, b: None, "fresh")
+    assert len(batch._paces["fresh", size, cores]) == 1
