@@ -96,6 +96,15 @@ def _numba_kernels() -> ModuleType | None:
     return _kernels
 
 
+def _compiled() -> ModuleType:
+    """The compiled kernels, once :func:`resolve_backend` has chosen ``"numba"`` (it loads
+    them, and chooses numba only when they load)."""
+    kernels = _numba_kernels()
+    if kernels is None:
+        raise RobokinError(f"numba is not available ({_kernels_error})")
+    return kernels
+
+
 def numba_available() -> bool:
     """Whether the compiled backend can run (imports numba on the first call)."""
     return _numba_kernels() is not None
@@ -467,7 +476,7 @@ def fk_batch(table: Table, Q: ArrayLike, frames: bool = False, backend: str | No
     if N == 0:
         return out
     if resolve_backend(backend, N, n) == "numba":
-        kernel = _numba_kernels().fk
+        kernel = _compiled().fk
         poses = out if frames else out.reshape(N, 1, 4, 4)  # one kernel, one signature
         _in_slices(N, lambda a, b: kernel(Q[a:b], *chain.args(), poses[a:b]), ("fk", n, frames))
     else:
@@ -502,7 +511,7 @@ def joint_trig(table: Table, Q: ArrayLike, backend: str | None = None) -> Array:
     out = np.empty((*Q.shape, 2))
     rows = table.rows()
     if len(Q) and resolve_backend(backend, *Q.shape) == "numba":
-        kernel, dh = _numba_kernels().joint_trig, _DHArrays.of(table, rows).dh
+        kernel, dh = _compiled().joint_trig, _DHArrays.of(table, rows).dh
         _in_slices(len(Q), lambda a, b: kernel(Q[a:b], dh, out[a:b]))
     else:
         revolute = np.array([row.revolute for row in rows], dtype=bool)
@@ -555,7 +564,7 @@ def positions_and_jacobian(
     if N == 0:
         return p, J, J_tool
     if resolve_backend(backend, N, n) == "numba":
-        kernels = _numba_kernels()
+        kernels = _compiled()
         no_trig = np.empty((0, n, 2))
 
         def cs(a: int, b: int) -> Array:
