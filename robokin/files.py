@@ -83,8 +83,9 @@ def read_input(
         check(info.st_mode, info.st_size)
         os.set_blocking(fd, True)
         chunks, total = [], 0
+        first = max(_READ_CHUNK, info.st_size + 1)  # a regular file in one read, no join
         while total <= limit:
-            chunk = os.read(fd, min(_READ_CHUNK, limit + 1 - total))
+            chunk = os.read(fd, min(first if not chunks else _READ_CHUNK, limit + 1 - total))
             if not chunk:
                 break
             chunks.append(chunk)

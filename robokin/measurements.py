@@ -10,8 +10,8 @@ A file has a header naming its columns, found by name in any order:
 
 Other columns are ignored (and named once in a note); lines starting with ``#`` are
 comments.  Values are converted to metres and radians on reading.  The happy path is parsed
-by numpy's C reader; any problem sends the file through the validating reader, which names
-the line it is on.
+as one block by a C parser (:mod:`robokin.csv_block`); any problem sends the file through
+the validating reader, which names the line it is on.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from robokin.csv_block import header_of, numeric_block
 from robokin.dh import Table
 from robokin.errors import MeasurementError, RobokinError
 from robokin.files import MiB, atomic_write, read_input
@@ -99,19 +100,27 @@ class _Layout:
         return sorted({*index, *self.q, *self.x, *(self.rpy or [])})
 
 
-def read_csv_text(path: str | Path, error_class: type[RobokinError] = MeasurementError) -> str:
-    """The text of a CSV file: a regular file of at most :data:`CSV_LIMIT` bytes, UTF-8 (a
-    byte-order mark is dropped), lines ended by LF, CR LF or CR; raises ``error_class``."""
+def read_csv_bytes(path: str | Path, error_class: type[RobokinError] = MeasurementError) -> bytes:
+    """The bytes of a CSV file: a regular file of at most :data:`CSV_LIMIT` bytes, UTF-8 (a
+    byte-order mark is dropped), lines ended by LF, CR LF or CR, given back ended by LF;
+    raises ``error_class``."""
     file = str(path)
     raw = read_input(path, limit=CSV_LIMIT, error_class=error_class)
     if b"\0" in raw:
         raise error_class("not a text file (it holds binary data)", file=file)
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise error_class("not a UTF-8 text file", file=file) from None
-    # universal newlines: CR LF and a lone CR (old Mac files) both end a line
-    return text.replace("\r\n", "\n").replace("\r", "\n")
+    if not raw.isascii():  # ASCII is UTF-8 already
+        try:
+            raw = raw.decode("utf-8-sig").encode()
+        except UnicodeDecodeError:
+            raise error_class("not a UTF-8 text file", file=file) from None
+    if b"\r" in raw:  # universal newlines: CR LF and a lone CR (old Mac files) end a line
+        raw = raw.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+    return raw
+
+
+def read_csv_text(path: str | Path, error_class: type[RobokinError] = MeasurementError) -> str:
+    """The text of a CSV file (see :func:`read_csv_bytes`); raises ``error_class``."""
+    return read_csv_bytes(path, error_class).decode()
 
 
 def read_measurements(
@@ -132,60 +141,40 @@ def read_measurements(
         raise MeasurementError(f"units must be one of {', '.join(UNITS)}, got {units!r}")
     if angles not in ANGLES:
         raise MeasurementError(f"angles must be one of {', '.join(ANGLES)}, got {angles!r}")
-    text = read_csv_text(path)
-    lines = text.split("\n")
-    header_line = next(
-        (k for k, line in enumerate(lines, 1) if line.strip() and not line.startswith("#")), None
-    )
-    if header_line is None:
+    data = read_csv_bytes(path)
+    found = header_of(data)
+    if found is None:
         raise MeasurementError("empty file: expected a header and samples", file=file, line=1)
-    header = [h.strip() for h in _cells(lines[header_line - 1], file, header_line)]
+    header_line, body, header_text = found
+    header = [h.strip() for h in _cells(header_text, file, header_line)]
     layout = _columns(header, table, file, header_line)
-    values = _fast_values(lines[header_line:], layout)
-    if values is None or not _valid(values, layout):
+    block = numeric_block(data, body, header_line + 1, layout.width, layout.used)
+    if block is not None and _valid(block.values, layout):
+        values, numbers = block.values, block.lines
+    else:  # the validating reader names the problem
+        lines = data.decode().split("\n")
         values = _checked_values(lines, header_line, layout, file)
+        numbers = np.array([k for k, line in enumerate(lines[header_line:], start=header_line + 1)
+                            if line.strip() and not line.startswith("#")], dtype=int)  # fmt: skip
     if values.shape[0] == 0:
         raise MeasurementError(
             "no samples: the file has a header but no rows", file=file, line=header_line
         )
     measurements = _assemble(values, layout, table, file, units, angles)
-    numbers = [k for k, line in enumerate(lines[header_line:], start=header_line + 1)
-               if line.strip() and not line.startswith("#")]  # fmt: skip
-    return replace(measurements, lines=np.array(numbers))
-
-
-def _fast_values(rows: list[str], layout: _Layout) -> Array | None:
-    """numpy's C parser over the used columns, or None when the rows are not plain numbers
-    (the validating reader then names the problem)."""
-    body = "\n".join(rows)
-    if '"' in body or ("#" in body and re.search(r"[^\n]#", body)):
-        return None  # quoted cells, or a "#" that does not start a line: the csv module's rules
-    commas = layout.width - 1
-    if any(line.count(",") != commas for line in rows if line and not line.startswith("#")):
-        return None  # ragged (loadtxt with usecols would not notice); blank lines pass
-    used = layout.used
-    if not body.strip():
-        return np.empty((0, layout.width))
-    try:
-        values = np.loadtxt(io.StringIO(body), delimiter=",", comments="#", ndmin=2,
-                            usecols=used)  # fmt: skip
-    except ValueError:
-        return None
-    if values.size == 0:
-        return np.empty((0, layout.width))
-    full = np.zeros((values.shape[0], layout.width))
-    full[:, used] = values
-    return full
+    return replace(measurements, lines=numbers)
 
 
 def _valid(values: Array, layout: _Layout) -> bool:
-    used = values[:, layout.used]
-    if not np.isfinite(used).all() or np.abs(used).max(initial=0.0) > LARGEST:
-        return False
+    used = values if len(layout.used) == layout.width else values[:, layout.used]
+    if not (used.max(initial=0.0) <= LARGEST and used.min(initial=0.0) >= -LARGEST):
+        return False  # beyond the limit, infinite, or NaN (which max and min pass on)
     if layout.index is None:
         return True
     index = values[:, layout.index]
-    return bool(np.all(index == np.round(index)) and len(np.unique(index)) == len(index))
+    if not np.all(index == np.round(index)):
+        return False
+    rising = len(index) < 2 or bool(np.all(index[1:] > index[:-1]))  # distinct, without a sort
+    return rising or len(np.unique(index)) == len(index)
 
 
 def _cells(line: str, file: str, number: int) -> list[str]:
