@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import robokin
+from robokin import csv_block
 from robokin.cli import main
 from robokin.errors import MeasurementError
-from robokin.measurements import read_measurements, write_measurements
+from robokin.measurements import Measurements, read_measurements, write_measurements
 from robokin.simulation import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -174,3 +178,174 @@ def test_cr_line_endings_read_as_lines(tmp_path: Path) -> None:
     mac = read_measurements(path, table)
     np.testing.assert_array_equal(mac.q, plain.q)
     np.testing.assert_array_equal(mac.x, plain.x)
+
+
+# --- the fast path (robokin/csv_block.py) against the validating reader -------------------
+
+PARSERS = ("polars", "loadtxt")
+
+
+def _read_with(path: Path, table: robokin.Table, parser: str, monkeypatch: pytest.MonkeyPatch,
+               **units: str) -> tuple[Measurements | None, str | None, bool]:  # fmt: skip
+    """``read_measurements`` through one way: "validating" (the fast path off), "polars" or
+    "loadtxt"; the measurements or the error's text, and whether the fast path answered."""
+    from robokin import measurements
+
+    answered = []
+
+    def spy(*args: object) -> csv_block.Block | None:
+        block = None if parser == "validating" else csv_block.numeric_block(*args)
+        answered.append(block is not None)
+        return block
+
+    with monkeypatch.context() as patch:
+        patch.setattr(measurements, "numeric_block", spy)
+        patch.setattr(csv_block, "POLARS_FROM", 0 if parser == "polars" else 1 << 62)
+        if parser == "loadtxt":
+            patch.delitem(sys.modules, "polars", raising=False)
+        try:
+            return read_measurements(path, table, **units), None, any(answered)
+        except MeasurementError as exc:
+            return None, str(exc), any(answered)
+
+
+def _same_bits(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+def _assert_identical(fast: Measurements, slow: Measurements) -> None:
+    for name in ("index", "q", "x", "rotations", "lines"):
+        assert _same_bits(getattr(fast, name), getattr(slow, name)), name
+
+
+def _number_text(value: float, style: int) -> str:
+    """``value`` written as instruments write numbers."""
+    if style == 0:
+        return repr(value)
+    if style == 1:
+        return f"{value:.6e}"
+    if style == 2:
+        return f"{value:+.9f}"
+    if style == 3:
+        return f"{value:.12g}"
+    return f"{value:.25f}"  # more digits than a double holds
+
+
+@st.composite
+def measurement_files(draw: st.DrawFn) -> tuple[str, dict[str, str]]:
+    """A measurements file of the anthropomorphic arm: columns in any order, one marker or
+    several, orientations or not, an index or not, ignored columns, numbers in several
+    forms, and sometimes comments, blank lines, CR LF endings or one bad cell."""
+    markers = draw(st.integers(1, 3))
+    rpy = markers == 1 and draw(st.booleans())
+    columns = ["q1", "q2", "q3"]
+    columns += ["x", "y", "z"] if markers == 1 and draw(st.booleans()) else [
+        f"{c}{k}" for k in range(1, markers + 1) for c in "xyz"]  # fmt: skip
+    columns += ["roll", "pitch", "yaw"] if rpy else []
+    extra = draw(st.sampled_from([[], ["temperature"], ["note", "operator"]]))
+    index = draw(st.sampled_from([None, "index", ""]))
+    columns = draw(st.permutations(columns + extra))
+    if index is not None:
+        columns = [index, *columns] if index == "" else draw(st.permutations([index, *columns]))
+    rows = draw(st.integers(1, 40))
+    value = st.floats(-1e6, 1e6, allow_nan=False, allow_subnormal=True) | st.sampled_from(
+        [0.0, -0.0, 1e-320, 2.2250738585072014e-308, 0.1, 1e15, -1e15, 123456789.01234567]
+    )
+    style = draw(st.integers(0, 4))
+    first = draw(st.integers(-5, 5))
+    lines = []
+    for k in range(rows):
+        cells = []
+        for name in columns:
+            if name in ("index", ""):
+                cells.append(str(first + 3 * k))
+            elif name in extra:
+                cells.append(draw(st.sampled_from(["21.5", "ok", "", "a b", "#3"])))
+            else:
+                cells.append(_number_text(draw(value), style))
+        lines.append(",".join(cells))
+    if draw(st.booleans()):  # comments and blank lines among the rows
+        for _ in range(draw(st.integers(1, 4))):
+            at = draw(st.integers(0, len(lines)))
+            lines.insert(at, draw(st.sampled_from(["", "# a comment", "   ", "#,,,"])))
+    if draw(st.integers(0, 4)) == 0:  # one bad cell
+        row = draw(st.integers(0, len(lines) - 1))
+        cells = lines[row].split(",")
+        at = draw(st.integers(0, len(cells) - 1))
+        cells[at] = draw(st.sampled_from(["abc", "nan", "inf", "1e400", "1e16", "", "1,2",
+                                          "0x10", "1_000", "1.5.1", "--1"]))  # fmt: skip
+        lines[row] = ",".join(cells)
+    body = ",".join(columns) + "\n" + "\n".join(lines) + "\n" * draw(st.integers(0, 3))
+    if draw(st.integers(0, 5)) == 0:
+        body = "# from the tracker\n" + body
+    if draw(st.integers(0, 5)) == 0:
+        body = body.replace("\n", "\r\n")
+    units = draw(st.sampled_from([{}, {"units": "mm", "angles": "deg"}]))
+    return body, units
+
+
+@settings(max_examples=150, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])  # fmt: skip
+@given(case=measurement_files())
+def test_fast_path_reads_bit_for_bit_what_the_validating_reader_reads(
+    case: tuple[str, dict[str, str]], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    text, units = case
+    table = robokin.load_table("anthropomorphic")
+    path = tmp_path / "m.csv"
+    path.write_bytes(text.encode())
+    slow, slow_error, _ = _read_with(path, table, "validating", monkeypatch, **units)
+    for parser in PARSERS:
+        fast, fast_error, _ = _read_with(path, table, parser, monkeypatch, **units)
+        assert fast_error == slow_error, parser
+        if slow is not None:
+            assert fast is not None
+            _assert_identical(fast, slow)
+
+
+def test_fast_path_answers_for_plain_files_and_comments(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The fast path is taken (not only correct when it is): plain rows, and rows between
+    comments and blank lines, with both parsers."""
+    table = robokin.load_table("anthropomorphic")
+    plain = (ROOT / "data/measurements.csv").read_text()
+    header, *rows = plain.splitlines()
+    commented = "# tracker log\n" + header + "\n\n" + "\n# pause\n".join(rows) + "\n\n"
+    for text in (plain, commented):
+        path = tmp_path / "m.csv"
+        path.write_text(text)
+        slow, _, _ = _read_with(path, table, "validating", monkeypatch)
+        assert slow is not None
+        for parser in PARSERS:
+            fast, error, answered = _read_with(path, table, parser, monkeypatch)
+            assert answered and error is None and fast is not None, parser
+            _assert_identical(fast, slow)
+
+
+DECIMALS = st.one_of(
+    st.floats(allow_nan=False, allow_infinity=False).map(repr),
+    st.builds(lambda digits, exponent, sign: f"{sign}{digits[:1]}.{digits[1:]}e{exponent}",
+              st.text("0123456789", min_size=1, max_size=40), st.integers(-330, 310),
+              st.sampled_from(["", "-", "+"])),
+    # halfway between two doubles, and a hair either side: the hard cases of rounding
+    st.floats(1e-300, 1e300).map(lambda v: f"{(v + float(np.nextafter(v, np.inf))) / 2:.17e}"),
+    st.integers(0, 2**64).map(str),
+)  # fmt: skip
+
+
+@settings(max_examples=60, deadline=None, derandomize=True, database=None)
+@given(st.lists(DECIMALS, min_size=3, max_size=60).filter(lambda c: len(c) % 3 == 0))
+def test_both_parsers_round_each_decimal_as_python_does(cells: list[str]) -> None:
+    """polars and numpy's loadtxt give, for every decimal string, the double Python's
+    ``float`` gives (the block's values are only the same as the validating reader's
+    because of this)."""
+    rows = [",".join(cells[k : k + 3]) for k in range(0, len(cells), 3)]
+    data = ("a,b,c\n" + "\n".join(rows) + "\n").encode()
+    expected = np.array([float(c) for c in cells]).reshape(-1, 3)
+    for parse in (csv_block._polars, csv_block._loadtxt):
+        values = parse(data, 6, len(data) - 1, len(rows), 3, [0, 1, 2])
+        assert values is not None, parse.__name__
+        assert np.ascontiguousarray(values).tobytes() == expected.tobytes(), parse.__name__
