@@ -11,7 +11,7 @@ docs/benchmarks.md.
 - whole-process: ``robokin calibrate anthropomorphic FILE.csv`` (fit + TOML + URDF + JSON +
   PNG) against the reference study's script (scripts/reference_study.py) at 500, 10⁵ and 10⁶
   samples, as fresh processes, with their peak memory, and robokin's time stage by stage;
-- read: ``robokin.read_measurements`` of a 10⁵-row file, in this process;
+- read: ``robokin.read_measurements`` of a 10⁵- and a 10⁶-row file, in this process;
 - first-call: fresh processes, ``import robokin`` and a first ``fk_batch`` of 10⁵, against
   one Pinocchio loop over the batch;
 - fk-command: ``robokin fk`` as a whole process, and ``python -X importtime`` profiles;
@@ -794,19 +794,38 @@ def import_profile(argv: list[str], top: int = 12) -> list[str]:
     return [*lines, f"| (all imports) | {total / 1e3:.0f} ms | |"]
 
 
-def reading(files: Files, quick: bool) -> Race:
-    """``robokin.read_measurements`` of a 10⁵-row file in this process, next to the reference
-    script's ``csv.reader`` loop."""
+def reading(files: Files, quick: bool) -> dict[int, Race]:
+    """``robokin.read_measurements`` of a 10⁵-row and (not with ``--quick``) a 10⁶-row file in
+    this process, as it runs (polars for a large file), with numpy's ``loadtxt`` as its
+    parser, and the reference script's ``csv.reader`` loop."""
+    from robokin import csv_block
+
     table = robokin.load_table("anthropomorphic")
-    path = files.csv(10**4 if quick else 10**5)
-    return race(
-        {
-            "read_measurements": lambda: robokin.read_measurements(path, table),
-            "csv.reader (reference)": lambda: REFERENCE.read_csv(path),
-        },
-        3 if quick else 5,
-        budget=15.0,
-    )
+
+    def with_loadtxt(path: Path) -> Callable[[], object]:
+        def run() -> object:
+            chosen = csv_block._use_polars
+            csv_block._use_polars = lambda size: False
+            try:
+                return robokin.read_measurements(path, table)
+            finally:
+                csv_block._use_polars = chosen
+
+        return run
+
+    out = {}
+    for n in [10**4] if quick else [10**5, 10**6]:
+        path = files.csv(n)
+        out[n] = race(
+            {
+                "read_measurements": lambda p=path: robokin.read_measurements(p, table),
+                "read_measurements, loadtxt parser": with_loadtxt(path),
+                "csv.reader (reference)": lambda p=path: REFERENCE.read_csv(p),
+            },
+            3 if quick or n > 10**5 else 5,
+            budget=15.0,
+        )
+    return out
 
 
 # --- real arms ---------------------------------------------------------------------------
@@ -1043,19 +1062,28 @@ def section_whole_process(rep: Report) -> None:
 
 
 def section_read(rep: Report) -> None:
-    r = reading(rep.files, rep.quick)
-    n = 10**4 if rep.quick else 10**5
-    ours = r.median("read_measurements")
+    races = reading(rep.files, rep.quick)
+    polars_import = import_cost("polars")
     rep.md += [
-        f"## Reading a {n:,}-row measurements file",
+        "## Reading a measurements file",
         "",
         "In this process: `robokin.read_measurements(path, table)` (validated, line-numbered"
-        " errors) against the reference script's `csv.reader` loop into a float32 array.",
+        " errors) as it runs (its fast path parses a body from 8 MiB with polars, a smaller"
+        " one with numpy's `loadtxt`; robokin/csv_block.py), the same with `loadtxt` for"
+        " every size, and the reference script's `csv.reader` loop into a float32 array."
+        f"  Importing polars in a fresh process takes {fmt_time(polars_import)} more, paid by"
+        " the first large file.  Load average " + load_average() + ".",
         "",
-        *table_md(["reader", "time"], [[k, fmt_time(r.median(k))] for k in r.times]),
+        *table_md(
+            ["reader", *(f"{n:,} rows" for n in races)],
+            [[k, *(fmt_time(r.median(k)) for r in races.values())] for k in next(iter(
+                races.values())).times],
+        ),
         "",
-    ]
-    if n == 10**5:
+    ]  # fmt: skip
+    if 10**5 in races:
+        r = races[10**5]
+        ours = r.median("read_measurements")
         rep.goal(
             "reading a 10⁵-row measurements file ≤ 0.15 s",
             fmt_time(ours),
@@ -1063,6 +1091,31 @@ def section_read(rep: Report) -> None:
             "robokin.read_measurements, in-process",
             read_why(ours, r.median("csv.reader (reference)")),
         )
+    if 10**6 in races:
+        r = races[10**6]
+        ours = r.median("read_measurements")
+        rep.goal(
+            "reading a 10⁶-row measurements file well under 1 s (for the 10⁶ calibration)",
+            fmt_time(ours),
+            ours is not None and ours <= 0.6,
+            "robokin.read_measurements, in-process (≤ 0.6 s counted as met)",
+            read_why(ours, r.median("csv.reader (reference)"))
+            + f"  `loadtxt` alone: {fmt_time(r.median('read_measurements, loadtxt parser'))}.",
+        )
+
+
+def import_cost(module: str) -> float | None:
+    """Wall time [s] of ``import module`` in a fresh process, beyond a bare interpreter's
+    (median of three), or None when it is not installed."""
+    probe = f"import time; t = time.perf_counter(); import {module}; print(time.perf_counter() - t)"
+    times = []
+    for _ in range(3):
+        done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                              timeout=120, check=False, env=child_env())  # fmt: skip
+        if done.returncode != 0:
+            return None
+        times.append(float(done.stdout))
+    return statistics.median(times)
 
 
 def read_why(ours: float, bare: float) -> str:
@@ -1073,7 +1126,7 @@ def read_why(ours: float, bare: float) -> str:
             " it parses and checks every cell in Python, so only a C parser on the happy"
             " path (numpy's `loadtxt`, pyarrow) can reach the goal."
         )
-    return f"faster than the bare `csv.reader` loop ({fmt_time(bare)}), but not enough."
+    return f"{bare / ours:.0f}× faster than the bare `csv.reader` loop ({fmt_time(bare)})."
 
 
 def section_first_call(rep: Report) -> None:
