@@ -81,6 +81,15 @@ class Axes:
     yticks: list[float] = field(default_factory=list)  # data values, also with log_y
     log_y: bool = False
 
+    def points(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`point` of arrays of data coordinates."""
+        left, top, right, bottom = self.box
+        if self.log_y:
+            y = np.where(y > 0, np.log10(np.where(y > 0, y, 1.0)), self.ylim[0])
+        fx = (x - self.xlim[0]) / (self.xlim[1] - self.xlim[0])
+        fy = (y - self.ylim[0]) / (self.ylim[1] - self.ylim[0])
+        return SCALE * (left + fx * (right - left)), SCALE * (bottom - fy * (bottom - top))
+
     def point(self, x: float, y: float) -> tuple[float, float]:
         """Data coordinates to pixels of the drawing (SCALE × the final size)."""
         left, top, right, bottom = self.box
@@ -186,7 +195,12 @@ class Chart:
 
     def line(self, axes: Axes, x: Sequence[float], y: Sequence[float], colour: Colour,
              markers: bool = True) -> None:  # fmt: skip
-        points = [axes.point(a, b) for a, b in zip(x, y, strict=True) if np.isfinite(b)]
+        xs, ys = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        if xs.shape != ys.shape:
+            raise ValueError(f"x and y differ in length ({xs.size} and {ys.size})")
+        finite = np.isfinite(ys)
+        px, py = axes.points(xs[finite], ys[finite])
+        points = list(zip(px.tolist(), py.tolist(), strict=True))
         if len(points) > 1:
             self.draw.line(points, fill=colour, width=2 * SCALE, joint="curve")
         if markers:
@@ -201,9 +215,17 @@ class Chart:
         for k, count in enumerate(counts):
             outline += [axes.point(edges[k], count), axes.point(edges[k + 1], count)]
         outline.append(axes.point(edges[-1], 0.0))
-        layer = Image.new("RGBA", self.image.size, (255, 255, 255, 0))
-        ImageDraw.Draw(layer).polygon(outline, fill=(*colour, round(255 * alpha)))
-        self.image.alpha_composite(layer)
+        # a translucent layer over the outline's box only (a whole-image one costs 4× more)
+        xs, ys = [p[0] for p in outline], [p[1] for p in outline]
+        x0, y0 = max(0, math.floor(min(xs)) - 1), max(0, math.floor(min(ys)) - 1)
+        x1 = min(self.image.width, math.ceil(max(xs)) + 2)
+        y1 = min(self.image.height, math.ceil(max(ys)) + 2)
+        if x1 <= x0 or y1 <= y0:
+            return
+        layer = Image.new("RGBA", (x1 - x0, y1 - y0), (255, 255, 255, 0))
+        ImageDraw.Draw(layer).polygon([(x - x0, y - y0) for x, y in outline],
+                                      fill=(*colour, round(255 * alpha)))  # fmt: skip
+        self.image.alpha_composite(layer, (x0, y0))
 
     def legend(self, axes: Axes, entries: Sequence[tuple[str, Colour, float]]) -> None:
         """Patches and labels in the top right corner of ``axes``."""
