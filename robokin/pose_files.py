@@ -17,9 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
+from robokin.csv_block import header_of, numeric_block
 from robokin.dh import Table
 from robokin.errors import MeasurementError
-from robokin.measurements import ANGLES, UNITS, header_positions, joint_columns, read_csv_text
+from robokin.measurements import ANGLES, UNITS, header_positions, joint_columns, read_csv_bytes
 from robokin.spatial import Array
 
 log = logging.getLogger(__name__)
@@ -59,14 +60,22 @@ def read_poses(path: str | Path, table: Table, *, units: str = "m", angles: str 
     """Read a pose file for ``table``; raises :class:`MeasurementError` naming the line."""
     file = str(path)
     per_unit = _per_unit(table, units, angles)
-    lines = read_csv_text(path).split("\n")
-    rows = [(k, line) for k, line in enumerate(lines, 1) if line.strip() and line[0] != "#"]
-    if not rows:
+    data = read_csv_bytes(path)
+    found = header_of(data)
+    if found is None:
         raise MeasurementError("empty file: expected a header and poses", file=file, line=1)
-    header_line, header_text = rows[0]
+    header_line, body, header_text = found
     header = [h.strip() for h in next(csv.reader([header_text]))]
     columns = _columns(header, table, file, header_line)
     index_column = columns.pop("index", None)
+    joints = [columns[f"q{i}"] for i in range(1, table.n + 1)]
+    used = sorted({*joints, *([] if index_column is None else [index_column])})
+    block = numeric_block(data, body, header_line + 1, len(header), used)
+    fast = None if block is None else _from_block(block.values, joints, index_column)
+    if fast is not None:
+        return Poses(fast[0], fast[1] * per_unit, file)
+    lines = data.decode().split("\n")  # the validating reader names the problem
+    rows = [(k, line) for k, line in enumerate(lines, 1) if line.strip() and line[0] != "#"]
     index: list[int] = []
     q: list[list[float]] = []
     seen: dict[int, int] = {}
@@ -100,6 +109,22 @@ def read_poses(path: str | Path, table: Table, *, units: str = "m", angles: str 
         )
     values = np.array(q, dtype=float) * per_unit
     return Poses(np.array(index, dtype=int), values, file)
+
+
+def _from_block(values: Array, joints: list[int], index: int | None) -> tuple[Array, Array] | None:
+    """The index and joint values [file units] of a block, or None when the validating
+    reader would refuse it (a value not finite; an index not whole, too large for an
+    integer, or repeated) or it is empty."""
+    q = values[:, joints]
+    if len(q) == 0 or not np.isfinite(q).all():
+        return None
+    if index is None:
+        return np.arange(len(q)), q
+    keys = values[:, index]
+    if not (np.abs(keys).max() < 2.0**53 and np.all(keys == np.round(keys))):
+        return None
+    keys = keys.astype(int)
+    return (keys, q) if len(np.unique(keys)) == len(keys) else None
 
 
 def _columns(header: list[str], table: Table, file: str, line: int) -> dict[str, int]:

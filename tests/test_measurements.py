@@ -349,3 +349,60 @@ def test_both_parsers_round_each_decimal_as_python_does(cells: list[str]) -> Non
         values = parse(data, 6, len(data) - 1, len(rows), 3, [0, 1, 2])
         assert values is not None, parse.__name__
         assert np.ascontiguousarray(values).tobytes() == expected.tobytes(), parse.__name__
+
+
+@st.composite
+def pose_files(draw: st.DrawFn) -> str:
+    """A pose file of the anthropomorphic arm: ``index, q1 … q3`` in any order, maybe an
+    ignored column, numbers in several forms, sometimes comments, blank lines or a bad
+    cell."""
+    columns = draw(st.permutations(["q1", "q2", "q3", *draw(st.sampled_from([[], ["note"]]))]))
+    index = draw(st.sampled_from([None, "index", ""]))
+    if index is not None:
+        columns = [index, *columns] if index == "" else draw(st.permutations([index, *columns]))
+    style, start = draw(st.integers(0, 4)), draw(st.integers(-3, 3))
+    lines = []
+    for k in range(draw(st.integers(1, 30))):
+        cells = [str(start + k) if name in ("index", "") else "x" if name == "note" else
+                 _number_text(draw(st.floats(-10, 10)), style) for name in columns]  # fmt: skip
+        lines.append(",".join(cells))
+    if draw(st.booleans()):
+        lines.insert(draw(st.integers(0, len(lines))), draw(st.sampled_from(["", "# c", " "])))
+    if draw(st.integers(0, 3)) == 0:
+        row = draw(st.integers(0, len(lines) - 1))
+        cells = lines[row].split(",")
+        cells[draw(st.integers(0, len(cells) - 1))] = draw(
+            st.sampled_from(["abc", "nan", "inf", "", "2.5", "0", "1e300"]))  # fmt: skip
+        lines[row] = ",".join(cells)
+    return ",".join(columns) + "\n" + "\n".join(lines) + "\n"
+
+
+@settings(max_examples=100, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])  # fmt: skip
+@given(text=pose_files())
+def test_pose_files_read_the_same_through_the_fast_path(
+    text: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from robokin import pose_files
+
+    table = robokin.load_table("anthropomorphic")
+    path = tmp_path / "poses.csv"
+    path.write_text(text)
+
+    def read(fast: bool) -> tuple[np.ndarray, np.ndarray] | str:
+        with monkeypatch.context() as patch:
+            if not fast:
+                patch.setattr(pose_files, "numeric_block", lambda *args: None)
+            try:
+                poses = pose_files.read_poses(path, table, angles="deg")
+            except MeasurementError as exc:
+                return str(exc)
+        return poses.index, poses.q
+
+    slow, fast = read(False), read(True)
+    if isinstance(slow, str):
+        assert fast == slow
+    else:
+        assert not isinstance(fast, str)
+        for a, b in zip(fast, slow, strict=True):
+            assert _same_bits(a, b)
