@@ -143,9 +143,15 @@ def read_targets(
     ``deg``); start columns headed ``q1 … qN`` or by ``joint_names`` (a URDF's).  Raises
     :class:`TargetError`."""
     file = str(path)
+    from robokin.measurements import read_csv_bytes
+
+    data = read_csv_bytes(path, TargetError)
+    fast = _fast_targets(data, file, revolute, units, angles, joint_names)
+    if fast is not None:
+        return fast
     rows = [
         (number, line)
-        for number, line in enumerate(_text(path, "a CSV file").splitlines(), start=1)
+        for number, line in enumerate(data.decode().splitlines(), start=1)
         if line.strip() and not line.lstrip().startswith("#")
     ]
     if not rows:
@@ -198,6 +204,52 @@ def read_targets(
         rpy=None if rpy is None else rpy * scale,
         start=start,
         lines=np.array(lines),
+        source=file,
+        ignored=columns["ignored"],
+    )
+
+
+def _fast_targets(data: bytes, file: str, revolute: Array, units: str, angles: str,
+                  joint_names: Sequence[str]) -> Targets | None:  # fmt: skip
+    """The targets through the fast path (robokin/csv_block.py), or None when the file
+    needs the validating reader: it has a ``#`` anywhere, characters that end a line for
+    ``str.splitlines`` besides LF, or a value that reader refuses."""
+    from robokin.csv_block import header_of, numeric_block
+
+    if b"#" in data or not data.isascii() or any(c in data for c in b"\x0b\x0c\x1c\x1d\x1e"):
+        return None
+    found = header_of(data)
+    if found is None:
+        return None
+    header_line, body, header_text = found
+    header = [h.strip() for h in next(csv.reader([header_text]), [])]
+    try:
+        columns = _columns(header, len(revolute), file, header_line, joint_names)
+    except TargetError:
+        return None  # the validating reader says so, in its own order of checks
+    index = columns["index"]
+    used = sorted({*columns["x"], *(columns["rpy"] or []), *(columns["q"] or []),
+                   *([] if index is None else [index])})  # fmt: skip
+    block = numeric_block(data, body, header_line + 1, len(header), used)
+    if block is None or len(block.lines) == 0 or not np.isfinite(block.values[:, used]).all():
+        return None
+    keys = np.arange(len(block.lines))
+    if index is not None:
+        keys = block.values[:, index]
+        if not (np.abs(keys).max() < 2.0**53 and np.all(keys == np.round(keys))):
+            return None
+        keys = keys.astype(int)
+        if len(np.unique(keys)) != len(keys):
+            return None
+    scale = ANGLE_UNITS[angles]
+    start = None if columns["q"] is None else block.values[:, columns["q"]]
+    rpy = None if columns["rpy"] is None else block.values[:, columns["rpy"]]
+    return Targets(
+        index=keys,
+        positions=block.values[:, columns["x"]] * LENGTH_UNITS[units],
+        rpy=None if rpy is None else rpy * scale,
+        start=None if start is None else start * np.where(revolute, scale, 1.0),
+        lines=block.lines,
         source=file,
         ignored=columns["ignored"],
     )

@@ -406,3 +406,65 @@ def test_pose_files_read_the_same_through_the_fast_path(
         assert not isinstance(fast, str)
         for a, b in zip(fast, slow, strict=True):
             assert _same_bits(a, b)
+
+
+@st.composite
+def target_files(draw: st.DrawFn) -> str:
+    """An IK targets file: ``x, y, z``, maybe ``roll, pitch, yaw``, start columns, an index
+    and an ignored column, in any order; sometimes a comment, a blank line or a bad cell."""
+    columns = ["x", "y", "z"]
+    columns += ["roll", "pitch", "yaw"] if draw(st.booleans()) else []
+    columns += ["q1", "q2", "q3"] if draw(st.booleans()) else []
+    columns += draw(st.sampled_from([[], ["note"]]))
+    index = draw(st.sampled_from([None, "index", ""]))
+    columns = draw(st.permutations(columns))
+    if index is not None:
+        columns = [index, *columns] if index == "" else draw(st.permutations([index, *columns]))
+    style = draw(st.integers(0, 4))
+    lines = []
+    for k in range(draw(st.integers(1, 30))):
+        cells = [str(2 * k) if name in ("index", "") else "x" if name == "note" else
+                 _number_text(draw(st.floats(-3, 3)), style) for name in columns]  # fmt: skip
+        lines.append(",".join(cells))
+    if draw(st.booleans()):
+        lines.insert(draw(st.integers(0, len(lines))), draw(st.sampled_from(["", "  # c", " "])))
+    if draw(st.integers(0, 3)) == 0:
+        row = draw(st.integers(0, len(lines) - 1))
+        cells = lines[row].split(",")
+        cells[draw(st.integers(0, len(cells) - 1))] = draw(
+            st.sampled_from(["abc", "nan", "inf", "", "0.5", "0"]))  # fmt: skip
+        lines[row] = ",".join(cells)
+    return ",".join(columns) + "\n" + "\n".join(lines) + "\n"
+
+
+@settings(max_examples=100, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])  # fmt: skip
+@given(text=target_files())
+def test_ik_targets_read_the_same_through_the_fast_path(
+    text: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from robokin import ik_files
+    from robokin.errors import TargetError
+
+    path = tmp_path / "targets.csv"
+    path.write_text(text)
+    revolute = np.array([True, False, True])
+
+    def read(fast: bool) -> tuple[object, ...] | str:
+        with monkeypatch.context() as patch:
+            if not fast:
+                patch.setattr(ik_files, "_fast_targets", lambda *args: None)
+            try:
+                t = ik_files.read_targets(path, revolute, "mm", "deg")
+            except TargetError as exc:
+                return str(exc)
+        return t.index, t.positions, t.rpy, t.start, t.lines, t.ignored
+
+    slow, fast = read(False), read(True)
+    if isinstance(slow, str):
+        assert fast == slow
+    else:
+        assert not isinstance(fast, str)
+        for a, b in zip(fast[:5], slow[:5], strict=True):
+            assert _same_bits(a, b)
+        assert fast[5] == slow[5]
