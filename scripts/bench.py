@@ -794,6 +794,42 @@ def import_profile(argv: list[str], top: int = 12) -> list[str]:
     return [*lines, f"| (all imports) | {total / 1e3:.0f} ms | |"]
 
 
+HEAVY = ("pinocchio", "scipy", "numba", "polars", "PIL", "matplotlib", "meshcat", "sympy")
+
+
+def heavy_imports(files: Files) -> list[str]:
+    """A markdown table: for commands that need little, all their imports' time and which of
+    :data:`HEAVY` they import (``python -X importtime``)."""
+    out = files.folder / "imports"
+    out.mkdir(exist_ok=True)
+    commands = {
+        "fk": ["fk", "anthropomorphic", "0", "0", "0"],
+        "urdf": ["urdf", "anthropomorphic", "-o", str(out / "a.urdf")],
+        "convert": ["convert", "anthropomorphic", "--to", "modified", "-o", str(out / "c.toml")],
+        "simulate": ["simulate", "anthropomorphic", "-n", "50", "--noise", "0.001",
+                     "-o", str(out / "m.csv")],
+        "poses": ["poses", "anthropomorphic", "-n", "20", "-o", str(out / "p.csv")],
+        "calibrate (500 samples)": ["calibrate", "anthropomorphic", str(files.csv(500)),
+                                    "--out-dir", str(out / "cal")],
+    }  # fmt: skip
+    rows = []
+    for name, argv in commands.items():
+        done = subprocess.run([sys.executable, "-X", "importtime", "-m", "robokin.cli", *argv],
+                              capture_output=True, text=True, timeout=300, check=False,
+                              env=child_env())  # fmt: skip
+        total, found = 0, set()
+        for line in done.stderr.splitlines():
+            parts = line.split("|")
+            if len(parts) == 3 and parts[1].strip().isdigit():
+                module = parts[2].rstrip()
+                if len(module) - len(module.lstrip()) == 1:  # a top-level import
+                    total += int(parts[1])
+                found.add(module.strip().split(".")[0])
+        rows.append([f"`robokin {name}`", f"{total / 1e3:.0f} ms",
+                     ", ".join(m for m in HEAVY if m in found) or "none"])  # fmt: skip
+    return table_md(["command", "all imports", "heavy packages imported"], rows)
+
+
 def reading(files: Files, quick: bool) -> dict[int, Race]:
     """``robokin.read_measurements`` of a 10⁵-row and (not with ``--quick``) a 10⁶-row file in
     this process, as it runs (polars for a large file), with numpy's ``loadtxt`` as its
@@ -1203,6 +1239,11 @@ def section_fk_command(rep: Report) -> None:
                 str(rep.files.folder / "imp"),
             ]
         ),
+        "",
+        "Which heavy packages each command imports (`python -X importtime`; a command pays"
+        " only for what it needs):",
+        "",
+        *heavy_imports(rep.files),
         "",
     ]
     why = (
