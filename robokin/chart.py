@@ -247,5 +247,6 @@ class Chart:
         """The chart at its final size, as PNG bytes."""
         final = self.image.convert("RGB").reduce(SCALE)  # a box filter: SCALE² pixels each
         buffer = io.BytesIO()
-        final.save(buffer, format="PNG", compress_level=1)
+        buffer.name = "chart.png"  # by its name Pillow loads its PNG writer alone; format=
+        final.save(buffer, compress_level=1)  # would load five (BMP, GIF, JPEG, PPM, PNG)
         return buffer.getvalue()

@@ -6,6 +6,7 @@ failure leaves no partial output; the nominal table and URDF are never touched.
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -17,6 +18,7 @@ from robokin.dh import Table
 from robokin.errors import CalibrationError
 from robokin.files import atomic_write_all, json_text, refuse_overwriting_inputs
 from robokin.result import CalibrationResult
+from robokin.spatial import Array
 from robokin.tables import dump_table
 from robokin.urdf import to_urdf
 
@@ -43,7 +45,7 @@ def plot_data(result: CalibrationResult) -> dict[str, Any]:
     unit, scale = display_unit(float(np.sqrt(max(result.mse_before, result.mse_after))))
     objective = np.sqrt(np.asarray(result.evaluations or result.history, dtype=float)) * scale
     both = np.concatenate([before, after]) * scale
-    top, typical = float(both.max()), float(np.percentile(both, 99.5))
+    top, typical = float(both.max()), _percentile(both, 99.5)
     clipped = top > 3.0 * typical and typical > 0
     edge = 1.2 * typical if clipped else top
     return {
@@ -54,6 +56,16 @@ def plot_data(result: CalibrationResult) -> dict[str, Any]:
         "bins": np.linspace(0.0, max(edge, 1e-12), 50),
         "beyond": int(np.sum(both > edge)) if clipped else 0,
     }
+
+
+def _percentile(values: Array, q: float) -> float:
+    """The ``q`` th percentile of ``values`` (linear between the closest ranks, as
+    ``np.percentile``, whose first call imports ``numpy.ma``: 30 ms)."""
+    rank = (len(values) - 1) * q / 100.0
+    below = math.floor(rank)
+    above = min(below + 1, len(values) - 1)
+    part = np.partition(values, [below, above])
+    return float(part[below] + (part[above] - part[below]) * (rank - below))
 
 
 def plot_png(result: CalibrationResult) -> bytes:
