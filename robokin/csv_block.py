@@ -148,7 +148,10 @@ def _polars(data: bytes, start: int, end: int, n: int, width: int,
         return None
     if frame.height != n or frame.null_count().sum_horizontal().item() != 0:
         return None
-    return frame.to_numpy()
+    values = np.empty((n, len(used)))  # numpy's memory: polars' allocator keeps what it frees
+    for k in range(len(used)):
+        values[:, k] = frame.to_series(k).to_numpy()
+    return values
 
 
 def _loadtxt(data: bytes, start: int, end: int, n: int, width: int,

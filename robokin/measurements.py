@@ -151,6 +151,7 @@ def read_measurements(
     block = numeric_block(data, body, header_line + 1, layout.width, layout.used)
     if block is not None and _valid(block.values, layout):
         values, numbers = block.values, block.lines
+        del data  # the file's bytes, no longer needed (a 10⁶-row file: 120 MiB)
     else:  # the validating reader names the problem
         lines = data.decode().split("\n")
         values = _checked_values(lines, header_line, layout, file)
