@@ -126,7 +126,7 @@ def _use_polars(size: int) -> bool:
         return False
     try:
         import polars  # noqa: F401
-    except ImportError:
+    except (ImportError, OSError):  # not installed, or its library does not load here
         return False
     return True
 
