@@ -246,10 +246,11 @@ def _assemble(
 ) -> Measurements:
     N = values.shape[0]
     index = values[:, layout.index].astype(int) if layout.index is not None else np.arange(N)
-    q = values[:, layout.q].copy()
+    q = values[:, layout.q]  # a copy (indexed by a list), scaled in place
     revolute = np.array([j.type == "revolute" for j in table.joints])
     q *= np.where(revolute, ANGLES[angles], UNITS[units])
-    x = values[:, layout.x] * UNITS[units]
+    x = values[:, layout.x]
+    x *= UNITS[units]
     rotations = None
     if layout.rpy is not None:
         rotations = rpy_to_matrices(values[:, layout.rpy] * ANGLES[angles])
