@@ -246,15 +246,15 @@ def _assemble(
 ) -> Measurements:
     N = values.shape[0]
     index = values[:, layout.index].astype(int) if layout.index is not None else np.arange(N)
-    q = values[:, layout.q]  # a copy (indexed by a list), scaled in place
+    q = np.take(values, layout.q, axis=1)  # a C-ordered copy, scaled in place
     revolute = np.array([j.type == "revolute" for j in table.joints])
     q *= np.where(revolute, ANGLES[angles], UNITS[units])
-    x = values[:, layout.x]
+    x = np.take(values, layout.x, axis=1)
     x *= UNITS[units]
     rotations = None
     if layout.rpy is not None:
         rotations = rpy_to_matrices(values[:, layout.rpy] * ANGLES[angles])
-    return Measurements(index, q, np.ascontiguousarray(x), file, rotations)
+    return Measurements(index, q, x, file, rotations)
 
 
 def header_positions(header: list[str], file: str, line: int) -> dict[str, int]:
