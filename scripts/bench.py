@@ -1159,10 +1159,12 @@ def read_why(ours: float, bare: float) -> str:
     if ours >= bare:
         return (
             f"the bare `csv.reader` loop takes {fmt_time(bare)}, and robokin's reader more:"
-            " it parses and checks every cell in Python, so only a C parser on the happy"
-            " path (numpy's `loadtxt`, pyarrow) can reach the goal."
+            " its fast path (robokin/csv_block.py) was not taken, or its parser is slow here."
         )
-    return f"{bare / ours:.0f}× faster than the bare `csv.reader` loop ({fmt_time(bare)})."
+    return (
+        f"{bare / ours:.0f}× faster than the bare `csv.reader` loop ({fmt_time(bare)}); the"
+        " parser is multi-threaded, so a busy machine (see the load average) slows it most."
+    )
 
 
 def section_first_call(rep: Report) -> None:
