@@ -160,12 +160,15 @@ def _loadtxt(data: bytes, start: int, end: int, n: int, width: int,
     or None.  Reading every column, it refuses a line whose number of cells differs from
     the first's; with the commas' count right, every line then has ``width`` cells.  With
     some columns unused, the cells are counted here."""
-    text = data[start:end].decode()
-    if len(used) < width and any(line.count(",") != width - 1 for line in text.split("\n")):
+    if len(used) < width and any(line.count(b",") != width - 1
+                                 for line in data[start:end].split(b"\n")):  # fmt: skip
         return None
+    stream = io.BytesIO(data)  # shares the bytes; read (and decoded) a chunk at a time
+    stream.seek(start)
+    text = io.TextIOWrapper(stream, encoding="utf-8", newline="\n")
     try:
-        values = np.loadtxt(io.StringIO(text), delimiter=",", comments=None, quotechar=None,
-                            ndmin=2, usecols=None if len(used) == width else used)  # fmt: skip
+        values = np.loadtxt(text, delimiter=",", comments=None, quotechar=None, ndmin=2,
+                            max_rows=n, usecols=None if len(used) == width else used)  # fmt: skip
     except ValueError:
         return None
     return values if values.shape == (n, len(used)) else None
