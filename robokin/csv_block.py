@@ -10,9 +10,13 @@ validating readers skip them, and each parser used here converts a cell to the d
 nearest its decimal value, as Python's ``float`` does.  What a reader checks beyond that
 (finite values, limits, whole and distinct indices) it checks on the block.
 
-Large bodies go to polars' multi-threaded CSV reader (about 2 ns a byte here), small ones —
-and all of them where polars is not installed — to numpy's ``loadtxt`` (about 12 ns a
-byte), whose import is paid already; importing polars costs about 0.1 s (docs/benchmarks.md).
+Bodies from :data:`POLARS_FROM` bytes go to polars' CSV reader (about 2 ns a byte, its
+import 0.1 s once), smaller ones — and all of them where polars is not installed — to
+numpy's ``loadtxt`` (about 15 ns a byte), whose import is paid already: a 10⁶-row file of
+120 MiB takes polars about 0.25 s and ``loadtxt`` 1.5 s (docs/benchmarks.md, "Reading a
+measurements file").  Both convert a decimal to the nearest double, as ``float`` does
+(tests/test_measurements.py checks it on hard cases).  The whole-buffer checks here run on
+the bytes in C (``find``, numpy's compare and count in chunks): a few per cent of the parse.
 """
 
 from __future__ import annotations
