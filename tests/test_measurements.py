@@ -468,3 +468,38 @@ def test_ik_targets_read_the_same_through_the_fast_path(
         for a, b in zip(fast[:5], slow[:5], strict=True):
             assert _same_bits(a, b)
         assert fast[5] == slow[5]
+
+
+def test_commands_that_need_little_import_little(tmp_path: Path) -> None:
+    """convert, urdf, simulate and calibrate on a table load neither Pinocchio nor
+    matplotlib (calibration.png is drawn with Pillow), and a small CSV is read without
+    polars (its import costs more than numpy's parser takes for it)."""
+    import json
+    import subprocess
+
+    commands = [
+        ["convert", "anthropomorphic", "--to", "modified", "-o", str(tmp_path / "c.toml")],
+        ["urdf", "anthropomorphic", "-o", str(tmp_path / "a.urdf")],
+        ["simulate", "anthropomorphic", "-n", "200", "--noise", "0.001", "--seed", "3",
+         "-o", str(tmp_path / "m.csv")],
+        ["calibrate", "anthropomorphic", str(tmp_path / "m.csv"), "--out-dir",
+         str(tmp_path / "out")],
+    ]  # fmt: skip
+    script = (
+        "import contextlib, io, json, sys\n"
+        "from robokin.cli import main\n"
+        "seen = []\n"
+        "for argv in json.loads(sys.argv[1]):\n"
+        "    with contextlib.redirect_stdout(io.StringIO()):\n"
+        "        status = main(argv)\n"
+        "    heavy = [m for m in ('pinocchio', 'matplotlib', 'polars') if m in sys.modules]\n"
+        "    seen.append([argv[0], status, heavy])\n"
+        "print(json.dumps(seen))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script, json.dumps(commands)],
+                          capture_output=True, text=True, timeout=300, check=True)  # fmt: skip
+    seen = json.loads(done.stdout.splitlines()[-1])
+    assert [name for name, _, _ in seen] == ["convert", "urdf", "simulate", "calibrate"]
+    assert all(status == 0 for _, status, _ in seen), seen
+    assert all(heavy == [] for _, _, heavy in seen), seen
+    assert (tmp_path / "out" / "calibration.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
