@@ -82,9 +82,11 @@ def read_input(
         info = os.fstat(fd)  # the file opened, should it have changed since the stat
         check(info.st_mode, info.st_size)
         os.set_blocking(fd, True)
-        chunks, total = [], 0
+        chunks: list[bytes] = []
+        total = 0
+        first = max(_READ_CHUNK, info.st_size + 1)  # a regular file in one read, no join
         while total <= limit:
-            chunk = os.read(fd, min(_READ_CHUNK, limit + 1 - total))
+            chunk = os.read(fd, min(first if not chunks else _READ_CHUNK, limit + 1 - total))
             if not chunk:
                 break
             chunks.append(chunk)
