@@ -244,3 +244,75 @@ def positions_jacobian_contracted(
             Jk[1, c] += gy * w
             Jk[2, c] += gz * w
         _write_rotation(F, n, J_tool[k])
+
+
+# --- the calibration's residuals: tool positions, and their weighted residuals and Jacobian ---
+
+
+@njit(cache=True, nogil=True)
+def tool_positions(Q, trig, dh, standard, base, tool, p):
+    """``p[k]`` = tool0's origin in base_link at ``Q[k]``; ``p`` is ``(N, 3)``."""
+    F = np.empty((Q.shape[1] + 1, 12))
+    for k in range(Q.shape[0]):
+        _frames_and_tool(Q, trig, k, dh, standard, base, tool, F, p[k])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _residual_rows(Q, trig, k, dh, standard, base, tool, entries, weights, d_base, d_tool,
+                   points, w, F, t, Jk):  # fmt: skip
+    """Configuration k's weighted residual ``w (t − points[k])`` into ``t`` and its Jacobian
+    ``Jk`` ``(3, P)``: the contracted DH derivatives (as :func:`positions_jacobian_contracted`),
+    then the base's translations ``d_base`` ``(3, P)`` (along base_link's axes) and the tool's
+    ``d_tool`` (along frame n's axes), all times ``w``."""
+    n = Q.shape[1]
+    _frames_and_tool(Q, trig, k, dh, standard, base, tool, F, t)
+    Jk[:, :] = 0.0
+    for m in range(entries.shape[0]):
+        i, e, c = entries[m, 0], entries[m, 1], entries[m, 2]
+        gx, gy, gz = _derivative(F, t, standard, i, e)
+        Jk[0, c] += gx * weights[m]
+        Jk[1, c] += gy * weights[m]
+        Jk[2, c] += gz * weights[m]
+    for c in range(Jk.shape[1]):
+        tx, ty, tz = d_tool[0, c], d_tool[1, c], d_tool[2, c]
+        for r in range(3):
+            Jk[r, c] = (Jk[r, c] + d_base[r, c]
+                        + (F[n, r] * tx + F[n, 3 + r] * ty + F[n, 6 + r] * tz)) * w  # fmt: skip
+    for r in range(3):
+        t[r] = (t[r] - points[k, r]) * w
+
+
+@njit(cache=True, nogil=True)
+def residuals_jacobian(Q, trig, dh, standard, base, tool, entries, weights, d_base, d_tool,
+                       points, w, res, J):  # fmt: skip
+    """Weighted residuals ``res`` ``(N, 3)`` and their Jacobian ``J`` ``(N, 3, P)``."""
+    F = np.empty((Q.shape[1] + 1, 12))
+    for k in range(Q.shape[0]):
+        _residual_rows(Q, trig, k, dh, standard, base, tool, entries, weights, d_base, d_tool,
+                       points, w, F, res[k], J[k])  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def residual_gram(Q, trig, dh, standard, base, tool, entries, weights, d_base, d_tool,
+                  points, w, G):  # fmt: skip
+    """``G`` ``(P + 1, P + 1)`` += AᵀA of the rows ``A = [J | res]`` (normal equations of the
+    residuals, with their sum of squares in the corner); nothing of size N is written."""
+    P = G.shape[0] - 1
+    F = np.empty((Q.shape[1] + 1, 12))
+    t = np.empty(3)
+    Jk = np.empty((3, P))
+    a = np.empty(P + 1)
+    for k in range(Q.shape[0]):
+        _residual_rows(Q, trig, k, dh, standard, base, tool, entries, weights, d_base, d_tool,
+                       points, w, F, t, Jk)  # fmt: skip
+        for r in range(3):
+            for c in range(P):
+                a[c] = Jk[r, c]
+            a[P] = t[r]
+            for i in range(P + 1):
+                ai = a[i]
+                for j in range(i, P + 1):
+                    G[i, j] += ai * a[j]
+    for i in range(P + 1):
+        for j in range(i):
+            G[i, j] = G[j, i]

@@ -486,3 +486,109 @@ def positions_and_jacobian(
     else:
         _pj_numpy(chain, Q, trig, contract, p, J, J_tool)
     return p, J, J_tool
+
+
+# --- the calibration's residuals ----------------------------------------------------------
+
+
+def tool_positions(
+    table: Table, Q: ArrayLike, trig: Array | None = None, backend: str | None = None
+) -> Array:
+    """``(N, 3)``: tool0's origin in base_link for each row of ``Q`` [m] (``fk_batch``'s
+    translations, without writing the rotations).  ``trig``: :func:`joint_trig` of ``Q``."""
+    Q = _check(table, Q)
+    chain = _Chain.of(table)
+    p = np.empty((len(Q), 3))
+    if len(Q) and resolve_backend(backend, *Q.shape) == "numba":
+        kernel, cs = _numba_kernels().tool_positions, _trig_slicer(trig, Q.shape[1])
+        _in_slices(len(Q), lambda a, b: kernel(Q[a:b], cs(a, b), *chain.args(), p[a:b]))
+    else:
+        for start in range(0, len(Q), CHUNK):
+            part = None if trig is None else trig[start : start + CHUNK]
+            p[start : start + CHUNK] = _forward(chain, Q[start : start + CHUNK], part).tool.T
+    return p
+
+
+def _trig_slicer(trig: Array | None, n: int) -> Callable[[int, int], Array]:
+    empty = np.empty((0, n, 2))
+    return lambda a, b: empty if trig is None else trig[a:b]
+
+
+@dataclass(frozen=True)
+class PointResiduals:
+    """The weighted residuals ``w (p(q) − x)`` of a table's tool positions and their
+    Jacobian with respect to P parameters (the calibration's classic case).
+
+    ``derivatives`` is ``(dh, base, tool)``: d (a, alpha, d, theta) of each joint / d
+    parameters ``(n, 4, P)``, and d of the base's and the tool's ``xyz`` ``(3, P)``;
+    ``points`` ``(N, 3)`` [m]; ``weight`` w [1/m]; ``trig``: :func:`joint_trig` of ``Q``.
+    """
+
+    table: Table
+    Q: Array
+    points: Array
+    derivatives: tuple[Array, Array, Array]
+    weight: float = 1.0
+    trig: Array | None = None
+
+    def _args(self) -> tuple[object, ...]:
+        dh, base, tool = (np.ascontiguousarray(d, dtype=float) for d in self.derivatives)
+        entries = np.argwhere(dh != 0.0).astype(np.int64)  # (i, f, c) rows
+        weights = np.ascontiguousarray(dh[tuple(entries.T)])
+        return (*_Chain.of(self.table).args(), entries, weights, base, tool,
+                np.ascontiguousarray(self.points, dtype=float), float(self.weight))  # fmt: skip
+
+    def _numba(self) -> bool:
+        if self.table.has_placement:
+            raise RobokinError("the batched DH Jacobian does not hold placement corrections")
+        return len(self.Q) > 0 and resolve_backend(None, *self.Q.shape) == "numba"
+
+    def evaluate(self) -> tuple[Array, Array]:
+        """The residuals ``(N, 3)`` and their Jacobian ``(N, 3, P)``."""
+        Q, (N, _), P = self.Q, self.Q.shape, self.derivatives[0].shape[2]
+        res, J = np.empty((N, 3)), np.empty((N, 3, P))
+        if self._numba():
+            kernel, cs, args = _numba_kernels().residuals_jacobian, self._slicer(), self._args()
+            _in_slices(N, lambda a, b: kernel(Q[a:b], cs(a, b), *args[:-2], args[-2][a:b],
+                                              args[-1], res[a:b], J[a:b]))  # fmt: skip
+            return res, J
+        for start in range(0, N, CHUNK):
+            sl = slice(start, start + CHUNK)
+            res[sl], J[sl] = self._numpy_part(sl)
+        return res, J
+
+    def gram(self) -> Array:
+        """``AᵀA`` ``(P + 1, P + 1)`` of ``A = [J | r]`` (the residuals flattened): JᵀJ, Jᵀr
+        and rᵀr, without holding J."""
+        Q, N, P = self.Q, len(self.Q), self.derivatives[0].shape[2]
+        if not self._numba():
+            G = np.zeros((P + 1, P + 1))
+            for start in range(0, N, CHUNK):
+                res, J = self._numpy_part(slice(start, start + CHUNK))
+                A = np.concatenate([J.reshape(-1, P), res.reshape(-1, 1)], axis=1)
+                G += A.T @ A
+            return G
+        kernel, cs, args = _numba_kernels().residual_gram, self._slicer(), self._args()
+        parts: dict[int, Array] = {}
+
+        def run(a: int, b: int) -> None:
+            G = np.zeros((P + 1, P + 1))
+            kernel(Q[a:b], cs(a, b), *args[:-2], args[-2][a:b], args[-1], G)
+            parts[a] = G
+
+        _in_slices(N, run)
+        return np.sum([parts[a] for a in sorted(parts)], axis=0)  # in order: deterministic
+
+    def _slicer(self) -> Callable[[int, int], Array]:
+        return _trig_slicer(self.trig, self.Q.shape[1])
+
+    def _numpy_part(self, sl: slice) -> tuple[Array, Array]:
+        dh, base, tool = self.derivatives
+        part = None if self.trig is None else self.trig[sl]
+        p, J, J_tool = positions_and_jacobian(
+            self.table, self.Q[sl], contract=dh, trig=part, backend="numpy"
+        )
+        J += base[None]
+        if tool.any():
+            J += (J_tool.reshape(-1, 3) @ tool).reshape(J.shape)
+        return (p - self.points[sl]) * self.weight, J * self.weight

@@ -10,8 +10,9 @@ A calibration is a pipeline of stages, each a function with a typed result:
 4. **identifiability** — at the start point: dead columns refused, group members the poses
    cannot identify dropped (each with what absorbs it), promised names that cannot be
    identified refused (:mod:`robokin.identifiability`);
-5. **solve** — ``scipy.optimize.least_squares`` on the weighted residuals (positions [m] over
-   σ_pos, orientation rotation vectors of ``R_measᵀ R_pred`` [rad] over σ_rot) with the exact
+5. **solve** — Levenberg–Marquardt (:mod:`robokin.least_squares`; a robust loss then by
+   ``scipy.optimize.least_squares``) on the weighted residuals (positions [m] over σ_pos,
+   orientation rotation vectors of ``R_measᵀ R_pred`` [rad] over σ_rot) with the exact
    Jacobian; σ_pos and σ_rot estimated from the residuals and the fit repeated;
 6. **statistics** — σ̂² = SSR / (m − p) of the weighted residuals, covariance σ̂² (JᵀJ)⁻¹,
    Student-t 95 % intervals, outliers for robust losses, identifiability at the solution.
@@ -28,13 +29,13 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from scipy import optimize, special
 
-from robokin.batch import fk_batch
+from robokin.batch import fk_batch, joint_trig, tool_positions
 from robokin.chain_model import ParameterModel
 from robokin.dh import Table
 from robokin.errors import CalibrationError, IdentifiabilityError
 from robokin.identifiability import Dropped, Identifiability, analyse, join_and, select
+from robokin.least_squares import levenberg_marquardt
 from robokin.measurements import Measurements
 from robokin.parameters import (
     AXES,
@@ -44,6 +45,7 @@ from robokin.parameters import (
     chain_order,
     fitted_kinds,
 )
+from robokin.quantiles import t_quantile
 from robokin.registration import register
 from robokin.residuals import FitData, Residuals, fit_data, mse, r_factor
 from robokin.result import CalibrationResult, ParameterEstimate
@@ -60,7 +62,10 @@ _REGISTRATION_LIMIT = 0.1  # a registration this far off (× the reach) means ba
 
 
 def _chi2_999(dof: int) -> float:
-    """The 99.9 % quantile of χ² with ``dof`` degrees of freedom."""
+    """The 99.9 % quantile of χ² with ``dof`` degrees of freedom (robust losses only, which
+    import scipy anyway)."""
+    from scipy import special
+
     return float(special.chdtri(dof, 0.001))
 
 
@@ -112,10 +117,20 @@ def _model(
 def _start(model: ParameterModel, data: FitData, units: str) -> float:
     """Registers the set-up into ``model.setup``; returns the arm's reach [m]."""
     fitted = {k.frame for k in model.kinds if isinstance(k, FrameAxis) and k.setup}
+    fit_world = "world" in fitted
+    fit_markers = any(f.startswith("marker") for f in fitted)
     plain = ParameterModel(model.table, [], model.n_markers, False)
     values, _ = plain.values(None)
-    tool = _tool_frames(plain, values, data.q)
-    reach = max(float(np.linalg.norm(tool[:, :3, 3], axis=1).max()), 1e-3)
+    table, tool = model.table, None
+    if isinstance(table, Table) and not (table.has_placement or fit_world or fit_markers):
+        # the positions are all this needs, not (N, 4, 4) frames
+        if "trig" not in data.memo:  # the joints' cos and sin, for every evaluation
+            data.memo["trig"] = joint_trig(table, data.q)
+        tool_p = tool_positions(table, data.q, trig=data.memo["trig"])
+    else:
+        tool = _tool_frames(plain, values, data.q)
+        tool_p = tool[:, :3, 3]
+    reach = max(float(np.linalg.norm(tool_p, axis=1).max()), 1e-3)
     span = float(np.linalg.norm(np.ptp(data.points.reshape(-1, 3), axis=0)))
     if span > _SPAN_LIMIT * reach:
         hint = "are they in millimetres? (--units mm)" if units == "m" else "check --units"
@@ -123,17 +138,15 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
             f"the measured points span {span:.4g} m, more than {_SPAN_LIMIT:g} × the arm's"
             f" reach ({reach:.3g} m): {hint}"
         )
-    fit_world = "world" in fitted
-    fit_markers = any(f.startswith("marker") for f in fitted)
     if not fit_world:
-        rms = float(np.sqrt(np.mean(np.sum((tool[:, None, :3, 3] - data.points) ** 2, axis=2))))
+        rms = float(np.sqrt(np.mean(np.sum((tool_p[:, None, :] - data.points) ** 2, axis=2))))
         if rms > _REGISTRATION_LIMIT * reach * 5:
             raise CalibrationError(
                 f"the measured points are {rms:.4g} m (RMS, 3-D) from the nominal model's, more"
                 f" than half the arm's reach ({reach:.3g} m): if they are in an instrument's"
                 " frame, fit it (--params …,world); else check --units and --angles"
             )
-    if not (fit_world or fit_markers):
+    if tool is None or not (fit_world or fit_markers):
         return reach
     result = register(
         tool,
@@ -233,36 +246,39 @@ def _warn_parallel_axes(model: ParameterModel) -> None:
 def _solve(
     res: Residuals, v0: Array, loss: str, f_scale: float | None
 ) -> tuple[Any, Array, float | None]:
-    """The solution, the inlier mask of the fitted samples and the robust loss's scale."""
+    """The solution (``.x``, ``.message``), the inlier mask of the fitted samples and the
+    robust loss's scale.
 
-    def run(v_start: Array, loss_name: str, scale: float) -> Any:
-        return optimize.least_squares(
-            res.residuals,
-            v_start,
-            jac=res.jacobian,
-            method="lm" if loss_name == "linear" else "trf",
-            loss=loss_name,
-            f_scale=scale,
-            x_scale="jac",
-            ftol=1e-12,
-            xtol=1e-12,
-            gtol=1e-12,
-        )
-
-    solution = run(v0, "linear", 1.0)
+    Least squares by :func:`robokin.least_squares.levenberg_marquardt` (normal equations,
+    no scipy); a robust loss then by ``scipy.optimize.least_squares`` (``trf``) from there.
+    """
+    first = len(res.evaluations)
+    solution: Any = levenberg_marquardt(res.normal, v0, ftol=_TOL, xtol=_TOL, gtol=_TOL)
+    res.history.extend(res.evaluations[first + k] for k in solution.accepted)
     N = len(res.data.q)
     inliers = np.ones(N, dtype=bool)
     if loss == "linear":
         return solution, inliers, None
+    from scipy import optimize
+
+    def run(v_start: Array, scale: float) -> Any:
+        return optimize.least_squares(
+            res.residuals, v_start, jac=res.jacobian, method="trf", loss=loss, f_scale=scale,
+            x_scale="jac", ftol=_TOL, xtol=_TOL, gtol=_TOL,
+        )  # fmt: skip
+
     scale = f_scale if f_scale is not None else _scale_of(res.residuals(solution.x))
-    solution = run(solution.x, loss, scale)
+    solution = run(solution.x, scale)
     if f_scale is None:  # once more with the scale of the robust fit's own residuals
         scale = _scale_of(res.residuals(solution.x))
-        solution = run(solution.x, loss, scale)
+        solution = run(solution.x, scale)
     r = res.residuals(solution.x).reshape(N, -1)
     sigma = _robust_sigma(r)
     inliers = np.sum(r**2, axis=1) <= _chi2_999(r.shape[1]) * sigma**2
     return solution, inliers, scale
+
+
+_TOL = 1e-12  # the solvers' ftol, xtol and gtol
 
 
 def _scale_of(r: Array) -> float:
@@ -360,7 +376,7 @@ def _statistics(fitted: _Fit) -> Statistics:
         correlation=unscaled / np.outer(root, root),
         dof=dof,
         sigma2=sigma2,
-        t95=float(special.stdtrit(dof, 0.975)),
+        t95=t_quantile(0.975, dof),
         identifiability=ident,
     )
 

@@ -12,8 +12,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robokin.batch import PointResiduals, joint_trig, tool_positions
 from robokin.chain_model import ParameterModel
 from robokin.dh import Table
+from robokin.least_squares import Normal
 from robokin.measurements import Measurements
 from robokin.serial import evaluate
 from robokin.spatial import Array, log_jacobian_inverse, rotation_log
@@ -28,6 +30,8 @@ class FitData:
     q: Array
     points: Array  # (N, K, 3) [m]
     rotations: Array | None  # (N, 3, 3)
+    # what every evaluation of the same samples shares (the joints' cos and sin)
+    memo: dict[str, Array] = field(default_factory=dict, compare=False, repr=False)
 
 
 def fit_data(m: Measurements) -> FitData:
@@ -40,8 +44,13 @@ class Residuals:
     """The weighted residual function of a model and data, with its exact Jacobian.
 
     A plain DH table seen at tool0 (the classic calibration of link lengths) goes through the
-    compiled DH kernels of :mod:`robokin.batch`, which are several times faster than the
-    general step chain; the tests hold the two to the same residuals and Jacobian.
+    compiled DH kernels of :mod:`robokin.batch` (:class:`~robokin.batch.PointResiduals`),
+    which are several times faster than the general step chain and give the solver its
+    normal equations without holding the Jacobian; the tests hold the two to the same
+    residuals and Jacobian.
+
+    The last two points evaluated are kept (the solver's iterate and its candidate), so
+    the statistics and the result at the solution do not evaluate it again.
     """
 
     model: ParameterModel
@@ -52,10 +61,9 @@ class Residuals:
     evaluations: list[float] = field(default_factory=list)  # MSE [m²] per residual evaluation
     _cache: dict[bytes, tuple[Array, Array]] = field(default_factory=dict)
     general: bool = False  # the step chain even where the DH kernels would do
-    _trig: Array | None = field(default=None, repr=False)
 
-    def _dh(self, v: Array, jacobian: bool = True) -> tuple[Array, Array | None] | None:
-        """Tool positions (and the Jacobian) by the DH kernels, or None where they do not
+    def _dh(self, v: Array) -> PointResiduals | None:
+        """The residuals at ``v`` as the DH kernels take them, or None where they do not
         apply."""
         if self.general:
             return None
@@ -63,28 +71,23 @@ class Residuals:
         form = self.model.dh_form(slots, D)
         if form is None:
             return None
-        from robokin.batch import fk_batch, joint_trig, positions_and_jacobian
-
-        dh, base, tool = form
         table = self.model.table_at(v)
-        if not jacobian:
-            return fk_batch(table, self.data.q)[:, :3, 3], None
         assert isinstance(table, Table)
-        if self._trig is None:  # the joints' cos and sin, the same at every evaluation
-            self._trig = joint_trig(table, self.data.q)
-        p, J, J_tool = positions_and_jacobian(table, self.data.q, contract=dh, trig=self._trig)
-        if base.any():  # a base translation moves every point alike (base_link axes)
-            J += base[None]
-        if tool.any():  # a tool translation moves along frame N's axes (one BLAS product)
-            N, P = J.shape[0], J.shape[2]
-            J += (J_tool.reshape(-1, 3) @ tool).reshape(N, 3, P)
-        return p, J
+        if "trig" not in self.data.memo:  # the joints' cos and sin, the same at every point
+            self.data.memo["trig"] = joint_trig(table, self.data.q)
+        points = self.data.points[:, 0]
+        return PointResiduals(table, self.data.q, points, form, self.w_pos, self.data.memo["trig"])
 
     def raw(self, v: Array) -> tuple[Array, Array | None]:
         """Position errors ``(N, K, 3)`` [m] and rotation vectors ``(N, 3)`` [rad] (or None)."""
-        fast = self._dh(v, jacobian=False)
+        key = v.tobytes()
+        if key in self._cache and self.w_pos == 1.0 and self.data.rotations is None:
+            N = len(self.data.q)  # the weighted residuals are the errors themselves
+            return self._cache[key][0].reshape(N, -1, 3), None
+        fast = self._dh(v)
         if fast is not None:
-            return (fast[0] - self.data.points[:, 0])[:, None, :], None
+            p = tool_positions(fast.table, fast.Q, trig=fast.trig)
+            return (p - fast.points)[:, None, :], None
         values, _ = self.model.values(v)
         e = evaluate(self.model.chain, values, self.data.q)
         rot = None
@@ -99,15 +102,8 @@ class Residuals:
             return self._cache[key]
         fast = self._dh(v)
         if fast is not None:
-            p, J = fast
-            assert J is not None
-            r = p - self.data.points[:, 0]
-            if self.w_pos != 1.0:
-                r, J = r * self.w_pos, J * self.w_pos
-            out = (r.ravel(), J.reshape(-1, J.shape[2]))
-            self._cache.clear()
-            self._cache[key] = out
-            return out
+            r, J = fast.evaluate()
+            return self._keep(key, (r.ravel(), J.reshape(-1, J.shape[2])))
         values, slots, D = self.model.jacobian_slots(v)
         e = evaluate(self.model.chain, values, self.data.q, slots, contract=D)
         N, P = len(self.data.q), D.shape[1]
@@ -127,12 +123,28 @@ class Residuals:
             r.append(phi * self.w_rot)
             J.append(np.einsum("nij,njp->nip", A, dr) * self.w_rot)
         if len(r) == 1:
-            out = (r[0].ravel(), J[0].reshape(-1, P))
-        else:
-            out = (np.concatenate(r, axis=1).ravel(), np.concatenate(J, axis=1).reshape(-1, P))
-        self._cache.clear()
+            return self._keep(key, (r[0].ravel(), J[0].reshape(-1, P)))
+        return self._keep(
+            key, (np.concatenate(r, axis=1).ravel(), np.concatenate(J, axis=1).reshape(-1, P))
+        )
+
+    def _keep(self, key: bytes, out: tuple[Array, Array]) -> tuple[Array, Array]:
+        while len(self._cache) >= 2:
+            self._cache.pop(next(iter(self._cache)))
         self._cache[key] = out
         return out
+
+    def normal(self, v: Array) -> Normal:
+        """The normal equations at ``v`` (for :func:`robokin.least_squares.
+        levenberg_marquardt`); each call records the MSE in :attr:`evaluations`."""
+        fast = None if v.tobytes() in self._cache else self._dh(v)
+        if fast is not None:
+            at = Normal.of_gram(fast.gram())
+            self.evaluations.append(at.ssr / self.w_pos**2 / len(self.data.q))
+            return at
+        r, J = self.both(v)
+        self.evaluations.append(self._mse_of(r))
+        return Normal.of(r, J)
 
     def residuals(self, v: Array) -> Array:
         """The weighted residuals at ``v`` (no derivatives unless they are at hand); each call
