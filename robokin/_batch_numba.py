@@ -296,23 +296,41 @@ def residuals_jacobian(Q, trig, dh, standard, base, tool, entries, weights, d_ba
 def residual_gram(Q, trig, dh, standard, base, tool, entries, weights, d_base, d_tool,
                   points, w, G):  # fmt: skip
     """``G`` ``(P + 1, P + 1)`` += AᵀA of the rows ``A = [J | res]`` (normal equations of the
-    residuals, with their sum of squares in the corner); nothing of size N is written."""
+    residuals, with their sum of squares in the corner); nothing of size N is written.
+
+    The rows of a block of configurations are gathered column by column, and each entry of
+    G summed over the block with four running sums (independent, so the adds pipeline;
+    in a fixed order, so the result does not depend on the machine)."""
     P = G.shape[0] - 1
     F = np.empty((Q.shape[1] + 1, 12))
     t = np.empty(3)
     Jk = np.empty((3, P))
-    a = np.empty(P + 1)
-    for k in range(Q.shape[0]):
-        _residual_rows(Q, trig, k, dh, standard, base, tool, entries, weights, d_base, d_tool,
-                       points, w, F, t, Jk)  # fmt: skip
-        for r in range(3):
-            for c in range(P):
-                a[c] = Jk[r, c]
-            a[P] = t[r]
-            for i in range(P + 1):
-                ai = a[i]
-                for j in range(i, P + 1):
-                    G[i, j] += ai * a[j]
+    A = np.zeros((P + 1, 3 * _GRAM_BLOCK))
+    for start in range(0, Q.shape[0], _GRAM_BLOCK):
+        stop = min(start + _GRAM_BLOCK, Q.shape[0])
+        for k in range(start, stop):
+            _residual_rows(Q, trig, k, dh, standard, base, tool, entries, weights, d_base,
+                           d_tool, points, w, F, t, Jk)  # fmt: skip
+            o = 3 * (k - start)
+            for r in range(3):
+                for c in range(P):
+                    A[c, o + r] = Jk[r, c]
+                A[P, o + r] = t[r]
+        rows = 3 * (stop - start)
+        if rows < A.shape[1]:
+            A[:, rows:] = 0.0  # the last block's unused rows add nothing
+        for i in range(P + 1):
+            for j in range(i, P + 1):
+                s0 = s1 = s2 = s3 = 0.0
+                for s in range(0, rows, 4):
+                    s0 += A[i, s] * A[j, s]
+                    s1 += A[i, s + 1] * A[j, s + 1]
+                    s2 += A[i, s + 2] * A[j, s + 2]
+                    s3 += A[i, s + 3] * A[j, s + 3]
+                G[i, j] += (s0 + s1) + (s2 + s3)
     for i in range(P + 1):
         for j in range(i):
             G[i, j] = G[j, i]
+
+
+_GRAM_BLOCK = 256  # configurations per block of residual_gram (3 × 256 rows, a multiple of 4)

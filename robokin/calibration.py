@@ -35,7 +35,7 @@ from robokin.chain_model import ParameterModel
 from robokin.dh import Table
 from robokin.errors import CalibrationError, IdentifiabilityError
 from robokin.identifiability import Dropped, Identifiability, analyse, join_and, select
-from robokin.least_squares import levenberg_marquardt
+from robokin.least_squares import Normal, levenberg_marquardt
 from robokin.measurements import Measurements
 from robokin.parameters import (
     AXES,
@@ -186,12 +186,21 @@ def _tool_frames(model: ParameterModel, values: Array, Q: Array) -> Array:
 # --- 4. identifiability -------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class _Start:
+    """The residuals at the start with unit weights, ``(N, width)``, and the normal
+    equations of the kept parameters there: what the solver and the report reuse."""
+
+    residuals: Array
+    normal: Normal
+
+
 def _identify(
     model: ParameterModel, data: FitData, grouped: set[Kind], reduce: bool
-) -> tuple[ParameterModel, list[Dropped]]:
+) -> tuple[ParameterModel, list[Dropped], _Start]:
     """Drops what the poses cannot identify (group members; promises with ``reduce``)."""
     v0 = model.start()
-    J = Residuals(model, data, 1.0, 1.0).jacobian(v0)
+    r, J = Residuals(model, data, 1.0, 1.0).both(v0)
     R = r_factor(J)
     order = [model.kinds.index(k) for k in chain_order(model.kinds, model.table)]
     selection = select(R, model.names, order)
@@ -214,7 +223,10 @@ def _identify(
         raise CalibrationError("nothing to fit: none of the parameters is identifiable")
     kept = ParameterModel(model.table, kinds, model.n_markers, model.orientation)
     kept.setup = model.setup.copy()
-    return kept, dropped
+    columns = [k for k in range(len(model.kinds)) if k not in dropped_kinds]
+    full = Normal.of(r, J)
+    normal = Normal(full.JTJ[np.ix_(columns, columns)], full.JTr[columns], full.ssr)
+    return kept, dropped, _Start(r.reshape(len(data.q), -1), normal)
 
 
 def _warn_parallel_axes(model: ParameterModel) -> None:
@@ -244,7 +256,7 @@ def _warn_parallel_axes(model: ParameterModel) -> None:
 
 
 def _solve(
-    res: Residuals, v0: Array, loss: str, f_scale: float | None
+    res: Residuals, v0: Array, loss: str, f_scale: float | None, first: Normal | None = None
 ) -> tuple[Any, Array, float | None]:
     """The solution (``.x``, ``.message``), the inlier mask of the fitted samples and the
     robust loss's scale.
@@ -252,9 +264,11 @@ def _solve(
     Least squares by :func:`robokin.least_squares.levenberg_marquardt` (normal equations,
     no scipy); a robust loss then by ``scipy.optimize.least_squares`` (``trf``) from there.
     """
-    first = len(res.evaluations)
-    solution: Any = levenberg_marquardt(res.normal, v0, ftol=_TOL, xtol=_TOL, gtol=_TOL)
-    res.history.extend(res.evaluations[first + k] for k in solution.accepted)
+    offset = len(res.evaluations) - (first is not None)  # ``first``'s MSE is recorded
+    solution: Any = levenberg_marquardt(
+        res.normal, v0, ftol=_TOL, xtol=_TOL, gtol=_TOL, start=first
+    )
+    res.history.extend(res.evaluations[offset + k] for k in solution.accepted)
     N = len(res.data.q)
     inliers = np.ones(N, dtype=bool)
     if loss == "linear":
@@ -303,7 +317,7 @@ class _Fit:
     sigma_rot: float | None  # [rad]
 
 
-def _fit(model: ParameterModel, data: FitData, options: Options) -> _Fit:
+def _fit(model: ParameterModel, data: FitData, options: Options, start: _Start) -> _Fit:
     """Fit, estimate σ_pos and σ_rot from the residuals, refit."""
     oriented = data.rotations is not None
     sigma_pos = options.sigma_pos or (1.0 if not oriented else 1e-3)
@@ -312,9 +326,14 @@ def _fit(model: ParameterModel, data: FitData, options: Options) -> _Fit:
     v = model.start()
     history: list[float] = []
     evaluations: list[float] = []
+    first: Normal | None = None
+    if not oriented:  # the start's normal equations, at the weight 1 / σ_pos
+        w2 = sigma_pos**-2
+        first = Normal(start.normal.JTJ * w2, start.normal.JTr * w2, start.normal.ssr * w2)
+        evaluations.append(mse(start.residuals))
     for _ in range(rounds):
         res = Residuals(model, data, 1.0 / sigma_pos, 1.0 / sigma_rot, history, evaluations)
-        solution, inliers, scale = _solve(res, v, options.loss, options.f_scale)
+        solution, inliers, scale = _solve(res, v, options.loss, options.f_scale, first)
         v = solution.x
         if rounds > 1:
             pos, rot = res.raw(v)
@@ -475,23 +494,24 @@ class _Problem:
     data: FitData
     fit: Array  # indices of the fitted samples
     hold: Array  # and of the held-out ones
+    start: _Start
 
 
 def _prepare(table: Table | UrdfArm, m: Measurements, options: Options, units: str) -> _Problem:
     """Stages 2–4: the model, the split, the registered start and the identifiable set."""
     model, grouped = _model(table, m, options)
     fit, hold = _split(m.n_samples, options.holdout, options.seed)
-    data = fit_data(m.take(fit))
+    data = fit_data(m if len(fit) == m.n_samples else m.take(fit))
     width = 3 * m.n_markers + (3 if m.rotations is not None else 0)
     if width * len(fit) <= len(model.kinds):
         raise CalibrationError(
             f"{len(fit)} samples are too few to fit {len(model.kinds)} parameters", file=m.source
         )
     _start(model, data, units)
-    model, dropped = _identify(model, data, grouped, options.reduce)
+    model, dropped, start = _identify(model, data, grouped, options.reduce)
     if any(isinstance(k, DHEntry) for k in grouped):  # the dh group was asked for
         _warn_parallel_axes(model)
-    return _Problem(model, dropped, data, fit, hold)
+    return _Problem(model, dropped, data, fit, hold, start)
 
 
 def _calibrate(
@@ -502,7 +522,7 @@ def _calibrate(
     units: dict[str, str],
 ) -> CalibrationResult:
     problem = _prepare(table, measurements, options, units["positions"])
-    fitted = _fit(problem.model, problem.data, options)
+    fitted = _fit(problem.model, problem.data, options, problem.start)
     stats = _statistics(fitted)
     return _result(table, measurements, options, problem, fitted, stats, validate, units)
 
@@ -524,7 +544,9 @@ def _result(
     """Stage 6: the result, with the errors before (the registered start) and after."""
     model, v = problem.model, fitted.solution.x
     v0 = model.start()
-    before_pos, before_rot = Residuals(model, problem.data, 1.0, 1.0).raw(v0)
+    N, K = len(problem.fit), model.n_markers
+    before_pos = problem.start.residuals[:, : 3 * K].reshape(N, K, 3)
+    before_rot = problem.start.residuals[:, 3 * K :] if model.orientation else None
     after_pos, after_rot = fitted.residuals.raw(v)
     history = fitted.residuals.history
     if not history or history[-1] != mse(after_pos):

@@ -69,17 +69,19 @@ def levenberg_marquardt(
     xtol: float = 1e-12,
     gtol: float = 1e-12,
     max_evaluations: int | None = None,
+    start: Normal | None = None,
 ) -> Solution:
     """Minimise ``rᵀr`` from ``x0``; ``normal(x)`` gives the normal equations at x.
 
     ``ftol``: stop when both the actual and the predicted relative reduction of ``rᵀr`` are
     below it; ``xtol``: when the scaled step is below it relative to the scaled x; ``gtol``:
     when every scaled gradient component (the cosine between r and a column of J) is below
-    it.  Returns a :class:`Solution`.
+    it.  ``start``: the normal equations at ``x0`` when they are at hand (counted as the
+    first evaluation).  Returns a :class:`Solution`.
     """
     x = np.array(x0, dtype=float)
     limit = max_evaluations if max_evaluations is not None else 100 * len(x)
-    at = normal(x)
+    at = normal(x) if start is None else start
     evaluations, accepted = 1, [0]
     scale = _column_norms(at, np.zeros(len(x)))
     lam, grow = 0.0, 2.0
