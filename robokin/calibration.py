@@ -47,7 +47,7 @@ from robokin.parameters import (
 )
 from robokin.quantiles import t_quantile
 from robokin.registration import register
-from robokin.residuals import FitData, Residuals, fit_data, mse, r_factor
+from robokin.residuals import FitData, Residuals, fit_data, mse
 from robokin.result import CalibrationResult, ParameterEstimate
 from robokin.serial import evaluate
 from robokin.spatial import Array
@@ -139,7 +139,7 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
             f" reach ({reach:.3g} m): {hint}"
         )
     if not fit_world:
-        rms = float(np.sqrt(np.mean(np.sum((tool_p[:, None, :] - data.points) ** 2, axis=2))))
+        rms = float(np.sqrt(mse(tool_p[:, None, :] - data.points)))
         if rms > _REGISTRATION_LIMIT * reach * 5:
             raise CalibrationError(
                 f"the measured points are {rms:.4g} m (RMS, 3-D) from the nominal model's, more"
@@ -200,8 +200,9 @@ def _identify(
 ) -> tuple[ParameterModel, list[Dropped], _Start]:
     """Drops what the poses cannot identify (group members; promises with ``reduce``)."""
     v0 = model.start()
-    r, J = Residuals(model, data, 1.0, 1.0).both(v0)
-    R = r_factor(J)
+    r, R_aug = Residuals(model, data, 1.0, 1.0).factored(v0)
+    P = len(v0)
+    R = R_aug[:P, :P]
     order = [model.kinds.index(k) for k in chain_order(model.kinds, model.table)]
     selection = select(R, model.names, order)
     dropped_kinds = {k for k, _ in selection.dropped}
@@ -224,9 +225,9 @@ def _identify(
     kept = ParameterModel(model.table, kinds, model.n_markers, model.orientation)
     kept.setup = model.setup.copy()
     columns = [k for k in range(len(model.kinds)) if k not in dropped_kinds]
-    full = Normal.of(r, J)
+    full = Normal.of_gram(R_aug.T @ R_aug)
     normal = Normal(full.JTJ[np.ix_(columns, columns)], full.JTr[columns], full.ssr)
-    return kept, dropped, _Start(r.reshape(len(data.q), -1), normal)
+    return kept, dropped, _Start(r, normal)
 
 
 def _warn_parallel_axes(model: ParameterModel) -> None:
@@ -365,15 +366,13 @@ class Statistics:
 def _statistics(fitted: _Fit) -> Statistics:
     """Nonlinear least-squares statistics at the solution, on the inliers."""
     res, v, inliers = fitted.residuals, fitted.solution.x, fitted.inliers
-    r, J = res.both(v)
-    N, P = len(res.data.q), len(v)
-    width = len(r) // N
+    r, R_aug = res.factored(v, None if inliers.all() else inliers)
+    P = len(v)
     if not inliers.all():
-        r = r.reshape(N, width)[inliers].ravel()
-        J = J.reshape(N, width, P)[inliers].reshape(-1, P)
-    dof = len(r) - P
-    sigma2 = float(np.sum(r**2) / dof)
-    R = r_factor(J)
+        r = r[inliers]
+    dof = r.size - P
+    sigma2 = float(np.einsum("ij,ij->", r, r) / dof)
+    R = R_aug[:P, :P]
     _, s, Vt = np.linalg.svd(R)
     unscaled = (Vt.T / s**2) @ Vt  # (JᵀJ)⁻¹
     # from (JᵀJ)⁻¹, which σ̂² only scales: defined even for an exact fit (σ̂ = 0)
@@ -593,7 +592,7 @@ def _result(
         sigma_rot=fitted.sigma_rot,
         dof=stats.dof,
         correlation=stats.correlation,
-        per_axis_rms=np.sqrt(np.mean(flat_after**2, axis=0)),
+        per_axis_rms=np.sqrt(np.einsum("ij,ij->j", flat_after, flat_after) / len(flat_after)),
         max_error=float(np.sqrt(np.max(np.einsum("ij,ij->i", flat_after, flat_after)))),
         f_scale=fitted.f_scale,
         message=str(fitted.solution.message),

@@ -8,11 +8,11 @@ for orientations, through the inverse left Jacobian of SO(3)'s logarithm.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from robokin.batch import PointResiduals, joint_trig, tool_positions
+from robokin.batch import PointResiduals, _in_slices, joint_trig, tool_positions
 from robokin.chain_model import ParameterModel
 from robokin.dh import Table
 from robokin.least_squares import Normal
@@ -21,6 +21,7 @@ from robokin.serial import evaluate
 from robokin.spatial import Array, log_jacobian_inverse, rotation_log
 
 _QR_ROWS = 16384  # rows per block of r_factor
+_BLOCK_SAMPLES = 4096  # samples per block of Residuals.factored (below batch.PARALLEL_MIN)
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,7 @@ class Residuals:
     evaluations: list[float] = field(default_factory=list)  # MSE [m²] per residual evaluation
     _cache: dict[bytes, tuple[Array, Array]] = field(default_factory=dict)
     general: bool = False  # the step chain even where the DH kernels would do
+    _errors: tuple[bytes, Array] | None = None  # the last residuals of factored, unweighted
 
     def _dh(self, v: Array) -> PointResiduals | None:
         """The residuals at ``v`` as the DH kernels take them, or None where they do not
@@ -80,10 +82,13 @@ class Residuals:
 
     def raw(self, v: Array) -> tuple[Array, Array | None]:
         """Position errors ``(N, K, 3)`` [m] and rotation vectors ``(N, 3)`` [rad] (or None)."""
-        key = v.tobytes()
-        if key in self._cache and self.w_pos == 1.0 and self.data.rotations is None:
-            N = len(self.data.q)  # the weighted residuals are the errors themselves
-            return self._cache[key][0].reshape(N, -1, 3), None
+        key, N = v.tobytes(), len(self.data.q)
+        if self.w_pos == 1.0 and self.data.rotations is None:
+            # at hand: the weighted residuals are the errors themselves
+            if self._errors is not None and self._errors[0] == key:
+                return self._errors[1].reshape(N, -1, 3), None
+            if key in self._cache:
+                return self._cache[key][0].reshape(N, -1, 3), None
         fast = self._dh(v)
         if fast is not None:
             p = tool_positions(fast.table, fast.Q, trig=fast.trig)
@@ -127,6 +132,49 @@ class Residuals:
         return self._keep(
             key, (np.concatenate(r, axis=1).ravel(), np.concatenate(J, axis=1).reshape(-1, P))
         )
+
+    def factored(self, v: Array, keep: Array | None = None) -> tuple[Array, Array]:
+        """The weighted residuals ``(N, width)`` at ``v`` and the triangular factor
+        ``(P + 1, P + 1)`` of ``A = [J | r]`` over the samples ``keep`` (a mask; None: all).
+
+        Block by block of samples (on :mod:`robokin.batch`'s threads), each block's Jacobian
+        reduced to its factor at once, so that the (m, P) Jacobian is never held: at 10⁶
+        samples that is hundreds of megabytes not written.  The factor's first P columns are
+        the R of J (RᵀR = JᵀJ); its Gram ``AᵀA`` holds JᵀJ, Jᵀr and rᵀr.
+        """
+        fast = self._dh(v)
+        N, P = len(self.data.q), len(v)
+        rotations = self.data.rotations is not None and self.model.orientation
+        out = np.empty((N, 3 * self.data.points.shape[1] + 3 * rotations))
+        blocks: dict[int, Array] = {}
+
+        def block(a: int, b: int) -> tuple[Array, Array]:
+            if fast is not None:
+                trig = None if fast.trig is None else fast.trig[a:b]
+                r, J = replace(fast, Q=fast.Q[a:b], points=fast.points[a:b], trig=trig).evaluate()
+                return r, J.reshape(-1, P)
+            d = self.data
+            turns = None if d.rotations is None else d.rotations[a:b]
+            part = FitData(d.q[a:b], d.points[a:b], turns)
+            sub = Residuals(self.model, part, self.w_pos, self.w_rot, general=self.general)
+            r, J = sub.both(v)
+            return r.reshape(b - a, -1), J
+
+        def run(a: int, b: int) -> None:
+            for start in range(a, b, _BLOCK_SAMPLES):
+                stop = min(start + _BLOCK_SAMPLES, b)
+                r, J = block(start, stop)
+                out[start:stop] = r
+                A = np.concatenate([J, r.reshape(-1, 1)], axis=1)
+                if keep is not None:
+                    A = A.reshape(stop - start, -1, P + 1)[keep[start:stop]].reshape(-1, P + 1)
+                blocks[start] = np.linalg.qr(A, mode="r")
+
+        _in_slices(N, run)
+        stacked = np.vstack([blocks[a] for a in sorted(blocks)])  # in order: deterministic
+        if self.w_pos == 1.0 and not rotations:
+            self._errors = (v.tobytes(), out)
+        return out, r_factor(stacked)
 
     def _keep(self, key: bytes, out: tuple[Array, Array]) -> tuple[Array, Array]:
         while len(self._cache) >= 2:
@@ -176,7 +224,7 @@ class Residuals:
 def mse(errors: Array) -> float:
     """Mean over samples (and markers) of the squared 3-D position error [m²]."""
     flat = errors.reshape(-1, 3)
-    return float(np.sum(flat * flat)) / flat.shape[0]
+    return float(np.einsum("ij,ij->", flat, flat)) / flat.shape[0]
 
 
 def r_factor(A: Array) -> Array:
