@@ -294,9 +294,10 @@ def residuals_jacobian(Q, trig, dh, standard, base, tool, entries, weights, d_ba
 
 @njit(cache=True, nogil=True)
 def residual_gram(Q, trig, dh, standard, base, tool, entries, weights, d_base, d_tool,
-                  points, w, G):  # fmt: skip
+                  points, w, G, res):  # fmt: skip
     """``G`` ``(P + 1, P + 1)`` += AᵀA of the rows ``A = [J | res]`` (normal equations of the
-    residuals, with their sum of squares in the corner); nothing of size N is written.
+    residuals, with their sum of squares in the corner); the residuals into ``res``
+    ``(N, 3)`` unless it is empty; nothing else of size N is written.
 
     The rows of a block of configurations are gathered column by column, and each entry of
     G summed over the block with four running sums (independent, so the adds pipeline;
@@ -316,6 +317,8 @@ def residual_gram(Q, trig, dh, standard, base, tool, entries, weights, d_base, d
                 for c in range(P):
                     A[c, o + r] = Jk[r, c]
                 A[P, o + r] = t[r]
+            if res.shape[0] > 0:
+                res[k, 0], res[k, 1], res[k, 2] = t[0], t[1], t[2]
         rows = 3 * (stop - start)
         if rows < A.shape[1]:
             A[:, rows:] = 0.0  # the last block's unused rows add nothing

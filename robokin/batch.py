@@ -557,23 +557,27 @@ class PointResiduals:
             res[sl], J[sl] = self._numpy_part(sl)
         return res, J
 
-    def gram(self) -> Array:
+    def gram(self, out: Array | None = None) -> Array:
         """``AᵀA`` ``(P + 1, P + 1)`` of ``A = [J | r]`` (the residuals flattened): JᵀJ, Jᵀr
-        and rᵀr, without holding J."""
+        and rᵀr, without holding J; the residuals also into ``out`` ``(N, 3)`` if given."""
         Q, N, P = self.Q, len(self.Q), self.derivatives[0].shape[2]
         if not self._numba():
             G = np.zeros((P + 1, P + 1))
             for start in range(0, N, CHUNK):
                 res, J = self._numpy_part(slice(start, start + CHUNK))
+                if out is not None:
+                    out[start : start + CHUNK] = res
                 A = np.concatenate([J.reshape(-1, P), res.reshape(-1, 1)], axis=1)
                 G += A.T @ A
             return G
         kernel, cs, args = _numba_kernels().residual_gram, self._slicer(), self._args()
         parts: dict[int, Array] = {}
+        empty = np.empty((0, 3))
 
         def run(a: int, b: int) -> None:
             G = np.zeros((P + 1, P + 1))
-            kernel(Q[a:b], cs(a, b), *args[:-2], args[-2][a:b], args[-1], G)
+            res = empty if out is None else out[a:b]
+            kernel(Q[a:b], cs(a, b), *args[:-2], args[-2][a:b], args[-1], G, res)
             parts[a] = G
 
         _in_slices(N, run)

@@ -63,6 +63,7 @@ class Residuals:
     _cache: dict[bytes, tuple[Array, Array]] = field(default_factory=dict)
     general: bool = False  # the step chain even where the DH kernels would do
     _errors: tuple[bytes, Array] | None = None  # the last residuals of factored, unweighted
+    _grams: dict[bytes, tuple[Array, Array]] = field(default_factory=dict)  # r, AᵀA by v
 
     def _dh(self, v: Array) -> PointResiduals | None:
         """The residuals at ``v`` as the DH kernels take them, or None where they do not
@@ -146,6 +147,16 @@ class Residuals:
         N, P = len(self.data.q), len(v)
         rotations = self.data.rotations is not None and self.model.orientation
         out = np.empty((N, 3 * self.data.points.shape[1] + 3 * rotations))
+        if fast is not None and keep is None:
+            if v.tobytes() in self._grams:  # evaluated by the solver
+                out, G = self._grams[v.tobytes()]
+            else:
+                G = fast.gram(out)
+            R_aug = _gram_factor(G)
+            if R_aug is not None:
+                if self.w_pos == 1.0:
+                    self._errors = (v.tobytes(), out)
+                return out, R_aug
         blocks: dict[int, Array] = {}
 
         def block(a: int, b: int) -> tuple[Array, Array]:
@@ -185,9 +196,15 @@ class Residuals:
     def normal(self, v: Array) -> Normal:
         """The normal equations at ``v`` (for :func:`robokin.least_squares.
         levenberg_marquardt`); each call records the MSE in :attr:`evaluations`."""
-        fast = None if v.tobytes() in self._cache else self._dh(v)
+        key = v.tobytes()
+        fast = None if key in self._cache else self._dh(v)
         if fast is not None:
-            at = Normal.of_gram(fast.gram())
+            out = np.empty((len(self.data.q), 3))
+            G = fast.gram(out)
+            while len(self._grams) >= 2:  # the iterate's and the candidate's
+                self._grams.pop(next(iter(self._grams)))
+            self._grams[key] = (out, G)
+            at = Normal.of_gram(G)
             self.evaluations.append(at.ssr / self.w_pos**2 / len(self.data.q))
             return at
         r, J = self.both(v)
@@ -225,6 +242,32 @@ def mse(errors: Array) -> float:
     """Mean over samples (and markers) of the squared 3-D position error [m²]."""
     flat = errors.reshape(-1, 3)
     return float(np.einsum("ij,ij->", flat, flat)) / flat.shape[0]
+
+
+def _gram_factor(G: Array) -> Array | None:
+    """The triangular factor of ``A = [J | r]`` from its Gram ``G = AᵀA`` (Cholesky), or None
+    when the column-scaled J's condition number is :data:`GRAM_CONDITION` or more.
+
+    Below that the factor's singular values and the inverse it gives are as accurate as a QR
+    of A (relative error about 1e-16 × the condition number squared, below 1e-10); above it
+    a QR keeps what the rank decisions of :mod:`robokin.identifiability` need.
+    """
+    P = G.shape[0] - 1
+    d = np.sqrt(np.diag(G)[:P])
+    if not np.all(d > 0.0):
+        return None
+    w = np.linalg.eigvalsh(G[:P, :P] / np.outer(d, d))
+    if not w[0] > 0.0 or w[-1] / w[0] >= GRAM_CONDITION**2:
+        return None
+    R = np.linalg.cholesky(G[:P, :P]).T
+    c = np.linalg.solve(R.T, G[:P, P])  # Qᵀr
+    out = np.zeros((P + 1, P + 1))
+    out[:P, :P], out[:P, P] = R, c
+    out[P, P] = np.sqrt(max(float(G[P, P] - c @ c), 0.0))  # the part of r outside J's span
+    return out
+
+
+GRAM_CONDITION = 1e3  # the scaled condition number up to which the Gram's factor is used
 
 
 def r_factor(A: Array) -> Array:
