@@ -564,11 +564,11 @@ class PointResiduals:
         if not self._numba():
             G = np.zeros((P + 1, P + 1))
             for start in range(0, N, CHUNK):
-                res, J = self._numpy_part(slice(start, start + CHUNK))
+                A = self._numpy_rows(slice(start, start + CHUNK))
                 if out is not None:
-                    out[start : start + CHUNK] = res
-                A = np.concatenate([J.reshape(-1, P), res.reshape(-1, 1)], axis=1)
-                G += A.T @ A
+                    out[start : start + CHUNK] = A[P].T
+                A = A.reshape(P + 1, -1)
+                G += A @ A.T
             return G
         kernel, cs, args = _numba_kernels().residual_gram, self._slicer(), self._args()
         parts: dict[int, Array] = {}
@@ -585,6 +585,26 @@ class PointResiduals:
 
     def _slicer(self) -> Callable[[int, int], Array]:
         return _trig_slicer(self.trig, self.Q.shape[1])
+
+    def _numpy_rows(self, sl: slice) -> Array:
+        """``(P + 1, 3, m)``: the Jacobian's P columns and the residuals of a chunk, laid out
+        as the numpy backend computes them (no transpose), for the Gram."""
+        dh, base, tool = self.derivatives
+        chain, Q = _Chain.of(self.table), self.Q[sl]
+        f = _forward(chain, Q, None if self.trig is None else self.trig[sl])
+        m, P = Q.shape[0], dh.shape[2]
+        G = np.empty((Q.shape[1], 4, 3, m))
+        _derivatives_numpy(chain, f, G)
+        A = np.zeros((P + 1, 3, m))
+        for i, e, c in zip(*np.nonzero(dh), strict=True):
+            A[c] += dh[i, e, c] * G[i, e]
+        for c in range(P):
+            A[c] += base[:, c, None]
+            if tool[:, c].any():  # along frame n's axes
+                A[c] += tool[0, c] * f.x[-1] + tool[1, c] * f.y[-1] + tool[2, c] * f.z[-1]
+        A[P] = f.tool - self.points[sl].T
+        A *= self.weight
+        return A
 
     def _numpy_part(self, sl: slice) -> tuple[Array, Array]:
         dh, base, tool = self.derivatives

@@ -478,7 +478,7 @@ def calibrate(
             f"the measurements have {measurements.q.shape[1]} joint values, {table.name} has"
             f" {table.n} joints"
         )
-    with _one_blas_thread():
+    with _one_blas_thread(measurements.n_samples >= _BLAS_SAMPLES):
         return _calibrate(
             table, measurements, options, validate, {"positions": units, "angles": angles}
         )
@@ -627,18 +627,24 @@ def _split(n: int, holdout: float | None, seed: int) -> tuple[Array, Array]:
 
 
 _blas: Any = None  # threadpoolctl's controller, made on first use
+_BLAS_SAMPLES = 10_000  # from this many samples BLAS is held to one thread
 
 
 @contextlib.contextmanager
-def _one_blas_thread() -> Iterator[None]:
-    """BLAS and LAPACK on one thread while a calibration runs.
+def _one_blas_thread(wanted: bool = True) -> Iterator[None]:
+    """BLAS and LAPACK on one thread while a calibration runs (if ``wanted``).
 
-    Every BLAS call of a fit is on a (3N, p) array of a few columns: memory-bound, so more
-    threads do not make it faster, and on a busy machine (CI, a shared workstation) a call
-    that waits for a descheduled helper thread makes MINPACK's Levenberg–Marquardt about
-    twice as slow (docs/benchmarks.md).  Without threadpoolctl nothing is limited.
+    Every large BLAS call of a fit is on a (3N, p) array of a few columns: memory-bound, so
+    more threads do not make it faster, and on a busy machine (CI, a shared workstation) a
+    call that waits for a descheduled helper thread makes it about twice as slow
+    (docs/benchmarks.md).  Small fits make no call large enough for BLAS to use threads, and
+    do not pay the controller's start-up (about 13 ms).  Without threadpoolctl nothing is
+    limited.
     """
     global _blas
+    if not wanted:
+        yield
+        return
     if _blas is None:
         try:
             from threadpoolctl import ThreadpoolController
