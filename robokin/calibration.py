@@ -548,8 +548,11 @@ def _result(
     before_rot = problem.start.residuals[:, 3 * K :] if model.orientation else None
     after_pos, after_rot = fitted.residuals.raw(v)
     history = fitted.residuals.history
-    if not history or history[-1] != mse(after_pos):
-        history.append(mse(after_pos))
+    mse_after = mse(after_pos)
+    if history and abs(history[-1] - mse_after) <= 1e-12 * mse_after:
+        history[-1] = mse_after  # the same point, its MSE summed another way
+    elif not history or history[-1] != mse_after:
+        history.append(mse_after)
     se, t = stats.std_errors, stats.t95
     estimates = [
         ParameterEstimate(n, float(v0[k]), float(v[k]), float(se[k]),

@@ -434,10 +434,8 @@ def with_backend(name: str, run: Callable[[], object]) -> Callable[[], object]:
 
 def calibration(sizes: list[int], fmin_max: int, quick: bool) -> dict[int, Any]:
     table = robokin.load_table("anthropomorphic")
-    # the calibration's kernel, compiled (or loaded from numba's cache) before timing
-    batch.positions_and_jacobian(
-        table, np.zeros((1, 3)), contract=np.ones((3, 4, 1)), backend="numba"
-    )
+    # the calibration's kernels, compiled (or loaded from numba's cache) before timing
+    with_backend("numba", lambda: robokin.calibrate(table, simulate(table, 50, 0.01, seed=1)))()
     out = {}
     for n in sizes:
         m = simulate(table, n, STUDY_NOISE, STUDY_TRUTH, seed=7)
@@ -624,6 +622,10 @@ batch.fk_batch(table, Q, frames=True, backend="numba")
 trig = batch.joint_trig(table, Q, backend="numba")
 batch.positions_and_jacobian(table, Q, backend="numba")
 batch.positions_and_jacobian(table, Q, contract=np.ones((3, 4, 1)), trig=trig, backend="numba")
+import os
+from robokin.simulation import simulate
+os.environ["ROBOKIN_BACKEND"] = "numba"  # the calibration's own kernels too
+robokin.calibrate(table, simulate(table, 50, 0.01, seed=1))
 """
 
 STAGES = r"""
@@ -633,7 +635,7 @@ from robokin.measurements import read_measurements
 from robokin.tables import load_table
 marks.append(("import numpy and robokin", time.perf_counter()))
 from robokin import calibration, report
-marks.append(("import the calibration (scipy)", time.perf_counter()))
+marks.append(("import the calibration", time.perf_counter()))
 table = load_table("anthropomorphic")
 m = read_measurements(sys.argv[1], table)
 marks.append(("read the CSV", time.perf_counter()))
