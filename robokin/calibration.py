@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from robokin.batch import fk_batch, joint_trig, tool_positions
+from robokin.batch import fk_batch, resolve_backend, tool_positions
 from robokin.chain_model import ParameterModel
 from robokin.dh import Table
 from robokin.errors import CalibrationError, IdentifiabilityError
@@ -57,6 +57,7 @@ log = logging.getLogger(__name__)
 
 LOSSES = ("linear", "huber", "soft_l1")
 ILL_CONDITIONED = 1e4  # condition number of the scaled Jacobian worth a warning
+_PASSES = 5  # passes over the samples of a least-squares fit by the DH kernels
 _SPAN_LIMIT = 10.0  # points spanning more than this × the reach are in other units
 _REGISTRATION_LIMIT = 0.1  # a registration this far off (× the reach) means bad units
 
@@ -123,15 +124,16 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
     values, _ = plain.values(None)
     table, tool = model.table, None
     if isinstance(table, Table) and not (table.has_placement or fit_world or fit_markers):
-        # the positions are all this needs, not (N, 4, 4) frames
-        if "trig" not in data.memo:  # the joints' cos and sin, for every evaluation
-            data.memo["trig"] = joint_trig(table, data.q)
-        tool_p = tool_positions(table, data.q, trig=data.memo["trig"])
+        if model.n_markers == 1 and not model.orientation:  # the DH kernels take the fit
+            # Counted up front, the passes of a large fit have the default backend load the
+            # compiled kernels now rather than after two numpy passes (robokin.batch)
+            resolve_backend(None, _PASSES * len(data.q), table.n)
+        tool_p = tool_positions(table, data.q)  # the positions are all this needs
     else:
         tool = _tool_frames(plain, values, data.q)
         tool_p = tool[:, :3, 3]
-    reach = max(float(np.linalg.norm(tool_p, axis=1).max()), 1e-3)
-    span = float(np.linalg.norm(np.ptp(data.points.reshape(-1, 3), axis=0)))
+    reach = max(float(np.sqrt(np.einsum("ij,ij->i", tool_p, tool_p).max())), 1e-3)
+    span = _span(data.points)
     if span > _SPAN_LIMIT * reach:
         hint = "are they in millimetres? (--units mm)" if units == "m" else "check --units"
         raise CalibrationError(
@@ -170,6 +172,22 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
             T[:3, :3] = result.marker_rotation
         model.set_frame(frame, T)
     return reach
+
+
+def _span(points: Array) -> float:
+    """The diagonal [m] of the points' bounding box.
+
+    Reduced over rows of 768 values first (256 points): numpy reduces a long contiguous
+    axis many times faster than the first axis of an (N, 3) array, and max and min are
+    exact in any order."""
+    flat = points.reshape(-1, 3)
+    n = len(flat) - len(flat) % 256
+    parts = [flat[n:]]
+    if n:
+        wide = flat[:n].reshape(-1, 768)
+        parts += [wide.max(axis=0).reshape(-1, 3), wide.min(axis=0).reshape(-1, 3)]
+    both = np.concatenate(parts)
+    return float(np.linalg.norm(both.max(axis=0) - both.min(axis=0)))
 
 
 def _tool_frames(model: ParameterModel, values: Array, Q: Array) -> Array:
