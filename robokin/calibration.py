@@ -288,6 +288,8 @@ def _solve(
         res.normal, v0, ftol=_TOL, xtol=_TOL, gtol=_TOL, start=first
     )
     res.history.extend(res.evaluations[offset + k] for k in solution.accepted)
+    if not np.isfinite(solution.ssr):
+        raise CalibrationError("the fit does not give finite numbers (check the measurements)")
     N = len(res.data.q)
     inliers = np.ones(N, dtype=bool)
     if loss == "linear":

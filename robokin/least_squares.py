@@ -52,7 +52,8 @@ class Normal:
 class Solution:
     """Where the solver stopped: ``x``, its sum of squares ``ssr``, how many evaluations it
     made, which of them were the iterates it moved to (``accepted``, the start first) and
-    why it stopped (``message``; ``success`` False when out of evaluations)."""
+    why it stopped (``message``; ``success`` False when out of evaluations or where the
+    residuals are not finite)."""
 
     x: Array
     ssr: float
@@ -91,6 +92,8 @@ def levenberg_marquardt(
                             True)  # fmt: skip
         S = at.JTJ / np.outer(scale, scale)
         g = at.JTr / scale
+        if not (np.isfinite(at.ssr) and np.all(np.isfinite(S)) and np.all(np.isfinite(g))):
+            return Solution(x, at.ssr, evaluations, tuple(accepted), _MESSAGES[5], False)
         if np.max(np.abs(g) / np.sqrt(np.maximum(np.diag(S), 1e-300) * at.ssr)) <= gtol:
             return Solution(x, at.ssr, evaluations, tuple(accepted), _MESSAGES[4], True)
         w, V = np.linalg.eigh(S)
@@ -135,6 +138,7 @@ _MESSAGES = {
     2: "`xtol` termination condition is satisfied.",
     3: "Both `ftol` and `xtol` termination conditions are satisfied.",
     4: "`gtol` termination condition is satisfied.",
+    5: "The residuals or their Jacobian are not finite.",
 }
 
 

@@ -97,6 +97,21 @@ def test_the_solver_stops_at_its_evaluation_budget() -> None:
     assert "maximum number of function evaluations" in solution.message
 
 
+def test_the_solver_never_steps_where_the_residuals_are_not_finite() -> None:
+    def normal(x: np.ndarray) -> Normal:
+        r = np.array([1.0 - x[0], np.inf if x[0] > 0.5 else 0.0])
+        with np.errstate(invalid="ignore"):
+            return Normal.of(r, np.array([[-1.0], [0.0]]))
+
+    # the optimum of the finite part is beyond the edge: it stops at the edge
+    solution = levenberg_marquardt(normal, np.array([0.0]))
+    assert np.isfinite(solution.ssr) and solution.x[0] <= 0.5
+    assert solution.x[0] == pytest.approx(0.5, abs=1e-6)
+    # from a point that is not finite it stops at once, and says so
+    bad = levenberg_marquardt(normal, np.array([1.0]))
+    assert not bad.success and bad.n_evaluations == 1 and "not finite" in bad.message
+
+
 def test_a_robust_loss_that_never_bends_gives_the_least_squares_fit() -> None:
     # Huber with a scale far beyond every residual is least squares: scipy's trf (the robust
     # path) from the solver's optimum must stay there
