@@ -120,8 +120,6 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
     fitted = {k.frame for k in model.kinds if isinstance(k, FrameAxis) and k.setup}
     fit_world = "world" in fitted
     fit_markers = any(f.startswith("marker") for f in fitted)
-    plain = ParameterModel(model.table, [], model.n_markers, False)
-    values, _ = plain.values(None)
     table, tool = model.table, None
     if isinstance(table, Table) and not (table.has_placement or fit_world or fit_markers):
         if model.n_markers == 1 and not model.orientation:  # the DH kernels take the fit
@@ -130,7 +128,8 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
             resolve_backend(None, _PASSES * len(data.q), table.n)
         tool_p = tool_positions(table, data.q)  # the positions are all this needs
     else:
-        tool = _tool_frames(plain, values, data.q)
+        plain = ParameterModel(model.table, [], model.n_markers, False)
+        tool = _tool_frames(plain, plain.values(None)[0], data.q)
         tool_p = tool[:, :3, 3]
     reach = max(float(np.sqrt(np.einsum("ij,ij->i", tool_p, tool_p).max())), 1e-3)
     span = _span(data.points)
