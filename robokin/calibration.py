@@ -10,8 +10,9 @@ A calibration is a pipeline of stages, each a function with a typed result:
 4. **identifiability** — at the start point: dead columns refused, group members the poses
    cannot identify dropped (each with what absorbs it), promised names that cannot be
    identified refused (:mod:`robokin.identifiability`);
-5. **solve** — ``scipy.optimize.least_squares`` on the weighted residuals (positions [m] over
-   σ_pos, orientation rotation vectors of ``R_measᵀ R_pred`` [rad] over σ_rot) with the exact
+5. **solve** — Levenberg–Marquardt (:mod:`robokin.least_squares`; a robust loss then by
+   ``scipy.optimize.least_squares``) on the weighted residuals (positions [m] over σ_pos,
+   orientation rotation vectors of ``R_measᵀ R_pred`` [rad] over σ_rot) with the exact
    Jacobian; σ_pos and σ_rot estimated from the residuals and the fit repeated;
 6. **statistics** — σ̂² = SSR / (m − p) of the weighted residuals, covariance σ̂² (JᵀJ)⁻¹,
    Student-t 95 % intervals, outliers for robust losses, identifiability at the solution.
@@ -28,13 +29,13 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from scipy import optimize, special
 
-from robokin.batch import fk_batch
+from robokin.batch import fk_batch, resolve_backend, tool_positions
 from robokin.chain_model import ParameterModel
 from robokin.dh import Table
 from robokin.errors import CalibrationError, IdentifiabilityError
 from robokin.identifiability import Dropped, Identifiability, analyse, join_and, select
+from robokin.least_squares import Normal, levenberg_marquardt
 from robokin.measurements import Measurements
 from robokin.parameters import (
     AXES,
@@ -44,8 +45,9 @@ from robokin.parameters import (
     chain_order,
     fitted_kinds,
 )
+from robokin.quantiles import t_quantile
 from robokin.registration import register
-from robokin.residuals import FitData, Residuals, fit_data, mse, r_factor
+from robokin.residuals import FitData, Residuals, fit_data, mse
 from robokin.result import CalibrationResult, ParameterEstimate
 from robokin.serial import evaluate
 from robokin.spatial import Array
@@ -55,12 +57,16 @@ from robokin.vocabulary import LOSSES
 log = logging.getLogger(__name__)
 
 ILL_CONDITIONED = 1e4  # condition number of the scaled Jacobian worth a warning
+_PASSES = 5  # passes over the samples of a least-squares fit by the DH kernels
 _SPAN_LIMIT = 10.0  # points spanning more than this × the reach are in other units
 _REGISTRATION_LIMIT = 0.1  # a registration this far off (× the reach) means bad units
 
 
 def _chi2_999(dof: int) -> float:
-    """The 99.9 % quantile of χ² with ``dof`` degrees of freedom."""
+    """The 99.9 % quantile of χ² with ``dof`` degrees of freedom (robust losses only, which
+    import scipy anyway)."""
+    from scipy import special
+
     return float(special.chdtri(dof, 0.001))
 
 
@@ -117,28 +123,36 @@ def _model(
 def _start(model: ParameterModel, data: FitData, units: str) -> float:
     """Registers the set-up into ``model.setup``; returns the arm's reach [m]."""
     fitted = {k.frame for k in model.kinds if isinstance(k, FrameAxis) and k.setup}
-    plain = ParameterModel(model.table, [], model.n_markers, False)
-    values, _ = plain.values(None)
-    tool = _tool_frames(plain, values, data.q)
-    reach = max(float(np.linalg.norm(tool[:, :3, 3], axis=1).max()), 1e-3)
-    span = float(np.linalg.norm(np.ptp(data.points.reshape(-1, 3), axis=0)))
+    fit_world = "world" in fitted
+    fit_markers = any(f.startswith("marker") for f in fitted)
+    table, tool = model.table, None
+    if isinstance(table, Table) and not (table.has_placement or fit_world or fit_markers):
+        if model.n_markers == 1 and not model.orientation:  # the DH kernels take the fit
+            # Counted up front, the passes of a large fit have the default backend load the
+            # compiled kernels now rather than after two numpy passes (robokin.batch)
+            resolve_backend(None, _PASSES * len(data.q), table.n)
+        tool_p = tool_positions(table, data.q)  # the positions are all this needs
+    else:
+        plain = ParameterModel(model.table, [], model.n_markers, False)
+        tool = _tool_frames(plain, plain.values(None)[0], data.q)
+        tool_p = tool[:, :3, 3]
+    reach = max(float(np.sqrt(np.einsum("ij,ij->i", tool_p, tool_p).max())), 1e-3)
+    span = _span(data.points)
     if span > _SPAN_LIMIT * reach:
         hint = "are they in millimetres? (--units mm)" if units == "m" else "check --units"
         raise CalibrationError(
             f"the measured points span {span:.4g} m, more than {_SPAN_LIMIT:g} × the arm's"
             f" reach ({reach:.3g} m): {hint}"
         )
-    fit_world = "world" in fitted
-    fit_markers = any(f.startswith("marker") for f in fitted)
     if not fit_world:
-        rms = float(np.sqrt(np.mean(np.sum((tool[:, None, :3, 3] - data.points) ** 2, axis=2))))
+        rms = float(np.sqrt(mse(tool_p[:, None, :] - data.points)))
         if rms > _REGISTRATION_LIMIT * reach * 5:
             raise CalibrationError(
                 f"the measured points are {rms:.4g} m (RMS, 3-D) from the nominal model's, more"
                 f" than half the arm's reach ({reach:.3g} m): if they are in an instrument's"
                 " frame, fit it (--params …,world); else check --units and --angles"
             )
-    if not (fit_world or fit_markers):
+    if tool is None or not (fit_world or fit_markers):
         return reach
     result = register(
         tool,
@@ -164,6 +178,22 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
     return reach
 
 
+def _span(points: Array) -> float:
+    """The diagonal [m] of the points' bounding box.
+
+    Reduced over rows of 768 values first (256 points): numpy reduces a long contiguous
+    axis many times faster than the first axis of an (N, 3) array, and max and min are
+    exact in any order."""
+    flat = points.reshape(-1, 3)
+    n = len(flat) - len(flat) % 256
+    parts = [flat[n:]]
+    if n:
+        wide = flat[:n].reshape(-1, 768)
+        parts += [wide.max(axis=0).reshape(-1, 3), wide.min(axis=0).reshape(-1, 3)]
+    both = np.concatenate(parts)
+    return float(np.linalg.norm(both.max(axis=0) - both.min(axis=0)))
+
+
 def _tool_frames(model: ParameterModel, values: Array, Q: Array) -> Array:
     """``(N, 4, 4)`` tool0 in base_link at the step ``values`` (the world frame left out)."""
     if isinstance(model.table, Table):  # the nominal table: the compiled DH kernels
@@ -178,13 +208,23 @@ def _tool_frames(model: ParameterModel, values: Array, Q: Array) -> Array:
 # --- 4. identifiability -------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class _Start:
+    """The residuals at the start with unit weights, ``(N, width)``, and the normal
+    equations of the kept parameters there: what the solver and the report reuse."""
+
+    residuals: Array
+    normal: Normal
+
+
 def _identify(
     model: ParameterModel, data: FitData, grouped: set[Kind], reduce: bool
-) -> tuple[ParameterModel, list[Dropped]]:
+) -> tuple[ParameterModel, list[Dropped], _Start]:
     """Drops what the poses cannot identify (group members; promises with ``reduce``)."""
     v0 = model.start()
-    J = Residuals(model, data, 1.0, 1.0).jacobian(v0)
-    R = r_factor(J)
+    r, R_aug = Residuals(model, data, 1.0, 1.0).factored(v0)
+    P = len(v0)
+    R = R_aug[:P, :P]
     order = [model.kinds.index(k) for k in chain_order(model.kinds, model.table)]
     selection = select(R, model.names, order)
     dropped_kinds = {k for k, _ in selection.dropped}
@@ -206,7 +246,10 @@ def _identify(
         raise CalibrationError("nothing to fit: none of the parameters is identifiable")
     kept = ParameterModel(model.table, kinds, model.n_markers, model.orientation)
     kept.setup = model.setup.copy()
-    return kept, dropped
+    columns = [k for k in range(len(model.kinds)) if k not in dropped_kinds]
+    full = Normal.of_gram(R_aug.T @ R_aug)
+    normal = Normal(full.JTJ[np.ix_(columns, columns)], full.JTr[columns], full.ssr)
+    return kept, dropped, _Start(r, normal)
 
 
 def _warn_parallel_axes(model: ParameterModel) -> None:
@@ -236,38 +279,45 @@ def _warn_parallel_axes(model: ParameterModel) -> None:
 
 
 def _solve(
-    res: Residuals, v0: Array, loss: str, f_scale: float | None
+    res: Residuals, v0: Array, loss: str, f_scale: float | None, first: Normal | None = None
 ) -> tuple[Any, Array, float | None]:
-    """The solution, the inlier mask of the fitted samples and the robust loss's scale."""
+    """The solution (``.x``, ``.message``), the inlier mask of the fitted samples and the
+    robust loss's scale.
 
-    def run(v_start: Array, loss_name: str, scale: float) -> Any:
-        return optimize.least_squares(
-            res.residuals,
-            v_start,
-            jac=res.jacobian,
-            method="lm" if loss_name == "linear" else "trf",
-            loss=loss_name,
-            f_scale=scale,
-            x_scale="jac",
-            ftol=1e-12,
-            xtol=1e-12,
-            gtol=1e-12,
-        )
-
-    solution = run(v0, "linear", 1.0)
+    Least squares by :func:`robokin.least_squares.levenberg_marquardt` (normal equations,
+    no scipy); a robust loss then by ``scipy.optimize.least_squares`` (``trf``) from there.
+    """
+    offset = len(res.evaluations) - (first is not None)  # ``first``'s MSE is recorded
+    solution: Any = levenberg_marquardt(
+        res.normal, v0, ftol=_TOL, xtol=_TOL, gtol=_TOL, start=first
+    )
+    res.history.extend(res.evaluations[offset + k] for k in solution.accepted)
+    if not np.isfinite(solution.ssr):
+        raise CalibrationError("the fit does not give finite numbers (check the measurements)")
     N = len(res.data.q)
     inliers = np.ones(N, dtype=bool)
     if loss == "linear":
         return solution, inliers, None
+    from scipy import optimize
+
+    def run(v_start: Array, scale: float) -> Any:
+        return optimize.least_squares(
+            res.residuals, v_start, jac=res.jacobian, method="trf", loss=loss, f_scale=scale,
+            x_scale="jac", ftol=_TOL, xtol=_TOL, gtol=_TOL,
+        )  # fmt: skip
+
     scale = f_scale if f_scale is not None else _scale_of(res.residuals(solution.x))
-    solution = run(solution.x, loss, scale)
+    solution = run(solution.x, scale)
     if f_scale is None:  # once more with the scale of the robust fit's own residuals
         scale = _scale_of(res.residuals(solution.x))
-        solution = run(solution.x, loss, scale)
+        solution = run(solution.x, scale)
     r = res.residuals(solution.x).reshape(N, -1)
     sigma = _robust_sigma(r)
     inliers = np.sum(r**2, axis=1) <= _chi2_999(r.shape[1]) * sigma**2
     return solution, inliers, scale
+
+
+_TOL = 1e-12  # the solvers' ftol, xtol and gtol
 
 
 def _scale_of(r: Array) -> float:
@@ -292,7 +342,7 @@ class _Fit:
     sigma_rot: float | None  # [rad]
 
 
-def _fit(model: ParameterModel, data: FitData, options: Options) -> _Fit:
+def _fit(model: ParameterModel, data: FitData, options: Options, start: _Start) -> _Fit:
     """Fit, estimate σ_pos and σ_rot from the residuals, refit."""
     oriented = data.rotations is not None
     sigma_pos = options.sigma_pos or (1.0 if not oriented else 1e-3)
@@ -301,9 +351,14 @@ def _fit(model: ParameterModel, data: FitData, options: Options) -> _Fit:
     v = model.start()
     history: list[float] = []
     evaluations: list[float] = []
+    first: Normal | None = None
+    if not oriented:  # the start's normal equations, at the weight 1 / σ_pos
+        w2 = sigma_pos**-2
+        first = Normal(start.normal.JTJ * w2, start.normal.JTr * w2, start.normal.ssr * w2)
+        evaluations.append(mse(start.residuals))
     for _ in range(rounds):
         res = Residuals(model, data, 1.0 / sigma_pos, 1.0 / sigma_rot, history, evaluations)
-        solution, inliers, scale = _solve(res, v, options.loss, options.f_scale)
+        solution, inliers, scale = _solve(res, v, options.loss, options.f_scale, first)
         v = solution.x
         if rounds > 1:
             pos, rot = res.raw(v)
@@ -335,15 +390,13 @@ class Statistics:
 def _statistics(fitted: _Fit) -> Statistics:
     """Nonlinear least-squares statistics at the solution, on the inliers."""
     res, v, inliers = fitted.residuals, fitted.solution.x, fitted.inliers
-    r, J = res.both(v)
-    N, P = len(res.data.q), len(v)
-    width = len(r) // N
+    r, R_aug = res.factored(v, None if inliers.all() else inliers)
+    P = len(v)
     if not inliers.all():
-        r = r.reshape(N, width)[inliers].ravel()
-        J = J.reshape(N, width, P)[inliers].reshape(-1, P)
-    dof = len(r) - P
-    sigma2 = float(np.sum(r**2) / dof)
-    R = r_factor(J)
+        r = r[inliers]
+    dof = r.size - P
+    sigma2 = float(np.einsum("ij,ij->", r, r) / dof)
+    R = R_aug[:P, :P]
     _, s, Vt = np.linalg.svd(R)
     unscaled = (Vt.T / s**2) @ Vt  # (JᵀJ)⁻¹
     # from (JᵀJ)⁻¹, which σ̂² only scales: defined even for an exact fit (σ̂ = 0)
@@ -365,7 +418,7 @@ def _statistics(fitted: _Fit) -> Statistics:
         correlation=unscaled / np.outer(root, root),
         dof=dof,
         sigma2=sigma2,
-        t95=float(special.stdtrit(dof, 0.975)),
+        t95=t_quantile(0.975, dof),
         identifiability=ident,
     )
 
@@ -449,7 +502,7 @@ def calibrate(
             f"the measurements have {measurements.q.shape[1]} joint values, {table.name} has"
             f" {table.n} joints"
         )
-    with _one_blas_thread():
+    with _one_blas_thread(measurements.n_samples >= _BLAS_SAMPLES):
         return _calibrate(
             table, measurements, options, validate, {"positions": units, "angles": angles}
         )
@@ -464,23 +517,24 @@ class _Problem:
     data: FitData
     fit: Array  # indices of the fitted samples
     hold: Array  # and of the held-out ones
+    start: _Start
 
 
 def _prepare(table: Table | UrdfArm, m: Measurements, options: Options, units: str) -> _Problem:
     """Stages 2–4: the model, the split, the registered start and the identifiable set."""
     model, grouped = _model(table, m, options)
     fit, hold = _split(m.n_samples, options.holdout, options.seed)
-    data = fit_data(m.take(fit))
+    data = fit_data(m if len(fit) == m.n_samples else m.take(fit))
     width = 3 * m.n_markers + (3 if m.rotations is not None else 0)
     if width * len(fit) <= len(model.kinds):
         raise CalibrationError(
             f"{len(fit)} samples are too few to fit {len(model.kinds)} parameters", file=m.source
         )
     _start(model, data, units)
-    model, dropped = _identify(model, data, grouped, options.reduce)
+    model, dropped, start = _identify(model, data, grouped, options.reduce)
     if any(isinstance(k, DHEntry) for k in grouped):  # the dh group was asked for
         _warn_parallel_axes(model)
-    return _Problem(model, dropped, data, fit, hold)
+    return _Problem(model, dropped, data, fit, hold, start)
 
 
 def _calibrate(
@@ -491,7 +545,7 @@ def _calibrate(
     units: dict[str, str],
 ) -> CalibrationResult:
     problem = _prepare(table, measurements, options, units["positions"])
-    fitted = _fit(problem.model, problem.data, options)
+    fitted = _fit(problem.model, problem.data, options, problem.start)
     stats = _statistics(fitted)
     return _result(table, measurements, options, problem, fitted, stats, validate, units)
 
@@ -513,11 +567,16 @@ def _result(
     """Stage 6: the result, with the errors before (the registered start) and after."""
     model, v = problem.model, fitted.solution.x
     v0 = model.start()
-    before_pos, before_rot = Residuals(model, problem.data, 1.0, 1.0).raw(v0)
+    N, K = len(problem.fit), model.n_markers
+    before_pos = problem.start.residuals[:, : 3 * K].reshape(N, K, 3)
+    before_rot = problem.start.residuals[:, 3 * K :] if model.orientation else None
     after_pos, after_rot = fitted.residuals.raw(v)
     history = fitted.residuals.history
-    if not history or history[-1] != mse(after_pos):
-        history.append(mse(after_pos))
+    mse_after = mse(after_pos)
+    if history and abs(history[-1] - mse_after) <= 1e-12 * mse_after:
+        history[-1] = mse_after  # the same point, its MSE summed another way
+    elif not history or history[-1] != mse_after:
+        history.append(mse_after)
     se, t = stats.std_errors, stats.t95
     estimates = [
         ParameterEstimate(n, float(v0[k]), float(v[k]), float(se[k]),
@@ -560,7 +619,7 @@ def _result(
         sigma_rot=fitted.sigma_rot,
         dof=stats.dof,
         correlation=stats.correlation,
-        per_axis_rms=np.sqrt(np.mean(flat_after**2, axis=0)),
+        per_axis_rms=np.sqrt(np.einsum("ij,ij->j", flat_after, flat_after) / len(flat_after)),
         max_error=float(np.sqrt(np.max(np.einsum("ij,ij->i", flat_after, flat_after)))),
         f_scale=fitted.f_scale,
         message=str(fitted.solution.message),
@@ -597,18 +656,24 @@ def _split(n: int, holdout: float | None, seed: int) -> tuple[Array, Array]:
 
 
 _blas: Any = None  # threadpoolctl's controller, made on first use
+_BLAS_SAMPLES = 10_000  # from this many samples BLAS is held to one thread
 
 
 @contextlib.contextmanager
-def _one_blas_thread() -> Iterator[None]:
-    """BLAS and LAPACK on one thread while a calibration runs.
+def _one_blas_thread(wanted: bool = True) -> Iterator[None]:
+    """BLAS and LAPACK on one thread while a calibration runs (if ``wanted``).
 
-    Every BLAS call of a fit is on a (3N, p) array of a few columns: memory-bound, so more
-    threads do not make it faster, and on a busy machine (CI, a shared workstation) a call
-    that waits for a descheduled helper thread makes MINPACK's Levenberg–Marquardt about
-    twice as slow (docs/benchmarks.md).  Without threadpoolctl nothing is limited.
+    Every large BLAS call of a fit is on a (3N, p) array of a few columns: memory-bound, so
+    more threads do not make it faster, and on a busy machine (CI, a shared workstation) a
+    call that waits for a descheduled helper thread makes it about twice as slow
+    (docs/benchmarks.md).  Small fits make no call large enough for BLAS to use threads, and
+    do not pay the controller's start-up (about 13 ms).  Without threadpoolctl nothing is
+    limited.
     """
     global _blas
+    if not wanted:
+        yield
+        return
     if _blas is None:
         try:
             from threadpoolctl import ThreadpoolController
