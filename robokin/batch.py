@@ -585,7 +585,7 @@ def tool_positions(
     """``(N, 3)``: tool0's origin in base_link for each row of ``Q`` [m] (``fk_batch``'s
     translations, without writing the rotations).  ``trig``: :func:`joint_trig` of ``Q``."""
     Q = _check(table, Q)
-    chain = _Chain.of(table)
+    chain = _chain_of(table)
     p = np.empty((len(Q), 3))
     if len(Q) and resolve_backend(backend, *Q.shape) == "numba":
         kernel, cs = _numba_kernels().tool_positions, _trig_slicer(trig, Q.shape[1])
@@ -623,7 +623,7 @@ class PointResiduals:
         dh, base, tool = (np.ascontiguousarray(d, dtype=float) for d in self.derivatives)
         entries = np.argwhere(dh != 0.0).astype(np.int64)  # (i, f, c) rows
         weights = np.ascontiguousarray(dh[tuple(entries.T)])
-        return (*_Chain.of(self.table).args(), entries, weights, base, tool,
+        return (*_chain_of(self.table).args(), entries, weights, base, tool,
                 np.ascontiguousarray(self.points, dtype=float), float(self.weight))  # fmt: skip
 
     def _numba(self) -> bool:
@@ -678,7 +678,7 @@ class PointResiduals:
         """``(P + 1, 3, m)``: the Jacobian's P columns and the residuals of a chunk, laid out
         as the numpy backend computes them (no transpose), for the Gram."""
         dh, base, tool = self.derivatives
-        chain, Q = _Chain.of(self.table), self.Q[sl]
+        chain, Q = _chain_of(self.table), self.Q[sl]
         f = _forward(chain, Q, None if self.trig is None else self.trig[sl])
         m, P = Q.shape[0], dh.shape[2]
         G = np.empty((Q.shape[1], 4, 3, m))
