@@ -377,3 +377,96 @@ def positions_jacobian_contracted(
             Jk[1, c] += gy * w
             Jk[2, c] += gz * w
         _write_rotation(F, n, J_tool[k])
+
+
+# --- the calibration's residuals: tool positions, and their weighted residuals and Jacobian ---
+
+
+@njit(cache=True, nogil=True)
+def tool_positions(Q, trig, dh, standard, base, tool, p):
+    """``p[k]`` = tool0's origin in base_link at ``Q[k]``; ``p`` is ``(N, 3)``."""
+    F = np.empty((Q.shape[1] + 1, 12))
+    for k in range(Q.shape[0]):
+        _frames_and_tool(Q, trig, k, dh, standard, base, tool, F, p[k])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _residual_rows(Q, trig, k, dh, standard, base, tool, entries, weights, d_base, d_tool,
+                   points, w, F, t, Jk):  # fmt: skip
+    """Configuration k's weighted residual ``w (t − points[k])`` into ``t`` and its Jacobian
+    ``Jk`` ``(3, P)``: the contracted DH derivatives (as :func:`positions_jacobian_contracted`),
+    then the base's translations ``d_base`` ``(3, P)`` (along base_link's axes) and the tool's
+    ``d_tool`` (along frame n's axes), all times ``w``."""
+    n = Q.shape[1]
+    _frames_and_tool(Q, trig, k, dh, standard, base, tool, F, t)
+    Jk[:, :] = 0.0
+    for m in range(entries.shape[0]):
+        i, e, c = entries[m, 0], entries[m, 1], entries[m, 2]
+        gx, gy, gz = _derivative(F, t, standard, i, e)
+        Jk[0, c] += gx * weights[m]
+        Jk[1, c] += gy * weights[m]
+        Jk[2, c] += gz * weights[m]
+    for c in range(Jk.shape[1]):
+        tx, ty, tz = d_tool[0, c], d_tool[1, c], d_tool[2, c]
+        for r in range(3):
+            Jk[r, c] = (Jk[r, c] + d_base[r, c]
+                        + (F[n, r] * tx + F[n, 3 + r] * ty + F[n, 6 + r] * tz)) * w  # fmt: skip
+    for r in range(3):
+        t[r] = (t[r] - points[k, r]) * w
+
+
+@njit(cache=True, nogil=True)
+def residuals_jacobian(Q, trig, dh, standard, base, tool, entries, weights, d_base, d_tool,
+                       points, w, res, J):  # fmt: skip
+    """Weighted residuals ``res`` ``(N, 3)`` and their Jacobian ``J`` ``(N, 3, P)``."""
+    F = np.empty((Q.shape[1] + 1, 12))
+    for k in range(Q.shape[0]):
+        _residual_rows(Q, trig, k, dh, standard, base, tool, entries, weights, d_base, d_tool,
+                       points, w, F, res[k], J[k])  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def residual_gram(Q, trig, dh, standard, base, tool, entries, weights, d_base, d_tool,
+                  points, w, G, res):  # fmt: skip
+    """``G`` ``(P + 1, P + 1)`` += AᵀA of the rows ``A = [J | res]`` (normal equations of the
+    residuals, with their sum of squares in the corner); the residuals into ``res``
+    ``(N, 3)`` unless it is empty; nothing else of size N is written.
+
+    The rows of a block of configurations are gathered column by column, and each entry of
+    G summed over the block with four running sums (independent, so the adds pipeline;
+    in a fixed order, so the result does not depend on the machine)."""
+    P = G.shape[0] - 1
+    F = np.empty((Q.shape[1] + 1, 12))
+    t = np.empty(3)
+    Jk = np.empty((3, P))
+    A = np.zeros((P + 1, 3 * _GRAM_BLOCK))
+    for start in range(0, Q.shape[0], _GRAM_BLOCK):
+        stop = min(start + _GRAM_BLOCK, Q.shape[0])
+        for k in range(start, stop):
+            _residual_rows(Q, trig, k, dh, standard, base, tool, entries, weights, d_base,
+                           d_tool, points, w, F, t, Jk)  # fmt: skip
+            o = 3 * (k - start)
+            for r in range(3):
+                for c in range(P):
+                    A[c, o + r] = Jk[r, c]
+                A[P, o + r] = t[r]
+            if res.shape[0] > 0:
+                res[k, 0], res[k, 1], res[k, 2] = t[0], t[1], t[2]
+        rows = 3 * (stop - start)
+        if rows < A.shape[1]:
+            A[:, rows:] = 0.0  # the last block's unused rows add nothing
+        for i in range(P + 1):
+            for j in range(i, P + 1):
+                s0 = s1 = s2 = s3 = 0.0
+                for s in range(0, rows, 4):
+                    s0 += A[i, s] * A[j, s]
+                    s1 += A[i, s + 1] * A[j, s + 1]
+                    s2 += A[i, s + 2] * A[j, s + 2]
+                    s3 += A[i, s + 3] * A[j, s + 3]
+                G[i, j] += (s0 + s1) + (s2 + s3)
+    for i in range(P + 1):
+        for j in range(i):
+            G[i, j] = G[j, i]
+
+
+_GRAM_BLOCK = 256  # configurations per block of residual_gram (3 × 256 rows, a multiple of 4)

@@ -8,17 +8,20 @@ for orientations, through the inverse left Jacobian of SO(3)'s logarithm.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from robokin.batch import PointResiduals, _in_slices, joint_trig, tool_positions
 from robokin.chain_model import ParameterModel
 from robokin.dh import Table
+from robokin.least_squares import Normal
 from robokin.measurements import Measurements
 from robokin.serial import evaluate
 from robokin.spatial import Array, log_jacobian_inverse, rotation_log
 
 _QR_ROWS = 16384  # rows per block of r_factor
+_BLOCK_SAMPLES = 4096  # samples per block of Residuals.factored (below batch.PARALLEL_MIN)
 
 
 @dataclass(frozen=True)
@@ -28,6 +31,8 @@ class FitData:
     q: Array
     points: Array  # (N, K, 3) [m]
     rotations: Array | None  # (N, 3, 3)
+    # what every evaluation of the same samples shares (the joints' cos and sin)
+    memo: dict[str, Array] = field(default_factory=dict, compare=False, repr=False)
 
 
 def fit_data(m: Measurements) -> FitData:
@@ -40,8 +45,13 @@ class Residuals:
     """The weighted residual function of a model and data, with its exact Jacobian.
 
     A plain DH table seen at tool0 (the classic calibration of link lengths) goes through the
-    compiled DH kernels of :mod:`robokin.batch`, which are several times faster than the
-    general step chain; the tests hold the two to the same residuals and Jacobian.
+    compiled DH kernels of :mod:`robokin.batch` (:class:`~robokin.batch.PointResiduals`),
+    which are several times faster than the general step chain and give the solver its
+    normal equations without holding the Jacobian; the tests hold the two to the same
+    residuals and Jacobian.
+
+    The last two points evaluated are kept (the solver's iterate and its candidate), so
+    the statistics and the result at the solution do not evaluate it again.
     """
 
     model: ParameterModel
@@ -52,10 +62,11 @@ class Residuals:
     evaluations: list[float] = field(default_factory=list)  # MSE [m²] per residual evaluation
     _cache: dict[bytes, tuple[Array, Array]] = field(default_factory=dict)
     general: bool = False  # the step chain even where the DH kernels would do
-    _trig: Array | None = field(default=None, repr=False)
+    _errors: tuple[bytes, Array] | None = None  # the last residuals of factored, unweighted
+    _grams: dict[bytes, tuple[Array, Array]] = field(default_factory=dict)  # r, AᵀA by v
 
-    def _dh(self, v: Array, jacobian: bool = True) -> tuple[Array, Array | None] | None:
-        """Tool positions (and the Jacobian) by the DH kernels, or None where they do not
+    def _dh(self, v: Array) -> PointResiduals | None:
+        """The residuals at ``v`` as the DH kernels take them, or None where they do not
         apply."""
         if self.general:
             return None
@@ -63,28 +74,26 @@ class Residuals:
         form = self.model.dh_form(slots, D)
         if form is None:
             return None
-        from robokin.batch import fk_batch, joint_trig, positions_and_jacobian
-
-        dh, base, tool = form
         table = self.model.table_at(v)
-        if not jacobian:
-            return fk_batch(table, self.data.q)[:, :3, 3], None
         assert isinstance(table, Table)
-        if self._trig is None:  # the joints' cos and sin, the same at every evaluation
-            self._trig = joint_trig(table, self.data.q)
-        p, J, J_tool = positions_and_jacobian(table, self.data.q, contract=dh, trig=self._trig)
-        if base.any():  # a base translation moves every point alike (base_link axes)
-            J += base[None]
-        if tool.any():  # a tool translation moves along frame N's axes (one BLAS product)
-            N, P = J.shape[0], J.shape[2]
-            J += (J_tool.reshape(-1, 3) @ tool).reshape(N, 3, P)
-        return p, J
+        if "trig" not in self.data.memo:  # the joints' cos and sin, the same at every point
+            self.data.memo["trig"] = joint_trig(table, self.data.q)
+        points = self.data.points[:, 0]
+        return PointResiduals(table, self.data.q, points, form, self.w_pos, self.data.memo["trig"])
 
     def raw(self, v: Array) -> tuple[Array, Array | None]:
         """Position errors ``(N, K, 3)`` [m] and rotation vectors ``(N, 3)`` [rad] (or None)."""
-        fast = self._dh(v, jacobian=False)
+        key, N = v.tobytes(), len(self.data.q)
+        if self.w_pos == 1.0 and self.data.rotations is None:
+            # at hand: the weighted residuals are the errors themselves
+            if self._errors is not None and self._errors[0] == key:
+                return self._errors[1].reshape(N, -1, 3), None
+            if key in self._cache:
+                return self._cache[key][0].reshape(N, -1, 3), None
+        fast = self._dh(v)
         if fast is not None:
-            return (fast[0] - self.data.points[:, 0])[:, None, :], None
+            p = tool_positions(fast.table, fast.Q, trig=fast.trig)
+            return (p - fast.points)[:, None, :], None
         values, _ = self.model.values(v)
         e = evaluate(self.model.chain, values, self.data.q)
         rot = None
@@ -99,15 +108,8 @@ class Residuals:
             return self._cache[key]
         fast = self._dh(v)
         if fast is not None:
-            p, J = fast
-            assert J is not None
-            r = p - self.data.points[:, 0]
-            if self.w_pos != 1.0:
-                r, J = r * self.w_pos, J * self.w_pos
-            out = (r.ravel(), J.reshape(-1, J.shape[2]))
-            self._cache.clear()
-            self._cache[key] = out
-            return out
+            r, J = fast.evaluate()
+            return self._keep(key, (r.ravel(), J.reshape(-1, J.shape[2])))
         values, slots, D = self.model.jacobian_slots(v)
         e = evaluate(self.model.chain, values, self.data.q, slots, contract=D)
         N, P = len(self.data.q), D.shape[1]
@@ -127,12 +129,87 @@ class Residuals:
             r.append(phi * self.w_rot)
             J.append(np.einsum("nij,njp->nip", A, dr) * self.w_rot)
         if len(r) == 1:
-            out = (r[0].ravel(), J[0].reshape(-1, P))
-        else:
-            out = (np.concatenate(r, axis=1).ravel(), np.concatenate(J, axis=1).reshape(-1, P))
-        self._cache.clear()
+            return self._keep(key, (r[0].ravel(), J[0].reshape(-1, P)))
+        return self._keep(
+            key, (np.concatenate(r, axis=1).ravel(), np.concatenate(J, axis=1).reshape(-1, P))
+        )
+
+    def factored(self, v: Array, keep: Array | None = None) -> tuple[Array, Array]:
+        """The weighted residuals ``(N, width)`` at ``v`` and the triangular factor
+        ``(P + 1, P + 1)`` of ``A = [J | r]`` over the samples ``keep`` (a mask; None: all).
+
+        Block by block of samples (on :mod:`robokin.batch`'s threads), each block's Jacobian
+        reduced to its factor at once, so that the (m, P) Jacobian is never held: at 10⁶
+        samples that is hundreds of megabytes not written.  The factor's first P columns are
+        the R of J (RᵀR = JᵀJ); its Gram ``AᵀA`` holds JᵀJ, Jᵀr and rᵀr.
+        """
+        fast = self._dh(v)
+        N, P = len(self.data.q), len(v)
+        rotations = self.data.rotations is not None and self.model.orientation
+        out = np.empty((N, 3 * self.data.points.shape[1] + 3 * rotations))
+        if fast is not None and keep is None:
+            if v.tobytes() in self._grams:  # evaluated by the solver
+                out, G = self._grams[v.tobytes()]
+            else:
+                G = fast.gram(out)
+            R_aug = _gram_factor(G)
+            if R_aug is not None:
+                if self.w_pos == 1.0:
+                    self._errors = (v.tobytes(), out)
+                return out, R_aug
+        blocks: dict[int, Array] = {}
+
+        def block(a: int, b: int) -> tuple[Array, Array]:
+            if fast is not None:
+                trig = None if fast.trig is None else fast.trig[a:b]
+                r, J = replace(fast, Q=fast.Q[a:b], points=fast.points[a:b], trig=trig).evaluate()
+                return r, J.reshape(-1, P)
+            d = self.data
+            turns = None if d.rotations is None else d.rotations[a:b]
+            part = FitData(d.q[a:b], d.points[a:b], turns)
+            sub = Residuals(self.model, part, self.w_pos, self.w_rot, general=self.general)
+            r, J = sub.both(v)
+            return r.reshape(b - a, -1), J
+
+        def run(a: int, b: int) -> None:
+            for start in range(a, b, _BLOCK_SAMPLES):
+                stop = min(start + _BLOCK_SAMPLES, b)
+                r, J = block(start, stop)
+                out[start:stop] = r
+                A = np.concatenate([J, r.reshape(-1, 1)], axis=1)
+                if keep is not None:
+                    A = A.reshape(stop - start, -1, P + 1)[keep[start:stop]].reshape(-1, P + 1)
+                blocks[start] = np.linalg.qr(A, mode="r")
+
+        _in_slices(N, run)
+        stacked = np.vstack([blocks[a] for a in sorted(blocks)])  # in order: deterministic
+        if self.w_pos == 1.0 and not rotations:
+            self._errors = (v.tobytes(), out)
+        return out, r_factor(stacked)
+
+    def _keep(self, key: bytes, out: tuple[Array, Array]) -> tuple[Array, Array]:
+        while len(self._cache) >= 2:
+            self._cache.pop(next(iter(self._cache)))
         self._cache[key] = out
         return out
+
+    def normal(self, v: Array) -> Normal:
+        """The normal equations at ``v`` (for :func:`robokin.least_squares.
+        levenberg_marquardt`); each call records the MSE in :attr:`evaluations`."""
+        key = v.tobytes()
+        fast = None if key in self._cache else self._dh(v)
+        if fast is not None:
+            out = np.empty((len(self.data.q), 3))
+            G = fast.gram(out)
+            while len(self._grams) >= 2:  # the iterate's and the candidate's
+                self._grams.pop(next(iter(self._grams)))
+            self._grams[key] = (out, G)
+            at = Normal.of_gram(G)
+            self.evaluations.append(at.ssr / self.w_pos**2 / len(self.data.q))
+            return at
+        r, J = self.both(v)
+        self.evaluations.append(self._mse_of(r))
+        return Normal.of(r, J)
 
     def residuals(self, v: Array) -> Array:
         """The weighted residuals at ``v`` (no derivatives unless they are at hand); each call
@@ -164,7 +241,33 @@ class Residuals:
 def mse(errors: Array) -> float:
     """Mean over samples (and markers) of the squared 3-D position error [m²]."""
     flat = errors.reshape(-1, 3)
-    return float(np.sum(flat * flat)) / flat.shape[0]
+    return float(np.einsum("ij,ij->", flat, flat)) / flat.shape[0]
+
+
+def _gram_factor(G: Array) -> Array | None:
+    """The triangular factor of ``A = [J | r]`` from its Gram ``G = AᵀA`` (Cholesky), or None
+    when the column-scaled J's condition number is :data:`GRAM_CONDITION` or more.
+
+    Below that the factor's singular values and the inverse it gives are as accurate as a QR
+    of A (relative error about 1e-16 × the condition number squared, below 1e-10); above it
+    a QR keeps what the rank decisions of :mod:`robokin.identifiability` need.
+    """
+    P = G.shape[0] - 1
+    d = np.sqrt(np.diag(G)[:P])
+    if not np.all(d > 0.0):
+        return None
+    w = np.linalg.eigvalsh(G[:P, :P] / np.outer(d, d))
+    if not w[0] > 0.0 or w[-1] / w[0] >= GRAM_CONDITION**2:
+        return None
+    R = np.linalg.cholesky(G[:P, :P]).T
+    c = np.linalg.solve(R.T, G[:P, P])  # Qᵀr
+    out = np.zeros((P + 1, P + 1))
+    out[:P, :P], out[:P, P] = R, c
+    out[P, P] = np.sqrt(max(float(G[P, P] - c @ c), 0.0))  # the part of r outside J's span
+    return out
+
+
+GRAM_CONDITION = 1e3  # the scaled condition number up to which the Gram's factor is used
 
 
 def r_factor(A: Array) -> Array:
