@@ -57,6 +57,7 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from types import ModuleType
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -597,7 +598,7 @@ def tool_positions(
     chain = _chain_of(table)
     p = np.empty((len(Q), 3))
     if len(Q) and resolve_backend(backend, *Q.shape) == "numba":
-        kernel, cs = _numba_kernels().tool_positions, _trig_slicer(trig, Q.shape[1])
+        kernel, cs = _compiled().tool_positions, _trig_slicer(trig, Q.shape[1])
         _in_slices(len(Q), lambda a, b: kernel(Q[a:b], cs(a, b), *chain.args(), p[a:b]))
     else:
         for start in range(0, len(Q), CHUNK):
@@ -628,7 +629,7 @@ class PointResiduals:
     weight: float = 1.0
     trig: Array | None = None
 
-    def _args(self) -> tuple[object, ...]:
+    def _args(self) -> tuple[Any, ...]:  # the kernels' arguments: arrays, then a weight
         dh, base, tool = (np.ascontiguousarray(d, dtype=float) for d in self.derivatives)
         entries = np.argwhere(dh != 0.0).astype(np.int64)  # (i, f, c) rows
         weights = np.ascontiguousarray(dh[tuple(entries.T)])
@@ -645,7 +646,7 @@ class PointResiduals:
         Q, (N, _), P = self.Q, self.Q.shape, self.derivatives[0].shape[2]
         res, J = np.empty((N, 3)), np.empty((N, 3, P))
         if self._numba():
-            kernel, cs, args = _numba_kernels().residuals_jacobian, self._slicer(), self._args()
+            kernel, cs, args = _compiled().residuals_jacobian, self._slicer(), self._args()
             _in_slices(N, lambda a, b: kernel(Q[a:b], cs(a, b), *args[:-2], args[-2][a:b],
                                               args[-1], res[a:b], J[a:b]))  # fmt: skip
             return res, J
@@ -667,7 +668,7 @@ class PointResiduals:
                 A = A.reshape(P + 1, -1)
                 G += A @ A.T
             return G
-        kernel, cs, args = _numba_kernels().residual_gram, self._slicer(), self._args()
+        kernel, cs, args = _compiled().residual_gram, self._slicer(), self._args()
         parts: dict[int, Array] = {}
         empty = np.empty((0, 3))
 

@@ -50,7 +50,7 @@ from robokin.registration import register
 from robokin.residuals import FitData, Residuals, fit_data, mse
 from robokin.result import CalibrationResult, ParameterEstimate
 from robokin.serial import evaluate
-from robokin.spatial import Array
+from robokin.spatial import Array, BoolArray, IntArray
 from robokin.urdf_arm import UrdfArm
 from robokin.vocabulary import LOSSES
 
@@ -255,6 +255,8 @@ def _identify(
 def _warn_parallel_axes(model: ParameterModel) -> None:
     """DH is ill-conditioned where consecutive axes are parallel (a small tilt there is a
     huge d); say so when such entries are fitted."""
+    if isinstance(model.table, UrdfArm):  # no DH rows: its placements have no such trouble
+        return
     rows = model.table.rows()
     fitted = {(k.joint, k.field) for k in model.kinds if isinstance(k, DHEntry)}
     pairs = [
@@ -280,7 +282,7 @@ def _warn_parallel_axes(model: ParameterModel) -> None:
 
 def _solve(
     res: Residuals, v0: Array, loss: str, f_scale: float | None, first: Normal | None = None
-) -> tuple[Any, Array, float | None]:
+) -> tuple[Any, BoolArray, float | None]:
     """The solution (``.x``, ``.message``), the inlier mask of the fitted samples and the
     robust loss's scale.
 
@@ -336,7 +338,7 @@ class _Fit:
 
     residuals: Residuals
     solution: Any
-    inliers: Array
+    inliers: BoolArray
     f_scale: float | None
     sigma_pos: float  # [m]
     sigma_rot: float | None  # [rad]
@@ -516,8 +518,8 @@ class _Problem:
     model: ParameterModel
     dropped: list[Dropped]
     data: FitData
-    fit: Array  # indices of the fitted samples
-    hold: Array  # and of the held-out ones
+    fit: IntArray  # indices of the fitted samples
+    hold: IntArray  # and of the held-out ones
     start: _Start
 
 
@@ -551,8 +553,9 @@ def _calibrate(
     return _result(table, measurements, options, problem, fitted, stats, validate, units)
 
 
-def _rms_rot(rot: Array | None) -> float | None:
-    return None if rot is None else float(np.sqrt(np.mean(np.sum(rot**2, axis=1))))
+def _rms(rot: Array) -> float:
+    """The RMS rotation angle [rad] of rotation vectors ``(N, 3)``."""
+    return float(np.sqrt(np.mean(np.sum(rot**2, axis=1))))
 
 
 def _result(
@@ -595,7 +598,7 @@ def _result(
     rmse_validate = None if validate is None else (rmse(validate, v0), rmse(validate, v))
     rms_rot = None
     if before_rot is not None and after_rot is not None:
-        rms_rot = (_rms_rot(before_rot), _rms_rot(after_rot))
+        rms_rot = (_rms(before_rot), _rms(after_rot))
     flat_after = after_pos.reshape(-1, 3)
     # σ̂ of the weighted residuals scales the weights' σ (exactly σ̂ [m] for positions only)
     sigma_pos = fitted.sigma_pos * (np.sqrt(stats.sigma2) if fitted.sigma_rot is None else 1.0)
@@ -641,7 +644,7 @@ def _frames(model: ParameterModel, v: Array) -> dict[str, Array]:
     return frames
 
 
-def _split(n: int, holdout: float | None, seed: int) -> tuple[Array, Array]:
+def _split(n: int, holdout: float | None, seed: int) -> tuple[IntArray, IntArray]:
     """Indices of the fitted and held-out samples (a seeded random split)."""
     if holdout is None or holdout == 0:
         return np.arange(n), np.arange(0)

@@ -77,7 +77,7 @@ class Measurements:
         """``(N, K, 3)`` measured points [m]."""
         return self.x.reshape(self.n_samples, self.n_markers, 3)
 
-    def take(self, rows: Array) -> Measurements:
+    def take(self, rows: IntArray) -> Measurements:
         """The samples ``rows`` (indices) only."""
         rotations = None if self.rotations is None else self.rotations[rows]
         lines = None if self.lines is None else self.lines[rows]

@@ -9,6 +9,7 @@ for orientations, through the inverse left Jacobian of SO(3)'s logarithm.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import cast
 
 import numpy as np
 
@@ -18,7 +19,7 @@ from robokin.dh import Table
 from robokin.least_squares import Normal
 from robokin.measurements import Measurements
 from robokin.serial import evaluate
-from robokin.spatial import Array, log_jacobian_inverse, rotation_log
+from robokin.spatial import Array, BoolArray, log_jacobian_inverse, rotation_log
 
 _QR_ROWS = 16384  # rows per block of r_factor
 _BLOCK_SAMPLES = 4096  # samples per block of Residuals.factored (below batch.PARALLEL_MIN)
@@ -108,8 +109,8 @@ class Residuals:
             return self._cache[key]
         fast = self._dh(v)
         if fast is not None:
-            r, J = fast.evaluate()
-            return self._keep(key, (r.ravel(), J.reshape(-1, J.shape[2])))
+            r_dh, J_dh = fast.evaluate()
+            return self._keep(key, (r_dh.ravel(), J_dh.reshape(-1, J_dh.shape[2])))
         values, slots, D = self.model.jacobian_slots(v)
         e = evaluate(self.model.chain, values, self.data.q, slots, contract=D)
         N, P = len(self.data.q), D.shape[1]
@@ -134,7 +135,7 @@ class Residuals:
             key, (np.concatenate(r, axis=1).ravel(), np.concatenate(J, axis=1).reshape(-1, P))
         )
 
-    def factored(self, v: Array, keep: Array | None = None) -> tuple[Array, Array]:
+    def factored(self, v: Array, keep: BoolArray | None = None) -> tuple[Array, Array]:
         """The weighted residuals ``(N, width)`` at ``v`` and the triangular factor
         ``(P + 1, P + 1)`` of ``A = [J | r]`` over the samples ``keep`` (a mask; None: all).
 
@@ -179,7 +180,7 @@ class Residuals:
                 A = np.concatenate([J, r.reshape(-1, 1)], axis=1)
                 if keep is not None:
                     A = A.reshape(stop - start, -1, P + 1)[keep[start:stop]].reshape(-1, P + 1)
-                blocks[start] = np.linalg.qr(A, mode="r")
+                blocks[start] = _r(A)
 
         _in_slices(N, run)
         stacked = np.vstack([blocks[a] for a in sorted(blocks)])  # in order: deterministic
@@ -277,6 +278,12 @@ def r_factor(A: Array) -> Array:
     cache, which makes it about three times faster than one QR of a (3N, p) array.
     """
     if A.shape[0] <= 2 * _QR_ROWS:
-        return np.linalg.qr(A, mode="r") if A.shape[0] >= A.shape[1] else A
-    blocks = [np.linalg.qr(A[k : k + _QR_ROWS], mode="r") for k in range(0, len(A), _QR_ROWS)]
-    return np.linalg.qr(np.vstack(blocks), mode="r")
+        return _r(A) if A.shape[0] >= A.shape[1] else A
+    blocks = [_r(A[k : k + _QR_ROWS]) for k in range(0, len(A), _QR_ROWS)]
+    return _r(np.vstack(blocks))
+
+
+def _r(A: Array) -> Array:
+    """``R`` of ``A = QR`` (numpy's stubs type every mode of qr as QRResult; mode="r" gives
+    the array)."""
+    return cast(Array, np.linalg.qr(A, mode="r"))
