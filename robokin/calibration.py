@@ -26,7 +26,7 @@ import contextlib
 import logging
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -280,9 +280,20 @@ def _warn_parallel_axes(model: ParameterModel) -> None:
 # --- 5. solve -----------------------------------------------------------------------------
 
 
+class _Solved(Protocol):
+    """What the calibration reads of a solver's result: robokin's
+    :class:`~robokin.least_squares.Solution`, or scipy's for a robust loss."""
+
+    @property
+    def x(self) -> Array: ...
+
+    @property
+    def message(self) -> str: ...
+
+
 def _solve(
     res: Residuals, v0: Array, loss: str, f_scale: float | None, first: Normal | None = None
-) -> tuple[Any, BoolArray, float | None]:
+) -> tuple[_Solved, BoolArray, float | None]:
     """The solution (``.x``, ``.message``), the inlier mask of the fitted samples and the
     robust loss's scale.
 
@@ -290,26 +301,24 @@ def _solve(
     no scipy); a robust loss then by ``scipy.optimize.least_squares`` (``trf``) from there.
     """
     offset = len(res.evaluations) - (first is not None)  # ``first``'s MSE is recorded
-    solution: Any = levenberg_marquardt(
-        res.normal, v0, ftol=_TOL, xtol=_TOL, gtol=_TOL, start=first
-    )
-    res.history.extend(res.evaluations[offset + k] for k in solution.accepted)
-    if not np.isfinite(solution.ssr):
+    least = levenberg_marquardt(res.normal, v0, ftol=_TOL, xtol=_TOL, gtol=_TOL, start=first)
+    res.history.extend(res.evaluations[offset + k] for k in least.accepted)
+    if not np.isfinite(least.ssr):
         raise CalibrationError("the fit does not give finite numbers (check the measurements)")
     N = len(res.data.q)
     inliers = np.ones(N, dtype=bool)
     if loss == "linear":
-        return solution, inliers, None
+        return least, inliers, None
     from scipy import optimize
 
-    def run(v_start: Array, scale: float) -> Any:
+    def run(v_start: Array, scale: float) -> Any:  # scipy's OptimizeResult
         return optimize.least_squares(
             res.residuals, v_start, jac=res.jacobian, method="trf", loss=loss, f_scale=scale,
             x_scale="jac", ftol=_TOL, xtol=_TOL, gtol=_TOL,
         )  # fmt: skip
 
-    scale = f_scale if f_scale is not None else _scale_of(res.residuals(solution.x))
-    solution = run(solution.x, scale)
+    scale = f_scale if f_scale is not None else _scale_of(res.residuals(least.x))
+    solution: _Solved = run(least.x, scale)
     if f_scale is None:  # once more with the scale of the robust fit's own residuals
         scale = _scale_of(res.residuals(solution.x))
         solution = run(solution.x, scale)
@@ -337,7 +346,7 @@ class _Fit:
     """The solve stage's outcome: residual function, solution, inliers, σ of the weights."""
 
     residuals: Residuals
-    solution: Any
+    solution: _Solved
     inliers: BoolArray
     f_scale: float | None
     sigma_pos: float  # [m]
