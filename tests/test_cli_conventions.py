@@ -279,3 +279,20 @@ def test_convert_to_the_convention_a_table_is_in_says_so(capsys, tmp_path: Path)
         "# anthropomorphic: already in standard DH; written unchanged by robokin convert"
     )
     assert load_table(out).joints == load_table("anthropomorphic").joints
+
+
+def test_each_command_is_built_from_the_module_the_map_names() -> None:
+    # A command line that names its command builds only that module's parser, so the map in
+    # robokin.cli must say exactly which commands each module adds.
+    import robokin.cli as cli
+
+    for module, commands in cli._SUBCOMMANDS.items():
+        parser = argparse.ArgumentParser()
+        sub = parser.add_subparsers()
+        importlib.import_module(module).add_parser(sub)
+        assert tuple(sub.choices) == commands, module
+    everything = build_parser()._subparsers._group_actions[0].choices
+    assert sorted(everything) == sorted(c for cs in cli._SUBCOMMANDS.values() for c in cs)
+    for command in everything:
+        alone = build_parser(command)._subparsers._group_actions[0].choices
+        assert command in alone and len(alone) <= 2

@@ -12,6 +12,7 @@ import logging
 import sys
 import warnings
 from collections.abc import Sequence
+from typing import Any
 
 from robokin.cli.common import (
     NEGATIVE_EXPRESSION,
@@ -24,16 +25,31 @@ from robokin.cli.common import (
 )
 from robokin.errors import RobokinError
 
-# Modules that add subcommands: each has ``add_parser(subparsers)``; the parser's ``run``
-# default is a function ``run(args) -> int``.
-_SUBCOMMAND_MODULES = (
-    "robokin.cli.core",
-    "robokin.cli.dh",
-    "robokin.cli.calibrate",
-    "robokin.cli.poses",
-    "robokin.cli.view",
-    "robokin.cli.ik",
-)
+# The modules that add subcommands, and the commands each adds: ``add_parser(subparsers)``;
+# the parser's ``run`` default is a function ``run(args) -> int``.  A command line that names
+# its command builds that module's parser only (tests/test_cli_conventions.py holds this map
+# to what the modules add).
+_SUBCOMMANDS = {
+    "robokin.cli.core": ("urdf", "fk"),
+    "robokin.cli.dh": ("dh", "convert"),
+    "robokin.cli.calibrate": ("simulate", "calibrate"),
+    "robokin.cli.poses": ("poses",),
+    "robokin.cli.view": ("view",),
+    "robokin.cli.ik": ("ik",),
+}
+_SUBCOMMAND_MODULES = tuple(_SUBCOMMANDS)
+
+
+class _Version(argparse.Action):
+    """``--version``: robokin's version, looked up only when asked for (reading the installed
+    package's metadata costs a command's start-up some 15 ms)."""
+
+    def __init__(self, option_strings: list[str], dest: str, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser: Any, namespace: Any, values: Any, option: Any = None) -> None:
+        print(f"robokin {_version()}")
+        parser.exit()
 
 
 class _CommandsFormatter(argparse.HelpFormatter):
@@ -47,23 +63,33 @@ class _CommandsFormatter(argparse.HelpFormatter):
             self._action_max_length = max(self._action_max_length, longest + 2)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The command line's parser; with ``command``, only the subcommands of its module (the
+    help of ``robokin`` alone, or of a mistyped command, lists them all)."""
     parser = Parser(
         prog="robokin",
         description="DH tables to URDF, kinematics, calibration and views of serial arms.",
         formatter_class=_CommandsFormatter,
     )
     parser.add_argument(
-        "--version", action="version", version=f"robokin {_version()}",
+        "--version", action=_Version,
         help="print robokin's version and exit",
     )  # fmt: skip
     subparsers = parser.add_subparsers(
         dest="command", metavar="COMMAND", parser_class=Parser,
         help="one of the commands below; robokin COMMAND --help for its options",
     )  # fmt: skip
-    for name in _SUBCOMMAND_MODULES:
-        importlib.import_module(name).add_parser(subparsers)
+    for name, commands in _SUBCOMMANDS.items():
+        if command is None or command in commands:
+            importlib.import_module(name).add_parser(subparsers)
     return parser
+
+
+def _command(argv: Sequence[str]) -> str | None:
+    """The known command ``argv`` names (its first word not an option), or None."""
+    first = next((a for a in argv if not a.startswith("-")), None)
+    known = {c for commands in _SUBCOMMANDS.values() for c in commands}
+    return first if first in known else None
 
 
 def _version() -> str:
@@ -91,7 +117,7 @@ def _run(handler: DeferredHandler, argv: Sequence[str] | None) -> int:
         # argparse takes "-pi/2" or "-1,0,0" (a --q value) for an option; a leading space
         # keeps it a value, and the number and expression parsers ignore the space.
         parsed = [f" {a}" if NEGATIVE_EXPRESSION.match(a) else a for a in argv]
-        parser = build_parser()
+        parser = build_parser(_command(parsed))
         try:
             args = parser.parse_args(parsed)
         except SystemExit as exc:  # --help and --version print, then exit 0
