@@ -77,7 +77,11 @@ THREADS_ENV = "ROBOKIN_THREADS"
 
 _kernels: ModuleType | None = None
 _kernels_error: str | None = None  # why numba could not be imported, once it was tried
-_numpy_work = 0  # joint-configurations this process has run through numpy under "auto"
+# The calibration's kernels (joint_trig, tool_positions, the residuals' normal equations) are
+# about as fast in numpy as compiled: at 10⁶ samples numba saves 0.15 s of a 0.6 s fit, less
+# than loading it costs (docs/benchmarks.md), so their numpy work counts a fifth.
+FIT_WEIGHT = 0.2
+_numpy_work = 0.0  # joint-configurations this process has run through numpy under "auto"
 _pool: tuple[ThreadPoolExecutor, int] | None = None  # the helper threads, how many
 # [s] per configuration of the last large batches, by (kind, size class, threads)
 _paces: dict[tuple[object, int, int], collections.deque[float]] = {}
@@ -106,12 +110,16 @@ def numba_loaded() -> bool:
     return _kernels is not None
 
 
-def resolve_backend(backend: str | None = None, n: int | None = None, joints: int = 1) -> str:
+def resolve_backend(
+    backend: str | None = None, n: int | None = None, joints: int = 1, weight: float = 1.0
+) -> str:
     """The backend that runs a batch of ``n`` configurations: ``"numba"`` or ``"numpy"``.
 
     ``backend`` None reads ``ROBOKIN_BACKEND`` (default ``"auto"``).  Under ``"auto"``, a
-    batch that goes to numpy counts ``n × joints`` towards :data:`LOAD_AFTER` (module
-    docstring), and ``"auto"`` runs numpy when numba cannot be imported.  Raises
+    batch that goes to numpy counts ``weight × n × joints`` towards :data:`LOAD_AFTER`
+    (module docstring): ``weight`` is what numba would save of that batch's numpy time,
+    relative to ``fk_batch`` (:data:`FIT_WEIGHT` for the calibration's kernels), and
+    ``"auto"`` runs numpy when numba cannot be imported.  Raises
     :class:`RobokinError` for a name not in :data:`BACKENDS`, and for ``"numba"`` when numba
     cannot be imported.
     """
@@ -126,7 +134,7 @@ def resolve_backend(backend: str | None = None, n: int | None = None, joints: in
     if backend == "numpy":
         return "numpy"
     if backend == "auto" and _kernels is None and _numpy_work < LOAD_AFTER:
-        _numpy_work += (n or 0) * joints
+        _numpy_work += (n or 0) * joints * weight
         return "numpy"
     if _numba_kernels() is not None:
         return "numba"
@@ -501,7 +509,7 @@ def joint_trig(table: Table, Q: ArrayLike, backend: str | None = None) -> Array:
     Q = _check(table, Q)
     out = np.empty((*Q.shape, 2))
     rows = table.rows()
-    if len(Q) and resolve_backend(backend, *Q.shape) == "numba":
+    if len(Q) and resolve_backend(backend, *Q.shape, FIT_WEIGHT) == "numba":
         kernel, dh = _numba_kernels().joint_trig, _DHArrays.of(table, rows).dh
         _in_slices(len(Q), lambda a, b: kernel(Q[a:b], dh, out[a:b]))
     else:
@@ -587,7 +595,7 @@ def tool_positions(
     Q = _check(table, Q)
     chain = _chain_of(table)
     p = np.empty((len(Q), 3))
-    if len(Q) and resolve_backend(backend, *Q.shape) == "numba":
+    if len(Q) and resolve_backend(backend, *Q.shape, FIT_WEIGHT) == "numba":
         kernel, cs = _numba_kernels().tool_positions, _trig_slicer(trig, Q.shape[1])
         _in_slices(len(Q), lambda a, b: kernel(Q[a:b], cs(a, b), *chain.args(), p[a:b]))
     else:
@@ -629,7 +637,7 @@ class PointResiduals:
     def _numba(self) -> bool:
         if self.table.has_placement:
             raise RobokinError("the batched DH Jacobian does not hold placement corrections")
-        return len(self.Q) > 0 and resolve_backend(None, *self.Q.shape) == "numba"
+        return len(self.Q) > 0 and resolve_backend(None, *self.Q.shape, FIT_WEIGHT) == "numba"
 
     def evaluate(self) -> tuple[Array, Array]:
         """The residuals ``(N, 3)`` and their Jacobian ``(N, 3, P)``."""

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from robokin.batch import fk_batch, resolve_backend, tool_positions
+from robokin.batch import FIT_WEIGHT, LOAD_AFTER, fk_batch, resolve_backend, tool_positions
 from robokin.chain_model import ParameterModel
 from robokin.dh import Table
 from robokin.errors import CalibrationError, IdentifiabilityError
@@ -127,10 +127,12 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
     fit_markers = any(f.startswith("marker") for f in fitted)
     table, tool = model.table, None
     if isinstance(table, Table) and not (table.has_placement or fit_world or fit_markers):
-        if model.n_markers == 1 and not model.orientation:  # the DH kernels take the fit
-            # Counted up front, the passes of a large fit have the default backend load the
-            # compiled kernels now rather than after two numpy passes (robokin.batch)
-            resolve_backend(None, _PASSES * len(data.q), table.n)
+        # With the DH kernels taking the fit, its passes are counted up front: one large
+        # enough to pay for numba has the default backend load it now rather than midway; a
+        # smaller one stays on numpy (robokin.batch, FIT_WEIGHT)
+        dh_kernels = model.n_markers == 1 and not model.orientation
+        if dh_kernels and _PASSES * len(data.q) * table.n * FIT_WEIGHT >= LOAD_AFTER:
+            resolve_backend(None, LOAD_AFTER)
         tool_p = tool_positions(table, data.q)  # the positions are all this needs
     else:
         plain = ParameterModel(model.table, [], model.n_markers, False)

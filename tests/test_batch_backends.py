@@ -281,7 +281,31 @@ def test_auto_runs_numpy_until_its_work_would_have_paid_for_loading_numba(
     fk_batch(load_table("rrrr"), np.zeros((7, 4)))
     batch.joint_trig(load_table("prp"), np.zeros((5, 3)))
     positions_and_jacobian(load_table("anthropomorphic"), np.zeros((2, 3)))
-    assert batch._numpy_work == 7 * 4 + 5 * 3 + 2 * 3
+    # (the calibration's kernels count a fifth: numba saves them little; robokin/batch.py)
+    assert batch._numpy_work == pytest.approx(7 * 4 + batch.FIT_WEIGHT * 5 * 3 + 2 * 3)
+
+
+@needs_numba
+@pytest.mark.parametrize("n, loads", [(300, False), (3000, True)])
+def test_a_fit_loads_numba_up_front_only_when_its_passes_would_pay_for_it(
+    monkeypatch: pytest.MonkeyPatch, n: int, loads: bool
+) -> None:
+    import robokin.calibration as calibration
+    from robokin.simulation import simulate
+
+    monkeypatch.delenv(batch.BACKEND_ENV, raising=False)
+    table = load_table("anthropomorphic")
+    data = simulate(table, n, 0.001, {"l1": 1.1, "l2": 0.9, "l3": 1.05}, seed=3)
+    kernels = batch._numba_kernels()
+    monkeypatch.setattr(batch, "_kernels", None)  # as in a fresh process
+    monkeypatch.setattr(batch, "_numpy_work", 0)
+    # 5 passes x n samples x 3 joints x the fit's weight: 900 for 300 samples, 9000 for 3000
+    for module in (batch, calibration):
+        monkeypatch.setattr(module, "LOAD_AFTER", 5000)
+    result = calibration.calibrate(table, data)
+    assert batch.numba_loaded() is loads
+    assert batch._kernels is (kernels if loads else None)
+    assert {p.name: p.estimate for p in result.params}["l2"] == pytest.approx(0.9, abs=0.01)
 
 
 def test_threads_come_from_the_environment_or_the_cores(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.metadata
+import os
 import re
 import subprocess
 import sys
@@ -296,3 +297,23 @@ def test_each_command_is_built_from_the_module_the_map_names() -> None:
     for command in everything:
         alone = build_parser(command)._subparsers._group_actions[0].choices
         assert command in alone and len(alone) <= 2
+
+
+@pytest.mark.parametrize("setting, huge", [(None, False), ("1", True)])
+def test_commands_ask_for_plain_pages_unless_told_otherwise(
+    tmp_path, setting: str | None, huge: bool
+) -> None:
+    # Huge pages made a large calibration's page faults slow and erratic (README, "Speed"):
+    # a command turns numpy's request for them off, but a user's own setting wins.
+    code = (
+        "import sys\nfrom robokin.cli import main\n"
+        f"assert main(['urdf', 'rrrr', '-o', {str(tmp_path / 'a.urdf')!r}]) == 0\n"
+        "import numpy\nprint(numpy._core.multiarray._get_madvise_hugepage())\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}
+    if setting is not None:
+        env["NUMPY_MADVISE_HUGEPAGE"] = setting
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
+    ).stdout
+    assert out.splitlines()[-1] == str(huge)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 import warnings
 from collections.abc import Sequence
@@ -102,6 +103,13 @@ def _version() -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # numpy asks the kernel for huge pages for its large arrays.  Where the kernel then
+    # compacts memory to find them (transparent huge pages on "madvise", the common setting)
+    # a 10⁶-sample calibration spent 0.5–1.4 s more in the kernel, varying run to run, than
+    # with plain pages (README, "Speed").  A command is a short process that streams its
+    # arrays once, so it asks for plain pages unless the environment says otherwise; numpy
+    # reads this when it is imported, which no command has done yet.
+    os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
     handler = DeferredHandler()
     log.handlers[:] = [handler]
     log.setLevel(logging.INFO)
