@@ -6,7 +6,6 @@ import math
 import re
 import sys
 import tomllib
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +29,8 @@ _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 # quote it.
 _NOT_A_NAME = re.compile("[\x00-\x1f\x7f-\x9f\u2028\u2029\ufffe\uffff]")
 TABLE_LIMIT = 4 * MiB  # [bytes] the largest table file read; a 20-joint table is 5 KiB
+
+ARMS_DIR = Path(__file__).resolve().parent / "arms"  # the built-in arms' tables (package data)
 
 
 class _Lines:
@@ -84,7 +85,7 @@ def resolve(arm_or_path: str | Path) -> Path:
     if path.is_file():
         return path
     if str(arm_or_path) in BUILTIN_ARMS:
-        return Path(str(resources.files("robokin") / "arms" / f"{arm_or_path}.toml"))
+        return ARMS_DIR / f"{arm_or_path}.toml"
     if path.exists():
         raise TableError("not a file", file=str(path))
     if path.suffix or "/" in str(arm_or_path) or "\\" in str(arm_or_path):
