@@ -141,10 +141,11 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
     reach = max(float(np.sqrt(np.einsum("ij,ij->i", tool_p, tool_p).max())), 1e-3)
     span = _span(data.points)
     if span > _SPAN_LIMIT * reach:
-        hint = "are they in millimetres? (--units mm)" if units == "m" else "check --units"
+        hint = "are they in millimetres? (units='mm')" if units == "m" else "check units=…"
         raise CalibrationError(
             f"the measured points span {span:.4g} m, more than {_SPAN_LIMIT:g} × the arm's"
-            f" reach ({reach:.3g} m): {hint}"
+            f" reach ({reach:.3g} m): {hint}",
+            arguments=("units",),
         )
     if not fit_world:
         rms = float(np.sqrt(mse(tool_p[:, None, :] - data.points)))
@@ -152,7 +153,8 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
             raise CalibrationError(
                 f"the measured points are {rms:.4g} m (RMS, 3-D) from the nominal model's, more"
                 f" than half the arm's reach ({reach:.3g} m): if they are in an instrument's"
-                " frame, fit it (--params …,world); else check --units and --angles"
+                " frame, fit it (add world to params=…); else check units=… and angles=…",
+                arguments=("params", "units", "angles"),
             )
     if tool is None or not (fit_world or fit_markers):
         return reach
@@ -168,7 +170,8 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
         raise CalibrationError(
             f"registered onto the model, the measured points are still {result.rms:.4g} m off"
             f" (RMS, 3-D), more than {_REGISTRATION_LIMIT:.0%} of the arm's reach"
-            f" ({reach:.3g} m): check --units (mm?) and --angles (deg?)"
+            f" ({reach:.3g} m): check units=… (mm?) and angles=… (deg?)",
+            arguments=("units", "angles"),
         )
     model.set_frame("world", result.world)
     for k, frame in enumerate(model.marker_frames):
@@ -238,9 +241,10 @@ def _identify(
         if not sentences:
             sentences = [d.sentence() for k, d in selection.dropped if k in broken]
         raise IdentifiabilityError(
-            f"{'; '.join(sentences)} (fix parameters at their nominal values with --fix, or"
-            " let --reduce drop them)",
+            f"{'; '.join(sentences)} (fix parameters at their nominal values with fix=…, or"
+            " let reduce=True drop them)",
             list(report.unidentifiable),
+            arguments=("fix", "reduce"),
         )
     dropped = [d for _, d in selection.dropped]
     kinds = [model.kinds[k] for k in range(len(model.kinds)) if k not in dropped_kinds]
@@ -407,7 +411,9 @@ def _statistics(fitted: _Fit) -> Statistics:
     if ident.rank < P:
         sentences = "; ".join(g["sentence"] for g in ident.unidentifiable)
         raise IdentifiabilityError(
-            f"at the solution, {sentences} (fix parameters with --fix)", list(ident.unidentifiable)
+            f"at the solution, {sentences} (fix parameters with fix=…)",
+            list(ident.unidentifiable),
+            arguments=("fix",),
         )
     if ident.condition_number is not None and ident.condition_number > ILL_CONDITIONED:
         log.warning(

@@ -131,3 +131,30 @@ def test_in_options_rewrites_the_arguments_an_error_names(message, arguments, sh
     error = TableError(message, file="a.urdf", line=3, arguments=arguments)
     assert in_options(error) == f"a.urdf:3: {shown}"
     assert str(error) == f"a.urdf:3: {message}"  # the library's own text is left as it is
+
+
+def test_the_calibration_hints_name_arguments_and_the_command_line_shows_options() -> None:
+    # The hints of a stopped calibration (units, fix/reduce) speak of the library's arguments;
+    # the command line shows the same hints as its options (README, "Calibrating a real arm").
+    import dataclasses
+
+    import numpy as np
+
+    from robokin.calibration import calibrate
+    from robokin.errors import IdentifiabilityError
+    from robokin.simulation import simulate
+    from robokin.tables import load_table
+
+    table = load_table("anthropomorphic")
+    data = simulate(table, 200, 0.001, seed=4)
+    in_mm = dataclasses.replace(data, x=data.x * 1000.0)
+    with pytest.raises(RobokinError) as info:
+        calibrate(table, in_mm)
+    assert "(units='mm')" in info.value.message and "--" not in info.value.message
+    assert in_options(info.value).endswith("are they in millimetres? (--units mm)")
+    planar = dataclasses.replace(data, q=np.column_stack([data.q[:, :2], np.zeros(200)]))
+    with pytest.raises(IdentifiabilityError) as info:
+        calibrate(table, planar)
+    message = info.value.message
+    assert "with fix=…, or let reduce=True drop them" in message and "--" not in message
+    assert in_options(info.value).endswith("with --fix, or let --reduce drop them)")
