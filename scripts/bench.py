@@ -1334,8 +1334,8 @@ def section_numba_load(rep: Report) -> None:
         " generator), whatever the kernel: here a one-line kernel pays it, and robokin's"
         " kernels then load in a few milliseconds each.  Much of that start-up is numba"
         " importing `scipy.linalg` to see whether BLAS is there"
-        " (`numba.np.linalg.ensure_blas`, cProfile of a first call); a process that has"
-        " imported scipy already, such as a calibration, pays less.",
+        " (`numba.np.linalg.ensure_blas`, cProfile of a first call); a least-squares"
+        " calibration imports no scipy of its own, so a fit that loads numba pays it.",
         "",
     ]
 
@@ -1694,9 +1694,12 @@ def report(args: argparse.Namespace) -> str:
         "## Notes",
         "",
         "- Time per section of this run: " + ", ".join(f"{a} {b}" for a, b in spent) + ".",
-        "- `robokin.calibrate` runs BLAS on one thread (threadpoolctl): its BLAS work is on"
-        " 3N × p arrays of a few columns, memory-bound, and OpenBLAS's helper threads stall"
-        " MINPACK on a busy machine; the lstsq floor runs with the default threads.",
+        "- `robokin.calibrate` runs BLAS on one thread (threadpoolctl) from 10⁴ samples: its"
+        " BLAS work is on blocks of a few columns, memory-bound, and OpenBLAS's helper threads"
+        " stall it on a busy machine; the lstsq floor runs with the default threads.",
+        "- The command line asks numpy for plain memory pages (`NUMPY_MADVISE_HUGEPAGE=0`"
+        " unless set): with huge pages, the kernel's compaction made a 10⁶-sample calibration"
+        " 0.5–1.4 s slower, and erratic, on this machine.",
         "- The numpy backend is the default for one-off work and the fallback without numba;"
         " both backends are tested against Pinocchio to 1e-12.",
         "- Regenerate with `.venv/bin/python scripts/bench.py` (writes this file); `--quick`"
