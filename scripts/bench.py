@@ -652,7 +652,8 @@ robokin.calibrate(table, simulate(table, 50, 0.01, seed=1))
 """
 
 STAGES = r"""
-import json, sys, time
+import json, os, sys, time
+os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")  # as the command line does (robokin/cli)
 marks = [("start", time.perf_counter())]
 from robokin.measurements import read_measurements
 from robokin.tables import load_table
