@@ -351,6 +351,18 @@ def test_both_parsers_round_each_decimal_as_python_does(cells: list[str]) -> Non
         assert np.ascontiguousarray(values).tobytes() == expected.tobytes(), parse.__name__
 
 
+def _blank_and_bad(draw: st.DrawFn, lines: list[str], fillers: list[str], bad: list[str]) -> None:
+    """Sometimes one of ``fillers`` (a blank or comment line) among ``lines``, and sometimes
+    one cell replaced by one of ``bad``, in place."""
+    if draw(st.booleans()):
+        lines.insert(draw(st.integers(0, len(lines))), draw(st.sampled_from(fillers)))
+    if draw(st.integers(0, 3)) == 0:
+        row = draw(st.integers(0, len(lines) - 1))
+        cells = lines[row].split(",")
+        cells[draw(st.integers(0, len(cells) - 1))] = draw(st.sampled_from(bad))
+        lines[row] = ",".join(cells)
+
+
 @st.composite
 def pose_files(draw: st.DrawFn) -> str:
     """A pose file of the anthropomorphic arm: ``index, q1 … q3`` in any order, maybe an
@@ -366,14 +378,7 @@ def pose_files(draw: st.DrawFn) -> str:
         cells = [str(start + k) if name in ("index", "") else "x" if name == "note" else
                  _number_text(draw(st.floats(-10, 10)), style) for name in columns]  # fmt: skip
         lines.append(",".join(cells))
-    if draw(st.booleans()):
-        lines.insert(draw(st.integers(0, len(lines))), draw(st.sampled_from(["", "# c", " "])))
-    if draw(st.integers(0, 3)) == 0:
-        row = draw(st.integers(0, len(lines) - 1))
-        cells = lines[row].split(",")
-        cells[draw(st.integers(0, len(cells) - 1))] = draw(
-            st.sampled_from(["abc", "nan", "inf", "", "2.5", "0", "1e300"]))  # fmt: skip
-        lines[row] = ",".join(cells)
+    _blank_and_bad(draw, lines, ["", "# c", " "], ["abc", "nan", "inf", "", "2.5", "0", "1e300"])
     return ",".join(columns) + "\n" + "\n".join(lines) + "\n"
 
 
@@ -426,14 +431,7 @@ def target_files(draw: st.DrawFn) -> str:
         cells = [str(2 * k) if name in ("index", "") else "x" if name == "note" else
                  _number_text(draw(st.floats(-3, 3)), style) for name in columns]  # fmt: skip
         lines.append(",".join(cells))
-    if draw(st.booleans()):
-        lines.insert(draw(st.integers(0, len(lines))), draw(st.sampled_from(["", "  # c", " "])))
-    if draw(st.integers(0, 3)) == 0:
-        row = draw(st.integers(0, len(lines) - 1))
-        cells = lines[row].split(",")
-        cells[draw(st.integers(0, len(cells) - 1))] = draw(
-            st.sampled_from(["abc", "nan", "inf", "", "0.5", "0"]))  # fmt: skip
-        lines[row] = ",".join(cells)
+    _blank_and_bad(draw, lines, ["", "  # c", " "], ["abc", "nan", "inf", "", "0.5", "0"])
     return ",".join(columns) + "\n" + "\n".join(lines) + "\n"
 
 
