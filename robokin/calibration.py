@@ -30,7 +30,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from robokin.batch import fk_batch, resolve_backend, tool_positions
+from robokin.batch import FIT_WEIGHT, LOAD_AFTER, fk_batch, resolve_backend, tool_positions
 from robokin.chain_model import ParameterModel
 from robokin.dh import Table
 from robokin.errors import CalibrationError, IdentifiabilityError
@@ -127,10 +127,12 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
     fit_markers = any(f.startswith("marker") for f in fitted)
     table, tool = model.table, None
     if isinstance(table, Table) and not (table.has_placement or fit_world or fit_markers):
-        if model.n_markers == 1 and not model.orientation:  # the DH kernels take the fit
-            # Counted up front, the passes of a large fit have the default backend load the
-            # compiled kernels now rather than after two numpy passes (robokin.batch)
-            resolve_backend(None, _PASSES * len(data.q), table.n)
+        # With the DH kernels taking the fit, its passes are counted up front: one large
+        # enough to pay for numba has the default backend load it now rather than midway; a
+        # smaller one stays on numpy (robokin.batch, FIT_WEIGHT)
+        dh_kernels = model.n_markers == 1 and not model.orientation
+        if dh_kernels and _PASSES * len(data.q) * table.n * FIT_WEIGHT >= LOAD_AFTER:
+            resolve_backend(None, LOAD_AFTER)
         tool_p = tool_positions(table, data.q)  # the positions are all this needs
     else:
         plain = ParameterModel(model.table, [], model.n_markers, False)
@@ -139,10 +141,11 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
     reach = max(float(np.sqrt(np.einsum("ij,ij->i", tool_p, tool_p).max())), 1e-3)
     span = _span(data.points)
     if span > _SPAN_LIMIT * reach:
-        hint = "are they in millimetres? (--units mm)" if units == "m" else "check --units"
+        hint = "are they in millimetres? (units='mm')" if units == "m" else "check units=…"
         raise CalibrationError(
             f"the measured points span {span:.4g} m, more than {_SPAN_LIMIT:g} × the arm's"
-            f" reach ({reach:.3g} m): {hint}"
+            f" reach ({reach:.3g} m): {hint}",
+            arguments=("units",),
         )
     if not fit_world:
         rms = float(np.sqrt(mse(tool_p[:, None, :] - data.points)))
@@ -150,7 +153,8 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
             raise CalibrationError(
                 f"the measured points are {rms:.4g} m (RMS, 3-D) from the nominal model's, more"
                 f" than half the arm's reach ({reach:.3g} m): if they are in an instrument's"
-                " frame, fit it (--params …,world); else check --units and --angles"
+                " frame, fit it (add world to params=…); else check units=… and angles=…",
+                arguments=("params", "units", "angles"),
             )
     if tool is None or not (fit_world or fit_markers):
         return reach
@@ -166,7 +170,8 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
         raise CalibrationError(
             f"registered onto the model, the measured points are still {result.rms:.4g} m off"
             f" (RMS, 3-D), more than {_REGISTRATION_LIMIT:.0%} of the arm's reach"
-            f" ({reach:.3g} m): check --units (mm?) and --angles (deg?)"
+            f" ({reach:.3g} m): check units=… (mm?) and angles=… (deg?)",
+            arguments=("units", "angles"),
         )
     model.set_frame("world", result.world)
     for k, frame in enumerate(model.marker_frames):
@@ -236,9 +241,10 @@ def _identify(
         if not sentences:
             sentences = [d.sentence() for k, d in selection.dropped if k in broken]
         raise IdentifiabilityError(
-            f"{'; '.join(sentences)} (fix parameters at their nominal values with --fix, or"
-            " let --reduce drop them)",
+            f"{'; '.join(sentences)} (fix parameters at their nominal values with fix=…, or"
+            " let reduce=True drop them)",
             [g.to_dict() for g in report.unidentifiable],
+            arguments=("fix", "reduce"),
         )
     dropped = [d for _, d in selection.dropped]
     kinds = [model.kinds[k] for k in range(len(model.kinds)) if k not in dropped_kinds]
@@ -416,8 +422,9 @@ def _statistics(fitted: _Fit) -> Statistics:
     if ident.rank < P:
         sentences = "; ".join(g.sentence for g in ident.unidentifiable)
         raise IdentifiabilityError(
-            f"at the solution, {sentences} (fix parameters with --fix)",
+            f"at the solution, {sentences} (fix parameters with fix=…)",
             [g.to_dict() for g in ident.unidentifiable],
+            arguments=("fix",),
         )
     if ident.condition_number is not None and ident.condition_number > ILL_CONDITIONED:
         log.warning(

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.metadata
+import os
 import re
 import subprocess
 import sys
@@ -279,3 +280,40 @@ def test_convert_to_the_convention_a_table_is_in_says_so(capsys, tmp_path: Path)
         "# anthropomorphic: already in standard DH; written unchanged by robokin convert"
     )
     assert load_table(out).joints == load_table("anthropomorphic").joints
+
+
+def test_each_command_is_built_from_the_module_the_map_names() -> None:
+    # A command line that names its command builds only that module's parser, so the map in
+    # robokin.cli must say exactly which commands each module adds.
+    import robokin.cli as cli
+
+    for module, commands in cli._SUBCOMMANDS.items():
+        parser = argparse.ArgumentParser()
+        sub = parser.add_subparsers()
+        importlib.import_module(module).add_parser(sub)
+        assert tuple(sub.choices) == commands, module
+    everything = build_parser()._subparsers._group_actions[0].choices
+    assert sorted(everything) == sorted(c for cs in cli._SUBCOMMANDS.values() for c in cs)
+    for command in everything:
+        alone = build_parser(command)._subparsers._group_actions[0].choices
+        assert command in alone and len(alone) <= 2
+
+
+@pytest.mark.parametrize("setting, huge", [(None, False), ("1", True)])
+def test_commands_ask_for_plain_pages_unless_told_otherwise(
+    tmp_path, setting: str | None, huge: bool
+) -> None:
+    # Huge pages made a large calibration's page faults slow and erratic (README, "Speed"):
+    # a command turns numpy's request for them off, but a user's own setting wins.
+    code = (
+        "import sys\nfrom robokin.cli import main\n"
+        f"assert main(['urdf', 'rrrr', '-o', {str(tmp_path / 'a.urdf')!r}]) == 0\n"
+        "import numpy\nprint(numpy._core.multiarray._get_madvise_hugepage())\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}
+    if setting is not None:
+        env["NUMPY_MADVISE_HUGEPAGE"] = setting
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
+    ).stdout
+    assert out.splitlines()[-1] == str(huge)
