@@ -77,17 +77,17 @@ class CalibrationResult:
     n_samples: int
     n_fit: int
     n_holdout: int
-    params: list[ParameterEstimate]
+    params: tuple[ParameterEstimate, ...]
     mse_before: float
     mse_after: float
     rmse_holdout: float | None
     rmse_validate: tuple[float, float] | None
     rms_rot: tuple[float, float] | None  # [rad] before, after
-    history: list[float]
-    evaluations: list[float]  # MSE [m²] at each residual evaluation of the fit
+    history: tuple[float, ...]
+    evaluations: tuple[float, ...]  # MSE [m²] at each residual evaluation of the fit
     identifiability: Identifiability
-    dropped: list[Dropped]
-    outliers: list[int]
+    dropped: tuple[Dropped, ...]
+    outliers: tuple[int, ...]
     sigma_pos: float
     sigma_rot: float | None
     dof: int
@@ -139,10 +139,10 @@ class CalibrationResult:
             data["rms_rot"] = dict(zip(("before", "after"), self.rms_rot, strict=True))
         data.update(
             {
-                "history": self.history,
-                "evaluations": self.evaluations,
+                "history": list(self.history),
+                "evaluations": list(self.evaluations),
                 "identifiability": self.identifiability.to_dict(),
-                "outliers": self.outliers,
+                "outliers": list(self.outliers),
                 "sigma": {"pos": self.sigma_pos, "rot": self.sigma_rot},
                 "dof": self.dof,
                 "correlation": {"params": names, "matrix": self.correlation.tolist()},

@@ -106,7 +106,7 @@ def test_huber_loss_survives_gross_outliers_where_least_squares_does_not() -> No
     assert len(displaced) == 25
     assert set(displaced) <= set(robust.outliers)
     assert len(robust.outliers) <= 25 + 5
-    assert plain.outliers == []
+    assert plain.outliers == ()
 
 
 def test_soft_l1_loss_also_recovers_the_truth() -> None:

@@ -119,7 +119,7 @@ def test_a_robust_loss_that_never_bends_gives_the_least_squares_fit() -> None:
     m = simulate(table, 400, 0.002, {"l1": 1.98, "l2": 2.013, "l3": 1.991}, seed=8)
     plain = robokin.calibrate(table, m)
     robust = robokin.calibrate(table, m, loss="huber", f_scale=1e3)
-    assert robust.outliers == []
+    assert robust.outliers == ()
     for a, b in zip(plain.params, robust.params, strict=True):
         assert abs(a.estimate - b.estimate) < 1e-8 * a.std_error
         assert b.std_error == pytest.approx(a.std_error, rel=1e-9)
