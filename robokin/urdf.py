@@ -17,7 +17,6 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
@@ -46,6 +45,24 @@ def _num(x: float) -> str:
 
 def _vec(v: Sequence[float]) -> str:
     return " ".join(_num(x) for x in v)
+
+
+def escape(text: str) -> str:
+    """``text`` with ``&``, ``<`` and ``>`` written as XML entities (as
+    ``xml.sax.saxutils.escape``, whose import pulls in ``urllib.request``: 10–18 ms)."""
+    return text.replace("&", "&amp;").replace(">", "&gt;").replace("<", "&lt;")
+
+
+def quoteattr(text: str) -> str:
+    """``text`` as a quoted XML attribute value, as ``xml.sax.saxutils.quoteattr`` writes
+    it: escaped, line breaks and tabs as character references, in double quotes unless it
+    holds only double quotes."""
+    text = escape(text).replace("\n", "&#10;").replace("\r", "&#13;").replace("\t", "&#9;")
+    if '"' not in text:
+        return f'"{text}"'
+    if "'" not in text:
+        return f"'{text}'"
+    return '"' + text.replace('"', "&quot;") + '"'
 
 
 def _comment_safe(text: str) -> str:

@@ -444,3 +444,19 @@ limits = [-1.0, 1.0]
     assert err == [f"robokin: error: {path}: {err[0].split(': ', 3)[-1]}"], err
     assert message in err[0]
     assert not out.exists()
+
+
+def test_escape_and_quoteattr_match_the_standard_library():
+    """robokin.urdf's own escape/quoteattr write what xml.sax.saxutils writes."""
+    import itertools
+    from xml.sax.saxutils import escape as sax_escape
+    from xml.sax.saxutils import quoteattr as sax_quoteattr
+
+    from robokin.urdf import escape, quoteattr
+
+    pieces = ["a", "&", "<", ">", '"', "'", "\n", "\r", "\t", "&amp;", " "]
+    for k in range(4):
+        for parts in itertools.product(pieces, repeat=k):
+            text = "".join(parts)
+            assert escape(text) == sax_escape(text)
+            assert quoteattr(text) == sax_quoteattr(text)
