@@ -7,6 +7,7 @@ matplotlib or meshcat.  Bad input of any kind ends with status 2 and one line on
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import logging
 import os
@@ -114,9 +115,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     log.handlers[:] = [handler]
     log.setLevel(logging.INFO)
     log.propagate = False
-    with warnings.catch_warnings():
-        warnings.showwarning = python_warning
-        return _run(handler, argv)
+    # A command is a short process: the cyclic garbage collector's passes, each over every
+    # object its imports made (numpy, polars, Pillow: some 50 000), cost robokin calibrate on
+    # 10⁵ samples 30–60 ms [CPU] and free next to nothing, so they wait until the command
+    # returns (``view`` serves until stopped and keeps them).  Called as the console script
+    # (no ``argv``), the process then ends: what it holds is frozen, so that neither the next
+    # collection nor the one at exit scans it all.
+    paused = gc.isenabled() and "view" not in (argv if argv is not None else sys.argv[1:])
+    if paused:
+        gc.disable()
+    try:
+        with warnings.catch_warnings():
+            warnings.showwarning = python_warning
+            return _run(handler, argv)
+    finally:
+        if paused:
+            if argv is None:
+                gc.freeze()
+            gc.enable()
 
 
 def _run(handler: DeferredHandler, argv: Sequence[str] | None) -> int:
