@@ -401,3 +401,23 @@ def test_subcommands_share_only_public_names() -> None:
                 shared += [f"{path.name}: {node.module}.{a.name}" for a in node.names
                            if a.name.startswith("_")]  # fmt: skip
     assert shared == []
+
+
+def test_a_command_called_in_process_leaves_the_garbage_collector_as_it_was(
+    capsys, tmp_path: Path
+) -> None:
+    """main(argv) pauses the cyclic collector while the command runs, and then restores it
+    without freezing anything (only the console script's call, which ends the process,
+    freezes)."""
+    import gc
+
+    frozen = gc.get_freeze_count()
+    assert gc.isenabled()
+    assert main(["urdf", "prp", "-o", str(tmp_path / "prp.urdf")]) == 0
+    assert gc.isenabled() and gc.get_freeze_count() == frozen
+    gc.disable()
+    try:  # a caller that had it off gets it back off
+        assert main(["urdf", "prp", "-o", str(tmp_path / "again.urdf")]) == 0
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
