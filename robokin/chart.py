@@ -245,7 +245,7 @@ class Chart:
 
     def png(self) -> bytes:
         """The chart at its final size, as PNG bytes."""
-        final = self.image.convert("RGB").reduce(SCALE)  # a box filter: SCALE² pixels each
+        final = self.image.reduce(SCALE).convert("RGB")  # a box filter: SCALE² pixels each
         buffer = io.BytesIO()
         buffer.name = "chart.png"  # by its name Pillow loads its PNG writer alone; format=
         final.save(buffer, compress_level=1)  # would load five (BMP, GIF, JPEG, PPM, PNG)
