@@ -407,8 +407,11 @@ def _cross_into(a: Array, b: Array, out: Array) -> None:
     out[2] -= a[1] * b[0]
 
 
-def _derivatives_numpy(chain: _DHArrays, f: _Frames, G: Array) -> None:
-    """``G[i, e]`` ``(3, m)``: d tool / d (a, alpha, d, theta)[e] of joint i."""
+def _derivatives_numpy(
+    chain: _DHArrays, f: _Frames, G: Array, needed: set[tuple[int, int]] | None = None
+) -> None:
+    """``G[i, e]`` ``(3, m)``: d tool / d (a, alpha, d, theta)[e] of joint i; with
+    ``needed``, only those ``(i, e)`` (the others are left as they were)."""
     for i in range(len(f.x) - 1):
         if chain.standard:
             # A_i = Rz(theta) Tz(d) Tx(a) Rx(alpha) about frame i-1, then frame i.
@@ -416,10 +419,14 @@ def _derivatives_numpy(chain: _DHArrays, f: _Frames, G: Array) -> None:
         else:
             # A_i = Rx(alpha) Tx(a) Rz(theta) Tz(d): x_{i-1}, then z_i.
             rot, twist = i + 1, i
-        G[i, 0] = f.x[twist]
-        _cross_into(f.x[twist], f.tool - f.o[twist], G[i, 1])
-        G[i, 2] = f.z[rot]
-        _cross_into(f.z[rot], f.tool - f.o[rot], G[i, 3])
+        if needed is None or (i, 0) in needed:
+            G[i, 0] = f.x[twist]
+        if needed is None or (i, 1) in needed:
+            _cross_into(f.x[twist], f.tool - f.o[twist], G[i, 1])
+        if needed is None or (i, 2) in needed:
+            G[i, 2] = f.z[rot]
+        if needed is None or (i, 3) in needed:
+            _cross_into(f.z[rot], f.tool - f.o[rot], G[i, 3])
 
 
 def _pj_numpy(
@@ -514,8 +521,10 @@ def joint_trig(table: Table, Q: ArrayLike, backend: str | None = None) -> Array:
         _in_slices(len(Q), lambda a, b: kernel(Q[a:b], dh, out[a:b]))
     else:
         revolute = np.array([row.revolute for row in rows], dtype=bool)
-        out[..., 0] = np.where(revolute, np.cos(Q), 0.0)
-        out[..., 1] = np.where(revolute, np.sin(Q), 0.0)
+        np.cos(Q, out=out[..., 0])  # straight into place: a third faster than np.where
+        np.sin(Q, out=out[..., 1])
+        if not revolute.all():
+            out[:, ~revolute] = 0.0
     return out
 
 
@@ -690,16 +699,21 @@ class PointResiduals:
         f = _forward(chain, Q, None if self.trig is None else self.trig[sl])
         m, P = Q.shape[0], dh.shape[2]
         G = np.empty((Q.shape[1], 4, 3, m))
-        _derivatives_numpy(chain, f, G)
+        entries = list(zip(*np.nonzero(dh), strict=True))
+        # only the DH entries the parameters move (a classic fit: a few of the 4n)
+        _derivatives_numpy(chain, f, G, {(i, e) for i, e, _ in entries})
         A = np.zeros((P + 1, 3, m))
-        for i, e, c in zip(*np.nonzero(dh), strict=True):
+        for i, e, c in entries:
             A[c] += dh[i, e, c] * G[i, e]
         for c in range(P):
-            A[c] += base[:, c, None]
+            # adding a zero changes nothing here (A holds no -0.0: it starts at +0.0)
+            if base[:, c].any():
+                A[c] += base[:, c, None]
             if tool[:, c].any():  # along frame n's axes
                 A[c] += tool[0, c] * f.x[-1] + tool[1, c] * f.y[-1] + tool[2, c] * f.z[-1]
         A[P] = f.tool - self.points[sl].T
-        A *= self.weight
+        if self.weight != 1.0:
+            A *= self.weight
         return A
 
     def _numpy_part(self, sl: slice) -> tuple[Array, Array]:

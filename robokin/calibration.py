@@ -30,7 +30,14 @@ from typing import Any
 
 import numpy as np
 
-from robokin.batch import FIT_WEIGHT, LOAD_AFTER, fk_batch, resolve_backend, tool_positions
+from robokin.batch import (
+    FIT_WEIGHT,
+    LOAD_AFTER,
+    fk_batch,
+    joint_trig,
+    resolve_backend,
+    tool_positions,
+)
 from robokin.chain_model import ParameterModel
 from robokin.dh import Table
 from robokin.errors import CalibrationError, IdentifiabilityError
@@ -133,7 +140,11 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
         dh_kernels = model.n_markers == 1 and not model.orientation
         if dh_kernels and _PASSES * len(data.q) * table.n * FIT_WEIGHT >= LOAD_AFTER:
             resolve_backend(None, LOAD_AFTER)
-        tool_p = tool_positions(table, data.q)  # the positions are all this needs
+        # the positions are all this needs; the joints' cos and sin are the residuals' too
+        # (robokin.residuals), which then need not compute them again
+        if "trig" not in data.memo:
+            data.memo["trig"] = joint_trig(table, data.q)
+        tool_p = tool_positions(table, data.q, trig=data.memo["trig"])
     else:
         plain = ParameterModel(model.table, [], model.n_markers, False)
         tool = _tool_frames(plain, plain.values(None)[0], data.q)
