@@ -30,14 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from robokin.batch import (
-    FIT_WEIGHT,
-    LOAD_AFTER,
-    fk_batch,
-    joint_trig,
-    resolve_backend,
-    tool_positions,
-)
+from robokin.batch import FIT_WEIGHT, LOAD_AFTER, fk_batch, resolve_backend, tool_positions
 from robokin.chain_model import ParameterModel
 from robokin.dh import Table
 from robokin.errors import CalibrationError, IdentifiabilityError
@@ -127,12 +120,14 @@ def _model(
 # --- 3. start -----------------------------------------------------------------------------
 
 
-def _start(model: ParameterModel, data: FitData, units: str) -> float:
-    """Registers the set-up into ``model.setup``; returns the arm's reach [m]."""
+def _start(model: ParameterModel, data: FitData, units: str) -> tuple[Array, Array] | None:
+    """Registers the set-up into ``model.setup``.  Returns what the DH kernels' case
+    computes here for :func:`_identify` (:meth:`Residuals.factored` at the start, unit
+    weights: the residuals give the positions the checks need), else None."""
     fitted = {k.frame for k in model.kinds if isinstance(k, FrameAxis) and k.setup}
     fit_world = "world" in fitted
     fit_markers = any(f.startswith("marker") for f in fitted)
-    table, tool = model.table, None
+    table, tool, factored = model.table, None, None
     if isinstance(table, Table) and not (table.has_placement or fit_world or fit_markers):
         # With the DH kernels taking the fit, its passes are counted up front: one large
         # enough to pay for numba has the default backend load it now rather than midway; a
@@ -140,11 +135,11 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
         dh_kernels = model.n_markers == 1 and not model.orientation
         if dh_kernels and _PASSES * len(data.q) * table.n * FIT_WEIGHT >= LOAD_AFTER:
             resolve_backend(None, LOAD_AFTER)
-        # the positions are all this needs; the joints' cos and sin are the residuals' too
-        # (robokin.residuals), which then need not compute them again
-        if "trig" not in data.memo:
-            data.memo["trig"] = joint_trig(table, data.q)
-        tool_p = tool_positions(table, data.q, trig=data.memo["trig"])
+        if dh_kernels:  # the positions from the pass the identifiability stage needs
+            factored = Residuals(model, data, 1.0, 1.0).factored(model.start())
+            tool_p = factored[0][:, :3] + data.points[:, 0]
+        else:  # the positions are all this needs
+            tool_p = tool_positions(table, data.q)
     else:
         plain = ParameterModel(model.table, [], model.n_markers, False)
         tool = _tool_frames(plain, plain.values(None)[0], data.q)
@@ -166,7 +161,7 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
                 " frame, fit it (--params …,world); else check --units and --angles"
             )
     if tool is None or not (fit_world or fit_markers):
-        return reach
+        return factored
     result = register(
         tool,
         data.points,
@@ -188,7 +183,7 @@ def _start(model: ParameterModel, data: FitData, units: str) -> float:
         if k == 0 and result.marker_rotation is not None:
             T[:3, :3] = result.marker_rotation
         model.set_frame(frame, T)
-    return reach
+    return None
 
 
 def _span(points: Array) -> float:
@@ -231,11 +226,16 @@ class _Start:
 
 
 def _identify(
-    model: ParameterModel, data: FitData, grouped: set[Kind], reduce: bool
+    model: ParameterModel,
+    data: FitData,
+    grouped: set[Kind],
+    reduce: bool,
+    factored: tuple[Array, Array] | None = None,
 ) -> tuple[ParameterModel, list[Dropped], _Start]:
-    """Drops what the poses cannot identify (group members; promises with ``reduce``)."""
+    """Drops what the poses cannot identify (group members; promises with ``reduce``).
+    ``factored``: :meth:`Residuals.factored` at the start, unit weights, if at hand."""
     v0 = model.start()
-    r, R_aug = Residuals(model, data, 1.0, 1.0).factored(v0)
+    r, R_aug = factored or Residuals(model, data, 1.0, 1.0).factored(v0)
     P = len(v0)
     R = R_aug[:P, :P]
     order = [model.kinds.index(k) for k in chain_order(model.kinds, model.table)]
@@ -543,8 +543,8 @@ def _prepare(table: Table | UrdfArm, m: Measurements, options: Options, units: s
         raise CalibrationError(
             f"{len(fit)} samples are too few to fit {len(model.kinds)} parameters", file=m.source
         )
-    _start(model, data, units)
-    model, dropped, start = _identify(model, data, grouped, options.reduce)
+    factored = _start(model, data, units)
+    model, dropped, start = _identify(model, data, grouped, options.reduce, factored)
     if any(isinstance(k, DHEntry) for k in grouped):  # the dh group was asked for
         _warn_parallel_axes(model)
     return _Problem(model, dropped, data, fit, hold, start)
