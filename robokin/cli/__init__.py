@@ -111,6 +111,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     # arrays once, so it asks for plain pages unless the environment says otherwise; numpy
     # reads this when it is imported, which no command has done yet.
     os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
+    # OpenBLAS (numpy's BLAS) starts a thread per core when numpy is imported, and its
+    # threads spin after each call: robokin calibrate on 10⁵ samples used 0.1 s more CPU,
+    # taken from the other core (polars' reader, a busy machine), though its large BLAS
+    # calls run on one thread anyway (robokin.calibration) and other commands' matrices
+    # are small; so a command starts BLAS on one thread unless the environment says otherwise.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     handler = DeferredHandler()
     log.handlers[:] = [handler]
     log.setLevel(logging.INFO)
