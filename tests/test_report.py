@@ -69,3 +69,13 @@ def test_the_plot_data_is_in_the_data_units_and_says_what_it_clips() -> None:
     assert plain["bins"][-1] == pytest.approx(
         max(plain["before"].max(), plain["after"].max()), rel=1e-12
     )
+
+
+def test_error_lengths_are_numpys_norms_to_the_bit() -> None:
+    """The plot's error lengths are np.linalg.norm's, at every scale (the same histogram)."""
+    from robokin.report import _lengths
+
+    rng = np.random.default_rng(5)
+    for scale in (1e-9, 1e-3, 1.0, 1e3):
+        vectors = rng.normal(size=(5000, 3)) * scale
+        assert np.array_equal(_lengths(vectors), np.linalg.norm(vectors, axis=1))
