@@ -7,6 +7,7 @@ matplotlib or meshcat.  Bad input of any kind ends with status 2 and one line on
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import logging
 import os
@@ -110,13 +111,34 @@ def main(argv: Sequence[str] | None = None) -> int:
     # arrays once, so it asks for plain pages unless the environment says otherwise; numpy
     # reads this when it is imported, which no command has done yet.
     os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
+    # OpenBLAS (numpy's BLAS) starts a thread per core when numpy is imported, and its
+    # threads spin after each call: robokin calibrate on 10⁵ samples used 0.1 s more CPU,
+    # taken from the other core (polars' reader, a busy machine), though its large BLAS
+    # calls run on one thread anyway (robokin.calibration) and other commands' matrices
+    # are small; so a command starts BLAS on one thread unless the environment says otherwise.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     handler = DeferredHandler()
     log.handlers[:] = [handler]
     log.setLevel(logging.INFO)
     log.propagate = False
-    with warnings.catch_warnings():
-        warnings.showwarning = python_warning
-        return _run(handler, argv)
+    # A command is a short process: the cyclic garbage collector's passes, each over every
+    # object its imports made (numpy, polars, Pillow: some 50 000), cost robokin calibrate on
+    # 10⁵ samples 30–60 ms [CPU] and free next to nothing, so they wait until the command
+    # returns (``view`` serves until stopped and keeps them).  Called as the console script
+    # (no ``argv``), the process then ends: what it holds is frozen, so that neither the next
+    # collection nor the one at exit scans it all.
+    paused = gc.isenabled() and "view" not in (argv if argv is not None else sys.argv[1:])
+    if paused:
+        gc.disable()
+    try:
+        with warnings.catch_warnings():
+            warnings.showwarning = python_warning
+            return _run(handler, argv)
+    finally:
+        if paused:
+            if argv is None:
+                gc.freeze()
+            gc.enable()
 
 
 def _run(handler: DeferredHandler, argv: Sequence[str] | None) -> int:
