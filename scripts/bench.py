@@ -1166,14 +1166,41 @@ def section_read(rep: Report) -> None:
     if 10**6 in races:
         r = races[10**6]
         ours = r.median("read_measurements")
+        fresh = statistics.median(
+            float(run_child([sys.executable, "-c", FRESH_READ, str(rep.files.csv(10**6))])[2])
+            for _ in range(3)
+        )
+        rep.md += [
+            f"A fresh process reading the 10⁶-row file as `robokin calibrate` does (plain"
+            f" memory pages, polars' import included; median of three): {fmt_time(fresh)}."
+            "  In this process numpy asks for huge pages, its default: where the kernel"
+            " compacts memory to find them (transparent huge pages on `madvise`), a large"
+            " read's first touch of its arrays can cost a second more, which the command line"
+            ' avoids (README, "Speed"; `NUMPY_MADVISE_HUGEPAGE=0` does it for a Python'
+            " program).",
+            "",
+        ]
         rep.goal(
             "reading a 10⁶-row measurements file well under 1 s (for the 10⁶ calibration)",
-            fmt_time(ours),
-            ours is not None and ours <= 0.6,
-            "robokin.read_measurements, in-process (≤ 0.6 s counted as met)",
-            read_why(ours, r.median("csv.reader (reference)"))
-            + f"  `loadtxt` alone: {fmt_time(r.median('read_measurements, loadtxt parser'))}.",
+            fmt_time(fresh),
+            fresh <= 0.6,
+            "a fresh process as the command reads (≤ 0.6 s counted as met)",
+            read_why(fresh, r.median("csv.reader (reference)"))
+            + f"  In this process: {fmt_time(ours)}; `loadtxt` alone:"
+            f" {fmt_time(r.median('read_measurements, loadtxt parser'))}.",
         )
+
+
+FRESH_READ = r"""
+import os, sys, time
+os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")  # as the command line does (robokin/cli)
+from robokin.measurements import read_measurements
+from robokin.tables import load_table
+table = load_table("anthropomorphic")
+start = time.perf_counter()
+read_measurements(sys.argv[1], table)
+print(time.perf_counter() - start)
+"""
 
 
 def import_cost(module: str) -> float | None:
