@@ -197,10 +197,13 @@ def _thread_count(N: int, key: object) -> int:
     return slower if _large_batches % 8 == 0 else faster
 
 
+_SLICES = 16  # slices of a large batch (fewer when each would be under PARALLEL_MIN / 8)
+
+
 def _in_slices(N: int, run: Callable[[int, int], object], key: object = None) -> None:
     """``run(start, stop)`` over ``range(N)``: one call, or contiguous slices on threads.
 
-    A large batch is cut into about eight slices per thread, which the calling thread and
+    A large batch is cut into :data:`_SLICES` slices, which the calling thread and
     ``threads() - 1`` pool threads take in turn from one queue: on a shared machine one
     thread may be descheduled, and the others then take its share instead of waiting for it.
     ``key`` names the kind of work, for :func:`_thread_count`'s measurements.
@@ -214,33 +217,51 @@ def _in_slices(N: int, run: Callable[[int, int], object], key: object = None) ->
 
 
 def _run_slices(N: int, run: Callable[[int, int], object], count: int) -> None:
-    if count <= 1:
+    if N < PARALLEL_MIN:
         run(0, N)
+        return
+    # The same slices whatever the thread count, so that a result summed slice by slice
+    # (a Gram, a blocked QR) has the same bits on one thread as on several
+    step = max(PARALLEL_MIN // 8, -(-N // _SLICES))
+    slices = list(itertools.pairwise([*range(0, N, step), N]))
+    if count <= 1:
+        for a, b in slices:
+            run(a, b)
         return
     global _pool
     if _pool is None or _pool[1] < count - 1:
+        if _pool is not None:
+            _pool[0].shutdown(wait=False)  # its threads end once idle
         _pool = ThreadPoolExecutor(count - 1, thread_name_prefix="robokin-batch"), count - 1
-    step = max(PARALLEL_MIN // 8, -(-N // (8 * count)))
     # a C iterator: each next() is atomic under the GIL, so the threads share it safely
-    queue = itertools.pairwise([*range(0, N, step), N])
+    queue = iter(slices)
 
     def take_turns() -> None:
         for a, b in queue:
             run(a, b)
 
     helpers = [_pool[0].submit(take_turns) for _ in range(count - 1)]
+    failure: BaseException | None = None
+    own_failed = False
     try:
         take_turns()
+    except BaseException:
+        own_failed = True
+        raise
     finally:
         for helper in helpers:
             # a helper not started yet (on a busy machine a thread can take milliseconds to
-            # wake) has nothing left to do: only the ones running a slice are waited for,
-            # yielding the core rather than sleeping (waking would take as long again)
+            # wake) has nothing left to do; the running ones are all waited for, yielding the
+            # core rather than sleeping (waking would take as long again), so that no slice
+            # still writes into the caller's arrays once this returns or raises
             if not helper.cancel():
-                deadline = time.perf_counter() + 0.002
-                while not helper.done() and time.perf_counter() < deadline:
+                while not helper.done():
                     os.sched_yield()
-                helper.result()  # re-raises a slice's exception here
+                error = helper.exception()
+                if failure is None and error is not None:
+                    failure = error
+        if failure is not None and not own_failed:
+            raise failure  # a helper's slice failed (the caller's own error goes first)
 
 
 @dataclass(frozen=True)

@@ -442,6 +442,57 @@ def test_slices_cover_the_batch_once_and_a_slices_error_reaches_the_caller(
     with pytest.raises(RobokinError, match="slice failed"):
         batch._in_slices(N, fail_at_500)
 
+    # once the error is raised, no slice is still running: nothing writes into the caller's
+    # arrays afterwards (a slow helper slice is waited for, not left behind)
+    import time
+
+    running, failed = np.zeros(1, dtype=int), []
+
+    def slow_or_failing(a: int, b: int) -> None:
+        # the first slice a pool thread takes fails at once; every other slice is slow
+        with lock:
+            running[0] += 1
+            fail = not failed and threading.current_thread().name.startswith("robokin-batch")
+            if fail:
+                failed.append(a)
+        try:
+            if fail:
+                raise RobokinError("a helper's slice failed")
+            time.sleep(0.01)
+        finally:
+            with lock:
+                running[0] -= 1
+
+    for _ in range(5):
+        failed.clear()
+        with pytest.raises(RobokinError, match="a helper's slice failed"):
+            batch._in_slices(N, slow_or_failing)
+        assert running[0] == 0
+
+
+@pytest.mark.parametrize("backend", ["numpy", pytest.param("numba", marks=needs_numba)])
+def test_a_calibration_has_the_same_bits_on_one_thread_or_several(
+    monkeypatch: pytest.MonkeyPatch, backend: str
+) -> None:
+    # The Gram and the blocked QR are summed slice by slice: the slices must not depend on
+    # the thread count, or the estimates' last bits would change with it (and, unless
+    # ROBOKIN_THREADS is set, from one call to the next as the process re-measures)
+    from robokin.calibration import calibrate
+    from robokin.simulation import simulate
+
+    table = load_table("ur5")
+    data = simulate(table, 3000, 1e-4, {"joint2.a": -0.4253}, seed=2)
+    monkeypatch.setattr(batch, "PARALLEL_MIN", 256)
+    monkeypatch.setenv(batch.BACKEND_ENV, backend)
+    results = []
+    for count in ("1", "2", "3"):
+        monkeypatch.setenv(batch.THREADS_ENV, count)
+        monkeypatch.setattr(batch, "_pool", None)
+        result = calibrate(table, data, params=["dh"], reduce=True)
+        results.append(np.array([p.estimate for p in result.params]))
+    np.testing.assert_array_equal(results[1], results[0])
+    np.testing.assert_array_equal(results[2], results[0])
+
 
 def test_threads_unless_set_are_whichever_this_process_measured_faster(
     monkeypatch: pytest.MonkeyPatch,
