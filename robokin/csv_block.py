@@ -158,12 +158,19 @@ def _polars(data: bytes, start: int, end: int, n: int, width: int,
     return values
 
 
+# The information separators, which numpy's loadtxt takes for white space around a number
+# (Python's str.isspace) but float() refuses; polars refuses them too
+_LOADTXT_SPACE = (b"\x1c", b"\x1d", b"\x1e", b"\x1f")
+
+
 def _loadtxt(data: bytes, start: int, end: int, n: int, width: int,
              used: list[int]) -> Array | None:  # fmt: skip
     """The used columns of the ``n`` lines of ``data[start:end]`` by numpy's ``loadtxt``,
     or None.  Reading every column, it refuses a line whose number of cells differs from
     the first's; with the commas' count right, every line then has ``width`` cells.  With
     some columns unused, the cells are counted here."""
+    if any(data.find(c, start, end) >= 0 for c in _LOADTXT_SPACE):
+        return None  # loadtxt strips them around a number as space; float() refuses them
     if len(used) < width and any(line.count(b",") != width - 1
                                  for line in data[start:end].split(b"\n")):  # fmt: skip
         return None

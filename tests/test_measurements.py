@@ -275,7 +275,8 @@ def measurement_files(draw: st.DrawFn) -> tuple[str, dict[str, str]]:
         cells = lines[row].split(",")
         at = draw(st.integers(0, len(cells) - 1))
         cells[at] = draw(st.sampled_from(["abc", "nan", "inf", "1e400", "1e16", "", "1,2",
-                                          "0x10", "1_000", "1.5.1", "--1"]))  # fmt: skip
+                                          "0x10", "1_000", "1.5.1", "--1", "3\x1f",
+                                          "\x1c0.5"]))  # fmt: skip
         lines[row] = ",".join(cells)
     body = ",".join(columns) + "\n" + "\n".join(lines) + "\n" * draw(st.integers(0, 3))
     if draw(st.integers(0, 5)) == 0:
@@ -303,6 +304,22 @@ def test_fast_path_reads_bit_for_bit_what_the_validating_reader_reads(
         if slow is not None:
             assert fast is not None
             _assert_identical(fast, slow)
+
+
+@pytest.mark.parametrize("separator", ["\x1c", "\x1d", "\x1e", "\x1f"])
+@pytest.mark.parametrize("cell", ["3{}", "{}3"])
+def test_separators_by_a_number_are_refused_by_every_parser(
+    separator: str, cell: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # numpy's loadtxt takes the information separators for space around a number, float()
+    # does not: the fast path must refuse the cell as the validating reader does
+    table = robokin.load_table("anthropomorphic")
+    path = tmp_path / "m.csv"
+    path.write_text(f"q1,q2,q3,x,y,z\n0,0,0,1,2,3\n0,0,0,1,2,{cell.format(separator)}\n")
+    _, slow_error, _ = _read_with(path, table, "validating", monkeypatch)
+    assert slow_error is not None and f"{path}:3: column z" in slow_error
+    for parser in PARSERS:
+        assert _read_with(path, table, parser, monkeypatch)[1] == slow_error, parser
 
 
 def test_fast_path_answers_for_plain_files_and_comments(
@@ -378,7 +395,9 @@ def pose_files(draw: st.DrawFn) -> str:
         cells = [str(start + k) if name in ("index", "") else "x" if name == "note" else
                  _number_text(draw(st.floats(-10, 10)), style) for name in columns]  # fmt: skip
         lines.append(",".join(cells))
-    _blank_and_bad(draw, lines, ["", "# c", " "], ["abc", "nan", "inf", "", "2.5", "0", "1e300"])
+    _blank_and_bad(
+        draw, lines, ["", "# c", " "], ["abc", "nan", "inf", "", "2.5", "0", "1e300", "0.3\x1c"]
+    )
     return ",".join(columns) + "\n" + "\n".join(lines) + "\n"
 
 
@@ -431,7 +450,9 @@ def target_files(draw: st.DrawFn) -> str:
         cells = [str(2 * k) if name in ("index", "") else "x" if name == "note" else
                  _number_text(draw(st.floats(-3, 3)), style) for name in columns]  # fmt: skip
         lines.append(",".join(cells))
-    _blank_and_bad(draw, lines, ["", "  # c", " "], ["abc", "nan", "inf", "", "0.5", "0"])
+    _blank_and_bad(
+        draw, lines, ["", "  # c", " "], ["abc", "nan", "inf", "", "0.5", "0", "0.3\x1f"]
+    )
     return ",".join(columns) + "\n" + "\n".join(lines) + "\n"
 
 
