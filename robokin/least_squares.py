@@ -13,9 +13,11 @@ the linear model predicts and shrinks when it succeeds (Nielsen's rule).
 It stops as MINPACK does (``ftol``, ``xtol``, ``gtol``, at most ``100 · p`` evaluations), with
 scipy's wording of the reason; ``tests/test_least_squares.py`` holds it to
 ``scipy.optimize.least_squares(method="lm")`` on the same problems.  Squaring the condition
-number costs nothing here: the fit is refused well before the scaled Jacobian's condition
-number comes near 1e8 (:mod:`robokin.identifiability`), and an inexact step only costs an
-iteration, never the optimum (where ``Jᵀr = 0``).
+number costs little here: the identifiability selection keeps columns up to a scaled
+condition number of about 1e7 (:mod:`robokin.identifiability`), so ``S``'s eigenvalues down
+to about 1e-14 of the largest carry information; only those below rounding (ε · p of the
+largest) are damped away, and an inexact step costs an iteration, never the optimum (where
+``Jᵀr = 0``; the test holds nearly collinear columns to the least-squares optimum).
 """
 
 from __future__ import annotations
@@ -63,6 +65,9 @@ class Solution:
     success: bool
 
 
+_ROUNDING = 2.2e-16  # float64's epsilon: JᵀJ's eigenvalues below ~ε·p·max are noise
+
+
 def levenberg_marquardt(
     normal: Callable[[Array], Normal],
     x0: Array,
@@ -100,8 +105,10 @@ def levenberg_marquardt(
         w = np.maximum(w, 0.0)
         Vg = V.T @ g
         while True:
-            if lam == 0.0 and w[0] <= 1e-14 * w[-1]:  # singular: no Gauss–Newton step
-                lam = 1e-3 * w[-1]
+            if lam == 0.0 and w[0] <= _ROUNDING * len(w) * w[-1]:
+                # JᵀJ singular to rounding: damped just enough that the directions rounding
+                # cannot resolve take no step, the others their Gauss–Newton one
+                lam = _ROUNDING * len(w) * w[-1]
             c = -Vg / (w + lam)
             y = V @ c
             step = y / scale

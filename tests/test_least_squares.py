@@ -149,3 +149,17 @@ def test_a_least_squares_calibration_does_not_import_scipy() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+@pytest.mark.parametrize("eps", [2e-7, 1e-7, 5e-8])
+def test_nearly_collinear_columns_still_reach_the_optimum(eps: float) -> None:
+    # Columns this close (condition ~1e7 of the scaled J, ~1e14 of JᵀJ) pass the
+    # identifiability selection; the solver must not damp its steps into stopping short.
+    rng = np.random.default_rng(0)
+    A, b, noise = rng.normal(size=(300, 5)), rng.normal(size=300), rng.normal(size=300)
+    A[:, 4] = A[:, 3] + eps * noise
+    best = np.linalg.lstsq(A, b, rcond=None)[0]
+    optimum = float((A @ best - b) @ (A @ best - b))
+    solution = levenberg_marquardt(lambda x: Normal.of(A @ x - b, A), np.zeros(5))
+    assert solution.success
+    assert solution.ssr <= optimum * (1 + 1e-9)
