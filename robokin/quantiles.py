@@ -18,7 +18,9 @@ from __future__ import annotations
 import math
 from statistics import NormalDist
 
-ASYMPTOTIC_DOF = 1000  # from here on the expansion's error is below 1e-15 (relative)
+# From here on the expansion's error is below 1e-15 (relative) for the calibration's
+# p = 0.975, and about 3e-11 as far out as p = 1 − 1e-12
+ASYMPTOTIC_DOF = 1000
 
 
 def t_quantile(p: float, dof: int) -> float:
@@ -28,8 +30,9 @@ def t_quantile(p: float, dof: int) -> float:
     """
     if not 0.0 < p < 1.0:
         raise ValueError(f"p must be in (0, 1), got {p!r}")
-    if dof < 1:
-        raise ValueError(f"dof must be at least 1, got {dof!r}")
+    if dof < 1 or dof != int(dof):
+        raise ValueError(f"dof must be a whole number, at least 1, got {dof!r}")
+    dof = int(dof)
     if p < 0.5:
         return -t_quantile(1.0 - p, dof)
     if p == 0.5:
@@ -43,15 +46,15 @@ def t_quantile(p: float, dof: int) -> float:
         return _cornish_fisher(z, dof)
     target = 2.0 * p - 1.0  # P(|T| ≤ t)
     log_norm = math.lgamma((dof + 1) / 2) - math.lgamma(dof / 2) - 0.5 * math.log(dof * math.pi)
-    t = max(_cornish_fisher(z, dof), z)  # P(|T| ≤ t) is concave: Newton stays above 0
-    last = math.inf
-    for _ in range(50):  # quadratic convergence: a handful of steps, then rounding noise
+    # P(|T| ≤ t) is increasing and concave for t > 0: from below the root, Newton's steps stay
+    # below it and climb to it (quadratically near it; in a heavy tail far out, by about a
+    # third of t a step), and from above, the first step lands below it
+    t = max(_cornish_fisher(z, dof), z)
+    for _ in range(400):
         density = math.exp(log_norm - (dof + 1) / 2 * math.log1p(t * t / dof))
         step = (target - _central(t, dof)) / (2.0 * density)
-        if abs(step) >= last:
-            break
-        t, last = t + step, abs(step)
-        if last <= 1e-14 * t:
+        t = max(t + step, 0.5 * t)
+        if abs(step) <= 1e-15 * t:
             break
     return t
 

@@ -132,8 +132,18 @@ def test_t_quantiles_match_scipy_over_every_dof_a_calibration_meets(p: float) ->
         assert t_quantile(p, dof) == pytest.approx(float(special.stdtrit(dof, p)), rel=1e-10), dof
 
 
+@pytest.mark.parametrize("p", [1 - 1e-7, 1 - 1e-9, 1e-9])
+def test_t_quantiles_far_in_heavy_tails(p: float) -> None:
+    # With few degrees of freedom the quantile is far out (10³ at ν = 3, p = 1 − 1e-9):
+    # Newton climbs there in many growing steps, which must not be taken for divergence.
+    # The precision left is what 2p − 1 keeps of the tail probability (about 1e-7 at 1e-9).
+    for dof in range(3, 40):
+        expected = float(special.stdtrit(dof, p))
+        assert t_quantile(p, dof) == pytest.approx(expected, rel=1e-6), dof
+
+
 def test_t_quantiles_refuse_what_has_none() -> None:
-    for p, dof in ((0.0, 5), (1.0, 5), (0.5, 0), (1.5, 3)):
+    for p, dof in ((0.0, 5), (1.0, 5), (0.5, 0), (1.5, 3), (0.9, 2.5)):
         with pytest.raises(ValueError):
             t_quantile(p, dof)
     assert t_quantile(0.5, 7) == 0.0
