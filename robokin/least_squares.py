@@ -131,6 +131,8 @@ def levenberg_marquardt(
                 lam = 1e-3 * w[-1] if lam == 0.0 else lam * grow
                 grow *= 2.0
             done = 1 * f_done + 2 * x_done
+            if done and not np.isfinite(candidate.ssr):  # the steps shrank against a wall
+                return Solution(x, at.ssr, evaluations, tuple(accepted), _MESSAGES[5], False)
             if done:
                 return Solution(x, at.ssr, evaluations, tuple(accepted), _MESSAGES[done], True)
             if evaluations >= limit:

@@ -173,3 +173,18 @@ def test_nearly_collinear_columns_still_reach_the_optimum(eps: float) -> None:
     solution = levenberg_marquardt(lambda x: Normal.of(A @ x - b, A), np.zeros(5))
     assert solution.success
     assert solution.ssr <= optimum * (1 + 1e-9)
+
+
+def test_a_model_that_cannot_be_evaluated_beyond_the_start_is_no_success() -> None:
+    # Every step lands where the residuals are NaN: the steps shrink until xtol would hold,
+    # but that is not convergence, and the solver must say why it stopped.
+    x0 = np.array([1.0, 2.0])
+
+    def normal(x: np.ndarray) -> Normal:
+        if np.array_equal(x, x0):
+            return Normal.of(np.ones(3), np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]))
+        return Normal.of(np.full(3, np.nan), np.full((3, 2), np.nan))
+
+    solution = levenberg_marquardt(normal, x0)
+    assert not solution.success and "not finite" in solution.message
+    assert np.array_equal(solution.x, x0)
