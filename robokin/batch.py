@@ -251,13 +251,15 @@ def _run_slices(N: int, run: Callable[[int, int], object], count: int) -> None:
     finally:
         for helper in helpers:
             # a helper not started yet (on a busy machine a thread can take milliseconds to
-            # wake) has nothing left to do; the running ones are all waited for, yielding the
-            # core rather than sleeping (waking would take as long again), so that no slice
-            # still writes into the caller's arrays once this returns or raises
+            # wake) has nothing left to do; the running ones are all waited for, so that no
+            # slice still writes into the caller's arrays once this returns or raises: first
+            # yielding the core for a moment (a slice that is about to end is not worth
+            # sleeping for: waking would take as long again), then blocking
             if not helper.cancel():
-                while not helper.done():
+                deadline = time.perf_counter() + 0.002
+                while not helper.done() and time.perf_counter() < deadline:
                     os.sched_yield()
-                error = helper.exception()
+                error = helper.exception()  # blocks until the helper is done
                 if failure is None and error is not None:
                     failure = error
         if failure is not None and not own_failed:
