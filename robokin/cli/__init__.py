@@ -39,7 +39,6 @@ _SUBCOMMANDS = {
     "robokin.cli.view": ("view",),
     "robokin.cli.ik": ("ik",),
 }
-_SUBCOMMAND_MODULES = tuple(_SUBCOMMANDS)
 
 
 class _Version(argparse.Action):
