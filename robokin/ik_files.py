@@ -227,7 +227,7 @@ def _fast_targets(data: bytes, file: str, revolute: BoolArray, units: str, angle
     ``str.splitlines`` besides LF, or a value that reader refuses."""
     from robokin.csv_block import header_of, numeric_block
 
-    if b"#" in data or not data.isascii() or any(c in data for c in b"\x0b\x0c\x1c\x1d\x1e\x1f"):
+    if b"#" in data or not data.isascii() or any(c in data for c in b"\x0b\x0c\x1c\x1d\x1e"):
         return None
     found = header_of(data)
     if found is None:

@@ -489,6 +489,28 @@ def test_ik_targets_read_the_same_through_the_fast_path(
         assert fast[5] == slow[5]
 
 
+def test_ik_targets_with_a_unit_separator_by_a_number_are_refused_on_both_paths(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # 0x1F is no line end for the targets reader's str.splitlines (0x1C-0x1E are, and keep
+    # the fast path away): the fast path's parser must refuse it in a cell as float() does
+    from robokin import ik_files
+    from robokin.errors import TargetError
+
+    path = tmp_path / "targets.csv"
+    path.write_text("x,y,z\n0.1,0.2,0.3\n0.1,0.2,0.3\x1f\n")
+    revolute = np.array([True, False, True])
+    errors = []
+    for fast in (False, True):
+        with monkeypatch.context() as patch:
+            if not fast:
+                patch.setattr(ik_files, "_fast_targets", lambda *args: None)
+            with pytest.raises(TargetError) as info:
+                ik_files.read_targets(path, revolute)
+        errors.append(str(info.value))
+    assert errors[1] == errors[0] and f"{path}:3" in errors[0]
+
+
 def test_commands_that_need_little_import_little(tmp_path: Path) -> None:
     """convert, urdf, simulate and calibrate on a table load neither Pinocchio nor
     matplotlib (calibration.png is drawn with Pillow), and a small CSV is read without
