@@ -132,10 +132,10 @@ def _start(model: ParameterModel, data: FitData, units: str) -> tuple[Array, Arr
         # With the DH kernels taking the fit, its passes are counted up front: one large
         # enough to pay for numba has the default backend load it now rather than midway; a
         # smaller one stays on numpy (robokin.batch, FIT_WEIGHT)
-        dh_kernels = model.n_markers == 1 and not model.orientation
-        if dh_kernels and _PASSES * len(data.q) * table.n * FIT_WEIGHT >= LOAD_AFTER:
-            resolve_backend(None, LOAD_AFTER)
-        if dh_kernels:  # the positions from the pass the identifiability stage needs
+        if model.n_markers == 1 and not model.orientation:
+            if _PASSES * len(data.q) * table.n * FIT_WEIGHT >= LOAD_AFTER:
+                resolve_backend(None, LOAD_AFTER)
+            # the positions from the pass the identifiability stage needs
             factored = Residuals(model, data, 1.0, 1.0).factored(model.start())
             tool_p = factored[0][:, :3] + data.points[:, 0]
         else:  # the positions are all this needs
