@@ -126,7 +126,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # returns (``view`` serves until stopped and keeps them).  Called as the console script
     # (no ``argv``), the process then ends: what it holds is frozen, so that neither the next
     # collection nor the one at exit scans it all.
-    paused = gc.isenabled() and "view" not in (argv if argv is not None else sys.argv[1:])
+    paused = gc.isenabled() and _command(sys.argv[1:] if argv is None else argv) != "view"
     if paused:
         gc.disable()
     try:
