@@ -220,3 +220,20 @@ def test_too_few_samples_and_a_fitted_parameter_in_a_tool_rotation_are_refused(
     fitted = json.loads((out_dir / "calibration.json").read_text())["params"]
     calibrated = robokin.load_table(out_dir / "anthropomorphic_calibrated.toml")
     assert calibrated.tool.rpy[1].evaluate(calibrated.params) == fitted["l3"]["estimate"] / 10
+
+
+@pytest.mark.parametrize("separator", ["\x1c", "\x1f"])
+def test_a_cell_with_an_information_separator_stops_calibrate_at_its_line(
+    separator: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # numpy's reader took these bytes for space around a number and calibrated anyway
+    lines = (ROOT / "data/measurements.csv").read_text().splitlines()
+    lines[5] += separator
+    csv, out = tmp_path / "m.csv", tmp_path / "out"
+    csv.write_text("\n".join(lines) + "\n")
+    status, stdout, err = _run(capsys, "calibrate", "anthropomorphic", str(csv), "--out-dir",
+                               str(out))  # fmt: skip
+    assert status == 2 and stdout == ""
+    assert err.startswith(f"robokin: error: {csv}:6: column z: ") and err.count("\n") == 1, err
+    assert "is not a number" in err
+    assert not out.exists()
