@@ -93,3 +93,10 @@ class MatrixError(RobokinError):
 
 class TargetError(RobokinError):
     """A targets file, a calibration's frames or an inverse kinematics input is malformed."""
+
+
+class InternalError(RobokinError):
+    """robokin broke its own promise (a written model that does not predict what was fitted):
+    a defect to report, not bad input.  The command line exits with status 3 for it."""
+
+    exit_status = 3

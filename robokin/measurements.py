@@ -85,6 +85,21 @@ class Measurements:
             self.index[rows], self.q[rows], self.x[rows], self.source, rotations, lines
         )
 
+    def pose_ids(self) -> IntArray:
+        """``(N,)`` each sample's pose, numbered 0 … P−1 in order of first appearance: rows
+        whose joint values are identical (bit for bit) are repeated measurements of one pose,
+        so a held-out set or a cross-validation fold takes a pose's rows together."""
+        _, first, inverse = np.unique(self.q, axis=0, return_index=True, return_inverse=True)
+        order = np.argsort(first, kind="stable")  # number the poses as the file meets them
+        rank = np.empty_like(order)
+        rank[order] = np.arange(len(order))
+        return np.asarray(rank[inverse.reshape(-1)], dtype=np.intp)
+
+    @property
+    def n_poses(self) -> int:
+        """How many distinct poses the samples hold (see :meth:`pose_ids`)."""
+        return len(np.unique(self.q, axis=0)) if self.n_samples else 0
+
 
 @dataclass(frozen=True)
 class _Layout:

@@ -35,6 +35,60 @@ class ParameterEstimate:
 
 
 @dataclass(frozen=True)
+class Candidate:
+    """One model that ``params="auto"`` compared by cross-validation.
+
+    ``label``: how the table of candidates names it (``world,marker``, ``+offsets``,
+    ``+placement, prior``); ``params``: the names and groups it fits; ``prior``: whether it
+    adds the prior towards nominal; ``n_params``: the parameters it fitted on all training
+    samples; ``fit_rms``, ``cv_rms`` [m]: the RMS 3-D error of that fit and of the held-out
+    folds (NaN when it could not be fitted: ``note`` says why).
+    """
+
+    label: str
+    params: tuple[str, ...]
+    prior: bool
+    n_params: int
+    fit_rms: float
+    cv_rms: float
+    note: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        """``calibration.json``'s entry for it (``selection.candidates``)."""
+        nan = self.cv_rms != self.cv_rms
+        return {
+            "label": self.label,
+            "params": list(self.params),
+            "prior": self.prior,
+            "n_params": self.n_params,
+            "fit_rms": None if self.fit_rms != self.fit_rms else self.fit_rms,
+            "cv_rms": None if nan else self.cv_rms,
+            "note": self.note,
+        }
+
+
+@dataclass(frozen=True)
+class Selection:
+    """How ``params="auto"`` chose the model: ``folds`` K-fold cross-validation over whole
+    poses (seeded by ``seed``), ``candidates`` in the order tried, ``chosen`` the index of
+    the winner (the lowest ``cv_rms``)."""
+
+    folds: int
+    seed: int
+    candidates: tuple[Candidate, ...]
+    chosen: int
+
+    def to_dict(self) -> dict[str, Any]:
+        """``calibration.json``'s ``selection``."""
+        return {
+            "folds": self.folds,
+            "seed": self.seed,
+            "chosen": self.candidates[self.chosen].label,
+            "candidates": [c.to_dict() for c in self.candidates],
+        }
+
+
+@dataclass(frozen=True)
 class CalibrationResult:
     """Everything a calibration found; ``to_dict()`` is what ``calibration.json`` holds.
 
@@ -70,6 +124,8 @@ class CalibrationResult:
       solver's own message.
     - ``residuals_before``, ``residuals_after``: ``(n_fit · K, 3)`` predicted − measured
       positions [m] (K markers per sample).
+    - ``selection``: how ``params="auto"`` chose the model (:class:`Selection`), else None;
+      ``prior``: the prior's tolerances ``{"length": [m], "angle": [rad]}``, else None.
     """
 
     arm: str
@@ -102,6 +158,10 @@ class CalibrationResult:
     nominal_table: Table | UrdfArm = field(repr=False)
     residuals_before: Array = field(repr=False)
     residuals_after: Array = field(repr=False)
+    # how params="auto" chose the model (None when the parameters were given)
+    selection: Selection | None = None
+    # the prior's tolerances {"length": [m], "angle": [rad]} (None: no prior)
+    prior: dict[str, float] | None = None
 
     @property
     def sigma(self) -> float:
@@ -152,4 +212,8 @@ class CalibrationResult:
                 "message": self.message,
             }
         )
+        if self.selection is not None:
+            data["selection"] = self.selection.to_dict()
+        if self.prior is not None:
+            data["prior"] = dict(self.prior)
         return data

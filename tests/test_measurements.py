@@ -544,3 +544,12 @@ def test_commands_that_need_little_import_little(tmp_path: Path) -> None:
     assert all(status == 0 for _, status, _ in seen), seen
     assert all(heavy == [] for _, _, heavy in seen), seen
     assert (tmp_path / "out" / "calibration.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_pose_ids_number_repeats_of_one_pose_together_in_file_order():
+    # rows 0 and 2 repeat one pose, rows 1 and 4 another; numbering follows first appearance
+    q = np.array([[1.0, 2.0], [0.0, 0.0], [1.0, 2.0], [3.0, 3.0], [0.0, 0.0], [1.0, 2.0 + 1e-15]])
+    m = Measurements(np.arange(6), q, np.zeros((6, 3)))
+    assert m.pose_ids().tolist() == [0, 1, 0, 2, 1, 3]  # a last-bit difference is another pose
+    assert m.n_poses == 4
+    assert m.take(np.array([1, 4])).n_poses == 1

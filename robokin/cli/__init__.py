@@ -162,7 +162,7 @@ def _run(handler: DeferredHandler, argv: Sequence[str] | None) -> int:
     except RobokinError as exc:
         handler.finish(show=False)  # the error is the one line; what led to it is moot
         print(one_line(f"robokin: error: {in_options(exc)}"), file=sys.stderr)
-        return 2
+        return int(getattr(exc, "exit_status", 2))  # InternalError: 3
     except KeyboardInterrupt:
         handler.finish(show=True)
         print("robokin: interrupted", file=sys.stderr)
