@@ -3,19 +3,18 @@
 The calibration plot is most of a small ``robokin calibrate``'s run time when drawn with
 matplotlib (importing it alone takes about 0.3 s; docs/benchmarks.md), so it is drawn here
 instead: Pillow loads in a few milliseconds and the chart takes about as long again.  The
-chart is drawn at twice its size and scaled down, which smooths its lines.  The font is the
-DejaVu Sans that matplotlib ships (found without importing matplotlib), else Pillow's own.
+chart is drawn at twice its size and scaled down, which smooths its lines.  The font is
+Pillow's own scalable one (``ImageFont.load_default(size)``, Pillow 10.1 or later), so no
+other package is needed for it.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import io
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,12 +33,33 @@ def hex_colour(text: str) -> Colour:
 
 @lru_cache(maxsize=8)
 def _font(size: int) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
-    spec = importlib.util.find_spec("matplotlib")
-    for folder in (spec.submodule_search_locations or []) if spec else []:
-        path = Path(folder) / "mpl-data" / "fonts" / "ttf" / "DejaVuSans.ttf"
-        if path.is_file():
-            return ImageFont.truetype(str(path), size)
+    """Pillow's scalable font at ``size`` pixels (its fixed bitmap font without FreeType)."""
     return ImageFont.load_default(size)
+
+
+# Pillow's font covers ASCII and a few signs of Latin-1 (± ° ·): the labels' other signs are
+# spelled in ASCII, and any character still missing is drawn as "?" rather than a box
+_ASCII = str.maketrans(
+    {"‖": "|", "−": "-", "–": "-", "—": "-", "×": "x", "µ": "u", "μ": "u", "σ": "s",
+     "²": "^2", "³": "^3", "→": "->", "≤": "<=", "≥": ">="}
+)  # fmt: skip
+_NO_GLYPH = "\U0010fff0"  # a private-use code point no font draws: its mask is the box
+
+
+def _mask(char: str) -> tuple[tuple[int, int], bytes]:
+    mask = _font(26).getmask(char)
+    return mask.size, bytes(mask)
+
+
+@lru_cache(maxsize=1024)
+def has_glyph(char: str) -> bool:
+    """Whether the chart's font draws ``char`` (rather than its box for a missing glyph)."""
+    return _mask(char) != _mask(_NO_GLYPH)
+
+
+def drawable(text: str) -> str:
+    """``text`` as the chart draws it: in ASCII where the font lacks a sign, ``?`` for the rest."""
+    return "".join(c if has_glyph(c) else "?" for c in text.translate(_ASCII))
 
 
 def nice_ticks(lo: float, hi: float, count: int = 6) -> list[float]:
@@ -114,7 +134,7 @@ class Chart:
     def text(self, xy: tuple[float, float], text: str, size: int = 13, anchor: str = "mm",
              colour: Colour = (0, 0, 0), rotate: bool = False) -> None:  # fmt: skip
         """``text`` at ``xy`` [px, final size]; ``anchor`` as Pillow's (``"mm"``: centred)."""
-        font = _font(SCALE * size)
+        font, text = _font(SCALE * size), drawable(text)
         x, y = SCALE * xy[0], SCALE * xy[1]
         if not rotate:
             self.draw.text((x, y), text, fill=colour, font=font, anchor=anchor)
@@ -233,7 +253,7 @@ class Chart:
     def legend(self, axes: Axes, entries: Sequence[tuple[str, Colour, float]]) -> None:
         """Patches and labels in the top right corner of ``axes``."""
         font = _font(SCALE * 11)
-        width = max(self.draw.textlength(label, font=font) for label, _, _ in entries) / SCALE
+        width = max(self.draw.textlength(drawable(t), font=font) for t, _, _ in entries) / SCALE
         right, top = axes.box[2] - 6, axes.box[1] + 6
         left = right - width - 40
         height = 8 + 18 * len(entries)

@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import io
 import math
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -11,7 +16,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
-from robokin.chart import Chart, _labels, hex_colour, nice_ticks
+from robokin.chart import Chart, _labels, drawable, has_glyph, hex_colour, nice_ticks
 
 
 @settings(derandomize=True, max_examples=200, deadline=None)
@@ -84,3 +89,53 @@ def test_a_histogram_fills_the_area_under_its_counts() -> None:
     _, top = axes.point(5.0, 100.0)
     _, bottom = axes.point(5.0, 0.0)
     assert abs(rows.min() - top / 2) <= 2 and abs(rows.max() - bottom / 2) <= 2
+
+
+def test_every_sign_the_calibration_plot_draws_has_a_glyph(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Pillow's font lacks ‖ − × µ σ …: the plot's labels are spelled with signs it has (a
+    box for a missing glyph would read as garbage), and a sign with no spelling becomes ?."""
+    from robokin.calibration import calibrate
+    from robokin.report import plot_png
+    from robokin.simulation import simulate
+    from robokin.tables import load_table
+
+    drawn: list[str] = []
+    original = Chart.text
+
+    def record(self: Chart, xy: tuple[float, float], text: str, *args: Any, **kw: Any) -> None:
+        drawn.append(text)
+        original(self, xy, text, *args, **kw)
+
+    monkeypatch.setattr(Chart, "text", record)
+    table = load_table("anthropomorphic")
+    # sub-millimetre noise: the unit is µm, and the x label has ‖ and −
+    result = calibrate(table, simulate(table, 200, 0.00002, {"l1": 2.00001}, seed=7))
+    plot_png(result)
+    labels = " ".join(drawn)
+    assert "µm" in labels and "‖" in labels and "−" in labels  # what needs spelling is drawn
+    assert not has_glyph("‖") and not has_glyph("µ")  # the font lacks them: the test matters
+    assert all(has_glyph(c) for c in drawable(labels))
+    assert drawable("error ‖p(q) − x‖ [µm] ×1e-3, bras_é") == "error |p(q) - x| [um] x1e-3, bras_?"
+
+
+def test_the_plot_needs_no_matplotlib() -> None:
+    """calibration.png draws its text with Pillow's own font: with matplotlib impossible to
+    import or find, the plot still has its labels, and matplotlib is no dependency."""
+    script = (
+        "import sys, importlib.abc\n"
+        "class Refuse(importlib.abc.MetaPathFinder):\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] == 'matplotlib':\n"
+        "            raise ImportError('matplotlib is not installed')\n"
+        "sys.meta_path.insert(0, Refuse())\n"
+        "from robokin.chart import Chart\n"
+        "chart = Chart(200, 60)\n"
+        "chart.text((100, 30), 'calibrated: RMS 1.2 mm', 13)\n"
+        "sys.stdout.buffer.write(chart.png())\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=120)
+    assert done.returncode == 0, done.stderr.decode()
+    image = np.asarray(Image.open(io.BytesIO(done.stdout)).convert("L"))
+    assert (image < 128).sum() > 100  # the text is drawn
+    pyproject = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    assert not any(d.startswith("matplotlib") for d in pyproject["project"]["dependencies"])
