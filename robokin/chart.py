@@ -74,7 +74,7 @@ def nice_ticks(lo: float, hi: float, count: int = 6) -> list[float]:
     return [k * step for k in range(first, last + 1)]
 
 
-def _labels(ticks: Sequence[float]) -> tuple[list[str], str]:
+def tick_labels(ticks: Sequence[float]) -> tuple[list[str], str]:
     """Tick labels, and an ``×1e-3``-style multiplier when the values are very small or large."""
     top = max((abs(t) for t in ticks), default=0.0)
     exponent = math.floor(math.log10(top)) if top > 0 else 0
@@ -194,14 +194,14 @@ class Chart:
         left, top, right, bottom = axes.box
         self.draw.rectangle([SCALE * left, SCALE * top, SCALE * right, SCALE * bottom],
                             outline=(0, 0, 0), width=SCALE)  # fmt: skip
-        labels, note = _labels(axes.xticks)
+        labels, note = tick_labels(axes.xticks)
         for value, label in zip(axes.xticks, labels, strict=True):
             px, _ = axes.point(value, axes.ylim[0])
             if SCALE * left - 1 <= px <= SCALE * right + 1:
                 self.draw.line([(px, SCALE * bottom), (px, SCALE * (bottom + 4))],
                                fill=(0, 0, 0), width=SCALE)  # fmt: skip
                 self.text((px / SCALE, bottom + 6), label, 11, "mt")
-        labels, note = _labels(axes.yticks)
+        labels, note = tick_labels(axes.yticks)
         if axes.log_y:
             labels, note = [_power(t) for t in axes.yticks], ""
         for value, label in zip(axes.yticks, labels, strict=True):

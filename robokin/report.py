@@ -1,4 +1,5 @@
-"""The files a calibration writes: calibrated table and URDF, ``calibration.json``, the plot.
+"""The files a calibration writes: calibrated table and URDF, ``calibration.json``, the plot
+and ``calibration.html`` (:mod:`robokin.html_report`).
 
 Everything is rendered in memory first and each file is then written atomically, so a
 failure leaves no partial output; the nominal table and URDF are never touched.
@@ -139,8 +140,10 @@ def write_outputs(
     """Write the calibration outputs into ``out_dir``; returns their paths.
 
     For a table: the calibrated table and its URDF; for a URDF: the input file with the
-    corrected origins (``<stem>_calibrated.urdf``); then ``calibration.json`` and the plot.
+    corrected origins (``<stem>_calibrated.urdf``); then ``calibration.json``, the plot and
+    the report page (``calibration.html``).
     """
+    from robokin.html_report import report_html
     from robokin.urdf_arm import UrdfArm, corrected_urdf
 
     out = Path(out_dir)
@@ -159,6 +162,7 @@ def write_outputs(
     else:
         files = _table_files(result, out, data_path, command)
     files += [(out / "calibration.json", json_data), (out / "calibration.png", png)]
+    files.append((out / "calibration.html", report_html(result)))
     # no output may replace an input of the run (whatever link or path leads to it)
     sources = [result.nominal_table.source, data_path, *inputs]
     refuse_overwriting_inputs(sources, [path for path, _ in files], CalibrationError)

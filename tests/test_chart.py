@@ -16,7 +16,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
-from robokin.chart import Chart, _labels, drawable, has_glyph, hex_colour, nice_ticks
+from robokin.chart import Chart, drawable, has_glyph, hex_colour, nice_ticks, tick_labels
 
 
 @settings(derandomize=True, max_examples=200, deadline=None)
@@ -41,10 +41,10 @@ def test_ticks_are_round_evenly_spaced_and_cover_the_range(lo: float, span: floa
 
 
 def test_labels_scale_tiny_values_and_keep_counts_whole() -> None:
-    assert _labels(nice_ticks(2.14e-3, 2.2e-3)) == (["2.14", "2.16", "2.18", "2.20"], "×1e-3")
-    assert _labels([0.0, 1000.0, 2000.0]) == (["0", "1000", "2000"], "")
-    assert _labels([0.0, 2.5, 5.0]) == (["0.0", "2.5", "5.0"], "")
-    assert _labels([0.0, 2e5, 4e5]) == (["0", "2", "4"], "×1e5")
+    assert tick_labels(nice_ticks(2.14e-3, 2.2e-3)) == (["2.14", "2.16", "2.18", "2.20"], "×1e-3")
+    assert tick_labels([0.0, 1000.0, 2000.0]) == (["0", "1000", "2000"], "")
+    assert tick_labels([0.0, 2.5, 5.0]) == (["0.0", "2.5", "5.0"], "")
+    assert tick_labels([0.0, 2e5, 4e5]) == (["0", "2", "4"], "×1e5")
 
 
 def _png_pixels(chart: Chart) -> np.ndarray:
