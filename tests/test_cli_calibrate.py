@@ -22,7 +22,7 @@ def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]
     return status, captured.out, captured.err
 
 
-def test_simulate_then_calibrate_writes_the_four_outputs(
+def test_simulate_then_calibrate_writes_the_five_outputs(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     csv = tmp_path / "m.csv"
@@ -36,13 +36,16 @@ def test_simulate_then_calibrate_writes_the_four_outputs(
     assert status == 0, err
     assert "l1 = 0.31" in out and "l2 = 0.39" in out
     names = sorted(p.name for p in out_dir.iterdir())
-    assert names == ["calibration.json", "calibration.png", "prp_calibrated.toml",
-                     "prp_calibrated.urdf"]  # fmt: skip
+    assert names == ["calibration.html", "calibration.json", "calibration.png",
+                     "prp_calibrated.toml", "prp_calibrated.urdf"]  # fmt: skip
     data = json.loads((out_dir / "calibration.json").read_text())
     assert data["arm"] == "prp" and data["n_samples"] == 300
     assert data["params"]["l1"]["estimate"] == pytest.approx(0.31, abs=5e-4)
     assert data["params"]["l3"]["ci95"][0] < 0.2 < data["params"]["l3"]["ci95"][1]
     assert (out_dir / "calibration.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    page = (out_dir / "calibration.html").read_text()  # the report, with every fitted name
+    assert page.startswith("<!DOCTYPE html>") and page.count("<svg") == 3  # no candidates
+    assert all(f'<tr data-name="{name}">' in page for name in ("l1", "l2", "l3"))
     calibrated = robokin.load_table(out_dir / "prp_calibrated.toml")
     assert calibrated.params["l1"] == data["params"]["l1"]["estimate"]
     assert "robokin calibrate" in (out_dir / "prp_calibrated.toml").read_text().splitlines()[1]
@@ -152,15 +155,15 @@ def test_a_blocked_output_leaves_the_out_dir_as_it_was(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "out"
-    (out / "calibration.png").mkdir(parents=True)  # the last of the four outputs
+    (out / "calibration.html").mkdir(parents=True)  # the last of the five outputs
     status, _, err = _run(capsys, "calibrate", "anthropomorphic",
                           str(ROOT / "data/measurements.csv"), "--out-dir", str(out))  # fmt: skip
     assert status == 2
     assert (
         err
-        == f"robokin: error: {out / 'calibration.png'}: is a folder; cannot write a file there\n"
+        == f"robokin: error: {out / 'calibration.html'}: is a folder; cannot write a file there\n"
     )
-    assert sorted(p.name for p in out.iterdir()) == ["calibration.png"]
+    assert sorted(p.name for p in out.iterdir()) == ["calibration.html"]
 
 
 def test_noise_free_measurements_calibrate(tmp_path: Path, capsys: pytest.CaptureFixture[str]):

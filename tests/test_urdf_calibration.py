@@ -195,7 +195,8 @@ def test_ur5_urdf_calibration_from_the_command_line(
     captured = capsys.readouterr()
     assert status == 0, captured.err
     assert sorted(p.name for p in out.iterdir()) == [
-        "calibration.json", "calibration.png", "ur5_robot_calibrated.urdf"]  # fmt: skip
+        "calibration.html", "calibration.json", "calibration.png",
+        "ur5_robot_calibrated.urdf"]  # fmt: skip
     calibrated = out / "ur5_robot_calibrated.urdf"
     report = json.loads((out / "calibration.json").read_text())
     W = np.array(report["frames"]["world"]["matrix"])
