@@ -106,8 +106,8 @@ def correlation_svg(result: CalibrationResult) -> str:
     n = len(names)
     cell = int(max(8, min(36, 560 // max(n, 1))))
     margin = int(12 + 6.5 * max((len(name) for name in names), default=1))
-    size = margin + n * cell + 60
-    figure = Figure(size + 60, size, "correlation matrix of the estimates")
+    width = margin + max(n * cell, 21 * 12) + 30  # the matrix, or the colour scale below it
+    figure = Figure(width, margin + n * cell + 60, "correlation matrix of the estimates")
     for i, name in enumerate(names):
         middle = margin + (i + 0.5) * cell
         figure.text(margin - 5, middle + 4, name, "end", 11)
