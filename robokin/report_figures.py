@@ -29,8 +29,10 @@ def data_unit(result: CalibrationResult) -> tuple[str, float]:
 
 def sample_errors(residuals: Array, n_fit: int) -> Array:
     """The RMS 3-D error of each fitted sample [m] over its K markers (rows ``i·K + k``)."""
-    per_marker = np.sum(residuals.reshape(n_fit, -1, 3) ** 2, axis=2)
-    return np.sqrt(np.mean(per_marker, axis=1))
+    squares = residuals[:, 0] ** 2 + residuals[:, 1] ** 2 + residuals[:, 2] ** 2
+    if len(squares) > n_fit:  # several markers (a sum over an axis of 3 is slow in numpy)
+        squares = np.mean(squares.reshape(n_fit, -1), axis=1)
+    return np.sqrt(squares)
 
 
 def _runs(values: Array, size: int) -> Array:
@@ -63,38 +65,48 @@ def error_per_sample_svg(result: CalibrationResult) -> str:
     return figure.render()
 
 
-def _edge(values: Array) -> tuple[float, int]:
-    """The histograms' half-range: the largest |value|, unless a few outliers would squeeze
-    the rest (then 1.2 × the 99.5th percentile); and how many values lie beyond it."""
-    size = np.abs(values)
-    top = float(size.max()) if size.size else 1.0
-    rank = min(len(size) - 1, int(0.995 * (len(size) - 1)))
-    typical = float(np.partition(size, rank)[rank]) if size.size else top
+TYPICAL_FROM = 200_000  # residual components from which the typical size is taken from a subsample
+
+
+def _edge(before: Array, after: Array) -> float:
+    """The histograms' half-range [m]: the largest |component|, unless a few outliers would
+    squeeze the rest (then 1.2 × the 99.5th percentile, of an evenly strided subsample when
+    there are more than :data:`TYPICAL_FROM` components: it only sets the figure's range)."""
+    top = max(float(before.max()), -float(before.min()), float(after.max()), -float(after.min()))
+    step = max(1, (before.size + after.size) // TYPICAL_FROM)
+    size = np.abs(np.concatenate([before[::step].ravel(), after[::step].ravel()]))
+    rank = int(0.995 * (len(size) - 1))
+    typical = float(np.partition(size, rank)[rank])
     if top > 3.0 * typical > 0:
-        return 1.2 * typical, int(np.sum(size > 1.2 * typical))
-    return max(top, 1e-12), 0
+        return 1.2 * typical
+    return max(top, 1e-12)
 
 
 def axis_residuals_svg(result: CalibrationResult) -> str:
     """Histograms of the residuals along x, y and z, before and after."""
     unit, scale = data_unit(result)
-    before, after = result.residuals_before * scale, result.residuals_after * scale
-    edge, beyond = _edge(np.concatenate([before.ravel(), after.ravel()]))
-    bins = np.linspace(-edge, edge, 41)
+    before, after = result.residuals_before, result.residuals_after
+    edge = _edge(before, after)
+    bins = np.linspace(-edge, edge, 41)  # [m]; drawn in the unit
     figure = Figure(900, 320, "residuals per axis before and after calibration")
+    beyond = 0
     for k, axis in enumerate("xyz"):
-        counts = [np.histogram(r[:, k], bins=bins)[0].astype(float) for r in (before, after)]
+        # bins given as a count and a range: numpy's fast path for equal bins
+        counts = [np.histogram(r[:, k], bins=len(bins) - 1, range=(-edge, edge))[0].astype(float)
+                  for r in (before, after)]  # fmt: skip
+        beyond += len(before) + len(after) - int(sum(c.sum() for c in counts))
         left = 60 + 290 * k
-        rms = [float(np.sqrt(np.mean(r[:, k] ** 2))) for r in (before, after)]
+        rms = [float(np.sqrt(np.mean(r[:, k] ** 2))) * scale for r in (before, after)]
         title = f"{axis}: RMS {rms[0]:.3g} → {rms[1]:.3g} {unit}"
         ylim = (0.0, 1.05 * max(1.0, max(float(c.max()) for c in counts)))
         xlabel = f"predicted − measured {axis} [{unit}]"
-        axes = figure.axes((left, 30, left + 230, 250), (-edge, edge), ylim, title, xlabel,
-                           "samples" if k == 0 else "")  # fmt: skip
-        figure.steps(axes, bins, counts[0], BEFORE, 0.45)
-        figure.steps(axes, bins, counts[1], AFTER, 0.55)
-    note = f"; {beyond} residuals beyond ±{edge:.3g} {unit} not shown" if beyond else ""
-    figure.text(450, 312, f"grey: nominal arm, orange: calibrated{note}", size=11)
+        axes = figure.axes((left, 30, left + 230, 250), (-edge * scale, edge * scale), ylim,
+                           title, xlabel, "samples" if k == 0 else "")  # fmt: skip
+        figure.steps(axes, bins * scale, counts[0], BEFORE, 0.45)
+        figure.steps(axes, bins * scale, counts[1], AFTER, 0.55)
+    clipped = f"; {beyond} residuals beyond ±{edge * scale:.3g} {unit} not shown"
+    figure.text(450, 312, "grey: nominal arm, orange: calibrated" + (clipped if beyond else ""),
+                size=11)  # fmt: skip
     return figure.render()
 
 

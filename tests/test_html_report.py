@@ -222,3 +222,18 @@ def test_the_page_renders_offline_in_chromium(tmp_path: Path, page, capsys) -> N
     assert page.evaluate("document.title") == "Calibration of anthropomorphic"
     # everything came from the file itself: no request left the page
     assert all(url.startswith("file:") for url in page.requests()), page.requests()
+
+
+def test_outlying_residuals_are_left_out_of_the_histograms_and_counted() -> None:
+    table = load_table("anthropomorphic")
+    # sub-millimetre noise and a few gross outliers: the range is clipped, and the page says
+    m = simulate(table, 1000, 0.00002, {"l2": 2.00005}, seed=3, outliers=0.002,
+                 outlier_size=0.0005)  # fmt: skip
+    result = calibrate(table, m, loss="huber")
+    text = report_html(result)
+    found = re.search(r"; (\d+) residuals beyond ±([\d.]+) µm not shown", text)
+    assert found is not None
+    count, edge = int(found.group(1)), float(found.group(2)) * 1e-6
+    components = np.abs(np.concatenate([result.residuals_before, result.residuals_after]))
+    assert 2 <= count < 0.01 * components.size  # the outliers, not the bulk
+    assert np.sum(components > edge * 1.001) <= count <= np.sum(components > edge * 0.999)
