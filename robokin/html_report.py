@@ -2,8 +2,9 @@
 
 The summary (samples, RMS before and after, validation, σ̂, the model chosen and its
 candidates, the prior), the parameter table and the figures of :mod:`robokin.report_figures`
-(README, "Calibrating a real arm").  The page loads nothing: no script, font, image or style
-sheet from anywhere (its content security policy forbids it), and every name in it is escaped.
+(README, the outputs of ``robokin calibrate``).  The page loads nothing: no script, font,
+image or style sheet from anywhere (its content security policy forbids it), and every name
+in it is escaped.
 """
 
 from __future__ import annotations
@@ -47,8 +48,8 @@ def report_html(result: CalibrationResult, n_poses: int | None = None) -> str:
     caption = (f"Past {MAX_POINTS} samples each dot is the largest error of a run of "
                "consecutive samples (the page stays small)." if large else "")  # fmt: skip
     figures = [
-        (error_per_sample_svg(result), "Each fitted sample's 3-D error, nominal arm (its set-up"
-         f" fitted) and calibrated. {caption}"),
+        (error_per_sample_svg(result), "Each fitted sample's 3-D error before (nominal arm) and"
+         f" after (calibrated). {caption}"),
         (axis_residuals_svg(result), "Predicted − measured positions along each axis of the"
          " instrument frame, every marker of every fitted sample."),
         (correlation_svg(result), "Correlation of the estimates (blue −1, white 0, red +1);"
@@ -92,8 +93,8 @@ def _summary(result: CalibrationResult, n_poses: int | None) -> str:
     if n_poses is not None:
         rows.append(("poses", f"{n_poses} distinct poses among the fitted samples"))
     rows += [
-        ("RMS 3-D error", f"{length_text(rms[0])} → {length_text(rms[1])} (nominal arm with its"
-                          " set-up fitted → calibrated)"),
+        ("RMS 3-D error", f"{length_text(rms[0])} → {length_text(rms[1])} (nominal arm →"
+                          " calibrated)"),
         ("largest 3-D error after", length_text(result.max_error)),
         ("RMS per axis after", ", ".join(f"{a} {length_text(float(v))}"
                                          for a, v in zip("xyz", result.per_axis_rms, strict=True))),

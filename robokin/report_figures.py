@@ -1,4 +1,5 @@
-"""The figures of ``calibration.html`` as inline SVG (README, "Calibrating a real arm").
+"""The figures of ``calibration.html`` as inline SVG (README, the outputs of
+``robokin calibrate``).
 
 Error per sample before and after, residuals per axis, the parameters' correlation matrix,
 and the cross-validation of the candidate models.  Lengths are shown in the unit of the
