@@ -100,8 +100,3 @@ class InternalError(RobokinError):
     a defect to report, not bad input.  The command line exits with status 3 for it."""
 
     exit_status = 3
-
-
-class MissingExtraError(RobokinError):
-    """A part of robokin needs a package that the core install leaves out; the message names
-    the extra that brings it (``pip install 'robokin[viz]'``)."""

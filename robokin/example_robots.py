@@ -7,7 +7,6 @@ from importlib import metadata
 from pathlib import Path
 
 from robokin.errors import TableError
-from robokin.extras import install_hint
 
 # name -> (path below example-robot-data's robots folder, default tip link or None for
 # robokin dh's own choice): the serial arms of the package
@@ -31,7 +30,7 @@ def robots_folder() -> Path:
     except metadata.PackageNotFoundError:
         raise TableError(
             "the example robots come with the example-robot-data package, which is not"
-            f" installed ({install_hint('example_robot_data')})"
+            " installed (pip install example-robot-data)"
         ) from None
     folder = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
     if not folder.is_dir():

@@ -8,13 +8,8 @@ compares a user's matrix with the derived one.  Importing this package imports s
 
 from __future__ import annotations
 
-from robokin.extras import require
-
-# without sympy the package cannot work: say which extra installs it, before any import
-require("sympy", "symbolic forward kinematics (robokin fk --symbolic, --check)")
-
-from robokin.symbolic.check import CheckResult, check, format_check, read_matrix  # noqa: E402
-from robokin.symbolic.derivation import (  # noqa: E402
+from robokin.symbolic.check import CheckResult, check, format_check, read_matrix
+from robokin.symbolic.derivation import (
     SymbolicFK,
     Symbols,
     derive,

@@ -8,13 +8,8 @@ draw, so importing this package is cheap.
 
 from __future__ import annotations
 
-from robokin.extras import require
-
-# without meshcat the package cannot work: say which extra installs it, before any import
-require("meshcat", "the viewer (robokin view)")
-
-from robokin.viz.page import html, show, write_html  # noqa: E402
-from robokin.viz.scene import (  # noqa: E402
+from robokin.viz.page import html, show, write_html
+from robokin.viz.scene import (
     FOV,
     MARKER_RGB,
     POINT_RGB,
@@ -27,7 +22,7 @@ from robokin.viz.scene import (  # noqa: E402
     make_scene,
     ring_radii,
 )
-from robokin.viz.server import DEFAULT_PORT, Server  # noqa: E402
+from robokin.viz.server import DEFAULT_PORT, Server
 
 __all__ = [
     "DEFAULT_PORT",
