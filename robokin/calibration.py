@@ -329,10 +329,21 @@ def _solve(
     from scipy import optimize
 
     def run(v_start: Array, scale: float) -> Any:  # scipy's OptimizeResult
-        return optimize.least_squares(
-            res.residuals, v_start, jac=res.jacobian, method="trf", loss=loss, f_scale=scale,
-            x_scale="jac", ftol=_TOL, xtol=_TOL, gtol=_TOL,
-        )  # fmt: skip
+        with np.errstate(over="ignore", invalid="ignore"):
+            try:
+                solution = optimize.least_squares(
+                    res.residuals, v_start, jac=res.jacobian, method="trf", loss=loss,
+                    f_scale=scale, x_scale="jac", ftol=_TOL, xtol=_TOL, gtol=_TOL,
+                )  # fmt: skip
+            except ValueError:  # its SVD met infinities: residuals / f_scale overflowed
+                solution = None
+        if solution is None or not np.all(np.isfinite(solution.x)):
+            raise CalibrationError(
+                f"f_scale {scale:.3g} m is too small: the {loss} fit does not give finite"
+                " numbers with it; choose about the measurement noise, or leave it out",
+                value=scale, arguments=("f_scale",),
+            )  # fmt: skip
+        return solution
 
     scale = f_scale if f_scale is not None else _scale_of(res.residuals(least.x))
     solution: _Solved = run(least.x, scale)

@@ -57,6 +57,22 @@ def header_of(data: bytes) -> tuple[int, int, str] | None:
         pos, number = end + 1, number + 1
 
 
+def ragged_row(
+    cells: int, header: list[str], line: int, header_line: int, first: bool
+) -> tuple[str, int]:
+    """The message and line of a row of ``cells`` cells under ``header`` that has another
+    number: the header is blamed when it ends with an empty name and the first row has one
+    cell fewer (a trailing comma on the header line), the row otherwise."""
+    width = len(header)
+    if first and cells == width - 1 and header and not header[-1]:
+        return (
+            f"the header ends with a comma: it names {width} columns where the rows have"
+            f" {cells} (remove the trailing comma)",
+            header_line,
+        )
+    return f"ragged row: {cells} cells where the header has {width}", line
+
+
 def numeric_block(data: bytes, start: int, first_line: int, width: int,
                   used: list[int]) -> Block | None:  # fmt: skip
     """The rows of ``data[start:]`` (UTF-8, lines ended by LF; its first line is line

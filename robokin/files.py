@@ -273,3 +273,13 @@ def _write_in_place(opened: list[tuple[int, Path, bytes]]) -> None:
             failure = failure or RobokinError(f"cannot write: {exc.strerror}", file=str(path))
     if failure is not None:
         raise failure
+
+
+def not_utf8(raw: bytes, exc: UnicodeDecodeError, error_class: type[RobokinError],
+             file: str) -> RobokinError:  # fmt: skip
+    """The located error for ``raw`` that ``exc`` found not to be UTF-8: the line of its
+    first bad byte."""
+    line = raw.count(b"\n", 0, exc.start) + 1
+    return error_class(
+        f"not a UTF-8 text file (byte 0x{raw[exc.start]:02x} is not UTF-8)", file=file, line=line
+    )

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from robokin.csv_block import ragged_row
 from robokin.errors import TargetError
 from robokin.ik_solve import Frames, IKResult
 from robokin.spatial import Array, BoolArray, IntArray, rpy_to_matrix
@@ -176,11 +177,8 @@ def read_targets(
     seen: dict[int, int] = {}  # index -> line
     for (line, _), cells in zip(rows[1:], parsed[1:], strict=True):
         if len(cells) != len(header):
-            raise TargetError(
-                f"ragged row: {len(cells)} cells where the header has {len(header)}",
-                file=file,
-                line=line,
-            )
+            message, at = ragged_row(len(cells), header, line, header_line, not index)
+            raise TargetError(message, file=file, line=at)
         used = columns.x + (columns.rpy or []) + (columns.q or [])
         row = {k: _number(cells[k], header[k], file, line) for k in used}
         key = len(index)

@@ -27,10 +27,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from robokin.csv_block import header_of, numeric_block
+from robokin.csv_block import header_of, numeric_block, ragged_row
 from robokin.dh import Table
 from robokin.errors import MeasurementError, RobokinError
-from robokin.files import MiB, atomic_write, read_input
+from robokin.files import MiB, atomic_write, not_utf8, read_input
 from robokin.spatial import Array, IntArray, matrices_to_rpy, rpy_to_matrices
 from robokin.units import ANGLE_UNITS, LENGTH_UNITS
 
@@ -130,8 +130,8 @@ def read_csv_bytes(path: str | Path, error_class: type[RobokinError] = Measureme
     if not raw.isascii():  # ASCII is UTF-8 already
         try:
             raw = raw.decode("utf-8-sig").encode()
-        except UnicodeDecodeError:
-            raise error_class("not a UTF-8 text file", file=file) from None
+        except UnicodeDecodeError as exc:
+            raise not_utf8(raw, exc, error_class, file) from None
     if b"\r" in raw:  # universal newlines: CR LF and a lone CR (old Mac files) end a line
         raw = raw.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
     return raw
@@ -237,10 +237,8 @@ def _checked_values(lines: list[str], header_line: int, layout: _Layout, file: s
             continue
         cells = _cells(line, file, number)
         if len(cells) != layout.width:
-            raise MeasurementError(
-                f"ragged row: {len(cells)} cells where the header has {layout.width}",
-                file=file, line=number,
-            )  # fmt: skip
+            message, at = ragged_row(len(cells), layout.names, number, header_line, not rows)
+            raise MeasurementError(message, file=file, line=at)
         used = set(layout.used)
         row = [_cell(c, layout.names[k], file, number) if k in used else 0.0
                for k, c in enumerate(cells)]  # fmt: skip

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from robokin.csv_block import header_of, numeric_block
+from robokin.csv_block import header_of, numeric_block, ragged_row
 from robokin.dh import Table
 from robokin.errors import MeasurementError
 from robokin.measurements import ANGLES, UNITS, header_positions, joint_columns, read_csv_bytes
@@ -89,10 +89,8 @@ def read_poses(
     for number, line in rows[1:]:
         cells = next(csv.reader([line]))
         if len(cells) != len(header):
-            raise MeasurementError(
-                f"ragged row: {len(cells)} cells where the header has {len(header)}",
-                file=file, line=number,
-            )  # fmt: skip
+            message, at = ragged_row(len(cells), header, number, header_line, not q)
+            raise MeasurementError(message, file=file, line=at)
         q.append([_number(cells[columns[f"q{i}"]], f"q{i}", file, number)
                   for i in range(1, table.n + 1)])  # fmt: skip
         key = len(index)

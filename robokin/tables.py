@@ -15,7 +15,7 @@ import tomli_w
 from robokin.dh import DH_FIELDS, JOINT_TYPES, Joint, Offset, Table
 from robokin.errors import ExpressionError, RobokinError, TableError
 from robokin.expr import RESERVED, Expression
-from robokin.files import MiB, atomic_write, read_input
+from robokin.files import MiB, atomic_write, not_utf8, read_input
 from robokin.vocabulary import BUILTIN_ARMS, CONVENTIONS
 
 _LARGEST_INT = int(sys.float_info.max)  # a larger TOML integer has no float
@@ -109,8 +109,8 @@ def load_table(arm_or_path: str | Path) -> Table:
     raw = read_input(path, limit=TABLE_LIMIT, error_class=TableError)
     try:
         text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        raise TableError("not a UTF-8 text file", file=str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise not_utf8(raw, exc, TableError, str(path)) from None
     table = parse_table(text, source=str(path), default_name=path.stem)
     return table
 

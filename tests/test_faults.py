@@ -1,0 +1,265 @@
+"""Regression tests of the fault classes a fuzz pass of the command line found (a traceback
+from a robust fit's scale, a header's trailing comma blamed on line 2, table errors not
+located in every command), and of a full or read-only output folder.
+
+Each runs the real command line (``robokin.cli.main``) and checks the contract of the
+README: exit status 2, one stderr line ``robokin: error: FILE:LINE: …``, nothing written.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import subprocess
+import uuid
+from collections.abc import Iterator
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from robokin.cli import main
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+MEASUREMENTS = DATA / "measurements.csv"
+PRP = (resources.files("robokin") / "arms" / "prp.toml").read_text()
+
+
+def run(capsys: pytest.CaptureFixture[str], *args: object) -> tuple[int, str, str]:
+    status = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+def one_error(err: str) -> str:
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("robokin: error: "), err
+    assert "Traceback" not in err
+    return lines[0].removeprefix("robokin: error: ")
+
+
+# --- a robust fit's scale -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("loss", ["huber", "soft_l1"])
+def test_a_robust_scale_too_small_to_stay_finite_is_one_line(capsys, tmp_path, loss) -> None:
+    out = tmp_path / "out"
+    status, _, err = run(capsys, "calibrate", "anthropomorphic", MEASUREMENTS,
+                         "--loss", loss, "--f-scale", "1e-300", "--out-dir", out)  # fmt: skip
+    assert status == 2
+    message = one_error(err)
+    assert message.startswith("--f-scale 1e-300 m is too small"), message
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_small_but_workable_robust_scale_still_fits(capsys, tmp_path) -> None:
+    # the refusal is about numbers that overflow, not about small scales as such
+    out = tmp_path / "out"
+    status, _, err = run(capsys, "calibrate", "anthropomorphic", MEASUREMENTS,
+                         "--loss", "huber", "--f-scale", "1e-6", "--out-dir", out)  # fmt: skip
+    assert status == 0, err
+    assert (out / "calibration.json").exists()
+
+
+# --- a header's trailing comma --------------------------------------------------------------
+
+
+def _with_header_comma(source: Path, target: Path, rows: int = 30) -> Path:
+    lines = source.read_text().splitlines()
+    target.write_text("\n".join([lines[0] + ",", *lines[1 : rows + 1]]) + "\n")
+    return target
+
+
+def test_a_trailing_comma_on_the_header_is_blamed_on_line_1(capsys, tmp_path) -> None:
+    bad = _with_header_comma(MEASUREMENTS, tmp_path / "m.csv")
+    status, _, err = run(capsys, "calibrate", "anthropomorphic", bad, "--out-dir",
+                         tmp_path / "out")  # fmt: skip
+    assert status == 2
+    assert one_error(err).startswith(f"{bad}:1: the header ends with a comma"), err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_trailing_comma_on_every_line_is_a_consistent_file(capsys, tmp_path) -> None:
+    lines = MEASUREMENTS.read_text().splitlines()[:31]
+    file = tmp_path / "m.csv"
+    file.write_text("\n".join(line + "," for line in lines) + "\n")
+    status, _, err = run(capsys, "calibrate", "anthropomorphic", file, "--out-dir",
+                         tmp_path / "out")  # fmt: skip
+    assert status == 0, err
+
+
+def test_a_short_row_after_good_ones_is_still_blamed_on_the_row(capsys, tmp_path) -> None:
+    lines = MEASUREMENTS.read_text().splitlines()[:31]
+    lines[0] += ","
+    lines[1:] = [line + "," for line in lines[1:]]
+    lines[5] = lines[5].removesuffix(",")  # line 6 has one cell fewer than the others
+    file = tmp_path / "m.csv"
+    file.write_text("\n".join(lines) + "\n")
+    status, _, err = run(capsys, "calibrate", "anthropomorphic", file, "--out-dir",
+                         tmp_path / "out")  # fmt: skip
+    assert status == 2
+    assert one_error(err).startswith(f"{file}:6: ragged row"), err
+
+
+def test_pose_and_target_files_blame_a_header_comma_on_its_line(capsys, tmp_path) -> None:
+    poses = tmp_path / "poses.csv"
+    poses.write_text("# planned\nindex,q1,q2,q3,\n0,0.1,0.2,0.3\n1,0.2,0.3,0.4\n")
+    status, _, err = run(capsys, "simulate", "anthropomorphic", "--poses", poses, "--noise",
+                         "0", "-o", tmp_path / "sim.csv")  # fmt: skip
+    assert status == 2
+    assert one_error(err).startswith(f"{poses}:2: the header ends with a comma"), err
+    targets = tmp_path / "targets.csv"
+    targets.write_text("x,y,z,\n1.0,1.0,1.0\n")
+    status, _, err = run(capsys, "ik", "anthropomorphic", "--targets", targets, "-o",
+                         tmp_path / "joints.csv")  # fmt: skip
+    assert status == 2
+    assert one_error(err).startswith(f"{targets}:1: the header ends with a comma"), err
+    assert not (tmp_path / "sim.csv").exists() and not (tmp_path / "joints.csv").exists()
+
+
+# --- table errors are located in every command that reads a table ---------------------------
+
+# (text replaced in prp.toml, what replaces it, the line the error must name)
+_FIRST_A = 'a = "sqrt(l1**2 + l2**2)"'
+TABLE_FAULTS = [
+    ("l1 = 0.3", 'l1 = "x"', None),  # a parameter that is not a number
+    (_FIRST_A, 'a = "2*"', None),  # an expression cut short
+    (_FIRST_A, 'a = "l9"', None),  # an unknown name
+    (_FIRST_A, 'a = "1/0"', None),  # a division by zero
+    (_FIRST_A, 'a = "sqrt(-1)"', None),  # outside a function's domain
+    (_FIRST_A, "a = 1e400", None),  # a number that is not finite
+    (_FIRST_A, 'a = "l1*1e308*10"', None),  # an expression that overflows
+    (_FIRST_A, "a = true", None),  # a value of the wrong type
+    ('theta = "atan(l1 / l2)"', 'theta = "asin(2)"', None),  # an offset outside the domain
+    ("limits = [0.0, 1.0]", "limits = [1.0, 0.0]", None),  # inverted limits
+    ("limits = [0.0, 1.0]", 'limits = [0.0, "q"]', None),  # a limit that is a bad name
+    ('type = "prismatic"', 'type = "rev"', None),  # an unknown joint type
+    ('name = "prp"', 'name = "a\\tb"', None),  # a name with a tab in it
+]
+
+
+def _line_of(text: str, needle: str) -> int:
+    return next(k for k, line in enumerate(text.splitlines(), 1) if needle in line)
+
+
+@pytest.mark.parametrize(("old", "new", "line"), TABLE_FAULTS)
+def test_table_errors_name_the_same_line_in_every_command(capsys, tmp_path, old, new,
+                                                          line) -> None:  # fmt: skip
+    assert old in PRP
+    text = PRP.replace(old, new, 1)
+    table = tmp_path / "prp.toml"
+    table.write_text(text)
+    expected_line = line or _line_of(text, new)
+    out = tmp_path / "out"
+    out.mkdir()
+    commands = {
+        "urdf": ["urdf", table, "-o", out / "a.urdf"],
+        "fk": ["fk", table, "0.1", "0.1", "0.1"],
+        "convert": ["convert", table, "--to", "modified", "-o", out / "c.toml"],
+        "view": ["view", table, "--html", out / "v.html"],
+    }
+    messages = {}
+    for name, argv in commands.items():
+        status, _, err = run(capsys, *argv)
+        assert status == 2, (name, err)
+        messages[name] = one_error(err)
+        assert messages[name].startswith(f"{table}:{expected_line}: "), (name, err)
+    assert len(set(messages.values())) == 1, messages  # one message, whichever command
+    assert list(out.iterdir()) == []
+
+
+def test_a_byte_that_is_not_utf8_is_located_in_tables_and_csvs(capsys, tmp_path) -> None:
+    table = tmp_path / "prp.toml"
+    table.write_bytes(PRP.replace("# ", "# caf\xe9 ", 1).encode("latin-1"))
+    status, _, err = run(capsys, "convert", table, "--to", "modified")
+    assert status == 2
+    line = _line_of(PRP, "# ")
+    assert one_error(err) == f"{table}:{line}: not a UTF-8 text file (byte 0xe9 is not UTF-8)"
+    csv = tmp_path / "m.csv"
+    csv.write_bytes(b"q1,q2,q3,x,y,z\n0,0,0,1,1,1\n0,0,0,1,\xff,1\n")
+    status, _, err = run(capsys, "calibrate", "anthropomorphic", csv, "--out-dir",
+                         tmp_path / "out")  # fmt: skip
+    assert status == 2
+    assert one_error(err) == f"{csv}:3: not a UTF-8 text file (byte 0xff is not UTF-8)"
+
+
+# --- a full disk and a read-only output folder -----------------------------------------------
+
+
+@contextlib.contextmanager
+def _small_filesystem(tmp_path: Path, options: str) -> Iterator[Path | None]:
+    """A tmpfs mounted with ``options`` (root only), or None where mounting is not allowed."""
+    where = tmp_path / f"fs-{uuid.uuid4().hex[:8]}"
+    where.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(where)],
+                          capture_output=True, check=False)  # fmt: skip
+    if done.returncode != 0:
+        yield None
+        return
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", str(where)], capture_output=True, check=False)
+
+
+def _fill(where: Path) -> None:
+    """Fill a file system to the last byte (on the real disk of the fallback: nothing)."""
+    if where.stat().st_dev == Path(__file__).stat().st_dev or where == Path("/tmp"):
+        return
+    with contextlib.suppress(OSError), open(where / "filler", "wb") as f:
+        while True:
+            f.write(b"\0" * 4096)
+            f.flush()
+
+
+def _refuse_temporary_files(monkeypatch: pytest.MonkeyPatch, errno: int, text: str) -> None:
+    """Where no file system can be mounted: the OS error at the same call, the temporary
+    file's creation."""
+
+    def refuse(*args: object, **kwargs: object) -> tuple[int, str]:
+        raise OSError(errno, text)
+
+    monkeypatch.setattr("robokin.files.tempfile.mkstemp", refuse)
+
+
+def test_a_full_disk_leaves_a_one_line_error_and_nothing_partial(capsys, tmp_path,
+                                                                 monkeypatch) -> None:  # fmt: skip
+    with _small_filesystem(tmp_path, "size=256k") as disk:
+        if disk is None:
+            disk = tmp_path
+            _refuse_temporary_files(monkeypatch, 28, "No space left on device")
+        out = disk / "out"
+        out.mkdir()
+        (out / "calibration.json").write_text("{}")  # an earlier run's file stays as it was
+        _fill(disk)
+        before = {p.name: p.read_bytes() for p in out.iterdir()}
+        status, _, err = run(capsys, "calibrate", "anthropomorphic", MEASUREMENTS, "--out-dir",
+                             out)  # fmt: skip
+        assert status == 2
+        message = one_error(err)
+        assert "cannot write" in message and "No space left" in message, message
+        assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # nothing partial
+
+
+def test_a_read_only_output_folder_is_a_one_line_error(capsys, tmp_path, monkeypatch) -> None:
+    with _small_filesystem(tmp_path, "size=256k") as disk:
+        if disk is None:
+            disk = tmp_path
+            _refuse_temporary_files(monkeypatch, 30, "Read-only file system")
+        (disk / "out").mkdir()
+        if disk is not tmp_path:
+            subprocess.run(["mount", "-o", "remount,ro", str(disk)], check=True)
+        status, _, err = run(capsys, "calibrate", "anthropomorphic", MEASUREMENTS, "--out-dir",
+                             disk / "out")  # fmt: skip
+        assert status == 2
+        message = one_error(err)
+        assert "Read-only file system" in message, message
+        assert list((disk / "out").iterdir()) == []
+
+
+def test_the_measurements_are_what_these_tests_think() -> None:
+    # the tests above cut the shipped file: it must stay an anthropomorphic file
+    header = MEASUREMENTS.read_text().splitlines()[0].split(",")
+    assert header == ["index", "q1", "q2", "q3", "x", "y", "z"]
+    assert np.loadtxt(MEASUREMENTS, delimiter=",", skiprows=1).shape[0] > 100
