@@ -85,6 +85,29 @@ def _link_of(joint: Any, which: str, links: dict[str, Any], source: str) -> str:
     return link
 
 
+XACRO_NAMESPACE = "http://www.ros.org/wiki/xacro"
+
+
+def check_not_xacro(root: Any, source: str) -> None:
+    """Refuse a xacro file that was not expanded: an element of xacro's namespace, or a
+    value with ``${…}`` or ``$(…)`` in it (lxml's elements and attributes, with their line)."""
+    for element in root.iter():
+        if not isinstance(element.tag, str):  # comments and processing instructions
+            continue
+        if element.tag.startswith(f"{{{XACRO_NAMESPACE}}}") or element.prefix == "xacro":
+            what = f"<xacro:{element.tag.rpartition('}')[2]}>"
+        else:
+            found = [v for v in element.attrib.values() if "${" in v or "$(" in v]
+            if not found:
+                continue
+            what = repr(found[0])
+        raise TableError(
+            f"unexpanded xacro ({what}): run xacro first (xacro ROBOT.urdf.xacro > ROBOT.urdf)",
+            file=source,
+            line=element.sourceline,
+        )
+
+
 def check_tree(root: Any, source: str, name_given: bool = False) -> None:
     """Raise :class:`TableError` at the first structural problem of a parsed URDF (an lxml
     element tree's root); ``name_given`` excuses a blank robot name."""

@@ -153,7 +153,7 @@ def parse_urdf(path: Path, name_given: bool = False) -> tuple[Any, dict[str, int
     from lxml import etree
 
     from robokin.files import read_input
-    from robokin.urdf_check import check_tree
+    from robokin.urdf_check import check_not_xacro, check_tree
 
     data = read_input(path, error_class=TableError)  # a FIFO or /dev/zero is refused, not read
     try:
@@ -163,8 +163,11 @@ def parse_urdf(path: Path, name_given: bool = False) -> tuple[Any, dict[str, int
     except OSError as exc:
         raise TableError(f"cannot read: {exc.strerror or exc}", file=str(path)) from None
     except etree.XMLSyntaxError as exc:
-        raise TableError(f"malformed XML: {exc.msg}", file=str(path), line=exc.lineno) from None
+        hint = ": run xacro first (xacro ROBOT.urdf.xacro > ROBOT.urdf)" * ("xacro" in exc.msg)
+        raise TableError(f"malformed XML: {exc.msg}{hint}", file=str(path),
+                         line=exc.lineno) from None  # fmt: skip
     root = tree.getroot()
+    check_not_xacro(root, str(path))
     check_tree(root, str(path), name_given)
     lines = {j.get("name"): j.sourceline for j in root.findall("joint")}
     # Only kinematics are read: visuals and collisions go (yourdfpy refuses the geometries

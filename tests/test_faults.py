@@ -263,3 +263,56 @@ def test_the_measurements_are_what_these_tests_think() -> None:
     header = MEASUREMENTS.read_text().splitlines()[0].split(",")
     assert header == ["index", "q1", "q2", "q3", "x", "y", "z"]
     assert np.loadtxt(MEASUREMENTS, delimiter=",", skiprows=1).shape[0] > 100
+
+
+# --- unexpanded xacro -------------------------------------------------------------------------
+
+_XACRO_ROBOT = """<?xml version="1.0"?>
+<robot name="r" xmlns:xacro="http://www.ros.org/wiki/xacro">
+  {property}
+  <link name="base_link"/>
+  <link name="l1"/>
+  <joint name="j1" type="revolute">
+    <parent link="base_link"/>
+    <child link="l1"/>
+    <origin xyz="0 0 {z}" rpy="0 0 0"/>
+    <axis xyz="0 0 1"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/>
+  </joint>
+</robot>
+"""
+
+
+@pytest.mark.parametrize(
+    ("text", "line", "shown"),
+    [
+        (_XACRO_ROBOT.format(property='<xacro:property name="l" value="0.5"/>', z="${l}"), 3,
+         "(<xacro:property>)"),
+        (_XACRO_ROBOT.format(property="", z="${l}"), 9, "('0 0 ${l}')"),
+        (_XACRO_ROBOT.format(property="", z="$(arg height)"), 9, "('0 0 $(arg height)')"),
+        ('<robot name="r"><xacro:macro name="m"/><link name="a"/></robot>', 1, "malformed XML"),
+    ],
+)  # fmt: skip
+def test_an_unexpanded_xacro_file_says_run_xacro_first(capsys, tmp_path, text, line,
+                                                       shown) -> None:  # fmt: skip
+    urdf = tmp_path / "robot.urdf"
+    urdf.write_text(text)
+    simulate = ["simulate", urdf, "-n", "5", "--noise", "0", "-o", tmp_path / "s.csv"]
+    for argv in (["dh", urdf, "-o", tmp_path / "t.toml"], simulate):
+        status, _, err = run(capsys, *argv)
+        assert status == 2
+        message = one_error(err)
+        assert message.startswith(f"{urdf}:{line}: "), message
+        assert shown in message and message.endswith("run xacro first (xacro ROBOT.urdf.xacro"
+                                                     " > ROBOT.urdf)"), message  # fmt: skip
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["robot.urdf"]
+
+
+def test_an_expanded_file_with_a_dollar_elsewhere_is_read(capsys, tmp_path) -> None:
+    # only values with ${…} or $(…) are xacro's: a $ in a comment or a name is not
+    text = _XACRO_ROBOT.format(property="<!-- costs $5 -->", z="0.5").replace('"r"', '"r$"')
+    urdf = tmp_path / "robot.urdf"
+    urdf.write_text(text)
+    status, out, err = run(capsys, "dh", urdf)
+    assert status == 0, err
+    assert "j1" in out or "[[joints]]" in out
