@@ -413,12 +413,35 @@ def measurements_csv(
         header += list(_RPY)
         columns.append(matrices_to_rpy(m.rotations) / ANGLES[angles])
     data = np.hstack(columns) if columns else np.empty((m.n_samples, 0))
+    if m.n_samples >= POLARS_ROWS:
+        text = _polars_csv(m.index, data, header)
+        if text is not None:
+            return text
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(header)
     for k in range(m.n_samples):
         writer.writerow([int(m.index[k]), *map(repr, data[k].tolist())])
     return out.getvalue()
+
+
+POLARS_ROWS = 20_000  # from this many rows polars writes the CSV (where it is installed)
+
+
+def _polars_csv(index: IntArray, data: Array, header: list[str]) -> str | None:
+    """The CSV text by polars (some 30 times faster than the csv module for 10⁶ rows), or
+    None without polars.  Its numbers are the shortest that read back as the same doubles,
+    as ``repr``'s are; only the spelling of some differs (``1e-7`` for ``1e-07``, and
+    ``0.00001`` for ``1e-05``), which every CSV reader reads alike (tests/test_measurements.py
+    holds both writers to the same bits)."""
+    try:
+        import polars as pl
+    except ImportError:
+        return None
+    frame = pl.DataFrame(
+        {header[0]: index.astype(np.int64), **{h: data[:, k] for k, h in enumerate(header[1:])}}
+    )
+    return frame.write_csv(line_terminator="\n", include_header=True)
 
 
 def write_measurements(

@@ -553,3 +553,28 @@ def test_pose_ids_number_repeats_of_one_pose_together_in_file_order():
     assert m.pose_ids().tolist() == [0, 1, 0, 2, 1, 3]  # a last-bit difference is another pose
     assert m.n_poses == 4
     assert m.take(np.array([1, 4])).n_poses == 1
+
+
+def test_the_polars_writer_gives_the_csv_modules_numbers_bit_for_bit(tmp_path, monkeypatch):
+    from robokin import measurements as module
+
+    rng = np.random.default_rng(7)
+    n = 300
+    q = rng.normal(size=(n, 3)) * 10.0 ** rng.integers(-12, 8, size=(n, 3))
+    x = rng.normal(size=(n, 3))
+    x[:6, 0] = [0.0, -0.0, 1e-300, 5e-324, 1e14, 1 / 3]  # spellings that differ, or not
+    m = Measurements(np.arange(n) * 3 + 1, q, x)
+    monkeypatch.setattr(module, "POLARS_ROWS", 10**9)
+    by_csv = module.measurements_csv(m, None)
+    monkeypatch.setattr(module, "POLARS_ROWS", 1)
+    by_polars = module.measurements_csv(m, None)
+    assert by_polars != by_csv  # the fast writer did run (it spells 1e-07 as 1e-7)
+    assert by_polars.splitlines()[0] == by_csv.splitlines()[0] == "index,q1,q2,q3,x,y,z"
+    for text, name in ((by_csv, "a.csv"), (by_polars, "b.csv")):
+        (tmp_path / name).write_text(text)
+    arm = robokin.load_table("anthropomorphic")
+    a = read_measurements(tmp_path / "a.csv", arm)
+    b = read_measurements(tmp_path / "b.csv", arm)
+    assert a.index.tolist() == b.index.tolist() == m.index.tolist()
+    assert a.q.view(np.int64).tolist() == b.q.view(np.int64).tolist() == q.view(np.int64).tolist()
+    assert a.x.view(np.int64).tolist() == b.x.view(np.int64).tolist() == x.view(np.int64).tolist()
