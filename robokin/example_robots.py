@@ -30,7 +30,7 @@ def robots_folder() -> Path:
     except metadata.PackageNotFoundError:
         raise TableError(
             "the example robots come with the example-robot-data package, which is not"
-            " installed (pip install example-robot-data)"
+            " installed: pip install 'robokin[examples]'"
         ) from None
     folder = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
     if not folder.is_dir():

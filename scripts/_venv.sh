@@ -8,9 +8,9 @@ ensure_venv() {
     if [ -x .venv/bin/python ] && [ -f "$stamp" ] && grep -qxF "$want" "$stamp"; then
         return 0
     fi
-    # an up-to-date venv with more extras also serves (test includes what demo needs)
-    if [ -x .venv/bin/python ] && [ -f "$stamp" ] && [ -z "$extras" ] \
-        && grep -q "^$(sha256sum pyproject.toml | cut -c1-16) " "$stamp"; then
+    # a venv with more extras also serves (test includes all, which the demo asks for)
+    if [ -x .venv/bin/python ] && [ -f "$stamp" ] && { [ -z "$extras" ] || [ "$extras" = all ]; } \
+        && grep -qxE "$(sha256sum pyproject.toml | cut -c1-16) \[(test|all)\]" "$stamp"; then
         return 0
     fi
     echo "robokin: setting up .venv (first use, or pyproject.toml changed) ..." >&2

@@ -11,7 +11,10 @@ from robokin.cli.common import UsageError
 
 def run_fk_symbolic(args: argparse.Namespace) -> int:
     """Print the symbolic A_i and T_N^0, or check a user's T_N^0; 1 when it differs."""
+    from robokin.optional import require
+
     mode = "--symbolic" if args.check is None else "--check"
+    require("sympy", f"robokin fk {mode}")
     if args.check is not None and (args.frames or args.latex):
         extra = "--frames" if args.frames else "--latex"
         raise UsageError(

@@ -89,8 +89,10 @@ def run_view(args: argparse.Namespace) -> int:
     from robokin.cli.common import UsageError, flush_warnings, log, output_path
     from robokin.errors import ViewError
     from robokin.kinematics import limit_violations
+    from robokin.optional import require
     from robokin.tables import load_table
 
+    require("meshcat", "robokin view")
     if args.q and args.csv:
         raise UsageError("robokin view: give either --q or --csv, not both")
     if args.fps is not None and not (0 < args.fps <= 1000):
