@@ -194,7 +194,7 @@ class ParameterModel:
         values, _ = self.values(v)
         fitted = {k.joint for k in self.kinds if isinstance(k, Placement)}
         corrections = dict(self.table.corrections)
-        for joint in (j for j in self.table.joints if j.name in fitted):
+        for joint in (j for j in self.table.moving if j.name in fitted):
             part = [values[self._index[("place", joint.name, a)]] for a in AXES]
             offset = values[self._index[("place", joint.name, "offset")]]
             C = transform(rpy_to_matrix(part[3:]), part[:3])
@@ -255,27 +255,49 @@ def _constant_steps(T: Array, key: str, slots: list[_Slot]) -> list[Step]:
     return steps
 
 
-def _urdf_joint_steps(i: int, joint: UrdfJoint, slots: list[_Slot]) -> list[Step]:
-    """A URDF joint: its fixed placement, the correction, the motion and its offset."""
+def _urdf_joint_steps(
+    i: int, joint: UrdfJoint, slots: list[_Slot], multiplier: float = 1.0
+) -> list[Step]:
+    """A URDF joint: its fixed placement, the correction, the motion and its offset.
+
+    The motion is ``multiplier`` times variable ``i``: a mimic joint's is its leader's,
+    and its ``<mimic offset>`` one more constant step about (along) the same axis."""
     steps = _constant_steps(joint.fixed, f"{joint.name}.origin", slots)
     steps += _placement_steps(joint.name, slots)
     kind = ROT if joint.type == "revolute" else TRANS
+    offsets = []
+    if joint.mimic is not None and joint.mimic.offset != 0.0:
+        slots.append(_Slot(("const", joint.name, "mimic"), Expression.constant(joint.mimic.offset)))
+        offsets.append(len(slots) - 1)
     slots.append(_Slot(("place", joint.name, "offset"), Expression.constant(0.0)))
-    offset = len(slots) - 1
+    offsets.append(len(slots) - 1)
     along = [k for k in range(3) if abs(abs(joint.axis[k]) - 1.0) < 1e-15]
     if along:  # an axis along ±x, ±y or ±z: the motion about that axis
         k = along[0]
         sign = float(np.sign(joint.axis[k]))
-        motion = Step(kind, k, joint=i, scale=sign)
-        return [*steps, motion, Step(kind, k, slot=offset, scale=sign)]
+        motion = Step(kind, k, joint=i, scale=sign * multiplier)
+        return [*steps, motion, *(Step(kind, k, slot=s, scale=sign) for s in offsets)]
     # any other axis: turn z onto it, move about z, turn back
     z = np.array([0.0, 0.0, 1.0])
     w = np.cross(z, joint.axis)
     angle = math.atan2(float(np.linalg.norm(w)), float(joint.axis[2]))
     A = axis_angle(w / np.linalg.norm(w), angle)
     steps += _constant_steps(transform(A), f"{joint.name}.axis", slots)
-    steps += [Step(kind, 2, joint=i), Step(kind, 2, slot=offset)]
+    steps += [Step(kind, 2, joint=i, scale=multiplier), *(Step(kind, 2, slot=s) for s in offsets)]
     return steps + _constant_steps(transform(A.T), f"{joint.name}.back", slots)
+
+
+def _urdf_steps(arm: UrdfArm, slots: list[_Slot]) -> list[Step]:
+    """Every moving joint of the chain, a follower driven by its leader's variable."""
+    column = {name: k for k, name in enumerate(arm.joint_names)}
+    steps = []
+    for joint in arm.moving:
+        if joint.mimic is None:
+            steps += _urdf_joint_steps(column[joint.name], joint, slots)
+        else:
+            leader = column[joint.mimic.leader]
+            steps += _urdf_joint_steps(leader, joint, slots, joint.mimic.multiplier)
+    return steps
 
 
 def _build_chain(
@@ -283,9 +305,7 @@ def _build_chain(
 ) -> tuple[StepChain, list[_Slot]]:
     slots: list[_Slot] = []
     if isinstance(table, UrdfArm):
-        steps = _frame_steps("world", None, slots)
-        for i, urdf_joint in enumerate(table.joints):
-            steps += _urdf_joint_steps(i, urdf_joint, slots)
+        steps = _frame_steps("world", None, slots) + _urdf_steps(table, slots)
         steps += _constant_steps(table.chain.T_last_tip, "tip", slots)
         return _with_markers(steps, slots, n_markers, orientation)
     steps = _frame_steps("world", None, slots) + _frame_steps("base", table.base, slots)

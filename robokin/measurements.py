@@ -305,7 +305,8 @@ def joint_columns(
     if extra:
         raise MeasurementError(
             f"the file has joint columns {', '.join(file_joints)} but {table.name} has"
-            f" {table.n} joints (q1 … q{table.n}): is the file for another arm?",
+            f" {table.n} joints (q1 … q{table.n}){_mimic_hint(table)}: is the file for"
+            " another arm?",
             file=file, line=line,
         )  # fmt: skip
     missing = [j for j in joints if j not in positions]
@@ -317,6 +318,15 @@ def joint_columns(
             file=file, line=line,
         )  # fmt: skip
     return joints
+
+
+def _mimic_hint(table: Table | UrdfArm) -> str:
+    """Why a URDF chain has fewer variables than moving joints, if it does."""
+    followers = [f"{j.name} mimics {j.mimic.leader}" for j in getattr(table, "followers", ())
+                 if j.mimic is not None]  # fmt: skip
+    if not followers:
+        return ""
+    return f" and {len(followers)} mimic joint(s) without a column ({', '.join(followers)})"
 
 
 def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) -> _Layout:
@@ -374,10 +384,24 @@ def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) ->
     if index is None and header[0] == "":
         index = 0
     used = {index, *[positions[j] for j in joints], *x, *(rpy or [])}
-    ignored = [h or "(unnamed)" for k, h in enumerate(header) if k not in used]
+    ignored = note_followers([h or "(unnamed)" for k, h in enumerate(header) if k not in used],
+                             table, file)  # fmt: skip
     if ignored:
         log.info("%s: ignoring column%s %s", file, "s" * (len(ignored) > 1), ", ".join(ignored))
     return _Layout(len(header), index, [positions[j] for j in joints], x, rpy, header)
+
+
+def note_followers(ignored: list[str], table: Table | UrdfArm, file: str) -> list[str]:
+    """``ignored`` without the columns of mimic joints, each noted on its own: a follower's
+    value is ``multiplier · leader + offset`` of its leader's column, not read (see the
+    README's column list)."""
+    followers = {j.name: j.mimic for j in getattr(table, "followers", ()) if j.mimic}
+    for name in (h for h in ignored if h in followers):
+        mimic = followers[name]
+        rule = f"{mimic.multiplier:.12g} · {mimic.leader} + {mimic.offset:.12g}"
+        log.info("%s: ignoring column %s (it mimics %s: its value is %s)", file, name,
+                 mimic.leader, rule)  # fmt: skip
+    return [h for h in ignored if h not in followers]
 
 
 def outside_limits(m: Measurements, table: Table | UrdfArm) -> str | None:

@@ -102,7 +102,7 @@ def _setup_names(n_markers: int, orientation: bool) -> list[str]:
 def valid_names(table: Table | UrdfArm, n_markers: int = 1, orientation: bool = False) -> list[str]:
     """Every single name that can be fitted for ``table``."""
     if isinstance(table, UrdfArm):
-        names = [f"{j}.{a}" for j in table.joint_names for a in (*AXES, "offset")]
+        names = [f"{j}.{a}" for j in table.moving_names for a in (*AXES, "offset")]
         return names + _setup_names(n_markers, orientation)
     names = list(table.params)
     names += [f"joint{i}.{f}" for i in range(1, table.n + 1) for f in DH_FIELDS]
@@ -116,12 +116,12 @@ def parse_name(
     """The kind of a single parameter name; raises :class:`CalibrationError`."""
     if isinstance(table, UrdfArm):
         joint, _, axis = name.rpartition(".")
-        if joint in table.joint_names and axis in (*AXES, "offset"):
+        if joint in table.moving_names and axis in (*AXES, "offset"):
             return Placement(joint, axis)
-        if joint in table.joint_names or not _FRAME.match(name) or joint in ("base", "tool"):
+        if joint in table.moving_names or not _FRAME.match(name) or joint in ("base", "tool"):
             raise CalibrationError(
                 f"unknown parameter {name!r}: the chain's moving joints are"
-                f" {', '.join(table.joint_names)} (names such as {table.joint_names[0]}.x …"
+                f" {', '.join(table.moving_names)} (names such as {table.joint_names[0]}.x …"
                 f" .yaw, .offset; groups {', '.join(URDF_GROUPS)})",
                 value=name,
             )
@@ -247,7 +247,7 @@ def group_members(
     """The members of a group, base to tip."""
     if isinstance(table, UrdfArm) and group in ("offsets", "placement"):
         axes: tuple[str, ...] = ("offset",) if group == "offsets" else AXES
-        return [Placement(j, a) for j in table.joint_names for a in axes]
+        return [Placement(j, a) for j in table.moving_names for a in axes]
     if group == "placement":
         return [Placement(f"joint{i}", a) for i in range(1, table.n + 1) for a in AXES]
     if group == "dh":
@@ -281,7 +281,7 @@ def chain_order(kinds: Sequence[Kind], table: Table | UrdfArm) -> list[Kind]:
             return (2, 4 * table.n + 2, AXES.index(kind.axis))  # tool
         if isinstance(kind, Placement):
             if isinstance(table, UrdfArm):
-                index = table.joint_names.index(kind.joint)
+                index = table.moving_names.index(kind.joint)
             else:
                 index = int(kind.joint[5:]) - 1
             axis = 6 if kind.axis == "offset" else AXES.index(kind.axis)

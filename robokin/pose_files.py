@@ -21,7 +21,14 @@ import numpy as np
 from robokin.csv_block import header_of, numeric_block
 from robokin.dh import Table
 from robokin.errors import MeasurementError
-from robokin.measurements import ANGLES, UNITS, header_positions, joint_columns, read_csv_bytes
+from robokin.measurements import (
+    ANGLES,
+    UNITS,
+    header_positions,
+    joint_columns,
+    note_followers,
+    read_csv_bytes,
+)
 from robokin.spatial import Array
 
 if TYPE_CHECKING:
@@ -145,6 +152,7 @@ def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) ->
     elif header[0] == "":
         out["index"] = 0
     ignored = [h or "(unnamed)" for k, h in enumerate(header) if k not in out.values()]
+    ignored = note_followers(ignored, table, file)
     if ignored:
         log.info("%s: ignoring column%s %s", file, "s" * (len(ignored) > 1), ", ".join(ignored))
     return out

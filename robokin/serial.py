@@ -43,7 +43,8 @@ class Step:
     axis: int  # 0, 1, 2 for x, y, z
     slot: int = -1
     joint: int = -1
-    scale: float = 1.0  # the motion is scale · value (-1 for an axis along −x, −y, −z)
+    scale: float = 1.0  # the motion is scale · value (-1 for an axis along −x, −y, −z; a
+    # mimic joint's multiplier times that, its value being its leader's variable)
 
 
 @dataclass(frozen=True)

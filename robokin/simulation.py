@@ -46,7 +46,7 @@ def perturb_placement(arm: UrdfArm, sigma_length: float, sigma_angle: float, see
     ``sigma_length`` [m] and rotations of ``sigma_angle`` [rad] (per component)."""
     rng = np.random.default_rng(seed)
     corrections = {}
-    for name in arm.joint_names:
+    for name in arm.moving_names:  # a mimic joint's origin too
         xyz = rng.normal(0.0, sigma_length, 3)
         rpy = rng.normal(0.0, sigma_angle, 3)
         corrections[name] = transform(rpy_to_matrix(rpy), xyz)

@@ -2,9 +2,10 @@
 
 The chain runs from ``base`` (default: the root link) to ``tip`` (default: as ``robokin dh``
 chooses); fixed joints are folded into the placements around them, continuous joints are
-revolute joints without limits, mimic joints are refused.  A placement correction of a moving
-joint is a small transform ``C = T(x, y, z) · R(roll, pitch, yaw)`` applied after its nominal
-origin, ``origin' = origin · C``; its zero offset (``offsets``) is a rotation about (or a shift
+revolute joints without limits, a mimic joint moves with its leader (``multiplier · q +
+offset``).  A placement correction of a moving joint (a follower's too) is a small
+transform ``C = T(x, y, z) · R(roll, pitch, yaw)`` applied after its nominal origin,
+``origin' = origin · C``; its zero offset (``offsets``) is a rotation about (or a shift
 along) its axis, folded into the origin the same way.  :func:`corrected_urdf` writes the input
 file with only those joints' ``<origin>`` values changed, so meshes, inertias, comments and
 the layout stay exactly as they were.
@@ -31,8 +32,10 @@ CONTINUOUS_LIMIT = math.pi  # [rad] the range continuous joints are sampled in
 class UrdfArm:
     """The chain of a URDF as the calibration sees it: joints ``q1 … qN`` in chain order.
 
-    ``corrections`` maps a moving joint's name to its correction ``C`` (4×4): the arm is the
-    file's chain with ``origin · C`` for those joints.
+    ``q1 … qN`` are the independent moving joints (:attr:`joints`); a mimic joint (one of
+    :attr:`followers`) moves as ``multiplier · q_leader + offset`` and has no column.
+    ``corrections`` maps a moving joint's name (a follower's too) to its correction ``C``
+    (4×4): the arm is the file's chain with ``origin · C`` for those joints.
     """
 
     name: str
@@ -44,15 +47,30 @@ class UrdfArm:
 
     @property
     def n(self) -> int:
-        return len(self.chain.joints)
+        return len(self.joints)
 
     @property
     def joints(self) -> tuple[UrdfJoint, ...]:
-        return self.chain.joints
+        """The independent joints, whose values are ``q1 … qN``."""
+        return self.chain.independent
 
     @property
     def joint_names(self) -> list[str]:
+        return [j.name for j in self.joints]
+
+    @property
+    def moving(self) -> tuple[UrdfJoint, ...]:
+        """Every moving joint in chain order, followers included (each has a placement)."""
+        return self.chain.joints
+
+    @property
+    def moving_names(self) -> list[str]:
         return [j.name for j in self.chain.joints]
+
+    @property
+    def followers(self) -> tuple[UrdfJoint, ...]:
+        """The mimic joints of the chain (their leaders are among :attr:`joints`)."""
+        return tuple(j for j in self.chain.joints if j.mimic is not None)
 
     @property
     def params(self) -> dict[str, float]:
@@ -66,7 +84,7 @@ class UrdfArm:
     def limits(self) -> tuple[Array, Array]:
         """Lower and upper joint limits [rad, m]; continuous joints get ±π."""
         lower, upper = [], []
-        for j in self.chain.joints:
+        for j in self.joints:
             lo = -CONTINUOUS_LIMIT if j.continuous or j.lower is None else j.lower
             hi = CONTINUOUS_LIMIT if j.continuous or j.upper is None else j.upper
             lower.append(lo)
@@ -77,9 +95,10 @@ class UrdfArm:
         """``(N, 4, 4)`` tip poses in the base link, from the corrected origins (a plain
         product of 4×4 matrices: the reference the tests hold the calibration to)."""
         out = np.empty((len(Q), 4, 4))
+        M, b = self.chain.mimic_map()
         for k, q in enumerate(np.asarray(Q, dtype=float)):
             T = np.eye(4)
-            for joint, value in zip(self.chain.joints, q, strict=True):
+            for joint, value in zip(self.chain.joints, M @ q + b, strict=True):
                 C = self.corrections.get(joint.name)
                 T = T @ joint.fixed if C is None else T @ joint.fixed @ C
                 T = T @ joint_motion(joint.type, joint.axis, float(value))

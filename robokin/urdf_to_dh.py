@@ -91,6 +91,18 @@ class UrdfJoint:
     velocity: float | None
     continuous: bool = False
     line: int | None = None  # where it is in the URDF file
+    mimic: Mimic | None = None  # a follower's leader: its value is not a variable of its own
+
+
+@dataclass(frozen=True)
+class Mimic:
+    """A follower joint's value, ``multiplier · q_leader + offset`` [rad, m], as URDF's
+    ``<mimic joint= multiplier= offset=>`` (and Pinocchio) define it; ``leader`` is an
+    independent joint of the chain (a follower of a follower is resolved to the first)."""
+
+    leader: str
+    multiplier: float = 1.0
+    offset: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -104,10 +116,31 @@ class UrdfChain:
     T_last_tip: Array  # the tip in the last moving joint's frame [m]
     source: str | None = None
 
+    @property
+    def independent(self) -> tuple[UrdfJoint, ...]:
+        """The moving joints that are variables (``q1 … qN``): all but the mimic followers."""
+        return tuple(j for j in self.joints if j.mimic is None)
+
+    def mimic_map(self) -> tuple[Array, Array]:
+        """``(M, b)``: every moving joint's value is ``M @ q + b`` for the independent
+        values ``q`` (``M`` is ``(moving joints, N)``; a follower's row holds its multiplier
+        in its leader's column, and ``b`` its offset)."""
+        column = {j.name: k for k, j in enumerate(self.independent)}
+        M, b = np.zeros((len(self.joints), len(column))), np.zeros(len(self.joints))
+        for r, joint in enumerate(self.joints):
+            if joint.mimic is None:
+                M[r, column[joint.name]] = 1.0
+            else:
+                M[r, column[joint.mimic.leader]] = joint.mimic.multiplier
+                b[r] = joint.mimic.offset
+        return M, b
+
     def tip_pose(self, q: Sequence[float] | Array) -> Array:
-        """``T_base_tip`` at ``q`` [m, rad], straight from the URDF's origins and axes."""
+        """``T_base_tip`` at the independent joint values ``q`` [m, rad], straight from the
+        URDF's origins and axes."""
+        M, b = self.mimic_map()
         T = np.eye(4)
-        for joint, value in zip(self.joints, q, strict=True):
+        for joint, value in zip(self.joints, M @ np.asarray(q, dtype=float) + b, strict=True):
             T = T @ joint.fixed @ joint_motion(joint.type, joint.axis, float(value))
         return T @ self.T_last_tip
 
@@ -258,14 +291,6 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
                 file=source,
                 line=line,
             )
-        if j.mimic is not None:
-            raise TableError(
-                f"joint {j.name!r} mimics {j.mimic.joint!r}: a DH table has one independent"
-                " variable per joint; choose a tip=… before it",
-                file=source,
-                line=line,
-                arguments=("tip",),
-            )
         axis = np.asarray(j.axis if j.axis is not None else (1.0, 0.0, 0.0), dtype=float)
         norm = float(np.linalg.norm(axis))
         if not math.isfinite(norm) or norm < 1e-12:
@@ -286,12 +311,52 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
                 velocity=None if limit is None else limit.velocity,
                 continuous=j.type == "continuous",
                 line=line,
+                mimic=None if j.mimic is None else _mimic(j.mimic),
             )
         )
         pending = np.eye(4)
     if not joints:
         raise TableError(f"no moving joint between {base!r} and {tip!r}", file=source)
+    joints = _resolve_mimics(joints, f"the chain from {base!r} to {tip!r}", source)
     return UrdfChain(robot.name or path.stem, base, tip, tuple(joints), pending, source)
+
+
+def _mimic(element: Any) -> Mimic:  # yourdfpy's Mimic: untyped
+    """yourdfpy's ``<mimic>`` (multiplier and offset default to 1 and 0)."""
+    multiplier = 1.0 if element.multiplier is None else float(element.multiplier)
+    offset = 0.0 if element.offset is None else float(element.offset)
+    return Mimic(str(element.joint), multiplier, offset)
+
+
+def _resolve_mimics(joints: list[UrdfJoint], where: str, source: str) -> list[UrdfJoint]:
+    """The joints with every follower's leader an independent joint of the chain; a leader
+    outside the chain (or a cycle of followers) is an error at the follower's line."""
+    by_name = {j.name: j for j in joints}
+    out = []
+    for joint in joints:
+        mimic, seen = joint.mimic, [joint.name]
+        while mimic is not None:
+            leader = by_name.get(mimic.leader)
+            if leader is None:
+                raise TableError(
+                    f"joint {joint.name!r} mimics {mimic.leader!r}, which is not a moving joint"
+                    f" of {where}: a follower moves with its leader, so the chain must hold"
+                    " both (choose base=… and tip=… to include it)",
+                    file=source, line=joint.line, value=mimic.leader, arguments=("base", "tip"),
+                )  # fmt: skip
+            if mimic.leader in seen:
+                raise TableError(
+                    f"joint {joint.name!r} mimics {mimic.leader!r}, which closes a cycle of"
+                    f" mimic joints ({' -> '.join([*seen, mimic.leader])})",
+                    file=source, line=joint.line, value=mimic.leader,
+                )  # fmt: skip
+            if leader.mimic is None:
+                break
+            seen.append(leader.name)  # a follower of a follower: compose the two
+            mimic = Mimic(leader.mimic.leader, mimic.multiplier * leader.mimic.multiplier,
+                          mimic.multiplier * leader.mimic.offset + mimic.offset)  # fmt: skip
+        out.append(joint if mimic is joint.mimic else replace(joint, mimic=mimic))
+    return out
 
 
 # ---------------------------------------------------------------------------- the frames
@@ -437,6 +502,7 @@ def chain_to_table(chain_: UrdfChain, convention: str = "standard", name: str | 
             value=convention,
             arguments=("convention",),
         )
+    _refuse_mimics(chain_)
     notes: list[str] = []
     joints = chain_.joints
     F = _frame0(joints[0])
@@ -495,6 +561,18 @@ def chain_to_table(chain_: UrdfChain, convention: str = "standard", name: str | 
         diff = chain(table, q)[-1] - chain_.tip_pose(q)
         error = max(error, float(np.abs(diff).max()))
     return Recovered(table=table, chain=chain_, notes=tuple(notes), max_error=error)
+
+
+def _refuse_mimics(chain_: UrdfChain) -> None:
+    """A DH table has one variable per row: a follower has none of its own."""
+    for joint in chain_.joints:
+        if joint.mimic is not None:
+            raise TableError(
+                f"joint {joint.name!r} mimics {joint.mimic.leader!r}: a DH table has one"
+                " independent variable per row, and a mimic joint has none of its own;"
+                " calibrate or simulate the URDF itself (robokin calibrate ROBOT.urdf …)",
+                file=chain_.source, line=joint.line, value=joint.name,
+            )  # fmt: skip
 
 
 def urdf_to_table(path: str | Path, base: str | None = None, tip: str | None = None,
