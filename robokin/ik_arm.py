@@ -4,7 +4,10 @@ Both come to the solver as a Pinocchio model of the chain alone and the name of 
 a table's model is :func:`robokin.kinematics.build_model` with ``tool0``; a URDF is read by
 Pinocchio, every joint off the chain from ``base`` to ``tip`` (chosen as ``robokin dh``
 chooses them, see :func:`robokin.urdf_to_dh.read_chain`) is locked at zero, and continuous
-joints become revolute joints limited to [-π, π] so that each joint has one value.
+joints become revolute joints limited to [-π, π] so that each joint has one value.  A mimic
+joint of the chain is no variable: Pinocchio models it (``mimic=True``), and the batched chain
+below moves it as ``multiplier · q_leader + offset`` and adds its Jacobian column to its
+leader's, times the multiplier.
 
 For speed the solver evaluates the chain itself, batched over targets with numpy: each joint's
 fixed placement in its parent and its axis are read from the Pinocchio model (the axis from
@@ -15,8 +18,9 @@ compare them with ``pinocchio.computeFrameJacobian`` at random configurations.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
@@ -25,6 +29,9 @@ from robokin.dh import Table
 from robokin.errors import RobokinError, TableError
 from robokin.spatial import Array, BoolArray
 
+if TYPE_CHECKING:
+    from robokin.urdf_to_dh import UrdfChain
+
 
 @dataclass(frozen=True, eq=False)
 class Arm:
@@ -32,7 +39,11 @@ class Arm:
 
     ``T_root_base`` is the chain's base link in the model's root frame (the identity for a
     table); ``placements[i]`` is joint i+1 in joint i (or the root) at zero, ``axes[i]`` its
-    unit axis in its own frame; ``T_last_tip`` the tip in the last joint's frame [m].
+    unit axis in its own frame; ``T_last_tip`` the tip in the last joint's frame [m].  These
+    run over every moving joint; with mimic joints, ``follow`` ``(moving, n)`` and ``shift``
+    give their values from the ``n`` variables (``follow @ q + shift``) and
+    ``moving_revolute`` their kinds, while ``joint_names``, ``revolute`` and the limits are
+    the variables'.
     """
 
     name: str
@@ -47,6 +58,9 @@ class Arm:
     axes: Array = field(repr=False)
     T_last_tip: Array = field(repr=False)
     table: Table | None = field(default=None, repr=False)
+    follow: Array | None = field(default=None, repr=False)
+    shift: Array | None = field(default=None, repr=False)
+    moving_revolute: BoolArray | None = field(default=None, repr=False)
 
     @property
     def n(self) -> int:
@@ -156,7 +170,32 @@ def arm_from_urdf(path: str | Path, base: str | None = None, tip: str | None = N
     arm = _chain_of(chain.name, model, chain.tip, T_root_base)
     if list(arm.joint_names) != names:
         raise RobokinError(f"{path}: the chain's joints {names} came out as {arm.joint_names}")
+    if any(j.mimic is not None for j in chain.joints):
+        return _with_mimics(arm, chain, text, locked, path)
     return arm
+
+
+def _with_mimics(arm: Arm, chain: UrdfChain, text: str, locked: list[int], path: Path) -> Arm:
+    """``arm`` driven by its independent joints: Pinocchio's model with the mimic joints
+    modelled (the reference of :meth:`Arm.tip_pose`), and the map to every moving joint."""
+    try:
+        full = pin.buildModelFromXML(text, mimic=True)
+        model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
+    except (ValueError, RuntimeError) as exc:
+        raise TableError(f"Pinocchio cannot model the mimic joints: {exc}",
+                         file=str(path)) from None  # fmt: skip
+    follow, shift = chain.mimic_map()
+    variables = [k for k, j in enumerate(chain.joints) if j.mimic is None]
+    names = tuple(arm.joint_names[k] for k in variables)
+    if model.nq != len(variables) or tuple(model.names[j] for j in range(1, model.njoints)
+                                           if model.joints[j].nq) != names:  # fmt: skip
+        raise RobokinError(f"{path}: Pinocchio's variables differ from the chain's {names}")
+    return replace(
+        arm, model=model, joint_names=names, revolute=arm.revolute[variables],
+        lower=np.array(model.lowerPositionLimit, dtype=float),
+        upper=np.array(model.upperPositionLimit, dtype=float),
+        follow=follow, shift=shift, moving_revolute=arm.revolute,
+    )  # fmt: skip
 
 
 def load_arm(
@@ -194,6 +233,12 @@ def chain_kinematics(
     from robokin.batch import resolve_backend
 
     last = arm.T_last_tip if T_last_tip is None else T_last_tip
+    if arm.follow is not None and arm.shift is not None and arm.moving_revolute is not None:
+        # every moving joint's value, then each follower's column onto its leader's
+        moving = replace(arm, revolute=arm.moving_revolute, follow=None, shift=None,
+                         joint_names=tuple(f"{k}" for k in range(len(arm.placements))))  # fmt: skip
+        T, J = chain_kinematics(moving, Q @ arm.follow.T + arm.shift, last, backend)
+        return T, J @ arm.follow
     if resolve_backend(backend, len(Q)) == "numba":
         from robokin._ik_numba import chain
 
