@@ -308,20 +308,27 @@ def test_bad_urdf_requests_are_refused(
     assert not out.exists()
 
 
-def test_a_mimic_joint_in_the_chain_is_refused(
+def test_a_mimic_joint_in_the_chain_is_modelled(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    # j4 follows j1 (tests/test_mimic.py holds such chains to Pinocchio and yourdfpy)
     path = tmp_path / "mimic.urdf"
     path.write_text(SMALL.replace('<axis xyz="0 -1 0"/>',
                                   '<axis xyz="0 -1 0"/>\n    <mimic joint="j1"/>'))  # fmt: skip
+    arm = load_urdf_arm(path)
+    assert arm.joint_names == ["j1", "j2", "j3"]
     csv = tmp_path / "m.csv"
-    csv.write_text("q1,q2,q3,q4,x,y,z\n0,0,0,0,0,0,0\n")
+    truth = perturb_placement(arm, 0.001, 0.001, seed=3)
+    csv.write_text(measurements_csv(simulate(truth, 60, 0.0, seed=4), arm))
     out = tmp_path / "out"
     status = main(["calibrate", str(path), str(csv), "--params", "placement", "--out-dir",
                    str(out)])  # fmt: skip
-    err = capsys.readouterr().err
-    assert status == 2 and err.count("\n") == 1 and "mimics" in err, err
-    assert not out.exists()
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
+    Q = _fresh(arm, 50, 5)
+    fitted = load_urdf_arm(out / "mimic_calibrated.urdf")
+    np.testing.assert_allclose(fitted.tip_poses(Q)[:, :3, 3], truth.tip_poses(Q)[:, :3, 3],
+                               atol=1e-9)  # fmt: skip
 
 
 def test_urdf_joint_names_as_columns(tmp_path: Path) -> None:
