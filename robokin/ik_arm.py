@@ -5,9 +5,10 @@ a table's model is :func:`robokin.kinematics.build_model` with ``tool0``; a URDF
 Pinocchio, every joint off the chain from ``base`` to ``tip`` (chosen as ``robokin dh``
 chooses them, see :func:`robokin.urdf_to_dh.read_chain`) is locked at zero, and continuous
 joints become revolute joints limited to [-π, π] so that each joint has one value.  A mimic
-joint of the chain is no variable: Pinocchio models it (``mimic=True``), and the batched chain
-below moves it as ``multiplier · q_leader + offset`` and adds its Jacobian column to its
-leader's, times the multiplier.
+joint of the chain is no variable: the model keeps it as a joint of its own, whose value
+:meth:`Arm.model_q` sets to ``multiplier · q_leader + offset`` (Pinocchio's ``mimic=True``
+refuses a follower of a follower, or one before its leader, which URDF allows), and the batched
+chain adds its Jacobian column to its leader's, times the multiplier.
 
 For speed the solver evaluates the chain itself, batched over targets with numpy: each joint's
 fixed placement in its parent and its axis are read from the Pinocchio model (the axis from
@@ -72,10 +73,15 @@ class Arm:
         finite = np.isfinite(lo) & np.isfinite(hi)
         return np.where(finite, 0.5 * (np.where(finite, lo, 0.0) + np.where(finite, hi, 0.0)), 0.0)
 
+    def model_q(self, q: Array) -> Array:
+        """The model's configuration at the variables ``q``: with every follower's value."""
+        q = np.asarray(q, dtype=float)
+        return q if self.follow is None or self.shift is None else self.follow @ q + self.shift
+
     def tip_pose(self, q: Array) -> Array:
         """``T_root_tip`` at one configuration, from Pinocchio [m]."""
         data = self.model.createData()
-        pin.framesForwardKinematics(self.model, data, np.asarray(q, dtype=float))
+        pin.framesForwardKinematics(self.model, data, self.model_q(q))
         return data.oMf[self.model.getFrameId(self.tip)].homogeneous.copy()
 
 
@@ -171,29 +177,18 @@ def arm_from_urdf(path: str | Path, base: str | None = None, tip: str | None = N
     if list(arm.joint_names) != names:
         raise RobokinError(f"{path}: the chain's joints {names} came out as {arm.joint_names}")
     if any(j.mimic is not None for j in chain.joints):
-        return _with_mimics(arm, chain, text, locked, path)
+        return _with_mimics(arm, chain)
     return arm
 
 
-def _with_mimics(arm: Arm, chain: UrdfChain, text: str, locked: list[int], path: Path) -> Arm:
-    """``arm`` driven by its independent joints: Pinocchio's model with the mimic joints
-    modelled (the reference of :meth:`Arm.tip_pose`), and the map to every moving joint."""
-    try:
-        full = pin.buildModelFromXML(text, mimic=True)
-        model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
-    except (ValueError, RuntimeError) as exc:
-        raise TableError(f"Pinocchio cannot model the mimic joints: {exc}",
-                         file=str(path)) from None  # fmt: skip
+def _with_mimics(arm: Arm, chain: UrdfChain) -> Arm:
+    """``arm`` driven by its independent joints: the variables' names, kinds and limits,
+    and the map to every moving joint (the model's configuration)."""
     follow, shift = chain.mimic_map()
     variables = [k for k, j in enumerate(chain.joints) if j.mimic is None]
-    names = tuple(arm.joint_names[k] for k in variables)
-    if model.nq != len(variables) or tuple(model.names[j] for j in range(1, model.njoints)
-                                           if model.joints[j].nq) != names:  # fmt: skip
-        raise RobokinError(f"{path}: Pinocchio's variables differ from the chain's {names}")
     return replace(
-        arm, model=model, joint_names=names, revolute=arm.revolute[variables],
-        lower=np.array(model.lowerPositionLimit, dtype=float),
-        upper=np.array(model.upperPositionLimit, dtype=float),
+        arm, joint_names=tuple(arm.joint_names[k] for k in variables),
+        revolute=arm.revolute[variables], lower=arm.lower[variables], upper=arm.upper[variables],
         follow=follow, shift=shift, moving_revolute=arm.revolute,
     )  # fmt: skip
 

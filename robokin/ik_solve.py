@@ -335,7 +335,7 @@ def _errors(problem: _Problem, q: Array) -> tuple[Array, Array | None]:
     R = problem.R
     rot = None if R is None else np.empty(len(q))
     for k, qk in enumerate(q):
-        pin.forwardKinematics(model, data, qk)
+        pin.forwardKinematics(model, data, arm.model_q(qk))  # with the mimic joints' values
         oMt = pin.updateFramePlacement(model, data, tip) * marker
         pos[k] = np.linalg.norm(problem.P[k] - oMt.translation)
         if R is not None and rot is not None:

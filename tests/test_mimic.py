@@ -347,6 +347,12 @@ def test_a_follower_of_a_follower_and_a_cycle(tmp_path: Path) -> None:
             T = T @ joint.fixed @ joint_motion(joint.type, joint.axis, values[joint.name])
         hand.append(T @ arm.chain.T_last_tip)
     np.testing.assert_allclose(arm.tip_poses(Q), np.array(hand), atol=1e-12)
+    # inverse kinematics' chain too (Pinocchio's own mimic joints refuse this file)
+    solver = arm_from_urdf(chained)
+    assert solver.joint_names == tuple(arm.joint_names)
+    np.testing.assert_allclose(chain_kinematics(solver, Q)[0], np.array(hand), atol=1e-12)
+    np.testing.assert_allclose(np.array([solver.tip_pose(q) for q in Q]), np.array(hand),
+                               atol=1e-12)  # fmt: skip
     cycle = tmp_path / "cycle.urdf"
     cycle.write_text(LIFT.replace(  # j3 follows parallel, which follows j3
         '<axis xyz="0 0 1"/>\n    <limit lower="-2.5"',
