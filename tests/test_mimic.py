@@ -16,12 +16,15 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+import pybullet_data
 import pytest
 import yourdfpy
+from lxml import etree
 
 from robokin.chain_model import ParameterModel
 from robokin.cli import main
 from robokin.errors import MeasurementError, TableError
+from robokin.example_robots import robots_folder
 from robokin.ik_arm import arm_from_urdf, chain_kinematics
 from robokin.ik_solve import ik
 from robokin.measurements import read_measurements
@@ -395,3 +398,61 @@ def test_poses_are_planned_for_a_chain_with_followers(
     assert status == 0, capsys.readouterr().err
     header = poses.read_text().splitlines()[0]
     assert header == "index,q1,q2,q3,q4,q5,q6,q7"
+
+
+# real robots whose chains hold a follower and its leader: PR2's finger tip follows its finger,
+# the xArm gripper's finger its drive joint, Romeo's finger links its hand (two followers)
+REAL = [
+    ("erd", "pr2_description/urdf/pr2.urdf", "l_gripper_l_finger_tip_link", True),
+    ("pybullet_data", "xarm/xarm6_with_gripper.urdf", "left_finger", True),
+    # Pinocchio refuses Romeo's mimic joints ("not in the kinematic tree"): yourdfpy alone
+    ("erd", "romeo_description/urdf/romeo.urdf", "LFinger13Link", False),
+]
+
+
+def _real(folder: str, name: str) -> Path:
+    return (robots_folder() if folder == "erd" else Path(pybullet_data.getDataPath())) / name
+
+
+@pytest.mark.parametrize(("folder", "name", "tip", "pinocchio"), REAL)
+def test_real_robots_chains_with_followers_are_yourdfpys_and_pinocchios(
+    folder: str, name: str, tip: str, pinocchio: bool
+) -> None:
+    path = _real(folder, name)
+    arm = load_urdf_arm(path, tip=tip)
+    assert arm.followers and len(arm.moving) == arm.n + len(arm.followers)
+    lower, upper = arm.limits()
+    Q = np.random.default_rng(9).uniform(lower, upper, size=(8, arm.n))
+    T = arm.tip_poses(Q)
+    robot = yourdfpy.URDF.load(str(path), load_meshes=False, load_collision_meshes=False,
+                               build_collision_scene_graph=False)  # fmt: skip
+    for q, T_k in zip(Q, T, strict=True):
+        robot.update_cfg(dict(zip(arm.joint_names, q, strict=True)))
+        np.testing.assert_allclose(robot.get_transform(tip, arm.chain.base), T_k, atol=1e-12)
+    if not pinocchio:
+        return
+    model = pin.buildModelFromUrdf(str(path), mimic=True)
+    data = model.createData()
+    for q, T_k in zip(Q, T, strict=True):
+        configuration = pin.neutral(model)
+        for joint, value in zip(arm.joint_names, q, strict=True):
+            at = model.joints[model.getJointId(joint)]
+            if at.nq == 2:  # a continuous joint: (cos, sin)
+                configuration[at.idx_q : at.idx_q + 2] = np.cos(value), np.sin(value)
+            else:
+                configuration[at.idx_q] = value
+        pin.framesForwardKinematics(model, data, configuration)
+        base, end = (data.oMf[model.getFrameId(f)] for f in (arm.chain.base, tip))
+        np.testing.assert_allclose((base.inverse() * end).homogeneous, T_k, atol=1e-12)
+
+
+def test_a_real_robots_finger_whose_leader_is_the_other_finger_is_located() -> None:
+    path = _real("erd", "panda_description/urdf/panda.urdf")
+    line = next(j.sourceline for j in etree.parse(str(path)).getroot().findall("joint")
+                if j.get("name") == "panda_finger_joint2")  # fmt: skip
+    with pytest.raises(TableError) as caught:
+        read_chain(path, tip="panda_rightfinger")
+    assert caught.value.line == line
+    assert caught.value.message.startswith(
+        "joint 'panda_finger_joint2' mimics 'panda_finger_joint1', which is not a moving joint"
+    )
