@@ -2,7 +2,8 @@
 
 A file has a header naming its columns, found by name in any order:
 
-- ``q1 … qN`` — the joint values (revolute in ``angles``, prismatic in ``units``);
+- ``q1 … qN`` — the joint values (revolute in ``angles``, prismatic in ``units``); of a URDF
+  chain, its independent joints (a mimic joint follows its leader's column);
 - ``x, y, z`` — the measured point, or ``x1, y1, z1, …, xK, yK, zK`` for K markers;
 - optionally ``roll, pitch, yaw`` (with one marker) — the measured frame's orientation,
   ``R = Rz(yaw) Ry(pitch) Rx(roll)``;

@@ -175,7 +175,12 @@ def test_the_chain_has_the_independent_joints_and_the_followers_rules(lift: Path
     np.testing.assert_allclose(upper, [0.6, 3, 2, 2.5, 3, 2, np.pi])
 
 
-def test_forward_kinematics_is_pinocchios_and_yourdfpys(lift: Path) -> None:
+@pytest.mark.parametrize(
+    "axis",
+    ["0.6 0 0.8", "0 0 -1", "-1 0 0"],  # the step chain's skew-axis and ±x, ±y, ±z paths
+)
+def test_forward_kinematics_is_pinocchios_and_yourdfpys(lift: Path, axis: str) -> None:
+    lift.write_text(LIFT.replace('<axis xyz="0.6 0 0.8"/>', f'<axis xyz="{axis}"/>'))
     arm = load_urdf_arm(lift)
     Q = _poses(30, 1)
     reference = _pinocchio(lift, Q)
