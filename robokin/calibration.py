@@ -399,6 +399,46 @@ def _fit(model: ParameterModel, data: FitData, options: Options, start: _Start) 
     return _Fit(res, solution, inliers, scale, sigma_pos, sigma_rot if oriented else None)
 
 
+@dataclass(frozen=True)
+class SetupFit:
+    """The nominal arm with only its set-up fitted: ``model`` (the nominal arm, its kinds
+    the set-up's: ``world``, markers), ``values`` the fitted values of those kinds, and the
+    errors there: positions ``(N, K, 3)`` [m] and rotation vectors ``(N, 3)`` [rad] (or
+    None)."""
+
+    model: ParameterModel
+    values: Array
+    positions: Array
+    rotations: Array | None
+
+    def rmse(self, samples: Measurements) -> float:
+        """The RMS 3-D position error [m] of this arm and set-up on other ``samples``."""
+        errors, _ = Residuals(self.model, fit_data(samples), 1.0, 1.0).raw(self.values)
+        return float(np.sqrt(mse(errors)))
+
+
+def fit_setup_only(
+    model: ParameterModel, data: FitData, sigma_pos: float = 1.0, sigma_rot: float = 1e-3
+) -> SetupFit:
+    """The best the nominal arm can do: least squares over ``model``'s set-up parameters
+    (those of ``world`` and the markers it fits; the arm's own held nominal), from its
+    set-up (the registered start: :attr:`ParameterModel.setup`), the residuals weighted by
+    1 / ``sigma_pos`` [m] and 1 / ``sigma_rot`` [rad] as the calibration weighs them.
+
+    A small Levenberg–Marquardt problem (at most 6 + 6 + 3 (K − 1) parameters, K markers);
+    with no set-up parameters in ``model`` it is the nominal arm at the start.  This is the
+    calibration's "before" (README, "robokin calibrate")."""
+    kinds = [k for k in model.kinds if isinstance(k, FrameAxis) and k.setup]
+    setup = ParameterModel(model.table, kinds, model.n_markers, model.orientation)
+    setup.setup = model.setup.copy()
+    v = setup.start()
+    res = Residuals(setup, data, 1.0 / sigma_pos, 1.0 / sigma_rot)
+    if kinds:
+        v = levenberg_marquardt(res.normal, v, ftol=_TOL, xtol=_TOL, gtol=_TOL).x
+    positions, rotations = res.raw(v)
+    return SetupFit(setup, v, positions, rotations)
+
+
 # --- 6. statistics and the result ---------------------------------------------------------
 
 
@@ -413,10 +453,14 @@ class Statistics:
     sigma2: float
     t95: float
     identifiability: Identifiability
+    method: str = "rows"  # how the standard errors were computed (see StandardErrors)
+    n_poses: int = 0  # the distinct poses among the samples the statistics are over
 
 
-def _statistics(fitted: _Fit) -> Statistics:
-    """Nonlinear least-squares statistics at the solution, on the inliers."""
+def _statistics(fitted: _Fit, poses: IntArray | None = None) -> Statistics:
+    """Nonlinear least-squares statistics at the solution, on the inliers.  ``poses``: the
+    pose of each fitted sample (:meth:`Measurements.pose_ids`) when some are repeats, else
+    None (see :func:`_covariance`)."""
     res, v, inliers = fitted.residuals, fitted.solution.x, fitted.inliers
     r, R_aug = res.factored(v, None if inliers.all() else inliers)
     P = len(v)
@@ -425,10 +469,7 @@ def _statistics(fitted: _Fit) -> Statistics:
     dof = r.size - P
     sigma2 = float(np.einsum("ij,ij->", r, r) / dof)
     R = R_aug[:P, :P]
-    _, s, Vt = np.linalg.svd(R)
-    unscaled = (Vt.T / s**2) @ Vt  # (JᵀJ)⁻¹
-    # from (JᵀJ)⁻¹, which σ̂² only scales: defined even for an exact fit (σ̂ = 0)
-    root = np.sqrt(np.diag(unscaled))
+    errors = _covariance(res, v, r, R, sigma2, poses, inliers)
     ident = analyse(R, res.model.names)
     if ident.rank < P:
         sentences = "; ".join(g.sentence for g in ident.unidentifiable)
@@ -444,13 +485,120 @@ def _statistics(fitted: _Fit) -> Statistics:
             ident.condition_number,
         )
     return Statistics(
-        std_errors=np.sqrt(np.diag(sigma2 * unscaled)),
-        correlation=unscaled / np.outer(root, root),
-        dof=dof,
+        std_errors=errors.std_errors,
+        correlation=errors.correlation,
+        dof=errors.dof,
         sigma2=sigma2,
-        t95=t_quantile(0.975, dof),
+        t95=t_quantile(0.975, errors.dof),
         identifiability=ident,
+        method=errors.method,
+        n_poses=errors.n_poses,
     )
+
+
+@dataclass(frozen=True)
+class StandardErrors:
+    """The estimates' standard errors (1σ) and correlation, the degrees of freedom of their
+    intervals and how they were computed: ``method`` ``"rows"`` (σ̂² (JᵀJ)⁻¹, every sample
+    an independent measurement) or ``"poses"`` (repeats of a pose share its model error:
+    README, "Repeated poses"), over ``n_poses`` distinct poses."""
+
+    std_errors: Array
+    correlation: Array
+    dof: int
+    method: str
+    n_poses: int
+
+
+def _covariance(
+    res: Residuals,
+    v: Array,
+    r: Array,
+    R: Array,
+    sigma2: float,
+    poses: IntArray | None,
+    inliers: BoolArray,
+) -> StandardErrors:
+    """The standard errors at ``v`` from the weighted residuals ``r`` ``(n, width)`` of the
+    ``inliers`` (a mask of ``res``'s samples), the factor ``R`` of their JᵀJ and
+    σ̂² = SSR / (m − p); ``poses``: each of ``res``'s samples' pose, or None when none repeats.
+
+    Without repeats: σ̂² (JᵀJ)⁻¹ with m − p degrees of freedom.  With repeats, each pose's
+    mean residual is one observation of its own (the model error it has is shared by its
+    repeats): see :func:`_pose_covariance`, with width · P − p degrees of freedom."""
+    P = len(v)
+    _, s, Vt = np.linalg.svd(R)
+    unscaled = (Vt.T / s**2) @ Vt  # (JᵀJ)⁻¹
+    # from (JᵀJ)⁻¹, which σ̂² only scales: defined even for an exact fit (σ̂ = 0)
+    root = np.sqrt(np.diag(unscaled))
+    rows = StandardErrors(np.sqrt(np.diag(sigma2 * unscaled)), unscaled / np.outer(root, root),
+                          r.size - P, "rows", len(r))  # fmt: skip
+    if poses is None:
+        return rows
+    kept = np.flatnonzero(inliers)
+    _, first, ids = np.unique(poses[kept], return_index=True, return_inverse=True)
+    n_poses = len(first)
+    dof = r.shape[1] * n_poses - P
+    if n_poses == len(r):
+        return rows
+    if dof <= 0:
+        log.warning(
+            "%d poses (with repeats) leave no degrees of freedom for %d parameters: the"
+            " standard errors count the repeats as new poses",
+            n_poses,
+            P,
+        )
+        return replace(rows, n_poses=n_poses)
+    cov = _pose_covariance(res, v, r, ids.reshape(-1), kept[first], unscaled, dof)
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    # an exact fit (no error at all) has the shape of its covariance from (JᵀJ)⁻¹
+    correlation = cov / np.outer(se, se) if np.all(se > 0.0) else rows.correlation
+    return StandardErrors(se, correlation, dof, "poses", n_poses)
+
+
+def _pose_covariance(
+    res: Residuals, v: Array, r: Array, ids: IntArray, first: IntArray, unscaled: Array, dof: int
+) -> Array:
+    """The covariance of the estimates when samples repeat poses: ``ids`` ``(n,)`` the pose
+    (0 … P−1) of each row of ``r``, ``first`` a sample of each pose (an index into ``res``'s
+    data), ``unscaled`` (JᵀJ)⁻¹,
+    ``dof`` = width · P − p.
+
+    The error of pose g's mean residual r̄_g (per coordinate) has the variance
+    τ² + σ_w² / n_g: a model error τ² shared by the pose's n_g repeats, and the scatter σ_w²
+    of the repeats about their mean, averaged.  σ_w² is the pooled scatter within poses, and
+    τ² = max(0, Σ‖r̄_g‖² / dof − σ_w² · mean(1 / n_g)) (moments).  The least-squares
+    estimate weighs pose g by n_g, so its covariance is
+    (JᵀJ)⁻¹ (τ² Σ_g n_g² J_gᵀ J_g + σ_w² JᵀJ) (JᵀJ)⁻¹, J_g the pose's Jacobian; with equal
+    repeats this is exactly that of a fit to the pose means."""
+    n_poses, width = len(first), r.shape[1]
+    counts = np.bincount(ids, minlength=n_poses).astype(float)
+    sums = [np.bincount(ids, weights=r[:, c], minlength=n_poses) for c in range(width)]
+    means = np.stack(sums, axis=1) / counts[:, None]
+    spread = r - means[ids]
+    within = float(np.einsum("ij,ij->", spread, spread)) / (width * (len(r) - n_poses))
+    between = float(np.einsum("ij,ij->", means, means)) / dof
+    tau2 = max(between - within * float(np.mean(1.0 / counts)), 0.0)
+    M = _pose_gram(res, v, first, counts)
+    return tau2 * (unscaled @ M @ unscaled) + within * unscaled
+
+
+_POSE_BLOCK = 4096  # poses per block of _pose_gram
+
+
+def _pose_gram(res: Residuals, v: Array, rows: IntArray, weights: Array) -> Array:
+    """``Σ_g w_g² J_gᵀ J_g`` over the samples ``rows`` of ``res``'s data (one per pose;
+    ``weights`` w_g), J_g the weighted residuals' Jacobian of that sample at ``v``."""
+    data, P = res.data, len(v)
+    M = np.zeros((P, P))
+    for a in range(0, len(rows), _POSE_BLOCK):
+        take = rows[a : a + _POSE_BLOCK]
+        turns = None if data.rotations is None else data.rotations[take]
+        part = FitData(data.q[take], data.points[take], turns)
+        _, J = Residuals(res.model, part, res.w_pos, res.w_rot, general=res.general).both(v)
+        Jw = (J.reshape(len(take), -1, P) * weights[a : a + _POSE_BLOCK, None, None]).reshape(-1, P)
+        M += Jw.T @ Jw
+    return M
 
 
 def calibrate(
@@ -548,12 +696,20 @@ class _Problem:
     fit: IntArray  # indices of the fitted samples
     hold: IntArray  # and of the held-out ones
     start: _Start
+    poses: IntArray  # the pose of every sample read (Measurements.pose_ids)
+
+    @property
+    def fit_poses(self) -> IntArray | None:
+        """The pose of each fitted sample, or None when none of them repeats another."""
+        counts = np.bincount(self.poses)
+        return self.poses[self.fit] if counts[self.poses[self.fit]].max() > 1 else None
 
 
 def _prepare(table: Table | UrdfArm, m: Measurements, options: Options, units: str) -> _Problem:
     """Stages 2–4: the model, the split, the registered start and the identifiable set."""
     model, grouped = _model(table, m, options)
-    fit, hold = _split(m.n_samples, options.holdout, options.seed)
+    poses = m.pose_ids()
+    fit, hold = _split(poses, options.holdout, options.seed)
     data = fit_data(m if len(fit) == m.n_samples else m.take(fit))
     width = 3 * m.n_markers + (3 if m.rotations is not None else 0)
     if width * len(fit) <= len(model.kinds):
@@ -564,7 +720,7 @@ def _prepare(table: Table | UrdfArm, m: Measurements, options: Options, units: s
     model, dropped, start = _identify(model, data, grouped, options.reduce, factored)
     if any(isinstance(k, DHEntry) for k in grouped):  # the dh group was asked for
         _warn_parallel_axes(model)
-    return _Problem(model, dropped, data, fit, hold, start)
+    return _Problem(model, dropped, data, fit, hold, start, poses)
 
 
 def _calibrate(
@@ -576,7 +732,7 @@ def _calibrate(
 ) -> CalibrationResult:
     problem = _prepare(table, measurements, options, units["positions"])
     fitted = _fit(problem.model, problem.data, options, problem.start)
-    stats = _statistics(fitted)
+    stats = _statistics(fitted, problem.fit_poses)
     return _result(table, measurements, options, problem, fitted, stats, validate, units)
 
 
@@ -595,12 +751,12 @@ def _result(
     validate: Measurements | None,
     units: dict[str, str],
 ) -> CalibrationResult:
-    """Stage 6: the result, with the errors before (the registered start) and after."""
+    """Stage 6: the result, with the errors before (the nominal arm, its set-up fitted:
+    :func:`_before`) and after."""
     model, v = problem.model, fitted.solution.x
     v0 = model.start()
-    N, K = len(problem.fit), model.n_markers
-    before_pos = problem.start.residuals[:, : 3 * K].reshape(N, K, 3)
-    before_rot = problem.start.residuals[:, 3 * K :] if model.orientation else None
+    before = _before(problem, fitted)
+    before_pos, before_rot = before.positions, before.rotations
     after_pos, after_rot = fitted.residuals.raw(v)
     history = fitted.residuals.history
     mse_after = mse(after_pos)
@@ -622,7 +778,7 @@ def _result(
         return float(np.sqrt(mse(Residuals(model, fit_data(samples), 1.0, 1.0).raw(at)[0])))
 
     rmse_holdout = rmse(m.take(problem.hold), v) if len(problem.hold) else None
-    rmse_validate = None if validate is None else (rmse(validate, v0), rmse(validate, v))
+    rmse_validate = None if validate is None else (before.rmse(validate), rmse(validate, v))
     rms_rot = None
     if before_rot is not None and after_rot is not None:
         rms_rot = (_rms(before_rot), _rms(after_rot))
@@ -660,7 +816,25 @@ def _result(
         nominal_table=table,
         residuals_before=before_pos.reshape(-1, 3),
         residuals_after=flat_after,
+        n_poses=int(problem.poses.max()) + 1,
+        std_error_method=stats.method,
     )
+
+
+def _before(problem: _Problem, fitted: _Fit) -> SetupFit:
+    """What the "before" figures are of: the nominal arm with the fit's set-up parameters
+    fitted (:func:`fit_setup_only`); the fit itself when it is of the set-up alone; the
+    nominal arm at the start (whose errors the start stage has) when it fits no set-up."""
+    model, v = problem.model, fitted.solution.x
+    setup = [k for k in model.kinds if isinstance(k, FrameAxis) and k.setup]
+    if not setup:
+        N, K = len(problem.fit), model.n_markers
+        r = problem.start.residuals
+        rotations = r[:, 3 * K :] if model.orientation else None
+        return SetupFit(model, model.start(), r[:, : 3 * K].reshape(N, K, 3), rotations)
+    if len(setup) == len(model.kinds):
+        return SetupFit(model, v, *fitted.residuals.raw(v))
+    return fit_setup_only(model, problem.data, fitted.sigma_pos, fitted.sigma_rot or 1e-3)
 
 
 def _frames(model: ParameterModel, v: Array) -> dict[str, Array]:
@@ -671,19 +845,27 @@ def _frames(model: ParameterModel, v: Array) -> dict[str, Array]:
     return frames
 
 
-def _split(n: int, holdout: float | None, seed: int) -> tuple[IntArray, IntArray]:
-    """Indices of the fitted and held-out samples (a seeded random split)."""
+def _split(poses: IntArray, holdout: float | None, seed: int) -> tuple[IntArray, IntArray]:
+    """Indices of the fitted and held-out samples: a seeded random split of the poses
+    (``poses``: each sample's, :meth:`Measurements.pose_ids`), so that the repeats of a pose
+    are all on one side; ``holdout`` is the fraction of poses held out.  Without repeats
+    every sample is its own pose and the split is the seeded split of the samples."""
+    n = len(poses)
     if holdout is None or holdout == 0:
         return np.arange(n), np.arange(0)
     if not 0 < holdout < 1:
         raise CalibrationError(f"holdout must be a fraction between 0 and 1, got {holdout!r}",
                                value=holdout, arguments=("holdout",))  # fmt: skip
-    order = np.random.default_rng(seed).permutation(n)
-    n_hold = round(holdout * n)
-    if n_hold == 0 or n_hold == n:
-        raise CalibrationError(f"holdout={holdout} leaves no samples on one side of {n}",
+    n_poses = int(poses.max()) + 1 if n else 0
+    order = np.random.default_rng(seed).permutation(n_poses)
+    n_hold = round(holdout * n_poses)
+    if n_hold == 0 or n_hold == n_poses:
+        whole = "" if n_poses == n else f" ({n_poses} poses, each with its repeats)"
+        raise CalibrationError(f"holdout={holdout} leaves no samples on one side of {n}{whole}",
                                value=holdout, arguments=("holdout",))  # fmt: skip
-    return np.sort(order[n_hold:]), np.sort(order[:n_hold])
+    held = np.zeros(n_poses, dtype=bool)
+    held[order[:n_hold]] = True
+    return np.flatnonzero(~held[poses]), np.flatnonzero(held[poses])
 
 
 _blas: Any = None  # threadpoolctl's controller, made on first use

@@ -89,16 +89,29 @@ class Measurements:
         """``(N,)`` each sample's pose, numbered 0 … P−1 in order of first appearance: rows
         whose joint values are identical (bit for bit) are repeated measurements of one pose,
         so a held-out set or a cross-validation fold takes a pose's rows together."""
-        _, first, inverse = np.unique(self.q, axis=0, return_index=True, return_inverse=True)
-        order = np.argsort(first, kind="stable")  # number the poses as the file meets them
-        rank = np.empty_like(order)
-        rank[order] = np.arange(len(order))
-        return np.asarray(rank[inverse.reshape(-1)], dtype=np.intp)
+        return pose_ids(self.q)
 
     @property
     def n_poses(self) -> int:
         """How many distinct poses the samples hold (see :meth:`pose_ids`)."""
-        return len(np.unique(self.q, axis=0)) if self.n_samples else 0
+        return int(pose_ids(self.q).max()) + 1 if self.n_samples else 0
+
+
+def pose_ids(q: Array) -> IntArray:
+    """``(N,)`` the pose of each row of joint values ``q`` ``(N, n)``, numbered 0 … P−1 in
+    order of first appearance (see :meth:`Measurements.pose_ids`)."""
+    if len(q) == 0:
+        return np.zeros(0, dtype=np.intp)
+    first_joint = np.sort(q[:, 0])
+    if not np.any(first_joint[1:] == first_joint[:-1]):
+        # no two rows share q1, so none repeats: each row its own pose, skipping the sort
+        # of whole rows (about 1 s at 10⁶ samples, against tens of ms for this check)
+        return np.arange(len(q), dtype=np.intp)
+    _, first, inverse = np.unique(q, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")  # number the poses as the file meets them
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return np.asarray(rank[inverse.reshape(-1)], dtype=np.intp)
 
 
 @dataclass(frozen=True)

@@ -97,7 +97,8 @@ class CalibrationResult:
 
     - ``arm``, ``loss``: the arm's name and the loss used; ``units``: the units of the input
       files (``{"positions": "m"|"mm", "angles": "rad"|"deg"}``).
-    - ``n_samples``, ``n_fit``, ``n_holdout``: samples read, fitted and held out.
+    - ``n_samples``, ``n_fit``, ``n_holdout``: samples read, fitted and held out;
+      ``n_poses``: the distinct poses among those read (repeats of a pose are one pose).
     - ``params``: one :class:`ParameterEstimate` per fitted name (``name``, ``nominal``,
       ``estimate``, ``std_error`` (1σ), ``ci95`` (Student-t 95 % interval)) [m or rad];
       for ``world`` and ``marker`` the nominal is the registered start.
@@ -107,15 +108,18 @@ class CalibrationResult:
     - ``frames``: the set-up, ``{"world": 4×4 base_link in the instrument frame, "marker":
       4×4 the measured point in tool0}`` (``marker1`` … with several markers); a measured
       point is predicted as ``world · T_base_tool0(q) · marker · [0 0 0 1]ᵀ``.
-    - ``mse_before``, ``mse_after`` [m²]: at the start (nominal arm, registered set-up) and
-      at the end; ``max_error`` [m] the largest 3-D error after; ``per_axis_rms`` ``(3,)``
-      [m] the RMS error along x, y, z after.
+    - ``mse_before``, ``mse_after`` [m²]: of the nominal arm with its set-up (the fitted
+      ``world`` and ``marker`` parameters) fitted, and at the end; ``max_error`` [m] the
+      largest 3-D error after; ``per_axis_rms`` ``(3,)`` [m] the RMS error along x, y, z
+      after.
     - ``rmse_holdout`` [m] (with ``holdout``, else None); ``rmse_validate`` ``(before,
       after)`` [m] (with ``validate``, else None); ``rms_rot`` ``(before, after)`` [rad]
       (with orientations, else None).
     - ``sigma_pos`` [m] (also ``sigma``) and ``sigma_rot`` [rad]: σ̂ of the residuals per
-      axis; ``dof``: degrees of freedom m − p; ``correlation``: the p×p correlation matrix
-      of the estimates, in ``params`` order.
+      axis; ``dof``: the degrees of freedom of the intervals (m − p, or width · poses − p
+      with repeated poses); ``std_error_method``: ``"rows"`` or ``"poses"`` (repeats of a
+      pose share its model error); ``correlation``: the p×p correlation matrix of the
+      estimates, in ``params`` order.
     - ``identifiability``: ``rank``, ``n_params``, ``condition_number``,
       ``singular_values`` and ``unidentifiable`` of the column-scaled Jacobian.
     - ``outliers``: sample indices flagged by a robust loss; ``f_scale`` [m] its scale.
@@ -162,6 +166,11 @@ class CalibrationResult:
     selection: Selection | None = None
     # the prior's tolerances {"length": [m], "angle": [rad]} (None: no prior)
     prior: dict[str, float] | None = None
+    # distinct poses among the samples read (rows with the same joint values are one pose)
+    n_poses: int = 0
+    # how the standard errors were computed: "rows" (each sample independent) or "poses"
+    # (repeats of a pose share its model error; README, "Repeated poses")
+    std_error_method: str = "rows"
 
     @property
     def sigma(self) -> float:
@@ -178,6 +187,7 @@ class CalibrationResult:
             "n_samples": self.n_samples,
             "n_fit": self.n_fit,
             "n_holdout": self.n_holdout,
+            "n_poses": self.n_poses,
             "params": {p.name: p.to_dict() for p in self.params},
             "dropped": [d.to_dict() for d in self.dropped],
             "frames": {
@@ -205,6 +215,7 @@ class CalibrationResult:
                 "outliers": list(self.outliers),
                 "sigma": {"pos": self.sigma_pos, "rot": self.sigma_rot},
                 "dof": self.dof,
+                "std_errors": self.std_error_method,
                 "correlation": {"params": names, "matrix": self.correlation.tolist()},
                 "per_axis_rms": dict(zip("xyz", self.per_axis_rms.tolist(), strict=True)),
                 "max_error": self.max_error,
