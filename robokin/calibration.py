@@ -14,10 +14,14 @@ A calibration is a pipeline of stages, each a function with a typed result:
    ``scipy.optimize.least_squares``) on the weighted residuals (positions [m] over σ_pos,
    orientation rotation vectors of ``R_measᵀ R_pred`` [rad] over σ_rot) with the exact
    Jacobian; σ_pos and σ_rot estimated from the residuals and the fit repeated;
-6. **statistics** — σ̂² = SSR / (m − p) of the weighted residuals, covariance σ̂² (JᵀJ)⁻¹,
-   Student-t 95 % intervals, outliers for robust losses, identifiability at the solution.
+6. **statistics** — σ̂² = SSR / (m − p) of the weighted residuals, covariance σ̂² (JᵀJ)⁻¹
+   (with repeated poses, from the pose means: :func:`_covariance`), Student-t 95 %
+   intervals, outliers for robust losses, identifiability at the solution.
 
-RMS and MSE figures are over 3-D position errors ‖p − x‖ (per marker and sample).
+RMS and MSE figures are over 3-D position errors ‖p − x‖ (per marker and sample); "before"
+is the nominal arm with its set-up fitted (:func:`fit_setup_only`).  Rows with identical
+joint values are repeats of one pose: the held-out split keeps them together (README,
+"Repeated poses").
 """
 
 from __future__ import annotations

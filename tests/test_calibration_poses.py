@@ -266,3 +266,34 @@ def test_calibrate_command_holds_out_whole_poses(
     library = calibrate(UR5, robokin.read_measurements(csv, UR5), FULL, holdout=0.25, seed=2)
     assert data["rmse_holdout"] == pytest.approx(library.rmse_holdout, rel=1e-9)
     assert data == json.loads((out / "calibration.json").read_text())
+
+
+def test_few_poses_with_many_repeats_count_rows_and_say_so(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    # 2 poses × 3 markers leave 18 − p degrees of freedom; one pose leaves none, whatever
+    # it fits: the errors are then the rows' ones, with a word
+    truth, q = _campaign(0, poses=2)
+    result = calibrate(UR5, _measure(truth, q, 20, seed=1), ["world", "marker"])
+    assert result.std_error_method == "poses" and result.dof == 2 * 9 - len(result.params)
+    with caplog.at_level(logging.WARNING, logger="robokin.calibration"):
+        rows = calibrate(UR5, _measure(truth, q[:1], 20, seed=2), ["world", "marker"])
+    assert rows.std_error_method == "rows" and rows.dof == 20 * 9 - len(rows.params)
+    assert "leave no degrees of freedom" in caplog.text
+
+
+# --- which rows are one pose -------------------------------------------------------------------
+
+
+def test_pose_ids_agree_with_a_sort_of_whole_rows() -> None:
+    rng = np.random.default_rng(5)
+    q = rng.integers(0, 3, size=(300, 3)).astype(float)  # many rows share q1, fewer all three
+    q[::7, 2] += 1e-15 * rng.integers(0, 2, size=len(q[::7]))  # last-bit differences
+    ids = Measurements(np.arange(300), q, np.zeros((300, 3))).pose_ids()
+    first: dict[bytes, int] = {}
+    expected = [first.setdefault(row.tobytes(), len(first)) for row in q]
+    assert ids.tolist() == expected
+    distinct = rng.uniform(-1, 1, size=(1000, 2))
+    distinct[:, 1] = distinct[0, 1]  # q2 shared by all, q1 by none: every row its own pose
+    m = Measurements(np.arange(1000), distinct, np.zeros((1000, 3)))
+    assert m.pose_ids().tolist() == list(range(1000)) and m.n_poses == 1000
