@@ -448,8 +448,9 @@ def fit_setup_only(
 
 @dataclass(frozen=True)
 class Statistics:
-    """Standard errors (1σ), correlation, degrees of freedom, σ̂² of the weighted residuals,
-    Student-t 95 % quantile and the identifiability at the solution."""
+    """Standard errors (1σ), correlation, the degrees of freedom of the intervals, σ̂² of the
+    weighted residuals (SSR / (m − p)), Student-t 95 % quantile and the identifiability at
+    the solution."""
 
     std_errors: Array
     correlation: Array
@@ -473,7 +474,6 @@ def _statistics(fitted: _Fit, poses: IntArray | None = None) -> Statistics:
     dof = r.size - P
     sigma2 = float(np.einsum("ij,ij->", r, r) / dof)
     R = R_aug[:P, :P]
-    errors = _covariance(res, v, r, R, sigma2, poses, inliers)
     ident = analyse(R, res.model.names)
     if ident.rank < P:
         sentences = "; ".join(g.sentence for g in ident.unidentifiable)
@@ -488,6 +488,7 @@ def _statistics(fitted: _Fit, poses: IntArray | None = None) -> Statistics:
             ", ".join(res.model.names),
             ident.condition_number,
         )
+    errors = _covariance(res, v, r, R, sigma2, poses, inliers)
     return Statistics(
         std_errors=errors.std_errors,
         correlation=errors.correlation,
