@@ -652,8 +652,9 @@ def calibrate(
     - ``loss``: ``"linear"`` (least squares), ``"huber"`` or ``"soft_l1"`` (robust; samples
       beyond the χ² 99.9 % bound become ``result.outliers`` and the statistics leave them out).
     - ``fix``: names held at their nominal values.
-    - ``holdout``: a fraction in (0, 1) of the samples kept out of the fit (split by
-      ``seed``), reported as ``result.rmse_holdout`` [m].
+    - ``holdout``: a fraction in (0, 1) of the poses kept out of the fit, each with all its
+      repeats (rows with identical joint values; split by ``seed``), reported as
+      ``result.rmse_holdout`` [m].
     - ``seed``: the seed of that split.
     - ``f_scale``: the robust loss's scale [m] (default: from the median absolute deviation).
     - ``reduce``: drop single names the poses cannot identify instead of raising.
@@ -666,9 +667,9 @@ def calibrate(
 
     Returns a :class:`CalibrationResult`: ``result.params`` (each ``name``, ``nominal``,
     ``estimate``, ``std_error``, ``ci95``), ``result.table`` (the calibrated arm),
-    ``result.frames`` (``{"world": 4×4, "marker": 4×4}``), errors before and after, the
-    identifiability analysis; ``result.to_dict()`` is ``calibration.json``.  See the
-    README, "robokin calibrate", for the method.
+    ``result.frames`` (``{"world": 4×4, "marker": 4×4}``), errors before (the nominal arm,
+    its set-up fitted) and after, the identifiability analysis; ``result.to_dict()`` is
+    ``calibration.json``.  See the README, "robokin calibrate", for the method.
 
     Raises :class:`IdentifiabilityError` when the poses cannot tell parameters given by name
     apart (``.combinations`` says which), :class:`CalibrationError` for an unknown name or
