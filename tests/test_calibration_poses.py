@@ -29,12 +29,6 @@ MODEL_ERROR = 3e-4  # [m] per coordinate, what the model cannot describe: shared
 FULL = ["dh", "world", "marker"]
 
 
-@pytest.fixture(autouse=True)
-def _quiet() -> None:
-    # the UR5's parallel axes make the dh group warn on every fit; not what is tested here
-    logging.getLogger("robokin.calibration").setLevel(logging.ERROR)
-
-
 def _measure(
     truth: Table, q: np.ndarray, repeats: int, seed: int, model_error: float = MODEL_ERROR
 ) -> Measurements:
