@@ -37,10 +37,10 @@ ANGLES = ("alpha", "theta", "roll", "pitch", "yaw")
 LENGTHS = ("a", "d", "x", "y", "z")
 
 
-def report_html(result: CalibrationResult, n_poses: int | None = None) -> str:
-    """The page, as text; ``n_poses``: the distinct poses of the fitted samples, if known."""
+def report_html(result: CalibrationResult) -> str:
+    """The page, as text."""
     title = f"Calibration of {result.arm}"
-    body = [f"<h1>{escape(title)}</h1>", "<h2>Summary</h2>", _summary(result, n_poses)]
+    body = [f"<h1>{escape(title)}</h1>", "<h2>Summary</h2>", _summary(result)]
     if result.selection is not None:
         body += ["<h2>Model chosen by cross-validation</h2>", _candidates(result.selection)]
     body += ["<h2>Parameters</h2>", _parameters(result), "<h2>Figures</h2>"]
@@ -85,13 +85,15 @@ def _rows(rows: list[tuple[str, str]]) -> str:
     return f'<table class="summary">{cells}</table>'
 
 
-def _summary(result: CalibrationResult, n_poses: int | None) -> str:
+def _summary(result: CalibrationResult) -> str:
     rms = (math.sqrt(result.mse_before), math.sqrt(result.mse_after))
     held = f", {result.n_holdout} held out" if result.n_holdout else ""
     rows = [("arm", result.arm), ("loss", result.loss),
             ("samples", f"{result.n_samples} read, {result.n_fit} fitted{held}")]  # fmt: skip
-    if n_poses is not None:
-        rows.append(("poses", f"{n_poses} distinct poses among the fitted samples"))
+    if result.n_poses:  # 0: not counted
+        repeats = result.n_samples - result.n_poses
+        rows.append(("poses", f"{result.n_poses} distinct poses among the samples read"
+                     + (f" ({repeats} samples repeat a pose)" if repeats else "")))  # fmt: skip
     rows += [
         ("RMS 3-D error", f"{length_text(rms[0])} → {length_text(rms[1])} (nominal arm →"
                           " calibrated)"),
@@ -116,7 +118,11 @@ def _summary(result: CalibrationResult, n_poses: int | None) -> str:
 
 def _model_rows(result: CalibrationResult) -> list[tuple[str, str]]:
     ident = result.identifiability
-    rows = [("parameters fitted", f"{len(result.params)}, {result.dof} degrees of freedom left"),
+    method = {"poses": "from the poses (their repeats share a model error)",
+              "rows": "from the rows (each sample independent)"}  # fmt: skip
+    rows = [("parameters fitted", f"{len(result.params)}, intervals with {result.dof} degrees"
+                                  " of freedom"),
+            ("standard errors", method.get(result.std_error_method, result.std_error_method)),
             ("identifiability", f"rank {ident.rank}/{ident.n_params}, condition number"
                                 f" {ident.condition_number:.3g}")]  # fmt: skip
     if result.selection is not None:

@@ -237,3 +237,13 @@ def test_outlying_residuals_are_left_out_of_the_histograms_and_counted() -> None
     components = np.abs(np.concatenate([result.residuals_before, result.residuals_after]))
     assert 2 <= count < 0.01 * components.size  # the outliers, not the bulk
     assert np.sum(components > edge * 1.001) <= count <= np.sum(components > edge * 0.999)
+
+
+def test_the_summary_counts_poses_and_says_how_the_errors_were_computed(anthropomorphic):
+    plain = " ".join(_Page(report_html(anthropomorphic)).text)
+    assert anthropomorphic.n_poses == 500 and "500 distinct poses among the samples read" in plain
+    assert "repeat a pose" not in plain and "from the rows (each sample independent)" in plain
+    repeated = dataclasses.replace(anthropomorphic, n_poses=50, std_error_method="poses")
+    text = " ".join(_Page(report_html(repeated)).text)
+    assert "50 distinct poses among the samples read (450 samples repeat a pose)" in text
+    assert "from the poses (their repeats share a model error)" in text
