@@ -42,6 +42,7 @@ from robokin.parameters import (
     DHEntry,
     FrameAxis,
     Kind,
+    Placement,
     chain_order,
     fitted_kinds,
 )
@@ -147,10 +148,9 @@ def _start(model: ParameterModel, data: FitData, units: str) -> tuple[Array, Arr
     reach = max(float(np.sqrt(np.einsum("ij,ij->i", tool_p, tool_p).max())), 1e-3)
     span = _span(data.points)
     if span > _SPAN_LIMIT * reach:
-        hint = "are they in millimetres? (units='mm')" if units == "m" else "check units=…"
         raise CalibrationError(
             f"the measured points span {span:.4g} m, more than {_SPAN_LIMIT:g} × the arm's"
-            f" reach ({reach:.3g} m): {hint}",
+            f" reach ({reach:.3g} m): {_units_hint(units)}",
             arguments=("units",),
         )
     if not fit_world:
@@ -176,7 +176,7 @@ def _start(model: ParameterModel, data: FitData, units: str) -> tuple[Array, Arr
         raise CalibrationError(
             f"registered onto the model, the measured points are still {result.rms:.4g} m off"
             f" (RMS, 3-D), more than {_REGISTRATION_LIMIT:.0%} of the arm's reach"
-            f" ({reach:.3g} m): check units=… (mm?) and angles=… (deg?)",
+            f" ({reach:.3g} m): {_units_hint(units, angles=True)}",
             arguments=("units", "angles"),
         )
     model.set_frame("world", result.world)
@@ -187,6 +187,16 @@ def _start(model: ParameterModel, data: FitData, units: str) -> tuple[Array, Arr
             T[:3, :3] = result.marker_rotation
         model.set_frame(frame, T)
     return None
+
+
+def _units_hint(units: str, angles: bool = False) -> str:
+    """What to check when the points cannot be in ``units``: never the unit already given
+    (README "Measurement files")."""
+    if units == "m":
+        length = "check units=… (mm?)" if angles else "are they in millimetres? (units='mm')"
+    else:  # the other unit is the one given: the file is in neither
+        length = f"units='{units}' is given: check the units of the file"
+    return f"{length} and angles=… (deg?)" if angles else length
 
 
 def _span(points: Array) -> float:
@@ -284,14 +294,22 @@ def _warn_parallel_axes(model: ParameterModel) -> None:
         and rows[i].revolute
         and any((j, "d") in fitted for j in (i, i + 1))
     ]
-    if pairs:
-        which = join_and([f"{a}–{b}" for a, b in pairs])
-        log.warning(
-            "joints %s have parallel axes: DH entries are ill-conditioned there (a small tilt"
-            " between parallel axes becomes a huge d), so the fit may stop short; placement"
-            " corrections stay well-conditioned (--params placement)",
-            which,
-        )
+    if not pairs:
+        return
+    which = join_and([f"{a}–{b}" for a, b in pairs])
+    placed = {int(k.joint[5:]) for k in model.kinds if isinstance(k, Placement)}
+    d = [f"joint{j}.d" for j in sorted({j for p in pairs for j in p}) if (j, "d") in fitted]
+    if any(j in placed for p in pairs for j in p):  # placement is fitted there already
+        cure = (f"the placement corrections fitted there describe such a tilt, so leave the d"
+                f" entries out (--fix {','.join(d)})")  # fmt: skip
+    else:
+        cure = "placement corrections stay well-conditioned there (--params placement, not dh)"
+    log.warning(
+        "joints %s have parallel axes: their DH d is ill-conditioned there (a small tilt"
+        " between parallel axes becomes a huge d), so the fit may stop short; %s",
+        which,
+        cure,
+    )
 
 
 # --- 5. solve -----------------------------------------------------------------------------

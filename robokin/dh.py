@@ -79,7 +79,9 @@ class Joint:
     ``type``: ``"revolute"`` or ``"prismatic"``; ``a``, ``alpha``, ``d``, ``theta`` as in
     the table file [m, rad]; ``limits`` ``(lower, upper)``; ``effort``, ``velocity``,
     ``radius``: optional (None: the defaults); ``placement``: an optional :class:`Offset`
-    correction.  :meth:`evaluate` gives the :class:`DHRow` at parameter values.
+    correction; ``name``: the joint's own name (a URDF's, as ``robokin dh`` keeps it), which
+    may head its measurement column instead of ``qK`` (None: none).  :meth:`evaluate` gives
+    the :class:`DHRow` at parameter values.
     """
 
     type: JointType
@@ -92,6 +94,7 @@ class Joint:
     velocity: Expression | None = None
     radius: Expression | None = None
     placement: Offset | None = None
+    name: str | None = None
 
     def evaluate(self, params: Mapping[str, float]) -> DHRow:
         def value(e: Expression | None, default: float) -> float:
@@ -171,6 +174,11 @@ class Table:
     @property
     def params(self) -> dict[str, float]:
         return dict(self.parameters)
+
+    @property
+    def own_names(self) -> tuple[str | None, ...]:
+        """Each joint's own name (``name`` in the table file), None where it has none."""
+        return tuple(joint.name for joint in self.joints)
 
     def rows(self, params: Mapping[str, float] | None = None) -> tuple[DHRow, ...]:
         values = self.params if params is None else {**self.params, **params}

@@ -63,6 +63,10 @@ class Measurements:
     source: str | None = None
     rotations: Array | None = field(default=None, repr=False)
     lines: IntArray | None = field(default=None, repr=False, compare=False)  # each sample's line
+    # the file's header name of each joint's column (q3, arm_3_joint), and the columns the
+    # reader ignored (None, (): not read from a file)
+    columns: tuple[str, ...] | None = field(default=None, repr=False, compare=False)
+    ignored: tuple[str, ...] = field(default=(), repr=False, compare=False)
 
     @property
     def n_samples(self) -> int:
@@ -81,9 +85,8 @@ class Measurements:
         """The samples ``rows`` (indices) only."""
         rotations = None if self.rotations is None else self.rotations[rows]
         lines = None if self.lines is None else self.lines[rows]
-        return Measurements(
-            self.index[rows], self.q[rows], self.x[rows], self.source, rotations, lines
-        )
+        return Measurements(self.index[rows], self.q[rows], self.x[rows], self.source,
+                            rotations, lines, self.columns, self.ignored)  # fmt: skip
 
     def pose_ids(self) -> IntArray:
         """``(N,)`` each sample's pose, numbered 0 … P−1 in order of first appearance: rows
@@ -143,7 +146,12 @@ def read_csv_text(path: str | Path, error_class: type[RobokinError] = Measuremen
 
 
 def read_measurements(
-    path: str | Path, table: Table | UrdfArm, *, units: str = "m", angles: str = "rad"
+    path: str | Path,
+    table: Table | UrdfArm,
+    *,
+    units: str = "m",
+    angles: str = "rad",
+    allow_duplicate_markers: bool = False,
 ) -> Measurements:
     """Read and validate a measurements CSV for ``table``; raises :class:`MeasurementError`.
 
@@ -153,7 +161,8 @@ def read_measurements(
     ``"mm"``) is the unit of positions and prismatic joint values, ``angles`` (``"rad"`` or
     ``"deg"``) that of revolute joint values and orientations.  Returns
     :class:`Measurements` in metres and radians.  Raises :class:`MeasurementError` with the
-    file and line of the first problem.
+    file and line of the first problem, and for two marker columns that are the same point
+    (:func:`same_markers`) unless ``allow_duplicate_markers``.
     """
     file = str(path)
     if units not in UNITS:
@@ -181,7 +190,37 @@ def read_measurements(
             "no samples: the file has a header but no rows", file=file, line=header_line
         )
     measurements = _assemble(values, layout, table, file, units, angles)
-    return replace(measurements, lines=numbers)
+    columns = tuple(layout.names[k] for k in layout.q)
+    ignored = tuple(h or "(unnamed)" for k, h in enumerate(header) if k not in layout.used)
+    if not allow_duplicate_markers and (same := same_markers(measurements)) is not None:
+        j, k, distance = same
+        raise MeasurementError(
+            f"markers {j} and {k} (x{j}, y{j}, z{j} and x{k}, y{k}, z{k}) are the same point:"
+            f" {distance * 1e3:.3g} mm apart on average, closer than two markers can be"
+            f" mounted ({DUPLICATE_DISTANCE * 1e3:g} mm); fitted as two they would count one"
+            " point twice (allow_duplicate_markers=True fits them anyway)",
+            file=file, line=header_line, arguments=("allow_duplicate_markers",),
+        )  # fmt: skip
+    return replace(measurements, lines=numbers, columns=columns, ignored=ignored)
+
+
+# Two marker columns closer than this on average [m] are one point measured twice: markers
+# are spheres of 6 mm (motion capture) to 12.7 mm (a tracker's reflector) or more, so two
+# centres are never closer than that, while two readings of one marker with noise σ per axis
+# are about 2.3 σ apart on average (under 5 mm up to σ ≈ 2 mm).
+DUPLICATE_DISTANCE = 5e-3
+
+
+def same_markers(m: Measurements) -> tuple[int, int, float] | None:
+    """The first pair of markers (numbered from 1) whose measured points are on average
+    closer than :data:`DUPLICATE_DISTANCE`, with that mean distance [m]; else None."""
+    points = m.points
+    for j in range(m.n_markers):
+        for k in range(j + 1, m.n_markers):
+            distance = float(np.linalg.norm(points[:, j] - points[:, k], axis=1).mean())
+            if distance < DUPLICATE_DISTANCE:
+                return j + 1, k + 1, distance
+    return None
 
 
 def _valid(values: Array, layout: _Layout) -> bool:
@@ -292,8 +331,10 @@ def joint_columns(
 ) -> list[str]:
     """The column name of each joint: ``q1 … qN``, or for a URDF chain its joint names."""
     joints = [f"q{i}" for i in range(1, table.n + 1)]
-    names = list(getattr(table, "joint_names", []))  # a URDF's joints may go by their names
+    names = _own_names(table)  # a URDF's joints (and a table's named ones) go by their names
     for k, name in enumerate(names):
+        if not name or name == joints[k]:
+            continue
         if name in positions and joints[k] in positions:
             raise MeasurementError(
                 f"joint {k + 1} has two columns, {joints[k]} and {name}", file=file, line=line
@@ -310,13 +351,22 @@ def joint_columns(
         )  # fmt: skip
     missing = [j for j in joints if j not in positions]
     if missing:
-        also = f" or {names[joints.index(missing[0])]!r}" if names else ""
+        own = names[joints.index(missing[0])] if names else ""
+        also = f" or {own!r}" if own and own != missing[0] else ""
         raise MeasurementError(
             f"missing column {missing[0]!r}{also}: {table.name} has {table.n} joints"
             f" (q1 … q{table.n})",
             file=file, line=line,
         )  # fmt: skip
     return joints
+
+
+def _own_names(table: Table | UrdfArm) -> list[str]:
+    """Each joint's own name ("" where a table's joint has none): a URDF's joint names, or a
+    table's ``name`` keys (as ``robokin dh`` writes them)."""
+    if isinstance(table, Table):
+        return [name or "" for name in table.own_names] if any(table.own_names) else []
+    return list(table.joint_names)
 
 
 def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) -> _Layout:
@@ -375,13 +425,21 @@ def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) ->
         index = 0
     used = {index, *[positions[j] for j in joints], *x, *(rpy or [])}
     ignored = [h or "(unnamed)" for k, h in enumerate(header) if k not in used]
+    if not isinstance(table, Table):  # a URDF joint outside the chain: warned about instead
+        from robokin.advice import moving_joints_outside
+
+        ignored = [h for h in ignored if h not in moving_joints_outside(table)]
     if ignored:
         log.info("%s: ignoring column%s %s", file, "s" * (len(ignored) > 1), ", ".join(ignored))
     return _Layout(len(header), index, [positions[j] for j in joints], x, rpy, header)
 
 
 def outside_limits(m: Measurements, table: Table | UrdfArm) -> str | None:
-    """A sentence about samples whose joint values are outside ``table``'s limits, or None."""
+    """A sentence about samples whose joint values are outside ``table``'s limits, or None.
+
+    The first such sample is named by its line in the file (by its index when the samples
+    were not read from a file) and its joint by the file's column (``q3``, ``arm_3_joint``).
+    """
     lower, upper = table.limits()
     free = np.array([getattr(j, "continuous", False) for j in table.joints])
     lower, upper = np.where(free, -np.inf, lower), np.where(free, np.inf, upper)
@@ -390,10 +448,15 @@ def outside_limits(m: Measurements, table: Table | UrdfArm) -> str | None:
         return None
     first = int(bad[0])
     joint = int(np.flatnonzero((m.q[first] < lower - 1e-12) | (m.q[first] > upper + 1e-12))[0])
-    hint = " (in degrees? see --angles)" if table.joints[joint].type == "revolute" else ""
+    revolute = table.joints[joint].type == "revolute"
+    hint = " (in degrees? see --angles)" if revolute else ""
+    column = m.columns[joint] if m.columns is not None else f"q{joint + 1}"
+    where = f"line {int(m.lines[first])}" if m.lines is not None else f"sample {m.index[first]}"
+    unit = "rad" if revolute else "m"
     return (
         f"{len(bad)} of {m.n_samples} samples have joint values outside the limits (first:"
-        f" sample {int(m.index[first])}, q{joint + 1} = {m.q[first, joint]:.6g}){hint}"
+        f" {where}, {column} = {m.q[first, joint]:.6g} {unit}, limits"
+        f" [{lower[joint]:.6g}, {upper[joint]:.6g}]){hint}"
     )
 
 

@@ -215,6 +215,14 @@ def _build(data: dict[str, Any], lines: _Lines, default_name: str, source: str |
             lines.of("", 0, "joints"),
         )
     joints = tuple(_joint(j, i, lines, params) for i, j in enumerate(raw_joints))
+    seen: dict[str, int] = {}
+    for i, joint in enumerate(joints):
+        if joint.name is not None and seen.setdefault(joint.name, i) != i:
+            raise _fail(
+                f"joint {i + 1}: name {joint.name!r} is joint {seen[joint.name] + 1}'s too",
+                lines.of("joints", i, "name"),
+                joint.name,
+            )
 
     base = _offset(data, "base", lines, params)
     tool = _offset(data, "tool", lines, params)
@@ -235,7 +243,7 @@ def _joint(raw: dict[str, Any], index: int, lines: _Lines, params: dict[str, flo
     def line_of(key: str | None = None) -> int | None:
         return lines.of("joints", index, key)
 
-    _check_keys(raw, (*_JOINT_REQUIRED, *_JOINT_OPTIONAL, "placement"), where, line_of)
+    _check_keys(raw, (*_JOINT_REQUIRED, *_JOINT_OPTIONAL, "placement", "name"), where, line_of)
     for key in _JOINT_REQUIRED:
         if key not in raw:
             raise _fail(f'{where}: missing key "{key}"', line_of())
@@ -267,7 +275,26 @@ def _joint(raw: dict[str, Any], index: int, lines: _Lines, params: dict[str, flo
     placement = None
     if "placement" in raw:
         placement = _xyz_rpy(raw["placement"], f"{where} placement", line_of("placement"), params)
-    return Joint(type=kind, limits=(lower, upper), **fields, **optional, placement=placement)
+    name = raw.get("name")
+    if name is not None and (problem := _joint_name_problem(name, index)) is not None:
+        raise _fail(f"{where}: {problem}", line_of("name"), name)
+    return Joint(type=kind, limits=(lower, upper), **fields, **optional, placement=placement,
+                 name=name)  # fmt: skip
+
+
+def _joint_name_problem(name: Any, index: int) -> str | None:
+    """What makes ``name`` unfit to name joint ``index`` (0-based), or None: it heads a
+    measurement column (the README's "Measurement files"), so it must not be another
+    joint's ``qK`` nor a column of positions or orientations."""
+    problem = name_problem(name)
+    if problem is not None:
+        return problem
+    match = re.fullmatch(r"q(\d+)", name)
+    if match and int(match.group(1)) != index + 1:
+        return f"name {name!r} is joint {match.group(1)}'s column (q{match.group(1)})"
+    if re.fullmatch(r"[xyz]\d*|roll|pitch|yaw|index", name):
+        return f"name {name!r} is the name of a measurement column"
+    return None
 
 
 def _xyz_rpy(raw: Any, where: str, line: int | None, params: dict[str, float]) -> Offset:
@@ -318,6 +345,8 @@ def table_to_dict(table: Table) -> dict[str, Any]:
     joints = []
     for joint in table.joints:
         entry: dict[str, Any] = {"type": joint.type}
+        if joint.name is not None:
+            entry["name"] = joint.name
         for key in DH_FIELDS:
             entry[key] = getattr(joint, key).to_toml()
         entry["limits"] = [e.to_toml() for e in joint.limits]

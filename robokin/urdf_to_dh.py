@@ -474,6 +474,7 @@ def chain_to_table(chain_: UrdfChain, convention: str = "standard", name: str | 
                 limits=_limits(joint, notes),
                 effort=_positive(joint.effort),
                 velocity=_positive(joint.velocity),
+                name=joint.name,  # so that measurement files may head columns with it
             )
         )
     table = Table(

@@ -19,6 +19,7 @@ from robokin.cli.common import (
     is_angle,
     is_length,
     load_model,
+    log,
     split_names,
 )
 from robokin.vocabulary import LOSSES
@@ -76,8 +77,8 @@ def add_parser(subparsers: Any) -> None:
                      " optional roll, pitch, yaw)")  # fmt: skip
     cal.add_argument("--params", action="append",
                      help="what to fit: names (l1, joint2.a, tool.z, world.yaw, marker.x) and"
-                     " groups (dh, offsets, world, marker, parameters); repeatable (default:"
-                     " every named parameter)")  # fmt: skip
+                     " groups (dh, offsets, placement, world, marker, parameters); repeatable"
+                     " (default: every named parameter)")  # fmt: skip
     cal.add_argument("--fix", action="append", default=[],
                      help="parameters held at their nominal values (repeatable)")  # fmt: skip
     cal.add_argument(
@@ -103,6 +104,9 @@ def add_parser(subparsers: Any) -> None:
         help="unit of revolute joints and orientations in the files (default rad)",
     )
     cal.add_argument("--validate", help="a second measurements file, never fitted, to report")
+    cal.add_argument("--allow-duplicate-markers", action="store_true",
+                     help="fit marker columns that are the same point (refused by default:"
+                     " they would count one point twice)")  # fmt: skip
     cal.add_argument("--holdout", type=float, help="fraction of samples held out (0–1)")
     cal.add_argument("--seed", type=int, default=0, help="seed of the holdout split (default 0)")
     cal.add_argument(
@@ -289,8 +293,9 @@ def run_calibrate(args: argparse.Namespace) -> int:
     output_folder(args.out_dir)  # a mistyped folder is refused before the (long) fit
     table = load_model(args)
     units = {"units": args.units, "angles": args.angles}
-    measurements = read_measurements(args.csv, table, **units)
-    validate = read_measurements(args.validate, table, **units) if args.validate else None
+    same = {"allow_duplicate_markers": args.allow_duplicate_markers}
+    measurements = read_measurements(args.csv, table, **units, **same)
+    validate = read_measurements(args.validate, table, **units, **same) if args.validate else None
     warnings = [f"{m.source}: {w}" for m in (measurements, validate)
                 if m is not None and (w := outside_limits(m, table))]  # fmt: skip
     try:
@@ -301,6 +306,8 @@ def run_calibrate(args: argparse.Namespace) -> int:
         raise
     for warning in warnings:
         print(f"robokin: warning: {warning}", file=sys.stderr)
+    for warning in advice(result, table, measurements, validate):
+        log.warning("%s", warning)
     command = "robokin " + " ".join(shlex.quote(a) for a in args.argv)
     paths = write_outputs(result, args.out_dir, args.csv, command, [args.validate])
     if args.json:
@@ -336,6 +343,32 @@ def _calibrate(
     )
 
 
+def advice(
+    result: CalibrationResult,
+    table: Table | UrdfArm,
+    measurements: Measurements,
+    validate: Measurements | None,
+) -> list[str]:
+    """The warnings a finished calibration deserves (robokin.advice), in the README's order."""
+    from robokin import advice as check
+
+    found = check.joints_outside_chain(table, measurements)
+    found += check.poorly_determined(result)
+    if validate is not None:
+        worse = check.validation_worse(result)
+        outside = check.outside_training_range(measurements, validate, table)
+        found += [w for w in (worse, outside) if w is not None]
+    if (frame := check.another_frame(result, measurements)) is not None:
+        found.append(frame)
+    return found
+
+
+def _base_link(model: Table | UrdfArm) -> str:
+    """The link the world frame places: a URDF chain's base, a table's base_link."""
+    chain = getattr(model, "chain", None)
+    return str(chain.base) if chain is not None else "base_link"
+
+
 def summary(result: CalibrationResult) -> str:
     """A short human summary of a calibration; ± is the 95 % half-width."""
     lines = [
@@ -351,10 +384,10 @@ def summary(result: CalibrationResult) -> str:
         half = (hi - lo) / 2
         # the set-up has no nominal value: it starts from the registration
         start = "start" if p.name.startswith(("world.", "marker")) else "nominal"
-        if is_angle(p.name):
+        if is_angle(p.name, result.nominal_table):
             lines.append(f"  {p.name:<{width}} = {p.estimate:.6f} rad ± {half * 1e3:.3g} mrad"
                          f"  ({start} {p.nominal:.6g})")  # fmt: skip
-        elif is_length(p.name):
+        elif is_length(p.name, result.nominal_table):
             lines.append(f"  {p.name:<{width}} = {p.estimate:.6f} m ± {format_length(half)}"
                          f"  ({start} {p.nominal:.6g})")  # fmt: skip
         else:
@@ -385,7 +418,7 @@ def summary(result: CalibrationResult) -> str:
     world = result.frames.get("world")
     if world is not None and any(p.name.startswith("world.") for p in result.params):
         lines.append(
-            "  world (base_link in the instrument frame): xyz ["
+            f"  world ({_base_link(result.nominal_table)} in the instrument frame): xyz ["
             + ", ".join(f"{c:.6f}" for c in world[:3, 3])
             + "] m"
         )

@@ -260,11 +260,23 @@ def format_length(value: float) -> str:
     return f"{value * 1e6:.3g} µm"
 
 
-def is_angle(name: str) -> bool:
-    """Whether a fitted name is an angle (``joint2.alpha``, ``world.yaw`` …)."""
-    return name.rsplit(".", 1)[-1] in ("alpha", "theta", "roll", "pitch", "yaw")
+def is_angle(name: str, model: Table | UrdfArm | None = None) -> bool:
+    """Whether a fitted name is an angle (``joint2.alpha``, ``world.yaw``, a revolute URDF
+    joint's ``offset`` with ``model`` …; not a named parameter such as ``l1``)."""
+    return _quantity(name, model) == "angle"
 
 
-def is_length(name: str) -> bool:
-    """Whether a fitted name is a length (``joint2.a``, ``marker.x`` …; not ``l1``)."""
-    return "." in name and not is_angle(name)
+def is_length(name: str, model: Table | UrdfArm | None = None) -> bool:
+    """Whether a fitted name is a length (``joint2.a``, ``marker.x``, a prismatic URDF
+    joint's ``offset`` with ``model`` …; not a named parameter such as ``l1``)."""
+    return _quantity(name, model) == "length"
+
+
+def _quantity(name: str, model: Table | UrdfArm | None) -> str | None:
+    if "." not in name:  # a named parameter: printed as a plain number
+        return None
+    if model is None and name.endswith(".offset"):  # a URDF joint's zero: by its type only
+        return None
+    from robokin.advice import quantity
+
+    return quantity(name, model)
