@@ -78,7 +78,7 @@ def _named(name: str, table: Table) -> Quantity | None:
 def show(value: float, kind: Quantity | None) -> str:
     """A value [m or rad] in a unit that suits its size (mrad for angles)."""
     if kind == "angle":
-        return f"{value * 1e3:.3g} mrad"
+        return f"{value:.3g} rad" if abs(value) >= 0.1 else f"{value * 1e3:.3g} mrad"
     if kind is None:
         return f"{value:.4g}"
     size = abs(value)
