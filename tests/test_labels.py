@@ -265,6 +265,41 @@ def test_the_units_hint_never_suggests_the_unit_given(
         capsys, "calibrate", "anthropomorphic", str(csv), "--out-dir", str(out_dir)
     )
     assert status == 2 and "are they in millimetres? (--units mm)" in err, err
+    # in millimetres and degrees, but only --units mm given: the registration stays far off
+    csv = tmp_path / "deg.csv"
+    status, _, err = _run(
+        capsys,
+        "simulate",
+        "anthropomorphic",
+        "-n",
+        "50",
+        "--noise",
+        "0.5",
+        "--units",
+        "mm",
+        "--angles",
+        "deg",
+        "--world",
+        "1000,200,300,0,0,30",
+        "-o",
+        str(csv),
+    )
+    assert status == 0, err
+    status, _, err = _run(
+        capsys,
+        "calibrate",
+        "anthropomorphic",
+        str(csv),
+        "--params",
+        "parameters,world",
+        "--units",
+        "mm",
+        "--out-dir",
+        str(out_dir),
+    )
+    assert status == 2 and err.count("\n") == 1, err
+    assert "registered onto the model" in err and "(mm?)" not in err
+    assert "--units mm is given: check the units of the file and --angles (deg?)" in err
     assert not out_dir.exists()
 
 
