@@ -131,6 +131,9 @@ def outside_training_range(
     inside."""
     lo, hi = train.q.min(axis=0), train.q.max(axis=0)
     excess = np.maximum(lo - validate.q, validate.q - hi).clip(min=0.0)
+    # a revolute joint whose training values span a whole turn has been seen at every angle
+    turned = np.array([j.type == "revolute" for j in table.joints]) & (hi - lo >= 2 * math.pi)
+    excess[:, turned] = 0.0
     worst = excess.max(axis=0)
     joints = np.flatnonzero(worst > 1e-9)
     if not len(joints):

@@ -538,6 +538,17 @@ def test_validation_poses_outside_the_training_range_are_named(
     # the library function on its own: nothing outside, nothing said
     m = read_measurements(train, table)
     assert outside_training_range(m, m, table) is None
+    # a revolute joint trained over a whole turn is seen at every angle; the others are not
+    q = np.zeros((2, 3))
+    q[:, 0] = [-3.2, 3.2]
+    beyond = Measurements(
+        np.arange(2), q + np.array([[4.0, 0.0, 0.0], [0.0, 0.0, 0.1]]), np.zeros((2, 3))
+    )
+    said = outside_training_range(Measurements(np.arange(2), q, np.zeros((2, 3))), beyond, table)
+    assert said == (
+        "1 of 2 validation poses are outside the training poses' joint range"
+        " (q3 by up to 0.1 rad): there the calibration is extrapolated"
+    )
 
 
 def test_two_marker_columns_of_one_point_are_refused(
