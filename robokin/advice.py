@@ -154,6 +154,8 @@ def another_frame(result: CalibrationResult, m: Measurements) -> str | None:
     their RMS error, which is above 1 cm or above 10 × the noise that motion leaves."""
     if any(p.name.startswith("world.") for p in result.params):
         return None
+    if m.n_samples > _FRAME_SAMPLES:  # evenly spread samples tell a frame as well as all
+        m = m.take(np.linspace(0, m.n_samples - 1, _FRAME_SAMPLES).astype(int))
     predicted = _predicted(result, m.q)
     before = _rms(predicted - m.points)
     flat_p, flat_x = predicted.reshape(-1, 3), m.x.reshape(-1, 3)
@@ -167,6 +169,9 @@ def another_frame(result: CalibrationResult, m: Measurements) -> str | None:
         f" from the calibrated model's, {show(after, 'length')} once moved rigidly onto"
         " them): add world to --params"
     )
+
+
+_FRAME_SAMPLES = 2000  # at most this many samples are predicted for another_frame
 
 
 def _predicted(result: CalibrationResult, Q: Array) -> Array:

@@ -275,8 +275,9 @@ def is_length(name: str, model: Table | UrdfArm | None = None) -> bool:
 def _quantity(name: str, model: Table | UrdfArm | None) -> str | None:
     if "." not in name:  # a named parameter: printed as a plain number
         return None
-    if model is None and name.endswith(".offset"):  # a URDF joint's zero: by its type only
-        return None
+    if model is None:  # by the name alone (a URDF joint's offset taken as a length)
+        last = name.rsplit(".", 1)[-1]
+        return "angle" if last in ("alpha", "theta", "roll", "pitch", "yaw") else "length"
     from robokin.advice import quantity
 
     return quantity(name, model)
