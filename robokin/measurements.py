@@ -55,7 +55,9 @@ class Measurements:
     (``x1, y1, z1, x2, …`` for K markers) and, optionally, measured orientations
     ``rotations`` ``(N, 3, 3)`` of the (single) marker's frame; ``index`` ``(N,)`` the
     samples' indices (the file's ``index`` column, else 0 … N−1); ``source`` the file;
-    ``lines`` ``(N,)`` each sample's line in it (None when not read from a file)."""
+    ``lines`` ``(N,)`` each sample's line in it (None when not read from a file);
+    ``columns`` the file's header name of each joint's column (``q3``, ``arm_3_joint``;
+    None when not read from a file) and ``ignored`` the columns the reader did not use."""
 
     index: IntArray = field(repr=False)
     q: Array = field(repr=False)
