@@ -276,13 +276,13 @@ def _joint(raw: dict[str, Any], index: int, lines: _Lines, params: dict[str, flo
     if "placement" in raw:
         placement = _xyz_rpy(raw["placement"], f"{where} placement", line_of("placement"), params)
     name = raw.get("name")
-    if name is not None and (problem := _joint_name_problem(name, index)) is not None:
+    if name is not None and (problem := joint_name_problem(name, index)) is not None:
         raise _fail(f"{where}: {problem}", line_of("name"), name)
     return Joint(type=kind, limits=(lower, upper), **fields, **optional, placement=placement,
                  name=name)  # fmt: skip
 
 
-def _joint_name_problem(name: Any, index: int) -> str | None:
+def joint_name_problem(name: Any, index: int) -> str | None:
     """What makes ``name`` unfit to name joint ``index`` (0-based), or None: it heads a
     measurement column (the README's "Measurement files"), so it must not be another
     joint's ``qK`` nor a column of positions or orientations."""

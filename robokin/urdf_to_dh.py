@@ -427,6 +427,18 @@ def _positive(value: float | None) -> Expression | None:
     return Expression.constant(value)
 
 
+def _column_name(name: str, index: int, notes: list[str]) -> str | None:
+    """The URDF joint's name for the row ``index`` (0-based), so that measurement files may
+    head its column with it; None (with a note) for a name a table cannot hold."""
+    from robokin.tables import joint_name_problem
+
+    problem = joint_name_problem(name, index)
+    if problem is None:
+        return name
+    notes.append(f"joint {index + 1} ({name}): not kept as the row's name: {problem}")
+    return None
+
+
 def chain_to_table(chain_: UrdfChain, convention: str = "standard", name: str | None = None,
                    samples: int = 20) -> Recovered:  # fmt: skip
     """A DH table of ``convention`` for the chain, with the notes on the choices it made and
@@ -474,7 +486,7 @@ def chain_to_table(chain_: UrdfChain, convention: str = "standard", name: str | 
                 limits=_limits(joint, notes),
                 effort=_positive(joint.effort),
                 velocity=_positive(joint.velocity),
-                name=joint.name,  # so that measurement files may head columns with it
+                name=_column_name(joint.name, i, notes),
             )
         )
     table = Table(

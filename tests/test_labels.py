@@ -682,3 +682,17 @@ def test_the_parallel_axes_warning_advises_placement_only_where_it_is_not_fitted
         assert message.startswith("joints 2–3 and 3–4 have parallel axes") and advice in message
         if advice.startswith("(--fix"):
             assert "--params placement" not in message
+
+
+def test_robokin_dh_leaves_out_a_joint_name_that_would_be_taken_for_another_column(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    urdf = tmp_path / "odd.urdf"
+    urdf.write_text(MOBILE.replace('"arm_4_joint"', '"yaw"').replace('"arm_2_joint"', '"q1"'))
+    toml = tmp_path / "odd.toml"
+    status, _, err = _run(capsys, "dh", str(urdf), "--base", "base_link", "--tip", "tool0",
+                          "-o", str(toml))  # fmt: skip
+    assert status == 0, err
+    assert load_table(toml).own_names == ("arm_1_joint", None, "arm_3_joint", None)
+    notes = [w for w in _warnings(err) if "not kept as the row's name" in w]
+    assert len(notes) == 2 and notes[1].startswith("joint 4 (yaw): not kept"), notes
