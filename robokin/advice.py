@@ -219,7 +219,10 @@ def moving_joints_outside(arm: UrdfArm) -> dict[str, str]:
     ("between the root … and the base", "past the tip", or "" on another branch)."""
     from lxml import etree
 
-    root = etree.fromstring(arm.text.encode())
+    # the file was read (and checked) once already: a declaration lxml frowns on is let be
+    root = etree.fromstring(arm.text.encode(), etree.XMLParser(recover=True))
+    if root is None:
+        return {}
     joints: dict[str, tuple[str, bool, str]] = {}  # child link: (joint, moving, parent link)
     for j in root.findall("joint"):  # children of <robot> only: the kinematic joints
         parent, child = j.find("parent"), j.find("child")
