@@ -11,7 +11,9 @@ print (README, "Warnings of a calibration"); none of them stops anything.
 - :func:`outside_training_range`: validation poses beyond the training poses' joint range;
 - :func:`another_frame`: points that a rigid motion would fit far better while ``world`` is
   not fitted;
-- :func:`joints_outside_chain`: moving URDF joints left out of the chain by ``base``/``tip``.
+- :func:`joints_outside_chain`: moving URDF joints left out of the chain by ``base``/``tip``;
+
+and :func:`calibration_warnings` all of them at once.
 
 :func:`quantity` tells whether a parameter name is a length or an angle, from the model.
 """
@@ -40,6 +42,23 @@ SETUP = re.compile(r"(world|marker\d*)\.")  # the set-up's names: never written 
 POORLY = 10.0  # tolerances: a half-width or a distance from nominal beyond this is flagged
 _ANGLES = ("alpha", "theta", "roll", "pitch", "yaw")
 _LENGTHS = ("a", "d", "x", "y", "z")
+
+
+def calibration_warnings(
+    result: CalibrationResult, m: Measurements, validate: Measurements | None = None
+) -> list[str]:
+    """Every warning of this module for ``result``, fitted to ``m`` (and validated on
+    ``validate``), in the README's order: joints outside the chain, poorly determined
+    parameters, a validation made worse, validation poses outside the training range,
+    points in another frame."""
+    table = result.nominal_table
+    found = joints_outside_chain(table, m) + poorly_determined(result)
+    if validate is not None:
+        worse = validation_worse(result)
+        outside = outside_training_range(m, validate, table)
+        found += [w for w in (worse, outside) if w is not None]
+    frame = another_frame(result, m)
+    return found if frame is None else [*found, frame]
 
 
 def quantity(name: str, table: Table | UrdfArm | None = None) -> Quantity | None:

@@ -306,7 +306,9 @@ def run_calibrate(args: argparse.Namespace) -> int:
         raise
     for warning in warnings:
         print(f"robokin: warning: {warning}", file=sys.stderr)
-    for warning in advice(result, table, measurements, validate):
+    from robokin.advice import calibration_warnings
+
+    for warning in calibration_warnings(result, measurements, validate):
         log.warning("%s", warning)
     command = "robokin " + " ".join(shlex.quote(a) for a in args.argv)
     paths = write_outputs(result, args.out_dir, args.csv, command, [args.validate])
@@ -341,26 +343,6 @@ def _calibrate(
         units=args.units,
         angles=args.angles,
     )
-
-
-def advice(
-    result: CalibrationResult,
-    table: Table | UrdfArm,
-    measurements: Measurements,
-    validate: Measurements | None,
-) -> list[str]:
-    """The warnings a finished calibration deserves (robokin.advice), in the README's order."""
-    from robokin import advice as check
-
-    found = check.joints_outside_chain(table, measurements)
-    found += check.poorly_determined(result)
-    if validate is not None:
-        worse = check.validation_worse(result)
-        outside = check.outside_training_range(measurements, validate, table)
-        found += [w for w in (worse, outside) if w is not None]
-    if (frame := check.another_frame(result, measurements)) is not None:
-        found.append(frame)
-    return found
 
 
 def _base_link(model: Table | UrdfArm) -> str:
