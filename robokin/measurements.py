@@ -194,15 +194,8 @@ def read_measurements(
     measurements = _assemble(values, layout, table, file, units, angles)
     columns = tuple(layout.names[k] for k in layout.q)
     ignored = tuple(h or "(unnamed)" for k, h in enumerate(header) if k not in layout.used)
-    if not allow_duplicate_markers and (same := same_markers(measurements)) is not None:
-        j, k, distance = same
-        raise MeasurementError(
-            f"markers {j} and {k} (x{j}, y{j}, z{j} and x{k}, y{k}, z{k}) are the same point:"
-            f" {distance * 1e3:.3g} mm apart on average, closer than two markers can be"
-            f" mounted ({DUPLICATE_DISTANCE * 1e3:g} mm); fitted as two they would count one"
-            " point twice (allow_duplicate_markers=True fits them anyway)",
-            file=file, line=header_line, arguments=("allow_duplicate_markers",),
-        )  # fmt: skip
+    if not allow_duplicate_markers:
+        _refuse_same_markers(measurements, file, header_line)
     return replace(measurements, lines=numbers, columns=columns, ignored=ignored)
 
 
@@ -211,6 +204,22 @@ def read_measurements(
 # centres are never closer than that, while two readings of one marker with noise σ per axis
 # are about 2.3 σ apart on average (under 5 mm up to σ ≈ 2 mm).
 DUPLICATE_DISTANCE = 5e-3
+
+
+def _refuse_same_markers(m: Measurements, file: str, line: int) -> None:
+    """Raises :class:`MeasurementError` (at the header's ``line``) for two marker columns
+    that are the same point (:func:`same_markers`)."""
+    same = same_markers(m)
+    if same is None:
+        return
+    j, k, distance = same
+    raise MeasurementError(
+        f"markers {j} and {k} (x{j}, y{j}, z{j} and x{k}, y{k}, z{k}) are the same point:"
+        f" {distance * 1e3:.3g} mm apart on average, closer than two markers can be"
+        f" mounted ({DUPLICATE_DISTANCE * 1e3:g} mm); fitted as two they would count one"
+        " point twice (allow_duplicate_markers=True fits them anyway)",
+        file=file, line=line, arguments=("allow_duplicate_markers",),
+    )  # fmt: skip
 
 
 def same_markers(m: Measurements) -> tuple[int, int, float] | None:

@@ -215,14 +215,7 @@ def _build(data: dict[str, Any], lines: _Lines, default_name: str, source: str |
             lines.of("", 0, "joints"),
         )
     joints = tuple(_joint(j, i, lines, params) for i, j in enumerate(raw_joints))
-    seen: dict[str, int] = {}
-    for i, joint in enumerate(joints):
-        if joint.name is not None and seen.setdefault(joint.name, i) != i:
-            raise _fail(
-                f"joint {i + 1}: name {joint.name!r} is joint {seen[joint.name] + 1}'s too",
-                lines.of("joints", i, "name"),
-                joint.name,
-            )
+    _check_names(joints, lines)
 
     base = _offset(data, "base", lines, params)
     tool = _offset(data, "tool", lines, params)
@@ -280,6 +273,18 @@ def _joint(raw: dict[str, Any], index: int, lines: _Lines, params: dict[str, flo
         raise _fail(f"{where}: {problem}", line_of("name"), name)
     return Joint(type=kind, limits=(lower, upper), **fields, **optional, placement=placement,
                  name=name)  # fmt: skip
+
+
+def _check_names(joints: tuple[Joint, ...], lines: _Lines) -> None:
+    """Two joints of one table never share a name (each heads its own column)."""
+    seen: dict[str, int] = {}
+    for i, joint in enumerate(joints):
+        if joint.name is not None and seen.setdefault(joint.name, i) != i:
+            raise _fail(
+                f"joint {i + 1}: name {joint.name!r} is joint {seen[joint.name] + 1}'s too",
+                lines.of("joints", i, "name"),
+                joint.name,
+            )
 
 
 def joint_name_problem(name: Any, index: int) -> str | None:
