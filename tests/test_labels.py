@@ -696,3 +696,14 @@ def test_robokin_dh_leaves_out_a_joint_name_that_would_be_taken_for_another_colu
     assert load_table(toml).own_names == ("arm_1_joint", None, "arm_3_joint", None)
     notes = [w for w in _warnings(err) if "not kept as the row's name" in w]
     assert len(notes) == 2 and notes[1].startswith("joint 4 (yaw): not kept"), notes
+
+
+def test_a_half_width_beyond_a_radian_prints_in_radians(tmp_path: Path) -> None:
+    from robokin.cli.calibrate import summary
+
+    result = _result(tmp_path)
+    wide = ParameterEstimate("joint3.theta", 0.0, 1.3, 0.9, (1.3 - 1.82, 1.3 + 1.82))
+    narrow = ParameterEstimate("joint3.alpha", 0.0, 0.1, 0.2, (0.1 - 0.958, 0.1 + 0.958))
+    text = summary(dataclasses.replace(result, params=(*result.params, wide, narrow)))
+    assert "  joint3.theta = 1.300000 rad ± 1.82 rad  (nominal 0)" in text, text
+    assert "  joint3.alpha = 0.100000 rad ± 958 mrad  (nominal 0)" in text, text

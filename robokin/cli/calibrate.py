@@ -367,7 +367,8 @@ def summary(result: CalibrationResult) -> str:
         # the set-up has no nominal value: it starts from the registration
         start = "start" if p.name.startswith(("world.", "marker")) else "nominal"
         if is_angle(p.name, result.nominal_table):
-            lines.append(f"  {p.name:<{width}} = {p.estimate:.6f} rad ± {half * 1e3:.3g} mrad"
+            spread = f"{half:.3g} rad" if half >= 1.0 else f"{half * 1e3:.3g} mrad"  # not 1e+03
+            lines.append(f"  {p.name:<{width}} = {p.estimate:.6f} rad ± {spread}"
                          f"  ({start} {p.nominal:.6g})")  # fmt: skip
         elif is_length(p.name, result.nominal_table):
             lines.append(f"  {p.name:<{width}} = {p.estimate:.6f} m ± {format_length(half)}"
