@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from robokin.dh import Table
+from robokin.advice import quantity
 from robokin.report_figures import (
     MAX_POINTS,
     axis_residuals_svg,
@@ -23,7 +23,6 @@ from robokin.report_figures import (
 )
 from robokin.result import CalibrationResult, ParameterEstimate, Selection
 from robokin.svg import escape
-from robokin.urdf_arm import UrdfArm
 
 _STYLE = """body{font-family:sans-serif;margin:1.5em auto;max-width:1000px;color:#222}
 table{border-collapse:collapse;margin:0.5em 0 1.5em}td,th{padding:2px 10px;text-align:left}
@@ -33,8 +32,6 @@ th{border-bottom:1px solid #999}figure{margin:0 0 1.5em}figcaption{color:#555;fo
 tr.chosen{font-weight:bold}"""
 # nothing may be fetched: not even by a name a URDF smuggled past the escaping
 _POLICY = "default-src 'none'; style-src 'unsafe-inline'"
-ANGLES = ("alpha", "theta", "roll", "pitch", "yaw")
-LENGTHS = ("a", "d", "x", "y", "z")
 
 
 def report_html(result: CalibrationResult) -> str:
@@ -154,32 +151,10 @@ def _candidates(selection: Selection) -> str:
             + "".join(rows) + "</table>")  # fmt: skip
 
 
-def quantity(name: str, arm: Table | UrdfArm) -> str:
-    """What a fitted name measures: ``"angle"`` [rad], ``"length"`` [m], or ``""`` (a named
-    parameter of a table used both ways, or in expressions of neither kind)."""
-    field = name.rsplit(".", 1)[-1] if "." in name else ""
-    if field in ANGLES or field in LENGTHS:
-        return "angle" if field in ANGLES else "length"
-    if field == "offset" and isinstance(arm, UrdfArm):  # about or along the joint's axis
-        joint = next((j for j in arm.joints if j.name == name.removesuffix(".offset")), None)
-        return "length" if joint is not None and joint.type == "prismatic" else "angle"
-    if not isinstance(arm, Table):
-        return ""
-    uses: set[str] = set()
-    for row in arm.joints:
-        uses |= {"length" for e in (row.a, row.d) if name in e.names}
-        uses |= {"angle" for e in (row.alpha, row.theta) if name in e.names}
-    for offset in [row.placement for row in arm.joints] + [arm.base, arm.tool]:
-        if offset is not None:
-            uses |= {"length" for e in offset.xyz if name in e.names}
-            uses |= {"angle" for e in offset.rpy if name in e.names}
-    return uses.pop() if len(uses) == 1 else ""
-
-
 def _parameters(result: CalibrationResult) -> str:
     head = ("<tr><th>name</th><th>estimate</th><th>± 95 %</th><th>nominal</th>"
             "<th>estimate − nominal</th><th>prior tolerance</th></tr>")  # fmt: skip
-    rows = [_parameter_row(p, quantity(p.name, result.nominal_table), result.prior)
+    rows = [_parameter_row(p, quantity(p.name, result.nominal_table) or "", result.prior)
             for p in result.params]  # fmt: skip
     note = ("± is the half-width of the 95 % confidence interval; for world and marker the"
             " nominal is the registered start, and no prior applies to them")  # fmt: skip

@@ -14,7 +14,7 @@ from test_viz import browser, page  # noqa: F401  (the viewer tests' Chromium fi
 
 from robokin.calibration import calibrate
 from robokin.cli import main
-from robokin.html_report import quantity, report_html
+from robokin.html_report import report_html
 from robokin.result import CalibrationResult, Candidate, Selection
 from robokin.simulation import simulate
 from robokin.tables import load_table
@@ -123,21 +123,26 @@ def test_hostile_names_from_a_urdf_are_escaped(tmp_path: Path) -> None:
     parsed = _Page(text)
     assert f"{HOSTILE}.offset" in [a.get("data-name") for a in parsed.all("tr")]
     assert f"Calibration of {HOSTILE}" in parsed.text  # the title, as text
-    # the URDF's joints: joint1 and joint3 slide (mm), the hostile one turns (mrad)
-    assert quantity("joint1.offset", arm) == "length"
-    assert quantity(f"{HOSTILE}.offset", arm) == "angle"
+    # the URDF's joints: joint1 and joint3 slide (m, ± in mm), the hostile one turns (rad, mrad)
+    units = {}
+    for row in re.findall(r'<tr data-name="([^"]+)">(.*?)</tr>', text):
+        cells = re.findall(r"<td>(.*?)</td>", row[1])
+        units[row[0]] = (cells[1].split()[-1], cells[2].split()[-1])
+    assert units["joint1.offset"] == units["joint3.offset"] == ("m", "mm")
+    assert units["&lt;script&gt;alert(&quot;x&quot;)&lt;/script&gt;.offset"] == ("rad", "mrad")
 
 
-def test_the_kind_of_a_named_parameter_comes_from_where_the_table_uses_it(tmp_path) -> None:
+def test_a_parameter_of_no_one_unit_is_shown_as_a_plain_number(tmp_path: Path) -> None:
+    """prp's l1 is in a joint's a (a length) and its theta (an angle): no unit is right."""
     prp = load_table("prp")
-    # l3 is a d (a length); l1 is in a and in theta, so it has no one unit
-    assert quantity("l3", prp) == "length" and quantity("l1", prp) == ""
-    text = (ROOT / "robokin/arms/prp.toml").read_text().replace('theta = "atan(l1 / l2)"',
-                                                                'theta = "twist"')  # fmt: skip
-    text = text.replace("l3 = 0.2", "l3 = 0.2\ntwist = 0.1")
-    (tmp_path / "twisted.toml").write_text(text)
-    assert quantity("twist", load_table(tmp_path / "twisted.toml")) == "angle"
-    assert quantity("joint2.theta", prp) == "angle" and quantity("world.x", prp) == "length"
+    result = calibrate(prp, simulate(prp, 200, 1e-3, {"l1": 0.31}, seed=3))
+    text = report_html(result)
+    rows = dict(re.findall(r'<tr data-name="([^"]+)">(.*?)</tr>', text))
+    l1 = re.findall(r"<td>(.*?)</td>", rows["l1"])
+    estimate = next(p.estimate for p in result.params if p.name == "l1")
+    assert l1[1] == f"{estimate:.6f}" and not l1[2].endswith("m")
+    l3 = re.findall(r"<td>(.*?)</td>", rows["l3"])  # d of joint 2: a length
+    assert l3[1].endswith(" m") and l3[2].endswith(" mm")
 
 
 def test_the_page_loads_nothing_and_stays_small(anthropomorphic) -> None:
