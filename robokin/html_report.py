@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from robokin.advice import quantity
+from robokin.advice import quantity, show
 from robokin.report_figures import (
     MAX_POINTS,
     axis_residuals_svg,
@@ -69,14 +69,6 @@ def _figure(svg: str, caption: str) -> str:
     return f"<figure>{svg}<figcaption>{escape(caption)}</figcaption></figure>"
 
 
-def length_text(value: float) -> str:
-    """A length [m] in the unit that suits its size (m, mm or µm)."""
-    size = abs(value)
-    if size >= 1.0 or size == 0.0:
-        return f"{value:.4g} m"
-    return f"{value * 1e3:.4g} mm" if size >= 1e-4 else f"{value * 1e6:.4g} µm"
-
-
 def _rows(rows: list[tuple[str, str]]) -> str:
     cells = "".join(f"<tr><th>{escape(k)}</th><td>{escape(v)}</td></tr>" for k, v in rows)
     return f'<table class="summary">{cells}</table>'
@@ -92,12 +84,12 @@ def _summary(result: CalibrationResult) -> str:
         rows.append(("poses", f"{result.n_poses} distinct poses among the samples read"
                      + (f" ({repeats} samples repeat a pose)" if repeats else "")))  # fmt: skip
     rows += [
-        ("RMS 3-D error", f"{length_text(rms[0])} → {length_text(rms[1])} (nominal arm →"
+        ("RMS 3-D error", f"{_length(rms[0])} → {_length(rms[1])} (nominal arm →"
                           " calibrated)"),
-        ("largest 3-D error after", length_text(result.max_error)),
-        ("RMS per axis after", ", ".join(f"{a} {length_text(float(v))}"
+        ("largest 3-D error after", _length(result.max_error)),
+        ("RMS per axis after", ", ".join(f"{a} {_length(float(v))}"
                                          for a, v in zip("xyz", result.per_axis_rms, strict=True))),
-        ("σ̂ per axis", length_text(result.sigma_pos)),
+        ("σ̂ per axis", _length(result.sigma_pos)),
     ]  # fmt: skip
     if result.rms_rot is not None:
         rows.append(("RMS orientation error", " → ".join(f"{v * 1e3:.4g} mrad"
@@ -105,10 +97,10 @@ def _summary(result: CalibrationResult) -> str:
     if result.sigma_rot is not None:
         rows.append(("σ̂ of orientations", f"{result.sigma_rot * 1e3:.4g} mrad"))
     if result.rmse_holdout is not None:
-        rows.append(("held-out RMS 3-D error", length_text(result.rmse_holdout)))
+        rows.append(("held-out RMS 3-D error", _length(result.rmse_holdout)))
     if result.rmse_validate is not None:
         before, after = result.rmse_validate
-        rows.append(("validation RMS 3-D error", f"{length_text(before)} → {length_text(after)}"))
+        rows.append(("validation RMS 3-D error", f"{_length(before)} → {_length(after)}"))
     rows += _model_rows(result)
     return _rows(rows)
 
@@ -128,7 +120,7 @@ def _model_rows(result: CalibrationResult) -> list[tuple[str, str]]:
                               " cross-validation)"))  # fmt: skip
     if result.prior is not None:
         length, angle = result.prior["length"], result.prior["angle"]
-        rows.append(("prior towards nominal", f"tolerance {length_text(length)} for lengths,"
+        rows.append(("prior towards nominal", f"tolerance {_length(length)} for lengths,"
                      f" {angle * 1e3:.4g} mrad for angles"))  # fmt: skip
     rows += [("not fitted", d.sentence()) for d in result.dropped]
     if result.loss != "linear":
@@ -142,7 +134,7 @@ def _candidates(selection: Selection) -> str:
             "<th>cross-validated RMS</th><th>note</th></tr>")  # fmt: skip
     rows = []
     for k, c in enumerate(selection.candidates):
-        fit, cv = (length_text(v) if v == v else "–" for v in (c.fit_rms, c.cv_rms))
+        fit, cv = (_length(v) if v == v else "–" for v in (c.fit_rms, c.cv_rms))
         mark = ' class="chosen"' if k == selection.chosen else ""
         cells = [c.label + (" (chosen)" if mark else ""), str(c.n_params), fit, cv, c.note]
         rows.append(f"<tr{mark}>" + "".join(f"<td>{escape(v)}</td>" for v in cells) + "</tr>")
@@ -194,3 +186,8 @@ def _digits(value: float) -> str:
     if not math.isfinite(value):
         return str(value)
     return str(np.format_float_positional(value, precision=3, fractional=False, trim="-"))
+
+
+def _length(value: float) -> str:
+    """A length [m] in the unit that suits its size (m, mm or µm)."""
+    return show(value, "length")

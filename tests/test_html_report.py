@@ -78,7 +78,7 @@ def test_every_fitted_name_has_a_row_with_its_values_in_units(anthropomorphic) -
     summary = " ".join(parsed.text)
     assert f"{anthropomorphic.n_samples} read, {anthropomorphic.n_fit} fitted" in summary
     rms_before = np.sqrt(anthropomorphic.mse_before) * 1e3
-    assert f"{rms_before:.4g} mm →" in summary
+    assert f"{rms_before:.3g} mm →" in summary
     assert "Model chosen" not in summary  # no selection: no candidates, no fourth figure
     assert text.count("<svg") == 3
 
