@@ -91,6 +91,10 @@ class MatrixError(RobokinError):
     """A matrix file to check (``robokin fk --check``) is malformed."""
 
 
+class KinematicsFileError(RobokinError):
+    """A robot's own kinematics file (a UR kinematics YAML) is malformed."""
+
+
 class TargetError(RobokinError):
     """A targets file, a calibration's frames or an inverse kinematics input is malformed."""
 

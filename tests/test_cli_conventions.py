@@ -18,7 +18,7 @@ from robokin.cli import build_parser, main
 from robokin.tables import load_table
 
 ROOT = Path(__file__).resolve().parents[1]
-COMMANDS = ("urdf", "fk", "dh", "convert", "simulate", "calibrate", "poses", "view", "ik")
+COMMANDS = ("urdf", "fk", "dh", "convert", "simulate", "calibrate", "poses", "view", "ik", "export")
 
 
 def run(capsys: pytest.CaptureFixture[str], *args: object) -> tuple[int, str, str]:

@@ -38,6 +38,7 @@ _SUBCOMMANDS = {
     "robokin.cli.poses": ("poses",),
     "robokin.cli.view": ("view",),
     "robokin.cli.ik": ("ik",),
+    "robokin.cli.export": ("export",),
 }
 
 

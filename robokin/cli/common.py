@@ -205,6 +205,48 @@ def output_path(text: str) -> Path:
     return path
 
 
+STDOUT = "-"  # ``-o -``: standard output, wherever a command writes one file
+
+
+def output_target(text: str | None) -> Path | None:
+    """An output file, or None for standard output (no ``-o``, or ``-o -``)."""
+    return None if text is None or text == STDOUT else output_path(text)
+
+
+def write_output(data: str | bytes, target: Path | None) -> None:
+    """``data`` into the file ``target`` (written whole, or not at all) or, for None, to
+    standard output."""
+    if target is None:
+        if isinstance(data, bytes):
+            sys.stdout.flush()
+            sys.stdout.buffer.write(data)
+        else:
+            sys.stdout.write(data)
+        sys.stdout.flush()
+        return
+    from robokin.files import atomic_write
+
+    atomic_write(target, data)
+
+
+def write_text(data: str | bytes, output: str | None, inputs: list[str | None]) -> None:
+    """``data`` to ``-o`` (:func:`output_target`), refusing an output that is one of the
+    ``inputs``; the path written is printed (nothing more when it goes to standard output)."""
+    from robokin.files import refuse_overwriting_inputs
+
+    target = output_target(output)
+    refuse_overwriting_inputs(inputs, [target], UsageError)
+    write_output(data, target)
+    if target is not None:
+        print(target)
+
+
+def notes_stream(target: Path | None) -> TextIO:
+    """Where a command's report goes: standard output, unless its data goes there
+    (``-o -``), then standard error."""
+    return sys.stdout if target is not None else sys.stderr
+
+
 def output_folder(text: str) -> Path:
     """An output folder (``--out-dir``, ``urdf --all -o``): an existing folder, or one new
     folder inside an existing one (so the default ``out/`` is made on a fresh clone, but

@@ -6,17 +6,30 @@ import argparse
 import sys
 from typing import TYPE_CHECKING, Any
 
-from robokin.cli.common import ARM_HELP, UsageError
+from robokin.cli.common import ARM_HELP, STDOUT, UsageError
 
 if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
     from robokin.spatial import Array
 
 
 def add_parser(subparsers: Any) -> None:
-    urdf = subparsers.add_parser("urdf", help="write the URDF of an arm")
-    urdf.add_argument("arm", nargs="?", help=ARM_HELP)
+    urdf = subparsers.add_parser(
+        "urdf", help="write the URDF of an arm",
+        epilog="examples: robokin urdf ur5 -o ur5.urdf · robokin urdf --all -o urdf ·"
+        " robokin urdf ur5_robot.urdf --ur-kinematics my_robot_calibration.yaml -o mine.urdf",
+    )  # fmt: skip
+    urdf.add_argument("arm", metavar="ARM", nargs="?",
+                      help=ARM_HELP + ", or a UR URDF with --ur-kinematics")  # fmt: skip
     urdf.add_argument("--all", action="store_true", help="every built-in arm, into -o DIR")
-    urdf.add_argument("-o", "--output", help="output file (folder with --all); default stdout")
+    urdf.add_argument(
+        "--ur-kinematics", metavar="FILE.yaml",
+        help="a UR kinematics file (ur_description's default_kinematics.yaml) whose origins"
+        " replace those of the URDF ARM's shoulder_pan_joint … wrist_3_joint",
+    )  # fmt: skip
+    urdf.add_argument(
+        "-o", "--output", metavar="FILE",
+        help="output file (folder with --all); default or '-': standard output",
+    )  # fmt: skip
     urdf.set_defaults(run=run_urdf)
 
     fk = subparsers.add_parser("fk", help="print forward kinematics from Pinocchio")
@@ -58,8 +71,16 @@ def run_urdf(args: argparse.Namespace) -> int:
         return 0
     if args.arm is None:
         raise UsageError("robokin urdf: give ARM (or --all -o DIR)")
+    from robokin.urdf_arm import is_urdf
+
+    if is_urdf(args.arm):
+        from robokin.cli.export import apply_to_urdf
+
+        return apply_to_urdf(args)
+    if args.ur_kinematics is not None:
+        raise UsageError(f"robokin urdf: --ur-kinematics applies to a URDF; {args.arm} is a table")
     table = load_table(args.arm)
-    if args.output is None:
+    if args.output is None or args.output == STDOUT:
         sys.stdout.write(to_urdf(table))
         return 0
     from robokin.cli.common import output_path
