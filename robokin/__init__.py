@@ -44,6 +44,7 @@ _EXPORTS = {
     "ik": "robokin.ik_solve",
     "frame_placements": "robokin.kinematics",
     "jacobian": "robokin.kinematics",
+    "load": "robokin.models",
     "load_table": "robokin.tables",
     "parse_table": "robokin.tables",
     "plan_poses": "robokin.poses",
@@ -57,6 +58,15 @@ __all__ = sorted(_EXPORTS)
 
 
 def __getattr__(name: str) -> Any:
+    if name == "__version__":  # from the installed package's metadata, read when asked for
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            value = version("robokin")
+        except PackageNotFoundError:  # a source tree that is not installed
+            value = "unknown"
+        globals()[name] = value
+        return value
     if name in _EXPORTS:
         value = getattr(importlib.import_module(_EXPORTS[name]), name)
         globals()[name] = value

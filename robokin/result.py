@@ -6,6 +6,7 @@ The JSON schema lives here and nowhere else (the README describes every key).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from robokin.dh import Table
@@ -167,6 +168,17 @@ class CalibrationResult:
     def sigma(self) -> float:
         """σ̂ of the position residuals per axis [m]."""
         return self.sigma_pos
+
+    def write(self, out_dir: str | Path, data: str | Path | None = None) -> list[Path]:
+        """Write the files ``robokin calibrate`` writes (the calibrated model,
+        ``calibration.json``, the plot) into the folder ``out_dir``; ``data``: the
+        measurements file, named in the calibrated table's comment and never overwritten.
+        Returns the paths written; raises :class:`robokin.CalibrationError` where an output
+        would replace an input, or the fit is not finite."""
+        from robokin.report import write_outputs
+
+        source = "the Python API" if data is None else str(data)
+        return write_outputs(self, out_dir, source, f"CalibrationResult.write({str(out_dir)!r})")
 
     def to_dict(self) -> dict[str, Any]:
         """The content of ``calibration.json`` (the README describes every key)."""

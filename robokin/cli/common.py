@@ -274,15 +274,9 @@ def add_chain_options(parser: Any) -> None:
 
 def load_model(args: argparse.Namespace) -> Table | UrdfArm:
     """The ARM argument: a URDF chain (``.urdf``), else a built-in arm or table file."""
-    from robokin.tables import load_table
-    from robokin.urdf_arm import is_urdf, load_urdf_arm
+    from robokin.models import load
 
-    if is_urdf(args.arm):
-        return load_urdf_arm(args.arm, args.base, args.tip)
-    for flag, value in (("--base", args.base), ("--tip", args.tip)):
-        if value is not None:
-            raise UsageError(f"{flag} is for URDF models; {args.arm} is a DH table")
-    return load_table(args.arm)
+    return load(args.arm, args.base, args.tip)
 
 
 def split_names(texts: list[str] | None) -> list[str] | None:
