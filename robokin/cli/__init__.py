@@ -20,10 +20,13 @@ from robokin.cli.common import (
     NEGATIVE_EXPRESSION,
     DeferredHandler,
     Parser,
+    UsageError,
+    did_you_mean,
     in_options,
     log,
     one_line,
     python_warning,
+    unknown_options,
 )
 from robokin.errors import RobokinError
 
@@ -40,6 +43,70 @@ _SUBCOMMANDS = {
     "robokin.cli.ik": ("ik",),
     "robokin.cli.export": ("export",),
 }
+
+
+# One example per command, shown at the end of its --help (README, "Commands").
+_EXAMPLES = {
+    "urdf": ("robokin urdf ur5 -o ur5.urdf", "robokin urdf --all -o urdf",
+             "robokin urdf ur5_robot.urdf --ur-kinematics my_robot_calibration.yaml -o mine.urdf"),
+    "fk": ("robokin fk ur5 0 -pi/2 0 0 0 0 --frames",),
+    "dh": ("robokin dh --example ur5 -o ur5_dh.toml",),
+    "convert": ("robokin convert ur5 --to modified -o ur5_modified.toml",),
+    "simulate": ("robokin simulate ur5 -n 200 --noise 0.05 --units mm -o out/ur5.csv",),
+    "calibrate": ("robokin calibrate ur5 out/ur5.csv --params dh --units mm --out-dir out/ur5",),
+    "poses": ("robokin poses ur5 -n 30 --params dh -o out/ur5_poses.csv",),
+    "view": ("robokin view ur5 --q 0,-pi/2,0,0,0,0 --html out/ur5.html",),
+    "ik": ("robokin ik ur5 --targets data/ur5_targets.csv -o out/ur5_joints.csv",),
+    "export": ("robokin export out/ur5_urdf/ur5_robot_calibrated.urdf --to ur-kinematics"
+               " -o my_robot_calibration.yaml",),
+}  # fmt: skip
+# The metavar of every option and argument of these names, in every command (one vocabulary)
+_METAVARS = {
+    "base": "LINK",
+    "tip": "LINK",
+    "validate": "FILE.csv",
+    "csv": "FILE.csv",
+    "out_dir": "DIR",
+    "truth": "FILE",
+    "world": "X,Y,Z,ROLL,PITCH,YAW",
+    "marker": "X,Y,Z",
+    "set": "NAME=VALUE,…",
+    "params": "NAMES",
+    "fix": "NAMES",
+    "sigma": "pos=σ,rot=σ",
+    "perturb": "dh=LEN,ANG",
+}
+_MODEL_COMMANDS = ("simulate", "calibrate", "poses")  # their first argument is a MODEL
+
+
+def _conventions(subparsers: argparse._SubParsersAction[Parser]) -> None:
+    """What every command shares: ``-q``, an example, the metavars of :data:`_METAVARS`."""
+    for command, sub in subparsers.choices.items():
+        sub.add_argument(
+            "-q", "--quiet", action="store_true",
+            help="hide notes and progress lines (warnings and errors stay)",
+        )  # fmt: skip
+        if command in _EXAMPLES and sub.epilog is None:
+            lines = "".join(f"\n  {example}" for example in _EXAMPLES[command])
+            sub.epilog = f"{'examples' if len(_EXAMPLES[command]) > 1 else 'example'}:{lines}"
+            sub.formatter_class = _ExampleFormatter
+        for action in sub._actions:
+            if action.dest in _METAVARS and action.metavar is None and action.nargs != 0:
+                if action.dest != "sigma" or command == "calibrate":  # poses: one number
+                    action.metavar = _METAVARS[action.dest]
+            elif action.dest == "arm" and action.metavar is None:
+                action.metavar = "MODEL" if command in _MODEL_COMMANDS else "ARM"
+            elif action.dest == "output" and action.metavar is None:
+                action.metavar = "FILE.csv" if command in ("simulate", "poses") else "FILE"
+
+
+class _ExampleFormatter(argparse.HelpFormatter):
+    """argparse's help with the examples (the epilog) as written, one command a line."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        if text.startswith("example"):
+            return text
+        return super()._fill_text(text, width, indent)
 
 
 class _Version(argparse.Action):
@@ -84,7 +151,33 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     for name, commands in _SUBCOMMANDS.items():
         if command is None or command in commands:
             importlib.import_module(name).add_parser(subparsers)
+    _conventions(subparsers)
     return parser
+
+
+def _check_words(parser: argparse.ArgumentParser, argv: list[str], command: str | None) -> None:
+    """A mistyped command or long option is refused with the nearest name, before argparse
+    (whose messages neither suggest nor, for options, name the command)."""
+    known = [c for commands in _SUBCOMMANDS.values() for c in commands]
+    first = next((k for k, a in enumerate(argv) if not a.startswith("-")), len(argv))
+    unknown_options(parser, argv[:first])
+    if command is None:
+        if first < len(argv):
+            word = argv[first]
+            raise UsageError(f"unknown command {word!r}{did_you_mean(word, known)}")
+        return
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    unknown_options(sub.choices[command], argv[first + 1 :])
+
+
+def _parse(parser: argparse.ArgumentParser, argv: list[str], command: str | None) -> Any:
+    """The parsed command line; an argument left over is refused naming the command."""
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        where = f"robokin {command}: " if command else ""
+        what = "unknown option" if extra[0].startswith("-") else "unexpected argument"
+        raise UsageError(f"{where}{what} {extra[0].strip()!r}")
+    return args
 
 
 def _command(argv: Sequence[str]) -> str | None:
@@ -147,9 +240,11 @@ def _run(handler: DeferredHandler, argv: Sequence[str] | None) -> int:
         # argparse takes "-pi/2" or "-1,0,0" (a --q value) for an option; a leading space
         # keeps it a value, and the number and expression parsers ignore the space.
         parsed = [f" {a}" if NEGATIVE_EXPRESSION.match(a) else a for a in argv]
-        parser = build_parser(_command(parsed))
+        command = _command(parsed)
+        parser = build_parser(command)
+        _check_words(parser, parsed, command)
         try:
-            args = parser.parse_args(parsed)
+            args = _parse(parser, parsed, command)
         except SystemExit as exc:  # --help and --version print, then exit 0
             return int(exc.code or 0)
         if args.command is None:  # no command: what there is to run, as argparse prints it
@@ -157,6 +252,8 @@ def _run(handler: DeferredHandler, argv: Sequence[str] | None) -> int:
             print("robokin: error: give a COMMAND", file=sys.stderr)
             return 2
         args.argv = argv
+        if args.quiet:  # notes (info) and progress lines go; warnings stay
+            log.setLevel(logging.WARNING)
         status = int(args.run(args) or 0)
         handler.finish(show=True)
         return status

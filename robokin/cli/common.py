@@ -13,6 +13,7 @@ import functools
 import logging
 import re
 import sys
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 
@@ -113,8 +114,17 @@ class _OnceTrue(argparse._StoreTrueAction):
 
 
 class Parser(argparse.ArgumentParser):
+    """argparse's parser, refusing abbreviated options (``--unit`` for ``--units``: a later
+    option ``--units-…`` would change what it means) and options given twice; its errors are
+    :class:`UsageError`, naming the subcommand (``robokin calibrate: …``)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str) -> NoReturn:
-        raise UsageError(f"{self.prog}: {message}")
+        # the top parser's own name would repeat the line's "robokin: error:" prefix
+        raise UsageError(message if self.prog == "robokin" else f"{self.prog}: {message}")
 
     def add_argument(self, *args: Any, **kwargs: Any) -> argparse.Action:
         optional = bool(args) and args[0].startswith("-")
@@ -123,6 +133,31 @@ class Parser(argparse.ArgumentParser):
         elif optional and kwargs.get("action") == "store_true":
             kwargs["action"] = _OnceTrue
         return super().add_argument(*args, **kwargs)
+
+
+def did_you_mean(word: str, choices: Iterable[str]) -> str:
+    """`` (did you mean X?)`` for the choice nearest ``word``, or nothing when none is near."""
+    import difflib
+
+    start = word.lstrip("-")[:1]  # a mistyped name keeps its first letter, mostly
+    same = [c for c in choices if c.lstrip("-")[:1] == start]
+    near = difflib.get_close_matches(word, same, n=1, cutoff=0.7)
+    return f" (did you mean {near[0]}?)" if near else ""
+
+
+def unknown_options(parser: argparse.ArgumentParser, argv: Sequence[str]) -> None:
+    """Refuse the first long option in ``argv`` (a subcommand's arguments) that ``parser``
+    does not know, suggesting the nearest it knows; before argparse, which would report it
+    only after a missing argument, as ``unrecognized arguments``, and without the command."""
+    known = set(parser._option_string_actions)
+    for word in argv:
+        if word == "--":
+            return
+        name = word.split("=", 1)[0]
+        if word.startswith("--") and name not in known:
+            options = sorted(o for o in known if o.startswith("--"))
+            where = "" if parser.prog == "robokin" else f"{parser.prog}: "  # one "robokin:"
+            raise UsageError(f"{where}unknown option {name}{did_you_mean(name, options)}")
 
 
 # What would break a message over several lines (str.splitlines breaks at all of these),

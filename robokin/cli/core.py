@@ -13,11 +13,7 @@ if TYPE_CHECKING:  # imported where they are used, so that other commands start 
 
 
 def add_parser(subparsers: Any) -> None:
-    urdf = subparsers.add_parser(
-        "urdf", help="write the URDF of an arm",
-        epilog="examples: robokin urdf ur5 -o ur5.urdf · robokin urdf --all -o urdf ·"
-        " robokin urdf ur5_robot.urdf --ur-kinematics my_robot_calibration.yaml -o mine.urdf",
-    )  # fmt: skip
+    urdf = subparsers.add_parser("urdf", help="write the URDF of an arm")
     urdf.add_argument("arm", metavar="ARM", nargs="?",
                       help=ARM_HELP + ", or a UR URDF with --ur-kinematics")  # fmt: skip
     urdf.add_argument("--all", action="store_true", help="every built-in arm, into -o DIR")

@@ -17,8 +17,6 @@ def add_parser(subparsers: Any) -> None:
         description="Write the kinematics of a URDF (a calibrated one, typically) in a robot's"
         " own format. ur-kinematics: the default_kinematics.yaml of ur_description, the origins"
         " of shoulder_pan_joint … wrist_3_joint.",
-        epilog="example: robokin export out/ur5_urdf/ur5_robot_calibrated.urdf"
-        " --to ur-kinematics -o my_robot_calibration.yaml",
     )  # fmt: skip
     export.add_argument("urdf", metavar="FILE.urdf", help="the URDF to export")
     export.add_argument(
