@@ -42,6 +42,14 @@ class Block:
     lines: IntArray
 
 
+def case_hint(missing: str, header: list[str]) -> str:
+    """``; column names are lower case (X is not x)`` when ``header`` holds the missing
+    column's name in other letters' case, else nothing: an easy slip to make, and a hard one
+    to see in ``missing column 'x'``."""
+    given = [name for name in header if name.strip().lower() == missing and name != missing]
+    return f"; column names are lower case ({given[0]} is not {missing})" if given else ""
+
+
 def header_of(data: bytes) -> tuple[int, int, str] | None:
     """The first line of ``data`` that is neither blank nor a ``#`` comment: its number, the
     offset of the line after it, and its text; None when there is none."""

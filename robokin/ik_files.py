@@ -98,9 +98,12 @@ def _columns(header: list[str], n: int, file: str, line: int,
     where = {name: k for k, name in enumerate(header)}
     missing = [c for c in POSITION if c not in where]
     if missing:
+        from robokin.csv_block import case_hint
+
         raise TargetError(
-            f"missing column {missing[0]!r} (targets need x, y, z)", file=file, line=line
-        )
+            f"missing column {missing[0]!r} (targets need x, y, z){case_hint(missing[0], header)}",
+            file=file, line=line,
+        )  # fmt: skip
     rpy = [c for c in ORIENTATION if c in where]
     if rpy and len(rpy) != 3:
         raise TargetError(

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from robokin.csv_block import header_of, numeric_block
+from robokin.csv_block import case_hint, header_of, numeric_block
 from robokin.dh import Table
 from robokin.errors import MeasurementError, RobokinError
 from robokin.files import MiB, atomic_write, read_input
@@ -313,7 +313,7 @@ def joint_columns(
         also = f" or {names[joints.index(missing[0])]!r}" if names else ""
         raise MeasurementError(
             f"missing column {missing[0]!r}{also}: {table.name} has {table.n} joints"
-            f" (q1 … q{table.n})",
+            f" (q1 … q{table.n}){case_hint(missing[0], header)}",
             file=file, line=line,
         )  # fmt: skip
     return joints
@@ -352,7 +352,7 @@ def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) ->
         gone = next(c for c in "xyz" if c not in positions)
         raise MeasurementError(
             f"missing column {gone!r} (positions: x, y, z, or x1, y1, z1, … for several"
-            " markers)",
+            f" markers){case_hint(gone, header)}",
             file=file, line=line,
         )  # fmt: skip
     rpy = None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 import sys
@@ -17,6 +18,8 @@ from robokin.errors import ExpressionError, RobokinError, TableError
 from robokin.expr import RESERVED, Expression
 from robokin.files import MiB, atomic_write, read_input
 from robokin.vocabulary import BUILTIN_ARMS, CONVENTIONS
+
+log = logging.getLogger(__name__)
 
 _LARGEST_INT = int(sys.float_info.max)  # a larger TOML integer has no float
 
@@ -138,9 +141,37 @@ def parse_table(text: str, source: str | None = None, default_name: str = "arm")
         ) from None
     lines = _Lines(text)
     try:
-        return _build(data, lines, default_name, source)
+        table = _build(data, lines, default_name, source)
     except RobokinError as exc:
         raise exc.located(file=source) from None
+    _warn_degrees(table, lines, source)
+    return table
+
+
+def _warn_degrees(table: Table, lines: _Lines, source: str | None) -> None:
+    """Warn of an angle that looks written in degrees (``alpha = 90``): above 2π in size and
+    a multiple of 15.  Table angles are radians; a real offset that large is rare, and a
+    twist of 90 rad is a typo that the URDF would carry silently."""
+    for index, joint in enumerate(table.joints):
+        for key in ("alpha", "theta"):
+            value = getattr(joint, key).evaluate(table.params)
+            if abs(value) > 2 * math.pi and value % 15 == 0:
+                line = lines.of("joints", index, key)
+                where = "" if source is None else f"{source}:{line}: " if line else f"{source}: "
+                log.warning(
+                    "%sjoint %d %s = %g: table angles are in radians; is it in degrees?"
+                    " (%g° is %s)", where, index + 1, key, value, value, _in_pi(value),
+                )  # fmt: skip
+
+
+def _in_pi(degrees: float) -> str:
+    """``degrees`` as a fraction of π, as a table writes it (``pi / 2``, ``-3 * pi / 4``)."""
+    from fractions import Fraction
+
+    f = Fraction(int(degrees), 180)
+    top = "pi" if abs(f.numerator) == 1 else f"{abs(f.numerator)} * pi"
+    sign = "-" if f < 0 else ""
+    return f"{sign}{top}" if f.denominator == 1 else f"{sign}{top} / {f.denominator}"
 
 
 def _fail(message: str, line: int | None, value: Any = None) -> TableError:

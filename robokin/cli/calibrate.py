@@ -19,6 +19,7 @@ from robokin.cli.common import (
     is_angle,
     is_length,
     load_model,
+    progress,
     split_names,
 )
 from robokin.vocabulary import LOSSES
@@ -67,7 +68,7 @@ def add_parser(subparsers: Any) -> None:
     sim.add_argument("--truth", help="also write the true arm here (a table, or for a URDF"
                      " model the URDF with the true origins)")  # fmt: skip
     add_chain_options(sim)
-    sim.add_argument("-o", "--output", required=True, help="output CSV file")
+    sim.add_argument("-o", "--output", required=True, help="output CSV file ('-': standard output)")
     sim.set_defaults(run=run_simulate)
 
     cal = subparsers.add_parser("calibrate", help="fit the arm's parameters to measurements")
@@ -172,7 +173,7 @@ def run_simulate(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from robokin.cli.common import output_path
+    from robokin.cli.common import notes_stream, output_path, output_target, write_output
     from robokin.errors import RobokinError
     from robokin.measurements import ANGLES, UNITS
     from robokin.simulation import perturb, perturb_placement, simulate, truth_table
@@ -218,7 +219,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             table = perturb_placement(table, *sigmas, seed)
         else:
             table = perturb(table, *sigmas, seed)
-    path = output_path(args.output)
+    path = output_target(args.output)  # None: -o -, standard output
     truth_path = output_path(args.truth) if args.truth else None
     # rough bytes per sample: the poses, q and x with their temporaries, and the CSV text
     width = table.n + 3 * max(len(markers), 1) + 3 * args.orientation
@@ -230,12 +231,13 @@ def run_simulate(args: argparse.Namespace) -> int:
             f" {have / 2**30:.0f} GiB"
         )
     try:
-        m = simulate(
-            table, args.n, args.noise * length, values, args.seed, args.outliers,
-            outlier_size, world=world, markers=np.array(markers) if markers else None,
-            orientation=args.orientation, noise_rot=args.noise_rot * angle,
-            poses=None if poses is None else poses.q,
-        )  # fmt: skip
+        with progress(f"simulate: {args.n} samples"):
+            m = simulate(
+                table, args.n, args.noise * length, values, args.seed, args.outliers,
+                outlier_size, world=world, markers=np.array(markers) if markers else None,
+                orientation=args.orientation, noise_rot=args.noise_rot * angle,
+                poses=None if poses is None else poses.q,
+            )  # fmt: skip
     except MemoryError:
         raise UsageError(f"robokin simulate: -n {args.n}: not enough memory") from None
     except RobokinError as exc:
@@ -255,10 +257,14 @@ def run_simulate(args: argparse.Namespace) -> int:
     from robokin.files import atomic_write_all, refuse_overwriting_inputs
     from robokin.measurements import measurements_csv
 
-    files.append((path, measurements_csv(m, table, units=args.units, angles=args.angles)))
+    csv = measurements_csv(m, table, units=args.units, angles=args.angles)
+    files += [] if path is None else [(path, csv)]
     refuse_overwriting_inputs([table.source, args.poses], [p for p, _ in files], UsageError)
     atomic_write_all(files)
-    print(f"wrote {m.n_samples} samples of {table.name} to {path}")
+    if path is None:
+        write_output(csv, None)
+    where = "standard output" if path is None else path
+    print(f"wrote {m.n_samples} samples of {table.name} to {where}", file=notes_stream(path))
     return 0
 
 
@@ -271,6 +277,10 @@ def _sigma(text: str | None, units: str, angles: str) -> dict[str, float] | None
     unknown = sorted(set(values) - {"pos", "rot"})
     if unknown:
         raise UsageError(f"--sigma: expected pos=…,rot=…, got {unknown[0]!r}")
+    typed = {name.strip(): value for name, _, value in (p.partition("=") for p in text.split(","))}
+    for name, value in values.items():  # refused here, so the message quotes what was typed
+        if not 0.0 < value < math.inf:
+            raise UsageError(f"--sigma {name} must be positive, got {typed[name].strip()}")
     out = {}
     if "pos" in values:
         out["pos"] = values["pos"] * UNITS[units]
@@ -294,7 +304,8 @@ def run_calibrate(args: argparse.Namespace) -> int:
     warnings = [f"{m.source}: {w}" for m in (measurements, validate)
                 if m is not None and (w := outside_limits(m, table))]  # fmt: skip
     try:
-        result = _calibrate(args, table, measurements, validate)
+        with progress(f"calibrate: fitting {measurements.n_samples} samples"):
+            result = _calibrate(args, table, measurements, validate)
     except RobokinError as exc:
         if warnings:  # the likely cause, on the same line
             exc.message += f" (note: {warnings[0]})"

@@ -9,11 +9,14 @@ assembles them into ``main``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import logging
 import re
 import sys
-from collections.abc import Iterable, Sequence
+import threading
+import time
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 
@@ -215,6 +218,42 @@ def flush_warnings() -> None:
     for handler in log.handlers:
         if isinstance(handler, DeferredHandler):
             handler.finish(show=True)
+
+
+PROGRESS_AFTER = 2.0  # [s] work shorter than this shows no progress line
+PROGRESS_EVERY = 1.0  # [s] how often the line is rewritten
+
+
+@contextlib.contextmanager
+def progress(what: str) -> Iterator[None]:
+    """While the block runs, a line on standard error saying what runs and for how long
+    (``robokin: poses: choosing 30 of 5000 poses… 4 s``), rewritten in place every second
+    from :data:`PROGRESS_AFTER` on and erased at the end; only when standard error is a
+    terminal and the command is not ``-q``, so files and pipes never see it."""
+    if not (sys.stderr.isatty() and log.isEnabledFor(logging.INFO)):
+        yield
+        return
+    done = threading.Event()
+    start = time.monotonic()
+    shown = [False]
+
+    def show() -> None:
+        wait = PROGRESS_AFTER
+        while not done.wait(wait):
+            sys.stderr.write(f"\r\x1b[Krobokin: {what}… {time.monotonic() - start:.0f} s")
+            sys.stderr.flush()
+            shown[0], wait = True, PROGRESS_EVERY
+
+    thread = threading.Thread(target=show, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join()
+        if shown[0]:
+            sys.stderr.write("\r\x1b[K")  # the line goes: what follows starts clean
+            sys.stderr.flush()
 
 
 def parse_values(text: str, what: str) -> float:

@@ -54,8 +54,8 @@ def run_urdf(args: argparse.Namespace) -> int:
     if args.all:
         if args.arm is not None:
             raise UsageError("robokin urdf: give either ARM or --all, not both")
-        if args.output is None:
-            raise UsageError("robokin urdf: --all needs -o DIR")
+        if args.output is None or args.output == STDOUT:
+            raise UsageError("robokin urdf: --all needs -o DIR (one file per arm)")
         from robokin.cli.common import output_folder
 
         folder = output_folder(args.output)

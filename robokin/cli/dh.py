@@ -33,7 +33,8 @@ def add_parser(subparsers: Any) -> None:
         help="DH convention of the table (default: standard)",
     )  # fmt: skip
     dh.add_argument("--name", help="the table's name (default: the URDF robot's)")
-    dh.add_argument("-o", "--output", metavar="TABLE.toml", help="output file; default stdout")
+    dh.add_argument("-o", "--output", metavar="TABLE.toml",
+                    help="output file; default or '-': standard output")  # fmt: skip
     dh.set_defaults(run=run_dh)
 
     convert = subparsers.add_parser("convert", help="convert a table to the other DH convention")
@@ -42,7 +43,8 @@ def add_parser(subparsers: Any) -> None:
         "--to", required=True, choices=CONVENTIONS,
         help="the DH convention to write (required; a table already in it is written unchanged)",
     )  # fmt: skip
-    convert.add_argument("-o", "--output", metavar="OUT.toml", help="output file; default stdout")
+    convert.add_argument("-o", "--output", metavar="OUT.toml",
+                         help="output file; default or '-': standard output")  # fmt: skip
     convert.set_defaults(run=run_convert)
 
 
@@ -65,7 +67,7 @@ def _write(table: Table, output: Path | None, comment: str) -> None:
 
 
 def run_dh(args: argparse.Namespace) -> int:
-    from robokin.cli.common import UsageError, log, output_path
+    from robokin.cli.common import UsageError, log, output_target
     from robokin.tables import name_problem
 
     # the rule a table file's name follows, checked before the URDF is read
@@ -75,7 +77,7 @@ def run_dh(args: argparse.Namespace) -> int:
     if (args.urdf is None) == (args.example is None):
         raise UsageError("robokin dh: give either FILE.urdf or --example ROBOT")
     # a bad output is reported before any warning
-    output = None if args.output is None else output_path(args.output)
+    output = output_target(args.output)  # None: standard output (no -o, or -o -)
     from robokin.files import refuse_overwriting_inputs
     from robokin.urdf_to_dh import ACCEPT, urdf_to_table
 
@@ -101,7 +103,7 @@ def run_dh(args: argparse.Namespace) -> int:
             "tool0 is %.1e m from the URDF's %s at some configuration", result.max_error, chain.tip
         )
     _write(table, output, comment)
-    if args.output is not None:
+    if output is not None:
         print(
             f"{args.output}: {table.n} joints ({chain.joints[0].name} … {chain.joints[-1].name}),"
             f" {table.convention} DH from {chain.base} to {chain.tip};"
@@ -111,13 +113,13 @@ def run_dh(args: argparse.Namespace) -> int:
 
 
 def run_convert(args: argparse.Namespace) -> int:
-    from robokin.cli.common import UsageError, log, output_path
+    from robokin.cli.common import UsageError, log, output_target
     from robokin.convert import convert
     from robokin.files import refuse_overwriting_inputs
     from robokin.tables import load_table
 
     # a bad output is reported before any warning
-    output = None if args.output is None else output_path(args.output)
+    output = output_target(args.output)  # None: standard output (no -o, or -o -)
     table = load_table(args.arm)
     refuse_overwriting_inputs([table.source], [output], UsageError)
     converted, notes = convert(table, args.to)
@@ -129,7 +131,7 @@ def run_convert(args: argparse.Namespace) -> int:
         else f"{table.name}: converted from {table.convention} to {args.to} DH by robokin convert"
     )
     _write(converted, output, comment)
-    if args.output is not None:
+    if output is not None:
         same = " (already; unchanged)" if table.convention == args.to else ""
         print(f"{args.output}: {table.name} in {args.to} DH{same}")
     return 0

@@ -51,7 +51,8 @@ def add_parser(subparsers: Any) -> None:
         action="store_true",
         help="the four closed-form solutions of the anthropomorphic arm's shape",
     )
-    ik.add_argument("-o", "--output", required=True, metavar="JOINTS.csv", help="output file")
+    ik.add_argument("-o", "--output", required=True, metavar="JOINTS.csv",
+                    help="output file ('-': standard output)")  # fmt: skip
     ik.set_defaults(run=run_ik)
 
 
@@ -68,11 +69,11 @@ def _load(args: argparse.Namespace) -> Arm:
 
 
 def run_ik(args: argparse.Namespace) -> int:
-    from robokin.cli.common import log, output_path
+    from robokin.cli.common import log, output_target
     from robokin.files import refuse_overwriting_inputs
     from robokin.ik_files import read_frames, read_targets
 
-    output = output_path(args.output)
+    output = output_target(args.output)  # None: -o -, standard output
     model = None if not str(args.model).endswith((".toml", ".urdf")) else args.model
     refuse_overwriting_inputs([args.targets, args.frames, model], [output], UsageError)
     arm = _load(args)
@@ -93,30 +94,40 @@ def run_ik(args: argparse.Namespace) -> int:
             )
     if args.all_solutions:
         return _run_closed_form(args, arm, targets, frames, output)
-    from robokin.files import atomic_write
+    from robokin.cli.common import write_output
     from robokin.ik_files import joints_csv
     from robokin.ik_solve import ik
 
     result = ik(arm, targets.array(), targets.start, frames)
-    atomic_write(output, joints_csv(result, targets.index, arm.revolute, args.angles))
-    return _summary(args.output, targets, result)
+    write_output(joints_csv(result, targets.index, arm.revolute, args.angles), output)
+    return _summary(output, targets, result, args.units)
 
 
-def _summary(output: str, targets: Targets, result: IKResult) -> int:
+# A miss this large [m] with targets read in metres means millimetres, most likely: no arm
+# reaches 10 m, and a target written in mm is a thousand times as far as meant.
+_UNITS_MISS = 10.0
+
+
+def _summary(output: Path | None, targets: Targets, result: IKResult, units: str) -> int:
+    from robokin.cli.common import notes_stream
+
     ok = result.converged
     task = "full pose" if result.full_pose else "3-D"
     worst = f"largest error {result.error_pos[ok].max():.1e} m" if ok.any() else "none reached"
     if ok.any() and result.error_rot is not None:
         worst += f", {result.error_rot[ok].max():.1e} rad"
     print(
-        f"{output}: {len(ok)} targets ({task}), {int(ok.sum())} converged ({worst})"
-        + ("" if ok.all() else f", {int((~ok).sum())} not converged")
+        f"{output or 'standard output'}: {len(ok)} targets ({task}), {int(ok.sum())} converged"
+        f" ({worst})" + ("" if ok.all() else f", {int((~ok).sum())} not converged"),
+        file=notes_stream(output),
     )
     sys.stdout.flush()
     for k in (~ok).nonzero()[0]:
         miss = f"{result.error_pos[k]:.3g} m"
         if result.error_rot is not None:
             miss += f", {result.error_rot[k]:.3g} rad"
+        if units == "m" and result.error_pos[k] > _UNITS_MISS:
+            miss += " (are the targets in millimetres? (--units mm))"
         print(
             f"robokin: {targets.source}:{targets.lines[k]}: index {targets.index[k]}"
             f" not converged: {miss} from the target",
@@ -126,11 +137,15 @@ def _summary(output: str, targets: Targets, result: IKResult) -> int:
 
 
 def _run_closed_form(
-    args: argparse.Namespace, arm: Arm, targets: Targets, frames: Frames | None, output: Path
+    args: argparse.Namespace,
+    arm: Arm,
+    targets: Targets,
+    frames: Frames | None,
+    output: Path | None,
 ) -> int:
     import numpy as np
 
-    from robokin.files import atomic_write
+    from robokin.cli.common import notes_stream, write_output
     from robokin.ik_closed_form import solutions
     from robokin.ik_files import solutions_csv
     from robokin.spatial import invert
@@ -160,11 +175,12 @@ def _run_closed_form(
         errors[k, s] = np.linalg.norm(reached[:3, 3] - P[k])
     inside = np.all((arm.lower <= Q) & (arm.upper >= Q), axis=2)
     ok = inside & (errors <= 1e-9)
-    atomic_write(output, solutions_csv(targets.index, Q, errors, ok, arm.revolute, args.angles))
+    write_output(solutions_csv(targets.index, Q, errors, ok, arm.revolute, args.angles), output)
     reached = ok.any(axis=1)
     print(
-        f"{args.output}: {len(P)} targets, {int(ok.sum())} solutions within the limits"
-        f" ({int(reached.sum())} targets reached)"
+        f"{output or 'standard output'}: {len(P)} targets, {int(ok.sum())} solutions within"
+        f" the limits ({int(reached.sum())} targets reached)",
+        file=notes_stream(output),
     )
     sys.stdout.flush()
     for k in (~reached).nonzero()[0]:

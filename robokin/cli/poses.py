@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 import tomllib
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -66,7 +65,8 @@ def add_parser(subparsers: Any) -> None:
         "--within", metavar="LIMITS.toml", help="a file of campaign ranges: lines jointK = [LO, HI]"
     )
     p.add_argument("--json", action="store_true", help="print the plan as JSON")
-    p.add_argument("-o", "--output", required=True, help="the poses file to write (CSV)")
+    p.add_argument("-o", "--output", required=True,
+                   help="the poses file to write (CSV; '-': standard output)")  # fmt: skip
     add_chain_options(p)
     p.set_defaults(run=run_poses)
 
@@ -152,8 +152,14 @@ def _limits(args: argparse.Namespace, table: Table | UrdfArm) -> dict[int, tuple
 def run_poses(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from robokin.cli.common import output_path, parse_values
-    from robokin.files import atomic_write, json_text, refuse_overwriting_inputs
+    from robokin.cli.common import (
+        notes_stream,
+        output_target,
+        parse_values,
+        progress,
+        write_output,
+    )
+    from robokin.files import json_text, refuse_overwriting_inputs
     from robokin.measurements import UNITS
     from robokin.pose_files import poses_csv
     from robokin.poses import SIGMA, plan_poses
@@ -174,27 +180,29 @@ def run_poses(args: argparse.Namespace) -> int:
         if len(parts) != 3:
             raise UsageError(f"--marker: expected X,Y,Z, got {text!r}")
         markers.append([parse_values(p, "--marker") * length for p in parts])
-    path = output_path(args.output)
-    plan = plan_poses(
-        table,
-        args.n,
-        split_names(args.params),
-        candidates=args.candidates,
-        seed=args.seed,
-        sigma=SIGMA if args.sigma is None else args.sigma * length,
-        markers=np.array(markers) if markers else None,
-        keep_above=None if args.keep_above is None else args.keep_above * length,
-        limits=_limits(args, table),
-        fix=split_names(args.fix) or (),
-        reduce=args.reduce,
-    )
+    path = output_target(args.output)  # None: -o -, standard output
+    with progress(f"poses: choosing {args.n} of {args.candidates} candidate poses"):
+        plan = plan_poses(
+            table,
+            args.n,
+            split_names(args.params),
+            candidates=args.candidates,
+            seed=args.seed,
+            sigma=SIGMA if args.sigma is None else args.sigma * length,
+            markers=np.array(markers) if markers else None,
+            keep_above=None if args.keep_above is None else args.keep_above * length,
+            limits=_limits(args, table),
+            fix=split_names(args.fix) or (),
+            reduce=args.reduce,
+        )
     refuse_overwriting_inputs([table.source, args.within], [path], UsageError)
-    atomic_write(path, poses_csv(plan.q, table, units=args.units, angles=args.angles))
+    write_output(poses_csv(plan.q, table, units=args.units, angles=args.angles), path)
+    notes = notes_stream(path)  # the report goes to stderr when the poses go to stdout
     if args.json:
-        sys.stdout.write(json_text(plan.to_dict()))
+        notes.write(json_text(plan.to_dict()))
         return 0
-    print(summary(plan, args.units))
-    print(f"wrote {len(plan.q)} poses to {path}")
+    print(summary(plan, args.units), file=notes)
+    print(f"wrote {len(plan.q)} poses to {path or 'standard output'}", file=notes)
     return 0
 
 

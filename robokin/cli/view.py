@@ -38,7 +38,8 @@ def add_parser(subparsers: Any) -> None:
         "--calibrated", metavar="FILE.toml",
         help="a calibrated table of ARM: drawn solid, with ARM as a translucent ghost",
     )  # fmt: skip
-    view.add_argument("--html", metavar="OUT.html", help="write one self-contained page")
+    view.add_argument("--html", metavar="OUT.html",
+                      help="write one self-contained page ('-': standard output)")  # fmt: skip
     view.add_argument("--serve", action="store_true", help="serve live on 127.0.0.1")
     view.add_argument(
         "--port",
@@ -86,7 +87,7 @@ def _configuration(text: str, table: Table) -> list[float]:
 
 
 def run_view(args: argparse.Namespace) -> int:
-    from robokin.cli.common import UsageError, flush_warnings, log, output_path
+    from robokin.cli.common import UsageError, flush_warnings, log, output_target, write_output
     from robokin.errors import ViewError
     from robokin.kinematics import limit_violations
     from robokin.tables import load_table
@@ -95,12 +96,16 @@ def run_view(args: argparse.Namespace) -> int:
         raise UsageError("robokin view: give either --q or --csv, not both")
     if args.fps is not None and not (0 < args.fps <= 1000):
         raise UsageError(f"robokin view: --fps must be in (0, 1000], got {args.fps:g}")
+    if args.html == "-" and args.serve:
+        raise UsageError(
+            "robokin view: --html - writes the page to standard output; not with --serve"
+        )
     serve = args.serve or args.html is None
     if serve and not 0 <= args.port <= 65535:
         raise UsageError(f"robokin view: --port must be in 0..65535, got {args.port}")
     if not 0 < args.exaggerate <= 1e6:
         raise UsageError(f"robokin view: --exaggerate must be in (0, 1e6], got {args.exaggerate:g}")
-    html_path = output_path(args.html) if args.html else None
+    html_path = output_target(args.html) if args.html else None  # None: no --html, or -
     setup = None
     if isinstance(args.frames, str):
         if not args.csv:
@@ -156,9 +161,10 @@ def run_view(args: argparse.Namespace) -> int:
     for warning in warnings:
         log.warning("%s; shown anyway", warning)
     try:
-        if html_path is not None:
-            viz.write_html(html_path, scene)
-            print(html_path, flush=True)
+        if args.html:
+            write_output(viz.html(scene), html_path)
+            if html_path is not None:
+                print(html_path, flush=True)
         if server is not None:
             flush_warnings()  # serving goes on until stopped
             _serve(server, scene, args.fps)
