@@ -162,8 +162,9 @@ def test_quiet_hides_notes_and_keeps_warnings(
     argv = ["calibrate", "anthropomorphic", data, "--out-dir", tmp_path / "out"]
     status, _, err = run(capsys, *argv)
     assert status == 0 and "robokin: info: " in err and "ignoring column temp" in err
-    status, _, err = run(capsys, *argv, "-q")
-    assert status == 0 and "robokin: info:" not in err
+    for quiet in ([*argv, "-q"], ["--quiet", *argv]):  # after the command, or before it
+        status, _, err = run(capsys, *quiet)
+        assert status == 0 and "robokin: info:" not in err
     table = _table(tmp_path, alpha="90")
     status, _, err = run(capsys, "fk", table, "0", "0", "0", "-q")
     assert status == 0 and "robokin: warning: " in err  # a warning is no note

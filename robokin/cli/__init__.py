@@ -2,6 +2,9 @@
 
 Each subcommand imports what it needs when it runs, so ``robokin fk`` starts without
 matplotlib or meshcat.  Bad input of any kind ends with status 2 and one line on stderr.
+What every command shares is added here, once: ``-q``, the example at the end of its help
+(:data:`_EXAMPLES`) and the metavars of common options (:data:`_METAVARS`); a mistyped
+command or option is refused with the nearest name (README, "Commands").
 """
 
 from __future__ import annotations
@@ -144,6 +147,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         "--version", action=_Version,
         help="print robokin's version and exit",
     )  # fmt: skip
+    parser.add_argument(
+        "-q", "--quiet", dest="quiet_all", action="store_true",
+        help="hide notes and progress lines, as each command's -q does",
+    )  # fmt: skip
     subparsers = parser.add_subparsers(
         dest="command", metavar="COMMAND", parser_class=Parser,
         help="one of the commands below; robokin COMMAND --help for its options",
@@ -252,7 +259,7 @@ def _run(handler: DeferredHandler, argv: Sequence[str] | None) -> int:
             print("robokin: error: give a COMMAND", file=sys.stderr)
             return 2
         args.argv = argv
-        if args.quiet:  # notes (info) and progress lines go; warnings stay
+        if args.quiet or args.quiet_all:  # notes (info) and progress lines go; warnings stay
             log.setLevel(logging.WARNING)
         status = int(args.run(args) or 0)
         handler.finish(show=True)
