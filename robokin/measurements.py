@@ -2,7 +2,8 @@
 
 A file has a header naming its columns, found by name in any order:
 
-- ``q1 … qN`` — the joint values (revolute in ``angles``, prismatic in ``units``);
+- ``q1 … qN`` — the joint values (revolute in ``angles``, prismatic in ``units``); of a URDF
+  chain, its independent joints (a mimic joint follows its leader's column);
 - ``x, y, z`` — the measured point, or ``x1, y1, z1, …, xK, yK, zK`` for K markers;
 - optionally ``roll, pitch, yaw`` (with one marker) — the measured frame's orientation,
   ``R = Rz(yaw) Ry(pitch) Rx(roll)``;
@@ -27,10 +28,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from robokin.csv_block import case_hint, header_of, numeric_block
+from robokin.csv_block import case_hint, header_of, numeric_block, ragged_row
 from robokin.dh import Table
 from robokin.errors import MeasurementError, RobokinError
-from robokin.files import MiB, atomic_write, read_input
+from robokin.files import MiB, atomic_write, not_utf8, read_input
 from robokin.spatial import Array, IntArray, matrices_to_rpy, rpy_to_matrices
 from robokin.units import ANGLE_UNITS, LENGTH_UNITS
 
@@ -130,8 +131,8 @@ def read_csv_bytes(path: str | Path, error_class: type[RobokinError] = Measureme
     if not raw.isascii():  # ASCII is UTF-8 already
         try:
             raw = raw.decode("utf-8-sig").encode()
-        except UnicodeDecodeError:
-            raise error_class("not a UTF-8 text file", file=file) from None
+        except UnicodeDecodeError as exc:
+            raise not_utf8(raw, exc, error_class, file) from None
     if b"\r" in raw:  # universal newlines: CR LF and a lone CR (old Mac files) end a line
         raw = raw.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
     return raw
@@ -237,10 +238,8 @@ def _checked_values(lines: list[str], header_line: int, layout: _Layout, file: s
             continue
         cells = _cells(line, file, number)
         if len(cells) != layout.width:
-            raise MeasurementError(
-                f"ragged row: {len(cells)} cells where the header has {layout.width}",
-                file=file, line=number,
-            )  # fmt: skip
+            message, at = ragged_row(len(cells), layout.names, number, header_line, not rows)
+            raise MeasurementError(message, file=file, line=at)
         used = set(layout.used)
         row = [_cell(c, layout.names[k], file, number) if k in used else 0.0
                for k, c in enumerate(cells)]  # fmt: skip
@@ -305,7 +304,8 @@ def joint_columns(
     if extra:
         raise MeasurementError(
             f"the file has joint columns {', '.join(file_joints)} but {table.name} has"
-            f" {table.n} joints (q1 … q{table.n}): is the file for another arm?",
+            f" {table.n} joints (q1 … q{table.n}){_mimic_hint(table)}: is the file for"
+            " another arm?",
             file=file, line=line,
         )  # fmt: skip
     missing = [j for j in joints if j not in positions]
@@ -317,6 +317,15 @@ def joint_columns(
             file=file, line=line,
         )  # fmt: skip
     return joints
+
+
+def _mimic_hint(table: Table | UrdfArm) -> str:
+    """Why a URDF chain has fewer variables than moving joints, if it does."""
+    followers = [f"{j.name} mimics {j.mimic.leader}" for j in getattr(table, "followers", ())
+                 if j.mimic is not None]  # fmt: skip
+    if not followers:
+        return ""
+    return f" and {len(followers)} mimic joint(s) without a column ({', '.join(followers)})"
 
 
 def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) -> _Layout:
@@ -374,10 +383,24 @@ def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) ->
     if index is None and header[0] == "":
         index = 0
     used = {index, *[positions[j] for j in joints], *x, *(rpy or [])}
-    ignored = [h or "(unnamed)" for k, h in enumerate(header) if k not in used]
+    ignored = note_followers([h or "(unnamed)" for k, h in enumerate(header) if k not in used],
+                             table, file)  # fmt: skip
     if ignored:
         log.info("%s: ignoring column%s %s", file, "s" * (len(ignored) > 1), ", ".join(ignored))
     return _Layout(len(header), index, [positions[j] for j in joints], x, rpy, header)
+
+
+def note_followers(ignored: list[str], table: Table | UrdfArm, file: str) -> list[str]:
+    """``ignored`` without the columns of mimic joints, each noted on its own: a follower's
+    value is ``multiplier · leader + offset`` of its leader's column, not read (see the
+    README's column list)."""
+    followers = {j.name: j.mimic for j in getattr(table, "followers", ()) if j.mimic}
+    for name in (h for h in ignored if h in followers):
+        mimic = followers[name]
+        rule = f"{mimic.multiplier:.12g} · {mimic.leader} + {mimic.offset:.12g}"
+        log.info("%s: ignoring column %s (it mimics %s: its value is %s)", file, name,
+                 mimic.leader, rule)  # fmt: skip
+    return [h for h in ignored if h not in followers]
 
 
 def outside_limits(m: Measurements, table: Table | UrdfArm) -> str | None:
@@ -415,12 +438,35 @@ def measurements_csv(
         header += list(_RPY)
         columns.append(matrices_to_rpy(m.rotations) / ANGLES[angles])
     data = np.hstack(columns) if columns else np.empty((m.n_samples, 0))
+    if m.n_samples >= POLARS_ROWS:
+        text = _polars_csv(m.index, data, header)
+        if text is not None:
+            return text
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(header)
     for k in range(m.n_samples):
         writer.writerow([int(m.index[k]), *map(repr, data[k].tolist())])
     return out.getvalue()
+
+
+POLARS_ROWS = 20_000  # from this many rows polars writes the CSV (where it is installed)
+
+
+def _polars_csv(index: IntArray, data: Array, header: list[str]) -> str | None:
+    """The CSV text by polars (some 30 times faster than the csv module for 10⁶ rows), or
+    None without polars.  Its numbers are the shortest that read back as the same doubles,
+    as ``repr``'s are; only the spelling of some differs (``1e-7`` for ``1e-07``, and
+    ``0.00001`` for ``1e-05``), which every CSV reader reads alike (tests/test_measurements.py
+    holds both writers to the same bits)."""
+    try:
+        import polars as pl
+    except ImportError:
+        return None
+    frame = pl.DataFrame(
+        {header[0]: index.astype(np.int64), **{h: data[:, k] for k, h in enumerate(header[1:])}}
+    )
+    return frame.write_csv(line_terminator="\n", include_header=True)
 
 
 def write_measurements(
