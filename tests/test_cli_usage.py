@@ -329,3 +329,14 @@ def test_a_table_in_degrees_gets_a_warning(
         line = 7 if "alpha" in warned or "15°" in warned else 9
         assert err.startswith(f"robokin: warning: {table}:{line}: ") and warned in err
         assert err.count("\n") == 1
+
+
+def test_quiet_silences_the_symbolic_progress(capsys: pytest.CaptureFixture[str]) -> None:
+    from robokin.cli.symbolic import _Progress
+
+    for quiet, shown in ((False, True), (True, False)):
+        progress = _Progress(5, quiet=quiet)
+        progress.QUIET = 0.0  # report from the first joint on
+        progress.steps = [1.0]
+        progress(2, 5)
+        assert ("T_2^0 of 5 done" in capsys.readouterr().err) is shown

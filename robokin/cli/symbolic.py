@@ -34,7 +34,7 @@ def run_fk_symbolic(args: argparse.Namespace) -> int:
     table = load_table(args.arm)
     # A malformed file is reported before the (slower) derivation.
     matrix = None if args.check is None else read_matrix(args.check, symbols(table))
-    fk = derive(table, _Progress(table.n))
+    fk = derive(table, _Progress(table.n, quiet=args.quiet or args.quiet_all))
     if args.check is not None:
         result = check(fk, args.check, matrix)
         sys.stdout.write(format_check(result, fk))
@@ -46,12 +46,13 @@ def run_fk_symbolic(args: argparse.Namespace) -> int:
 class _Progress:
     """Reports on stderr, once the derivation has taken a few seconds, how far it is and how
     long the rest should take: each joint has so far taken about ``growth`` times the one
-    before, and the estimate assumes it goes on so."""
+    before, and the estimate assumes it goes on so.  ``quiet`` (``-q``): nothing."""
 
     QUIET = 2.0  # [s] nothing is reported before this
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int, quiet: bool = False) -> None:
         self.n = n
+        self.quiet = quiet
         self.start = self.last = time.monotonic()
         self.steps: list[float] = []  # [s] time each T_i^0 took
 
@@ -59,7 +60,7 @@ class _Progress:
         now = time.monotonic()
         self.steps.append(now - self.last)
         self.last = now
-        if now - self.start < self.QUIET or i == n:
+        if self.quiet or now - self.start < self.QUIET or i == n:
             return
         print(
             f"robokin: fk --symbolic: T_{i}^0 of {n} done after {now - self.start:.0f} s;"
