@@ -29,7 +29,7 @@ from typing import Any
 
 from robokin.errors import KinematicsFileError
 from robokin.files import MiB, read_input
-from robokin.urdf_origins import JointOrigin, joint_origins, set_joint_origins
+from robokin.urdf_origins import JointOrigin, joint_origins, set_hardware_param, set_joint_origins
 
 # The file's sections and the joints whose <origin> they are, in chain order.
 SECTIONS = {
@@ -84,10 +84,16 @@ def ur_kinematics_of_urdf(text: str, source: str | None = None) -> UrKinematics:
     return UrKinematics(origins, kinematics_hash(origins))
 
 
+HASH_PARAM = "kinematics/hash"  # the driver's parameter that holds the file's hash
+
+
 def apply_ur_kinematics(text: str, kinematics: UrKinematics, source: str | None = None) -> str:
-    """The URDF ``text`` with its six joints' origins set to ``kinematics``, as
-    ``ur_description``'s xacro substitutes the file (nothing else in the text changes)."""
-    return set_joint_origins(text, kinematics.origins, source)
+    """The URDF ``text`` with its six joints' origins set to ``kinematics``, and the hash in
+    a ``<ros2_control>`` block's ``<param name="kinematics/hash">`` (which the driver checks
+    against the robot's) where there is one, as ``ur_description``'s xacro substitutes the
+    file; nothing else in the text changes."""
+    text = set_joint_origins(text, kinematics.origins, source)
+    return set_hardware_param(text, HASH_PARAM, kinematics.hash, source)
 
 
 def read_ur_kinematics(path: str | Path) -> UrKinematics:

@@ -198,3 +198,46 @@ def set_joint_origins(
     for begin, stop, new in sorted(edits, reverse=True):
         data = data[:begin] + new + data[stop:]
     return data.decode("utf-8")
+
+
+def set_hardware_param(text: str, name: str, value: str, source: str | None = None) -> str:
+    """The URDF ``text`` with the value of each ``<param name="name">`` of the ``<hardware>``
+    of a ``<ros2_control>`` block (a child of ``<robot>``) set to ``value``, XML-escaped; a
+    file without one is returned as it is."""
+    from xml.sax.saxutils import escape
+
+    data = text.encode("utf-8")
+    parser = expat.ParserCreate()
+    stack: list[str] = []
+    spans: list[tuple[int, int]] = []
+    opened: list[int | None] = [None]
+
+    def start(tag: str, attributes: dict[str, str]) -> None:
+        inside = stack == ["robot", "ros2_control", "hardware"]
+        if inside and tag == "param" and attributes.get("name") == name:
+            opened[0] = parser.CurrentByteIndex
+        elif opened[0] is not None:  # a param holding elements is no plain value
+            raise TableError(f"<param name={name!r}> holds elements", file=source,
+                             line=parser.CurrentLineNumber)  # fmt: skip
+        stack.append(tag)
+
+    def end(tag: str) -> None:
+        stack.pop()
+        if opened[0] is not None and tag == "param":
+            spans.append((_tag_end(data, opened[0]), parser.CurrentByteIndex))
+            opened[0] = None
+
+    parser.StartElementHandler = start
+    parser.EndElementHandler = end
+    try:
+        parser.Parse(data, True)
+    except expat.ExpatError as exc:
+        message = f"malformed XML: {expat.errors.messages[exc.code]}"
+        raise TableError(message, file=source, line=exc.lineno) from None
+    new = escape(value).encode("utf-8")
+    for begin, stop in reversed(spans):
+        if data[begin - 2 : begin] == b"/>":  # <param …/>: written out as <param …>v</param>
+            data = data[: begin - 2] + b">" + new + b"</param>" + data[begin:]
+        else:
+            data = data[:begin] + new + data[stop:]
+    return data.decode("utf-8")

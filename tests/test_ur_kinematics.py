@@ -23,7 +23,7 @@ from lxml import etree
 from robokin.cli import main
 from robokin.errors import KinematicsFileError, TableError
 from robokin.ur_kinematics import parse_ur_kinematics
-from robokin.urdf_origins import JointOrigin, set_joint_origins
+from robokin.urdf_origins import JointOrigin, set_hardware_param, set_joint_origins
 
 ROBOTS = Path(str(metadata.distribution("example-robot-data").locate_file(
     "cmeel.prefix/share/example-robot-data/robots")))  # fmt: skip
@@ -124,10 +124,17 @@ def test_applying_an_exported_file_reproduces_the_calibrated_urdf(
     Q = np.random.default_rng(4).uniform(-np.pi, np.pi, (20, 6))
     error = placements(applied.read_text(), Q) - placements(truth.read_text(), Q)
     assert np.abs(error).max() < 1e-9
-    # only the six origin lines change; transmissions, ros2_control and the rest stay as text
+    # only the six origins (and the driver's hash) change; the rest stays as text
     before, after = urdf.read_text().splitlines(), applied.read_text().splitlines()
-    changed = [a for a, b in zip(before, after, strict=True) if a != b]
-    assert len(changed) == 6 and all(line.strip().startswith("<origin") for line in changed)
+    changed = [b for a, b in zip(before, after, strict=True) if a != b]
+    origins = [line for line in changed if line.strip().startswith("<origin")]
+    assert len(origins) == 6
+    new_hash = yaml.safe_load(yaml_path.read_text())["kinematics"]["hash"]
+    if "<ros2_control" in before[4]:  # ur_description's layout: the driver checks this hash
+        hash_line = f'      <param name="kinematics/hash">{new_hash}</param>'
+        assert sorted(changed) == sorted([*origins, hash_line])
+    else:
+        assert changed == origins
     # exported again, the same file (the same hash)
     status, again, _ = run(capsys, "export", str(applied), "--to", "ur-kinematics")
     assert status == 0 and again == yaml_path.read_text()
@@ -224,3 +231,19 @@ def test_set_joint_origins_edits_only_the_robots_joints() -> None:
     b_new = '\n    <origin xyz="1.0 2.0 3.0" rpy="0.0 0.0 0.0"/>'
     a_old = "<origin rpy='0 0 0' note='x > y' xyz='1 2 3'/>"
     assert out.replace(a_new, "").replace(b_new, "") == text.replace(a_old, "")
+
+
+def test_the_drivers_hash_is_set_only_in_ros2_control_hardware() -> None:
+    text = (
+        '<robot name="r">\n  <ros2_control name="u" type="system">\n    <hardware>\n'
+        '      <param name="kinematics/hash">calib_1</param>\n'
+        '      <param name="robot_ip">10.0.0.2</param>\n'
+        '      <param name="kinematics/hash"/>\n    </hardware>\n'
+        '    <joint name="a"><param name="kinematics/hash">keep</param></joint>\n'
+        '  </ros2_control>\n  <param name="kinematics/hash">keep</param>\n</robot>\n'
+    )
+    out = set_hardware_param(text, "kinematics/hash", "calib_<2>")
+    assert out == text.replace(">calib_1<", ">calib_&lt;2&gt;<").replace(
+        '<param name="kinematics/hash"/>', '<param name="kinematics/hash">calib_&lt;2&gt;</param>'
+    )
+    assert set_hardware_param("<robot/>", "kinematics/hash", "x") == "<robot/>"
