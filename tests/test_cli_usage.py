@@ -108,12 +108,13 @@ def _same_both_ways(
     [
         ["urdf", "prp"],
         ["convert", "prp", "--to", "modified"],
+        ["dh", str(UR10), "--tip", "tool0"],
         ["simulate", "prp", "-n", "5", "--noise", "0.001"],
         ["poses", "prp", "-n", "4", "--candidates", "50"],
         ["export", str(UR10), "--to", "ur-kinematics"],
         ["urdf", str(UR10), "--ur-kinematics", "k.yaml"],  # k.yaml: robokin export's
     ],
-    ids=["urdf", "convert", "simulate", "poses", "export", "urdf-ur-kinematics"],
+    ids=["urdf", "convert", "dh", "simulate", "poses", "export", "urdf-ur-kinematics"],
 )
 def test_dash_o_dash_writes_to_standard_output(
     argv: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str],
