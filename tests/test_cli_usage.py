@@ -341,3 +341,13 @@ def test_quiet_silences_the_symbolic_progress(capsys: pytest.CaptureFixture[str]
         progress.steps = [1.0]
         progress(2, 5)
         assert ("T_2^0 of 5 done" in capsys.readouterr().err) is shown
+
+
+def test_dash_is_no_file_name_where_a_second_file_is_written(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    status, out, err = run(capsys, "simulate", "prp", "-n", "5", "--noise", "0",
+                           "--truth", "-", "-o", "m.csv")  # fmt: skip
+    assert (status, out) == (2, "") and "'-' (standard output)" in one_error(err)
+    assert list(tmp_path.iterdir()) == []

@@ -266,9 +266,14 @@ def parse_values(text: str, what: str) -> float:
         raise UsageError(f"{what}: {exc.message}", value=text) from None
 
 
+STDOUT = "-"  # ``-o -``: standard output, wherever a command writes one file
+
+
 def output_path(text: str) -> Path:
     """An output file (``-o``): not an existing folder, in a folder that exists (a typo in the
     folder's name is refused rather than created)."""
+    if text == STDOUT:  # where "-" is not standard output, it is no file name either
+        raise UsageError("'-' (standard output) is for a command's one output; give a file name")
     path = Path(text)
     if path.is_dir():
         raise UsageError("is a folder; give a file name", file=text)
@@ -277,9 +282,6 @@ def output_path(text: str) -> Path:
         what = "is a file, not a folder" if folder.exists() else "does not exist (create it first)"
         raise UsageError(f"the folder {folder} {what}", file=text)
     return path
-
-
-STDOUT = "-"  # ``-o -``: standard output, wherever a command writes one file
 
 
 def output_target(text: str | None) -> Path | None:
