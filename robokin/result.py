@@ -180,8 +180,9 @@ class CalibrationResult:
 
     def write(self, out_dir: str | Path, data: str | Path | None = None) -> list[Path]:
         """Write the files ``robokin calibrate`` writes (the calibrated model,
-        ``calibration.json``, the plot) into the folder ``out_dir``; ``data``: the
-        measurements file, named in the calibrated table's comment and never overwritten.
+        ``calibration.json``, the plot, ``calibration.html``) into the folder ``out_dir``;
+        ``data``: the measurements file, named in the calibrated table's comment and never
+        overwritten.
         Returns the paths written; raises :class:`robokin.CalibrationError` where an output
         would replace an input, or the fit is not finite."""
         from robokin.report import write_outputs

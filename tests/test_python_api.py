@@ -61,7 +61,7 @@ def test_calibration_result_write_gives_the_files_of_robokin_calibrate(tmp_path:
     written = result.write(tmp_path / "out", data=data)
     names = sorted(p.name for p in written)
     assert names == sorted(["anthropomorphic_calibrated.toml", "anthropomorphic_calibrated.urdf",
-                            "calibration.json", "calibration.png"])  # fmt: skip
+                            "calibration.json", "calibration.png", "calibration.html"])  # fmt: skip
     assert json.loads((tmp_path / "out/calibration.json").read_text()) == json.loads(
         json.dumps(result.to_dict())
     )
