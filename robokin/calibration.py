@@ -45,9 +45,10 @@ from robokin.parameters import (
     chain_order,
     fitted_kinds,
 )
+from robokin.prior import Tolerances, prior_rows, tolerance_of
 from robokin.quantiles import t_quantile
 from robokin.registration import register
-from robokin.residuals import FitData, Residuals, fit_data, mse
+from robokin.residuals import FitData, Residuals, fit_data, mse, with_prior
 from robokin.result import CalibrationResult, ParameterEstimate
 from robokin.serial import evaluate
 from robokin.spatial import Array, BoolArray, IntArray
@@ -56,6 +57,7 @@ from robokin.vocabulary import LOSSES
 
 log = logging.getLogger(__name__)
 
+AUTO = "auto"  # params=…: the model chosen by cross-validation (robokin.selection)
 ILL_CONDITIONED = 1e4  # condition number of the scaled Jacobian worth a warning
 _PASSES = 5  # passes over the samples of a least-squares fit by the DH kernels
 _SPAN_LIMIT = 10.0  # points spanning more than this × the reach are in other units
@@ -86,6 +88,7 @@ class Options:
     reduce: bool = False
     sigma_pos: float | None = None  # [m]
     sigma_rot: float | None = None  # [rad]
+    prior: Tolerances | None = None  # MAP towards nominal (robokin.prior)
 
     def check(self) -> None:
         if self.loss not in LOSSES:
@@ -100,6 +103,9 @@ class Options:
         if self.holdout and self.seed < 0:
             raise CalibrationError(f"seed must be zero or positive, got {self.seed!r}",
                                    value=self.seed, arguments=("seed",))  # fmt: skip
+        if self.prior is not None and self.loss != "linear":
+            raise CalibrationError("prior needs the least-squares loss (loss='linear')",
+                                   arguments=("prior", "loss"))  # fmt: skip
         for what, value in (("pos", self.sigma_pos), ("rot", self.sigma_rot)):
             if value is not None and not 0.0 < value < 1e100:
                 raise CalibrationError(f"sigma {what} must be positive, got {value!r}",
@@ -234,11 +240,18 @@ def _identify(
     grouped: set[Kind],
     reduce: bool,
     factored: tuple[Array, Array] | None = None,
+    prior: Tolerances | None = None,
+    sigma: float | None = None,
 ) -> tuple[ParameterModel, list[Dropped], _Start]:
     """Drops what the poses cannot identify (group members; promises with ``reduce``).
-    ``factored``: :meth:`Residuals.factored` at the start, unit weights, if at hand."""
+    ``factored``: :meth:`Residuals.factored` at the start, unit weights, if at hand;
+    ``prior``: judged with the prior's rows, weighed by ``sigma`` [m] (default: the RMS
+    error per axis at the start)."""
     v0 = model.start()
     r, R_aug = factored or Residuals(model, data, 1.0, 1.0).factored(v0)
+    if prior is not None:
+        scale = sigma or _start_sigma(r, model.n_markers)
+        R_aug = with_prior(R_aug, prior_rows(model, prior, scale), v0)
     P = len(v0)
     R = R_aug[:P, :P]
     order = [model.kinds.index(k) for k in chain_order(model.kinds, model.table)]
@@ -373,30 +386,46 @@ class _Fit:
 def _fit(model: ParameterModel, data: FitData, options: Options, start: _Start) -> _Fit:
     """Fit, estimate σ_pos and σ_rot from the residuals, refit."""
     oriented = data.rotations is not None
+    # the prior's rows are in units of σ: they need the data rows over a real σ_pos
+    prior = None if options.prior is None else prior_rows(model, options.prior)
     sigma_pos = options.sigma_pos or (1.0 if not oriented else 1e-3)
+    if prior is not None and not options.sigma_pos:
+        sigma_pos = _start_sigma(start.residuals, model.n_markers)
     sigma_rot = options.sigma_rot or 1e-3
-    rounds = 1 if not oriented or (options.sigma_pos and options.sigma_rot) else 3
+    known = options.sigma_pos and (options.sigma_rot or not oriented)
+    rounds = 3 if (oriented or prior is not None) and not known else 1
     v = model.start()
     history: list[float] = []
     evaluations: list[float] = []
     first: Normal | None = None
-    if not oriented:  # the start's normal equations, at the weight 1 / σ_pos
+    if not oriented and prior is None:  # the start's normal equations, at the weight 1 / σ_pos
         w2 = sigma_pos**-2
         first = Normal(start.normal.JTJ * w2, start.normal.JTr * w2, start.normal.ssr * w2)
         evaluations.append(mse(start.residuals))
     for _ in range(rounds):
-        res = Residuals(model, data, 1.0 / sigma_pos, 1.0 / sigma_rot, history, evaluations)
+        res = Residuals(model, data, 1.0 / sigma_pos, 1.0 / sigma_rot, history, evaluations,
+                        prior=prior)  # fmt: skip
         solution, inliers, scale = _solve(res, v, options.loss, options.f_scale, first)
         v = solution.x
-        if rounds > 1:
+        first = None
+        if rounds > 1:  # σ from the data rows alone (the prior's are not measurements)
             pos, rot = res.raw(v)
-            assert rot is not None
-            frac = 1.0 - len(v) / (pos[inliers].size + rot[inliers].size)
+            size = pos[inliers].size + (0 if rot is None else rot[inliers].size)
+            frac = 1.0 - len(v) / size
             rms_pos = float(np.sqrt(np.mean(pos[inliers] ** 2) / frac))
-            rms_rot = float(np.sqrt(np.mean(rot[inliers] ** 2) / frac))
             sigma_pos = options.sigma_pos or max(rms_pos, 1e-12)
-            sigma_rot = options.sigma_rot or max(rms_rot, 1e-15)
+            if rot is not None:
+                rms_rot = float(np.sqrt(np.mean(rot[inliers] ** 2) / frac))
+                sigma_rot = options.sigma_rot or max(rms_rot, 1e-15)
     return _Fit(res, solution, inliers, scale, sigma_pos, sigma_rot if oriented else None)
+
+
+def _start_sigma(residuals: Array, n_markers: int) -> float:
+    """The RMS position error per axis [m] of unit-weight residuals ``(N, width)``: σ's
+    first guess where a prior weighs against it (too large if anything, so the prior
+    starts strong and the refits loosen it)."""
+    pos = residuals[:, : 3 * n_markers]
+    return max(float(np.sqrt(np.mean(pos**2))), 1e-12)
 
 
 # --- 6. statistics and the result ---------------------------------------------------------
@@ -468,6 +497,7 @@ def calibrate(
     validate: Measurements | None = None,
     units: str = "m",
     angles: str = "rad",
+    prior: Mapping[str, float] | None = None,
 ) -> CalibrationResult:
     """Fit the arm's geometry (and the measuring set-up) to measured positions/orientations.
 
@@ -510,6 +540,14 @@ def calibrate(
       ``result.rmse_validate`` [m].
     - ``units``, ``angles``: the units the files were written in (``"m"``/``"mm"``,
       ``"rad"``/``"deg"``); they label the report only, the measurements being in SI units.
+    - ``prior``: ``{"length": [m], "angle": [rad]}`` (either may be left out: 1 mm, 1 mrad)
+      makes the fit a maximum a posteriori one, adding ``Σ ((p − p_nominal) / tolerance)²``
+      over the arm's parameters (not ``world``/``marker``); the standard errors and the
+      identifiability include it (least squares only).
+
+    ``params="auto"`` (the default for a model without named parameters: a URDF chain,
+    ``ur5``) chooses what to fit by cross-validation over whole poses
+    (:func:`robokin.selection.choose`): ``result.selection`` holds the candidates.
 
     Returns a :class:`CalibrationResult`: ``result.params`` (each ``name``, ``nominal``,
     ``estimate``, ``std_error``, ``ci95``), ``result.table`` (the calibrated arm),
@@ -522,9 +560,13 @@ def calibrate(
     loss, a joint count that does not match, data that cannot be in the stated units, or a
     fit that does not give finite numbers.
     """
+    names = (params,) if isinstance(params, str) else params
+    if names is None and not table.params:
+        names = (AUTO,)  # nothing named to fit: the data choose
     options = Options(
-        tuple(params) if params is not None else None, loss, tuple(fix), holdout, seed,
+        tuple(names) if names is not None else None, loss, tuple(fix), holdout, seed,
         f_scale, reduce, (sigma or {}).get("pos"), (sigma or {}).get("rot"),
+        None if prior is None else Tolerances.of(prior),
     )  # fmt: skip
     options.check()
     if measurements.q.shape[1] != table.n:
@@ -532,10 +574,16 @@ def calibrate(
             f"the measurements have {measurements.q.shape[1]} joint values, {table.name} has"
             f" {table.n} joints"
         )
-    with _one_blas_thread(measurements.n_samples >= _BLAS_SAMPLES):
-        return _calibrate(
-            table, measurements, options, validate, {"positions": units, "angles": angles}
-        )
+    unit_names = {"positions": units, "angles": angles}
+    auto = options.params is not None and AUTO in options.params
+    # the selection's many small eigen- and singular-value problems run several times
+    # slower with BLAS's helper threads than on one (on a busy machine above all)
+    with _one_blas_thread(measurements.n_samples >= _BLAS_SAMPLES or auto):
+        if auto:
+            from robokin.selection import choose
+
+            return choose(table, measurements, options, validate, unit_names)
+        return _calibrate(table, measurements, options, validate, unit_names)
 
 
 @dataclass(frozen=True)
@@ -561,7 +609,9 @@ def _prepare(table: Table | UrdfArm, m: Measurements, options: Options, units: s
             f"{len(fit)} samples are too few to fit {len(model.kinds)} parameters", file=m.source
         )
     factored = _start(model, data, units)
-    model, dropped, start = _identify(model, data, grouped, options.reduce, factored)
+    model, dropped, start = _identify(
+        model, data, grouped, options.reduce, factored, options.prior, options.sigma_pos
+    )
     if any(isinstance(k, DHEntry) for k in grouped):  # the dh group was asked for
         _warn_parallel_axes(model)
     return _Problem(model, dropped, data, fit, hold, start)
@@ -608,10 +658,12 @@ def _result(
         history[-1] = mse_after  # the same point, its MSE summed another way
     elif not history or history[-1] != mse_after:
         history.append(mse_after)
-    se, t = stats.std_errors, stats.t95
+    se, t, tolerances = stats.std_errors, stats.t95, options.prior
     estimates = [
         ParameterEstimate(n, float(v0[k]), float(v[k]), float(se[k]),
-                          (float(v[k] - t * se[k]), float(v[k] + t * se[k])))
+                          (float(v[k] - t * se[k]), float(v[k] + t * se[k])),
+                          None if tolerances is None
+                          else tolerance_of(model.kinds[k], model.table, tolerances))
         for k, n in enumerate(model.names)
     ]  # fmt: skip
     calibrated = model.table_at(v)
@@ -660,6 +712,7 @@ def _result(
         nominal_table=table,
         residuals_before=before_pos.reshape(-1, 3),
         residuals_after=flat_after,
+        prior=None if options.prior is None else options.prior.to_dict(),
     )
 
 

@@ -18,6 +18,7 @@ from robokin.chain_model import ParameterModel
 from robokin.dh import Table
 from robokin.least_squares import Normal
 from robokin.measurements import Measurements
+from robokin.prior import Prior
 from robokin.serial import evaluate
 from robokin.spatial import Array, BoolArray, log_jacobian_inverse, rotation_log
 
@@ -65,12 +66,15 @@ class Residuals:
     general: bool = False  # the step chain even where the DH kernels would do
     _errors: tuple[bytes, Array] | None = None  # the last residuals of factored, unweighted
     _grams: dict[bytes, tuple[Array, Array]] = field(default_factory=dict)  # r, AᵀA by v
+    # rows towards nominal (robokin.prior), in the units of the weighted residuals: they
+    # enter normal and factored, never the residuals (N, width) those return
+    prior: Prior | None = None
 
     def _dh(self, v: Array) -> PointResiduals | None:
         """The residuals at ``v`` as the DH kernels take them, or None where they do not
         apply."""
-        if self.general:
-            return None
+        if self.general or not isinstance(self.model.table, Table):
+            return None  # not evaluating the step values only to learn that
         _, slots, D = self.model.jacobian_slots(v)
         form = self.model.dh_form(slots, D)
         if form is None:
@@ -157,7 +161,7 @@ class Residuals:
             if R_aug is not None:
                 if self.w_pos == 1.0:
                     self._errors = (v.tobytes(), out)
-                return out, R_aug
+                return out, self._with_prior(R_aug, v)
         blocks: dict[int, Array] = {}
 
         def block(a: int, b: int) -> tuple[Array, Array]:
@@ -186,7 +190,10 @@ class Residuals:
         stacked = np.vstack([blocks[a] for a in sorted(blocks)])  # in order: deterministic
         if self.w_pos == 1.0 and not rotations:
             self._errors = (v.tobytes(), out)
-        return out, r_factor(stacked)
+        return out, self._with_prior(r_factor(stacked), v)
+
+    def _with_prior(self, R_aug: Array, v: Array) -> Array:
+        return with_prior(R_aug, self.prior, v)
 
     def _keep(self, key: bytes, out: tuple[Array, Array]) -> tuple[Array, Array]:
         while len(self._cache) >= 2:
@@ -207,10 +214,11 @@ class Residuals:
             self._grams[key] = (out, G)
             at = Normal.of_gram(G)
             self.evaluations.append(at.ssr / self.w_pos**2 / len(self.data.q))
-            return at
-        r, J = self.both(v)
-        self.evaluations.append(self._mse_of(r))
-        return Normal.of(r, J)
+        else:
+            r, J = self.both(v)
+            self.evaluations.append(self._mse_of(r))
+            at = Normal.of(r, J)
+        return at if self.prior is None else self.prior.add_to(at, v)
 
     def residuals(self, v: Array) -> Array:
         """The weighted residuals at ``v`` (no derivatives unless they are at hand); each call
@@ -237,6 +245,14 @@ class Residuals:
         """The position MSE [m²] behind weighted residuals ``r`` (their first 3K per sample)."""
         positions = r.reshape(len(self.data.q), -1)[:, : 3 * self.data.points.shape[1]]
         return mse(positions / self.w_pos)
+
+
+def with_prior(R_aug: Array, prior: Prior | None, v: Array) -> Array:
+    """The factor of ``[J | r]`` with the prior's rows at ``v`` under it (``R_aug``: one
+    without them)."""
+    if prior is None or not len(prior.columns):
+        return R_aug
+    return r_factor(np.vstack([R_aug, prior.factor_rows(v)]))
 
 
 def mse(errors: Array) -> float:

@@ -16,22 +16,27 @@ from robokin.urdf_arm import UrdfArm
 
 @dataclass(frozen=True)
 class ParameterEstimate:
-    """One fitted value [m or rad] with its standard error (1σ) and 95 % confidence interval."""
+    """One fitted value [m or rad] with its standard error (1σ) and 95 % confidence interval;
+    ``tolerance`` [m or rad]: the prior's about ``nominal`` (None: no prior on it)."""
 
     name: str
     nominal: float
     estimate: float
     std_error: float
     ci95: tuple[float, float]
+    tolerance: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """``calibration.json``'s entry for it (keyed there by ``name``)."""
-        return {
+        out: dict[str, Any] = {
             "nominal": self.nominal,
             "estimate": self.estimate,
             "std_error": self.std_error,
             "ci95": list(self.ci95),
         }
+        if self.tolerance is not None:
+            out["tolerance"] = self.tolerance
+        return out
 
 
 @dataclass(frozen=True)
@@ -71,18 +76,21 @@ class Candidate:
 class Selection:
     """How ``params="auto"`` chose the model: ``folds`` K-fold cross-validation over whole
     poses (seeded by ``seed``), ``candidates`` in the order tried, ``chosen`` the index of
-    the winner (the lowest ``cv_rms``)."""
+    the winner (the lowest ``cv_rms``); ``n_samples``: the training samples it compared
+    them on (a subsample of whole poses on large data sets; 0: not recorded)."""
 
     folds: int
     seed: int
     candidates: tuple[Candidate, ...]
     chosen: int
+    n_samples: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """``calibration.json``'s ``selection``."""
         return {
             "folds": self.folds,
             "seed": self.seed,
+            "n_samples": self.n_samples,
             "chosen": self.candidates[self.chosen].label,
             "candidates": [c.to_dict() for c in self.candidates],
         }

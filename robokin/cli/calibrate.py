@@ -27,7 +27,7 @@ if TYPE_CHECKING:  # imported where they are used, so that other commands start 
     from robokin.dh import Table
     from robokin.measurements import Measurements
     from robokin.pose_files import Poses
-    from robokin.result import CalibrationResult
+    from robokin.result import CalibrationResult, Selection
     from robokin.spatial import Array
     from robokin.urdf_arm import UrdfArm
 
@@ -76,8 +76,13 @@ def add_parser(subparsers: Any) -> None:
                      " optional roll, pitch, yaw)")  # fmt: skip
     cal.add_argument("--params", action="append",
                      help="what to fit: names (l1, joint2.a, tool.z, world.yaw, marker.x) and"
-                     " groups (dh, offsets, world, marker, parameters); repeatable (default:"
-                     " every named parameter)")  # fmt: skip
+                     " groups (dh, offsets, world, marker, parameters); repeatable; auto:"
+                     " chosen by cross-validation (default: every named parameter, auto for"
+                     " a model without any)")  # fmt: skip
+    cal.add_argument("--prior", metavar="length=L,angle=A",
+                     help="fit towards nominal with these tolerances [--units, --angles]"
+                     " (a maximum a posteriori fit; either may be left out: 1 mm,"
+                     " 1 mrad)")  # fmt: skip
     cal.add_argument("--fix", action="append", default=[],
                      help="parameters held at their nominal values (repeatable)")  # fmt: skip
     cal.add_argument(
@@ -279,6 +284,24 @@ def _sigma(text: str | None, units: str, angles: str) -> dict[str, float] | None
     return out
 
 
+def _prior(text: str | None, units: str, angles: str) -> dict[str, float] | None:
+    """``--prior length=L,angle=A`` in SI units (None without it)."""
+    from robokin.measurements import ANGLES, UNITS
+
+    if text is None:
+        return None
+    values = _assignments([text], "--prior")
+    unknown = sorted(set(values) - {"length", "angle"})
+    if unknown or not values:
+        got = repr(unknown[0]) if unknown else repr(text)
+        raise UsageError(f"--prior: expected length=…,angle=…, got {got}")
+    for name, value in values.items():
+        if not 0.0 < value < 1e100:
+            raise UsageError(f"--prior: {name} must be positive (and finite), got {value:g}")
+    scale = {"length": UNITS[units], "angle": ANGLES[angles]}
+    return {name: value * scale[name] for name, value in values.items()}
+
+
 def run_calibrate(args: argparse.Namespace) -> int:
     from robokin.cli.common import output_folder
     from robokin.errors import RobokinError
@@ -306,6 +329,8 @@ def run_calibrate(args: argparse.Namespace) -> int:
     if args.json:
         sys.stdout.write(json_text(result.to_dict()))
         return 0
+    if result.selection is not None:
+        print(selection_table(result.selection))
     print(summary(result))
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
@@ -333,7 +358,28 @@ def _calibrate(
         validate=validate,
         units=args.units,
         angles=args.angles,
+        prior=_prior(args.prior, args.units, args.angles),
     )
+
+
+def selection_table(selection: Selection) -> str:
+    """The candidates of ``--params auto``, the chosen one marked with ``*``."""
+    rows = [("model", "params", "fit RMS", "cross-validated RMS")]
+    for c in selection.candidates:
+        if c.cv_rms == c.cv_rms:  # not NaN
+            rows.append((c.label, str(c.n_params), format_length(c.fit_rms),
+                         format_length(c.cv_rms)))  # fmt: skip
+        else:
+            rows.append((c.label, str(c.n_params or "–"), "–", f"– ({c.note})"))
+    width = [max(len(r[k]) for r in rows) for k in range(3)]
+    lines = [
+        f"params auto: {selection.folds}-fold cross-validation over whole poses of"
+        f" {selection.n_samples} samples (seed {selection.seed}; RMS 3-D error)"
+    ]
+    for k, (label, n, fit, cv) in enumerate(rows):
+        mark = "*" if k - 1 == selection.chosen else " "
+        lines.append(f"{mark} {label:<{width[0]}}  {n:>{width[1]}}  {fit:>{width[2]}}  {cv}")
+    return "\n".join(lines)
 
 
 def summary(result: CalibrationResult) -> str:
