@@ -393,7 +393,9 @@ def _fit(model: ParameterModel, data: FitData, options: Options, start: _Start) 
         sigma_pos = _start_sigma(start.residuals, model.n_markers)
     sigma_rot = options.sigma_rot or 1e-3
     known = options.sigma_pos and (options.sigma_rot or not oriented)
-    rounds = 3 if (oriented or prior is not None) and not known else 1
+    rounds = 3 if oriented and not known else 1
+    if prior is not None and not known:  # until σ settles: the prior's weight depends on it
+        rounds = _PRIOR_ROUNDS
     v = model.start()
     history: list[float] = []
     evaluations: list[float] = []
@@ -413,11 +415,19 @@ def _fit(model: ParameterModel, data: FitData, options: Options, start: _Start) 
             size = pos[inliers].size + (0 if rot is None else rot[inliers].size)
             frac = 1.0 - len(v) / size
             rms_pos = float(np.sqrt(np.mean(pos[inliers] ** 2) / frac))
+            was = (sigma_pos, sigma_rot)
             sigma_pos = options.sigma_pos or max(rms_pos, 1e-12)
             if rot is not None:
                 rms_rot = float(np.sqrt(np.mean(rot[inliers] ** 2) / frac))
                 sigma_rot = options.sigma_rot or max(rms_rot, 1e-15)
+            moved = max(abs(sigma_pos / was[0] - 1.0), abs(sigma_rot / was[1] - 1.0))
+            if prior is not None and moved < _SIGMA_SETTLED:
+                break
     return _Fit(res, solution, inliers, scale, sigma_pos, sigma_rot if oriented else None)
+
+
+_PRIOR_ROUNDS = 30  # at most this many fits while σ settles under a prior
+_SIGMA_SETTLED = 1e-6  # the relative change of σ at which it has
 
 
 def _start_sigma(residuals: Array, n_markers: int) -> float:

@@ -81,25 +81,61 @@ def choose(
     train, folds = _subsample_and_folds(train, options.seed)
     K = int(folds.max()) + 1
     tolerances = options.prior or Tolerances()
-    tried = []
+    tried, errors = [], []
     with _quiet():
         for spec, fix in zip(specs, fixes, strict=True):
-            tried.append(_try(spec, table, train, folds, replace(
+            candidate, squared = _try(spec, table, train, folds, replace(
                 options, params=spec.params, fix=fix, holdout=None,
                 prior=tolerances if spec.prior else None,
-            ), units))  # fmt: skip
-    finite = [k for k, c in enumerate(tried) if math.isfinite(c.cv_rms)]
-    if not finite:
-        notes = "; ".join(f"{c.label}: {c.note}" for c in tried)
-        raise CalibrationError(f"params='auto': no candidate model could be fitted ({notes})",
-                               arguments=("params",))  # fmt: skip
-    chosen = min(finite, key=lambda k: tried[k].cv_rms)
+            ), units)  # fmt: skip
+            tried.append(candidate)
+            errors.append(squared)
+    chosen, note = _pick(specs, tried, errors, train.pose_ids())
+    tried[chosen] = replace(tried[chosen], note=note)
     spec = specs[chosen]
     final = replace(options, params=spec.params, fix=fixes[chosen],
                     prior=tolerances if spec.prior else None)  # fmt: skip
     result = cal._calibrate(table, m, final, validate, units)
     selection = Selection(K, options.seed, tuple(tried), chosen, train.n_samples)
     return replace(result, selection=selection)
+
+
+def _pick(
+    specs: Sequence[Spec],
+    tried: Sequence[Candidate],
+    errors: Sequence[Array | None],
+    poses: IntArray,
+) -> tuple[int, str]:
+    """The index of the chosen candidate, and a note when it is not the lowest.
+
+    The lowest cross-validated RMS wins unless a simpler candidate (fewer parameters free
+    of the prior; the set-up alone simplest) is within one standard error of it, the error
+    of the paired difference of their squared errors over the left-out poses: on tens of
+    poses the folds' noise alone can put a full model a hair ahead of the nominal arm."""
+    finite = [k for k, e in enumerate(errors) if e is not None]
+    if not finite:
+        notes = "; ".join(f"{c.label}: {c.note}" for c in tried)
+        raise CalibrationError(f"params='auto': no candidate model could be fitted ({notes})",
+                               arguments=("params",))  # fmt: skip
+    best = min(finite, key=lambda k: tried[k].cv_rms)
+    e_best = errors[best]
+    assert e_best is not None
+    n_poses = int(poses.max()) + 1
+    for k in sorted(finite, key=lambda k: _complexity(specs[k], tried[k])):
+        e = errors[k]
+        assert e is not None
+        per_pose = np.bincount(poses, weights=e - e_best, minlength=n_poses)
+        se = float(np.std(per_pose, ddof=1)) * math.sqrt(n_poses) / len(e) if n_poses > 1 else 0
+        if tried[k].cv_rms ** 2 <= tried[best].cv_rms ** 2 + se:
+            if k == best:
+                return k, ""
+            return k, f"within one standard error of {tried[best].label}: the simpler model"
+    return best, ""  # not reached: the best is within zero of itself
+
+
+def _complexity(spec: Spec, candidate: Candidate) -> tuple[int, int, int]:
+    """Simpler first: fewer groups beyond the set-up, a prior before none."""
+    return (len(spec.params), 0 if spec.prior else 1, candidate.n_params)
 
 
 def _fixes(
@@ -150,20 +186,22 @@ def _try(
     folds: IntArray,
     options: cal.Options,
     units: dict[str, str],
-) -> Candidate:
-    """One candidate: its fit on all of ``train``, then its cross-validated RMS."""
+) -> tuple[Candidate, Array | None]:
+    """One candidate: its fit on all of ``train``, then its cross-validated RMS; and each
+    sample's squared 3-D error when left out (None where it could not be fitted)."""
     try:
         problem = cal._prepare(table, train, options, units["positions"])
         fitted = cal._fit(problem.model, problem.data, options, problem.start)
         cal._statistics(fitted)  # identifiable at the solution, as the refit will need
     except CalibrationError as exc:
         return Candidate(spec.label, spec.params, spec.prior, 0, math.nan, math.nan,
-                         exc.message)  # fmt: skip
+                         exc.message), None  # fmt: skip
     v = fitted.solution.x
     errors = fitted.residuals.raw(v)[0]
     fit_rms = float(np.sqrt(np.mean(np.sum(errors**2, axis=-1))))
-    cv_rms, note = _cross_validate(problem.model, train, folds, v, fitted, options)
-    return Candidate(spec.label, spec.params, spec.prior, len(v), fit_rms, cv_rms, note)
+    squared, note = _cross_validate(problem.model, train, folds, v, fitted, options)
+    cv_rms = math.nan if squared is None else float(np.sqrt(np.mean(squared)))
+    return Candidate(spec.label, spec.params, spec.prior, len(v), fit_rms, cv_rms, note), squared
 
 
 def _cross_validate(
@@ -173,9 +211,9 @@ def _cross_validate(
     v_full: Array,
     fitted: cal._Fit,
     options: cal.Options,
-) -> tuple[float, str]:
-    """The RMS 3-D error [m] over the left-out poses of every fold, pooled (NaN and a note
-    when a fold cannot be fitted).
+) -> tuple[Array | None, str]:
+    """Each sample's squared 3-D error [m²] (averaged over its markers) when its fold is
+    left out (None and a note when a fold cannot be fitted).
 
     A fold's fit is one Gauss–Newton step from the full fit on the fold's samples, from the
     full fit's own residuals and Jacobian: the problem is nearly linear over the small
@@ -187,7 +225,7 @@ def _cross_validate(
     r, J = res.both(v_full)
     r, J = r.reshape(N, -1), J.reshape(N, -1, P)
     prior = res.prior
-    total, count = 0.0, 0
+    squared = np.empty(N)
     for k in range(int(folds.max()) + 1):
         inside = folds != k
         if options.loss == "linear":
@@ -198,14 +236,13 @@ def _cross_validate(
                           evaluations=[], _cache={}, _grams={})  # fmt: skip
             v, note = _fold_solve(sub, v_full, options)
         if v is None:
-            return math.nan, f"fold {k + 1}: {note}"
+            return None, f"fold {k + 1}: {note}"
         left_out = Residuals(model, fit_data(train.take(np.flatnonzero(~inside))), 1.0, 1.0)
         errors = left_out.raw(v)[0]
         if not np.all(np.isfinite(errors)):
-            return math.nan, f"fold {k + 1}: the fit does not give finite numbers"
-        total += float(np.sum(errors**2))
-        count += errors.shape[0] * errors.shape[1]
-    return math.sqrt(total / count), ""
+            return None, f"fold {k + 1}: the fit does not give finite numbers"
+        squared[~inside] = np.mean(np.sum(errors**2, axis=-1), axis=1)
+    return squared, ""
 
 
 def _fold_step(
