@@ -48,7 +48,7 @@ from robokin.parameters import (
 from robokin.prior import Tolerances, prior_rows, tolerance_of
 from robokin.quantiles import t_quantile
 from robokin.registration import register
-from robokin.residuals import FitData, Residuals, fit_data, mse, with_prior
+from robokin.residuals import FitData, Residuals, fit_data, mse
 from robokin.result import CalibrationResult, ParameterEstimate
 from robokin.serial import evaluate
 from robokin.spatial import Array, BoolArray, IntArray
@@ -240,18 +240,11 @@ def _identify(
     grouped: set[Kind],
     reduce: bool,
     factored: tuple[Array, Array] | None = None,
-    prior: Tolerances | None = None,
-    sigma: float | None = None,
 ) -> tuple[ParameterModel, list[Dropped], _Start]:
     """Drops what the poses cannot identify (group members; promises with ``reduce``).
-    ``factored``: :meth:`Residuals.factored` at the start, unit weights, if at hand;
-    ``prior``: judged with the prior's rows, weighed by ``sigma`` [m] (default: the RMS
-    error per axis at the start)."""
+    ``factored``: :meth:`Residuals.factored` at the start, unit weights, if at hand."""
     v0 = model.start()
     r, R_aug = factored or Residuals(model, data, 1.0, 1.0).factored(v0)
-    if prior is not None:
-        scale = sigma or _start_sigma(r, model.n_markers)
-        R_aug = with_prior(R_aug, prior_rows(model, prior, scale), v0)
     P = len(v0)
     R = R_aug[:P, :P]
     order = [model.kinds.index(k) for k in chain_order(model.kinds, model.table)]
@@ -390,7 +383,7 @@ def _fit(model: ParameterModel, data: FitData, options: Options, start: _Start) 
     prior = None if options.prior is None else prior_rows(model, options.prior)
     sigma_pos = options.sigma_pos or (1.0 if not oriented else 1e-3)
     if prior is not None and not options.sigma_pos:
-        sigma_pos = _start_sigma(start.residuals, model.n_markers)
+        sigma_pos = _start_sigma(start.residuals, model.n_markers) * _SIGMA_FIRST
     sigma_rot = options.sigma_rot or 1e-3
     known = options.sigma_pos and (options.sigma_rot or not oriented)
     rounds = 3 if oriented and not known else 1
@@ -427,13 +420,16 @@ def _fit(model: ParameterModel, data: FitData, options: Options, start: _Start) 
 
 
 _PRIOR_ROUNDS = 30  # at most this many fits while σ settles under a prior
-_SIGMA_SETTLED = 1e-6  # the relative change of σ at which it has
+_SIGMA_SETTLED = 1e-4  # the relative change of σ at which it has
+
+
+_SIGMA_FIRST = 1e-2  # × the start's RMS: σ's first guess under a prior
 
 
 def _start_sigma(residuals: Array, n_markers: int) -> float:
-    """The RMS position error per axis [m] of unit-weight residuals ``(N, width)``: σ's
-    first guess where a prior weighs against it (too large if anything, so the prior
-    starts strong and the refits loosen it)."""
+    """The RMS position error per axis [m] of unit-weight residuals ``(N, width)``.  Under a
+    prior σ starts at :data:`_SIGMA_FIRST` of it: the first fit is then nearly the plain one
+    (the prior only holds what the data cannot see), whose σ is close to the settled one."""
     pos = residuals[:, : 3 * n_markers]
     return max(float(np.sqrt(np.mean(pos**2))), 1e-12)
 
@@ -619,9 +615,7 @@ def _prepare(table: Table | UrdfArm, m: Measurements, options: Options, units: s
             f"{len(fit)} samples are too few to fit {len(model.kinds)} parameters", file=m.source
         )
     factored = _start(model, data, units)
-    model, dropped, start = _identify(
-        model, data, grouped, options.reduce, factored, options.prior, options.sigma_pos
-    )
+    model, dropped, start = _identify(model, data, grouped, options.reduce, factored)
     if any(isinstance(k, DHEntry) for k in grouped):  # the dh group was asked for
         _warn_parallel_axes(model)
     return _Problem(model, dropped, data, fit, hold, start)
