@@ -513,8 +513,9 @@ def calibrate(
       chain (``robokin.urdf_arm.load_urdf_arm``); it is not changed.
     - ``measurements``: samples from :func:`robokin.read_measurements` (joint values [rad, m],
       points [m] in the instrument's frame, optional orientations).
-    - ``params``: what to fit (default ``None``: every named parameter of the table), a list
-      of names and groups:
+    - ``params``: what to fit (default ``None``: every named parameter of the table, or
+      ``"auto"`` for a model without any), ``"auto"`` (chosen by cross-validation, below) or
+      a list of names and groups:
 
       - ``"l2"``: a named parameter of the table;
       - ``"joint2.a"``, ``"joint3.theta"``: one DH entry (``a``, ``alpha``, ``d``, ``theta``)
