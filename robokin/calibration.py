@@ -103,6 +103,9 @@ class Options:
         if self.holdout and self.seed < 0:
             raise CalibrationError(f"seed must be zero or positive, got {self.seed!r}",
                                    value=self.seed, arguments=("seed",))  # fmt: skip
+        if self.params is not None and AUTO in self.params and len(self.params) > 1:
+            raise CalibrationError(f"params={AUTO!r} chooses the whole model: give it alone",
+                                   value=AUTO, arguments=("params",))  # fmt: skip
         if self.prior is not None and self.loss != "linear":
             raise CalibrationError("prior needs the least-squares loss (loss='linear')",
                                    arguments=("prior", "loss"))  # fmt: skip

@@ -33,7 +33,7 @@ from robokin.parameters import expand
 from robokin.prior import Prior, Tolerances
 from robokin.residuals import Residuals, fit_data
 from robokin.result import CalibrationResult, Candidate, Selection
-from robokin.spatial import Array, IntArray
+from robokin.spatial import Array, BoolArray, IntArray
 from robokin.urdf_arm import UrdfArm
 
 log = logging.getLogger(__name__)
@@ -81,16 +81,21 @@ def choose(
     train, folds = _subsample_and_folds(train, options.seed)
     K = int(folds.max()) + 1
     tolerances = options.prior or Tolerances()
-    tried, errors = [], []
+    tried, errors, inliers = [], [], np.ones(train.n_samples, dtype=bool)
     with _quiet():
         for spec, fix in zip(specs, fixes, strict=True):
-            candidate, squared = _try(spec, table, train, folds, replace(
+            candidate, squared, kept = _try(spec, table, train, folds, replace(
                 options, params=spec.params, fix=fix, holdout=None,
                 prior=tolerances if spec.prior else None,
             ), units)  # fmt: skip
             tried.append(candidate)
             errors.append(squared)
-    chosen, note = _pick(specs, tried, errors, train.pose_ids())
+            inliers &= kept
+    if not inliers.all():  # a robust loss: every candidate judged without any one's outliers
+        errors = [None if e is None else e[inliers] for e in errors]
+        tried = [c if e is None else replace(c, cv_rms=float(np.sqrt(np.mean(e))))
+                 for c, e in zip(tried, errors, strict=True)]  # fmt: skip
+    chosen, note = _pick(specs, tried, errors, train.pose_ids()[inliers])
     tried[chosen] = replace(tried[chosen], note=note)
     spec = specs[chosen]
     final = replace(options, params=spec.params, fix=fixes[chosen],
@@ -186,22 +191,26 @@ def _try(
     folds: IntArray,
     options: cal.Options,
     units: dict[str, str],
-) -> tuple[Candidate, Array | None]:
-    """One candidate: its fit on all of ``train``, then its cross-validated RMS; and each
-    sample's squared 3-D error when left out (None where it could not be fitted)."""
+) -> tuple[Candidate, Array | None, BoolArray]:
+    """One candidate: its fit on all of ``train``, then its cross-validated RMS; each
+    sample's squared 3-D error when left out (None where it could not be fitted); and which
+    samples its fit takes as inliers (all but a robust loss's outliers)."""
+    everyone = np.ones(train.n_samples, dtype=bool)
     try:
+        options.check()  # what the candidate adds (a prior) may not go with the options
         problem = cal._prepare(table, train, options, units["positions"])
         fitted = cal._fit(problem.model, problem.data, options, problem.start)
         cal._statistics(fitted)  # identifiable at the solution, as the refit will need
     except CalibrationError as exc:
         return Candidate(spec.label, spec.params, spec.prior, 0, math.nan, math.nan,
-                         exc.message), None  # fmt: skip
+                         exc.message), None, everyone  # fmt: skip
     v = fitted.solution.x
     errors = fitted.residuals.raw(v)[0]
     fit_rms = float(np.sqrt(np.mean(np.sum(errors**2, axis=-1))))
     squared, note = _cross_validate(problem.model, train, folds, v, fitted, options)
     cv_rms = math.nan if squared is None else float(np.sqrt(np.mean(squared)))
-    return Candidate(spec.label, spec.params, spec.prior, len(v), fit_rms, cv_rms, note), squared
+    candidate = Candidate(spec.label, spec.params, spec.prior, len(v), fit_rms, cv_rms, note)
+    return candidate, squared, fitted.inliers
 
 
 def _cross_validate(

@@ -235,3 +235,25 @@ def test_auto_for_a_table_tries_the_dh_group(tmp_path: Path) -> None:
     labels = [c.label for c in result.selection.candidates]
     assert labels == ["world,marker", "+offsets", "+offsets, prior", "+dh", "+dh, prior"]
     assert _chosen(result).startswith("+dh")  # 0.5 mm off, 0.1 mm noise: the full model
+
+
+def test_a_robust_loss_leaves_out_the_prior_and_every_outlier() -> None:
+    truth = perturb_placement(ARM, 1e-3, 1e-3, seed=1)
+    m = simulate(truth, 30, 1e-3, seed=2, world=WORLD, markers=MARKER[None], outliers=0.1)
+    result = calibrate(ARM, m, loss="huber")
+    assert result.selection is not None
+    for c in result.selection.candidates:
+        assert c.prior == math.isnan(c.cv_rms), c
+        if c.prior:
+            assert "least-squares loss" in c.note
+    # the outliers (0.1–0.3 m off) are left out of every candidate's score
+    assert all(c.cv_rms < 0.02 for c in result.selection.candidates if not c.prior)
+    assert len(result.outliers) >= 2
+
+
+def test_auto_goes_alone() -> None:
+    m = _repeated(10, 1)
+    with pytest.raises(robokin.RobokinError, match="chooses the whole model") as info:
+        calibrate(ARM, m, ["auto", "world"])
+    assert info.value.arguments == ("params",)
+    assert calibrate(ARM, m, "auto").selection == calibrate(ARM, m).selection
