@@ -257,3 +257,17 @@ def test_auto_goes_alone() -> None:
         calibrate(ARM, m, ["auto", "world"])
     assert info.value.arguments == ("params",)
     assert calibrate(ARM, m, "auto").selection == calibrate(ARM, m).selection
+
+
+def test_the_candidates_take_the_prior_given() -> None:
+    truth = perturb_placement(ARM, 1e-3, 1e-3, seed=5)
+    m = simulate(truth, 30, 1e-3, seed=6, world=WORLD, markers=MARKER[None])
+    result = calibrate(ARM, m, prior={"length": 2e-3})
+    assert _chosen(result) == "+placement, prior", result.selection
+    assert result.prior == {"length": 2e-3, "angle": 1e-3}
+    lengths = [p.tolerance for p in result.params
+               if p.name.endswith(".y") and not p.name.startswith(("world", "marker"))]  # fmt: skip
+    assert lengths and all(t == 2e-3 for t in lengths)
+    default = calibrate(ARM, m)
+    assert default.prior == {"length": 1e-3, "angle": 1e-3}
+    assert default.selection != result.selection  # the prior's candidates differ

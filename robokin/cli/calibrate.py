@@ -109,7 +109,8 @@ def add_parser(subparsers: Any) -> None:
     )
     cal.add_argument("--validate", help="a second measurements file, never fitted, to report")
     cal.add_argument("--holdout", type=float, help="fraction of samples held out (0–1)")
-    cal.add_argument("--seed", type=int, default=0, help="seed of the holdout split (default 0)")
+    cal.add_argument("--seed", type=int, default=0,
+                     help="seed of the holdout split and of auto's folds (default 0)")  # fmt: skip
     cal.add_argument(
         "--out-dir",
         default="out",
