@@ -93,6 +93,7 @@ class Options:
     sigma_pos: float | None = None  # [m]
     sigma_rot: float | None = None  # [rad]
     prior: Tolerances | None = None  # MAP towards nominal (robokin.prior)
+    sigma_start: float | None = None  # [m] σ_pos's first guess under a prior (None: guessed)
 
     def check(self) -> None:
         if self.loss not in LOSSES:
@@ -401,7 +402,9 @@ def _fit(model: ParameterModel, data: FitData, options: Options, start: _Start) 
     prior = None if options.prior is None else prior_rows(model, options.prior)
     sigma_pos = options.sigma_pos or (1.0 if not oriented else 1e-3)
     if prior is not None and not options.sigma_pos:
-        sigma_pos = _start_sigma(start.residuals, model.n_markers) * _SIGMA_FIRST
+        sigma_pos = options.sigma_start or (
+            _start_sigma(start.residuals, model.n_markers) * _SIGMA_FIRST
+        )
     sigma_rot = options.sigma_rot or 1e-3
     known = options.sigma_pos and (options.sigma_rot or not oriented)
     rounds = 3 if oriented and not known else 1

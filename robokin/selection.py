@@ -81,16 +81,17 @@ def choose(
     train, folds = _subsample_and_folds(train, options.seed)
     K = int(folds.max()) + 1
     tolerances = options.prior or Tolerances()
-    tried, errors, inliers = [], [], np.ones(train.n_samples, dtype=bool)
+    tried, errors, sigmas, inliers = [], [], [], np.ones(train.n_samples, dtype=bool)
     with _quiet():
         for spec, fix in zip(specs, fixes, strict=True):
-            candidate, squared, kept = _try(spec, table, train, folds, replace(
+            outcome = _try(spec, table, train, folds, replace(
                 options, params=spec.params, fix=fix, holdout=None,
                 prior=tolerances if spec.prior else None,
             ), units)  # fmt: skip
-            tried.append(candidate)
-            errors.append(squared)
-            inliers &= kept
+            tried.append(outcome.candidate)
+            errors.append(outcome.squared)
+            sigmas.append(outcome.sigma_pos)
+            inliers &= outcome.inliers
     if not inliers.all():  # a robust loss: every candidate judged without any one's outliers
         errors = [None if e is None else e[inliers] for e in errors]
         tried = [c if e is None else replace(c, cv_rms=float(np.sqrt(np.mean(e))))
@@ -98,7 +99,8 @@ def choose(
     chosen, note = _pick(specs, tried, errors, train.pose_ids()[inliers])
     tried[chosen] = replace(tried[chosen], note=note)
     spec = specs[chosen]
-    final = replace(options, params=spec.params, fix=fixes[chosen],
+    # σ of the candidate's fit starts the refit's (under a prior it then settles sooner)
+    final = replace(options, params=spec.params, fix=fixes[chosen], sigma_start=sigmas[chosen],
                     prior=tolerances if spec.prior else None)  # fmt: skip
     result = cal._calibrate(table, m, final, validate, units)
     selection = Selection(K, options.seed, tuple(tried), chosen, train.n_samples)
@@ -184,6 +186,18 @@ def _subsample_and_folds(m: Measurements, seed: int) -> tuple[Measurements, IntA
     return m, fold_of_pose[poses]
 
 
+@dataclass(frozen=True)
+class _Tried:
+    """A candidate tried: its row of the table, each training sample's squared error when
+    left out (None: not fitted), the inliers of its full fit, and σ_pos [m] of that fit
+    where it weighed the residuals (else None)."""
+
+    candidate: Candidate
+    squared: Array | None
+    inliers: BoolArray
+    sigma_pos: float | None
+
+
 def _try(
     spec: Spec,
     table: Table | UrdfArm,
@@ -191,7 +205,7 @@ def _try(
     folds: IntArray,
     options: cal.Options,
     units: dict[str, str],
-) -> tuple[Candidate, Array | None, BoolArray]:
+) -> _Tried:
     """One candidate: its fit on all of ``train``, then its cross-validated RMS; each
     sample's squared 3-D error when left out (None where it could not be fitted); and which
     samples its fit takes as inliers (all but a robust loss's outliers)."""
@@ -202,15 +216,17 @@ def _try(
         fitted = cal._fit(problem.model, problem.data, options, problem.start)
         cal._statistics(fitted)  # identifiable at the solution, as the refit will need
     except CalibrationError as exc:
-        return Candidate(spec.label, spec.params, spec.prior, 0, math.nan, math.nan,
-                         exc.message), None, everyone  # fmt: skip
+        failed = Candidate(spec.label, spec.params, spec.prior, 0, math.nan, math.nan,
+                           exc.message)  # fmt: skip
+        return _Tried(failed, None, everyone, None)
     v = fitted.solution.x
     errors = fitted.residuals.raw(v)[0]
     fit_rms = float(np.sqrt(np.mean(np.sum(errors**2, axis=-1))))
     squared, note = _cross_validate(problem.model, train, folds, v, fitted, options)
     cv_rms = math.nan if squared is None else float(np.sqrt(np.mean(squared)))
     candidate = Candidate(spec.label, spec.params, spec.prior, len(v), fit_rms, cv_rms, note)
-    return candidate, squared, fitted.inliers
+    sigma = fitted.sigma_pos if fitted.sigma_rot is not None or options.prior else None
+    return _Tried(candidate, squared, fitted.inliers, sigma)
 
 
 def _cross_validate(
