@@ -8,9 +8,10 @@ the latter also with the prior of :mod:`robokin.prior`) is fitted on all trainin
 then K times on all but one fold of whole poses (:meth:`~robokin.measurements.Measurements.
 pose_ids`; K = min(10, poses), the folds seeded), each fold fit starting from the full fit
 and predicting the poses it left out.  The lowest RMS 3-D error over the left-out poses
-(pooled over the folds) wins, and the winner is refitted as an ordinary calibration.  The
-held-out and validation samples stay outside all of it.  See the README, "The model is
-chosen by the data".
+(pooled over the folds) wins, unless a simpler candidate is within one standard error of it
+(:func:`_pick`), and the winner is refitted as an ordinary calibration.  The held-out and
+validation samples stay outside all of it.  See the README, "The model is chosen by the
+data".
 """
 
 from __future__ import annotations
