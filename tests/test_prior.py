@@ -15,12 +15,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import robokin
+from robokin import residuals
 from robokin.calibration import calibrate
 from robokin.chain_model import ParameterModel
 from robokin.cli import main
 from robokin.errors import CalibrationError
 from robokin.measurements import measurements_csv
-from robokin.parameters import parse_name
+from robokin.parameters import expand, parse_name
+from robokin.prior import Tolerances, prior_rows
 from robokin.residuals import Residuals, fit_data
 from robokin.simulation import perturb_placement, simulate
 from robokin.spatial import rpy_to_matrix, transform
@@ -163,3 +166,50 @@ def test_bad_prior_stops_with_one_line(
     assert len(lines) == 1 and lines[0].startswith("robokin: error: "), err
     assert message in lines[0], err
     assert not out.exists() or not any(out.iterdir())
+
+
+@pytest.mark.parametrize("gram", [True, False])
+def test_the_prior_enters_the_dh_kernels_and_the_step_chain_alike(
+    gram: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Rows (p − p_nominal) / tolerance under [J | r]: the normal equations gain Λ and Λ δ,
+    the sum of squares the rows' own, on the DH kernels' path as on the step chain's."""
+    if not gram:  # the factor by QR blocks, as for an ill-conditioned fit
+        monkeypatch.setattr(residuals, "GRAM_CONDITION", 1.0)
+    table = robokin.load_table("ur5")
+    kinds, _ = expand(["dh"], table)
+    model = ParameterModel(table, kinds)
+    data = fit_data(simulate(table, 200, 1e-3, seed=2))
+    v0 = model.start()
+    v = v0 + np.random.default_rng(3).normal(0.0, 1e-3, len(v0))
+    prior = prior_rows(model, Tolerances(2e-3, 5e-3), scale=0.5)
+    fast = Residuals(model, data, 1.0, 1.0, prior=prior)
+    general = Residuals(model, data, 1.0, 1.0, general=True, prior=prior)
+    assert fast._dh(v) is not None  # the kernels take this case
+    r, J = Residuals(model, data, 1.0, 1.0, general=True).both(v)
+    # by hand: every DH entry has a prior; lengths a, d the length's, angles the angle's
+    w = np.array([0.5 / (2e-3 if k.field in ("a", "d") else 5e-3) for k in kinds])
+    A = np.vstack([np.column_stack([J, r]), np.column_stack([np.diag(w), w * (v - v0)])])
+    G = A.T @ A
+    for res in (fast, general):
+        at = res.normal(v)
+        np.testing.assert_allclose(at.JTJ, G[:-1, :-1], rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(at.JTr, G[:-1, -1], rtol=1e-10, atol=1e-12)
+        assert at.ssr == pytest.approx(G[-1, -1], rel=1e-10)
+        out, R_aug = res.factored(v)
+        np.testing.assert_allclose(out.ravel(), r, atol=1e-12)  # the data rows alone
+        np.testing.assert_allclose(R_aug.T @ R_aug, G, rtol=1e-9, atol=1e-9)
+    # and the evaluations record the data's MSE, not the prior's rows
+    assert fast.evaluations[-1] == pytest.approx(float(r @ r) / len(data.q), rel=1e-10)
+
+
+def test_named_parameters_take_the_tolerance_of_what_they_enter() -> None:
+    table = robokin.load_table("anthropomorphic")  # l1 … l3 are lengths (d and a entries)
+    m = robokin.read_measurements("data/measurements.csv", table)
+    tight = calibrate(table, m, prior={"length": 1e-9, "angle": 10.0})
+    assert [p.tolerance for p in tight.params] == [1e-9] * 3
+    assert all(abs(p.estimate - p.nominal) < 1e-10 for p in tight.params)
+    loose = calibrate(table, m, prior={"length": 10.0, "angle": 1e-9})
+    plain = calibrate(table, m)
+    for a, b in zip(plain.params, loose.params, strict=True):
+        assert b.estimate == pytest.approx(a.estimate, abs=1e-7)
