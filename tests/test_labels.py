@@ -367,7 +367,7 @@ def test_joint_names_in_a_table_round_trip_and_leave_the_urdf_unchanged() -> Non
 def test_calibrate_help_lists_the_placement_group(capsys: pytest.CaptureFixture[str]) -> None:
     status, out, _ = _run(capsys, "calibrate", "--help")
     assert status == 0
-    params = " ".join(out.split()).split("--params PARAMS")[-1].split("--fix")[0]
+    params = re.split(r"--params [A-Z]+ ", " ".join(out.split()))[-1].split("--fix")[0]
     assert "placement" in params and "offsets" in params
     assert "--allow-duplicate-markers" in out
 

@@ -9,10 +9,14 @@ assembles them into ``main``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import logging
 import re
 import sys
+import threading
+import time
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 
@@ -113,8 +117,17 @@ class _OnceTrue(argparse._StoreTrueAction):
 
 
 class Parser(argparse.ArgumentParser):
+    """argparse's parser, refusing abbreviated options (``--unit`` for ``--units``: a later
+    option ``--units-…`` would change what it means) and options given twice; its errors are
+    :class:`UsageError`, naming the subcommand (``robokin calibrate: …``)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str) -> NoReturn:
-        raise UsageError(f"{self.prog}: {message}")
+        # the top parser's own name would repeat the line's "robokin: error:" prefix
+        raise UsageError(message if self.prog == "robokin" else f"{self.prog}: {message}")
 
     def add_argument(self, *args: Any, **kwargs: Any) -> argparse.Action:
         optional = bool(args) and args[0].startswith("-")
@@ -123,6 +136,31 @@ class Parser(argparse.ArgumentParser):
         elif optional and kwargs.get("action") == "store_true":
             kwargs["action"] = _OnceTrue
         return super().add_argument(*args, **kwargs)
+
+
+def did_you_mean(word: str, choices: Iterable[str]) -> str:
+    """`` (did you mean X?)`` for the choice nearest ``word``, or nothing when none is near."""
+    import difflib
+
+    start = word.lstrip("-")[:1]  # a mistyped name keeps its first letter, mostly
+    same = [c for c in choices if c.lstrip("-")[:1] == start]
+    near = difflib.get_close_matches(word, same, n=1, cutoff=0.7)
+    return f" (did you mean {near[0]}?)" if near else ""
+
+
+def unknown_options(parser: argparse.ArgumentParser, argv: Sequence[str]) -> None:
+    """Refuse the first long option in ``argv`` (a subcommand's arguments) that ``parser``
+    does not know, suggesting the nearest it knows; before argparse, which would report it
+    only after a missing argument, as ``unrecognized arguments``, and without the command."""
+    known = set(parser._option_string_actions)
+    for word in argv:
+        if word == "--":
+            return
+        name = word.split("=", 1)[0]
+        if word.startswith("--") and name not in known:
+            options = sorted(o for o in known if o.startswith("--"))
+            where = "" if parser.prog == "robokin" else f"{parser.prog}: "  # one "robokin:"
+            raise UsageError(f"{where}unknown option {name}{did_you_mean(name, options)}")
 
 
 # What would break a message over several lines (str.splitlines breaks at all of these),
@@ -182,6 +220,42 @@ def flush_warnings() -> None:
             handler.finish(show=True)
 
 
+PROGRESS_AFTER = 2.0  # [s] work shorter than this shows no progress line
+PROGRESS_EVERY = 1.0  # [s] how often the line is rewritten
+
+
+@contextlib.contextmanager
+def progress(what: str) -> Iterator[None]:
+    """While the block runs, a line on standard error saying what runs and for how long
+    (``robokin: poses: choosing 30 of 5000 poses… 4 s``), rewritten in place every second
+    from :data:`PROGRESS_AFTER` on and erased at the end; only when standard error is a
+    terminal and the command is not ``-q``, so files and pipes never see it."""
+    if not (sys.stderr.isatty() and log.isEnabledFor(logging.INFO)):
+        yield
+        return
+    done = threading.Event()
+    start = time.monotonic()
+    shown = [False]
+
+    def show() -> None:
+        wait = PROGRESS_AFTER
+        while not done.wait(wait):
+            sys.stderr.write(f"\r\x1b[Krobokin: {what}… {time.monotonic() - start:.0f} s")
+            sys.stderr.flush()
+            shown[0], wait = True, PROGRESS_EVERY
+
+    thread = threading.Thread(target=show, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join()
+        if shown[0]:
+            sys.stderr.write("\r\x1b[K")  # the line goes: what follows starts clean
+            sys.stderr.flush()
+
+
 def parse_values(text: str, what: str) -> float:
     """A number or constant expression from the command line (``pi/2`` is fine)."""
     from robokin.expr import Expression
@@ -192,9 +266,14 @@ def parse_values(text: str, what: str) -> float:
         raise UsageError(f"{what}: {exc.message}", value=text) from None
 
 
+STDOUT = "-"  # ``-o -``: standard output, wherever a command writes one file
+
+
 def output_path(text: str) -> Path:
     """An output file (``-o``): not an existing folder, in a folder that exists (a typo in the
     folder's name is refused rather than created)."""
+    if text == STDOUT:  # where "-" is not standard output, it is no file name either
+        raise UsageError("'-' (standard output) is for a command's one output; give a file name")
     path = Path(text)
     if path.is_dir():
         raise UsageError("is a folder; give a file name", file=text)
@@ -203,6 +282,45 @@ def output_path(text: str) -> Path:
         what = "is a file, not a folder" if folder.exists() else "does not exist (create it first)"
         raise UsageError(f"the folder {folder} {what}", file=text)
     return path
+
+
+def output_target(text: str | None) -> Path | None:
+    """An output file, or None for standard output (no ``-o``, or ``-o -``)."""
+    return None if text is None or text == STDOUT else output_path(text)
+
+
+def write_output(data: str | bytes, target: Path | None) -> None:
+    """``data`` into the file ``target`` (written whole, or not at all) or, for None, to
+    standard output."""
+    if target is None:
+        if isinstance(data, bytes):
+            sys.stdout.flush()
+            sys.stdout.buffer.write(data)
+        else:
+            sys.stdout.write(data)
+        sys.stdout.flush()
+        return
+    from robokin.files import atomic_write
+
+    atomic_write(target, data)
+
+
+def write_text(data: str | bytes, output: str | None, inputs: list[str | None]) -> None:
+    """``data`` to ``-o`` (:func:`output_target`), refusing an output that is one of the
+    ``inputs``; the path written is printed (nothing more when it goes to standard output)."""
+    from robokin.files import refuse_overwriting_inputs
+
+    target = output_target(output)
+    refuse_overwriting_inputs(inputs, [target], UsageError)
+    write_output(data, target)
+    if target is not None:
+        print(target)
+
+
+def notes_stream(target: Path | None) -> TextIO:
+    """Where a command's report goes: standard output, unless its data goes there
+    (``-o -``), then standard error."""
+    return sys.stdout if target is not None else sys.stderr
 
 
 def output_folder(text: str) -> Path:
@@ -232,15 +350,9 @@ def add_chain_options(parser: Any) -> None:
 
 def load_model(args: argparse.Namespace) -> Table | UrdfArm:
     """The ARM argument: a URDF chain (``.urdf``), else a built-in arm or table file."""
-    from robokin.tables import load_table
-    from robokin.urdf_arm import is_urdf, load_urdf_arm
+    from robokin.models import load
 
-    if is_urdf(args.arm):
-        return load_urdf_arm(args.arm, args.base, args.tip)
-    for flag, value in (("--base", args.base), ("--tip", args.tip)):
-        if value is not None:
-            raise UsageError(f"{flag} is for URDF models; {args.arm} is a DH table")
-    return load_table(args.arm)
+    return load(args.arm, args.base, args.tip)
 
 
 def split_names(texts: list[str] | None) -> list[str] | None:
