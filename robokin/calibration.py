@@ -50,6 +50,7 @@ from robokin.parameters import (
     chain_order,
     fitted_kinds,
 )
+from robokin.prior import Tolerances, prior_rows, tolerance_of
 from robokin.quantiles import t_quantile
 from robokin.registration import register
 from robokin.residuals import FitData, Residuals, fit_data, mse
@@ -61,6 +62,7 @@ from robokin.vocabulary import LOSSES
 
 log = logging.getLogger(__name__)
 
+AUTO = "auto"  # params=…: the model chosen by cross-validation (robokin.selection)
 ILL_CONDITIONED = 1e4  # condition number of the scaled Jacobian worth a warning
 _PASSES = 5  # passes over the samples of a least-squares fit by the DH kernels
 _SPAN_LIMIT = 10.0  # points spanning more than this × the reach are in other units
@@ -91,6 +93,8 @@ class Options:
     reduce: bool = False
     sigma_pos: float | None = None  # [m]
     sigma_rot: float | None = None  # [rad]
+    prior: Tolerances | None = None  # MAP towards nominal (robokin.prior)
+    sigma_start: float | None = None  # [m] σ_pos's first guess under a prior (None: guessed)
 
     def check(self) -> None:
         if self.loss not in LOSSES:
@@ -105,6 +109,12 @@ class Options:
         if self.holdout and self.seed < 0:
             raise CalibrationError(f"seed must be zero or positive, got {self.seed!r}",
                                    value=self.seed, arguments=("seed",))  # fmt: skip
+        if self.params is not None and AUTO in self.params and len(self.params) > 1:
+            raise CalibrationError(f"params={AUTO!r} chooses the whole model: give it alone",
+                                   value=AUTO, arguments=("params",))  # fmt: skip
+        if self.prior is not None and self.loss != "linear":
+            raise CalibrationError("prior needs the least-squares loss (loss='linear')",
+                                   arguments=("prior", "loss"))  # fmt: skip
         for what, value in (("pos", self.sigma_pos), ("rot", self.sigma_rot)):
             if value is not None and not 0.0 < value < 1e100:
                 raise CalibrationError(f"sigma {what} must be positive, got {value!r}",
@@ -406,30 +416,61 @@ class _Fit:
 def _fit(model: ParameterModel, data: FitData, options: Options, start: _Start) -> _Fit:
     """Fit, estimate σ_pos and σ_rot from the residuals, refit."""
     oriented = data.rotations is not None
+    # the prior's rows are in units of σ: they need the data rows over a real σ_pos
+    prior = None if options.prior is None else prior_rows(model, options.prior)
     sigma_pos = options.sigma_pos or (1.0 if not oriented else 1e-3)
+    if prior is not None and not options.sigma_pos:
+        sigma_pos = options.sigma_start or (
+            _start_sigma(start.residuals, model.n_markers) * _SIGMA_FIRST
+        )
     sigma_rot = options.sigma_rot or 1e-3
-    rounds = 1 if not oriented or (options.sigma_pos and options.sigma_rot) else 3
+    known = options.sigma_pos and (options.sigma_rot or not oriented)
+    rounds = 3 if oriented and not known else 1
+    if prior is not None and not known:  # until σ settles: the prior's weight depends on it
+        rounds = _PRIOR_ROUNDS
     v = model.start()
     history: list[float] = []
     evaluations: list[float] = []
     first: Normal | None = None
-    if not oriented:  # the start's normal equations, at the weight 1 / σ_pos
+    if not oriented and prior is None:  # the start's normal equations, at the weight 1 / σ_pos
         w2 = sigma_pos**-2
         first = Normal(start.normal.JTJ * w2, start.normal.JTr * w2, start.normal.ssr * w2)
         evaluations.append(mse(start.residuals))
     for _ in range(rounds):
-        res = Residuals(model, data, 1.0 / sigma_pos, 1.0 / sigma_rot, history, evaluations)
+        res = Residuals(model, data, 1.0 / sigma_pos, 1.0 / sigma_rot, history, evaluations,
+                        prior=prior)  # fmt: skip
         solution, inliers, scale = _solve(res, v, options.loss, options.f_scale, first)
         v = solution.x
-        if rounds > 1:
+        first = None
+        if rounds > 1:  # σ from the data rows alone (the prior's are not measurements)
             pos, rot = res.raw(v)
-            assert rot is not None
-            frac = 1.0 - len(v) / (pos[inliers].size + rot[inliers].size)
+            size = pos[inliers].size + (0 if rot is None else rot[inliers].size)
+            frac = 1.0 - len(v) / size
             rms_pos = float(np.sqrt(np.mean(pos[inliers] ** 2) / frac))
-            rms_rot = float(np.sqrt(np.mean(rot[inliers] ** 2) / frac))
+            was = (sigma_pos, sigma_rot)
             sigma_pos = options.sigma_pos or max(rms_pos, 1e-12)
-            sigma_rot = options.sigma_rot or max(rms_rot, 1e-15)
+            if rot is not None:
+                rms_rot = float(np.sqrt(np.mean(rot[inliers] ** 2) / frac))
+                sigma_rot = options.sigma_rot or max(rms_rot, 1e-15)
+            moved = max(abs(sigma_pos / was[0] - 1.0), abs(sigma_rot / was[1] - 1.0))
+            if prior is not None and moved < _SIGMA_SETTLED:
+                break
     return _Fit(res, solution, inliers, scale, sigma_pos, sigma_rot if oriented else None)
+
+
+_PRIOR_ROUNDS = 30  # at most this many fits while σ settles under a prior
+_SIGMA_SETTLED = 1e-4  # the relative change of σ at which it has
+
+
+_SIGMA_FIRST = 1e-2  # × the start's RMS: σ's first guess under a prior
+
+
+def _start_sigma(residuals: Array, n_markers: int) -> float:
+    """The RMS position error per axis [m] of unit-weight residuals ``(N, width)``.  Under a
+    prior σ starts at :data:`_SIGMA_FIRST` of it: the first fit is then nearly the plain one
+    (the prior only holds what the data cannot see), whose σ is close to the settled one."""
+    pos = residuals[:, : 3 * n_markers]
+    return max(float(np.sqrt(np.mean(pos**2))), 1e-12)
 
 
 @dataclass(frozen=True)
@@ -650,6 +691,7 @@ def calibrate(
     validate: Measurements | None = None,
     units: str = "m",
     angles: str = "rad",
+    prior: Mapping[str, float] | None = None,
 ) -> CalibrationResult:
     """Fit the arm's geometry (and the measuring set-up) to measured positions/orientations.
 
@@ -659,8 +701,9 @@ def calibrate(
       chain (``robokin.urdf_arm.load_urdf_arm``); it is not changed.
     - ``measurements``: samples from :func:`robokin.read_measurements` (joint values [rad, m],
       points [m] in the instrument's frame, optional orientations).
-    - ``params``: what to fit (default ``None``: every named parameter of the table), a list
-      of names and groups:
+    - ``params``: what to fit (default ``None``: every named parameter of the table, or
+      ``"auto"`` for a model without any), ``"auto"`` (chosen by cross-validation, below) or
+      a list of names and groups:
 
       - ``"l2"``: a named parameter of the table;
       - ``"joint2.a"``, ``"joint3.theta"``: one DH entry (``a``, ``alpha``, ``d``, ``theta``)
@@ -693,6 +736,14 @@ def calibrate(
       ``result.rmse_validate`` [m].
     - ``units``, ``angles``: the units the files were written in (``"m"``/``"mm"``,
       ``"rad"``/``"deg"``); they label the report only, the measurements being in SI units.
+    - ``prior``: ``{"length": [m], "angle": [rad]}`` (either may be left out: 1 mm, 1 mrad)
+      makes the fit a maximum a posteriori one, adding ``Σ ((p − p_nominal) / tolerance)²``
+      over the arm's parameters (not ``world``/``marker``); the standard errors and the
+      identifiability include it (least squares only).
+
+    ``params="auto"`` (the default for a model without named parameters: a URDF chain,
+    ``ur5``) chooses what to fit by cross-validation over whole poses
+    (:func:`robokin.selection.choose`): ``result.selection`` holds the candidates.
 
     Returns a :class:`CalibrationResult`: ``result.params`` (each ``name``, ``nominal``,
     ``estimate``, ``std_error``, ``ci95``), ``result.table`` (the calibrated arm),
@@ -705,9 +756,13 @@ def calibrate(
     loss, a joint count that does not match, data that cannot be in the stated units, or a
     fit that does not give finite numbers.
     """
+    names = (params,) if isinstance(params, str) else params
+    if names is None and not table.params:
+        names = (AUTO,)  # nothing named to fit: the data choose
     options = Options(
-        tuple(params) if params is not None else None, loss, tuple(fix), holdout, seed,
+        tuple(names) if names is not None else None, loss, tuple(fix), holdout, seed,
         f_scale, reduce, (sigma or {}).get("pos"), (sigma or {}).get("rot"),
+        None if prior is None else Tolerances.of(prior),
     )  # fmt: skip
     options.check()
     if measurements.q.shape[1] != table.n:
@@ -715,10 +770,16 @@ def calibrate(
             f"the measurements have {measurements.q.shape[1]} joint values, {table.name} has"
             f" {table.n} joints"
         )
-    with _one_blas_thread(measurements.n_samples >= _BLAS_SAMPLES):
-        return _calibrate(
-            table, measurements, options, validate, {"positions": units, "angles": angles}
-        )
+    unit_names = {"positions": units, "angles": angles}
+    auto = options.params is not None and AUTO in options.params
+    # the selection's many small eigen- and singular-value problems run several times
+    # slower with BLAS's helper threads than on one (on a busy machine above all)
+    with _one_blas_thread(measurements.n_samples >= _BLAS_SAMPLES or auto):
+        if auto:
+            from robokin.selection import choose
+
+            return choose(table, measurements, options, validate, unit_names)
+        return _calibrate(table, measurements, options, validate, unit_names)
 
 
 @dataclass(frozen=True)
@@ -799,10 +860,12 @@ def _result(
         history[-1] = mse_after  # the same point, its MSE summed another way
     elif not history or history[-1] != mse_after:
         history.append(mse_after)
-    se, t = stats.std_errors, stats.t95
+    se, t, tolerances = stats.std_errors, stats.t95, options.prior
     estimates = [
         ParameterEstimate(n, float(v0[k]), float(v[k]), float(se[k]),
-                          (float(v[k] - t * se[k]), float(v[k] + t * se[k])))
+                          (float(v[k] - t * se[k]), float(v[k] + t * se[k])),
+                          None if tolerances is None
+                          else tolerance_of(model.kinds[k], model.table, tolerances))
         for k, n in enumerate(model.names)
     ]  # fmt: skip
     calibrated = model.table_at(v)
@@ -853,6 +916,7 @@ def _result(
         residuals_after=flat_after,
         n_poses=int(problem.poses.max()) + 1,
         std_error_method=stats.method,
+        prior=None if options.prior is None else options.prior.to_dict(),
     )
 
 
