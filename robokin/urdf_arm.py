@@ -7,13 +7,13 @@ joint is a small transform ``C = T(x, y, z) · R(roll, pitch, yaw)`` applied aft
 origin, ``origin' = origin · C``; its zero offset (``offsets``) is a rotation about (or a shift
 along) its axis, folded into the origin the same way.  :func:`corrected_urdf` writes the input
 file with only those joints' ``<origin>`` values changed, so meshes, inertias, comments and
-the layout stay exactly as they were.
+the layout stay exactly as they were (the joints are located by XML parsers, only as
+children of ``<robot>``: :mod:`robokin.urdf_edit`).
 """
 
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -109,43 +109,36 @@ def _number(x: float) -> str:
     return repr(float(0.0 if x == 0.0 else x))  # no "-0.0" in a file a person reads
 
 
-def _origin_of(element_text: str) -> Array:
-    """The 4×4 of an ``<origin …/>`` tag's xyz and rpy (missing ones are zero)."""
+def _origin_of(attributes: Mapping[str, str]) -> Array:
+    """The 4×4 of an ``<origin>``'s ``xyz`` and ``rpy`` attributes (missing ones are zero)."""
     values = {}
     for key in ("xyz", "rpy"):
-        m = re.search(rf"\b{key}\s*=\s*([\"'])(.*?)\1", element_text)
-        values[key] = [float(v) for v in m.group(2).split()] if m else [0.0, 0.0, 0.0]
+        given = attributes.get(key)
+        values[key] = [0.0, 0.0, 0.0] if given is None else [float(v) for v in given.split()]
     return transform(rpy_to_matrix(values["rpy"]), values["xyz"])
 
 
-def _set_attribute(tag: str, key: str, value: str) -> str:
-    pattern = re.compile(rf"(\b{key}\s*=\s*)([\"'])(.*?)\2")
-    if pattern.search(tag):
-        return pattern.sub(lambda m: f"{m.group(1)}{m.group(2)}{value}{m.group(2)}", tag, 1)
-    end = tag.rstrip().removesuffix("/>").removesuffix(">")
-    closing = tag[len(end) :]
-    return f'{end} {key}="{value}"{closing}'
-
-
 def corrected_urdf(arm: UrdfArm) -> str:
-    """The input file's text with the corrected joints' ``<origin>`` values replaced."""
-    text = arm.text
+    """The input file's text with the corrected joints' ``<origin>`` values replaced (or an
+    ``<origin>`` added where a joint has none); every other byte stays as it was."""
+    return corrected_urdf_spans(arm)[0]
+
+
+def corrected_urdf_spans(arm: UrdfArm) -> tuple[str, list[tuple[int, int]]]:
+    """:func:`corrected_urdf`, and the spans ``(start, end)`` of its text (byte offsets in
+    UTF-8) that differ from the input's, in order (:func:`robokin.urdf_edit.set_origins`)."""
+    from robokin.urdf_edit import locate_joints, set_origins
+
+    joints = locate_joints(arm.text, arm.source)
+    origins = {}
     for name, C in arm.corrections.items():
-        start = re.search(rf"<joint\b[^>]*\bname\s*=\s*([\"']){re.escape(name)}\1[^>]*>", text)
-        if start is None:
+        tags = joints.get(name)
+        if tags is None:
             raise CalibrationError(f"joint {name!r} not found in the file", file=arm.source)
-        end = text.find("</joint>", start.end())
-        body = text[start.end() : end if end >= 0 else len(text)]
-        origin = re.search(r"<origin\b[^>]*?/?>", body)
-        old = np.eye(4) if origin is None else _origin_of(origin.group(0))
+        old = np.eye(4) if tags.origin is None else _origin_of(dict(tags.origin.attributes))
         new = old @ C
-        xyz = " ".join(_number(v) for v in new[:3, 3])
-        rpy = " ".join(_number(v) for v in matrix_to_rpy(new[:3, :3]))
-        if origin is None:
-            tag = f'\n    <origin xyz="{xyz}" rpy="{rpy}"/>'
-            text = text[: start.end()] + tag + text[start.end() :]
-            continue
-        tag = _set_attribute(_set_attribute(origin.group(0), "xyz", xyz), "rpy", rpy)
-        at = start.end() + origin.start()
-        text = text[:at] + tag + text[at + len(origin.group(0)) :]
-    return text
+        origins[name] = {
+            "xyz": " ".join(_number(v) for v in new[:3, 3]),
+            "rpy": " ".join(_number(v) for v in matrix_to_rpy(new[:3, :3])),
+        }
+    return set_origins(arm.text, origins, arm.source, joints)
