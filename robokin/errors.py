@@ -95,6 +95,10 @@ class TargetError(RobokinError):
     """A targets file, a calibration's frames or an inverse kinematics input is malformed."""
 
 
+class OutputSetError(RobokinError):
+    """An output folder is in use by another run, or holds the files of several runs."""
+
+
 class InternalError(RobokinError):
     """robokin broke its own promise (a written model that does not predict what was fitted):
     a defect to report, not bad input.  The command line exits with status 3 for it."""

@@ -1,7 +1,10 @@
 """The files a calibration writes: calibrated table and URDF, ``calibration.json``, the plot.
 
-Everything is rendered in memory first and each file is then written atomically, so a
-failure leaves no partial output; the nominal table and URDF are never touched.
+Everything is rendered in memory first; every model file is read back and must predict the
+measurements as the fit did (:mod:`robokin.readback`); the files are then written
+atomically (all or none), ``calibration.json`` last with their SHA-256
+(:mod:`robokin.provenance`), so a failure leaves no partial output and a folder whose JSON
+does not match its files is detectable; the nominal table and URDF are never touched.
 """
 
 from __future__ import annotations
@@ -11,16 +14,20 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from robokin.dh import Table
 from robokin.errors import CalibrationError
-from robokin.files import atomic_write_all, json_text, refuse_overwriting_inputs
+from robokin.files import atomic_write, atomic_write_all, json_text, refuse_overwriting_inputs
 from robokin.result import CalibrationResult
 from robokin.spatial import Array
 from robokin.tables import dump_table
 from robokin.urdf import to_urdf
+
+if TYPE_CHECKING:
+    from robokin.measurements import Measurements
 
 
 def file_stem(name: str) -> str:
@@ -135,35 +142,63 @@ def write_outputs(
     data_path: str,
     command: str,
     inputs: Sequence[str | Path | None] = (),
+    samples: Sequence[Measurements] = (),
 ) -> list[Path]:
     """Write the calibration outputs into ``out_dir``; returns their paths.
 
     For a table: the calibrated table and its URDF; for a URDF: the input file with the
-    corrected origins (``<stem>_calibrated.urdf``); then ``calibration.json`` and the plot.
+    corrected origins (``<stem>_calibrated.urdf``); then the plot, and ``calibration.json``
+    last, with the SHA-256 of every other file (:mod:`robokin.provenance`).  ``inputs``:
+    the run's other input files (``--validate``); ``samples``: the measurements fitted
+    (first) and validated, which every model file must predict as the fit did
+    (:mod:`robokin.readback`; without them, random poses are checked).  One run at a time
+    writes into ``out_dir`` (:func:`robokin.provenance.output_lock`); a failure before the
+    JSON leaves no output in place.
     """
-    from robokin.urdf_arm import UrdfArm, corrected_urdf
+    from robokin.provenance import Provenance, output_lock
+    from robokin.readback import check_files, fitted
 
     out = Path(out_dir)
+    data = result.to_dict()
+    _json_of(data, data_path)  # a fit that is not finite is refused before anything else
+    models = _model_files(result, out, data_path, command)
+    others: list[tuple[Path, str | bytes]] = [(out / "calibration.png", plot_png(result))]
+    files = models + others
+    json_path = out / "calibration.json"
+    residuals = None
+    if samples and not result.n_holdout and samples[0].n_samples == result.n_fit:
+        residuals = (samples[0], result.residuals_after)  # the fit's own predictions
+    check_files(files, result.table, fitted(result.table, result.frames, samples, residuals))
+    # no output may replace an input of the run (whatever link or path leads to it)
+    sources = [result.nominal_table.source, data_path, *inputs]
+    refuse_overwriting_inputs(sources, [json_path, *(p for p, _ in files)], CalibrationError)
+    with output_lock(out):
+        atomic_write_all(files)  # all, or none
+        provenance = Provenance.of(command, sources, files)
+        atomic_write(json_path, _json_of({**data, **provenance.to_dict()}, data_path))
+    return [*(p for p, _ in models), json_path, *(p for p, _ in others)]
+
+
+def _json_of(data: dict[str, Any], data_path: str) -> str:
     try:
-        json_data = json_text(result.to_dict())
+        return json_text(data)
     except ValueError:  # json refuses NaN and infinity: the fit did not stay finite
         raise CalibrationError(
             "the fit produced numbers that are not finite; check the data's units and size",
             file=data_path,
         ) from None
-    png = plot_png(result)
-    files: list[tuple[Path, str | bytes]]
+
+
+def _model_files(
+    result: CalibrationResult, out: Path, data_path: str, command: str
+) -> list[tuple[Path, str | bytes]]:
+    """The calibrated model's files: the corrected URDF, or the table and its URDF."""
+    from robokin.urdf_arm import UrdfArm, corrected_urdf
+
     if isinstance(result.table, UrdfArm):
-        files = [(out / f"{file_stem(result.table.stem)}_calibrated.urdf",
-                  corrected_urdf(result.table))]  # fmt: skip
-    else:
-        files = _table_files(result, out, data_path, command)
-    files += [(out / "calibration.json", json_data), (out / "calibration.png", png)]
-    # no output may replace an input of the run (whatever link or path leads to it)
-    sources = [result.nominal_table.source, data_path, *inputs]
-    refuse_overwriting_inputs(sources, [path for path, _ in files], CalibrationError)
-    atomic_write_all(files)  # all, or none
-    return [path for path, _ in files]
+        name = f"{file_stem(result.table.stem)}_calibrated.urdf"
+        return [(out / name, corrected_urdf(result.table))]
+    return _table_files(result, out, data_path, command)
 
 
 def _table_files(

@@ -281,12 +281,18 @@ def _sigma(text: str | None, units: str, angles: str) -> dict[str, float] | None
 
 def run_calibrate(args: argparse.Namespace) -> int:
     from robokin.cli.common import output_folder
+    from robokin.provenance import output_lock
+
+    output_folder(args.out_dir)  # a mistyped folder is refused before the (long) fit
+    with output_lock(args.out_dir):  # one run per folder, from the start
+        return _run_calibrate(args)
+
+
+def _run_calibrate(args: argparse.Namespace) -> int:
     from robokin.errors import RobokinError
-    from robokin.files import json_text
     from robokin.measurements import outside_limits, read_measurements
     from robokin.report import write_outputs
 
-    output_folder(args.out_dir)  # a mistyped folder is refused before the (long) fit
     table = load_model(args)
     units = {"units": args.units, "angles": args.angles}
     measurements = read_measurements(args.csv, table, **units)
@@ -302,9 +308,12 @@ def run_calibrate(args: argparse.Namespace) -> int:
     for warning in warnings:
         print(f"robokin: warning: {warning}", file=sys.stderr)
     command = "robokin " + " ".join(shlex.quote(a) for a in args.argv)
-    paths = write_outputs(result, args.out_dir, args.csv, command, [args.validate])
-    if args.json:
-        sys.stdout.write(json_text(result.to_dict()))
+    samples = [m for m in (measurements, validate) if m is not None]
+    paths = write_outputs(result, args.out_dir, args.csv, command, [args.validate], samples)
+    if args.json:  # what calibration.json holds, as written
+        from pathlib import Path
+
+        sys.stdout.write(Path(args.out_dir, "calibration.json").read_text(encoding="utf-8"))
         return 0
     print(summary(result))
     print("wrote " + ", ".join(str(p) for p in paths))

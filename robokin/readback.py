@@ -1,0 +1,193 @@
+"""What is written is what was fitted: model files read back and held to the fit's predictions.
+
+Before a calibration's outputs are put in place (README, "What is written is what was
+fitted"), every model file among them is read back from its text as a user's tool would --
+a URDF by Pinocchio, a table by robokin's own loader -- and must place every measured point
+(``world · T_base_tip(q) · marker``, per marker) where the fitted model does, to
+:data:`TOLERANCE`; otherwise :class:`~robokin.errors.InternalError` is raised and nothing is
+written.  ``robokin simulate --truth`` holds its truth file to the simulated points (before
+noise) the same way.
+
+To stay cheap on 10⁶ samples, a file of more than :data:`SUBSET` samples is checked on a
+seeded random subset of that many (every sample of smaller files).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from robokin.chain_model import ParameterModel
+from robokin.dh import Table
+from robokin.errors import InternalError
+from robokin.measurements import Measurements
+from robokin.serial import evaluate
+from robokin.spatial import Array, IntArray
+from robokin.urdf_arm import UrdfArm
+
+TOLERANCE = 1e-9  # [m] the largest difference a written file may show
+SUBSET = 2000  # samples checked per file of samples, at most
+_RANDOM_POSES = 200  # poses checked when no samples are given
+
+
+@dataclass(frozen=True)
+class Expected:
+    """Where a written model must place the measured points: joint values ``q`` ``(N, n)``
+    [rad, m], the points ``(N, K, 3)`` [m] in the instrument frame, the set-up (``world``
+    4×4 base link in the instrument frame, ``markers`` ``(K, 3)`` in the tip link [m]) and
+    how each sample is named in a message (``labels``)."""
+
+    q: Array = field(repr=False)
+    points: Array = field(repr=False)
+    world: Array = field(repr=False)
+    markers: Array = field(repr=False)
+    labels: tuple[str, ...] = field(repr=False)
+
+
+def model_points(arm: Table | UrdfArm, q: Array, world: Array, markers: Array) -> Array:
+    """``(N, K, 3)`` points ``world · T_base_tip(q) · marker`` of an in-memory arm: a URDF
+    chain by :meth:`UrdfArm.tip_poses` (its corrected origins), a table through the step
+    chain the calibration evaluates."""
+    if isinstance(arm, UrdfArm):
+        return _points(arm.tip_poses(q), world, markers)
+    K = len(markers)
+    model = ParameterModel(arm, [], K, False)
+    model.set_frame("world", world)
+    for k, frame in enumerate(model.marker_frames):
+        T = np.eye(4)
+        T[:3, 3] = markers[k]
+        model.set_frame(frame, T)
+    return evaluate(model.chain, model.values(None)[0], q).points
+
+
+def _subset(m: Measurements, seed: int) -> tuple[IntArray, list[str]]:
+    """Rows of ``m`` to check (all, or a seeded random :data:`SUBSET`) and their labels."""
+    rows = np.arange(m.n_samples)
+    if m.n_samples > SUBSET:
+        rows = np.sort(np.random.default_rng(seed).choice(m.n_samples, SUBSET, replace=False))
+    where = f" of {m.source}" if m.source else ""
+    labels = []
+    for r in rows:
+        line = f", line {int(m.lines[r])}" if m.lines is not None else ""
+        labels.append(f"{int(m.index[r])}{where}{line}")
+    return rows, labels
+
+
+def fitted(
+    arm: Table | UrdfArm,
+    frames: dict[str, Array],
+    samples: Sequence[Measurements],
+    residuals: tuple[Measurements, Array] | None = None,
+) -> Expected:
+    """Where the fitted model (``arm``, with the set-up ``frames``) places the points of
+    ``samples``' poses.  ``residuals``: the fitted samples and their residuals (predicted −
+    measured, ``(N · K, 3)`` [m]) when they are the first of ``samples`` in order: the
+    model is then first held to the fit's own predictions.  Without samples, seeded random
+    poses within the limits are checked."""
+    world = frames["world"]
+    names = [f for f in frames if f.startswith("marker")]
+    markers = np.array([frames[f][:3, 3] for f in names]).reshape(-1, 3)
+    qs, labels = [], []
+    for k, m in enumerate(samples):
+        rows, names_k = _subset(m, k)
+        qs.append(m.q[rows])
+        labels += names_k
+    if not qs:
+        lower, upper = arm.limits()
+        qs.append(np.random.default_rng(0).uniform(lower, upper, (_RANDOM_POSES, arm.n)))
+        labels += [f"at random pose {k}" for k in range(_RANDOM_POSES)]
+    q = np.concatenate(qs)
+    points = model_points(arm, q, world, markers)
+    if residuals is not None:
+        m, r = residuals
+        rows, first = _subset(m, 0)
+        fit = (m.points + r.reshape(m.n_samples, -1, 3))[rows]
+        got = model_points(arm, m.q[rows], world, markers)
+        _compare("the calibrated model", got, fit, first)
+    return Expected(q, points, world, markers, tuple(labels))
+
+
+def _compare(what: str, got: Array, want: Array, labels: Sequence[str]) -> None:
+    """Raise :class:`InternalError` where ``got`` is more than :data:`TOLERANCE` from
+    ``want`` (both ``(N, K, 3)``)."""
+    gap = np.sqrt(np.max(np.sum((got - want) ** 2, axis=2), axis=1))
+    worst = int(np.argmax(gap)) if len(gap) else 0
+    if len(gap) and not gap[worst] <= TOLERANCE:  # NaN is a difference too
+        sample = labels[worst]
+        raise InternalError(
+            f"internal error: {what} predicts sample {sample} {gap[worst]:.3g} m"
+            " away from the fit; please report"
+        )
+
+
+def check_files(files: Sequence[tuple[Path, str | bytes]], arm: Table | UrdfArm,
+                expected: Expected) -> None:  # fmt: skip
+    """Read every model file among ``files`` (``*.urdf``, ``*.toml``) back from its text and
+    hold it to ``expected``; raises :class:`InternalError` naming the file and the sample."""
+    for path, content in files:
+        suffix = Path(path).suffix.lower()
+        if suffix not in (".urdf", ".toml"):
+            continue
+        text = content.decode("utf-8") if isinstance(content, bytes) else content
+        if suffix == ".urdf":
+            tips = _urdf_tips(text, arm, expected.q)
+        elif suffix == ".toml":
+            tips = _table_tips(text, str(path), expected.q)
+        points = _points(tips, expected.world, expected.markers)
+        _compare(f"the written {Path(path).name}", points, expected.points, expected.labels)
+
+
+def _points(tips: Array, world: Array, markers: Array) -> Array:
+    """``(N, K, 3)``: ``world · tip · marker`` for tip poses ``(N, 4, 4)``."""
+    T = np.einsum("ij,njk->nik", world, tips)
+    return np.einsum("nij,kj->nki", T[:, :3, :3], markers) + T[:, None, :3, 3]
+
+
+def _table_tips(text: str, source: str, q: Array) -> Array:
+    """tool0 in base_link of a table file's text, by robokin's own loader and kernels."""
+    from robokin.batch import fk_batch
+    from robokin.tables import parse_table
+
+    return fk_batch(parse_table(text, source), q)
+
+
+def _urdf_tips(text: str, arm: Table | UrdfArm, q: Array) -> Array:
+    """``T_base_tip`` of a URDF's text by Pinocchio: for a URDF chain its ``base`` and
+    ``tip`` links with its joints by name (other joints at zero); for a table's URDF
+    ``base_link`` to ``tool0`` with every moving joint in order."""
+    import pinocchio as pin
+
+    try:
+        model = pin.buildModelFromXML(text)
+    except (RuntimeError, ValueError) as exc:
+        raise InternalError(
+            f"internal error: Pinocchio cannot read the written URDF ({exc}); please report"
+        ) from None
+    data = model.createData()
+    if isinstance(arm, UrdfArm):
+        base, tip = arm.chain.base, arm.chain.tip
+        ids = [model.getJointId(name) for name in arm.joint_names]
+    else:
+        base, tip = "base_link", "tool0"
+        ids = list(range(1, model.njoints))
+    if len(ids) != q.shape[1] or any(j >= model.njoints for j in ids):
+        raise InternalError(
+            "internal error: the written URDF does not have the fitted chain's joints;"
+            " please report"
+        )
+    base_id, tip_id = model.getFrameId(base), model.getFrameId(tip)
+    out = np.empty((len(q), 4, 4))
+    x = pin.neutral(model)
+    for n, values in enumerate(q):
+        for j, value in zip(ids, values, strict=True):
+            at = model.idx_qs[j]
+            if model.nqs[j] == 2:  # a continuous joint: (cos, sin)
+                x[at : at + 2] = np.cos(value), np.sin(value)
+            else:
+                x[at] = value
+        pin.framesForwardKinematics(model, data, x)
+        out[n] = (data.oMf[base_id].actInv(data.oMf[tip_id])).homogeneous
+    return out
