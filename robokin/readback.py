@@ -14,7 +14,7 @@ seeded random subset of that many (every sample of smaller files).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,13 +38,15 @@ class Expected:
     """Where a written model must place the measured points: joint values ``q`` ``(N, n)``
     [rad, m], the points ``(N, K, 3)`` [m] in the instrument frame, the set-up (``world``
     4×4 base link in the instrument frame, ``markers`` ``(K, 3)`` in the tip link [m]) and
-    how each sample is named in a message (``labels``)."""
+    how each sample is named in a message (``labels``), and what the points are
+    (``reference``)."""
 
     q: Array = field(repr=False)
     points: Array = field(repr=False)
     world: Array = field(repr=False)
     markers: Array = field(repr=False)
     labels: tuple[str, ...] = field(repr=False)
+    reference: str = "the fit"  # what the points are, in a message
 
 
 def model_points(arm: Table | UrdfArm, q: Array, world: Array, markers: Array) -> Array:
@@ -110,7 +112,29 @@ def fitted(
     return Expected(q, points, world, markers, tuple(labels))
 
 
-def _compare(what: str, got: Array, want: Array, labels: Sequence[str]) -> None:
+def simulated(
+    table: Table | UrdfArm,
+    true_values: Mapping[str, float],
+    m: Measurements,
+    world: Array | None,
+    markers: Array | None,
+) -> Expected:
+    """Where ``robokin simulate`` put the points of ``m`` before noise (its true arm
+    ``table`` with ``true_values``, ``world`` and ``markers`` as
+    :func:`robokin.simulation.simulate` takes them)."""
+    from robokin.simulation import true_points
+
+    rows, labels = _subset(m, 0)
+    points, world, markers = true_points(
+        table, m.q[rows], true_values, world=world, markers=markers
+    )
+    reference = "the simulated points (before noise)"
+    return Expected(m.q[rows], points, world, markers, tuple(labels), reference)
+
+
+def _compare(
+    what: str, got: Array, want: Array, labels: Sequence[str], reference: str = "the fit"
+) -> None:
     """Raise :class:`InternalError` where ``got`` is more than :data:`TOLERANCE` from
     ``want`` (both ``(N, K, 3)``)."""
     gap = np.sqrt(np.max(np.sum((got - want) ** 2, axis=2), axis=1))
@@ -118,8 +142,8 @@ def _compare(what: str, got: Array, want: Array, labels: Sequence[str]) -> None:
     if len(gap) and not gap[worst] <= TOLERANCE:  # NaN is a difference too
         sample = labels[worst]
         raise InternalError(
-            f"internal error: {what} predicts sample {sample} {gap[worst]:.3g} m"
-            " away from the fit; please report"
+            f"internal error: {what} predicts sample {sample} {gap[worst]:.3g} m away from"
+            f" {reference}; please report"
         )
 
 
@@ -137,7 +161,8 @@ def check_files(files: Sequence[tuple[Path, str | bytes]], arm: Table | UrdfArm,
         elif suffix == ".toml":
             tips = _table_tips(text, str(path), expected.q)
         points = _points(tips, expected.world, expected.markers)
-        _compare(f"the written {Path(path).name}", points, expected.points, expected.labels)
+        name = f"the written {Path(path).name}"
+        _compare(name, points, expected.points, expected.labels, expected.reference)
 
 
 def _points(tips: Array, world: Array, markers: Array) -> Array:

@@ -77,23 +77,8 @@ def simulate(
     [m]; with ``orientation`` the marker frame's orientation is measured too, with noise
     ``noise_rot`` [rad] (a rotation vector per sample).
     """
-    markers = np.zeros((1, 3)) if markers is None else np.asarray(markers, dtype=float)
-    K = markers.shape[0]
-    if isinstance(table, UrdfArm) and table.corrections:
-        true_values = {**_correction_values(table), **(true_values or {})}
-        table = replace(table, corrections={})
-    if orientation and K != 1:
-        raise CalibrationError("orientations go with one marker")
-    values = dict(true_values or {})
-    kinds, _ = expand(list(values), table, K, orientation)
-    model = ParameterModel(table, kinds, K, orientation)
-    if world is not None:
-        model.set_frame("world", np.asarray(world, dtype=float))
-    for k, frame in enumerate(model.marker_frames):
-        T = np.eye(4)
-        T[:3, 3] = markers[k]
-        model.set_frame(frame, T)
-    v = np.array([values[kind.label] for kind in kinds], dtype=float)
+    model, v = _true_model(table, true_values, world, markers, orientation)
+    table, K = model.table, model.n_markers
     steps, _ = model.values(v)
 
     rng = np.random.default_rng(seed)
@@ -120,6 +105,51 @@ def simulate(
         turn = rng.normal(0.0, noise_rot, size=(n, 3))
         rotations = e.rotation @ _exp(turn)
     return Measurements(np.arange(n), q, x, None, rotations)
+
+
+def _true_model(
+    table: Table | UrdfArm,
+    true_values: Mapping[str, float] | None,
+    world: Array | None,
+    markers: Array | None,
+    orientation: bool = False,
+) -> tuple[ParameterModel, Array]:
+    """The true arm and set-up of :func:`simulate` as a model and its values."""
+    markers = np.zeros((1, 3)) if markers is None else np.asarray(markers, dtype=float)
+    K = markers.shape[0]
+    if isinstance(table, UrdfArm) and table.corrections:
+        true_values = {**_correction_values(table), **(true_values or {})}
+        table = replace(table, corrections={})
+    if orientation and K != 1:
+        raise CalibrationError("orientations go with one marker")
+    values = dict(true_values or {})
+    kinds, _ = expand(list(values), table, K, orientation)
+    model = ParameterModel(table, kinds, K, orientation)
+    if world is not None:
+        model.set_frame("world", np.asarray(world, dtype=float))
+    for k, frame in enumerate(model.marker_frames):
+        T = np.eye(4)
+        T[:3, 3] = markers[k]
+        model.set_frame(frame, T)
+    return model, np.array([values[kind.label] for kind in kinds], dtype=float)
+
+
+def true_points(
+    table: Table | UrdfArm,
+    q: Array,
+    true_values: Mapping[str, float] | None = None,
+    *,
+    world: Array | None = None,
+    markers: Array | None = None,
+) -> tuple[Array, Array, Array]:
+    """What :func:`simulate` measures at the poses ``q`` before noise: the points
+    ``(N, K, 3)`` [m], and the true set-up, ``world`` (4×4) and ``markers`` ``(K, 3)`` [m]
+    (``true_values`` may move them: ``world.x``, ``marker.z``)."""
+    model, v = _true_model(table, true_values, world, markers)
+    steps, _ = model.values(v)
+    points = evaluate(model.chain, steps, np.asarray(q, dtype=float)).points
+    setup = [model.frame_at(v, frame)[:3, 3] for frame in model.marker_frames]
+    return points, model.frame_at(v, "world"), np.array(setup)
 
 
 def _correction_values(arm: UrdfArm) -> dict[str, float]:

@@ -24,6 +24,8 @@ from robokin.cli.common import (
 from robokin.vocabulary import LOSSES
 
 if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
+    from pathlib import Path
+
     from robokin.dh import Table
     from robokin.measurements import Measurements
     from robokin.pose_files import Poses
@@ -175,9 +177,8 @@ def run_simulate(args: argparse.Namespace) -> int:
     from robokin.cli.common import output_path
     from robokin.errors import RobokinError
     from robokin.measurements import ANGLES, UNITS
-    from robokin.simulation import perturb, perturb_placement, simulate, truth_table
-    from robokin.tables import dump_table
-    from robokin.urdf_arm import UrdfArm, corrected_urdf
+    from robokin.simulation import perturb, perturb_placement, simulate
+    from robokin.urdf_arm import UrdfArm
 
     table = load_model(args)
     poses = _poses(args, table)
@@ -248,10 +249,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         m = dataclasses.replace(m, index=poses.index)
     files = []
     if truth_path is not None:
-        truth = truth_table(table, values)
-        text = (corrected_urdf(truth) if isinstance(truth, UrdfArm)
-                else dump_table(truth, "The true arm of a robokin simulate run."))  # fmt: skip
-        files.append((truth_path, text))
+        files.append(_truth_file(truth_path, table, values, m, world, markers))
     from robokin.files import atomic_write_all, refuse_overwriting_inputs
     from robokin.measurements import measurements_csv
 
@@ -260,6 +258,31 @@ def run_simulate(args: argparse.Namespace) -> int:
     atomic_write_all(files)
     print(f"wrote {m.n_samples} samples of {table.name} to {path}")
     return 0
+
+
+def _truth_file(
+    path: Path,
+    table: Table | UrdfArm,
+    values: dict[str, float],
+    m: Measurements,
+    world: Array | None,
+    markers: list[list[float]],
+) -> tuple[Path, str]:
+    """The ``--truth`` file: the true arm, read back and held to the simulated points
+    before noise (robokin.readback) before anything is written."""
+    import numpy as np
+
+    from robokin.readback import check_files, simulated
+    from robokin.simulation import truth_table
+    from robokin.tables import dump_table
+    from robokin.urdf_arm import UrdfArm, corrected_urdf
+
+    truth = truth_table(table, values)
+    text = (corrected_urdf(truth) if isinstance(truth, UrdfArm)
+            else dump_table(truth, "The true arm of a robokin simulate run."))  # fmt: skip
+    at = np.array(markers) if markers else None
+    check_files([(path, text)], truth, simulated(table, values, m, world, at))
+    return path, text
 
 
 def _sigma(text: str | None, units: str, angles: str) -> dict[str, float] | None:

@@ -76,6 +76,10 @@ def run_ik(args: argparse.Namespace) -> int:
     model = None if not str(args.model).endswith((".toml", ".urdf")) else args.model
     refuse_overwriting_inputs([args.targets, args.frames, model], [output], UsageError)
     arm = _load(args)
+    if args.frames is not None:  # a calibration's files all of one run, or refused
+        from robokin.provenance import check_outputs
+
+        check_outputs(args.frames)
     frames = None if args.frames is None else read_frames(args.frames)
     names = arm.joint_names if arm.table is None else ()
     targets = read_targets(args.targets, arm.revolute, args.units, args.angles, names)

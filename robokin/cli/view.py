@@ -108,7 +108,9 @@ def run_view(args: argparse.Namespace) -> int:
                 "robokin view: --frames calibration.json places --csv points: give --csv"
             )
         from robokin.ik_files import read_frames
+        from robokin.provenance import check_outputs
 
+        check_outputs(args.frames)  # a calibration's files all of one run, or refused
         setup = read_frames(args.frames)
 
     table = load_table(args.arm)
