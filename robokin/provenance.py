@@ -112,10 +112,10 @@ def check_outputs(json_path: str | Path) -> None:
         except OSError:
             actual = None
         if actual != digest:
-            what = "is missing" if actual is None else "was not written by the run it describes"
+            what = "is missing" if actual is None else "was not written by the run it records"
             raise OutputSetError(
-                f"{beside} {what} (its SHA-256 in {path.name} differs): a mixed set of"
-                " outputs; calibrate again into an empty folder",
+                f"{name} {what} (SHA-256 in outputs): a mixed set of outputs; calibrate"
+                " again into an empty folder",
                 file=str(path),
             )
 

@@ -70,11 +70,12 @@ def _subset(m: Measurements, seed: int) -> tuple[IntArray, list[str]]:
     rows = np.arange(m.n_samples)
     if m.n_samples > SUBSET:
         rows = np.sort(np.random.default_rng(seed).choice(m.n_samples, SUBSET, replace=False))
-    where = f" of {m.source}" if m.source else ""
     labels = []
     for r in rows:
-        line = f", line {int(m.lines[r])}" if m.lines is not None else ""
-        labels.append(f"{int(m.index[r])}{where}{line}")
+        where = [m.source] if m.source else []
+        if m.lines is not None:
+            where.append(f"line {int(m.lines[r])}")
+        labels.append(f"{int(m.index[r])}" + (f" ({' '.join(where)})" if where else ""))
     return rows, labels
 
 
@@ -100,7 +101,7 @@ def fitted(
     if not qs:
         lower, upper = arm.limits()
         qs.append(np.random.default_rng(0).uniform(lower, upper, (_RANDOM_POSES, arm.n)))
-        labels += [f"at random pose {k}" for k in range(_RANDOM_POSES)]
+        labels += [f"{k} (a random pose)" for k in range(_RANDOM_POSES)]
     q = np.concatenate(qs)
     points = model_points(arm, q, world, markers)
     if residuals is not None:
