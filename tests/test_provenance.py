@@ -20,9 +20,9 @@ import robokin
 import robokin.report
 import robokin.urdf_arm
 from robokin.cli import main
+from robokin.errors import OutputSetError
 from robokin.example_robots import robots_folder
 from robokin.provenance import LOCK_NAME, _start_time, check_outputs
-from robokin.errors import OutputSetError
 
 UR5_URDF = robots_folder() / "ur_description/urdf/ur5_robot.urdf"
 
@@ -45,8 +45,8 @@ def _folder(path: Path) -> dict[str, bytes]:
 def prp_data(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> tuple[Path, Path]:
     fit, check = tmp_path / "m.csv", tmp_path / "v.csv"
     for path, seed in ((fit, "3"), (check, "4")):
-        status, _, err = _run(capsys, "simulate", "prp", "-n", "60", "--noise", "0.001",
-                              "--set", "l1=0.31,l2=0.39", "--seed", seed, "-o", str(path))  # fmt: skip
+        argv = ["simulate", "prp", "-n", "60", "--noise", "0.001", "--set", "l1=0.31,l2=0.39"]
+        status, _, err = _run(capsys, *argv, "--seed", seed, "-o", str(path))
         assert status == 0, err
     return fit, check
 
@@ -118,7 +118,7 @@ def test_a_mixed_set_is_refused_by_ik_and_view(
     assert "a mixed set of outputs" in err and not html.exists()
     (first / "prp_calibrated.toml").write_bytes(own)
     (first / "calibration.png").unlink()
-    with pytest.raises(OutputSetError, match="calibration.png is missing"):
+    with pytest.raises(OutputSetError, match=r"calibration\.png is missing"):
         check_outputs(frames)
 
 
