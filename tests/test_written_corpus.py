@@ -275,7 +275,8 @@ def test_a_vendor_file_through_the_command_line(
     path.write_text(VENDOR, encoding="utf-8")
     simulated = ["simulate", str(path), "-n", "40", "--noise", "0.00001", "--perturb",
                  "placement=0.001,0.001", "--world", "1,0.3,0.2,0.1,-0.2,0.5", "--marker",
-                 "0.02,-0.01,0.05", "--seed", "7", "--truth", str(truth), "-o", str(csv)]  # fmt: skip
+                 "0.02,-0.01,0.05", "--seed", "7", "--truth", str(truth),
+                 "-o", str(csv)]  # fmt: skip
     assert main(simulated) == 0
     out = tmp_path / "out"
     argv = ["calibrate", str(path), str(csv), "--params", "placement,world,marker"]
