@@ -17,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -205,10 +206,13 @@ def _urdf_tips(text: str, arm: Table | UrdfArm, q: Array) -> Array:
             " please report"
         )
     base_id, tip_id = model.getFrameId(base), model.getFrameId(tip)
+    followers = _followers(text, model, ids)
     out = np.empty((len(q), 4, 4))
     x = pin.neutral(model)
     for n, values in enumerate(q):
-        for j, value in zip(ids, values, strict=True):
+        moved = list(zip(ids, values, strict=True))
+        moved += [(j, m * values[k] + c) for j, (k, m, c) in followers.items()]
+        for j, value in moved:
             at = model.idx_qs[j]
             if model.nqs[j] == 2:  # a continuous joint: (cos, sin)
                 x[at : at + 2] = np.cos(value), np.sin(value)
@@ -216,4 +220,26 @@ def _urdf_tips(text: str, arm: Table | UrdfArm, q: Array) -> Array:
                 x[at] = value
         pin.framesForwardKinematics(model, data, x)
         out[n] = (data.oMf[base_id].actInv(data.oMf[tip_id])).homogeneous
+    return out
+
+
+def _followers(text: str, model: Any, ids: Sequence[int]) -> dict[int, tuple[int, float, float]]:
+    """The mimic joints of the file that follow a joint of the chain: Pinocchio's joint id
+    → (the leader's column in ``q``, multiplier, offset), the follower moving as
+    ``multiplier · leader + offset`` (Pinocchio reads them as independent joints)."""
+    from lxml import etree
+
+    from robokin.urdf_edit import xml_bytes
+
+    column = {model.names[j]: k for k, j in enumerate(ids)}
+    root = etree.fromstring(xml_bytes(text), etree.XMLParser(huge_tree=True))
+    out = {}
+    for joint in root.findall("joint"):
+        mimic = joint.find("mimic")
+        name = joint.get("name")
+        if mimic is None or mimic.get("joint") not in column or not model.existJointName(name):
+            continue
+        factor = float(mimic.get("multiplier", "1"))
+        offset = float(mimic.get("offset", "0"))
+        out[model.getJointId(name)] = (column[mimic.get("joint")], factor, offset)
     return out

@@ -54,7 +54,10 @@ class JointTags:
     first_child: int | None
 
 
-def _blank_declaration(data: bytes) -> bytes:
+def xml_bytes(text: str) -> bytes:
+    """``text`` as the UTF-8 bytes the XML parsers read: a declaration that lxml refuses
+    (blank lines before it, a version other than 1.x) blanked, byte for byte."""
+    data = text.encode("utf-8")
     match = _ODD_DECLARATION.match(data)
     if match is None:
         return data
@@ -166,7 +169,7 @@ def locate_joints(text: str, source: str | None = None) -> dict[str, JointTags]:
 
     Raises :class:`CalibrationError` (naming ``source``) when the text is not well-formed
     or the two parsers do not agree on where the joints are."""
-    data = _blank_declaration(text.encode("utf-8"))
+    data = xml_bytes(text)
     try:
         joints = _expat_joints(data)
         listed = _lxml_joints(data)
