@@ -178,7 +178,10 @@ def locate_joints(text: str, source: str | None = None) -> dict[str, JointTags]:
     located = [(name, tags.joint.line, tags) for name, tags in joints.items()]
     agree = len(located) == len(listed)
     for (name, line, tags), (lxml_name, lxml_line, origin) in zip(located, listed, strict=False):
-        agree = agree and name == lxml_name and min(line, _LXML_LINE_LIMIT) == lxml_line
+        # libxml2 numbers an element by the line its start tag ends on, expat by its start
+        last = line + data.count(b"\n", tags.joint.start, tags.joint.end)
+        lines = {min(line, _LXML_LINE_LIMIT), min(last, _LXML_LINE_LIMIT)}
+        agree = agree and name == lxml_name and lxml_line in lines
         own = None if tags.origin is None else dict(tags.origin.attributes)
         agree = agree and own == origin
         for tag in (tags.joint, tags.origin):

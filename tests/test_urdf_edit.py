@@ -220,3 +220,19 @@ def test_a_processing_instruction_holding_a_joint_is_not_one() -> None:
     assert pi in new
     assert new.count('<origin xyz="1 2 3" rpy="0 0 0"/>') == 1
     assert new.index('<origin xyz="1 2 3"') > new.index('<joint type="revolute" name="j2">')
+
+
+def test_start_tags_over_several_lines_are_located() -> None:
+    # as SolidWorks exports write them (go2.urdf): libxml2 and expat number such an
+    # element by different lines of its start tag
+    text = VENDOR.replace(
+        '<joint name="j1" type="revolute">', '<joint\n    name="j1"\n    type="revolute">'
+    )
+    text = text.replace(
+        "<origin rpy='0 0 0'   xyz = \"0 0 0.089159\" />",
+        '<origin\n      xyz="0 0 0.089159"\n      rpy="0 0 0" />',
+    )
+    new, _ = set_origins(text, {"j1": {"xyz": "1 2 3", "rpy": "0 0 0.5"}})
+    assert new == text.replace(
+        'xyz="0 0 0.089159"\n      rpy="0 0 0"', 'xyz="1 2 3"\n      rpy="0 0 0.5"'
+    )
