@@ -19,9 +19,10 @@ line (``robokin simulate --perturb placement=… --truth``, ``robokin calibrate`
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
+import re
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +31,7 @@ import pytest
 import yourdfpy
 from lxml import etree
 from test_dh_corpus import CHAINS
+from threadpoolctl import threadpool_limits
 
 from robokin.calibration import calibrate
 from robokin.cli import main
@@ -47,14 +49,39 @@ WORLD = transform(rpy_to_matrix([0.1, -0.2, 0.5]), [1.0, 0.3, 0.2])
 MARKER = np.array([[0.02, -0.01, 0.05]])
 
 
+def _signature(root: ET.Element, tip: str) -> tuple[tuple[str | None, ...], ...]:
+    """The chain from the root to ``tip`` as the kinematics see it (types, origins, axes,
+    limits; not names): copies of one robot in several files are one chain."""
+    parent = {_link(j, "child"): j for j in root.findall("joint")}
+    steps = []
+    while tip in parent:
+        joint = parent[tip]
+        parts = [joint.get("type")]
+        for tag, keys in (("origin", ("xyz", "rpy")), ("axis", ("xyz",)),
+                          ("limit", ("lower", "upper"))):  # fmt: skip
+            element = joint.find(tag)
+            parts += [None if element is None else element.get(key) for key in keys]
+        steps.append(tuple(parts))
+        tip = _link(joint, "parent")
+    return tuple(steps)
+
+
+def _link(joint: ET.Element, which: str) -> str:
+    element = joint.find(which)
+    return "" if element is None else element.get("link", "")
+
+
 def _distinct() -> list[tuple[str, Path, str]]:
-    """(label, file, tip) of each chain to test: one per distinct file content and chain."""
+    """(label, file, tip) of each chain to test: one per distinct kinematic chain of at
+    most :data:`MAX_JOINTS` moving joints."""
     seen, out = set(), []
     for label, path, routes in CHAINS:
-        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        text = path.read_text(encoding="utf-8", errors="replace")
+        root = ET.fromstring(re.sub(r"\A\s*<\?xml[^>]*\?>", "", text))
         for route in routes:
-            if len(route.joints) <= MAX_JOINTS and (digest, route.joints) not in seen:
-                seen.add((digest, route.joints))
+            signature = _signature(root, route.tip)
+            if len(route.joints) <= MAX_JOINTS and signature not in seen:
+                seen.add(signature)
                 out.append((label, path, route.tip))
     return out
 
@@ -172,10 +199,13 @@ def prove_written(written: Path, nominal: UrdfArm, result: CalibrationResult,
 
 
 def _calibrated(arm: UrdfArm, m: Measurements) -> CalibrationResult:
-    try:
-        return calibrate(arm, m, params=["placement", "world", "marker"])
-    except IdentifiabilityError:  # the group fails at the solution (issue 21, item 3)
-        return calibrate(arm, m, params=["offsets", "world", "marker"])
+    # BLAS on one thread, as the command line has it: small fits gain nothing from more,
+    # and on a busy machine their spinning threads made some fits 20 times slower
+    with threadpool_limits(limits=1, user_api="blas"):
+        try:
+            return calibrate(arm, m, params=["placement", "world", "marker"])
+        except IdentifiabilityError:  # the group fails at the solution (issue 21, item 3)
+            return calibrate(arm, m, params=["offsets", "world", "marker"])
 
 
 @pytest.mark.slow
