@@ -101,7 +101,9 @@ def fitted(
         labels += names_k
     if not qs:
         lower, upper = arm.limits()
-        qs.append(np.random.default_rng(0).uniform(lower, upper, (_RANDOM_POSES, arm.n)))
+        lo = np.maximum(np.minimum(lower, upper), -np.pi)  # finite, and in order
+        hi = np.minimum(np.maximum(lower, upper), np.pi)
+        qs.append(np.random.default_rng(0).uniform(lo, hi, (_RANDOM_POSES, arm.n)))
         labels += [f"{k} (a random pose)" for k in range(_RANDOM_POSES)]
     q = np.concatenate(qs)
     points = model_points(arm, q, world, markers)

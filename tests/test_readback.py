@@ -80,3 +80,16 @@ def test_a_table_file_that_differs_is_named_with_its_worst_sample(tmp_path: Path
     assert message.endswith(" m away from the fit; please report")
     gap = float(message.split(")")[1].split()[0])
     assert 1e-7 < gap < 1e-5  # l1 changed by 1 µm (it enters prp twice)
+
+
+def test_without_samples_random_poses_are_checked(tmp_path: Path) -> None:
+    table = load_table("prp")
+    frames = {"world": np.eye(4), "marker": np.eye(4)}
+    expected = fitted(table, frames, [])
+    lower, upper = table.limits()
+    assert len(expected.q) == 200 and expected.labels[0] == "0 (a random pose)"
+    assert np.all(expected.q >= np.maximum(lower, -np.pi))
+    assert np.all(expected.q <= np.minimum(upper, np.pi))
+    bad = dump_table(table.with_parameters({"l2": table.params["l2"] + 1e-3}))
+    with pytest.raises(InternalError, match=r"predicts sample \d+ \(a random pose\)"):
+        check_files([(tmp_path / "prp.toml", bad)], table, expected)
