@@ -512,9 +512,10 @@ def test_ik_targets_with_a_unit_separator_by_a_number_are_refused_on_both_paths(
 
 
 def test_commands_that_need_little_import_little(tmp_path: Path) -> None:
-    """convert, urdf, simulate and calibrate on a table load neither Pinocchio nor
-    matplotlib (calibration.png is drawn with Pillow), and a small CSV is read without
-    polars (its import costs more than numpy's parser takes for it)."""
+    """convert, urdf and simulate on a table load neither Pinocchio nor matplotlib, nor
+    does calibrate matplotlib (calibration.png is drawn with Pillow; Pinocchio reads back
+    the URDF it writes), and a small CSV is read without polars (its import costs more
+    than numpy's parser takes for it)."""
     import json
     import subprocess
 
@@ -542,7 +543,8 @@ def test_commands_that_need_little_import_little(tmp_path: Path) -> None:
     seen = json.loads(done.stdout.splitlines()[-1])
     assert [name for name, _, _ in seen] == ["convert", "urdf", "simulate", "calibrate"]
     assert all(status == 0 for _, status, _ in seen), seen
-    assert all(heavy == [] for _, _, heavy in seen), seen
+    allowed = {"calibrate": ["pinocchio"]}  # the read-back of the written URDF
+    assert all(heavy in ([], allowed.get(name)) for name, _, heavy in seen), seen
     assert (tmp_path / "out" / "calibration.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
