@@ -36,7 +36,7 @@ from threadpoolctl import threadpool_limits
 from robokin.calibration import calibrate
 from robokin.cli import main
 from robokin.errors import IdentifiabilityError
-from robokin.measurements import Measurements, read_measurements
+from robokin.measurements import Measurements, read_measurements, write_measurements
 from robokin.report import write_outputs
 from robokin.result import CalibrationResult
 from robokin.simulation import perturb_placement, simulate
@@ -324,3 +324,37 @@ def test_a_vendor_file_through_the_command_line(
     T = np.einsum("ij,njk->nik", WORLD, tips)
     points = T[:, :3, :3] @ MARKER[0] + T[:, :3, 3]
     assert float(np.abs(points - m.points[:, 0]).max()) < 1e-4  # 10 σ of the noise
+
+
+def test_a_ur5_with_its_transmissions_first_is_written_as_fitted(tmp_path: Path) -> None:
+    # issue 21 as found: ur_description's transmissions name each joint before its
+    # kinematic element; the old first-match writer put the corrections there, and the
+    # written file missed the validation poses by 3.8 mm where the console said 0.024 mm
+    from robokin.example_robots import robots_folder
+
+    text = (robots_folder() / "ur_description/urdf/ur5_robot.urdf").read_text()
+    blocks = re.findall(r"\s*<transmission.*?</transmission>", text, flags=re.S)
+    assert len(blocks) == 6
+    for block in blocks:
+        text = text.replace(block, "", 1)
+    at = text.index(">", text.index("<robot")) + 1
+    path = tmp_path / "ur5_ros.urdf"
+    path.write_text(text[:at] + "".join(blocks) + text[at:])
+    arm = load_urdf_arm(path)
+    truth = perturb_placement(arm, 0.001, 0.001, seed=3)
+    fit = simulate(truth, 60, 0.00005, seed=3, world=WORLD, markers=MARKER)
+    check = simulate(truth, 200, 0.0, seed=4, world=WORLD, markers=MARKER)
+    csv, validate = tmp_path / "fit.csv", tmp_path / "check.csv"
+    write_measurements(fit, csv, arm)
+    write_measurements(check, validate, arm)
+    out = tmp_path / "out"
+    assert main(["calibrate", str(path), str(csv), "--params", "placement,world,marker",
+                 "--validate", str(validate), "--out-dir", str(out)]) == 0  # fmt: skip
+    report = json.loads((out / "calibration.json").read_text())
+    frames = {name: np.array(f["matrix"]) for name, f in report["frames"].items()}
+    tips = pinocchio_tips(out / "ur5_ros_calibrated.urdf", arm, check.q)
+    T = np.einsum("ij,njk->nik", frames["world"], tips)
+    predicted = T[:, :3, :3] @ frames["marker"][:3, 3] + T[:, :3, 3]
+    rms = float(np.sqrt(np.mean(np.sum((predicted - check.points[:, 0]) ** 2, axis=1))))
+    assert rms == pytest.approx(report["rmse_validate"]["after"], rel=1e-6, abs=1e-12)
+    assert rms < 1e-4  # and it is the calibrated arm's: well below the 1 mm perturbation
