@@ -18,7 +18,6 @@ attribute values spliced in.
 from __future__ import annotations
 
 import io
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from xml.parsers import expat
@@ -26,11 +25,6 @@ from xml.parsers import expat
 from robokin.errors import CalibrationError
 
 _LXML_LINE_LIMIT = 65535  # libxml2 may report larger line numbers as this one
-# a declaration that lxml refuses (robokin.urdf_to_dh reads such files): blanked for both
-# parsers, byte for byte, so that the offsets stay those of the file
-_ODD_DECLARATION = re.compile(
-    rb"\A(?:\s+<\?xml\b[^>]*\?>|<\?xml\s+version\s*=\s*[\"'](?!1\.)[^>]*\?>)"
-)
 
 
 @dataclass(frozen=True)
@@ -56,12 +50,11 @@ class JointTags:
 
 def xml_bytes(text: str) -> bytes:
     """``text`` as the UTF-8 bytes the XML parsers read: a declaration that lxml refuses
-    (blank lines before it, a version other than 1.x) blanked, byte for byte."""
-    data = text.encode("utf-8")
-    match = _ODD_DECLARATION.match(data)
-    if match is None:
-        return data
-    return bytes(32 if b != 10 else 10 for b in match.group(0)) + data[match.end() :]
+    (blank lines before it, a version other than 1.x) blanked, byte for byte, as
+    :func:`robokin.urdf_to_dh.parse_urdf` reads such files."""
+    from robokin.urdf_to_dh import _lenient_declaration
+
+    return _lenient_declaration(text.encode("utf-8"))
 
 
 def _tag_end(data: bytes, start: int) -> int:
