@@ -236,3 +236,11 @@ def test_start_tags_over_several_lines_are_located() -> None:
     assert new == text.replace(
         'xyz="0 0 0.089159"\n      rpy="0 0 0"', 'xyz="1 2 3"\n      rpy="0 0 0.5"'
     )
+
+
+@pytest.mark.parametrize("declaration", ['<?xml version="0.0" ?>', '\n\n<?xml version="1.0"?>'])
+def test_a_declaration_lxml_refuses_is_kept_and_edited_around(declaration: str) -> None:
+    # pybullet_data writes version="0.0"; some files have blank lines before the declaration
+    text = VENDOR.replace('<?xml version="1.0" encoding="utf-8"?>', declaration, 1)
+    new, _ = set_origins(text, {"j1": {"xyz": "1 2 3"}})
+    assert new == text.replace('xyz = "0 0 0.089159"', 'xyz = "1 2 3"', 1)
