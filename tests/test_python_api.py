@@ -62,9 +62,11 @@ def test_calibration_result_write_gives_the_files_of_robokin_calibrate(tmp_path:
     names = sorted(p.name for p in written)
     assert names == sorted(["anthropomorphic_calibrated.toml", "anthropomorphic_calibrated.urdf",
                             "calibration.json", "calibration.png", "calibration.html"])  # fmt: skip
-    assert json.loads((tmp_path / "out/calibration.json").read_text()) == json.loads(
-        json.dumps(result.to_dict())
-    )
+    written_json = json.loads((tmp_path / "out/calibration.json").read_text())
+    provenance = {k: written_json.pop(k) for k in ("robokin_version", "command", "inputs",
+                                                   "outputs")}  # fmt: skip
+    assert written_json == json.loads(json.dumps(result.to_dict()))
+    assert str(data) in provenance["inputs"] and "calibration.html" in provenance["outputs"]
     again = robokin.load(tmp_path / "out/anthropomorphic_calibrated.toml")
     q = [0.3, 0.5, -0.4]
     assert np.allclose(robokin.fk(again, q), robokin.fk(result.table, q), atol=1e-12)

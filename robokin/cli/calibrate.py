@@ -26,6 +26,8 @@ from robokin.cli.common import (
 from robokin.vocabulary import LOSSES
 
 if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
+    from pathlib import Path
+
     from robokin.dh import Table
     from robokin.measurements import Measurements
     from robokin.pose_files import Poses
@@ -186,9 +188,8 @@ def run_simulate(args: argparse.Namespace) -> int:
     from robokin.cli.common import notes_stream, output_path, output_target, write_output
     from robokin.errors import RobokinError
     from robokin.measurements import ANGLES, UNITS
-    from robokin.simulation import perturb, perturb_placement, simulate, truth_table
-    from robokin.tables import dump_table
-    from robokin.urdf_arm import UrdfArm, corrected_urdf
+    from robokin.simulation import perturb, perturb_placement, simulate
+    from robokin.urdf_arm import UrdfArm
 
     table = load_model(args)
     poses = _poses(args, table)
@@ -260,10 +261,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         m = dataclasses.replace(m, index=poses.index)
     files = []
     if truth_path is not None:
-        truth = truth_table(table, values)
-        text = (corrected_urdf(truth) if isinstance(truth, UrdfArm)
-                else dump_table(truth, "The true arm of a robokin simulate run."))  # fmt: skip
-        files.append((truth_path, text))
+        files.append(_truth_file(truth_path, table, values, m, world, markers))
     from robokin.files import atomic_write_all, refuse_overwriting_inputs
     from robokin.measurements import measurements_csv
 
@@ -276,6 +274,31 @@ def run_simulate(args: argparse.Namespace) -> int:
     where = "standard output" if path is None else path
     print(f"wrote {m.n_samples} samples of {table.name} to {where}", file=notes_stream(path))
     return 0
+
+
+def _truth_file(
+    path: Path,
+    table: Table | UrdfArm,
+    values: dict[str, float],
+    m: Measurements,
+    world: Array | None,
+    markers: list[list[float]],
+) -> tuple[Path, str]:
+    """The ``--truth`` file: the true arm, read back and held to the simulated points
+    before noise (robokin.readback) before anything is written."""
+    import numpy as np
+
+    from robokin.readback import check_files, simulated
+    from robokin.simulation import truth_table
+    from robokin.tables import dump_table
+    from robokin.urdf_arm import UrdfArm, corrected_urdf
+
+    truth = truth_table(table, values)
+    text = (corrected_urdf(truth) if isinstance(truth, UrdfArm)
+            else dump_table(truth, "The true arm of a robokin simulate run."))  # fmt: skip
+    at = np.array(markers) if markers else None
+    check_files([(path, text)], truth, simulated(table, values, m, world, at))
+    return path, text
 
 
 def _sigma(text: str | None, units: str, angles: str) -> dict[str, float] | None:
@@ -319,12 +342,18 @@ def _prior(text: str | None, units: str, angles: str) -> dict[str, float] | None
 
 def run_calibrate(args: argparse.Namespace) -> int:
     from robokin.cli.common import output_folder
+    from robokin.provenance import output_lock
+
+    output_folder(args.out_dir)  # a mistyped folder is refused before the (long) fit
+    with output_lock(args.out_dir):  # one run per folder, from the start
+        return _run_calibrate(args)
+
+
+def _run_calibrate(args: argparse.Namespace) -> int:
     from robokin.errors import RobokinError
-    from robokin.files import json_text
     from robokin.measurements import outside_limits, read_measurements
     from robokin.report import write_outputs
 
-    output_folder(args.out_dir)  # a mistyped folder is refused before the (long) fit
     table = load_model(args)
     units = {"units": args.units, "angles": args.angles}
     same = {"allow_duplicate_markers": args.allow_duplicate_markers}
@@ -346,9 +375,12 @@ def run_calibrate(args: argparse.Namespace) -> int:
     for warning in calibration_warnings(result, measurements, validate):
         log.warning("%s", warning)
     command = "robokin " + " ".join(shlex.quote(a) for a in args.argv)
-    paths = write_outputs(result, args.out_dir, args.csv, command, [args.validate])
-    if args.json:
-        sys.stdout.write(json_text(result.to_dict()))
+    samples = [m for m in (measurements, validate) if m is not None]
+    paths = write_outputs(result, args.out_dir, args.csv, command, [args.validate], samples)
+    if args.json:  # what calibration.json holds, as written
+        from pathlib import Path
+
+        sys.stdout.write(Path(args.out_dir, "calibration.json").read_text(encoding="utf-8"))
         return 0
     if result.selection is not None:
         print(selection_table(result.selection))
