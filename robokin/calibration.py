@@ -34,7 +34,16 @@ from robokin.batch import FIT_WEIGHT, LOAD_AFTER, fk_batch, resolve_backend, too
 from robokin.chain_model import ParameterModel
 from robokin.dh import Table
 from robokin.errors import CalibrationError, IdentifiabilityError
-from robokin.identifiability import Dropped, Identifiability, analyse, join_and, select
+from robokin.identifiability import (
+    Dropped,
+    Identifiability,
+    analyse,
+    join_and,
+    physical_scales,
+    poorly_told_apart,
+    resolvable,
+    select,
+)
 from robokin.least_squares import Normal, levenberg_marquardt
 from robokin.measurements import Measurements
 from robokin.parameters import (
@@ -399,6 +408,184 @@ def _fit(model: ParameterModel, data: FitData, options: Options, start: _Start) 
     return _Fit(res, solution, inliers, scale, sigma_pos, sigma_rot if oriented else None)
 
 
+# --- 5–6 until settled: what the measurements resolve, and a plausible set-up -------------
+
+_SETTLE_ROUNDS = 8  # fits at most; each round before the last drops or holds something
+
+
+def _settle(problem: _Problem, options: Options) -> tuple[_Problem, _Fit, Statistics]:
+    """Fit, then drop the group members these measurements cannot resolve and hold a
+    ``world`` or marker the fit put out of reach; refit until nothing changes (bounded).
+
+    Resolvable is judged at the start and at the solution on the residuals over their noise
+    (the stated σ, else σ̂ of this fit) with physical scales (:func:`robokin.identifiability.
+    resolvable`).  Names given singly that cannot be resolved raise, unless ``reduce``.
+    """
+    reach = _reach(problem.model, problem.data)
+    for _ in range(_SETTLE_ROUNDS):
+        fitted = _fit(problem.model, problem.data, options, problem.start)
+        settled = _judge(problem, fitted, options, reach)
+        if settled is None:
+            break
+        problem = settled
+    return problem, fitted, _statistics(fitted)
+
+
+def _reach(model: ParameterModel, data: FitData) -> float:
+    """The arm's reach [m]: the farthest nominal tool0 from base_link over the poses."""
+    plain = ParameterModel(model.table, [], model.n_markers, False)
+    p = _tool_frames(plain, plain.values(None)[0], data.q)[:, :3, 3]
+    return max(float(np.sqrt(np.einsum("ij,ij->i", p, p).max())), 1e-3)
+
+
+def _weighted_factors(fitted: _Fit, options: Options, v0: Array) -> tuple[Array, Array]:
+    """The Jacobian's triangular factors at the start ``v0`` and at the solution, of the
+    residuals over their noise: the fit's weights, and for positions alone (weight 1 unless
+    σ is stated) divided by σ̂ of the solution."""
+    res, v, inliers = fitted.residuals, fitted.solution.x, fitted.inliers
+    keep = None if inliers.all() else inliers
+    r, R_sol = res.factored(v, keep)
+    P = len(v)
+    noise = 1.0
+    if res.data.rotations is None and not options.sigma_pos:
+        used = r[inliers] if keep is not None else r
+        noise = max(float(np.sqrt(np.einsum("ij,ij->", used, used) / (used.size - P))), 1e-300)
+    at_start = Residuals(res.model, res.data, res.w_pos, res.w_rot)
+    _, R_start = at_start.factored(v0, keep)
+    return R_start[:P, :P] / noise, R_sol[:P, :P] / noise
+
+
+def _judge(problem: _Problem, fitted: _Fit, options: Options, reach: float) -> _Problem | None:
+    """The problem with what the fit cannot resolve dropped and an implausible set-up held,
+    or None when the fit stands."""
+    model = problem.model
+    v0, v = model.start(), fitted.solution.x
+    order = [model.kinds.index(k) for k in chain_order(model.kinds, model.table)]
+    scales = physical_scales(model.kinds, model.table, reach)
+    drops: dict[int, Dropped] = {}
+    for R in _weighted_factors(fitted, options, v0):
+        for k, d in resolvable(R, model.names, order, scales).dropped:
+            drops.setdefault(k, d)
+    broken = [k for k in drops if model.kinds[k] not in problem.grouped]
+    if broken and not options.reduce:
+        sentences = "; ".join(drops[k].sentence() for k in sorted(broken))
+        raise IdentifiabilityError(
+            f"these measurements cannot resolve {join_and([model.names[k] for k in broken])}"
+            f" ({sentences}; fix parameters at their nominal values with fix=…, or let"
+            " reduce=True drop them)",
+            [drops[k].to_dict() for k in sorted(broken)],
+            arguments=("fix", "reduce"),
+        )
+    if not drops:
+        drops = _rank_deficient(problem, fitted, order)
+    if drops:  # the set-up is judged once the fit resolves what it fits
+        _warn_inseparable(model, drops)
+    else:
+        drops = _implausible(model, v, v0, reach)
+    return _without(problem, drops, order) if drops else None
+
+
+def _rank_deficient(problem: _Problem, fitted: _Fit, order: list[int]) -> dict[int, Dropped]:
+    """Group members that :func:`_statistics` would find numerically unidentifiable at the
+    solution (exact data, where σ̂ is rounding): the last in chain order of each group."""
+    res, v, inliers = fitted.residuals, fitted.solution.x, fitted.inliers
+    _, R_aug = res.factored(v, None if inliers.all() else inliers)
+    P = len(v)
+    names = problem.model.names
+    out: dict[int, Dropped] = {}
+    for group in analyse(R_aug[:P, :P], names).unidentifiable:
+        members = [names.index(n) for n in group.params]
+        free = [k for k in order if k in members and problem.model.kinds[k] in problem.grouped]
+        if free:
+            others = tuple(n for n in group.params if n != names[free[-1]])
+            out[free[-1]] = Dropped(names[free[-1]], others)
+    return out
+
+
+def _implausible(model: ParameterModel, v: Array, v0: Array, reach: float) -> dict[int, Dropped]:
+    """The fitted ``world`` members when the fit moved it farther than the reach from its
+    start, and a marker's translation members when the fit put it farther than the reach
+    from tool0, each frame with one warning."""
+    out: dict[int, Dropped] = {}
+
+    def fitted(frame: str, axes: Sequence[str]) -> list[int]:
+        kinds = [FrameAxis(frame, a) for a in axes]
+        return [k for k, kind in enumerate(model.kinds) if kind in kinds]
+
+    def hold(frame: str, members: list[int], why: str) -> None:
+        log.warning("%s: %s, farther than the arm's reach (%.3g m)", frame, why, reach)
+        out.update({k: Dropped(model.names[k], (), why) for k in members})
+
+    start, end = model.frame_at(v0, "world")[:3, 3], model.frame_at(v, "world")[:3, 3]
+    moved = float(np.linalg.norm(end - start))
+    if fitted("world", AXES) and moved > reach:
+        hold("world", fitted("world", AXES), f"held at its start: the fit moved it {moved:.3g} m")
+    for frame in model.marker_frames:
+        far = float(np.linalg.norm(model.frame_at(v, frame)[:3, 3]))
+        if fitted(frame, AXES[:3]) and far > reach:
+            why = f"held at tool0's origin: the fit put it {far:.3g} m from tool0"
+            hold(frame, fitted(frame, AXES[:3]), why)
+    return out
+
+
+def _warn_inseparable(model: ParameterModel, drops: dict[int, Dropped]) -> None:
+    """One warning per marker whose dropped translation members the world frame absorbs
+    (:func:`_without` holds them at tool0's origin)."""
+    for frame in model.marker_frames:
+        shifts = [FrameAxis(frame, a) for a in AXES[:3]]
+        mixed = [model.names[k] for k, d in drops.items() if model.kinds[k] in shifts
+                 and any(a.startswith("world.") for a in d.absorbed_by)]  # fmt: skip
+        if mixed:
+            log.warning(
+                "%s: these poses cannot separate it from the world frame (the tool's orientation"
+                " barely changes between them): %s held at tool0's origin",
+                frame,
+                join_and(mixed),
+            )
+
+
+def _without(problem: _Problem, drops: dict[int, Dropped], order: list[int]) -> _Problem:
+    """``problem`` with the ``drops`` no longer fitted: the arm's at nominal, ``world`` at its
+    start, a marker's translation at tool0's origin (its start leans on what was dropped);
+    ``world`` then registered again with the markers so held."""
+    model = problem.model
+    kinds = [kind for k, kind in enumerate(model.kinds) if k not in drops]
+    if not kinds:
+        raise CalibrationError("nothing to fit: these measurements resolve none of the parameters")
+    kept = ParameterModel(model.table, kinds, model.n_markers, model.orientation)
+    kept.setup = model.setup.copy()
+    zeroed = False
+    for k in drops:
+        kind = model.kinds[k]
+        if (
+            isinstance(kind, FrameAxis)
+            and kind.frame.startswith("marker")
+            and kind.axis in AXES[:3]
+        ):
+            kept.setup[kept.slot_of(kind)] = 0.0
+            zeroed = True
+    world = [FrameAxis("world", a) for a in AXES]
+    if zeroed and all(kind in kinds for kind in world):
+        _register_world(kept, problem.data)
+    dropped = [*problem.dropped, *(drops[k] for k in order if k in drops)]
+    return replace(problem, model=kept, dropped=dropped, start=_start_of(kept, problem.data))
+
+
+def _register_world(model: ParameterModel, data: FitData) -> None:
+    """``world``'s start registered again onto the nominal arm with the markers as set."""
+    plain = ParameterModel(model.table, [], model.n_markers, False)
+    tool = _tool_frames(plain, plain.values(None)[0], data.q)
+    markers = np.array([model.frame_at(None, f)[:3, 3] for f in model.marker_frames])
+    found = register(tool, data.points, markers, fit_world=True, fit_markers=False)
+    model.set_frame("world", found.world)
+
+
+def _start_of(model: ParameterModel, data: FitData) -> _Start:
+    """The residuals and normal equations at ``model``'s start, unit weights."""
+    r, R_aug = Residuals(model, data, 1.0, 1.0).factored(model.start())
+    return _Start(r, Normal.of_gram(R_aug.T @ R_aug))
+
+
 # --- 6. statistics and the result ---------------------------------------------------------
 
 
@@ -440,7 +627,7 @@ def _statistics(fitted: _Fit) -> Statistics:
     if ident.condition_number is not None and ident.condition_number > ILL_CONDITIONED:
         log.warning(
             "the poses barely tell %s apart (condition number %.3g): expect large error bars",
-            ", ".join(res.model.names),
+            join_and(poorly_told_apart(R, res.model.names, ILL_CONDITIONED)),
             ident.condition_number,
         )
     return Statistics(
@@ -548,6 +735,7 @@ class _Problem:
     fit: IntArray  # indices of the fitted samples
     hold: IntArray  # and of the held-out ones
     start: _Start
+    grouped: frozenset[Kind] = frozenset()  # the kinds that came from a group
 
 
 def _prepare(table: Table | UrdfArm, m: Measurements, options: Options, units: str) -> _Problem:
@@ -564,7 +752,7 @@ def _prepare(table: Table | UrdfArm, m: Measurements, options: Options, units: s
     model, dropped, start = _identify(model, data, grouped, options.reduce, factored)
     if any(isinstance(k, DHEntry) for k in grouped):  # the dh group was asked for
         _warn_parallel_axes(model)
-    return _Problem(model, dropped, data, fit, hold, start)
+    return _Problem(model, dropped, data, fit, hold, start, frozenset(grouped))
 
 
 def _calibrate(
@@ -575,8 +763,7 @@ def _calibrate(
     units: dict[str, str],
 ) -> CalibrationResult:
     problem = _prepare(table, measurements, options, units["positions"])
-    fitted = _fit(problem.model, problem.data, options, problem.start)
-    stats = _statistics(fitted)
+    problem, fitted, stats = _settle(problem, options)
     return _result(table, measurements, options, problem, fitted, stats, validate, units)
 
 

@@ -9,6 +9,15 @@ parameter changes that no pose can see.  Each such group is described in words.
 taking the columns in a given order, it keeps each one whose component outside the span of
 those already kept is more than :data:`SELECT_TOLERANCE` of its own length, and names for
 every dropped one the kept parameters that absorb it.
+
+:func:`resolvable` makes the same choice against what the measurements can resolve rather
+than against rounding (the README's "Calibrating a real arm", "Groups"): on the Jacobian of
+the residuals divided by their noise σ, each column multiplied by its parameter's physical
+scale (the arm's reach for a length, 1 rad for an angle), a parameter is kept only when a
+move of one scale along it, the kept ones compensating as best they can, changes the
+weighted residuals by at least :data:`RESOLVE` in norm: when its standard error, given the
+kept parameters, is below 1/RESOLVE of its scale.  Scaling by column norm would make that
+test meaningless (every column would then be "one" long, whatever its effect on the data).
 """
 
 from __future__ import annotations
@@ -19,13 +28,22 @@ from typing import Any, cast
 
 import numpy as np
 
+from robokin.dh import Table
+from robokin.parameters import DHEntry, FrameAxis, Kind, Named, Placement
 from robokin.spatial import Array
+from robokin.urdf_arm import UrdfArm
 
 RANK_TOLERANCE = 1e-8  # singular values below this × the largest count as zero
 SELECT_TOLERANCE = 1e-7  # a column this close (relatively) to the kept ones adds nothing
 DEAD_COLUMN = 1e-10  # a column shorter than this × the longest has no numerical effect
 _INVOLVED = 1e-6  # null-vector entries smaller than this × the largest are not involved
 _ABSORBER = 1e-3  # kept columns with a smaller share of a dropped one are not named
+# A move of one physical scale (the reach, 1 rad) must change the residuals, in units of
+# their noise, by this much in norm: the standard error along the direction must be below a
+# tenth of the scale (0.1 rad; a tenth of the reach).  Geometric errors worth calibrating are
+# millimetres and milliradians, resolved a hundred times better than that; a direction
+# redundant up to a rounding (π/2 written 1.571: 2e-4 rad) is resolved about ten times worse.
+RESOLVE = 10.0
 
 
 @dataclass(frozen=True)
@@ -35,13 +53,19 @@ class Dropped:
     name: str
     absorbed_by: tuple[str, ...]
 
+    reason: str = ""  # what qualifies "absorbed by" (or replaces it when nothing absorbs it)
+
     def sentence(self) -> str:
         if not self.absorbed_by:
-            return f"{self.name}: no effect on any measurement"
-        return f"{self.name}: absorbed by {join_and(list(self.absorbed_by))}"
+            return f"{self.name}: {self.reason or 'no effect on any measurement'}"
+        absorbed = f"{self.name}: absorbed by {join_and(list(self.absorbed_by))}"
+        return f"{absorbed} ({self.reason})" if self.reason else absorbed
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "absorbed_by": list(self.absorbed_by)}
+        out: dict[str, Any] = {"name": self.name, "absorbed_by": list(self.absorbed_by)}
+        if self.reason:
+            out["reason"] = self.reason
+        return out
 
 
 @dataclass(frozen=True)
@@ -74,36 +98,126 @@ def select(J: Array, names: Sequence[str], order: Sequence[int]) -> Selection:
     Columns are compared at unit length (metres and radians alike); a dead column (see
     :func:`dead_columns`) is always dropped.
     """
+    return _greedy(J, names, order, None)
+
+
+def resolvable(
+    J: Array,
+    names: Sequence[str],
+    order: Sequence[int],
+    scales: Sequence[float],
+    threshold: float = RESOLVE,
+) -> Selection:
+    """:func:`select` judged against the noise: ``J`` ``(m, p)`` is the Jacobian of the
+    residuals divided by their σ, ``scales`` each parameter's physical scale [m or rad].
+
+    Column ``k`` is kept when it passes :func:`select`'s test and its part outside the span of
+    the kept columns, times ``scales[k]``, is at least ``threshold`` long: a move of one scale
+    changes the weighted residuals by that much.  A column that is shorter than ``threshold``
+    on its own is dropped as below the noise (``reason``), one that the kept ones explain is
+    absorbed by them.
+    """
+    return _greedy(J, names, order, np.asarray(scales, dtype=float), threshold)
+
+
+def _greedy(
+    J: Array,
+    names: Sequence[str],
+    order: Sequence[int],
+    scales: Array | None,
+    threshold: float = RESOLVE,
+) -> Selection:
+    """The choice of :func:`select` (``scales`` None) or :func:`resolvable`."""
     R = triangular(J)
     norms = np.linalg.norm(R, axis=0)
     dead = set(dead_columns(R))
+    if scales is not None:  # too short on its own to be seen through the noise
+        quiet = {k for k in range(R.shape[1]) if norms[k] * scales[k] < threshold} - dead
+    else:
+        quiet = set()
     basis = np.zeros((R.shape[0], 0))
     kept: list[int] = []
     dropped: list[int] = []
+    noisy: set[int] = set()
     for k in order:
-        if k in dead:
+        if k in dead or k in quiet:
             dropped.append(k)
             continue
         c = R[:, k] / norms[k]
         for _ in range(2):  # twice is enough (Gram–Schmidt re-orthogonalised)
             c = c - basis @ (basis.T @ c)
         size = float(np.linalg.norm(c))
-        if size > SELECT_TOLERANCE:
+        seen = scales is None or size * norms[k] * scales[k] >= threshold
+        if size > SELECT_TOLERANCE and seen:
             basis = np.column_stack([basis, c / size])
             kept.append(k)
         else:
             dropped.append(k)
+            if size > SELECT_TOLERANCE:  # only the noise hides it
+                noisy.add(k)
     out = []
     for k in dropped:
         absorbers: tuple[str, ...] = ()
-        if k not in dead and kept:
+        if k not in dead and k not in quiet and kept:
             scaled = R[:, kept] / norms[kept]
             coef, *_ = np.linalg.lstsq(scaled, R[:, k] / norms[k], rcond=None)
             share = np.abs(coef)
             big = [j for j in np.argsort(-share) if share[j] > _ABSORBER * share.max()]
             absorbers = tuple(names[kept[j]] for j in big)
-        out.append((k, Dropped(names[k], absorbers)))
+        if k in quiet:
+            reason = "its effect on the measurements is below their noise"
+        else:
+            reason = "to within the measurements' noise" if k in noisy and absorbers else ""
+        out.append((k, Dropped(names[k], absorbers, reason)))
     return Selection(tuple(kept), tuple(out))
+
+
+def physical_scales(kinds: Sequence[Kind], table: Table | UrdfArm, reach: float) -> list[float]:
+    """Each parameter's physical scale for :func:`resolvable`: ``reach`` [m] for a length,
+    1 rad for an angle (a named parameter is an angle when it appears only in angles)."""
+    out = []
+    for kind in kinds:
+        if isinstance(kind, FrameAxis | Placement) and kind.axis in ("x", "y", "z"):
+            angle = False
+        elif isinstance(kind, FrameAxis):
+            angle = True
+        elif isinstance(kind, Placement) and kind.axis == "offset":
+            joints = table.joints
+            index = (table.joint_names.index(kind.joint) if isinstance(table, UrdfArm)
+                     else int(kind.joint[5:]) - 1)  # fmt: skip
+            angle = joints[index].type == "revolute"
+        elif isinstance(kind, Placement):
+            angle = True
+        elif isinstance(kind, DHEntry):
+            angle = kind.field in ("alpha", "theta")
+        else:
+            angle = isinstance(table, Table) and _only_in_angles(kind, table)
+        out.append(1.0 if angle else reach)
+    return out
+
+
+def _only_in_angles(kind: Named, table: Table) -> bool:
+    offsets = [o for o in (table.base, table.tool, *(j.placement for j in table.joints)) if o]
+    angles = [e for j in table.joints for e in (j.alpha, j.theta)]
+    angles += [e for o in offsets for e in o.rpy]
+    lengths = [e for j in table.joints for e in (j.a, j.d)] + [e for o in offsets for e in o.xyz]
+    used = [kind.name in e.names for e in angles]
+    return any(used) and not any(kind.name in e.names for e in lengths)
+
+
+def poorly_told_apart(J: Array, names: Sequence[str], condition: float) -> list[str]:
+    """The parameters in the directions of the column-scaled ``J`` whose singular value is
+    below the largest / ``condition``: those the poses barely tell apart."""
+    norms = np.linalg.norm(J, axis=0)
+    _, s, Vt = np.linalg.svd(triangular(J / np.where(norms > 0.0, norms, 1.0)))
+    weak = Vt[s * condition < s[0]] if s.size else Vt[:0]
+    if not weak.size:
+        return []
+    share = np.abs(weak).max(axis=0)
+    return [n for n, x in zip(names, share, strict=True) if x > _WEAK_SHARE]
+
+
+_WEAK_SHARE = 0.1  # a parameter with a smaller share of every weak direction is not named
 
 
 @dataclass(frozen=True)
