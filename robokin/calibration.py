@@ -418,13 +418,17 @@ def _settle(problem: _Problem, options: Options) -> tuple[_Problem, _Fit, Statis
     ``world`` or marker the fit put out of reach; refit until nothing changes (bounded).
 
     Resolvable is judged at the start and at the solution on the residuals over their noise
-    (the stated σ, else σ̂ of this fit) with physical scales (:func:`robokin.identifiability.
-    resolvable`).  Names given singly that cannot be resolved raise, unless ``reduce``.
+    with physical scales (:func:`robokin.identifiability.resolvable`): the stated σ, else σ̂
+    of the first fit, the one with every parameter asked for (a later fit without some is
+    worse, and its misfit is not the instrument's noise).  Names given singly that cannot be
+    resolved raise, unless ``reduce``.
     """
     reach = _reach(problem.model, problem.data)
+    noise: tuple[float, float] | None = None
     for _ in range(_SETTLE_ROUNDS):
         fitted = _fit(problem.model, problem.data, options, problem.start)
-        settled = _judge(problem, fitted, options, reach)
+        noise = noise or _noise(fitted, options)
+        settled = _judge(problem, fitted, options, reach, noise)
         if settled is None:
             break
         problem = settled
@@ -438,24 +442,33 @@ def _reach(model: ParameterModel, data: FitData) -> float:
     return max(float(np.sqrt(np.einsum("ij,ij->i", p, p).max())), 1e-3)
 
 
-def _weighted_factors(fitted: _Fit, options: Options, v0: Array) -> tuple[Array, Array]:
-    """The Jacobian's triangular factors at the start ``v0`` and at the solution, of the
-    residuals over their noise: the fit's weights, and for positions alone (weight 1 unless
-    σ is stated) divided by σ̂ of the solution."""
-    res, v, inliers = fitted.residuals, fitted.solution.x, fitted.inliers
+def _noise(fitted: _Fit, options: Options) -> tuple[float, float]:
+    """σ_pos [m] and σ_rot [rad] of the measurements: as stated, else as the fit estimated
+    them (with orientations), else σ̂ of its position residuals (per coordinate, on the
+    inliers, over the degrees of freedom; an exact fit's is rounding, floored as in _fit)."""
+    if fitted.sigma_rot is not None:
+        return fitted.sigma_pos, fitted.sigma_rot
+    if options.sigma_pos:
+        return options.sigma_pos, 1.0
+    pos, _ = fitted.residuals.raw(fitted.solution.x)
+    used = pos[fitted.inliers]
+    dof = used.size - len(fitted.solution.x)
+    return max(float(np.sqrt(np.einsum("ijk,ijk->", used, used) / dof)), 1e-12), 1.0
+
+
+def _weighted_factors(fitted: _Fit, v0: Array, noise: tuple[float, float]) -> tuple[Array, ...]:
+    """The triangular factors of the Jacobian of the residuals over their ``noise``, at the
+    start ``v0`` and at the solution (over the fit's inliers)."""
+    res, inliers = fitted.residuals, fitted.inliers
     keep = None if inliers.all() else inliers
-    r, R_sol = res.factored(v, keep)
-    P = len(v)
-    noise = 1.0
-    if res.data.rotations is None and not options.sigma_pos:
-        used = r[inliers] if keep is not None else r
-        noise = max(float(np.sqrt(np.einsum("ij,ij->", used, used) / (used.size - P))), 1e-300)
-    at_start = Residuals(res.model, res.data, res.w_pos, res.w_rot)
-    _, R_start = at_start.factored(v0, keep)
-    return R_start[:P, :P] / noise, R_sol[:P, :P] / noise
+    weighted = Residuals(res.model, res.data, 1.0 / noise[0], 1.0 / noise[1])
+    P = len(v0)
+    return tuple(weighted.factored(v, keep)[1][:P, :P] for v in (v0, fitted.solution.x))
 
 
-def _judge(problem: _Problem, fitted: _Fit, options: Options, reach: float) -> _Problem | None:
+def _judge(
+    problem: _Problem, fitted: _Fit, options: Options, reach: float, noise: tuple[float, float]
+) -> _Problem | None:
     """The problem with what the fit cannot resolve dropped and an implausible set-up held,
     or None when the fit stands."""
     model = problem.model
@@ -463,7 +476,7 @@ def _judge(problem: _Problem, fitted: _Fit, options: Options, reach: float) -> _
     order = [model.kinds.index(k) for k in chain_order(model.kinds, model.table)]
     scales = physical_scales(model.kinds, model.table, reach)
     drops: dict[int, Dropped] = {}
-    for R in _weighted_factors(fitted, options, v0):
+    for R in _weighted_factors(fitted, v0, noise):
         for k, d in resolvable(R, model.names, order, scales).dropped:
             drops.setdefault(k, d)
     broken = [k for k in drops if model.kinds[k] not in problem.grouped]

@@ -256,21 +256,40 @@ def test_to_dict_is_json_and_holds_what_the_spec_lists() -> None:
     assert data["n_samples"] == 100
 
 
-def test_nearly_unidentifiable_poses_fit_with_a_warning_and_wide_intervals(
-    caplog: pytest.LogCaptureFixture,
-) -> None:
+def _q3_barely_moving(noise: float) -> Measurements:
     table = robokin.load_table("anthropomorphic")
     rng = np.random.default_rng(3)
     Q = rng.uniform(-np.pi, np.pi, size=(200, 3))
     Q[:, 2] = rng.uniform(-1e-5, 1e-5, size=200)  # q3 barely moves: l2 ~ l3
     X = robokin.fk_batch(table.with_parameters(STUDY_TRUTH), Q)[:, :3, 3]
-    m = Measurements(np.arange(200), Q, X + rng.normal(0, 0.001, size=X.shape))
+    return Measurements(np.arange(200), Q, X + rng.normal(0, noise, size=X.shape))
+
+
+def test_nearly_unidentifiable_poses_fit_with_a_warning_and_wide_intervals(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    # measured to 1 µm, q3's 1e-5 rad of motion tells l2 from l3 (barely)
+    table = robokin.load_table("anthropomorphic")
+    m = _q3_barely_moving(1e-6)
     with caplog.at_level("WARNING", logger="robokin"):
         result = calibrate(table, m)
-    assert "barely tell" in caplog.text
+    # the warning names the two it means, not l1
+    assert "the poses barely tell l2 and l3 apart" in caplog.text
     se = {p.name: p.std_error for p in result.params}
     assert se["l2"] > 100 * se["l1"]
     assert result.identifiability.condition_number > 1e4
+
+
+def test_nearly_unidentifiable_named_parameters_are_refused_when_the_noise_hides_them() -> None:
+    # measured to 1 mm, the same 1e-5 rad of q3 cannot resolve l2 from l3: a change of one
+    # metre in l2 − l3 moves the points by far less than the noise (before, judged against
+    # rounding alone, this fitted l2 and l3 with ± of metres)
+    table = robokin.load_table("anthropomorphic")
+    with pytest.raises(IdentifiabilityError, match=r"cannot resolve l3 \(l3: absorbed by l2"):
+        calibrate(table, _q3_barely_moving(1e-3))
+    result = calibrate(table, _q3_barely_moving(1e-3), reduce=True)
+    assert [p.name for p in result.params] == ["l1", "l2"]
+    assert [d.name for d in result.dropped] == ["l3"]
 
 
 _STACKED = """\

@@ -1,0 +1,197 @@
+"""Groups never fail, identifiability follows the noise, the set-up stays plausible.
+
+A URDF that writes π/2 as 1.571 makes parameters redundant up to 2e-4 rad: judged against
+rounding they pass, and the fit wanders tens of metres along the direction the poses cannot
+see.  Judged against the noise they are dropped.  A marker on a tool whose orientation barely
+changes cannot be told from the world frame: it is held at tool0's origin, with a warning.
+"""
+
+from __future__ import annotations
+
+import json
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import robokin
+from robokin.calibration import _implausible, calibrate
+from robokin.chain_model import ParameterModel
+from robokin.cli import main
+from robokin.errors import IdentifiabilityError
+from robokin.measurements import measurements_csv
+from robokin.parameters import AXES, expand
+from robokin.simulation import perturb_placement, simulate
+from robokin.spatial import rpy_to_matrix, transform
+from robokin.urdf_arm import corrected_urdf, load_urdf_arm
+
+ROBOTS = "cmeel.prefix/share/example-robot-data/robots"
+UR5_URDF = Path(str(metadata.distribution("example-robot-data").locate_file(ROBOTS)))
+UR5_URDF = UR5_URDF / "ur_description/urdf/ur5_robot.urdf"
+WORLD = transform(rpy_to_matrix(np.radians([0.0, 0.0, 30.0])), [1.0, 0.2, 0.3])
+MARKER = np.array([[0.03, -0.02, 0.08]])
+NOISE = 0.0015  # [m] per coordinate
+
+
+def _joint_origins(urdf: Path, Q: np.ndarray) -> np.ndarray:
+    """``(N, joints, 3)``: every moving joint's frame origin in the URDF's root, by Pinocchio."""
+    model = pin.buildModelFromUrdf(str(urdf))
+    data = model.createData()
+    out = []
+    for q in Q:
+        pin.forwardKinematics(model, data, q)
+        out.append([data.oMi[j].translation.copy() for j in range(1, model.njoints)])
+    return np.array(out)
+
+
+def _in(world: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return points @ world[:3, :3].T + world[:3, 3]
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_a_urdf_with_pi_over_2_written_1_571_calibrates_with_groups(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], seed: int
+) -> None:
+    rounded = tmp_path / "ur5_robot.urdf"
+    rounded.write_text(
+        UR5_URDF.read_text().replace("1.57079632679", "1.571").replace("3.14159265359", "3.142")
+    )
+    nominal = load_urdf_arm(rounded)
+    truth = perturb_placement(load_urdf_arm(UR5_URDF), 0.001, 0.001, seed=seed)  # exact π/2
+    m = simulate(truth, 40, NOISE, seed=seed + 100, world=WORLD, markers=MARKER)
+    check = simulate(truth, 200, 0.0, seed=seed + 200, world=WORLD, markers=MARKER)
+    for name, samples in (("tracker.csv", m), ("check.csv", check)):
+        (tmp_path / name).write_text(measurements_csv(samples, nominal))
+    out = tmp_path / "out"
+    status = main(["calibrate", str(rounded), str(tmp_path / "tracker.csv"), "--params",
+                   "placement,world,marker", "--validate", str(tmp_path / "check.csv"),
+                   "--out-dir", str(out)])  # fmt: skip
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
+    # the redundancy the rounding hides is named, with what absorbs it
+    assert "not fitted: shoulder_lift_joint.x: absorbed by world.z" in captured.out
+    assert "(to within the measurements' noise)" in captured.out
+    report = json.loads((out / "calibration.json").read_text())
+    (lift,) = [d for d in report["dropped"] if d["name"] == "shoulder_lift_joint.x"]
+    assert "world.z" in lift["absorbed_by"]
+    # the written file's link frames, in the instrument frame, are where the true arm's are
+    # (on main the fit moved world.z and shoulder_lift_joint.x by tens of metres together)
+    Q = check.q[:20]
+    truth_urdf = tmp_path / "truth.urdf"
+    truth_urdf.write_text(corrected_urdf(truth))
+    world = np.array(report["frames"]["world"]["matrix"])
+    fitted = _in(world, _joint_origins(out / "ur5_robot_calibrated.urdf", Q))
+    true = _in(WORLD, _joint_origins(truth_urdf, Q))
+    assert np.abs(fitted - true).max() < 0.02  # [m]: centimetres, not metres
+    # and the held-out points are predicted to better than one noisy measurement
+    assert report["rmse_validate"]["after"] < np.sqrt(3) * NOISE
+
+
+def _one_tool_orientation(seed: int, n: int = 40) -> np.ndarray:
+    """UR5 poses that keep the tool's orientation (q2 + q3 + q4 fixed, q1, q5, q6 fixed), to
+    within a controller's 0.1 mrad."""
+    rng = np.random.default_rng(seed)
+    Q = np.tile([0.3, 0.0, 0.0, 0.0, 0.7, 0.2], (n, 1))
+    Q[:, 1] = rng.uniform(-2.0, -1.0, n)
+    Q[:, 2] = rng.uniform(0.5, 1.5, n)
+    Q[:, 3] = -Q[:, 1] - Q[:, 2] - np.pi / 2
+    return Q + rng.normal(0.0, 1e-4, Q.shape)
+
+
+def test_a_marker_the_poses_cannot_separate_from_the_world_is_held_with_a_warning(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    ur5 = robokin.load_table("ur5")
+    marker = np.array([[0.02, -0.01, 0.05]])
+    m = simulate(ur5, 0, 0.001, seed=1, world=WORLD, markers=marker, poses=_one_tool_orientation(1))
+    check = simulate(ur5, 200, 0.0, seed=2, world=WORLD, markers=marker)
+    for name, samples in (("tracker.csv", m), ("check.csv", check)):
+        (tmp_path / name).write_text(measurements_csv(samples, ur5))
+    out = tmp_path / "out"
+    status = main(["calibrate", "ur5", str(tmp_path / "tracker.csv"), "--params", "world,marker",
+                   "--validate", str(tmp_path / "check.csv"), "--out-dir", str(out)])  # fmt: skip
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
+    warnings = [line for line in captured.err.splitlines() if "cannot separate" in line]
+    assert warnings == [
+        "robokin: warning: marker: these poses cannot separate it from the world frame (the"
+        " tool's orientation barely changes between them): marker.x, marker.y and marker.z"
+        " held at tool0's origin"
+    ]
+    report = json.loads((out / "calibration.json").read_text())
+    # on main the marker landed 1.3 m from tool0 and the check points 1.7 m off
+    assert np.linalg.norm(report["frames"]["marker"]["xyz"]) == 0.0
+    assert report["rmse_validate"]["after"] < 0.12  # the marker's own 5.5 cm, turned
+    assert {d["name"] for d in report["dropped"]} == {"marker.x", "marker.y", "marker.z"}
+
+
+def test_a_marker_farther_than_the_reach_is_held_at_tool0_with_a_warning(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    # a "marker" 2 m from tool0 on an arm that reaches 1 m is a set-up error, not a marker
+    ur5 = robokin.load_table("ur5")
+    m = simulate(ur5, 40, 0.001, seed=3, world=WORLD, markers=np.array([[0.0, 0.0, 2.0]]))
+    with caplog.at_level("WARNING", logger="robokin"):
+        result = calibrate(ur5, m, ["world", "marker"])
+    (line,) = [r.getMessage() for r in caplog.records if "held" in r.getMessage()]
+    assert line.startswith("marker: held at tool0's origin: the fit put it 2 m from tool0,")
+    assert line.endswith("farther than the arm's reach (0.959 m)")  # the UR5's, over the poses
+    np.testing.assert_array_equal(result.frames["marker"][:3, 3], 0.0)
+    assert [p.name for p in result.params] == [f"world.{a}" for a in AXES]
+    # with the marker where a marker can be, nothing is held
+    near = simulate(ur5, 40, 0.001, seed=3, world=WORLD, markers=MARKER)
+    assert calibrate(ur5, near, ["world", "marker"]).dropped == ()
+
+
+def test_a_world_frame_the_fit_moved_out_of_reach_is_held_at_its_start(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    ur5 = robokin.load_table("ur5")
+    kinds, _ = expand(["world", "joint2.a"], ur5)
+    model = ParameterModel(ur5, kinds)
+    model.set_frame("world", WORLD)
+    v0 = model.start()
+    near, far = v0.copy(), v0.copy()
+    near[:3] += [0.5, 0.0, 0.0]  # [m]: within the reach of 1 m
+    far[:3] += [0.0, 3.0, 4.0]
+    assert _implausible(model, near, v0, 1.0) == {}
+    with caplog.at_level("WARNING", logger="robokin"):
+        held = _implausible(model, far, v0, 1.0)
+    assert sorted(held) == [0, 1, 2, 3, 4, 5]  # every world member, not joint2.a
+    assert held[2].sentence() == "world.z: held at its start: the fit moved it 5 m"
+    assert caplog.messages == [
+        "world: held at its start: the fit moved it 5 m, farther than the arm's reach (1 m)"
+    ]
+
+
+def _tilted_ur5() -> robokin.Table:
+    """The UR5 drawn with joint 2 turned by 0.02 rad about its x axis: at that start joints
+    2 and 3 are not parallel, so their d are told apart; the measured arm has them parallel,
+    and at the solution joint2.d and joint3.d are one."""
+    return robokin.load_table("ur5").with_joint_field(1, "alpha", 0.02)
+
+
+def test_groups_do_not_raise_where_the_solution_is_degenerate() -> None:
+    # main stopped here: "at the solution, joint2.d and joint3.d cannot be told apart from
+    # these poses: only joint2.d + joint3.d is identifiable (fix parameters with fix=…)"
+    m = simulate(robokin.load_table("ur5"), 60, 0.0, seed=1)
+    result = calibrate(_tilted_ur5(), m, ["dh"])
+    assert "joint3.d: absorbed by joint2.d" in [d.sentence() for d in result.dropped]
+    assert np.sqrt(result.mse_after) < 1e-9
+    assert result.identifiability.rank == len(result.params)
+    # and with noise the same member goes, named with what absorbs it
+    noisy = calibrate(_tilted_ur5(), simulate(robokin.load_table("ur5"), 60, 1e-4, seed=1), ["dh"])
+    assert "joint3.d" in [d.name for d in noisy.dropped]
+    assert np.sqrt(noisy.mse_after) < 2e-4
+
+
+def test_single_names_still_raise_where_groups_drop() -> None:
+    m = simulate(robokin.load_table("ur5"), 60, 0.0, seed=1)
+    with pytest.raises(
+        IdentifiabilityError, match=r"cannot resolve joint3\.d \(joint3\.d: absorbed"
+    ):
+        calibrate(_tilted_ur5(), m, ["joint2.alpha", "joint2.d", "joint3.d"])
+    result = calibrate(_tilted_ur5(), m, ["joint2.alpha", "joint2.d", "joint3.d"], reduce=True)
+    assert [d.name for d in result.dropped] == ["joint3.d"]
