@@ -427,12 +427,16 @@ def _settle(problem: _Problem, options: Options) -> tuple[_Problem, _Fit, Statis
     noise: tuple[float, float] | None = None
     for _ in range(_SETTLE_ROUNDS):
         fitted = _fit(problem.model, problem.data, options, problem.start)
-        noise = noise or _noise(fitted, options)
-        settled = _judge(problem, fitted, options, reach, noise)
+        inliers = fitted.inliers
+        at_solution = fitted.residuals.factored(
+            fitted.solution.x, None if inliers.all() else inliers
+        )
+        noise = noise or _noise(fitted, options, at_solution[0])
+        settled = _judge(problem, fitted, options, reach, noise, at_solution[1])
         if settled is None:
             break
         problem = settled
-    return problem, fitted, _statistics(fitted)
+    return problem, fitted, _statistics(fitted, at_solution)
 
 
 def _reach(model: ParameterModel, data: FitData) -> float:
@@ -442,41 +446,58 @@ def _reach(model: ParameterModel, data: FitData) -> float:
     return max(float(np.sqrt(np.einsum("ij,ij->i", p, p).max())), 1e-3)
 
 
-def _noise(fitted: _Fit, options: Options) -> tuple[float, float]:
+def _noise(fitted: _Fit, options: Options, r: Array) -> tuple[float, float]:
     """σ_pos [m] and σ_rot [rad] of the measurements: as stated, else as the fit estimated
-    them (with orientations), else σ̂ of its position residuals (per coordinate, on the
-    inliers, over the degrees of freedom; an exact fit's is rounding, floored as in _fit)."""
+    them (with orientations), else σ̂ of its position residuals ``r`` (weighted, per sample;
+    per coordinate, on the inliers, over the degrees of freedom; an exact fit's is
+    rounding, floored as in :func:`_fit`)."""
     if fitted.sigma_rot is not None:
         return fitted.sigma_pos, fitted.sigma_rot
     if options.sigma_pos:
         return options.sigma_pos, 1.0
-    pos, _ = fitted.residuals.raw(fitted.solution.x)
-    used = pos[fitted.inliers]
+    used = r[fitted.inliers] / fitted.residuals.w_pos
     dof = used.size - len(fitted.solution.x)
-    return max(float(np.sqrt(np.einsum("ijk,ijk->", used, used) / dof)), 1e-12), 1.0
+    return max(float(np.sqrt(np.einsum("ij,ij->", used, used) / dof)), 1e-12), 1.0
 
 
-def _weighted_factors(fitted: _Fit, v0: Array, noise: tuple[float, float]) -> tuple[Array, ...]:
-    """The triangular factors of the Jacobian of the residuals over their ``noise``, at the
-    start ``v0`` and at the solution (over the fit's inliers)."""
-    res, inliers = fitted.residuals, fitted.inliers
+def _weighted_factors(
+    problem: _Problem, fitted: _Fit, noise: tuple[float, float], R_solution: Array
+) -> tuple[Array, Array]:
+    """Triangular factors of the Jacobian of the residuals over their ``noise``, at the
+    start and at the solution (over the fit's inliers), from those at hand where the
+    weights allow: ``R_solution`` of the fit's weighted residuals, the start's normal
+    equations (unit weights)."""
+    res, inliers, P = fitted.residuals, fitted.inliers, len(fitted.solution.x)
     keep = None if inliers.all() else inliers
     weighted = Residuals(res.model, res.data, 1.0 / noise[0], 1.0 / noise[1])
-    P = len(v0)
-    return tuple(weighted.factored(v, keep)[1][:P, :P] for v in (v0, fitted.solution.x))
+    if res.data.rotations is None:  # one weight: the factors scale
+        R_sol = R_solution[:P, :P] / (res.w_pos * noise[0])
+        if keep is None:
+            w, V = np.linalg.eigh(problem.start.normal.JTJ)
+            return np.sqrt(np.clip(w, 0.0, None))[:, None] * V.T / noise[0], R_sol
+    elif (res.w_pos, res.w_rot) == (1.0 / noise[0], 1.0 / noise[1]):
+        R_sol = R_solution[:P, :P]
+    else:
+        R_sol = weighted.factored(fitted.solution.x, keep)[1][:P, :P]
+    return weighted.factored(problem.model.start(), keep)[1][:P, :P], R_sol
 
 
 def _judge(
-    problem: _Problem, fitted: _Fit, options: Options, reach: float, noise: tuple[float, float]
+    problem: _Problem,
+    fitted: _Fit,
+    options: Options,
+    reach: float,
+    noise: tuple[float, float],
+    R_solution: Array,
 ) -> _Problem | None:
     """The problem with what the fit cannot resolve dropped and an implausible set-up held,
-    or None when the fit stands."""
+    or None when the fit stands.  ``R_solution``: the fit's factor at its solution."""
     model = problem.model
     v0, v = model.start(), fitted.solution.x
     order = [model.kinds.index(k) for k in chain_order(model.kinds, model.table)]
     scales = physical_scales(model.kinds, model.table, reach)
     drops: dict[int, Dropped] = {}
-    for R in _weighted_factors(fitted, v0, noise):
+    for R in _weighted_factors(problem, fitted, noise, R_solution):
         for k, d in resolvable(R, model.names, order, scales).dropped:
             drops.setdefault(k, d)
     broken = [k for k in drops if model.kinds[k] not in problem.grouped]
@@ -490,7 +511,7 @@ def _judge(
             arguments=("fix", "reduce"),
         )
     if not drops:
-        drops = _rank_deficient(problem, fitted, order)
+        drops = _rank_deficient(problem, R_solution[: len(v), : len(v)], order)
     if drops:  # the set-up is judged once the fit resolves what it fits
         _warn_inseparable(model, drops)
     else:
@@ -498,15 +519,13 @@ def _judge(
     return _without(problem, drops, order) if drops else None
 
 
-def _rank_deficient(problem: _Problem, fitted: _Fit, order: list[int]) -> dict[int, Dropped]:
+def _rank_deficient(problem: _Problem, R: Array, order: list[int]) -> dict[int, Dropped]:
     """Group members that :func:`_statistics` would find numerically unidentifiable at the
-    solution (exact data, where σ̂ is rounding): the last in chain order of each group."""
-    res, v, inliers = fitted.residuals, fitted.solution.x, fitted.inliers
-    _, R_aug = res.factored(v, None if inliers.all() else inliers)
-    P = len(v)
+    solution (``R``: the Jacobian's factor there; exact data, where σ̂ is rounding): the
+    last in chain order of each group."""
     names = problem.model.names
     out: dict[int, Dropped] = {}
-    for group in analyse(R_aug[:P, :P], names).unidentifiable:
+    for group in analyse(R, names).unidentifiable:
         members = [names.index(n) for n in group.params]
         free = [k for k in order if k in members and problem.model.kinds[k] in problem.grouped]
         if free:
@@ -615,10 +634,11 @@ class Statistics:
     identifiability: Identifiability
 
 
-def _statistics(fitted: _Fit) -> Statistics:
-    """Nonlinear least-squares statistics at the solution, on the inliers."""
+def _statistics(fitted: _Fit, factored: tuple[Array, Array] | None = None) -> Statistics:
+    """Nonlinear least-squares statistics at the solution, on the inliers.  ``factored``:
+    :meth:`Residuals.factored` there (over the inliers), if at hand."""
     res, v, inliers = fitted.residuals, fitted.solution.x, fitted.inliers
-    r, R_aug = res.factored(v, None if inliers.all() else inliers)
+    r, R_aug = factored or res.factored(v, None if inliers.all() else inliers)
     P = len(v)
     if not inliers.all():
         r = r[inliers]
