@@ -411,6 +411,7 @@ def _fit(model: ParameterModel, data: FitData, options: Options, start: _Start) 
 # --- 5–6 until settled: what the measurements resolve, and a plausible set-up -------------
 
 _SETTLE_ROUNDS = 8  # fits at most; each round before the last drops or holds something
+_REACH_POSES = 4096  # poses enough to find the reach
 
 
 def _settle(problem: _Problem, options: Options) -> tuple[_Problem, _Fit, Statistics]:
@@ -440,9 +441,11 @@ def _settle(problem: _Problem, options: Options) -> tuple[_Problem, _Fit, Statis
 
 
 def _reach(model: ParameterModel, data: FitData) -> float:
-    """The arm's reach [m]: the farthest nominal tool0 from base_link over the poses."""
+    """The arm's reach [m]: the farthest nominal tool0 from base_link over the poses (every
+    k-th of a million, which is as good for a scale)."""
     plain = ParameterModel(model.table, [], model.n_markers, False)
-    p = _tool_frames(plain, plain.values(None)[0], data.q)[:, :3, 3]
+    Q = data.q[:: max(1, len(data.q) // _REACH_POSES)]
+    p = _tool_frames(plain, plain.values(None)[0], Q)[:, :3, 3]
     return max(float(np.sqrt(np.einsum("ij,ij->i", p, p).max())), 1e-3)
 
 

@@ -195,3 +195,28 @@ def test_single_names_still_raise_where_groups_drop() -> None:
         calibrate(_tilted_ur5(), m, ["joint2.alpha", "joint2.d", "joint3.d"])
     result = calibrate(_tilted_ur5(), m, ["joint2.alpha", "joint2.d", "joint3.d"], reduce=True)
     assert [d.name for d in result.dropped] == ["joint3.d"]
+
+
+def test_a_single_name_the_noise_hides_stops_the_command_with_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    table = robokin.load_table("anthropomorphic")
+    rng = np.random.default_rng(3)
+    Q = rng.uniform(-np.pi, np.pi, size=(200, 3))
+    Q[:, 2] = rng.uniform(-1e-5, 1e-5, size=200)  # q3 barely moves: l2 ~ l3 to 1e-5
+    m = simulate(table, 0, 0.001, seed=4, poses=Q)
+    (tmp_path / "m.csv").write_text(measurements_csv(m, table))
+    out = tmp_path / "out"
+    status = main(["calibrate", "anthropomorphic", str(tmp_path / "m.csv"), "--out-dir", str(out)])
+    captured = capsys.readouterr()
+    assert status == 2 and captured.out == "" and not out.exists()
+    assert captured.err == (
+        "robokin: error: these measurements cannot resolve l3 (l3: absorbed by l2 (to within"
+        " the measurements' noise); fix parameters at their nominal values with --fix, or let"
+        " --reduce drop them)\n"
+    )
+    status = main(["calibrate", "anthropomorphic", str(tmp_path / "m.csv"), "--reduce",
+                   "--out-dir", str(out)])  # fmt: skip
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
+    assert "not fitted: l3: absorbed by l2 (to within the measurements' noise)" in captured.out
