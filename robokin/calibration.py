@@ -425,6 +425,7 @@ def _settle(problem: _Problem, options: Options) -> tuple[_Problem, _Fit, Statis
     resolved raise, unless ``reduce``.
     """
     reach = _reach(problem.model, problem.data)
+    problem = _before_fitting(problem, options, reach)
     noise: tuple[float, float] | None = None
     for _ in range(_SETTLE_ROUNDS):
         fitted = _fit(problem.model, problem.data, options, problem.start)
@@ -441,8 +442,8 @@ def _settle(problem: _Problem, options: Options) -> tuple[_Problem, _Fit, Statis
 
 
 def _reach(model: ParameterModel, data: FitData) -> float:
-    """The arm's reach [m]: the farthest nominal tool0 from base_link over the poses (every
-    k-th of a million, which is as good for a scale)."""
+    """The arm's reach [m]: the farthest nominal tool0 from base_link over the poses (over
+    about :data:`_REACH_POSES` of them, evenly spread: as good for a scale)."""
     plain = ParameterModel(model.table, [], model.n_markers, False)
     Q = data.q[:: max(1, len(data.q) // _REACH_POSES)]
     p = _tool_frames(plain, plain.values(None)[0], Q)[:, :3, 3]
@@ -476,8 +477,7 @@ def _weighted_factors(
     if res.data.rotations is None:  # one weight: the factors scale
         R_sol = R_solution[:P, :P] / (res.w_pos * noise[0])
         if keep is None:
-            w, V = np.linalg.eigh(problem.start.normal.JTJ)
-            return np.sqrt(np.clip(w, 0.0, None))[:, None] * V.T / noise[0], R_sol
+            return _root(problem.start.normal.JTJ) / noise[0], R_sol
     elif (res.w_pos, res.w_rot) == (1.0 / noise[0], 1.0 / noise[1]):
         R_sol = R_solution[:P, :P]
     else:
@@ -497,11 +497,40 @@ def _judge(
     or None when the fit stands.  ``R_solution``: the fit's factor at its solution."""
     model = problem.model
     v0, v = model.start(), fitted.solution.x
-    order = [model.kinds.index(k) for k in chain_order(model.kinds, model.table)]
+    order = _order(model)
+    factors = _weighted_factors(problem, fitted, noise, R_solution)
+    drops = _unresolved(problem, factors, options, reach)
+    if not drops:
+        drops = _rank_deficient(problem, R_solution[: len(v), : len(v)], order)
+    if drops:  # the set-up is judged once the fit resolves what it fits
+        _warn_inseparable(model, drops)
+    else:
+        drops = _implausible(model, v, v0, reach)
+    return _without(problem, drops, order) if drops else None
+
+
+def _root(G: Array) -> Array:
+    """A factor ``R`` with ``RᵀR = G`` (symmetric, positive semi-definite) that a singular
+    ``G`` does not stop (unlike Cholesky)."""
+    w, V = np.linalg.eigh(G)
+    return np.sqrt(np.clip(w, 0.0, None))[:, None] * V.T
+
+
+def _order(model: ParameterModel) -> list[int]:
+    """The fitted columns in the order the base-parameter choice visits them."""
+    return [model.kinds.index(k) for k in chain_order(model.kinds, model.table)]
+
+
+def _unresolved(
+    problem: _Problem, factors: Sequence[Array], options: Options, reach: float
+) -> dict[int, Dropped]:
+    """What :func:`robokin.identifiability.resolvable` drops on any of ``factors`` (of the
+    Jacobian over the noise); raises for names given singly, unless ``reduce``."""
+    model = problem.model
     scales = physical_scales(model.kinds, model.table, reach)
     drops: dict[int, Dropped] = {}
-    for R in _weighted_factors(problem, fitted, noise, R_solution):
-        for k, d in resolvable(R, model.names, order, scales).dropped:
+    for R in factors:
+        for k, d in resolvable(R, model.names, _order(model), scales).dropped:
             drops.setdefault(k, d)
     broken = [k for k in drops if model.kinds[k] not in problem.grouped]
     if broken and not options.reduce:
@@ -513,13 +542,27 @@ def _judge(
             [drops[k].to_dict() for k in sorted(broken)],
             arguments=("fix", "reduce"),
         )
+    return drops
+
+
+def _before_fitting(problem: _Problem, options: Options, reach: float) -> _Problem:
+    """Drops what the start already shows the measurements cannot resolve, so that the first
+    fit does not slide along it (hundreds of evaluations): positions alone, least squares,
+    their noise as stated or σ̂ of the linearised fit at the start (the residuals' part
+    outside the Jacobian's span; the geometric errors being small, about the fit's)."""
+    if problem.data.rotations is not None or options.loss != "linear":
+        return problem  # the weights wait for the fit's σ estimates, the outliers for its mask
+    normal = problem.start.normal
+    sigma = options.sigma_pos
+    if not sigma:
+        step, *_ = np.linalg.lstsq(normal.JTJ, normal.JTr, rcond=1e-14)
+        ssr = max(normal.ssr - float(normal.JTr @ step), 0.0)
+        sigma = max(np.sqrt(ssr / (problem.start.residuals.size - len(normal.JTr))), 1e-12)
+    drops = _unresolved(problem, [_root(normal.JTJ) / sigma], options, reach)
     if not drops:
-        drops = _rank_deficient(problem, R_solution[: len(v), : len(v)], order)
-    if drops:  # the set-up is judged once the fit resolves what it fits
-        _warn_inseparable(model, drops)
-    else:
-        drops = _implausible(model, v, v0, reach)
-    return _without(problem, drops, order) if drops else None
+        return problem
+    _warn_inseparable(problem.model, drops)
+    return _without(problem, drops, _order(problem.model))
 
 
 def _rank_deficient(problem: _Problem, R: Array, order: list[int]) -> dict[int, Dropped]:
