@@ -17,6 +17,11 @@ A calibration is a pipeline of stages, each a function with a typed result:
 6. **statistics** — σ̂² = SSR / (m − p) of the weighted residuals, covariance σ̂² (JᵀJ)⁻¹,
    Student-t 95 % intervals, outliers for robust losses, identifiability at the solution.
 
+Stages 5 and 6 run in :func:`_settle`: what these measurements cannot resolve (judged against
+their noise, at the start before the first fit and at the start and solution after each)
+is dropped from the groups, a ``world`` or marker out of reach is held, and the fit redone
+until nothing changes (the README's "Calibrating a real arm").
+
 RMS and MSE figures are over 3-D position errors ‖p − x‖ (per marker and sample).
 """
 

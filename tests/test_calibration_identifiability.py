@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -220,3 +221,28 @@ def test_a_single_name_the_noise_hides_stops_the_command_with_one_line(
     captured = capsys.readouterr()
     assert status == 0, captured.err
     assert "not fitted: l3: absorbed by l2 (to within the measurements' noise)" in captured.out
+
+
+def test_what_the_start_shows_unresolvable_is_dropped_before_the_first_fit(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # otherwise the first fit slides along the hidden direction for hundreds of evaluations
+    # (276 here, 6.5 s) before the judgement at its solution drops it
+    import robokin.calibration as calibration
+
+    rounded = tmp_path / "ur5_robot.urdf"
+    rounded.write_text(UR5_URDF.read_text().replace("1.57079632679", "1.571"))
+    truth = perturb_placement(load_urdf_arm(UR5_URDF), 0.001, 0.001, seed=2)
+    m = simulate(truth, 30, 0.002, seed=102, world=WORLD, markers=MARKER)
+    fits: list[int] = []
+    fit = calibration._fit
+
+    def counted(*args: Any, **kwargs: Any) -> Any:
+        out = fit(*args, **kwargs)
+        fits.append(len(out.residuals.evaluations))
+        return out
+
+    monkeypatch.setattr(calibration, "_fit", counted)
+    result = calibrate(load_urdf_arm(rounded), m, ["placement", "world", "marker"])
+    assert "shoulder_lift_joint.x" in [d.name for d in result.dropped]
+    assert len(fits) == 1 and fits[0] < 30
