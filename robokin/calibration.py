@@ -552,22 +552,54 @@ def _unresolved(
 
 def _before_fitting(problem: _Problem, options: Options, reach: float) -> _Problem:
     """Drops what the start already shows the measurements cannot resolve, so that the first
-    fit does not slide along it (hundreds of evaluations): positions alone, least squares,
-    their noise as stated or σ̂ of the linearised fit at the start (the residuals' part
-    outside the Jacobian's span; the geometric errors being small, about the fit's)."""
-    if problem.data.rotations is not None or options.loss != "linear":
-        return problem  # the weights wait for the fit's σ estimates, the outliers for its mask
-    normal = problem.start.normal
-    sigma = options.sigma_pos
-    if not sigma:
-        step, *_ = np.linalg.lstsq(normal.JTJ, normal.JTr, rcond=1e-14)
-        ssr = max(normal.ssr - float(normal.JTr @ step), 0.0)
-        sigma = max(np.sqrt(ssr / (problem.start.residuals.size - len(normal.JTr))), 1e-12)
-    drops = _unresolved(problem, [_root(normal.JTJ) / sigma], options, reach)
+    fit does not slide along it (hundreds of evaluations).  The noise is as stated, else
+    that of the linearised fit at the start (:func:`_linearised_gram`; the geometric errors
+    being small, about the fit's); not for a robust loss, whose outliers await its fit."""
+    if options.loss != "linear":
+        return problem
+    gram = _linearised_gram(problem, options)
+    if gram is None:
+        return problem
+    drops = _unresolved(problem, [_root(gram)], options, reach)
     if not drops:
         return problem
     _warn_inseparable(problem.model, drops)
     return _without(problem, drops, _order(problem.model))
+
+
+def _linearised_gram(problem: _Problem, options: Options) -> Array | None:
+    """JᵀJ at the start of the residuals over their noise (None if a σ is rounding).
+
+    Positions alone: from the start's normal equations, σ̂² being the residuals' part outside
+    the Jacobian's span over the degrees of freedom.  With orientations: from the Grams of the
+    position rows and of the rotation rows, each σ estimated from the linearised step's
+    residuals and the step taken again with them, three times (as :func:`_fit` does)."""
+    normal, P = problem.start.normal, len(problem.start.normal.JTr)
+    N, width = problem.start.residuals.shape
+    if problem.data.rotations is None:
+        sigma = options.sigma_pos
+        if not sigma:
+            step, *_ = np.linalg.lstsq(normal.JTJ, normal.JTr, rcond=1e-14)
+            ssr = max(normal.ssr - float(normal.JTr @ step), 0.0)
+            sigma = float(np.sqrt(ssr / (N * width - P)))
+        return normal.JTJ / sigma**2 if sigma > 1e-12 else None
+    v0 = problem.model.start()
+    grams = []
+    for weights in ((1.0, 0.0), (0.0, 1.0)):  # the position rows, the rotation rows
+        R_aug = Residuals(problem.model, problem.data, *weights).factored(v0)[1]
+        grams.append(R_aug.T @ R_aug)
+    rows = (N * (width - 3), N * 3)
+    stated = (options.sigma_pos, options.sigma_rot)
+    sigmas: list[float] = [stated[0] or 1e-3, stated[1] or 1e-3]
+    for _ in range(3):
+        A = grams[0][:P] / sigmas[0] ** 2 + grams[1][:P] / sigmas[1] ** 2
+        step, *_ = np.linalg.lstsq(A[:, :P], A[:, P], rcond=1e-14)
+        for k, G in enumerate(grams):  # ‖r − J·step‖² of those rows, per row, over dof
+            left = G[P, P] - 2.0 * step @ G[:P, P] + step @ G[:P, :P] @ step
+            sigmas[k] = stated[k] or float(np.sqrt(max(left, 0.0) / rows[k] / (1 - P / N / width)))
+    if min(sigmas) <= 1e-12:
+        return None
+    return grams[0][:P, :P] / sigmas[0] ** 2 + grams[1][:P, :P] / sigmas[1] ** 2
 
 
 def _rank_deficient(problem: _Problem, R: Array, order: list[int]) -> dict[int, Dropped]:
