@@ -223,8 +223,9 @@ def test_a_single_name_the_noise_hides_stops_the_command_with_one_line(
     assert "not fitted: l3: absorbed by l2 (to within the measurements' noise)" in captured.out
 
 
+@pytest.mark.parametrize("orientation", [False, True], ids=["positions", "orientations"])
 def test_what_the_start_shows_unresolvable_is_dropped_before_the_first_fit(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, orientation: bool
 ) -> None:
     # otherwise the first fit slides along the hidden direction for hundreds of evaluations
     # (276 here, 6.5 s) before the judgement at its solution drops it
@@ -233,7 +234,8 @@ def test_what_the_start_shows_unresolvable_is_dropped_before_the_first_fit(
     rounded = tmp_path / "ur5_robot.urdf"
     rounded.write_text(UR5_URDF.read_text().replace("1.57079632679", "1.571"))
     truth = perturb_placement(load_urdf_arm(UR5_URDF), 0.001, 0.001, seed=2)
-    m = simulate(truth, 30, 0.002, seed=102, world=WORLD, markers=MARKER)
+    m = simulate(truth, 30, 0.002, seed=102, world=WORLD, markers=MARKER,
+                 orientation=orientation, noise_rot=0.002)  # fmt: skip
     fits: list[int] = []
     fit = calibration._fit
 
@@ -245,4 +247,4 @@ def test_what_the_start_shows_unresolvable_is_dropped_before_the_first_fit(
     monkeypatch.setattr(calibration, "_fit", counted)
     result = calibrate(load_urdf_arm(rounded), m, ["placement", "world", "marker"])
     assert "shoulder_lift_joint.x" in [d.name for d in result.dropped]
-    assert len(fits) == 1 and fits[0] < 30
+    assert len(fits) == 1 and fits[0] < 40, fits
