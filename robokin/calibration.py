@@ -432,13 +432,15 @@ def _settle(problem: _Problem, options: Options) -> tuple[_Problem, _Fit, Statis
     reach = _reach(problem.model, problem.data)
     problem = _before_fitting(problem, options, reach)
     noise: tuple[float, float] | None = None
-    for _ in range(_SETTLE_ROUNDS):
+    for attempt in range(_SETTLE_ROUNDS):
         fitted = _fit(problem.model, problem.data, options, problem.start)
         inliers = fitted.inliers
         at_solution = fitted.residuals.factored(
             fitted.solution.x, None if inliers.all() else inliers
         )
         noise = noise or _noise(fitted, options, at_solution[0])
+        if attempt == _SETTLE_ROUNDS - 1:
+            break  # the last fit stands
         settled = _judge(problem, fitted, options, reach, noise, at_solution[1])
         if settled is None:
             break

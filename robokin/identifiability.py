@@ -214,10 +214,11 @@ def poorly_told_apart(J: Array, names: Sequence[str], condition: float) -> list[
     if not weak.size:
         return []
     share = np.abs(weak).max(axis=0)
-    return [n for n, x in zip(names, share, strict=True) if x > _WEAK_SHARE]
+    return [n for n, x in zip(names, share, strict=True) if x > _WEAK_SHARE * share.max()]
 
 
-_WEAK_SHARE = 0.1  # a parameter with a smaller share of every weak direction is not named
+_WEAK_SHARE = 0.1  # a parameter with a smaller share (× the largest) of every weak direction
+# is not named
 
 
 @dataclass(frozen=True)
