@@ -9,12 +9,14 @@ changes cannot be told from the world frame: it is held at tool0's origin, with 
 from __future__ import annotations
 
 import json
+import re
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pinocchio as pin
+import pybullet_data
 import pytest
 
 import robokin
@@ -88,6 +90,32 @@ def test_a_urdf_with_pi_over_2_written_1_571_calibrates_with_groups(
     assert np.abs(fitted - true).max() < 0.02  # [m]: centimetres, not metres
     # and the held-out points are predicted to better than one noisy measurement
     assert report["rmse_validate"]["after"] < np.sqrt(3) * NOISE
+
+
+def test_a_kuka_iiwa_with_rpy_rounded_to_3_decimals_calibrates_with_groups(
+    tmp_path: Path,
+) -> None:
+    # main stopped on every seed: "at the solution, lbr_iiwa_joint_4.x, … cannot be told
+    # apart from these poses … (fix parameters with fix=…)", though only groups were given
+    exact = Path(pybullet_data.getDataPath()) / "kuka_iiwa/model.urdf"
+    text = re.sub(
+        r'rpy="([^"]*)"',
+        lambda m: 'rpy="' + " ".join(f"{float(x):.3f}" for x in m[1].split()) + '"',
+        exact.read_text(),
+    )
+    assert 'rpy="1.571 0.000 3.142"' in text  # π/2 and π, as a hand-written file has them
+    (tmp_path / "iiwa.urdf").write_text(text)
+    nominal = load_urdf_arm(tmp_path / "iiwa.urdf")
+    truth = perturb_placement(load_urdf_arm(exact), 0.001, 0.001, seed=0)
+    m = simulate(truth, 30, 0.002, seed=100, world=WORLD, markers=MARKER)
+    check = simulate(truth, 200, 0.0, seed=200, world=WORLD, markers=MARKER)
+    result = calibrate(nominal, m, ["placement", "world", "marker"], validate=check)
+    assert result.rmse_validate is not None
+    before, after = result.rmse_validate
+    assert after < 0.7 * before and after < np.sqrt(3) * 0.002
+    noisy = [d.name for d in result.dropped if "noise" in d.sentence()]
+    assert "lbr_iiwa_joint_2.pitch" in noisy, noisy
+    np.testing.assert_allclose(result.frames["world"][:3, 3], WORLD[:3, 3], atol=0.01)
 
 
 def _one_tool_orientation(seed: int, n: int = 40) -> np.ndarray:
