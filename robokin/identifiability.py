@@ -44,16 +44,19 @@ _ABSORBER = 1e-3  # kept columns with a smaller share of a dropped one are not n
 # millimetres and milliradians, resolved a hundred times better than that; a direction
 # redundant up to a rounding (π/2 written 1.571: 2e-4 rad) is resolved about ten times worse.
 RESOLVE = 10.0
+_WEAK_SHARE = 0.1  # a parameter with a smaller share (× the largest) of each weak direction
+# is not named in the conditioning warning
 
 
 @dataclass(frozen=True)
 class Dropped:
-    """A group member the poses cannot identify, and the kept parameters that absorb it."""
+    """A group member the poses cannot identify, the kept parameters that absorb it, and
+    ``reason``: what qualifies that ("to within the measurements' noise"), or replaces it when
+    nothing absorbs it (below the noise; a set-up frame held where the fit put it too far)."""
 
     name: str
     absorbed_by: tuple[str, ...]
-
-    reason: str = ""  # what qualifies "absorbed by" (or replaces it when nothing absorbs it)
+    reason: str = ""
 
     def sentence(self) -> str:
         if not self.absorbed_by:
@@ -215,10 +218,6 @@ def poorly_told_apart(J: Array, names: Sequence[str], condition: float) -> list[
         return []
     share = np.abs(weak).max(axis=0)
     return [n for n, x in zip(names, share, strict=True) if x > _WEAK_SHARE * share.max()]
-
-
-_WEAK_SHARE = 0.1  # a parameter with a smaller share (× the largest) of every weak direction
-# is not named
 
 
 @dataclass(frozen=True)
