@@ -508,7 +508,7 @@ def _judge(
     factors = _weighted_factors(problem, fitted, noise, R_solution)
     drops = _unresolved(problem, factors, options, reach)
     if not drops:
-        drops = _rank_deficient(problem, R_solution[: len(v), : len(v)], order)
+        drops = _rank_deficient(model, problem.grouped, R_solution[: len(v), : len(v)], order)
     if drops:  # the set-up is judged once the fit resolves what it fits
         _warn_inseparable(model, drops)
     else:
@@ -604,15 +604,17 @@ def _linearised_gram(problem: _Problem, options: Options) -> Array | None:
     return grams[0][:P, :P] / sigmas[0] ** 2 + grams[1][:P, :P] / sigmas[1] ** 2
 
 
-def _rank_deficient(problem: _Problem, R: Array, order: list[int]) -> dict[int, Dropped]:
+def _rank_deficient(
+    model: ParameterModel, grouped: frozenset[Kind], R: Array, order: list[int]
+) -> dict[int, Dropped]:
     """Group members that :func:`_statistics` would find numerically unidentifiable at the
-    solution (``R``: the Jacobian's factor there; exact data, where σ̂ is rounding): the
-    last in chain order of each group."""
-    names = problem.model.names
+    solution (``R``: the Jacobian's factor there; exact data, where σ̂ is rounding): of each
+    such group, its last member in chain ``order`` that came from a group."""
+    names = model.names
     out: dict[int, Dropped] = {}
     for group in analyse(R, names).unidentifiable:
         members = [names.index(n) for n in group.params]
-        free = [k for k in order if k in members and problem.model.kinds[k] in problem.grouped]
+        free = [k for k in order if k in members and model.kinds[k] in grouped]
         if free:
             others = tuple(n for n in group.params if n != names[free[-1]])
             out[free[-1]] = Dropped(names[free[-1]], others)

@@ -20,7 +20,7 @@ import pybullet_data
 import pytest
 
 import robokin
-from robokin.calibration import _implausible, calibrate
+from robokin.calibration import _implausible, _rank_deficient, calibrate
 from robokin.chain_model import ParameterModel
 from robokin.cli import main
 from robokin.errors import IdentifiabilityError
@@ -276,3 +276,21 @@ def test_what_the_start_shows_unresolvable_is_dropped_before_the_first_fit(
     result = calibrate(load_urdf_arm(rounded), m, ["placement", "world", "marker"])
     assert "shoulder_lift_joint.x" in [d.name for d in result.dropped]
     assert len(fits) == 1 and fits[0] < 40, fits
+
+
+def test_a_rank_deficiency_at_the_solution_drops_the_last_group_member_only() -> None:
+    # the safety net behind the judgement: what the statistics would call unidentifiable at
+    # the solution loses its last member in chain order that came from a group
+    ur5 = robokin.load_table("ur5")
+    kinds, grouped = expand(["joint2.a", "joint2.d", "joint3.d", "joint4.d"], ur5)
+    model = ParameterModel(ur5, kinds)
+    u = np.linalg.qr(np.random.default_rng(5).normal(size=(12, 4)))[0]
+    J = np.column_stack([u[:, 0], u[:, 1], u[:, 2], u[:, 1] - u[:, 2] + 1e-12 * u[:, 3]])
+    order = [0, 1, 2, 3]
+    # as single names, none is dropped (the statistics then refuse them)
+    assert _rank_deficient(model, frozenset(grouped), J, order) == {}
+    as_group = frozenset(model.kinds[1:])  # joint2.d, joint3.d and joint4.d from a group
+    ((k, d),) = _rank_deficient(model, as_group, J, order).items()
+    assert k == 3 and d.sentence() == "joint4.d: absorbed by joint2.d and joint3.d"
+    only_two = frozenset(model.kinds[1:3])  # joint4.d given singly: joint3.d goes
+    assert list(_rank_deficient(model, only_two, J, order)) == [2]
