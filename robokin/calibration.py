@@ -800,9 +800,12 @@ def calibrate(
       - groups ``"dh"`` (every DH entry), ``"offsets"`` (every joint's zero), ``"world"``,
         ``"marker"``, ``"parameters"`` (every named parameter), ``"placement"`` (URDF).
 
-      Members of a group that the poses cannot identify are dropped (``result.dropped``
-      says what absorbs each); a name given singly that cannot be identified raises, unless
-      ``reduce``.
+      Members of a group that the measurements cannot identify — or resolve through their
+      noise (``sigma``, else σ̂) — are dropped and the fit redone (``result.dropped`` says
+      what absorbs each); a name given singly that cannot be identified raises, unless
+      ``reduce``.  A ``world`` the fit moves farther than the arm's reach from its start, or
+      a marker it puts farther than that from tool0 or cannot separate from ``world``, is
+      held (at the start; at tool0's origin) with a warning.
     - ``loss``: ``"linear"`` (least squares), ``"huber"`` or ``"soft_l1"`` (robust; samples
       beyond the χ² 99.9 % bound become ``result.outliers`` and the statistics leave them out).
     - ``fix``: names held at their nominal values.
