@@ -150,7 +150,7 @@ def test_a_marker_the_poses_cannot_separate_from_the_world_is_held_with_a_warnin
         " held at tool0's origin"
     ]
     report = json.loads((out / "calibration.json").read_text())
-    # on main the marker landed 1.3 m from tool0 and the check points 1.7 m off
+    # on main the marker landed 1.7 m from tool0 and the check points 2.5 m off
     assert np.linalg.norm(report["frames"]["marker"]["xyz"]) == 0.0
     assert report["rmse_validate"]["after"] < 0.12  # the marker's own 5.5 cm, turned
     assert {d["name"] for d in report["dropped"]} == {"marker.x", "marker.y", "marker.z"}
