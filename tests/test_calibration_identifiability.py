@@ -80,7 +80,7 @@ def test_a_urdf_with_pi_over_2_written_1_571_calibrates_with_groups(
     (lift,) = [d for d in report["dropped"] if d["name"] == "shoulder_lift_joint.x"]
     assert "world.z" in lift["absorbed_by"]
     # the written file's link frames, in the instrument frame, are where the true arm's are
-    # (on main the fit moved world.z and shoulder_lift_joint.x by tens of metres together)
+    # (on main the fit moved world.z and shoulder_lift_joint.x together, by 66 m and 320 m)
     Q = check.q[:20]
     truth_urdf = tmp_path / "truth.urdf"
     truth_urdf.write_text(corrected_urdf(truth))
