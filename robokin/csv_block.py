@@ -42,6 +42,14 @@ class Block:
     lines: IntArray
 
 
+def case_hint(missing: str, header: list[str]) -> str:
+    """``; column names are lower case (X is not x)`` when ``header`` holds the missing
+    column's name in other letters' case, else nothing: an easy slip to make, and a hard one
+    to see in ``missing column 'x'``."""
+    given = [name for name in header if name.strip().lower() == missing and name != missing]
+    return f"; column names are lower case ({given[0]} is not {missing})" if given else ""
+
+
 def header_of(data: bytes) -> tuple[int, int, str] | None:
     """The first line of ``data`` that is neither blank nor a ``#`` comment: its number, the
     offset of the line after it, and its text; None when there is none."""
@@ -55,6 +63,22 @@ def header_of(data: bytes) -> tuple[int, int, str] | None:
         if end < 0:
             return None
         pos, number = end + 1, number + 1
+
+
+def ragged_row(
+    cells: int, header: list[str], line: int, header_line: int, first: bool
+) -> tuple[str, int]:
+    """The message and line of a row of ``cells`` cells under ``header`` that has another
+    number: the header is blamed when it ends with an empty name and the first row has one
+    cell fewer (a trailing comma on the header line), the row otherwise."""
+    width = len(header)
+    if first and cells == width - 1 and header and not header[-1]:
+        return (
+            f"the header ends with a comma: it names {width} columns where the rows have"
+            f" {cells} (remove the trailing comma)",
+            header_line,
+        )
+    return f"ragged row: {cells} cells where the header has {width}", line
 
 
 def numeric_block(data: bytes, start: int, first_line: int, width: int,

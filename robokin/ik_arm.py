@@ -4,7 +4,11 @@ Both come to the solver as a Pinocchio model of the chain alone and the name of 
 a table's model is :func:`robokin.kinematics.build_model` with ``tool0``; a URDF is read by
 Pinocchio, every joint off the chain from ``base`` to ``tip`` (chosen as ``robokin dh``
 chooses them, see :func:`robokin.urdf_to_dh.read_chain`) is locked at zero, and continuous
-joints become revolute joints limited to [-π, π] so that each joint has one value.
+joints become revolute joints limited to [-π, π] so that each joint has one value.  A mimic
+joint of the chain is no variable: the model keeps it as a joint of its own, whose value
+:meth:`Arm.model_q` sets to ``multiplier · q_leader + offset`` (Pinocchio's ``mimic=True``
+refuses a follower of a follower, or one before its leader, which URDF allows), and the batched
+chain adds its Jacobian column to its leader's, times the multiplier.
 
 For speed the solver evaluates the chain itself, batched over targets with numpy: each joint's
 fixed placement in its parent and its axis are read from the Pinocchio model (the axis from
@@ -15,8 +19,9 @@ compare them with ``pinocchio.computeFrameJacobian`` at random configurations.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
@@ -25,6 +30,9 @@ from robokin.dh import Table
 from robokin.errors import RobokinError, TableError
 from robokin.spatial import Array, BoolArray
 
+if TYPE_CHECKING:
+    from robokin.urdf_to_dh import UrdfChain
+
 
 @dataclass(frozen=True, eq=False)
 class Arm:
@@ -32,7 +40,11 @@ class Arm:
 
     ``T_root_base`` is the chain's base link in the model's root frame (the identity for a
     table); ``placements[i]`` is joint i+1 in joint i (or the root) at zero, ``axes[i]`` its
-    unit axis in its own frame; ``T_last_tip`` the tip in the last joint's frame [m].
+    unit axis in its own frame; ``T_last_tip`` the tip in the last joint's frame [m].  These
+    run over every moving joint; with mimic joints, ``follow`` ``(moving, n)`` and ``shift``
+    give their values from the ``n`` variables (``follow @ q + shift``) and
+    ``moving_revolute`` their kinds, while ``joint_names``, ``revolute`` and the limits are
+    the variables'.
     """
 
     name: str
@@ -47,6 +59,9 @@ class Arm:
     axes: Array = field(repr=False)
     T_last_tip: Array = field(repr=False)
     table: Table | None = field(default=None, repr=False)
+    follow: Array | None = field(default=None, repr=False)
+    shift: Array | None = field(default=None, repr=False)
+    moving_revolute: BoolArray | None = field(default=None, repr=False)
 
     @property
     def n(self) -> int:
@@ -58,10 +73,15 @@ class Arm:
         finite = np.isfinite(lo) & np.isfinite(hi)
         return np.where(finite, 0.5 * (np.where(finite, lo, 0.0) + np.where(finite, hi, 0.0)), 0.0)
 
+    def model_q(self, q: Array) -> Array:
+        """The model's configuration at the variables ``q``: with every follower's value."""
+        q = np.asarray(q, dtype=float)
+        return q if self.follow is None or self.shift is None else self.follow @ q + self.shift
+
     def tip_pose(self, q: Array) -> Array:
         """``T_root_tip`` at one configuration, from Pinocchio [m]."""
         data = self.model.createData()
-        pin.framesForwardKinematics(self.model, data, np.asarray(q, dtype=float))
+        pin.framesForwardKinematics(self.model, data, self.model_q(q))
         return data.oMf[self.model.getFrameId(self.tip)].homogeneous.copy()
 
 
@@ -156,7 +176,21 @@ def arm_from_urdf(path: str | Path, base: str | None = None, tip: str | None = N
     arm = _chain_of(chain.name, model, chain.tip, T_root_base)
     if list(arm.joint_names) != names:
         raise RobokinError(f"{path}: the chain's joints {names} came out as {arm.joint_names}")
+    if any(j.mimic is not None for j in chain.joints):
+        return _with_mimics(arm, chain)
     return arm
+
+
+def _with_mimics(arm: Arm, chain: UrdfChain) -> Arm:
+    """``arm`` driven by its independent joints: the variables' names, kinds and limits,
+    and the map to every moving joint (the model's configuration)."""
+    follow, shift = chain.mimic_map()
+    variables = [k for k, j in enumerate(chain.joints) if j.mimic is None]
+    return replace(
+        arm, joint_names=tuple(arm.joint_names[k] for k in variables),
+        revolute=arm.revolute[variables], lower=arm.lower[variables], upper=arm.upper[variables],
+        follow=follow, shift=shift, moving_revolute=arm.revolute,
+    )  # fmt: skip
 
 
 def load_arm(
@@ -194,6 +228,12 @@ def chain_kinematics(
     from robokin.batch import resolve_backend
 
     last = arm.T_last_tip if T_last_tip is None else T_last_tip
+    if arm.follow is not None and arm.shift is not None and arm.moving_revolute is not None:
+        # every moving joint's value, then each follower's column onto its leader's
+        moving = replace(arm, revolute=arm.moving_revolute, follow=None, shift=None,
+                         joint_names=tuple(f"{k}" for k in range(len(arm.placements))))  # fmt: skip
+        T, J = chain_kinematics(moving, Q @ arm.follow.T + arm.shift, last, backend)
+        return T, J @ arm.follow
     if resolve_backend(backend, len(Q)) == "numba":
         from robokin._ik_numba import chain
 

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from robokin.csv_block import ragged_row
 from robokin.errors import TargetError
 from robokin.ik_solve import Frames, IKResult
 from robokin.spatial import Array, BoolArray, IntArray, rpy_to_matrix
@@ -98,9 +99,12 @@ def _columns(header: list[str], n: int, file: str, line: int,
     where = {name: k for k, name in enumerate(header)}
     missing = [c for c in POSITION if c not in where]
     if missing:
+        from robokin.csv_block import case_hint
+
         raise TargetError(
-            f"missing column {missing[0]!r} (targets need x, y, z)", file=file, line=line
-        )
+            f"missing column {missing[0]!r} (targets need x, y, z){case_hint(missing[0], header)}",
+            file=file, line=line,
+        )  # fmt: skip
     rpy = [c for c in ORIENTATION if c in where]
     if rpy and len(rpy) != 3:
         raise TargetError(
@@ -176,11 +180,8 @@ def read_targets(
     seen: dict[int, int] = {}  # index -> line
     for (line, _), cells in zip(rows[1:], parsed[1:], strict=True):
         if len(cells) != len(header):
-            raise TargetError(
-                f"ragged row: {len(cells)} cells where the header has {len(header)}",
-                file=file,
-                line=line,
-            )
+            message, at = ragged_row(len(cells), header, line, header_line, not index)
+            raise TargetError(message, file=file, line=at)
         used = columns.x + (columns.rpy or []) + (columns.q or [])
         row = {k: _number(cells[k], header[k], file, line) for k in used}
         key = len(index)

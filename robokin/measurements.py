@@ -2,7 +2,8 @@
 
 A file has a header naming its columns, found by name in any order:
 
-- ``q1 … qN`` — the joint values (revolute in ``angles``, prismatic in ``units``);
+- ``q1 … qN`` — the joint values (revolute in ``angles``, prismatic in ``units``); of a URDF
+  chain, its independent joints (a mimic joint follows its leader's column);
 - ``x, y, z`` — the measured point, or ``x1, y1, z1, …, xK, yK, zK`` for K markers;
 - optionally ``roll, pitch, yaw`` (with one marker) — the measured frame's orientation,
   ``R = Rz(yaw) Ry(pitch) Rx(roll)``;
@@ -27,10 +28,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from robokin.csv_block import header_of, numeric_block
+from robokin.csv_block import case_hint, header_of, numeric_block, ragged_row
 from robokin.dh import Table
 from robokin.errors import MeasurementError, RobokinError
-from robokin.files import MiB, atomic_write, read_input
+from robokin.files import MiB, atomic_write, not_utf8, read_input
 from robokin.spatial import Array, IntArray, matrices_to_rpy, rpy_to_matrices
 from robokin.units import ANGLE_UNITS, LENGTH_UNITS
 
@@ -55,7 +56,9 @@ class Measurements:
     (``x1, y1, z1, x2, …`` for K markers) and, optionally, measured orientations
     ``rotations`` ``(N, 3, 3)`` of the (single) marker's frame; ``index`` ``(N,)`` the
     samples' indices (the file's ``index`` column, else 0 … N−1); ``source`` the file;
-    ``lines`` ``(N,)`` each sample's line in it (None when not read from a file)."""
+    ``lines`` ``(N,)`` each sample's line in it (None when not read from a file);
+    ``columns`` the file's header name of each joint's column (``q3``, ``arm_3_joint``;
+    None when not read from a file) and ``ignored`` the columns the reader did not use."""
 
     index: IntArray = field(repr=False)
     q: Array = field(repr=False)
@@ -63,6 +66,10 @@ class Measurements:
     source: str | None = None
     rotations: Array | None = field(default=None, repr=False)
     lines: IntArray | None = field(default=None, repr=False, compare=False)  # each sample's line
+    # the file's header name of each joint's column (q3, arm_3_joint), and the columns the
+    # reader ignored (None, (): not read from a file)
+    columns: tuple[str, ...] | None = field(default=None, repr=False, compare=False)
+    ignored: tuple[str, ...] = field(default=(), repr=False, compare=False)
 
     @property
     def n_samples(self) -> int:
@@ -81,24 +88,36 @@ class Measurements:
         """The samples ``rows`` (indices) only."""
         rotations = None if self.rotations is None else self.rotations[rows]
         lines = None if self.lines is None else self.lines[rows]
-        return Measurements(
-            self.index[rows], self.q[rows], self.x[rows], self.source, rotations, lines
-        )
+        return Measurements(self.index[rows], self.q[rows], self.x[rows], self.source,
+                            rotations, lines, self.columns, self.ignored)  # fmt: skip
 
     def pose_ids(self) -> IntArray:
         """``(N,)`` each sample's pose, numbered 0 … P−1 in order of first appearance: rows
         whose joint values are identical (bit for bit) are repeated measurements of one pose,
         so a held-out set or a cross-validation fold takes a pose's rows together."""
-        _, first, inverse = np.unique(self.q, axis=0, return_index=True, return_inverse=True)
-        order = np.argsort(first, kind="stable")  # number the poses as the file meets them
-        rank = np.empty_like(order)
-        rank[order] = np.arange(len(order))
-        return np.asarray(rank[inverse.reshape(-1)], dtype=np.intp)
+        return pose_ids(self.q)
 
     @property
     def n_poses(self) -> int:
         """How many distinct poses the samples hold (see :meth:`pose_ids`)."""
-        return len(np.unique(self.q, axis=0)) if self.n_samples else 0
+        return int(pose_ids(self.q).max()) + 1 if self.n_samples else 0
+
+
+def pose_ids(q: Array) -> IntArray:
+    """``(N,)`` the pose of each row of joint values ``q`` ``(N, n)``, numbered 0 … P−1 in
+    order of first appearance (see :meth:`Measurements.pose_ids`)."""
+    if len(q) == 0:
+        return np.zeros(0, dtype=np.intp)
+    first_joint = np.sort(q[:, 0])
+    if not np.any(first_joint[1:] == first_joint[:-1]):
+        # no two rows share q1, so none repeats: each row its own pose, skipping the sort
+        # of whole rows (about 1 s at 10⁶ samples, against tens of ms for this check)
+        return np.arange(len(q), dtype=np.intp)
+    _, first, inverse = np.unique(q, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")  # number the poses as the file meets them
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return np.asarray(rank[inverse.reshape(-1)], dtype=np.intp)
 
 
 @dataclass(frozen=True)
@@ -130,8 +149,8 @@ def read_csv_bytes(path: str | Path, error_class: type[RobokinError] = Measureme
     if not raw.isascii():  # ASCII is UTF-8 already
         try:
             raw = raw.decode("utf-8-sig").encode()
-        except UnicodeDecodeError:
-            raise error_class("not a UTF-8 text file", file=file) from None
+        except UnicodeDecodeError as exc:
+            raise not_utf8(raw, exc, error_class, file) from None
     if b"\r" in raw:  # universal newlines: CR LF and a lone CR (old Mac files) end a line
         raw = raw.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
     return raw
@@ -143,7 +162,12 @@ def read_csv_text(path: str | Path, error_class: type[RobokinError] = Measuremen
 
 
 def read_measurements(
-    path: str | Path, table: Table | UrdfArm, *, units: str = "m", angles: str = "rad"
+    path: str | Path,
+    table: Table | UrdfArm,
+    *,
+    units: str = "m",
+    angles: str = "rad",
+    allow_duplicate_markers: bool = False,
 ) -> Measurements:
     """Read and validate a measurements CSV for ``table``; raises :class:`MeasurementError`.
 
@@ -153,7 +177,8 @@ def read_measurements(
     ``"mm"``) is the unit of positions and prismatic joint values, ``angles`` (``"rad"`` or
     ``"deg"``) that of revolute joint values and orientations.  Returns
     :class:`Measurements` in metres and radians.  Raises :class:`MeasurementError` with the
-    file and line of the first problem.
+    file and line of the first problem, and for two marker columns that are the same point
+    (:func:`same_markers`) unless ``allow_duplicate_markers``.
     """
     file = str(path)
     if units not in UNITS:
@@ -181,7 +206,46 @@ def read_measurements(
             "no samples: the file has a header but no rows", file=file, line=header_line
         )
     measurements = _assemble(values, layout, table, file, units, angles)
-    return replace(measurements, lines=numbers)
+    columns = tuple(layout.names[k] for k in layout.q)
+    ignored = tuple(h or "(unnamed)" for k, h in enumerate(header) if k not in layout.used)
+    if not allow_duplicate_markers:
+        _refuse_same_markers(measurements, file, header_line)
+    return replace(measurements, lines=numbers, columns=columns, ignored=ignored)
+
+
+# Two marker columns closer than this on average [m] are one point measured twice: markers
+# are spheres of 6 mm (motion capture) to 12.7 mm (a tracker's reflector) or more, so two
+# centres are never closer than that, while two readings of one marker with noise σ per axis
+# are about 2.3 σ apart on average (under 5 mm up to σ ≈ 2 mm).
+DUPLICATE_DISTANCE = 5e-3
+
+
+def _refuse_same_markers(m: Measurements, file: str, line: int) -> None:
+    """Raises :class:`MeasurementError` (at the header's ``line``) for two marker columns
+    that are the same point (:func:`same_markers`)."""
+    same = same_markers(m)
+    if same is None:
+        return
+    j, k, distance = same
+    raise MeasurementError(
+        f"markers {j} and {k} (x{j}, y{j}, z{j} and x{k}, y{k}, z{k}) are the same point:"
+        f" {distance * 1e3:.3g} mm apart on average, closer than two markers can be"
+        f" mounted ({DUPLICATE_DISTANCE * 1e3:g} mm); fitted as two they would count one"
+        " point twice (allow_duplicate_markers=True fits them anyway)",
+        file=file, line=line, arguments=("allow_duplicate_markers",),
+    )  # fmt: skip
+
+
+def same_markers(m: Measurements) -> tuple[int, int, float] | None:
+    """The first pair of markers (numbered from 1) whose measured points are on average
+    closer than :data:`DUPLICATE_DISTANCE`, with that mean distance [m]; else None."""
+    points = m.points
+    for j in range(m.n_markers):
+        for k in range(j + 1, m.n_markers):
+            distance = float(np.linalg.norm(points[:, j] - points[:, k], axis=1).mean())
+            if distance < DUPLICATE_DISTANCE:
+                return j + 1, k + 1, distance
+    return None
 
 
 def _valid(values: Array, layout: _Layout) -> bool:
@@ -237,10 +301,8 @@ def _checked_values(lines: list[str], header_line: int, layout: _Layout, file: s
             continue
         cells = _cells(line, file, number)
         if len(cells) != layout.width:
-            raise MeasurementError(
-                f"ragged row: {len(cells)} cells where the header has {layout.width}",
-                file=file, line=number,
-            )  # fmt: skip
+            message, at = ragged_row(len(cells), layout.names, number, header_line, not rows)
+            raise MeasurementError(message, file=file, line=at)
         used = set(layout.used)
         row = [_cell(c, layout.names[k], file, number) if k in used else 0.0
                for k, c in enumerate(cells)]  # fmt: skip
@@ -292,8 +354,10 @@ def joint_columns(
 ) -> list[str]:
     """The column name of each joint: ``q1 … qN``, or for a URDF chain its joint names."""
     joints = [f"q{i}" for i in range(1, table.n + 1)]
-    names = list(getattr(table, "joint_names", []))  # a URDF's joints may go by their names
+    names = _own_names(table)  # a URDF's joints (and a table's named ones) go by their names
     for k, name in enumerate(names):
+        if not name or name == joints[k]:
+            continue
         if name in positions and joints[k] in positions:
             raise MeasurementError(
                 f"joint {k + 1} has two columns, {joints[k]} and {name}", file=file, line=line
@@ -305,18 +369,37 @@ def joint_columns(
     if extra:
         raise MeasurementError(
             f"the file has joint columns {', '.join(file_joints)} but {table.name} has"
-            f" {table.n} joints (q1 … q{table.n}): is the file for another arm?",
+            f" {table.n} joints (q1 … q{table.n}){_mimic_hint(table)}: is the file for"
+            " another arm?",
             file=file, line=line,
         )  # fmt: skip
     missing = [j for j in joints if j not in positions]
     if missing:
-        also = f" or {names[joints.index(missing[0])]!r}" if names else ""
+        own = names[joints.index(missing[0])] if names else ""
+        also = f" or {own!r}" if own and own != missing[0] else ""
         raise MeasurementError(
             f"missing column {missing[0]!r}{also}: {table.name} has {table.n} joints"
-            f" (q1 … q{table.n})",
+            f" (q1 … q{table.n}){case_hint(missing[0], header)}",
             file=file, line=line,
         )  # fmt: skip
     return joints
+
+
+def _mimic_hint(table: Table | UrdfArm) -> str:
+    """Why a URDF chain has fewer variables than moving joints, if it does."""
+    followers = [f"{j.name} mimics {j.mimic.leader}" for j in getattr(table, "followers", ())
+                 if j.mimic is not None]  # fmt: skip
+    if not followers:
+        return ""
+    return f" and {len(followers)} mimic joint(s) without a column ({', '.join(followers)})"
+
+
+def _own_names(table: Table | UrdfArm) -> list[str]:
+    """Each joint's own name ("" where a table's joint has none): a URDF's joint names, or a
+    table's ``name`` keys (as ``robokin dh`` writes them)."""
+    if isinstance(table, Table):
+        return [name or "" for name in table.own_names] if any(table.own_names) else []
+    return list(table.joint_names)
 
 
 def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) -> _Layout:
@@ -352,7 +435,7 @@ def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) ->
         gone = next(c for c in "xyz" if c not in positions)
         raise MeasurementError(
             f"missing column {gone!r} (positions: x, y, z, or x1, y1, z1, … for several"
-            " markers)",
+            f" markers){case_hint(gone, header)}",
             file=file, line=line,
         )  # fmt: skip
     rpy = None
@@ -374,14 +457,36 @@ def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) ->
     if index is None and header[0] == "":
         index = 0
     used = {index, *[positions[j] for j in joints], *x, *(rpy or [])}
-    ignored = [h or "(unnamed)" for k, h in enumerate(header) if k not in used]
+    ignored = note_followers([h or "(unnamed)" for k, h in enumerate(header) if k not in used],
+                             table, file)  # fmt: skip
+    if not isinstance(table, Table):  # a URDF joint outside the chain: warned about instead
+        from robokin.advice import moving_joints_outside
+
+        ignored = [h for h in ignored if h not in moving_joints_outside(table)]
     if ignored:
         log.info("%s: ignoring column%s %s", file, "s" * (len(ignored) > 1), ", ".join(ignored))
     return _Layout(len(header), index, [positions[j] for j in joints], x, rpy, header)
 
 
+def note_followers(ignored: list[str], table: Table | UrdfArm, file: str) -> list[str]:
+    """``ignored`` without the columns of mimic joints, each noted on its own: a follower's
+    value is ``multiplier · leader + offset`` of its leader's column, not read (see the
+    README's column list)."""
+    followers = {j.name: j.mimic for j in getattr(table, "followers", ()) if j.mimic}
+    for name in (h for h in ignored if h in followers):
+        mimic = followers[name]
+        rule = f"{mimic.multiplier:.12g} · {mimic.leader} + {mimic.offset:.12g}"
+        log.info("%s: ignoring column %s (it mimics %s: its value is %s)", file, name,
+                 mimic.leader, rule)  # fmt: skip
+    return [h for h in ignored if h not in followers]
+
+
 def outside_limits(m: Measurements, table: Table | UrdfArm) -> str | None:
-    """A sentence about samples whose joint values are outside ``table``'s limits, or None."""
+    """A sentence about samples whose joint values are outside ``table``'s limits, or None.
+
+    The first such sample is named by its line in the file (by its index when the samples
+    were not read from a file) and its joint by the file's column (``q3``, ``arm_3_joint``).
+    """
     lower, upper = table.limits()
     free = np.array([getattr(j, "continuous", False) for j in table.joints])
     lower, upper = np.where(free, -np.inf, lower), np.where(free, np.inf, upper)
@@ -390,10 +495,15 @@ def outside_limits(m: Measurements, table: Table | UrdfArm) -> str | None:
         return None
     first = int(bad[0])
     joint = int(np.flatnonzero((m.q[first] < lower - 1e-12) | (m.q[first] > upper + 1e-12))[0])
-    hint = " (in degrees? see --angles)" if table.joints[joint].type == "revolute" else ""
+    revolute = table.joints[joint].type == "revolute"
+    hint = " (in degrees? see --angles)" if revolute else ""
+    column = m.columns[joint] if m.columns is not None else f"q{joint + 1}"
+    where = f"line {int(m.lines[first])}" if m.lines is not None else f"sample {m.index[first]}"
+    unit = "rad" if revolute else "m"
     return (
         f"{len(bad)} of {m.n_samples} samples have joint values outside the limits (first:"
-        f" sample {int(m.index[first])}, q{joint + 1} = {m.q[first, joint]:.6g}){hint}"
+        f" {where}, {column} = {m.q[first, joint]:.6g} {unit}, limits"
+        f" [{lower[joint]:.6g}, {upper[joint]:.6g}]){hint}"
     )
 
 
@@ -415,12 +525,35 @@ def measurements_csv(
         header += list(_RPY)
         columns.append(matrices_to_rpy(m.rotations) / ANGLES[angles])
     data = np.hstack(columns) if columns else np.empty((m.n_samples, 0))
+    if m.n_samples >= POLARS_ROWS:
+        text = _polars_csv(m.index, data, header)
+        if text is not None:
+            return text
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(header)
     for k in range(m.n_samples):
         writer.writerow([int(m.index[k]), *map(repr, data[k].tolist())])
     return out.getvalue()
+
+
+POLARS_ROWS = 20_000  # from this many rows polars writes the CSV (where it is installed)
+
+
+def _polars_csv(index: IntArray, data: Array, header: list[str]) -> str | None:
+    """The CSV text by polars (some 30 times faster than the csv module for 10⁶ rows), or
+    None without polars.  Its numbers are the shortest that read back as the same doubles,
+    as ``repr``'s are; only the spelling of some differs (``1e-7`` for ``1e-07``, and
+    ``0.00001`` for ``1e-05``), which every CSV reader reads alike (tests/test_measurements.py
+    holds both writers to the same bits)."""
+    try:
+        import polars as pl
+    except ImportError:
+        return None
+    frame = pl.DataFrame(
+        {header[0]: index.astype(np.int64), **{h: data[:, k] for k, h in enumerate(header[1:])}}
+    )
+    return frame.write_csv(line_terminator="\n", include_header=True)
 
 
 def write_measurements(

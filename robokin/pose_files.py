@@ -18,10 +18,17 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from robokin.csv_block import header_of, numeric_block
+from robokin.csv_block import header_of, numeric_block, ragged_row
 from robokin.dh import Table
 from robokin.errors import MeasurementError
-from robokin.measurements import ANGLES, UNITS, header_positions, joint_columns, read_csv_bytes
+from robokin.measurements import (
+    ANGLES,
+    UNITS,
+    header_positions,
+    joint_columns,
+    note_followers,
+    read_csv_bytes,
+)
 from robokin.spatial import Array
 
 if TYPE_CHECKING:
@@ -89,10 +96,8 @@ def read_poses(
     for number, line in rows[1:]:
         cells = next(csv.reader([line]))
         if len(cells) != len(header):
-            raise MeasurementError(
-                f"ragged row: {len(cells)} cells where the header has {len(header)}",
-                file=file, line=number,
-            )  # fmt: skip
+            message, at = ragged_row(len(cells), header, number, header_line, not q)
+            raise MeasurementError(message, file=file, line=at)
         q.append([_number(cells[columns[f"q{i}"]], f"q{i}", file, number)
                   for i in range(1, table.n + 1)])  # fmt: skip
         key = len(index)
@@ -145,6 +150,7 @@ def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) ->
     elif header[0] == "":
         out["index"] = 0
     ignored = [h or "(unnamed)" for k, h in enumerate(header) if k not in out.values()]
+    ignored = note_followers(ignored, table, file)
     if ignored:
         log.info("%s: ignoring column%s %s", file, "s" * (len(ignored) > 1), ", ".join(ignored))
     return out

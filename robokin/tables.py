@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 import sys
@@ -15,8 +16,10 @@ import tomli_w
 from robokin.dh import DH_FIELDS, JOINT_TYPES, Joint, Offset, Table
 from robokin.errors import ExpressionError, RobokinError, TableError
 from robokin.expr import RESERVED, Expression
-from robokin.files import MiB, atomic_write, read_input
+from robokin.files import MiB, atomic_write, not_utf8, read_input
 from robokin.vocabulary import BUILTIN_ARMS, CONVENTIONS
+
+log = logging.getLogger(__name__)
 
 _LARGEST_INT = int(sys.float_info.max)  # a larger TOML integer has no float
 
@@ -109,8 +112,8 @@ def load_table(arm_or_path: str | Path) -> Table:
     raw = read_input(path, limit=TABLE_LIMIT, error_class=TableError)
     try:
         text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        raise TableError("not a UTF-8 text file", file=str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise not_utf8(raw, exc, TableError, str(path)) from None
     table = parse_table(text, source=str(path), default_name=path.stem)
     return table
 
@@ -138,9 +141,37 @@ def parse_table(text: str, source: str | None = None, default_name: str = "arm")
         ) from None
     lines = _Lines(text)
     try:
-        return _build(data, lines, default_name, source)
+        table = _build(data, lines, default_name, source)
     except RobokinError as exc:
         raise exc.located(file=source) from None
+    _warn_degrees(table, lines, source)
+    return table
+
+
+def _warn_degrees(table: Table, lines: _Lines, source: str | None) -> None:
+    """Warn of an angle that looks written in degrees (``alpha = 90``): above 2π in size and
+    a multiple of 15.  Table angles are radians; a real offset that large is rare, and a
+    twist of 90 rad is a typo that the URDF would carry silently."""
+    for index, joint in enumerate(table.joints):
+        for key in ("alpha", "theta"):
+            value = getattr(joint, key).evaluate(table.params)
+            if abs(value) > 2 * math.pi and value % 15 == 0:
+                line = lines.of("joints", index, key)
+                where = "" if source is None else f"{source}:{line}: " if line else f"{source}: "
+                log.warning(
+                    "%sjoint %d %s = %g: table angles are in radians; is it in degrees?"
+                    " (%g° is %s)", where, index + 1, key, value, value, _in_pi(value),
+                )  # fmt: skip
+
+
+def _in_pi(degrees: float) -> str:
+    """``degrees`` as a fraction of π, as a table writes it (``pi / 2``, ``-3 * pi / 4``)."""
+    from fractions import Fraction
+
+    f = Fraction(int(degrees), 180)
+    top = "pi" if abs(f.numerator) == 1 else f"{abs(f.numerator)} * pi"
+    sign = "-" if f < 0 else ""
+    return f"{sign}{top}" if f.denominator == 1 else f"{sign}{top} / {f.denominator}"
 
 
 def _fail(message: str, line: int | None, value: Any = None) -> TableError:
@@ -215,6 +246,7 @@ def _build(data: dict[str, Any], lines: _Lines, default_name: str, source: str |
             lines.of("", 0, "joints"),
         )
     joints = tuple(_joint(j, i, lines, params) for i, j in enumerate(raw_joints))
+    _check_names(joints, lines)
 
     base = _offset(data, "base", lines, params)
     tool = _offset(data, "tool", lines, params)
@@ -235,7 +267,7 @@ def _joint(raw: dict[str, Any], index: int, lines: _Lines, params: dict[str, flo
     def line_of(key: str | None = None) -> int | None:
         return lines.of("joints", index, key)
 
-    _check_keys(raw, (*_JOINT_REQUIRED, *_JOINT_OPTIONAL, "placement"), where, line_of)
+    _check_keys(raw, (*_JOINT_REQUIRED, *_JOINT_OPTIONAL, "placement", "name"), where, line_of)
     for key in _JOINT_REQUIRED:
         if key not in raw:
             raise _fail(f'{where}: missing key "{key}"', line_of())
@@ -267,7 +299,38 @@ def _joint(raw: dict[str, Any], index: int, lines: _Lines, params: dict[str, flo
     placement = None
     if "placement" in raw:
         placement = _xyz_rpy(raw["placement"], f"{where} placement", line_of("placement"), params)
-    return Joint(type=kind, limits=(lower, upper), **fields, **optional, placement=placement)
+    name = raw.get("name")
+    if name is not None and (problem := joint_name_problem(name, index)) is not None:
+        raise _fail(f"{where}: {problem}", line_of("name"), name)
+    return Joint(type=kind, limits=(lower, upper), **fields, **optional, placement=placement,
+                 name=name)  # fmt: skip
+
+
+def _check_names(joints: tuple[Joint, ...], lines: _Lines) -> None:
+    """Two joints of one table never share a name (each heads its own column)."""
+    seen: dict[str, int] = {}
+    for i, joint in enumerate(joints):
+        if joint.name is not None and seen.setdefault(joint.name, i) != i:
+            raise _fail(
+                f"joint {i + 1}: name {joint.name!r} is joint {seen[joint.name] + 1}'s too",
+                lines.of("joints", i, "name"),
+                joint.name,
+            )
+
+
+def joint_name_problem(name: Any, index: int) -> str | None:
+    """What makes ``name`` unfit to name joint ``index`` (0-based), or None: it heads a
+    measurement column (the README's "Measurement files"), so it must not be another
+    joint's ``qK`` nor a column of positions or orientations."""
+    problem = name_problem(name)
+    if problem is not None:
+        return problem
+    match = re.fullmatch(r"q(\d+)", name)
+    if match and int(match.group(1)) != index + 1:
+        return f"name {name!r} is joint {match.group(1)}'s column (q{match.group(1)})"
+    if re.fullmatch(r"[xyz]\d*|roll|pitch|yaw|index", name):
+        return f"name {name!r} is the name of a measurement column"
+    return None
 
 
 def _xyz_rpy(raw: Any, where: str, line: int | None, params: dict[str, float]) -> Offset:
@@ -318,6 +381,8 @@ def table_to_dict(table: Table) -> dict[str, Any]:
     joints = []
     for joint in table.joints:
         entry: dict[str, Any] = {"type": joint.type}
+        if joint.name is not None:
+            entry["name"] = joint.name
         for key in DH_FIELDS:
             entry[key] = getattr(joint, key).to_toml()
         entry["limits"] = [e.to_toml() for e in joint.limits]

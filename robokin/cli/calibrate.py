@@ -19,6 +19,8 @@ from robokin.cli.common import (
     is_angle,
     is_length,
     load_model,
+    log,
+    progress,
     split_names,
 )
 from robokin.vocabulary import LOSSES
@@ -67,7 +69,7 @@ def add_parser(subparsers: Any) -> None:
     sim.add_argument("--truth", help="also write the true arm here (a table, or for a URDF"
                      " model the URDF with the true origins)")  # fmt: skip
     add_chain_options(sim)
-    sim.add_argument("-o", "--output", required=True, help="output CSV file")
+    sim.add_argument("-o", "--output", required=True, help="output CSV file ('-': standard output)")
     sim.set_defaults(run=run_simulate)
 
     cal = subparsers.add_parser("calibrate", help="fit the arm's parameters to measurements")
@@ -76,8 +78,8 @@ def add_parser(subparsers: Any) -> None:
                      " optional roll, pitch, yaw)")  # fmt: skip
     cal.add_argument("--params", action="append",
                      help="what to fit: names (l1, joint2.a, tool.z, world.yaw, marker.x) and"
-                     " groups (dh, offsets, world, marker, parameters); repeatable (default:"
-                     " every named parameter)")  # fmt: skip
+                     " groups (dh, offsets, placement, world, marker, parameters); repeatable"
+                     " (default: every named parameter)")  # fmt: skip
     cal.add_argument("--fix", action="append", default=[],
                      help="parameters held at their nominal values (repeatable)")  # fmt: skip
     cal.add_argument(
@@ -103,6 +105,9 @@ def add_parser(subparsers: Any) -> None:
         help="unit of revolute joints and orientations in the files (default rad)",
     )
     cal.add_argument("--validate", help="a second measurements file, never fitted, to report")
+    cal.add_argument("--allow-duplicate-markers", action="store_true",
+                     help="fit marker columns that are the same point (refused by default:"
+                     " they would count one point twice)")  # fmt: skip
     cal.add_argument("--holdout", type=float, help="fraction of samples held out (0–1)")
     cal.add_argument("--seed", type=int, default=0, help="seed of the holdout split (default 0)")
     cal.add_argument(
@@ -172,7 +177,7 @@ def run_simulate(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from robokin.cli.common import output_path
+    from robokin.cli.common import notes_stream, output_path, output_target, write_output
     from robokin.errors import RobokinError
     from robokin.measurements import ANGLES, UNITS
     from robokin.simulation import perturb, perturb_placement, simulate, truth_table
@@ -218,7 +223,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             table = perturb_placement(table, *sigmas, seed)
         else:
             table = perturb(table, *sigmas, seed)
-    path = output_path(args.output)
+    path = output_target(args.output)  # None: -o -, standard output
     truth_path = output_path(args.truth) if args.truth else None
     # rough bytes per sample: the poses, q and x with their temporaries, and the CSV text
     width = table.n + 3 * max(len(markers), 1) + 3 * args.orientation
@@ -230,12 +235,13 @@ def run_simulate(args: argparse.Namespace) -> int:
             f" {have / 2**30:.0f} GiB"
         )
     try:
-        m = simulate(
-            table, args.n, args.noise * length, values, args.seed, args.outliers,
-            outlier_size, world=world, markers=np.array(markers) if markers else None,
-            orientation=args.orientation, noise_rot=args.noise_rot * angle,
-            poses=None if poses is None else poses.q,
-        )  # fmt: skip
+        with progress(f"simulate: {args.n} samples"):
+            m = simulate(
+                table, args.n, args.noise * length, values, args.seed, args.outliers,
+                outlier_size, world=world, markers=np.array(markers) if markers else None,
+                orientation=args.orientation, noise_rot=args.noise_rot * angle,
+                poses=None if poses is None else poses.q,
+            )  # fmt: skip
     except MemoryError:
         raise UsageError(f"robokin simulate: -n {args.n}: not enough memory") from None
     except RobokinError as exc:
@@ -255,10 +261,14 @@ def run_simulate(args: argparse.Namespace) -> int:
     from robokin.files import atomic_write_all, refuse_overwriting_inputs
     from robokin.measurements import measurements_csv
 
-    files.append((path, measurements_csv(m, table, units=args.units, angles=args.angles)))
+    csv = measurements_csv(m, table, units=args.units, angles=args.angles)
+    files += [] if path is None else [(path, csv)]
     refuse_overwriting_inputs([table.source, args.poses], [p for p, _ in files], UsageError)
     atomic_write_all(files)
-    print(f"wrote {m.n_samples} samples of {table.name} to {path}")
+    if path is None:
+        write_output(csv, None)
+    where = "standard output" if path is None else path
+    print(f"wrote {m.n_samples} samples of {table.name} to {where}", file=notes_stream(path))
     return 0
 
 
@@ -271,6 +281,10 @@ def _sigma(text: str | None, units: str, angles: str) -> dict[str, float] | None
     unknown = sorted(set(values) - {"pos", "rot"})
     if unknown:
         raise UsageError(f"--sigma: expected pos=…,rot=…, got {unknown[0]!r}")
+    typed = {name.strip(): value for name, _, value in (p.partition("=") for p in text.split(","))}
+    for name, value in values.items():  # refused here, so the message quotes what was typed
+        if not 0.0 < value < math.inf:
+            raise UsageError(f"--sigma {name} must be positive, got {typed[name].strip()}")
     out = {}
     if "pos" in values:
         out["pos"] = values["pos"] * UNITS[units]
@@ -289,18 +303,24 @@ def run_calibrate(args: argparse.Namespace) -> int:
     output_folder(args.out_dir)  # a mistyped folder is refused before the (long) fit
     table = load_model(args)
     units = {"units": args.units, "angles": args.angles}
-    measurements = read_measurements(args.csv, table, **units)
-    validate = read_measurements(args.validate, table, **units) if args.validate else None
+    same = {"allow_duplicate_markers": args.allow_duplicate_markers}
+    measurements = read_measurements(args.csv, table, **units, **same)
+    validate = read_measurements(args.validate, table, **units, **same) if args.validate else None
     warnings = [f"{m.source}: {w}" for m in (measurements, validate)
                 if m is not None and (w := outside_limits(m, table))]  # fmt: skip
     try:
-        result = _calibrate(args, table, measurements, validate)
+        with progress(f"calibrate: fitting {measurements.n_samples} samples"):
+            result = _calibrate(args, table, measurements, validate)
     except RobokinError as exc:
         if warnings:  # the likely cause, on the same line
             exc.message += f" (note: {warnings[0]})"
         raise
     for warning in warnings:
         print(f"robokin: warning: {warning}", file=sys.stderr)
+    from robokin.advice import calibration_warnings
+
+    for warning in calibration_warnings(result, measurements, validate):
+        log.warning("%s", warning)
     command = "robokin " + " ".join(shlex.quote(a) for a in args.argv)
     paths = write_outputs(result, args.out_dir, args.csv, command, [args.validate])
     if args.json:
@@ -336,6 +356,12 @@ def _calibrate(
     )
 
 
+def _base_link(model: Table | UrdfArm) -> str:
+    """The link the world frame places: a URDF chain's base, a table's base_link."""
+    chain = getattr(model, "chain", None)
+    return str(chain.base) if chain is not None else "base_link"
+
+
 def summary(result: CalibrationResult) -> str:
     """A short human summary of a calibration; ± is the 95 % half-width."""
     lines = [
@@ -351,10 +377,11 @@ def summary(result: CalibrationResult) -> str:
         half = (hi - lo) / 2
         # the set-up has no nominal value: it starts from the registration
         start = "start" if p.name.startswith(("world.", "marker")) else "nominal"
-        if is_angle(p.name):
-            lines.append(f"  {p.name:<{width}} = {p.estimate:.6f} rad ± {half * 1e3:.3g} mrad"
+        if is_angle(p.name, result.nominal_table):
+            spread = f"{half:.3g} rad" if half >= 1.0 else f"{half * 1e3:.3g} mrad"  # not 1e+03
+            lines.append(f"  {p.name:<{width}} = {p.estimate:.6f} rad ± {spread}"
                          f"  ({start} {p.nominal:.6g})")  # fmt: skip
-        elif is_length(p.name):
+        elif is_length(p.name, result.nominal_table):
             lines.append(f"  {p.name:<{width}} = {p.estimate:.6f} m ± {format_length(half)}"
                          f"  ({start} {p.nominal:.6g})")  # fmt: skip
         else:
@@ -385,7 +412,7 @@ def summary(result: CalibrationResult) -> str:
     world = result.frames.get("world")
     if world is not None and any(p.name.startswith("world.") for p in result.params):
         lines.append(
-            "  world (base_link in the instrument frame): xyz ["
+            f"  world ({_base_link(result.nominal_table)} in the instrument frame): xyz ["
             + ", ".join(f"{c:.6f}" for c in world[:3, 3])
             + "] m"
         )
