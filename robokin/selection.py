@@ -214,8 +214,8 @@ def _try(
     try:
         options.check()  # what the candidate adds (a prior) may not go with the options
         problem = cal._prepare(table, train, options, units["positions"])
-        fitted = cal._fit(problem.model, problem.data, options, problem.start)
-        cal._statistics(fitted)  # identifiable at the solution, as the refit will need
+        # what these measurements resolve, and a plausible set-up, as the refit will judge
+        problem, fitted, _ = cal._settle(problem, options)
     except CalibrationError as exc:
         failed = Candidate(spec.label, spec.params, spec.prior, 0, math.nan, math.nan,
                            exc.message)  # fmt: skip
