@@ -29,7 +29,7 @@ from typing import Any
 
 from robokin.errors import KinematicsFileError
 from robokin.files import MiB, read_input
-from robokin.urdf_origins import JointOrigin, joint_origins, set_hardware_param, set_joint_origins
+from robokin.urdf_edit import JointOrigin, joint_origins, set_hardware_param, set_joint_origins
 
 # The file's sections and the joints whose <origin> they are, in chain order.
 SECTIONS = {

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from robokin.errors import CalibrationError, TableError
-from robokin.spatial import Array, matrix_to_rpy, rpy_to_matrix, transform
+from robokin.spatial import Array, matrix_to_rpy
 from robokin.urdf_to_dh import UrdfChain, UrdfJoint, joint_motion, read_chain
 
 CONTINUOUS_LIMIT = math.pi  # [rad] the range continuous joints are sampled in
@@ -124,19 +124,6 @@ def is_urdf(model: str | Path) -> bool:
 # --- writing the corrected file -----------------------------------------------------------
 
 
-def _number(x: float) -> str:
-    return repr(float(0.0 if x == 0.0 else x))  # no "-0.0" in a file a person reads
-
-
-def _origin_of(attributes: Mapping[str, str]) -> Array:
-    """The 4×4 of an ``<origin>``'s ``xyz`` and ``rpy`` attributes (missing ones are zero)."""
-    values = {}
-    for key in ("xyz", "rpy"):
-        given = attributes.get(key)
-        values[key] = [0.0, 0.0, 0.0] if given is None else [float(v) for v in given.split()]
-    return transform(rpy_to_matrix(values["rpy"]), values["xyz"])
-
-
 def corrected_urdf(arm: UrdfArm) -> str:
     """The input file's text with the corrected joints' ``<origin>`` values replaced (or an
     ``<origin>`` added where a joint has none); every other byte stays as it was."""
@@ -146,7 +133,7 @@ def corrected_urdf(arm: UrdfArm) -> str:
 def corrected_urdf_spans(arm: UrdfArm) -> tuple[str, list[tuple[int, int]]]:
     """:func:`corrected_urdf`, and the spans ``(start, end)`` of its text (byte offsets in
     UTF-8) that differ from the input's, in order (:func:`robokin.urdf_edit.set_origins`)."""
-    from robokin.urdf_edit import locate_joints, set_origins
+    from robokin.urdf_edit import JointOrigin, locate_joints, origin_of, set_origins
 
     joints = locate_joints(arm.text, arm.source)
     origins = {}
@@ -154,10 +141,7 @@ def corrected_urdf_spans(arm: UrdfArm) -> tuple[str, list[tuple[int, int]]]:
         tags = joints.get(name)
         if tags is None:
             raise CalibrationError(f"joint {name!r} not found in the file", file=arm.source)
-        old = np.eye(4) if tags.origin is None else _origin_of(dict(tags.origin.attributes))
-        new = old @ C
-        origins[name] = {
-            "xyz": " ".join(_number(v) for v in new[:3, 3]),
-            "rpy": " ".join(_number(v) for v in matrix_to_rpy(new[:3, :3])),
-        }
+        new = origin_of(name, tags, arm.source).matrix() @ C
+        x, y, z = (float(v) for v in new[:3, 3])
+        origins[name] = JointOrigin((x, y, z), matrix_to_rpy(new[:3, :3])).values()
     return set_origins(arm.text, origins, arm.source, joints)

@@ -1,4 +1,5 @@
-"""Editing the ``<origin>`` of URDF joints in the file's own text, located by XML parsers.
+"""Reading and editing the ``<origin>`` of URDF joints in the file's own text, located by
+XML parsers.
 
 A calibrated URDF is the input file with only the corrected joints' ``<origin>`` values
 changed (README, "Calibrating a vendor URDF"): every other byte -- comments, blank space,
@@ -13,16 +14,23 @@ tag begins; the two parsers must agree on the joints (names, order, lines) and o
 edited tag's attributes, and each tag's text, parsed alone, must give those attributes back
 (so a tag that came from an entity's expansion is never edited).  Only then are the
 attribute values spliced in.
+
+The calibrated URDF's writer (:func:`robokin.urdf_arm.corrected_urdf`) and the UR
+kinematics file's reader and writer (README, "UR kinematics": :func:`joint_origins`,
+:func:`set_joint_origins` and :func:`set_hardware_param`, the driver's hash in a
+``<ros2_control>`` block) all go through :func:`locate_joints`.
 """
 
 from __future__ import annotations
 
 import io
-from collections.abc import Mapping
+import math
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, replace
 from xml.parsers import expat
 
-from robokin.errors import CalibrationError
+from robokin.errors import CalibrationError, RobokinError, TableError
+from robokin.spatial import Array, rpy_to_matrix, transform
 
 _LXML_LINE_LIMIT = 65535  # libxml2 may report larger line numbers as this one
 
@@ -156,18 +164,26 @@ def _attributes_alone(tag: bytes) -> dict[str, str] | None:
     return found[0] if len(found) == 1 else None
 
 
-def locate_joints(text: str, source: str | None = None) -> dict[str, JointTags]:
+def locate_joints(
+    text: str, source: str | None = None, error: type[RobokinError] = CalibrationError
+) -> dict[str, JointTags]:
     """The ``<joint>`` children of ``<robot>`` in ``text``, by name, with the byte offsets
     (in ``text`` encoded as UTF-8) of their start tags and their ``<origin>`` tags.
 
-    Raises :class:`CalibrationError` (naming ``source``) when the text is not well-formed
-    or the two parsers do not agree on where the joints are."""
-    data = xml_bytes(text)
+    Raises ``error`` (naming ``source``) when the text is not well-formed or the two
+    parsers do not agree on where the joints are."""
     try:
-        joints = _expat_joints(data)
-        listed = _lxml_joints(data)
+        return _agreed_joints(xml_bytes(text), source)
     except CalibrationError as exc:
-        raise exc.located(file=source) from None
+        if error is CalibrationError:
+            raise exc.located(file=source) from None
+        raise error(exc.message, file=exc.file or source, line=exc.line) from None
+
+
+def _agreed_joints(data: bytes, source: str | None) -> dict[str, JointTags]:
+    """:func:`locate_joints` of the parsers' bytes, raising :class:`CalibrationError`."""
+    joints = _expat_joints(data)
+    listed = _lxml_joints(data)
     located = [(name, tags.joint.line, tags) for name, tags in joints.items()]
     agree = len(located) == len(listed)
     for (name, line, tags), (lxml_name, lxml_line, origin) in zip(located, listed, strict=False):
@@ -266,3 +282,143 @@ def set_origins(
         last = end
     out.append(data[last:])
     return b"".join(out).decode("utf-8"), spans
+
+
+# --- origins as numbers (UR kinematics, the calibrated URDF's writer) ---------------------
+
+Triple = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class JointOrigin:
+    """A joint's ``<origin>``: ``xyz`` [m] and ``rpy`` [rad] (URDF's fixed-axis roll, pitch,
+    yaw: ``R = Rz(yaw) · Ry(pitch) · Rx(roll)``)."""
+
+    xyz: Triple = (0.0, 0.0, 0.0)
+    rpy: Triple = (0.0, 0.0, 0.0)
+
+    def matrix(self) -> Array:
+        """The 4×4 pose of the joint frame in its parent link."""
+        return transform(rpy_to_matrix(self.rpy), self.xyz)
+
+    def values(self) -> dict[str, str]:
+        """The ``xyz`` and ``rpy`` attribute values, numbers in full (``repr``)."""
+        return {key: " ".join(map(number, getattr(self, key))) for key in ("xyz", "rpy")}
+
+
+def number(x: float) -> str:
+    """``x`` as an origin's value is written: in full, and no "-0.0" in a file a person reads."""
+    return repr(float(0.0 if x == 0.0 else x))
+
+
+def _triple(text: str | None, what: str, line: int | None, source: str | None) -> Triple:
+    if text is None:
+        return (0.0, 0.0, 0.0)
+    try:
+        values = tuple(float(part) for part in text.split())
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise TableError(f"{what} is not three numbers: {text!r}", file=source, line=line)
+    return (values[0] + 0.0, values[1] + 0.0, values[2] + 0.0)  # -0.0 as 0.0
+
+
+def origin_of(name: str, tags: JointTags, source: str | None = None) -> JointOrigin:
+    """The ``<origin>`` of joint ``name`` as located (none, or a missing attribute, is zero,
+    as URDF says); raises :class:`TableError` for a value that is not three numbers."""
+    if tags.origin is None:
+        return JointOrigin()
+    attributes, line = dict(tags.origin.attributes), tags.origin.line
+    xyz = _triple(attributes.get("xyz"), f"joint {name!r}: origin xyz", line, source)
+    rpy = _triple(attributes.get("rpy"), f"joint {name!r}: origin rpy", line, source)
+    return JointOrigin(xyz, rpy)
+
+
+def _located(text: str, names: Iterable[str], source: str | None) -> dict[str, JointTags]:
+    """:func:`locate_joints` (raising :class:`TableError`), refusing a missing joint."""
+    joints = locate_joints(text, source, TableError)
+    missing = [name for name in names if name not in joints]
+    if missing:
+        which = " or ".join(map(repr, missing))
+        raise TableError(f"no joint {which} (a child <joint> of <robot>)", file=source)
+    return joints
+
+
+def joint_origins(
+    text: str, names: Iterable[str], source: str | None = None
+) -> dict[str, JointOrigin]:
+    """The ``<origin>`` of each joint of ``names`` in the URDF ``text`` (see
+    :func:`origin_of`); raises :class:`TableError` naming a missing joint."""
+    names = list(names)
+    joints = _located(text, names, source)
+    return {name: origin_of(name, joints[name], source) for name in names}
+
+
+def set_joint_origins(
+    text: str, origins: Mapping[str, JointOrigin], source: str | None = None
+) -> str:
+    """The URDF ``text`` with the ``<origin>`` of each joint in ``origins`` set to its value
+    (:meth:`JointOrigin.values`), by :func:`set_origins`; raises :class:`TableError` naming
+    a missing joint."""
+    joints = _located(text, origins, source)
+    values = {name: origin.values() for name, origin in origins.items()}
+    return set_origins(text, values, source, joints)[0]
+
+
+# --- the driver's parameters in <ros2_control> ----------------------------------------------
+
+
+def _param_spans(data: bytes, name: str, source: str | None) -> list[tuple[int, int]]:
+    """Where the value of each ``<param name="name">`` of a ``<ros2_control>``'s
+    ``<hardware>`` (a child of the root) is: from its start tag's end to its end tag."""
+    parser = expat.ParserCreate()
+    stack: list[str] = []
+    spans: list[tuple[int, int]] = []
+    opened: list[int | None] = [None]
+
+    def start(tag: str, attributes: dict[str, str]) -> None:
+        inside = stack[1:] == ["ros2_control", "hardware"]
+        if inside and tag == "param" and attributes.get("name") == name:
+            at = parser.CurrentByteIndex
+            if _attributes_alone(data[at : _tag_end(data, at)]) != attributes:
+                raise TableError(f"cannot tell where <param name={name!r}> is in the text",
+                                 file=source, line=parser.CurrentLineNumber)  # fmt: skip
+            opened[0] = at
+        elif opened[0] is not None:  # a param holding elements is no plain value
+            raise TableError(f"<param name={name!r}> holds elements", file=source,
+                             line=parser.CurrentLineNumber)  # fmt: skip
+        stack.append(tag)
+
+    def end(tag: str) -> None:
+        stack.pop()
+        if opened[0] is not None and tag == "param":
+            spans.append((_tag_end(data, opened[0]), parser.CurrentByteIndex))
+            opened[0] = None
+
+    parser.StartElementHandler = start
+    parser.EndElementHandler = end
+    try:
+        parser.Parse(data, True)
+    except expat.ExpatError as exc:
+        message = f"malformed XML: {expat.errors.messages[exc.code]}"
+        raise TableError(message, file=source, line=exc.lineno) from None
+    return spans
+
+
+def set_hardware_param(text: str, name: str, value: str, source: str | None = None) -> str:
+    """The URDF ``text`` with the value of each ``<param name="name">`` of the ``<hardware>``
+    of a ``<ros2_control>`` block (a child of ``<robot>``) set to ``value``, XML-escaped; a
+    file without one is returned as it is.  The joints are located first
+    (:func:`locate_joints`), so a text the two parsers disagree on is refused here too."""
+    from xml.sax.saxutils import escape
+
+    locate_joints(text, source, TableError)
+    spans = _param_spans(xml_bytes(text), name, source)
+    data = text.encode("utf-8")
+    new = escape(value).encode("utf-8")
+    for begin, stop in reversed(spans):
+        if data[begin - 2 : begin] == b"/>":  # <param …/>: written out as <param …>v</param>
+            data = data[: begin - 2] + b">" + new + b"</param>" + data[begin:]
+        else:
+            data = data[:begin] + new + data[stop:]
+    return data.decode("utf-8")
