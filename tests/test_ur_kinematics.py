@@ -10,6 +10,8 @@ robokin), must give the calibrated URDF's forward kinematics (Pinocchio, 1e-9 m)
 
 from __future__ import annotations
 
+import json
+import shutil
 from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
@@ -42,9 +44,12 @@ XACRO = {
 
 def xacro_substitute(urdf: Path, kinematics_yaml: Path) -> str:
     """The nominal URDF with the file's values put into the six joints' origins as text, as
-    the xacro's ``${…}`` does (str() of what ``xacro.load_yaml`` gives)."""
+    the xacro's ``${…}`` does (str() of what ``xacro.load_yaml`` gives), and its hash into
+    the ``<ros2_control>``'s ``<param name="kinematics/hash">`` where there is one."""
     config = yaml.safe_load(kinematics_yaml.read_text())["kinematics"]
     root = etree.parse(str(urdf)).getroot()
+    for param in root.xpath("ros2_control/hardware/param[@name='kinematics/hash']"):
+        param.text = str(config["hash"])
     for section, joint in XACRO.items():
         (element,) = [j for j in root.findall("joint") if j.get("name") == joint]
         origin = element.find("origin")
@@ -247,3 +252,105 @@ def test_the_drivers_hash_is_set_only_in_ros2_control_hardware() -> None:
         '<param name="kinematics/hash"/>', '<param name="kinematics/hash">calib_&lt;2&gt;</param>'
     )
     assert set_hardware_param("<robot/>", "kinematics/hash", "x") == "<robot/>"
+
+
+# --- end to end on the vendor layout: simulate, calibrate, export, the xacro ----------------
+
+SETUP = ["--units", "mm", "--angles", "deg", "--world", "1000,200,300,0,0,30",
+         "--marker", "30,-20,80"]  # fmt: skip
+WORLD = pin.SE3(pin.rpy.rpyToMatrix(0.0, 0.0, np.radians(30)), np.array([1.0, 0.2, 0.3]))
+MARKER = np.array([0.03, -0.02, 0.08])  # [m] in tool0
+
+
+@pytest.fixture(scope="module")
+def ur10_calibration(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A UR10 (the vendor fixture) whose origins are moved by about 1 mm and 1 mrad, 100
+    poses measured by a tracker 1 m away (0.05 mm noise), and its calibration: the folder
+    holding ``true.urdf`` and ``out/`` (the calibrated URDF and its calibration.json)."""
+    folder = tmp_path_factory.mktemp("ur10")
+    truth, measured = folder / "true.urdf", folder / "m.csv"
+    assert main(["simulate", str(UR10), "-n", "100", "--noise", "0.05", *SETUP, "--perturb",
+                 "placement=1,0.0573", "--truth", str(truth), "--seed", "3",
+                 "-o", str(measured)]) == 0  # fmt: skip
+    # placement is identifiable from these poses (rank 27/27; the base's is world's)
+    assert main(["calibrate", str(UR10), str(measured), "--params", "placement,world,marker",
+                 *SETUP[:4], "--out-dir", str(folder / "out")]) == 0  # fmt: skip
+    return folder
+
+
+def marker_points(urdf_text: str, world: pin.SE3, marker: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """Where the tracker sees the marker (instrument frame) at each row of ``Q``."""
+    model = pin.buildModelFromXML(urdf_text)
+    data, tool0 = model.createData(), model.getFrameId("tool0")
+    out = []
+    for q in Q:
+        pin.framesForwardKinematics(model, data, q)
+        out.append((world * data.oMf[tool0]).act(marker))
+    return np.array(out)
+
+
+def _ros2_control(text: str) -> str:
+    return text[text.index("<ros2_control") : text.index("</ros2_control>")]
+
+
+def test_a_calibrated_vendor_urdf_reaches_the_robots_own_stack(
+    ur10_calibration: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    calibrated_urdf = ur10_calibration / "out/ur10_description_calibrated.urdf"
+    k, applied = tmp_path / "k.yaml", tmp_path / "applied.urdf"
+    assert run(capsys, "export", str(calibrated_urdf), "--to", "ur-kinematics",
+               "-o", str(k)) == (0, f"{k}\n", "")  # fmt: skip
+    xacro = xacro_substitute(UR10, k)
+    Q = np.random.default_rng(7).uniform(-np.pi, np.pi, (200, 6))
+    calibrated_text = calibrated_urdf.read_text()
+    assert np.abs(placements(xacro, Q) - placements(calibrated_text, Q)).max() < 1e-9
+    # against the truth, in the tracker's frame (the base's placement is the world's)
+    frames = json.loads((ur10_calibration / "out/calibration.json").read_text())["frames"]
+    fitted_world = pin.SE3(np.array(frames["world"]["matrix"]))
+    fitted_marker = np.array(frames["marker"]["xyz"])
+    expected = marker_points((ur10_calibration / "true.urdf").read_text(), WORLD, MARKER, Q)
+    error = np.linalg.norm(marker_points(xacro, fitted_world, fitted_marker, Q) - expected, axis=1)
+    before = np.linalg.norm(marker_points(UR10.read_text(), WORLD, MARKER, Q) - expected, axis=1)
+    assert error.max() < 0.2e-3 and np.sqrt(np.mean(error**2)) < 0.06e-3  # σ 0.05 mm, 100 poses
+    assert np.sqrt(np.mean(before**2)) > 1e-3  # the arm was moved by more than that
+    # robokin urdf applies the file as the xacro does: the same kinematics, the same hash
+    status, out, err = run(capsys, "urdf", str(UR10), "--ur-kinematics", str(k),
+                           "-o", str(applied))  # fmt: skip
+    assert (status, out, err) == (0, f"{applied}\n", "")
+    applied_text = applied.read_text()
+    assert np.abs(placements(applied_text, Q) - placements(calibrated_text, Q)).max() < 1e-9
+    new_hash = yaml.safe_load(k.read_text())["kinematics"]["hash"]
+    old_hash = "calib_7820932063164320510"
+    assert new_hash.startswith("calib_") and new_hash != old_hash
+    hash_param = '<param name="kinematics/hash">{}</param>'
+    for text in (applied_text, xacro):
+        assert _ros2_control(text) == _ros2_control(UR10.read_text()).replace(
+            hash_param.format(old_hash), hash_param.format(new_hash)
+        )
+
+
+def test_export_refuses_a_calibrations_mixed_set(
+    ur10_calibration: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = tmp_path / "out"
+    shutil.copytree(ur10_calibration / "out", folder)
+    calibrated_urdf, k = folder / "ur10_description_calibrated.urdf", tmp_path / "k.yaml"
+    # a copy beside it under another name is no output of the run: exported as any URDF
+    other = folder / "edited.urdf"
+    other.write_bytes(calibrated_urdf.read_bytes())
+    assert run(capsys, "export", str(other), "--to", "ur-kinematics", "-o", str(k))[0] == 0
+    k.unlink()
+    for damaged, edit in (("calibration.png", b"\n"), (calibrated_urdf.name, b"<!-- -->\n")):
+        path = folder / damaged
+        original = path.read_bytes()
+        path.write_bytes(original + edit)
+        status, out, err = run(capsys, "export", str(calibrated_urdf), "--to", "ur-kinematics",
+                               "-o", str(k))  # fmt: skip
+        assert (status, out) == (2, "") and not k.exists()
+        assert err.count("\n") == 1
+        assert err.startswith(f"robokin: error: {folder / 'calibration.json'}: {damaged} ")
+        assert "mixed set" in err
+        path.write_bytes(original)
+    assert (
+        run(capsys, "export", str(calibrated_urdf), "--to", "ur-kinematics", "-o", str(k))[0] == 0
+    )

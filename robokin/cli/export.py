@@ -33,6 +33,7 @@ def run_export(args: argparse.Namespace) -> int:
     from robokin.files import read_input
     from robokin.ur_kinematics import parse_ur_kinematics, ur_kinematics_of_urdf
 
+    _check_calibration(args.urdf)
     data = read_input(args.urdf, error_class=TableError)
     try:
         text = data.decode("utf-8")
@@ -44,6 +45,27 @@ def run_export(args: argparse.Namespace) -> int:
         raise InternalError("the kinematics file does not read back as written")
     write_text(out, args.output, inputs=[args.urdf])
     return 0
+
+
+def _check_calibration(urdf: str) -> None:
+    """A URDF that a calibration wrote (the ``calibration.json`` beside it lists it among
+    its ``outputs``) is exported only with the rest of that run's files as they were
+    written, as ``ik --frames`` and ``view --frames`` read them (README, "UR kinematics");
+    a mixed set raises :class:`robokin.errors.OutputSetError`."""
+    import json
+    from pathlib import Path
+
+    from robokin.provenance import check_outputs
+
+    if urdf == "-":
+        return
+    record = Path(urdf).parent / "calibration.json"
+    try:
+        outputs = json.loads(record.read_bytes()).get("outputs")
+    except (OSError, ValueError, AttributeError):
+        return  # no calibration beside it (or not one robokin wrote)
+    if isinstance(outputs, dict) and Path(urdf).name in outputs:
+        check_outputs(record)
 
 
 def apply_to_urdf(args: argparse.Namespace) -> int:
