@@ -248,28 +248,28 @@ def set_origins(
     origins: Mapping[str, Mapping[str, str]],
     source: str | None = None,
     joints: Mapping[str, JointTags] | None = None,
+    error: type[RobokinError] = CalibrationError,
 ) -> tuple[str, list[tuple[int, int]]]:
     """``text`` with the ``<origin>`` of each named joint given these attribute values
     (``{"xyz": "…", "rpy": "…"}``), or an ``<origin>`` inserted before its first child
     where it has none; and the spans ``(start, end)`` of the new text that differ from the
     old one (byte offsets in the UTF-8 result), in order.
 
-    ``joints``: what :func:`locate_joints` found in ``text``, if at hand.  Raises
-    :class:`CalibrationError` for a joint that is not a child of ``<robot>``."""
-    joints = locate_joints(text, source) if joints is None else joints
+    ``joints``: what :func:`locate_joints` found in ``text``, if at hand.  Raises ``error``
+    for a joint that is not a child of ``<robot>``."""
+    joints = locate_joints(text, source, error) if joints is None else joints
     data = text.encode("utf-8")
     edits: list[tuple[int, int, bytes]] = []  # old start, old end, new bytes
     for name, values in origins.items():
         tags = joints.get(name)
         if tags is None:
-            raise CalibrationError(f"joint {name!r} is not a <joint> of <robot>", file=source)
+            raise error(f"joint {name!r} is not a <joint> of <robot>", file=source)
         if tags.origin is not None:
             old = data[tags.origin.start : tags.origin.end]
             edits.append((tags.origin.start, tags.origin.end, _with_values(old, values)))
             continue
         if tags.first_child is None:
-            raise CalibrationError(f"joint {name!r} has no children", file=source,
-                                   line=tags.joint.line)  # fmt: skip
+            raise error(f"joint {name!r} has no children", file=source, line=tags.joint.line)
         at = tags.first_child
         indent = len(data[:at]) - len(data[:at].rstrip(b" \t\r\n"))
         tag = _with_values(b"<origin/>", values)
@@ -362,7 +362,7 @@ def set_joint_origins(
     a missing joint."""
     joints = _located(text, origins, source)
     values = {name: origin.values() for name, origin in origins.items()}
-    return set_origins(text, values, source, joints)[0]
+    return set_origins(text, values, source, joints, TableError)[0]
 
 
 # --- the driver's parameters in <ros2_control> ----------------------------------------------

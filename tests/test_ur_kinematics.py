@@ -354,3 +354,23 @@ def test_export_refuses_a_calibrations_mixed_set(
     assert (
         run(capsys, "export", str(calibrated_urdf), "--to", "ur-kinematics", "-o", str(k))[0] == 0
     )
+
+
+def test_a_ur_joint_or_the_hash_made_by_an_entity_is_not_edited() -> None:
+    """The UR writer locates joints as the calibrated URDF's does (two parsers agreeing):
+    a joint or a parameter that an entity expands into is not in the text to edit."""
+    joint = "<joint name='a' type='fixed'><origin xyz='1 2 3'/><parent link='l'/></joint>"
+    entity = f'<!DOCTYPE robot [ <!ENTITY j "{joint}"> ]>\n<robot name="r">\n  &j;\n</robot>\n'
+    with pytest.raises(TableError, match="cannot tell where joint 'a' is") as caught:
+        set_joint_origins(entity, {"a": JointOrigin()}, "e.urdf")
+    assert (caught.value.file, caught.value.line) == ("e.urdf", 3)
+    param = "<param name='kinematics/hash'>calib_1</param>"
+    hardware = "<ros2_control name='u'><hardware>&p;</hardware></ros2_control>"
+    text = f'<!DOCTYPE robot [ <!ENTITY p "{param}"> ]>\n<robot name="r">{hardware}</robot>\n'
+    with pytest.raises(TableError, match="cannot tell where <param name='kinematics/hash'>"):
+        set_hardware_param(text, "kinematics/hash", "calib_2")
+    # an entity elsewhere in the file is no obstacle
+    plain = text.replace("&p;", param)
+    body = plain.index("<robot")
+    expected = plain[:body] + plain[body:].replace("calib_1", "calib_2")
+    assert set_hardware_param(plain, "kinematics/hash", "calib_2") == expected
