@@ -946,7 +946,7 @@ def _pose_covariance(
     """The covariance of the estimates when samples repeat poses: ``ids`` ``(n,)`` the pose
     (0 … P−1) of each row of ``r``, ``first`` a sample of each pose (an index into ``res``'s
     data), ``unscaled`` (JᵀJ)⁻¹,
-    ``dof`` = width · P − p.
+    ``dof`` = width · P − p.  With a prior ``unscaled`` is (JᵀJ + Λ)⁻¹ (``res.prior``).
 
     The error of pose g's mean residual r̄_g (per coordinate) has the variance
     τ² + σ_w² / n_g: a model error τ² shared by the pose's n_g repeats, and the scatter σ_w²
@@ -954,7 +954,9 @@ def _pose_covariance(
     τ² = max(0, Σ‖r̄_g‖² / dof − σ_w² · mean(1 / n_g)) (moments).  The least-squares
     estimate weighs pose g by n_g, so its covariance is
     (JᵀJ)⁻¹ (τ² Σ_g n_g² J_gᵀ J_g + σ_w² JᵀJ) (JᵀJ)⁻¹, J_g the pose's Jacobian; with equal
-    repeats this is exactly that of a fit to the pose means."""
+    repeats this is exactly that of a fit to the pose means.  With a prior the sandwich
+    has the prior's information in the bread and the data's alone in the meat:
+    (JᵀJ + Λ)⁻¹ (τ² Σ_g n_g² J_gᵀ J_g + σ_w² JᵀJ) (JᵀJ + Λ)⁻¹ (README, "Priors")."""
     n_poses, width = len(first), r.shape[1]
     counts = np.bincount(ids, minlength=n_poses).astype(float)
     sums = [np.bincount(ids, weights=r[:, c], minlength=n_poses) for c in range(width)]
@@ -964,7 +966,12 @@ def _pose_covariance(
     between = float(np.einsum("ij,ij->", means, means)) / dof
     tau2 = max(between - within * float(np.mean(1.0 / counts)), 0.0)
     M = _pose_gram(res, v, first, counts)
-    return tau2 * (unscaled @ M @ unscaled) + within * unscaled
+    cov = tau2 * (unscaled @ M @ unscaled) + within * unscaled
+    prior = res.prior
+    if prior is not None and len(prior.columns):  # JᵀJ = (JᵀJ + Λ) − Λ in the meat
+        side = unscaled[:, prior.columns] * prior.weight
+        cov -= within * (side @ side.T)
+    return cov
 
 
 _POSE_BLOCK = 4096  # poses per block of _pose_gram

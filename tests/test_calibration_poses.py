@@ -145,6 +145,41 @@ def _unscaled(result: robokin.CalibrationResult, m: Measurements) -> np.ndarray:
     return np.linalg.inv(J.T @ J)
 
 
+def test_standard_errors_with_repeats_and_a_prior_have_the_prior_in_the_bread_only() -> None:
+    # the prior is information about the parameters, not a measurement: it enters the bread
+    # (JᵀJ + Λ)⁻¹ and not the meat, whose data part is τ² Σ n_g² J_gᵀJ_g + σ_w² JᵀJ (before:
+    # σ_w² (JᵀJ + Λ) in the meat: errors up to 10 % too large on this campaign)
+    truth, q = _campaign(0)
+    m = _measure(truth, q, 10, seed=1)
+    sigma, tolerance = 3e-4, 2e-5  # [m] weights known; a prior as tight as the data
+    result = calibrate(UR5, m, FULL, sigma={"pos": sigma},
+                       prior={"length": tolerance, "angle": tolerance})  # fmt: skip
+    assert result.std_error_method == "poses"
+    kinds, _ = expand([p.name for p in result.params], UR5, 3, False)
+    model = ParameterModel(UR5, kinds, 3, False)
+    v = np.array([p.estimate for p in result.params])
+    residuals = Residuals(model, fit_data(m), 1.0 / sigma, 1.0, general=True)
+
+    def weighted(x: np.ndarray) -> np.ndarray:
+        return residuals.residuals(x).reshape(len(m.q), -1)
+
+    h = 1e-7
+    J = np.stack([(weighted(v + d) - weighted(v - d)) / (2 * h) for d in np.eye(len(v)) * h], -1)
+    r, ids = weighted(v), m.pose_ids()
+    lam = np.array([0.0 if p.tolerance is None else p.tolerance**-2 for p in result.params])
+    assert np.count_nonzero(lam) == len(v) - 15  # the arm's, not world's or the markers'
+    counts = np.bincount(ids).astype(float)
+    means = np.stack([r[ids == g].mean(axis=0) for g in range(24)])
+    within = np.sum((r - means[ids]) ** 2) / (9 * (len(r) - 24))
+    tau2 = max(np.sum(means**2) / result.dof - within * np.mean(1.0 / counts), 0.0)
+    first = [int(np.flatnonzero(ids == g)[0]) for g in range(24)]
+    meat = tau2 * sum(n**2 * J[i].T @ J[i] for n, i in zip(counts, first, strict=True))
+    meat = meat + within * np.einsum("nwp,nwq->pq", J, J)
+    bread = np.linalg.inv(np.einsum("nwp,nwq->pq", J, J) + np.diag(lam))
+    want = np.sqrt(np.diag(bread @ meat @ bread))
+    np.testing.assert_allclose(_std_errors(result), want, rtol=1e-4)
+
+
 def test_standard_errors_with_repeats_of_pure_noise_are_the_rows_ones() -> None:
     # no model error: the repeats scatter as new poses would, and the errors stay those of
     # the rows (within what 24 poses can estimate), neither inflated nor √10 narrower
