@@ -67,7 +67,7 @@ from robokin.parameters import (
 from robokin.prior import Tolerances, prior_rows, tolerance_of
 from robokin.quantiles import t_quantile
 from robokin.registration import register
-from robokin.residuals import FitData, Residuals, fit_data, mse
+from robokin.residuals import FitData, Residuals, fit_data, mse, with_prior
 from robokin.result import CalibrationResult, ParameterEstimate
 from robokin.serial import evaluate
 from robokin.spatial import Array, BoolArray, IntArray
@@ -496,6 +496,8 @@ _REACH_POSES = 4096  # poses enough to find the reach
 def _settle(problem: _Problem, options: Options) -> tuple[_Problem, _Fit, Statistics]:
     """Fit, then drop the group members these measurements cannot resolve and hold a
     ``world`` or marker the fit put out of reach; refit until nothing changes (bounded).
+    Under a prior, what is resolvable is judged on the data rows alone (the prior does not
+    make a parameter resolvable: README, "Priors"), and every refit has the prior.
 
     Resolvable is judged at the start and at the solution on the residuals over their noise
     with physical scales (:func:`robokin.identifiability.resolvable`): the stated σ, else σ̂
@@ -508,14 +510,14 @@ def _settle(problem: _Problem, options: Options) -> tuple[_Problem, _Fit, Statis
     noise: tuple[float, float] | None = None
     for attempt in range(_SETTLE_ROUNDS):
         fitted = _fit(problem.model, problem.data, options, problem.start)
-        inliers = fitted.inliers
-        at_solution = fitted.residuals.factored(
-            fitted.solution.x, None if inliers.all() else inliers
-        )
-        noise = noise or _noise(fitted, options, at_solution[0])
+        res, v, inliers = fitted.residuals, fitted.solution.x, fitted.inliers
+        # the data's factor judges what they resolve; the statistics' has the prior under it
+        r, R_data = res.factored(v, None if inliers.all() else inliers, data_only=True)
+        at_solution = (r, with_prior(R_data, res.prior, v))
+        noise = noise or _noise(fitted, options, r)
         if attempt == _SETTLE_ROUNDS - 1:
             break  # the last fit stands
-        settled = _judge(problem, fitted, options, reach, noise, at_solution[1])
+        settled = _judge(problem, fitted, options, reach, noise, R_data)
         if settled is None:
             break
         problem = settled
@@ -575,7 +577,8 @@ def _judge(
     R_solution: Array,
 ) -> _Problem | None:
     """The problem with what the fit cannot resolve dropped and an implausible set-up held,
-    or None when the fit stands.  ``R_solution``: the fit's factor at its solution."""
+    or None when the fit stands.  ``R_solution``: the factor of the fit's data rows at its
+    solution (a prior's rows left out: they resolve nothing)."""
     model = problem.model
     v0, v = model.start(), fitted.solution.x
     order = _order(model)

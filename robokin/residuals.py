@@ -139,9 +139,12 @@ class Residuals:
             key, (np.concatenate(r, axis=1).ravel(), np.concatenate(J, axis=1).reshape(-1, P))
         )
 
-    def factored(self, v: Array, keep: BoolArray | None = None) -> tuple[Array, Array]:
+    def factored(
+        self, v: Array, keep: BoolArray | None = None, data_only: bool = False
+    ) -> tuple[Array, Array]:
         """The weighted residuals ``(N, width)`` at ``v`` and the triangular factor
-        ``(P + 1, P + 1)`` of ``A = [J | r]`` over the samples ``keep`` (a mask; None: all).
+        ``(P + 1, P + 1)`` of ``A = [J | r]`` over the samples ``keep`` (a mask; None: all),
+        with the prior's rows under it unless ``data_only`` (:func:`with_prior` adds them).
 
         Block by block of samples (on :mod:`robokin.batch`'s threads), each block's Jacobian
         reduced to its factor at once, so that the (m, P) Jacobian is never held: at 10⁶
@@ -161,7 +164,7 @@ class Residuals:
             if R_aug is not None:
                 if self.w_pos == 1.0:
                     self._errors = (v.tobytes(), out)
-                return out, self._with_prior(R_aug, v)
+                return out, R_aug if data_only else self._with_prior(R_aug, v)
         blocks: dict[int, Array] = {}
 
         def block(a: int, b: int) -> tuple[Array, Array]:
@@ -190,7 +193,8 @@ class Residuals:
         stacked = np.vstack([blocks[a] for a in sorted(blocks)])  # in order: deterministic
         if self.w_pos == 1.0 and not rotations:
             self._errors = (v.tobytes(), out)
-        return out, self._with_prior(r_factor(stacked), v)
+        R_aug = r_factor(stacked)
+        return out, R_aug if data_only else self._with_prior(R_aug, v)
 
     def _with_prior(self, R_aug: Array, v: Array) -> Array:
         return with_prior(R_aug, self.prior, v)

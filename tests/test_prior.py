@@ -213,3 +213,33 @@ def test_named_parameters_take_the_tolerance_of_what_they_enter() -> None:
     plain = calibrate(table, m)
     for a, b in zip(plain.params, loose.params, strict=True):
         assert b.estimate == pytest.approx(a.estimate, abs=1e-7)
+
+
+def test_what_the_data_resolve_is_judged_without_the_prior(monkeypatch: pytest.MonkeyPatch) -> None:
+    # at the solution _settle judges the data's factor: with the prior's rows under it (1 /
+    # tolerance each, 1000 noise units per reach) every parameter would look resolvable there
+    from robokin import calibration as cal
+
+    seen: list[tuple[cal._Fit, np.ndarray]] = []
+    judge = cal._judge
+
+    def spy(
+        problem: cal._Problem,
+        fitted: cal._Fit,
+        options: cal.Options,
+        reach: float,
+        noise: tuple[float, float],
+        R_solution: np.ndarray,
+    ) -> cal._Problem | None:
+        seen.append((fitted, R_solution))
+        return judge(problem, fitted, options, reach, noise, R_solution)
+
+    monkeypatch.setattr(cal, "_judge", spy)
+    calibrate(ARM, _measurements(), FULL, prior={"length": 1e-4, "angle": 1e-4})
+    assert seen
+    for fitted, R in seen:
+        v = fitted.solution.x
+        assert fitted.residuals.prior is not None and len(fitted.residuals.prior.columns)
+        J = fitted.residuals.both(v)[1]  # the data rows (over σ) alone
+        P = len(v)
+        np.testing.assert_allclose(R[:P, :P].T @ R[:P, :P], J.T @ J, rtol=1e-8, atol=1e-6)
