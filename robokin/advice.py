@@ -22,12 +22,14 @@ from __future__ import annotations
 
 import math
 import re
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from robokin.batch import fk_batch
 from robokin.dh import Table
+from robokin.dimensions import ANGLES, Quantity, kind_quantity, named_quantity
+from robokin.parameters import Placement
 from robokin.registration import kabsch
 from robokin.urdf_arm import UrdfArm
 from robokin.vocabulary import DEFAULT_TOLERANCE_ANGLE, DEFAULT_TOLERANCE_LENGTH
@@ -37,10 +39,8 @@ if TYPE_CHECKING:
     from robokin.result import CalibrationResult
     from robokin.spatial import Array
 
-Quantity = Literal["length", "angle"]
 SETUP = re.compile(r"(world|marker\d*)\.")  # the set-up's names: never written into the model
 POORLY = 10.0  # tolerances: a half-width or a distance from nominal beyond this is flagged
-_ANGLES = ("alpha", "theta", "roll", "pitch", "yaw")
 _LENGTHS = ("a", "d", "x", "y", "z")
 
 
@@ -64,34 +64,19 @@ def calibration_warnings(
 def quantity(name: str, table: Table | UrdfArm | None = None) -> Quantity | None:
     """Whether the fitted ``name`` is a length [m] or an angle [rad] (None: neither known).
 
-    A URDF joint's ``offset`` is an angle for a revolute joint and a length for a prismatic
-    one; a table's named parameter (``l2``) is what the fields that use it hold (None when
-    it is used as both or not at all, or without ``table``)."""
+    By the field (``joint2.alpha``, ``world.x``); a joint's ``offset`` and a table's named
+    parameter (``l2``) by ``table`` (:func:`robokin.dimensions.kind_quantity`; None
+    without it)."""
     joint, dot, field = name.rpartition(".")
     if not dot:
-        return _named(name, table) if isinstance(table, Table) else None
-    if field in _ANGLES:
+        return named_quantity(name, table) if isinstance(table, Table) else None
+    if field in ANGLES:
         return "angle"
     if field in _LENGTHS:
         return "length"
-    if field == "offset" and isinstance(table, UrdfArm) and joint in table.joint_names:
-        kind = table.joints[table.joint_names.index(joint)].type
-        return "angle" if kind == "revolute" else "length"
+    if field == "offset" and isinstance(table, UrdfArm) and joint in table.moving_names:
+        return kind_quantity(Placement(joint, "offset"), table)
     return None
-
-
-def _named(name: str, table: Table) -> Quantity | None:
-    """What a named parameter is, from the fields whose expressions use it."""
-    uses: set[Quantity] = set()
-    for joint in table.joints:
-        for field in ("a", "d", "alpha", "theta"):
-            if name in getattr(joint, field).names:
-                uses.add("angle" if field in _ANGLES else "length")
-    for offset in (table.base, table.tool):
-        if offset is not None:
-            uses.update("length" for e in offset.xyz if name in e.names)
-            uses.update("angle" for e in offset.rpy if name in e.names)
-    return uses.pop() if len(uses) == 1 else None
 
 
 def show(value: float, kind: Quantity | None) -> str:

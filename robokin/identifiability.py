@@ -29,7 +29,8 @@ from typing import Any, cast
 import numpy as np
 
 from robokin.dh import Table
-from robokin.parameters import DHEntry, FrameAxis, Kind, Named, Placement
+from robokin.dimensions import kind_quantity
+from robokin.parameters import Kind
 from robokin.spatial import Array
 from robokin.urdf_arm import UrdfArm
 
@@ -177,35 +178,9 @@ def _greedy(
 
 def physical_scales(kinds: Sequence[Kind], table: Table | UrdfArm, reach: float) -> list[float]:
     """Each parameter's physical scale for :func:`resolvable`: ``reach`` [m] for a length,
-    1 rad for an angle (a named parameter is an angle when it appears only in angles)."""
-    out = []
-    for kind in kinds:
-        if isinstance(kind, FrameAxis | Placement) and kind.axis in ("x", "y", "z"):
-            angle = False
-        elif isinstance(kind, FrameAxis):
-            angle = True
-        elif isinstance(kind, Placement) and kind.axis == "offset":
-            joints = table.joints
-            index = (table.joint_names.index(kind.joint) if isinstance(table, UrdfArm)
-                     else int(kind.joint[5:]) - 1)  # fmt: skip
-            angle = joints[index].type == "revolute"
-        elif isinstance(kind, Placement):
-            angle = True
-        elif isinstance(kind, DHEntry):
-            angle = kind.field in ("alpha", "theta")
-        else:
-            angle = isinstance(table, Table) and _only_in_angles(kind, table)
-        out.append(1.0 if angle else reach)
-    return out
-
-
-def _only_in_angles(kind: Named, table: Table) -> bool:
-    offsets = [o for o in (table.base, table.tool, *(j.placement for j in table.joints)) if o]
-    angles = [e for j in table.joints for e in (j.alpha, j.theta)]
-    angles += [e for o in offsets for e in o.rpy]
-    lengths = [e for j in table.joints for e in (j.a, j.d)] + [e for o in offsets for e in o.xyz]
-    used = [kind.name in e.names for e in angles]
-    return any(used) and not any(kind.name in e.names for e in lengths)
+    1 rad for an angle (a named parameter is an angle when it appears only in angles:
+    :func:`robokin.dimensions.kind_quantity`)."""
+    return [1.0 if kind_quantity(kind, table) == "angle" else reach for kind in kinds]
 
 
 def poorly_told_apart(J: Array, names: Sequence[str], condition: float) -> list[str]:

@@ -18,9 +18,10 @@ import numpy as np
 
 from robokin.chain_model import ParameterModel
 from robokin.dh import Table
+from robokin.dimensions import kind_quantity
 from robokin.errors import CalibrationError
 from robokin.least_squares import Normal
-from robokin.parameters import DHEntry, FrameAxis, Kind, Named, Placement
+from robokin.parameters import FrameAxis, Kind
 from robokin.spatial import Array, IntArray
 from robokin.urdf_arm import UrdfArm
 from robokin.vocabulary import DEFAULT_TOLERANCE_ANGLE, DEFAULT_TOLERANCE_LENGTH
@@ -86,37 +87,12 @@ class Prior:
 
 
 def tolerance_of(kind: Kind, table: Table | UrdfArm, tolerances: Tolerances) -> float | None:
-    """The prior's tolerance [m or rad] of a fitted kind, or None for the set-up."""
-    if isinstance(kind, FrameAxis):
-        if kind.setup:
-            return None
-        return tolerances.length if kind.axis in ("x", "y", "z") else tolerances.angle
-    if isinstance(kind, DHEntry):
-        return tolerances.length if kind.field in ("a", "d") else tolerances.angle
-    if isinstance(kind, Placement):
-        if kind.axis == "offset":
-            joint = table.joints[_joint_index(kind.joint, table)]
-            return tolerances.angle if joint.type == "revolute" else tolerances.length
-        return tolerances.length if kind.axis in ("x", "y", "z") else tolerances.angle
-    return _named_tolerance(kind, table, tolerances)
-
-
-def _joint_index(name: str, table: Table | UrdfArm) -> int:
-    if isinstance(table, UrdfArm):
-        return table.joint_names.index(name)
-    return int(name.removeprefix("joint")) - 1
-
-
-def _named_tolerance(kind: Named, table: Table | UrdfArm, tolerances: Tolerances) -> float:
-    """A named parameter is a length unless it only enters angles (alpha, theta)."""
-    assert isinstance(table, Table)  # a URDF chain has no named parameters
-    angles = lengths = 0
-    for joint in table.joints:
-        for field, is_angle in (("a", False), ("alpha", True), ("d", False), ("theta", True)):
-            if kind.name in getattr(joint, field).names:
-                angles += is_angle
-                lengths += not is_angle
-    return tolerances.angle if angles and not lengths else tolerances.length
+    """The prior's tolerance [m or rad] of a fitted kind, or None for the set-up; a named
+    parameter is a length unless it only enters angles (:func:`robokin.dimensions.
+    kind_quantity`)."""
+    if isinstance(kind, FrameAxis) and kind.setup:
+        return None
+    return tolerances.angle if kind_quantity(kind, table) == "angle" else tolerances.length
 
 
 def prior_rows(model: ParameterModel, tolerances: Tolerances, scale: float = 1.0) -> Prior:

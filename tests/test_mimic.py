@@ -461,3 +461,27 @@ def test_a_real_robots_finger_whose_leader_is_the_other_finger_is_located() -> N
     assert caught.value.message.startswith(
         "joint 'panda_finger_joint2' mimics 'panda_finger_joint1', which is not a moving joint"
     )
+
+
+def test_a_followers_offset_is_a_length_or_an_angle_by_its_own_type(lift: Path) -> None:
+    # a follower has an offset (parameters.expand) but no column: the prior's tolerance, the
+    # physical scale of what the measurements resolve and the labels all take its own type
+    # (they looked it up among the independent joints: ValueError, or no label)
+    from robokin.advice import quantity
+    from robokin.calibration import calibrate
+    from robokin.identifiability import physical_scales
+    from robokin.prior import Tolerances, tolerance_of
+
+    arm = load_urdf_arm(lift)
+    kinds, _ = expand(["stage2.offset", "parallel.offset", "j3.offset"], arm, 1, False)
+    assert [quantity(f"{k.joint}.offset", arm) for k in kinds] == ["length", "angle", "angle"]
+    assert physical_scales(kinds, arm, 2.0) == [2.0, 1.0, 1.0]
+    tolerances = Tolerances(length=1e-3, angle=2e-3)
+    assert [tolerance_of(k, arm, tolerances) for k in kinds] == [1e-3, 2e-3, 2e-3]
+    m = simulate(perturb_placement(arm, 1e-3, 1e-3, seed=[2, 3]), 60, 1e-4, seed=2,
+                 world=WORLD, markers=MARKER[None])  # fmt: skip
+    result = calibrate(arm, m, ["offsets", "world", "marker"], prior={"angle": 2e-3})
+    fitted = {p.name: p.tolerance for p in result.params}
+    assert fitted["parallel.offset"] == fitted["j3.offset"] == 2e-3
+    assert "stage2.offset" in [d.name for d in result.dropped]  # world.z absorbs it
+    assert result.rmse_validate is None and result.mse_after < result.mse_before

@@ -243,3 +243,23 @@ def test_what_the_data_resolve_is_judged_without_the_prior(monkeypatch: pytest.M
         J = fitted.residuals.both(v)[1]  # the data rows (over σ) alone
         P = len(v)
         np.testing.assert_allclose(R[:P, :P].T @ R[:P, :P], J.T @ J, rtol=1e-8, atol=1e-6)
+
+
+def test_a_named_parameter_only_in_the_base_rotation_takes_the_angle_tolerance() -> None:
+    # one rule (robokin.dimensions) for the prior, the resolvable scales and the labels: the
+    # prior looked at the DH entries alone and took tilt for a length
+    from robokin.advice import quantity
+    from robokin.identifiability import physical_scales
+    from robokin.parameters import Named
+    from robokin.prior import tolerance_of
+    from robokin.tables import parse_table
+
+    rrrr = Path("robokin/arms/rrrr.toml").read_text()
+    text = rrrr.replace("[[joints]]", '[base]\nxyz = [0.0, 0.0, 0.1]\nrpy = ["tilt", 0.0, 0.0]\n\n'
+                        "[[joints]]", 1)  # fmt: skip
+    text = text.replace("[parameters]", "[parameters]\ntilt = 0.01")
+    table = parse_table(text, "tilted.toml")
+    tolerances = Tolerances(length=1e-3, angle=5e-3)
+    assert tolerance_of(Named("tilt"), table, tolerances) == 5e-3
+    assert physical_scales([Named("tilt")], table, 2.0) == [1.0]
+    assert quantity("tilt", table) == "angle"
