@@ -1172,7 +1172,6 @@ def _result(
     """Stage 6: the result, with the errors before (the nominal arm, its set-up fitted:
     :func:`_before`) and after."""
     model, v = problem.model, fitted.solution.x
-    v0 = model.start()
     before = _before(problem, fitted)
     before_pos, before_rot = before.positions, before.rotations
     after_pos, after_rot = fitted.residuals.raw(v)
@@ -1182,14 +1181,7 @@ def _result(
         history[-1] = mse_after  # the same point, its MSE summed another way
     elif not history or history[-1] != mse_after:
         history.append(mse_after)
-    se, t, tolerances = stats.std_errors, stats.t95, options.prior
-    estimates = [
-        ParameterEstimate(n, float(v0[k]), float(v[k]), float(se[k]),
-                          (float(v[k] - t * se[k]), float(v[k] + t * se[k])),
-                          None if tolerances is None
-                          else tolerance_of(model.kinds[k], model.table, tolerances))
-        for k, n in enumerate(model.names)
-    ]  # fmt: skip
+    estimates = _estimates(model, v, stats, options.prior)
     calibrated = model.table_at(v)
     if isinstance(calibrated, Table):
         calibrated = replace(calibrated, name=f"{table.name}_calibrated", source=None)
@@ -1240,6 +1232,21 @@ def _result(
         std_error_method=stats.method,
         prior=None if options.prior is None else options.prior.to_dict(),
     )
+
+
+def _estimates(
+    model: ParameterModel, v: Array, stats: Statistics, tolerances: Tolerances | None
+) -> list[ParameterEstimate]:
+    """Each fitted value at ``v`` with its nominal (the start), standard error, 95 %
+    interval and, under a prior, its tolerance."""
+    v0, se, t = model.start(), stats.std_errors, stats.t95
+    return [
+        ParameterEstimate(n, float(v0[k]), float(v[k]), float(se[k]),
+                          (float(v[k] - t * se[k]), float(v[k] + t * se[k])),
+                          None if tolerances is None
+                          else tolerance_of(model.kinds[k], model.table, tolerances))
+        for k, n in enumerate(model.names)
+    ]  # fmt: skip
 
 
 def _before(problem: _Problem, fitted: _Fit) -> SetupFit:
