@@ -26,10 +26,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from robokin.batch import fk_batch
 from robokin.dh import Table
 from robokin.dimensions import ANGLES, Quantity, kind_quantity, named_quantity
 from robokin.parameters import Placement
+from robokin.readback import model_points
 from robokin.registration import kabsch
 from robokin.urdf_arm import UrdfArm
 from robokin.vocabulary import DEFAULT_TOLERANCE_ANGLE, DEFAULT_TOLERANCE_LENGTH
@@ -179,13 +179,11 @@ _FRAME_SAMPLES = 2000  # at most this many samples are predicted for another_fra
 
 
 def _predicted(result: CalibrationResult, Q: Array) -> Array:
-    """``(N, K, 3)`` the calibrated model's predicted points [m] in the instrument frame."""
-    arm = result.table
-    tool = arm.tip_poses(Q) if isinstance(arm, UrdfArm) else fk_batch(arm, Q)
+    """``(N, K, 3)`` the calibrated model's predicted points [m] in the instrument frame
+    (:func:`robokin.readback.model_points`, which the written files are held to)."""
     world = result.frames["world"]
     markers = np.array([T[:3, 3] for name, T in result.frames.items() if name != "world"])
-    points = np.einsum("nij,kj->nki", tool[:, :3, :3], markers) + tool[:, None, :3, 3]
-    return points @ world[:3, :3].T + world[:3, 3]
+    return model_points(result.table, Q, world, markers)
 
 
 def _rms(errors: Array) -> float:
