@@ -4,7 +4,9 @@ A maximum-a-posteriori fit adds ``Σ ((p − p_nominal) / tolerance)²`` over th
 parameters (never the set-up, ``world`` and ``marker``) to the weighted sum of squares.
 Each term is one more residual row ``(p − p_nominal) · weight`` beside the data rows, so the
 solver, the normal equations (which gain ``diag(weight²)``), the standard errors
-(covariance ``(JᵀJ + Λ)⁻¹`` σ̂²) and the identifiability all see it.  The data rows are the
+(covariance ``(JᵀJ + Λ)⁻¹`` σ̂²; with repeated poses the bread of the poses' sandwich,
+whose meat is the data's) and the identifiability at the solution all see it; what the
+measurements resolve is judged on the data rows alone.  The data rows are the
 errors over σ, so ``weight = 1 / tolerance`` there; residuals on another scale (unit weights:
 metres) take ``weight = σ · w / tolerance``.  See the README, "Priors".
 """
@@ -80,10 +82,6 @@ class Prior:
         r = self.rows(v)
         JTr[self.columns] += self.weight * r
         return Normal(JTJ, JTr, normal.ssr + float(r @ r))
-
-    def scaled(self, factor: float) -> Prior:
-        """The same prior for residuals ``factor`` times larger."""
-        return Prior(self.columns, self.centre, self.weight * factor)
 
 
 def tolerance_of(kind: Kind, table: Table | UrdfArm, tolerances: Tolerances) -> float | None:
