@@ -685,8 +685,9 @@ def _rank_deficient(
     model: ParameterModel, grouped: frozenset[Kind], R: Array, order: list[int]
 ) -> dict[int, Dropped]:
     """Group members that :func:`_statistics` would find numerically unidentifiable at the
-    solution (``R``: the Jacobian's factor there; exact data, where σ̂ is rounding): of each
-    such group, its last member in chain ``order`` that came from a group."""
+    solution (``R``: the data rows' factor there, so a prior does not keep them; exact data,
+    where σ̂ is rounding): of each such group, its last member in chain ``order`` that came
+    from a group."""
     names = model.names
     out: dict[int, Dropped] = {}
     for group in analyse(R, names).unidentifiable:
