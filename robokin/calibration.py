@@ -67,7 +67,7 @@ from robokin.parameters import (
 from robokin.prior import Tolerances, prior_rows, tolerance_of
 from robokin.quantiles import t_quantile
 from robokin.registration import register
-from robokin.residuals import FitData, Residuals, fit_data, mse
+from robokin.residuals import FitData, Residuals, fit_data, mse, with_prior
 from robokin.result import CalibrationResult, ParameterEstimate
 from robokin.serial import evaluate
 from robokin.spatial import Array, BoolArray, IntArray
@@ -496,6 +496,8 @@ _REACH_POSES = 4096  # poses enough to find the reach
 def _settle(problem: _Problem, options: Options) -> tuple[_Problem, _Fit, Statistics]:
     """Fit, then drop the group members these measurements cannot resolve and hold a
     ``world`` or marker the fit put out of reach; refit until nothing changes (bounded).
+    Under a prior, what is resolvable is judged on the data rows alone (the prior does not
+    make a parameter resolvable: README, "Priors"), and every refit has the prior.
 
     Resolvable is judged at the start and at the solution on the residuals over their noise
     with physical scales (:func:`robokin.identifiability.resolvable`): the stated σ, else σ̂
@@ -508,14 +510,14 @@ def _settle(problem: _Problem, options: Options) -> tuple[_Problem, _Fit, Statis
     noise: tuple[float, float] | None = None
     for attempt in range(_SETTLE_ROUNDS):
         fitted = _fit(problem.model, problem.data, options, problem.start)
-        inliers = fitted.inliers
-        at_solution = fitted.residuals.factored(
-            fitted.solution.x, None if inliers.all() else inliers
-        )
-        noise = noise or _noise(fitted, options, at_solution[0])
+        res, v, inliers = fitted.residuals, fitted.solution.x, fitted.inliers
+        # the data's factor judges what they resolve; the statistics' has the prior under it
+        r, R_data = res.factored(v, None if inliers.all() else inliers, data_only=True)
+        at_solution = (r, with_prior(R_data, res.prior, v))
+        noise = noise or _noise(fitted, options, r)
         if attempt == _SETTLE_ROUNDS - 1:
             break  # the last fit stands
-        settled = _judge(problem, fitted, options, reach, noise, at_solution[1])
+        settled = _judge(problem, fitted, options, reach, noise, R_data)
         if settled is None:
             break
         problem = settled
@@ -575,7 +577,8 @@ def _judge(
     R_solution: Array,
 ) -> _Problem | None:
     """The problem with what the fit cannot resolve dropped and an implausible set-up held,
-    or None when the fit stands.  ``R_solution``: the fit's factor at its solution."""
+    or None when the fit stands.  ``R_solution``: the factor of the fit's data rows at its
+    solution (a prior's rows left out: they resolve nothing)."""
     model = problem.model
     v0, v = model.start(), fitted.solution.x
     order = _order(model)
@@ -682,8 +685,9 @@ def _rank_deficient(
     model: ParameterModel, grouped: frozenset[Kind], R: Array, order: list[int]
 ) -> dict[int, Dropped]:
     """Group members that :func:`_statistics` would find numerically unidentifiable at the
-    solution (``R``: the Jacobian's factor there; exact data, where σ̂ is rounding): of each
-    such group, its last member in chain ``order`` that came from a group."""
+    solution (``R``: the data rows' factor there, so a prior does not keep them; exact data,
+    where σ̂ is rounding): of each such group, its last member in chain ``order`` that came
+    from a group."""
     names = model.names
     out: dict[int, Dropped] = {}
     for group in analyse(R, names).unidentifiable:
@@ -946,7 +950,7 @@ def _pose_covariance(
     """The covariance of the estimates when samples repeat poses: ``ids`` ``(n,)`` the pose
     (0 … P−1) of each row of ``r``, ``first`` a sample of each pose (an index into ``res``'s
     data), ``unscaled`` (JᵀJ)⁻¹,
-    ``dof`` = width · P − p.
+    ``dof`` = width · P − p.  With a prior ``unscaled`` is (JᵀJ + Λ)⁻¹ (``res.prior``).
 
     The error of pose g's mean residual r̄_g (per coordinate) has the variance
     τ² + σ_w² / n_g: a model error τ² shared by the pose's n_g repeats, and the scatter σ_w²
@@ -954,7 +958,9 @@ def _pose_covariance(
     τ² = max(0, Σ‖r̄_g‖² / dof − σ_w² · mean(1 / n_g)) (moments).  The least-squares
     estimate weighs pose g by n_g, so its covariance is
     (JᵀJ)⁻¹ (τ² Σ_g n_g² J_gᵀ J_g + σ_w² JᵀJ) (JᵀJ)⁻¹, J_g the pose's Jacobian; with equal
-    repeats this is exactly that of a fit to the pose means."""
+    repeats this is exactly that of a fit to the pose means.  With a prior the sandwich
+    has the prior's information in the bread and the data's alone in the meat:
+    (JᵀJ + Λ)⁻¹ (τ² Σ_g n_g² J_gᵀ J_g + σ_w² JᵀJ) (JᵀJ + Λ)⁻¹ (README, "Priors")."""
     n_poses, width = len(first), r.shape[1]
     counts = np.bincount(ids, minlength=n_poses).astype(float)
     sums = [np.bincount(ids, weights=r[:, c], minlength=n_poses) for c in range(width)]
@@ -964,7 +970,12 @@ def _pose_covariance(
     between = float(np.einsum("ij,ij->", means, means)) / dof
     tau2 = max(between - within * float(np.mean(1.0 / counts)), 0.0)
     M = _pose_gram(res, v, first, counts)
-    return tau2 * (unscaled @ M @ unscaled) + within * unscaled
+    cov = tau2 * (unscaled @ M @ unscaled) + within * unscaled
+    prior = res.prior
+    if prior is not None and len(prior.columns):  # JᵀJ = (JᵀJ + Λ) − Λ in the meat
+        side = unscaled[:, prior.columns] * prior.weight
+        cov -= within * (side @ side.T)
+    return cov
 
 
 _POSE_BLOCK = 4096  # poses per block of _pose_gram
@@ -1162,7 +1173,6 @@ def _result(
     """Stage 6: the result, with the errors before (the nominal arm, its set-up fitted:
     :func:`_before`) and after."""
     model, v = problem.model, fitted.solution.x
-    v0 = model.start()
     before = _before(problem, fitted)
     before_pos, before_rot = before.positions, before.rotations
     after_pos, after_rot = fitted.residuals.raw(v)
@@ -1172,14 +1182,7 @@ def _result(
         history[-1] = mse_after  # the same point, its MSE summed another way
     elif not history or history[-1] != mse_after:
         history.append(mse_after)
-    se, t, tolerances = stats.std_errors, stats.t95, options.prior
-    estimates = [
-        ParameterEstimate(n, float(v0[k]), float(v[k]), float(se[k]),
-                          (float(v[k] - t * se[k]), float(v[k] + t * se[k])),
-                          None if tolerances is None
-                          else tolerance_of(model.kinds[k], model.table, tolerances))
-        for k, n in enumerate(model.names)
-    ]  # fmt: skip
+    estimates = _estimates(model, v, stats, options.prior)
     calibrated = model.table_at(v)
     if isinstance(calibrated, Table):
         calibrated = replace(calibrated, name=f"{table.name}_calibrated", source=None)
@@ -1230,6 +1233,21 @@ def _result(
         std_error_method=stats.method,
         prior=None if options.prior is None else options.prior.to_dict(),
     )
+
+
+def _estimates(
+    model: ParameterModel, v: Array, stats: Statistics, tolerances: Tolerances | None
+) -> list[ParameterEstimate]:
+    """Each fitted value at ``v`` with its nominal (the start), standard error, 95 %
+    interval and, under a prior, its tolerance."""
+    v0, se, t = model.start(), stats.std_errors, stats.t95
+    return [
+        ParameterEstimate(n, float(v0[k]), float(v[k]), float(se[k]),
+                          (float(v[k] - t * se[k]), float(v[k] + t * se[k])),
+                          None if tolerances is None
+                          else tolerance_of(model.kinds[k], model.table, tolerances))
+        for k, n in enumerate(model.names)
+    ]  # fmt: skip
 
 
 def _before(problem: _Problem, fitted: _Fit) -> SetupFit:

@@ -213,3 +213,53 @@ def test_named_parameters_take_the_tolerance_of_what_they_enter() -> None:
     plain = calibrate(table, m)
     for a, b in zip(plain.params, loose.params, strict=True):
         assert b.estimate == pytest.approx(a.estimate, abs=1e-7)
+
+
+def test_what_the_data_resolve_is_judged_without_the_prior(monkeypatch: pytest.MonkeyPatch) -> None:
+    # at the solution _settle judges the data's factor: with the prior's rows under it (1 /
+    # tolerance each, 1000 noise units per reach) every parameter would look resolvable there
+    from robokin import calibration as cal
+
+    seen: list[tuple[cal._Fit, np.ndarray]] = []
+    judge = cal._judge
+
+    def spy(
+        problem: cal._Problem,
+        fitted: cal._Fit,
+        options: cal.Options,
+        reach: float,
+        noise: tuple[float, float],
+        R_solution: np.ndarray,
+    ) -> cal._Problem | None:
+        seen.append((fitted, R_solution))
+        return judge(problem, fitted, options, reach, noise, R_solution)
+
+    monkeypatch.setattr(cal, "_judge", spy)
+    calibrate(ARM, _measurements(), FULL, prior={"length": 1e-4, "angle": 1e-4})
+    assert seen
+    for fitted, R in seen:
+        v = fitted.solution.x
+        assert fitted.residuals.prior is not None and len(fitted.residuals.prior.columns)
+        J = fitted.residuals.both(v)[1]  # the data rows (over σ) alone
+        P = len(v)
+        np.testing.assert_allclose(R[:P, :P].T @ R[:P, :P], J.T @ J, rtol=1e-8, atol=1e-6)
+
+
+def test_a_named_parameter_only_in_the_base_rotation_takes_the_angle_tolerance() -> None:
+    # one rule (robokin.dimensions) for the prior, the resolvable scales and the labels: the
+    # prior looked at the DH entries alone and took tilt for a length
+    from robokin.advice import quantity
+    from robokin.identifiability import physical_scales
+    from robokin.parameters import Named
+    from robokin.prior import tolerance_of
+    from robokin.tables import parse_table
+
+    rrrr = Path("robokin/arms/rrrr.toml").read_text()
+    text = rrrr.replace("[[joints]]", '[base]\nxyz = [0.0, 0.0, 0.1]\nrpy = ["tilt", 0.0, 0.0]\n\n'
+                        "[[joints]]", 1)  # fmt: skip
+    text = text.replace("[parameters]", "[parameters]\ntilt = 0.01")
+    table = parse_table(text, "tilted.toml")
+    tolerances = Tolerances(length=1e-3, angle=5e-3)
+    assert tolerance_of(Named("tilt"), table, tolerances) == 5e-3
+    assert physical_scales([Named("tilt")], table, 2.0) == [1.0]
+    assert quantity("tilt", table) == "angle"
