@@ -3,8 +3,8 @@
 For every serial chain of the corpus ``robokin dh`` is tested on (pybullet_data and
 example-robot-data, tests/test_dh_corpus.py) with at most :data:`MAX_JOINTS` moving joints,
 one per distinct file: the arm with perturbed joint placements is measured through a world
-frame and a marker, calibrated with ``placement,world,marker`` (``offsets,world,marker``
-where the poses cannot identify the placement group at the solution), and the file
+frame and a marker, calibrated with ``placement,world,marker`` (a group never fails:
+members the poses cannot resolve are dropped), and the file
 ``write_outputs`` writes is then proven from its text alone:
 
 - Pinocchio and yourdfpy both place every measured point where the fit did, to 1e-9 m;
@@ -35,7 +35,6 @@ from threadpoolctl import threadpool_limits
 
 from robokin.calibration import calibrate
 from robokin.cli import main
-from robokin.errors import IdentifiabilityError
 from robokin.measurements import Measurements, read_measurements, write_measurements
 from robokin.report import write_outputs
 from robokin.result import CalibrationResult
@@ -202,10 +201,7 @@ def _calibrated(arm: UrdfArm, m: Measurements) -> CalibrationResult:
     # BLAS on one thread, as the command line has it: small fits gain nothing from more,
     # and on a busy machine their spinning threads made some fits 20 times slower
     with threadpool_limits(limits=1, user_api="blas"):
-        try:
-            return calibrate(arm, m, params=["placement", "world", "marker"])
-        except IdentifiabilityError:  # the group fails at the solution (issue 21, item 3)
-            return calibrate(arm, m, params=["offsets", "world", "marker"])
+        return calibrate(arm, m, params=["placement", "world", "marker"])
 
 
 @pytest.mark.slow
