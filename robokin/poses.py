@@ -37,6 +37,7 @@ from robokin.errors import CalibrationError, IdentifiabilityError
 from robokin.identifiability import Dropped, select, triangular
 from robokin.parameters import Kind, chain_order, fitted_kinds
 from robokin.serial import evaluate
+from robokin.simulation import ordered_limits
 from robokin.spatial import Array
 from robokin.urdf_arm import UrdfArm
 
@@ -151,7 +152,7 @@ def campaign_limits(
 ) -> tuple[Array, Array]:
     """The model's joint limits narrowed by the campaign's ``{joint (from 1): (lo, hi)}``
     [rad, m]; raises :class:`CalibrationError` when a range is empty."""
-    lower, upper = (np.array(x, dtype=float) for x in table.limits())
+    lower, upper = (np.array(x, dtype=float) for x in ordered_limits(table))
     for joint, (lo, hi) in sorted((limits or {}).items()):
         if not 1 <= joint <= table.n:
             raise CalibrationError(f"joint{joint}: {table.name} has joints 1 to {table.n}")

@@ -83,7 +83,7 @@ def simulate(
 
     rng = np.random.default_rng(seed)
     if poses is None:
-        lower, upper = table.limits()
+        lower, upper = ordered_limits(table)
         for k, (lo, hi) in enumerate(zip(lower, upper, strict=True), start=1):
             if not math.isfinite(float(hi) - float(lo)):
                 raise TableError(f"joint {k}: limits too far apart to sample", file=table.source)
@@ -105,6 +105,24 @@ def simulate(
         turn = rng.normal(0.0, noise_rot, size=(n, 3))
         rotations = e.rotation @ _exp(turn)
     return Measurements(np.arange(n), q, x, None, rotations)
+
+
+def ordered_limits(table: Table | UrdfArm) -> tuple[Array, Array]:
+    """``table.limits()`` for drawing poses within them; raises :class:`TableError` at the
+    joint's line where a URDF's lower limit is above its upper one (``robokin dh`` writes
+    such a joint as having no usable limits; README, ``robokin simulate``).  A table's
+    limits are in order already: its reader refuses them otherwise."""
+    lower, upper = table.limits()
+    if isinstance(table, UrdfArm):
+        for joint, lo, hi in zip(table.joints, lower, upper, strict=True):
+            if lo > hi:
+                raise TableError(
+                    f"joint {joint.name}: its lower limit {float(lo)!r} is above its upper"
+                    f" limit {float(hi)!r}, so no pose lies within them; correct its <limit>",
+                    file=table.source,
+                    line=joint.line,
+                )
+    return lower, upper
 
 
 def _true_model(

@@ -316,3 +316,42 @@ def test_an_expanded_file_with_a_dollar_elsewhere_is_read(capsys, tmp_path) -> N
     status, out, err = run(capsys, "dh", urdf)
     assert status == 0, err
     assert "j1" in out or "[[joints]]" in out
+
+
+# --- a URDF joint whose lower limit is above its upper one ----------------------------------
+
+_INVERTED = _XACRO_ROBOT.format(property="", z="0.3").replace(
+    'lower="-1" upper="1"', 'lower="1.5" upper="-0.5"'
+)
+
+
+def test_simulate_and_poses_refuse_inverted_limits_at_the_joint(capsys, tmp_path) -> None:
+    # a pybullet_data file has such a joint: numpy's sampler raised "high - low < 0"
+    urdf = tmp_path / "robot.urdf"
+    urdf.write_text(_INVERTED)
+    simulate = ["simulate", urdf, "-n", "5", "--noise", "0", "-o", tmp_path / "s.csv"]
+    poses = ["poses", urdf, "-n", "3", "--params", "placement", "-o", tmp_path / "p.csv"]
+    for argv in (simulate, poses):
+        status, _, err = run(capsys, *argv)
+        assert status == 2, err
+        assert one_error(err) == (
+            f"{urdf}:6: joint j1: its lower limit 1.5 is above its upper limit -0.5, so no"
+            " pose lies within them; correct its <limit>"
+        )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["robot.urdf"]
+
+
+def test_inverted_limits_do_not_stop_given_poses_or_dh(capsys, tmp_path) -> None:
+    # only drawing poses needs the limits in order: given poses are simulated, and dh says
+    # what it wrote instead
+    urdf, poses = tmp_path / "robot.urdf", tmp_path / "q.csv"
+    urdf.write_text(_INVERTED)
+    poses.write_text("index,j1\n0,0.1\n1,0.2\n")
+    status, _, err = run(capsys, "simulate", urdf, "--poses", poses, "--noise", "0",
+                         "-o", tmp_path / "s.csv")  # fmt: skip
+    assert status == 0, err
+    assert len((tmp_path / "s.csv").read_text().splitlines()) == 3
+    status, out, err = run(capsys, "dh", urdf)
+    assert "[[joints]]" in out
+    assert status == 0, err
+    assert "j1 has no usable limits: wrote [-pi, pi]" in err
