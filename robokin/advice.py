@@ -28,6 +28,7 @@ import numpy as np
 
 from robokin.batch import fk_batch
 from robokin.dh import Table
+from robokin.parameters import Placement, offset_is_angle
 from robokin.registration import kabsch
 from robokin.urdf_arm import UrdfArm
 from robokin.vocabulary import DEFAULT_TOLERANCE_ANGLE, DEFAULT_TOLERANCE_LENGTH
@@ -74,9 +75,8 @@ def quantity(name: str, table: Table | UrdfArm | None = None) -> Quantity | None
         return "angle"
     if field in _LENGTHS:
         return "length"
-    if field == "offset" and isinstance(table, UrdfArm) and joint in table.joint_names:
-        kind = table.joints[table.joint_names.index(joint)].type
-        return "angle" if kind == "revolute" else "length"
+    if field == "offset" and isinstance(table, UrdfArm) and joint in {j.name for j in table.moving}:
+        return "angle" if offset_is_angle(Placement(joint, "offset"), table) else "length"
     return None
 
 

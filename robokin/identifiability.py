@@ -29,7 +29,7 @@ from typing import Any, cast
 import numpy as np
 
 from robokin.dh import Table
-from robokin.parameters import DHEntry, FrameAxis, Kind, Named, Placement
+from robokin.parameters import DHEntry, FrameAxis, Kind, Named, Placement, offset_is_angle
 from robokin.spatial import Array
 from robokin.urdf_arm import UrdfArm
 
@@ -185,10 +185,7 @@ def physical_scales(kinds: Sequence[Kind], table: Table | UrdfArm, reach: float)
         elif isinstance(kind, FrameAxis):
             angle = True
         elif isinstance(kind, Placement) and kind.axis == "offset":
-            joints = table.joints
-            index = (table.joint_names.index(kind.joint) if isinstance(table, UrdfArm)
-                     else int(kind.joint[5:]) - 1)  # fmt: skip
-            angle = joints[index].type == "revolute"
+            angle = offset_is_angle(kind, table)
         elif isinstance(kind, Placement):
             angle = True
         elif isinstance(kind, DHEntry):

@@ -29,6 +29,7 @@ import pinocchio as pin
 from robokin.dh import Table
 from robokin.errors import RobokinError, TableError
 from robokin.spatial import Array, BoolArray
+from robokin.urdf_check import pinocchio_model
 
 if TYPE_CHECKING:
     from robokin.urdf_to_dh import UrdfChain
@@ -165,9 +166,9 @@ def arm_from_urdf(path: str | Path, base: str | None = None, tip: str | None = N
     continuous = [j.name for j in chain.joints if j.continuous]
     try:
         text = _revolute_xml(path, continuous) if continuous else path.read_text()
-        full = pin.buildModelFromXML(text)
-    except (OSError, ValueError, RuntimeError) as exc:
-        raise TableError(f"Pinocchio cannot read the URDF: {exc}", file=str(path)) from None
+    except (OSError, ValueError) as exc:
+        raise TableError(f"cannot read the URDF: {exc}", file=str(path)) from None
+    full = pinocchio_model(text, str(path))
     locked = [j for j in range(1, full.njoints) if full.names[j] not in names]
     model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
     data = model.createData()

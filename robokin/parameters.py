@@ -87,6 +87,15 @@ class Placement:
 Kind = Named | DHEntry | FrameAxis | Placement
 
 
+def offset_is_angle(kind: Placement, table: Table | UrdfArm) -> bool:
+    """Whether a placement's joint (``joint3`` of a table, a URDF joint by name, a mimic
+    follower included) is revolute: its ``offset`` is then an angle, else a length."""
+    if isinstance(table, UrdfArm):
+        joint = next(j for j in table.moving if j.name == kind.joint)
+        return joint.type == "revolute"
+    return table.joints[int(kind.joint.removeprefix("joint")) - 1].type == "revolute"
+
+
 def marker_frame(k: int, n_markers: int) -> str:
     return "marker" if n_markers == 1 else f"marker{k + 1}"
 

@@ -20,7 +20,7 @@ from robokin.chain_model import ParameterModel
 from robokin.dh import Table
 from robokin.errors import CalibrationError
 from robokin.least_squares import Normal
-from robokin.parameters import DHEntry, FrameAxis, Kind, Named, Placement
+from robokin.parameters import DHEntry, FrameAxis, Kind, Named, Placement, offset_is_angle
 from robokin.spatial import Array, IntArray
 from robokin.urdf_arm import UrdfArm
 from robokin.vocabulary import DEFAULT_TOLERANCE_ANGLE, DEFAULT_TOLERANCE_LENGTH
@@ -95,16 +95,9 @@ def tolerance_of(kind: Kind, table: Table | UrdfArm, tolerances: Tolerances) -> 
         return tolerances.length if kind.field in ("a", "d") else tolerances.angle
     if isinstance(kind, Placement):
         if kind.axis == "offset":
-            joint = table.joints[_joint_index(kind.joint, table)]
-            return tolerances.angle if joint.type == "revolute" else tolerances.length
+            return tolerances.angle if offset_is_angle(kind, table) else tolerances.length
         return tolerances.length if kind.axis in ("x", "y", "z") else tolerances.angle
     return _named_tolerance(kind, table, tolerances)
-
-
-def _joint_index(name: str, table: Table | UrdfArm) -> int:
-    if isinstance(table, UrdfArm):
-        return table.joint_names.index(name)
-    return int(name.removeprefix("joint")) - 1
 
 
 def _named_tolerance(kind: Named, table: Table | UrdfArm, tolerances: Tolerances) -> float:

@@ -23,11 +23,12 @@ import numpy as np
 
 from robokin.chain_model import ParameterModel
 from robokin.dh import Table
-from robokin.errors import InternalError
+from robokin.errors import InternalError, TableError
 from robokin.measurements import Measurements
 from robokin.serial import evaluate
 from robokin.spatial import Array, IntArray
 from robokin.urdf_arm import UrdfArm
+from robokin.urdf_check import pinocchio_model
 
 TOLERANCE = 1e-9  # [m] the largest difference a written file may show
 SUBSET = 2000  # samples checked per file of samples, at most
@@ -190,8 +191,10 @@ def _urdf_tips(text: str, arm: Table | UrdfArm, q: Array) -> Array:
     import pinocchio as pin
 
     try:
-        model = pin.buildModelFromXML(text)
-    except (RuntimeError, ValueError) as exc:
+        model = pinocchio_model(text, None)
+    except TableError as exc:
+        if isinstance(arm, UrdfArm):  # urdfdom refuses the input too: the file's fault
+            pinocchio_model(arm.text, arm.source)
         raise InternalError(
             f"internal error: Pinocchio cannot read the written URDF ({exc}); please report"
         ) from None

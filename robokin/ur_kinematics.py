@@ -112,7 +112,12 @@ def parse_ur_kinematics(text: str, source: str | None = None) -> UrKinematics:
     """A kinematics file's text (see :func:`read_ur_kinematics`)."""
     import yaml
 
-    loader = yaml.SafeLoader(text)
+    try:
+        loader = yaml.SafeLoader(text)  # its reader refuses control characters at once
+    except yaml.reader.ReaderError as exc:  # str(exc) is two lines, and has no line number
+        at = text.count("\n", 0, exc.position) + 1
+        raise KinematicsFileError(f"not YAML: character U+{exc.character:04X}: {exc.reason}",
+                                  file=source, line=at) from None  # fmt: skip
     try:
         root = loader.get_single_node()
     except yaml.MarkedYAMLError as exc:

@@ -12,11 +12,18 @@ problem (a :class:`~robokin.errors.TableError`):
   joint's axis is not zero;
 - every joint has a known type and a ``<parent>`` and ``<child>`` naming links of the file,
   no link has two parent joints, and the links form one tree (no disconnected part, no cycle).
+
+:func:`pinocchio_model` is the last word: Pinocchio's model of a file, or urdfdom's own
+reason for refusing it (such as a ``<safety_controller>`` without ``k_velocity``) as one
+located line.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import sys
+import tempfile
 from typing import Any
 
 from robokin.errors import TableError
@@ -177,3 +184,29 @@ def _check_one_tree(links: dict[str, Any], joints: dict[str, Any], parent_of: di
             file=source,
             line=links[stray].sourceline,
         )
+
+
+def pinocchio_model(text: str, source: str | None) -> Any:
+    """Pinocchio's model of a URDF's ``text``; raises :class:`TableError` at ``source`` with
+    urdfdom's first reason where it refuses the file.  urdfdom prints its reasons on the
+    process's standard error (file descriptor 2, not :data:`sys.stderr`): they are taken from
+    there, so that the command line still prints one line (README, "Files in and out")."""
+    import pinocchio as pin
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as log:
+        os.dup2(log.fileno(), 2)
+        try:
+            return pin.buildModelFromXML(text)
+        except (RuntimeError, ValueError) as exc:
+            log.seek(0)
+            printed = log.read().decode("utf-8", errors="replace").splitlines()
+            reasons = [line.removeprefix("Error:").strip() for line in printed
+                       if line.startswith("Error:")]  # fmt: skip
+            reason = reasons[0] if reasons else str(exc)
+            raise TableError(f"urdfdom (Pinocchio) cannot read it: {reason}",
+                             file=source) from None  # fmt: skip
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)

@@ -9,6 +9,7 @@ README: exit status 2, one stderr line ``robokin: error: FILE:LINE: …``, nothi
 from __future__ import annotations
 
 import contextlib
+import json
 import subprocess
 import uuid
 from collections.abc import Iterator
@@ -355,3 +356,84 @@ def test_inverted_limits_do_not_stop_given_poses_or_dh(capsys, tmp_path) -> None
     assert "[[joints]]" in out
     assert status == 0, err
     assert "j1 has no usable limits: wrote [-pi, pi]" in err
+
+
+# --- a URDF urdfdom refuses, a kinematics file with a control character ----------------------
+
+_NO_K_VELOCITY = _XACRO_ROBOT.format(property="", z="0.3").replace(
+    "  </joint>", '    <safety_controller soft_lower_limit="-0.5" soft_upper_limit="0.5"/>\n'
+    "  </joint>"
+)  # fmt: skip
+
+
+def test_a_urdf_urdfdom_refuses_is_one_line_with_its_reason(capfd, tmp_path) -> None:
+    # robokin's reader passes it; the read-back by Pinocchio failed and was reported as an
+    # internal error (exit 3), after urdfdom's own six lines on the process's stderr
+    urdf, csv = tmp_path / "robot.urdf", tmp_path / "m.csv"
+    urdf.write_text(_NO_K_VELOCITY)
+    csv.write_text("index,j1,x,y,z\n" + "".join(f"{k},{k / 10},0,0,0.3\n" for k in range(9)))
+    truth = ["simulate", urdf, "-n", "9", "--noise", "0", "--perturb", "placement=0.001,0.001",
+             "--truth", tmp_path / "t.urdf", "-o", tmp_path / "s.csv"]  # fmt: skip
+    calibrate = ["calibrate", urdf, csv, "--params", "placement", "--out-dir", tmp_path / "o"]
+    for argv in (truth, calibrate):
+        status, _, err = run(capfd, *argv)  # capfd: what urdfdom prints on descriptor 2 too
+        assert status == 2, err
+        assert one_error(err) == f"{urdf}: urdfdom (Pinocchio) cannot read it: joint safety:" \
+                                 " no k_velocity"  # fmt: skip
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.csv", "robot.urdf"]
+
+
+def test_a_kinematics_file_with_a_control_character_is_located(capsys, tmp_path) -> None:
+    # PyYAML's reader refuses it before parsing, with a two-line message and no line
+    from robokin.example_robots import robots_folder
+
+    yaml = tmp_path / "k.yaml"
+    yaml.write_bytes(b"kinematics:\n  shoulder:\n    x: 0.1\x1f\n")
+    urdf = robots_folder() / "ur_description/urdf/ur5_robot.urdf"
+    status, _, err = run(capsys, "urdf", urdf, "--ur-kinematics", yaml, "-o", tmp_path / "u.urdf")
+    assert status == 2
+    assert one_error(err) == f"{yaml}:3: not YAML: character U+001F: special characters are" \
+                             " not allowed"  # fmt: skip
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["k.yaml"]
+
+
+# --- a mimic follower's offset in auto and in the prior ----------------------------------------
+
+_MIMIC = """<?xml version="1.0"?>
+<robot name="r">
+  <link name="base_link"/><link name="l1"/><link name="l2"/><link name="l3"/><link name="tool0"/>
+  <joint name="j1" type="revolute"><parent link="base_link"/><child link="l1"/>
+    <origin xyz="0 0 0.3"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/>
+    <origin xyz="0 0.1 0" rpy="1.5707963267948966 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/><mimic joint="j1"/></joint>
+  <joint name="j3" type="revolute"><parent link="l2"/><child link="l3"/>
+    <origin xyz="0.4 0 0" rpy="0 0 0.2"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="flange" type="fixed"><parent link="l3"/><child link="tool0"/>
+    <origin xyz="0.3 0 0.05" rpy="0 0.3 0"/></joint>
+</robot>
+"""
+
+
+@pytest.mark.parametrize("options", [[], ["--params", "placement,world,marker", "--prior",
+                                           "length=0.001,angle=0.001"]])  # fmt: skip
+def test_a_mimic_followers_offset_is_fitted_by_auto_and_the_prior(capsys, tmp_path,
+                                                                  options) -> None:  # fmt: skip
+    # the follower's offset is a placement parameter, but it is not a variable of the chain:
+    # looking its type up among the variables raised "ValueError: 'j2' is not in list"
+    urdf, csv, out = tmp_path / "r.urdf", tmp_path / "m.csv", tmp_path / "out"
+    urdf.write_text(_MIMIC)
+    status, _, err = run(capsys, "simulate", urdf, "-n", "25", "--noise", "0.0001",
+                         "--perturb", "placement=0.001,0.001", "--world",
+                         "1,0.3,0.2,0.1,-0.2,0.5", "--marker", "0.02,-0.01,0.05",
+                         "-o", csv)  # fmt: skip
+    assert status == 0, err
+    status, _, err = run(capsys, "calibrate", urdf, csv, *options, "--out-dir", out)
+    assert status == 0, err
+    report = json.loads((out / "calibration.json").read_text())
+    assert report["mse_after"] < 1e-7  # the 0.1 mm noise per axis, not a failed fit
+    if not options:  # auto: the placement candidates were fitted and scored
+        scored = {c["label"]: c["cv_rms"] for c in report["selection"]["candidates"]}
+        assert scored["+placement"] > 0 and scored["+placement, prior"] > 0, scored

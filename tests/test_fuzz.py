@@ -3,7 +3,8 @@
 Each case mutates a real input (a built-in table, a generated URDF, a correct ``--check``
 matrix, the measurements file), runs the real command line in this process
 (``robokin.cli.main``) in a fresh folder, and checks what the README promises for bad input:
-exit status 0, 1 or 2; no traceback; on status 2 exactly one stderr line
+exit status 0, 1 or 2; no traceback; on status 2 exactly one stderr line (what C++ code
+prints on file descriptor 2 counts)
 ``robokin: error: …``; and on failure no file created or changed.  A case that runs longer than
 :data:`HANG` seconds fails as a hang.  ``ROBOKIN_FUZZ_EXAMPLES`` raises the number of examples
 for a longer local run.
@@ -13,6 +14,8 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import dataclasses
+import functools
 import hashlib
 import io
 import os
@@ -28,6 +31,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
 import pytest
 import tomli_w
 from hypothesis import HealthCheck, given, settings
@@ -95,10 +99,27 @@ def _show_on_stderr(message: Warning | str, category: type[Warning], filename: s
     sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
 
 
+@contextlib.contextmanager
+def native_stderr(into: io.StringIO) -> Iterator[None]:
+    """What C++ code (urdfdom, through Pinocchio) writes on file descriptor 2, appended to
+    ``into``: a user sees it on the terminal among robokin's own lines."""
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as log:
+        os.dup2(log.fileno(), 2)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            log.seek(0)
+            into.write(log.read().decode("utf-8", errors="replace"))
+
+
 def invoke(argv: list[str]) -> Outcome:
     """``robokin ARGV`` in this process; an escaping exception is the traceback a user sees."""
-    out, err = io.StringIO(), io.StringIO()
+    out, err, native = io.StringIO(), io.StringIO(), io.StringIO()
     with (
+        native_stderr(native),
         contextlib.redirect_stdout(out),
         contextlib.redirect_stderr(err),
         warnings.catch_warnings(),
@@ -115,7 +136,7 @@ def invoke(argv: list[str]) -> Outcome:
         except BaseException:
             err.write("Traceback (most recent call last):\n" + traceback.format_exc())
             status = -1
-    return Outcome(status, out.getvalue(), err.getvalue())
+    return Outcome(status, out.getvalue(), native.getvalue() + err.getvalue())
 
 
 def check_contract(
@@ -510,3 +531,270 @@ def test_fuzz_calibrate_measurements(data: st.DataObject) -> None:
         csv.write_bytes(text)
         argv = ["calibrate", "anthropomorphic", str(csv), "--out-dir", str(folder / "out")]
         check_contract(argv, folder, text)
+
+
+# --- calibrate's newer options: --prior, auto, duplicate markers, repeated poses ------------
+
+
+@functools.cache
+def _calibration_inputs() -> tuple[bytes, bytes]:
+    """A 3-joint URDF (from the anthropomorphic table) and 20 poses measured twice each
+    through a world frame and two markers, the second twice (a duplicate column)."""
+    from robokin.measurements import write_measurements
+    from robokin.simulation import simulate
+    from robokin.urdf_arm import load_urdf_arm
+
+    with tempfile.TemporaryDirectory() as tmp:
+        urdf, csv = Path(tmp) / "arm.urdf", Path(tmp) / "m.csv"
+        urdf.write_bytes(_urdf_bytes("anthropomorphic"))
+        arm = load_urdf_arm(urdf)
+        markers = np.array([[0.02, -0.01, 0.05], [0.0, 0.1, 0.0], [0.0, 0.1, 0.0]])
+        world = np.eye(4)
+        world[:3, 3] = [1.0, 0.3, 0.2]
+        m = simulate(arm, 20, 1e-4, seed=5, world=world, markers=markers)
+        twice = dataclasses.replace(m, index=np.arange(40), q=np.repeat(m.q, 2, axis=0),
+                                    x=np.repeat(m.x, 2, axis=0))  # fmt: skip
+        write_measurements(twice, csv, arm)
+        return urdf.read_bytes(), csv.read_bytes()
+
+
+PRIORS = ("length=0.001,angle=0.001", "length=1,angle=1", "length=0", "angle=-1",
+          "length=nan,angle=0.1", "length=inf", "length=1e-300,angle=1e-300", "length=1e300",
+          "length=0.001,length=0.002", "width=1", "length", "=", "", "length=0.001,",
+          "length=0x10", "length=1e-3 angle=1e-3")  # fmt: skip
+PARAMS = (None, "auto", "auto,world", "placement,world,marker", "offsets,world,marker",
+          "world,marker", "placement", "marker1", "marker2,marker3", "AUTO",
+          "auto,auto")  # fmt: skip
+HOLDOUTS = (None, "0.25", "0.5", "0.05", "0.99", "0", "1", "-0.1", "nan", "1e-300")
+
+
+@pytest.mark.slow
+@fuzz_settings(40)
+@given(
+    data=st.data(),
+    model=st.sampled_from(("urdf", "anthropomorphic")),
+    params=st.sampled_from(PARAMS),
+    prior=st.none() | st.sampled_from(PRIORS),
+    holdout=st.sampled_from(HOLDOUTS),
+    duplicates=st.booleans(),
+)
+def test_fuzz_calibrate_options(data: st.DataObject, model: str, params: str | None,
+                                prior: str | None, holdout: str | None,
+                                duplicates: bool) -> None:  # fmt: skip
+    urdf_text, csv_text = _calibration_inputs()
+    if model == "anthropomorphic":  # the shipped file: a DH table, one marker
+        csv_text = b"\n".join((ROOT / "data" / "measurements.csv").read_bytes().split(b"\n")[:41])
+    if data.draw(st.booleans(), label="mutate the measurements"):
+        csv_text = data.draw(mutated_csv(csv_text), label="csv")
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        arm, csv = folder / "arm.urdf", folder / "m.csv"
+        arm.write_bytes(urdf_text)
+        csv.write_bytes(csv_text)
+        argv = ["calibrate", str(arm) if model == "urdf" else model, str(csv)]
+        argv += [] if params is None else ["--params", params]
+        argv += [] if prior is None else [f"--prior={prior}"]
+        argv += [] if holdout is None else ["--holdout", holdout]
+        argv += ["--allow-duplicate-markers"] if duplicates else []
+        check_contract([*argv, "--out-dir", str(folder / "out")], folder, csv_text)
+
+
+# --- UR kinematics files --------------------------------------------------------------------
+
+
+def _ur5_urdf() -> bytes:
+    from robokin.example_robots import robots_folder
+
+    return (robots_folder() / "ur_description/urdf/ur5_robot.urdf").read_bytes()
+
+
+@functools.cache
+def _ur5_yaml() -> bytes:
+    with tempfile.TemporaryDirectory() as tmp:
+        urdf, yaml = Path(tmp) / "ur5.urdf", Path(tmp) / "k.yaml"
+        urdf.write_bytes(_ur5_urdf())
+        with contextlib.redirect_stdout(io.StringIO()):
+            assert main(["export", str(urdf), "--to", "ur-kinematics", "-o", str(yaml)]) == 0
+        return yaml.read_bytes()
+
+
+HOSTILE_YAML = (".nan", ".inf", "-.inf", "~", "null", "yes", "0x10", "1_0", "'1'", "[1, 2]",
+                "{a: 1}", "&a 1", "*a", "!!python/object:os.system ls", "!!binary AAAA", "1e309",
+                "1e300", "-1e-320", '"\\u0000"', "|\n  1", ">-", "2001-12-14", "0o17",
+                "")  # fmt: skip
+_YAML_VALUE = re.compile(rb"^(\s*[A-Za-z0-9_]+:\s*)(.*)$")
+
+
+@st.composite
+def mutated_yaml(draw: st.DrawFn, original: bytes) -> bytes:
+    """A kinematics file with values replaced by hostile YAML, keys renamed or text edits."""
+    lines = original.split(b"\n")
+    for _ in range(draw(st.integers(1, 3))):
+        i = draw(st.integers(0, len(lines) - 1))
+        match = _YAML_VALUE.match(lines[i])
+        kind = draw(st.sampled_from(("value", "value", "key", "indent", "text")))
+        if kind == "value" and match:
+            lines[i] = match.group(1) + draw(st.sampled_from(HOSTILE_YAML)).encode()
+        elif kind == "key" and match:
+            key = draw(st.sampled_from(("x", "roll", "shoulder", "wrist_4", "hash", "kinematics")))
+            lines[i] = re.sub(rb"[A-Za-z0-9_]+:", key.encode() + b":", lines[i], count=1)
+        elif kind == "indent":
+            lines[i] = draw(st.sampled_from((b"", b" ", b"\t", b"      "))) + lines[i].lstrip()
+        else:
+            return draw(mutated_text(b"\n".join(lines)))
+    return b"\n".join(lines)
+
+
+@pytest.mark.slow
+@fuzz_settings(120)
+@given(data=st.data(), command=st.sampled_from(("export", "urdf")))
+def test_fuzz_ur_kinematics(data: st.DataObject, command: str) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        urdf, yaml = folder / "ur5.urdf", folder / "k.yaml"
+        (folder / "out").mkdir()
+        if command == "export":
+            text = data.draw(mutated_urdf(_ur5_urdf()), label="urdf")
+            urdf.write_bytes(text)
+            argv = ["export", str(urdf), "--to", "ur-kinematics", "-o", str(folder / "out/k.yaml")]
+            check_contract(argv, folder, text, located=urdf)
+        else:
+            text = data.draw(mutated_yaml(_ur5_yaml()), label="yaml")
+            urdf.write_bytes(_ur5_urdf())
+            yaml.write_bytes(text)
+            argv = ["urdf", str(urdf), "--ur-kinematics", str(yaml), "-o",
+                    str(folder / "out/ur5.urdf")]  # fmt: skip
+            check_contract(argv, folder, text, located=yaml)
+
+
+# --- URDF constructs of real files through simulate and calibrate ---------------------------
+
+CONSTRUCT_ROBOT = b"""<?xml version="1.0"?>
+<robot name="r">
+  <link name="base_link"/>
+  <link name="l1"/>
+  <link name="l2"/>
+  <link name="l3"/>
+  <link name="tool0"/>
+  <joint name="j1" type="revolute">
+    <parent link="base_link"/>
+    <child link="l1"/>
+    <origin xyz="0 0 0.3" rpy="0 0 0"/>
+    <axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/>
+  </joint>
+  <joint name="j2" type="revolute">
+    <parent link="l1"/>
+    <child link="l2"/>
+    <origin xyz="0 0.1 0" rpy="1.5707963267948966 0 0"/>
+    <axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/>
+  </joint>
+  <joint name="j3" type="revolute">
+    <parent link="l2"/>
+    <child link="l3"/>
+    <origin xyz="0.4 0 0" rpy="0 0 0.2"/>
+    <axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/>
+  </joint>
+  <joint name="flange" type="fixed">
+    <parent link="l3"/>
+    <child link="tool0"/>
+    <origin xyz="0.3 0 0.05" rpy="0 0.3 0"/>
+  </joint>
+</robot>
+"""
+JOINT_CHILDREN = (
+    '<mimic joint="j1"/>',
+    '<mimic joint="j2" multiplier="-1" offset="0.1"/>',
+    '<mimic joint="j3" multiplier="0"/>',
+    '<mimic joint="j1" multiplier="nan"/>',
+    '<mimic joint="j1" multiplier="1e300"/>',
+    '<mimic joint="nowhere"/>',
+    "<mimic/>",
+    '<calibration rising="0.1" falling="0.2"/>',
+    '<calibration reference_position="1e300"/>',
+    '<safety_controller k_velocity="10" k_position="15" soft_lower_limit="-2" '
+    'soft_upper_limit="2"/>',
+    '<safety_controller soft_lower_limit="2" soft_upper_limit="-2"/>',
+    '<dynamics damping="0.1" friction="0.2"/>',
+    '<dynamics damping="-1e300" friction="nan"/>',
+    '<origin xyz="0 0 9" rpy="0 0 0"/>',  # a second <origin>
+    '<axis xyz="0 0 0"/>',
+    '<limit lower="1" upper="-1" effort="1" velocity="1"/>',
+    '<limit effort="1" velocity="1"/>',
+    '<origin xyz="${l}" rpy="0 0 0"/>',
+    '<xacro:insert_block name="x"/>',
+)
+ROBOT_CHILDREN = (
+    '<transmission name="t"><type>SimpleTransmission</type><joint name="j2">'
+    "<hardwareInterface>PositionJointInterface</hardwareInterface></joint>"
+    '<actuator name="m"/></transmission>',
+    '<ros2_control name="r" type="system"><joint name="j1"><command_interface '
+    'name="position"/></joint></ros2_control>',
+    '<gazebo reference="j3"><joint name="j3" type="fixed"/></gazebo>',
+    '<!-- <joint name="j2" type="prismatic"><origin xyz="1 1 1"/></joint> -->',
+    '<link name="island"/>',  # a second root
+    '<link name="r2"/><link name="r2c"/><joint name="r2j" type="revolute"><parent link="r2"/>'
+    '<child link="r2c"/><axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" '
+    'velocity="1"/></joint>',  # a second tree
+    '<link name="l4"/><joint name="j4" type="floating"><parent link="tool0"/>'
+    '<child link="l4"/></joint>',
+    '<link name="l5"/><joint name="j5" type="planar"><parent link="l1"/><child link="l5"/>'
+    '<axis xyz="0 0 1"/></joint>',
+    '<xacro:property name="l" value="0.5"/>',
+    '<xacro:include filename="other.xacro"/>',
+    '<joint name="j1" type="fixed"><parent link="base_link"/><child link="l1"/></joint>',
+)
+JOINT_TYPES = ("floating", "planar", "continuous", "prismatic", "fixed", "spherical", "",
+               "Revolute")  # fmt: skip
+
+
+@st.composite
+def construct_urdf(draw: st.DrawFn) -> bytes:
+    """:data:`CONSTRUCT_ROBOT` with one to three constructs of real files: children of a
+    joint, blocks of the robot, another joint type, a joint's ``<origin>`` dropped; now and
+    then a text edit on top."""
+    text = CONSTRUCT_ROBOT
+    for _ in range(draw(st.integers(1, 3))):
+        joint = draw(st.sampled_from((b"j1", b"j2", b"j3", b"flange")))
+        start = text.find(b'<joint name="' + joint + b'"')
+        kind = draw(st.sampled_from(("child", "child", "robot", "type", "no origin")))
+        if start < 0:
+            continue
+        end = text.index(b"</joint>", start)
+        if kind == "child":
+            child = draw(st.sampled_from(JOINT_CHILDREN)).encode()
+            text = text[:end] + b"  " + child + b"\n  " + text[end:]
+        elif kind == "robot":
+            block = draw(st.sampled_from(ROBOT_CHILDREN)).encode()
+            at = draw(st.sampled_from((text.index(b"<link"), start, len(text) - 9)))
+            text = text[:at] + block + b"\n  " + text[at:]
+        elif kind == "type":
+            kind_at = text.index(b'type="', start) + 6
+            value = draw(st.sampled_from(JOINT_TYPES)).encode()
+            text = text[:kind_at] + value + text[text.index(b'"', kind_at) :]
+        else:
+            body = re.sub(rb"\s*<origin[^>]*/>", b"", text[start:end], count=1)
+            text = text[:start] + body + text[end:]
+    if draw(st.integers(0, 4)) == 0:
+        text = draw(mutated_text(text))
+    return text
+
+
+@pytest.mark.slow
+@fuzz_settings(80)
+@given(text=construct_urdf(), params=st.sampled_from(("placement,world,marker", "auto")))
+def test_fuzz_urdf_constructs(text: bytes, params: str) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        urdf, csv = folder / "r.urdf", folder / "m.csv"
+        urdf.write_bytes(text)
+        simulated = ["simulate", str(urdf), "-n", "25", "--noise", "0.0001", "--perturb",
+                     "placement=0.001,0.001", "--world", "1,0.3,0.2,0.1,-0.2,0.5", "--marker",
+                     "0.02,-0.01,0.05", "--truth", str(folder / "truth.urdf"),
+                     "-o", str(csv)]  # fmt: skip
+        if check_contract(simulated, folder, text, located=urdf).status != 0:
+            return
+        argv = ["calibrate", str(urdf), str(csv), "--params", params]
+        check_contract([*argv, "--out-dir", str(folder / "out")], folder, text, located=urdf)
