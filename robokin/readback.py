@@ -238,13 +238,19 @@ def _followers(text: str, model: Any, ids: Sequence[int]) -> dict[int, tuple[int
 
     column = {model.names[j]: k for k, j in enumerate(ids)}
     root = etree.fromstring(xml_bytes(text), etree.XMLParser(huge_tree=True))
-    out = {}
+    direct = {}
     for joint in root.findall("joint"):
-        mimic = joint.find("mimic")
-        name = joint.get("name")
-        if mimic is None or mimic.get("joint") not in column or not model.existJointName(name):
-            continue
-        factor = float(mimic.get("multiplier", "1"))
-        offset = float(mimic.get("offset", "0"))
-        out[model.getJointId(name)] = (column[mimic.get("joint")], factor, offset)
+        mimic, name = joint.find("mimic"), joint.get("name")
+        if mimic is not None and model.existJointName(name):
+            factor, offset = float(mimic.get("multiplier", "1")), float(mimic.get("offset", "0"))
+            direct[name] = (mimic.get("joint"), factor, offset)
+    out = {}
+    for name, (leader, factor, offset) in direct.items():
+        seen = {name}
+        while leader not in column and leader in direct and leader not in seen:
+            seen.add(leader)  # a follower of a follower: it moves with the first leader
+            up, up_factor, up_offset = direct[leader]
+            leader, factor, offset = up, factor * up_factor, factor * up_offset + offset
+        if leader in column:
+            out[model.getJointId(name)] = (column[leader], factor, offset)
     return out

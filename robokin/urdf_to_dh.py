@@ -314,7 +314,7 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
                 velocity=None if limit is None else limit.velocity,
                 continuous=j.type == "continuous",
                 line=line,
-                mimic=None if j.mimic is None else _mimic(j.mimic),
+                mimic=None if j.mimic is None else _mimic(j.mimic, j.name, source, line),
             )
         )
         pending = np.eye(4)
@@ -324,10 +324,15 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
     return UrdfChain(robot.name or path.stem, base, tip, tuple(joints), pending, source)
 
 
-def _mimic(element: Any) -> Mimic:  # yourdfpy's Mimic: untyped
-    """yourdfpy's ``<mimic>`` (multiplier and offset default to 1 and 0)."""
+def _mimic(element: Any, joint: str, source: str, line: int | None) -> Mimic:  # untyped
+    """yourdfpy's ``<mimic>`` (multiplier and offset default to 1 and 0); a value that is
+    not a finite number is an error at the joint's line."""
     multiplier = 1.0 if element.multiplier is None else float(element.multiplier)
     offset = 0.0 if element.offset is None else float(element.offset)
+    for what, value in (("multiplier", multiplier), ("offset", offset)):
+        if not math.isfinite(value):
+            raise TableError(f"joint {joint!r}: its <mimic> {what} {value!r} is not a finite"
+                             " number", file=source, line=line, value=value)  # fmt: skip
     return Mimic(str(element.joint), multiplier, offset)
 
 

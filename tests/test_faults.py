@@ -437,3 +437,39 @@ def test_a_mimic_followers_offset_is_fitted_by_auto_and_the_prior(capsys, tmp_pa
     if not options:  # auto: the placement candidates were fitted and scored
         scored = {c["label"]: c["cv_rms"] for c in report["selection"]["candidates"]}
         assert scored["+placement"] > 0 and scored["+placement, prior"] > 0, scored
+
+
+def test_a_follower_of_a_follower_is_read_back_as_it_was_fitted(capsys, tmp_path) -> None:
+    # j3 mimics j1, which mimics j2: the read-back left j3 at zero, the written file then
+    # "missed" the fit by 0.67 m and a sound calibration ended as an internal error (exit 3)
+    text = _MIMIC.replace('<mimic joint="j1"/>', "").replace(
+        '<axis xyz="0 0 1"/>\n    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>',
+        '<axis xyz="0 0 1"/>\n    <limit lower="-3" upper="3" effort="1" velocity="1"/>'
+        '<mimic joint="j2" multiplier="-1" offset="0.1"/></joint>', 1,
+    ).replace('velocity="1"/></joint>\n  <joint name="flange"',
+              'velocity="1"/><mimic joint="j1"/></joint>\n  <joint name="flange"')  # fmt: skip
+    assert text.count("<mimic") == 2
+    urdf, csv, out = tmp_path / "r.urdf", tmp_path / "m.csv", tmp_path / "out"
+    urdf.write_text(text)
+    status, _, err = run(capsys, "simulate", urdf, "-n", "25", "--noise", "0.0001",
+                         "--perturb", "placement=0.001,0.001", "--world",
+                         "1,0.3,0.2,0.1,-0.2,0.5", "--marker", "0.02,-0.01,0.05",
+                         "--truth", tmp_path / "truth.urdf", "-o", csv)  # fmt: skip
+    assert status == 0, err
+    status, _, err = run(capsys, "calibrate", urdf, csv, "--params", "placement,world,marker",
+                         "--out-dir", out)  # fmt: skip
+    assert status == 0, err
+    assert json.loads((out / "calibration.json").read_text())["mse_after"] < 1e-7
+
+
+def test_a_mimic_multiplier_that_is_not_finite_is_refused_at_its_joint(capsys, tmp_path) -> None:
+    # Pinocchio refuses it; robokin's reader took it, and simulate blamed "the noise"
+    urdf = tmp_path / "r.urdf"
+    urdf.write_text(_MIMIC.replace('<mimic joint="j1"/>', '<mimic joint="j1" multiplier="nan"/>'))
+    for argv in (["simulate", urdf, "-n", "5", "--noise", "0", "-o", tmp_path / "m.csv"],
+                 ["dh", urdf, "-o", tmp_path / "t.toml"]):  # fmt: skip
+        status, _, err = run(capsys, *argv)
+        assert status == 2
+        assert one_error(err) == f"{urdf}:7: joint 'j2': its <mimic> multiplier nan is not a" \
+                                 " finite number"  # fmt: skip
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.urdf"]
