@@ -569,14 +569,14 @@ HOLDOUTS = (None, "0.25", "0.5", "0.05", "0.99", "0", "1", "-0.1", "nan", "1e-30
 
 
 @pytest.mark.slow
-@fuzz_settings(40)
+@fuzz_settings(100)
 @given(
     data=st.data(),
     model=st.sampled_from(("urdf", "anthropomorphic")),
     params=st.sampled_from(PARAMS),
     prior=st.none() | st.sampled_from(PRIORS),
     holdout=st.sampled_from(HOLDOUTS),
-    duplicates=st.booleans(),
+    duplicates=st.sampled_from((True, True, True, False)),  # without it, most stop early
 )
 def test_fuzz_calibrate_options(data: st.DataObject, model: str, params: str | None,
                                 prior: str | None, holdout: str | None,
@@ -646,7 +646,7 @@ def mutated_yaml(draw: st.DrawFn, original: bytes) -> bytes:
 
 
 @pytest.mark.slow
-@fuzz_settings(120)
+@fuzz_settings(300)
 @given(data=st.data(), command=st.sampled_from(("export", "urdf")))
 def test_fuzz_ur_kinematics(data: st.DataObject, command: str) -> None:
     with tempfile.TemporaryDirectory() as tmp:
@@ -783,7 +783,7 @@ def construct_urdf(draw: st.DrawFn) -> bytes:
 
 
 @pytest.mark.slow
-@fuzz_settings(80)
+@fuzz_settings(200)
 @given(text=construct_urdf(), params=st.sampled_from(("placement,world,marker", "auto")))
 def test_fuzz_urdf_constructs(text: bytes, params: str) -> None:
     with tempfile.TemporaryDirectory() as tmp:
