@@ -324,15 +324,21 @@ def read_chain(path: str | Path, base: str | None = None, tip: str | None = None
     return UrdfChain(robot.name or path.stem, base, tip, tuple(joints), pending, source)
 
 
+MIMIC_LIMIT = 1000.0  # [1, rad or m] the largest multiplier and offset of a <mimic>
+
+
 def _mimic(element: Any, joint: str, source: str, line: int | None) -> Mimic:  # untyped
-    """yourdfpy's ``<mimic>`` (multiplier and offset default to 1 and 0); a value that is
-    not a finite number is an error at the joint's line."""
+    """yourdfpy's ``<mimic>`` (multiplier and offset default to 1 and 0); a value beyond
+    :data:`MIMIC_LIMIT` in size (or not a number) is an error at the joint's line: a
+    follower at 1e300 times its leader has an angle known to no digit (README, "Mimic
+    joints")."""
     multiplier = 1.0 if element.multiplier is None else float(element.multiplier)
     offset = 0.0 if element.offset is None else float(element.offset)
     for what, value in (("multiplier", multiplier), ("offset", offset)):
-        if not math.isfinite(value):
-            raise TableError(f"joint {joint!r}: its <mimic> {what} {value!r} is not a finite"
-                             " number", file=source, line=line, value=value)  # fmt: skip
+        if not abs(value) <= MIMIC_LIMIT:
+            raise TableError(f"joint {joint!r}: its <mimic> {what} {value!r} is not a number"
+                             f" within ±{MIMIC_LIMIT:g}", file=source, line=line,
+                             value=value)  # fmt: skip
     return Mimic(str(element.joint), multiplier, offset)
 
 

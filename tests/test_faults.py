@@ -462,14 +462,32 @@ def test_a_follower_of_a_follower_is_read_back_as_it_was_fitted(capsys, tmp_path
     assert json.loads((out / "calibration.json").read_text())["mse_after"] < 1e-7
 
 
-def test_a_mimic_multiplier_that_is_not_finite_is_refused_at_its_joint(capsys, tmp_path) -> None:
-    # Pinocchio refuses it; robokin's reader took it, and simulate blamed "the noise"
+@pytest.mark.parametrize(("attribute", "shown"), [
+    ('multiplier="nan"', "multiplier nan"),
+    ('multiplier="1e300"', "multiplier 1e+300"),
+    ('offset="-1001"', "offset -1001.0"),
+])  # fmt: skip
+def test_a_mimic_multiplier_beyond_1000_is_refused_at_its_joint(capsys, tmp_path, attribute,
+                                                                 shown) -> None:  # fmt: skip
+    # nan: Pinocchio refuses it; robokin's reader took it, and simulate blamed "the noise".
+    # 1e300: the follower's angle is known to no digit, and the truth file's read-back
+    # "missed" the simulated points by 9 cm (an internal error, exit 3)
     urdf = tmp_path / "r.urdf"
-    urdf.write_text(_MIMIC.replace('<mimic joint="j1"/>', '<mimic joint="j1" multiplier="nan"/>'))
+    urdf.write_text(_MIMIC.replace('<mimic joint="j1"/>', f'<mimic joint="j1" {attribute}/>'))
     for argv in (["simulate", urdf, "-n", "5", "--noise", "0", "-o", tmp_path / "m.csv"],
                  ["dh", urdf, "-o", tmp_path / "t.toml"]):  # fmt: skip
         status, _, err = run(capsys, *argv)
         assert status == 2
-        assert one_error(err) == f"{urdf}:7: joint 'j2': its <mimic> multiplier nan is not a" \
-                                 " finite number"  # fmt: skip
+        assert one_error(err) == f"{urdf}:7: joint 'j2': its <mimic> {shown} is not a number" \
+                                 " within ±1000"  # fmt: skip
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.urdf"]
+
+
+def test_a_mimic_multiplier_of_1000_is_calibrated(capsys, tmp_path) -> None:
+    # the bound refuses nonsense, not gear ratios
+    urdf, csv = tmp_path / "r.urdf", tmp_path / "m.csv"
+    urdf.write_text(_MIMIC.replace('<mimic joint="j1"/>', '<mimic joint="j1" multiplier="-1000"/>'))
+    status, _, err = run(capsys, "simulate", urdf, "-n", "30", "--noise", "0", "--perturb",
+                         "placement=0.001,0.001", "--truth", tmp_path / "t.urdf",
+                         "-o", csv)  # fmt: skip
+    assert status == 0, err
