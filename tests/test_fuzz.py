@@ -1,12 +1,16 @@
 """Fuzzing every command with mutated inputs: the contract for bad input holds, whatever the bytes.
 
 Each case mutates a real input (a built-in table, a generated URDF, a correct ``--check``
-matrix, the measurements file), runs the real command line in this process
-(``robokin.cli.main``) in a fresh folder, and checks what the README promises for bad input:
-exit status 0, 1 or 2; no traceback; on status 2 exactly one stderr line (what C++ code
-prints on file descriptor 2 counts)
-``robokin: error: …``; and on failure no file created or changed.  A case that runs longer than
-:data:`HANG` seconds fails as a hang.  ``ROBOKIN_FUZZ_EXAMPLES`` raises the number of examples
+matrix, the measurements file, a UR kinematics file and the UR5's URDF, a URDF with the
+constructs of real files: ``<transmission>``, ``<mimic>``, xacro, ``<calibration>``,
+``<safety_controller>``, ``<dynamics>``, floating and planar joints, several roots, joints
+without ``<origin>``) or draws ``calibrate``'s options (``--prior``, ``--params auto``,
+``--allow-duplicate-markers``, ``--holdout`` on repeated poses), runs the real command line
+in this process (``robokin.cli.main``) in a fresh folder, and checks what the README
+promises for bad input: exit status 0, 1 or 2; no traceback; on status 2 exactly one stderr
+line ``robokin: error: …`` (what C++ code prints on file descriptor 2 counts); and on
+failure no file created or changed.  A case that runs longer than :data:`HANG` seconds fails
+as a hang.  ``ROBOKIN_FUZZ_EXAMPLES`` raises the number of examples
 for a longer local run.
 """
 
