@@ -9,6 +9,7 @@ README: exit status 2, one stderr line ``robokin: error: FILE:LINE: …``, nothi
 from __future__ import annotations
 
 import contextlib
+import json
 import subprocess
 import uuid
 from collections.abc import Iterator
@@ -316,3 +317,177 @@ def test_an_expanded_file_with_a_dollar_elsewhere_is_read(capsys, tmp_path) -> N
     status, out, err = run(capsys, "dh", urdf)
     assert status == 0, err
     assert "j1" in out or "[[joints]]" in out
+
+
+# --- a URDF joint whose lower limit is above its upper one ----------------------------------
+
+_INVERTED = _XACRO_ROBOT.format(property="", z="0.3").replace(
+    'lower="-1" upper="1"', 'lower="1.5" upper="-0.5"'
+)
+
+
+def test_simulate_and_poses_refuse_inverted_limits_at_the_joint(capsys, tmp_path) -> None:
+    # a pybullet_data file has such a joint: numpy's sampler raised "high - low < 0"
+    urdf = tmp_path / "robot.urdf"
+    urdf.write_text(_INVERTED)
+    simulate = ["simulate", urdf, "-n", "5", "--noise", "0", "-o", tmp_path / "s.csv"]
+    poses = ["poses", urdf, "-n", "3", "--params", "placement", "-o", tmp_path / "p.csv"]
+    for argv in (simulate, poses):
+        status, _, err = run(capsys, *argv)
+        assert status == 2, err
+        assert one_error(err) == (
+            f"{urdf}:6: joint j1: its lower limit 1.5 is above its upper limit -0.5, so no"
+            " pose lies within them; correct its <limit>"
+        )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["robot.urdf"]
+
+
+def test_inverted_limits_do_not_stop_given_poses_or_dh(capsys, tmp_path) -> None:
+    # only drawing poses needs the limits in order: given poses are simulated, and dh says
+    # what it wrote instead
+    urdf, poses = tmp_path / "robot.urdf", tmp_path / "q.csv"
+    urdf.write_text(_INVERTED)
+    poses.write_text("index,j1\n0,0.1\n1,0.2\n")
+    status, _, err = run(capsys, "simulate", urdf, "--poses", poses, "--noise", "0",
+                         "-o", tmp_path / "s.csv")  # fmt: skip
+    assert status == 0, err
+    assert len((tmp_path / "s.csv").read_text().splitlines()) == 3
+    status, out, err = run(capsys, "dh", urdf)
+    assert "[[joints]]" in out
+    assert status == 0, err
+    assert "j1 has no usable limits: wrote [-pi, pi]" in err
+
+
+# --- a URDF urdfdom refuses, a kinematics file with a control character ----------------------
+
+_NO_K_VELOCITY = _XACRO_ROBOT.format(property="", z="0.3").replace(
+    "  </joint>", '    <safety_controller soft_lower_limit="-0.5" soft_upper_limit="0.5"/>\n'
+    "  </joint>"
+)  # fmt: skip
+
+
+def test_a_urdf_urdfdom_refuses_is_one_line_with_its_reason(capfd, tmp_path) -> None:
+    # robokin's reader passes it; the read-back by Pinocchio failed and was reported as an
+    # internal error (exit 3), after urdfdom's own six lines on the process's stderr
+    urdf, csv = tmp_path / "robot.urdf", tmp_path / "m.csv"
+    urdf.write_text(_NO_K_VELOCITY)
+    csv.write_text("index,j1,x,y,z\n" + "".join(f"{k},{k / 10},0,0,0.3\n" for k in range(9)))
+    truth = ["simulate", urdf, "-n", "9", "--noise", "0", "--perturb", "placement=0.001,0.001",
+             "--truth", tmp_path / "t.urdf", "-o", tmp_path / "s.csv"]  # fmt: skip
+    calibrate = ["calibrate", urdf, csv, "--params", "placement", "--out-dir", tmp_path / "o"]
+    for argv in (truth, calibrate):
+        status, _, err = run(capfd, *argv)  # capfd: what urdfdom prints on descriptor 2 too
+        assert status == 2, err
+        assert one_error(err) == f"{urdf}: urdfdom (Pinocchio) cannot read it: joint safety:" \
+                                 " no k_velocity"  # fmt: skip
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.csv", "robot.urdf"]
+
+
+def test_a_kinematics_file_with_a_control_character_is_located(capsys, tmp_path) -> None:
+    # PyYAML's reader refuses it before parsing, with a two-line message and no line
+    from robokin.example_robots import robots_folder
+
+    yaml = tmp_path / "k.yaml"
+    yaml.write_bytes(b"kinematics:\n  shoulder:\n    x: 0.1\x1f\n")
+    urdf = robots_folder() / "ur_description/urdf/ur5_robot.urdf"
+    status, _, err = run(capsys, "urdf", urdf, "--ur-kinematics", yaml, "-o", tmp_path / "u.urdf")
+    assert status == 2
+    assert one_error(err) == f"{yaml}:3: not YAML: character U+001F: special characters are" \
+                             " not allowed"  # fmt: skip
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["k.yaml"]
+
+
+# --- a mimic follower's offset in auto and in the prior ----------------------------------------
+
+_MIMIC = """<?xml version="1.0"?>
+<robot name="r">
+  <link name="base_link"/><link name="l1"/><link name="l2"/><link name="l3"/><link name="tool0"/>
+  <joint name="j1" type="revolute"><parent link="base_link"/><child link="l1"/>
+    <origin xyz="0 0 0.3"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/>
+    <origin xyz="0 0.1 0" rpy="1.5707963267948966 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/><mimic joint="j1"/></joint>
+  <joint name="j3" type="revolute"><parent link="l2"/><child link="l3"/>
+    <origin xyz="0.4 0 0" rpy="0 0 0.2"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="flange" type="fixed"><parent link="l3"/><child link="tool0"/>
+    <origin xyz="0.3 0 0.05" rpy="0 0.3 0"/></joint>
+</robot>
+"""
+
+
+@pytest.mark.parametrize("options", [[], ["--params", "placement,world,marker", "--prior",
+                                           "length=0.001,angle=0.001"]])  # fmt: skip
+def test_a_mimic_followers_offset_is_fitted_by_auto_and_the_prior(capsys, tmp_path,
+                                                                  options) -> None:  # fmt: skip
+    # the follower's offset is a placement parameter, but it is not a variable of the chain:
+    # looking its type up among the variables raised "ValueError: 'j2' is not in list"
+    urdf, csv, out = tmp_path / "r.urdf", tmp_path / "m.csv", tmp_path / "out"
+    urdf.write_text(_MIMIC)
+    status, _, err = run(capsys, "simulate", urdf, "-n", "25", "--noise", "0.0001",
+                         "--perturb", "placement=0.001,0.001", "--world",
+                         "1,0.3,0.2,0.1,-0.2,0.5", "--marker", "0.02,-0.01,0.05",
+                         "-o", csv)  # fmt: skip
+    assert status == 0, err
+    status, _, err = run(capsys, "calibrate", urdf, csv, *options, "--out-dir", out)
+    assert status == 0, err
+    report = json.loads((out / "calibration.json").read_text())
+    assert report["mse_after"] < 1e-7  # the 0.1 mm noise per axis, not a failed fit
+    if not options:  # auto: the placement candidates were fitted and scored
+        scored = {c["label"]: c["cv_rms"] for c in report["selection"]["candidates"]}
+        assert scored["+placement"] > 0 and scored["+placement, prior"] > 0, scored
+
+
+def test_a_follower_of_a_follower_is_read_back_as_it_was_fitted(capsys, tmp_path) -> None:
+    # j3 mimics j1, which mimics j2: the read-back left j3 at zero, the written file then
+    # "missed" the fit by 0.67 m and a sound calibration ended as an internal error (exit 3)
+    text = _MIMIC.replace('<mimic joint="j1"/>', "").replace(
+        '<axis xyz="0 0 1"/>\n    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>',
+        '<axis xyz="0 0 1"/>\n    <limit lower="-3" upper="3" effort="1" velocity="1"/>'
+        '<mimic joint="j2" multiplier="-1" offset="0.1"/></joint>', 1,
+    ).replace('velocity="1"/></joint>\n  <joint name="flange"',
+              'velocity="1"/><mimic joint="j1"/></joint>\n  <joint name="flange"')  # fmt: skip
+    assert text.count("<mimic") == 2
+    urdf, csv, out = tmp_path / "r.urdf", tmp_path / "m.csv", tmp_path / "out"
+    urdf.write_text(text)
+    status, _, err = run(capsys, "simulate", urdf, "-n", "25", "--noise", "0.0001",
+                         "--perturb", "placement=0.001,0.001", "--world",
+                         "1,0.3,0.2,0.1,-0.2,0.5", "--marker", "0.02,-0.01,0.05",
+                         "--truth", tmp_path / "truth.urdf", "-o", csv)  # fmt: skip
+    assert status == 0, err
+    status, _, err = run(capsys, "calibrate", urdf, csv, "--params", "placement,world,marker",
+                         "--out-dir", out)  # fmt: skip
+    assert status == 0, err
+    assert json.loads((out / "calibration.json").read_text())["mse_after"] < 1e-7
+
+
+@pytest.mark.parametrize(("attribute", "shown"), [
+    ('multiplier="nan"', "multiplier nan"),
+    ('multiplier="1e300"', "multiplier 1e+300"),
+    ('offset="-1001"', "offset -1001.0"),
+])  # fmt: skip
+def test_a_mimic_multiplier_beyond_1000_is_refused_at_its_joint(capsys, tmp_path, attribute,
+                                                                 shown) -> None:  # fmt: skip
+    # nan: Pinocchio refuses it; robokin's reader took it, and simulate blamed "the noise".
+    # 1e300: the follower's angle is known to no digit, and the truth file's read-back
+    # "missed" the simulated points by 9 cm (an internal error, exit 3)
+    urdf = tmp_path / "r.urdf"
+    urdf.write_text(_MIMIC.replace('<mimic joint="j1"/>', f'<mimic joint="j1" {attribute}/>'))
+    for argv in (["simulate", urdf, "-n", "5", "--noise", "0", "-o", tmp_path / "m.csv"],
+                 ["dh", urdf, "-o", tmp_path / "t.toml"]):  # fmt: skip
+        status, _, err = run(capsys, *argv)
+        assert status == 2
+        assert one_error(err) == f"{urdf}:7: joint 'j2': its <mimic> {shown} is not a number" \
+                                 " within ±1000"  # fmt: skip
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.urdf"]
+
+
+def test_a_mimic_multiplier_of_1000_is_calibrated(capsys, tmp_path) -> None:
+    # the bound refuses nonsense, not gear ratios
+    urdf, csv = tmp_path / "r.urdf", tmp_path / "m.csv"
+    urdf.write_text(_MIMIC.replace('<mimic joint="j1"/>', '<mimic joint="j1" multiplier="-1000"/>'))
+    status, _, err = run(capsys, "simulate", urdf, "-n", "30", "--noise", "0", "--perturb",
+                         "placement=0.001,0.001", "--truth", tmp_path / "t.urdf",
+                         "-o", csv)  # fmt: skip
+    assert status == 0, err
