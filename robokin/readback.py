@@ -85,13 +85,13 @@ def fitted(
     arm: Table | UrdfArm,
     frames: dict[str, Array],
     samples: Sequence[Measurements],
-    residuals: tuple[Measurements, Array] | None = None,
+    residuals: Array | None = None,
 ) -> Expected:
     """Where the fitted model (``arm``, with the set-up ``frames``) places the points of
-    ``samples``' poses.  ``residuals``: the fitted samples and their residuals (predicted −
-    measured, ``(N · K, 3)`` [m]) when they are the first of ``samples`` in order: the
-    model is then first held to the fit's own predictions.  Without samples, seeded random
-    poses within the limits are checked."""
+    ``samples``' poses.  ``residuals``: the residuals (predicted − measured, ``(N · K, 3)``
+    [m]) of the first of ``samples`` when it is the fitted one: the model is then first
+    held to the fit's own predictions.  Without samples, seeded random poses within the
+    limits are checked."""
     world = frames["world"]
     names = [f for f in frames if f.startswith("marker")]
     markers = np.array([frames[f][:3, 3] for f in names]).reshape(-1, 3)
@@ -108,12 +108,11 @@ def fitted(
         labels += [f"{k} (a random pose)" for k in range(_RANDOM_POSES)]
     q = np.concatenate(qs)
     points = model_points(arm, q, world, markers)
-    if residuals is not None:
-        m, r = residuals
+    if residuals is not None:  # the first sample set's rows lead q (and points)
+        m = samples[0]
         rows, first = _subset(m, 0)
-        fit = (m.points + r.reshape(m.n_samples, -1, 3))[rows]
-        got = model_points(arm, m.q[rows], world, markers)
-        _compare("the calibrated model", got, fit, first)
+        fit = (m.points + residuals.reshape(m.n_samples, -1, 3))[rows]
+        _compare("the calibrated model", points[: len(rows)], fit, first)
     return Expected(q, points, world, markers, tuple(labels))
 
 

@@ -173,7 +173,7 @@ def write_outputs(
     json_path = out / "calibration.json"
     residuals = None
     if samples and not result.n_holdout and samples[0].n_samples == result.n_fit:
-        residuals = (samples[0], result.residuals_after)  # the fit's own predictions
+        residuals = result.residuals_after  # samples[0]'s: the fit's own predictions
     check_files(files, result.table, fitted(result.table, result.frames, samples, residuals))
     # no output may replace an input of the run (whatever link or path leads to it)
     sources = [result.nominal_table.source, data_path, *inputs]

@@ -93,3 +93,21 @@ def test_without_samples_random_poses_are_checked(tmp_path: Path) -> None:
     bad = dump_table(table.with_parameters({"l2": table.params["l2"] + 1e-3}))
     with pytest.raises(InternalError, match=r"predicts sample \d+ \(a random pose\)"):
         check_files([(tmp_path / "prp.toml", bad)], table, expected)
+
+
+def test_the_model_is_first_held_to_the_fits_own_predictions() -> None:
+    table = load_table("prp")
+    frames = {"world": np.eye(4), "marker": np.eye(4)}
+    big = _samples(3 * SUBSET, "big.csv")  # subsampled: the fit's rows are picked as q's are
+    expected = fitted(table, frames, [big])
+    rows = [int(label.split()[0]) - 100 for label in expected.labels]
+    residuals = np.zeros((big.n_samples, 3))
+    residuals[rows] = expected.points[:, 0] - big.points[rows, 0]  # predicted − measured
+    fitted(table, frames, [big, _samples(50, "small.csv")], residuals)  # as fitted: passes
+    residuals[rows[7]] += 1e-6
+    with pytest.raises(InternalError) as info:
+        fitted(table, frames, [big], residuals)
+    message = info.value.message
+    sample = rows[7] + 100
+    assert message.startswith(f"internal error: the calibrated model predicts sample {sample} ")
+    assert message.endswith(" m away from the fit; please report")
