@@ -28,7 +28,7 @@ def load(model: str | Path, base: str | None = None, tip: str | None = None) -> 
     given with a table.
     """
     from robokin.tables import load_table
-    from robokin.urdf_arm import is_urdf, load_urdf_arm
+    from robokin.urdf_arm import load_urdf_arm
 
     if is_urdf(model):
         return load_urdf_arm(model, base, tip)
@@ -37,3 +37,10 @@ def load(model: str | Path, base: str | None = None, tip: str | None = None) -> 
             raise TableError(f"{name} is for URDF models; {model} is a DH table",
                              arguments=(name,))  # fmt: skip
     return load_table(model)
+
+
+def is_urdf(model: str | Path) -> bool:
+    """Whether a MODEL argument names a URDF file (rather than an arm or a table); here,
+    beside nothing heavier than the errors, so that ``robokin urdf ARM`` can ask it without
+    importing the URDF reader."""
+    return str(model).lower().endswith(".urdf")

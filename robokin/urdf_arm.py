@@ -116,11 +116,6 @@ def load_urdf_arm(path: str | Path, base: str | None = None, tip: str | None = N
     return UrdfArm(chain.name, chain, text, str(path))
 
 
-def is_urdf(model: str | Path) -> bool:
-    """Whether a MODEL argument names a URDF file (rather than an arm or a table)."""
-    return str(model).lower().endswith(".urdf")
-
-
 # --- writing the corrected file -----------------------------------------------------------
 
 

@@ -67,7 +67,7 @@ def run_urdf(args: argparse.Namespace) -> int:
         return 0
     if args.arm is None:
         raise UsageError("robokin urdf: give ARM (or --all -o DIR)")
-    from robokin.urdf_arm import is_urdf
+    from robokin.models import is_urdf
 
     if is_urdf(args.arm):
         from robokin.cli.export import apply_to_urdf
