@@ -156,15 +156,17 @@ def another_frame(result: CalibrationResult, m: Measurements) -> str | None:
     """A sentence when ``world`` was not fitted and the points look like they are in another
     frame: a rigid motion of the calibrated model's points onto ``m``'s leaves less than half
     their RMS error, which is above 1 cm or above 10 × the noise that motion leaves."""
+    from robokin.residuals import mse  # here: reading a URDF's samples imports this module
+
     if any(p.name.startswith("world.") for p in result.params):
         return None
     if m.n_samples > _FRAME_SAMPLES:  # evenly spread samples tell a frame as well as all
         m = m.take(np.linspace(0, m.n_samples - 1, _FRAME_SAMPLES).astype(int))
     predicted = _predicted(result, m.q)
-    before = _rms(predicted - m.points)
+    before = math.sqrt(mse(predicted - m.points))
     flat_p, flat_x = predicted.reshape(-1, 3), m.x.reshape(-1, 3)
     T = kabsch(flat_p, flat_x)
-    after = _rms((flat_p @ T[:3, :3].T + T[:3, 3] - flat_x)[:, None, :])
+    after = math.sqrt(mse(flat_p @ T[:3, :3].T + T[:3, 3] - flat_x))
     noise = after / math.sqrt(3.0)  # σ per axis that the rigid motion leaves
     if not (before > 2.0 * after and (before > 0.01 or before > 10.0 * noise)):
         return None
@@ -184,11 +186,6 @@ def _predicted(result: CalibrationResult, Q: Array) -> Array:
     world = result.frames["world"]
     markers = np.array([T[:3, 3] for name, T in result.frames.items() if name != "world"])
     return model_points(result.table, Q, world, markers)
-
-
-def _rms(errors: Array) -> float:
-    """The RMS 3-D length [m] of ``(N, K, 3)`` errors."""
-    return float(np.sqrt(np.mean(np.sum(errors**2, axis=-1))))
 
 
 # ------------------------------------------------------------- joints outside the chain

@@ -32,7 +32,7 @@ from robokin.identifiability import analyse, triangular
 from robokin.measurements import Measurements
 from robokin.parameters import expand
 from robokin.prior import Prior, Tolerances
-from robokin.residuals import Residuals, fit_data
+from robokin.residuals import Residuals, fit_data, mse
 from robokin.result import CalibrationResult, Candidate, Selection
 from robokin.spatial import Array, BoolArray, IntArray
 from robokin.urdf_arm import UrdfArm
@@ -222,7 +222,7 @@ def _try(
         return _Tried(failed, None, everyone, None)
     v = fitted.solution.x
     errors = fitted.residuals.raw(v)[0]
-    fit_rms = float(np.sqrt(np.mean(np.sum(errors**2, axis=-1))))
+    fit_rms = math.sqrt(mse(errors))
     squared, note = _cross_validate(problem.model, train, folds, v, fitted, options)
     cv_rms = math.nan if squared is None else float(np.sqrt(np.mean(squared)))
     candidate = Candidate(spec.label, spec.params, spec.prior, len(v), fit_rms, cv_rms, note)
