@@ -462,7 +462,8 @@ def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) ->
     if not isinstance(table, Table):  # a URDF joint outside the chain: warned about instead
         from robokin.advice import moving_joints_outside
 
-        ignored = [h for h in ignored if h not in moving_joints_outside(table)]
+        outside = moving_joints_outside(table)  # the file parsed once, not per column
+        ignored = [h for h in ignored if h not in outside]
     if ignored:
         log.info("%s: ignoring column%s %s", file, "s" * (len(ignored) > 1), ", ".join(ignored))
     return _Layout(len(header), index, [positions[j] for j in joints], x, rpy, header)
