@@ -93,18 +93,25 @@ class Provenance:
         }
 
 
+def recorded_outputs(json_path: str | Path) -> Mapping[str, Any] | None:
+    """The ``outputs`` of the calibration.json at ``json_path``; None when it cannot be read,
+    is not a JSON object or records none."""
+    try:
+        data = json.loads(Path(json_path).read_bytes())
+    except (OSError, ValueError):
+        return None
+    outputs = data.get("outputs") if isinstance(data, Mapping) else None
+    return outputs if isinstance(outputs, Mapping) else None
+
+
 def check_outputs(json_path: str | Path) -> None:
     """Raise :class:`OutputSetError` (one line, naming the file) unless every file listed
     in the ``outputs`` of the calibration.json at ``json_path`` is beside it with that
     SHA-256.  A JSON without ``outputs`` (written before robokin recorded them) passes;
     an unreadable JSON is left to its reader to report."""
     path = Path(json_path)
-    try:
-        data = json.loads(path.read_bytes())
-    except (OSError, ValueError):
-        return
-    outputs = data.get("outputs") if isinstance(data, Mapping) else None
-    if not isinstance(outputs, Mapping):
+    outputs = recorded_outputs(path)
+    if outputs is None:
         return
     for name, digest in outputs.items():
         beside = path.parent / str(name)

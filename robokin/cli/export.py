@@ -52,19 +52,15 @@ def _check_calibration(urdf: str) -> None:
     its ``outputs``) is exported only with the rest of that run's files as they were
     written, as ``ik --frames`` and ``view --frames`` read them (README, "UR kinematics");
     a mixed set raises :class:`robokin.errors.OutputSetError`."""
-    import json
     from pathlib import Path
 
-    from robokin.provenance import check_outputs
+    from robokin.provenance import check_outputs, recorded_outputs
 
     if urdf == "-":
         return
     record = Path(urdf).parent / "calibration.json"
-    try:
-        outputs = json.loads(record.read_bytes()).get("outputs")
-    except (OSError, ValueError, AttributeError):
-        return  # no calibration beside it (or not one robokin wrote)
-    if isinstance(outputs, dict) and Path(urdf).name in outputs:
+    outputs = recorded_outputs(record)  # None: no calibration beside it (or not robokin's)
+    if outputs is not None and Path(urdf).name in outputs:
         check_outputs(record)
 
 
