@@ -29,22 +29,29 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run_export(args: argparse.Namespace) -> int:
-    from robokin.errors import InternalError, TableError
-    from robokin.files import read_input
+    from robokin.errors import InternalError
     from robokin.ur_kinematics import parse_ur_kinematics, ur_kinematics_of_urdf
 
     _check_calibration(args.urdf)
-    data = read_input(args.urdf, error_class=TableError)
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise TableError(f"not UTF-8 text ({exc.reason})", file=args.urdf) from None
-    kinematics = ur_kinematics_of_urdf(text, args.urdf)
+    kinematics = ur_kinematics_of_urdf(_urdf_text(args.urdf), args.urdf)
     out = kinematics.to_yaml()
     if parse_ur_kinematics(out) != kinematics:  # read back by the reader robokin urdf uses
         raise InternalError("the kinematics file does not read back as written")
     write_text(out, args.output, inputs=[args.urdf])
     return 0
+
+
+def _urdf_text(path: str) -> str:
+    """The URDF file's text; raises :class:`TableError` for one that cannot be read or is
+    not UTF-8 (one message for both commands that read one here)."""
+    from robokin.errors import TableError
+    from robokin.files import read_input
+
+    data = read_input(path, error_class=TableError)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise TableError(f"not UTF-8 text ({exc.reason})", file=path) from None
 
 
 def _check_calibration(urdf: str) -> None:
@@ -67,8 +74,6 @@ def _check_calibration(urdf: str) -> None:
 def apply_to_urdf(args: argparse.Namespace) -> int:
     """``robokin urdf ROBOT.urdf --ur-kinematics FILE.yaml [-o OUT.urdf]``: the URDF with the
     file's six origins, checked by loading the result in yourdfpy."""
-    from robokin.errors import TableError
-    from robokin.files import read_input
     from robokin.ur_kinematics import apply_ur_kinematics, read_ur_kinematics
 
     if args.ur_kinematics is None:
@@ -77,12 +82,7 @@ def apply_to_urdf(args: argparse.Namespace) -> int:
             " give --ur-kinematics FILE.yaml"
         )
     kinematics = read_ur_kinematics(args.ur_kinematics)
-    data = read_input(args.arm, error_class=TableError)
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise TableError(f"not UTF-8 text ({exc.reason})", file=args.arm) from None
-    out = apply_ur_kinematics(text, kinematics, args.arm)
+    out = apply_ur_kinematics(_urdf_text(args.arm), kinematics, args.arm)
     _check_origins(out, kinematics.origins)
     write_text(out, args.output, inputs=[args.arm, args.ur_kinematics])
     return 0
