@@ -21,11 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from robokin.chain_model import ParameterModel
 from robokin.dh import Table
 from robokin.errors import InternalError, TableError
 from robokin.measurements import Measurements
-from robokin.serial import evaluate
 from robokin.spatial import Array, IntArray
 from robokin.urdf_arm import UrdfArm
 from robokin.urdf_check import pinocchio_model
@@ -54,17 +52,13 @@ class Expected:
 def model_points(arm: Table | UrdfArm, q: Array, world: Array, markers: Array) -> Array:
     """``(N, K, 3)`` points ``world · T_base_tip(q) · marker`` of an in-memory arm: a URDF
     chain by :meth:`UrdfArm.tip_poses` (its corrected origins), a table through the step
-    chain the calibration evaluates."""
+    chain the calibration evaluates (:func:`robokin.simulation.true_points`, nothing
+    moved)."""
     if isinstance(arm, UrdfArm):
         return _points(arm.tip_poses(q), world, markers)
-    K = len(markers)
-    model = ParameterModel(arm, [], K, False)
-    model.set_frame("world", world)
-    for k, frame in enumerate(model.marker_frames):
-        T = np.eye(4)
-        T[:3, 3] = markers[k]
-        model.set_frame(frame, T)
-    return evaluate(model.chain, model.values(None)[0], q).points
+    from robokin.simulation import true_points
+
+    return true_points(arm, q, world=world, markers=markers)[0]
 
 
 def _subset(m: Measurements, seed: int) -> tuple[IntArray, list[str]]:
