@@ -43,6 +43,12 @@ def display_unit(size: float) -> tuple[str, float]:
     return ("mm", 1e3) if size >= 1e-4 else ("µm", 1e6)
 
 
+def data_unit(result: CalibrationResult) -> tuple[str, float]:
+    """The unit of a calibration's figures (the plot's, the report page's): that of the
+    larger RMS 3-D error, before or after; and metres → that unit."""
+    return display_unit(float(np.sqrt(max(result.mse_before, result.mse_after))))
+
+
 @dataclass(frozen=True)
 class PlotData:
     """What the plot shows, in ``unit`` (``m``, ``mm`` or ``µm``): ``objective``, the RMS
@@ -64,7 +70,7 @@ def plot_data(result: CalibrationResult) -> PlotData:
     clipped and says how many it leaves out)."""
     before = _lengths(result.residuals_before)
     after = _lengths(result.residuals_after)
-    unit, scale = display_unit(float(np.sqrt(max(result.mse_before, result.mse_after))))
+    unit, scale = data_unit(result)
     objective = np.sqrt(np.asarray(result.evaluations or result.history, dtype=float)) * scale
     both = np.concatenate([before, after]) * scale
     top, typical = float(both.max()), _percentile(both, 99.5)

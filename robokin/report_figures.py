@@ -3,9 +3,9 @@
 
 Error per sample before and after, residuals per axis, the parameters' correlation matrix,
 and the cross-validation of the candidate models.  Lengths are shown in the unit of the
-data's size (:func:`robokin.report.display_unit`).  Large data are aggregated so that the
-page stays small: past :data:`MAX_POINTS` samples, each dot is the largest error of a run of
-consecutive samples, and the figure says so.
+data's size (:func:`robokin.report.data_unit`, as in calibration.png).  Large data are
+aggregated so that the page stays small: past :data:`MAX_POINTS` samples, each dot is the
+largest error of a run of consecutive samples, and the figure says so.
 """
 
 from __future__ import annotations
@@ -14,18 +14,13 @@ import math
 
 import numpy as np
 
-from robokin.report import display_unit
+from robokin.report import data_unit, display_unit
 from robokin.result import CalibrationResult, Selection
 from robokin.spatial import Array
 from robokin.svg import Figure, diverging, escape, limits
 
 MAX_POINTS = 1000  # dots per series of the error-per-sample figure
 BEFORE, AFTER = "#7f7f7f", "#d9531e"  # the colours of calibration.png
-
-
-def data_unit(result: CalibrationResult) -> tuple[str, float]:
-    """The figures' length unit and metres → that unit."""
-    return display_unit(math.sqrt(max(result.mse_before, result.mse_after)))
 
 
 def sample_errors(residuals: Array, n_fit: int) -> Array:
