@@ -170,8 +170,7 @@ def _start(model: ParameterModel, data: FitData, units: str) -> tuple[Array, Arr
         else:  # the positions are all this needs
             tool_p = tool_positions(table, data.q)
     else:
-        plain = ParameterModel(model.table, [], model.n_markers, False)
-        tool = _tool_frames(plain, plain.values(None)[0], data.q)
+        tool = _nominal_tool(model, data.q)
         tool_p = tool[:, :3, 3]
     reach = max(float(np.sqrt(np.einsum("ij,ij->i", tool_p, tool_p).max())), 1e-3)
     span = _span(data.points)
@@ -243,13 +242,13 @@ def _span(points: Array) -> float:
     return float(np.linalg.norm(both.max(axis=0) - both.min(axis=0)))
 
 
-def _tool_frames(model: ParameterModel, values: Array, Q: Array) -> Array:
-    """``(N, 4, 4)`` tool0 in base_link at the step ``values`` (the world frame left out)."""
+def _nominal_tool(model: ParameterModel, Q: Array) -> Array:
+    """``(N, 4, 4)`` tool0 in base_link of ``model``'s nominal arm (nothing fitted, no
+    set-up) at the poses ``Q``."""
     if isinstance(model.table, Table):  # the nominal table: the compiled DH kernels
         return fk_batch(model.table, Q)
-    v = values.copy()
-    v[[model.slot_of(FrameAxis("world", a)) for a in AXES]] = 0.0
-    tool = evaluate(model.chain, v, Q, tool=True).tool
+    plain = ParameterModel(model.table, [], model.n_markers, False)  # its world: zero
+    tool = evaluate(plain.chain, plain.values(None)[0], Q, tool=True).tool
     assert tool is not None
     return tool
 
@@ -527,9 +526,8 @@ def _settle(problem: _Problem, options: Options) -> tuple[_Problem, _Fit, Statis
 def _reach(model: ParameterModel, data: FitData) -> float:
     """The arm's reach [m]: the farthest nominal tool0 from base_link over the poses (over
     about :data:`_REACH_POSES` of them, evenly spread: as good for a scale)."""
-    plain = ParameterModel(model.table, [], model.n_markers, False)
     Q = data.q[:: max(1, len(data.q) // _REACH_POSES)]
-    p = _tool_frames(plain, plain.values(None)[0], Q)[:, :3, 3]
+    p = _nominal_tool(model, Q)[:, :3, 3]
     return max(float(np.sqrt(np.einsum("ij,ij->i", p, p).max())), 1e-3)
 
 
@@ -770,8 +768,7 @@ def _without(problem: _Problem, drops: dict[int, Dropped], order: list[int]) -> 
 
 def _register_world(model: ParameterModel, data: FitData) -> None:
     """``world``'s start registered again onto the nominal arm with the markers as set."""
-    plain = ParameterModel(model.table, [], model.n_markers, False)
-    tool = _tool_frames(plain, plain.values(None)[0], data.q)
+    tool = _nominal_tool(model, data.q)
     markers = np.array([model.frame_at(None, f)[:3, 3] for f in model.marker_frames])
     found = register(tool, data.points, markers, fit_world=True, fit_markers=False)
     model.set_frame("world", found.world)
