@@ -609,10 +609,10 @@ def _unresolved(
     """What :func:`robokin.identifiability.resolvable` drops on any of ``factors`` (of the
     Jacobian over the noise); raises for names given singly, unless ``reduce``."""
     model = problem.model
-    scales = physical_scales(model.kinds, model.table, reach)
+    scales, order = physical_scales(model.kinds, model.table, reach), _order(model)
     drops: dict[int, Dropped] = {}
     for R in factors:
-        for k, d in resolvable(R, model.names, _order(model), scales).dropped:
+        for k, d in resolvable(R, model.names, order, scales).dropped:
             drops.setdefault(k, d)
     broken = [k for k in drops if model.kinds[k] not in problem.grouped]
     if broken and not options.reduce:
