@@ -45,7 +45,9 @@ def sha256_file(path: str | Path) -> str:
     return digest.hexdigest()
 
 
-def _version() -> str:
+def robokin_version() -> str:
+    """The installed robokin's version, as ``robokin --version`` prints it and
+    ``calibration.json`` records it."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:
@@ -82,7 +84,7 @@ class Provenance:
         for path, content in outputs:
             data = content.encode("utf-8") if isinstance(content, str) else content
             written.append((Path(path).name, sha256_of(data)))
-        return cls(_version(), command, tuple(hashed.items()), tuple(written))
+        return cls(robokin_version(), command, tuple(hashed.items()), tuple(written))
 
     def to_dict(self) -> dict[str, Any]:
         return {

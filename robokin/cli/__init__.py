@@ -120,7 +120,9 @@ class _Version(argparse.Action):
         super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
 
     def __call__(self, parser: Any, namespace: Any, values: Any, option: Any = None) -> None:
-        print(f"robokin {_version()}")
+        from robokin.provenance import robokin_version
+
+        print(f"robokin {robokin_version()}")
         parser.exit()
 
 
@@ -192,15 +194,6 @@ def _command(argv: Sequence[str]) -> str | None:
     first = next((a for a in argv if not a.startswith("-")), None)
     known = {c for commands in _SUBCOMMANDS.values() for c in commands}
     return first if first in known else None
-
-
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("robokin")
-    except PackageNotFoundError:  # run from a source tree that is not installed
-        return "unknown (not installed)"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
