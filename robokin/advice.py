@@ -27,12 +27,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from robokin.dh import Table
-from robokin.dimensions import ANGLES, Quantity, kind_quantity, named_quantity
+from robokin.dimensions import Quantity, kind_quantity, named_quantity
 from robokin.parameters import Placement
 from robokin.readback import model_points
 from robokin.registration import kabsch
 from robokin.urdf_arm import UrdfArm
-from robokin.vocabulary import DEFAULT_TOLERANCE_ANGLE, DEFAULT_TOLERANCE_LENGTH
+from robokin.vocabulary import ANGLE_FIELDS, DEFAULT_TOLERANCE_ANGLE, DEFAULT_TOLERANCE_LENGTH
 
 if TYPE_CHECKING:
     from robokin.measurements import Measurements
@@ -70,7 +70,7 @@ def quantity(name: str, table: Table | UrdfArm | None = None) -> Quantity | None
     joint, dot, field = name.rpartition(".")
     if not dot:
         return named_quantity(name, table) if isinstance(table, Table) else None
-    if field in ANGLES:
+    if field in ANGLE_FIELDS:
         return "angle"
     if field in _LENGTHS:
         return "length"

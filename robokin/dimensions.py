@@ -16,16 +16,16 @@ from typing import Literal
 from robokin.dh import Table
 from robokin.parameters import DHEntry, FrameAxis, Kind, Placement
 from robokin.urdf_arm import UrdfArm
+from robokin.vocabulary import ANGLE_FIELDS
 
 Quantity = Literal["length", "angle"]
-ANGLES = ("alpha", "theta", "roll", "pitch", "yaw")  # the fields and axes that are angles
 
 
 def kind_quantity(kind: Kind, table: Table | UrdfArm) -> Quantity | None:
     """Whether ``kind`` of ``table`` is a length or an angle (None: a named parameter used
     as both, or not at all)."""
     if isinstance(kind, FrameAxis) or (isinstance(kind, Placement) and kind.axis != "offset"):
-        return "angle" if kind.axis in ANGLES else "length"
+        return "angle" if kind.axis in ANGLE_FIELDS else "length"
     if isinstance(kind, Placement):  # the zero offset about / along the joint's own axis
         if isinstance(table, UrdfArm):  # followers included: each has an offset
             joint_type = table.moving[table.moving_names.index(kind.joint)].type
@@ -33,7 +33,7 @@ def kind_quantity(kind: Kind, table: Table | UrdfArm) -> Quantity | None:
             joint_type = table.joints[int(kind.joint.removeprefix("joint")) - 1].type
         return "angle" if joint_type == "revolute" else "length"
     if isinstance(kind, DHEntry):
-        return "angle" if kind.field in ANGLES else "length"
+        return "angle" if kind.field in ANGLE_FIELDS else "length"
     return named_quantity(kind.name, table) if isinstance(table, Table) else None
 
 

@@ -10,6 +10,9 @@ CONVENTIONS = ("standard", "modified")  # of a DH table (robokin.dh)
 BUILTIN_ARMS = ("anthropomorphic", "prp", "rrrr", "ur5")  # robokin/arms/NAME.toml
 LOSSES = ("linear", "huber", "soft_l1")  # of a calibration's residuals
 DEFAULT_PORT = 7000  # of the live viewer (meshcat's own default)
+# the DH fields and frame axes whose values are angles [rad] (robokin.dimensions; the others
+# are lengths [m])
+ANGLE_FIELDS = ("alpha", "theta", "roll", "pitch", "yaw")
 # the prior's default tolerances (robokin calibrate --prior, and --params auto's candidates
 # with a prior); "poorly determined" warnings are judged against them
 DEFAULT_TOLERANCE_LENGTH = 1e-3  # [m]

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 
 from robokin.errors import RobokinError
 from robokin.units import ANGLE_UNITS, LENGTH_UNITS
-from robokin.vocabulary import BUILTIN_ARMS
+from robokin.vocabulary import ANGLE_FIELDS, BUILTIN_ARMS
 
 if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
     from robokin.dh import Table
@@ -389,7 +389,7 @@ def _quantity(name: str, model: Table | UrdfArm | None) -> str | None:
         return None
     if model is None:  # by the name alone (a URDF joint's offset taken as a length)
         last = name.rsplit(".", 1)[-1]
-        return "angle" if last in ("alpha", "theta", "roll", "pitch", "yaw") else "length"
+        return "angle" if last in ANGLE_FIELDS else "length"
     from robokin.advice import quantity
 
     return quantity(name, model)
