@@ -202,7 +202,9 @@ def load_arm(
         return model
     if isinstance(model, Table):
         return arm_from_table(model)
-    if str(model).lower().endswith(".urdf"):
+    from robokin.models import is_urdf
+
+    if is_urdf(model):
         return arm_from_urdf(model, base, tip)
     from robokin.tables import load_table
 

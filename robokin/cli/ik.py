@@ -58,9 +58,10 @@ def add_parser(subparsers: Any) -> None:
 
 def _load(args: argparse.Namespace) -> Arm:
     from robokin.ik_arm import arm_from_table, arm_from_urdf
+    from robokin.models import is_urdf
     from robokin.tables import load_table
 
-    if args.model.lower().endswith(".urdf"):
+    if is_urdf(args.model):
         return arm_from_urdf(args.model, args.base, args.tip)
     for flag, value in (("--base", args.base), ("--tip", args.tip)):
         if value is not None:
