@@ -794,8 +794,12 @@ class SetupFit:
 
     def rmse(self, samples: Measurements) -> float:
         """The RMS 3-D position error [m] of this arm and set-up on other ``samples``."""
-        errors, _ = Residuals(self.model, fit_data(samples), 1.0, 1.0).raw(self.values)
-        return float(np.sqrt(mse(errors)))
+        return _rmse(self.model, self.values, samples)
+
+
+def _rmse(model: ParameterModel, v: Array, samples: Measurements) -> float:
+    """The RMS 3-D position error [m] of ``model`` at ``v`` on ``samples``."""
+    return float(np.sqrt(mse(Residuals(model, fit_data(samples), 1.0, 1.0).raw(v)[0])))
 
 
 def fit_setup_only(
@@ -1183,12 +1187,8 @@ def _result(
     calibrated = model.table_at(v)
     if isinstance(calibrated, Table):
         calibrated = replace(calibrated, name=f"{table.name}_calibrated", source=None)
-
-    def rmse(samples: Measurements, at: Array) -> float:
-        return float(np.sqrt(mse(Residuals(model, fit_data(samples), 1.0, 1.0).raw(at)[0])))
-
-    rmse_holdout = rmse(m.take(problem.hold), v) if len(problem.hold) else None
-    rmse_validate = None if validate is None else (before.rmse(validate), rmse(validate, v))
+    rmse_holdout = _rmse(model, v, m.take(problem.hold)) if len(problem.hold) else None
+    rmse_validate = None if validate is None else (before.rmse(validate), _rmse(model, v, validate))
     rms_rot = None
     if before_rot is not None and after_rot is not None:
         rms_rot = (_rms(before_rot), _rms(after_rot))
