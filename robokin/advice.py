@@ -31,6 +31,7 @@ from robokin.dimensions import Quantity, kind_quantity, named_quantity
 from robokin.parameters import Placement
 from robokin.readback import model_points
 from robokin.registration import kabsch
+from robokin.units import format_length
 from robokin.urdf_arm import UrdfArm
 from robokin.vocabulary import ANGLE_FIELDS, DEFAULT_TOLERANCE_ANGLE, DEFAULT_TOLERANCE_LENGTH
 
@@ -85,10 +86,7 @@ def show(value: float, kind: Quantity | None) -> str:
         return f"{value:.3g} rad" if abs(value) >= 0.1 else f"{value * 1e3:.3g} mrad"
     if kind is None:
         return f"{value:.4g}"
-    size = abs(value)
-    if size >= 0.1 or size == 0.0:
-        return f"{value:.4g} m" if size >= 10 else f"{value * 1e3:.4g} mm"
-    return f"{value * 1e3:.3g} mm" if size >= 1e-4 else f"{value * 1e6:.3g} µm"
+    return format_length(value)
 
 
 def poorly_determined(result: CalibrationResult) -> list[str]:

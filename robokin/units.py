@@ -7,3 +7,13 @@ import math
 
 LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}  # [m] per unit
 ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}  # [rad] per unit
+
+
+def format_length(value: float) -> str:
+    """A length [m] in the unit that suits its size (m, mm or µm), as robokin prints one."""
+    size = abs(value)
+    if size >= 0.1 or size == 0.0:
+        return f"{value:.4g} m" if size >= 10 else f"{value * 1e3:.4g} mm"
+    if size >= 1e-4:
+        return f"{value * 1e3:.3g} mm"
+    return f"{value * 1e6:.3g} µm"

@@ -15,7 +15,6 @@ from robokin.cli.common import (
     UNITS,
     UsageError,
     add_chain_options,
-    format_length,
     is_angle,
     is_length,
     load_model,
@@ -23,6 +22,7 @@ from robokin.cli.common import (
     progress,
     split_names,
 )
+from robokin.units import format_length
 from robokin.vocabulary import LOSSES
 
 if TYPE_CHECKING:  # imported where they are used, so that other commands start fast

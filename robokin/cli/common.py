@@ -362,16 +362,6 @@ def split_names(texts: list[str] | None) -> list[str] | None:
     return [part.strip() for text in texts for part in text.split(",") if part.strip()]
 
 
-def format_length(value: float) -> str:
-    """A length [m] in the unit that suits its size."""
-    size = abs(value)
-    if size >= 0.1 or size == 0.0:
-        return f"{value:.4g} m" if size >= 10 else f"{value * 1e3:.4g} mm"
-    if size >= 1e-4:
-        return f"{value * 1e3:.3g} mm"
-    return f"{value * 1e6:.3g} µm"
-
-
 def is_angle(name: str, model: Table | UrdfArm | None = None) -> bool:
     """Whether a fitted name is an angle (``joint2.alpha``, ``world.yaw``, a revolute URDF
     joint's ``offset`` with ``model`` …; not a named parameter such as ``l1``)."""

@@ -14,12 +14,12 @@ from robokin.cli.common import (
     UNITS,
     UsageError,
     add_chain_options,
-    format_length,
     is_angle,
     is_length,
     load_model,
     split_names,
 )
+from robokin.units import format_length
 
 if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
     from robokin.dh import Table
