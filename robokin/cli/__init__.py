@@ -76,7 +76,6 @@ _METAVARS = {
     "set": "NAME=VALUE,…",
     "params": "NAMES",
     "fix": "NAMES",
-    "sigma": "pos=σ,rot=σ",
     "perturb": "dh=LEN,ANG",
 }
 _MODEL_COMMANDS = ("simulate", "calibrate", "poses")  # their first argument is a MODEL
@@ -95,8 +94,7 @@ def _conventions(subparsers: argparse._SubParsersAction[Parser]) -> None:
             sub.formatter_class = _ExampleFormatter
         for action in sub._actions:
             if action.dest in _METAVARS and action.metavar is None and action.nargs != 0:
-                if action.dest != "sigma" or command == "calibrate":  # poses: one number
-                    action.metavar = _METAVARS[action.dest]
+                action.metavar = _METAVARS[action.dest]
             elif action.dest == "arm" and action.metavar is None:
                 action.metavar = "MODEL" if command in _MODEL_COMMANDS else "ARM"
             elif action.dest == "output" and action.metavar is None:

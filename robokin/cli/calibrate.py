@@ -97,7 +97,8 @@ def add_parser(subparsers: Any) -> None:
     cal.add_argument("--loss", default="linear", choices=LOSSES,
                      help="residual loss (default linear)")  # fmt: skip
     cal.add_argument("--f-scale", type=float, help="robust loss scale [m] (default: from MAD)")
-    cal.add_argument("--sigma", help="residual weights pos=σ [--units],rot=σ [--angles]"
+    cal.add_argument("--sigma", metavar="pos=σ,rot=σ",
+                     help="residual weights pos=σ [--units],rot=σ [--angles]"
                      " (default: estimated from the data)")  # fmt: skip
     cal.add_argument(
         "--units",
