@@ -137,6 +137,12 @@ class _Layout:
         index = [] if self.index is None else [self.index]
         return sorted({*index, *self.q, *self.x, *(self.rpy or [])})
 
+    @property
+    def ignored(self) -> tuple[str, ...]:
+        """The names of the columns not read ("(unnamed)" for a blank one), in file order."""
+        used = set(self.used)
+        return tuple(h or "(unnamed)" for k, h in enumerate(self.names) if k not in used)
+
 
 def read_csv_bytes(path: str | Path, error_class: type[RobokinError] = MeasurementError) -> bytes:
     """The bytes of a CSV file: a regular file of at most :data:`CSV_LIMIT` bytes, UTF-8 (a
@@ -207,10 +213,9 @@ def read_measurements(
         )
     measurements = _assemble(values, layout, table, file, units, angles)
     columns = tuple(layout.names[k] for k in layout.q)
-    ignored = tuple(h or "(unnamed)" for k, h in enumerate(header) if k not in layout.used)
     if not allow_duplicate_markers:
         _refuse_same_markers(measurements, file, header_line)
-    return replace(measurements, lines=numbers, columns=columns, ignored=ignored)
+    return replace(measurements, lines=numbers, columns=columns, ignored=layout.ignored)
 
 
 # Two marker columns closer than this on average [m] are one point measured twice: markers
@@ -456,9 +461,8 @@ def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) ->
     index = positions.get("index")
     if index is None and header[0] == "":
         index = 0
-    used = {index, *[positions[j] for j in joints], *x, *(rpy or [])}
-    ignored = note_followers([h or "(unnamed)" for k, h in enumerate(header) if k not in used],
-                             table, file)  # fmt: skip
+    layout = _Layout(len(header), index, [positions[j] for j in joints], x, rpy, header)
+    ignored = note_followers(list(layout.ignored), table, file)
     if not isinstance(table, Table):  # a URDF joint outside the chain: warned about instead
         from robokin.advice import moving_joints_outside
 
@@ -466,7 +470,7 @@ def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) ->
         ignored = [h for h in ignored if h not in outside]
     if ignored:
         log.info("%s: ignoring column%s %s", file, "s" * (len(ignored) > 1), ", ".join(ignored))
-    return _Layout(len(header), index, [positions[j] for j in joints], x, rpy, header)
+    return layout
 
 
 def note_followers(ignored: list[str], table: Table | UrdfArm, file: str) -> list[str]:
