@@ -12,7 +12,7 @@ the fast CSV parser; without them the same results come from numpy, more slowly)
 
 from __future__ import annotations
 
-import importlib
+import importlib.util
 
 from robokin.errors import RobokinError
 
@@ -30,11 +30,16 @@ def require(module: str, what: str) -> None:
     """Raise :class:`MissingPackageError` naming the extra to install when ``module`` (a key
     of :data:`EXTRAS`) cannot be imported; ``what`` is the part that needs it."""
     package, extra = EXTRAS[module]
+    # found, not imported: the part that needs it imports it its own way (meshcat's import
+    # warns in pyzmq unless robokin.viz silences it)
     try:
-        importlib.import_module(module)
+        found = importlib.util.find_spec(module) is not None
+        reason = f"No module named {module!r}"
     except ImportError as exc:
+        found, reason = False, str(exc)
+    if not found:
         raise MissingPackageError(
-            f"{what} needs the {package} package, which is not installed ({exc}):"
+            f"{what} needs the {package} package, which is not installed ({reason}):"
             f" pip install 'robokin[{extra}]'",
             value=package,
-        ) from None
+        )
