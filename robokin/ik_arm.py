@@ -63,6 +63,7 @@ class Arm:
     follow: Array | None = field(default=None, repr=False)
     shift: Array | None = field(default=None, repr=False)
     moving_revolute: BoolArray | None = field(default=None, repr=False)
+    base: str = "base_link"  # the chain's first link
 
     @property
     def n(self) -> int:
@@ -174,12 +175,24 @@ def arm_from_urdf(path: str | Path, base: str | None = None, tip: str | None = N
     data = model.createData()
     pin.framesForwardKinematics(model, data, pin.neutral(model))
     T_root_base = data.oMf[model.getFrameId(chain.base)].homogeneous.copy()
-    arm = _chain_of(chain.name, model, chain.tip, T_root_base)
+    arm = replace(_chain_of(chain.name, model, chain.tip, T_root_base), base=chain.base)
     if list(arm.joint_names) != names:
         raise RobokinError(f"{path}: the chain's joints {names} came out as {arm.joint_names}")
     if any(j.mimic is not None for j in chain.joints):
         return _with_mimics(arm, chain)
     return arm
+
+
+def joint_frames(arm: Arm, q: Array) -> list[tuple[str, Array]]:
+    """Every moving joint's frame (mimic followers included, in chain order), then the
+    tip's, in the chain's base link at the variables ``q``, by Pinocchio [m]."""
+    data = arm.model.createData()
+    pin.framesForwardKinematics(arm.model, data, arm.model_q(q))
+    base_T_root = np.linalg.inv(arm.T_root_base)
+    frames = [(arm.model.names[j], base_T_root @ data.oMi[j].homogeneous)
+              for j in range(1, arm.model.njoints)]  # fmt: skip
+    tip = data.oMf[arm.model.getFrameId(arm.tip)].homogeneous
+    return [*frames, (arm.tip, base_T_root @ tip)]
 
 
 def _with_mimics(arm: Arm, chain: UrdfChain) -> Arm:

@@ -485,3 +485,13 @@ def test_a_followers_offset_is_a_length_or_an_angle_by_its_own_type(lift: Path) 
     assert fitted["parallel.offset"] == fitted["j3.offset"] == 2e-3
     assert "stage2.offset" in [d.name for d in result.dropped]  # world.z absorbs it
     assert result.rmse_validate is None and result.mse_after < result.mse_before
+
+
+def test_robokin_fk_of_the_urdf_moves_the_followers_with_their_leaders(lift: Path, capsys) -> None:
+    Q = _poses(3, seed=11)
+    expected = _yourdfpy(lift, Q)
+    for q, T in zip(Q, expected, strict=True):
+        assert main(["fk", str(lift), *map(repr, q.tolist()), "--json"]) == 0
+        data = json.loads(capsys.readouterr().out)
+        assert data["base"] == "base_link" and data["tip"] == "tool0"
+        assert np.allclose(data["frames"]["tool0"], T, atol=1e-12)

@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import TYPE_CHECKING, Any
 
-from robokin.cli.common import ARM_HELP, STDOUT, UsageError
+from robokin.cli.common import ARM_HELP, MODEL_HELP, STDOUT, UsageError, add_chain_options
 
 if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
     from robokin.spatial import Array
@@ -29,7 +29,7 @@ def add_parser(subparsers: Any) -> None:
     urdf.set_defaults(run=run_urdf)
 
     fk = subparsers.add_parser("fk", help="print forward kinematics from Pinocchio")
-    fk.add_argument("arm", help=ARM_HELP)
+    fk.add_argument("arm", help=MODEL_HELP)
     fk.add_argument("q", nargs="*", help="joint values [rad or m]; expressions like pi/2 work")
     fk.add_argument("--frames", action="store_true", help="print every T_i^0, not only T_N^0")
     fk.add_argument("--json", action="store_true", help="machine-readable output")
@@ -42,6 +42,7 @@ def add_parser(subparsers: Any) -> None:
         metavar="FILE",
         help="compare your T_N^0 (one row per line) with the derived one; exit 1 if it differs",
     )
+    add_chain_options(fk)
     fk.set_defaults(run=run_fk)
 
 
@@ -96,10 +97,23 @@ def _format_matrix(T: Array, indent: str = "  ") -> str:
 
 
 def run_fk(args: argparse.Namespace) -> int:
+    from robokin.models import is_urdf
+
+    urdf = is_urdf(args.arm)
     if args.symbolic or args.latex or args.check is not None:
+        if urdf:
+            raise UsageError(
+                f"robokin fk: --symbolic, --latex and --check take a DH table; {args.arm} is a"
+                " URDF (robokin dh FILE.urdf -o TABLE.toml gives its table)"
+            )
         from robokin.cli.symbolic import run_fk_symbolic  # imports sympy, so only here
 
         return run_fk_symbolic(args)
+    if urdf:
+        return _run_fk_urdf(args)
+    for flag, value in (("--base", args.base), ("--tip", args.tip)):
+        if value is not None:
+            raise UsageError(f"robokin fk: {flag} is for URDF models; {args.arm} is a DH table")
     from robokin.cli.common import log, parse_values
     from robokin.files import json_text
     from robokin.kinematics import dh_frames, limit_violations
@@ -141,5 +155,44 @@ def run_fk(args: argparse.Namespace) -> int:
         else:
             label = f"{base}T_{n}^0 ({name})"
         print(label)
+        print(_format_matrix(T))
+    return 0
+
+
+def _run_fk_urdf(args: argparse.Namespace) -> int:
+    """``robokin fk ROBOT.urdf Q…``: the chain's tip (and with ``--frames`` every moving
+    joint's frame) in its base link, from Pinocchio on the file itself; mimic joints follow
+    their leaders (README, "robokin fk")."""
+    import numpy as np
+
+    from robokin.cli.common import log, parse_values
+    from robokin.files import json_text
+    from robokin.ik_arm import arm_from_urdf, joint_frames
+
+    arm = arm_from_urdf(args.arm, args.base, args.tip)
+    q = [parse_values(text, f"joint value {i}") for i, text in enumerate(args.q, start=1)]
+    if len(q) != arm.n:
+        raise UsageError(
+            f"robokin fk: the chain of {args.arm} has {arm.n} moving joints"
+            f" ({', '.join(arm.joint_names)}): give {arm.n} joint values (got {len(q)})"
+        )
+    outside = [f"{name} = {v:g} outside [{lo:g}, {hi:g}]"
+               for name, v, lo, hi in zip(arm.joint_names, q, arm.lower, arm.upper, strict=True)
+               if not lo - 1e-12 <= v <= hi + 1e-12]  # fmt: skip
+    for warning in outside:
+        log.warning("%s; computed anyway", warning)
+    frames = joint_frames(arm, np.array(q))
+    if not args.frames:
+        frames = frames[-1:]
+    base = arm.base
+    if args.json:
+        data = {"arm": arm.name, "base": base, "tip": arm.tip, "q": q,
+                "frames": {name: T.tolist() for name, T in frames}}  # fmt: skip
+        sys.stdout.write(json_text(data))
+        return 0
+    shown = ", ".join(f"{v:g}" for v in q)
+    print(f"{arm.name} (URDF chain {base} → {arm.tip}) at q = [{shown}], poses in {base}:")
+    for name, T in frames:
+        print(name)
         print(_format_matrix(T))
     return 0

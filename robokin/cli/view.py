@@ -94,6 +94,14 @@ def run_view(args: argparse.Namespace) -> int:
     from robokin.tables import load_table
 
     require("meshcat", "robokin view")
+    from robokin.models import is_urdf
+
+    for given in (args.arm, args.calibrated):
+        if given is not None and is_urdf(given):
+            raise UsageError(
+                f"robokin view: draws DH tables (a built-in arm or a table file); {given} is a"
+                " URDF: make its table first (robokin dh FILE.urdf -o TABLE.toml) and view that"
+            )
     if args.q and args.csv:
         raise UsageError("robokin view: give either --q or --csv, not both")
     if args.fps is not None and not (0 < args.fps <= 1000):
