@@ -32,11 +32,17 @@ def load(model: str | Path, base: str | None = None, tip: str | None = None) -> 
 
     if is_urdf(model):
         return load_urdf_arm(model, base, tip)
+    refuse_chain_options(model, base, tip)
+    return load_table(model)
+
+
+def refuse_chain_options(model: str | Path, base: str | None, tip: str | None) -> None:
+    """Raise :class:`robokin.TableError` when ``base`` or ``tip`` is given with a table
+    ``model`` (they choose a URDF's chain)."""
     for name, value in (("base", base), ("tip", tip)):
         if value is not None:
             raise TableError(f"{name} is for URDF models; {model} is a DH table",
                              arguments=(name,))  # fmt: skip
-    return load_table(model)
 
 
 def is_urdf(model: str | Path) -> bool:

@@ -87,7 +87,7 @@ def test_fk_of_a_urdf_refuses_in_one_line(capsys, args, message) -> None:
 def test_base_and_tip_are_for_urdfs_only(capsys) -> None:
     status, _, err = run(capsys, "fk", "ur5", *Q, "--base", "base_link")
     assert status == 2
-    assert err == "robokin: error: robokin fk: --base is for URDF models; ur5 is a DH table\n"
+    assert err == "robokin: error: --base is for URDF models; ur5 is a DH table\n"
 
 
 def test_view_of_a_urdf_says_to_make_its_table_first(capsys, tmp_path: Path) -> None:

@@ -97,7 +97,7 @@ def _format_matrix(T: Array, indent: str = "  ") -> str:
 
 
 def run_fk(args: argparse.Namespace) -> int:
-    from robokin.models import is_urdf
+    from robokin.models import is_urdf, refuse_chain_options
 
     urdf = is_urdf(args.arm)
     if args.symbolic or args.latex or args.check is not None:
@@ -111,9 +111,7 @@ def run_fk(args: argparse.Namespace) -> int:
         return run_fk_symbolic(args)
     if urdf:
         return _run_fk_urdf(args)
-    for flag, value in (("--base", args.base), ("--tip", args.tip)):
-        if value is not None:
-            raise UsageError(f"robokin fk: {flag} is for URDF models; {args.arm} is a DH table")
+    refuse_chain_options(args.arm, args.base, args.tip)
     from robokin.cli.common import log, parse_values
     from robokin.files import json_text
     from robokin.kinematics import dh_frames, limit_violations
