@@ -75,7 +75,7 @@ class IdentifiabilityError(CalibrationError):
     """The poses cannot tell some parameters apart.
 
     ``combinations`` lists the unidentifiable groups as dictionaries (the ``to_dict()`` of
-    :class:`robokin.identifiability.Unidentifiable`).
+    :class:`robokin.calibration.identifiability.Unidentifiable`).
     """
 
     def __init__(self, message: str, combinations: list[dict[str, Any]], **kwargs: Any) -> None:

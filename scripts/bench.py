@@ -59,10 +59,10 @@ import pinocchio as pin
 from scipy import optimize
 
 import robokin
-from robokin import batch
-from robokin.files import atomic_write
-from robokin.kinematics import fk_loop
-from robokin.simulation import simulate
+from robokin.calibration.simulation import simulate
+from robokin.io.files import atomic_write
+from robokin.kinematics import batch
+from robokin.kinematics.reference import fk_loop
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location(
@@ -259,7 +259,7 @@ import json, time
 start = time.perf_counter()
 import numpy as np
 import robokin
-from robokin import batch
+from robokin.kinematics import batch
 t_import = time.perf_counter()
 available = batch.numba_available()
 t_numba = time.perf_counter()
@@ -637,7 +637,7 @@ class Files:
 WARM_KERNELS = r"""
 import numpy as np
 import robokin
-from robokin import batch
+from robokin.kinematics import batch
 table = robokin.load_table("anthropomorphic")
 Q = np.zeros((10, 3))
 batch.fk_batch(table, Q, backend="numba")
@@ -646,7 +646,7 @@ trig = batch.joint_trig(table, Q, backend="numba")
 batch.positions_and_jacobian(table, Q, backend="numba")
 batch.positions_and_jacobian(table, Q, contract=np.ones((3, 4, 1)), trig=trig, backend="numba")
 import os
-from robokin.simulation import simulate
+from robokin.calibration.simulation import simulate
 os.environ["ROBOKIN_BACKEND"] = "numba"  # the calibration's own kernels too
 robokin.calibrate(table, simulate(table, 50, 0.01, seed=1))
 """
@@ -655,10 +655,11 @@ STAGES = r"""
 import json, os, sys, time
 os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")  # as the command line does (robokin/cli)
 marks = [("start", time.perf_counter())]
-from robokin.measurements import read_measurements
-from robokin.tables import load_table
+from robokin.io.measurements import read_measurements
+from robokin.model.tables import load_table
 marks.append(("import numpy and robokin", time.perf_counter()))
-from robokin import calibration, report
+from robokin.calibration import pipeline as calibration
+from robokin.calibration.report import files as report
 marks.append(("import the calibration", time.perf_counter()))
 table = load_table("anthropomorphic")
 m = read_measurements(sys.argv[1], table)
@@ -667,8 +668,8 @@ result = calibration.calibrate(table, m)
 marks.append(("fit, identifiability, statistics", time.perf_counter()))
 report.plot_png(result)
 marks.append(("draw the PNG (with its imports)", time.perf_counter()))
-from robokin.files import json_text
-from robokin.urdf import to_urdf
+from robokin.io.files import json_text
+from robokin.urdf.write import to_urdf
 report.dump_table(result.table, "comment"); to_urdf(result.table); json_text(result.to_dict())
 marks.append(("TOML, URDF, JSON", time.perf_counter()))
 print(json.dumps([(name, t - marks[i][1]) for i, (name, t) in enumerate(marks[1:])]))
@@ -747,7 +748,7 @@ if how == "numba floor":
     import numba_floor  # a one-line cached kernel: numba's import and start-up alone
     numba_floor.one(1.0)
 elif how == "pinocchio loop":
-    from robokin.kinematics import fk_loop  # imports Pinocchio: not timed
+    from robokin.kinematics.reference import fk_loop  # imports Pinocchio: not timed
     begin = time.perf_counter()
     fk_loop(table, Q)
 else:
@@ -870,7 +871,7 @@ def reading(files: Files, quick: bool) -> dict[int, Race]:
     """``robokin.read_measurements`` of a 10⁵-row and (not with ``--quick``) a 10⁶-row file in
     this process, as it runs (polars for a large file), with numpy's ``loadtxt`` as its
     parser, and the reference script's ``csv.reader`` loop."""
-    from robokin import csv_block
+    from robokin.io import csv_block
 
     table = robokin.load_table("anthropomorphic")
 
@@ -913,7 +914,7 @@ UR5_SETUP = ["--units", "mm", "--angles", "deg", "--world", "1000,200,300,0,0,30
 def real_arms(files: Files, quick: bool) -> dict[str, Any]:
     """Times of ``robokin calibrate`` on the UR5 (table and vendor URDF), ``robokin poses``
     and ``robokin ik``, each a fresh process."""
-    from robokin.example_robots import example_path
+    from robokin.urdf.examples import example_path
 
     folder = files.folder / "real-arms"
     folder.mkdir(exist_ok=True)
@@ -1141,7 +1142,7 @@ def section_read(rep: Report) -> None:
         "",
         "In this process: `robokin.read_measurements(path, table)` (validated, line-numbered"
         " errors) as it runs (its fast path parses a body from 8 MiB with polars, a smaller"
-        " one with numpy's `loadtxt`; robokin/csv_block.py), the same with `loadtxt` for"
+        " one with numpy's `loadtxt`; robokin/io/csv_block.py), the same with `loadtxt` for"
         " every size, and the reference script's `csv.reader` loop into a float32 array."
         f"  Importing polars in a fresh process takes {fmt_time(polars_import)} more, paid by"
         " the first large file.  Load average " + load_average() + ".",
@@ -1194,8 +1195,8 @@ def section_read(rep: Report) -> None:
 FRESH_READ = r"""
 import os, sys, time
 os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")  # as the command line does (robokin/cli)
-from robokin.measurements import read_measurements
-from robokin.tables import load_table
+from robokin.io.measurements import read_measurements
+from robokin.model.tables import load_table
 table = load_table("anthropomorphic")
 start = time.perf_counter()
 read_measurements(sys.argv[1], table)
@@ -1222,7 +1223,7 @@ def read_why(ours: float, bare: float) -> str:
     if ours >= bare:
         return (
             f"the bare `csv.reader` loop takes {fmt_time(bare)}, and robokin's reader more:"
-            " its fast path (robokin/csv_block.py) was not taken, or its parser is slow here."
+            " its fast path (robokin/io/csv_block.py) was not taken, or its parser is slow here."
         )
     return (
         f"{bare / ours:.0f}× faster than the bare `csv.reader` loop ({fmt_time(bare)}); the"
@@ -1257,7 +1258,8 @@ def section_first_call(rep: Report) -> None:
         "Fresh processes, each `import robokin` and then one call on 10⁵ random configurations"
         " of the anthropomorphic arm: `fk_batch` with the default backend, `fk_batch` with"
         ' `backend="numba"` (numba imported and its cached machine code loaded by that first'
-        " call), and `robokin.kinematics.fk_loop` (one Pinocchio `framesForwardKinematics` per"
+        " call), and `robokin.kinematics.reference.fk_loop` (one Pinocchio"
+        " `framesForwardKinematics` per"
         " configuration, its model built from the URDF inside the call; `import pinocchio` not"
         " timed); *numba floor* is `import numba` and the first call of a one-line cached"
         " kernel, what any numba code pays once per process."
@@ -1269,7 +1271,7 @@ def section_first_call(rep: Report) -> None:
         " ratios): the rest of it is loading robokin's kernel and running it.",
         "",
         "The default backend runs numpy until the process has done a load's worth of numpy work"
-        " (`robokin/batch.py`), so one-off work never pays numba's start-up.",
+        " (`robokin/kinematics/batch.py`), so one-off work never pays numba's start-up.",
         "",
     ]
     rep.goal(
@@ -1323,7 +1325,7 @@ def section_fk_command(rep: Report) -> None:
     why = (
         f"bare `python -c pass` took {fmt_time(r.median('python -c pass'))} of it, and"
         f" imports {fk_imports[-1].split('|')[2].strip()} (table above: Pinocchio and numpy"
-        " first; `robokin.urdf` pulls `xml.sax.saxutils`, which imports `urllib.request` and"
+        " first; `robokin.urdf.write` pulls `xml.sax.saxutils`, which imports `urllib.request` and"
         f" `http.client`).  Load average {load_average()}."
     )
     rep.goal(
@@ -1407,7 +1409,7 @@ def section_batched(rep: Report) -> None:
         f" {batch.PARALLEL_MIN:,} configurations runs on all {batch.threads()} cores or on one,"
         " whichever the process has measured faster), *numba 1 thread* the same with"
         " `ROBOKIN_THREADS=1`, *numpy* with"
-        ' `backend="numpy"`; *Pinocchio loop* is `robokin.kinematics.fk_loop` (one'
+        ' `backend="numpy"`; *Pinocchio loop* is `robokin.kinematics.reference.fk_loop` (one'
         " `framesForwardKinematics` per row); *RTB* is the Robotics Toolbox's"
         f" `DHRobot(...).ets().eval(Q)` built from the same table ({rtb_status}).  Max |ΔT| is"
         " each path's largest entry difference from the Pinocchio loop over the first 1000"

@@ -34,7 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 import robokin
-from robokin.ik_arm import arm_from_table
+from robokin.inverse.arm import arm_from_table
 
 ROOT = Path(__file__).resolve().parents[1]
 NOISE = 0.1  # [rad] of the warm starts
@@ -190,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
 
         from bench import load_average, machine  # scripts/ is on the path (see _rtb_solver)
 
-        from robokin.files import atomic_write
+        from robokin.io.files import atomic_write
 
         about = machine()
         head = [

@@ -21,8 +21,8 @@ import time
 import numpy as np
 
 import robokin
-from robokin import design
-from robokin.poses import campaign_model, jacobian_blocks, plan_poses
+from robokin.plan import design
+from robokin.plan.poses import campaign_model, jacobian_blocks, plan_poses
 
 
 def _median_time(fn, repeats: int) -> tuple[float, object]:

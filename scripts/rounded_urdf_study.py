@@ -23,11 +23,11 @@ from pathlib import Path
 import numpy as np
 import pybullet_data
 
-from robokin.calibration import calibrate
+from robokin.calibration.pipeline import calibrate
+from robokin.calibration.simulation import perturb_placement, simulate
 from robokin.errors import RobokinError
-from robokin.simulation import perturb_placement, simulate
-from robokin.spatial import rpy_to_matrix, transform
-from robokin.urdf_arm import load_urdf_arm
+from robokin.model.spatial import rpy_to_matrix, transform
+from robokin.urdf.arm import load_urdf_arm
 
 ROBOTS = Path(str(metadata.distribution("example-robot-data").locate_file("cmeel.prefix")))
 ARMS = {

@@ -20,7 +20,7 @@ sys.path.insert(0, str(ROOT))
 
 from browser import Chromium, find_chromium  # noqa: E402
 
-from robokin.files import atomic_write  # noqa: E402
+from robokin.io.files import atomic_write  # noqa: E402
 
 
 def screenshot(page_path: Path, width: int, height: int, step: int) -> bytes:

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from robokin.batch import fk_batch, positions_and_jacobian
-from robokin.dh import DH_FIELDS, Table
-from robokin.kinematics import frame_names, frame_placements
+from robokin.kinematics.batch import fk_batch, positions_and_jacobian
+from robokin.kinematics.reference import frame_names, frame_placements
+from robokin.model.dh import DH_FIELDS, Table
 
 BACKENDS = ("numpy", "numba")
 

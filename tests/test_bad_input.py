@@ -21,11 +21,11 @@ from robokin.cli import main
 from robokin.cli.common import one_line
 from robokin.cli.symbolic import _Progress
 from robokin.errors import MeasurementError, RobokinError, TableError
-from robokin.files import read_input, refuse_overwriting_inputs
+from robokin.io.files import read_input, refuse_overwriting_inputs
+from robokin.model.tables import load_table, parse_table
 from robokin.symbolic import derive
-from robokin.tables import load_table, parse_table
 
-PRP = (resources.files("robokin") / "arms" / "prp.toml").read_text()
+PRP = (resources.files("robokin") / "model" / "arms" / "prp.toml").read_text()
 HANG = 30.0  # [s] a guard against hanging, not a speed test: the fixed code takes milliseconds
 
 
@@ -202,7 +202,7 @@ def test_fk_check_with_entries_that_are_a_single_symbol(capsys, tmp_path: Path) 
 def test_convert_of_expressions_that_combine_into_one_too_long(capsys, tmp_path: Path) -> None:
     """Converting adds joint 3's a to the tool's x: two 473-character expressions."""
     long = " + ".join(["l1"] * 95)
-    text = (resources.files("robokin") / "arms" / "anthropomorphic.toml").read_text()
+    text = (resources.files("robokin") / "model" / "arms" / "anthropomorphic.toml").read_text()
     table = tmp_path / "long.toml"
     table.write_text(
         text.replace('a = "l3"', f'a = "{long}"')
@@ -365,7 +365,7 @@ def test_fk_check_entries_too_large_to_expand(capsys, tmp_path, entry, message) 
 
 
 def test_fk_symbolic_of_a_table_entry_too_large_to_expand(capsys, tmp_path: Path) -> None:
-    text = (resources.files("robokin") / "arms" / "anthropomorphic.toml").read_text()
+    text = (resources.files("robokin") / "model" / "arms" / "anthropomorphic.toml").read_text()
     table = tmp_path / "power.toml"
     table.write_text(text.replace('a = "l2"', 'a = "((l1+l2+l3)**8)**8"'))
     status, _, err = run(capsys, "fk", table, "--symbolic")

@@ -12,10 +12,10 @@ from dh_reference import BUILTINS, PROPERTY, Arm, arm_toml, arms, random_arm, ra
 from hypothesis import given
 from hypothesis import strategies as st
 
-import robokin.batch as batch
-from robokin.batch import fk_batch, positions_and_jacobian
+import robokin.kinematics.batch as batch
 from robokin.errors import RobokinError
-from robokin.tables import BUILTIN_ARMS, load_table, parse_table
+from robokin.kinematics.batch import fk_batch, positions_and_jacobian
+from robokin.model.tables import BUILTIN_ARMS, load_table, parse_table
 
 PUMA = Path(__file__).resolve().parents[1] / "data" / "puma560.toml"
 

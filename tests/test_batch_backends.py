@@ -20,10 +20,10 @@ from dh_reference import BUILTINS, Arm, arm_toml, arms, random_arm, random_q
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import robokin.batch as batch
-from robokin.batch import fk_batch, positions_and_jacobian, resolve_backend
+import robokin.kinematics.batch as batch
 from robokin.errors import RobokinError
-from robokin.tables import load_table, parse_table
+from robokin.kinematics.batch import fk_batch, positions_and_jacobian, resolve_backend
+from robokin.model.tables import load_table, parse_table
 
 PUMA = Path(__file__).resolve().parents[1] / "data" / "puma560.toml"
 needs_numba = pytest.mark.skipif(not batch.numba_available(), reason="numba is not importable")
@@ -216,7 +216,8 @@ def test_auto_runs_numpy_until_its_work_would_have_paid_for_loading_numba(
     fk_batch(load_table("rrrr"), np.zeros((7, 4)))
     batch.joint_trig(load_table("prp"), np.zeros((5, 3)))
     positions_and_jacobian(load_table("anthropomorphic"), np.zeros((2, 3)))
-    # (the calibration's kernels count a fifth: numba saves them little; robokin/batch.py)
+    # (the calibration's kernels count a fifth: numba saves them little;
+    # robokin/kinematics/batch.py)
     assert batch._numpy_work == pytest.approx(7 * 4 + batch.FIT_WEIGHT * 5 * 3 + 2 * 3)
 
 
@@ -225,8 +226,8 @@ def test_auto_runs_numpy_until_its_work_would_have_paid_for_loading_numba(
 def test_a_fit_loads_numba_up_front_only_when_its_passes_would_pay_for_it(
     monkeypatch: pytest.MonkeyPatch, n: int, loads: bool
 ) -> None:
-    import robokin.calibration as calibration
-    from robokin.simulation import simulate
+    import robokin.calibration.pipeline as calibration
+    from robokin.calibration.simulation import simulate
 
     monkeypatch.delenv(batch.BACKEND_ENV, raising=False)
     table = load_table("anthropomorphic")
@@ -300,15 +301,15 @@ class NoNumba:
 
 sys.meta_path.insert(0, NoNumba())
 import numpy as np
-import robokin.batch as batch
+import robokin.kinematics.batch as batch
 from robokin.errors import RobokinError
-from robokin.tables import load_table
+from robokin.model.tables import load_table
 
 said = []
 handler = logging.Handler(logging.DEBUG)
 handler.emit = lambda record: said.append([record.levelname, record.getMessage()])
-logging.getLogger("robokin.batch").addHandler(handler)
-logging.getLogger("robokin.batch").setLevel(logging.DEBUG)
+logging.getLogger("robokin.kinematics.batch").addHandler(handler)
+logging.getLogger("robokin.kinematics.batch").setLevel(logging.DEBUG)
 table = load_table("anthropomorphic")
 Q = np.random.default_rng(6).uniform(-3.0, 3.0, size=(50, 3))
 expected = batch.fk_batch(table, Q, backend="numpy")
@@ -382,7 +383,7 @@ def test_every_input_array_runs_the_one_compiled_specialisation() -> None:
 
 @needs_numba
 def test_the_kernels_cos_and_sin_are_libms_to_an_ulp() -> None:
-    from robokin import _batch_numba as kernels
+    from robokin.kinematics import _numba as kernels
 
     rng = np.random.default_rng(9)
     quarter = np.arange(-400, 401) * (np.pi / 4)  # the quadrants' edges, where r is ±pi/4
@@ -477,8 +478,8 @@ def test_a_calibration_has_the_same_bits_on_one_thread_or_several(
     # The Gram and the blocked QR are summed slice by slice: the slices must not depend on
     # the thread count, or the estimates' last bits would change with it (and, unless
     # ROBOKIN_THREADS is set, from one call to the next as the process re-measures)
-    from robokin.calibration import calibrate
-    from robokin.simulation import simulate
+    from robokin.calibration.pipeline import calibrate
+    from robokin.calibration.simulation import simulate
 
     table = load_table("ur5")
     data = simulate(table, 3000, 1e-4, {"joint2.a": -0.4253}, seed=2)

@@ -11,10 +11,10 @@ import pytest
 from scipy import optimize
 
 import robokin
-from robokin.calibration import calibrate
+from robokin.calibration.pipeline import calibrate
+from robokin.calibration.simulation import simulate
 from robokin.errors import CalibrationError, IdentifiabilityError
-from robokin.measurements import Measurements
-from robokin.simulation import simulate
+from robokin.io.measurements import Measurements
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDY_TRUTH = {"l1": 1.9956, "l2": 1.9949, "l3": 2.0034}

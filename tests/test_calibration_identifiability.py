@@ -20,15 +20,15 @@ import pybullet_data
 import pytest
 
 import robokin
-from robokin.calibration import _implausible, _rank_deficient, calibrate
-from robokin.chain_model import ParameterModel
+from robokin.calibration.chain_model import ParameterModel
+from robokin.calibration.parameters import AXES, expand
+from robokin.calibration.pipeline import _implausible, _rank_deficient, calibrate
+from robokin.calibration.simulation import perturb_placement, simulate
 from robokin.cli import main
 from robokin.errors import IdentifiabilityError
-from robokin.measurements import measurements_csv
-from robokin.parameters import AXES, expand
-from robokin.simulation import perturb_placement, simulate
-from robokin.spatial import rpy_to_matrix, transform
-from robokin.urdf_arm import corrected_urdf, load_urdf_arm
+from robokin.io.measurements import measurements_csv
+from robokin.model.spatial import rpy_to_matrix, transform
+from robokin.urdf.arm import corrected_urdf, load_urdf_arm
 
 ROBOTS = "cmeel.prefix/share/example-robot-data/robots"
 UR5_URDF = Path(str(metadata.distribution("example-robot-data").locate_file(ROBOTS)))
@@ -257,7 +257,7 @@ def test_what_the_start_shows_unresolvable_is_dropped_before_the_first_fit(
 ) -> None:
     # otherwise the first fit slides along the hidden direction for hundreds of evaluations
     # (276 here, 6.5 s) before the judgement at its solution drops it
-    import robokin.calibration as calibration
+    import robokin.calibration.pipeline as calibration
 
     rounded = tmp_path / "ur5_robot.urdf"
     rounded.write_text(UR5_URDF.read_text().replace("1.57079632679", "1.571"))

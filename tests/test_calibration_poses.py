@@ -11,15 +11,15 @@ import numpy as np
 import pytest
 
 import robokin
-from robokin.calibration import _split, calibrate, fit_setup_only
-from robokin.chain_model import ParameterModel
+from robokin.calibration.chain_model import ParameterModel
+from robokin.calibration.parameters import AXES, FrameAxis, expand
+from robokin.calibration.pipeline import _split, calibrate, fit_setup_only
+from robokin.calibration.residuals import Residuals, fit_data
+from robokin.calibration.simulation import perturb, simulate
 from robokin.cli import main
-from robokin.dh import Table
-from robokin.measurements import Measurements, write_measurements
-from robokin.parameters import AXES, FrameAxis, expand
-from robokin.residuals import Residuals, fit_data
-from robokin.simulation import perturb, simulate
-from robokin.spatial import rpy_to_matrix, transform
+from robokin.io.measurements import Measurements, write_measurements
+from robokin.model.dh import Table
+from robokin.model.spatial import rpy_to_matrix, transform
 
 UR5 = robokin.load_table("ur5")
 WORLD = transform(rpy_to_matrix([0.0, 0.0, np.pi / 6]), [1.0, 0.2, 0.3])
@@ -305,7 +305,7 @@ def test_few_poses_with_many_repeats_count_rows_and_say_so(
     truth, q = _campaign(0, poses=2)
     result = calibrate(UR5, _measure(truth, q, 20, seed=1), ["world", "marker"])
     assert result.std_error_method == "poses" and result.dof == 2 * 9 - len(result.params)
-    with caplog.at_level(logging.WARNING, logger="robokin.calibration"):
+    with caplog.at_level(logging.WARNING, logger="robokin.calibration.pipeline"):
         rows = calibrate(UR5, _measure(truth, q[:1], 20, seed=2), ["world", "marker"])
     assert rows.std_error_method == "rows" and rows.dof == 20 * 9 - len(rows.params)
     assert "leave no degrees of freedom" in caplog.text

@@ -16,7 +16,14 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
-from robokin.chart import Chart, drawable, has_glyph, hex_colour, nice_ticks, tick_labels
+from robokin.calibration.report.chart import (
+    Chart,
+    drawable,
+    has_glyph,
+    hex_colour,
+    nice_ticks,
+    tick_labels,
+)
 
 
 @settings(derandomize=True, max_examples=200, deadline=None)
@@ -94,10 +101,10 @@ def test_a_histogram_fills_the_area_under_its_counts() -> None:
 def test_every_sign_the_calibration_plot_draws_has_a_glyph(monkeypatch: pytest.MonkeyPatch) -> None:
     """Pillow's font lacks ‖ − × µ σ …: the plot's labels are spelled with signs it has (a
     box for a missing glyph would read as garbage), and a sign with no spelling becomes ?."""
-    from robokin.calibration import calibrate
-    from robokin.report import plot_png
-    from robokin.simulation import simulate
-    from robokin.tables import load_table
+    from robokin.calibration.pipeline import calibrate
+    from robokin.calibration.report.files import plot_png
+    from robokin.calibration.simulation import simulate
+    from robokin.model.tables import load_table
 
     drawn: list[str] = []
     original = Chart.text
@@ -128,7 +135,7 @@ def test_the_plot_needs_no_matplotlib() -> None:
         "        if name.split('.')[0] == 'matplotlib':\n"
         "            raise ImportError('matplotlib is not installed')\n"
         "sys.meta_path.insert(0, Refuse())\n"
-        "from robokin.chart import Chart\n"
+        "from robokin.calibration.report.chart import Chart\n"
         "chart = Chart(200, 60)\n"
         "chart.text((100, 30), 'calibrated: RMS 1.2 mm', 13)\n"
         "sys.stdout.buffer.write(chart.png())\n"

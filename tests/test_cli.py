@@ -16,9 +16,9 @@ import pytest
 from dh_reference import BUILTINS, reference_frames
 
 from robokin.cli import main
-from robokin.kinematics import frame_placements
-from robokin.tables import BUILTIN_ARMS, load_table
-from robokin.urdf import to_urdf
+from robokin.kinematics.reference import frame_placements
+from robokin.model.tables import BUILTIN_ARMS, load_table
+from robokin.urdf.write import to_urdf
 
 ROBOKIN = Path(sys.executable).parent / "robokin"
 ROOT = Path(__file__).resolve().parents[1]
@@ -368,10 +368,10 @@ def _options(command: str) -> dict[str, argparse.Action]:
 def test_choices_and_defaults_come_from_the_library() -> None:
     """argparse's choices are the library's own lists, so a new loss, convention, unit or
     built-in arm reaches the command line without an edit there."""
-    from robokin.calibration import LOSSES
-    from robokin.units import ANGLE_UNITS, LENGTH_UNITS
+    from robokin.calibration.pipeline import LOSSES
+    from robokin.model.units import ANGLE_UNITS, LENGTH_UNITS
+    from robokin.model.vocabulary import CONVENTIONS
     from robokin.viz.server import DEFAULT_PORT
-    from robokin.vocabulary import CONVENTIONS
 
     assert _options("calibrate")["--loss"].choices == LOSSES
     assert _options("dh")["--convention"].choices == CONVENTIONS

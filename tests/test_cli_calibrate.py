@@ -10,8 +10,8 @@ import pytest
 
 import robokin
 from robokin.cli import main
-from robokin.measurements import Measurements, write_measurements
-from robokin.urdf import to_urdf
+from robokin.io.measurements import Measurements, write_measurements
+from robokin.urdf.write import to_urdf
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,7 +30,7 @@ def test_simulate_then_calibrate_writes_the_five_outputs(
                           "--set", "l1=0.31,l2=0.39", "--seed", "3", "-o", str(csv))  # fmt: skip
     assert status == 0 and "300 samples" in out
     nominal_urdf = (ROOT / "urdf" / "prp.urdf").read_bytes()
-    nominal_toml = (ROOT / "robokin" / "arms" / "prp.toml").read_bytes()
+    nominal_toml = (ROOT / "robokin" / "model" / "arms" / "prp.toml").read_bytes()
     out_dir = tmp_path / "out"
     status, out, err = _run(capsys, "calibrate", "prp", str(csv), "--out-dir", str(out_dir))
     assert status == 0, err
@@ -53,7 +53,7 @@ def test_simulate_then_calibrate_writes_the_five_outputs(
     assert (out_dir / "prp_calibrated.urdf").read_text() == to_urdf(calibrated)
     # the nominal model is untouched
     assert (ROOT / "urdf" / "prp.urdf").read_bytes() == nominal_urdf
-    assert (ROOT / "robokin" / "arms" / "prp.toml").read_bytes() == nominal_toml
+    assert (ROOT / "robokin" / "model" / "arms" / "prp.toml").read_bytes() == nominal_toml
     assert not [p for p in out_dir.iterdir() if p.name.startswith(".")]
 
 
@@ -181,7 +181,7 @@ def test_calibrating_never_overwrites_the_nominal_table(
 ) -> None:
     # a table named "arm" kept as arm_calibrated.toml, calibrated into its own folder
     table = tmp_path / "arm_calibrated.toml"
-    text = (ROOT / "robokin/arms/anthropomorphic.toml").read_text()
+    text = (ROOT / "robokin/model/arms/anthropomorphic.toml").read_text()
     table.write_text(text.replace('name = "anthropomorphic"', 'name = "arm"'))
     before = table.read_text()
     status, _, err = _run(capsys, "calibrate", str(table), str(ROOT / "data/measurements.csv"),
@@ -210,7 +210,7 @@ def test_too_few_samples_and_a_fitted_parameter_in_a_tool_rotation_are_refused(
     status, _, err = _run(capsys, "calibrate", "anthropomorphic", str(csv), "--params",
                           "l1,l2,l3,tool.x", "--out-dir", str(out_dir))  # fmt: skip
     assert status == 2 and err.count("\n") == 1 and "too few to fit 4 parameters" in err, err
-    text = (ROOT / "robokin/arms/anthropomorphic.toml").read_text()
+    text = (ROOT / "robokin/model/arms/anthropomorphic.toml").read_text()
     table = tmp_path / "tilted.toml"
     table.write_text(
         text.replace("[[joints]]", '[tool]\nrpy = [0.0, "l3 / 10", 0.0]\n\n[[joints]]', 1)

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from robokin.cli import build_parser, main
-from robokin.tables import load_table
+from robokin.model.tables import load_table
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMANDS = ("urdf", "fk", "dh", "convert", "simulate", "calibrate", "poses", "view", "ik", "export")
@@ -243,7 +243,7 @@ rpy = [0.0, 0.0, 0.0]
 def test_fk_frames_labels_say_the_base_is_included(capsys, tmp_path: Path) -> None:
     import numpy as np
 
-    from robokin.kinematics import frame_placements
+    from robokin.kinematics.reference import frame_placements
 
     path = tmp_path / "based.toml"
     path.write_text(BASED)

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from dh_reference import BUILTINS, Arm, arm_toml, random_arm, random_q, reference_frames
 
-from robokin.tables import BUILTIN_ARMS, load_table, parse_table
-from robokin.urdf import to_urdf
+from robokin.model.tables import BUILTIN_ARMS, load_table, parse_table
+from robokin.urdf.write import to_urdf
 
 CONFIGURATIONS = 10
 TOLERANCE = 1e-9  # [m, and rotation-matrix entries]

@@ -11,12 +11,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from robokin.cli import main
-from robokin.convert import convert
-from robokin.dh import Table
 from robokin.errors import TableError
-from robokin.kinematics import fk, frame_placements
-from robokin.spatial import rot_x, transform
-from robokin.tables import BUILTIN_ARMS, dump_table, load_table, parse_table
+from robokin.kinematics.reference import fk, frame_placements
+from robokin.model.convert import convert
+from robokin.model.dh import Table
+from robokin.model.spatial import rot_x, transform
+from robokin.model.tables import BUILTIN_ARMS, dump_table, load_table, parse_table
 
 OTHER = {"standard": "modified", "modified": "standard"}
 

@@ -1,4 +1,4 @@
-"""DH rows and products: robokin.dh against the SPEC §1 formulas written out in the test."""
+"""DH rows and products: robokin.model.dh against the SPEC §1 formulas written out in the test."""
 
 from __future__ import annotations
 
@@ -23,9 +23,9 @@ from dh_reference import (
 from hypothesis import given
 from hypothesis import strategies as st
 
-from robokin.dh import chain as dh_chain
-from robokin.dh import default_radius, dh_matrix, motion, split
-from robokin.tables import load_table, parse_table
+from robokin.model.dh import chain as dh_chain
+from robokin.model.dh import default_radius, dh_matrix, motion, split
+from robokin.model.tables import load_table, parse_table
 
 seeds = st.integers(0, 2**32 - 1)
 

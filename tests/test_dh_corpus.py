@@ -26,10 +26,10 @@ import pytest
 
 from robokin.cli import main
 from robokin.errors import RobokinError
-from robokin.example_robots import robots_folder
-from robokin.tables import load_table
-from robokin.urdf import to_urdf
-from robokin.urdf_to_dh import parse_urdf, urdf_to_table
+from robokin.model.tables import load_table
+from robokin.urdf.examples import robots_folder
+from robokin.urdf.to_dh import parse_urdf, urdf_to_table
+from robokin.urdf.write import to_urdf
 
 pytestmark = pytest.mark.slow
 

@@ -54,10 +54,10 @@ RRRR = str(ROOT / "urdf" / "rrrr.urdf")
 
 def _library(call: str) -> RobokinError:
     """The error of one library call, by name."""
-    from robokin.calibration import calibrate
-    from robokin.measurements import read_measurements
-    from robokin.tables import load_table
-    from robokin.urdf_to_dh import read_chain
+    from robokin.calibration.pipeline import calibrate
+    from robokin.io.measurements import read_measurements
+    from robokin.model.tables import load_table
+    from robokin.urdf.to_dh import read_chain
 
     table = load_table("anthropomorphic")
     calls = {
@@ -140,10 +140,10 @@ def test_the_calibration_hints_name_arguments_and_the_command_line_shows_options
 
     import numpy as np
 
-    from robokin.calibration import calibrate
+    from robokin.calibration.pipeline import calibrate
+    from robokin.calibration.simulation import simulate
     from robokin.errors import IdentifiabilityError
-    from robokin.simulation import simulate
-    from robokin.tables import load_table
+    from robokin.model.tables import load_table
 
     table = load_table("anthropomorphic")
     data = simulate(table, 200, 0.001, seed=4)

@@ -13,7 +13,7 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from robokin.errors import ExpressionError, TableError
-from robokin.expr import FUNCTIONS, Expression, Function, Part
+from robokin.model.expr import FUNCTIONS, Expression, Function, Part
 
 PRP = {"l1": 0.3, "l2": 0.4, "l3": 0.2}
 
@@ -364,12 +364,12 @@ def test_nothing_outside_expr_touches_the_tree() -> None:
     package = Path(__file__).resolve().parent.parent / "robokin"
     offenders = []
     for path in sorted(package.rglob("*.py")):
-        if path.name == "expr.py" and path.parent == package:
+        if path.name == "expr.py" and path.parent == package / "model":
             continue
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.Attribute) and node.attr in ("tree", "_tree"):
                 offenders.append(f"{path.name}:{node.lineno} .{node.attr}")
-            if isinstance(node, ast.ImportFrom) and node.module == "robokin.expr":
+            if isinstance(node, ast.ImportFrom) and node.module == "robokin.model.expr":
                 offenders += [f"{path.name}:{node.lineno} {a.name}" for a in node.names
                               if a.name in ("Node", "_Node") or a.name.startswith("_")]  # fmt: skip
     assert not offenders

@@ -23,7 +23,7 @@ from robokin.cli import main
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 MEASUREMENTS = DATA / "measurements.csv"
-PRP = (resources.files("robokin") / "arms" / "prp.toml").read_text()
+PRP = (resources.files("robokin") / "model" / "arms" / "prp.toml").read_text()
 
 
 def run(capsys: pytest.CaptureFixture[str], *args: object) -> tuple[int, str, str]:
@@ -221,7 +221,7 @@ def _refuse_temporary_files(monkeypatch: pytest.MonkeyPatch, errno: int, text: s
     def refuse(*args: object, **kwargs: object) -> tuple[int, str]:
         raise OSError(errno, text)
 
-    monkeypatch.setattr("robokin.files.tempfile.mkstemp", refuse)
+    monkeypatch.setattr("robokin.io.files.tempfile.mkstemp", refuse)
 
 
 def test_a_full_disk_leaves_a_one_line_error_and_nothing_partial(capsys, tmp_path,
@@ -385,7 +385,7 @@ def test_a_urdf_urdfdom_refuses_is_one_line_with_its_reason(capfd, tmp_path) -> 
 
 def test_a_kinematics_file_with_a_control_character_is_located(capsys, tmp_path) -> None:
     # PyYAML's reader refuses it before parsing, with a two-line message and no line
-    from robokin.example_robots import robots_folder
+    from robokin.urdf.examples import robots_folder
 
     yaml = tmp_path / "k.yaml"
     yaml.write_bytes(b"kinematics:\n  shoulder:\n    x: 0.1\x1f\n")

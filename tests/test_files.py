@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-import robokin.files
+import robokin.io.files
 from robokin.errors import RobokinError
-from robokin.files import atomic_write, atomic_write_all
+from robokin.io.files import atomic_write, atomic_write_all
 
 
 def test_writes_text_and_bytes_and_makes_folders(tmp_path: Path) -> None:
@@ -31,7 +31,7 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary(
     def broken_replace(src: str, dst: str) -> None:
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(robokin.files.os, "replace", broken_replace)
+    monkeypatch.setattr(robokin.io.files.os, "replace", broken_replace)
     with pytest.raises(RobokinError, match="cannot write: No space left on device") as info:
         atomic_write(target, "new")
     assert info.value.file == str(target)
@@ -47,7 +47,7 @@ def test_an_interrupted_write_cleans_up_and_propagates(
     def interrupted(src: str, dst: str) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(robokin.files.os, "replace", interrupted)
+    monkeypatch.setattr(robokin.io.files.os, "replace", interrupted)
     with pytest.raises(KeyboardInterrupt):
         atomic_write(target, "new")
     assert os.listdir(tmp_path) == []
@@ -86,7 +86,7 @@ def test_a_set_of_files_is_written_whole_or_not_at_all(
         if len(calls) == 2:
             raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(robokin.files.os, "chmod", chmod_fails_the_second_time)
+    monkeypatch.setattr(robokin.io.files.os, "chmod", chmod_fails_the_second_time)
     fresh = tmp_path / "fresh"
     with pytest.raises(RobokinError, match="No space left"):
         atomic_write_all([(fresh / "a.txt", "a"), (fresh / "b.txt", "b")])

@@ -12,7 +12,7 @@ import pinocchio as pin
 import pytest
 
 from robokin.cli import main
-from robokin.example_robots import example_path
+from robokin.urdf.examples import example_path
 
 UR5, _ = example_path("ur5")
 Q = [0.1, -0.7, 1.2, 0.4, -0.5, 2.9]

@@ -42,8 +42,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from robokin.cli import main
-from robokin.tables import BUILTIN_ARMS, load_table
-from robokin.urdf import to_urdf
+from robokin.model.tables import BUILTIN_ARMS, load_table
+from robokin.urdf.write import to_urdf
 
 ROOT = Path(__file__).resolve().parents[1]
 HANG = 60.0  # [s] a case taking longer is a hang (the slowest honest case takes ~3 s)
@@ -340,7 +340,7 @@ def mutated_table(draw: st.DrawFn, original: bytes) -> bytes:
 
 
 def _table_bytes(arm: str) -> bytes:
-    return (resources.files("robokin") / "arms" / f"{arm}.toml").read_bytes()
+    return (resources.files("robokin") / "model" / "arms" / f"{arm}.toml").read_bytes()
 
 
 def _joint_count(text: bytes) -> int:
@@ -544,9 +544,9 @@ def test_fuzz_calibrate_measurements(data: st.DataObject) -> None:
 def _calibration_inputs() -> tuple[bytes, bytes]:
     """A 3-joint URDF (from the anthropomorphic table) and 20 poses measured twice each
     through a world frame and two markers, the second twice (a duplicate column)."""
-    from robokin.measurements import write_measurements
-    from robokin.simulation import simulate
-    from robokin.urdf_arm import load_urdf_arm
+    from robokin.calibration.simulation import simulate
+    from robokin.io.measurements import write_measurements
+    from robokin.urdf.arm import load_urdf_arm
 
     with tempfile.TemporaryDirectory() as tmp:
         urdf, csv = Path(tmp) / "arm.urdf", Path(tmp) / "m.csv"
@@ -607,7 +607,7 @@ def test_fuzz_calibrate_options(data: st.DataObject, model: str, params: str | N
 
 
 def _ur5_urdf() -> bytes:
-    from robokin.example_robots import robots_folder
+    from robokin.urdf.examples import robots_folder
 
     return (robots_folder() / "ur_description/urdf/ur5_robot.urdf").read_bytes()
 

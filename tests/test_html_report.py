@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 from test_viz import browser, page  # noqa: F401  (the viewer tests' Chromium fixtures)
 
-from robokin.calibration import calibrate
+from robokin.calibration.pipeline import calibrate
+from robokin.calibration.report.html import report_html
+from robokin.calibration.result import CalibrationResult, Candidate, Selection
+from robokin.calibration.simulation import simulate
 from robokin.cli import main
-from robokin.html_report import report_html
-from robokin.result import CalibrationResult, Candidate, Selection
-from robokin.simulation import simulate
-from robokin.tables import load_table
-from robokin.urdf import to_urdf
-from robokin.urdf_arm import load_urdf_arm
+from robokin.model.tables import load_table
+from robokin.urdf.arm import load_urdf_arm
+from robokin.urdf.write import to_urdf
 
 ROOT = Path(__file__).resolve().parents[1]
 HOSTILE = '<script>alert("x")</script>'

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 import robokin
-from robokin.identifiability import (
+from robokin.calibration.identifiability import (
     RESOLVE,
     physical_scales,
     poorly_told_apart,
     resolvable,
     select,
 )
-from robokin.parameters import DHEntry, FrameAxis, Named, Placement, expand
+from robokin.calibration.parameters import DHEntry, FrameAxis, Named, Placement, expand
 
 REACH = 0.9  # [m]
 

@@ -15,11 +15,11 @@ import pytest
 
 import robokin
 from robokin.cli import main
-from robokin.ik_arm import Arm, arm_from_table, arm_from_urdf, chain_kinematics
-from robokin.ik_closed_form import solutions
-from robokin.ik_solve import as_targets, ik
-from robokin.spatial import invert, matrix_to_rpy, rpy_to_matrix, transform
-from robokin.urdf_to_dh import urdf_to_table
+from robokin.inverse.arm import Arm, arm_from_table, arm_from_urdf, chain_kinematics
+from robokin.inverse.closed_form import solutions
+from robokin.inverse.solve import as_targets, ik
+from robokin.model.spatial import invert, matrix_to_rpy, rpy_to_matrix, transform
+from robokin.urdf.to_dh import urdf_to_table
 
 PANDA = "panda_description/urdf/panda.urdf"
 PANDA_TIP = "panda_hand_tcp"
@@ -518,7 +518,7 @@ def test_readme_example_file(tmp_path: Path, capsys) -> None:
 def test_rotation_vectors_match_scipy_near_zero_and_pi() -> None:
     from scipy.spatial.transform import Rotation
 
-    from robokin.ik_solve import rotation_vectors
+    from robokin.inverse.solve import rotation_vectors
 
     rng = np.random.default_rng(19)
     axes = rng.normal(size=(3002, 3))

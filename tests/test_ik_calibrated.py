@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 
 import robokin
-from robokin.calibration import calibrate
-from robokin.simulation import perturb, simulate
-from robokin.spatial import rpy_to_matrix, transform
+from robokin.calibration.pipeline import calibrate
+from robokin.calibration.simulation import perturb, simulate
+from robokin.model.spatial import rpy_to_matrix, transform
 
 UR5 = robokin.load_table("ur5")
 WORLD = transform(rpy_to_matrix(np.radians([0.0, 0.0, 30.0])), [1.0, 0.2, 0.3])

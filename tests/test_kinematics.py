@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 
 import robokin
 from robokin.errors import RobokinError
-from robokin.kinematics import (
+from robokin.kinematics.reference import (
     build_model,
     check_q,
     dh_frames,
@@ -34,7 +34,7 @@ from robokin.kinematics import (
     jacobian,
     limit_violations,
 )
-from robokin.tables import BUILTIN_ARMS, load_table, parse_table
+from robokin.model.tables import BUILTIN_ARMS, load_table, parse_table
 
 CONFIGURATIONS = 200
 

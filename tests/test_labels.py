@@ -16,19 +16,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from robokin.advice import outside_training_range, poorly_determined, quantity
-from robokin.calibration import calibrate
+from robokin.calibration.advice import outside_training_range, poorly_determined, quantity
+from robokin.calibration.pipeline import calibrate
+from robokin.calibration.result import CalibrationResult, ParameterEstimate
+from robokin.calibration.simulation import simulate
 from robokin.cli import main
-from robokin.dh import Table
 from robokin.errors import MeasurementError, TableError
-from robokin.measurements import Measurements, measurements_csv, read_measurements
-from robokin.result import CalibrationResult, ParameterEstimate
-from robokin.simulation import simulate
-from robokin.spatial import rpy_to_matrix, transform
-from robokin.tables import dump_table, load_table, parse_table
-from robokin.urdf import to_urdf
-from robokin.urdf_arm import UrdfArm, load_urdf_arm
-from robokin.vocabulary import DEFAULT_TOLERANCE_ANGLE, DEFAULT_TOLERANCE_LENGTH
+from robokin.io.measurements import Measurements, measurements_csv, read_measurements
+from robokin.model.dh import Table
+from robokin.model.spatial import rpy_to_matrix, transform
+from robokin.model.tables import dump_table, load_table, parse_table
+from robokin.model.vocabulary import DEFAULT_TOLERANCE_ANGLE, DEFAULT_TOLERANCE_LENGTH
+from robokin.urdf.arm import UrdfArm, load_urdf_arm
+from robokin.urdf.write import to_urdf
 
 ROOT = Path(__file__).resolve().parents[1]
 WORLD = transform(rpy_to_matrix([0.0, 0.0, 0.5]), [1.0, 0.2, 0.3])
@@ -665,9 +665,9 @@ def test_points_in_another_frame_are_hinted(
 def test_the_parallel_axes_warning_advises_placement_only_where_it_is_not_fitted(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
-    from robokin.calibration import _warn_parallel_axes
-    from robokin.chain_model import ParameterModel
-    from robokin.parameters import DHEntry, Placement
+    from robokin.calibration.chain_model import ParameterModel
+    from robokin.calibration.parameters import DHEntry, Placement
+    from robokin.calibration.pipeline import _warn_parallel_axes
 
     ur5 = load_table("ur5")
     d = [DHEntry(2, "d"), DHEntry(3, "d")]

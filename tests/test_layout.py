@@ -16,10 +16,10 @@ PACKAGE = Path(__file__).resolve().parent.parent / "robokin"
 # Leaf modules and what of robokin each may import.
 LEAVES = {
     "robokin.errors": set(),
-    "robokin.spatial": {"robokin.errors"},
-    "robokin.expr": {"robokin.errors"},
-    "robokin.vocabulary": set(),  # the command line reads its choices from it at start-up
-    "robokin.units": set(),
+    "robokin.model.spatial": {"robokin.errors"},
+    "robokin.model.expr": {"robokin.errors"},
+    "robokin.model.vocabulary": set(),  # the command line reads its choices from it at start-up
+    "robokin.model.units": set(),
 }
 # Third-party packages that only one sub-package of robokin may import.
 OWNERS = {"sympy": "robokin.symbolic", "meshcat": "robokin.viz", "umsgpack": "robokin.viz"}
@@ -65,11 +65,11 @@ def _robokin(names: set[str]) -> set[str]:
 
 def test_the_source_was_read() -> None:
     # The checks below pass vacuously on an empty map; these modules and imports must be seen.
-    assert {"robokin.cli", "robokin.cli.common", "robokin.viz.scene", "robokin.expr"} <= set(
+    assert {"robokin.cli", "robokin.cli.common", "robokin.viz.scene", "robokin.model.expr"} <= set(
         MODULES
     )
     assert "robokin.cli.common" in _robokin(MODULES["robokin.cli.calibrate"])
-    assert "robokin.errors" in _robokin(MODULES["robokin.expr"])
+    assert "robokin.errors" in _robokin(MODULES["robokin.model.expr"])
 
 
 @pytest.mark.parametrize("leaf", sorted(LEAVES))

@@ -12,12 +12,12 @@ import pytest
 from scipy import optimize, special
 
 import robokin
-from robokin import calibration as C
-from robokin.least_squares import Normal, levenberg_marquardt
-from robokin.quantiles import ASYMPTOTIC_DOF, t_quantile
-from robokin.residuals import Residuals
-from robokin.simulation import perturb, simulate
-from robokin.spatial import rpy_to_matrix, transform
+from robokin.calibration import pipeline as C
+from robokin.calibration.least_squares import Normal, levenberg_marquardt
+from robokin.calibration.quantiles import ASYMPTOTIC_DOF, t_quantile
+from robokin.calibration.residuals import Residuals
+from robokin.calibration.simulation import perturb, simulate
+from robokin.model.spatial import rpy_to_matrix, transform
 
 UR5 = robokin.load_table("ur5")
 
@@ -152,7 +152,7 @@ def test_t_quantiles_refuse_what_has_none() -> None:
 def test_a_least_squares_calibration_does_not_import_scipy() -> None:
     code = (
         "import sys, robokin\n"
-        "from robokin.simulation import simulate\n"
+        "from robokin.calibration.simulation import simulate\n"
         "t = robokin.load_table('anthropomorphic')\n"
         "robokin.calibrate(t, simulate(t, 50, 0.01, seed=1))\n"
         "print(sorted(m for m in sys.modules if m == 'scipy' or m.startswith('scipy.')))\n"

@@ -11,11 +11,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import robokin
-from robokin import csv_block
+from robokin.calibration.simulation import simulate
 from robokin.cli import main
 from robokin.errors import MeasurementError
-from robokin.measurements import Measurements, read_measurements, write_measurements
-from robokin.simulation import simulate
+from robokin.io import csv_block
+from robokin.io.measurements import Measurements, read_measurements, write_measurements
 
 ROOT = Path(__file__).resolve().parents[1]
 GOOD_HEADER = "index,q1,q2,q3,x,y,z\n"
@@ -180,7 +180,7 @@ def test_cr_line_endings_read_as_lines(tmp_path: Path) -> None:
     np.testing.assert_array_equal(mac.x, plain.x)
 
 
-# --- the fast path (robokin/csv_block.py) against the validating reader -------------------
+# --- the fast path (robokin/io/csv_block.py) against the validating reader -------------------
 
 PARSERS = ("polars", "loadtxt")
 
@@ -189,7 +189,7 @@ def _read_with(path: Path, table: robokin.Table, parser: str, monkeypatch: pytes
                **units: str) -> tuple[Measurements | None, str | None, bool]:  # fmt: skip
     """``read_measurements`` through one way: "validating" (the fast path off), "polars" or
     "loadtxt"; the measurements or the error's text, and whether the fast path answered."""
-    from robokin import measurements
+    from robokin.io import measurements
 
     answered = []
 
@@ -407,7 +407,7 @@ def pose_files(draw: st.DrawFn) -> str:
 def test_pose_files_read_the_same_through_the_fast_path(
     text: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from robokin import pose_files
+    from robokin.io import pose_files
 
     table = robokin.load_table("anthropomorphic")
     path = tmp_path / "poses.csv"
@@ -462,8 +462,8 @@ def target_files(draw: st.DrawFn) -> str:
 def test_ik_targets_read_the_same_through_the_fast_path(
     text: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from robokin import ik_files
     from robokin.errors import TargetError
+    from robokin.inverse import files as ik_files
 
     path = tmp_path / "targets.csv"
     path.write_text(text)
@@ -494,8 +494,8 @@ def test_ik_targets_with_a_unit_separator_by_a_number_are_refused_on_both_paths(
 ) -> None:
     # 0x1F is no line end for the targets reader's str.splitlines (0x1C-0x1E are, and keep
     # the fast path away): the fast path's parser must refuse it in a cell as float() does
-    from robokin import ik_files
     from robokin.errors import TargetError
+    from robokin.inverse import files as ik_files
 
     path = tmp_path / "targets.csv"
     path.write_text("x,y,z\n0.1,0.2,0.3\n0.1,0.2,0.3\x1f\n")
@@ -558,7 +558,7 @@ def test_pose_ids_number_repeats_of_one_pose_together_in_file_order():
 
 
 def test_the_polars_writer_gives_the_csv_modules_numbers_bit_for_bit(tmp_path, monkeypatch):
-    from robokin import measurements as module
+    from robokin.io import measurements as module
 
     rng = np.random.default_rng(7)
     n = 300

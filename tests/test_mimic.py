@@ -21,20 +21,20 @@ import pytest
 import yourdfpy
 from lxml import etree
 
-from robokin.chain_model import ParameterModel
+from robokin.calibration.chain_model import ParameterModel
+from robokin.calibration.parameters import expand
+from robokin.calibration.residuals import Residuals, fit_data
+from robokin.calibration.simulation import perturb_placement, simulate
 from robokin.cli import main
 from robokin.errors import MeasurementError, TableError
-from robokin.example_robots import robots_folder
-from robokin.ik_arm import arm_from_urdf, chain_kinematics
-from robokin.ik_solve import ik
-from robokin.measurements import read_measurements
-from robokin.parameters import expand
-from robokin.residuals import Residuals, fit_data
-from robokin.serial import evaluate
-from robokin.simulation import perturb_placement, simulate
-from robokin.spatial import rpy_to_matrix, transform
-from robokin.urdf_arm import load_urdf_arm
-from robokin.urdf_to_dh import joint_motion, read_chain, urdf_to_table
+from robokin.inverse.arm import arm_from_urdf, chain_kinematics
+from robokin.inverse.solve import ik
+from robokin.io.measurements import read_measurements
+from robokin.kinematics.serial import evaluate
+from robokin.model.spatial import rpy_to_matrix, transform
+from robokin.urdf.arm import load_urdf_arm
+from robokin.urdf.examples import robots_folder
+from robokin.urdf.to_dh import joint_motion, read_chain, urdf_to_table
 
 WORLD = transform(rpy_to_matrix([0.0, 0.0, 0.4]), [2.0, -0.5, 0.1])
 MARKER = np.array([0.02, 0.03, 0.06])
@@ -285,7 +285,7 @@ def test_a_follower_column_is_ignored_with_a_note(
     csv = tmp_path / "m.csv"
     csv.write_text("stage1,stage2,j1,j2,j3,parallel,j4,j5,j6,x,y,z\n"
                    "0.2,0.9,0.1,0.2,0.3,7,0.4,0.5,0.6,1,2,3\n")  # fmt: skip
-    with caplog.at_level(logging.INFO, logger="robokin.measurements"):
+    with caplog.at_level(logging.INFO, logger="robokin.io.measurements"):
         m = read_measurements(csv, arm)
     np.testing.assert_allclose(m.q, [[0.2, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6]])
     notes = [r.getMessage() for r in caplog.records]
@@ -467,10 +467,10 @@ def test_a_followers_offset_is_a_length_or_an_angle_by_its_own_type(lift: Path) 
     # a follower has an offset (parameters.expand) but no column: the prior's tolerance, the
     # physical scale of what the measurements resolve and the labels all take its own type
     # (they looked it up among the independent joints: ValueError, or no label)
-    from robokin.advice import quantity
-    from robokin.calibration import calibrate
-    from robokin.identifiability import physical_scales
-    from robokin.prior import Tolerances, tolerance_of
+    from robokin.calibration.advice import quantity
+    from robokin.calibration.identifiability import physical_scales
+    from robokin.calibration.pipeline import calibrate
+    from robokin.calibration.prior import Tolerances, tolerance_of
 
     arm = load_urdf_arm(lift)
     kinds, _ = expand(["stage2.offset", "parallel.offset", "j3.offset"], arm, 1, False)

@@ -15,14 +15,14 @@ import pytest
 from dh_reference import reference_frames
 
 import robokin
-from robokin.calibration import calibrate
-from robokin.chain_model import ParameterModel
+from robokin.calibration.chain_model import ParameterModel
+from robokin.calibration.pipeline import calibrate
+from robokin.calibration.simulation import perturb, simulate
 from robokin.cli import main
-from robokin.kinematics import frame_placements
-from robokin.serial import evaluate
-from robokin.simulation import perturb, simulate
-from robokin.spatial import rpy_to_matrix, transform
-from robokin.tables import dump_table, parse_table
+from robokin.kinematics.reference import frame_placements
+from robokin.kinematics.serial import evaluate
+from robokin.model.spatial import rpy_to_matrix, transform
+from robokin.model.tables import dump_table, parse_table
 
 UR5 = robokin.load_table("ur5")
 WORLD = transform(rpy_to_matrix(np.radians([0.0, 0.0, 30.0])), [1.0, 0.2, 0.3])
@@ -91,7 +91,7 @@ def test_placement_survives_parallel_axes_where_dh_cannot(
     # the same through the command line: the dh run warns, the placement run's table
     # regenerates its URDF byte for byte
     csv = tmp_path / "tracker.csv"
-    csv.write_text(robokin.measurements.measurements_csv(m, UR5))
+    csv.write_text(robokin.io.measurements.measurements_csv(m, UR5))
     status = main(["calibrate", "ur5", str(csv), "--params", "dh,world,marker",
                    "--out-dir", str(tmp_path / "dh")])  # fmt: skip
     err = capsys.readouterr().err

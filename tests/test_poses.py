@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 
 import robokin
-from robokin import design
-from robokin.calibration import calibrate
+from robokin.calibration.pipeline import calibrate
+from robokin.calibration.simulation import perturb, simulate
 from robokin.cli import main
 from robokin.errors import CalibrationError, MeasurementError
-from robokin.pose_files import poses_csv, read_poses
-from robokin.poses import campaign_model, jacobian_blocks, plan_poses
-from robokin.serial import evaluate
-from robokin.simulation import perturb, simulate
-from robokin.spatial import rpy_to_matrix, transform
+from robokin.io.pose_files import poses_csv, read_poses
+from robokin.kinematics.serial import evaluate
+from robokin.model.spatial import rpy_to_matrix, transform
+from robokin.plan import design
+from robokin.plan.poses import campaign_model, jacobian_blocks, plan_poses
 
 UR5 = robokin.load_table("ur5")
 ANTHRO = robokin.load_table("anthropomorphic")

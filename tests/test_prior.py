@@ -1,4 +1,5 @@
-"""The prior towards nominal: ``calibrate(..., prior=…)`` and ``--prior`` (robokin/prior.py).
+"""The prior towards nominal: ``calibrate(..., prior=…)`` and ``--prior``
+(robokin/calibration/prior.py).
 
 A maximum-a-posteriori fit adds ``Σ ((p − p_nominal) / tolerance)²`` over the arm's
 parameters.  Held to its limits (a loose prior is the plain fit, a tight one the nominal arm)
@@ -16,18 +17,18 @@ import numpy as np
 import pytest
 
 import robokin
-from robokin import residuals
-from robokin.calibration import calibrate
-from robokin.chain_model import ParameterModel
+from robokin.calibration import residuals
+from robokin.calibration.chain_model import ParameterModel
+from robokin.calibration.parameters import expand, parse_name
+from robokin.calibration.pipeline import calibrate
+from robokin.calibration.prior import Tolerances, prior_rows
+from robokin.calibration.residuals import Residuals, fit_data
+from robokin.calibration.simulation import perturb_placement, simulate
 from robokin.cli import main
 from robokin.errors import CalibrationError
-from robokin.measurements import measurements_csv
-from robokin.parameters import expand, parse_name
-from robokin.prior import Tolerances, prior_rows
-from robokin.residuals import Residuals, fit_data
-from robokin.simulation import perturb_placement, simulate
-from robokin.spatial import rpy_to_matrix, transform
-from robokin.urdf_arm import load_urdf_arm
+from robokin.io.measurements import measurements_csv
+from robokin.model.spatial import rpy_to_matrix, transform
+from robokin.urdf.arm import load_urdf_arm
 
 ROBOTS = "cmeel.prefix/share/example-robot-data/robots"
 UR5_URDF = Path(str(metadata.distribution("example-robot-data").locate_file(ROBOTS)))
@@ -218,7 +219,7 @@ def test_named_parameters_take_the_tolerance_of_what_they_enter() -> None:
 def test_what_the_data_resolve_is_judged_without_the_prior(monkeypatch: pytest.MonkeyPatch) -> None:
     # at the solution _settle judges the data's factor: with the prior's rows under it (1 /
     # tolerance each, 1000 noise units per reach) every parameter would look resolvable there
-    from robokin import calibration as cal
+    from robokin.calibration import pipeline as cal
 
     seen: list[tuple[cal._Fit, np.ndarray]] = []
     judge = cal._judge
@@ -246,15 +247,15 @@ def test_what_the_data_resolve_is_judged_without_the_prior(monkeypatch: pytest.M
 
 
 def test_a_named_parameter_only_in_the_base_rotation_takes_the_angle_tolerance() -> None:
-    # one rule (robokin.dimensions) for the prior, the resolvable scales and the labels: the
+    # one rule (robokin.model.dimensions) for the prior, the resolvable scales and the labels: the
     # prior looked at the DH entries alone and took tilt for a length
-    from robokin.advice import quantity
-    from robokin.identifiability import physical_scales
-    from robokin.parameters import Named
-    from robokin.prior import tolerance_of
-    from robokin.tables import parse_table
+    from robokin.calibration.advice import quantity
+    from robokin.calibration.identifiability import physical_scales
+    from robokin.calibration.parameters import Named
+    from robokin.calibration.prior import tolerance_of
+    from robokin.model.tables import parse_table
 
-    rrrr = Path("robokin/arms/rrrr.toml").read_text()
+    rrrr = Path("robokin/model/arms/rrrr.toml").read_text()
     text = rrrr.replace("[[joints]]", '[base]\nxyz = [0.0, 0.0, 0.1]\nrpy = ["tilt", 0.0, 0.0]\n\n'
                         "[[joints]]", 1)  # fmt: skip
     text = text.replace("[parameters]", "[parameters]\ntilt = 0.01")

@@ -17,12 +17,12 @@ from pathlib import Path
 import pytest
 
 import robokin
-import robokin.report
-import robokin.urdf_arm
+import robokin.calibration.report.files
+import robokin.urdf.arm
 from robokin.cli import main
 from robokin.errors import OutputSetError
-from robokin.example_robots import robots_folder
-from robokin.provenance import LOCK_NAME, _start_time, check_outputs
+from robokin.io.provenance import LOCK_NAME, _start_time, check_outputs
+from robokin.urdf.examples import robots_folder
 
 UR5_URDF = robots_folder() / "ur_description/urdf/ur5_robot.urdf"
 
@@ -73,7 +73,7 @@ def test_calibration_json_records_version_command_inputs_and_outputs(
     assert printed == (out / "calibration.json").read_text()  # --json prints the file
     assert data["robokin_version"] == metadata.version("robokin")
     assert data["command"] == "robokin " + " ".join([*argv, "--json"])
-    model = Path(robokin.__file__).parent / "arms" / "prp.toml"  # the built-in arm's file
+    model = Path(robokin.__file__).parent / "model" / "arms" / "prp.toml"  # the built-in arm's file
     assert data["inputs"] == {str(model): _sha(model), str(fit): _sha(fit), str(check): _sha(check)}
     others = {p.name for p in out.iterdir()} - {"calibration.json"}
     assert set(data["outputs"]) == others == {
@@ -192,13 +192,13 @@ def test_a_writer_that_drops_a_correction_stops_with_status_3_and_writes_nothing
     monkeypatch: pytest.MonkeyPatch,
     ur5_data: Path,
 ) -> None:
-    honest = robokin.urdf_arm.corrected_urdf
+    honest = robokin.urdf.arm.corrected_urdf
 
-    def broken(arm: robokin.urdf_arm.UrdfArm) -> str:
+    def broken(arm: robokin.urdf.arm.UrdfArm) -> str:
         kept = dict(list(arm.corrections.items())[1:])  # the first joint's correction lost
         return honest(dataclasses.replace(arm, corrections=kept))
 
-    monkeypatch.setattr(robokin.urdf_arm, "corrected_urdf", broken)
+    monkeypatch.setattr(robokin.urdf.arm, "corrected_urdf", broken)
     fresh, used = tmp_path / "fresh", tmp_path / "used"
     used.mkdir()
     (used / "calibration.json").write_text("{}\n")  # an earlier run's outputs stay as they are
@@ -230,12 +230,12 @@ def test_a_table_writer_that_loses_a_value_stops_with_status_3(
     prp_data: tuple[Path, Path],
 ) -> None:
     fit, check = prp_data
-    honest = robokin.report.dump_table
+    honest = robokin.calibration.report.files.dump_table
 
-    def nominal(table: robokin.report.Table, comment: str | None = None) -> str:
+    def nominal(table: robokin.calibration.report.files.Table, comment: str | None = None) -> str:
         return honest(table.with_parameters({"l1": 0.3}), comment)  # the fitted l1 lost
 
-    monkeypatch.setattr(robokin.report, "dump_table", nominal)
+    monkeypatch.setattr(robokin.calibration.report.files, "dump_table", nominal)
     out = tmp_path / "out"
     argv = ["calibrate", "prp", str(fit), "--validate", str(check), "--out-dir", str(out)]
     status, _, err = _run(capsys, *argv)
@@ -250,9 +250,9 @@ def test_simulate_truth_is_held_to_the_simulated_points(
     truth, csv = tmp_path / "truth.urdf", tmp_path / "m.csv"
     argv = ["simulate", str(UR5_URDF), "-n", "20", "--noise", "0.001", "--perturb",
             "placement=0.001,0.001", "--truth", str(truth), "-o", str(csv)]  # fmt: skip
-    honest = robokin.urdf_arm.corrected_urdf
+    honest = robokin.urdf.arm.corrected_urdf
     monkeypatch.setattr(
-        robokin.urdf_arm, "corrected_urdf",
+        robokin.urdf.arm, "corrected_urdf",
         lambda arm: honest(dataclasses.replace(arm, corrections={})),
     )  # fmt: skip
     status, _, err = _run(capsys, *argv)
@@ -263,6 +263,6 @@ def test_simulate_truth_is_held_to_the_simulated_points(
         err,
     ), err
     assert not truth.exists() and not csv.exists()
-    monkeypatch.setattr(robokin.urdf_arm, "corrected_urdf", honest)
+    monkeypatch.setattr(robokin.urdf.arm, "corrected_urdf", honest)
     status, _, err = _run(capsys, *argv)
     assert status == 0 and truth.exists() and csv.exists(), err

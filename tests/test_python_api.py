@@ -14,7 +14,7 @@ import pinocchio as pin
 import pytest
 
 import robokin
-from robokin.urdf_arm import UrdfArm
+from robokin.urdf.arm import UrdfArm
 
 ROOT = Path(__file__).resolve().parents[1]
 UR10 = Path(__file__).parent / "fixtures/ur10_description.urdf"
@@ -32,7 +32,7 @@ def test_version_is_the_installed_packages_and_import_stays_light() -> None:
 
 def test_load_takes_a_name_a_table_file_and_a_urdf() -> None:
     by_name = robokin.load("anthropomorphic")
-    by_path = robokin.load(ROOT / "robokin/arms/anthropomorphic.toml")
+    by_path = robokin.load(ROOT / "robokin/model/arms/anthropomorphic.toml")
     assert isinstance(by_name, robokin.Table) and by_name == robokin.load_table("anthropomorphic")
     assert by_path.params == by_name.params
     arm = robokin.load(str(UR10), tip="flange")

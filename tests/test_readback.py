@@ -8,11 +8,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from robokin.calibration.readback import SUBSET, _followers, check_files, fitted
 from robokin.errors import InternalError
-from robokin.measurements import Measurements
-from robokin.readback import SUBSET, _followers, check_files, fitted
-from robokin.tables import dump_table, load_table
-from robokin.urdf_arm import load_urdf_arm
+from robokin.io.measurements import Measurements
+from robokin.model.tables import dump_table, load_table
+from robokin.urdf.arm import load_urdf_arm
 
 GRIPPER = """<robot name="gripper">
   <link name="base"/><link name="a"/><link name="tip"/><link name="finger"/>

@@ -1,5 +1,5 @@
 """The README as a transcript: every ``console`` block's ``$`` commands run in order, in a
-temporary folder holding what they need (``data/``, ``urdf/``, ``robokin/arms/``), and what
+temporary folder holding what they need (``data/``, ``urdf/``, ``robokin/model/arms/``), and what
 they print must be the README's lines; every ``python`` block runs as pasted (and where a
 ``console`` block without ``$`` follows it, prints that).
 
@@ -122,7 +122,7 @@ def _environment() -> dict[str, str]:
     env = dict(os.environ)
     env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"  # robokin and python of .venv
     env["PYTHONUNBUFFERED"] = "1"  # stdout and stderr interleave as on a terminal
-    env["PYTHONSAFEPATH"] = "1"  # the copied robokin/arms is not the robokin package
+    env["PYTHONSAFEPATH"] = "1"  # the copied robokin/model/arms is not the robokin package
     env["MPLBACKEND"] = "Agg"
     env.pop("ROBOKIN_BACKEND", None)
     return env
@@ -132,7 +132,7 @@ def _environment() -> dict[str, str]:
 def workdir(tmp_path_factory) -> Path:
     """What the README's commands read, copied: they write urdf/, out/ and more."""
     work = tmp_path_factory.mktemp("readme")
-    for folder in ("data", "urdf", "robokin/arms"):
+    for folder in ("data", "urdf", "robokin/model/arms"):
         shutil.copytree(ROOT / folder, work / folder)
     return work
 

@@ -14,15 +14,15 @@ import numpy as np
 import pytest
 
 import robokin
-from robokin.calibration import calibrate
-from robokin.chain_model import ParameterModel
+from robokin.calibration.chain_model import ParameterModel
+from robokin.calibration.pipeline import calibrate
+from robokin.calibration.registration import kabsch
+from robokin.calibration.simulation import perturb, simulate
 from robokin.cli import main
 from robokin.errors import CalibrationError, IdentifiabilityError
-from robokin.measurements import Measurements, measurements_csv, read_measurements
-from robokin.registration import kabsch
-from robokin.serial import evaluate
-from robokin.simulation import perturb, simulate
-from robokin.spatial import rotation_log, rpy_to_matrix, transform
+from robokin.io.measurements import Measurements, measurements_csv, read_measurements
+from robokin.kinematics.serial import evaluate
+from robokin.model.spatial import rotation_log, rpy_to_matrix, transform
 
 UR5 = robokin.load_table("ur5")
 MARKER = np.array([[0.03, -0.02, 0.08]])
@@ -239,7 +239,7 @@ theta = 0.0
 limits = [-3, 3]
 """
     )
-    from robokin.parameters import expand
+    from robokin.calibration.parameters import expand
 
     kinds, _ = expand(["parameters", "dh", "base.yaw", "tool.roll", "world", "marker"],
                       table, 1, True)  # fmt: skip
@@ -371,7 +371,7 @@ def test_simulate_and_calibrate_options_from_the_command_line(
 
 
 def test_registration_recovers_the_instrument_frame_and_the_marker() -> None:
-    from robokin.registration import register
+    from robokin.calibration.registration import register
 
     W = _world((1.5, -0.3, 0.2), (20.0, -40.0, 135.0))
     Q = _fresh(15, 40)
@@ -384,7 +384,7 @@ def test_registration_recovers_the_instrument_frame_and_the_marker() -> None:
 
 
 def test_select_keeps_a_base_set_and_names_the_absorbers() -> None:
-    from robokin.identifiability import select
+    from robokin.calibration.identifiability import select
 
     rng = np.random.default_rng(16)
     a, b, c = rng.normal(size=(3, 50))
@@ -407,12 +407,12 @@ def test_select_keeps_a_base_set_and_names_the_absorbers() -> None:
     ],
 )
 def test_dh_kernels_and_the_step_chain_give_the_same_residuals(arm: str, names: list) -> None:
-    from robokin.parameters import expand
-    from robokin.residuals import Residuals, fit_data
+    from robokin.calibration.parameters import expand
+    from robokin.calibration.residuals import Residuals, fit_data
 
     table = robokin.load_table(arm)
     if arm == "anthropomorphic":  # a base and a tool with rotations, the tool translated
-        text = robokin.tables.dump_table(table) + (
+        text = robokin.model.tables.dump_table(table) + (
             "\n[base]\nxyz = [0.1, 0.2, 0.3]\nrpy = [0.1, 0.2, 0.3]\n"
             "[tool]\nxyz = [0.05, 0.0, 0.1]\nrpy = [0.0, 0.4, 0.0]\n"
         )

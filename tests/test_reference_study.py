@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from robokin.batch import fk_batch
-from robokin.calibration import calibrate
-from robokin.measurements import read_measurements, write_measurements
-from robokin.simulation import simulate
-from robokin.tables import load_table
+from robokin.calibration.pipeline import calibrate
+from robokin.calibration.simulation import simulate
+from robokin.io.measurements import read_measurements, write_measurements
+from robokin.kinematics.batch import fk_batch
+from robokin.model.tables import load_table
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location(

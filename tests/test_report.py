@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from robokin.calibration import calibrate
-from robokin.report import plot_png
-from robokin.simulation import simulate
-from robokin.tables import load_table
+from robokin.calibration.pipeline import calibrate
+from robokin.calibration.report.files import plot_png
+from robokin.calibration.simulation import simulate
+from robokin.model.tables import load_table
 
 
 def _warm(image: np.ndarray) -> np.ndarray:
@@ -45,7 +45,7 @@ def test_the_plot_shows_the_objective_and_both_histograms() -> None:
 
 
 def test_the_plot_data_is_in_the_data_units_and_says_what_it_clips() -> None:
-    from robokin.report import plot_data
+    from robokin.calibration.report.files import plot_data
 
     table = load_table("anthropomorphic")
     # sub-millimetre noise: the errors are shown in µm; one gross outlier is clipped and told
@@ -70,7 +70,7 @@ def test_the_plot_data_is_in_the_data_units_and_says_what_it_clips() -> None:
 
 def test_error_lengths_are_numpys_norms_to_the_bit() -> None:
     """The plot's error lengths are np.linalg.norm's, at every scale (the same histogram)."""
-    from robokin.report import _lengths
+    from robokin.calibration.report.files import _lengths
 
     rng = np.random.default_rng(5)
     for scale in (1e-9, 1e-3, 1.0, 1e3):

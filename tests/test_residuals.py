@@ -1,4 +1,5 @@
-"""The calibration's residual kernels (robokin.batch.PointResiduals, tool_positions) against
+"""The calibration's residual kernels (robokin.kinematics.batch.PointResiduals, tool_positions)
+against
 the general step chain and fk_batch, on both backends; the factor of [J | r] by blocks and
 from the Gram against the Gram of the whole Jacobian."""
 
@@ -8,11 +9,12 @@ import numpy as np
 import pytest
 
 import robokin
-from robokin import batch, residuals
-from robokin.chain_model import ParameterModel
-from robokin.parameters import expand
-from robokin.residuals import Residuals, fit_data
-from robokin.simulation import simulate
+from robokin.calibration import residuals
+from robokin.calibration.chain_model import ParameterModel
+from robokin.calibration.parameters import expand
+from robokin.calibration.residuals import Residuals, fit_data
+from robokin.calibration.simulation import simulate
+from robokin.kinematics import batch
 
 CASES = [
     ("anthropomorphic", ["l1", "l2", "l3", "base.z", "tool.x"]),
@@ -24,7 +26,7 @@ CASES = [
 def _arm(name: str) -> robokin.Table:
     table = robokin.load_table(name)
     if name == "anthropomorphic":  # a base and a tool with rotations, the tool translated
-        text = robokin.tables.dump_table(table) + (
+        text = robokin.model.tables.dump_table(table) + (
             "\n[base]\nxyz = [0.1, 0.2, 0.3]\nrpy = [0.1, 0.2, 0.3]\n"
             "[tool]\nxyz = [0.05, 0.0, 0.1]\nrpy = [0.0, 0.4, 0.0]\n"
         )

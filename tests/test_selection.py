@@ -1,4 +1,5 @@
-"""``params="auto"``: the model chosen by cross-validation over whole poses (robokin/selection.py).
+"""``params="auto"``: the model chosen by cross-validation over whole poses
+(robokin/calibration/selection.py).
 
 The hard test is realism: tens of poses, millimetres of noise and errors no candidate can
 describe (joint compliance under gravity, wrist backlash) on a UR-like URDF whose true
@@ -19,13 +20,13 @@ import pinocchio as pin
 import pytest
 
 import robokin
-from robokin.calibration import calibrate
+from robokin.calibration.pipeline import calibrate
+from robokin.calibration.selection import _subsample_and_folds
+from robokin.calibration.simulation import perturb_placement, simulate
 from robokin.cli import main
-from robokin.measurements import Measurements, measurements_csv
-from robokin.selection import _subsample_and_folds
-from robokin.simulation import perturb_placement, simulate
-from robokin.spatial import rpy_to_matrix, transform
-from robokin.urdf_arm import UrdfArm, load_urdf_arm
+from robokin.io.measurements import Measurements, measurements_csv
+from robokin.model.spatial import rpy_to_matrix, transform
+from robokin.urdf.arm import UrdfArm, load_urdf_arm
 
 ROBOTS = "cmeel.prefix/share/example-robot-data/robots"
 UR5_URDF = Path(str(metadata.distribution("example-robot-data").locate_file(ROBOTS)))
@@ -228,7 +229,7 @@ def test_auto_from_the_command_line_prints_and_keeps_its_table(
 
 def test_auto_for_a_table_tries_the_dh_group(tmp_path: Path) -> None:
     ur5 = robokin.load_table("ur5")
-    truth = robokin.simulation.perturb(ur5, 5e-4, 5e-4, seed=2)
+    truth = robokin.calibration.simulation.perturb(ur5, 5e-4, 5e-4, seed=2)
     m = simulate(truth, 40, 1e-4, seed=3, world=WORLD, markers=MARKER[None])
     result = calibrate(ur5, m)
     assert result.selection is not None

@@ -11,7 +11,7 @@ from dh_reference import GIMBAL_PITCHES, PROPERTY, Rx, Ry, Rz, xyz_rpy
 from hypothesis import given
 from hypothesis import strategies as st
 
-from robokin.spatial import (
+from robokin.model.spatial import (
     invert,
     matrix_to_rpy,
     rot_x,

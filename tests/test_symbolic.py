@@ -13,12 +13,12 @@ import sympy as sp
 from dh_reference import arm_toml, random_arm
 
 from robokin.cli import main
-from robokin.convert import convert
-from robokin.expr import Expression
-from robokin.kinematics import dh_frames, fk
+from robokin.kinematics.reference import dh_frames, fk
+from robokin.model.convert import convert
+from robokin.model.expr import Expression
+from robokin.model.tables import BUILTIN_ARMS, load_table, parse_table
 from robokin.symbolic import derive, evaluate, number, report, to_sympy
 from robokin.symbolic.check import check
-from robokin.tables import BUILTIN_ARMS, load_table, parse_table
 
 ANTHRO_T3 = """# T_3^0 of the anthropomorphic arm, by hand
 c1*c23, -c1*s23,  s1, c1*(l3*c23 + l2*c2)

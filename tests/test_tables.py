@@ -10,7 +10,7 @@ from dh_reference import BUILTINS, PROPERTY, Arm, arm_toml, arms
 from hypothesis import given
 
 from robokin.errors import TableError
-from robokin.tables import BUILTIN_ARMS, dump_table, load_table, parse_table, save_table
+from robokin.model.tables import BUILTIN_ARMS, dump_table, load_table, parse_table, save_table
 
 GOOD = """\
 # a two-joint test arm

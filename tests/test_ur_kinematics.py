@@ -24,8 +24,8 @@ from lxml import etree
 
 from robokin.cli import main
 from robokin.errors import KinematicsFileError, TableError
-from robokin.ur_kinematics import parse_ur_kinematics
-from robokin.urdf_edit import JointOrigin, set_hardware_param, set_joint_origins
+from robokin.urdf.edit import JointOrigin, set_hardware_param, set_joint_origins
+from robokin.urdf.ur_kinematics import parse_ur_kinematics
 
 ROBOTS = Path(str(metadata.distribution("example-robot-data").locate_file(
     "cmeel.prefix/share/example-robot-data/robots")))  # fmt: skip

@@ -28,10 +28,10 @@ from dh_reference import (
     xyz_rpy,
 )
 
-from robokin.dh import Table
-from robokin.kinematics import build_model, frame_placements
-from robokin.tables import BUILTIN_ARMS, dump_table, load_table, parse_table
-from robokin.urdf import to_urdf, write_urdf
+from robokin.kinematics.reference import build_model, frame_placements
+from robokin.model.dh import Table
+from robokin.model.tables import BUILTIN_ARMS, dump_table, load_table, parse_table
+from robokin.urdf.write import to_urdf, write_urdf
 
 ROOT = Path(__file__).resolve().parents[1]
 CHECK_URDF = Path(sys.executable).parent / "check_urdf"
@@ -447,12 +447,12 @@ limits = [-1.0, 1.0]
 
 
 def test_escape_and_quoteattr_match_the_standard_library():
-    """robokin.urdf's own escape/quoteattr write what xml.sax.saxutils writes."""
+    """robokin.urdf.write's own escape/quoteattr write what xml.sax.saxutils writes."""
     import itertools
     from xml.sax.saxutils import escape as sax_escape
     from xml.sax.saxutils import quoteattr as sax_quoteattr
 
-    from robokin.urdf import escape, quoteattr
+    from robokin.urdf.write import escape, quoteattr
 
     pieces = ["a", "&", "<", ">", '"', "'", "\n", "\r", "\t", "&amp;", " "]
     for k in range(4):

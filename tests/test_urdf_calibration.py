@@ -20,15 +20,15 @@ import pytest
 import yourdfpy
 from lxml import etree
 
-from robokin.calibration import calibrate
-from robokin.chain_model import ParameterModel
+from robokin.calibration.chain_model import ParameterModel
+from robokin.calibration.parameters import expand
+from robokin.calibration.pipeline import calibrate
+from robokin.calibration.simulation import perturb_placement, simulate
 from robokin.cli import main
-from robokin.measurements import measurements_csv, read_measurements
-from robokin.parameters import expand
-from robokin.serial import evaluate
-from robokin.simulation import perturb_placement, simulate
-from robokin.spatial import rpy_to_matrix, transform
-from robokin.urdf_arm import UrdfArm, corrected_urdf, load_urdf_arm
+from robokin.io.measurements import measurements_csv, read_measurements
+from robokin.kinematics.serial import evaluate
+from robokin.model.spatial import rpy_to_matrix, transform
+from robokin.urdf.arm import UrdfArm, corrected_urdf, load_urdf_arm
 
 ROBOTS = "cmeel.prefix/share/example-robot-data/robots"
 UR5_URDF = Path(str(metadata.distribution("example-robot-data").locate_file(ROBOTS)))

@@ -18,9 +18,9 @@ import pytest
 from lxml import etree
 
 from robokin.errors import CalibrationError
-from robokin.spatial import rpy_to_matrix, transform
-from robokin.urdf_arm import UrdfArm, corrected_urdf, corrected_urdf_spans, load_urdf_arm
-from robokin.urdf_edit import locate_joints, set_origins
+from robokin.model.spatial import rpy_to_matrix, transform
+from robokin.urdf.arm import UrdfArm, corrected_urdf, corrected_urdf_spans, load_urdf_arm
+from robokin.urdf.edit import locate_joints, set_origins
 
 VENDOR = """<?xml version="1.0" encoding="utf-8"?>
 <!-- =================================================================================== -->

@@ -16,11 +16,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from robokin.cli import main
-from robokin.example_robots import EXAMPLE_ROBOTS, robots_folder
-from robokin.kinematics import fk, frame_placements
-from robokin.tables import BUILTIN_ARMS, load_table, parse_table
-from robokin.urdf import to_urdf
-from robokin.urdf_to_dh import read_chain, urdf_to_table
+from robokin.kinematics.reference import fk, frame_placements
+from robokin.model.tables import BUILTIN_ARMS, load_table, parse_table
+from robokin.urdf.examples import EXAMPLE_ROBOTS, robots_folder
+from robokin.urdf.to_dh import read_chain, urdf_to_table
+from robokin.urdf.write import to_urdf
 
 
 def _well_conditioned(arm: Arm) -> bool:

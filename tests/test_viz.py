@@ -29,7 +29,7 @@ from browser import Chromium, find_chromium, group_processes
 import robokin
 from robokin import viz
 from robokin.cli import main
-from robokin.urdf import MATERIALS
+from robokin.urdf.write import MATERIALS
 
 ARM = "anthropomorphic"
 Q_A = [0.0, 0.0, 0.0]
@@ -424,7 +424,7 @@ def test_import_robokin_loads_no_meshcat():
 def test_zero_configuration_is_clipped_into_the_limits():
     from dataclasses import replace
 
-    from robokin.expr import Expression
+    from robokin.model.expr import Expression
 
     table = robokin.load_table("prp")
     first = replace(table.joints[0], limits=(Expression.constant(0.2), Expression.constant(1.0)))

@@ -24,7 +24,7 @@ from test_viz import (  # the browser fixtures and the picture helpers of the vi
 import robokin
 from robokin import viz
 from robokin.cli import main
-from robokin.spatial import invert, rpy_to_matrix, transform
+from robokin.model.spatial import invert, rpy_to_matrix, transform
 
 ARM = "anthropomorphic"
 K = 150.0

@@ -33,14 +33,14 @@ from lxml import etree
 from test_dh_corpus import CHAINS
 from threadpoolctl import threadpool_limits
 
-from robokin.calibration import calibrate
+from robokin.calibration.pipeline import calibrate
+from robokin.calibration.report.files import write_outputs
+from robokin.calibration.result import CalibrationResult
+from robokin.calibration.simulation import perturb_placement, simulate
 from robokin.cli import main
-from robokin.measurements import Measurements, read_measurements, write_measurements
-from robokin.report import write_outputs
-from robokin.result import CalibrationResult
-from robokin.simulation import perturb_placement, simulate
-from robokin.spatial import rpy_to_matrix, transform
-from robokin.urdf_arm import UrdfArm, corrected_urdf_spans, load_urdf_arm
+from robokin.io.measurements import Measurements, read_measurements, write_measurements
+from robokin.model.spatial import rpy_to_matrix, transform
+from robokin.urdf.arm import UrdfArm, corrected_urdf_spans, load_urdf_arm
 
 TOLERANCE = 1e-9  # [m]
 MAX_JOINTS = 7
@@ -326,7 +326,7 @@ def test_a_ur5_with_its_transmissions_first_is_written_as_fitted(tmp_path: Path)
     # issue 21 as found: ur_description's transmissions name each joint before its
     # kinematic element; the old first-match writer put the corrections there, and the
     # written file missed the validation poses by 3.8 mm where the console said 0.024 mm
-    from robokin.example_robots import robots_folder
+    from robokin.urdf.examples import robots_folder
 
     text = (robots_folder() / "ur_description/urdf/ur5_robot.urdf").read_text()
     blocks = re.findall(r"\s*<transmission.*?</transmission>", text, flags=re.S)

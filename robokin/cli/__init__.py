@@ -118,7 +118,7 @@ class _Version(argparse.Action):
         super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
 
     def __call__(self, parser: Any, namespace: Any, values: Any, option: Any = None) -> None:
-        from robokin.provenance import robokin_version
+        from robokin.io.provenance import robokin_version
 
         print(f"robokin {robokin_version()}")
         parser.exit()
@@ -205,7 +205,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # OpenBLAS (numpy's BLAS) starts a thread per core when numpy is imported, and its
     # threads spin after each call: robokin calibrate on 10⁵ samples used 0.1 s more CPU,
     # taken from the other core (polars' reader, a busy machine), though its large BLAS
-    # calls run on one thread anyway (robokin.calibration) and other commands' matrices
+    # calls run on one thread anyway (robokin.calibration.pipeline) and other commands' matrices
     # are small; so a command starts BLAS on one thread unless the environment says otherwise.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     handler = DeferredHandler()

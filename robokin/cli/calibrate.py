@@ -22,18 +22,18 @@ from robokin.cli.common import (
     progress,
     split_names,
 )
-from robokin.units import format_length
-from robokin.vocabulary import LOSSES
+from robokin.model.units import format_length
+from robokin.model.vocabulary import LOSSES
 
 if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
     from pathlib import Path
 
-    from robokin.dh import Table
-    from robokin.measurements import Measurements
-    from robokin.pose_files import Poses
-    from robokin.result import CalibrationResult, Selection
-    from robokin.spatial import Array
-    from robokin.urdf_arm import UrdfArm
+    from robokin.calibration.result import CalibrationResult, Selection
+    from robokin.io.measurements import Measurements
+    from robokin.io.pose_files import Poses
+    from robokin.model.dh import Table
+    from robokin.model.spatial import Array
+    from robokin.urdf.arm import UrdfArm
 
 
 def add_parser(subparsers: Any) -> None:
@@ -155,8 +155,8 @@ def _assignments(texts: list[str], what: str = "--set") -> dict[str, float]:
 
 
 def _world(text: str | None, units: str, angles: str) -> Array | None:
-    from robokin.measurements import ANGLES, UNITS
-    from robokin.spatial import rpy_to_matrix, transform
+    from robokin.io.measurements import ANGLES, UNITS
+    from robokin.model.spatial import rpy_to_matrix, transform
 
     if text is None:
         return None
@@ -167,8 +167,8 @@ def _world(text: str | None, units: str, angles: str) -> Array | None:
 
 def _poses(args: argparse.Namespace, table: Table | UrdfArm) -> Poses | None:
     """The --poses file's poses (None without it); -n and --poses exclude each other."""
-    from robokin.measurements import Measurements, outside_limits
-    from robokin.pose_files import read_poses
+    from robokin.io.measurements import Measurements, outside_limits
+    from robokin.io.pose_files import read_poses
 
     if (args.n is None) == (args.poses is None):
         raise UsageError("robokin simulate: give -n N or --poses POSES.csv (one of them)")
@@ -186,11 +186,11 @@ def run_simulate(args: argparse.Namespace) -> int:
 
     import numpy as np
 
+    from robokin.calibration.simulation import perturb, perturb_placement, simulate
     from robokin.cli.common import notes_stream, output_path, output_target, write_output
     from robokin.errors import RobokinError
-    from robokin.measurements import ANGLES, UNITS
-    from robokin.simulation import perturb, perturb_placement, simulate
-    from robokin.urdf_arm import UrdfArm
+    from robokin.io.measurements import ANGLES, UNITS
+    from robokin.urdf.arm import UrdfArm
 
     table = load_model(args)
     poses = _poses(args, table)
@@ -263,8 +263,8 @@ def run_simulate(args: argparse.Namespace) -> int:
     files = []
     if truth_path is not None:
         files.append(_truth_file(truth_path, table, values, m, world, markers))
-    from robokin.files import atomic_write_all, refuse_overwriting_inputs
-    from robokin.measurements import measurements_csv
+    from robokin.io.files import atomic_write_all, refuse_overwriting_inputs
+    from robokin.io.measurements import measurements_csv
 
     csv = measurements_csv(m, table, units=args.units, angles=args.angles)
     files += [] if path is None else [(path, csv)]
@@ -286,13 +286,13 @@ def _truth_file(
     markers: list[list[float]],
 ) -> tuple[Path, str]:
     """The ``--truth`` file: the true arm, read back and held to the simulated points
-    before noise (robokin.readback) before anything is written."""
+    before noise (robokin.calibration.readback) before anything is written."""
     import numpy as np
 
-    from robokin.readback import check_files, simulated
-    from robokin.simulation import truth_table
-    from robokin.tables import dump_table
-    from robokin.urdf_arm import UrdfArm, corrected_urdf
+    from robokin.calibration.readback import check_files, simulated
+    from robokin.calibration.simulation import truth_table
+    from robokin.model.tables import dump_table
+    from robokin.urdf.arm import UrdfArm, corrected_urdf
 
     truth = truth_table(table, values)
     text = (corrected_urdf(truth) if isinstance(truth, UrdfArm)
@@ -303,7 +303,7 @@ def _truth_file(
 
 
 def _sigma(text: str | None, units: str, angles: str) -> dict[str, float] | None:
-    from robokin.measurements import ANGLES, UNITS
+    from robokin.io.measurements import ANGLES, UNITS
 
     if text is None:
         return None
@@ -325,7 +325,7 @@ def _sigma(text: str | None, units: str, angles: str) -> dict[str, float] | None
 
 def _prior(text: str | None, units: str, angles: str) -> dict[str, float] | None:
     """``--prior length=L,angle=A`` in SI units (None without it)."""
-    from robokin.measurements import ANGLES, UNITS
+    from robokin.io.measurements import ANGLES, UNITS
 
     if text is None:
         return None
@@ -343,7 +343,7 @@ def _prior(text: str | None, units: str, angles: str) -> dict[str, float] | None
 
 def run_calibrate(args: argparse.Namespace) -> int:
     from robokin.cli.common import output_folder
-    from robokin.provenance import output_lock
+    from robokin.io.provenance import output_lock
 
     output_folder(args.out_dir)  # a mistyped folder is refused before the (long) fit
     with output_lock(args.out_dir):  # one run per folder, from the start
@@ -351,9 +351,9 @@ def run_calibrate(args: argparse.Namespace) -> int:
 
 
 def _run_calibrate(args: argparse.Namespace) -> int:
+    from robokin.calibration.report.files import write_outputs
     from robokin.errors import RobokinError
-    from robokin.measurements import outside_limits, read_measurements
-    from robokin.report import write_outputs
+    from robokin.io.measurements import outside_limits, read_measurements
 
     table = load_model(args)
     units = {"units": args.units, "angles": args.angles}
@@ -371,7 +371,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
         raise
     for warning in warnings:
         print(f"robokin: warning: {warning}", file=sys.stderr)
-    from robokin.advice import calibration_warnings
+    from robokin.calibration.advice import calibration_warnings
 
     for warning in calibration_warnings(result, measurements, validate):
         log.warning("%s", warning)
@@ -396,7 +396,7 @@ def _calibrate(
     measurements: Measurements,
     validate: Measurements | None,
 ) -> CalibrationResult:
-    from robokin.calibration import calibrate
+    from robokin.calibration.pipeline import calibrate
 
     return calibrate(
         table,

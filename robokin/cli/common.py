@@ -21,16 +21,17 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 
 from robokin.errors import RobokinError
-from robokin.units import ANGLE_UNITS, LENGTH_UNITS
-from robokin.vocabulary import ANGLE_FIELDS, BUILTIN_ARMS
+from robokin.model.units import ANGLE_UNITS, LENGTH_UNITS
+from robokin.model.vocabulary import ANGLE_FIELDS, BUILTIN_ARMS
 
 if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
-    from robokin.dh import Table
-    from robokin.urdf_arm import UrdfArm
+    from robokin.model.dh import Table
+    from robokin.urdf.arm import UrdfArm
 
 log = logging.getLogger("robokin")
 
-# The vocabulary of the options, from the library's own lists (robokin.vocabulary, robokin.units)
+# The vocabulary of the options, from the library's own lists (robokin.model.vocabulary,
+# robokin.model.units)
 UNITS = tuple(LENGTH_UNITS)  # the choices of --units
 ANGLES = tuple(ANGLE_UNITS)  # the choices of --angles
 ARM_HELP = f"a built-in arm ({', '.join(BUILTIN_ARMS)}) or the path of a table file"
@@ -79,8 +80,8 @@ def in_options(error: RobokinError) -> str:
 def negative_expression() -> re.Pattern[str]:
     """What a value that starts with a minus sign looks like (``-1``, ``-.5``, ``-(…)``,
     ``-pi/2``, ``-sqrt(2)``): argparse would take it for an option.  Made from the
-    expression parser's own functions and constants (:mod:`robokin.expr`)."""
-    from robokin.expr import CONSTANTS, FUNCTIONS
+    expression parser's own functions and constants (:mod:`robokin.model.expr`)."""
+    from robokin.model.expr import CONSTANTS, FUNCTIONS
 
     constants = "|".join(map(re.escape, CONSTANTS))
     functions = "|".join(map(re.escape, FUNCTIONS))
@@ -258,7 +259,7 @@ def progress(what: str) -> Iterator[None]:
 
 def parse_values(text: str, what: str) -> float:
     """A number or constant expression from the command line (``pi/2`` is fine)."""
-    from robokin.expr import Expression
+    from robokin.model.expr import Expression
 
     try:
         return Expression.parse(text).evaluate({})
@@ -300,7 +301,7 @@ def write_output(data: str | bytes, target: Path | None) -> None:
             sys.stdout.write(data)
         sys.stdout.flush()
         return
-    from robokin.files import atomic_write
+    from robokin.io.files import atomic_write
 
     atomic_write(target, data)
 
@@ -308,7 +309,7 @@ def write_output(data: str | bytes, target: Path | None) -> None:
 def write_text(data: str | bytes, output: str | None, inputs: list[str | None]) -> None:
     """``data`` to ``-o`` (:func:`output_target`), refusing an output that is one of the
     ``inputs``; the path written is printed (nothing more when it goes to standard output)."""
-    from robokin.files import refuse_overwriting_inputs
+    from robokin.io.files import refuse_overwriting_inputs
 
     target = output_target(output)
     refuse_overwriting_inputs(inputs, [target], UsageError)
@@ -350,7 +351,7 @@ def add_chain_options(parser: Any) -> None:
 
 def load_model(args: argparse.Namespace) -> Table | UrdfArm:
     """The ARM argument: a URDF chain (``.urdf``), else a built-in arm or table file."""
-    from robokin.models import load
+    from robokin.api import load
 
     return load(args.arm, args.base, args.tip)
 
@@ -380,6 +381,6 @@ def _quantity(name: str, model: Table | UrdfArm | None) -> str | None:
     if model is None:  # by the name alone (a URDF joint's offset taken as a length)
         last = name.rsplit(".", 1)[-1]
         return "angle" if last in ANGLE_FIELDS else "length"
-    from robokin.advice import quantity
+    from robokin.calibration.advice import quantity
 
     return quantity(name, model)

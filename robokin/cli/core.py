@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 from robokin.cli.common import ARM_HELP, MODEL_HELP, STDOUT, UsageError, add_chain_options
 
 if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
-    from robokin.spatial import Array
+    from robokin.model.spatial import Array
 
 
 def add_parser(subparsers: Any) -> None:
@@ -47,10 +47,10 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run_urdf(args: argparse.Namespace) -> int:
-    from robokin.files import atomic_write_all
-    from robokin.tables import load_table
-    from robokin.urdf import to_urdf, write_urdf
-    from robokin.vocabulary import BUILTIN_ARMS
+    from robokin.io.files import atomic_write_all
+    from robokin.model.tables import load_table
+    from robokin.model.vocabulary import BUILTIN_ARMS
+    from robokin.urdf.write import to_urdf, write_urdf
 
     if args.all:
         if args.arm is not None:
@@ -68,7 +68,7 @@ def run_urdf(args: argparse.Namespace) -> int:
         return 0
     if args.arm is None:
         raise UsageError("robokin urdf: give ARM (or --all -o DIR)")
-    from robokin.models import is_urdf
+    from robokin.api import is_urdf
 
     if is_urdf(args.arm):
         from robokin.cli.export import apply_to_urdf
@@ -81,7 +81,7 @@ def run_urdf(args: argparse.Namespace) -> int:
         sys.stdout.write(to_urdf(table))
         return 0
     from robokin.cli.common import output_path
-    from robokin.files import refuse_overwriting_inputs
+    from robokin.io.files import refuse_overwriting_inputs
 
     refuse_overwriting_inputs([table.source], [args.output], UsageError)
     write_urdf(table, output_path(args.output))
@@ -97,7 +97,7 @@ def _format_matrix(T: Array, indent: str = "  ") -> str:
 
 
 def run_fk(args: argparse.Namespace) -> int:
-    from robokin.models import is_urdf, refuse_chain_options
+    from robokin.api import is_urdf, refuse_chain_options
 
     urdf = is_urdf(args.arm)
     if args.symbolic or args.latex or args.check is not None:
@@ -113,9 +113,9 @@ def run_fk(args: argparse.Namespace) -> int:
         return _run_fk_urdf(args)
     refuse_chain_options(args.arm, args.base, args.tip)
     from robokin.cli.common import log, parse_values
-    from robokin.files import json_text
-    from robokin.kinematics import dh_frames, limit_violations
-    from robokin.tables import load_table
+    from robokin.io.files import json_text
+    from robokin.kinematics.reference import dh_frames, limit_violations
+    from robokin.model.tables import load_table
 
     table = load_table(args.arm)
     q = [parse_values(text, f"joint value {i}") for i, text in enumerate(args.q, start=1)]
@@ -164,8 +164,8 @@ def _run_fk_urdf(args: argparse.Namespace) -> int:
     import numpy as np
 
     from robokin.cli.common import log, parse_values
-    from robokin.files import json_text
-    from robokin.ik_arm import arm_from_urdf, joint_frames
+    from robokin.inverse.arm import arm_from_urdf, joint_frames
+    from robokin.io.files import json_text
 
     arm = arm_from_urdf(args.arm, args.base, args.tip)
     q = [parse_values(text, f"joint value {i}") for i, text in enumerate(args.q, start=1)]

@@ -8,15 +8,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from robokin.cli.common import ARM_HELP
-from robokin.vocabulary import CONVENTIONS
+from robokin.model.vocabulary import CONVENTIONS
 
 if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
-    from robokin.dh import Table
+    from robokin.model.dh import Table
 
 
 def add_parser(subparsers: Any) -> None:
     dh = subparsers.add_parser("dh", help="recover a DH table from a serial chain in a URDF")
-    from robokin.example_robots import EXAMPLE_ROBOTS
+    from robokin.urdf.examples import EXAMPLE_ROBOTS
 
     dh.add_argument("urdf", metavar="FILE.urdf", nargs="?", help="any URDF (meshes are not loaded)")
     dh.add_argument(
@@ -50,8 +50,8 @@ def add_parser(subparsers: Any) -> None:
 
 def _write(table: Table, output: Path | None, comment: str) -> None:
     from robokin.errors import TableError
-    from robokin.files import atomic_write
-    from robokin.tables import dump_table, parse_table
+    from robokin.io.files import atomic_write
+    from robokin.model.tables import dump_table, parse_table
 
     text = dump_table(table, comment)
     try:  # never write a table that robokin itself would refuse
@@ -68,7 +68,7 @@ def _write(table: Table, output: Path | None, comment: str) -> None:
 
 def run_dh(args: argparse.Namespace) -> int:
     from robokin.cli.common import UsageError, log, output_target
-    from robokin.tables import name_problem
+    from robokin.model.tables import name_problem
 
     # the rule a table file's name follows, checked before the URDF is read
     problem = None if args.name is None else name_problem(args.name)
@@ -78,12 +78,12 @@ def run_dh(args: argparse.Namespace) -> int:
         raise UsageError("robokin dh: give either FILE.urdf or --example ROBOT")
     # a bad output is reported before any warning
     output = output_target(args.output)  # None: standard output (no -o, or -o -)
-    from robokin.files import refuse_overwriting_inputs
-    from robokin.urdf_to_dh import ACCEPT, urdf_to_table
+    from robokin.io.files import refuse_overwriting_inputs
+    from robokin.urdf.to_dh import ACCEPT, urdf_to_table
 
     urdf, tip = args.urdf, args.tip
     if args.example is not None:
-        from robokin.example_robots import example_path
+        from robokin.urdf.examples import example_path
 
         path, default_tip = example_path(args.example)
         urdf, tip = str(path), tip or default_tip
@@ -114,9 +114,9 @@ def run_dh(args: argparse.Namespace) -> int:
 
 def run_convert(args: argparse.Namespace) -> int:
     from robokin.cli.common import UsageError, log, output_target
-    from robokin.convert import convert
-    from robokin.files import refuse_overwriting_inputs
-    from robokin.tables import load_table
+    from robokin.io.files import refuse_overwriting_inputs
+    from robokin.model.convert import convert
+    from robokin.model.tables import load_table
 
     # a bad output is reported before any warning
     output = output_target(args.output)  # None: standard output (no -o, or -o -)

@@ -30,7 +30,7 @@ def add_parser(subparsers: Any) -> None:
 
 def run_export(args: argparse.Namespace) -> int:
     from robokin.errors import InternalError
-    from robokin.ur_kinematics import parse_ur_kinematics, ur_kinematics_of_urdf
+    from robokin.urdf.ur_kinematics import parse_ur_kinematics, ur_kinematics_of_urdf
 
     _check_calibration(args.urdf)
     kinematics = ur_kinematics_of_urdf(_urdf_text(args.urdf), args.urdf)
@@ -45,7 +45,7 @@ def _urdf_text(path: str) -> str:
     """The URDF file's text; raises :class:`TableError` for one that cannot be read or is
     not UTF-8 (one message for both commands that read one here)."""
     from robokin.errors import TableError
-    from robokin.files import read_input
+    from robokin.io.files import read_input
 
     data = read_input(path, error_class=TableError)
     try:
@@ -61,7 +61,7 @@ def _check_calibration(urdf: str) -> None:
     a mixed set raises :class:`robokin.errors.OutputSetError`."""
     from pathlib import Path
 
-    from robokin.provenance import check_outputs, recorded_outputs
+    from robokin.io.provenance import check_outputs, recorded_outputs
 
     if urdf == "-":
         return
@@ -74,7 +74,7 @@ def _check_calibration(urdf: str) -> None:
 def apply_to_urdf(args: argparse.Namespace) -> int:
     """``robokin urdf ROBOT.urdf --ur-kinematics FILE.yaml [-o OUT.urdf]``: the URDF with the
     file's six origins, checked by loading the result in yourdfpy."""
-    from robokin.ur_kinematics import apply_ur_kinematics, read_ur_kinematics
+    from robokin.urdf.ur_kinematics import apply_ur_kinematics, read_ur_kinematics
 
     if args.ur_kinematics is None:
         raise UsageError(

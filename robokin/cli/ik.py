@@ -12,9 +12,9 @@ from robokin.cli.common import ANGLES, MODEL_HELP, UNITS, UsageError
 if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
     from pathlib import Path
 
-    from robokin.ik_arm import Arm
-    from robokin.ik_files import Targets
-    from robokin.ik_solve import Frames, IKResult
+    from robokin.inverse.arm import Arm
+    from robokin.inverse.files import Targets
+    from robokin.inverse.solve import Frames, IKResult
 
 
 def add_parser(subparsers: Any) -> None:
@@ -57,9 +57,9 @@ def add_parser(subparsers: Any) -> None:
 
 
 def _load(args: argparse.Namespace) -> Arm:
-    from robokin.ik_arm import arm_from_table, arm_from_urdf
-    from robokin.models import is_urdf
-    from robokin.tables import load_table
+    from robokin.api import is_urdf
+    from robokin.inverse.arm import arm_from_table, arm_from_urdf
+    from robokin.model.tables import load_table
 
     if is_urdf(args.model):
         return arm_from_urdf(args.model, args.base, args.tip)
@@ -71,15 +71,15 @@ def _load(args: argparse.Namespace) -> Arm:
 
 def run_ik(args: argparse.Namespace) -> int:
     from robokin.cli.common import log, output_target
-    from robokin.files import refuse_overwriting_inputs
-    from robokin.ik_files import read_frames, read_targets
+    from robokin.inverse.files import read_frames, read_targets
+    from robokin.io.files import refuse_overwriting_inputs
 
     output = output_target(args.output)  # None: -o -, standard output
     model = None if not str(args.model).endswith((".toml", ".urdf")) else args.model
     refuse_overwriting_inputs([args.targets, args.frames, model], [output], UsageError)
     arm = _load(args)
     if args.frames is not None:  # a calibration's files all of one run, or refused
-        from robokin.provenance import check_outputs
+        from robokin.io.provenance import check_outputs
 
         check_outputs(args.frames)
     frames = None if args.frames is None else read_frames(args.frames)
@@ -100,8 +100,8 @@ def run_ik(args: argparse.Namespace) -> int:
     if args.all_solutions:
         return _run_closed_form(args, arm, targets, frames, output)
     from robokin.cli.common import write_output
-    from robokin.ik_files import joints_csv
-    from robokin.ik_solve import ik
+    from robokin.inverse.files import joints_csv
+    from robokin.inverse.solve import ik
 
     result = ik(arm, targets.array(), targets.start, frames)
     write_output(joints_csv(result, targets.index, arm.revolute, args.angles), output)
@@ -151,9 +151,9 @@ def _run_closed_form(
     import numpy as np
 
     from robokin.cli.common import notes_stream, write_output
-    from robokin.ik_closed_form import solutions
-    from robokin.ik_files import solutions_csv
-    from robokin.spatial import invert
+    from robokin.inverse.closed_form import solutions
+    from robokin.inverse.files import solutions_csv
+    from robokin.model.spatial import invert
 
     if arm.table is None:
         raise UsageError(

@@ -19,12 +19,12 @@ from robokin.cli.common import (
     load_model,
     split_names,
 )
-from robokin.units import format_length
+from robokin.model.units import format_length
 
 if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
-    from robokin.dh import Table
-    from robokin.poses import PosePlan
-    from robokin.urdf_arm import UrdfArm
+    from robokin.model.dh import Table
+    from robokin.plan.poses import PosePlan
+    from robokin.urdf.arm import UrdfArm
 
 
 def add_parser(subparsers: Any) -> None:
@@ -93,7 +93,7 @@ def _joint_number(name: str, what: str) -> int:
 def within_file(path: str) -> dict[int, tuple[float, float]]:
     """``{joint: (lo, hi)}`` of a campaign limits file (``jointK = [LO, HI]`` lines, numbers
     or expressions, in the units of --angles / --units)."""
-    from robokin.tables import _Lines
+    from robokin.model.tables import _Lines
 
     try:
         text = Path(path).read_text(encoding="utf-8")
@@ -125,7 +125,7 @@ def _limits(args: argparse.Namespace, table: Table | UrdfArm) -> dict[int, tuple
     """The campaign's ranges [rad, m]: --within, then --limits over it."""
     import numpy as np
 
-    from robokin.measurements import ANGLES, UNITS
+    from robokin.io.measurements import ANGLES, UNITS
 
     ranges = within_file(args.within) if args.within else {}
     given: set[int] = set()
@@ -159,10 +159,10 @@ def run_poses(args: argparse.Namespace) -> int:
         progress,
         write_output,
     )
-    from robokin.files import json_text, refuse_overwriting_inputs
-    from robokin.measurements import UNITS
-    from robokin.pose_files import poses_csv
-    from robokin.poses import SIGMA, plan_poses
+    from robokin.io.files import json_text, refuse_overwriting_inputs
+    from robokin.io.measurements import UNITS
+    from robokin.io.pose_files import poses_csv
+    from robokin.plan.poses import SIGMA, plan_poses
 
     table = load_model(args)
     length = UNITS[args.units]

@@ -27,9 +27,9 @@ def run_fk_symbolic(args: argparse.Namespace) -> int:
         raise UsageError(f"robokin fk: {mode} takes no joint values (q1 … qN stay symbols)")
     if args.json:
         raise UsageError(f"robokin fk: --json does not combine with {mode}")
+    from robokin.model.tables import load_table
     from robokin.symbolic.check import check, format_check, read_matrix
     from robokin.symbolic.derivation import derive, report, symbols
-    from robokin.tables import load_table
 
     table = load_table(args.arm)
     # A malformed file is reported before the (slower) derivation.

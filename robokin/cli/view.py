@@ -7,13 +7,13 @@ from types import FrameType
 from typing import TYPE_CHECKING, Any
 
 from robokin.cli.common import ANGLES, ARM_HELP, UNITS
-from robokin.vocabulary import DEFAULT_PORT
+from robokin.model.vocabulary import DEFAULT_PORT
 
 if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
-    from robokin.dh import Table
-    from robokin.ik_solve import Frames
-    from robokin.measurements import Measurements
-    from robokin.spatial import Array
+    from robokin.inverse.solve import Frames
+    from robokin.io.measurements import Measurements
+    from robokin.model.dh import Table
+    from robokin.model.spatial import Array
     from robokin.viz import Scene, Server
 
 
@@ -89,12 +89,12 @@ def _configuration(text: str, table: Table) -> list[float]:
 def run_view(args: argparse.Namespace) -> int:
     from robokin.cli.common import UsageError, flush_warnings, log, output_target, write_output
     from robokin.errors import ViewError
-    from robokin.kinematics import limit_violations
+    from robokin.kinematics.reference import limit_violations
+    from robokin.model.tables import load_table
     from robokin.optional import require
-    from robokin.tables import load_table
 
     require("meshcat", "robokin view")
-    from robokin.models import is_urdf
+    from robokin.api import is_urdf
 
     for given in (args.arm, args.calibrated):
         if given is not None and is_urdf(given):
@@ -122,8 +122,8 @@ def run_view(args: argparse.Namespace) -> int:
             raise UsageError(
                 "robokin view: --frames calibration.json places --csv points: give --csv"
             )
-        from robokin.ik_files import read_frames
-        from robokin.provenance import check_outputs
+        from robokin.inverse.files import read_frames
+        from robokin.io.provenance import check_outputs
 
         check_outputs(args.frames)  # a calibration's files all of one run, or refused
         setup = read_frames(args.frames)
@@ -148,7 +148,7 @@ def run_view(args: argparse.Namespace) -> int:
         configurations = samples.q
 
     from robokin import viz
-    from robokin.files import refuse_overwriting_inputs
+    from robokin.io.files import refuse_overwriting_inputs
 
     inputs = [table.source, shown.source, args.csv]
     if isinstance(args.frames, str):
@@ -194,9 +194,9 @@ def _measured(
     placed by its world frame (world⁻¹ · x) and the prediction is its marker."""
     import numpy as np
 
-    from robokin.batch import fk_batch
     from robokin.cli.common import UsageError
-    from robokin.measurements import read_measurements
+    from robokin.io.measurements import read_measurements
+    from robokin.kinematics.batch import fk_batch
 
     samples = read_measurements(args.csv, table, units=args.units, angles=args.angles)
     if samples.n_markers != 1:
@@ -207,7 +207,7 @@ def _measured(
     points, marker = samples.x, None
     predicted = fk_batch(shown, samples.q)
     if setup is not None:
-        from robokin.spatial import invert
+        from robokin.model.spatial import invert
 
         world_inv, marker = invert(setup.world), setup.marker
         points = points @ world_inv[:3, :3].T + world_inv[:3, 3]

@@ -2,7 +2,7 @@
 README, "Symbolic forward kinematics").
 
 :mod:`robokin.symbolic.derivation` derives and simplifies the matrices; it is also the only
-place that turns :mod:`robokin.expr`'s expressions into sympy.  :mod:`robokin.symbolic.check`
+place that turns :mod:`robokin.model.expr`'s expressions into sympy.  :mod:`robokin.symbolic.check`
 compares a user's matrix with the derived one.  Importing this package imports sympy.
 """
 

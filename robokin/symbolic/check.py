@@ -1,9 +1,9 @@
 """``robokin fk --check``: a user's T_N^0, read safely and compared entry by entry.
 
 The matrix file holds one row per line (4 rows, or 3 with ``0 0 0 1`` implied), entries
-separated by commas or by blanks.  Entries are parsed by :mod:`robokin.expr`'s parser, never
+separated by commas or by blanks.  Entries are parsed by :mod:`robokin.model.expr`'s parser, never
 ``eval``-ed: numbers, ``pi``, ``+ - * / **``, parentheses, the functions of
-:data:`robokin.expr.FUNCTIONS` (``sqrt sin cos tan asin acos atan atan2``), the table's
+:data:`robokin.model.expr.FUNCTIONS` (``sqrt sin cos tan asin acos atan atan2``), the table's
 parameters, ``q1 … qN`` and the short names ``c1``, ``s23`` …  Whether an entry matches is
 decided numerically at random points (joint values in [-π, π], parameters within ±50 % of
 nominal, keeping their sign) to a relative 1e-9; the difference shown is
@@ -21,8 +21,8 @@ import numpy as np
 import sympy as sp
 
 from robokin.errors import ExpressionError, MatrixError
-from robokin.expr import Expression
-from robokin.files import MiB, read_input
+from robokin.io.files import MiB, read_input
+from robokin.model.expr import Expression
 from robokin.symbolic.derivation import (
     SymbolicFK,
     Symbols,

@@ -24,9 +24,9 @@ import numpy as np
 import sympy as sp
 from sympy.simplify.fu import TR10i
 
-from robokin.dh import Offset, Table
 from robokin.errors import ExpressionError, TableError
-from robokin.expr import FUNCTIONS, Expression, Part
+from robokin.model.dh import Offset, Table
+from robokin.model.expr import FUNCTIONS, Expression, Part
 
 MAX_EXPONENT = 8  # of a power of a symbol (sympy expands sums)
 MAX_TERMS = 300  # of an expression once expanded: simplifying takes ~(terms)² work
@@ -46,7 +46,7 @@ def number(value: float) -> sp.Expr:
 
 
 def sympy_function(name: str) -> Callable[..., sp.Expr]:
-    """The sympy function of an expression function (:data:`robokin.expr.FUNCTIONS`): the
+    """The sympy function of an expression function (:data:`robokin.model.expr.FUNCTIONS`): the
     one of the same name."""
     if name not in FUNCTIONS or not callable(function := getattr(sp, name, None)):
         raise ExpressionError(f"no sympy function for {name!r}", value=name)

@@ -14,9 +14,9 @@ from typing import Any
 
 from numpy.typing import ArrayLike
 
-from robokin.dh import Table
 from robokin.errors import RobokinError
-from robokin.files import atomic_write
+from robokin.io.files import atomic_write
+from robokin.model.dh import Table
 from robokin.viz.scene import Scene, View, draw, framing, grid_lines, make_scene
 from robokin.viz.server import DEFAULT_PORT, Server, import_meshcat
 

@@ -28,11 +28,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from robokin.dh import Offset, Table, default_radius
 from robokin.errors import ViewError
-from robokin.kinematics import build_model, check_q, frame_names, frame_placements
-from robokin.spatial import Array, IntArray, transform
-from robokin.urdf import to_urdf
+from robokin.kinematics.reference import build_model, check_q, frame_names, frame_placements
+from robokin.model.dh import Offset, Table, default_radius
+from robokin.model.spatial import Array, IntArray, transform
+from robokin.urdf.write import to_urdf
 from robokin.viz.server import Server, import_meshcat
 
 FOV = 75.0  # [deg] vertical field of view of meshcat's default camera
@@ -96,7 +96,7 @@ class Scene:
         return self.drawn_predicted() + self.exaggerate * (self.points - self.predicted())
 
     def _tip(self, table: Table) -> Array:
-        from robokin.batch import fk_batch
+        from robokin.kinematics.batch import fk_batch
 
         T = fk_batch(table, self.configurations)
         if self.marker is not None:
@@ -114,7 +114,7 @@ def exaggerated(nominal: Table, table: Table, factor: float) -> Table:
     angles by their wrapped difference].  Limits and the rest are ``table``'s."""
     from dataclasses import replace
 
-    from robokin.expr import Expression
+    from robokin.model.expr import Expression
 
     def scaled(n: float, t: float, angle: bool) -> Expression:
         change = _angle_difference(t, n) if angle else t - n
@@ -179,7 +179,7 @@ def make_scene(
     ``frames`` draws the DH frames; ``fps`` [steps/s]; ``marker`` the 4×4 pose of the measured
     point in tool0 [m] (default: tool0's origin); ``exaggerate`` (> 0) scales the arm's
     difference from ``nominal`` and the residuals as drawn (the caption says so)."""
-    from robokin.tables import load_table
+    from robokin.model.tables import load_table
 
     table = arm if isinstance(arm, Table) else load_table(arm)
     ghost = nominal if isinstance(nominal, Table) or nominal is None else load_table(nominal)

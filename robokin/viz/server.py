@@ -17,7 +17,7 @@ import webbrowser
 from typing import TYPE_CHECKING, Any
 
 from robokin.errors import ViewError
-from robokin.vocabulary import DEFAULT_PORT
+from robokin.model.vocabulary import DEFAULT_PORT
 
 if TYPE_CHECKING:
     from tornado.ioloop import IOLoop

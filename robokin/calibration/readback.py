@@ -1,0 +1,249 @@
+"""What is written is what was fitted: model files read back and held to the fit's predictions.
+
+Before a calibration's outputs are put in place (README, "robokin calibrate": what it
+writes), every model file among them is read back from its text as a user's tool would --
+a URDF by Pinocchio, a table by robokin's own loader -- and must place every measured point
+(``world · T_base_tip(q) · marker``, per marker) where the fitted model does, to
+:data:`TOLERANCE`; otherwise :class:`~robokin.errors.InternalError` is raised and nothing is
+written.  ``robokin simulate --truth`` holds its truth file to the simulated points (before
+noise) the same way.
+
+To stay cheap on 10⁶ samples, a file of more than :data:`SUBSET` samples is checked on a
+seeded random subset of that many (every sample of smaller files).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from robokin.errors import InternalError, TableError
+from robokin.io.measurements import Measurements
+from robokin.model.dh import Table
+from robokin.model.spatial import Array, IntArray
+from robokin.urdf.arm import UrdfArm
+from robokin.urdf.check import pinocchio_model
+
+TOLERANCE = 1e-9  # [m] the largest difference a written file may show
+SUBSET = 2000  # samples checked per file of samples, at most
+_RANDOM_POSES = 200  # poses checked when no samples are given
+
+
+@dataclass(frozen=True)
+class Expected:
+    """Where a written model must place the measured points: joint values ``q`` ``(N, n)``
+    [rad, m], the points ``(N, K, 3)`` [m] in the instrument frame, the set-up (``world``
+    4×4 base link in the instrument frame, ``markers`` ``(K, 3)`` in the tip link [m]) and
+    how each sample is named in a message (``labels``), and what the points are
+    (``reference``)."""
+
+    q: Array = field(repr=False)
+    points: Array = field(repr=False)
+    world: Array = field(repr=False)
+    markers: Array = field(repr=False)
+    labels: tuple[str, ...] = field(repr=False)
+    reference: str = "the fit"  # what the points are, in a message
+
+
+def model_points(arm: Table | UrdfArm, q: Array, world: Array, markers: Array) -> Array:
+    """``(N, K, 3)`` points ``world · T_base_tip(q) · marker`` of an in-memory arm: a URDF
+    chain by :meth:`UrdfArm.tip_poses` (its corrected origins), a table through the step
+    chain the calibration evaluates (:func:`robokin.calibration.simulation.true_points`, nothing
+    moved)."""
+    if isinstance(arm, UrdfArm):
+        return _points(arm.tip_poses(q), world, markers)
+    from robokin.calibration.simulation import true_points
+
+    return true_points(arm, q, world=world, markers=markers)[0]
+
+
+def _subset(m: Measurements, seed: int) -> tuple[IntArray, list[str]]:
+    """Rows of ``m`` to check (all, or a seeded random :data:`SUBSET`) and their labels."""
+    rows = np.arange(m.n_samples)
+    if m.n_samples > SUBSET:
+        rows = np.sort(np.random.default_rng(seed).choice(m.n_samples, SUBSET, replace=False))
+    labels = []
+    for r in rows:
+        where = [m.source] if m.source else []
+        if m.lines is not None:
+            where.append(f"line {int(m.lines[r])}")
+        labels.append(f"{int(m.index[r])}" + (f" ({' '.join(where)})" if where else ""))
+    return rows, labels
+
+
+def fitted(
+    arm: Table | UrdfArm,
+    frames: dict[str, Array],
+    samples: Sequence[Measurements],
+    residuals: Array | None = None,
+) -> Expected:
+    """Where the fitted model (``arm``, with the set-up ``frames``) places the points of
+    ``samples``' poses.  ``residuals``: the residuals (predicted − measured, ``(N · K, 3)``
+    [m]) of the first of ``samples`` when it is the fitted one: the model is then first
+    held to the fit's own predictions.  Without samples, seeded random poses within the
+    limits are checked."""
+    world = frames["world"]
+    names = [f for f in frames if f.startswith("marker")]
+    markers = np.array([frames[f][:3, 3] for f in names]).reshape(-1, 3)
+    qs, labels = [], []
+    for k, m in enumerate(samples):
+        rows, names_k = _subset(m, k)
+        qs.append(m.q[rows])
+        labels += names_k
+    if not qs:
+        lower, upper = arm.limits()
+        lo = np.maximum(np.minimum(lower, upper), -np.pi)  # finite, and in order
+        hi = np.minimum(np.maximum(lower, upper), np.pi)
+        qs.append(np.random.default_rng(0).uniform(lo, hi, (_RANDOM_POSES, arm.n)))
+        labels += [f"{k} (a random pose)" for k in range(_RANDOM_POSES)]
+    q = np.concatenate(qs)
+    points = model_points(arm, q, world, markers)
+    if residuals is not None:  # the first sample set's rows lead q (and points)
+        m = samples[0]
+        rows, first = _subset(m, 0)
+        fit = (m.points + residuals.reshape(m.n_samples, -1, 3))[rows]
+        _compare("the calibrated model", points[: len(rows)], fit, first)
+    return Expected(q, points, world, markers, tuple(labels))
+
+
+def simulated(
+    table: Table | UrdfArm,
+    true_values: Mapping[str, float],
+    m: Measurements,
+    world: Array | None,
+    markers: Array | None,
+) -> Expected:
+    """Where ``robokin simulate`` put the points of ``m`` before noise (its true arm
+    ``table`` with ``true_values``, ``world`` and ``markers`` as
+    :func:`robokin.calibration.simulation.simulate` takes them)."""
+    from robokin.calibration.simulation import true_points
+
+    rows, labels = _subset(m, 0)
+    points, world, markers = true_points(
+        table, m.q[rows], true_values, world=world, markers=markers
+    )
+    reference = "the simulated points (before noise)"
+    return Expected(m.q[rows], points, world, markers, tuple(labels), reference)
+
+
+def _compare(
+    what: str, got: Array, want: Array, labels: Sequence[str], reference: str = "the fit"
+) -> None:
+    """Raise :class:`InternalError` where ``got`` is more than :data:`TOLERANCE` from
+    ``want`` (both ``(N, K, 3)``)."""
+    gap = np.sqrt(np.max(np.sum((got - want) ** 2, axis=2), axis=1))
+    worst = int(np.argmax(gap)) if len(gap) else 0
+    if len(gap) and not gap[worst] <= TOLERANCE:  # NaN is a difference too
+        sample = labels[worst]
+        raise InternalError(
+            f"internal error: {what} predicts sample {sample} {gap[worst]:.3g} m away from"
+            f" {reference}; please report"
+        )
+
+
+def check_files(files: Sequence[tuple[Path, str | bytes]], arm: Table | UrdfArm,
+                expected: Expected) -> None:  # fmt: skip
+    """Read every model file among ``files`` (``*.urdf``, ``*.toml``) back from its text and
+    hold it to ``expected``; raises :class:`InternalError` naming the file and the sample."""
+    for path, content in files:
+        suffix = Path(path).suffix.lower()
+        if suffix not in (".urdf", ".toml"):
+            continue
+        text = content.decode("utf-8") if isinstance(content, bytes) else content
+        if suffix == ".urdf":
+            tips = _urdf_tips(text, arm, expected.q)
+        elif suffix == ".toml":
+            tips = _table_tips(text, str(path), expected.q)
+        points = _points(tips, expected.world, expected.markers)
+        name = f"the written {Path(path).name}"
+        _compare(name, points, expected.points, expected.labels, expected.reference)
+
+
+def _points(tips: Array, world: Array, markers: Array) -> Array:
+    """``(N, K, 3)``: ``world · tip · marker`` for tip poses ``(N, 4, 4)``."""
+    T = np.einsum("ij,njk->nik", world, tips)
+    return np.einsum("nij,kj->nki", T[:, :3, :3], markers) + T[:, None, :3, 3]
+
+
+def _table_tips(text: str, source: str, q: Array) -> Array:
+    """tool0 in base_link of a table file's text, by robokin's own loader and kernels."""
+    from robokin.kinematics.batch import fk_batch
+    from robokin.model.tables import parse_table
+
+    return fk_batch(parse_table(text, source), q)
+
+
+def _urdf_tips(text: str, arm: Table | UrdfArm, q: Array) -> Array:
+    """``T_base_tip`` of a URDF's text by Pinocchio: for a URDF chain its ``base`` and
+    ``tip`` links with its joints by name (other joints at zero); for a table's URDF
+    ``base_link`` to ``tool0`` with every moving joint in order."""
+    import pinocchio as pin
+
+    try:
+        model = pinocchio_model(text, None)
+    except TableError as exc:
+        if isinstance(arm, UrdfArm):  # urdfdom refuses the input too: the file's fault
+            pinocchio_model(arm.text, arm.source)
+        raise InternalError(
+            f"internal error: Pinocchio cannot read the written URDF ({exc}); please report"
+        ) from None
+    data = model.createData()
+    if isinstance(arm, UrdfArm):
+        base, tip = arm.chain.base, arm.chain.tip
+        ids = [model.getJointId(name) for name in arm.joint_names]
+    else:
+        base, tip = "base_link", "tool0"
+        ids = list(range(1, model.njoints))
+    if len(ids) != q.shape[1] or any(j >= model.njoints for j in ids):
+        raise InternalError(
+            "internal error: the written URDF does not have the fitted chain's joints;"
+            " please report"
+        )
+    base_id, tip_id = model.getFrameId(base), model.getFrameId(tip)
+    followers = _followers(text, model, ids)
+    out = np.empty((len(q), 4, 4))
+    x = pin.neutral(model)
+    for n, values in enumerate(q):
+        moved = list(zip(ids, values, strict=True))
+        moved += [(j, m * values[k] + c) for j, (k, m, c) in followers.items()]
+        for j, value in moved:
+            at = model.idx_qs[j]
+            if model.nqs[j] == 2:  # a continuous joint: (cos, sin)
+                x[at : at + 2] = np.cos(value), np.sin(value)
+            else:
+                x[at] = value
+        pin.framesForwardKinematics(model, data, x)
+        out[n] = (data.oMf[base_id].actInv(data.oMf[tip_id])).homogeneous
+    return out
+
+
+def _followers(text: str, model: Any, ids: Sequence[int]) -> dict[int, tuple[int, float, float]]:
+    """The mimic joints of the file that follow a joint of the chain: Pinocchio's joint id
+    → (the leader's column in ``q``, multiplier, offset), the follower moving as
+    ``multiplier · leader + offset`` (Pinocchio reads them as independent joints)."""
+    from lxml import etree
+
+    from robokin.urdf.edit import xml_bytes
+
+    column = {model.names[j]: k for k, j in enumerate(ids)}
+    root = etree.fromstring(xml_bytes(text), etree.XMLParser(huge_tree=True))
+    direct = {}
+    for joint in root.findall("joint"):
+        mimic, name = joint.find("mimic"), joint.get("name")
+        if mimic is not None and model.existJointName(name):
+            factor, offset = float(mimic.get("multiplier", "1")), float(mimic.get("offset", "0"))
+            direct[name] = (mimic.get("joint"), factor, offset)
+    out = {}
+    for name, (leader, factor, offset) in direct.items():
+        seen = {name}
+        while leader not in column and leader in direct and leader not in seen:
+            seen.add(leader)  # a follower of a follower: it moves with the first leader
+            up, up_factor, up_offset = direct[leader]
+            leader, factor, offset = up, factor * up_factor, factor * up_offset + offset
+        if leader in column:
+            out[model.getJointId(name)] = (column[leader], factor, offset)
+    return out

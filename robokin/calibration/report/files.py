@@ -1,0 +1,232 @@
+"""The files a calibration writes: calibrated table and URDF, ``calibration.json``, the plot
+and ``calibration.html`` (:mod:`robokin.calibration.report.html`).
+
+Everything is rendered in memory first; every model file is read back and must predict the
+measurements as the fit did (:mod:`robokin.calibration.readback`); the files are then written
+atomically (all or none), ``calibration.json`` last with their SHA-256
+(:mod:`robokin.io.provenance`), so a failure leaves no partial output and a folder whose JSON
+does not match its files is detectable; the nominal table and URDF are never touched.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from robokin.calibration.result import CalibrationResult
+from robokin.errors import CalibrationError
+from robokin.io.files import atomic_write, atomic_write_all, json_text, refuse_overwriting_inputs
+from robokin.model.dh import Table
+from robokin.model.spatial import Array
+from robokin.model.tables import dump_table
+from robokin.urdf.write import to_urdf
+
+if TYPE_CHECKING:
+    from robokin.io.measurements import Measurements
+
+
+def file_stem(name: str) -> str:
+    """A file-name-safe form of an arm name."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._") or "arm"
+
+
+def display_unit(size: float) -> tuple[str, float]:
+    """The unit a length of about ``size`` [m] reads best in, and metres → that unit."""
+    if size >= 1.0:
+        return "m", 1.0
+    return ("mm", 1e3) if size >= 1e-4 else ("µm", 1e6)
+
+
+def data_unit(result: CalibrationResult) -> tuple[str, float]:
+    """The unit of a calibration's figures (the plot's, the report page's): that of the
+    larger RMS 3-D error, before or after; and metres → that unit."""
+    return display_unit(float(np.sqrt(max(result.mse_before, result.mse_after))))
+
+
+@dataclass(frozen=True)
+class PlotData:
+    """What the plot shows, in ``unit`` (``m``, ``mm`` or ``µm``): ``objective``, the RMS
+    3-D error per function evaluation; ``before``, ``after``, the 3-D error of each sample;
+    ``bins``, the histogram's edges; ``beyond``, how many errors lie past its last edge."""
+
+    unit: str
+    objective: Array
+    before: Array
+    after: Array
+    bins: Array
+    beyond: int
+
+
+def plot_data(result: CalibrationResult) -> PlotData:
+    """What :func:`plot_png` draws, in the unit of the data's size: the RMS 3-D error per
+    function evaluation, and the histogram of the 3-D errors before and after (its range
+    covers the largest error unless a few outliers would squeeze the rest; then it is
+    clipped and says how many it leaves out)."""
+    before = _lengths(result.residuals_before)
+    after = _lengths(result.residuals_after)
+    unit, scale = data_unit(result)
+    objective = np.sqrt(np.asarray(result.evaluations or result.history, dtype=float)) * scale
+    both = np.concatenate([before, after]) * scale
+    top, typical = float(both.max()), _percentile(both, 99.5)
+    clipped = top > 3.0 * typical and typical > 0
+    edge = 1.2 * typical if clipped else top
+    return PlotData(
+        unit=unit,
+        objective=objective,
+        before=before * scale,
+        after=after * scale,
+        bins=np.linspace(0.0, max(edge, 1e-12), 50),
+        beyond=int(np.sum(both > edge)) if clipped else 0,
+    )
+
+
+def _lengths(vectors: Array) -> Array:
+    """The lengths of ``(N, 3)`` vectors, the same to the bit as ``np.linalg.norm(vectors,
+    axis=1)`` (which sums each row's squares in this order) and four times faster."""
+    s = vectors[:, 0] * vectors[:, 0]
+    s += vectors[:, 1] * vectors[:, 1]
+    s += vectors[:, 2] * vectors[:, 2]
+    return np.sqrt(s, out=s)
+
+
+def _percentile(values: Array, q: float) -> float:
+    """The ``q`` th percentile of ``values`` (linear between the closest ranks, as
+    ``np.percentile``, whose first call imports ``numpy.ma``: 30 ms)."""
+    rank = (len(values) - 1) * q / 100.0
+    below = math.floor(rank)
+    above = min(below + 1, len(values) - 1)
+    part = np.partition(values, [below, above])
+    return float(part[below] + (part[above] - part[below]) * (rank - below))
+
+
+def plot_png(result: CalibrationResult) -> bytes:
+    """RMS 3-D error per function evaluation (log scale), and the 3-D errors before and
+    after, in the unit of the data's size (see :func:`plot_data`).
+
+    Drawn with :mod:`robokin.calibration.report.chart` (Pillow), not matplotlib, whose import alone
+    would be
+    most of a small calibration's run time (docs/benchmarks.md).
+    """
+    from robokin.calibration.report.chart import Chart, hex_colour
+
+    data = plot_data(result)
+    unit = data.unit
+    orange, grey = hex_colour("#d9531e"), hex_colour("#7f7f7f")
+    chart = Chart(1210, 462)
+    steps = np.arange(1, len(data.objective) + 1)
+    axes = chart.axes((80, 40, 590, 400), steps, data.objective, integer_x=True, log_y=True)
+    chart.line(axes, steps, data.objective, orange)
+    title = f"{result.arm}: objective per function evaluation ({result.loss} loss)"
+    chart.finish_axes(axes, title, "function evaluation", f"RMS 3-D error [{unit}], log scale")
+
+    bins = data.bins
+    counts = [np.histogram(e, bins=bins)[0] for e in (data.before, data.after)]
+    axes = chart.axes((690, 40, 1195, 400), bins, [0, max(c.max() for c in counts)])
+    axes.ylim = (0.0, axes.ylim[1])  # counts start at zero
+    rms = [np.sqrt(np.mean(e**2)) for e in (data.before, data.after)]
+    entries = [
+        (f"nominal: RMS {rms[0]:.4g} {unit}", grey, 0.55),
+        (f"calibrated: RMS {rms[1]:.4g} {unit}", orange, 0.65),
+    ]
+    for count, (_, colour, alpha) in zip(counts, entries, strict=True):
+        chart.steps(axes, bins, count, colour, alpha)
+    title = f"3-D errors before and after ({result.n_fit} samples)"
+    if data.beyond:
+        title += f"; {data.beyond} beyond {bins[-1]:.3g} {unit} not shown"
+    chart.finish_axes(axes, title, f"position error ‖p(q) − x‖ [{unit}]", "samples")
+    chart.legend(axes, entries)
+    return chart.png()
+
+
+def write_outputs(
+    result: CalibrationResult,
+    out_dir: str | Path,
+    data_path: str,
+    command: str,
+    inputs: Sequence[str | Path | None] = (),
+    samples: Sequence[Measurements] = (),
+) -> list[Path]:
+    """Write the calibration outputs into ``out_dir``; returns their paths.
+
+    For a table: the calibrated table and its URDF; for a URDF: the input file with the
+    corrected origins (``<stem>_calibrated.urdf``); then the plot and the report page
+    (``calibration.html``), and ``calibration.json`` last, with the SHA-256 of every other
+    file (:mod:`robokin.io.provenance`).  ``inputs``: the run's other input files
+    (``--validate``); ``samples``: the measurements fitted (first) and validated, which
+    every model file must predict as the fit did (:mod:`robokin.calibration.readback`; without them,
+    random poses are checked).  One run at a time writes into ``out_dir``
+    (:func:`robokin.io.provenance.output_lock`); a failure before the JSON leaves no output
+    in place.
+    """
+    from robokin.calibration.readback import check_files, fitted
+    from robokin.calibration.report.html import report_html
+    from robokin.io.provenance import Provenance, output_lock
+
+    out = Path(out_dir)
+    data = result.to_dict()
+    _json_of(data, data_path)  # a fit that is not finite is refused before anything else
+    models = _model_files(result, out, data_path, command)
+    others: list[tuple[Path, str | bytes]] = [
+        (out / "calibration.png", plot_png(result)),
+        (out / "calibration.html", report_html(result)),
+    ]
+    files = models + others
+    json_path = out / "calibration.json"
+    residuals = None
+    if samples and not result.n_holdout and samples[0].n_samples == result.n_fit:
+        residuals = result.residuals_after  # samples[0]'s: the fit's own predictions
+    check_files(files, result.table, fitted(result.table, result.frames, samples, residuals))
+    # no output may replace an input of the run (whatever link or path leads to it)
+    sources = [result.nominal_table.source, data_path, *inputs]
+    refuse_overwriting_inputs(sources, [json_path, *(p for p, _ in files)], CalibrationError)
+    with output_lock(out):
+        atomic_write_all(files)  # all, or none
+        provenance = Provenance.of(command, sources, files)
+        atomic_write(json_path, _json_of({**data, **provenance.to_dict()}, data_path))
+    return [*(p for p, _ in models), json_path, *(p for p, _ in others)]
+
+
+def _json_of(data: dict[str, Any], data_path: str) -> str:
+    try:
+        return json_text(data)
+    except ValueError:  # json refuses NaN and infinity: the fit did not stay finite
+        raise CalibrationError(
+            "the fit produced numbers that are not finite; check the data's units and size",
+            file=data_path,
+        ) from None
+
+
+def _model_files(
+    result: CalibrationResult, out: Path, data_path: str, command: str
+) -> list[tuple[Path, str | bytes]]:
+    """The calibrated model's files: the corrected URDF, or the table and its URDF."""
+    from robokin.urdf.arm import UrdfArm, corrected_urdf
+
+    if isinstance(result.table, UrdfArm):
+        name = f"{file_stem(result.table.stem)}_calibrated.urdf"
+        return [(out / name, corrected_urdf(result.table))]
+    return _table_files(result, out, data_path, command)
+
+
+def _table_files(
+    result: CalibrationResult, out: Path, data_path: str, command: str
+) -> list[tuple[Path, str | bytes]]:
+    stem = file_stem(result.arm)
+    fitted = ", ".join(f"{p.name} = {p.estimate!r}" for p in result.params)
+    comment = (
+        f"Calibrated by robokin from {data_path} ({result.n_fit} samples, {result.loss} loss).\n"
+        f"Command: {command}\n"
+        f"Fitted: {fitted}\n"
+        f"MSE {result.mse_before:.6g} -> {result.mse_after:.6g} m^2; see calibration.json."
+    )
+    assert isinstance(result.table, Table)
+    return [
+        (out / f"{stem}_calibrated.toml", dump_table(result.table, comment)),
+        (out / f"{stem}_calibrated.urdf", to_urdf(result.table)),
+    ]

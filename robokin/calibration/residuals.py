@@ -1,0 +1,312 @@
+"""The weighted residuals of a calibration and their exact Jacobian.
+
+Positions [m] are divided by σ_pos; orientation residuals, the rotation vectors of
+``R_measᵀ R_pred`` [rad], by σ_rot.  The Jacobian chains the elementary-step derivatives of
+:mod:`robokin.kinematics.serial` through the parameter model's ``D``
+(:mod:`robokin.calibration.parameters`) and,
+for orientations, through the inverse left Jacobian of SO(3)'s logarithm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import cast
+
+import numpy as np
+
+from robokin.calibration.chain_model import ParameterModel
+from robokin.calibration.least_squares import Normal
+from robokin.calibration.prior import Prior
+from robokin.io.measurements import Measurements
+from robokin.kinematics.batch import PointResiduals, _in_slices, joint_trig, tool_positions
+from robokin.kinematics.serial import evaluate
+from robokin.model.dh import Table
+from robokin.model.spatial import Array, BoolArray, log_jacobian_inverse, rotation_log
+
+_QR_ROWS = 16384  # rows per block of r_factor
+_BLOCK_SAMPLES = 4096  # samples per block of Residuals.factored (below batch.PARALLEL_MIN)
+
+
+@dataclass(frozen=True)
+class FitData:
+    """The samples as the residual function sees them."""
+
+    q: Array
+    points: Array  # (N, K, 3) [m]
+    rotations: Array | None  # (N, 3, 3)
+    # what every evaluation of the same samples shares (the joints' cos and sin)
+    memo: dict[str, Array] = field(default_factory=dict, compare=False, repr=False)
+
+
+def fit_data(m: Measurements) -> FitData:
+    """The samples of ``m`` in the form :class:`Residuals` takes."""
+    return FitData(m.q, m.points, m.rotations)
+
+
+@dataclass
+class Residuals:
+    """The weighted residual function of a model and data, with its exact Jacobian.
+
+    A plain DH table seen at tool0 (the classic calibration of link lengths) goes through the
+    compiled DH kernels of :mod:`robokin.kinematics.batch`
+    (:class:`~robokin.kinematics.batch.PointResiduals`),
+    which are several times faster than the general step chain and give the solver its
+    normal equations without holding the Jacobian; the tests hold the two to the same
+    residuals and Jacobian.
+
+    The last two points evaluated are kept (the solver's iterate and its candidate), so
+    the statistics and the result at the solution do not evaluate it again.
+    """
+
+    model: ParameterModel
+    data: FitData
+    w_pos: float
+    w_rot: float
+    history: list[float] = field(default_factory=list)  # MSE [m²] per iterate
+    evaluations: list[float] = field(default_factory=list)  # MSE [m²] per residual evaluation
+    _cache: dict[bytes, tuple[Array, Array]] = field(default_factory=dict)
+    general: bool = False  # the step chain even where the DH kernels would do
+    _errors: tuple[bytes, Array] | None = None  # the last residuals of factored, unweighted
+    _grams: dict[bytes, tuple[Array, Array]] = field(default_factory=dict)  # r, AᵀA by v
+    # rows towards nominal (robokin.calibration.prior), in the units of the weighted residuals: they
+    # enter normal and factored, never the residuals (N, width) those return
+    prior: Prior | None = None
+
+    def _dh(self, v: Array) -> PointResiduals | None:
+        """The residuals at ``v`` as the DH kernels take them, or None where they do not
+        apply."""
+        if self.general or not isinstance(self.model.table, Table):
+            return None  # not evaluating the step values only to learn that
+        _, slots, D = self.model.jacobian_slots(v)
+        form = self.model.dh_form(slots, D)
+        if form is None:
+            return None
+        table = self.model.table_at(v)
+        assert isinstance(table, Table)
+        if "trig" not in self.data.memo:  # the joints' cos and sin, the same at every point
+            self.data.memo["trig"] = joint_trig(table, self.data.q)
+        points = self.data.points[:, 0]
+        return PointResiduals(table, self.data.q, points, form, self.w_pos, self.data.memo["trig"])
+
+    def raw(self, v: Array) -> tuple[Array, Array | None]:
+        """Position errors ``(N, K, 3)`` [m] and rotation vectors ``(N, 3)`` [rad] (or None)."""
+        key, N = v.tobytes(), len(self.data.q)
+        if self.w_pos == 1.0 and self.data.rotations is None:
+            # at hand: the weighted residuals are the errors themselves
+            if self._errors is not None and self._errors[0] == key:
+                return self._errors[1].reshape(N, -1, 3), None
+            if key in self._cache:
+                return self._cache[key][0].reshape(N, -1, 3), None
+        fast = self._dh(v)
+        if fast is not None:
+            p = tool_positions(fast.table, fast.Q, trig=fast.trig)
+            return (p - fast.points)[:, None, :], None
+        values, _ = self.model.values(v)
+        e = evaluate(self.model.chain, values, self.data.q)
+        rot = None
+        if e.rotation is not None and self.data.rotations is not None:
+            rot = rotation_log(np.einsum("nki,nkj->nij", self.data.rotations, e.rotation))
+        return e.points - self.data.points, rot
+
+    def both(self, v: Array) -> tuple[Array, Array]:
+        """The weighted residuals ``(m,)`` and their Jacobian ``(m, p)`` at ``v``."""
+        key = v.tobytes()
+        if key in self._cache:
+            return self._cache[key]
+        fast = self._dh(v)
+        if fast is not None:
+            r_dh, J_dh = fast.evaluate()
+            return self._keep(key, (r_dh.ravel(), J_dh.reshape(-1, J_dh.shape[2])))
+        values, slots, D = self.model.jacobian_slots(v)
+        e = evaluate(self.model.chain, values, self.data.q, slots, contract=D)
+        N, P = len(self.data.q), D.shape[1]
+        assert e.d_points is not None
+        dp = e.d_points.reshape(N, -1, P)  # (N, 3K, P)
+        r = [(e.points - self.data.points).reshape(N, -1)]
+        J = [dp]
+        if self.w_pos != 1.0:
+            r[0] *= self.w_pos
+            J[0] *= self.w_pos
+        if e.rotation is not None and self.data.rotations is not None:
+            assert e.d_rotation is not None
+            Rm = self.data.rotations
+            phi = rotation_log(np.einsum("nki,nkj->nij", Rm, e.rotation))
+            A = log_jacobian_inverse(phi) @ Rm.transpose(0, 2, 1)
+            dr = e.d_rotation  # (N, 3, P)
+            r.append(phi * self.w_rot)
+            J.append(np.einsum("nij,njp->nip", A, dr) * self.w_rot)
+        if len(r) == 1:
+            return self._keep(key, (r[0].ravel(), J[0].reshape(-1, P)))
+        return self._keep(
+            key, (np.concatenate(r, axis=1).ravel(), np.concatenate(J, axis=1).reshape(-1, P))
+        )
+
+    def factored(
+        self, v: Array, keep: BoolArray | None = None, data_only: bool = False
+    ) -> tuple[Array, Array]:
+        """The weighted residuals ``(N, width)`` at ``v`` and the triangular factor
+        ``(P + 1, P + 1)`` of ``A = [J | r]`` over the samples ``keep`` (a mask; None: all),
+        with the prior's rows under it unless ``data_only`` (:func:`with_prior` adds them).
+
+        Block by block of samples (on :mod:`robokin.kinematics.batch`'s threads), each block's
+        Jacobian
+        reduced to its factor at once, so that the (m, P) Jacobian is never held: at 10⁶
+        samples that is hundreds of megabytes not written.  The factor's first P columns are
+        the R of J (RᵀR = JᵀJ); its Gram ``AᵀA`` holds JᵀJ, Jᵀr and rᵀr.
+        """
+        fast = self._dh(v)
+        N, P = len(self.data.q), len(v)
+        rotations = self.data.rotations is not None and self.model.orientation
+        out = np.empty((N, 3 * self.data.points.shape[1] + 3 * rotations))
+        if fast is not None and keep is None:
+            if v.tobytes() in self._grams:  # evaluated by the solver
+                out, G = self._grams[v.tobytes()]
+            else:
+                G = fast.gram(out)
+            R_aug = _gram_factor(G)
+            if R_aug is not None:
+                if self.w_pos == 1.0:
+                    self._errors = (v.tobytes(), out)
+                return out, R_aug if data_only else self._with_prior(R_aug, v)
+        blocks: dict[int, Array] = {}
+
+        def block(a: int, b: int) -> tuple[Array, Array]:
+            if fast is not None:
+                trig = None if fast.trig is None else fast.trig[a:b]
+                r, J = replace(fast, Q=fast.Q[a:b], points=fast.points[a:b], trig=trig).evaluate()
+                return r, J.reshape(-1, P)
+            d = self.data
+            turns = None if d.rotations is None else d.rotations[a:b]
+            part = FitData(d.q[a:b], d.points[a:b], turns)
+            sub = Residuals(self.model, part, self.w_pos, self.w_rot, general=self.general)
+            r, J = sub.both(v)
+            return r.reshape(b - a, -1), J
+
+        def run(a: int, b: int) -> None:
+            for start in range(a, b, _BLOCK_SAMPLES):
+                stop = min(start + _BLOCK_SAMPLES, b)
+                r, J = block(start, stop)
+                out[start:stop] = r
+                A = np.concatenate([J, r.reshape(-1, 1)], axis=1)
+                if keep is not None:
+                    A = A.reshape(stop - start, -1, P + 1)[keep[start:stop]].reshape(-1, P + 1)
+                blocks[start] = _r(A)
+
+        _in_slices(N, run)
+        stacked = np.vstack([blocks[a] for a in sorted(blocks)])  # in order: deterministic
+        if self.w_pos == 1.0 and not rotations:
+            self._errors = (v.tobytes(), out)
+        R_aug = r_factor(stacked)
+        return out, R_aug if data_only else self._with_prior(R_aug, v)
+
+    def _with_prior(self, R_aug: Array, v: Array) -> Array:
+        return with_prior(R_aug, self.prior, v)
+
+    def _keep(self, key: bytes, out: tuple[Array, Array]) -> tuple[Array, Array]:
+        while len(self._cache) >= 2:
+            self._cache.pop(next(iter(self._cache)))
+        self._cache[key] = out
+        return out
+
+    def normal(self, v: Array) -> Normal:
+        """The normal equations at ``v`` (for :func:`robokin.calibration.least_squares.
+        levenberg_marquardt`); each call records the MSE in :attr:`evaluations`."""
+        key = v.tobytes()
+        fast = None if key in self._cache else self._dh(v)
+        if fast is not None:
+            out = np.empty((len(self.data.q), 3))
+            G = fast.gram(out)
+            while len(self._grams) >= 2:  # the iterate's and the candidate's
+                self._grams.pop(next(iter(self._grams)))
+            self._grams[key] = (out, G)
+            at = Normal.of_gram(G)
+            self.evaluations.append(at.ssr / self.w_pos**2 / len(self.data.q))
+        else:
+            r, J = self.both(v)
+            self.evaluations.append(self._mse_of(r))
+            at = Normal.of(r, J)
+        return at if self.prior is None else self.prior.add_to(at, v)
+
+    def residuals(self, v: Array) -> Array:
+        """The weighted residuals at ``v`` (no derivatives unless they are at hand); each call
+        records the MSE in :attr:`evaluations`."""
+        key = v.tobytes()
+        if key in self._cache:
+            r = self._cache[key][0]
+            self.evaluations.append(self._mse_of(r))
+            return r
+        pos, rot = self.raw(v)
+        self.evaluations.append(mse(pos))
+        N = len(self.data.q)
+        r = pos.reshape(N, -1) * self.w_pos
+        if rot is not None:
+            r = np.concatenate([r, rot * self.w_rot], axis=1)
+        return r.ravel()
+
+    def jacobian(self, v: Array) -> Array:
+        r, J = self.both(v)
+        self.history.append(self._mse_of(r))  # the Jacobian is evaluated once per iterate
+        return J
+
+    def _mse_of(self, r: Array) -> float:
+        """The position MSE [m²] behind weighted residuals ``r`` (their first 3K per sample)."""
+        positions = r.reshape(len(self.data.q), -1)[:, : 3 * self.data.points.shape[1]]
+        return mse(positions / self.w_pos)
+
+
+def with_prior(R_aug: Array, prior: Prior | None, v: Array) -> Array:
+    """The factor of ``[J | r]`` with the prior's rows at ``v`` under it (``R_aug``: one
+    without them)."""
+    if prior is None or not len(prior.columns):
+        return R_aug
+    return r_factor(np.vstack([R_aug, prior.factor_rows(v)]))
+
+
+def mse(errors: Array) -> float:
+    """Mean over samples (and markers) of the squared 3-D position error [m²]."""
+    flat = errors.reshape(-1, 3)
+    return float(np.einsum("ij,ij->", flat, flat)) / flat.shape[0]
+
+
+def _gram_factor(G: Array) -> Array | None:
+    """The triangular factor of ``A = [J | r]`` from its Gram ``G = AᵀA`` (Cholesky), or None
+    when the column-scaled J's condition number is :data:`GRAM_CONDITION` or more.
+
+    Below that the factor's singular values and the inverse it gives are as accurate as a QR
+    of A (relative error about 1e-16 × the condition number squared, below 1e-10); above it
+    a QR keeps what the rank decisions of :mod:`robokin.calibration.identifiability` need.
+    """
+    P = G.shape[0] - 1
+    d = np.sqrt(np.diag(G)[:P])
+    if not np.all(d > 0.0):
+        return None
+    w = np.linalg.eigvalsh(G[:P, :P] / np.outer(d, d))
+    if not w[0] > 0.0 or w[-1] / w[0] >= GRAM_CONDITION**2:
+        return None
+    R = np.linalg.cholesky(G[:P, :P]).T
+    c = np.linalg.solve(R.T, G[:P, P])  # Qᵀr
+    out = np.zeros((P + 1, P + 1))
+    out[:P, :P], out[:P, P] = R, c
+    out[P, P] = np.sqrt(max(float(G[P, P] - c @ c), 0.0))  # the part of r outside J's span
+    return out
+
+
+GRAM_CONDITION = 1e3  # the scaled condition number up to which the Gram's factor is used
+
+
+def r_factor(A: Array) -> Array:
+    """The p × p triangular factor R of a tall ``A = QR`` (up to the signs of its rows).
+
+    By blocks of rows, then once more on their stacked factors: each block's work stays in
+    cache, which makes it about three times faster than one QR of a (3N, p) array.
+    """
+    if A.shape[0] <= 2 * _QR_ROWS:
+        return _r(A) if A.shape[0] >= A.shape[1] else A
+    blocks = [_r(A[k : k + _QR_ROWS]) for k in range(0, len(A), _QR_ROWS)]
+    return _r(np.vstack(blocks))
+
+
+def _r(A: Array) -> Array:
+    """``R`` of ``A = QR`` (numpy's stubs type every mode of qr as QRResult; mode="r" gives
+    the array)."""
+    return cast(Array, np.linalg.qr(A, mode="r"))

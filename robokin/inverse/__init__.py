@@ -1,0 +1,2 @@
+"""Inverse kinematics: the chain it drives (``arm``), the solver (``solve``), closed forms
+(``closed_form``), its files (``files``) and the compiled kernel (``_numba``)."""

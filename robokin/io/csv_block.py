@@ -1,0 +1,209 @@
+"""The fast path of the CSV readers: the body of a file parsed as one block of numbers.
+
+The readers (measurements, pose files, IK targets) hand a file's body here first.  The
+answer is None as soon as anything is not plain — a quote, a ragged line, a cell that is
+not a number, a line longer than the csv module's field limit — and the reader then goes
+through its validating path, which names the line of the problem.  When the answer is a
+block, it holds exactly what the validating reader would read: every line has the header's
+number of cells (its commas are counted), blank lines and ``#`` comments are skipped as the
+validating readers skip them, and each parser used here converts a cell to the double
+nearest its decimal value, as Python's ``float`` does.  What a reader checks beyond that
+(finite values, limits, whole and distinct indices) it checks on the block.
+
+Bodies from :data:`POLARS_FROM` bytes go to polars' CSV reader (about 2 ns a byte, its
+import 0.1 s once), smaller ones — and all of them where polars is not installed — to
+numpy's ``loadtxt`` (about 15 ns a byte), whose import is paid already: a 10⁶-row file of
+120 MiB takes polars about 0.25 s and ``loadtxt`` 1.5 s (docs/benchmarks.md, "Reading a
+measurements file").  Both convert a decimal to the nearest double, as ``float`` does
+(tests/test_measurements.py checks it on hard cases).  The whole-buffer checks here run on
+the bytes in C (``find``, numpy's compare and count in chunks): a few per cent of the parse.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+
+from robokin.model.spatial import Array, IntArray
+
+POLARS_FROM = 8 * 1024 * 1024  # [bytes] a body from this size is parsed by polars
+
+
+@dataclass(frozen=True)
+class Block:
+    """``values`` ``(N, width)``: the used columns as numbers (zeros in the others);
+    ``lines`` ``(N,)``: each row's line in the file."""
+
+    values: Array
+    lines: IntArray
+
+
+def case_hint(missing: str, header: list[str]) -> str:
+    """``; column names are lower case (X is not x)`` when ``header`` holds the missing
+    column's name in other letters' case, else nothing: an easy slip to make, and a hard one
+    to see in ``missing column 'x'``."""
+    given = [name for name in header if name.strip().lower() == missing and name != missing]
+    return f"; column names are lower case ({given[0]} is not {missing})" if given else ""
+
+
+def header_of(data: bytes) -> tuple[int, int, str] | None:
+    """The first line of ``data`` that is neither blank nor a ``#`` comment: its number, the
+    offset of the line after it, and its text; None when there is none."""
+    pos, number = 0, 1
+    while True:
+        end = data.find(b"\n", pos)
+        stop = len(data) if end < 0 else end
+        line = data[pos:stop].decode()
+        if line.strip() and not line.startswith("#"):
+            return number, min(stop + 1, len(data)), line
+        if end < 0:
+            return None
+        pos, number = end + 1, number + 1
+
+
+def ragged_row(
+    cells: int, header: list[str], line: int, header_line: int, first: bool
+) -> tuple[str, int]:
+    """The message and line of a row of ``cells`` cells under ``header`` that has another
+    number: the header is blamed when it ends with an empty name and the first row has one
+    cell fewer (a trailing comma on the header line), the row otherwise."""
+    width = len(header)
+    if first and cells == width - 1 and header and not header[-1]:
+        return (
+            f"the header ends with a comma: it names {width} columns where the rows have"
+            f" {cells} (remove the trailing comma)",
+            header_line,
+        )
+    return f"ragged row: {cells} cells where the header has {width}", line
+
+
+def numeric_block(data: bytes, start: int, first_line: int, width: int,
+                  used: list[int]) -> Block | None:  # fmt: skip
+    """The rows of ``data[start:]`` (UTF-8, lines ended by LF; its first line is line
+    ``first_line`` of the file), ``width`` cells each, the columns ``used`` parsed as
+    numbers; None when the body is not plain numbers (see the module's text)."""
+    end = len(data)
+    while end > start and data[end - 1] == 10:  # trailing blank lines
+        end -= 1
+    if data.find(b'"', start, end) >= 0:
+        return None  # quoted cells: the csv module's rules
+    rows = _plain_rows(data, start, end, width)
+    if rows is None:  # comments or blank lines: dropped as the validating readers drop them
+        parts = data[start:end].split(b"\n")
+        keep = [k for k, part in enumerate(parts) if part.strip() and part[0] != 35]
+        data, start = b"\n".join(parts[k] for k in keep), 0
+        end = len(data)
+        if data.count(b",") != len(keep) * (width - 1):
+            return None  # some line has the wrong number of cells
+        rows = np.array(keep, dtype=int)
+    if len(rows) == 0:
+        return Block(np.empty((0, width)), rows)
+    if _longer_line(data, start, end, csv.field_size_limit()):
+        return None  # the validating reader refuses the cell beyond the limit
+    parse = _polars if _use_polars(end - start) else _loadtxt
+    values = parse(data, start, end, len(rows), width, used)
+    if values is None:
+        return None
+    if len(used) < width:
+        full = np.zeros((len(rows), width))
+        full[:, used] = values
+        values = full
+    return Block(values, first_line + rows)
+
+
+CHUNK = 1 << 22  # [bytes] scanned at a time
+
+
+def _plain_rows(data: bytes, start: int, end: int, width: int) -> IntArray | None:
+    """``0 … N−1`` for the N lines of ``data[start:end]`` when it has no ``#`` and as many
+    commas as N lines of ``width`` cells have (so no blank line, or a line of the wrong
+    width beside it, which the parser refuses); else None."""
+    if start == end:
+        return np.empty(0, dtype=int)
+    if data.find(b"#", start, end) >= 0:
+        return None
+    chars = np.frombuffer(data, dtype=np.uint8, count=end - start, offset=start)
+    scratch = np.empty(min(CHUNK, len(chars)), dtype=bool)
+    lines, commas = 1, 0
+    for k in range(0, len(chars), CHUNK):  # in chunks: no array of the body's size
+        part = chars[k : k + CHUNK]
+        found = scratch[: len(part)]
+        lines += int(np.count_nonzero(np.equal(part, 10, out=found)))
+        commas += int(np.count_nonzero(np.equal(part, 44, out=found)))
+    return np.arange(lines) if commas == lines * (width - 1) else None
+
+
+def _longer_line(data: bytes, start: int, end: int, limit: int) -> bool:
+    """Whether a line of ``data[start:end]`` is longer than ``limit`` [bytes]: jumping
+    from line to line by up to ``limit`` bytes at a time."""
+    pos = start
+    while end - pos > limit:
+        newline = data.rfind(b"\n", pos, pos + limit + 1)
+        if newline < 0:
+            return True
+        pos = newline + 1
+    return False
+
+
+def _use_polars(size: int) -> bool:
+    if "polars" not in sys.modules and size < POLARS_FROM:
+        return False
+    try:
+        import polars  # noqa: F401
+    except (ImportError, OSError):  # not installed, or its library does not load here
+        return False
+    return True
+
+
+def _polars(data: bytes, start: int, end: int, n: int, width: int,
+            used: list[int]) -> Array | None:  # fmt: skip
+    """The used columns of the ``n`` lines of ``data[start:end]`` by polars, or None.  A
+    line with more cells than ``width`` is an error to it and one with fewer has nulls, so
+    with the commas' count right every line has ``width`` cells."""
+    import polars as pl
+
+    skip = data.count(b"\n", 0, start)  # lines before the body: polars skips them raw
+    schema = {f"c{k}": pl.Float64 if k in used else pl.String for k in range(width)}
+    try:
+        frame = pl.read_csv(data, has_header=False, schema=schema, skip_lines=skip, n_rows=n,
+                            quote_char=None, comment_prefix=None, truncate_ragged_lines=False,
+                            raise_if_empty=False, columns=used)  # fmt: skip
+    except pl.exceptions.PolarsError:
+        return None
+    if frame.height != n or frame.null_count().sum_horizontal().item() != 0:
+        return None
+    values = np.empty((n, len(used)))  # numpy's memory: polars' allocator keeps what it frees
+    for k in range(len(used)):
+        values[:, k] = frame.to_series(k).to_numpy()
+    return values
+
+
+# The information separators, which numpy's loadtxt takes for white space around a number
+# (Python's str.isspace) but float() refuses; polars refuses them too
+_LOADTXT_SPACE = (b"\x1c", b"\x1d", b"\x1e", b"\x1f")
+
+
+def _loadtxt(data: bytes, start: int, end: int, n: int, width: int,
+             used: list[int]) -> Array | None:  # fmt: skip
+    """The used columns of the ``n`` lines of ``data[start:end]`` by numpy's ``loadtxt``,
+    or None.  Reading every column, it refuses a line whose number of cells differs from
+    the first's; with the commas' count right, every line then has ``width`` cells.  With
+    some columns unused, the cells are counted here."""
+    if any(data.find(c, start, end) >= 0 for c in _LOADTXT_SPACE):
+        return None  # loadtxt strips them around a number as space; float() refuses them
+    if len(used) < width and any(line.count(b",") != width - 1
+                                 for line in data[start:end].split(b"\n")):  # fmt: skip
+        return None
+    stream = io.BytesIO(data)  # shares the bytes; read (and decoded) a chunk at a time
+    stream.seek(start)
+    text = io.TextIOWrapper(stream, encoding="utf-8", newline="\n")
+    try:
+        values = np.loadtxt(text, delimiter=",", comments=None, quotechar=None, ndmin=2,
+                            max_rows=n, usecols=None if len(used) == width else used)  # fmt: skip
+    except ValueError:
+        return None
+    return values if values.shape == (n, len(used)) else None

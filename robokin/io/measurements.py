@@ -1,0 +1,568 @@
+"""Measurement files: CSV in and out, as instruments write them.
+
+A file has a header naming its columns, found by name in any order:
+
+- ``q1 … qN`` — the joint values (revolute in ``angles``, prismatic in ``units``); of a URDF
+  chain, its independent joints (a mimic joint follows its leader's column);
+- ``x, y, z`` — the measured point, or ``x1, y1, z1, …, xK, yK, zK`` for K markers;
+- optionally ``roll, pitch, yaw`` (with one marker) — the measured frame's orientation,
+  ``R = Rz(yaw) Ry(pitch) Rx(roll)``;
+- optionally ``index`` (or an empty first name, as pandas writes it).
+
+Other columns are ignored (and named once in a note); lines starting with ``#`` are
+comments.  Values are converted to metres and radians on reading.  The happy path is parsed
+as one block by a C parser (:mod:`robokin.io.csv_block`); any problem sends the file through
+the validating reader, which names the line it is on.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+import math
+import re
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from robokin.errors import MeasurementError, RobokinError
+from robokin.io.csv_block import case_hint, header_of, numeric_block, ragged_row
+from robokin.io.files import MiB, atomic_write, not_utf8, read_input
+from robokin.model.dh import Table
+from robokin.model.spatial import Array, IntArray, matrices_to_rpy, rpy_to_matrices
+from robokin.model.units import ANGLE_UNITS, LENGTH_UNITS
+
+if TYPE_CHECKING:
+    from robokin.urdf.arm import UrdfArm
+
+log = logging.getLogger(__name__)
+
+UNITS = LENGTH_UNITS  # position units: metres per unit (robokin.model.units, one place)
+ANGLES = ANGLE_UNITS  # angle units: radians per unit
+_INDEX_NAMES = ("index", "")
+CSV_LIMIT = 1024 * MiB  # [bytes] a larger CSV is refused before it is read (10⁶ samples ≈ 120 MiB)
+LARGEST = 1e15  # a value beyond this (in any unit) is not a measurement: its square overflows
+_JOINT = re.compile(r"q(\d+)\Z")
+_MARKER = re.compile(r"([xyz])(\d+)\Z")
+_RPY = ("roll", "pitch", "yaw")
+
+
+@dataclass(frozen=True)
+class Measurements:
+    """Samples: joint values ``q`` ``(N, n)`` [rad, m], measured points ``x`` ``(N, 3K)`` [m]
+    (``x1, y1, z1, x2, …`` for K markers) and, optionally, measured orientations
+    ``rotations`` ``(N, 3, 3)`` of the (single) marker's frame; ``index`` ``(N,)`` the
+    samples' indices (the file's ``index`` column, else 0 … N−1); ``source`` the file;
+    ``lines`` ``(N,)`` each sample's line in it (None when not read from a file);
+    ``columns`` the file's header name of each joint's column (``q3``, ``arm_3_joint``;
+    None when not read from a file) and ``ignored`` the columns the reader did not use."""
+
+    index: IntArray = field(repr=False)
+    q: Array = field(repr=False)
+    x: Array = field(repr=False)
+    source: str | None = None
+    rotations: Array | None = field(default=None, repr=False)
+    lines: IntArray | None = field(default=None, repr=False, compare=False)  # each sample's line
+    # the file's header name of each joint's column (q3, arm_3_joint), and the columns the
+    # reader ignored (None, (): not read from a file)
+    columns: tuple[str, ...] | None = field(default=None, repr=False, compare=False)
+    ignored: tuple[str, ...] = field(default=(), repr=False, compare=False)
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.q.shape[0])
+
+    @property
+    def n_markers(self) -> int:
+        return int(self.x.shape[1]) // 3
+
+    @property
+    def points(self) -> Array:
+        """``(N, K, 3)`` measured points [m]."""
+        return self.x.reshape(self.n_samples, self.n_markers, 3)
+
+    def take(self, rows: IntArray) -> Measurements:
+        """The samples ``rows`` (indices) only."""
+        rotations = None if self.rotations is None else self.rotations[rows]
+        lines = None if self.lines is None else self.lines[rows]
+        return Measurements(self.index[rows], self.q[rows], self.x[rows], self.source,
+                            rotations, lines, self.columns, self.ignored)  # fmt: skip
+
+    def pose_ids(self) -> IntArray:
+        """``(N,)`` each sample's pose, numbered 0 … P−1 in order of first appearance: rows
+        whose joint values are identical (bit for bit) are repeated measurements of one pose,
+        so a held-out set or a cross-validation fold takes a pose's rows together."""
+        return pose_ids(self.q)
+
+    @property
+    def n_poses(self) -> int:
+        """How many distinct poses the samples hold (see :meth:`pose_ids`)."""
+        return int(pose_ids(self.q).max()) + 1 if self.n_samples else 0
+
+
+def pose_ids(q: Array) -> IntArray:
+    """``(N,)`` the pose of each row of joint values ``q`` ``(N, n)``, numbered 0 … P−1 in
+    order of first appearance (see :meth:`Measurements.pose_ids`)."""
+    if len(q) == 0:
+        return np.zeros(0, dtype=np.intp)
+    first_joint = np.sort(q[:, 0])
+    if not np.any(first_joint[1:] == first_joint[:-1]):
+        # no two rows share q1, so none repeats: each row its own pose, skipping the sort
+        # of whole rows (about 1 s at 10⁶ samples, against tens of ms for this check)
+        return np.arange(len(q), dtype=np.intp)
+    _, first, inverse = np.unique(q, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")  # number the poses as the file meets them
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return np.asarray(rank[inverse.reshape(-1)], dtype=np.intp)
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Column positions of a header."""
+
+    width: int
+    index: int | None
+    q: list[int]
+    x: list[int]  # 3K positions, marker by marker
+    rpy: list[int] | None
+    names: list[str]
+
+    @property
+    def used(self) -> list[int]:
+        """The columns read (others are ignored), in file order."""
+        index = [] if self.index is None else [self.index]
+        return sorted({*index, *self.q, *self.x, *(self.rpy or [])})
+
+    @property
+    def ignored(self) -> tuple[str, ...]:
+        """The names of the columns not read ("(unnamed)" for a blank one), in file order."""
+        used = set(self.used)
+        return tuple(h or "(unnamed)" for k, h in enumerate(self.names) if k not in used)
+
+
+def read_csv_bytes(path: str | Path, error_class: type[RobokinError] = MeasurementError) -> bytes:
+    """The bytes of a CSV file: a regular file of at most :data:`CSV_LIMIT` bytes, UTF-8 (a
+    byte-order mark is dropped), lines ended by LF, CR LF or CR, given back ended by LF;
+    raises ``error_class``."""
+    file = str(path)
+    raw = read_input(path, limit=CSV_LIMIT, error_class=error_class)
+    if b"\0" in raw:
+        raise error_class("not a text file (it holds binary data)", file=file)
+    if not raw.isascii():  # ASCII is UTF-8 already
+        try:
+            raw = raw.decode("utf-8-sig").encode()
+        except UnicodeDecodeError as exc:
+            raise not_utf8(raw, exc, error_class, file) from None
+    if b"\r" in raw:  # universal newlines: CR LF and a lone CR (old Mac files) end a line
+        raw = raw.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+    return raw
+
+
+def read_csv_text(path: str | Path, error_class: type[RobokinError] = MeasurementError) -> str:
+    """The text of a CSV file (see :func:`read_csv_bytes`); raises ``error_class``."""
+    return read_csv_bytes(path, error_class).decode()
+
+
+def read_measurements(
+    path: str | Path,
+    table: Table | UrdfArm,
+    *,
+    units: str = "m",
+    angles: str = "rad",
+    allow_duplicate_markers: bool = False,
+) -> Measurements:
+    """Read and validate a measurements CSV for ``table``; raises :class:`MeasurementError`.
+
+    ``path``: the CSV (columns by header name: ``q1 … qN``, ``x, y, z`` or ``x1 … zK``,
+    optionally ``roll, pitch, yaw`` and ``index``; see the README); ``table``: the arm the
+    joint columns belong to (a :class:`Table` or a URDF chain).  ``units`` (``"m"`` or
+    ``"mm"``) is the unit of positions and prismatic joint values, ``angles`` (``"rad"`` or
+    ``"deg"``) that of revolute joint values and orientations.  Returns
+    :class:`Measurements` in metres and radians.  Raises :class:`MeasurementError` with the
+    file and line of the first problem, and for two marker columns that are the same point
+    (:func:`same_markers`) unless ``allow_duplicate_markers``.
+    """
+    file = str(path)
+    if units not in UNITS:
+        raise MeasurementError(f"units must be one of {', '.join(UNITS)}, got {units!r}")
+    if angles not in ANGLES:
+        raise MeasurementError(f"angles must be one of {', '.join(ANGLES)}, got {angles!r}")
+    data = read_csv_bytes(path)
+    found = header_of(data)
+    if found is None:
+        raise MeasurementError("empty file: expected a header and samples", file=file, line=1)
+    header_line, body, header_text = found
+    header = [h.strip() for h in _cells(header_text, file, header_line)]
+    layout = _columns(header, table, file, header_line)
+    block = numeric_block(data, body, header_line + 1, layout.width, layout.used)
+    if block is not None and _valid(block.values, layout):
+        values, numbers = block.values, block.lines
+        del data  # the file's bytes, no longer needed (a 10⁶-row file: 120 MiB)
+    else:  # the validating reader names the problem
+        lines = data.decode().split("\n")
+        values = _checked_values(lines, header_line, layout, file)
+        numbers = np.array([k for k, line in enumerate(lines[header_line:], start=header_line + 1)
+                            if line.strip() and not line.startswith("#")], dtype=int)  # fmt: skip
+    if values.shape[0] == 0:
+        raise MeasurementError(
+            "no samples: the file has a header but no rows", file=file, line=header_line
+        )
+    measurements = _assemble(values, layout, table, file, units, angles)
+    columns = tuple(layout.names[k] for k in layout.q)
+    if not allow_duplicate_markers:
+        _refuse_same_markers(measurements, file, header_line)
+    return replace(measurements, lines=numbers, columns=columns, ignored=layout.ignored)
+
+
+# Two marker columns closer than this on average [m] are one point measured twice: markers
+# are spheres of 6 mm (motion capture) to 12.7 mm (a tracker's reflector) or more, so two
+# centres are never closer than that, while two readings of one marker with noise σ per axis
+# are about 2.3 σ apart on average (under 5 mm up to σ ≈ 2 mm).
+DUPLICATE_DISTANCE = 5e-3
+
+
+def _refuse_same_markers(m: Measurements, file: str, line: int) -> None:
+    """Raises :class:`MeasurementError` (at the header's ``line``) for two marker columns
+    that are the same point (:func:`same_markers`)."""
+    same = same_markers(m)
+    if same is None:
+        return
+    j, k, distance = same
+    raise MeasurementError(
+        f"markers {j} and {k} (x{j}, y{j}, z{j} and x{k}, y{k}, z{k}) are the same point:"
+        f" {distance * 1e3:.3g} mm apart on average, closer than two markers can be"
+        f" mounted ({DUPLICATE_DISTANCE * 1e3:g} mm); fitted as two they would count one"
+        " point twice (allow_duplicate_markers=True fits them anyway)",
+        file=file, line=line, arguments=("allow_duplicate_markers",),
+    )  # fmt: skip
+
+
+def same_markers(m: Measurements) -> tuple[int, int, float] | None:
+    """The first pair of markers (numbered from 1) whose measured points are on average
+    closer than :data:`DUPLICATE_DISTANCE`, with that mean distance [m]; else None."""
+    points = m.points
+    for j in range(m.n_markers):
+        for k in range(j + 1, m.n_markers):
+            distance = float(np.linalg.norm(points[:, j] - points[:, k], axis=1).mean())
+            if distance < DUPLICATE_DISTANCE:
+                return j + 1, k + 1, distance
+    return None
+
+
+def _valid(values: Array, layout: _Layout) -> bool:
+    used = values if len(layout.used) == layout.width else values[:, layout.used]
+    if not (used.max(initial=0.0) <= LARGEST and used.min(initial=0.0) >= -LARGEST):
+        return False  # beyond the limit, infinite, or NaN (which max and min pass on)
+    if layout.index is None:
+        return True
+    index = values[:, layout.index]
+    if not np.all(index == np.round(index)):
+        return False
+    rising = len(index) < 2 or bool(np.all(index[1:] > index[:-1]))  # distinct, without a sort
+    return rising or len(np.unique(index)) == len(index)
+
+
+def _cells(line: str, file: str, number: int) -> list[str]:
+    """The cells of one CSV line; a malformed line (a cell beyond the csv module's field
+    limit, a stray quote) is a located error."""
+    try:
+        return next(csv.reader([line]))
+    except csv.Error as exc:
+        raise MeasurementError(f"malformed CSV line: {exc}", file=file, line=number) from None
+
+
+def _cell(text: str, column: str, file: str, line: int) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        shown = text if text.strip() else "an empty cell"
+        raise MeasurementError(
+            f"column {column}: {shown!r} is not a number" if text.strip() else
+            f"column {column}: {shown}",
+            file=file, line=line, value=text,
+        ) from None  # fmt: skip
+    if not math.isfinite(value):
+        raise MeasurementError(
+            f"column {column}: {text!r} is not a finite number", file=file, line=line, value=text
+        )
+    if abs(value) > LARGEST:
+        raise MeasurementError(
+            f"column {column}: {text!r} is too large (more than {LARGEST:g} in any unit)",
+            file=file, line=line, value=text,
+        )  # fmt: skip
+    return value
+
+
+def _checked_values(lines: list[str], header_line: int, layout: _Layout, file: str) -> Array:
+    """The validating reader: every cell checked, every problem named with its line."""
+    rows: list[list[float]] = []
+    seen: dict[float, int] = {}
+    for number, line in enumerate(lines[header_line:], start=header_line + 1):
+        if not line.strip() or line.startswith("#"):
+            continue
+        cells = _cells(line, file, number)
+        if len(cells) != layout.width:
+            message, at = ragged_row(len(cells), layout.names, number, header_line, not rows)
+            raise MeasurementError(message, file=file, line=at)
+        used = set(layout.used)
+        row = [_cell(c, layout.names[k], file, number) if k in used else 0.0
+               for k, c in enumerate(cells)]  # fmt: skip
+        if layout.index is not None:
+            key = row[layout.index]
+            if key != int(key):
+                raise MeasurementError(
+                    f"index {cells[layout.index]!r} is not a whole number", file=file, line=number
+                )
+            if key in seen:
+                raise MeasurementError(
+                    f"index {int(key)} repeats the sample on line {seen[key]}",
+                    file=file, line=number,
+                )  # fmt: skip
+            seen[key] = number
+        rows.append(row)
+    return np.array(rows, dtype=float).reshape(len(rows), layout.width)
+
+
+def _assemble(
+    values: Array, layout: _Layout, table: Table | UrdfArm, file: str, units: str, angles: str
+) -> Measurements:
+    N = values.shape[0]
+    index = values[:, layout.index].astype(int) if layout.index is not None else np.arange(N)
+    q = np.take(values, layout.q, axis=1)  # a C-ordered copy, scaled in place
+    revolute = np.array([j.type == "revolute" for j in table.joints])
+    q *= np.where(revolute, ANGLES[angles], UNITS[units])
+    x = np.take(values, layout.x, axis=1)
+    x *= UNITS[units]
+    rotations = None
+    if layout.rpy is not None:
+        rotations = rpy_to_matrices(values[:, layout.rpy] * ANGLES[angles])
+    return Measurements(index, q, x, file, rotations)
+
+
+def header_positions(header: list[str], file: str, line: int) -> dict[str, int]:
+    """Each column name's position; a name given twice is refused (unnamed columns after
+    the first are allowed)."""
+    positions: dict[str, int] = {}
+    for k, name in enumerate(header):
+        if name in positions and not (name == "" and k > 0):
+            raise MeasurementError(f"column {name!r} appears twice", file=file, line=line)
+        positions.setdefault(name, k)
+    return positions
+
+
+def joint_columns(
+    header: list[str], positions: dict[str, int], table: Table | UrdfArm, file: str, line: int
+) -> list[str]:
+    """The column name of each joint: ``q1 … qN``, or for a URDF chain its joint names."""
+    joints = [f"q{i}" for i in range(1, table.n + 1)]
+    names = _own_names(table)  # a URDF's joints (and a table's named ones) go by their names
+    for k, name in enumerate(names):
+        if not name or name == joints[k]:
+            continue
+        if name in positions and joints[k] in positions:
+            raise MeasurementError(
+                f"joint {k + 1} has two columns, {joints[k]} and {name}", file=file, line=line
+            )
+        if name in positions:
+            joints[k] = name
+    file_joints = sorted((h for h in header if _JOINT.match(h)), key=lambda h: int(h[1:]))
+    extra = [h for h in file_joints if h not in joints and h not in names]
+    if extra:
+        raise MeasurementError(
+            f"the file has joint columns {', '.join(file_joints)} but {table.name} has"
+            f" {table.n} joints (q1 … q{table.n}){_mimic_hint(table)}: is the file for"
+            " another arm?",
+            file=file, line=line,
+        )  # fmt: skip
+    missing = [j for j in joints if j not in positions]
+    if missing:
+        own = names[joints.index(missing[0])] if names else ""
+        also = f" or {own!r}" if own and own != missing[0] else ""
+        raise MeasurementError(
+            f"missing column {missing[0]!r}{also}: {table.name} has {table.n} joints"
+            f" (q1 … q{table.n}){case_hint(missing[0], header)}",
+            file=file, line=line,
+        )  # fmt: skip
+    return joints
+
+
+def _mimic_hint(table: Table | UrdfArm) -> str:
+    """Why a URDF chain has fewer variables than moving joints, if it does."""
+    followers = [f"{j.name} mimics {j.mimic.leader}" for j in getattr(table, "followers", ())
+                 if j.mimic is not None]  # fmt: skip
+    if not followers:
+        return ""
+    return f" and {len(followers)} mimic joint(s) without a column ({', '.join(followers)})"
+
+
+def _own_names(table: Table | UrdfArm) -> list[str]:
+    """Each joint's own name ("" where a table's joint has none): a URDF's joint names, or a
+    table's ``name`` keys (as ``robokin dh`` writes them)."""
+    if isinstance(table, Table):
+        return [name or "" for name in table.own_names] if any(table.own_names) else []
+    return list(table.joint_names)
+
+
+def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) -> _Layout:
+    if len(header) == 1 and ";" in header[0]:
+        raise MeasurementError(
+            "the header is one column with ';' in it: robokin reads comma-separated files",
+            file=file, line=line,
+        )  # fmt: skip
+    positions = header_positions(header, file, line)
+    joints = joint_columns(header, positions, table, file, line)
+    markers = sorted({int(m.group(2)) for h in header if (m := _MARKER.match(h))})
+    single = all(c in positions for c in "xyz")
+    if single and markers:
+        raise MeasurementError(
+            "the file has both x, y, z and numbered marker columns: use one or the other",
+            file=file, line=line,
+        )  # fmt: skip
+    if single:
+        x = [positions[c] for c in "xyz"]
+    elif markers:
+        if markers != list(range(1, len(markers) + 1)):
+            raise MeasurementError(
+                f"marker columns must be numbered 1 … K, got {', '.join(map(str, markers))}",
+                file=file, line=line,
+            )  # fmt: skip
+        x = []
+        for k in markers:
+            for c in "xyz":
+                if f"{c}{k}" not in positions:
+                    raise MeasurementError(f"missing column '{c}{k}'", file=file, line=line)
+                x.append(positions[f"{c}{k}"])
+    else:
+        gone = next(c for c in "xyz" if c not in positions)
+        raise MeasurementError(
+            f"missing column {gone!r} (positions: x, y, z, or x1, y1, z1, … for several"
+            f" markers){case_hint(gone, header)}",
+            file=file, line=line,
+        )  # fmt: skip
+    rpy = None
+    given = [c for c in _RPY if c in positions]
+    if given:
+        if len(given) < 3:
+            gone = next(c for c in _RPY if c not in positions)
+            raise MeasurementError(
+                f"missing column {gone!r} (orientations need roll, pitch and yaw)",
+                file=file, line=line,
+            )  # fmt: skip
+        if len(x) > 3:
+            raise MeasurementError(
+                "roll, pitch, yaw go with one marker (x, y, z), not several",
+                file=file, line=line,
+            )  # fmt: skip
+        rpy = [positions[c] for c in _RPY]
+    index = positions.get("index")
+    if index is None and header[0] == "":
+        index = 0
+    layout = _Layout(len(header), index, [positions[j] for j in joints], x, rpy, header)
+    ignored = note_followers(list(layout.ignored), table, file)
+    if not isinstance(table, Table):  # a URDF joint outside the chain: warned about instead
+        from robokin.calibration.advice import moving_joints_outside
+
+        outside = moving_joints_outside(table)  # the file parsed once, not per column
+        ignored = [h for h in ignored if h not in outside]
+    if ignored:
+        log.info("%s: ignoring column%s %s", file, "s" * (len(ignored) > 1), ", ".join(ignored))
+    return layout
+
+
+def note_followers(ignored: list[str], table: Table | UrdfArm, file: str) -> list[str]:
+    """``ignored`` without the columns of mimic joints, each noted on its own: a follower's
+    value is ``multiplier · leader + offset`` of its leader's column, not read (see the
+    README's column list)."""
+    followers = {j.name: j.mimic for j in getattr(table, "followers", ()) if j.mimic}
+    for name in (h for h in ignored if h in followers):
+        mimic = followers[name]
+        rule = f"{mimic.multiplier:.12g} · {mimic.leader} + {mimic.offset:.12g}"
+        log.info("%s: ignoring column %s (it mimics %s: its value is %s)", file, name,
+                 mimic.leader, rule)  # fmt: skip
+    return [h for h in ignored if h not in followers]
+
+
+def outside_limits(m: Measurements, table: Table | UrdfArm) -> str | None:
+    """A sentence about samples whose joint values are outside ``table``'s limits, or None.
+
+    The first such sample is named by its line in the file (by its index when the samples
+    were not read from a file) and its joint by the file's column (``q3``, ``arm_3_joint``).
+    """
+    lower, upper = table.limits()
+    free = np.array([getattr(j, "continuous", False) for j in table.joints])
+    lower, upper = np.where(free, -np.inf, lower), np.where(free, np.inf, upper)
+    bad = np.flatnonzero(np.any((m.q < lower - 1e-12) | (m.q > upper + 1e-12), axis=1))
+    if not len(bad):
+        return None
+    first = int(bad[0])
+    joint = int(np.flatnonzero((m.q[first] < lower - 1e-12) | (m.q[first] > upper + 1e-12))[0])
+    revolute = table.joints[joint].type == "revolute"
+    hint = " (in degrees? see --angles)" if revolute else ""
+    column = m.columns[joint] if m.columns is not None else f"q{joint + 1}"
+    where = f"line {int(m.lines[first])}" if m.lines is not None else f"sample {m.index[first]}"
+    unit = "rad" if revolute else "m"
+    return (
+        f"{len(bad)} of {m.n_samples} samples have joint values outside the limits (first:"
+        f" {where}, {column} = {m.q[first, joint]:.6g} {unit}, limits"
+        f" [{lower[joint]:.6g}, {upper[joint]:.6g}]){hint}"
+    )
+
+
+def measurements_csv(
+    m: Measurements, table: Table | UrdfArm | None = None, *, units: str = "m", angles: str = "rad"
+) -> str:
+    """The CSV text of measurements, every number at full precision, in ``units`` and
+    ``angles`` (joint values convert only when ``table`` says which joints are revolute)."""
+    n, K = m.q.shape[1], m.n_markers
+    q = m.q.copy()
+    if table is not None:
+        revolute = np.array([j.type == "revolute" for j in table.joints])
+        q /= np.where(revolute, ANGLES[angles], UNITS[units])
+    x = m.x / UNITS[units]
+    header = ["index", *[f"q{i}" for i in range(1, n + 1)]]
+    header += ["x", "y", "z"] if K == 1 else [f"{c}{k}" for k in range(1, K + 1) for c in "xyz"]
+    columns = [q, x]
+    if m.rotations is not None:
+        header += list(_RPY)
+        columns.append(matrices_to_rpy(m.rotations) / ANGLES[angles])
+    data = np.hstack(columns) if columns else np.empty((m.n_samples, 0))
+    if m.n_samples >= POLARS_ROWS:
+        text = _polars_csv(m.index, data, header)
+        if text is not None:
+            return text
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(header)
+    for k in range(m.n_samples):
+        writer.writerow([int(m.index[k]), *map(repr, data[k].tolist())])
+    return out.getvalue()
+
+
+POLARS_ROWS = 20_000  # from this many rows polars writes the CSV (where it is installed)
+
+
+def _polars_csv(index: IntArray, data: Array, header: list[str]) -> str | None:
+    """The CSV text by polars (some 30 times faster than the csv module for 10⁶ rows), or
+    None without polars.  Its numbers are the shortest that read back as the same doubles,
+    as ``repr``'s are; only the spelling of some differs (``1e-7`` for ``1e-07``, and
+    ``0.00001`` for ``1e-05``), which every CSV reader reads alike (tests/test_measurements.py
+    holds both writers to the same bits)."""
+    try:
+        import polars as pl
+    except ImportError:
+        return None
+    frame = pl.DataFrame(
+        {header[0]: index.astype(np.int64), **{h: data[:, k] for k, h in enumerate(header[1:])}}
+    )
+    return frame.write_csv(line_terminator="\n", include_header=True)
+
+
+def write_measurements(
+    m: Measurements, path: str | Path, table: Table | None = None, **units: str
+) -> None:
+    """Write measurements atomically (see :func:`measurements_csv`)."""
+    atomic_write(path, measurements_csv(m, table, **units))

@@ -1,0 +1,206 @@
+"""A serial chain as elementary steps, evaluated for many configurations at once.
+
+This is the calibration's kinematic model.  Every quantity a calibration can fit — a DH
+entry, a component of the table's base or tool transform, the instrument frame (``world``), a
+marker on the tool — is the value of one *elementary step*: a rotation about, or a
+translation along, one axis of the running frame.  A standard DH row is the steps
+``Rz(q) Rz(theta) Tz(d) Tx(a) Rx(alpha)``; a URDF-style ``xyz``/``rpy`` transform is
+``Tx Ty Tz Rz(yaw) Ry(pitch) Rx(roll)``.
+
+Because each step moves the frame about or along one of its own axes, the derivative of a
+point ``p`` with respect to the step's value is a unit twist of the frame right after the
+step: ``w × (p − o)`` for a rotation about the world axis ``w`` through ``o``, and ``w`` for a
+translation along it.  One forward pass therefore gives the exact Jacobian of every marker
+position and of the end orientation with respect to every step value.
+
+Arrays follow :mod:`robokin.kinematics.batch`: the running frame of a chunk of m configurations is
+kept
+as four ``(3, m)`` columns (x, y and z axes and the origin, in the chain's root frame).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from robokin.model.spatial import Array
+
+ROT, TRANS = "rot", "trans"
+CHUNK = 8192  # configurations per pass: keeps the (3, m) temporaries in cache
+# the two axes a rotation about axis k turns, in cyclic order
+_TURNED = ((1, 2), (2, 0), (0, 1))
+
+
+@dataclass(frozen=True)
+class Step:
+    """One elementary motion of the running frame about or along its own ``axis``.
+
+    ``slot`` indexes the value vector (a constant of the model); ``joint`` (0-based) marks
+    the motion of a joint, whose value is that joint's variable.  Exactly one is set.
+    """
+
+    kind: str  # ROT or TRANS
+    axis: int  # 0, 1, 2 for x, y, z
+    slot: int = -1
+    joint: int = -1
+    scale: float = 1.0  # the motion is scale · value (-1 for an axis along −x, −y, −z; a
+    # mimic joint's multiplier times that, its value being its leader's variable)
+
+
+@dataclass(frozen=True)
+class StepChain:
+    """Steps from the root frame to ``tool0``, then a point (and frame) per marker.
+
+    ``markers[k]`` holds the value slots of marker k's ``(x, y, z)`` in tool0;
+    ``marker_rotation`` the slots of marker 1's ``(yaw, pitch, roll)`` when orientations are
+    measured (the marker frame is ``T(x, y, z) Rz(yaw) Ry(pitch) Rx(roll)`` in tool0).
+    """
+
+    steps: tuple[Step, ...]
+    markers: tuple[tuple[int, int, int], ...]
+    marker_rotation: tuple[int, int, int] | None = None
+
+    @property
+    def n_markers(self) -> int:
+        return len(self.markers)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Predicted marker positions and orientation, and their derivatives.
+
+    ``points`` ``(N, K, 3)`` [m]; ``rotation`` ``(N, 3, 3)`` of marker 1's frame, or None;
+    ``d_points`` ``(N, K, 3, S)`` and ``d_rotation`` ``(N, 3, S)`` (the rotation's change as an
+    angular velocity in the root frame [rad per unit]) with respect to the requested slots,
+    in the order asked, or None when no derivatives were asked for.
+    """
+
+    points: Array
+    rotation: Array | None
+    d_points: Array | None
+    d_rotation: Array | None
+    tool: Array | None = None  # (N, 4, 4) tool0 in the root frame, when asked for
+
+
+def _rotate(F: Array, axis: int, c: Array | float, s: Array | float) -> None:
+    i, j = _TURNED[axis]
+    Fi, Fj = F[i], F[j]
+    F[i], F[j] = c * Fi + s * Fj, c * Fj - s * Fi
+
+
+def evaluate(
+    chain: StepChain,
+    values: Array,
+    Q: Array,
+    wanted: list[int] | None = None,
+    tool: bool = False,
+    contract: Array | None = None,
+) -> Evaluation:
+    """The chain at ``values`` (one per slot) for each row of ``Q`` ``(N, n)``.
+
+    ``wanted``: the slots to differentiate with respect to (None: no derivatives);
+    ``tool``: also return the tool0 frames; ``contract`` ``(S, P)``: return the derivatives
+    multiplied by it (with respect to P parameters instead of the S slots), chunk by chunk,
+    so that the ``(N, K, 3, S)`` array is never held.
+    """
+    Q = np.asarray(Q, dtype=float)
+    N, K = Q.shape[0], chain.n_markers
+    S = len(wanted) if wanted is not None else 0
+    P = S if contract is None else contract.shape[1]
+    column = {slot: c for c, slot in enumerate(wanted or [])}
+    oriented = chain.marker_rotation is not None
+    derivatives = wanted is not None
+    points = np.empty((N, K, 3))
+    rotation = np.empty((N, 3, 3)) if oriented else None
+    d_points = np.zeros((N, K, 3, P)) if derivatives else None
+    d_rotation = np.zeros((N, 3, P)) if derivatives and oriented else None
+    tools = np.zeros((N, 4, 4)) if tool else None
+    for start in range(0, N, CHUNK):
+        sl = slice(start, min(start + CHUNK, N))
+        m = sl.stop - sl.start
+        dp: Array | None = None
+        dr: Array | None = None
+        if d_points is not None:  # derivatives wanted
+            dp = d_points[sl] if contract is None else np.zeros((m, K, 3, S))
+            if d_rotation is not None:  # and oriented
+                dr = d_rotation[sl] if contract is None else np.zeros((m, 3, S))
+        F = _evaluate_chunk(chain, values, Q[sl], column, derivatives, points[sl],
+                            None if rotation is None else rotation[sl], dp, dr)  # fmt: skip
+        if contract is not None and d_points is not None and dp is not None:
+            d_points[sl] = (dp.reshape(-1, S) @ contract).reshape(m, K, 3, P)
+            if d_rotation is not None and dr is not None:
+                d_rotation[sl] = (dr.reshape(-1, S) @ contract).reshape(m, 3, P)
+        if tools is not None:
+            tools[sl, :3, :] = F.transpose(2, 1, 0)
+            tools[sl, 3, 3] = 1.0
+    return Evaluation(points, rotation, d_points, d_rotation, tools)
+
+
+def _evaluate_chunk(
+    chain: StepChain,
+    values: Array,
+    Q: Array,
+    column: dict[int, int],
+    derivatives: bool,
+    points: Array,
+    rotation: Array | None,
+    d_points: Array | None,
+    d_rotation: Array | None,
+) -> Array:
+    """Fills the outputs of one chunk; returns its tool0 frames ``(4, 3, m)``."""
+    m = Q.shape[0]
+    F = np.zeros((4, 3, m))
+    for k in range(3):
+        F[k, k] = 1.0
+    # (column, kind, world axis, origin) of every differentiated step before tool0
+    sites: list[tuple[int, str, Array, Array | None]] = []
+    for step in chain.steps:
+        if step.joint >= 0:
+            value: Array | float = (
+                Q[:, step.joint] if step.scale == 1.0 else step.scale * Q[:, step.joint]
+            )
+        else:
+            value = step.scale * float(values[step.slot])
+            if value == 0.0 and step.slot not in column:
+                continue  # the identity
+        if step.kind == ROT:
+            _rotate(F, step.axis, np.cos(value), np.sin(value))
+        else:
+            F[3] = F[3] + value * F[step.axis]
+        if step.slot in column:
+            origin = F[3].copy() if step.kind == ROT else None
+            sites.append((column[step.slot], step.kind, step.scale * F[step.axis], origin))
+
+    for k, slots in enumerate(chain.markers):
+        offset = [float(values[s]) for s in slots]
+        p = F[3] + offset[0] * F[0] + offset[1] * F[1] + offset[2] * F[2]
+        points[:, k] = p.T
+        if not derivatives:
+            continue
+        assert d_points is not None
+        for c, kind, w, o in sites:
+            d_points[:, k, :, c] = (np.cross(w, p - o, axis=0) if kind == ROT else w).T
+        for axis, slot in enumerate(slots):
+            if slot in column:
+                d_points[:, k, :, column[slot]] = F[axis].T
+
+    if rotation is None:
+        return F
+    # marker 1's frame: tool0 · T(x, y, z) · Rz(yaw) Ry(pitch) Rx(roll); rotations about
+    # the marker's own origin do not move it
+    G = F[:3].copy()
+    for axis, slot in zip((2, 1, 0), chain.marker_rotation or (), strict=True):
+        angle = float(values[slot])
+        if angle != 0.0:
+            _rotate(G, axis, np.cos(angle), np.sin(angle))
+        if derivatives and slot in column:
+            assert d_rotation is not None
+            d_rotation[:, :, column[slot]] = G[axis].T
+    rotation[:] = G.transpose(2, 1, 0)  # (m, 3 rows, 3 columns)
+    if derivatives:
+        assert d_rotation is not None
+        for c, kind, w, _ in sites:
+            if kind == ROT:
+                d_rotation[:, :, c] = w.T
+    return F
