@@ -14,7 +14,8 @@ if TYPE_CHECKING:  # imported where they are used, so that other commands start 
 
     from robokin.inverse.arm import Arm
     from robokin.inverse.files import Targets
-    from robokin.inverse.solve import Frames, IKResult
+    from robokin.inverse.frames import Frames
+    from robokin.inverse.solve import IKResult
 
 
 def add_parser(subparsers: Any) -> None:
@@ -57,21 +58,20 @@ def add_parser(subparsers: Any) -> None:
 
 
 def _load(args: argparse.Namespace) -> Arm:
-    from robokin.api import is_urdf
+    from robokin.api import is_urdf, refuse_chain_options
     from robokin.inverse.arm import arm_from_table, arm_from_urdf
     from robokin.model.tables import load_table
 
     if is_urdf(args.model):
         return arm_from_urdf(args.model, args.base, args.tip)
-    for flag, value in (("--base", args.base), ("--tip", args.tip)):
-        if value is not None:
-            raise UsageError(f"robokin ik: {flag} is for URDF models; a table's tip is tool0")
+    refuse_chain_options(args.model, args.base, args.tip)
     return arm_from_table(load_table(args.model))
 
 
 def run_ik(args: argparse.Namespace) -> int:
     from robokin.cli.common import log, output_target
-    from robokin.inverse.files import read_frames, read_targets
+    from robokin.inverse.files import read_targets
+    from robokin.inverse.frames import read_frames
     from robokin.io.files import refuse_overwriting_inputs
 
     output = output_target(args.output)  # None: -o -, standard output

@@ -93,7 +93,7 @@ def _joint_number(name: str, what: str) -> int:
 def within_file(path: str) -> dict[int, tuple[float, float]]:
     """``{joint: (lo, hi)}`` of a campaign limits file (``jointK = [LO, HI]`` lines, numbers
     or expressions, in the units of --angles / --units)."""
-    from robokin.model.tables import _Lines
+    from robokin.io.toml_lines import TomlLines
 
     try:
         text = Path(path).read_text(encoding="utf-8")
@@ -107,7 +107,7 @@ def within_file(path: str) -> dict[int, tuple[float, float]]:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise UsageError(f"not valid TOML: {exc}", file=path) from None
-    lines = _Lines(text)
+    lines = TomlLines(text)
     out: dict[int, tuple[float, float]] = {}
     for name, value in data.items():
         line = lines.of("", 0, name)

@@ -10,7 +10,7 @@ from robokin.cli.common import ANGLES, ARM_HELP, UNITS
 from robokin.model.vocabulary import DEFAULT_PORT
 
 if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
-    from robokin.inverse.solve import Frames
+    from robokin.inverse.frames import Frames
     from robokin.io.measurements import Measurements
     from robokin.model.dh import Table
     from robokin.model.spatial import Array
@@ -122,7 +122,7 @@ def run_view(args: argparse.Namespace) -> int:
             raise UsageError(
                 "robokin view: --frames calibration.json places --csv points: give --csv"
             )
-        from robokin.inverse.files import read_frames
+        from robokin.inverse.frames import read_frames
         from robokin.io.provenance import check_outputs
 
         check_outputs(args.frames)  # a calibration's files all of one run, or refused

@@ -1,5 +1,6 @@
-"""The files of ``robokin ik``: targets (CSV in), set-up frames (calibration.json in) and joint
-values (CSV out).  Every problem is reported with the file and, where there is one, the line.
+"""The files of ``robokin ik``: targets (CSV in) and joint values (CSV out); the set-up frames
+(calibration.json in) are :mod:`robokin.inverse.frames`.  Every problem is reported with the
+file and, where there is one, the line.
 
 A targets file has a header naming its columns, in any order: ``x, y, z`` (required),
 ``roll, pitch, yaw`` (all three or none: a full-pose task), ``index`` (optional; an empty first
@@ -13,18 +14,16 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from robokin.errors import TargetError
-from robokin.inverse.solve import Frames, IKResult
+from robokin.inverse.solve import IKResult
 from robokin.io.csv_block import ragged_row
 from robokin.model.spatial import Array, BoolArray, IntArray, rpy_to_matrix
 from robokin.model.units import ANGLE_UNITS, LENGTH_UNITS
@@ -56,13 +55,6 @@ class Targets:
         T[:, :3, :3] = [rpy_to_matrix(r) for r in self.rpy]
         T[:, :3, 3] = self.positions
         return T
-
-
-def _text(path: str | Path, what: str) -> str:
-    """A CSV file's text, as the measurements reader takes it (errors name the file)."""
-    from robokin.io.measurements import read_csv_text
-
-    return read_csv_text(path, TargetError)
 
 
 def _number(text: str, column: str, file: str, line: int) -> float:
@@ -174,11 +166,34 @@ def read_targets(
     parsed = [next(csv.reader([text]), []) for _, text in rows]  # line by line: lines stay
     header_line, header = rows[0][0], [h.strip() for h in parsed[0]]
     columns = _columns(header, len(revolute), file, header_line, joint_names)
+    index, lines, values = _rows(rows[1:], parsed[1:], header, header_line, columns, file)
+
+    def block(keys: list[int]) -> Array:
+        return np.array([[r[k] for k in keys] for r in values])
+
+    scale = ANGLE_UNITS[angles]
+    q, rpy = columns.q, columns.rpy
+    return Targets(
+        index=np.array(index),
+        positions=block(columns.x) * LENGTH_UNITS[units],
+        rpy=None if rpy is None else block(rpy) * scale,
+        start=None if q is None else block(q) * np.where(revolute, scale, 1.0),
+        lines=np.array(lines),
+        source=file,
+        ignored=columns.ignored,
+    )
+
+
+def _rows(rows: list[tuple[int, str]], parsed: list[list[str]], header: list[str],
+          header_line: int, columns: _Columns,
+          file: str) -> tuple[list[int], list[int], list[dict[int, float]]]:  # fmt: skip
+    """The targets' indices, lines and values (column -> number) of the validating reader,
+    from the ``(line, text)`` rows after the header and their cells."""
     index: list[int] = []
     lines: list[int] = []
     values: list[dict[int, float]] = []
     seen: dict[int, int] = {}  # index -> line
-    for (line, _), cells in zip(rows[1:], parsed[1:], strict=True):
+    for (line, _), cells in zip(rows, parsed, strict=True):
         if len(cells) != len(header):
             message, at = ragged_row(len(cells), header, line, header_line, not index)
             raise TargetError(message, file=file, line=at)
@@ -204,21 +219,7 @@ def read_targets(
         raise TargetError(
             "no targets: the file has a header but no rows", file=file, line=header_line
         )
-
-    def block(keys: list[int]) -> Array:
-        return np.array([[r[k] for k in keys] for r in values])
-
-    scale = ANGLE_UNITS[angles]
-    q, rpy = columns.q, columns.rpy
-    return Targets(
-        index=np.array(index),
-        positions=block(columns.x) * LENGTH_UNITS[units],
-        rpy=None if rpy is None else block(rpy) * scale,
-        start=None if q is None else block(q) * np.where(revolute, scale, 1.0),
-        lines=np.array(lines),
-        source=file,
-        ignored=columns.ignored,
-    )
+    return index, lines, values
 
 
 def _fast_targets(data: bytes, file: str, revolute: BoolArray, units: str, angles: str,
@@ -265,96 +266,6 @@ def _fast_targets(data: bytes, file: str, revolute: BoolArray, units: str, angle
         source=file,
         ignored=columns.ignored,
     )
-
-
-# ---------------------------------------------------------------------------- frames
-
-
-def _rigid(value: Any, what: str, file: str | None, line: int | None) -> Array:
-    """A 4×4 rigid transform, or :class:`TargetError` saying what is wrong with ``value``."""
-    pose = None
-    if isinstance(value, Mapping):
-        if "xyz" in value and "rpy" in value:
-            pose = _xyz_rpy(value, what, file, line)
-        if "matrix" not in value:
-            if pose is None:
-                raise TargetError(f"{what}: no 'matrix' (a 4×4 pose) nor 'xyz' and 'rpy'",
-                                  file=file, line=line)  # fmt: skip
-            return pose
-        value = value["matrix"]
-    try:
-        T = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise TargetError(f"{what}: not a 4×4 matrix of numbers", file=file, line=line) from None
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise TargetError(
-            f"{what}: not a 4×4 matrix of finite numbers (shape {T.shape})", file=file, line=line
-        )
-    R = T[:3, :3]
-    off = float(np.abs(R.T @ R - np.eye(3)).max())
-    if off > 1e-6 or np.linalg.det(R) < 0.0:
-        raise TargetError(
-            f"{what}: not a rigid transform (its rotation part is off a rotation"
-            f" by {off:.1e}, determinant {np.linalg.det(R):.3g})",
-            file=file,
-            line=line,
-        )
-    if np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-12:
-        raise TargetError(f"{what}: the last row must be [0, 0, 0, 1]", file=file, line=line)
-    if pose is not None and np.abs(pose - T).max() > 1e-6:
-        raise TargetError(f"{what}: its xyz and rpy disagree with its matrix (by"
-                          f" {np.abs(pose - T).max():.1e})", file=file, line=line)  # fmt: skip
-    return T
-
-
-def _xyz_rpy(value: Mapping[str, Any], what: str, file: str | None, line: int | None) -> Array:
-    try:
-        xyz, rpy = (np.array(value[k], dtype=float) for k in ("xyz", "rpy"))
-    except (TypeError, ValueError):
-        raise TargetError(f"{what}: xyz and rpy must be numbers", file=file, line=line) from None
-    if xyz.shape != (3,) or rpy.shape != (3,) or not np.all(np.isfinite([*xyz, *rpy])):
-        raise TargetError(f"{what}: xyz and rpy must be three finite numbers each", file=file,
-                          line=line)  # fmt: skip
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = rpy_to_matrix(rpy), xyz
-    return T
-
-
-def frames_from_mapping(
-    frames: Mapping[str, Any], file: str | None = None, lines: Mapping[str, int] | None = None
-) -> Frames:
-    """:class:`Frames` from ``{"world": …, "marker": …}``: 4×4 matrices or ``{"matrix": …}``."""
-    lines = lines or {}
-    if not isinstance(frames, Mapping):
-        raise TargetError(
-            "frames must be an object with 'world' and 'marker'",
-            file=file,
-            line=lines.get("frames"),
-        )
-    found = {}
-    for name in ("world", "marker"):
-        if name not in frames:
-            raise TargetError(f"frames: no {name!r}", file=file, line=lines.get("frames"))
-        found[name] = _rigid(frames[name], f"frames.{name}", file, lines.get(name))
-    return Frames(world=found["world"], marker=found["marker"])
-
-
-def read_frames(path: str | Path) -> Frames:
-    """The ``frames`` of a calibration.json (nothing else of it is read)."""
-    file = str(path)
-    text = _text(path, "a JSON file")
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise TargetError(f"not JSON: {exc.msg}", file=file, line=exc.lineno) from None
-    if not isinstance(data, Mapping) or "frames" not in data:
-        raise TargetError("no 'frames' (the set-up frames of robokin calibrate)", file=file)
-    lines = {}
-    for key in ("frames", "world", "marker"):
-        match = re.search(rf'"{key}"\s*:', text)
-        if match:
-            lines[key] = text.count("\n", 0, match.start()) + 1
-    return frames_from_mapping(data["frames"], file, lines)
 
 
 # ---------------------------------------------------------------------------- joint values out

@@ -43,6 +43,7 @@ from numpy.typing import ArrayLike
 
 from robokin.errors import RobokinError
 from robokin.inverse.arm import Arm, chain_kinematics, load_arm
+from robokin.inverse.frames import Frames, frames_from_mapping, read_frames
 from robokin.model.dh import Table
 from robokin.model.spatial import Array, BoolArray, IntArray, invert, rpy_to_matrix
 
@@ -54,15 +55,6 @@ RESTARTS = 40  # further attempts from random configurations
 RESTART_WIDTH = 4  # of them tried at once for each target
 _NEAREST_STEPS = 30
 MAX_STEP = 0.5  # [rad or m] per joint and step
-
-
-@dataclass(frozen=True)
-class Frames:
-    """A calibration's set-up frames: ``world`` (the base link in the instrument frame) and
-    ``marker`` (the measured point, and frame, in the tip): 4×4 rigid poses [m]."""
-
-    world: Array = field(repr=False)
-    marker: Array = field(repr=False)
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,8 +114,6 @@ def as_frames(frames: Frames | Mapping[str, Any] | str | Path | None) -> Frames 
     or ``{"matrix": 4×4}``) or a calibration.json path."""
     if frames is None or isinstance(frames, Frames):
         return frames
-    from robokin.inverse.files import frames_from_mapping, read_frames
-
     if isinstance(frames, str | Path):
         return read_frames(frames)
     return frames_from_mapping(frames)

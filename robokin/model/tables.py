@@ -15,6 +15,7 @@ import tomli_w
 
 from robokin.errors import ExpressionError, RobokinError, TableError
 from robokin.io.files import MiB, atomic_write, not_utf8, read_input
+from robokin.io.toml_lines import TomlLines
 from robokin.model.dh import DH_FIELDS, JOINT_TYPES, Joint, Offset, Table
 from robokin.model.expr import RESERVED, Expression
 from robokin.model.vocabulary import BUILTIN_ARMS, CONVENTIONS
@@ -35,43 +36,6 @@ _NOT_A_NAME = re.compile("[\x00-\x1f\x7f-\x9f\u2028\u2029\ufffe\uffff]")
 TABLE_LIMIT = 4 * MiB  # [bytes] the largest table file read; a 20-joint table is 5 KiB
 
 ARMS_DIR = Path(__file__).resolve().parent / "arms"  # the built-in arms' tables (package data)
-
-
-class _Lines:
-    """Finds the line of a section or key in TOML text, for error messages."""
-
-    # Each pattern matches in time linear in the line: no two parts of one can take the
-    # same characters (a 150 000-character line once took 25 s to backtrack through).
-    _HEADER = re.compile(r"\[(\[?)([A-Za-z0-9_.\"' -]*)\]\]?[ \t]*(#.*)?")
-    _KEY = re.compile(r"\"?([A-Za-z0-9_-]+)\"?[ \t]*=")
-
-    def __init__(self, text: str) -> None:
-        self.sections: dict[tuple[str, int], int] = {}
-        self.keys: dict[tuple[str, int, str], int] = {}
-        counts: dict[str, int] = {}
-        section, index = "", 0
-        for number, raw in enumerate(text.splitlines(), start=1):
-            line = raw.strip()
-            header = self._HEADER.fullmatch(line)
-            if header and header.group(2).strip():
-                section = header.group(2).strip().strip("\"'")
-                index = counts.get(section, -1) + 1 if header.group(1) == "[" else 0
-                counts[section] = index
-                self.sections.setdefault((section, index), number)
-                continue
-            key = self._KEY.match(line)
-            if key:
-                self.keys.setdefault((section, index, key.group(1)), number)
-
-    def of(self, section: str, index: int = 0, key: str | None = None) -> int | None:
-        if key is not None and (section, index, key) in self.keys:
-            return self.keys[(section, index, key)]
-        if section == "" and key is not None:
-            return self.sections.get((key, 0))
-        if (section, index) in self.sections:
-            return self.sections[(section, index)]
-        # an inline table (``tool = {...}``, ``joints = [{...}]``): the line of its key
-        return self.keys.get(("", 0, section))
 
 
 def name_problem(name: Any) -> str | None:
@@ -139,7 +103,7 @@ def parse_table(text: str, source: str | None = None, default_name: str = "arm")
         raise TableError(
             "malformed TOML: arrays or tables nested too deeply", file=source
         ) from None
-    lines = _Lines(text)
+    lines = TomlLines(text)
     try:
         table = _build(data, lines, default_name, source)
     except RobokinError as exc:
@@ -148,7 +112,7 @@ def parse_table(text: str, source: str | None = None, default_name: str = "arm")
     return table
 
 
-def _warn_degrees(table: Table, lines: _Lines, source: str | None) -> None:
+def _warn_degrees(table: Table, lines: TomlLines, source: str | None) -> None:
     """Warn of an angle that looks written in degrees (``alpha = 90``): above 2π in size and
     a multiple of 15.  Table angles are radians; a real offset that large is rare, and a
     twist of 90 rad is a typo that the URDF would carry silently."""
@@ -201,7 +165,7 @@ def _expression(value: Any, what: str, line: int | None, params: dict[str, float
     return expression
 
 
-def _build(data: dict[str, Any], lines: _Lines, default_name: str, source: str | None) -> Table:
+def _build(data: dict[str, Any], lines: TomlLines, default_name: str, source: str | None) -> Table:
     _check_keys(data, _TOP_KEYS, "the table", lambda k: lines.of("", 0, k))
 
     name = data.get("name", default_name)
@@ -261,7 +225,7 @@ def _build(data: dict[str, Any], lines: _Lines, default_name: str, source: str |
     )
 
 
-def _joint(raw: dict[str, Any], index: int, lines: _Lines, params: dict[str, float]) -> Joint:
+def _joint(raw: dict[str, Any], index: int, lines: TomlLines, params: dict[str, float]) -> Joint:
     where = f"joint {index + 1}"
 
     def line_of(key: str | None = None) -> int | None:
@@ -306,7 +270,7 @@ def _joint(raw: dict[str, Any], index: int, lines: _Lines, params: dict[str, flo
                  name=name)  # fmt: skip
 
 
-def _check_names(joints: tuple[Joint, ...], lines: _Lines) -> None:
+def _check_names(joints: tuple[Joint, ...], lines: TomlLines) -> None:
     """Two joints of one table never share a name (each heads its own column)."""
     seen: dict[str, int] = {}
     for i, joint in enumerate(joints):
@@ -348,7 +312,7 @@ def _xyz_rpy(raw: Any, where: str, line: int | None, params: dict[str, float]) -
 
 
 def _offset(
-    data: dict[str, Any], which: str, lines: _Lines, params: dict[str, float]
+    data: dict[str, Any], which: str, lines: TomlLines, params: dict[str, float]
 ) -> Offset | None:
     if which not in data:
         return None

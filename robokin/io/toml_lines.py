@@ -1,0 +1,45 @@
+"""Where the sections and keys of a TOML file are, by line, for the errors that name them (the
+``tomllib`` reader gives the values without their lines)."""
+
+from __future__ import annotations
+
+import re
+
+
+class TomlLines:
+    """The lines of the sections and keys of TOML text, for error messages: ``of(section,
+    index, key)`` is the line of ``key`` in the ``index``-th ``[section]`` (or ``[[section]]``),
+    of the section itself without a key, None where neither is found."""
+
+    # Each pattern matches in time linear in the line: no two parts of one can take the
+    # same characters (a 150 000-character line once took 25 s to backtrack through).
+    _HEADER = re.compile(r"\[(\[?)([A-Za-z0-9_.\"' -]*)\]\]?[ \t]*(#.*)?")
+    _KEY = re.compile(r"\"?([A-Za-z0-9_-]+)\"?[ \t]*=")
+
+    def __init__(self, text: str) -> None:
+        self.sections: dict[tuple[str, int], int] = {}
+        self.keys: dict[tuple[str, int, str], int] = {}
+        counts: dict[str, int] = {}
+        section, index = "", 0
+        for number, raw in enumerate(text.splitlines(), start=1):
+            line = raw.strip()
+            header = self._HEADER.fullmatch(line)
+            if header and header.group(2).strip():
+                section = header.group(2).strip().strip("\"'")
+                index = counts.get(section, -1) + 1 if header.group(1) == "[" else 0
+                counts[section] = index
+                self.sections.setdefault((section, index), number)
+                continue
+            key = self._KEY.match(line)
+            if key:
+                self.keys.setdefault((section, index, key.group(1)), number)
+
+    def of(self, section: str, index: int = 0, key: str | None = None) -> int | None:
+        if key is not None and (section, index, key) in self.keys:
+            return self.keys[(section, index, key)]
+        if section == "" and key is not None:
+            return self.sections.get((key, 0))
+        if (section, index) in self.sections:
+            return self.sections[(section, index)]
+        # an inline table (``tool = {...}``, ``joints = [{...}]``): the line of its key
+        return self.keys.get(("", 0, section))
