@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -24,7 +23,7 @@ import numpy as np
 
 from robokin.errors import TargetError
 from robokin.inverse.solve import IKResult
-from robokin.io.csv_block import ragged_row
+from robokin.io.csv_block import block_index, index_cell, number_cell, ragged_row
 from robokin.model.spatial import Array, BoolArray, IntArray, rpy_to_matrix
 from robokin.model.units import ANGLE_UNITS, LENGTH_UNITS
 
@@ -55,19 +54,6 @@ class Targets:
         T[:, :3, :3] = [rpy_to_matrix(r) for r in self.rpy]
         T[:, :3, 3] = self.positions
         return T
-
-
-def _number(text: str, column: str, file: str, line: int) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        shown = repr(text) + " is not a number" if text.strip() else "an empty cell"
-        raise TargetError(f"column {column}: {shown}", file=file, line=line, value=text) from None
-    if not math.isfinite(value):
-        raise TargetError(
-            f"column {column}: {text!r} is not a finite number", file=file, line=line, value=text
-        )
-    return value
 
 
 @dataclass(frozen=True)
@@ -198,15 +184,10 @@ def _rows(rows: list[tuple[int, str]], parsed: list[list[str]], header: list[str
             message, at = ragged_row(len(cells), header, line, header_line, not index)
             raise TargetError(message, file=file, line=at)
         used = columns.x + (columns.rpy or []) + (columns.q or [])
-        row = {k: _number(cells[k], header[k], file, line) for k in used}
+        row = {k: number_cell(cells[k], header[k], file, line, TargetError) for k in used}
         key = len(index)
         if columns.index is not None:
-            value = _number(cells[columns.index], "index", file, line)
-            if value != int(value):
-                raise TargetError(
-                    f"index {cells[columns.index]!r} is not a whole number", file=file, line=line
-                )
-            key = int(value)
+            key = index_cell(cells[columns.index], file, line, TargetError)
         if key in seen:
             raise TargetError(
                 f"index {key} repeats the target on line {seen[key]}", file=file, line=line
@@ -246,14 +227,9 @@ def _fast_targets(data: bytes, file: str, revolute: BoolArray, units: str, angle
     block = numeric_block(data, body, header_line + 1, len(header), used)
     if block is None or len(block.lines) == 0 or not np.isfinite(block.values[:, used]).all():
         return None
-    keys: IntArray = np.arange(len(block.lines))
-    if index is not None:
-        given = block.values[:, index]
-        if not (np.abs(given).max() < 2.0**53 and np.all(given == np.round(given))):
-            return None
-        keys = given.astype(int)
-        if len(np.unique(keys)) != len(keys):
-            return None
+    keys = np.arange(len(block.lines)) if index is None else block_index(block.values[:, index])
+    if keys is None:
+        return None
     scale = ANGLE_UNITS[angles]
     start = None if columns.q is None else block.values[:, columns.q]
     rpy = None if columns.rpy is None else block.values[:, columns.rpy]

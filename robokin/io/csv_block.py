@@ -8,7 +8,9 @@ block, it holds exactly what the validating reader would read: every line has th
 number of cells (its commas are counted), blank lines and ``#`` comments are skipped as the
 validating readers skip them, and each parser used here converts a cell to the double
 nearest its decimal value, as Python's ``float`` does.  What a reader checks beyond that
-(finite values, limits, whole and distinct indices) it checks on the block.
+(finite values, limits, whole and distinct indices) it checks on the block
+(:func:`block_index` for an index column).  The validating readers share :func:`number_cell`,
+:func:`index_cell` and :func:`ragged_row`, so that a cell is read, and refused, alike.
 
 Bodies from :data:`POLARS_FROM` bytes go to polars' CSV reader (about 2 ns a byte, its
 import 0.1 s once), smaller ones — and all of them where polars is not installed — to
@@ -23,11 +25,13 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import sys
 from dataclasses import dataclass
 
 import numpy as np
 
+from robokin.errors import RobokinError
 from robokin.model.spatial import Array, IntArray
 
 POLARS_FROM = 8 * 1024 * 1024  # [bytes] a body from this size is parsed by polars
@@ -79,6 +83,40 @@ def ragged_row(
             header_line,
         )
     return f"ragged row: {cells} cells where the header has {width}", line
+
+
+def number_cell(text: str, column: str, file: str, line: int,
+                error_class: type[RobokinError]) -> float:  # fmt: skip
+    """The number in a cell of ``column`` (as ``float`` reads it, and finite); else
+    ``error_class`` naming the file, the line and the cell."""
+    try:
+        value = float(text)
+    except ValueError:
+        shown = repr(text) + " is not a number" if text.strip() else "an empty cell"
+        raise error_class(f"column {column}: {shown}", file=file, line=line, value=text) from None
+    if not math.isfinite(value):
+        raise error_class(
+            f"column {column}: {text!r} is not a finite number", file=file, line=line, value=text
+        )
+    return value
+
+
+def index_cell(text: str, file: str, line: int, error_class: type[RobokinError]) -> int:
+    """The whole number in a cell of the ``index`` column; else ``error_class``."""
+    value = number_cell(text, "index", file, line, error_class)
+    if value != int(value):
+        raise error_class(f"index {text!r} is not a whole number", file=file, line=line)
+    return int(value)
+
+
+def block_index(given: Array) -> IntArray | None:
+    """A block's index column as integers; None when a value is not a whole number (below
+    2⁵³, where doubles stop being whole numbers apart) or repeats, which the validating
+    reader then names (a value that is not finite gives None too).  ``given`` is not empty."""
+    if not (np.abs(given).max() < 2.0**53 and np.all(given == np.round(given))):
+        return None
+    keys = given.astype(int)
+    return keys if len(np.unique(keys)) == len(keys) else None
 
 
 def numeric_block(data: bytes, start: int, first_line: int, width: int,

@@ -11,7 +11,6 @@ from __future__ import annotations
 import csv
 import io
 import logging
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -19,7 +18,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from robokin.errors import MeasurementError
-from robokin.io.csv_block import header_of, numeric_block, ragged_row
+from robokin.io.csv_block import (
+    block_index,
+    header_of,
+    index_cell,
+    number_cell,
+    numeric_block,
+    ragged_row,
+)
 from robokin.io.measurements import (
     ANGLES,
     UNITS,
@@ -98,17 +104,11 @@ def read_poses(
         if len(cells) != len(header):
             message, at = ragged_row(len(cells), header, number, header_line, not q)
             raise MeasurementError(message, file=file, line=at)
-        q.append([_number(cells[columns[f"q{i}"]], f"q{i}", file, number)
+        q.append([number_cell(cells[columns[f"q{i}"]], f"q{i}", file, number, MeasurementError)
                   for i in range(1, table.n + 1)])  # fmt: skip
         key = len(index)
         if index_column is not None:
-            value = _number(cells[index_column], "index", file, number)
-            if value != int(value):
-                raise MeasurementError(
-                    f"index {cells[index_column].strip()!r} is not a whole number",
-                    file=file, line=number,
-                )  # fmt: skip
-            key = int(value)
+            key = index_cell(cells[index_column], file, number, MeasurementError)
             if key in seen:
                 raise MeasurementError(
                     f"index {key} repeats the pose on line {seen[key]}", file=file, line=number
@@ -134,11 +134,8 @@ def _from_block(
         return None
     if index is None:
         return np.arange(len(q)), q
-    given = values[:, index]
-    if not (np.abs(given).max() < 2.0**53 and np.all(given == np.round(given))):
-        return None
-    keys = given.astype(int)
-    return (keys, q) if len(np.unique(keys)) == len(keys) else None
+    keys = block_index(values[:, index])
+    return None if keys is None else (keys, q)
 
 
 def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) -> dict[str, int]:
@@ -154,18 +151,3 @@ def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) ->
     if ignored:
         log.info("%s: ignoring column%s %s", file, "s" * (len(ignored) > 1), ", ".join(ignored))
     return out
-
-
-def _number(text: str, column: str, file: str, line: int) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        what = f"{text.strip()!r} is not a number" if text.strip() else "an empty cell"
-        raise MeasurementError(f"column {column}: {what}", file=file, line=line,
-                               value=text) from None  # fmt: skip
-    if not math.isfinite(value):
-        raise MeasurementError(
-            f"column {column}: {text.strip()!r} is not a finite number",
-            file=file, line=line, value=text,
-        )  # fmt: skip
-    return value
