@@ -7,7 +7,7 @@ import argparse
 import sys
 from typing import TYPE_CHECKING, Any
 
-from robokin.cli.common import ANGLES, MODEL_HELP, UNITS, UsageError
+from robokin.cli.common import ANGLES, MODEL_HELP, UNITS, UsageError, add_chain_options
 
 if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
     from pathlib import Path
@@ -36,10 +36,7 @@ def add_parser(subparsers: Any) -> None:
         metavar="calibration.json",
         help="targets in its world (instrument) frame; its marker is driven",
     )
-    ik.add_argument(
-        "--base", metavar="LINK", help="URDF only: first link of the chain (default: the root)"
-    )
-    ik.add_argument("--tip", metavar="LINK", help="URDF only: last link (default as robokin dh)")
+    add_chain_options(ik)
     ik.add_argument("--units", choices=UNITS, default="m", help="target positions (default m)")
     ik.add_argument(
         "--angles",
