@@ -159,9 +159,10 @@ def _type_checking(node: ast.AST) -> bool:
     )
 
 
-def _uses(path: Path) -> list[Use]:
-    """Every robokin module and name ``path`` imports, and the private attributes it reads off
-    a robokin module it imported (``from robokin.x import y as z; z._f()``)."""
+def _uses(path: Path, source: str | None = None) -> list[Use]:
+    """Every robokin module and name ``path`` (its text: ``source``, by default read) imports,
+    by ``import`` or by ``importlib.import_module("robokin…")``, and the private attributes it
+    reads off a robokin module it imported (``from robokin.x import y as z; z._f()``)."""
     module = _module_name(path)
     found: list[Use] = []
     aliases: dict[str, Use] = {}  # a name bound to a robokin module -> its import
@@ -177,7 +178,7 @@ def _uses(path: Path) -> list[Use]:
                         aliases[bound] = found[-1]
             visit(child, inner, typed)
 
-    tree = ast.parse(path.read_text(encoding="utf-8"))
+    tree = ast.parse(path.read_text(encoding="utf-8") if source is None else source)
     visit(tree, False, False)
     for node in ast.walk(tree):
         if (
@@ -208,6 +209,12 @@ def _imported(node: ast.AST, path: Path) -> Iterable[tuple[str, str | None, str 
                 yield base, None, None
             else:
                 yield _owner(base) or base, alias.name, None
+    elif isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant):
+        function = node.func
+        called = function.attr if isinstance(function, ast.Attribute) else None
+        called = function.id if isinstance(function, ast.Name) else called
+        if called == "import_module" and isinstance(node.args[0].value, str):
+            yield _owner(node.args[0].value) or node.args[0].value, None, None
 
 
 USES = {_module_name(p): _uses(p) for p in SOURCES}
@@ -341,8 +348,8 @@ def test_no_import_cycles() -> None:
     lazy = {(u.module, u.target) for uses in USES.values() for u in uses if u.lazy}
     typing = {(u.module, u.target) for uses in USES.values() for u in uses if u.typing}
     # non-vacuous: the graph holds module-level, lazy and left-out typing-only imports
-    assert "robokin.model.dh" in graph["robokin.kinematics.reference"]
-    assert ("robokin.inverse.solve", "robokin.kinematics.batch") in lazy
+    assert "robokin.inverse.frames" in graph["robokin.inverse.solve"]
+    assert ("robokin.cli.ik", "robokin.inverse.solve") in lazy
     assert ("robokin.api", "robokin.model.dh") in typing
     assert "robokin.model.dh" not in graph["robokin.api"]
     assert _cycles(graph) == set(KNOWN_CYCLES)
@@ -351,12 +358,39 @@ def test_no_import_cycles() -> None:
 # ---------------------------------------------------------------------------- private parts
 
 
-def test_the_private_parts_are_seen() -> None:
-    # non-vacuous: private modules, private names and private attributes within a package
-    seen = {str(u) for uses in USES.values() for u in uses if u.private}
-    assert "robokin.inverse.arm -> robokin.inverse._numba.chain" in seen
-    assert "robokin.urdf.edit -> robokin.urdf.to_dh._lenient_declaration" in seen
-    assert "robokin.calibration.selection -> robokin.calibration.pipeline._prepare" in seen
+def test_the_uses_are_read_as_they_are_written() -> None:
+    source = """
+from typing import TYPE_CHECKING
+
+import importlib
+from robokin.errors import TableError
+from robokin.calibration import pipeline as cal
+from . import arm
+
+if TYPE_CHECKING:
+    from robokin.model.dh import _Row
+
+def f():
+    from robokin.kinematics._numba import chain
+    from .solve import _helper
+    importlib.import_module("robokin.io.files")
+    return cal._prepare, arm._private
+"""
+    uses = _uses(PACKAGE / "inverse" / "example.py", source)
+    seen = {(str(u), u.lazy, u.typing, u.private) for u in uses}
+    assert seen == {
+        ("robokin.inverse.example -> robokin.errors.TableError", False, False, False),
+        ("robokin.inverse.example -> robokin.calibration.pipeline", False, False, False),
+        ("robokin.inverse.example -> robokin.calibration", False, False, False),
+        ("robokin.inverse.example -> robokin.calibration.pipeline._prepare", False, False, True),
+        ("robokin.inverse.example -> robokin.inverse.arm", False, False, False),
+        ("robokin.inverse.example -> robokin.inverse", False, False, False),
+        ("robokin.inverse.example -> robokin.inverse.arm._private", False, False, True),
+        ("robokin.inverse.example -> robokin.model.dh._Row", False, True, True),
+        ("robokin.inverse.example -> robokin.kinematics._numba.chain", True, False, True),
+        ("robokin.inverse.example -> robokin.inverse.solve._helper", True, False, True),
+        ("robokin.inverse.example -> robokin.io.files", True, False, False),
+    }
 
 
 def test_inverse_and_plan_use_only_the_public_calibration() -> None:
@@ -384,7 +418,7 @@ def test_no_package_reaches_into_a_siblings_private_parts() -> None:
 def test_kinematics_does_not_import_the_calibration() -> None:
     """Kinematics sits below calibration: the calibration reads the chain, not the reverse."""
     uses = [u for module, found in USES.items() if _package(module) == "kinematics" for u in found]
-    assert any(u.lazy for u in uses) and any(_package(u.target) == "model" for u in uses)
+    assert any(_package(u.target) == "model" for u in uses)  # the check has data
     on = {f"{u.module} -> {u.target}" for u in uses if _package(u.target) == "calibration"}
     assert on == set(KNOWN_KINEMATICS_ON_CALIBRATION)
 
