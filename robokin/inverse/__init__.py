@@ -1,2 +1,3 @@
 """Inverse kinematics: the chain it drives (``arm``), the solver (``solve``), closed forms
-(``closed_form``), its files (``files``) and the compiled kernel (``_numba``)."""
+(``closed_form``), a calibration's set-up frames (``frames``), its files (``files``) and the
+compiled kernel (``_numba``)."""
