@@ -15,7 +15,7 @@ when used.
 from __future__ import annotations
 
 import importlib
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 # Public name -> module.  Loaded on first use (PEP 562), so that ``import robokin`` and
 # ``robokin fk`` do not pay for scipy, and never for meshcat or matplotlib.
@@ -55,6 +55,42 @@ _EXPORTS = {
 }
 
 __all__ = sorted(_EXPORTS)
+
+if TYPE_CHECKING:  # what mypy and editors see: the names below, with their signatures
+    from robokin.api import load as load
+    from robokin.calibration.pipeline import calibrate as calibrate
+    from robokin.calibration.result import CalibrationResult as CalibrationResult
+    from robokin.errors import CalibrationError as CalibrationError
+    from robokin.errors import ExpressionError as ExpressionError
+    from robokin.errors import IdentifiabilityError as IdentifiabilityError
+    from robokin.errors import MeasurementError as MeasurementError
+    from robokin.errors import RobokinError as RobokinError
+    from robokin.errors import TableError as TableError
+    from robokin.errors import TargetError as TargetError
+    from robokin.inverse.solve import IKResult as IKResult
+    from robokin.inverse.solve import ik as ik
+    from robokin.io.measurements import Measurements as Measurements
+    from robokin.io.measurements import read_measurements as read_measurements
+    from robokin.kinematics.batch import fk_batch as fk_batch
+    from robokin.kinematics.reference import build_model as build_model
+    from robokin.kinematics.reference import fk as fk
+    from robokin.kinematics.reference import frame_placements as frame_placements
+    from robokin.kinematics.reference import jacobian as jacobian
+    from robokin.model.dh import DHRow as DHRow
+    from robokin.model.dh import Joint as Joint
+    from robokin.model.dh import Offset as Offset
+    from robokin.model.dh import Table as Table
+    from robokin.model.tables import dump_table as dump_table
+    from robokin.model.tables import load_table as load_table
+    from robokin.model.tables import parse_table as parse_table
+    from robokin.model.tables import save_table as save_table
+    from robokin.model.vocabulary import BUILTIN_ARMS as BUILTIN_ARMS
+    from robokin.plan.poses import PosePlan as PosePlan
+    from robokin.plan.poses import plan_poses as plan_poses
+    from robokin.urdf.write import to_urdf as to_urdf
+    from robokin.urdf.write import write_urdf as write_urdf
+
+    __version__: str  # the installed package's version ("unknown" in a source tree)
 
 
 def __getattr__(name: str) -> Any:
