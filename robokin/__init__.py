@@ -9,7 +9,8 @@ Conventions used throughout:
 - Units are metres and radians (REP 103).
 
 ``import robokin`` loads neither meshcat nor matplotlib; the viewer and the plots import them
-when used.
+when used.  Each public name is imported on first use, and under ``TYPE_CHECKING`` for mypy
+and editors, which so see its signature (docs/python-api.md, docs/api.md).
 """
 
 from __future__ import annotations
@@ -93,7 +94,8 @@ if TYPE_CHECKING:  # what mypy and editors see: the names below, with their sign
     __version__: str  # the installed package's version ("unknown" in a source tree)
 
 
-def __getattr__(name: str) -> Any:
+def _load(name: str) -> Any:
+    """A public name's value, imported on first use and kept (PEP 562's module ``__getattr__``)."""
     if name == "__version__":  # from the installed package's metadata, read when asked for
         from importlib.metadata import PackageNotFoundError, version
 
@@ -108,6 +110,10 @@ def __getattr__(name: str) -> Any:
         globals()[name] = value
         return value
     raise AttributeError(f"module 'robokin' has no attribute {name!r}")
+
+
+if not TYPE_CHECKING:  # mypy sees the imports above, so that a misspelt name is an error there
+    __getattr__ = _load
 
 
 def __dir__() -> list[str]:

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import ast
+import importlib
 import importlib.metadata
 import json
 import subprocess
@@ -76,3 +78,30 @@ def test_calibration_result_write_gives_the_files_of_robokin_calibrate(tmp_path:
     (clash / "calibration.json").write_text("index,q1,q2,q3,x,y,z\n")
     with pytest.raises(robokin.CalibrationError, match="is also an input"):
         result.write(clash, data=clash / "calibration.json")
+
+
+def _type_checking_imports() -> dict[str, str]:
+    """Name -> module of the ``if TYPE_CHECKING:`` block of ``robokin/__init__.py``."""
+    tree = ast.parse((ROOT / "robokin/__init__.py").read_text(encoding="utf-8"))
+    blocks = [
+        node
+        for node in tree.body
+        if isinstance(node, ast.If) and ast.unparse(node.test) == "TYPE_CHECKING"
+    ]
+    assert len(blocks) == 1
+    names: dict[str, str] = {}
+    for node in blocks[0].body:
+        if isinstance(node, ast.ImportFrom):
+            for alias in node.names:
+                assert alias.asname == alias.name, f"{alias.name}: import it as itself"
+                assert alias.name not in names, f"{alias.name} imported twice"
+                names[alias.name] = str(node.module)
+    return names
+
+
+def test_all_the_typed_imports_and_the_lazy_exports_name_the_same_api() -> None:
+    typed = _type_checking_imports()
+    assert typed == robokin._EXPORTS  # the same names, each from the same module
+    assert robokin.__all__ == sorted(typed) == sorted(dir(robokin))
+    for name, module in typed.items():  # and each is what the module defines
+        assert getattr(robokin, name) is getattr(importlib.import_module(module), name)
