@@ -9,13 +9,14 @@ Conventions used throughout:
 - Units are metres and radians (REP 103).
 
 ``import robokin`` loads neither meshcat nor matplotlib; the viewer and the plots import them
-when used.
+when used.  Each public name is imported on first use, and under ``TYPE_CHECKING`` for mypy
+and editors, which so see its signature (docs/python-api.md, docs/api.md).
 """
 
 from __future__ import annotations
 
 import importlib
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 # Public name -> module.  Loaded on first use (PEP 562), so that ``import robokin`` and
 # ``robokin fk`` do not pay for scipy, and never for meshcat or matplotlib.
@@ -56,8 +57,45 @@ _EXPORTS = {
 
 __all__ = sorted(_EXPORTS)
 
+if TYPE_CHECKING:  # what mypy and editors see: the names below, with their signatures
+    from robokin.api import load as load
+    from robokin.calibration.pipeline import calibrate as calibrate
+    from robokin.calibration.result import CalibrationResult as CalibrationResult
+    from robokin.errors import CalibrationError as CalibrationError
+    from robokin.errors import ExpressionError as ExpressionError
+    from robokin.errors import IdentifiabilityError as IdentifiabilityError
+    from robokin.errors import MeasurementError as MeasurementError
+    from robokin.errors import RobokinError as RobokinError
+    from robokin.errors import TableError as TableError
+    from robokin.errors import TargetError as TargetError
+    from robokin.inverse.solve import IKResult as IKResult
+    from robokin.inverse.solve import ik as ik
+    from robokin.io.measurements import Measurements as Measurements
+    from robokin.io.measurements import read_measurements as read_measurements
+    from robokin.kinematics.batch import fk_batch as fk_batch
+    from robokin.kinematics.reference import build_model as build_model
+    from robokin.kinematics.reference import fk as fk
+    from robokin.kinematics.reference import frame_placements as frame_placements
+    from robokin.kinematics.reference import jacobian as jacobian
+    from robokin.model.dh import DHRow as DHRow
+    from robokin.model.dh import Joint as Joint
+    from robokin.model.dh import Offset as Offset
+    from robokin.model.dh import Table as Table
+    from robokin.model.tables import dump_table as dump_table
+    from robokin.model.tables import load_table as load_table
+    from robokin.model.tables import parse_table as parse_table
+    from robokin.model.tables import save_table as save_table
+    from robokin.model.vocabulary import BUILTIN_ARMS as BUILTIN_ARMS
+    from robokin.plan.poses import PosePlan as PosePlan
+    from robokin.plan.poses import plan_poses as plan_poses
+    from robokin.urdf.write import to_urdf as to_urdf
+    from robokin.urdf.write import write_urdf as write_urdf
 
-def __getattr__(name: str) -> Any:
+    __version__: str  # the installed package's version ("unknown" in a source tree)
+
+
+def _load(name: str) -> Any:
+    """A public name's value, imported on first use and kept (PEP 562's module ``__getattr__``)."""
     if name == "__version__":  # from the installed package's metadata, read when asked for
         from importlib.metadata import PackageNotFoundError, version
 
@@ -72,6 +110,10 @@ def __getattr__(name: str) -> Any:
         globals()[name] = value
         return value
     raise AttributeError(f"module 'robokin' has no attribute {name!r}")
+
+
+if not TYPE_CHECKING:  # mypy sees the imports above, so that a misspelt name is an error there
+    __getattr__ = _load
 
 
 def __dir__() -> list[str]:
