@@ -12,7 +12,7 @@ import re
 import pytest
 
 import robokin
-from robokin.calibration.pipeline import LOSSES
+from robokin.model.vocabulary import LOSSES
 
 PUBLIC = [name for name in robokin.__all__ if callable(getattr(robokin, name))]
 FUNCTIONS = [n for n in PUBLIC if inspect.isfunction(getattr(robokin, n))]

@@ -22,7 +22,8 @@ import pytest
 import robokin
 from robokin.calibration.chain_model import ParameterModel
 from robokin.calibration.parameters import AXES, expand
-from robokin.calibration.pipeline import _implausible, _rank_deficient, calibrate
+from robokin.calibration.pipeline import calibrate
+from robokin.calibration.settle import implausible, rank_deficient
 from robokin.calibration.simulation import perturb_placement, simulate
 from robokin.cli import main
 from robokin.errors import IdentifiabilityError
@@ -185,9 +186,9 @@ def test_a_world_frame_the_fit_moved_out_of_reach_is_held_at_its_start(
     near, far = v0.copy(), v0.copy()
     near[:3] += [0.5, 0.0, 0.0]  # [m]: within the reach of 1 m
     far[:3] += [0.0, 3.0, 4.0]
-    assert _implausible(model, near, v0, 1.0) == {}
+    assert implausible(model, near, v0, 1.0) == {}
     with caplog.at_level("WARNING", logger="robokin"):
-        held = _implausible(model, far, v0, 1.0)
+        held = implausible(model, far, v0, 1.0)
     assert sorted(held) == [0, 1, 2, 3, 4, 5]  # every world member, not joint2.a
     assert held[2].sentence() == "world.z: held at its start: the fit moved it 5 m"
     assert caplog.messages == [
@@ -257,7 +258,7 @@ def test_what_the_start_shows_unresolvable_is_dropped_before_the_first_fit(
 ) -> None:
     # otherwise the first fit slides along the hidden direction for hundreds of evaluations
     # (276 here, 6.5 s) before the judgement at its solution drops it
-    import robokin.calibration.pipeline as calibration
+    import robokin.calibration.settle as settle
 
     rounded = tmp_path / "ur5_robot.urdf"
     rounded.write_text(UR5_URDF.read_text().replace("1.57079632679", "1.571"))
@@ -265,14 +266,14 @@ def test_what_the_start_shows_unresolvable_is_dropped_before_the_first_fit(
     m = simulate(truth, 30, 0.002, seed=102, world=WORLD, markers=MARKER,
                  orientation=orientation, noise_rot=0.002)  # fmt: skip
     fits: list[int] = []
-    fit = calibration._fit
+    fit = settle.fit
 
     def counted(*args: Any, **kwargs: Any) -> Any:
         out = fit(*args, **kwargs)
         fits.append(len(out.residuals.evaluations))
         return out
 
-    monkeypatch.setattr(calibration, "_fit", counted)
+    monkeypatch.setattr(settle, "fit", counted)
     result = calibrate(load_urdf_arm(rounded), m, ["placement", "world", "marker"])
     assert "shoulder_lift_joint.x" in [d.name for d in result.dropped]
     assert len(fits) == 1 and fits[0] < 40, fits
@@ -288,9 +289,9 @@ def test_a_rank_deficiency_at_the_solution_drops_the_last_group_member_only() ->
     J = np.column_stack([u[:, 0], u[:, 1], u[:, 2], u[:, 1] - u[:, 2] + 1e-12 * u[:, 3]])
     order = [0, 1, 2, 3]
     # as single names, none is dropped (the statistics then refuse them)
-    assert _rank_deficient(model, frozenset(grouped), J, order) == {}
+    assert rank_deficient(model, frozenset(grouped), J, order) == {}
     as_group = frozenset(model.kinds[1:])  # joint2.d, joint3.d and joint4.d from a group
-    ((k, d),) = _rank_deficient(model, as_group, J, order).items()
+    ((k, d),) = rank_deficient(model, as_group, J, order).items()
     assert k == 3 and d.sentence() == "joint4.d: absorbed by joint2.d and joint3.d"
     only_two = frozenset(model.kinds[1:3])  # joint4.d given singly: joint3.d goes
-    assert list(_rank_deficient(model, only_two, J, order)) == [2]
+    assert list(rank_deficient(model, only_two, J, order)) == [2]

@@ -13,8 +13,10 @@ import pytest
 import robokin
 from robokin.calibration.chain_model import ParameterModel
 from robokin.calibration.parameters import AXES, FrameAxis, expand
-from robokin.calibration.pipeline import _split, calibrate, fit_setup_only
+from robokin.calibration.pipeline import calibrate
+from robokin.calibration.problem import split_poses
 from robokin.calibration.residuals import Residuals, fit_data
+from robokin.calibration.setup_fit import fit_setup_only
 from robokin.calibration.simulation import perturb, simulate
 from robokin.cli import main
 from robokin.io.measurements import Measurements, write_measurements
@@ -61,18 +63,18 @@ def test_holdout_never_splits_a_pose_and_holds_out_that_fraction_of_poses() -> N
     m = _measure(truth, q, 10, seed=1)
     poses = m.pose_ids()
     for seed in range(5):
-        fit, hold = _split(poses, 0.25, seed)
+        fit, hold = split_poses(poses, 0.25, seed)
         assert sorted([*fit, *hold]) == list(range(240))
         assert not set(poses[fit]) & set(poses[hold])  # no pose on both sides
         assert len(set(poses[hold])) == 6 and len(hold) == 60  # 6 of 24 poses, all repeats
-    held = {tuple(map(tuple, m.q[_split(poses, 0.25, s)[1]])) for s in range(5)}
+    held = {tuple(map(tuple, m.q[split_poses(poses, 0.25, s)[1]])) for s in range(5)}
     assert len(held) > 1  # the seed moves the split
 
 
 def test_holdout_without_repeats_is_the_seeded_split_of_the_samples() -> None:
     # what --holdout did before poses were counted: existing seeded results keep their numbers
     for n, fraction, seed in ((1000, 0.25, 1), (500, 0.2, 0), (37, 0.5, 9)):
-        fit, hold = _split(np.arange(n), fraction, seed)
+        fit, hold = split_poses(np.arange(n), fraction, seed)
         order = np.random.default_rng(seed).permutation(n)
         k = round(fraction * n)
         assert hold.tolist() == sorted(order[:k]) and fit.tolist() == sorted(order[k:])
@@ -305,7 +307,7 @@ def test_few_poses_with_many_repeats_count_rows_and_say_so(
     truth, q = _campaign(0, poses=2)
     result = calibrate(UR5, _measure(truth, q, 20, seed=1), ["world", "marker"])
     assert result.std_error_method == "poses" and result.dof == 2 * 9 - len(result.params)
-    with caplog.at_level(logging.WARNING, logger="robokin.calibration.pipeline"):
+    with caplog.at_level(logging.WARNING, logger="robokin.calibration.statistics"):
         rows = calibrate(UR5, _measure(truth, q[:1], 20, seed=2), ["world", "marker"])
     assert rows.std_error_method == "rows" and rows.dof == 20 * 9 - len(rows.params)
     assert "leave no degrees of freedom" in caplog.text

@@ -368,9 +368,8 @@ def _options(command: str) -> dict[str, argparse.Action]:
 def test_choices_and_defaults_come_from_the_library() -> None:
     """argparse's choices are the library's own lists, so a new loss, convention, unit or
     built-in arm reaches the command line without an edit there."""
-    from robokin.calibration.pipeline import LOSSES
     from robokin.model.units import ANGLE_UNITS, LENGTH_UNITS
-    from robokin.model.vocabulary import CONVENTIONS
+    from robokin.model.vocabulary import CONVENTIONS, LOSSES
     from robokin.viz.server import DEFAULT_PORT
 
     assert _options("calibrate")["--loss"].choices == LOSSES

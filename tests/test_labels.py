@@ -667,7 +667,7 @@ def test_the_parallel_axes_warning_advises_placement_only_where_it_is_not_fitted
 ) -> None:
     from robokin.calibration.chain_model import ParameterModel
     from robokin.calibration.parameters import DHEntry, Placement
-    from robokin.calibration.pipeline import _warn_parallel_axes
+    from robokin.calibration.problem import warn_parallel_axes
 
     ur5 = load_table("ur5")
     d = [DHEntry(2, "d"), DHEntry(3, "d")]
@@ -676,7 +676,7 @@ def test_the_parallel_axes_warning_advises_placement_only_where_it_is_not_fitted
         ([*d, Placement("joint3", "x")], "(--fix joint2.d,joint3.d)"),
     ):
         caplog.clear()
-        _warn_parallel_axes(ParameterModel(ur5, kinds, 1, False))
+        warn_parallel_axes(ParameterModel(ur5, kinds, 1, False))
         (record,) = caplog.records
         message = record.getMessage()
         assert message.startswith("joints 2–3 and 3–4 have parallel axes") and advice in message

@@ -12,8 +12,9 @@ import pytest
 from scipy import optimize, special
 
 import robokin
-from robokin.calibration import pipeline as C
 from robokin.calibration.least_squares import Normal, levenberg_marquardt
+from robokin.calibration.options import CalibrationOptions
+from robokin.calibration.problem import prepare
 from robokin.calibration.quantiles import ASYMPTOTIC_DOF, t_quantile
 from robokin.calibration.residuals import Residuals
 from robokin.calibration.simulation import perturb, simulate
@@ -31,18 +32,18 @@ def _problem(case: str) -> tuple[Residuals, np.ndarray]:
     if case == "lengths":
         table = robokin.load_table("anthropomorphic")
         m = simulate(table, 300, 0.02, {"l1": 1.98, "l2": 2.013, "l3": 1.991}, seed=4)
-        options = C.Options()
+        options = CalibrationOptions()
     elif case == "dh+world":
         table = UR5
         m = simulate(perturb(UR5, 0.0005, 0.0005, 3), 80, 0.00005, seed=5, world=world,
                      markers=marker)  # fmt: skip
-        options = C.Options(("dh", "world", "marker"))
+        options = CalibrationOptions(("dh", "world", "marker"))
     else:
         table = UR5
         m = simulate(perturb(UR5, 0.0005, 0.0005, 3), 80, 0.00005, seed=6, world=world,
                      markers=marker, orientation=True, noise_rot=0.0001)  # fmt: skip
-        options = C.Options(("dh", "world", "marker"))
-    problem = C._prepare(table, m, options, "m")
+        options = CalibrationOptions(("dh", "world", "marker"))
+    problem = prepare(table, m, options)
     w_pos = 1.0 if case != "oriented" else 1.0 / 5e-5  # σ of the noise as the weights
     return Residuals(problem.model, problem.data, w_pos, 1.0 / 1e-4), problem.model.start()
 

@@ -219,23 +219,26 @@ def test_named_parameters_take_the_tolerance_of_what_they_enter() -> None:
 def test_what_the_data_resolve_is_judged_without_the_prior(monkeypatch: pytest.MonkeyPatch) -> None:
     # at the solution _settle judges the data's factor: with the prior's rows under it (1 /
     # tolerance each, 1000 noise units per reach) every parameter would look resolvable there
-    from robokin.calibration import pipeline as cal
+    from robokin.calibration import settle
+    from robokin.calibration.options import CalibrationOptions
+    from robokin.calibration.problem import Problem
+    from robokin.calibration.solve import Fit
 
-    seen: list[tuple[cal._Fit, np.ndarray]] = []
-    judge = cal._judge
+    seen: list[tuple[Fit, np.ndarray]] = []
+    judge = settle.judge
 
     def spy(
-        problem: cal._Problem,
-        fitted: cal._Fit,
-        options: cal.Options,
+        problem: Problem,
+        fitted: Fit,
+        options: CalibrationOptions,
         reach: float,
         noise: tuple[float, float],
         R_solution: np.ndarray,
-    ) -> cal._Problem | None:
+    ) -> Problem | None:
         seen.append((fitted, R_solution))
         return judge(problem, fitted, options, reach, noise, R_solution)
 
-    monkeypatch.setattr(cal, "_judge", spy)
+    monkeypatch.setattr(settle, "judge", spy)
     calibrate(ARM, _measurements(), FULL, prior={"length": 1e-4, "angle": 1e-4})
     assert seen
     for fitted, R in seen:

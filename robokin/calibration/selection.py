@@ -25,13 +25,17 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from robokin.calibration import pipeline as cal
 from robokin.calibration.chain_model import ParameterModel
 from robokin.calibration.identifiability import analyse, triangular
+from robokin.calibration.options import CalibrationOptions
 from robokin.calibration.parameters import expand
+from robokin.calibration.pipeline import fit_model
 from robokin.calibration.prior import Prior, Tolerances
+from robokin.calibration.problem import prepare
 from robokin.calibration.residuals import Residuals, fit_data, mse
 from robokin.calibration.result import CalibrationResult, Candidate, Selection
+from robokin.calibration.settle import settle
+from robokin.calibration.solve import Fit, solve
 from robokin.errors import CalibrationError
 from robokin.io.measurements import Measurements
 from robokin.model.dh import Table
@@ -69,16 +73,15 @@ def candidates(table: Table | UrdfArm) -> list[Spec]:
 def choose(
     table: Table | UrdfArm,
     m: Measurements,
-    options: cal.Options,
+    options: CalibrationOptions,
     validate: Measurements | None,
-    units: dict[str, str],
 ) -> CalibrationResult:
     """The calibration with the model the cross-validation chooses (``result.selection``
     says how)."""
     specs = candidates(table)
     fixes = _fixes(table, m, options.fix, specs)
     setup = replace(options, params=SETUP, fix=fixes[0])
-    split = cal._prepare(table, m, setup, units["positions"])  # the holdout stays out
+    split = prepare(table, m, setup)  # the holdout stays out
     train = m if len(split.fit) == m.n_samples else m.take(split.fit)
     train, folds = _subsample_and_folds(train, options.seed)
     K = int(folds.max()) + 1
@@ -89,7 +92,7 @@ def choose(
             outcome = _try(spec, table, train, folds, replace(
                 options, params=spec.params, fix=fix, holdout=None,
                 prior=tolerances if spec.prior else None,
-            ), units)  # fmt: skip
+            ))  # fmt: skip
             tried.append(outcome.candidate)
             errors.append(outcome.squared)
             sigmas.append(outcome.sigma_pos)
@@ -104,7 +107,7 @@ def choose(
     # σ of the candidate's fit starts the refit's (under a prior it then settles sooner)
     final = replace(options, params=spec.params, fix=fixes[chosen], sigma_start=sigmas[chosen],
                     prior=tolerances if spec.prior else None)  # fmt: skip
-    result = cal._calibrate(table, m, final, validate, units)
+    result = fit_model(table, m, final, validate)
     selection = Selection(K, options.seed, tuple(tried), chosen, train.n_samples)
     return replace(result, selection=selection)
 
@@ -205,8 +208,7 @@ def _try(
     table: Table | UrdfArm,
     train: Measurements,
     folds: IntArray,
-    options: cal.Options,
-    units: dict[str, str],
+    options: CalibrationOptions,
 ) -> _Tried:
     """One candidate: its fit on all of ``train``, then its cross-validated RMS; each
     sample's squared 3-D error when left out (None where it could not be fitted); and which
@@ -214,9 +216,9 @@ def _try(
     everyone = np.ones(train.n_samples, dtype=bool)
     try:
         options.check()  # what the candidate adds (a prior) may not go with the options
-        problem = cal._prepare(table, train, options, units["positions"])
+        problem = prepare(table, train, options)
         # what these measurements resolve, and a plausible set-up, as the refit will judge
-        problem, fitted, _ = cal._settle(problem, options)
+        problem, fitted, _ = settle(problem, options)
     except CalibrationError as exc:
         failed = Candidate(spec.label, spec.params, spec.prior, 0, math.nan, math.nan,
                            exc.message)  # fmt: skip
@@ -236,8 +238,8 @@ def _cross_validate(
     train: Measurements,
     folds: IntArray,
     v_full: Array,
-    fitted: cal._Fit,
-    options: cal.Options,
+    fitted: Fit,
+    options: CalibrationOptions,
 ) -> tuple[Array | None, str]:
     """Each sample's squared 3-D error [m²] (averaged over its markers) when its fold is
     left out (None and a note when a fold cannot be fitted).
@@ -289,10 +291,12 @@ def _fold_step(
     return (out, "") if np.all(np.isfinite(out)) else (None, "the fit does not give finite numbers")
 
 
-def _fold_solve(res: Residuals, v_start: Array, options: cal.Options) -> tuple[Array | None, str]:
+def _fold_solve(
+    res: Residuals, v_start: Array, options: CalibrationOptions
+) -> tuple[Array | None, str]:
     """A fold's full fit with a robust loss, from the full fit."""
     try:
-        v = cal._solve(res, v_start, options.loss, options.f_scale)[0].x
+        v = solve(res, v_start, options.loss, options.f_scale)[0].x
     except CalibrationError as exc:
         return None, exc.message
     return (v, "") if np.all(np.isfinite(v)) else (None, "the fit does not give finite numbers")

@@ -1,10 +1,10 @@
-"""``robokin simulate`` and ``robokin calibrate``."""
+"""``robokin calibrate``: its options, the run (read, fit, warn, write) and the console
+summary; it also adds ``robokin simulate`` (:mod:`robokin.cli.simulate`), its companion."""
 
 from __future__ import annotations
 
 import argparse
 import math
-import os
 import shlex
 import sys
 from typing import TYPE_CHECKING, Any
@@ -22,62 +22,38 @@ from robokin.cli.common import (
     progress,
     split_names,
 )
+from robokin.cli.simulate import add_simulate_parser, assignments
 from robokin.model.units import format_length
 from robokin.model.vocabulary import LOSSES
 
 if TYPE_CHECKING:  # imported where they are used, so that other commands start fast
-    from pathlib import Path
-
     from robokin.calibration.result import CalibrationResult, Selection
     from robokin.io.measurements import Measurements
-    from robokin.io.pose_files import Poses
     from robokin.model.dh import Table
-    from robokin.model.spatial import Array
     from robokin.urdf.arm import UrdfArm
 
 
 def add_parser(subparsers: Any) -> None:
-    sim = subparsers.add_parser("simulate", help="write synthetic measurements")
-    sim.add_argument("arm", help=MODEL_HELP)
-    sim.add_argument("-n", type=int, help="number of samples (poses uniform within the limits)")
-    sim.add_argument("--poses", metavar="POSES.csv",
-                     help="measure these poses instead (index, q1 … qN in --angles, --units;"
-                     " as robokin poses writes them)")  # fmt: skip
-    sim.add_argument("--noise", type=float, required=True, help="σ per axis [--units]")
-    sim.add_argument("--set", action="append", default=[],
-                     help="true values of any fitted name, e.g. l1=1.99,joint2.a=-0.4251"
-                     " (repeatable)")  # fmt: skip
-    sim.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    sim.add_argument("--outliers", type=float, default=0.0,
-                     help="fraction of gross outliers (default 0)")  # fmt: skip
-    sim.add_argument("--outlier-size", type=float,
-                     help="the outliers' gross error, 0.5–1.5 × this in a random direction"
-                     " [--units] (default 0.2 m)")  # fmt: skip
-    sim.add_argument("--world", help="base_link in the instrument frame: X,Y,Z,ROLL,PITCH,YAW"
-                     " [--units, --angles] (default: the identity)")  # fmt: skip
-    sim.add_argument("--marker", action="append", default=[],
-                     help="a measured point in tool0: X,Y,Z [--units]; repeat for several"
-                     " markers (default: tool0's origin)")  # fmt: skip
-    sim.add_argument("--perturb", help="perturb every DH entry of the true arm: dh=LEN,ANG"
-                     " (σ of a, d [--units] and of alpha, theta [--angles])")  # fmt: skip
-    sim.add_argument("--orientation", action="store_true",
-                     help="also write the marker frame's roll, pitch, yaw")  # fmt: skip
-    sim.add_argument("--noise-rot", type=float, default=0.0,
-                     help="σ of the orientation noise [--angles] (default 0)")  # fmt: skip
-    sim.add_argument("--units", choices=UNITS, default="m",
-                     help="unit of positions and lengths (default m)")  # fmt: skip
-    sim.add_argument("--angles", choices=ANGLES, default="rad",
-                     help="unit of joint angles and orientations (default rad)")  # fmt: skip
-    sim.add_argument("--truth", help="also write the true arm here (a table, or for a URDF"
-                     " model the URDF with the true origins)")  # fmt: skip
-    add_chain_options(sim)
-    sim.add_argument("-o", "--output", required=True, help="output CSV file ('-': standard output)")
-    sim.set_defaults(run=run_simulate)
-
+    """The ``simulate`` and ``calibrate`` subcommands."""
+    add_simulate_parser(subparsers)
     cal = subparsers.add_parser("calibrate", help="fit the arm's parameters to measurements")
     cal.add_argument("arm", help=MODEL_HELP)
     cal.add_argument("csv", help="measurements CSV (q1 … qN, x, y, z or x1 … zK,"
                      " optional roll, pitch, yaw)")  # fmt: skip
+    _add_model_options(cal)
+    _add_data_options(cal)
+    cal.add_argument(
+        "--out-dir",
+        default="out",
+        help="where the outputs go; only this last folder is created when missing (default out)",
+    )
+    cal.add_argument("--json", action="store_true", help="print calibration.json's content")
+    add_chain_options(cal)
+    cal.set_defaults(run=run_calibrate)
+
+
+def _add_model_options(cal: argparse.ArgumentParser) -> None:
+    """What to fit, and how: --params, --prior, --fix, --reduce, --loss, --f-scale, --sigma."""
     cal.add_argument("--params", action="append",
                      help="what to fit: names (l1, joint2.a, tool.z, world.yaw, marker.x) and"
                      " groups (dh, offsets, placement, world, marker, parameters); repeatable;"
@@ -100,6 +76,11 @@ def add_parser(subparsers: Any) -> None:
     cal.add_argument("--sigma", metavar="pos=σ,rot=σ",
                      help="residual weights pos=σ [--units],rot=σ [--angles]"
                      " (default: estimated from the data)")  # fmt: skip
+
+
+def _add_data_options(cal: argparse.ArgumentParser) -> None:
+    """The data and its units: --units, --angles, --validate, --allow-duplicate-markers,
+    --holdout, --seed."""
     cal.add_argument(
         "--units",
         choices=UNITS,
@@ -119,187 +100,6 @@ def add_parser(subparsers: Any) -> None:
     cal.add_argument("--holdout", type=float, help="fraction of samples held out (0–1)")
     cal.add_argument("--seed", type=int, default=0,
                      help="seed of the holdout split and of auto's folds (default 0)")  # fmt: skip
-    cal.add_argument(
-        "--out-dir",
-        default="out",
-        help="where the outputs go; only this last folder is created when missing (default out)",
-    )
-    cal.add_argument("--json", action="store_true", help="print calibration.json's content")
-    add_chain_options(cal)
-    cal.set_defaults(run=run_calibrate)
-
-
-def _numbers(text: str, what: str, count: int) -> list[float]:
-    from robokin.cli.common import parse_values
-
-    parts = [p.strip() for p in text.split(",")]
-    if len(parts) != count:
-        raise UsageError(f"{what}: expected {count} comma-separated values, got {text!r}")
-    return [parse_values(p, what) for p in parts]
-
-
-def _assignments(texts: list[str], what: str = "--set") -> dict[str, float]:
-    from robokin.cli.common import parse_values
-
-    values: dict[str, float] = {}
-    for text in texts:
-        for part in filter(None, (p.strip() for p in text.split(","))):
-            name, sep, value = part.partition("=")
-            name = name.strip()
-            if not sep or not name:
-                raise UsageError(f"{what}: expected NAME=VALUE, got {part!r}")
-            if name in values:
-                raise UsageError(f"{what}: {name} is given twice")
-            values[name] = parse_values(value, f"{what} {name}")
-    return values
-
-
-def _world(text: str | None, units: str, angles: str) -> Array | None:
-    from robokin.io.measurements import ANGLES, UNITS
-    from robokin.model.spatial import rpy_to_matrix, transform
-
-    if text is None:
-        return None
-    x, y, z, roll, pitch, yaw = _numbers(text, "--world", 6)
-    xyz = [c * UNITS[units] for c in (x, y, z)]
-    return transform(rpy_to_matrix([a * ANGLES[angles] for a in (roll, pitch, yaw)]), xyz)
-
-
-def _poses(args: argparse.Namespace, table: Table | UrdfArm) -> Poses | None:
-    """The --poses file's poses (None without it); -n and --poses exclude each other."""
-    from robokin.io.measurements import Measurements, outside_limits
-    from robokin.io.pose_files import read_poses
-
-    if (args.n is None) == (args.poses is None):
-        raise UsageError("robokin simulate: give -n N or --poses POSES.csv (one of them)")
-    if args.poses is None:
-        return None
-    poses = read_poses(args.poses, table, units=args.units, angles=args.angles)
-    sample = Measurements(poses.index, poses.q, poses.q[:, :0], poses.source)
-    if warning := outside_limits(sample, table):
-        print(f"robokin: warning: {args.poses}: {warning}", file=sys.stderr)
-    return poses
-
-
-def run_simulate(args: argparse.Namespace) -> int:
-    import dataclasses
-
-    import numpy as np
-
-    from robokin.calibration.simulation import perturb, perturb_placement, simulate
-    from robokin.cli.common import notes_stream, output_path, output_target, write_output
-    from robokin.errors import RobokinError
-    from robokin.io.measurements import ANGLES, UNITS
-    from robokin.urdf.arm import UrdfArm
-
-    table = load_model(args)
-    poses = _poses(args, table)
-    if poses is not None:
-        args.n = len(poses.q)
-    if args.n < 1:
-        raise UsageError("robokin simulate: -n must be at least 1")
-    for name in ("noise", "outlier_size", "noise_rot"):
-        value = getattr(args, name)
-        if value is not None and not 0 <= value < 1e100:
-            flag = "--" + name.replace("_", "-")
-            raise UsageError(f"robokin simulate: {flag} must be zero or positive (and finite)")
-    if not 0.0 <= args.outliers < 1.0:
-        raise UsageError("robokin simulate: --outliers must be a fraction in [0, 1)")
-    if args.seed < 0:
-        raise UsageError(f"robokin simulate: --seed must be zero or positive, got {args.seed}")
-    if args.noise_rot and not args.orientation:
-        raise UsageError("robokin simulate: --noise-rot needs --orientation")
-    length, angle = UNITS[args.units], ANGLES[args.angles]
-    outlier_size = 0.2 if args.outlier_size is None else args.outlier_size * length
-    values = _assignments(args.set)
-    markers = [[c * length for c in _numbers(m, "--marker", 3)] for m in args.marker]
-    if args.orientation and len(markers) > 1:
-        raise UsageError("robokin simulate: --orientation goes with one --marker")
-    world = _world(args.world, args.units, args.angles)
-    if args.perturb is not None:
-        kind, sep, rest = args.perturb.partition("=")
-        kind = kind.strip()
-        urdf = isinstance(table, UrdfArm)
-        if kind not in ("dh", "placement") or not sep or (kind == "dh") == urdf:
-            wanted = "placement=LEN,ANG (a URDF)" if urdf else "dh=LEN,ANG (a DH table)"
-            raise UsageError(f"--perturb: expected {wanted}, got {args.perturb!r}")
-        sigma_len, sigma_ang = _numbers(rest, f"--perturb {kind}", 2)
-        if not (0 <= sigma_len < 1e100 and 0 <= sigma_ang < 1e100):
-            raise UsageError("--perturb: σ must be zero or positive")
-        sigmas, seed = (sigma_len * length, sigma_ang * angle), [args.seed, 1]
-        if isinstance(table, UrdfArm):
-            table = perturb_placement(table, *sigmas, seed)
-        else:
-            table = perturb(table, *sigmas, seed)
-    path = output_target(args.output)  # None: -o -, standard output
-    truth_path = output_path(args.truth) if args.truth else None
-    # rough bytes per sample: the poses, q and x with their temporaries, and the CSV text
-    width = table.n + 3 * max(len(markers), 1) + 3 * args.orientation
-    need = args.n * (200 + 32 * width + 60 * (width + 1))
-    have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    if need > 0.7 * have:
-        raise UsageError(
-            f"robokin simulate: -n {args.n} needs about {need / 2**30:.0f} GiB; this machine has"
-            f" {have / 2**30:.0f} GiB"
-        )
-    try:
-        with progress(f"simulate: {args.n} samples"):
-            m = simulate(
-                table, args.n, args.noise * length, values, args.seed, args.outliers,
-                outlier_size, world=world, markers=np.array(markers) if markers else None,
-                orientation=args.orientation, noise_rot=args.noise_rot * angle,
-                poses=None if poses is None else poses.q,
-            )  # fmt: skip
-    except MemoryError:
-        raise UsageError(f"robokin simulate: -n {args.n}: not enough memory") from None
-    except RobokinError as exc:
-        if exc.value in values:
-            raise UsageError(f"--set: {exc.message}", value=exc.value) from None
-        raise
-    if not np.isfinite(m.x).all():
-        raise UsageError("robokin simulate: the noise is too large to write finite numbers")
-    if poses is not None:
-        m = dataclasses.replace(m, index=poses.index)
-    files = []
-    if truth_path is not None:
-        files.append(_truth_file(truth_path, table, values, m, world, markers))
-    from robokin.io.files import atomic_write_all, refuse_overwriting_inputs
-    from robokin.io.measurements import measurements_csv
-
-    csv = measurements_csv(m, table, units=args.units, angles=args.angles)
-    files += [] if path is None else [(path, csv)]
-    refuse_overwriting_inputs([table.source, args.poses], [p for p, _ in files], UsageError)
-    atomic_write_all(files)
-    if path is None:
-        write_output(csv, None)
-    where = "standard output" if path is None else path
-    print(f"wrote {m.n_samples} samples of {table.name} to {where}", file=notes_stream(path))
-    return 0
-
-
-def _truth_file(
-    path: Path,
-    table: Table | UrdfArm,
-    values: dict[str, float],
-    m: Measurements,
-    world: Array | None,
-    markers: list[list[float]],
-) -> tuple[Path, str]:
-    """The ``--truth`` file: the true arm, read back and held to the simulated points
-    before noise (robokin.calibration.readback) before anything is written."""
-    import numpy as np
-
-    from robokin.calibration.readback import check_files, simulated
-    from robokin.calibration.simulation import truth_table
-    from robokin.model.tables import dump_table
-    from robokin.urdf.arm import UrdfArm, corrected_urdf
-
-    truth = truth_table(table, values)
-    text = (corrected_urdf(truth) if isinstance(truth, UrdfArm)
-            else dump_table(truth, "The true arm of a robokin simulate run."))  # fmt: skip
-    at = np.array(markers) if markers else None
-    check_files([(path, text)], truth, simulated(table, values, m, world, at))
-    return path, text
 
 
 def _sigma(text: str | None, units: str, angles: str) -> dict[str, float] | None:
@@ -307,7 +107,7 @@ def _sigma(text: str | None, units: str, angles: str) -> dict[str, float] | None
 
     if text is None:
         return None
-    values = _assignments([text], "--sigma")
+    values = assignments([text], "--sigma")
     unknown = sorted(set(values) - {"pos", "rot"})
     if unknown:
         raise UsageError(f"--sigma: expected pos=…,rot=…, got {unknown[0]!r}")
@@ -329,7 +129,7 @@ def _prior(text: str | None, units: str, angles: str) -> dict[str, float] | None
 
     if text is None:
         return None
-    values = _assignments([text], "--prior")
+    values = assignments([text], "--prior")
     unknown = sorted(set(values) - {"length", "angle"})
     if unknown or not values:
         got = repr(unknown[0]) if unknown else repr(text)
@@ -410,8 +210,6 @@ def _calibrate(
         reduce=args.reduce,
         sigma=_sigma(args.sigma, args.units, args.angles),
         validate=validate,
-        units=args.units,
-        angles=args.angles,
         prior=_prior(args.prior, args.units, args.angles),
     )
 

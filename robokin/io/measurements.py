@@ -58,7 +58,10 @@ class Measurements:
     samples' indices (the file's ``index`` column, else 0 … N−1); ``source`` the file;
     ``lines`` ``(N,)`` each sample's line in it (None when not read from a file);
     ``columns`` the file's header name of each joint's column (``q3``, ``arm_3_joint``;
-    None when not read from a file) and ``ignored`` the columns the reader did not use."""
+    None when not read from a file) and ``ignored`` the columns the reader did not use;
+    ``units`` (``"m"``, ``"mm"``) and ``angles`` (``"rad"``, ``"deg"``) the units the source
+    was written in, which label reports and hints (the values are in SI units whatever they
+    are)."""
 
     index: IntArray = field(repr=False)
     q: Array = field(repr=False)
@@ -70,6 +73,8 @@ class Measurements:
     # reader ignored (None, (): not read from a file)
     columns: tuple[str, ...] | None = field(default=None, repr=False, compare=False)
     ignored: tuple[str, ...] = field(default=(), repr=False, compare=False)
+    units: str = field(default="m", compare=False)  # of the source's positions
+    angles: str = field(default="rad", compare=False)  # of the source's angles
 
     @property
     def n_samples(self) -> int:
@@ -89,7 +94,8 @@ class Measurements:
         rotations = None if self.rotations is None else self.rotations[rows]
         lines = None if self.lines is None else self.lines[rows]
         return Measurements(self.index[rows], self.q[rows], self.x[rows], self.source,
-                            rotations, lines, self.columns, self.ignored)  # fmt: skip
+                            rotations, lines, self.columns, self.ignored, self.units,
+                            self.angles)  # fmt: skip
 
     def pose_ids(self) -> IntArray:
         """``(N,)`` each sample's pose, numbered 0 … P−1 in order of first appearance: rows
@@ -182,9 +188,10 @@ def read_measurements(
     joint columns belong to (a :class:`Table` or a URDF chain).  ``units`` (``"m"`` or
     ``"mm"``) is the unit of positions and prismatic joint values, ``angles`` (``"rad"`` or
     ``"deg"``) that of revolute joint values and orientations.  Returns
-    :class:`Measurements` in metres and radians.  Raises :class:`MeasurementError` with the
-    file and line of the first problem, and for two marker columns that are the same point
-    (:func:`same_markers`) unless ``allow_duplicate_markers``.
+    :class:`Measurements` in metres and radians, which keep ``units`` and ``angles``.
+    Raises :class:`MeasurementError` with the file and line of the first problem, and for two
+    marker columns that are the same point (:func:`same_markers`) unless
+    ``allow_duplicate_markers``.
     """
     file = str(path)
     if units not in UNITS:
@@ -340,7 +347,7 @@ def _assemble(
     rotations = None
     if layout.rpy is not None:
         rotations = rpy_to_matrices(values[:, layout.rpy] * ANGLES[angles])
-    return Measurements(index, q, x, file, rotations)
+    return Measurements(index, q, x, file, rotations, units=units, angles=angles)
 
 
 def header_positions(header: list[str], file: str, line: int) -> dict[str, int]:

@@ -1,0 +1,80 @@
+"""The nominal arm with only its set-up fitted: the calibration's "before".
+
+"Before" figures are of the nominal arm with ``world`` and the markers fitted
+(:func:`fit_setup_only`), not of the starting registration (README, "robokin calibrate").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from robokin.calibration.chain_model import ParameterModel
+from robokin.calibration.least_squares import levenberg_marquardt
+from robokin.calibration.parameters import FrameAxis
+from robokin.calibration.problem import Problem
+from robokin.calibration.residuals import FitData, Residuals, fit_data, mse
+from robokin.calibration.solve import TOL, Fit
+from robokin.io.measurements import Measurements
+from robokin.model.spatial import Array
+
+
+@dataclass(frozen=True)
+class SetupFit:
+    """The nominal arm with only its set-up fitted: ``model`` (the nominal arm, its kinds
+    the set-up's: ``world``, markers), ``values`` the fitted values of those kinds, and the
+    errors there: positions ``(N, K, 3)`` [m] and rotation vectors ``(N, 3)`` [rad] (or
+    None)."""
+
+    model: ParameterModel
+    values: Array
+    positions: Array
+    rotations: Array | None
+
+    def rmse(self, samples: Measurements) -> float:
+        """The RMS 3-D position error [m] of this arm and set-up on other ``samples``."""
+        return rmse_of(self.model, self.values, samples)
+
+
+def rmse_of(model: ParameterModel, v: Array, samples: Measurements) -> float:
+    """The RMS 3-D position error [m] of ``model`` at ``v`` on ``samples``."""
+    return float(np.sqrt(mse(Residuals(model, fit_data(samples), 1.0, 1.0).raw(v)[0])))
+
+
+def fit_setup_only(
+    model: ParameterModel, data: FitData, sigma_pos: float = 1.0, sigma_rot: float = 1e-3
+) -> SetupFit:
+    """The best the nominal arm can do: least squares over ``model``'s set-up parameters
+    (those of ``world`` and the markers it fits; the arm's own held nominal), from its
+    set-up (the registered start: :attr:`ParameterModel.setup`), the residuals weighted by
+    1 / ``sigma_pos`` [m] and 1 / ``sigma_rot`` [rad] as the calibration weighs them.
+
+    A small Levenberg–Marquardt problem (at most 6 + 6 + 3 (K − 1) parameters, K markers);
+    with no set-up parameters in ``model`` it is the nominal arm at the start.  This is the
+    calibration's "before" (README, "robokin calibrate")."""
+    kinds = [k for k in model.kinds if isinstance(k, FrameAxis) and k.setup]
+    setup = ParameterModel(model.table, kinds, model.n_markers, model.orientation)
+    setup.setup = model.setup.copy()
+    v = setup.start()
+    res = Residuals(setup, data, 1.0 / sigma_pos, 1.0 / sigma_rot)
+    if kinds:
+        v = levenberg_marquardt(res.normal, v, ftol=TOL, xtol=TOL, gtol=TOL).x
+    positions, rotations = res.raw(v)
+    return SetupFit(setup, v, positions, rotations)
+
+
+def baseline(problem: Problem, fitted: Fit) -> SetupFit:
+    """What the "before" figures are of: the nominal arm with the fit's set-up parameters
+    fitted (:func:`fit_setup_only`); the fit itself when it is of the set-up alone; the
+    nominal arm at the start (whose errors the start stage has) when it fits no set-up."""
+    model, v = problem.model, fitted.solution.x
+    setup = [k for k in model.kinds if isinstance(k, FrameAxis) and k.setup]
+    if not setup:
+        N, K = len(problem.fit), model.n_markers
+        r = problem.start.residuals
+        rotations = r[:, 3 * K :] if model.orientation else None
+        return SetupFit(model, model.start(), r[:, : 3 * K].reshape(N, K, 3), rotations)
+    if len(setup) == len(model.kinds):
+        return SetupFit(model, v, *fitted.residuals.raw(v))
+    return fit_setup_only(model, problem.data, fitted.sigma_pos, fitted.sigma_rot or 1e-3)
