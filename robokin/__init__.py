@@ -22,6 +22,7 @@ from typing import Any
 _EXPORTS = {
     "BUILTIN_ARMS": "robokin.model.vocabulary",
     "CalibrationError": "robokin.errors",
+    "CalibrationOptions": "robokin.calibration.options",
     "CalibrationResult": "robokin.calibration.result",
     "DHRow": "robokin.model.dh",
     "ExpressionError": "robokin.errors",

@@ -285,7 +285,7 @@ def test_a_follower_column_is_ignored_with_a_note(
     csv = tmp_path / "m.csv"
     csv.write_text("stage1,stage2,j1,j2,j3,parallel,j4,j5,j6,x,y,z\n"
                    "0.2,0.9,0.1,0.2,0.3,7,0.4,0.5,0.6,1,2,3\n")  # fmt: skip
-    with caplog.at_level(logging.INFO, logger="robokin.io.measurements"):
+    with caplog.at_level(logging.INFO, logger="robokin.io.columns"):
         m = read_measurements(csv, arm)
     np.testing.assert_allclose(m.q, [[0.2, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6]])
     notes = [r.getMessage() for r in caplog.records]

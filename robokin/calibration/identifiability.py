@@ -280,51 +280,14 @@ def analyse(J: Array, names: Sequence[str]) -> Identifiability:
     rank = int(np.sum(s > RANK_TOLERANCE * s_max)) if s_max > 0 else 0
     condition = float(s[0] / s[-1]) if s.size and s[-1] > 0 else None
 
-    groups: list[Unidentifiable] = []
     null = Vt[rank:].T  # (p, p - rank), scaled coordinates
-    for name in dead:
-        groups.append(
-            Unidentifiable(
-                params=(name,),
-                invisible_change={name: 1.0},
-                identifiable=(),
-                sentence=f"{name} has no effect on any measured position: it cannot be"
-                " identified from these poses",
-            )
-        )
+    groups = [_dead(name) for name in dead]
     if null.size:
         # Unscaled directions: a change of n_k / norm_k in parameter k is invisible.
         live = norms > 0.0
         directions = null[live] / norms[live, None]
         live_names = [n for n, ok in zip(names, live, strict=True) if ok]
-        for d in _group(directions):
-            involved = [
-                k for k in range(len(live_names)) if abs(d[k]) > _INVOLVED * np.abs(d).max()
-            ]
-            group = [live_names[k] for k in involved]
-            change = {live_names[k]: float(d[k] / np.abs(d).max()) for k in involved}
-            identifiable: list[str] = []
-            combination = np.zeros(len(live_names))
-            if len(group) == 2:
-                a, b = d[involved[0]], d[involved[1]]
-                combination[involved] = [b, -a]
-            # b·x − a·y is identifiable only if no invisible change moves it: with another
-            # group sharing x or y (say h1 ~ base.z and h2 ~ base.z), it is not.
-            seen = np.abs(combination @ directions)
-            bound = 1e-6 * np.linalg.norm(combination) * np.linalg.norm(directions, axis=0)
-            if len(group) == 2 and np.all(seen <= bound):
-                identifiable = [_combination([b, -a], group)]
-                sentence = (
-                    f"{join_and(group)} cannot be told apart from these poses: only"
-                    f" {identifiable[0]} is identifiable"
-                )
-            else:
-                ratios = " : ".join(f"{c:.4g}" for c in change.values())
-                sentence = (
-                    f"{join_and(group)} cannot be told apart from these poses: changing them"
-                    f" together in the proportion {ratios} leaves every position unchanged"
-                )
-            groups.append(Unidentifiable(tuple(group), change, tuple(identifiable), sentence))
+        groups += [_told_apart(d, directions, live_names) for d in _group(directions)]
     return Identifiability(
         rank=rank,
         n_params=len(names),
@@ -332,6 +295,48 @@ def analyse(J: Array, names: Sequence[str]) -> Identifiability:
         singular_values=tuple(float(v) for v in s),
         unidentifiable=tuple(groups),
     )
+
+
+def _dead(name: str) -> Unidentifiable:
+    """The group of a parameter with no effect at all."""
+    return Unidentifiable(
+        params=(name,),
+        invisible_change={name: 1.0},
+        identifiable=(),
+        sentence=f"{name} has no effect on any measured position: it cannot be"
+        " identified from these poses",
+    )
+
+
+def _told_apart(d: Array, directions: Array, live_names: Sequence[str]) -> Unidentifiable:
+    """The group of the null-space vector ``d`` (unscaled, over ``live_names``), with its
+    identifiable combination when it is of two parameters that no other invisible change
+    (the columns of ``directions``) moves."""
+    involved = [k for k in range(len(live_names)) if abs(d[k]) > _INVOLVED * np.abs(d).max()]
+    group = [live_names[k] for k in involved]
+    change = {live_names[k]: float(d[k] / np.abs(d).max()) for k in involved}
+    identifiable: list[str] = []
+    combination = np.zeros(len(live_names))
+    if len(group) == 2:
+        a, b = d[involved[0]], d[involved[1]]
+        combination[involved] = [b, -a]
+    # b·x − a·y is identifiable only if no invisible change moves it: with another
+    # group sharing x or y (say h1 ~ base.z and h2 ~ base.z), it is not.
+    seen = np.abs(combination @ directions)
+    bound = 1e-6 * np.linalg.norm(combination) * np.linalg.norm(directions, axis=0)
+    if len(group) == 2 and np.all(seen <= bound):
+        identifiable = [_combination([b, -a], group)]
+        sentence = (
+            f"{join_and(group)} cannot be told apart from these poses: only"
+            f" {identifiable[0]} is identifiable"
+        )
+    else:
+        ratios = " : ".join(f"{c:.4g}" for c in change.values())
+        sentence = (
+            f"{join_and(group)} cannot be told apart from these poses: changing them"
+            f" together in the proportion {ratios} leaves every position unchanged"
+        )
+    return Unidentifiable(tuple(group), change, tuple(identifiable), sentence)
 
 
 def _group(directions: Array) -> list[Array]:

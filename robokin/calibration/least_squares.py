@@ -2,9 +2,8 @@
 
 A calibration has a few parameters and many residuals (three per sample), so each iteration
 needs only ``JᵀJ`` (p × p), ``Jᵀr`` and ``rᵀr`` -- one pass over the samples that never holds
-the (m, p) Jacobian (:meth:`robokin.kinematics.batch.PointResiduals.gram`).  The problem is scaled
-by
-the Jacobian's column norms (the largest seen so far, as MINPACK's ``mode=1`` and scipy's
+the (m, p) Jacobian (:meth:`robokin.kinematics.batch.PointResiduals.gram`).  The problem is
+scaled by the Jacobian's column norms (the largest seen so far, as MINPACK's ``mode=1`` and scipy's
 ``x_scale="jac"``), which makes metres and radians comparable; the damped step solves
 ``(S + λ I) y = −g`` from one eigendecomposition of the scaled ``S = D⁻¹ JᵀJ D⁻¹``.  λ starts
 at zero (a Gauss–Newton step: the classic calibrations are nearly linear in their parameters
@@ -15,11 +14,11 @@ It stops as MINPACK does (``ftol``, ``xtol``, ``gtol``, at most ``100 · p`` eva
 scipy's wording of the reason; ``tests/test_least_squares.py`` holds it to
 ``scipy.optimize.least_squares(method="lm")`` on the same problems.  Squaring the condition
 number costs little here: the identifiability selection keeps columns up to a scaled
-condition number of about 1e7 (:mod:`robokin.calibration.identifiability`), so ``S``'s eigenvalues
-down
-to about 1e-14 of the largest carry information; only those below rounding (ε · p of the
-largest) are damped away, and an inexact step costs an iteration, never the optimum (where
-``Jᵀr = 0``; the test holds nearly collinear columns to the least-squares optimum).
+condition number of about 1e7 (:mod:`robokin.calibration.identifiability`), so ``S``'s
+eigenvalues down to about 1e-14 of the largest carry information; only those below
+rounding (ε · p of the largest) are damped away, and an inexact step costs an iteration,
+never the optimum (where ``Jᵀr = 0``; the test holds nearly collinear columns to the
+least-squares optimum).
 """
 
 from __future__ import annotations

@@ -175,10 +175,9 @@ def _one_blas_thread(wanted: bool = True) -> Iterator[None]:
 
     Every large BLAS call of a fit is on a (3N, p) array of a few columns: memory-bound, so
     more threads do not make it faster, and on a busy machine (CI, a shared workstation) a
-    call that waits for a descheduled helper thread makes it about twice as slow
-    (docs/benchmarks.md).  Small fits make no call large enough for BLAS to use threads, and
-    do not pay the controller's start-up (about 13 ms).  Without threadpoolctl nothing is
-    limited.
+    call waits for descheduled helper threads.  Small fits make no call large enough for BLAS
+    to use threads, and do not pay the controller's start-up.  Without threadpoolctl nothing
+    is limited.
     """
     global _blas
     if not wanted:

@@ -1,7 +1,7 @@
 """Student-t quantiles without scipy: the calibration's confidence intervals.
 
 Importing ``scipy.stats`` or ``scipy.special`` would be a large share of a one-off
-``robokin calibrate`` (docs/benchmarks.md), for one number.  The quantile is the root of the
+``robokin calibrate``, for one number.  The quantile is the root of the
 t distribution's CDF, which for an integer number ν of degrees of freedom is a finite sum
 (Abramowitz & Stegun 26.7.3–4): with θ = atan(t / √ν), the probability of ``|T| ≤ t`` is
 

@@ -50,7 +50,7 @@ class Residuals:
     A plain DH table seen at tool0 (the classic calibration of link lengths) goes through the
     compiled DH kernels of :mod:`robokin.kinematics.batch`
     (:class:`~robokin.kinematics.batch.PointResiduals`),
-    which are several times faster than the general step chain and give the solver its
+    which are faster than the general step chain and give the solver its
     normal equations without holding the Jacobian; the tests hold the two to the same
     residuals and Jacobian.
 
@@ -149,8 +149,7 @@ class Residuals:
         with the prior's rows under it unless ``data_only`` (:func:`with_prior` adds them).
 
         Block by block of samples (on :mod:`robokin.kinematics.batch`'s threads), each block's
-        Jacobian
-        reduced to its factor at once, so that the (m, P) Jacobian is never held: at 10⁶
+        Jacobian reduced to its factor at once, so that the (m, P) Jacobian is never held: at 10⁶
         samples that is hundreds of megabytes not written.  The factor's first P columns are
         the R of J (RᵀR = JᵀJ); its Gram ``AᵀA`` holds JᵀJ, Jᵀr and rᵀr.
         """
@@ -298,7 +297,7 @@ def r_factor(A: Array) -> Array:
     """The p × p triangular factor R of a tall ``A = QR`` (up to the signs of its rows).
 
     By blocks of rows, then once more on their stacked factors: each block's work stays in
-    cache, which makes it about three times faster than one QR of a (3N, p) array.
+    cache, which one QR of the whole (3N, p) array does not.
     """
     if A.shape[0] <= 2 * _QR_ROWS:
         return _r(A) if A.shape[0] >= A.shape[1] else A

@@ -4,15 +4,14 @@ On tens of poses with errors the model cannot describe, a full model can fit the
 poses better and predict new ones worse than the nominal arm with its set-up fitted; on
 others the full model, or the full model with a prior towards nominal, is right.  The data
 choose: each candidate (the set-up alone, ``+offsets``, ``+placement`` or ``+dh``, each of
-the latter also with the prior of :mod:`robokin.calibration.prior`) is fitted on all training
-samples,
-then K times on all but one fold of whole poses (:meth:`~robokin.io.measurements.Measurements.
-pose_ids`; K = min(10, poses), the folds seeded), each fold fit starting from the full fit
-and predicting the poses it left out.  The lowest RMS 3-D error over the left-out poses
-(pooled over the folds) wins, unless a simpler candidate is within one standard error of it
-(:func:`_pick`), and the winner is refitted as an ordinary calibration.  The held-out and
-validation samples stay outside all of it.  See the README, "The model is chosen by the
-data".
+the latter also with the prior of :mod:`robokin.calibration.prior`) is fitted on all
+training samples, then K times on all but one fold of whole poses
+(:meth:`~robokin.io.measurements.Measurements.pose_ids`; K = min(10, poses), the folds
+seeded), each fold fit starting from the full fit and predicting the poses it left out.
+The lowest RMS 3-D error over the left-out poses (pooled over the folds) wins, unless a
+simpler candidate is within one standard error of it (:func:`_pick`), and the winner is
+refitted as an ordinary calibration.  The held-out and validation samples stay outside all
+of it.  See the README, "The model is chosen by the data".
 """
 
 from __future__ import annotations

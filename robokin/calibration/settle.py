@@ -46,9 +46,8 @@ def settle(problem: Problem, options: CalibrationOptions) -> tuple[Problem, Fit,
     make a parameter resolvable: README, "Priors"), and every refit has the prior.
 
     Resolvable is judged at the start and at the solution on the residuals over their noise
-    with physical scales (:func:`robokin.calibration.identifiability.resolvable`): the stated σ,
-    else σ̂
-    of the first fit, the one with every parameter asked for (a later fit without some is
+    with physical scales (:func:`robokin.calibration.identifiability.resolvable`): the stated
+    σ, else σ̂ of the first fit, the one with every parameter asked for (a later fit without some is
     worse, and its misfit is not the instrument's noise).  Names given singly that cannot be
     resolved raise, unless ``reduce``.
     """
@@ -154,9 +153,9 @@ def _order(model: ParameterModel) -> list[int]:
 def _unresolved(
     problem: Problem, factors: Sequence[Array], options: CalibrationOptions, reach: float
 ) -> dict[int, Dropped]:
-    """What :func:`robokin.calibration.identifiability.resolvable` drops on any of ``factors`` (of
-    the
-    Jacobian over the noise); raises for names given singly, unless ``reduce``."""
+    """What :func:`robokin.calibration.identifiability.resolvable` drops on any of
+    ``factors`` (of the Jacobian over the noise); raises for names given singly, unless
+    ``reduce``."""
     model = problem.model
     scales, order = physical_scales(model.kinds, model.table, reach), _order(model)
     drops: dict[int, Dropped] = {}

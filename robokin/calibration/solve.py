@@ -50,8 +50,8 @@ def solve(
     robust loss's scale.
 
     Least squares by :func:`robokin.calibration.least_squares.levenberg_marquardt` (normal
-    equations,
-    no scipy); a robust loss then by ``scipy.optimize.least_squares`` (``trf``) from there.
+    equations, no scipy); a robust loss then by ``scipy.optimize.least_squares`` (``trf``)
+    from there.
     """
     offset = len(res.evaluations) - (first is not None)  # ``first``'s MSE is recorded
     least = levenberg_marquardt(res.normal, v0, ftol=TOL, xtol=TOL, gtol=TOL, start=first)

@@ -1,16 +1,9 @@
-"""Measurement files: CSV in and out, as instruments write them.
+"""Measurement files: the :class:`Measurements` value, and CSV in and out as instruments
+write them.
 
-A file has a header naming its columns, found by name in any order:
-
-- ``q1 … qN`` — the joint values (revolute in ``angles``, prismatic in ``units``); of a URDF
-  chain, its independent joints (a mimic joint follows its leader's column);
-- ``x, y, z`` — the measured point, or ``x1, y1, z1, …, xK, yK, zK`` for K markers;
-- optionally ``roll, pitch, yaw`` (with one marker) — the measured frame's orientation,
-  ``R = Rz(yaw) Ry(pitch) Rx(roll)``;
-- optionally ``index`` (or an empty first name, as pandas writes it).
-
-Other columns are ignored (and named once in a note); lines starting with ``#`` are
-comments.  Values are converted to metres and radians on reading.  The happy path is parsed
+Columns are found by their header names (:mod:`robokin.io.columns`, README "Measurement
+files"); lines starting with ``#`` are comments.  Values are converted to metres and radians
+on reading, and the units they were written in are kept with them.  The happy path is parsed
 as one block by a C parser (:mod:`robokin.io.csv_block`); any problem sends the file through
 the validating reader, which names the line it is on.
 """
@@ -21,7 +14,6 @@ import csv
 import io
 import logging
 import math
-import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -29,7 +21,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from robokin.errors import MeasurementError, RobokinError
-from robokin.io.csv_block import case_hint, header_of, numeric_block, ragged_row
+from robokin.io.columns import RPY as _RPY  # the name the CSV writer below uses
+from robokin.io.columns import Layout, layout_of
+from robokin.io.csv_block import header_of, numeric_block, ragged_row
 from robokin.io.files import MiB, atomic_write, not_utf8, read_input
 from robokin.model.dh import Table
 from robokin.model.spatial import Array, IntArray, matrices_to_rpy, rpy_to_matrices
@@ -42,12 +36,8 @@ log = logging.getLogger(__name__)
 
 UNITS = LENGTH_UNITS  # position units: metres per unit (robokin.model.units, one place)
 ANGLES = ANGLE_UNITS  # angle units: radians per unit
-_INDEX_NAMES = ("index", "")
 CSV_LIMIT = 1024 * MiB  # [bytes] a larger CSV is refused before it is read (10⁶ samples ≈ 120 MiB)
 LARGEST = 1e15  # a value beyond this (in any unit) is not a measurement: its square overflows
-_JOINT = re.compile(r"q(\d+)\Z")
-_MARKER = re.compile(r"([xyz])(\d+)\Z")
-_RPY = ("roll", "pitch", "yaw")
 
 
 @dataclass(frozen=True)
@@ -116,38 +106,14 @@ def pose_ids(q: Array) -> IntArray:
         return np.zeros(0, dtype=np.intp)
     first_joint = np.sort(q[:, 0])
     if not np.any(first_joint[1:] == first_joint[:-1]):
-        # no two rows share q1, so none repeats: each row its own pose, skipping the sort
-        # of whole rows (about 1 s at 10⁶ samples, against tens of ms for this check)
+        # no two rows share q1, so none repeats: each row its own pose, without sorting
+        # whole rows
         return np.arange(len(q), dtype=np.intp)
     _, first, inverse = np.unique(q, axis=0, return_index=True, return_inverse=True)
     order = np.argsort(first, kind="stable")  # number the poses as the file meets them
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
     return np.asarray(rank[inverse.reshape(-1)], dtype=np.intp)
-
-
-@dataclass(frozen=True)
-class _Layout:
-    """Column positions of a header."""
-
-    width: int
-    index: int | None
-    q: list[int]
-    x: list[int]  # 3K positions, marker by marker
-    rpy: list[int] | None
-    names: list[str]
-
-    @property
-    def used(self) -> list[int]:
-        """The columns read (others are ignored), in file order."""
-        index = [] if self.index is None else [self.index]
-        return sorted({*index, *self.q, *self.x, *(self.rpy or [])})
-
-    @property
-    def ignored(self) -> tuple[str, ...]:
-        """The names of the columns not read ("(unnamed)" for a blank one), in file order."""
-        used = set(self.used)
-        return tuple(h or "(unnamed)" for k, h in enumerate(self.names) if k not in used)
 
 
 def read_csv_bytes(path: str | Path, error_class: type[RobokinError] = MeasurementError) -> bytes:
@@ -204,7 +170,7 @@ def read_measurements(
         raise MeasurementError("empty file: expected a header and samples", file=file, line=1)
     header_line, body, header_text = found
     header = [h.strip() for h in _cells(header_text, file, header_line)]
-    layout = _columns(header, table, file, header_line)
+    layout = layout_of(header, table, file, header_line)
     block = numeric_block(data, body, header_line + 1, layout.width, layout.used)
     if block is not None and _valid(block.values, layout):
         values, numbers = block.values, block.lines
@@ -260,7 +226,7 @@ def same_markers(m: Measurements) -> tuple[int, int, float] | None:
     return None
 
 
-def _valid(values: Array, layout: _Layout) -> bool:
+def _valid(values: Array, layout: Layout) -> bool:
     used = values if len(layout.used) == layout.width else values[:, layout.used]
     if not (used.max(initial=0.0) <= LARGEST and used.min(initial=0.0) >= -LARGEST):
         return False  # beyond the limit, infinite, or NaN (which max and min pass on)
@@ -304,7 +270,7 @@ def _cell(text: str, column: str, file: str, line: int) -> float:
     return value
 
 
-def _checked_values(lines: list[str], header_line: int, layout: _Layout, file: str) -> Array:
+def _checked_values(lines: list[str], header_line: int, layout: Layout, file: str) -> Array:
     """The validating reader: every cell checked, every problem named with its line."""
     rows: list[list[float]] = []
     seen: dict[float, int] = {}
@@ -335,7 +301,7 @@ def _checked_values(lines: list[str], header_line: int, layout: _Layout, file: s
 
 
 def _assemble(
-    values: Array, layout: _Layout, table: Table | UrdfArm, file: str, units: str, angles: str
+    values: Array, layout: Layout, table: Table | UrdfArm, file: str, units: str, angles: str
 ) -> Measurements:
     N = values.shape[0]
     index = values[:, layout.index].astype(int) if layout.index is not None else np.arange(N)
@@ -348,149 +314,6 @@ def _assemble(
     if layout.rpy is not None:
         rotations = rpy_to_matrices(values[:, layout.rpy] * ANGLES[angles])
     return Measurements(index, q, x, file, rotations, units=units, angles=angles)
-
-
-def header_positions(header: list[str], file: str, line: int) -> dict[str, int]:
-    """Each column name's position; a name given twice is refused (unnamed columns after
-    the first are allowed)."""
-    positions: dict[str, int] = {}
-    for k, name in enumerate(header):
-        if name in positions and not (name == "" and k > 0):
-            raise MeasurementError(f"column {name!r} appears twice", file=file, line=line)
-        positions.setdefault(name, k)
-    return positions
-
-
-def joint_columns(
-    header: list[str], positions: dict[str, int], table: Table | UrdfArm, file: str, line: int
-) -> list[str]:
-    """The column name of each joint: ``q1 … qN``, or for a URDF chain its joint names."""
-    joints = [f"q{i}" for i in range(1, table.n + 1)]
-    names = _own_names(table)  # a URDF's joints (and a table's named ones) go by their names
-    for k, name in enumerate(names):
-        if not name or name == joints[k]:
-            continue
-        if name in positions and joints[k] in positions:
-            raise MeasurementError(
-                f"joint {k + 1} has two columns, {joints[k]} and {name}", file=file, line=line
-            )
-        if name in positions:
-            joints[k] = name
-    file_joints = sorted((h for h in header if _JOINT.match(h)), key=lambda h: int(h[1:]))
-    extra = [h for h in file_joints if h not in joints and h not in names]
-    if extra:
-        raise MeasurementError(
-            f"the file has joint columns {', '.join(file_joints)} but {table.name} has"
-            f" {table.n} joints (q1 … q{table.n}){_mimic_hint(table)}: is the file for"
-            " another arm?",
-            file=file, line=line,
-        )  # fmt: skip
-    missing = [j for j in joints if j not in positions]
-    if missing:
-        own = names[joints.index(missing[0])] if names else ""
-        also = f" or {own!r}" if own and own != missing[0] else ""
-        raise MeasurementError(
-            f"missing column {missing[0]!r}{also}: {table.name} has {table.n} joints"
-            f" (q1 … q{table.n}){case_hint(missing[0], header)}",
-            file=file, line=line,
-        )  # fmt: skip
-    return joints
-
-
-def _mimic_hint(table: Table | UrdfArm) -> str:
-    """Why a URDF chain has fewer variables than moving joints, if it does."""
-    followers = [f"{j.name} mimics {j.mimic.leader}" for j in getattr(table, "followers", ())
-                 if j.mimic is not None]  # fmt: skip
-    if not followers:
-        return ""
-    return f" and {len(followers)} mimic joint(s) without a column ({', '.join(followers)})"
-
-
-def _own_names(table: Table | UrdfArm) -> list[str]:
-    """Each joint's own name ("" where a table's joint has none): a URDF's joint names, or a
-    table's ``name`` keys (as ``robokin dh`` writes them)."""
-    if isinstance(table, Table):
-        return [name or "" for name in table.own_names] if any(table.own_names) else []
-    return list(table.joint_names)
-
-
-def _columns(header: list[str], table: Table | UrdfArm, file: str, line: int) -> _Layout:
-    if len(header) == 1 and ";" in header[0]:
-        raise MeasurementError(
-            "the header is one column with ';' in it: robokin reads comma-separated files",
-            file=file, line=line,
-        )  # fmt: skip
-    positions = header_positions(header, file, line)
-    joints = joint_columns(header, positions, table, file, line)
-    markers = sorted({int(m.group(2)) for h in header if (m := _MARKER.match(h))})
-    single = all(c in positions for c in "xyz")
-    if single and markers:
-        raise MeasurementError(
-            "the file has both x, y, z and numbered marker columns: use one or the other",
-            file=file, line=line,
-        )  # fmt: skip
-    if single:
-        x = [positions[c] for c in "xyz"]
-    elif markers:
-        if markers != list(range(1, len(markers) + 1)):
-            raise MeasurementError(
-                f"marker columns must be numbered 1 … K, got {', '.join(map(str, markers))}",
-                file=file, line=line,
-            )  # fmt: skip
-        x = []
-        for k in markers:
-            for c in "xyz":
-                if f"{c}{k}" not in positions:
-                    raise MeasurementError(f"missing column '{c}{k}'", file=file, line=line)
-                x.append(positions[f"{c}{k}"])
-    else:
-        gone = next(c for c in "xyz" if c not in positions)
-        raise MeasurementError(
-            f"missing column {gone!r} (positions: x, y, z, or x1, y1, z1, … for several"
-            f" markers){case_hint(gone, header)}",
-            file=file, line=line,
-        )  # fmt: skip
-    rpy = None
-    given = [c for c in _RPY if c in positions]
-    if given:
-        if len(given) < 3:
-            gone = next(c for c in _RPY if c not in positions)
-            raise MeasurementError(
-                f"missing column {gone!r} (orientations need roll, pitch and yaw)",
-                file=file, line=line,
-            )  # fmt: skip
-        if len(x) > 3:
-            raise MeasurementError(
-                "roll, pitch, yaw go with one marker (x, y, z), not several",
-                file=file, line=line,
-            )  # fmt: skip
-        rpy = [positions[c] for c in _RPY]
-    index = positions.get("index")
-    if index is None and header[0] == "":
-        index = 0
-    layout = _Layout(len(header), index, [positions[j] for j in joints], x, rpy, header)
-    ignored = note_followers(list(layout.ignored), table, file)
-    if not isinstance(table, Table):  # a URDF joint outside the chain: warned about instead
-        from robokin.calibration.advice import moving_joints_outside
-
-        outside = moving_joints_outside(table)  # the file parsed once, not per column
-        ignored = [h for h in ignored if h not in outside]
-    if ignored:
-        log.info("%s: ignoring column%s %s", file, "s" * (len(ignored) > 1), ", ".join(ignored))
-    return layout
-
-
-def note_followers(ignored: list[str], table: Table | UrdfArm, file: str) -> list[str]:
-    """``ignored`` without the columns of mimic joints, each noted on its own: a follower's
-    value is ``multiplier · leader + offset`` of its leader's column, not read (see the
-    README's column list)."""
-    followers = {j.name: j.mimic for j in getattr(table, "followers", ()) if j.mimic}
-    for name in (h for h in ignored if h in followers):
-        mimic = followers[name]
-        rule = f"{mimic.multiplier:.12g} · {mimic.leader} + {mimic.offset:.12g}"
-        log.info("%s: ignoring column %s (it mimics %s: its value is %s)", file, name,
-                 mimic.leader, rule)  # fmt: skip
-    return [h for h in ignored if h not in followers]
 
 
 def outside_limits(m: Measurements, table: Table | UrdfArm) -> str | None:

@@ -19,15 +19,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from robokin.errors import MeasurementError
+from robokin.io.columns import header_positions, joint_columns, note_followers
 from robokin.io.csv_block import header_of, numeric_block, ragged_row
-from robokin.io.measurements import (
-    ANGLES,
-    UNITS,
-    header_positions,
-    joint_columns,
-    note_followers,
-    read_csv_bytes,
-)
+from robokin.io.measurements import ANGLES, UNITS, read_csv_bytes
 from robokin.model.dh import Table
 from robokin.model.spatial import Array
 

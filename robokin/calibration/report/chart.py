@@ -1,8 +1,7 @@
 """Small raster charts drawn with Pillow: line plots and filled histograms on labelled axes.
 
-The calibration plot is most of a small ``robokin calibrate``'s run time when drawn with
-matplotlib (importing it alone takes about 0.3 s; docs/benchmarks.md), so it is drawn here
-instead: Pillow loads in a few milliseconds and the chart takes about as long again.  The
+Drawn with matplotlib, the calibration plot would be most of a small ``robokin
+calibrate``'s run time (its import alone), so it is drawn here with Pillow instead.  The
 chart is drawn at twice its size and scaled down, which smooths its lines.  The font is
 Pillow's own scalable one (``ImageFont.load_default(size)``, Pillow 10.1 or later), so no
 other package is needed for it.
@@ -238,7 +237,7 @@ class Chart:
         for k, count in enumerate(counts):
             outline += [axes.point(edges[k], count), axes.point(edges[k + 1], count)]
         outline.append(axes.point(edges[-1], 0.0))
-        # a translucent layer over the outline's box only (a whole-image one costs 4× more)
+        # a translucent layer over the outline's box only (a whole-image one costs more)
         xs, ys = [p[0] for p in outline], [p[1] for p in outline]
         x0, y0 = max(0, math.floor(min(xs)) - 1), max(0, math.floor(min(ys)) - 1)
         x1 = min(self.image.width, math.ceil(max(xs)) + 2)

@@ -88,7 +88,7 @@ def plot_data(result: CalibrationResult) -> PlotData:
 
 def _lengths(vectors: Array) -> Array:
     """The lengths of ``(N, 3)`` vectors, the same to the bit as ``np.linalg.norm(vectors,
-    axis=1)`` (which sums each row's squares in this order) and four times faster."""
+    axis=1)`` (which sums each row's squares in this order), without its overhead."""
     s = vectors[:, 0] * vectors[:, 0]
     s += vectors[:, 1] * vectors[:, 1]
     s += vectors[:, 2] * vectors[:, 2]
@@ -97,7 +97,7 @@ def _lengths(vectors: Array) -> Array:
 
 def _percentile(values: Array, q: float) -> float:
     """The ``q`` th percentile of ``values`` (linear between the closest ranks, as
-    ``np.percentile``, whose first call imports ``numpy.ma``: 30 ms)."""
+    ``np.percentile``, whose first call imports ``numpy.ma``)."""
     rank = (len(values) - 1) * q / 100.0
     below = math.floor(rank)
     above = min(below + 1, len(values) - 1)
@@ -109,9 +109,8 @@ def plot_png(result: CalibrationResult) -> bytes:
     """RMS 3-D error per function evaluation (log scale), and the 3-D errors before and
     after, in the unit of the data's size (see :func:`plot_data`).
 
-    Drawn with :mod:`robokin.calibration.report.chart` (Pillow), not matplotlib, whose import alone
-    would be
-    most of a small calibration's run time (docs/benchmarks.md).
+    Drawn with :mod:`robokin.calibration.report.chart` (Pillow), not matplotlib, whose import
+    alone would be most of a small calibration's run time.
     """
     from robokin.calibration.report.chart import Chart, hex_colour
 
