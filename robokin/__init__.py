@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 _EXPORTS = {
     "BUILTIN_ARMS": "robokin.model.vocabulary",
     "CalibrationError": "robokin.errors",
+    "CalibrationOptions": "robokin.calibration.options",
     "CalibrationResult": "robokin.calibration.result",
     "DHRow": "robokin.model.dh",
     "ExpressionError": "robokin.errors",
