@@ -60,6 +60,7 @@ __all__ = sorted(_EXPORTS)
 
 if TYPE_CHECKING:  # what mypy and editors see: the names below, with their signatures
     from robokin.api import load as load
+    from robokin.calibration.options import CalibrationOptions as CalibrationOptions
     from robokin.calibration.pipeline import calibrate as calibrate
     from robokin.calibration.result import CalibrationResult as CalibrationResult
     from robokin.errors import CalibrationError as CalibrationError

@@ -41,7 +41,8 @@ FUNCTION_LIMIT = 60  # lines of a function's body
 KNOWN_TOP_OVER = 0  # entries above TOP_LIMIT (none today: the top holds exactly 16)
 KNOWN_CYCLES = {
     "robokin.calibration.advice ↔ robokin.calibration.readback ↔ robokin.calibration.residuals"
-    " ↔ robokin.calibration.simulation ↔ robokin.io.measurements": "the calibration work",
+    " ↔ robokin.calibration.simulation ↔ robokin.io.columns ↔ robokin.io.measurements": "the"
+    " calibration work",
     "robokin.calibration.report.figures ↔ robokin.calibration.report.files"
     " ↔ robokin.calibration.report.html ↔ robokin.calibration.result": "the calibration work",
     "robokin.calibration.pipeline ↔ robokin.calibration.selection": "the calibration work",
@@ -55,21 +56,13 @@ KNOWN_KINEMATICS_ON_CALIBRATION = {
     " (kinematics/batch._fk_corrected)",
 }
 KNOWN_LONG_MODULES = {
-    "robokin/calibration/pipeline.py": "the calibration work",
-    "robokin/cli/calibrate.py": "the calibration work",
-    "robokin/io/measurements.py": "the calibration work",
     "robokin/kinematics/batch.py": "the chain work",
     "robokin/urdf/to_dh.py": "the urdfview work",
     "robokin/viz/scene.py": "the urdfview work",
 }
 KNOWN_LONG_FUNCTIONS = {
-    "robokin/calibration/identifiability.py::analyse": "the calibration work",
-    "robokin/calibration/pipeline.py::_start": "the calibration work",
-    "robokin/cli/calibrate.py::add_parser": "the calibration work",
-    "robokin/cli/calibrate.py::run_simulate": "the calibration work",
     "robokin/cli/view.py::run_view": "the urdfview work",
     "robokin/inverse/_numba.py::chain": "the chain work",
-    "robokin/io/measurements.py::_columns": "the calibration work",
     "robokin/urdf/to_dh.py::chain_to_table": "the urdfview work",
     "robokin/urdf/to_dh.py::read_chain": "the urdfview work",
 }
