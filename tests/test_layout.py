@@ -39,14 +39,7 @@ FUNCTION_LIMIT = 60  # lines of a function's body
 
 # The allowances: offender -> the work that removes it.
 KNOWN_TOP_OVER = 0  # entries above TOP_LIMIT (none today: the top holds exactly 16)
-KNOWN_CYCLES = {
-    "robokin.calibration.advice ↔ robokin.calibration.readback ↔ robokin.calibration.residuals"
-    " ↔ robokin.calibration.simulation ↔ robokin.io.columns ↔ robokin.io.measurements": "the"
-    " calibration work",
-    "robokin.calibration.report.figures ↔ robokin.calibration.report.files"
-    " ↔ robokin.calibration.report.html ↔ robokin.calibration.result": "the calibration work",
-    "robokin.calibration.pipeline ↔ robokin.calibration.selection": "the calibration work",
-}
+KNOWN_CYCLES: dict[str, str] = {}
 KNOWN_PRIVATE_OF_CALIBRATION: dict[str, str] = {}  # from robokin.inverse and robokin.plan
 KNOWN_PRIVATE_OF_SIBLINGS = {
     "robokin.calibration.residuals -> robokin.kinematics.batch._in_slices": "the chain work",

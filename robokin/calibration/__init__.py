@@ -7,5 +7,5 @@ the prepared problem (``problem``: the model of what can be fitted, ``parameters
 ``solve``, ``residuals``, ``least_squares`` and ``prior``), its ``statistics`` and the result
 (``assemble``, ``result``, with the "before" of ``setup_fit``).  Around it: the choice of
 model (``selection``), advice (``advice``), the written files (``report``, ``readback``) and
-synthetic data (``simulation``).
+synthetic data (``simulation``); one named model is fitted by ``fixed``.
 """

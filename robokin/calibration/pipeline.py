@@ -18,11 +18,9 @@ from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import replace
 from typing import Any
 
-from robokin.calibration.assemble import assemble_result
+from robokin.calibration.fixed import fit_model
 from robokin.calibration.options import AUTO, CalibrationOptions
-from robokin.calibration.problem import prepare
 from robokin.calibration.result import CalibrationResult
-from robokin.calibration.settle import settle
 from robokin.errors import CalibrationError
 from robokin.io.measurements import Measurements
 from robokin.model.dh import Table
@@ -149,20 +147,6 @@ def calibrate_with(
 
             return choose(table, measurements, options, validate)
         return fit_model(table, measurements, options, validate)
-
-
-def fit_model(
-    table: Table | UrdfArm,
-    measurements: Measurements,
-    options: CalibrationOptions,
-    validate: Measurements | None = None,
-) -> CalibrationResult:
-    """The calibration of the model ``options.params`` names (no selection): the stages
-    :func:`~robokin.calibration.problem.prepare`, :func:`~robokin.calibration.settle.settle`
-    and :func:`~robokin.calibration.assemble.assemble_result` in turn."""
-    problem = prepare(table, measurements, options)
-    problem, fitted, stats = settle(problem, options)
-    return assemble_result(table, measurements, options, problem, fitted, stats, validate)
 
 
 _blas: Any = None  # threadpoolctl's controller, made on first use

@@ -25,10 +25,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from robokin.calibration.chain_model import ParameterModel
+from robokin.calibration.fixed import fit_model
 from robokin.calibration.identifiability import analyse, triangular
 from robokin.calibration.options import CalibrationOptions
 from robokin.calibration.parameters import expand
-from robokin.calibration.pipeline import fit_model
 from robokin.calibration.prior import Prior, Tolerances
 from robokin.calibration.problem import prepare
 from robokin.calibration.residuals import Residuals, fit_data, mse

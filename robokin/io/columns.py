@@ -134,7 +134,7 @@ def layout_of(header: list[str], table: Table | UrdfArm, file: str, line: int) -
     layout = Layout(len(header), index, [positions[j] for j in joints], x, rpy, header)
     ignored = note_followers(list(layout.ignored), table, file)
     if not isinstance(table, Table):  # a URDF joint outside the chain: warned about instead
-        from robokin.calibration.advice import moving_joints_outside
+        from robokin.urdf.outside import moving_joints_outside
 
         outside = moving_joints_outside(table)  # the file parsed once, not per column
         ignored = [h for h in ignored if h not in outside]

@@ -3,7 +3,7 @@
 
 Error per sample before and after, residuals per axis, the parameters' correlation matrix,
 and the cross-validation of the candidate models.  Lengths are shown in the unit of the
-data's size (:func:`robokin.calibration.report.files.data_unit`, as in calibration.png).  Large
+data's size (:func:`robokin.calibration.report.units.data_unit`, as in calibration.png).  Large
 data are
 aggregated so that the page stays small: past :data:`MAX_POINTS` samples, each dot is the
 largest error of a run of consecutive samples, and the figure says so.
@@ -12,13 +12,16 @@ largest error of a run of consecutive samples, and the figure says so.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from robokin.calibration.report.files import data_unit, display_unit
 from robokin.calibration.report.svg import Figure, diverging, escape, limits
-from robokin.calibration.result import CalibrationResult, Selection
+from robokin.calibration.report.units import data_unit, display_unit
 from robokin.model.spatial import Array
+
+if TYPE_CHECKING:  # annotations only: result.py writes through this package
+    from robokin.calibration.result import CalibrationResult, Selection
 
 MAX_POINTS = 1000  # dots per series of the error-per-sample figure
 BEFORE, AFTER = "#7f7f7f", "#d9531e"  # the colours of calibration.png

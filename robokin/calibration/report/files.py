@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from robokin.calibration.result import CalibrationResult
+from robokin.calibration.report.units import data_unit
 from robokin.errors import CalibrationError
 from robokin.io.files import atomic_write, atomic_write_all, json_text, refuse_overwriting_inputs
 from robokin.model.dh import Table
@@ -27,26 +27,14 @@ from robokin.model.spatial import Array
 from robokin.model.tables import dump_table
 from robokin.urdf.write import to_urdf
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # annotations only: result.py writes through this module
+    from robokin.calibration.result import CalibrationResult
     from robokin.io.measurements import Measurements
 
 
 def file_stem(name: str) -> str:
     """A file-name-safe form of an arm name."""
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._") or "arm"
-
-
-def display_unit(size: float) -> tuple[str, float]:
-    """The unit a length of about ``size`` [m] reads best in, and metres → that unit."""
-    if size >= 1.0:
-        return "m", 1.0
-    return ("mm", 1e3) if size >= 1e-4 else ("µm", 1e6)
-
-
-def data_unit(result: CalibrationResult) -> tuple[str, float]:
-    """The unit of a calibration's figures (the plot's, the report page's): that of the
-    larger RMS 3-D error, before or after; and metres → that unit."""
-    return display_unit(float(np.sqrt(max(result.mse_before, result.mse_after))))
 
 
 @dataclass(frozen=True)

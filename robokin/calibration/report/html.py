@@ -11,6 +11,7 @@ in it is escaped.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,7 +24,9 @@ from robokin.calibration.report.figures import (
     error_per_sample_svg,
 )
 from robokin.calibration.report.svg import escape
-from robokin.calibration.result import CalibrationResult, ParameterEstimate, Selection
+
+if TYPE_CHECKING:  # annotations only: result.py writes through this package
+    from robokin.calibration.result import CalibrationResult, ParameterEstimate, Selection
 
 _STYLE = """body{font-family:sans-serif;margin:1.5em auto;max-width:1000px;color:#222}
 table{border-collapse:collapse;margin:0.5em 0 1.5em}td,th{padding:2px 10px;text-align:left}
