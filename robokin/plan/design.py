@@ -15,8 +15,9 @@ Blocks are expected with their columns scaled so that metres and radians compare
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -28,6 +29,7 @@ from robokin.model.spatial import Array, IntArray
 RIDGE = 1e-6  # × the mean per-pose trace: makes M invertible before it has full rank
 GAIN_TOLERANCE = 1e-9  # a swap must raise log det by more than this
 MAX_PASSES = 100  # exchange passes at most (each pass that swaps raises log det)
+_SAFE_REMOVAL = 1e-12  # det(I − G_i) above this: removing pose i keeps M well invertible
 
 
 def _inverse(M: Array) -> Array:
@@ -56,25 +58,69 @@ def _ridge(blocks: Array) -> float:
     return RIDGE * float(np.einsum("mrp,mrp->", blocks, blocks)) / len(blocks)
 
 
+class _Leverages:
+    """``M⁻¹`` and every candidate's ``G_c = A_c M⁻¹ A_cᵀ``, kept current while poses join
+    and leave ``M``.
+
+    The blocks are held by measured coordinate, ``rows[a]`` ``(P, n)``: row a of every
+    candidate's block, so that a product over all candidates is one matrix product along
+    a long contiguous axis.  ``G`` is ``(r, r, n)`` likewise.  A change of ``M`` by a few
+    poses updates ``G`` by the Woodbury identity (a rank-``r`` product per pose) instead
+    of recomputing ``A M⁻¹ Aᵀ`` (rank ``P``).
+    """
+
+    def __init__(self, blocks: Array, M: Array) -> None:
+        self.blocks = blocks
+        self.rows = np.ascontiguousarray(blocks.transpose(1, 2, 0))  # (r, P, n)
+        self.M = M
+        self.Minv = _inverse(M)
+        self.G = _pair_sums(self.Minv @ self.rows, self.rows)
+
+    def through(self, V: Array) -> Array:
+        """``A_c V`` of every candidate for a ``(P, m)`` matrix ``V`` → ``(r, m, n)``."""
+        return V.T @ self.rows
+
+    def change(self, M: Array, add: int, remove: int | None = None) -> None:
+        """``M`` is now the given one: the old plus ``A_addᵀA_add`` (minus
+        ``A_removeᵀA_remove``)."""
+        parts = [self.blocks[add]] + ([] if remove is None else [self.blocks[remove]])
+        U = np.concatenate(parts).T  # (P, m)
+        r = self.blocks.shape[1]
+        signs = np.repeat([1.0, -1.0][: len(parts)], r)
+        V = self.Minv @ U
+        K = np.linalg.inv(np.diag(signs) + U.T @ V)  # (D⁻¹ + Uᵀ M⁻¹ U)⁻¹
+        E = self.through(V)
+        self.G -= _pair_sums(E, K @ E)  # G_c − (A_c M⁻¹ U) K (A_c M⁻¹ U)ᵀ
+        self.M = M
+        self.Minv = _inverse(M)
+
+
+def _pair_sums(X: Array, Y: Array) -> Array:
+    """``Σ_k X[a, k, c] Y[b, k, c]`` → ``(r, r, n)``: ``X_c Y_cᵀ`` of every candidate c, for
+    ``X``, ``Y`` ``(r, m, n)`` (the result taken as symmetric, as every use of it is)."""
+    r, _, n = X.shape
+    out = np.empty((r, r, n))
+    for a in range(r):
+        for b in range(a, r):
+            out[a, b] = np.einsum("kn,kn->n", X[a], Y[b])
+            out[b, a] = out[a, b]
+    return out
+
+
 def greedy(blocks: Array, k: int) -> list[int]:
     """``k`` distinct poses, each the one that raises ``log det(ρI + M)`` most (ρ: a small
     ridge, so that the first poses are scored before ``M`` has full rank)."""
-    n, r, P = blocks.shape
-    flat = blocks.reshape(n * r, P)
-    M = _ridge(blocks) * np.eye(P)
-    chosen: list[int] = []
-    taken = np.zeros(n, dtype=bool)
-    eye = np.eye(r)
-    At = blocks.transpose(0, 2, 1)
-    for _ in range(k):
-        B = (flat @ _inverse(M)).reshape(n, r, P)  # A_c M⁻¹ of every candidate
-        G = B @ At  # A_c M⁻¹ A_cᵀ
-        gain = _log_dets(eye + G)  # log det(M + A_cᵀA_c) − log det M
-        gain[taken] = -np.inf
-        c = int(np.argmax(gain))
-        chosen.append(c)
-        taken[c] = True
-        M = M + blocks[c].T @ blocks[c]  # the rank-r update of the information
+    with _one_blas_thread(len(blocks)):
+        M = _ridge(blocks) * np.eye(blocks.shape[2])
+        lev = _Leverages(blocks, M)
+        chosen: list[int] = []
+        for _ in range(k):
+            gain = _log_dets(_plus_identity(lev.G))  # log det(M + A_cᵀA_c) − log det M
+            gain[chosen] = -np.inf
+            c = int(np.argmax(gain))
+            chosen.append(c)
+            if len(chosen) < k:
+                lev.change(lev.M + blocks[c].T @ blocks[c], c)  # the rank-r update of M
     return chosen
 
 
@@ -95,71 +141,118 @@ def exchange(blocks: Array, start: Sequence[int], max_passes: int = MAX_PASSES) 
     made, so ``log det`` never falls.  While the start set's ``M`` is singular the objective
     carries the same small ridge as :func:`greedy`.
     """
-    n, r, P = blocks.shape
-    flat = blocks.reshape(n * r, P)
+    P = blocks.shape[2]
     chosen = list(start)
     ridge = 0.0 if np.isfinite(log_det(blocks, chosen)) else _ridge(blocks)
     swaps = passes = 0
-    At = blocks.transpose(0, 2, 1)
-    B = Gc = None
-    while passes < max_passes:
-        passes += 1
-        swapped = False
-        for pos in range(len(chosen)):
-            if B is None or Gc is None:  # after a swap: A_c M⁻¹ and A_c M⁻¹ A_cᵀ afresh
-                Minv = _inverse(information(blocks, chosen) + ridge * np.eye(P))
-                B = (flat @ Minv).reshape(n, r, P)
-                Gc = B @ At
-            i = chosen[pos]
-            C = B @ blocks[i].T  # A_c M⁻¹ A_iᵀ
-            gain = _swap_gains(Gc, C, Gc[i])
-            gain[chosen] = -np.inf
-            c = int(np.argmax(gain))
-            if gain[c] > GAIN_TOLERANCE:
+    with _one_blas_thread(len(blocks)):
+        lev = _Leverages(blocks, information(blocks, chosen) + ridge * np.eye(P))
+        while passes < max_passes:
+            passes += 1
+            swapped = False
+            for pos in range(len(chosen)):
+                i = chosen[pos]
+                gain, safe = _swap_gains(lev, i)
+                gain[chosen] = -np.inf
+                c = int(np.argmax(gain))
+                if not gain[c] > GAIN_TOLERANCE:
+                    continue
                 chosen[pos] = c
                 swaps += 1
                 swapped = True
-                B = Gc = None
+                before = ridge
                 if ridge and np.isfinite(log_det(blocks, chosen)):
                     ridge = 0.0
-        if not swapped:
-            break
+                M = information(blocks, chosen) + ridge * np.eye(P)
+                if safe and ridge == before:
+                    lev.change(M, c, i)
+                else:  # M lost its ridge, or nearly lost rank on the way: afresh
+                    lev = _Leverages(blocks, M)
+            if not swapped:
+                break
     return Exchange(tuple(chosen), swaps, passes)
 
 
+def _swap_gains(lev: _Leverages, i: int) -> tuple[Array, bool]:
+    """``log det(M + A_cᵀA_c − A_iᵀA_i) − log det M`` for every candidate c, and whether
+    removing pose i alone keeps ``M`` safely invertible.
+
+    The ratio is ``det [[I + G_c, C], [−Cᵀ, I − G_i]]`` with ``C = A_c M⁻¹ A_iᵀ``; while
+    removing pose i keeps M invertible (``det(I − G_i) > 0``), its Schur complement gives it
+    as ``det(I − G_i) · det(I + G_c + C (I − G_i)⁻¹ Cᵀ)``, and with ``(I − G_i)⁻¹ = W Wᵀ``
+    the last term is ``Y Yᵀ`` for ``Y = A_c M⁻¹ A_iᵀ W``: one product over the candidates.
+    """
+    r = lev.blocks.shape[1]
+    S = np.eye(r) - lev.G[:, :, i]
+    sign, log_S = np.linalg.slogdet(S)
+    to_i = lev.Minv @ lev.blocks[i].T  # M⁻¹ A_iᵀ (P, r)
+    if sign > 0 and log_S > np.log(_SAFE_REMOVAL):
+        try:
+            W = np.linalg.inv(np.linalg.cholesky(S)).T
+        except np.linalg.LinAlgError:
+            pass
+        else:
+            Y = lev.through(to_i @ W)
+            H = _pair_sums(Y, Y)
+            H += lev.G
+            return log_S + _log_dets(_plus_identity(H, copy=False)), True
+    C = lev.through(to_i)  # (r, r, n)
+    top = np.concatenate([_plus_identity(lev.G), C], axis=1)
+    bottom = np.concatenate([-C.transpose(1, 0, 2), np.broadcast_to(S[:, :, None], C.shape)],
+                            axis=1)  # fmt: skip
+    return _log_dets(np.concatenate([top, bottom], axis=0)), False
+
+
+def _plus_identity(G: Array, copy: bool = True) -> Array:
+    """``I + G_c`` of every candidate, for ``G`` ``(r, r, n)`` (in place unless ``copy``)."""
+    out = G.copy() if copy else G
+    for a in range(len(G)):
+        out[a, a] += 1.0
+    return out
+
+
 def _log_dets(H: Array) -> Array:
-    """``log det`` of a stack of matrices ``(n, r, r)``; −inf where the determinant is not
+    """``log det`` of a stack of matrices ``(r, r, n)``; −inf where the determinant is not
     positive.  3 × 3 (one marker) in closed form, which is many times faster than LAPACK
     on thousands of small matrices."""
-    if H.shape[1] == 3:
-        d = (H[:, 0, 0] * (H[:, 1, 1] * H[:, 2, 2] - H[:, 1, 2] * H[:, 2, 1])
-             - H[:, 0, 1] * (H[:, 1, 0] * H[:, 2, 2] - H[:, 1, 2] * H[:, 2, 0])
-             + H[:, 0, 2] * (H[:, 1, 0] * H[:, 2, 1] - H[:, 1, 1] * H[:, 2, 0]))  # fmt: skip
+    if H.shape[0] == 3:
+        d = (H[0, 0] * (H[1, 1] * H[2, 2] - H[1, 2] * H[2, 1])
+             - H[0, 1] * (H[1, 0] * H[2, 2] - H[1, 2] * H[2, 0])
+             + H[0, 2] * (H[1, 0] * H[2, 1] - H[1, 1] * H[2, 0]))  # fmt: skip
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(d > 0.0, np.log(np.where(d > 0.0, d, 1.0)), -np.inf)
-    sign, value = np.linalg.slogdet(H)
+    sign, value = np.linalg.slogdet(H.transpose(2, 0, 1))
     return np.where(sign > 0, value, -np.inf)
 
 
-def _swap_gains(Gc: Array, C: Array, Gi: Array) -> Array:
-    """``log det(M + A_cᵀA_c − A_iᵀA_i) − log det M`` for every candidate c, from
-    ``Gc = A_c M⁻¹ A_cᵀ`` ``(n, r, r)``, ``C = A_c M⁻¹ A_iᵀ`` and ``Gi = A_i M⁻¹ A_iᵀ``.
+_BLAS_CANDIDATES = 2000  # from this many candidates BLAS is held to one thread
+_blas: Any = None  # threadpoolctl's controller, made on first use
 
-    The ratio is ``det [[I + Gc, C], [−Cᵀ, I − Gi]]``; while removing pose i keeps M
-    invertible (``det(I − Gi) > 0``), its Schur complement gives it as
-    ``det(I − Gi) · det(I + Gc + C (I − Gi)⁻¹ Cᵀ)``.
+
+@contextlib.contextmanager
+def _one_blas_thread(n: int) -> Iterator[None]:
+    """BLAS on one thread while ``n`` candidates are scored (from :data:`_BLAS_CANDIDATES`).
+
+    Every product here is of a few rows by the candidates: memory-bound, and OpenBLAS's
+    helper threads made it several times slower, not faster (docs/benchmarks.md).  Without
+    threadpoolctl nothing is limited.
     """
-    n, r, _ = Gc.shape
-    eye = np.eye(r)
-    S = eye - Gi
-    sign, log_S = np.linalg.slogdet(S)
-    if sign > 0 and log_S > np.log(1e-12):
-        CW = (C.reshape(n * r, r) @ np.linalg.inv(S)).reshape(n, r, r)
-        H = eye + Gc + np.einsum("mik,mjk->mij", CW, C, optimize=True)
-        return log_S + _log_dets(H)
-    top = np.concatenate([eye + Gc, C], axis=2)
-    bottom = np.concatenate([-C.transpose(0, 2, 1), np.broadcast_to(S, (n, r, r))], axis=2)
-    return _log_dets(np.concatenate([top, bottom], axis=1))
+    global _blas
+    if n < _BLAS_CANDIDATES:
+        yield
+        return
+    if _blas is None:
+        try:
+            from threadpoolctl import ThreadpoolController
+        except ImportError:
+            _blas = False
+        else:
+            _blas = ThreadpoolController()
+    if not _blas:
+        yield
+        return
+    with _blas.limit(limits=1, user_api="blas"):
+        yield
 
 
 @dataclass(frozen=True)
