@@ -56,7 +56,7 @@ def _errors(arm: Any, Q: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndar
 def _rtb_solver(table: robokin.Table, tol: float,
                 method: str = "ikine_LM") -> tuple[Callable | None, str]:  # fmt: skip
     sys.path.insert(0, str(ROOT / "scripts"))
-    from bench import rtb_ets, rtb_import
+    from benchmarks.fk import rtb_ets, rtb_import
 
     rtb, version = rtb_import()
     if rtb is None:
@@ -188,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.output:
         import datetime as dt
 
-        from bench import load_average, machine  # scripts/ is on the path (see _rtb_solver)
+        from benchmarks.common import load_average, machine  # scripts/ is on the path
 
         from robokin.io.files import atomic_write
 
