@@ -21,7 +21,13 @@ docs/benchmarks.md.
   numpy) against a Pinocchio loop and the Robotics Toolbox's ``ets().eval(Q)`` for the
   built-in arms and the Puma 560, the DH-entry Jacobian, and ``robokin.calibrate`` against
   the closed-form floor and the reference study's ``fmin``;
-- real-arms: the UR5 real-arm calibration and ``robokin poses`` (a marked place, still empty).
+- real-arms: the UR5 real-arm calibrations, ``robokin poses`` and ``robokin ik``;
+- simulate: ``robokin simulate ur5 -n 1000000`` against one numpy FK pass and polars's
+  ``write_csv`` of the same columns, as whole processes;
+- poses: ``robokin poses ur5 -n 30 --params dh`` from 50 000 and 5000 candidates against
+  19 numpy FK passes (a finite-difference Jacobian of the candidates), and the plan's stages.
+
+Each section is a module of scripts/benchmarks/ (benchmarks.report puts them in order).
 
 Contenders are timed in interleaved rounds (every contender once per round, in rotating
 order) and reported as medians; ratios are medians of the per-round ratios, which is what

@@ -1,4 +1,5 @@
-"""calibration: TODO."""
+"""``robokin.calibrate`` in this process against the closed-form least-squares floor and
+the reference study's Nelder–Mead, with a profile of where its time goes."""
 
 from __future__ import annotations
 
@@ -6,6 +7,9 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from scipy import optimize
+
+import robokin
 from benchmarks.common import (
     REFERENCE,
     STUDY_NOISE,
@@ -19,9 +23,6 @@ from benchmarks.common import (
     table_md,
     with_backend,
 )
-from scipy import optimize
-
-import robokin
 from robokin.calibration.simulation import simulate
 
 
@@ -109,6 +110,23 @@ def section_calibration(rep: Report) -> None:
     fmin_max = 10**3 if rep.quick else 10**5
     key_n = sizes[-1] if rep.quick else 10**5
     cal = calibration(sizes, fmin_max, rep.quick)
+    rep.md += _table(cal, fmin_max)
+    m = simulate(robokin.load_table("anthropomorphic"), key_n, STUDY_NOISE, STUDY_TRUTH, seed=7)
+    profiled = profile(lambda: robokin.calibrate(robokin.load_table("anthropomorphic"), m))
+    rep.md += [
+        f"### Where the time goes: robokin.calibrate at N = {fmt_n(key_n)}",
+        "",
+        "cProfile, own time per function (a lock's `acquire` is this thread waiting while"
+        " the kernels run on their threads).",
+        "",
+        *profiled,
+        "",
+    ]
+    _goals(rep, cal, key_n, fmin_max, profiled)
+
+
+def _table(cal: dict[int, Any], fmin_max: int) -> list[str]:
+    """The section's heading, its text and the table of times by N."""
     rows = []
     for n, entry in cal.items():
         r = entry["race"]
@@ -132,7 +150,7 @@ def section_calibration(rep: Report) -> None:
                 ", ".join(f"{k} {v:.0e}" for k, v in entry["agreement"].items()),
             ]
         )
-    rep.md += [
+    return [
         "## Calibration in one process (anthropomorphic, l1 l2 l3)",
         "",
         f"Synthetic measurements as `data/measurements.csv` (σ = {STUDY_NOISE} m per axis, the"
@@ -165,17 +183,12 @@ def section_calibration(rep: Report) -> None:
         ),
         "",
     ]
-    m = simulate(robokin.load_table("anthropomorphic"), key_n, STUDY_NOISE, STUDY_TRUTH, seed=7)
-    profiled = profile(lambda: robokin.calibrate(robokin.load_table("anthropomorphic"), m))
-    rep.md += [
-        f"### Where the time goes: robokin.calibrate at N = {fmt_n(key_n)}",
-        "",
-        "cProfile, own time per function (a lock's `acquire` is this thread waiting while"
-        " the kernels run on their threads).",
-        "",
-        *profiled,
-        "",
-    ]
+
+
+def _goals(
+    rep: Report, cal: dict[int, Any], key_n: int, fmin_max: int, profiled: list[str]
+) -> None:
+    """The in-process calibration goals, with what the profile says when missed."""
     why = (
         "its largest own times: "
         + "; ".join(

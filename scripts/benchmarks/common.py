@@ -1,4 +1,6 @@
-"""common: TODO."""
+"""What every benchmark shares: interleaved races and their medians, fresh child processes
+(wall time and peak memory), the measurement files of a run, formatting, the machine's
+facts, and the :class:`Report` the sections write into."""
 
 from __future__ import annotations
 

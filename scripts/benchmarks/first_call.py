@@ -1,4 +1,6 @@
-"""first_call: TODO."""
+"""Start-up costs as fresh processes: ``import robokin`` and a first ``fk_batch``
+(first-call), ``robokin fk`` with its import profile (fk-command), and numba's compile
+and cache-load cost (numba-load)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,6 @@
-"""fk: TODO."""
+"""Forward kinematics in this process, warm: ``robokin.fk`` against raw Pinocchio (latency),
+``fk_batch`` against a Pinocchio loop and the Robotics Toolbox (batched), and the DH-entry
+Jacobian's throughput."""
 
 from __future__ import annotations
 
@@ -8,6 +10,8 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
+
+import robokin
 from benchmarks.common import (
     ARMS,
     Race,
@@ -22,8 +26,6 @@ from benchmarks.common import (
     table_md,
     with_env,
 )
-
-import robokin
 from robokin.kinematics import batch
 from robokin.kinematics.reference import fk_loop
 
@@ -187,78 +189,88 @@ def section_batched(rep: Report) -> None:
         rep.log(f"  {name}")
         t = load_arm(name)
         result = batched(t, sizes, rtb, rep.quick)
-        rows = []
-        for n, entry in result["sizes"].items():
-            r = entry["race"]
+        rep.md += _arm_lines(name, t, result, sizes)
+        _arm_goals(rep, name, result, key_n)
 
-            def cell(key: str, r: Race = r, n: int = n) -> str:
-                m = r.median(key)
-                return "—" if m is None else f"{m / n * 1e9:,.0f} ns ({fmt_time(m)})"
 
-            rows.append(
-                [
-                    fmt_n(n),
-                    cell("numba"),
-                    cell("numba 1 thread"),
-                    cell("numpy"),
-                    cell("pinocchio loop"),
-                    cell("rtb"),
-                    fmt_ratio(r.ratio("pinocchio loop", "numba")),
-                    fmt_ratio(r.ratio("numba 1 thread", "numba")),
-                    fmt_ratio(r.ratio("rtb", "numba")),
-                ]
-            )
-        errs = result["sizes"][sizes[0]]["errors"]
-        rep.md += [
-            f"### {name} ({t.n} joints)",
-            "",
-            *table_md(
-                [
-                    "N",
-                    "numba",
-                    "numba 1 thread",
-                    "numpy",
-                    "Pinocchio loop",
-                    "RTB",
-                    "loop / numba",
-                    "1 thread / numba",
-                    "RTB / numba",
-                ],
-                rows,
-            ),
-            "",
-            "Max |ΔT| vs the Pinocchio loop: "
-            + ", ".join(f"{k} {v:.1e}" for k, v in errs.items())
-            + ("" if "rtb" in errs else f"; RTB: {result['rtb_reason']}"),
-            "",
-        ]
-        r = result["sizes"][key_n]["race"]
-        v = r.ratio("pinocchio loop", "numba")
-        if name == "anthropomorphic":
-            one = r.ratio("numba 1 thread", "numba")
-            rep.goal(
-                f"warm `fk_batch`, {fmt_n(key_n)} configurations: ≥ 20× a Pinocchio loop",
-                fmt_ratio(v),
-                v is not None and v >= 20,
-                "numba on its default threads vs fk_loop, anthropomorphic",
-                f"one thread alone was {fmt_ratio(r.ratio('pinocchio loop', 'numba 1 thread'))}"
-                f" the loop, and the default threads gave {fmt_ratio(one)} one thread's speed"
-                f" (load average {load_average()}: where the other core is busy, a second thread"
-                " does not pay, and the default then runs on one).",
-            )
-        rep.goal(
-            f"batched FK ≥ 10× the Pinocchio loop at N = {fmt_n(key_n)} ({name})",
-            fmt_ratio(v),
-            v is not None and v >= 10,
-            "fk_batch (numba) vs fk_loop",
+def _arm_lines(name: str, t: robokin.Table, result: dict[str, Any], sizes: list[int]) -> list[str]:
+    """One arm's table of times per configuration, and its agreement."""
+    rows = []
+    for n, entry in result["sizes"].items():
+        r = entry["race"]
+
+        def cell(key: str, r: Race = r, n: int = n) -> str:
+            m = r.median(key)
+            return "—" if m is None else f"{m / n * 1e9:,.0f} ns ({fmt_time(m)})"
+
+        rows.append(
+            [
+                fmt_n(n),
+                cell("numba"),
+                cell("numba 1 thread"),
+                cell("numpy"),
+                cell("pinocchio loop"),
+                cell("rtb"),
+                fmt_ratio(r.ratio("pinocchio loop", "numba")),
+                fmt_ratio(r.ratio("numba 1 thread", "numba")),
+                fmt_ratio(r.ratio("rtb", "numba")),
+            ]
         )
-        v = r.ratio("rtb", "numba")
+    errs = result["sizes"][sizes[0]]["errors"]
+    return [
+        f"### {name} ({t.n} joints)",
+        "",
+        *table_md(
+            [
+                "N",
+                "numba",
+                "numba 1 thread",
+                "numpy",
+                "Pinocchio loop",
+                "RTB",
+                "loop / numba",
+                "1 thread / numba",
+                "RTB / numba",
+            ],
+            rows,
+        ),
+        "",
+        "Max |ΔT| vs the Pinocchio loop: "
+        + ", ".join(f"{k} {v:.1e}" for k, v in errs.items())
+        + ("" if "rtb" in errs else f"; RTB: {result['rtb_reason']}"),
+        "",
+    ]
+
+
+def _arm_goals(rep: Report, name: str, result: dict[str, Any], key_n: int) -> None:
+    """One arm's batched-FK goals."""
+    r = result["sizes"][key_n]["race"]
+    v = r.ratio("pinocchio loop", "numba")
+    if name == "anthropomorphic":
+        one = r.ratio("numba 1 thread", "numba")
         rep.goal(
-            f"batched FK ≥ 3× the Robotics Toolbox at N = {fmt_n(key_n)} ({name})",
+            f"warm `fk_batch`, {fmt_n(key_n)} configurations: ≥ 20× a Pinocchio loop",
             fmt_ratio(v),
-            None if v is None else v >= 3,
-            "fk_batch (numba) vs ets().eval(Q)",
+            v is not None and v >= 20,
+            "numba on its default threads vs fk_loop, anthropomorphic",
+            f"one thread alone was {fmt_ratio(r.ratio('pinocchio loop', 'numba 1 thread'))}"
+            f" the loop, and the default threads gave {fmt_ratio(one)} one thread's speed"
+            f" (load average {load_average()}: where the other core is busy, a second thread"
+            " does not pay, and the default then runs on one).",
         )
+    rep.goal(
+        f"batched FK ≥ 10× the Pinocchio loop at N = {fmt_n(key_n)} ({name})",
+        fmt_ratio(v),
+        v is not None and v >= 10,
+        "fk_batch (numba) vs fk_loop",
+    )
+    v = r.ratio("rtb", "numba")
+    rep.goal(
+        f"batched FK ≥ 3× the Robotics Toolbox at N = {fmt_n(key_n)} ({name})",
+        fmt_ratio(v),
+        None if v is None else v >= 3,
+        "fk_batch (numba) vs ets().eval(Q)",
+    )
 
 
 def section_jacobian(rep: Report) -> None:

@@ -1,10 +1,11 @@
-"""memory: TODO."""
+"""Peak memory (tracemalloc) of ``fk_batch`` and ``robokin.calibrate`` in this process."""
 
 from __future__ import annotations
 
 import gc
 import tracemalloc
 
+import robokin
 from benchmarks.common import (
     STUDY_NOISE,
     STUDY_TRUTH,
@@ -14,8 +15,6 @@ from benchmarks.common import (
     random_configurations,
     table_md,
 )
-
-import robokin
 from robokin.calibration.simulation import simulate
 from robokin.kinematics import batch
 

@@ -1,4 +1,4 @@
-"""reading: TODO."""
+"""``robokin.read_measurements`` of 10⁵ and 10⁶ rows against the plainest readers."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import robokin
 from benchmarks.common import (
     REFERENCE,
     Files,
@@ -20,8 +21,6 @@ from benchmarks.common import (
     run_child,
     table_md,
 )
-
-import robokin
 
 
 def reading(files: Files, quick: bool) -> dict[int, Race]:

@@ -1,4 +1,5 @@
-"""real_arms: TODO."""
+"""The README's real-arm commands (UR5 calibrations, ``robokin poses``, ``robokin ik``) as
+whole processes, beside the anthropomorphic calibration."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""report: TODO."""
+"""The sections in their order, and docs/benchmarks.md assembled from what they wrote."""
 
 from __future__ import annotations
 

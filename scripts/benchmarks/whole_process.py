@@ -1,4 +1,5 @@
-"""whole_process: TODO."""
+"""``robokin calibrate`` as a whole process against the reference study's script
+(scripts/reference_study.py), with peak memory and the command's time stage by stage."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import sys
 from typing import Any
 
 import numpy as np
+
 from benchmarks.common import (
     ROOT,
     STUDY_NOISE,
@@ -143,6 +145,14 @@ def section_whole_process(rep: Report) -> None:
         " bytecode caching on, as on a user's machine.",
         "",
     ]
+    md += _result_table(result)
+    md += _stage_lines(result)
+    rep.md += md
+    _goals(rep, result)
+
+
+def _result_table(result: dict[int, Any]) -> list[str]:
+    """The table of times, ratios and peak memory by sample count."""
     rows = []
     for n, entry in result.items():
         r, children = entry["race"], entry["children"]
@@ -158,7 +168,7 @@ def section_whole_process(rep: Report) -> None:
                 str(len(r.times["robokin calibrate"])),
             ]
         )
-    md += table_md(
+    return table_md(
         [
             "samples",
             "robokin calibrate",
@@ -171,6 +181,11 @@ def section_whole_process(rep: Report) -> None:
         ],
         rows,
     )
+
+
+def _stage_lines(result: dict[int, Any]) -> list[str]:
+    """Where the command's time goes, stage by stage."""
+    md: list[str] = []
     md += [
         "",
         "max |Δl|: the largest difference between robokin's estimate and the reference"
@@ -199,7 +214,11 @@ def section_whole_process(rep: Report) -> None:
         ]
     simulate_times = ", ".join(f"{n:,}: {fmt_time(e['simulate'])}" for n, e in result.items())
     md += ["", f"Making the files with `robokin simulate` took {simulate_times}.", ""]
-    rep.md += md
+    return md
+
+
+def _goals(rep: Report, result: dict[int, Any]) -> None:
+    """The goals of the whole-process race."""
     for n, entry in result.items():
         r, children = entry["race"], entry["children"]
         slower = r.ratio("robokin calibrate", "reference script")
