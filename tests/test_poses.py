@@ -160,6 +160,51 @@ def test_exchange_never_lowers_log_det_and_stops_at_a_local_optimum(
         assert design.log_det(blocks, trial) <= after + 1e-7
 
 
+def _exchange_by_determinants(blocks: np.ndarray, start: list[int]) -> list[int]:
+    """The exchange's rule, each swap scored by a determinant of its own: for each chosen
+    pose in turn, the candidate whose swap raises log det M most, if by more than the
+    tolerance; passes until one makes no swap."""
+    chosen = list(start)
+    while True:
+        swapped = False
+        for pos in range(len(chosen)):
+            M = design.information(blocks, chosen)
+            base = np.linalg.slogdet(M)[1]
+            removed = M - blocks[chosen[pos]].T @ blocks[chosen[pos]]
+            trial = removed + np.einsum("nrp,nrq->npq", blocks, blocks)
+            sign, value = np.linalg.slogdet(trial)
+            gain = np.where(sign > 0, value - base, -np.inf)
+            gain[chosen] = -np.inf
+            c = int(np.argmax(gain))
+            if gain[c] > design.GAIN_TOLERANCE:
+                chosen[pos], swapped = c, True
+        if not swapped:
+            return chosen
+
+
+@pytest.mark.parametrize(("seed", "r", "P", "k"), [(7, 3, 8, 6), (8, 6, 10, 4)],
+                         ids=["one-marker", "two-markers"])  # fmt: skip
+def test_greedy_and_exchange_choose_as_determinants_would_over_thousands_of_candidates(
+    seed: int, r: int, P: int, k: int
+) -> None:
+    # 2500 candidates: the one-BLAS-thread path, and enough swaps for the kept A M⁻¹ Aᵀ to
+    # drift if its rank-r updates were wrong
+    blocks = _random_blocks(seed, n=2500, r=r, P=P)
+    start = design.greedy(blocks, k)
+    ridge = design.RIDGE * float(np.sum(blocks**2)) / len(blocks)
+    picked: list[int] = []
+    for _ in range(k):
+        M = ridge * np.eye(P) + design.information(blocks, picked)
+        _, value = np.linalg.slogdet(M + np.einsum("nrp,nrq->npq", blocks, blocks))
+        value[picked] = -np.inf
+        picked.append(int(np.argmax(value)))
+    assert start == picked
+    worse = list(np.random.default_rng(seed).choice(2500, size=k, replace=False))
+    result = design.exchange(blocks, worse)
+    assert list(result.chosen) == _exchange_by_determinants(blocks, worse)
+    assert result.swaps >= k // 2
+
+
 def test_exchange_repairs_a_singular_start() -> None:
     blocks = _random_blocks(4, n=30)
     blocks[:4, :, 0] = 0.0  # the first four poses do not see parameter 0

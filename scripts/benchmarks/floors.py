@@ -8,22 +8,27 @@ import sys
 
 import robokin
 
-# One pass of a standard-DH chain over N configurations, in plain numpy: the least a forward
-# kinematics of a batch can cost in numpy (no frames, no Jacobian, no checks).
+# One pass of a standard-DH chain over N configurations in plain numpy, the tool's position
+# only: the rotation's columns and the position as arrays of N, one joint at a time
+# (A_j = Rz(θ) Tz(d) Tx(a) Rx(α)), the least a batch's forward kinematics costs in numpy.
 DH_FK = r"""
 import numpy as np
 
 def dh_positions(rows, Q):
-    T = np.broadcast_to(np.eye(4), (len(Q), 4, 4)).copy()
+    n = len(Q)
+    one, zero = np.ones(n), np.zeros(n)
+    c0, c1, c2 = [one, zero, zero], [zero, one, zero], [zero, zero, one]
+    p = [zero, zero, zero]
     for j, (a, alpha, d, theta) in enumerate(rows):
         th = Q[:, j] + theta
         ct, st, ca, sa = np.cos(th), np.sin(th), np.cos(alpha), np.sin(alpha)
-        A = np.zeros((len(Q), 4, 4))
-        A[:, 0, 0], A[:, 0, 1], A[:, 0, 2], A[:, 0, 3] = ct, -st * ca, st * sa, a * ct
-        A[:, 1, 0], A[:, 1, 1], A[:, 1, 2], A[:, 1, 3] = st, ct * ca, -ct * sa, a * st
-        A[:, 2, 1], A[:, 2, 2], A[:, 2, 3], A[:, 3, 3] = sa, ca, d, 1.0
-        T = T @ A
-    return T[:, :3, 3]
+        x = [ct * c0[k] + st * c1[k] for k in range(3)]
+        u = [ct * c1[k] - st * c0[k] for k in range(3)]
+        p = [p[k] + a * x[k] + d * c2[k] for k in range(3)]
+        c1, c2 = [ca * u[k] + sa * c2[k] for k in range(3)], [ca * c2[k] - sa * u[k] for k in
+                                                               range(3)]
+        c0 = x
+    return np.stack(p, axis=1)
 """
 
 SIMULATE_FLOOR = (
