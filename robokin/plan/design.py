@@ -137,7 +137,8 @@ def exchange(blocks: Array, start: Sequence[int], max_passes: int = MAX_PASSES) 
     """Swap chosen poses for candidates while a swap raises ``log det M``.
 
     A pass visits every chosen pose and makes the best swap for it, if that gains more than
-    :data:`GAIN_TOLERANCE`; passes repeat until one makes no swap.  Only improving swaps are
+    :data:`GAIN_TOLERANCE`; passes repeat until one makes no swap (a pose already scored
+    since the last swap is not scored again: it would stay).  Only improving swaps are
     made, so ``log det`` never falls.  While the start set's ``M`` is singular the objective
     carries the same small ridge as :func:`greedy`.
     """
@@ -145,17 +146,21 @@ def exchange(blocks: Array, start: Sequence[int], max_passes: int = MAX_PASSES) 
     chosen = list(start)
     ridge = 0.0 if np.isfinite(log_det(blocks, chosen)) else _ridge(blocks)
     swaps = passes = 0
+    settled = [-1] * len(chosen)  # the swap count at which a pose last kept its place
     with _one_blas_thread(len(blocks)):
         lev = _Leverages(blocks, information(blocks, chosen) + ridge * np.eye(P))
         while passes < max_passes:
             passes += 1
             swapped = False
             for pos in range(len(chosen)):
+                if settled[pos] == swaps:  # no swap since it was scored: it would stay again
+                    continue
                 i = chosen[pos]
                 gain, safe = _swap_gains(lev, i)
                 gain[chosen] = -np.inf
                 c = int(np.argmax(gain))
                 if not gain[c] > GAIN_TOLERANCE:
+                    settled[pos] = swaps
                     continue
                 chosen[pos] = c
                 swaps += 1
