@@ -6,8 +6,10 @@ Each candidate pose i contributes a block ``A_i`` ``(r, P)`` to the identificati
 
 Adding or removing one pose changes ``M`` by a rank-r term, so its effect on the determinant
 follows from the matrix determinant lemma, ``det(M + Uᵀ S U) = det M · det(I + S U M⁻¹ Uᵀ)``:
-one product ``A M⁻¹`` over all candidates scores every candidate at once (greedy step), or
-every swap of one chosen pose (exchange step), without a determinant per candidate.
+with every candidate's ``G_c = A_c M⁻¹ A_cᵀ`` at hand (kept current by the Woodbury identity
+as poses join and leave ``M``), one product over the candidates scores every candidate at
+once (greedy step) or every swap of one chosen pose (exchange step), without a determinant
+per candidate.
 
 Blocks are expected with their columns scaled so that metres and radians compare (see
 :mod:`robokin.plan.poses`); D-optimality itself does not depend on that scaling.
