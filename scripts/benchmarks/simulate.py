@@ -45,7 +45,7 @@ def section_simulate(rep: Report) -> None:
         "the CSV text and the perturbation are the gap (see the section)",
     )
     rep.md += [
-        "## `robokin simulate`: a million samples, as a whole process",
+        f"## `robokin simulate`: {result['n']:,} samples, as a whole process",
         "",
         "Fresh processes, interleaved rounds, medians.  The floor is what the command cannot"
         " avoid: one numpy pass of the UR5's DH chain over the samples, the noise, and polars's"
