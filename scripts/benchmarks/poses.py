@@ -10,10 +10,10 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from benchmarks.common import Children, Files, Report, fmt_time, race, robokin_argv
-from benchmarks.floors import POSES_FLOOR, dh_rows, floor_argv
 
 import robokin
+from benchmarks.common import Children, Files, Report, fmt_time, race, robokin_argv
+from benchmarks.floors import POSES_FLOOR, dh_rows, floor_argv
 from robokin.plan import design
 from robokin.plan.poses import campaign_model, jacobian_blocks, plan_poses
 
