@@ -28,7 +28,8 @@ from robokin.cli import main
 from robokin.errors import RobokinError
 from robokin.model.tables import load_table
 from robokin.urdf.examples import robots_folder
-from robokin.urdf.to_dh import parse_urdf, urdf_to_table
+from robokin.urdf.read import parse_urdf
+from robokin.urdf.to_dh import urdf_to_table
 from robokin.urdf.write import to_urdf
 
 pytestmark = pytest.mark.slow

@@ -57,7 +57,7 @@ def _library(call: str) -> RobokinError:
     from robokin.calibration.pipeline import calibrate
     from robokin.io.measurements import read_measurements
     from robokin.model.tables import load_table
-    from robokin.urdf.to_dh import read_chain
+    from robokin.urdf.read import read_chain
 
     table = load_table("anthropomorphic")
     calls = {

@@ -34,7 +34,8 @@ from robokin.kinematics.serial import evaluate
 from robokin.model.spatial import rpy_to_matrix, transform
 from robokin.urdf.arm import load_urdf_arm
 from robokin.urdf.examples import robots_folder
-from robokin.urdf.to_dh import joint_motion, read_chain, urdf_to_table
+from robokin.urdf.read import joint_motion, read_chain
+from robokin.urdf.to_dh import urdf_to_table
 
 WORLD = transform(rpy_to_matrix([0.0, 0.0, 0.4]), [2.0, -0.5, 0.1])
 MARKER = np.array([0.02, 0.03, 0.06])

@@ -19,7 +19,8 @@ from robokin.cli import main
 from robokin.kinematics.reference import fk, frame_placements
 from robokin.model.tables import BUILTIN_ARMS, load_table, parse_table
 from robokin.urdf.examples import EXAMPLE_ROBOTS, robots_folder
-from robokin.urdf.to_dh import read_chain, urdf_to_table
+from robokin.urdf.read import read_chain
+from robokin.urdf.to_dh import urdf_to_table
 from robokin.urdf.write import to_urdf
 
 

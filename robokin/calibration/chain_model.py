@@ -33,7 +33,7 @@ from robokin.model.dh import DH_FIELDS, Offset, Table
 from robokin.model.expr import Expression
 from robokin.model.spatial import Array, axis_angle, matrix_to_rpy, rpy_to_matrix, transform
 from robokin.urdf.arm import UrdfArm
-from robokin.urdf.to_dh import UrdfJoint, joint_motion
+from robokin.urdf.read import UrdfJoint, joint_motion
 
 
 @dataclass(frozen=True)

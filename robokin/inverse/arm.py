@@ -4,7 +4,7 @@ Both come to the solver as a Pinocchio model of the chain alone and the name of 
 a table's model is :func:`robokin.kinematics.reference.build_model` with ``tool0``; a URDF is read
 by
 Pinocchio, every joint off the chain from ``base`` to ``tip`` (chosen as ``robokin dh``
-chooses them, see :func:`robokin.urdf.to_dh.read_chain`) is locked at zero, and continuous
+chooses them, see :func:`robokin.urdf.read.read_chain`) is locked at zero, and continuous
 joints become revolute joints limited to [-π, π] so that each joint has one value.  A mimic
 joint of the chain is no variable: the model keeps it as a joint of its own, whose value
 :meth:`Arm.model_q` sets to ``multiplier · q_leader + offset`` (Pinocchio's ``mimic=True``
@@ -33,7 +33,7 @@ from robokin.model.spatial import Array, BoolArray
 from robokin.urdf.check import pinocchio_model
 
 if TYPE_CHECKING:
-    from robokin.urdf.to_dh import UrdfChain
+    from robokin.urdf.read import UrdfChain
 
 
 @dataclass(frozen=True, eq=False)
@@ -160,7 +160,7 @@ def _revolute_xml(path: Path, continuous: list[str]) -> str:
 
 def arm_from_urdf(path: str | Path, base: str | None = None, tip: str | None = None) -> Arm:
     """The chain from ``base`` (default the root) to ``tip`` (default as ``robokin dh``)."""
-    from robokin.urdf.to_dh import read_chain
+    from robokin.urdf.read import read_chain
 
     path = Path(path)
     chain = read_chain(path, base, tip)

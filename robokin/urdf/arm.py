@@ -23,7 +23,7 @@ import numpy as np
 
 from robokin.errors import CalibrationError, TableError
 from robokin.model.spatial import Array, matrix_to_rpy
-from robokin.urdf.to_dh import UrdfChain, UrdfJoint, joint_motion, read_chain
+from robokin.urdf.read import UrdfChain, UrdfJoint, joint_motion, read_chain
 
 CONTINUOUS_LIMIT = math.pi  # [rad] the range continuous joints are sampled in
 

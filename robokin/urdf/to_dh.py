@@ -1,8 +1,8 @@
 """Recovering a DH table from a serial chain in any URDF.
 
-The chain from ``base`` to ``tip`` is read with yourdfpy (kinematics only: meshes are not
-loaded); fixed joints are folded into the placements around them, revolute, continuous and
-prismatic joints become DH rows.  At ``q = 0`` every moving joint is a line in the base frame
+The chain from ``base`` to ``tip`` is read by :func:`robokin.urdf.read.read_chain` (fixed
+joints folded into the placements around them); its revolute, continuous and prismatic
+joints become DH rows.  At ``q = 0`` every moving joint is a line in the base frame
 (a prismatic joint's line passes through its URDF joint origin) and the DH frames are laid
 along those lines, each attached to its link, so the table reproduces the URDF at every ``q``;
 ``[base]`` holds DH frame 0 in the base link and ``[tool]`` the tip in DH frame N.
@@ -40,21 +40,19 @@ with joint i+1, and ``a_0 = alpha_0 = 0``.
 
 from __future__ import annotations
 
-import io
 import math
-import re
-from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, cast
+from typing import cast
 
 import numpy as np
 
 from robokin.errors import TableError
-from robokin.model.dh import Convention, Joint, JointType, Offset, Table, chain
+from robokin.model.dh import Convention, Joint, Offset, Table, chain
 from robokin.model.expr import Expression
-from robokin.model.spatial import Array, axis_angle, invert, matrix_to_rpy, rot_x, rot_z, transform
+from robokin.model.spatial import Array, invert, matrix_to_rpy, rot_x, rot_z, transform
 from robokin.model.vocabulary import CONVENTIONS
+from robokin.urdf.read import UrdfChain, UrdfJoint, read_chain
 
 # Far below the 1e-9 m the result is checked against (see the module docstring).
 PARALLEL = 1e-12  # [sin of the angle] below which two axes are parallel
@@ -76,76 +74,6 @@ _CASES = {  # what the notes say about each degenerate pair of axes
 
 
 @dataclass(frozen=True)
-class UrdfJoint:
-    """A moving joint of the chain: its line at q = 0 in the base frame and its limits."""
-
-    name: str
-    type: JointType
-    point: Array  # a point of the axis [m]
-    direction: Array  # the unit axis
-    fixed: Array  # T_previous_joint: from the previous joint's frame (or the base) [m]
-    axis: Array  # the unit axis in the joint's own frame
-    lower: float | None
-    upper: float | None
-    effort: float | None
-    velocity: float | None
-    continuous: bool = False
-    line: int | None = None  # where it is in the URDF file
-    mimic: Mimic | None = None  # a follower's leader: its value is not a variable of its own
-
-
-@dataclass(frozen=True)
-class Mimic:
-    """A follower joint's value, ``multiplier · q_leader + offset`` [rad, m], as URDF's
-    ``<mimic joint= multiplier= offset=>`` (and Pinocchio) define it; ``leader`` is an
-    independent joint of the chain (a follower of a follower is resolved to the first)."""
-
-    leader: str
-    multiplier: float = 1.0
-    offset: float = 0.0
-
-
-@dataclass(frozen=True)
-class UrdfChain:
-    """A serial chain from ``base`` to ``tip`` (link names) of a URDF."""
-
-    name: str
-    base: str
-    tip: str
-    joints: tuple[UrdfJoint, ...]
-    T_last_tip: Array  # the tip in the last moving joint's frame [m]
-    source: str | None = None
-
-    @property
-    def independent(self) -> tuple[UrdfJoint, ...]:
-        """The moving joints that are variables (``q1 … qN``): all but the mimic followers."""
-        return tuple(j for j in self.joints if j.mimic is None)
-
-    def mimic_map(self) -> tuple[Array, Array]:
-        """``(M, b)``: every moving joint's value is ``M @ q + b`` for the independent
-        values ``q`` (``M`` is ``(moving joints, N)``; a follower's row holds its multiplier
-        in its leader's column, and ``b`` its offset)."""
-        column = {j.name: k for k, j in enumerate(self.independent)}
-        M, b = np.zeros((len(self.joints), len(column))), np.zeros(len(self.joints))
-        for r, joint in enumerate(self.joints):
-            if joint.mimic is None:
-                M[r, column[joint.name]] = 1.0
-            else:
-                M[r, column[joint.mimic.leader]] = joint.mimic.multiplier
-                b[r] = joint.mimic.offset
-        return M, b
-
-    def tip_pose(self, q: Sequence[float] | Array) -> Array:
-        """``T_base_tip`` at the independent joint values ``q`` [m, rad], straight from the
-        URDF's origins and axes."""
-        M, b = self.mimic_map()
-        T = np.eye(4)
-        for joint, value in zip(self.joints, M @ np.asarray(q, dtype=float) + b, strict=True):
-            T = T @ joint.fixed @ joint_motion(joint.type, joint.axis, float(value))
-        return T @ self.T_last_tip
-
-
-@dataclass(frozen=True)
 class Recovered:
     """A recovered table, the chain it came from, the choices made and the check."""
 
@@ -153,224 +81,6 @@ class Recovered:
     chain: UrdfChain
     notes: tuple[str, ...] = field(default=())
     max_error: float = 0.0  # [m] largest tool0 error against the URDF at random q
-
-
-def joint_motion(kind: str, axis: Array, q: float) -> Array:
-    """A URDF joint's motion by ``q`` [rad, m] about or along its unit ``axis``."""
-    if kind == "prismatic":
-        return transform(translation=q * axis)
-    return transform(axis_angle(axis, q))
-
-
-# An XML declaration after blank lines, or of a version other than 1.x, which libxml2
-# refuses and urdfdom, PyBullet and MuJoCo read (several of pybullet_data's files have one).
-_ODD_DECLARATION = re.compile(
-    rb"\A(?:\s+<\?xml\b[^>]*\?>"  # after blank lines
-    rb"|<\?xml\s+version\s*=\s*[\"'](?!1\.)[^>]*\?>)"  # not version 1.x
-)
-
-
-def _lenient_declaration(data: bytes) -> bytes:
-    """``data`` with such a declaration blanked out (lines and columns kept)."""
-    match = _ODD_DECLARATION.match(data)
-    if match is None:
-        return data
-    blank = re.sub(rb"[^\n]", b" ", match.group(0))
-    return blank + data[match.end() :]
-
-
-def parse_urdf(path: Path, name_given: bool = False) -> tuple[Any, dict[str, int]]:
-    """The yourdfpy robot and the line of each joint element; errors name the file/line
-    (:func:`robokin.urdf.check.check_tree` first holds the file to what urdfdom accepts)."""
-    import yourdfpy
-    from lxml import etree
-
-    from robokin.io.files import read_input
-    from robokin.urdf.check import check_not_xacro, check_tree
-
-    data = read_input(path, error_class=TableError)  # a FIFO or /dev/zero is refused, not read
-    try:
-        data = _lenient_declaration(data)
-        tree = etree.parse(io.BytesIO(data), etree.XMLParser(remove_blank_text=True),
-                           base_url=str(path))  # fmt: skip
-    except OSError as exc:
-        raise TableError(f"cannot read: {exc.strerror or exc}", file=str(path)) from None
-    except etree.XMLSyntaxError as exc:
-        hint = ": run xacro first (xacro ROBOT.urdf.xacro > ROBOT.urdf)" * ("xacro" in exc.msg)
-        raise TableError(f"malformed XML: {exc.msg}{hint}", file=str(path),
-                         line=exc.lineno) from None  # fmt: skip
-    root = tree.getroot()
-    check_not_xacro(root, str(path))
-    check_tree(root, str(path), name_given)
-    lines = {j.get("name"): j.sourceline for j in root.findall("joint")}
-    # Only kinematics are read: visuals and collisions go (yourdfpy refuses the geometries
-    # that PyBullet adds, such as <plane> and <cdf>, which urdfdom skips).
-    for element in root.xpath("link/visual | link/collision"):
-        element.getparent().remove(element)
-    try:
-        urdf = yourdfpy.URDF.load(
-            io.BytesIO(etree.tostring(root)), build_scene_graph=False,
-            build_collision_scene_graph=False, load_meshes=False, load_collision_meshes=False,
-        )  # fmt: skip
-    except Exception as exc:  # yourdfpy raises what its parsing meets; report it as ours
-        raise TableError(
-            f"cannot parse the URDF: {exc}", file=str(path), line=_line_of_value(root, str(exc))
-        ) from None
-    return urdf.robot, lines
-
-
-def read_chain(path: str | Path, base: str | None = None, tip: str | None = None,
-               name_given: bool = False) -> UrdfChain:  # fmt: skip
-    """The serial chain from ``base`` (default: the root link) to ``tip`` (default: the one
-    leaf with the most moving joints, ``tool0`` among equals); ``name_given`` accepts a
-    robot without a name (the caller names the table)."""
-    path = Path(path)
-    robot, lines = parse_urdf(path, name_given)
-    source = str(path)
-    links = [link.name for link in robot.links]
-    parent_joint = {j.child: j for j in robot.joints}
-    children: dict[str, list[str]] = {}
-    for j in robot.joints:
-        children.setdefault(j.parent, []).append(j.child)
-    roots = [name for name in links if name not in parent_joint]
-    if len(roots) != 1:
-        raise TableError(f"a URDF has one root link, found {len(roots)}", file=source)
-    for which, name in (("base", base), ("tip", tip)):
-        if name is not None and name not in links:
-            raise TableError(f"{which}: no link {name!r} (links: {', '.join(links)})",
-                             file=source, value=name, arguments=(which,))  # fmt: skip
-    base = base or roots[0]
-
-    def path_to(link: str) -> list[Any] | None:  # yourdfpy's joints: untyped
-        """The joints from ``base`` down to ``link``, or None if it is not below ``base``."""
-        joints: list[Any] = []
-        while link != base:
-            if link not in parent_joint or len(joints) > len(links):  # the root, or a cycle
-                return None
-            joints.append(parent_joint[link])
-            link = parent_joint[link].parent
-        return joints[::-1]
-
-    if tip is None:
-        routes = {n: path_to(n) for n in links if not children.get(n)}
-        moving = {  # the leaves below base, and their numbers of moving joints
-            n: sum(j.type != "fixed" for j in route)
-            for n, route in routes.items()
-            if route is not None
-        }
-        most = max(moving.values(), default=0)
-        candidates = [n for n in moving if moving[n] == most]
-        if len(candidates) > 1 and "tool0" in candidates:
-            candidates = ["tool0"]
-        if most == 0:
-            raise TableError(f"no moving joint below {base!r}", file=source)
-        if len(candidates) != 1:
-            raise TableError(
-                f"cannot tell which link is the tip (candidates: {', '.join(candidates)});"
-                " give tip='LINK'",
-                file=source,
-                arguments=("tip",),
-            )
-        tip = candidates[0]
-    found = path_to(tip)
-    if found is None:
-        raise TableError(f"tip={tip!r} is not below base={base!r}", file=source,
-                         value=tip, arguments=("tip", "base"))  # fmt: skip
-
-    joints: list[UrdfJoint] = []
-    T_world = np.eye(4)  # the current link in the base frame at q = 0
-    pending = np.eye(4)  # fixed placements since the last moving joint
-    for j in found:
-        origin = np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=float)
-        line = lines.get(j.name)
-        pending = pending @ origin
-        T_world = T_world @ origin
-        if j.type == "fixed":
-            continue
-        if j.type not in ("revolute", "continuous", "prismatic"):
-            raise TableError(
-                f"joint {j.name!r} is {j.type}: a DH table holds revolute, continuous and"
-                " prismatic joints only",
-                file=source,
-                line=line,
-            )
-        axis = np.asarray(j.axis if j.axis is not None else (1.0, 0.0, 0.0), dtype=float)
-        norm = float(np.linalg.norm(axis))
-        if not math.isfinite(norm) or norm < 1e-12:
-            raise TableError(f"joint {j.name!r} has a zero axis", file=source, line=line)
-        axis = axis / norm
-        limit = j.limit
-        joints.append(
-            UrdfJoint(
-                name=j.name,
-                type="prismatic" if j.type == "prismatic" else "revolute",
-                point=T_world[:3, 3].copy(),
-                direction=T_world[:3, :3] @ axis,
-                fixed=pending,
-                axis=axis,
-                lower=None if limit is None else limit.lower,
-                upper=None if limit is None else limit.upper,
-                effort=None if limit is None else limit.effort,
-                velocity=None if limit is None else limit.velocity,
-                continuous=j.type == "continuous",
-                line=line,
-                mimic=None if j.mimic is None else _mimic(j.mimic, j.name, source, line),
-            )
-        )
-        pending = np.eye(4)
-    if not joints:
-        raise TableError(f"no moving joint between {base!r} and {tip!r}", file=source)
-    joints = _resolve_mimics(joints, f"the chain from {base!r} to {tip!r}", source)
-    return UrdfChain(robot.name or path.stem, base, tip, tuple(joints), pending, source)
-
-
-MIMIC_LIMIT = 1000.0  # [1, rad or m] the largest multiplier and offset of a <mimic>
-
-
-def _mimic(element: Any, joint: str, source: str, line: int | None) -> Mimic:  # untyped
-    """yourdfpy's ``<mimic>`` (multiplier and offset default to 1 and 0); a value beyond
-    :data:`MIMIC_LIMIT` in size (or not a number) is an error at the joint's line: a
-    follower at 1e300 times its leader has an angle known to no digit (README, "Mimic
-    joints")."""
-    multiplier = 1.0 if element.multiplier is None else float(element.multiplier)
-    offset = 0.0 if element.offset is None else float(element.offset)
-    for what, value in (("multiplier", multiplier), ("offset", offset)):
-        if not abs(value) <= MIMIC_LIMIT:
-            raise TableError(f"joint {joint!r}: its <mimic> {what} {value!r} is not a number"
-                             f" within ±{MIMIC_LIMIT:g}", file=source, line=line,
-                             value=value)  # fmt: skip
-    return Mimic(str(element.joint), multiplier, offset)
-
-
-def _resolve_mimics(joints: list[UrdfJoint], where: str, source: str) -> list[UrdfJoint]:
-    """The joints with every follower's leader an independent joint of the chain; a leader
-    outside the chain (or a cycle of followers) is an error at the follower's line."""
-    by_name = {j.name: j for j in joints}
-    out = []
-    for joint in joints:
-        mimic, seen = joint.mimic, [joint.name]
-        while mimic is not None:
-            leader = by_name.get(mimic.leader)
-            if leader is None:
-                raise TableError(
-                    f"joint {joint.name!r} mimics {mimic.leader!r}, which is not a moving joint"
-                    f" of {where}: a follower moves with its leader, so the chain must hold"
-                    " both (choose base=… and tip=… to include it)",
-                    file=source, line=joint.line, value=mimic.leader, arguments=("base", "tip"),
-                )  # fmt: skip
-            if mimic.leader in seen:
-                raise TableError(
-                    f"joint {joint.name!r} mimics {mimic.leader!r}, which closes a cycle of"
-                    f" mimic joints ({' -> '.join([*seen, mimic.leader])})",
-                    file=source, line=joint.line, value=mimic.leader,
-                )  # fmt: skip
-            if leader.mimic is None:
-                break
-            seen.append(leader.name)  # a follower of a follower: compose the two
-            mimic = Mimic(leader.mimic.leader, mimic.multiplier * leader.mimic.multiplier,
-                          mimic.multiplier * leader.mimic.offset + mimic.offset)  # fmt: skip
-        out.append(joint if mimic is joint.mimic else replace(joint, mimic=mimic))
-    return out
 
 
 # ---------------------------------------------------------------------------- the frames
@@ -531,25 +241,8 @@ def chain_to_table(chain_: UrdfChain, convention: str = "standard", name: str | 
     _refuse_mimics(chain_)
     notes: list[str] = []
     joints = chain_.joints
-    F = _frame0(joints[0])
-    frame0 = F
-    steps_z: list[tuple[float, float]] = []
-    steps_x: list[tuple[float, float]] = []
-    for i in range(len(joints) - 1):
-        (theta, d, a, alpha), case = _step(F, joints[i + 1].point, joints[i + 1].direction)
-        pair = f"joints {i + 1} and {i + 2} ({joints[i].name}, {joints[i + 1].name})"
-        if case is not None:
-            notes.append(
-                f"{pair}: {_CASES[case]}" + (f" (d = {d:.6g} m)" if case == "nearly" else "")
-            )
-        steps_z.append((theta, d))
-        steps_x.append((a, alpha))
-        F = F @ _screw_z(theta, d) @ _screw_x(a, alpha)
     T_base_tip = chain_.tip_pose([0.0] * len(joints))  # at q = 0
-    theta, d, a, alpha = _last_step(F, T_base_tip)
-    steps_z.append((theta, d))
-    steps_x.append((a, alpha))
-
+    frame0, steps_z, steps_x = _dh_steps(joints, T_base_tip, notes)
     rows = []
     for i, joint in enumerate(joints):
         theta, d = steps_z[i]
@@ -580,6 +273,39 @@ def chain_to_table(chain_: UrdfChain, convention: str = "standard", name: str | 
     # The tool is whatever the (rounded) table leaves between its frame N and the tip.
     frameN = chain(table, np.zeros(table.n))[-2]
     table = replace(table, tool=_offset(invert(frameN) @ T_base_tip))
+    error = _tool0_error(table, chain_, samples)
+    return Recovered(table=table, chain=chain_, notes=tuple(notes), max_error=error)
+
+
+def _dh_steps(
+    joints: tuple[UrdfJoint, ...], T_base_tip: Array, notes: list[str]
+) -> tuple[Array, list[tuple[float, float]], list[tuple[float, float]]]:
+    """DH frame 0 in the base, and each row's ``(theta, d)`` and ``(a, alpha)`` in the
+    standard convention, along the joints' lines to the tip (each degenerate case met
+    appended to ``notes``)."""
+    F = _frame0(joints[0])
+    frame0 = F
+    steps_z: list[tuple[float, float]] = []
+    steps_x: list[tuple[float, float]] = []
+    for i in range(len(joints) - 1):
+        (theta, d, a, alpha), case = _step(F, joints[i + 1].point, joints[i + 1].direction)
+        pair = f"joints {i + 1} and {i + 2} ({joints[i].name}, {joints[i + 1].name})"
+        if case is not None:
+            notes.append(
+                f"{pair}: {_CASES[case]}" + (f" (d = {d:.6g} m)" if case == "nearly" else "")
+            )
+        steps_z.append((theta, d))
+        steps_x.append((a, alpha))
+        F = F @ _screw_z(theta, d) @ _screw_x(a, alpha)
+    theta, d, a, alpha = _last_step(F, T_base_tip)
+    steps_z.append((theta, d))
+    steps_x.append((a, alpha))
+    return frame0, steps_z, steps_x
+
+
+def _tool0_error(table: Table, chain_: UrdfChain, samples: int) -> float:
+    """The largest difference [m, and rotation entries] between the table's tool0 and the
+    chain's tip at ``samples`` seeded random configurations within the limits (and ±π)."""
     rng = np.random.default_rng(0)
     error = 0.0
     lower, upper = table.limits()
@@ -587,7 +313,7 @@ def chain_to_table(chain_: UrdfChain, convention: str = "standard", name: str | 
         q = rng.uniform(np.maximum(lower, -math.pi), np.minimum(upper, math.pi))
         diff = chain(table, q)[-1] - chain_.tip_pose(q)
         error = max(error, float(np.abs(diff).max()))
-    return Recovered(table=table, chain=chain_, notes=tuple(notes), max_error=error)
+    return error
 
 
 def _refuse_mimics(chain_: UrdfChain) -> None:
@@ -610,14 +336,3 @@ def urdf_to_table(path: str | Path, base: str | None = None, tip: str | None = N
         return chain_to_table(chain_, convention, name)
     except TableError as exc:  # a value that comes out not finite, say
         raise exc.located(file=str(path)) from None
-
-
-def _line_of_value(root: Any, message: str) -> int | None:
-    """The line of the first attribute holding the value a parse error quotes, if any."""
-    match = re.search(r"'([^']+)'", message)
-    if match is None:
-        return None
-    for element in root.iter():
-        if any(match.group(1) in value.split() for value in element.attrib.values()):
-            return element.sourceline
-    return None
