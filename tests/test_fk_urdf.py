@@ -1,11 +1,10 @@
 """``robokin fk ROBOT.urdf Q…``: the chain's poses by Pinocchio on the file itself, against
-Pinocchio driven here by hand; the table-only options refused in one line; ``view`` of a
-URDF refused in one line."""
+Pinocchio driven here by hand; the table-only options refused in one line (``view`` of a
+URDF: tests/test_viz_urdf.py)."""
 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -88,10 +87,3 @@ def test_base_and_tip_are_for_urdfs_only(capsys) -> None:
     status, _, err = run(capsys, "fk", "ur5", *Q, "--base", "base_link")
     assert status == 2
     assert err == "robokin: error: --base is for URDF models; ur5 is a DH table\n"
-
-
-def test_view_of_a_urdf_says_to_make_its_table_first(capsys, tmp_path: Path) -> None:
-    status, _, err = run(capsys, "view", UR5, "--html", tmp_path / "v.html")
-    assert status == 2
-    assert err.count("\n") == 1 and "is a URDF: make its table first (robokin dh" in err, err
-    assert list(tmp_path.iterdir()) == []

@@ -16,9 +16,10 @@ from numpy.typing import ArrayLike
 
 from robokin.errors import RobokinError
 from robokin.io.files import atomic_write
-from robokin.model.dh import Table
-from robokin.viz.scene import Scene, View, draw, framing, grid_lines, make_scene
+from robokin.viz.draw import View, draw
+from robokin.viz.scene import Drawable, Scene, framing, grid_lines, make_scene
 from robokin.viz.server import DEFAULT_PORT, Server, import_meshcat
+from robokin.viz.urdf_scene import UrdfModel
 
 
 class _Recorder:
@@ -114,7 +115,12 @@ var robokin = {info};
 
 
 def _title(scene: Scene) -> str:
-    parts = [f"{scene.table.name} (orange)"]
+    arm = scene.table
+    if isinstance(arm, UrdfModel):
+        shown = "cylinders" if arm.note else "its visuals"
+        parts = [f"{arm.name}: URDF chain {arm.arm.base} → {arm.arm.tip} ({shown})"]
+    else:
+        parts = [f"{arm.name} (orange)"]
     if scene.nominal is not None:
         parts.append(f"nominal {scene.nominal.name} (cyan ghost)")
     if scene.points is not None:
@@ -154,7 +160,7 @@ def write_html(path: str | Path, scene: Scene) -> None:
 
 
 def show(
-    arm: Table | str | Path | Scene,
+    arm: Drawable | str | Path | Scene,
     configurations: ArrayLike | None = None,
     *,
     viewer: Any = None,
@@ -162,7 +168,8 @@ def show(
     play: bool = True,
     **options: Any,
 ) -> View:
-    """Show an arm (or a :class:`Scene`) in meshcat, e.g. from a notebook.
+    """Show an arm (a table, a URDF chain, or a :class:`Scene`) in meshcat, e.g. from a
+    notebook.
 
     Without ``viewer`` a :class:`Server` is started on 127.0.0.1 (``view.url``; stop it with
     ``view.close()``); ``options`` are those of :func:`make_scene`.  The configurations become
