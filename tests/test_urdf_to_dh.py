@@ -453,3 +453,35 @@ def test_example_usage_errors(capsys: pytest.CaptureFixture[str], args: list[str
     assert main(["dh", *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0], err
+
+
+@pytest.mark.parametrize("arm", ["ur5", "anthropomorphic", "prp"])
+def test_dh_of_a_table_writes_that_table(tmp_path: Path, capsys, arm: str) -> None:
+    # every command takes every model kind: a built-in arm (or a table file) is written as it is
+    import robokin
+
+    out, modified = tmp_path / "t.toml", tmp_path / "m.toml"
+    assert main(["dh", arm, "-o", str(out)]) == 0
+    assert capsys.readouterr().out == f"{out}: {robokin.load_table(arm).n} joints, standard DH" \
+        f" of {arm}\n"  # fmt: skip
+    assert main(["dh", str(out), "--convention", "modified", "--name", "mine", "-o",
+                 str(modified)]) == 0  # fmt: skip
+    assert "(converted by robokin convert's rules)" in capsys.readouterr().out
+    original, written, converted = (robokin.load_table(a) for a in (arm, out, modified))
+    assert (written.convention, converted.convention, converted.name) == (
+        "standard", "modified", "mine")  # fmt: skip
+    Q = np.random.default_rng(3).uniform(-1, 1, size=(10, original.n))
+    for table in (written, converted):
+        np.testing.assert_allclose(robokin.fk_batch(table, Q), robokin.fk_batch(original, Q),
+                                   atol=1e-12)  # fmt: skip
+    assert main(["dh", arm]) == 0  # standard output: the same text as the file
+    assert capsys.readouterr().out == out.read_text()
+
+
+def test_dh_of_a_table_refuses_the_chain_options(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "t.toml"
+    assert main(["dh", "ur5", "--tip", "tool0", "-o", str(out)]) == 2
+    assert (
+        capsys.readouterr().err == "robokin: error: --tip is for URDF models; ur5 is a DH table\n"
+    )
+    assert not out.exists()

@@ -1,4 +1,5 @@
-"""``robokin dh`` (a DH table from a URDF) and ``robokin convert`` (standard ↔ modified)."""
+"""``robokin dh`` (a DH table from a URDF; a built-in arm's or a table file's as it is) and
+``robokin convert`` (standard ↔ modified)."""
 
 from __future__ import annotations
 
@@ -18,7 +19,11 @@ def add_parser(subparsers: Any) -> None:
     dh = subparsers.add_parser("dh", help="recover a DH table from a serial chain in a URDF")
     from robokin.urdf.examples import EXAMPLE_ROBOTS
 
-    dh.add_argument("urdf", metavar="FILE.urdf", nargs="?", help="any URDF (meshes are not loaded)")
+    dh.add_argument(
+        "urdf", metavar="MODEL", nargs="?",
+        help="any URDF (meshes are not loaded); or a built-in arm or table file (.toml), whose"
+        " table is written as it is",
+    )  # fmt: skip
     dh.add_argument(
         "--example", choices=tuple(EXAMPLE_ROBOTS), metavar="ROBOT",
         help="instead of a file, a real robot shipped with example-robot-data:"
@@ -29,8 +34,8 @@ def add_parser(subparsers: Any) -> None:
         "--tip", metavar="LINK", help="last link (default: the leaf with the most joints)"
     )
     dh.add_argument(
-        "--convention", choices=CONVENTIONS, default="standard",
-        help="DH convention of the table (default: standard)",
+        "--convention", choices=CONVENTIONS, default=None,
+        help="DH convention of the table (default: standard; a table's own)",
     )  # fmt: skip
     dh.add_argument("--name", help="the table's name (default: the URDF robot's)")
     dh.add_argument("-o", "--output", metavar="TABLE.toml",
@@ -67,7 +72,7 @@ def _write(table: Table, output: Path | None, comment: str) -> None:
 
 
 def run_dh(args: argparse.Namespace) -> int:
-    from robokin.cli.common import UsageError, log, output_target
+    from robokin.cli.common import UsageError, output_target
     from robokin.model.tables import name_problem
 
     # the rule a table file's name follows, checked before the URDF is read
@@ -78,6 +83,23 @@ def run_dh(args: argparse.Namespace) -> int:
         raise UsageError("robokin dh: give either FILE.urdf or --example ROBOT")
     # a bad output is reported before any warning
     output = output_target(args.output)  # None: standard output (no -o, or -o -)
+    if args.urdf is not None and _is_table(args.urdf):
+        return _dh_of_table(args, output)
+    return _dh_of_urdf(args, output)
+
+
+def _is_table(model: str) -> bool:
+    """Whether MODEL names a built-in arm or a table file (anything else is read as a URDF,
+    as before tables were taken: a URDF need not be named .urdf)."""
+    from robokin.api import is_urdf
+    from robokin.model.vocabulary import BUILTIN_ARMS
+
+    return not is_urdf(model) and (model in BUILTIN_ARMS or model.lower().endswith(".toml"))
+
+
+def _dh_of_urdf(args: argparse.Namespace, output: Path | None) -> int:
+    """``robokin dh ROBOT.urdf``: the DH table recovered from the chain."""
+    from robokin.cli.common import UsageError, log
     from robokin.io.files import refuse_overwriting_inputs
     from robokin.urdf.to_dh import ACCEPT, urdf_to_table
 
@@ -88,7 +110,8 @@ def run_dh(args: argparse.Namespace) -> int:
         path, default_tip = example_path(args.example)
         urdf, tip = str(path), tip or default_tip
     refuse_overwriting_inputs([urdf], [output], UsageError)
-    result = urdf_to_table(urdf, args.base, tip, args.convention, args.name)
+    convention = args.convention or "standard"
+    result = urdf_to_table(urdf, args.base, tip, convention, args.name)
     for note in result.notes:
         log.warning("%s", note)
     chain, table = result.chain, result.table
@@ -109,6 +132,38 @@ def run_dh(args: argparse.Namespace) -> int:
             f" {table.convention} DH from {chain.base} to {chain.tip};"
             f" tool0 = URDF {chain.tip} to {result.max_error:.1e} m"
         )
+    return 0
+
+
+def _dh_of_table(args: argparse.Namespace, output: Path | None) -> int:
+    """``robokin dh ARM``: a built-in arm's or a table file's table, as it is (in
+    ``--convention`` if given, converted as ``robokin convert`` does; renamed by ``--name``)."""
+    from dataclasses import replace
+
+    from robokin.api import refuse_chain_options
+    from robokin.cli.common import UsageError, log
+    from robokin.io.files import refuse_overwriting_inputs
+    from robokin.model.convert import convert
+    from robokin.model.tables import load_table
+
+    refuse_chain_options(args.urdf, args.base, args.tip)
+    table = load_table(args.urdf)
+    refuse_overwriting_inputs([table.source], [output], UsageError)
+    converted = ""
+    if args.convention is not None and args.convention != table.convention:
+        table, notes = convert(table, args.convention)
+        converted = " (converted by robokin convert's rules)"
+        for note in notes:
+            log.warning("%s", note)
+    if args.name is not None:
+        table = replace(table, name=args.name)
+    names = ", ".join(f"joint{i} = {j.name}" for i, j in enumerate(table.joints, start=1) if j.name)
+    comment = (
+        f"The DH table of {args.urdf}, written by robokin dh: {table.convention} DH{converted}."
+    )
+    _write(table, output, comment + (f"\n{names}" if names else ""))
+    if output is not None:
+        print(f"{args.output}: {table.n} joints, {table.convention} DH of {args.urdf}{converted}")
     return 0
 
 
