@@ -49,4 +49,4 @@ def is_urdf(model: str | Path) -> bool:
     """Whether a MODEL argument names a URDF file (rather than an arm or a table); here,
     beside nothing heavier than the errors, so that ``robokin urdf ARM`` can ask it without
     importing the URDF reader."""
-    return str(model).lower().endswith(".urdf")
+    return str(model).lower().endswith((".urdf", ".xacro"))  # a xacro: "run xacro first"

@@ -85,7 +85,7 @@ class Arm:
         """``T_root_tip`` at one configuration, from Pinocchio [m]."""
         data = self.model.createData()
         pin.framesForwardKinematics(self.model, data, self.model_q(q))
-        return data.oMf[self.model.getFrameId(self.tip)].homogeneous.copy()
+        return data.oMf[self.model.getFrameId(self.tip, pin.BODY)].homogeneous.copy()
 
 
 def _chain_of(
@@ -103,7 +103,8 @@ def _chain_of(
                 f"{name}: joint {model.names[j]!r} ({joint.shortname()}) is not a one-valued"
                 " joint of a serial chain; ik drives revolute and prismatic chains"
             )
-        S = pin.computeJointJacobian(model, data, q0, j)[:, joint.idx_v]  # in the joint frame
+        J = np.reshape(pin.computeJointJacobian(model, data, q0, j), (6, -1))  # (6,) if nv = 1
+        S = J[:, joint.idx_v]  # in the joint frame
         linear, angular = S[:3], S[3:]
         if np.linalg.norm(linear) < 1e-12 and abs(np.linalg.norm(angular) - 1.0) < 1e-12:
             axes[j - 1], revolute[j - 1] = angular, True
@@ -114,9 +115,9 @@ def _chain_of(
                 f"{name}: joint {model.names[j]!r} is neither revolute nor prismatic"
             )
         placements[j - 1] = model.jointPlacements[j].homogeneous
-    if not model.existFrame(tip):
+    if not model.existFrame(tip, pin.BODY):
         raise RobokinError(f"{name}: no frame {tip!r}")
-    frame = model.frames[model.getFrameId(tip)]
+    frame = model.frames[model.getFrameId(tip, pin.BODY)]  # a link: a joint may share its name
     if frame.parentJoint != n:
         raise RobokinError(f"{name}: {tip!r} does not follow the chain's last joint")
     return Arm(
@@ -146,7 +147,9 @@ def _revolute_xml(path: Path, continuous: list[str]) -> str:
     """The URDF's text with the named continuous joints made revolute on [-π, π]."""
     from lxml import etree
 
-    root = etree.parse(str(path)).getroot()
+    from robokin.urdf.read import _lenient_declaration  # the declarations libxml2 refuses
+
+    root = etree.fromstring(_lenient_declaration(path.read_bytes()))
     for joint in root.findall("joint"):
         if joint.get("name") in continuous:
             joint.set("type", "revolute")
@@ -172,10 +175,14 @@ def arm_from_urdf(path: str | Path, base: str | None = None, tip: str | None = N
         raise TableError(f"cannot read the URDF: {exc}", file=str(path)) from None
     full = pinocchio_model(text, str(path))
     locked = [j for j in range(1, full.njoints) if full.names[j] not in names]
-    model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
+    try:
+        model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
+    except ValueError as exc:  # e.g. a link and a joint of one name, which it cannot tell apart
+        raise TableError(f"Pinocchio cannot reduce the model to the chain: {exc}",
+                         file=str(path)) from None  # fmt: skip
     data = model.createData()
     pin.framesForwardKinematics(model, data, pin.neutral(model))
-    T_root_base = data.oMf[model.getFrameId(chain.base)].homogeneous.copy()
+    T_root_base = data.oMf[model.getFrameId(chain.base, pin.BODY)].homogeneous.copy()
     arm = replace(_chain_of(chain.name, model, chain.tip, T_root_base), base=chain.base)
     if list(arm.joint_names) != names:
         raise RobokinError(f"{path}: the chain's joints {names} came out as {arm.joint_names}")
@@ -192,7 +199,7 @@ def joint_frames(arm: Arm, q: Array) -> list[tuple[str, Array]]:
     base_T_root = np.linalg.inv(arm.T_root_base)
     frames = [(arm.model.names[j], base_T_root @ data.oMi[j].homogeneous)
               for j in range(1, arm.model.njoints)]  # fmt: skip
-    tip = data.oMf[arm.model.getFrameId(arm.tip)].homogeneous
+    tip = data.oMf[arm.model.getFrameId(arm.tip, pin.BODY)].homogeneous
     return [*frames, (arm.tip, base_T_root @ tip)]
 
 

@@ -264,10 +264,11 @@ def _moving_joint(j: Any, line: int | None, source: str, T_world: Array, fixed: 
     """One moving joint (yourdfpy's) whose frame is ``T_world`` in the base at q = 0."""
     if j.type not in ("revolute", "continuous", "prismatic"):
         raise TableError(
-            f"joint {j.name!r} is {j.type}: a DH table holds revolute, continuous and"
-            " prismatic joints only",
+            f"joint {j.name!r} is {j.type}: a chain (and a DH table) holds revolute,"
+            " continuous and prismatic joints only; start it below that joint with base='LINK'",
             file=source,
             line=line,
+            arguments=("base",),
         )
     axis = np.asarray(j.axis if j.axis is not None else (1.0, 0.0, 0.0), dtype=float)
     norm = float(np.linalg.norm(axis))

@@ -80,8 +80,10 @@ class UrdfModel:
     def frame_ids(self) -> list[int]:
         """Pinocchio's frames of every moving joint of the chain, then of the tip."""
         model = self.arm.model
-        joints = [model.getFrameId(model.names[j]) for j in range(1, model.njoints)]
-        return [*joints, model.getFrameId(self.arm.tip)]
+        import pinocchio as pin
+
+        joints = [model.getFrameId(model.names[j], pin.JOINT) for j in range(1, model.njoints)]
+        return [*joints, model.getFrameId(self.arm.tip, pin.BODY)]
 
     def placements(self, q: Array) -> list[Array]:
         """Every moving joint's frame and the tip's, and the corners of every visual's box, at
