@@ -50,14 +50,9 @@ KNOWN_KINEMATICS_ON_CALIBRATION = {
 }
 KNOWN_LONG_MODULES = {
     "robokin/kinematics/batch.py": "the chain work",
-    "robokin/urdf/to_dh.py": "the urdfview work",
-    "robokin/viz/scene.py": "the urdfview work",
 }
 KNOWN_LONG_FUNCTIONS = {
-    "robokin/cli/view.py::run_view": "the urdfview work",
     "robokin/inverse/_numba.py::chain": "the chain work",
-    "robokin/urdf/to_dh.py::chain_to_table": "the urdfview work",
-    "robokin/urdf/to_dh.py::read_chain": "the urdfview work",
 }
 
 

@@ -13,16 +13,15 @@ method.
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
-from typing import Any
 
 from robokin.calibration.fixed import fit_model
 from robokin.calibration.options import AUTO, CalibrationOptions
 from robokin.calibration.result import CalibrationResult
 from robokin.errors import CalibrationError
 from robokin.io.measurements import Measurements
+from robokin.kinematics.blas import one_blas_thread
 from robokin.model.dh import Table
 from robokin.urdf.arm import UrdfArm
 
@@ -141,7 +140,7 @@ def calibrate_with(
         )
     # the selection's many small eigen- and singular-value problems run several times
     # slower with BLAS's helper threads than on one (on a busy machine above all)
-    with _one_blas_thread(measurements.n_samples >= _BLAS_SAMPLES or options.auto):
+    with one_blas_thread(measurements.n_samples >= _BLAS_SAMPLES or options.auto):
         if options.auto:
             from robokin.calibration.selection import choose
 
@@ -149,33 +148,4 @@ def calibrate_with(
         return fit_model(table, measurements, options, validate)
 
 
-_blas: Any = None  # threadpoolctl's controller, made on first use
 _BLAS_SAMPLES = 10_000  # from this many samples BLAS is held to one thread
-
-
-@contextlib.contextmanager
-def _one_blas_thread(wanted: bool = True) -> Iterator[None]:
-    """BLAS and LAPACK on one thread while a calibration runs (if ``wanted``).
-
-    Every large BLAS call of a fit is on a (3N, p) array of a few columns: memory-bound, so
-    more threads do not make it faster, and on a busy machine (CI, a shared workstation) a
-    call waits for descheduled helper threads.  Small fits make no call large enough for BLAS
-    to use threads, and do not pay the controller's start-up.  Without threadpoolctl nothing
-    is limited.
-    """
-    global _blas
-    if not wanted:
-        yield
-        return
-    if _blas is None:
-        try:
-            from threadpoolctl import ThreadpoolController
-        except ImportError:
-            _blas = False
-        else:
-            _blas = ThreadpoolController()
-    if not _blas:
-        yield
-        return
-    with _blas.limit(limits=1, user_api="blas"):
-        yield

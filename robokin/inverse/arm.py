@@ -147,9 +147,9 @@ def _revolute_xml(path: Path, continuous: list[str]) -> str:
     """The URDF's text with the named continuous joints made revolute on [-π, π]."""
     from lxml import etree
 
-    from robokin.urdf.read import _lenient_declaration  # the declarations libxml2 refuses
+    from robokin.urdf.read import lenient_declaration  # the declarations libxml2 refuses
 
-    root = etree.fromstring(_lenient_declaration(path.read_bytes()))
+    root = etree.fromstring(lenient_declaration(path.read_bytes()))
     for joint in root.findall("joint"):
         if joint.get("name") in continuous:
             joint.set("type", "revolute")

@@ -17,15 +17,15 @@ Blocks are expected with their columns scaled so that metres and radians compare
 
 from __future__ import annotations
 
-import contextlib
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from robokin.calibration.identifiability import RANK_TOLERANCE
+from robokin.kinematics.blas import one_blas_thread
 from robokin.model.spatial import Array, IntArray
 
 RIDGE = 1e-6  # × the mean per-pose trace: makes M invertible before it has full rank
@@ -112,7 +112,7 @@ def _pair_sums(X: Array, Y: Array) -> Array:
 def greedy(blocks: Array, k: int) -> list[int]:
     """``k`` distinct poses, each the one that raises ``log det(ρI + M)`` most (ρ: a small
     ridge, so that the first poses are scored before ``M`` has full rank)."""
-    with _one_blas_thread(len(blocks)):
+    with one_blas_thread(len(blocks) >= _BLAS_CANDIDATES):
         M = _ridge(blocks) * np.eye(blocks.shape[2])
         lev = _Leverages(blocks, M)
         chosen: list[int] = []
@@ -149,7 +149,7 @@ def exchange(blocks: Array, start: Sequence[int], max_passes: int = MAX_PASSES) 
     ridge = 0.0 if np.isfinite(log_det(blocks, chosen)) else _ridge(blocks)
     swaps = passes = 0
     settled = [-1] * len(chosen)  # the swap count at which a pose last kept its place
-    with _one_blas_thread(len(blocks)):
+    with one_blas_thread(len(blocks) >= _BLAS_CANDIDATES):
         lev = _Leverages(blocks, information(blocks, chosen) + ridge * np.eye(P))
         while passes < max_passes:
             passes += 1
@@ -233,33 +233,6 @@ def _log_dets(H: Array) -> Array:
 
 
 _BLAS_CANDIDATES = 2000  # from this many candidates BLAS is held to one thread
-_blas: Any = None  # threadpoolctl's controller, made on first use
-
-
-@contextlib.contextmanager
-def _one_blas_thread(n: int) -> Iterator[None]:
-    """BLAS on one thread while ``n`` candidates are scored (from :data:`_BLAS_CANDIDATES`).
-
-    Every product here is of a few rows by the candidates: memory-bound, and OpenBLAS's
-    helper threads made it several times slower, not faster (docs/benchmarks.md).  Without
-    threadpoolctl nothing is limited.
-    """
-    global _blas
-    if n < _BLAS_CANDIDATES:
-        yield
-        return
-    if _blas is None:
-        try:
-            from threadpoolctl import ThreadpoolController
-        except ImportError:
-            _blas = False
-        else:
-            _blas = ThreadpoolController()
-    if not _blas:
-        yield
-        return
-    with _blas.limit(limits=1, user_api="blas"):
-        yield
 
 
 @dataclass(frozen=True)

@@ -60,9 +60,9 @@ def xml_bytes(text: str) -> bytes:
     """``text`` as the UTF-8 bytes the XML parsers read: a declaration that lxml refuses
     (blank lines before it, a version other than 1.x) blanked, byte for byte, as
     :func:`robokin.urdf.read.parse_urdf` reads such files."""
-    from robokin.urdf.read import _lenient_declaration
+    from robokin.urdf.read import lenient_declaration
 
-    return _lenient_declaration(text.encode("utf-8"))
+    return lenient_declaration(text.encode("utf-8"))
 
 
 def _tag_end(data: bytes, start: int) -> int:

@@ -108,7 +108,7 @@ _ODD_DECLARATION = re.compile(
 )
 
 
-def _lenient_declaration(data: bytes) -> bytes:
+def lenient_declaration(data: bytes) -> bytes:
     """``data`` with such a declaration blanked out (lines and columns kept)."""
     match = _ODD_DECLARATION.match(data)
     if match is None:
@@ -128,7 +128,7 @@ def parse_urdf(path: Path, name_given: bool = False) -> tuple[Any, dict[str, int
 
     data = read_input(path, error_class=TableError)  # a FIFO or /dev/zero is refused, not read
     try:
-        data = _lenient_declaration(data)
+        data = lenient_declaration(data)
         tree = etree.parse(io.BytesIO(data), etree.XMLParser(remove_blank_text=True),
                            base_url=str(path))  # fmt: skip
     except OSError as exc:

@@ -197,7 +197,7 @@ def _radius(arm: Arm) -> float:
 def chain_cylinders(arm: Arm, radius: float) -> Any:
     """A ``pinocchio.GeometryModel`` of the chain: a cylinder along each segment between its
     stations (base, joints, tip) and a sphere on each moving joint."""
-    import coal  # type: ignore[import-untyped]  # no stubs: its objects are Any here
+    import coal  # no stubs: its objects are Any here ([tool.mypy] in pyproject.toml)
     import pinocchio as pin
 
     objects = []
