@@ -38,11 +38,17 @@ def load(model: str | Path, base: str | None = None, tip: str | None = None) -> 
 
 def refuse_chain_options(model: str | Path, base: str | None, tip: str | None) -> None:
     """Raise :class:`robokin.TableError` when ``base`` or ``tip`` is given with a table
-    ``model`` (they choose a URDF's chain)."""
-    for name, value in (("base", base), ("tip", tip)):
-        if value is not None:
-            raise TableError(f"{name} is for URDF models; {model} is a DH table",
-                             arguments=(name,))  # fmt: skip
+    ``model`` (they choose a URDF's chain).  A ``model`` that is no table (a missing file, a
+    folder, a malformed table) is refused as the table reader refuses it, naming the file,
+    rather than called a DH table."""
+    option = next((name for name, value in (("base", base), ("tip", tip)) if value is not None),
+                  None)  # fmt: skip
+    if option is None:
+        return
+    from robokin.model.tables import load_table
+
+    load_table(model)
+    raise TableError(f"{option} is for URDF models; {model} is a DH table", arguments=(option,))
 
 
 def is_urdf(model: str | Path) -> bool:

@@ -802,3 +802,125 @@ def test_fuzz_urdf_constructs(text: bytes, params: str) -> None:
             return
         argv = ["calibrate", str(urdf), str(csv), "--params", params]
         check_contract([*argv, "--out-dir", str(folder / "out")], folder, text, located=urdf)
+
+
+# --- what the pass of scripts/fuzz_cli.py found: each case as it was met --------------------
+
+
+def _located_error(argv: list[str], folder: Path, path: Path, line: int) -> str:
+    """Run ``argv``: exit 2 and one line naming ``path`` at ``line``; returns the message."""
+    result = check_contract(argv, folder, path.read_bytes()[:3000], located=path)
+    assert result.status == 2, result
+    assert result.err.startswith(f"robokin: error: {path}:{line}: "), result.err
+    return result.err
+
+
+HUGE_CELL = "x" * 200_000  # beyond the csv module's field limit (131 072 characters)
+
+
+@pytest.mark.parametrize("where", ["header", "row"])
+def test_targets_with_a_cell_beyond_the_csv_field_limit(tmp_path: Path, where: str) -> None:
+    targets = tmp_path / "t.csv"
+    header, row = ("x,y,z", "1,0,0") if where == "row" else (f"x,y,z,{HUGE_CELL}", "1,0,0,0")
+    row = f"1,0,{HUGE_CELL}" if where == "row" else row
+    targets.write_text(f"# targets\n{header}\n{row}\n")
+    argv = ["ik", "anthropomorphic", "--targets", str(targets), "-o", str(tmp_path / "j.csv")]
+    err = _located_error(argv, tmp_path, targets, 2 if where == "header" else 3)
+    assert "malformed CSV line: field larger than field limit" in err
+
+
+def test_pose_file_with_a_cell_beyond_the_csv_field_limit(tmp_path: Path) -> None:
+    poses = tmp_path / "p.csv"
+    poses.write_text(f"index,q1,q2,q3\n0,0,0,0\n1,0,{HUGE_CELL},0\n")
+    argv = ["simulate", "anthropomorphic", "--poses", str(poses), "--noise", "0", "-o",
+            str(tmp_path / "m.csv")]  # fmt: skip
+    assert "field larger than field limit" in _located_error(argv, tmp_path, poses, 3)
+
+
+@pytest.mark.parametrize("command", ["simulate", "ik"])
+def test_an_index_beyond_whole_doubles(tmp_path: Path, command: str) -> None:
+    """An index of 10²⁰ overflowed numpy's integers (a traceback); from 2⁵³ on an index is
+    refused at its line, as the fast path's check already refused it."""
+    file = tmp_path / "in.csv"
+    if command == "simulate":
+        file.write_text("index,q1,q2,q3\n0,0,0,0\n99999999999999999999,0.1,0.2,0.3\n")
+        argv = ["simulate", "anthropomorphic", "--poses", str(file), "--noise", "0"]
+    else:
+        file.write_text("index,x,y,z\n0,1,1,1\n99999999999999999999,1,1,1\n")
+        argv = ["ik", "anthropomorphic", "--targets", str(file)]
+    err = _located_error([*argv, "-o", str(tmp_path / "out.csv")], tmp_path, file, 3)
+    assert "index '99999999999999999999' is too large (at most 2**53)" in err
+
+
+LIMITS_FILES = {  # text, the line an error names, what it says
+    "syntax": ("joint1 = [-1, 1]\njoint2 = [-1, 1\n", 2, "not valid TOML: Unclosed array"),
+    "end of document": ("joint1 = [-1, 1]\njoint2 =", 2, "not valid TOML: Invalid value"),
+    "duplicate key": ("joint1 = [-1, 1]\n\njoint1 = [0, 1]\n", 3, "Cannot overwrite a value"),
+    "not UTF-8": ("joint1 = [-1, 1]\n# caf\udce9\n", 2, "not a UTF-8 text file (byte 0xe9"),
+    "nan": ("joint1 = [-1, 1]\njoint2 = [nan, 1]\n", 2, "joint2: nan is not a finite number"),
+    "inf": ("joint1 = [-inf, 1]\n", 1, "joint1: -inf is not a finite number"),
+    "huge integer": ("joint1 = [0, " + "9" * 400 + "]\n", 1, "is not a finite number"),
+    "reversed": ("joint1 = [-1, 1]\njoint3 = [1, -1]\n", 2, "joint3: limits 1 … -1: the lower is"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(LIMITS_FILES))
+def test_poses_within_a_bad_limits_file(tmp_path: Path, case: str) -> None:
+    """``poses --within``: tomllib's position became the error's line (it was a file-wide
+    error quoting "(at line 2, column 1)"); a value that is not finite or a range upside
+    down was an error naming no file."""
+    text, line, what = LIMITS_FILES[case]
+    limits = tmp_path / "limits.toml"
+    limits.write_bytes(text.encode("utf-8", errors="surrogateescape"))
+    argv = ["poses", "anthropomorphic", "-n", "4", "--candidates", "50", "--within", str(limits),
+            "-o", str(tmp_path / "p.csv")]  # fmt: skip
+    err = _located_error(argv, tmp_path, limits, line)
+    assert what in err and "(at line" not in err and "end of document" not in err
+
+
+def test_poses_within_a_folder(tmp_path: Path) -> None:
+    argv = ["poses", "anthropomorphic", "-n", "4", "--within", str(tmp_path), "-o",
+            str(tmp_path / "p.csv")]  # fmt: skip
+    result = check_contract(argv, tmp_path, b"", located=tmp_path)
+    assert result.status == 2 and "is a folder, not a file" in result.err
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "at", "what"),
+    [
+        (b'<axis xyz="0 1 0"/>', b'<axis xyz="fixed"/>', b'<axis xyz="fixed"/>',
+         "<axis> xyz='fixed' is not three numbers"),
+        (b'<parent link="wrist_2_link"/>', b"", b'<joint name="wrist_3_joint"',
+         "joint 'wrist_3_joint' has no <parent link=...>"),
+    ],
+)  # fmt: skip
+def test_ur_kinematics_onto_a_broken_urdf(tmp_path: Path, old: bytes, new: bytes, at: bytes,
+                                          what: str) -> None:  # fmt: skip
+    """``urdf ROBOT.urdf --ur-kinematics``: a fault of the URDF's own was met by yourdfpy
+    when loading the result (a traceback); the URDF is read as every command reads one, and
+    the error names the line of the element at fault."""
+    assert old in _ur5_urdf()
+    text = _ur5_urdf().replace(old, new, 1)
+    urdf = tmp_path / "ur5.urdf"
+    urdf.write_bytes(text)
+    (tmp_path / "k.yaml").write_bytes(_ur5_yaml())
+    line = text[: text.index(at)].count(b"\n") + 1
+    argv = ["urdf", str(urdf), "--ur-kinematics", str(tmp_path / "k.yaml"), "-o",
+            str(tmp_path / "out.urdf")]  # fmt: skip
+    assert what in _located_error(argv, tmp_path, urdf, line)
+
+
+@pytest.mark.parametrize("command", ["fk", "ik"])
+@pytest.mark.parametrize("model", ["folder", "missing.toml"])
+def test_tip_with_a_model_that_is_no_table(tmp_path: Path, command: str, model: str) -> None:
+    """``--tip`` with a path that is no table: the path was called "a DH table"; now the
+    table reader's error names it, as without ``--tip``."""
+    path = tmp_path / model
+    if model == "folder":
+        path.mkdir()
+    argv = [command, str(path)]
+    argv += ["0.1"] if command == "fk" else ["--targets", str(tmp_path / "t.csv"), "-o", "-"]
+    argv += ["--tip", "tool0"]
+    result = check_contract(argv, tmp_path, b"", located=path)
+    assert result.status == 2 and "is a DH table" not in result.err, result.err
+    assert result.err.startswith(f"robokin: error: {path}: "), result.err

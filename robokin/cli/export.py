@@ -73,7 +73,12 @@ def _check_calibration(urdf: str) -> None:
 
 def apply_to_urdf(args: argparse.Namespace) -> int:
     """``robokin urdf ROBOT.urdf --ur-kinematics FILE.yaml [-o OUT.urdf]``: the URDF with the
-    file's six origins, checked by loading the result in yourdfpy."""
+    file's six origins, checked by loading the result in yourdfpy.  The URDF is first read as
+    every command reads one, so that a fault of its own (a bad ``<axis>``, a joint without
+    ``<parent>``) is reported at its line rather than met in the result."""
+    from pathlib import Path
+
+    from robokin.urdf.to_dh import parse_urdf
     from robokin.urdf.ur_kinematics import apply_ur_kinematics, read_ur_kinematics
 
     if args.ur_kinematics is None:
@@ -82,6 +87,7 @@ def apply_to_urdf(args: argparse.Namespace) -> int:
             " give --ur-kinematics FILE.yaml"
         )
     kinematics = read_ur_kinematics(args.ur_kinematics)
+    parse_urdf(Path(args.arm))
     out = apply_ur_kinematics(_urdf_text(args.arm), kinematics, args.arm)
     _check_origins(out, kinematics.origins)
     write_text(out, args.output, inputs=[args.arm, args.ur_kinematics])

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import math
 import tomllib
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from robokin.cli.common import (
@@ -72,6 +71,7 @@ def add_parser(subparsers: Any) -> None:
 
 
 def _range(texts: list[Any], what: str) -> tuple[float, float]:
+    """``(lo, hi)`` from two numbers or expressions: finite, the lower not above the upper."""
     from robokin.cli.common import parse_values
 
     if len(texts) != 2:
@@ -80,8 +80,17 @@ def _range(texts: list[Any], what: str) -> tuple[float, float]:
     for text in texts:
         if isinstance(text, bool) or not isinstance(text, int | float | str):
             raise UsageError(f"{what}: {text!r} is not a number or an expression")
-        values.append(parse_values(text, what) if isinstance(text, str) else float(text))
-    return values[0], values[1]
+        try:
+            value = parse_values(text, what) if isinstance(text, str) else float(text)
+        except OverflowError:  # a TOML integer beyond any float
+            value = math.inf
+        if not math.isfinite(value):
+            raise UsageError(f"{what}: {text!r} is not a finite number")
+        values.append(value)
+    lo, hi = values
+    if lo > hi:
+        raise UsageError(f"{what}: limits {lo:g} … {hi:g}: the lower is above the upper")
+    return lo, hi
 
 
 def _joint_number(name: str, what: str) -> int:
@@ -92,21 +101,21 @@ def _joint_number(name: str, what: str) -> int:
 
 def within_file(path: str) -> dict[int, tuple[float, float]]:
     """``{joint: (lo, hi)}`` of a campaign limits file (``jointK = [LO, HI]`` lines, numbers
-    or expressions, in the units of --angles / --units)."""
-    from robokin.io.toml_lines import TomlLines
+    or expressions, in the units of --angles / --units); every problem names the file and,
+    where there is one, the line."""
+    from robokin.io.files import not_utf8, read_input
+    from robokin.io.toml_lines import TomlLines, syntax_error
 
+    raw = read_input(path, error_class=UsageError)  # a folder or a FIFO is refused, not read
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise UsageError("no such file", file=path) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UsageError(
-            f"cannot read: {getattr(exc, 'strerror', None) or exc}", file=path
-        ) from None
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise not_utf8(raw, exc, UsageError, path) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise UsageError(f"not valid TOML: {exc}", file=path) from None
+        message, at = syntax_error(exc, text)
+        raise UsageError(f"not valid TOML: {message}", file=path, line=at) from None
     lines = TomlLines(text)
     out: dict[int, tuple[float, float]] = {}
     for name, value in data.items():

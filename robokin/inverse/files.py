@@ -23,7 +23,7 @@ import numpy as np
 
 from robokin.errors import TargetError
 from robokin.inverse.solve import IKResult
-from robokin.io.csv_block import block_index, index_cell, number_cell, ragged_row
+from robokin.io.csv_block import block_index, csv_cells, index_cell, number_cell, ragged_row
 from robokin.model.spatial import Array, BoolArray, IntArray, rpy_to_matrix
 from robokin.model.units import ANGLE_UNITS, LENGTH_UNITS
 
@@ -149,7 +149,7 @@ def read_targets(
     ]
     if not rows:
         raise TargetError("empty file: expected a header and targets", file=file, line=1)
-    parsed = [next(csv.reader([text]), []) for _, text in rows]  # line by line: lines stay
+    parsed = [csv_cells(text, file, k, TargetError) for k, text in rows]  # lines stay
     header_line, header = rows[0][0], [h.strip() for h in parsed[0]]
     columns = _columns(header, len(revolute), file, header_line, joint_names)
     index, lines, values = _rows(rows[1:], parsed[1:], header, header_line, columns, file)
@@ -216,7 +216,10 @@ def _fast_targets(data: bytes, file: str, revolute: BoolArray, units: str, angle
     if found is None:
         return None
     header_line, body, header_text = found
-    header = [h.strip() for h in next(csv.reader([header_text]), [])]
+    try:
+        header = [h.strip() for h in next(csv.reader([header_text]), [])]
+    except csv.Error:
+        return None  # the validating reader names the line
     try:
         columns = _columns(header, len(revolute), file, header_line, joint_names)
     except TargetError:

@@ -10,7 +10,8 @@ validating readers skip them, and each parser used here converts a cell to the d
 nearest its decimal value, as Python's ``float`` does.  What a reader checks beyond that
 (finite values, limits, whole and distinct indices) it checks on the block
 (:func:`block_index` for an index column).  The validating readers share :func:`number_cell`,
-:func:`index_cell` and :func:`ragged_row`, so that a cell is read, and refused, alike.
+:func:`index_cell`, :func:`csv_cells` and :func:`ragged_row`, so that a cell is read, and
+refused, alike.
 
 Bodies from :data:`POLARS_FROM` bytes go to polars' CSV reader (about 2 ns a byte, its
 import 0.1 s once), smaller ones — and all of them where polars is not installed — to
@@ -101,11 +102,26 @@ def number_cell(text: str, column: str, file: str, line: int,
     return value
 
 
+def csv_cells(line: str, file: str, number: int, error_class: type[RobokinError]) -> list[str]:
+    """The cells of line ``number`` of a CSV file; a line the csv module refuses (a cell
+    beyond its field limit, a line break inside a cell) is ``error_class`` naming the line."""
+    try:
+        return next(csv.reader([line]), [])
+    except csv.Error as exc:
+        raise error_class(f"malformed CSV line: {exc}", file=file, line=number) from None
+
+
+INDEX_LIMIT = 2**53  # an index from here on is not a whole number of its own as a double
+
+
 def index_cell(text: str, file: str, line: int, error_class: type[RobokinError]) -> int:
-    """The whole number in a cell of the ``index`` column; else ``error_class``."""
+    """The whole number in a cell of the ``index`` column, below :data:`INDEX_LIMIT` in
+    magnitude; else ``error_class``."""
     value = number_cell(text, "index", file, line, error_class)
     if value != int(value):
         raise error_class(f"index {text!r} is not a whole number", file=file, line=line)
+    if abs(value) >= INDEX_LIMIT:
+        raise error_class(f"index {text!r} is too large (at most 2**53)", file=file, line=line)
     return int(value)
 
 

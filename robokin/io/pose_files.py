@@ -20,6 +20,7 @@ import numpy as np
 from robokin.errors import MeasurementError
 from robokin.io.csv_block import (
     block_index,
+    csv_cells,
     header_of,
     index_cell,
     number_cell,
@@ -85,7 +86,7 @@ def read_poses(
     if found is None:
         raise MeasurementError("empty file: expected a header and poses", file=file, line=1)
     header_line, body, header_text = found
-    header = [h.strip() for h in next(csv.reader([header_text]))]
+    header = [h.strip() for h in csv_cells(header_text, file, header_line, MeasurementError)]
     columns = _columns(header, table, file, header_line)
     index_column = columns.pop("index", None)
     joints = [columns[f"q{i}"] for i in range(1, table.n + 1)]
@@ -100,7 +101,7 @@ def read_poses(
     q: list[list[float]] = []
     seen: dict[int, int] = {}
     for number, line in rows[1:]:
-        cells = next(csv.reader([line]))
+        cells = csv_cells(line, file, number, MeasurementError)
         if len(cells) != len(header):
             message, at = ragged_row(len(cells), header, number, header_line, not q)
             raise MeasurementError(message, file=file, line=at)

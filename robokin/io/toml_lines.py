@@ -43,3 +43,16 @@ class TomlLines:
             return self.sections[(section, index)]
         # an inline table (``tool = {...}``, ``joints = [{...}]``): the line of its key
         return self.keys.get(("", 0, section))
+
+
+_POSITION = re.compile(r"\s*\(at line (\d+), column \d+\)|\s*\(at end of document\)")
+
+
+def syntax_error(exc: Exception, text: str) -> tuple[str, int]:
+    """What ``tomllib`` says is wrong with ``text`` (its ``TOMLDecodeError``), without the
+    position it appends, and the line of the problem: the one it names, the last line of the
+    text for an error at the end of the document."""
+    message = str(exc)
+    match = _POSITION.search(message)
+    line = int(match.group(1)) if match and match.group(1) else max(1, len(text.splitlines()))
+    return _POSITION.sub("", message), line
