@@ -280,9 +280,10 @@ def judge(case: Case, argv: list[str], result: Outcome, folder: Path,
     if result.status == 0:
         text = re.sub(r"<!--.*?-->", "", result.out + written, flags=re.DOTALL)
         wrong = re.search(r"(?<![\w.])-?nan(?![\w])", text, re.IGNORECASE)
-        named = any(re.search(rb'name="[^"]*nan', d, re.IGNORECASE) for d in case.files.values())
+        copied = b"\n".join(case.files.values()).decode(errors="replace")
+        lines = [line.strip() for line in text.splitlines() if re.search(r"(?i)\bnan\b", line)]
         given = argv[argv.index("--name") + 1] if "--name" in argv[:-1] else ""
-        named = named or "nan" in given.lower()  # a name that is "nan" is right in the output
+        named = "nan" in given.lower() or all(line in copied for line in lines)  # the input's
         return "nan in output" if wrong and not named else "ok"
     lines = result.err.splitlines()
     if len(lines) != 1:

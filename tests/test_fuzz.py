@@ -924,3 +924,28 @@ def test_tip_with_a_model_that_is_no_table(tmp_path: Path, command: str, model: 
     result = check_contract(argv, tmp_path, b"", located=path)
     assert result.status == 2 and "is a DH table" not in result.err, result.err
     assert result.err.startswith(f"robokin: error: {path}: "), result.err
+
+
+NESTED_TABLES = {  # a table where a value was expected: TOML as tomli_w writes it
+    "limits": ("limits.toml", "# campaign\n[joint1.value]\nvalue = [-1.0, 1.0]\n", 2,
+               "joint1: expected [LO, HI]"),
+    "parameters": ("arm.toml", 'name = "x"\nconvention = "standard"\n\n[parameters.value]\n'
+                   'l1 = 2.0\n\n[[joints]]\ntype = "revolute"\na = 0.1\nalpha = 0\nd = 0\n'
+                   "theta = 0\nlimits = [-1, 1]\n", 4, "parameter value must be a number"),
+    "joints": ("arm.toml", 'name = "x"\nconvention = "standard"\n\n[joints.value]\na = 0.1\n', 4,
+               "joints must be an array of tables"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", sorted(NESTED_TABLES))
+def test_a_table_where_a_value_belongs_is_located(tmp_path: Path, case: str) -> None:
+    """A key that holds a table written as ``[key.sub]`` (no ``[key]`` header of its own)
+    had no line (io.toml_lines.TomlLines.of); it is the first header beneath it."""
+    name, text, line, what = NESTED_TABLES[case]
+    path = tmp_path / name
+    path.write_text(text)
+    if name == "limits.toml":
+        argv = ["poses", "anthropomorphic", "-n", "3", "--within", str(path), "-o", "-"]
+    else:
+        argv = ["fk", str(path), "0"]
+    assert what in _located_error(argv, tmp_path, path, line)

@@ -37,12 +37,24 @@ class TomlLines:
     def of(self, section: str, index: int = 0, key: str | None = None) -> int | None:
         if key is not None and (section, index, key) in self.keys:
             return self.keys[(section, index, key)]
-        if section == "" and key is not None:
-            return self.sections.get((key, 0))
+        if key is not None and (section == "" or index == 0):  # a table: [key], [section.key]
+            line = self._table(f"{section}.{key}" if section else key)
+            if line is not None or section == "":
+                return line
         if (section, index) in self.sections:
             return self.sections[(section, index)]
         # an inline table (``tool = {...}``, ``joints = [{...}]``): the line of its key
         return self.keys.get(("", 0, section))
+
+    def _table(self, name: str) -> int | None:
+        """The line of the header ``[name]``, else of the first one beneath it
+        (``[name.sub]``, which is all a writer such as tomli_w gives a table holding only
+        tables), else None."""
+        if (name, 0) in self.sections:
+            return self.sections[(name, 0)]
+        below = [line for (header, _), line in self.sections.items()
+                 if header.startswith(name + ".")]  # fmt: skip
+        return min(below, default=None)
 
 
 _POSITION = re.compile(r"\s*\(at line (\d+), column \d+\)|\s*\(at end of document\)")
