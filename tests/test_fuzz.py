@@ -949,3 +949,60 @@ def test_a_table_where_a_value_belongs_is_located(tmp_path: Path, case: str) -> 
     else:
         argv = ["fk", str(path), "0"]
     assert what in _located_error(argv, tmp_path, path, line)
+
+
+def _anthropomorphic_urdf(tmp_path: Path) -> str:
+    assert main(["urdf", "anthropomorphic", "-o", str(tmp_path / "a.urdf")]) == 0
+    return (tmp_path / "a.urdf").read_text()
+
+
+def _joint3_origin(text: str, xyz: str) -> str:
+    return re.sub(r'(<joint name="joint3".*?<origin xyz=")[^"]*"', rf'\g<1>{xyz}"', text, count=1,
+                  flags=re.DOTALL)  # fmt: skip
+
+
+def _line_of(text: str, needle: str) -> int:
+    return next(n for n, line in enumerate(text.splitlines(), 1) if needle in line)
+
+
+URDF_FAULTS = {  # what the fresh fuzz pass found in URDFs: edit, the line's marker, the words
+    "axis without xyz": (lambda t: t.replace('<axis xyz="0.0 0.0 1.0"/>', "<axis/>", 1),
+                         "<axis/>", "<axis> has no xyz"),
+    "an origin beyond any arm": (lambda t: _joint3_origin(t, "1e300 1e300 1e300"), "1e300",
+                                 "is beyond 1e+06"),
+    "a quoted value with spaces": (lambda t: t.replace('ixx="', 'ixx="a b c" iyy_="', 1),
+                                   'ixx="a b c"', "'a b c'"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", sorted(URDF_FAULTS))
+@pytest.mark.parametrize("command", ["fk", "dh", "simulate"])
+def test_urdf_faults_of_the_fresh_fuzz_pass_are_located(tmp_path, case, command) -> None:
+    """Each was a traceback, an exit 3, a disagreement between commands or an unlocated line:
+    now every command refuses the file at the offending line, and writes nothing."""
+    edit, marker, words = URDF_FAULTS[case]
+    text = edit(_anthropomorphic_urdf(tmp_path))
+    assert marker in text, "the edit did not apply: the generated URDF changed"
+    path = tmp_path / "bad.urdf"
+    path.write_text(text)
+    truth, out = str(tmp_path / "tr.urdf"), str(tmp_path / "m.csv")
+    argv = {"fk": ["fk", str(path), "0", "0", "0"], "dh": ["dh", str(path), "-o", "-"],
+            "simulate": ["simulate", str(path), "-n", "5", "--noise", "0", "--truth", truth,
+                         "-o", out]}[command]  # fmt: skip
+    assert words in _located_error(argv, tmp_path, path, _line_of(text, marker))
+
+
+def test_a_joint_named_as_a_link_is_no_traceback(tmp_path: Path) -> None:
+    """URDF allows a joint and a link to share a name; Pinocchio then has two frames of it,
+    and fk, ik and the read-back of simulate --truth asked for it by name alone."""
+    text = _anthropomorphic_urdf(tmp_path).replace(
+        '<joint name="joint2"', '<joint name="base_link"'
+    )
+    path = tmp_path / "b.urdf"
+    path.write_text(text)
+    argv = ["simulate", str(path), "-n", "5", "--noise", "0", "--truth", str(tmp_path / "t.urdf"),
+            "-o", str(tmp_path / "m.csv")]  # fmt: skip
+    assert check_contract(argv, tmp_path, b"").status == 0
+    result = check_contract(["fk", str(path), "0.1", "0.2", "0.3"], tmp_path, b"")
+    assert result.status == 0
+    assert main(["fk", str(tmp_path / "a.urdf"), "0.1", "0.2", "0.3"]) == 0

@@ -203,7 +203,8 @@ def _urdf_tips(text: str, arm: Table | UrdfArm, q: Array) -> Array:
             "internal error: the written URDF does not have the fitted chain's joints;"
             " please report"
         )
-    base_id, tip_id = model.getFrameId(base), model.getFrameId(tip)
+    # links: a joint may share a link's name
+    base_id, tip_id = model.getFrameId(base, pin.BODY), model.getFrameId(tip, pin.BODY)
     followers = _followers(text, model, ids)
     out = np.empty((len(q), 4, 4))
     x = pin.neutral(model)

@@ -78,7 +78,7 @@ def apply_to_urdf(args: argparse.Namespace) -> int:
     ``<parent>``) is reported at its line rather than met in the result."""
     from pathlib import Path
 
-    from robokin.urdf.to_dh import parse_urdf
+    from robokin.urdf.read import parse_urdf
     from robokin.urdf.ur_kinematics import apply_ur_kinematics, read_ur_kinematics
 
     if args.ur_kinematics is None:

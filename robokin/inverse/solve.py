@@ -319,7 +319,7 @@ def _errors(problem: _Problem, q: Array) -> tuple[Array, Array | None]:
     arm = problem.arm
     model = arm.model
     data = model.createData()
-    tip = model.getFrameId(arm.tip)
+    tip = model.getFrameId(arm.tip, pin.BODY)  # a link: a joint may share its name
     marker = pin.SE3(invert(arm.T_last_tip) @ problem.T_last_tip)
     pos = np.empty(len(q))
     R = problem.R

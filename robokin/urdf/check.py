@@ -31,6 +31,9 @@ from robokin.errors import TableError
 URDF_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 
 
+LARGEST = 1e6  # [m, rad] the largest origin or axis entry an arm's URDF can mean
+
+
 def _where(element: Any) -> str:
     """``joint 'name'`` or ``link 'name'``: the joint or link an element belongs to."""
     while element is not None and element.tag not in ("joint", "link"):
@@ -43,7 +46,12 @@ def _where(element: Any) -> str:
 def _vector(element: Any, attribute: str, source: str) -> None:
     """Three finite numbers in ``element``'s ``attribute``, when it has one."""
     text = element.get(attribute)
+    moving = element.getparent().get("type") in ("revolute", "continuous", "prismatic")
     if text is None:
+        if element.tag == "axis" and moving:  # an <axis/> that says nothing: which is meant?
+            raise TableError(f"{_where(element)}: <axis> has no xyz (write xyz=\"1 0 0\","
+                             " the URDF default, or leave <axis> out)", file=source,
+                             line=element.sourceline)  # fmt: skip
         return
     what = f"{_where(element)}: <{element.tag}> {attribute}={text!r}"
     words = text.split()
@@ -58,7 +66,9 @@ def _vector(element: Any, attribute: str, source: str) -> None:
     if not all(math.isfinite(v) for v in values):
         raise TableError(f"{what} is not finite", file=source, line=element.sourceline,
                          value=text)  # fmt: skip
-    moving = element.getparent().get("type") in ("revolute", "continuous", "prismatic")
+    if max(abs(v) for v in values) > LARGEST:
+        raise TableError(f"{what} is beyond {LARGEST:g} (in metres or radians: no arm)",
+                         file=source, line=element.sourceline, value=text)  # fmt: skip
     if element.tag == "axis" and moving and not any(values):  # fixed joints' axes are unused
         raise TableError(f"{what} is zero", file=source, line=element.sourceline, value=text)
 

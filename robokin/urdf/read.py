@@ -348,6 +348,7 @@ def _line_of_value(root: Any, message: str) -> int | None:
     if match is None:
         return None
     for element in root.iter():
-        if any(match.group(1) in value.split() for value in element.attrib.values()):
+        quoted = match.group(1)  # one word of a vector, or a whole value with spaces in it
+        if any(quoted in (value, *value.split()) for value in element.attrib.values()):
             return element.sourceline
     return None
