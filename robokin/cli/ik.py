@@ -47,7 +47,8 @@ def add_parser(subparsers: Any) -> None:
     ik.add_argument(
         "--all-solutions",
         action="store_true",
-        help="the four closed-form solutions of the anthropomorphic arm's shape",
+        help="every closed-form solution: the anthropomorphic arm's shape's four (x, y, z"
+        " targets), the UR geometry's eight (full poses)",
     )
     ik.add_argument("-o", "--output", required=True, metavar="JOINTS.csv",
                     help="output file ('-': standard output)")  # fmt: skip
@@ -138,6 +139,43 @@ def _summary(output: Path | None, targets: Targets, result: IKResult, units: str
     return 0 if ok.all() else 1
 
 
+def _closed_form(arm: Arm, targets: Targets, frames: Frames | None) -> tuple[Any, Any, Any]:
+    """Every closed-form solution ``(N, S, n)`` of the targets (the anthropomorphic shape's
+    four for x, y, z; the UR geometry's eight for full poses) and their errors ``(N, S)``
+    from Pinocchio's kinematics: position [m] and rotation angle [rad] (None for x, y, z);
+    NaN where a solution does not exist."""
+    import numpy as np
+    import pinocchio as pin
+
+    from robokin.inverse import closed_form, closed_form_ur
+    from robokin.model.spatial import invert
+
+    if arm.table is None:
+        raise UsageError(
+            "robokin ik: --all-solutions needs a DH table (the anthropomorphic arm's shape"
+            " for x, y, z targets, the UR geometry for full poses), not a URDF"
+        )
+    table = arm.table
+    T_base_inst = invert(np.eye(4) if frames is None else frames.world)
+    marker = np.eye(4) if frames is None else frames.marker
+    T = T_base_inst @ targets.array() if targets.rpy is not None else None
+    if T is None:
+        P = targets.positions @ T_base_inst[:3, :3].T + T_base_inst[:3, 3]
+        Q = closed_form.solutions(table, P, (table.tool_matrix() @ marker)[:3, 3])
+    else:
+        Q = closed_form_ur.solutions(table, T, marker)
+    pos = np.full(Q.shape[:2], np.nan)
+    rot = None if T is None else pos.copy()
+    for k, s in zip(*np.nonzero(~np.isnan(Q).any(axis=2)), strict=True):
+        reached = arm.tip_pose(Q[k, s]) @ marker
+        if T is None:
+            pos[k, s] = np.linalg.norm(reached[:3, 3] - P[k])
+        elif rot is not None:
+            pos[k, s] = np.linalg.norm(reached[:3, 3] - T[k, :3, 3])
+            rot[k, s] = np.linalg.norm(pin.log3(T[k, :3, :3].T @ reached[:3, :3]))
+    return Q, pos, rot
+
+
 def _run_closed_form(
     args: argparse.Namespace,
     arm: Arm,
@@ -148,39 +186,16 @@ def _run_closed_form(
     import numpy as np
 
     from robokin.cli.common import notes_stream, write_output
-    from robokin.inverse.closed_form import solutions
     from robokin.inverse.files import solutions_csv
-    from robokin.model.spatial import invert
 
-    if arm.table is None:
-        raise UsageError(
-            "robokin ik: --all-solutions needs a DH table of the anthropomorphic"
-            " arm's shape, not a URDF"
-        )
-    if targets.rpy is not None:
-        raise UsageError(
-            "robokin ik: --all-solutions solves 3-D tasks (x, y, z); the targets"
-            " have roll, pitch, yaw",
-            file=targets.source,
-        )
-    table = arm.table
-    world = np.eye(4) if frames is None else frames.world
-    marker = np.eye(4) if frames is None else frames.marker
-    T_base_inst = invert(world)
-    P = targets.positions @ T_base_inst[:3, :3].T + T_base_inst[:3, 3]
-    point = (table.tool_matrix() @ marker)[:3, 3]
-    Q = solutions(table, P, point)
+    Q, errors, rot = _closed_form(arm, targets, frames)
     # the cross-check: every solution's error from Pinocchio's forward kinematics
-    errors = np.full(Q.shape[:2], np.nan)
-    for k, s in zip(*np.nonzero(~np.isnan(Q[..., 0])), strict=True):
-        reached = arm.tip_pose(Q[k, s]) @ marker
-        errors[k, s] = np.linalg.norm(reached[:3, 3] - P[k])
     inside = np.all((arm.lower <= Q) & (arm.upper >= Q), axis=2)
-    ok = inside & (errors <= 1e-9)
+    ok = inside & (errors <= 1e-9) & (True if rot is None else rot <= 1e-9)
     write_output(solutions_csv(targets.index, Q, errors, ok, arm.revolute, args.angles), output)
     reached = ok.any(axis=1)
     print(
-        f"{output or 'standard output'}: {len(P)} targets, {int(ok.sum())} solutions within"
+        f"{output or 'standard output'}: {len(Q)} targets, {int(ok.sum())} solutions within"
         f" the limits ({int(reached.sum())} targets reached)",
         file=notes_stream(output),
     )

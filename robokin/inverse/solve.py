@@ -32,6 +32,7 @@ See the README ("Inverse kinematics (robokin ik)").
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -314,6 +315,11 @@ def _nearest(problem: _Problem, q: Array, Q0: Array, iterations: int) -> Array:
     return out
 
 
+def _length(v: Array) -> float:
+    """``np.linalg.norm(v)`` of a vector, bit for bit (``√(v·v)``), without its overhead."""
+    return math.sqrt(v.dot(v))
+
+
 def _errors(problem: _Problem, q: Array) -> tuple[Array, Array | None]:
     """Step 5: distances [m] and angles [rad] from Pinocchio's kinematics."""
     arm = problem.arm
@@ -327,9 +333,9 @@ def _errors(problem: _Problem, q: Array) -> tuple[Array, Array | None]:
     for k, qk in enumerate(q):
         pin.forwardKinematics(model, data, arm.model_q(qk))  # with the mimic joints' values
         oMt = pin.updateFramePlacement(model, data, tip) * marker
-        pos[k] = np.linalg.norm(problem.P[k] - oMt.translation)
+        pos[k] = _length(problem.P[k] - oMt.translation)
         if R is not None and rot is not None:
-            rot[k] = np.linalg.norm(pin.log3(R[k].T @ oMt.rotation))
+            rot[k] = _length(pin.log3(R[k].T @ oMt.rotation))
     return pos, rot
 
 
@@ -380,7 +386,14 @@ def ik(
     backend = resolve_backend(None, len(P))
     problem = _Problem(arm, P_root, R_root, arm.T_last_tip @ marker, tol, backend)
     Q0 = _starts(arm, start, len(P))
-    q = _solve(problem, Q0, iterations, restarts, seed)
+    seeds = Q0
+    if R_root is not None:  # the UR geometry's closed form, where the arm has or is near it
+        from robokin.inverse.closed_form_ur import seeds as closed_form_seeds
+
+        T_root = np.zeros((len(P), 4, 4))
+        T_root[:, :3, :3], T_root[:, :3, 3], T_root[:, 3, 3] = R_root, P_root, 1.0
+        seeds = closed_form_seeds(arm, T_root, problem.T_last_tip, Q0)
+    q = _solve(problem, seeds, iterations, restarts, seed)
     q = _nearest(problem, q, Q0, iterations)
     pos, rot = _errors(problem, q)
     converged = (pos <= tol) & (True if rot is None else rot <= tol)
