@@ -163,13 +163,19 @@ def _shoulder(g: URGeometry, T06: Array) -> Array:
 def _wrist(g: URGeometry, T06: Array, theta1: Array) -> tuple[Array, Array]:
     """``θ5`` and ``θ6`` ``(N, 2, 2)`` (shoulder, wrist up / down)."""
     z1 = g.s1 * np.stack([np.sin(theta1), -np.cos(theta1), np.zeros_like(theta1)], axis=-1)
-    w = np.einsum("nij,nsi->nsj", T06[:, :3, :3], z1)  # z_1 in frame 6, (N, 2, 3)
+    w = _times(np.swapaxes(T06[:, None, :3, :3], -1, -2), z1)  # z_1 in frame 6, (N, 2, 3)
     h = np.hypot(w[..., 0], w[..., 1])
     sign = np.array([1.0, -1.0])
     theta5 = np.arctan2(sign * h[..., None], (-g.s4 * g.s5 * w[..., 2])[..., None])
     wx, wy = (g.s4 * w[..., 0])[..., None], (g.s4 * w[..., 1])[..., None]
     theta6 = np.where(h[..., None] > 0.0, np.arctan2(-sign * wy, sign * wx), 0.0)
     return theta5, theta6
+
+
+def _times(R: Array, v: Array) -> Array:
+    """``R v`` for rotations ``(..., 3, 3)`` and vectors ``(..., 3)`` that broadcast (three
+    products and sums: einsum is slower at this size)."""
+    return R[..., 0] * v[..., 0, None] + R[..., 1] * v[..., 1, None] + R[..., 2] * v[..., 2, None]
 
 
 def _in_frame1(g: URGeometry, c1: Array, s1: Array, v: Array) -> tuple[Array, Array]:
@@ -187,8 +193,8 @@ def _elbow(g: URGeometry, T06: Array, t1: Array, t5: Array, t6: Array) -> Array:
     θ4`` and the two-link arm's tip."""
     R = T06[:, None, None, :3, :3]
     c5, s5, c6, s6 = np.cos(t5), np.sin(t5), np.cos(t6), np.sin(t6)
-    x4 = np.einsum("nwsij,nwsj->nwsi", R, np.stack([c5 * c6, -c5 * s6, g.s5 * s5], axis=-1))
-    z4 = g.s5 * np.einsum("nwsij,nwsj->nwsi", R, np.stack([s6, c6, np.zeros_like(c6)], axis=-1))
+    x4 = _times(R, np.stack([c5 * c6, -c5 * s6, g.s5 * s5], axis=-1))
+    z4 = g.s5 * _times(R, np.stack([s6, c6, np.zeros_like(c6)], axis=-1))
     p = T06[:, :3, 3] - g.d[5] * T06[:, :3, 2]
     c1, s1 = np.cos(t1)[..., None], np.sin(t1)[..., None]  # (N, 2, 1) against the wrists
     o4 = p[:, None, None] - g.d[4] * z4
@@ -253,21 +259,19 @@ def solutions(table: Table, T_base_tool: Array, marker: Array | None = None) -> 
 
 def nearest(S: Array, start: Array, lower: Array, upper: Array) -> Array:
     """Per target, the solution of ``S`` ``(N, K, n)`` nearest ``start`` ``(N, n)`` [rad]
-    within the limits, each joint by the turn of 2π nearest its start; NaN rows where no
-    solution fits."""
-    base = S + _TURN * np.round((start[:, None] - S) / _TURN)
+    within the limits, each joint by the turn of 2π nearest its start that fits; NaN rows
+    where no solution fits."""
+    start = start[:, None]
+    base = S + _TURN * np.round((start - S) / _TURN)  # within π of the start
+    away = np.where(base > start, -_TURN, _TURN)  # the next turn towards the start first
     best = np.full(S.shape, np.nan)
-    gap = np.full(S.shape, np.inf)
-    for turn in (0.0, _TURN, -_TURN):
-        cand = base + turn
-        away = np.abs(cand - start[:, None])
-        take = (cand >= lower) & (cand <= upper) & (away < gap)
-        best, gap = np.where(take, cand, best), np.where(take, away, gap)
-    distance = np.sqrt(np.sum(gap * gap, axis=2))  # inf where a joint fits nowhere, or NaN
-    pick = np.argmin(np.where(np.isfinite(distance), distance, np.inf), axis=1)
-    out = best[np.arange(len(S)), pick]
-    out[~np.isfinite(distance[np.arange(len(S)), pick])] = np.nan
-    return out
+    for cand in (base - away, base + away, base):  # the last written wins: nearest first
+        best = np.where((cand >= lower) & (cand <= upper), cand, best)
+    gap = best - start
+    distance = np.einsum("nkj,nkj->nk", gap, gap)  # NaN where a joint fits nowhere
+    pick = np.argmin(np.where(np.isnan(distance), np.inf, distance), axis=1)
+    rows = np.arange(len(S))
+    return best[rows, pick]
 
 
 # ---------------------------------------------------------------------------- for robokin.ik

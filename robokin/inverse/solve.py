@@ -223,8 +223,9 @@ def _project(arm: Arm, q: Array) -> Array:
     return np.clip(q, arm.lower, arm.upper)
 
 
-def _lm(problem: _Problem, Q: Array, rows: IntArray, iterations: int) -> tuple[Array, Array]:
-    """LM from ``Q`` for targets ``rows``: the final joint values and squared errors."""
+def _lm(problem: _Problem, Q: Array, rows: IntArray, iterations: int) -> tuple[Array, Array, Array]:
+    """LM from ``Q`` for targets ``rows``: the final joint values, squared errors and
+    errors."""
     arm = problem.arm
     q = np.clip(Q, arm.lower, arm.upper)
     e, J = problem.residuals(q, rows)
@@ -252,7 +253,7 @@ def _lm(problem: _Problem, Q: Array, rows: IntArray, iterations: int) -> tuple[A
         lam[good] = np.maximum(lam[good] / 3.0, 1e-12)
         lam[k[~better]] *= 4.0
         live[k] = ~problem.reached(e[k]) & (lam[k] < 1e12) & (stalls[k] < 5)
-    return q, cost
+    return q, cost, e
 
 
 def _random_starts(arm: Arm, count: int, rng: np.random.Generator) -> Array:
@@ -265,11 +266,10 @@ def _solve(problem: _Problem, Q0: Array, iterations: int, restarts: int, seed: i
     """Steps 1-3 of the module docstring: the best joint values found for every target."""
     N = len(Q0)
     rows = np.arange(N)
-    q, cost = _lm(problem, Q0, rows, iterations)
+    q, cost, e = _lm(problem, Q0, rows, iterations)  # e: the errors at q, as residuals gives
     rng = np.random.default_rng(seed)
     left = restarts
     while left > 0:
-        e, _J = problem.residuals(q, rows)
         failed = np.flatnonzero(~problem.reached(e, margin=1.0))
         if not failed.size:
             break
@@ -279,10 +279,11 @@ def _solve(problem: _Problem, Q0: Array, iterations: int, restarts: int, seed: i
         log.debug("ik: restarting %d targets %d times", failed.size, width)
         copies = np.repeat(failed, width)
         starts = _random_starts(problem.arm, copies.size, rng)
-        q_new, cost_new = _lm(problem, starts, copies, iterations)
+        q_new, cost_new, e_new = _lm(problem, starts, copies, iterations)
         best = cost_new.reshape(-1, width).argmin(axis=1) + width * np.arange(failed.size)
         better = cost_new[best] < cost[failed]
         q[failed[better]], cost[failed[better]] = q_new[best[better]], cost_new[best[better]]
+        e[failed[better]] = e_new[best[better]]
     return q
 
 
@@ -305,7 +306,7 @@ def _nearest(problem: _Problem, q: Array, Q0: Array, iterations: int) -> Array:
         x = np.clip(x + (Jp @ e[:, :, None] + toward)[:, :, 0], arm.lower, arm.upper)
         if np.abs(toward).max() < 1e-12:
             break
-    x, _cost = _lm(problem, x, rows, iterations)
+    x, _cost, _e = _lm(problem, x, rows, iterations)
     e, _J = problem.residuals(x, rows)
     keep = problem.reached(e, margin=1.0) & (
         np.linalg.norm(x - Q0[rows], axis=1) < np.linalg.norm(q[rows] - Q0[rows], axis=1)
@@ -326,13 +327,17 @@ def _errors(problem: _Problem, q: Array) -> tuple[Array, Array | None]:
     model = arm.model
     data = model.createData()
     tip = model.getFrameId(arm.tip)
-    marker = pin.SE3(invert(arm.T_last_tip) @ problem.T_last_tip)
+    T_tip_driven = invert(arm.T_last_tip) @ problem.T_last_tip
+    marker = None if np.array_equal(T_tip_driven, np.eye(4)) else pin.SE3(T_tip_driven)
     pos = np.empty(len(q))
     R = problem.R
     rot = None if R is None else np.empty(len(q))
+    mimics = arm.follow is not None
     for k, qk in enumerate(q):
-        pin.forwardKinematics(model, data, arm.model_q(qk))  # with the mimic joints' values
-        oMt = pin.updateFramePlacement(model, data, tip) * marker
+        pin.forwardKinematics(model, data, arm.model_q(qk) if mimics else qk)
+        oMt = pin.updateFramePlacement(model, data, tip)
+        if marker is not None:  # (a product with the identity is exact: skipped)
+            oMt = oMt * marker
         pos[k] = _length(problem.P[k] - oMt.translation)
         if R is not None and rot is not None:
             rot[k] = _length(pin.log3(R[k].T @ oMt.rotation))

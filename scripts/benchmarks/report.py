@@ -12,6 +12,7 @@ from benchmarks.calibration import section_calibration
 from benchmarks.common import Report, load_average, machine, table_md, versions
 from benchmarks.first_call import section_first_call, section_fk_command, section_numba_load
 from benchmarks.fk import section_batched, section_jacobian, section_latency
+from benchmarks.ik_closed_form import section_ik_closed_form
 from benchmarks.memory import section_memory
 from benchmarks.poses import section_poses
 from benchmarks.reading import section_read
@@ -36,6 +37,7 @@ SECTIONS = (
     "real-arms",
     "simulate",
     "poses",
+    "ik-closed-form",
 )
 
 
@@ -53,6 +55,7 @@ RUNNERS = {
     "real-arms": section_real_arms,
     "simulate": section_simulate,
     "poses": section_poses,
+    "ik-closed-form": section_ik_closed_form,
 }
 
 
