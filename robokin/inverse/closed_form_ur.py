@@ -208,24 +208,25 @@ def _elbow(g: URGeometry, T06: Array, t1: Array, t5: Array, t6: Array) -> Array:
     t3 = np.arccos(np.clip(c3, -1.0, 1.0))[..., None] * np.array([1.0, -1.0])  # (N,2,2,2)
     t2 = np.arctan2(y, x)[..., None] - np.arctan2(a3 * np.sin(t3), a2 + a3 * np.cos(t3))
     t4 = t234[..., None] - t2 - t3
-    shape = t3.shape
-    out = np.stack(
-        [np.broadcast_to(t1[:, :, None, None], shape), t2, t3, t4,
-         np.broadcast_to(t5[..., None], shape), np.broadcast_to(t6[..., None], shape)],
-        axis=-1,
-    )  # fmt: skip
-    return np.where(reach[..., None, None], out, np.nan)
+    out = np.empty((*t3.shape, 6))
+    out[..., 0], out[..., 1], out[..., 2] = t1[:, :, None, None], t2, t3
+    out[..., 3], out[..., 4], out[..., 5] = t4, t5[..., None], t6[..., None]
+    out[~reach] = np.nan
+    return out
 
 
 def solve_geometry(g: URGeometry, T_base_tool: Array) -> Array:
     """The eight joint solutions ``(N, 8, 6)`` [rad], in ``[-π, π)``, that put tool0 (of
     ``g``) at ``T_base_tool`` ``(N, 4, 4)``; NaN where one does not exist."""
-    T = np.asarray(T_base_tool, dtype=float).reshape(-1, 4, 4)
-    T06 = invert(g.T_base) @ T @ invert(g.T_tool)
+    T06 = np.asarray(T_base_tool, dtype=float).reshape(-1, 4, 4)
+    if not np.array_equal(g.T_base, np.eye(4)):  # (the identity is common, and costs)
+        T06 = invert(g.T_base) @ T06
+    if not np.array_equal(g.T_tool, np.eye(4)):
+        T06 = T06 @ invert(g.T_tool)
     t1 = _shoulder(g, T06)
     t5, t6 = _wrist(g, T06, t1)
-    theta = _elbow(g, T06, t1, t5, t6).reshape(len(T), 8, 6)
-    return (theta - g.theta + math.pi) % _TURN - math.pi
+    theta = _elbow(g, T06, t1, t5, t6).reshape(len(T06), 8, 6) + (math.pi - g.theta)
+    return np.remainder(theta, _TURN, out=theta) - math.pi
 
 
 def _into_limits(q: Array, lower: Array, upper: Array) -> Array:
