@@ -124,14 +124,17 @@ def section_ik_closed_form(rep: Report) -> None:
     ok_rtb = None if to_rtb is None else to_rtb <= RTB_GOAL and rates[OURS] == 100.0
     rep.goal(f"UR closed form ≥ {CLOSED_FORM_GOAL:g}× the iterative solver per target",
              "—" if speedup is None else f"{fmt_ratio(speedup)} faster", ok_cf,
-             "warm, in this process, interleaved")  # fmt: skip
+             "warm, in this process, interleaved",
+             "the eight solutions are some sixty numpy passes over (N, 8) arrays, and the"
+             " solver from warm starts needs only a few steps")  # fmt: skip
     rep.goal(
         f"`robokin.ik` of {fmt_n(result['n'])} full poses ≤ {RTB_GOAL:g}× RTB's ik_LM per"
         " target, 100 % within 1e-9",
         "—" if to_rtb is None else f"{to_rtb:.2f}×, {rates[OURS]:.1f} %",
         ok_rtb,
         "warm, in this process, interleaved",
-        "the error check with Pinocchio, one target at a time, is most of the time",
+        "the error check with Pinocchio, one target at a time (about 5 µs), and the eight"
+        " solutions with the nearest pick (about 5 µs) are most of the time",
     )
     rows = []
     for name in (CLOSED, OURS, ITERATIVE, RTB):
