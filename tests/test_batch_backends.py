@@ -20,6 +20,7 @@ from dh_reference import BUILTINS, Arm, arm_toml, arms, random_arm, random_q
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+import robokin.kinematics.backend as choice
 import robokin.kinematics.batch as batch
 from robokin.errors import RobokinError
 from robokin.kinematics.batch import fk_batch, positions_and_jacobian, resolve_backend
@@ -200,25 +201,25 @@ def test_auto_runs_numpy_until_its_work_would_have_paid_for_loading_numba(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     monkeypatch.delenv(batch.BACKEND_ENV, raising=False)
-    kernels = batch._numba_kernels()
-    monkeypatch.setattr(batch, "_kernels", None)  # as in a fresh process
-    monkeypatch.setattr(batch, "_numpy_work", 0)
-    monkeypatch.setattr(batch, "LOAD_AFTER", 1000)
+    kernels = choice._numba_kernels()
+    monkeypatch.setattr(choice, "_kernels", None)  # as in a fresh process
+    monkeypatch.setattr(choice, "_numpy_work", 0)
+    monkeypatch.setattr(choice, "LOAD_AFTER", 1000)
     # 3 batches of 100 configurations of 4 joints: 400, 800, 1200 joint-configurations
     assert [resolve_backend(None, 100, 4) for _ in range(3)] == ["numpy"] * 3
-    assert batch._numpy_work == 1200 and not batch.numba_loaded()
+    assert choice._numpy_work == 1200 and not batch.numba_loaded()
     # past LOAD_AFTER the kernels are loaded, and from then on every batch runs them
-    assert resolve_backend(None, 100, 4) == "numba" and batch._kernels is kernels
-    assert resolve_backend(None, 1, 1) == "numba" and batch._numpy_work == 1200
+    assert resolve_backend(None, 100, 4) == "numba" and choice._kernels is kernels
+    assert resolve_backend(None, 1, 1) == "numba" and choice._numpy_work == 1200
     # an "auto" call through the API counts its configurations times its joints
-    monkeypatch.setattr(batch, "_kernels", None)
-    monkeypatch.setattr(batch, "_numpy_work", 0)
+    monkeypatch.setattr(choice, "_kernels", None)
+    monkeypatch.setattr(choice, "_numpy_work", 0)
     fk_batch(load_table("rrrr"), np.zeros((7, 4)))
     batch.joint_trig(load_table("prp"), np.zeros((5, 3)))
     positions_and_jacobian(load_table("anthropomorphic"), np.zeros((2, 3)))
     # (the calibration's kernels count a fifth: numba saves them little;
     # robokin/kinematics/batch.py)
-    assert batch._numpy_work == pytest.approx(7 * 4 + batch.FIT_WEIGHT * 5 * 3 + 2 * 3)
+    assert choice._numpy_work == pytest.approx(7 * 4 + batch.FIT_WEIGHT * 5 * 3 + 2 * 3)
 
 
 @needs_numba
@@ -232,15 +233,15 @@ def test_a_fit_loads_numba_up_front_only_when_its_passes_would_pay_for_it(
     monkeypatch.delenv(batch.BACKEND_ENV, raising=False)
     table = load_table("anthropomorphic")
     data = simulate(table, n, 0.001, {"l1": 1.1, "l2": 0.9, "l3": 1.05}, seed=3)
-    kernels = batch._numba_kernels()
-    monkeypatch.setattr(batch, "_kernels", None)  # as in a fresh process
-    monkeypatch.setattr(batch, "_numpy_work", 0)
+    kernels = choice._numba_kernels()
+    monkeypatch.setattr(choice, "_kernels", None)  # as in a fresh process
+    monkeypatch.setattr(choice, "_numpy_work", 0)
     # 5 passes x n samples x 3 joints x the fit's weight: 900 for 300 samples, 9000 for 3000
-    for module in (batch, calibration):
+    for module in (choice, calibration):
         monkeypatch.setattr(module, "LOAD_AFTER", 5000)
     result = calibration.calibrate(table, data)
     assert batch.numba_loaded() is loads
-    assert batch._kernels is (kernels if loads else None)
+    assert choice._kernels is (kernels if loads else None)
     assert {p.name: p.estimate for p in result.params}["l2"] == pytest.approx(0.9, abs=0.01)
 
 
@@ -278,10 +279,10 @@ def test_threaded_slices_give_the_single_thread_result(
     monkeypatch.setenv(batch.THREADS_ENV, "1")
     alone = everything()
     monkeypatch.setenv(batch.THREADS_ENV, str(count))
-    monkeypatch.setattr(batch, "PARALLEL_MIN", 100)
-    monkeypatch.setattr(batch, "_pool", None)
+    monkeypatch.setattr(choice, "PARALLEL_MIN", 100)
+    monkeypatch.setattr(choice, "_pool", None)
     split = everything()
-    assert batch._pool is not None and batch._pool[1] == count - 1  # the helpers did run
+    assert choice._pool is not None and choice._pool[1] == count - 1  # the helpers did run
     for whole, parts in zip(alone, split, strict=True):
         np.testing.assert_array_equal(parts, whole)
     # and the poses are Pinocchio's, every 50th row and the last (slices are 42 rows or fewer)
@@ -301,6 +302,7 @@ class NoNumba:
 
 sys.meta_path.insert(0, NoNumba())
 import numpy as np
+import robokin.kinematics.backend as choice
 import robokin.kinematics.batch as batch
 from robokin.errors import RobokinError
 from robokin.model.tables import load_table
@@ -308,12 +310,13 @@ from robokin.model.tables import load_table
 said = []
 handler = logging.Handler(logging.DEBUG)
 handler.emit = lambda record: said.append([record.levelname, record.getMessage()])
-logging.getLogger("robokin.kinematics.batch").addHandler(handler)
-logging.getLogger("robokin.kinematics.batch").setLevel(logging.DEBUG)
+logging.getLogger("robokin.kinematics.backend").addHandler(handler)
+logging.getLogger("robokin.kinematics.backend").setLevel(logging.DEBUG)
 table = load_table("anthropomorphic")
 Q = np.random.default_rng(6).uniform(-3.0, 3.0, size=(50, 3))
 expected = batch.fk_batch(table, Q, backend="numpy")
-batch.LOAD_AFTER = 0  # "auto" would load numba now
+import robokin.kinematics.backend as choice
+choice.LOAD_AFTER = 0  # "auto" would load numba now
 out = {"auto": bool(np.array_equal(batch.fk_batch(table, Q), expected))}
 out["auto jacobian"] = batch.positions_and_jacobian(table, Q)[0].shape == (50, 3)
 for how in ("argument", "environment"):
@@ -378,7 +381,7 @@ def test_every_input_array_runs_the_one_compiled_specialisation() -> None:
         np.testing.assert_array_equal(fk_batch(table, variant, backend="numba"), expected)
         fk_batch(table, variant, frames=True, backend="numba")
     # a read-only or strided array would otherwise compile a specialisation of its own
-    assert len(batch._numba_kernels().fk.signatures) == 1
+    assert len(choice._numba_kernels().fk.signatures) == 1
 
 
 @needs_numba
@@ -423,8 +426,8 @@ def test_slices_cover_the_batch_once_and_a_slices_error_reaches_the_caller(
     import threading
 
     monkeypatch.setenv(batch.THREADS_ENV, "3")
-    monkeypatch.setattr(batch, "PARALLEL_MIN", 80)
-    monkeypatch.setattr(batch, "_pool", None)
+    monkeypatch.setattr(choice, "PARALLEL_MIN", 80)
+    monkeypatch.setattr(choice, "_pool", None)
     N = 1001
     seen = np.zeros(N, dtype=int)
     lock = threading.Lock()
@@ -433,7 +436,7 @@ def test_slices_cover_the_batch_once_and_a_slices_error_reaches_the_caller(
         with lock:
             seen[a:b] += 1
 
-    batch._in_slices(N, mark)
+    choice._in_slices(N, mark)
     assert (seen == 1).all()  # every configuration exactly once, whichever thread ran it
 
     def fail_at_500(a: int, b: int) -> None:
@@ -441,7 +444,7 @@ def test_slices_cover_the_batch_once_and_a_slices_error_reaches_the_caller(
             raise RobokinError("slice failed")
 
     with pytest.raises(RobokinError, match="slice failed"):
-        batch._in_slices(N, fail_at_500)
+        choice._in_slices(N, fail_at_500)
 
     # once the error is raised, no slice is still running: nothing writes into the caller's
     # arrays afterwards (a slow helper slice is waited for, not left behind)
@@ -467,7 +470,7 @@ def test_slices_cover_the_batch_once_and_a_slices_error_reaches_the_caller(
     for _ in range(5):
         failed.clear()
         with pytest.raises(RobokinError, match="a helper's slice failed"):
-            batch._in_slices(N, slow_or_failing)
+            choice._in_slices(N, slow_or_failing)
         assert running[0] == 0
 
 
@@ -483,12 +486,12 @@ def test_a_calibration_has_the_same_bits_on_one_thread_or_several(
 
     table = load_table("ur5")
     data = simulate(table, 3000, 1e-4, {"joint2.a": -0.4253}, seed=2)
-    monkeypatch.setattr(batch, "PARALLEL_MIN", 256)
+    monkeypatch.setattr(choice, "PARALLEL_MIN", 256)
     monkeypatch.setenv(batch.BACKEND_ENV, backend)
     results = []
     for count in ("1", "2", "3"):
         monkeypatch.setenv(batch.THREADS_ENV, count)
-        monkeypatch.setattr(batch, "_pool", None)
+        monkeypatch.setattr(choice, "_pool", None)
         result = calibrate(table, data, params=["dh"], reduce=True)
         results.append(np.array([p.estimate for p in result.params]))
     np.testing.assert_array_equal(results[1], results[0])
@@ -504,21 +507,21 @@ def test_threads_unless_set_are_whichever_this_process_measured_faster(
     cores = batch.threads()
     if cores < 2:
         pytest.skip("one core: there is no choice to make")
-    monkeypatch.setattr(batch, "_paces", {})
-    monkeypatch.setattr(batch, "_large_batches", 0)
+    monkeypatch.setattr(choice, "_paces", {})
+    monkeypatch.setattr(choice, "_large_batches", 0)
     N = batch.PARALLEL_MIN
     size = N.bit_length()
-    assert batch._thread_count(N - 1, "k") == 1  # a small batch: no threads
-    assert batch._thread_count(N, "k") == cores  # nothing measured: all the cores first ...
-    batch._paces["k", size, cores] = deque([2e-9])
-    assert batch._thread_count(N, "k") == 1  # ... then one
-    batch._paces["k", size, 1] = deque([1e-9, 5e-9, 1e-9])  # one thread was faster (median)
-    choices = [batch._thread_count(N, "k") for _ in range(16)]
+    assert choice._thread_count(N - 1, "k") == 1  # a small batch: no threads
+    assert choice._thread_count(N, "k") == cores  # nothing measured: all the cores first ...
+    choice._paces["k", size, cores] = deque([2e-9])
+    assert choice._thread_count(N, "k") == 1  # ... then one
+    choice._paces["k", size, 1] = deque([1e-9, 5e-9, 1e-9])  # one thread was faster (median)
+    choices = [choice._thread_count(N, "k") for _ in range(16)]
     assert choices.count(cores) == 2 and choices.count(1) == 14  # the slower every 8th batch
-    assert batch._thread_count(N, "other kind") == cores  # measured apart
+    assert choice._thread_count(N, "other kind") == cores  # measured apart
     monkeypatch.setenv(batch.THREADS_ENV, "3")
-    assert batch._thread_count(N, "k") == 3  # the environment decides when it is set
+    assert choice._thread_count(N, "k") == 3  # the environment decides when it is set
     # a real batch records its time per configuration under the count it ran on
     monkeypatch.delenv(batch.THREADS_ENV)
-    batch._in_slices(N, lambda a, b: None, "fresh")
-    assert len(batch._paces["fresh", size, cores]) == 1
+    choice._in_slices(N, lambda a, b: None, "fresh")
+    assert len(choice._paces["fresh", size, cores]) == 1

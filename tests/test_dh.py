@@ -23,8 +23,8 @@ from dh_reference import (
 from hypothesis import given
 from hypothesis import strategies as st
 
-from robokin.model.dh import chain as dh_chain
-from robokin.model.dh import default_radius, dh_matrix, motion, split
+from robokin.kinematics.batch import fk_batch
+from robokin.model.dh import Table, default_radius, dh_matrix, motion, split
 from robokin.model.tables import load_table, parse_table
 
 seeds = st.integers(0, 2**32 - 1)
@@ -45,6 +45,14 @@ def test_each_dh_matrix_and_its_split_match_the_formula(arm: Arm, seed: int) -> 
         np.testing.assert_array_equal(identity, np.eye(4))
 
 
+def dh_chain(table: Table, q: np.ndarray) -> list[np.ndarray]:
+    """``[T_base_frame0, …, T_base_frameN, T_base_tool0]`` by direct DH products."""
+    frames = [table.base_matrix()]
+    for row, qi in zip(table.rows(), q, strict=True):
+        frames.append(frames[-1] @ dh_matrix(row, float(qi), table.convention))
+    return [*frames, frames[-1] @ table.tool_matrix()]
+
+
 @PROPERTY
 @given(arms(), seeds)
 def test_chain_is_the_dh_product(arm: Arm, seed: int) -> None:
@@ -55,8 +63,10 @@ def test_chain_is_the_dh_product(arm: Arm, seed: int) -> None:
     names = ["frame0", *(f"frame{i}" for i in range(1, arm.n + 1)), "tool0"]
     expected.setdefault("frame0", np.eye(4))
     assert len(frames) == arm.n + 2
-    for name, T in zip(names, frames, strict=True):
+    batched = fk_batch(table, q[None], frames=True)[0]
+    for name, T, B in zip(names, frames, batched, strict=True):
         np.testing.assert_allclose(T, expected[name], rtol=0, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(B, expected[name], rtol=0, atol=1e-12, err_msg=name)
 
 
 def test_motion_is_about_or_along_z() -> None:

@@ -15,9 +15,10 @@ import pytest
 
 import robokin
 from robokin.cli import main
-from robokin.inverse.arm import Arm, arm_from_table, arm_from_urdf, chain_kinematics
+from robokin.inverse.arm import Arm, arm_from_table, arm_from_urdf
 from robokin.inverse.closed_form import solutions
 from robokin.inverse.solve import as_targets, ik
+from robokin.kinematics.chain_kernels import chain_kinematics
 from robokin.model.spatial import invert, matrix_to_rpy, rpy_to_matrix, transform
 from robokin.urdf.to_dh import urdf_to_table
 
@@ -66,7 +67,7 @@ ARMS = ["anthropomorphic", "rrrr", "prp", "ur5", "panda-urdf", "panda-dh"]
 def test_batched_chain_is_pinocchios_frame_jacobian(name: str, backend: str) -> None:
     arm = _arm(name)
     Q = _configurations(arm, 8, seed=1, margin=0.0)
-    T, J = chain_kinematics(arm, Q, backend=backend)
+    T, J = chain_kinematics(arm.chain, Q, backend=backend)
     model, data = arm.model, arm.model.createData()
     frame = model.getFrameId(arm.tip)
     for k, q in enumerate(Q):
@@ -156,7 +157,7 @@ def test_redundant_3d_task_stays_nearest_the_start() -> None:
     _check_reaches(arm, result, P)
     distance = np.linalg.norm(result.q - start, axis=1)
     assert np.all(distance <= np.linalg.norm(Q - start, axis=1) + 1e-12)
-    _T, J = chain_kinematics(arm, result.q)
+    _T, J = chain_kinematics(arm.chain, result.q)
     inside = np.all((result.q > arm.lower + 1e-6) & (result.q < arm.upper - 1e-6), axis=1)
     assert inside.sum() >= 20  # the first-order condition holds away from the limits
     for k in np.flatnonzero(inside):

@@ -27,9 +27,10 @@ from robokin.calibration.residuals import Residuals, fit_data
 from robokin.calibration.simulation import perturb_placement, simulate
 from robokin.cli import main
 from robokin.errors import MeasurementError, TableError
-from robokin.inverse.arm import arm_from_urdf, chain_kinematics
+from robokin.inverse.arm import arm_from_urdf
 from robokin.inverse.solve import ik
 from robokin.io.measurements import read_measurements
+from robokin.kinematics.chain_kernels import chain_kinematics
 from robokin.kinematics.serial import evaluate
 from robokin.model.spatial import rpy_to_matrix, transform
 from robokin.urdf.arm import load_urdf_arm
@@ -358,7 +359,7 @@ def test_a_follower_of_a_follower_and_a_cycle(tmp_path: Path) -> None:
     # inverse kinematics' chain too (Pinocchio's own mimic joints refuse this file)
     solver = arm_from_urdf(chained)
     assert solver.joint_names == tuple(arm.joint_names)
-    np.testing.assert_allclose(chain_kinematics(solver, Q)[0], np.array(hand), atol=1e-12)
+    np.testing.assert_allclose(chain_kinematics(solver.chain, Q)[0], np.array(hand), atol=1e-12)
     np.testing.assert_allclose(np.array([solver.tip_pose(q) for q in Q]), np.array(hand),
                                atol=1e-12)  # fmt: skip
     cycle = tmp_path / "cycle.urdf"
@@ -376,14 +377,14 @@ def test_inverse_kinematics_drives_the_independent_joints(lift: Path) -> None:
     np.testing.assert_allclose(np.array([arm.tip_pose(q) for q in Q]), _pinocchio(lift, Q),
                                atol=1e-12)  # fmt: skip
     for backend in ("numpy", "numba"):
-        T, J = chain_kinematics(arm, Q, backend=backend)
+        T, J = chain_kinematics(arm.chain, Q, backend=backend)
         np.testing.assert_allclose(T, _pinocchio(lift, Q), atol=1e-12)
         h = 1e-6
         for c in range(arm.n):
             step = np.zeros(arm.n)
             step[c] = h
-            plus, _ = chain_kinematics(arm, Q + step, backend=backend)
-            minus, _ = chain_kinematics(arm, Q - step, backend=backend)
+            plus, _ = chain_kinematics(arm.chain, Q + step, backend=backend)
+            minus, _ = chain_kinematics(arm.chain, Q - step, backend=backend)
             numeric = (plus[:, :3, 3] - minus[:, :3, 3]) / (2 * h)
             np.testing.assert_allclose(J[:, :3, c], numeric, atol=1e-8)
     # stage1's column is 1.5 × the column axis: its follower's half stroke added

@@ -317,7 +317,8 @@ def _build_chain(
         return Step(kind, axis, slot=len(slots) - 1)
 
     for i, joint in enumerate(table.joints):
-        motion = Step(ROT if joint.type == "revolute" else TRANS, 2, joint=i)
+        motion = Step(ROT if joint.type == "revolute" else TRANS, 2, joint=i,
+                      scale=-1.0 if joint.flip else 1.0)  # fmt: skip
         if table.convention == "standard":  # C Rz(q + theta) Tz(d) Tx(a) Rx(alpha)
             steps += _placement_steps(f"joint{i + 1}", slots, joint.placement)
             steps += [motion, entry(i, "theta", ROT, 2), entry(i, "d", TRANS, 2),

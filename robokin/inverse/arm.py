@@ -1,74 +1,82 @@
 """The serial chain that inverse kinematics drives, from a DH table or a URDF.
 
-Both come to the solver as a Pinocchio model of the chain alone and the name of its tip frame:
-a table's model is :func:`robokin.kinematics.reference.build_model` with ``tool0``; a URDF is read
-by
-Pinocchio, every joint off the chain from ``base`` to ``tip`` (chosen as ``robokin dh``
-chooses them, see :func:`robokin.urdf.to_dh.read_chain`) is locked at zero, and continuous
-joints become revolute joints limited to [-π, π] so that each joint has one value.  A mimic
-joint of the chain is no variable: the model keeps it as a joint of its own, whose value
-:meth:`Arm.model_q` sets to ``multiplier · q_leader + offset`` (Pinocchio's ``mimic=True``
-refuses a follower of a follower, or one before its leader, which URDF allows), and the batched
-chain adds its Jacobian column to its leader's, times the multiplier.
-
-For speed the solver evaluates the chain itself, batched over targets with numpy: each joint's
-fixed placement in its parent and its axis are read from the Pinocchio model (the axis from
-the joint's motion subspace), so the batched poses and Jacobians are Pinocchio's; the tests
-compare them with ``pinocchio.computeFrameJacobian`` at random configurations.
+The solver evaluates the arm's :class:`~robokin.model.chain.Chain` (a table's, or the URDF
+chain from ``base`` to ``tip``, chosen as ``robokin dh`` chooses it, see
+:func:`robokin.urdf.to_dh.read_chain`) with the batched chain kernels of
+:mod:`robokin.kinematics.chain_kernels`, seen from the root of a Pinocchio model of the arm,
+which checks the final errors: a table's model is
+:func:`robokin.kinematics.reference.build_model`; a URDF is read by Pinocchio, every joint off
+the chain locked at zero, and continuous joints become revolute joints limited to [-π, π] so
+that each joint has one value.  A mimic joint of the chain is no variable: the model keeps it
+as a joint of its own, whose value :meth:`Arm.model_q` sets to ``multiplier · q_leader +
+offset`` (Pinocchio's ``mimic=True`` refuses a follower of a follower, or one before its
+leader, which URDF allows).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from robokin.errors import RobokinError, TableError
+from robokin.model.chain import Chain, table_chain
 from robokin.model.dh import Table
 from robokin.model.spatial import Array, BoolArray
 from robokin.urdf.check import pinocchio_model
-
-if TYPE_CHECKING:
-    from robokin.urdf.to_dh import UrdfChain
 
 
 @dataclass(frozen=True, eq=False)
 class Arm:
     """A serial chain as the solver sees it.
 
-    ``T_root_base`` is the chain's base link in the model's root frame (the identity for a
-    table); ``placements[i]`` is joint i+1 in joint i (or the root) at zero, ``axes[i]`` its
-    unit axis in its own frame; ``T_last_tip`` the tip in the last joint's frame [m].  These
-    run over every moving joint; with mimic joints, ``follow`` ``(moving, n)`` and ``shift``
-    give their values from the ``n`` variables (``follow @ q + shift``) and
-    ``moving_revolute`` their kinds, while ``joint_names``, ``revolute`` and the limits are
-    the variables'.
+    ``chain`` in the model's root frame (its first placement holds ``T_root_base``, the
+    chain's base link in the root; the identity for a table); ``model``, the Pinocchio model
+    whose frame ``tip`` is the chain's tip; ``table``: the table it came from, if any.
     """
 
     name: str
     model: pin.Model = field(repr=False)
-    tip: str
-    joint_names: tuple[str, ...]
-    revolute: BoolArray = field(repr=False)
-    lower: Array = field(repr=False)
-    upper: Array = field(repr=False)
+    chain: Chain = field(repr=False)
     T_root_base: Array = field(repr=False)
-    placements: Array = field(repr=False)
-    axes: Array = field(repr=False)
-    T_last_tip: Array = field(repr=False)
     table: Table | None = field(default=None, repr=False)
-    follow: Array | None = field(default=None, repr=False)
-    shift: Array | None = field(default=None, repr=False)
-    moving_revolute: BoolArray | None = field(default=None, repr=False)
-    base: str = "base_link"  # the chain's first link
+
+    @property
+    def tip(self) -> str:
+        return self.chain.tip
+
+    @property
+    def base(self) -> str:
+        return self.chain.base
 
     @property
     def n(self) -> int:
-        return len(self.joint_names)
+        return self.chain.n
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """The variables' names."""
+        return self.chain.variable_names
+
+    @property
+    def revolute(self) -> BoolArray:
+        """Whether each variable is revolute."""
+        return self.chain.variable_revolute
+
+    @property
+    def lower(self) -> Array:
+        return self.chain.lower
+
+    @property
+    def upper(self) -> Array:
+        return self.chain.upper
+
+    @property
+    def T_last_tip(self) -> Array:
+        return self.chain.T_last_tip
 
     def middle(self) -> Array:
         """The middle of the limits (0 for a joint without finite limits) [rad, m]."""
@@ -78,8 +86,7 @@ class Arm:
 
     def model_q(self, q: Array) -> Array:
         """The model's configuration at the variables ``q``: with every follower's value."""
-        q = np.asarray(q, dtype=float)
-        return q if self.follow is None or self.shift is None else self.follow @ q + self.shift
+        return self.chain.joint_values(q)
 
     def tip_pose(self, q: Array) -> Array:
         """``T_root_tip`` at one configuration, from Pinocchio [m]."""
@@ -88,14 +95,8 @@ class Arm:
         return data.oMf[self.model.getFrameId(self.tip)].homogeneous.copy()
 
 
-def _chain_of(
-    name: str, model: pin.Model, tip: str, T_root_base: Array, table: Table | None = None
-) -> Arm:
-    """Read placements and axes off a model whose joints form one chain ending at ``tip``."""
-    data = model.createData()
-    q0 = pin.neutral(model)
-    n = model.njoints - 1
-    placements, axes, revolute = np.empty((n, 4, 4)), np.empty((n, 3)), np.empty(n, dtype=bool)
+def _check_model(name: str, model: pin.Model, chain: Chain) -> None:
+    """The Pinocchio model is one chain of one-valued joints, the chain's, ending at its tip."""
     for j in range(1, model.njoints):
         joint = model.joints[j]
         if joint.nq != 1 or joint.nv != 1 or model.parents[j] != j - 1:
@@ -103,43 +104,24 @@ def _chain_of(
                 f"{name}: joint {model.names[j]!r} ({joint.shortname()}) is not a one-valued"
                 " joint of a serial chain; ik drives revolute and prismatic chains"
             )
-        S = pin.computeJointJacobian(model, data, q0, j)[:, joint.idx_v]  # in the joint frame
-        linear, angular = S[:3], S[3:]
-        if np.linalg.norm(linear) < 1e-12 and abs(np.linalg.norm(angular) - 1.0) < 1e-12:
-            axes[j - 1], revolute[j - 1] = angular, True
-        elif np.linalg.norm(angular) < 1e-12 and abs(np.linalg.norm(linear) - 1.0) < 1e-12:
-            axes[j - 1], revolute[j - 1] = linear, False
-        else:
-            raise RobokinError(
-                f"{name}: joint {model.names[j]!r} is neither revolute nor prismatic"
-            )
-        placements[j - 1] = model.jointPlacements[j].homogeneous
-    if not model.existFrame(tip):
-        raise RobokinError(f"{name}: no frame {tip!r}")
-    frame = model.frames[model.getFrameId(tip)]
-    if frame.parentJoint != n:
-        raise RobokinError(f"{name}: {tip!r} does not follow the chain's last joint")
-    return Arm(
-        name=name,
-        model=model,
-        tip=tip,
-        joint_names=tuple(model.names[1:]),
-        revolute=revolute,
-        lower=np.array(model.lowerPositionLimit, dtype=float),
-        upper=np.array(model.upperPositionLimit, dtype=float),
-        T_root_base=np.asarray(T_root_base, dtype=float),
-        placements=placements,
-        axes=axes,
-        T_last_tip=frame.placement.homogeneous.copy(),
-        table=table,
-    )
+    if tuple(model.names[1:]) != chain.joint_names:
+        raise RobokinError(
+            f"{name}: the chain's joints {list(chain.joint_names)} came out as"
+            f" {list(model.names[1:])}"
+        )
+    if not model.existFrame(chain.tip):
+        raise RobokinError(f"{name}: no frame {chain.tip!r}")
+    if model.frames[model.getFrameId(chain.tip)].parentJoint != model.njoints - 1:
+        raise RobokinError(f"{name}: {chain.tip!r} does not follow the chain's last joint")
 
 
 def arm_from_table(table: Table) -> Arm:
-    """The chain of a DH table: Pinocchio's model of its URDF, tip ``tool0``."""
+    """The chain of a DH table, with Pinocchio's model of its URDF (tip ``tool0``)."""
     from robokin.kinematics.reference import build_model
 
-    return _chain_of(table.name, build_model(table), "tool0", np.eye(4), table)
+    model, chain = build_model(table), table_chain(table)
+    _check_model(table.name, model, chain)
+    return Arm(table.name, model, chain, np.eye(4), table)
 
 
 def _revolute_xml(path: Path, continuous: list[str]) -> str:
@@ -160,12 +142,13 @@ def _revolute_xml(path: Path, continuous: list[str]) -> str:
 
 def arm_from_urdf(path: str | Path, base: str | None = None, tip: str | None = None) -> Arm:
     """The chain from ``base`` (default the root) to ``tip`` (default as ``robokin dh``)."""
+    from robokin.urdf.arm import urdf_chain
     from robokin.urdf.to_dh import read_chain
 
     path = Path(path)
-    chain = read_chain(path, base, tip)
-    names = [j.name for j in chain.joints]
-    continuous = [j.name for j in chain.joints if j.continuous]
+    read = read_chain(path, base, tip)
+    names = [j.name for j in read.joints]
+    continuous = [j.name for j in read.joints if j.continuous]
     try:
         text = _revolute_xml(path, continuous) if continuous else path.read_text()
     except (OSError, ValueError) as exc:
@@ -175,13 +158,10 @@ def arm_from_urdf(path: str | Path, base: str | None = None, tip: str | None = N
     model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
     data = model.createData()
     pin.framesForwardKinematics(model, data, pin.neutral(model))
-    T_root_base = data.oMf[model.getFrameId(chain.base)].homogeneous.copy()
-    arm = replace(_chain_of(chain.name, model, chain.tip, T_root_base), base=chain.base)
-    if list(arm.joint_names) != names:
-        raise RobokinError(f"{path}: the chain's joints {names} came out as {arm.joint_names}")
-    if any(j.mimic is not None for j in chain.joints):
-        return _with_mimics(arm, chain)
-    return arm
+    T_root_base = data.oMf[model.getFrameId(read.base)].homogeneous.copy()
+    chain = urdf_chain(read)
+    _check_model(str(path), model, chain)
+    return Arm(read.name, model, chain.mounted(T_root_base), T_root_base)
 
 
 def joint_frames(arm: Arm, q: Array) -> list[tuple[str, Array]]:
@@ -194,18 +174,6 @@ def joint_frames(arm: Arm, q: Array) -> list[tuple[str, Array]]:
               for j in range(1, arm.model.njoints)]  # fmt: skip
     tip = data.oMf[arm.model.getFrameId(arm.tip)].homogeneous
     return [*frames, (arm.tip, base_T_root @ tip)]
-
-
-def _with_mimics(arm: Arm, chain: UrdfChain) -> Arm:
-    """``arm`` driven by its independent joints: the variables' names, kinds and limits,
-    and the map to every moving joint (the model's configuration)."""
-    follow, shift = chain.mimic_map()
-    variables = [k for k, j in enumerate(chain.joints) if j.mimic is None]
-    return replace(
-        arm, joint_names=tuple(arm.joint_names[k] for k in variables),
-        revolute=arm.revolute[variables], lower=arm.lower[variables], upper=arm.upper[variables],
-        follow=follow, shift=shift, moving_revolute=arm.revolute,
-    )  # fmt: skip
 
 
 def load_arm(
@@ -223,58 +191,3 @@ def load_arm(
     from robokin.model.tables import load_table
 
     return arm_from_table(load_table(model))
-
-
-# ---------------------------------------------------------------------------- batched kinematics
-
-
-def _rotations(axes: Array, angles: Array) -> Array:
-    """``(N, 3, 3)`` rotations by ``angles`` [rad] about the unit ``axis`` (Rodrigues)."""
-    K = np.array([[0.0, -axes[2], axes[1]], [axes[2], 0.0, -axes[0]], [-axes[1], axes[0], 0.0]])
-    s, c = np.sin(angles)[:, None, None], np.cos(angles)[:, None, None]
-    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
-
-
-def chain_kinematics(
-    arm: Arm, Q: Array, T_last_tip: Array | None = None, backend: str | None = None
-) -> tuple[Array, Array]:
-    """``T_root_tip`` ``(N, 4, 4)`` and the tip Jacobian ``(N, 6, n)`` (linear [m], angular;
-    in root axes at the tip point, as Pinocchio's LOCAL_WORLD_ALIGNED) at ``Q`` ``(N, n)``.
-
-    ``backend`` as :func:`robokin.kinematics.batch.resolve_backend` (numba from 4096 rows by
-    default)."""
-    from robokin.kinematics.batch import resolve_backend
-
-    last = arm.T_last_tip if T_last_tip is None else T_last_tip
-    if arm.follow is not None and arm.shift is not None and arm.moving_revolute is not None:
-        # every moving joint's value, then each follower's column onto its leader's
-        moving = replace(arm, revolute=arm.moving_revolute, follow=None, shift=None,
-                         joint_names=tuple(f"{k}" for k in range(len(arm.placements))))  # fmt: skip
-        T, J = chain_kinematics(moving, Q @ arm.follow.T + arm.shift, last, backend)
-        return T, J @ arm.follow
-    if resolve_backend(backend, len(Q)) == "numba":
-        from robokin.inverse._numba import chain
-
-        T, J = np.empty((len(Q), 4, 4)), np.empty((len(Q), 6, arm.n))
-        chain(np.ascontiguousarray(Q, dtype=float), arm.placements, arm.axes, arm.revolute,
-              np.ascontiguousarray(last), T, J)  # fmt: skip
-        return T, J
-    N, n = Q.shape
-    T = np.broadcast_to(np.eye(4), (N, 4, 4)).copy()
-    axes_world, origins = np.empty((N, n, 3)), np.empty((N, n, 3))
-    for i in range(n):
-        T = T @ arm.placements[i]
-        axes_world[:, i] = T[:, :3, :3] @ arm.axes[i]
-        origins[:, i] = T[:, :3, 3]
-        if arm.revolute[i]:
-            T[:, :3, :3] = T[:, :3, :3] @ _rotations(arm.axes[i], Q[:, i])
-        else:
-            T[:, :3, 3] += axes_world[:, i] * Q[:, i, None]
-    T = T @ last
-    J = np.zeros((N, 6, n))
-    tip = T[:, None, :3, 3]
-    rev = arm.revolute
-    J[:, :3, rev] = np.cross(axes_world[:, rev], tip - origins[:, rev]).transpose(0, 2, 1)
-    J[:, 3:, rev] = axes_world[:, rev].transpose(0, 2, 1)
-    J[:, :3, ~rev] = axes_world[:, ~rev].transpose(0, 2, 1)
-    return T, J

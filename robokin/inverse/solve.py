@@ -42,7 +42,8 @@ import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from robokin.errors import RobokinError
-from robokin.inverse.arm import Arm, chain_kinematics, load_arm
+from robokin.inverse.arm import Arm, load_arm
+from robokin.kinematics.chain_kernels import chain_kinematics
 from robokin.model.dh import Table
 from robokin.model.spatial import Array, BoolArray, IntArray, invert, rpy_to_matrix
 
@@ -188,7 +189,7 @@ class _Problem:
 
     def residuals(self, Q: Array, rows: IntArray) -> tuple[Array, Array]:
         """Errors ``e`` ``(K, m)`` and Jacobians ``(K, m, n)`` for targets ``rows`` at ``Q``."""
-        T, J = chain_kinematics(self.arm, Q, self.T_last_tip, self.backend)
+        T, J = chain_kinematics(self.arm.chain, Q, self.T_last_tip, self.backend)
         e = self.P[rows] - T[:, :3, 3]
         if self.R is not None:
             left = self.R[rows] @ T[:, :3, :3].transpose(0, 2, 1)

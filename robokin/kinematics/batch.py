@@ -1,514 +1,94 @@
-"""Batched DH kinematics: many configurations at once, and exact derivatives.
+"""Batched forward kinematics: many configurations at once, and exact derivatives.
 
-Two backends compute the same thing behind one API (Pinocchio stays the reference; the tests
-hold both to it at 1e-12):
-
-- ``"numba"`` — compiled kernels (:mod:`robokin.kinematics._numba`): ``fk_batch``'s in blocks of
-  configurations with every loop vectorised, the derivatives' one pass per configuration;
-  nothing of size N allocated besides the outputs.  numba is imported on first use only, so
-  ``import robokin`` and ``robokin fk`` never load it.  Without numba, ``"auto"`` runs numpy
-  (logged at debug level) and ``"numba"`` is refused with a :class:`RobokinError`.
-- ``"numpy"`` — vectorised over chunks of :data:`CHUNK` configurations.  Each DH step updates
-  the three rotation columns and the origin of the running frame directly (a DH transform is
-  one rotation about z and one about x, so no 3×3 product is needed); arrays are ``(3, m)``
-  so that per-configuration scalars broadcast along contiguous rows, and results are
-  assembled in that layout and transposed into the output once.
+:func:`fk_batch` takes any model.  A table without placement corrections runs the
+DH-specialised kernels (the fast path: compiled in :mod:`robokin.kinematics._numba`, numpy in
+:mod:`robokin.kinematics._numpy_dh`); every other model (a URDF chain, a :class:`Chain`, a
+table with corrections) runs the general chain kernels of
+:mod:`robokin.kinematics.chain_kernels`.  Pinocchio stays the reference; the tests hold every
+kernel to it, and the DH kernels to the general one, at 1e-12.  Which backend runs a batch,
+and on how many threads, is :mod:`robokin.kinematics.backend`'s choice.
 
 Neither backend needs more memory than its outputs and a chunk's temporaries, so N = 10⁶
 and more run in a few hundred megabytes (docs/benchmarks.md).
-
-``backend=`` (or the environment variable ``ROBOKIN_BACKEND``) is ``"auto"`` (the default),
-``"numba"`` or ``"numpy"``.  Importing numba and loading its cached machine code costs about
-0.4 s once per process, nearly all of it numba's own import and start-up, whatever the
-kernel (a cached kernel then loads in a few milliseconds; docs/benchmarks.md), more than
-numpy takes for a whole one-shot command such as ``robokin calibrate`` on 10⁵ samples
-(docs/benchmarks.md).  So ``"auto"`` rents before it buys: it runs numpy until this process
-has put :data:`LOAD_AFTER` joint-configurations (configurations × joints, about as much numpy
-time as the load costs) through numpy, then loads numba and uses it from then on -- never
-more than about twice the better of the two choices, and deterministic: the same calls in
-the same order switch at the same call.  A process that has loaded the kernels already (a
-call with ``backend="numba"``) runs numba for every batch.  The first process on a machine
-to use a kernel compiles it instead (1–3 s per kernel, once, and again after the kernels'
-file changes, which numba's cache checks: ``cache=True`` keeps the machine code beside the
-module, or under ``NUMBA_CACHE_DIR`` when that is set).
-
-Large batches (from :data:`PARALLEL_MIN` configurations) may be split into contiguous
-slices run on :func:`threads` threads: the numba kernels release the GIL (``nogil=True``),
-so the slices run on separate cores, and the results are the same to the bit as on one
-thread.  Whether that pays depends on the machine: where the other cores are busy, waking a
-thread can take milliseconds, as long as a 10⁵ batch of ``fk_batch`` takes alone.  So unless
-``ROBOKIN_THREADS`` sets the number of threads, a process times its large batches on all
-the cores it may use and on one, by kind of batch and size, and runs the faster way, trying
-the other again every eighth batch.  numpy runs on one thread (its Python between the array
-operations holds the GIL, and two threads were no faster here).
 """
 
 from __future__ import annotations
 
-import collections
-import importlib
-import itertools
-import logging
-import os
-import statistics
-import time
-import weakref
+import functools
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from types import ModuleType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from robokin.errors import RobokinError
+from robokin.kinematics._numpy_dh import (
+    CHUNK,
+    _chain_of,
+    _check,
+    _derivatives_numpy,
+    _DHArrays,
+    _fk_numpy,
+    _forward,
+    _pj_numpy,
+)
+from robokin.kinematics.backend import (
+    BACKEND_ENV,
+    BACKENDS,
+    FIT_WEIGHT,
+    LOAD_AFTER,
+    PARALLEL_MIN,
+    THREADS_ENV,
+    _compiled,
+    _in_slices,
+    numba_available,
+    numba_loaded,
+    resolve_backend,
+    threads,
+)
+from robokin.kinematics.chain_kernels import chain_poses
+from robokin.model.chain import Chain, chain_of
 from robokin.model.dh import DHRow, Table
-from robokin.model.dh import chain as dh_chain
 from robokin.model.spatial import Array
 
-log = logging.getLogger(__name__)
+if TYPE_CHECKING:
+    from robokin.urdf.arm import UrdfArm
 
-CHUNK = 8192  # configurations per numpy pass: keeps its (3, m) temporaries in cache
-LOAD_AFTER = 6_000_000  # joint-configurations through numpy after which "auto" loads numba
-PARALLEL_MIN = 32768  # configurations from which a numba batch is split across threads
-BACKENDS = ("auto", "numba", "numpy")
-BACKEND_ENV = "ROBOKIN_BACKEND"
-THREADS_ENV = "ROBOKIN_THREADS"
-
-_kernels: ModuleType | None = None
-_kernels_error: str | None = None  # why numba could not be imported, once it was tried
-# The calibration's kernels (joint_trig, tool_positions, the residuals' normal equations) are
-# about as fast in numpy as compiled: at 10⁶ samples numba saves 0.15 s of a 0.6 s fit, less
-# than loading it costs (docs/benchmarks.md), so their numpy work counts a fifth.
-FIT_WEIGHT = 0.2
-_numpy_work = 0.0  # joint-configurations this process has run through numpy under "auto"
-_pool: tuple[ThreadPoolExecutor, int] | None = None  # the helper threads, how many
-# [s] per configuration of the last large batches, by (kind, size class, threads)
-_paces: dict[tuple[object, int, int], collections.deque[float]] = {}
-_large_batches = 0  # large batches whose threads were chosen by measurement
-
-
-def _numba_kernels() -> ModuleType | None:
-    """The compiled kernels, or None when numba cannot be imported (said once, at debug)."""
-    global _kernels, _kernels_error
-    if _kernels is None and _kernels_error is None:
-        try:
-            _kernels = importlib.import_module("robokin.kinematics._numba")
-        except ImportError as exc:
-            log.debug("numba is not available (%s): batched kinematics use numpy", exc)
-            _kernels_error = str(exc) or type(exc).__name__
-    return _kernels
-
-
-def _compiled() -> ModuleType:
-    """The compiled kernels, once :func:`resolve_backend` has chosen ``"numba"`` (it loads
-    them, and chooses numba only when they load)."""
-    kernels = _numba_kernels()
-    if kernels is None:
-        raise RobokinError(f"numba is not available ({_kernels_error})")
-    return kernels
-
-
-def numba_available() -> bool:
-    """Whether the compiled backend can run (imports numba on the first call)."""
-    return _numba_kernels() is not None
-
-
-def numba_loaded() -> bool:
-    """Whether this process has loaded the compiled kernels (without loading them)."""
-    return _kernels is not None
-
-
-def resolve_backend(
-    backend: str | None = None, n: int | None = None, joints: int = 1, weight: float = 1.0
-) -> str:
-    """The backend that runs a batch of ``n`` configurations: ``"numba"`` or ``"numpy"``.
-
-    ``backend`` None reads ``ROBOKIN_BACKEND`` (default ``"auto"``).  Under ``"auto"``, a
-    batch that goes to numpy counts ``weight × n × joints`` towards :data:`LOAD_AFTER`
-    (module docstring): ``weight`` is what numba would save of that batch's numpy time,
-    relative to ``fk_batch`` (:data:`FIT_WEIGHT` for the calibration's kernels), and
-    ``"auto"`` runs numpy when numba cannot be imported.  Raises
-    :class:`RobokinError` for a name not in :data:`BACKENDS`, and for ``"numba"`` when numba
-    cannot be imported.
-    """
-    global _numpy_work
-    source = "backend"
-    if backend is None:
-        backend, source = os.environ.get(BACKEND_ENV, "") or "auto", BACKEND_ENV
-    if backend not in BACKENDS:
-        raise RobokinError(
-            f"{source} must be one of {', '.join(BACKENDS)}, got {backend!r}", value=backend
-        )
-    if backend == "numpy":
-        return "numpy"
-    if backend == "auto" and _kernels is None and _numpy_work < LOAD_AFTER:
-        _numpy_work += (n or 0) * joints * weight
-        return "numpy"
-    if _numba_kernels() is not None:
-        return "numba"
-    if backend == "numba":
-        raise RobokinError(
-            f"{source} is 'numba' but numba cannot be imported ({_kernels_error}); install"
-            " numba, or choose auto or numpy",
-            value=backend,
-        )
-    return "numpy"
-
-
-def threads() -> int:
-    """Threads for a large numba batch: ``ROBOKIN_THREADS``, else the cores this process
-    may use.  Raises :class:`RobokinError` when the variable is not a positive integer."""
-    text = os.environ.get(THREADS_ENV, "")
-    if text:
-        try:
-            count = int(text)
-        except ValueError:
-            count = 0
-        if count < 1:
-            raise RobokinError(f"{THREADS_ENV} must be a positive integer, got {text!r}",
-                               value=text)  # fmt: skip
-        return count
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
-def _thread_count(N: int, key: object) -> int:
-    """Threads for a batch of ``N`` configurations of kind ``key``: one below
-    :data:`PARALLEL_MIN`; ``ROBOKIN_THREADS`` when it is set; else all the cores or one,
-    whichever this process has measured the faster for batches of that kind and size (each
-    tried first, the slower one again every eighth batch)."""
-    if N < PARALLEL_MIN:
-        return 1
-    count = threads()
-    if count <= 1 or os.environ.get(THREADS_ENV):
-        return count
-    global _large_batches
-    _large_batches += 1
-    times = [_paces.get((key, N.bit_length(), c)) for c in (count, 1)]
-    if times[0] is None or times[1] is None:
-        return count if times[0] is None else 1
-    faster, slower = (
-        (count, 1) if statistics.median(times[0]) <= statistics.median(times[1]) else (1, count)
-    )
-    return slower if _large_batches % 8 == 0 else faster
-
-
-_SLICES = 16  # slices of a large batch (fewer when each would be under PARALLEL_MIN / 8)
-
-
-def _in_slices(N: int, run: Callable[[int, int], object], key: object = None) -> None:
-    """``run(start, stop)`` over ``range(N)``: one call, or contiguous slices on threads.
-
-    A large batch is cut into :data:`_SLICES` slices, which the calling thread and
-    ``threads() - 1`` pool threads take in turn from one queue: on a shared machine one
-    thread may be descheduled, and the others then take its share instead of waiting for it.
-    ``key`` names the kind of work, for :func:`_thread_count`'s measurements.
-    """
-    count = _thread_count(N, key)
-    start = time.perf_counter()
-    _run_slices(N, run, count)
-    if N >= PARALLEL_MIN:
-        paces = _paces.setdefault((key, N.bit_length(), count), collections.deque(maxlen=5))
-        paces.append((time.perf_counter() - start) / N)
-
-
-def _run_slices(N: int, run: Callable[[int, int], object], count: int) -> None:
-    if N < PARALLEL_MIN:
-        run(0, N)
-        return
-    # The same slices whatever the thread count, so that a result summed slice by slice
-    # (a Gram, a blocked QR) has the same bits on one thread as on several
-    step = max(PARALLEL_MIN // 8, -(-N // _SLICES))
-    slices = list(itertools.pairwise([*range(0, N, step), N]))
-    if count <= 1:
-        for a, b in slices:
-            run(a, b)
-        return
-    global _pool
-    if _pool is None or _pool[1] < count - 1:
-        if _pool is not None:
-            _pool[0].shutdown(wait=False)  # its threads end once idle
-        _pool = ThreadPoolExecutor(count - 1, thread_name_prefix="robokin-batch"), count - 1
-    # a C iterator: each next() is atomic under the GIL, so the threads share it safely
-    queue = iter(slices)
-
-    def take_turns() -> None:
-        for a, b in queue:
-            run(a, b)
-
-    helpers = [_pool[0].submit(take_turns) for _ in range(count - 1)]
-    failure: BaseException | None = None
-    own_failed = False
-    try:
-        take_turns()
-    except BaseException:
-        own_failed = True
-        raise
-    finally:
-        for helper in helpers:
-            # a helper not started yet (on a busy machine a thread can take milliseconds to
-            # wake) has nothing left to do; the running ones are all waited for, so that no
-            # slice still writes into the caller's arrays once this returns or raises: first
-            # yielding the core for a moment (a slice that is about to end is not worth
-            # sleeping for: waking would take as long again), then blocking
-            if not helper.cancel():
-                deadline = time.perf_counter() + 0.002
-                while not helper.done() and time.perf_counter() < deadline:
-                    os.sched_yield()
-                error = helper.exception()  # blocks until the helper is done
-                if failure is None and error is not None:
-                    failure = error
-        if failure is not None and not own_failed:
-            raise failure  # a helper's slice failed (the caller's own error goes first)
-
-
-@dataclass(frozen=True)
-class _DHArrays:
-    """A table's evaluated rows as the arrays the kernels take."""
-
-    # (n, 8): revolute (1.0, else 0.0), a, cos alpha, sin alpha, d, theta, cos theta, sin theta
-    dh: Array
-    standard: bool
-    base: Array  # T_base_frame0 (4, 4)
-    tool: Array  # T_frameN_tool0 (4, 4)
-
-    @classmethod
-    def of(cls, table: Table, rows: tuple[DHRow, ...] | None = None) -> _DHArrays:
-        rows = table.rows() if rows is None else rows
-        dh = np.array(
-            [(float(r.revolute), r.a, np.cos(r.alpha), np.sin(r.alpha), r.d, r.theta,
-              np.cos(r.theta), np.sin(r.theta)) for r in rows],
-            dtype=float,
-        ).reshape(len(rows), 8)  # fmt: skip
-        return cls(
-            dh=dh,
-            standard=table.convention == "standard",
-            base=np.ascontiguousarray(table.base_matrix(), dtype=float),
-            tool=np.ascontiguousarray(table.tool_matrix(), dtype=float),
-        )
-
-    def args(self) -> tuple[object, ...]:
-        return self.dh, self.standard, self.base, self.tool
-
-
-_chains: dict[int, tuple[weakref.ref[Table], _DHArrays]] = {}  # by id(table), while it lives
-
-
-def _chain_of(table: Table) -> _DHArrays:
-    """``_DHArrays.of(table)``, kept for the table (a frozen value) while it lives: evaluating
-    the rows' expressions takes longer than a small batch's kernel."""
-    hit = _chains.get(id(table))
-    if hit is not None and hit[0]() is table:
-        return hit[1]
-    chain = _DHArrays.of(table)
-    if len(_chains) >= 64:
-        _chains.clear()
-    _chains[id(table)] = (weakref.ref(table), chain)
-    return chain
-
-
-def _check(table: Table, Q: ArrayLike) -> Array:
-    """``Q`` as a C-contiguous, writeable float64 ``(N, n)`` array: the one array type the
-    numba kernels are compiled for (a read-only array would be another type, and compile
-    its own specialisation, seconds, on first use)."""
-    Q = np.asarray(Q, dtype=float)
-    if Q.ndim != 2 or Q.shape[1] != table.n:
-        raise RobokinError(
-            f"expected an (N, {table.n}) array of joint values, got shape {Q.shape}",
-            value=Q.shape,
-        )
-    return np.require(Q, requirements=("C", "W"))
-
-
-# --- numpy backend ------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class _Frames:
-    """Frames 0 … n of a chunk as ``(3, m)`` columns in base_link, and the tool0 origin."""
-
-    x: list[Array]
-    y: list[Array]
-    z: list[Array]
-    o: list[Array]
-    tool: Array  # (3, m)
-
-
-def _forward(chain: _DHArrays, Q: Array, trig: Array | None = None) -> _Frames:
-    m = Q.shape[0]
-    base = chain.base
-    x = [np.repeat(base[:3, 0, None], m, axis=1)]
-    y = [np.repeat(base[:3, 1, None], m, axis=1)]
-    z = [np.repeat(base[:3, 2, None], m, axis=1)]
-    o = [np.repeat(base[:3, 3, None], m, axis=1)]
-    for i in range(Q.shape[1]):
-        revolute, a, ca, sa, d, theta, ct0, st0 = chain.dh[i]
-        if revolute:
-            if trig is None:
-                angle = Q[:, i] + theta
-                ct, st = np.cos(angle), np.sin(angle)
-            elif theta == 0.0:
-                ct, st = trig[:, i, 0], trig[:, i, 1]
-            else:  # cos(q + theta) from cos q and sin q
-                ct = trig[:, i, 0] * ct0 - trig[:, i, 1] * st0
-                st = trig[:, i, 1] * ct0 + trig[:, i, 0] * st0
-            dz = d * z[-1] if d != 0.0 else None
-        else:
-            ct, st = ct0, st0
-            dz = (Q[:, i] + d) * z[-1]
-        c0, c1, c2, p = x[-1], y[-1], z[-1], o[-1]
-        # Terms whose factor is exactly 0 or 1 (a = 0, alpha = 0) are skipped: for finite
-        # values that changes nothing (but the sign of a zero) and saves a third of the work.
-        if chain.standard:
-            u = ct * c0 + st * c1
-            v = ct * c1 - st * c0
-            x.append(u)
-            if sa == 0.0 and ca == 1.0:
-                y.append(v)
-                z.append(c2)
-            else:
-                y.append(ca * v + sa * c2)
-                z.append(ca * c2 - sa * v)
-            if dz is not None:
-                p = p + dz
-            o.append(p + a * u if a != 0.0 else p)
-        else:
-            if sa == 0.0 and ca == 1.0:
-                y1, z1 = c1, c2
-            else:
-                y1 = ca * c1 + sa * c2
-                z1 = ca * c2 - sa * c1
-            x.append(ct * c0 + st * y1)
-            y.append(ct * y1 - st * c0)
-            z.append(z1)
-            if a != 0.0:
-                p = p + a * c0
-            if revolute:
-                o.append(p + d * z1 if d != 0.0 else p)
-            else:
-                o.append(p + (Q[:, i] + d) * z1)
-    t = chain.tool[:3, 3]
-    tool_point = o[-1] + t[0] * x[-1] + t[1] * y[-1] + t[2] * z[-1]
-    return _Frames(x, y, z, o, tool_point)
-
-
-def _pose_block(frames: _Frames, index: int, out: Array) -> None:
-    """Frame ``index`` into ``out`` ``(4, 4, m)``."""
-    for c, column in enumerate((frames.x, frames.y, frames.z, frames.o)):
-        out[:3, c] = column[index]
-    out[3, :3] = 0.0
-    out[3, 3] = 1.0
-
-
-def _tool_block(frames: _Frames, tool: Array, out: Array) -> None:
-    """tool0 into ``out`` ``(4, 4, m)``."""
-    x, y, z = frames.x[-1], frames.y[-1], frames.z[-1]
-    for c in range(3):
-        out[:3, c] = x * tool[0, c] + y * tool[1, c] + z * tool[2, c]
-    out[:3, 3] = frames.tool
-    out[3, :3] = 0.0
-    out[3, 3] = 1.0
-
-
-def _fk_numpy(chain: _DHArrays, Q: Array, out: Array, frames: bool) -> None:
-    n = Q.shape[1]
-    for start in range(0, Q.shape[0], CHUNK):
-        part = _forward(chain, Q[start : start + CHUNK])
-        m = part.tool.shape[1]
-        if frames:
-            block = np.empty((n + 2, 4, 4, m))
-            for k in range(n + 1):
-                _pose_block(part, k, block[k])
-            _tool_block(part, chain.tool, block[n + 1])
-            out[start : start + m] = block.transpose(3, 0, 1, 2)
-        else:
-            block = np.empty((4, 4, m))
-            _tool_block(part, chain.tool, block)
-            out[start : start + m] = block.transpose(2, 0, 1)
-
-
-def _cross_into(a: Array, b: Array, out: Array) -> None:
-    np.multiply(a[1], b[2], out=out[0])
-    out[0] -= a[2] * b[1]
-    np.multiply(a[2], b[0], out=out[1])
-    out[1] -= a[0] * b[2]
-    np.multiply(a[0], b[1], out=out[2])
-    out[2] -= a[1] * b[0]
-
-
-def _derivatives_numpy(
-    chain: _DHArrays, f: _Frames, G: Array, needed: set[tuple[int, int]] | None = None
-) -> None:
-    """``G[i, e]`` ``(3, m)``: d tool / d (a, alpha, d, theta)[e] of joint i; with
-    ``needed``, only those ``(i, e)`` (the others are left as they were)."""
-    for i in range(len(f.x) - 1):
-        if chain.standard:
-            # A_i = Rz(theta) Tz(d) Tx(a) Rx(alpha) about frame i-1, then frame i.
-            rot, twist = i, i + 1
-        else:
-            # A_i = Rx(alpha) Tx(a) Rz(theta) Tz(d): x_{i-1}, then z_i.
-            rot, twist = i + 1, i
-        if needed is None or (i, 0) in needed:
-            G[i, 0] = f.x[twist]
-        if needed is None or (i, 1) in needed:
-            _cross_into(f.x[twist], f.tool - f.o[twist], G[i, 1])
-        if needed is None or (i, 2) in needed:
-            G[i, 2] = f.z[rot]
-        if needed is None or (i, 3) in needed:
-            _cross_into(f.z[rot], f.tool - f.o[rot], G[i, 3])
-
-
-def _pj_numpy(
-    chain: _DHArrays,
-    Q: Array,
-    trig: Array | None,
-    contract: Array | None,
-    p: Array,
-    J: Array,
-    J_tool: Array,
-) -> None:
-    n = Q.shape[1]
-    for start in range(0, Q.shape[0], CHUNK):
-        part = None if trig is None else trig[start : start + CHUNK]
-        f = _forward(chain, Q[start : start + CHUNK], part)
-        m = f.tool.shape[1]
-        sl = slice(start, start + m)
-        p[sl] = f.tool.T
-        J_tool[sl] = np.stack([f.x[-1], f.y[-1], f.z[-1]], axis=1).transpose(2, 0, 1)
-        G = np.empty((n, 4, 3, m))  # contiguous writes; one transpose into J below
-        _derivatives_numpy(chain, f, G)
-        if contract is None:
-            J[sl] = G.transpose(3, 2, 0, 1)
-            continue
-        # The contraction is sparse (a parameter enters a few DH entries): one scaled add
-        # per nonzero beats a (p, 4n) @ (4n, 3m) product, whose small inner size BLAS
-        # handles poorly.
-        part = np.zeros((contract.shape[2], 3, m))
-        for i, e, c in zip(*np.nonzero(contract), strict=True):
-            part[c] += contract[i, e, c] * G[i, e]
-        J[sl] = part.transpose(2, 1, 0)
+__all__ = [
+    "BACKENDS", "BACKEND_ENV", "CHUNK", "FIT_WEIGHT", "LOAD_AFTER", "PARALLEL_MIN",
+    "THREADS_ENV", "PointResiduals", "fk_batch", "joint_trig", "numba_available",
+    "numba_loaded", "positions_and_jacobian", "resolve_backend", "threads", "tool_positions",
+]  # fmt: skip
 
 
 # --- public API ---------------------------------------------------------------------------
 
 
-def fk_batch(table: Table, Q: ArrayLike, frames: bool = False, backend: str | None = None) -> Array:
-    """Poses of ``tool0`` in ``base_link`` for each row of ``Q`` [rad, m]: ``(N, 4, 4)``.
+def fk_batch(
+    model: Table | UrdfArm | Chain, Q: ArrayLike, frames: bool = False, backend: str | None = None
+) -> Array:
+    """Poses of the tip (a table's ``tool0``) in the base link for each row of ``Q``:
+    ``(N, 4, 4)`` [m].
 
-    ``table``: a :class:`Table`; ``Q``: ``(N, n)`` joint values [rad for revolute, m for
-    prismatic joints]; ``frames``: every DH frame too (default False).  Returns new arrays
-    [m].  With ``frames=True``: ``(N, K, 4, 4)`` for DH frames 0…N and then
-    tool0 (K = n + 2), frame 0 being ``base_link`` itself or, with a ``[base]``, ``frame0``.
-    ``backend``: ``"numba"``, ``"numpy"`` or None (the faster for N; see the module
-    docstring).  Raises :class:`RobokinError` when ``Q`` is not ``(N, n)``.
+    ``model``: a :class:`Table`, a URDF chain (:func:`robokin.load` of a ``.urdf``) or a
+    :class:`~robokin.model.chain.Chain`; ``Q``: ``(N, n)`` joint values [rad for revolute, m
+    for prismatic joints]; ``frames``: every frame too (default False).  Returns new arrays.
+    With ``frames=True``, ``(N, K, 4, 4)``: for a table DH frames 0…N and then tool0
+    (K = n + 2), frame 0 being ``base_link`` itself or, with a ``[base]``, ``frame0``; for a
+    chain the base link, every moving joint's frame, then the tip.  ``backend``:
+    ``"numba"``, ``"numpy"`` or None (the faster for N; :mod:`robokin.kinematics.backend`).
+    Raises :class:`RobokinError` when ``Q`` is not ``(N, n)``.
     """
+    if not isinstance(model, Table):
+        return chain_poses(chain_of(model), np.asarray(Q, dtype=float), frames, backend)
+    if model.has_placement:
+        Q = np.asarray(Q, dtype=float)
+        if frames:  # the DH frames are the URDF's frame links: the reference has them
+            return _dh_frames(model, _check(model, Q, signed=False))
+        return chain_poses(chain_of(model), Q, backend=backend)
+    table = model
     Q = _check(table, Q)
-    if table.has_placement:
-        return _fk_corrected(table, Q, frames)
     chain = _chain_of(table)
     N, n = Q.shape
     out = np.empty((N, n + 2, 4, 4) if frames else (N, 4, 4))
@@ -523,21 +103,16 @@ def fk_batch(table: Table, Q: ArrayLike, frames: bool = False, backend: str | No
     return out
 
 
-def _fk_corrected(table: Table, Q: Array, frames: bool) -> Array:
-    """:func:`fk_batch` of a table with placement corrections, which the DH kernels do not
-    hold: tool0 through the calibration's step chain (:mod:`robokin.kinematics.serial`), every frame
-    through the direct DH product."""
-    if frames:
-        return np.array([np.stack(dh_chain(table, q)) for q in Q]).reshape(
-            len(Q), table.n + 2, 4, 4
-        )
-    from robokin.calibration.chain_model import ParameterModel
-    from robokin.kinematics.serial import evaluate
+def _dh_frames(table: Table, Q: Array) -> Array:
+    """Every DH frame of a table with placement corrections, from the reference."""
+    from robokin.kinematics.reference import dh_frames
 
-    model = ParameterModel(table, [])
-    tool = evaluate(model.chain, model.values(None)[0], Q, tool=True).tool
-    assert tool is not None
-    return tool
+    out = np.empty((len(Q), table.n + 2, 4, 4))
+    first = 1 if table.base is None else 0  # without a [base], frame 0 is base_link itself
+    out[:, 0] = np.eye(4)
+    for k, q in enumerate(Q):
+        out[k, first:] = [T for _, T in dh_frames(table, q)]
+    return out
 
 
 def joint_trig(table: Table, Q: ArrayLike, backend: str | None = None) -> Array:
@@ -676,6 +251,11 @@ class PointResiduals:
         return (*_chain_of(self.table).args(), entries, weights, base, tool,
                 np.ascontiguousarray(self.points, dtype=float), float(self.weight))  # fmt: skip
 
+    @functools.cached_property
+    def _rows_Q(self) -> Array:
+        """``Q`` as the rows take it (a flipped joint's column negated)."""
+        return _check(self.table, self.Q)
+
     def _numba(self) -> bool:
         if self.table.has_placement:
             raise RobokinError("the batched DH Jacobian does not hold placement corrections")
@@ -684,7 +264,7 @@ class PointResiduals:
 
     def evaluate(self) -> tuple[Array, Array]:
         """The residuals ``(N, 3)`` and their Jacobian ``(N, 3, P)``."""
-        Q, (N, _), P = self.Q, self.Q.shape, self.derivatives[0].shape[2]
+        Q, (N, _), P = self._rows_Q, self.Q.shape, self.derivatives[0].shape[2]
         res, J = np.empty((N, 3)), np.empty((N, 3, P))
         if self._numba():
             kernel, cs, args = _compiled().residuals_jacobian, self._slicer(), self._args()
@@ -699,7 +279,7 @@ class PointResiduals:
     def gram(self, out: Array | None = None) -> Array:
         """``AᵀA`` ``(P + 1, P + 1)`` of ``A = [J | r]`` (the residuals flattened): JᵀJ, Jᵀr
         and rᵀr, without holding J; the residuals also into ``out`` ``(N, 3)`` if given."""
-        Q, N, P = self.Q, len(self.Q), self.derivatives[0].shape[2]
+        Q, N, P = self._rows_Q, len(self.Q), self.derivatives[0].shape[2]
         if not self._numba():
             G = np.zeros((P + 1, P + 1))
             for start in range(0, N, CHUNK):
@@ -729,7 +309,7 @@ class PointResiduals:
         """``(P + 1, 3, m)``: the Jacobian's P columns and the residuals of a chunk, laid out
         as the numpy backend computes them (no transpose), for the Gram."""
         dh, base, tool = self.derivatives
-        chain, Q = _chain_of(self.table), self.Q[sl]
+        chain, Q = _chain_of(self.table), self._rows_Q[sl]
         f = _forward(chain, Q, None if self.trig is None else self.trig[sl])
         m, P = Q.shape[0], dh.shape[2]
         G = np.empty((Q.shape[1], 4, 3, m))

@@ -1,10 +1,13 @@
 """Forward kinematics and frame placements on Pinocchio.
 
-Pinocchio is the reference: the model is built from the table's generated URDF, so what
-robokin computes is what any URDF tool computes.  Poses are 4×4 arrays in ``base_link``.
-Every function takes a :class:`~robokin.model.dh.Table`, a built-in arm's name or a table file's
-path.  The models are cached per table and shared; each thread gets its own
-``pinocchio.Data``, so the functions may be called from several threads at once.
+Pinocchio is the reference: a table's model is built from its generated URDF, so what robokin
+computes is what any URDF tool computes; a URDF chain's (or any
+:class:`~robokin.model.chain.Chain`'s) is built from the chain's joints, placements and axes.
+Poses are 4×4 arrays in the chain's base link (a table's ``base_link``).  :func:`fk`,
+:func:`frame_placements` and :func:`jacobian` take any model: a table, a URDF chain
+(:func:`robokin.load`), a chain, a built-in arm's name or a model file's path.  The models
+are cached per model and shared; each thread gets its own ``pinocchio.Data``, so the
+functions may be called from several threads at once.
 """
 
 from __future__ import annotations
@@ -14,15 +17,24 @@ import threading
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from robokin.errors import RobokinError
+from robokin.model.chain import Chain, chain_of
 from robokin.model.dh import Table
 from robokin.model.spatial import Array
 from robokin.urdf.write import to_urdf
+
+if TYPE_CHECKING:
+    from typing import TypeAlias
+
+    from robokin.urdf.arm import UrdfArm
+
+    ModelLike: TypeAlias = Table | UrdfArm | Chain | str | Path  # what fk, jacobian … take
 
 TableLike = Table | str | Path
 _local = threading.local()  # this thread's pinocchio.Data of each cached model
@@ -35,13 +47,67 @@ def _shared_model(table: Table) -> pin.Model:
     return pin.buildModelFromXML(to_urdf(table))
 
 
-def _model_of(table: TableLike) -> tuple[pin.Model, pin.Data]:
-    model = _shared_model(as_table(table))
+@functools.lru_cache(maxsize=64)
+def _chain_model(chain: Chain) -> pin.Model:
+    """Pinocchio's model of a chain (kept while cached; a chain hashes by identity): its
+    moving joints by name, a frame for the base link and one for the tip."""
+    model = pin.Model()
+    model.addFrame(pin.Frame(chain.base, 0, pin.SE3.Identity(), pin.FrameType.BODY))
+    joint = 0
+    for k in range(chain.moving):
+        axis = chain.signed_axes[k]
+        motion = (pin.JointModelRevoluteUnaligned(axis) if chain.revolute[k]
+                  else pin.JointModelPrismaticUnaligned(axis))  # fmt: skip
+        joint = model.addJoint(joint, motion, pin.SE3(chain.placements[k]), chain.joint_names[k])
+        model.addJointFrame(joint)
+    model.addFrame(pin.Frame(chain.tip, joint, pin.SE3(chain.T_last_tip), pin.FrameType.BODY))
+    return model
+
+
+def _model_of(model: ModelLike) -> tuple[pin.Model, pin.Data]:
+    """The shared Pinocchio model of a model, and this thread's data for it."""
+    model = as_model(model)
+    if isinstance(model, Table):
+        return _with_data(_shared_model(model))
+    return _with_data(_chain_model(chain_of(model)))
+
+
+def _with_data(model: pin.Model) -> tuple[pin.Model, pin.Data]:
     datas = _local.__dict__.setdefault("datas", {})
     data = datas.get(id(model))
     if data is None or data[0] is not model:
         data = datas[id(model)] = (model, model.createData())
     return model, data[1]
+
+
+def as_model(model: ModelLike) -> Table | UrdfArm | Chain:
+    """A model from a model, a built-in arm's name, a table file's or a URDF's path
+    (:func:`robokin.load`)."""
+    if isinstance(model, str | Path):
+        from robokin.api import load
+
+        return load(model)
+    return model
+
+
+def _names(model: Table | UrdfArm | Chain) -> tuple[str, tuple[str, ...], str]:
+    """A model's name, its variables' joint names, and its tip frame."""
+    if isinstance(model, Table):
+        return model.name, tuple(f"joint{i}" for i in range(1, model.n + 1)), "tool0"
+    chain = chain_of(model)
+    return chain.name, chain.variable_names, chain.tip
+
+
+def _limits(model: Table | UrdfArm | Chain) -> tuple[Array, Array]:
+    if isinstance(model, Table):
+        return model.limits()
+    chain = chain_of(model)
+    return chain.lower, chain.upper
+
+
+def _model_q(model: Table | UrdfArm | Chain, q: Array) -> Array:
+    """The Pinocchio configuration at the variables ``q`` (mimic followers included)."""
+    return q if isinstance(model, Table) else chain_of(model).joint_values(q)
 
 
 def as_table(table: TableLike) -> Table:
@@ -72,16 +138,17 @@ def frame_names(table: TableLike) -> list[str]:
     return (["frame0"] if table.base is not None else []) + names
 
 
-def check_q(table: TableLike, q: ArrayLike) -> Array:
-    """``q`` as a float array of the table's length; raises :class:`RobokinError`."""
-    table = as_table(table)
+def check_q(model: ModelLike, q: ArrayLike) -> Array:
+    """``q`` as a float array of the model's length; raises :class:`RobokinError`."""
+    model = as_model(model)
+    name, joints, _ = _names(model)
     try:
         values = np.asarray(q, dtype=float).reshape(-1)
     except (TypeError, ValueError):
         raise RobokinError(f"joint values must be numbers, got {q!r}") from None
-    if values.size != table.n:
+    if values.size != len(joints):
         raise RobokinError(
-            f"{table.name} has {table.n} joints: expected {table.n} joint values,"
+            f"{name} has {len(joints)} joints: expected {len(joints)} joint values,"
             f" got {values.size}",
             value=values.size,
         )
@@ -90,54 +157,59 @@ def check_q(table: TableLike, q: ArrayLike) -> Array:
     return values
 
 
-def limit_violations(table: TableLike, q: ArrayLike) -> list[str]:
+def limit_violations(model: ModelLike, q: ArrayLike) -> list[str]:
     """One sentence for each joint value outside its limits (they are still computed)."""
-    table = as_table(table)
-    lower, upper = table.limits()
+    model = as_model(model)
+    lower, upper = _limits(model)
+    joints = _names(model)[1]
     out = []
-    for i, (value, lo, hi) in enumerate(zip(check_q(table, q), lower, upper, strict=True), 1):
+    values = check_q(model, q)
+    for i, (value, lo, hi, joint) in enumerate(zip(values, lower, upper, joints, strict=True), 1):
         if not lo <= value <= hi:
             # float(): numpy 2 would print np.float64(...) in the user's warning
             out.append(
-                f"q{i} = {float(value)!r} is outside joint{i}'s limits"
+                f"q{i} = {float(value)!r} is outside {joint}'s limits"
                 f" [{float(lo)!r}, {float(hi)!r}]"
             )
     return out
 
 
-def frame_placements(table: TableLike, q: ArrayLike) -> dict[str, Array]:
-    """Every link's pose in ``base_link`` at ``q``: ``{name: T_base_name}``.
+def frame_placements(model: ModelLike, q: ArrayLike) -> dict[str, Array]:
+    """Every link's pose in the base link at ``q``: ``{name: T_base_name}``.
 
-    ``table``: a :class:`Table`, a built-in arm's name or a table file's path; ``q``: ``(n,)``
-    joint values [rad for revolute, m for prismatic joints].  Returns 4×4 poses [m] by link
-    name (``base_link``, ``link1`` …, ``frame1`` … ``frameN``, ``tool0``).  Raises
-    :class:`RobokinError` when ``q`` has the wrong length or is not finite.
+    ``model``: a table, a URDF chain, a chain, a built-in arm's name or a model file's path;
+    ``q``: ``(n,)`` joint values [rad for revolute, m for prismatic joints].  Returns 4×4
+    poses [m] by name: a table's links (``base_link``, ``link1`` …, ``frame1`` …
+    ``frameN``, ``tool0``); a chain's base link, every moving joint's frame (by the joint's
+    name) and its tip.  Raises :class:`RobokinError` when ``q`` has the wrong length or is
+    not finite.
     """
-    table = as_table(table)
-    model, data = _model_of(table)
-    pin.framesForwardKinematics(model, data, check_q(table, q))
+    model = as_model(model)
+    pin_model, data = _model_of(model)
+    pin.framesForwardKinematics(pin_model, data, _model_q(model, check_q(model, q)))
+    kinds = [pin.FrameType.BODY] + [pin.FrameType.JOINT] * (not isinstance(model, Table))
     return {
         frame.name: data.oMf[i].homogeneous.copy()
-        for i, frame in enumerate(model.frames)
-        if frame.type == pin.FrameType.BODY
+        for i, frame in enumerate(pin_model.frames)
+        if frame.type in kinds
     }
 
 
-def fk(table: TableLike, q: ArrayLike) -> Array:
-    """``T_base_tool0``: the 4×4 pose of ``tool0`` in ``base_link`` at ``q`` [m, rad].
+def fk(model: ModelLike, q: ArrayLike) -> Array:
+    """``T_base_tip``: the 4×4 pose of the tip (a table's ``tool0``) in the base link at ``q``.
 
-    ``table``: a table, a built-in arm's name (``"ur5"``) or a table file's path; ``q``:
-    ``(n,)`` joint values [rad for revolute, m for prismatic joints].  Joint values outside
-    the limits are computed all the same, with a ``UserWarning`` naming them.  Returns a new
-    4×4 array.  Raises :class:`RobokinError` when ``q`` has the wrong length or is not finite
-    (:class:`TableError` when the table cannot be loaded).
+    ``model``: a table, a URDF chain, a chain, a built-in arm's name (``"ur5"``) or a model
+    file's path; ``q``: ``(n,)`` joint values [rad for revolute, m for prismatic joints].
+    Joint values outside the limits are computed all the same, with a ``UserWarning``
+    naming them.  Returns a new 4×4 array [m].  Raises :class:`RobokinError` when ``q`` has
+    the wrong length or is not finite (:class:`TableError` when the model cannot be loaded).
     """
-    table = as_table(table)
-    model, data = _model_of(table)
-    for sentence in limit_violations(table, q):
+    model = as_model(model)
+    pin_model, data = _model_of(model)
+    for sentence in limit_violations(model, q):
         warnings.warn(sentence, stacklevel=2)
-    pin.framesForwardKinematics(model, data, check_q(table, q))
-    return data.oMf[model.getFrameId("tool0")].homogeneous.copy()
+    pin.framesForwardKinematics(pin_model, data, _model_q(model, check_q(model, q)))
+    return data.oMf[pin_model.getFrameId(_names(model)[2])].homogeneous.copy()
 
 
 def dh_frames(table: TableLike, q: ArrayLike) -> list[tuple[str, Array]]:
@@ -147,22 +219,23 @@ def dh_frames(table: TableLike, q: ArrayLike) -> list[tuple[str, Array]]:
     return [(name, placements[name]) for name in frame_names(table)]
 
 
-def jacobian(table: TableLike, q: ArrayLike) -> Array:
-    """The 6×n Jacobian of ``tool0``: rows (linear [m], angular [rad]) in ``base_link`` axes.
+def jacobian(model: ModelLike, q: ArrayLike) -> Array:
+    """The 6×n Jacobian of the tip: rows (linear [m], angular [rad]) in base-link axes.
 
-    ``table``: a :class:`Table`, a built-in arm's name or a table file's path; ``q``: ``(n,)``
-    joint values [rad, m].  Returns the ``(6, n)`` array ``[v; ω] = J q̇`` at tool0's origin
-    (Pinocchio's ``LOCAL_WORLD_ALIGNED``).  Raises :class:`RobokinError` when ``q`` has the
-    wrong length or is not finite.
+    ``model``: a table, a URDF chain, a chain, a built-in arm's name or a model file's path;
+    ``q``: ``(n,)`` joint values [rad, m].  Returns the ``(6, n)`` array ``[v; ω] = J q̇`` at
+    the tip's origin (Pinocchio's ``LOCAL_WORLD_ALIGNED``; a mimic joint's column adds to
+    its leader's).  Raises :class:`RobokinError` when ``q`` has the wrong length or is not
+    finite.
     """
-    table = as_table(table)
-    model, data = _model_of(table)
-    q = check_q(table, q)
-    pin.computeJointJacobians(model, data, q)
-    pin.updateFramePlacements(model, data)
-    return pin.getFrameJacobian(
-        model, data, model.getFrameId("tool0"), pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-    ).copy()
+    model = as_model(model)
+    pin_model, data = _model_of(model)
+    pin.computeJointJacobians(pin_model, data, _model_q(model, check_q(model, q)))
+    pin.updateFramePlacements(pin_model, data)
+    J = pin.getFrameJacobian(pin_model, data, pin_model.getFrameId(_names(model)[2]),
+                             pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).copy()  # fmt: skip
+    follow = None if isinstance(model, Table) else chain_of(model).follow
+    return J if follow is None else J @ follow
 
 
 def fk_loop(table: TableLike, Q: Sequence[ArrayLike]) -> Array:

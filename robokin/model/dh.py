@@ -5,10 +5,12 @@ moving about / along ``z_{i-1}``.  Modified DH (Craig): ``A_i = Rx(alpha_{i-1}) 
 Rz(theta_i) Tz(d_i)``, joint i moving about / along ``z_i``; a modified table's row i holds
 ``alpha_{i-1}`` and ``a_{i-1}`` in its ``alpha`` and ``a`` fields, as in Craig's tables.
 
-For a revolute row ``theta_i = q_i + theta``; for a prismatic row ``d_i = q_i + d``.  Either
-way ``A_i = P_i · M_i(q_i) · S_i`` with ``M_i`` the joint's own motion along z and ``P_i``,
-``S_i`` constant: standard DH has ``P_i = I``, modified DH has ``S_i = I``.  The URDF
-generator and the batched kinematics are both built on that split.
+For a revolute row ``theta_i = q_i + theta``; for a prismatic row ``d_i = q_i + d``; a
+*flipped* row (``flip = true``, a joint that turns or slides the other way) takes ``−q_i``
+instead of ``q_i``.  Either way ``A_i = P_i · M_i(q_i) · S_i`` with ``M_i`` the joint's own
+motion along z and ``P_i``, ``S_i`` constant: standard DH has ``P_i = I``, modified DH has
+``S_i = I``.  The URDF generator and the chain (:mod:`robokin.model.chain`) are built on that
+split.
 
 A row may carry a *placement correction* ``C_i = T(x, y, z) · R(roll, pitch, yaw)`` (what a
 calibration with ``--params placement`` fits; README "Calibrating a vendor URDF"): it is
@@ -23,7 +25,6 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from robokin.errors import TableError
 from robokin.model.expr import Expression
@@ -46,7 +47,8 @@ class DHRow:
     [rad] (the joint's offset is in ``theta`` or ``d``); ``lower``, ``upper``: the limits
     [rad or m]; ``effort``, ``velocity``: the URDF limits; ``radius`` [m] of the visual
     (None: the default); ``placement``: the correction ``(x, y, z, roll, pitch, yaw)``
-    [m, rad] before the joint's motion, or None.
+    [m, rad] before the joint's motion, or None; ``flip``: the joint's variable enters as
+    ``−q``.
     """
 
     type: JointType
@@ -60,10 +62,16 @@ class DHRow:
     velocity: float
     radius: float | None
     placement: tuple[float, float, float, float, float, float] | None = None  # x y z r p y
+    flip: bool = False
 
     @property
     def revolute(self) -> bool:
         return self.type == "revolute"
+
+    @property
+    def direction(self) -> float:
+        """``-1.0`` for a flipped joint, else ``1.0``: the sign with which ``q`` enters."""
+        return -1.0 if self.flip else 1.0
 
     def correction(self) -> Array:
         """``C_i``: the placement correction (identity without one)."""
@@ -80,8 +88,9 @@ class Joint:
     the table file [m, rad]; ``limits`` ``(lower, upper)``; ``effort``, ``velocity``,
     ``radius``: optional (None: the defaults); ``placement``: an optional :class:`Offset`
     correction; ``name``: the joint's own name (a URDF's, as ``robokin dh`` keeps it), which
-    may head its measurement column instead of ``qK`` (None: none).  :meth:`evaluate` gives
-    the :class:`DHRow` at parameter values.
+    may head its measurement column instead of ``qK`` (None: none); ``flip``: the joint
+    turns (or slides) the other way, its variable entering as ``−q`` (the URDF axis is
+    ``0 0 -1``).  :meth:`evaluate` gives the :class:`DHRow` at parameter values.
     """
 
     type: JointType
@@ -95,6 +104,7 @@ class Joint:
     radius: Expression | None = None
     placement: Offset | None = None
     name: str | None = None
+    flip: bool = False
 
     def evaluate(self, params: Mapping[str, float]) -> DHRow:
         def value(e: Expression | None, default: float) -> float:
@@ -112,6 +122,7 @@ class Joint:
             velocity=value(self.velocity, DEFAULT_VELOCITY),
             radius=None if self.radius is None else self.radius.evaluate(params),
             placement=None if self.placement is None else self.placement.values(params),
+            flip=self.flip,
         )
 
 
@@ -210,6 +221,15 @@ class Table:
         return replace(self, parameters=merged)
 
     @property
+    def has_flip(self) -> bool:
+        """Whether any joint is flipped (its variable enters as ``−q``)."""
+        return any(joint.flip for joint in self.joints)
+
+    def directions(self) -> Array:
+        """``(n,)``: -1.0 for each flipped joint, 1.0 for the others."""
+        return np.array([-1.0 if joint.flip else 1.0 for joint in self.joints])
+
+    @property
     def has_placement(self) -> bool:
         """Whether any joint carries a placement correction."""
         return any(joint.placement is not None for joint in self.joints)
@@ -239,7 +259,8 @@ class Table:
 
 
 def motion(row: DHRow, q: float) -> Array:
-    """``M_i(q)``: the joint's own motion, about or along its z axis."""
+    """``M_i(q)``: the joint's own motion, about or along its z axis (``q`` as the row
+    takes it: a flipped row's caller passes ``−q``)."""
     return transform(rot_z(q)) if row.revolute else transform(translation=(0.0, 0.0, q))
 
 
@@ -252,7 +273,9 @@ def split(row: DHRow, convention: Convention) -> tuple[Array, Array]:
 
 
 def dh_matrix(row: DHRow, q: float, convention: Convention) -> Array:
-    """``A_i`` written out directly from the convention's formula (no split)."""
+    """``A_i`` written out directly from the convention's formula (no split), at the joint's
+    variable ``q`` (negated for a flipped row)."""
+    q = row.direction * q
     theta = row.theta + (q if row.revolute else 0.0)
     d = row.d + (0.0 if row.revolute else q)
     Rz_Tz = transform(rot_z(theta), (0.0, 0.0, d))  # Rz(theta) Tz(d): they commute
@@ -261,16 +284,6 @@ def dh_matrix(row: DHRow, q: float, convention: Convention) -> Array:
     if convention == "standard":
         return C @ Rz_Tz @ Tx_Rx
     return Tx_Rx @ C @ Rz_Tz
-
-
-def chain(table: Table, q: ArrayLike) -> list[Array]:
-    """``[T_base_frame0, T_base_frame1, …, T_base_frameN, T_base_tool0]`` by direct DH products."""
-    q = np.asarray(q, dtype=float)
-    frames = [table.base_matrix()]
-    for row, qi in zip(table.rows(), q, strict=True):
-        frames.append(frames[-1] @ dh_matrix(row, float(qi), table.convention))
-    frames.append(frames[-1] @ table.tool_matrix())
-    return frames
 
 
 def default_radius(rows: Sequence[DHRow]) -> float:

@@ -267,7 +267,8 @@ def _joint(raw: dict[str, Any], index: int, lines: _Lines, params: dict[str, flo
     def line_of(key: str | None = None) -> int | None:
         return lines.of("joints", index, key)
 
-    _check_keys(raw, (*_JOINT_REQUIRED, *_JOINT_OPTIONAL, "placement", "name"), where, line_of)
+    _check_keys(raw, (*_JOINT_REQUIRED, *_JOINT_OPTIONAL, "placement", "name", "flip"), where,
+                line_of)  # fmt: skip
     for key in _JOINT_REQUIRED:
         if key not in raw:
             raise _fail(f'{where}: missing key "{key}"', line_of())
@@ -302,8 +303,12 @@ def _joint(raw: dict[str, Any], index: int, lines: _Lines, params: dict[str, flo
     name = raw.get("name")
     if name is not None and (problem := joint_name_problem(name, index)) is not None:
         raise _fail(f"{where}: {problem}", line_of("name"), name)
-    return Joint(type=kind, limits=(lower, upper), **fields, **optional, placement=placement,
-                 name=name)  # fmt: skip
+    flip = raw.get("flip", False)
+    if not isinstance(flip, bool):  # TOML's true / false only: "yes" or 1 is a typo
+        raise _fail(f"{where}: flip must be true or false, got {flip!r}", line_of("flip"), flip)
+    return Joint(type=kind, a=fields["a"], alpha=fields["alpha"], d=fields["d"],
+                 theta=fields["theta"], limits=(lower, upper), **optional, placement=placement,
+                 name=name, flip=flip)  # fmt: skip
 
 
 def _check_names(joints: tuple[Joint, ...], lines: _Lines) -> None:
@@ -390,6 +395,8 @@ def table_to_dict(table: Table) -> dict[str, Any]:
             value = getattr(joint, key)
             if value is not None:
                 entry[key] = value.to_toml()
+        if joint.flip:
+            entry["flip"] = True
         if joint.placement is not None:
             entry["placement"] = {
                 "xyz": [e.to_toml() for e in joint.placement.xyz],

@@ -311,10 +311,11 @@ def derive(table: Table, progress: Callable[[int, int], None] | None = None) -> 
         a, alpha, d, theta = (
             to_sympy(getattr(joint, k), params) for k in ("a", "alpha", "d", "theta")
         )
+        value = -qi if joint.flip else qi  # a flipped joint turns (or slides) the other way
         if joint.type == "revolute":
-            theta = qi + theta
+            theta = value + theta
         else:
-            d = qi + d
+            d = value + d
         screw_z = _rot_z(theta) * _translate(0, 0, d)
         screw_x = _translate(a, 0, 0) * _rot_x(alpha)
         Ai = screw_z * screw_x if table.convention == "standard" else screw_x * screw_z

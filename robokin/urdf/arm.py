@@ -22,8 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from robokin.errors import CalibrationError, TableError
+from robokin.model.chain import Chain
 from robokin.model.spatial import Array, matrix_to_rpy
-from robokin.urdf.to_dh import UrdfChain, UrdfJoint, joint_motion, read_chain
+from robokin.urdf.to_dh import UrdfChain, UrdfJoint, read_chain
 
 CONTINUOUS_LIMIT = math.pi  # [rad] the range continuous joints are sampled in
 
@@ -83,27 +84,53 @@ class UrdfArm:
 
     def limits(self) -> tuple[Array, Array]:
         """Lower and upper joint limits [rad, m]; continuous joints get ±π."""
-        lower, upper = [], []
-        for j in self.joints:
-            lo = -CONTINUOUS_LIMIT if j.continuous or j.lower is None else j.lower
-            hi = CONTINUOUS_LIMIT if j.continuous or j.upper is None else j.upper
-            lower.append(lo)
-            upper.append(hi)
-        return np.array(lower, dtype=float), np.array(upper, dtype=float)
+        return _limits(self.joints)
 
     def tip_poses(self, Q: Array) -> Array:
-        """``(N, 4, 4)`` tip poses in the base link, from the corrected origins (a plain
-        product of 4×4 matrices: the reference the tests hold the calibration to)."""
-        out = np.empty((len(Q), 4, 4))
-        M, b = self.chain.mimic_map()
-        for k, q in enumerate(np.asarray(Q, dtype=float)):
-            T = np.eye(4)
-            for joint, value in zip(self.chain.joints, M @ q + b, strict=True):
-                C = self.corrections.get(joint.name)
-                T = T @ joint.fixed if C is None else T @ joint.fixed @ C
-                T = T @ joint_motion(joint.type, joint.axis, float(value))
-            out[k] = T @ self.chain.T_last_tip
-        return out
+        """``(N, 4, 4)`` tip poses in the base link, from the corrected origins
+        (:func:`robokin.fk_batch` of the arm)."""
+        from robokin.kinematics.batch import fk_batch
+
+        return fk_batch(self, Q)
+
+
+def urdf_chain(arm: UrdfArm | UrdfChain) -> Chain:
+    """The :class:`~robokin.model.chain.Chain` of a URDF arm (its corrections folded into
+    the placements, ``origin · C``) or of a URDF chain as read: every moving joint, the
+    followers' values ``follow @ q + shift`` of the independent ones."""
+    chain, corrections = (arm, {}) if isinstance(arm, UrdfChain) else (arm.chain, arm.corrections)
+    placements = np.empty((len(chain.joints), 4, 4))
+    for k, joint in enumerate(chain.joints):
+        C = corrections.get(joint.name)
+        placements[k] = joint.fixed if C is None else joint.fixed @ C
+    follow, shift = chain.mimic_map()
+    mimic = any(joint.mimic is not None for joint in chain.joints)
+    lower, upper = _limits(chain.independent)
+    return Chain(
+        name=chain.name,
+        joint_names=tuple(joint.name for joint in chain.joints),
+        kinds=tuple(joint.type for joint in chain.joints),
+        axes=np.array([joint.axis for joint in chain.joints], dtype=float).reshape(-1, 3),
+        directions=(1.0,) * len(chain.joints),
+        placements=placements,
+        T_last_tip=np.asarray(chain.T_last_tip, dtype=float),
+        lower=lower,
+        upper=upper,
+        follow=follow if mimic else None,
+        shift=shift if mimic else None,
+        base=chain.base,
+        tip=chain.tip,
+        variables=tuple(k for k, j in enumerate(chain.joints) if j.mimic is None) * mimic,
+    )
+
+
+def _limits(joints: tuple[UrdfJoint, ...]) -> tuple[Array, Array]:
+    """Lower and upper limits [rad, m]; continuous joints get ±:data:`CONTINUOUS_LIMIT`."""
+    lower, upper = [], []
+    for j in joints:
+        lower.append(-CONTINUOUS_LIMIT if j.continuous or j.lower is None else j.lower)
+        upper.append(CONTINUOUS_LIMIT if j.continuous or j.upper is None else j.upper)
+    return np.array(lower, dtype=float), np.array(upper, dtype=float)
 
 
 def load_urdf_arm(path: str | Path, base: str | None = None, tip: str | None = None) -> UrdfArm:

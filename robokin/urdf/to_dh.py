@@ -51,9 +51,11 @@ from typing import Any, cast
 import numpy as np
 
 from robokin.errors import TableError
-from robokin.model.dh import Convention, Joint, JointType, Offset, Table, chain
+from robokin.kinematics.batch import fk_batch
+from robokin.model.chain import joint_motion as joint_motion  # the URDF joints' motion
+from robokin.model.dh import Convention, Joint, JointType, Offset, Table
 from robokin.model.expr import Expression
-from robokin.model.spatial import Array, axis_angle, invert, matrix_to_rpy, rot_x, rot_z, transform
+from robokin.model.spatial import Array, invert, matrix_to_rpy, rot_x, rot_z, transform
 from robokin.model.vocabulary import CONVENTIONS
 
 # Far below the 1e-9 m the result is checked against (see the module docstring).
@@ -136,13 +138,12 @@ class UrdfChain:
         return M, b
 
     def tip_pose(self, q: Sequence[float] | Array) -> Array:
-        """``T_base_tip`` at the independent joint values ``q`` [m, rad], straight from the
-        URDF's origins and axes."""
-        M, b = self.mimic_map()
-        T = np.eye(4)
-        for joint, value in zip(self.joints, M @ np.asarray(q, dtype=float) + b, strict=True):
-            T = T @ joint.fixed @ joint_motion(joint.type, joint.axis, float(value))
-        return T @ self.T_last_tip
+        """``T_base_tip`` at the independent joint values ``q`` [m, rad], from the URDF's
+        origins and axes (the chain kernels of :func:`robokin.urdf.arm.urdf_chain`)."""
+        from robokin.kinematics.chain_kernels import chain_poses
+        from robokin.urdf.arm import urdf_chain
+
+        return chain_poses(urdf_chain(self), np.asarray(q, dtype=float)[None])[0]
 
 
 @dataclass(frozen=True)
@@ -153,13 +154,6 @@ class Recovered:
     chain: UrdfChain
     notes: tuple[str, ...] = field(default=())
     max_error: float = 0.0  # [m] largest tool0 error against the URDF at random q
-
-
-def joint_motion(kind: str, axis: Array, q: float) -> Array:
-    """A URDF joint's motion by ``q`` [rad, m] about or along its unit ``axis``."""
-    if kind == "prismatic":
-        return transform(translation=q * axis)
-    return transform(axis_angle(axis, q))
 
 
 # An XML declaration after blank lines, or of a version other than 1.x, which libxml2
@@ -578,14 +572,14 @@ def chain_to_table(chain_: UrdfChain, convention: str = "standard", name: str | 
         source=chain_.source,
     )
     # The tool is whatever the (rounded) table leaves between its frame N and the tip.
-    frameN = chain(table, np.zeros(table.n))[-2]
+    frameN = fk_batch(table, np.zeros((1, table.n)), frames=True)[0, -2]
     table = replace(table, tool=_offset(invert(frameN) @ T_base_tip))
     rng = np.random.default_rng(0)
     error = 0.0
     lower, upper = table.limits()
     for _ in range(samples):
         q = rng.uniform(np.maximum(lower, -math.pi), np.minimum(upper, math.pi))
-        diff = chain(table, q)[-1] - chain_.tip_pose(q)
+        diff = fk_batch(table, q[None])[0] - chain_.tip_pose(q)
         error = max(error, float(np.abs(diff).max()))
     return Recovered(table=table, chain=chain_, notes=tuple(notes), max_error=error)
 

@@ -264,7 +264,7 @@ def _urdf_text(table: Table) -> str:
             f'  <joint name="joint{i}" type="{row.type}">\n'
             f'    <parent link="{parent}"/>\n    <child link="link{i}"/>\n'
             f"    {_origin(P)}\n"
-            '    <axis xyz="0.0 0.0 1.0"/>\n'
+            f'    <axis xyz="0.0 0.0 {"-1.0" if row.flip else "1.0"}"/>\n'
             f'    <limit lower="{_num(row.lower)}" upper="{_num(row.upper)}"'
             f' effort="{_num(row.effort)}" velocity="{_num(row.velocity)}"/>\n'
             "  </joint>\n"

@@ -1,0 +1,246 @@
+"""Which backend runs a batch (compiled numba kernels or numpy), and on how many threads.
+
+``backend=`` (or the environment variable ``ROBOKIN_BACKEND``) is ``"auto"`` (the default),
+``"numba"`` or ``"numpy"``.  Importing numba and loading its cached machine code costs about
+0.4 s once per process, nearly all of it numba's own import and start-up, whatever the
+kernel (a cached kernel then loads in a few milliseconds; docs/benchmarks.md), more than
+numpy takes for a whole one-shot command such as ``robokin calibrate`` on 10⁵ samples
+(docs/benchmarks.md).  So ``"auto"`` rents before it buys: it runs numpy until this process
+has put :data:`LOAD_AFTER` joint-configurations (configurations × joints, about as much numpy
+time as the load costs) through numpy, then loads numba and uses it from then on -- never
+more than about twice the better of the two choices, and deterministic: the same calls in
+the same order switch at the same call.  A process that has loaded the kernels already (a
+call with ``backend="numba"``) runs numba for every batch.  The first process on a machine
+to use a kernel compiles it instead (1–3 s per kernel, once, and again after the kernels'
+file changes, which numba's cache checks: ``cache=True`` keeps the machine code beside the
+module, or under ``NUMBA_CACHE_DIR`` when that is set).
+
+Large batches (from :data:`PARALLEL_MIN` configurations) may be split into contiguous
+slices run on :func:`threads` threads: the numba kernels release the GIL (``nogil=True``),
+so the slices run on separate cores, and the results are the same to the bit as on one
+thread.  Whether that pays depends on the machine: where the other cores are busy, waking a
+thread can take milliseconds, as long as a 10⁵ batch of ``fk_batch`` takes alone.  So unless
+``ROBOKIN_THREADS`` sets the number of threads, a process times its large batches on all
+the cores it may use and on one, by kind of batch and size, and runs the faster way, trying
+the other again every eighth batch.  numpy runs on one thread (its Python between the array
+operations holds the GIL, and two threads were no faster here).
+"""
+
+from __future__ import annotations
+
+import collections
+import importlib
+import itertools
+import logging
+import os
+import statistics
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from types import ModuleType
+
+from robokin.errors import RobokinError
+
+log = logging.getLogger(__name__)
+
+LOAD_AFTER = 6_000_000  # joint-configurations through numpy after which "auto" loads numba
+PARALLEL_MIN = 32768  # configurations from which a numba batch is split across threads
+BACKENDS = ("auto", "numba", "numpy")
+BACKEND_ENV = "ROBOKIN_BACKEND"
+THREADS_ENV = "ROBOKIN_THREADS"
+
+_kernels: ModuleType | None = None
+_kernels_error: str | None = None  # why numba could not be imported, once it was tried
+# The calibration's kernels (joint_trig, tool_positions, the residuals' normal equations) are
+# about as fast in numpy as compiled: at 10⁶ samples numba saves 0.15 s of a 0.6 s fit, less
+# than loading it costs (docs/benchmarks.md), so their numpy work counts a fifth.
+FIT_WEIGHT = 0.2
+_numpy_work = 0.0  # joint-configurations this process has run through numpy under "auto"
+_pool: tuple[ThreadPoolExecutor, int] | None = None  # the helper threads, how many
+# [s] per configuration of the last large batches, by (kind, size class, threads)
+_paces: dict[tuple[object, int, int], collections.deque[float]] = {}
+_large_batches = 0  # large batches whose threads were chosen by measurement
+
+
+def _numba_kernels() -> ModuleType | None:
+    """The compiled kernels, or None when numba cannot be imported (said once, at debug)."""
+    global _kernels, _kernels_error
+    if _kernels is None and _kernels_error is None:
+        try:
+            _kernels = importlib.import_module("robokin.kinematics._numba")
+        except ImportError as exc:
+            log.debug("numba is not available (%s): batched kinematics use numpy", exc)
+            _kernels_error = str(exc) or type(exc).__name__
+    return _kernels
+
+
+def _compiled() -> ModuleType:
+    """The compiled kernels, once :func:`resolve_backend` has chosen ``"numba"`` (it loads
+    them, and chooses numba only when they load)."""
+    kernels = _numba_kernels()
+    if kernels is None:
+        raise RobokinError(f"numba is not available ({_kernels_error})")
+    return kernels
+
+
+def numba_available() -> bool:
+    """Whether the compiled backend can run (imports numba on the first call)."""
+    return _numba_kernels() is not None
+
+
+def numba_loaded() -> bool:
+    """Whether this process has loaded the compiled kernels (without loading them)."""
+    return _kernels is not None
+
+
+def resolve_backend(
+    backend: str | None = None, n: int | None = None, joints: int = 1, weight: float = 1.0
+) -> str:
+    """The backend that runs a batch of ``n`` configurations: ``"numba"`` or ``"numpy"``.
+
+    ``backend`` None reads ``ROBOKIN_BACKEND`` (default ``"auto"``).  Under ``"auto"``, a
+    batch that goes to numpy counts ``weight × n × joints`` towards :data:`LOAD_AFTER`
+    (module docstring): ``weight`` is what numba would save of that batch's numpy time,
+    relative to ``fk_batch`` (:data:`FIT_WEIGHT` for the calibration's kernels), and
+    ``"auto"`` runs numpy when numba cannot be imported.  Raises
+    :class:`RobokinError` for a name not in :data:`BACKENDS`, and for ``"numba"`` when numba
+    cannot be imported.
+    """
+    global _numpy_work
+    source = "backend"
+    if backend is None:
+        backend, source = os.environ.get(BACKEND_ENV, "") or "auto", BACKEND_ENV
+    if backend not in BACKENDS:
+        raise RobokinError(
+            f"{source} must be one of {', '.join(BACKENDS)}, got {backend!r}", value=backend
+        )
+    if backend == "numpy":
+        return "numpy"
+    if backend == "auto" and _kernels is None and _numpy_work < LOAD_AFTER:
+        _numpy_work += (n or 0) * joints * weight
+        return "numpy"
+    if _numba_kernels() is not None:
+        return "numba"
+    if backend == "numba":
+        raise RobokinError(
+            f"{source} is 'numba' but numba cannot be imported ({_kernels_error}); install"
+            " numba, or choose auto or numpy",
+            value=backend,
+        )
+    return "numpy"
+
+
+def threads() -> int:
+    """Threads for a large numba batch: ``ROBOKIN_THREADS``, else the cores this process
+    may use.  Raises :class:`RobokinError` when the variable is not a positive integer."""
+    text = os.environ.get(THREADS_ENV, "")
+    if text:
+        try:
+            count = int(text)
+        except ValueError:
+            count = 0
+        if count < 1:
+            raise RobokinError(f"{THREADS_ENV} must be a positive integer, got {text!r}",
+                               value=text)  # fmt: skip
+        return count
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _thread_count(N: int, key: object) -> int:
+    """Threads for a batch of ``N`` configurations of kind ``key``: one below
+    :data:`PARALLEL_MIN`; ``ROBOKIN_THREADS`` when it is set; else all the cores or one,
+    whichever this process has measured the faster for batches of that kind and size (each
+    tried first, the slower one again every eighth batch)."""
+    if N < PARALLEL_MIN:
+        return 1
+    count = threads()
+    if count <= 1 or os.environ.get(THREADS_ENV):
+        return count
+    global _large_batches
+    _large_batches += 1
+    times = [_paces.get((key, N.bit_length(), c)) for c in (count, 1)]
+    if times[0] is None or times[1] is None:
+        return count if times[0] is None else 1
+    faster, slower = (
+        (count, 1) if statistics.median(times[0]) <= statistics.median(times[1]) else (1, count)
+    )
+    return slower if _large_batches % 8 == 0 else faster
+
+
+_SLICES = 16  # slices of a large batch (fewer when each would be under PARALLEL_MIN / 8)
+
+
+def _in_slices(N: int, run: Callable[[int, int], object], key: object = None) -> None:
+    """``run(start, stop)`` over ``range(N)``: one call, or contiguous slices on threads.
+
+    A large batch is cut into :data:`_SLICES` slices, which the calling thread and
+    ``threads() - 1`` pool threads take in turn from one queue: on a shared machine one
+    thread may be descheduled, and the others then take its share instead of waiting for it.
+    ``key`` names the kind of work, for :func:`_thread_count`'s measurements.
+    """
+    count = _thread_count(N, key)
+    start = time.perf_counter()
+    _run_slices(N, run, count)
+    if N >= PARALLEL_MIN:
+        paces = _paces.setdefault((key, N.bit_length(), count), collections.deque(maxlen=5))
+        paces.append((time.perf_counter() - start) / N)
+
+
+def _run_slices(N: int, run: Callable[[int, int], object], count: int) -> None:
+    if N < PARALLEL_MIN:
+        run(0, N)
+        return
+    # The same slices whatever the thread count, so that a result summed slice by slice
+    # (a Gram, a blocked QR) has the same bits on one thread as on several
+    step = max(PARALLEL_MIN // 8, -(-N // _SLICES))
+    slices = list(itertools.pairwise([*range(0, N, step), N]))
+    if count <= 1:
+        for a, b in slices:
+            run(a, b)
+        return
+    global _pool
+    if _pool is None or _pool[1] < count - 1:
+        if _pool is not None:
+            _pool[0].shutdown(wait=False)  # its threads end once idle
+        _pool = ThreadPoolExecutor(count - 1, thread_name_prefix="robokin-batch"), count - 1
+    # a C iterator: each next() is atomic under the GIL, so the threads share it safely
+    queue = iter(slices)
+
+    def take_turns() -> None:
+        for a, b in queue:
+            run(a, b)
+
+    helpers = [_pool[0].submit(take_turns) for _ in range(count - 1)]
+    failure: BaseException | None = None
+    own_failed = False
+    try:
+        take_turns()
+    except BaseException:
+        own_failed = True
+        raise
+    finally:
+        for helper in helpers:
+            # a helper not started yet (on a busy machine a thread can take milliseconds to
+            # wake) has nothing left to do; the running ones are all waited for, so that no
+            # slice still writes into the caller's arrays once this returns or raises: first
+            # yielding the core for a moment (a slice that is about to end is not worth
+            # sleeping for: waking would take as long again), then blocking
+            if not helper.cancel():
+                deadline = time.perf_counter() + 0.002
+                while not helper.done() and time.perf_counter() < deadline:
+                    os.sched_yield()
+                error = helper.exception()  # blocks until the helper is done
+                if failure is None and error is not None:
+                    failure = error
+        if failure is not None and not own_failed:
+            raise failure  # a helper's slice failed (the caller's own error goes first)
+
+
+def compiled_chain() -> ModuleType:
+    """The general chain's compiled kernel (:mod:`robokin.kinematics._numba_chain`), once
+    :func:`resolve_backend` has chosen ``"numba"``."""
+    _compiled()  # numba imports (or the reason it does not is raised)
+    return importlib.import_module("robokin.kinematics._numba_chain")
