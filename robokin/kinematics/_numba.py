@@ -20,7 +20,7 @@ on several threads at once, each writing its own rows of the outputs.
 ``cache=True`` stores the machine code beside this file (or under ``NUMBA_CACHE_DIR``), so
 only the first process that uses a kernel pays for compiling it.  :mod:`robokin.kinematics.batch`
 calls every kernel with float64 C-contiguous writeable arrays (the rows as one ``(n, 8)``
-array, see ``batch._DHArrays``) and a bool convention flag, so each kernel compiles to exactly
+array, see ``_numpy_dh._DHArrays``) and a bool convention flag, so each kernel compiles to exactly
 one specialisation.
 """
 

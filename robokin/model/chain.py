@@ -153,9 +153,14 @@ _cache: dict[int, tuple[weakref.ref[object], Chain]] = {}  # by id(model), while
 
 
 def chain_of(model: Table | UrdfArm | Chain) -> Chain:
-    """The chain of any model: a :class:`Chain` itself, a table's (:func:`table_chain`) or a
-    URDF arm's (:func:`robokin.urdf.arm.urdf_chain`, corrections included), kept while the
-    model (a frozen value) lives."""
+    """The :class:`Chain` of any model, the one value every part reads.
+
+    ``model``: a :class:`Chain` (returned as it is), a :class:`~robokin.model.dh.Table`
+    (:func:`table_chain`) or a URDF chain from :func:`robokin.load`
+    (:func:`robokin.urdf.arm.urdf_chain`, placement corrections included).  Returns the
+    chain, the same value for the same model while the model (a frozen value) lives.
+    Raises :class:`robokin.ExpressionError` when a table's expression cannot be evaluated.
+    """
     if isinstance(model, Chain):
         return model
     hit = _cache.get(id(model))
