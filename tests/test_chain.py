@@ -298,3 +298,40 @@ def test_a_calibration_of_a_flipped_arm_recovers_its_lengths() -> None:
     data = simulate(table, 200, 1e-5, {"l1": 0.43}, seed=3)
     result = calibrate(table, data)
     assert {p.name: p.estimate for p in result.params}["l1"] == pytest.approx(0.43, abs=1e-4)
+
+
+# A URDF arm's corrections are what its calibration fits: its step chain starts from the
+# file's own origins, without them
+@pytest.mark.parametrize("kind", [k for k in MODELS if k not in ("chain", "lift corrected")])
+def test_the_calibrations_step_chain_is_the_chain(kind: str, tmp_path: Path) -> None:
+    # the calibration's own model (elementary steps, for its parameter Jacobians) is a second
+    # representation of the arm: held equal to the chain here
+    from robokin.calibration.chain_model import ParameterModel
+    from robokin.kinematics.serial import evaluate
+
+    model = MODELS[kind](tmp_path)
+    assert not isinstance(model, Chain)
+    Q = _configurations(chain_of(model), 10, seed=9)
+    steps = ParameterModel(model, [])
+    tool = evaluate(steps.chain, steps.values(None)[0], Q, tool=True).tool
+    np.testing.assert_allclose(tool, fk_batch(model, Q), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "kind",  # the lift's nine joints take sympy about 20 s
+    ["ur5 urdf", pytest.param("lift (mimic)", marks=pytest.mark.slow), "flipped corrected"],
+)
+def test_the_symbolic_fk_of_a_chain_is_its_kinematics(kind: str, tmp_path: Path) -> None:
+    import sympy as sp
+
+    from robokin.symbolic.chain import derive_chain, report_chain
+
+    chain = chain_of(MODELS[kind](tmp_path))
+    symbolic = derive_chain(chain)
+    for q in _configurations(chain, 3, seed=11):
+        T = np.array(symbolic.T.xreplace(dict(zip(symbolic.q, q, strict=True))).evalf(),
+                     dtype=float)  # fmt: skip
+        np.testing.assert_allclose(T, chain_poses(chain, q[None])[0], rtol=0, atol=1e-12)
+    text = report_chain(symbolic, frames=True)
+    assert text.count(f"T_{chain.base}_") == chain.moving + 1
+    assert all(isinstance(s, sp.Symbol) for s in symbolic.q) and len(symbolic.q) == chain.n

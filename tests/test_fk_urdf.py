@@ -72,7 +72,7 @@ def test_fk_of_a_urdf_prints_the_chain_and_its_base(capsys) -> None:
     ("args", "message"),
     [
         (["1", "2"], "the chain of {urdf} has 6 moving joints (shoulder_pan_joint,"),
-        (["--symbolic"], "--symbolic, --latex and --check take a DH table; {urdf} is a URDF"),
+        (["--check", "T.txt"], "--check takes a DH table; {urdf} is a URDF"),
         (["0"] * 6 + ["--tip", "no_such_link"], "{urdf}: --tip: no link 'no_such_link'"),
     ],
 )
@@ -82,6 +82,29 @@ def test_fk_of_a_urdf_refuses_in_one_line(capsys, args, message) -> None:
     lines = err.splitlines()
     assert len(lines) == 1 and lines[0].startswith("robokin: error: "), err
     assert message.format(urdf=UR5) in lines[0], err
+
+
+def test_symbolic_fk_of_a_urdf_is_its_chain_with_the_origins_as_numbers(capsys) -> None:
+    import re
+
+    import sympy as sp
+
+    status, out, _ = run(capsys, "fk", UR5, "--symbolic", "--frames")
+    assert status == 0
+    lines = out.splitlines()
+    assert lines[0].startswith("# ur5 (URDF chain world → tool0): q1 = shoulder_pan_joint,")
+    assert sum(line.startswith("T_world_") for line in lines) == 7  # six joints and the tip
+    # the printed tip, in c1, s234, …, at Q: the pose computed by hand
+    values = np.array(Q, dtype=float)
+    names = {}
+    for digits in ("1", "2", "3", "4", "5", "6", "23", "234"):
+        angle = sum(values[int(d) - 1] for d in digits)
+        names[sp.Symbol(f"c{digits}")] = np.cos(angle)
+        names[sp.Symbol(f"s{digits}")] = np.sin(angle)
+    start = lines.index("T_world_tool0 =")
+    rows = [[float(sp.sympify(e).subs(names)) for e in re.split(r" {2,}", line.strip(" []"))]
+            for line in lines[start + 1 : start + 5]]  # fmt: skip
+    np.testing.assert_allclose(rows, _by_hand("world", "tool0", Q), rtol=0, atol=1e-12)
 
 
 def test_base_and_tip_are_for_urdfs_only(capsys) -> None:

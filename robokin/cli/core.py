@@ -101,10 +101,10 @@ def run_fk(args: argparse.Namespace) -> int:
 
     urdf = is_urdf(args.arm)
     if args.symbolic or args.latex or args.check is not None:
-        if urdf:
+        if urdf and args.check is not None:
             raise UsageError(
-                f"robokin fk: --symbolic, --latex and --check take a DH table; {args.arm} is a"
-                " URDF (robokin dh FILE.urdf -o TABLE.toml gives its table)"
+                f"robokin fk: --check takes a DH table; {args.arm} is a URDF"
+                " (robokin dh FILE.urdf -o TABLE.toml gives its table)"
             )
         from robokin.cli.symbolic import run_fk_symbolic  # imports sympy, so only here
 

@@ -27,6 +27,10 @@ def run_fk_symbolic(args: argparse.Namespace) -> int:
         raise UsageError(f"robokin fk: {mode} takes no joint values (q1 … qN stay symbols)")
     if args.json:
         raise UsageError(f"robokin fk: --json does not combine with {mode}")
+    from robokin.api import is_urdf
+
+    if is_urdf(args.arm):
+        return _run_urdf(args)
     from robokin.model.tables import load_table
     from robokin.symbolic.check import check, format_check, read_matrix
     from robokin.symbolic.derivation import derive, report, symbols
@@ -40,6 +44,18 @@ def run_fk_symbolic(args: argparse.Namespace) -> int:
         sys.stdout.write(format_check(result, fk))
         return 0 if result.ok else 1
     sys.stdout.write(report(fk, frames=args.frames, latex=args.latex))
+    return 0
+
+
+def _run_urdf(args: argparse.Namespace) -> int:
+    """``robokin fk ROBOT.urdf --symbolic``: the chain's tip (``--frames``: every moving
+    joint's frame too) in its base link, the file's origins as numbers."""
+    from robokin.api import load
+    from robokin.model.chain import chain_of
+    from robokin.symbolic.chain import derive_chain, report_chain
+
+    fk = derive_chain(chain_of(load(args.arm, args.base, args.tip)))
+    sys.stdout.write(report_chain(fk, frames=args.frames, latex=args.latex))
     return 0
 
 

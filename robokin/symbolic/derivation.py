@@ -18,7 +18,7 @@ import math
 import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any, Protocol, cast
 
 import numpy as np
 import sympy as sp
@@ -182,6 +182,33 @@ def simplify(expr: sp.Expr) -> sp.Expr:
     return min((folded, rationalised), key=sp.count_ops)
 
 
+def short_names(q: Sequence[sp.Symbol], expr: sp.Expr) -> sp.Expr:
+    """``expr`` with cos/sin of sums of the joint variables ``q`` written c1, s23, …"""
+    index = {symbol: i for i, symbol in enumerate(q, start=1)}
+
+    def joints(arg: sp.Expr) -> list[int] | None:
+        terms = arg.args if arg.is_Add else (arg,)
+        found = [index[term] for term in terms if term in index]
+        if len(found) != len(terms) or len(set(found)) != len(found):
+            return None
+        return sorted(found)
+
+    def rename(e: sp.Expr) -> sp.Expr:
+        found = joints(e.args[0])
+        if found is None:
+            return e
+        letter = "c" if isinstance(e, sp.cos) else "s"
+        return sp.Symbol(letter + _suffix(found), real=True)
+
+    return sp.factor_terms(expr.replace(lambda e: isinstance(e, sp.cos | sp.sin), rename))
+
+
+class Shortens(Protocol):
+    """What formats a matrix: its joint variables' short names (c1, s23)."""
+
+    def short(self, expr: sp.Expr) -> sp.Expr: ...
+
+
 @dataclass(frozen=True)
 class Symbols:
     """The symbols of a table: joint variables ``q1 … qN`` and its named parameters."""
@@ -192,23 +219,7 @@ class Symbols:
 
     def short(self, expr: sp.Expr) -> sp.Expr:
         """``expr`` with cos/sin of sums of joint variables written c1, s23, …"""
-        index = {symbol: i for i, symbol in enumerate(self.q, start=1)}
-
-        def joints(arg: sp.Expr) -> list[int] | None:
-            terms = arg.args if arg.is_Add else (arg,)
-            found = [index[term] for term in terms if term in index]
-            if len(found) != len(terms) or len(set(found)) != len(found):
-                return None
-            return sorted(found)
-
-        def rename(e: sp.Expr) -> sp.Expr:
-            found = joints(e.args[0])
-            if found is None:
-                return e
-            letter = "c" if isinstance(e, sp.cos) else "s"
-            return sp.Symbol(letter + _suffix(found), real=True)
-
-        return sp.factor_terms(expr.replace(lambda e: isinstance(e, sp.cos | sp.sin), rename))
+        return short_names(self.q, expr)
 
     def names(self) -> dict[str, sp.Expr]:
         """What a name in a user's matrix means: parameters and joint variables."""
@@ -352,7 +363,7 @@ def text(expr: sp.Expr) -> str:
     return sp.sstr(expr, full_prec=False)
 
 
-def _entries(matrix: sp.Matrix, fk: SymbolicFK, latex: bool) -> list[list[str]]:
+def _entries(matrix: sp.Matrix, fk: Shortens, latex: bool) -> list[list[str]]:
     out = []
     for r in range(matrix.rows):
         row = []
@@ -363,7 +374,7 @@ def _entries(matrix: sp.Matrix, fk: SymbolicFK, latex: bool) -> list[list[str]]:
     return out
 
 
-def format_matrix(label: str, matrix: sp.Matrix, fk: SymbolicFK, latex: bool = False) -> str:
+def format_matrix(label: str, matrix: sp.Matrix, fk: Shortens, latex: bool = False) -> str:
     """``label = matrix`` as aligned text or as a LaTeX ``bmatrix``."""
     rows = _entries(matrix, fk, latex)
     if latex:
