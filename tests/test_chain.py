@@ -335,3 +335,24 @@ def test_the_symbolic_fk_of_a_chain_is_its_kinematics(kind: str, tmp_path: Path)
     text = report_chain(symbolic, frames=True)
     assert text.count(f"T_{chain.base}_") == chain.moving + 1
     assert all(isinstance(s, sp.Symbol) for s in symbolic.q) and len(symbolic.q) == chain.n
+
+
+@pytest.mark.parametrize("kind", ["lift corrected", "chain", "ur5 urdf"])
+def test_ik_takes_any_model_and_reaches_its_poses(kind: str, tmp_path: Path) -> None:
+    model = MODELS[kind](tmp_path)
+    chain = chain_of(model)
+    truth = _configurations(chain, 6, seed=13) * 0.8
+    targets = fk_batch(model, truth)
+    result = robokin.ik(model, targets)
+    assert result.converged.all() and result.joint_names == chain.variable_names
+    np.testing.assert_allclose(fk_batch(model, result.q), targets, rtol=0, atol=1e-8)
+
+
+def test_the_kernels_never_import_the_calibration() -> None:
+    import ast
+
+    for path in sorted((ROOT / "robokin" / "kinematics").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])  # fmt: skip
+            assert not any(n.startswith("robokin.calibration") for n in names), path.name

@@ -18,15 +18,19 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from robokin.errors import RobokinError, TableError
-from robokin.model.chain import Chain, table_chain
+from robokin.model.chain import Chain, chain_of
 from robokin.model.dh import Table
 from robokin.model.spatial import Array, BoolArray
 from robokin.urdf.check import pinocchio_model
+
+if TYPE_CHECKING:
+    from robokin.urdf.arm import UrdfArm
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,9 +123,19 @@ def arm_from_table(table: Table) -> Arm:
     """The chain of a DH table, with Pinocchio's model of its URDF (tip ``tool0``)."""
     from robokin.kinematics.reference import build_model
 
-    model, chain = build_model(table), table_chain(table)
+    model, chain = build_model(table), chain_of(table)
     _check_model(table.name, model, chain)
     return Arm(table.name, model, chain, np.eye(4), table)
+
+
+def arm_from_chain(chain: Chain) -> Arm:
+    """Any chain (a URDF arm's with its placement corrections), with Pinocchio's model of
+    the chain itself (:func:`robokin.kinematics.reference.chain_model`)."""
+    from robokin.kinematics.reference import chain_model
+
+    model = chain_model(chain)
+    _check_model(chain.name, model, chain)
+    return Arm(chain.name, model, chain, np.eye(4))
 
 
 def _revolute_xml(path: Path, continuous: list[str]) -> str:
@@ -177,13 +191,18 @@ def joint_frames(arm: Arm, q: Array) -> list[tuple[str, Array]]:
 
 
 def load_arm(
-    model: Table | Arm | str | Path, base: str | None = None, tip: str | None = None
+    model: Table | UrdfArm | Chain | Arm | str | Path,
+    base: str | None = None,
+    tip: str | None = None,
 ) -> Arm:
-    """An :class:`Arm` from a table, a built-in arm name, a table file or a ``.urdf`` file."""
+    """An :class:`Arm` from a table, a URDF arm (:func:`robokin.load`), a chain, a built-in
+    arm name, a table file or a ``.urdf`` file."""
     if isinstance(model, Arm):
         return model
     if isinstance(model, Table):
         return arm_from_table(model)
+    if not isinstance(model, str | Path):
+        return arm_from_chain(chain_of(model))
     from robokin.api import is_urdf
 
     if is_urdf(model):

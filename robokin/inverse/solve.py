@@ -35,7 +35,7 @@ import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
@@ -46,6 +46,10 @@ from robokin.inverse.arm import Arm, load_arm
 from robokin.kinematics.chain_kernels import chain_kinematics
 from robokin.model.dh import Table
 from robokin.model.spatial import Array, BoolArray, IntArray, invert, rpy_to_matrix
+
+if TYPE_CHECKING:
+    from robokin.model.chain import Chain
+    from robokin.urdf.arm import UrdfArm
 
 log = logging.getLogger(__name__)
 
@@ -345,7 +349,7 @@ def _errors(problem: _Problem, q: Array) -> tuple[Array, Array | None]:
 
 
 def ik(
-    model: Table | Arm | str | Path,
+    model: Table | UrdfArm | Chain | Arm | str | Path,
     targets: ArrayLike,
     start: ArrayLike | None = None,
     frames: Frames | Mapping[str, Any] | str | Path | None = None,
@@ -359,7 +363,8 @@ def ik(
 ) -> IKResult:
     """Solve inverse kinematics for every target (see the module docstring).
 
-    ``model``: a table, a built-in arm name, a table file or a ``.urdf`` file (its chain from
+    ``model``: a table, a URDF arm or a chain (:func:`robokin.load`, placement corrections
+    included), a built-in arm name, a table file or a ``.urdf`` file (its chain from
     ``base`` to ``tip``).  ``targets``: see :func:`as_targets`; in the chain's base link, or
     with ``frames`` in the instrument frame (the marker is then driven to them).  ``start``:
     joint values ``(n,)`` or ``(N, n)`` [rad, m], clipped into the limits; default the middle

@@ -47,6 +47,12 @@ def _shared_model(table: Table) -> pin.Model:
     return pin.buildModelFromXML(to_urdf(table))
 
 
+def chain_model(chain: Chain) -> pin.Model:
+    """A new ``pinocchio.Model`` of a chain (yours to change): its moving joints by name,
+    a frame for the base link and one for the tip."""
+    return pin.Model(_chain_model(chain))
+
+
 @functools.lru_cache(maxsize=64)
 def _chain_model(chain: Chain) -> pin.Model:
     """Pinocchio's model of a chain (kept while cached; a chain hashes by identity): its
