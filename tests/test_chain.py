@@ -353,6 +353,10 @@ def test_the_kernels_never_import_the_calibration() -> None:
 
     for path in sorted((ROOT / "robokin" / "kinematics").glob("*.py")):
         for node in ast.walk(ast.parse(path.read_text())):
-            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
-                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])  # fmt: skip
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                names = [node.module or ""]
+            else:
+                continue
             assert not any(n.startswith("robokin.calibration") for n in names), path.name
