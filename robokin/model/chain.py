@@ -33,7 +33,7 @@ if TYPE_CHECKING:
 _Z = np.array([0.0, 0.0, 1.0])
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False)  # arrays: a chain is itself (by identity), not its bytes
 class Chain:
     """A serial chain of revolute and prismatic joints (see the module docstring).
 
@@ -108,10 +108,6 @@ class Chain:
         placements = self.placements.copy()
         placements[0] = np.asarray(T_root_base, dtype=float) @ placements[0]
         return replace(self, placements=placements)
-
-    def motion(self, k: int, value: float) -> Array:
-        """Moving joint ``k``'s own motion by ``value`` [rad, m], in its frame."""
-        return joint_motion(self.kinds[k], self.signed_axes[k], value)
 
 
 def joint_motion(kind: str, axis: Array, q: float) -> Array:
