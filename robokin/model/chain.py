@@ -152,8 +152,8 @@ def chain_of(model: Table | UrdfArm | Chain) -> Chain:
     """The :class:`Chain` of any model, the one value every part reads.
 
     ``model``: a :class:`Chain` (returned as it is), a :class:`~robokin.model.dh.Table`
-    (:func:`table_chain`) or a URDF chain from :func:`robokin.load`
-    (:func:`robokin.urdf.arm.urdf_chain`, placement corrections included).  Returns the
+    (:func:`table_chain`) or a URDF chain from :func:`robokin.load` (its ``to_chain()``:
+    :func:`robokin.urdf.arm.urdf_chain`, placement corrections included).  Returns the
     chain, the same value for the same model while the model (a frozen value) lives.
     Raises :class:`robokin.ExpressionError` when a table's expression cannot be evaluated.
     """
@@ -162,12 +162,7 @@ def chain_of(model: Table | UrdfArm | Chain) -> Chain:
     hit = _cache.get(id(model))
     if hit is not None and hit[0]() is model:
         return hit[1]
-    if isinstance(model, Table):
-        chain = table_chain(model)
-    else:
-        from robokin.urdf.arm import urdf_chain
-
-        chain = urdf_chain(model)
+    chain = table_chain(model) if isinstance(model, Table) else model.to_chain()
     if len(_cache) >= 64:
         _cache.clear()
     _cache[id(model)] = (weakref.ref(model), chain)

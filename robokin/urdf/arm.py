@@ -86,6 +86,11 @@ class UrdfArm:
         """Lower and upper joint limits [rad, m]; continuous joints get ±π."""
         return _limits(self.joints)
 
+    def to_chain(self) -> Chain:
+        """The arm's :class:`~robokin.model.chain.Chain` (:func:`urdf_chain`); use
+        :func:`robokin.chain_of`, which keeps it while the arm lives."""
+        return urdf_chain(self)
+
     def tip_poses(self, Q: Array) -> Array:
         """``(N, 4, 4)`` tip poses in the base link, from the corrected origins
         (:func:`robokin.fk_batch` of the arm)."""
