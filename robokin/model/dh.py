@@ -20,6 +20,7 @@ tilt between parallel axes stays a small number.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
@@ -220,7 +221,7 @@ class Table:
         merged = tuple((name, float(values.get(name, v))) for name, v in self.parameters)
         return replace(self, parameters=merged)
 
-    @property
+    @functools.cached_property  # asked by every batched call: kept with the (frozen) table
     def has_flip(self) -> bool:
         """Whether any joint is flipped (its variable enters as ``−q``)."""
         return any(joint.flip for joint in self.joints)
