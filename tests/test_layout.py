@@ -37,23 +37,15 @@ TOP_LIMIT = 16  # entries at the top of robokin/ (files and folders)
 MODULE_LIMIT = 500  # lines of a module
 FUNCTION_LIMIT = 60  # lines of a function's body
 
-# The allowances: offender -> the work that removes it.
-KNOWN_TOP_OVER = 0  # entries above TOP_LIMIT (none today: the top holds exactly 16)
+# The allowances: offender -> why it stays.  Empty: every rule holds (a new offender fails;
+# an entry here must say why the rule does not fit, and goes when it is fixed).
+KNOWN_TOP_OVER = 0  # entries above TOP_LIMIT
 KNOWN_CYCLES: dict[str, str] = {}
 KNOWN_PRIVATE_OF_CALIBRATION: dict[str, str] = {}  # from robokin.inverse and robokin.plan
-KNOWN_PRIVATE_OF_SIBLINGS = {
-    "robokin.calibration.residuals -> robokin.kinematics.batch._in_slices": "the chain work",
-}
-KNOWN_KINEMATICS_ON_CALIBRATION = {
-    "robokin.kinematics.batch -> robokin.calibration.chain_model": "the chain work"
-    " (kinematics/batch._fk_corrected)",
-}
-KNOWN_LONG_MODULES = {
-    "robokin/kinematics/batch.py": "the chain work",
-}
-KNOWN_LONG_FUNCTIONS = {
-    "robokin/inverse/_numba.py::chain": "the chain work",
-}
+KNOWN_PRIVATE_OF_SIBLINGS: dict[str, str] = {}
+KNOWN_KINEMATICS_ON_CALIBRATION: dict[str, str] = {}
+KNOWN_LONG_MODULES: dict[str, str] = {}
+KNOWN_LONG_FUNCTIONS: dict[str, str] = {}
 
 
 def _module_name(path: Path) -> str:

@@ -18,7 +18,7 @@ from robokin.calibration.chain_model import ParameterModel
 from robokin.calibration.least_squares import Normal
 from robokin.calibration.prior import Prior
 from robokin.io.measurements import Measurements
-from robokin.kinematics.batch import PointResiduals, _in_slices, joint_trig, tool_positions
+from robokin.kinematics.batch import PointResiduals, in_slices, joint_trig, tool_positions
 from robokin.kinematics.serial import evaluate
 from robokin.model.dh import Table
 from robokin.model.spatial import Array, BoolArray, log_jacobian_inverse, rotation_log
@@ -191,7 +191,7 @@ class Residuals:
                     A = A.reshape(stop - start, -1, P + 1)[keep[start:stop]].reshape(-1, P + 1)
                 blocks[start] = _r(A)
 
-        _in_slices(N, run)
+        in_slices(N, run)
         stacked = np.vstack([blocks[a] for a in sorted(blocks)])  # in order: deterministic
         if self.w_pos == 1.0 and not rotations:
             self._errors = (v.tobytes(), out)

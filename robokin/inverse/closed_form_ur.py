@@ -280,16 +280,18 @@ def nearest(S: Array, start: Array, lower: Array, upper: Array) -> Array:
 
 def _chain_table(arm: Arm) -> Table | None:
     """The DH table of a URDF arm's chain (from its root), as ``robokin dh`` recovers it."""
-    from robokin.urdf.to_dh import UrdfChain, UrdfJoint, chain_to_table
+    from robokin.urdf.read import UrdfChain, UrdfJoint
+    from robokin.urdf.to_dh import chain_to_table
 
     T, joints = np.eye(4), []
     for i, name in enumerate(arm.joint_names):
-        T = T @ arm.placements[i]
+        T = T @ arm.chain.placements[i]
         joints.append(
             UrdfJoint(name=name, type="revolute" if arm.revolute[i] else "prismatic",
-                      point=T[:3, 3].copy(), direction=T[:3, :3] @ arm.axes[i],
-                      fixed=arm.placements[i], axis=arm.axes[i], lower=float(arm.lower[i]),
-                      upper=float(arm.upper[i]), effort=None, velocity=None)
+                      point=T[:3, 3].copy(), direction=T[:3, :3] @ arm.chain.signed_axes[i],
+                      fixed=arm.chain.placements[i], axis=arm.chain.signed_axes[i],
+                      lower=float(arm.lower[i]), upper=float(arm.upper[i]), effort=None,
+                      velocity=None)
         )  # fmt: skip
     chain = UrdfChain(arm.name, "root", arm.tip, tuple(joints), arm.T_last_tip)
     try:
@@ -301,7 +303,7 @@ def _chain_table(arm: Arm) -> Table | None:
 def arm_geometry(arm: Arm) -> URGeometry | None:
     """The UR geometry of ``arm`` (``exact`` for a table that has it) or the nominal one of an
     arm close to it, in the model's root frame; None for any other arm."""
-    if arm.n != 6 or not arm.revolute.all() or arm.follow is not None:
+    if arm.n != 6 or not arm.revolute.all() or arm.chain.follow is not None:
         return None
     if arm.table is not None:
         return geometry(arm.table, near=True)

@@ -36,17 +36,22 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from robokin.errors import RobokinError
-from robokin.inverse.arm import Arm, chain_kinematics, load_arm
+from robokin.inverse.arm import Arm, load_arm
 from robokin.inverse.frames import Frames, frames_from_mapping, read_frames
+from robokin.kinematics.chain_kernels import chain_kinematics
 from robokin.model.dh import Table
 from robokin.model.spatial import Array, BoolArray, IntArray, invert, rpy_to_matrix
+
+if TYPE_CHECKING:
+    from robokin.model.chain import Chain
+    from robokin.urdf.arm import UrdfArm
 
 log = logging.getLogger(__name__)
 
@@ -179,7 +184,7 @@ class _Problem:
 
     def residuals(self, Q: Array, rows: IntArray) -> tuple[Array, Array]:
         """Errors ``e`` ``(K, m)`` and Jacobians ``(K, m, n)`` for targets ``rows`` at ``Q``."""
-        T, J = chain_kinematics(self.arm, Q, self.T_last_tip, self.backend)
+        T, J = chain_kinematics(self.arm.chain, Q, self.T_last_tip, self.backend)
         e = self.P[rows] - T[:, :3, 3]
         if self.R is not None:
             left = self.R[rows] @ T[:, :3, :3].transpose(0, 2, 1)
@@ -332,7 +337,7 @@ def _errors(problem: _Problem, q: Array) -> tuple[Array, Array | None]:
     pos = np.empty(len(q))
     R = problem.R
     rot = None if R is None else np.empty(len(q))
-    mimics = arm.follow is not None
+    mimics = arm.chain.follow is not None
     for k, qk in enumerate(q):
         pin.forwardKinematics(model, data, arm.model_q(qk) if mimics else qk)
         oMt = pin.updateFramePlacement(model, data, tip)
@@ -345,7 +350,7 @@ def _errors(problem: _Problem, q: Array) -> tuple[Array, Array | None]:
 
 
 def ik(
-    model: Table | Arm | str | Path,
+    model: Table | UrdfArm | Chain | Arm | str | Path,
     targets: ArrayLike,
     start: ArrayLike | None = None,
     frames: Frames | Mapping[str, Any] | str | Path | None = None,
@@ -359,7 +364,8 @@ def ik(
 ) -> IKResult:
     """Solve inverse kinematics for every target (see the module docstring).
 
-    ``model``: a table, a built-in arm name, a table file or a ``.urdf`` file (its chain from
+    ``model``: a table, a URDF arm or a chain (:func:`robokin.load`, placement corrections
+    included), a built-in arm name, a table file or a ``.urdf`` file (its chain from
     ``base`` to ``tip``).  ``targets``: see :func:`as_targets`; in the chain's base link, or
     with ``frames`` in the instrument frame (the marker is then driven to them).  ``start``:
     joint values ``(n,)`` or ``(N, n)`` [rad, m], clipped into the limits; default the middle

@@ -14,7 +14,6 @@ children of ``<robot>``: :mod:`robokin.urdf.edit`).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,10 +21,9 @@ from pathlib import Path
 import numpy as np
 
 from robokin.errors import CalibrationError, TableError
+from robokin.model.chain import Chain
 from robokin.model.spatial import Array, matrix_to_rpy
-from robokin.urdf.read import UrdfChain, UrdfJoint, joint_motion, read_chain
-
-CONTINUOUS_LIMIT = math.pi  # [rad] the range continuous joints are sampled in
+from robokin.urdf.read import UrdfChain, UrdfJoint, joint_limits, read_chain
 
 
 @dataclass(frozen=True)
@@ -83,27 +81,29 @@ class UrdfArm:
 
     def limits(self) -> tuple[Array, Array]:
         """Lower and upper joint limits [rad, m]; continuous joints get ±π."""
-        lower, upper = [], []
-        for j in self.joints:
-            lo = -CONTINUOUS_LIMIT if j.continuous or j.lower is None else j.lower
-            hi = CONTINUOUS_LIMIT if j.continuous or j.upper is None else j.upper
-            lower.append(lo)
-            upper.append(hi)
-        return np.array(lower, dtype=float), np.array(upper, dtype=float)
+        return joint_limits(self.joints)
+
+    def to_chain(self) -> Chain:
+        """The arm's :class:`~robokin.model.chain.Chain` (:func:`urdf_chain`); use
+        :func:`robokin.chain_of`, which keeps it while the arm lives."""
+        return urdf_chain(self)
 
     def tip_poses(self, Q: Array) -> Array:
-        """``(N, 4, 4)`` tip poses in the base link, from the corrected origins (a plain
-        product of 4×4 matrices: the reference the tests hold the calibration to)."""
-        out = np.empty((len(Q), 4, 4))
-        M, b = self.chain.mimic_map()
-        for k, q in enumerate(np.asarray(Q, dtype=float)):
-            T = np.eye(4)
-            for joint, value in zip(self.chain.joints, M @ q + b, strict=True):
-                C = self.corrections.get(joint.name)
-                T = T @ joint.fixed if C is None else T @ joint.fixed @ C
-                T = T @ joint_motion(joint.type, joint.axis, float(value))
-            out[k] = T @ self.chain.T_last_tip
-        return out
+        """``(N, 4, 4)`` tip poses in the base link, from the corrected origins
+        (:func:`robokin.fk_batch` of the arm)."""
+        from robokin.kinematics.chain_kernels import chain_poses
+        from robokin.model.chain import chain_of
+
+        return chain_poses(chain_of(self), np.asarray(Q, dtype=float))
+
+
+def urdf_chain(arm: UrdfArm | UrdfChain) -> Chain:
+    """The :class:`~robokin.model.chain.Chain` of a URDF arm (its corrections folded into
+    the placements, ``origin · C``) or of a URDF chain as read
+    (:meth:`robokin.urdf.read.UrdfChain.to_chain`)."""
+    if isinstance(arm, UrdfChain):
+        return arm.to_chain()
+    return arm.chain.to_chain(arm.corrections)
 
 
 def load_urdf_arm(path: str | Path, base: str | None = None, tip: str | None = None) -> UrdfArm:

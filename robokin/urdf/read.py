@@ -11,7 +11,7 @@ from __future__ import annotations
 import io
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -19,8 +19,10 @@ from typing import Any
 import numpy as np
 
 from robokin.errors import TableError
+from robokin.model.chain import Chain
+from robokin.model.chain import joint_motion as joint_motion  # the URDF joints' motion
 from robokin.model.dh import JointType
-from robokin.model.spatial import Array, axis_angle, transform
+from robokin.model.spatial import Array
 
 
 @dataclass(frozen=True)
@@ -84,20 +86,53 @@ class UrdfChain:
         return M, b
 
     def tip_pose(self, q: Sequence[float] | Array) -> Array:
-        """``T_base_tip`` at the independent joint values ``q`` [m, rad], straight from the
-        URDF's origins and axes."""
-        M, b = self.mimic_map()
-        T = np.eye(4)
-        for joint, value in zip(self.joints, M @ np.asarray(q, dtype=float) + b, strict=True):
-            T = T @ joint.fixed @ joint_motion(joint.type, joint.axis, float(value))
-        return T @ self.T_last_tip
+        """``T_base_tip`` at the independent joint values ``q`` [m, rad], from the URDF's
+        origins and axes (the chain kernels, on :meth:`to_chain`)."""
+        from robokin.kinematics.chain_kernels import chain_poses
+
+        return chain_poses(self.to_chain(), np.asarray(q, dtype=float)[None])[0]
+
+    def to_chain(self, corrections: Mapping[str, Array] | None = None) -> Chain:
+        """The :class:`~robokin.model.chain.Chain` of this URDF chain, with ``corrections``
+        (joint name → ``C``, the calibration's placement corrections) folded into the
+        placements (``origin · C``): every moving joint, the followers' values
+        ``follow @ q + shift`` of the independent ones."""
+        corrections = corrections or {}
+        placements = np.empty((len(self.joints), 4, 4))
+        for k, joint in enumerate(self.joints):
+            C = corrections.get(joint.name)
+            placements[k] = joint.fixed if C is None else joint.fixed @ C
+        follow, shift = self.mimic_map()
+        mimic = any(joint.mimic is not None for joint in self.joints)
+        lower, upper = joint_limits(self.independent)
+        return Chain(
+            name=self.name,
+            joint_names=tuple(joint.name for joint in self.joints),
+            kinds=tuple(joint.type for joint in self.joints),
+            axes=np.array([joint.axis for joint in self.joints], dtype=float).reshape(-1, 3),
+            directions=(1.0,) * len(self.joints),
+            placements=placements,
+            T_last_tip=np.asarray(self.T_last_tip, dtype=float),
+            lower=lower,
+            upper=upper,
+            follow=follow if mimic else None,
+            shift=shift if mimic else None,
+            base=self.base,
+            tip=self.tip,
+            variables=tuple(k for k, j in enumerate(self.joints) if j.mimic is None) * mimic,
+        )
 
 
-def joint_motion(kind: str, axis: Array, q: float) -> Array:
-    """A URDF joint's motion by ``q`` [rad, m] about or along its unit ``axis``."""
-    if kind == "prismatic":
-        return transform(translation=q * axis)
-    return transform(axis_angle(axis, q))
+CONTINUOUS_LIMIT = math.pi  # [rad] the range continuous joints are sampled in
+
+
+def joint_limits(joints: tuple[UrdfJoint, ...]) -> tuple[Array, Array]:
+    """Lower and upper limits [rad, m]; continuous joints get ±:data:`CONTINUOUS_LIMIT`."""
+    lower, upper = [], []
+    for j in joints:
+        lower.append(-CONTINUOUS_LIMIT if j.continuous or j.lower is None else j.lower)
+        upper.append(CONTINUOUS_LIMIT if j.continuous or j.upper is None else j.upper)
+    return np.array(lower, dtype=float), np.array(upper, dtype=float)
 
 
 # An XML declaration after blank lines, or of a version other than 1.x, which libxml2

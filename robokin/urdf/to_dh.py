@@ -48,7 +48,8 @@ from typing import cast
 import numpy as np
 
 from robokin.errors import TableError
-from robokin.model.dh import Convention, Joint, Offset, Table, chain
+from robokin.kinematics.batch import fk_batch
+from robokin.model.dh import Convention, Joint, Offset, Table
 from robokin.model.expr import Expression
 from robokin.model.spatial import Array, invert, matrix_to_rpy, rot_x, rot_z, transform
 from robokin.model.vocabulary import CONVENTIONS
@@ -271,7 +272,7 @@ def chain_to_table(chain_: UrdfChain, convention: str = "standard", name: str | 
         source=chain_.source,
     )
     # The tool is whatever the (rounded) table leaves between its frame N and the tip.
-    frameN = chain(table, np.zeros(table.n))[-2]
+    frameN = fk_batch(table, np.zeros((1, table.n)), frames=True)[0, -2]
     table = replace(table, tool=_offset(invert(frameN) @ T_base_tip))
     error = _tool0_error(table, chain_, samples)
     return Recovered(table=table, chain=chain_, notes=tuple(notes), max_error=error)
@@ -311,7 +312,7 @@ def _tool0_error(table: Table, chain_: UrdfChain, samples: int) -> float:
     lower, upper = table.limits()
     for _ in range(samples):
         q = rng.uniform(np.maximum(lower, -math.pi), np.minimum(upper, math.pi))
-        diff = chain(table, q)[-1] - chain_.tip_pose(q)
+        diff = fk_batch(table, q[None])[0] - chain_.tip_pose(q)
         error = max(error, float(np.abs(diff).max()))
     return error
 
