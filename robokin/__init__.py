@@ -81,6 +81,8 @@ if TYPE_CHECKING:  # what mypy and editors see: the names below, with their sign
     from robokin.kinematics.reference import fk as fk
     from robokin.kinematics.reference import frame_placements as frame_placements
     from robokin.kinematics.reference import jacobian as jacobian
+    from robokin.model.chain import Chain as Chain
+    from robokin.model.chain import chain_of as chain_of
     from robokin.model.dh import DHRow as DHRow
     from robokin.model.dh import Joint as Joint
     from robokin.model.dh import Offset as Offset

@@ -1006,3 +1006,27 @@ def test_a_joint_named_as_a_link_is_no_traceback(tmp_path: Path) -> None:
     result = check_contract(["fk", str(path), "0.1", "0.2", "0.3"], tmp_path, b"")
     assert result.status == 0
     assert main(["fk", str(tmp_path / "a.urdf"), "0.1", "0.2", "0.3"]) == 0
+
+
+def test_a_table_cut_off_at_the_end_is_located_at_its_last_line(tmp_path: Path) -> None:
+    """tomllib says "at end of document" without a line: the table reader named no line."""
+    path = tmp_path / "t.toml"
+    path.write_text('name = "x"\nconvention =')
+    assert "malformed TOML" in _located_error(["fk", str(path), "0"], tmp_path, path, 2)
+
+
+@pytest.mark.parametrize("command", ["fk", "ik", "calibrate"])
+def test_a_dh_length_beyond_any_arm_is_refused_where_it_is_used(tmp_path, command) -> None:
+    """``l3 = 1e308`` came out as nan in the URDF (ik) or as a fit without finite numbers
+    (calibrate), naming no line; the DH entry that uses it is refused at its line."""
+    text = (resources.files("robokin") / "model" / "arms" / "anthropomorphic.toml").read_text()
+    text = re.sub(r"(?m)^l3 = .*$", "l3 = 1e308", text)
+    path = tmp_path / "big.toml"
+    path.write_text(text)
+    (tmp_path / "t.csv").write_text("x,y,z\n1,0,0\n")
+    argv = {"fk": ["fk", str(path), "0", "0", "0"],
+            "ik": ["ik", str(path), "--targets", str(tmp_path / "t.csv"), "-o", "-"],
+            "calibrate": ["calibrate", str(path), str(ROOT / "data" / "measurements.csv"),
+                          "--out-dir", str(tmp_path / "out")]}[command]  # fmt: skip
+    line = _line_of(text, 'a = "l3"')
+    assert "beyond 1e+06" in _located_error(argv, tmp_path, path, line)

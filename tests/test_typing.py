@@ -57,7 +57,10 @@ def _revealed(said: dict[int, str], line: int) -> str:
 @pytest.mark.slow  # mypy analyses robokin from cold: about 10 s
 def test_mypy_sees_the_real_signatures(mypy_says: dict[int, str]) -> None:
     fk = _revealed(mypy_says, 3)
-    assert fk.startswith("def (table: robokin.model.dh.Table | str | pathlib.Path, q: ")
+    assert fk.startswith(
+        "def (model: robokin.model.dh.Table | robokin.urdf.arm.UrdfArm"
+        " | robokin.model.chain.Chain | str | pathlib.Path, q: "
+    )
     assert fk.endswith("-> numpy.ndarray[tuple[Any, ...], numpy.dtype[numpy.float64]]")
     calibrate = _revealed(mypy_says, 4)
     assert "measurements: robokin.io.measurements.Measurements" in calibrate

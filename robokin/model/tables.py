@@ -15,7 +15,7 @@ import tomli_w
 
 from robokin.errors import ExpressionError, RobokinError, TableError
 from robokin.io.files import MiB, atomic_write, not_utf8, read_input
-from robokin.io.toml_lines import TomlLines
+from robokin.io.toml_lines import TomlLines, syntax_error
 from robokin.model.dh import DH_FIELDS, JOINT_TYPES, Joint, Offset, Table
 from robokin.model.expr import RESERVED, Expression
 from robokin.model.vocabulary import BUILTIN_ARMS, CONVENTIONS
@@ -93,11 +93,7 @@ def parse_table(text: str, source: str | None = None, default_name: str = "arm")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        message = str(exc)
-        match = re.search(r"\(at line (\d+), column \d+\)", message)
-        line = int(match.group(1)) if match else None
-        message = re.sub(r"\s*\(at line \d+, column \d+\)", "", message)
-        message = re.sub(r"\s*\(at end of document\)", " (at end of file)", message)
+        message, line = syntax_error(exc, text)  # at the end of the file: its last line
         raise TableError(f"malformed TOML: {message}", file=source, line=line) from None
     except RecursionError:  # tomllib recurses into nested arrays and inline tables
         raise TableError(
@@ -154,14 +150,23 @@ def _check_keys(data: dict[str, Any], allowed: tuple[str, ...], where: str,
             )
 
 
-def _expression(value: Any, what: str, line: int | None, params: dict[str, float]) -> Expression:
+LARGEST = 1e6  # [m, rad] the largest DH entry or offset an arm's table can mean
+
+
+def _expression(value: Any, what: str, line: int | None, params: dict[str, float],
+                geometry: bool = False) -> Expression:  # fmt: skip
+    """``value`` parsed and evaluated; ``geometry``: a length or angle of the arm, which must
+    stay within :data:`LARGEST` (beyond it the kinematics overflow, far from any arm)."""
     if isinstance(value, float) and not math.isfinite(value):
         raise _fail(f"{what} must be finite, got {value!r}", line, value)
     try:
         expression = Expression.parse(value)
-        expression.evaluate(params)
+        number = expression.evaluate(params)
     except ExpressionError as exc:
         raise _fail(f"{what}: {exc.message}", line, value) from None
+    if geometry and not abs(number) <= LARGEST:
+        raise _fail(f"{what} is {number:g}: beyond {LARGEST:g} (in metres or radians: no arm)",
+                    line, value)  # fmt: skip
     return expression
 
 
@@ -242,7 +247,8 @@ def _joint(raw: dict[str, Any], index: int, lines: TomlLines, params: dict[str, 
             f'{where}: type must be "revolute" or "prismatic", got {kind!r}', line_of("type"), kind
         )
     fields = {
-        key: _expression(raw[key], f"{where} {key}", line_of(key), params) for key in DH_FIELDS
+        key: _expression(raw[key], f"{where} {key}", line_of(key), params, geometry=True)
+        for key in DH_FIELDS
     }
     limits = raw["limits"]
     if not isinstance(limits, list) or len(limits) != 2:
@@ -312,7 +318,7 @@ def _xyz_rpy(raw: Any, where: str, line: int | None, params: dict[str, float]) -
         value = raw.get(key, [0.0, 0.0, 0.0])
         if not isinstance(value, list) or len(value) != 3:
             raise _fail(f"{where} {key} must be a list of three values", line, value)
-        parts.append(tuple(_expression(v, f"{where} {key}", line, params) for v in value))
+        parts.append(tuple(_expression(v, f"{where} {key}", line, params, True) for v in value))
     return Offset.of(xyz=parts[0], rpy=parts[1])
 
 
@@ -331,7 +337,7 @@ def _offset(
         line = lines.of(which, 0, key)
         if not isinstance(value, list) or len(value) != 3:
             raise _fail(f"[{which}] {key} must be a list of three values", line, value)
-        parts.append(tuple(_expression(v, f"[{which}] {key}", line, params) for v in value))
+        parts.append(tuple(_expression(v, f"[{which}] {key}", line, params, True) for v in value))
     return Offset.of(xyz=parts[0], rpy=parts[1])
 
 
