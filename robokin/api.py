@@ -1,5 +1,5 @@
-"""Any model by one call: a built-in arm's name, a table file or a URDF chain (README,
-"Python API")."""
+"""Any model by one call: a built-in arm's name, a table file or a URDF chain
+(docs/python-api.md)."""
 
 from __future__ import annotations
 

@@ -3,7 +3,7 @@ install it.
 
 A core install (``pip install robokin``) runs every command on DH tables and URDFs: urdf,
 fk, dh, simulate, calibrate, poses, ik, convert.  The extras add what only some commands
-need (the README, "Installing"): ``viz`` (meshcat, for ``robokin view``), ``symbolic``
+need (docs/index.md, "Installing"): ``viz`` (meshcat, for ``robokin view``), ``symbolic``
 (sympy, for ``robokin fk --symbolic`` and ``--check``), ``examples`` (example-robot-data,
 for ``robokin dh --example``), ``fast`` (numba and polars: the compiled batched kernels and
 the fast CSV parser; without them the same results come from numpy, more slowly), and

@@ -4,8 +4,8 @@
     python scripts/reference_study.py FILE.csv
 
 This is not robokin code and uses none of it.  It is the study's method written out so that
-``scripts/bench.py`` can time it as a whole process against ``robokin calibrate`` (README,
-"Speed"; docs/benchmarks.md): the CSV read row by row with ``csv.reader``, the arm's
+``scripts/bench.py`` can time it as a whole process against ``robokin calibrate`` (docs/speed.md,
+docs/benchmarks.md): the CSV read row by row with ``csv.reader``, the arm's
 position written as a float32 basis that is linear in the three link lengths,
 
     p(q) = l1 · e_z + l2 · (c1 c2, s1 c2, s2) + l3 · (c1 c23, s1 c23, s23),

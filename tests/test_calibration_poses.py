@@ -1,5 +1,5 @@
 """Poses, not rows: repeated measurements of one pose in the held-out split, the standard
-errors and the "before" figures of a calibration (README, "Repeated poses")."""
+errors and the "before" figures of a calibration (docs/commands.md, "Repeated poses")."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """The calibration's stages called one by one, its typed options, and the measurements'
-own units (README, "Python API")."""
+own units (docs/python-api.md, "Python API")."""
 
 from __future__ import annotations
 

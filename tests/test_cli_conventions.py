@@ -303,7 +303,7 @@ def test_each_command_is_built_from_the_module_the_map_names() -> None:
 def test_commands_ask_for_plain_pages_unless_told_otherwise(
     tmp_path, setting: str | None, huge: bool
 ) -> None:
-    # Huge pages made a large calibration's page faults slow and erratic (README, "Speed"):
+    # Huge pages made a large calibration's page faults slow and erratic (docs/speed.md, "Speed"):
     # a command turns numpy's request for them off, but a user's own setting wins.
     code = (
         "import sys\nfrom robokin.cli import main\n"

@@ -1030,3 +1030,19 @@ def test_a_dh_length_beyond_any_arm_is_refused_where_it_is_used(tmp_path, comman
                           "--out-dir", str(tmp_path / "out")]}[command]  # fmt: skip
     line = _line_of(text, 'a = "l3"')
     assert "beyond 1e+06" in _located_error(argv, tmp_path, path, line)
+
+
+def test_ur_kinematics_onto_a_urdf_with_an_odd_declaration(tmp_path: Path) -> None:
+    """An XML declaration libxml2 refuses (``version="1e999 0 0"``) is read as every command
+    reads it, and the written file was then checked by a strict parse: a traceback. Now the
+    file is written, its declaration kept, and its origins are the kinematics file's."""
+    text = _ur5_urdf()
+    declaration = text[: text.index(b"?>") + 2]
+    odd = re.sub(rb'version="[^"]*"', b'version="1e999 0 0"', declaration, count=1)
+    urdf = tmp_path / "ur5.urdf"
+    urdf.write_bytes(odd + text[len(declaration) :])
+    (tmp_path / "k.yaml").write_bytes(_ur5_yaml())
+    out = tmp_path / "out.urdf"
+    argv = ["urdf", str(urdf), "--ur-kinematics", str(tmp_path / "k.yaml"), "-o", str(out)]
+    assert check_contract(argv, tmp_path, b"").status == 0
+    assert out.read_bytes().startswith(odd)

@@ -107,7 +107,7 @@ def test_closed_form_holds_at_the_limits_and_zero() -> None:
 
 
 def test_ur5_tool0_at_zero_is_the_published_one() -> None:
-    # the UR5's published position of tool0 at q = 0 (README "Calibrating a real arm")
+    # the UR5's published position of tool0 at q = 0 (docs/calibration.md, "Calibrating a real arm")
     T = fk(load_table("ur5"), np.zeros(6))
     np.testing.assert_allclose(T[:3, 3], [-0.81725, -0.19145, -0.005491], rtol=0, atol=1e-12)
     np.testing.assert_allclose(T[:3, :3], [[1, 0, 0], [0, 0, -1], [0, 1, 0]], atol=1e-12)

@@ -1,4 +1,5 @@
-"""Honest warnings and right labels of a calibration (README, "Warnings of a calibration").
+"""Honest warnings and right labels of a calibration (docs/calibration.md, "Warnings of a
+calibration").
 
 Every label and warning is checked through the command line where it is a command-line
 behaviour (what is printed, the exit status, the one stderr line), on a small mobile

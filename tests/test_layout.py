@@ -1,4 +1,5 @@
-"""The package's layering and size rules (README, "Layout"), read from the source with ``ast``.
+"""The package's layering and size rules (docs/layout.md, "Layout"), read from the source with
+``ast``.
 
 Every ``import`` counts, also those inside functions (the lazy ones): a leaf module that
 imports something above it, even lazily, has stopped being a leaf.  Only the cycle rule

@@ -1,4 +1,4 @@
-"""A core install runs every command but ``view`` (README, "Installing"): in a child process
+"""A core install runs every command but ``view`` (docs/index.md, "Installing"): in a child process
 whose import system refuses every optional package, the core commands work and the others
 say in one line which extra to install."""
 

@@ -2,7 +2,7 @@
 
 Each function looks at a finished :class:`~robokin.calibration.result.CalibrationResult` (and the
 measurements it came from) and returns sentences, one per warning, for the command line to
-print (README, "Warnings of a calibration"); none of them stops anything.
+print (docs/calibration.md, "Warnings of a calibration"); none of them stops anything.
 
 - :func:`poorly_determined`: model parameters whose 95 % half-width exceeds 10 tolerances,
   or whose estimate lies farther than 10 tolerances from nominal (the prior's tolerances,
@@ -50,7 +50,7 @@ def calibration_warnings(
     result: CalibrationResult, m: Measurements, validate: Measurements | None = None
 ) -> list[str]:
     """Every warning of this module for ``result``, fitted to ``m`` (and validated on
-    ``validate``), in the README's order: joints outside the chain, poorly determined
+    ``validate``), in the order of docs/calibration.md: joints outside the chain, poorly determined
     parameters, a validation made worse, validation poses outside the training range,
     points in another frame."""
     table = result.nominal_table

@@ -11,7 +11,7 @@ those already kept is more than :data:`SELECT_TOLERANCE` of its own length, and 
 every dropped one the kept parameters that absorb it.
 
 :func:`resolvable` makes the same choice against what the measurements can resolve rather
-than against rounding (the README's "Calibrating a real arm", "Groups"): on the Jacobian of
+than against rounding (docs/calibration.md, "Calibrating a real arm", "Groups"): on the Jacobian of
 the residuals divided by their noise σ, each column multiplied by its parameter's physical
 scale (the arm's reach for a length, 1 rad for an angle), a parameter is kept only when a
 move of one scale along it, the kept ones compensating as best they can, changes the

@@ -7,7 +7,8 @@ identifiability (:func:`~robokin.calibration.problem.prepare`, a
 :class:`~robokin.calibration.problem.Problem`) → solve and statistics, until what the
 measurements resolve settles (:func:`~robokin.calibration.settle.settle`) → the result
 (:func:`~robokin.calibration.assemble.assemble_result`).  ``params="auto"`` chooses the model
-first (:mod:`robokin.calibration.selection`).  The README's "robokin calibrate" describes the
+first (:mod:`robokin.calibration.selection`).  The docs/commands.md, "robokin calibrate" describes
+the
 method.
 """
 
@@ -104,7 +105,7 @@ def calibrate(
     ``estimate``, ``std_error``, ``ci95``), ``result.table`` (the calibrated arm),
     ``result.frames`` (``{"world": 4×4, "marker": 4×4}``), errors before (the nominal arm,
     its set-up fitted) and after, the identifiability analysis; ``result.to_dict()`` is
-    ``calibration.json``.  See the README, "robokin calibrate", for the method.
+    ``calibration.json``.  See docs/commands.md, "robokin calibrate", for the method.
 
     Raises :class:`IdentifiabilityError` when the poses cannot tell parameters given by name
     apart (``.combinations`` says which), :class:`CalibrationError` for an unknown name or

@@ -8,7 +8,7 @@ solver, the normal equations (which gain ``diag(weight²)``), the standard error
 whose meat is the data's) and the identifiability at the solution all see it; what the
 measurements resolve is judged on the data rows alone.  The data rows are the
 errors over σ, so ``weight = 1 / tolerance`` there; residuals on another scale (unit weights:
-metres) take ``weight = σ · w / tolerance``.  See the README, "Priors".
+metres) take ``weight = σ · w / tolerance``.  See docs/commands.md, "Priors".
 """
 
 from __future__ import annotations

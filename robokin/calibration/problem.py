@@ -4,7 +4,7 @@ the registered start and the identifiable set of parameters there.
 :func:`prepare` runs the stages model → start → identifiability of :mod:`~robokin.calibration.
 pipeline` and returns a :class:`Problem`, which the fit (:mod:`~robokin.calibration.settle`)
 takes.  Rows with identical joint values are repeats of one pose: the split keeps them
-together (README, "Repeated poses").
+together (docs/commands.md, "Repeated poses").
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """What is written is what was fitted: model files read back and held to the fit's predictions.
 
-Before a calibration's outputs are put in place (README, "robokin calibrate": what it
+Before a calibration's outputs are put in place (docs/commands.md, "robokin calibrate": what it
 writes), every model file among them is read back from its text as a user's tool would --
 a URDF by Pinocchio, a table by robokin's own loader -- and must place every measured point
 (``world · T_base_tip(q) · marker``, per marker) where the fitted model does, to

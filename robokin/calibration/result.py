@@ -1,6 +1,6 @@
 """What a calibration found, as a typed value; ``to_dict()`` is ``calibration.json``.
 
-The JSON schema lives here and nowhere else (the README describes every key).
+The JSON schema lives here and nowhere else (docs/commands.md describes every key).
 """
 
 from __future__ import annotations
@@ -178,7 +178,7 @@ class CalibrationResult:
     # distinct poses among the samples read (rows with the same joint values are one pose)
     n_poses: int = 0
     # how the standard errors were computed: "rows" (each sample independent) or "poses"
-    # (repeats of a pose share its model error; README, "Repeated poses")
+    # (repeats of a pose share its model error; docs/commands.md, "Repeated poses")
     std_error_method: str = "rows"
 
     @property
@@ -199,7 +199,7 @@ class CalibrationResult:
         return write_outputs(self, out_dir, source, f"CalibrationResult.write({str(out_dir)!r})")
 
     def to_dict(self) -> dict[str, Any]:
-        """The content of ``calibration.json`` (the README describes every key)."""
+        """The content of ``calibration.json`` (docs/commands.md describes every key)."""
         names = [p.name for p in self.params]
         data: dict[str, Any] = {
             "arm": self.arm,

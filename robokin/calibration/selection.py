@@ -11,7 +11,7 @@ seeded), each fold fit starting from the full fit and predicting the poses it le
 The lowest RMS 3-D error over the left-out poses (pooled over the folds) wins, unless a
 simpler candidate is within one standard error of it (:func:`_pick`), and the winner is
 refitted as an ordinary calibration.  The held-out and validation samples stay outside all
-of it.  See the README, "The model is chosen by the data".
+of it.  See docs/commands.md, "The model is chosen by the data".
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@
 measurements cannot resolve against their noise (at the start before the first fit, and at
 the start and solution after each), holds a ``world`` or marker the fit put out of reach, and
 fits again until nothing changes; then the statistics (:mod:`robokin.calibration.statistics`).
-See the README's "Calibrating a real arm".
+See docs/calibration.md, "Calibrating a real arm".
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def settle(problem: Problem, options: CalibrationOptions) -> tuple[Problem, Fit,
     """Fit, then drop the group members these measurements cannot resolve and hold a
     ``world`` or marker the fit put out of reach; refit until nothing changes (bounded).
     Under a prior, what is resolvable is judged on the data rows alone (the prior does not
-    make a parameter resolvable: README, "Priors"), and every refit has the prior.
+    make a parameter resolvable: docs/commands.md, "Priors"), and every refit has the prior.
 
     Resolvable is judged at the start and at the solution on the residuals over their noise
     with physical scales (:func:`robokin.calibration.identifiability.resolvable`): the stated

@@ -1,7 +1,7 @@
 """The nominal arm with only its set-up fitted: the calibration's "before".
 
 "Before" figures are of the nominal arm with ``world`` and the markers fitted
-(:func:`fit_setup_only`), not of the starting registration (README, "robokin calibrate").
+(:func:`fit_setup_only`), not of the starting registration (docs/commands.md, "robokin calibrate").
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ def fit_setup_only(
 
     A small Levenberg–Marquardt problem (at most 6 + 6 + 3 (K − 1) parameters, K markers);
     with no set-up parameters in ``model`` it is the nominal arm at the start.  This is the
-    calibration's "before" (README, "robokin calibrate")."""
+    calibration's "before" (docs/commands.md, "robokin calibrate")."""
     kinds = [k for k in model.kinds if isinstance(k, FrameAxis) and k.setup]
     setup = ParameterModel(model.table, kinds, model.n_markers, model.orientation)
     setup.setup = model.setup.copy()

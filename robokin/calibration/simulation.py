@@ -110,7 +110,7 @@ def simulate(
 def ordered_limits(table: Table | UrdfArm) -> tuple[Array, Array]:
     """``table.limits()`` for drawing poses within them; raises :class:`TableError` at the
     joint's line where a URDF's lower limit is above its upper one (``robokin dh`` writes
-    such a joint as having no usable limits; README, ``robokin simulate``).  A table's
+    such a joint as having no usable limits; docs/commands.md, ``robokin simulate``).  A table's
     limits are in order already: its reader refuses them otherwise."""
     lower, upper = table.limits()
     if isinstance(table, UrdfArm):

@@ -114,7 +114,7 @@ def _register(model: ParameterModel, tool: Array, data: FitData, reach: float, u
 
 def _units_hint(units: str, angles: bool = False) -> str:
     """What to check when the points cannot be in ``units``: never the unit already given
-    (README "Measurement files")."""
+    (docs/commands.md, "Measurement files")."""
     if units == "m":
         length = "check units=… (mm?)" if angles else "are they in millimetres? (units='mm')"
     else:  # the other unit is the one given: the file is in neither

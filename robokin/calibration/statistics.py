@@ -90,7 +90,7 @@ class StandardErrors:
     """The estimates' standard errors (1σ) and correlation, the degrees of freedom of their
     intervals and how they were computed: ``method`` ``"rows"`` (σ̂² (JᵀJ)⁻¹, every sample
     an independent measurement) or ``"poses"`` (repeats of a pose share its model error:
-    README, "Repeated poses"), over ``n_poses`` distinct poses."""
+    docs/commands.md, "Repeated poses"), over ``n_poses`` distinct poses."""
 
     std_errors: Array
     correlation: Array
@@ -161,7 +161,7 @@ def _pose_covariance(
     (JᵀJ)⁻¹ (τ² Σ_g n_g² J_gᵀ J_g + σ_w² JᵀJ) (JᵀJ)⁻¹, J_g the pose's Jacobian; with equal
     repeats this is exactly that of a fit to the pose means.  With a prior the sandwich
     has the prior's information in the bread and the data's alone in the meat:
-    (JᵀJ + Λ)⁻¹ (τ² Σ_g n_g² J_gᵀ J_g + σ_w² JᵀJ) (JᵀJ + Λ)⁻¹ (README, "Priors")."""
+    (JᵀJ + Λ)⁻¹ (τ² Σ_g n_g² J_gᵀ J_g + σ_w² JᵀJ) (JᵀJ + Λ)⁻¹ (docs/commands.md, "Priors")."""
     n_poses, width = len(first), r.shape[1]
     counts = np.bincount(ids, minlength=n_poses).astype(float)
     sums = [np.bincount(ids, weights=r[:, c], minlength=n_poses) for c in range(width)]

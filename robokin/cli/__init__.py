@@ -4,7 +4,7 @@ Each subcommand imports what it needs when it runs, so ``robokin fk`` starts wit
 matplotlib or meshcat.  Bad input of any kind ends with status 2 and one line on stderr.
 What every command shares is added here, once: ``-q``, the example at the end of its help
 (:data:`_EXAMPLES`) and the metavars of common options (:data:`_METAVARS`); a mistyped
-command or option is refused with the nearest name (README, "Commands").
+command or option is refused with the nearest name (docs/commands.md, "Commands").
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ _SUBCOMMANDS = {
 }
 
 
-# One example per command, shown at the end of its --help (README, "Commands").
+# One example per command, shown at the end of its --help (docs/commands.md, "Commands").
 _EXAMPLES = {
     "urdf": ("robokin urdf ur5 -o ur5.urdf", "robokin urdf --all -o urdf",
              "robokin urdf ur5_robot.urdf --ur-kinematics my_robot_calibration.yaml -o mine.urdf"),
@@ -198,7 +198,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # numpy asks the kernel for huge pages for its large arrays.  Where the kernel then
     # compacts memory to find them (transparent huge pages on "madvise", the common setting)
     # a 10⁶-sample calibration spent 0.5–1.4 s more in the kernel, varying run to run, than
-    # with plain pages (README, "Speed").  A command is a short process that streams its
+    # with plain pages (docs/speed.md, "Speed").  A command is a short process that streams its
     # arrays once, so it asks for plain pages unless the environment says otherwise; numpy
     # reads this when it is imported, which no command has done yet.
     os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")

@@ -1,4 +1,5 @@
-"""``python -m robokin.cli``: the same command line as ``robokin`` (see the README, "Commands")."""
+"""``python -m robokin.cli``: the same command line as ``robokin`` (see docs/commands.md,
+"Commands")."""
 
 import sys
 

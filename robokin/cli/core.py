@@ -160,7 +160,7 @@ def run_fk(args: argparse.Namespace) -> int:
 def _run_fk_urdf(args: argparse.Namespace) -> int:
     """``robokin fk ROBOT.urdf Q…``: the chain's tip (and with ``--frames`` every moving
     joint's frame) in its base link, from Pinocchio on the file itself; mimic joints follow
-    their leaders (README, "robokin fk")."""
+    their leaders (docs/commands.md, "robokin fk")."""
     import numpy as np
 
     from robokin.cli.common import log, parse_values

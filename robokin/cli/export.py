@@ -57,7 +57,8 @@ def _urdf_text(path: str) -> str:
 def _check_calibration(urdf: str) -> None:
     """A URDF that a calibration wrote (the ``calibration.json`` beside it lists it among
     its ``outputs``) is exported only with the rest of that run's files as they were
-    written, as ``ik --frames`` and ``view --frames`` read them (README, "UR kinematics");
+    written, as ``ik --frames`` and ``view --frames`` read them (docs/calibration.md, "UR
+    kinematics");
     a mixed set raises :class:`robokin.errors.OutputSetError`."""
     from pathlib import Path
 
@@ -103,8 +104,9 @@ def _check_origins(text: str, origins: Any) -> None:
     from lxml import etree
 
     from robokin.errors import InternalError
+    from robokin.urdf.read import lenient_declaration  # the input's declaration was let be
 
-    root = etree.fromstring(text.encode("utf-8"))
+    root = etree.fromstring(lenient_declaration(text.encode("utf-8")))
     for element in root.xpath("link/visual | link/collision"):  # kinematics only, as robokin dh
         element.getparent().remove(element)
     robot = yourdfpy.URDF.load(

@@ -1,5 +1,5 @@
 """``robokin ik``: joint values for targets, from a table or a URDF, optionally through a
-calibration's set-up frames (see the README, "Inverse kinematics (robokin ik)")."""
+calibration's set-up frames (see docs/ik.md, "Inverse kinematics (robokin ik)")."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """``robokin simulate``: synthetic measurements of a model, optionally perturbed, seen from
-an instrument frame through markers (README, "robokin simulate")."""
+an instrument frame through markers (docs/commands.md, "robokin simulate")."""
 
 from __future__ import annotations
 

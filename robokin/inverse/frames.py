@@ -1,6 +1,6 @@
 """A calibration's set-up frames as inverse kinematics takes them: ``world`` (the base link in
 the instrument frame) and ``marker`` (the measured point in the tip), each a 4×4 rigid pose,
-from a mapping or from the ``frames`` of a calibration.json (see the README, "Inverse
+from a mapping or from the ``frames`` of a calibration.json (see docs/ik.md, "Inverse
 kinematics (robokin ik)").  Every problem is a :class:`TargetError` naming the file and line.
 """
 

@@ -26,7 +26,7 @@ marker, the target then given in the instrument frame.  The solver, batched over
    position distance [m] and the rotation angle [rad]; a target is ``converged`` when both are
    within ``tol`` (1e-9 by default).
 
-See the README ("Inverse kinematics (robokin ik)").
+See docs/ik.md ("Inverse kinematics (robokin ik)").
 """
 
 from __future__ import annotations

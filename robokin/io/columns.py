@@ -1,5 +1,5 @@
 """The column layout of a measurements or poses file: which header names hold the joint
-values, the markers' points, the orientation and the index (README, "Measurement files").
+values, the markers' points, the orientation and the index (docs/commands.md, "Measurement files").
 
 Joint columns are ``q1 … qN`` or the model's own joint names; points ``x, y, z`` or
 ``x1, y1, z1, …, xK, yK, zK``; an orientation ``roll, pitch, yaw``; ``index`` (or an empty
@@ -200,7 +200,7 @@ def _orientation_columns(
 def note_followers(ignored: list[str], table: Table | UrdfArm, file: str) -> list[str]:
     """``ignored`` without the columns of mimic joints, each noted on its own: a follower's
     value is ``multiplier · leader + offset`` of its leader's column, not read (see the
-    README's column list)."""
+    column list of docs/commands.md)."""
     followers = {j.name: j.mimic for j in getattr(table, "followers", ()) if j.mimic}
     for name in (h for h in ignored if h in followers):
         mimic = followers[name]

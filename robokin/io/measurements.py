@@ -1,7 +1,7 @@
 """Measurement files: the :class:`Measurements` value, and CSV in and out as instruments
 write them.
 
-Columns are found by their header names (:mod:`robokin.io.columns`, README "Measurement
+Columns are found by their header names (:mod:`robokin.io.columns`, docs/commands.md, "Measurement
 files"); lines starting with ``#`` are comments.  Values are converted to metres and radians
 on reading, and the units they were written in are kept with them.  The happy path is parsed
 as one block by a C parser (:mod:`robokin.io.csv_block`); any problem sends the file through
@@ -150,7 +150,7 @@ def read_measurements(
     """Read and validate a measurements CSV for ``table``; raises :class:`MeasurementError`.
 
     ``path``: the CSV (columns by header name: ``q1 … qN``, ``x, y, z`` or ``x1 … zK``,
-    optionally ``roll, pitch, yaw`` and ``index``; see the README); ``table``: the arm the
+    optionally ``roll, pitch, yaw`` and ``index``; see docs/commands.md); ``table``: the arm the
     joint columns belong to (a :class:`Table` or a URDF chain).  ``units`` (``"m"`` or
     ``"mm"``) is the unit of positions and prismatic joint values, ``angles`` (``"rad"`` or
     ``"deg"``) that of revolute joint values and orientations.  Returns

@@ -2,7 +2,7 @@
 
 ``calibration.json`` records ``robokin_version``, the ``command`` line, the ``inputs``
 (``{path: sha256}``) and the ``outputs`` (``{file name: sha256}``) of the files written
-beside it (README, "robokin calibrate": what it writes).  It is written last, so a folder
+beside it (docs/commands.md, "robokin calibrate": what it writes).  It is written last, so a folder
 whose JSON does not match its files -- a run killed between two renames, another run's file
 put in -- is detected by :func:`check_outputs`, which every command that reads a
 calibration calls.

@@ -126,7 +126,8 @@ def as_table(table: TableLike) -> Table:
 
 
 def build_model(table: TableLike) -> pin.Model:
-    """A ``pinocchio.Model`` of the table whose frames follow the README's URDF contract.
+    """A ``pinocchio.Model`` of the table whose frames follow the URDF contract
+    (docs/urdf-contract.md).
 
     ``table``: a :class:`Table`, a built-in arm's name (``"ur5"``) or a table file's path.
     Returns a new model (yours to change): joints ``joint1`` … ``jointN``, frames

@@ -1,4 +1,5 @@
-"""The serial chain: the one kinematic value every part of robokin reads (README, "Python
+"""The serial chain: the one kinematic value every part of robokin reads (docs/python-api.md,
+"Python
 API").
 
 A chain is its moving joints in order, base to tip.  Joint i sits at ``placements[i]``

@@ -4,7 +4,8 @@ One rule for every part that needs it: the prior's tolerances (:mod:`robokin.cal
 the
 physical scales of what the measurements resolve (:mod:`robokin.calibration.identifiability`) and
 the
-labels and warnings of a calibration (:mod:`robokin.calibration.advice`; README, "Warnings of a
+labels and warnings of a calibration (:mod:`robokin.calibration.advice`; docs/calibration.md,
+"Warnings of a
 calibration").  A joint's ``offset`` is an angle for a revolute joint and a length for a
 prismatic one, a mimic follower's by its own type; a table's named parameter is what the
 entries that use it hold (DH entries, base, tool and joint placements), None when it is used

@@ -68,8 +68,8 @@ def resolve(arm_or_path: str | Path) -> Path:
 def load_table(arm_or_path: str | Path) -> Table:
     """Load a built-in arm by name (``"prp"``) or a table file by path.
 
-    ``arm_or_path``: one of :data:`BUILTIN_ARMS` or the path of a TOML table (the README's
-    "The table format").  Returns the validated :class:`Table`.  Raises :class:`TableError`
+    ``arm_or_path``: one of :data:`BUILTIN_ARMS` or the path of a TOML table
+    (docs/table-format.md).  Returns the validated :class:`Table`.  Raises :class:`TableError`
     (with ``file`` and ``line``) for a file that cannot be read or a table that is not valid.
     """
     path = resolve(arm_or_path)
@@ -295,7 +295,7 @@ def _check_names(joints: tuple[Joint, ...], lines: TomlLines) -> None:
 
 def joint_name_problem(name: Any, index: int) -> str | None:
     """What makes ``name`` unfit to name joint ``index`` (0-based), or None: it heads a
-    measurement column (the README's "Measurement files"), so it must not be another
+    measurement column (docs/commands.md, "Measurement files"), so it must not be another
     joint's ``qK`` nor a column of positions or orientations."""
     problem = name_problem(name)
     if problem is not None:

@@ -1,6 +1,6 @@
 """Planning the measurement campaign: the poses that identify the parameters best.
 
-The README's "Planning the poses (robokin poses)" describes the command.  The pipeline:
+The docs/poses.md, "Planning the poses (robokin poses)" describes the command.  The pipeline:
 
 1. **model** — the parameters to fit, named and grouped as for a calibration, at the nominal
    model: the instrument frame (``world``) at the identity and the markers where the user
@@ -83,7 +83,7 @@ class PosePlan:
     keep_above: float | None  # [m]
 
     def to_dict(self) -> dict[str, Any]:
-        """The ``--json`` output (the README describes every key); SI units, and null for
+        """The ``--json`` output (docs/poses.md describes every key); SI units, and null for
         an infinite index (a singular set)."""
         return {
             "arm": self.arm,

@@ -1,5 +1,5 @@
 """Symbolic forward kinematics with sympy (``robokin fk --symbolic`` and ``--check``; see the
-README, "Symbolic forward kinematics").
+docs/commands.md, "Symbolic forward kinematics").
 
 :mod:`robokin.symbolic.derivation` derives and simplifies a table's matrices; it is also the
 only place that turns :mod:`robokin.model.expr`'s expressions into sympy.

@@ -200,7 +200,7 @@ def pinocchio_model(text: str, source: str | None) -> Any:
     """Pinocchio's model of a URDF's ``text``; raises :class:`TableError` at ``source`` with
     urdfdom's first reason where it refuses the file.  urdfdom prints its reasons on the
     process's standard error (file descriptor 2, not :data:`sys.stderr`): they are taken from
-    there, so that the command line still prints one line (README, "Files in and out")."""
+    there, so that the command line still prints one line (docs/commands.md, "Files in and out")."""
     import pinocchio as pin
 
     sys.stderr.flush()

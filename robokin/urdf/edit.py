@@ -2,7 +2,8 @@
 XML parsers.
 
 A calibrated URDF is the input file with only the corrected joints' ``<origin>`` values
-changed (README, "Calibrating a vendor URDF"): every other byte -- comments, blank space,
+changed (docs/calibration.md, "Calibrating a vendor URDF"): every other byte -- comments, blank
+space,
 attribute order, mesh paths, the ``<?xml …?>`` declaration, entity references -- stays as
 it was.
 
@@ -16,7 +17,7 @@ edited tag's attributes, and each tag's text, parsed alone, must give those attr
 attribute values spliced in.
 
 The calibrated URDF's writer (:func:`robokin.urdf.arm.corrected_urdf`) and the UR
-kinematics file's reader and writer (README, "UR kinematics": :func:`joint_origins`,
+kinematics file's reader and writer (docs/calibration.md, "UR kinematics": :func:`joint_origins`,
 :func:`set_joint_origins` and :func:`set_hardware_param`, the driver's hash in a
 ``<ros2_control>`` block) all go through :func:`locate_joints`.
 """

@@ -334,8 +334,8 @@ MIMIC_LIMIT = 1000.0  # [1, rad or m] the largest multiplier and offset of a <mi
 def _mimic(element: Any, joint: str, source: str, line: int | None) -> Mimic:  # untyped
     """yourdfpy's ``<mimic>`` (multiplier and offset default to 1 and 0); a value beyond
     :data:`MIMIC_LIMIT` in size (or not a number) is an error at the joint's line: a
-    follower at 1e300 times its leader has an angle known to no digit (README, "Mimic
-    joints")."""
+    follower at 1e300 times its leader has an angle known to no digit (docs/calibration.md,
+    "Calibrating a vendor URDF")."""
     multiplier = 1.0 if element.multiplier is None else float(element.multiplier)
     offset = 0.0 if element.offset is None else float(element.offset)
     for what, value in (("multiplier", multiplier), ("offset", offset)):

@@ -1,4 +1,5 @@
-"""URDF generation from a DH table (the naming contract: README, "The URDF contract").
+"""URDF generation from a DH table (the naming contract: docs/urdf-contract.md, "The URDF
+contract").
 
 The URDF is one unbranched chain, ``base_link [→ frame0] → link1 → frame1 → link2 → … →
 frameN → tool0``: joint i hangs from ``frame{i-1}`` (``base_link`` or ``frame0`` for joint 1).
@@ -229,7 +230,8 @@ def _fixed(name: str, parent: str, child: str, T: Array) -> str:
 def to_urdf(table: Table) -> str:
     """The URDF text of a table: deterministic, every number at full precision.
 
-    ``table``: a :class:`Table` (the README's "The URDF contract" says what the URDF holds).
+    ``table``: a :class:`Table` (docs/urdf-contract.md, "The URDF contract" says what the URDF
+    holds).
     Returns the XML text.  Raises :class:`TableError` when a value (an inertia, say) is not
     a finite number.
     """

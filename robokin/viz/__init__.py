@@ -1,4 +1,4 @@
-"""The arm in the browser with meshcat (see the README, "Seeing the arm").
+"""The arm in the browser with meshcat (see docs/view.md, "Seeing the arm").
 
 :mod:`robokin.viz.scene` builds a :class:`Scene` (a DH table, or a URDF's chain from
 :mod:`robokin.viz.urdf_scene`) and frames it; :mod:`robokin.viz.draw` draws it into a meshcat

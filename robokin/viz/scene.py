@@ -1,4 +1,4 @@
-"""What a view shows, and where its camera goes (README, "Seeing the arm").
+"""What a view shows, and where its camera goes (docs/view.md, "Seeing the arm").
 
 A :class:`Scene` is what to show: an arm (a DH table, or a URDF's chain:
 :mod:`robokin.viz.urdf_scene`) at K configurations (one animation step each), and optionally

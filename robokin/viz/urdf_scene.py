@@ -1,4 +1,4 @@
-"""A URDF's serial chain as a view draws it (README, "Seeing the arm").
+"""A URDF's serial chain as a view draws it (docs/view.md, "Seeing the arm").
 
 :func:`load_urdf_view` reads the chain from ``base`` to ``tip`` as the other commands do
 (:func:`robokin.inverse.arm.arm_from_urdf`: Pinocchio's model of the file, every joint off

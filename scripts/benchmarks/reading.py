@@ -100,7 +100,7 @@ def section_read(rep: Report) -> None:
             "  In this process numpy asks for huge pages, its default: where the kernel"
             " compacts memory to find them (transparent huge pages on `madvise`), a large"
             " read's first touch of its arrays can cost a second more, which the command line"
-            ' avoids (README, "Speed"; `NUMPY_MADVISE_HUGEPAGE=0` does it for a Python'
+            ' avoids (docs/speed.md, "Speed"; `NUMPY_MADVISE_HUGEPAGE=0` does it for a Python'
             " program).",
             "",
         ]

@@ -1,4 +1,4 @@
-"""The figures of ``calibration.html`` as inline SVG (README, the outputs of
+"""The figures of ``calibration.html`` as inline SVG (docs/commands.md, the outputs of
 ``robokin calibrate``).
 
 Error per sample before and after, residuals per axis, the parameters' correlation matrix,

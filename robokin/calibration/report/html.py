@@ -3,7 +3,7 @@
 The summary (samples, RMS before and after, validation, σ̂, the model chosen and its
 candidates, the prior), the parameter table and the figures of
 :mod:`robokin.calibration.report.figures`
-(README, the outputs of ``robokin calibrate``).  The page loads nothing: no script, font,
+(docs/commands.md, the outputs of ``robokin calibrate``).  The page loads nothing: no script, font,
 image or style sheet from anywhere (its content security policy forbids it), and every name
 in it is escaped.
 """
