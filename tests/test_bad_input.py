@@ -236,8 +236,9 @@ def test_view_of_an_arm_beyond_1e6_m_names_the_table_or_the_option(capsys, tmp_p
     table = tmp_path / "far.toml"
     table.write_text(PRP.replace("l3 = 0.2", "l3 = 1e20"))
     status, _, err = run(capsys, "view", table, "--html", tmp_path / "v.html")
-    assert status == 2
-    one_error(err, f"{table}: step 1: the arm is 1e+20 m from base_link")
+    assert status == 2  # the table reader refuses the length at the line that uses it
+    line = next(n for n, s in enumerate(table.read_text().splitlines(), 1) if s == 'd = "l3"')
+    one_error(err, f"{table}:{line}: joint 2 d is 1e+20: beyond 1e+06")
     status, _, err = run(capsys, "view", "prp", "--q", "1e300,0,0", "--html", tmp_path / "v.html")
     assert status == 2
     one_error(err, "robokin view: --q 1e300,0,0: step 1: the arm is 1e+300 m")
@@ -367,7 +368,9 @@ def test_fk_check_entries_too_large_to_expand(capsys, tmp_path, entry, message) 
 def test_fk_symbolic_of_a_table_entry_too_large_to_expand(capsys, tmp_path: Path) -> None:
     text = (resources.files("robokin") / "model" / "arms" / "anthropomorphic.toml").read_text()
     table = tmp_path / "power.toml"
-    table.write_text(text.replace('a = "l2"', 'a = "((l1+l2+l3)**8)**8"'))
+    # a power the numbers allow ((1 + 0.2)**64 is 1.2e5 m) but too large to expand
+    # symbolically
+    table.write_text(text.replace('a = "l2"', 'a = "((l1/l1+0.2)**8)**8"'))
     status, _, err = run(capsys, "fk", table, "--symbolic")
     assert status == 2
     line = one_error(err, f"{table}: joint 2 a: exponent 64 too large")

@@ -416,8 +416,9 @@ def test_pybullet_loads_and_agrees(generated) -> None:
 @pytest.mark.parametrize(
     ("field", "message"),
     [
-        ('a = "1e300"', "a URDF value comes out as nan"),  # the inertia overflows
-        ("radius = 1e-300", "a link's mass comes out as 0.0"),  # the mass underflows
+        # refused by the table reader at its line, before the inertia could overflow
+        ('a = "1e300"', ":5: joint 1 a is 1e+300: beyond 1e+06"),
+        ("radius = 1e-300", ": a link's mass comes out as 0.0"),  # the mass underflows
     ],
 )
 def test_a_table_whose_urdf_would_hold_nan_or_zero_mass_is_refused(
@@ -441,8 +442,7 @@ limits = [-1.0, 1.0]
     out = tmp_path / "extreme.urdf"
     assert main(["urdf", str(path), "-o", str(out)]) == 2
     err = capsys.readouterr().err.splitlines()
-    assert err == [f"robokin: error: {path}: {err[0].split(': ', 3)[-1]}"], err
-    assert message in err[0]
+    assert len(err) == 1 and err[0].startswith(f"robokin: error: {path}{message}"), err
     assert not out.exists()
 
 
