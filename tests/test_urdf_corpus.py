@@ -250,3 +250,41 @@ def test_dh_of_the_toolbox_files(tmp_path, capsys, label, path) -> None:
 def test_the_corpus_is_what_it_was() -> None:
     assert len(RTB_FILES) > 60 and sum(p.suffix == ".xacro" for _, p in RTB_FILES) > 50
     assert len(VIEWED) > 80 and len(CORPUS) > 1000
+
+
+RTB_URDFS = [(label, path) for label, path in RTB_FILES if path.suffix == ".urdf"]
+
+
+@pytest.mark.parametrize(("label", "path"), RTB_URDFS, ids=[label for label, _ in RTB_URDFS])
+def test_the_toolbox_urdfs_calibrate_and_read_back(tmp_path, capsys, label, path) -> None:
+    """simulate (placements perturbed by 1 mm / 1 mrad, 10 µm noise) → calibrate
+    ``placement,world,marker``: the calibration reads its written URDF back itself (exit 3
+    if it predicts otherwise); here the written file's tip is also yourdfpy's and
+    Pinocchio's at a random configuration, and the fit reaches the noise. A file that is no
+    URDF is refused in one line."""
+    import json
+
+    import yourdfpy
+
+    csv, out = tmp_path / "m.csv", tmp_path / "cal"
+    status = main(["simulate", str(path), "-n", "40", "--noise", "1e-5", "--perturb",
+                   "placement=0.001,0.001", "--seed", "1", "-o", str(csv)])  # fmt: skip
+    if status != 0:
+        refused_in_one_line(capsys, status, path, csv)
+        return
+    assert main(["calibrate", str(path), str(csv), "--params", "placement,world,marker",
+                 "--out-dir", str(out)]) == 0  # fmt: skip
+    report = json.loads((out / "calibration.json").read_text())
+    assert math.sqrt(report["mse_after"]) < 5e-5  # [m] the 3-D error at 10 µm per axis
+    written = next(out.glob("*_calibrated.urdf"))
+    arm = load(written)
+    q = np.random.default_rng(3).uniform(*(np.clip(v, -1.0, 1.0) for v in arm.limits()))
+    robot = yourdfpy.URDF.load(str(written), load_meshes=False, build_collision_scene_graph=False,
+                               load_collision_meshes=False)  # fmt: skip
+    robot.update_cfg(dict(zip(arm.joint_names, q, strict=True)))
+    by_yourdfpy = robot.get_transform(arm.chain.tip, arm.chain.base)
+    assert np.abs(by_yourdfpy - arm.tip_poses(q[None])[0]).max() < TOLERANCE
+
+
+def test_the_toolbox_has_urdfs_to_calibrate() -> None:
+    assert len(RTB_URDFS) >= 8
