@@ -221,6 +221,7 @@ def _identifiable(
             " reduce=True drop them)",
             [d.to_dict() for k, d in selection.dropped if k in broken],
             arguments=("fix", "reduce"),
+            file=getattr(model.table, "source", None),  # the model whose parameters they are
         )
     kept = [k for k in range(len(model.kinds)) if k not in dropped]
     if not kept:
