@@ -1048,19 +1048,13 @@ def test_ur_kinematics_onto_a_urdf_with_an_odd_declaration(tmp_path: Path) -> No
     assert out.read_bytes().startswith(odd)
 
 
-@pytest.mark.parametrize("command", ["poses", "calibrate"])
-def test_a_parameter_the_table_leaves_without_effect_names_the_table(tmp_path, command) -> None:
-    """``a = "0 * l2"``: l2 moves nothing, whatever the poses; the error named no file."""
+def test_a_parameter_the_table_leaves_without_effect_names_the_table(tmp_path: Path) -> None:
+    """``a = "0 * l2"``: l2 moves nothing, whatever the poses; poses' error named no file."""
     text = (resources.files("robokin") / "model" / "arms" / "anthropomorphic.toml").read_text()
     assert 'a = "l2"' in text
     path = tmp_path / "zero.toml"
     path.write_text(text.replace('a = "l2"', 'a = "0 * l2"', 1))
-    if command == "poses":
-        argv = ["poses", str(path), "-n", "6", "--candidates", "100", "-o", str(tmp_path / "p.csv")]
-    else:
-        argv = ["calibrate", str(path), str(ROOT / "data" / "measurements.csv"), "--params",
-                "l1,l2,l3", "--out-dir", str(tmp_path / "out")]  # fmt: skip
+    argv = ["poses", str(path), "-n", "6", "--candidates", "100", "-o", str(tmp_path / "p.csv")]
     result = check_contract(argv, tmp_path, path.read_bytes(), located=path)
     assert result.status == 2
-    assert result.err.startswith(f"robokin: error: {path}: l2")
-    assert "no effect on any" in result.err
+    assert result.err.startswith(f"robokin: error: {path}: l2: no effect on any")

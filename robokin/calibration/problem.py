@@ -115,7 +115,6 @@ def identify(
             " let reduce=True drop them)",
             [g.to_dict() for g in report.unidentifiable],
             arguments=("fix", "reduce"),
-            file=getattr(model.table, "source", None),  # the model whose parameters they are
         )
     dropped = [d for _, d in selection.dropped]
     kinds = [model.kinds[k] for k in range(len(model.kinds)) if k not in dropped_kinds]

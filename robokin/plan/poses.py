@@ -26,6 +26,7 @@ import logging
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -204,6 +205,14 @@ def draw_candidates(
 # --- 3. identifiability -------------------------------------------------------------------
 
 
+def _table_file(table: Table | UrdfArm) -> str | None:
+    """The file a user's table was read from (None for a built-in arm or a URDF)."""
+    from robokin.model.tables import ARMS_DIR
+
+    source = table.source if isinstance(table, Table) else None
+    return None if source is None or Path(source).resolve().parent == ARMS_DIR else source
+
+
 def _identifiable(
     model: ParameterModel, blocks: Array, grouped: set[Kind], reduce: bool
 ) -> tuple[list[int], list[Dropped]]:
@@ -221,7 +230,7 @@ def _identifiable(
             " reduce=True drop them)",
             [d.to_dict() for k, d in selection.dropped if k in broken],
             arguments=("fix", "reduce"),
-            file=getattr(model.table, "source", None),  # the model whose parameters they are
+            file=_table_file(model.table),  # the model's parameters: its fault, not the poses'
         )
     kept = [k for k in range(len(model.kinds)) if k not in dropped]
     if not kept:
