@@ -1,29 +1,22 @@
 """Which backend runs a batch (compiled numba kernels or numpy), and on how many threads.
 
 ``backend=`` (or the environment variable ``ROBOKIN_BACKEND``) is ``"auto"`` (the default),
-``"numba"`` or ``"numpy"``.  Importing numba and loading its cached machine code costs about
-0.4 s once per process, nearly all of it numba's own import and start-up, whatever the
-kernel (a cached kernel then loads in a few milliseconds; docs/benchmarks.md), more than
-numpy takes for a whole one-shot command such as ``robokin calibrate`` on 10⁵ samples
-(docs/benchmarks.md).  So ``"auto"`` rents before it buys: it runs numpy until this process
-has put :data:`LOAD_AFTER` joint-configurations (configurations × joints, about as much numpy
-time as the load costs) through numpy, then loads numba and uses it from then on -- never
-more than about twice the better of the two choices, and deterministic: the same calls in
-the same order switch at the same call.  A process that has loaded the kernels already (a
-call with ``backend="numba"``) runs numba for every batch.  The first process on a machine
-to use a kernel compiles it instead (1–3 s per kernel, once, and again after the kernels'
-file changes, which numba's cache checks: ``cache=True`` keeps the machine code beside the
-module, or under ``NUMBA_CACHE_DIR`` when that is set).
+``"numba"`` or ``"numpy"``.  Importing numba and loading its cached machine code is a cost
+paid once per process, larger than numpy's time for a one-shot command (docs/speed.md has
+the figures), so ``"auto"`` rents before it buys: it runs numpy until this process has put
+:data:`LOAD_AFTER` joint-configurations (configurations × joints, about as much numpy time as
+the load costs) through numpy, then loads numba and uses it from then on.  The switch is
+deterministic: the same calls in the same order switch at the same call.  A process that has
+loaded the kernels already (a call with ``backend="numba"``) runs numba for every batch.  The
+first process on a machine to use a kernel compiles it instead; ``cache=True`` keeps the
+machine code beside the module, or under ``NUMBA_CACHE_DIR`` when that is set.
 
-Large batches (from :data:`PARALLEL_MIN` configurations) may be split into contiguous
-slices run on :func:`threads` threads: the numba kernels release the GIL (``nogil=True``),
-so the slices run on separate cores, and the results are the same to the bit as on one
-thread.  Whether that pays depends on the machine: where the other cores are busy, waking a
-thread can take milliseconds, as long as a 10⁵ batch of ``fk_batch`` takes alone.  So unless
-``ROBOKIN_THREADS`` sets the number of threads, a process times its large batches on all
-the cores it may use and on one, by kind of batch and size, and runs the faster way, trying
-the other again every eighth batch.  numpy runs on one thread (its Python between the array
-operations holds the GIL, and two threads were no faster here).
+Large batches (from :data:`PARALLEL_MIN` configurations) may be split into contiguous slices
+run on :func:`threads` threads: the numba kernels release the GIL (``nogil=True``), and the
+results are the same to the bit as on one thread.  Whether that pays depends on how busy the
+other cores are, so unless ``ROBOKIN_THREADS`` sets the number of threads, a process times
+its large batches on all the cores it may use and on one, by kind of batch and size, runs the
+faster way, and tries the other again every eighth batch.  numpy runs on one thread.
 """
 
 from __future__ import annotations
