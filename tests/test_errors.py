@@ -134,9 +134,9 @@ def test_in_options_rewrites_the_arguments_an_error_names(message, arguments, sh
 
 
 def test_the_calibration_hints_name_arguments_and_the_command_line_shows_options() -> None:
-    # The hints of a stopped calibration (units, fix/reduce) speak of the library's arguments;
-    # the command line shows the same hints as its options (docs/calibration.md, "Calibrating a
-    # real arm").
+    # The hints of a stopped calibration (units, fix/reduce) speak of the library's arguments; the
+    # command line shows the same hints as its options (docs/calibration.md, "Calibrating a real
+    # arm").
     import dataclasses
 
     import numpy as np

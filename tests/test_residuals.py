@@ -1,6 +1,5 @@
 """The calibration's residual kernels (robokin.kinematics.batch.PointResiduals, tool_positions)
-against
-the general step chain and fk_batch, on both backends; the factor of [J | r] by blocks and
+against the general step chain and fk_batch, on both backends; the factor of [J | r] by blocks and
 from the Gram against the Gram of the whole Jacobian."""
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The options of a calibration: what to fit and how, as one typed, checked value.
 
 :func:`robokin.calibrate` takes them as keywords and builds a :class:`CalibrationOptions`;
-every stage after it reads that value.  The docs/python-api.md, "Python API" lists what each means.
+every stage after it reads that value.  docs/python-api.md lists what each means.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """What a calibration can fit: parameter names, their kinds and groups, and the model.
 
-Names (docs/calibration.md, "Calibrating a real arm" lists them with examples):
+Names (docs/calibration.md, "Calibrating a real arm", lists them with examples):
 
 - the arm — named parameters (``l2``), DH entries ``jointK.{a,alpha,d,theta}``, the table's
   ``base.*`` and ``tool.*`` (``x y z roll pitch yaw``); written into the calibrated table;

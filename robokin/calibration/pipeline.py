@@ -1,15 +1,14 @@
 """Calibrating an arm's geometry, and the measuring set-up, from measured poses:
 :func:`calibrate`.
 
-A calibration is a pipeline of stages, each a function with a typed result a test can call
-alone: options (:class:`~robokin.calibration.options.CalibrationOptions`) → model, start and
+A calibration is a pipeline of stages, each a function with a typed result a test can call alone:
+options (:class:`~robokin.calibration.options.CalibrationOptions`) → model, start and
 identifiability (:func:`~robokin.calibration.problem.prepare`, a
-:class:`~robokin.calibration.problem.Problem`) → solve and statistics, until what the
-measurements resolve settles (:func:`~robokin.calibration.settle.settle`) → the result
-(:func:`~robokin.calibration.assemble.assemble_result`).  ``params="auto"`` chooses the model
-first (:mod:`robokin.calibration.selection`).  The docs/commands.md, "robokin calibrate" describes
-the
-method.
+:class:`~robokin.calibration.problem.Problem`) → solve and statistics, until what the measurements
+resolve settles (:func:`~robokin.calibration.settle.settle`) → the result
+(:func:`~robokin.calibration.assemble.assemble_result`).  ``params="auto"`` chooses the model first
+(:mod:`robokin.calibration.selection`).  docs/commands.md ("robokin calibrate")
+describes the method.
 """
 
 from __future__ import annotations

@@ -55,11 +55,10 @@ def _urdf_text(path: str) -> str:
 
 
 def _check_calibration(urdf: str) -> None:
-    """A URDF that a calibration wrote (the ``calibration.json`` beside it lists it among
-    its ``outputs``) is exported only with the rest of that run's files as they were
-    written, as ``ik --frames`` and ``view --frames`` read them (docs/calibration.md, "UR
-    kinematics");
-    a mixed set raises :class:`robokin.errors.OutputSetError`."""
+    """A URDF that a calibration wrote (the ``calibration.json`` beside it lists it among its
+    ``outputs``) is exported only with the rest of that run's files as they were written, as ``ik
+    --frames`` and ``view --frames`` read them (docs/calibration.md, "UR kinematics"); a mixed set
+    raises :class:`robokin.errors.OutputSetError`."""
     from pathlib import Path
 
     from robokin.io.provenance import check_outputs, recorded_outputs

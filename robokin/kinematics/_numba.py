@@ -14,8 +14,7 @@ call between compiled functions, or a tuple indexed by a variable, would put the
 memory and cost about half the speed.
 
 Every kernel is ``nogil=True``: :mod:`robokin.kinematics.batch` runs contiguous slices of a large
-batch
-on several threads at once, each writing its own rows of the outputs.
+batch on several threads at once, each writing its own rows of the outputs.
 
 ``cache=True`` stores the machine code beside this file (or under ``NUMBA_CACHE_DIR``), so
 only the first process that uses a kernel pays for compiling it.  :mod:`robokin.kinematics.batch`

@@ -14,8 +14,7 @@ translation along it.  One forward pass therefore gives the exact Jacobian of ev
 position and of the end orientation with respect to every step value.
 
 Arrays follow :mod:`robokin.kinematics.batch`: the running frame of a chunk of m configurations is
-kept
-as four ``(3, m)`` columns (x, y and z axes and the origin, in the chain's root frame).
+kept as four ``(3, m)`` columns (x, y and z axes and the origin, in the chain's root frame).
 """
 
 from __future__ import annotations

@@ -1,6 +1,5 @@
 """The serial chain: the one kinematic value every part of robokin reads (docs/python-api.md,
-"Python
-API").
+"Python API").
 
 A chain is its moving joints in order, base to tip.  Joint i sits at ``placements[i]``
 (``T_prev_i``: its frame in joint i-1's frame, or in the base link, at zero) and moves by

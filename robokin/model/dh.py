@@ -14,8 +14,7 @@ split.
 
 A row may carry a *placement correction* ``C_i = T(x, y, z) · R(roll, pitch, yaw)`` (what a
 calibration with ``--params placement`` fits; docs/calibration.md, "Calibrating a vendor URDF"): it
-is
-applied right before the joint's motion, ``A_i = P_i · C_i · M_i(q_i) · S_i``, so that a small
+is applied right before the joint's motion, ``A_i = P_i · C_i · M_i(q_i) · S_i``, so that a small
 tilt between parallel axes stays a small number.
 """
 

@@ -1,15 +1,12 @@
 """Whether a fitted parameter is a length [m] or an angle [rad], from the model.
 
 One rule for every part that needs it: the prior's tolerances (:mod:`robokin.calibration.prior`),
-the
-physical scales of what the measurements resolve (:mod:`robokin.calibration.identifiability`) and
-the
-labels and warnings of a calibration (:mod:`robokin.calibration.advice`; docs/calibration.md,
-"Warnings of a
-calibration").  A joint's ``offset`` is an angle for a revolute joint and a length for a
-prismatic one, a mimic follower's by its own type; a table's named parameter is what the
-entries that use it hold (DH entries, base, tool and joint placements), None when it is used
-as both or not at all.
+the physical scales of what the measurements resolve (:mod:`robokin.calibration.identifiability`)
+and the labels and warnings of a calibration (:mod:`robokin.calibration.advice`;
+docs/calibration.md, "Warnings of a calibration").  A joint's ``offset`` is an angle for a revolute
+joint and a length for a prismatic one, a mimic follower's by its own type; a table's named
+parameter is what the entries that use it hold (DH entries, base, tool and joint placements), None
+when it is used as both or not at all.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Planning the measurement campaign: the poses that identify the parameters best.
 
-The docs/poses.md, "Planning the poses (robokin poses)" describes the command.  The pipeline:
+docs/poses.md describes the command.  The pipeline:
 
 1. **model** — the parameters to fit, named and grouped as for a calibration, at the nominal
    model: the instrument frame (``world``) at the identity and the markers where the user

@@ -1,11 +1,9 @@
 """Reading and editing the ``<origin>`` of URDF joints in the file's own text, located by
 XML parsers.
 
-A calibrated URDF is the input file with only the corrected joints' ``<origin>`` values
-changed (docs/calibration.md, "Calibrating a vendor URDF"): every other byte -- comments, blank
-space,
-attribute order, mesh paths, the ``<?xml …?>`` declaration, entity references -- stays as
-it was.
+A calibrated URDF is the input file with only the corrected joints' ``<origin>`` values changed
+(docs/calibration.md, "Calibrating a vendor URDF"): every other byte -- comments, blank space,
+attribute order, mesh paths, the ``<?xml …?>`` declaration, entity references -- stays as it was.
 
 The joints are the ``<joint>`` elements that are children of ``<robot>``, as lxml's tree
 has them; a ``<joint>`` inside ``<transmission>``, ``<gazebo>`` or ``<ros2_control>``, in a

@@ -14,9 +14,8 @@ ${pitch} ${yaw}">``::
       hash: calib_…
 
 Lengths are metres, angles radians.  :func:`ur_kinematics_of_urdf` reads one from a (calibrated)
-URDF, :func:`apply_ur_kinematics` writes one into a URDF (docs/calibration.md, "UR kinematics").
-The file
-is read and written with PyYAML; errors name the file and line.
+URDF, :func:`apply_ur_kinematics` writes one into a URDF (docs/calibration.md, "UR kinematics"). The
+file is read and written with PyYAML; errors name the file and line.
 """
 
 from __future__ import annotations

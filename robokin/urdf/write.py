@@ -230,9 +230,8 @@ def _fixed(name: str, parent: str, child: str, T: Array) -> str:
 def to_urdf(table: Table) -> str:
     """The URDF text of a table: deterministic, every number at full precision.
 
-    ``table``: a :class:`Table` (docs/urdf-contract.md, "The URDF contract" says what the URDF
-    holds).
-    Returns the XML text.  Raises :class:`TableError` when a value (an inertia, say) is not
+    ``table``: a :class:`Table` (docs/urdf-contract.md says what the URDF
+    holds). Returns the XML text.  Raises :class:`TableError` when a value (an inertia, say) is not
     a finite number.
     """
     with np.errstate(all="ignore"):  # a value that overflows is reported by _num

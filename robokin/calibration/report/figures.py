@@ -1,12 +1,11 @@
 """The figures of ``calibration.html`` as inline SVG (docs/commands.md, the outputs of
 ``robokin calibrate``).
 
-Error per sample before and after, residuals per axis, the parameters' correlation matrix,
-and the cross-validation of the candidate models.  Lengths are shown in the unit of the
-data's size (:func:`robokin.calibration.report.units.data_unit`, as in calibration.png).  Large
-data are
-aggregated so that the page stays small: past :data:`MAX_POINTS` samples, each dot is the
-largest error of a run of consecutive samples, and the figure says so.
+Error per sample before and after, residuals per axis, the parameters' correlation matrix, and the
+cross-validation of the candidate models.  Lengths are shown in the unit of the data's size
+(:func:`robokin.calibration.report.units.data_unit`, as in calibration.png).  Large data are
+aggregated so that the page stays small: past :data:`MAX_POINTS` samples, each dot is the largest
+error of a run of consecutive samples, and the figure says so.
 """
 
 from __future__ import annotations

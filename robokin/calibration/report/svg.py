@@ -1,11 +1,10 @@
 """Small inline SVG figures: labelled axes, dots, lines, bars and coloured cells, as text.
 
-The calibration report (:mod:`robokin.calibration.report.html`) embeds them in its page, so it
-needs no
-script, font or image from anywhere.  Every string that reaches the SVG is escaped here (arm
-and joint names come from URDF files).  Coordinates are written to 0.1 px, and a series of
-dots is one ``<path>`` of zero-length round-capped segments, so that a figure of a thousand
-points stays a few kilobytes.
+The calibration report (:mod:`robokin.calibration.report.html`) embeds them in its page, so it needs
+no script, font or image from anywhere.  Every string that reaches the SVG is escaped here (arm and
+joint names come from URDF files).  Coordinates are written to 0.1 px, and a series of dots is one
+``<path>`` of zero-length round-capped segments, so that a figure of a thousand points stays a few
+kilobytes.
 """
 
 from __future__ import annotations
