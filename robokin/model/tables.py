@@ -18,6 +18,7 @@ from robokin.io.files import MiB, atomic_write, not_utf8, read_input
 from robokin.io.toml_lines import TomlLines, syntax_error
 from robokin.model.dh import DH_FIELDS, JOINT_TYPES, Joint, Offset, Table
 from robokin.model.expr import RESERVED, Expression
+from robokin.model.units import LARGEST, beyond_any_arm
 from robokin.model.vocabulary import BUILTIN_ARMS, CONVENTIONS
 
 log = logging.getLogger(__name__)
@@ -150,9 +151,6 @@ def _check_keys(data: dict[str, Any], allowed: tuple[str, ...], where: str,
             )
 
 
-LARGEST = 1e6  # [m, rad] the largest DH entry or offset an arm's table can mean
-
-
 def _expression(value: Any, what: str, line: int | None, params: dict[str, float],
                 geometry: bool = False) -> Expression:  # fmt: skip
     """``value`` parsed and evaluated; ``geometry``: a length or angle of the arm, which must
@@ -165,8 +163,7 @@ def _expression(value: Any, what: str, line: int | None, params: dict[str, float
     except ExpressionError as exc:
         raise _fail(f"{what}: {exc.message}", line, value) from None
     if geometry and not abs(number) <= LARGEST:
-        raise _fail(f"{what} is {number:g}: beyond {LARGEST:g} (in metres or radians: no arm)",
-                    line, value)  # fmt: skip
+        raise _fail(beyond_any_arm(f"{what} is {number:g}:"), line, value)
     return expression
 
 

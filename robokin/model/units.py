@@ -7,6 +7,14 @@ import math
 
 LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}  # [m] per unit
 ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}  # [rad] per unit
+# [m, rad] the largest length or angle a table's or a URDF's geometry can mean: beyond it the
+# kinematics overflow, far from any arm
+LARGEST = 1e6
+
+
+def beyond_any_arm(said: str) -> str:
+    """The message that a value is beyond :data:`LARGEST`, after ``said`` (which names it)."""
+    return f"{said} beyond {LARGEST:g} (in metres or radians: no arm)"
 
 
 def format_length(value: float) -> str:

@@ -27,11 +27,9 @@ import tempfile
 from typing import Any
 
 from robokin.errors import TableError
+from robokin.model.units import LARGEST, beyond_any_arm
 
 URDF_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
-
-
-LARGEST = 1e6  # [m, rad] the largest origin or axis entry an arm's URDF can mean
 
 
 def _where(element: Any) -> str:
@@ -67,8 +65,8 @@ def _vector(element: Any, attribute: str, source: str) -> None:
         raise TableError(f"{what} is not finite", file=source, line=element.sourceline,
                          value=text)  # fmt: skip
     if max(abs(v) for v in values) > LARGEST:
-        raise TableError(f"{what} is beyond {LARGEST:g} (in metres or radians: no arm)",
-                         file=source, line=element.sourceline, value=text)  # fmt: skip
+        raise TableError(beyond_any_arm(f"{what} is"), file=source, line=element.sourceline,
+                         value=text)  # fmt: skip
     if element.tag == "axis" and moving and not any(values):  # fixed joints' axes are unused
         raise TableError(f"{what} is zero", file=source, line=element.sourceline, value=text)
 
