@@ -307,14 +307,14 @@ def _dh_steps(
 def _tool0_error(table: Table, chain_: UrdfChain, samples: int) -> float:
     """The largest difference [m, and rotation entries] between the table's tool0 and the
     chain's tip at ``samples`` seeded random configurations within the limits (and ±π)."""
-    rng = np.random.default_rng(0)
-    error = 0.0
+    from robokin.kinematics.chain_kernels import chain_poses
+
+    if not samples:
+        return 0.0
     lower, upper = table.limits()
-    for _ in range(samples):
-        q = rng.uniform(np.maximum(lower, -math.pi), np.minimum(upper, math.pi))
-        diff = fk_batch(table, q[None])[0] - chain_.tip_pose(q)
-        error = max(error, float(np.abs(diff).max()))
-    return error
+    lo, hi = np.maximum(lower, -math.pi), np.minimum(upper, math.pi)
+    Q = np.random.default_rng(0).uniform(lo, hi, size=(samples, len(lo)))  # row by row, as drawn
+    return float(np.abs(fk_batch(table, Q) - chain_poses(chain_.to_chain(), Q)).max())
 
 
 def _refuse_mimics(chain_: UrdfChain) -> None:
