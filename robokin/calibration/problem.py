@@ -20,6 +20,7 @@ from robokin.calibration.least_squares import Normal
 from robokin.calibration.options import CalibrationOptions
 from robokin.calibration.parameters import DHEntry, Kind, Placement, chain_order, fitted_kinds
 from robokin.calibration.residuals import FitData, Residuals, fit_data
+from robokin.calibration.subset import is_large, subset_residuals
 from robokin.calibration.start import register_start
 from robokin.errors import CalibrationError, IdentifiabilityError
 from robokin.io.measurements import Measurements
@@ -97,7 +98,7 @@ def identify(
     """Drops what the poses cannot identify (group members; promises with ``reduce``).
     ``factored``: :meth:`Residuals.factored` at the start, unit weights, if at hand."""
     v0 = model.start()
-    r, R_aug = factored or Residuals(model, data, 1.0, 1.0).factored(v0)
+    r, G, R_aug = _start_pass(model, data, factored)
     P = len(v0)
     R = R_aug[:P, :P]
     order = [model.kinds.index(k) for k in chain_order(model.kinds, model.table)]
@@ -123,9 +124,27 @@ def identify(
     kept = ParameterModel(model.table, kinds, model.n_markers, model.orientation)
     kept.setup = model.setup.copy()
     columns = [k for k in range(len(model.kinds)) if k not in dropped_kinds]
-    full = Normal.of_gram(R_aug.T @ R_aug)
+    full = Normal.of_gram(G)
     normal = Normal(full.JTJ[np.ix_(columns, columns)], full.JTr[columns], full.ssr)
     return kept, dropped, Start(r, normal)
+
+
+def _start_pass(
+    model: ParameterModel, data: FitData, factored: tuple[Array, Array] | None = None
+) -> tuple[Array, Array, Array]:
+    """At the start, unit weights: the residuals ``(N, width)``, the Gram ``AᵀA`` of
+    ``A = [J | r]`` and its triangular factor (``factored``: :meth:`Residuals.factored`
+    there, if at hand).  On a large set of samples the Gram and its factor are the evenly
+    spread subset's, scaled to the whole set (:mod:`robokin.calibration.subset`): what is
+    decided at the start, the subset decides."""
+    v0 = model.start()
+    res = Residuals(model, data, 1.0, 1.0)
+    if factored is None and is_large(len(data.q)):
+        R_aug = subset_residuals(res).factored(v0)[1]
+        r = res.residuals(v0).reshape(len(data.q), -1)
+    else:
+        r, R_aug = factored or res.factored(v0)
+    return r, R_aug.T @ R_aug, R_aug
 
 
 def warn_parallel_axes(model: ParameterModel) -> None:
@@ -163,8 +182,8 @@ def warn_parallel_axes(model: ParameterModel) -> None:
 
 def start_of(model: ParameterModel, data: FitData) -> Start:
     """The residuals and normal equations at ``model``'s start, unit weights."""
-    r, R_aug = Residuals(model, data, 1.0, 1.0).factored(model.start())
-    return Start(r, Normal.of_gram(R_aug.T @ R_aug))
+    r, G, _ = _start_pass(model, data)
+    return Start(r, Normal.of_gram(G))
 
 
 def split_poses(poses: IntArray, holdout: float | None, seed: int) -> tuple[IntArray, IntArray]:

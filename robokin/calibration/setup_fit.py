@@ -11,11 +11,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from robokin.calibration.chain_model import ParameterModel
-from robokin.calibration.least_squares import levenberg_marquardt
 from robokin.calibration.parameters import FrameAxis
 from robokin.calibration.problem import Problem
 from robokin.calibration.residuals import FitData, Residuals, fit_data, mse
-from robokin.calibration.solve import TOL, Fit
+from robokin.calibration.solve import Fit, minimise
 from robokin.io.measurements import Measurements
 from robokin.model.spatial import Array
 
@@ -59,7 +58,7 @@ def fit_setup_only(
     v = setup.start()
     res = Residuals(setup, data, 1.0 / sigma_pos, 1.0 / sigma_rot)
     if kinds:
-        v = levenberg_marquardt(res.normal, v, ftol=TOL, xtol=TOL, gtol=TOL).x
+        v = minimise(res, v).x
     positions, rotations = res.raw(v)
     return SetupFit(setup, v, positions, rotations)
 

@@ -15,11 +15,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from robokin.calibration.chain_model import ParameterModel
-from robokin.calibration.least_squares import Normal, levenberg_marquardt
+from robokin.calibration.least_squares import Normal, Solution, levenberg_marquardt
 from robokin.calibration.options import CalibrationOptions
 from robokin.calibration.prior import prior_rows
 from robokin.calibration.problem import Start
 from robokin.calibration.residuals import FitData, Residuals, mse
+from robokin.calibration.subset import is_large, subset_residuals
 from robokin.errors import CalibrationError
 from robokin.model.spatial import Array, BoolArray
 
@@ -54,11 +55,14 @@ def solve(
     from there.
     """
     offset = len(res.evaluations) - (first is not None)  # ``first``'s MSE is recorded
-    least = levenberg_marquardt(res.normal, v0, ftol=TOL, xtol=TOL, gtol=TOL, start=first)
+    N = len(res.data.q)
+    if first is not None and is_large(N):  # the start, then the iterates on every sample
+        res.history.append(res.evaluations[offset])
+        offset += 1
+    least = minimise(res, v0, first)
     res.history.extend(res.evaluations[offset + k] for k in least.accepted)
     if not np.isfinite(least.ssr):
         raise CalibrationError("the fit does not give finite numbers (check the measurements)")
-    N = len(res.data.q)
     inliers = np.ones(N, dtype=bool)
     if loss == "linear":
         return least, inliers, None
@@ -93,6 +97,17 @@ def solve(
 
 
 TOL = 1e-12  # the solvers' ftol, xtol and gtol
+
+
+def minimise(res: Residuals, v0: Array, first: Normal | None = None) -> Solution:
+    """Levenberg–Marquardt on ``res`` from ``v0`` (``first``: the normal equations there, if
+    at hand); on a large set of samples (:mod:`robokin.calibration.subset`) it converges on
+    their evenly spread subset first, then on all of them from there."""
+    if is_large(len(res.data.q)):
+        sub = subset_residuals(res)
+        v0 = levenberg_marquardt(sub.normal, v0, ftol=TOL, xtol=TOL, gtol=TOL).x
+        first = None
+    return levenberg_marquardt(res.normal, v0, ftol=TOL, xtol=TOL, gtol=TOL, start=first)
 
 
 def _scale_of(r: Array) -> float:

@@ -11,6 +11,7 @@ from robokin.calibration.chain_model import ParameterModel
 from robokin.calibration.parameters import FrameAxis
 from robokin.calibration.registration import register
 from robokin.calibration.residuals import FitData, Residuals, mse
+from robokin.calibration.subset import is_large, subset_data
 from robokin.errors import CalibrationError
 from robokin.kinematics.batch import (
     FIT_WEIGHT,
@@ -43,15 +44,18 @@ def register_start(model: ParameterModel, data: FitData, units: str) -> tuple[Ar
         if model.n_markers == 1 and not model.orientation:
             if _PASSES * len(data.q) * table.n * FIT_WEIGHT >= LOAD_AFTER:
                 resolve_backend(None, LOAD_AFTER)
+        if model.n_markers == 1 and not model.orientation and not is_large(len(data.q)):
             # the positions from the pass the identifiability stage needs
             factored = Residuals(model, data, 1.0, 1.0).factored(model.start())
             tool_p = factored[0][:, :3] + data.points[:, 0]
         else:  # the positions are all this needs
             tool_p = tool_positions(table, data.q)
-    else:
+        points = data.points
+    else:  # registered on the subset of a large set (robokin.calibration.subset)
+        data = subset_data(data) if is_large(len(data.q)) else data
         tool = nominal_tool(model, data.q)
-        tool_p = tool[:, :3, 3]
-    reach = _check_units(tool_p, data.points, units, fit_world)
+        tool_p, points = tool[:, :3, 3], data.points
+    reach = _check_units(tool_p, points, units, fit_world)
     if tool is not None and (fit_world or fit_markers):
         _register(model, tool, data, reach, units)
         return None

@@ -432,9 +432,9 @@ def residual_gram(Q, trig, dh, standard, base, tool, entries, weights, d_base, d
     residuals, with their sum of squares in the corner); the residuals into ``res``
     ``(N, 3)`` unless it is empty; nothing else of size N is written.
 
-    The rows of a block of configurations are gathered column by column, and each entry of
-    G summed over the block with four running sums (independent, so the adds pipeline;
-    in a fixed order, so the result does not depend on the machine)."""
+    The rows of a block of configurations are gathered column by column, and the block's
+    AᵀA added by BLAS (a matrix product several times faster than summing in the kernel; the
+    blocks in a fixed order, so the result is the same from run to run)."""
     P = G.shape[0] - 1
     F = np.empty((Q.shape[1] + 1, 12))
     t = np.empty(3)
@@ -455,18 +455,7 @@ def residual_gram(Q, trig, dh, standard, base, tool, entries, weights, d_base, d
         rows = 3 * (stop - start)
         if rows < A.shape[1]:
             A[:, rows:] = 0.0  # the last block's unused rows add nothing
-        for i in range(P + 1):
-            for j in range(i, P + 1):
-                s0 = s1 = s2 = s3 = 0.0
-                for s in range(0, rows, 4):
-                    s0 += A[i, s] * A[j, s]
-                    s1 += A[i, s + 1] * A[j, s + 1]
-                    s2 += A[i, s + 2] * A[j, s + 2]
-                    s3 += A[i, s + 3] * A[j, s + 3]
-                G[i, j] += (s0 + s1) + (s2 + s3)
-    for i in range(P + 1):
-        for j in range(i):
-            G[i, j] = G[j, i]
+        G += A @ A.T
 
 
-_GRAM_BLOCK = 256  # configurations per block of residual_gram (3 × 256 rows, a multiple of 4)
+_GRAM_BLOCK = 256  # configurations per block of residual_gram (3 × 256 rows: in cache)

@@ -1,0 +1,113 @@
+"""Large calibrations take their evenly spread subset first (docs/calibration.md, "Large
+files"): the solver converges there and then on every sample, and the start's decisions are
+the subset's.  The result must be the whole set's optimum, with the whole set's statistics.
+
+The subset's size and the threshold are lowered here so that a few thousand samples make a
+"large" calibration; the same calibration with the threshold out of reach is the reference.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+import robokin
+from robokin.calibration import subset
+from robokin.calibration.result import CalibrationResult
+from robokin.calibration.simulation import perturb, perturb_placement, simulate
+from robokin.model.spatial import rpy_to_matrix, transform
+from robokin.urdf.arm import load_urdf_arm
+
+ROBOTS = "cmeel.prefix/share/example-robot-data/robots"
+UR5_URDF = Path(str(metadata.distribution("example-robot-data").locate_file(ROBOTS)))
+UR5_URDF = UR5_URDF / "ur_description/urdf/ur5_robot.urdf"
+WORLD = transform(rpy_to_matrix(np.radians([0.0, 0.0, 30.0])), [1.0, 0.2, 0.3])
+MARKER = np.array([[0.03, -0.02, 0.08]])
+
+
+def _both(
+    monkeypatch: pytest.MonkeyPatch, arm: Any, m: robokin.Measurements, **kw: Any
+) -> tuple[CalibrationResult, CalibrationResult]:
+    """The calibration without a subset, and with one of 400 samples out of the whole."""
+    monkeypatch.setattr(subset, "LARGE", 10**12)
+    whole = robokin.calibrate(arm, m, **kw)
+    monkeypatch.setattr(subset, "SUBSET", 400)
+    monkeypatch.setattr(subset, "LARGE", 1600)
+    assert subset.is_large(m.n_samples)
+    return whole, robokin.calibrate(arm, m, **kw)
+
+
+def _same(whole: CalibrationResult, large: CalibrationResult, registered: bool = True) -> None:
+    """``registered``: the set-up's start is registered (on the subset, in ``large``)."""
+    assert [p.name for p in large.params] == [p.name for p in whole.params]
+    assert [d.name for d in large.dropped] == [d.name for d in whole.dropped]
+    for a, b in zip(whole.params, large.params, strict=True):
+        scale = max(1.0, abs(a.estimate))
+        assert abs(a.estimate - b.estimate) <= 1e-9 * scale, a.name  # the same optimum
+        assert b.std_error == pytest.approx(a.std_error, rel=1e-6), a.name
+    assert large.mse_after == pytest.approx(whole.mse_after, rel=1e-10)
+    assert large.mse_before == pytest.approx(whole.mse_before, rel=1e-9)
+    assert large.sigma_pos == pytest.approx(whole.sigma_pos, rel=1e-8)
+    np.testing.assert_allclose(large.correlation, whole.correlation, atol=1e-6)
+    # the history is of the whole set: its start first, the solution last
+    if not registered:  # the same start: the nominal arm
+        assert large.history[0] == pytest.approx(whole.history[0], rel=1e-12)
+    assert large.history[0] >= large.mse_after
+    assert large.history[-1] == large.mse_after
+    assert large.n_fit == whole.n_fit == whole.n_samples - whole.n_holdout
+
+
+def _ur5_table(n: int, setup: bool) -> tuple[robokin.Table, robokin.Measurements]:
+    table = robokin.load_table("ur5")
+    truth = perturb(table, 5e-4, 5e-4, seed=3)
+    frames: Mapping[str, Any] = {"world": WORLD, "markers": MARKER} if setup else {}
+    return table, simulate(truth, n, 5e-5, seed=4, **frames)
+
+
+def test_a_large_dh_fit_is_the_whole_sets_optimum(monkeypatch: pytest.MonkeyPatch) -> None:
+    table, m = _ur5_table(3000, setup=False)
+    whole, large = _both(monkeypatch, table, m, params=["dh"])
+    _same(whole, large, registered=False)
+    assert whole.dropped  # the dh group has members the poses cannot identify
+
+
+def test_a_large_fit_with_its_set_up_registers_on_the_subset(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    table, m = _ur5_table(3000, setup=True)
+    whole, large = _both(monkeypatch, table, m, params=["dh", "world", "marker"])
+    _same(whole, large)
+    np.testing.assert_allclose(large.frames["world"], whole.frames["world"], atol=1e-9)
+
+
+def test_a_large_urdf_placement_fit_with_a_held_out_share(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    nominal = load_urdf_arm(UR5_URDF)
+    truth = perturb_placement(nominal, 1e-3, 1e-3, seed=5)
+    m = simulate(truth, 3000, 5e-5, seed=6, world=WORLD, markers=MARKER)
+    whole, large = _both(monkeypatch, nominal, m, params=["placement", "world", "marker"],
+                         holdout=0.2)  # fmt: skip
+    _same(whole, large)
+    assert large.rmse_holdout == pytest.approx(whole.rmse_holdout, rel=1e-9)
+
+
+def test_a_large_fit_under_a_prior(monkeypatch: pytest.MonkeyPatch) -> None:
+    table, m = _ur5_table(2500, setup=True)
+    prior = {"length": 1e-3, "angle": 1e-3}
+    whole, large = _both(monkeypatch, table, m, params=["dh", "world", "marker"], prior=prior)
+    _same(whole, large)
+
+
+def test_the_subset_is_evenly_spread_over_every_sample() -> None:
+    for n in (subset.LARGE, 10**6, 10**6 + 7):
+        take = subset.spread(n)
+        stride = take[1] - take[0]
+        assert len(take) <= subset.SUBSET
+        assert np.all(np.diff(take) == stride) and take[0] == 0
+        assert take[-1] >= n - stride  # to the end of the file
