@@ -266,3 +266,18 @@ def test_simulate_truth_is_held_to_the_simulated_points(
     monkeypatch.setattr(robokin.urdf.arm, "corrected_urdf", honest)
     status, _, err = _run(capsys, *argv)
     assert status == 0 and truth.exists() and csv.exists(), err
+
+
+def test_a_file_hashed_ahead_gives_its_digest_and_a_changed_one_its_new_digest(
+    tmp_path: Path,
+) -> None:
+    from robokin.io import provenance
+
+    path = tmp_path / "big.csv"
+    body = b"index,q1,x,y,z\n" + b"0,0.1,0.2,0.3,0.4\n" * (provenance.AHEAD_FROM // 18 + 1)
+    path.write_bytes(body)
+    provenance.hash_ahead([path, None, tmp_path / "missing.csv"])
+    assert provenance.sha256_file(path) == hashlib.sha256(body).hexdigest()
+    changed = body + b"1,0.1,0.2,0.3,0.4\n"  # another size: the digest ahead is not used
+    path.write_bytes(changed)
+    assert provenance.sha256_file(path) == hashlib.sha256(changed).hexdigest()

@@ -154,7 +154,9 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     from robokin.calibration.report.files import write_outputs
     from robokin.errors import RobokinError
     from robokin.io.measurements import outside_limits, read_measurements
+    from robokin.io.provenance import hash_ahead
 
+    hash_ahead([args.csv, args.validate])  # calibration.json's digests, while the fit runs
     table = load_model(args)
     units = {"units": args.units, "angles": args.angles}
     same = {"allow_duplicate_markers": args.allow_duplicate_markers}

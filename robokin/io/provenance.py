@@ -37,12 +37,62 @@ def sha256_of(data: bytes) -> str:
 
 
 def sha256_file(path: str | Path) -> str:
-    """The SHA-256 of a file's content, read in blocks."""
+    """The SHA-256 of a file's content, read in blocks (or as :func:`hash_ahead` hashed it,
+    the file unchanged since)."""
+    ahead = _ahead.get(_stamp(path))
+    if ahead is not None:
+        ahead[0].join()
+        if ahead[1]:
+            return ahead[1][0]
+    return _sha256_file(path)
+
+
+def _sha256_file(path: str | Path) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as handle:
         for block in iter(lambda: handle.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+AHEAD_FROM = 8 << 20  # [bytes] files from this size are hashed ahead, on a thread
+
+
+def hash_ahead(paths: Iterable[str | Path | None]) -> None:
+    """Start hashing the large files among ``paths`` on a thread of their own (hashlib lets go
+    of the interpreter while it hashes), so that :func:`sha256_file` finds the digest done
+    when the run ends; each is keyed by its path, size and modification time."""
+    import threading
+
+    for path in paths:
+        if path is None:
+            continue
+        key = _stamp(path)
+        if key is None or key[1] < AHEAD_FROM or key in _ahead:
+            continue
+        digest: list[str] = []
+        thread = threading.Thread(target=_hash_into, args=(path, digest), daemon=True)
+        _ahead[key] = (thread, digest)
+        thread.start()
+
+
+def _hash_into(path: str | Path, digest: list[str]) -> None:
+    try:
+        digest.append(_sha256_file(path))
+    except OSError:  # sha256_file reads it again, and says why it cannot
+        pass
+
+
+def _stamp(path: str | Path) -> tuple[str, int, int] | None:
+    """``(resolved path, size, mtime [ns])`` of a file, or None when it cannot be read."""
+    try:
+        st = os.stat(path)
+        return (str(Path(path).resolve()), st.st_size, st.st_mtime_ns)
+    except OSError:
+        return None
+
+
+_ahead: dict[tuple[str, int, int], tuple[Any, list[str]]] = {}  # threading.Thread, its digest
 
 
 def robokin_version() -> str:
