@@ -20,8 +20,8 @@ from robokin.calibration.least_squares import Normal
 from robokin.calibration.options import CalibrationOptions
 from robokin.calibration.parameters import DHEntry, Kind, Placement, chain_order, fitted_kinds
 from robokin.calibration.residuals import FitData, Residuals, fit_data
-from robokin.calibration.subset import is_large, subset_residuals
 from robokin.calibration.start import register_start
+from robokin.calibration.subset import is_large, subset_residuals
 from robokin.errors import CalibrationError, IdentifiabilityError
 from robokin.io.measurements import Measurements
 from robokin.model.dh import Table
@@ -93,7 +93,7 @@ def identify(
     data: FitData,
     grouped: set[Kind],
     reduce: bool,
-    factored: tuple[Array, Array] | None = None,
+    factored: tuple[Array, Array | None] | None = None,
 ) -> tuple[ParameterModel, list[Dropped], Start]:
     """Drops what the poses cannot identify (group members; promises with ``reduce``).
     ``factored``: :meth:`Residuals.factored` at the start, unit weights, if at hand."""
@@ -130,7 +130,7 @@ def identify(
 
 
 def _start_pass(
-    model: ParameterModel, data: FitData, factored: tuple[Array, Array] | None = None
+    model: ParameterModel, data: FitData, factored: tuple[Array, Array | None] | None = None
 ) -> tuple[Array, Array, Array]:
     """At the start, unit weights: the residuals ``(N, width)``, the Gram ``AᵀA`` of
     ``A = [J | r]`` and its triangular factor (``factored``: :meth:`Residuals.factored`
@@ -139,11 +139,13 @@ def _start_pass(
     decided at the start, the subset decides."""
     v0 = model.start()
     res = Residuals(model, data, 1.0, 1.0)
-    if factored is None and is_large(len(data.q)):
+    if factored is not None and factored[1] is not None:
+        r, R_aug = factored[0], factored[1]
+    elif is_large(len(data.q)):
         R_aug = subset_residuals(res).factored(v0)[1]
-        r = res.residuals(v0).reshape(len(data.q), -1)
+        r = res.residuals(v0).reshape(len(data.q), -1) if factored is None else factored[0]
     else:
-        r, R_aug = factored or res.factored(v0)
+        r, R_aug = res.factored(v0)
     return r, R_aug.T @ R_aug, R_aug
 
 

@@ -29,27 +29,33 @@ _SPAN_LIMIT = 10.0  # points spanning more than this × the reach are in other u
 _REGISTRATION_LIMIT = 0.1  # a registration this far off (× the reach) means bad units
 
 
-def register_start(model: ParameterModel, data: FitData, units: str) -> tuple[Array, Array] | None:
+def register_start(
+    model: ParameterModel, data: FitData, units: str
+) -> tuple[Array, Array | None] | None:
     """Registers the set-up into ``model.setup``.  Returns what the DH kernels' case
-    computes here for :func:`identify` (:meth:`Residuals.factored` at the start, unit
-    weights: the residuals give the positions the checks need), else None."""
+    computes here for :func:`identify`: :meth:`Residuals.factored` at the start, unit
+    weights (the residuals give the positions the checks need), or on a large set the
+    residuals there alone; else None."""
     fitted = {k.frame for k in model.kinds if isinstance(k, FrameAxis) and k.setup}
     fit_world = "world" in fitted
     fit_markers = any(f.startswith("marker") for f in fitted)
-    table, tool, factored = model.table, None, None
+    table, tool = model.table, None
+    factored: tuple[Array, Array | None] | None = None
     if isinstance(table, Table) and not (table.has_placement or fit_world or fit_markers):
         # With the DH kernels taking the fit, its passes are counted up front: one large
         # enough to pay for numba has the default backend load it now rather than midway; a
         # smaller one stays on numpy (robokin.kinematics.batch, FIT_WEIGHT)
-        if model.n_markers == 1 and not model.orientation:
-            if _PASSES * len(data.q) * table.n * FIT_WEIGHT >= LOAD_AFTER:
-                resolve_backend(None, LOAD_AFTER)
-        if model.n_markers == 1 and not model.orientation and not is_large(len(data.q)):
+        one_point = model.n_markers == 1 and not model.orientation
+        if one_point and _PASSES * len(data.q) * table.n * FIT_WEIGHT >= LOAD_AFTER:
+            resolve_backend(None, LOAD_AFTER)
+        if one_point and not is_large(len(data.q)):
             # the positions from the pass the identifiability stage needs
             factored = Residuals(model, data, 1.0, 1.0).factored(model.start())
             tool_p = factored[0][:, :3] + data.points[:, 0]
         else:  # the positions are all this needs
             tool_p = tool_positions(table, data.q)
+            if one_point:  # the start's residuals
+                factored = (tool_p - data.points[:, 0], None)
         points = data.points
     else:  # registered on the subset of a large set (robokin.calibration.subset)
         data = subset_data(data) if is_large(len(data.q)) else data

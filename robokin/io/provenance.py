@@ -39,7 +39,8 @@ def sha256_of(data: bytes) -> str:
 def sha256_file(path: str | Path) -> str:
     """The SHA-256 of a file's content, read in blocks (or as :func:`hash_ahead` hashed it,
     the file unchanged since)."""
-    ahead = _ahead.get(_stamp(path))
+    key = _stamp(path)
+    ahead = None if key is None else _ahead.get(key)
     if ahead is not None:
         ahead[0].join()
         if ahead[1]:
@@ -77,10 +78,8 @@ def hash_ahead(paths: Iterable[str | Path | None]) -> None:
 
 
 def _hash_into(path: str | Path, digest: list[str]) -> None:
-    try:
+    with contextlib.suppress(OSError):  # sha256_file reads it again, and says why it cannot
         digest.append(_sha256_file(path))
-    except OSError:  # sha256_file reads it again, and says why it cannot
-        pass
 
 
 def _stamp(path: str | Path) -> tuple[str, int, int] | None:
