@@ -111,3 +111,15 @@ def test_the_subset_is_evenly_spread_over_every_sample() -> None:
         assert len(take) <= subset.SUBSET
         assert np.all(np.diff(take) == stride) and take[0] == 0
         assert take[-1] >= n - stride  # to the end of the file
+
+
+@pytest.mark.slow
+def test_a_file_past_the_threshold_fits_as_the_whole_set(monkeypatch: pytest.MonkeyPatch) -> None:
+    """At the real sizes: 140 000 samples, a subset of 28 000."""
+    table, m = _ur5_table(subset.LARGE + 8_928, setup=False)
+    assert len(subset.spread(m.n_samples)) == 28_000
+    monkeypatch.setattr(subset, "LARGE", 10**12)
+    whole = robokin.calibrate(table, m, params=["dh"])
+    monkeypatch.undo()
+    large = robokin.calibrate(table, m, params=["dh"])
+    _same(whole, large, registered=False)
