@@ -1,6 +1,7 @@
 """Large calibrations take their evenly spread subset first (docs/calibration.md, "Large
-files"): the solver converges there and then on every sample, and the start's decisions are
-the subset's.  The result must be the whole set's optimum, with the whole set's statistics.
+files"): the solver converges there and then on every sample until its next step is below a
+thousandth of the standard errors, and the start's decisions are the subset's.  The result
+must be the whole set's optimum to that, with the whole set's statistics.
 
 The subset's size and the threshold are lowered here so that a few thousand samples make a
 "large" calibration; the same calibration with the threshold out of reach is the reference.
@@ -20,6 +21,7 @@ import robokin
 from robokin.calibration import subset
 from robokin.calibration.result import CalibrationResult
 from robokin.calibration.simulation import perturb, perturb_placement, simulate
+from robokin.calibration.solve import STAT_TOL
 from robokin.model.spatial import rpy_to_matrix, transform
 from robokin.urdf.arm import load_urdf_arm
 
@@ -47,8 +49,8 @@ def _same(whole: CalibrationResult, large: CalibrationResult, registered: bool =
     assert [p.name for p in large.params] == [p.name for p in whole.params]
     assert [d.name for d in large.dropped] == [d.name for d in whole.dropped]
     for a, b in zip(whole.params, large.params, strict=True):
-        scale = max(1.0, abs(a.estimate))
-        assert abs(a.estimate - b.estimate) <= 1e-9 * scale, a.name  # the same optimum
+        # the same optimum, to the thousandth of a standard error the large fit stops at
+        assert abs(a.estimate - b.estimate) <= STAT_TOL * a.std_error + 1e-12, a.name
         assert b.std_error == pytest.approx(a.std_error, rel=1e-6), a.name
     assert large.mse_after == pytest.approx(whole.mse_after, rel=1e-10)
     assert large.mse_before == pytest.approx(whole.mse_before, rel=1e-9)
@@ -94,7 +96,8 @@ def test_a_large_urdf_placement_fit_with_a_held_out_share(
     whole, large = _both(monkeypatch, nominal, m, params=["placement", "world", "marker"],
                          holdout=0.2)  # fmt: skip
     _same(whole, large)
-    assert large.rmse_holdout == pytest.approx(whole.rmse_holdout, rel=1e-9)
+    # off the fitted samples the error is first order in the estimates: to about 1e-3 SE
+    assert large.rmse_holdout == pytest.approx(whole.rmse_holdout, rel=1e-5)
 
 
 def test_a_large_fit_under_a_prior(monkeypatch: pytest.MonkeyPatch) -> None:

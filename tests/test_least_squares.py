@@ -87,6 +87,29 @@ def test_the_solver_is_damped_where_gauss_newton_overshoots() -> None:
     assert solution.n_evaluations > len(solution.accepted)  # some steps were refused
 
 
+def test_the_solver_stops_once_the_next_step_is_below_the_noise() -> None:
+    # y = a·exp(b·t) + noise: from near the optimum, stat_tol stops after fewer evaluations
+    # than the tight tolerances, within stat_tol of every standard error of the optimum
+    rng = np.random.default_rng(1)
+    t = np.linspace(0.0, 2.0, 400)
+    y = 1.5 * np.exp(-0.7 * t) + rng.normal(0.0, 0.01, t.size)
+
+    def normal(x: np.ndarray) -> Normal:
+        e = np.exp(x[1] * t)
+        return Normal.of(x[0] * e - y, np.stack([e, x[0] * t * e], axis=1))
+
+    tight = levenberg_marquardt(normal, np.array([1.0, -1.0]), 1e-15, 1e-15, 1e-15)
+    at = normal(tight.x)
+    se = np.sqrt(at.ssr / (t.size - 2) * np.diag(np.linalg.inv(at.JTJ)))
+    near = tight.x + 3.0 * se  # where a subset's fit leaves a large one
+    quick = levenberg_marquardt(normal, near, 1e-15, 1e-15, 1e-15, stat_tol=1e-3,
+                                n_residuals=t.size)  # fmt: skip
+    slow = levenberg_marquardt(normal, near, 1e-15, 1e-15, 1e-15)
+    assert quick.success and "stat_tol" in quick.message
+    assert quick.n_evaluations < slow.n_evaluations and len(quick.accepted) >= 2
+    assert np.all(np.abs(quick.x - tight.x) <= 1e-3 * se)
+
+
 def test_the_solver_stops_at_its_evaluation_budget() -> None:
     def normal(x: np.ndarray) -> Normal:
         r = np.array([10.0 * (x[1] - x[0] ** 2), 1.0 - x[0]])

@@ -77,6 +77,8 @@ def levenberg_marquardt(
     gtol: float = 1e-12,
     max_evaluations: int | None = None,
     start: Normal | None = None,
+    stat_tol: float = 0.0,
+    n_residuals: int = 0,
 ) -> Solution:
     """Minimise ``rᵀr`` from ``x0``; ``normal(x)`` gives the normal equations at x.
 
@@ -84,7 +86,10 @@ def levenberg_marquardt(
     below it; ``xtol``: when the scaled step is below it relative to the scaled x; ``gtol``:
     when every scaled gradient component (the cosine between r and a column of J) is below
     it.  ``start``: the normal equations at ``x0`` when they are at hand (counted as the
-    first evaluation).  Returns a :class:`Solution`.
+    first evaluation).  ``stat_tol``: also stop, once a step has been taken, when the next
+    Gauss–Newton step is below it in every estimate's standard error (σ̂² = rᵀr / (m − p),
+    ``n_residuals`` = m): what is left to gain lies below the noise.  Returns a
+    :class:`Solution`.
     """
     x = np.array(x0, dtype=float)
     limit = max_evaluations if max_evaluations is not None else 100 * len(x)
@@ -105,6 +110,8 @@ def levenberg_marquardt(
         w, V = np.linalg.eigh(S)
         w = np.maximum(w, 0.0)
         Vg = V.T @ g
+        if stat_tol and len(accepted) > 1 and _below_noise(w, V, Vg, at.ssr, n_residuals, stat_tol):
+            return Solution(x, at.ssr, evaluations, tuple(accepted), _MESSAGES[6], True)
         while True:
             if lam == 0.0 and w[0] <= _ROUNDING * len(w) * w[-1]:
                 # JᵀJ singular to rounding: damped just enough that the directions rounding
@@ -149,7 +156,20 @@ _MESSAGES = {
     3: "Both `ftol` and `xtol` termination conditions are satisfied.",
     4: "`gtol` termination condition is satisfied.",
     5: "The residuals or their Jacobian are not finite.",
+    6: "The next step is below `stat_tol` of every standard error.",
 }
+
+
+def _below_noise(w: Array, V: Array, Vg: Array, ssr: float, m: int, tol: float) -> bool:
+    """Whether the Gauss–Newton step of the scaled problem (``S = V diag(w) Vᵀ``,
+    ``Vg = Vᵀ g``) is below ``tol`` of every estimate's standard error there (directions
+    rounding cannot resolve left out, as the steps leave them)."""
+    keep = w > _ROUNDING * len(w) * w[-1]
+    if m <= len(w) or not keep.any():
+        return False
+    y = V[:, keep] @ (-Vg[keep] / w[keep])
+    se = np.sqrt(ssr / (m - len(w)) * ((V[:, keep] ** 2) @ (1.0 / w[keep])))
+    return bool(np.all(np.abs(y) <= tol * se))
 
 
 def _column_norms(at: Normal, previous: Array) -> Array:

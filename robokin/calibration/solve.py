@@ -97,17 +97,22 @@ def solve(
 
 
 TOL = 1e-12  # the solvers' ftol, xtol and gtol
+STAT_TOL = 1e-3  # a large fit's last step, in its estimates' standard errors
 
 
 def minimise(res: Residuals, v0: Array, first: Normal | None = None) -> Solution:
     """Levenberg–Marquardt on ``res`` from ``v0`` (``first``: the normal equations there, if
     at hand); on a large set of samples (:mod:`robokin.calibration.subset`) it converges on
-    their evenly spread subset first, then on all of them from there."""
-    if is_large(len(res.data.q)):
-        sub = subset_residuals(res)
-        v0 = levenberg_marquardt(sub.normal, v0, ftol=TOL, xtol=TOL, gtol=TOL).x
-        first = None
-    return levenberg_marquardt(res.normal, v0, ftol=TOL, xtol=TOL, gtol=TOL, start=first)
+    their evenly spread subset first, then on all of them from there until the next step
+    is below :data:`STAT_TOL` of every standard error (or the tolerances are met)."""
+    if not is_large(len(res.data.q)):
+        return levenberg_marquardt(res.normal, v0, ftol=TOL, xtol=TOL, gtol=TOL, start=first)
+    sub = subset_residuals(res)
+    near = levenberg_marquardt(sub.normal, v0, ftol=TOL, xtol=TOL, gtol=TOL).x
+    N, K = res.data.points.shape[:2]
+    m = 3 * K * N + (3 * N if res.data.rotations is not None and res.model.orientation else 0)
+    return levenberg_marquardt(res.normal, near, ftol=TOL, xtol=TOL, gtol=TOL,
+                               stat_tol=STAT_TOL, n_residuals=m)  # fmt: skip
 
 
 def _scale_of(r: Array) -> float:
