@@ -21,7 +21,7 @@ import pytest
 
 import robokin
 from robokin.calibration.pipeline import calibrate
-from robokin.calibration.selection import _subsample_and_folds
+from robokin.calibration.selection import MAX_SAMPLES, _subsample_and_folds
 from robokin.calibration.simulation import perturb_placement, simulate
 from robokin.cli import main
 from robokin.io.measurements import Measurements, measurements_csv
@@ -144,6 +144,32 @@ def test_large_sets_are_chosen_on_a_subsample_of_whole_poses() -> None:
     assert 2500 < sub.n_samples <= 3000 and sub.n_samples % 2 == 0
     assert sub.n_poses == sub.n_samples // 2  # both repeats of every pose taken
     assert folds.max() + 1 == 5
+
+
+def test_large_sets_choose_on_the_subsample_alone_and_refit_on_every_sample() -> None:
+    truth = perturb_placement(ARM, 1e-3, 1e-3, seed=8)
+    m = simulate(truth, 3600, 2e-4, seed=5, world=WORLD, markers=MARKER[None])
+    result = calibrate(ARM, m, seed=4)
+    sub, folds = _subsample_and_folds(m, seed=4)
+    assert sub.n_samples <= MAX_SAMPLES < m.n_samples
+    selection = result.selection
+    assert selection is not None and selection.n_samples == sub.n_samples
+    assert selection.folds == folds.max() + 1 == 5
+    by_label = {c.label: c for c in selection.candidates}
+    for label in ("world,marker", "+placement"):  # each candidate fitted on the draw alone
+        params, prior = FIXED[label]
+        on_draw = math.sqrt(calibrate(ARM, sub, params, prior=prior).mse_after)
+        on_all = math.sqrt(calibrate(ARM, m, params, prior=prior).mse_after)
+        assert by_label[label].fit_rms == pytest.approx(on_draw, rel=1e-9)
+        assert by_label[label].fit_rms != pytest.approx(on_all, rel=1e-6)
+    # the winner refitted on every sample: the calibration that names it
+    params, prior = FIXED[_chosen(result)]
+    named = calibrate(ARM, m, params, prior=prior)
+    assert result.n_fit == named.n_fit == m.n_samples
+    assert [p.name for p in result.params] == [p.name for p in named.params]
+    ours, theirs = (np.array([p.estimate for p in r.params]) for r in (result, named))
+    assert np.allclose(ours, theirs, rtol=0, atol=1e-9)
+    assert result.mse_after == pytest.approx(named.mse_after, rel=1e-9)
 
 
 def test_cross_validated_rms_is_that_of_fold_fits_run_to_convergence() -> None:

@@ -11,7 +11,13 @@ seeded), each fold fit starting from the full fit and predicting the poses it le
 The lowest RMS 3-D error over the left-out poses (pooled over the folds) wins, unless a
 simpler candidate is within one standard error of it (:func:`_pick`), and the winner is
 refitted as an ordinary calibration.  The held-out and validation samples stay outside all
-of it.  See docs/commands.md, "The model is chosen by the data".
+of it.
+
+Above :data:`MAX_SAMPLES` training samples the whole choice (the set-up's check, every
+candidate's fit and folds) runs on a seeded draw of whole poses up to that many samples, with
+:data:`_SUBSAMPLED_FOLDS` folds, so its cost does not grow with N; the winner's refit is then
+the one pass over every sample, the same fit as naming the model by ``params``.  See
+docs/commands.md, "The model is chosen by the data".
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ from robokin.calibration.identifiability import analyse, triangular
 from robokin.calibration.options import CalibrationOptions
 from robokin.calibration.parameters import expand
 from robokin.calibration.prior import Prior, Tolerances
-from robokin.calibration.problem import prepare
+from robokin.calibration.problem import prepare, split_poses
 from robokin.calibration.residuals import Residuals, fit_data, mse
 from robokin.calibration.result import CalibrationResult, Candidate, Selection
 from robokin.calibration.settle import settle
@@ -79,10 +85,11 @@ def choose(
     says how)."""
     specs = candidates(table)
     fixes = _fixes(table, m, options.fix, specs)
-    setup = replace(options, params=SETUP, fix=fixes[0])
-    split = prepare(table, m, setup)  # the holdout stays out
-    train = m if len(split.fit) == m.n_samples else m.take(split.fit)
+    fit, _ = split_poses(m.pose_ids(), options.holdout, options.seed)  # the holdout stays out
+    train = m if len(fit) == m.n_samples else m.take(fit)
     train, folds = _subsample_and_folds(train, options.seed)
+    # what even the set-up alone cannot fit is refused, on the samples the selection uses
+    prepare(table, train, replace(options, params=SETUP, fix=fixes[0], holdout=None))
     K = int(folds.max()) + 1
     tolerances = options.prior or Tolerances()
     tried, errors, sigmas, inliers = [], [], [], np.ones(train.n_samples, dtype=bool)
