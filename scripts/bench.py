@@ -25,7 +25,11 @@ docs/benchmarks.md.
 - simulate: ``robokin simulate ur5 -n 1000000`` against one numpy FK pass and polars's
   ``write_csv`` of the same columns, as whole processes;
 - poses: ``robokin poses ur5 -n 30 --params dh`` from 50 000 and 5000 candidates against
-  19 numpy FK passes (a finite-difference Jacobian of the candidates), and the plan's stages.
+  19 numpy FK passes (a finite-difference Jacobian of the candidates), and the plan's stages;
+- general-chain: ``robokin calibrate`` of the UR5's table (``dh,world,marker``) and of its
+  vendor URDF (``placement,world,marker``) at 10⁶ samples against polars's ``read_csv`` plus
+  one plain numpy FK pass of the chain, with peak memory; ``--params auto`` on 30 poses, and
+  on 10⁵ samples against the fixed calibration of the model it chooses.
 
 Each section is a module of scripts/benchmarks/ (benchmarks.report puts them in order).
 

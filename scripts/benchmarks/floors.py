@@ -7,6 +7,8 @@ import json
 import sys
 
 import robokin
+from robokin.model.chain import chain_of
+from robokin.urdf.arm import load_urdf_arm
 
 # One pass of a standard-DH chain over N configurations in plain numpy, the tool's position
 # only: the rotation's columns and the position as arrays of N, one joint at a time
@@ -60,6 +62,65 @@ for p in range(passes - 1):  # one DH entry moved per pass: a finite-difference 
     column = (dh_positions(moved, Q) - nominal) / 1e-6
 """
 )
+
+
+# One pass of a URDF chain over N configurations in plain numpy, the tip's position only: per
+# joint its fixed origin (the placement at zero), then the rotation by q about its axis
+# (Rodrigues's formula applied to the rotation's columns, the axis taken into the world
+# first), on (3, N) columns; then the tip's fixed offset.
+URDF_FK = r"""
+import numpy as np
+
+def urdf_positions(joints, tip, Q):
+    n = len(Q)
+    c = [np.zeros((3, n)) for _ in range(3)]
+    for k in range(3):
+        c[k][k] = 1.0
+    p = np.zeros((3, n))
+    for j, (origin, axis) in enumerate(joints):
+        R, t = np.asarray(origin)[:3, :3], np.asarray(origin)[:3, 3]
+        p = p + c[0] * t[0] + c[1] * t[1] + c[2] * t[2]
+        c = [c[0] * R[0, k] + c[1] * R[1, k] + c[2] * R[2, k] for k in range(3)]
+        v = c[0] * axis[0] + c[1] * axis[1] + c[2] * axis[2]
+        ct, st = np.cos(Q[:, j]), np.sin(Q[:, j])
+        c = [ck * ct + np.cross(v, ck, axis=0) * st + v * (np.sum(v * ck, axis=0) * (1 - ct))
+             for ck in c]
+    t = np.asarray(tip)[:3, 3]
+    return (p + c[0] * t[0] + c[1] * t[1] + c[2] * t[2]).T
+"""
+
+# What ``robokin calibrate`` of a file cannot avoid: reading it (polars, as the command does
+# from 8 MiB) and one forward-kinematics pass over its samples, joint values in degrees.
+_READ = r"""
+import json, sys
+import polars as pl
+model, path = json.loads(sys.argv[1]), sys.argv[2]
+frame = pl.read_csv(path)
+Q = np.radians(frame.select([f"q{j + 1}" for j in range(QN)]).to_numpy())
+X = frame.select(["x", "y", "z"]).to_numpy() * 1e-3
+"""
+
+CALIBRATE_DH_FLOOR = (
+    DH_FK + _READ.replace("QN", "len(model)") + "positions = dh_positions(model, Q)\n"
+)
+
+CALIBRATE_URDF_FLOOR = (
+    URDF_FK
+    + _READ.replace("QN", "len(model['joints'])")
+    + "positions = urdf_positions(model['joints'], model['tip'], Q)\n"
+)
+
+
+def urdf_joints(path: str) -> str:
+    """The URDF chain's moving joints ``{"joints": [[placement 4 × 4, signed axis], …],
+    "tip": T_last_tip}`` [m] as JSON, for a floor (a chain without mimic joints)."""
+    chain = chain_of(load_urdf_arm(path))
+    if chain.follow is not None or not chain.revolute.all():
+        raise ValueError(f"{path}: the URDF floor takes revolute joints without mimics")
+    joints = [
+        [T.tolist(), a.tolist()] for T, a in zip(chain.placements, chain.signed_axes, strict=True)
+    ]
+    return json.dumps({"joints": joints, "tip": chain.T_last_tip.tolist()})
 
 
 def dh_rows(arm: str) -> str:

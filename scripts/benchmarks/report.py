@@ -12,6 +12,7 @@ from benchmarks.calibration import section_calibration
 from benchmarks.common import Report, load_average, machine, table_md, versions
 from benchmarks.first_call import section_first_call, section_fk_command, section_numba_load
 from benchmarks.fk import section_batched, section_jacobian, section_latency
+from benchmarks.general_chain import section_general_chain
 from benchmarks.ik_closed_form import section_ik_closed_form
 from benchmarks.memory import section_memory
 from benchmarks.poses import section_poses
@@ -37,6 +38,7 @@ SECTIONS = (
     "real-arms",
     "simulate",
     "poses",
+    "general-chain",
     "ik-closed-form",
 )
 
@@ -55,6 +57,7 @@ RUNNERS = {
     "real-arms": section_real_arms,
     "simulate": section_simulate,
     "poses": section_poses,
+    "general-chain": section_general_chain,
     "ik-closed-form": section_ik_closed_form,
 }
 
