@@ -65,11 +65,19 @@ for p in range(passes - 1):  # one DH entry moved per pass: a finite-difference 
 
 
 # One pass of a URDF chain over N configurations in plain numpy, the tip's position only: per
-# joint its fixed origin (the placement at zero), then the rotation by q about its axis
-# (Rodrigues's formula applied to the rotation's columns, the axis taken into the world
-# first), on (3, N) columns; then the tip's fixed offset.
+# joint its fixed origin, then the rotation by q about its axis a, on (3, N) columns like
+# DH_FK.  The two fold into one constant-coefficient step, origin · Rot(a, q) = ct · Ro (I − a
+# aᵀ) + st · Ro [a]× + Ro a aᵀ, whose coefficients of (near) zero are skipped, as a hand-written
+# pass would (an axis along z costs what a DH row does); then the tip's fixed offset.
 URDF_FK = r"""
 import numpy as np
+
+def _sum(terms):
+    kept = [(s, x) for s, x in terms if abs(s) > 1e-14]
+    out = 0.0
+    for s, x in kept:
+        out = out + (x if s == 1.0 else s * x)
+    return out
 
 def urdf_positions(joints, tip, Q):
     n = len(Q)
@@ -78,15 +86,20 @@ def urdf_positions(joints, tip, Q):
         c[k][k] = 1.0
     p = np.zeros((3, n))
     for j, (origin, axis) in enumerate(joints):
-        R, t = np.asarray(origin)[:3, :3], np.asarray(origin)[:3, 3]
-        p = p + c[0] * t[0] + c[1] * t[1] + c[2] * t[2]
-        c = [c[0] * R[0, k] + c[1] * R[1, k] + c[2] * R[2, k] for k in range(3)]
-        v = c[0] * axis[0] + c[1] * axis[1] + c[2] * axis[2]
+        T, a = np.asarray(origin), np.asarray(axis)
+        p = p + _sum([(T[k, 3], c[k]) for k in range(3)])
+        skew = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+        R, aa = T[:3, :3], np.outer(a, a)
+        parts = (R @ (np.eye(3) - aa), R @ skew, R @ aa)
         ct, st = np.cos(Q[:, j]), np.sin(Q[:, j])
-        c = [ck * ct + np.cross(v, ck, axis=0) * st + v * (np.sum(v * ck, axis=0) * (1 - ct))
-             for ck in c]
+        new = []
+        for col in range(3):
+            cos_part, sin_part, fixed = (_sum([(M[k, col], c[k]) for k in range(3)])
+                                         for M in parts)
+            new.append(cos_part * ct + sin_part * st + fixed)
+        c = new
     t = np.asarray(tip)[:3, 3]
-    return (p + c[0] * t[0] + c[1] * t[1] + c[2] * t[2]).T
+    return (p + _sum([(t[k], c[k]) for k in range(3)])).T
 """
 
 # What ``robokin calibrate`` of a file cannot avoid: reading it (polars, as the command does
