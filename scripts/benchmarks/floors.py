@@ -7,6 +7,8 @@ import json
 import sys
 
 import robokin
+from robokin.model.chain import chain_of
+from robokin.urdf.arm import load_urdf_arm
 
 # One pass of a standard-DH chain over N configurations in plain numpy, the tool's position
 # only: the rotation's columns and the position as arrays of N, one joint at a time
@@ -60,6 +62,78 @@ for p in range(passes - 1):  # one DH entry moved per pass: a finite-difference 
     column = (dh_positions(moved, Q) - nominal) / 1e-6
 """
 )
+
+
+# One pass of a URDF chain over N configurations in plain numpy, the tip's position only: per
+# joint its fixed origin, then the rotation by q about its axis a, on (3, N) columns like
+# DH_FK.  The two fold into one constant-coefficient step, origin · Rot(a, q) = ct · Ro (I − a
+# aᵀ) + st · Ro [a]× + Ro a aᵀ, whose coefficients of (near) zero are skipped, as a hand-written
+# pass would (an axis along z costs what a DH row does); then the tip's fixed offset.
+URDF_FK = r"""
+import numpy as np
+
+def _sum(terms):
+    kept = [(s, x) for s, x in terms if abs(s) > 1e-14]
+    out = 0.0
+    for s, x in kept:
+        out = out + (x if s == 1.0 else s * x)
+    return out
+
+def urdf_positions(joints, tip, Q):
+    n = len(Q)
+    c = [np.zeros((3, n)) for _ in range(3)]
+    for k in range(3):
+        c[k][k] = 1.0
+    p = np.zeros((3, n))
+    for j, (origin, axis) in enumerate(joints):
+        T, a = np.asarray(origin), np.asarray(axis)
+        p = p + _sum([(T[k, 3], c[k]) for k in range(3)])
+        skew = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+        R, aa = T[:3, :3], np.outer(a, a)
+        parts = (R @ (np.eye(3) - aa), R @ skew, R @ aa)
+        ct, st = np.cos(Q[:, j]), np.sin(Q[:, j])
+        new = []
+        for col in range(3):
+            cos_part, sin_part, fixed = (_sum([(M[k, col], c[k]) for k in range(3)])
+                                         for M in parts)
+            new.append(cos_part * ct + sin_part * st + fixed)
+        c = new
+    t = np.asarray(tip)[:3, 3]
+    return (p + _sum([(t[k], c[k]) for k in range(3)])).T
+"""
+
+# What ``robokin calibrate`` of a file cannot avoid: reading it (polars, as the command does
+# from 8 MiB) and one forward-kinematics pass over its samples, joint values in degrees.
+_READ = r"""
+import json, sys
+import polars as pl
+model, path = json.loads(sys.argv[1]), sys.argv[2]
+frame = pl.read_csv(path)
+Q = np.radians(frame.select([f"q{j + 1}" for j in range(QN)]).to_numpy())
+X = frame.select(["x", "y", "z"]).to_numpy() * 1e-3
+"""
+
+CALIBRATE_DH_FLOOR = (
+    DH_FK + _READ.replace("QN", "len(model)") + "positions = dh_positions(model, Q)\n"
+)
+
+CALIBRATE_URDF_FLOOR = (
+    URDF_FK
+    + _READ.replace("QN", "len(model['joints'])")
+    + "positions = urdf_positions(model['joints'], model['tip'], Q)\n"
+)
+
+
+def urdf_joints(path: str) -> str:
+    """The URDF chain's moving joints ``{"joints": [[placement 4 × 4, signed axis], …],
+    "tip": T_last_tip}`` [m] as JSON, for a floor (a chain without mimic joints)."""
+    chain = chain_of(load_urdf_arm(path))
+    if chain.follow is not None or not chain.revolute.all():
+        raise ValueError(f"{path}: the URDF floor takes revolute joints without mimics")
+    joints = [
+        [T.tolist(), a.tolist()] for T, a in zip(chain.placements, chain.signed_axes, strict=True)
+    ]
+    return json.dumps({"joints": joints, "tip": chain.T_last_tip.tolist()})
 
 
 def dh_rows(arm: str) -> str:
