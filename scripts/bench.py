@@ -16,6 +16,8 @@ docs/benchmarks.md.
   one Pinocchio loop over the batch;
 - fk-command: ``robokin fk`` as a whole process, and ``python -X importtime`` profiles;
 - numba-load: numba's compile and cache-load cost;
+- stall: fresh processes calling ``fk_batch``, ``calibrate`` and ``ik`` repeatedly, each call
+  timed around the switch to numba (its load off the calling path);
 - latency, batched, jacobian, calibration, memory: warm, in this process --
   ``robokin.fk`` against raw Pinocchio, ``fk_batch`` (numba on its threads and on one,
   numpy) against a Pinocchio loop and the Robotics Toolbox's ``ets().eval(Q)`` for the

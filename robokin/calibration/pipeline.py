@@ -21,6 +21,7 @@ from robokin.calibration.options import AUTO, CalibrationOptions
 from robokin.calibration.result import CalibrationResult
 from robokin.errors import CalibrationError
 from robokin.io.measurements import Measurements
+from robokin.kinematics.backend import steady
 from robokin.kinematics.blas import one_blas_thread
 from robokin.model.dh import Table
 from robokin.urdf.arm import UrdfArm
@@ -139,8 +140,10 @@ def calibrate_with(
             f" {table.n} joints"
         )
     # the selection's many small eigen- and singular-value problems run several times
-    # slower with BLAS's helper threads than on one (on a busy machine above all)
-    with one_blas_thread(measurements.n_samples >= _BLAS_SAMPLES or options.auto):
+    # slower with BLAS's helper threads than on one (on a busy machine above all); one
+    # backend for the whole fit, so that its result does not depend on when numba's
+    # background load finished (robokin.kinematics.backend)
+    with steady(), one_blas_thread(measurements.n_samples >= _BLAS_SAMPLES or options.auto):
         if options.auto:
             from robokin.calibration.selection import choose
 

@@ -19,6 +19,7 @@ from robokin.cli.common import (
     is_length,
     load_model,
     log,
+    preload_for,
     progress,
     split_names,
 )
@@ -156,6 +157,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     from robokin.io.measurements import outside_limits, read_measurements
 
     table = load_model(args)
+    preload_for(args.csv, table.n)  # numba's load, if the fit will want it, beside the read
     units = {"units": args.units, "angles": args.angles}
     same = {"allow_duplicate_markers": args.allow_duplicate_markers}
     measurements = read_measurements(args.csv, table, **units, **same)

@@ -384,3 +384,29 @@ def _quantity(name: str, model: Table | UrdfArm | None) -> str | None:
     from robokin.calibration.advice import quantity
 
     return quantity(name, model)
+
+
+_SAMPLE_BYTES = 1 << 16  # [bytes] read from a file's start to estimate its number of rows
+
+
+def preload_for(path: str, joints: int) -> None:
+    """Starts numba's background load (:func:`robokin.kinematics.backend.preload`) before a
+    command reads the measurements at ``path``, when the file is large enough that fitting
+    its rows of ``joints`` values will want the compiled kernels: an estimated rows ×
+    joints from :data:`~robokin.kinematics.backend.LOAD_AFTER` (a least-squares fit makes
+    a few passes over its samples, each counting a fifth).  polars' parse releases the GIL,
+    so the load runs beside the read; a smaller file starts nothing."""
+    from robokin.kinematics.backend import LOAD_AFTER, preload
+
+    try:
+        with open(path, "rb") as file:
+            size = file.seek(0, 2)
+            if size * joints < LOAD_AFTER * 8:  # no file has rows shorter than 8 bytes
+                return
+            file.seek(0)
+            start = file.read(_SAMPLE_BYTES)
+    except OSError:
+        return  # the reader names the problem
+    lines = start.count(b"\n")
+    if lines and size / (len(start) / lines) * joints >= LOAD_AFTER:
+        preload()

@@ -5,11 +5,18 @@
 paid once per process, larger than numpy's time for a one-shot command (docs/speed.md has
 the figures), so ``"auto"`` rents before it buys: it runs numpy until this process has put
 :data:`LOAD_AFTER` joint-configurations (configurations × joints, about as much numpy time as
-the load costs) through numpy, then loads numba and uses it from then on.  The switch is
-deterministic: the same calls in the same order switch at the same call.  A process that has
-loaded the kernels already (a call with ``backend="numba"``) runs numba for every batch.  The
-first process on a machine to use a kernel compiles it instead; ``cache=True`` keeps the
-machine code beside the module, or under ``NUMBA_CACHE_DIR`` when that is set.
+the load costs) through numpy, then loads numba **on a background thread** while the calls go
+on running numpy, and runs numba from the first call after the load has finished.  No call
+waits for the load: a process sees no stall when the backend switches.  :func:`preload`
+starts the load at once (a command that knows its work will want numba, before it reads its
+file).  Both backends compute the same results (the tests hold them to each other and to
+Pinocchio); which one runs a given call under ``"auto"`` depends on when the load finished,
+and :func:`steady` keeps one backend for the length of a computation made of several
+batches (a calibration's fit: its result then does not depend on when the switch came).  A
+process that has loaded the kernels already (a call with ``backend="numba"``) runs numba for
+every batch.  The first process on a machine to use a kernel compiles it instead (seconds,
+on the loading thread too); ``cache=True`` keeps the machine code beside the module, or
+under ``NUMBA_CACHE_DIR`` when that is set.
 
 Large batches (from :data:`PARALLEL_MIN` configurations) may be split into contiguous slices
 run on :func:`threads` threads: the numba kernels release the GIL (``nogil=True``), and the
@@ -22,13 +29,16 @@ faster way, and tries the other again every eighth batch.  numpy runs on one thr
 from __future__ import annotations
 
 import collections
+import contextlib
 import importlib
 import itertools
 import logging
 import os
 import statistics
+import sys
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from types import ModuleType
 
@@ -41,9 +51,16 @@ PARALLEL_MIN = 32768  # configurations from which a numba batch is split across 
 BACKENDS = ("auto", "numba", "numpy")
 BACKEND_ENV = "ROBOKIN_BACKEND"
 THREADS_ENV = "ROBOKIN_THREADS"
+LOAD_SWITCH_INTERVAL = 0.0005  # [s] the interpreter's switch interval while numba loads
 
-_kernels: ModuleType | None = None
+_kernels: ModuleType | None = None  # the compiled kernels, once this process runs them
+_module: ModuleType | None = None  # the compiled kernels, once imported (by any thread)
 _kernels_error: str | None = None  # why numba could not be imported, once it was tried
+_import_lock = threading.Lock()  # one import attempt at a time (the loader, a caller)
+_start_lock = threading.Lock()  # one background load (never held while importing)
+_loader: threading.Thread | None = None  # the background load, once started
+_warmers: list[Callable[[], object]] = []  # what loads each kernel's machine code
+_held = threading.local()  # .backend: what "auto" gives this thread inside steady()
 # The calibration's kernels (joint_trig, tool_positions, the residuals' normal equations) are
 # about as fast in numpy as compiled: at 10⁶ samples numba saves 0.15 s of a 0.6 s fit, less
 # than loading it costs (docs/benchmarks.md), so their numpy work counts a fifth.
@@ -55,16 +72,30 @@ _paces: dict[tuple[object, int, int], collections.deque[float]] = {}
 _large_batches = 0  # large batches whose threads were chosen by measurement
 
 
+def _import_kernels() -> ModuleType | None:
+    """The compiled kernels' module, imported on the first call (by whichever thread comes
+    first; another waits for that attempt), or None when numba cannot be imported (said
+    once, at debug)."""
+    global _module, _kernels_error
+    if _module is None and _kernels_error is None:
+        with _import_lock:
+            if _module is None and _kernels_error is None:
+                try:
+                    _module = importlib.import_module("robokin.kinematics._numba")
+                except ImportError as exc:
+                    log.debug("numba is not available (%s): batched kinematics use numpy", exc)
+                    _kernels_error = str(exc) or type(exc).__name__
+    return _module
+
+
 def _numba_kernels() -> ModuleType | None:
-    """The compiled kernels, or None when numba cannot be imported (said once, at debug)."""
-    global _kernels, _kernels_error
-    if _kernels is None and _kernels_error is None:
-        try:
-            _kernels = importlib.import_module("robokin.kinematics._numba")
-        except ImportError as exc:
-            log.debug("numba is not available (%s): batched kinematics use numpy", exc)
-            _kernels_error = str(exc) or type(exc).__name__
-    return _kernels
+    """The compiled kernels, or None when numba cannot be imported; from then on this
+    process runs them under "auto" (the background loader's own calls aside)."""
+    global _kernels
+    module = _import_kernels()
+    if module is not None and threading.current_thread() is not _loader:
+        _kernels = module
+    return module
 
 
 def _compiled() -> ModuleType:
@@ -82,8 +113,82 @@ def numba_available() -> bool:
 
 
 def numba_loaded() -> bool:
-    """Whether this process has loaded the compiled kernels (without loading them)."""
+    """Whether this process runs the compiled kernels under "auto" (without loading them)."""
     return _kernels is not None
+
+
+def on_load(warm: Callable[[], object]) -> None:
+    """Registers ``warm``, run by the background load after numba's import: it calls some
+    compiled kernels on a tiny batch, with the argument types of the real calls, so that
+    their machine code is loaded (or compiled) off the calling path.  An error in it is
+    logged at debug; the kernel then loads on its first real call."""
+    _warmers.append(warm)
+
+
+def preload() -> None:
+    """Starts loading the compiled kernels on a background thread, for "auto" to use from
+    the first call after the load has finished, as if this process had done
+    :data:`LOAD_AFTER` work already.  Nothing happens when ``ROBOKIN_BACKEND`` is
+    ``numpy``, or the load has started, or numba is known not to import."""
+    global _numpy_work, _loader
+    if os.environ.get(BACKEND_ENV) == "numpy":
+        return
+    _numpy_work = max(_numpy_work, LOAD_AFTER)
+    with _start_lock:  # held for a moment only: never while importing
+        if _loader is None and _kernels is None and _kernels_error is None:
+            _loader = threading.Thread(target=_load, name="robokin-numba-load", daemon=True)
+            _loader.start()
+
+
+def _load() -> None:
+    """The background load: numba's import, then every registered warm-up.  Most of it is
+    Python holding the GIL, which a caller's numpy gives up at every operation and then
+    waits up to the switch interval to get back: the interval is shortened while the load
+    runs (docs/speed.md, "No stalls"), and set back after it unless changed meanwhile."""
+    before = sys.getswitchinterval()
+    during = min(before, LOAD_SWITCH_INTERVAL)
+    sys.setswitchinterval(during)
+    try:
+        if _import_kernels() is None:
+            return
+        for warm in list(_warmers):
+            try:
+                warm()
+            except Exception as exc:  # a warm-up's failure is the real call's to report
+                log.debug("loading a compiled kernel ahead failed (%s)", exc)
+    finally:
+        if sys.getswitchinterval() == during:
+            sys.setswitchinterval(before)
+
+
+def _loading() -> bool:
+    loader = _loader
+    return loader is not None and loader.is_alive()
+
+
+def _auto() -> str:
+    """What "auto" runs now, counting nothing: numba once this process has loaded the
+    kernels and done :data:`LOAD_AFTER` work (or asked for them: :func:`preload`)."""
+    global _kernels
+    if _kernels is None and _numpy_work >= LOAD_AFTER and _module is not None and not _loading():
+        _kernels = _module  # the load has finished: from here on, every batch
+    return "numpy" if _kernels is None else "numba"
+
+
+@contextlib.contextmanager
+def steady() -> Iterator[None]:
+    """Inside the block, "auto" gives every batch of this thread the backend it would give
+    at the block's start (the work is still counted, and a load may still start or finish,
+    for the batches after the block): a computation of many batches, such as a fit, runs
+    on one backend from start to end.  Nested blocks keep the outermost's."""
+    if getattr(_held, "backend", None) is not None:
+        yield
+        return
+    _held.backend = _auto()
+    try:
+        yield
+    finally:
+        _held.backend = None
 
 
 def resolve_backend(
@@ -94,10 +199,11 @@ def resolve_backend(
     ``backend`` None reads ``ROBOKIN_BACKEND`` (default ``"auto"``).  Under ``"auto"``, a
     batch that goes to numpy counts ``weight × n × joints`` towards :data:`LOAD_AFTER`
     (module docstring): ``weight`` is what numba would save of that batch's numpy time,
-    relative to ``fk_batch`` (:data:`FIT_WEIGHT` for the calibration's kernels), and
-    ``"auto"`` runs numpy when numba cannot be imported.  Raises
-    :class:`RobokinError` for a name not in :data:`BACKENDS`, and for ``"numba"`` when numba
-    cannot be imported.
+    relative to ``fk_batch`` (:data:`FIT_WEIGHT` for the calibration's kernels); past it,
+    the background load starts, and batches run numba once it has finished (inside
+    :func:`steady`, after the block).  ``"auto"`` runs numpy when numba cannot be imported.
+    Raises :class:`RobokinError` for a name not in :data:`BACKENDS`, and for ``"numba"``
+    when numba cannot be imported.
     """
     global _numpy_work
     source = "backend"
@@ -109,18 +215,23 @@ def resolve_backend(
         )
     if backend == "numpy":
         return "numpy"
-    if backend == "auto" and _kernels is None and _numpy_work < LOAD_AFTER:
-        _numpy_work += (n or 0) * joints * weight
-        return "numpy"
+    if backend == "auto" and threading.current_thread() is _loader:
+        backend = "numba"  # the background load's warm-ups
+    elif backend == "auto":
+        chosen, held = _auto(), getattr(_held, "backend", None)
+        if chosen == "numpy":
+            if _numpy_work >= LOAD_AFTER:
+                preload()
+            else:
+                _numpy_work += (n or 0) * joints * weight
+        return held or chosen
     if _numba_kernels() is not None:
         return "numba"
-    if backend == "numba":
-        raise RobokinError(
-            f"{source} is 'numba' but numba cannot be imported ({_kernels_error}); install"
-            " numba, or choose auto or numpy",
-            value=backend,
-        )
-    return "numpy"
+    raise RobokinError(
+        f"{source} is 'numba' but numba cannot be imported ({_kernels_error}); install"
+        " numba, or choose auto or numpy",
+        value=backend,
+    )
 
 
 def threads() -> int:

@@ -44,7 +44,10 @@ from robokin.kinematics.backend import (
     in_slices,
     numba_available,
     numba_loaded,
+    on_load,
+    preload,
     resolve_backend,
+    steady,
     threads,
 )
 from robokin.kinematics.chain_kernels import chain_poses
@@ -58,7 +61,8 @@ if TYPE_CHECKING:
 __all__ = [
     "BACKENDS", "BACKEND_ENV", "CHUNK", "FIT_WEIGHT", "LOAD_AFTER", "PARALLEL_MIN",
     "THREADS_ENV", "PointResiduals", "fk_batch", "joint_trig", "numba_available",
-    "numba_loaded", "positions_and_jacobian", "resolve_backend", "threads", "tool_positions",
+    "numba_loaded", "positions_and_jacobian", "preload", "resolve_backend", "steady", "threads",
+    "tool_positions",
 ]  # fmt: skip
 
 
@@ -340,3 +344,33 @@ class PointResiduals:
         if tool.any():
             J += (J_tool.reshape(-1, 3) @ tool).reshape(J.shape)
         return (p - self.points[sl]) * self.weight, J * self.weight
+
+
+def _warm() -> None:
+    """Every DH and chain kernel once on a tiny batch, with the argument types of the real
+    calls (:func:`robokin.kinematics.backend.on_load`): the background load then leaves no
+    kernel's machine code to load on a caller's path."""
+    from robokin.kinematics.chain_kernels import chain_kinematics
+    from robokin.model.tables import load_table
+
+    table = load_table("rrrr")
+    Q = np.zeros((2, table.n))
+    fk_batch(table, Q, backend="numba")
+    fk_batch(table, Q, frames=True, backend="numba")
+    trig = joint_trig(table, Q, backend="numba")
+    contract = np.ones((table.n, 4, 1))
+    for part in (None, trig):
+        positions_and_jacobian(table, Q, backend="numba", trig=part)
+        positions_and_jacobian(table, Q, contract=contract, backend="numba", trig=part)
+        tool_positions(table, Q, part, backend="numba")
+        derivatives = (contract, np.zeros((3, 1)), np.zeros((3, 1)))
+        residuals = PointResiduals(table, Q, np.zeros((2, 3)), derivatives, trig=part)
+        residuals.evaluate()
+        residuals.gram(np.empty((2, 3)))
+        residuals.gram()
+    chain = chain_of(table)
+    chain_kinematics(chain, Q, backend="numba")
+    chain_kinematics(chain, Q, backend="numba", jacobian=False)
+
+
+on_load(_warm)

@@ -18,6 +18,7 @@ from benchmarks.poses import section_poses
 from benchmarks.reading import section_read
 from benchmarks.real_arms import section_real_arms
 from benchmarks.simulate import section_simulate
+from benchmarks.stall import section_stall
 from benchmarks.whole_process import section_whole_process
 
 ENVIRONMENT = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "ROBOKIN_BACKEND", "ROBOKIN_THREADS")
@@ -29,6 +30,7 @@ SECTIONS = (
     "first-call",
     "fk-command",
     "numba-load",
+    "stall",
     "latency",
     "batched",
     "jacobian",
@@ -47,6 +49,7 @@ RUNNERS = {
     "first-call": section_first_call,
     "fk-command": section_fk_command,
     "numba-load": section_numba_load,
+    "stall": section_stall,
     "latency": section_latency,
     "batched": section_batched,
     "jacobian": section_jacobian,

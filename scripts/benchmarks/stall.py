@@ -1,0 +1,136 @@
+"""No stalls (stall): a fresh process calling ``fk_batch`` of 10⁵ configurations,
+``calibrate`` of 10⁴ samples or ``ik`` of 10³ UR5 poses again and again under the default
+backend, each call timed: the worst call against the median of its neighbours, and where
+the switch to numba came (its load runs on a background thread; robokin/kinematics/backend.py).
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+from typing import Any
+
+from benchmarks.common import Report, child_env, fmt_time, run_child, table_md
+
+STALL_CHILD = r"""
+import json, sys, time
+import numpy as np
+import robokin
+from robokin.kinematics import backend as choice
+
+kind, calls = sys.argv[1], int(sys.argv[2])
+if kind == "fk_batch":
+    table = robokin.load_table("anthropomorphic")
+    Q = np.random.default_rng(0).uniform(-np.pi, np.pi, size=(100000, 3))
+    run = lambda: robokin.fk_batch(table, Q)
+elif kind == "calibrate":
+    from robokin.calibration.simulation import simulate
+    table = robokin.load_table("anthropomorphic")
+    data = simulate(table, 10000, 0.001, {"l1": 1.1, "l2": 0.9}, seed=1)
+    run = lambda: robokin.calibrate(table, data)
+else:
+    table = robokin.load_table("ur5")
+    Q = np.random.default_rng(1).uniform(-2.0, 2.0, size=(1000, 6))
+    T = robokin.fk_batch(table, Q, backend="numpy")
+    # ik counts a batch's targets (not × joints × iterations) towards LOAD_AFTER: at
+    # 6e6 the switch would come after 6000 calls, so it is brought within the run
+    choice.LOAD_AFTER = 30 * len(T)
+    run = lambda: robokin.ik(table, T)
+times, numba, started = [], [], None
+for k in range(calls):
+    begin = time.perf_counter()
+    run()
+    times.append(time.perf_counter() - begin)
+    numba.append(choice.numba_loaded())
+    if started is None and choice._loader is not None:
+        started = k
+print(json.dumps({"times": times, "numba": numba, "started": started}))
+"""
+
+CALLS = {"fk_batch": 70, "calibrate": 260, "ik": 60}
+QUICK_CALLS = {"fk_batch": 50, "calibrate": 200, "ik": 45}
+HEADER = ["workload", "calls", "load started", "numba from", "per call before",
+          "while loading", "after", "near the switch", "worst anywhere"]  # fmt: skip
+NEIGHBOURS = 5  # calls on each side whose median a call is held to
+
+
+def stalls(times: list[float], numba: list[bool]) -> list[float]:
+    """Each call's time over the median of its :data:`NEIGHBOURS` on each side that ran on
+    the same backend (numba's calls are several times faster: a numpy call beside them is
+    not slow because of the switch); the process's first call, which pays first-use costs
+    of its own, left out."""
+    ratios = []
+    for k in range(1, len(times)):
+        same = [j for j in range(1, len(times)) if j != k and numba[j] == numba[k]]
+        before = [times[j] for j in same if j < k][-NEIGHBOURS:]
+        after = [times[j] for j in same if j > k][:NEIGHBOURS]
+        ratios.append(times[k] / statistics.median(before + after) if before + after else 1.0)
+    return ratios
+
+
+def measure(kind: str, calls: int) -> dict[str, Any]:
+    env = {k: v for k, v in child_env().items() if k != "ROBOKIN_BACKEND"}
+    _, _, text = run_child([sys.executable, "-c", STALL_CHILD, kind, str(calls)], env)
+    out: dict[str, Any] = json.loads(text)
+    times, numba = out["times"], out["numba"]
+    ratios = stalls(times, numba)
+    switch = numba.index(True) if True in numba else None
+    out["worst"] = max(ratios)
+    out["worst at"] = ratios.index(out["worst"]) + 1
+    out["switch"] = switch
+    if switch is not None and out["started"] is not None:
+        near = range(max(1, out["started"] - 1), min(len(times), switch + 2))
+        out["near switch"] = max(ratios[k - 1] for k in near)
+        before = times[max(1, out["started"] - 10) : out["started"]]
+        out["loading"] = statistics.median(times[out["started"] : switch] or times[switch:])
+        out["before"] = statistics.median(before)
+        out["after"] = statistics.median(times[switch + 1 :] or times[switch:])
+    return out
+
+
+def section_stall(rep: Report) -> None:
+    counts = QUICK_CALLS if rep.quick else CALLS
+    rows, worst_near = [], []
+    for kind, calls in counts.items():
+        out = measure(kind, calls)
+        near = out.get("near switch")
+        if near is not None:
+            worst_near.append(near)
+        rows.append([
+            f"`{kind}`", str(calls),
+            "—" if out["started"] is None else f"call {out['started'] + 1}",
+            "—" if out["switch"] is None else f"call {out['switch'] + 1}",
+            fmt_time(out.get("before")), fmt_time(out.get("loading")),
+            fmt_time(out.get("after")),
+            "—" if near is None else f"{near:.2f}×",
+            f"{out['worst']:.2f}× (call {out['worst at'] + 1})",
+        ])  # fmt: skip
+    worst = max(worst_near) if worst_near else None
+    switched = len(worst_near) == len(counts)
+    rep.goal(
+        "no stall: around the switch to numba, no call of repeated `fk_batch` (10⁵),"
+        " `calibrate` (10⁴) or `ik` (10³ UR5 poses) > 3× the median of its neighbours",
+        "—" if worst is None else f"{worst:.2f}× at most",
+        None if worst is None else switched and worst <= 3.0,
+        "fresh processes, each call timed; the load of numba on a background thread",
+        why="the load ran past the last call" if not switched else
+        "the background load's Python work (numba's import, unpickling the kernels) takes"
+        " the GIL from the calls, and the machine's other work takes the cores",
+    )  # fmt: skip
+    rep.md += [
+        "## No stalls: repeated calls in a fresh process",
+        "",
+        "Each workload in a fresh process under the default backend, every call timed."
+        " Past `LOAD_AFTER` of numpy work the process starts loading numba on a background"
+        " thread (robokin/kinematics/backend.py); the calls go on running numpy until the"
+        " load has finished, then run numba. 'near the switch': the worst call from the one"
+        " before the load started to the one after the switch, over the median of its"
+        f" {NEIGHBOURS} neighbours on each side; 'worst anywhere': the same over all calls"
+        " but the first (which pays first-use costs; on a shared machine other work"
+        " makes spikes too). `ik` counts a batch's targets towards `LOAD_AFTER`, so its"
+        " child lowers it to 30 batches' worth to bring the switch within the run.",
+        "",
+        *table_md(HEADER, rows),
+        "",
+    ]

@@ -1,0 +1,155 @@
+"""numba's load off the calling path: the background loader, steady(), preload and the CLI's
+early start (robokin/kinematics/backend.py; docs/speed.md, "No stalls")."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import robokin.kinematics.backend as choice
+import robokin.kinematics.batch as batch
+from robokin.cli.common import preload_for
+
+needs_numba = pytest.mark.skipif(not batch.numba_available(), reason="numba is not importable")
+
+# A fresh process: numpy until LOAD_AFTER, then a background load while the calls go on
+FRESH = r"""
+import json, sys, threading
+import numpy as np
+import robokin.kinematics.backend as choice
+import robokin.kinematics.batch as batch
+from robokin.model.tables import load_table
+
+choice.LOAD_AFTER = 2000
+table = load_table("anthropomorphic")
+Q = np.random.default_rng(4).uniform(-3.0, 3.0, size=(400, 3))
+expected = batch.fk_batch(table, Q, backend="numpy")
+out = {"numba before": "numba" in sys.modules}
+batch.fk_batch(table, Q)  # 1200 joint-configurations
+out["loader before"] = choice._loader is not None
+batch.fk_batch(table, Q)  # 2400: past LOAD_AFTER, but the next call starts the load
+first = batch.fk_batch(table, Q)
+out["loader"] = choice._loader is not None and choice._loader.name
+out["first ran numpy"] = bool(np.array_equal(first, expected))
+out["loaded at once"] = batch.numba_loaded()
+choice._loader.join()
+out["numba after"] = "numba" in sys.modules
+kernels = choice._module
+out["signatures"] = {name: len(getattr(kernels, name).signatures) for name in (
+    "fk", "joint_trig", "positions_jacobian", "positions_jacobian_contracted",
+    "tool_positions", "residuals_jacobian", "residual_gram")}
+import robokin.kinematics._numba_chain as chain_kernels
+out["signatures"]["chain"] = len(chain_kernels.chain.signatures)
+after = batch.fk_batch(table, Q)
+out["loaded after"] = batch.numba_loaded()
+out["difference"] = float(np.abs(after - expected).max())
+out["threads"] = [t.name for t in threading.enumerate()]
+print(json.dumps(out))
+"""
+
+
+@needs_numba
+def test_auto_loads_numba_on_a_background_thread_while_calls_run_numpy() -> None:
+    env = {k: v for k, v in os.environ.items() if k != choice.BACKEND_ENV}
+    done = subprocess.run([sys.executable, "-c", FRESH], capture_output=True, text=True,
+                          timeout=300, env=env)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    assert not out["numba before"] and not out["loader before"]
+    # the call past LOAD_AFTER started the load and did not wait for it: it ran numpy
+    assert out["loader"] == "robokin-numba-load"
+    assert out["first ran numpy"] and not out["loaded at once"]
+    # the loader imported numba and loaded every kernel once, with the real calls' types
+    assert out["numba after"]
+    assert out["signatures"] == dict.fromkeys(out["signatures"], 1)
+    # the first call after the load runs numba, equal to numpy's result
+    assert out["loaded after"] and out["difference"] < 1e-12
+    assert "robokin-numba-load" not in out["threads"]  # the loader has ended
+
+
+@needs_numba
+def test_steady_keeps_the_backend_of_its_start_until_the_block_ends(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.delenv(choice.BACKEND_ENV, raising=False)
+    choice._numba_kernels()  # imported: a "load" that finishes at once
+    monkeypatch.setattr(choice, "_kernels", None)
+    monkeypatch.setattr(choice, "_numpy_work", 0)
+    monkeypatch.setattr(choice, "LOAD_AFTER", 1000)
+    with choice.steady():
+        # past LOAD_AFTER the kernels are taken up, but the block keeps numpy
+        assert [choice.resolve_backend(None, 300, 4) for _ in range(3)] == ["numpy"] * 3
+        assert batch.numba_loaded()
+        with choice.steady():  # a nested block keeps the outer one's
+            assert choice.resolve_backend(None, 300, 4) == "numpy"
+        assert choice.resolve_backend(None, 300, 4) == "numpy"
+        assert choice.resolve_backend("numba", 300, 4) == "numba"  # asked for: given
+    assert choice.resolve_backend(None, 300, 4) == "numba"
+    with choice.steady():
+        assert choice.resolve_backend(None, 1, 1) == "numba"
+    monkeypatch.setenv(choice.BACKEND_ENV, "numpy")
+    with choice.steady():
+        assert choice.resolve_backend(None, 1, 1) == "numpy"  # the environment still wins
+
+
+@needs_numba
+def test_a_calibration_that_crosses_load_after_runs_one_backend_throughout(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import robokin.calibration.pipeline as calibration
+    from robokin.calibration.simulation import simulate
+    from robokin.model.tables import load_table
+
+    monkeypatch.delenv(choice.BACKEND_ENV, raising=False)
+    table = load_table("anthropomorphic")
+    data = simulate(table, 2000, 0.001, {"l1": 1.1, "l2": 0.9}, seed=5)
+    choice._numba_kernels()
+    monkeypatch.setattr(choice, "_kernels", None)
+    monkeypatch.setattr(choice, "_numpy_work", 0)
+    monkeypatch.setattr(choice, "LOAD_AFTER", 1000)  # crossed in the fit's first batches
+    monkeypatch.setenv(choice.BACKEND_ENV, "numpy")
+    forced = calibration.calibrate(table, data, params=["l1", "l2", "l3"])
+    monkeypatch.delenv(choice.BACKEND_ENV)
+    held = calibration.calibrate(table, data, params=["l1", "l2", "l3"])
+    assert batch.numba_loaded()  # taken up during the fit, for the calls after it
+    # the fit started on numpy and stayed there: the same bits as numpy throughout
+    for a, b in zip(held.params, forced.params, strict=True):
+        assert a.estimate == b.estimate and a.std_error == b.std_error
+    assert held.to_dict() == forced.to_dict()
+
+
+def test_preload_does_nothing_when_numpy_is_asked_for(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(choice.BACKEND_ENV, "numpy")
+    monkeypatch.setattr(choice, "_loader", None)
+    monkeypatch.setattr(choice, "_numpy_work", 0)
+    choice.preload()
+    assert choice._loader is None and choice._numpy_work == 0
+
+
+@needs_numba
+@pytest.mark.parametrize("rows, starts", [(100, False), (600, True)])
+def test_the_cli_starts_the_load_for_a_file_whose_fit_will_want_it(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, rows: int, starts: bool
+) -> None:
+    monkeypatch.delenv(choice.BACKEND_ENV, raising=False)
+    path = tmp_path / "m.csv"
+    body = "".join(f"{k * 1e-3:.6f},0.5,-0.25,0.1,0.2,0.3\n" for k in range(rows))
+    path.write_text("q1,q2,q3,x,y,z\n" + body)
+    choice._numba_kernels()
+    monkeypatch.setattr(choice, "_kernels", None)
+    monkeypatch.setattr(choice, "_loader", None)
+    monkeypatch.setattr(choice, "_numpy_work", 0)
+    monkeypatch.setattr(choice, "LOAD_AFTER", 1000)  # 600 rows × 3 joints pass it, 100 not
+    preload_for(str(path), 3)
+    assert (choice._loader is not None) is starts
+    if starts:
+        choice._loader.join()
+        assert choice._numpy_work == 1000 and choice.resolve_backend(None, 1, 1) == "numba"
+    else:
+        assert choice._numpy_work == 0 and choice.resolve_backend(None, 1, 1) == "numpy"
+    preload_for(str(tmp_path / "missing.csv"), 3)  # the reader names a missing file
