@@ -580,3 +580,36 @@ def test_the_polars_writer_gives_the_csv_modules_numbers_bit_for_bit(tmp_path, m
     assert a.index.tolist() == b.index.tolist() == m.index.tolist()
     assert a.q.view(np.int64).tolist() == b.q.view(np.int64).tolist() == q.view(np.int64).tolist()
     assert a.x.view(np.int64).tolist() == b.x.view(np.int64).tolist() == x.view(np.int64).tolist()
+
+
+@pytest.mark.parametrize(
+    "header, rows",
+    [
+        ("q1,q2,q3,x,y,z", ["0,0,0,1,2,3", "0,0,0,1,2", "0,0,0,1,2,3"]),  # one cell short
+        ("q1,q2,q3,x,y,z", ["0,0,0,1,2,3", "0,0,0,1,2,3,4", "0,0,0,1,2,3"]),  # one over
+        ("q1,q2,q3,x,y,z", ["0,0,0,1,2", "0,0,0,1,2", "0,0,0,1,2"]),  # every row short
+        ("q1,q2,q3,x,y,z,note", ["0,0,0,1,2,3,a", "0,0,0,1,2,3", "0,0,0,1,2,3,c"]),  # unread
+        ("note,q1,q2,q3,x,y,z", ["a,0,0,0,1,2,3", "0,0,0,1,2,3", "c,0,0,0,1,2,3"]),
+        ("q1,q2,q3,x,y,z,note", ["0,0,0,1,2,3,a", "0,0,0,1,2,3,b,", "0,0,0,1,2,3,c"]),
+        ("q1,q2,q3,x,y,z", ["0,0,0,1,2,3", "", "0,0.5,0,1,2,3"]),  # a blank line
+        ("q1,q2,q3,x,y,z", ["0,0,0,1,2,3", "   ", "0,0.5,0,1,2,3"]),  # only spaces
+        ("q1,q2,q3,x,y,z", ["0,0,0,1,2,3", ",,,,,", "0,0.5,0,1,2,3"]),  # empty cells
+    ],
+)
+def test_rows_of_another_width_are_what_the_validating_reader_says(
+    header: str, rows: list[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the fast path does not count every line's commas: each parser must refuse a line of
+    # another width itself (or the commas are counted, with columns it does not read)
+    table = robokin.load_table("anthropomorphic")
+    path = tmp_path / "m.csv"
+    path.write_text("\n".join([header, *rows]) + "\n")
+    slow, slow_error, _ = _read_with(path, table, "validating", monkeypatch)
+    for parser in PARSERS:
+        fast, fast_error, _ = _read_with(path, table, parser, monkeypatch)
+        assert fast_error == slow_error, parser
+        if slow is not None:
+            assert fast is not None
+            _assert_identical(fast, slow)
+    if slow is None:
+        assert slow_error is not None and f"{path}:" in slow_error  # located

@@ -5,8 +5,9 @@ answer is None as soon as anything is not plain — a quote, a ragged line, a ce
 not a number, a line longer than the csv module's field limit — and the reader then goes
 through its validating path, which names the line of the problem.  When the answer is a
 block, it holds exactly what the validating reader would read: every line has the header's
-number of cells (its commas are counted), blank lines and ``#`` comments are skipped as the
-validating readers skip them, and each parser used here converts a cell to the double
+number of cells (the parsers refuse a line of another width; with columns left unread,
+the commas are counted), blank lines and ``#`` comments are skipped as the validating
+readers skip them, and each parser used here converts a cell to the double
 nearest its decimal value, as Python's ``float`` does.  What a reader checks beyond that
 (finite values, limits, whole and distinct indices) it checks on the block
 (:func:`block_index` for an index column).  The validating readers share :func:`number_cell`,
@@ -145,50 +146,61 @@ def numeric_block(data: bytes, start: int, first_line: int, width: int,
         end -= 1
     if data.find(b'"', start, end) >= 0:
         return None  # quoted cells: the csv module's rules
-    rows = _plain_rows(data, start, end, width)
-    if rows is None:  # comments or blank lines: dropped as the validating readers drop them
-        parts = data[start:end].split(b"\n")
-        keep = [k for k, part in enumerate(parts) if part.strip() and part[0] != 35]
-        data, start = b"\n".join(parts[k] for k in keep), 0
-        end = len(data)
-        if data.count(b",") != len(keep) * (width - 1):
-            return None  # some line has the wrong number of cells
-        rows = np.array(keep, dtype=int)
+    commented = data.find(b"#", start, end) >= 0
+    if not commented:
+        rows = np.arange(_count(data, start, end, 10) + 1 if end > start else 0)
+        block = _parsed(data, start, end, rows, width, used)
+        if block is not None:
+            return Block(block, first_line + rows)
+    # comments or blank lines (which a parser refuses): dropped as the validating readers
+    # drop them, and the rest parsed again
+    parts = data[start:end].split(b"\n")
+    keep = [k for k, part in enumerate(parts) if part.strip() and part[0] != 35]
+    if not commented and len(keep) == len(parts):
+        return None  # nothing to drop: the parse would fail again
+    data = b"\n".join(parts[k] for k in keep)
+    if data.count(b",") != len(keep) * (width - 1):
+        return None  # some line has the wrong number of cells
+    rows = np.array(keep, dtype=int)
+    block = _parsed(data, 0, len(data), rows, width, used)
+    return None if block is None else Block(block, first_line + rows)
+
+
+def _parsed(data: bytes, start: int, end: int, rows: IntArray, width: int,
+            used: list[int]) -> Array | None:  # fmt: skip
+    """The ``(N, width)`` values of the ``N = len(rows)`` lines of ``data[start:end]``, or
+    None.  The lines' cells are not counted here unless some columns are left unread: each
+    parser refuses a line with more cells than ``width`` (polars: an error; ``loadtxt``: a
+    line unlike the first, or a first line of another width, is a shape it is checked for)
+    and one with fewer (polars: nulls, counted)."""
     if len(rows) == 0:
-        return Block(np.empty((0, width)), rows)
+        return np.empty((0, width))
+    if len(used) < width and _count(data, start, end, 44) != len(rows) * (width - 1):
+        return None  # a line short of cells the parsers do not read, which none would see
     if _longer_line(data, start, end, csv.field_size_limit()):
         return None  # the validating reader refuses the cell beyond the limit
     parse = _polars if _use_polars(end - start) else _loadtxt
     values = parse(data, start, end, len(rows), width, used)
-    if values is None:
-        return None
-    if len(used) < width:
-        full = np.zeros((len(rows), width))
-        full[:, used] = values
-        values = full
-    return Block(values, first_line + rows)
+    if values is None or len(used) == width:
+        return values
+    full = np.zeros((len(rows), width))
+    full[:, used] = values
+    return full
 
 
 CHUNK = 1 << 22  # [bytes] scanned at a time
 
 
-def _plain_rows(data: bytes, start: int, end: int, width: int) -> IntArray | None:
-    """``0 … N−1`` for the N lines of ``data[start:end]`` when it has no ``#`` and as many
-    commas as N lines of ``width`` cells have (so no blank line, or a line of the wrong
-    width beside it, which the parser refuses); else None."""
-    if start == end:
-        return np.empty(0, dtype=int)
-    if data.find(b"#", start, end) >= 0:
-        return None
+def _count(data: bytes, start: int, end: int, byte: int) -> int:
+    """How many times ``byte`` occurs in ``data[start:end]`` (numpy, in chunks: no array
+    of the body's size; faster than ``bytes.count``)."""
     chars = np.frombuffer(data, dtype=np.uint8, count=end - start, offset=start)
     scratch = np.empty(min(CHUNK, len(chars)), dtype=bool)
-    lines, commas = 1, 0
-    for k in range(0, len(chars), CHUNK):  # in chunks: no array of the body's size
+    count = 0
+    for k in range(0, len(chars), CHUNK):
         part = chars[k : k + CHUNK]
-        found = scratch[: len(part)]
-        lines += int(np.count_nonzero(np.equal(part, 10, out=found)))
-        commas += int(np.count_nonzero(np.equal(part, 44, out=found)))
-    return np.arange(lines) if commas == lines * (width - 1) else None
+        count += int(np.count_nonzero(np.equal(part, byte, out=scratch[: len(part)])))
+    return count
 
 
 def _longer_line(data: bytes, start: int, end: int, limit: int) -> bool:
@@ -231,9 +243,14 @@ def _polars(data: bytes, start: int, end: int, n: int, width: int,
     if frame.height != n or frame.null_count().sum_horizontal().item() != 0:
         return None
     values = np.empty((n, len(used)))  # numpy's memory: polars' allocator keeps what it frees
-    for k in range(len(used)):
-        values[:, k] = frame.to_series(k).to_numpy()
+    columns = [frame.to_series(k).to_numpy() for k in range(len(used))]
+    for a in range(0, n, _ROWS):  # by blocks of rows: each block's columns stay in cache
+        for k, column in enumerate(columns):
+            values[a : a + _ROWS, k] = column[a : a + _ROWS]
     return values
+
+
+_ROWS = 16384  # rows of a block copied from polars' columns
 
 
 # The information separators, which numpy's loadtxt takes for white space around a number

@@ -244,9 +244,9 @@ def _goals(rep: Report, result: dict[int, Any]) -> None:
             )
         elif n == 10**5:
             rep.goal(
-                "`robokin calibrate`, 10⁵ samples: ≥ 3× faster than the reference script",
+                "`robokin calibrate`, 10⁵ samples: ≥ 4× faster than the reference script",
                 faster_text(faster),
-                faster is not None and faster >= 3,
+                faster is not None and faster >= 4,
                 how,
                 why,
             )
