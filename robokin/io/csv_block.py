@@ -273,8 +273,10 @@ def _loadtxt(data: bytes, start: int, end: int, n: int, width: int,
     stream.seek(start)
     text = io.TextIOWrapper(stream, encoding="utf-8", newline="\n")
     try:
+        # every line to the end (only blank ones follow the body): a blank line among the
+        # rows is skipped, and the shape then tells (max_rows would warn of it)
         values = np.loadtxt(text, delimiter=",", comments=None, quotechar=None, ndmin=2,
-                            max_rows=n, usecols=None if len(used) == width else used)  # fmt: skip
+                            usecols=None if len(used) == width else used)  # fmt: skip
     except ValueError:
         return None
     return values if values.shape == (n, len(used)) else None
