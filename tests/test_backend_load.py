@@ -49,6 +49,8 @@ after = batch.fk_batch(table, Q)
 out["loaded after"] = batch.numba_loaded()
 out["difference"] = float(np.abs(after - expected).max())
 out["threads"] = [t.name for t in threading.enumerate()]
+out["switch interval"] = sys.getswitchinterval()
+out["finders"] = [type(f).__name__ for f in sys.meta_path]
 print(json.dumps(out))
 """
 
@@ -70,6 +72,8 @@ def test_auto_loads_numba_on_a_background_thread_while_calls_run_numpy() -> None
     # the first call after the load runs numba, equal to numpy's result
     assert out["loaded after"] and out["difference"] < 1e-12
     assert "robokin-numba-load" not in out["threads"]  # the loader has ended
+    # and left the interpreter as it found it: the switch interval, the import finders
+    assert out["switch interval"] == 0.005 and "_Pacer" not in out["finders"]
 
 
 @needs_numba
@@ -153,3 +157,25 @@ def test_the_cli_starts_the_load_for_a_file_whose_fit_will_want_it(
     else:
         assert choice._numpy_work == 0 and choice.resolve_backend(None, 1, 1) == "numpy"
     preload_for(str(tmp_path / "missing.csv"), 3)  # the reader names a missing file
+
+
+@needs_numba
+def test_the_load_runs_warm_ups_registered_while_it_runs(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(choice.BACKEND_ENV, raising=False)
+    ran: list[str] = []
+
+    def late() -> None:
+        ran.append("late")
+
+    def first() -> None:  # as a module imported during the load registers its own
+        ran.append("first")
+        choice.on_load(late)
+
+    monkeypatch.setattr(choice, "_warmers", [first])
+    monkeypatch.setattr(choice, "_kernels", None)
+    monkeypatch.setattr(choice, "_loader", None)
+    monkeypatch.setattr(choice, "_numpy_work", 0)
+    choice.preload()
+    assert choice._loader is not None
+    choice._loader.join()
+    assert ran == ["first", "late"]

@@ -390,12 +390,13 @@ _SAMPLE_BYTES = 1 << 16  # [bytes] read from a file's start to estimate its numb
 
 
 def preload_for(path: str, joints: int) -> None:
-    """Starts numba's background load (:func:`robokin.kinematics.backend.preload`) before a
+    """Starts numba's background load (:func:`robokin.kinematics.batch.preload`) before a
     command reads the measurements at ``path``, when the file is large enough that fitting
     its rows of ``joints`` values will want the compiled kernels: an estimated rows ×
     joints from :data:`~robokin.kinematics.backend.LOAD_AFTER` (a least-squares fit makes
     a few passes over its samples, each counting a fifth).  polars' parse releases the GIL,
     so the load runs beside the read; a smaller file starts nothing."""
+    import robokin.kinematics.batch  # noqa: F401 (registers its kernels' warm-up for the load)
     from robokin.kinematics.backend import LOAD_AFTER, preload
 
     try:

@@ -52,6 +52,7 @@ BACKENDS = ("auto", "numba", "numpy")
 BACKEND_ENV = "ROBOKIN_BACKEND"
 THREADS_ENV = "ROBOKIN_THREADS"
 LOAD_SWITCH_INTERVAL = 0.0005  # [s] the interpreter's switch interval while numba loads
+LOAD_PAUSE = 0.003  # [s] the paced loader's pause before each module and kernel it loads
 
 _kernels: ModuleType | None = None  # the compiled kernels, once this process runs them
 _module: ModuleType | None = None  # the compiled kernels, once imported (by any thread)
@@ -129,36 +130,67 @@ def preload() -> None:
     """Starts loading the compiled kernels on a background thread, for "auto" to use from
     the first call after the load has finished, as if this process had done
     :data:`LOAD_AFTER` work already.  Nothing happens when ``ROBOKIN_BACKEND`` is
-    ``numpy``, or the load has started, or numba is known not to import."""
+    ``numpy``, or the load has started, or numba is known not to import.  The kernels
+    loaded are those of the modules that have registered (:func:`on_load`) by the time the
+    load gets to them: call it as :func:`robokin.kinematics.batch.preload`, which has."""
+    _start_load(paced=False)
+
+
+def _start_load(paced: bool) -> None:
+    """:func:`preload`; ``paced``: the loader pauses :data:`LOAD_PAUSE` before each module
+    and kernel, leaving most of the GIL to calls running meanwhile (the load started by
+    ``"auto"`` itself, among calls; an explicit preload runs flat out)."""
     global _numpy_work, _loader
     if os.environ.get(BACKEND_ENV) == "numpy":
         return
     _numpy_work = max(_numpy_work, LOAD_AFTER)
     with _start_lock:  # held for a moment only: never while importing
         if _loader is None and _kernels is None and _kernels_error is None:
-            _loader = threading.Thread(target=_load, name="robokin-numba-load", daemon=True)
+            _loader = threading.Thread(
+                target=_load, args=(LOAD_PAUSE if paced else 0.0,), name="robokin-numba-load",
+                daemon=True,
+            )  # fmt: skip
             _loader.start()
 
 
-def _load() -> None:
-    """The background load: numba's import, then every registered warm-up.  Most of it is
-    Python holding the GIL, which a caller's numpy gives up at every operation and then
-    waits up to the switch interval to get back: the interval is shortened while the load
-    runs (docs/speed.md, "No stalls"), and set back after it unless changed meanwhile."""
+def _load(pause: float) -> None:
+    """The background load: numba's import, then every registered warm-up, with ``pause``
+    [s] before each module imported and each warm-up.  Most of it is Python holding the
+    GIL, which a caller's numpy gives up at every operation and then waits up to the switch
+    interval to get back: the interval is shortened while the load runs (docs/speed.md,
+    "No stalls"), and set back after it unless changed meanwhile."""
     before = sys.getswitchinterval()
     during = min(before, LOAD_SWITCH_INTERVAL)
     sys.setswitchinterval(during)
+    pacer = _Pacer(pause)
+    sys.meta_path.insert(0, pacer)
     try:
         if _import_kernels() is None:
             return
-        for warm in list(_warmers):
+        done = 0
+        while done < len(_warmers):  # with any registered meanwhile (a module imported)
+            time.sleep(pause)
             try:
-                warm()
+                _warmers[done]()
             except Exception as exc:  # a warm-up's failure is the real call's to report
                 log.debug("loading a compiled kernel ahead failed (%s)", exc)
+            done += 1
     finally:
+        sys.meta_path.remove(pacer)
         if sys.getswitchinterval() == during:
             sys.setswitchinterval(before)
+
+
+class _Pacer:
+    """An import finder that finds nothing: on the loading thread, it sleeps ``pause`` [s]
+    before each module numba imports, leaving the GIL to the calls meanwhile."""
+
+    def __init__(self, pause: float) -> None:
+        self.pause = pause
+
+    def find_spec(self, name: str, path: object = None, target: object = None) -> None:
+        if self.pause and threading.current_thread() is _loader:
+            time.sleep(self.pause)
 
 
 def _loading() -> bool:
@@ -221,7 +253,7 @@ def resolve_backend(
         chosen, held = _auto(), getattr(_held, "backend", None)
         if chosen == "numpy":
             if _numpy_work >= LOAD_AFTER:
-                preload()
+                _start_load(paced=True)
             else:
                 _numpy_work += (n or 0) * joints * weight
         return held or chosen

@@ -43,13 +43,13 @@ for k in range(calls):
     run()
     times.append(time.perf_counter() - begin)
     numba.append(choice.numba_loaded())
-    if started is None and choice._loader is not None:
+    if started is None and getattr(choice, "_loader", None) is not None:
         started = k
 print(json.dumps({"times": times, "numba": numba, "started": started}))
 """
 
-CALLS = {"fk_batch": 70, "calibrate": 260, "ik": 60}
-QUICK_CALLS = {"fk_batch": 50, "calibrate": 200, "ik": 45}
+CALLS = {"fk_batch": 130, "calibrate": 340, "ik": 200}
+QUICK_CALLS = {"fk_batch": 110, "calibrate": 300, "ik": 170}
 HEADER = ["workload", "calls", "load started", "numba from", "per call before",
           "while loading", "after", "near the switch", "worst anywhere"]  # fmt: skip
 NEIGHBOURS = 5  # calls on each side whose median a call is held to
@@ -112,11 +112,13 @@ def section_stall(rep: Report) -> None:
         "no stall: around the switch to numba, no call of repeated `fk_batch` (10⁵),"
         " `calibrate` (10⁴) or `ik` (10³ UR5 poses) > 3× the median of its neighbours",
         "—" if worst is None else f"{worst:.2f}× at most",
-        None if worst is None else switched and worst <= 3.0,
+        switched and worst is not None and worst <= 3.0,
         "fresh processes, each call timed; the load of numba on a background thread",
         why="the load ran past the last call" if not switched else
-        "the background load's Python work (numba's import, unpickling the kernels) takes"
-        " the GIL from the calls, and the machine's other work takes the cores",
+        "a call during the background load waits for the GIL while one of numba's or"
+        " llvmlite's C extensions initialises (tens of ms each, which no pacing can split),"
+        " and the machine's other work takes the cores; the calls' median slowdown during"
+        " the load is in the table ('while loading' against 'per call before')",
     )  # fmt: skip
     rep.md += [
         "## No stalls: repeated calls in a fresh process",
