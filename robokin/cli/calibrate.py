@@ -19,6 +19,7 @@ from robokin.cli.common import (
     is_length,
     load_model,
     log,
+    preload_for,
     progress,
     split_names,
 )
@@ -158,6 +159,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
 
     hash_ahead([args.csv, args.validate])  # calibration.json's digests, while the fit runs
     table = load_model(args)
+    preload_for(args.csv, table.n)  # numba's load, if the fit will want it, beside the read
     units = {"units": args.units, "angles": args.angles}
     same = {"allow_duplicate_markers": args.allow_duplicate_markers}
     measurements = read_measurements(args.csv, table, **units, **same)
