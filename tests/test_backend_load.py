@@ -114,8 +114,11 @@ def test_a_calibration_that_crosses_load_after_runs_one_backend_throughout(
     data = simulate(table, 2000, 0.001, {"l1": 1.1, "l2": 0.9}, seed=5)
     choice._numba_kernels()
     monkeypatch.setattr(choice, "_kernels", None)
-    monkeypatch.setattr(choice, "_numpy_work", 0)
-    monkeypatch.setattr(choice, "LOAD_AFTER", 1000)  # crossed in the fit's first batches
+    # the fit's own work (5 passes · 2000 · 3 joints · a fifth: 6000) would not pay for the
+    # load, so it does not wait for it; with what the process did before, it crosses
+    # LOAD_AFTER in the fit's first batches
+    monkeypatch.setattr(choice, "_numpy_work", 6500)
+    monkeypatch.setattr(choice, "LOAD_AFTER", 7000)
     monkeypatch.setenv(choice.BACKEND_ENV, "numpy")
     forced = calibration.calibrate(table, data, params=["l1", "l2", "l3"])
     monkeypatch.delenv(choice.BACKEND_ENV)
@@ -125,6 +128,28 @@ def test_a_calibration_that_crosses_load_after_runs_one_backend_throughout(
     for a, b in zip(held.params, forced.params, strict=True):
         assert a.estimate == b.estimate and a.std_error == b.std_error
     assert held.to_dict() == forced.to_dict()
+
+
+@needs_numba
+def test_a_fit_that_pays_for_the_load_alone_waits_for_it_and_runs_compiled(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import robokin.calibration.pipeline as calibration
+    from robokin.calibration.simulation import simulate
+    from robokin.model.tables import load_table
+
+    table = load_table("anthropomorphic")
+    data = simulate(table, 2000, 0.001, {"l1": 1.1, "l2": 0.9}, seed=5)
+    monkeypatch.setenv(choice.BACKEND_ENV, "numba")
+    compiled = calibration.calibrate(table, data, params=["l1", "l2", "l3"])
+    monkeypatch.delenv(choice.BACKEND_ENV)
+    monkeypatch.setattr(choice, "_kernels", None)
+    monkeypatch.setattr(choice, "_loader", None)
+    monkeypatch.setattr(choice, "_numpy_work", 0)
+    monkeypatch.setattr(choice, "LOAD_AFTER", 1000)  # the fit's work alone: 6000
+    waited = calibration.calibrate(table, data, params=["l1", "l2", "l3"])
+    assert batch.numba_loaded()
+    assert waited.to_dict() == compiled.to_dict()  # compiled from its first batch
 
 
 def test_preload_does_nothing_when_numpy_is_asked_for(monkeypatch: pytest.MonkeyPatch) -> None:

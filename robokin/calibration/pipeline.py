@@ -19,9 +19,10 @@ from dataclasses import replace
 from robokin.calibration.fixed import fit_model
 from robokin.calibration.options import AUTO, CalibrationOptions
 from robokin.calibration.result import CalibrationResult
+from robokin.calibration.start import fit_work
 from robokin.errors import CalibrationError
 from robokin.io.measurements import Measurements
-from robokin.kinematics.backend import steady
+from robokin.kinematics.backend import load_for, steady
 from robokin.kinematics.blas import one_blas_thread
 from robokin.model.dh import Table
 from robokin.urdf.arm import UrdfArm
@@ -142,7 +143,9 @@ def calibrate_with(
     # the selection's many small eigen- and singular-value problems run several times
     # slower with BLAS's helper threads than on one (on a busy machine above all); one
     # backend for the whole fit, so that its result does not depend on when numba's
-    # background load finished (robokin.kinematics.backend)
+    # background load finished (robokin.kinematics.backend); a fit large enough to pay for
+    # numba waits for its load (started here, or early by the command line) instead
+    load_for(fit_work(measurements.n_samples, table.n))
     with steady(), one_blas_thread(measurements.n_samples >= _BLAS_SAMPLES or options.auto):
         if options.auto:
             from robokin.calibration.selection import choose

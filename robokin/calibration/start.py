@@ -15,9 +15,7 @@ from robokin.calibration.subset import is_large, subset_data
 from robokin.errors import CalibrationError
 from robokin.kinematics.batch import (
     FIT_WEIGHT,
-    LOAD_AFTER,
     fk_batch,
-    resolve_backend,
     tool_positions,
 )
 from robokin.kinematics.serial import evaluate
@@ -42,12 +40,7 @@ def register_start(
     table, tool = model.table, None
     factored: tuple[Array, Array | None] | None = None
     if isinstance(table, Table) and not (table.has_placement or fit_world or fit_markers):
-        # With the DH kernels taking the fit, its passes are counted up front: one large
-        # enough to pay for numba has the default backend load it now rather than midway; a
-        # smaller one stays on numpy (robokin.kinematics.batch, FIT_WEIGHT)
         one_point = model.n_markers == 1 and not model.orientation
-        if one_point and _PASSES * len(data.q) * table.n * FIT_WEIGHT >= LOAD_AFTER:
-            resolve_backend(None, LOAD_AFTER)
         if one_point and not is_large(len(data.q)):
             # the positions from the pass the identifiability stage needs
             factored = Residuals(model, data, 1.0, 1.0).factored(model.start())
@@ -66,6 +59,15 @@ def register_start(
         _register(model, tool, data, reach, units)
         return None
     return factored
+
+
+def fit_work(n_samples: int, joints: int) -> float:
+    """The numpy time a least-squares fit of ``n_samples`` samples of ``joints`` joints is
+    worth, as :func:`robokin.kinematics.backend.resolve_backend` counts it: its passes over
+    the samples, each weighted :data:`~robokin.kinematics.batch.FIT_WEIGHT`.  One large
+    enough to pay for numba has it loaded before the fit starts
+    (:func:`robokin.kinematics.backend.load_for`); a smaller one stays on numpy."""
+    return _PASSES * n_samples * joints * FIT_WEIGHT
 
 
 def _check_units(tool_p: Array, points: Array, units: str, fit_world: bool) -> float:

@@ -136,6 +136,20 @@ def preload() -> None:
     _start_load(paced=False)
 
 
+def load_for(work: float) -> None:
+    """Before a computation of about ``work`` joint-configurations of numpy time (weighted as
+    :func:`resolve_backend` counts them): when that alone pays for numba's load, the load is
+    started if it has not been and waited for, so that the computation runs compiled from
+    its start (a single large fit, where running numpy until the load finishes would cost
+    more than the wait; repeated small calls never wait)."""
+    if work < LOAD_AFTER or _kernels is not None or os.environ.get(BACKEND_ENV) == "numpy":
+        return
+    _start_load(paced=False)
+    loader = _loader
+    if loader is not None and loader is not threading.current_thread():
+        loader.join()
+
+
 def _start_load(paced: bool) -> None:
     """:func:`preload`; ``paced``: the loader pauses :data:`LOAD_PAUSE` before each module
     and kernel, leaving most of the GIL to calls running meanwhile (the load started by
