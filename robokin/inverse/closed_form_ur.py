@@ -28,9 +28,11 @@ calibrated table, a URDF's chain), which the solver then polishes in a few steps
 
 from __future__ import annotations
 
+import importlib
 import logging
 import math
 from dataclasses import dataclass, replace
+from types import ModuleType
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -47,6 +49,9 @@ log = logging.getLogger(__name__)
 EXACT = 1e-12  # [m, rad] deviations that still count as the geometry itself
 NEAR = 0.05  # [m, rad] the largest deviation whose nominal geometry seeds the solver
 _TURN = 2.0 * math.pi
+# the numpy path costs about twelve fk_batch configurations of six joints per target: what
+# numba saves of it, for the backend's choice
+NUMPY_WEIGHT = 12.0
 _PERPENDICULAR = (0, 3, 4)  # alpha = ±π/2: joints 1, 4, 5
 _PARALLEL = (1, 2)  # alpha = 0: joints 2, 3
 
@@ -215,14 +220,42 @@ def _elbow(g: URGeometry, T06: Array, t1: Array, t5: Array, t6: Array) -> Array:
     return out
 
 
-def solve_geometry(g: URGeometry, T_base_tool: Array) -> Array:
-    """The eight joint solutions ``(N, 8, 6)`` [rad], in ``[-π, π)``, that put tool0 (of
-    ``g``) at ``T_base_tool`` ``(N, 4, 4)``; NaN where one does not exist."""
+def _kernels(backend: str | None, N: int) -> ModuleType | None:
+    """The compiled kernels (:mod:`robokin.inverse._numba_ur`) when the backend chosen for
+    ``N`` targets is numba (:func:`robokin.kinematics.backend.resolve_backend`), else None."""
+    from robokin.kinematics.backend import resolve_backend
+
+    if resolve_backend(backend, N, 6, weight=NUMPY_WEIGHT) != "numba":
+        return None
+    return importlib.import_module("robokin.inverse._numba_ur")
+
+
+def _frame6(g: URGeometry, T_base_tool: Array) -> Array:
+    """The poses of frame 6 in frame 0 ``(N, 4, 4)`` for tool0 poses in the base."""
     T06 = np.asarray(T_base_tool, dtype=float).reshape(-1, 4, 4)
     if not np.array_equal(g.T_base, np.eye(4)):  # (the identity is common, and costs)
         T06 = invert(g.T_base) @ T06
     if not np.array_equal(g.T_tool, np.eye(4)):
         T06 = T06 @ invert(g.T_tool)
+    return np.ascontiguousarray(T06)
+
+
+def _compiled_solutions(kernels: ModuleType, g: URGeometry, T06: Array, limits: bool) -> Array:
+    out = np.empty((len(T06), 8, 6))
+    numbers = (g.d, g.a, math.pi - g.theta, g.s1, g.s4, g.s5)
+    lower, upper = np.ascontiguousarray(g.lower), np.ascontiguousarray(g.upper)
+    kernels.solutions(T06, numbers, lower, upper, limits, out)
+    return out
+
+
+def solve_geometry(g: URGeometry, T_base_tool: Array, backend: str | None = None) -> Array:
+    """The eight joint solutions ``(N, 8, 6)`` [rad], in ``[-π, π)``, that put tool0 (of
+    ``g``) at ``T_base_tool`` ``(N, 4, 4)``; NaN where one does not exist.  ``backend`` as
+    :func:`robokin.kinematics.backend.resolve_backend` (the compiled kernel or numpy)."""
+    T06 = _frame6(g, T_base_tool)
+    kernels = _kernels(backend, len(T06))
+    if kernels is not None:
+        return _compiled_solutions(kernels, g, T06, limits=False)
     t1 = _shoulder(g, T06)
     t5, t6 = _wrist(g, T06, t1)
     theta = _elbow(g, T06, t1, t5, t6).reshape(len(T06), 8, 6) + (math.pi - g.theta)
@@ -242,12 +275,15 @@ def _tool_problem(table: Table) -> str | None:
     return None if problem is None else f"{table.name}: no closed form ({problem})"
 
 
-def solutions(table: Table, T_base_tool: Array, marker: Array | None = None) -> Array:
+def solutions(
+    table: Table, T_base_tool: Array, marker: Array | None = None, backend: str | None = None
+) -> Array:
     """The eight joint solutions ``(N, 8, 6)`` [rad] putting the driven frame (``marker``
     in tool0, default tool0 itself) at the poses ``T_base_tool`` ``(N, 4, 4)`` in
     ``base_link``; each angle in ``[-π, π)``, or moved by 2π into the limits where it fits;
-    NaN where a solution does not exist.  Raises :class:`TargetError` for a table without
-    the geometry (see :func:`shape_problem`)."""
+    NaN where a solution does not exist.  ``backend`` as
+    :func:`robokin.kinematics.backend.resolve_backend`.  Raises :class:`TargetError` for a
+    table without the geometry (see :func:`shape_problem`)."""
     problem = _tool_problem(table)
     g = geometry(table)
     if problem is not None or g is None:
@@ -255,7 +291,10 @@ def solutions(table: Table, T_base_tool: Array, marker: Array | None = None) -> 
     T = np.asarray(T_base_tool, dtype=float).reshape(-1, 4, 4)
     if marker is not None:
         T = T @ invert(marker)
-    return _into_limits(solve_geometry(g, T), g.lower, g.upper)
+    kernels = _kernels(backend, len(T))
+    if kernels is not None:
+        return _compiled_solutions(kernels, g, _frame6(g, T), limits=True)
+    return _into_limits(solve_geometry(g, T, "numpy"), g.lower, g.upper)
 
 
 def nearest(S: Array, start: Array, lower: Array, upper: Array) -> Array:
@@ -312,17 +351,25 @@ def arm_geometry(arm: Arm) -> URGeometry | None:
     return None if g is None else replace(g, exact=False)  # the recovered table rounds
 
 
-def seeds(arm: Arm, T_root_driven: Array, T_last_driven: Array, start: Array) -> Array:
+def seeds(
+    arm: Arm, T_root_driven: Array, T_last_driven: Array, start: Array, backend: str = "numpy"
+) -> Array:
     """Starts ``(N, n)`` for the iterative solver on full-pose targets ``T_root_driven``
     ``(N, 4, 4)`` (the driven frame ``T_last_driven`` in the last joint's frame): the
     closed-form solution nearest ``start`` where the arm has (or is near) the UR geometry
-    and one fits the limits, else ``start``."""
+    and one fits the limits, else ``start``.  ``backend``: ``"numba"`` or ``"numpy"``."""
     g = arm_geometry(arm)
     if g is None:
         return start
     marker = invert(arm.T_last_tip) @ T_last_driven  # the driven frame in the tip's
-    S = solve_geometry(g, T_root_driven @ invert(marker))
-    Q = nearest(S, start, arm.lower, arm.upper)
+    S = solve_geometry(g, T_root_driven @ invert(marker), backend)
+    if backend == "numba":
+        Q = np.empty_like(start, dtype=float)
+        kernels = importlib.import_module("robokin.inverse._numba_ur")
+        lo, hi = np.ascontiguousarray(arm.lower), np.ascontiguousarray(arm.upper)
+        kernels.nearest(S, np.ascontiguousarray(start, dtype=float), lo, hi, Q)
+    else:
+        Q = nearest(S, start, arm.lower, arm.upper)
     found = np.asarray(~np.isnan(Q).any(axis=1))
     path = "closed form" if g.exact else "nominal closed form as starts"
     log.debug("ik: %s (UR geometry, off by %.1e): %d of %d targets", path, g.deviation,

@@ -31,6 +31,7 @@ See docs/ik.md ("Inverse kinematics (robokin ik)").
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections.abc import Mapping
@@ -45,6 +46,7 @@ from numpy.typing import ArrayLike
 from robokin.errors import RobokinError
 from robokin.inverse.arm import Arm, load_arm
 from robokin.inverse.frames import Frames, frames_from_mapping, read_frames
+from robokin.kinematics.backend import compiled_chain
 from robokin.kinematics.chain_kernels import chain_kinematics
 from robokin.model.dh import Table
 from robokin.model.spatial import Array, BoolArray, IntArray, invert, rpy_to_matrix
@@ -61,6 +63,7 @@ RESTARTS = 40  # further attempts from random configurations
 RESTART_WIDTH = 4  # of them tried at once for each target
 _NEAREST_STEPS = 30
 MAX_STEP = 0.5  # [rad or m] per joint and step
+CHAIN_PASSES = 40  # chain evaluations per target, for the backend's choice
 
 
 @dataclass(frozen=True, eq=False)
@@ -191,6 +194,23 @@ class _Problem:
             e = np.hstack([e, rotation_vectors(left)])
         return e, J[:, : self.m]
 
+    @functools.cached_property
+    def compiled(self) -> tuple[Any, tuple[Any, ...]] | None:
+        """The compiled steps (:mod:`robokin.kinematics.backend`'s ``compiled_chain``) and
+        their arguments ``(P, R, full, chain, limits)``, when the backend is numba and the
+        chain has no mimic joints (the steps take the variables as the joints' values)."""
+        chain = self.arm.chain
+        if self.backend != "numba" or chain.follow is not None:
+            return None
+        R = np.zeros((len(self.P), 3, 3)) if self.R is None else np.ascontiguousarray(self.R)
+        revolute = np.ascontiguousarray(chain.revolute)
+        model = (np.ascontiguousarray(chain.placements), np.ascontiguousarray(chain.signed_axes),
+                 revolute, np.ascontiguousarray(self.T_last_tip))  # fmt: skip
+        lower, upper = np.ascontiguousarray(self.arm.lower), np.ascontiguousarray(self.arm.upper)
+        limits = (lower, upper, revolute & (upper - lower >= 2.0 * np.pi))
+        full = self.R is not None
+        return compiled_chain(), (np.ascontiguousarray(self.P), R, full, model, limits)
+
     def reached(self, e: Array, margin: float = 1e-3) -> BoolArray:
         """Errors within ``margin`` × the tolerance: LM stops there, well inside it (one
         more step costs little where convergence is quadratic); restarts use margin 1."""
@@ -231,6 +251,16 @@ def _project(arm: Arm, q: Array) -> Array:
 def _lm(problem: _Problem, Q: Array, rows: IntArray, iterations: int) -> tuple[Array, Array, Array]:
     """LM from ``Q`` for targets ``rows``: the final joint values, squared errors and
     errors."""
+    if problem.compiled is not None:
+        kernels, (P, R, full, model, limits) = problem.compiled
+        q, cost, E = (
+            np.array(Q, dtype=float, order="C"),
+            np.empty(len(rows)),
+            np.zeros((len(rows), 6)),
+        )
+        kernels.lm(q, np.ascontiguousarray(rows, dtype=np.int64), P, R, full, model, limits,
+                   problem.tol, iterations, MAX_STEP, cost, E)  # fmt: skip
+        return q, cost, E[:, : problem.m]
     arm = problem.arm
     q = np.clip(Q, arm.lower, arm.upper)
     e, J = problem.residuals(q, rows)
@@ -298,6 +328,13 @@ def _nearest(problem: _Problem, q: Array, Q0: Array, iterations: int) -> Array:
     arm = problem.arm
     if arm.n <= problem.m:
         return q
+    if problem.compiled is not None:
+        kernels, (P, R, full, model, limits) = problem.compiled
+        out = np.empty_like(q)
+        kernels.nearest(np.ascontiguousarray(q), np.ascontiguousarray(Q0, dtype=float), P, R,
+                        full, model, limits, problem.tol, iterations, MAX_STEP, _NEAREST_STEPS,
+                        out)  # fmt: skip
+        return out
     e, _J = problem.residuals(q, np.arange(len(q)))
     rows = np.flatnonzero(problem.reached(e, margin=1.0))
     if not rows.size:
@@ -334,19 +371,22 @@ def _errors(problem: _Problem, q: Array) -> tuple[Array, Array | None]:
     tip = model.getFrameId(arm.tip, pin.BODY)  # a link: a joint may share its name
     T_tip_driven = invert(arm.T_last_tip) @ problem.T_last_tip
     marker = None if np.array_equal(T_tip_driven, np.eye(4)) else pin.SE3(T_tip_driven)
-    pos = np.empty(len(q))
-    R = problem.R
-    rot = None if R is None else np.empty(len(q))
+    H = np.empty((len(q), 4, 4))
     mimics = arm.chain.follow is not None
+    kinematics, frame = pin.forwardKinematics, pin.updateFramePlacement
     for k, qk in enumerate(q):
-        pin.forwardKinematics(model, data, arm.model_q(qk) if mimics else qk)
-        oMt = pin.updateFramePlacement(model, data, tip)
-        if marker is not None:  # (a product with the identity is exact: skipped)
-            oMt = oMt * marker
-        pos[k] = _length(problem.P[k] - oMt.translation)
-        if R is not None and rot is not None:
-            rot[k] = _length(pin.log3(R[k].T @ oMt.rotation))
-    return pos, rot
+        kinematics(model, data, arm.model_q(qk) if mimics else qk)
+        oMt = frame(model, data, tip)
+        # (a product with the identity is exact: skipped)
+        H[k] = (oMt if marker is None else oMt * marker).homogeneous
+    # the differences and rotation products as one batch: the same bits as one by one
+    pos = np.array([_length(v) for v in problem.P - H[:, :3, 3]])
+    R = problem.R
+    if R is None:
+        return pos, None
+    left = R.transpose(0, 2, 1) @ H[:, :3, :3]
+    log3 = pin.log3
+    return pos, np.array([_length(log3(M)) for M in left])
 
 
 def ik(
@@ -394,7 +434,9 @@ def ik(
         raise RobokinError("targets must be finite and tol positive")
     from robokin.kinematics.batch import resolve_backend
 
-    backend = resolve_backend(None, len(P))
+    # a target costs numpy about CHAIN_PASSES chain evaluations with the Jacobian (steps,
+    # the redundancy step, restarts): what the compiled steps would save
+    backend = resolve_backend(None, len(P), arm.n, weight=CHAIN_PASSES)
     problem = _Problem(arm, P_root, R_root, arm.T_last_tip @ marker, tol, backend)
     Q0 = _starts(arm, start, len(P))
     seeds = Q0
@@ -403,7 +445,7 @@ def ik(
 
         T_root = np.zeros((len(P), 4, 4))
         T_root[:, :3, :3], T_root[:, :3, 3], T_root[:, 3, 3] = R_root, P_root, 1.0
-        seeds = closed_form_seeds(arm, T_root, problem.T_last_tip, Q0)
+        seeds = closed_form_seeds(arm, T_root, problem.T_last_tip, Q0, backend)
     q = _solve(problem, seeds, iterations, restarts, seed)
     q = _nearest(problem, q, Q0, iterations)
     pos, rot = _errors(problem, q)
