@@ -25,7 +25,10 @@ docs/benchmarks.md.
 - simulate: ``robokin simulate ur5 -n 1000000`` against one numpy FK pass and polars's
   ``write_csv`` of the same columns, as whole processes;
 - poses: ``robokin poses ur5 -n 30 --params dh`` from 50 000 and 5000 candidates against
-  19 numpy FK passes (a finite-difference Jacobian of the candidates), and the plan's stages.
+  19 numpy FK passes (a finite-difference Jacobian of the candidates), and the plan's stages;
+- ik-closed-form, ik-panda: ``robokin.ik`` warm, in this process, against the Robotics
+  Toolbox's compiled ``ik_LM``: the UR5 with its closed form, and the Panda's URDF (7 joints);
+- ik-cold: both as fresh processes (import, the arm, the first call) for the UR5 and the Panda.
 
 Each section is a module of scripts/benchmarks/ (benchmarks.report puts them in order).
 

@@ -46,17 +46,28 @@ def _solve(arm: Arm, before: dict[str, np.ndarray], prefix: str, how: str) -> ro
     return robokin.ik(arm, T[:, :3, 3], start=start)
 
 
-@pytest.mark.parametrize("arm_name", ["ur5", "panda"])
-def test_the_numpy_path_keeps_the_results_bit_for_bit(arm_name: str, monkeypatch) -> None:
+def test_the_numpy_path_keeps_the_ur5s_results_bit_for_bit(monkeypatch) -> None:
     monkeypatch.setenv("ROBOKIN_BACKEND", "numpy")
     before = dict(np.load(BEFORE))
-    arm = arm_from_table(UR5) if arm_name == "ur5" else _panda()
-    for key, how in _cases(arm_name):
-        result = _solve(arm, before, arm_name, how)
+    arm = arm_from_table(UR5)
+    for key, how in _cases("ur5"):
+        result = _solve(arm, before, "ur5", how)
         np.testing.assert_array_equal(result.q, before[key], err_msg=key)
         if how == "warm":  # the errors, measured by Pinocchio in one batch now
-            np.testing.assert_array_equal(result.error_pos, before[f"{arm_name}_error_pos"])
-            np.testing.assert_array_equal(result.error_rot, before[f"{arm_name}_error_rot"])
+            np.testing.assert_array_equal(result.error_pos, before["ur5_error_pos"])
+            np.testing.assert_array_equal(result.error_rot, before["ur5_error_rot"])
+
+
+def test_the_numpy_path_keeps_the_pandas_solutions(monkeypatch) -> None:
+    """The redundancy step by the normal equations, each target stopping on its own, moves
+    the Panda's solutions by rounding only (they were 30 pinv steps for all)."""
+    monkeypatch.setenv("ROBOKIN_BACKEND", "numpy")
+    before = dict(np.load(BEFORE))
+    arm = _panda()
+    for key, how in _cases("panda"):
+        result = _solve(arm, before, "panda", how)
+        assert result.converged.all(), key
+        np.testing.assert_allclose(result.q, before[key], rtol=0, atol=1e-9, err_msg=key)
 
 
 @needs_numba
@@ -169,3 +180,18 @@ def test_the_compiled_nearest_pick_is_the_numpy_one() -> None:
     out = np.empty((300, 6))
     kernels.nearest(S, start, lower, upper, out)
     np.testing.assert_array_equal(out, closed_form_ur.nearest(S, start, lower, upper))
+
+
+def test_the_pseudo_inverse_products_are_pinvs_and_fall_back_to_it() -> None:
+    from robokin.inverse.solve import _pinv_products
+
+    rng = np.random.default_rng(4)
+    J = rng.normal(size=(6, 6, 7))
+    J[1, 5] = J[1, 4] * (1.0 + 1e-9)  # two rows nearly alike: pinv cuts that direction
+    J[2, 3] = 0.0  # a rank-deficient one
+    e, d = rng.normal(size=(6, 6)), rng.normal(size=(6, 7))
+    jp_e, jp_jd = _pinv_products(J, e, d)
+    Jp = np.linalg.pinv(J, rcond=1e-8)
+    np.testing.assert_allclose(jp_e, (Jp @ e[:, :, None])[:, :, 0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(jp_jd, (Jp @ J @ d[:, :, None])[:, :, 0], rtol=0, atol=1e-9)
+    assert np.isfinite(jp_e).all() and np.isfinite(jp_jd).all()

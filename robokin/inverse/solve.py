@@ -63,7 +63,7 @@ RESTARTS = 40  # further attempts from random configurations
 RESTART_WIDTH = 4  # of them tried at once for each target
 _NEAREST_STEPS = 30
 MAX_STEP = 0.5  # [rad or m] per joint and step
-CHAIN_PASSES = 40  # chain evaluations per target, for the backend's choice
+CHAIN_PASSES = 100  # fk_batch configurations of numpy time per target, for the backend
 
 
 @dataclass(frozen=True, eq=False)
@@ -340,13 +340,15 @@ def _nearest(problem: _Problem, q: Array, Q0: Array, iterations: int) -> Array:
     if not rows.size:
         return q
     x = q[rows].copy()
-    eye = np.eye(arm.n)
+    live = np.arange(rows.size)  # a target leaves once its step towards the start is nil
     for _ in range(_NEAREST_STEPS):
-        e, J = problem.residuals(x, rows)
-        Jp = np.linalg.pinv(J, rcond=1e-8)
-        toward = (eye - Jp @ J) @ (Q0[rows] - x)[:, :, None]
-        x = np.clip(x + (Jp @ e[:, :, None] + toward)[:, :, 0], arm.lower, arm.upper)
-        if np.abs(toward).max() < 1e-12:
+        e, J = problem.residuals(x[live], rows[live])
+        d = Q0[rows[live]] - x[live]
+        jp_e, jp_jd = _pinv_products(J, e, d)
+        toward = d - jp_jd
+        x[live] = np.clip(x[live] + jp_e + toward, arm.lower, arm.upper)
+        live = live[np.abs(toward).max(axis=1) >= 1e-12]
+        if not live.size:
             break
     x, _cost, _e = _lm(problem, x, rows, iterations)
     e, _J = problem.residuals(x, rows)
@@ -356,6 +358,27 @@ def _nearest(problem: _Problem, q: Array, Q0: Array, iterations: int) -> Array:
     out = q.copy()
     out[rows[keep]] = x[keep]
     return out
+
+
+def _pinv_products(J: Array, e: Array, d: Array) -> tuple[Array, Array]:
+    """``J⁺ e`` and ``J⁺ J d`` ``(K, n)`` for Jacobians ``(K, m, n)``: by the normal equations
+    ``J⁺ = Jᵀ (J Jᵀ)⁻¹`` where J is well conditioned (a smallest Cholesky pivot of ``J Jᵀ``
+    above 1e-10 of its largest diagonal entry keeps σ_min/σ_max far above pinv's cut), else
+    by ``np.linalg.pinv(J, rcond=1e-8)``; as the compiled step does."""
+    Jt = J.transpose(0, 2, 1)
+    G = J @ Jt
+    rhs = np.stack([e, (J @ d[:, :, None])[:, :, 0]], axis=2)  # (K, m, 2)
+    try:
+        pivots = np.diagonal(np.linalg.cholesky(G), axis1=1, axis2=2) ** 2
+        good = pivots.min(axis=1) > 1e-10 * np.diagonal(G, axis1=1, axis2=2).max(axis=1)
+    except np.linalg.LinAlgError:  # one of them not positive definite
+        good = np.zeros(len(J), dtype=bool)
+    out = np.empty((len(J), J.shape[2], 2))
+    out[good] = Jt[good] @ np.linalg.solve(G[good], rhs[good])
+    bad = ~good
+    if bad.any():
+        out[bad] = np.linalg.pinv(J[bad], rcond=1e-8) @ rhs[bad]
+    return out[:, :, 0], out[:, :, 1]
 
 
 def _length(v: Array) -> float:
@@ -434,8 +457,8 @@ def ik(
         raise RobokinError("targets must be finite and tol positive")
     from robokin.kinematics.batch import resolve_backend
 
-    # a target costs numpy about CHAIN_PASSES chain evaluations with the Jacobian (steps,
-    # the redundancy step, restarts): what the compiled steps would save
+    # a target costs numpy about CHAIN_PASSES fk_batch configurations' time (the steps with
+    # their Jacobians, the redundancy step): what the compiled steps would save
     backend = resolve_backend(None, len(P), arm.n, weight=CHAIN_PASSES)
     problem = _Problem(arm, P_root, R_root, arm.T_last_tip @ marker, tol, backend)
     Q0 = _starts(arm, start, len(P))

@@ -1,6 +1,7 @@
 """Full-pose inverse kinematics of the UR5 per target: the UR geometry's closed form (all
-eight solutions), ``robokin.ik`` (which starts from it), ``robokin.ik``'s iterative solver
-alone, and the Robotics Toolbox's compiled ``ik_LM``, warm, on the same targets."""
+eight solutions; compiled, and numpy's), ``robokin.ik`` (which starts from it),
+``robokin.ik``'s iterative solver alone, and the Robotics Toolbox's compiled ``ik_LM``, warm
+(numba's kernels loaded, as in a process that has solved before), on the same targets."""
 
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ NOISE = 0.1  # [rad] of the warm starts, as scripts/bench_ik.py
 TOL = 1e-9  # [m, rad]
 
 CLOSED = "closed form: eight solutions"
+CLOSED_NUMPY = "closed form: eight solutions, numpy"
 OURS = "robokin.ik (closed form, then checked)"
 ITERATIVE = "robokin.ik, iterative solver alone"
 RTB = "RTB ik_LM, C++ (tol 1e-19)"
@@ -68,6 +70,13 @@ def _rtb(table: robokin.Table) -> tuple[Callable[[np.ndarray, np.ndarray], np.nd
     return solve, version
 
 
+def load_kernels() -> str:
+    """Loads numba's kernels (a warm process: ``auto`` then runs them); the backend that runs."""
+    from robokin.kinematics.backend import numba_available, resolve_backend
+
+    return resolve_backend("numba") if numba_available() else "numpy"
+
+
 def ik_race(quick: bool) -> dict[str, Any]:
     """Interleaved medians over the targets (10⁴, or 10³ with ``quick``; the toolbox a
     tenth of them), per-target ratios, and each contender's share within TOL."""
@@ -78,7 +87,8 @@ def ik_race(quick: bool) -> dict[str, Any]:
     Q = rng.uniform(-np.pi, np.pi, size=(n, 6))
     T = robokin.fk_batch(table, Q)
     warm = Q + rng.normal(0.0, NOISE, Q.shape)
-    sizes = {CLOSED: n, OURS: n, ITERATIVE: n}
+    backend = load_kernels()
+    sizes = {CLOSED: n, CLOSED_NUMPY: n, OURS: n, ITERATIVE: n}
     out: dict[str, np.ndarray] = {}
 
     def keep(name: str, run: Callable[[], np.ndarray]) -> Callable[[], object]:
@@ -88,7 +98,10 @@ def ik_race(quick: bool) -> dict[str, Any]:
         return wrapped
 
     contenders = {
-        CLOSED: keep(CLOSED, lambda: closed_form_ur.solutions(table, T)),
+        CLOSED: keep(CLOSED, lambda: closed_form_ur.solutions(table, T, backend=backend)),
+        CLOSED_NUMPY: keep(
+            CLOSED_NUMPY, lambda: closed_form_ur.solutions(table, T, backend="numpy")
+        ),
         OURS: keep(OURS, lambda: robokin.ik(arm, T, start=warm).q),
         ITERATIVE: _iterative(keep(ITERATIVE, lambda: robokin.ik(arm, T, start=warm).q)),
     }
@@ -98,13 +111,16 @@ def ik_race(quick: bool) -> dict[str, Any]:
         sizes[RTB] = m
         contenders[RTB] = keep(RTB, lambda: solve(T[:m], warm[:m]))
     r = race(contenders, 3 if quick else 7, budget=30.0)
-    rates = {name: _ok_rate(arm, q, T[: len(q)]) for name, q in out.items() if name != CLOSED}
-    S = out[CLOSED]
-    exists = ~np.isnan(S).any(axis=2)
-    reached = robokin.fk_batch(table, np.where(exists[..., None], S, 0.0).reshape(-1, 6))
-    close = np.abs(reached - np.repeat(T, 8, axis=0)).max(axis=(1, 2)) <= TOL
-    rates[CLOSED] = 100.0 * float(close[exists.ravel()].mean())
-    return {"race": r, "sizes": sizes, "rates": rates, "n": n, "version": version}
+    closed = (CLOSED, CLOSED_NUMPY)
+    rates = {name: _ok_rate(arm, q, T[: len(q)]) for name, q in out.items() if name not in closed}
+    for name in closed:
+        S = out[name]
+        exists = ~np.isnan(S).any(axis=2)
+        reached = robokin.fk_batch(table, np.where(exists[..., None], S, 0.0).reshape(-1, 6))
+        close = np.abs(reached - np.repeat(T, 8, axis=0)).max(axis=(1, 2)) <= TOL
+        rates[name] = 100.0 * float(close[exists.ravel()].mean())
+    return {"race": r, "sizes": sizes, "rates": rates, "n": n, "version": version,
+            "backend": backend}  # fmt: skip
 
 
 def _per_target_ratio(r: Any, sizes: dict[str, int], slow: str, fast: str) -> float | None:
@@ -125,19 +141,18 @@ def section_ik_closed_form(rep: Report) -> None:
     rep.goal(f"UR closed form ≥ {CLOSED_FORM_GOAL:g}× the iterative solver per target",
              "—" if speedup is None else f"{fmt_ratio(speedup)} faster", ok_cf,
              "warm, in this process, interleaved",
-             "the eight solutions are some sixty numpy passes over (N, 8) arrays, and the"
-             " solver from warm starts needs only a few steps")  # fmt: skip
+             "the compiled kernel is about 20 atan2 per target; the solver from warm starts"
+             " needs only a few compiled steps, and both share the Pinocchio check")  # fmt: skip
     rep.goal(
         f"`robokin.ik` of {fmt_n(result['n'])} full poses ≤ {RTB_GOAL:g}× RTB's ik_LM per"
         " target, 100 % within 1e-9",
         "—" if to_rtb is None else f"{to_rtb:.2f}×, {rates[OURS]:.1f} %",
         ok_rtb,
         "warm, in this process, interleaved",
-        "the error check with Pinocchio, one target at a time (about 5 µs), and the eight"
-        " solutions with the nearest pick (about 5 µs) are most of the time",
+        "the error check with Pinocchio, one target at a time, is most of the time",
     )
     rows = []
-    for name in (CLOSED, OURS, ITERATIVE, RTB):
+    for name in (CLOSED, CLOSED_NUMPY, OURS, ITERATIVE, RTB):
         if name not in sizes:
             continue
         median = r.median(name)
@@ -149,7 +164,9 @@ def section_ik_closed_form(rep: Report) -> None:
         " full-pose targets",
         "",
         f"Targets: tool0 poses of q uniform in ±π (seed 0); warm starts = truth + N(0,"
-        f" {NOISE} rad).  In this process, interleaved rounds, medians; the toolbox solves"
+        f" {NOISE} rad).  In this process with numba's kernels loaded (robokin runs"
+        f" {result['backend']}; the numpy row is the fallback, `ROBOKIN_BACKEND=numpy`),"
+        " interleaved rounds, medians; the toolbox solves"
         " one target per call, on the first tenth.  Within 1e-9: Pinocchio's forward"
         " kinematics at the returned joints (m and rad); for the closed form, the share of"
         " the solutions that exist, through `fk_batch`.",

@@ -12,6 +12,7 @@ from benchmarks.calibration import section_calibration
 from benchmarks.common import Report, load_average, machine, table_md, versions
 from benchmarks.first_call import section_first_call, section_fk_command, section_numba_load
 from benchmarks.fk import section_batched, section_jacobian, section_latency
+from benchmarks.ik_chains import section_ik_cold, section_ik_panda
 from benchmarks.ik_closed_form import section_ik_closed_form
 from benchmarks.memory import section_memory
 from benchmarks.poses import section_poses
@@ -38,6 +39,8 @@ SECTIONS = (
     "simulate",
     "poses",
     "ik-closed-form",
+    "ik-panda",
+    "ik-cold",
 )
 
 
@@ -56,6 +59,8 @@ RUNNERS = {
     "simulate": section_simulate,
     "poses": section_poses,
     "ik-closed-form": section_ik_closed_form,
+    "ik-panda": section_ik_panda,
+    "ik-cold": section_ik_cold,
 }
 
 
