@@ -18,15 +18,18 @@ import numpy as np
 from numba import njit
 
 _TURN = 2.0 * math.pi
+_PER_TURN = 1.0 / _TURN
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _wrap(x, shift):
-    """``(x + shift) mod 2π - π`` in ``[-π, π)``, as ``np.remainder``."""
+    """``(x + shift) mod 2π - π`` in ``[-π, π)``, as ``np.remainder`` to rounding."""
     y = x + shift
-    y -= _TURN * math.floor(y / _TURN)
-    if y >= _TURN:  # floor's rounding can leave 2π itself
+    y -= _TURN * math.floor(y * _PER_TURN)
+    if y >= _TURN:  # rounding can leave 2π itself, or a hair below 0
         y -= _TURN
+    elif y < 0.0:
+        y += _TURN
     return y - math.pi
 
 
@@ -41,22 +44,30 @@ def _into_limits(q, lower, upper):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _elbows(T, p, t1, c1, s1, t5, c5, s5, t6, c6, s6, g, out, at):
-    """The two elbows of one shoulder and wrist into ``out[at]``, ``out[at + 1]``."""
-    d, a, sg1, sg5 = g[0], g[1], g[3], g[5]
+def _links(T, c1, s1, c5, s5, c6, s6, sg1, sg5):
+    """``θ2 + θ3 + θ4`` and its cosine and sine, from frame 4's x axis ``R (cos θ5 cos θ6,
+    -cos θ5 sin θ6, s_5 sin θ5)`` seen in frame 1."""
     v0, v1, v2 = c5 * c6, -c5 * s6, sg5 * s5
     x4 = (T[0, 0] * v0 + T[0, 1] * v1 + T[0, 2] * v2,
           T[1, 0] * v0 + T[1, 1] * v1 + T[1, 2] * v2,
           T[2, 0] * v0 + T[2, 1] * v1 + T[2, 2] * v2)  # fmt: skip
+    X, Y = c1 * x4[0] + s1 * x4[1], sg1 * x4[2]
+    r = math.sqrt(X * X + Y * Y)
+    if r > 0.0:
+        return math.atan2(Y, X), X / r, Y / r
+    return 0.0, 1.0, 0.0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _elbows(T, p, t1, c1, s1, t5, t6, c6, s6, links, g, out, at):
+    """The two elbows of one shoulder and wrist into ``out[at]``, ``out[at + 1]``."""
+    d, a, sg1, sg5 = g[0], g[1], g[3], g[5]
+    t234, c234, s234 = links
     # frame 4's origin, less frame 1's, in frame 0 (z_4 = s_5 R (sin θ6, cos θ6, 0))
     o0 = p[0] - d[4] * sg5 * (T[0, 0] * s6 + T[0, 1] * c6) - a[0] * c1
     o1 = p[1] - d[4] * sg5 * (T[1, 0] * s6 + T[1, 1] * c6) - a[0] * s1
     o2 = p[2] - d[4] * sg5 * (T[2, 0] * s6 + T[2, 1] * c6) - d[0]
     x, y = c1 * o0 + s1 * o1, sg1 * o2
-    X, Y = c1 * x4[0] + s1 * x4[1], sg1 * x4[2]
-    t234 = math.atan2(Y, X)
-    r = math.sqrt(X * X + Y * Y)
-    c234, s234 = (X / r, Y / r) if r > 0.0 else (1.0, 0.0)
     x, y = x - a[3] * c234, y - a[3] * s234
     a2, a3 = a[1], a[2]
     c3 = (x * x + y * y - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)
@@ -111,15 +122,20 @@ def _one(T, g, out):
         up5 = math.atan2(h, c5)
         wx, wy = s4g * w0, s4g * w1
         up6 = math.atan2(-wy, wx) if h > 0.0 else 0.0
+        links = (0.0, 1.0, 0.0)
         for wr in range(2):
             sign = 1.0 if wr == 0 else -1.0
             t5, s5 = sign * up5, sign * h
-            if h > 0.0:  # wrist down: θ6 turned by π
+            if h > 0.0:  # wrist down: θ6 turned by π, and frame 4's x axis reversed
                 t6 = up6 if wr == 0 else up6 + math.pi
                 c6, s6 = sign * wx / h, -sign * wy / h
             else:
                 t6, c6, s6 = 0.0, 1.0, 0.0
-            _elbows(T, p, t1, c1, s1, t5, c5, s5, t6, c6, s6, g, out, 4 * sh + 2 * wr)
+            if wr == 0 or h == 0.0:
+                links = _links(T, c1, s1, c5, s5, c6, s6, s1g, s5g)
+            else:
+                links = (links[0] + math.pi, -links[1], -links[2])
+            _elbows(T, p, t1, c1, s1, t5, t6, c6, s6, links, g, out, 4 * sh + 2 * wr)
 
 
 @njit(cache=True, nogil=True)
