@@ -294,3 +294,37 @@ def test_cli_all_solutions_of_full_poses(tmp_path: Path, capsys) -> None:
     assert np.abs(S - q).max(axis=1).min() < 1e-9
     assert all(r["converged"] == "true" for r in rows)
     assert "8 solutions within the limits (1 targets reached)" in capsys.readouterr().out
+
+
+def test_cli_all_solutions_of_a_urdf_ur(tmp_path: Path, capsys) -> None:
+    """A URDF UR (example-robot-data's ur5): the nominal geometry's eight solutions, each
+    polished on the URDF's own chain, all distinct and within 1e-9 by Pinocchio; a URDF
+    without the geometry (the Panda) is refused in one line."""
+    path = _ur5_urdf()
+    arm = arm_from_urdf(path)
+    q = np.array([0.4, -1.2, 1.1, -0.5, 0.9, 0.3])
+    T = invert(arm.T_root_base) @ arm.tip_pose(q)
+    targets = tmp_path / "t.csv"
+    with targets.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["x", "y", "z", "roll", "pitch", "yaw"])
+        writer.writerow([*map(repr, T[:3, 3].tolist()), *map(repr, matrix_to_rpy(T[:3, :3]))])
+    out = tmp_path / "s.csv"
+    argv = ["ik", str(path), "--targets", str(targets), "--all-solutions", "-o", str(out)]
+    assert main(argv) == 0
+    with out.open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert [r["solution"] for r in rows] == [str(s) for s in range(1, 9)]
+    assert all(r["converged"] == "true" for r in rows)
+    S = np.array([[float(r[f"q{i}"]) for i in range(1, 7)] for r in rows])
+    for s in S:
+        reached = invert(arm.T_root_base) @ arm.tip_pose(s)
+        np.testing.assert_allclose(reached, T, rtol=0, atol=1e-9)
+    assert np.abs(S - q).max(axis=1).min() < 1e-9
+    gaps = [np.abs(S[i] - S[j]).max() for i in range(8) for j in range(i)]
+    assert min(gaps) > 1e-3
+    assert "8 solutions within the limits (1 targets reached)" in capsys.readouterr().out
+    panda = path.parents[2] / "panda_description" / "urdf" / "panda.urdf"
+    argv[1] = str(panda)
+    assert main([*argv, "--tip", "panda_link8"]) == 2
+    assert "UR geometry (a table or a URDF)" in capsys.readouterr().err

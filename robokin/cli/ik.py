@@ -150,30 +150,52 @@ def _closed_form(arm: Arm, targets: Targets, frames: Frames | None) -> tuple[Any
     from robokin.inverse import closed_form, closed_form_ur
     from robokin.model.spatial import invert
 
-    if arm.table is None:
-        raise UsageError(
-            "robokin ik: --all-solutions needs a DH table (the anthropomorphic arm's shape"
-            " for x, y, z targets, the UR geometry for full poses), not a URDF"
-        )
-    table = arm.table
     T_base_inst = invert(np.eye(4) if frames is None else frames.world)
     marker = np.eye(4) if frames is None else frames.marker
     T = T_base_inst @ targets.array() if targets.rpy is not None else None
-    if T is None:
+    table = arm.table
+    if table is None and (T is None or closed_form_ur.arm_geometry(arm) is None):
+        raise UsageError(
+            "robokin ik: --all-solutions needs a DH table of the anthropomorphic arm's shape"
+            " for x, y, z targets, or an arm of the UR geometry (a table or a URDF) for full"
+            " poses"
+        )
+    if T is not None and table is not None:
+        Q = closed_form_ur.solutions(table, T, marker)
+    elif T is not None:  # a URDF UR: its nominal geometry's solutions, polished
+        Q = _polished(arm, targets, frames, *closed_form_ur.arm_solutions(arm, T, marker))
+    elif table is not None:
         P = targets.positions @ T_base_inst[:3, :3].T + T_base_inst[:3, 3]
         Q = closed_form.solutions(table, P, (table.tool_matrix() @ marker)[:3, 3])
-    else:
-        Q = closed_form_ur.solutions(table, T, marker)
     pos = np.full(Q.shape[:2], np.nan)
     rot = None if T is None else pos.copy()
+    base_T_root = invert(arm.T_root_base)
     for k, s in zip(*np.nonzero(~np.isnan(Q).any(axis=2)), strict=True):
-        reached = arm.tip_pose(Q[k, s]) @ marker
+        reached = base_T_root @ arm.tip_pose(Q[k, s]) @ marker
         if T is None:
             pos[k, s] = np.linalg.norm(reached[:3, 3] - P[k])
         elif rot is not None:
             pos[k, s] = np.linalg.norm(reached[:3, 3] - T[k, :3, 3])
             rot[k, s] = np.linalg.norm(pin.log3(T[k, :3, :3].T @ reached[:3, :3]))
     return Q, pos, rot
+
+
+def _polished(arm: Arm, targets: Targets, frames: Frames | None, Q: Any, exact: bool) -> Any:
+    """The nominal geometry's solutions ``Q`` ``(N, 8, n)`` of an arm near it (a URDF UR),
+    each polished by :func:`robokin.ik` from itself (no restarts: the same branch)."""
+    import numpy as np
+
+    import robokin
+
+    found = ~np.isnan(Q).any(axis=2)
+    if exact or not found.any():
+        return Q
+    rows, which = np.nonzero(found)
+    result = robokin.ik(arm, targets.array()[rows], start=Q[rows, which], frames=frames,
+                        restarts=0)  # fmt: skip
+    out = Q.copy()
+    out[rows, which] = result.q
+    return out
 
 
 def _run_closed_form(

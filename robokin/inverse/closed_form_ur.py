@@ -351,6 +351,24 @@ def arm_geometry(arm: Arm) -> URGeometry | None:
     return None if g is None else replace(g, exact=False)  # the recovered table rounds
 
 
+def arm_solutions(
+    arm: Arm, T_base_driven: Array, marker: Array | None = None, backend: str | None = None
+) -> tuple[Array, bool]:
+    """The eight solutions ``(N, 8, 6)`` [rad] of an arm with (or near) the UR geometry (a
+    table, a URDF UR's chain) putting the driven frame (``marker`` in the tip, default the tip
+    itself) at the poses ``T_base_driven`` ``(N, 4, 4)`` in the chain's base link; each angle
+    in ``[-π, π)`` or moved by 2π into the limits where it fits; NaN where one does not
+    exist.  Also whether the geometry is the arm's own (else the solutions are the nominal
+    geometry's, to be polished).  Raises :class:`TargetError` for any other arm."""
+    g = arm_geometry(arm)
+    if g is None:
+        raise TargetError(f"{arm.name}: no closed form (it has not got the UR geometry)")
+    T = arm.T_root_base @ np.asarray(T_base_driven, dtype=float).reshape(-1, 4, 4)
+    if marker is not None:
+        T = T @ invert(marker)
+    return _into_limits(solve_geometry(g, T, backend), arm.lower, arm.upper), g.exact
+
+
 def seeds(
     arm: Arm, T_root_driven: Array, T_last_driven: Array, start: Array, backend: str = "numpy"
 ) -> Array:
