@@ -1,7 +1,11 @@
 """The compiled kernel of the general chain (:mod:`robokin.kinematics.chain_kernels`, numba),
 imported lazily only.  Per configuration it walks the chain once, as the numpy path does, with the
 running frame in small local arrays; ``cache=True`` keeps the machine code on disk, so only
-the first process pays for compiling it.  The tests hold it to Pinocchio at 1e-12."""
+the first process pays for compiling it.  The tests hold it to Pinocchio at 1e-12.
+
+Below it, robokin.inverse.solve's compiled steps (:func:`lm`, :func:`nearest`), which call the
+one-configuration walk :func:`pose` inside compiled code; tests/test_ik_compiled.py holds them
+to the numpy steps."""
 
 from __future__ import annotations
 
