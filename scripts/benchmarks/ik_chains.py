@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 import robokin
-from benchmarks.common import Children, Report, child_env, fmt_n, fmt_time, race, with_backend
+from benchmarks.common import Children, Report, child_env, fmt_time, race, with_backend
 from benchmarks.fk import rtb_import
 from benchmarks.ik_closed_form import load_kernels
 from robokin.inverse.arm import Arm, arm_from_urdf
@@ -135,7 +135,7 @@ def section_ik_panda(rep: Report) -> None:
     ratio = _per_target_ratio(r.rounds, OURS, RTB)
     ok = None if ratio is None else ratio <= RTB_GOAL and rates[OURS] == 100.0
     rep.goal(
-        f"`robokin.ik` on the Panda URDF (7 joints), {fmt_n(n)} full poses ≤ {RTB_GOAL:g}×"
+        f"`robokin.ik` on the Panda URDF (7 joints), {n:,} full poses ≤ {RTB_GOAL:g}×"
         " RTB's ik_LM on its Panda per target, 100 % within 1e-9",
         "—" if ratio is None else f"{ratio:.2f}×, {rates[OURS]:.1f} %",
         ok,
@@ -151,7 +151,7 @@ def section_ik_panda(rep: Report) -> None:
         rows.append(f"| {name} | {n:,} | {fmt_time(median / n)} | {fmt_time(median)} |"
                     f" {rates.get(name, float('nan')):.1f} % |")  # fmt: skip
     rep.md += [
-        f"## Inverse kinematics of a 7-joint URDF chain: the Panda, {fmt_n(n)} full-pose targets",
+        f"## Inverse kinematics of a 7-joint URDF chain: the Panda, {n:,} full-pose targets",
         "",
         f"example-robot-data's `panda.urdf`, tip `{TIP}`; targets: the tip poses of q uniform"
         f" within the limits (seed 0); warm starts = truth + N(0, {NOISE} rad).  In this"
@@ -232,7 +232,7 @@ def section_ik_cold(rep: Report) -> None:
         ratio = _per_target_ratio(r.rounds, "robokin", "RTB")
         ok = None if ratio is None else ratio <= COLD_GOAL and item["rates"]["robokin"] == 100.0
         rep.goal(
-            f"`robokin.ik` cold on the {label}: a fresh process (import, the arm, {fmt_n(n)}"
+            f"`robokin.ik` cold on the {label}: a fresh process (import, the arm, {n:,}"
             f" full poses) ≤ {COLD_GOAL:g}× the toolbox's",
             "—" if ratio is None else f"{ratio:.2f}×, {item['rates']['robokin']:.1f} %",
             ok,
