@@ -26,7 +26,10 @@ marker, the target then given in the instrument frame.  The solver, batched over
    position distance [m] and the rotation angle [rad]; a target is ``converged`` when both are
    within ``tol`` (1e-9 by default).
 
-See docs/ik.md ("Inverse kinematics (robokin ik)").
+Steps 1-4 run batched in numpy, or, where the backend is numba and the chain has no mimic
+joints, as compiled scalar code one target at a time (``_Problem.compiled``): the same steps,
+the same solutions from warm starts to rounding.  See docs/ik.md ("Inverse kinematics
+(robokin ik)").
 """
 
 from __future__ import annotations
@@ -197,7 +200,7 @@ class _Problem:
     @functools.cached_property
     def compiled(self) -> tuple[Any, tuple[Any, ...]] | None:
         """The compiled steps (:mod:`robokin.kinematics.backend`'s ``compiled_chain``) and
-        their arguments ``(P, R, full, chain, limits)``, when the backend is numba and the
+        their arguments ``(P, R, full, model, limits)``, when the backend is numba and the
         chain has no mimic joints (the steps take the variables as the joints' values)."""
         chain = self.arm.chain
         if self.backend != "numba" or chain.follow is not None:
