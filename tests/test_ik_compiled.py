@@ -195,3 +195,34 @@ def test_the_pseudo_inverse_products_are_pinvs_and_fall_back_to_it() -> None:
     np.testing.assert_allclose(jp_e, (Jp @ e[:, :, None])[:, :, 0], rtol=0, atol=1e-9)
     np.testing.assert_allclose(jp_jd, (Jp @ J @ d[:, :, None])[:, :, 0], rtol=0, atol=1e-9)
     assert np.isfinite(jp_e).all() and np.isfinite(jp_jd).all()
+
+
+@needs_numba
+def test_the_closed_forms_atan2_is_maths() -> None:
+    """To 1e-15 over twenty decades, each quadrant, and the zeros, infinities and NaN."""
+    from numba import njit
+
+    import robokin.inverse._numba_ur as kernels
+
+    @njit
+    def both(y: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+        for i in range(y.shape[0]):
+            out[i, 0] = kernels._atan2(y[i], x[i])
+            out[i, 1] = math.atan2(y[i], x[i])
+
+    rng = np.random.default_rng(5)
+    y = rng.normal(size=100_000) * 10.0 ** rng.uniform(-10, 10, 100_000)
+    x = rng.normal(size=100_000) * 10.0 ** rng.uniform(-10, 10, 100_000)
+    special = np.array([0.0, -0.0, 1.0, -1.0, np.inf, -np.inf, np.nan, 5e-324])
+    Y, X = np.meshgrid(special, special)
+    y, x = (
+        np.concatenate([y, Y.ravel(), [1.0, -1.0, 3.0]]),
+        np.concatenate([x, X.ravel(), [1.0, 8.0, -24.0]]),
+    )
+    out = np.empty((len(y), 2))
+    both(y, x, out)
+    ours, maths = out[:, 0], out[:, 1]
+    np.testing.assert_array_equal(np.isnan(ours), np.isnan(maths))
+    finite = ~np.isnan(maths)
+    assert np.abs(ours - maths)[finite].max() <= 1e-15
+    np.testing.assert_array_equal(np.signbit(ours[finite]), np.signbit(maths[finite]))

@@ -6,7 +6,8 @@ The steps are the module docstring's of ``closed_form_ur``; where the numpy path
 sine and cosine of an angle it has just made with ``atan2``, this one reads them off the
 angle's two arguments instead (``θ5``'s off the unit vector ``w``, ``θ6``'s, ``θ1``'s and
 ``θ2 + θ3 + θ4``'s off theirs, ``θ3``'s as ``c_3`` and ``√(1 - c_3²)``), the same values to
-rounding.  ``cache=True`` keeps the machine code on disk.  The tests hold both paths equal,
+rounding; and its ``atan2`` (about twenty per target, most of the time) is :func:`_atan2`,
+a table of eighths and a short series, within 1e-15 of ``math.atan2``.  ``cache=True`` keeps the machine code on disk.  The tests hold both paths equal,
 and both to Pinocchio's forward kinematics.
 """
 
@@ -19,6 +20,33 @@ from numba import njit
 
 _TURN = 2.0 * math.pi
 _PER_TURN = 1.0 / _TURN
+_ATAN_EIGHTHS = np.array([math.atan(k / 8.0) for k in range(9)])  # atan(0), atan(1/8), …
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _atan2(y, x):
+    """``math.atan2(y, x)`` to a few units in the last place, about twice as fast: with
+    ``t = min/max(|x|, |y|)`` and ``c`` the nearest eighth, ``atan(t) = atan(c) + atan(u)``,
+    ``u = (t - c) / (1 + t c)``, ``|u| ≤ 1/16``, by its series to ``u¹³`` (the next term is
+    below 1e-19).  Zeros, infinities and NaN go to ``math.atan2``."""
+    ax, ay = abs(x), abs(y)
+    swap = ay > ax
+    big, small = (ay, ax) if swap else (ax, ay)
+    if not (0.0 < big < np.inf and small <= big):  # zeros, infinities, NaN
+        return math.atan2(y, x)
+    t = small / big
+    k = int(t * 8.0 + 0.5)
+    c = k * 0.125
+    u = (t - c) / (1.0 + t * c)
+    u2 = u * u
+    series = u2 * (-1.0 / 3.0 + u2 * (1.0 / 5.0 + u2 * (-1.0 / 7.0 + u2 * (1.0 / 9.0 + u2 * (
+        -1.0 / 11.0 + u2 * (1.0 / 13.0))))))  # fmt: skip
+    a = _ATAN_EIGHTHS[k] + (u + u * series)
+    if swap:
+        a = 0.5 * math.pi - a
+    if x < 0.0:
+        a = math.pi - a
+    return math.copysign(a, y)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -54,7 +82,7 @@ def _links(T, c1, s1, c5, s5, c6, s6, sg1, sg5):
     X, Y = c1 * x4[0] + s1 * x4[1], sg1 * x4[2]
     r = math.sqrt(X * X + Y * Y)
     if r > 0.0:
-        return math.atan2(Y, X), X / r, Y / r
+        return _atan2(Y, X), X / r, Y / r
     return 0.0, 1.0, 0.0
 
 
@@ -77,14 +105,15 @@ def _elbows(T, p, t1, c1, s1, t5, t6, c6, s6, links, g, out, at):
                 out[at + e, j] = np.nan
         return
     c3 = min(max(c3, -1.0), 1.0)
-    up = math.acos(c3)
+    root = math.sqrt(max((1.0 - c3) * (1.0 + c3), 0.0))  # sin θ3, accurate near c3 = ±1
+    up = _atan2(root, c3)  # acos(c3)
     for e in range(2):
         sign = 1.0 if e == 0 else -1.0
         t3 = sign * up
-        s3 = sign * math.sqrt(max(1.0 - c3 * c3, 0.0))
+        s3 = sign * root
         # atan2(y, x) - atan2(B, A) as one atan2 (the same angle, mod 2π)
         A, B = a2 + a3 * c3, a3 * s3
-        t2 = math.atan2(y * A - x * B, x * A + y * B)
+        t2 = _atan2(y * A - x * B, x * A + y * B)
         i = at + e
         out[i, 0], out[i, 1], out[i, 2] = t1, t2, t3
         out[i, 3], out[i, 4], out[i, 5] = t234 - t2 - t3, t5, t6
@@ -109,9 +138,9 @@ def _one(T, g, out):
         if scale > 0.0:
             c1 = (p[0] * side - p[1] * s1g * D) / scale
             s1 = (p[1] * side + p[0] * s1g * D) / scale
-            t1 = math.atan2(s1, c1)
+            t1 = _atan2(s1, c1)
         else:
-            t1 = math.atan2(p[1], p[0]) + math.atan2(s1g * D, side)
+            t1 = _atan2(p[1], p[0]) + _atan2(s1g * D, side)
             c1, s1 = math.cos(t1), math.sin(t1)
         z0, z1 = s1g * s1, -s1g * c1  # z_1 in frame 0 (its z is 0)
         w0 = T[0, 0] * z0 + T[1, 0] * z1
@@ -119,9 +148,9 @@ def _one(T, g, out):
         w2 = T[0, 2] * z0 + T[1, 2] * z1
         h = math.hypot(w0, w1)
         c5 = -s4g * s5g * w2  # cos θ5; sin θ5 = ±h (w is a unit vector)
-        up5 = math.atan2(h, c5)
+        up5 = _atan2(h, c5)
         wx, wy = s4g * w0, s4g * w1
-        up6 = math.atan2(-wy, wx) if h > 0.0 else 0.0
+        up6 = _atan2(-wy, wx) if h > 0.0 else 0.0
         links = (0.0, 1.0, 0.0)
         for wr in range(2):
             sign = 1.0 if wr == 0 else -1.0
