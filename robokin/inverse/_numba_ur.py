@@ -7,8 +7,9 @@ sine and cosine of an angle it has just made with ``atan2``, this one reads them
 angle's two arguments instead (``θ5``'s off the unit vector ``w``, ``θ6``'s, ``θ1``'s and
 ``θ2 + θ3 + θ4``'s off theirs, ``θ3``'s as ``c_3`` and ``√(1 - c_3²)``), the same values to
 rounding; and its ``atan2`` (about twenty per target, most of the time) is :func:`_atan2`,
-a table of eighths and a short series, within 1e-15 of ``math.atan2``.  ``cache=True`` keeps the machine code on disk.  The tests hold both paths equal,
-and both to Pinocchio's forward kinematics.
+a table of eighths and a short series, within 1e-15 of ``math.atan2``.  ``cache=True``
+keeps the machine code on disk.  The tests hold both paths equal, and both to Pinocchio's
+forward kinematics.
 """
 
 from __future__ import annotations
