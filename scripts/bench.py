@@ -32,6 +32,9 @@ docs/benchmarks.md.
   vendor URDF (``placement,world,marker``) at 10⁶ samples against polars's ``read_csv`` plus
   one plain numpy FK pass of the chain, with peak memory; ``--params auto`` on 30 poses, and
   on 10⁵ samples against the fixed calibration of the model it chooses.
+- ik-closed-form, ik-panda: ``robokin.ik`` warm, in this process, against the Robotics
+  Toolbox's compiled ``ik_LM``: the UR5 with its closed form, and the Panda's URDF (7 joints);
+- ik-cold: both as fresh processes (import, the arm, the first call) for the UR5 and the Panda.
 
 Each section is a module of scripts/benchmarks/ (benchmarks.report puts them in order).
 

@@ -13,6 +13,7 @@ from benchmarks.common import Report, load_average, machine, table_md, versions
 from benchmarks.first_call import section_first_call, section_fk_command, section_numba_load
 from benchmarks.fk import section_batched, section_jacobian, section_latency
 from benchmarks.general_chain import section_general_chain
+from benchmarks.ik_chains import section_ik_cold, section_ik_panda
 from benchmarks.ik_closed_form import section_ik_closed_form
 from benchmarks.memory import section_memory
 from benchmarks.poses import section_poses
@@ -42,6 +43,8 @@ SECTIONS = (
     "poses",
     "general-chain",
     "ik-closed-form",
+    "ik-panda",
+    "ik-cold",
 )
 
 
@@ -62,6 +65,8 @@ RUNNERS = {
     "poses": section_poses,
     "general-chain": section_general_chain,
     "ik-closed-form": section_ik_closed_form,
+    "ik-panda": section_ik_panda,
+    "ik-cold": section_ik_cold,
 }
 
 
