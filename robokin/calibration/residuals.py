@@ -10,6 +10,7 @@ for orientations, through the inverse left Jacobian of SO(3)'s logarithm.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from types import ModuleType
 from typing import cast
 
 import numpy as np
@@ -19,7 +20,15 @@ from robokin.calibration.least_squares import Normal
 from robokin.calibration.prior import Prior
 from robokin.io.measurements import Measurements
 from robokin.kinematics.batch import PointResiduals, in_slices, joint_trig, tool_positions
-from robokin.kinematics.serial import evaluate
+from robokin.kinematics.serial import (
+    Packed,
+    compiled_steps,
+    evaluate,
+    pack,
+    point_errors,
+    point_gram,
+    turn_trig,
+)
 from robokin.model.dh import Table
 from robokin.model.spatial import Array, BoolArray, log_jacobian_inverse, rotation_log
 
@@ -88,6 +97,47 @@ class Residuals:
         points = self.data.points[:, 0]
         return PointResiduals(table, self.data.q, points, form, self.w_pos, self.data.memo["trig"])
 
+    def _positions_only(self) -> bool:
+        """Whether the residuals are positions alone (what the compiled step chain gives)."""
+        return self.data.rotations is None or self.model.chain.marker_rotation is None
+
+    def _steps(self, v: Array, derivatives: bool) -> tuple[ModuleType, Packed, Array] | None:
+        """The compiled step chain's kernels, the chain packed at ``v`` (with the Jacobian's
+        slots and ``D`` when ``derivatives``) and the joints' cos and sin; None where the
+        numpy step chain runs (the numpy backend, or orientations measured)."""
+        q = self.data.q
+        if not self._positions_only() or not len(q):
+            return None
+        kernels = compiled_steps(len(q), q.shape[1])
+        if kernels is None:
+            return None
+        if derivatives:
+            values, slots, D = self.model.jacobian_slots(v)
+            packed = pack(self.model.chain, values, slots, D)
+        else:
+            packed = pack(self.model.chain, self.model.values(v)[0])
+        key = f"turns {packed.turns}"  # the same at every point
+        if key not in self.data.memo:
+            self.data.memo[key] = turn_trig(kernels, packed, q)
+        return kernels, packed, self.data.memo[key]
+
+    def _gram(self, v: Array) -> tuple[Array, Array] | None:
+        """The weighted residuals ``(N, 3K)`` and ``AᵀA`` of ``A = [J | r]`` at ``v`` from the
+        compiled step chain (None where it does not run); the last two are kept."""
+        key = v.tobytes()
+        if key in self._grams:
+            return self._grams[key]
+        steps = self._steps(v, True)
+        if steps is None:
+            return None
+        kernels, packed, trig = steps
+        out = np.empty((len(self.data.q), 3 * self.data.points.shape[1]))
+        G = point_gram(kernels, packed, self.data.q, trig, self.data.points, self.w_pos, out)
+        while len(self._grams) >= 2:  # the iterate's and the candidate's
+            self._grams.pop(next(iter(self._grams)))
+        self._grams[key] = (out, G)
+        return out, G
+
     def raw(self, v: Array) -> tuple[Array, Array | None]:
         """Position errors ``(N, K, 3)`` [m] and rotation vectors ``(N, 3)`` [rad] (or None)."""
         key, N = v.tobytes(), len(self.data.q)
@@ -101,6 +151,10 @@ class Residuals:
         if fast is not None:
             p = tool_positions(fast.table, fast.Q, trig=fast.trig)
             return (p - fast.points)[:, None, :], None
+        steps = self._steps(v, False)
+        if steps is not None:
+            kernels, packed, trig = steps
+            return point_errors(kernels, packed, self.data.q, trig, self.data.points), None
         values, _ = self.model.values(v)
         e = evaluate(self.model.chain, values, self.data.q)
         rot = None
@@ -167,6 +221,13 @@ class Residuals:
                 if self.w_pos == 1.0:
                     self._errors = (v.tobytes(), out)
                 return out, R_aug if data_only else self._with_prior(R_aug, v)
+        gram = None if fast is not None or keep is not None else self._gram(v)
+        if gram is not None:  # the compiled step chain, as the DH kernels above
+            R_aug = _gram_factor(gram[1])
+            if R_aug is not None:
+                if self.w_pos == 1.0:
+                    self._errors = (v.tobytes(), gram[0])
+                return gram[0], R_aug if data_only else self._with_prior(R_aug, v)
         blocks: dict[int, Array] = {}
 
         def block(a: int, b: int) -> tuple[Array, Array]:
@@ -221,9 +282,14 @@ class Residuals:
             at = Normal.of_gram(G)
             self.evaluations.append(at.ssr / self.w_pos**2 / len(self.data.q))
         else:
-            r, J = self.both(v)
-            self.evaluations.append(self._mse_of(r))
-            at = Normal.of(r, J)
+            gram = None if key in self._cache else self._gram(v)
+            if gram is not None:
+                at = Normal.of_gram(gram[1])
+                self.evaluations.append(at.ssr / self.w_pos**2 / gram[0].size * 3)
+            else:
+                r, J = self.both(v)
+                self.evaluations.append(self._mse_of(r))
+                at = Normal.of(r, J)
         return at if self.prior is None else self.prior.add_to(at, v)
 
     def residuals(self, v: Array) -> Array:

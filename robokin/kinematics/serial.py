@@ -19,11 +19,14 @@ kept as four ``(3, m)`` columns (x, y and z axes and the origin, in the chain's 
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
-from robokin.model.spatial import Array
+from robokin.kinematics.backend import LOAD_AFTER, in_slices, resolve_backend
+from robokin.model.spatial import Array, IntArray
 
 ROT, TRANS = "rot", "trans"
 CHUNK = 8192  # configurations per pass: keeps the (3, m) temporaries in cache
@@ -203,3 +206,168 @@ def _evaluate_chunk(
             if kind == ROT:
                 d_rotation[:, :, c] = w.T
     return F
+
+
+# --- the compiled step chain: the residuals' Gram and the marker positions ---------------
+
+
+@dataclass(frozen=True)
+class Packed:
+    """A step chain at given values, as :mod:`robokin.kinematics._numba_steps` takes it (its
+    module docstring describes the arrays)."""
+
+    ints: IntArray
+    floats: Array
+    kinds: IntArray
+    offsets: Array
+    marker_sites: IntArray
+    ptr: IntArray
+    col: IntArray
+    val: Array
+    n_params: int  # P
+    turns: tuple[tuple[int, float], ...]  # (joint, scale) of each joint rotation, in order
+
+    def args(self) -> tuple[Array | IntArray, ...]:
+        return (self.ints, self.floats, self.kinds, self.offsets, self.marker_sites,
+                self.ptr, self.col, self.val)  # fmt: skip
+
+
+def pack(
+    chain: StepChain, values: Array, wanted: list[int] | None = None, contract: Array | None = None
+) -> Packed:
+    """``chain`` at ``values`` for the compiled kernels: the differentiated slots ``wanted``
+    (None: none) and their contraction ``contract`` ``(S, P)`` (None: the identity), kept
+    as the sparse rows of its nonzero entries."""
+    column = {slot: c for c, slot in enumerate(wanted or [])}
+    D = np.eye(len(column)) if contract is None else np.asarray(contract, dtype=float)
+    ints, floats, kinds, rows, turns = _pack_steps(chain, values, column)
+    offsets = np.array([[float(values[s]) for s in slots] for slots in chain.markers])
+    marker_sites = np.full((chain.n_markers, 3), -1, dtype=np.int64)
+    for k, slots in enumerate(chain.markers):
+        for axis, slot in enumerate(slots):
+            if slot in column:
+                marker_sites[k, axis] = len(rows)
+                rows.append(column[slot])
+    ptr, col, val = [0], [], []
+    for r in rows:  # D's rows of the sites, in compressed form
+        nonzero = np.flatnonzero(D[r])
+        col.extend(nonzero.tolist())
+        val.extend(D[r, nonzero].tolist())
+        ptr.append(len(col))
+    return Packed(np.array(ints, dtype=np.int64).reshape(-1, 5),
+                  np.array(floats, dtype=float).reshape(-1, 3), np.array(kinds, dtype=np.int64),
+                  offsets.reshape(-1, 3), marker_sites, np.array(ptr, dtype=np.int64),
+                  np.array(col, dtype=np.int64), np.array(val, dtype=float),
+                  D.shape[1], tuple(turns))  # fmt: skip
+
+
+def _pack_steps(
+    chain: StepChain, values: Array, column: dict[int, int]
+) -> tuple[list[tuple[int, ...]], list[tuple[float, ...]], list[int], list[int],
+           list[tuple[int, float]]]:  # fmt: skip
+    """The steps' rows of :class:`Packed` (``ints``, ``floats``), each site's kind and row of
+    ``D``, and the joint rotations ``(joint, scale)``; a constant step at zero that is not
+    differentiated is left out (the identity)."""
+    ints: list[tuple[int, ...]] = []
+    floats: list[tuple[float, ...]] = []
+    kinds: list[int] = []
+    rows: list[int] = []
+    turns: list[tuple[int, float]] = []
+    for step in chain.steps:
+        site, motion = -1, (0 if step.kind == ROT else 3) + step.axis
+        if step.slot in column:
+            site = len(kinds)
+            kinds.append(0 if step.kind == ROT else 1)
+            rows.append(column[step.slot])
+        if step.joint >= 0:
+            turn = len(turns) if step.kind == ROT else -1
+            if step.kind == ROT:
+                turns.append((step.joint, step.scale))
+            ints.append((motion, step.axis, step.joint, site, turn))
+            floats.append((step.scale, 0.0, 0.0))
+            continue
+        value = step.scale * float(values[step.slot])
+        if value == 0.0 and site < 0:
+            continue
+        ints.append((motion, step.axis, -1, site, -1))
+        trig = (float(np.cos(value)), float(np.sin(value)))
+        floats.append((step.scale, *(trig if step.kind == ROT else (value, 0.0))))
+    return ints, floats, kinds, rows, turns
+
+
+def turn_trig(kernels: ModuleType, packed: Packed, Q: Array) -> Array:
+    """``(N, R, 2)``: cos and sin of each joint rotation of ``packed`` (``scale · q``) at the
+    configurations ``Q`` — the same at every value of the other steps, so worth keeping."""
+    Q = _c(Q)
+    out = np.empty((len(Q), len(packed.turns), 2))
+    joints = np.array([j for j, _ in packed.turns], dtype=np.int64)
+    scales = np.array([s for _, s in packed.turns], dtype=float)
+    in_slices(len(Q), lambda a, b: kernels.turn_trig(Q[a:b], joints, scales, out[a:b]), "trig")
+    return out
+
+
+# numba's saving on the step chain per joint-configuration, relative to fk_batch's (the
+# weight of robokin.kinematics.backend.resolve_backend)
+STEP_WEIGHT = 5.0
+
+
+def compiled_steps(N: int, n: int) -> ModuleType | None:
+    """The compiled step kernels when the backend runs numba for a batch of ``N``
+    configurations of ``n`` joints, else None (numpy).  Under ``"auto"`` a batch whose own
+    numpy time pays for loading numba loads it at once."""
+    choice = resolve_backend(None, N, n, STEP_WEIGHT)
+    if choice == "numpy" and N * n * STEP_WEIGHT >= LOAD_AFTER:
+        choice = resolve_backend(None, 0)  # the work just counted passes LOAD_AFTER
+    if choice != "numba":
+        return None
+    return importlib.import_module("robokin.kinematics._numba_steps")
+
+
+def point_gram(kernels: ModuleType, packed: Packed, Q: Array, trig: Array, points: Array,
+               weight: float, out: Array | None = None) -> Array:  # fmt: skip
+    """``G = AᵀA`` ``(P + 1, P + 1)`` of ``A = [J | r]``, the weighted position residuals
+    ``r = weight · (p(Q) − points)`` (``points`` ``(N, K, 3)`` [m]) flattened sample by
+    sample and their Jacobian with respect to ``packed``'s P parameters, without holding J;
+    the residuals also into ``out`` ``(N, 3K)`` if given; ``trig``: :func:`turn_trig`.  On
+    :func:`~robokin.kinematics.backend.in_slices`' threads, the slices' Grams summed in
+    order (the same bits on any number of threads)."""
+    Q, points = _c(Q), _c(points)
+    P, K3, args = packed.n_params, 3 * points.shape[1], packed.args()
+    per = max(1, _GRAM_ROWS // K3)  # samples per block
+    parts: dict[int, Array] = {}
+
+    def run(a: int, b: int) -> None:
+        G, A = np.zeros((P + 1, P + 1)), np.empty((per * K3, P + 1))
+        for start in range(a, b, per):
+            stop = min(start + per, b)
+            rows = A[: (stop - start) * K3]
+            kernels.rows(Q[start:stop], trig[start:stop], *args, points[start:stop],
+                         float(weight), rows)  # fmt: skip
+            G += rows.T @ rows  # BLAS's rank update: several times the compiled loops' pace
+            if out is not None:
+                out[start:stop] = rows[:, P].reshape(-1, K3)
+        parts[a] = G
+
+    in_slices(len(Q), run, "steps-gram")
+    return np.sum([parts[a] for a in sorted(parts)], axis=0)  # in order: deterministic
+
+
+_GRAM_ROWS = 6144  # rows [J | r] per rank update of point_gram: a block stays in cache
+
+
+def point_errors(
+    kernels: ModuleType, packed: Packed, Q: Array, trig: Array, points: Array
+) -> Array:
+    """The markers' positions at ``Q`` minus ``points``, ``(N, K, 3)`` [m]; ``trig``:
+    :func:`turn_trig`."""
+    Q, points = _c(Q), _c(points)
+    errors = np.empty(points.shape)
+    kernel, args = kernels.positions, (packed.ints, packed.floats, packed.offsets)
+    in_slices(
+        len(Q), lambda a, b: kernel(Q[a:b], trig[a:b], *args, points[a:b], errors[a:b]), "steps"
+    )
+    return errors
+
+
+def _c(a: Array) -> Array:
+    return np.ascontiguousarray(a, dtype=float)
