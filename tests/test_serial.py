@@ -123,6 +123,12 @@ def test_residuals_take_the_compiled_gram_and_keep_the_numpy_path(
         np.testing.assert_allclose(out.ravel(), r, rtol=0, atol=1e-13)
         assert np.allclose(R, np.triu(R))
         np.testing.assert_allclose(R.T @ R, G0, rtol=0, atol=1e-10 * scale)
+    # over some samples only (a robust fit's inliers): by QR blocks of the compiled rows
+    keep = np.random.default_rng(1).uniform(size=len(data.q)) < 0.7
+    A = np.column_stack([J, r]).reshape(len(data.q), 3 * model.n_markers, -1)[keep]
+    A = A.reshape(-1, P + 1)
+    _, R_kept = Residuals(model, data, 3.0, 1.0).factored(v, keep)
+    np.testing.assert_allclose(R_kept.T @ R_kept, A.T @ A, rtol=0, atol=1e-10 * scale)
 
 
 def test_measured_orientations_keep_the_numpy_step_chain(

@@ -27,6 +27,7 @@ from robokin.kinematics.serial import (
     pack,
     point_errors,
     point_gram,
+    point_rows,
     turn_trig,
 )
 from robokin.model.dh import Table
@@ -208,7 +209,7 @@ class Residuals:
         the R of J (RᵀR = JᵀJ); its Gram ``AᵀA`` holds JᵀJ, Jᵀr and rᵀr.
         """
         fast = self._dh(v)
-        N, P = len(self.data.q), len(v)
+        N = len(self.data.q)
         rotations = self.data.rotations is not None and self.model.orientation
         out = np.empty((N, 3 * self.data.points.shape[1] + 3 * rotations))
         if fast is not None and keep is None:
@@ -228,36 +229,47 @@ class Residuals:
                 if self.w_pos == 1.0:
                     self._errors = (v.tobytes(), gram[0])
                 return gram[0], R_aug if data_only else self._with_prior(R_aug, v)
-        blocks: dict[int, Array] = {}
-
-        def block(a: int, b: int) -> tuple[Array, Array]:
-            if fast is not None:
-                trig = None if fast.trig is None else fast.trig[a:b]
-                r, J = replace(fast, Q=fast.Q[a:b], points=fast.points[a:b], trig=trig).evaluate()
-                return r, J.reshape(-1, P)
-            d = self.data
-            turns = None if d.rotations is None else d.rotations[a:b]
-            part = FitData(d.q[a:b], d.points[a:b], turns)
-            sub = Residuals(self.model, part, self.w_pos, self.w_rot, general=self.general)
-            r, J = sub.both(v)
-            return r.reshape(b - a, -1), J
-
-        def run(a: int, b: int) -> None:
-            for start in range(a, b, _BLOCK_SAMPLES):
-                stop = min(start + _BLOCK_SAMPLES, b)
-                r, J = block(start, stop)
-                out[start:stop] = r
-                A = np.concatenate([J, r.reshape(-1, 1)], axis=1)
-                if keep is not None:
-                    A = A.reshape(stop - start, -1, P + 1)[keep[start:stop]].reshape(-1, P + 1)
-                blocks[start] = _r(A)
-
-        in_slices(N, run)
-        stacked = np.vstack([blocks[a] for a in sorted(blocks)])  # in order: deterministic
+        stacked = self._block_factors(v, keep, fast, out)
         if self.w_pos == 1.0 and not rotations:
             self._errors = (v.tobytes(), out)
         R_aug = r_factor(stacked)
         return out, R_aug if data_only else self._with_prior(R_aug, v)
+
+    def _block_factors(
+        self, v: Array, keep: BoolArray | None, fast: PointResiduals | None, out: Array
+    ) -> Array:
+        """The factors of ``[J | r]`` block by block of samples (those ``keep`` marks),
+        stacked in order, and the residuals into ``out``: the DH kernels' rows, the compiled
+        step chain's, or the numpy step chain's."""
+        P, d = len(v), self.data
+        steps = None if fast is not None else self._steps(v, True)
+        blocks: dict[int, Array] = {}
+
+        def block(a: int, b: int) -> Array:  # [J | r] of samples a:b
+            if fast is not None:
+                trig = None if fast.trig is None else fast.trig[a:b]
+                r, J = replace(fast, Q=fast.Q[a:b], points=fast.points[a:b], trig=trig).evaluate()
+                return np.concatenate([J.reshape(-1, P), r.reshape(-1, 1)], axis=1)
+            if steps is not None:
+                kernels, packed, trig = steps
+                return point_rows(kernels, packed, d.q[a:b], trig[a:b], d.points[a:b], self.w_pos)
+            turns = None if d.rotations is None else d.rotations[a:b]
+            part = FitData(d.q[a:b], d.points[a:b], turns)
+            sub = Residuals(self.model, part, self.w_pos, self.w_rot, general=self.general)
+            r, J = sub.both(v)
+            return np.concatenate([J, r.reshape(-1, 1)], axis=1)
+
+        def run(a: int, b: int) -> None:
+            for start in range(a, b, _BLOCK_SAMPLES):
+                stop = min(start + _BLOCK_SAMPLES, b)
+                A = block(start, stop)
+                out[start:stop] = A[:, P].reshape(stop - start, -1)
+                if keep is not None:
+                    A = A.reshape(stop - start, -1, P + 1)[keep[start:stop]].reshape(-1, P + 1)
+                blocks[start] = _r(A)
+
+        in_slices(len(d.q), run)
+        return np.vstack([blocks[a] for a in sorted(blocks)])  # in order: deterministic
 
     def _with_prior(self, R_aug: Array, v: Array) -> Array:
         return with_prior(R_aug, self.prior, v)

@@ -352,6 +352,17 @@ def point_gram(kernels: ModuleType, packed: Packed, Q: Array, trig: Array, point
     return np.sum([parts[a] for a in sorted(parts)], axis=0)  # in order: deterministic
 
 
+def point_rows(
+    kernels: ModuleType, packed: Packed, Q: Array, trig: Array, points: Array, weight: float
+) -> Array:
+    """``A = [J | r]`` ``(N · 3K, P + 1)`` as :func:`point_gram` sums it, for a block of
+    samples small enough to hold (on the calling thread)."""
+    Q, points = _c(Q), _c(points)
+    A = np.empty((len(Q) * 3 * points.shape[1], packed.n_params + 1))
+    kernels.rows(Q, _c(trig), *packed.args(), points, float(weight), A)
+    return A
+
+
 _GRAM_ROWS = 6144  # rows [J | r] per rank update of point_gram: a block stays in cache
 
 
