@@ -21,6 +21,8 @@ from robokin.calibration.prior import Prior
 from robokin.io.measurements import Measurements
 from robokin.kinematics.batch import PointResiduals, in_slices, joint_trig, tool_positions
 from robokin.kinematics.serial import (
+    GRAM_WEIGHT,
+    POSITIONS_WEIGHT,
     Packed,
     compiled_steps,
     evaluate,
@@ -109,7 +111,9 @@ class Residuals:
         q = self.data.q
         if not self._positions_only() or not len(q):
             return None
-        kernels = compiled_steps(len(q), q.shape[1])
+        kernels = compiled_steps(
+            len(q), q.shape[1], GRAM_WEIGHT if derivatives else POSITIONS_WEIGHT
+        )
         if kernels is None:
             return None
         if derivatives:

@@ -306,17 +306,20 @@ def turn_trig(kernels: ModuleType, packed: Packed, Q: Array) -> Array:
     return out
 
 
-# numba's saving on the step chain per joint-configuration, relative to fk_batch's (the
-# weight of robokin.kinematics.backend.resolve_backend)
-STEP_WEIGHT = 5.0
+# numba's saving on the step chain per joint-configuration, relative to fk_batch's numpy time
+# (the weight of robokin.kinematics.backend.resolve_backend): the numpy chain's Jacobian and
+# its Gram cost about thirteen numpy fk_batch passes, its positions alone about one
+GRAM_WEIGHT = 10.0
+POSITIONS_WEIGHT = 1.0
 
 
-def compiled_steps(N: int, n: int) -> ModuleType | None:
+def compiled_steps(N: int, n: int, weight: float = GRAM_WEIGHT) -> ModuleType | None:
     """The compiled step kernels when the backend runs numba for a batch of ``N``
-    configurations of ``n`` joints, else None (numpy).  Under ``"auto"`` a batch whose own
+    configurations of ``n`` joints (``weight``: :data:`GRAM_WEIGHT` or
+    :data:`POSITIONS_WEIGHT`), else None (numpy).  Under ``"auto"`` a batch whose own
     numpy time pays for loading numba loads it at once."""
-    choice = resolve_backend(None, N, n, STEP_WEIGHT)
-    if choice == "numpy" and N * n * STEP_WEIGHT >= LOAD_AFTER:
+    choice = resolve_backend(None, N, n, weight)
+    if choice == "numpy" and N * n * weight >= LOAD_AFTER:
         choice = resolve_backend(None, 0)  # the work just counted passes LOAD_AFTER
     if choice != "numba":
         return None
