@@ -64,7 +64,11 @@ class Residuals:
     (:class:`~robokin.kinematics.batch.PointResiduals`),
     which are faster than the general step chain and give the solver its
     normal equations without holding the Jacobian; the tests hold the two to the same
-    residuals and Jacobian.
+    residuals and Jacobian.  Every other model whose residuals are positions alone (a
+    ``world``, markers, placement corrections, a URDF chain) goes through the compiled step
+    chain (:func:`robokin.kinematics.serial.point_gram`), which gives them in the same form;
+    the numpy step chain remains for measured orientations, the numpy backend and
+    :meth:`both` (the tests hold the compiled Gram to the numpy chain's at 1e-12).
 
     The last two points evaluated are kept (the solver's iterate and its candidate), so
     the statistics and the result at the solution do not evaluate it again.

@@ -15,6 +15,12 @@ position and of the end orientation with respect to every step value.
 
 Arrays follow :mod:`robokin.kinematics.batch`: the running frame of a chunk of m configurations is
 kept as four ``(3, m)`` columns (x, y and z axes and the origin, in the chain's root frame).
+
+:func:`evaluate` is the numpy chain.  The compiled one (:mod:`robokin.kinematics._numba_steps`,
+chosen by :func:`compiled_steps`) walks the same steps per configuration and gives what a
+calibration's solver needs of the marker positions without holding the Jacobian: the Gram
+``AᵀA`` of ``A = [J | r]`` (:func:`point_gram`), a block's rows (:func:`point_rows`) and the
+positions (:func:`point_errors`), the chain packed once per point by :func:`pack`.
 """
 
 from __future__ import annotations
