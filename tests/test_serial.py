@@ -20,6 +20,7 @@ from robokin.calibration.residuals import Residuals, fit_data
 from robokin.calibration.simulation import simulate
 from robokin.kinematics import batch, serial
 from robokin.model.spatial import rpy_to_matrix, transform
+from robokin.model.tables import dump_table
 from robokin.urdf.arm import load_urdf_arm
 from robokin.urdf.examples import robots_folder
 
@@ -29,13 +30,26 @@ CASES = {
     "ur5_robot.urdf placement,world,marker": ("urdf", ["placement", "world", "marker"], 1),
     "ur5 two markers": ("ur5", ["dh", "world", "marker"], 2),
     "lift (mimic, prismatic) placement,world,marker": ("lift", ["placement", "world", "marker"], 1),
+    # named parameters: D's rows are expressions' gradients, a parameter in several entries
+    "anthropomorphic l1,l2,l3,base,world,marker": (
+        "anthropomorphic",
+        ["l1", "l2", "l3", "base.z", "tool.x", "world", "marker"],
+        1,
+    ),
+    "prp parameters,world,marker": ("prp", ["parameters", "joint2.alpha", "world", "marker"], 1),
 }
 N = 40000  # above batch.PARALLEL_MIN: several slices, on threads
 
 
 def _arm(name: str, tmp_path: Path) -> robokin.Table | robokin.urdf.arm.UrdfArm:
-    if name == "ur5":
-        return robokin.load_table("ur5")
+    if name == "anthropomorphic":  # a base and a tool with rotations: constant turns
+        text = dump_table(robokin.load_table(name)) + (
+            "\n[base]\nxyz = [0.1, 0.2, 0.3]\nrpy = [0.1, 0.2, 0.3]\n"
+            "[tool]\nxyz = [0.05, 0.0, 0.1]\nrpy = [0.0, 0.4, 0.0]\n"
+        )
+        return robokin.parse_table(text)
+    if name in ("ur5", "prp"):
+        return robokin.load_table(name)
     if name == "urdf":
         return load_urdf_arm(robots_folder() / "ur_description" / "urdf" / "ur5_robot.urdf")
     path = tmp_path / "lift.urdf"
