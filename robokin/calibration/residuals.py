@@ -10,6 +10,7 @@ for orientations, through the inverse left Jacobian of SO(3)'s logarithm.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from types import ModuleType
 from typing import cast
 
 import numpy as np
@@ -19,7 +20,18 @@ from robokin.calibration.least_squares import Normal
 from robokin.calibration.prior import Prior
 from robokin.io.measurements import Measurements
 from robokin.kinematics.batch import PointResiduals, in_slices, joint_trig, tool_positions
-from robokin.kinematics.serial import evaluate
+from robokin.kinematics.serial import (
+    GRAM_WEIGHT,
+    POSITIONS_WEIGHT,
+    Packed,
+    compiled_steps,
+    evaluate,
+    pack,
+    point_errors,
+    point_gram,
+    point_rows,
+    turn_trig,
+)
 from robokin.model.dh import Table
 from robokin.model.spatial import Array, BoolArray, log_jacobian_inverse, rotation_log
 
@@ -52,7 +64,11 @@ class Residuals:
     (:class:`~robokin.kinematics.batch.PointResiduals`),
     which are faster than the general step chain and give the solver its
     normal equations without holding the Jacobian; the tests hold the two to the same
-    residuals and Jacobian.
+    residuals and Jacobian.  Every other model whose residuals are positions alone (a
+    ``world``, markers, placement corrections, a URDF chain) goes through the compiled step
+    chain (:func:`robokin.kinematics.serial.point_gram`), which gives them in the same form;
+    the numpy step chain remains for measured orientations, the numpy backend and
+    :meth:`both` (the tests hold the compiled Gram to the numpy chain's at 1e-12).
 
     The last two points evaluated are kept (the solver's iterate and its candidate), so
     the statistics and the result at the solution do not evaluate it again.
@@ -88,6 +104,49 @@ class Residuals:
         points = self.data.points[:, 0]
         return PointResiduals(table, self.data.q, points, form, self.w_pos, self.data.memo["trig"])
 
+    def _positions_only(self) -> bool:
+        """Whether the residuals are positions alone (what the compiled step chain gives)."""
+        return self.data.rotations is None or self.model.chain.marker_rotation is None
+
+    def _steps(self, v: Array, derivatives: bool) -> tuple[ModuleType, Packed, Array] | None:
+        """The compiled step chain's kernels, the chain packed at ``v`` (with the Jacobian's
+        slots and ``D`` when ``derivatives``) and the joints' cos and sin; None where the
+        numpy step chain runs (the numpy backend, or orientations measured)."""
+        q = self.data.q
+        if not self._positions_only() or not len(q):
+            return None
+        kernels = compiled_steps(
+            len(q), q.shape[1], GRAM_WEIGHT if derivatives else POSITIONS_WEIGHT
+        )
+        if kernels is None:
+            return None
+        if derivatives:
+            values, slots, D = self.model.jacobian_slots(v)
+            packed = pack(self.model.chain, values, slots, D)
+        else:
+            packed = pack(self.model.chain, self.model.values(v)[0])
+        key = f"turns {packed.turns}"  # the same at every point
+        if key not in self.data.memo:
+            self.data.memo[key] = turn_trig(kernels, packed, q)
+        return kernels, packed, self.data.memo[key]
+
+    def _gram(self, v: Array) -> tuple[Array, Array] | None:
+        """The weighted residuals ``(N, 3K)`` and ``AᵀA`` of ``A = [J | r]`` at ``v`` from the
+        compiled step chain (None where it does not run); the last two are kept."""
+        key = v.tobytes()
+        if key in self._grams:
+            return self._grams[key]
+        steps = self._steps(v, True)
+        if steps is None:
+            return None
+        kernels, packed, trig = steps
+        out = np.empty((len(self.data.q), 3 * self.data.points.shape[1]))
+        G = point_gram(kernels, packed, self.data.q, trig, self.data.points, self.w_pos, out)
+        while len(self._grams) >= 2:  # the iterate's and the candidate's
+            self._grams.pop(next(iter(self._grams)))
+        self._grams[key] = (out, G)
+        return out, G
+
     def raw(self, v: Array) -> tuple[Array, Array | None]:
         """Position errors ``(N, K, 3)`` [m] and rotation vectors ``(N, 3)`` [rad] (or None)."""
         key, N = v.tobytes(), len(self.data.q)
@@ -101,6 +160,10 @@ class Residuals:
         if fast is not None:
             p = tool_positions(fast.table, fast.Q, trig=fast.trig)
             return (p - fast.points)[:, None, :], None
+        steps = self._steps(v, False)
+        if steps is not None:
+            kernels, packed, trig = steps
+            return point_errors(kernels, packed, self.data.q, trig, self.data.points), None
         values, _ = self.model.values(v)
         e = evaluate(self.model.chain, values, self.data.q)
         rot = None
@@ -154,7 +217,7 @@ class Residuals:
         the R of J (RᵀR = JᵀJ); its Gram ``AᵀA`` holds JᵀJ, Jᵀr and rᵀr.
         """
         fast = self._dh(v)
-        N, P = len(self.data.q), len(v)
+        N = len(self.data.q)
         rotations = self.data.rotations is not None and self.model.orientation
         out = np.empty((N, 3 * self.data.points.shape[1] + 3 * rotations))
         if fast is not None and keep is None:
@@ -167,36 +230,54 @@ class Residuals:
                 if self.w_pos == 1.0:
                     self._errors = (v.tobytes(), out)
                 return out, R_aug if data_only else self._with_prior(R_aug, v)
-        blocks: dict[int, Array] = {}
-
-        def block(a: int, b: int) -> tuple[Array, Array]:
-            if fast is not None:
-                trig = None if fast.trig is None else fast.trig[a:b]
-                r, J = replace(fast, Q=fast.Q[a:b], points=fast.points[a:b], trig=trig).evaluate()
-                return r, J.reshape(-1, P)
-            d = self.data
-            turns = None if d.rotations is None else d.rotations[a:b]
-            part = FitData(d.q[a:b], d.points[a:b], turns)
-            sub = Residuals(self.model, part, self.w_pos, self.w_rot, general=self.general)
-            r, J = sub.both(v)
-            return r.reshape(b - a, -1), J
-
-        def run(a: int, b: int) -> None:
-            for start in range(a, b, _BLOCK_SAMPLES):
-                stop = min(start + _BLOCK_SAMPLES, b)
-                r, J = block(start, stop)
-                out[start:stop] = r
-                A = np.concatenate([J, r.reshape(-1, 1)], axis=1)
-                if keep is not None:
-                    A = A.reshape(stop - start, -1, P + 1)[keep[start:stop]].reshape(-1, P + 1)
-                blocks[start] = _r(A)
-
-        in_slices(N, run)
-        stacked = np.vstack([blocks[a] for a in sorted(blocks)])  # in order: deterministic
+        gram = None if fast is not None or keep is not None else self._gram(v)
+        if gram is not None:  # the compiled step chain, as the DH kernels above
+            R_aug = _gram_factor(gram[1])
+            if R_aug is not None:
+                if self.w_pos == 1.0:
+                    self._errors = (v.tobytes(), gram[0])
+                return gram[0], R_aug if data_only else self._with_prior(R_aug, v)
+        stacked = self._block_factors(v, keep, fast, out)
         if self.w_pos == 1.0 and not rotations:
             self._errors = (v.tobytes(), out)
         R_aug = r_factor(stacked)
         return out, R_aug if data_only else self._with_prior(R_aug, v)
+
+    def _block_factors(
+        self, v: Array, keep: BoolArray | None, fast: PointResiduals | None, out: Array
+    ) -> Array:
+        """The factors of ``[J | r]`` block by block of samples (those ``keep`` marks),
+        stacked in order, and the residuals into ``out``: the DH kernels' rows, the compiled
+        step chain's, or the numpy step chain's."""
+        P, d = len(v), self.data
+        steps = None if fast is not None else self._steps(v, True)
+        blocks: dict[int, Array] = {}
+
+        def block(a: int, b: int) -> Array:  # [J | r] of samples a:b
+            if fast is not None:
+                trig = None if fast.trig is None else fast.trig[a:b]
+                r, J = replace(fast, Q=fast.Q[a:b], points=fast.points[a:b], trig=trig).evaluate()
+                return np.concatenate([J.reshape(-1, P), r.reshape(-1, 1)], axis=1)
+            if steps is not None:
+                kernels, packed, trig = steps
+                return point_rows(kernels, packed, d.q[a:b], trig[a:b], d.points[a:b], self.w_pos)
+            turns = None if d.rotations is None else d.rotations[a:b]
+            part = FitData(d.q[a:b], d.points[a:b], turns)
+            sub = Residuals(self.model, part, self.w_pos, self.w_rot, general=self.general)
+            r, J = sub.both(v)
+            return np.concatenate([J, r.reshape(-1, 1)], axis=1)
+
+        def run(a: int, b: int) -> None:
+            for start in range(a, b, _BLOCK_SAMPLES):
+                stop = min(start + _BLOCK_SAMPLES, b)
+                A = block(start, stop)
+                out[start:stop] = A[:, P].reshape(stop - start, -1)
+                if keep is not None:
+                    A = A.reshape(stop - start, -1, P + 1)[keep[start:stop]].reshape(-1, P + 1)
+                blocks[start] = _r(A) if steps is None else _r_in_cache(A)
+
+        in_slices(len(d.q), run)
+        return np.vstack([blocks[a] for a in sorted(blocks)])  # in order: deterministic
 
     def _with_prior(self, R_aug: Array, v: Array) -> Array:
         return with_prior(R_aug, self.prior, v)
@@ -221,9 +302,14 @@ class Residuals:
             at = Normal.of_gram(G)
             self.evaluations.append(at.ssr / self.w_pos**2 / len(self.data.q))
         else:
-            r, J = self.both(v)
-            self.evaluations.append(self._mse_of(r))
-            at = Normal.of(r, J)
+            gram = None if key in self._cache else self._gram(v)
+            if gram is not None:
+                at = Normal.of_gram(gram[1])
+                self.evaluations.append(at.ssr / self.w_pos**2 / gram[0].size * 3)
+            else:
+                r, J = self.both(v)
+                self.evaluations.append(self._mse_of(r))
+                at = Normal.of(r, J)
         return at if self.prior is None else self.prior.add_to(at, v)
 
     def residuals(self, v: Array) -> Array:
@@ -303,6 +389,19 @@ def r_factor(A: Array) -> Array:
         return _r(A) if A.shape[0] >= A.shape[1] else A
     blocks = [_r(A[k : k + _QR_ROWS]) for k in range(0, len(A), _QR_ROWS)]
     return _r(np.vstack(blocks))
+
+
+def _r_in_cache(A: Array) -> Array:
+    """``R`` of ``A = QR`` by blocks of :data:`_CACHE_ROWS` rows, then once more on their
+    stacked factors: a block's Householder passes then stay in cache, which makes the whole
+    two to three times faster than one QR of a block of samples (the compiled step chain's
+    blocks; the others keep one QR, and their bits)."""
+    if A.shape[0] <= 2 * _CACHE_ROWS:
+        return _r(A)
+    return _r(np.vstack([_r(A[k : k + _CACHE_ROWS]) for k in range(0, len(A), _CACHE_ROWS)]))
+
+
+_CACHE_ROWS = 512  # rows per QR of _r_in_cache: (512, P + 1) doubles stay in cache
 
 
 def _r(A: Array) -> Array:
