@@ -160,3 +160,21 @@ def test_measured_orientations_keep_the_numpy_step_chain(
     r, J = res.both(v)
     at = res.normal(v)
     np.testing.assert_array_equal(at.JTJ, Normal.of(r, J).JTJ)
+
+
+def test_the_background_loads_warm_up_gives_the_step_kernels_the_real_calls_signatures(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # what the background load runs (robokin.kinematics.backend.on_load), then a real fit:
+    # no kernel is compiled or loaded again for other argument types on the caller's path
+    serial._warm()
+    import robokin.kinematics._numba_steps as kernels
+
+    monkeypatch.setenv(batch.BACKEND_ENV, "numba")
+    for case in ("ur5 two markers", "ur5_robot.urdf placement,world,marker"):
+        model, data, v = _setup(case, tmp_path, 500)
+        res = Residuals(model, data, 2.0, 1.0)
+        res.normal(v)
+        res.raw(v)
+    for name in ("rows", "positions", "turn_trig"):
+        assert len(getattr(kernels, name).signatures) == 1, name

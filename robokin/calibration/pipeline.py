@@ -145,7 +145,7 @@ def calibrate_with(
     # backend for the whole fit, so that its result does not depend on when numba's
     # background load finished (robokin.kinematics.backend); a fit large enough to pay for
     # numba waits for its load (started here, or early by the command line) instead
-    load_for(fit_work(measurements.n_samples, table.n))
+    load_for(fit_work(table, measurements, options))
     with steady(), one_blas_thread(measurements.n_samples >= _BLAS_SAMPLES or options.auto):
         if options.auto:
             from robokin.calibration.selection import choose

@@ -8,19 +8,22 @@ from __future__ import annotations
 import numpy as np
 
 from robokin.calibration.chain_model import ParameterModel
+from robokin.calibration.options import CalibrationOptions
 from robokin.calibration.parameters import FrameAxis
 from robokin.calibration.registration import register
 from robokin.calibration.residuals import FitData, Residuals, mse
 from robokin.calibration.subset import is_large, subset_data
 from robokin.errors import CalibrationError
+from robokin.io.measurements import Measurements
 from robokin.kinematics.batch import (
     FIT_WEIGHT,
     fk_batch,
     tool_positions,
 )
-from robokin.kinematics.serial import evaluate
+from robokin.kinematics.serial import GRAM_WEIGHT, evaluate
 from robokin.model.dh import Table
 from robokin.model.spatial import Array
+from robokin.urdf.arm import UrdfArm
 
 _PASSES = 5  # passes over the samples of a least-squares fit by the DH kernels
 _SPAN_LIMIT = 10.0  # points spanning more than this × the reach are in other units
@@ -61,13 +64,20 @@ def register_start(
     return factored
 
 
-def fit_work(n_samples: int, joints: int) -> float:
-    """The numpy time a least-squares fit of ``n_samples`` samples of ``joints`` joints is
-    worth, as :func:`robokin.kinematics.backend.resolve_backend` counts it: its passes over
-    the samples, each weighted :data:`~robokin.kinematics.batch.FIT_WEIGHT`.  One large
+def fit_work(table: Table | UrdfArm, m: Measurements, options: CalibrationOptions) -> float:
+    """The numpy time a least-squares fit of ``m`` is worth, as
+    :func:`robokin.kinematics.backend.resolve_backend` counts it: its passes over the
+    samples, each weighted as the kernels that take it save (the DH kernels
+    :data:`~robokin.kinematics.batch.FIT_WEIGHT`; the step chain, for a set-up, a URDF
+    chain, several markers, :data:`~robokin.kinematics.serial.GRAM_WEIGHT`).  One large
     enough to pay for numba has it loaded before the fit starts
     (:func:`robokin.kinematics.backend.load_for`); a smaller one stays on numpy."""
-    return _PASSES * n_samples * joints * FIT_WEIGHT
+    setup = ("world", "marker", "placement")
+    general = (isinstance(table, UrdfArm) or m.n_markers > 1 or m.rotations is not None
+               or options.auto or any(p.split(".")[0].rstrip("0123456789") in setup
+                                      for p in options.params or ()))  # fmt: skip
+    weight = GRAM_WEIGHT if general else FIT_WEIGHT
+    return _PASSES * m.n_samples * table.n * weight
 
 
 def _check_units(tool_p: Array, points: Array, units: str, fit_world: bool) -> float:

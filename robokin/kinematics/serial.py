@@ -31,7 +31,7 @@ from types import ModuleType
 
 import numpy as np
 
-from robokin.kinematics.backend import LOAD_AFTER, in_slices, resolve_backend
+from robokin.kinematics.backend import LOAD_AFTER, in_slices, on_load, resolve_backend
 from robokin.model.spatial import Array, IntArray
 
 ROT, TRANS = "rot", "trans"
@@ -391,3 +391,20 @@ def point_errors(
 
 def _c(a: Array) -> Array:
     return np.ascontiguousarray(a, dtype=float)
+
+
+def _warm() -> None:
+    """The compiled step kernels once on a tiny chain, with the argument types of the real
+    calls (:func:`robokin.kinematics.backend.on_load`): a calibration then finds their
+    machine code loaded by the background load."""
+    kernels = importlib.import_module("robokin.kinematics._numba_steps")
+    steps = (Step(ROT, 2, joint=0), Step(TRANS, 0, slot=0), Step(ROT, 1, slot=1))
+    packed = pack(StepChain(steps, ((2, 3, 4),)), np.array([0.1, 0.2, 0.0, 0.0, 0.05]), [0, 1, 4])
+    Q, points = np.zeros((2, 1)), np.zeros((2, 1, 3))
+    trig = turn_trig(kernels, packed, Q)
+    point_gram(kernels, packed, Q, trig, points, 1.0, np.empty((2, 3)))
+    point_rows(kernels, packed, Q, trig, points, 1.0)
+    point_errors(kernels, packed, Q, trig, points)
+
+
+on_load(_warm)
