@@ -228,7 +228,6 @@ def test_a_fit_loads_numba_up_front_only_when_its_passes_would_pay_for_it(
     monkeypatch: pytest.MonkeyPatch, n: int, loads: bool
 ) -> None:
     import robokin.calibration.pipeline as calibration
-    import robokin.calibration.start as start
     from robokin.calibration.simulation import simulate
 
     monkeypatch.delenv(batch.BACKEND_ENV, raising=False)
@@ -238,8 +237,7 @@ def test_a_fit_loads_numba_up_front_only_when_its_passes_would_pay_for_it(
     monkeypatch.setattr(choice, "_kernels", None)  # as in a fresh process
     monkeypatch.setattr(choice, "_numpy_work", 0)
     # 5 passes x n samples x 3 joints x the fit's weight: 900 for 300 samples, 9000 for 3000
-    for module in (choice, start):
-        monkeypatch.setattr(module, "LOAD_AFTER", 5000)
+    monkeypatch.setattr(choice, "LOAD_AFTER", 5000)
     result = calibration.calibrate(table, data)
     assert batch.numba_loaded() is loads
     assert choice._kernels is (kernels if loads else None)
