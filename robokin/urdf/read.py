@@ -1,6 +1,7 @@
-"""Reading a serial chain out of any URDF: the file parsed (yourdfpy, kinematics only),
-the chain from a base link to a tip link found, its fixed joints folded into the placements
-around them, and its mimic joints resolved to independent leaders.
+"""Reading a serial chain out of any URDF: the file parsed (its kinematic elements, by
+:mod:`robokin.urdf.elements`, or yourdfpy where those do not read it), the chain from a base
+link to a tip link found, its fixed joints folded into the placements around them, and its
+mimic joints resolved to independent leaders.
 
 :func:`read_chain` gives a :class:`UrdfChain`; :mod:`robokin.urdf.to_dh` recovers a DH table
 from it and :mod:`robokin.urdf.arm` calibrates it.
@@ -23,6 +24,7 @@ from robokin.model.chain import Chain
 from robokin.model.chain import joint_motion as joint_motion  # the URDF joints' motion
 from robokin.model.dh import JointType
 from robokin.model.spatial import Array
+from robokin.urdf.elements import kinematics
 
 
 @dataclass(frozen=True)
@@ -153,9 +155,10 @@ def lenient_declaration(data: bytes) -> bytes:
 
 
 def parse_urdf(path: Path, name_given: bool = False) -> tuple[Any, dict[str, int]]:
-    """The yourdfpy robot and the line of each joint element; errors name the file/line
-    (:func:`robokin.urdf.check.check_tree` first holds the file to what urdfdom accepts)."""
-    import yourdfpy
+    """The robot's kinematic elements (:mod:`robokin.urdf.elements`, or yourdfpy's robot
+    where those do not read it) and the line of each joint element; errors name the
+    file/line (:func:`robokin.urdf.check.check_tree` first holds the file to what urdfdom
+    accepts)."""
     from lxml import etree
 
     from robokin.io.files import read_input
@@ -180,6 +183,12 @@ def parse_urdf(path: Path, name_given: bool = False) -> tuple[Any, dict[str, int
     # that PyBullet adds, such as <plane> and <cdf>, which urdfdom skips).
     for element in root.xpath("link/visual | link/collision"):
         element.getparent().remove(element)
+    try:
+        return kinematics(root), lines  # without importing yourdfpy, where it reads as it
+    except Exception:  # anything unexpected: yourdfpy's parse says what it makes of it
+        pass
+    import yourdfpy
+
     try:
         urdf = yourdfpy.URDF.load(
             io.BytesIO(etree.tostring(root)), build_scene_graph=False,
