@@ -63,7 +63,26 @@ def kinematics(root: Any) -> Robot:
     robot = Robot(name=root.attrib["name"])
     robot.links = [LinkElement(link.attrib["name"]) for link in root.findall("link")]
     robot.joints = [_joint(j) for j in root.findall("joint")]
+    _other_numbers(root)
     return robot
+
+
+def _other_numbers(root: Any) -> None:
+    """Parses the numbers yourdfpy parses beyond the kinematics (inertials, calibrations,
+    safety controllers, materials' colours), for a file it refuses to raise here too."""
+    for inertial in root.xpath("link/inertial"):
+        _origin(inertial.find("origin"))
+        mass, inertia = inertial.find("mass"), inertial.find("inertia")
+        if mass is not None:
+            float(mass.get("value", 0.0))
+        if inertia is not None:
+            for name in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
+                float(inertia.get(name, 0.0))
+    for element in root.xpath("joint/calibration | joint/safety_controller"):
+        for value in element.attrib.values():
+            float(value)
+    for colour in root.xpath("material/color"):
+        _floats(colour.get("rgba", "1 1 1 1"))
 
 
 def _joint(element: Any) -> JointElement:
