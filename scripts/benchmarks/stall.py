@@ -33,10 +33,7 @@ else:
     table = robokin.load_table("ur5")
     Q = np.random.default_rng(1).uniform(-2.0, 2.0, size=(1000, 6))
     T = robokin.fk_batch(table, Q, backend="numpy")
-    # ik counts a batch's targets (not × joints × iterations) towards LOAD_AFTER: at
-    # 6e6 the switch would come after 6000 calls, so it is brought within the run
-    choice.LOAD_AFTER = 30 * len(T)
-    run = lambda: robokin.ik(table, T)
+    run = lambda: robokin.ik(table, T)  # each call counts 6·10⁵ towards LOAD_AFTER (6·10⁶)
 times, numba, started = [], [], None
 for k in range(calls):
     begin = time.perf_counter()
@@ -82,7 +79,7 @@ def measure(kind: str, calls: int) -> dict[str, Any]:
     if switch is not None and out["started"] is not None:
         near = range(max(1, out["started"] - 1), min(len(times), switch + 2))
         out["near switch"] = max(ratios[k - 1] for k in near)
-        before = times[max(1, out["started"] - 10) : out["started"]]
+        before = times[max(1, out["started"] - 10) : out["started"]] or times[1:2]
         out["loading"] = statistics.median(times[out["started"] : switch] or times[switch:])
         out["before"] = statistics.median(before)
         out["after"] = statistics.median(times[switch + 1 :] or times[switch:])
