@@ -49,7 +49,7 @@ from numpy.typing import ArrayLike
 from robokin.errors import RobokinError
 from robokin.inverse.arm import Arm, load_arm
 from robokin.inverse.frames import Frames, frames_from_mapping, read_frames
-from robokin.kinematics.backend import compiled_chain
+from robokin.kinematics.backend import compiled_chain, on_load
 from robokin.kinematics.chain_kernels import chain_kinematics
 from robokin.model.dh import Table
 from robokin.model.spatial import Array, BoolArray, IntArray, invert, rpy_to_matrix
@@ -479,3 +479,20 @@ def ik(
     return IKResult(
         q=q, error_pos=pos, error_rot=rot, converged=converged, joint_names=arm.joint_names
     )
+
+
+def _warm() -> None:
+    """``ik`` once on two UR5 targets, full poses and positions, from the closed form's seeds
+    and from a start (:func:`robokin.kinematics.backend.on_load`): the background load then
+    leaves none of the solver's compiled steps to load on a caller's path."""
+    from robokin.kinematics.batch import fk_batch
+    from robokin.model.tables import load_table
+
+    table = load_table("ur5")
+    Q = np.array([[0.1, -1.0, 1.2, 0.3, 0.5, 0.2], [0.4, -0.5, 0.8, -0.3, 1.0, -0.2]])
+    T = fk_batch(table, Q, backend="numpy")
+    ik(table, T)
+    ik(table, T[:, :3, 3], start=Q + 0.1)
+
+
+on_load(_warm)

@@ -127,8 +127,8 @@ def section_stall(rep: Report) -> None:
         " before the load started to the one after the switch, over the median of its"
         f" {NEIGHBOURS} neighbours on each side; 'worst anywhere': the same over all calls"
         " but the first (which pays first-use costs; on a shared machine other work"
-        " makes spikes too). `ik` counts a batch's targets towards `LOAD_AFTER`, so its"
-        " child lowers it to 30 batches' worth to bring the switch within the run.",
+        " makes spikes too). `ik` counts each target as 100 configurations' numpy work"
+        " towards `LOAD_AFTER`, so its load starts by the eleventh call.",
         "",
         *table_md(HEADER, rows),
         "",
