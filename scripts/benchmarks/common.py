@@ -9,6 +9,7 @@ import cProfile
 import gc
 import importlib.util
 import io
+import json
 import os
 import platform
 import pstats
@@ -236,21 +237,35 @@ def child_env(**extra: str) -> dict[str, str]:
     return {**env, **extra}
 
 
+# A process's peak resident memory (ru_maxrss) starts at its parent's at the fork and survives
+# exec, so a child of this large process would report this process's peak: each child is
+# started by a small launcher, which times it from Popen to wait4 and reports its own
+# child's rusage (the launcher's start-up is outside the time).
+_LAUNCHER = r"""
+import json, os, subprocess, sys, time
+start = time.perf_counter()
+child = subprocess.Popen(sys.argv[2:])
+_, status, usage = os.wait4(child.pid, 0)
+wall = time.perf_counter() - start
+with open(sys.argv[1], "w") as f:
+    json.dump([wall, usage.ru_maxrss * 1024, os.waitstatus_to_exitcode(status)], f)
+"""
+
+
 def run_child(argv: list[str], env: dict[str, str] | None = None) -> tuple[float, int, str]:
-    """Wall time [s], peak resident memory [bytes] (``wait4``'s rusage) and stdout of one
-    child process; raises when it fails."""
-    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
-        start = time.perf_counter()
-        child = subprocess.Popen(argv, stdout=out, stderr=err, env=env or child_env())
-        _, status, usage = os.wait4(child.pid, 0)
-        wall = time.perf_counter() - start
-        child.returncode = os.waitstatus_to_exitcode(status)
+    """Wall time [s], peak resident memory [bytes] (``wait4``'s rusage, through a small
+    launcher) and stdout of one child process; raises when it fails."""
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err, \
+            tempfile.NamedTemporaryFile(suffix=".json") as report:  # fmt: skip
+        launcher = [sys.executable, "-c", _LAUNCHER, report.name, *argv]
+        subprocess.run(launcher, stdout=out, stderr=err, env=env or child_env(), check=False)
+        wall, peak, code = json.loads(Path(report.name).read_text())
         out.seek(0)
         err.seek(0)
         text, problem = out.read().decode(), err.read().decode()
-    if child.returncode != 0:
-        raise RuntimeError(f"{' '.join(argv)}: exit {child.returncode}: {problem[-800:]}")
-    return wall, usage.ru_maxrss * 1024, text
+    if code != 0:
+        raise RuntimeError(f"{' '.join(argv)}: exit {code}: {problem[-800:]}")
+    return wall, peak, text
 
 
 @dataclass
