@@ -31,7 +31,7 @@ from types import ModuleType
 
 import numpy as np
 
-from robokin.kinematics.backend import LOAD_AFTER, in_slices, on_load, resolve_backend
+from robokin.kinematics.backend import in_slices, load_for, on_load, resolve_backend
 from robokin.model.spatial import Array, IntArray
 
 ROT, TRANS = "rot", "trans"
@@ -323,11 +323,10 @@ def compiled_steps(N: int, n: int, weight: float = GRAM_WEIGHT) -> ModuleType | 
     """The compiled step kernels when the backend runs numba for a batch of ``N``
     configurations of ``n`` joints (``weight``: :data:`GRAM_WEIGHT` or
     :data:`POSITIONS_WEIGHT`), else None (numpy).  Under ``"auto"`` a batch whose own
-    numpy time pays for loading numba loads it at once."""
-    choice = resolve_backend(None, N, n, weight)
-    if choice == "numpy" and N * n * weight >= LOAD_AFTER:
-        choice = resolve_backend(None, 0)  # the work just counted passes LOAD_AFTER
-    if choice != "numba":
+    numpy time pays for loading numba loads it at once
+    (:func:`robokin.kinematics.backend.load_for`)."""
+    load_for(N * n * weight)  # a batch whose numpy time alone pays for the load waits for it
+    if resolve_backend(None, N, n, weight) != "numba":
         return None
     return importlib.import_module("robokin.kinematics._numba_steps")
 
