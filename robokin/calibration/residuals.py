@@ -274,7 +274,7 @@ class Residuals:
                 out[start:stop] = A[:, P].reshape(stop - start, -1)
                 if keep is not None:
                     A = A.reshape(stop - start, -1, P + 1)[keep[start:stop]].reshape(-1, P + 1)
-                blocks[start] = _r(A) if steps is None else _r_in_cache(A)
+                blocks[start] = _r(A) if steps is None else r_factor(A, _CACHE_ROWS)
 
         in_slices(len(d.q), run)
         return np.vstack([blocks[a] for a in sorted(blocks)])  # in order: deterministic
@@ -379,29 +379,21 @@ def _gram_factor(G: Array) -> Array | None:
 GRAM_CONDITION = 1e3  # the scaled condition number up to which the Gram's factor is used
 
 
-def r_factor(A: Array) -> Array:
+def r_factor(A: Array, rows: int = _QR_ROWS) -> Array:
     """The p × p triangular factor R of a tall ``A = QR`` (up to the signs of its rows).
 
-    By blocks of rows, then once more on their stacked factors: each block's work stays in
-    cache, which one QR of the whole (3N, p) array does not.
+    By blocks of ``rows`` rows, then once more on their stacked factors: each block's work
+    stays in cache, which one QR of the whole (3N, p) array does not (the compiled step
+    chain's blocks of samples take :data:`_CACHE_ROWS`, two to three times faster than one
+    QR of such a block).
     """
-    if A.shape[0] <= 2 * _QR_ROWS:
+    if A.shape[0] <= 2 * rows:
         return _r(A) if A.shape[0] >= A.shape[1] else A
-    blocks = [_r(A[k : k + _QR_ROWS]) for k in range(0, len(A), _QR_ROWS)]
+    blocks = [_r(A[k : k + rows]) for k in range(0, len(A), rows)]
     return _r(np.vstack(blocks))
 
 
-def _r_in_cache(A: Array) -> Array:
-    """``R`` of ``A = QR`` by blocks of :data:`_CACHE_ROWS` rows, then once more on their
-    stacked factors: a block's Householder passes then stay in cache, which makes the whole
-    two to three times faster than one QR of a block of samples (the compiled step chain's
-    blocks; the others keep one QR, and their bits)."""
-    if A.shape[0] <= 2 * _CACHE_ROWS:
-        return _r(A)
-    return _r(np.vstack([_r(A[k : k + _CACHE_ROWS]) for k in range(0, len(A), _CACHE_ROWS)]))
-
-
-_CACHE_ROWS = 512  # rows per QR of _r_in_cache: (512, P + 1) doubles stay in cache
+_CACHE_ROWS = 512  # rows per QR of a compiled block of samples: (512, P + 1) doubles in cache
 
 
 def _r(A: Array) -> Array:
