@@ -23,6 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -209,6 +210,19 @@ def with_env(variable: str, value: str, run: Callable[[], object]) -> Callable[[
 
 def with_backend(name: str, run: Callable[[], object]) -> Callable[[], object]:
     return with_env(batch.BACKEND_ENV, name, run)
+
+
+def keeping(out: dict[str, Any]) -> Callable[[str, Callable[[], Any]], Callable[[], None]]:
+    """``keep(name, run)``: ``run`` as a race's contender that keeps its result in
+    ``out[name]`` (for the accuracy columns beside the times)."""
+
+    def keep(name: str, run: Callable[[], Any]) -> Callable[[], None]:
+        def wrapped() -> None:
+            out[name] = run()
+
+        return wrapped
+
+    return keep
 
 
 def profile(run: Callable[[], object], top: int = 8) -> list[str]:

@@ -9,7 +9,6 @@ from __future__ import annotations
 import statistics
 import sys
 import tempfile
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 import robokin
-from benchmarks.common import Children, Report, child_env, fmt_time, race, with_backend
+from benchmarks.common import Children, Report, child_env, fmt_time, keeping, race, with_backend
 from benchmarks.fk import rtb_import
 from benchmarks.ik_closed_form import load_kernels
 from robokin.inverse.arm import Arm, arm_from_urdf
@@ -107,11 +106,7 @@ def panda_race(quick: bool) -> dict[str, Any]:
     backend = load_kernels()
     out: dict[str, np.ndarray] = {}
 
-    def keep(name: str, run: Callable[[], np.ndarray]) -> Callable[[], object]:
-        def wrapped() -> None:
-            out[name] = run()
-
-        return wrapped
+    keep = keeping(out)
 
     contenders = {
         OURS: keep(OURS, lambda: robokin.ik(arm, T, start=warm).q),

@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 
 import robokin
-from benchmarks.common import Report, fmt_n, fmt_ratio, fmt_time, race
+from benchmarks.common import Report, fmt_n, fmt_ratio, fmt_time, keeping, race
 from benchmarks.fk import rtb_ets, rtb_import
 from robokin.inverse import closed_form_ur
 from robokin.inverse.arm import Arm, arm_from_table
@@ -91,11 +91,7 @@ def ik_race(quick: bool) -> dict[str, Any]:
     sizes = {CLOSED: n, CLOSED_NUMPY: n, OURS: n, ITERATIVE: n}
     out: dict[str, np.ndarray] = {}
 
-    def keep(name: str, run: Callable[[], np.ndarray]) -> Callable[[], object]:
-        def wrapped() -> None:
-            out[name] = run()
-
-        return wrapped
+    keep = keeping(out)
 
     contenders = {
         CLOSED: keep(CLOSED, lambda: closed_form_ur.solutions(table, T, backend=backend)),
