@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+import robokin
 import robokin.kinematics.backend as choice
 import robokin.kinematics.batch as batch
 from robokin.cli.common import preload_for
@@ -174,14 +175,55 @@ def test_the_cli_starts_the_load_for_a_file_whose_fit_will_want_it(
     monkeypatch.setattr(choice, "_loader", None)
     monkeypatch.setattr(choice, "_numpy_work", 0)
     monkeypatch.setattr(choice, "LOAD_AFTER", 1000)  # 600 rows × 3 joints pass it, 100 not
-    preload_for(str(path), 3)
+    preload_for(str(path), lambda markers, oriented: 3.0)
     assert (choice._loader is not None) is starts
     if starts:
         choice._loader.join()
         assert choice._numpy_work == 1000 and choice.resolve_backend(None, 1, 1) == "numba"
     else:
         assert choice._numpy_work == 0 and choice.resolve_backend(None, 1, 1) == "numpy"
-    preload_for(str(tmp_path / "missing.csv"), 3)  # the reader names a missing file
+    preload_for(str(tmp_path / "missing.csv"), lambda m, o: 3.0)  # the reader names it
+
+
+@needs_numba
+@pytest.mark.parametrize("params, starts", [(["dh"], False), (["dh", "world"], True),
+                                            (["auto"], True)])  # fmt: skip
+def test_the_cli_weighs_a_fit_before_reading_as_the_fit_does(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, params: list[str], starts: bool
+) -> None:
+    """The estimate before the read is the fit's own (calibration.start.work_per_sample):
+    a set-up fitted takes the step chain, worth far more per sample than the DH kernels, so
+    a file too small for a DH fit to load numba starts the load for it."""
+    from robokin.calibration.options import CalibrationOptions
+    from robokin.calibration.simulation import simulate
+    from robokin.calibration.start import fit_work, work_per_sample
+    from robokin.io.measurements import write_measurements
+
+    monkeypatch.delenv(choice.BACKEND_ENV, raising=False)
+    table = robokin.load_table("ur5")
+    path = tmp_path / "m.csv"
+    write_measurements(simulate(table, 200, 0.0, seed=1), path)
+    per = work_per_sample(table, 1, False, params)
+    options = CalibrationOptions.of(params=params)
+    assert fit_work(table, robokin.read_measurements(path, table), options) == 200 * per
+    choice._numba_kernels()
+    monkeypatch.setattr(choice, "_kernels", None)
+    monkeypatch.setattr(choice, "_loader", None)
+    monkeypatch.setattr(choice, "_numpy_work", 0)
+    monkeypatch.setattr(choice, "LOAD_AFTER", 200 * work_per_sample(table, 1, False, ["dh"]) * 2)
+    preload_for(str(path), lambda markers, oriented: work_per_sample(table, markers, oriented,
+                                                                     params))  # fmt: skip
+    assert (choice._loader is not None) is starts
+    if starts:
+        choice._loader.join()
+
+
+def test_the_header_gives_the_markers_and_orientations_before_the_read() -> None:
+    from robokin.cli.common import _header_shape
+
+    assert _header_shape(b"# a comment\n\nq1,q2,x1,y1,z1,x2,y2,z2,roll,pitch,yaw\n0,") == (2, True)
+    assert _header_shape(b"index, q1, q2, X, Y, Z\n1,2") == (1, False)
+    assert _header_shape(b"") == (1, False)
 
 
 @needs_numba

@@ -107,6 +107,27 @@ def test_a_large_fit_under_a_prior(monkeypatch: pytest.MonkeyPatch) -> None:
     _same(whole, large)
 
 
+def test_a_large_before_goes_on_where_its_one_step_fails(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The "before" set-up of a large set takes one Gauss–Newton step on every sample from the
+    subset's optimum; a step that does not lower rᵀr as predicted (here made 30 times too
+    long) is not kept, and the solver goes on to the whole set's optimum."""
+    from robokin.calibration import setup_fit
+
+    exact = setup_fit.gauss_newton
+    taken: list[float] = []
+
+    def too_long(at: Any) -> tuple[np.ndarray, float]:
+        step, predicted = exact(at)
+        taken.append(predicted)
+        return 30.0 * step, predicted
+
+    table, m = _ur5_table(3000, setup=True)
+    monkeypatch.setattr(setup_fit, "gauss_newton", too_long)
+    whole, large = _both(monkeypatch, table, m, params=["dh", "world", "marker"])
+    assert len(taken) == 1  # the large fit's "before" took it; the whole set's never does
+    assert large.mse_before == pytest.approx(whole.mse_before, rel=1e-9)
+
+
 def test_the_subset_is_evenly_spread_over_every_sample() -> None:
     for n in (subset.LARGE, 10**6, 10**6 + 7):
         take = subset.spread(n)

@@ -113,14 +113,10 @@ def levenberg_marquardt(
         if stat_tol and len(accepted) > 1 and _below_noise(w, V, Vg, at.ssr, n_residuals, stat_tol):
             return Solution(x, at.ssr, evaluations, tuple(accepted), _MESSAGES[6], True)
         while True:
-            if lam == 0.0 and w[0] <= _ROUNDING * len(w) * w[-1]:
-                # JᵀJ singular to rounding: damped just enough that the directions rounding
-                # cannot resolve take no step, the others their Gauss–Newton one
-                lam = _ROUNDING * len(w) * w[-1]
-            c = -Vg / (w + lam)
-            y = V @ c
+            if lam == 0.0:
+                lam = _rounding_floor(w)
+            y, predicted = _damped_step(w, V, Vg, lam)
             step = y / scale
-            predicted = -(2.0 * float(Vg @ c) + float(w @ (c * c)))  # rᵀr − ‖r + J δ‖²
             candidate = normal(x + step)
             evaluations += 1
             actual = at.ssr - candidate.ssr
@@ -158,6 +154,31 @@ _MESSAGES = {
     5: "The residuals or their Jacobian are not finite.",
     6: "The next step is below `stat_tol` of every standard error.",
 }
+
+
+def gauss_newton(at: Normal) -> tuple[Array, float]:
+    """The Gauss–Newton step from the point of the normal equations ``at`` (the directions
+    rounding cannot resolve left out, as :func:`levenberg_marquardt`'s first step leaves
+    them) and the reduction of ``rᵀr`` the linear model predicts for it."""
+    scale = _column_norms(at, np.zeros(len(at.JTr)))
+    w, V = np.linalg.eigh(at.JTJ / np.outer(scale, scale))
+    w = np.maximum(w, 0.0)
+    y, predicted = _damped_step(w, V, V.T @ (at.JTr / scale), _rounding_floor(w))
+    return y / scale, predicted
+
+
+def _rounding_floor(w: Array) -> float:
+    """The damping of an undamped step: none, unless ``JᵀJ`` (eigenvalues ``w``, ascending)
+    is singular to rounding; then just enough that the directions rounding cannot resolve
+    take no step, the others their Gauss–Newton one."""
+    return _ROUNDING * len(w) * w[-1] if w[0] <= _ROUNDING * len(w) * w[-1] else 0.0
+
+
+def _damped_step(w: Array, V: Array, Vg: Array, lam: float) -> tuple[Array, float]:
+    """The scaled step ``y`` solving ``(S + λ I) y = −g`` (``S = V diag(w) Vᵀ``, ``Vg = Vᵀ
+    g``) and the reduction ``rᵀr − ‖r + J δ‖²`` the linear model predicts for it."""
+    c = -Vg / (w + lam)
+    return V @ c, -(2.0 * float(Vg @ c) + float(w @ (c * c)))
 
 
 def _below_noise(w: Array, V: Array, Vg: Array, ssr: float, m: int, tol: float) -> bool:

@@ -11,10 +11,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from robokin.calibration.chain_model import ParameterModel
+from robokin.calibration.least_squares import gauss_newton
 from robokin.calibration.parameters import FrameAxis
 from robokin.calibration.problem import Problem
 from robokin.calibration.residuals import FitData, Residuals, fit_data, mse
-from robokin.calibration.solve import Fit, minimise
+from robokin.calibration.solve import Fit, minimise, near_on_subset, on_every_sample
+from robokin.calibration.subset import is_large
 from robokin.io.measurements import Measurements
 from robokin.model.spatial import Array
 
@@ -57,9 +59,31 @@ def fit_setup_only(
     setup.setup = model.setup.copy()
     v = setup.start()
     res = Residuals(setup, data, 1.0 / sigma_pos, 1.0 / sigma_rot)
+    if kinds and is_large(len(data.q)):
+        return _one_step_on_every_sample(setup, res, near_on_subset(res, v))
     if kinds:
         v = minimise(res, v).x
     positions, rotations = res.raw(v)
+    return SetupFit(setup, v, positions, rotations)
+
+
+def _one_step_on_every_sample(setup: ParameterModel, res: Residuals, near: Array) -> SetupFit:
+    """A large set's set-up from its subset's optimum ``near``: one Gauss–Newton step on every
+    sample, kept when it lowers ``rᵀr`` by at least half what the linear model predicts (on
+    these nearly linear problems its error is second order in the step, far below what the
+    "before" figures show); else Levenberg–Marquardt goes on from ``near`` as the fit does.
+    One pass for the normal equations and one for the errors, instead of three or four
+    (docs/calibration.md, "Large files")."""
+    at = res.normal(near)
+    step, predicted = gauss_newton(at)
+    v = near + step
+    positions, rotations = res.raw(v)
+    ssr = res.w_pos**2 * float(np.sum(positions**2))
+    if rotations is not None:
+        ssr += res.w_rot**2 * float(np.sum(rotations**2))
+    if not at.ssr - ssr >= 0.5 * predicted:  # (not: also where ssr is not finite)
+        v = on_every_sample(res, near).x
+        positions, rotations = res.raw(v)
     return SetupFit(setup, v, positions, rotations)
 
 

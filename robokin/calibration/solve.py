@@ -107,8 +107,19 @@ def minimise(res: Residuals, v0: Array, first: Normal | None = None) -> Solution
     is below :data:`STAT_TOL` of every standard error (or the tolerances are met)."""
     if not is_large(len(res.data.q)):
         return levenberg_marquardt(res.normal, v0, ftol=TOL, xtol=TOL, gtol=TOL, start=first)
+    return on_every_sample(res, near_on_subset(res, v0))
+
+
+def near_on_subset(res: Residuals, v0: Array) -> Array:
+    """A large set's first stage: Levenberg–Marquardt from ``v0`` to convergence on the
+    evenly spread subset of ``res``'s samples (:func:`subset_residuals`)."""
     sub = subset_residuals(res)
-    near = levenberg_marquardt(sub.normal, v0, ftol=TOL, xtol=TOL, gtol=TOL).x
+    return levenberg_marquardt(sub.normal, v0, ftol=TOL, xtol=TOL, gtol=TOL).x
+
+
+def on_every_sample(res: Residuals, near: Array) -> Solution:
+    """A large set's second stage: Levenberg–Marquardt on every sample of ``res`` from
+    ``near`` until its next step is below :data:`STAT_TOL` of every standard error."""
     N, K = res.data.points.shape[:2]
     m = 3 * K * N + (3 * N if res.data.rotations is not None and res.model.orientation else 0)
     return levenberg_marquardt(res.normal, near, ftol=TOL, xtol=TOL, gtol=TOL,

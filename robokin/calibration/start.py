@@ -5,10 +5,12 @@ points, and the check that the points can be in the units their file was read in
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from robokin.calibration.chain_model import ParameterModel
-from robokin.calibration.options import CalibrationOptions
+from robokin.calibration.options import AUTO, CalibrationOptions
 from robokin.calibration.parameters import FrameAxis
 from robokin.calibration.registration import register
 from robokin.calibration.residuals import FitData, Residuals, mse
@@ -66,18 +68,28 @@ def register_start(
 
 def fit_work(table: Table | UrdfArm, m: Measurements, options: CalibrationOptions) -> float:
     """The numpy time a least-squares fit of ``m`` is worth, as
-    :func:`robokin.kinematics.backend.resolve_backend` counts it: its passes over the
-    samples, each weighted as the kernels that take it save (the DH kernels
-    :data:`~robokin.kinematics.batch.FIT_WEIGHT`; the step chain, for a set-up, a URDF
-    chain, several markers, :data:`~robokin.kinematics.serial.GRAM_WEIGHT`).  One large
-    enough to pay for numba has it loaded before the fit starts
+    :func:`robokin.kinematics.backend.resolve_backend` counts it (:func:`work_per_sample`
+    of each sample).  One large enough to pay for numba has it loaded before the fit starts
     (:func:`robokin.kinematics.backend.load_for`); a smaller one stays on numpy."""
+    per = work_per_sample(table, m.n_markers, m.rotations is not None, options.params)
+    return m.n_samples * per
+
+
+def work_per_sample(
+    table: Table | UrdfArm, n_markers: int, oriented: bool, params: Sequence[str] | None
+) -> float:
+    """What one sample of a fit is worth in numpy time (:func:`fit_work`): its passes over
+    the samples, each weighted as the kernels that take it save (the DH kernels
+    :data:`~robokin.kinematics.batch.FIT_WEIGHT`; the step chain, for a set-up, a URDF
+    chain, several markers, orientations or ``auto``,
+    :data:`~robokin.kinematics.serial.GRAM_WEIGHT`).  ``robokin calibrate`` asks it before
+    reading a file, with the markers and orientations of its header, to start numba's load
+    beside the read."""
     setup = ("world", "marker", "placement")
-    general = (isinstance(table, UrdfArm) or m.n_markers > 1 or m.rotations is not None
-               or options.auto or any(p.split(".")[0].rstrip("0123456789") in setup
-                                      for p in options.params or ()))  # fmt: skip
-    weight = GRAM_WEIGHT if general else FIT_WEIGHT
-    return _PASSES * m.n_samples * table.n * weight
+    general = (isinstance(table, UrdfArm) or n_markers > 1 or oriented
+               or any(p == AUTO or p.split(".")[0].rstrip("0123456789") in setup
+                      for p in params or ()))  # fmt: skip
+    return _PASSES * table.n * (GRAM_WEIGHT if general else FIT_WEIGHT)
 
 
 def _check_units(tool_p: Array, points: Array, units: str, fit_world: bool) -> float:

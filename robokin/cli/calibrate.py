@@ -159,7 +159,11 @@ def _run_calibrate(args: argparse.Namespace) -> int:
 
     hash_ahead([args.csv, args.validate])  # calibration.json's digests, while the fit runs
     table = load_model(args)
-    preload_for(args.csv, table.n)  # numba's load, if the fit will want it, beside the read
+    from robokin.calibration.start import work_per_sample
+
+    params = split_names(args.params)  # numba's load, if the fit will want it, beside the read
+    preload_for(args.csv, lambda markers, oriented: work_per_sample(table, markers, oriented,
+                                                                   params))  # fmt: skip
     units = {"units": args.units, "angles": args.angles}
     same = {"allow_duplicate_markers": args.allow_duplicate_markers}
     measurements = read_measurements(args.csv, table, **units, **same)

@@ -16,7 +16,7 @@ import re
 import sys
 import threading
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 
@@ -389,25 +389,39 @@ def _quantity(name: str, model: Table | UrdfArm | None) -> str | None:
 _SAMPLE_BYTES = 1 << 16  # [bytes] read from a file's start to estimate its number of rows
 
 
-def preload_for(path: str, joints: int) -> None:
+def preload_for(path: str, per_sample: Callable[[int, bool], float]) -> None:
     """Starts numba's background load (:func:`robokin.kinematics.batch.preload`) before a
     command reads the measurements at ``path``, when the file is large enough that fitting
-    its rows of ``joints`` values will want the compiled kernels: an estimated rows ×
-    joints from :data:`~robokin.kinematics.backend.LOAD_AFTER` (a least-squares fit makes
-    a few passes over its samples, each counting a fifth).  polars' parse releases the GIL,
-    so the load runs beside the read; a smaller file starts nothing."""
+    its samples will want the compiled kernels: the estimated number of rows ×
+    ``per_sample(markers, oriented)`` (the numpy time a sample is worth, its markers and
+    orientations from the header) from :data:`~robokin.kinematics.backend.LOAD_AFTER`.
+    polars' parse releases the GIL, so the load runs beside the read; a smaller file starts
+    nothing."""
     import robokin.kinematics.batch  # noqa: F401 (registers its kernels' warm-up for the load)
     from robokin.kinematics.backend import LOAD_AFTER, preload
 
     try:
         with open(path, "rb") as file:
             size = file.seek(0, 2)
-            if size * joints < LOAD_AFTER * 8:  # no file has rows shorter than 8 bytes
-                return
             file.seek(0)
             start = file.read(_SAMPLE_BYTES)
     except OSError:
         return  # the reader names the problem
+    markers, oriented = _header_shape(start)
+    per = per_sample(markers, oriented)
     lines = start.count(b"\n")
-    if lines and size / (len(start) / lines) * joints >= LOAD_AFTER:
-        preload()
+    if size * per >= LOAD_AFTER * 8 and lines and size / (len(start) / lines) * per >= LOAD_AFTER:
+        preload()  # (no file has rows shorter than 8 bytes)
+
+
+def _header_shape(start: bytes) -> tuple[int, bool]:
+    """The markers (``x`` or ``x1 … xK``) and whether orientations (``roll``) are measured,
+    from the header among a file's first bytes (one marker and none where it is not there:
+    an estimate, which the reader then checks)."""
+    for line in start.split(b"\n"):
+        text = line.decode("utf-8", "replace").strip()
+        if text and not text.startswith("#"):
+            names = [n.strip().lower() for n in text.split(",")]
+            markers = sum(1 for n in names if n == "x" or (n[:1] == "x" and n[1:].isdigit()))
+            return max(markers, 1), "roll" in names
+    return 1, False
