@@ -265,6 +265,39 @@ def test_small_chain_recovers_its_origins(tmp_path: Path) -> None:
     assert text.startswith('<?xml version="1.0"?>\n<!-- a test arm -->')
 
 
+def test_an_arm_corrected_before_is_calibrated_from_its_corrections(tmp_path: Path) -> None:
+    """An arm that already holds corrections (a calibrated arm, in memory) is fitted as it
+    is, not as its file was: its own measurements fit to rounding with the set-up alone, and
+    a second calibration starts from the first one's arm and keeps what it had."""
+    path = tmp_path / "small.urdf"
+    path.write_text(SMALL)
+    arm = load_urdf_arm(path)
+    truth = perturb_placement(arm, 0.001, 0.001, seed=8)
+    exact = simulate(truth, 150, 0.0, seed=9, world=WORLD, markers=MARKER)
+    assert calibrate(truth, exact, ["world", "marker"]).mse_after < 1e-24
+    assert calibrate(arm, exact, ["world", "marker"]).mse_after > 1e-9  # the file's arm is off
+    first = calibrate(arm, simulate(truth, 150, 2e-5, seed=9, world=WORLD, markers=MARKER),
+                      ["placement", "world", "marker"])  # fmt: skip
+    more = simulate(truth, 300, 2e-5, seed=10, world=WORLD, markers=MARKER)
+    again = calibrate(first.table, more, ["placement", "world", "marker"])
+    # the second fit's corrections are small: what the first one left, at the noise
+    moved = [abs(p.estimate) for p in again.params if p.name.split(".")[0] not in
+             ("world", "marker")]  # fmt: skip
+    assert max(moved) < 0.1 * max(abs(p.estimate) for p in first.params
+                                  if p.name.split(".")[0] not in ("world", "marker"))  # fmt: skip
+    Q = _fresh(arm, 500, 10)
+    for result in (first, again):
+        W, M = result.frames["world"], result.frames["marker"]
+        predicted = (W @ result.table.tip_poses(Q) @ M)[:, :3, 3]
+        true = (WORLD @ truth.tip_poses(Q) @ transform(None, MARKER[0]))[:, :3, 3]
+        assert np.sqrt(np.mean(np.sum((predicted - true) ** 2, axis=1))) < 0.02e-3
+    # the file written from the second arm is read back as that arm
+    written = tmp_path / "again.urdf"
+    written.write_text(corrected_urdf(again.table))
+    np.testing.assert_allclose(load_urdf_arm(written).tip_poses(Q), again.table.tip_poses(Q),
+                               atol=1e-12)  # fmt: skip
+
+
 def test_offsets_of_a_urdf_are_rotations_about_the_axes(tmp_path: Path) -> None:
     path = tmp_path / "small.urdf"
     path.write_text(SMALL)

@@ -258,13 +258,16 @@ def _constant_steps(T: Array, key: str, slots: list[_Slot]) -> list[Step]:
 
 
 def _urdf_joint_steps(
-    i: int, joint: UrdfJoint, slots: list[_Slot], multiplier: float = 1.0
+    i: int, joint: UrdfJoint, slots: list[_Slot], multiplier: float = 1.0, had: Array | None = None
 ) -> list[Step]:
-    """A URDF joint: its fixed placement, the correction, the motion and its offset.
+    """A URDF joint: its fixed placement (``had``: times the correction the arm already has,
+    ``origin · C`` as :func:`robokin.urdf.arm.urdf_chain` folds it), the correction fitted,
+    the motion and its offset.
 
     The motion is ``multiplier`` times variable ``i``: a mimic joint's is its leader's,
     and its ``<mimic offset>`` one more constant step about (along) the same axis."""
-    steps = _constant_steps(joint.fixed, f"{joint.name}.origin", slots)
+    fixed = joint.fixed if had is None else joint.fixed @ had
+    steps = _constant_steps(fixed, f"{joint.name}.origin", slots)
     steps += _placement_steps(joint.name, slots)
     kind = ROT if joint.type == "revolute" else TRANS
     offsets = []
@@ -290,15 +293,17 @@ def _urdf_joint_steps(
 
 
 def _urdf_steps(arm: UrdfArm, slots: list[_Slot]) -> list[Step]:
-    """Every moving joint of the chain, a follower driven by its leader's variable."""
+    """Every moving joint of the chain, a follower driven by its leader's variable, each
+    with the correction the arm already has (an arm calibrated before, in memory)."""
     column = {name: k for k, name in enumerate(arm.joint_names)}
     steps = []
     for joint in arm.moving:
+        had = arm.corrections.get(joint.name)
         if joint.mimic is None:
-            steps += _urdf_joint_steps(column[joint.name], joint, slots)
+            steps += _urdf_joint_steps(column[joint.name], joint, slots, had=had)
         else:
             leader = column[joint.mimic.leader]
-            steps += _urdf_joint_steps(leader, joint, slots, joint.mimic.multiplier)
+            steps += _urdf_joint_steps(leader, joint, slots, joint.mimic.multiplier, had)
     return steps
 
 
