@@ -95,28 +95,52 @@ def _marker(F, offsets, m, p):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _add(A, row, e0, e1, col, val, w, d0, d1, d2):
-    """Rows ``row … row + 2`` of ``A`` += ``w · d ⊗ D[site]`` (the site's entries e0:e1)."""
+def _add(A, row, e0, e1, col, val, w, d0, d1, d2, once):
+    """Rows ``row … row + 2`` of ``A`` += ``w · d ⊗ D[site]`` (the site's entries e0:e1);
+    ``once``: the only entries of their columns, written instead of added (the same bits)."""
     for e in range(e0, e1):
         g = val[e] * w
         c = col[e]
-        A[row, c] += g * d0
-        A[row + 1, c] += g * d1
-        A[row + 2, c] += g * d2
+        if once:
+            A[row, c] = g * d0
+            A[row + 1, c] = g * d1
+            A[row + 2, c] = g * d2
+        else:
+            A[row, c] += g * d0
+            A[row + 1, c] += g * d1
+            A[row + 2, c] += g * d2
+
+
+@njit(cache=True, nogil=True)
+def _written_once(ptr, col, P, n_markers):
+    """Whether ``D`` (compressed rows ``ptr``, ``col``) has one entry per site and per
+    column, as where every fitted value is a step's own, and there is one marker (another's
+    coordinates are zero in its rows): then each entry of a sample's Jacobian rows is one
+    site's, written once, with no zeroing and no sum."""
+    if n_markers != 1 or ptr.shape[0] - 1 != P:
+        return False
+    seen = np.zeros(P, dtype=np.bool_)
+    for site in range(P):
+        if ptr[site + 1] - ptr[site] != 1 or seen[col[ptr[site]]]:
+            return False
+        seen[col[ptr[site]]] = True
+    return True
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _sample_rows(Q, trig, k, ints, floats, kinds, offsets, marker_sites, ptr, col, val, points, w,
-                 F, W, Org, p, A, row0):  # fmt: skip
+                 F, W, Org, p, A, row0, once):  # fmt: skip
     """Configuration k's weighted rows ``[J | r]`` (3K of them) into ``A`` from ``row0``;
-    returns the weighted residuals in ``A[row0:row0 + 3K, P]``."""
+    returns the weighted residuals in ``A[row0:row0 + 3K, P]``.  ``once``:
+    :func:`_written_once`."""
     P = A.shape[1] - 1
     _walk(Q, trig, k, ints, floats, F, W, Org, True)
     for m in range(offsets.shape[0]):
         row = row0 + 3 * m
-        for r in range(3):
-            for c in range(P):
-                A[row + r, c] = 0.0
+        if not once:
+            for r in range(3):
+                for c in range(P):
+                    A[row + r, c] = 0.0
         _marker(F, offsets, m, p)
         for site in range(W.shape[0]):
             if kinds[site] == 0:  # w × (p − o)
@@ -126,12 +150,12 @@ def _sample_rows(Q, trig, k, ints, floats, kinds, offsets, marker_sites, ptr, co
                 d2 = W[site, 0] * y - W[site, 1] * x
             else:
                 d0, d1, d2 = W[site, 0], W[site, 1], W[site, 2]
-            _add(A, row, ptr[site], ptr[site + 1], col, val, w, d0, d1, d2)
+            _add(A, row, ptr[site], ptr[site + 1], col, val, w, d0, d1, d2, once)
         for axis in range(3):
             site = marker_sites[m, axis]
             if site >= 0:
                 _add(A, row, ptr[site], ptr[site + 1], col, val, w,
-                     F[3 * axis], F[3 * axis + 1], F[3 * axis + 2])  # fmt: skip
+                     F[3 * axis], F[3 * axis + 1], F[3 * axis + 2], once)  # fmt: skip
         for r in range(3):
             A[row + r, P] = (p[r] - points[k, m, r]) * w
 
@@ -145,9 +169,10 @@ def rows(Q, trig, ints, floats, kinds, offsets, marker_sites, ptr, col, val, poi
     Org = np.empty((kinds.shape[0], 3))
     p = np.empty(3)
     K3 = 3 * offsets.shape[0]
+    once = _written_once(ptr, col, A.shape[1] - 1, offsets.shape[0])
     for k in range(Q.shape[0]):
         _sample_rows(Q, trig, k, ints, floats, kinds, offsets, marker_sites, ptr, col, val, points,
-                     w, F, W, Org, p, A, K3 * k)  # fmt: skip
+                     w, F, W, Org, p, A, K3 * k, once)  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
