@@ -40,6 +40,9 @@ validation:
   unrecognized_links: warn
   anchors: warn  # a link to a heading that does not exist fails the strict build
 
+hooks:
+  - scripts/mkdocs_hooks.py  # the docstrings' Sphinx roles shown as (linked) code
+
 markdown_extensions:
   - tables
   - toc:
