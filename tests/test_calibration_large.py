@@ -10,6 +10,7 @@ The subset's size and the threshold are lowered here so that a few thousand samp
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -126,6 +127,34 @@ def test_a_large_before_goes_on_where_its_one_step_fails(monkeypatch: pytest.Mon
     whole, large = _both(monkeypatch, table, m, params=["dh", "world", "marker"])
     assert len(taken) == 1  # the large fit's "before" took it; the whole set's never does
     assert large.mse_before == pytest.approx(whole.mse_before, rel=1e-9)
+
+
+@pytest.mark.parametrize("loss", ["huber", "soft_l1"])
+def test_a_large_robust_fit_reaches_scipys_optimum_without_its_jacobian(
+    monkeypatch: pytest.MonkeyPatch, loss: str
+) -> None:
+    """A robust loss on a large set: reweighted least squares on the normal equations
+    (robokin.calibration.robust) instead of scipy's least_squares with the (m, p) Jacobian,
+    at the same optimum, with the same scale, inliers and statistics.  Three in a hundred
+    samples are outliers (5 mm off), which a robust loss is for."""
+    table, m = _ur5_table(3000, setup=True)
+    rng = np.random.default_rng(11)
+    bad = rng.choice(m.n_samples, 90, replace=False)
+    x = m.x.copy()
+    x[bad] += rng.normal(0.0, 5e-3, size=(len(bad), m.x.shape[1]))
+    m = replace(m, x=x)
+    whole, large = _both(monkeypatch, table, m, params=["dh", "world", "marker"], loss=loss)
+    assert [p.name for p in large.params] == [p.name for p in whole.params]
+    for a, b in zip(whole.params, large.params, strict=True):
+        # scipy stops at its tolerances, the reweighted fit at a thousandth of an SE
+        assert abs(a.estimate - b.estimate) <= 2 * STAT_TOL * a.std_error + 1e-12, a.name
+        assert b.std_error == pytest.approx(a.std_error, rel=1e-5), a.name
+    # the scale is the residuals' MAD at the first robust solution: where the two solutions
+    # differ by a thousandth of an SE, a median moves by about that over √N of σ
+    assert large.f_scale == pytest.approx(whole.f_scale, rel=1e-5)
+    assert large.outliers == whole.outliers and len(large.outliers) >= 80
+    assert large.mse_after == pytest.approx(whole.mse_after, rel=1e-8)
+    assert large.history[-1] == large.mse_after
 
 
 def test_the_subset_is_evenly_spread_over_every_sample() -> None:

@@ -167,6 +167,16 @@ def gauss_newton(at: Normal) -> tuple[Array, float]:
     return y / scale, predicted
 
 
+def step_below_noise(at: Normal, n_residuals: int, tol: float) -> bool:
+    """Whether the Gauss–Newton step at ``at`` is below ``tol`` of every estimate's standard
+    error there (σ̂² = rᵀr / (m − p), ``n_residuals`` = m), as ``levenberg_marquardt``'s
+    ``stat_tol`` judges it."""
+    scale = _column_norms(at, np.zeros(len(at.JTr)))
+    w, V = np.linalg.eigh(at.JTJ / np.outer(scale, scale))
+    w = np.maximum(w, 0.0)
+    return _below_noise(w, V, V.T @ (at.JTr / scale), at.ssr, n_residuals, tol)
+
+
 def _rounding_floor(w: Array) -> float:
     """The damping of an undamped step: none, unless ``JᵀJ`` (eigenvalues ``w``, ascending)
     is singular to rounding; then just enough that the directions rounding cannot resolve

@@ -9,6 +9,7 @@ for orientations, through the inverse left Jacobian of SO(3)'s logarithm.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from types import ModuleType
 from typing import cast
@@ -247,13 +248,32 @@ class Residuals:
         self, v: Array, keep: BoolArray | None, fast: PointResiduals | None, out: Array
     ) -> Array:
         """The factors of ``[J | r]`` block by block of samples (those ``keep`` marks),
-        stacked in order, and the residuals into ``out``: the DH kernels' rows, the compiled
-        step chain's, or the numpy step chain's."""
+        stacked in order, and the residuals into ``out`` (:meth:`_rows_of`)."""
+        P = len(v)
+        block = self._rows_of(v, fast)
+        blocks: dict[int, Array] = {}
+        compiled = fast is None and self._steps(v, True) is not None
+
+        def run(a: int, b: int) -> None:
+            for start in range(a, b, _BLOCK_SAMPLES):
+                stop = min(start + _BLOCK_SAMPLES, b)
+                A = block(start, stop)
+                out[start:stop] = A[:, P].reshape(stop - start, -1)
+                if keep is not None:
+                    A = A.reshape(stop - start, -1, P + 1)[keep[start:stop]].reshape(-1, P + 1)
+                blocks[start] = r_factor(A, _CACHE_ROWS) if compiled else _r(A)
+
+        in_slices(len(self.data.q), run)
+        return np.vstack([blocks[a] for a in sorted(blocks)])  # in order: deterministic
+
+    def _rows_of(self, v: Array, fast: PointResiduals | None) -> Callable[[int, int], Array]:
+        """``block(a, b)``: the weighted rows ``[J | r]`` at ``v`` of samples a:b, sample by
+        sample: the DH kernels' (``fast``), the compiled step chain's, or the numpy step
+        chain's."""
         P, d = len(v), self.data
         steps = None if fast is not None else self._steps(v, True)
-        blocks: dict[int, Array] = {}
 
-        def block(a: int, b: int) -> Array:  # [J | r] of samples a:b
+        def block(a: int, b: int) -> Array:
             if fast is not None:
                 trig = None if fast.trig is None else fast.trig[a:b]
                 r, J = replace(fast, Q=fast.Q[a:b], points=fast.points[a:b], trig=trig).evaluate()
@@ -267,17 +287,38 @@ class Residuals:
             r, J = sub.both(v)
             return np.concatenate([J, r.reshape(-1, 1)], axis=1)
 
+        return block
+
+    def reweighted(self, v: Array, weigh: Callable[[Array], tuple[Array, Array, Array]]) -> Normal:
+        """The normal equations at ``v`` of a robust loss, with its cost in place of ``rᵀr``:
+        ``weigh(r)`` gives, for the weighted residuals ``r`` (a block's, flat), the weights
+        of their curvature ``JᵀCJ`` and of their gradient ``Jᵀ(g r)``, and their costs.
+        Block by block as :meth:`factored`, never holding J; records the position MSE in
+        :attr:`evaluations` (:mod:`robokin.calibration.robust`)."""
+        P, N, K3 = len(v), len(self.data.q), 3 * self.data.points.shape[1]
+        block = self._rows_of(v, self._dh(v))
+        parts: dict[int, tuple[Array, Array, float, float]] = {}
+
         def run(a: int, b: int) -> None:
+            JTJ, JTr, cost, positions = np.zeros((P, P)), np.zeros(P), 0.0, 0.0
             for start in range(a, b, _BLOCK_SAMPLES):
                 stop = min(start + _BLOCK_SAMPLES, b)
                 A = block(start, stop)
-                out[start:stop] = A[:, P].reshape(stop - start, -1)
-                if keep is not None:
-                    A = A.reshape(stop - start, -1, P + 1)[keep[start:stop]].reshape(-1, P + 1)
-                blocks[start] = _r(A) if steps is None else r_factor(A, _CACHE_ROWS)
+                J, r = A[:, :P], A[:, P]
+                curvature, gradient, costs = weigh(r)
+                e = r.reshape(stop - start, -1)[:, :K3]
+                positions += float(np.einsum("ij,ij->", e, e))
+                cost += float(np.sum(costs))
+                JTr += J.T @ (gradient * r)
+                J *= np.sqrt(curvature)[:, None]
+                JTJ += J.T @ J
+            parts[a] = JTJ, JTr, cost, positions
 
-        in_slices(len(d.q), run)
-        return np.vstack([blocks[a] for a in sorted(blocks)])  # in order: deterministic
+        in_slices(N, run)
+        order = [parts[a] for a in sorted(parts)]  # in order: deterministic
+        self.evaluations.append(sum(p[3] for p in order) / self.w_pos**2 / (N * K3) * 3)
+        return Normal(np.sum([p[0] for p in order], axis=0), np.sum([p[1] for p in order], axis=0),
+                      sum(p[2] for p in order))  # fmt: skip  # a robust loss has no prior
 
     def _with_prior(self, R_aug: Array, v: Array) -> Array:
         return with_prior(R_aug, self.prior, v)

@@ -20,6 +20,7 @@ from robokin.calibration.options import CalibrationOptions
 from robokin.calibration.prior import prior_rows
 from robokin.calibration.problem import Start
 from robokin.calibration.residuals import FitData, Residuals, mse
+from robokin.calibration.robust import reweighted_fit
 from robokin.calibration.subset import is_large, subset_residuals
 from robokin.errors import CalibrationError
 from robokin.model.spatial import Array, BoolArray
@@ -69,6 +70,8 @@ def solve(
     from scipy import optimize
 
     def run(v_start: Array, scale: float) -> Any:  # scipy's OptimizeResult
+        if is_large(N):  # without the (m, p) Jacobian scipy holds
+            return _reweighted(res, v_start, loss, scale)
         with np.errstate(over="ignore", invalid="ignore"):
             try:
                 solution = optimize.least_squares(
@@ -94,6 +97,18 @@ def solve(
     sigma = _robust_sigma(r)
     inliers = np.sum(r**2, axis=1) <= _chi2_999(r.shape[1]) * sigma**2
     return solution, inliers, scale
+
+
+def _reweighted(res: Residuals, v0: Array, loss: str, scale: float) -> Solution:
+    """A large set's robust fit (:mod:`robokin.calibration.robust`), its iterates' MSE in
+    the history as scipy's Jacobians put them there."""
+    offset = len(res.evaluations)
+    solution = reweighted_fit(res, v0, loss, scale, STAT_TOL)
+    res.history.extend(res.evaluations[offset + k] for k in solution.accepted)
+    if not np.all(np.isfinite(solution.x)) or not np.isfinite(solution.ssr):
+        raise CalibrationError(f"the {loss} fit does not give finite numbers (check the"
+                               " measurements, or f_scale)", arguments=("f_scale",))  # fmt: skip
+    return solution
 
 
 TOL = 1e-12  # the solvers' ftol, xtol and gtol
