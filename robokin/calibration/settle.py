@@ -87,7 +87,8 @@ def _noise(fitted: Fit, options: CalibrationOptions, r: Array) -> tuple[float, f
         return fitted.sigma_pos, fitted.sigma_rot
     if options.sigma_pos:
         return options.sigma_pos, 1.0
-    used = r[fitted.inliers] / fitted.residuals.w_pos
+    kept = r if fitted.inliers.all() else r[fitted.inliers]  # (no copy of every row)
+    used = kept / fitted.residuals.w_pos
     dof = used.size - len(fitted.solution.x)
     return max(float(np.sqrt(np.einsum("ij,ij->", used, used) / dof)), 1e-12), 1.0
 
