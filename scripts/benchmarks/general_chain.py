@@ -125,11 +125,31 @@ def auto_races(files: Files, quick: bool) -> dict[str, Any]:
     return {"race": r, "children": children, "names": names, "n": n}
 
 
+def robust_run(files: Files, quick: bool) -> dict[str, Any]:
+    """``--loss huber`` on the table's file of the floor race (its N samples), once: a large
+    file's robust fit on the normal equations (robokin/calibration/robust.py)."""
+    n = 10**5 if quick else 10**6
+    folder = files.folder / "general-chain"
+    path = _simulate("ur5", n, folder / f"table-{n}.csv")
+    argv = _calibrate("ur5", path, ["dh,world,marker", "--loss", "huber"], folder / "huber")
+    wall, peak, _ = run_child(argv)
+    return {"n": n, "wall": wall, "peak": peak}
+
+
 def section_general_chain(rep: Report) -> None:
     floors = floor_races(rep.files, rep.quick)
     autos = auto_races(rep.files, rep.quick)
+    robust = robust_run(rep.files, rep.quick)
     _floor_goals(rep, floors)
     _auto_goals(rep, autos)
+    rep.goal(
+        f"`robokin calibrate ur5 BIG.csv --params dh,world,marker --loss huber`,"
+        f" {robust['n']:,} samples: peak memory ≤ 1 GiB",
+        mib(robust["peak"]),
+        robust["peak"] <= PEAK_GOAL,
+        "`wait4` rusage of the child, one run",
+        "the robust fit holds more than the least-squares one.",
+    )
     n = floors["n"]
     rep.md += [
         f"## General chains: `robokin calibrate` of the UR5's table and URDF at {n:,} samples,"
@@ -145,6 +165,12 @@ def section_general_chain(rep: Report) -> None:
         " scripts/benchmarks/floors.py).",
         "",
         *_floor_table(floors),
+        "",
+        f"The same file with `--loss huber` (one run): {fmt_time(robust['wall'])} in"
+        f" {mib(robust['peak'])}.  From 131 072 samples a robust loss is fitted on the normal"
+        " equations, one pass over the samples per step (robokin/calibration/robust.py);"
+        " scipy's `least_squares` with the dense Jacobian took 42 s in 5.2 GiB at 10⁶ samples"
+        " (measured once when the change was made).",
         "",
         "`--params auto` above 3000 training samples chooses on a seeded draw of whole poses"
         " (5 folds) and then fits the winner on every sample; *named* is that winner given by"
