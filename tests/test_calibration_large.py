@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 import robokin
+import robokin.kinematics.batch as batch
 from robokin.calibration import subset
 from robokin.calibration.result import CalibrationResult
 from robokin.calibration.simulation import perturb, perturb_placement, simulate
@@ -129,14 +130,31 @@ def test_a_large_before_goes_on_where_its_one_step_fails(monkeypatch: pytest.Mon
     assert large.mse_before == pytest.approx(whole.mse_before, rel=1e-9)
 
 
-@pytest.mark.parametrize("loss", ["huber", "soft_l1"])
+@pytest.mark.parametrize("loss, backend", [("huber", "numba"), ("soft_l1", "numba"),
+                                           ("huber", "numpy")])  # fmt: skip
 def test_a_large_robust_fit_reaches_scipys_optimum_without_its_jacobian(
-    monkeypatch: pytest.MonkeyPatch, loss: str
+    monkeypatch: pytest.MonkeyPatch, loss: str, backend: str
 ) -> None:
     """A robust loss on a large set: reweighted least squares on the normal equations
     (robokin.calibration.robust) instead of scipy's least_squares with the (m, p) Jacobian,
     at the same optimum, with the same scale, inliers and statistics.  Three in a hundred
-    samples are outliers (5 mm off), which a robust loss is for."""
+    samples are outliers (5 mm off), which a robust loss is for.  The statistics over the
+    inliers come from their Gram where the compiled step chain runs, else from the blocks'
+    QR factors."""
+    from robokin.calibration.residuals import Residuals
+
+    if backend == "numba" and not batch.numba_available():
+        pytest.skip("numba is not importable")  # (it is a dependency: a broken install)
+    monkeypatch.setenv("ROBOKIN_BACKEND", backend)
+    by_gram: list[bool] = []
+    kept_factor = Residuals._kept_factor
+
+    def spy(self: Residuals, v: np.ndarray, keep: np.ndarray) -> Any:
+        out = kept_factor(self, v, keep)
+        by_gram.append(out is not None)
+        return out
+
+    monkeypatch.setattr(Residuals, "_kept_factor", spy)
     table, m = _ur5_table(3000, setup=True)
     rng = np.random.default_rng(11)
     bad = rng.choice(m.n_samples, 90, replace=False)
@@ -155,6 +173,7 @@ def test_a_large_robust_fit_reaches_scipys_optimum_without_its_jacobian(
     assert large.outliers == whole.outliers and len(large.outliers) >= 80
     assert large.mse_after == pytest.approx(whole.mse_after, rel=1e-8)
     assert large.history[-1] == large.mse_after
+    assert by_gram and all(by_gram) if backend == "numba" else not any(by_gram)
 
 
 def test_the_subset_is_evenly_spread_over_every_sample() -> None:

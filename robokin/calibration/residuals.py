@@ -206,11 +206,13 @@ class Residuals:
         )
 
     def factored(
-        self, v: Array, keep: BoolArray | None = None, data_only: bool = False
+        self, v: Array, keep: BoolArray | None = None, data_only: bool = False, large: bool = False
     ) -> tuple[Array, Array]:
         """The weighted residuals ``(N, width)`` at ``v`` and the triangular factor
         ``(P + 1, P + 1)`` of ``A = [J | r]`` over the samples ``keep`` (a mask; None: all),
         with the prior's rows under it unless ``data_only`` (:func:`with_prior` adds them).
+        ``large``: a large set's (:mod:`robokin.calibration.subset`), whose factor over a
+        mask, too, comes from the Gram of the samples kept where it can.
 
         Block by block of samples (on :mod:`robokin.kinematics.batch`'s threads), each block's
         Jacobian reduced to its factor at once, so that the (m, P) Jacobian is never held: at 10⁶
@@ -231,6 +233,10 @@ class Residuals:
                 if self.w_pos == 1.0:
                     self._errors = (v.tobytes(), out)
                 return out, R_aug if data_only else self._with_prior(R_aug, v)
+        if keep is not None and large and fast is None:
+            kept = self._kept_factor(v, keep)
+            if kept is not None:
+                return kept[0], kept[1] if data_only else self._with_prior(kept[1], v)
         gram = None if fast is not None or keep is not None else self._gram(v)
         if gram is not None:  # the compiled step chain, as the DH kernels above
             R_aug = _gram_factor(gram[1])
@@ -243,6 +249,24 @@ class Residuals:
             self._errors = (v.tobytes(), out)
         R_aug = r_factor(stacked)
         return out, R_aug if data_only else self._with_prior(R_aug, v)
+
+    def _kept_factor(self, v: Array, keep: BoolArray) -> tuple[Array, Array] | None:
+        """:meth:`factored` over the samples ``keep`` from their Gram, by the compiled step
+        chain (positions alone; the joints' cos and sin of every sample taken, not
+        recomputed), with every sample's residuals; None where that chain does not run or the
+        Gram is too ill-conditioned for its factor."""
+        if not self._positions_only() or self._steps(v, True) is None:
+            return None
+        d = self.data
+        part = FitData(d.q[keep], d.points[keep], None)
+        part.memo.update({k: a[keep] for k, a in d.memo.items() if k.startswith("turns")})
+        sub = Residuals(self.model, part, self.w_pos, self.w_rot, general=self.general)
+        gram = sub._gram(v)
+        R_aug = None if gram is None else _gram_factor(gram[1])
+        if R_aug is None:
+            return None
+        positions, _ = self.raw(v)
+        return positions.reshape(len(d.q), -1) * self.w_pos, R_aug
 
     def _block_factors(
         self, v: Array, keep: BoolArray | None, fast: PointResiduals | None, out: Array

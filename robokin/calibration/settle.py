@@ -30,6 +30,7 @@ from robokin.calibration.residuals import FitData, Residuals, with_prior
 from robokin.calibration.solve import Fit, fit
 from robokin.calibration.start import nominal_tool, register_world
 from robokin.calibration.statistics import Statistics, statistics_of
+from robokin.calibration.subset import is_large
 from robokin.errors import CalibrationError, IdentifiabilityError
 from robokin.model.spatial import Array
 
@@ -58,7 +59,8 @@ def settle(problem: Problem, options: CalibrationOptions) -> tuple[Problem, Fit,
         fitted = fit(problem.model, problem.data, options, problem.start)
         res, v, inliers = fitted.residuals, fitted.solution.x, fitted.inliers
         # the data's factor judges what they resolve; the statistics' has the prior under it
-        r, R_data = res.factored(v, None if inliers.all() else inliers, data_only=True)
+        r, R_data = res.factored(v, None if inliers.all() else inliers, data_only=True,
+                                 large=is_large(len(inliers)))  # fmt: skip
         at_solution = (r, with_prior(R_data, res.prior, v))
         noise = noise or _noise(fitted, options, r)
         if attempt == _SETTLE_ROUNDS - 1:
@@ -102,6 +104,7 @@ def _weighted_factors(
     equations (unit weights)."""
     res, inliers, P = fitted.residuals, fitted.inliers, len(fitted.solution.x)
     keep = None if inliers.all() else inliers
+    large = is_large(len(inliers))
     weighted = Residuals(res.model, res.data, 1.0 / noise[0], 1.0 / noise[1])
     if res.data.rotations is None:  # one weight: the factors scale
         R_sol = R_solution[:P, :P] / (res.w_pos * noise[0])
@@ -110,8 +113,8 @@ def _weighted_factors(
     elif (res.w_pos, res.w_rot) == (1.0 / noise[0], 1.0 / noise[1]):
         R_sol = R_solution[:P, :P]
     else:
-        R_sol = weighted.factored(fitted.solution.x, keep)[1][:P, :P]
-    return weighted.factored(problem.model.start(), keep)[1][:P, :P], R_sol
+        R_sol = weighted.factored(fitted.solution.x, keep, large=large)[1][:P, :P]
+    return weighted.factored(problem.model.start(), keep, large=large)[1][:P, :P], R_sol
 
 
 def judge(

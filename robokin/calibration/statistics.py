@@ -19,6 +19,7 @@ from robokin.calibration.identifiability import (
 from robokin.calibration.quantiles import t_quantile
 from robokin.calibration.residuals import FitData, Residuals
 from robokin.calibration.solve import Fit
+from robokin.calibration.subset import is_large
 from robokin.errors import IdentifiabilityError
 from robokin.model.spatial import Array, BoolArray, IntArray
 
@@ -51,7 +52,8 @@ def statistics_of(
     None (see :func:`_covariance`); ``factored``: :meth:`Residuals.factored` at the solution
     (over the inliers), if at hand."""
     res, v, inliers = fitted.residuals, fitted.solution.x, fitted.inliers
-    r, R_aug = factored or res.factored(v, None if inliers.all() else inliers)
+    r, R_aug = factored or res.factored(v, None if inliers.all() else inliers,
+                                        large=is_large(len(inliers)))  # fmt: skip
     P = len(v)
     if not inliers.all():
         r = r[inliers]
