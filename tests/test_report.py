@@ -76,3 +76,18 @@ def test_error_lengths_are_numpys_norms_to_the_bit() -> None:
     for scale in (1e-9, 1e-3, 1.0, 1e3):
         vectors = rng.normal(size=(5000, 3)) * scale
         assert np.array_equal(_lengths(vectors), np.linalg.norm(vectors, axis=1))
+
+
+def test_the_histograms_counts_are_numpys_for_its_edges() -> None:
+    """Counted by bin arithmetic, the plot's histogram is np.histogram's with the edges given,
+    values on the edges (the last one inclusive) and beyond them included."""
+    from robokin.calibration.report.files import histogram_counts
+
+    rng = np.random.default_rng(11)
+    for top in (1e-9, 0.37, 2.5, 1e4):
+        edges = np.linspace(0.0, top, 50)
+        values = np.concatenate([rng.exponential(top / 3, 20_000), edges, edges[-1:] * 1.5,
+                                 np.nextafter(edges, np.inf), np.nextafter(edges, -np.inf)])  # fmt: skip
+        counts = histogram_counts(values, edges)
+        np.testing.assert_array_equal(counts, np.histogram(values, bins=edges)[0])
+        assert counts.sum() == np.sum((values >= 0) & (values <= top))  # nothing outside

@@ -14,6 +14,8 @@ seeded random subset of that many (every sample of smaller files).
 
 from __future__ import annotations
 
+import sys
+import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +33,24 @@ from robokin.urdf.check import pinocchio_model
 TOLERANCE = 1e-9  # [m] the largest difference a written file may show
 SUBSET = 2000  # samples checked per file of samples, at most
 _RANDOM_POSES = 200  # poses checked when no samples are given
+
+
+def import_ahead() -> None:
+    """Starts importing Pinocchio, which reads every written URDF back, on a background
+    thread: a command that will write one calls this before its long stages (reading the
+    measurements, the fit), whose numpy and polars work releases the GIL, so the import
+    (some 60 ms, most of it loading its libraries) runs beside them instead of after; the
+    read-back's own import then finds it done, or waits for it (Python's import lock)."""
+    if "pinocchio" not in sys.modules:
+        threading.Thread(target=_import_pinocchio, name="robokin-pinocchio-import",
+                         daemon=True).start()  # fmt: skip
+
+
+def _import_pinocchio() -> None:
+    try:
+        import pinocchio  # noqa: F401
+    except Exception:  # the read-back imports it again, and reports what fails
+        pass
 
 
 @dataclass(frozen=True)

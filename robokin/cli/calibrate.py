@@ -152,12 +152,14 @@ def run_calibrate(args: argparse.Namespace) -> int:
 
 
 def _run_calibrate(args: argparse.Namespace) -> int:
+    from robokin.calibration.readback import import_ahead
     from robokin.calibration.report.files import write_outputs
     from robokin.errors import RobokinError
     from robokin.io.measurements import outside_limits, read_measurements
     from robokin.io.provenance import hash_ahead
 
     hash_ahead([args.csv, args.validate])  # calibration.json's digests, while the fit runs
+    import_ahead()  # Pinocchio, which reads the written URDF back, beside the read and the fit
     table = load_model(args)
     preload_for(args.csv, table.n)  # numba's load, if the fit will want it, beside the read
     units = {"units": args.units, "angles": args.angles}

@@ -93,6 +93,14 @@ def _percentile(values: Array, q: float) -> float:
     return float(part[below] + (part[above] - part[below]) * (rank - below))
 
 
+def histogram_counts(values: Array, edges: Array) -> Array:
+    """``np.histogram(values, bins=edges)[0]`` for the equal bins ``np.linspace`` makes
+    from ``edges[0]`` to ``edges[-1]``: given as a count and a range, numpy computes each
+    value's bin and corrects it against the same edges, where given the edges it sorts the
+    values (the same counts; 10⁶ errors in a few ms instead of some 15)."""
+    return np.histogram(values, bins=len(edges) - 1, range=(edges[0], edges[-1]))[0]
+
+
 def plot_png(result: CalibrationResult) -> bytes:
     """RMS 3-D error per function evaluation (log scale), and the 3-D errors before and
     after, in the unit of the data's size (see :func:`plot_data`).
@@ -113,7 +121,7 @@ def plot_png(result: CalibrationResult) -> bytes:
     chart.finish_axes(axes, title, "function evaluation", f"RMS 3-D error [{unit}], log scale")
 
     bins = data.bins
-    counts = [np.histogram(e, bins=bins)[0] for e in (data.before, data.after)]
+    counts = [histogram_counts(e, bins) for e in (data.before, data.after)]
     axes = chart.axes((690, 40, 1195, 400), bins, [0, max(c.max() for c in counts)])
     axes.ylim = (0.0, axes.ylim[1])  # counts start at zero
     rms = [np.sqrt(np.mean(e**2)) for e in (data.before, data.after)]
