@@ -242,15 +242,12 @@ def _polars(data: bytes, start: int, end: int, n: int, width: int,
         return None
     if frame.height != n or frame.null_count().sum_horizontal().item() != 0:
         return None
-    values = np.empty((n, len(used)))  # numpy's memory: polars' allocator keeps what it frees
-    columns = [frame.to_series(k).to_numpy() for k in range(len(used))]
-    for a in range(0, n, _ROWS):  # by blocks of rows: each block's columns stay in cache
-        for k, column in enumerate(columns):
-            values[a : a + _ROWS, k] = column[a : a + _ROWS]
+    # one C-ordered array in numpy's memory (polars' allocator keeps what it frees), filled
+    # by polars from its columns in one call
+    values = frame.to_numpy(order="c")
+    if values.shape != (n, len(used)) or values.dtype != np.float64:
+        return None
     return values
-
-
-_ROWS = 16384  # rows of a block copied from polars' columns
 
 
 # The information separators, which numpy's loadtxt takes for white space around a number
