@@ -225,7 +225,9 @@ def _urdf_tips(text: str, arm: Table | UrdfArm, q: Array) -> Array:
         )
     # links: a joint may share a link's name
     base_id, tip_id = model.getFrameId(base, pin.BODY), model.getFrameId(tip, pin.BODY)
-    followers = _followers(text, model, ids)
+    # a table's URDF has no mimic joints (robokin.urdf.write writes none): every joint in
+    # it is one of ``ids``, and a stray one would fail the count above
+    followers = _followers(text, model, ids) if isinstance(arm, UrdfArm) else {}
     out = np.empty((len(q), 4, 4))
     x = pin.neutral(model)
     for n, values in enumerate(q):

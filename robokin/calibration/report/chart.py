@@ -127,8 +127,9 @@ class Chart:
 
     def __init__(self, width: int, height: int) -> None:
         self.size = (width, height)
-        self.image = Image.new("RGBA", (SCALE * width, SCALE * height), (255, 255, 255, 255))
-        self.draw = ImageDraw.Draw(self.image)
+        self.image = Image.new("RGB", (SCALE * width, SCALE * height), (255, 255, 255))
+        # an opaque image; a colour with alpha is blended into it where it is drawn
+        self.draw = ImageDraw.Draw(self.image, "RGBA")
 
     def text(self, xy: tuple[float, float], text: str, size: int = 13, anchor: str = "mm",
              colour: Colour = (0, 0, 0), rotate: bool = False) -> None:  # fmt: skip
@@ -142,7 +143,8 @@ class Chart:
         label = Image.new("RGBA", (int(right) + 2, int(bottom) + 2), (255, 255, 255, 0))
         ImageDraw.Draw(label).text((0, 0), text, fill=colour, font=font, anchor="lt")
         label = label.rotate(90, expand=True)
-        self.image.alpha_composite(label, (int(x - label.width / 2), int(y - label.height / 2)))
+        at = (int(x - label.width / 2), int(y - label.height / 2))
+        self.image.paste(label, at, label)  # blended by the label's own alpha
 
     def axes(self, box: tuple[int, int, int, int], x: Values, y: Values,
              integer_x: bool = False, log_y: bool = False) -> Axes:  # fmt: skip
@@ -232,22 +234,13 @@ class Chart:
 
     def steps(self, axes: Axes, edges: Values, counts: Values, colour: Colour,
               alpha: float) -> None:  # fmt: skip
-        """A histogram as one filled outline of translucent ``colour``."""
+        """A histogram as one filled outline of translucent ``colour``, blended into the
+        image where it is drawn."""
         outline = [axes.point(edges[0], 0.0)]
         for k, count in enumerate(counts):
             outline += [axes.point(edges[k], count), axes.point(edges[k + 1], count)]
         outline.append(axes.point(edges[-1], 0.0))
-        # a translucent layer over the outline's box only (a whole-image one costs more)
-        xs, ys = [p[0] for p in outline], [p[1] for p in outline]
-        x0, y0 = max(0, math.floor(min(xs)) - 1), max(0, math.floor(min(ys)) - 1)
-        x1 = min(self.image.width, math.ceil(max(xs)) + 2)
-        y1 = min(self.image.height, math.ceil(max(ys)) + 2)
-        if x1 <= x0 or y1 <= y0:
-            return
-        layer = Image.new("RGBA", (x1 - x0, y1 - y0), (255, 255, 255, 0))
-        ImageDraw.Draw(layer).polygon([(x - x0, y - y0) for x, y in outline],
-                                      fill=(*colour, round(255 * alpha)))  # fmt: skip
-        self.image.alpha_composite(layer, (x0, y0))
+        self.draw.polygon(outline, fill=(*colour, round(255 * alpha)))
 
     def legend(self, axes: Axes, entries: Sequence[tuple[str, Colour, float]]) -> None:
         """Patches and labels in the top right corner of ``axes``."""
@@ -267,7 +260,7 @@ class Chart:
 
     def png(self) -> bytes:
         """The chart at its final size, as PNG bytes."""
-        final = self.image.reduce(SCALE).convert("RGB")  # a box filter: SCALE² pixels each
+        final = self.image.reduce(SCALE)  # a box filter: SCALE² pixels each
         buffer = io.BytesIO()
         buffer.name = "chart.png"  # by its name Pillow loads its PNG writer alone; format=
         final.save(buffer, compress_level=1)  # would load five (BMP, GIF, JPEG, PPM, PNG)
