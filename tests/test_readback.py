@@ -111,3 +111,25 @@ def test_the_model_is_first_held_to_the_fits_own_predictions() -> None:
     sample = rows[7] + 100
     assert message.startswith(f"internal error: the calibrated model predicts sample {sample} ")
     assert message.endswith(" m away from the fit; please report")
+
+
+def test_pinocchio_is_imported_ahead_on_a_thread_of_its_own() -> None:
+    """A fresh process that calls import_ahead has Pinocchio imported by that thread (not
+    by its own code), and a second call starts nothing once it is there."""
+    import subprocess
+    import sys
+
+    probe = (
+        "import sys, threading\n"
+        "from robokin.calibration.readback import import_ahead\n"
+        "assert 'pinocchio' not in sys.modules\n"
+        "import_ahead()\n"
+        "loaders = [t for t in threading.enumerate() if t.name == 'robokin-pinocchio-import']\n"
+        "[t.join() for t in loaders]\n"
+        "import_ahead()\n"
+        "again = [t for t in threading.enumerate() if t.name == 'robokin-pinocchio-import']\n"
+        "print(len(loaders), 'pinocchio' in sys.modules, len(again))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          check=True, timeout=120)  # fmt: skip
+    assert done.stdout.split() == ["1", "True", "0"]

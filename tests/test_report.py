@@ -86,8 +86,8 @@ def test_the_histograms_counts_are_numpys_for_its_edges() -> None:
     rng = np.random.default_rng(11)
     for top in (1e-9, 0.37, 2.5, 1e4):
         edges = np.linspace(0.0, top, 50)
-        values = np.concatenate([rng.exponential(top / 3, 20_000), edges, edges[-1:] * 1.5,
-                                 np.nextafter(edges, np.inf), np.nextafter(edges, -np.inf)])  # fmt: skip
+        near = [np.nextafter(edges, np.inf), np.nextafter(edges, -np.inf)]
+        values = np.concatenate([rng.exponential(top / 3, 20_000), edges, edges[-1:] * 1.5, *near])
         counts = histogram_counts(values, edges)
         np.testing.assert_array_equal(counts, np.histogram(values, bins=edges)[0])
         assert counts.sum() == np.sum((values >= 0) & (values <= top))  # nothing outside

@@ -14,6 +14,7 @@ seeded random subset of that many (every sample of smaller files).
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import threading
 from collections.abc import Mapping, Sequence
@@ -47,10 +48,9 @@ def import_ahead() -> None:
 
 
 def _import_pinocchio() -> None:
-    try:
+    # a failure is the read-back's to report: it imports Pinocchio again
+    with contextlib.suppress(Exception):
         import pinocchio  # noqa: F401
-    except Exception:  # the read-back imports it again, and reports what fails
-        pass
 
 
 @dataclass(frozen=True)

@@ -49,12 +49,23 @@ def reading(files: Files, quick: bool) -> dict[int, Race]:
             {
                 "read_measurements": lambda p=path: robokin.read_measurements(p, table),
                 "read_measurements, loadtxt parser": with_loadtxt(path),
+                "np.fromstring of the body (no checks)": lambda p=path: _fromstring(p),
                 "csv.reader (reference)": lambda p=path: REFERENCE.read_csv(p),
             },
             3 if quick or n > 10**5 else 5,
             budget=15.0,
         )
     return out
+
+
+def _fromstring(path: Path) -> object:
+    """The numbers of a file's body by numpy's C text parser alone, its line ends made
+    commas: no checks of any kind, the floor of a numpy-only reader (each cell costs a call
+    of Python's correctly rounded string-to-double, as in ``loadtxt``)."""
+    import numpy as np
+
+    data = path.read_bytes().rstrip(b"\n")
+    return np.fromstring(data[data.index(b"\n") + 1 :].replace(b"\n", b","), sep=",")
 
 
 def section_read(rep: Report) -> None:
@@ -66,7 +77,10 @@ def section_read(rep: Report) -> None:
         "In this process: `robokin.read_measurements(path, table)` (validated, line-numbered"
         " errors) as it runs (its fast path parses a body from 8 MiB with polars, a smaller"
         " one with numpy's `loadtxt`; robokin/io/csv_block.py), the same with `loadtxt` for"
-        " every size, and the reference script's `csv.reader` loop into a float32 array."
+        " every size, numpy's `fromstring` of the body with its line ends made commas (no"
+        " checks: what a numpy-only reader could not beat, each cell a call of Python's"
+        " correctly rounded string-to-double as in `loadtxt`), and the reference script's"
+        " `csv.reader` loop into a float32 array."
         f"  Importing polars in a fresh process takes {fmt_time(polars_import)} more, paid by"
         " the first large file.  Load average " + load_average() + ".",
         "",

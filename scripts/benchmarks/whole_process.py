@@ -61,10 +61,19 @@ result = calibration.calibrate(table, m)
 marks.append(("fit, identifiability, statistics", time.perf_counter()))
 report.plot_png(result)
 marks.append(("draw the PNG (with its imports)", time.perf_counter()))
+from robokin.calibration.report.html import report_html
+report_html(result)
+marks.append(("calibration.html", time.perf_counter()))
+from pathlib import Path
 from robokin.io.files import json_text
 from robokin.urdf.write import to_urdf
-report.dump_table(result.table, "comment"); to_urdf(result.table); json_text(result.to_dict())
+toml, urdf = report.dump_table(result.table, "comment"), to_urdf(result.table)
+json_text(result.to_dict())
 marks.append(("TOML, URDF, JSON", time.perf_counter()))
+from robokin.calibration.readback import check_files, fitted
+expected = fitted(result.table, result.frames, [m], result.residuals_after)
+check_files([(Path("arm.toml"), toml), (Path("arm.urdf"), urdf)], result.table, expected)
+marks.append(("read back the TOML and URDF (Pinocchio's import included)", time.perf_counter()))
 print(json.dumps([(name, t - marks[i][1]) for i, (name, t) in enumerate(marks[1:])]))
 """
 
@@ -134,8 +143,9 @@ def section_whole_process(rep: Report) -> None:
         "## Whole processes: `robokin calibrate` against the reference study's script",
         "",
         "*robokin calibrate* is `robokin calibrate anthropomorphic FILE.csv --out-dir DIR` (read,"
-        " fit with identifiability and statistics, then the calibrated TOML and URDF,"
-        " `calibration.json` and `calibration.png`); *reference script* is"
+        " fit with identifiability and statistics, then the calibrated TOML and URDF, read"
+        " back by robokin's loader and Pinocchio, `calibration.png`, `calibration.html` and"
+        " `calibration.json`); *reference script* is"
         " [`scripts/reference_study.py`](../scripts/reference_study.py), the reference study's"
         " method as its script did it: the CSV read row by row with `csv.reader`, a float32"
         " basis linear in l1, l2, l3, `scipy.optimize.fmin(ftol=1e-9)`, no files and no plot."
@@ -194,9 +204,10 @@ def _stage_lines(result: dict[int, Any]) -> list[str]:
         "",
         "### Where `robokin calibrate`'s time goes",
         "",
-        "A child process doing what the command does, stage by stage (`robokin.cli` itself"
-        " adds argument parsing and the atomic writes); medians of three runs below 10⁶"
-        " samples, one at 10⁶.",
+        "A child process doing what the command does, stage by stage, one after the other"
+        " (`robokin.cli` itself adds argument parsing and the atomic writes, and imports"
+        " Pinocchio on a background thread beside the read and the fit); medians of three"
+        " runs below 10⁶ samples, one at 10⁶.",
         "",
     ]
     staged = {n: e["stages"] for n, e in result.items() if e["stages"]}
@@ -236,9 +247,9 @@ def _goals(rep: Report, result: dict[int, Any]) -> None:
         why += " (stage table above)."
         if n == 500:
             rep.goal(
-                "`robokin calibrate`, 500 samples: ≤ 1.5× the reference script's time",
+                "`robokin calibrate`, 500 samples: ≤ 1× the reference script's time",
                 f"{fmt_ratio(slower)} its time",
-                slower is not None and slower <= 1.5,
+                slower is not None and slower <= 1.0,
                 how,
                 why,
             )
