@@ -613,3 +613,28 @@ def test_rows_of_another_width_are_what_the_validating_reader_says(
             _assert_identical(fast, slow)
     if slow is None:
         assert slow_error is not None and f"{path}:" in slow_error  # located
+
+
+def test_polars_is_imported_ahead_only_for_a_file_it_will_parse() -> None:
+    """In a fresh process, a size below POLARS_FROM starts nothing; from it, one thread
+    imports polars (once: a second call starts no other)."""
+    import subprocess
+
+    pytest.importorskip("polars")
+    probe = (
+        "import sys, threading\n"
+        "from robokin.io import csv_block\n"
+        "def loaders():\n"
+        "    return [t for t in threading.enumerate() if t.name == 'robokin-polars-import']\n"
+        "csv_block.polars_ahead(csv_block.POLARS_FROM - 1)\n"
+        "small = len(loaders())\n"
+        "csv_block.polars_ahead(csv_block.POLARS_FROM)\n"
+        "started = loaders()\n"
+        "csv_block.polars_ahead(csv_block.POLARS_FROM)\n"
+        "again = len(loaders())\n"
+        "[t.join() for t in started]\n"
+        "print(small, len(started), again <= 1, 'polars' in sys.modules)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          check=True, timeout=120)  # fmt: skip
+    assert done.stdout.split() == ["0", "1", "True", "True"]

@@ -25,10 +25,12 @@ the bytes in C (``find``, numpy's compare and count in chunks): a few per cent o
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
 import sys
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -213,6 +215,27 @@ def _longer_line(data: bytes, start: int, end: int, limit: int) -> bool:
             return True
         pos = newline + 1
     return False
+
+
+def polars_ahead(size: int) -> None:
+    """Starts importing polars on a background thread when a file of ``size`` bytes will be
+    parsed by it (and it is not imported yet): the import (about 0.1 s of Python) then runs
+    while the file is read and checked, which release the GIL, instead of after; the
+    parse's own import finds it done, or waits for it (Python's import lock)."""
+    global _polars_loader
+    if size >= POLARS_FROM and "polars" not in sys.modules and _polars_loader is None:
+        _polars_loader = threading.Thread(target=_import_polars, name="robokin-polars-import",
+                                          daemon=True)  # fmt: skip
+        _polars_loader.start()
+
+
+_polars_loader: threading.Thread | None = None
+
+
+def _import_polars() -> None:
+    # a failure is the parse's to see: it imports polars again
+    with contextlib.suppress(Exception):
+        import polars  # noqa: F401
 
 
 def _use_polars(size: int) -> bool:

@@ -10,10 +10,12 @@ the validating reader, which names the line it is on.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import logging
 import math
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -23,7 +25,7 @@ import numpy as np
 from robokin.errors import MeasurementError, RobokinError
 from robokin.io.columns import RPY as _RPY  # the name the CSV writer below uses
 from robokin.io.columns import Layout, layout_of
-from robokin.io.csv_block import header_of, numeric_block, ragged_row
+from robokin.io.csv_block import header_of, numeric_block, polars_ahead, ragged_row
 from robokin.io.files import MiB, atomic_write, not_utf8, read_input
 from robokin.model.dh import Table
 from robokin.model.spatial import Array, IntArray, matrices_to_rpy, rpy_to_matrices
@@ -121,6 +123,8 @@ def read_csv_bytes(path: str | Path, error_class: type[RobokinError] = Measureme
     byte-order mark is dropped), lines ended by LF, CR LF or CR, given back ended by LF;
     raises ``error_class``."""
     file = str(path)
+    with contextlib.suppress(OSError, ValueError):  # read_input names any problem
+        polars_ahead(os.stat(file).st_size)  # its import beside the read, for a large file
     raw = read_input(path, limit=CSV_LIMIT, error_class=error_class)
     if b"\0" in raw:
         raise error_class("not a text file (it holds binary data)", file=file)
