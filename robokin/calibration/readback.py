@@ -86,13 +86,12 @@ def _subset(m: Measurements, seed: int) -> tuple[IntArray, list[str]]:
     rows = np.arange(m.n_samples)
     if m.n_samples > SUBSET:
         rows = np.sort(np.random.default_rng(seed).choice(m.n_samples, SUBSET, replace=False))
-    labels = []
-    for r in rows:
-        where = [m.source] if m.source else []
-        if m.lines is not None:
-            where.append(f"line {int(m.lines[r])}")
-        labels.append(f"{int(m.index[r])}" + (f" ({' '.join(where)})" if where else ""))
-    return rows, labels
+    index = m.index[rows].tolist()  # Python ints, one conversion for all the rows
+    if m.lines is not None:
+        place = f"{m.source} line " if m.source else "line "
+        return rows, [f"{i} ({place}{line})" for i, line in zip(index, m.lines[rows].tolist(),
+                                                               strict=True)]  # fmt: skip
+    return rows, [f"{i} ({m.source})" if m.source else f"{i}" for i in index]
 
 
 def fitted(
