@@ -54,6 +54,27 @@ def test_columns_are_found_by_name_in_any_order(tmp_path: Path) -> None:
     assert m.index.tolist() == [5]
 
 
+def test_joint_and_marker_columns_are_contiguous_copies_in_either_layout(tmp_path: Path) -> None:
+    """Consecutive columns (copied as a slice) and scattered ones (copied by index) read to
+    the same values, each a C-ordered array of its own, in metres and radians."""
+    table = robokin.load_table("anthropomorphic")
+    rows = [(k, 0.1 * k, 0.2, 30.0 + k, 1.5, -2.0 * k, 3.0) for k in range(4)]
+    plain, mixed = tmp_path / "plain.csv", tmp_path / "mixed.csv"
+    plain.write_text(
+        "index,q1,q2,q3,x,y,z\n" + "".join(",".join(map(repr, r)) + "\n" for r in rows)
+    )
+    mixed.write_text("z,q2,x,index,q1,y,q3\n" + "".join(
+        ",".join(repr(r[k]) for k in (6, 2, 4, 0, 1, 5, 3)) + "\n" for r in rows))  # fmt: skip
+    a, b = (read_measurements(p, table, units="mm", angles="deg") for p in (plain, mixed))
+    for m in (a, b):
+        for values in (m.q, m.x):
+            assert values.flags.c_contiguous and values.flags.owndata
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.q[:, 2], np.radians([30.0, 31.0, 32.0, 33.0]))
+    np.testing.assert_array_equal(a.x[:, 0], np.full(4, 1.5e-3))
+
+
 def test_pandas_style_empty_index_name_is_accepted(tmp_path: Path) -> None:
     path = tmp_path / "m.csv"
     path.write_text(",q1,q2,q3,x,y,z\n" + GOOD_ROW)

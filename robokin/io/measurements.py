@@ -16,6 +16,7 @@ import io
 import logging
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -309,15 +310,25 @@ def _assemble(
 ) -> Measurements:
     N = values.shape[0]
     index = values[:, layout.index].astype(int) if layout.index is not None else np.arange(N)
-    q = np.take(values, layout.q, axis=1)  # a C-ordered copy, scaled in place
+    q = _columns(values, layout.q)  # a C-ordered copy, scaled in place
     revolute = np.array([j.type == "revolute" for j in table.joints])
     q *= np.where(revolute, ANGLES[angles], UNITS[units])
-    x = np.take(values, layout.x, axis=1)
+    x = _columns(values, layout.x)
     x *= UNITS[units]
     rotations = None
     if layout.rpy is not None:
         rotations = rpy_to_matrices(values[:, layout.rpy] * ANGLES[angles])
     return Measurements(index, q, x, file, rotations, units=units, angles=angles)
+
+
+def _columns(values: Array, columns: Sequence[int]) -> Array:
+    """``values[:, columns]`` as a C-ordered copy: for consecutive columns (the usual layout)
+    the copy of a slice, which moves whole rows' runs, where ``np.take`` copies element by
+    element (about 3× slower on 10⁶ rows)."""
+    k = list(columns)
+    if k and k == list(range(k[0], k[0] + len(k))):
+        return values[:, k[0] : k[0] + len(k)].copy()
+    return np.take(values, k, axis=1)
 
 
 def outside_limits(m: Measurements, table: Table | UrdfArm) -> str | None:
