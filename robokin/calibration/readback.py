@@ -40,7 +40,7 @@ def import_ahead() -> None:
     """Starts importing Pinocchio, which reads every written URDF back, on a background
     thread: a command that will write one calls this before its long stages (reading the
     measurements, the fit), whose numpy and polars work releases the GIL, so the import
-    (some 60 ms, most of it loading its libraries) runs beside them instead of after; the
+    (most of it loading its libraries) runs beside them instead of after; the
     read-back's own import then finds it done, or waits for it (Python's import lock)."""
     if "pinocchio" not in sys.modules:
         threading.Thread(target=_import_pinocchio, name="robokin-pinocchio-import",

@@ -219,7 +219,7 @@ def _longer_line(data: bytes, start: int, end: int, limit: int) -> bool:
 
 def polars_ahead(size: int) -> None:
     """Starts importing polars on a background thread when a file of ``size`` bytes will be
-    parsed by it (and it is not imported yet): the import (about 0.1 s of Python) then runs
+    parsed by it (and it is not imported yet): the import (mostly Python) then runs
     while the file is read and checked, which release the GIL, instead of after; the
     parse's own import finds it done, or waits for it (Python's import lock)."""
     global _polars_loader

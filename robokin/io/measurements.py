@@ -323,8 +323,8 @@ def _assemble(
 
 def _columns(values: Array, columns: Sequence[int]) -> Array:
     """``values[:, columns]`` as a C-ordered copy: for consecutive columns (the usual layout)
-    the copy of a slice, which moves whole rows' runs, where ``np.take`` copies element by
-    element (about 3× slower on 10⁶ rows)."""
+    the copy of a slice, which moves whole runs of each row, where ``np.take`` copies element
+    by element."""
     k = list(columns)
     if k and k == list(range(k[0], k[0] + len(k))):
         return values[:, k[0] : k[0] + len(k)].copy()

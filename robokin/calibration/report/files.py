@@ -97,7 +97,7 @@ def histogram_counts(values: Array, edges: Array) -> Array:
     """``np.histogram(values, bins=edges)[0]`` for the equal bins ``np.linspace`` makes
     from ``edges[0]`` to ``edges[-1]``: given as a count and a range, numpy computes each
     value's bin and corrects it against the same edges, where given the edges it sorts the
-    values (the same counts; 10⁶ errors in a few ms instead of some 15)."""
+    values (the same counts, in a fraction of the time)."""
     return np.histogram(values, bins=len(edges) - 1, range=(edges[0], edges[-1]))[0]
 
 
