@@ -38,10 +38,11 @@ _RANDOM_POSES = 200  # poses checked when no samples are given
 
 def import_ahead() -> None:
     """Starts importing Pinocchio, which reads every written URDF back, on a background
-    thread: a command that will write one calls this before its long stages (reading the
-    measurements, the fit), whose numpy and polars work releases the GIL, so the import
-    (most of it loading its libraries) runs beside them instead of after; the
-    read-back's own import then finds it done, or waits for it (Python's import lock)."""
+    thread: a command that will write one calls this before its long stage (the fit, once
+    its input has been read: a bad file's error does not wait for the import), whose array
+    work releases the GIL, so the import (most of it loading its libraries) runs beside it
+    instead of after; the read-back's own import then finds it done, or waits for it
+    (Python's import lock)."""
     if "pinocchio" not in sys.modules:
         threading.Thread(target=_import_pinocchio, name="robokin-pinocchio-import",
                          daemon=True).start()  # fmt: skip

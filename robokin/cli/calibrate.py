@@ -152,20 +152,21 @@ def run_calibrate(args: argparse.Namespace) -> int:
 
 
 def _run_calibrate(args: argparse.Namespace) -> int:
-    from robokin.calibration.readback import import_ahead
     from robokin.calibration.report.files import write_outputs
     from robokin.errors import RobokinError
     from robokin.io.measurements import outside_limits, read_measurements
     from robokin.io.provenance import hash_ahead
 
     hash_ahead([args.csv, args.validate])  # calibration.json's digests, while the fit runs
-    import_ahead()  # Pinocchio, which reads the written URDF back, beside the read and the fit
     table = load_model(args)
     preload_for(args.csv, table.n)  # numba's load, if the fit will want it, beside the read
     units = {"units": args.units, "angles": args.angles}
     same = {"allow_duplicate_markers": args.allow_duplicate_markers}
     measurements = read_measurements(args.csv, table, **units, **same)
     validate = read_measurements(args.validate, table, **units, **same) if args.validate else None
+    from robokin.calibration.readback import import_ahead
+
+    import_ahead()  # Pinocchio, which reads the written URDF back, beside the fit
     warnings = [f"{m.source}: {w}" for m in (measurements, validate)
                 if m is not None and (w := outside_limits(m, table))]  # fmt: skip
     try:

@@ -206,7 +206,7 @@ def _stage_lines(result: dict[int, Any]) -> list[str]:
         "",
         "A child process doing what the command does, stage by stage, one after the other"
         " (`robokin.cli` itself adds argument parsing and the atomic writes, and imports"
-        " Pinocchio on a background thread beside the read and the fit); medians of three"
+        " Pinocchio on a background thread beside the fit); medians of three"
         " runs below 10⁶ samples, one at 10⁶.",
         "",
     ]
