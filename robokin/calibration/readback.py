@@ -14,6 +14,9 @@ seeded random subset of that many (every sample of smaller files).
 
 from __future__ import annotations
 
+import contextlib
+import sys
+import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +34,24 @@ from robokin.urdf.check import pinocchio_model
 TOLERANCE = 1e-9  # [m] the largest difference a written file may show
 SUBSET = 2000  # samples checked per file of samples, at most
 _RANDOM_POSES = 200  # poses checked when no samples are given
+
+
+def import_ahead() -> None:
+    """Starts importing Pinocchio, which reads every written URDF back, on a background
+    thread: a command that will write one calls this before its long stage (the fit, once
+    its input has been read: a bad file's error does not wait for the import), whose array
+    work releases the GIL, so the import (most of it loading its libraries) runs beside it
+    instead of after; the read-back's own import then finds it done, or waits for it
+    (Python's import lock)."""
+    if "pinocchio" not in sys.modules:
+        threading.Thread(target=_import_pinocchio, name="robokin-pinocchio-import",
+                         daemon=True).start()  # fmt: skip
+
+
+def _import_pinocchio() -> None:
+    # a failure is the read-back's to report: it imports Pinocchio again
+    with contextlib.suppress(Exception):
+        import pinocchio  # noqa: F401
 
 
 @dataclass(frozen=True)
@@ -66,13 +87,12 @@ def _subset(m: Measurements, seed: int) -> tuple[IntArray, list[str]]:
     rows = np.arange(m.n_samples)
     if m.n_samples > SUBSET:
         rows = np.sort(np.random.default_rng(seed).choice(m.n_samples, SUBSET, replace=False))
-    labels = []
-    for r in rows:
-        where = [m.source] if m.source else []
-        if m.lines is not None:
-            where.append(f"line {int(m.lines[r])}")
-        labels.append(f"{int(m.index[r])}" + (f" ({' '.join(where)})" if where else ""))
-    return rows, labels
+    index = m.index[rows].tolist()  # Python ints, one conversion for all the rows
+    if m.lines is not None:
+        place = f"{m.source} line " if m.source else "line "
+        return rows, [f"{i} ({place}{line})" for i, line in zip(index, m.lines[rows].tolist(),
+                                                               strict=True)]  # fmt: skip
+    return rows, [f"{i} ({m.source})" if m.source else f"{i}" for i in index]
 
 
 def fitted(
@@ -205,7 +225,9 @@ def _urdf_tips(text: str, arm: Table | UrdfArm, q: Array) -> Array:
         )
     # links: a joint may share a link's name
     base_id, tip_id = model.getFrameId(base, pin.BODY), model.getFrameId(tip, pin.BODY)
-    followers = _followers(text, model, ids)
+    # a table's URDF has no mimic joints (robokin.urdf.write writes none): every joint in
+    # it is one of ``ids``, and a stray one would fail the count above
+    followers = _followers(text, model, ids) if isinstance(arm, UrdfArm) else {}
     out = np.empty((len(q), 4, 4))
     x = pin.neutral(model)
     for n, values in enumerate(q):

@@ -168,6 +168,9 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     same = {"allow_duplicate_markers": args.allow_duplicate_markers}
     measurements = read_measurements(args.csv, table, **units, **same)
     validate = read_measurements(args.validate, table, **units, **same) if args.validate else None
+    from robokin.calibration.readback import import_ahead
+
+    import_ahead()  # Pinocchio, which reads the written URDF back, beside the fit
     warnings = [f"{m.source}: {w}" for m in (measurements, validate)
                 if m is not None and (w := outside_limits(m, table))]  # fmt: skip
     try:

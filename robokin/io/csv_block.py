@@ -25,10 +25,12 @@ the bytes in C (``find``, numpy's compare and count in chunks): a few per cent o
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
 import sys
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -215,6 +217,27 @@ def _longer_line(data: bytes, start: int, end: int, limit: int) -> bool:
     return False
 
 
+def polars_ahead(size: int) -> None:
+    """Starts importing polars on a background thread when a file of ``size`` bytes will be
+    parsed by it (and it is not imported yet): the import (mostly Python) then runs
+    while the file is read and checked, which release the GIL, instead of after; the
+    parse's own import finds it done, or waits for it (Python's import lock)."""
+    global _polars_loader
+    if size >= POLARS_FROM and "polars" not in sys.modules and _polars_loader is None:
+        _polars_loader = threading.Thread(target=_import_polars, name="robokin-polars-import",
+                                          daemon=True)  # fmt: skip
+        _polars_loader.start()
+
+
+_polars_loader: threading.Thread | None = None
+
+
+def _import_polars() -> None:
+    # a failure is the parse's to see: it imports polars again
+    with contextlib.suppress(Exception):
+        import polars  # noqa: F401
+
+
 def _use_polars(size: int) -> bool:
     if "polars" not in sys.modules and size < POLARS_FROM:
         return False
@@ -242,15 +265,12 @@ def _polars(data: bytes, start: int, end: int, n: int, width: int,
         return None
     if frame.height != n or frame.null_count().sum_horizontal().item() != 0:
         return None
-    values = np.empty((n, len(used)))  # numpy's memory: polars' allocator keeps what it frees
-    columns = [frame.to_series(k).to_numpy() for k in range(len(used))]
-    for a in range(0, n, _ROWS):  # by blocks of rows: each block's columns stay in cache
-        for k, column in enumerate(columns):
-            values[a : a + _ROWS, k] = column[a : a + _ROWS]
+    # one C-ordered array in numpy's memory (polars' allocator keeps what it frees), filled
+    # by polars from its columns in one call
+    values = frame.to_numpy(order="c")
+    if values.shape != (n, len(used)) or values.dtype != np.float64:
+        return None
     return values
-
-
-_ROWS = 16384  # rows of a block copied from polars' columns
 
 
 # The information separators, which numpy's loadtxt takes for white space around a number

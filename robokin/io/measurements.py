@@ -10,10 +10,13 @@ the validating reader, which names the line it is on.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import logging
 import math
+import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -23,7 +26,7 @@ import numpy as np
 from robokin.errors import MeasurementError, RobokinError
 from robokin.io.columns import RPY as _RPY  # the name the CSV writer below uses
 from robokin.io.columns import Layout, layout_of
-from robokin.io.csv_block import header_of, numeric_block, ragged_row
+from robokin.io.csv_block import header_of, numeric_block, polars_ahead, ragged_row
 from robokin.io.files import MiB, atomic_write, not_utf8, read_input
 from robokin.model.dh import Table
 from robokin.model.spatial import Array, IntArray, matrices_to_rpy, rpy_to_matrices
@@ -121,6 +124,8 @@ def read_csv_bytes(path: str | Path, error_class: type[RobokinError] = Measureme
     byte-order mark is dropped), lines ended by LF, CR LF or CR, given back ended by LF;
     raises ``error_class``."""
     file = str(path)
+    with contextlib.suppress(OSError, ValueError):  # read_input names any problem
+        polars_ahead(os.stat(file).st_size)  # its import beside the read, for a large file
     raw = read_input(path, limit=CSV_LIMIT, error_class=error_class)
     if b"\0" in raw:
         raise error_class("not a text file (it holds binary data)", file=file)
@@ -305,15 +310,25 @@ def _assemble(
 ) -> Measurements:
     N = values.shape[0]
     index = values[:, layout.index].astype(int) if layout.index is not None else np.arange(N)
-    q = np.take(values, layout.q, axis=1)  # a C-ordered copy, scaled in place
+    q = _columns(values, layout.q)  # a C-ordered copy, scaled in place
     revolute = np.array([j.type == "revolute" for j in table.joints])
     q *= np.where(revolute, ANGLES[angles], UNITS[units])
-    x = np.take(values, layout.x, axis=1)
+    x = _columns(values, layout.x)
     x *= UNITS[units]
     rotations = None
     if layout.rpy is not None:
         rotations = rpy_to_matrices(values[:, layout.rpy] * ANGLES[angles])
     return Measurements(index, q, x, file, rotations, units=units, angles=angles)
+
+
+def _columns(values: Array, columns: Sequence[int]) -> Array:
+    """``values[:, columns]`` as a C-ordered copy: for consecutive columns (the usual layout)
+    the copy of a slice, which moves whole runs of each row, where ``np.take`` copies element
+    by element."""
+    k = list(columns)
+    if k and k == list(range(k[0], k[0] + len(k))):
+        return values[:, k[0] : k[0] + len(k)].copy()
+    return np.take(values, k, axis=1)
 
 
 def outside_limits(m: Measurements, table: Table | UrdfArm) -> str | None:
