@@ -3,10 +3,12 @@ early start (robokin/kinematics/backend.py; docs/speed.md, "No stalls")."""
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -14,18 +16,22 @@ import pytest
 import robokin.kinematics.backend as choice
 import robokin.kinematics.batch as batch
 from robokin.cli.common import preload_for
+from robokin.kinematics._quiet_load import no_collections, pacing
 
 needs_numba = pytest.mark.skipif(not batch.numba_available(), reason="numba is not importable")
 
 # A fresh process: numpy until LOAD_AFTER, then a background load while the calls go on
 FRESH = r"""
-import json, sys, threading
+import gc, json, sys, threading
 import numpy as np
 import robokin.kinematics.backend as choice
 import robokin.kinematics.batch as batch
 from robokin.model.tables import load_table
 
 choice.LOAD_AFTER = 2000
+collections_while_loading = []
+gc.callbacks.append(lambda phase, info: phase == "start" and choice._loading()
+                    and collections_while_loading.append(info["generation"]))
 table = load_table("anthropomorphic")
 Q = np.random.default_rng(4).uniform(-3.0, 3.0, size=(400, 3))
 expected = batch.fk_batch(table, Q, backend="numpy")
@@ -50,7 +56,10 @@ out["loaded after"] = batch.numba_loaded()
 out["difference"] = float(np.abs(after - expected).max())
 out["threads"] = [t.name for t in threading.enumerate()]
 out["switch interval"] = sys.getswitchinterval()
-out["finders"] = [type(f).__name__ for f in sys.meta_path]
+out["profile"] = repr(sys.getprofile())
+out["collections while loading"] = collections_while_loading
+out["collector on"] = gc.isenabled()
+out["frozen"] = gc.get_freeze_count()
 print(json.dumps(out))
 """
 
@@ -72,8 +81,13 @@ def test_auto_loads_numba_on_a_background_thread_while_calls_run_numpy() -> None
     # the first call after the load runs numba, equal to numpy's result
     assert out["loaded after"] and out["difference"] < 1e-12
     assert "robokin-numba-load" not in out["threads"]  # the loader has ended
-    # and left the interpreter as it found it: the switch interval, the import finders
-    assert out["switch interval"] == 0.005 and "_Pacer" not in out["finders"]
+    # no garbage collection ran during the load (a full one holds the GIL for as long as
+    # it takes to scan every object); the collector is back on, and the objects the load
+    # made are frozen, so that no later pass scans them either
+    assert out["collections while loading"] == []
+    assert out["collector on"] and out["frozen"] > 0
+    # and left the interpreter as it found it: the switch interval, no profile function
+    assert out["switch interval"] == 0.005 and out["profile"] == "None"
 
 
 @needs_numba
@@ -204,3 +218,149 @@ def test_the_load_runs_warm_ups_registered_while_it_runs(monkeypatch: pytest.Mon
     assert choice._loader is not None
     choice._loader.join()
     assert ran == ["first", "late"]
+
+
+# The load opens llvmlite's library itself, without the GIL: llvmlite must then use it
+PREOPEN = r"""
+import json, os, sys
+from robokin.kinematics._quiet_load import llvmlite_library, preopen_llvmlite
+
+handle = preopen_llvmlite()
+out = {"imported before": "llvmlite.binding" in sys.modules, "handle": handle}
+import llvmlite.binding.ffi as ffi
+
+out["llvmlite's handle"] = ffi.lib._lib._handle
+out["version"] = ffi.lib.LLVMPY_GetVersionInfo()  # a call through it works
+with open("/proc/self/maps") as maps:
+    out["mapped"] = sorted({line.split()[-1] for line in maps if "libllvmlite" in line})
+out["expected"] = os.path.realpath(llvmlite_library())
+print(json.dumps(out))
+"""
+
+
+@needs_numba
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self/maps")
+def test_the_library_opened_ahead_is_the_one_llvmlite_then_uses() -> None:
+    done = subprocess.run([sys.executable, "-c", PREOPEN], capture_output=True, text=True,
+                          timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    assert not out["imported before"] and out["handle"]
+    # the same handle: llvmlite's own dlopen found the library already loaded
+    assert out["llvmlite's handle"] == out["handle"] and out["version"] > 0
+    assert out["mapped"] == [out["expected"]]  # mapped once, from llvmlite's own file
+
+
+# numba missing: the load fails quietly, the calls stay on numpy, nothing is left changed
+NO_NUMBA = r"""
+import gc, json, sys
+sys.modules["numba"] = None  # an import of numba now raises ImportError
+import numpy as np
+import robokin.kinematics.backend as choice
+import robokin.kinematics.batch as batch
+from robokin.model.tables import load_table
+
+choice.LOAD_AFTER = 1000
+table = load_table("anthropomorphic")
+Q = np.random.default_rng(2).uniform(-3.0, 3.0, size=(400, 3))
+expected = batch.fk_batch(table, Q, backend="numpy")
+same = [bool(np.array_equal(batch.fk_batch(table, Q), expected)) for _ in range(3)]
+choice._loader.join()
+same.append(bool(np.array_equal(batch.fk_batch(table, Q), expected)))
+with open("/proc/self/maps") as maps:
+    mapped = any("libllvmlite" in line for line in maps)
+print(json.dumps({"same": same, "error": choice._kernels_error, "backend":
+    choice.resolve_backend(None, 1, 1), "collector on": gc.isenabled(), "frozen":
+    gc.get_freeze_count(), "llvmlite mapped": mapped, "interval": sys.getswitchinterval()}))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self/maps")
+def test_without_numba_the_load_fails_quietly_and_changes_nothing() -> None:
+    env = {k: v for k, v in os.environ.items() if k != choice.BACKEND_ENV}
+    done = subprocess.run([sys.executable, "-c", NO_NUMBA], capture_output=True, text=True,
+                          timeout=120, env=env)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    assert out["same"] == [True] * 4 and out["error"] and out["backend"] == "numpy"
+    # the collector back on with nothing frozen, llvmlite's library not opened
+    assert out["collector on"] and out["frozen"] == 0 and not out["llvmlite mapped"]
+    assert out["interval"] == 0.005
+
+
+# A process may end at any point of the load (the loader is a daemon thread)
+EXIT_MID_LOAD = r"""
+import sys, time
+import robokin.kinematics.batch as batch
+
+batch.preload()
+time.sleep(float(sys.argv[1]))
+print("done")
+"""
+
+
+@needs_numba
+@pytest.mark.parametrize("after", [0.0, 0.005, 0.05, 0.3])
+def test_a_process_that_ends_during_the_load_ends_cleanly(after: float) -> None:
+    env = {k: v for k, v in os.environ.items() if k != choice.BACKEND_ENV}
+    done = subprocess.run([sys.executable, "-c", EXIT_MID_LOAD, str(after)],
+                          capture_output=True, text=True, timeout=120, env=env)  # fmt: skip
+    assert (done.returncode, done.stdout, done.stderr) == (0, "done\n", "")
+
+
+def test_pacing_pauses_the_thread_and_sets_its_profile_function_back() -> None:
+    before = sys.getprofile()
+    with pacing(0.0005, 0.0001) as pacer:
+        assert pacer is not None and sys.getprofile() is pacer
+        deadline = time.perf_counter() + 5.0
+        while pacer.pauses < 3 and time.perf_counter() < deadline:
+            sum(abs(k) for k in range(1000))  # Python running, making calls
+    assert pacer.pauses >= 3  # it paused, again and again, within a stretch of Python
+    assert sys.getprofile() is before
+    with pacing(0.0005, 0.0) as none:  # the unpaced load: no profile function at all
+        assert none is None and sys.getprofile() is before
+
+
+def test_no_collections_pauses_the_collector_and_freezes_only_what_it_is_told_to() -> None:
+    assert gc.isenabled()
+    frozen = gc.get_freeze_count()
+    with no_collections():
+        assert not gc.isenabled()
+    assert gc.isenabled() and gc.get_freeze_count() == frozen  # not kept: nothing frozen
+    gc.disable()  # off already (as in a command): left off, nothing frozen even if kept
+    try:
+        with no_collections() as keep:
+            keep()
+        assert not gc.isenabled() and gc.get_freeze_count() == frozen
+    finally:
+        gc.enable()
+
+
+# Cycles the load's freeze keeps are freed when the process exits (their finalisers run)
+FREED_AT_EXIT = r"""
+import gc
+import robokin.kinematics.backend as choice
+import robokin.kinematics.batch as batch
+
+
+class Finalised:
+    def __del__(self):
+        print("freed", flush=True)
+
+
+cycle = [Finalised()]
+cycle.append(cycle)
+batch.preload()
+choice._loader.join()
+del cycle  # garbage now, but frozen with everything else at the load's end
+gc.collect()
+print("kept", gc.get_freeze_count() > 0, flush=True)
+"""
+
+
+@needs_numba
+def test_what_the_load_froze_is_freed_when_the_process_exits() -> None:
+    env = {k: v for k, v in os.environ.items() if k != choice.BACKEND_ENV}
+    done = subprocess.run([sys.executable, "-c", FREED_AT_EXIT], capture_output=True,
+                          text=True, timeout=120, env=env)  # fmt: skip
+    assert (done.returncode, done.stdout, done.stderr) == (0, "kept True\nfreed\n", "")

@@ -43,6 +43,7 @@ from concurrent.futures import ThreadPoolExecutor
 from types import ModuleType
 
 from robokin.errors import RobokinError
+from robokin.kinematics._quiet_load import no_collections, pacing, preopen_llvmlite
 
 log = logging.getLogger(__name__)
 
@@ -51,8 +52,9 @@ PARALLEL_MIN = 32768  # configurations from which a numba batch is split across 
 BACKENDS = ("auto", "numba", "numpy")
 BACKEND_ENV = "ROBOKIN_BACKEND"
 THREADS_ENV = "ROBOKIN_THREADS"
-LOAD_SWITCH_INTERVAL = 0.0005  # [s] the interpreter's switch interval while numba loads
-LOAD_PAUSE = 0.003  # [s] the paced loader's pause before each module and kernel it loads
+LOAD_SWITCH_INTERVAL = 0.0001  # [s] the interpreter's switch interval while numba loads
+LOAD_BURST = 0.001  # [s] the paced loader's longest run between pauses
+LOAD_PAUSE = 0.001  # [s] the paced loader's pause after each burst
 
 _kernels: ModuleType | None = None  # the compiled kernels, once this process runs them
 _module: ModuleType | None = None  # the compiled kernels, once imported (by any thread)
@@ -151,9 +153,9 @@ def load_for(work: float) -> None:
 
 
 def _start_load(paced: bool) -> None:
-    """:func:`preload`; ``paced``: the loader pauses :data:`LOAD_PAUSE` before each module
-    and kernel, leaving most of the GIL to calls running meanwhile (the load started by
-    ``"auto"`` itself, among calls; an explicit preload runs flat out)."""
+    """:func:`preload`; ``paced``: the loader pauses :data:`LOAD_PAUSE` after each
+    :data:`LOAD_BURST` of running, leaving most of the GIL to calls running meanwhile (the
+    load started by ``"auto"`` itself, among calls; an explicit preload runs flat out)."""
     global _numpy_work, _loader
     if os.environ.get(BACKEND_ENV) == "numpy":
         return
@@ -168,43 +170,34 @@ def _start_load(paced: bool) -> None:
 
 
 def _load(pause: float) -> None:
-    """The background load: numba's import, then every registered warm-up, with ``pause``
-    [s] before each module imported and each warm-up.  Most of it is Python holding the
-    GIL, which a caller's numpy gives up at every operation and then waits up to the switch
-    interval to get back: the interval is shortened while the load runs (docs/speed.md,
-    "No stalls"), and set back after it unless changed meanwhile."""
+    """The background load: numba's import, then every registered warm-up; with ``pause``,
+    the thread sleeps that long [s] after each :data:`LOAD_BURST` of running
+    (:func:`pacing`).  Most of the load is Python holding the GIL, which a caller's numpy
+    gives up at every large operation and then waits up to the switch interval to get back:
+    the interval is shortened while the load runs (docs/speed.md, "No stalls"), and set
+    back after it unless changed meanwhile.  The garbage collector waits for the load's end
+    (:func:`no_collections`), and llvmlite's library is opened without the GIL
+    (:func:`preopen_llvmlite`)."""
     before = sys.getswitchinterval()
-    during = min(before, LOAD_SWITCH_INTERVAL)
-    sys.setswitchinterval(during)
-    pacer = _Pacer(pause)
-    sys.meta_path.insert(0, pacer)
+    sys.setswitchinterval(min(before, LOAD_SWITCH_INTERVAL))
+    during = sys.getswitchinterval()  # as stored (in whole microseconds)
     try:
-        if _import_kernels() is None:
-            return
-        done = 0
-        while done < len(_warmers):  # with any registered meanwhile (a module imported)
-            time.sleep(pause)
-            try:
-                _warmers[done]()
-            except Exception as exc:  # a warm-up's failure is the real call's to report
-                log.debug("loading a compiled kernel ahead failed (%s)", exc)
-            done += 1
+        with no_collections() as keep, pacing(LOAD_BURST, pause):
+            if _kernels_error is None and _module is None:
+                preopen_llvmlite()
+            if _import_kernels() is None:
+                return
+            keep()  # numba's modules live as long as the process: frozen after the load
+            done = 0
+            while done < len(_warmers):  # with any registered meanwhile (a module imported)
+                try:
+                    _warmers[done]()
+                except Exception as exc:  # a warm-up's failure is the real call's to report
+                    log.debug("loading a compiled kernel ahead failed (%s)", exc)
+                done += 1
     finally:
-        sys.meta_path.remove(pacer)
         if sys.getswitchinterval() == during:
             sys.setswitchinterval(before)
-
-
-class _Pacer:
-    """An import finder that finds nothing: on the loading thread, it sleeps ``pause`` [s]
-    before each module numba imports, leaving the GIL to the calls meanwhile."""
-
-    def __init__(self, pause: float) -> None:
-        self.pause = pause
-
-    def find_spec(self, name: str, path: object = None, target: object = None) -> None:
-        if self.pause and threading.current_thread() is _loader:
-            time.sleep(self.pause)
 
 
 def _loading() -> bool:

@@ -36,17 +36,17 @@ else:
     run = lambda: robokin.ik(table, T)  # each call counts 6·10⁵ towards LOAD_AFTER (6·10⁶)
 times, numba, started = [], [], None
 for k in range(calls):
+    numba.append(choice.numba_loaded())  # from the call's start (the one that switches: no)
     begin = time.perf_counter()
     run()
     times.append(time.perf_counter() - begin)
-    numba.append(choice.numba_loaded())
     if started is None and getattr(choice, "_loader", None) is not None:
         started = k
 print(json.dumps({"times": times, "numba": numba, "started": started}))
 """
 
-CALLS = {"fk_batch": 130, "calibrate": 340, "ik": 200}
-QUICK_CALLS = {"fk_batch": 110, "calibrate": 300, "ik": 170}
+CALLS = {"fk_batch": 200, "calibrate": 500, "ik": 320}
+QUICK_CALLS = {"fk_batch": 180, "calibrate": 450, "ik": 290}
 HEADER = ["workload", "calls", "load started", "numba from", "per call before",
           "while loading", "after", "near the switch", "worst anywhere"]  # fmt: skip
 NEIGHBOURS = 5  # calls on each side whose median a call is held to
