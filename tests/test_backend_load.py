@@ -56,7 +56,7 @@ out["loaded after"] = batch.numba_loaded()
 out["difference"] = float(np.abs(after - expected).max())
 out["threads"] = [t.name for t in threading.enumerate()]
 out["switch interval"] = sys.getswitchinterval()
-out["profile"] = repr(sys.getprofile())
+out["trace"] = repr(sys.gettrace())
 out["collections while loading"] = collections_while_loading
 out["collector on"] = gc.isenabled()
 out["frozen"] = gc.get_freeze_count()
@@ -86,8 +86,8 @@ def test_auto_loads_numba_on_a_background_thread_while_calls_run_numpy() -> None
     # made are frozen, so that no later pass scans them either
     assert out["collections while loading"] == []
     assert out["collector on"] and out["frozen"] > 0
-    # and left the interpreter as it found it: the switch interval, no profile function
-    assert out["switch interval"] == 0.005 and out["profile"] == "None"
+    # and left the interpreter as it found it: the switch interval, no trace function
+    assert out["switch interval"] == 0.005 and out["trace"] == "None"
 
 
 @needs_numba
@@ -308,17 +308,17 @@ def test_a_process_that_ends_during_the_load_ends_cleanly(after: float) -> None:
     assert (done.returncode, done.stdout, done.stderr) == (0, "done\n", "")
 
 
-def test_pacing_pauses_the_thread_and_sets_its_profile_function_back() -> None:
-    before = sys.getprofile()
+def test_pacing_pauses_the_thread_and_sets_its_trace_function_back() -> None:
+    before = sys.gettrace()
     with pacing(0.0005, 0.0001) as pacer:
-        assert pacer is not None and sys.getprofile() is pacer
+        assert pacer is not None and sys.gettrace() is pacer
         deadline = time.perf_counter() + 5.0
         while pacer.pauses < 3 and time.perf_counter() < deadline:
             sum(abs(k) for k in range(1000))  # Python running, making calls
     assert pacer.pauses >= 3  # it paused, again and again, within a stretch of Python
-    assert sys.getprofile() is before
-    with pacing(0.0005, 0.0) as none:  # the unpaced load: no profile function at all
-        assert none is None and sys.getprofile() is before
+    assert sys.gettrace() is before
+    with pacing(0.0005, 0.0) as none:  # the unpaced load: no trace function at all
+        assert none is None and sys.gettrace() is before
 
 
 def test_no_collections_pauses_the_collector_and_freezes_only_what_it_is_told_to() -> None:

@@ -107,18 +107,20 @@ def preopen_llvmlite() -> int | None:
 
 
 class _Pacer:
-    """A profile function (:func:`sys.setprofile`, called at every function call and return
-    of the thread that sets it) that sleeps ``pause`` [s] once ``burst`` [s] have passed
-    since it last woke: the thread then holds the GIL for at most about ``burst`` at a
-    time, however long a stretch of Python it runs (a module body, a cache load), and
-    the other threads have it the rest.  ``pauses``: how many it has made."""
+    """A trace function (:func:`sys.settrace`: called at each Python function call of the
+    thread that sets it, and tracing nothing further, it costs less than a profile
+    function, called at every call and return of Python and C functions alike) that
+    sleeps ``pause`` [s] once ``burst`` [s] have passed since it last woke: the thread then
+    holds the GIL for at most about ``burst`` at a time, however long a stretch of Python
+    it runs (a module body, a cache load), and the other threads have it the rest.
+    ``pauses``: how many it has made."""
 
     def __init__(self, burst: float, pause: float) -> None:
         self.burst, self.pause = burst, pause
         self.awake = time.perf_counter()
         self.pauses = 0
 
-    def __call__(self, frame: FrameType, event: str, arg: object) -> None:
+    def __call__(self, frame: FrameType, event: str, arg: object) -> None:  # no local trace
         if time.perf_counter() - self.awake > self.burst:
             time.sleep(self.pause)
             self.pauses += 1
@@ -129,14 +131,15 @@ class _Pacer:
 def pacing(burst: float, pause: float) -> Iterator[_Pacer | None]:
     """This thread pauses ``pause`` [s] after every ``burst`` [s] of running inside the
     block, through the :class:`_Pacer` it gives (None, and nothing changes, when ``pause``
-    is 0); its profile function is set back after."""
+    is 0).  Its trace function is set back after: a debugger's or a coverage tool's, on
+    this thread, is suspended for the block."""
     if not pause:
         yield None
         return
-    before = sys.getprofile()
+    before = sys.gettrace()
     pacer = _Pacer(burst, pause)
-    sys.setprofile(pacer)
+    sys.settrace(pacer)
     try:
         yield pacer
     finally:
-        sys.setprofile(before)
+        sys.settrace(before)
