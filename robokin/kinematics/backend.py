@@ -4,19 +4,20 @@
 ``"numba"`` or ``"numpy"``.  Importing numba and loading its cached machine code is a cost
 paid once per process, larger than numpy's time for a one-shot command (docs/speed.md has
 the figures), so ``"auto"`` rents before it buys: it runs numpy until this process has put
-:data:`LOAD_AFTER` joint-configurations (configurations × joints, about as much numpy time as
-the load costs) through numpy, then loads numba **on a background thread** while the calls go
-on running numpy, and runs numba from the first call after the load has finished.  No call
-waits for the load: a process sees no stall when the backend switches.  :func:`preload`
-starts the load at once (a command that knows its work will want numba, before it reads its
-file).  Both backends compute the same results (the tests hold them to each other and to
-Pinocchio); which one runs a given call under ``"auto"`` depends on when the load finished,
-and :func:`steady` keeps one backend for the length of a computation made of several
-batches (a calibration's fit: its result then does not depend on when the switch came).  A
-process that has loaded the kernels already (a call with ``backend="numba"``) runs numba for
-every batch.  The first process on a machine to use a kernel compiles it instead (seconds,
-on the loading thread too); ``cache=True`` keeps the machine code beside the module, or
-under ``NUMBA_CACHE_DIR`` when that is set.
+:data:`LOAD_AFTER` joint-configurations (configurations × joints, about as much numpy time
+as the load costs) through numpy, then loads numba **on a background thread** while the
+calls go on running numpy, and runs numba from the first call after the load has finished.
+No call waits for the load, and the load holds the GIL in short bursts only
+(:mod:`robokin.kinematics._quiet_load`): a process sees no stall when the backend switches.
+:func:`preload` starts the load at once (a command that knows its work will want numba,
+before it reads its file).  Both backends compute the same results (the tests hold them to
+each other and to Pinocchio); which one runs a given call under ``"auto"`` depends on when
+the load finished, and :func:`steady` keeps one backend for the length of a computation made
+of several batches (a calibration's fit: its result then does not depend on when the switch
+came).  A process that has loaded the kernels already (a call with ``backend="numba"``) runs
+numba for every batch.  The first process on a machine to use a kernel compiles it instead
+(seconds, on the loading thread too); ``cache=True`` keeps the machine code beside the
+module, or under ``NUMBA_CACHE_DIR`` when that is set.
 
 Large batches (from :data:`PARALLEL_MIN` configurations) may be split into contiguous slices
 run on :func:`threads` threads: the numba kernels release the GIL (``nogil=True``), and the

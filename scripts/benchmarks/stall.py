@@ -55,8 +55,10 @@ NEIGHBOURS = 5  # calls on each side whose median a call is held to
 def stalls(times: list[float], numba: list[bool]) -> list[float]:
     """Each call's time over the median of its :data:`NEIGHBOURS` on each side that ran on
     the same backend (numba's calls are several times faster: a numpy call beside them is
-    not slow because of the switch); the process's first call, which pays first-use costs
-    of its own, left out."""
+    not slow because of the switch); ``numba[k]``: whether the process ran numba when call
+    ``k`` began, so the call during which the load finished, which ran numpy for some or
+    all of its batches, is held to the numpy calls before it.  The process's first call,
+    which pays first-use costs of its own, left out."""
     ratios = []
     for k in range(1, len(times)):
         same = [j for j in range(1, len(times)) if j != k and numba[j] == numba[k]]
@@ -112,10 +114,11 @@ def section_stall(rep: Report) -> None:
         switched and worst is not None and worst <= 3.0,
         "fresh processes, each call timed; the load of numba on a background thread",
         why="the load ran past the last call" if not switched else
-        "a call during the background load waits for the GIL while one of numba's or"
-        " llvmlite's C extensions initialises (tens of ms each, which no pacing can split),"
-        " and the machine's other work takes the cores; the calls' median slowdown during"
-        " the load is in the table ('while loading' against 'per call before')",
+        "the loading thread's holds of the GIL are a few ms at most (docs/speed.md, 'No"
+        " stalls'), so a call far slower than its neighbours is most likely the machine's"
+        " other work taking the cores: compare 'worst anywhere', which counts calls away"
+        " from the load too, and the calls' median slowdown during the load ('while"
+        " loading' against 'per call before')",
     )  # fmt: skip
     rep.md += [
         "## No stalls: repeated calls in a fresh process",
@@ -125,7 +128,8 @@ def section_stall(rep: Report) -> None:
         " thread (robokin/kinematics/backend.py); the calls go on running numpy until the"
         " load has finished, then run numba. 'near the switch': the worst call from the one"
         " before the load started to the one after the switch, over the median of its"
-        f" {NEIGHBOURS} neighbours on each side; 'worst anywhere': the same over all calls"
+        f" {NEIGHBOURS} neighbours on each side that ran the same backend from their start"
+        " ('numba from': the first call that did); 'worst anywhere': the same over all calls"
         " but the first (which pays first-use costs; on a shared machine other work"
         " makes spikes too). `ik` counts each target as 100 configurations' numpy work"
         " towards `LOAD_AFTER`, so its load starts by the eleventh call.",
