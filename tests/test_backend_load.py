@@ -16,7 +16,7 @@ import pytest
 import robokin.kinematics.backend as choice
 import robokin.kinematics.batch as batch
 from robokin.cli.common import preload_for
-from robokin.kinematics._quiet_load import no_collections, pacing
+from robokin.kinematics._quiet_load import Pacer, no_collections, pacing
 
 needs_numba = pytest.mark.skipif(not batch.numba_available(), reason="numba is not importable")
 
@@ -310,15 +310,46 @@ def test_a_process_that_ends_during_the_load_ends_cleanly(after: float) -> None:
 
 def test_pacing_pauses_the_thread_and_sets_its_trace_function_back() -> None:
     before = sys.gettrace()
-    with pacing(0.0005, 0.0001) as pacer:
-        assert pacer is not None and sys.gettrace() is pacer
+    pacer = Pacer(0.0005, 0.0001)
+    with pacing(pacer):
+        assert sys.gettrace() is pacer
         deadline = time.perf_counter() + 5.0
         while pacer.pauses < 3 and time.perf_counter() < deadline:
             sum(abs(k) for k in range(1000))  # Python running, making calls
-    assert pacer.pauses >= 3  # it paused, again and again, within a stretch of Python
+        assert pacer.pauses >= 3  # it paused, again and again, within a stretch of Python
+        pacer.stop()
+        sum(abs(k) for k in range(1000))  # the next call drops it: flat out from here
+        assert sys.gettrace() is None and pacer.pauses <= pacer.pauses_at_stop + 1
     assert sys.gettrace() is before
-    with pacing(0.0005, 0.0) as none:  # the unpaced load: no trace function at all
-        assert none is None and sys.gettrace() is before
+    with pacing(None):  # the unpaced load: no trace function at all
+        assert sys.gettrace() is before
+
+
+# A large fit waits for a paced load under way: the load goes on unpaced
+HURRY = r"""
+import json, time
+import robokin.kinematics.backend as choice
+import robokin.kinematics.batch as batch
+
+choice._start_load(paced=True)  # as "auto" starts it among calls
+time.sleep(0.3)
+pacer = choice._pacer
+choice.load_for(2 * choice.LOAD_AFTER)
+print(json.dumps({"paused before": pacer.pauses_at_stop, "after": pacer.pauses
+    - pacer.pauses_at_stop, "loading": choice._loading(), "numba": batch.numba_loaded()
+    or choice.resolve_backend(None, 1, 1) == "numba"}))
+"""
+
+
+@needs_numba
+def test_a_fit_that_waits_for_a_paced_load_lets_it_run_unpaced() -> None:
+    env = {k: v for k, v in os.environ.items() if k != choice.BACKEND_ENV}
+    done = subprocess.run([sys.executable, "-c", HURRY], capture_output=True, text=True,
+                          timeout=120, env=env)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    assert out["paused before"] > 0  # it was paced until the fit came
+    assert out["after"] <= 1 and not out["loading"] and out["numba"]
 
 
 def test_no_collections_pauses_the_collector_and_freezes_only_what_it_is_told_to() -> None:

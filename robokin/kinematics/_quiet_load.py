@@ -106,7 +106,7 @@ def preopen_llvmlite() -> int | None:
     return handle or None
 
 
-class _Pacer:
+class Pacer:
     """A trace function (:func:`sys.settrace`: called at each Python function call of the
     thread that sets it, and tracing nothing further, it costs less than a profile
     function, called at every call and return of Python and C functions alike) that
@@ -119,27 +119,35 @@ class _Pacer:
         self.burst, self.pause = burst, pause
         self.awake = time.perf_counter()
         self.pauses = 0
+        self.stopped = False
+        self.pauses_at_stop = 0
 
     def __call__(self, frame: FrameType, event: str, arg: object) -> None:  # no local trace
-        if time.perf_counter() - self.awake > self.burst:
+        if self.stopped:
+            sys.settrace(None)  # this thread runs flat out from here
+        elif time.perf_counter() - self.awake > self.burst:
             time.sleep(self.pause)
             self.pauses += 1
             self.awake = time.perf_counter()
 
+    def stop(self) -> None:
+        """No more pauses (from any thread: one that now waits for the paced one to end);
+        the paced thread drops the trace function at its next call."""
+        self.pauses_at_stop = self.pauses
+        self.stopped = True
+
 
 @contextlib.contextmanager
-def pacing(burst: float, pause: float) -> Iterator[_Pacer | None]:
-    """This thread pauses ``pause`` [s] after every ``burst`` [s] of running inside the
-    block, through the :class:`_Pacer` it gives (None, and nothing changes, when ``pause``
-    is 0).  Its trace function is set back after: a debugger's or a coverage tool's, on
-    this thread, is suspended for the block."""
-    if not pause:
-        yield None
+def pacing(pacer: Pacer | None) -> Iterator[None]:
+    """This thread paced by ``pacer`` inside the block (nothing changes when it is None).
+    Its trace function is set back after: a debugger's or a coverage tool's, on this
+    thread, is suspended for the block."""
+    if pacer is None:
+        yield
         return
     before = sys.gettrace()
-    pacer = _Pacer(burst, pause)
     sys.settrace(pacer)
     try:
-        yield pacer
+        yield
     finally:
         sys.settrace(before)

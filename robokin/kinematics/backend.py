@@ -44,7 +44,7 @@ from concurrent.futures import ThreadPoolExecutor
 from types import ModuleType
 
 from robokin.errors import RobokinError
-from robokin.kinematics._quiet_load import no_collections, pacing, preopen_llvmlite
+from robokin.kinematics._quiet_load import Pacer, no_collections, pacing, preopen_llvmlite
 
 log = logging.getLogger(__name__)
 
@@ -63,6 +63,7 @@ _kernels_error: str | None = None  # why numba could not be imported, once it wa
 _import_lock = threading.Lock()  # one import attempt at a time (the loader, a caller)
 _start_lock = threading.Lock()  # one background load (never held while importing)
 _loader: threading.Thread | None = None  # the background load, once started
+_pacer: Pacer | None = None  # what paces the background load, when "auto" started it
 _warmers: list[Callable[[], object]] = []  # what loads each kernel's machine code
 _held = threading.local()  # .backend: what "auto" gives this thread inside steady()
 # The calibration's kernels (joint_trig, tool_positions, the residuals' normal equations) are
@@ -144,12 +145,16 @@ def load_for(work: float) -> None:
     :func:`resolve_backend` counts them): when that alone pays for numba's load, the load is
     started if it has not been and waited for, so that the computation runs compiled from
     its start (a single large fit, where running numpy until the load finishes would cost
-    more than the wait; repeated small calls never wait)."""
+    more than the wait; repeated small calls never wait).  A paced load under way goes on
+    unpaced."""
     if work < LOAD_AFTER or _kernels is not None or os.environ.get(BACKEND_ENV) == "numpy":
         return
     _start_load(paced=False)
-    loader = _loader
+    with _start_lock:  # the loader and its pacer, as started together
+        loader, pacer = _loader, _pacer
     if loader is not None and loader is not threading.current_thread():
+        if pacer is not None:
+            pacer.stop()  # a paced load started among calls: flat out, now that we wait
         loader.join()
 
 
@@ -157,33 +162,32 @@ def _start_load(paced: bool) -> None:
     """:func:`preload`; ``paced``: the loader pauses :data:`LOAD_PAUSE` after each
     :data:`LOAD_BURST` of running, leaving most of the GIL to calls running meanwhile (the
     load started by ``"auto"`` itself, among calls; an explicit preload runs flat out)."""
-    global _numpy_work, _loader
+    global _numpy_work, _loader, _pacer
     if os.environ.get(BACKEND_ENV) == "numpy":
         return
     _numpy_work = max(_numpy_work, LOAD_AFTER)
     with _start_lock:  # held for a moment only: never while importing
         if _loader is None and _kernels is None and _kernels_error is None:
-            _loader = threading.Thread(
-                target=_load, args=(LOAD_PAUSE if paced else 0.0,), name="robokin-numba-load",
-                daemon=True,
-            )  # fmt: skip
+            _pacer = Pacer(LOAD_BURST, LOAD_PAUSE) if paced else None
+            _loader = threading.Thread(target=_load, args=(_pacer,), name="robokin-numba-load",
+                                       daemon=True)  # fmt: skip
             _loader.start()
 
 
-def _load(pause: float) -> None:
-    """The background load: numba's import, then every registered warm-up; with ``pause``,
-    the thread sleeps that long [s] after each :data:`LOAD_BURST` of running
-    (:func:`pacing`).  Most of the load is Python holding the GIL, which a caller's numpy
-    gives up at every large operation and then waits up to the switch interval to get back:
-    the interval is shortened while the load runs (docs/speed.md, "No stalls"), and set
-    back after it unless changed meanwhile.  The garbage collector waits for the load's end
-    (:func:`no_collections`), and llvmlite's library is opened without the GIL
-    (:func:`preopen_llvmlite`)."""
+def _load(pacer: Pacer | None) -> None:
+    """The background load: numba's import, then every registered warm-up; with a
+    ``pacer``, the thread sleeps :data:`LOAD_PAUSE` after each :data:`LOAD_BURST` of
+    running (until :func:`load_for` stops it).  Most of the load is Python holding the GIL,
+    which a caller's numpy gives up at every large operation and then waits up to the
+    switch interval to get back: the interval is shortened while the load runs
+    (docs/speed.md, "No stalls"), and set back after it unless changed meanwhile.  The
+    garbage collector waits for the load's end (:func:`no_collections`), and llvmlite's
+    library is opened without the GIL (:func:`preopen_llvmlite`)."""
     before = sys.getswitchinterval()
     sys.setswitchinterval(min(before, LOAD_SWITCH_INTERVAL))
     during = sys.getswitchinterval()  # as stored (in whole microseconds)
     try:
-        with no_collections() as keep, pacing(LOAD_BURST, pause):
+        with no_collections() as keep, pacing(pacer):
             if _kernels_error is None and _module is None:
                 preopen_llvmlite()
             if _import_kernels() is None:
