@@ -16,7 +16,7 @@ import pytest
 import robokin.kinematics.backend as choice
 import robokin.kinematics.batch as batch
 from robokin.cli.common import preload_for
-from robokin.kinematics._quiet_load import Pacer, no_collections, pacing
+from robokin.kinematics._quiet_load import Pacer, no_collections, pacing, unpaced_compiles
 
 needs_numba = pytest.mark.skipif(not batch.numba_available(), reason="numba is not importable")
 
@@ -395,3 +395,23 @@ def test_what_the_load_froze_is_freed_when_the_process_exits() -> None:
     done = subprocess.run([sys.executable, "-c", FREED_AT_EXIT], capture_output=True,
                           text=True, timeout=120, env=env)  # fmt: skip
     assert (done.returncode, done.stdout, done.stderr) == (0, "kept True\nfreed\n", "")
+
+
+@needs_numba
+def test_a_compile_during_the_load_stops_its_pacing_and_a_loaded_kernel_does_not() -> None:
+    import numba
+
+    @numba.njit(nogil=True)
+    def twice(x: float) -> float:
+        return 2.0 * x
+
+    compiling = Pacer(0.001, 0.001)
+    with unpaced_compiles(compiling):
+        assert twice(1.5) == 3.0  # compiled here: a cache miss, as after an install
+    assert compiling.stopped
+    loaded = Pacer(0.001, 0.001)
+    with unpaced_compiles(loaded):
+        assert twice(2.5) == 5.0  # its machine code is there: nothing compiles
+    assert not loaded.stopped
+    with unpaced_compiles(None):  # an unpaced load: nothing to stop
+        assert twice(0.5) == 1.0

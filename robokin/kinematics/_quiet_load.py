@@ -151,3 +151,28 @@ def pacing(pacer: Pacer | None) -> Iterator[None]:
         yield
     finally:
         sys.settrace(before)
+
+
+@contextlib.contextmanager
+def unpaced_compiles(pacer: Pacer | None) -> Iterator[None]:
+    """Inside the block, numba's first compile on any thread (a cache miss: the first
+    process after an install, or after a kernel's file changed) stops ``pacer``: compiling
+    is tens of seconds of call-heavy Python, which the trace function slows several times
+    over and the pauses halve again (docs/speed.md), while the calls meanwhile run slower
+    for that long in any case.  A cache hit, the usual load, stays paced.  Call it once
+    numba is imported."""
+    if pacer is None:
+        yield
+        return
+    from numba.core import event
+
+    class StopPacing(event.Listener):
+        def on_start(self, _: object) -> None:
+            if pacer is not None:
+                pacer.stop()
+
+        def on_end(self, _: object) -> None:
+            pass
+
+    with event.install_listener("numba:compile", StopPacing()):
+        yield

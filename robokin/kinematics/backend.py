@@ -44,7 +44,13 @@ from concurrent.futures import ThreadPoolExecutor
 from types import ModuleType
 
 from robokin.errors import RobokinError
-from robokin.kinematics._quiet_load import Pacer, no_collections, pacing, preopen_llvmlite
+from robokin.kinematics._quiet_load import (
+    Pacer,
+    no_collections,
+    pacing,
+    preopen_llvmlite,
+    unpaced_compiles,
+)
 
 log = logging.getLogger(__name__)
 
@@ -182,7 +188,8 @@ def _load(pacer: Pacer | None) -> None:
     switch interval to get back: the interval is shortened while the load runs
     (docs/speed.md, "No stalls"), and set back after it unless changed meanwhile.  The
     garbage collector waits for the load's end (:func:`no_collections`), and llvmlite's
-    library is opened without the GIL (:func:`preopen_llvmlite`)."""
+    library is opened without the GIL (:func:`preopen_llvmlite`); a compile (a cache miss)
+    stops the pacer (:func:`unpaced_compiles`)."""
     before = sys.getswitchinterval()
     sys.setswitchinterval(min(before, LOAD_SWITCH_INTERVAL))
     during = sys.getswitchinterval()  # as stored (in whole microseconds)
@@ -193,16 +200,22 @@ def _load(pacer: Pacer | None) -> None:
             if _import_kernels() is None:
                 return
             keep()  # numba's modules live as long as the process: frozen after the load
-            done = 0
-            while done < len(_warmers):  # with any registered meanwhile (a module imported)
-                try:
-                    _warmers[done]()
-                except Exception as exc:  # a warm-up's failure is the real call's to report
-                    log.debug("loading a compiled kernel ahead failed (%s)", exc)
-                done += 1
+            with unpaced_compiles(pacer):
+                _warm_up()
     finally:
         if sys.getswitchinterval() == during:
             sys.setswitchinterval(before)
+
+
+def _warm_up() -> None:
+    """Every registered warm-up, with any registered meanwhile (a module imported)."""
+    done = 0
+    while done < len(_warmers):
+        try:
+            _warmers[done]()
+        except Exception as exc:  # a warm-up's failure is the real call's to report
+            log.debug("loading a compiled kernel ahead failed (%s)", exc)
+        done += 1
 
 
 def _loading() -> bool:
