@@ -4,19 +4,20 @@
 ``"numba"`` or ``"numpy"``.  Importing numba and loading its cached machine code is a cost
 paid once per process, larger than numpy's time for a one-shot command (docs/speed.md has
 the figures), so ``"auto"`` rents before it buys: it runs numpy until this process has put
-:data:`LOAD_AFTER` joint-configurations (configurations × joints, about as much numpy time as
-the load costs) through numpy, then loads numba **on a background thread** while the calls go
-on running numpy, and runs numba from the first call after the load has finished.  No call
-waits for the load: a process sees no stall when the backend switches.  :func:`preload`
-starts the load at once (a command that knows its work will want numba, before it reads its
-file).  Both backends compute the same results (the tests hold them to each other and to
-Pinocchio); which one runs a given call under ``"auto"`` depends on when the load finished,
-and :func:`steady` keeps one backend for the length of a computation made of several
-batches (a calibration's fit: its result then does not depend on when the switch came).  A
-process that has loaded the kernels already (a call with ``backend="numba"``) runs numba for
-every batch.  The first process on a machine to use a kernel compiles it instead (seconds,
-on the loading thread too); ``cache=True`` keeps the machine code beside the module, or
-under ``NUMBA_CACHE_DIR`` when that is set.
+:data:`LOAD_AFTER` joint-configurations (configurations × joints, about as much numpy time
+as the load costs) through numpy, then loads numba **on a background thread** while the
+calls go on running numpy, and runs numba from the first call after the load has finished.
+No call waits for the load, and the load holds the GIL in short bursts only
+(:mod:`robokin.kinematics._quiet_load`): a process sees no stall when the backend switches.
+:func:`preload` starts the load at once (a command that knows its work will want numba,
+before it reads its file).  Both backends compute the same results (the tests hold them to
+each other and to Pinocchio); which one runs a given call under ``"auto"`` depends on when
+the load finished, and :func:`steady` keeps one backend for the length of a computation made
+of several batches (a calibration's fit: its result then does not depend on when the switch
+came).  A process that has loaded the kernels already (a call with ``backend="numba"``) runs
+numba for every batch.  The first process on a machine to use a kernel compiles it instead
+(seconds, on the loading thread too); ``cache=True`` keeps the machine code beside the
+module, or under ``NUMBA_CACHE_DIR`` when that is set.
 
 Large batches (from :data:`PARALLEL_MIN` configurations) may be split into contiguous slices
 run on :func:`threads` threads: the numba kernels release the GIL (``nogil=True``), and the
@@ -43,6 +44,13 @@ from concurrent.futures import ThreadPoolExecutor
 from types import ModuleType
 
 from robokin.errors import RobokinError
+from robokin.kinematics._quiet_load import (
+    Pacer,
+    no_collections,
+    pacing,
+    preopen_llvmlite,
+    unpaced_compiles,
+)
 
 log = logging.getLogger(__name__)
 
@@ -51,8 +59,9 @@ PARALLEL_MIN = 32768  # configurations from which a numba batch is split across 
 BACKENDS = ("auto", "numba", "numpy")
 BACKEND_ENV = "ROBOKIN_BACKEND"
 THREADS_ENV = "ROBOKIN_THREADS"
-LOAD_SWITCH_INTERVAL = 0.0005  # [s] the interpreter's switch interval while numba loads
-LOAD_PAUSE = 0.003  # [s] the paced loader's pause before each module and kernel it loads
+LOAD_SWITCH_INTERVAL = 0.0001  # [s] the interpreter's switch interval while numba loads
+LOAD_BURST = 0.001  # [s] the paced loader's longest run between pauses
+LOAD_PAUSE = 0.001  # [s] the paced loader's pause after each burst
 
 _kernels: ModuleType | None = None  # the compiled kernels, once this process runs them
 _module: ModuleType | None = None  # the compiled kernels, once imported (by any thread)
@@ -60,6 +69,7 @@ _kernels_error: str | None = None  # why numba could not be imported, once it wa
 _import_lock = threading.Lock()  # one import attempt at a time (the loader, a caller)
 _start_lock = threading.Lock()  # one background load (never held while importing)
 _loader: threading.Thread | None = None  # the background load, once started
+_pacer: Pacer | None = None  # what paces the background load, when "auto" started it
 _warmers: list[Callable[[], object]] = []  # what loads each kernel's machine code
 _held = threading.local()  # .backend: what "auto" gives this thread inside steady()
 # The calibration's kernels (joint_trig, tool_positions, the residuals' normal equations) are
@@ -141,70 +151,71 @@ def load_for(work: float) -> None:
     :func:`resolve_backend` counts them): when that alone pays for numba's load, the load is
     started if it has not been and waited for, so that the computation runs compiled from
     its start (a single large fit, where running numpy until the load finishes would cost
-    more than the wait; repeated small calls never wait)."""
+    more than the wait; repeated small calls never wait).  A paced load under way goes on
+    unpaced."""
     if work < LOAD_AFTER or _kernels is not None or os.environ.get(BACKEND_ENV) == "numpy":
         return
     _start_load(paced=False)
-    loader = _loader
+    with _start_lock:  # the loader and its pacer, as started together
+        loader, pacer = _loader, _pacer
     if loader is not None and loader is not threading.current_thread():
+        if pacer is not None:
+            pacer.stop()  # a paced load started among calls: flat out, now that we wait
         loader.join()
 
 
 def _start_load(paced: bool) -> None:
-    """:func:`preload`; ``paced``: the loader pauses :data:`LOAD_PAUSE` before each module
-    and kernel, leaving most of the GIL to calls running meanwhile (the load started by
-    ``"auto"`` itself, among calls; an explicit preload runs flat out)."""
-    global _numpy_work, _loader
+    """:func:`preload`; ``paced``: the loader pauses :data:`LOAD_PAUSE` after each
+    :data:`LOAD_BURST` of running, leaving most of the GIL to calls running meanwhile (the
+    load started by ``"auto"`` itself, among calls; an explicit preload runs flat out)."""
+    global _numpy_work, _loader, _pacer
     if os.environ.get(BACKEND_ENV) == "numpy":
         return
     _numpy_work = max(_numpy_work, LOAD_AFTER)
     with _start_lock:  # held for a moment only: never while importing
         if _loader is None and _kernels is None and _kernels_error is None:
-            _loader = threading.Thread(
-                target=_load, args=(LOAD_PAUSE if paced else 0.0,), name="robokin-numba-load",
-                daemon=True,
-            )  # fmt: skip
+            _pacer = Pacer(LOAD_BURST, LOAD_PAUSE) if paced else None
+            _loader = threading.Thread(target=_load, args=(_pacer,), name="robokin-numba-load",
+                                       daemon=True)  # fmt: skip
             _loader.start()
 
 
-def _load(pause: float) -> None:
-    """The background load: numba's import, then every registered warm-up, with ``pause``
-    [s] before each module imported and each warm-up.  Most of it is Python holding the
-    GIL, which a caller's numpy gives up at every operation and then waits up to the switch
-    interval to get back: the interval is shortened while the load runs (docs/speed.md,
-    "No stalls"), and set back after it unless changed meanwhile."""
+def _load(pacer: Pacer | None) -> None:
+    """The background load: numba's import, then every registered warm-up; with a
+    ``pacer``, the thread sleeps :data:`LOAD_PAUSE` after each :data:`LOAD_BURST` of
+    running (until :func:`load_for` stops it).  Most of the load is Python holding the GIL,
+    which a caller's numpy gives up at every large operation and then waits up to the
+    switch interval to get back: the interval is shortened while the load runs
+    (docs/speed.md, "No stalls"), and set back after it unless changed meanwhile.  The
+    garbage collector waits for the load's end (:func:`no_collections`), and llvmlite's
+    library is opened without the GIL (:func:`preopen_llvmlite`); a compile (a cache miss)
+    stops the pacer (:func:`unpaced_compiles`)."""
     before = sys.getswitchinterval()
-    during = min(before, LOAD_SWITCH_INTERVAL)
-    sys.setswitchinterval(during)
-    pacer = _Pacer(pause)
-    sys.meta_path.insert(0, pacer)
+    sys.setswitchinterval(min(before, LOAD_SWITCH_INTERVAL))
+    during = sys.getswitchinterval()  # as stored (in whole microseconds)
     try:
-        if _import_kernels() is None:
-            return
-        done = 0
-        while done < len(_warmers):  # with any registered meanwhile (a module imported)
-            time.sleep(pause)
-            try:
-                _warmers[done]()
-            except Exception as exc:  # a warm-up's failure is the real call's to report
-                log.debug("loading a compiled kernel ahead failed (%s)", exc)
-            done += 1
+        with no_collections() as keep, pacing(pacer):
+            if _kernels_error is None and _module is None:
+                preopen_llvmlite()
+            if _import_kernels() is None:
+                return
+            keep()  # numba's modules live as long as the process: frozen after the load
+            with unpaced_compiles(pacer):
+                _warm_up()
     finally:
-        sys.meta_path.remove(pacer)
         if sys.getswitchinterval() == during:
             sys.setswitchinterval(before)
 
 
-class _Pacer:
-    """An import finder that finds nothing: on the loading thread, it sleeps ``pause`` [s]
-    before each module numba imports, leaving the GIL to the calls meanwhile."""
-
-    def __init__(self, pause: float) -> None:
-        self.pause = pause
-
-    def find_spec(self, name: str, path: object = None, target: object = None) -> None:
-        if self.pause and threading.current_thread() is _loader:
-            time.sleep(self.pause)
+def _warm_up() -> None:
+    """Every registered warm-up, with any registered meanwhile (a module imported)."""
+    done = 0
+    while done < len(_warmers):
+        try:
+            _warmers[done]()
+        except Exception as exc:  # a warm-up's failure is the real call's to report
+            log.debug("loading a compiled kernel ahead failed (%s)", exc)
+        done += 1
 
 
 def _loading() -> bool:
