@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -20,6 +21,23 @@ from robokin.cli.common import preload_for
 from robokin.kinematics._quiet_load import Pacer, no_collections, pacing, unpaced_compiles
 
 needs_numba = pytest.mark.skipif(not batch.numba_available(), reason="numba is not importable")
+
+
+def _fresh(script: str, *args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    """``script`` in a fresh interpreter under the default backend (``ROBOKIN_BACKEND``
+    unset): its exit status and what it printed."""
+    env = {k: v for k, v in os.environ.items() if k != choice.BACKEND_ENV}
+    return subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True,
+                          timeout=timeout, env=env)  # fmt: skip
+
+
+def _fresh_json(script: str, timeout: float = 120) -> dict[str, Any]:
+    """:func:`_fresh`, which must succeed, and the JSON it printed."""
+    done = _fresh(script, timeout=timeout)
+    assert done.returncode == 0, done.stderr
+    out: dict[str, Any] = json.loads(done.stdout)
+    return out
+
 
 # A fresh process: numpy until LOAD_AFTER, then a background load while the calls go on
 FRESH = r"""
@@ -67,11 +85,7 @@ print(json.dumps(out))
 
 @needs_numba
 def test_auto_loads_numba_on_a_background_thread_while_calls_run_numpy() -> None:
-    env = {k: v for k, v in os.environ.items() if k != choice.BACKEND_ENV}
-    done = subprocess.run([sys.executable, "-c", FRESH], capture_output=True, text=True,
-                          timeout=300, env=env)  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    out = json.loads(done.stdout)
+    out = _fresh_json(FRESH, timeout=300)
     assert not out["numba before"] and not out["loader before"]
     # the call past LOAD_AFTER started the load and did not wait for it: it ran numpy
     assert out["loader"] == "robokin-numba-load"
@@ -319,11 +333,7 @@ print(json.dumps({"same": same, "error": choice._kernels_error, "backend":
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self/maps")
 def test_without_numba_the_load_fails_quietly_and_changes_nothing() -> None:
-    env = {k: v for k, v in os.environ.items() if k != choice.BACKEND_ENV}
-    done = subprocess.run([sys.executable, "-c", NO_NUMBA], capture_output=True, text=True,
-                          timeout=120, env=env)  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    out = json.loads(done.stdout)
+    out = _fresh_json(NO_NUMBA)
     assert out["same"] == [True] * 4 and out["error"] and out["backend"] == "numpy"
     # the collector back on with nothing frozen, llvmlite's library not opened
     assert out["collector on"] and out["frozen"] == 0 and not out["llvmlite mapped"]
@@ -344,9 +354,7 @@ print("done")
 @needs_numba
 @pytest.mark.parametrize("after", [0.0, 0.005, 0.05, 0.3])
 def test_a_process_that_ends_during_the_load_ends_cleanly(after: float) -> None:
-    env = {k: v for k, v in os.environ.items() if k != choice.BACKEND_ENV}
-    done = subprocess.run([sys.executable, "-c", EXIT_MID_LOAD, str(after)],
-                          capture_output=True, text=True, timeout=120, env=env)  # fmt: skip
+    done = _fresh(EXIT_MID_LOAD, str(after))
     assert (done.returncode, done.stdout, done.stderr) == (0, "done\n", "")
 
 
@@ -385,11 +393,7 @@ print(json.dumps({"paused before": pacer.pauses_at_stop, "after": pacer.pauses
 
 @needs_numba
 def test_a_fit_that_waits_for_a_paced_load_lets_it_run_unpaced() -> None:
-    env = {k: v for k, v in os.environ.items() if k != choice.BACKEND_ENV}
-    done = subprocess.run([sys.executable, "-c", HURRY], capture_output=True, text=True,
-                          timeout=120, env=env)  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    out = json.loads(done.stdout)
+    out = _fresh_json(HURRY)
     assert out["paused before"] > 0  # it was paced until the fit came
     assert out["after"] <= 1 and not out["loading"] and out["numba"]
 
@@ -433,9 +437,7 @@ print("kept", gc.get_freeze_count() > 0, flush=True)
 
 @needs_numba
 def test_what_the_load_froze_is_freed_when_the_process_exits() -> None:
-    env = {k: v for k, v in os.environ.items() if k != choice.BACKEND_ENV}
-    done = subprocess.run([sys.executable, "-c", FREED_AT_EXIT], capture_output=True,
-                          text=True, timeout=120, env=env)  # fmt: skip
+    done = _fresh(FREED_AT_EXIT)
     assert (done.returncode, done.stdout, done.stderr) == (0, "kept True\nfreed\n", "")
 
 
