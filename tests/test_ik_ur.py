@@ -276,14 +276,19 @@ def test_position_targets_keep_the_iterative_solver(caplog) -> None:
     assert result.converged.all() and "closed form" not in caplog.text
 
 
-def test_cli_all_solutions_of_full_poses(tmp_path: Path, capsys) -> None:
-    q = np.array([0.4, -1.2, 1.1, -0.5, 0.9, 0.3])
-    T = robokin.fk(UR5, q)
-    targets = tmp_path / "t.csv"
-    with targets.open("w", newline="") as handle:
+def _target_file(path: Path, T: np.ndarray) -> Path:
+    """A targets CSV of one full pose ``T`` (x, y, z, roll, pitch, yaw) at ``path``."""
+    with path.open("w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["x", "y", "z", "roll", "pitch", "yaw"])
         writer.writerow([*map(repr, T[:3, 3].tolist()), *map(repr, matrix_to_rpy(T[:3, :3]))])
+    return path
+
+
+def test_cli_all_solutions_of_full_poses(tmp_path: Path, capsys) -> None:
+    q = np.array([0.4, -1.2, 1.1, -0.5, 0.9, 0.3])
+    T = robokin.fk(UR5, q)
+    targets = _target_file(tmp_path / "t.csv", T)
     out = tmp_path / "s.csv"
     assert main(["ik", "ur5", "--targets", str(targets), "--all-solutions", "-o", str(out)]) == 0
     with out.open() as handle:
@@ -304,11 +309,7 @@ def test_cli_all_solutions_of_a_urdf_ur(tmp_path: Path, capsys) -> None:
     arm = arm_from_urdf(path)
     q = np.array([0.4, -1.2, 1.1, -0.5, 0.9, 0.3])
     T = invert(arm.T_root_base) @ arm.tip_pose(q)
-    targets = tmp_path / "t.csv"
-    with targets.open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(["x", "y", "z", "roll", "pitch", "yaw"])
-        writer.writerow([*map(repr, T[:3, 3].tolist()), *map(repr, matrix_to_rpy(T[:3, :3]))])
+    targets = _target_file(tmp_path / "t.csv", T)
     out = tmp_path / "s.csv"
     argv = ["ik", str(path), "--targets", str(targets), "--all-solutions", "-o", str(out)]
     assert main(argv) == 0

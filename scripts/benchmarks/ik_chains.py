@@ -13,12 +13,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
 import robokin
 from benchmarks.common import Children, Report, child_env, fmt_time, keeping, race, with_backend
 from benchmarks.fk import rtb_import
-from benchmarks.ik_closed_form import load_kernels
+from benchmarks.ik_closed_form import load_kernels, ok_rate
 from robokin.inverse.arm import Arm, arm_from_urdf
 from robokin.kinematics.chain_kernels import chain_kinematics
 from robokin.model.spatial import invert
@@ -77,21 +76,6 @@ def targets(arm: Arm, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return T, Q + rng.normal(0.0, NOISE, Q.shape)
 
 
-def ok_rate(arm: Arm, Q: np.ndarray, T: np.ndarray) -> float:
-    """Per cent of targets (in the base link) that Pinocchio's forward kinematics at ``Q``
-    puts within TOL."""
-    model, data = arm.model, arm.model.createData()
-    frame = model.getFrameId(arm.tip, pin.BODY)
-    ok = 0
-    for q, target in zip(Q, arm.T_root_base @ T, strict=True):
-        pin.framesForwardKinematics(model, data, np.asarray(q, dtype=float))
-        M = data.oMf[frame]
-        pos = np.linalg.norm(M.translation - target[:3, 3])
-        rot = np.linalg.norm(pin.log3(target[:3, :3].T @ M.rotation))
-        ok += bool(pos <= TOL and rot <= TOL)
-    return 100.0 * ok / len(Q)
-
-
 def _per_target_ratio(rounds: list[dict[str, float]], slow: str, fast: str) -> float | None:
     """Median over rounds of ``t_slow / t_fast`` (both on the same targets)."""
     pairs = [t[slow] / t[fast] for t in rounds if slow in t and fast in t]
@@ -120,7 +104,7 @@ def panda_race(quick: bool) -> dict[str, Any]:
         contenders[RTB] = keep(RTB, lambda: np.array(
             [ets.ik_LM(T[k], q0=warm[k], tol=1e-19)[0] for k in range(n)]))  # fmt: skip
     r = race(contenders, 3 if quick else 7, budget=30.0)
-    rates = {name: ok_rate(arm, q, T) for name, q in out.items()}
+    rates = {name: ok_rate(arm, q, arm.T_root_base @ T) for name, q in out.items()}
     return {"race": r, "rates": rates, "n": n, "version": version, "backend": backend}
 
 
@@ -209,7 +193,8 @@ def cold_race(quick: bool) -> list[dict[str, Any]]:
                         str(folder / f"{arm_name}_{who}.npy")]  # fmt: skip
                 contenders[who] = children.contender(who, argv, child_env())
             r = race(contenders, 2 if quick else 5, budget=60.0, warm=False)
-            rates = {who: ok_rate(arm, np.load(folder / f"{arm_name}_{who}.npy"), T)
+            in_root = arm.T_root_base @ T
+            rates = {who: ok_rate(arm, np.load(folder / f"{arm_name}_{who}.npy"), in_root)
                      for who in contenders}  # fmt: skip
             results.append({"arm": arm_name, "race": r, "rates": rates, "n": n})
     return [dict(item, version=version) for item in results]

@@ -44,10 +44,11 @@ def _iterative(run: Callable[[], object]) -> Callable[[], object]:
     return wrapped
 
 
-def _ok_rate(arm: Arm, Q: np.ndarray, T: np.ndarray) -> float:
-    """Per cent of targets that Pinocchio's forward kinematics at ``Q`` puts within TOL."""
+def ok_rate(arm: Arm, Q: np.ndarray, T: np.ndarray) -> float:
+    """Per cent of targets ``T`` (in the root frame of the arm's Pinocchio model) that
+    Pinocchio's forward kinematics at ``Q`` puts within TOL."""
     model, data = arm.model, arm.model.createData()
-    frame = model.getFrameId(arm.tip)
+    frame = model.getFrameId(arm.tip, pin.BODY)
     ok = 0
     for q, target in zip(Q, T, strict=True):
         pin.framesForwardKinematics(model, data, np.asarray(q, dtype=float))
@@ -108,7 +109,7 @@ def ik_race(quick: bool) -> dict[str, Any]:
         contenders[RTB] = keep(RTB, lambda: solve(T[:m], warm[:m]))
     r = race(contenders, 3 if quick else 7, budget=30.0)
     closed = (CLOSED, CLOSED_NUMPY)
-    rates = {name: _ok_rate(arm, q, T[: len(q)]) for name, q in out.items() if name not in closed}
+    rates = {name: ok_rate(arm, q, T[: len(q)]) for name, q in out.items() if name not in closed}
     for name in closed:
         S = out[name]
         exists = ~np.isnan(S).any(axis=2)
