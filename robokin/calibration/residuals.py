@@ -89,6 +89,13 @@ class Residuals:
     # enter normal and factored, never the residuals (N, width) those return
     prior: Prior | None = None
 
+    @property
+    def width(self) -> int:
+        """The residuals per sample: three per marker, and three for the orientation where it
+        is measured and modelled."""
+        oriented = self.data.rotations is not None and self.model.orientation
+        return 3 * self.data.points.shape[1] + 3 * oriented
+
     def _dh(self, v: Array) -> PointResiduals | None:
         """The residuals at ``v`` as the DH kernels take them, or None where they do not
         apply."""
@@ -222,7 +229,7 @@ class Residuals:
         fast = self._dh(v)
         N = len(self.data.q)
         rotations = self.data.rotations is not None and self.model.orientation
-        out = np.empty((N, 3 * self.data.points.shape[1] + 3 * rotations))
+        out = np.empty((N, self.width))
         if fast is not None and keep is None:
             if v.tobytes() in self._grams:  # evaluated by the solver
                 out, G = self._grams[v.tobytes()]

@@ -56,14 +56,12 @@ def reweighted_fit(res: Residuals, v0: Array, loss: str, scale: float, stat_tol:
     ``stat_tol`` of every standard error; its ``ssr`` is twice scipy's cost, and each
     evaluation's position MSE is in ``res.evaluations``."""
     rule = weigh(loss, scale)
-    N, width = len(res.data.q), res.data.points.shape[1] * 3
-    if res.data.rotations is not None and res.model.orientation:
-        width += 3
+    m = len(res.data.q) * res.width
     x = np.array(v0, dtype=float)
     at = res.reweighted(x, rule)
     evaluations, accepted = 1, [0]
     for _ in range(_STEPS):
-        if step_below_noise(at, N * width, stat_tol):
+        if step_below_noise(at, m, stat_tol):
             return Solution(x, at.ssr, evaluations, tuple(accepted), _BELOW_NOISE, True)
         step, _ = gauss_newton(at)
         for _ in range(_HALVINGS):

@@ -135,10 +135,8 @@ def near_on_subset(res: Residuals, v0: Array) -> Array:
 def on_every_sample(res: Residuals, near: Array) -> Solution:
     """A large set's second stage: Levenberg–Marquardt on every sample of ``res`` from
     ``near`` until its next step is below :data:`STAT_TOL` of every standard error."""
-    N, K = res.data.points.shape[:2]
-    m = 3 * K * N + (3 * N if res.data.rotations is not None and res.model.orientation else 0)
-    return levenberg_marquardt(res.normal, near, ftol=TOL, xtol=TOL, gtol=TOL,
-                               stat_tol=STAT_TOL, n_residuals=m)  # fmt: skip
+    return levenberg_marquardt(res.normal, near, ftol=TOL, xtol=TOL, gtol=TOL, stat_tol=STAT_TOL,
+                               n_residuals=len(res.data.q) * res.width)  # fmt: skip
 
 
 def _scale_of(r: Array) -> float:
