@@ -415,13 +415,13 @@ def preload_for(path: str, per_sample: Callable[[int, bool], float]) -> None:
 
 
 def _header_shape(start: bytes) -> tuple[int, bool]:
-    """The markers (``x`` or ``x1 … xK``) and whether orientations (``roll``) are measured,
-    from the header among a file's first bytes (one marker and none where it is not there:
-    an estimate, which the reader then checks)."""
+    """The markers and whether orientations are measured, from the header among a file's
+    first bytes (:func:`robokin.io.columns.header_shape`; one marker and none where there
+    is no header: an estimate, which the reader then checks)."""
+    from robokin.io.columns import header_shape
+
     for line in start.split(b"\n"):
         text = line.decode("utf-8", "replace").strip()
         if text and not text.startswith("#"):
-            names = [n.strip().lower() for n in text.split(",")]
-            markers = sum(1 for n in names if n == "x" or (n[:1] == "x" and n[1:].isdigit()))
-            return max(markers, 1), "roll" in names
+            return header_shape([name.strip() for name in text.split(",")])
     return 1, False

@@ -51,6 +51,14 @@ class Layout:
         return tuple(h or "(unnamed)" for k, h in enumerate(self.names) if k not in used)
 
 
+def header_shape(header: list[str]) -> tuple[int, bool]:
+    """The markers ``header`` names (``x, y, z``, or ``x1 … zK``; one where it names none)
+    and whether it names an orientation (``roll``, ``pitch``, ``yaw``), by the names
+    :func:`layout_of` reads, before it checks them."""
+    numbered = {int(m.group(2)) for h in header if (m := _MARKER.match(h))}
+    return max(len(numbered), 1), any(c in header for c in RPY)
+
+
 def header_positions(header: list[str], file: str, line: int) -> dict[str, int]:
     """Each column name's position; a name given twice is refused (unnamed columns after
     the first are allowed)."""
