@@ -26,3 +26,10 @@ ensure_venv() {
     fi
     echo "$want" > "$stamp"
 }
+
+# ensure_kernels compiles robokin's numba kernels ahead of time (python -m robokin.kinematics.aot) unless
+# a build of the current kernels is there: a minute or two once, a few milliseconds after.
+# A failed build is said, and numba then compiles the kernels when they are first used.
+ensure_kernels() {
+    .venv/bin/python -m robokin.kinematics.aot || true
+}

@@ -18,9 +18,17 @@ import robokin
 import robokin.kinematics.backend as choice
 import robokin.kinematics.batch as batch
 from robokin.cli.common import preload_for
+from robokin.kinematics import aot
 from robokin.kinematics._quiet_load import Pacer, no_collections, pacing, unpaced_compiles
 
 needs_numba = pytest.mark.skipif(not batch.numba_available(), reason="numba is not importable")
+
+
+@pytest.fixture(autouse=True)
+def _numbas_own_load(monkeypatch: pytest.MonkeyPatch) -> None:
+    """These tests are of numba's load, which a process without a build ahead of time does
+    (robokin.kinematics.aot): the build is off for them and their fresh processes."""
+    monkeypatch.setenv(aot.AOT_ENV, "0")
 
 
 def _fresh(script: str, *args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:

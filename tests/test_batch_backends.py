@@ -23,6 +23,8 @@ from hypothesis import strategies as st
 import robokin.kinematics.backend as choice
 import robokin.kinematics.batch as batch
 from robokin.errors import RobokinError
+from robokin.kinematics import aot
+from robokin.kinematics.aot import calls
 from robokin.kinematics.batch import fk_batch, positions_and_jacobian, resolve_backend
 from robokin.model.tables import load_table, parse_table
 
@@ -201,6 +203,7 @@ def test_auto_runs_numpy_until_its_work_would_have_paid_for_loading_numba(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     monkeypatch.delenv(batch.BACKEND_ENV, raising=False)
+    monkeypatch.setenv(aot.AOT_ENV, "0")  # numba's own load, as without a build
     kernels = choice._numba_kernels()
     monkeypatch.setattr(choice, "_kernels", None)  # as in a fresh process
     monkeypatch.setattr(choice, "_numpy_work", 0)
@@ -231,6 +234,7 @@ def test_a_fit_loads_numba_up_front_only_when_its_passes_would_pay_for_it(
     from robokin.calibration.simulation import simulate
 
     monkeypatch.delenv(batch.BACKEND_ENV, raising=False)
+    monkeypatch.setenv(aot.AOT_ENV, "0")  # numba's own load, as without a build
     table = load_table("anthropomorphic")
     data = simulate(table, n, 0.001, {"l1": 1.1, "l2": 0.9, "l3": 1.05}, seed=3)
     kernels = choice._numba_kernels()
@@ -335,8 +339,10 @@ print(json.dumps(out))
 
 
 def test_without_numba_auto_runs_numpy_and_numba_is_refused() -> None:
+    # (no build ahead of time either: one needs numba to be made)
+    env = {**os.environ, aot.AOT_ENV: "0"}
     done = subprocess.run([sys.executable, "-c", NO_NUMBA], capture_output=True, text=True,
-                          timeout=120)  # fmt: skip
+                          timeout=120, env=env)  # fmt: skip
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     # "auto" runs numpy, with the same result as asking for it, and says why once, at debug
@@ -379,8 +385,13 @@ def test_every_input_array_runs_the_one_compiled_specialisation() -> None:
     for variant in (frozen, np.asfortranarray(Q), Q.tolist(), np.repeat(Q, 2, axis=0)[::2]):
         np.testing.assert_array_equal(fk_batch(table, variant, backend="numba"), expected)
         fk_batch(table, variant, frames=True, backend="numba")
-    # a read-only or strided array would otherwise compile a specialisation of its own
-    assert len(choice._numba_kernels().fk.signatures) == 1
+    # a read-only or strided array would otherwise compile a specialisation of its own (or,
+    # built ahead of time, find no export and go to numba's compiler)
+    kernel = choice._numba_kernels().fk
+    if isinstance(kernel, calls.Kernel):
+        assert all(any(f is v for v, _ in kernel.variants) for f in kernel._chosen.values())
+    else:
+        assert len(kernel.signatures) == 1
 
 
 @needs_numba

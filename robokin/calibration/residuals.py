@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from types import ModuleType
 from typing import cast
 
 import numpy as np
@@ -20,6 +19,7 @@ from robokin.calibration.chain_model import ParameterModel
 from robokin.calibration.least_squares import Normal
 from robokin.calibration.prior import Prior
 from robokin.io.measurements import Measurements
+from robokin.kinematics.aot import Kernels
 from robokin.kinematics.batch import PointResiduals, in_slices, joint_trig, tool_positions
 from robokin.kinematics.serial import (
     GRAM_WEIGHT,
@@ -116,7 +116,7 @@ class Residuals:
         """Whether the residuals are positions alone (what the compiled step chain gives)."""
         return self.data.rotations is None or self.model.chain.marker_rotation is None
 
-    def _steps(self, v: Array, derivatives: bool) -> tuple[ModuleType, Packed, Array] | None:
+    def _steps(self, v: Array, derivatives: bool) -> tuple[Kernels, Packed, Array] | None:
         """The compiled step chain's kernels, the chain packed at ``v`` (with the Jacobian's
         slots and ``D`` when ``derivatives``) and the joints' cos and sin; None where the
         numpy step chain runs (the numpy backend, or orientations measured)."""

@@ -28,16 +28,16 @@ calibrated table, a URDF's chain), which the solver then polishes in a few steps
 
 from __future__ import annotations
 
-import importlib
 import logging
 import math
 from dataclasses import dataclass, replace
-from types import ModuleType
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from robokin.errors import RobokinError, TargetError
+from robokin.kinematics import aot
+from robokin.kinematics.aot import Kernels
 from robokin.model.dh import DHRow, Table
 from robokin.model.spatial import Array, invert, rot_x, transform
 
@@ -220,14 +220,14 @@ def _elbow(g: URGeometry, T06: Array, t1: Array, t5: Array, t6: Array) -> Array:
     return out
 
 
-def _kernels(backend: str | None, N: int) -> ModuleType | None:
+def _kernels(backend: str | None, N: int) -> Kernels | None:
     """The compiled kernels (:mod:`robokin.inverse._numba_ur`) when the backend chosen for
     ``N`` targets is numba (:func:`robokin.kinematics.backend.resolve_backend`), else None."""
     from robokin.kinematics.backend import resolve_backend
 
     if resolve_backend(backend, N, 6, weight=NUMPY_WEIGHT) != "numba":
         return None
-    return importlib.import_module("robokin.inverse._numba_ur")
+    return aot.module("robokin.inverse._numba_ur")
 
 
 def _frame6(g: URGeometry, T_base_tool: Array) -> Array:
@@ -240,7 +240,7 @@ def _frame6(g: URGeometry, T_base_tool: Array) -> Array:
     return np.ascontiguousarray(T06)
 
 
-def _compiled_solutions(kernels: ModuleType, g: URGeometry, T06: Array, limits: bool) -> Array:
+def _compiled_solutions(kernels: Kernels, g: URGeometry, T06: Array, limits: bool) -> Array:
     out = np.empty((len(T06), 8, 6))
     numbers = (g.d, g.a, math.pi - g.theta, g.s1, g.s4, g.s5)
     lower, upper = np.ascontiguousarray(g.lower), np.ascontiguousarray(g.upper)
@@ -382,8 +382,8 @@ def seeds(
     marker = invert(arm.T_last_tip) @ T_last_driven  # the driven frame in the tip's
     S = solve_geometry(g, T_root_driven @ invert(marker), backend)
     if backend == "numba":
-        Q = np.empty_like(start, dtype=float)
-        kernels = importlib.import_module("robokin.inverse._numba_ur")
+        Q = np.empty(np.shape(start))  # C order, as the kernel was built for
+        kernels = aot.module("robokin.inverse._numba_ur")
         lo, hi = np.ascontiguousarray(arm.lower), np.ascontiguousarray(arm.upper)
         kernels.nearest(S, np.ascontiguousarray(start, dtype=float), lo, hi, Q)
     else:

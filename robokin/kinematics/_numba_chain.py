@@ -309,10 +309,11 @@ def _lm_one(q, P, R, full, model, limits, tol, iterations, max_step, work, e):
 @njit(cache=True, nogil=True)
 def _work(n, m):
     """Scratch: :func:`_residual`'s (the pose, the Jacobian, the chain kernel's own), then
-    :func:`_lm_one`'s."""
+    :func:`_lm_one`'s (its trial error zeroed: copied whole into the caller's row, whose
+    last three stay zero for a position target)."""
     return (np.empty((4, 4)), np.empty((6, n)), np.empty((3, 3)), np.empty((3, 3)),
             np.empty(3), np.empty((n, 3)), np.empty((n, 3)),
-            np.empty((m, n)), np.empty(6), np.empty((m, n)), np.empty((n, n)), np.empty(n),
+            np.empty((m, n)), np.zeros(6), np.empty((m, n)), np.empty((n, n)), np.empty(n),
             np.empty(n), np.empty(n))  # fmt: skip
 
 

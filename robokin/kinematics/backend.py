@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import collections
 import contextlib
-import importlib
 import itertools
 import logging
 import os
@@ -41,9 +40,9 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
-from types import ModuleType
 
 from robokin.errors import RobokinError
+from robokin.kinematics import aot
 from robokin.kinematics._quiet_load import (
     Pacer,
     no_collections,
@@ -63,8 +62,8 @@ LOAD_SWITCH_INTERVAL = 0.0001  # [s] the interpreter's switch interval while num
 LOAD_BURST = 0.001  # [s] the paced loader's longest run between pauses
 LOAD_PAUSE = 0.001  # [s] the paced loader's pause after each burst
 
-_kernels: ModuleType | None = None  # the compiled kernels, once this process runs them
-_module: ModuleType | None = None  # the compiled kernels, once imported (by any thread)
+_kernels: aot.Kernels | None = None  # the compiled kernels, once this process runs them
+_module: aot.Kernels | None = None  # the compiled kernels, once imported (by any thread)
 _kernels_error: str | None = None  # why numba could not be imported, once it was tried
 _import_lock = threading.Lock()  # one import attempt at a time (the loader, a caller)
 _start_lock = threading.Lock()  # one background load (never held while importing)
@@ -83,7 +82,7 @@ _paces: dict[tuple[object, int, int], collections.deque[float]] = {}
 _large_batches = 0  # large batches whose threads were chosen by measurement
 
 
-def _import_kernels() -> ModuleType | None:
+def _import_kernels() -> aot.Kernels | None:
     """The compiled kernels' module, imported on the first call (by whichever thread comes
     first; another waits for that attempt), or None when numba cannot be imported (said
     once, at debug)."""
@@ -92,14 +91,14 @@ def _import_kernels() -> ModuleType | None:
         with _import_lock:
             if _module is None and _kernels_error is None:
                 try:
-                    _module = importlib.import_module("robokin.kinematics._numba")
+                    _module = aot.module("robokin.kinematics._numba")
                 except ImportError as exc:
                     log.debug("numba is not available (%s): batched kinematics use numpy", exc)
                     _kernels_error = str(exc) or type(exc).__name__
     return _module
 
 
-def _numba_kernels() -> ModuleType | None:
+def _numba_kernels() -> aot.Kernels | None:
     """The compiled kernels, or None when numba cannot be imported; from then on this
     process runs them under "auto" (the background loader's own calls aside)."""
     global _kernels
@@ -109,7 +108,7 @@ def _numba_kernels() -> ModuleType | None:
     return module
 
 
-def _compiled() -> ModuleType:
+def _compiled() -> aot.Kernels:
     """The compiled kernels, once :func:`resolve_backend` has chosen ``"numba"`` (it loads
     them, and chooses numba only when they load)."""
     kernels = _numba_kernels()
@@ -169,7 +168,7 @@ def _start_load(paced: bool) -> None:
     :data:`LOAD_BURST` of running, leaving most of the GIL to calls running meanwhile (the
     load started by ``"auto"`` itself, among calls; an explicit preload runs flat out)."""
     global _numpy_work, _loader, _pacer
-    if os.environ.get(BACKEND_ENV) == "numpy":
+    if os.environ.get(BACKEND_ENV) == "numpy" or _built_ahead():
         return
     _numpy_work = max(_numpy_work, LOAD_AFTER)
     with _start_lock:  # held for a moment only: never while importing
@@ -201,13 +200,13 @@ def _load(pacer: Pacer | None) -> None:
                 return
             keep()  # numba's modules live as long as the process: frozen after the load
             with unpaced_compiles(pacer):
-                _warm_up()
+                warm_up()
     finally:
         if sys.getswitchinterval() == during:
             sys.setswitchinterval(before)
 
 
-def _warm_up() -> None:
+def warm_up() -> None:
     """Every registered warm-up, with any registered meanwhile (a module imported)."""
     done = 0
     while done < len(_warmers):
@@ -216,6 +215,13 @@ def _warm_up() -> None:
         except Exception as exc:  # a warm-up's failure is the real call's to report
             log.debug("loading a compiled kernel ahead failed (%s)", exc)
         done += 1
+
+
+def _built_ahead() -> bool:
+    """Whether the DH kernels are built ahead of time (:mod:`robokin.kinematics.aot`):
+    then they need no load, and "auto" runs them from the first batch."""
+    built = aot.built()
+    return built is not None and "robokin.kinematics._numba" in built
 
 
 def _loading() -> bool:
@@ -227,6 +233,8 @@ def _auto() -> str:
     """What "auto" runs now, counting nothing: numba once this process has loaded the
     kernels and done :data:`LOAD_AFTER` work (or asked for them: :func:`preload`)."""
     global _kernels
+    if _kernels is None and _built_ahead():
+        _kernels = _import_kernels()  # nothing to load (aot): every batch, from the first
     if _kernels is None and _numpy_work >= LOAD_AFTER and _module is not None and not _loading():
         _kernels = _module  # the load has finished: from here on, every batch
     return "numpy" if _kernels is None else "numba"
@@ -400,8 +408,8 @@ def _run_slices(N: int, run: Callable[[int, int], object], count: int) -> None:
             raise failure  # a helper's slice failed (the caller's own error goes first)
 
 
-def compiled_chain() -> ModuleType:
+def compiled_chain() -> aot.Kernels:
     """The general chain's compiled kernel (:mod:`robokin.kinematics._numba_chain`), once
     :func:`resolve_backend` has chosen ``"numba"``."""
     _compiled()  # numba imports (or the reason it does not is raised)
-    return importlib.import_module("robokin.kinematics._numba_chain")
+    return aot.module("robokin.kinematics._numba_chain")

@@ -195,7 +195,7 @@ def positions_and_jacobian(
             in_slices(N, lambda a, b: kernel(
                 Q[a:b], cs(a, b), *chain.args(), p[a:b], J[a:b], J_tool[a:b]))  # fmt: skip
         else:
-            entries = np.argwhere(contract != 0.0).astype(np.int64)  # (i, f, c) rows
+            entries = np.argwhere(contract != 0.0).astype(np.int64, order="C")  # (i, f, c) rows
             weights = np.ascontiguousarray(contract[tuple(entries.T)])
             kernel = kernels.positions_jacobian_contracted
             in_slices(N, lambda a, b: kernel(Q[a:b], cs(a, b), *chain.args(), entries,
@@ -250,7 +250,7 @@ class PointResiduals:
 
     def _args(self) -> tuple[Any, ...]:  # the kernels' arguments: arrays, then a weight
         dh, base, tool = (np.ascontiguousarray(d, dtype=float) for d in self.derivatives)
-        entries = np.argwhere(dh != 0.0).astype(np.int64)  # (i, f, c) rows
+        entries = np.argwhere(dh != 0.0).astype(np.int64, order="C")  # (i, f, c) rows
         weights = np.ascontiguousarray(dh[tuple(entries.T)])
         return (*_chain_of(self.table).args(), entries, weights, base, tool,
                 np.ascontiguousarray(self.points, dtype=float), float(self.weight))  # fmt: skip

@@ -27,10 +27,11 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass
-from types import ModuleType
 
 import numpy as np
 
+from robokin.kinematics import aot
+from robokin.kinematics.aot import Kernels
 from robokin.kinematics.backend import in_slices, load_for, on_load, resolve_backend
 from robokin.model.spatial import Array, IntArray
 
@@ -301,7 +302,7 @@ def _pack_steps(
     return ints, floats, kinds, rows, turns
 
 
-def turn_trig(kernels: ModuleType, packed: Packed, Q: Array) -> Array:
+def turn_trig(kernels: Kernels, packed: Packed, Q: Array) -> Array:
     """``(N, R, 2)``: cos and sin of each joint rotation of ``packed`` (``scale · q``) at the
     configurations ``Q`` — the same at every value of the other steps, so worth keeping."""
     Q = _c(Q)
@@ -319,7 +320,7 @@ GRAM_WEIGHT = 10.0
 POSITIONS_WEIGHT = 1.0
 
 
-def compiled_steps(N: int, n: int, weight: float = GRAM_WEIGHT) -> ModuleType | None:
+def compiled_steps(N: int, n: int, weight: float = GRAM_WEIGHT) -> Kernels | None:
     """The compiled step kernels when the backend runs numba for a batch of ``N``
     configurations of ``n`` joints (``weight``: :data:`GRAM_WEIGHT` or
     :data:`POSITIONS_WEIGHT`), else None (numpy).  Under ``"auto"`` a batch whose own
@@ -328,10 +329,10 @@ def compiled_steps(N: int, n: int, weight: float = GRAM_WEIGHT) -> ModuleType | 
     load_for(N * n * weight)  # a batch whose numpy time alone pays for the load waits for it
     if resolve_backend(None, N, n, weight) != "numba":
         return None
-    return importlib.import_module("robokin.kinematics._numba_steps")
+    return aot.module("robokin.kinematics._numba_steps")
 
 
-def point_gram(kernels: ModuleType, packed: Packed, Q: Array, trig: Array, points: Array,
+def point_gram(kernels: Kernels, packed: Packed, Q: Array, trig: Array, points: Array,
                weight: float, out: Array | None = None) -> Array:  # fmt: skip
     """``G = AᵀA`` ``(P + 1, P + 1)`` of ``A = [J | r]``, the weighted position residuals
     ``r = weight · (p(Q) − points)`` (``points`` ``(N, K, 3)`` [m]) flattened sample by
@@ -361,7 +362,7 @@ def point_gram(kernels: ModuleType, packed: Packed, Q: Array, trig: Array, point
 
 
 def point_rows(
-    kernels: ModuleType, packed: Packed, Q: Array, trig: Array, points: Array, weight: float
+    kernels: Kernels, packed: Packed, Q: Array, trig: Array, points: Array, weight: float
 ) -> Array:
     """``A = [J | r]`` ``(N · 3K, P + 1)`` as :func:`point_gram` sums it, for a block of
     samples small enough to hold (on the calling thread)."""
@@ -374,9 +375,7 @@ def point_rows(
 _GRAM_ROWS = 6144  # rows [J | r] per rank update of point_gram: a block stays in cache
 
 
-def point_errors(
-    kernels: ModuleType, packed: Packed, Q: Array, trig: Array, points: Array
-) -> Array:
+def point_errors(kernels: Kernels, packed: Packed, Q: Array, trig: Array, points: Array) -> Array:
     """The markers' positions at ``Q`` minus ``points``, ``(N, K, 3)`` [m]; ``trig``:
     :func:`turn_trig`."""
     Q, points = _c(Q), _c(points)

@@ -1,0 +1,147 @@
+"""Building the ahead-of-time kernels (``python -m robokin.kinematics.aot``; see
+:mod:`robokin.kinematics.aot`).
+
+The argument types to build for are the ones the kernels are called with: the build runs
+every registered warm-up (:func:`robokin.kinematics.backend.warm_up`, tiny batches with the
+argument types of the real calls) under numba's just-in-time compiler, and exports each
+kernel once per type signature numba compiled.  numba's ``numba.pycc`` then compiles them
+into one extension module, for the generic CPU of this architecture, with each export
+releasing the GIL as ``nogil=True`` does; the module and its manifest (``kernels.json``:
+the source key, and each export's argument kinds) are written under a temporary name and
+renamed into place, the manifest last.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import json
+import os
+import shutil
+import tempfile
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from robokin.kinematics.aot import AOT_ENV, FORMAT, KERNELS, MANIFEST, directories, source_key
+
+# Modules whose import registers the warm-ups that call every kernel with its real types
+WARMED_BY = ("robokin.kinematics.batch", "robokin.kinematics.serial", "robokin.inverse.solve")
+
+
+def current(directory: Path) -> bool:
+    """Whether ``directory`` holds a build of the current kernels."""
+    try:
+        manifest = json.loads((directory / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return (manifest.get("key") == source_key() and manifest.get("format") == FORMAT
+            and (directory / str(manifest.get("file"))).is_file())  # fmt: skip
+
+
+def build(directory: Path | None = None) -> Path:
+    """Compiles the kernels into ``directory`` (by default the first of
+    :func:`robokin.kinematics.aot.directories` that can be written) and returns it."""
+    os.environ[AOT_ENV] = "0"  # the warm-ups run numba's own kernels, whose types we read
+    key = source_key()
+    exports = _signatures()
+    for target in [directory] if directory is not None else directories():
+        try:
+            target.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=target, prefix=".build-") as scratch:
+                _compile(Path(scratch), target, key, exports)
+            return target
+        except OSError:
+            if directory is not None:
+                raise
+    raise OSError(f"none of {', '.join(map(str, directories()))} can be written")
+
+
+def _signatures() -> dict[str, dict[str, list[tuple[Any, Any]]]]:
+    """``{module: {kernel: [(numba signature, argument kinds), …]}}`` after the warm-ups."""
+    from robokin.kinematics.backend import warm_up
+
+    for name in WARMED_BY:
+        importlib.import_module(name)
+    warm_up()
+    found: dict[str, dict[str, list[tuple[Any, Any]]]] = {}
+    for name, entries in KERNELS.items():
+        kernels = importlib.import_module(name)
+        for entry in entries:
+            dispatcher = getattr(kernels, entry)
+            variants = []
+            for args, compiled in dispatcher.overloads.items():
+                variants.append((compiled.signature.return_type(*args), [_kind(t) for t in args]))
+            found.setdefault(name, {})[entry] = variants
+    return found
+
+
+def _kind(t: Any) -> Any:
+    """:func:`robokin.kinematics.aot.kind` of a numba type (as a JSON list where it is a tuple)."""
+    import numpy as np
+    from numba.core import types
+
+    if isinstance(t, types.Array):
+        return [np.dtype(str(t.dtype)).str, t.ndim, t.layout, bool(t.mutable)]
+    if isinstance(t, types.Boolean):
+        return "b"
+    if isinstance(t, types.Integer):
+        return "i"
+    if isinstance(t, types.Float):
+        return "f"
+    if isinstance(t, types.BaseTuple):
+        return ["t", *map(_kind, t)]  # type: ignore[call-overload]
+    raise TypeError(f"a kernel's argument of type {t} cannot be exported")
+
+
+def _compile(scratch: Path, target: Path, key: str,
+             exports: dict[str, dict[str, list[tuple[Any, Any]]]]) -> None:  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # numba.pycc's pending deprecation
+        from numba.pycc import CC
+
+    name = f"_robokin_kernels_{key}"
+    cc = CC(name)
+    cc.output_dir = str(scratch)
+    cc.verbose = False
+    manifest: dict[str, Any] = {"format": FORMAT, "key": key, "name": name, "exports": {}}
+    for m, (module, entries) in enumerate(exports.items()):
+        kernels = importlib.import_module(module)
+        for entry, variants in entries.items():
+            listed = manifest["exports"].setdefault(module, {}).setdefault(entry, [])
+            for v, (signature, kinds) in enumerate(variants):
+                symbol = f"m{m}_{entry}_{v}"
+                cc.export(symbol, signature)(getattr(kernels, entry).py_func)
+                listed.append([symbol, kinds])
+    with _releasing_the_gil():
+        cc.compile()
+    (built,) = [p for p in scratch.iterdir() if p.name.startswith(name) and p.suffix != ".py"]
+    manifest["file"] = built.name
+    shutil.move(built, target / built.name)
+    staged = scratch / MANIFEST
+    staged.write_text(json.dumps(manifest, indent=1), encoding="utf-8")
+    os.replace(staged, target / MANIFEST)
+    for old in target.glob("_robokin_kernels_*"):
+        if old.name != built.name:
+            with contextlib.suppress(OSError):
+                old.unlink()
+
+
+@contextlib.contextmanager
+def _releasing_the_gil() -> Iterator[None]:
+    """numba.pycc compiles its exports with default flags, under which the Python wrapper
+    keeps the GIL; the kernels are ``nogil=True``, and so are their exports."""
+    from numba.core.compiler import Flags
+    from numba.pycc import compiler
+
+    def flags() -> Flags:
+        made = Flags()
+        made.release_gil = True  # type: ignore[misc,assignment]
+        return made
+
+    setattr(compiler, "Flags", flags)  # noqa: B010
+    try:
+        yield
+    finally:
+        setattr(compiler, "Flags", Flags)  # noqa: B010
