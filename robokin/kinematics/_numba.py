@@ -433,8 +433,9 @@ def residual_gram(Q, trig, dh, standard, base, tool, entries, weights, d_base, d
     ``(N, 3)`` unless it is empty; nothing else of size N is written.
 
     The rows of a block of configurations are gathered column by column, and the block's
-    AᵀA added by BLAS (a matrix product several times faster than summing in the kernel; the
-    blocks in a fixed order, so the result is the same from run to run)."""
+    AᵀA added by BLAS (a matrix product several times faster than summing in the kernel for
+    many columns; up to :data:`_SMALL_GRAM` summed here), the blocks in a fixed order, so
+    the result is the same from run to run."""
     P = G.shape[0] - 1
     F = np.empty((Q.shape[1] + 1, 12))
     t = np.empty(3)
@@ -455,7 +456,31 @@ def residual_gram(Q, trig, dh, standard, base, tool, entries, weights, d_base, d
         rows = 3 * (stop - start)
         if rows < A.shape[1]:
             A[:, rows:] = 0.0  # the last block's unused rows add nothing
-        G += A @ A.T
+        if P + 1 <= _SMALL_GRAM:
+            _add_gram(A, rows, G)
+        else:
+            G += A @ A.T
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _add_gram(A, rows, G):
+    """``G += A[:, :rows] A[:, :rows]ᵀ`` summed here (``rows`` a multiple of 3; in three
+    running sums, which the processor overlaps), the upper triangle mirrored."""
+    for a in range(A.shape[0]):
+        for b in range(a, A.shape[0]):
+            s0 = s1 = s2 = 0.0
+            for r in range(0, rows, 3):
+                s0 += A[a, r] * A[b, r]
+                s1 += A[a, r + 1] * A[b, r + 1]
+                s2 += A[a, r + 2] * A[b, r + 2]
+            s = s0 + s1 + s2
+            G[a, b] += s
+            if b != a:
+                G[b, a] += s
 
 
 _GRAM_BLOCK = 256  # configurations per block of residual_gram (3 × 256 rows: in cache)
+# Up to this many columns of [J | res] the block's AᵀA is summed in the kernel, as fast as
+# BLAS there, whose first call would import scipy.linalg for its function pointers (about
+# 0.1 s, more than a small fit takes)
+_SMALL_GRAM = 6
