@@ -15,7 +15,12 @@ from robokin.calibration.simulation import simulate
 from robokin.cli import main
 from robokin.errors import MeasurementError
 from robokin.io import csv_block
-from robokin.io.measurements import Measurements, read_measurements, write_measurements
+from robokin.io.measurements import (
+    Measurements,
+    outside_limits,
+    read_measurements,
+    write_measurements,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 GOOD_HEADER = "index,q1,q2,q3,x,y,z\n"
@@ -659,3 +664,23 @@ def test_polars_is_imported_ahead_only_for_a_file_it_will_parse() -> None:
     done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                           check=True, timeout=120)  # fmt: skip
     assert done.stdout.split() == ["0", "1", "True", "True"]
+
+
+@pytest.mark.parametrize("row, joint", [(None, 0), (0, 2), (1499, 0), (2999, 5), (3004, 3)])
+def test_samples_outside_the_limits_are_found_in_every_block_and_in_the_rest(
+    tmp_path: Path, row: int | None, joint: int
+) -> None:
+    # outside_limits compares 1000 rows at a time and then the rows left over (3005 here)
+    table = robokin.load_table("ur5")
+    m = simulate(table, 3005, 1e-4, seed=4)
+    lower, upper = table.limits()
+    if row is not None:
+        m.q[row, joint] = upper[joint] + 1e-9 if row % 2 else lower[joint] - 1e-9
+    said = outside_limits(m, table)
+    if row is None:
+        assert said is None
+        m.q[:, 1] = upper[1]  # on the limit is within it
+        assert outside_limits(m, table) is None
+    else:
+        assert said is not None and said.startswith("1 of 3005 samples")
+        assert f"first: sample {m.index[row]}, q{joint + 1} = " in said

@@ -331,6 +331,16 @@ def _columns(values: Array, columns: Sequence[int]) -> Array:
     return np.take(values, k, axis=1)
 
 
+def _within(q: Array, lower: Array, upper: Array, rows: int = 1000) -> bool:
+    """Whether every row of ``q`` ``(N, n)`` is within ``[lower, upper]``: compared
+    ``rows`` rows at a time against the limits repeated, which numpy does several times
+    faster than broadcasting ``(n,)`` over every row."""
+    whole = len(q) // rows * rows
+    block = q[:whole].reshape(-1, rows * q.shape[1])
+    return not bool((block < np.tile(lower, rows)).any() or (block > np.tile(upper, rows)).any()
+                    or (q[whole:] < lower).any() or (q[whole:] > upper).any())  # fmt: skip
+
+
 def outside_limits(m: Measurements, table: Table | UrdfArm) -> str | None:
     """A sentence about samples whose joint values are outside ``table``'s limits, or None.
 
@@ -340,11 +350,14 @@ def outside_limits(m: Measurements, table: Table | UrdfArm) -> str | None:
     lower, upper = table.limits()
     free = np.array([getattr(j, "continuous", False) for j in table.joints])
     lower, upper = np.where(free, -np.inf, lower), np.where(free, np.inf, upper)
-    bad = np.flatnonzero(np.any((m.q < lower - 1e-12) | (m.q > upper + 1e-12), axis=1))
+    lower, upper = lower - 1e-12, upper + 1e-12
+    if _within(m.q, lower, upper):
+        return None
+    bad = np.flatnonzero(np.any((m.q < lower) | (m.q > upper), axis=1))
     if not len(bad):
         return None
     first = int(bad[0])
-    joint = int(np.flatnonzero((m.q[first] < lower - 1e-12) | (m.q[first] > upper + 1e-12))[0])
+    joint = int(np.flatnonzero((m.q[first] < lower) | (m.q[first] > upper))[0])
     revolute = table.joints[joint].type == "revolute"
     hint = " (in degrees? see --angles)" if revolute else ""
     column = m.columns[joint] if m.columns is not None else f"q{joint + 1}"

@@ -132,13 +132,15 @@ def first_call(quick: bool) -> dict[str, Any]:
     (default backend, and numba forced), against one Pinocchio loop over the same batch and
     numba's own start-up (the first call of a one-line cached kernel)."""
     children = Children()
-    names = ("fk_batch", "fk_batch numba", "numba floor", "pinocchio loop")
+    names = ("fk_batch", "fk_batch numba", "fk_batch numba, no build", "numba floor",
+             "pinocchio loop")  # fmt: skip
     marks: dict[str, list[dict[str, float]]] = {name: [] for name in names}
     folder = tempfile.mkdtemp(prefix="robokin-numba-floor-")
     env = floor_module(folder)  # the warm-up run below compiles the kernel into its cache
 
     def contender(name: str) -> Callable[[], None]:
-        run = children.contender(name, [sys.executable, "-c", FIRST_CALL, name], env)
+        own = {**env, "ROBOKIN_AOT": "0"} if name.endswith("no build") else env
+        run = children.contender(name, [sys.executable, "-c", FIRST_CALL, name], own)
 
         def wrapped() -> None:
             run()
@@ -249,7 +251,11 @@ def section_first_call(rep: Report) -> None:
     value = statistics.median(per_round)
     own = statistics.median(
         a["call"] / f["call"]
-        for a, f in zip(marks["fk_batch numba"], marks["numba floor"], strict=False)
+        for a, f in zip(marks["fk_batch numba, no build"], marks["numba floor"], strict=False)
+    )
+    built = statistics.median(
+        a["call"] / f["call"]
+        for a, f in zip(marks["fk_batch numba"], marks["fk_batch numba, no build"], strict=False)
     )
     r = result["race"]
     rows = [
@@ -261,8 +267,10 @@ def section_first_call(rep: Report) -> None:
         "",
         "Fresh processes, each `import robokin` and then one call on 10⁵ random configurations"
         " of the anthropomorphic arm: `fk_batch` with the default backend, `fk_batch` with"
-        ' `backend="numba"` (numba imported and its cached machine code loaded by that first'
-        " call), and `robokin.kinematics.reference.fk_loop` (one Pinocchio"
+        ' `backend="numba"` (the kernels compiled ahead of time, `robokin.kinematics.aot`:'
+        " the extension module loaded by that first call), the same with `ROBOKIN_AOT=0`"
+        " (*no build*: numba imported and its cached machine code loaded by the first call),"
+        " and `robokin.kinematics.reference.fk_loop` (one Pinocchio"
         " `framesForwardKinematics` per"
         " configuration, its model built from the URDF inside the call; `import pinocchio` not"
         " timed); *numba floor* is `import numba` and the first call of a one-line cached"
@@ -271,11 +279,13 @@ def section_first_call(rep: Report) -> None:
         "",
         *table_md(["call", "import robokin", "first call", "whole process"], rows),
         "",
-        f"The forced numba call took {fmt_ratio(own)} numba's floor (median of per-round"
-        " ratios): the rest of it is loading robokin's kernel and running it.",
+        f"Without the build, the forced numba call took {fmt_ratio(own)} numba's floor"
+        " (median of per-round ratios): the rest of it is loading robokin's kernel and running"
+        f" it; with the build it took {fmt_ratio(built)} the time of that call.",
         "",
-        "The default backend runs numpy until the process has done a load's worth of numpy work"
-        " (`robokin/kinematics/batch.py`), so one-off work never pays numba's start-up.",
+        "With the build the default backend runs the compiled kernels from the first call;"
+        " without it, numpy until the process has done a load's worth of numpy work"
+        " (`robokin/kinematics/backend.py`), so that one-off work never pays numba's start-up.",
         "",
     ]
     rep.goal(
