@@ -18,7 +18,7 @@ from robokin.calibration.least_squares import Normal
 from robokin.calibration.parameters import fitted_kinds
 from robokin.calibration.residuals import Residuals, fit_data
 from robokin.calibration.simulation import simulate
-from robokin.kinematics import batch, serial
+from robokin.kinematics import aot, batch, serial
 from robokin.model.spatial import rpy_to_matrix, transform
 from robokin.model.tables import dump_table
 from robokin.urdf.arm import load_urdf_arm
@@ -167,14 +167,18 @@ def test_the_background_loads_warm_up_gives_the_step_kernels_the_real_calls_sign
 ) -> None:
     # what the background load runs (robokin.kinematics.backend.on_load), then a real fit:
     # no kernel is compiled or loaded again for other argument types on the caller's path
+    # (numba's own kernels, without a build ahead of time, whose signatures can be counted)
+    monkeypatch.setenv(aot.AOT_ENV, "0")
     serial._warm()
     import robokin.kinematics._numba_steps as kernels
 
+    names = ("rows", "positions", "turn_trig")
+    warmed = {name: set(getattr(kernels, name).signatures) for name in names}
     monkeypatch.setenv(batch.BACKEND_ENV, "numba")
     for case in ("ur5 two markers", "ur5_robot.urdf placement,world,marker"):
         model, data, v = _setup(case, tmp_path, 500)
         res = Residuals(model, data, 2.0, 1.0)
         res.normal(v)
         res.raw(v)
-    for name in ("rows", "positions", "turn_trig"):
-        assert len(getattr(kernels, name).signatures) == 1, name
+    for name in names:
+        assert warmed[name] and set(getattr(kernels, name).signatures) == warmed[name], name
