@@ -92,7 +92,7 @@ class _Leverages:
         V = self.Minv @ U
         K = np.linalg.inv(np.diag(signs) + U.T @ V)  # (D⁻¹ + Uᵀ M⁻¹ U)⁻¹
         E = self.through(V)
-        self.G -= _pair_sums(E, K @ E)  # G_c − (A_c M⁻¹ U) K (A_c M⁻¹ U)ᵀ
+        _subtract_pair_sums(self.G, E, K @ E)  # G_c − (A_c M⁻¹ U) K (A_c M⁻¹ U)ᵀ
         self.M = M
         self.Minv = _inverse(M)
 
@@ -109,6 +109,16 @@ def _pair_sums(X: Array, Y: Array) -> Array:
     return out
 
 
+def _subtract_pair_sums(G: Array, X: Array, Y: Array) -> None:
+    """``G −= _pair_sums(X, Y)`` in place, without the ``(r, r, n)`` temporary."""
+    r = len(G)
+    for a in range(r):
+        for b in range(a, r):
+            G[a, b] -= np.einsum("kn,kn->n", X[a], Y[b])
+            if b != a:
+                G[b, a] = G[a, b]
+
+
 def greedy(blocks: Array, k: int) -> list[int]:
     """``k`` distinct poses, each the one that raises ``log det(ρI + M)`` most (ρ: a small
     ridge, so that the first poses are scored before ``M`` has full rank)."""
@@ -117,7 +127,7 @@ def greedy(blocks: Array, k: int) -> list[int]:
         lev = _Leverages(blocks, M)
         chosen: list[int] = []
         for _ in range(k):
-            gain = _log_dets(_plus_identity(lev.G))  # log det(M + A_cᵀA_c) − log det M
+            gain = _log_dets_of_one_plus(lev.G)  # log det(M + A_cᵀA_c) − log det M
             gain[chosen] = -np.inf
             c = int(np.argmax(gain))
             chosen.append(c)
@@ -154,11 +164,17 @@ def exchange(blocks: Array, start: Sequence[int], max_passes: int = MAX_PASSES) 
         while passes < max_passes:
             passes += 1
             swapped = False
+            ready: dict[int, _Removal] = {}  # the next poses' removals, under the current M
             for pos in range(len(chosen)):
                 if settled[pos] == swaps:  # no swap since it was scored: it would stay again
                     continue
-                i = chosen[pos]
-                gain, safe = _swap_gains(lev, i)
+                if pos not in ready:
+                    batch = [p for p in range(pos, len(chosen)) if settled[p] != swaps]
+                    batch = batch[:_BATCH]
+                    ready = dict(zip(batch, _removals(lev, [chosen[p] for p in batch]),
+                                     strict=True))  # fmt: skip
+                i, removal = chosen[pos], ready.pop(pos)
+                gain = _swap_gains(lev, removal)
                 gain[chosen] = -np.inf
                 c = int(np.argmax(gain))
                 if not gain[c] > GAIN_TOLERANCE:
@@ -167,11 +183,12 @@ def exchange(blocks: Array, start: Sequence[int], max_passes: int = MAX_PASSES) 
                 chosen[pos] = c
                 swaps += 1
                 swapped = True
+                ready = {}  # M changes: the removals scored under the old one are stale
                 before = ridge
                 if ridge and np.isfinite(log_det(blocks, chosen)):
                     ridge = 0.0
                 M = information(blocks, chosen) + ridge * np.eye(P)
-                if safe and ridge == before:
+                if removal.safe and ridge == before:
                     lev.change(M, c, i)
                 else:  # M lost its ridge, or nearly lost rank on the way: afresh
                     lev = _Leverages(blocks, M)
@@ -180,34 +197,82 @@ def exchange(blocks: Array, start: Sequence[int], max_passes: int = MAX_PASSES) 
     return Exchange(tuple(chosen), swaps, passes)
 
 
-def _swap_gains(lev: _Leverages, i: int) -> tuple[Array, bool]:
-    """``log det(M + A_cᵀA_c − A_iᵀA_i) − log det M`` for every candidate c, and whether
-    removing pose i alone keeps ``M`` safely invertible.
+_BATCH = 4  # chosen poses whose cross terms one product over the candidates computes
+
+
+@dataclass(frozen=True)
+class _Removal:
+    """What scoring every swap of one chosen pose i needs, under the current ``M``:
+    ``S = I − G_i``, ``log det S``, whether removing pose i alone keeps ``M`` safely
+    invertible, and ``product`` ``(r, r, n)``: ``A_c M⁻¹ A_iᵀ W`` of every candidate c when
+    safe (``W Wᵀ = S⁻¹``), else ``C = A_c M⁻¹ A_iᵀ``."""
+
+    S: Array
+    log_S: float
+    safe: bool
+    product: Array
+
+
+def _removals(lev: _Leverages, poses: Sequence[int]) -> list[_Removal]:
+    """The :class:`_Removal` of each of the chosen ``poses``, their products over the
+    candidates as one matrix product (which reads every candidate's block once)."""
+    r = lev.blocks.shape[1]
+    parts: list[tuple[Array, float, bool, Array]] = []
+    for i in poses:
+        S = np.eye(r) - lev.G[:, :, i]
+        sign, log_S = np.linalg.slogdet(S)
+        to_i = lev.Minv @ lev.blocks[i].T  # M⁻¹ A_iᵀ (P, r)
+        V, safe = to_i, False
+        if sign > 0 and log_S > np.log(_SAFE_REMOVAL):
+            try:
+                W = np.linalg.inv(np.linalg.cholesky(S)).T
+            except np.linalg.LinAlgError:
+                pass
+            else:
+                V, safe = to_i @ W, True
+        parts.append((S, float(log_S), safe, V))
+    Y = lev.through(np.concatenate([V for *_, V in parts], axis=1))  # (r, r · poses, n)
+    return [_Removal(S, log_S, safe, Y[:, j * r : (j + 1) * r])
+            for j, (S, log_S, safe, _) in enumerate(parts)]  # fmt: skip
+
+
+def _swap_gains(lev: _Leverages, removal: _Removal) -> Array:
+    """``log det(M + A_cᵀA_c − A_iᵀA_i) − log det M`` for every candidate c, for the chosen
+    pose i that ``removal`` describes.
 
     The ratio is ``det [[I + G_c, C], [−Cᵀ, I − G_i]]`` with ``C = A_c M⁻¹ A_iᵀ``; while
     removing pose i keeps M invertible (``det(I − G_i) > 0``), its Schur complement gives it
     as ``det(I − G_i) · det(I + G_c + C (I − G_i)⁻¹ Cᵀ)``, and with ``(I − G_i)⁻¹ = W Wᵀ``
     the last term is ``Y Yᵀ`` for ``Y = A_c M⁻¹ A_iᵀ W``: one product over the candidates.
     """
-    r = lev.blocks.shape[1]
-    S = np.eye(r) - lev.G[:, :, i]
-    sign, log_S = np.linalg.slogdet(S)
-    to_i = lev.Minv @ lev.blocks[i].T  # M⁻¹ A_iᵀ (P, r)
-    if sign > 0 and log_S > np.log(_SAFE_REMOVAL):
-        try:
-            W = np.linalg.inv(np.linalg.cholesky(S)).T
-        except np.linalg.LinAlgError:
-            pass
-        else:
-            Y = lev.through(to_i @ W)
-            H = _pair_sums(Y, Y)
-            H += lev.G
-            return log_S + _log_dets(_plus_identity(H, copy=False)), True
-    C = lev.through(to_i)  # (r, r, n)
+    if removal.safe:
+        gain = _log_dets_plus(lev.G, removal.product)
+        gain += removal.log_S
+        return gain
+    C, S = removal.product, removal.S  # (r, r, n)
     top = np.concatenate([_plus_identity(lev.G), C], axis=1)
     bottom = np.concatenate([-C.transpose(1, 0, 2), np.broadcast_to(S[:, :, None], C.shape)],
                             axis=1)  # fmt: skip
-    return _log_dets(np.concatenate([top, bottom], axis=0)), False
+    return _log_dets(np.concatenate([top, bottom], axis=0))
+
+
+def _log_dets_plus(G: Array, Y: Array) -> Array:
+    """``log det(I + G_c + Y_c Y_cᵀ)`` of every candidate c, for ``G``, ``Y`` ``(r, r, n)``
+    (``G`` symmetric)."""
+    r = len(G)
+    if r != 3:
+        H = _pair_sums(Y, Y)
+        H += G
+        return _log_dets(_plus_identity(H, copy=False))
+    h = {}
+    for a in range(r):
+        for b in range(a, r):
+            x = np.einsum("kn,kn->n", Y[a], Y[b])
+            x += G[a, b]
+            if a == b:
+                x += 1.0
+            h[a, b] = x
+    return _log_dets3(h[0, 0], h[0, 1], h[0, 2], h[1, 1], h[1, 2], h[2, 2])
 
 
 def _plus_identity(G: Array, copy: bool = True) -> Array:
@@ -218,18 +283,46 @@ def _plus_identity(G: Array, copy: bool = True) -> Array:
     return out
 
 
+def _log_dets_of_one_plus(G: Array) -> Array:
+    """``log det(I + G_c)`` of every candidate, for symmetric ``G`` ``(r, r, n)``."""
+    if len(G) != 3:
+        return _log_dets(_plus_identity(G))
+    d = [G[a, a] + 1.0 for a in range(3)]
+    return _log_dets3(d[0], G[0, 1], G[0, 2], d[1], G[1, 2], d[2])
+
+
 def _log_dets(H: Array) -> Array:
     """``log det`` of a stack of matrices ``(r, r, n)``; −inf where the determinant is not
     positive.  3 × 3 (one marker) in closed form, which is many times faster than LAPACK
-    on thousands of small matrices."""
+    on thousands of small matrices; those are symmetric (every 3 × 3 stack here is), and
+    only their upper triangle is read."""
     if H.shape[0] == 3:
-        d = (H[0, 0] * (H[1, 1] * H[2, 2] - H[1, 2] * H[2, 1])
-             - H[0, 1] * (H[1, 0] * H[2, 2] - H[1, 2] * H[2, 0])
-             + H[0, 2] * (H[1, 0] * H[2, 1] - H[1, 1] * H[2, 0]))  # fmt: skip
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(d > 0.0, np.log(np.where(d > 0.0, d, 1.0)), -np.inf)
+        return _log_dets3(H[0, 0], H[0, 1], H[0, 2], H[1, 1], H[1, 2], H[2, 2])
     sign, value = np.linalg.slogdet(H.transpose(2, 0, 1))
     return np.where(sign > 0, value, -np.inf)
+
+
+def _log_dets3(h00: Array, h01: Array, h02: Array, h11: Array, h12: Array, h22: Array) -> Array:
+    """``log det`` of symmetric 3 × 3 matrices given by their upper triangles ``(n,)``;
+    −inf where the determinant is not positive.  Cofactor expansion along the first row,
+    in place on a few buffers (the operands are not modified)."""
+    d = h11 * h22
+    t = h12 * h12
+    d -= t  # minor 00
+    d *= h00
+    u = h01 * h22
+    np.multiply(h12, h02, out=t)
+    u -= t  # minor 01
+    u *= h01
+    d -= u
+    np.multiply(h01, h12, out=u)
+    np.multiply(h11, h02, out=t)
+    u -= t  # minor 02
+    u *= h02
+    d += u
+    out = np.full(d.shape, -np.inf)
+    np.log(d, out=out, where=d > 0.0)
+    return out
 
 
 _BLAS_CANDIDATES = 2000  # from this many candidates BLAS is held to one thread
