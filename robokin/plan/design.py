@@ -122,7 +122,7 @@ def _subtract_pair_sums(G: Array, X: Array, Y: Array) -> None:
 def greedy(blocks: Array, k: int) -> list[int]:
     """``k`` distinct poses, each the one that raises ``log det(ρI + M)`` most (ρ: a small
     ridge, so that the first poses are scored before ``M`` has full rank)."""
-    with one_blas_thread(len(blocks) >= _BLAS_CANDIDATES):
+    with one_blas_thread(len(blocks) >= BLAS_CANDIDATES):
         M = _ridge(blocks) * np.eye(blocks.shape[2])
         lev = _Leverages(blocks, M)
         chosen: list[int] = []
@@ -159,7 +159,7 @@ def exchange(blocks: Array, start: Sequence[int], max_passes: int = MAX_PASSES) 
     ridge = 0.0 if np.isfinite(log_det(blocks, chosen)) else _ridge(blocks)
     swaps = passes = 0
     settled = [-1] * len(chosen)  # the swap count at which a pose last kept its place
-    with one_blas_thread(len(blocks) >= _BLAS_CANDIDATES):
+    with one_blas_thread(len(blocks) >= BLAS_CANDIDATES):
         lev = _Leverages(blocks, information(blocks, chosen) + ridge * np.eye(P))
         while passes < max_passes:
             passes += 1
@@ -264,15 +264,23 @@ def _log_dets_plus(G: Array, Y: Array) -> Array:
         H = _pair_sums(Y, Y)
         H += G
         return _log_dets(_plus_identity(H, copy=False))
-    h = {}
-    for a in range(r):
-        for b in range(a, r):
-            x = np.einsum("kn,kn->n", Y[a], Y[b])
-            x += G[a, b]
-            if a == b:
-                x += 1.0
-            h[a, b] = x
-    return _log_dets3(h[0, 0], h[0, 1], h[0, 2], h[1, 1], h[1, 2], h[2, 2])
+    n = G.shape[2]
+    out = np.empty(n)
+    for s in range(0, n, _CHUNK):  # in slices that stay in cache from one step to the next
+        y, g = Y[:, :, s : s + _CHUNK], G[:, :, s : s + _CHUNK]
+        h = {}
+        for a in range(r):
+            for b in range(a, r):
+                x = np.einsum("kn,kn->n", y[a], y[b])
+                x += g[a, b]
+                if a == b:
+                    x += 1.0
+                h[a, b] = x
+        out[s : s + _CHUNK] = _log_dets3(h[0, 0], h[0, 1], h[0, 2], h[1, 1], h[1, 2], h[2, 2])
+    return out
+
+
+_CHUNK = 1000000
 
 
 def _plus_identity(G: Array, copy: bool = True) -> Array:
@@ -325,7 +333,7 @@ def _log_dets3(h00: Array, h01: Array, h02: Array, h11: Array, h12: Array, h22: 
     return out
 
 
-_BLAS_CANDIDATES = 2000  # from this many candidates BLAS is held to one thread
+BLAS_CANDIDATES = 2000  # from this many candidates BLAS is held to one thread
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,7 @@ from robokin.calibration.identifiability import Dropped, select, triangular
 from robokin.calibration.parameters import Kind, chain_order, fitted_kinds
 from robokin.calibration.simulation import ordered_limits
 from robokin.errors import CalibrationError, IdentifiabilityError
+from robokin.kinematics.blas import one_blas_thread
 from robokin.kinematics.serial import evaluate
 from robokin.model.dh import Table
 from robokin.model.spatial import Array
@@ -217,8 +218,10 @@ def _identifiable(
     model: ParameterModel, blocks: Array, grouped: set[Kind], reduce: bool
 ) -> tuple[list[int], list[Dropped]]:
     """The columns the candidates identify, as the calibration would choose them."""
-    J = blocks.reshape(-1, blocks.shape[2])
-    R = triangular(J)
+    # one BLAS thread, as the calibration on large inputs: LAPACK's Householder steps on a
+    # few dozen columns are memory-bound, and helper threads slow them on a busy machine
+    with one_blas_thread(len(blocks) >= design.BLAS_CANDIDATES):
+        R = triangular(blocks.reshape(-1, blocks.shape[2]))
     order = [model.kinds.index(k) for k in chain_order(model.kinds, model.table)]
     selection = select(R, model.names, order)
     dropped = {k for k, _ in selection.dropped}
