@@ -205,6 +205,32 @@ def test_greedy_and_exchange_choose_as_determinants_would_over_thousands_of_cand
     assert result.swaps >= k // 2
 
 
+@pytest.mark.parametrize(
+    ("r", "P", "k"), [(3, 12, 10), (6, 12, 5)], ids=["one-marker", "two-markers"]
+)
+def test_exchange_scoring_poses_together_swaps_as_one_at_a_time(monkeypatch, r, P, k) -> None:
+    # the swaps of the next chosen poses are prepared from one product over the candidates;
+    # after a swap those of the others are stale, and using them would change the swaps
+    blocks = _random_blocks(9, n=3000, r=r, P=P)
+    start = list(np.random.default_rng(9).choice(3000, size=k, replace=False))
+    together = design.exchange(blocks, start)
+    monkeypatch.setattr(design, "_BATCH", 1)
+    alone = design.exchange(blocks, start)
+    assert together == alone
+    assert together.swaps >= k and together.passes >= 3
+
+
+def test_closed_form_log_dets_are_lapacks() -> None:
+    rng = np.random.default_rng(12)
+    X = rng.normal(size=(500, 3, 4))
+    H = X @ X.transpose(0, 2, 1) / 4.0 - 0.3 * np.eye(3)  # symmetric, some not positive
+    sign, value = np.linalg.slogdet(H)
+    assert 0 < np.sum(sign < 0) < 500
+    got = design._log_dets(np.ascontiguousarray(H.transpose(1, 2, 0)))
+    np.testing.assert_allclose(got[sign > 0], value[sign > 0], rtol=1e-12, atol=1e-12)
+    assert np.all(got[sign < 0] == -np.inf)
+
+
 def test_exchange_repairs_a_singular_start() -> None:
     blocks = _random_blocks(4, n=30)
     blocks[:4, :, 0] = 0.0  # the first four poses do not see parameter 0

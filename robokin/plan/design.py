@@ -8,8 +8,8 @@ Adding or removing one pose changes ``M`` by a rank-r term, so its effect on the
 follows from the matrix determinant lemma, ``det(M + Uᵀ S U) = det M · det(I + S U M⁻¹ Uᵀ)``:
 with every candidate's ``G_c = A_c M⁻¹ A_cᵀ`` at hand (kept current by the Woodbury identity
 as poses join and leave ``M``), one product over the candidates scores every candidate at
-once (greedy step) or every swap of one chosen pose (exchange step), without a determinant
-per candidate.
+once (greedy step) or every swap of a few chosen poses (exchange steps, until a swap changes
+``M``), without a determinant per candidate.
 
 Blocks are expected with their columns scaled so that metres and radians compare (see
 :mod:`robokin.plan.poses`); D-optimality itself does not depend on that scaling.
@@ -197,7 +197,10 @@ def exchange(blocks: Array, start: Sequence[int], max_passes: int = MAX_PASSES) 
     return Exchange(tuple(chosen), swaps, passes)
 
 
-_BATCH = 4  # chosen poses whose cross terms one product over the candidates computes
+# The chosen poses whose swaps one product over the candidates prepares: reading every
+# candidate's block costs about as much for three as for one, and a swap among them makes
+# the rest stale.
+_BATCH = 3
 
 
 @dataclass(frozen=True)
