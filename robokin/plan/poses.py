@@ -214,6 +214,21 @@ def _table_file(table: Table | UrdfArm) -> str | None:
     return None if source is None or Path(source).resolve().parent == ARMS_DIR else source
 
 
+_QR_ROWS = 2048  # rows of the candidates' Jacobian per QR: a slice that stays in cache
+
+
+def _triangular(J: Array) -> Array:
+    """An upper triangular ``R`` with ``RᵀR = JᵀJ``, as :func:`triangular` gives it, for
+    the candidates' tall Jacobian ``J`` ``(m, p)``: the R of every slice of
+    :data:`_QR_ROWS` rows, stacked and reduced again.  LAPACK's QR of the whole ``J`` sweeps
+    all its rows once per column; slices that stay in cache take a fraction of that time.
+    The selection reads only the Gram matrix's geometry, which both keep to rounding."""
+    while len(J) > _QR_ROWS and 4 * J.shape[1] <= _QR_ROWS:
+        J = np.concatenate([triangular(J[s : s + _QR_ROWS])
+                            for s in range(0, len(J), _QR_ROWS)])  # fmt: skip
+    return triangular(J)
+
+
 def _identifiable(
     model: ParameterModel, blocks: Array, grouped: set[Kind], reduce: bool
 ) -> tuple[list[int], list[Dropped]]:
@@ -221,7 +236,7 @@ def _identifiable(
     # one BLAS thread, as the calibration on large inputs: LAPACK's Householder steps on a
     # few dozen columns are memory-bound, and helper threads slow them on a busy machine
     with one_blas_thread(len(blocks) >= design.BLAS_CANDIDATES):
-        R = triangular(blocks.reshape(-1, blocks.shape[2]))
+        R = _triangular(blocks.reshape(-1, blocks.shape[2]))
     order = [model.kinds.index(k) for k in chain_order(model.kinds, model.table)]
     selection = select(R, model.names, order)
     dropped = {k for k, _ in selection.dropped}
