@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import robokin
+from robokin.calibration.identifiability import select, triangular
 from robokin.calibration.pipeline import calibrate
 from robokin.calibration.simulation import perturb, simulate
 from robokin.cli import main
@@ -17,7 +18,7 @@ from robokin.errors import CalibrationError, MeasurementError
 from robokin.io.pose_files import poses_csv, read_poses
 from robokin.kinematics.serial import evaluate
 from robokin.model.spatial import rpy_to_matrix, transform
-from robokin.plan import design
+from robokin.plan import design, poses
 from robokin.plan.poses import campaign_model, jacobian_blocks, plan_poses
 
 UR5 = robokin.load_table("ur5")
@@ -229,6 +230,18 @@ def test_closed_form_log_dets_are_lapacks() -> None:
     got = design._log_dets(np.ascontiguousarray(H.transpose(1, 2, 0)))
     np.testing.assert_allclose(got[sign > 0], value[sign > 0], rtol=1e-12, atol=1e-12)
     assert np.all(got[sign < 0] == -np.inf)
+
+
+def test_the_sliced_qr_keeps_the_gram_matrix_and_the_selection() -> None:
+    rng = np.random.default_rng(13)
+    J = rng.normal(size=(9000, 8))
+    J[:, 5] = J[:, 1] - 2.0 * J[:, 3]  # absorbed by 1 and 3
+    J[:, 6] = 0.0  # no effect
+    R = poses._triangular(J)
+    assert R.shape == (8, 8) and np.allclose(np.tril(R, -1), 0.0)
+    np.testing.assert_allclose(R.T @ R, J.T @ J, rtol=0, atol=1e-10 * np.abs(J.T @ J).max())
+    names = [f"p{k}" for k in range(8)]
+    assert select(R, names, range(8)) == select(triangular(J), names, range(8))
 
 
 def test_exchange_repairs_a_singular_start() -> None:

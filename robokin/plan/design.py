@@ -240,8 +240,9 @@ def _removals(lev: _Leverages, poses: Sequence[int]) -> list[_Removal]:
 
 
 def _swap_gains(lev: _Leverages, removal: _Removal) -> Array:
-    """``log det(M + A_cᵀA_c − A_iᵀA_i) − log det M`` for every candidate c, for the chosen
-    pose i that ``removal`` describes.
+    """``log det(M + A_cᵀA_c − A_iᵀA_i) − log det M`` for every candidate c that could gain
+    more than :data:`GAIN_TOLERANCE` by replacing the chosen pose i that ``removal``
+    describes (−inf for the others).
 
     The ratio is ``det [[I + G_c, C], [−Cᵀ, I − G_i]]`` with ``C = A_c M⁻¹ A_iᵀ``; while
     removing pose i keeps M invertible (``det(I − G_i) > 0``), its Schur complement gives it
@@ -249,9 +250,7 @@ def _swap_gains(lev: _Leverages, removal: _Removal) -> Array:
     the last term is ``Y Yᵀ`` for ``Y = A_c M⁻¹ A_iᵀ W``: one product over the candidates.
     """
     if removal.safe:
-        gain = _log_dets_plus(lev.G, removal.product)
-        gain += removal.log_S
-        return gain
+        return _safe_swap_gains(lev.G, removal.product, removal.log_S)
     C, S = removal.product, removal.S  # (r, r, n)
     top = np.concatenate([_plus_identity(lev.G), C], axis=1)
     bottom = np.concatenate([-C.transpose(1, 0, 2), np.broadcast_to(S[:, :, None], C.shape)],
@@ -259,31 +258,58 @@ def _swap_gains(lev: _Leverages, removal: _Removal) -> Array:
     return _log_dets(np.concatenate([top, bottom], axis=0))
 
 
-def _log_dets_plus(G: Array, Y: Array) -> Array:
-    """``log det(I + G_c + Y_c Y_cᵀ)`` of every candidate c, for ``G``, ``Y`` ``(r, r, n)``
-    (``G`` symmetric)."""
-    r = len(G)
-    if r != 3:
-        H = _pair_sums(Y, Y)
-        H += G
-        return _log_dets(_plus_identity(H, copy=False))
-    n = G.shape[2]
-    out = np.empty(n)
-    for s in range(0, n, _CHUNK):  # in slices that stay in cache from one step to the next
-        y, g = Y[:, :, s : s + _CHUNK], G[:, :, s : s + _CHUNK]
-        h = {}
-        for a in range(r):
-            for b in range(a, r):
-                x = np.einsum("kn,kn->n", y[a], y[b])
-                x += g[a, b]
-                if a == b:
-                    x += 1.0
-                h[a, b] = x
-        out[s : s + _CHUNK] = _log_dets3(h[0, 0], h[0, 1], h[0, 2], h[1, 1], h[1, 2], h[2, 2])
+def _safe_swap_gains(G: Array, Y: Array, log_S: float) -> Array:
+    """``log det(I − G_i) + log det(H_c)``, ``H_c = I + G_c + Y_c Y_cᵀ``, for ``G``, ``Y``
+    ``(r, r, n)`` (``G`` symmetric), where it may exceed :data:`GAIN_TOLERANCE`; −inf
+    elsewhere.
+
+    ``H_c`` is positive definite, so ``det H_c`` is at most the product of its diagonal
+    (Hadamard's inequality): only the few candidates whose product reaches the determinant
+    a gain needs (within :data:`_HADAMARD_MARGIN`, far above rounding) get the whole
+    ``H_c``, computed as for every candidate, so their gains are the same to the bit.
+    """
+    r, _, n = Y.shape
+    diagonal = []
+    for a in range(r):
+        x = _row_dots(Y[a], Y[a])
+        x += G[a, a]
+        x += 1.0
+        diagonal.append(x)
+    bound = diagonal[0].copy()
+    for x in diagonal[1:]:
+        bound *= x
+    need = (1.0 - _HADAMARD_MARGIN) * math.exp(GAIN_TOLERANCE - log_S)
+    kept = np.flatnonzero(bound >= need)
+    gain = np.full(n, -np.inf)
+    if not kept.size:
+        return gain
+    y = Y[:, :, kept]
+    h = {}
+    for a in range(r):
+        h[a, a] = diagonal[a][kept]
+        for b in range(a + 1, r):
+            h[a, b] = _row_dots(y[a], y[b])
+            h[a, b] += G[a, b, kept]
+    if r == 3:
+        value = _log_dets3(h[0, 0], h[0, 1], h[0, 2], h[1, 1], h[1, 2], h[2, 2])
+    else:
+        value = _log_dets(np.array([[h[min(a, b), max(a, b)] for b in range(r)] for a in range(r)]))
+    value += log_S
+    gain[kept] = value
+    return gain
+
+
+def _row_dots(X: Array, Y: Array) -> Array:
+    """``Σ_k X[k] Y[k]`` of two ``(m, n)`` arrays, summed in the order of k: the sums of
+    ``np.einsum("kn,kn->n", X, Y)`` over whole rows, to the bit, on any slice of them
+    (einsum itself may sum a gathered slice in another order)."""
+    out = X[0] * Y[0]
+    for k in range(1, len(X)):
+        out += X[k] * Y[k]
     return out
 
 
-_CHUNK = 1000000
+_HADAMARD_MARGIN = 1e-6  # relative: a candidate this close to the bound is scored in full
 
 
 def _plus_identity(G: Array, copy: bool = True) -> Array:
