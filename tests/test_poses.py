@@ -18,7 +18,7 @@ from robokin.errors import CalibrationError, MeasurementError
 from robokin.io.pose_files import poses_csv, read_poses
 from robokin.kinematics.serial import evaluate
 from robokin.model.spatial import rpy_to_matrix, transform
-from robokin.plan import design, poses
+from robokin.plan import design, leverages, poses
 from robokin.plan.poses import campaign_model, jacobian_blocks, plan_poses
 
 UR5 = robokin.load_table("ur5")
@@ -227,7 +227,7 @@ def test_closed_form_log_dets_are_lapacks() -> None:
     H = X @ X.transpose(0, 2, 1) / 4.0 - 0.3 * np.eye(3)  # symmetric, some not positive
     sign, value = np.linalg.slogdet(H)
     assert 0 < np.sum(sign < 0) < 500
-    got = design._log_dets(np.ascontiguousarray(H.transpose(1, 2, 0)))
+    got = leverages._log_dets(np.ascontiguousarray(H.transpose(1, 2, 0)))
     np.testing.assert_allclose(got[sign > 0], value[sign > 0], rtol=1e-12, atol=1e-12)
     assert np.all(got[sign < 0] == -np.inf)
 

@@ -9,7 +9,8 @@ follows from the matrix determinant lemma, ``det(M + Uᵀ S U) = det M · det(I 
 with every candidate's ``G_c = A_c M⁻¹ A_cᵀ`` at hand (kept current by the Woodbury identity
 as poses join and leave ``M``), one product over the candidates scores every candidate at
 once (greedy step) or every swap of a few chosen poses (exchange steps, until a swap changes
-``M``), without a determinant per candidate.
+``M``), without a determinant per candidate: of a swap's, only the few candidates that could
+pass the tolerance get one (:mod:`robokin.plan.leverages` holds the candidates' side).
 
 Blocks are expected with their columns scaled so that metres and radians compare (see
 :mod:`robokin.plan.poses`); D-optimality itself does not depend on that scaling.
@@ -27,18 +28,11 @@ import numpy as np
 from robokin.calibration.identifiability import RANK_TOLERANCE
 from robokin.kinematics.blas import one_blas_thread
 from robokin.model.spatial import Array, IntArray
+from robokin.plan.leverages import Leverages, Removal, log_dets_of_one_plus, removals, swap_gains
 
 RIDGE = 1e-6  # × the mean per-pose trace: makes M invertible before it has full rank
 GAIN_TOLERANCE = 1e-9  # a swap must raise log det by more than this
 MAX_PASSES = 100  # exchange passes at most (each pass that swaps raises log det)
-_SAFE_REMOVAL = 1e-12  # det(I − G_i) above this: removing pose i keeps M well invertible
-
-
-def _inverse(M: Array) -> Array:
-    """Inverse of a symmetric positive definite matrix, symmetrised."""
-    L = np.linalg.cholesky(M)
-    Linv = np.linalg.solve(L, np.eye(len(M)))
-    return Linv.T @ Linv
 
 
 def information(blocks: Array, chosen: Sequence[int]) -> Array:
@@ -60,74 +54,15 @@ def _ridge(blocks: Array) -> float:
     return RIDGE * float(np.einsum("mrp,mrp->", blocks, blocks)) / len(blocks)
 
 
-class _Leverages:
-    """``M⁻¹`` and every candidate's ``G_c = A_c M⁻¹ A_cᵀ``, kept current while poses join
-    and leave ``M``.
-
-    The blocks are held by measured coordinate, ``rows[a]`` ``(P, n)``: row a of every
-    candidate's block, so that a product over all candidates is one matrix product along
-    a long contiguous axis.  ``G`` is ``(r, r, n)`` likewise.  A change of ``M`` by a few
-    poses updates ``G`` by the Woodbury identity (a rank-``r`` product per pose) instead
-    of recomputing ``A M⁻¹ Aᵀ`` (rank ``P``).
-    """
-
-    def __init__(self, blocks: Array, M: Array) -> None:
-        self.blocks = blocks
-        self.rows = np.ascontiguousarray(blocks.transpose(1, 2, 0))  # (r, P, n)
-        self.M = M
-        self.Minv = _inverse(M)
-        self.G = _pair_sums(self.Minv @ self.rows, self.rows)
-
-    def through(self, V: Array) -> Array:
-        """``A_c V`` of every candidate for a ``(P, m)`` matrix ``V`` → ``(r, m, n)``."""
-        return V.T @ self.rows
-
-    def change(self, M: Array, add: int, remove: int | None = None) -> None:
-        """``M`` is now the given one: the old plus ``A_addᵀA_add`` (minus
-        ``A_removeᵀA_remove``)."""
-        parts = [self.blocks[add]] + ([] if remove is None else [self.blocks[remove]])
-        U = np.concatenate(parts).T  # (P, m)
-        r = self.blocks.shape[1]
-        signs = np.repeat([1.0, -1.0][: len(parts)], r)
-        V = self.Minv @ U
-        K = np.linalg.inv(np.diag(signs) + U.T @ V)  # (D⁻¹ + Uᵀ M⁻¹ U)⁻¹
-        E = self.through(V)
-        _subtract_pair_sums(self.G, E, K @ E)  # G_c − (A_c M⁻¹ U) K (A_c M⁻¹ U)ᵀ
-        self.M = M
-        self.Minv = _inverse(M)
-
-
-def _pair_sums(X: Array, Y: Array) -> Array:
-    """``Σ_k X[a, k, c] Y[b, k, c]`` → ``(r, r, n)``: ``X_c Y_cᵀ`` of every candidate c, for
-    ``X``, ``Y`` ``(r, m, n)`` (the result taken as symmetric, as every use of it is)."""
-    r, _, n = X.shape
-    out = np.empty((r, r, n))
-    for a in range(r):
-        for b in range(a, r):
-            out[a, b] = np.einsum("kn,kn->n", X[a], Y[b])
-            out[b, a] = out[a, b]
-    return out
-
-
-def _subtract_pair_sums(G: Array, X: Array, Y: Array) -> None:
-    """``G −= _pair_sums(X, Y)`` in place, without the ``(r, r, n)`` temporary."""
-    r = len(G)
-    for a in range(r):
-        for b in range(a, r):
-            G[a, b] -= np.einsum("kn,kn->n", X[a], Y[b])
-            if b != a:
-                G[b, a] = G[a, b]
-
-
 def greedy(blocks: Array, k: int) -> list[int]:
     """``k`` distinct poses, each the one that raises ``log det(ρI + M)`` most (ρ: a small
     ridge, so that the first poses are scored before ``M`` has full rank)."""
     with one_blas_thread(len(blocks) >= BLAS_CANDIDATES):
         M = _ridge(blocks) * np.eye(blocks.shape[2])
-        lev = _Leverages(blocks, M)
+        lev = Leverages(blocks, M)
         chosen: list[int] = []
         for _ in range(k):
-            gain = _log_dets_of_one_plus(lev.G)  # log det(M + A_cᵀA_c) − log det M
+            gain = log_dets_of_one_plus(lev.G)  # log det(M + A_cᵀA_c) − log det M
             gain[chosen] = -np.inf
             c = int(np.argmax(gain))
             chosen.append(c)
@@ -160,21 +95,21 @@ def exchange(blocks: Array, start: Sequence[int], max_passes: int = MAX_PASSES) 
     swaps = passes = 0
     settled = [-1] * len(chosen)  # the swap count at which a pose last kept its place
     with one_blas_thread(len(blocks) >= BLAS_CANDIDATES):
-        lev = _Leverages(blocks, information(blocks, chosen) + ridge * np.eye(P))
+        lev = Leverages(blocks, information(blocks, chosen) + ridge * np.eye(P))
         while passes < max_passes:
             passes += 1
             swapped = False
-            ready: dict[int, _Removal] = {}  # the next poses' removals, under the current M
+            ready: dict[int, Removal] = {}  # the next poses' removals, under the current M
             for pos in range(len(chosen)):
                 if settled[pos] == swaps:  # no swap since it was scored: it would stay again
                     continue
                 if pos not in ready:
                     batch = [p for p in range(pos, len(chosen)) if settled[p] != swaps]
                     batch = batch[:_BATCH]
-                    ready = dict(zip(batch, _removals(lev, [chosen[p] for p in batch]),
+                    ready = dict(zip(batch, removals(lev, [chosen[p] for p in batch]),
                                      strict=True))  # fmt: skip
                 i, removal = chosen[pos], ready.pop(pos)
-                gain = _swap_gains(lev, removal)
+                gain = swap_gains(lev, removal, GAIN_TOLERANCE)
                 gain[chosen] = -np.inf
                 c = int(np.argmax(gain))
                 if not gain[c] > GAIN_TOLERANCE:
@@ -191,7 +126,7 @@ def exchange(blocks: Array, start: Sequence[int], max_passes: int = MAX_PASSES) 
                 if removal.safe and ridge == before:
                     lev.change(M, c, i)
                 else:  # M lost its ridge, or nearly lost rank on the way: afresh
-                    lev = _Leverages(blocks, M)
+                    lev = Leverages(blocks, M)
             if not swapped:
                 break
     return Exchange(tuple(chosen), swaps, passes)
@@ -201,165 +136,6 @@ def exchange(blocks: Array, start: Sequence[int], max_passes: int = MAX_PASSES) 
 # candidate's block costs about as much for three as for one, and a swap among them makes
 # the rest stale.
 _BATCH = 3
-
-
-@dataclass(frozen=True)
-class _Removal:
-    """What scoring every swap of one chosen pose i needs, under the current ``M``:
-    ``S = I − G_i``, ``log det S``, whether removing pose i alone keeps ``M`` safely
-    invertible, and ``product`` ``(r, r, n)``: ``A_c M⁻¹ A_iᵀ W`` of every candidate c when
-    safe (``W Wᵀ = S⁻¹``), else ``C = A_c M⁻¹ A_iᵀ``."""
-
-    S: Array
-    log_S: float
-    safe: bool
-    product: Array
-
-
-def _removals(lev: _Leverages, poses: Sequence[int]) -> list[_Removal]:
-    """The :class:`_Removal` of each of the chosen ``poses``, their products over the
-    candidates as one matrix product (which reads every candidate's block once)."""
-    r = lev.blocks.shape[1]
-    parts: list[tuple[Array, float, bool, Array]] = []
-    for i in poses:
-        S = np.eye(r) - lev.G[:, :, i]
-        sign, log_S = np.linalg.slogdet(S)
-        to_i = lev.Minv @ lev.blocks[i].T  # M⁻¹ A_iᵀ (P, r)
-        V, safe = to_i, False
-        if sign > 0 and log_S > np.log(_SAFE_REMOVAL):
-            try:
-                W = np.linalg.inv(np.linalg.cholesky(S)).T
-            except np.linalg.LinAlgError:
-                pass
-            else:
-                V, safe = to_i @ W, True
-        parts.append((S, float(log_S), safe, V))
-    Y = lev.through(np.concatenate([V for *_, V in parts], axis=1))  # (r, r · poses, n)
-    return [_Removal(S, log_S, safe, Y[:, j * r : (j + 1) * r])
-            for j, (S, log_S, safe, _) in enumerate(parts)]  # fmt: skip
-
-
-def _swap_gains(lev: _Leverages, removal: _Removal) -> Array:
-    """``log det(M + A_cᵀA_c − A_iᵀA_i) − log det M`` for every candidate c that could gain
-    more than :data:`GAIN_TOLERANCE` by replacing the chosen pose i that ``removal``
-    describes (−inf for the others).
-
-    The ratio is ``det [[I + G_c, C], [−Cᵀ, I − G_i]]`` with ``C = A_c M⁻¹ A_iᵀ``; while
-    removing pose i keeps M invertible (``det(I − G_i) > 0``), its Schur complement gives it
-    as ``det(I − G_i) · det(I + G_c + C (I − G_i)⁻¹ Cᵀ)``, and with ``(I − G_i)⁻¹ = W Wᵀ``
-    the last term is ``Y Yᵀ`` for ``Y = A_c M⁻¹ A_iᵀ W``: one product over the candidates.
-    """
-    if removal.safe:
-        return _safe_swap_gains(lev.G, removal.product, removal.log_S)
-    C, S = removal.product, removal.S  # (r, r, n)
-    top = np.concatenate([_plus_identity(lev.G), C], axis=1)
-    bottom = np.concatenate([-C.transpose(1, 0, 2), np.broadcast_to(S[:, :, None], C.shape)],
-                            axis=1)  # fmt: skip
-    return _log_dets(np.concatenate([top, bottom], axis=0))
-
-
-def _safe_swap_gains(G: Array, Y: Array, log_S: float) -> Array:
-    """``log det(I − G_i) + log det(H_c)``, ``H_c = I + G_c + Y_c Y_cᵀ``, for ``G``, ``Y``
-    ``(r, r, n)`` (``G`` symmetric), where it may exceed :data:`GAIN_TOLERANCE`; −inf
-    elsewhere.
-
-    ``H_c`` is positive definite, so ``det H_c`` is at most the product of its diagonal
-    (Hadamard's inequality): only the few candidates whose product reaches the determinant
-    a gain needs (within :data:`_HADAMARD_MARGIN`, far above rounding) get the whole
-    ``H_c``, computed as for every candidate, so their gains are the same to the bit.
-    """
-    r, _, n = Y.shape
-    diagonal = []
-    for a in range(r):
-        x = _row_dots(Y[a], Y[a])
-        x += G[a, a]
-        x += 1.0
-        diagonal.append(x)
-    bound = diagonal[0].copy()
-    for x in diagonal[1:]:
-        bound *= x
-    need = (1.0 - _HADAMARD_MARGIN) * math.exp(GAIN_TOLERANCE - log_S)
-    kept = np.flatnonzero(bound >= need)
-    gain = np.full(n, -np.inf)
-    if not kept.size:
-        return gain
-    y = Y[:, :, kept]
-    h = {}
-    for a in range(r):
-        h[a, a] = diagonal[a][kept]
-        for b in range(a + 1, r):
-            h[a, b] = _row_dots(y[a], y[b])
-            h[a, b] += G[a, b, kept]
-    if r == 3:
-        value = _log_dets3(h[0, 0], h[0, 1], h[0, 2], h[1, 1], h[1, 2], h[2, 2])
-    else:
-        value = _log_dets(np.array([[h[min(a, b), max(a, b)] for b in range(r)] for a in range(r)]))
-    value += log_S
-    gain[kept] = value
-    return gain
-
-
-def _row_dots(X: Array, Y: Array) -> Array:
-    """``Σ_k X[k] Y[k]`` of two ``(m, n)`` arrays, summed in the order of k: the sums of
-    ``np.einsum("kn,kn->n", X, Y)`` over whole rows, to the bit, on any slice of them
-    (einsum itself may sum a gathered slice in another order)."""
-    out = X[0] * Y[0]
-    for k in range(1, len(X)):
-        out += X[k] * Y[k]
-    return out
-
-
-_HADAMARD_MARGIN = 1e-6  # relative: a candidate this close to the bound is scored in full
-
-
-def _plus_identity(G: Array, copy: bool = True) -> Array:
-    """``I + G_c`` of every candidate, for ``G`` ``(r, r, n)`` (in place unless ``copy``)."""
-    out = G.copy() if copy else G
-    for a in range(len(G)):
-        out[a, a] += 1.0
-    return out
-
-
-def _log_dets_of_one_plus(G: Array) -> Array:
-    """``log det(I + G_c)`` of every candidate, for symmetric ``G`` ``(r, r, n)``."""
-    if len(G) != 3:
-        return _log_dets(_plus_identity(G))
-    d = [G[a, a] + 1.0 for a in range(3)]
-    return _log_dets3(d[0], G[0, 1], G[0, 2], d[1], G[1, 2], d[2])
-
-
-def _log_dets(H: Array) -> Array:
-    """``log det`` of a stack of matrices ``(r, r, n)``; −inf where the determinant is not
-    positive.  3 × 3 (one marker) in closed form, which is many times faster than LAPACK
-    on thousands of small matrices; those are symmetric (every 3 × 3 stack here is), and
-    only their upper triangle is read."""
-    if H.shape[0] == 3:
-        return _log_dets3(H[0, 0], H[0, 1], H[0, 2], H[1, 1], H[1, 2], H[2, 2])
-    sign, value = np.linalg.slogdet(H.transpose(2, 0, 1))
-    return np.where(sign > 0, value, -np.inf)
-
-
-def _log_dets3(h00: Array, h01: Array, h02: Array, h11: Array, h12: Array, h22: Array) -> Array:
-    """``log det`` of symmetric 3 × 3 matrices given by their upper triangles ``(n,)``;
-    −inf where the determinant is not positive.  Cofactor expansion along the first row,
-    in place on a few buffers (the operands are not modified)."""
-    d = h11 * h22
-    t = h12 * h12
-    d -= t  # minor 00
-    d *= h00
-    u = h01 * h22
-    np.multiply(h12, h02, out=t)
-    u -= t  # minor 01
-    u *= h01
-    d -= u
-    np.multiply(h01, h12, out=u)
-    np.multiply(h11, h02, out=t)
-    u -= t  # minor 02
-    u *= h02
-    d += u
-    out = np.full(d.shape, -np.inf)
-    np.log(d, out=out, where=d > 0.0)
-    return out
 
 
 BLAS_CANDIDATES = 2000  # from this many candidates BLAS is held to one thread
