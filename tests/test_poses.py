@@ -221,6 +221,25 @@ def test_exchange_scoring_poses_together_swaps_as_one_at_a_time(monkeypatch, r, 
     assert together.swaps >= k and together.passes >= 3
 
 
+@pytest.mark.parametrize("r", [3, 6], ids=["one-marker", "two-markers"])
+def test_swap_gains_skip_only_candidates_below_the_tolerance(r: int) -> None:
+    # Hadamard's bound spares most candidates the whole determinant; every gain it leaves
+    # out must be one that could not pass the tolerance
+    blocks = _random_blocks(14, n=4000, r=r, P=12)
+    chosen = design.greedy(blocks, 24 // r)
+    lev = leverages.Leverages(blocks, design.information(blocks, chosen))
+    for i, removal in zip(chosen, leverages.removals(lev, chosen), strict=True):
+        assert removal.safe
+        Y = removal.product
+        H = lev.G + np.einsum("akn,bkn->abn", Y, Y) + np.eye(r)[:, :, None]
+        full = removal.log_S + np.linalg.slogdet(H.transpose(2, 0, 1))[1]
+        gain = leverages.swap_gains(lev, removal, 0.0)
+        kept = np.isfinite(gain)
+        assert kept[i] and kept.sum() < len(blocks) // 2  # its own pose gains 0: kept
+        np.testing.assert_allclose(gain[kept], full[kept], rtol=1e-12, atol=1e-12)
+        assert np.all(full[~kept] < 0.0)
+
+
 def test_closed_form_log_dets_are_lapacks() -> None:
     rng = np.random.default_rng(12)
     X = rng.normal(size=(500, 3, 4))
