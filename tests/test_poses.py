@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import robokin
+from robokin.calibration.identifiability import select, triangular
 from robokin.calibration.pipeline import calibrate
 from robokin.calibration.simulation import perturb, simulate
 from robokin.cli import main
@@ -17,7 +18,7 @@ from robokin.errors import CalibrationError, MeasurementError
 from robokin.io.pose_files import poses_csv, read_poses
 from robokin.kinematics.serial import evaluate
 from robokin.model.spatial import rpy_to_matrix, transform
-from robokin.plan import design
+from robokin.plan import design, leverages, poses
 from robokin.plan.poses import campaign_model, jacobian_blocks, plan_poses
 
 UR5 = robokin.load_table("ur5")
@@ -203,6 +204,63 @@ def test_greedy_and_exchange_choose_as_determinants_would_over_thousands_of_cand
     result = design.exchange(blocks, worse)
     assert list(result.chosen) == _exchange_by_determinants(blocks, worse)
     assert result.swaps >= k // 2
+
+
+@pytest.mark.parametrize(
+    ("r", "P", "k"), [(3, 12, 10), (6, 12, 5)], ids=["one-marker", "two-markers"]
+)
+def test_exchange_scoring_poses_together_swaps_as_one_at_a_time(monkeypatch, r, P, k) -> None:
+    # the swaps of the next chosen poses are prepared from one product over the candidates;
+    # after a swap those of the others are stale, and using them would change the swaps
+    blocks = _random_blocks(9, n=3000, r=r, P=P)
+    start = list(np.random.default_rng(9).choice(3000, size=k, replace=False))
+    together = design.exchange(blocks, start)
+    monkeypatch.setattr(design, "_BATCH", 1)
+    alone = design.exchange(blocks, start)
+    assert together == alone
+    assert together.swaps >= k and together.passes >= 3
+
+
+@pytest.mark.parametrize("r", [3, 6], ids=["one-marker", "two-markers"])
+def test_swap_gains_skip_only_candidates_below_the_tolerance(r: int) -> None:
+    # Hadamard's bound spares most candidates the whole determinant; every gain it leaves
+    # out must be one that could not pass the tolerance
+    blocks = _random_blocks(14, n=4000, r=r, P=12)
+    chosen = design.greedy(blocks, 24 // r)
+    lev = leverages.Leverages(blocks, design.information(blocks, chosen))
+    for i, removal in zip(chosen, leverages.removals(lev, chosen), strict=True):
+        assert removal.safe
+        Y = removal.product
+        H = lev.G + np.einsum("akn,bkn->abn", Y, Y) + np.eye(r)[:, :, None]
+        full = removal.log_S + np.linalg.slogdet(H.transpose(2, 0, 1))[1]
+        gain = leverages.swap_gains(lev, removal, 0.0)
+        kept = np.isfinite(gain)
+        assert kept[i] and kept.sum() < len(blocks) // 2  # its own pose gains 0: kept
+        np.testing.assert_allclose(gain[kept], full[kept], rtol=1e-12, atol=1e-12)
+        assert np.all(full[~kept] < 0.0)
+
+
+def test_closed_form_log_dets_are_lapacks() -> None:
+    rng = np.random.default_rng(12)
+    X = rng.normal(size=(500, 3, 4))
+    H = X @ X.transpose(0, 2, 1) / 4.0 - 0.3 * np.eye(3)  # symmetric, some not positive
+    sign, value = np.linalg.slogdet(H)
+    assert 0 < np.sum(sign < 0) < 500
+    got = leverages._log_dets(np.ascontiguousarray(H.transpose(1, 2, 0)))
+    np.testing.assert_allclose(got[sign > 0], value[sign > 0], rtol=1e-12, atol=1e-12)
+    assert np.all(got[sign < 0] == -np.inf)
+
+
+def test_the_sliced_qr_keeps_the_gram_matrix_and_the_selection() -> None:
+    rng = np.random.default_rng(13)
+    J = rng.normal(size=(9000, 8))
+    J[:, 5] = J[:, 1] - 2.0 * J[:, 3]  # absorbed by 1 and 3
+    J[:, 6] = 0.0  # no effect
+    R = poses._triangular(J)
+    assert R.shape == (8, 8) and np.allclose(np.tril(R, -1), 0.0)
+    np.testing.assert_allclose(R.T @ R, J.T @ J, rtol=0, atol=1e-10 * np.abs(J.T @ J).max())
+    names = [f"p{k}" for k in range(8)]
+    assert select(R, names, range(8)) == select(triangular(J), names, range(8))
 
 
 def test_exchange_repairs_a_singular_start() -> None:

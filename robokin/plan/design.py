@@ -8,8 +8,9 @@ Adding or removing one pose changes ``M`` by a rank-r term, so its effect on the
 follows from the matrix determinant lemma, ``det(M + Uᵀ S U) = det M · det(I + S U M⁻¹ Uᵀ)``:
 with every candidate's ``G_c = A_c M⁻¹ A_cᵀ`` at hand (kept current by the Woodbury identity
 as poses join and leave ``M``), one product over the candidates scores every candidate at
-once (greedy step) or every swap of one chosen pose (exchange step), without a determinant
-per candidate.
+once (greedy step) or every swap of a few chosen poses (exchange steps, until a swap changes
+``M``), without a determinant per candidate: of a swap's, only the few candidates that could
+pass the tolerance get one (:mod:`robokin.plan.leverages` holds the candidates' side).
 
 Blocks are expected with their columns scaled so that metres and radians compare (see
 :mod:`robokin.plan.poses`); D-optimality itself does not depend on that scaling.
@@ -27,18 +28,11 @@ import numpy as np
 from robokin.calibration.identifiability import RANK_TOLERANCE
 from robokin.kinematics.blas import one_blas_thread
 from robokin.model.spatial import Array, IntArray
+from robokin.plan.leverages import Leverages, Removal, log_dets_of_one_plus, removals, swap_gains
 
 RIDGE = 1e-6  # × the mean per-pose trace: makes M invertible before it has full rank
 GAIN_TOLERANCE = 1e-9  # a swap must raise log det by more than this
 MAX_PASSES = 100  # exchange passes at most (each pass that swaps raises log det)
-_SAFE_REMOVAL = 1e-12  # det(I − G_i) above this: removing pose i keeps M well invertible
-
-
-def _inverse(M: Array) -> Array:
-    """Inverse of a symmetric positive definite matrix, symmetrised."""
-    L = np.linalg.cholesky(M)
-    Linv = np.linalg.solve(L, np.eye(len(M)))
-    return Linv.T @ Linv
 
 
 def information(blocks: Array, chosen: Sequence[int]) -> Array:
@@ -60,64 +54,15 @@ def _ridge(blocks: Array) -> float:
     return RIDGE * float(np.einsum("mrp,mrp->", blocks, blocks)) / len(blocks)
 
 
-class _Leverages:
-    """``M⁻¹`` and every candidate's ``G_c = A_c M⁻¹ A_cᵀ``, kept current while poses join
-    and leave ``M``.
-
-    The blocks are held by measured coordinate, ``rows[a]`` ``(P, n)``: row a of every
-    candidate's block, so that a product over all candidates is one matrix product along
-    a long contiguous axis.  ``G`` is ``(r, r, n)`` likewise.  A change of ``M`` by a few
-    poses updates ``G`` by the Woodbury identity (a rank-``r`` product per pose) instead
-    of recomputing ``A M⁻¹ Aᵀ`` (rank ``P``).
-    """
-
-    def __init__(self, blocks: Array, M: Array) -> None:
-        self.blocks = blocks
-        self.rows = np.ascontiguousarray(blocks.transpose(1, 2, 0))  # (r, P, n)
-        self.M = M
-        self.Minv = _inverse(M)
-        self.G = _pair_sums(self.Minv @ self.rows, self.rows)
-
-    def through(self, V: Array) -> Array:
-        """``A_c V`` of every candidate for a ``(P, m)`` matrix ``V`` → ``(r, m, n)``."""
-        return V.T @ self.rows
-
-    def change(self, M: Array, add: int, remove: int | None = None) -> None:
-        """``M`` is now the given one: the old plus ``A_addᵀA_add`` (minus
-        ``A_removeᵀA_remove``)."""
-        parts = [self.blocks[add]] + ([] if remove is None else [self.blocks[remove]])
-        U = np.concatenate(parts).T  # (P, m)
-        r = self.blocks.shape[1]
-        signs = np.repeat([1.0, -1.0][: len(parts)], r)
-        V = self.Minv @ U
-        K = np.linalg.inv(np.diag(signs) + U.T @ V)  # (D⁻¹ + Uᵀ M⁻¹ U)⁻¹
-        E = self.through(V)
-        self.G -= _pair_sums(E, K @ E)  # G_c − (A_c M⁻¹ U) K (A_c M⁻¹ U)ᵀ
-        self.M = M
-        self.Minv = _inverse(M)
-
-
-def _pair_sums(X: Array, Y: Array) -> Array:
-    """``Σ_k X[a, k, c] Y[b, k, c]`` → ``(r, r, n)``: ``X_c Y_cᵀ`` of every candidate c, for
-    ``X``, ``Y`` ``(r, m, n)`` (the result taken as symmetric, as every use of it is)."""
-    r, _, n = X.shape
-    out = np.empty((r, r, n))
-    for a in range(r):
-        for b in range(a, r):
-            out[a, b] = np.einsum("kn,kn->n", X[a], Y[b])
-            out[b, a] = out[a, b]
-    return out
-
-
 def greedy(blocks: Array, k: int) -> list[int]:
     """``k`` distinct poses, each the one that raises ``log det(ρI + M)`` most (ρ: a small
     ridge, so that the first poses are scored before ``M`` has full rank)."""
-    with one_blas_thread(len(blocks) >= _BLAS_CANDIDATES):
+    with one_blas_thread(len(blocks) >= BLAS_CANDIDATES):
         M = _ridge(blocks) * np.eye(blocks.shape[2])
-        lev = _Leverages(blocks, M)
+        lev = Leverages(blocks, M)
         chosen: list[int] = []
         for _ in range(k):
-            gain = _log_dets(_plus_identity(lev.G))  # log det(M + A_cᵀA_c) − log det M
+            gain = log_dets_of_one_plus(lev.G)  # log det(M + A_cᵀA_c) − log det M
             gain[chosen] = -np.inf
             c = int(np.argmax(gain))
             chosen.append(c)
@@ -149,16 +94,22 @@ def exchange(blocks: Array, start: Sequence[int], max_passes: int = MAX_PASSES) 
     ridge = 0.0 if np.isfinite(log_det(blocks, chosen)) else _ridge(blocks)
     swaps = passes = 0
     settled = [-1] * len(chosen)  # the swap count at which a pose last kept its place
-    with one_blas_thread(len(blocks) >= _BLAS_CANDIDATES):
-        lev = _Leverages(blocks, information(blocks, chosen) + ridge * np.eye(P))
+    with one_blas_thread(len(blocks) >= BLAS_CANDIDATES):
+        lev = Leverages(blocks, information(blocks, chosen) + ridge * np.eye(P))
         while passes < max_passes:
             passes += 1
             swapped = False
+            ready: dict[int, Removal] = {}  # the next poses' removals, under the current M
             for pos in range(len(chosen)):
                 if settled[pos] == swaps:  # no swap since it was scored: it would stay again
                     continue
-                i = chosen[pos]
-                gain, safe = _swap_gains(lev, i)
+                if pos not in ready:
+                    batch = [p for p in range(pos, len(chosen)) if settled[p] != swaps]
+                    batch = batch[:_BATCH]
+                    ready = dict(zip(batch, removals(lev, [chosen[p] for p in batch]),
+                                     strict=True))  # fmt: skip
+                i, removal = chosen[pos], ready.pop(pos)
+                gain = swap_gains(lev, removal, GAIN_TOLERANCE)
                 gain[chosen] = -np.inf
                 c = int(np.argmax(gain))
                 if not gain[c] > GAIN_TOLERANCE:
@@ -167,72 +118,27 @@ def exchange(blocks: Array, start: Sequence[int], max_passes: int = MAX_PASSES) 
                 chosen[pos] = c
                 swaps += 1
                 swapped = True
+                ready = {}  # M changes: the removals scored under the old one are stale
                 before = ridge
                 if ridge and np.isfinite(log_det(blocks, chosen)):
                     ridge = 0.0
                 M = information(blocks, chosen) + ridge * np.eye(P)
-                if safe and ridge == before:
+                if removal.safe and ridge == before:
                     lev.change(M, c, i)
                 else:  # M lost its ridge, or nearly lost rank on the way: afresh
-                    lev = _Leverages(blocks, M)
+                    lev = Leverages(blocks, M)
             if not swapped:
                 break
     return Exchange(tuple(chosen), swaps, passes)
 
 
-def _swap_gains(lev: _Leverages, i: int) -> tuple[Array, bool]:
-    """``log det(M + A_cᵀA_c − A_iᵀA_i) − log det M`` for every candidate c, and whether
-    removing pose i alone keeps ``M`` safely invertible.
-
-    The ratio is ``det [[I + G_c, C], [−Cᵀ, I − G_i]]`` with ``C = A_c M⁻¹ A_iᵀ``; while
-    removing pose i keeps M invertible (``det(I − G_i) > 0``), its Schur complement gives it
-    as ``det(I − G_i) · det(I + G_c + C (I − G_i)⁻¹ Cᵀ)``, and with ``(I − G_i)⁻¹ = W Wᵀ``
-    the last term is ``Y Yᵀ`` for ``Y = A_c M⁻¹ A_iᵀ W``: one product over the candidates.
-    """
-    r = lev.blocks.shape[1]
-    S = np.eye(r) - lev.G[:, :, i]
-    sign, log_S = np.linalg.slogdet(S)
-    to_i = lev.Minv @ lev.blocks[i].T  # M⁻¹ A_iᵀ (P, r)
-    if sign > 0 and log_S > np.log(_SAFE_REMOVAL):
-        try:
-            W = np.linalg.inv(np.linalg.cholesky(S)).T
-        except np.linalg.LinAlgError:
-            pass
-        else:
-            Y = lev.through(to_i @ W)
-            H = _pair_sums(Y, Y)
-            H += lev.G
-            return log_S + _log_dets(_plus_identity(H, copy=False)), True
-    C = lev.through(to_i)  # (r, r, n)
-    top = np.concatenate([_plus_identity(lev.G), C], axis=1)
-    bottom = np.concatenate([-C.transpose(1, 0, 2), np.broadcast_to(S[:, :, None], C.shape)],
-                            axis=1)  # fmt: skip
-    return _log_dets(np.concatenate([top, bottom], axis=0)), False
+# The chosen poses whose swaps one product over the candidates prepares: reading every
+# candidate's block costs about as much for three as for one, and a swap among them makes
+# the rest stale.
+_BATCH = 3
 
 
-def _plus_identity(G: Array, copy: bool = True) -> Array:
-    """``I + G_c`` of every candidate, for ``G`` ``(r, r, n)`` (in place unless ``copy``)."""
-    out = G.copy() if copy else G
-    for a in range(len(G)):
-        out[a, a] += 1.0
-    return out
-
-
-def _log_dets(H: Array) -> Array:
-    """``log det`` of a stack of matrices ``(r, r, n)``; −inf where the determinant is not
-    positive.  3 × 3 (one marker) in closed form, which is many times faster than LAPACK
-    on thousands of small matrices."""
-    if H.shape[0] == 3:
-        d = (H[0, 0] * (H[1, 1] * H[2, 2] - H[1, 2] * H[2, 1])
-             - H[0, 1] * (H[1, 0] * H[2, 2] - H[1, 2] * H[2, 0])
-             + H[0, 2] * (H[1, 0] * H[2, 1] - H[1, 1] * H[2, 0]))  # fmt: skip
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(d > 0.0, np.log(np.where(d > 0.0, d, 1.0)), -np.inf)
-    sign, value = np.linalg.slogdet(H.transpose(2, 0, 1))
-    return np.where(sign > 0, value, -np.inf)
-
-
-_BLAS_CANDIDATES = 2000  # from this many candidates BLAS is held to one thread
+BLAS_CANDIDATES = 2000  # from this many candidates BLAS is held to one thread
 
 
 @dataclass(frozen=True)
