@@ -84,15 +84,32 @@ def directories() -> list[Path]:
 
 def source_key() -> str:
     """What a build must have been made from: the kernel modules' source and their
-    callers' (:data:`CALLERS`), this numpy's version, Python's ABI and the machine's
-    architecture (a hash)."""
+    callers' (:data:`CALLERS`), this numpy's version, Python's ABI, the machine's
+    architecture and its processor (:func:`processor`; a hash)."""
     import numpy as np  # (not at import: the command line sets numpy's options first)
 
     digest = hashlib.sha256(f"{FORMAT} {np.__version__} {sys.implementation.cache_tag} "
-                            f"{platform.machine()}".encode())  # fmt: skip
+                            f"{platform.machine()} {processor()}".encode())  # fmt: skip
     for name in (*KERNELS, *CALLERS):
         digest.update(name.encode() + b"\0" + source_path(name).read_bytes())
     return digest.hexdigest()[:16]
+
+
+def processor() -> str:
+    """This machine's processor, as the build's machine code is made for it: its model and
+    instruction-set flags (Linux's ``/proc/cpuinfo``, its first processor), else what
+    :func:`platform.processor` says."""
+    try:
+        text = Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return platform.processor()
+    fields = {}
+    for line in text.splitlines():
+        if not line.strip():
+            break
+        name, _, value = line.partition(":")
+        fields[name.strip()] = value.strip()
+    return f"{fields.get('model name', '')} {fields.get('flags', '')}"
 
 
 def source_path(name: str) -> Path:

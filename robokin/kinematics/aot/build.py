@@ -105,6 +105,7 @@ def _compile(scratch: Path, target: Path, key: str,
     cc = CC(name)
     cc.output_dir = str(scratch)
     cc.verbose = False
+    cc.target_cpu = "host"  # as numba's own compiler does (the key names the processor)
     manifest: dict[str, Any] = {"format": FORMAT, "key": key, "name": name, "exports": {}}
     for m, (module, entries) in enumerate(exports.items()):
         kernels = importlib.import_module(module)
