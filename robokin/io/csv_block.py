@@ -31,14 +31,26 @@ import io
 import math
 import sys
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from robokin.errors import RobokinError
+from robokin.io import decimal_powers
 from robokin.model.spatial import Array, IntArray
 
 POLARS_FROM = 8 * 1024 * 1024  # [bytes] a body from this size is parsed by polars
+
+
+def _no_kernels() -> object | None:
+    return None
+
+
+# The hook of the compiled parser (:func:`compiled_parse`): a module holding ``parse_lines``
+# (robokin/io/_numba_csv.py, or the same compiled ahead of time), or None to parse with
+# polars or loadtxt.  None by default: importing numba costs more than importing polars.
+_compiled_kernels: Callable[[], object | None] = _no_kernels
 
 
 @dataclass(frozen=True)
@@ -181,8 +193,13 @@ def _parsed(data: bytes, start: int, end: int, rows: IntArray, width: int,
         return None  # a line short of cells the parsers do not read, which none would see
     if _longer_line(data, start, end, csv.field_size_limit()):
         return None  # the validating reader refuses the cell beyond the limit
-    parse = _polars if _use_polars(end - start) else _loadtxt
-    values = parse(data, start, end, len(rows), width, used)
+    kernels = _compiled_kernels()
+    values = None
+    if kernels is not None:
+        values = compiled_parse(data, start, end, len(rows), width, used, kernels)
+    if values is None:
+        parse = _polars if _use_polars(end - start) else _loadtxt
+        values = parse(data, start, end, len(rows), width, used)
     if values is None or len(used) == width:
         return values
     full = np.zeros((len(rows), width))
@@ -300,3 +317,67 @@ def _loadtxt(data: bytes, start: int, end: int, n: int, width: int,
     except ValueError:
         return None
     return values if values.shape == (n, len(used)) else None
+
+
+SPLIT_FROM = 1 << 20  # [bytes] a body from this size is parsed on two threads
+HARD_SHARE = 64  # one cell in this many may be left to float(), else the parse gives up
+
+
+def compiled_parse(data: bytes, start: int, end: int, n: int, width: int, used: list[int],
+                   kernels: object) -> Array | None:  # fmt: skip
+    """The used columns of the ``n`` lines of ``data[start:end]`` by the compiled parser
+    ``kernels.parse_lines`` (robokin/io/_numba_csv.py), or None when a cell is not a plain
+    decimal (its grammar there) or a line has another number of cells than ``width``.
+    Bodies from :data:`SPLIT_FROM` bytes are parsed as two slices on two threads at once
+    (the kernel releases the GIL); the cells the kernel leaves (more than 19 digits, a
+    product too close to a rounding boundary) are converted by ``float`` here."""
+    out = np.empty((n, len(used)))
+    if n == 0:
+        return out
+    column_out = np.full(width, -1, dtype=np.int64)
+    column_out[used] = np.arange(len(used))
+    buf = np.frombuffer(data, dtype=np.uint8)
+    high, low = decimal_powers.power_tables()
+    room = out.size // HARD_SHARE + 16
+    slices = _slices(data, start, end, n)
+    hard = [np.empty((room, 2), dtype=np.int64) for _ in slices]
+    found = [0] * len(slices)
+
+    def run(k: int) -> None:
+        first, stop, row, rows = slices[k]
+        found[k] = kernels.parse_lines(  # type: ignore[attr-defined]
+            buf, first, stop, row, rows, width, column_out, high, low, out, hard[k]
+        )
+
+    if len(slices) == 2:
+        other = threading.Thread(target=run, args=(0,), name="robokin-csv-parse")
+        other.start()
+        run(1)
+        other.join()
+    else:
+        run(0)
+    if min(found) < 0:
+        return None
+    flat = out.reshape(-1)
+    for cells, count in zip(hard, found, strict=True):
+        for index, first in cells[:count].tolist():
+            flat[index] = float(data[first : _cell_end(data, first, end)])
+    return out
+
+
+def _slices(data: bytes, start: int, end: int, n: int) -> list[tuple[int, int, int, int]]:
+    """``data[start:end]`` as one or two runs of whole lines: ``(start, end, first row,
+    rows)`` each, the second from the first line end after the middle."""
+    middle = data.find(b"\n", start + (end - start) // 2, end)
+    if end - start < SPLIT_FROM or middle < 0 or middle + 1 >= end:
+        return [(start, end, 0, n)]
+    rows = _count(data, start, middle, 10) + 1
+    if rows >= n:
+        return [(start, end, 0, n)]  # the kernel finds the line count wrong
+    return [(start, middle + 1, 0, rows), (middle + 1, end, rows, n - rows)]
+
+
+def _cell_end(data: bytes, first: int, end: int) -> int:
+    """The end of the cell starting at ``data[first]``: its comma, its line's end, or ``end``."""
+    stops = [k for k in (data.find(b",", first, end), data.find(b"\n", first, end)) if k >= 0]
+    return min(stops, default=end)
