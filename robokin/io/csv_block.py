@@ -21,6 +21,11 @@ numpy's ``loadtxt`` (about 15 ns a byte), whose import is paid already: a 10⁶-
 measurements file").  Both convert a decimal to the nearest double, as ``float`` does
 (tests/test_measurements.py checks it on hard cases).  The whole-buffer checks here run on
 the bytes in C (``find``, numpy's compare and count in chunks): a few per cent of the parse.
+
+:func:`compiled_parse` is a third parser, compiled (robokin/io/_numba_csv.py): it reads a
+strict subset of the decimals ``float`` reads, to the same double, and counts every line's
+cells itself.  It runs first when the hook ``_compiled_kernels`` gives it its kernels; the
+hook gives None by default, since importing numba costs more than importing polars.
 """
 
 from __future__ import annotations
@@ -334,6 +339,8 @@ def compiled_parse(data: bytes, start: int, end: int, n: int, width: int, used: 
     out = np.empty((n, len(used)))
     if n == 0:
         return out
+    if len(set(used)) != len(used):
+        return None  # a column read twice: the kernel would fill one of its copies
     column_out = np.full(width, -1, dtype=np.int64)
     column_out[used] = np.arange(len(used))
     buf = np.frombuffer(data, dtype=np.uint8)
