@@ -272,3 +272,20 @@ def _split_at(slices: object, middle: int) -> object:
         return [(start, stop + 1, 0, rows), (stop + 1, end, rows, n - rows)]
 
     return split
+
+
+def test_every_byte_after_digits_ends_them_or_is_refused() -> None:
+    """Each byte value right after 1 to 19 digits, wherever the digits fall in the eight
+    bytes read at once: a digit, a point or an exponent continues the number, anything
+    else but the cell's end is refused ("/" and ":" are the bytes either side of the
+    digits)."""
+    for count in range(1, 20):
+        for pad in range(0, 9):
+            for byte in set(range(256)) - {10, 44}:  # not a line end or a comma
+                cell = b"0" * pad + b"123456789012345678901"[:count] + bytes([byte]) + b"7"
+                data = b"h\n" + cell + b"\n" + b"1" * (pad + 1)
+                values = csv_block.compiled_parse(data, 2, len(data), 2, 1, [0], _numba_csv)
+                if byte in b"0123456789.eE":
+                    assert values is not None and values[0, 0] == float(cell), cell
+                else:
+                    assert values is None, cell

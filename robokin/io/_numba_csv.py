@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 from numba import njit
-from numba.cpython.unsafe.numbers import leading_zeros
+from numba.cpython.unsafe.numbers import leading_zeros, trailing_zeros
 
 from robokin.io.decimal_powers import (
     EXACT_MAX,
@@ -45,7 +45,9 @@ from robokin.io.decimal_powers import (
     REFUSED,
 )
 
-_clz: Any = leading_zeros  # LLVM's count of leading zeros (numba's intrinsic)
+_clz: Any = leading_zeros  # LLVM's counts of leading and trailing zeros (numba's intrinsics)
+_ctz: Any = trailing_zeros
+_TENS = tuple(np.uint64(10**k) for k in range(9))  # a constant of the compiled code
 _U0 = np.uint64(0)
 _U1 = np.uint64(1)
 _M32 = np.uint64(0xFFFFFFFF)
@@ -128,31 +130,43 @@ def _bits(w, q, table_hi, table_lo):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _word(buf, pos):
+    """The eight bytes at ``buf[pos]`` as one little-endian uint64 (one load, once LLVM has
+    combined the eight; unsigned indices: no wrap-around test)."""
+    p = np.uint64(pos)
+    word = _U0
+    for k in range(8):
+        word |= np.uint64(buf[p + np.uint64(k)]) << np.uint64(8 * k)
+    return word
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _eight(t):
+    """The number written by the eight digit values (0 to 9) in the bytes of ``t``, its
+    lowest byte the first digit: pairs, then fours, then all eight, in three products whose
+    lanes never carry into each other."""
+    t = (t * np.uint64(10) + (t >> np.uint64(8))) & np.uint64(0x00FF00FF00FF00FF)
+    t = (t * np.uint64(100) + (t >> np.uint64(16))) & np.uint64(0x0000FFFF0000FFFF)
+    return (t * np.uint64(10000) + (t >> np.uint64(32))) & _M32
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _run(buf, pos, end, w):
     """``w`` followed by the digits at ``buf[pos]`` (modulo 2**64), and the position after
-    them."""
-    nine = np.uint64(9)
-    while pos + 8 <= end:  # eight at a time, in a tree of independent products
-        d0, d1 = np.uint64(buf[pos]) - np.uint64(48), np.uint64(buf[pos + 1]) - np.uint64(48)
-        d2, d3 = np.uint64(buf[pos + 2]) - np.uint64(48), np.uint64(buf[pos + 3]) - np.uint64(48)
-        d4, d5 = np.uint64(buf[pos + 4]) - np.uint64(48), np.uint64(buf[pos + 5]) - np.uint64(48)
-        d6, d7 = np.uint64(buf[pos + 6]) - np.uint64(48), np.uint64(buf[pos + 7]) - np.uint64(48)
-        if (
-            (d0 > nine)
-            | (d1 > nine)
-            | (d2 > nine)
-            | (d3 > nine)
-            | (d4 > nine)
-            | (d5 > nine)
-            | (d6 > nine)
-            | (d7 > nine)
-        ):
-            break
-        ten = np.uint64(10)
-        top = (d0 * ten + d1) * np.uint64(100) + d2 * ten + d3
-        bottom = (d4 * ten + d5) * np.uint64(100) + d6 * ten + d7
-        w = w * np.uint64(100000000) + top * np.uint64(10000) + bottom
-        pos += 8
+    them: eight bytes at a time while eight are left."""
+    while pos + 8 <= end:
+        t = _word(buf, pos) ^ np.uint64(0x3030303030303030)  # a digit's byte: 0 to 9
+        # the top bit of each byte that is not 0 to 9 (the sum cannot carry out of a byte)
+        other = ((t & np.uint64(0x7F7F7F7F7F7F7F7F)) + np.uint64(0x7676767676767676)) | t
+        other &= np.uint64(0x8080808080808080)
+        if other == _U0:
+            w = w * np.uint64(100000000) + _eight(t)
+            pos += 8
+            continue
+        k = np.int64(_ctz(other)) >> 3  # digits before the first other byte
+        if k > 0:  # those k digits, shifted up to be the last of eight (zeros before)
+            w = w * _TENS[k] + _eight(t << np.uint64(64 - 8 * k))
+        return w, pos + k
     while pos < end:
         c = np.uint64(buf[pos]) - np.uint64(48)  # wraps below "0"
         if c > np.uint64(9):
