@@ -47,6 +47,7 @@ from robokin.io.decimal_powers import (
 
 _clz: Any = leading_zeros  # LLVM's counts of leading and trailing zeros (numba's intrinsics)
 _ctz: Any = trailing_zeros
+_POWERS = tuple(float(10**k) for k in range(23))  # exact doubles (5**22 < 2**53)
 _TENS = tuple(np.uint64(10**k) for k in range(9))  # a constant of the compiled code
 _U0 = np.uint64(0)
 _U1 = np.uint64(1)
@@ -68,18 +69,6 @@ def _mul(a, b):
     low = (mid << np.uint64(32)) | (p00 & _M32)
     high = p11 + (p01 >> np.uint64(32)) + (p10 >> np.uint64(32)) + (mid >> np.uint64(32))
     return high, low
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _power10(q):
-    """10.0**q for 0 <= q <= 22, exactly (every factor and product is an exact double)."""
-    value, factor = 1.0, 10.0
-    while q > 0:
-        if q & 1:
-            value *= factor
-        factor *= factor
-        q >>= 1
-    return value
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -250,10 +239,9 @@ def _cell(buf, pos, end, table_hi, table_lo):
     """The number in the cell at ``buf[pos]``: ``(status, is_bits, value, bits, pos)``,
     status 0 (its value: a double, or its bits), 1 (hard) or -1 (refused); ``pos`` after
     it."""
-    negative = False
-    if pos < end and (buf[pos] == 45 or buf[pos] == 43):
-        negative = buf[pos] == 45
-        pos += 1
+    first = buf[pos] if pos < end else np.uint8(0)
+    negative = first == 45  # "-"; with "+", stepped over without a branch
+    pos += np.int64((first == 45) | (first == 43))
     w, scale, more, count, pos = _digits(buf, pos, end)
     power, ok, pos = _exponent(buf, pos, end)
     if count == 0 or not ok or (pos < end and buf[pos] != 44 and buf[pos] != 10):
@@ -269,7 +257,7 @@ def _cell(buf, pos, end, table_hi, table_lo):
         q += 1
     if w <= _B53 and -22 <= q <= 22:
         value = np.float64(w)
-        value = value * _power10(q) if q >= 0 else value / _power10(-q)
+        value = value * _POWERS[q] if q >= 0 else value / _POWERS[-q]
         return 0, False, -value if negative else value, _U0, pos
     if q < Q_MIN:
         return 0, True, 0.0, sign, pos
