@@ -289,3 +289,47 @@ def test_every_byte_after_digits_ends_them_or_is_refused() -> None:
                     assert values is not None and values[0, 0] == float(cell), cell
                 else:
                     assert values is None, cell
+
+
+AHEAD = """
+import sys
+sys.path.insert(0, sys.argv[1])
+import csv_ahead
+from robokin.io import csv_block
+data = open(sys.argv[2], "rb").read()
+found = csv_block.header_of(data)
+width = len(found[2].split(","))
+end = len(data.rstrip(b"\\n"))
+n = data.count(b"\\n", found[1], end) + 1
+values = csv_block.compiled_parse(data, found[1], end, n, width, [0, 2, 3], csv_ahead)
+assert "numba" not in sys.modules
+sys.stdout.write(values.tobytes().hex())
+"""
+
+
+@pytest.mark.slow
+def test_the_kernel_compiles_ahead_of_time(tmp_path: Path) -> None:
+    """numba.pycc exports parse_lines with its SIGNATURE (without numba's reference counts,
+    which it does not need), and the extension reads a file, in a process that never
+    imports numba, as the kernel compiled here does."""
+    import subprocess
+    import sys
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # pycc's notice of its deprecation
+        from numba.pycc import CC
+
+    compiler = CC("csv_ahead")
+    compiler.output_dir = str(tmp_path)
+    compiler.use_nrt = False
+    compiler.export("parse_lines", _numba_csv.SIGNATURE)(_numba_csv.parse_lines.py_func)
+    compiler.compile()
+    path = tmp_path / "m.csv"
+    assert main(["simulate", "ur5", "-n", "2000", "--noise", "0.001", "-o", str(path), "-q"]) == 0
+    data, body, end, n, width = _body(path)
+    expected = csv_block.compiled_parse(data, body, end, n, width, [0, 2, 3], _numba_csv)
+    assert expected is not None
+    found = subprocess.run([sys.executable, "-c", AHEAD, str(tmp_path), str(path)],
+                           capture_output=True, text=True, check=True)  # fmt: skip
+    assert found.stdout == expected.tobytes().hex()

@@ -45,6 +45,10 @@ from robokin.io.decimal_powers import (
     REFUSED,
 )
 
+# parse_lines' one specialisation, as numba.pycc exports it (arrays C-contiguous; a
+# read-only buffer or table is accepted for ``u1[::1]`` and ``u8[::1]`` there)
+SIGNATURE = "i8(u1[::1], i8, i8, i8, i8, i8, i8[::1], u8[::1], u8[::1], f8[:, ::1], i8[:, ::1])"
+
 _clz: Any = leading_zeros  # LLVM's counts of leading and trailing zeros (numba's intrinsics)
 _ctz: Any = trailing_zeros
 _POWERS = tuple(float(10**k) for k in range(23))  # exact doubles (5**22 < 2**53)

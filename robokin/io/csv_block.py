@@ -348,7 +348,7 @@ def compiled_parse(data: bytes, start: int, end: int, n: int, width: int, used: 
     room = out.size // HARD_SHARE + 16
     slices = _slices(data, start, end, n)
     hard = [np.empty((room, 2), dtype=np.int64) for _ in slices]
-    found = [0] * len(slices)
+    found = [decimal_powers.REFUSED] * len(slices)  # until a slice is parsed
 
     def run(k: int) -> None:
         first, stop, row, rows = slices[k]
