@@ -173,9 +173,16 @@ def _run(buf, pos, end, w):
 def _digits(buf, pos, end):
     """The significand of the number at ``buf[pos]`` (after its sign): ``(w, scale, more,
     count, pos)`` as :func:`_long_digits` gives them, the same in one tight loop per part
-    when there are at most 19 digits (leading zeros included)."""
+    when there are at most 19 digits (leading zeros included): the fraction, most of the
+    digits, eight at a time."""
     first = pos
-    w, pos = _run(buf, pos, end, _U0)
+    w = _U0
+    while pos < end:  # the whole part, short in a measurement: a byte at a time
+        c = np.uint64(buf[pos]) - np.uint64(48)
+        if c > np.uint64(9):
+            break
+        w = w * np.uint64(10) + c
+        pos += 1
     count = pos - first
     scale = 0
     if pos < end and buf[pos] == 46:  # "."
