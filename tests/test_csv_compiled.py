@@ -333,3 +333,25 @@ def test_the_kernel_compiles_ahead_of_time(tmp_path: Path) -> None:
     found = subprocess.run([sys.executable, "-c", AHEAD, str(tmp_path), str(path)],
                            capture_output=True, text=True, check=True)  # fmt: skip
     assert found.stdout == expected.tobytes().hex()
+
+
+def test_arguments_that_do_not_fit_are_refused_before_anything_is_read() -> None:
+    data = b"1,2\n3,4"
+    buf = np.frombuffer(data, dtype=np.uint8)
+    high, low = decimal_powers.power_tables()
+    columns = np.array([0, 1], dtype=np.int64)
+    hard = np.zeros((4, 2), dtype=np.int64)
+    for start, end, first, rows, out, column_out, tables in (
+        (0, len(data) + 1, 0, 2, np.zeros((2, 2)), columns, (high, low)),  # past the bytes
+        (0, len(data), 1, 2, np.zeros((2, 2)), columns, (high, low)),  # past the rows
+        (0, len(data), 0, 2, np.zeros((2, 1)), columns, (high, low)),  # past the columns
+        (0, len(data), 0, 2, np.zeros((2, 2)), columns[:1], (high, low)),  # not ``width``
+        (0, len(data), 0, 2, np.zeros((2, 2)), columns, (high[1:], low[1:])),
+    ):
+        found = _numba_csv.parse_lines(buf, start, end, first, rows, 2, column_out, *tables,
+                                       out, hard)  # fmt: skip
+        assert found == decimal_powers.ARGUMENTS
+        assert not out.any()
+    out = np.zeros((3, 2))
+    assert _numba_csv.parse_lines(buf, 0, len(data), 1, 2, 2, columns, high, low, out, hard) == 0
+    assert out.tolist() == [[0, 0], [1, 2], [3, 4]]

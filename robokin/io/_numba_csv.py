@@ -35,6 +35,7 @@ from numba import njit
 from numba.cpython.unsafe.numbers import leading_zeros, trailing_zeros
 
 from robokin.io.decimal_powers import (
+    ARGUMENTS,
     EXACT_MAX,
     HARD_FULL,
     LINES,
@@ -302,6 +303,23 @@ def _skip(buf, pos, end):
     return pos
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _fitting(buf, start, end, first_row, n_rows, width, column_out, table_hi, table_lo, out,
+             hard):  # fmt: skip
+    """Whether parse_lines' arguments fit together: the bytes within ``buf``, the rows
+    within ``out``, every used column one of its columns, the tables whole."""
+    if not (0 <= start <= end <= buf.size and first_row >= 0 and n_rows >= 0):
+        return False
+    if first_row + n_rows > out.shape[0] or column_out.size != width or hard.shape[1] < 2:
+        return False
+    if table_hi.size != Q_MAX - Q_MIN + 1 or table_lo.size != table_hi.size:
+        return False
+    largest = -1
+    for j in range(width):
+        largest = max(largest, column_out[j])
+    return largest < out.shape[1]
+
+
 # Without numba's reference counting (``_nrt=False``; the kernel allocates nothing): with
 # it, every array handed to an inlined helper is counted in and out, calls that cost
 # about as much as the parse itself
@@ -313,7 +331,11 @@ def parse_lines(buf, start, end, first_row, n_rows, width, column_out, table_hi,
     ``j`` where ``column_out[j] >= 0`` (the other cells are counted, not read).  Returns the
     number of hard cells, whose flat index in ``out`` and first byte are the rows of
     ``hard`` ``(H, 2)`` and whose value is left for ``float``; or :data:`REFUSED`,
-    :data:`RAGGED`, :data:`LINES` or :data:`HARD_FULL`."""
+    :data:`RAGGED`, :data:`LINES` or :data:`HARD_FULL`; :data:`ARGUMENTS` for arguments
+    that do not fit together (nothing is then read or written out of bounds)."""
+    if not _fitting(buf, start, end, first_row, n_rows, width, column_out, table_hi,
+                    table_lo, out, hard):  # fmt: skip
+        return ARGUMENTS
     flat = out.reshape(out.size)
     bits = flat.view(np.uint64)
     columns = out.shape[1]

@@ -18,6 +18,7 @@ REFUSED = -1  # a cell outside the grammar
 RAGGED = -2  # a line with another number of cells than asked for
 LINES = -3  # another number of lines than asked for
 HARD_FULL = -4  # more hard cells than the kernel was given room for
+ARGUMENTS = -5  # arguments that do not fit together (a row or column beyond the output)
 
 
 @functools.cache
