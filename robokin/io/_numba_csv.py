@@ -19,8 +19,15 @@ gives it:
   non-zero, unless the product lies within its own error of a rounding boundary (the
   approach of Eisel and Lemire: "Number Parsing at a Gigabyte per Second", Lemire 2021);
   where ``5**q`` fits in 128 bits (``0 <= q <= 55``) the product is exact and always decides;
-- a cell with more than 19 significant digits (beyond zeros), or one whose product does not
-  decide, is recorded as hard, for ``float`` to convert.
+- a product that does not decide is mostly a binary fraction (``2.5``: exact doubles lie on
+  a boundary), which ``w / 5**-q`` as a whole number, times ``2**q``, gives with one rounding;
+- a cell with more than 19 significant digits (beyond zeros), or one none of these
+  decides, is recorded as hard, for ``float`` to convert.
+
+Exported ahead of time (``numba.pycc.CC.export(name, SIGNATURE)``), the kernel wants the
+module built with ``use_nrt = False``, as it is compiled here: numba's reference counts
+cost as much as the parse itself; and pycc's exports hold the GIL unless its compile flags
+have ``release_gil`` set.
 
 The table covers ``10**-342`` to ``10**308``: below, 19 digits are less than half the
 smallest subnormal (zero), above, more than the largest double (infinity).
