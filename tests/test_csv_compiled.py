@@ -154,7 +154,8 @@ def test_the_kernel_decides_written_doubles_itself() -> None:
     values = [_double(rng.getrandbits(64)) for _ in range(20000)]
     cells = [repr(v) for v in values if v == v and abs(v) != np.inf]
     assert _undecided(cells) == 0
-    assert _undecided(["123456789012345678901234", "1.5", "4503599627370496.5"]) == 1
+    assert _undecided(["1.5", "4503599627370496.5", "123456789012345678901234"]) == 0
+    assert _undecided(["9007199254740993.000000000001", "1.5", "2.5e-1000000"]) == 1
 
 
 REFUSED = ["1e", ".", "--1", "1.2.3", " 1", "1 ", "1_0", "0x10", "", "inf", "nan", "-", "+",
@@ -189,12 +190,13 @@ def test_unused_columns_are_counted_not_read() -> None:
 
 
 def test_hard_cells_beyond_the_room_given_are_refused(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A body of long decimals is left to polars and loadtxt: float() one cell at a time
-    would be slower."""
+    """A body of decimals the kernel cannot decide is left to polars and loadtxt: float()
+    one cell at a time would be slower."""
     monkeypatch.setattr(csv_block, "HARD_SHARE", HARD_SHARE)
-    assert _parsed(["1." + "3" * 24] * 10) is not None
-    assert _parsed(["1." + "3" * 24] * 2000) is None
-    assert _parsed(["1." + "3" * 24] * 10 + ["1.5"] * 2000) is not None
+    tie = "9007199254740993.000000000001"  # just above a midpoint: left to float()
+    assert _parsed([tie] * 10) is not None
+    assert _parsed([tie] * 2000) is None
+    assert _parsed([tie] * 10 + ["1.5"] * 2000) is not None
 
 
 def test_the_table_is_five_to_the_q_scaled_into_128_bits_and_truncated() -> None:

@@ -21,8 +21,9 @@ gives it:
   where ``5**q`` fits in 128 bits (``0 <= q <= 55``) the product is exact and always decides;
 - a product that does not decide is mostly a binary fraction (``2.5``: exact doubles lie on
   a boundary), which ``w / 5**-q`` as a whole number, times ``2**q``, gives with one rounding;
-- a cell with more than 19 significant digits (beyond zeros), or one none of these
-  decides, is recorded as hard, for ``float`` to convert.
+- a decimal of more than 19 significant digits lies strictly between its first 19 and
+  the next 19-digit decimal up: when the two round to one double, so does it;
+- a cell none of these decides is recorded as hard, for ``float`` to convert.
 
 Exported ahead of time (``numba.pycc.CC.export(name, SIGNATURE)``), the kernel wants the
 module built with ``use_nrt = False``, as it is compiled here: numba's reference counts
@@ -265,12 +266,12 @@ def _cell(buf, pos, end, table_hi, table_lo):
     power, ok, pos = _exponent(buf, pos, end)
     if count == 0 or not ok or (pos < end and buf[pos] != 44 and buf[pos] != 10):
         return -1, False, 0.0, _U0, pos
-    if more:
-        return 1, False, 0.0, _U0, pos
     sign = _SIGN if negative else _U0
+    q = power + scale
+    if more:  # strictly between w and w + 1 times 10**q: decided when both round alike
+        return _between(w, q, sign, pos, table_hi, table_lo)
     if w == _U0:
         return 0, True, 0.0, sign, pos
-    q = power + scale
     while w > _B53 and w % np.uint64(10) == _U0:  # 2.50000000000000000: 25 and q - 1
         w = w // np.uint64(10)
         q += 1
@@ -290,6 +291,22 @@ def _cell(buf, pos, end, table_hi, table_lo):
         if whole != _U0:  # rounded once, by the conversion; the power of two is exact
             value = np.float64(whole) / np.float64(_U1 << np.uint64(-q))
             return 0, False, -value if negative else value, _U0, pos
+    return 1, False, 0.0, _U0, pos
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _between(w, q, sign, pos, table_hi, table_lo):
+    """:func:`_cell`'s answer for a decimal of more than 19 significant digits, whose first
+    19 are ``w`` (at least 10**18): the double both ``w * 10**q`` and ``(w + 1) * 10**q``
+    round to, when they do (rounding is monotonic), else hard."""
+    if q < Q_MIN:
+        return 0, True, 0.0, sign, pos
+    if q > Q_MAX:
+        return 0, True, 0.0, sign | _INF, pos
+    below, decided = _bits(w, q, table_hi, table_lo)
+    above, decided_too = _bits(w + _U1, q, table_hi, table_lo)
+    if decided and decided_too and below == above:
+        return 0, True, 0.0, sign | below, pos
     return 1, False, 0.0, _U0, pos
 
 
