@@ -334,8 +334,9 @@ def compiled_parse(data: bytes, start: int, end: int, n: int, width: int, used: 
     ``kernels.parse_lines`` (robokin/io/_numba_csv.py), or None when a cell is not a plain
     decimal (its grammar there) or a line has another number of cells than ``width``.
     Bodies from :data:`SPLIT_FROM` bytes are parsed as two slices on two threads at once
-    (the kernel releases the GIL); the cells the kernel leaves (more than 19 digits, a
-    product too close to a rounding boundary) are converted by ``float`` here."""
+    (the kernel releases the GIL); the cells the kernel leaves (a decimal too close to a
+    midpoint between two doubles for its first 19 digits to decide) are converted by
+    ``float`` here, unless there are more than one in :data:`HARD_SHARE`."""
     out = np.empty((n, len(used)))
     if n == 0:
         return out
