@@ -23,6 +23,9 @@ from test_serial import _setup
 
 import robokin
 from robokin.calibration.residuals import Residuals
+from robokin.calibration.simulation import simulate
+from robokin.io import csv_block
+from robokin.io.measurements import read_measurements, write_measurements
 from robokin.kinematics import aot, backend
 from robokin.kinematics.aot import calls
 
@@ -77,6 +80,9 @@ def _workload(tmp_path: Path) -> None:
         res = Residuals(model, data, 2.0, 1.0)
         res.normal(v)
         res.raw(v)
+    m = simulate(ur5, 3000, 1e-4, seed=5, markers=np.array([[0.03, -0.02, 0.08]]))
+    write_measurements(m, tmp_path / "m.csv")  # (one thread: the test's copies see one call)
+    assert np.array_equal(read_measurements(tmp_path / "m.csv", ur5).q, m.q)
 
 
 def test_every_export_gives_numbas_own_results_to_the_bit(
@@ -95,6 +101,7 @@ def test_every_export_gives_numbas_own_results_to_the_bit(
         return result
 
     monkeypatch.setattr(calls.Kernel, "__call__", recorded)
+    monkeypatch.setattr(csv_block, "SPLIT_FROM", 1 << 60)  # one call per read, on this thread
     monkeypatch.setenv(backend.BACKEND_ENV, "numba")
     _workload(tmp_path)
     called = {(k.module, k.__name__) for k, *_ in made}
@@ -107,6 +114,22 @@ def test_every_export_gives_numbas_own_results_to_the_bit(
         where = f"{kernel.module}.{kernel.__name__}"
         assert _bits(again) == _bits(result), where
         assert list(map(_bits, args)) == list(map(_bits, after)), where
+
+
+def test_the_built_parser_reads_a_file_on_two_threads_as_polars_does(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    ur5 = robokin.load_table("ur5")
+    m = simulate(ur5, 20000, 1e-4, seed=6, markers=np.array([[0.03, -0.02, 0.08]]))
+    path = tmp_path / "m.csv"
+    write_measurements(m, path)
+    assert path.stat().st_size > csv_block.SPLIT_FROM  # two slices, on two threads
+    assert csv_block._compiled_kernels() is not None
+    built = read_measurements(path, ur5)
+    monkeypatch.setattr(csv_block, "_compiled_kernels", lambda: None)
+    other = read_measurements(path, ur5)
+    assert np.array_equal(built.q, other.q) and np.array_equal(built.x, other.x)
+    assert np.array_equal(built.q, m.q)
 
 
 def test_an_export_releases_the_gil_while_it_runs() -> None:

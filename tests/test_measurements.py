@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -661,9 +662,14 @@ def test_polars_is_imported_ahead_only_for_a_file_it_will_parse() -> None:
         "[t.join() for t in started]\n"
         "print(small, len(started), again <= 1, 'polars' in sys.modules)\n"
     )
+    env = {**os.environ, "ROBOKIN_AOT": "0"}  # polars parses: no compiled parser
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          check=True, timeout=120, env=env)  # fmt: skip
+    assert done.stdout.split() == ["0", "1", "True", "True"]
+    # with the parser compiled ahead of time, polars is never imported ahead
     done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                           check=True, timeout=120)  # fmt: skip
-    assert done.stdout.split() == ["0", "1", "True", "True"]
+    assert done.stdout.split() == ["0", "0", "True", "False"]
 
 
 @pytest.mark.parametrize("row, joint", [(None, 0), (0, 2), (1499, 0), (2999, 5), (3004, 3)])

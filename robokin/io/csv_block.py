@@ -24,8 +24,11 @@ the bytes in C (``find``, numpy's compare and count in chunks): a few per cent o
 
 :func:`compiled_parse` is a third parser, compiled (robokin/io/_numba_csv.py): it reads a
 strict subset of the decimals ``float`` reads, to the same double, and counts every line's
-cells itself.  It runs first when the hook ``_compiled_kernels`` gives it its kernels; the
-hook gives None by default, since importing numba costs more than importing polars.
+cells itself.  It runs first, at every size, where its kernel is compiled ahead of time
+(:mod:`robokin.kinematics.aot`; docs/speed.md, "Compiled kernels ahead of time"): about
+1.5 ns a byte on each of two threads, and no import.  Without that build polars and
+``loadtxt`` parse as above (importing numba to run the kernel would cost more than
+polars), as they do a body the compiled parser refuses (``inf``, spaces around a number).
 """
 
 from __future__ import annotations
@@ -48,14 +51,20 @@ from robokin.model.spatial import Array, IntArray
 POLARS_FROM = 8 * 1024 * 1024  # [bytes] a body from this size is parsed by polars
 
 
-def _no_kernels() -> object | None:
-    return None
+def _built_kernels() -> object | None:
+    """The parser's kernel compiled ahead of time (:mod:`robokin.kinematics.aot`), or None
+    without a current build: then polars or loadtxt parse (importing numba to compile or
+    load the kernel would cost more than polars' import and parse)."""
+    from robokin.kinematics import aot
+
+    built = aot.built()
+    return None if built is None else built.get("robokin.io._numba_csv")
 
 
 # The hook of the compiled parser (:func:`compiled_parse`): a module holding ``parse_lines``
 # (robokin/io/_numba_csv.py, or the same compiled ahead of time), or None to parse with
-# polars or loadtxt.  None by default: importing numba costs more than importing polars.
-_compiled_kernels: Callable[[], object | None] = _no_kernels
+# polars or loadtxt.
+_compiled_kernels: Callable[[], object | None] = _built_kernels
 
 
 @dataclass(frozen=True)
@@ -194,14 +203,18 @@ def _parsed(data: bytes, start: int, end: int, rows: IntArray, width: int,
     and one with fewer (polars: nulls, counted)."""
     if len(rows) == 0:
         return np.empty((0, width))
-    if len(used) < width and _count(data, start, end, 44) != len(rows) * (width - 1):
-        return None  # a line short of cells the parsers do not read, which none would see
     if _longer_line(data, start, end, csv.field_size_limit()):
         return None  # the validating reader refuses the cell beyond the limit
     kernels = _compiled_kernels()
     values = None
-    if kernels is not None:
+    if kernels is not None:  # (it counts every line's cells itself)
         values = compiled_parse(data, start, end, len(rows), width, used, kernels)
+    if (
+        values is None
+        and len(used) < width
+        and (_count(data, start, end, 44) != len(rows) * (width - 1))
+    ):
+        return None  # a line short of cells the parsers do not read, which none would see
     if values is None:
         parse = _polars if _use_polars(end - start) else _loadtxt
         values = parse(data, start, end, len(rows), width, used)
@@ -245,6 +258,8 @@ def polars_ahead(size: int) -> None:
     while the file is read and checked, which release the GIL, instead of after; the
     parse's own import finds it done, or waits for it (Python's import lock)."""
     global _polars_loader
+    if _compiled_kernels() is not None:
+        return  # the compiled parser reads it (polars only where it refuses a cell)
     if size >= POLARS_FROM and "polars" not in sys.modules and _polars_loader is None:
         _polars_loader = threading.Thread(target=_import_polars, name="robokin-polars-import",
                                           daemon=True)  # fmt: skip

@@ -38,7 +38,7 @@ log = logging.getLogger(__name__)
 
 AOT_ENV = "ROBOKIN_AOT"  # "0" turns the built kernels off
 DIR_ENV = "ROBOKIN_AOT_DIR"  # where the build is written and looked for (else see directories)
-FORMAT = 1  # the manifest's layout; a build of another format is not used
+FORMAT = 2  # the manifest's layout; a build of another format is not used
 MANIFEST = "kernels.json"
 
 # The kernel modules compiled ahead of time, and the kernels their callers call
@@ -55,7 +55,11 @@ KERNELS: dict[str, tuple[str, ...]] = {
     "robokin.kinematics._numba_chain": ("chain", "lm", "nearest"),
     "robokin.kinematics._numba_steps": ("rows", "positions", "turn_trig"),
     "robokin.inverse._numba_ur": ("solutions", "nearest"),
+    "robokin.io._numba_csv": ("parse_lines",),
 }
+# Kernels that allocate nothing, built without numba's reference-counted memory (whose
+# bookkeeping made the parser 2.8× slower): an extension module of their own
+WITHOUT_NRT = frozenset({"robokin.io._numba_csv"})
 
 # The modules whose calls (and warm-ups) give the kernels their argument types
 CALLERS = (
@@ -64,6 +68,7 @@ CALLERS = (
     "robokin.kinematics.serial",
     "robokin.inverse.closed_form_ur",
     "robokin.inverse.solve",
+    "robokin.io.csv_block",
 )
 
 Kernels = ModuleType | SimpleNamespace  # a kernel module, or its kernels built ahead of time
@@ -153,13 +158,16 @@ def _load() -> dict[str, SimpleNamespace] | None:
         if manifest.get("key") != key or manifest.get("format") != FORMAT:
             log.debug("aot: the build in %s is not of the current kernels", directory)
             continue
+        found: dict[str, SimpleNamespace] = {}
         try:
-            extension = _import_extension(directory / manifest["file"], manifest["name"])
-        except (ImportError, OSError, KeyError) as exc:
+            for part in manifest["extensions"]:
+                extension = _import_extension(directory / part["file"], part["name"])
+                for name, exports in part["exports"].items():
+                    found[name] = _namespace(name, extension, exports)
+        except (ImportError, OSError, KeyError, AttributeError) as exc:
             log.debug("aot: the build in %s does not load (%s)", directory, exc)
             continue
-        return {name: _namespace(name, extension, exports)
-                for name, exports in manifest["exports"].items()}  # fmt: skip
+        return found
     return None
 
 

@@ -24,7 +24,15 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from robokin.kinematics.aot import AOT_ENV, FORMAT, KERNELS, MANIFEST, directories, source_key
+from robokin.kinematics.aot import (
+    AOT_ENV,
+    FORMAT,
+    KERNELS,
+    MANIFEST,
+    WITHOUT_NRT,
+    directories,
+    source_key,
+)
 
 # Modules whose import registers the warm-ups that call every kernel with its real types
 WARMED_BY = ("robokin.kinematics.batch", "robokin.kinematics.serial", "robokin.inverse.solve")
@@ -37,7 +45,8 @@ def current(directory: Path) -> bool:
     except (OSError, ValueError):
         return False
     return (manifest.get("key") == source_key() and manifest.get("format") == FORMAT
-            and (directory / str(manifest.get("file"))).is_file())  # fmt: skip
+            and all((directory / str(part.get("file"))).is_file()
+                    for part in manifest.get("extensions", ())))  # fmt: skip
 
 
 def build(directory: Path | None = None) -> Path:
@@ -65,6 +74,7 @@ def _signatures() -> dict[str, dict[str, list[tuple[Any, Any]]]]:
     for name in WARMED_BY:
         importlib.import_module(name)
     warm_up()
+    _warm_the_parser()
     found: dict[str, dict[str, list[tuple[Any, Any]]]] = {}
     for name, entries in KERNELS.items():
         kernels = importlib.import_module(name)
@@ -75,6 +85,17 @@ def _signatures() -> dict[str, dict[str, list[tuple[Any, Any]]]]:
                 variants.append((compiled.signature.return_type(*args), [_kind(t) for t in args]))
             found.setdefault(name, {})[entry] = variants
     return found
+
+
+def _warm_the_parser() -> None:
+    """The CSV parser's kernel on a tiny body, with the argument types of the real calls
+    (:func:`robokin.io.csv_block.compiled_parse`; it has no warm-up of its own: without a
+    build it never runs, since importing numba costs more than polars' parse)."""
+    from robokin.io.csv_block import compiled_parse
+
+    kernels = importlib.import_module("robokin.io._numba_csv")
+    body = b"1.5,2,x\n-3e2,4.25,y"
+    compiled_parse(body, 0, len(body), 2, 3, [0, 1], kernels)
 
 
 def _kind(t: Any) -> Any:
@@ -97,36 +118,53 @@ def _kind(t: Any) -> Any:
 
 def _compile(scratch: Path, target: Path, key: str,
              exports: dict[str, dict[str, list[tuple[Any, Any]]]]) -> None:  # fmt: skip
+    """One extension module for the kernels that use numba's reference-counted memory and
+    one for those that do not (:data:`robokin.kinematics.aot.WITHOUT_NRT`), then the
+    manifest naming them."""
+    manifest: dict[str, Any] = {"format": FORMAT, "key": key, "extensions": []}
+    groups = [(nrt, {m: e for m, e in exports.items() if (m not in WITHOUT_NRT) == nrt})
+              for nrt in (True, False)]  # fmt: skip
+    with _releasing_the_gil():
+        for nrt, group in groups:
+            if group:
+                name = f"_robokin_kernels_{key}_{'nrt' if nrt else 'plain'}"
+                part = _extension(scratch, name, group, nrt)
+                shutil.move(scratch / part["file"], target / part["file"])
+                manifest["extensions"].append(part)
+    staged = scratch / MANIFEST
+    staged.write_text(json.dumps(manifest, indent=1), encoding="utf-8")
+    os.replace(staged, target / MANIFEST)
+    kept = {part["file"] for part in manifest["extensions"]}
+    for old in target.glob("_robokin_kernels_*"):
+        if old.name not in kept:
+            with contextlib.suppress(OSError):
+                old.unlink()
+
+
+def _extension(scratch: Path, name: str, exports: dict[str, dict[str, list[tuple[Any, Any]]]],
+               nrt: bool) -> dict[str, Any]:  # fmt: skip
+    """numba.pycc's extension module ``name`` of ``exports``, into ``scratch``: its
+    manifest entry (file, name, each export's symbol and argument kinds)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # numba.pycc's pending deprecation
         from numba.pycc import CC
 
-    name = f"_robokin_kernels_{key}"
     cc = CC(name)
     cc.output_dir = str(scratch)
     cc.verbose = False
+    cc.use_nrt = nrt
     cc.target_cpu = "host"  # as numba's own compiler does (the key names the processor)
-    manifest: dict[str, Any] = {"format": FORMAT, "key": key, "name": name, "exports": {}}
+    listed: dict[str, dict[str, list[Any]]] = {}
     for m, (module, entries) in enumerate(exports.items()):
         kernels = importlib.import_module(module)
         for entry, variants in entries.items():
-            listed = manifest["exports"].setdefault(module, {}).setdefault(entry, [])
             for v, (signature, kinds) in enumerate(variants):
                 symbol = f"m{m}_{entry}_{v}"
                 cc.export(symbol, signature)(getattr(kernels, entry).py_func)
-                listed.append([symbol, kinds])
-    with _releasing_the_gil():
-        cc.compile()
+                listed.setdefault(module, {}).setdefault(entry, []).append([symbol, kinds])
+    cc.compile()
     (built,) = [p for p in scratch.iterdir() if p.name.startswith(name) and p.suffix != ".py"]
-    manifest["file"] = built.name
-    shutil.move(built, target / built.name)
-    staged = scratch / MANIFEST
-    staged.write_text(json.dumps(manifest, indent=1), encoding="utf-8")
-    os.replace(staged, target / MANIFEST)
-    for old in target.glob("_robokin_kernels_*"):
-        if old.name != built.name:
-            with contextlib.suppress(OSError):
-                old.unlink()
+    return {"file": built.name, "name": name, "exports": listed}
 
 
 @contextlib.contextmanager
