@@ -68,8 +68,11 @@ def stalls(times: list[float], numba: list[bool]) -> list[float]:
     return ratios
 
 
-def measure(kind: str, calls: int) -> dict[str, Any]:
+def measure(kind: str, calls: int, built: bool = False) -> dict[str, Any]:
+    """One workload in a fresh process: with the kernels built ahead of time (``built``:
+    nothing to load, no switch), or without (``ROBOKIN_AOT=0``: numba's load)."""
     env = {k: v for k, v in child_env().items() if k != "ROBOKIN_BACKEND"}
+    env["ROBOKIN_AOT"] = "1" if built else "0"
     _, _, text = run_child([sys.executable, "-c", STALL_CHILD, kind, str(calls)], env)
     out: dict[str, Any] = json.loads(text)
     times, numba = out["times"], out["numba"]
@@ -90,8 +93,14 @@ def measure(kind: str, calls: int) -> dict[str, Any]:
 
 def section_stall(rep: Report) -> None:
     counts = QUICK_CALLS if rep.quick else CALLS
-    rows, worst_near = [], []
+    rows, worst_near, built_rows, built_from = [], [], [], []
     for kind, calls in counts.items():
+        out = measure(kind, calls, built=True)
+        built_from.append(out["switch"])
+        built_rows.append([f"`{kind}`", str(calls),
+                           "—" if out["switch"] is None else f"call {out['switch'] + 1}",
+                           fmt_time(statistics.median(out["times"][1:])),
+                           f"{out['worst']:.2f}× (call {out['worst at'] + 1})"])  # fmt: skip
         out = measure(kind, calls)
         near = out.get("near switch")
         if near is not None:
@@ -107,12 +116,15 @@ def section_stall(rep: Report) -> None:
         ])  # fmt: skip
     worst = max(worst_near) if worst_near else None
     switched = len(worst_near) == len(counts)
+    at_once = all(k is not None and k <= 1 for k in built_from)
     rep.goal(
         "no stall: around the switch to numba, no call of repeated `fk_batch` (10⁵),"
         " `calibrate` (10⁴) or `ik` (10³ UR5 poses) > 3× the median of its neighbours",
-        "—" if worst is None else f"{worst:.2f}× at most",
-        switched and worst is not None and worst <= 3.0,
-        "fresh processes, each call timed; the load of numba on a background thread",
+        ("—" if worst is None else f"{worst:.2f}× at most without the build")
+        + ("; with it compiled from the first call" if at_once else "; with it a switch"),
+        switched and worst is not None and worst <= 3.0 and at_once,
+        "fresh processes, each call timed; with the kernels built ahead of time nothing"
+        " loads; without, numba's load on a background thread",
         why="the load ran past the last call" if not switched else
         "the loading thread's holds of the GIL are a few ms at most (docs/speed.md, 'No"
         " stalls'), so a call far slower than its neighbours is most likely the machine's"
@@ -135,5 +147,13 @@ def section_stall(rep: Report) -> None:
         " towards `LOAD_AFTER`, so its load starts by the eleventh call.",
         "",
         *table_md(HEADER, rows),
+        "",
+        "Those processes ran without the kernels built ahead of time (`ROBOKIN_AOT=0`). With"
+        " the build (robokin/kinematics/aot), the default, there is nothing to load: the"
+        " compiled kernels run from the first call ('compiled from': the first call that"
+        " began on them; the very first resolves the backend), and the worst call is"
+        " held to its neighbours as above.",
+        "",
+        *table_md(["workload", "calls", "compiled from", "per call", "worst anywhere"], built_rows),
         "",
     ]
