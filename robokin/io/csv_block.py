@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import importlib
 import io
 import math
 import sys
@@ -386,6 +387,16 @@ def compiled_parse(data: bytes, start: int, end: int, n: int, width: int, used: 
         for index, first in cells[:count].tolist():
             flat[index] = float(data[first : _cell_end(data, first, end)])
     return out
+
+
+def warm_parser() -> None:
+    """The parser's kernel under numba's own compiler (robokin/io/_numba_csv.py) on a tiny
+    body, as :func:`compiled_parse` calls it: what the build ahead of time reads its
+    argument types from (:mod:`robokin.kinematics.aot`)."""
+    kernels = importlib.import_module("robokin.io._numba_csv")
+    body = b"1.5,2,x\n-3e2,4.25,y"
+    if compiled_parse(body, 0, len(body), 2, 3, [0, 1], kernels) is None:
+        raise RobokinError("the compiled CSV parser refused a plain body")
 
 
 def _slices(data: bytes, start: int, end: int, n: int) -> list[tuple[int, int, int, int]]:

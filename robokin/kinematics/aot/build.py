@@ -88,14 +88,12 @@ def _signatures() -> dict[str, dict[str, list[tuple[Any, Any]]]]:
 
 
 def _warm_the_parser() -> None:
-    """The CSV parser's kernel on a tiny body, with the argument types of the real calls
-    (:func:`robokin.io.csv_block.compiled_parse`; it has no warm-up of its own: without a
-    build it never runs, since importing numba costs more than polars' parse)."""
-    from robokin.io.csv_block import compiled_parse
+    """The CSV parser's kernel under numba, with the argument types of the real calls
+    (:func:`robokin.io.csv_block.warm_parser`: without a build it never runs, since
+    importing numba costs more than polars' parse, so it has no warm-up of the load's)."""
+    from robokin.io.csv_block import warm_parser
 
-    kernels = importlib.import_module("robokin.io._numba_csv")
-    body = b"1.5,2,x\n-3e2,4.25,y"
-    compiled_parse(body, 0, len(body), 2, 3, [0, 1], kernels)
+    warm_parser()
 
 
 def _kind(t: Any) -> Any:
