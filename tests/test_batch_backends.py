@@ -535,3 +535,7 @@ def test_threads_unless_set_are_whichever_this_process_measured_faster(
     monkeypatch.delenv(batch.THREADS_ENV)
     choice.in_slices(N, lambda a, b: None, "fresh")
     assert len(choice._paces["fresh", size, cores]) == 1
+    # and, from the slices' processor time, a first estimate for one thread: the next batch
+    # of the kind is not run on one thread just to learn its pace
+    assert len(choice._paces["fresh", size, 1]) == 1 and choice._paces["fresh", size, 1][0] >= 0
+    assert choice._thread_count(N, "fresh") in (1, cores)  # the two compared at once

@@ -352,16 +352,23 @@ def in_slices(N: int, run: Callable[[int, int], object], key: object = None) -> 
     """
     count = _thread_count(N, key)
     start = time.perf_counter()
-    _run_slices(N, run, count)
+    busy = _run_slices(N, run, count)
     if N >= PARALLEL_MIN:
-        paces = _paces.setdefault((key, N.bit_length(), count), collections.deque(maxlen=5))
+        size = N.bit_length()
+        paces = _paces.setdefault((key, size, count), collections.deque(maxlen=5))
         paces.append((time.perf_counter() - start) / N)
+        if busy is not None and not _paces.get((key, size, 1)):
+            # the slices' own processor time is what one thread would have taken: a first
+            # estimate of its pace, in place of a whole batch run on one thread to learn it
+            _paces[key, size, 1] = collections.deque([busy / N], maxlen=5)
 
 
-def _run_slices(N: int, run: Callable[[int, int], object], count: int) -> None:
+def _run_slices(N: int, run: Callable[[int, int], object], count: int) -> float | None:
+    """The slices of ``range(N)`` run on ``count`` threads; on several, the seconds of
+    processor time they took, summed over the threads (else None)."""
     if N < PARALLEL_MIN:
         run(0, N)
-        return
+        return None
     # The same slices whatever the thread count, so that a result summed slice by slice
     # (a Gram, a blocked QR) has the same bits on one thread as on several
     step = max(PARALLEL_MIN // 8, -(-N // _SLICES))
@@ -369,7 +376,7 @@ def _run_slices(N: int, run: Callable[[int, int], object], count: int) -> None:
     if count <= 1:
         for a, b in slices:
             run(a, b)
-        return
+        return None
     global _pool
     if _pool is None or _pool[1] < count - 1:
         if _pool is not None:
@@ -378,9 +385,15 @@ def _run_slices(N: int, run: Callable[[int, int], object], count: int) -> None:
     # a C iterator: each next() is atomic under the GIL, so the threads share it safely
     queue = iter(slices)
 
+    busy: list[float] = []
+
     def take_turns() -> None:
-        for a, b in queue:
-            run(a, b)
+        begin = time.thread_time()
+        try:
+            for a, b in queue:
+                run(a, b)
+        finally:
+            busy.append(time.thread_time() - begin)
 
     helpers = [_pool[0].submit(take_turns) for _ in range(count - 1)]
     failure: BaseException | None = None
@@ -406,6 +419,7 @@ def _run_slices(N: int, run: Callable[[int, int], object], count: int) -> None:
                     failure = error
         if failure is not None and not own_failed:
             raise failure  # a helper's slice failed (the caller's own error goes first)
+    return sum(busy)
 
 
 def compiled_chain() -> aot.Kernels:
