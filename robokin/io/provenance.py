@@ -19,6 +19,7 @@ import hashlib
 import json
 import logging
 import os
+import sys
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -96,7 +97,17 @@ _ahead: dict[tuple[str, int, int], tuple[Any, list[str]]] = {}  # threading.Thre
 
 def robokin_version() -> str:
     """The installed robokin's version, as ``robokin --version`` prints it and
-    ``calibration.json`` records it."""
+    ``calibration.json`` records it: from the first ``robokin-*.dist-info`` on
+    ``sys.path``, as :mod:`importlib.metadata` finds it (whose import alone costs a fresh
+    process 20–30 ms), or from :mod:`importlib.metadata` where there is none such."""
+    for entry in sys.path:
+        for info in sorted(Path(entry or ".").glob("robokin-*.dist-info")):
+            with contextlib.suppress(OSError):
+                for line in (info / "METADATA").read_text(encoding="utf-8").splitlines():
+                    if line.startswith("Version:"):
+                        return line.partition(":")[2].strip()
+                    if not line:
+                        break  # the end of the headers
     from importlib.metadata import PackageNotFoundError, version
 
     try:
