@@ -175,6 +175,14 @@ def test_other_argument_types_run_numbas_kernel_with_the_same_results() -> None:
     expected = np.empty_like(out)
     kernel(np.ascontiguousarray(Q), joints, scales, expected)  # the export
     assert np.array_equal(out, expected)
+    # an unaligned array (numba types it apart) goes to numba's kernel too
+    raw = np.zeros(Q.size * 8 + 1, dtype=np.uint8)
+    unaligned = np.frombuffer(raw.data, dtype=np.float64, count=Q.size, offset=1).reshape(Q.shape)
+    unaligned[:] = Q
+    assert not unaligned.flags.aligned and calls.kind(unaligned) is None
+    again = np.empty_like(out)
+    kernel(unaligned, joints, scales, again)
+    assert np.array_equal(again, expected)
 
 
 def test_a_read_only_array_goes_to_an_export_for_read_only_and_not_the_reverse() -> None:

@@ -20,6 +20,8 @@ def kind(value: object) -> Key:
     the build records: arrays by dtype, dimensions, layout and whether writable."""
     if isinstance(value, np.ndarray):
         flags = value.flags
+        if not flags.aligned:
+            return None  # numba types it apart (its machine code may assume alignment)
         layout = "C" if flags.c_contiguous else "F" if flags.f_contiguous else "A"
         return (value.dtype.str, value.ndim, layout, bool(flags.writeable))
     if isinstance(value, bool | np.bool_):
