@@ -25,8 +25,9 @@ gives it:
   the next 19-digit decimal up: when the two round to one double, so does it;
 - a cell none of these decides is recorded as hard, for ``float`` to convert.
 
-Exported ahead of time (``numba.pycc.CC.export(name, SIGNATURE)``), the kernel wants the
-module built with ``use_nrt = False``, as it is compiled here: numba's reference counts
+Exported ahead of time (:mod:`robokin.kinematics.aot` builds it so, and
+``tests/test_csv_compiled.py`` exports it alone from :data:`SIGNATURE`), the kernel wants
+its module built with ``use_nrt = False``, as it is compiled here: numba's reference counts
 cost as much as the parse itself; and pycc's exports hold the GIL unless its compile flags
 have ``release_gil`` set.
 
