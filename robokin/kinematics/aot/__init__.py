@@ -148,15 +148,28 @@ def built() -> dict[str, SimpleNamespace] | None:
     return _built or None
 
 
+def current_manifest(directory: Path, key: str) -> dict[str, Any] | None:
+    """The manifest of the build in ``directory`` when it is of this format and was made
+    for ``key`` (:func:`source_key`), else None."""
+    try:
+        manifest = json.loads((directory / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if (
+        not isinstance(manifest, dict)
+        or manifest.get("key") != key
+        or (manifest.get("format") != FORMAT)
+    ):
+        log.debug("aot: the build in %s is not of the current kernels", directory)
+        return None
+    return manifest
+
+
 def _load() -> dict[str, SimpleNamespace] | None:
     key = source_key()
     for directory in directories():
-        try:
-            manifest = json.loads((directory / MANIFEST).read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            continue
-        if manifest.get("key") != key or manifest.get("format") != FORMAT:
-            log.debug("aot: the build in %s is not of the current kernels", directory)
+        manifest = current_manifest(directory, key)
+        if manifest is None:
             continue
         found: dict[str, SimpleNamespace] = {}
         try:

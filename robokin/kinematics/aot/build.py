@@ -5,10 +5,11 @@ The argument types to build for are the ones the kernels are called with: the bu
 every registered warm-up (:func:`robokin.kinematics.backend.warm_up`, tiny batches with the
 argument types of the real calls) under numba's just-in-time compiler, and exports each
 kernel once per type signature numba compiled.  numba's ``numba.pycc`` then compiles them
-into one extension module, for the generic CPU of this architecture, with each export
-releasing the GIL as ``nogil=True`` does; the module and its manifest (``kernels.json``:
-the source key, and each export's argument kinds) are written under a temporary name and
-renamed into place, the manifest last.
+for this processor into two extension modules (the kernels that use numba's
+reference-counted memory, and those that do not), each export releasing the GIL as
+``nogil=True`` does; the modules and their manifest (``kernels.json``: the source key, and
+each export's argument kinds) are built in a scratch folder and moved into place, the
+manifest last.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from robokin.kinematics.aot import (
     KERNELS,
     MANIFEST,
     WITHOUT_NRT,
+    current_manifest,
     directories,
     source_key,
 )
@@ -39,14 +41,11 @@ WARMED_BY = ("robokin.kinematics.batch", "robokin.kinematics.serial", "robokin.i
 
 
 def current(directory: Path) -> bool:
-    """Whether ``directory`` holds a build of the current kernels."""
-    try:
-        manifest = json.loads((directory / MANIFEST).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return False
-    return (manifest.get("key") == source_key() and manifest.get("format") == FORMAT
-            and all((directory / str(part.get("file"))).is_file()
-                    for part in manifest.get("extensions", ())))  # fmt: skip
+    """Whether ``directory`` holds a build of the current kernels, its files all there."""
+    manifest = current_manifest(directory, source_key())
+    return manifest is not None and all(
+        (directory / str(part.get("file"))).is_file() for part in manifest.get("extensions", ())
+    )
 
 
 def build(directory: Path | None = None) -> Path:
