@@ -353,9 +353,7 @@ def outside_limits(m: Measurements, table: Table | UrdfArm) -> str | None:
     lower, upper = lower - 1e-12, upper + 1e-12
     if _within(m.q, lower, upper):
         return None
-    bad = np.flatnonzero(np.any((m.q < lower) | (m.q > upper), axis=1))
-    if not len(bad):
-        return None
+    bad = np.flatnonzero(np.any((m.q < lower) | (m.q > upper), axis=1))  # not empty
     first = int(bad[0])
     joint = int(np.flatnonzero((m.q[first] < lower) | (m.q[first] > upper))[0])
     revolute = table.joints[joint].type == "revolute"
