@@ -32,11 +32,13 @@ from robokin.kinematics.aot import calls
 BUILT = aot.built()
 
 
-def _fresh(script: str, **env: str) -> subprocess.CompletedProcess[str]:
+def _fresh(script: str, *args: str, **env: str) -> subprocess.CompletedProcess[str]:
+    """``script`` with ``args`` in a fresh interpreter, the build and backend as by default
+    unless ``env`` sets them."""
     environ = {k: v for k, v in os.environ.items() if k not in (aot.AOT_ENV, aot.DIR_ENV)}
     environ.pop(backend.BACKEND_ENV, None)
-    return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          timeout=300, env={**environ, **env})  # fmt: skip
+    return subprocess.run([sys.executable, "-c", script, *args], capture_output=True,
+                          text=True, timeout=300, env={**environ, **env})  # fmt: skip
 
 
 def test_the_build_is_there_and_current() -> None:
@@ -236,9 +238,7 @@ def test_the_cli_calibrates_on_the_build_without_numba(tmp_path: Path) -> None:
         "except SystemExit as e:\n    assert not e.code, e.code\n"
         "print('numba' in sys.modules)\n"
     )
-    environ = {k: v for k, v in os.environ.items() if k not in (aot.AOT_ENV, backend.BACKEND_ENV)}
-    done = subprocess.run([sys.executable, "-c", script, str(data), str(tmp_path / "out")],
-                          capture_output=True, text=True, timeout=300, env=environ)  # fmt: skip
+    done = _fresh(script, str(data), str(tmp_path / "out"))
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip().splitlines()[-1] == "False"
     assert (tmp_path / "out" / "ur5_calibrated.urdf").is_file()
