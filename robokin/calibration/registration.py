@@ -34,7 +34,12 @@ class Registration:
 def kabsch(source: Array, target: Array) -> Array:
     """The rigid 4×4 ``T`` minimising ``Σ‖T·source_k − target_k‖²`` (points ``(M, 3)``)."""
     cs, ct = source.mean(axis=0), target.mean(axis=0)
-    H = (source - cs).T @ (target - ct)
+    return _rotation_onto((source - cs).T @ (target - ct), cs, ct)
+
+
+def _rotation_onto(H: Array, cs: Array, ct: Array) -> Array:
+    """The rigid 4×4 turning points about ``cs`` onto points about ``ct`` whose
+    cross-covariance is ``H`` (3 × 3; Kabsch: its SVD, without a reflection)."""
     U, _, Vt = np.linalg.svd(H)
     flip = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
     R = Vt.T @ np.diag([1.0, 1.0, flip]) @ U.T
@@ -59,20 +64,20 @@ def register(
     """Start values from the nominal tool0 poses ``tool`` ``(N, 4, 4)`` and the measured
     points ``measured`` ``(N, K, 3)`` [m], from the nominal marker offsets ``markers``
     ``(K, 3)``.  ``rotations`` ``(N, 3, 3)``: measured orientations of marker 1, if any.
+
+    The registration and marker steps alternate on the samples' moments
+    (:class:`_Moments`, one pass over the samples), so that each round costs the same at any N.
     """
     R_tool, p_tool = tool[:, :3, :3], tool[:, :3, 3]
     world = np.eye(4)
     markers = np.array(markers, dtype=float)
+    moments = _Moments.of(R_tool, p_tool, measured)
     for _ in range(_ROUNDS if fit_markers else 1):
-        predicted = p_tool[:, None, :] + np.einsum("nij,kj->nki", R_tool, markers)
         if fit_world:
-            world = kabsch(predicted.reshape(-1, 3), measured.reshape(-1, 3))
+            world = moments.registration(markers)
         if not fit_markers:
             break
-        # R_w (p + R_tool m) + t_w = x  ⇒  m = mean over samples of (R_w R_tool)ᵀ (x − t_w − R_w p)
-        R = np.einsum("ij,njk->nik", world[:3, :3], R_tool)
-        rest = measured - world[:3, 3] - (p_tool @ world[:3, :3].T)[:, None, :]
-        new = np.einsum("nji,nkj->ki", R, rest) / len(tool)
+        new = moments.markers(world)
         change = float(np.abs(new - markers).max())
         markers = new
         if change <= _TOLERANCE or not fit_world:
@@ -85,3 +90,64 @@ def register(
         R = np.einsum("ij,njk->nik", world[:3, :3], R_tool)
         marker_rotation = mean_rotation(np.einsum("nji,njk->nik", R, rotations))
     return Registration(world, markers, marker_rotation, rms)
+
+
+@dataclass(frozen=True)
+class _Moments:
+    """What the registration and marker steps need of the samples, about their means: with
+    the predicted points ``s_nk = p_n + R_n m_k`` (tool0 poses ``R_n``, ``p_n``; markers
+    ``m_k``) and the measured ``x_nk``, and ``~`` for a deviation from the mean over the
+    samples (the points' mean ``ct`` over samples and markers):
+
+    - ``A[k] = Σ_n p~_n x~_nkᵀ``, ``B[k, j] = Σ_n R~_n[:, j] x~_nkᵀ``, ``X[k] = Σ_n x~_nk``,
+    - ``C = Σ_n R~_nᵀ p~_n``,
+
+    from which the cross-covariance of the Kabsch registration of s onto x,
+    ``H = Σ_k (A[k] + Σ_j m_kj B[k, j] + R̄ (m_k − m̄) X[k]ᵀ)``, and the marker step
+    ``m_k = (1/N) Σ_n R_nᵀ R_wᵀ (x_nk − t_w − R_w p_n)``
+    ``= R̄ᵀ (R_wᵀ (ct − t_w) − p̄) + (R̄ᵀ R_wᵀ X[k] + Σ_ab R_w[b, a] B[k, :, a, b] − C) / N``
+    follow without another pass."""
+
+    n: int
+    p_mean: Array  # (3,)
+    R_mean: Array  # (3, 3)
+    ct: Array  # (3,)
+    A: Array  # (K, 3, 3)
+    B: Array  # (K, 3, 3, 3): [k, j, a, b]
+    X: Array  # (K, 3)
+    C: Array  # (3,)
+
+    @classmethod
+    def of(cls, R_tool: Array, p_tool: Array, measured: Array) -> _Moments:
+        N, K = measured.shape[:2]
+        # one (N, 12 + 3K) array of R_n, p_n and x_n about its column means: its Gram holds
+        # every sum (a deviation from the markers' own mean instead of ct leaves them alike)
+        F = np.empty((N, 12 + 3 * K))
+        F[:, :9].reshape(N, 3, 3)[:] = R_tool
+        F[:, 9:12], F[:, 12:] = p_tool, measured.reshape(N, 3 * K)
+        mean = F.mean(axis=0)
+        F -= mean
+        G = F.T @ F
+        x_means = mean[12:].reshape(K, 3)
+        ct = x_means.mean(axis=0)
+        A = G[9:12, 12:].reshape(3, K, 3).transpose(1, 0, 2)
+        B = G[:9, 12:].reshape(3, 3, K, 3).transpose(2, 1, 0, 3)
+        C = np.einsum("aia->i", G[:9, 9:12].reshape(3, 3, 3))
+        X = N * (x_means - ct)
+        return cls(N, mean[9:12], mean[:9].reshape(3, 3), ct, A, B, X, C)
+
+    def registration(self, markers: Array) -> Array:
+        """The rigid 4×4 ``T`` minimising ``Σ‖T s_nk − x_nk‖²`` (:func:`kabsch` of the
+        predicted points onto the measured)."""
+        m_mean = markers.mean(axis=0)
+        cs = self.p_mean + self.R_mean @ m_mean
+        H = self.A.sum(axis=0) + np.einsum("kj,kjab->ab", markers, self.B)
+        H += ((markers - m_mean) @ self.R_mean.T).T @ self.X
+        return _rotation_onto(H, cs, self.ct)
+
+    def markers(self, world: Array) -> Array:
+        """The marker offsets ``(K, 3)`` that fit best through ``world``."""
+        R_w, t_w = world[:3, :3], world[:3, 3]
+        common = self.R_mean.T @ (R_w.T @ (self.ct - t_w) - self.p_mean)
+        spread = self.X @ R_w @ self.R_mean + np.einsum("ba,kiab->ki", R_w, self.B) - self.C
+        return common + spread / self.n
