@@ -395,7 +395,9 @@ class Residuals:
         pos, rot = self.raw(v)
         self.evaluations.append(mse(pos))
         N = len(self.data.q)
-        r = pos.reshape(N, -1) * self.w_pos
+        r = pos.reshape(N, -1)
+        if self.w_pos != 1.0:  # (at unit weight the errors themselves, not a copy)
+            r = r * self.w_pos
         if rot is not None:
             r = np.concatenate([r, rot * self.w_rot], axis=1)
         return r.ravel()

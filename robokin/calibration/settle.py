@@ -90,7 +90,8 @@ def _noise(fitted: Fit, options: CalibrationOptions, r: Array) -> tuple[float, f
     if options.sigma_pos:
         return options.sigma_pos, 1.0
     kept = r if fitted.inliers.all() else r[fitted.inliers]  # (no copy of every row)
-    used = kept / fitted.residuals.w_pos
+    w = fitted.residuals.w_pos
+    used = kept if w == 1.0 else kept / w  # (no copy of every row at unit weight)
     dof = used.size - len(fitted.solution.x)
     return max(float(np.sqrt(np.einsum("ij,ij->", used, used) / dof)), 1e-12), 1.0
 

@@ -78,13 +78,19 @@ def _one_step_on_every_sample(setup: ParameterModel, res: Residuals, near: Array
     step, predicted = gauss_newton(at)
     v = near + step
     positions, rotations = res.raw(v)
-    ssr = res.w_pos**2 * float(np.sum(positions**2))
+    ssr = res.w_pos**2 * _squares(positions)
     if rotations is not None:
-        ssr += res.w_rot**2 * float(np.sum(rotations**2))
+        ssr += res.w_rot**2 * _squares(rotations)
     if not at.ssr - ssr >= 0.5 * predicted:  # (not: also where ssr is not finite)
         v = on_every_sample(res, near).x
         positions, rotations = res.raw(v)
     return SetupFit(setup, v, positions, rotations)
+
+
+def _squares(a: Array) -> float:
+    """The sum of the squares of ``a`` (without an array of them)."""
+    flat = a.reshape(len(a), -1)
+    return float(np.einsum("ij,ij->", flat, flat))
 
 
 def baseline(problem: Problem, fitted: Fit) -> SetupFit:
