@@ -182,3 +182,28 @@ def test_the_background_loads_warm_up_gives_the_step_kernels_the_real_calls_sign
         res.raw(v)
     for name in names:
         assert warmed[name] and set(getattr(kernels, name).signatures) == warmed[name], name
+
+
+@pytest.mark.parametrize("case", ["ur5 two markers", "anthropomorphic l1,l2,l3,base,world,marker"])
+def test_configurations_walked_together_give_each_ones_own_bits(case: str, tmp_path: Path) -> None:
+    """The step kernels walk LANES configurations at a time: batches across and between lane
+    boundaries give each configuration's rows and positions to the bit as it alone does."""
+    from robokin.kinematics import _numba_steps
+
+    model, data, v = _setup(case, tmp_path, n=2 * _numba_steps.LANES + 5)
+    values, slots, D = model.jacobian_slots(v)
+    packed = serial.pack(model.chain, values, slots, D)
+    plain = serial.pack(model.chain, model.values(v)[0])
+    kernels = serial.compiled_steps(len(data.q), data.q.shape[1])
+    assert kernels is not None
+    trig = serial.turn_trig(kernels, packed, data.q)
+    one = [slice(k, k + 1) for k in range(len(data.q))]
+    alone_rows = [serial.point_rows(kernels, packed, data.q[s], trig[s], data.points[s], 2.0)
+                  for s in one]  # fmt: skip
+    alone_errors = [serial.point_errors(kernels, plain, data.q[s], trig[s], data.points[s])
+                    for s in one]  # fmt: skip
+    for n in (1, _numba_steps.LANES - 1, _numba_steps.LANES, _numba_steps.LANES + 1, len(data.q)):
+        rows = serial.point_rows(kernels, packed, data.q[:n], trig[:n], data.points[:n], 2.0)
+        assert np.array_equal(rows, np.vstack(alone_rows[:n])), n
+        errors = serial.point_errors(kernels, plain, data.q[:n], trig[:n], data.points[:n])
+        assert np.array_equal(errors, np.concatenate(alone_errors[:n])), n

@@ -1,12 +1,14 @@
 """Compiled kernels of the calibration's step chain (:mod:`robokin.kinematics.serial`, numba),
 imported lazily by that module only.
 
-Per configuration they walk the chain's elementary steps once, as the numpy path does chunk by
-chunk, with the running frame ``(x, y, z, o)`` in a 12-float local array, and take the
-derivative of every marker position with respect to every differentiated step from the twist
-of that step (module docstring of :mod:`robokin.kinematics.serial`).  The derivatives are
-contracted through the sparse ``D`` as they are made, so a configuration's Jacobian rows
-``(3K, P)`` are the only derivatives ever held.
+They walk the chain's elementary steps once for :data:`LANES` configurations at a time, as the
+numpy path does chunk by chunk, with the running frames ``(x, y, z, o)`` in a ``(12, LANES)``
+local array: each step's arithmetic is one loop over the lanes, which the compiler turns into
+vector instructions, with the same operations in the same order per configuration as one
+walked alone (the same bits).  They take the derivative of every marker position with
+respect to every differentiated step from the twist of that step (module docstring of
+:mod:`robokin.kinematics.serial`).  The derivatives are contracted through the sparse ``D``
+as they are made, so the lanes' Jacobian rows ``(3K, P)`` are the only derivatives ever held.
 
 The step chain reaches the kernels packed (:class:`robokin.kinematics.serial.Packed`):
 
@@ -32,83 +34,126 @@ import math
 import numpy as np
 from numba import njit
 
+LANES = 64  # configurations walked together: each step's arithmetic one loop over them
+
 
 @njit(cache=True, nogil=True, inline="always")
-def _walk(Q, trig, k, ints, floats, F, W, Org, sites):
-    """The frame ``F`` (12) at tool0 for configuration ``k``; with ``sites``, ``W``, ``Org``
-    ``(sites, 3)`` the twist axis (scaled) and origin of every differentiated step.
+def _turn(F, u, v, c, s, n):
+    """Rows ``u … u+2`` and ``v … v+2`` of ``F`` (the frame's axes that a rotation about the
+    third one turns) turned by the per-lane cos ``c`` and sin ``s``: u' = c u + s v,
+    v' = c v − s u."""
+    for i in range(3):
+        for k in range(n):
+            a, b = F[u + i, k], F[v + i, k]
+            F[u + i, k] = c[k] * a + s[k] * b
+            F[v + i, k] = c[k] * b - s[k] * a
 
-    The frame is twelve scalars, each step's axis chosen by a branch on constants, so that the
-    compiler keeps them in registers (an array indexed by the axis would put them in memory)."""
-    x0, x1, x2, y0, y1, y2, z0, z1, z2 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
-    o0 = o1 = o2 = 0.0
+
+@njit(cache=True, nogil=True, inline="always")
+def _turn_by(F, u, v, c, s, n):
+    """:func:`_turn` by one constant angle (cos ``c``, sin ``s``)."""
+    for i in range(3):
+        for k in range(n):
+            a, b = F[u + i, k], F[v + i, k]
+            F[u + i, k] = c * a + s * b
+            F[v + i, k] = c * b - s * a
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _walk(Q, trig, k0, n, ints, floats, F, W, Org, Ct, St, sites):
+    """The frames ``F`` ``(12, LANES)`` at tool0 of configurations ``k0 … k0 + n − 1`` (rows:
+    x, y, z, o, three each), step by step, each step's arithmetic a loop over the lanes (one
+    vector instruction for several configurations); with ``sites``, ``W``, ``Org``
+    ``(sites, 3, LANES)`` the twist axis (scaled) and origin of every differentiated step.
+    ``Ct``, ``St`` ``(R, LANES)``: scratch for the joints' cos and sin."""
+    for t in range(trig.shape[1]):
+        for k in range(n):
+            Ct[t, k] = trig[k0 + k, t, 0]
+            St[t, k] = trig[k0 + k, t, 1]
+    F[:, :n] = 0.0
+    F[0, :n] = 1.0
+    F[4, :n] = 1.0
+    F[8, :n] = 1.0
     for st in range(ints.shape[0]):
         code, joint, site, scale = ints[st, 0], ints[st, 2], ints[st, 3], floats[st, 0]
         if code < 3:  # a rotation about the frame's own axis turns the two others
+            u, v = 3 * ((code + 1) % 3), 3 * ((code + 2) % 3)
             if joint >= 0:
-                c, s = trig[k, ints[st, 4], 0], trig[k, ints[st, 4], 1]
+                _turn(F, u, v, Ct[ints[st, 4]], St[ints[st, 4]], n)
             else:
-                c, s = floats[st, 1], floats[st, 2]
-            if code == 0:
-                y0, y1, y2, z0, z1, z2 = (
-                    c * y0 + s * z0, c * y1 + s * z1, c * y2 + s * z2,
-                    c * z0 - s * y0, c * z1 - s * y1, c * z2 - s * y2,
-                )  # fmt: skip
-            elif code == 1:
-                z0, z1, z2, x0, x1, x2 = (
-                    c * z0 + s * x0, c * z1 + s * x1, c * z2 + s * x2,
-                    c * x0 - s * z0, c * x1 - s * z1, c * x2 - s * z2,
-                )  # fmt: skip
-            else:
-                x0, x1, x2, y0, y1, y2 = (
-                    c * x0 + s * y0, c * x1 + s * y1, c * x2 + s * y2,
-                    c * y0 - s * x0, c * y1 - s * x1, c * y2 - s * x2,
-                )  # fmt: skip
+                _turn_by(F, u, v, floats[st, 1], floats[st, 2], n)
         else:  # a translation along it
+            a = 3 * (code - 3)
             value = floats[st, 1]
-            if joint >= 0:
-                value = Q[k, joint] if scale == 1.0 else scale * Q[k, joint]
-            if code == 3:
-                o0, o1, o2 = o0 + value * x0, o1 + value * x1, o2 + value * x2
-            elif code == 4:
-                o0, o1, o2 = o0 + value * y0, o1 + value * y1, o2 + value * y2
-            else:
-                o0, o1, o2 = o0 + value * z0, o1 + value * z1, o2 + value * z2
+            for i in range(3):
+                if joint < 0:
+                    for k in range(n):
+                        F[9 + i, k] = F[9 + i, k] + value * F[a + i, k]
+                elif scale == 1.0:
+                    for k in range(n):
+                        F[9 + i, k] = F[9 + i, k] + Q[k0 + k, joint] * F[a + i, k]
+                else:
+                    for k in range(n):
+                        F[9 + i, k] = F[9 + i, k] + scale * Q[k0 + k, joint] * F[a + i, k]
         if sites and site >= 0:
-            axis = code % 3
-            if axis == 0:
-                W[site, 0], W[site, 1], W[site, 2] = scale * x0, scale * x1, scale * x2
-            elif axis == 1:
-                W[site, 0], W[site, 1], W[site, 2] = scale * y0, scale * y1, scale * y2
-            else:
-                W[site, 0], W[site, 1], W[site, 2] = scale * z0, scale * z1, scale * z2
-            Org[site, 0], Org[site, 1], Org[site, 2] = o0, o1, o2
-    F[0], F[1], F[2], F[3], F[4], F[5] = x0, x1, x2, y0, y1, y2
-    F[6], F[7], F[8], F[9], F[10], F[11] = z0, z1, z2, o0, o1, o2
+            b = 3 * (code % 3)
+            for i in range(3):
+                for k in range(n):
+                    W[site, i, k] = scale * F[b + i, k]
+                    Org[site, i, k] = F[9 + i, k]
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _marker(F, offsets, m, p):
-    """Marker ``m``'s position into ``p`` (3)."""
+def _marker(F, offsets, m, p, n):
+    """Marker ``m``'s positions into ``p`` ``(3, LANES)``."""
+    o0, o1, o2 = offsets[m, 0], offsets[m, 1], offsets[m, 2]
     for r in range(3):
-        p[r] = F[9 + r] + offsets[m, 0] * F[r] + offsets[m, 1] * F[3 + r] + offsets[m, 2] * F[6 + r]
+        for k in range(n):
+            p[r, k] = F[9 + r, k] + o0 * F[r, k] + o1 * F[3 + r, k] + o2 * F[6 + r, k]
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _add(A, row, e0, e1, col, val, w, d0, d1, d2, once):
-    """Rows ``row … row + 2`` of ``A`` += ``w · d ⊗ D[site]`` (the site's entries e0:e1);
-    ``once``: the only entries of their columns, written instead of added (the same bits)."""
+def _add(T, e0, e1, col, val, w, d, n, once):
+    """``T[c, :, lanes]`` += ``w · D[site] · d`` for the site's entries e0:e1 of ``D`` (``d``
+    ``(3, LANES)``); ``once``: the only entries of their columns, written instead of added
+    (the same bits)."""
     for e in range(e0, e1):
         g = val[e] * w
         c = col[e]
-        if once:
-            A[row, c] = g * d0
-            A[row + 1, c] = g * d1
-            A[row + 2, c] = g * d2
+        for r in range(3):
+            if once:
+                for k in range(n):
+                    T[c, r, k] = g * d[r, k]
+            else:
+                for k in range(n):
+                    T[c, r, k] += g * d[r, k]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _marker_rows(m, kinds, marker_sites, ptr, col, val, w, F, W, Org, p, D, T, n, once):
+    """Marker ``m``'s Jacobian ``T[:P, r, lanes]`` at the walked frames: per differentiated
+    step its twist, w × (p − o) for a rotation and w for a translation, through ``D``."""
+    P = T.shape[0] - 1
+    if not once:
+        T[:P, :, :n] = 0.0
+    for site in range(W.shape[0]):
+        if kinds[site] == 0:  # w × (p − o)
+            for k in range(n):
+                x, y, z = (
+                    p[0, k] - Org[site, 0, k],
+                    p[1, k] - Org[site, 1, k],
+                    p[2, k] - Org[site, 2, k],
+                )
+                D[0, k] = W[site, 1, k] * z - W[site, 2, k] * y
+                D[1, k] = W[site, 2, k] * x - W[site, 0, k] * z
+                D[2, k] = W[site, 0, k] * y - W[site, 1, k] * x
+            _add(T, ptr[site], ptr[site + 1], col, val, w, D, n, once)
         else:
-            A[row, c] += g * d0
-            A[row + 1, c] += g * d1
-            A[row + 2, c] += g * d2
+            _add(T, ptr[site], ptr[site + 1], col, val, w, W[site], n, once)
+    for axis in range(3):
+        site = marker_sites[m, axis]
+        if site >= 0:
+            _add(T, ptr[site], ptr[site + 1], col, val, w, F[3 * axis : 3 * axis + 3], n, once)
 
 
 @njit(cache=True, nogil=True)
@@ -127,66 +172,48 @@ def _written_once(ptr, col, P, n_markers):
     return True
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _sample_rows(Q, trig, k, ints, floats, kinds, offsets, marker_sites, ptr, col, val, points, w,
-                 F, W, Org, p, A, row0, once):  # fmt: skip
-    """Configuration k's weighted rows ``[J | r]`` (3K of them) into ``A`` from ``row0``;
-    returns the weighted residuals in ``A[row0:row0 + 3K, P]``.  ``once``:
-    :func:`_written_once`."""
-    P = A.shape[1] - 1
-    _walk(Q, trig, k, ints, floats, F, W, Org, True)
-    for m in range(offsets.shape[0]):
-        row = row0 + 3 * m
-        if not once:
-            for r in range(3):
-                for c in range(P):
-                    A[row + r, c] = 0.0
-        _marker(F, offsets, m, p)
-        for site in range(W.shape[0]):
-            if kinds[site] == 0:  # w × (p − o)
-                x, y, z = p[0] - Org[site, 0], p[1] - Org[site, 1], p[2] - Org[site, 2]
-                d0 = W[site, 1] * z - W[site, 2] * y
-                d1 = W[site, 2] * x - W[site, 0] * z
-                d2 = W[site, 0] * y - W[site, 1] * x
-            else:
-                d0, d1, d2 = W[site, 0], W[site, 1], W[site, 2]
-            _add(A, row, ptr[site], ptr[site + 1], col, val, w, d0, d1, d2, once)
-        for axis in range(3):
-            site = marker_sites[m, axis]
-            if site >= 0:
-                _add(A, row, ptr[site], ptr[site + 1], col, val, w,
-                     F[3 * axis], F[3 * axis + 1], F[3 * axis + 2], once)  # fmt: skip
-        for r in range(3):
-            A[row + r, P] = (p[r] - points[k, m, r]) * w
-
-
 @njit(cache=True, nogil=True)
 def rows(Q, trig, ints, floats, kinds, offsets, marker_sites, ptr, col, val, points, w, A):
     """``A`` ``(m · 3K, P + 1)`` = the weighted rows ``[J | r]`` of the configurations ``Q``
-    ``(m, n)`` (``points`` ``(m, K, 3)``), sample by sample."""
-    F = np.empty(12)
-    W = np.empty((kinds.shape[0], 3))
-    Org = np.empty((kinds.shape[0], 3))
-    p = np.empty(3)
-    K3 = 3 * offsets.shape[0]
-    once = _written_once(ptr, col, A.shape[1] - 1, offsets.shape[0])
-    for k in range(Q.shape[0]):
-        _sample_rows(Q, trig, k, ints, floats, kinds, offsets, marker_sites, ptr, col, val, points,
-                     w, F, W, Org, p, A, K3 * k, once)  # fmt: skip
+    ``(m, n)`` (``points`` ``(m, K, 3)``), sample by sample: :data:`LANES` configurations
+    walked at a time, their rows made lane by lane and then written in ``A``'s order."""
+    P, K = A.shape[1] - 1, offsets.shape[0]
+    F, p, D = np.empty((12, LANES)), np.empty((3, LANES)), np.empty((3, LANES))
+    W = np.empty((kinds.shape[0], 3, LANES))
+    Org = np.empty((kinds.shape[0], 3, LANES))
+    Ct, St = np.empty((trig.shape[1], LANES)), np.empty((trig.shape[1], LANES))
+    T = np.empty((P + 1, 3, LANES))
+    once = _written_once(ptr, col, P, K)
+    for k0 in range(0, Q.shape[0], LANES):
+        n = min(LANES, Q.shape[0] - k0)
+        _walk(Q, trig, k0, n, ints, floats, F, W, Org, Ct, St, True)
+        for m in range(K):
+            _marker(F, offsets, m, p, n)
+            _marker_rows(m, kinds, marker_sites, ptr, col, val, w, F, W, Org, p, D, T, n, once)
+            for r in range(3):
+                for k in range(n):
+                    T[P, r, k] = (p[r, k] - points[k0 + k, m, r]) * w
+            for k in range(n):
+                row = 3 * (K * (k0 + k) + m)
+                for r in range(3):
+                    for c in range(P + 1):
+                        A[row + r, c] = T[c, r, k]
 
 
 @njit(cache=True, nogil=True)
 def positions(Q, trig, ints, floats, offsets, points, errors):
     """``errors`` ``(m, K, 3)`` = the markers' positions at ``Q`` minus ``points``."""
-    F = np.empty(12)
-    W = np.empty((0, 3))
-    p = np.empty(3)
-    for k in range(Q.shape[0]):
-        _walk(Q, trig, k, ints, floats, F, W, W, False)
+    F, p = np.empty((12, LANES)), np.empty((3, LANES))
+    W = np.empty((0, 3, LANES))
+    Ct, St = np.empty((trig.shape[1], LANES)), np.empty((trig.shape[1], LANES))
+    for k0 in range(0, Q.shape[0], LANES):
+        n = min(LANES, Q.shape[0] - k0)
+        _walk(Q, trig, k0, n, ints, floats, F, W, W, Ct, St, False)
         for m in range(offsets.shape[0]):
-            _marker(F, offsets, m, p)
+            _marker(F, offsets, m, p, n)
             for r in range(3):
-                errors[k, m, r] = p[r] - points[k, m, r]
+                for k in range(n):
+                    errors[k0 + k, m, r] = p[r, k] - points[k0 + k, m, r]
 
 
 @njit(cache=True, nogil=True)
