@@ -266,7 +266,8 @@ def test_the_answer_does_not_depend_on_the_split(monkeypatch: pytest.MonkeyPatch
 def _split_at(slices: object, middle: int) -> object:
     """``csv_block._slices`` splitting at the first line end from ``middle``."""
 
-    def split(data: bytes, start: int, end: int, n: int) -> list[tuple[int, int, int, int]]:
+    def split(data: bytes, start: int, end: int, n: int,
+              known: object = None) -> list[tuple[int, int, int, int]]:  # fmt: skip
         stop = data.find(b"\n", middle, end)
         if stop < 0:
             return [(start, end, 0, n)]

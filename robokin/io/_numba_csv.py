@@ -394,3 +394,55 @@ def parse_lines(buf, start, end, first_row, n_rows, width, column_out, table_hi,
             elif not (last and pos == end):
                 return RAGGED
     return n_hard if pos == end else LINES
+
+
+# The scan of a whole buffer (:func:`scan_words`), on 8 bytes at a time: a byte of a word
+# ``w`` equals ``b`` when the byte of ``t = w ^ (b * _ONES)`` is zero, which the high bit of
+# ``~(((t & _LOW7) + _LOW7) | t)`` marks exactly (a byte's sum never carries into the
+# next); ``(t - _ONES) & ~t`` has a high bit set somewhere exactly when some byte of ``t``
+# is zero (what it marks above the first may be wrong: it tells presence, not a count).
+SCAN_SIGNATURE = "i8(u8[::1], i8, i8, i8[::1])"
+SCANNED = 5  # the counts scan_words gives
+_ONES = np.uint64(0x0101010101010101)
+_HIGH = np.uint64(0x8080808080808080)
+_LOW7 = np.uint64(0x7F7F7F7F7F7F7F7F)
+_PAIRS = np.uint64(0x00FF00FF00FF00FF)
+_QUADS = np.uint64(0x0001000100010001)
+_LF = np.uint64(0x0A0A0A0A0A0A0A0A)
+_CR = np.uint64(0x0D0D0D0D0D0D0D0D)
+_QUOTE = np.uint64(0x2222222222222222)  # '"', and '#' once the low bits are cleared
+
+
+@njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
+def scan_words(words, first, stop, counts):
+    """What the bytes of ``words[first:stop]`` hold, into ``counts`` (:data:`SCANNED`): the
+    number of LF bytes, then 1 or 0 for whether a byte is above 127 (not ASCII), a NUL, a
+    CR, or a ``"`` or ``#``.  Returns 0, or :data:`ARGUMENTS` (nothing read or written) for
+    a range outside ``words`` or too few counts."""
+    if not (0 <= first <= stop <= words.size and counts.size >= SCANNED):
+        return ARGUMENTS
+    seen, nul, cr, marks = _U0, _U0, _U0, _U0
+    lines = np.int64(0)
+    i = first
+    while i < stop:
+        block = min(stop, i + 255)  # a byte of ``found`` counts at most 255
+        found = _U0
+        for k in range(i, block):
+            w = words[k]
+            seen |= w
+            nul |= (w - _ONES) & ~w
+            t = w ^ _CR
+            cr |= (t - _ONES) & ~t
+            t = (w & ~_ONES) ^ _QUOTE
+            marks |= (t - _ONES) & ~t
+            t = w ^ _LF
+            found += (~(((t & _LOW7) + _LOW7) | t) & _HIGH) >> np.uint64(7)
+        pairs = (found & _PAIRS) + ((found >> np.uint64(8)) & _PAIRS)
+        lines += np.int64((pairs * _QUADS) >> np.uint64(48))
+        i = block
+    counts[0] = lines
+    counts[1] = np.int64((seen & _HIGH) != _U0)
+    counts[2] = np.int64((nul & _HIGH) != _U0)
+    counts[3] = np.int64((cr & _HIGH) != _U0)
+    counts[4] = np.int64((marks & _HIGH) != _U0)
+    return 0

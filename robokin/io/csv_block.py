@@ -46,7 +46,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from robokin.errors import RobokinError
-from robokin.io import decimal_powers
+from robokin.io import csv_scan, decimal_powers
+from robokin.io.csv_scan import Buffer, Scan
 from robokin.model.spatial import Array, IntArray
 
 POLARS_FROM = 8 * 1024 * 1024  # [bytes] a body from this size is parsed by polars
@@ -85,7 +86,7 @@ def case_hint(missing: str, header: list[str]) -> str:
     return f"; column names are lower case ({given[0]} is not {missing})" if given else ""
 
 
-def header_of(data: bytes) -> tuple[int, int, str] | None:
+def header_of(data: Buffer) -> tuple[int, int, str] | None:
     """The first line of ``data`` that is neither blank nor a ``#`` comment: its number, the
     offset of the line after it, and its text; None when there is none."""
     pos, number = 0, 1
@@ -165,20 +166,29 @@ def block_index(given: Array) -> IntArray | None:
     return keys if len(np.unique(keys)) == len(keys) else None
 
 
-def numeric_block(data: bytes, start: int, first_line: int, width: int,
-                  used: list[int]) -> Block | None:  # fmt: skip
+def numeric_block(data: Buffer, start: int, first_line: int, width: int, used: list[int],
+                  found: Scan | None = None) -> Block | None:  # fmt: skip
     """The rows of ``data[start:]`` (UTF-8, lines ended by LF; its first line is line
     ``first_line`` of the file), ``width`` cells each, the columns ``used`` parsed as
-    numbers; None when the body is not plain numbers (see the module's text)."""
+    numbers; None when the body is not plain numbers (see the module's text).  ``found``,
+    the :func:`scan` of ``data``, saves looking for quotes, ``#`` and line ends again."""
     end = len(data)
     while end > start and data[end - 1] == 10:  # trailing blank lines
         end -= 1
-    if data.find(b'"', start, end) >= 0:
+    marks = found is None or found.marks
+    if marks and data.find(b'"', start, end) >= 0:
         return None  # quoted cells: the csv module's rules
-    commented = data.find(b"#", start, end) >= 0
+    commented = marks and data.find(b"#", start, end) >= 0
     if not commented:
-        rows = np.arange(_count(data, start, end, 10) + 1 if end > start else 0)
-        block = _parsed(data, start, end, rows, width, used)
+        split = None
+        if found is None:
+            lines = _count(data, start, end, 10)
+        else:  # the line ends before the body and after it are LF bytes too
+            before = data[:start].count(b"\n")
+            lines = found.lines - before - (len(data) - end)
+            split = found.middle, found.lines_before - before
+        rows = np.arange(lines + 1 if end > start else 0)
+        block = _parsed(data, start, end, rows, width, used, split)
         if block is not None:
             return Block(block, first_line + rows)
     # comments or blank lines (which a parser refuses): dropped as the validating readers
@@ -195,8 +205,8 @@ def numeric_block(data: bytes, start: int, first_line: int, width: int,
     return None if block is None else Block(block, first_line + rows)
 
 
-def _parsed(data: bytes, start: int, end: int, rows: IntArray, width: int,
-            used: list[int]) -> Array | None:  # fmt: skip
+def _parsed(data: Buffer, start: int, end: int, rows: IntArray, width: int, used: list[int],
+            split: tuple[int, int] | None = None) -> Array | None:  # fmt: skip
     """The ``(N, width)`` values of the ``N = len(rows)`` lines of ``data[start:end]``, or
     None.  The lines' cells are not counted here unless some columns are left unread: each
     parser refuses a line with more cells than ``width`` (polars: an error; ``loadtxt``: a
@@ -209,7 +219,8 @@ def _parsed(data: bytes, start: int, end: int, rows: IntArray, width: int,
     kernels = _compiled_kernels()
     values = None
     if kernels is not None:  # (it counts every line's cells itself)
-        values = compiled_parse(data, start, end, len(rows), width, used, kernels)
+        values = compiled_parse(data, start, end, len(rows), width, used, kernels, split)
+    data = csv_scan.as_bytes(data)  # (the other parsers' ways, a bytes object's)
     if (
         values is None
         and len(used) < width
@@ -229,7 +240,7 @@ def _parsed(data: bytes, start: int, end: int, rows: IntArray, width: int,
 CHUNK = 1 << 22  # [bytes] scanned at a time
 
 
-def _count(data: bytes, start: int, end: int, byte: int) -> int:
+def _count(data: Buffer, start: int, end: int, byte: int) -> int:
     """How many times ``byte`` occurs in ``data[start:end]`` (numpy, in chunks: no array
     of the body's size; faster than ``bytes.count``)."""
     chars = np.frombuffer(data, dtype=np.uint8, count=end - start, offset=start)
@@ -241,7 +252,7 @@ def _count(data: bytes, start: int, end: int, byte: int) -> int:
     return count
 
 
-def _longer_line(data: bytes, start: int, end: int, limit: int) -> bool:
+def _longer_line(data: Buffer, start: int, end: int, limit: int) -> bool:
     """Whether a line of ``data[start:end]`` is longer than ``limit`` [bytes]: jumping
     from line to line by up to ``limit`` bytes at a time."""
     pos = start
@@ -344,15 +355,18 @@ SPLIT_FROM = 1 << 20  # [bytes] a body from this size is parsed on two threads
 HARD_SHARE = 64  # one cell in this many may be left to float(), else the parse gives up
 
 
-def compiled_parse(data: bytes, start: int, end: int, n: int, width: int, used: list[int],
-                   kernels: object) -> Array | None:  # fmt: skip
+def compiled_parse(data: Buffer, start: int, end: int, n: int, width: int, used: list[int],
+                   kernels: object,
+                   split: tuple[int, int] | None = None) -> Array | None:  # fmt: skip
     """The used columns of the ``n`` lines of ``data[start:end]`` by the compiled parser
     ``kernels.parse_lines`` (robokin/io/_numba_csv.py), or None when a cell is not a plain
     decimal (its grammar there) or a line has another number of cells than ``width``.
     Bodies from :data:`SPLIT_FROM` bytes are parsed as two slices on two threads at once
     (the kernel releases the GIL); the cells the kernel leaves (a decimal too close to a
     midpoint between two doubles for its first 19 digits to decide) are converted by
-    ``float`` here, unless there are more than one in :data:`HARD_SHARE`."""
+    ``float`` here, unless there are more than one in :data:`HARD_SHARE`.  ``split``: a
+    position to split from (at the first line end from there) and the number of line ends
+    between ``start`` and it, known already (:class:`Scan`)."""
     out = np.empty((n, len(used)))
     if n == 0:
         return out
@@ -363,7 +377,7 @@ def compiled_parse(data: bytes, start: int, end: int, n: int, width: int, used: 
     buf = np.frombuffer(data, dtype=np.uint8)
     high, low = decimal_powers.power_tables()
     room = out.size // HARD_SHARE + 16
-    slices = _slices(data, start, end, n)
+    slices = _slices(data, start, end, n, split)
     hard = [np.empty((room, 2), dtype=np.int64) for _ in slices]
     found = [decimal_powers.REFUSED] * len(slices)  # until a slice is parsed
 
@@ -390,28 +404,33 @@ def compiled_parse(data: bytes, start: int, end: int, n: int, width: int, used: 
 
 
 def warm_parser() -> None:
-    """The parser's kernel under numba's own compiler (robokin/io/_numba_csv.py) on a tiny
-    body, as :func:`compiled_parse` calls it: what the build ahead of time reads its
-    argument types from (:mod:`robokin.kinematics.aot`)."""
+    """The parser's kernels under numba's own compiler (robokin/io/_numba_csv.py) on a tiny
+    body, as :func:`compiled_parse` and :func:`robokin.io.csv_scan.scan` call them: what the
+    build ahead of time reads their argument types from (:mod:`robokin.kinematics.aot`)."""
     kernels = importlib.import_module("robokin.io._numba_csv")
     body = b"1.5,2,x\n-3e2,4.25,y"
+    if csv_scan.scan(body, kernels).lines != 1:
+        raise RobokinError("the compiled scan of a CSV body miscounted its lines")
     if compiled_parse(body, 0, len(body), 2, 3, [0, 1], kernels) is None:
         raise RobokinError("the compiled CSV parser refused a plain body")
 
 
-def _slices(data: bytes, start: int, end: int, n: int) -> list[tuple[int, int, int, int]]:
+def _slices(data: Buffer, start: int, end: int, n: int,
+            split: tuple[int, int] | None = None) -> list[tuple[int, int, int, int]]:  # fmt: skip
     """``data[start:end]`` as one or two runs of whole lines: ``(start, end, first row,
-    rows)`` each, the second from the first line end after the middle."""
-    middle = data.find(b"\n", start + (end - start) // 2, end)
+    rows)`` each, the second from the first line end after the middle (or after ``split``'s
+    position, whose count of line ends from ``start`` is known)."""
+    known = split is not None and start <= split[0] <= end
+    middle = data.find(b"\n", split[0] if split and known else start + (end - start) // 2, end)
     if end - start < SPLIT_FROM or middle < 0 or middle + 1 >= end:
         return [(start, end, 0, n)]
-    rows = _count(data, start, middle, 10) + 1
+    rows = (split[1] if split and known else _count(data, start, middle, 10)) + 1
     if rows >= n:
         return [(start, end, 0, n)]  # the kernel finds the line count wrong
     return [(start, middle + 1, 0, rows), (middle + 1, end, rows, n - rows)]
 
 
-def _cell_end(data: bytes, first: int, end: int) -> int:
+def _cell_end(data: Buffer, first: int, end: int) -> int:
     """The end of the cell starting at ``data[first]``: its comma, its line's end, or ``end``."""
     stops = [k for k in (data.find(b",", first, end), data.find(b"\n", first, end)) if k >= 0]
     return min(stops, default=end)

@@ -14,10 +14,11 @@ from __future__ import annotations
 import contextlib
 import errno
 import json
+import mmap
 import os
 import stat
 import tempfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -56,9 +57,47 @@ def read_input(
     A FIFO is opened without blocking and refused, so a FIFO with no writer never hangs.
     """
     file = str(path)
+    fd, size = _open_input(file, limit, error_class)
+    try:
+        return _read_all(fd, size, limit, _failing(file, error_class))
+    finally:
+        os.close(fd)
 
-    def fail(message: str) -> RobokinError:
-        return error_class(message, file=file)
+
+MAP_FROM = MiB  # [bytes] map_input maps a file from this size
+
+
+def map_input(
+    path: str | Path, *, limit: int = INPUT_LIMIT, error_class: type[RobokinError] = RobokinError
+) -> bytes | mmap.mmap:
+    """The bytes of the input file ``path`` as :func:`read_input` reads them, and refused
+    alike, but a regular file of :data:`MAP_FROM` bytes or more mapped into memory (read
+    only) rather than copied: the mapping's pages are the system's cache of the file,
+    filled in at once, so no copy is made, nor a buffer of the file's size.  Where the
+    system does not map it, it is read.  The mapping is the file's size when it was opened;
+    a file cut shorter by another program while mapped ends the process (SIGBUS) when the
+    missing part is read, as it does any program that maps files (polars' reader)."""
+    file = str(path)
+    fd, size = _open_input(file, limit, error_class)
+    try:
+        if size >= MAP_FROM and os.name == "posix":
+            with contextlib.suppress(OSError, ValueError):
+                flags = mmap.MAP_PRIVATE | getattr(mmap, "MAP_POPULATE", 0)
+                return mmap.mmap(fd, size, flags=flags, prot=mmap.PROT_READ)
+        return _read_all(fd, size, limit, _failing(file, error_class))
+    finally:
+        os.close(fd)
+
+
+def _failing(file: str, error_class: type[RobokinError]) -> Callable[[str], RobokinError]:
+    return lambda message: error_class(message, file=file)
+
+
+def _open_input(file: str, limit: int, error_class: type[RobokinError]) -> tuple[int, int]:
+    """A descriptor of the regular file ``file``, opened for reading, and its size; what is
+    not a regular file, or larger than ``limit``, is refused before it is opened, and again
+    once open (should it have changed)."""
+    fail = _failing(file, error_class)
 
     def check(mode: int, size: int) -> None:
         if stat.S_ISDIR(mode):
@@ -82,9 +121,21 @@ def read_input(
         info = os.fstat(fd)  # the file opened, should it have changed since the stat
         check(info.st_mode, info.st_size)
         os.set_blocking(fd, True)
-        chunks: list[bytes] = []
-        total = 0
-        first = max(_READ_CHUNK, info.st_size + 1)  # a regular file in one read, no join
+    except OSError as exc:
+        os.close(fd)
+        raise fail(f"cannot read: {exc.strerror}") from None
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd, info.st_size
+
+
+def _read_all(fd: int, size: int, limit: int, fail: Callable[[str], RobokinError]) -> bytes:
+    """The bytes of the open file ``fd`` (``size`` bytes when opened), up to ``limit``."""
+    chunks: list[bytes] = []
+    total = 0
+    first = max(_READ_CHUNK, size + 1)  # a regular file in one read, no join
+    try:
         while total <= limit:
             chunk = os.read(fd, min(first if not chunks else _READ_CHUNK, limit + 1 - total))
             if not chunk:
@@ -93,8 +144,6 @@ def read_input(
             total += len(chunk)
     except OSError as exc:
         raise fail(f"cannot read: {exc.strerror}") from None
-    finally:
-        os.close(fd)
     if total > limit:  # it grew while being read
         raise fail(f"too large: more than {_size(limit)}")
     return b"".join(chunks)

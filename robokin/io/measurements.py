@@ -24,10 +24,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from robokin.errors import MeasurementError, RobokinError
+from robokin.io import csv_block, csv_scan
 from robokin.io.columns import RPY as _RPY  # the name the CSV writer below uses
 from robokin.io.columns import Layout, layout_of
 from robokin.io.csv_block import header_of, numeric_block, polars_ahead, ragged_row
-from robokin.io.files import MiB, atomic_write, not_utf8, read_input
+from robokin.io.csv_scan import Buffer, Scan
+from robokin.io.files import MiB, atomic_write, map_input, not_utf8, read_input
 from robokin.model.dh import Table
 from robokin.model.spatial import Array, IntArray, matrices_to_rpy, rpy_to_matrices
 from robokin.model.units import ANGLE_UNITS, LENGTH_UNITS
@@ -127,8 +129,39 @@ def read_csv_bytes(path: str | Path, error_class: type[RobokinError] = Measureme
     with contextlib.suppress(OSError, ValueError):  # read_input names any problem
         polars_ahead(os.stat(file).st_size)  # its import beside the read, for a large file
     raw = read_input(path, limit=CSV_LIMIT, error_class=error_class)
+    return _plain_text(raw, error_class, file)
+
+
+def read_csv_buffer(
+    path: str | Path, error_class: type[RobokinError] = MeasurementError
+) -> tuple[Buffer, Scan | None]:
+    """The bytes :func:`read_csv_bytes` gives, and their :class:`~robokin.io.csv_scan.Scan`
+    where the compiled scan is built: then a large file is mapped rather than read
+    (:func:`~robokin.io.files.map_input`), and one pass of the scan asks of it what
+    :func:`read_csv_bytes` and the block's parse ask in several; a file that is not ASCII,
+    or has CR line ends, is then copied and rewritten as :func:`read_csv_bytes` does (and
+    has no scan).  Refuses what :func:`read_csv_bytes` refuses, alike."""
+    kernels = csv_block._compiled_kernels()
+    if kernels is None:
+        return read_csv_bytes(path, error_class), None
+    file = str(path)
+    data = map_input(path, limit=CSV_LIMIT, error_class=error_class)
+    scanned = csv_scan.scan(data, kernels)
+    if scanned.nul:
+        raise error_class(NOT_TEXT, file=file)
+    if scanned.non_ascii or scanned.cr:
+        return _plain_text(csv_scan.as_bytes(data), error_class, file), None
+    return data, scanned
+
+
+NOT_TEXT = "not a text file (it holds binary data)"
+
+
+def _plain_text(raw: bytes, error_class: type[RobokinError], file: str) -> bytes:
+    """``raw`` as :func:`read_csv_bytes` gives it: refused when it holds a NUL or is not
+    UTF-8, its byte-order mark dropped, its line ends LF."""
     if b"\0" in raw:
-        raise error_class("not a text file (it holds binary data)", file=file)
+        raise error_class(NOT_TEXT, file=file)
     if not raw.isascii():  # ASCII is UTF-8 already
         try:
             raw = raw.decode("utf-8-sig").encode()
@@ -169,19 +202,19 @@ def read_measurements(
         raise MeasurementError(f"units must be one of {', '.join(UNITS)}, got {units!r}")
     if angles not in ANGLES:
         raise MeasurementError(f"angles must be one of {', '.join(ANGLES)}, got {angles!r}")
-    data = read_csv_bytes(path)
+    data, scanned = read_csv_buffer(path)
     found = header_of(data)
     if found is None:
         raise MeasurementError("empty file: expected a header and samples", file=file, line=1)
     header_line, body, header_text = found
     header = [h.strip() for h in _cells(header_text, file, header_line)]
     layout = layout_of(header, table, file, header_line)
-    block = numeric_block(data, body, header_line + 1, layout.width, layout.used)
+    block = numeric_block(data, body, header_line + 1, layout.width, layout.used, scanned)
     if block is not None and _valid(block.values, layout):
         values, numbers = block.values, block.lines
         del data  # the file's bytes, no longer needed (a 10⁶-row file: 120 MiB)
     else:  # the validating reader names the problem
-        lines = data.decode().split("\n")
+        lines = csv_scan.as_bytes(data).decode().split("\n")
         values = _checked_values(lines, header_line, layout, file)
         numbers = np.array([k for k, line in enumerate(lines[header_line:], start=header_line + 1)
                             if line.strip() and not line.startswith("#")], dtype=int)  # fmt: skip
