@@ -220,7 +220,6 @@ def _parsed(data: Buffer, start: int, end: int, rows: IntArray, width: int, used
     values = None
     if kernels is not None:  # (it counts every line's cells itself)
         values = compiled_parse(data, start, end, len(rows), width, used, kernels, split)
-    data = csv_scan.as_bytes(data)  # (the other parsers' ways, a bytes object's)
     if (
         values is None
         and len(used) < width
@@ -229,7 +228,8 @@ def _parsed(data: Buffer, start: int, end: int, rows: IntArray, width: int, used
         return None  # a line short of cells the parsers do not read, which none would see
     if values is None:
         parse = _polars if _use_polars(end - start) else _loadtxt
-        values = parse(data, start, end, len(rows), width, used)
+        # (they use the ways of a bytes object: a mapped file is copied)
+        values = parse(csv_scan.as_bytes(data), start, end, len(rows), width, used)
     if values is None or len(used) == width:
         return values
     full = np.zeros((len(rows), width))
