@@ -401,7 +401,6 @@ def parse_lines(buf, start, end, first_row, n_rows, width, column_out, table_hi,
 # ``~(((t & _LOW7) + _LOW7) | t)`` marks exactly (a byte's sum never carries into the
 # next); ``(t - _ONES) & ~t`` has a high bit set somewhere exactly when some byte of ``t``
 # is zero (what it marks above the first may be wrong: it tells presence, not a count).
-SCAN_SIGNATURE = "i8(u8[::1], i8, i8, i8[::1])"
 SCANNED = 5  # the counts scan_words gives
 _ONES = np.uint64(0x0101010101010101)
 _HIGH = np.uint64(0x8080808080808080)
@@ -446,3 +445,43 @@ def scan_words(words, first, stop, counts):
     counts[3] = np.int64((cr & _HIGH) != _U0)
     counts[4] = np.int64((marks & _HIGH) != _U0)
     return 0
+
+
+@njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
+def take_columns(values, index, take_a, scale_a, out_a, take_b, scale_b, out_b, limit, keys):
+    """Two groups of the columns of ``values`` ``(N, W)``, scaled: ``out_a[:, j] =
+    values[:, take_a[j]] * scale_a[j]`` (and ``b`` likewise), and the column ``index``
+    (when it is not negative) as integers into ``keys``, in one pass over the rows, which
+    checks them too.  Returns 0, or 1 when the keys do not rise (they may still be
+    distinct); 2 for a value outside ``[-limit, limit]`` (or NaN) or an index that is not a
+    whole number, and :data:`ARGUMENTS` (nothing read or written) for arguments that do not
+    fit together."""
+    n, width = values.shape
+    if not (out_a.shape[0] == n and take_a.size == out_a.shape[1] == scale_a.size
+            and out_b.shape[0] == n and take_b.size == out_b.shape[1] == scale_b.size
+            and index < width and keys.size == (n if index >= 0 else 0)):  # fmt: skip
+        return ARGUMENTS
+    for j in range(take_a.size):
+        if not 0 <= take_a[j] < width:
+            return ARGUMENTS
+    for j in range(take_b.size):
+        if not 0 <= take_b[j] < width:
+            return ARGUMENTS
+    rising = True
+    for i in range(n):
+        for k in range(width):
+            v = values[i, k]
+            if not -limit <= v <= limit:
+                return 2
+        for j in range(take_a.size):
+            out_a[i, j] = values[i, take_a[j]] * scale_a[j]
+        for j in range(take_b.size):
+            out_b[i, j] = values[i, take_b[j]] * scale_b[j]
+        if index >= 0:
+            v = values[i, index]
+            if v != np.floor(v):
+                return 2
+            keys[i] = np.int64(v)
+            if i > 0 and keys[i] <= keys[i - 1]:
+                rising = False
+    return 0 if rising else 1

@@ -411,8 +411,39 @@ def warm_parser() -> None:
     body = b"1.5,2,x\n-3e2,4.25,y"
     if csv_scan.scan(body, kernels).lines != 1:
         raise RobokinError("the compiled scan of a CSV body miscounted its lines")
-    if compiled_parse(body, 0, len(body), 2, 3, [0, 1], kernels) is None:
+    values = compiled_parse(body, 0, len(body), 2, 3, [0, 1], kernels)
+    if values is None:
         raise RobokinError("the compiled CSV parser refused a plain body")
+    groups = ([1], np.ones(1)), ([0, 1], np.ones(2))
+    values.flags.writeable = False  # (the export then takes a block polars made, read only)
+    if take_columns(values, 0, groups, 1e15, kernels) is not None:
+        raise RobokinError("take_columns took an index that is not a whole number")
+
+
+def take_columns(values: Array, index: int | None, groups: tuple[Group, Group], limit: float,
+                 kernels: object) -> tuple[Array, Array, IntArray | None] | None:  # fmt: skip
+    """``values[:, columns] * scales`` of each of the two ``groups`` (``(columns, scales)``),
+    C-ordered, and the column ``index`` (if any) as integers, in one pass of the compiled
+    kernel ``kernels.take_columns`` (robokin/io/_numba_csv.py), the same numbers as numpy's
+    copy, product and ``astype(int)``; None when a value is beyond ``±limit`` or NaN, or an
+    index is not a whole number or repeats (the validating readers then name it)."""
+    n = values.shape[0]
+    made = []
+    for columns, scales in groups:
+        made.append((np.array(columns, dtype=np.int64), np.asarray(scales, dtype=float),
+                     np.empty((n, len(columns)))))  # fmt: skip
+    keys = np.empty(n if index is not None else 0, dtype=np.int64)
+    found = kernels.take_columns(  # type: ignore[attr-defined]
+        values, -1 if index is None else index, *made[0], *made[1], limit, keys
+    )
+    if found < 0:
+        raise RobokinError(f"take_columns refused its arguments ({found})")
+    if found == 2 or (found == 1 and len(np.unique(keys)) != n):
+        return None
+    return made[0][2], made[1][2], None if index is None else keys
+
+
+Group = tuple[list[int], Array]  # columns of a block, and the scale of each (take_columns)
 
 
 def _slices(data: Buffer, start: int, end: int, n: int,

@@ -210,19 +210,21 @@ def read_measurements(
     header = [h.strip() for h in _cells(header_text, file, header_line)]
     layout = layout_of(header, table, file, header_line)
     block = numeric_block(data, body, header_line + 1, layout.width, layout.used, scanned)
-    if block is not None and _valid(block.values, layout):
-        values, numbers = block.values, block.lines
+    measurements = None if block is None else _of_block(block.values, layout, table, file,
+                                                        units, angles)  # fmt: skip
+    if block is not None and measurements is not None:
+        numbers = block.lines
         del data  # the file's bytes, no longer needed (a 10⁶-row file: 120 MiB)
     else:  # the validating reader names the problem
         lines = csv_scan.as_bytes(data).decode().split("\n")
         values = _checked_values(lines, header_line, layout, file)
         numbers = np.array([k for k, line in enumerate(lines[header_line:], start=header_line + 1)
                             if line.strip() and not line.startswith("#")], dtype=int)  # fmt: skip
-    if values.shape[0] == 0:
+        measurements = _assemble(values, layout, table, file, units, angles)
+    if measurements.n_samples == 0:
         raise MeasurementError(
             "no samples: the file has a header but no rows", file=file, line=header_line
         )
-    measurements = _assemble(values, layout, table, file, units, angles)
     columns = tuple(layout.names[k] for k in layout.q)
     if not allow_duplicate_markers:
         _refuse_same_markers(measurements, file, header_line)
@@ -262,6 +264,37 @@ def same_markers(m: Measurements) -> tuple[int, int, float] | None:
             if distance < DUPLICATE_DISTANCE:
                 return j + 1, k + 1, distance
     return None
+
+
+def _of_block(values: Array, layout: Layout, table: Table | UrdfArm, file: str, units: str,
+              angles: str) -> Measurements | None:  # fmt: skip
+    """The measurements of a parsed block, or None when a value is beyond :data:`LARGEST`
+    (or not finite) or an index is not a whole number or repeats: by the compiled kernel
+    (:func:`~robokin.io.csv_block.take_columns`, one pass) where it is built, else numpy's
+    checks (:func:`_valid`) and copies (:func:`_assemble`), which give the same numbers."""
+    kernels = csv_block._compiled_kernels()
+    if kernels is None or layout.rpy is not None or not values.flags.c_contiguous:
+        return (
+            _assemble(values, layout, table, file, units, angles)
+            if _valid(values, layout)
+            else None
+        )
+    groups = (
+        (layout.q, _joint_scales(table, units, angles)),
+        (layout.x, np.full(len(layout.x), UNITS[units])),
+    )
+    taken = csv_block.take_columns(values, layout.index, groups, LARGEST, kernels)
+    if taken is None:
+        return None
+    q, x, index = taken
+    index = np.arange(len(values)) if index is None else index
+    return Measurements(index, q, x, file, None, units=units, angles=angles)
+
+
+def _joint_scales(table: Table | UrdfArm, units: str, angles: str) -> Array:
+    """Each joint's unit in radians (revolute) or metres."""
+    revolute = np.array([j.type == "revolute" for j in table.joints])
+    return np.where(revolute, ANGLES[angles], UNITS[units])
 
 
 def _valid(values: Array, layout: Layout) -> bool:
@@ -344,8 +377,7 @@ def _assemble(
     N = values.shape[0]
     index = values[:, layout.index].astype(int) if layout.index is not None else np.arange(N)
     q = _columns(values, layout.q)  # a C-ordered copy, scaled in place
-    revolute = np.array([j.type == "revolute" for j in table.joints])
-    q *= np.where(revolute, ANGLES[angles], UNITS[units])
+    q *= _joint_scales(table, units, angles)
     x = _columns(values, layout.x)
     x *= UNITS[units]
     rotations = None

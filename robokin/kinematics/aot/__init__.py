@@ -55,7 +55,7 @@ KERNELS: dict[str, tuple[str, ...]] = {
     "robokin.kinematics._numba_chain": ("chain", "lm", "nearest"),
     "robokin.kinematics._numba_steps": ("rows", "positions", "turn_trig"),
     "robokin.inverse._numba_ur": ("solutions", "nearest"),
-    "robokin.io._numba_csv": ("parse_lines", "scan_words"),
+    "robokin.io._numba_csv": ("parse_lines", "scan_words", "take_columns"),
 }
 # Kernels that allocate nothing, built without numba's reference-counted memory (whose
 # bookkeeping made the parser 2.8× slower): an extension module of their own
