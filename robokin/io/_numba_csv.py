@@ -448,18 +448,19 @@ def scan_words(words, first, stop, counts):
 
 
 @njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
-def take_columns(values, index, take_a, scale_a, out_a, take_b, scale_b, out_b, limit, keys):
-    """Two groups of the columns of ``values`` ``(N, W)``, scaled: ``out_a[:, j] =
-    values[:, take_a[j]] * scale_a[j]`` (and ``b`` likewise), and the column ``index``
-    (when it is not negative) as integers into ``keys``, in one pass over the rows, which
-    checks them too.  Returns 0, or 1 when the keys do not rise (they may still be
-    distinct); 2 for a value outside ``[-limit, limit]`` (or NaN) or an index that is not a
-    whole number, and :data:`ARGUMENTS` (nothing read or written) for arguments that do not
-    fit together."""
+def take_columns(values, first, stop, index, take_a, scale_a, out_a, take_b, scale_b, out_b,
+                 limit, keys):  # fmt: skip
+    """Rows ``first`` to ``stop`` of two groups of the columns of ``values`` ``(N, W)``,
+    scaled: ``out_a[i, j] = values[i, take_a[j]] * scale_a[j]`` (and ``b`` likewise), and
+    of the column ``index`` (when it is not negative) as integers, ``keys[i]``, in one pass
+    over the rows that checks them too.  Returns 0, or 1 when the keys do not rise (they
+    may still be distinct); 2 for a value outside ``[-limit, limit]`` (or NaN) or an index
+    that is not a whole number; :data:`ARGUMENTS` (nothing read or written) for arguments
+    that do not fit together."""
     n, width = values.shape
-    if not (out_a.shape[0] == n and take_a.size == out_a.shape[1] == scale_a.size
-            and out_b.shape[0] == n and take_b.size == out_b.shape[1] == scale_b.size
-            and index < width and keys.size == (n if index >= 0 else 0)):  # fmt: skip
+    if not (0 <= first <= stop <= n and index < width and keys.size == (n if index >= 0 else 0)
+            and out_a.shape[0] == n and take_a.size == out_a.shape[1] == scale_a.size
+            and out_b.shape[0] == n and take_b.size == out_b.shape[1] == scale_b.size):  # fmt: skip
         return ARGUMENTS
     for j in range(take_a.size):
         if not 0 <= take_a[j] < width:
@@ -468,7 +469,7 @@ def take_columns(values, index, take_a, scale_a, out_a, take_b, scale_b, out_b, 
         if not 0 <= take_b[j] < width:
             return ARGUMENTS
     rising = True
-    for i in range(n):
+    for i in range(first, stop):
         for k in range(width):
             v = values[i, k]
             if not -limit <= v <= limit:
@@ -482,6 +483,6 @@ def take_columns(values, index, take_a, scale_a, out_a, take_b, scale_b, out_b, 
             if v != np.floor(v):
                 return 2
             keys[i] = np.int64(v)
-            if i > 0 and keys[i] <= keys[i - 1]:
+            if i > first and keys[i] <= keys[i - 1]:
                 rising = False
     return 0 if rising else 1

@@ -424,23 +424,46 @@ def take_columns(values: Array, index: int | None, groups: tuple[Group, Group], 
                  kernels: object) -> tuple[Array, Array, IntArray | None] | None:  # fmt: skip
     """``values[:, columns] * scales`` of each of the two ``groups`` (``(columns, scales)``),
     C-ordered, and the column ``index`` (if any) as integers, in one pass of the compiled
-    kernel ``kernels.take_columns`` (robokin/io/_numba_csv.py), the same numbers as numpy's
-    copy, product and ``astype(int)``; None when a value is beyond ``±limit`` or NaN, or an
-    index is not a whole number or repeats (the validating readers then name it)."""
+    kernel ``kernels.take_columns`` (robokin/io/_numba_csv.py; two halves of the rows on two
+    threads from :data:`SPLIT_FROM` bytes of values), the same numbers as numpy's copy,
+    product and ``astype(int)``; None when a value is beyond ``±limit`` or NaN, or an index
+    is not a whole number or repeats (the validating readers then name it)."""
     n = values.shape[0]
     made = []
     for columns, scales in groups:
         made.append((np.array(columns, dtype=np.int64), np.asarray(scales, dtype=float),
                      np.empty((n, len(columns)))))  # fmt: skip
     keys = np.empty(n if index is not None else 0, dtype=np.int64)
-    found = kernels.take_columns(  # type: ignore[attr-defined]
-        values, -1 if index is None else index, *made[0], *made[1], limit, keys
-    )
-    if found < 0:
-        raise RobokinError(f"take_columns refused its arguments ({found})")
-    if found == 2 or (found == 1 and len(np.unique(keys)) != n):
+    half = n // 2 if values.nbytes >= SPLIT_FROM else n
+    found = [0, 0]
+
+    def run(k: int) -> None:
+        first, stop = (0, half) if k == 0 else (half, n)
+        found[k] = kernels.take_columns(  # type: ignore[attr-defined]
+            values, first, stop, -1 if index is None else index, *made[0], *made[1], limit, keys
+        )
+
+    _on_two_threads(run, half < n)
+    if min(found) < 0:
+        raise RobokinError(f"take_columns refused its arguments ({min(found)})")
+    if max(found) == 2:
+        return None
+    rising = max(found) == 0 and (half in (0, n) or keys[half] > keys[half - 1])
+    if index is not None and not rising and len(np.unique(keys)) != n:
         return None
     return made[0][2], made[1][2], None if index is None else keys
+
+
+def _on_two_threads(run: Callable[[int], None], two: bool) -> None:
+    """``run(0)`` on another thread and ``run(1)`` on this one when ``two``, else both here."""
+    if two:
+        other = threading.Thread(target=run, args=(0,), name="robokin-csv")
+        other.start()
+        run(1)
+        other.join()
+    else:
+        run(0)
+        run(1)
 
 
 Group = tuple[list[int], Array]  # columns of a block, and the scale of each (take_columns)
