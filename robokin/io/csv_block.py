@@ -448,9 +448,10 @@ def take_columns(values: Array, index: int | None, groups: tuple[Group, Group], 
         raise RobokinError(f"take_columns refused its arguments ({min(found)})")
     if max(found) == 2:
         return None
-    rising = max(found) == 0 and (half in (0, n) or keys[half] > keys[half - 1])
-    if index is not None and not rising and len(np.unique(keys)) != n:
-        return None
+    if index is not None:
+        rising = max(found) == 0 and (half in (0, n) or keys[half] > keys[half - 1])
+        if not rising and len(np.unique(keys)) != n:
+            return None
     return made[0][2], made[1][2], None if index is None else keys
 
 

@@ -42,14 +42,14 @@ class Scan:
     marks: bool
 
 
-def scan(data: Buffer, kernels: object) -> Scan:
+def scan(data: Buffer | memoryview, kernels: object) -> Scan:
     """The :class:`Scan` of ``data`` by ``kernels.scan_words``, on two threads from
     :data:`SPLIT_FROM` bytes (the kernel releases the GIL).  The kernel reads 8-byte words
     at aligned addresses: the few bytes before the first word and after the last are
     looked at here."""
-    size = len(data)
-    address = np.frombuffer(data, dtype=np.uint8).ctypes.data
-    head = min(-address % 8, size)
+    chars = np.frombuffer(data, dtype=np.uint8)
+    size = len(chars)
+    head = min(-chars.ctypes.data % 8, size)
     words = np.frombuffer(data, dtype=np.uint64, offset=head, count=(size - head) // 8)
     tail = head + 8 * len(words)
     half = len(words) // 2
@@ -68,13 +68,13 @@ def scan(data: Buffer, kernels: object) -> Scan:
     else:
         run(0)
         run(1)
-    rest = data[:head] + data[tail:]  # at most 14 bytes
+    rest = chars[:head].tobytes() + chars[tail:].tobytes()  # at most 14 bytes
     either = [bool(counts[:, k].any()) for k in range(SCANNED)]
     return Scan(
         size=size,
         lines=int(counts[:, 0].sum()) + rest.count(b"\n"),
         middle=head + 8 * half,
-        lines_before=int(counts[0, 0]) + data[:head].count(b"\n"),
+        lines_before=int(counts[0, 0]) + chars[:head].tobytes().count(b"\n"),
         non_ascii=either[1] or not rest.isascii(),
         nul=either[2] or b"\0" in rest,
         cr=either[3] or b"\r" in rest,
