@@ -20,7 +20,8 @@ numpy's ``loadtxt`` (about 15 ns a byte), whose import is paid already: a 10⁶-
 120 MiB takes polars about 0.25 s and ``loadtxt`` 1.5 s (docs/benchmarks.md, "Reading a
 measurements file").  Both convert a decimal to the nearest double, as ``float`` does
 (tests/test_measurements.py checks it on hard cases).  The whole-buffer checks here run on
-the bytes in C (``find``, numpy's compare and count in chunks): a few per cent of the parse.
+the bytes in C (``find``, numpy's compare and count in chunks), or are answered already by
+the one compiled pass of :func:`robokin.io.csv_scan.scan` that a reader hands in.
 
 :func:`compiled_parse` is a third parser, compiled (robokin/io/_numba_csv.py): it reads a
 strict subset of the decimals ``float`` reads, to the same double, and counts every line's
@@ -29,6 +30,8 @@ cells itself.  It runs first, at every size, where its kernel is compiled ahead 
 1.5 ns a byte on each of two threads, and no import.  Without that build polars and
 ``loadtxt`` parse as above (importing numba to run the kernel would cost more than
 polars), as they do a body the compiled parser refuses (``inf``, spaces around a number).
+A body may be a file mapped into memory (:func:`robokin.io.files.map_input`), which is
+copied into a bytes object only for polars, ``loadtxt`` or the validating readers.
 """
 
 from __future__ import annotations

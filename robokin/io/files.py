@@ -1,7 +1,8 @@
 """Reading and writing files safely.
 
 Inputs are read by :func:`read_input`: only regular files, and only up to a size limit, so a
-FIFO with no writer or ``/dev/zero`` is refused instead of hanging or filling the memory.
+FIFO with no writer or ``/dev/zero`` is refused instead of hanging or filling the memory;
+:func:`map_input` refuses the same, and maps a large file into memory instead of copying it.
 Outputs are written by :func:`atomic_write_all` so that a reader never sees half of one: a
 regular file is replaced by a rename, a symbolic link is written through (its target is
 replaced), a character device or a FIFO (``/dev/null``, ``/dev/stdout``) is written in place,
