@@ -174,8 +174,11 @@ def numeric_block(data: Buffer, start: int, first_line: int, width: int, used: l
     """The rows of ``data[start:]`` (UTF-8, lines ended by LF; its first line is line
     ``first_line`` of the file), ``width`` cells each, the columns ``used`` parsed as
     numbers; None when the body is not plain numbers (see the module's text).  ``found``,
-    the :func:`scan` of ``data``, saves looking for quotes, ``#`` and line ends again."""
+    the :func:`~robokin.io.csv_scan.scan` of ``data``, saves looking for quotes, ``#``
+    and line ends again."""
     end = len(data)
+    if found is not None and found.size != end:
+        found = None  # the scan of other bytes
     while end > start and data[end - 1] == 10:  # trailing blank lines
         end -= 1
     marks = found is None or found.marks
