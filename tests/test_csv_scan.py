@@ -270,3 +270,29 @@ def test_a_mapped_file_reads_as_the_numpy_path_reads_it(
         a, b = getattr(found, name), getattr(expected, name)
         assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), name
     assert found.q.flags.c_contiguous and found.x.flags.c_contiguous
+
+
+@pytest.mark.parametrize("bad", ["1e16", "nan", "2.5x"])
+def test_a_mapped_file_with_a_bad_cell_is_refused_as_a_read_one_is(
+    bad: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The block is parsed (or refused) and the mapping's pages dropped; the validating
+    reader then reads the file's bytes again to name the problem."""
+    ur5 = robokin.load_table("ur5")
+    m = simulate(ur5, 9000, 1e-4, seed=2)
+    path = tmp_path / "m.csv"
+    write_measurements(m, path)
+    lines = path.read_text().splitlines()
+    cells = lines[7000].split(",")
+    cells[4] = bad
+    lines[7000] = ",".join(cells)
+    path.write_text("\n".join(lines) + "\n")
+    errors = []
+    for kernels, map_from in ((None, 1 << 62), (_numba_csv, 1)):
+        with monkeypatch.context() as patch:
+            patch.setattr(csv_block, "_compiled_kernels", lambda k=kernels: k)
+            patch.setattr(files, "MAP_FROM", map_from)
+            with pytest.raises(MeasurementError) as info:
+                read_measurements(path, ur5)
+            errors.append((str(info.value), info.value.line))
+    assert errors[0] == errors[1] and errors[0][1] == 7001

@@ -90,6 +90,14 @@ def map_input(
         os.close(fd)
 
 
+def release(data: bytes | mmap.mmap) -> None:
+    """Drops the pages of a file :func:`map_input` mapped from the process's memory (they
+    stay in the system's cache of the file, and are mapped again if read again); nothing
+    for bytes."""
+    if isinstance(data, mmap.mmap) and hasattr(mmap, "MADV_DONTNEED"):
+        data.madvise(mmap.MADV_DONTNEED)
+
+
 def _failing(file: str, error_class: type[RobokinError]) -> Callable[[str], RobokinError]:
     return lambda message: error_class(message, file=file)
 

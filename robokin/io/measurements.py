@@ -29,7 +29,7 @@ from robokin.io.columns import RPY as _RPY  # the name the CSV writer below uses
 from robokin.io.columns import Layout, layout_of
 from robokin.io.csv_block import header_of, numeric_block, polars_ahead, ragged_row
 from robokin.io.csv_scan import Buffer, Scan
-from robokin.io.files import MiB, atomic_write, map_input, not_utf8, read_input
+from robokin.io.files import MiB, atomic_write, map_input, not_utf8, read_input, release
 from robokin.model.dh import Table
 from robokin.model.spatial import Array, IntArray, matrices_to_rpy, rpy_to_matrices
 from robokin.model.units import ANGLE_UNITS, LENGTH_UNITS
@@ -210,6 +210,8 @@ def read_measurements(
     header = [h.strip() for h in _cells(header_text, file, header_line)]
     layout = layout_of(header, table, file, header_line)
     block = numeric_block(data, body, header_line + 1, layout.width, layout.used, scanned)
+    if block is not None:  # the file is kept only to name a problem in it
+        release(data)  # (a 10⁶-row file: 168 MiB)
     measurements = None if block is None else _of_block(block.values, layout, table, file,
                                                         units, angles)  # fmt: skip
     if block is not None and measurements is not None:
