@@ -20,7 +20,8 @@ numpy's ``loadtxt`` (about 15 ns a byte), whose import is paid already: a 10⁶-
 120 MiB takes polars about 0.25 s and ``loadtxt`` 1.5 s (docs/benchmarks.md, "Reading a
 measurements file").  Both convert a decimal to the nearest double, as ``float`` does
 (tests/test_measurements.py checks it on hard cases).  The whole-buffer checks here run on
-the bytes in C (``find``, numpy's compare and count in chunks): a few per cent of the parse.
+the bytes in C (``find``, numpy's compare and count in chunks), or are answered already by
+the one compiled pass of :func:`robokin.io.csv_scan.scan` that a reader hands in.
 
 :func:`compiled_parse` is a third parser, compiled (robokin/io/_numba_csv.py): it reads a
 strict subset of the decimals ``float`` reads, to the same double, and counts every line's
@@ -29,6 +30,8 @@ cells itself.  It runs first, at every size, where its kernel is compiled ahead 
 1.5 ns a byte on each of two threads, and no import.  Without that build polars and
 ``loadtxt`` parse as above (importing numba to run the kernel would cost more than
 polars), as they do a body the compiled parser refuses (``inf``, spaces around a number).
+A body may be a file mapped into memory (:func:`robokin.io.files.map_input`), which is
+copied into a bytes object only for polars, ``loadtxt`` or the validating readers.
 """
 
 from __future__ import annotations
@@ -46,7 +49,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from robokin.errors import RobokinError
-from robokin.io import decimal_powers
+from robokin.io import csv_scan, decimal_powers
+from robokin.io.csv_scan import Buffer, Scan
 from robokin.model.spatial import Array, IntArray
 
 POLARS_FROM = 8 * 1024 * 1024  # [bytes] a body from this size is parsed by polars
@@ -85,7 +89,7 @@ def case_hint(missing: str, header: list[str]) -> str:
     return f"; column names are lower case ({given[0]} is not {missing})" if given else ""
 
 
-def header_of(data: bytes) -> tuple[int, int, str] | None:
+def header_of(data: Buffer) -> tuple[int, int, str] | None:
     """The first line of ``data`` that is neither blank nor a ``#`` comment: its number, the
     offset of the line after it, and its text; None when there is none."""
     pos, number = 0, 1
@@ -165,20 +169,32 @@ def block_index(given: Array) -> IntArray | None:
     return keys if len(np.unique(keys)) == len(keys) else None
 
 
-def numeric_block(data: bytes, start: int, first_line: int, width: int,
-                  used: list[int]) -> Block | None:  # fmt: skip
+def numeric_block(data: Buffer, start: int, first_line: int, width: int, used: list[int],
+                  found: Scan | None = None) -> Block | None:  # fmt: skip
     """The rows of ``data[start:]`` (UTF-8, lines ended by LF; its first line is line
     ``first_line`` of the file), ``width`` cells each, the columns ``used`` parsed as
-    numbers; None when the body is not plain numbers (see the module's text)."""
+    numbers; None when the body is not plain numbers (see the module's text).  ``found``,
+    the :func:`~robokin.io.csv_scan.scan` of ``data``, saves looking for quotes, ``#``
+    and line ends again."""
     end = len(data)
+    if found is not None and found.size != end:
+        found = None  # the scan of other bytes
     while end > start and data[end - 1] == 10:  # trailing blank lines
         end -= 1
-    if data.find(b'"', start, end) >= 0:
+    marks = found is None or found.marks
+    if marks and data.find(b'"', start, end) >= 0:
         return None  # quoted cells: the csv module's rules
-    commented = data.find(b"#", start, end) >= 0
+    commented = marks and data.find(b"#", start, end) >= 0
     if not commented:
-        rows = np.arange(_count(data, start, end, 10) + 1 if end > start else 0)
-        block = _parsed(data, start, end, rows, width, used)
+        split = None
+        if found is None:
+            lines = _count(data, start, end, 10)
+        else:  # the line ends before the body and after it are LF bytes too
+            before = data[:start].count(b"\n")
+            lines = found.lines - before - (len(data) - end)
+            split = found.middle, found.lines_before - before
+        rows = np.arange(lines + 1 if end > start else 0)
+        block = _parsed(data, start, end, rows, width, used, split)
         if block is not None:
             return Block(block, first_line + rows)
     # comments or blank lines (which a parser refuses): dropped as the validating readers
@@ -195,8 +211,8 @@ def numeric_block(data: bytes, start: int, first_line: int, width: int,
     return None if block is None else Block(block, first_line + rows)
 
 
-def _parsed(data: bytes, start: int, end: int, rows: IntArray, width: int,
-            used: list[int]) -> Array | None:  # fmt: skip
+def _parsed(data: Buffer, start: int, end: int, rows: IntArray, width: int, used: list[int],
+            split: tuple[int, int] | None = None) -> Array | None:  # fmt: skip
     """The ``(N, width)`` values of the ``N = len(rows)`` lines of ``data[start:end]``, or
     None.  The lines' cells are not counted here unless some columns are left unread: each
     parser refuses a line with more cells than ``width`` (polars: an error; ``loadtxt``: a
@@ -209,7 +225,7 @@ def _parsed(data: bytes, start: int, end: int, rows: IntArray, width: int,
     kernels = _compiled_kernels()
     values = None
     if kernels is not None:  # (it counts every line's cells itself)
-        values = compiled_parse(data, start, end, len(rows), width, used, kernels)
+        values = compiled_parse(data, start, end, len(rows), width, used, kernels, split)
     if (
         values is None
         and len(used) < width
@@ -218,7 +234,8 @@ def _parsed(data: bytes, start: int, end: int, rows: IntArray, width: int,
         return None  # a line short of cells the parsers do not read, which none would see
     if values is None:
         parse = _polars if _use_polars(end - start) else _loadtxt
-        values = parse(data, start, end, len(rows), width, used)
+        # (they use the ways of a bytes object: a mapped file is copied)
+        values = parse(csv_scan.as_bytes(data), start, end, len(rows), width, used)
     if values is None or len(used) == width:
         return values
     full = np.zeros((len(rows), width))
@@ -229,7 +246,7 @@ def _parsed(data: bytes, start: int, end: int, rows: IntArray, width: int,
 CHUNK = 1 << 22  # [bytes] scanned at a time
 
 
-def _count(data: bytes, start: int, end: int, byte: int) -> int:
+def _count(data: Buffer, start: int, end: int, byte: int) -> int:
     """How many times ``byte`` occurs in ``data[start:end]`` (numpy, in chunks: no array
     of the body's size; faster than ``bytes.count``)."""
     chars = np.frombuffer(data, dtype=np.uint8, count=end - start, offset=start)
@@ -241,7 +258,7 @@ def _count(data: bytes, start: int, end: int, byte: int) -> int:
     return count
 
 
-def _longer_line(data: bytes, start: int, end: int, limit: int) -> bool:
+def _longer_line(data: Buffer, start: int, end: int, limit: int) -> bool:
     """Whether a line of ``data[start:end]`` is longer than ``limit`` [bytes]: jumping
     from line to line by up to ``limit`` bytes at a time."""
     pos = start
@@ -344,15 +361,18 @@ SPLIT_FROM = 1 << 20  # [bytes] a body from this size is parsed on two threads
 HARD_SHARE = 64  # one cell in this many may be left to float(), else the parse gives up
 
 
-def compiled_parse(data: bytes, start: int, end: int, n: int, width: int, used: list[int],
-                   kernels: object) -> Array | None:  # fmt: skip
+def compiled_parse(data: Buffer, start: int, end: int, n: int, width: int, used: list[int],
+                   kernels: object,
+                   split: tuple[int, int] | None = None) -> Array | None:  # fmt: skip
     """The used columns of the ``n`` lines of ``data[start:end]`` by the compiled parser
     ``kernels.parse_lines`` (robokin/io/_numba_csv.py), or None when a cell is not a plain
     decimal (its grammar there) or a line has another number of cells than ``width``.
     Bodies from :data:`SPLIT_FROM` bytes are parsed as two slices on two threads at once
     (the kernel releases the GIL); the cells the kernel leaves (a decimal too close to a
     midpoint between two doubles for its first 19 digits to decide) are converted by
-    ``float`` here, unless there are more than one in :data:`HARD_SHARE`."""
+    ``float`` here, unless there are more than one in :data:`HARD_SHARE`.  ``split``: a
+    position to split from (at the first line end from there) and the number of line ends
+    between ``start`` and it, known already (:class:`Scan`)."""
     out = np.empty((n, len(used)))
     if n == 0:
         return out
@@ -363,7 +383,7 @@ def compiled_parse(data: bytes, start: int, end: int, n: int, width: int, used: 
     buf = np.frombuffer(data, dtype=np.uint8)
     high, low = decimal_powers.power_tables()
     room = out.size // HARD_SHARE + 16
-    slices = _slices(data, start, end, n)
+    slices = _slices(data, start, end, n, split)
     hard = [np.empty((room, 2), dtype=np.int64) for _ in slices]
     found = [decimal_powers.REFUSED] * len(slices)  # until a slice is parsed
 
@@ -390,28 +410,88 @@ def compiled_parse(data: bytes, start: int, end: int, n: int, width: int, used: 
 
 
 def warm_parser() -> None:
-    """The parser's kernel under numba's own compiler (robokin/io/_numba_csv.py) on a tiny
-    body, as :func:`compiled_parse` calls it: what the build ahead of time reads its
-    argument types from (:mod:`robokin.kinematics.aot`)."""
+    """The parser's kernels under numba's own compiler (robokin/io/_numba_csv.py) on a tiny
+    body, as :func:`compiled_parse` and :func:`robokin.io.csv_scan.scan` call them: what the
+    build ahead of time reads their argument types from (:mod:`robokin.kinematics.aot`)."""
     kernels = importlib.import_module("robokin.io._numba_csv")
     body = b"1.5,2,x\n-3e2,4.25,y"
-    if compiled_parse(body, 0, len(body), 2, 3, [0, 1], kernels) is None:
+    if csv_scan.scan(body, kernels).lines != 1:
+        raise RobokinError("the compiled scan of a CSV body miscounted its lines")
+    values = compiled_parse(body, 0, len(body), 2, 3, [0, 1], kernels)
+    if values is None:
         raise RobokinError("the compiled CSV parser refused a plain body")
+    groups = ([1], np.ones(1)), ([0, 1], np.ones(2))
+    values.flags.writeable = False  # (the export then takes a block polars made, read only)
+    if take_columns(values, 0, groups, 1e15, kernels) is not None:
+        raise RobokinError("take_columns took an index that is not a whole number")
 
 
-def _slices(data: bytes, start: int, end: int, n: int) -> list[tuple[int, int, int, int]]:
+def take_columns(values: Array, index: int | None, groups: tuple[Group, Group], limit: float,
+                 kernels: object) -> tuple[Array, Array, IntArray | None] | None:  # fmt: skip
+    """``values[:, columns] * scales`` of each of the two ``groups`` (``(columns, scales)``),
+    C-ordered, and the column ``index`` (if any) as integers, in one pass of the compiled
+    kernel ``kernels.take_columns`` (robokin/io/_numba_csv.py; two halves of the rows on two
+    threads from :data:`SPLIT_FROM` bytes of values), the same numbers as numpy's copy,
+    product and ``astype(int)``; None when a value is beyond ``±limit`` or NaN, or an index
+    is not a whole number or repeats (the validating readers then name it)."""
+    n = values.shape[0]
+    made = []
+    for columns, scales in groups:
+        made.append((np.array(columns, dtype=np.int64), np.asarray(scales, dtype=float),
+                     np.empty((n, len(columns)))))  # fmt: skip
+    keys = np.empty(n if index is not None else 0, dtype=np.int64)
+    half = n // 2 if values.nbytes >= SPLIT_FROM else n
+    found = [0, 0]
+
+    def run(k: int) -> None:
+        first, stop = (0, half) if k == 0 else (half, n)
+        found[k] = kernels.take_columns(  # type: ignore[attr-defined]
+            values, first, stop, -1 if index is None else index, *made[0], *made[1], limit, keys
+        )
+
+    _on_two_threads(run, half < n)
+    if min(found) < 0:
+        raise RobokinError(f"take_columns refused its arguments ({min(found)})")
+    if max(found) == 2:
+        return None
+    if index is not None:
+        rising = max(found) == 0 and (half in (0, n) or keys[half] > keys[half - 1])
+        if not rising and len(np.unique(keys)) != n:
+            return None
+    return made[0][2], made[1][2], None if index is None else keys
+
+
+def _on_two_threads(run: Callable[[int], None], two: bool) -> None:
+    """``run(0)`` on another thread and ``run(1)`` on this one when ``two``, else both here."""
+    if two:
+        other = threading.Thread(target=run, args=(0,), name="robokin-csv")
+        other.start()
+        run(1)
+        other.join()
+    else:
+        run(0)
+        run(1)
+
+
+Group = tuple[list[int], Array]  # columns of a block, and the scale of each (take_columns)
+
+
+def _slices(data: Buffer, start: int, end: int, n: int,
+            split: tuple[int, int] | None = None) -> list[tuple[int, int, int, int]]:  # fmt: skip
     """``data[start:end]`` as one or two runs of whole lines: ``(start, end, first row,
-    rows)`` each, the second from the first line end after the middle."""
-    middle = data.find(b"\n", start + (end - start) // 2, end)
+    rows)`` each, the second from the first line end after the middle (or after ``split``'s
+    position, whose count of line ends from ``start`` is known)."""
+    known = split is not None and start <= split[0] <= end
+    middle = data.find(b"\n", split[0] if split and known else start + (end - start) // 2, end)
     if end - start < SPLIT_FROM or middle < 0 or middle + 1 >= end:
         return [(start, end, 0, n)]
-    rows = _count(data, start, middle, 10) + 1
+    rows = (split[1] if split and known else _count(data, start, middle, 10)) + 1
     if rows >= n:
         return [(start, end, 0, n)]  # the kernel finds the line count wrong
     return [(start, middle + 1, 0, rows), (middle + 1, end, rows, n - rows)]
 
 
-def _cell_end(data: bytes, first: int, end: int) -> int:
+def _cell_end(data: Buffer, first: int, end: int) -> int:
     """The end of the cell starting at ``data[first]``: its comma, its line's end, or ``end``."""
     stops = [k for k in (data.find(b",", first, end), data.find(b"\n", first, end)) if k >= 0]
     return min(stops, default=end)
