@@ -14,9 +14,6 @@ seeded random subset of that many (every sample of smaller files).
 
 from __future__ import annotations
 
-import contextlib
-import sys
-import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,6 +21,16 @@ from typing import Any
 
 import numpy as np
 
+from robokin.calibration.pinocchio_tips import (  # noqa: F401 (import_ahead: offered here)
+    ask,
+    asked_tips,
+    chain_tips,
+    fits,
+    import_ahead,
+    joint_ids,
+    reading_ahead,
+    resolve_followers,
+)
 from robokin.errors import InternalError, TableError
 from robokin.io.measurements import Measurements
 from robokin.model.dh import Table
@@ -34,24 +41,6 @@ from robokin.urdf.check import pinocchio_model
 TOLERANCE = 1e-9  # [m] the largest difference a written file may show
 SUBSET = 2000  # samples checked per file of samples, at most
 _RANDOM_POSES = 200  # poses checked when no samples are given
-
-
-def import_ahead() -> None:
-    """Starts importing Pinocchio, which reads every written URDF back, on a background
-    thread: a command that will write one calls this before its long stage (the fit, once
-    its input has been read: a bad file's error does not wait for the import), whose array
-    work releases the GIL, so the import (most of it loading its libraries) runs beside it
-    instead of after; the read-back's own import then finds it done, or waits for it
-    (Python's import lock)."""
-    if "pinocchio" not in sys.modules:
-        threading.Thread(target=_import_pinocchio, name="robokin-pinocchio-import",
-                         daemon=True).start()  # fmt: skip
-
-
-def _import_pinocchio() -> None:
-    # a failure is the read-back's to report: it imports Pinocchio again
-    with contextlib.suppress(Exception):
-        import pinocchio  # noqa: F401
 
 
 @dataclass(frozen=True)
@@ -200,9 +189,12 @@ def _table_tips(text: str, source: str, q: Array) -> Array:
 def _urdf_tips(text: str, arm: Table | UrdfArm, q: Array) -> Array:
     """``T_base_tip`` of a URDF's text by Pinocchio: for a URDF chain its ``base`` and
     ``tip`` links with its joints by name (other joints at zero); for a table's URDF
-    ``base_link`` to ``tool0`` with every moving joint in order."""
-    import pinocchio as pin
-
+    ``base_link`` to ``tool0`` with every moving joint in order.  The answer of the child
+    process started ahead (:func:`~robokin.calibration.pinocchio_tips.start_reader`) when
+    it has one, else computed here."""
+    tips = asked_tips(text, q)
+    if tips is not None:
+        return tips
     try:
         model = pinocchio_model(text, None)
     except TableError as exc:
@@ -211,62 +203,62 @@ def _urdf_tips(text: str, arm: Table | UrdfArm, q: Array) -> Array:
         raise InternalError(
             f"internal error: Pinocchio cannot read the written URDF ({exc}); please report"
         ) from None
-    data = model.createData()
-    if isinstance(arm, UrdfArm):
-        base, tip = arm.chain.base, arm.chain.tip
-        ids = [model.getJointId(name) for name in arm.joint_names]
-    else:
-        base, tip = "base_link", "tool0"
-        ids = list(range(1, model.njoints))
-    if len(ids) != q.shape[1] or any(j >= model.njoints for j in ids):
+    ids = joint_ids(model, arm.joint_names if isinstance(arm, UrdfArm) else None)
+    if not fits(model, ids, q.shape[1]):
         raise InternalError(
             "internal error: the written URDF does not have the fitted chain's joints;"
             " please report"
         )
-    # links: a joint may share a link's name
-    base_id, tip_id = model.getFrameId(base, pin.BODY), model.getFrameId(tip, pin.BODY)
     # a table's URDF has no mimic joints (robokin.urdf.write writes none): every joint in
     # it is one of ``ids``, and a stray one would fail the count above
     followers = _followers(text, model, ids) if isinstance(arm, UrdfArm) else {}
-    out = np.empty((len(q), 4, 4))
-    x = pin.neutral(model)
-    for n, values in enumerate(q):
-        moved = list(zip(ids, values, strict=True))
-        moved += [(j, m * values[k] + c) for j, (k, m, c) in followers.items()]
-        for j, value in moved:
-            at = model.idx_qs[j]
-            if model.nqs[j] == 2:  # a continuous joint: (cos, sin)
-                x[at : at + 2] = np.cos(value), np.sin(value)
-            else:
-                x[at] = value
-        pin.framesForwardKinematics(model, data, x)
-        out[n] = (data.oMf[base_id].actInv(data.oMf[tip_id])).homogeneous
-    return out
+    return chain_tips(model, *_ends(arm), ids, followers, q)
+
+
+def _ends(arm: Table | UrdfArm) -> tuple[str, str]:
+    """The links whose relative pose is checked: a URDF chain's base and tip, a table's
+    URDF's ``base_link`` and ``tool0``."""
+    if isinstance(arm, UrdfArm):
+        return arm.chain.base, arm.chain.tip
+    return "base_link", "tool0"
+
+
+def _mimics(text: str) -> dict[str, tuple[str, float, float]]:
+    """The mimic joints of a URDF's text: name → (its leader's name, multiplier, offset)."""
+    from lxml import etree
+
+    from robokin.urdf.edit import xml_bytes
+
+    root = etree.fromstring(xml_bytes(text), etree.XMLParser(huge_tree=True))
+    direct = {}
+    for joint in root.findall("joint"):
+        mimic, name = joint.find("mimic"), joint.get("name")
+        if mimic is not None and name is not None:
+            factor, offset = float(mimic.get("multiplier", "1")), float(mimic.get("offset", "0"))
+            direct[name] = (mimic.get("joint"), factor, offset)
+    return direct
 
 
 def _followers(text: str, model: Any, ids: Sequence[int]) -> dict[int, tuple[int, float, float]]:
     """The mimic joints of the file that follow a joint of the chain: Pinocchio's joint id
     → (the leader's column in ``q``, multiplier, offset), the follower moving as
     ``multiplier · leader + offset`` (Pinocchio reads them as independent joints)."""
-    from lxml import etree
+    return resolve_followers(_mimics(text), model, ids)
 
-    from robokin.urdf.edit import xml_bytes
 
-    column = {model.names[j]: k for k, j in enumerate(ids)}
-    root = etree.fromstring(xml_bytes(text), etree.XMLParser(huge_tree=True))
-    direct = {}
-    for joint in root.findall("joint"):
-        mimic, name = joint.find("mimic"), joint.get("name")
-        if mimic is not None and model.existJointName(name):
-            factor, offset = float(mimic.get("multiplier", "1")), float(mimic.get("offset", "0"))
-            direct[name] = (mimic.get("joint"), factor, offset)
-    out = {}
-    for name, (leader, factor, offset) in direct.items():
-        seen = {name}
-        while leader not in column and leader in direct and leader not in seen:
-            seen.add(leader)  # a follower of a follower: it moves with the first leader
-            up, up_factor, up_offset = direct[leader]
-            leader, factor, offset = up, factor * up_factor, factor * up_offset + offset
-        if leader in column:
-            out[model.getJointId(name)] = (column[leader], factor, offset)
-    return out
+def ask_ahead(files: Sequence[tuple[Path, str | bytes]], arm: Table | UrdfArm,
+              expected: Expected) -> None:  # fmt: skip
+    """Send the URDFs among ``files`` to the child process
+    (:func:`~robokin.calibration.pinocchio_tips.start_reader`), which
+    computes their tip poses at ``expected.q`` while this process goes on; :func:`check_files`
+    then takes its answers.  Without a child, nothing."""
+    if not reading_ahead():
+        return
+    requests = []
+    for path, content in files:
+        if Path(path).suffix.lower() == ".urdf":
+            text = content.decode("utf-8") if isinstance(content, bytes) else content
+            names = arm.joint_names if isinstance(arm, UrdfArm) else None
+            mimics = _mimics(text) if isinstance(arm, UrdfArm) else {}
+            requests.append((text, *_ends(arm), names, mimics, expected.q))
+    ask(requests)

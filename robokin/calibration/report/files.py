@@ -159,7 +159,7 @@ def write_outputs(
     (:func:`robokin.io.provenance.output_lock`); a failure before the JSON leaves no output
     in place.
     """
-    from robokin.calibration.readback import check_files, fitted
+    from robokin.calibration.readback import ask_ahead, check_files, fitted
     from robokin.calibration.report.html import report_html
     from robokin.io.provenance import Provenance, output_lock
 
@@ -167,16 +167,18 @@ def write_outputs(
     data = result.to_dict()
     _json_of(data, data_path)  # a fit that is not finite is refused before anything else
     models = _model_files(result, out, data_path, command)
+    residuals = None
+    if samples and not result.n_holdout and samples[0].n_samples == result.n_fit:
+        residuals = result.residuals_after  # samples[0]'s: the fit's own predictions
+    expected = fitted(result.table, result.frames, samples, residuals)
+    ask_ahead(models, result.table, expected)  # read by Pinocchio while the figures are drawn
     others: list[tuple[Path, str | bytes]] = [
         (out / "calibration.png", plot_png(result)),
         (out / "calibration.html", report_html(result)),
     ]
     files = models + others
     json_path = out / "calibration.json"
-    residuals = None
-    if samples and not result.n_holdout and samples[0].n_samples == result.n_fit:
-        residuals = result.residuals_after  # samples[0]'s: the fit's own predictions
-    check_files(files, result.table, fitted(result.table, result.frames, samples, residuals))
+    check_files(files, result.table, expected)
     # no output may replace an input of the run (whatever link or path leads to it)
     sources = [result.nominal_table.source, data_path, *inputs]
     refuse_overwriting_inputs(sources, [json_path, *(p for p, _ in files)], CalibrationError)

@@ -1,0 +1,138 @@
+"""The read-back's child process: its answers are this process's, to the bit; whatever it does
+not answer is read here, with the read-back's own messages; it ends with its block."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from robokin.calibration import pinocchio_tips
+from robokin.calibration.pinocchio_tips import asked_tips, reading_ahead, start_reader
+from robokin.calibration.readback import Expected, _urdf_tips, ask_ahead, check_files, fitted
+from robokin.errors import InternalError
+from robokin.io.measurements import Measurements
+from robokin.model.dh import Table
+from robokin.model.tables import dump_table, load_table
+from robokin.urdf.arm import UrdfArm, load_urdf_arm
+from robokin.urdf.write import to_urdf
+from tests.test_readback import GRIPPER
+
+
+def _expected(arm: Table | UrdfArm, n: int = 40) -> Expected:
+    """Where ``arm`` places a marker at its tip at ``n`` random poses."""
+    frames = {"world": np.eye(4), "marker": np.eye(4)}
+    q = np.random.default_rng(5).uniform(-1.0, 1.0, (n, arm.n))
+    return fitted(arm, frames, [Measurements(np.arange(n), q, np.zeros((n, 3)), "m.csv")])
+
+
+@pytest.mark.parametrize("which", ["table", "urdf chain with a mimic joint"])
+def test_the_childs_tip_poses_are_this_processs_to_the_bit(which: str, tmp_path: Path) -> None:
+    arm: Table | UrdfArm
+    if which == "table":
+        arm = load_table("prp")
+        text = to_urdf(arm)
+    else:
+        path = tmp_path / "gripper.urdf"
+        path.write_text(GRIPPER)
+        arm = load_urdf_arm(path, tip="tip")
+        text = GRIPPER
+    expected = _expected(arm)
+    here = _urdf_tips(text, arm, expected.q)  # no child: this process's Pinocchio
+    with start_reader():
+        assert reading_ahead()
+        ask_ahead([(tmp_path / "arm.urdf", text), (tmp_path / "arm.toml", "")], arm, expected)
+        there = asked_tips(text, expected.q)
+        assert there is not None  # the child answered
+        np.testing.assert_array_equal(there, here)
+        assert asked_tips(text, expected.q[:-1]) is None  # not what was asked
+    assert not reading_ahead() and asked_tips(text, expected.q) is None
+
+
+def test_a_file_the_child_cannot_read_is_refused_here_as_without_it(tmp_path: Path) -> None:
+    table = load_table("prp")
+    expected = _expected(table)
+    broken = to_urdf(table).replace("<robot", "<robt", 1)
+    files = [(tmp_path / "prp.urdf", broken)]
+    with pytest.raises(InternalError) as alone:
+        check_files(files, table, expected)
+    with start_reader():
+        ask_ahead(files, table, expected)
+        assert asked_tips(broken, expected.q) is None  # the child gives no answer
+        with pytest.raises(InternalError) as beside:
+            check_files(files, table, expected)
+    assert beside.value.message == alone.value.message
+    assert alone.value.message.startswith("internal error: Pinocchio cannot read the written")
+
+
+def test_a_written_file_that_differs_is_caught_with_the_childs_answer(tmp_path: Path) -> None:
+    table = load_table("prp")
+    expected = _expected(table)
+    other = to_urdf(table.with_parameters({"l1": table.params["l1"] + 1e-6}))
+    with start_reader():
+        ask_ahead([(tmp_path / "prp.urdf", other)], table, expected)
+        assert asked_tips(other, expected.q) is not None
+        with pytest.raises(InternalError, match=r"the written prp.urdf predicts sample "):
+            check_files([(tmp_path / "prp.urdf", other)], table, expected)
+        check_files([(tmp_path / "prp.toml", dump_table(table))], table, expected)
+
+
+def test_the_child_ends_with_its_block_whether_asked_or_not() -> None:
+    with start_reader():
+        reader = pinocchio_tips._reader
+        assert reader is not None
+        process = reader._process
+        assert process is not None and process.poll() is None  # still importing Pinocchio
+    assert process.returncode is not None  # ended (killed: it was never asked)
+    with start_reader(child=False):
+        assert not reading_ahead()
+
+
+def test_a_child_is_worth_it_for_a_large_file_on_an_idle_processor(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    big, small = tmp_path / "big.csv", tmp_path / "small.csv"
+    with open(big, "wb") as file:
+        file.truncate(pinocchio_tips.CHILD_FROM)
+    small.write_bytes(b"q1,x,y,z\n")
+    monkeypatch.setattr(pinocchio_tips, "core_free", lambda: True)
+    assert pinocchio_tips.worth_a_child([str(big), None])
+    assert not pinocchio_tips.worth_a_child([str(small), None])
+    assert not pinocchio_tips.worth_a_child([str(tmp_path / "missing.csv")])
+    monkeypatch.setattr(pinocchio_tips, "core_free", lambda: False)
+    assert not pinocchio_tips.worth_a_child([str(big)])
+
+
+_PROBE = """
+import sys
+from robokin.calibration import pinocchio_tips
+pinocchio_tips.CHILD_FROM = 0
+pinocchio_tips.core_free = lambda: {free}
+from robokin.cli import main
+status = main(["calibrate", "prp", sys.argv[1], "--out-dir", sys.argv[2], "-q"])
+print("status", status, "pinocchio" in sys.modules)
+"""
+
+
+def test_calibrate_with_the_child_writes_what_it_writes_without(tmp_path: Path) -> None:
+    """A command whose read-back runs in the child never imports Pinocchio itself, and
+    writes the same files, byte for byte."""
+    from robokin.cli import main
+
+    csv = tmp_path / "m.csv"
+    assert main(["simulate", "prp", "-n", "200", "--noise", "0.001", "--set", "l1=0.31",
+                 "--seed", "3", "-o", str(csv), "-q"]) == 0  # fmt: skip
+    written = {}
+    for free in (True, False):
+        out = tmp_path / "out"
+        done = subprocess.run([sys.executable, "-c", _PROBE.format(free=free), str(csv), str(out)],
+                              capture_output=True, text=True, timeout=300)  # fmt: skip
+        assert done.stdout.splitlines()[-1] == f"status 0 {not free}", done.stderr
+        written[free] = {p.name: p.read_bytes() for p in sorted(out.iterdir())}
+        for p in out.iterdir():
+            p.unlink()
+        out.rmdir()
+    assert len(written[True]) == 5 and written[True] == written[False]
