@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from robokin.calibration.report.numbers import column_counts, lengths
 from robokin.calibration.report.svg import Figure, diverging, escape, limits
 from robokin.calibration.report.units import data_unit, display_unit
 from robokin.model.spatial import Array
@@ -27,7 +28,10 @@ BEFORE, AFTER = "#7f7f7f", "#d9531e"  # the colours of calibration.png
 
 
 def sample_errors(residuals: Array, n_fit: int) -> Array:
-    """The RMS 3-D error of each fitted sample [m] over its K markers (rows ``i·K + k``)."""
+    """The RMS 3-D error of each fitted sample [m] over its K markers (rows ``i·K + k``);
+    with one marker, the residuals' lengths as the plot has them (the same numbers)."""
+    if len(residuals) == n_fit:
+        return lengths(residuals)
     squares = residuals[:, 0] ** 2 + residuals[:, 1] ** 2 + residuals[:, 2] ** 2
     if len(squares) > n_fit:  # several markers (a sum over an axis of 3 is slow in numpy)
         squares = np.mean(squares.reshape(n_fit, -1), axis=1)
@@ -35,10 +39,12 @@ def sample_errors(residuals: Array, n_fit: int) -> Array:
 
 
 def _runs(values: Array, size: int) -> Array:
-    """The largest of each run of ``size`` consecutive values."""
-    padded = np.full(math.ceil(len(values) / size) * size, -np.inf)
-    padded[: len(values)] = values
-    return np.asarray(padded.reshape(-1, size).max(axis=1))
+    """The largest of each run of ``size`` consecutive values (the last run may be shorter)."""
+    whole = len(values) // size * size
+    out = values[:whole].reshape(-1, size).max(axis=1)
+    if whole < len(values):
+        out = np.append(out, values[whole:].max())
+    return np.asarray(out)
 
 
 def error_per_sample_svg(result: CalibrationResult) -> str:
@@ -89,10 +95,10 @@ def axis_residuals_svg(result: CalibrationResult) -> str:
     bins = np.linspace(-edge, edge, 41)  # [m]; drawn in the unit
     figure = Figure(900, 320, "residuals per axis before and after calibration")
     beyond = 0
+    # np.histogram's counts of each axis in 40 bins over [-edge, edge], all axes at once
+    per_axis = [column_counts(r, -edge, edge, len(bins) - 1).astype(float) for r in (before, after)]
     for k, axis in enumerate("xyz"):
-        # bins given as a count and a range: numpy's fast path for equal bins
-        counts = [np.histogram(r[:, k], bins=len(bins) - 1, range=(-edge, edge))[0].astype(float)
-                  for r in (before, after)]  # fmt: skip
+        counts = [per_axis[0][k], per_axis[1][k]]
         beyond += len(before) + len(after) - int(sum(c.sum() for c in counts))
         left = 60 + 290 * k
         rms = [float(np.sqrt(np.mean(r[:, k] ** 2))) * scale for r in (before, after)]

@@ -10,7 +10,6 @@ does not match its files is detectable; the nominal table and URDF are never tou
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -19,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from robokin.calibration.report.numbers import column_counts, lengths, percentile
 from robokin.calibration.report.units import data_unit
 from robokin.errors import CalibrationError
 from robokin.io.files import atomic_write, atomic_write_all, json_text, refuse_overwriting_inputs
@@ -56,49 +56,35 @@ def plot_data(result: CalibrationResult) -> PlotData:
     function evaluation, and the histogram of the 3-D errors before and after (its range
     covers the largest error unless a few outliers would squeeze the rest; then it is
     clipped and says how many it leaves out)."""
-    before = _lengths(result.residuals_before)
-    after = _lengths(result.residuals_after)
     unit, scale = data_unit(result)
     objective = np.sqrt(np.asarray(result.evaluations or result.history, dtype=float)) * scale
-    both = np.concatenate([before, after]) * scale
-    top, typical = float(both.max()), _percentile(both, 99.5)
+    before = lengths(result.residuals_before) * scale
+    after = lengths(result.residuals_after) * scale
+    top = max(float(before.max()), float(after.max()))
+    typical = percentile([before, after], 99.5)
     clipped = top > 3.0 * typical and typical > 0
     edge = 1.2 * typical if clipped else top
+    beyond = sum(int(np.count_nonzero(e > edge)) for e in (before, after)) if clipped else 0
     return PlotData(
         unit=unit,
         objective=objective,
-        before=before * scale,
-        after=after * scale,
+        before=before,
+        after=after,
         bins=np.linspace(0.0, max(edge, 1e-12), 50),
-        beyond=int(np.sum(both > edge)) if clipped else 0,
+        beyond=beyond,
     )
 
 
 def _lengths(vectors: Array) -> Array:
-    """The lengths of ``(N, 3)`` vectors, the same to the bit as ``np.linalg.norm(vectors,
-    axis=1)`` (which sums each row's squares in this order), without its overhead."""
-    s = vectors[:, 0] * vectors[:, 0]
-    s += vectors[:, 1] * vectors[:, 1]
-    s += vectors[:, 2] * vectors[:, 2]
-    return np.sqrt(s, out=s)
-
-
-def _percentile(values: Array, q: float) -> float:
-    """The ``q`` th percentile of ``values`` (linear between the closest ranks, as
-    ``np.percentile``, whose first call imports ``numpy.ma``)."""
-    rank = (len(values) - 1) * q / 100.0
-    below = math.floor(rank)
-    above = min(below + 1, len(values) - 1)
-    part = np.partition(values, [below, above])
-    return float(part[below] + (part[above] - part[below]) * (rank - below))
+    """The lengths of ``(N, 3)`` vectors (:func:`robokin.calibration.report.numbers.lengths`)."""
+    return lengths(vectors)
 
 
 def histogram_counts(values: Array, edges: Array) -> Array:
     """``np.histogram(values, bins=edges)[0]`` for the equal bins ``np.linspace`` makes
-    from ``edges[0]`` to ``edges[-1]``: given as a count and a range, numpy computes each
-    value's bin and corrects it against the same edges, where given the edges it sorts the
-    values (the same counts, in a fraction of the time)."""
-    return np.histogram(values, bins=len(edges) - 1, range=(edges[0], edges[-1]))[0]
+    from ``edges[0]`` to ``edges[-1]`` (:func:`robokin.calibration.report.numbers.column_counts`:
+    numpy's counts, in fewer passes)."""
+    return column_counts(values, float(edges[0]), float(edges[-1]), len(edges) - 1)[0]
 
 
 def plot_png(result: CalibrationResult) -> bytes:
