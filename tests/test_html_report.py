@@ -252,3 +252,16 @@ def test_the_summary_counts_poses_and_says_how_the_errors_were_computed(anthropo
     text = " ".join(_Page(report_html(repeated)).text)
     assert "50 distinct poses among the samples read (450 samples repeat a pose)" in text
     assert "from the poses (their repeats share a model error)" in text
+
+
+def test_the_pages_escape_is_htmls() -> None:
+    """svg.escape replaces what html.escape(quote=True) replaces, and nothing else."""
+    import html
+
+    from robokin.calibration.report.svg import escape
+
+    rng = np.random.default_rng(4)
+    alphabet = [*"ab&<>\"' é\u2028;#x27amp", "&amp;", "<script>"]
+    for _ in range(2000):
+        text = "".join(rng.choice(alphabet, int(rng.integers(0, 12))))
+        assert escape(text) == html.escape(text, quote=True)

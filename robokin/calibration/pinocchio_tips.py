@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import contextlib
 import os
-import pickle
-import subprocess
 import sys
 import threading
 from collections.abc import Iterator, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # imported where a child is started: a command without one skips them
+    import subprocess
 
 Request = tuple[str, str, str, list[str] | None, dict[str, tuple[str, float, float]], Any]
 # (URDF text, base link, tip link, the chain's joint names (None: every moving joint in
@@ -31,7 +32,8 @@ Request = tuple[str, str, str, list[str] | None, dict[str, tuple[str, float, flo
 
 WAIT = 30.0  # [s] the longest the command waits for the child's answers
 # [bytes] of measurements from which the command's own work before the read-back outlasts
-# the child's start-up (docs/speed.md, "Speed"); with less, it would wait for the child
+# the child's start-up (docs/speed.md, "Why the calibration code does what it does"); with
+# less, it would wait for the child
 CHILD_FROM = 4 << 20
 
 
@@ -119,6 +121,8 @@ def _answer(request: Request) -> Any:
 def serve() -> None:
     """The child's work: import Pinocchio, then answer the list of requests on standard
     input with the list of answers on standard output (pickled)."""
+    import pickle
+
     import numpy  # noqa: F401 (first, as Pinocchio imports it)
     import pinocchio  # noqa: F401
 
@@ -151,6 +155,8 @@ class Reader:
         self._answers: list[Any] | None = None
         if not start:
             return
+        import subprocess
+
         with contextlib.suppress(Exception):  # no child: this process reads the files
             self._process = subprocess.Popen(
                 [sys.executable, "-S", "-c", _CHILD, *_child_path()],
@@ -165,6 +171,8 @@ class Reader:
         """Send ``requests`` (once); their answers are read on a thread of their own."""
         if self._process is None or self._thread is not None:
             return
+        import pickle
+
         self._asked = list(requests)
         data = pickle.dumps(self._asked, protocol=pickle.HIGHEST_PROTOCOL)
         self._thread = threading.Thread(target=self._exchange, args=(data,), daemon=True,
@@ -172,6 +180,8 @@ class Reader:
         self._thread.start()
 
     def _exchange(self, data: bytes) -> None:
+        import pickle
+
         process = self._process
         assert process is not None
         with contextlib.suppress(Exception):

@@ -34,7 +34,6 @@ import contextlib
 import itertools
 import logging
 import os
-import statistics
 import sys
 import threading
 import time
@@ -333,6 +332,8 @@ def _thread_count(N: int, key: object) -> int:
     times = [_paces.get((key, N.bit_length(), c)) for c in (count, 1)]
     if times[0] is None or times[1] is None:
         return count if times[0] is None else 1
+    import statistics  # here: its import (fractions, decimal) would slow every start-up
+
     faster, slower = (
         (count, 1) if statistics.median(times[0]) <= statistics.median(times[1]) else (1, count)
     )

@@ -45,6 +45,7 @@ _ASCII = str.maketrans(
 _NO_GLYPH = "\U0010fff0"  # a private-use code point no font draws: its mask is the box
 
 
+@lru_cache(maxsize=1024)
 def _mask(char: str) -> tuple[tuple[int, int], bytes]:
     mask = _font(26).getmask(char)
     return mask.size, bytes(mask)
@@ -53,7 +54,7 @@ def _mask(char: str) -> tuple[tuple[int, int], bytes]:
 @lru_cache(maxsize=1024)
 def has_glyph(char: str) -> bool:
     """Whether the chart's font draws ``char`` (rather than its box for a missing glyph)."""
-    return _mask(char) != _mask(_NO_GLYPH)
+    return _mask(char) != _mask(_NO_GLYPH)  # the box's mask drawn once
 
 
 def drawable(text: str) -> str:

@@ -9,7 +9,6 @@ kilobytes.
 
 from __future__ import annotations
 
-import html
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -23,8 +22,11 @@ FONT = "font-family:sans-serif"
 
 
 def escape(text: str) -> str:
-    """``text`` safe inside an element and inside a quoted attribute."""
-    return html.escape(text, quote=True)
+    """``text`` safe inside an element and inside a quoted attribute: ``html.escape(text,
+    quote=True)``'s replacements, whose module's import (its table of entities) a
+    command would otherwise pay for these five."""
+    return (text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+            .replace('"', "&quot;").replace("'", "&#x27;"))  # fmt: skip
 
 
 @dataclass(frozen=True)
