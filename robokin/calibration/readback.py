@@ -21,14 +21,12 @@ from typing import Any
 
 import numpy as np
 
+from robokin.calibration.child import Item, answer
 from robokin.calibration.pinocchio_tips import (  # noqa: F401 (import_ahead: offered here)
-    ask,
-    asked_tips,
     chain_tips,
     fits,
     import_ahead,
     joint_ids,
-    reading_ahead,
     resolve_followers,
 )
 from robokin.errors import InternalError, TableError
@@ -190,9 +188,9 @@ def _urdf_tips(text: str, arm: Table | UrdfArm, q: Array) -> Array:
     """``T_base_tip`` of a URDF's text by Pinocchio: for a URDF chain its ``base`` and
     ``tip`` links with its joints by name (other joints at zero); for a table's URDF
     ``base_link`` to ``tool0`` with every moving joint in order.  The answer of the child
-    process started ahead (:func:`~robokin.calibration.pinocchio_tips.start_reader`) when
-    it has one, else computed here."""
-    tips = asked_tips(text, q)
+    process started ahead (:mod:`robokin.calibration.child`) when it has one, else
+    computed here."""
+    tips = answer("tips", lambda asked: asked[0] == text and np.array_equal(asked[5], q))
     if tips is not None:
         return tips
     try:
@@ -246,19 +244,16 @@ def _followers(text: str, model: Any, ids: Sequence[int]) -> dict[int, tuple[int
     return resolve_followers(_mimics(text), model, ids)
 
 
-def ask_ahead(files: Sequence[tuple[Path, str | bytes]], arm: Table | UrdfArm,
-              expected: Expected) -> None:  # fmt: skip
-    """Send the URDFs among ``files`` to the child process
-    (:func:`~robokin.calibration.pinocchio_tips.start_reader`), which
-    computes their tip poses at ``expected.q`` while this process goes on; :func:`check_files`
-    then takes its answers.  Without a child, nothing."""
-    if not reading_ahead():
-        return
-    requests = []
+def urdf_items(files: Sequence[tuple[Path, str | bytes]], arm: Table | UrdfArm,
+               expected: Expected) -> list[Item]:  # fmt: skip
+    """What the child process (:mod:`robokin.calibration.child`) is asked for the URDFs
+    among ``files``: their tip poses at ``expected.q``, which :func:`check_files` then takes
+    from its answers."""
+    items: list[Item] = []
     for path, content in files:
         if Path(path).suffix.lower() == ".urdf":
             text = content.decode("utf-8") if isinstance(content, bytes) else content
             names = arm.joint_names if isinstance(arm, UrdfArm) else None
             mimics = _mimics(text) if isinstance(arm, UrdfArm) else {}
-            requests.append((text, *_ends(arm), names, mimics, expected.q))
-    ask(requests)
+            items.append(("tips", (text, *_ends(arm), names, mimics, expected.q)))
+    return items

@@ -143,14 +143,14 @@ def _prior(text: str | None, units: str, angles: str) -> dict[str, float] | None
 
 
 def run_calibrate(args: argparse.Namespace) -> int:
-    from robokin.calibration.pinocchio_tips import start_reader, worth_a_child
+    from robokin.calibration.child import start_child, worth_a_child
     from robokin.cli.common import output_folder
     from robokin.io.provenance import output_lock
 
     output_folder(args.out_dir)  # a mistyped folder is refused before the (long) fit
-    # Pinocchio, which reads the written URDF back, imported by a child process beside the
+    # the read-back's Pinocchio and the plot's Pillow imported by a child process beside the
     # run where that pays; one run per folder, from the start
-    with start_reader(worth_a_child([args.csv, args.validate])), output_lock(args.out_dir):
+    with start_child(worth_a_child([args.csv, args.validate])), output_lock(args.out_dir):
         return _run_calibrate(args)
 
 
@@ -171,9 +171,10 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     same = {"allow_duplicate_markers": args.allow_duplicate_markers}
     measurements = read_measurements(args.csv, table, **units, **same)
     validate = read_measurements(args.validate, table, **units, **same) if args.validate else None
-    from robokin.calibration.pinocchio_tips import import_ahead, reading_ahead
+    from robokin.calibration.child import child_running
+    from robokin.calibration.pinocchio_tips import import_ahead
 
-    if not reading_ahead():  # no child: Pinocchio imported on a thread, beside the fit
+    if not child_running():  # no child: Pinocchio imported on a thread, beside the fit
         import_ahead()
     warnings = [f"{m.source}: {w}" for m in (measurements, validate)
                 if m is not None and (w := outside_limits(m, table))]  # fmt: skip

@@ -28,6 +28,7 @@ from robokin.model.tables import dump_table
 from robokin.urdf.write import to_urdf
 
 if TYPE_CHECKING:  # annotations only: result.py writes through this module
+    from robokin.calibration.report.plot import Plot
     from robokin.calibration.result import CalibrationResult
     from robokin.io.measurements import Measurements
 
@@ -87,42 +88,29 @@ def histogram_counts(values: Array, edges: Array) -> Array:
     return column_counts(values, float(edges[0]), float(edges[-1]), len(edges) - 1)[0]
 
 
-def plot_png(result: CalibrationResult) -> bytes:
-    """RMS 3-D error per function evaluation (log scale), and the 3-D errors before and
-    after, in the unit of the data's size (see :func:`plot_data`).
-
-    Drawn with :mod:`robokin.calibration.report.chart` (Pillow), not matplotlib, whose import
-    alone would be most of a small calibration's run time.
-    """
-    from robokin.calibration.report.chart import Chart, hex_colour
+def plot_of(result: CalibrationResult) -> Plot:
+    """The numbers :func:`plot_png` draws (:func:`plot_data`, the histograms' counts and the
+    RMS errors)."""
+    from robokin.calibration.report.plot import Plot
 
     data = plot_data(result)
-    unit = data.unit
-    orange, grey = hex_colour("#d9531e"), hex_colour("#7f7f7f")
-    chart = Chart(1210, 462)
-    steps = np.arange(1, len(data.objective) + 1)
-    axes = chart.axes((80, 40, 590, 400), steps, data.objective, integer_x=True, log_y=True)
-    chart.line(axes, steps, data.objective, orange)
-    title = f"{result.arm}: objective per function evaluation ({result.loss} loss)"
-    chart.finish_axes(axes, title, "function evaluation", f"RMS 3-D error [{unit}], log scale")
+    counts = (histogram_counts(data.before, data.bins), histogram_counts(data.after, data.bins))
+    rms = (np.sqrt(np.mean(data.before**2)), np.sqrt(np.mean(data.after**2)))
+    return Plot(result.arm, result.loss, result.n_fit, data.unit, data.objective, data.bins,
+                counts, rms, data.beyond)  # fmt: skip
 
-    bins = data.bins
-    counts = [histogram_counts(e, bins) for e in (data.before, data.after)]
-    axes = chart.axes((690, 40, 1195, 400), bins, [0, max(c.max() for c in counts)])
-    axes.ylim = (0.0, axes.ylim[1])  # counts start at zero
-    rms = [np.sqrt(np.mean(e**2)) for e in (data.before, data.after)]
-    entries = [
-        (f"nominal: RMS {rms[0]:.4g} {unit}", grey, 0.55),
-        (f"calibrated: RMS {rms[1]:.4g} {unit}", orange, 0.65),
-    ]
-    for count, (_, colour, alpha) in zip(counts, entries, strict=True):
-        chart.steps(axes, bins, count, colour, alpha)
-    title = f"3-D errors before and after ({result.n_fit} samples)"
-    if data.beyond:
-        title += f"; {data.beyond} beyond {bins[-1]:.3g} {unit} not shown"
-    chart.finish_axes(axes, title, f"position error ‖p(q) − x‖ [{unit}]", "samples")
-    chart.legend(axes, entries)
-    return chart.png()
+
+def plot_png(result: CalibrationResult) -> bytes:
+    """RMS 3-D error per function evaluation (log scale), and the 3-D errors before and
+    after, in the unit of the data's size (see :func:`plot_data`), drawn by
+    :func:`robokin.calibration.report.plot.draw`."""
+    return _draw(plot_of(result))
+
+
+def _draw(plot: Plot) -> bytes:
+    from robokin.calibration.report.plot import draw
+
+    return draw(plot)
 
 
 def write_outputs(
@@ -145,7 +133,8 @@ def write_outputs(
     (:func:`robokin.io.provenance.output_lock`); a failure before the JSON leaves no output
     in place.
     """
-    from robokin.calibration.readback import ask_ahead, check_files, fitted
+    from robokin.calibration import child
+    from robokin.calibration.readback import check_files, fitted, urdf_items
     from robokin.calibration.report.html import report_html
     from robokin.io.provenance import Provenance, output_lock
 
@@ -157,10 +146,13 @@ def write_outputs(
     if samples and not result.n_holdout and samples[0].n_samples == result.n_fit:
         residuals = result.residuals_after  # samples[0]'s: the fit's own predictions
     expected = fitted(result.table, result.frames, samples, residuals)
-    ask_ahead(models, result.table, expected)  # read by Pinocchio while the figures are drawn
+    plot = plot_of(result)
+    if child.child_running():  # the URDF read back and the plot drawn there, beside the page
+        child.ask([*urdf_items(models, result.table, expected), ("png", plot)])
+    page = report_html(result)
     others: list[tuple[Path, str | bytes]] = [
-        (out / "calibration.png", plot_png(result)),
-        (out / "calibration.html", report_html(result)),
+        (out / "calibration.png", child.answer("png", lambda asked: asked is plot) or _draw(plot)),
+        (out / "calibration.html", page),
     ]
     files = models + others
     json_path = out / "calibration.json"

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robokin.calibration.report.chart import nice_ticks, tick_labels
+from robokin.calibration.report.ticks import nice_ticks, tick_labels
 from robokin.model.spatial import Array
 
 FONT = "font-family:sans-serif"

@@ -1,5 +1,6 @@
-"""The read-back's child process: its answers are this process's, to the bit; whatever it does
-not answer is read here, with the read-back's own messages; it ends with its block."""
+"""The calibration's child process (robokin.calibration.child): its tip poses and its plot are
+this process's, to the bit; whatever it does not answer is computed here, with the read-back's
+own messages; it ends with its block."""
 
 from __future__ import annotations
 
@@ -10,9 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from robokin.calibration import pinocchio_tips
-from robokin.calibration.pinocchio_tips import asked_tips, reading_ahead, start_reader
-from robokin.calibration.readback import Expected, _urdf_tips, ask_ahead, check_files, fitted
+from robokin.calibration import child
+from robokin.calibration.child import answer, ask, child_running, start_child
+from robokin.calibration.readback import Expected, _urdf_tips, check_files, fitted, urdf_items
+from robokin.calibration.report.plot import Plot, draw
 from robokin.errors import InternalError
 from robokin.io.measurements import Measurements
 from robokin.model.dh import Table
@@ -20,6 +22,14 @@ from robokin.model.tables import dump_table, load_table
 from robokin.urdf.arm import UrdfArm, load_urdf_arm
 from robokin.urdf.write import to_urdf
 from tests.test_readback import GRIPPER
+
+
+def _asked_tips(text: str, q: np.ndarray) -> np.ndarray | None:
+    return answer("tips", lambda asked: asked[0] == text and np.array_equal(asked[5], q))
+
+
+def _ask(files: list[tuple[Path, str]], arm: Table | UrdfArm, expected: Expected) -> None:
+    ask(urdf_items(files, arm, expected))
 
 
 def _expected(arm: Table | UrdfArm, n: int = 40) -> Expected:
@@ -42,14 +52,14 @@ def test_the_childs_tip_poses_are_this_processs_to_the_bit(which: str, tmp_path:
         text = GRIPPER
     expected = _expected(arm)
     here = _urdf_tips(text, arm, expected.q)  # no child: this process's Pinocchio
-    with start_reader():
-        assert reading_ahead()
-        ask_ahead([(tmp_path / "arm.urdf", text), (tmp_path / "arm.toml", "")], arm, expected)
-        there = asked_tips(text, expected.q)
+    with start_child():
+        assert child_running()
+        _ask([(tmp_path / "arm.urdf", text), (tmp_path / "arm.toml", "")], arm, expected)
+        there = _asked_tips(text, expected.q)
         assert there is not None  # the child answered
         np.testing.assert_array_equal(there, here)
-        assert asked_tips(text, expected.q[:-1]) is None  # not what was asked
-    assert not reading_ahead() and asked_tips(text, expected.q) is None
+        assert _asked_tips(text, expected.q[:-1]) is None  # not what was asked
+    assert not child_running() and _asked_tips(text, expected.q) is None
 
 
 def test_a_file_the_child_cannot_read_is_refused_here_as_without_it(tmp_path: Path) -> None:
@@ -59,9 +69,9 @@ def test_a_file_the_child_cannot_read_is_refused_here_as_without_it(tmp_path: Pa
     files = [(tmp_path / "prp.urdf", broken)]
     with pytest.raises(InternalError) as alone:
         check_files(files, table, expected)
-    with start_reader():
-        ask_ahead(files, table, expected)
-        assert asked_tips(broken, expected.q) is None  # the child gives no answer
+    with start_child():
+        _ask(files, table, expected)
+        assert _asked_tips(broken, expected.q) is None  # the child gives no answer
         with pytest.raises(InternalError) as beside:
             check_files(files, table, expected)
     assert beside.value.message == alone.value.message
@@ -72,23 +82,37 @@ def test_a_written_file_that_differs_is_caught_with_the_childs_answer(tmp_path: 
     table = load_table("prp")
     expected = _expected(table)
     other = to_urdf(table.with_parameters({"l1": table.params["l1"] + 1e-6}))
-    with start_reader():
-        ask_ahead([(tmp_path / "prp.urdf", other)], table, expected)
-        assert asked_tips(other, expected.q) is not None
+    with start_child():
+        _ask([(tmp_path / "prp.urdf", other)], table, expected)
+        assert _asked_tips(other, expected.q) is not None
         with pytest.raises(InternalError, match=r"the written prp.urdf predicts sample "):
             check_files([(tmp_path / "prp.urdf", other)], table, expected)
         check_files([(tmp_path / "prp.toml", dump_table(table))], table, expected)
 
 
+def test_the_childs_plot_is_this_processs_to_the_byte() -> None:
+    rng = np.random.default_rng(9)
+    bins = np.linspace(0.0, 3.2, 50)
+    counts = (rng.integers(0, 900, 49), rng.integers(0, 400, 49))
+    plot = Plot("ur5 <&>", "huber", 12_345, "mm", np.geomspace(40.0, 2.0, 9), bins, counts,
+                (1.23456, 0.4321), 17)  # fmt: skip
+    here = draw(plot)
+    with start_child():
+        ask([("png", plot), ("png", "not a plot")])
+        assert answer("png", lambda asked: asked == "not a plot") is None  # it failed there
+        there = answer("png", lambda asked: isinstance(asked, Plot))
+    assert there == here
+
+
 def test_the_child_ends_with_its_block_whether_asked_or_not() -> None:
-    with start_reader():
-        reader = pinocchio_tips._reader
-        assert reader is not None
-        process = reader._process
+    with start_child():
+        running = child._child
+        assert running is not None
+        process = running._process
         assert process is not None and process.poll() is None  # still importing Pinocchio
     assert process.returncode is not None  # ended (killed: it was never asked)
-    with start_reader(child=False):
-        assert not reading_ahead()
+    with start_child(child=False):
+        assert not child_running()
 
 
 def test_a_child_is_worth_it_for_a_large_file_on_an_idle_processor(
@@ -96,30 +120,30 @@ def test_a_child_is_worth_it_for_a_large_file_on_an_idle_processor(
 ) -> None:
     big, small = tmp_path / "big.csv", tmp_path / "small.csv"
     with open(big, "wb") as file:
-        file.truncate(pinocchio_tips.CHILD_FROM)
+        file.truncate(child.CHILD_FROM)
     small.write_bytes(b"q1,x,y,z\n")
-    monkeypatch.setattr(pinocchio_tips, "core_free", lambda: True)
-    assert pinocchio_tips.worth_a_child([str(big), None])
-    assert not pinocchio_tips.worth_a_child([str(small), None])
-    assert not pinocchio_tips.worth_a_child([str(tmp_path / "missing.csv")])
-    monkeypatch.setattr(pinocchio_tips, "core_free", lambda: False)
-    assert not pinocchio_tips.worth_a_child([str(big)])
+    monkeypatch.setattr(child, "core_free", lambda: True)
+    assert child.worth_a_child([str(big), None])
+    assert not child.worth_a_child([str(small), None])
+    assert not child.worth_a_child([str(tmp_path / "missing.csv")])
+    monkeypatch.setattr(child, "core_free", lambda: False)
+    assert not child.worth_a_child([str(big)])
 
 
 _PROBE = """
 import sys
-from robokin.calibration import pinocchio_tips
-pinocchio_tips.CHILD_FROM = 0
-pinocchio_tips.core_free = lambda: {free}
+from robokin.calibration import child
+child.CHILD_FROM = 0
+child.core_free = lambda: {free}
 from robokin.cli import main
 status = main(["calibrate", "prp", sys.argv[1], "--out-dir", sys.argv[2], "-q"])
-print("status", status, "pinocchio" in sys.modules)
+print("status", status, "pinocchio" in sys.modules, "PIL" in sys.modules)
 """
 
 
 def test_calibrate_with_the_child_writes_what_it_writes_without(tmp_path: Path) -> None:
-    """A command whose read-back runs in the child never imports Pinocchio itself, and
-    writes the same files, byte for byte."""
+    """A command whose read-back and plot run in the child imports neither Pinocchio nor
+    Pillow itself, and writes the same files, byte for byte."""
     from robokin.cli import main
 
     csv = tmp_path / "m.csv"
@@ -130,7 +154,7 @@ def test_calibrate_with_the_child_writes_what_it_writes_without(tmp_path: Path) 
         out = tmp_path / "out"
         done = subprocess.run([sys.executable, "-c", _PROBE.format(free=free), str(csv), str(out)],
                               capture_output=True, text=True, timeout=300)  # fmt: skip
-        assert done.stdout.splitlines()[-1] == f"status 0 {not free}", done.stderr
+        assert done.stdout.splitlines()[-1] == f"status 0 {not free} {not free}", done.stderr
         written[free] = {p.name: p.read_bytes() for p in sorted(out.iterdir())}
         for p in out.iterdir():
             p.unlink()

@@ -1,0 +1,215 @@
+"""A child process that does part of ``robokin calibrate``'s last stage on the other processor.
+
+The read-back (:mod:`robokin.calibration.readback`) holds every written URDF to the fit with
+Pinocchio, whose import holds the interpreter's lock nearly throughout, and the plot
+(:mod:`robokin.calibration.report.plot`) is drawn by Pillow, which holds it too: neither
+overlaps the command's own Python work on a thread.  So the command starts :class:`Child`
+before its fit, where that pays (:func:`worth_a_child`): a Python process that imports only
+numpy, Pinocchio and the plot's modules, then computes the tip poses of the URDFs and draws
+the plot it is sent (:func:`ask`).  Its answers are the same bytes and numbers as this
+process's (the same calls on the same values); whatever it does not answer -- it cannot
+start, it refuses a file, it dies, it is slow -- this process computes itself, with the
+read-back's own checks and messages (:func:`answer` gives None).
+
+This module imports nothing of robokin but itself, so that the child starts quickly.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # imported where a child is started: a command without one skips them
+    import subprocess
+
+Item = tuple[str, Any]  # ("tips", a pinocchio_tips.Request) or ("png", a report.plot.Plot)
+
+WAIT = 30.0  # [s] the longest the command waits for the child's answers
+# [bytes] of measurements from which the command's own work before the read-back outlasts
+# the child's start-up (docs/speed.md, "Why the calibration code does what it does"); with
+# less, it would wait for the child
+CHILD_FROM = 4 << 20
+
+
+def _answer(item: Item) -> Any:
+    """The child's answer to one item, or None where it has none."""
+    kind, payload = item
+    try:
+        if kind == "tips":
+            from robokin.calibration.pinocchio_tips import answer
+
+            return answer(payload)
+        if kind == "png":
+            from robokin.calibration.report.plot import draw
+
+            return draw(payload)
+    except Exception:  # this process computes it, and says what is wrong
+        return None
+    return None
+
+
+def serve() -> None:
+    """The child's work: import what it needs, then answer the list of items on standard
+    input with the list of answers on standard output (pickled)."""
+    import pickle
+
+    import numpy  # noqa: F401 (first, as Pinocchio imports it)
+    import PIL.PngImagePlugin  # noqa: F401 (the writer the chart's PNG asks for)
+    import pinocchio  # noqa: F401
+
+    import robokin.calibration.pinocchio_tips
+    import robokin.calibration.report.chart
+    import robokin.calibration.report.plot  # noqa: F401 (the chart's Pillow, before it is asked)
+
+    items = pickle.load(sys.stdin.buffer)
+    answers = [_answer(item) for item in items]
+    sys.stdout.buffer.write(pickle.dumps(answers, protocol=pickle.HIGHEST_PROTOCOL))
+    sys.stdout.buffer.flush()
+
+
+# The child: without site's start-up (its .pth files, an editable install's finder), on this
+# process's own module path, given as its arguments
+_CHILD = (
+    "import sys; sys.path[:] = sys.argv[1:]; from robokin.calibration.child import serve; serve()"
+)
+
+
+def _child_path() -> list[str]:
+    """The child's module path: this process's, with the folder robokin is imported from
+    first (an editable install finds it by a hook that ``-S`` leaves out)."""
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    return [root, *(p for p in sys.path if p and p != root)]
+
+
+class Child:
+    """A child process that imports its modules now and answers items later (:meth:`ask`,
+    then :meth:`answer`); :meth:`close` ends it if it is still running."""
+
+    def __init__(self, start: bool = True) -> None:
+        self._process: subprocess.Popen[bytes] | None = None
+        self._asked: list[Item] = []
+        self._thread: threading.Thread | None = None
+        self._answers: list[Any] | None = None
+        if not start:
+            return
+        import subprocess
+
+        with contextlib.suppress(Exception):  # no child: this process does the work
+            self._process = subprocess.Popen(
+                [sys.executable, "-S", "-c", _CHILD, *_child_path()],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+            )  # fmt: skip
+
+    @property
+    def running(self) -> bool:
+        return self._process is not None
+
+    def ask(self, items: Sequence[Item]) -> None:
+        """Send ``items`` (once); their answers are read on a thread of their own."""
+        if self._process is None or self._thread is not None:
+            return
+        import pickle
+
+        self._asked = list(items)
+        data = pickle.dumps(self._asked, protocol=pickle.HIGHEST_PROTOCOL)
+        self._thread = threading.Thread(target=self._exchange, args=(data,), daemon=True,
+                                        name="robokin-child")  # fmt: skip
+        self._thread.start()
+
+    def _exchange(self, data: bytes) -> None:
+        import pickle
+
+        process = self._process
+        assert process is not None
+        with contextlib.suppress(Exception):
+            out, _ = process.communicate(data, timeout=WAIT)
+            answers = pickle.loads(out) if process.returncode == 0 else None
+            if isinstance(answers, list) and len(answers) == len(self._asked):
+                self._answers = answers
+
+    def answer(self, kind: str, asked: Callable[[Any], bool]) -> Any:
+        """The child's answer to the first item of ``kind`` for which ``asked(payload)``
+        holds, or None (not asked, or no answer)."""
+        if self._thread is None:
+            return None
+        self._thread.join(WAIT)
+        for (each, payload), answer in zip(self._asked, self._answers or (), strict=False):
+            if each == kind and answer is not None and asked(payload):
+                return answer
+        return None
+
+    def close(self) -> None:
+        """End the child, if it still runs."""
+        process, self._process = self._process, None
+        if process is None:
+            return
+        with contextlib.suppress(Exception):
+            if process.poll() is None:
+                process.kill()
+            process.wait()
+        for stream in (process.stdin, process.stdout):
+            with contextlib.suppress(Exception):
+                if stream is not None:
+                    stream.close()
+
+
+_child: Child | None = None  # the child process of the running command, while one runs
+
+
+def core_free() -> bool:
+    """Whether a processor is idle now, for a child to run on: fewer tasks running than
+    processors (Linux's ``/proc/loadavg``, whose count includes this process); False where
+    the system does not say."""
+    try:
+        with open("/proc/loadavg", encoding="ascii") as file:
+            running = int(file.read().split()[3].split("/")[0])
+    except (OSError, ValueError, IndexError):
+        return False
+    return running < (os.cpu_count() or 1)
+
+
+def worth_a_child(paths: Sequence[str | None]) -> bool:
+    """Whether a child process (:class:`Child`) pays for a command reading the measurement
+    files ``paths``: they hold :data:`CHILD_FROM` bytes or more, and a processor is idle (on
+    a busy machine the child would only take the command's own processor)."""
+    size = 0
+    for path in paths:
+        with contextlib.suppress(OSError, TypeError):
+            size += os.path.getsize(path) if path is not None else 0
+    return size >= CHILD_FROM and core_free()
+
+
+@contextlib.contextmanager
+def start_child(child: bool = True) -> Iterator[None]:
+    """While the block runs, a child process (:class:`Child`, with ``child``) imports its
+    modules, and the items :func:`ask` sends are computed there.  A command enters this
+    first thing; the child ends with the block."""
+    global _child
+    process = Child(start=child)
+    previous, _child = _child, process
+    try:
+        yield
+    finally:
+        _child = previous
+        process.close()
+
+
+def child_running() -> bool:
+    """Whether a child process started by :func:`start_child` runs."""
+    return _child is not None and _child.running
+
+
+def ask(items: Sequence[Item]) -> None:
+    """Send ``items`` to the child process, if one runs (and they are not empty)."""
+    if _child is not None and items:
+        _child.ask(items)
+
+
+def answer(kind: str, asked: Callable[[Any], bool]) -> Any:
+    """The child's answer to an item of ``kind`` that ``asked`` recognises (its payload),
+    when it was asked and answered; else None."""
+    return None if _child is None else _child.answer(kind, asked)
