@@ -150,13 +150,13 @@ def write_outputs(
     if child.child_running():  # the URDF read back and the plot drawn there, beside the page
         child.ask([*urdf_items(models, result.table, expected), ("png", plot)])
     page = report_html(result)
+    check_files(models, result.table, expected)  # a table here; a URDF by the child's answer
     others: list[tuple[Path, str | bytes]] = [
         (out / "calibration.png", child.answer("png", lambda asked: asked is plot) or _draw(plot)),
         (out / "calibration.html", page),
     ]
     files = models + others
     json_path = out / "calibration.json"
-    check_files(files, result.table, expected)
     # no output may replace an input of the run (whatever link or path leads to it)
     sources = [result.nominal_table.source, data_path, *inputs]
     refuse_overwriting_inputs(sources, [json_path, *(p for p, _ in files)], CalibrationError)
