@@ -96,11 +96,12 @@ def fitted(
     world = frames["world"]
     names = [f for f in frames if f.startswith("marker")]
     markers = np.array([frames[f][:3, 3] for f in names]).reshape(-1, 3)
-    qs, labels = [], []
+    qs, labels, subsets = [], [], []
     for k, m in enumerate(samples):
         rows, names_k = _subset(m, k)
         qs.append(m.q[rows])
         labels += names_k
+        subsets.append((rows, names_k))
     if not qs:
         lower, upper = arm.limits()
         lo = np.maximum(np.minimum(lower, upper), -np.pi)  # finite, and in order
@@ -111,8 +112,8 @@ def fitted(
     points = model_points(arm, q, world, markers)
     if residuals is not None:  # the first sample set's rows lead q (and points)
         m = samples[0]
-        rows, first = _subset(m, 0)
-        fit = (m.points + residuals.reshape(m.n_samples, -1, 3))[rows]
+        rows, first = subsets[0]
+        fit = m.points[rows] + residuals.reshape(m.n_samples, -1, 3)[rows]  # those rows only
         _compare("the calibrated model", points[: len(rows)], fit, first)
     return Expected(q, points, world, markers, tuple(labels))
 
