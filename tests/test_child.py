@@ -160,3 +160,45 @@ def test_calibrate_with_the_child_writes_what_it_writes_without(tmp_path: Path) 
             p.unlink()
         out.rmdir()
     assert len(written[True]) == 5 and written[True] == written[False]
+
+
+def _frames_poses(model, base: str, tip: str, ids, followers, q: np.ndarray) -> np.ndarray:
+    """T_base_tip by Pinocchio's framesForwardKinematics, every joint set one by one."""
+    import pinocchio as pin
+
+    data, x = model.createData(), pin.neutral(model)
+    base_id, tip_id = model.getFrameId(base, pin.BODY), model.getFrameId(tip, pin.BODY)
+    out = np.empty((len(q), 4, 4))
+    for n, values in enumerate(q):
+        moved = list(zip(ids, values, strict=True))
+        moved += [(j, m * values[k] + c) for j, (k, m, c) in followers.items()]
+        for j, value in moved:
+            at = model.idx_qs[j]
+            if model.nqs[j] == 2:
+                x[at : at + 2] = np.cos(value), np.sin(value)
+            else:
+                x[at] = value
+        pin.framesForwardKinematics(model, data, x)
+        out[n] = data.oMf[base_id].actInv(data.oMf[tip_id]).homogeneous
+    return out
+
+
+@pytest.mark.parametrize("which", ["ur5", "gripper", "continuous"])
+def test_chain_tips_are_pinocchios_frame_placements_to_the_bit(which: str) -> None:
+    import pinocchio as pin
+
+    from robokin.calibration.pinocchio_tips import chain_tips, joint_ids, resolve_followers
+    from robokin.calibration.readback import _mimics
+
+    text = to_urdf(load_table("ur5")) if which == "ur5" else GRIPPER
+    if which == "continuous":
+        text = text.replace('name="j1" type="revolute"', 'name="j1" type="continuous"')
+    model = pin.buildModelFromXML(text)
+    names = None if which == "ur5" else ["j1", "j2"]
+    ids = joint_ids(model, names)
+    followers = {} if which == "ur5" else resolve_followers(_mimics(text), model, ids)
+    base, tip = ("base_link", "tool0") if which == "ur5" else ("base", "tip")
+    q = np.random.default_rng(3).uniform(-3.0, 3.0, (300, len(ids)))
+    got = chain_tips(model, base, tip, ids, followers, q)
+    np.testing.assert_array_equal(got, _frames_poses(model, base, tip, ids, followers, q))
+    assert which == "ur5" or followers  # the gripper's finger follows j2

@@ -74,17 +74,24 @@ def chain_tips(
     base_id, tip_id = model.getFrameId(base, pin.BODY), model.getFrameId(tip, pin.BODY)
     out = np.empty((len(q), 4, 4))
     x = pin.neutral(model)
+    at = [model.idx_qs[j] for j in ids]
+    plain = not followers and all(model.nqs[j] == 1 for j in ids)  # one coordinate each
     for n, values in enumerate(q):
-        moved = list(zip(ids, values, strict=True))
-        moved += [(j, m * values[k] + c) for j, (k, m, c) in followers.items()]
-        for j, value in moved:
-            at = model.idx_qs[j]
-            if model.nqs[j] == 2:  # a continuous joint: (cos, sin)
-                x[at : at + 2] = np.cos(value), np.sin(value)
-            else:
-                x[at] = value
-        pin.framesForwardKinematics(model, data, x)
-        out[n] = (data.oMf[base_id].actInv(data.oMf[tip_id])).homogeneous
+        if plain:
+            x[at] = values
+        else:
+            moved = list(zip(ids, values, strict=True))
+            moved += [(j, m * values[k] + c) for j, (k, m, c) in followers.items()]
+            for j, value in moved:
+                start = model.idx_qs[j]
+                if model.nqs[j] == 2:  # a continuous joint: (cos, sin)
+                    x[start : start + 2] = np.cos(value), np.sin(value)
+                else:
+                    x[start] = value
+        pin.forwardKinematics(model, data, x)  # then the two frames only
+        oMb = pin.updateFramePlacement(model, data, base_id)
+        oMt = pin.updateFramePlacement(model, data, tip_id)
+        out[n] = oMb.actInv(oMt).homogeneous
     return out
 
 
