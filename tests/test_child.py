@@ -137,13 +137,13 @@ child.CHILD_FROM = 0
 child.core_free = lambda: {free}
 from robokin.cli import main
 status = main(["calibrate", "prp", sys.argv[1], "--out-dir", sys.argv[2], "-q"])
-print("status", status, "pinocchio" in sys.modules, "PIL" in sys.modules)
+print("status", status, "pinocchio" in sys.modules)
 """
 
 
 def test_calibrate_with_the_child_writes_what_it_writes_without(tmp_path: Path) -> None:
-    """A command whose read-back and plot run in the child imports neither Pinocchio nor
-    Pillow itself, and writes the same files, byte for byte."""
+    """A command whose read-back runs in the child never imports Pinocchio itself (the plot
+    it draws where the child is behind), and writes the same files, byte for byte."""
     from robokin.cli import main
 
     csv = tmp_path / "m.csv"
@@ -154,7 +154,7 @@ def test_calibrate_with_the_child_writes_what_it_writes_without(tmp_path: Path) 
         out = tmp_path / "out"
         done = subprocess.run([sys.executable, "-c", _PROBE.format(free=free), str(csv), str(out)],
                               capture_output=True, text=True, timeout=300)  # fmt: skip
-        assert done.stdout.splitlines()[-1] == f"status 0 {not free} {not free}", done.stderr
+        assert done.stdout.splitlines()[-1] == f"status 0 {not free}", done.stderr
         written[free] = {p.name: p.read_bytes() for p in sorted(out.iterdir())}
         for p in out.iterdir():
             p.unlink()
@@ -202,3 +202,20 @@ def test_chain_tips_are_pinocchios_frame_placements_to_the_bit(which: str) -> No
     got = chain_tips(model, base, tip, ids, followers, q)
     np.testing.assert_array_equal(got, _frames_poses(model, base, tip, ids, followers, q))
     assert which == "ur5" or followers  # the gripper's finger follows j2
+
+
+def test_answers_come_one_by_one_in_the_order_asked(tmp_path: Path) -> None:
+    table = load_table("prp")
+    expected = _expected(table)
+    text = to_urdf(table)
+    plot = Plot("prp", "linear", 40, "mm", np.array([3.0, 1.0]), np.linspace(0.0, 1.0, 50),
+                (np.arange(49), np.arange(49)[::-1]), (0.5, 0.25), 0)  # fmt: skip
+    here = _urdf_tips(text, table, expected.q)  # no child: this process's
+    with start_child():
+        assert child.answered("tips")  # nothing asked: nothing to come
+        assert answer("png", lambda asked: True, wait=False) is None
+        ask([*urdf_items([(tmp_path / "prp.urdf", text)], table, expected), ("png", plot)])
+        assert answer("png", lambda asked: asked is plot) == draw(plot)  # waited for
+        assert child.answered("tips")  # asked first, answered first
+        tips = answer("tips", lambda asked: asked[0] == text, wait=False)
+        np.testing.assert_array_equal(tips, here)

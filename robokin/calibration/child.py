@@ -54,7 +54,7 @@ def _answer(item: Item) -> Any:
 
 def serve() -> None:
     """The child's work: import what it needs, then answer the list of items on standard
-    input with the list of answers on standard output (pickled)."""
+    input on standard output, one pickled answer after another, in their order."""
     import pickle
 
     import numpy  # noqa: F401 (first, as Pinocchio imports it)
@@ -66,9 +66,9 @@ def serve() -> None:
     import robokin.calibration.report.plot  # noqa: F401 (the chart's Pillow, before it is asked)
 
     items = pickle.load(sys.stdin.buffer)
-    answers = [_answer(item) for item in items]
-    sys.stdout.buffer.write(pickle.dumps(answers, protocol=pickle.HIGHEST_PROTOCOL))
-    sys.stdout.buffer.flush()
+    for item in items:  # each answer as soon as it is made
+        sys.stdout.buffer.write(pickle.dumps(_answer(item), protocol=pickle.HIGHEST_PROTOCOL))
+        sys.stdout.buffer.flush()
 
 
 # The child: without site's start-up (its .pth files, an editable install's finder), on this
@@ -87,13 +87,15 @@ def _child_path() -> list[str]:
 
 class Child:
     """A child process that imports its modules now and answers items later (:meth:`ask`,
-    then :meth:`answer`); :meth:`close` ends it if it is still running."""
+    then :meth:`answer`, each answer as soon as the child has it); :meth:`close` ends it if
+    it is still running."""
 
     def __init__(self, start: bool = True) -> None:
         self._process: subprocess.Popen[bytes] | None = None
         self._asked: list[Item] = []
-        self._thread: threading.Thread | None = None
-        self._answers: list[Any] | None = None
+        self._answers: list[Any] = []  # in the order asked, as they come
+        self._done = True  # no more answers will come
+        self._news = threading.Condition()
         if not start:
             return
         import subprocess
@@ -110,37 +112,54 @@ class Child:
 
     def ask(self, items: Sequence[Item]) -> None:
         """Send ``items`` (once); their answers are read on a thread of their own."""
-        if self._process is None or self._thread is not None:
+        if self._process is None or self._asked or not items:
             return
         import pickle
 
-        self._asked = list(items)
+        self._asked, self._done = list(items), False
         data = pickle.dumps(self._asked, protocol=pickle.HIGHEST_PROTOCOL)
-        self._thread = threading.Thread(target=self._exchange, args=(data,), daemon=True,
-                                        name="robokin-child")  # fmt: skip
-        self._thread.start()
+        threading.Thread(target=self._exchange, args=(data,), daemon=True,
+                         name="robokin-child").start()  # fmt: skip
 
     def _exchange(self, data: bytes) -> None:
         import pickle
 
         process = self._process
-        assert process is not None
-        with contextlib.suppress(Exception):
-            out, _ = process.communicate(data, timeout=WAIT)
-            answers = pickle.loads(out) if process.returncode == 0 else None
-            if isinstance(answers, list) and len(answers) == len(self._asked):
-                self._answers = answers
+        try:
+            assert process is not None and process.stdin is not None
+            assert process.stdout is not None
+            process.stdin.write(data)
+            process.stdin.close()
+            for _ in self._asked:
+                answer = pickle.load(process.stdout)
+                with self._news:
+                    self._answers.append(answer)
+                    self._news.notify_all()
+        except Exception:  # (it died, or was ended): no more answers
+            pass
+        finally:
+            with self._news:
+                self._done = True
+                self._news.notify_all()
 
-    def answer(self, kind: str, asked: Callable[[Any], bool]) -> Any:
+    def answer(self, kind: str, asked: Callable[[Any], bool], wait: bool = True) -> Any:
         """The child's answer to the first item of ``kind`` for which ``asked(payload)``
-        holds, or None (not asked, or no answer)."""
-        if self._thread is None:
+        holds, waiting for it unless not ``wait``; None when it has none (not asked, no
+        answer, or not yet)."""
+        index = next((k for k, (each, payload) in enumerate(self._asked)
+                      if each == kind and asked(payload)), None)  # fmt: skip
+        if index is None:
             return None
-        self._thread.join(WAIT)
-        for (each, payload), answer in zip(self._asked, self._answers or (), strict=False):
-            if each == kind and answer is not None and asked(payload):
-                return answer
-        return None
+        with self._news:
+            if wait:
+                self._news.wait_for(lambda: len(self._answers) > index or self._done, WAIT)
+            return self._answers[index] if len(self._answers) > index else None
+
+    def answered(self, kind: str) -> bool:
+        """Whether every item of ``kind`` asked has its answer (or none will come)."""
+        last = max((k for k, (each, _) in enumerate(self._asked) if each == kind), default=-1)
+        with self._news:
+            return self._done or len(self._answers) > last
 
     def close(self) -> None:
         """End the child, if it still runs."""
@@ -209,7 +228,13 @@ def ask(items: Sequence[Item]) -> None:
         _child.ask(items)
 
 
-def answer(kind: str, asked: Callable[[Any], bool]) -> Any:
+def answer(kind: str, asked: Callable[[Any], bool], wait: bool = True) -> Any:
     """The child's answer to an item of ``kind`` that ``asked`` recognises (its payload),
-    when it was asked and answered; else None."""
-    return None if _child is None else _child.answer(kind, asked)
+    when it was asked and answers (waited for, unless not ``wait``); else None."""
+    return None if _child is None else _child.answer(kind, asked, wait)
+
+
+def answered(kind: str) -> bool:
+    """Whether the child has answered every item of ``kind`` it was asked (True without a
+    child: nothing is to come)."""
+    return _child is None or _child.answered(kind)
