@@ -65,6 +65,7 @@ def serve() -> None:
     import robokin.calibration.report.chart
     import robokin.calibration.report.plot  # noqa: F401 (the chart's Pillow, before it is asked)
 
+    robokin.calibration.report.chart.warm()  # while the command has nothing to ask yet
     items = pickle.load(sys.stdin.buffer)
     for item in items:  # each answer as soon as it is made
         sys.stdout.buffer.write(pickle.dumps(_answer(item), protocol=pickle.HIGHEST_PROTOCOL))

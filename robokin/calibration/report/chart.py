@@ -243,3 +243,14 @@ class Chart:
         buffer.name = "chart.png"  # by its name Pillow loads its PNG writer alone; format=
         final.save(buffer, compress_level=1)  # would load five (BMP, GIF, JPEG, PPM, PNG)
         return buffer.getvalue()
+
+
+def warm() -> None:
+    """Load what a first chart loads (the font at the chart's sizes, the glyph checks of
+    the characters labels use, the PNG writer), so that a process waiting to draw one
+    (:mod:`robokin.calibration.child`) draws it sooner."""
+    chart = Chart(8, 8)
+    for size in (11, 12, 13):
+        chart.text((4, 4), "0123456789 .,:;()[]+-=|/%_ abcdefghijklmnopqrstuvwxyz", size)
+    chart.text((4, 4), "ABCDEFGHIJKLMNOPQRSTUVWXYZ ‖−–×µσ²→", 13)
+    chart.png()
