@@ -63,7 +63,7 @@ def serve() -> None:
 
     import robokin.calibration.pinocchio_tips
     import robokin.calibration.report.chart
-    import robokin.calibration.report.plot  # noqa: F401 (the chart's Pillow, before it is asked)
+    import robokin.calibration.report.plot
 
     robokin.calibration.report.chart.warm()  # while the command has nothing to ask yet
     items = pickle.load(sys.stdin.buffer)
