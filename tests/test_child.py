@@ -219,3 +219,28 @@ def test_answers_come_one_by_one_in_the_order_asked(tmp_path: Path) -> None:
         assert child.answered("tips")  # asked first, answered first
         tips = answer("tips", lambda asked: asked[0] == text, wait=False)
         np.testing.assert_array_equal(tips, here)
+
+
+def test_a_processor_is_free_below_half_a_processor_of_load(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import os
+
+    def load(value: float) -> None:
+        monkeypatch.setattr(os, "getloadavg", lambda: (value, 0.0, 0.0))
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    load(1.2)
+    assert child.core_free()  # this command's own runs and a little more
+    load(1.6)
+    assert not child.core_free()  # another process busy on the other processor
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)
+    load(0.0)
+    assert not child.core_free()  # no other processor
+
+    def unknown() -> tuple[float, float, float]:
+        raise OSError("no load average here")
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 8)
+    monkeypatch.setattr(os, "getloadavg", unknown)
+    assert not child.core_free()

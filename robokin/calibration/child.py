@@ -33,6 +33,9 @@ WAIT = 30.0  # [s] the longest the command waits for the child's answers
 # the child's start-up (docs/speed.md, "Why the calibration code does what it does"); with
 # less, it would wait for the child
 CHILD_FROM = 4 << 20
+# [processors] how far below the number of processors the load must be for a child: with a
+# process busy on one of two, the child only takes this command's share (docs/speed.md)
+IDLE = 0.5
 
 
 def _answer(item: Item) -> Any:
@@ -181,15 +184,16 @@ _child: Child | None = None  # the child process of the running command, while o
 
 
 def core_free() -> bool:
-    """Whether a processor is idle now, for a child to run on: fewer tasks running than
-    processors (Linux's ``/proc/loadavg``, whose count includes this process); False where
-    the system does not say."""
+    """Whether a processor is mostly idle, for a child to run on: the system's load over
+    the last minute (runnable tasks, on average) is at least half a processor below the
+    number of processors (this command's own run counts in it); False on one processor,
+    or where the system does not say."""
+    cpus = os.cpu_count() or 1
     try:
-        with open("/proc/loadavg", encoding="ascii") as file:
-            running = int(file.read().split()[3].split("/")[0])
-    except (OSError, ValueError, IndexError):
+        load = os.getloadavg()[0]
+    except (OSError, AttributeError):
         return False
-    return running < (os.cpu_count() or 1)
+    return cpus >= 2 and load <= cpus - IDLE
 
 
 def worth_a_child(paths: Sequence[str | None]) -> bool:
