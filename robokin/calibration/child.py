@@ -57,18 +57,21 @@ def _answer(item: Item) -> Any:
 
 def serve() -> None:
     """The child's work: import what it needs, then answer the list of items on standard
-    input on standard output, one pickled answer after another, in their order."""
+    input on standard output, one pickled answer after another, in their order.  Pinocchio
+    first; the plot's Pillow and its first-chart loads while nothing is asked yet (asked
+    already, it is behind: the tip poses come first)."""
     import pickle
+    import select
 
     import numpy  # noqa: F401 (first, as Pinocchio imports it)
-    import PIL.PngImagePlugin  # noqa: F401 (the writer the chart's PNG asks for)
     import pinocchio  # noqa: F401
 
     import robokin.calibration.pinocchio_tips
-    import robokin.calibration.report.chart
-    import robokin.calibration.report.plot
 
-    robokin.calibration.report.chart.warm()  # while the command has nothing to ask yet
+    if not select.select([sys.stdin], [], [], 0)[0]:  # nothing asked yet
+        import robokin.calibration.report.chart
+
+        robokin.calibration.report.chart.warm()
     items = pickle.load(sys.stdin.buffer)
     for item in items:  # each answer as soon as it is made
         sys.stdout.buffer.write(pickle.dumps(_answer(item), protocol=pickle.HIGHEST_PROTOCOL))
@@ -207,13 +210,36 @@ def worth_a_child(paths: Sequence[str | None]) -> bool:
     return size >= CHILD_FROM and core_free()
 
 
+_early: Child | None = None  # started by the command line before it read its options
+
+
+def start_early() -> None:
+    """Start the child now, where a processor is free (:func:`core_free`), before the
+    command knows whether it wants one: :func:`start_child` takes it, or ends it."""
+    global _early
+    if _early is None and core_free():
+        _early = Child()
+
+
+def end_early() -> None:
+    """End the child :func:`start_early` started, if no command took it."""
+    global _early
+    early, _early = _early, None
+    if early is not None:
+        early.close()
+
+
 @contextlib.contextmanager
 def start_child(child: bool = True) -> Iterator[None]:
-    """While the block runs, a child process (:class:`Child`, with ``child``) imports its
-    modules, and the items :func:`ask` sends are computed there.  A command enters this
-    first thing; the child ends with the block."""
-    global _child
-    process = Child(start=child)
+    """While the block runs, a child process (:class:`Child`, with ``child``; the one
+    :func:`start_early` started, if any) imports its modules, and the items :func:`ask`
+    sends are computed there.  A command enters this first thing; the child ends with the
+    block."""
+    global _child, _early
+    early, _early = _early, None
+    if early is not None and not child:
+        early.close()
+    process = early if early is not None and child else Child(start=child)
     previous, _child = _child, process
     try:
         yield

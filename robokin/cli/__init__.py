@@ -239,6 +239,10 @@ def _run(handler: DeferredHandler, argv: Sequence[str] | None) -> int:
         # keeps it a value, and the number and expression parsers ignore the space.
         parsed = [f" {a}" if NEGATIVE_EXPRESSION.match(a) else a for a in argv]
         command = _command(parsed)
+        if command == "calibrate":  # its child process (robokin.calibration.child), early
+            from robokin.calibration.child import start_early
+
+            start_early()
         parser = build_parser(command)
         _check_words(parser, parsed, command)
         try:
@@ -265,3 +269,6 @@ def _run(handler: DeferredHandler, argv: Sequence[str] | None) -> int:
         return 130
     except BrokenPipeError:
         return 0
+    finally:
+        if "robokin.calibration.child" in sys.modules:  # a child no command took
+            sys.modules["robokin.calibration.child"].end_early()
