@@ -107,18 +107,6 @@ def plot_png(result: CalibrationResult) -> bytes:
     return _draw(plot_of(result))
 
 
-def _png(plot: Plot) -> bytes | None:
-    """The plot, if the child process (:mod:`robokin.calibration.child`) has drawn it, or
-    drawn here when it is behind (it has not read the URDF back yet, which it does first);
-    None while it is drawing it."""
-    from robokin.calibration import child
-
-    drawn = child.answer("png", lambda asked: asked is plot, wait=False)
-    if drawn is None and not child.answered("tips"):
-        return _draw(plot)
-    return drawn
-
-
 def _draw(plot: Plot) -> bytes:
     from robokin.calibration.report.plot import draw
 
@@ -162,13 +150,11 @@ def write_outputs(
     if child.child_running():  # the URDF read back and the plot drawn there, beside the page
         child.ask([*urdf_items(models, result.table, expected), ("png", plot)])
     page = report_html(result)
-    png = _png(plot)
     check_files(models, result.table, expected)  # a table here; a URDF by the child's answer
     others: list[tuple[Path, str | bytes]] = [
-        (out / "calibration.png", png or child.answer("png", lambda asked: asked is plot)
-         or _draw(plot)),
+        (out / "calibration.png", child.answer("png", lambda asked: asked is plot) or _draw(plot)),
         (out / "calibration.html", page),
-    ]  # fmt: skip
+    ]
     files = models + others
     json_path = out / "calibration.json"
     # no output may replace an input of the run (whatever link or path leads to it)
