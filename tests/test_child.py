@@ -246,25 +246,33 @@ def test_a_processor_is_free_below_half_a_processor_of_load(
     assert not child.core_free()
 
 
-def test_an_early_child_is_taken_by_the_command_or_ended(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_an_early_child_is_taken_by_the_command_or_ended(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    big = tmp_path / "big.csv"
+    with open(big, "wb") as file:
+        file.truncate(child.CHILD_FROM)
+    words = ["calibrate", "ur5", str(big), "--out-dir", str(tmp_path)]
     monkeypatch.setattr(child, "core_free", lambda: True)
-    child.start_early()
+    child.start_early(["calibrate", "ur5", str(tmp_path / "missing.csv")])
+    assert child._early is None  # no large file named: none
+    child.start_early(words)
     early = child._early
     assert early is not None and early.running
     with start_child():  # taken: the same process
         assert child._child is early and child_running()
     assert not early.running and child._early is None
-    child.start_early()
+    child.start_early(words)
     early = child._early
     assert early is not None
     process = early._process
     with start_child(child=False):  # not wanted: ended at once
         assert not child_running()
     assert process is not None and process.returncode is not None
-    child.start_early()
+    child.start_early(words)
     process = child._early._process if child._early is not None else None
     child.end_early()  # no command took it (an error in the options, --help)
     assert process is not None and process.returncode is not None and child._early is None
     monkeypatch.setattr(child, "core_free", lambda: False)
-    child.start_early()
+    child.start_early(words)
     assert child._early is None  # a busy machine: none

@@ -213,11 +213,13 @@ def worth_a_child(paths: Sequence[str | None]) -> bool:
 _early: Child | None = None  # started by the command line before it read its options
 
 
-def start_early() -> None:
-    """Start the child now, where a processor is free (:func:`core_free`), before the
-    command knows whether it wants one: :func:`start_child` takes it, or ends it."""
+def start_early(words: Sequence[str]) -> None:
+    """Start the child now, before the command has read its options, where it will likely
+    want one: the command line's ``words`` name files of :data:`CHILD_FROM` bytes or more
+    (its measurements, most likely) and a processor is free (:func:`worth_a_child`).
+    :func:`start_child` takes it, or ends it."""
     global _early
-    if _early is None and core_free():
+    if _early is None and worth_a_child([w for w in words if os.path.isfile(w)]):
         _early = Child()
 
 

@@ -242,7 +242,7 @@ def _run(handler: DeferredHandler, argv: Sequence[str] | None) -> int:
         if command == "calibrate":  # its child process (robokin.calibration.child), early
             from robokin.calibration.child import start_early
 
-            start_early()
+            start_early(argv)
         parser = build_parser(command)
         _check_words(parser, parsed, command)
         try:
