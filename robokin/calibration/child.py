@@ -34,7 +34,8 @@ WAIT = 30.0  # [s] the longest the command waits for the child's answers
 # less, it would wait for the child
 CHILD_FROM = 4 << 20
 # [processors] how far below the number of processors the load must be for a child: with a
-# process busy on one of two, the child only takes this command's share (docs/speed.md)
+# process busy on one of two, the child only takes this command's share (docs/speed.md, "Why
+# the calibration code does what it does")
 IDLE = 0.5
 
 
