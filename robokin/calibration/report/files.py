@@ -10,7 +10,6 @@ does not match its files is detectable; the nominal table and URDF are never tou
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -19,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from robokin.calibration.report.numbers import column_counts, lengths, percentile
 from robokin.calibration.report.units import data_unit
 from robokin.errors import CalibrationError
 from robokin.io.files import atomic_write, atomic_write_all, json_text, refuse_overwriting_inputs
@@ -28,6 +28,7 @@ from robokin.model.tables import dump_table
 from robokin.urdf.write import to_urdf
 
 if TYPE_CHECKING:  # annotations only: result.py writes through this module
+    from robokin.calibration.report.plot import Plot
     from robokin.calibration.result import CalibrationResult
     from robokin.io.measurements import Measurements
 
@@ -56,87 +57,60 @@ def plot_data(result: CalibrationResult) -> PlotData:
     function evaluation, and the histogram of the 3-D errors before and after (its range
     covers the largest error unless a few outliers would squeeze the rest; then it is
     clipped and says how many it leaves out)."""
-    before = _lengths(result.residuals_before)
-    after = _lengths(result.residuals_after)
     unit, scale = data_unit(result)
     objective = np.sqrt(np.asarray(result.evaluations or result.history, dtype=float)) * scale
-    both = np.concatenate([before, after]) * scale
-    top, typical = float(both.max()), _percentile(both, 99.5)
+    before = lengths(result.residuals_before) * scale
+    after = lengths(result.residuals_after) * scale
+    top = max(float(before.max()), float(after.max()))
+    typical = percentile([before, after], 99.5)
     clipped = top > 3.0 * typical and typical > 0
     edge = 1.2 * typical if clipped else top
+    beyond = sum(int(np.count_nonzero(e > edge)) for e in (before, after)) if clipped else 0
     return PlotData(
         unit=unit,
         objective=objective,
-        before=before * scale,
-        after=after * scale,
+        before=before,
+        after=after,
         bins=np.linspace(0.0, max(edge, 1e-12), 50),
-        beyond=int(np.sum(both > edge)) if clipped else 0,
+        beyond=beyond,
     )
 
 
 def _lengths(vectors: Array) -> Array:
-    """The lengths of ``(N, 3)`` vectors, the same to the bit as ``np.linalg.norm(vectors,
-    axis=1)`` (which sums each row's squares in this order), without its overhead."""
-    s = vectors[:, 0] * vectors[:, 0]
-    s += vectors[:, 1] * vectors[:, 1]
-    s += vectors[:, 2] * vectors[:, 2]
-    return np.sqrt(s, out=s)
-
-
-def _percentile(values: Array, q: float) -> float:
-    """The ``q`` th percentile of ``values`` (linear between the closest ranks, as
-    ``np.percentile``, whose first call imports ``numpy.ma``)."""
-    rank = (len(values) - 1) * q / 100.0
-    below = math.floor(rank)
-    above = min(below + 1, len(values) - 1)
-    part = np.partition(values, [below, above])
-    return float(part[below] + (part[above] - part[below]) * (rank - below))
+    """The lengths of ``(N, 3)`` vectors (:func:`robokin.calibration.report.numbers.lengths`)."""
+    return lengths(vectors)
 
 
 def histogram_counts(values: Array, edges: Array) -> Array:
     """``np.histogram(values, bins=edges)[0]`` for the equal bins ``np.linspace`` makes
-    from ``edges[0]`` to ``edges[-1]``: given as a count and a range, numpy computes each
-    value's bin and corrects it against the same edges, where given the edges it sorts the
-    values (the same counts, in a fraction of the time)."""
-    return np.histogram(values, bins=len(edges) - 1, range=(edges[0], edges[-1]))[0]
+    from ``edges[0]`` to ``edges[-1]`` (:func:`robokin.calibration.report.numbers.column_counts`:
+    numpy's counts, in fewer passes)."""
+    return column_counts(values, float(edges[0]), float(edges[-1]), len(edges) - 1)[0]
+
+
+def plot_of(result: CalibrationResult) -> Plot:
+    """The numbers :func:`plot_png` draws (:func:`plot_data`, the histograms' counts and the
+    RMS errors)."""
+    from robokin.calibration.report.plot import Plot
+
+    data = plot_data(result)
+    counts = (histogram_counts(data.before, data.bins), histogram_counts(data.after, data.bins))
+    rms = (np.sqrt(np.mean(data.before**2)), np.sqrt(np.mean(data.after**2)))
+    return Plot(result.arm, result.loss, result.n_fit, data.unit, data.objective, data.bins,
+                counts, rms, data.beyond)  # fmt: skip
 
 
 def plot_png(result: CalibrationResult) -> bytes:
     """RMS 3-D error per function evaluation (log scale), and the 3-D errors before and
-    after, in the unit of the data's size (see :func:`plot_data`).
+    after, in the unit of the data's size (see :func:`plot_data`), drawn by
+    :func:`robokin.calibration.report.plot.draw`."""
+    return _draw(plot_of(result))
 
-    Drawn with :mod:`robokin.calibration.report.chart` (Pillow), not matplotlib, whose import
-    alone would be most of a small calibration's run time.
-    """
-    from robokin.calibration.report.chart import Chart, hex_colour
 
-    data = plot_data(result)
-    unit = data.unit
-    orange, grey = hex_colour("#d9531e"), hex_colour("#7f7f7f")
-    chart = Chart(1210, 462)
-    steps = np.arange(1, len(data.objective) + 1)
-    axes = chart.axes((80, 40, 590, 400), steps, data.objective, integer_x=True, log_y=True)
-    chart.line(axes, steps, data.objective, orange)
-    title = f"{result.arm}: objective per function evaluation ({result.loss} loss)"
-    chart.finish_axes(axes, title, "function evaluation", f"RMS 3-D error [{unit}], log scale")
+def _draw(plot: Plot) -> bytes:
+    from robokin.calibration.report.plot import draw
 
-    bins = data.bins
-    counts = [histogram_counts(e, bins) for e in (data.before, data.after)]
-    axes = chart.axes((690, 40, 1195, 400), bins, [0, max(c.max() for c in counts)])
-    axes.ylim = (0.0, axes.ylim[1])  # counts start at zero
-    rms = [np.sqrt(np.mean(e**2)) for e in (data.before, data.after)]
-    entries = [
-        (f"nominal: RMS {rms[0]:.4g} {unit}", grey, 0.55),
-        (f"calibrated: RMS {rms[1]:.4g} {unit}", orange, 0.65),
-    ]
-    for count, (_, colour, alpha) in zip(counts, entries, strict=True):
-        chart.steps(axes, bins, count, colour, alpha)
-    title = f"3-D errors before and after ({result.n_fit} samples)"
-    if data.beyond:
-        title += f"; {data.beyond} beyond {bins[-1]:.3g} {unit} not shown"
-    chart.finish_axes(axes, title, f"position error ‖p(q) − x‖ [{unit}]", "samples")
-    chart.legend(axes, entries)
-    return chart.png()
+    return draw(plot)
 
 
 def write_outputs(
@@ -159,7 +133,8 @@ def write_outputs(
     (:func:`robokin.io.provenance.output_lock`); a failure before the JSON leaves no output
     in place.
     """
-    from robokin.calibration.readback import check_files, fitted
+    from robokin.calibration import child
+    from robokin.calibration.readback import check_files, fitted, urdf_items
     from robokin.calibration.report.html import report_html
     from robokin.io.provenance import Provenance, output_lock
 
@@ -167,16 +142,21 @@ def write_outputs(
     data = result.to_dict()
     _json_of(data, data_path)  # a fit that is not finite is refused before anything else
     models = _model_files(result, out, data_path, command)
-    others: list[tuple[Path, str | bytes]] = [
-        (out / "calibration.png", plot_png(result)),
-        (out / "calibration.html", report_html(result)),
-    ]
-    files = models + others
-    json_path = out / "calibration.json"
     residuals = None
     if samples and not result.n_holdout and samples[0].n_samples == result.n_fit:
         residuals = result.residuals_after  # samples[0]'s: the fit's own predictions
-    check_files(files, result.table, fitted(result.table, result.frames, samples, residuals))
+    expected = fitted(result.table, result.frames, samples, residuals)
+    plot = plot_of(result)
+    if child.child_running():  # the URDF read back and the plot drawn there, beside the page
+        child.ask([*urdf_items(models, result.table, expected), ("png", plot)])
+    page = report_html(result)
+    check_files(models, result.table, expected)  # a table here; a URDF by the child's answer
+    others: list[tuple[Path, str | bytes]] = [
+        (out / "calibration.png", child.answer("png", lambda asked: asked is plot) or _draw(plot)),
+        (out / "calibration.html", page),
+    ]
+    files = models + others
+    json_path = out / "calibration.json"
     # no output may replace an input of the run (whatever link or path leads to it)
     sources = [result.nominal_table.source, data_path, *inputs]
     refuse_overwriting_inputs(sources, [json_path, *(p for p, _ in files)], CalibrationError)

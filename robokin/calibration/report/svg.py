@@ -9,22 +9,24 @@ kilobytes.
 
 from __future__ import annotations
 
-import html
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from robokin.calibration.report.chart import nice_ticks, tick_labels
+from robokin.calibration.report.ticks import nice_ticks, tick_labels
 from robokin.model.spatial import Array
 
 FONT = "font-family:sans-serif"
 
 
 def escape(text: str) -> str:
-    """``text`` safe inside an element and inside a quoted attribute."""
-    return html.escape(text, quote=True)
+    """``text`` safe inside an element and inside a quoted attribute: ``html.escape(text,
+    quote=True)``'s replacements, whose module's import (its table of entities) a
+    command would otherwise pay for these five."""
+    return (text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+            .replace('"', "&quot;").replace("'", "&#x27;"))  # fmt: skip
 
 
 @dataclass(frozen=True)
