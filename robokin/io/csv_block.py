@@ -393,13 +393,7 @@ def compiled_parse(data: Buffer, start: int, end: int, n: int, width: int, used:
             buf, first, stop, row, rows, width, column_out, high, low, out, hard[k]
         )
 
-    if len(slices) == 2:
-        other = threading.Thread(target=run, args=(0,), name="robokin-csv-parse")
-        other.start()
-        run(1)
-        other.join()
-    else:
-        run(0)
+    csv_scan.in_parts(run, len(slices), True)
     if min(found) < 0:
         return None
     flat = out.reshape(-1)
@@ -449,7 +443,7 @@ def take_columns(values: Array, index: int | None, groups: tuple[Group, Group], 
             values, first, stop, -1 if index is None else index, *made[0], *made[1], limit, keys
         )
 
-    _on_two_threads(run, half < n)
+    csv_scan.in_parts(run, 2, half < n)
     if min(found) < 0:
         raise RobokinError(f"take_columns refused its arguments ({min(found)})")
     if max(found) == 2:
@@ -459,18 +453,6 @@ def take_columns(values: Array, index: int | None, groups: tuple[Group, Group], 
         if not rising and len(np.unique(keys)) != n:
             return None
     return made[0][2], made[1][2], None if index is None else keys
-
-
-def _on_two_threads(run: Callable[[int], None], two: bool) -> None:
-    """``run(0)`` on another thread and ``run(1)`` on this one when ``two``, else both here."""
-    if two:
-        other = threading.Thread(target=run, args=(0,), name="robokin-csv")
-        other.start()
-        run(1)
-        other.join()
-    else:
-        run(0)
-        run(1)
 
 
 Group = tuple[list[int], Array]  # columns of a block, and the scale of each (take_columns)

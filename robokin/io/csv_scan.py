@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import mmap
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,14 +61,7 @@ def scan(data: Buffer | memoryview, kernels: object) -> Scan:
         if kernels.scan_words(words, first, stop, counts[k]) != 0:  # type: ignore[attr-defined]
             raise AssertionError("scan_words refused its arguments")
 
-    if size >= SPLIT_FROM:
-        other = threading.Thread(target=run, args=(0,), name="robokin-csv-scan")
-        other.start()
-        run(1)
-        other.join()
-    else:
-        run(0)
-        run(1)
+    in_parts(run, 2, size >= SPLIT_FROM)
     rest = chars[:head].tobytes() + chars[tail:].tobytes()  # at most 14 bytes
     either = [bool(counts[:, k].any()) for k in range(SCANNED)]
     return Scan(
@@ -85,3 +79,17 @@ def scan(data: Buffer | memoryview, kernels: object) -> Scan:
 def as_bytes(data: Buffer) -> bytes:
     """``data`` as bytes: itself, or a copy of the mapped file."""
     return data if isinstance(data, bytes) else data[:]
+
+
+def in_parts(run: Callable[[int], None], parts: int, two: bool) -> None:
+    """``run(0)`` … ``run(parts − 1)`` (one or two parts): with ``two`` and two parts,
+    ``run(0)`` on another thread beside ``run(1)`` on this one (the kernels release the
+    interpreter's lock), else one after the other here."""
+    if two and parts == 2:
+        other = threading.Thread(target=run, args=(0,), name="robokin-csv")
+        other.start()
+        run(1)
+        other.join()
+        return
+    for k in range(parts):
+        run(k)
