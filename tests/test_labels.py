@@ -266,6 +266,7 @@ def test_the_units_hint_never_suggests_the_unit_given(
         capsys, "calibrate", "anthropomorphic", str(csv), "--out-dir", str(out_dir)
     )
     assert status == 2 and "are they in millimetres? (--units mm)" in err, err
+    assert err.startswith(f"robokin: error: {csv}: "), err  # the file whose units they are
     # in millimetres and degrees, but only --units mm given: the registration stays far off
     csv = tmp_path / "deg.csv"
     status, _, err = _run(

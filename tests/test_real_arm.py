@@ -163,6 +163,7 @@ def test_millimetres_without_units_are_refused(
                    "--out-dir", str(out)])  # fmt: skip
     err = capsys.readouterr().err
     assert status == 2 and "--units" in err and err.count("\n") == 1, err
+    assert f"{csv}: " in err, err  # the measurements' file named
     assert not out.exists()
 
 

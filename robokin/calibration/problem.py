@@ -81,7 +81,10 @@ def prepare(table: Table | UrdfArm, m: Measurements, options: CalibrationOptions
         raise CalibrationError(
             f"{len(fit)} samples are too few to fit {len(model.kinds)} parameters", file=m.source
         )
-    factored = register_start(model, data, m.units)
+    try:
+        factored = register_start(model, data, m.units)
+    except CalibrationError as exc:  # the measurements' units or frame: their file says
+        raise exc.located(m.source) from None
     model, dropped, start = identify(model, data, grouped, options.reduce, factored)
     if any(isinstance(k, DHEntry) for k in grouped):  # the dh group was asked for
         warn_parallel_axes(model)
