@@ -121,7 +121,7 @@ def test_pinocchio_is_imported_ahead_on_a_thread_of_its_own() -> None:
 
     probe = (
         "import sys, threading\n"
-        "from robokin.calibration.readback import import_ahead\n"
+        "from robokin.calibration.pinocchio_tips import import_ahead\n"
         "assert 'pinocchio' not in sys.modules\n"
         "import_ahead()\n"
         "loaders = [t for t in threading.enumerate() if t.name == 'robokin-pinocchio-import']\n"

@@ -70,12 +70,12 @@ def test_the_plot_data_is_in_the_data_units_and_says_what_it_clips() -> None:
 
 def test_error_lengths_are_numpys_norms_to_the_bit() -> None:
     """The plot's error lengths are np.linalg.norm's, at every scale (the same histogram)."""
-    from robokin.calibration.report.files import _lengths
+    from robokin.calibration.report.numbers import lengths
 
     rng = np.random.default_rng(5)
     for scale in (1e-9, 1e-3, 1.0, 1e3):
         vectors = rng.normal(size=(5000, 3)) * scale
-        assert np.array_equal(_lengths(vectors), np.linalg.norm(vectors, axis=1))
+        assert np.array_equal(lengths(vectors), np.linalg.norm(vectors, axis=1))
 
 
 def test_the_histograms_counts_are_numpys_for_its_edges() -> None:

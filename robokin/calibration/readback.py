@@ -22,13 +22,7 @@ from typing import Any
 import numpy as np
 
 from robokin.calibration.child import Item, answer
-from robokin.calibration.pinocchio_tips import (  # noqa: F401 (import_ahead: offered here)
-    chain_tips,
-    fits,
-    import_ahead,
-    joint_ids,
-    resolve_followers,
-)
+from robokin.calibration.pinocchio_tips import chain_tips, fits, joint_ids, resolve_followers
 from robokin.errors import InternalError, TableError
 from robokin.io.measurements import Measurements
 from robokin.model.dh import Table

@@ -463,11 +463,13 @@ def _slices(data: Buffer, start: int, end: int, n: int,
     """``data[start:end]`` as one or two runs of whole lines: ``(start, end, first row,
     rows)`` each, the second from the first line end after the middle (or after ``split``'s
     position, whose count of line ends from ``start`` is known)."""
-    known = split is not None and start <= split[0] <= end
-    middle = data.find(b"\n", split[0] if split and known else start + (end - start) // 2, end)
+    if split is not None and not start <= split[0] <= end:
+        split = None  # a position outside the body: found here
+    from_ = start + (end - start) // 2 if split is None else split[0]
+    middle = data.find(b"\n", from_, end)
     if end - start < SPLIT_FROM or middle < 0 or middle + 1 >= end:
         return [(start, end, 0, n)]
-    rows = (split[1] if split and known else _count(data, start, middle, 10)) + 1
+    rows = (_count(data, start, middle, 10) if split is None else split[1]) + 1
     if rows >= n:
         return [(start, end, 0, n)]  # the kernel finds the line count wrong
     return [(start, middle + 1, 0, rows), (middle + 1, end, rows, n - rows)]

@@ -216,7 +216,7 @@ def read_measurements(
                                                         units, angles)  # fmt: skip
     if block is not None and measurements is not None:
         numbers = block.lines
-        del data  # the file's bytes, no longer needed (a 10⁶-row file: 120 MiB)
+        del data  # the file's bytes (or its mapping, released above), no longer needed
     else:  # the validating reader names the problem
         lines = csv_scan.as_bytes(data).decode().split("\n")
         values = _checked_values(lines, header_line, layout, file)

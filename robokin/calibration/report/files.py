@@ -76,11 +76,6 @@ def plot_data(result: CalibrationResult) -> PlotData:
     )
 
 
-def _lengths(vectors: Array) -> Array:
-    """The lengths of ``(N, 3)`` vectors (:func:`robokin.calibration.report.numbers.lengths`)."""
-    return lengths(vectors)
-
-
 def histogram_counts(values: Array, edges: Array) -> Array:
     """``np.histogram(values, bins=edges)[0]`` for the equal bins ``np.linspace`` makes
     from ``edges[0]`` to ``edges[-1]`` (:func:`robokin.calibration.report.numbers.column_counts`:
