@@ -26,7 +26,7 @@ from robokin.calibration.residuals import Residuals
 from robokin.calibration.simulation import simulate
 from robokin.io import csv_block
 from robokin.io.measurements import read_measurements, write_measurements
-from robokin.kinematics import aot, backend
+from robokin.kinematics import aot, backend, serial
 from robokin.kinematics.aot import calls
 
 BUILT = aot.built()
@@ -82,6 +82,10 @@ def _workload(tmp_path: Path) -> None:
         res = Residuals(model, data, 2.0, 1.0)
         res.normal(v)
         res.raw(v)
+        plain = serial.pack(model.chain, model.values(None)[0])  # a large set's "before"
+        kernels = serial.compiled_steps(len(data.q), data.q.shape[1])
+        trig = serial.turn_trig(kernels, plain, data.q)
+        serial.frame_moments(kernels, plain, data.q, trig, data.points)
     m = simulate(ur5, 3000, 1e-4, seed=5, markers=np.array([[0.03, -0.02, 0.08]]))
     write_measurements(m, tmp_path / "m.csv")  # (one thread: the test's copies see one call)
     assert np.array_equal(read_measurements(tmp_path / "m.csv", ur5).q, m.q)

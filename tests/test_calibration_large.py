@@ -125,9 +125,74 @@ def test_a_large_before_goes_on_where_its_one_step_fails(monkeypatch: pytest.Mon
 
     table, m = _ur5_table(3000, setup=True)
     monkeypatch.setattr(setup_fit, "gauss_newton", too_long)
+    monkeypatch.setattr(setup_fit, "_registered", lambda setup, res: None)  # (see below)
     whole, large = _both(monkeypatch, table, m, params=["dh", "world", "marker"])
     assert len(taken) == 1  # the large fit's "before" took it; the whole set's never does
     assert large.mse_before == pytest.approx(whole.mse_before, rel=1e-9)
+
+
+@pytest.mark.parametrize("arm, params, markers", [
+    ("ur5", ["dh", "world", "marker"], 1),
+    ("urdf", ["placement", "world", "marker"], 2),
+    ("ur5", ["dh", "marker"], 1),  # world held: the markers' step alone
+    ("ur5", ["dh", "world"], 1),  # the markers held: one registration
+])  # fmt: skip
+def test_a_large_before_is_the_registration_on_every_samples_moments(
+    monkeypatch: pytest.MonkeyPatch, arm: str, params: list[str], markers: int
+) -> None:
+    """Where the fit takes world whole and the markers whole (or one of them alone), a large
+    set's "before" is the registration of the nominal tool0 frames onto the points on the
+    moments of every sample (robokin.calibration.setup_fit._registered): the set-up's own
+    least squares, as the whole set's fit to convergence finds it, with no pass of the
+    set-up's Jacobian."""
+    from robokin.calibration import setup_fit
+
+    monkeypatch.setenv("ROBOKIN_BACKEND", "numba")
+    found: list[object] = []
+    registered = setup_fit._registered
+
+    def spy(setup: Any, res: Any) -> Any:
+        found.append(registered(setup, res))
+        return found[-1]
+
+    monkeypatch.setattr(setup_fit, "_registered", spy)
+    table: Any = load_urdf_arm(UR5_URDF) if arm == "urdf" else robokin.load_table("ur5")
+    truth = (perturb_placement(table, 1e-3, 1e-3, seed=5) if arm == "urdf"
+             else perturb(table, 5e-4, 5e-4, seed=3))  # fmt: skip
+    frames: dict[str, Any] = {}  # what the fit leaves out stays the nominal set-up
+    if "world" in params:
+        frames["world"] = WORLD
+    if "marker" in params:
+        frames["markers"] = np.array([[0.03, -0.02, 0.08], [-0.05, 0.04, 0.02]])[:markers]
+    m = simulate(truth, 3000, 5e-5, seed=4, **frames)
+    whole, large = _both(monkeypatch, table, m, params=params)
+    assert found and all(f is not None for f in found)
+    assert large.mse_before == pytest.approx(whole.mse_before, rel=1e-11)
+    assert large.mse_before > 1.5 * large.mse_after  # a nominal arm that errs
+
+
+def test_a_large_before_of_part_of_world_takes_its_gauss_newton_step(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """world's translation alone is not a registration: the "before" is the one step on
+    every sample from the subset's optimum, as where the step kernels do not run (its rotation
+    held as the start registered it: on the subset here, on every sample in the whole set's
+    fit, so the two "before" figures differ a little)."""
+    from robokin.calibration import setup_fit
+
+    monkeypatch.setenv("ROBOKIN_BACKEND", "numba")
+    found: list[object] = []
+    registered = setup_fit._registered
+    monkeypatch.setattr(setup_fit, "_registered",
+                        lambda setup, res: found.append(registered(setup, res)))  # fmt: skip
+    table = robokin.load_table("ur5")
+    m = simulate(perturb(table, 5e-4, 5e-4, seed=3), 3000, 5e-5, seed=4,
+                 world=transform(np.eye(3), [1.0, 0.2, 0.3]), markers=MARKER)  # fmt: skip
+    whole, large = _both(monkeypatch, table, m,
+                         params=["dh", "world.x", "world.y", "world.z", "marker"])  # fmt: skip
+    assert found == [None]
+    assert large.mse_before == pytest.approx(whole.mse_before, rel=1e-2)
+    assert large.mse_before > 1.5 * large.mse_after
 
 
 @pytest.mark.parametrize("loss, backend", [("huber", "numba"), ("soft_l1", "numba"),

@@ -172,7 +172,7 @@ def test_the_background_loads_warm_up_gives_the_step_kernels_the_real_calls_sign
     serial._warm()
     import robokin.kinematics._numba_steps as kernels
 
-    names = ("rows", "positions", "turn_trig")
+    names = ("rows", "positions", "turn_trig", "moments")
     warmed = {name: set(getattr(kernels, name).signatures) for name in names}
     monkeypatch.setenv(batch.BACKEND_ENV, "numba")
     for case in ("ur5 two markers", "ur5_robot.urdf placement,world,marker"):
@@ -180,6 +180,9 @@ def test_the_background_loads_warm_up_gives_the_step_kernels_the_real_calls_sign
         res = Residuals(model, data, 2.0, 1.0)
         res.normal(v)
         res.raw(v)
+        plain = serial.pack(model.chain, model.values(None)[0])
+        trig = serial.turn_trig(kernels, plain, data.q)
+        serial.frame_moments(kernels, plain, data.q, trig, data.points)
     for name in names:
         assert warmed[name] and set(getattr(kernels, name).signatures) == warmed[name], name
 
@@ -207,3 +210,40 @@ def test_configurations_walked_together_give_each_ones_own_bits(case: str, tmp_p
         assert np.array_equal(rows, np.vstack(alone_rows[:n])), n
         errors = serial.point_errors(kernels, plain, data.q[:n], trig[:n], data.points[:n])
         assert np.array_equal(errors, np.concatenate(alone_errors[:n])), n
+
+
+@pytest.mark.parametrize("case", [
+    "ur5 two markers",
+    "lift (mimic, prismatic) placement,world,marker",
+    "anthropomorphic l1,l2,l3,base,world,marker",
+])  # fmt: skip
+def test_the_frames_moments_are_those_of_the_numpy_chains_tool_frames(
+    case: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """frame_moments: the mean and the Gram about it of [tool0's x, y, z axes and origin,
+    the points] over every sample, from the compiled walk without a frame held, as numpy
+    makes them from the numpy step chain's tool frames; on one thread and on two the same
+    bits (slices summed in order), and points far from the origin cost no accuracy."""
+    model, data, _ = _setup(case, tmp_path)
+    data = residuals.FitData(data.q, data.points + np.array([300.0, -200.0, 50.0]), None)
+    monkeypatch.setenv(batch.BACKEND_ENV, "numba")
+    model.set_frame("world", WORLD)  # the frames in the instrument's, as the walk ends them
+    values = model.values(None)[0]
+    plain = serial.pack(model.chain, values)
+    kernels = serial.compiled_steps(len(data.q), data.q.shape[1])
+    assert kernels is not None
+    trig = serial.turn_trig(kernels, plain, data.q)
+    found = []
+    for threads in ("1", "2"):
+        monkeypatch.setenv(batch.THREADS_ENV, threads)
+        found.append(serial.frame_moments(kernels, plain, data.q, trig, data.points))
+    assert all(np.array_equal(a, b) for a, b in zip(*found, strict=True))
+    tool = serial.evaluate(model.chain, values, data.q, tool=True).tool
+    assert tool is not None
+    axes = [tool[:, :3, c] for c in range(4)]
+    F = np.column_stack([*axes, data.points.reshape(len(data.q), -1)])
+    mean = F.mean(axis=0)
+    G = (F - mean).T @ (F - mean)
+    np.testing.assert_allclose(found[0][0], mean, rtol=0, atol=1e-12 * np.abs(mean).max())
+    np.testing.assert_allclose(found[0][1], G, rtol=0, atol=1e-12 * np.abs(G).max())
+    assert np.abs(G[:12, 12:]).max() > 1e-3 * np.abs(G).max()  # the frames and points move

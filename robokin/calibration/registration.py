@@ -66,22 +66,11 @@ def register(
     ``(K, 3)``.  ``rotations`` ``(N, 3, 3)``: measured orientations of marker 1, if any.
 
     The registration and marker steps alternate on the samples' moments
-    (:class:`_Moments`, one pass over the samples), so that each round costs the same at any N.
+    (:class:`Moments`, one pass over the samples), so that each round costs the same at any N.
     """
     R_tool, p_tool = tool[:, :3, :3], tool[:, :3, 3]
-    world = np.eye(4)
-    markers = np.array(markers, dtype=float)
-    moments = _Moments.of(R_tool, p_tool, measured)
-    for _ in range(_ROUNDS if fit_markers else 1):
-        if fit_world:
-            world = moments.registration(markers)
-        if not fit_markers:
-            break
-        new = moments.markers(world)
-        change = float(np.abs(new - markers).max())
-        markers = new
-        if change <= _TOLERANCE or not fit_world:
-            break
+    moments = Moments.of(R_tool, p_tool, measured)
+    world, markers, _ = alternate(moments, np.eye(4), markers, fit_world, fit_markers)
     predicted = p_tool[:, None, :] + np.einsum("nij,kj->nki", R_tool, markers)
     predicted = predicted @ world[:3, :3].T + world[:3, 3]
     rms = float(np.sqrt(np.mean(np.sum((predicted - measured) ** 2, axis=2))))
@@ -92,8 +81,30 @@ def register(
     return Registration(world, markers, marker_rotation, rms)
 
 
+def alternate(
+    moments: Moments, world: Array, markers: Array, fit_world: bool, fit_markers: bool
+) -> tuple[Array, Array, bool]:
+    """``world`` (4×4) and the marker offsets ``(K, 3)`` from these, registration and marker
+    steps in turn on the samples' ``moments`` until the markers move by at most
+    :data:`_TOLERANCE`; and whether they did within :data:`_ROUNDS` rounds (then they
+    minimise the 3-D errors' sum of squares: each step is the exact least squares of its
+    part given the other, one step where only one part is fitted)."""
+    markers = np.array(markers, dtype=float)
+    for _ in range(_ROUNDS if fit_markers else 1):
+        if fit_world:
+            world = moments.registration(markers)
+        if not fit_markers:
+            return world, markers, True
+        new = moments.markers(world)
+        change = float(np.abs(new - markers).max())
+        markers = new
+        if change <= _TOLERANCE or not fit_world:
+            return world, markers, True
+    return world, markers, False
+
+
 @dataclass(frozen=True)
-class _Moments:
+class Moments:
     """What the registration and marker steps need of the samples, about their means: with
     the predicted points ``s_nk = p_n + R_n m_k`` (tool0 poses ``R_n``, ``p_n``; markers
     ``m_k``) and the measured ``x_nk``, and ``~`` for a deviation from the mean over the
@@ -118,7 +129,7 @@ class _Moments:
     C: Array  # (3,)
 
     @classmethod
-    def of(cls, R_tool: Array, p_tool: Array, measured: Array) -> _Moments:
+    def of(cls, R_tool: Array, p_tool: Array, measured: Array) -> Moments:
         N, K = measured.shape[:2]
         # one (N, 12 + 3K) array of R_n, p_n and x_n about its column means: its Gram holds
         # every sum (a deviation from the markers' own mean instead of ct leaves them alike)
@@ -127,7 +138,20 @@ class _Moments:
         F[:, 9:12], F[:, 12:] = p_tool, measured.reshape(N, 3 * K)
         mean = F.mean(axis=0)
         F -= mean
-        G = F.T @ F
+        return cls.of_gram(N, mean, F.T @ F)
+
+    @classmethod
+    def of_frames(cls, N: int, mean: Array, G: Array) -> Moments:
+        """:meth:`of_gram` from the moments of ``[x, y, z, o, points]`` (tool0's axes, which
+        are R's columns, then its origin: :func:`robokin.kinematics.serial.frame_moments`)."""
+        order = np.r_[np.arange(9).reshape(3, 3).T.ravel(), 9 : len(mean)]  # R's rows first
+        return cls.of_gram(N, mean[order], G[np.ix_(order, order)])
+
+    @classmethod
+    def of_gram(cls, N: int, mean: Array, G: Array) -> Moments:
+        """From the mean ``(12 + 3K,)`` of ``[R_n (by rows), p_n, x_n]`` over the N samples and
+        their Gram about it."""
+        K = (len(mean) - 12) // 3
         x_means = mean[12:].reshape(K, 3)
         ct = x_means.mean(axis=0)
         A = G[9:12, 12:].reshape(3, K, 3).transpose(1, 0, 2)

@@ -12,13 +12,21 @@ import numpy as np
 
 from robokin.calibration.chain_model import ParameterModel
 from robokin.calibration.least_squares import gauss_newton
-from robokin.calibration.parameters import FrameAxis
+from robokin.calibration.parameters import AXES, FrameAxis
 from robokin.calibration.problem import Problem
+from robokin.calibration.registration import Moments, alternate
 from robokin.calibration.residuals import FitData, Residuals, fit_data, mse
 from robokin.calibration.solve import Fit, minimise, near_on_subset, on_every_sample
 from robokin.calibration.subset import is_large
 from robokin.io.measurements import Measurements
-from robokin.model.spatial import Array
+from robokin.kinematics.serial import (
+    POSITIONS_WEIGHT,
+    compiled_steps,
+    frame_moments,
+    pack,
+    turn_trig,
+)
+from robokin.model.spatial import Array, transform
 
 
 @dataclass(frozen=True)
@@ -60,11 +68,53 @@ def fit_setup_only(
     v = setup.start()
     res = Residuals(setup, data, 1.0 / sigma_pos, 1.0 / sigma_rot)
     if kinds and is_large(len(data.q)):
-        return _one_step_on_every_sample(setup, res, near_on_subset(res, v))
+        return _registered(setup, res) or _one_step_on_every_sample(
+            setup, res, near_on_subset(res, v)
+        )
     if kinds:
         v = minimise(res, v).x
     positions, rotations = res.raw(v)
     return SetupFit(setup, v, positions, rotations)
+
+
+def _registered(setup: ParameterModel, res: Residuals) -> SetupFit | None:
+    """A large set's set-up as the registration of the nominal tool0 frames onto the points
+    (:func:`robokin.calibration.registration.alternate`) on the moments of every sample, one
+    compiled pass that holds no frame (:func:`robokin.kinematics.serial.frame_moments`): the
+    least squares of the positions where the fit takes ``world`` whole and each marker's
+    offset whole or not at all, without orientations.  None elsewhere, where the step kernels
+    do not run, or where the steps do not settle."""
+    data, frames = res.data, [k.frame for k in setup.kinds if isinstance(k, FrameAxis)]
+    fit_world, markers = "world" in frames, setup.marker_frames
+    fit_markers = markers[0] in frames
+    whole = [frames.count(f) for f in markers] == [3 * fit_markers] * len(markers)
+    if data.rotations is not None or setup.orientation or not whole:
+        return None
+    if fit_world and frames.count("world") != len(AXES):
+        return None
+    kernels = compiled_steps(len(data.q), data.q.shape[1], POSITIONS_WEIGHT)
+    if kernels is None:
+        return None
+    plain = ParameterModel(setup.table, [], setup.n_markers, False)  # tool0 in base_link
+    packed = pack(plain.chain, plain.values(None)[0])
+    key = f"turns {packed.turns}"  # the joints' cos and sin, as the fit keeps them
+    if key not in data.memo:
+        data.memo[key] = turn_trig(kernels, packed, data.q)
+    mean, G = frame_moments(kernels, packed, data.q, data.memo[key], data.points)
+    start = [setup.frame_at(None, f)[:3, 3] for f in markers]
+    world, offsets, settled = alternate(
+        Moments.of_frames(len(data.q), mean, G), setup.frame_at(None, "world"), np.array(start),
+        fit_world, fit_markers,
+    )  # fmt: skip
+    if not settled:
+        return None
+    held = setup.setup.copy()
+    setup.set_frame("world", world)
+    for frame, offset in zip(markers, offsets, strict=True):
+        setup.set_frame(frame, transform(np.eye(3), offset))
+    v, setup.setup = setup.start(), held
+    positions, _ = res.raw(v)
+    return SetupFit(setup, v, positions, None)
 
 
 def _one_step_on_every_sample(setup: ParameterModel, res: Residuals, near: Array) -> SetupFit:

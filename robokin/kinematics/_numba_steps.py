@@ -223,3 +223,46 @@ def turn_trig(Q, joints, scales, out):
         for t in range(joints.shape[0]):
             value = Q[k, joints[t]] if scales[t] == 1.0 else scales[t] * Q[k, joints[t]]
             out[k, t, 0], out[k, t, 1] = math.cos(value), math.sin(value)
+
+
+_GROUP = 8  # lanes of the moments' partial sums (vector registers' worth, no reduction)
+
+
+@njit(cache=True, nogil=True)
+def moments(Q, trig, ints, floats, points, shift, S1, S2):
+    """Adds to ``S1`` ``(M,)`` and to the upper triangle of ``S2`` ``(M, M)`` the sums over
+    the configurations ``Q`` of ``d = z − shift`` and of ``d dᵀ``, with ``z`` ``(M = 12 + 3K)``
+    a configuration's tool0 frame as :func:`_walk` holds it (its x, y and z axes, then its
+    origin) followed by its ``points`` ``(m, K, 3)``.  Each sum is kept in :data:`_GROUP`
+    partial sums, whose additions the compiler makes vector instructions, added up in order at
+    the end."""
+    M = S1.shape[0]
+    F, Z = np.empty((12, LANES)), np.empty((M, LANES))
+    W = np.empty((0, 3, LANES))
+    Ct, St = np.empty((trig.shape[1], LANES)), np.empty((trig.shape[1], LANES))
+    s1, s2 = np.zeros((M, _GROUP)), np.zeros((M, M, _GROUP))
+    for k0 in range(0, Q.shape[0], LANES):
+        n = min(LANES, Q.shape[0] - k0)
+        _walk(Q, trig, k0, n, ints, floats, F, W, W, Ct, St, False)
+        for a in range(12):
+            for k in range(n):
+                Z[a, k] = F[a, k] - shift[a]
+        for j in range(M - 12):
+            for k in range(n):
+                Z[12 + j, k] = points[k0 + k, j // 3, j % 3] - shift[12 + j]
+        for k in range(n, -(-n // _GROUP) * _GROUP):  # a last group's missing lanes add 0
+            Z[:, k] = 0.0
+        for a in range(M):
+            for g in range(0, n, _GROUP):
+                for lane in range(_GROUP):
+                    s1[a, lane] += Z[a, g + lane]
+            for b in range(a, M):
+                for g in range(0, n, _GROUP):
+                    for lane in range(_GROUP):
+                        s2[a, b, lane] += Z[a, g + lane] * Z[b, g + lane]
+    for a in range(M):
+        for lane in range(_GROUP):
+            S1[a] += s1[a, lane]
+        for b in range(a, M):
+            for lane in range(_GROUP):
+                S2[a, b] += s2[a, b, lane]

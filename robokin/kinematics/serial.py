@@ -387,6 +387,32 @@ def point_errors(kernels: Kernels, packed: Packed, Q: Array, trig: Array, points
     return errors
 
 
+def frame_moments(
+    kernels: Kernels, packed: Packed, Q: Array, trig: Array, points: Array
+) -> tuple[Array, Array]:
+    """The mean ``(M,)`` and the Gram about it ``(M, M)`` of ``z = [x, y, z, o, points]``
+    over the configurations ``Q``: tool0's axes and origin ``(12,)`` at each (``packed``'s
+    frame before its markers), then its ``points`` ``(N, K, 3)`` [m] (``M = 12 + 3K``); what a
+    registration of the frames onto the points needs (:mod:`robokin.calibration.registration`),
+    in one pass that holds no frame.  ``trig``: :func:`turn_trig`."""
+    Q, points = _c(Q), _c(points)
+    N, M = len(Q), 12 + 3 * points.shape[1]
+    shift = np.zeros(M)  # about a rough mean: the sums of squares then cancel little
+    shift[12:] = points[:: max(1, N // 1024)].reshape(-1, M - 12).mean(axis=0)
+    parts: dict[int, tuple[Array, Array]] = {}
+
+    def run(a: int, b: int) -> None:
+        S1, S2 = np.zeros(M), np.zeros((M, M))
+        kernels.moments(Q[a:b], trig[a:b], packed.ints, packed.floats, points[a:b], shift, S1, S2)
+        parts[a] = S1, S2
+
+    in_slices(N, run, "steps")
+    S1 = np.sum([parts[a][0] for a in sorted(parts)], axis=0)  # in order: deterministic
+    S2 = np.sum([parts[a][1] for a in sorted(parts)], axis=0)
+    S2 = np.triu(S2) + np.triu(S2, 1).T
+    return shift + S1 / N, S2 - np.outer(S1, S1) / N
+
+
 def _c(a: Array) -> Array:
     return np.ascontiguousarray(a, dtype=float)
 
@@ -403,6 +429,7 @@ def _warm() -> None:
     point_gram(kernels, packed, Q, trig, points, 1.0, np.empty((2, 3)))
     point_rows(kernels, packed, Q, trig, points, 1.0)
     point_errors(kernels, packed, Q, trig, points)
+    frame_moments(kernels, packed, Q, trig, points)
 
 
 on_load(_warm)

@@ -53,7 +53,7 @@ KERNELS: dict[str, tuple[str, ...]] = {
         "residual_gram",
     ),
     "robokin.kinematics._numba_chain": ("chain", "lm", "nearest"),
-    "robokin.kinematics._numba_steps": ("rows", "positions", "turn_trig"),
+    "robokin.kinematics._numba_steps": ("rows", "positions", "turn_trig", "moments"),
     "robokin.inverse._numba_ur": ("solutions", "nearest"),
     "robokin.io._numba_csv": ("parse_lines", "scan_words", "take_columns"),
 }
