@@ -22,6 +22,7 @@ import pytest
 from test_serial import _setup
 
 import robokin
+from robokin.calibration.report import numbers
 from robokin.calibration.residuals import Residuals
 from robokin.calibration.simulation import simulate
 from robokin.io import csv_block
@@ -89,6 +90,9 @@ def _workload(tmp_path: Path) -> None:
     m = simulate(ur5, 3000, 1e-4, seed=5, markers=np.array([[0.03, -0.02, 0.08]]))
     write_measurements(m, tmp_path / "m.csv")  # (one thread: the test's copies see one call)
     assert np.array_equal(read_measurements(tmp_path / "m.csv", ur5).q, m.q)
+    vectors = rng.normal(size=(2 * numbers.COMPILED_FROM, 3))  # a large file's report
+    assert np.array_equal(numbers.lengths(vectors), np.linalg.norm(vectors, axis=1))
+    numbers.column_counts(vectors, -1.0, 1.0, 40)
 
 
 def test_every_export_gives_numbas_own_results_to_the_bit(

@@ -1,14 +1,32 @@
 """The figures' numbers (robokin.calibration.report.numbers) are numpy's, to the bit and to the
 count: histogram counts of values on and beside every edge, the percentile from its few
-largest values, the error lengths computed once."""
+largest values, the error lengths computed once; by the compiled kernels built ahead of
+time (robokin/calibration/report/_numba_numbers.py) as by numpy's passes."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from robokin.calibration.report import numbers
 from robokin.calibration.report.figures import _runs, sample_errors
-from robokin.calibration.report.numbers import column_counts, lengths, percentile
+from robokin.calibration.report.numbers import (
+    column_counts,
+    largest,
+    lengths,
+    percentile,
+    square_sums,
+)
+
+
+@pytest.fixture(params=["compiled", "numpy"])
+def path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """The compiled kernels (the build ahead of time, which ./scripts/test makes first) from
+    any size, or numpy's passes at every size."""
+    compiled = request.param == "compiled"
+    monkeypatch.setattr(numbers, "COMPILED_FROM", 1 if compiled else 10**12)
+    assert (numbers._kernels(10) is not None) == compiled
+    return str(request.param)
 
 
 def _numpys(values: np.ndarray, lo: float, hi: float, n: int) -> np.ndarray:
@@ -18,7 +36,9 @@ def _numpys(values: np.ndarray, lo: float, hi: float, n: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize("seed", range(6))
-def test_counts_are_numpys_with_values_on_beside_and_beyond_every_edge(seed: int) -> None:
+def test_counts_are_numpys_with_values_on_beside_and_beyond_every_edge(
+    seed: int, path: str
+) -> None:
     rng = np.random.default_rng(seed)
     n = int(rng.integers(1, 60))
     lo = float(rng.normal()) * 10.0 ** rng.uniform(-9, 3)
@@ -38,7 +58,7 @@ def test_counts_are_numpys_with_values_on_beside_and_beyond_every_edge(seed: int
     np.testing.assert_array_equal(column_counts(values[:, 1], lo, hi, n)[0], one)
 
 
-def test_counts_leave_to_numpy_what_they_cannot_count_as_it_does() -> None:
+def test_counts_leave_to_numpy_what_they_cannot_count_as_it_does(path: str) -> None:
     rng = np.random.default_rng(3)
     values = rng.normal(size=(5000, 3))
     cases = [
@@ -82,11 +102,15 @@ def test_the_percentile_of_values_with_nan_is_numpys_partition() -> None:
     assert np.isnan(_by_partition(both, 99.99)) and np.isnan(percentile(parts, 99.99))
 
 
-def test_lengths_are_numpys_norms_computed_once_per_array() -> None:
+def test_lengths_are_numpys_norms_computed_once_per_array(path: str) -> None:
     rng = np.random.default_rng(2)
     vectors = rng.normal(size=(10_001, 3)) * 1e-3
     first = lengths(vectors)
     assert np.array_equal(first, np.linalg.norm(vectors, axis=1))
+    norms = np.linalg.norm(vectors, axis=1)
+    assert largest(vectors) == (float(np.abs(vectors).max()), float(norms.max()))
+    sums = np.einsum("ij,ij->j", vectors, vectors)
+    np.testing.assert_allclose(square_sums(vectors), sums, rtol=1e-13, atol=0)
     assert lengths(vectors) is first and not first.flags.writeable
     other = vectors.copy()
     assert lengths(other) is not first and np.array_equal(lengths(other), first)
@@ -105,3 +129,20 @@ def test_runs_are_the_largest_of_each_run(n: int) -> None:
     padded = np.full(-(-n // size) * size, -np.inf)
     padded[:n] = values
     np.testing.assert_array_equal(_runs(values, size), padded.reshape(-1, size).max(axis=1))
+
+
+def test_the_summary_of_many_vectors_on_threads_and_with_nan(path: str) -> None:
+    """Past batch.PARALLEL_MIN rows the compiled pass runs in slices (on threads): the lengths
+    stay numpy's to the bit, the sums of squares numpy's to rounding, the largest exact; a
+    NaN makes the largest NaN, as numpy's max."""
+    rng = np.random.default_rng(9)
+    vectors = rng.normal(size=(300_007, 3)) * np.array([1e-3, 2e-3, 5e-4])
+    vectors[123_456] = [0.1, -0.3, 0.2]  # the largest, in a middle slice
+    assert np.array_equal(lengths(vectors), np.linalg.norm(vectors, axis=1))
+    assert largest(vectors) == (0.3, float(np.linalg.norm(vectors, axis=1)[123_456]))
+    sums = np.einsum("ij,ij->j", vectors, vectors)
+    np.testing.assert_allclose(square_sums(vectors), sums, rtol=1e-12, atol=0)
+    broken = vectors.copy()
+    broken[200_000, 1] = np.nan
+    assert all(np.isnan(largest(broken)))
+    assert np.isnan(lengths(broken)[200_000]) and np.isnan(square_sums(broken)[1])

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from robokin.calibration.report.numbers import column_counts, lengths
+from robokin.calibration.report.numbers import column_counts, largest, lengths, square_sums
 from robokin.calibration.report.svg import Figure, diverging, escape, limits
 from robokin.calibration.report.units import data_unit, display_unit
 from robokin.model.spatial import Array
@@ -77,7 +77,7 @@ def _edge(before: Array, after: Array) -> float:
     """The histograms' half-range [m]: the largest |component|, unless a few outliers would
     squeeze the rest (then 1.2 × the 99.5th percentile, of an evenly strided subsample when
     there are more than :data:`TYPICAL_FROM` components: it only sets the figure's range)."""
-    top = max(float(before.max()), -float(before.min()), float(after.max()), -float(after.min()))
+    top = max(largest(before)[0], largest(after)[0])
     step = max(1, (before.size + after.size) // TYPICAL_FROM)
     size = np.abs(np.concatenate([before[::step].ravel(), after[::step].ravel()]))
     rank = int(0.995 * (len(size) - 1))
@@ -101,7 +101,7 @@ def axis_residuals_svg(result: CalibrationResult) -> str:
         counts = [per_axis[0][k], per_axis[1][k]]
         beyond += len(before) + len(after) - int(sum(c.sum() for c in counts))
         left = 60 + 290 * k
-        rms = [float(np.sqrt(np.mean(r[:, k] ** 2))) * scale for r in (before, after)]
+        rms = [math.sqrt(square_sums(r)[k] / len(r)) * scale for r in (before, after)]
         title = f"{axis}: RMS {rms[0]:.3g} → {rms[1]:.3g} {unit}"
         ylim = (0.0, 1.05 * max(1.0, max(float(c.max()) for c in counts)))
         xlabel = f"predicted − measured {axis} [{unit}]"

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from robokin.calibration.report.numbers import column_counts, lengths, percentile
+from robokin.calibration.report.numbers import column_counts, largest, lengths, percentile
 from robokin.calibration.report.units import data_unit
 from robokin.errors import CalibrationError
 from robokin.io.files import atomic_write, atomic_write_all, json_text, refuse_overwriting_inputs
@@ -61,7 +61,8 @@ def plot_data(result: CalibrationResult) -> PlotData:
     objective = np.sqrt(np.asarray(result.evaluations or result.history, dtype=float)) * scale
     before = lengths(result.residuals_before) * scale
     after = lengths(result.residuals_after) * scale
-    top = max(float(before.max()), float(after.max()))
+    # the largest error scaled: the largest scaled error (rounding keeps the order)
+    top = max(largest(r)[1] for r in (result.residuals_before, result.residuals_after)) * scale
     typical = percentile([before, after], 99.5)
     clipped = top > 3.0 * typical and typical > 0
     edge = 1.2 * typical if clipped else top

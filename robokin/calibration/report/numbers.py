@@ -13,6 +13,11 @@ have missed), each by comparison with the edges, as numpy does; so its counts ar
 to the value.  Where the range is so far from zero for its width that the edges' rounding
 could reach that margin, and for values that are not finite, it leaves the counting to
 numpy.
+
+From :data:`COMPILED_FROM` values on, where the kernels are built ahead of time
+(robokin/calibration/report/_numba_numbers.py), one compiled pass gives the lengths with
+the columns' sums of squares and the largest component and length, and another the counts
+by numpy's own steps for every value.
 """
 
 from __future__ import annotations
@@ -23,7 +28,10 @@ from typing import Any
 
 import numpy as np
 
+from robokin.kinematics.backend import in_slices
 from robokin.model.spatial import Array, IntArray
+
+TABLES = 4  # the compiled counts' copies (robokin/calibration/report/_numba_numbers.py)
 
 # [bins] positions closer than this to an edge are checked against the edges: far more than
 # the rounding of a position or of an edge (a few units in the last place of n, and of the
@@ -43,6 +51,16 @@ def column_counts(values: Array, lo: float, hi: float, n: int) -> IntArray:
     if _margin(lo, hi, n, scale) > NEAR / 16:
         return _numpys(table, lo, hi, n)
     edges = np.linspace(lo, hi, n + 1)
+    kernels = _kernels(table.size)
+    if kernels is not None:  # every value's bin as below, in one compiled pass
+        tables: dict[int, IntArray] = {}
+
+        def run(a: int, b: int) -> None:
+            tables[a] = np.zeros((TABLES, columns, n + 1), dtype=np.int64)
+            kernels.counts(table[a:b], float(lo), scale, int(n), edges, tables[a])
+
+        in_slices(len(table), run, "report")
+        return np.sum(list(tables.values()), axis=(0, 1))[:, :n].astype(np.intp)
     # bin k of column c is counted at c · (n + 1) + k; index n of each column collects the
     # values outside [lo, hi], dropped at the end
     rows = min(len(table), _BLOCK // columns) or 1
@@ -89,31 +107,78 @@ def _numpys(table: Array, lo: float, hi: float, n: int) -> IntArray:
     return np.array([np.histogram(column, bins=n, range=(lo, hi))[0] for column in table.T])
 
 
-_lengths_of: dict[int, tuple[Any, Array]] = {}  # id(vectors) -> (weak reference, lengths)
-_REMEMBERED = 4  # arrays whose lengths are kept
+_summaries: dict[int, tuple[Any, Array, Array]] = {}  # id(vectors) -> (weak ref, lengths, stats)
+_REMEMBERED = 4  # arrays whose summaries are kept
+COMPILED_FROM = 1 << 15  # values from which the compiled kernels run (where they are built)
 
 
 def lengths(vectors: Array) -> Array:
     """The lengths of ``(N, 3)`` vectors, the same to the bit as ``np.linalg.norm(vectors,
     axis=1)`` (which sums each row's squares in this order), without its overhead; computed
-    once per array while it lives (read-only)."""
-    known = _lengths_of.get(id(vectors))
+    once per array while it lives (read-only), with :func:`square_sums` and
+    :func:`largest`."""
+    return _summary(vectors)[0]
+
+
+def square_sums(vectors: Array) -> Array:
+    """The sums of the squares of the three columns of ``(N, 3)`` vectors (to rounding: the
+    compiled pass adds them in order, numpy pairwise)."""
+    return _summary(vectors)[1][:3]
+
+
+def largest(vectors: Array) -> tuple[float, float]:
+    """The largest magnitude of a component of ``(N, 3)`` vectors and their largest length
+    (NaN where one is NaN; 0 without vectors)."""
+    stats = _summary(vectors)[1]
+    return float(stats[3]), float(stats[4])
+
+
+def _summary(vectors: Array) -> tuple[Array, Array]:
+    """``lengths`` ``(N,)`` and ``stats`` ``(5,)`` of ``vectors`` (:func:`lengths`,
+    :func:`square_sums`, :func:`largest`), in one compiled pass where the kernels are built
+    and there are many, else numpy's."""
+    known = _summaries.get(id(vectors))
     if known is not None and known[0]() is vectors:
-        return known[1]
-    s = vectors[:, 0] * vectors[:, 0]
-    s += vectors[:, 1] * vectors[:, 1]
-    s += vectors[:, 2] * vectors[:, 2]
-    out = np.sqrt(s, out=s)
+        return known[1], known[2]
+    kernels = _kernels(vectors.size)
+    if kernels is not None and vectors.dtype == np.float64 and vectors.shape[1:] == (3,):
+        flat, out = np.ascontiguousarray(vectors), np.empty(len(vectors))
+        parts: dict[int, Array] = {}
+
+        def run(a: int, b: int) -> None:
+            parts[a] = np.empty(5)
+            kernels.summary(flat[a:b], out[a:b], parts[a])
+
+        in_slices(len(flat), run, "report")
+        each = np.array([parts[a] for a in sorted(parts)])  # in order: deterministic
+        stats = np.concatenate([each[:, :3].sum(axis=0), each[:, 3:].max(axis=0)])
+    else:
+        s = vectors[:, 0] * vectors[:, 0]
+        s += vectors[:, 1] * vectors[:, 1]
+        s += vectors[:, 2] * vectors[:, 2]
+        out = np.sqrt(s, out=s)
+        tops = (float(np.abs(vectors).max()), float(out.max())) if len(out) else (0.0, 0.0)
+        stats = np.array([*np.einsum("ij,ij->j", vectors, vectors), *tops])
     out.flags.writeable = False
-    with_ref = None
     try:
         with_ref = weakref.ref(vectors)
     except TypeError:  # a type without weak references: not remembered
-        return out
-    while len(_lengths_of) >= _REMEMBERED:
-        del _lengths_of[next(iter(_lengths_of))]
-    _lengths_of[id(vectors)] = (with_ref, out)
-    return out
+        return out, stats
+    while len(_summaries) >= _REMEMBERED:
+        del _summaries[next(iter(_summaries))]
+    _summaries[id(vectors)] = (with_ref, out, stats)
+    return out, stats
+
+
+def _kernels(size: int) -> Any:
+    """The compiled kernels (robokin/calibration/report/_numba_numbers.py) built ahead of
+    time, for :data:`COMPILED_FROM` values or more; else None (numpy's passes)."""
+    if size < COMPILED_FROM:
+        return None
+    from robokin.kinematics import aot
+
+    built = aot.built()
+    return None if built is None else built.get("robokin.calibration.report._numba_numbers")
 
 
 def percentile(parts: list[Array], q: float) -> float:

@@ -56,10 +56,11 @@ KERNELS: dict[str, tuple[str, ...]] = {
     "robokin.kinematics._numba_steps": ("rows", "positions", "turn_trig", "moments"),
     "robokin.inverse._numba_ur": ("solutions", "nearest"),
     "robokin.io._numba_csv": ("parse_lines", "scan_words", "take_columns"),
+    "robokin.calibration.report._numba_numbers": ("summary", "counts"),
 }
 # Kernels that allocate nothing, built without numba's reference-counted memory (whose
 # bookkeeping made the parser 2.8× slower): an extension module of their own
-WITHOUT_NRT = frozenset({"robokin.io._numba_csv"})
+WITHOUT_NRT = frozenset({"robokin.io._numba_csv", "robokin.calibration.report._numba_numbers"})
 
 # The modules whose calls (and warm-ups) give the kernels their argument types
 CALLERS = (
@@ -70,6 +71,7 @@ CALLERS = (
     "robokin.inverse.solve",
     "robokin.io.csv_block",
     "robokin.io.csv_scan",
+    "robokin.calibration.report.numbers",
 )
 
 Kernels = ModuleType | SimpleNamespace  # a kernel module, or its kernels built ahead of time

@@ -74,6 +74,10 @@ def _signatures() -> dict[str, dict[str, list[tuple[Any, Any]]]]:
         importlib.import_module(name)
     warm_up()
     _warm_the_parser()
+    for name in KERNELS:  # a kernel module with warm-ups of its own (the report's)
+        warm = getattr(importlib.import_module(name), "warm", None)
+        if warm is not None:
+            warm()
     found: dict[str, dict[str, list[tuple[Any, Any]]]] = {}
     for name, entries in KERNELS.items():
         kernels = importlib.import_module(name)
