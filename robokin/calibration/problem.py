@@ -144,9 +144,9 @@ def _start_pass(
     res = Residuals(model, data, 1.0, 1.0)
     if factored is not None and factored[1] is not None:
         r, R_aug = factored[0], factored[1]
-    elif is_large(len(data.q)):
-        R_aug = subset_residuals(res).factored(v0)[1]
+    elif is_large(len(data.q)):  # (every sample's first: the subset takes their cos and sin)
         r = res.residuals(v0).reshape(len(data.q), -1) if factored is None else factored[0]
+        R_aug = subset_residuals(res).factored(v0)[1]
     else:
         r, R_aug = res.factored(v0)
     return r, R_aug.T @ R_aug, R_aug

@@ -38,11 +38,14 @@ def rows(a: Array | None, take: IntArray) -> Array | None:
 
 
 def subset_data(data: FitData) -> FitData:
-    """The samples of ``data`` that :func:`spread` takes."""
+    """The samples of ``data`` that :func:`spread` takes, with the joints' cos and sin that
+    ``data`` keeps already (the same numbers, taken instead of computed again)."""
     take = spread(len(data.q))
     q, points = rows(data.q, take), rows(data.points, take)
     assert q is not None and points is not None
-    return FitData(q, points, rows(data.rotations, take))
+    part = FitData(q, points, rows(data.rotations, take))
+    part.memo.update({k: a[take] for k, a in data.memo.items() if k.startswith("turns")})
+    return part
 
 
 def subset_residuals(res: Residuals) -> Residuals:
