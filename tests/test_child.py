@@ -221,6 +221,29 @@ def test_answers_come_one_by_one_in_the_order_asked(tmp_path: Path) -> None:
         np.testing.assert_array_equal(tips, here)
 
 
+def test_lists_asked_one_after_another_are_answered_in_their_order(tmp_path: Path) -> None:
+    """The command asks for the plot as soon as it has it, and for the read-back later: the
+    child answers the first list, then reads the second; a child ended while nothing more is
+    asked leaves its exchange, and the answers not given are None."""
+    table = load_table("prp")
+    expected = _expected(table)
+    text = to_urdf(table)
+    plot = Plot("prp", "linear", 40, "mm", np.array([3.0, 1.0]), np.linspace(0.0, 1.0, 50),
+                (np.arange(49), np.arange(49)[::-1]), (0.5, 0.25), 0)  # fmt: skip
+    with start_child():
+        ask([("png", plot)])
+        assert answer("png", lambda asked: asked is plot) == draw(plot)
+        ask(urdf_items([(tmp_path / "prp.urdf", text)], table, expected))
+        tips = answer("tips", lambda asked: asked[0] == text)
+        np.testing.assert_array_equal(tips, _urdf_tips(text, table, expected.q))
+        running = child._child
+        assert running is not None
+        running.close()  # the exchange waits for a third list: it ends
+        assert running.answered("png") and running.answered("tips")
+        ask([("png", plot)])  # an ended child is asked nothing
+        assert answer("png", lambda asked: asked is plot) is not None  # (the first one's)
+
+
 def test_a_processor_is_free_below_half_a_processor_of_load(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 import subprocess
 import sys
@@ -420,3 +421,31 @@ def test_a_command_called_in_process_leaves_the_garbage_collector_as_it_was(
         assert not gc.isenabled()
     finally:
         gc.enable()
+
+
+_REFAULTS = """
+import os, resource, sys
+if sys.argv[1] == "keep":
+    from robokin.cli.common import keep_freed_memory
+    keep_freed_memory()
+import numpy as np
+a = np.ones(8_000_000)  # 64 MB: a block of its own
+del a
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+b = np.ones(8_000_000)
+print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+@pytest.mark.parametrize("how, env", [("keep", {}), ("plain", {}),
+                                      ("keep", {"MALLOC_ARENA_MAX": "2"})])  # fmt: skip
+def test_a_large_data_command_reuses_the_memory_it_frees(how: str, env: dict[str, str]) -> None:
+    """keep_freed_memory (what calibrate, simulate and poses do first): a large array freed
+    and made again reuses its pages instead of faulting 16 000 fresh ones in, unless the
+    environment tunes glibc's allocator itself."""
+    env = {**os.environ, "NUMPY_MADVISE_HUGEPAGE": "0", **env}
+    run = subprocess.run([sys.executable, "-c", _REFAULTS, how], capture_output=True, text=True,
+                         env=env, timeout=60)  # fmt: skip
+    faults = int(run.stdout)
+    kept = how == "keep" and "MALLOC_ARENA_MAX" not in env
+    assert faults < 2000 if kept else faults > 12_000, faults

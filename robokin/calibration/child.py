@@ -17,6 +17,7 @@ This module imports nothing of robokin but itself, so that the child starts quic
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import sys
 import threading
@@ -73,10 +74,14 @@ def serve() -> None:
         import robokin.calibration.report.chart
 
         robokin.calibration.report.chart.warm()
-    items = pickle.load(sys.stdin.buffer)
-    for item in items:  # each answer as soon as it is made
-        sys.stdout.buffer.write(pickle.dumps(_answer(item), protocol=pickle.HIGHEST_PROTOCOL))
-        sys.stdout.buffer.flush()
+    while True:  # the lists asked, one after another, until the command closes the pipe
+        try:
+            items = pickle.load(sys.stdin.buffer)
+        except EOFError:
+            return
+        for item in items:  # each answer as soon as it is made
+            sys.stdout.buffer.write(pickle.dumps(_answer(item), protocol=pickle.HIGHEST_PROTOCOL))
+            sys.stdout.buffer.flush()
 
 
 # The child: without site's start-up (its .pth files, an editable install's finder), on this
@@ -101,6 +106,7 @@ class Child:
     def __init__(self, start: bool = True) -> None:
         self._process: subprocess.Popen[bytes] | None = None
         self._asked: list[Item] = []
+        self._outbox: list[tuple[bytes, int]] = []  # each list asked, pickled, and its length
         self._answers: list[Any] = []  # in the order asked, as they come
         self._done = True  # no more answers will come
         self._news = threading.Condition()
@@ -119,36 +125,56 @@ class Child:
         return self._process is not None
 
     def ask(self, items: Sequence[Item]) -> None:
-        """Send ``items`` (once); their answers are read on a thread of their own."""
-        if self._process is None or self._asked or not items:
+        """Send ``items``, after any asked before; their answers, in the order asked, are read
+        on a thread of its own."""
+        if self._process is None or not items:
             return
         import pickle
 
-        self._asked, self._done = list(items), False
-        data = pickle.dumps(self._asked, protocol=pickle.HIGHEST_PROTOCOL)
-        threading.Thread(target=self._exchange, args=(data,), daemon=True,
-                         name="robokin-child").start()  # fmt: skip
+        data = pickle.dumps(list(items), protocol=pickle.HIGHEST_PROTOCOL)
+        with self._news:
+            first = not self._asked
+            self._asked.extend(items)
+            self._outbox.append((data, len(items)))
+            self._news.notify_all()
+            if first:
+                self._done = False
+        if first:
+            threading.Thread(target=self._exchange, daemon=True, name="robokin-child").start()
 
-    def _exchange(self, data: bytes) -> None:
+    def _exchange(self) -> None:
+        """Each list asked written in turn, its answers read (the child answers a list before
+        it reads the next), until the child is ended or dies."""
         import pickle
 
-        process = self._process
+        process, sent = self._process, 0
         try:
             assert process is not None and process.stdin is not None
             assert process.stdout is not None
-            process.stdin.write(data)
-            process.stdin.close()
-            for _ in self._asked:
-                answer = pickle.load(process.stdout)
+            while True:
                 with self._news:
-                    self._answers.append(answer)
-                    self._news.notify_all()
+                    self._news.wait_for(functools.partial(self._asked_since, sent))
+                    if not self.running:
+                        return
+                    data, count = self._outbox[sent]
+                sent += 1
+                process.stdin.write(data)
+                process.stdin.flush()
+                for _ in range(count):
+                    answer = pickle.load(process.stdout)
+                    with self._news:
+                        self._answers.append(answer)
+                        self._news.notify_all()
         except Exception:  # (it died, or was ended): no more answers
             pass
         finally:
             with self._news:
                 self._done = True
                 self._news.notify_all()
+
+    def _asked_since(self, sent: int) -> bool:
+        """Whether more than ``sent`` lists were asked, or the child was ended."""
+        return len(self._outbox) > sent or not self.running
 
     def answer(self, kind: str, asked: Callable[[Any], bool], wait: bool = True) -> Any:
         """The child's answer to the first item of ``kind`` for which ``asked(payload)``
@@ -171,7 +197,9 @@ class Child:
 
     def close(self) -> None:
         """End the child, if it still runs."""
-        process, self._process = self._process, None
+        with self._news:
+            process, self._process = self._process, None
+            self._news.notify_all()  # (the exchange waiting for a list ends)
         if process is None:
             return
         with contextlib.suppress(Exception):

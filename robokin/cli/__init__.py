@@ -26,6 +26,7 @@ from robokin.cli.common import (
     UsageError,
     did_you_mean,
     in_options,
+    keep_freed_memory,
     log,
     one_line,
     python_warning,
@@ -187,6 +188,11 @@ def _parse(parser: argparse.ArgumentParser, argv: list[str], command: str | None
     return args
 
 
+# Commands whose arrays reach hundreds of megabytes: they keep what they free for reuse
+# (robokin.cli.common.keep_freed_memory)
+_LARGE_DATA = ("calibrate", "simulate", "poses")
+
+
 def _command(argv: Sequence[str]) -> str | None:
     """The known command ``argv`` names (its first word not an option), or None."""
     first = next((a for a in argv if not a.startswith("-")), None)
@@ -218,7 +224,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     # returns (``view`` serves until stopped and keeps them).  Called as the console script
     # (no ``argv``), the process then ends: what it holds is frozen, so that neither the next
     # collection nor the one at exit scans it all.
-    paused = gc.isenabled() and _command(sys.argv[1:] if argv is None else argv) != "view"
+    command = _command(sys.argv[1:] if argv is None else argv)
+    if argv is None and command in _LARGE_DATA:
+        keep_freed_memory()
+    paused = gc.isenabled() and command != "view"
     if paused:
         gc.disable()
     try:

@@ -12,6 +12,7 @@ import argparse
 import contextlib
 import functools
 import logging
+import os
 import re
 import sys
 import threading
@@ -425,3 +426,25 @@ def _header_shape(start: bytes) -> tuple[int, bool]:
         if text and not text.startswith("#"):
             return header_shape([name.strip() for name in text.split(",")])
     return 1, False
+
+
+def keep_freed_memory() -> None:
+    """glibc's allocator gives every large block its own mapping and returns it to the system
+    when it is freed, so that each large array after it starts on fresh pages, whose first
+    touch is a page fault: at 10⁶ samples ``robokin calibrate`` took some 24 000 of them
+    (about 0.05 s of system time, more on a virtual machine) for arrays it had just freed.  A
+    command is a short process: this one keeps what it frees for its next arrays (glibc's
+    ``M_MMAP_MAX`` 0 and a trim threshold of 2 GiB), unless the environment tunes the
+    allocator itself; nothing elsewhere than glibc."""
+    if any(k.startswith("MALLOC_") or k == "GLIBC_TUNABLES" for k in os.environ):
+        return
+    try:
+        os.confstr("CS_GNU_LIBC_VERSION")
+        import ctypes
+
+        mallopt = ctypes.CDLL(None).mallopt
+    except (ValueError, OSError, AttributeError):
+        return
+    M_TRIM_THRESHOLD, M_MMAP_MAX = -1, -4  # glibc's <malloc.h>
+    mallopt(M_MMAP_MAX, 0)
+    mallopt(M_TRIM_THRESHOLD, 2**31 - 1)

@@ -137,14 +137,15 @@ def write_outputs(
     out = Path(out_dir)
     data = result.to_dict()
     _json_of(data, data_path)  # a fit that is not finite is refused before anything else
+    plot = plot_of(result)
+    child.ask([("png", plot)])  # drawn there (if a child runs) while the rest is made here
     models = _model_files(result, out, data_path, command)
     residuals = None
     if samples and not result.n_holdout and samples[0].n_samples == result.n_fit:
         residuals = result.residuals_after  # samples[0]'s: the fit's own predictions
     expected = fitted(result.table, result.frames, samples, residuals)
-    plot = plot_of(result)
-    if child.child_running():  # the URDF read back and the plot drawn there, beside the page
-        child.ask([*urdf_items(models, result.table, expected), ("png", plot)])
+    if child.child_running():  # the URDFs read back there, beside the page
+        child.ask(urdf_items(models, result.table, expected))
     page = report_html(result)
     check_files(models, result.table, expected)  # a table here; a URDF by the child's answer
     others: list[tuple[Path, str | bytes]] = [
