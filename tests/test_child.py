@@ -244,7 +244,7 @@ def test_lists_asked_one_after_another_are_answered_in_their_order(tmp_path: Pat
         assert answer("png", lambda asked: asked is plot) is not None  # (the first one's)
 
 
-def test_a_processor_is_free_below_half_a_processor_of_load(
+def test_a_processor_is_free_by_the_tasks_runnable_now_and_the_minutes_load(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     import os
@@ -253,10 +253,21 @@ def test_a_processor_is_free_below_half_a_processor_of_load(
         monkeypatch.setattr(os, "getloadavg", lambda: (value, 0.0, 0.0))
 
     monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(child, "_runnable_now", lambda: None)  # the minute's load alone
     load(1.2)
     assert child.core_free()  # this command's own runs and a little more
     load(1.6)
     assert not child.core_free()  # another process busy on the other processor
+    monkeypatch.setattr(child, "_runnable_now", lambda: 1)  # this command alone, now
+    assert child.core_free()  # the minute's 1.6: the commands run before this one
+    load(1.8)
+    assert not child.core_free()  # nearly two processors busy over the minute
+    monkeypatch.setattr(child, "_runnable_now", lambda: 2)  # another task runs beside it
+    load(0.9)
+    assert not child.core_free()
+    monkeypatch.undo()
+    running = child._runnable_now()  # this machine's, read
+    assert running is None or running >= 1  # (this test runs)
     monkeypatch.setattr(os, "cpu_count", lambda: 1)
     load(0.0)
     assert not child.core_free()  # no other processor

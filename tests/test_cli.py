@@ -449,3 +449,33 @@ def test_a_large_data_command_reuses_the_memory_it_frees(how: str, env: dict[str
     faults = int(run.stdout)
     kept = how == "keep" and "MALLOC_ARENA_MAX" not in env
     assert faults < 2000 if kept else faults > 12_000, faults
+
+
+def test_a_data_command_ends_at_once_with_its_output_whole(tmp_path: Path) -> None:
+    """calibrate, simulate and poses end their process as soon as they are done (end_now):
+    what they print is flushed first, whole, and the exit status is the command's."""
+    run = [sys.executable, "-m", "robokin"]
+    made = [
+        *run,
+        "simulate",
+        "prp",
+        "-n",
+        "3000",
+        "--noise",
+        "1e-4",
+        "--seed",
+        "2",
+        "-o",
+        str(tmp_path / "m.csv"),
+    ]
+    done = subprocess.run(made, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    done = subprocess.run([*run, "calibrate", "prp", str(tmp_path / "m.csv"), "--json",
+                           "--out-dir", str(tmp_path / "out")], capture_output=True, text=True,
+                          timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    written = (tmp_path / "out" / "calibration.json").read_text(encoding="utf-8")
+    assert done.stdout.endswith(written) and json.loads(written)["n_samples"] == 3000
+    bad = subprocess.run([*run, "calibrate", "prp", str(tmp_path / "none.csv")],
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr

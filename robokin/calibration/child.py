@@ -34,10 +34,13 @@ WAIT = 30.0  # [s] the longest the command waits for the child's answers
 # the child's start-up (docs/speed.md, "Why the calibration code does what it does"); with
 # less, it would wait for the child
 CHILD_FROM = 4 << 20
-# [processors] how far below the number of processors the load must be for a child: with a
-# process busy on one of two, the child only takes this command's share (docs/speed.md, "Why
-# the calibration code does what it does")
+# [processors] how far below the number of processors the last minute's load must be for a
+# child (with a process busy on one of two, the child only takes this command's share:
+# docs/speed.md, "Why the calibration code does what it does"); where the tasks runnable now
+# are known and leave a processor, a quarter of one (the minute's average also counts the
+# commands that ran before this one)
 IDLE = 0.5
+IDLE_NOW = 0.25
 
 
 def _answer(item: Item) -> Any:
@@ -216,16 +219,32 @@ _child: Child | None = None  # the child process of the running command, while o
 
 
 def core_free() -> bool:
-    """Whether a processor is mostly idle, for a child to run on: the system's load over
-    the last minute (runnable tasks, on average) is at least half a processor below the
-    number of processors (this command's own run counts in it); False on one processor,
-    or where the system does not say."""
+    """Whether a processor is mostly idle, for a child to run on: the tasks runnable now
+    (Linux's ``/proc/loadavg``, this command counted) leave a processor, and the system's
+    load over the last minute is :data:`IDLE_NOW` of a processor below their number (without
+    the count of tasks now, :data:`IDLE` below it); False on one processor, or where the
+    system does not say."""
     cpus = os.cpu_count() or 1
     try:
         load = os.getloadavg()[0]
     except (OSError, AttributeError):
         return False
-    return cpus >= 2 and load <= cpus - IDLE
+    if cpus < 2:
+        return False
+    now = _runnable_now()
+    if now is None:
+        return load <= cpus - IDLE
+    return now <= cpus - 1 and load <= cpus - IDLE_NOW
+
+
+def _runnable_now() -> int | None:
+    """The tasks runnable at this moment (the fourth field of ``/proc/loadavg``, ``r/total``:
+    the reading process among them), or None where it cannot be read."""
+    try:
+        with open("/proc/loadavg", encoding="ascii") as f:
+            return int(f.read().split()[3].split("/")[0])
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def worth_a_child(paths: Sequence[str | None]) -> bool:

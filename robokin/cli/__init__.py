@@ -25,6 +25,7 @@ from robokin.cli.common import (
     Parser,
     UsageError,
     did_you_mean,
+    end_now,
     in_options,
     keep_freed_memory,
     log,
@@ -233,12 +234,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.showwarning = python_warning
-            return _run(handler, argv)
+            status = _run(handler, argv)
     finally:
         if paused:
             if argv is None:
                 gc.freeze()
             gc.enable()
+    if argv is None and command in _LARGE_DATA:
+        end_now(status)
+    return status
 
 
 def _run(handler: DeferredHandler, argv: Sequence[str] | None) -> int:

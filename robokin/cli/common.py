@@ -448,3 +448,15 @@ def keep_freed_memory() -> None:
     M_TRIM_THRESHOLD, M_MMAP_MAX = -1, -4  # glibc's <malloc.h>
     mallopt(M_MMAP_MAX, 0)
     mallopt(M_TRIM_THRESHOLD, 2**31 - 1)
+
+
+def end_now(status: int) -> None:
+    """Ends the process with ``status`` once its output is flushed, without tearing the
+    interpreter down: a data command's files are written and closed by then, and freeing its
+    objects and its hundreds of megabytes of arrays one by one took ``robokin calibrate``
+    some 40 ms at 10⁶ samples (13 ms at 10⁵), where the system frees the process's memory as
+    it ends anyway."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):  # (a closed pipe: nothing more to say)
+            stream.flush()
+    os._exit(status)
