@@ -238,12 +238,12 @@ def test_the_cli_calibrates_on_the_build_without_numba(tmp_path: Path) -> None:
     simulate = [sys.executable, "-m", "robokin", "simulate", "ur5", "-n", "60000", "--noise",
                 "0.00005", "--seed", "3", "-o", str(data)]  # fmt: skip
     assert subprocess.run(simulate, capture_output=True, timeout=300).returncode == 0
-    script = (
-        "import sys, runpy\n"
-        "sys.argv = ['robokin', 'calibrate', 'ur5', sys.argv[1], '--params', 'dh,world,marker',"
+    script = (  # (main given its words returns: the console script's own ends the process)
+        "import sys\n"
+        "from robokin.cli import main\n"
+        "argv = ['calibrate', 'ur5', sys.argv[1], '--params', 'dh,world,marker',"
         " '--out-dir', sys.argv[2], '-q']\n"
-        "try:\n    runpy.run_module('robokin', run_name='__main__')\n"
-        "except SystemExit as e:\n    assert not e.code, e.code\n"
+        "assert main(argv) == 0\n"
         "print('numba' in sys.modules)\n"
     )
     done = _fresh(script, str(data), str(tmp_path / "out"))
