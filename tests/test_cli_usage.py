@@ -224,7 +224,7 @@ def test_every_command_shows_an_example_that_parses(command: str) -> None:
     examples = [line.strip() for line in help_text.split("\nexample", 1)[1].splitlines()[1:]]
     assert examples and all(e.startswith(f"robokin {command} ") for e in examples)
     for example in examples:
-        words = [f" {w}" if common.NEGATIVE_EXPRESSION.match(w) else w  # as main() does
+        words = [f" {w}" if common.negative_expression().match(w) else w  # as main() does
                  for w in shlex.split(example)[1:]]  # fmt: skip
         args = build_parser(command).parse_args(words)
         assert args.command == command

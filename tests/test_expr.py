@@ -299,15 +299,15 @@ def test_every_function_is_parsed_evaluated_and_differentiated(name: str) -> Non
 def test_every_function_has_its_sympy_counterpart_and_passes_the_command_line(name: str) -> None:
     import sympy as sp
 
-    from robokin.cli.common import NEGATIVE_EXPRESSION
+    from robokin.cli.common import negative_expression
     from robokin.symbolic import to_sympy
 
     for args in _args(name):
         text = f"{name}({', '.join(map(repr, args))})"
         exact = to_sympy(Expression.parse(text))
         assert float(sp.N(exact, 30)) == pytest.approx(FUNCTIONS[name].value(*args), rel=1e-14)
-        assert NEGATIVE_EXPRESSION.match(f"-{text}")  # a value, not an option
-    assert not NEGATIVE_EXPRESSION.match(f"-{name}x(1)")
+        assert negative_expression().match(f"-{text}")  # a value, not an option
+    assert not negative_expression().match(f"-{name}x(1)")
 
 
 def test_a_function_added_to_the_table_is_known_everywhere(monkeypatch) -> None:

@@ -20,7 +20,6 @@ from collections.abc import Sequence
 from typing import Any
 
 from robokin.cli.common import (
-    NEGATIVE_EXPRESSION,
     DeferredHandler,
     Parser,
     UsageError,
@@ -29,6 +28,7 @@ from robokin.cli.common import (
     in_options,
     keep_freed_memory,
     log,
+    negative_expression,
     one_line,
     python_warning,
     unknown_options,
@@ -248,14 +248,15 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _run(handler: DeferredHandler, argv: Sequence[str] | None) -> int:
     try:
         argv = list(sys.argv[1:] if argv is None else argv)
-        # argparse takes "-pi/2" or "-1,0,0" (a --q value) for an option; a leading space
-        # keeps it a value, and the number and expression parsers ignore the space.
-        parsed = [f" {a}" if NEGATIVE_EXPRESSION.match(a) else a for a in argv]
-        command = _command(parsed)
-        if command == "calibrate":  # its child process (robokin.calibration.child), early
-            from robokin.calibration.child import start_early
+        if _command(argv) == "calibrate":  # its child process (robokin.calibration.child),
+            from robokin.calibration.child import start_early  # first thing
 
             start_early(argv)
+        # argparse takes "-pi/2" or "-1,0,0" (a --q value) for an option; a leading space
+        # keeps it a value, and the number and expression parsers ignore the space.
+        negative = negative_expression()
+        parsed = [f" {a}" if negative.match(a) else a for a in argv]
+        command = _command(parsed)
         parser = build_parser(command)
         _check_words(parser, parsed, command)
         try:

@@ -81,15 +81,17 @@ def in_options(error: RobokinError) -> str:
 def negative_expression() -> re.Pattern[str]:
     """What a value that starts with a minus sign looks like (``-1``, ``-.5``, ``-(…)``,
     ``-pi/2``, ``-sqrt(2)``): argparse would take it for an option.  Made from the
-    expression parser's own functions and constants (:mod:`robokin.model.expr`)."""
+    expression parser's own functions and constants (:mod:`robokin.model.expr`), when first
+    asked for (importing the parser is most of the command line's own import)."""
     from robokin.model.expr import CONSTANTS, FUNCTIONS
 
-    constants = "|".join(map(re.escape, CONSTANTS))
-    functions = "|".join(map(re.escape, FUNCTIONS))
-    return re.compile(rf"-(?:[\d.(]|(?:{constants})\b|(?:{functions})\()")
+    return _negative(tuple(CONSTANTS), tuple(FUNCTIONS))
 
 
-NEGATIVE_EXPRESSION = negative_expression()
+@functools.cache
+def _negative(constants: tuple[str, ...], functions: tuple[str, ...]) -> re.Pattern[str]:
+    names, calls = "|".join(map(re.escape, constants)), "|".join(map(re.escape, functions))
+    return re.compile(rf"-(?:[\d.(]|(?:{names})\b|(?:{calls})\()")
 
 
 class _Once(argparse._StoreAction):
