@@ -265,6 +265,14 @@ def test_a_processor_is_free_by_the_tasks_runnable_now_and_the_minutes_load(
     monkeypatch.setattr(child, "_runnable_now", lambda: 2)  # another task runs beside it
     load(0.9)
     assert not child.core_free()
+    early = child.Child(start=False)
+    early._process = object()  # type: ignore[assignment]  # (running: the command's own)
+    monkeypatch.setattr(child, "_early", early)
+    assert not child.core_free()  # the child started early is one of the tasks now, but
+    assert child.worth_a_child([__file__] * 400)  # the command keeps it for a large file
+    assert not child.worth_a_child([__file__])  # (a small one: no child is worth it)
+    monkeypatch.setattr(child, "_early", None)
+    assert not child.worth_a_child([__file__] * 400)
     monkeypatch.undo()
     running = child._runnable_now()  # this machine's, read
     assert running is None or running >= 1  # (this test runs)

@@ -250,12 +250,14 @@ def _runnable_now() -> int | None:
 def worth_a_child(paths: Sequence[str | None]) -> bool:
     """Whether a child process (:class:`Child`) pays for a command reading the measurement
     files ``paths``: they hold :data:`CHILD_FROM` bytes or more, and a processor is idle (on
-    a busy machine the child would only take the command's own processor)."""
+    a busy machine the child would only take the command's own processor), or the child
+    :func:`start_early` started for it runs already (asked again, the tasks runnable now
+    would count it)."""
     size = 0
     for path in paths:
         with contextlib.suppress(OSError, TypeError):
             size += os.path.getsize(path) if path is not None else 0
-    return size >= CHILD_FROM and core_free()
+    return size >= CHILD_FROM and ((_early is not None and _early.running) or core_free())
 
 
 _early: Child | None = None  # started by the command line before it read its options
