@@ -14,6 +14,7 @@ seeded random subset of that many (every sample of smaller files).
 
 from __future__ import annotations
 
+import random
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -66,8 +67,8 @@ def model_points(arm: Table | UrdfArm, q: Array, world: Array, markers: Array) -
 def _subset(m: Measurements, seed: int) -> tuple[IntArray, list[str]]:
     """Rows of ``m`` to check (all, or a seeded random :data:`SUBSET`) and their labels."""
     rows = np.arange(m.n_samples)
-    if m.n_samples > SUBSET:
-        rows = np.sort(np.random.default_rng(seed).choice(m.n_samples, SUBSET, replace=False))
+    if m.n_samples > SUBSET:  # (Python's generator: importing numpy's took 8 ms of the run)
+        rows = np.array(sorted(random.Random(seed).sample(range(m.n_samples), SUBSET)))
     index = m.index[rows].tolist()  # Python ints, one conversion for all the rows
     if m.lines is not None:
         place = f"{m.source} line " if m.source else "line "
