@@ -19,13 +19,7 @@ from robokin.calibration.residuals import FitData, Residuals, fit_data, mse
 from robokin.calibration.solve import Fit, minimise, near_on_subset, on_every_sample
 from robokin.calibration.subset import is_large
 from robokin.io.measurements import Measurements
-from robokin.kinematics.serial import (
-    POSITIONS_WEIGHT,
-    compiled_steps,
-    frame_moments,
-    pack,
-    turn_trig,
-)
+from robokin.kinematics.serial import frame_moments, pack
 from robokin.model.spatial import Array, transform
 
 
@@ -92,15 +86,13 @@ def _registered(setup: ParameterModel, res: Residuals) -> SetupFit | None:
         return None
     if fit_world and frames.count("world") != len(AXES):
         return None
-    kernels = compiled_steps(len(data.q), data.q.shape[1], POSITIONS_WEIGHT)
-    if kernels is None:
+    steps = res._steps(setup.start(), False)  # the kernels and the joints' cos and sin
+    if steps is None:
         return None
+    kernels, _, trig = steps
     plain = ParameterModel(setup.table, [], setup.n_markers, False)  # tool0 in base_link
-    packed = pack(plain.chain, plain.values(None)[0])
-    key = f"turns {packed.turns}"  # the joints' cos and sin, as the fit keeps them
-    if key not in data.memo:
-        data.memo[key] = turn_trig(kernels, packed, data.q)
-    mean, G = frame_moments(kernels, packed, data.q, data.memo[key], data.points)
+    packed = pack(plain.chain, plain.values(None)[0])  # (the same joints' turns)
+    mean, G = frame_moments(kernels, packed, data.q, trig, data.points)
     start = [setup.frame_at(None, f)[:3, 3] for f in markers]
     world, offsets, settled = alternate(
         Moments.of_frames(len(data.q), mean, G), setup.frame_at(None, "world"), np.array(start),
