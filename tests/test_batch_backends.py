@@ -6,6 +6,7 @@ numba cannot be imported (the numpy fallback is then what runs everywhere).
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import os
@@ -539,3 +540,31 @@ def test_threads_unless_set_are_whichever_this_process_measured_faster(
     # of the kind is not run on one thread just to learn its pace
     assert len(choice._paces["fresh", size, 1]) == 1 and choice._paces["fresh", size, 1][0] >= 0
     assert choice._thread_count(N, "fresh") in (1, cores)  # the two compared at once
+
+
+@needs_numba
+def test_comparing_the_threads_paces_imports_nothing_on_the_calling_path() -> None:
+    # the batch that first compared two paces once imported `statistics` (fractions,
+    # decimal): 4 ms, three times a warm batch, the worst call of a repeated fk_batch
+    code = (
+        "import sys, numpy as np, robokin\n"
+        "table = robokin.load_table('anthropomorphic')\n"
+        f"Q = np.zeros(({batch.PARALLEL_MIN}, 3))\n"
+        "robokin.fk_batch(table, Q, backend='numba')\n"
+        "before = set(sys.modules)\n"
+        "for _ in range(9):\n"
+        "    robokin.fk_batch(table, Q, backend='numba')\n"
+        "print(sorted(set(sys.modules) - before))\n"
+    )
+    env = {**os.environ, batch.THREADS_ENV: ""}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, env=env)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("paces", [[3.0], [2.0, 1.0], [5.0, 1.0, 3.0], [4.0, 1.0, 3.0, 2.0]])
+def test_the_paces_median_is_the_middle_one_or_the_mean_of_the_two(paces: list[float]) -> None:
+    import statistics
+
+    assert choice._median(collections.deque(paces)) == statistics.median(paces)

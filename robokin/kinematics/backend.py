@@ -37,7 +37,7 @@ import os
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 
 from robokin.errors import RobokinError
@@ -332,12 +332,17 @@ def _thread_count(N: int, key: object) -> int:
     times = [_paces.get((key, N.bit_length(), c)) for c in (count, 1)]
     if times[0] is None or times[1] is None:
         return count if times[0] is None else 1
-    import statistics  # here: its import (fractions, decimal) would slow every start-up
-
-    faster, slower = (
-        (count, 1) if statistics.median(times[0]) <= statistics.median(times[1]) else (1, count)
-    )
+    faster, slower = (count, 1) if _median(times[0]) <= _median(times[1]) else (1, count)
     return slower if _large_batches % 8 == 0 else faster
+
+
+def _median(values: Iterable[float]) -> float:
+    """The median of a few paces.  Not :func:`statistics.median`: importing that module
+    (fractions, decimal) cost the batch that first compared two paces 4 ms, three times a
+    warm batch of 10⁵ configurations (docs/speed.md, "No stalls")."""
+    ordered = sorted(values)
+    middle = len(ordered) // 2
+    return ordered[middle] if len(ordered) % 2 else (ordered[middle - 1] + ordered[middle]) / 2
 
 
 _SLICES = 16  # slices of a large batch (fewer when each would be under PARALLEL_MIN / 8)
