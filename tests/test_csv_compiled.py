@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 import robokin
 from robokin.cli import main
-from robokin.io import _numba_csv, csv_block, decimal_powers
+from robokin.io import _numba_csv, csv_block, csv_scan, decimal_powers
 from robokin.io.measurements import read_measurements
 
 HARD_SHARE = csv_block.HARD_SHARE
@@ -247,6 +247,38 @@ def test_simulated_files_are_read_as_polars_reads_them(
     after = read_measurements(path, table)
     assert np.array_equal(before.q, after.q) and np.array_equal(before.x, after.x)
     assert np.array_equal(before.lines, after.lines)
+
+
+def test_the_scans_cuts_make_slices_of_whole_lines_that_parse_as_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The slices from the scan's cuts cover the body once, each of whole lines with its
+    first row right; cuts outside the body, repeated or within one line are passed over."""
+    path = tmp_path / "m.csv"
+    assert main(["simulate", "ur5", "-n", "3000", "--noise", "0.001", "-o", str(path), "-q"]) == 0
+    data, body, end, n, width = _body(path)
+    monkeypatch.setattr(csv_block, "SPLIT_FROM", 0)
+    monkeypatch.setattr(csv_scan, "SPLIT_FROM", 0)
+    found = csv_scan.scan(data, _numba_csv)
+    before = data[:body].count(b"\n")
+    cuts = [(c, k - before) for c, k in zip(found.cuts, found.lines_before, strict=True)]
+    line_end = data.find(b"\n", cuts[2][0])  # where the third cut's slice ends: again
+    again = (line_end, data.count(b"\n", body, line_end))
+    odd = [(0, 0), *cuts[:3], cuts[2], again, *cuts[3:], (end + 9, n)]
+    one = csv_block.compiled_parse(data, body, end, n, width, list(range(width)), _numba_csv,
+                                   [])  # fmt: skip
+    for split in (cuts, odd):
+        slices = csv_block._slices(data, body, end, n, split)
+        assert len(slices) == len(cuts) + 1
+        assert [s[0] for s in slices[1:]] == [s[1] for s in slices[:-1]]
+        assert slices[0][0] == body and slices[-1][1] == end and sum(s[3] for s in slices) == n
+        for first, stop, row, rows in slices:
+            assert data[first - 1] == 10 or first == body
+            assert row == data.count(b"\n", body, first)
+            assert rows == data.count(b"\n", first, stop) + (stop == end)
+        values = csv_block.compiled_parse(data, body, end, n, width, list(range(width)),
+                                          _numba_csv, split)  # fmt: skip
+        assert one is not None and values is not None and values.tobytes() == one.tobytes()
 
 
 def test_the_answer_does_not_depend_on_the_split(monkeypatch: pytest.MonkeyPatch) -> None:

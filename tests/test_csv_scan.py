@@ -60,8 +60,14 @@ def test_the_scan_reads_the_bytes_around_its_aligned_words(shift: int) -> None:
             view = memoryview(b"." * shift + data)[shift:]
             assert _scanned(view) == _expected(data), (shift, special, at)
             found = csv_scan.scan(view, _numba_csv)
-            assert found.lines_before == data[: found.middle].count(b"\n")
-            assert 0 <= found.middle <= len(data)
+            _check_cuts(found, data)
+
+
+def _check_cuts(found: csv_scan.Scan, data: bytes) -> None:
+    """The scan's cuts rise within the bytes, and each has the LF bytes before it counted."""
+    assert list(found.cuts) == sorted(found.cuts) and len(found.cuts) == len(found.lines_before)
+    for cut, before in zip(found.cuts, found.lines_before, strict=True):
+        assert 0 <= cut <= len(data) and before == data[:cut].count(b"\n")
 
 
 @pytest.mark.parametrize("size", [0, 1, 7, 8, 9, 15, 16, 17, 100])
@@ -76,10 +82,32 @@ def test_the_scan_of_a_short_buffer(size: int) -> None:
 def test_the_scan_on_two_threads_counts_as_on_one(monkeypatch: pytest.MonkeyPatch) -> None:
     data = BODY * 3 + b"\r" + BODY
     one = csv_scan.scan(data, _numba_csv)
+    assert one.cuts == () and one.lines == data.count(b"\n") and one.cr
     monkeypatch.setattr(csv_scan, "SPLIT_FROM", 0)
-    assert csv_scan.scan(data, _numba_csv) == one
-    assert one.lines == data.count(b"\n") and one.cr
-    assert one.lines_before == data[: one.middle].count(b"\n")
+    parts = csv_scan.scan(data, _numba_csv)
+    assert len(parts.cuts) == csv_scan.PARTS - 1
+    _check_cuts(parts, data)
+    assert parts == csv_scan.Scan(**{**vars(one), "cuts": parts.cuts,
+                                     "lines_before": parts.lines_before})  # fmt: skip
+
+
+def test_the_parts_run_once_each_and_an_error_of_either_thread_is_raised() -> None:
+    import threading
+
+    ran: list[tuple[int, str]] = []
+    csv_scan.in_parts(lambda k: ran.append((k, threading.current_thread().name)), 40, True)
+    assert sorted(k for k, _ in ran) == list(range(40))
+    for failing in (0, 39):  # the other thread's first part, or the caller's last
+
+        def run(k: int, failing: int = failing) -> None:
+            if k == failing:
+                raise ValueError(f"part {k}")
+
+        with pytest.raises(ValueError, match=f"part {failing}"):
+            csv_scan.in_parts(run, 40, True)
+    done: list[int] = []
+    csv_scan.in_parts(done.append, 3, False)
+    assert done == [0, 1, 2]  # without threads: in order, here
 
 
 def test_a_refused_range_is_refused_by_the_kernel() -> None:

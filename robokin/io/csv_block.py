@@ -186,13 +186,13 @@ def numeric_block(data: Buffer, start: int, first_line: int, width: int, used: l
         return None  # quoted cells: the csv module's rules
     commented = marks and data.find(b"#", start, end) >= 0
     if not commented:
-        split = None
+        split: list[tuple[int, int]] | None = None
         if found is None:
             lines = _count(data, start, end, 10)
         else:  # the line ends before the body and after it are LF bytes too
             before = data[:start].count(b"\n")
             lines = found.lines - before - (len(data) - end)
-            split = found.middle, found.lines_before - before
+            split = [(c, k - before) for c, k in zip(found.cuts, found.lines_before, strict=True)]
         rows = np.arange(lines + 1 if end > start else 0)
         block = _parsed(data, start, end, rows, width, used, split)
         if block is not None:
@@ -212,7 +212,7 @@ def numeric_block(data: Buffer, start: int, first_line: int, width: int, used: l
 
 
 def _parsed(data: Buffer, start: int, end: int, rows: IntArray, width: int, used: list[int],
-            split: tuple[int, int] | None = None) -> Array | None:  # fmt: skip
+            split: list[tuple[int, int]] | None = None) -> Array | None:  # fmt: skip
     """The ``(N, width)`` values of the ``N = len(rows)`` lines of ``data[start:end]``, or
     None.  The lines' cells are not counted here unless some columns are left unread: each
     parser refuses a line with more cells than ``width`` (polars: an error; ``loadtxt``: a
@@ -363,16 +363,16 @@ HARD_SHARE = 64  # one cell in this many may be left to float(), else the parse 
 
 def compiled_parse(data: Buffer, start: int, end: int, n: int, width: int, used: list[int],
                    kernels: object,
-                   split: tuple[int, int] | None = None) -> Array | None:  # fmt: skip
+                   split: list[tuple[int, int]] | None = None) -> Array | None:  # fmt: skip
     """The used columns of the ``n`` lines of ``data[start:end]`` by the compiled parser
     ``kernels.parse_lines`` (robokin/io/_numba_csv.py), or None when a cell is not a plain
     decimal (its grammar there) or a line has another number of cells than ``width``.
-    Bodies from :data:`SPLIT_FROM` bytes are parsed as two slices on two threads at once
-    (the kernel releases the GIL); the cells the kernel leaves (a decimal too close to a
-    midpoint between two doubles for its first 19 digits to decide) are converted by
-    ``float`` here, unless there are more than one in :data:`HARD_SHARE`.  ``split``: a
-    position to split from (at the first line end from there) and the number of line ends
-    between ``start`` and it, known already (:class:`Scan`)."""
+    Bodies from :data:`SPLIT_FROM` bytes are parsed in slices that two threads take in
+    turn (the kernel releases the GIL; :func:`_slices`); the cells the kernel leaves (a
+    decimal too close to a midpoint between two doubles for its first 19 digits to decide)
+    are converted by ``float`` here, unless there are more than one in :data:`HARD_SHARE`
+    of a slice's.  ``split``: positions to cut at (at the first line end from each) and the
+    number of line ends between ``start`` and each, known already (:class:`Scan`)."""
     out = np.empty((n, len(used)))
     if n == 0:
         return out
@@ -382,9 +382,9 @@ def compiled_parse(data: Buffer, start: int, end: int, n: int, width: int, used:
     column_out[used] = np.arange(len(used))
     buf = np.frombuffer(data, dtype=np.uint8)
     high, low = decimal_powers.power_tables()
-    room = out.size // HARD_SHARE + 16
     slices = _slices(data, start, end, n, split)
-    hard = [np.empty((room, 2), dtype=np.int64) for _ in slices]
+    hard = [np.empty((rows * len(used) // HARD_SHARE + 16, 2), dtype=np.int64)
+            for *_, rows in slices]  # fmt: skip
     found = [decimal_powers.REFUSED] * len(slices)  # until a slice is parsed
 
     def run(k: int) -> None:
@@ -424,8 +424,9 @@ def take_columns(values: Array, index: int | None, groups: tuple[Group, Group], 
                  kernels: object) -> tuple[Array, Array, IntArray | None] | None:  # fmt: skip
     """``values[:, columns] * scales`` of each of the two ``groups`` (``(columns, scales)``),
     C-ordered, and the column ``index`` (if any) as integers, in one pass of the compiled
-    kernel ``kernels.take_columns`` (robokin/io/_numba_csv.py; two halves of the rows on two
-    threads from :data:`SPLIT_FROM` bytes of values), the same numbers as numpy's copy,
+    kernel ``kernels.take_columns`` (robokin/io/_numba_csv.py; from :data:`SPLIT_FROM`
+    bytes of values, parts of the rows that two threads take in turn), the same numbers as
+    numpy's copy,
     product and ``astype(int)``; None when a value is beyond ``±limit`` or NaN, or an index
     is not a whole number or repeats (the validating readers then name it)."""
     n = values.shape[0]
@@ -434,22 +435,23 @@ def take_columns(values: Array, index: int | None, groups: tuple[Group, Group], 
         made.append((np.array(columns, dtype=np.int64), np.asarray(scales, dtype=float),
                      np.empty((n, len(columns)))))  # fmt: skip
     keys = np.empty(n if index is not None else 0, dtype=np.int64)
-    half = n // 2 if values.nbytes >= SPLIT_FROM else n
-    found = [0, 0]
+    parts = csv_scan.PARTS if values.nbytes >= SPLIT_FROM and n >= csv_scan.PARTS else 1
+    edges = [n * k // parts for k in range(parts + 1)]
+    found = [0] * parts
 
     def run(k: int) -> None:
-        first, stop = (0, half) if k == 0 else (half, n)
         found[k] = kernels.take_columns(  # type: ignore[attr-defined]
-            values, first, stop, -1 if index is None else index, *made[0], *made[1], limit, keys
-        )
+            values, edges[k], edges[k + 1], -1 if index is None else index, *made[0],
+            *made[1], limit, keys,
+        )  # fmt: skip
 
-    csv_scan.in_parts(run, 2, half < n)
+    csv_scan.in_parts(run, parts, parts > 1)
     if min(found) < 0:
         raise RobokinError(f"take_columns refused its arguments ({min(found)})")
     if max(found) == 2:
         return None
     if index is not None:
-        rising = max(found) == 0 and (half in (0, n) or keys[half] > keys[half - 1])
+        rising = max(found) == 0 and all(keys[e] > keys[e - 1] for e in edges[1:-1])
         if not rising and len(np.unique(keys)) != n:
             return None
     return made[0][2], made[1][2], None if index is None else keys
@@ -458,21 +460,34 @@ def take_columns(values: Array, index: int | None, groups: tuple[Group, Group], 
 Group = tuple[list[int], Array]  # columns of a block, and the scale of each (take_columns)
 
 
-def _slices(data: Buffer, start: int, end: int, n: int,
-            split: tuple[int, int] | None = None) -> list[tuple[int, int, int, int]]:  # fmt: skip
-    """``data[start:end]`` as one or two runs of whole lines: ``(start, end, first row,
-    rows)`` each, the second from the first line end after the middle (or after ``split``'s
-    position, whose count of line ends from ``start`` is known)."""
-    if split is not None and not start <= split[0] <= end:
-        split = None  # a position outside the body: found here
-    from_ = start + (end - start) // 2 if split is None else split[0]
-    middle = data.find(b"\n", from_, end)
-    if end - start < SPLIT_FROM or middle < 0 or middle + 1 >= end:
+def _slices(
+    data: Buffer, start: int, end: int, n: int, split: list[tuple[int, int]] | None = None
+) -> list[tuple[int, int, int, int]]:
+    """``data[start:end]`` (``n`` lines) as runs of whole lines, ``(start, end, first row,
+    rows)`` each: one below :data:`SPLIT_FROM` bytes; else cut at the first line end from
+    each position of ``split``, whose count of line ends from ``start`` is known (the
+    scan's cuts), or without it at the first from the middle, counted here."""
+    if end - start < SPLIT_FROM:
         return [(start, end, 0, n)]
-    rows = (_count(data, start, middle, 10) if split is None else split[1]) + 1
-    if rows >= n:
-        return [(start, end, 0, n)]  # the kernel finds the line count wrong
-    return [(start, middle + 1, 0, rows), (middle + 1, end, rows, n - rows)]
+    if split is None:
+        middle = start + (end - start) // 2
+        split = [(middle, _count(data, start, middle, 10))]
+    bounds, rows = [start], [0]
+    for at, lines in split:
+        if not bounds[-1] <= at <= end:
+            continue  # a position outside the body, or before the last cut's line end
+        cut = data.find(b"\n", at, end)
+        if cut < 0 or cut + 1 >= end:
+            break
+        if lines + 1 >= n:
+            return [(start, end, 0, n)]  # the kernel finds the line count wrong
+        if cut + 1 > bounds[-1]:
+            bounds.append(cut + 1)
+            rows.append(lines + 1)
+    bounds.append(end)
+    rows.append(n)
+    return [(bounds[k], bounds[k + 1], rows[k], rows[k + 1] - rows[k])
+            for k in range(len(bounds) - 1)]  # fmt: skip
 
 
 def _cell_end(data: Buffer, first: int, end: int) -> int:
