@@ -11,6 +11,7 @@ import os
 import re
 import subprocess
 import sys
+import time
 from importlib import metadata
 from pathlib import Path
 
@@ -281,3 +282,42 @@ def test_a_file_hashed_ahead_gives_its_digest_and_a_changed_one_its_new_digest(
     changed = body + b"1,0.1,0.2,0.3,0.4\n"  # another size: the digest ahead is not used
     path.write_bytes(changed)
     assert provenance.sha256_file(path) == hashlib.sha256(changed).hexdigest()
+
+
+def test_the_digest_ahead_never_waits_for_its_thread_and_is_right_wherever_it_is_taken(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The thread hashes at the lowest priority, which a busy machine may not run: the
+    command takes over from its last block instead of waiting (a thread held back here)."""
+    import threading
+
+    from robokin.io import provenance
+
+    body = bytes(range(256)) * (provenance.AHEAD_FROM // 256 + 77)
+    expected = hashlib.sha256(body).hexdigest()
+    held, waited, policies = threading.Event(), threading.Event(), []
+    lowest = provenance.lowest_priority
+
+    def held_back() -> None:
+        lowest()
+        policies.append(os.sched_getscheduler(0) if hasattr(os, "sched_getscheduler") else None)
+        held.wait(30)
+        waited.set()
+
+    monkeypatch.setattr(provenance, "lowest_priority", held_back)
+    path = tmp_path / "held.csv"
+    path.write_bytes(body)
+    provenance.hash_ahead([path])
+    assert provenance.sha256_file(path) == expected  # nothing hashed by the thread yet
+    assert not waited.is_set()  # the digest did not wait for the thread
+    held.set()
+    if hasattr(os, "SCHED_IDLE"):
+        assert policies == [os.SCHED_IDLE]  # the hashing thread's own policy
+    monkeypatch.setattr(provenance, "lowest_priority", lowest)
+    monkeypatch.setattr(provenance, "_BLOCK", 4096)
+    for k, pause in enumerate((0.0, 0.001, 0.01, 0.05)):  # taken over at some block or after all
+        path = tmp_path / f"m{k}.csv"
+        path.write_bytes(body)
+        provenance.hash_ahead([path])
+        time.sleep(pause)
+        assert provenance.sha256_file(path) == expected, pause

@@ -18,6 +18,7 @@ import contextlib
 import hashlib
 import json
 import logging
+import mmap
 import os
 import sys
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -38,49 +39,88 @@ def sha256_of(data: bytes) -> str:
 
 
 def sha256_file(path: str | Path) -> str:
-    """The SHA-256 of a file's content, read in blocks (or as :func:`hash_ahead` hashed it,
-    the file unchanged since)."""
+    """The SHA-256 of a file's content, read in blocks (or as far as :func:`hash_ahead` has
+    hashed it, and the rest here, the file unchanged since)."""
     key = _stamp(path)
     ahead = None if key is None else _ahead.get(key)
     if ahead is not None:
-        ahead[0].join()
-        if ahead[1]:
-            return ahead[1][0]
+        return ahead.digest()
     return _sha256_file(path)
 
 
-def _sha256_file(path: str | Path) -> str:
-    digest = hashlib.sha256()
+def _sha256_file(path: str | Path, digest: Any = None, start: int = 0) -> str:
+    """The SHA-256 of the file from ``start`` on, added to ``digest`` (a hashlib object of
+    the bytes before: None for a new one)."""
+    digest = hashlib.sha256() if digest is None else digest
     with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
+        handle.seek(start)
+        for block in iter(lambda: handle.read(_BLOCK), b""):
             digest.update(block)
-    return digest.hexdigest()
+    return str(digest.hexdigest())
 
 
 AHEAD_FROM = 8 << 20  # [bytes] files from this size are hashed ahead, on a thread
+_BLOCK = 1 << 20  # [bytes] hashed at a time
 
 
 def hash_ahead(paths: Iterable[str | Path | None]) -> None:
     """Start hashing the large files among ``paths`` on a thread of their own (hashlib lets go
-    of the interpreter while it hashes), so that :func:`sha256_file` finds the digest done
-    when the run ends; each is keyed by its path, size and modification time."""
-    import threading
-
+    of the interpreter while it hashes), so that :func:`sha256_file` finds the digest done,
+    or most of it, when the run ends; each is keyed by its path, size and modification
+    time."""
     for path in paths:
         if path is None:
             continue
         key = _stamp(path)
         if key is None or key[1] < AHEAD_FROM or key in _ahead:
             continue
-        digest: list[str] = []
-        thread = threading.Thread(target=_hash_into, args=(path, digest), daemon=True)
-        _ahead[key] = (thread, digest)
-        thread.start()
+        _ahead[key] = _Ahead(path)
 
 
-def _hash_into(path: str | Path, digest: list[str]) -> None:
-    with contextlib.suppress(OSError):  # sha256_file reads it again, and says why it cannot
-        digest.append(_sha256_file(path))
+class _Ahead:
+    """A file's SHA-256 computed block by block on a thread of the lowest priority (Linux's
+    ``SCHED_IDLE``: it runs where a processor would otherwise idle, not in place of the
+    command's own threads; 176 MB take some 0.16 s of a processor), each block's state kept,
+    so that :meth:`digest` goes on from the last one here rather than wait for a thread that
+    a busy machine may not run."""
+
+    def __init__(self, path: str | Path) -> None:
+        import threading
+
+        self._path = path
+        self._state: tuple[int, Any] = (0, hashlib.sha256())  # bytes hashed, their hash
+        self._stop = False
+        threading.Thread(target=self._run, name="robokin-hash", daemon=True).start()
+
+    def _run(self) -> None:
+        lowest_priority()
+        # the file's pages, not a copy of them (an empty file cannot be mapped: ValueError)
+        with (
+            contextlib.suppress(OSError, ValueError),
+            open(self._path, "rb") as handle,
+            mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ) as data,
+            memoryview(data) as view,
+        ):
+            done, digest = 0, hashlib.sha256()
+            while done < len(view) and not self._stop:
+                stop = min(done + _BLOCK, len(view))
+                digest.update(view[done:stop])
+                done = stop
+                self._state = (done, digest.copy())
+
+    def digest(self) -> str:
+        """The file's digest: the thread's so far, and the rest hashed here (it stops)."""
+        self._stop = True
+        done, digest = self._state
+        return _sha256_file(self._path, digest.copy(), done)
+
+
+def lowest_priority() -> None:
+    """The calling thread at Linux's ``SCHED_IDLE`` policy, which other threads and
+    processes always go before (it cannot be raised again without privileges); elsewhere
+    unchanged."""
+    with contextlib.suppress(AttributeError, OSError):
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
 
 
 def _stamp(path: str | Path) -> tuple[str, int, int] | None:
@@ -92,7 +132,7 @@ def _stamp(path: str | Path) -> tuple[str, int, int] | None:
         return None
 
 
-_ahead: dict[tuple[str, int, int], tuple[Any, list[str]]] = {}  # threading.Thread, its digest
+_ahead: dict[tuple[str, int, int], _Ahead] = {}  # the files hashed ahead, by their stamp
 
 
 def robokin_version() -> str:
