@@ -328,3 +328,25 @@ def test_pose_ids_agree_with_a_sort_of_whole_rows() -> None:
     distinct[:, 1] = distinct[0, 1]  # q2 shared by all, q1 by none: every row its own pose
     m = Measurements(np.arange(1000), distinct, np.zeros((1000, 3)))
     assert m.pose_ids().tolist() == list(range(1000)) and m.n_poses == 1000
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_fitted_samples_poses_are_given_exactly_where_some_repeat(seed: int) -> None:
+    """``Problem.fit_poses``: None where no fitted sample repeats another's pose (its shortcut:
+    poses numbered as first met end at N − 1 only where none repeats), else each one's."""
+    from robokin.calibration.problem import Problem
+    from robokin.io.measurements import pose_ids
+
+    rng = np.random.default_rng(seed)
+    distinct = rng.uniform(-3, 3, size=(40, 6))
+    for rows in (rng.integers(0, 40, size=60), rng.permutation(40), np.array([0, 1, 2, 0])):
+        poses = pose_ids(distinct[rows])
+        part = np.sort(rng.choice(len(rows), len(rows) // 2 + 1, replace=False))
+        for fit in (np.arange(len(rows)), part):
+            problem = Problem(None, [], None, fit, np.arange(0), None, poses)  # type: ignore[arg-type]
+            taken = poses[fit]
+            repeats = np.bincount(poses)[taken].max() > 1
+            got = problem.fit_poses
+            assert (got is None) == (not repeats), (rows, fit)
+            if got is not None:
+                assert np.array_equal(got, taken)

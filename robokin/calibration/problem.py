@@ -65,6 +65,8 @@ class Problem:
     @property
     def fit_poses(self) -> IntArray | None:
         """The pose of each fitted sample, or None when none of them repeats another."""
+        if len(self.poses) and self.poses[-1] == len(self.poses) - 1:
+            return None  # numbered as first met: the last is N − 1 only where none repeats
         counts = np.bincount(self.poses)
         return self.poses[self.fit] if counts[self.poses[self.fit]].max() > 1 else None
 
