@@ -18,7 +18,6 @@ import contextlib
 import hashlib
 import json
 import logging
-import mmap
 import os
 import sys
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -94,18 +93,14 @@ class _Ahead:
 
     def _run(self) -> None:
         lowest_priority()
-        # the file's pages, not a copy of them (an empty file cannot be mapped: ValueError)
-        with (
-            contextlib.suppress(OSError, ValueError),
-            open(self._path, "rb") as handle,
-            mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ) as data,
-            memoryview(data) as view,
-        ):
+        # read into one buffer, not mapped: the file's pages mapped again would count twice
+        # in the command's resident memory (its parse maps them)
+        block = bytearray(_BLOCK)
+        with contextlib.suppress(OSError), open(self._path, "rb") as handle:
             done, digest = 0, hashlib.sha256()
-            while done < len(view) and not self._stop:
-                stop = min(done + _BLOCK, len(view))
-                digest.update(view[done:stop])
-                done = stop
+            while not self._stop and (count := handle.readinto(block)):
+                digest.update(memoryview(block)[:count])
+                done += count
                 self._state = (done, digest.copy())
 
     def digest(self) -> str:
