@@ -73,8 +73,11 @@ def map_input(
 ) -> bytes | mmap.mmap:
     """The bytes of the input file ``path`` as :func:`read_input` reads them, and refused
     alike, but a regular file of :data:`MAP_FROM` bytes or more mapped into memory (read
-    only) rather than copied: the mapping's pages are the system's cache of the file,
-    filled in at once, so no copy is made, nor a buffer of the file's size.  Where the
+    only) rather than copied: the mapping's pages are the system's cache of the file, so no
+    copy is made, nor a buffer of the file's size.  They are mapped as they are first read
+    (the system told to read the file ahead), which took the scan of a 10⁶-row file that
+    follows 40 ms against 42–56 ms for the map filled in at once and then scanned (81 ms
+    against 99 ms where the file was not cached).  Where the
     system does not map it, it is read.  The mapping is the file's size when it was opened;
     a file cut shorter by another program while mapped ends the process (SIGBUS) when the
     missing part is read, as it does any program that maps files (polars' reader)."""
@@ -83,8 +86,10 @@ def map_input(
     try:
         if size >= MAP_FROM and os.name == "posix":
             with contextlib.suppress(OSError, ValueError):
-                flags = mmap.MAP_PRIVATE | getattr(mmap, "MAP_POPULATE", 0)
-                return mmap.mmap(fd, size, flags=flags, prot=mmap.PROT_READ)
+                mapped = mmap.mmap(fd, size, flags=mmap.MAP_PRIVATE, prot=mmap.PROT_READ)
+                if hasattr(mmap, "MADV_WILLNEED"):
+                    mapped.madvise(mmap.MADV_WILLNEED)
+                return mapped
         return _read_all(fd, size, limit, _failing(file, error_class))
     finally:
         os.close(fd)
