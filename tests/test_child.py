@@ -244,7 +244,7 @@ def test_lists_asked_one_after_another_are_answered_in_their_order(tmp_path: Pat
         assert answer("png", lambda asked: asked is plot) is not None  # (the first one's)
 
 
-def test_a_processor_is_free_by_the_tasks_runnable_now_and_the_minutes_load(
+def test_a_processor_is_free_by_the_tasks_runnable_now_and_the_waits_or_the_minutes_load(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     import os
@@ -253,6 +253,7 @@ def test_a_processor_is_free_by_the_tasks_runnable_now_and_the_minutes_load(
         monkeypatch.setattr(os, "getloadavg", lambda: (value, 0.0, 0.0))
 
     monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(child, "_cpu_pressure", lambda: None)  # (below, with it)
     monkeypatch.setattr(child, "_runnable_now", lambda: None)  # the minute's load alone
     load(1.2)
     assert child.core_free()  # this command's own runs and a little more
@@ -273,9 +274,20 @@ def test_a_processor_is_free_by_the_tasks_runnable_now_and_the_minutes_load(
     assert not child.worth_a_child([__file__])  # (a small one: no child is worth it)
     monkeypatch.setattr(child, "_early", None)
     assert not child.worth_a_child([__file__] * 400)
+    # where the system says how long tasks waited for a processor, that, not the minute's load
+    monkeypatch.setattr(child, "_runnable_now", lambda: 1)
+    load(1.9)
+    for pressure, free in ((0.0, True), (child.PRESSURE, True), (child.PRESSURE + 0.1, False)):
+        monkeypatch.setattr(child, "_cpu_pressure", lambda p=pressure: p)
+        assert child.core_free() is free, pressure  # the commands before ran, none waited
+    monkeypatch.setattr(child, "_runnable_now", lambda: 2)  # but another task runs now
+    monkeypatch.setattr(child, "_cpu_pressure", lambda: 0.0)
+    assert not child.core_free()
     monkeypatch.undo()
     running = child._runnable_now()  # this machine's, read
     assert running is None or running >= 1  # (this test runs)
+    pressure = child._cpu_pressure()
+    assert pressure is None or 0.0 <= pressure <= 100.0
     monkeypatch.setattr(os, "cpu_count", lambda: 1)
     load(0.0)
     assert not child.core_free()  # no other processor

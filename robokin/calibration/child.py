@@ -41,6 +41,10 @@ CHILD_FROM = 4 << 20
 # commands that ran before this one)
 IDLE = 0.5
 IDLE_NOW = 0.25
+# [%] of the last 10 s in which some task waited for a processor (Linux's pressure stall
+# information), at most, for a child: where the system says it, in place of the minute's
+# load, which counts the commands that ran just before even where none of them waited
+PRESSURE = 20.0
 
 
 def _answer(item: Item) -> Any:
@@ -220,10 +224,11 @@ _child: Child | None = None  # the child process of the running command, while o
 
 def core_free() -> bool:
     """Whether a processor is mostly idle, for a child to run on: the tasks runnable now
-    (Linux's ``/proc/loadavg``, this command counted) leave a processor, and the system's
-    load over the last minute is :data:`IDLE_NOW` of a processor below their number (without
-    the count of tasks now, :data:`IDLE` below it); False on one processor, or where the
-    system does not say."""
+    (Linux's ``/proc/loadavg``, this command counted) leave a processor, and over the last
+    10 s tasks waited for a processor at most :data:`PRESSURE` of the time (Linux's
+    ``/proc/pressure/cpu``; without it, the system's load over the last minute is
+    :data:`IDLE_NOW` of a processor below their number; without the count of tasks now,
+    :data:`IDLE` below it); False on one processor, or where the system does not say."""
     cpus = os.cpu_count() or 1
     try:
         load = os.getloadavg()[0]
@@ -234,7 +239,21 @@ def core_free() -> bool:
     now = _runnable_now()
     if now is None:
         return load <= cpus - IDLE
+    pressure = _cpu_pressure()
+    if pressure is not None:
+        return now <= cpus - 1 and pressure <= PRESSURE
     return now <= cpus - 1 and load <= cpus - IDLE_NOW
+
+
+def _cpu_pressure() -> float | None:
+    """The share [%] of the last 10 s in which some runnable task waited for a processor
+    (``some avg10`` of ``/proc/pressure/cpu``), or None where it cannot be read."""
+    try:
+        with open("/proc/pressure/cpu", encoding="ascii") as f:
+            some = f.readline().split()
+        return float(dict(field.split("=", 1) for field in some[1:])["avg10"])
+    except (OSError, ValueError, KeyError, IndexError):
+        return None
 
 
 def _runnable_now() -> int | None:
