@@ -300,7 +300,7 @@ def test_the_digest_ahead_never_waits_for_its_thread_and_is_right_wherever_it_is
 
     def held_back() -> None:
         lowest()
-        policies.append(os.sched_getscheduler(0) if hasattr(os, "sched_getscheduler") else None)
+        policies.append(os.getpriority(os.PRIO_PROCESS, 0) if hasattr(os, "getpriority") else None)
         held.wait(30)
         waited.set()
 
@@ -311,8 +311,8 @@ def test_the_digest_ahead_never_waits_for_its_thread_and_is_right_wherever_it_is
     assert provenance.sha256_file(path) == expected  # nothing hashed by the thread yet
     assert not waited.is_set()  # the digest did not wait for the thread
     held.set()
-    if hasattr(os, "SCHED_IDLE"):
-        assert policies == [os.SCHED_IDLE]  # the hashing thread's own policy
+    if sys.platform.startswith("linux"):
+        assert policies == [19]  # the hashing thread's own niceness
     monkeypatch.setattr(provenance, "lowest_priority", lowest)
     monkeypatch.setattr(provenance, "_BLOCK", 4096)
     for k, pause in enumerate((0.0, 0.001, 0.01, 0.05)):  # taken over at some block or after all

@@ -77,11 +77,11 @@ def hash_ahead(paths: Iterable[str | Path | None]) -> None:
 
 
 class _Ahead:
-    """A file's SHA-256 computed block by block on a thread of the lowest priority (Linux's
-    ``SCHED_IDLE``: it runs where a processor would otherwise idle, not in place of the
-    command's own threads; 176 MB take some 0.16 s of a processor), each block's state kept,
-    so that :meth:`digest` goes on from the last one here rather than wait for a thread that
-    a busy machine may not run."""
+    """A file's SHA-256 computed block by block on a thread of the lowest priority (niceness
+    19: it runs where a processor would otherwise idle, not in place of the command's own
+    threads; 176 MB take some 0.16 s of a processor), each block's state kept, so that
+    :meth:`digest` goes on from the last one here rather than wait for a thread that a busy
+    machine may run little."""
 
     def __init__(self, path: str | Path) -> None:
         import threading
@@ -111,11 +111,15 @@ class _Ahead:
 
 
 def lowest_priority() -> None:
-    """The calling thread at Linux's ``SCHED_IDLE`` policy, which other threads and
-    processes always go before (it cannot be raised again without privileges); elsewhere
+    """The calling thread at niceness 19 (on Linux a thread's own; it cannot be raised again
+    without privileges): other work on a processor goes first, but it still gets a share on
+    a busy machine, five times ``SCHED_IDLE``'s (a weight of 15, against 3, to a normal
+    thread's 1024): descheduled in one of its moments between blocks with the interpreter's
+    lock held, the thread holds up the command's own threads until it runs again; elsewhere
     unchanged."""
-    with contextlib.suppress(AttributeError, OSError):
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(AttributeError, OSError):
+            os.setpriority(os.PRIO_PROCESS, 0, 19)
 
 
 def _stamp(path: str | Path) -> tuple[str, int, int] | None:
