@@ -426,9 +426,9 @@ def take_columns(values: Array, index: int | None, groups: tuple[Group, Group], 
     C-ordered, and the column ``index`` (if any) as integers, in one pass of the compiled
     kernel ``kernels.take_columns`` (robokin/io/_numba_csv.py; from :data:`SPLIT_FROM`
     bytes of values, parts of the rows that two threads take in turn), the same numbers as
-    numpy's copy,
-    product and ``astype(int)``; None when a value is beyond ``±limit`` or NaN, or an index
-    is not a whole number or repeats (the validating readers then name it)."""
+    numpy's copy, product and ``astype(int)``; None when a value is beyond ``±limit`` or
+    NaN, or an index is not a whole number or repeats (the validating readers then name
+    it)."""
     n = values.shape[0]
     made = []
     for columns, scales in groups:

@@ -74,13 +74,13 @@ def map_input(
     """The bytes of the input file ``path`` as :func:`read_input` reads them, and refused
     alike, but a regular file of :data:`MAP_FROM` bytes or more mapped into memory (read
     only) rather than copied: the mapping's pages are the system's cache of the file, so no
-    copy is made, nor a buffer of the file's size.  They are mapped as they are first read
-    (the system told to read the file ahead), which took the scan of a 10⁶-row file that
-    follows 40 ms against 42–56 ms for the map filled in at once and then scanned (81 ms
-    against 99 ms where the file was not cached).  Where the
-    system does not map it, it is read.  The mapping is the file's size when it was opened;
-    a file cut shorter by another program while mapped ends the process (SIGBUS) when the
-    missing part is read, as it does any program that maps files (polars' reader)."""
+    copy is made, nor a buffer of the file's size.  Its pages are mapped as they are first
+    read, the system told to read the file ahead: mapping and scanning a 10⁶-row file took
+    40 ms so, against 42–56 ms with every page mapped at once (81 ms against 99 ms where the
+    file was not cached).  Where the system does not map it, it is read.  The mapping is
+    the file's size when it was opened; a file cut shorter by another program while mapped
+    ends the process (SIGBUS) when the missing part is read, as it does any program that
+    maps files (polars' reader)."""
     file = str(path)
     fd, size = _open_input(file, limit, error_class)
     try:
